@@ -1,0 +1,81 @@
+//! The FMI 2.0 Co-Simulation export runtime, written once for every cradle FMU.
+//!
+//! A model crate implements [`Model`] (pure Rust, safe) over a variable struct declared with
+//! [`variables!`]; its FMU face is one line, [`export_fmu!`], which expands to every `fmi2*`
+//! function a Co-Simulation FMU must export. All `unsafe` of the project's FMU side lives in
+//! this crate. Data flow per call: C pointer checks -> `catch_unwind` -> state-machine check
+//! -> typed access to the instance's variables / call into the model -> status + log line.
+//!
+//! There is no global mutable state: everything belongs to an instance (`fmi2Component`),
+//! so several instances may live in one process and on different threads.
+
+pub mod decl;
+
+pub use decl::{calculated_parameter, input, local, output, parameter, FmiValue, Kind, Spec, VarDecl, Variables};
+pub use modeldesc;
+
+use std::path::Path;
+
+/// What went wrong inside a model call, and how bad it is (maps to fmi2Status).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// The step (or value) cannot be computed; the master may retry (fmi2Discard).
+    #[error("{0}")]
+    Discard(String),
+    /// The instance is unusable until reset (fmi2Error).
+    #[error("{0}")]
+    Error(String),
+    /// The FMU is unusable (fmi2Fatal).
+    #[error("{0}")]
+    Fatal(String),
+}
+
+/// Static facts about a model that end up in modelDescription.xml.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelInfo {
+    /// `modelName`, also the `.fmu` file stem.
+    pub model_name: &'static str,
+    /// `modelIdentifier`: the shared library's file stem, a C identifier.
+    pub model_identifier: &'static str,
+    pub description: &'static str,
+    /// Suggested communication step size for `DefaultExperiment`.
+    pub default_step: f64,
+    pub default_stop: f64,
+}
+
+/// One simulation model behind an FMU. Safe Rust only: the runtime has already checked
+/// pointers, states, types, NaN and min/max before any of these is called.
+///
+/// Calling sequence, as the runtime enforces it (FMI 2.0 CS state machine):
+/// `new` (fmi2Instantiate, and again on fmi2Reset) -> parameters and inputs set ->
+/// `exit_initialization` (fmi2ExitInitializationMode) -> repeated { inputs set ->
+/// `update_outputs` when an output is read after an input changed -> `do_step` } ->
+/// dropped (fmi2FreeInstance).
+pub trait Model: Clone + Send + serde::Serialize + serde::de::DeserializeOwned + 'static {
+    type Vars: Variables;
+    const INFO: ModelInfo;
+
+    /// Creates the model's internal state. `resources` is the unpacked `resources/` folder
+    /// when the importer gave a usable `fmuResourceLocation`.
+    fn new(vars: &Self::Vars, resources: Option<&Path>) -> Result<Self, ModelError>;
+
+    /// Validates parameters and computes the initial outputs and calculated parameters.
+    /// An `Err` here refuses initialization (fmi2Error with the message).
+    fn exit_initialization(&mut self, vars: &mut Self::Vars) -> Result<(), ModelError>;
+
+    /// Recomputes the outputs that depend directly on inputs (those declared with
+    /// `depends_on`). Called lazily by the runtime before an output is read if an input
+    /// was set since the last computation. Default: nothing depends directly on inputs.
+    fn update_outputs(&mut self, _vars: &mut Self::Vars) -> Result<(), ModelError> {
+        Ok(())
+    }
+
+    /// Advances from `t` to `t + h` with the inputs held constant over the step.
+    fn do_step(&mut self, t: f64, h: f64, vars: &mut Self::Vars) -> Result<(), ModelError>;
+
+    /// Files to ship in the FMU's `resources/` folder, written at packaging time
+    /// (e.g. precomputed tables). Default: none.
+    fn write_resources(_dir: &Path) -> Result<(), String> {
+        Ok(())
+    }
+}
