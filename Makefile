@@ -1,0 +1,73 @@
+# cradle — the two commands are `make run` and `make test` (see README.md).
+#
+# Everything a fresh machine needs beyond the Rust toolchain, gcc and Python 3.11 is installed here:
+# a Python venv with a pinned FMPy (for the independent cross-check), and libclang (for the
+# rust-fmi crate's bindgen, used as an independent importer in the tests).
+
+SHELL        := /bin/bash
+CARGO        ?= cargo
+VENV         := .venv
+PY           := $(VENV)/bin/python
+FMPY_VERSION := 0.3.32
+PYTEST_VERSION := 8.3.5
+FMU_DIR      := target/fmus
+RELEASE      := target/release
+# FMU face crates (cdylibs) and the library file each produces.
+FMU_CRATES   := couch-fmu xray-fmu
+FMU_LIBS     := couch_fmu xray_fmu
+
+.PHONY: all fmus build test test-rust test-fmpy run bench deps venv clean help
+
+all: fmus
+
+help:
+	@echo "make run    build the FMUs and run the main job on its built-in default"
+	@echo "make test   run every test (Rust, FFI, FMPy cross-check)"
+	@echo "make fmus   build target/fmus/*.fmu"
+	@echo "make bench  run the criterion benchmarks"
+
+# --- machine setup -----------------------------------------------------------------------------
+venv: $(VENV)/.installed
+$(VENV)/.installed:
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check fmpy==$(FMPY_VERSION) pytest==$(PYTEST_VERSION)
+	touch $@
+
+# libclang for bindgen (rust-fmi's fmi-sys); apt-get only when it is missing.
+deps:
+	@if ! ldconfig -p | grep -q 'libclang\.so\|libclang-[0-9.]*\.so'; then \
+	  echo "installing libclang-dev (needed by the fmi crate's bindgen)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libclang-dev) \
+	    || { echo "error: could not install libclang-dev; install it and re-run" >&2; exit 1; }; \
+	fi
+
+# --- build -------------------------------------------------------------------------------------
+build:
+	$(CARGO) build --release -p cradle -p fmu-pack $(addprefix -p ,$(FMU_CRATES))
+
+fmus: build
+	@mkdir -p $(FMU_DIR)
+	@for lib in $(FMU_LIBS); do \
+	  $(RELEASE)/fmu-pack --lib $(RELEASE)/lib$$lib.so --out-dir $(FMU_DIR) || exit 1; \
+	done
+
+# --- the two commands --------------------------------------------------------------------------
+run: fmus
+	@mkdir -p results/demo
+	$(RELEASE)/cradle simulate $(FMU_DIR)/Couch.fmu --input scenarios/inputs/couch.csv \
+	  --stop-time 5 --step 1 --output results/demo/couch.csv
+	$(RELEASE)/cradle simulate $(FMU_DIR)/XRay.fmu --input scenarios/inputs/xray.csv \
+	  --stop-time 5 --step 1 --output results/demo/xray.csv
+	@echo "--- couch (achieved pose per correction iteration) ---"; cat results/demo/couch.csv
+	@echo "--- x-ray (measured skull pose, validity, dose) ---"; cat results/demo/xray.csv
+
+test: deps venv fmus
+	$(CARGO) test --workspace --release
+	CRADLE_ROOT=$(CURDIR) $(PY) -m pytest -q tests/fmpy
+
+bench: fmus
+	$(CARGO) bench --workspace
+
+clean:
+	$(CARGO) clean
+	rm -rf results
