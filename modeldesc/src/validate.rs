@@ -1,13 +1,887 @@
 //! Spec checks on a model description.
-use crate::ModelDescription;
+//!
+//! [`validate`] runs every check and returns all violations, in a fixed order (document,
+//! units and types, variables, model structure, default experiment). It mirrors what
+//! `fmpy validate` (FMPy 0.3.32, `fmpy/validation.py` and the checks that
+//! `fmpy/model_description.py` makes while reading) reports, plus rules of the FMI 2.0
+//! specification that FMPy leaves to its XML schema or does not check. Each check says
+//! where it comes from in a comment: "FMPy" for the ones FMPy makes, "spec" (with the
+//! section) or "schema" for the rest.
+
+use crate::model::*;
+use std::collections::{HashMap, HashSet};
 
 /// One violation of the FMI 2.0 rules, naming the variable or element at fault.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Violation {
+    /// The variable name, or the element (e.g. `fmiModelDescription`, `Unit "m"`,
+    /// `ModelStructure/Outputs`) at fault.
     pub subject: String,
     pub message: String,
 }
 
-pub fn validate(_md: &ModelDescription) -> Vec<Violation> {
-    todo!("modeldesc validate")
+impl std::fmt::Display for Violation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.subject, self.message)
+    }
+}
+
+/// Every FMI 2.0 rule the description breaks; empty if it is valid.
+pub fn validate(md: &ModelDescription) -> Vec<Violation> {
+    let mut c = Checker {
+        md,
+        out: Vec::new(),
+    };
+    c.document();
+    c.units_and_types();
+    c.variables();
+    c.model_structure();
+    c.default_experiment();
+    c.out
+}
+
+struct Checker<'a> {
+    md: &'a ModelDescription,
+    out: Vec<Violation>,
+}
+
+/// The three lists of ModelStructure, by element name.
+const LISTS: [&str; 3] = ["Outputs", "Derivatives", "InitialUnknowns"];
+
+impl<'a> Checker<'a> {
+    fn report(&mut self, subject: impl Into<String>, message: impl Into<String>) {
+        self.out.push(Violation {
+            subject: subject.into(),
+            message: message.into(),
+        });
+    }
+
+    fn document(&mut self) {
+        let md = self.md;
+        let s = "fmiModelDescription";
+        // FMPy: read_model_description refuses other versions; we read FMI 2.0 only.
+        if md.fmi_version != "2.0" {
+            self.report(
+                s,
+                format!("fmiVersion is \"{}\" but must be \"2.0\"", md.fmi_version),
+            );
+        }
+        // Spec 2.2.1: an FMU implements at least one of the two interface types.
+        if md.co_simulation.is_none() && !md.has_model_exchange {
+            self.report(s, "has neither a CoSimulation nor a ModelExchange element");
+        }
+        // Spec 4.3.1: modelIdentifier prefixes the C function names and names the binary.
+        if let Some(cs) = &md.co_simulation {
+            if !is_c_identifier(&cs.model_identifier) {
+                self.report(
+                    "CoSimulation",
+                    format!(
+                        "modelIdentifier \"{}\" is not a valid C identifier",
+                        cs.model_identifier
+                    ),
+                );
+            }
+        }
+        // Schema: the two allowed values.
+        if let Some(conv) = &md.variable_naming_convention {
+            if conv != "flat" && conv != "structured" {
+                self.report(
+                    s,
+                    format!("variableNamingConvention is \"{conv}\" but must be \"flat\" or \"structured\""),
+                );
+            }
+        }
+        // Schema: generationDateAndTime is an xs:dateTime.
+        if let Some(dt) = &md.generation_date_and_time {
+            if !is_xs_date_time(dt) {
+                self.report(
+                    s,
+                    format!(
+                        "generationDateAndTime \"{dt}\" is not an xs:dateTime such as \"2026-01-31T12:00:00Z\""
+                    ),
+                );
+            }
+        }
+        // Schema: ModelVariables holds at least one ScalarVariable.
+        if md.model_variables.is_empty() {
+            self.report("ModelVariables", "must contain at least one ScalarVariable");
+        }
+    }
+
+    fn units_and_types(&mut self) {
+        let md = self.md;
+        // Spec 2.2.2: unit names are unique in UnitDefinitions, display unit names in their unit.
+        let mut seen = HashSet::new();
+        for unit in &md.unit_definitions {
+            let s = format!("Unit \"{}\"", unit.name);
+            if !seen.insert(unit.name.as_str()) {
+                self.report(&s, "is defined more than once in UnitDefinitions");
+            }
+            let mut dseen = HashSet::new();
+            for d in &unit.display_units {
+                if !dseen.insert(d.name.as_str()) {
+                    self.report(
+                        &s,
+                        format!("defines display unit \"{}\" more than once", d.name),
+                    );
+                }
+                // Spec 2.2.2: value_unit = (value_display - offset) / factor needs factor != 0.
+                if d.factor == 0.0 || !d.factor.is_finite() {
+                    self.report(
+                        &s,
+                        format!("display unit \"{}\" has factor {}", d.name, d.factor),
+                    );
+                }
+            }
+        }
+
+        // Spec 2.2.3: SimpleType names are unique and differ from all variable names.
+        let var_names: HashSet<&str> = md.model_variables.iter().map(|v| v.name.as_str()).collect();
+        let mut seen = HashSet::new();
+        for t in &md.type_definitions {
+            let s = format!("SimpleType \"{}\"", t.name);
+            if !seen.insert(t.name.as_str()) {
+                self.report(&s, "is defined more than once in TypeDefinitions");
+            }
+            if var_names.contains(t.name.as_str()) {
+                self.report(&s, "has the same name as a variable");
+            }
+            match &t.kind {
+                TypeKind::Real(r) => {
+                    // FMPy checks the units of variables; the type's unit is checked here too.
+                    self.check_units(&s, r.unit.as_deref(), r.display_unit.as_deref());
+                    self.check_range(&s, r.min, r.max, None);
+                }
+                TypeKind::Integer(i) => self.check_range(&s, i.min, i.max, None),
+                TypeKind::Enumeration { items, .. } => {
+                    // Schema: at least one Item. Spec 2.2.3: item values are unique.
+                    if items.is_empty() {
+                        self.report(&s, "Enumeration has no Item");
+                    }
+                    let mut values = HashSet::new();
+                    let mut names = HashSet::new();
+                    for item in items {
+                        if !values.insert(item.value) {
+                            self.report(
+                                &s,
+                                format!(
+                                    "Enumeration value {} is used by more than one Item",
+                                    item.value
+                                ),
+                            );
+                        }
+                        if !names.insert(item.name.as_str()) {
+                            self.report(
+                                &s,
+                                format!("Enumeration Item name \"{}\" is not unique", item.name),
+                            );
+                        }
+                    }
+                }
+                TypeKind::Boolean | TypeKind::String => {}
+            }
+        }
+    }
+
+    /// FMPy: a unit must be defined in UnitDefinitions, a display unit among the display
+    /// units of that unit.
+    fn check_units(&mut self, subject: &str, unit: Option<&str>, display_unit: Option<&str>) {
+        let md = self.md;
+        match (unit, display_unit) {
+            (Some(u), du) => match md.unit(u) {
+                None => self.report(
+                    subject,
+                    format!("unit \"{u}\" is not defined in UnitDefinitions"),
+                ),
+                Some(def) => {
+                    if let Some(du) = du {
+                        if def.display_unit(du).is_none() {
+                            self.report(
+                                subject,
+                                format!("display unit \"{du}\" is not defined for unit \"{u}\""),
+                            );
+                        }
+                    }
+                }
+            },
+            // (FMPy crashes with a KeyError here.)
+            (None, Some(du)) => {
+                self.report(subject, format!("has display unit \"{du}\" but no unit"));
+            }
+            (None, None) => {}
+        }
+    }
+
+    /// min <= max and min <= start <= max (spec 2.2.7, attribute `start`).
+    fn check_range<T: PartialOrd + std::fmt::Display + Copy>(
+        &mut self,
+        subject: &str,
+        min: Option<T>,
+        max: Option<T>,
+        start: Option<T>,
+    ) {
+        if let (Some(lo), Some(hi)) = (min, max) {
+            if lo > hi {
+                self.report(subject, format!("min={lo} is greater than max={hi}"));
+                return;
+            }
+        }
+        if let Some(x) = start {
+            if let Some(lo) = min {
+                if x < lo {
+                    self.report(subject, format!("start={x} is less than min={lo}"));
+                }
+            }
+            if let Some(hi) = max {
+                if x > hi {
+                    self.report(subject, format!("start={x} is greater than max={hi}"));
+                }
+            }
+        }
+    }
+
+    fn variables(&mut self) {
+        let md = self.md;
+        let n = md.model_variables.len();
+
+        // FMPy: variable names are unique (FMI 2.0 spec p. 45).
+        let mut first_index: HashMap<&str, usize> = HashMap::new();
+        for (i, v) in md.model_variables.iter().enumerate() {
+            if let Some(&j) = first_index.get(v.name.as_str()) {
+                self.report(
+                    &v.name,
+                    format!(
+                        "variable name is not unique (variables {} and {} have it)",
+                        j + 1,
+                        i + 1
+                    ),
+                );
+            } else {
+                first_index.insert(&v.name, i);
+            }
+        }
+
+        // FMPy (_validate_variable_names): the naming convention.
+        let structured = md.variable_naming_convention.as_deref() == Some("structured");
+        for v in &md.model_variables {
+            if structured {
+                if !is_structured_name(&v.name) {
+                    self.report(
+                        &v.name,
+                        "is not a legal variable name for variableNamingConvention=\"structured\"",
+                    );
+                }
+            } else {
+                for (c, what) in [
+                    ('\r', "carriage return"),
+                    ('\n', "line feed"),
+                    ('\t', "tab"),
+                ] {
+                    if v.name.contains(c) {
+                        self.report(
+                            &v.name,
+                            format!("variable name contains an illegal {what} character"),
+                        );
+                    }
+                }
+            }
+        }
+
+        // Spec 2.2.7: at most one variable is independent, and it is a Real.
+        let independents: Vec<&ScalarVariable> =
+            md.variables_with(Causality::Independent).collect();
+        if independents.len() > 1 {
+            for v in &independents[1..] {
+                self.report(
+                    &v.name,
+                    "is a second variable with causality=\"independent\"; at most one is allowed",
+                );
+            }
+        }
+
+        for v in &md.model_variables {
+            let s = v.name.as_str();
+            let type_name = v.var_type.type_name();
+
+            // FMPy: only Reals may be continuous.
+            if v.variability == Variability::Continuous && type_name != "Real" {
+                self.report(
+                    s,
+                    format!("is of type {type_name} and must not have variability=\"continuous\""),
+                );
+            }
+            if v.causality == Causality::Independent && type_name != "Real" {
+                self.report(
+                    s,
+                    format!("has causality=\"independent\" but is of type {type_name}, not Real"),
+                );
+            }
+
+            // FMPy: legal combinations of causality, variability and initial (spec 2.2.7 table).
+            let pair_legal = Initial::default_for(v.causality, v.variability).is_some();
+            if !pair_legal {
+                self.report(
+                    s,
+                    format!(
+                        "the combination causality=\"{}\" and variability=\"{}\" is not allowed",
+                        v.causality, v.variability
+                    ),
+                );
+            } else if let Some(initial) = v.initial {
+                if !Initial::allowed_for(v.causality, v.variability).contains(&initial) {
+                    self.report(
+                        s,
+                        format!(
+                            "initial=\"{initial}\" is not allowed with causality=\"{}\" and variability=\"{}\"",
+                            v.causality, v.variability
+                        ),
+                    );
+                }
+            }
+
+            // FMPy: start values required (spec p. 53) ...
+            let initial = v.effective_initial();
+            let has_start = v.var_type.has_start();
+            if !has_start && pair_legal {
+                if v.causality == Causality::Input {
+                    self.report(s, "has causality=\"input\" but no start value");
+                } else if let Some(i @ (Initial::Exact | Initial::Approx)) = initial {
+                    self.report(s, format!("has initial=\"{i}\" but no start value"));
+                }
+            }
+            // ... and forbidden (spec 2.0.2 p. 49).
+            if has_start {
+                if initial == Some(Initial::Calculated) {
+                    self.report(s, "has initial=\"calculated\" but provides a start value");
+                }
+                if v.causality == Causality::Independent {
+                    self.report(
+                        s,
+                        "has causality=\"independent\" but provides a start value",
+                    );
+                }
+            }
+
+            self.variable_type(v, n);
+        }
+    }
+
+    /// Checks of the typed part: declared type, units, ranges, derivative.
+    fn variable_type(&mut self, v: &ScalarVariable, n: usize) {
+        let md = self.md;
+        let s = v.name.as_str();
+        let type_name = v.var_type.type_name();
+
+        // FMPy: the declared type must exist. Spec 2.2.3: and be of the same base type.
+        let declared = match v.var_type.declared_type() {
+            None => None,
+            Some(name) => match md.simple_type(name) {
+                None => {
+                    self.report(
+                        s,
+                        format!("declaredType \"{name}\" is not defined in TypeDefinitions"),
+                    );
+                    None
+                }
+                Some(t) if t.kind.type_name() != type_name => {
+                    self.report(
+                        s,
+                        format!(
+                            "is of type {type_name} but its declaredType \"{name}\" is of type {}",
+                            t.kind.type_name()
+                        ),
+                    );
+                    None
+                }
+                Some(t) => Some(&t.kind),
+            },
+        };
+
+        match &v.var_type {
+            VariableType::Real {
+                attrs,
+                start,
+                derivative,
+                ..
+            } => {
+                let base = match declared {
+                    Some(TypeKind::Real(r)) => Some(r),
+                    _ => None,
+                };
+                // FMPy: the variable's unit (or its type's) and display unit are defined.
+                // A unit given on the type was already checked with the type.
+                let unit = attrs
+                    .unit
+                    .as_deref()
+                    .or(base.and_then(|b| b.unit.as_deref()));
+                let display = attrs.display_unit.as_deref();
+                if attrs.unit.is_some() || display.is_some() {
+                    self.check_units(s, unit, display);
+                }
+                // Variable attributes override those of the declared type (spec 2.2.3).
+                let min = attrs.min.or(base.and_then(|b| b.min));
+                let max = attrs.max.or(base.and_then(|b| b.max));
+                self.check_range(s, min, max, *start);
+
+                // FMPy: derivative refers to an existing variable. Spec 2.2.7: to a Real other
+                // than the variable itself.
+                if let Some(d) = *derivative {
+                    match md.variable_at(d) {
+                        None => self.report(
+                            s,
+                            format!(
+                                "derivative=\"{d}\" does not refer to a variable (there are {n})"
+                            ),
+                        ),
+                        Some(state) if state.var_type.type_name() != "Real" => self.report(
+                            s,
+                            format!(
+                                "derivative=\"{d}\" refers to \"{}\", which is not a Real",
+                                state.name
+                            ),
+                        ),
+                        Some(state) if std::ptr::eq(state, v) => self.report(
+                            s,
+                            format!("derivative=\"{d}\" refers to the variable itself"),
+                        ),
+                        Some(_) => {}
+                    }
+                }
+            }
+            VariableType::Integer { attrs, start, .. } => {
+                let base = match declared {
+                    Some(TypeKind::Integer(i)) => Some(i),
+                    _ => None,
+                };
+                let min = attrs.min.or(base.and_then(|b| b.min));
+                let max = attrs.max.or(base.and_then(|b| b.max));
+                self.check_range(s, min, max, *start);
+            }
+            VariableType::Enumeration {
+                min, max, start, ..
+            } => {
+                let items = match declared {
+                    Some(TypeKind::Enumeration { items, .. }) => Some(items),
+                    _ => None,
+                };
+                // Spec 2.2.3: min/max default to the smallest/largest item value.
+                let lo = min.or(items.and_then(|it| it.iter().map(|i| i.value).min()));
+                let hi = max.or(items.and_then(|it| it.iter().map(|i| i.value).max()));
+                self.check_range(s, lo, hi, *start);
+                if let (Some(x), Some(items)) = (start, items) {
+                    if !items.iter().any(|i| i.value == *x) {
+                        self.report(
+                            s,
+                            format!("start={x} is not the value of an Item of its Enumeration"),
+                        );
+                    }
+                }
+            }
+            VariableType::Boolean { .. } | VariableType::String { .. } => {}
+        }
+    }
+
+    fn model_structure(&mut self) {
+        let md = self.md;
+        let ms = &md.model_structure;
+        let n = md.model_variables.len();
+        let lists: [&Vec<Unknown>; 3] = [&ms.outputs, &ms.derivatives, &ms.initial_unknowns];
+
+        // Indices must refer to variables (FMPy fails with an IndexError otherwise).
+        for (name, list) in LISTS.iter().zip(lists) {
+            let element = format!("ModelStructure/{name}");
+            for u in list {
+                let Some(v) = md.variable_at(u.index) else {
+                    self.report(
+                        &element,
+                        format!(
+                            "Unknown index=\"{}\" does not refer to a variable (there are {n})",
+                            u.index
+                        ),
+                    );
+                    continue;
+                };
+                for &d in u.dependencies.iter().flatten() {
+                    if md.variable_at(d).is_none() {
+                        self.report(
+                            &v.name,
+                            format!("dependency {d} in {element} does not refer to a variable (there are {n})"),
+                        );
+                    }
+                }
+                // FMPy: dependencies and dependenciesKind come together and have equal length.
+                match (&u.dependencies, &u.dependencies_kind) {
+                    (None, Some(_)) => self.report(
+                        &v.name,
+                        format!("in {element}, dependenciesKind is given without dependencies"),
+                    ),
+                    (Some(d), Some(k)) if d.len() != k.len() => self.report(
+                        &v.name,
+                        format!(
+                            "in {element}, dependencies has {} entries but dependenciesKind has {}",
+                            d.len(),
+                            k.len()
+                        ),
+                    ),
+                    _ => {}
+                }
+                // Schema: the allowed kinds.
+                for k in u.dependencies_kind.iter().flatten() {
+                    if !matches!(
+                        k.as_str(),
+                        "dependent" | "constant" | "fixed" | "tunable" | "discrete"
+                    ) {
+                        self.report(
+                            &v.name,
+                            format!("in {element}, dependenciesKind \"{k}\" is not allowed"),
+                        );
+                    }
+                }
+            }
+            // Each variable once per list; listed in ModelVariables order (spec 2.2.8: "ordered
+            // list"; for InitialUnknowns the order by index is explicit).
+            let mut seen = HashSet::new();
+            for u in list.iter().filter(|u| md.variable_at(u.index).is_some()) {
+                if !seen.insert(u.index) {
+                    let v = md.variable_at(u.index).expect("filtered");
+                    self.report(&v.name, format!("is listed more than once in {element}"));
+                }
+            }
+            for pair in list.windows(2) {
+                if pair[1].index < pair[0].index {
+                    let name_of = |i: u32| md.variable_at(i).map_or("?", |v| v.name.as_str());
+                    self.report(
+                        &element,
+                        format!(
+                            "is not in ModelVariables order: \"{}\" (index {}) is listed before \"{}\" (index {})",
+                            name_of(pair[0].index),
+                            pair[0].index,
+                            name_of(pair[1].index),
+                            pair[1].index
+                        ),
+                    );
+                    break;
+                }
+            }
+        }
+
+        // FMPy: Outputs has exactly one entry for each variable with causality="output".
+        let listed: HashSet<u32> = ms.outputs.iter().map(|u| u.index).collect();
+        for (i, v) in md.model_variables.iter().enumerate() {
+            let index = i as u32 + 1;
+            if v.causality == Causality::Output && !listed.contains(&index) {
+                self.report(
+                    &v.name,
+                    "has causality=\"output\" but is not listed in ModelStructure/Outputs",
+                );
+            }
+            if v.causality != Causality::Output && listed.contains(&index) {
+                self.report(
+                    &v.name,
+                    format!(
+                        "is listed in ModelStructure/Outputs but has causality=\"{}\"",
+                        v.causality
+                    ),
+                );
+            }
+        }
+
+        // FMPy: each state derivative has the attribute "derivative". Spec 2.2.8: and is a
+        // continuous Real.
+        for u in &ms.derivatives {
+            let Some(v) = md.variable_at(u.index) else {
+                continue;
+            };
+            match &v.var_type {
+                VariableType::Real {
+                    derivative: None, ..
+                } => self.report(
+                    &v.name,
+                    "is listed in ModelStructure/Derivatives but has no attribute \"derivative\"",
+                ),
+                VariableType::Real { .. } => {}
+                other => self.report(
+                    &v.name,
+                    format!(
+                        "is listed in ModelStructure/Derivatives but is of type {}",
+                        other.type_name()
+                    ),
+                ),
+            }
+        }
+
+        // FMPy: InitialUnknowns is exactly the set of spec 2.2.8: (1) outputs with
+        // initial="approx" or "calculated", (2) calculated parameters, (3) states and state
+        // derivatives (from Derivatives) with initial="approx" or "calculated".
+        let unknown_initial = |v: &ScalarVariable| {
+            matches!(
+                v.effective_initial(),
+                Some(Initial::Approx | Initial::Calculated)
+            )
+        };
+        let mut expected: Vec<(u32, &'static str)> = Vec::new();
+        for (i, v) in md.model_variables.iter().enumerate() {
+            let index = i as u32 + 1;
+            if v.causality == Causality::Output && unknown_initial(v) {
+                expected.push((index, "an output with initial=\"approx\" or \"calculated\""));
+            } else if v.causality == Causality::CalculatedParameter {
+                expected.push((index, "a calculated parameter"));
+            }
+        }
+        for u in &ms.derivatives {
+            let Some(der) = md.variable_at(u.index) else {
+                continue;
+            };
+            if unknown_initial(der) {
+                expected.push((
+                    u.index,
+                    "a state derivative with initial=\"approx\" or \"calculated\"",
+                ));
+            }
+            if let VariableType::Real {
+                derivative: Some(si),
+                ..
+            } = der.var_type
+            {
+                if md.variable_at(si).is_some_and(unknown_initial) {
+                    expected.push((
+                        si,
+                        "a continuous state with initial=\"approx\" or \"calculated\"",
+                    ));
+                }
+            }
+        }
+        let actual: HashSet<u32> = ms.initial_unknowns.iter().map(|u| u.index).collect();
+        let mut reported = HashSet::new();
+        for (index, why) in &expected {
+            if !actual.contains(index) && reported.insert(*index) {
+                let v = md.variable_at(*index).expect("expected indices are valid");
+                self.report(
+                    &v.name,
+                    format!("is {why} but is not listed in ModelStructure/InitialUnknowns"),
+                );
+            }
+        }
+        let expected: HashSet<u32> = expected.iter().map(|(i, _)| *i).collect();
+        let mut reported = HashSet::new();
+        for u in &ms.initial_unknowns {
+            let Some(v) = md.variable_at(u.index) else {
+                continue;
+            };
+            if !expected.contains(&u.index) && reported.insert(u.index) {
+                self.report(
+                    &v.name,
+                    "is listed in ModelStructure/InitialUnknowns but is not an initial unknown \
+                     (only outputs and states/derivatives with initial=\"approx\" or \"calculated\" \
+                     and calculated parameters are)",
+                );
+            }
+        }
+    }
+
+    fn default_experiment(&mut self) {
+        let Some(de) = &self.md.default_experiment else {
+            return;
+        };
+        let s = "DefaultExperiment";
+        // Not FMPy: values a master cannot use.
+        if let (Some(t0), Some(t1)) = (de.start_time, de.stop_time) {
+            if t1 < t0 {
+                self.report(s, format!("stopTime={t1} is before startTime={t0}"));
+            }
+        }
+        if let Some(h) = de.step_size {
+            if h <= 0.0 || !h.is_finite() {
+                self.report(s, format!("stepSize={h} is not a positive number"));
+            }
+        }
+        if let Some(tol) = de.tolerance {
+            if tol <= 0.0 || !tol.is_finite() {
+                self.report(s, format!("tolerance={tol} is not a positive number"));
+            }
+        }
+    }
+}
+
+/// `[A-Za-z_][A-Za-z0-9_]*`
+fn is_c_identifier(s: &str) -> bool {
+    let mut chars = s.chars();
+    matches!(chars.next(), Some(c) if c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// xs:dateTime: `YYYY-MM-DDThh:mm:ss(.s+)?(Z|(+|-)hh:mm)?`, with field ranges checked
+/// (not the day against the month's length).
+fn is_xs_date_time(s: &str) -> bool {
+    let s = s.strip_prefix('-').unwrap_or(s);
+    let Some((date, time)) = s.split_once('T') else {
+        return false;
+    };
+    let d: Vec<&str> = date.split('-').collect();
+    let digits = |x: &str, n: usize| x.len() == n && x.bytes().all(|b| b.is_ascii_digit());
+    let in_range =
+        |x: &str, lo: u32, hi: u32| x.parse::<u32>().is_ok_and(|v| (lo..=hi).contains(&v));
+    if d.len() != 3
+        || d[0].len() < 4
+        || !d[0].bytes().all(|b| b.is_ascii_digit())
+        || !digits(d[1], 2)
+        || !in_range(d[1], 1, 12)
+        || !digits(d[2], 2)
+        || !in_range(d[2], 1, 31)
+    {
+        return false;
+    }
+    // Split off the time zone.
+    let (clock, zone) = if let Some(c) = time.strip_suffix('Z') {
+        (c, None)
+    } else if let Some(p) = time.rfind(['+', '-']) {
+        (&time[..p], Some(&time[p + 1..]))
+    } else {
+        (time, None)
+    };
+    if let Some(z) = zone {
+        let Some((h, m)) = z.split_once(':') else {
+            return false;
+        };
+        if !digits(h, 2) || !digits(m, 2) || !in_range(h, 0, 14) || !in_range(m, 0, 59) {
+            return false;
+        }
+    }
+    let (hms, frac) = match clock.split_once('.') {
+        Some((a, f)) => (a, Some(f)),
+        None => (clock, None),
+    };
+    if let Some(f) = frac {
+        if f.is_empty() || !f.bytes().all(|b| b.is_ascii_digit()) {
+            return false;
+        }
+    }
+    let t: Vec<&str> = hms.split(':').collect();
+    t.len() == 3
+        && t.iter().all(|x| digits(x, 2))
+        && in_range(t[0], 0, 24)
+        && in_range(t[1], 0, 59)
+        && in_range(t[2], 0, 59)
+}
+
+/// The EBNF of FMI 2.0 section 2.2.9 for variableNamingConvention="structured", as FMPy
+/// encodes it:
+///
+/// ```text
+/// name         = identifier | "der(" identifier ["," unsignedInteger] ")"
+/// identifier   = B-name [arrayIndices] {"." B-name [arrayIndices]}
+/// B-name       = nondigit {digit | nondigit} | Q-name
+/// Q-name       = "'" (Q-char | escape) {Q-char | escape} "'"
+/// arrayIndices = "[" unsignedInteger {"," unsignedInteger} "]"
+/// ```
+fn is_structured_name(name: &str) -> bool {
+    let b = name.as_bytes();
+    if let Some(inner) = name.strip_prefix("der(").and_then(|r| r.strip_suffix(')')) {
+        let ib = inner.as_bytes();
+        let mut p = 0;
+        if identifier(ib, &mut p) {
+            if p == ib.len() {
+                return true;
+            }
+            if ib[p] == b',' {
+                p += 1;
+                if unsigned(ib, &mut p) && p == ib.len() {
+                    return true;
+                }
+            }
+        }
+    }
+    let mut p = 0;
+    identifier(b, &mut p) && p == b.len()
+}
+
+fn identifier(b: &[u8], p: &mut usize) -> bool {
+    loop {
+        if !b_name(b, p) {
+            return false;
+        }
+        if b.get(*p) == Some(&b'[') && !array_indices(b, p) {
+            return false;
+        }
+        if b.get(*p) == Some(&b'.') {
+            *p += 1;
+        } else {
+            return true;
+        }
+    }
+}
+
+fn b_name(b: &[u8], p: &mut usize) -> bool {
+    let nondigit = |c: u8| c == b'_' || c.is_ascii_alphabetic();
+    match b.get(*p) {
+        Some(&c) if nondigit(c) => {
+            *p += 1;
+            while b
+                .get(*p)
+                .is_some_and(|&c| nondigit(c) || c.is_ascii_digit())
+            {
+                *p += 1;
+            }
+            true
+        }
+        Some(b'\'') => {
+            let start = *p;
+            *p += 1;
+            let mut count = 0;
+            loop {
+                match b.get(*p) {
+                    Some(b'\'') if count > 0 => {
+                        *p += 1;
+                        return true;
+                    }
+                    Some(b'\\') => match b.get(*p + 1) {
+                        Some(
+                            b'\'' | b'"' | b'?' | b'\\' | b'a' | b'b' | b'f' | b'n' | b'r' | b't'
+                            | b'v',
+                        ) => {
+                            *p += 2;
+                            count += 1;
+                        }
+                        _ => break,
+                    },
+                    Some(&c)
+                        if c.is_ascii_alphanumeric()
+                            || b"_!#$%&()*+,-./:;<>=?@[]^{}|~ ".contains(&c) =>
+                    {
+                        *p += 1;
+                        count += 1;
+                    }
+                    _ => break,
+                }
+            }
+            *p = start;
+            false
+        }
+        _ => false,
+    }
+}
+
+fn array_indices(b: &[u8], p: &mut usize) -> bool {
+    *p += 1; // '['
+    loop {
+        if !unsigned(b, p) {
+            return false;
+        }
+        match b.get(*p) {
+            Some(b',') => *p += 1,
+            Some(b']') => {
+                *p += 1;
+                return true;
+            }
+            _ => return false,
+        }
+    }
+}
+
+fn unsigned(b: &[u8], p: &mut usize) -> bool {
+    let start = *p;
+    while b.get(*p).is_some_and(u8::is_ascii_digit) {
+        *p += 1;
+    }
+    *p > start
 }
