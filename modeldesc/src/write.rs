@@ -32,7 +32,7 @@ impl ModelDescription {
         if let Some(n) = self.number_of_event_indicators {
             a.num("numberOfEventIndicators", n);
         }
-        w.open(0, "fmiModelDescription", &a);
+        w.open_multiline(0, "fmiModelDescription", &a);
 
         if self.has_model_exchange {
             // The data model keeps no ModelExchange details; the schema requires an
@@ -46,7 +46,7 @@ impl ModelDescription {
             w.empty(1, "ModelExchange", &a);
         }
         if let Some(cs) = &self.co_simulation {
-            w.empty(1, "CoSimulation", &co_simulation_attrs(cs));
+            w.empty_multiline(1, "CoSimulation", &co_simulation_attrs(cs));
         }
 
         if !self.unit_definitions.is_empty() {
@@ -239,6 +239,26 @@ impl Writer {
         }
         s.push_str(end);
         self.line(indent, &s);
+    }
+
+    /// A start tag with one attribute per line, for the elements that carry many.
+    fn tag_multiline(&mut self, indent: usize, name: &str, attrs: &Attrs, end: &str) {
+        self.line(indent, &format!("<{name}"));
+        for (i, (k, v)) in attrs.0.iter().enumerate() {
+            let close = if i + 1 == attrs.0.len() { end } else { "" };
+            self.line(indent + 1, &format!("{k}=\"{v}\"{close}"));
+        }
+        if attrs.0.is_empty() {
+            self.line(indent, end);
+        }
+    }
+
+    fn open_multiline(&mut self, indent: usize, name: &str, attrs: &Attrs) {
+        self.tag_multiline(indent, name, attrs, ">");
+    }
+
+    fn empty_multiline(&mut self, indent: usize, name: &str, attrs: &Attrs) {
+        self.tag_multiline(indent, name, attrs, "/>");
     }
 
     fn open(&mut self, indent: usize, name: &str, attrs: &Attrs) {
