@@ -232,7 +232,9 @@ impl VarDecl {
 }
 
 /// Implemented by the struct [`variables!`](crate::variables) generates.
-pub trait Variables: Clone + Default + Send + serde::Serialize + serde::de::DeserializeOwned + 'static {
+pub trait Variables:
+    Clone + Default + Send + serde::Serialize + serde::de::DeserializeOwned + 'static
+{
     /// All variables in declaration order; `decls()[i].value_reference == i`.
     fn decls() -> Vec<VarDecl>;
     fn get_real(&self, vr: u32) -> Option<f64>;

@@ -10,8 +10,17 @@
 //! so several instances may live in one process and on different threads.
 
 pub mod decl;
+pub mod describe;
+mod export;
+pub mod ffi;
+pub mod fmi2;
+pub mod instance;
+pub mod units;
 
-pub use decl::{calculated_parameter, input, local, output, parameter, FmiValue, Kind, Spec, VarDecl, Variables};
+pub use decl::{
+    calculated_parameter, input, local, output, parameter, FmiValue, Kind, Spec, VarDecl, Variables,
+};
+pub use describe::{check, describe, guid, model_description_xml};
 pub use modeldesc;
 
 use std::path::Path;
