@@ -357,8 +357,8 @@ mod tests {
     #[test]
     fn execution_error_has_table_3_1_statistics() {
         let mut c = Couch::new(CouchSettings::default(), 2024).unwrap();
-        let cmd = Pose::new(1.0 * DEG, -1.0 * DEG, 0.5 * DEG, 0.01, 0.02, -0.03);
-        let mut err: Vec<Vec<f64>> = vec![Vec::with_capacity(N); 6];
+        let cmd = Pose::new(1.0 * DEG, -DEG, 0.5 * DEG, 0.01, 0.02, -0.03);
+        let mut err: Vec<Vec<f64>> = (0..6).map(|_| Vec::with_capacity(N)).collect();
         for _ in 0..N {
             let e = c.execute(&cmd).unwrap();
             for i in 0..6 {

@@ -370,7 +370,7 @@ mod tests {
     /// A set of true poses well inside the capture range.
     fn poses() -> [Pose; 4] {
         [
-            Pose::new(0.5 * DEG, 0.0, -1.0 * DEG, 0.002, -0.003, 0.001),
+            Pose::new(0.5 * DEG, 0.0, -DEG, 0.002, -0.003, 0.001),
             Pose::new(0.0, 1.0 * DEG, 0.0, 0.004, 0.0, -0.002),
             Pose::new(-2.0 * DEG, 0.0, 0.3 * DEG, 0.0, 0.005, 0.0),
             Pose::new(1.0 * DEG, 2.0 * DEG, 3.0 * DEG, -0.006, 0.001, 0.003),
@@ -391,7 +391,9 @@ mod tests {
     fn registration_noise_has_table_3_1_statistics() {
         let mut x = XRay::new(XRaySettings::default(), 77).unwrap();
         let truth = poses();
-        let mut err = vec![vec![Vec::with_capacity(N); 6]; 4];
+        let mut err: Vec<Vec<Vec<f64>>> = (0..4)
+            .map(|_| (0..6).map(|_| Vec::with_capacity(N)).collect())
+            .collect();
         for _ in 0..N {
             let m = x.measure(&truth).unwrap();
             for k in 0..4 {
@@ -442,17 +444,17 @@ mod tests {
     fn dropout_rate_is_within_the_binomial_band() {
         let p = [0.0, 0.1, 0.5, 1.0];
         let mut s = XRaySettings::default();
-        for k in 0..4 {
-            s.rois[k].dropout = p[k];
+        for (roi, p) in s.rois.iter_mut().zip(p) {
+            roi.dropout = p;
         }
         let mut x = XRay::new(s, 5).unwrap();
         let truth = poses();
         let mut drops = [0usize; 4];
         for _ in 0..N {
             let m = x.measure(&truth).unwrap();
-            for k in 0..4 {
-                match m.rois[k] {
-                    Registration::Dropout => drops[k] += 1,
+            for (count, reg) in drops.iter_mut().zip(&m.rois) {
+                match reg {
+                    Registration::Dropout => *count += 1,
                     Registration::Registered { .. } => {}
                     other => panic!("unexpected {other:?}"),
                 }
