@@ -177,6 +177,8 @@ impl fmu_runtime::Model for CouchFmu {
     }
 }
 
+fmu_runtime::export_fmu!(CouchFmu);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -200,6 +202,14 @@ mod tests {
             v.achieved_ty,
             v.achieved_tz,
         )
+    }
+
+    #[test]
+    fn declaration_passes_the_runtime_checks_and_describes() {
+        assert_eq!(fmu_runtime::check::<CouchVars>(), Vec::<String>::new());
+        let xml = fmu_runtime::model_description_xml::<CouchFmu>();
+        assert!(xml.contains("modelIdentifier=\"Couch\""), "{xml}");
+        assert!(xml.contains("DisplayUnit name=\"deg\""), "{xml}");
     }
 
     #[test]

@@ -407,6 +407,8 @@ impl fmu_runtime::Model for XRayFmu {
     }
 }
 
+fmu_runtime::export_fmu!(XRayFmu);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -435,6 +437,14 @@ mod tests {
         v.true_skull_rx = 2.0 * DEG;
         v.true_skull_tz = 0.006;
         v
+    }
+
+    #[test]
+    fn declaration_passes_the_runtime_checks_and_describes() {
+        assert_eq!(fmu_runtime::check::<XRayVars>(), Vec::<String>::new());
+        let xml = fmu_runtime::model_description_xml::<XRayFmu>();
+        assert!(xml.contains("modelIdentifier=\"XRay\""), "{xml}");
+        assert!(xml.contains("DisplayUnit name=\"deg\""), "{xml}");
     }
 
     #[test]
