@@ -1,1 +1,35 @@
-//! (in progress)
+//! Head-neck anatomy: the kinematic chain and the static equilibrium of the thesis' Chapter 6.
+//!
+//! The head is carried by a five-joint serial chain (two translations and three rotations of
+//! the neck, Table 6-4) on the body (vertebra T1). Eight membrane actuators press on the head
+//! and neck (Section 5-2); gravity pulls on the head; the neck resists with a linear joint
+//! stiffness. The head settles where the total potential energy is stationary (Section 6-3).
+//!
+//! Modules, in the order data flows through them:
+//! * [`pose`]: the pose vector `y = h(H)` (Eqs. 6-8..6-11), `h^-1`, pose sum (Eq. 7-3);
+//! * [`chain`]: unit twists, product of exponentials, geometric Jacobian and Hessian
+//!   (Eqs. 6-4..6-7, 6-14..6-19);
+//! * [`neck`]: the head-neck chain with its stiffness, mass and ROIs (Tables 6-1, 6-4);
+//! * [`lower_neck`]: vertebra C5 by stitching a 15-coordinate lower neck to the chain by
+//!   inverse kinematics (Section 6-2-2);
+//! * [`actuator`]: actuator placement (Table 5-2, Fig. 5-3), the compression of Eq. (6-32)
+//!   and the [`actuator::ActuatorLaw`] trait through which a membrane model plugs in;
+//! * [`mesh`]: a parametric head-and-neck surface and ray casting of the actuator axes
+//!   (Section 7-5-1b);
+//! * [`equilibrium`]: minimum total potential energy (Eqs. 6-21..6-38), Newton/LM solve,
+//!   `d q_eq / d u` (Eq. 7-18) and an independent load balance;
+//! * [`placement`]: head placement by inverse kinematics (Eq. 6-20).
+//!
+//! Everything is SI (m, rad, N) and pure: no I/O, no global state.
+
+//pub mod actuator;
+pub mod chain;
+//pub mod equilibrium;
+//pub mod lower_neck;
+//pub mod mesh;
+pub mod neck;
+//pub mod placement;
+pub mod pose;
+
+pub use neck::{Coordinates, HeadNeck, Jacobian, Link, Roi, RoiSet};
+pub use pose::{Pose, Transform};
