@@ -1,7 +1,10 @@
-//! cradle: the FMI 2.0 importer and master algorithm.
+//! cradle: the orchestrator of the adaptive head-and-neck immobilisation co-simulation.
 //!
-//! Modules (one noun each): `system` (the SSP system structure: components, connections,
-//! parameters), `scenario` (scenario tables read from CSV).
+//! So far: [`import`] loads FMI 2.0 Co-Simulation FMUs and runs instances of them;
+//! [`simulate`] steps one FMU with FMPy's input/recording semantics; [`csvio`] reads and
+//! writes the FMI cross-check CSV files; [`inspect`] describes an FMU like `fmpy info`.
 
-pub mod scenario;
-pub mod system;
+pub mod csvio;
+pub mod import;
+pub mod inspect;
+pub mod simulate;

@@ -1,0 +1,610 @@
+//! The FMI 2.0 Co-Simulation importer: from an `.fmu` file to running instances.
+//!
+//! Data flows in three steps. [`Fmu::load`] unzips the archive safely into a fresh temporary
+//! directory ([`archive`]), reads and validates `modelDescription.xml` (with `modeldesc`),
+//! opens `binaries/linux64/<modelIdentifier>.so` and resolves every FMI 2.0 CS function into
+//! a table of function pointers ([`ffi`]). [`Fmu::instantiate`] then creates an [`Instance`]
+//! that owns one `fmi2Component`, routes the FMU's log messages to its own log buffer (and to
+//! a caller-given sink), and offers typed, checked access to variables by name plus raw
+//! value-reference paths for hot loops.
+//!
+//! All `unsafe` code of the orchestrator lives in this module.
+
+mod archive;
+mod ffi;
+mod instance;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use modeldesc::{
+    Causality, Initial, ModelDescription, ScalarVariable, TypeKind, Variability, VariableType,
+};
+
+pub use archive::ExtractLimits;
+pub use instance::{FmuState, Instance, InstanceOptions, LogRecord, LogSink, Mode};
+
+/// The names of every FMI 2.0 CS function the importer requires an FMU binary to export.
+pub fn required_symbols() -> &'static [&'static str] {
+    ffi::Fmi2Functions::SYMBOLS
+}
+
+/// Why an `.fmu` could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    #[error("cannot read '{}': {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("'{}' is not a valid zip archive (an FMU must be one): {reason}", path.display())]
+    NotAZip { path: PathBuf, reason: String },
+    #[error("the FMU has {count} zip entries, more than the limit of {limit}")]
+    TooManyEntries { count: usize, limit: usize },
+    #[error("the FMU unpacks to more than {limit} bytes; refusing to extract it")]
+    TooLarge { limit: u64 },
+    #[error("unsafe zip entry '{entry}': {reason}; refusing to extract the FMU")]
+    UnsafeEntry { entry: String, reason: String },
+    #[error("the FMU has no modelDescription.xml at the top level of its archive")]
+    NoModelDescription,
+    #[error("modelDescription.xml is not valid XML at {}: {message}", position(*.line, *.column))]
+    Xml {
+        line: Option<usize>,
+        column: Option<usize>,
+        message: String,
+    },
+    #[error("modelDescription.xml has fmiVersion \"{found}\"; only FMI 2.0 FMUs are supported")]
+    FmiVersion { found: String },
+    #[error("FMU '{model_name}' is Model Exchange only (no <CoSimulation> element); only Co-Simulation FMUs are supported")]
+    ModelExchangeOnly { model_name: String },
+    #[error("FMU '{model_name}' declares no <CoSimulation> element")]
+    NotCoSimulation { model_name: String },
+    #[error("modelDescription.xml violates FMI 2.0 ({count} problem(s)); first: {first}")]
+    Invalid { count: usize, first: String },
+    #[error("the FMU has no Linux binary: '{relative}' is missing from the archive")]
+    MissingBinary { relative: String },
+    #[error("cannot open the FMU binary '{}': {reason}", path.display())]
+    Library { path: PathBuf, reason: String },
+    #[error("the FMU binary does not export the required FMI 2.0 function '{symbol}'")]
+    MissingSymbol { symbol: &'static str },
+    #[error("the FMU binary reports {what} \"{found}\", expected \"{expected}\"")]
+    BinaryMismatch {
+        what: &'static str,
+        found: String,
+        expected: &'static str,
+    },
+}
+
+fn position(line: Option<usize>, column: Option<usize>) -> String {
+    match (line, column) {
+        (Some(l), Some(c)) => format!("line {l}, column {c}"),
+        (Some(l), None) => format!("line {l}"),
+        _ => "an unknown position".into(),
+    }
+}
+
+/// The base type of a variable, as a word for messages and tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BaseType {
+    Real,
+    Integer,
+    Boolean,
+    String,
+    Enumeration,
+}
+
+impl BaseType {
+    pub fn of(var: &ScalarVariable) -> BaseType {
+        match var.var_type {
+            VariableType::Real { .. } => BaseType::Real,
+            VariableType::Integer { .. } => BaseType::Integer,
+            VariableType::Boolean { .. } => BaseType::Boolean,
+            VariableType::String { .. } => BaseType::String,
+            VariableType::Enumeration { .. } => BaseType::Enumeration,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BaseType::Real => "Real",
+            BaseType::Integer => "Integer",
+            BaseType::Boolean => "Boolean",
+            BaseType::String => "String",
+            BaseType::Enumeration => "Enumeration",
+        }
+    }
+}
+
+/// The FMI 2.0 attribute spelling of a causality.
+pub fn causality_str(c: Causality) -> &'static str {
+    match c {
+        Causality::Parameter => "parameter",
+        Causality::CalculatedParameter => "calculatedParameter",
+        Causality::Input => "input",
+        Causality::Output => "output",
+        Causality::Local => "local",
+        Causality::Independent => "independent",
+    }
+}
+
+/// The FMI 2.0 attribute spelling of a variability.
+pub fn variability_str(v: Variability) -> &'static str {
+    match v {
+        Variability::Constant => "constant",
+        Variability::Fixed => "fixed",
+        Variability::Tunable => "tunable",
+        Variability::Discrete => "discrete",
+        Variability::Continuous => "continuous",
+    }
+}
+
+/// `initial`, or its default from the FMI 2.0 table (section 2.2.7) when absent.
+pub fn effective_initial(var: &ScalarVariable) -> Option<Initial> {
+    if var.initial.is_some() {
+        return var.initial;
+    }
+    use Causality as C;
+    use Variability as V;
+    match (var.variability, var.causality) {
+        (V::Constant, C::Output | C::Local) => Some(Initial::Exact),
+        (V::Fixed | V::Tunable, C::Parameter) => Some(Initial::Exact),
+        (V::Fixed | V::Tunable, C::CalculatedParameter | C::Local) => Some(Initial::Calculated),
+        (V::Discrete | V::Continuous, C::Input) => Some(Initial::Exact),
+        (V::Discrete | V::Continuous, C::Output | C::Local) => Some(Initial::Calculated),
+        _ => None,
+    }
+}
+
+/// The unit of a Real variable: its own `unit`, else that of its declared type.
+pub fn real_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) -> Option<&'a str> {
+    let VariableType::Real {
+        attrs,
+        declared_type,
+        ..
+    } = &var.var_type
+    else {
+        return None;
+    };
+    if let Some(u) = &attrs.unit {
+        return Some(u);
+    }
+    let dt = declared_type.as_deref()?;
+    md.type_definitions
+        .iter()
+        .find(|t| t.name == dt)
+        .and_then(|t| match &t.kind {
+            TypeKind::Real(a) => a.unit.as_deref(),
+            _ => None,
+        })
+}
+
+/// The display unit of a Real variable (its own, else its declared type's), if any.
+pub fn real_display_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) -> Option<&'a str> {
+    let VariableType::Real {
+        attrs,
+        declared_type,
+        ..
+    } = &var.var_type
+    else {
+        return None;
+    };
+    if let Some(u) = &attrs.display_unit {
+        return Some(u);
+    }
+    let dt = declared_type.as_deref()?;
+    md.type_definitions
+        .iter()
+        .find(|t| t.name == dt)
+        .and_then(|t| match &t.kind {
+            TypeKind::Real(a) => a.display_unit.as_deref(),
+            _ => None,
+        })
+}
+
+/// What an `Fmu` and all its instances share: the library must outlive every instance, and
+/// the extracted directory (the FMU's resources) must outlive the library.
+pub(crate) struct Shared {
+    pub(crate) fns: ffi::Fmi2Functions,
+    // Field order is drop order: the library is unloaded before the directory is removed.
+    _library: libloading::Library,
+    pub(crate) md: ModelDescription,
+    pub(crate) index: HashMap<String, usize>,
+    pub(crate) resource_uri: String,
+    _dir: tempfile::TempDir,
+}
+
+/// An extracted FMU whose description was read, without loading its binary (for `inspect`).
+pub struct Extracted {
+    dir: tempfile::TempDir,
+    pub model_description: ModelDescription,
+}
+
+impl Extracted {
+    /// Unzips `path` and parses `modelDescription.xml`; refuses anything but FMI 2.0.
+    pub fn open(path: &Path, limits: ExtractLimits) -> Result<Extracted, ImportError> {
+        let dir = tempfile::Builder::new()
+            .prefix("cradle-fmu-")
+            .tempdir()
+            .map_err(|source| ImportError::Io {
+                path: std::env::temp_dir(),
+                source,
+            })?;
+        archive::extract(path, dir.path(), limits)?;
+        let md_path = dir.path().join("modelDescription.xml");
+        if !md_path.is_file() {
+            return Err(ImportError::NoModelDescription);
+        }
+        let bytes = std::fs::read(&md_path).map_err(|source| ImportError::Io {
+            path: md_path.clone(),
+            source,
+        })?;
+        let xml = String::from_utf8(bytes).map_err(|e| ImportError::Xml {
+            line: None,
+            column: None,
+            message: format!("not UTF-8 ({e})"),
+        })?;
+        let md = ModelDescription::from_xml(&xml).map_err(|e| ImportError::Xml {
+            line: e.line,
+            column: e.column,
+            message: e.message.clone(),
+        })?;
+        if md.fmi_version != "2.0" {
+            return Err(ImportError::FmiVersion {
+                found: md.fmi_version.clone(),
+            });
+        }
+        Ok(Extracted {
+            dir,
+            model_description: md,
+        })
+    }
+
+    /// The directory the FMU was unpacked into.
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Platforms the archive carries binaries (or C sources) for, named as FMPy names them.
+    pub fn platforms(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let has = |sub: &str, ext: &str| {
+            std::fs::read_dir(self.dir.path().join(sub))
+                .map(|rd| {
+                    rd.flatten()
+                        .any(|e| e.file_name().to_string_lossy().ends_with(ext))
+                })
+                .unwrap_or(false)
+        };
+        if has("sources", ".c") {
+            out.push("c-code".to_string());
+        }
+        for (sub, ext, name) in [
+            ("binaries/darwin64", ".dylib", "darwin64"),
+            ("binaries/linux32", ".so", "linux32"),
+            ("binaries/linux64", ".so", "linux64"),
+            ("binaries/win32", ".dll", "win32"),
+            ("binaries/win64", ".dll", "win64"),
+        ] {
+            if has(sub, ext) {
+                out.push(name.to_string());
+            }
+        }
+        out
+    }
+}
+
+/// A loaded FMI 2.0 Co-Simulation FMU, ready to be instantiated any number of times.
+#[derive(Clone)]
+pub struct Fmu {
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for Fmu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Fmu")
+            .field("model_name", &self.shared.md.model_name)
+            .finish()
+    }
+}
+
+impl Fmu {
+    /// Loads an `.fmu` with the default extraction limits.
+    pub fn load(path: impl AsRef<Path>) -> Result<Fmu, ImportError> {
+        Fmu::load_with(path.as_ref(), ExtractLimits::default())
+    }
+
+    /// Loads an `.fmu`: unzip, read and validate the description, open the binary, resolve
+    /// every FMI 2.0 CS function.
+    pub fn load_with(path: &Path, limits: ExtractLimits) -> Result<Fmu, ImportError> {
+        let Extracted {
+            dir,
+            model_description: md,
+        } = Extracted::open(path, limits)?;
+        let Some(cs) = &md.co_simulation else {
+            return Err(if md.has_model_exchange {
+                ImportError::ModelExchangeOnly {
+                    model_name: md.model_name.clone(),
+                }
+            } else {
+                ImportError::NotCoSimulation {
+                    model_name: md.model_name.clone(),
+                }
+            });
+        };
+        let violations = modeldesc::validate(&md);
+        if let Some(v) = violations.first() {
+            return Err(ImportError::Invalid {
+                count: violations.len(),
+                first: format!("{}: {}", v.subject, v.message),
+            });
+        }
+        let relative = format!("binaries/linux64/{}.so", cs.model_identifier);
+        let so = dir.path().join(&relative);
+        if !so.is_file() {
+            return Err(ImportError::MissingBinary { relative });
+        }
+        // SAFETY: loading a shared library runs its initialisers. That is inherent to
+        // importing an FMU; the binary is the FMU's own, extracted by us into a private dir.
+        let library =
+            unsafe { libloading::Library::new(&so) }.map_err(|e| ImportError::Library {
+                path: so.clone(),
+                reason: e.to_string(),
+            })?;
+        // SAFETY: the library claims to be an FMI 2.0 CS binary (its description says so);
+        // the pointers are kept next to the library in `Shared`, which unloads it last.
+        let fns = unsafe { ffi::Fmi2Functions::resolve(&library) }
+            .map_err(|(symbol, _)| ImportError::MissingSymbol { symbol })?;
+        // SAFETY: both functions take no arguments and return a static C string (FMI 2.0 2.1.4).
+        let version = unsafe { cstr_to_string((fns.get_version)()) };
+        if version != "2.0" {
+            return Err(ImportError::BinaryMismatch {
+                what: "fmi2GetVersion",
+                found: version,
+                expected: "2.0",
+            });
+        }
+        let platform = unsafe { cstr_to_string((fns.get_types_platform)()) };
+        if platform != "default" {
+            return Err(ImportError::BinaryMismatch {
+                what: "fmi2GetTypesPlatform",
+                found: platform,
+                expected: "default",
+            });
+        }
+        let index = md
+            .model_variables
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (v.name.clone(), i))
+            .collect();
+        let resource_uri = file_uri(&dir.path().join("resources"));
+        Ok(Fmu {
+            shared: Arc::new(Shared {
+                fns,
+                _library: library,
+                md,
+                index,
+                resource_uri,
+                _dir: dir,
+            }),
+        })
+    }
+
+    pub fn model_description(&self) -> &ModelDescription {
+        &self.shared.md
+    }
+
+    /// The `CoSimulation` element (always present in a loaded FMU).
+    pub fn co_simulation(&self) -> &modeldesc::CoSimulation {
+        self.shared
+            .md
+            .co_simulation
+            .as_ref()
+            .expect("checked at load")
+    }
+
+    /// `file:///…/resources` of the extracted FMU, as passed to `fmi2Instantiate`.
+    pub fn resource_uri(&self) -> &str {
+        &self.shared.resource_uri
+    }
+
+    /// The variable called `name`.
+    pub fn variable(&self, name: &str) -> Option<&ScalarVariable> {
+        self.shared
+            .index
+            .get(name)
+            .map(|&i| &self.shared.md.model_variables[i])
+    }
+
+    /// The value reference of the Real variable `name`, checking its unit when `unit` is given
+    /// (for preparing hot-loop value-reference lists).
+    pub fn real_vr(&self, name: &str, unit: Option<&str>) -> Result<u32, FmiError> {
+        lookup_real(&self.shared, name, unit).map(|v| v.value_reference)
+    }
+
+    /// Creates a Co-Simulation instance.
+    pub fn instantiate(
+        &self,
+        instance_name: &str,
+        options: InstanceOptions,
+    ) -> Result<Instance, FmiError> {
+        Instance::new(self.shared.clone(), instance_name, options)
+    }
+}
+
+pub(crate) fn lookup<'a>(
+    shared: &'a Shared,
+    name: &str,
+    expected: BaseType,
+) -> Result<&'a ScalarVariable, FmiError> {
+    let var = shared
+        .index
+        .get(name)
+        .map(|&i| &shared.md.model_variables[i])
+        .ok_or_else(|| FmiError::UnknownVariable {
+            name: name.to_string(),
+        })?;
+    let actual = BaseType::of(var);
+    let compatible =
+        actual == expected || (expected == BaseType::Integer && actual == BaseType::Enumeration);
+    if !compatible {
+        return Err(FmiError::WrongType {
+            name: name.to_string(),
+            expected: expected.as_str(),
+            actual: actual.as_str(),
+        });
+    }
+    Ok(var)
+}
+
+pub(crate) fn lookup_real<'a>(
+    shared: &'a Shared,
+    name: &str,
+    unit: Option<&str>,
+) -> Result<&'a ScalarVariable, FmiError> {
+    let var = lookup(shared, name, BaseType::Real)?;
+    if let Some(expected) = unit {
+        let actual = real_unit(&shared.md, var);
+        if actual != Some(expected) {
+            return Err(FmiError::UnitMismatch {
+                name: name.to_string(),
+                expected: expected.to_string(),
+                actual: actual.unwrap_or("(none)").to_string(),
+            });
+        }
+    }
+    Ok(var)
+}
+
+/// `file:///` URI of an absolute path, percent-encoding what is not unreserved.
+fn file_uri(path: &Path) -> String {
+    let mut uri = String::from("file://");
+    for b in path.to_string_lossy().bytes() {
+        match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' | b'/' => {
+                uri.push(b as char)
+            }
+            _ => uri.push_str(&format!("%{b:02X}")),
+        }
+    }
+    uri
+}
+
+/// # Safety
+/// `p` must be NULL or a NUL-terminated string valid for the duration of the call.
+unsafe fn cstr_to_string(p: *const std::ffi::c_char) -> String {
+    if p.is_null() {
+        return String::new();
+    }
+    std::ffi::CStr::from_ptr(p).to_string_lossy().into_owned()
+}
+
+/// An `fmi2Status`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    Ok,
+    Warning,
+    Discard,
+    Error,
+    Fatal,
+    Pending,
+    Unknown(i32),
+}
+
+impl Status {
+    pub fn from_raw(s: i32) -> Status {
+        match s {
+            0 => Status::Ok,
+            1 => Status::Warning,
+            2 => Status::Discard,
+            3 => Status::Error,
+            4 => Status::Fatal,
+            5 => Status::Pending,
+            n => Status::Unknown(n),
+        }
+    }
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Status::Ok => f.write_str("fmi2OK"),
+            Status::Warning => f.write_str("fmi2Warning"),
+            Status::Discard => f.write_str("fmi2Discard"),
+            Status::Error => f.write_str("fmi2Error"),
+            Status::Fatal => f.write_str("fmi2Fatal"),
+            Status::Pending => f.write_str("fmi2Pending"),
+            Status::Unknown(n) => write!(f, "unknown status {n}"),
+        }
+    }
+}
+
+/// A failed call into an FMU instance, or a refused variable access.
+#[derive(Debug, thiserror::Error)]
+pub enum FmiError {
+    #[error("{function} returned {status} for instance '{instance}'{}", last(.last_message))]
+    Call {
+        function: &'static str,
+        status: Status,
+        instance: String,
+        last_message: Option<String>,
+    },
+    #[error("fmi2Instantiate returned NULL for instance '{instance}'{}", last(.last_message))]
+    Instantiate {
+        instance: String,
+        last_message: Option<String>,
+    },
+    #[error("no variable named '{name}' in the FMU")]
+    UnknownVariable { name: String },
+    #[error("variable '{name}' is {actual}, not {expected}")]
+    WrongType {
+        name: String,
+        expected: &'static str,
+        actual: &'static str,
+    },
+    #[error("variable '{name}' ({causality}, {variability}) cannot be set {when}")]
+    NotSettable {
+        name: String,
+        causality: &'static str,
+        variability: &'static str,
+        when: &'static str,
+    },
+    #[error("variable '{name}' has unit '{actual}', expected '{expected}'")]
+    UnitMismatch {
+        name: String,
+        expected: String,
+        actual: String,
+    },
+    #[error("the FMU does not support {what} (its {flag} is false)")]
+    Unsupported {
+        what: &'static str,
+        flag: &'static str,
+    },
+    #[error("{function}: {vrs} value references but {values} values")]
+    LengthMismatch {
+        function: &'static str,
+        vrs: usize,
+        values: usize,
+    },
+    #[error("the string for variable '{name}' contains a NUL byte")]
+    NulInString { name: String },
+    #[error("the FMU state belongs to another instance")]
+    ForeignState,
+}
+
+impl FmiError {
+    /// The FMI status, for a failed call.
+    pub fn status(&self) -> Option<Status> {
+        match self {
+            FmiError::Call { status, .. } => Some(*status),
+            _ => None,
+        }
+    }
+}
+
+fn last(m: &Option<String>) -> String {
+    match m {
+        Some(m) => format!(" (last FMU log message: {m})"),
+        None => String::new(),
+    }
+}
