@@ -11,6 +11,8 @@
 
 mod model;
 mod read;
+#[cfg(test)]
+mod testutil;
 mod validate;
 mod write;
 
