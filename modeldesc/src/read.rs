@@ -93,10 +93,16 @@ impl Element {
 }
 
 fn parse_tree(xml: &str) -> Result<Element, ParseError> {
+    // quick-xml skips a byte-order mark without counting it in its positions; strip it
+    // here and add its length back, so that offsets stay offsets into `xml`.
+    let (body, bom) = match xml.strip_prefix('\u{FEFF}') {
+        Some(body) => (body, '\u{FEFF}'.len_utf8() as u64),
+        None => (xml, 0),
+    };
     let malformed = |offset: u64, detail: &dyn std::fmt::Display| {
         ParseError::at(xml, offset as usize, "malformed XML", detail)
     };
-    let mut reader = Reader::from_str(xml);
+    let mut reader = Reader::from_str(body);
     // Start and end tag names must match (quick-xml's default, stated because we rely on it).
     reader.config_mut().check_end_names = true;
 
@@ -104,10 +110,10 @@ fn parse_tree(xml: &str) -> Result<Element, ParseError> {
     let mut root: Option<Element> = None;
     loop {
         // With text left untrimmed, the position before an event is the `<` of its markup.
-        let offset = reader.buffer_position();
+        let offset = reader.buffer_position() + bom;
         let event = reader
             .read_event()
-            .map_err(|e| malformed(reader.error_position(), &e))?;
+            .map_err(|e| malformed(reader.error_position() + bom, &e))?;
         match event {
             Event::Start(start) | Event::Empty(start) if root.is_some() && stack.is_empty() => {
                 let name = String::from_utf8_lossy(start.name().as_ref()).into_owned();
@@ -134,10 +140,10 @@ fn parse_tree(xml: &str) -> Result<Element, ParseError> {
                     None => root = Some(el),
                 }
             }
-            Event::Text(text) if stack.is_empty() => {
-                if !text.iter().all(|b| b.is_ascii_whitespace()) {
-                    return Err(malformed(offset, &"text outside the root element"));
-                }
+            Event::Text(text)
+                if stack.is_empty() && !text.iter().all(|b| b.is_ascii_whitespace()) =>
+            {
+                return Err(malformed(offset, &"text outside the root element"));
             }
             Event::Eof => break,
             // Text, CDATA, comments, declarations, processing instructions, DOCTYPE,
@@ -717,8 +723,9 @@ mod tests {
         };
         assert_eq!(r.unit.as_deref(), Some("rad"));
         assert_eq!(r.display_unit.as_deref(), Some("deg"));
-        assert_eq!(r.min, Some(-6.283185307179586));
-        assert_eq!(r.max, Some(6.283185307179586));
+        // The fixture writes 2*pi to 16 digits, which is exactly the f64 TAU.
+        assert_eq!(r.min, Some(-std::f64::consts::TAU));
+        assert_eq!(r.max, Some(std::f64::consts::TAU));
         let TypeKind::Enumeration { items, quantity } =
             &md.simple_type("Modelica.Blocks.Types.Init").unwrap().kind
         else {
@@ -1136,6 +1143,21 @@ mod tests {
             (Some(f64::NEG_INFINITY), Some(f64::INFINITY))
         );
         assert!(attrs.unbounded);
+    }
+
+    #[test]
+    fn positions_with_byte_order_mark_and_crlf() {
+        // The ScalarVariable without valueReference starts line 4, column 1.
+        let xml = "\u{FEFF}<?xml version=\"1.0\"?>\r\n\
+                   <fmiModelDescription fmiVersion=\"2.0\" modelName=\"M\" guid=\"g\">\r\n\
+                   <ModelVariables>\r\n\
+                   <ScalarVariable name=\"x\"><Real/></ScalarVariable>\r\n\
+                   </ModelVariables></fmiModelDescription>";
+        let e = err(xml);
+        assert_eq!((e.line, e.column), (Some(4), Some(1)), "{}", e.message);
+        // And a syntax error after the BOM: the unclosed tag on line 2.
+        let e = err("\u{FEFF}<?xml version=\"1.0\"?>\r\n<fmiModelDescription fmiVersion=\"2.0");
+        assert_eq!((e.line, e.column), (Some(2), Some(1)), "{}", e.message);
     }
 
     #[test]
