@@ -298,8 +298,20 @@ impl Converter<'_> {
                 format_args!("expected <fmiModelDescription>, found <{}>", root.name),
             ));
         }
+        let fmi_version = self.required(root, s, "fmiVersion")?;
+        // FMI 1.0 and 3.0 use other element and attribute names; reading them as 2.0 would
+        // only produce misleading errors.
+        if !fmi_version.starts_with("2.") {
+            return Err(self.error(
+                root,
+                s,
+                format_args!(
+                    "fmiVersion=\"{fmi_version}\" is not supported: this reader reads FMI 2.0"
+                ),
+            ));
+        }
         let mut md = ModelDescription {
-            fmi_version: self.required(root, s, "fmiVersion")?.to_owned(),
+            fmi_version: fmi_version.to_owned(),
             model_name: self.required(root, s, "modelName")?.to_owned(),
             guid: self.required(root, s, "guid")?.to_owned(),
             description: Self::string(root, "description"),
@@ -1158,6 +1170,66 @@ mod tests {
         // And a syntax error after the BOM: the unclosed tag on line 2.
         let e = err("\u{FEFF}<?xml version=\"1.0\"?>\r\n<fmiModelDescription fmiVersion=\"2.0");
         assert_eq!((e.line, e.column), (Some(2), Some(1)), "{}", e.message);
+    }
+
+    #[test]
+    fn other_fmi_versions_are_refused_up_front() {
+        let e = err(
+            "<fmiModelDescription fmiVersion=\"3.0\" modelName=\"M\" instantiationToken=\"t\"/>",
+        );
+        assert_eq!(
+            e.message,
+            "fmiModelDescription at line 1, column 1: fmiVersion=\"3.0\" is not supported: this reader reads FMI 2.0"
+        );
+        assert!(
+            err("<fmiModelDescription fmiVersion=\"1.0\" modelName=\"M\" guid=\"g\"/>")
+                .message
+                .contains("fmiVersion=\"1.0\" is not supported")
+        );
+    }
+
+    #[test]
+    fn duplicate_attribute_is_malformed() {
+        let e = err(&doc(
+            "<ScalarVariable name=\"a\" name=\"b\" valueReference=\"0\"><Real/></ScalarVariable>",
+        ));
+        assert_eq!((e.line, e.column), (Some(5), Some(1)), "{}", e.message);
+        assert!(
+            e.message
+                .starts_with("malformed XML at line 5, column 1: in <ScalarVariable>: "),
+            "{}",
+            e.message
+        );
+    }
+
+    #[test]
+    fn unknown_elements_and_annotations_in_every_container_are_skipped() {
+        // The same description twice: plain, and with foreign elements, attributes,
+        // annotations, comments, CDATA and text in every container FMI 2.0 defines.
+        let plain = "<fmiModelDescription fmiVersion=\"2.0\" modelName=\"M\" guid=\"g\">\
+            <CoSimulation modelIdentifier=\"M\"/>\
+            <UnitDefinitions><Unit name=\"m\"><BaseUnit m=\"1\"/><DisplayUnit name=\"mm\" factor=\"1000\"/></Unit></UnitDefinitions>\
+            <TypeDefinitions><SimpleType name=\"E\"><Enumeration><Item name=\"a\" value=\"1\"/><Item name=\"b\" value=\"2\"/></Enumeration></SimpleType></TypeDefinitions>\
+            <LogCategories><Category name=\"c\"/></LogCategories>\
+            <DefaultExperiment stopTime=\"1\"/>\
+            <ModelVariables><ScalarVariable name=\"y\" valueReference=\"0\" causality=\"output\"><Real unit=\"m\"/></ScalarVariable></ModelVariables>\
+            <ModelStructure><Outputs><Unknown index=\"1\"/></Outputs><InitialUnknowns><Unknown index=\"1\"/></InitialUnknowns></ModelStructure>\
+            </fmiModelDescription>";
+        let noisy = "<fmiModelDescription x:a=\"1\" fmiVersion=\"2.0\" modelName=\"M\" guid=\"g\" xmlns:x=\"urn:x\">\
+            <x:Before/><!-- comment -->\
+            <CoSimulation modelIdentifier=\"M\" x:b=\"2\"><x:In/></CoSimulation>\
+            <UnitDefinitions><x:U/><Unit name=\"m\" x:c=\"3\"><x:V/><BaseUnit m=\"1\" x:d=\"\"/><x:W>text</x:W><DisplayUnit name=\"mm\" factor=\"1000\"><x:X/></DisplayUnit></Unit></UnitDefinitions>\
+            <TypeDefinitions><SimpleType name=\"E\"><Annotations/><Enumeration><Item name=\"a\" value=\"1\"/><x:Item name=\"z\" value=\"9\"/><Item name=\"b\" value=\"2\"/></Enumeration></SimpleType><x:SimpleType name=\"F\"/></TypeDefinitions>\
+            <LogCategories><Category name=\"c\"><x:Y/></Category><x:Category name=\"d\"/></LogCategories>\
+            <DefaultExperiment stopTime=\"1\" x:solver=\"dassl\"/>\
+            <VendorAnnotations><Tool name=\"T\"><x:Anything deep=\"yes\"><![CDATA[<not xml>]]></x:Anything></Tool></VendorAnnotations>\
+            <ModelVariables><x:Alias/><ScalarVariable name=\"y\" valueReference=\"0\" causality=\"output\" x:e=\"4\"><Annotations><Tool name=\"T\"/></Annotations><Real unit=\"m\" x:f=\"5\"><x:Z/></Real><x:After/></ScalarVariable></ModelVariables>\
+            <ModelStructure><x:First/><Outputs><x:O/><Unknown index=\"1\" x:g=\"6\"/></Outputs><InitialUnknowns><Unknown index=\"1\"/><x:I/></InitialUnknowns><x:Last/></ModelStructure>\
+            <x:AfterAll/>\
+            </fmiModelDescription>";
+        let plain = ModelDescription::from_xml(plain).unwrap();
+        assert_eq!(ModelDescription::from_xml(noisy).unwrap(), plain);
+        assert_eq!(crate::validate(&plain), vec![]);
     }
 
     #[test]

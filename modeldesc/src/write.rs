@@ -443,11 +443,19 @@ pub(crate) fn format_f64(x: f64) -> String {
 }
 
 /// Escapes an attribute value. Tabs and line breaks become character references, since a
-/// conforming XML parser would otherwise normalise them to spaces.
+/// conforming XML parser would otherwise normalise them to spaces. Characters that XML 1.0
+/// cannot represent at all (other C0 controls, U+FFFE, U+FFFF) become U+FFFD, so that the
+/// document stays well-formed; such strings are the one case that does not round-trip.
 fn escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
+            '\u{0}'..='\u{8}'
+            | '\u{B}'
+            | '\u{C}'
+            | '\u{E}'..='\u{1F}'
+            | '\u{FFFE}'
+            | '\u{FFFF}' => out.push('\u{FFFD}'),
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),
             '>' => out.push_str("&gt;"),
@@ -870,6 +878,19 @@ mod tests {
         *start = Some(f64::NAN);
         let back = ModelDescription::from_xml(&md.to_xml()).unwrap();
         assert!(back.model_variables[3].real_start().unwrap().is_nan());
+    }
+
+    #[test]
+    fn characters_xml_cannot_carry_are_replaced() {
+        let mut md = everything();
+        md.description = Some("bell\u{7} nul\u{0} ok\u{FFFF}".into());
+        let xml = md.to_xml();
+        assert!(xml.contains("description=\"bell\u{FFFD} nul\u{FFFD} ok\u{FFFD}\""));
+        let back = ModelDescription::from_xml(&xml).unwrap();
+        assert_eq!(
+            back.description.as_deref(),
+            Some("bell\u{FFFD} nul\u{FFFD} ok\u{FFFD}")
+        );
     }
 
     #[test]
