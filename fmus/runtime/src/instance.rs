@@ -311,6 +311,16 @@ impl<M: Model> Instance<M> {
         self.core.time
     }
 
+    /// The model behind the instance (for tests and diagnostics).
+    pub fn model(&self) -> &M {
+        &self.core.model
+    }
+
+    /// The current variable values (for tests and diagnostics).
+    pub fn vars(&self) -> &M::Vars {
+        &self.core.vars
+    }
+
     pub(crate) fn enabled(&self, c: Category) -> bool {
         self.enabled & c.bit() != 0
     }

@@ -61,6 +61,11 @@ impl Model for Lag {
     }
 
     fn exit_initialization(&mut self, v: &mut LagVars) -> Result<(), ModelError> {
+        if v.label == "refuse" {
+            return Err(ModelError::Error(
+                "label `refuse` refuses initialization".into(),
+            ));
+        }
         if v.tau <= 0.0 {
             return Err(ModelError::Error(format!(
                 "tau = {} must be positive",
