@@ -12,7 +12,7 @@ use crate::model::*;
 use std::collections::{HashMap, HashSet};
 
 /// One violation of the FMI 2.0 rules, naming the variable or element at fault.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct Violation {
     /// The variable name, or the element (e.g. `fmiModelDescription`, `Unit "m"`,
     /// `ModelStructure/Outputs`) at fault.
@@ -402,8 +402,17 @@ impl<'a> Checker<'a> {
                 attrs,
                 start,
                 derivative,
+                reinit,
                 ..
             } => {
+                // Spec 2.2.7: "reinit: Only for ModelExchange (if only CoSimulation FMU, this
+                // attribute must not be present)".
+                if *reinit && !md.has_model_exchange {
+                    self.report(
+                        s,
+                        "has reinit=\"true\", which only a Model Exchange FMU may use",
+                    );
+                }
                 let base = match declared {
                     Some(TypeKind::Real(r)) => Some(r),
                     _ => None,
@@ -1490,6 +1499,21 @@ mod tests {
             &["der(x): derivative=\"3\" refers to the variable itself"],
             false,
         );
+    }
+
+    #[test]
+    fn reinit_only_with_model_exchange() {
+        let mut md = dahlquist();
+        if let VariableType::Real { reinit, .. } = &mut md.model_variables[1].var_type {
+            *reinit = true;
+        }
+        assert_violations(
+            &md,
+            &["x: has reinit=\"true\", which only a Model Exchange FMU may use"],
+            false,
+        );
+        md.has_model_exchange = true;
+        assert_violations(&md, &[], false);
     }
 
     // --- model structure --------------------------------------------------------------
