@@ -1,18 +1,23 @@
-use membrane::physical::*;
+use membrane::*;
+use std::sync::Arc;
 fn main() {
-    for &c in &[Contact::Frictionless, Contact::NoSlip] {
-        for &d in &[0.1, 0.3, 0.6, 1.0] {
-            let t = std::time::Instant::now();
-            let radii: Vec<f64> = (0..=10).map(|i| i as f64 * 0.06).collect();
-            match contact_path(c, d, &radii, 2) {
-                Ok(v) => {
-                    for p in v.iter().step_by(2) {
-                        println!("{c:?} D {d} a {:.3} p {:.5} rho* {:.5} s {:.5} V {:.5} eq {:.2e}", p.a, p.p, p.rho_star, p.stretch, p.volume(), (p.plate_force()+p.ring_reaction()-p.p*std::f64::consts::PI)/(p.p*std::f64::consts::PI));
-                    }
+    for c in [Contact::Frictionless, Contact::NoSlip] {
+        let tab = Arc::new(MechanicsTables::generate(c, &TableSpec::default()).unwrap());
+        for prm in [ActuatorParams::side_optimal(), ActuatorParams::back_optimal()] {
+            let act = Actuator::physical(prm.clone(), tab.clone()).unwrap();
+            for &u in &[0.5, 0.8, 1.0] {
+                let delta = act.free_deflection(u).unwrap();
+                for &gap in &[5e-3, 10e-3, 15e-3] {
+                    if gap >= delta { continue; }
+                    let x = delta - gap;
+                    let st = match act.state(u, x) { Ok(s) => s, Err(e) => { println!("{c:?} R {} u {u} gap {gap}: {e}", prm.radius); continue; } };
+                    let t = std::time::Instant::now();
+                    let d = membrane::direct::closed_state(&prm, c, u, x, 0.01).unwrap();
+                    println!("{c:?} R {} u {u} gap {gap} P {:.2} F {:.3} k {:.0} (p {:.0} a {:.0}) | direct P {:.2} F {:.3} relP {:.1e} relF {:.1e} ({:?})",
+                        prm.radius, st.pressure, st.force, st.stiffness, st.stiffness_pressure, st.stiffness_area, d.pressure, d.force,
+                        st.pressure/d.pressure-1.0, st.force/d.force-1.0, t.elapsed());
                 }
-                Err(e) => println!("{c:?} D {d}: {e}"),
             }
-            println!("  {:?}", t.elapsed());
         }
     }
 }

@@ -1,0 +1,524 @@
+//! The actuator: a membrane model composed with the closed pneumatic system (Section 5-5-1).
+//!
+//! Data flow of one evaluation `state(u, x)`:
+//! 1. free inflation: find eta = delta(u)/R on the stable branch (0, eta_limit] where the
+//!    membrane pressure of the model equals Boyle's pressure of the closed system (Eq. 5-12);
+//! 2. contact: the plate sits at D = delta(u) - x from the clamp plane. Geometric model: the
+//!    free sphere is cut at x (Eqs. 5-16, 5-17). Physical model: find the contact radius a at
+//!    which the tabulated pressure p(D, a) equals Boyle's pressure of the tabulated volume v(D, a);
+//! 3. force F = P pi a^2 (Eq. 5-13) and stiffness k = dF/dx (Eq. 5-14) from the derivatives of the
+//!    interpolants (no finite differences): pressure-change term A dP/dx and area-change term
+//!    P dA/dx, with dP/dx and dA/dx the exact total derivatives along the closed system;
+//! 4. relief valve (Section 5-4-4): if P exceeds the opening pressure the valve vents air; the
+//!    state is then the one at the opening pressure at the same plate position and the reduced
+//!    air charge is returned so the caller can carry it on ([`PneumaticActuator`] does).
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{non_negative, unit_interval, MembraneError};
+use crate::geometric;
+use crate::params::{ActuatorParams, Model};
+use crate::physical::Contact;
+use crate::pneumatic::{boyle_pressure, boyle_slope, gas_volume_at, total_volume, AIR_DENSITY_ATM};
+use crate::tables::MechanicsTables;
+
+/// Everything about the actuator at one (u, x), SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActuatorState {
+    /// Gauge pressure P [Pa] (Eq. 5-12).
+    pub pressure: f64,
+    /// Clamping force F = P A [N] (Eq. 5-13).
+    pub force: f64,
+    /// Stiffness k = dF/dx [N/m] (Eq. 5-14).
+    pub stiffness: f64,
+    /// Pressure-change part of k, A dP/dx [N/m].
+    pub stiffness_pressure: f64,
+    /// Area-change part of k, P dA/dx [N/m].
+    pub stiffness_area: f64,
+    /// Free-inflation deflection delta(u) [m].
+    pub free_deflection: f64,
+    /// Sphere radius R0(u) of free inflation [m] (Eq. 5-9).
+    pub sphere_radius: f64,
+    /// Contact radius a [m].
+    pub contact_radius: f64,
+    /// Contact area A = pi a^2 [m^2].
+    pub contact_area: f64,
+    /// Compression x [m].
+    pub compression: f64,
+    /// Distance of the contact surface from the clamp plane d = delta(u) - x [m].
+    pub gap: f64,
+    /// Membrane volume V_mem [m^3].
+    pub membrane_volume: f64,
+    /// Total volume V of the closed system [m^3] (Eq. 5-11).
+    pub total_volume: f64,
+    /// Air charge after this evaluation, as volume at atmospheric pressure [m^3].
+    pub gas_volume: f64,
+    /// True when the relief valve is open (pressure held at the opening pressure).
+    pub relief_open: bool,
+}
+
+/// A membrane actuator: parameters, model choice and (for the physical models) the tables.
+#[derive(Debug, Clone)]
+pub struct Actuator {
+    params: ActuatorParams,
+    model: Model,
+    tables: Option<Arc<MechanicsTables>>,
+    /// Limit point of the free-inflation curve of the chosen model (eta, p).
+    limit: (f64, f64),
+}
+
+/// Safeguarded Newton on [lo, hi] for an increasing function with f(lo) <= 0 <= f(hi).
+fn newton_bracketed(
+    mut f: impl FnMut(f64) -> (f64, f64),
+    mut lo: f64,
+    mut hi: f64,
+    tol: f64,
+) -> f64 {
+    let mut x = 0.5 * (lo + hi);
+    for _ in 0..100 {
+        let (r, dr) = f(x);
+        if r == 0.0 {
+            return x;
+        }
+        if r < 0.0 {
+            lo = x;
+        } else {
+            hi = x;
+        }
+        let mut next = x - r / dr;
+        if !(next > lo && next < hi) || !next.is_finite() {
+            next = 0.5 * (lo + hi);
+        }
+        if (next - x).abs() < tol || hi - lo < tol {
+            return next;
+        }
+        x = next;
+    }
+    x
+}
+
+impl Actuator {
+    /// Actuator evaluated with the geometric model (no tables needed).
+    pub fn geometric(params: ActuatorParams) -> Result<Self, MembraneError> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            model: Model::Geometric,
+            tables: None,
+            limit: geometric::limit_point(),
+        })
+    }
+
+    /// Actuator evaluated with the physical model; the contact model is the one of the tables.
+    pub fn physical(
+        params: ActuatorParams,
+        tables: Arc<MechanicsTables>,
+    ) -> Result<Self, MembraneError> {
+        params.validate()?;
+        let model = match tables.contact.contact {
+            Contact::NoSlip => Model::PhysicalNoSlip,
+            Contact::Frictionless => Model::PhysicalFrictionless,
+        };
+        let limit = (tables.free.eta_limit, tables.free.p_limit);
+        Ok(Self {
+            params,
+            model,
+            tables: Some(tables),
+            limit,
+        })
+    }
+
+    /// Parameters.
+    pub fn params(&self) -> &ActuatorParams {
+        &self.params
+    }
+
+    /// Model choice.
+    pub fn model(&self) -> Model {
+        self.model
+    }
+
+    /// Limit point of free inflation in SI: (deflection [m], gauge pressure [Pa]).
+    pub fn limit_point(&self) -> (f64, f64) {
+        (
+            self.limit.0 * self.params.radius,
+            self.limit.1 * self.params.pressure_scale(),
+        )
+    }
+
+    /// Nominal air charge: V_atm of Eq. (5-12) (flat membrane at atmospheric pressure).
+    pub fn nominal_gas(&self) -> f64 {
+        self.params.atmospheric_volume()
+    }
+
+    /// Volume outside the membrane (piston and tube) at input u [m^3].
+    fn rest_volume(&self, u: f64) -> f64 {
+        let u_eff = u + self.params.input_offset;
+        total_volume(0.0, u_eff, self.params.piston_volume, self.params.tube_volume)
+    }
+
+    /// Free-inflation curve of the model: (p, dp/deta, v, dv/deta), dimensionless.
+    fn free_curve(&self, eta: f64) -> (f64, f64, f64, f64) {
+        match &self.tables {
+            None => {
+                let p = geometric::free_pressure(eta);
+                let dp = geometric::free_pressure_slope(eta);
+                let v = geometric::free_volume(eta);
+                let dv = PI * (3.0 + 3.0 * eta * eta) / 6.0;
+                (p, dp, v, dv)
+            }
+            Some(t) => t.free.eval(eta),
+        }
+    }
+
+    /// Free deflection eta = delta/R for input u and air charge `gas`, on the stable branch.
+    /// Returns 0 (flat) when the air is not above atmospheric pressure at a flat membrane.
+    fn free_eta(&self, u: f64, gas: f64) -> Result<f64, MembraneError> {
+        let s = self.params.pressure_scale();
+        let r3 = self.params.radius.powi(3);
+        let rest = self.rest_volume(u);
+        if boyle_pressure(gas, rest) <= 0.0 {
+            return Ok(0.0);
+        }
+        let res = |eta: f64| {
+            let (p, dp, v, dv) = self.free_curve(eta);
+            let vt = rest + v * r3;
+            (
+                p * s - boyle_pressure(gas, vt),
+                dp * s - boyle_slope(gas, vt) * dv * r3,
+            )
+        };
+        let eta_lim = self.limit.0;
+        if res(eta_lim).0 < 0.0 {
+            return Err(MembraneError::BeyondLimitPoint { u, eta_limit: eta_lim });
+        }
+        Ok(newton_bracketed(res, 0.0, eta_lim, 1e-14))
+    }
+
+    /// Free deflection delta(u) [m] with the nominal air charge.
+    pub fn free_deflection(&self, u: f64) -> Result<f64, MembraneError> {
+        unit_interval("u", u)?;
+        Ok(self.free_eta(u, self.nominal_gas())? * self.params.radius)
+    }
+
+    /// Free-inflation gauge pressure [Pa] at input u with the nominal air charge.
+    pub fn free_pressure(&self, u: f64) -> Result<f64, MembraneError> {
+        unit_interval("u", u)?;
+        let eta = self.free_eta(u, self.nominal_gas())?;
+        Ok(self.free_curve(eta).0 * self.params.pressure_scale())
+    }
+
+    /// State at input u and compression x [m] with the nominal air charge.
+    pub fn state(&self, u: f64, x: f64) -> Result<ActuatorState, MembraneError> {
+        self.state_with_gas(u, x, self.nominal_gas())
+    }
+
+    /// State at input u and compression x [m] with air charge `gas` [m^3 at P_atm].
+    pub fn state_with_gas(&self, u: f64, x: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
+        unit_interval("u", u)?;
+        non_negative("x (compression)", x)?;
+        crate::error::positive("gas volume", gas)?;
+        let eta = self.free_eta(u, gas)?;
+        let delta = eta * self.params.radius;
+        if x > delta {
+            return Err(MembraneError::InvalidParameter {
+                name: "x (compression)",
+                value: x,
+                reason: "exceeds the free deflection delta(u): the plate would be behind the clamp plane",
+            });
+        }
+        self.evaluate(u, eta, x, gas)
+    }
+
+    /// State at input u with the contact surface at distance `gap` [m] from the clamp plane
+    /// (no contact if `gap` >= delta(u)); air charge `gas`.
+    pub fn state_at_gap(&self, u: f64, gap: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
+        unit_interval("u", u)?;
+        non_negative("gap", gap)?;
+        crate::error::positive("gas volume", gas)?;
+        let eta = self.free_eta(u, gas)?;
+        let delta = eta * self.params.radius;
+        self.evaluate(u, eta, (delta - gap).max(0.0), gas)
+    }
+
+    fn evaluate(&self, u: f64, eta: f64, x: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
+        let prm = &self.params;
+        let (rr, s) = (prm.radius, prm.pressure_scale());
+        let r3 = rr.powi(3);
+        let rest = self.rest_volume(u);
+        let delta = eta * rr;
+        let sphere = if eta > 0.0 {
+            geometric::sphere_radius(eta) * rr
+        } else {
+            f64::INFINITY
+        };
+        let mut st = ActuatorState {
+            pressure: 0.0,
+            force: 0.0,
+            stiffness: 0.0,
+            stiffness_pressure: 0.0,
+            stiffness_area: 0.0,
+            free_deflection: delta,
+            sphere_radius: sphere,
+            contact_radius: 0.0,
+            contact_area: 0.0,
+            compression: x,
+            gap: delta - x,
+            membrane_volume: 0.0,
+            total_volume: 0.0,
+            gas_volume: gas,
+            relief_open: false,
+        };
+        if eta == 0.0 {
+            // Flat membrane (air not above atmospheric at a flat membrane): no force.
+            st.total_volume = rest;
+            st.pressure = boyle_pressure(gas, rest);
+            return Ok(st);
+        }
+        let xh = x / rr;
+        match &self.tables {
+            None => {
+                // Geometric model: the free sphere cut at x (Eqs. 5-16, 5-17).
+                let a = geometric::contact_radius(eta, xh) * rr;
+                let area = PI * a * a;
+                let vm = geometric::compressed_volume(eta, xh) * r3;
+                let vt = rest + vm;
+                let p = boyle_pressure(gas, vt);
+                st.contact_radius = a;
+                st.contact_area = area;
+                st.membrane_volume = vm;
+                st.total_volume = vt;
+                st.pressure = p;
+                st.force = p * area;
+                // Eq. (5-14): dV/dx = -A exactly for the cut sphere, dA/dx = 2 pi (R0 - x).
+                st.stiffness_pressure = -boyle_slope(gas, vt) * area * area;
+                st.stiffness_area = p * geometric::contact_area_slope(eta, xh) * rr;
+                st.stiffness = st.stiffness_pressure + st.stiffness_area;
+                if let Some(pr) = prm.relief_pressure {
+                    if p > pr {
+                        // Geometry kept (sphere of free inflation), pressure held at the opening
+                        // pressure; the air above that charge is vented. Stiffness at constant P.
+                        st.relief_open = true;
+                        st.pressure = pr;
+                        st.force = pr * area;
+                        st.gas_volume = gas_volume_at(pr, vt);
+                        st.stiffness_pressure = 0.0;
+                        st.stiffness_area = pr * geometric::contact_area_slope(eta, xh) * rr;
+                        st.stiffness = st.stiffness_area;
+                    }
+                }
+                Ok(st)
+            }
+            Some(t) => {
+                let tab = &t.contact;
+                let depth = eta - xh;
+                let (d_lo, d_hi) = tab.depth_range();
+                let (_, a_hi) = tab.radius_range();
+                if xh == 0.0 {
+                    let (p, _, v, _) = t.free.eval(eta);
+                    st.membrane_volume = v * r3;
+                    st.total_volume = rest + st.membrane_volume;
+                    st.pressure = p * s;
+                    return Ok(st);
+                }
+                if !(d_lo..=d_hi).contains(&depth) {
+                    return Err(MembraneError::OutOfTableRange {
+                        name: "D/R (gap over radius)",
+                        value: depth,
+                        min: d_lo,
+                        max: d_hi,
+                    });
+                }
+                let g = |a: f64| {
+                    let c = tab.eval(depth, a);
+                    let vt = rest + c.v * r3;
+                    let bs = boyle_slope(gas, vt);
+                    (c.p * s - boyle_pressure(gas, vt), c.p_a * s - bs * c.v_a * r3, c, bs)
+                };
+                if g(a_hi).0 < 0.0 {
+                    return Err(MembraneError::OutOfTableRange {
+                        name: "a/R (contact radius)",
+                        value: f64::NAN,
+                        min: 0.0,
+                        max: a_hi,
+                    });
+                }
+                let a = newton_bracketed(|a| { let r = g(a); (r.0, r.1) }, 0.0, a_hi, 1e-14);
+                // Stiffness: implicit differentiation of G(D, a) = 0 with dD/dx_hat = -1.
+                // At a = 0 (just touching) G_a = 0 and a ~ sqrt(x); evaluate the one-sided limit
+                // at a vanishing compression instead.
+                let a_eval = a.max(1e-6);
+                let (_, g_a, c, bs) = g(a_eval);
+                let g_d = c.p_d * s - bs * c.v_d * r3;
+                let da = g_d / g_a; // da/dx_hat
+                let dp = s * (-c.p_d + c.p_a * da); // dP/dx_hat
+                let area_slope = 2.0 * PI * a_eval * rr * rr * da; // dA/dx_hat
+                let c = tab.eval(depth, a);
+                let (p, vm) = (c.p * s, c.v * r3);
+                let area = PI * (a * rr).powi(2);
+                st.contact_radius = a * rr;
+                st.contact_area = area;
+                st.membrane_volume = vm;
+                st.total_volume = rest + vm;
+                st.pressure = p;
+                st.force = p * area;
+                st.stiffness_pressure = area * dp / rr;
+                st.stiffness_area = p * area_slope / rr;
+                st.stiffness = st.stiffness_pressure + st.stiffness_area;
+                if let Some(pr) = prm.relief_pressure {
+                    if p > pr {
+                        // Hold P at the opening pressure at the same plate position: the contact
+                        // radius follows from p(D, a) = P_relief; the excess air is vented.
+                        let target = (pr / s).ln();
+                        let h = |a: f64| {
+                            let c = tab.eval(depth, a);
+                            (c.p.ln() - target, c.p_a / c.p)
+                        };
+                        let a = newton_bracketed(h, 0.0, st.contact_radius / rr, 1e-14);
+                        let c = tab.eval(depth, a.max(1e-6));
+                        let area = PI * (a * rr).powi(2);
+                        let vm = tab.eval(depth, a).v * r3;
+                        st.relief_open = true;
+                        st.pressure = pr;
+                        st.contact_radius = a * rr;
+                        st.contact_area = area;
+                        st.force = pr * area;
+                        st.membrane_volume = vm;
+                        st.total_volume = rest + vm;
+                        st.gas_volume = gas_volume_at(pr, rest + vm);
+                        // Constant pressure: da/dx_hat = p_D / p_a.
+                        let da = c.p_d / c.p_a;
+                        st.stiffness_pressure = 0.0;
+                        st.stiffness_area = pr * 2.0 * PI * a.max(1e-6) * rr * rr * da / rr;
+                        st.stiffness = st.stiffness_area;
+                    }
+                }
+                Ok(st)
+            }
+        }
+    }
+
+    /// Estimate the distance d of the contact surface from the clamp plane from the input u and
+    /// the measured gauge pressure P (Section 5-7-4, Fig. 5-14), nominal air charge. Never larger
+    /// than the free deflection delta(u): a pressure at or below the free-inflation pressure means
+    /// no contact and returns delta(u).
+    pub fn estimate_gap(&self, u: f64, pressure: f64) -> Result<f64, MembraneError> {
+        unit_interval("u", u)?;
+        if !pressure.is_finite() {
+            return Err(MembraneError::InvalidParameter {
+                name: "pressure",
+                value: pressure,
+                reason: "must be finite",
+            });
+        }
+        let gas = self.nominal_gas();
+        let eta = self.free_eta(u, gas)?;
+        let rr = self.params.radius;
+        let delta = eta * rr;
+        let (p_free, _, _, _) = self.free_curve(eta);
+        let s = self.params.pressure_scale();
+        if pressure <= p_free * s || eta == 0.0 {
+            return Ok(delta);
+        }
+        // Boyle fixes the membrane volume for this pressure.
+        let vt = gas * crate::pneumatic::P_ATM / (pressure + crate::pneumatic::P_ATM);
+        let vm = (vt - self.rest_volume(u)) / rr.powi(3);
+        match &self.tables {
+            None => {
+                // Cut sphere of free inflation: find x with V_mem(x) = vm (decreasing in x).
+                let f = |x: f64| {
+                    let a2 = geometric::contact_radius(eta, x).powi(2);
+                    (vm - geometric::compressed_volume(eta, x), PI * a2)
+                };
+                let x = newton_bracketed(f, 0.0, eta, 1e-14);
+                Ok(((eta - x) * rr).min(delta))
+            }
+            Some(t) => {
+                let tab = &t.contact;
+                let (d_lo, _) = tab.depth_range();
+                let (_, a_hi) = tab.radius_range();
+                let target = (pressure / s).ln();
+                // At fixed D: contact radius with p(D, a) = P; then the volume misfit in D.
+                let a_at = |d: f64| {
+                    let h = |a: f64| {
+                        let c = tab.eval(d, a);
+                        (c.p.ln() - target, c.p_a / c.p)
+                    };
+                    if h(a_hi).0 < 0.0 {
+                        a_hi
+                    } else {
+                        newton_bracketed(h, 0.0, a_hi, 1e-13)
+                    }
+                };
+                let misfit = |d: f64| tab.eval(d, a_at(d)).v - vm;
+                let (mut lo, mut hi) = (d_lo, eta);
+                if misfit(lo) > 0.0 {
+                    return Err(MembraneError::OutOfTableRange {
+                        name: "D/R (estimated gap over radius)",
+                        value: lo,
+                        min: d_lo,
+                        max: eta,
+                    });
+                }
+                for _ in 0..80 {
+                    let mid = 0.5 * (lo + hi);
+                    if misfit(mid) > 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                Ok((0.5 * (lo + hi) * rr).min(delta))
+            }
+        }
+    }
+}
+
+/// An actuator with its air charge: carries the relief-valve venting and the leak over time.
+#[derive(Debug, Clone)]
+pub struct PneumaticActuator {
+    /// The actuator.
+    pub actuator: Actuator,
+    /// Current air charge [m^3 at P_atm]; starts at V_atm.
+    pub gas_volume: f64,
+    /// Total air vented by the relief valve so far [m^3 at P_atm].
+    pub vented: f64,
+    /// Total air lost by leaking so far [m^3 at P_atm].
+    pub leaked: f64,
+}
+
+impl PneumaticActuator {
+    /// Fresh actuator with the nominal charge.
+    pub fn new(actuator: Actuator) -> Self {
+        let gas_volume = actuator.nominal_gas();
+        Self {
+            actuator,
+            gas_volume,
+            vented: 0.0,
+            leaked: 0.0,
+        }
+    }
+
+    /// Lose air through the leak for `dt` seconds (leak rate in kg/s, Section 5-4-4 fault study).
+    pub fn leak(&mut self, dt: f64) -> Result<(), MembraneError> {
+        non_negative("dt", dt)?;
+        let lost = (self.actuator.params.leak_rate * dt / AIR_DENSITY_ATM).min(self.gas_volume * 0.999);
+        self.gas_volume -= lost;
+        self.leaked += lost;
+        Ok(())
+    }
+
+    /// Evaluate at input u with the contact surface `gap` [m] from the clamp plane; if the relief
+    /// valve opens the vented air is removed from the charge.
+    pub fn update(&mut self, u: f64, gap: f64) -> Result<ActuatorState, MembraneError> {
+        let st = self.actuator.state_at_gap(u, gap, self.gas_volume)?;
+        if st.relief_open {
+            self.vented += self.gas_volume - st.gas_volume;
+            self.gas_volume = st.gas_volume;
+        }
+        Ok(st)
+    }
+}
