@@ -228,7 +228,7 @@ mod tests {
     #[test]
     fn reals_round_trip_through_debug_formatting() {
         for x in [
-            0.1,
+            0.1f64,
             1.0 / 3.0,
             0.30000000000000004,
             1e-300,

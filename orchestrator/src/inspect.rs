@@ -9,9 +9,14 @@ use modeldesc::{ModelDescription, VariableType};
 
 use crate::import::{causality_str, real_display_unit, real_unit, variability_str, BaseType};
 
-/// Python's `str()` of a float: shortest round-trip digits, `.0` on whole numbers.
+/// A number as it is usually spelled in a modelDescription.xml (FMPy prints the attribute
+/// text): shortest round-trip digits, no `.0` on whole numbers, exponent only when far from 1.
 fn py_float(x: f64) -> String {
-    format!("{x:?}")
+    if x == 0.0 || (1e-4..1e15).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
 }
 
 fn start_text(var: &modeldesc::ScalarVariable) -> String {
@@ -109,14 +114,14 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
         let _ = writeln!(s);
         let _ = writeln!(s, "Default Experiment");
         let _ = writeln!(s);
-        // FMPy prints each entry only if it is truthy (so a 0.0 start time is not shown).
+        // FMPy prints each attribute that is present (its test is on the attribute text).
         for (label, v) in [
             ("Start Time", ex.start_time),
             ("Stop Time", ex.stop_time),
             ("Tolerance", ex.tolerance),
             ("Step Size", ex.step_size),
         ] {
-            if let Some(v) = v.filter(|v| *v != 0.0) {
+            if let Some(v) = v {
                 let _ = writeln!(s, "  {label:<18} {}", py_float(v));
             }
         }

@@ -8,3 +8,7 @@ pub mod csvio;
 pub mod import;
 pub mod inspect;
 pub mod simulate;
+
+// Owned by the "system" engineer: SSP system structure and scenario tables.
+pub mod scenario;
+pub mod system;

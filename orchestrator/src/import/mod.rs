@@ -243,6 +243,13 @@ impl Extracted {
             column: None,
             message: format!("not UTF-8 ({e})"),
         })?;
+        // FMI 3.0 (or 1.0) descriptions have another schema: say which version it is before
+        // the 2.0 reader trips over it.
+        if let Some(found) = sniff_fmi_version(&xml) {
+            if found != "2.0" {
+                return Err(ImportError::FmiVersion { found });
+            }
+        }
         let md = ModelDescription::from_xml(&xml).map_err(|e| ImportError::Xml {
             line: e.line,
             column: e.column,
@@ -476,6 +483,17 @@ pub(crate) fn lookup_real<'a>(
     Ok(var)
 }
 
+/// The `fmiVersion` attribute of the root element, found by a plain text scan.
+fn sniff_fmi_version(xml: &str) -> Option<String> {
+    let start = xml.find("<fmiModelDescription")?;
+    let tag = &xml[start..start + xml[start..].find('>')?];
+    let at = tag.find("fmiVersion")? + "fmiVersion".len();
+    let rest = tag[at..].trim_start().strip_prefix('=')?.trim_start();
+    let quote = rest.chars().next().filter(|c| *c == '"' || *c == '\'')?;
+    let body = &rest[1..];
+    Some(body[..body.find(quote)?].to_string())
+}
+
 /// `file:///` URI of an absolute path, percent-encoding what is not unreserved.
 fn file_uri(path: &Path) -> String {
     let mut uri = String::from("file://");
@@ -606,5 +624,30 @@ fn last(m: &Option<String>) -> String {
     match m {
         Some(m) => format!(" (last FMU log message: {m})"),
         None => String::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fmi_version_is_sniffed_from_the_root_tag() {
+        let x =
+            "<?xml version=\"1.0\"?>\n<fmiModelDescription\n  fmiVersion = '3.0' modelName=\"m\">";
+        assert_eq!(sniff_fmi_version(x).as_deref(), Some("3.0"));
+        assert_eq!(
+            sniff_fmi_version("<fmiModelDescription fmiVersion=\"2.0\"/>").as_deref(),
+            Some("2.0")
+        );
+        assert_eq!(sniff_fmi_version("<other/>"), None);
+    }
+
+    #[test]
+    fn file_uris_percent_encode_unsafe_bytes() {
+        assert_eq!(
+            file_uri(Path::new("/tmp/a b/resources")),
+            "file:///tmp/a%20b/resources"
+        );
     }
 }
