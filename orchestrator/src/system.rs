@@ -216,7 +216,10 @@ impl ParameterValue {
 impl fmt::Display for ParameterValue {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ParameterValue::Real { value, unit: Some(u) } => write!(f, "{value} {u}"),
+            ParameterValue::Real {
+                value,
+                unit: Some(u),
+            } => write!(f, "{value} {u}"),
             ParameterValue::Real { value, unit: None } => write!(f, "{value}"),
             ParameterValue::Integer(v) => write!(f, "{v}"),
             ParameterValue::Boolean(v) => write!(f, "{v}"),
@@ -229,8 +232,10 @@ impl SystemStructure {
     /// Reads and parses an `.ssd` file; component sources resolve against its folder.
     pub fn load(path: impl AsRef<Path>) -> Result<SystemStructure, SsdError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SsdError::Io { file: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SsdError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
         SystemStructure::parse(&text, path)
     }
 
@@ -250,7 +255,10 @@ impl SystemStructure {
 
     /// The FMU file of a component: its `source` resolved against the `.ssd`'s folder.
     pub fn fmu_path(&self, component: &Component) -> PathBuf {
-        let source = component.source.strip_prefix("file:").unwrap_or(&component.source);
+        let source = component
+            .source
+            .strip_prefix("file:")
+            .unwrap_or(&component.source);
         self.base_dir.join(source)
     }
 
@@ -271,7 +279,11 @@ impl Component {
 
     /// The bound value of parameter `name` (the last binding wins, as in SSP).
     pub fn parameter(&self, name: &str) -> Option<&ParameterValue> {
-        self.parameters.iter().rev().find(|p| p.name == name).map(|p| &p.value)
+        self.parameters
+            .iter()
+            .rev()
+            .find(|p| p.name == name)
+            .map(|p| &p.value)
     }
 }
 
@@ -303,11 +315,25 @@ fn end_name(element: Option<&str>, connector: &str) -> String {
 #[derive(Debug, Error)]
 pub enum SsdError {
     #[error("{}: cannot read the system structure: {source}", file.display())]
-    Io { file: PathBuf, source: std::io::Error },
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}:{line}:{column}: malformed XML: {message}", file.display())]
-    Xml { file: PathBuf, line: usize, column: usize, message: String },
+    Xml {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
     #[error("{}:{line}:{column}: <{element}>: {message}", file.display())]
-    Invalid { file: PathBuf, line: usize, column: usize, element: String, message: String },
+    Invalid {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        element: String,
+        message: String,
+    },
 }
 
 /// A parsed XML element, namespaces resolved. Only unprefixed attributes are kept
@@ -323,7 +349,10 @@ struct Node {
 
 impl Node {
     fn attr(&self, name: &str) -> Option<&str> {
-        self.attrs.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
+        self.attrs
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.as_str())
     }
 }
 
@@ -358,7 +387,12 @@ impl<'a> Ctx<'a> {
 
     fn xml_error(&self, offset: u64, message: impl fmt::Display) -> SsdError {
         let (line, column) = self.line_col(offset as usize);
-        SsdError::Xml { file: self.file.to_path_buf(), line, column, message: message.to_string() }
+        SsdError::Xml {
+            file: self.file.to_path_buf(),
+            line,
+            column,
+            message: message.to_string(),
+        }
     }
 
     /// Parses the whole document into a tree of [`Node`]s.
@@ -398,7 +432,12 @@ impl<'a> Ctx<'a> {
         root.ok_or_else(|| self.xml_error(0, "no root element"))
     }
 
-    fn attach(&self, stack: &mut [Node], root: &mut Option<Node>, node: Node) -> Result<(), SsdError> {
+    fn attach(
+        &self,
+        stack: &mut [Node],
+        root: &mut Option<Node>,
+        node: Node,
+    ) -> Result<(), SsdError> {
         match stack.last_mut() {
             Some(parent) => parent.children.push(node),
             None if root.is_none() => *root = Some(node),
@@ -416,13 +455,26 @@ impl<'a> Ctx<'a> {
     ) -> Result<Node, SsdError> {
         let qname = String::from_utf8_lossy(start.name().as_ref()).into_owned();
         let local = String::from_utf8_lossy(start.local_name().as_ref()).into_owned();
-        let mut node = Node { qname, ns: None, local, attrs: Vec::new(), children: Vec::new(), offset };
+        let mut node = Node {
+            qname,
+            ns: None,
+            local,
+            attrs: Vec::new(),
+            children: Vec::new(),
+            offset,
+        };
         node.ns = match ns {
             Ok(ns) => ns,
-            Err(prefix) => return Err(self.invalid(&node, format!("namespace prefix `{prefix}` is not declared"))),
+            Err(prefix) => {
+                return Err(self.invalid(
+                    &node,
+                    format!("namespace prefix `{prefix}` is not declared"),
+                ))
+            }
         };
         for attr in start.attributes() {
-            let attr = attr.map_err(|e| self.invalid(&node, format!("malformed attribute: {e}")))?;
+            let attr =
+                attr.map_err(|e| self.invalid(&node, format!("malformed attribute: {e}")))?;
             let (attr_ns, _) = reader.resolve_attribute(attr.key);
             let key = String::from_utf8_lossy(attr.key.as_ref()).into_owned();
             if !matches!(attr_ns, ResolveResult::Unbound) || key.starts_with("xmlns") {
@@ -458,24 +510,32 @@ impl<'a> Ctx<'a> {
         match found.as_slice() {
             [] => Ok(None),
             [one] => Ok(Some(one)),
-            [_, second, ..] => Err(self.invalid(second, format!("more than one <{local}> in <{}>", node.qname))),
+            [_, second, ..] => Err(self.invalid(
+                second,
+                format!("more than one <{local}> in <{}>", node.qname),
+            )),
         }
     }
 
     fn wrong_ns(&self, node: &Node, expected: &str) -> SsdError {
         let found = node.ns.as_deref().unwrap_or("no namespace");
-        self.invalid(node, format!("namespace is {found}; SSP 1.0 requires {expected}"))
+        self.invalid(
+            node,
+            format!("namespace is {found}; SSP 1.0 requires {expected}"),
+        )
     }
 
     fn req_attr<'n>(&self, node: &'n Node, name: &str) -> Result<&'n str, SsdError> {
-        node.attr(name).ok_or_else(|| self.invalid(node, format!("missing attribute `{name}`")))
+        node.attr(name)
+            .ok_or_else(|| self.invalid(node, format!("missing attribute `{name}`")))
     }
 
     fn f64_attr(&self, node: &Node, name: &str) -> Result<Option<f64>, SsdError> {
         node.attr(name)
             .map(|v| {
-                parse_xs_double(v)
-                    .ok_or_else(|| self.invalid(node, format!("attribute `{name}`: `{v}` is not a number")))
+                parse_xs_double(v).ok_or_else(|| {
+                    self.invalid(node, format!("attribute `{name}`: `{v}` is not a number"))
+                })
             })
             .transpose()
     }
@@ -514,16 +574,24 @@ impl<'a> Ctx<'a> {
         let mut components = Vec::new();
         if let Some(elements) = self.kid(system, NS_SSD, "Elements")? {
             if let Some(nested) = self.kids(elements, NS_SSD, "System")?.first() {
-                return Err(self.invalid(nested, "nested systems are not supported; flatten the system"));
+                return Err(self.invalid(
+                    nested,
+                    "nested systems are not supported; flatten the system",
+                ));
             }
-            if let Some(sig) = self.kids(elements, NS_SSD, "SignalDictionaryReference")?.first() {
+            if let Some(sig) = self
+                .kids(elements, NS_SSD, "SignalDictionaryReference")?
+                .first()
+            {
                 return Err(self.invalid(sig, "signal dictionaries are not supported"));
             }
             let mut seen = HashSet::new();
             for c in self.kids(elements, NS_SSD, "Component")? {
                 let component = self.component(c)?;
                 if !seen.insert(component.name.clone()) {
-                    return Err(self.invalid(c, format!("a second component called `{}`", component.name)));
+                    return Err(
+                        self.invalid(c, format!("a second component called `{}`", component.name))
+                    );
                 }
                 components.push(component);
             }
@@ -539,7 +607,11 @@ impl<'a> Ctx<'a> {
             description_name,
             version,
             file: self.file.to_path_buf(),
-            base_dir: self.file.parent().map(Path::to_path_buf).unwrap_or_default(),
+            base_dir: self
+                .file
+                .parent()
+                .map(Path::to_path_buf)
+                .unwrap_or_default(),
             connectors,
             components,
             connections,
@@ -552,7 +624,10 @@ impl<'a> Ctx<'a> {
         let source = self.req_attr(node, "source")?.to_string();
         if let Some(t) = node.attr("type") {
             if t != FMU_MIME_TYPE {
-                return Err(self.invalid(node, format!("component type `{t}` is not supported; only FMUs ({FMU_MIME_TYPE})")));
+                return Err(self.invalid(
+                    node,
+                    format!("component type `{t}` is not supported; only FMUs ({FMU_MIME_TYPE})"),
+                ));
             }
         }
         let connectors = self.connectors(node)?;
@@ -562,12 +637,20 @@ impl<'a> Ctx<'a> {
                 self.binding(b, &mut parameters)?;
             }
         }
-        Ok(Component { name, source, connectors, parameters, line: self.line(node) })
+        Ok(Component {
+            name,
+            source,
+            connectors,
+            parameters,
+            line: self.line(node),
+        })
     }
 
     fn connectors(&self, node: &Node) -> Result<Vec<Connector>, SsdError> {
         let mut out: Vec<Connector> = Vec::new();
-        let Some(list) = self.kid(node, NS_SSD, "Connectors")? else { return Ok(out) };
+        let Some(list) = self.kid(node, NS_SSD, "Connectors")? else {
+            return Ok(out);
+        };
         for c in self.kids(list, NS_SSD, "Connector")? {
             let name = self.req_attr(c, "name")?.to_string();
             let kind_s = self.req_attr(c, "kind")?;
@@ -577,11 +660,15 @@ impl<'a> Ctx<'a> {
             let mut data_type = None;
             for t in &c.children {
                 let dt = match t.local.as_str() {
-                    "Real" => DataType::Real { unit: t.attr("unit").map(str::to_string) },
+                    "Real" => DataType::Real {
+                        unit: t.attr("unit").map(str::to_string),
+                    },
                     "Integer" => DataType::Integer,
                     "Boolean" => DataType::Boolean,
                     "String" => DataType::String,
-                    "Enumeration" => DataType::Enumeration { name: t.attr("name").map(str::to_string) },
+                    "Enumeration" => DataType::Enumeration {
+                        name: t.attr("name").map(str::to_string),
+                    },
                     "Binary" => DataType::Binary,
                     _ => continue,
                 };
@@ -589,20 +676,30 @@ impl<'a> Ctx<'a> {
                     return Err(self.wrong_ns(t, NS_SSC));
                 }
                 if data_type.is_some() {
-                    return Err(self.invalid(t, format!("connector `{name}` has more than one type")));
+                    return Err(
+                        self.invalid(t, format!("connector `{name}` has more than one type"))
+                    );
                 }
                 data_type = Some(dt);
             }
             if out.iter().any(|o| o.name == name) {
                 return Err(self.invalid(c, format!("a second connector called `{name}`")));
             }
-            out.push(Connector { name, kind, data_type });
+            out.push(Connector {
+                name,
+                kind,
+                data_type,
+            });
         }
         Ok(out)
     }
 
     fn connection(&self, node: &Node) -> Result<Connection, SsdError> {
-        if let Some(t) = node.children.iter().find(|t| t.local.ends_with("Transformation")) {
+        if let Some(t) = node
+            .children
+            .iter()
+            .find(|t| t.local.ends_with("Transformation"))
+        {
             return Err(self.invalid(t, "connection transformations are not supported"));
         }
         Ok(Connection {
@@ -626,11 +723,17 @@ impl<'a> Ctx<'a> {
             .kid(node, NS_SSD, "ParameterValues")?
             .ok_or_else(|| self.invalid(node, "missing <ssd:ParameterValues>"))?;
         for set in self.kids(values, NS_SSV, "ParameterSet")? {
-            let Some(params) = self.kid(set, NS_SSV, "Parameters")? else { continue };
+            let Some(params) = self.kid(set, NS_SSV, "Parameters")? else {
+                continue;
+            };
             for p in self.kids(params, NS_SSV, "Parameter")? {
                 let name = format!("{prefix}{}", self.req_attr(p, "name")?);
                 let value = self.parameter_value(p, &name)?;
-                out.push(Parameter { name, value, line: self.line(p) });
+                out.push(Parameter {
+                    name,
+                    value,
+                    line: self.line(p),
+                });
             }
         }
         Ok(())
@@ -639,7 +742,10 @@ impl<'a> Ctx<'a> {
     fn parameter_value(&self, p: &Node, name: &str) -> Result<ParameterValue, SsdError> {
         let mut value = None;
         for v in &p.children {
-            if !matches!(v.local.as_str(), "Real" | "Integer" | "Boolean" | "String" | "Enumeration" | "Binary") {
+            if !matches!(
+                v.local.as_str(),
+                "Real" | "Integer" | "Boolean" | "String" | "Enumeration" | "Binary"
+            ) {
                 continue;
             }
             if v.ns.as_deref() != Some(NS_SSV) {
@@ -649,13 +755,16 @@ impl<'a> Ctx<'a> {
                 return Err(self.invalid(v, format!("parameter `{name}` has more than one value")));
             }
             let raw = self.req_attr(v, "value")?;
-            let bad = |what: &str| self.invalid(v, format!("parameter `{name}`: `{raw}` is not {what}"));
+            let bad =
+                |what: &str| self.invalid(v, format!("parameter `{name}`: `{raw}` is not {what}"));
             value = Some(match v.local.as_str() {
                 "Real" => ParameterValue::Real {
                     value: parse_xs_double(raw).ok_or_else(|| bad("a number"))?,
                     unit: v.attr("unit").map(str::to_string),
                 },
-                "Integer" => ParameterValue::Integer(raw.trim().parse().map_err(|_| bad("an integer"))?),
+                "Integer" => {
+                    ParameterValue::Integer(raw.trim().parse().map_err(|_| bad("an integer"))?)
+                }
                 "Boolean" => ParameterValue::Boolean(match raw.trim() {
                     "true" | "1" => true,
                     "false" | "0" => false,
@@ -663,11 +772,19 @@ impl<'a> Ctx<'a> {
                 }),
                 "String" => ParameterValue::String(raw.to_string()),
                 other => {
-                    return Err(self.invalid(v, format!("parameter `{name}`: ssv:{other} values are not supported")))
+                    return Err(self.invalid(
+                        v,
+                        format!("parameter `{name}`: ssv:{other} values are not supported"),
+                    ))
                 }
             });
         }
-        value.ok_or_else(|| self.invalid(p, format!("parameter `{name}` has no ssv:Real/Integer/Boolean/String value")))
+        value.ok_or_else(|| {
+            self.invalid(
+                p,
+                format!("parameter `{name}` has no ssv:Real/Integer/Boolean/String value"),
+            )
+        })
     }
 }
 
@@ -685,7 +802,12 @@ fn parse_xs_double(s: &str) -> Option<f64> {
         "INF" | "+INF" => Some(f64::INFINITY),
         "-INF" => Some(f64::NEG_INFINITY),
         "NaN" => Some(f64::NAN),
-        t if t.eq_ignore_ascii_case("inf") || t.eq_ignore_ascii_case("nan") || t.contains("inity") => None,
+        t if t.eq_ignore_ascii_case("inf")
+            || t.eq_ignore_ascii_case("nan")
+            || t.contains("inity") =>
+        {
+            None
+        }
         t => t.parse().ok(),
     }
 }
@@ -750,13 +872,23 @@ impl fmt::Display for End {
 #[derive(Debug, Clone, PartialEq)]
 pub enum LinkProblem {
     /// The start or end names a component the system does not have.
-    UnknownComponent { element: String },
+    UnknownComponent {
+        element: String,
+    },
     /// The start or end names a variable the component's FMU does not have.
-    UnknownVariable { element: String, variable: String },
+    UnknownVariable {
+        element: String,
+        variable: String,
+    },
     /// The start or end is not declared in the component's `ssd:Connectors`.
-    UndeclaredConnector { element: String, connector: String },
+    UndeclaredConnector {
+        element: String,
+        connector: String,
+    },
     /// A system-level end names a connector the system does not declare.
-    UnknownSystemConnector { connector: String },
+    UnknownSystemConnector {
+        connector: String,
+    },
     /// The start is not an output, parameter or calculated parameter.
     StartNotOutput,
     /// The end is not an input or parameter.
@@ -768,12 +900,17 @@ pub enum LinkProblem {
 impl fmt::Display for LinkProblem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LinkProblem::UnknownComponent { element } => write!(f, "the system has no component `{element}`"),
+            LinkProblem::UnknownComponent { element } => {
+                write!(f, "the system has no component `{element}`")
+            }
             LinkProblem::UnknownVariable { element, variable } => {
                 write!(f, "the FMU of `{element}` has no variable `{variable}`")
             }
             LinkProblem::UndeclaredConnector { element, connector } => {
-                write!(f, "`{connector}` is not declared in the ssd:Connectors of `{element}`")
+                write!(
+                    f,
+                    "`{connector}` is not declared in the ssd:Connectors of `{element}`"
+                )
             }
             LinkProblem::UnknownSystemConnector { connector } => {
                 write!(f, "the system declares no connector `{connector}`")
@@ -804,10 +941,18 @@ impl fmt::Display for BindingProblem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             BindingProblem::UnknownVariable => f.write_str("the FMU has no such variable"),
-            BindingProblem::NotAParameter(c) => write!(f, "the variable is not a parameter (causality {c})"),
-            BindingProblem::TypeMismatch(value, var) => write!(f, "a {value} value for a {var} variable"),
+            BindingProblem::NotAParameter(c) => {
+                write!(f, "the variable is not a parameter (causality {c})")
+            }
+            BindingProblem::TypeMismatch(value, var) => {
+                write!(f, "a {value} value for a {var} variable")
+            }
             BindingProblem::UnitMismatch(value, var) => {
-                write!(f, "value in {value}, variable in {}", var.as_deref().unwrap_or("no unit"))
+                write!(
+                    f,
+                    "value in {value}, variable in {}",
+                    var.as_deref().unwrap_or("no unit")
+                )
             }
         }
     }
@@ -821,15 +966,33 @@ pub enum ConnectionError {
     #[error("component `{component}`: no model description was loaded for it")]
     NoModelDescription { component: String },
     #[error("{start} -> {end}: {problem}")]
-    Link { start: End, end: End, problem: LinkProblem, line: usize },
+    Link {
+        start: End,
+        end: End,
+        problem: LinkProblem,
+        line: usize,
+    },
     #[error("input {input} is fed by {} connections: from {}", sources.len(), sources.join(", "))]
     InputFedTwice { input: String, sources: Vec<String> },
     #[error("component `{component}`: connector `{connector}` is declared ({declared}) but the FMU has it as ({actual})")]
-    ConnectorMismatch { component: String, connector: String, declared: String, actual: VariableInfo },
+    ConnectorMismatch {
+        component: String,
+        connector: String,
+        declared: String,
+        actual: VariableInfo,
+    },
     #[error("component `{component}`: connector `{connector}` is declared but the FMU has no such variable")]
-    ConnectorNotInFmu { component: String, connector: String },
+    ConnectorNotInFmu {
+        component: String,
+        connector: String,
+    },
     #[error("component `{component}`: parameter binding `{parameter}` = {value}: {problem}")]
-    Binding { component: String, parameter: String, value: ParameterValue, problem: BindingProblem },
+    Binding {
+        component: String,
+        parameter: String,
+        value: ParameterValue,
+        problem: BindingProblem,
+    },
 }
 
 /// Checks the system against the model descriptions of its FMUs (keyed by component name)
@@ -844,14 +1007,21 @@ pub fn check(
     for c in &system.components {
         let path = system.fmu_path(c);
         if !path.is_file() {
-            errors.push(ConnectionError::MissingFmu { component: c.name.clone(), path });
+            errors.push(ConnectionError::MissingFmu {
+                component: c.name.clone(),
+                path,
+            });
         } else if !fmus.contains_key(&c.name) {
-            errors.push(ConnectionError::NoModelDescription { component: c.name.clone() });
+            errors.push(ConnectionError::NoModelDescription {
+                component: c.name.clone(),
+            });
         }
     }
 
     for c in &system.components {
-        let Some(md) = fmus.get(&c.name) else { continue };
+        let Some(md) = fmus.get(&c.name) else {
+            continue;
+        };
         for conn in &c.connectors {
             match md.variable_by_name(&conn.name) {
                 None => errors.push(ConnectionError::ConnectorNotInFmu {
@@ -884,11 +1054,25 @@ pub fn check(
     }
 
     for conn in &system.connections {
-        let (start, start_problems) = resolve_end(system, fmus, conn.start_element.as_deref(), &conn.start_connector);
-        let (end, end_problems) = resolve_end(system, fmus, conn.end_element.as_deref(), &conn.end_connector);
-        let mut problems: Vec<LinkProblem> = start_problems.into_iter().chain(end_problems).collect();
+        let (start, start_problems) = resolve_end(
+            system,
+            fmus,
+            conn.start_element.as_deref(),
+            &conn.start_connector,
+        );
+        let (end, end_problems) = resolve_end(
+            system,
+            fmus,
+            conn.end_element.as_deref(),
+            &conn.end_connector,
+        );
+        let mut problems: Vec<LinkProblem> =
+            start_problems.into_iter().chain(end_problems).collect();
         if let Some(s) = &start.variable {
-            if !matches!(s.causality, Causality::Output | Causality::Parameter | Causality::CalculatedParameter) {
+            if !matches!(
+                s.causality,
+                Causality::Output | Causality::Parameter | Causality::CalculatedParameter
+            ) {
                 problems.push(LinkProblem::StartNotOutput);
             }
         }
@@ -905,7 +1089,12 @@ pub fn check(
             }
         }
         for problem in problems {
-            errors.push(ConnectionError::Link { start: start.clone(), end: end.clone(), problem, line: conn.line });
+            errors.push(ConnectionError::Link {
+                start: start.clone(),
+                end: end.clone(),
+                problem,
+                line: conn.line,
+            });
         }
     }
 
@@ -933,16 +1122,24 @@ fn resolve_end(
     element: Option<&str>,
     connector: &str,
 ) -> (End, Vec<LinkProblem>) {
-    let mut end = End { element: element.map(str::to_string), connector: connector.to_string(), variable: None };
+    let mut end = End {
+        element: element.map(str::to_string),
+        connector: connector.to_string(),
+        variable: None,
+    };
     let mut problems = Vec::new();
     match element {
         None => {
             if !system.connectors.iter().any(|c| c.name == connector) {
-                problems.push(LinkProblem::UnknownSystemConnector { connector: connector.to_string() });
+                problems.push(LinkProblem::UnknownSystemConnector {
+                    connector: connector.to_string(),
+                });
             }
         }
         Some(element) => match system.component(element) {
-            None => problems.push(LinkProblem::UnknownComponent { element: element.to_string() }),
+            None => problems.push(LinkProblem::UnknownComponent {
+                element: element.to_string(),
+            }),
             Some(component) => {
                 if let Some(md) = fmus.get(element) {
                     match md.variable_by_name(connector) {
@@ -955,7 +1152,9 @@ fn resolve_end(
                 }
                 // Only worth saying when the FMU does have the variable; otherwise the
                 // missing variable is the one thing to fix.
-                if end.variable.is_some() && !component.connectors.is_empty() && component.connector(connector).is_none()
+                if end.variable.is_some()
+                    && !component.connectors.is_empty()
+                    && component.connector(connector).is_none()
                 {
                     problems.push(LinkProblem::UndeclaredConnector {
                         element: element.to_string(),
@@ -973,7 +1172,10 @@ fn connector_disagrees(conn: &Connector, actual: &VariableInfo) -> Option<String
     let kind_ok = conn.kind.causality().is_none_or(|c| c == actual.causality);
     let (type_ok, unit_ok) = match &conn.data_type {
         None => (true, true),
-        Some(dt) => (dt.type_name() == actual.type_name, dt.type_name() != "Real" || dt.unit() == actual.unit.as_deref()),
+        Some(dt) => (
+            dt.type_name() == actual.type_name,
+            dt.type_name() != "Real" || dt.unit() == actual.unit.as_deref(),
+        ),
     };
     if kind_ok && type_ok && unit_ok {
         return None;
@@ -991,21 +1193,27 @@ fn connector_disagrees(conn: &Connector, actual: &VariableInfo) -> Option<String
 }
 
 fn binding_problem(md: &ModelDescription, p: &Parameter) -> Option<BindingProblem> {
-    let Some(v) = md.variable_by_name(&p.name) else { return Some(BindingProblem::UnknownVariable) };
+    let Some(v) = md.variable_by_name(&p.name) else {
+        return Some(BindingProblem::UnknownVariable);
+    };
     if v.causality != Causality::Parameter {
         return Some(BindingProblem::NotAParameter(v.causality));
     }
     let var_type = v.var_type.type_name();
     // An ssv:Integer may set an FMI Enumeration (its value is the item's integer).
     let type_ok = p.value.type_name() == var_type
-        || (matches!(p.value, ParameterValue::Integer(_)) && matches!(v.var_type, VariableType::Enumeration { .. }));
+        || (matches!(p.value, ParameterValue::Integer(_))
+            && matches!(v.var_type, VariableType::Enumeration { .. }));
     if !type_ok {
         return Some(BindingProblem::TypeMismatch(p.value.type_name(), var_type));
     }
     if let ParameterValue::Real { unit: Some(u), .. } = &p.value {
         let var_unit = md.unit_of(v);
         if var_unit != Some(u.as_str()) {
-            return Some(BindingProblem::UnitMismatch(u.clone(), var_unit.map(str::to_string)));
+            return Some(BindingProblem::UnitMismatch(
+                u.clone(),
+                var_unit.map(str::to_string),
+            ));
         }
     }
     None
@@ -1018,7 +1226,10 @@ mod tests {
     #[test]
     fn line_and_column_of_offsets() {
         // Expected by counting by hand: offset 4 is the 'c' on line 2, column 2.
-        let ctx = Ctx { file: Path::new("x.ssd"), text: "ab\nxcd\n" };
+        let ctx = Ctx {
+            file: Path::new("x.ssd"),
+            text: "ab\nxcd\n",
+        };
         assert_eq!(ctx.line_col(0), (1, 1));
         assert_eq!(ctx.line_col(4), (2, 2));
     }
