@@ -22,9 +22,9 @@
 //!
 //! Everything is SI (m, rad, N) and pure: no I/O, no global state.
 
-//pub mod actuator;
+pub mod actuator;
 pub mod chain;
-//pub mod equilibrium;
+pub mod equilibrium;
 //pub mod lower_neck;
 //pub mod mesh;
 pub mod neck;

@@ -262,7 +262,7 @@ impl HeadNeck {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::pose::vee;
     use nalgebra::Matrix3;

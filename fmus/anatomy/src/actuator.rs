@@ -1,0 +1,478 @@
+//! The eight membrane actuators: where they sit (Section 5-2, Table 5-2, Fig. 5-3), which link
+//! they press on, their compression `x(q, u)` (Eq. 6-32) with its gradient (Eq. 6-34) and
+//! Hessian, and the [`ActuatorLaw`] trait through which a membrane model supplies force and
+//! stiffness.
+//!
+//! # Layout (device frame = body frame at zero body offset, Fig. 6-2)
+//! Order: `A1-, A2-, A3-, A1+, A2+, A3+, A4, A5`: the six side actuators first (the thesis'
+//! `S_N = [I_6 0]` selects them, Section 7-3-2), the `-` side at `x < 0` as printed in Table 5-2
+//! pushing along +x, the `+` side mirrored in x pushing along -x; then the back pair pushing
+//! along +z (anterior).
+//! * A1 `u = [-0.067 0.100 -0.010]`, A2 `u = [-0.075 0.222 -0.029]` (Table 5-2).
+//! * A3 "against the temples" has no printed position. It must realise wrench `W4` of Table 5-1
+//!   (an x-force at a point offset in both y and z from `W1`'s), so that the three side
+//!   actuators span `f_x`, `m_y`, `m_z` (LR translation, roll about the CC axis, yaw...
+//!   see the test). Chosen: `u = [-0.065 0.200 0.060]`: 100 mm above and 70 mm anterior of A1,
+//!   at the temple (anterior of the ear, at eye level), on the surface of the parametric head.
+//! * A4 `u = [0 0.135 -0.065]`, A5 `u = [0 0.236 -0.065]`, `r = [0 0 1]` (Table 5-2).
+//!
+//! # The back pair and Fig. 5-3
+//! Fig. 5-3 gives `theta1 = 18.8 deg` and `theta2 = 12.5 deg` and says the equilibrium was
+//! found "where both actuators are horizontally aligned". We read it as: the actuation axes
+//! are horizontal (`r = [0 0 1]`, as Table 5-2 prints), and the angles are the inclinations of
+//! the curved contact surface (the back of the head and the nape) at the contact points, i.e.
+//! the direction of the contact force on a curved surface. The moment arms identify them:
+//! `L1 = 59.5 mm` is A5's height above the CoG of Table 5-2 (236 - 176 mm) and `L2 = 41.3 mm`
+//! is A4's height below it (176 - 135 mm); so `theta1, F1 = 17.8 N` belong to A5 and
+//! `theta2, F2 = 26.5 N` to A4, and both act on the head. The point-contact compression of
+//! Eq. (6-32) (used by the thesis' simulations and here) directs the force from the membrane's
+//! sphere centre to the contact point, so it does not see the surface inclination; the ray
+//! cast ([`crate::mesh`]) reports the surface normal at each contact for a contact model that
+//! does.
+//!
+//! # Which link each actuator presses on
+//! Decided from the heights: A1 (y = 100 mm) lies between the C3-C2 joint (79.6 mm) and C2
+//! (112 mm): link C2. A2, A3, A5 are on the head: skull. A4 (y = 135 mm, above the occipital
+//! condyle at 123.5 mm) presses on the occiput/nape just above the C1-skull joint: skull (this
+//! is also what the rigid-head balance of Eq. (5-8) assumes). With the mesh the link follows
+//! from the surface that the ray hits.
+//!
+//! # Base plates
+//! The thesis gives points on the axes, not the membrane base plates `p_mu`. We place each base
+//! plate on its axis 25 mm outside the Table 5-2 point, `p_mu = u - 0.025 r`, fixed to the
+//! device (so `J_mu = 0` in Eq. 6-34). This is an assumption (it sets the strokes).
+
+use crate::chain::ChainState;
+use crate::neck::Link;
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector5};
+use serde::{Deserialize, Serialize};
+
+/// Number of actuators.
+pub const COUNT: usize = 8;
+/// A value per actuator, in the order of [`Actuator::ALL`].
+pub type PerActuator = SVector<f64, COUNT>;
+
+/// The actuators, in the order of the thesis' input vector `u^m` (Section 7-3-2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Actuator {
+    A1Neg,
+    A2Neg,
+    A3Neg,
+    A1Pos,
+    A2Pos,
+    A3Pos,
+    A4,
+    A5,
+}
+
+impl Actuator {
+    /// All actuators in order.
+    pub const ALL: [Actuator; COUNT] = [
+        Actuator::A1Neg,
+        Actuator::A2Neg,
+        Actuator::A3Neg,
+        Actuator::A1Pos,
+        Actuator::A2Pos,
+        Actuator::A3Pos,
+        Actuator::A4,
+        Actuator::A5,
+    ];
+
+    /// Position in [`Actuator::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Name as used in messages and variables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Actuator::A1Neg => "a1_neg",
+            Actuator::A2Neg => "a2_neg",
+            Actuator::A3Neg => "a3_neg",
+            Actuator::A1Pos => "a1_pos",
+            Actuator::A2Pos => "a2_pos",
+            Actuator::A3Pos => "a3_pos",
+            Actuator::A4 => "a4",
+            Actuator::A5 => "a5",
+        }
+    }
+}
+
+/// Where an actuator sits in the device (device frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Placement {
+    /// Actuation axis `r_0` (unit), pointing from the base plate towards the head.
+    pub axis: Vector3<f64>,
+    /// A point `u` on the axis near the head surface (Table 5-2).
+    pub point: Vector3<f64>,
+    /// Base plate `p_mu` of the membrane on the axis (device-fixed).
+    pub base: Vector3<f64>,
+    /// The link it presses on when no mesh decides it.
+    pub link: Link,
+}
+
+/// Distance of the base plate outside the Table 5-2 point (assumption, see the module note).
+pub const BASE_STANDOFF: f64 = 0.025;
+/// A3's chosen point (see the module note).
+pub const A3_POINT: Vector3<f64> = Vector3::new(-0.065, 0.200, 0.060);
+
+/// The layout of Table 5-2 with the choices of the module note.
+pub fn thesis_layout() -> [Placement; COUNT] {
+    let side = |p: [f64; 3], link: Link, sign: f64| {
+        let point = Vector3::new(sign * p[0], p[1], p[2]);
+        let axis = Vector3::new(-sign, 0.0, 0.0);
+        Placement {
+            axis,
+            point,
+            base: point - BASE_STANDOFF * axis,
+            link,
+        }
+    };
+    let back = |p: [f64; 3]| {
+        let point = Vector3::from(p);
+        let axis = Vector3::z();
+        Placement {
+            axis,
+            point,
+            base: point - BASE_STANDOFF * axis,
+            link: Link::Skull,
+        }
+    };
+    let a1 = [-0.067, 0.100, -0.010];
+    let a2 = [-0.075, 0.222, -0.029];
+    let a3 = [A3_POINT.x, A3_POINT.y, A3_POINT.z];
+    [
+        side(a1, Link::C2, 1.0),
+        side(a2, Link::Skull, 1.0),
+        side(a3, Link::Skull, 1.0),
+        side(a1, Link::C2, -1.0),
+        side(a2, Link::Skull, -1.0),
+        side(a3, Link::Skull, -1.0),
+        back([0.0, 0.135, -0.065]),
+        back([0.0, 0.236, -0.065]),
+    ]
+}
+
+/// An actuator as the equilibrium sees it, everything in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActuatorGeometry {
+    /// Base plate `p_mu` (body frame; fixed).
+    pub base: Vector3<f64>,
+    /// Original actuation axis `r_0` (body frame; changed only by the couch/body pose).
+    pub axis: Vector3<f64>,
+    /// Link carrying the contact point `p_nu`.
+    pub link: Link,
+    /// Contact point `p_nu` in reference coordinates of its link (its place at `q = 0`).
+    pub contact: Vector3<f64>,
+}
+
+impl ActuatorGeometry {
+    /// Geometry from a placement when the head is at `q = 0` and the body is not offset: the
+    /// contact is the Table 5-2 point itself.
+    pub fn nominal(p: &Placement) -> Self {
+        ActuatorGeometry {
+            base: p.base,
+            axis: p.axis,
+            link: p.link,
+            contact: p.point,
+        }
+    }
+}
+
+/// Nominal geometry of all eight actuators ([`ActuatorGeometry::nominal`] of the thesis layout).
+pub fn nominal_geometry() -> [ActuatorGeometry; COUNT] {
+    thesis_layout().map(|p| ActuatorGeometry::nominal(&p))
+}
+
+/// How an actuator's force, stiffness and inflation depend on its compression `x` and its
+/// input `u`. The law holds the current inputs; the equilibrium asks it at the current
+/// compressions. A full membrane model (Section 5-5) or its linearisation at the current
+/// compression (force, stiffness, `delta`, `R0`) can implement it.
+pub trait ActuatorLaw {
+    /// Force `F(x, u)` (Eq. 5-13), N, pushing the head away from the membrane; 0 without
+    /// contact (`x <= 0`).
+    fn force(&self, a: Actuator, x: f64) -> f64;
+    /// Stiffness `k = dF/dx` (Eq. 5-14), N/m.
+    fn stiffness(&self, a: Actuator, x: f64) -> f64;
+    /// Deflection during free inflation `delta(u)`, m.
+    fn free_deflection(&self, a: Actuator) -> f64;
+    /// Radius of the free-inflation sphere `R0(u)` (Eq. 5-9), m.
+    fn sphere_radius(&self, a: Actuator) -> f64;
+    /// Derivatives with respect to the actuator's own input `u` (for `d q_eq / d u`).
+    fn input_sensitivity(&self, a: Actuator, x: f64) -> InputSensitivity;
+}
+
+/// Derivatives of a law with respect to its input `u` at fixed compression `x`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct InputSensitivity {
+    /// `dF/du` at fixed `x`, N.
+    pub force: f64,
+    /// `d delta / du`, m.
+    pub free_deflection: f64,
+    /// `d R0 / du`, m.
+    pub sphere_radius: f64,
+}
+
+/// A test law: a linear spring in compression, `F = k x` for `x > 0` (0 otherwise), on a
+/// membrane of undeformed radius `R` whose free deflection is `delta = u delta_max` and whose
+/// free-inflation sphere has the radius of Eq. (5-9), `R0 = (R/2)(eta + 1/eta)`,
+/// `eta = delta/R`. Not the thesis' membrane: a stand-in with the same interface and a real
+/// dependence on `u` (through `delta` and `R0`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LinearSpring {
+    /// Inputs `u` in `[0, 1]`.
+    pub input: PerActuator,
+    /// Spring rate `k`, N/m.
+    pub rate: PerActuator,
+    /// `delta_max`: free deflection at `u = 1`, m.
+    pub max_deflection: PerActuator,
+    /// Undeformed membrane radius `R`, m.
+    pub radius: PerActuator,
+}
+
+/// Minimum actuator stiffness, 7.75 kN/m (Table 5-5's constraint, Section 5-4-2).
+pub const MIN_STIFFNESS: f64 = 7.75e3;
+/// Preload of a side actuator, 15 N (Section 5-4-2).
+pub const SIDE_PRELOAD: f64 = 15.0;
+/// Preload of a back actuator, `F_g / 2 = 21.4 N` (Section 5-4-2).
+pub const BACK_PRELOAD: f64 = 21.4;
+
+impl LinearSpring {
+    /// Every actuator at the rate of the thesis' minimum stiffness (7.75 kN/m, Section 5-4-2)
+    /// on a 30 mm membrane (inside the 20-50 mm design range of Table 5-5) with a 50 mm
+    /// maximum free deflection (test values), all at input `u`.
+    pub fn uniform(u: f64) -> Self {
+        LinearSpring {
+            input: PerActuator::repeat(u),
+            rate: PerActuator::repeat(MIN_STIFFNESS),
+            max_deflection: PerActuator::repeat(0.05),
+            radius: PerActuator::repeat(0.03),
+        }
+    }
+
+    /// Inputs that give each actuator the force `force[i]` at the stroke `stroke[i]`
+    /// (for a contact on the axis, `x = delta - stroke`, Eq. 6-33).
+    pub fn with_preload(mut self, stroke: &PerActuator, force: &PerActuator) -> Self {
+        for i in 0..COUNT {
+            self.input[i] = (stroke[i] + force[i] / self.rate[i]) / self.max_deflection[i];
+        }
+        self
+    }
+
+    /// The nominal preloads of Section 5-4-2 (15 N side, 21.4 N back) at the nominal stroke
+    /// ([`BASE_STANDOFF`]).
+    pub fn nominal() -> Self {
+        let mut f = PerActuator::repeat(SIDE_PRELOAD);
+        f[6] = BACK_PRELOAD;
+        f[7] = BACK_PRELOAD;
+        Self::uniform(0.5).with_preload(&PerActuator::repeat(BASE_STANDOFF), &f)
+    }
+}
+
+impl ActuatorLaw for LinearSpring {
+    fn force(&self, a: Actuator, x: f64) -> f64 {
+        self.rate[a.index()] * x.max(0.0)
+    }
+    fn stiffness(&self, a: Actuator, x: f64) -> f64 {
+        if x > 0.0 {
+            self.rate[a.index()]
+        } else {
+            0.0
+        }
+    }
+    fn free_deflection(&self, a: Actuator) -> f64 {
+        self.input[a.index()] * self.max_deflection[a.index()]
+    }
+    fn sphere_radius(&self, a: Actuator) -> f64 {
+        let r = self.radius[a.index()];
+        let d = self.free_deflection(a);
+        0.5 * (d + r * r / d) // Eq. (5-9)
+    }
+    fn input_sensitivity(&self, a: Actuator, _x: f64) -> InputSensitivity {
+        let i = a.index();
+        let r = self.radius[i];
+        let d = self.free_deflection(a);
+        let dd = self.max_deflection[i];
+        InputSensitivity {
+            force: 0.0,
+            free_deflection: dd,
+            sphere_radius: 0.5 * (1.0 - r * r / (d * d)) * dd,
+        }
+    }
+}
+
+/// The compression of one actuator and its derivatives at one configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Compression {
+    /// Contact point `p_nu(q)`, body frame.
+    pub contact: Vector3<f64>,
+    /// Sphere centre `p_0 = p_mu + (delta - R0) r_0` (Fig. 6-4).
+    pub centre: Vector3<f64>,
+    /// Unit vector from the sphere centre to the contact point: the direction of the force on
+    /// the head.
+    pub normal: Vector3<f64>,
+    /// Distance `|p_nu - p_0|`.
+    pub distance: f64,
+    /// Compression `x = R0 - |p_nu - p_0|` (Eq. 6-32).
+    pub compression: f64,
+    /// Stroke `d = (p_nu - p_mu) . r_0`: distance of the contact from the base plate along the
+    /// axis (Fig. 6-4); negative means the head is behind the base plate (infeasible).
+    pub stroke: f64,
+    /// `dx/dq` (Eq. 6-34 with `J_mu = 0`: the base plate is device-fixed).
+    pub gradient: Vector5<f64>,
+    /// `d2x/dq2`, through the kinematic Hessian.
+    pub hessian: SMatrix<f64, 5, 5>,
+    /// Jacobian of the contact point, `[0 I] J_nu`.
+    pub contact_jacobian: SMatrix<f64, 3, 5>,
+}
+
+/// Compression `x(q, u)` of Eq. (6-32), its gradient (Eq. 6-34) and Hessian
+/// `d2x/dq2 = -(J^T (I - n n^T) J / |d| + sum_c n_c d2p_c/dq2)`.
+pub fn compression(
+    state: &ChainState<5>,
+    g: &ActuatorGeometry,
+    free_deflection: f64,
+    sphere_radius: f64,
+) -> Compression {
+    let k = g.link.index();
+    let p = state.point(k, &g.contact);
+    let j6 = state.jacobian_at(k, &p);
+    let j: SMatrix<f64, 3, 5> = j6.fixed_rows::<3>(3).into_owned();
+    let centre = g.base + (free_deflection - sphere_radius) * g.axis;
+    let d = p - centre;
+    let rho = d.norm();
+    let n = d / rho;
+    let gradient = -(j.transpose() * n);
+    let proj = Matrix3::identity() - n * n.transpose();
+    let mut hessian = -(j.transpose() * proj * j) / rho;
+    let hess = state.hessian_from_jacobian(&j6);
+    for a in 0..5 {
+        for b in 0..5 {
+            hessian[(a, b)] -= n.dot(&hess.position(a, b));
+        }
+    }
+    Compression {
+        contact: p,
+        centre,
+        normal: n,
+        distance: rho,
+        compression: sphere_radius - rho,
+        stroke: (p - g.base).dot(&g.axis),
+        gradient,
+        hessian,
+        contact_jacobian: j,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::neck::{Coordinates, HeadNeck};
+    use nalgebra::{Matrix3, Rotation3};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn side_actuators_span_force_x_and_moments_y_z() {
+        // Table 5-1/5-2: W = [u x r, r] for r = x. The three side actuators A1..A3 must give
+        // independent (f_x, m_y, m_z), i.e. they span W1, W2, W4 (Eq. 5-7).
+        let l = thesis_layout();
+        let rows: Vec<Vector3<f64>> = (0..3)
+            .map(|i| {
+                let m = l[i].point.cross(&l[i].axis);
+                Vector3::new(l[i].axis.x, m.y, m.z)
+            })
+            .collect();
+        let w = Matrix3::from_rows(&[
+            rows[0].transpose(),
+            rows[1].transpose(),
+            rows[2].transpose(),
+        ]);
+        let det = w.determinant();
+        assert!(det.abs() > 1e-4, "side wrenches are dependent: det {det}");
+    }
+
+    #[test]
+    fn all_eight_wrenches_have_rank_5_and_no_cc_force() {
+        // Eq. (5-6): rank of the constraint space = 5; no actuator pushes along y (Eq. 5-3).
+        let l = thesis_layout();
+        let mut w = SMatrix::<f64, 8, 6>::zeros();
+        for (i, p) in l.iter().enumerate() {
+            let m = p.point.cross(&p.axis);
+            w.fixed_view_mut::<1, 3>(i, 0).copy_from(&m.transpose());
+            w.fixed_view_mut::<1, 3>(i, 3)
+                .copy_from(&p.axis.transpose());
+            assert_eq!(p.axis.y, 0.0);
+        }
+        let sv = w.svd(false, false).singular_values;
+        let rank = sv.iter().filter(|s| **s > 1e-9 * sv.max()).count();
+        assert_eq!(rank, 5, "{sv:?}");
+    }
+
+    #[test]
+    fn compression_on_axis_is_eq_6_33() {
+        // On the axis and in contact, Eq. (6-32) reduces to x = delta - |p_nu - p_mu| (6-33).
+        let m = HeadNeck::thesis();
+        let s = m.forward(&Coordinates::zeros());
+        for g in nominal_geometry() {
+            let c = compression(&s, &g, 0.035, 0.03);
+            let e = 0.035 - (g.contact - g.base).norm();
+            assert!((c.compression - e).abs() < 1e-15);
+            assert!((c.stroke - BASE_STANDOFF).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn compression_derivatives_match_central_differences() {
+        // Expected: central differences (h = 1e-6) of x(q) and of the analytic gradient, at 100
+        // random configurations, with the axis tilted so that the general case of (6-32) is hit.
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(632);
+        let tilt = Rotation3::from_euler_angles(0.1, -0.2, 0.15);
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for _ in 0..100 {
+            let q = crate::neck::tests::random_q(&mut rng);
+            for g0 in nominal_geometry() {
+                let g = ActuatorGeometry {
+                    axis: tilt * g0.axis,
+                    ..g0
+                };
+                let c = compression(&m.forward(&q), &g, 0.035, 0.04);
+                for i in 0..5 {
+                    let mut qp = q;
+                    let mut qm = q;
+                    qp[i] += h;
+                    qm[i] -= h;
+                    let cp = compression(&m.forward(&qp), &g, 0.035, 0.04);
+                    let cm = compression(&m.forward(&qm), &g, 0.035, 0.04);
+                    let dx = (cp.compression - cm.compression) / (2.0 * h);
+                    worst = worst.max((c.gradient[i] - dx).abs());
+                    // Relative to the size of the column: near the sphere centre d2x/dq2 grows
+                    // like 1/|p_nu - p_0|.
+                    let dg = (cp.gradient - cm.gradient) / (2.0 * h);
+                    worst = worst.max((c.hessian.column(i) - dg).abs().max() / (1.0 + dg.amax()));
+                }
+            }
+        }
+        eprintln!("largest relative compression-derivative deviation: {worst:e}");
+        assert!(worst < 1e-7, "{worst:e}");
+    }
+
+    #[test]
+    fn test_law_sensitivities_match_differences() {
+        // Expected: central differences in u of delta(u) and R0(u) (Eq. 5-9).
+        let a = Actuator::A2Neg;
+        let h = 1e-6;
+        let law = LinearSpring::uniform(0.7);
+        let mut lp = law;
+        let mut lm = law;
+        lp.input[a.index()] += h;
+        lm.input[a.index()] -= h;
+        let s = law.input_sensitivity(a, 0.01);
+        let dd = (lp.free_deflection(a) - lm.free_deflection(a)) / (2.0 * h);
+        let dr = (lp.sphere_radius(a) - lm.sphere_radius(a)) / (2.0 * h);
+        assert!((s.free_deflection - dd).abs() < 1e-8);
+        assert!((s.sphere_radius - dr).abs() < 1e-8);
+    }
+}

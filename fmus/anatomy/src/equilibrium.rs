@@ -1,0 +1,716 @@
+//! Static equilibrium by the principle of minimum total potential energy (Section 6-3).
+//!
+//! `Pi(q, u) = 1/2 q^T K q + sum_i U_i(x_i(q, u)) - f_g'^T p_cog(q) - M . theta(q)`
+//! (Eqs. 6-21..6-38, with an external moment `M` on the skull for fixation studies, Table 7-4).
+//! The equilibrium `q_eq(u)` solves `grad Pi = 0` (Eq. 6-24); it is found by Levenberg-Marquardt
+//! on the residual `grad Pi` with the analytic Hessian of `Pi` (Eq. 6-25), which includes the
+//! `d2x/dq2` terms through the kinematic Hessian.
+//!
+//! Data flow: [`Problem`] (model, actuator geometry in the body frame, an [`ActuatorLaw`],
+//! [`Loads`]) -> [`Problem::evaluate`] at `q` (gradient, Hessian, actuator states) ->
+//! [`Problem::solve`] -> [`Equilibrium`] -> [`Problem::input_sensitivity`] (`d q_eq / d u`,
+//! Eq. 7-18), [`Problem::force_sensitivity`] (`N_k`, Eq. 7-27), [`Problem::load_balance`]
+//! (an independent check by statics).
+//!
+//! # Sign of the actuator energy
+//! Eq. (6-31) writes `dU/dx = -F`. With `F > 0` the force that pushes the head away from the
+//! membrane and `x` the compression (growing as the head moves into the membrane), the stored
+//! energy grows with `x`: `dU/dx = +F`, so the actuator's generalised force is
+//! `-F dx/dq = F J^T n` (force `F n` at the contact, `n` from the sphere centre to the contact).
+//! We use the physical sign.
+//!
+//! # The external moment
+//! A constant moment is not a conservative load (the angular velocity is not the derivative
+//! of any angle vector), so `-M . theta` only defines its virtual work `-M^T J_omega dq`. Its
+//! contribution to the residual Jacobian, `-(a_i x a_j) . M` for `i < j`, is not symmetric: with
+//! `M != 0` the returned `hessian` is the Jacobian of the residual and its symmetric part is
+//! what a positive-definiteness check should use.
+
+use crate::actuator::{compression, Actuator, ActuatorGeometry, ActuatorLaw, PerActuator, COUNT};
+use crate::neck::{Coordinates, HeadNeck, Link};
+use nalgebra::{Matrix3, Matrix5, Rotation3, SMatrix, Vector3, Vector5};
+
+/// `d q_eq / d u^m` (Eq. 7-18).
+pub type InputSensitivity = SMatrix<f64, 5, COUNT>;
+
+/// External loads on the head.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Loads {
+    /// Gravity on the head in the body frame, `f_g' = R f_g` (Eqs. 6-26, 6-36), N.
+    pub gravity: Vector3<f64>,
+    /// External moment on the skull, body frame, N m (fixation studies, Table 7-4).
+    pub moment: Vector3<f64>,
+}
+
+impl Loads {
+    /// Gravity of Eq. (6-36) for a level couch, no moment.
+    pub fn supine(model: &HeadNeck) -> Self {
+        Loads {
+            gravity: model.gravity_force(),
+            moment: Vector3::zeros(),
+        }
+    }
+
+    /// Gravity rotated by `r` (Eq. 6-26: `f_g' = R f_g`); `r` takes world vectors into the body
+    /// frame, i.e. it is the inverse of the body's (couch's) orientation in the world.
+    pub fn rotated(model: &HeadNeck, r: &Rotation3<f64>) -> Self {
+        Loads {
+            gravity: r * model.gravity_force(),
+            moment: Vector3::zeros(),
+        }
+    }
+}
+
+/// Settings of the solver. Defaults: residual tolerance `1e-11` (N and N m), 100 iterations,
+/// initial Marquardt damping `1e-8`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Converged when every component of `grad Pi` is below this (N for the two prismatic
+    /// rows, N m for the three revolute rows).
+    pub tolerance: f64,
+    /// Maximum number of accepted steps.
+    pub max_iterations: usize,
+    /// Initial Marquardt damping (relative to the diagonal of `A^T A`).
+    pub initial_damping: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            tolerance: 1e-11,
+            max_iterations: 100,
+            initial_damping: 1e-8,
+        }
+    }
+}
+
+/// What went wrong in the equilibrium.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EquilibriumError {
+    #[error("{what} is not finite; check the inputs (q0, loads, actuator geometry, law outputs)")]
+    NotFinite { what: &'static str },
+    #[error("no equilibrium after {iterations} iterations: largest residual {residual:e} (N or N m); the actuators may not hold the head (too little compression) or the start is far off")]
+    NoConvergence { iterations: usize, residual: f64 },
+    #[error("actuator {actuator} is infeasible: the head is {depth:e} m behind its base plate (stroke < 0); place the head inside the device first (placement::place_head)")]
+    InfeasibleContact { actuator: &'static str, depth: f64 },
+    #[error(
+        "the Hessian of the potential is singular at the equilibrium; d q_eq / d u does not exist"
+    )]
+    Singular,
+}
+
+/// State of one actuator at a configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatorState {
+    /// Compression `x` (Eq. 6-32), m; `<= 0` means no contact.
+    pub compression: f64,
+    /// Force `F(x, u)`, N.
+    pub force: f64,
+    /// Stiffness `dF/dx`, N/m.
+    pub stiffness: f64,
+    /// Stroke (Fig. 6-4): distance of the contact from the base plate along the axis, m.
+    pub stroke: f64,
+    /// Contact point `p_nu`, body frame.
+    pub contact: Vector3<f64>,
+    /// Direction of the force on the head (unit).
+    pub direction: Vector3<f64>,
+    /// `dx/dq` (Eq. 6-34).
+    pub gradient: Vector5<f64>,
+}
+
+/// `grad Pi` and its Jacobian at one configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// `grad Pi` (Eq. 6-23).
+    pub gradient: Vector5<f64>,
+    /// `d grad Pi / dq` (Eq. 6-25); symmetric when the external moment is zero.
+    pub hessian: Matrix5<f64>,
+    /// Per actuator.
+    pub actuators: [ActuatorState; COUNT],
+}
+
+/// The equilibrium found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Equilibrium {
+    /// `q_eq(u)`.
+    pub q: Coordinates,
+    /// `grad Pi` at `q` (the residual).
+    pub residual: Vector5<f64>,
+    /// `d2 Pi / dq2` at `q`.
+    pub hessian: Matrix5<f64>,
+    /// Accepted Levenberg-Marquardt steps.
+    pub iterations: usize,
+    /// Actuator states at `q`.
+    pub actuators: [ActuatorState; COUNT],
+}
+
+impl Equilibrium {
+    /// Actuator forces, N.
+    pub fn forces(&self) -> PerActuator {
+        PerActuator::from_fn(|i, _| self.actuators[i].force)
+    }
+}
+
+/// Loads transmitted by each joint, computed by statics (forces and cross products at the
+/// contacts, independent of the Jacobians used by the gradient).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Balance {
+    /// For each joint: the external load on everything distal to it, projected on its axis
+    /// (N for prismatic, N m for revolute), minus the spring reaction `K_ii q_i`. Zero in
+    /// equilibrium.
+    pub joint_residual: Vector5<f64>,
+    /// Total external force on the moving links (actuators + gravity), N: what the body
+    /// (T1) and the CC constraint take up.
+    pub total_force: Vector3<f64>,
+    /// Total external moment about T1 (actuators + gravity + applied moment), N m.
+    pub total_moment: Vector3<f64>,
+}
+
+/// An equilibrium problem.
+pub struct Problem<'a, L: ActuatorLaw> {
+    pub model: &'a HeadNeck,
+    /// Actuator geometry in the body frame.
+    pub actuators: &'a [ActuatorGeometry; COUNT],
+    pub law: &'a L,
+    pub loads: Loads,
+}
+
+impl<'a, L: ActuatorLaw> Problem<'a, L> {
+    /// `grad Pi` and `d2 Pi/dq2` at `q` (Eqs. 6-29, 6-31, 6-34, 6-38).
+    pub fn evaluate(&self, q: &Coordinates) -> Evaluation {
+        let m = self.model;
+        let s = m.forward(q);
+        let k = m.stiffness_matrix();
+        // Joints, Eq. (6-29).
+        let mut gradient = k * q;
+        let mut hessian = k;
+        // Actuators, Eqs. (6-31), (6-34); Hessian k dx dx^T + F d2x.
+        let mut states = [ActuatorState {
+            compression: 0.0,
+            force: 0.0,
+            stiffness: 0.0,
+            stroke: 0.0,
+            contact: Vector3::zeros(),
+            direction: Vector3::zeros(),
+            gradient: Vector5::zeros(),
+        }; COUNT];
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let g = &self.actuators[i];
+            let c = compression(
+                &s,
+                g,
+                self.law.free_deflection(a),
+                self.law.sphere_radius(a),
+            );
+            let f = self.law.force(a, c.compression);
+            let kk = self.law.stiffness(a, c.compression);
+            gradient += f * c.gradient;
+            hessian += kk * c.gradient * c.gradient.transpose() + f * c.hessian;
+            states[i] = ActuatorState {
+                compression: c.compression,
+                force: f,
+                stiffness: kk,
+                stroke: c.stroke,
+                contact: c.contact,
+                direction: c.normal,
+                gradient: c.gradient,
+            };
+        }
+        // Gravity, Eq. (6-38): V = -f_g'^T p_cog.
+        let skull = Link::Skull.index();
+        let jc = s.jacobian(skull, &m.cog_reference());
+        let fg = self.loads.gravity;
+        gradient -= jc.fixed_rows::<3>(3).transpose() * fg;
+        let hc = s.hessian_from_jacobian(&jc);
+        for a in 0..5 {
+            for b in 0..5 {
+                hessian[(a, b)] -= fg.dot(&hc.position(a, b));
+            }
+        }
+        // External moment: virtual work M^T J_omega dq.
+        let mo = self.loads.moment;
+        if mo != Vector3::zeros() {
+            gradient -= jc.fixed_rows::<3>(0).transpose() * mo;
+            for j in 0..5 {
+                for i in 0..j {
+                    // d a_j / d q_i = a_i x a_j (i < j), zero for prismatic i.
+                    hessian[(j, i)] -= hc.angular_derivative(i, j).dot(&mo);
+                }
+            }
+        }
+        Evaluation {
+            gradient,
+            hessian,
+            actuators: states,
+        }
+    }
+
+    fn check_inputs(&self, q0: &Coordinates) -> Result<(), EquilibriumError> {
+        let finite3 = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
+        if !q0.iter().all(|x| x.is_finite()) {
+            return Err(EquilibriumError::NotFinite { what: "start q0" });
+        }
+        if !finite3(&self.loads.gravity) || !finite3(&self.loads.moment) {
+            return Err(EquilibriumError::NotFinite { what: "loads" });
+        }
+        for (i, g) in self.actuators.iter().enumerate() {
+            if !(finite3(&g.base) && finite3(&g.axis) && finite3(&g.contact)) {
+                return Err(EquilibriumError::NotFinite {
+                    what: "actuator geometry",
+                });
+            }
+            let a = Actuator::ALL[i];
+            if !(self.law.free_deflection(a).is_finite() && self.law.sphere_radius(a).is_finite()) {
+                return Err(EquilibriumError::NotFinite {
+                    what: "law: free deflection or sphere radius",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Solve `grad Pi = 0` from `q0` by Levenberg-Marquardt (Eq. 6-24), then check that every
+    /// contact is in front of its base plate.
+    pub fn solve(
+        &self,
+        q0: &Coordinates,
+        settings: &Settings,
+    ) -> Result<Equilibrium, EquilibriumError> {
+        self.check_inputs(q0)?;
+        let mut q = *q0;
+        let mut e = self.evaluate(&q);
+        let finite = |e: &Evaluation| {
+            e.gradient.iter().all(|x| x.is_finite()) && e.hessian.iter().all(|x| x.is_finite())
+        };
+        if !finite(&e) {
+            return Err(EquilibriumError::NotFinite {
+                what: "potential gradient at q0",
+            });
+        }
+        let mut mu = settings.initial_damping;
+        let mut iterations = 0;
+        while e.gradient.amax() >= settings.tolerance {
+            if iterations >= settings.max_iterations {
+                return Err(EquilibriumError::NoConvergence {
+                    iterations,
+                    residual: e.gradient.amax(),
+                });
+            }
+            let a = e.hessian;
+            let n = a.transpose() * a;
+            let rhs = -(a.transpose() * e.gradient);
+            let r0 = e.gradient.norm();
+            let mut accepted = false;
+            while mu < 1e12 {
+                let mut d = n;
+                for i in 0..5 {
+                    d[(i, i)] += mu * n[(i, i)].max(1e-12);
+                }
+                let step = match d.cholesky() {
+                    Some(c) => c.solve(&rhs),
+                    None => {
+                        mu = (mu * 10.0).max(1e-8);
+                        continue;
+                    }
+                };
+                let qn = q + step;
+                let en = self.evaluate(&qn);
+                if finite(&en) && en.gradient.norm() < r0 {
+                    q = qn;
+                    e = en;
+                    mu = (mu * 0.1).max(1e-15);
+                    accepted = true;
+                    break;
+                }
+                mu = (mu * 10.0).max(1e-8);
+            }
+            if !accepted {
+                return Err(EquilibriumError::NoConvergence {
+                    iterations,
+                    residual: e.gradient.amax(),
+                });
+            }
+            iterations += 1;
+        }
+        for (i, st) in e.actuators.iter().enumerate() {
+            if st.stroke < 0.0 {
+                return Err(EquilibriumError::InfeasibleContact {
+                    actuator: Actuator::ALL[i].name(),
+                    depth: -st.stroke,
+                });
+            }
+        }
+        Ok(Equilibrium {
+            q,
+            residual: e.gradient,
+            hessian: e.hessian,
+            iterations,
+            actuators: e.actuators,
+        })
+    }
+
+    /// `d2 Pi / dq du` (Eq. 6-25), column `i` for actuator `i`:
+    /// `(dF/du + k dx/du) dx/dq + F d(dx/dq)/du`, with `dx/du = R0' + (delta' - R0') n . r_0`
+    /// and `d(dx/dq)/du = -J^T (I - n n^T) dd/du / |d|`, `dd/du = -(delta' - R0') r_0`.
+    pub fn mixed_hessian(&self, q: &Coordinates) -> InputSensitivity {
+        let s = self.model.forward(q);
+        let mut b = InputSensitivity::zeros();
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let g = &self.actuators[i];
+            let c = compression(
+                &s,
+                g,
+                self.law.free_deflection(a),
+                self.law.sphere_radius(a),
+            );
+            let sens = self.law.input_sensitivity(a, c.compression);
+            let f = self.law.force(a, c.compression);
+            let k = self.law.stiffness(a, c.compression);
+            let dd_du = -(sens.free_deflection - sens.sphere_radius) * g.axis;
+            let dx_du = sens.sphere_radius - c.normal.dot(&dd_du);
+            let proj = Matrix3::identity() - c.normal * c.normal.transpose();
+            let dgrad_du = -(c.contact_jacobian.transpose() * (proj * dd_du)) / c.distance;
+            let col = (sens.force + k * dx_du) * c.gradient + f * dgrad_du;
+            b.set_column(i, &col);
+        }
+        b
+    }
+
+    /// `d q_eq / d u = -(d2Pi/dq2)^-1 d2Pi/dqdu` (implicit function theorem; Eq. 7-18).
+    pub fn input_sensitivity(
+        &self,
+        eq: &Equilibrium,
+    ) -> Result<InputSensitivity, EquilibriumError> {
+        let b = self.mixed_hessian(&eq.q);
+        let lu = eq.hessian.lu();
+        lu.solve(&(-b)).ok_or(EquilibriumError::Singular)
+    }
+
+    /// `N = dF/dq dq_eq/du + dF/du` (Eq. 7-27): how the actuator forces change with the inputs
+    /// once the head has settled.
+    pub fn force_sensitivity(
+        &self,
+        eq: &Equilibrium,
+        dq_du: &InputSensitivity,
+    ) -> SMatrix<f64, COUNT, COUNT> {
+        let s = self.model.forward(&eq.q);
+        let mut n = SMatrix::<f64, COUNT, COUNT>::zeros();
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let g = &self.actuators[i];
+            let c = compression(
+                &s,
+                g,
+                self.law.free_deflection(a),
+                self.law.sphere_radius(a),
+            );
+            let sens = self.law.input_sensitivity(a, c.compression);
+            let k = self.law.stiffness(a, c.compression);
+            let dd_du = -(sens.free_deflection - sens.sphere_radius) * g.axis;
+            let dx_du = sens.sphere_radius - c.normal.dot(&dd_du);
+            let row = k * c.gradient.transpose() * dq_du;
+            n.set_row(i, &row);
+            n[(i, i)] += sens.force + k * dx_du;
+        }
+        n
+    }
+
+    /// Statics check at `q`: for every joint, the load of all forces and moments acting
+    /// distal to it, projected on the joint's axis, minus its spring load (Section 6-3-1).
+    /// Uses the actuator forces `F n` at the contact points, gravity at the CoG and the
+    /// applied moment, with cross products about the current joint axes; no Jacobian.
+    pub fn load_balance(&self, q: &Coordinates) -> Balance {
+        let m = self.model;
+        let s = m.forward(q);
+        // (link, point of application, force) of every external force; the moment acts on the
+        // skull.
+        let mut forces: Vec<(usize, Vector3<f64>, Vector3<f64>)> = Vec::with_capacity(COUNT + 1);
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let g = &self.actuators[i];
+            let p = s.point(g.link.index(), &g.contact);
+            let centre =
+                g.base + (self.law.free_deflection(a) - self.law.sphere_radius(a)) * g.axis;
+            let d = p - centre;
+            let x = self.law.sphere_radius(a) - d.norm();
+            let f = self.law.force(a, x) * d.normalize();
+            forces.push((g.link.index(), p, f));
+        }
+        let skull = Link::Skull.index();
+        forces.push((
+            skull,
+            s.point(skull, &m.cog_reference()),
+            self.loads.gravity,
+        ));
+        let mut joint_residual = Vector5::zeros();
+        for j in 0..5 {
+            let mut load = 0.0;
+            for (link, p, f) in &forces {
+                if *link > j {
+                    load += if s.revolute[j] {
+                        s.direction[j].dot(&(p - s.axis_point[j]).cross(f))
+                    } else {
+                        s.direction[j].dot(f)
+                    };
+                }
+            }
+            if s.revolute[j] {
+                load += s.direction[j].dot(&self.loads.moment);
+            }
+            joint_residual[j] = load - m.stiffness[j] * q[j];
+        }
+        let total_force = forces.iter().map(|(_, _, f)| f).sum();
+        let total_moment = forces
+            .iter()
+            .map(|(_, p, f)| p.cross(f))
+            .sum::<Vector3<f64>>()
+            + self.loads.moment;
+        Balance {
+            joint_residual,
+            total_force,
+            total_moment,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actuator::{nominal_geometry, LinearSpring};
+
+    fn law() -> LinearSpring {
+        // Section 5-4-2's preloads (15 N side, 21.4 N back) with the inputs perturbed per
+        // actuator (+-0.01 in u = +-0.5 mm of free deflection, about +-4 N), so that the head
+        // is pushed off-centre in every direction.
+        let mut l = LinearSpring::nominal();
+        let d = [0.004, -0.006, 0.009, -0.01, 0.007, -0.003, 0.002, 0.008];
+        for i in 0..COUNT {
+            l.input[i] += d[i];
+        }
+        l
+    }
+
+    #[test]
+    fn equilibrium_with_the_test_law_is_stationary_positive_definite_and_balanced() {
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let eq = p
+            .solve(&Coordinates::zeros(), &Settings::default())
+            .unwrap();
+        eprintln!(
+            "q_eq = {:?}, residual {:e}, iterations {}",
+            eq.q.as_slice(),
+            eq.residual.amax(),
+            eq.iterations
+        );
+        assert!(eq.residual.amax() < 1e-9);
+        // Hessian of Pi positive definite (symmetric here: no applied moment).
+        assert!((eq.hessian - eq.hessian.transpose()).amax() < 1e-9);
+        let ev = eq.hessian.symmetric_eigenvalues();
+        eprintln!("Hessian eigenvalues {:?}", ev.as_slice());
+        assert!(ev.min() > 0.0, "{ev:?}");
+        // Independent statics: every joint transmits exactly its spring load (to 1e-9 N / N m).
+        let b = p.load_balance(&eq.q);
+        eprintln!("joint balance residual {:e}", b.joint_residual.amax());
+        assert!(b.joint_residual.amax() < 1e-9, "{:?}", b.joint_residual);
+        // The actuators carry gravity, F_g = 4.36 * 9.81 = 42.8 N (Section 6-3-3), less what the
+        // neck's AP spring takes (K22 q2); no AP force is left over.
+        let fg = 4.36 * 9.81;
+        let f_act: Vector3<f64> = eq.actuators.iter().map(|a| a.force * a.direction).sum();
+        eprintln!(
+            "actuator force sum {:?} N, K22 q2 = {} N",
+            f_act.as_slice(),
+            m.stiffness[1] * eq.q[1]
+        );
+        assert!((f_act.z - fg - m.stiffness[1] * eq.q[1]).abs() < 1e-9);
+        assert!((b.total_force.x - m.stiffness[0] * eq.q[0]).abs() < 1e-9);
+        for a in &eq.actuators {
+            assert!(a.compression > 0.0 && a.stroke > 0.0);
+        }
+    }
+
+    #[test]
+    fn equilibrium_with_an_applied_moment_is_balanced() {
+        // Table 7-4's moments, one at a time and in both senses: lateral bending 0.64 N m
+        // (about z), axial rotation 0.43 N m (about y); extension/flexion (about x) at 0.4 N m
+        // instead of Table 7-4's 1.30 N m: with the stand-in law (7.75 kN/m, 15/21.4 N
+        // preload, perturbed inputs) a back actuator loses contact from about 0.6 N m on and
+        // the head is then no longer held.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        for mo in [
+            Vector3::new(0.4, 0.0, 0.0),
+            Vector3::new(-0.4, 0.0, 0.0),
+            Vector3::new(0.0, 0.0, 0.64),
+            Vector3::new(0.0, 0.0, -0.64),
+            Vector3::new(0.0, 0.43, 0.0),
+            Vector3::new(0.0, -0.43, 0.0),
+        ] {
+            let p = Problem {
+                model: &m,
+                actuators: &geom,
+                law: &law,
+                loads: Loads {
+                    moment: mo,
+                    ..Loads::supine(&m)
+                },
+            };
+            let eq = match p.solve(&Coordinates::zeros(), &Settings::default()) {
+                Ok(eq) => eq,
+                Err(e) => panic!("moment {mo:?}: {e}"),
+            };
+            eprintln!("moment {:?}: q_eq {:?}", mo.as_slice(), eq.q.as_slice());
+            assert!(eq.residual.amax() < 1e-9);
+            let b = p.load_balance(&eq.q);
+            assert!(
+                b.joint_residual.amax() < 1e-9,
+                "{mo:?}: {:?}",
+                b.joint_residual
+            );
+            // The residual Jacobian matches central differences of the residual.
+            let h = 1e-7;
+            for i in 0..5 {
+                let mut qp = eq.q;
+                let mut qm = eq.q;
+                qp[i] += h;
+                qm[i] -= h;
+                let d = (p.evaluate(&qp).gradient - p.evaluate(&qm).gradient) / (2.0 * h);
+                assert!((eq.hessian.column(i) - d).amax() < 1e-6 * (1.0 + d.amax()));
+            }
+        }
+    }
+
+    #[test]
+    fn potential_hessian_matches_differences_of_the_gradient() {
+        // Expected: central differences (h = 1e-7) of the analytic gradient, random q.
+        use rand::SeedableRng;
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads {
+                gravity: Vector3::new(3.0, -5.0, -42.0),
+                moment: Vector3::zeros(),
+            },
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut worst: f64 = 0.0;
+        for _ in 0..20 {
+            let q = crate::neck::tests::random_q(&mut rng) * 0.2;
+            let e = p.evaluate(&q);
+            let h = 1e-7;
+            for i in 0..5 {
+                let mut qp = q;
+                let mut qm = q;
+                qp[i] += h;
+                qm[i] -= h;
+                let d = (p.evaluate(&qp).gradient - p.evaluate(&qm).gradient) / (2.0 * h);
+                worst = worst.max((e.hessian.column(i) - d).amax() / (1.0 + d.amax()));
+            }
+        }
+        assert!(worst < 1e-6, "{worst:e}");
+    }
+
+    #[test]
+    fn input_sensitivity_matches_resolving_at_perturbed_inputs() {
+        // Expected: central differences of q_eq(u) by re-solving (h = 1e-4 in u).
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law0 = law();
+        let settings = Settings {
+            tolerance: 1e-13,
+            ..Settings::default()
+        };
+        let solve = |l: &LinearSpring| {
+            Problem {
+                model: &m,
+                actuators: &geom,
+                law: l,
+                loads: Loads::supine(&m),
+            }
+            .solve(&Coordinates::zeros(), &settings)
+            .unwrap()
+        };
+        let eq = solve(&law0);
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law0,
+            loads: Loads::supine(&m),
+        };
+        let dq = p.input_sensitivity(&eq).unwrap();
+        let n = p.force_sensitivity(&eq, &dq);
+        let h = 1e-4;
+        let mut worst: f64 = 0.0;
+        let mut worst_n: f64 = 0.0;
+        for j in 0..COUNT {
+            let mut lp = law0;
+            let mut lm = law0;
+            lp.input[j] += h;
+            lm.input[j] -= h;
+            let (ep, em) = (solve(&lp), solve(&lm));
+            let fd = (ep.q - em.q) / (2.0 * h);
+            worst = worst.max((dq.column(j) - fd).amax());
+            let fdn = (ep.forces() - em.forces()) / (2.0 * h);
+            worst_n = worst_n.max((n.column(j) - fdn).amax());
+        }
+        // Relative to the largest entry (the re-solves are converged to 1e-13).
+        let (worst, worst_n) = (worst / dq.amax(), worst_n / n.amax());
+        eprintln!("relative deviation: dq/du {worst:e}, N {worst_n:e}");
+        assert!(worst < 1e-5, "{worst:e}");
+        assert!(worst_n < 1e-5, "{worst_n:e}");
+        // Eq. (7-18): rank(d q_eq / d u) = 5 (also with this stand-in law).
+        let sv = dq.svd(false, false).singular_values;
+        assert_eq!(
+            sv.iter().filter(|s| **s > 1e-9 * sv.max()).count(),
+            5,
+            "{sv:?}"
+        );
+    }
+
+    #[test]
+    fn bad_inputs_are_refused_with_the_reason() {
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let mut q = Coordinates::zeros();
+        q[2] = f64::NAN;
+        assert!(matches!(
+            p.solve(&q, &Settings::default()),
+            Err(EquilibriumError::NotFinite { .. })
+        ));
+        // Deflated membranes (u = 0.3: delta = 15 mm < 25 mm standoff) cannot hold the head:
+        // gravity pushes it back until it passes the back base plates.
+        let weak = LinearSpring::uniform(0.3);
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &weak,
+            loads: Loads::supine(&m),
+        };
+        let r = p.solve(&Coordinates::zeros(), &Settings::default());
+        assert!(
+            matches!(
+                r,
+                Err(EquilibriumError::InfeasibleContact { .. })
+                    | Err(EquilibriumError::NoConvergence { .. })
+            ),
+            "{r:?}"
+        );
+    }
+}
