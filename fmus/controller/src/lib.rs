@@ -1,1 +1,118 @@
-//! (in progress)
+//! The intrafraction controller of the adaptive head-and-neck immobilisation device (thesis Ch. 7).
+//!
+//! Each iteration of the alignment procedure (Fig. 7-1) the patient is measured by stereoscopic
+//! X-ray registration, the state is estimated, the model is linearised and one correction of the
+//! couch and of the eight membrane actuators is computed. Data flows through one step as
+//!
+//! ```text
+//! registration z_k (per ROI, maybe invalid/NaN) ──► fusion of repeats (Eqs. 7-12..7-15)
+//!        │                                               │
+//!        ▼                                               ▼
+//! extended Kalman filter (App. F, Eqs. 7-30..7-34)   observability (Eq. 7-10) ──► RepeatMeasurement
+//!        │
+//!        ▼
+//! linearisation A_k, B_k, C_k, D_k (Eq. 7-5) ──► M_k (Eqs. 7-19, 7-25), N_k (Eq. 7-27)
+//!        │
+//!        ▼
+//! constrained QP (Table 7-1, Eqs. 7-28, 7-29) or bounded least squares (Eq. 7-26 with bounds)
+//!        │
+//!        ▼
+//! safety layer (step limits, 0 <= u^m <= 1, F <= F_max, kill switch) ──► command u_{k+1}, Status
+//! ```
+//!
+//! The physics (equilibrium of the head and neck, membrane forces) is not in this crate: it is
+//! reached through the [`NominalModel`] trait, which the monolithic anatomy + membrane model
+//! implements. [`synthetic::LinearModel`] is an affine model with the thesis' structure, used
+//! by the tests and the benchmark.
+//!
+//! Units are SI throughout (rad, m, N); a pose is `[rx, ry, rz, tx, ty, tz]` (Eq. 6-8).
+
+pub mod control;
+pub mod controller;
+pub mod estimation;
+pub mod fusion;
+pub mod linear;
+pub mod model;
+pub mod observer;
+pub mod params;
+pub mod safety;
+pub mod synthetic;
+
+pub use control::{
+    bounded_least_squares, force_correction, minimum_norm_correction, KktResiduals, QpOutcome,
+    QpSolution, TrackingProblem,
+};
+pub use controller::{Controller, ControllerError, Observation, StepOutput};
+pub use estimation::{ObservabilityReport, ParameterEstimator};
+pub use fusion::RegistrationFusion;
+pub use linear::{force_sensitivity, Linearisation, NormalForm};
+pub use model::{Equilibrium, Forces, ModelError, NominalModel, ParametricModel, Roi};
+pub use observer::StateEstimator;
+pub use params::{Options, ParameterError, Settings};
+pub use safety::{Limits, Safety, SafetyReport, Status};
+
+use nalgebra::{SVector, Vector5, Vector6};
+
+/// Number of generalised coordinates of the neck model, `q` (Section 6-2).
+pub const JOINTS: usize = 5;
+/// Number of membrane actuators, `u^m` (Section 5-1).
+pub const ACTUATORS: usize = 8;
+/// Number of side actuators (three opposing pairs), selected by `S_N` (Eq. 7-29 text).
+pub const SIDE_ACTUATORS: usize = 6;
+/// Dimension of the state `x = [p^c, p^b, q]`, Eq. (7-1).
+pub const STATE_DIM: usize = 17;
+/// Dimension of the input `u = [u^c, u^m]`, Eq. (7-2).
+pub const INPUT_DIM: usize = 14;
+
+/// A pose `[rx, ry, rz, tx, ty, tz]` in rad and m, Eq. (6-8).
+pub type Pose = Vector6<f64>;
+/// Generalised coordinates of the neck `q` (2 prismatic in m, 3 revolute in rad), Section 6-2.
+pub type Joints = Vector5<f64>;
+/// One value per membrane actuator: piston inputs `u^m` in [0, 1] or forces in N.
+pub type Pistons = SVector<f64, ACTUATORS>;
+/// State `x = [p^c, p^b, q]`, Eq. (7-1).
+pub type State = SVector<f64, STATE_DIM>;
+/// Input `u = [u^c, u^m]`, Eq. (7-2).
+pub type Input = SVector<f64, INPUT_DIM>;
+
+/// Assemble the state of Eq. (7-1) from couch pose, body offset and joint coordinates.
+pub fn state(couch: &Pose, body: &Pose, q: &Joints) -> State {
+    let mut x = State::zeros();
+    x.fixed_rows_mut::<6>(0).copy_from(couch);
+    x.fixed_rows_mut::<6>(6).copy_from(body);
+    x.fixed_rows_mut::<5>(12).copy_from(q);
+    x
+}
+
+/// Couch pose `p^c` of a state.
+pub fn couch_of(x: &State) -> Pose {
+    x.fixed_rows::<6>(0).into_owned()
+}
+
+/// Body offset `p^b` of a state.
+pub fn body_of(x: &State) -> Pose {
+    x.fixed_rows::<6>(6).into_owned()
+}
+
+/// Joint coordinates `q` of a state.
+pub fn joints_of(x: &State) -> Joints {
+    x.fixed_rows::<5>(12).into_owned()
+}
+
+/// Assemble the input of Eq. (7-2) from couch command and piston inputs.
+pub fn input(couch: &Pose, pistons: &Pistons) -> Input {
+    let mut u = Input::zeros();
+    u.fixed_rows_mut::<6>(0).copy_from(couch);
+    u.fixed_rows_mut::<8>(6).copy_from(pistons);
+    u
+}
+
+/// Couch command `u^c` of an input.
+pub fn couch_command_of(u: &Input) -> Pose {
+    u.fixed_rows::<6>(0).into_owned()
+}
+
+/// Piston inputs `u^m` of an input.
+pub fn pistons_of(u: &Input) -> Pistons {
+    u.fixed_rows::<8>(6).into_owned()
+}

@@ -1,0 +1,138 @@
+//! Model personalisation between fractions: an extended Kalman filter over the patient
+//! parameters `theta`, Section 7-4, Eqs. (7-35)..(7-37).
+//!
+//! Per fraction l: predict `P <- P + Q_theta` (random walk, Eq. 7-36); update with the last
+//! X-ray measurement of the fraction through `y(x_hat_l, u_l, theta)` (Eq. 7-37), `H = dy/dtheta`.
+//! Each update also reports the observability of the parameters: the singular values of the
+//! noise-scaled Jacobian `R^-1/2 H` and, per parameter, the norm of its column (the thesis
+//! compares these: the head mass is ~2000x less observable than the neck length, Section 7-5-4).
+//! They depend on the parameters' units (m, kg); the ratio is only meaningful for those units.
+
+use nalgebra::{DMatrix, DVector, Matrix6};
+
+use crate::model::{ModelError, ParametricModel};
+use crate::{Input, Pose, State};
+
+/// Observability of the parameters from one measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservabilityReport {
+    /// Singular values of `R^-1/2 H`, descending.
+    pub singular_values: DVector<f64>,
+    /// `||R^-1/2 H e_i||` per parameter.
+    pub column_norms: DVector<f64>,
+    /// `sigma_max / sigma_min` (infinite if a parameter is unobservable).
+    pub condition: f64,
+}
+
+/// EKF over `theta`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterEstimator {
+    pub theta: DVector<f64>,
+    pub p: DMatrix<f64>,
+    pub q_theta: DMatrix<f64>,
+    pub r_roi: Matrix6<f64>,
+}
+
+impl ParameterEstimator {
+    pub fn new(
+        theta0: DVector<f64>,
+        p0: DMatrix<f64>,
+        q_theta: DMatrix<f64>,
+        r_roi: Matrix6<f64>,
+    ) -> Self {
+        Self {
+            theta: theta0,
+            p: p0,
+            q_theta,
+            r_roi,
+        }
+    }
+
+    /// One fraction: random-walk prediction and update with the final measurement `z` (valid
+    /// ROIs only) at the final estimate `x_hat` and input `u`.
+    pub fn update_fraction<M: ParametricModel + ?Sized>(
+        &mut self,
+        model: &M,
+        x_hat: &State,
+        u: &Input,
+        z: &[Pose],
+        valid: &[bool],
+    ) -> Result<ObservabilityReport, ModelError> {
+        self.p += &self.q_theta; // Eq. (7-36)
+        let used: Vec<usize> = (0..model.rois().len())
+            .filter(|&i| {
+                i < z.len()
+                    && valid.get(i).copied().unwrap_or(false)
+                    && z[i].iter().all(|v| v.is_finite())
+            })
+            .collect();
+        let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
+        let h = model
+            .parameter_jacobian(x_hat, u, &self.theta)?
+            .select_rows(&rows);
+        let report = observability(&h, &self.r_roi, used.len());
+        if used.is_empty() {
+            return Ok(report);
+        }
+        let y = model
+            .output_with_parameters(x_hat, u, &self.theta)?
+            .select_rows(&rows);
+        let mut zv = DVector::zeros(rows.len());
+        for (k, &i) in used.iter().enumerate() {
+            zv.rows_mut(6 * k, 6).copy_from(&z[i]);
+        }
+        let m = rows.len();
+        let mut r = DMatrix::zeros(m, m);
+        for k in 0..used.len() {
+            r.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&self.r_roi);
+        }
+        let ph = &self.p * h.transpose();
+        let s = &h * &ph + &r;
+        let chol = s.cholesky().ok_or_else(|| {
+            ModelError("parameter innovation covariance not positive definite".into())
+        })?;
+        let k = chol.solve(&ph.transpose()).transpose();
+        self.theta += &k * (zv - y);
+        let np = self.theta.len();
+        let ikh = DMatrix::identity(np, np) - &k * &h;
+        self.p = &ikh * &self.p * ikh.transpose() + &k * r * k.transpose();
+        self.p = (&self.p + self.p.transpose()) * 0.5;
+        Ok(report)
+    }
+}
+
+/// Observability of `theta` from `H` (6m x p) with per-ROI noise `r_roi`.
+pub fn observability(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> ObservabilityReport {
+    let p = h.ncols();
+    if n_used == 0 {
+        return ObservabilityReport {
+            singular_values: DVector::zeros(p),
+            column_norms: DVector::zeros(p),
+            condition: f64::INFINITY,
+        };
+    }
+    // R^-1/2 from the Cholesky factor: ||L^-1 h||^2 = h^T R^-1 h.
+    let l = r_roi
+        .cholesky()
+        .map(|c| c.l())
+        .unwrap_or_else(Matrix6::identity);
+    let mut scaled = h.clone();
+    for k in 0..n_used {
+        let block = h.rows(6 * k, 6).into_owned();
+        let solved = l.solve_lower_triangular(&block).unwrap_or(block);
+        scaled.rows_mut(6 * k, 6).copy_from(&solved);
+    }
+    let sv = scaled.clone().svd(false, false).singular_values;
+    let mut s: Vec<f64> = sv.iter().copied().collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    let condition = if s.last().copied().unwrap_or(0.0) > 0.0 {
+        s[0] / s[s.len() - 1]
+    } else {
+        f64::INFINITY
+    };
+    ObservabilityReport {
+        singular_values: DVector::from_vec(s),
+        column_norms: DVector::from_fn(p, |i, _| scaled.column(i).norm()),
+        condition,
+    }
+}

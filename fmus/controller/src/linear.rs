@@ -1,0 +1,213 @@
+//! The linearised system of Eq. (7-5), its controllability normal form (Eq. 7-19), the
+//! steady-state correction gain `M_k` (Eq. 7-25), the force sensitivity `N_k` (Eq. 7-27) and
+//! the observability test of Eqs. (7-9), (7-10).
+//!
+//! `A_k` is singular (`I - A_k` is not invertible, Eq. 7-6), so `M_k` is computed on the
+//! controllable subsystem. `T` comes from an SVD of `[B AB]` (Eq. 7-17): its left singular
+//! vectors with non-zero singular value span the controllable subspace. The structure is
+//! known (range `B` = all `p^c` and `q` directions when `rank dq/du^m = 5`, and `AB = 0`, so
+//! `A_11 = 0` and `M_k = C_k B_k + D_k`); [`Linearisation::steady_state_gain_structured`]
+//! evaluates that closed form, and a test checks the SVD route against it.
+
+use nalgebra::{DMatrix, SMatrix};
+
+use crate::model::{Equilibrium, Forces, ModelError, NominalModel};
+use crate::{Input, State, ACTUATORS, INPUT_DIM, STATE_DIM};
+
+/// `A_k, B_k, C_k, D_k` of Eqs. (7-5), (7-23).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearisation {
+    /// `df/dx` (17x17): `[0 0 0; 0 I 0; 0 dq_eq/dp^b 0]`.
+    pub a: SMatrix<f64, STATE_DIM, STATE_DIM>,
+    /// `df/du` (17x14): `[I 0; 0 0; dq_eq/du^c dq_eq/du^m]`.
+    pub b: SMatrix<f64, STATE_DIM, INPUT_DIM>,
+    /// `dg/dx` (6n x 17).
+    pub c: DMatrix<f64>,
+    /// `dg/du` (6n x 14), zero in Eq. (7-5).
+    pub d: DMatrix<f64>,
+}
+
+/// The controllability normal form `dz = T dx`, Eqs. (7-19), (7-20).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalForm {
+    /// Orthogonal `T` (17x17); its first `rank` rows span the controllable subspace.
+    pub t: SMatrix<f64, STATE_DIM, STATE_DIM>,
+    /// Number of controllable modes (11 for the thesis' structure).
+    pub rank: usize,
+    pub a11: DMatrix<f64>,
+    pub a12: DMatrix<f64>,
+    pub a21: DMatrix<f64>,
+    pub a22: DMatrix<f64>,
+    pub b1: DMatrix<f64>,
+    pub b2: DMatrix<f64>,
+    pub c1: DMatrix<f64>,
+    pub c2: DMatrix<f64>,
+}
+
+impl Linearisation {
+    /// Eq. (7-5) from the equilibrium Jacobians and the output Jacobian `C_k`.
+    pub fn from_jacobians(eq: &Equilibrium, c: DMatrix<f64>) -> Self {
+        let mut a = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
+        for i in 0..6 {
+            a[(6 + i, 6 + i)] = 1.0;
+        }
+        a.fixed_view_mut::<5, 6>(12, 6).copy_from(&eq.d_body);
+        let mut b = SMatrix::<f64, STATE_DIM, INPUT_DIM>::zeros();
+        for i in 0..6 {
+            b[(i, i)] = 1.0;
+        }
+        b.fixed_view_mut::<5, 6>(12, 0).copy_from(&eq.d_couch);
+        b.fixed_view_mut::<5, 8>(12, 6).copy_from(&eq.d_pistons);
+        let d = DMatrix::zeros(c.nrows(), INPUT_DIM);
+        Self { a, b, c, d }
+    }
+
+    /// Linearise the model at `(x, u)`, Eq. (7-5). The equilibrium Jacobians are evaluated at
+    /// `(u^c, p^b, u^m)` and `C_k` at `x`.
+    pub fn at<M: NominalModel + ?Sized>(
+        model: &M,
+        x: &State,
+        u: &Input,
+    ) -> Result<Self, ModelError> {
+        let eq = model.equilibrium(
+            &crate::couch_command_of(u),
+            &crate::body_of(x),
+            &crate::pistons_of(u),
+        )?;
+        Ok(Self::from_jacobians(&eq, model.output_jacobian(x, u)))
+    }
+
+    /// The controllability normal form from an SVD of `[B AB]` (Eq. 7-17): singular values
+    /// below `rank_tol * sigma_max` count as zero.
+    pub fn normal_form(&self, rank_tol: f64) -> NormalForm {
+        let ab = self.a * self.b;
+        let mut k = DMatrix::zeros(STATE_DIM, 2 * INPUT_DIM);
+        k.view_mut((0, 0), (STATE_DIM, INPUT_DIM))
+            .copy_from(&self.b);
+        k.view_mut((0, INPUT_DIM), (STATE_DIM, INPUT_DIM))
+            .copy_from(&ab);
+        // Left singular vectors of the 17x28 matrix: SVD of its 17x17 Gram matrix K K^T (same
+        // left vectors, squared singular values) keeps U square and full.
+        let gram = &k * k.transpose();
+        let eig = nalgebra::SymmetricEigen::new(gram);
+        let mut order: Vec<usize> = (0..STATE_DIM).collect();
+        order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+        let s_max = eig.eigenvalues[order[0]].max(0.0).sqrt();
+        let rank = order
+            .iter()
+            .filter(|&&i| eig.eigenvalues[i].max(0.0).sqrt() > rank_tol * s_max)
+            .count();
+        let mut t = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
+        for (row, &i) in order.iter().enumerate() {
+            t.set_row(row, &eig.eigenvectors.column(i).transpose());
+        }
+        let td = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, t.as_slice());
+        let ad = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, self.a.as_slice());
+        let bd = DMatrix::from_column_slice(STATE_DIM, INPUT_DIM, self.b.as_slice());
+        let a_bar = &td * ad * td.transpose(); // T A T^-1 with T orthogonal
+        let b_bar = &td * bd;
+        let c_bar = &self.c * td.transpose();
+        let r = rank;
+        let nu = STATE_DIM - r;
+        NormalForm {
+            t,
+            rank,
+            a11: a_bar.view((0, 0), (r, r)).into_owned(),
+            a12: a_bar.view((0, r), (r, nu)).into_owned(),
+            a21: a_bar.view((r, 0), (nu, r)).into_owned(),
+            a22: a_bar.view((r, r), (nu, nu)).into_owned(),
+            b1: b_bar.view((0, 0), (r, INPUT_DIM)).into_owned(),
+            b2: b_bar.view((r, 0), (nu, INPUT_DIM)).into_owned(),
+            c1: c_bar.columns(0, r).into_owned(),
+            c2: c_bar.columns(r, nu).into_owned(),
+        }
+    }
+
+    /// `M_k = C_1 (I - A_11)^-1 B_1 + D_k`, Eq. (7-25), via the normal form. `None` if
+    /// `I - A_11` is singular.
+    pub fn steady_state_gain(&self, rank_tol: f64) -> Option<DMatrix<f64>> {
+        let nf = self.normal_form(rank_tol);
+        let i_a = DMatrix::identity(nf.rank, nf.rank) - &nf.a11;
+        let x = i_a.lu().solve(&nf.b1)?;
+        Some(&nf.c1 * x + &self.d)
+    }
+
+    /// `M_k` from the known structure: `A_11 = 0` on range `B`, so `M_k = C_k B_k + D_k`
+    /// = `[I + J_i dq/du^c, J_i dq/du^m]` per ROI block (Eqs. 7-5, 7-25).
+    pub fn steady_state_gain_structured(&self) -> DMatrix<f64> {
+        let bd = DMatrix::from_column_slice(STATE_DIM, INPUT_DIM, self.b.as_slice());
+        &self.c * bd + &self.d
+    }
+}
+
+/// Force sensitivity `N_k = dF/dq dq_eq/du + dF/du` (8x14), Eq. (7-27). The forces depend on
+/// the couch input only through `q`.
+pub fn force_sensitivity(eq: &Equilibrium, f: &Forces) -> SMatrix<f64, ACTUATORS, INPUT_DIM> {
+    let mut n = SMatrix::<f64, ACTUATORS, INPUT_DIM>::zeros();
+    n.fixed_view_mut::<8, 6>(0, 0)
+        .copy_from(&(f.d_joints * eq.d_couch));
+    n.fixed_view_mut::<8, 8>(0, 6)
+        .copy_from(&(f.d_joints * eq.d_pistons + f.d_pistons));
+    n
+}
+
+/// Numerical rank of a matrix: singular values above `rank_tol * sigma_max`.
+pub fn numerical_rank(m: &DMatrix<f64>, rank_tol: f64) -> usize {
+    if m.is_empty() {
+        return 0;
+    }
+    let s = m.clone().svd(false, false).singular_values;
+    let smax = s.max();
+    if smax <= 0.0 {
+        return 0;
+    }
+    s.iter().filter(|&&v| v > rank_tol * smax).count()
+}
+
+/// Observability condition of Eq. (7-10): more than one ROI observed and the stacked geometric
+/// Jacobians of the observed ROIs of rank 5 (which, for a kinematic chain, needs the skull,
+/// Eq. 7-11).
+pub fn thesis_observable(
+    jacobians: &[nalgebra::Matrix6x5<f64>],
+    observed: &[bool],
+    rank_tol: f64,
+) -> bool {
+    let rows: Vec<_> = jacobians
+        .iter()
+        .zip(observed)
+        .filter(|(_, &o)| o)
+        .map(|(j, _)| j)
+        .collect();
+    if rows.len() < 2 {
+        return false;
+    }
+    let mut stacked = DMatrix::zeros(6 * rows.len(), 5);
+    for (i, j) in rows.iter().enumerate() {
+        stacked.view_mut((6 * i, 0), (6, 5)).copy_from(*j);
+    }
+    numerical_rank(&stacked, rank_tol) == 5
+}
+
+/// Rank of the observability matrix `[C; CA]` of Eq. (7-9) restricted to the observed ROIs
+/// (`A^m = A` for m > 0 in Eq. 7-6, so two blocks suffice for the simplified system; for the
+/// full `A_k` of Eq. (7-5) the test uses `[C; CA; CA^2]`).
+pub fn observability_rank(lin: &Linearisation, observed: &[bool], rank_tol: f64) -> usize {
+    let rows: Vec<usize> = observed
+        .iter()
+        .enumerate()
+        .filter(|(_, &o)| o)
+        .flat_map(|(i, _)| 6 * i..6 * i + 6)
+        .collect();
+    if rows.is_empty() {
+        return 0;
+    }
+    let c = lin.c.select_rows(&rows);
+    let ad = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, lin.a.as_slice());
+    let ca = &c * &ad;
+    let ca2 = &ca * &ad;
+    let mut o = DMatrix::zeros(3 * c.nrows(), STATE_DIM);
+    o.rows_mut(0, c.nrows()).copy_from(&c);
+    o.rows_mut(c.nrows(), c.nrows()).copy_from(&ca);
+    o.rows_mut(2 * c.nrows(), c.nrows()).copy_from(&ca2);
+    numerical_rank(&o, rank_tol)
+}
