@@ -120,7 +120,7 @@ pub const A3_POINT: Vector3<f64> = Vector3::new(-0.065, 0.200, 0.060);
 pub fn thesis_layout() -> [Placement; COUNT] {
     let side = |p: [f64; 3], link: Link, sign: f64| {
         let point = Vector3::new(sign * p[0], p[1], p[2]);
-        let axis = Vector3::new(-sign, 0.0, 0.0);
+        let axis = Vector3::new(sign, 0.0, 0.0);
         Placement {
             axis,
             point,
@@ -432,7 +432,9 @@ mod tests {
         let h = 1e-6;
         let mut worst: f64 = 0.0;
         for _ in 0..100 {
-            let q = crate::neck::tests::random_q(&mut rng);
+            // A third of the kinematic test range (+-7 mm, +-10 deg): the contact stays away
+            // from the sphere centre, where d2x/dq2 is singular.
+            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
             for g0 in nominal_geometry() {
                 let g = ActuatorGeometry {
                     axis: tilt * g0.axis,

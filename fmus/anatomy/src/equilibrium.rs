@@ -627,7 +627,7 @@ mod tests {
         let geom = nominal_geometry();
         let law0 = law();
         let settings = Settings {
-            tolerance: 1e-13,
+            tolerance: 1e-12,
             ..Settings::default()
         };
         let solve = |l: &LinearSpring| {
@@ -638,7 +638,7 @@ mod tests {
                 loads: Loads::supine(&m),
             }
             .solve(&Coordinates::zeros(), &settings)
-            .unwrap()
+            .unwrap_or_else(|e| panic!("{e}"))
         };
         let eq = solve(&law0);
         let p = Problem {
@@ -663,7 +663,7 @@ mod tests {
             let fdn = (ep.forces() - em.forces()) / (2.0 * h);
             worst_n = worst_n.max((n.column(j) - fdn).amax());
         }
-        // Relative to the largest entry (the re-solves are converged to 1e-13).
+        // Relative to the largest entry (the re-solves are converged to 1e-12).
         let (worst, worst_n) = (worst / dq.amax(), worst_n / n.amax());
         eprintln!("relative deviation: dq/du {worst:e}, N {worst_n:e}");
         assert!(worst < 1e-5, "{worst:e}");

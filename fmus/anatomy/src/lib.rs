@@ -26,7 +26,7 @@ pub mod actuator;
 pub mod chain;
 pub mod equilibrium;
 //pub mod lower_neck;
-//pub mod mesh;
+pub mod mesh;
 pub mod neck;
 //pub mod placement;
 pub mod pose;
