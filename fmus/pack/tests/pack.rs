@@ -32,15 +32,16 @@ fn run(lib: &Path, out: &Path) -> std::process::Output {
         .unwrap()
 }
 
-fn entries(
-    fmu: &Path,
-) -> Vec<(
+/// (name, content, unix mode, modification time, compression) of an archive entry.
+type Entry = (
     String,
     Vec<u8>,
     Option<u32>,
     zip::DateTime,
     zip::CompressionMethod,
-)> {
+);
+
+fn entries(fmu: &Path) -> Vec<Entry> {
     let mut z = zip::ZipArchive::new(std::fs::File::open(fmu).unwrap()).unwrap();
     (0..z.len())
         .map(|i| {

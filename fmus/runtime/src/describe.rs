@@ -102,7 +102,7 @@ pub fn check<V: Variables>() -> Vec<String> {
             ));
         }
         if let (Some(lo), Some(hi)) = (d.spec.min, d.spec.max) {
-            if !(lo <= hi) {
+            if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
                 out.push(format!("{n}: min {lo} is not <= max {hi}"));
             }
         }

@@ -12,6 +12,9 @@
 //! component returned by `fmi2Instantiate` of this model and not yet freed, arrays of at
 //! least `nvr` elements, NUL-terminated strings). Null pointers are checked, not assumed.
 
+// The safety contract of every function is the one in the module docs above.
+#![allow(clippy::missing_safety_doc)]
+
 use crate::describe;
 use crate::fmi2::*;
 use crate::instance::{allowed, call_logger, CallResult, Category, Core, Failure, Instance};

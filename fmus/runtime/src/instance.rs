@@ -725,14 +725,14 @@ impl<M: Model> Instance<M> {
     pub fn do_step(&mut self, t: f64, h: f64) -> CallResult {
         let f = "fmi2DoStep";
         self.require(f, allowed::DO_STEP)?;
-        if !(h > 0.0) || !h.is_finite() {
+        if !h.is_finite() || h <= 0.0 {
             return Err(Failure::error(format!(
                 "{f}: communicationStepSize = {h} must be positive and finite"
             )));
         }
         let now = self.core.time;
         let tol = 1e-9 * now.abs().max(1.0);
-        if !((t - now).abs() <= tol) {
+        if t.is_nan() || (t - now).abs() > tol {
             return Err(Failure::error(format!(
                 "{f}: currentCommunicationPoint = {t} does not match the instance's time {now} (tolerance {tol:e})"
             )));

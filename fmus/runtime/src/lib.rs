@@ -8,6 +8,20 @@
 //!
 //! There is no global mutable state: everything belongs to an instance (`fmi2Component`),
 //! so several instances may live in one process and on different threads.
+//!
+//! Modules: [`decl`] (the variable declaration), [`describe`] (modelDescription.xml and the
+//! content GUID), [`units`] (the unit table), [`fmi2`] (the C types), [`instance`] (state
+//! machine, checks, logging), [`ffi`] (the generic C entry points that [`export_fmu!`]
+//! forwards to). A face crate's unit test should assert `fmu_runtime::check::<Vars>()` is
+//! empty: declaration mistakes (unknown unit, unknown `depends_on` name, ...) are caught
+//! there, while at FMU run time the description just leaves the bad part out.
+//!
+//! What the runtime does that a model need not: refusing calls in the wrong state (and the
+//! Error state after any `fmi2Error`, FMI 2.0 section 2.1.3), refusing unknown or mistyped
+//! value references, non-finite reals, values outside min/max and sets of variables that may
+//! not be set in the current state; turning panics into `fmi2Fatal`; checking that
+//! `fmi2DoStep`'s communication point is the instance's time (relative tolerance 1e-9);
+//! FMU state get/set/serialize; `fmi2Reset`; logging with the standard categories.
 
 pub mod decl;
 pub mod describe;
@@ -74,12 +88,17 @@ pub trait Model: Clone + Send + serde::Serialize + serde::de::DeserializeOwned +
 
     /// Recomputes the outputs that depend directly on inputs (those declared with
     /// `depends_on`). Called lazily by the runtime before an output is read if an input
-    /// was set since the last computation. Default: nothing depends directly on inputs.
+    /// (or tunable parameter) was set since the last computation, at most once per such
+    /// change. Never called before `exit_initialization`: in initialization mode outputs
+    /// read back as their current values. Default: nothing depends directly on inputs.
     fn update_outputs(&mut self, _vars: &mut Self::Vars) -> Result<(), ModelError> {
         Ok(())
     }
 
-    /// Advances from `t` to `t + h` with the inputs held constant over the step.
+    /// Advances from `t` to `t + h` with the inputs held constant over the step, leaving
+    /// every output at its value for `t + h`. On `Err(Discard)` the runtime does not roll
+    /// the variables back (the master restores an FMU state it saved, FMI 2.0 section
+    /// 4.2.2), so a model should discard before it changes anything.
     fn do_step(&mut self, t: f64, h: f64, vars: &mut Self::Vars) -> Result<(), ModelError>;
 
     /// Files to ship in the FMU's `resources/` folder, written at packaging time
