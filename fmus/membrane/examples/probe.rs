@@ -1,23 +1,19 @@
 use membrane::*;
 use std::sync::Arc;
 fn main() {
-    for c in [Contact::Frictionless, Contact::NoSlip] {
+    println!("Table 5-4 {:?}", design::minimum_stiffness(&Default::default(), 0.6e-3, 0.3f64.to_radians()));
+    for c in [Contact::NoSlip, Contact::Frictionless] {
         let tab = Arc::new(MechanicsTables::generate(c, &TableSpec::default()).unwrap());
-        for prm in [ActuatorParams::side_optimal(), ActuatorParams::back_optimal()] {
+        for (prm, f) in [(ActuatorParams::side_optimal(), 15.0), (ActuatorParams::back_optimal(), 21.4)] {
             let act = Actuator::physical(prm.clone(), tab.clone()).unwrap();
-            for &u in &[0.5, 0.8, 1.0] {
-                let delta = act.free_deflection(u).unwrap();
-                for &gap in &[5e-3, 10e-3, 15e-3] {
-                    if gap >= delta { continue; }
-                    let x = delta - gap;
-                    let st = match act.state(u, x) { Ok(s) => s, Err(e) => { println!("{c:?} R {} u {u} gap {gap}: {e}", prm.radius); continue; } };
-                    let t = std::time::Instant::now();
-                    let d = membrane::direct::closed_state(&prm, c, u, x, 0.01).unwrap();
-                    println!("{c:?} R {} u {u} gap {gap} P {:.2} F {:.3} k {:.0} (p {:.0} a {:.0}) | direct P {:.2} F {:.3} relP {:.1e} relF {:.1e} ({:?})",
-                        prm.radius, st.pressure, st.force, st.stiffness, st.stiffness_pressure, st.stiffness_area, d.pressure, d.force,
-                        st.pressure/d.pressure-1.0, st.force/d.force-1.0, t.elapsed());
-                }
-            }
+            let gaps: Vec<f64> = (5..=15).map(|g| g as f64 * 1e-3).collect();
+            let curve = design::stiffness_at_preload(&act, f, &gaps);
+            match curve { Ok(c2) => { for (g,u,k) in c2 { print!("{:.0}mm u={:.3} k={:.0}; ", g*1e3, u, k); } println!(" [{c:?} R={}]", prm.radius); }, Err(e) => println!("{e}") }
         }
+        let gact = Actuator::geometric(ActuatorParams::side_optimal()).unwrap();
+        let gaps: Vec<f64> = (5..=15).map(|g| g as f64 * 1e-3).collect();
+        if let Ok(c2) = design::stiffness_at_preload(&gact, 15.0, &gaps) { for (g,u,k) in c2 { print!("{:.0}mm u={:.3} k={:.0}; ", g*1e3, u, k); } println!(" [geometric side]"); }
+        let gact = Actuator::geometric(ActuatorParams::back_optimal()).unwrap();
+        if let Ok(c2) = design::stiffness_at_preload(&gact, 21.4, &gaps) { for (g,u,k) in c2 { print!("{:.0}mm u={:.3} k={:.0}; ", g*1e3, u, k); } println!(" [geometric back]"); }
     }
 }

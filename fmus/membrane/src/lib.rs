@@ -18,6 +18,7 @@
 //! dimensionless (lengths / R, pressure / (E h0 / R)).
 
 pub mod actuator;
+pub mod design;
 pub mod direct;
 pub mod error;
 pub mod geometric;
