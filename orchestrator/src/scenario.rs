@@ -282,7 +282,8 @@ impl Roi {
 pub enum CouchVariant {
     /// The couch component's `source` in the `.ssd`.
     Default,
-    /// This FMU instead (resolved against the CSV file's folder).
+    /// This FMU instead: the cell resolved against the CSV file's folder, made absolute
+    /// (hand it to `SystemStructure::replace_source`).
     Fmu(PathBuf),
 }
 
@@ -324,7 +325,16 @@ pub struct Patient {
     pub head_mass_factor_per_10_fractions: f64,
 }
 
+/// The neck length of the nominal model, m: the distance from C7 to the head's centre of
+/// gravity, theta_0 of Eq. (7-40).
+pub const NOMINAL_NECK_LENGTH: f64 = 0.194;
+
 impl Patient {
+    /// The patient's true neck length, m: `neck_length_scale` x 0.194 m (Eq. 7-40).
+    pub fn neck_length(&self) -> f64 {
+        self.neck_length_scale * NOMINAL_NECK_LENGTH
+    }
+
     /// Head mass in fraction `fraction` (0-based): m_0 * factor^(l/10), the mass row of
     /// Eq. (7-40) (theta_{l+1} = 0.95^0.1 theta_l).
     pub fn head_mass_at(&self, fraction: u32) -> f64 {
@@ -642,7 +652,11 @@ impl Row<'_> {
 
         let couch = match self.cell("couch")? {
             "default" => CouchVariant::Default,
-            path if path.ends_with(".fmu") => CouchVariant::Fmu(base_dir.join(path)),
+            path if path.ends_with(".fmu") => {
+                // Absolute, so that it means the same file wherever the .ssd is.
+                let joined = base_dir.join(path);
+                CouchVariant::Fmu(std::path::absolute(&joined).unwrap_or(joined))
+            }
             other => {
                 return Err(self.error(
                     "couch",

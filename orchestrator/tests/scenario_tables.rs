@@ -105,6 +105,7 @@ fn thesis_table_has_the_section_7_5_cases() {
     assert!(pe.parameter_estimation && !pe.measurement_noise);
     assert_eq!(pe.fractions, 10);
     assert_eq!(pe.patient.neck_length_scale, 1.1);
+    assert!(close(pe.patient.neck_length(), 0.194 * 1.1));
     assert_eq!(pe.patient.head_mass, 4.36);
     assert!(close(pe.patient.head_mass_at(10), 4.36 * 0.95));
 
@@ -181,7 +182,12 @@ fn values_are_converted_to_si() {
     assert!(close(s.translation_tolerance, 0.0019));
     assert_eq!(
         s.couch,
-        CouchVariant::Fmu(PathBuf::from("dir/vendor/Couch.fmu"))
+        // Resolved against the CSV's folder and made absolute.
+        CouchVariant::Fmu(
+            std::env::current_dir()
+                .unwrap()
+                .join("dir/vendor/Couch.fmu")
+        )
     );
 }
 
