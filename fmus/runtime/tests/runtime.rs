@@ -896,3 +896,95 @@ fn debug_logging_categories() {
         .any(|e| e.category == "logEvents" && e.message == "entered initialization mode"));
     free(c);
 }
+
+// ---------------------------------------------------------------- several models, threads
+
+fn instantiate_twin(m: &Master, resources: &str) -> fmi2Component {
+    let name = CString::new("twin").unwrap();
+    let guid = CString::new(fmu_runtime::guid::<model::Twin>()).unwrap();
+    let res = CString::new(resources).unwrap();
+    unsafe {
+        ffi::instantiate::<model::Twin>(
+            name.as_ptr(),
+            1,
+            guid.as_ptr(),
+            res.as_ptr(),
+            &m.callbacks,
+            0,
+            0,
+        )
+    }
+}
+
+#[test]
+fn model_creation_failure_or_panic_at_instantiate_is_null_with_a_message() {
+    let m = Master::new();
+    assert!(instantiate_twin(&m, "file:///fail").is_null());
+    let e = m.last();
+    assert_eq!(
+        (e.category.as_str(), e.status),
+        ("logStatusError", fmi2Error as i32)
+    );
+    assert!(
+        e.message
+            .contains("the model could not be created: cannot open /fail"),
+        "{}",
+        e.message
+    );
+    assert!(instantiate_twin(&m, "file:///panic").is_null());
+    let e = m.last();
+    assert_eq!(e.category, "logStatusFatal");
+    assert!(
+        e.message
+            .contains("panic inside the FMU: twin panics on creation"),
+        "{}",
+        e.message
+    );
+}
+
+#[test]
+fn a_state_of_another_model_is_refused() {
+    let m = Master::new();
+    let a = m.ready("a");
+    let mut s: fmi2FMUstate = std::ptr::null_mut();
+    assert_eq!(unsafe { ffi::get_fmu_state::<Lag>(a, &mut s) }, fmi2OK);
+    let t = instantiate_twin(&m, "file:///ok");
+    assert!(!t.is_null());
+    assert_ne!(fmu_runtime::guid::<model::Twin>(), Master::guid());
+    assert_eq!(
+        unsafe { ffi::set_fmu_state::<model::Twin>(t, s) },
+        fmi2Error
+    );
+    m.assert_logged(&["fmi2SetFMUstate: FMUstate belongs to a model with GUID"]);
+    unsafe {
+        ffi::free_instance::<model::Twin>(t);
+        ffi::free_fmu_state::<Lag>(a, &mut s);
+    }
+    free(a);
+}
+
+#[test]
+fn instances_on_different_threads_do_not_interfere() {
+    let handles: Vec<_> = (1..=4)
+        .map(|k| {
+            std::thread::spawn(move || {
+                let m = Master::new();
+                let c = m.ready(&format!("thread{k}"));
+                let u = k as f64;
+                set_r(c, U, u);
+                for n in 0..200 {
+                    assert_eq!(step(c, n as f64 * 0.01, 0.01), fmi2OK);
+                }
+                let y = real(c, Y);
+                let t = inst(c).time();
+                free(c);
+                (u, t, y)
+            })
+        })
+        .collect();
+    for h in handles {
+        let (u, t, y) = h.join().unwrap();
+        // Analytic solution of the lag, tau = 1 (see `lag`).
+        assert!((y - lag(u, 1.0, t)).abs() < 1e-12, "u = {u}: y = {y}");
+    }
+}

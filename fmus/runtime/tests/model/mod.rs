@@ -103,3 +103,31 @@ impl Model for Lag {
         std::fs::write(dir.join("table.txt"), "1 2 3\n").map_err(|e| e.to_string())
     }
 }
+
+/// A second model over the same variables (so another GUID) whose creation fails or panics
+/// on request, through the resource path: `/fail` -> `ModelError::Error`, `/panic` -> panic.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Twin(Lag);
+
+impl Model for Twin {
+    type Vars = LagVars;
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "Twin",
+        model_identifier: "twin",
+        ..Lag::INFO
+    };
+
+    fn new(vars: &LagVars, resources: Option<&Path>) -> Result<Self, ModelError> {
+        match resources.and_then(Path::to_str) {
+            Some("/fail") => Err(ModelError::Error("cannot open /fail".into())),
+            Some("/panic") => panic!("twin panics on creation"),
+            _ => Ok(Twin(Lag::new(vars, resources)?)),
+        }
+    }
+    fn exit_initialization(&mut self, v: &mut LagVars) -> Result<(), ModelError> {
+        self.0.exit_initialization(v)
+    }
+    fn do_step(&mut self, t: f64, h: f64, v: &mut LagVars) -> Result<(), ModelError> {
+        self.0.do_step(t, h, v)
+    }
+}
