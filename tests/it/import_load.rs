@@ -21,13 +21,24 @@ fn the_c_fmu_loads_and_describes_itself() {
     let md = fmu.model_description();
     assert_eq!(md.guid, LAG_GUID);
     assert_eq!(fmu.co_simulation().model_identifier, "lag");
-    assert!(fmu.resource_uri().starts_with("file:///"), "{}", fmu.resource_uri());
-    assert!(fmu.resource_uri().ends_with("/resources"), "{}", fmu.resource_uri());
+    assert!(
+        fmu.resource_uri().starts_with("file:///"),
+        "{}",
+        fmu.resource_uri()
+    );
+    assert!(
+        fmu.resource_uri().ends_with("/resources"),
+        "{}",
+        fmu.resource_uri()
+    );
     assert_eq!(fmu.variable("tau").unwrap().value_reference, 3);
     // The unit check of a lookup: x is in m (see cfmu/modelDescription.xml).
     assert_eq!(fmu.real_vr("x", Some("m")).unwrap(), 5);
     let e = fmu.real_vr("x", Some("mm")).unwrap_err().to_string();
-    assert!(e.contains("'x'") && e.contains("'m'") && e.contains("'mm'"), "{e}");
+    assert!(
+        e.contains("'x'") && e.contains("'m'") && e.contains("'mm'"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -63,13 +74,25 @@ fn malformed_xml_is_refused_with_line_and_column() {
     let lag = lag_fmu();
     let xml = lag_xml();
     // Break the tag that opens ModelVariables: `<ModelVariables` -> `<ModelVariables <`.
-    let line = xml.lines().position(|l| l.contains("<ModelVariables>")).unwrap() + 1;
+    let line = xml
+        .lines()
+        .position(|l| l.contains("<ModelVariables>"))
+        .unwrap()
+        + 1;
     let broken = xml.replacen("<ModelVariables>", "<ModelVariables <>", 1);
-    let p = fmu_from(lag.dir.path(), "bad.fmu", &lag_entries(&broken, Some(&lag.so), vec![]));
+    let p = fmu_from(
+        lag.dir.path(),
+        "bad.fmu",
+        &lag_entries(&broken, Some(&lag.so), vec![]),
+    );
     let err = Fmu::load(&p).unwrap_err();
     let msg = err.to_string();
     match err {
-        ImportError::Xml { line: Some(l), column: Some(c), .. } => {
+        ImportError::Xml {
+            line: Some(l),
+            column: Some(c),
+            ..
+        } => {
             assert_eq!(l, line, "{msg}");
             assert!(c >= 1, "{msg}");
             assert!(msg.contains(&format!("line {l}, column {c}")), "{msg}");
@@ -82,16 +105,27 @@ fn malformed_xml_is_refused_with_line_and_column() {
 fn an_fmi_version_other_than_2_0_is_refused() {
     let lag = lag_fmu();
     let xml = lag_xml().replacen("fmiVersion=\"2.0\"", "fmiVersion=\"3.0\"", 1);
-    let p = fmu_from(lag.dir.path(), "v3.fmu", &lag_entries(&xml, Some(&lag.so), vec![]));
+    let p = fmu_from(
+        lag.dir.path(),
+        "v3.fmu",
+        &lag_entries(&xml, Some(&lag.so), vec![]),
+    );
     let e = load_err(&p);
-    assert!(e.contains("fmiVersion \"3.0\"") && e.contains("FMI 2.0"), "{e}");
+    assert!(
+        e.contains("fmiVersion \"3.0\"") && e.contains("FMI 2.0"),
+        "{e}"
+    );
 }
 
 #[test]
 fn a_model_exchange_only_fmu_is_refused() {
     let lag = lag_fmu();
     let xml = lag_xml().replacen("<CoSimulation", "<ModelExchange", 1);
-    let p = fmu_from(lag.dir.path(), "me.fmu", &lag_entries(&xml, Some(&lag.so), vec![]));
+    let p = fmu_from(
+        lag.dir.path(),
+        "me.fmu",
+        &lag_entries(&xml, Some(&lag.so), vec![]),
+    );
     let e = load_err(&p);
     assert!(e.contains("Model Exchange only"), "{e}");
 }
@@ -99,7 +133,11 @@ fn a_model_exchange_only_fmu_is_refused() {
 #[test]
 fn a_missing_linux64_binary_is_named() {
     let lag = lag_fmu();
-    let p = fmu_from(lag.dir.path(), "nobin.fmu", &lag_entries(&lag_xml(), None, vec![]));
+    let p = fmu_from(
+        lag.dir.path(),
+        "nobin.fmu",
+        &lag_entries(&lag_xml(), None, vec![]),
+    );
     let e = load_err(&p);
     assert!(e.contains("binaries/linux64/lag.so"), "{e}");
 }
@@ -116,9 +154,16 @@ fn a_guid_mismatch_fails_at_instantiation_with_the_fmus_message() {
     let lag = lag_fmu();
     let other_guid = "{00000000-1111-2222-3333-444444444444}";
     let xml = lag_xml().replacen(LAG_GUID, other_guid, 1);
-    let p = fmu_from(lag.dir.path(), "guid.fmu", &lag_entries(&xml, Some(&lag.so), vec![]));
+    let p = fmu_from(
+        lag.dir.path(),
+        "guid.fmu",
+        &lag_entries(&xml, Some(&lag.so), vec![]),
+    );
     let fmu = Fmu::load(&p).unwrap();
-    let e = fmu.instantiate("lag1", InstanceOptions::default()).unwrap_err().to_string();
+    let e = fmu
+        .instantiate("lag1", InstanceOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("fmi2Instantiate returned NULL"), "{e}");
     assert!(e.contains("'lag1'"), "{e}");
     // The C FMU logs the mismatch (see cfmu/lag.c, fmi2Instantiate) even with logging off.
@@ -128,18 +173,35 @@ fn a_guid_mismatch_fails_at_instantiation_with_the_fmus_message() {
 #[test]
 fn a_zip_entry_escaping_the_extraction_folder_is_refused() {
     let lag = lag_fmu();
-    let extra = vec![Entry::File("resources/../../escaped.txt".into(), b"x".to_vec())];
-    let p = fmu_from(lag.dir.path(), "escape.fmu", &lag_entries(&lag_xml(), Some(&lag.so), extra));
+    let extra = vec![Entry::File(
+        "resources/../../escaped.txt".into(),
+        b"x".to_vec(),
+    )];
+    let p = fmu_from(
+        lag.dir.path(),
+        "escape.fmu",
+        &lag_entries(&lag_xml(), Some(&lag.so), extra),
+    );
     let e = load_err(&p);
-    assert!(e.contains("resources/../../escaped.txt") && e.contains(".."), "{e}");
+    assert!(
+        e.contains("resources/../../escaped.txt") && e.contains(".."),
+        "{e}"
+    );
     assert!(!lag.dir.path().join("escaped.txt").exists());
 }
 
 #[test]
 fn an_absolute_entry_name_is_refused() {
     let lag = lag_fmu();
-    let extra = vec![Entry::File("/tmp/cradle-absolute-entry.txt".into(), b"x".to_vec())];
-    let p = fmu_from(lag.dir.path(), "abs.fmu", &lag_entries(&lag_xml(), Some(&lag.so), extra));
+    let extra = vec![Entry::File(
+        "/tmp/cradle-absolute-entry.txt".into(),
+        b"x".to_vec(),
+    )];
+    let p = fmu_from(
+        lag.dir.path(),
+        "abs.fmu",
+        &lag_entries(&lag_xml(), Some(&lag.so), extra),
+    );
     let e = load_err(&p);
     assert!(e.contains("absolute path"), "{e}");
 }
@@ -147,8 +209,15 @@ fn an_absolute_entry_name_is_refused() {
 #[test]
 fn a_symlink_entry_is_refused() {
     let lag = lag_fmu();
-    let extra = vec![Entry::Symlink("resources/link".into(), "/etc/passwd".into())];
-    let p = fmu_from(lag.dir.path(), "link.fmu", &lag_entries(&lag_xml(), Some(&lag.so), extra));
+    let extra = vec![Entry::Symlink(
+        "resources/link".into(),
+        "/etc/passwd".into(),
+    )];
+    let p = fmu_from(
+        lag.dir.path(),
+        "link.fmu",
+        &lag_entries(&lag_xml(), Some(&lag.so), extra),
+    );
     let e = load_err(&p);
     assert!(e.contains("resources/link") && e.contains("symlink"), "{e}");
 }
@@ -157,11 +226,20 @@ fn a_symlink_entry_is_refused() {
 fn the_size_and_entry_caps_hold() {
     let lag = lag_fmu();
     // The .so alone is several kB, far above a 1000-byte cap.
-    let small = ExtractLimits { max_total_bytes: 1000, ..Default::default() };
+    let small = ExtractLimits {
+        max_total_bytes: 1000,
+        ..Default::default()
+    };
     let e = Fmu::load_with(&lag.fmu, small).unwrap_err();
     assert!(matches!(e, ImportError::TooLarge { limit: 1000 }), "{e}");
     // lag.fmu has 5 entries (see support::lag_entries).
-    let few = ExtractLimits { max_entries: 4, ..Default::default() };
+    let few = ExtractLimits {
+        max_entries: 4,
+        ..Default::default()
+    };
     let e = Fmu::load_with(&lag.fmu, few).unwrap_err().to_string();
-    assert!(e.contains("5 zip entries") && e.contains("limit of 4"), "{e}");
+    assert!(
+        e.contains("5 zip entries") && e.contains("limit of 4"),
+        "{e}"
+    );
 }

@@ -28,11 +28,15 @@ pub fn lag_xml() -> String {
 pub fn compile_lag(dir: &Path, name: &str, defines: &[&str]) -> PathBuf {
     let out = dir.join(format!("{name}.so"));
     let mut cmd = Command::new("cc");
-    cmd.args(["-shared", "-fPIC", "-O1", "-o"]).arg(&out).arg(cfmu_dir().join("lag.c"));
+    cmd.args(["-shared", "-fPIC", "-O1", "-o"])
+        .arg(&out)
+        .arg(cfmu_dir().join("lag.c"));
     for d in defines {
         cmd.arg(format!("-D{d}"));
     }
-    let status = cmd.status().expect("the system C compiler `cc` is needed for these tests");
+    let status = cmd
+        .status()
+        .expect("the system C compiler `cc` is needed for these tests");
     assert!(status.success(), "cc failed on tests/cfmu/lag.c");
     out
 }
@@ -57,7 +61,9 @@ pub fn write_zip(path: &Path, entries: &[Entry]) {
                 zip.write_all(bytes).unwrap();
             }
             Entry::Dir(name) => zip.add_directory(name.as_str(), opts).unwrap(),
-            Entry::Symlink(name, target) => zip.add_symlink(name.as_str(), target.as_str(), opts).unwrap(),
+            Entry::Symlink(name, target) => zip
+                .add_symlink(name.as_str(), target.as_str(), opts)
+                .unwrap(),
         }
     }
     zip.finish().unwrap();
@@ -66,13 +72,22 @@ pub fn write_zip(path: &Path, entries: &[Entry]) {
 /// The entries of a well-formed lag FMU: description `xml`, binary `so` (if any) under
 /// `binaries/linux64/lag.so`, a resources/label.txt, plus `extra`.
 pub fn lag_entries(xml: &str, so: Option<&Path>, extra: Vec<Entry>) -> Vec<Entry> {
-    let mut entries = vec![Entry::File("modelDescription.xml".into(), xml.as_bytes().to_vec())];
+    let mut entries = vec![Entry::File(
+        "modelDescription.xml".into(),
+        xml.as_bytes().to_vec(),
+    )];
     if let Some(so) = so {
         entries.push(Entry::Dir("binaries/".into()));
         entries.push(Entry::Dir("binaries/linux64/".into()));
-        entries.push(Entry::File("binaries/linux64/lag.so".into(), std::fs::read(so).unwrap()));
+        entries.push(Entry::File(
+            "binaries/linux64/lag.so".into(),
+            std::fs::read(so).unwrap(),
+        ));
     }
-    entries.push(Entry::File("resources/label.txt".into(), b"from-resources\n".to_vec()));
+    entries.push(Entry::File(
+        "resources/label.txt".into(),
+        b"from-resources\n".to_vec(),
+    ));
     entries.extend(extra);
     entries
 }
