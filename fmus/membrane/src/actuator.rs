@@ -157,7 +157,12 @@ impl Actuator {
     /// Volume outside the membrane (piston and tube) at input u [m^3].
     fn rest_volume(&self, u: f64) -> f64 {
         let u_eff = u + self.params.input_offset;
-        total_volume(0.0, u_eff, self.params.piston_volume, self.params.tube_volume)
+        total_volume(
+            0.0,
+            u_eff,
+            self.params.piston_volume,
+            self.params.tube_volume,
+        )
     }
 
     /// Free-inflation curve of the model: (p, dp/deta, v, dv/deta), dimensionless.
@@ -193,7 +198,10 @@ impl Actuator {
         };
         let eta_lim = self.limit.0;
         if res(eta_lim).0 < 0.0 {
-            return Err(MembraneError::BeyondLimitPoint { u, eta_limit: eta_lim });
+            return Err(MembraneError::BeyondLimitPoint {
+                u,
+                eta_limit: eta_lim,
+            });
         }
         Ok(newton_bracketed(res, 0.0, eta_lim, 1e-14))
     }
@@ -336,7 +344,12 @@ impl Actuator {
                     let c = tab.eval(depth, a);
                     let vt = rest + c.v * r3;
                     let bs = boyle_slope(gas, vt);
-                    (c.p * s - boyle_pressure(gas, vt), c.p_a * s - bs * c.v_a * r3, c, bs)
+                    (
+                        c.p * s - boyle_pressure(gas, vt),
+                        c.p_a * s - bs * c.v_a * r3,
+                        c,
+                        bs,
+                    )
                 };
                 if g(a_hi).0 < 0.0 {
                     return Err(MembraneError::OutOfTableRange {
@@ -346,7 +359,15 @@ impl Actuator {
                         max: a_hi,
                     });
                 }
-                let a = newton_bracketed(|a| { let r = g(a); (r.0, r.1) }, 0.0, a_hi, 1e-14);
+                let a = newton_bracketed(
+                    |a| {
+                        let r = g(a);
+                        (r.0, r.1)
+                    },
+                    0.0,
+                    a_hi,
+                    1e-14,
+                );
                 // Stiffness: implicit differentiation of G(D, a) = 0 with dD/dx_hat = -1.
                 // At a = 0 (just touching) G_a = 0 and a ~ sqrt(x); evaluate the one-sided limit
                 // at a vanishing compression instead.
@@ -505,7 +526,8 @@ impl PneumaticActuator {
     /// Lose air through the leak for `dt` seconds (leak rate in kg/s, Section 5-4-4 fault study).
     pub fn leak(&mut self, dt: f64) -> Result<(), MembraneError> {
         non_negative("dt", dt)?;
-        let lost = (self.actuator.params.leak_rate * dt / AIR_DENSITY_ATM).min(self.gas_volume * 0.999);
+        let lost =
+            (self.actuator.params.leak_rate * dt / AIR_DENSITY_ATM).min(self.gas_volume * 0.999);
         self.gas_volume -= lost;
         self.leaked += lost;
         Ok(())

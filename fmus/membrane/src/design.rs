@@ -56,7 +56,9 @@ pub fn preload_state(
     let f = |u: f64| -> Result<f64, MembraneError> {
         match act.state_at_gap(u, gap, gas) {
             Ok(st) => Ok(st.force - force),
-            Err(MembraneError::OutOfTableRange { name, .. }) if name.starts_with("a/R") => Ok(f64::INFINITY),
+            Err(MembraneError::OutOfTableRange { name, .. }) if name.starts_with("a/R") => {
+                Ok(f64::INFINITY)
+            }
             Err(e) => Err(e),
         }
     };

@@ -70,7 +70,12 @@ fn illinois(
 }
 
 fn rest_volume(prm: &ActuatorParams, u: f64) -> f64 {
-    total_volume(0.0, u + prm.input_offset, prm.piston_volume, prm.tube_volume)
+    total_volume(
+        0.0,
+        u + prm.input_offset,
+        prm.piston_volume,
+        prm.tube_volume,
+    )
 }
 
 /// Free deflection eta = delta/R of the closed system at input u (direct solves).
@@ -88,12 +93,18 @@ pub fn free_eta(prm: &ActuatorParams, u: f64) -> Result<Profile, MembraneError> 
             None => physical::free_inflation(eta)?,
         };
         last = Some(prof);
-        Ok((prof.p * s - boyle_pressure(gas, rest + prof.volume() * r3), prof))
+        Ok((
+            prof.p * s - boyle_pressure(gas, rest + prof.volume() * r3),
+            prof,
+        ))
     };
     let (eta_lim, _) = crate::tables::physical_limit_point()?;
     let (f_hi, _) = res(eta_lim)?;
     if f_hi < 0.0 {
-        return Err(MembraneError::BeyondLimitPoint { u, eta_limit: eta_lim });
+        return Err(MembraneError::BeyondLimitPoint {
+            u,
+            eta_limit: eta_lim,
+        });
     }
     let lo = 0.02;
     let (f_lo, _) = res(lo)?;
@@ -142,27 +153,28 @@ pub fn closed_state(
     let mut prof = touch;
     let mut f_prev = resid(&prof);
     // One step from (a, rho, prof) to a + step: returns (rho_new, profile).
-    let step = |a: f64, rho: f64, prof: &Profile, hs: f64| -> Result<(f64, Profile), MembraneError> {
-        let g = (prof.stretch, prof.p);
-        match contact {
-            Contact::Frictionless => Ok((0.0, physical::frictionless(depth, a + hs, g)?)),
-            Contact::NoSlip => {
-                let rate = |aa: f64, rr: f64| -> Result<(Profile, f64), MembraneError> {
-                    if aa <= 0.0 {
-                        return Ok((touch, 1.0 / touch.stretch));
-                    }
-                    let pr = physical::no_slip_edge(depth, aa, rr.max(1e-12), g)?;
-                    Ok((pr, 1.0 / pr.stretch))
-                };
-                let (_, k1) = rate(a, rho)?;
-                let (_, k2) = rate(a + 0.5 * hs, rho + 0.5 * hs * k1)?;
-                let (_, k3) = rate(a + 0.5 * hs, rho + 0.5 * hs * k2)?;
-                let (_, k4) = rate(a + hs, rho + hs * k3)?;
-                let rho1 = rho + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-                Ok((rho1, physical::no_slip_edge(depth, a + hs, rho1, g)?))
+    let step =
+        |a: f64, rho: f64, prof: &Profile, hs: f64| -> Result<(f64, Profile), MembraneError> {
+            let g = (prof.stretch, prof.p);
+            match contact {
+                Contact::Frictionless => Ok((0.0, physical::frictionless(depth, a + hs, g)?)),
+                Contact::NoSlip => {
+                    let rate = |aa: f64, rr: f64| -> Result<(Profile, f64), MembraneError> {
+                        if aa <= 0.0 {
+                            return Ok((touch, 1.0 / touch.stretch));
+                        }
+                        let pr = physical::no_slip_edge(depth, aa, rr.max(1e-12), g)?;
+                        Ok((pr, 1.0 / pr.stretch))
+                    };
+                    let (_, k1) = rate(a, rho)?;
+                    let (_, k2) = rate(a + 0.5 * hs, rho + 0.5 * hs * k1)?;
+                    let (_, k3) = rate(a + 0.5 * hs, rho + 0.5 * hs * k2)?;
+                    let (_, k4) = rate(a + hs, rho + hs * k3)?;
+                    let rho1 = rho + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+                    Ok((rho1, physical::no_slip_edge(depth, a + hs, rho1, g)?))
+                }
             }
-        }
-    };
+        };
     loop {
         if a > 1.2 {
             return Err(MembraneError::NoConvergence {

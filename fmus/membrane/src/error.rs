@@ -36,7 +36,9 @@ pub enum MembraneError {
         eta_limit: f64,
     },
     /// The shooting method did not converge.
-    #[error("shooting did not converge for {what}: residual {residual:e} after {iterations} iterations")]
+    #[error(
+        "shooting did not converge for {what}: residual {residual:e} after {iterations} iterations"
+    )]
     NoConvergence {
         /// Which boundary value problem.
         what: &'static str,

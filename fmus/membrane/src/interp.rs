@@ -9,7 +9,10 @@ use serde::{Deserialize, Serialize};
 /// Fourth-order finite-difference derivatives of uniformly spaced samples `y` (spacing `h`).
 fn node_slopes(y: &[f64], h: f64) -> Vec<f64> {
     let n = y.len();
-    assert!(n >= 5, "at least 5 nodes are needed for the 5-point stencils");
+    assert!(
+        n >= 5,
+        "at least 5 nodes are needed for the 5-point stencils"
+    );
     (0..n)
         .map(|i| {
             let d = if i >= 2 && i + 2 < n {
@@ -18,13 +21,17 @@ fn node_slopes(y: &[f64], h: f64) -> Vec<f64> {
                 // One-sided stencils anchored at the left end (exact for quartics).
                 let s = &y[0..5];
                 match i {
-                    0 => (-25.0 * s[0] + 48.0 * s[1] - 36.0 * s[2] + 16.0 * s[3] - 3.0 * s[4]) / 12.0,
+                    0 => {
+                        (-25.0 * s[0] + 48.0 * s[1] - 36.0 * s[2] + 16.0 * s[3] - 3.0 * s[4]) / 12.0
+                    }
                     _ => (-3.0 * s[0] - 10.0 * s[1] + 18.0 * s[2] - 6.0 * s[3] + s[4]) / 12.0,
                 }
             } else {
                 let s = &y[n - 5..n];
                 match n - 1 - i {
-                    0 => (25.0 * s[4] - 48.0 * s[3] + 36.0 * s[2] - 16.0 * s[1] + 3.0 * s[0]) / 12.0,
+                    0 => {
+                        (25.0 * s[4] - 48.0 * s[3] + 36.0 * s[2] - 16.0 * s[1] + 3.0 * s[0]) / 12.0
+                    }
                     _ => (3.0 * s[4] + 10.0 * s[3] - 18.0 * s[2] + 6.0 * s[1] - s[0]) / 12.0,
                 }
             };
@@ -178,8 +185,20 @@ impl Bicubic {
         let k10 = k00 + ny;
         let k11 = k10 + 1;
         // Along x at both y-nodes: the value and the y-slope.
-        let (g0, dg0) = hermite(self.f[k00], self.f[k10], self.fx[k00] * hx, self.fx[k10] * hx, t);
-        let (g1, dg1) = hermite(self.f[k01], self.f[k11], self.fx[k01] * hx, self.fx[k11] * hx, t);
+        let (g0, dg0) = hermite(
+            self.f[k00],
+            self.f[k10],
+            self.fx[k00] * hx,
+            self.fx[k10] * hx,
+            t,
+        );
+        let (g1, dg1) = hermite(
+            self.f[k01],
+            self.f[k11],
+            self.fx[k01] * hx,
+            self.fx[k11] * hx,
+            t,
+        );
         let (q0, dq0) = hermite(
             self.fy[k00] * hy,
             self.fy[k10] * hy,
@@ -208,7 +227,11 @@ mod tests {
     fn reproduces_cubics_exactly() {
         // Cubic Hermite with exact (4th-order FD) slopes reproduces cubic polynomials.
         let f = |x: f64| 1.0 - 2.0 * x + 0.5 * x * x * x;
-        let c = Cubic1::new(-1.0, 0.25, (0..11).map(|i| f(-1.0 + 0.25 * i as f64)).collect());
+        let c = Cubic1::new(
+            -1.0,
+            0.25,
+            (0..11).map(|i| f(-1.0 + 0.25 * i as f64)).collect(),
+        );
         for &x in &[-0.9, -0.3, 0.1, 1.37] {
             let (v, d) = c.eval(x);
             assert!((v - f(x)).abs() < 1e-13);

@@ -100,16 +100,13 @@ pub fn integrate_to_clamp(p: f64, rho0: f64, y0: Meridian) -> Result<Meridian, M
     let ode = MeridianOde { p, broken: false };
     let mut solver = Dopri5::new(ode, rho0, 1.0, 1.0 - rho0, y0, ODE_TOL, ODE_TOL);
     solver.set_output(OutputType::Sparse);
-    solver
-        .integrate()
-        .map_err(|e| MembraneError::Integration {
-            what: "meridian",
-            detail: e.to_string(),
-        })?;
+    solver.integrate().map_err(|e| MembraneError::Integration {
+        what: "meridian",
+        detail: e.to_string(),
+    })?;
     let last = *solver.x_out().last().unwrap_or(&rho0);
     let y = *solver.y_out().last().unwrap_or(&y0);
-    if (last - 1.0).abs() > 1e-9 || !y.iter().all(|v| v.is_finite()) || y[0] <= 0.0 || y[2] <= 0.0
-    {
+    if (last - 1.0).abs() > 1e-9 || !y.iter().all(|v| v.is_finite()) || y[0] <= 0.0 || y[2] <= 0.0 {
         return Err(MembraneError::Integration {
             what: "meridian",
             detail: format!("state left the physical domain at rho = {last}"),
@@ -347,7 +344,12 @@ pub fn free_inflation_from(eta: f64, guess: (f64, f64)) -> Result<Profile, Membr
 /// Frictionless constrained inflation: plate at distance `depth` (= D/R), contact radius `a`.
 /// `guess` = (lambda_c, p).
 pub fn frictionless(depth: f64, a: f64, guess: (f64, f64)) -> Result<Profile, MembraneError> {
-    solve(Edge::Frictionless { a }, depth, guess, "frictionless contact")
+    solve(
+        Edge::Frictionless { a },
+        depth,
+        guess,
+        "frictionless contact",
+    )
 }
 
 /// No-slip constrained inflation at the edge (a, rho*). `guess` = (lambda_xi at the edge, p).
@@ -357,7 +359,12 @@ pub fn no_slip_edge(
     rho_star: f64,
     guess: (f64, f64),
 ) -> Result<Profile, MembraneError> {
-    solve(Edge::NoSlip { a, rho_star }, depth, guess, "no-slip contact")
+    solve(
+        Edge::NoSlip { a, rho_star },
+        depth,
+        guess,
+        "no-slip contact",
+    )
 }
 
 /// Contact model of the constrained inflation.
@@ -450,10 +457,66 @@ mod tests {
         // Independent check of the series: starting at rho = 1e-3 or 1e-4 must give the same
         // clamp state to well below the solver tolerance of the shooting (1e-11) if the O(rho^2)
         // coefficients are right (a wrong a2/b2 would show as a 1e-6 difference).
-        let (l0, p) = (1.1, 0.5);
+        let sol = free_inflation(0.5).unwrap();
+        let (l0, p) = (sol.stretch, sol.p);
         let y3 = integrate_to_clamp(p, 1e-3, pole_series(l0, p, 1e-3)).unwrap();
         let y4 = integrate_to_clamp(p, 1e-4, pole_series(l0, p, 1e-4)).unwrap();
         let d = (y3 - y4).amax();
         assert!(d < 1e-9, "series start mismatch {d:e}");
+    }
+
+    #[test]
+    fn small_deflections_follow_foppl_hencky() {
+        // Issue acceptance item: delta/R -> 0.595 (P R/(E h0))^(1/3) for delta/R < 0.1
+        // (Foppl-Hencky membrane with nu = 0.5), within 1%.
+        for &eta in &[0.02, 0.05, 0.09] {
+            let prof = free_inflation(eta).unwrap();
+            let c = eta / prof.p.cbrt();
+            assert!((c / 0.595 - 1.0).abs() < 0.01, "eta {eta}: coefficient {c}");
+        }
+    }
+
+    #[test]
+    fn global_vertical_equilibrium_in_contact() {
+        // Issue acceptance item: the flat contact disk presses with exactly P, so F = P pi a^2,
+        // and F + ring reaction 2 pi R T_xi(R) sin alpha(R) = P pi R^2 (relative 1e-6).
+        for &contact in &[Contact::Frictionless, Contact::NoSlip] {
+            for &depth in &[0.15, 0.4] {
+                let path = contact_path(contact, depth, &[0.0, 0.2, 0.5], 4).unwrap();
+                for prof in path {
+                    let total = prof.p * std::f64::consts::PI;
+                    let rel = (prof.plate_force() + prof.ring_reaction() - total) / total;
+                    assert!(
+                        rel.abs() < 1e-6,
+                        "{contact:?} D {depth} a {}: {rel:e}",
+                        prof.a
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn frictionless_contact_conserves_energy() {
+        // Independent check of the frictionless model: it is conservative, so with
+        // G = U - P V (dG = -V dP - F dD) Maxwell's relation dV/dD|_P = dF/dP|_D holds, i.e.
+        // v_D - v_a p_D/p_a = pi a^2 + p 2 pi a / p_a with derivatives by central differences.
+        let (d, a) = (0.3, 0.4);
+        let h = 1e-4;
+        let sol = |d: f64, a: f64| {
+            let prof = frictionless(d, a, (1.09, 0.25)).unwrap();
+            (prof.p, prof.volume())
+        };
+        let (p, _) = sol(d, a);
+        let (pdp, vdp) = sol(d + h, a);
+        let (pdm, vdm) = sol(d - h, a);
+        let (pap, vap) = sol(d, a + h);
+        let (pam, vam) = sol(d, a - h);
+        let (p_d, v_d) = ((pdp - pdm) / (2.0 * h), (vdp - vdm) / (2.0 * h));
+        let (p_a, v_a) = ((pap - pam) / (2.0 * h), (vap - vam) / (2.0 * h));
+        let pi = std::f64::consts::PI;
+        let lhs = v_d - v_a * p_d / p_a;
+        let rhs = pi * a * a + p * 2.0 * pi * a / p_a;
+        assert!((lhs / rhs - 1.0).abs() < 1e-5, "Maxwell: {lhs} vs {rhs}");
     }
 }

@@ -30,11 +30,24 @@ pub fn write_tables(tables: &MechanicsTables, mut w: impl Write) -> Result<(), M
     let s = &tables.spec;
     writeln!(w, "membrane-tables 1").map_err(io_err)?;
     writeln!(w, "contact {:?}", tables.contact.contact).map_err(io_err)?;
-    writeln!(w, "limit {:?} {:?}", tables.free.eta_limit, tables.free.p_limit).map_err(io_err)?;
+    writeln!(
+        w,
+        "limit {:?} {:?}",
+        tables.free.eta_limit, tables.free.p_limit
+    )
+    .map_err(io_err)?;
     writeln!(
         w,
         "spec {:?} {:?} {} {:?} {} {:?} {:?} {} {}",
-        s.depth_min, s.depth_max, s.n_depth, s.radius_max, s.n_radius, s.eta_min, s.eta_max, s.n_eta, s.substeps
+        s.depth_min,
+        s.depth_max,
+        s.n_depth,
+        s.radius_max,
+        s.n_radius,
+        s.eta_min,
+        s.eta_max,
+        s.n_eta,
+        s.substeps
     )
     .map_err(io_err)?;
     writeln!(w, "free").map_err(io_err)?;
@@ -64,7 +77,10 @@ pub fn read_tables(r: impl BufRead) -> Result<MechanicsTables, MembraneError> {
     let bad = |what: &str| MembraneError::TableFile(format!("malformed table file: {what}"));
     let mut lines = r.lines();
     let mut next = || -> Result<String, MembraneError> {
-        lines.next().ok_or_else(|| bad("unexpected end"))?.map_err(io_err)
+        lines
+            .next()
+            .ok_or_else(|| bad("unexpected end"))?
+            .map_err(io_err)
     };
     let nums = |line: &str, skip: usize| -> Result<Vec<f64>, MembraneError> {
         line.split_whitespace()

@@ -245,3 +245,18 @@ impl MechanicsTables {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn physical_free_inflation_limit_point() {
+        // Issue acceptance item: the limit point of free inflation lies at
+        // P R/(E h0) = 0.626 +- 0.002 and delta/R = 1.17 +- 0.01 (Section 5-5-4; the thesis'
+        // Eq. 5-27 gives 0.63).
+        let (eta, p) = physical_limit_point().unwrap();
+        assert!((p - 0.626).abs() < 0.002, "p_limit = {p}");
+        assert!((eta - 1.17).abs() < 0.01, "eta_limit = {eta}");
+    }
+}

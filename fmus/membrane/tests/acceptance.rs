@@ -1,0 +1,311 @@
+//! Acceptance tests of the membrane issue that need the closed system and the tables.
+//!
+//! Tests marked `needs --release` generate the full default tables (a few seconds optimised,
+//! minutes unoptimised) and are ignored in debug builds; run them with
+//! `cargo test -p membrane --release` (or `-- --include-ignored` in debug).
+//! The other tests use a coarse table grid that is cheap to generate in debug builds.
+
+use std::sync::{Arc, OnceLock};
+
+use membrane::pneumatic::{AIR_DENSITY_ATM, P_ATM};
+use membrane::{
+    design, direct, table_file, Actuator, ActuatorParams, Contact, MechanicsTables, MembraneError,
+    PneumaticActuator, TableSpec,
+};
+
+/// Coarse grid covering D/R in [0.1, 0.5] (the side actuator's 5-15 mm gaps are 0.13-0.38).
+fn coarse_spec() -> TableSpec {
+    TableSpec {
+        depth_min: 0.1,
+        depth_max: 0.5,
+        n_depth: 9,
+        radius_max: 1.0,
+        n_radius: 11,
+        eta_min: 0.005,
+        eta_max: 1.3,
+        n_eta: 40,
+        substeps: 1,
+    }
+}
+
+fn coarse(contact: Contact) -> Arc<MechanicsTables> {
+    static FR: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
+    static NS: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
+    let cell = match contact {
+        Contact::Frictionless => &FR,
+        Contact::NoSlip => &NS,
+    };
+    cell.get_or_init(|| Arc::new(MechanicsTables::generate(contact, &coarse_spec()).unwrap()))
+        .clone()
+}
+
+fn full(contact: Contact) -> Arc<MechanicsTables> {
+    static FR: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
+    static NS: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
+    let cell = match contact {
+        Contact::Frictionless => &FR,
+        Contact::NoSlip => &NS,
+    };
+    cell.get_or_init(|| {
+        Arc::new(MechanicsTables::generate(contact, &TableSpec::default()).unwrap())
+    })
+    .clone()
+}
+
+/// All three models for one parameter set, on the coarse tables.
+fn coarse_actuators(prm: &ActuatorParams) -> Vec<Actuator> {
+    vec![
+        Actuator::geometric(prm.clone()).unwrap(),
+        Actuator::physical(prm.clone(), coarse(Contact::NoSlip)).unwrap(),
+        Actuator::physical(prm.clone(), coarse(Contact::Frictionless)).unwrap(),
+    ]
+}
+
+#[test]
+fn boyle_product_is_constant_along_inflation() {
+    // Issue acceptance item: (P + P_atm) V_total is constant (= P_atm V_atm, Eq. 5-12) along any
+    // inflation path: here u from 0.2 to 1 against a plate 12 mm from the clamp plane.
+    let prm = ActuatorParams::side_optimal();
+    let c = P_ATM * prm.atmospheric_volume();
+    for act in coarse_actuators(&prm) {
+        for i in 0..=8 {
+            let u = 0.2 + 0.1 * i as f64;
+            let st = act.state_at_gap(u, 12e-3, act.nominal_gas()).unwrap();
+            let prod = (st.pressure + P_ATM) * st.total_volume;
+            assert!(
+                (prod / c - 1.0).abs() < 1e-12,
+                "{:?} u {u}: {prod} vs {c}",
+                act.model()
+            );
+        }
+    }
+    // The direct (table-free) solver too, with its own tolerance.
+    let d = direct::closed_state(&prm, Contact::NoSlip, 0.8, 5e-3, 0.02).unwrap();
+    let vt = d.membrane_volume + 0.2 * prm.piston_volume + prm.tube_volume;
+    assert!(((d.pressure + P_ATM) * vt / c - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn analytic_stiffness_matches_finite_difference_of_force() {
+    // Issue acceptance item: k of Eq. (5-14), computed from the model's derivatives, equals a
+    // central finite difference of F(x) at fixed u to 1e-5 relative, over the working range.
+    let prm = ActuatorParams::side_optimal();
+    for act in coarse_actuators(&prm) {
+        // Points around the 15 N preload of Fig. 5-7 (u at 15 N: ~0.41, 0.64, 0.88).
+        for &(gap, us) in &[
+            (6e-3, [0.37, 0.41, 0.45]),
+            (10e-3, [0.60, 0.64, 0.68]),
+            (14e-3, [0.84, 0.88, 0.92]),
+        ] {
+            for &u in &us {
+                let delta = act.free_deflection(u).unwrap();
+                let x = delta - gap;
+                let st = act.state(u, x).unwrap();
+                let h = 1e-7;
+                let fd = (act.state(u, x + h).unwrap().force - act.state(u, x - h).unwrap().force)
+                    / (2.0 * h);
+                let rel = (st.stiffness - fd) / fd;
+                assert!(
+                    rel.abs() < 1e-5,
+                    "{:?} u {u} gap {gap}: k {} fd {fd} ({rel:e})",
+                    act.model(),
+                    st.stiffness
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn gap_estimate_inverts_the_pressure() {
+    // Section 5-7-4: from (u, P) the gap is recovered; free inflation gives delta(u) (never more).
+    let prm = ActuatorParams::side_optimal();
+    for act in coarse_actuators(&prm) {
+        for &(u, gap) in &[(0.6, 8e-3), (0.9, 13e-3)] {
+            let st = act.state_at_gap(u, gap, act.nominal_gas()).unwrap();
+            let est = act.estimate_gap(u, st.pressure).unwrap();
+            assert!(
+                (est - gap).abs() < 1e-8,
+                "{:?}: {est} vs {gap}",
+                act.model()
+            );
+        }
+        let u = 0.4;
+        let free = act.free_pressure(u).unwrap();
+        let delta = act.free_deflection(u).unwrap();
+        assert_eq!(act.estimate_gap(u, free).unwrap(), delta);
+        assert_eq!(act.estimate_gap(u, 0.5 * free).unwrap(), delta);
+    }
+}
+
+#[test]
+fn relief_valve_holds_the_threshold_and_vents() {
+    // Section 5-4-4: above the opening pressure the valve vents; the pressure is held there and
+    // Boyle's law holds with the reduced charge.
+    let mut prm = ActuatorParams::side_optimal();
+    prm.relief_pressure = Some(5e3);
+    for act in coarse_actuators(&prm) {
+        let model = act.model();
+        let mut pa = PneumaticActuator::new(act);
+        let unvalved = {
+            let mut p = prm.clone();
+            p.relief_pressure = None;
+            match model {
+                membrane::Model::Geometric => Actuator::geometric(p).unwrap(),
+                membrane::Model::PhysicalNoSlip => {
+                    Actuator::physical(p, coarse(Contact::NoSlip)).unwrap()
+                }
+                membrane::Model::PhysicalFrictionless => {
+                    Actuator::physical(p, coarse(Contact::Frictionless)).unwrap()
+                }
+            }
+        };
+        let gap = 8e-3;
+        let open = unvalved
+            .state_at_gap(0.6, gap, unvalved.nominal_gas())
+            .unwrap();
+        assert!(
+            open.pressure > 5e3,
+            "{model:?}: test point must exceed the threshold"
+        );
+        let st = pa.update(0.6, gap).unwrap();
+        assert!(st.relief_open);
+        assert_eq!(st.pressure, 5e3);
+        assert!(pa.vented > 0.0);
+        assert!(
+            ((st.pressure + P_ATM) * st.total_volume / (P_ATM * pa.gas_volume) - 1.0).abs() < 1e-12
+        );
+        // Back at a lower input the vented actuator presses less than a tight one would.
+        let later = pa.update(0.5, gap).unwrap();
+        let tight = unvalved
+            .state_at_gap(0.5, gap, unvalved.nominal_gas())
+            .unwrap();
+        assert!(!later.relief_open);
+        assert!(later.pressure < tight.pressure, "{model:?}");
+    }
+}
+
+#[test]
+fn leak_removes_the_given_mass() {
+    let mut prm = ActuatorParams::side_optimal();
+    prm.leak_rate = 1e-7; // kg/s
+    let mut pa = PneumaticActuator::new(Actuator::geometric(prm).unwrap());
+    let before = pa.update(0.8, 10e-3).unwrap();
+    pa.leak(10.0).unwrap();
+    let expected = 1e-7 * 10.0 / AIR_DENSITY_ATM;
+    assert!((pa.leaked - expected).abs() < 1e-18);
+    let after = pa.update(0.8, 10e-3).unwrap();
+    assert!(after.pressure < before.pressure);
+}
+
+#[test]
+fn bad_parameters_are_named() {
+    // Issue acceptance item: bad parameters return an error naming the parameter, never NaN.
+    let name_of = |e: MembraneError| match e {
+        MembraneError::InvalidParameter { name, .. } => name,
+        other => panic!("unexpected error {other}"),
+    };
+    let base = ActuatorParams::side_optimal();
+    let mut p = base.clone();
+    p.thickness = 0.0;
+    assert!(name_of(Actuator::geometric(p).unwrap_err()).starts_with("h0"));
+    let mut p = base.clone();
+    p.radius = -1.0;
+    assert!(name_of(Actuator::geometric(p).unwrap_err()).starts_with("R "));
+    let mut p = base.clone();
+    p.piston_volume = -1e-6;
+    assert!(name_of(Actuator::geometric(p).unwrap_err()).starts_with("V_piston"));
+    let mut p = base.clone();
+    p.tube_volume = f64::NAN;
+    assert!(name_of(Actuator::geometric(p).unwrap_err()).starts_with("V_tube"));
+    let act = Actuator::geometric(base).unwrap();
+    assert_eq!(name_of(act.state(1.2, 0.0).unwrap_err()), "u");
+    assert_eq!(name_of(act.state(-0.1, 0.0).unwrap_err()), "u");
+    assert_eq!(name_of(act.state(f64::NAN, 0.0).unwrap_err()), "u");
+    assert!(name_of(act.state(0.5, -1e-3).unwrap_err()).starts_with("x"));
+    assert!(name_of(act.state(0.5, f64::NAN).unwrap_err()).starts_with("x"));
+    assert!(name_of(act.state(0.5, 1.0).unwrap_err()).starts_with("x"));
+}
+
+#[test]
+fn table_file_round_trip() {
+    let tab = coarse(Contact::NoSlip);
+    let mut buf = Vec::new();
+    table_file::write_tables(&tab, &mut buf).unwrap();
+    let back = table_file::read_tables(buf.as_slice()).unwrap();
+    assert_eq!(*tab, back);
+    assert!(table_file::read_tables(&b"membrane-tables 2\n"[..]).is_err());
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs --release: generates the full tables"
+)]
+fn tables_agree_with_direct_solves() {
+    // Issue acceptance item: interpolated tables vs direct shooting solves of the closed system,
+    // max relative error <= 1e-4 for F and P over the working range (gap 5-15 mm, F up to ~40 N).
+    let mut worst: f64 = 0.0;
+    for contact in [Contact::NoSlip, Contact::Frictionless] {
+        for prm in [
+            ActuatorParams::side_optimal(),
+            ActuatorParams::back_optimal(),
+        ] {
+            let act = Actuator::physical(prm.clone(), full(contact)).unwrap();
+            // Working range: gaps 5-15 mm, forces 3-40 N (u found by bisection on the table).
+            for &gap in &[5.5e-3, 9.3e-3, 12.1e-3, 14.7e-3] {
+                for &force in &[3.0, 15.0, 40.0] {
+                    let Ok((u, st)) = design::preload_state(&act, gap, force) else {
+                        println!(
+                            "{contact:?} R {} gap {gap}: {force} N not reachable",
+                            prm.radius
+                        );
+                        continue;
+                    };
+                    let x = st.compression;
+                    let d = direct::closed_state(&prm, contact, u, x, 0.01).unwrap();
+                    let ep = (st.pressure / d.pressure - 1.0).abs();
+                    let ef = (st.force / d.force - 1.0).abs();
+                    println!(
+                        "{contact:?} R {:.1} mm u {u:.4} gap {:.1} mm: P {:.2} Pa F {:.4} N  rel err P {ep:.1e} F {ef:.1e}",
+                        prm.radius * 1e3,
+                        gap * 1e3,
+                        st.pressure,
+                        st.force
+                    );
+                    worst = worst.max(ep).max(ef);
+                }
+            }
+        }
+    }
+    println!("worst relative error {worst:.2e}");
+    assert!(worst <= 1e-4, "worst relative error {worst:e}");
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs --release: generates the full tables"
+)]
+fn stiffness_at_preload_meets_table_5_4() {
+    // Issue acceptance item (Fig. 5-7): Table 5-7 actuators, no-slip physical model (the model
+    // of Section 5-4-2), at the nominal preload (15 N side, 21.4 N back) over gaps 5-15 mm:
+    // k_side >= 5.9 kN/m and k_back >= 11.4 kN/m.
+    let gaps: Vec<f64> = (0..=20).map(|i| 5e-3 + 0.5e-3 * i as f64).collect();
+    for (prm, force, k_min, name) in [
+        (ActuatorParams::side_optimal(), 15.0, 5.9e3, "side"),
+        (ActuatorParams::back_optimal(), 21.4, 11.4e3, "back"),
+    ] {
+        let act = Actuator::physical(prm, full(Contact::NoSlip)).unwrap();
+        let curve = design::stiffness_at_preload(&act, force, &gaps).unwrap();
+        for (g, u, k) in &curve {
+            println!("{name}: gap {:.1} mm u {u:.3} k {:.0} N/m", g * 1e3, k);
+        }
+        let k_low = curve.iter().map(|c| c.2).fold(f64::INFINITY, f64::min);
+        println!("{name}: minimum k {k_low:.0} N/m (required {k_min:.0})");
+        assert!(
+            k_low >= k_min,
+            "{name}: minimum stiffness {k_low} < {k_min}"
+        );
+    }
+}
