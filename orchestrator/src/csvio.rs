@@ -8,8 +8,9 @@
 //!
 //! Writing: a quoted header `"time","x",...`, then one line per row. FMPy writes each cell with
 //! `str()` of its NumPy scalar: shortest round-trip decimal for reals, plain integers, and
-//! `True`/`False` for Booleans. Reals are written here with Rust's shortest round-trip `{:?}`
-//! (e.g. `1e-5` where Python writes `1e-05`): the same numbers, compare them numerically.
+//! `True`/`False` for Booleans. Reals are written with [`py_repr`], which spells the shortest
+//! round-trip digits exactly as Python does (`0.1`, `1.0`, `1e-05`, `1e+16`), so the files are
+//! byte-for-byte those FMPy writes; readers should still compare numbers numerically.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -168,6 +169,41 @@ pub fn read_signals(path: &Path) -> Result<Signals, CsvError> {
     })
 }
 
+/// Python's `repr()` of a float (= NumPy's `str()` of a float64): the shortest digits that
+/// round-trip, positional for exponents -4..=15 (with `.0` on whole numbers), otherwise
+/// scientific with a signed, at least two-digit exponent.
+pub fn py_repr(x: f64) -> String {
+    if x.is_nan() {
+        return "nan".into();
+    }
+    if x.is_infinite() {
+        return if x > 0.0 { "inf".into() } else { "-inf".into() };
+    }
+    if x == 0.0 {
+        return if x.is_sign_negative() {
+            "-0.0".into()
+        } else {
+            "0.0".into()
+        };
+    }
+    let sci = format!("{x:e}"); // shortest round-trip digits, e.g. "3.329116117646134e-5"
+    let (mantissa, exp) = sci
+        .split_once('e')
+        .expect("LowerExp always has an exponent");
+    let exp: i32 = exp.parse().expect("integer exponent");
+    if (-4..16).contains(&exp) {
+        let pos = format!("{x}"); // shortest round-trip digits, positional
+        if pos.contains('.') {
+            pos
+        } else {
+            pos + ".0"
+        }
+    } else {
+        let sign = if exp < 0 { '-' } else { '+' };
+        format!("{mantissa}e{sign}{:02}", exp.abs())
+    }
+}
+
 /// Writes a result as FMPy's `write_csv` does (see the module doc).
 pub fn write_result(out: &mut impl Write, result: &SimulationResult) -> std::io::Result<()> {
     let header: Vec<String> = std::iter::once("time")
@@ -176,10 +212,10 @@ pub fn write_result(out: &mut impl Write, result: &SimulationResult) -> std::io:
         .collect();
     writeln!(out, "{}", header.join(","))?;
     for row in &result.rows {
-        write!(out, "{:?}", row.time)?;
+        write!(out, "{}", py_repr(row.time))?;
         for v in &row.values {
             match v {
-                Value::Real(x) => write!(out, ",{x:?}")?,
+                Value::Real(x) => write!(out, ",{}", py_repr(*x))?,
                 Value::Integer(i) => write!(out, ",{i}")?,
                 Value::Boolean(b) => write!(out, ",{}", if *b { "True" } else { "False" })?,
             }
@@ -226,7 +262,30 @@ mod tests {
     }
 
     #[test]
-    fn reals_round_trip_through_debug_formatting() {
+    fn reals_are_spelled_as_python_repr_spells_them() {
+        // Each expected string is Python 3.11's repr() of the same float.
+        for (x, py) in [
+            (0.1, "0.1"),
+            (1.0, "1.0"),
+            (-2.5, "-2.5"),
+            (0.0001, "0.0001"),
+            (0.00001, "1e-05"),
+            (3.329116117646134e-5, "3.329116117646134e-05"),
+            (1e15, "1000000000000000.0"),
+            (1e16, "1e+16"),
+            (1.2345678901234568e17, "1.2345678901234568e+17"),
+            (1e-300, "1e-300"),
+            (0.30000000000000004, "0.30000000000000004"),
+            (-0.0, "-0.0"),
+            (f64::NAN, "nan"),
+            (f64::NEG_INFINITY, "-inf"),
+        ] {
+            assert_eq!(py_repr(x), py, "{x:e}");
+        }
+    }
+
+    #[test]
+    fn python_spelling_round_trips() {
         for x in [
             0.1f64,
             1.0 / 3.0,
@@ -235,7 +294,7 @@ mod tests {
             6.02214076e23,
             -0.0,
         ] {
-            let s = format!("{x:?}");
+            let s = py_repr(x);
             assert_eq!(s.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{s}");
         }
     }

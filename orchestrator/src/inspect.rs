@@ -62,7 +62,11 @@ fn display_start(md: &ModelDescription, var: &modeldesc::ScalarVariable) -> Stri
     } else {
         du.offset
     };
-    format!("{} {}", py_float(du.factor * start + offset), display)
+    // Rounded to 12 significant digits: 3 deg, not 3.0000000000000004 deg.
+    let shown: f64 = format!("{:.11e}", du.factor * start + offset)
+        .parse()
+        .unwrap_or(f64::NAN);
+    format!("{} {}", py_float(shown), display)
 }
 
 fn opt(s: &Option<String>) -> &str {

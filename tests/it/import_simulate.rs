@@ -267,7 +267,7 @@ fn fmpy() -> Option<std::path::PathBuf> {
 }
 
 #[test]
-fn matches_fmpy_on_events_discrete_changes_and_tunables() {
+fn output_is_byte_identical_to_fmpy_on_events_discrete_changes_and_tunables() {
     let Some(fmpy) = fmpy() else {
         eprintln!("skipped: no FMPy at .venv/bin/fmpy");
         return;
@@ -299,16 +299,7 @@ fn matches_fmpy_on_events_discrete_changes_and_tunables() {
     cradle::csvio::write_result(&mut buf, &ours).unwrap();
     let ours = String::from_utf8(buf).unwrap();
     let theirs = std::fs::read_to_string(&reference).unwrap();
-    let (ol, tl): (Vec<&str>, Vec<&str>) = (ours.lines().collect(), theirs.lines().collect());
-    assert_eq!(ol.len(), tl.len(), "ours:\n{ours}\nFMPy:\n{theirs}");
-    assert_eq!(ol[0], tl[0], "header");
-    for (a, b) in ol[1..].iter().zip(&tl[1..]) {
-        for (x, y) in a.split(',').zip(b.split(',')) {
-            match (x.parse::<f64>(), y.parse::<f64>()) {
-                // Bit-identical numbers: same grid, same interpolation, same Euler steps.
-                (Ok(p), Ok(q)) => assert_eq!(p.to_bits(), q.to_bits(), "{a} vs {b}"),
-                _ => assert_eq!(x, y, "{a} vs {b}"),
-            }
-        }
-    }
+    // Same grid, same interpolation, same Euler steps, same number spelling: the files are
+    // byte-for-byte equal.
+    assert_eq!(ours, theirs, "ours:\n{ours}\nFMPy:\n{theirs}");
 }
