@@ -55,8 +55,8 @@ def test_fmpy_and_cradle_agree(model, cradle_bin, tmp_path):
     assert header[0] == "time"
     md = read_model_description(str(fmu))
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
-    assert header[1:] == outputs, "cradle records the outputs in model order, as FMPy does"
-    assert list(ref.dtype.names) == header
+    assert sorted(header[1:]) == sorted(outputs), "cradle records every output by default, as FMPy does"
+    assert list(ref.dtype.names) == header, "same column order as FMPy (grouped by type)"
     assert ours.shape[0] == len(ref), f"rows: cradle {ours.shape[0]}, FMPy {len(ref)}"
 
     worst = 0.0
