@@ -25,10 +25,10 @@
 pub mod actuator;
 pub mod chain;
 pub mod equilibrium;
-//pub mod lower_neck;
+pub mod lower_neck;
 pub mod mesh;
 pub mod neck;
-//pub mod placement;
+pub mod placement;
 pub mod pose;
 
 pub use neck::{Coordinates, HeadNeck, Jacobian, Link, Roi, RoiSet};
