@@ -16,11 +16,13 @@
 //! * hard: `N du / F_max <= 1 - F / F_max` (Eq. 7-29), `lo <= du <= hi` (pistons
 //!   `0 <= u^m + du^m <= 1` of Eq. 7-29 and the per-iteration step limits of the safety layer).
 //!
-//! Bounded least squares (no force correction): `||L^-1 (e - M du)||^2 + eps ||du||^2` with the
-//! same hard constraints. `M` has a 3-dimensional null space (the opposing pairs); the small
-//! Tikhonov term `eps = tikhonov * trace(M^T W M) / 14` makes the Hessian positive definite and
-//! selects (approximately, to relative order `eps / sigma_min^2`) the minimum-norm solution of
-//! Eq. (7-26) when no bound is active. The `F_max` constraint is kept: the safety requirement
+//! Bounded least squares (no force correction): `||L^-1 (e - M du)||^2 + eps ||V_2^T du||^2` with
+//! the same hard constraints. `M` has a 3-dimensional null space (the opposing pairs), spanned by
+//! `V_2`; the Tikhonov term on that null space only makes the Hessian positive definite without
+//! biasing the tracking: when no bound is active the optimum is exactly the minimum-norm step of
+//! Eq. (7-26) (a full `eps ||du||^2` would bias it by `O(eps / sigma_min^2)` and leave the
+//! objective too flat for the solver's gap tolerance to pin the null-space part). The `F_max`
+//! constraint is kept: the safety requirement
 //! holds with or without force correction.
 
 use clarabel::algebra::CscMatrix;
@@ -184,6 +186,10 @@ pub fn minimum_norm_correction(
     Input::from_iterator(du.iter().copied())
 }
 
+/// Clarabel's gap and feasibility tolerances (defaults 1e-8), tightened because the objective is
+/// flat along the null space of `M` (curvature `lambda` or Tikhonov only).
+pub const TOL: f64 = 1e-10;
+
 fn csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
     let mut colptr = Vec::with_capacity(m.ncols() + 1);
     let mut rowval = Vec::new();
@@ -240,6 +246,9 @@ fn solve(
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
+        .tol_gap_abs(TOL)
+        .tol_gap_rel(TOL)
+        .tol_feas(TOL)
         .build()
         .expect("valid Clarabel settings");
     let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(sol.a.nrows())];
@@ -345,12 +354,325 @@ pub fn force_correction(pb: &TrackingProblem) -> QpSolution {
 }
 
 /// Bounded least squares without force correction (Section 7-5-1 step 7; see module docs).
-pub fn bounded_least_squares(pb: &TrackingProblem, tikhonov: f64) -> QpSolution {
+/// The Tikhonov term acts on the null space of `L^-1 M` only (singular values below
+/// `rank_tol * sigma_max`), `eps ||V_2^T du||^2` with `eps = tikhonov * trace(M^T W M) / 14`:
+/// the unconstrained optimum is then exactly Eq. (7-26) for any `eps > 0`, and `eps` only
+/// decides how the null space is used when a bound is active.
+pub fn bounded_least_squares(pb: &TrackingProblem, tikhonov: f64, rank_tol: f64) -> QpSolution {
     let (mtwm, mtwe) = tracking_terms(pb);
     let eps = tikhonov * (mtwm.trace() / INPUT_DIM as f64).max(f64::MIN_POSITIVE);
-    let p = (mtwm + DMatrix::identity(INPUT_DIM, INPUT_DIM) * eps) * 2.0;
+    // Null space of L^-1 M: complement of its row space (SVD; V_1 = rows of V^T kept).
+    let sqrt_w = pb.weights.map(f64::sqrt);
+    let lm = DMatrix::from_fn(pb.gain.nrows(), INPUT_DIM, |i, j| {
+        sqrt_w[i] * pb.gain[(i, j)]
+    });
+    let svd = lm.svd(false, true);
+    let vt = svd.v_t.as_ref().expect("v_t computed");
+    let smax = svd.singular_values.max();
+    let mut null_proj = DMatrix::identity(INPUT_DIM, INPUT_DIM);
+    for (k, &sv) in svd.singular_values.iter().enumerate() {
+        if sv > rank_tol * smax {
+            let v = vt.row(k).transpose();
+            null_proj -= &v * v.transpose();
+        }
+    }
+    let p = (mtwm + null_proj * eps) * 2.0;
     let q = mtwe * -2.0;
     let (a, b) = limit_constraints(pb, INPUT_DIM);
     let nl = a.nrows();
     solve(p, q, a, b, 0..nl)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::{force_sensitivity, Linearisation};
+    use crate::model::NominalModel;
+    use crate::params::Settings;
+    use crate::safety::Limits;
+    use crate::synthetic::LinearModel;
+    use crate::testutil::*;
+    use crate::{input, Pose, State};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Tolerance of the comparisons: the solver runs with gap and feasibility tolerances
+    /// `TOL = 1e-10`; 1e-6 relative leaves a wide margin for the flat null-space directions.
+    const QP_TOL: f64 = 1e-6;
+
+    struct Case {
+        model: LinearModel,
+        x: State,
+        u: Input,
+        problem: TrackingProblem,
+    }
+
+    /// A misaligned configuration: body offset of Eq. (7-39) scaled by `scale`, pistons off
+    /// their reference by `0.01 N(0,1)`; the model is affine, so `M`, `N` are exact.
+    fn case(seed: u64, scale: f64, limits: &Limits, f_min: f64, f_max: f64) -> Case {
+        let model = LinearModel::two_roi(11);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let pistons = model.u_ref + Pistons::from_fn(|_, _| 0.01 * n(&mut rng));
+        let u = input(&Pose::zeros(), &pistons);
+        let x = true_state(&model, &u, &body_offset(&mut rng, scale));
+        let lin = Linearisation::at(&model, &x, &u).unwrap();
+        let eq = model
+            .equilibrium(&crate::couch_command_of(&u), &crate::body_of(&x), &pistons)
+            .unwrap();
+        let f = model.forces(&eq.q, &pistons).unwrap();
+        let settings = Settings::thesis(2);
+        let (lo, hi) = limits.step_box(&u);
+        let problem = TrackingProblem {
+            gain: lin.steady_state_gain_structured(),
+            weights: settings.tracking_weights(),
+            error: model.reference() - model.output(&x, &u),
+            force: f.force,
+            sensitivity: force_sensitivity(&eq, &f),
+            lo,
+            hi,
+            f_min,
+            f_max,
+            lambda: settings.lambda,
+            sigma: settings.sigma,
+        };
+        Case {
+            model,
+            x,
+            u,
+            problem,
+        }
+    }
+
+    fn wide() -> Limits {
+        Limits {
+            max_couch_step: nalgebra::Vector6::repeat(0.1),
+            max_piston_step: 0.45,
+            force_tolerance: 1e-6,
+        }
+    }
+
+    /// Output after applying `du` to the true (noise-free) system, Eq. (7-4).
+    fn output_after(c: &Case, du: &Input) -> DVector<f64> {
+        let u1 = c.u + du;
+        let x1 = true_state(&c.model, &u1, &crate::body_of(&c.x));
+        c.model.output(&x1, &u1)
+    }
+
+    #[test]
+    fn one_unconstrained_correction_removes_the_misalignment() {
+        // Expected: zero residual (the error is in range M and the model is exact), to 1e-6 of
+        // the initial misalignment.
+        let c = case(1, 1.0, &wide(), 15.0, 40.0);
+        let e0 = c.problem.error.amax();
+        let du =
+            minimum_norm_correction(&c.problem.gain, &c.problem.weights, &c.problem.error, 1e-9);
+        let e1 = (c.model.reference() - output_after(&c, &du)).amax();
+        eprintln!("misalignment {e0:.3e} -> {e1:.3e} after one unconstrained correction");
+        assert!(e0 > 1e-4);
+        assert!(e1 <= 1e-6 * e0, "{e1}");
+        // Minimum norm: no component along the null space of L^-1 M (the pair directions).
+        for pair in 0..3 {
+            let v = du[6 + 2 * pair] + du[7 + 2 * pair];
+            assert!(v.abs() < 1e-10 * du.amax(), "pair {pair}: {v}");
+        }
+    }
+
+    #[test]
+    fn bounded_least_squares_equals_the_minimum_norm_step_when_no_bound_is_active() {
+        // Expected: Eq. (7-26), within the QP tolerance.
+        let c = case(2, 1.0, &wide(), 15.0, 40.0);
+        let mn =
+            minimum_norm_correction(&c.problem.gain, &c.problem.weights, &c.problem.error, 1e-9);
+        let qp = bounded_least_squares(&c.problem, 1e-3, 1e-9);
+        assert_eq!(qp.outcome, QpOutcome::Solved);
+        assert!(!qp.limit_active(1e-7));
+        let d = (qp.delta_u - mn).amax() / mn.amax();
+        eprintln!(
+            "bounded LS vs Eq. (7-26): relative difference {d:.2e}, {} iterations",
+            qp.iterations
+        );
+        assert!(d < QP_TOL, "{d}");
+        let e1 = (c.model.reference() - output_after(&c, &qp.delta_u)).amax();
+        assert!(e1 <= 1e-6 * c.problem.error.amax(), "{e1}");
+    }
+
+    #[test]
+    fn force_correction_equals_the_closed_form_when_no_hard_constraint_is_active() {
+        // Expected: with no hard limit active, the optimum of Table 7-1 solves the linear system
+        // H du = -c of Eq. (7-29) extended by the penalty terms of the side actuators that end
+        // below F_min (the active set of the max() term), solved here by Cholesky; and the
+        // active set is consistent (below F_min <=> penalised).
+        for seed in [3u64, 13, 23] {
+            // F_min = 19 N near the forces (~20 N) keeps the force regularisation's squeeze of
+            // the pairs inside the step limits.
+            let c = case(seed, 1.0, &wide(), 19.0, 40.0);
+            let pb = &c.problem;
+            let qp = force_correction(pb);
+            assert_eq!(qp.outcome, QpOutcome::Solved);
+            assert!(!qp.limit_active(1e-7), "no hard limit active");
+            let after = pb.force + pb.sensitivity * qp.delta_u;
+            let sn_n = pb.sensitivity.fixed_rows::<6>(0).into_owned();
+            let w = DMatrix::from_diagonal(&pb.weights);
+            let mut h = pb.gain.transpose() * &w * &pb.gain * 2.0;
+            let mut cvec = -(pb.gain.transpose() * &w * &pb.error) * 2.0;
+            let mut penalised = 0;
+            for k in 0..6 {
+                let nk = DVector::from_iterator(14, sn_n.row(k).iter().copied());
+                let mut weight = pb.lambda;
+                if after[k] < pb.f_min {
+                    weight += pb.sigma;
+                    penalised += 1;
+                }
+                let g = 2.0 * weight / pb.f_min.powi(2);
+                h += &nk * nk.transpose() * g;
+                cvec -= &nk * (g * (pb.f_min - pb.force[k]));
+            }
+            let closed = h
+                .cholesky()
+                .expect("H positive definite (Section 7-3-2)")
+                .solve(&(-cvec));
+            let closed_after =
+                pb.force + pb.sensitivity * Input::from_iterator(closed.iter().copied());
+            for k in 0..6 {
+                assert_eq!(
+                    closed_after[k] < pb.f_min,
+                    after[k] < pb.f_min,
+                    "active set, seed {seed}"
+                );
+            }
+            let d = (DVector::from_column_slice(qp.delta_u.as_slice()) - &closed).amax()
+                / closed.amax();
+            eprintln!("seed {seed}: QP vs closed form relative difference {d:.2e}, {penalised} side actuators penalised");
+            // Near the kink of the max() term the interior-point solution is accurate to
+            // O(sqrt(TOL / sigma)) only (see the slack test), hence 1e-5 here.
+            assert!(d < 1e-5, "{d}");
+            // The correction nearly removes the misalignment (lambda, sigma trade a little of it).
+            let e1 = (c.model.reference() - output_after(&c, &qp.delta_u)).amax();
+            eprintln!(
+                "misalignment {:.3e} -> {e1:.3e} with force correction",
+                pb.error.amax()
+            );
+            assert!(e1 < 0.05 * pb.error.amax());
+        }
+    }
+
+    fn check_kkt(qp: &QpSolution) {
+        let k = qp.kkt_residuals();
+        assert!(k.stationarity < QP_TOL, "{k:?}");
+        assert!(k.primal < QP_TOL, "{k:?}");
+        assert!(k.dual < QP_TOL, "{k:?}");
+        assert!(k.complementarity < QP_TOL, "{k:?}");
+    }
+
+    #[test]
+    fn every_solution_satisfies_the_kkt_conditions() {
+        // Expected: KKT residuals within the solver tolerance, with and without active limits.
+        let mut worst = [0.0f64; 4];
+        let mut active = 0;
+        for seed in 0..40u64 {
+            let tight = seed % 2 == 1;
+            let limits = if tight {
+                Limits {
+                    max_couch_step: nalgebra::Vector6::repeat(2e-3),
+                    max_piston_step: 0.01,
+                    force_tolerance: 1e-6,
+                }
+            } else {
+                wide()
+            };
+            let f_min = if seed % 3 == 0 { 25.0 } else { 15.0 };
+            let mut c = case(100 + seed, 2.0, &limits, f_min, 40.0);
+            if seed % 4 == 3 {
+                // F_max just above the current forces: the force limit becomes active.
+                c.problem.f_max = c.problem.force.max() + 0.5;
+            }
+            for qp in [
+                force_correction(&c.problem),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+            ] {
+                assert_eq!(qp.outcome, QpOutcome::Solved, "seed {seed}");
+                check_kkt(&qp);
+                let k = qp.kkt_residuals();
+                for (w, v) in
+                    worst
+                        .iter_mut()
+                        .zip([k.stationarity, k.primal, k.dual, k.complementarity])
+                {
+                    *w = w.max(v);
+                }
+                active += qp.limit_active(1e-7) as usize;
+            }
+        }
+        eprintln!("worst KKT residuals (stat, prim, dual, compl) = {worst:?}; {active}/80 with active limits");
+        assert!(
+            active > 10,
+            "the tight cases must exercise active constraints"
+        );
+    }
+
+    #[test]
+    fn penalty_slacks_equal_the_max_term_exactly() {
+        // Expected: s = max(0, 1 - S_N (F + N du) / F_min) at the optimum (module docs).
+        let mut positive = 0;
+        // Piston steps of 0.02 cannot raise the forces (~20 N) to F_min = 25 N: penalties active.
+        let limits = Limits {
+            max_piston_step: 0.02,
+            ..wide()
+        };
+        for seed in 0..10u64 {
+            let c = case(200 + seed, 1.0, &limits, 25.0, 40.0);
+            let qp = force_correction(&c.problem);
+            assert_eq!(qp.outcome, QpOutcome::Solved);
+            let after = c.problem.force + c.problem.sensitivity * qp.delta_u;
+            for k in 0..6 {
+                let expected = (1.0 - after[k] / c.problem.f_min).max(0.0);
+                let s = qp.primal[14 + k];
+                positive += (expected > 1e-3) as usize;
+                // Slack units are fractions of F_min. An interior-point solution approaches the
+                // bound s >= 0 only to O(sqrt(TOL / sigma)) ~ 1e-6 (s z ~ TOL with z = 2 sigma s),
+                // so the tolerance is 1e-5 (0.25 mN).
+                assert!(
+                    (s - expected).abs() < 1e-5,
+                    "seed {seed} k {k}: {s} vs {expected}"
+                );
+            }
+        }
+        assert!(positive > 0, "some penalties must be active");
+    }
+
+    #[test]
+    fn f_min_above_f_max_keeps_the_maximum_force() {
+        // Fig. 7-8 case 3: the soft minimum yields to the hard maximum; the solve succeeds and
+        // the clamping force reaches F_max.
+        let c = case(4, 1.0, &wide(), 30.0, 25.0);
+        assert!(c.problem.force.max() < 25.0);
+        let qp = force_correction(&c.problem);
+        assert_eq!(qp.outcome, QpOutcome::Solved);
+        check_kkt(&qp);
+        let after = c.problem.force + c.problem.sensitivity * qp.delta_u;
+        eprintln!(
+            "forces after the F_min > F_max step: {:.3?}",
+            after.as_slice()
+        );
+        assert!(after.max() <= 25.0 + 1e-6, "{}", after.max());
+        assert!(
+            after.fixed_rows::<6>(0).max() > 25.0 - 1e-4,
+            "reaches F_max"
+        );
+    }
+
+    #[test]
+    fn an_infeasible_force_limit_is_reported_as_an_outcome() {
+        // Current forces above F_max and pistons that may move only 1e-4: no feasible step.
+        let limits = Limits {
+            max_couch_step: nalgebra::Vector6::repeat(1e-3),
+            max_piston_step: 1e-4,
+            force_tolerance: 1e-6,
+        };
+        let c = case(5, 1.0, &limits, 15.0, 10.0);
+        let qp = force_correction(&c.problem);
+        assert_eq!(qp.outcome, QpOutcome::PrimalInfeasible);
+        assert!(!qp.outcome.usable());
+        assert_eq!(qp.delta_u, Input::zeros());
+    }
 }

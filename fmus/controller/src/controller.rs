@@ -309,7 +309,7 @@ impl Controller {
         let qp = if self.settings.options.force_correction {
             force_correction(&problem)
         } else {
-            bounded_least_squares(&problem, self.settings.tikhonov)
+            bounded_least_squares(&problem, self.settings.tikhonov, self.settings.rank_tol)
         };
         let report = self
             .safety

@@ -116,3 +116,43 @@ pub fn couch_command_of(u: &Input) -> Pose {
 pub fn pistons_of(u: &Input) -> Pistons {
     u.fixed_rows::<8>(6).into_owned()
 }
+
+#[cfg(test)]
+pub(crate) mod testutil {
+    //! Shared fixtures: the synthetic model at a misaligned configuration.
+    use super::*;
+    use crate::model::NominalModel;
+    use crate::synthetic::LinearModel;
+    use rand::Rng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::StandardNormal;
+
+    /// A standard normal draw.
+    pub fn n(rng: &mut ChaCha8Rng) -> f64 {
+        rng.sample(StandardNormal)
+    }
+
+    /// The equilibrium input `u0 = [0, u_ref]` and its state with body offset `pb` (Eq. 7-4).
+    pub fn true_state(model: &LinearModel, u: &Input, pb: &Pose) -> State {
+        let eq = model
+            .equilibrium(&couch_command_of(u), pb, &pistons_of(u))
+            .unwrap();
+        state(&couch_command_of(u), pb, &eq.q)
+    }
+
+    /// A body offset drawn from Eq. (7-39) `diag(0, 0, 1 deg^2, 5 mm^2, 5 mm^2, 0)`, scaled.
+    pub fn body_offset(rng: &mut ChaCha8Rng, scale: f64) -> Pose {
+        Pose::new(
+            0.0,
+            0.0,
+            scale * 1f64.to_radians() * n(rng),
+            scale * 5f64.sqrt() * 1e-3 * n(rng),
+            scale * 5f64.sqrt() * 1e-3 * n(rng),
+            0.0,
+        )
+    }
+
+    pub fn u0(model: &LinearModel) -> Input {
+        input(&Pose::zeros(), &model.u_ref)
+    }
+}

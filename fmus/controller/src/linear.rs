@@ -86,20 +86,17 @@ impl Linearisation {
             .copy_from(&self.b);
         k.view_mut((0, INPUT_DIM), (STATE_DIM, INPUT_DIM))
             .copy_from(&ab);
-        // Left singular vectors of the 17x28 matrix: SVD of its 17x17 Gram matrix K K^T (same
-        // left vectors, squared singular values) keeps U square and full.
-        let gram = &k * k.transpose();
-        let eig = nalgebra::SymmetricEigen::new(gram);
+        // 17x28: U is 17x17 (all left singular vectors).
+        let svd = k.svd(true, false);
+        let u = svd.u.expect("u computed");
+        let sv = &svd.singular_values;
         let mut order: Vec<usize> = (0..STATE_DIM).collect();
-        order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
-        let s_max = eig.eigenvalues[order[0]].max(0.0).sqrt();
-        let rank = order
-            .iter()
-            .filter(|&&i| eig.eigenvalues[i].max(0.0).sqrt() > rank_tol * s_max)
-            .count();
+        order.sort_by(|&i, &j| sv[j].total_cmp(&sv[i]));
+        let s_max = sv[order[0]];
+        let rank = order.iter().filter(|&&i| sv[i] > rank_tol * s_max).count();
         let mut t = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
         for (row, &i) in order.iter().enumerate() {
-            t.set_row(row, &eig.eigenvectors.column(i).transpose());
+            t.set_row(row, &u.column(i).transpose());
         }
         let td = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, t.as_slice());
         let ad = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, self.a.as_slice());
@@ -210,4 +207,172 @@ pub fn observability_rank(lin: &Linearisation, observed: &[bool], rank_tol: f64)
     o.rows_mut(c.nrows(), c.nrows()).copy_from(&ca);
     o.rows_mut(2 * c.nrows(), c.nrows()).copy_from(&ca2);
     numerical_rank(&o, rank_tol)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Roi;
+    use crate::synthetic::LinearModel;
+    use crate::testutil::*;
+    use crate::{input, Pistons, Pose};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn lin_at(model: &LinearModel, seed: u64) -> (Linearisation, State, Input) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let pistons = model.u_ref.map(|v| v) + Pistons::from_fn(|_, _| 0.05 * n(&mut rng));
+        let u = input(&Pose::from_fn(|_, _| 1e-3 * n(&mut rng)), &pistons);
+        let x = true_state(model, &u, &body_offset(&mut rng, 1.0));
+        (Linearisation::at(model, &x, &u).unwrap(), x, u)
+    }
+
+    /// f(x, u) of Eq. (7-4) evaluated through the model.
+    fn f(model: &LinearModel, x: &State, u: &Input) -> State {
+        let eq = model
+            .equilibrium(
+                &crate::couch_command_of(u),
+                &crate::body_of(x),
+                &crate::pistons_of(u),
+            )
+            .unwrap();
+        crate::state(&crate::couch_command_of(u), &crate::body_of(x), &eq.q)
+    }
+
+    #[test]
+    fn a_b_c_match_central_differences_of_f_and_g() {
+        // Expected: central differences of Eq. (7-4) (exact up to round-off for the affine model).
+        let model = LinearModel::two_roi(1);
+        let (lin, x, u) = lin_at(&model, 2);
+        let h = 1e-6;
+        for j in 0..STATE_DIM {
+            let mut xp = x;
+            let mut xm = x;
+            xp[j] += h;
+            xm[j] -= h;
+            let da = (f(&model, &xp, &u) - f(&model, &xm, &u)) / (2.0 * h);
+            let dc = (model.output(&xp, &u) - model.output(&xm, &u)) / (2.0 * h);
+            assert!((da - lin.a.column(j)).amax() < 1e-8, "A column {j}");
+            assert!((dc - lin.c.column(j)).amax() < 1e-8, "C column {j}");
+        }
+        for j in 0..INPUT_DIM {
+            let mut up = u;
+            let mut um = u;
+            up[j] += h;
+            um[j] -= h;
+            let db = (f(&model, &x, &up) - f(&model, &x, &um)) / (2.0 * h);
+            assert!((db - lin.b.column(j)).amax() < 1e-8, "B column {j}");
+        }
+        assert_eq!(lin.d.amax(), 0.0, "D = 0 in Eq. (7-5)");
+    }
+
+    #[test]
+    fn normal_form_separates_eleven_controllable_modes_and_gives_the_structured_m() {
+        // Expected: rank K = 6 + 5 = 11 (Section 7-2-3); A_21 = 0, B_2 = 0 (Eq. 7-19);
+        // M via Eq. (7-25) equals the closed form C B (A_11 = 0, module docs).
+        let model = LinearModel::two_roi(3);
+        let (lin, _, _) = lin_at(&model, 4);
+        let nf = lin.normal_form(1e-9);
+        assert_eq!(nf.rank, 11);
+        assert!(nf.a21.amax() < 1e-12, "A_21 = {}", nf.a21.amax());
+        assert!(nf.b2.amax() < 1e-12, "B_2 = {}", nf.b2.amax());
+        assert!(nf.a11.amax() < 1e-12, "A_11 = {}", nf.a11.amax());
+        let tt = nf.t * nf.t.transpose();
+        assert!((tt - SMatrix::<f64, 17, 17>::identity()).amax() < 1e-12);
+        // The uncontrollable modes are the body offset: eigenvalues of A_22 are 1 (Eq. 7-6).
+        let eig = nf.a22.clone().symmetric_eigenvalues();
+        assert!(eig.iter().all(|&e| (e - 1.0).abs() < 1e-9), "{eig}");
+        let m = lin.steady_state_gain(1e-9).unwrap();
+        let ms = lin.steady_state_gain_structured();
+        assert!(
+            (&m - &ms).amax() < 1e-12 * ms.amax(),
+            "{}",
+            (&m - &ms).amax()
+        );
+    }
+
+    #[test]
+    fn m_has_three_zero_singular_values_from_the_opposing_pairs() {
+        // Expected: "M_k has three singular values that are zero ... opposing actuators"
+        // (Section 7-3-1); null vectors e_(2i-1) + e_2i of the pistons (synthetic model docs).
+        let model = LinearModel::two_roi(5);
+        let (lin, _, _) = lin_at(&model, 6);
+        let m = lin.steady_state_gain_structured();
+        let s = m.clone().svd(false, false).singular_values;
+        let smax = s.max();
+        let zero = s.iter().filter(|&&v| v < 1e-12 * smax).count();
+        // 12 rows: rank 11 leaves 14 - 11 = 3 zero singular values of the 14 inputs.
+        assert_eq!(numerical_rank(&m, 1e-9), 11);
+        assert_eq!(zero + (14 - s.len()), 3, "{s}");
+        for pair in 0..3 {
+            let mut v = DMatrix::zeros(14, 1);
+            v[(6 + 2 * pair, 0)] = 1.0;
+            v[(7 + 2 * pair, 0)] = 1.0;
+            assert!((&m * v).amax() < 1e-12 * smax);
+        }
+    }
+
+    #[test]
+    fn n_matches_finite_differences_of_the_equilibrium_force() {
+        // Expected: central differences of F(q_eq(u), u^m), Eq. (7-27).
+        let model = LinearModel::two_roi(7);
+        let (_, x, u) = lin_at(&model, 8);
+        let force_at = |u: &Input| {
+            let eq = model
+                .equilibrium(
+                    &crate::couch_command_of(u),
+                    &crate::body_of(&x),
+                    &crate::pistons_of(u),
+                )
+                .unwrap();
+            model.forces(&eq.q, &crate::pistons_of(u)).unwrap().force
+        };
+        let eq = model
+            .equilibrium(
+                &crate::couch_command_of(&u),
+                &crate::body_of(&x),
+                &crate::pistons_of(&u),
+            )
+            .unwrap();
+        let n = force_sensitivity(&eq, &model.forces(&eq.q, &crate::pistons_of(&u)).unwrap());
+        let h = 1e-6;
+        for j in 0..INPUT_DIM {
+            let mut up = u;
+            let mut um = u;
+            up[j] += h;
+            um[j] -= h;
+            let d = (force_at(&up) - force_at(&um)) / (2.0 * h);
+            assert!((d - n.column(j)).amax() < 1e-5 * n.amax(), "column {j}");
+        }
+        let nd = DMatrix::from_column_slice(8, 14, n.as_slice());
+        // Reported (not the thesis' 5): a linear spring model gives rank 8, see the report.
+        let s = nd.svd(false, false).singular_values;
+        eprintln!("singular values of N_k: {s}");
+    }
+
+    #[test]
+    fn thesis_observability_rule_equals_rank_of_the_observability_matrix() {
+        // Expected: Eq. (7-10) <=> rank [C; CA; CA^2] = 17 (Eq. 7-9), for every ROI subset.
+        let model = LinearModel::new(&[Roi::Body, Roi::C5, Roi::C2, Roi::Skull], 9);
+        let (lin, x, _) = lin_at(&model, 10);
+        let jac = model.kinematic_jacobians(&crate::joints_of(&x));
+        assert_eq!(
+            numerical_rank(&DMatrix::from_column_slice(6, 5, jac[3].as_slice()), 1e-9),
+            5
+        );
+        let mut observable_sets = 0;
+        for mask in 0u32..16 {
+            let obs: Vec<bool> = (0..4).map(|i| mask & (1 << i) != 0).collect();
+            let rule = thesis_observable(&jac, &obs, 1e-9);
+            let full = observability_rank(&lin, &obs, 1e-9) == 17;
+            assert_eq!(rule, full, "mask {obs:?}");
+            // Without the skull (end-effector) never observable, Eq. (7-11).
+            if !obs[3] {
+                assert!(!rule);
+            }
+            observable_sets += rule as usize;
+        }
+        // The skull with any of the 7 non-empty subsets of the others.
+        assert_eq!(observable_sets, 7);
+    }
 }

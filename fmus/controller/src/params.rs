@@ -69,7 +69,8 @@ pub struct Settings {
     pub p0: SMatrix<f64, STATE_DIM, STATE_DIM>,
     /// Relative singular-value tolerance for ranks and pseudo-inverses (Eqs. 7-10, 7-26).
     pub rank_tol: f64,
-    /// Relative Tikhonov weight of the bounded least-squares variant (times `trace(M^T W M)/14`).
+    /// Relative weight of the null-space Tikhonov term of the bounded least-squares variant
+    /// (times `trace(M^T W M)/14`); it does not bias the unconstrained optimum.
     pub tikhonov: f64,
     /// Aligned when every measured ROI's 3D rotation error is below this (1.1 deg, Table 3-1).
     pub aligned_rotation: f64,
@@ -187,7 +188,7 @@ impl Settings {
             r_xray: thesis_measurement_noise(),
             p0: thesis_prior(),
             rank_tol: 1e-9,
-            tikhonov: 1e-10,
+            tikhonov: 1e-3,
             aligned_rotation: deg(1.1),
             aligned_translation: mm(1.9),
             limits: Limits::default(),
