@@ -988,3 +988,26 @@ fn instances_on_different_threads_do_not_interfere() {
         assert!((y - lag(u, 1.0, t)).abs() < 1e-12, "u = {u}: y = {y}");
     }
 }
+
+#[test]
+fn a_saved_state_brings_an_instance_back_from_error() {
+    let m = Master::new();
+    let c = m.ready("a");
+    assert_eq!(step(c, 0.0, 0.1), fmi2OK);
+    let mut s: fmi2FMUstate = std::ptr::null_mut();
+    assert_eq!(unsafe { ffi::get_fmu_state::<Lag>(c, &mut s) }, fmi2OK);
+    assert_eq!(set_r(c, U, f64::NAN), fmi2Error);
+    assert_eq!(state(c), State::Error);
+    // In Error: values can be read for diagnosis, but not set, and no step is possible.
+    assert_eq!(get_r(c, Y).0, fmi2OK);
+    assert_eq!(set_r(c, U, 1.0), fmi2Error);
+    assert_eq!(step(c, 0.1, 0.1), fmi2Error);
+    m.assert_logged(&["fmi2DoStep: not allowed in state Error", "fmi2SetFMUstate"]);
+    // FMI 2.0 section 2.1.3: restoring a state saved before the error continues the run.
+    assert_eq!(unsafe { ffi::set_fmu_state::<Lag>(c, s) }, fmi2OK);
+    assert_eq!(state(c), State::StepComplete);
+    assert_eq!(step(c, 0.1, 0.1), fmi2OK);
+    assert_eq!(get_i(c, STEPS), (fmi2OK, 2));
+    unsafe { ffi::free_fmu_state::<Lag>(c, &mut s) };
+    free(c);
+}
