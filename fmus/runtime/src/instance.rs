@@ -270,18 +270,34 @@ fn kind_name(k: Kind) -> &'static str {
     }
 }
 
-/// The hint appended to a refusal for calling in `state`.
-fn hint(state: State) -> &'static str {
-    match state {
-        Instantiated => "call fmi2EnterInitializationMode and fmi2ExitInitializationMode first",
-        InitializationMode => "call fmi2ExitInitializationMode first",
-        StepComplete => "only allowed before initialization; call fmi2Reset first",
-        StepFailed => {
+/// The hint appended to a refusal of `function` in `state`: what the master should do.
+fn hint(function: &str, state: State) -> &'static str {
+    let before_init = matches!(
+        function,
+        "fmi2SetupExperiment" | "fmi2EnterInitializationMode"
+    );
+    match (function, state) {
+        ("fmi2CancelStep", _) => {
+            "fmi2DoStep never runs asynchronously here, so there is no step to cancel"
+        }
+        (_, Fatal) => "an earlier call failed fatally; only fmi2FreeInstance is possible",
+        (_, Error) => "an earlier call failed; call fmi2SetFMUstate, fmi2Reset or fmi2FreeInstance",
+        ("fmi2ExitInitializationMode", Instantiated) => "call fmi2EnterInitializationMode first",
+        (_, Instantiated) => {
+            "call fmi2EnterInitializationMode and fmi2ExitInitializationMode first"
+        }
+        (_, InitializationMode) if before_init => "already in initialization mode",
+        (_, InitializationMode) => "call fmi2ExitInitializationMode first",
+        (_, StepComplete | StepFailed)
+            if before_init || function == "fmi2ExitInitializationMode" =>
+        {
+            "the instance is already initialized; call fmi2Reset to start over"
+        }
+        (_, StepFailed) => {
             "the last fmi2DoStep was discarded; call fmi2SetFMUstate, fmi2Terminate or fmi2Reset"
         }
-        Terminated => "the instance is terminated; call fmi2Reset to simulate again",
-        Error => "an earlier call failed; call fmi2SetFMUstate, fmi2Reset or fmi2FreeInstance",
-        Fatal => "an earlier call failed fatally; only fmi2FreeInstance is possible",
+        (_, StepComplete) => "not available after initialization",
+        (_, Terminated) => "the instance is terminated; call fmi2Reset to simulate again",
     }
 }
 
@@ -362,7 +378,7 @@ impl<M: Model> Instance<M> {
             Err(Failure::error(format!(
                 "{function}: not allowed in state {} ({})",
                 self.core.state,
-                hint(self.core.state)
+                hint(function, self.core.state)
             )))
         }
     }

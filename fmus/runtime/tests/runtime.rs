@@ -87,6 +87,12 @@ fn calls_outside_their_states_are_refused() {
         m.clear();
         assert_eq!(unsafe { call(c) }, fmi2Error, "{what}");
         m.assert_logged(&["not allowed in state", in_state]);
+        if *what == "cancel step" {
+            m.assert_logged(&["no step to cancel"]);
+        }
+        if *what == "enter init twice" {
+            m.assert_logged(&["already initialized; call fmi2Reset"]);
+        }
         assert_eq!(state(c), State::Error, "{what}");
         free(c);
     }
