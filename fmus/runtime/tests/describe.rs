@@ -257,9 +257,3 @@ fn check_names_every_declaration_mistake() {
         .unwrap();
     assert_eq!(c.dependencies, Some(vec![]));
 }
-
-#[test]
-#[ignore = "prints the XML for inspection"]
-fn print_xml() {
-    println!("{}", model_description_xml::<Lag>());
-}
