@@ -49,6 +49,8 @@ pub enum CsvError {
         time: f64,
         previous: f64,
     },
+    #[error("'{}' line {line}: the time must be a finite number", path.display())]
+    NonFiniteTime { path: PathBuf, line: usize },
     #[error("'{}': column {column} has an empty name", path.display())]
     EmptyName { path: PathBuf, column: usize },
     #[error("'{}': column '{name}' appears twice in the header", path.display())]
@@ -138,9 +140,11 @@ pub fn read_signals(path: &Path) -> Result<Signals, CsvError> {
                 text: cell.trim().to_string(),
             })?;
             if c == 0 {
+                if !v.is_finite() {
+                    return Err(CsvError::NonFiniteTime { path: path.to_path_buf(), line });
+                }
                 if let Some(&previous) = time.last() {
-                    // `!(v >= previous)` also refuses a NaN time.
-                    if !(v >= previous) {
+                    if v < previous {
                         return Err(CsvError::DecreasingTime {
                             path: path.to_path_buf(),
                             line,

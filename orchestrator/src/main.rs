@@ -63,7 +63,8 @@ enum Command {
         /// Result CSV (written only if the whole simulation succeeds).
         #[arg(long)]
         output: PathBuf,
-        /// Start value NAME=VALUE (repeatable).
+        /// Start value NAME=VALUE (repeatable); a Real may carry its unit or a display unit,
+        /// e.g. --param "x0=40 mm".
         #[arg(long = "param", value_name = "NAME=VALUE")]
         params: Vec<String>,
         /// Variables to record, comma-separated (default: all outputs).

@@ -517,7 +517,12 @@ fn apply_start_values(
         };
         match BaseType::of(var) {
             BaseType::Real => {
-                let v = text.trim().parse::<f64>().map_err(|_| bad("a number"))?;
+                let v = parse_real_start(md, var, &text).map_err(|reason| {
+                    SimulateError::StartValue {
+                        name: name.clone(),
+                        reason,
+                    }
+                })?;
                 inst.set_real(&name, v)?
             }
             BaseType::Integer | BaseType::Enumeration => {
@@ -538,6 +543,52 @@ fn apply_start_values(
     }
     *pending = keep;
     Ok(())
+}
+
+/// A Real start value as text: a number in the variable's unit, or a number followed by a
+/// unit, which must be the variable's unit or one of its display units (converted as FMPy's
+/// `apply_start_values` converts `(value, unit)` pairs: (v - offset) / factor, no offset for a
+/// relative quantity). E.g. `40 mm` for a length in m, `3 deg` for an angle in rad.
+pub fn parse_real_start(
+    md: &ModelDescription,
+    var: &modeldesc::ScalarVariable,
+    text: &str,
+) -> Result<f64, String> {
+    let mut parts = text.split_whitespace();
+    let (Some(number), unit, None) = (parts.next(), parts.next(), parts.next()) else {
+        return Err(format!("'{text}' is not a number with an optional unit"));
+    };
+    let v: f64 = number
+        .parse()
+        .map_err(|_| format!("'{number}' is not a number"))?;
+    let Some(unit) = unit else {
+        return Ok(v);
+    };
+    let base = crate::import::real_unit(md, var);
+    if base == Some(unit) {
+        return Ok(v);
+    }
+    let Some(base) = base else {
+        return Err(format!("the variable has no unit, but '{unit}' was given"));
+    };
+    let def = md.unit_definitions.iter().find(|u| u.name == base);
+    let du = def.and_then(|d| d.display_units.iter().find(|d| d.name == unit));
+    let Some(du) = du else {
+        let known: Vec<&str> = def
+            .map(|d| d.display_units.iter().map(|u| u.name.as_str()).collect())
+            .unwrap_or_default();
+        return Err(format!(
+            "unit '{unit}' is neither the variable's unit '{base}' nor one of its display units ({})",
+            if known.is_empty() { "none".to_string() } else { known.join(", ") }
+        ));
+    };
+    let relative =
+        matches!(&var.var_type, VariableType::Real { attrs, .. } if attrs.relative_quantity);
+    Ok(if relative {
+        v / du.factor
+    } else {
+        (v - du.offset) / du.factor
+    })
 }
 
 /// Simulates one FMU with FMPy's Co-Simulation loop (`simulateCS`).

@@ -189,6 +189,16 @@ fn start_values_are_applied_by_type_and_refused_clearly() {
     .unwrap();
     // No input file: u keeps its start value 0. x1 = 0.5 + 0.125 (0 - 0.5) / 0.25 = 0.25.
     assert_eq!(r.column("x").unwrap(), [0.5, 0.25, 0.125]);
+    // A display unit converts: x0 = 250 mm is 0.25 m (cfmu: mm has factor 1000 to m).
+    let r = run(&lag.fmu, None, 0.125, 0.125, &[("x0", "250 mm")]).unwrap();
+    assert_eq!(r.column("x").unwrap()[0], 0.25);
+    let e = run(&lag.fmu, None, 0.25, 0.125, &[("x0", "2 cm")])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("'cm'") && e.contains("'m'") && e.contains("(mm)"),
+        "{e}"
+    );
     let e = run(&lag.fmu, None, 0.25, 0.125, &[("enable", "maybe")])
         .unwrap_err()
         .to_string();
