@@ -136,3 +136,86 @@ pub fn observability(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> O
         condition,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::thesis_measurement_noise;
+    use crate::synthetic::{analytic_parameter_jacobian, LinearModel};
+    use crate::testutil::*;
+    use crate::{input, Pose};
+
+    #[test]
+    fn finite_difference_parameter_jacobian_matches_the_closed_form() {
+        let model = LinearModel::two_roi(31);
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let x = true_state(&model, &u, &Pose::zeros());
+        let fd = model
+            .parameter_jacobian(&x, &u, &model.nominal_parameters())
+            .unwrap();
+        let exact = analytic_parameter_jacobian(&model);
+        assert!(
+            (&fd - &exact).amax() < 1e-7 * exact.amax(),
+            "{fd} vs {exact}"
+        );
+    }
+
+    #[test]
+    fn neck_length_is_estimated_and_mass_is_poorly_observable() {
+        // Eq. (7-40): the neck length is 10 % longer than nominal, the head mass loses 5 % per
+        // ten fractions; no measurement noise (as in Fig. 7-9). Expected: the length converges
+        // (Section 7-5-4: after about five fractions); the observability report equals the
+        // singular values of R^-1/2 H computed here by eigenvalues of H^T R^-1 H.
+        let model = LinearModel::two_roi(32);
+        let r = thesis_measurement_noise();
+        let theta0 = model.nominal_parameters();
+        let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.02f64.powi(2), 1.0]));
+        let q_theta = DMatrix::from_diagonal(&DVector::from_vec(vec![1e-8, 0.01]));
+        let mut est = ParameterEstimator::new(theta0.clone(), p0, q_theta, r);
+        let mut truth = theta0.clone();
+        truth[0] *= 1.1;
+        let mut first_report = None;
+        let mut errors = Vec::new();
+        for _fraction in 0..10 {
+            truth[1] *= 0.95f64.powf(0.1);
+            let u = input(&Pose::zeros(), &model.u_ref);
+            let x = true_state(&model, &u, &Pose::zeros());
+            let y = model.output_with_parameters(&x, &u, &truth).unwrap();
+            let z: Vec<Pose> = (0..2)
+                .map(|i| y.fixed_rows::<6>(6 * i).into_owned())
+                .collect();
+            let rep = est
+                .update_fraction(&model, &x, &u, &z, &[true, true])
+                .unwrap();
+            first_report.get_or_insert(rep);
+            errors.push((est.theta[0] - truth[0]).abs());
+        }
+        eprintln!(
+            "neck length error per fraction [mm]: {:.4?}",
+            errors.iter().map(|e| e * 1e3).collect::<Vec<_>>()
+        );
+        assert!(errors[4] < 0.1e-3, "after five fractions: {}", errors[4]);
+        let rep = first_report.unwrap();
+        let h = analytic_parameter_jacobian(&model);
+        let rinv = DMatrix::from_diagonal(&DVector::from_iterator(
+            12,
+            (0..12).map(|i| 1.0 / r[(i % 6, i % 6)]),
+        ));
+        let eig = (h.transpose() * rinv * &h).symmetric_eigenvalues();
+        let mut expected: Vec<f64> = eig.iter().map(|v| v.sqrt()).collect();
+        expected.sort_by(|a, b| b.total_cmp(a));
+        for (s, e) in rep.singular_values.iter().zip(&expected) {
+            assert!((s - e).abs() < 1e-6 * expected[0], "{s} vs {e}");
+        }
+        eprintln!(
+            "observability: singular values {:?}, column norms (length, mass) {:?}, ratio {:.0}",
+            rep.singular_values.as_slice(),
+            rep.column_norms.as_slice(),
+            rep.column_norms[0] / rep.column_norms[1]
+        );
+        assert!(
+            rep.column_norms[0] > 10.0 * rep.column_norms[1],
+            "mass less observable than length"
+        );
+    }
+}

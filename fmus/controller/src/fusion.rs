@@ -75,3 +75,38 @@ impl RegistrationFusion {
         svd.solve(&z, 0.5).unwrap_or_else(|_| DVector::zeros(n))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fused_pose_is_the_per_roi_mean_and_missing_rois_stay_zero() {
+        // Expected: for O' made of identity blocks the least-squares solution is the mean of
+        // each ROI's registrations (an independent computation); never-registered ROIs get the
+        // minimum-norm value 0 (Eq. 7-15).
+        let mut f = RegistrationFusion::new(3);
+        let a = Pose::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
+        let b = Pose::new(3.0, 2.0, 1.0, 0.0, -1.0, -2.0);
+        let nan = Pose::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
+        f.push(&[a, nan, Pose::repeat(7.0)], &[true, true, false]);
+        f.push(
+            &[b, Pose::repeat(1.0), Pose::repeat(8.0)],
+            &[true, true, false],
+        );
+        f.push(
+            &[Pose::repeat(9.0), Pose::repeat(2.0), nan],
+            &[false, true, true],
+        );
+        assert_eq!(f.covered(), vec![true, true, false]);
+        assert_eq!((f.count(0), f.count(1), f.count(2)), (2, 2, 0));
+        let y = f.estimate();
+        let mean0 = (a + b) / 2.0;
+        assert!((y.fixed_rows::<6>(0) - mean0).amax() < 1e-14);
+        assert!((y.fixed_rows::<6>(6) - Pose::repeat(1.5)).amax() < 1e-14);
+        assert_eq!(y.fixed_rows::<6>(12).into_owned(), Pose::zeros());
+        f.clear();
+        assert_eq!(f.covered(), vec![false; 3]);
+        assert_eq!(f.estimate(), DVector::zeros(18));
+    }
+}

@@ -102,3 +102,167 @@ impl StateEstimator {
         Ok(used.len())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{thesis_measurement_noise, thesis_prior, thesis_process_noise};
+    use crate::synthetic::LinearModel;
+    use crate::testutil::*;
+    use crate::{input, Pistons};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Wilson-Hilferty approximation of the chi-square quantile with `k` degrees of freedom at
+    /// the standard normal quantile `z` (relative error < 1e-4 for k > 1000).
+    fn chi2_quantile(k: f64, z: f64) -> f64 {
+        let a = 2.0 / (9.0 * k);
+        k * (1.0 - a + z * a.sqrt()).powi(3)
+    }
+
+    /// Draw from N(0, cov) with the Cholesky factor `l`.
+    fn draw<const N: usize>(rng: &mut ChaCha8Rng, l: &SMatrix<f64, N, N>) -> SMatrix<f64, N, 1> {
+        l * SMatrix::<f64, N, 1>::from_fn(|_, _| n(rng))
+    }
+
+    #[test]
+    fn ekf_is_consistent_and_beats_a_single_measurement() {
+        // NEES: for a linear Gaussian system the normalised estimation error squared
+        // e^T P^-1 e is chi-square with 17 dof; the mean over N = 1000 runs times N is
+        // chi-square with 17 N dof, so its 95% band is [chi2_0.025(17N), chi2_0.975(17N)] / N.
+        // Single measurement: the 3D error of N(0, sigma^2 I_3) has mean 1.5958 sigma (chi
+        // distribution, App. B-3, Eq. B-2; Fig. 7-5: 1.60 * 0.3 deg and 1.60 * 0.4 mm).
+        let model = LinearModel::two_roi(21);
+        let q = thesis_process_noise();
+        let r = thesis_measurement_noise();
+        let p0 = thesis_prior();
+        let (lq, lr, lp) = (
+            q.cholesky().unwrap().l(),
+            r.cholesky().unwrap().l(),
+            p0.cholesky().unwrap().l(),
+        );
+        let runs = 1000;
+        let iterations = 5;
+        let mut rng = ChaCha8Rng::seed_from_u64(2026);
+        let mut nees = vec![0.0; iterations];
+        let (mut meas_rot, mut meas_trans, mut meas_count) = (0.0, 0.0, 0usize);
+        let (mut est_rot, mut est_trans) = (vec![0.0; iterations], vec![0.0; iterations]);
+        let skull = 1;
+        let u_at = |k: usize| {
+            let mut pistons = model.u_ref;
+            for i in 0..8 {
+                pistons[i] += 0.02 * (((k * 3 + i) % 5) as f64 - 2.0);
+            }
+            input(
+                &Pose::new(0.0, 0.0, 1e-3 * k as f64, -1e-3 * k as f64, 0.0, 0.0),
+                &pistons,
+            )
+        };
+        for _ in 0..runs {
+            let u0 = u_at(0);
+            let eq = model
+                .equilibrium(&crate::couch_command_of(&u0), &Pose::zeros(), &model.u_ref)
+                .unwrap();
+            let x_hat0 = crate::state(&crate::couch_command_of(&u0), &Pose::zeros(), &eq.q);
+            let mut ekf = StateEstimator::new(x_hat0, p0, q, r);
+            let mut x = x_hat0 + draw(&mut rng, &lp);
+            let mut u = u0;
+            for k in 0..iterations {
+                if k > 0 {
+                    let u_next = u_at(k);
+                    let eq = model
+                        .equilibrium(
+                            &crate::couch_command_of(&u_next),
+                            &crate::body_of(&x),
+                            &crate::pistons_of(&u_next),
+                        )
+                        .unwrap();
+                    x = crate::state(
+                        &crate::couch_command_of(&u_next),
+                        &crate::body_of(&x),
+                        &eq.q,
+                    ) + draw(&mut rng, &lq);
+                    ekf.predict(&model, &u_next).unwrap();
+                    u = u_next;
+                }
+                let y = model.output(&x, &u);
+                let z: Vec<Pose> = (0..2)
+                    .map(|i| y.fixed_rows::<6>(6 * i).into_owned() + draw(&mut rng, &lr))
+                    .collect();
+                assert_eq!(ekf.update(&model, &u, &z, &[true, true]).unwrap(), 2);
+                let e = x - ekf.x;
+                nees[k] += (e.transpose() * ekf.p.try_inverse().unwrap() * e)[0] / runs as f64;
+                let w = z[skull] - y.fixed_rows::<6>(6 * skull);
+                meas_rot += w.fixed_rows::<3>(0).norm();
+                meas_trans += w.fixed_rows::<3>(3).norm();
+                meas_count += 1;
+                let ey = model.output(&ekf.x, &u) - &y;
+                est_rot[k] += ey.fixed_rows::<3>(6 * skull).norm() / runs as f64;
+                est_trans[k] += ey.fixed_rows::<3>(6 * skull + 3).norm() / runs as f64;
+            }
+        }
+        let nn = runs as f64;
+        let band = (
+            chi2_quantile(17.0 * nn, -1.959964) / nn,
+            chi2_quantile(17.0 * nn, 1.959964) / nn,
+        );
+        eprintln!(
+            "mean NEES per iteration {nees:.3?}, 95% band [{:.3}, {:.3}]",
+            band.0, band.1
+        );
+        let last = nees[iterations - 1];
+        assert!(last > band.0 && last < band.1, "final NEES {last}");
+        let sr = crate::params::deg(0.3);
+        let st = crate::params::mm(0.4);
+        let (mr, mt) = (meas_rot / meas_count as f64, meas_trans / meas_count as f64);
+        eprintln!(
+            "single measurement 3D mean: {:.3} deg ({:.3} sigma), {:.3} mm ({:.3} sigma)",
+            mr.to_degrees(),
+            mr / sr,
+            mt * 1e3,
+            mt / st
+        );
+        eprintln!(
+            "EKF skull 3D mean error per iteration: rot {:.3?} deg, trans {:.3?} mm",
+            est_rot.iter().map(|v| v.to_degrees()).collect::<Vec<_>>(),
+            est_trans.iter().map(|v| v * 1e3).collect::<Vec<_>>()
+        );
+        // 5000 samples: sd of the mean 0.67 sigma / sqrt(5000) = 0.0095 sigma; 4 sd allowed.
+        assert!((mr / sr - 1.5958).abs() < 0.04, "{}", mr / sr);
+        assert!((mt / st - 1.5958).abs() < 0.04, "{}", mt / st);
+        // After several iterations the estimate beats a single measurement (Fig. 7-5).
+        assert!(est_rot[iterations - 1] < mr && est_trans[iterations - 1] < mt);
+    }
+
+    #[test]
+    fn invalid_rois_are_absent_from_the_update() {
+        // Expected: an update with the body flagged invalid (or NaN) equals an update with a
+        // model measuring the skull only; nothing changes with no valid ROI.
+        let model = LinearModel::two_roi(22);
+        let skull_only = LinearModel::new(&[crate::Roi::Skull], 22);
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let x0 = true_state(&model, &u, &Pose::zeros());
+        let p0 = thesis_prior();
+        let mut a = StateEstimator::new(x0, p0, thesis_process_noise(), thesis_measurement_noise());
+        let mut b = a.clone();
+        let mut c = a.clone();
+        let skull = Pose::new(1e-3, 0.0, 0.0, 0.0, 0.25 + 1e-3, 0.05);
+        let nan = Pose::repeat(f64::NAN);
+        assert_eq!(
+            a.update(&model, &u, &[Pose::repeat(9.0), skull], &[false, true])
+                .unwrap(),
+            1
+        );
+        assert_eq!(
+            b.update(&model, &u, &[nan, skull], &[true, true]).unwrap(),
+            1
+        );
+        assert_eq!(c.update(&skull_only, &u, &[skull], &[true]).unwrap(), 1);
+        assert!((a.x - c.x).amax() < 1e-15 && (b.x - c.x).amax() < 1e-15);
+        assert!((a.p - c.p).amax() < 1e-18);
+        let before = a.clone();
+        assert_eq!(a.update(&model, &u, &[nan, nan], &[true, true]).unwrap(), 0);
+        assert_eq!(a, before);
+        let _ = Pistons::zeros();
+    }
+}

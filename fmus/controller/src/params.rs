@@ -238,3 +238,66 @@ impl Settings {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thesis_noise_matrices_in_si_units() {
+        // Expected: Eqs. (7-33), (7-34) with deg -> rad, mm -> m.
+        let q = thesis_process_noise();
+        assert!((q[(0, 0)] - (0.05f64 * std::f64::consts::PI / 180.0).powi(2)).abs() < 1e-20);
+        assert!((q[(3, 3)] - 1e-8).abs() < 1e-20);
+        assert_eq!(q[(6, 6)], q[(0, 0)]);
+        assert!((q[(12, 12)] - 1e-6).abs() < 1e-20);
+        assert!((q[(14, 14)] - (0.5f64.to_radians()).powi(2)).abs() < 1e-20);
+        let r = thesis_measurement_noise();
+        assert!((r[(2, 2)] - (0.3f64.to_radians()).powi(2)).abs() < 1e-20);
+        assert!((r[(5, 5)] - 0.16e-6).abs() < 1e-20);
+        let w = Settings::thesis(2).tracking_weights();
+        // W = diag(1 / sigma^2) with sigma = 0.4 deg, 0.7 mm (Eq. 7-22, module docs).
+        assert!((w[0] - 1.0 / 0.4f64.to_radians().powi(2)).abs() < 1e-6 * w[0]);
+        assert!((w[9] - 1.0 / 0.7e-3f64.powi(2)).abs() < 1e-6 * w[9]);
+        Settings::thesis(2).validate(2).unwrap();
+    }
+
+    #[test]
+    fn invalid_parameters_are_refused_by_name() {
+        let cases: Vec<(&str, Box<dyn Fn(&mut Settings)>)> = vec![
+            ("f_min", Box::new(|s| s.f_min = -1.0)),
+            ("f_min", Box::new(|s| s.f_min = 0.0)),
+            ("f_max", Box::new(|s| s.f_max = -5.0)),
+            ("f_max", Box::new(|s| s.f_max = f64::NAN)),
+            ("lambda", Box::new(|s| s.lambda = -0.1)),
+            ("sigma", Box::new(|s| s.sigma = -1.0)),
+            ("q", Box::new(|s| s.q[(3, 3)] = -1e-8)),
+            ("q", Box::new(|s| s.q[(0, 1)] = 1.0)),
+            ("r_xray", Box::new(|s| s.r_xray[(5, 5)] = 0.0)),
+            ("p0", Box::new(|s| s.p0[(16, 16)] = f64::INFINITY)),
+            ("roi_weights", Box::new(|s| s.roi_weights = vec![1.0])),
+            (
+                "max_piston_step",
+                Box::new(|s| s.limits.max_piston_step = 0.0),
+            ),
+            (
+                "max_couch_step",
+                Box::new(|s| s.limits.max_couch_step[2] = -1.0),
+            ),
+        ];
+        for (name, set) in cases {
+            let mut s = Settings::thesis(2);
+            set(&mut s);
+            let err = s.validate(2).unwrap_err();
+            assert!(
+                err.to_string().contains(&format!("`{name}`")),
+                "{name}: {err}"
+            );
+        }
+        // F_min > F_max is legal (Fig. 7-8 case 3).
+        let mut s = Settings::thesis(2);
+        s.f_min = 30.0;
+        s.f_max = 25.0;
+        s.validate(2).unwrap();
+    }
+}
