@@ -69,7 +69,8 @@ pub struct StepOutput {
     pub status: Status,
     /// Ask the radiographer for a repeat measurement (status `RepeatMeasurement`).
     pub repeat_measurement: bool,
-    /// Predicted forces after the command, `F + N du` (zero when released).
+    /// Predicted forces after the command, `F + N du` (zero when released; the last finite
+    /// prediction while the measured forces are not finite).
     pub predicted_force: Pistons,
     /// The QP that produced the step, if one was solved.
     pub qp: Option<QpSolution>,
@@ -100,6 +101,8 @@ pub struct Controller {
     predict_pending: bool,
     safety: Safety,
     weights: DVector<f64>,
+    /// Last finite predicted force (reported while the forces are unknown).
+    last_force: Pistons,
 }
 
 impl Controller {
@@ -150,6 +153,7 @@ impl Controller {
             };
             (None, Some(held))
         };
+        let last_force = model.forces(&eq.q, &crate::pistons_of(&u0))?.force;
         let safety = Safety {
             limits: settings.limits.clone(),
             f_max: settings.f_max,
@@ -165,6 +169,7 @@ impl Controller {
             predict_pending: false,
             safety,
             weights,
+            last_force,
             settings,
         })
     }
@@ -183,21 +188,54 @@ impl Controller {
         self.estimator.as_ref()
     }
 
-    fn hold(&self, status: Status, force: &Pistons, observed: Vec<bool>) -> StepOutput {
+    /// Hold the command. With known forces the zero step still passes the safety layer, so a
+    /// measured force above `F_max` is relieved (deflate, or release) even without a correction.
+    fn hold(
+        &mut self,
+        status: Status,
+        force: &Pistons,
+        sensitivity: Option<&SMatrix<f64, ACTUATORS, INPUT_DIM>>,
+        observed: Vec<bool>,
+    ) -> StepOutput {
+        let mut status = status;
+        let mut delta_u = Input::zeros();
+        match sensitivity {
+            Some(n) if force.iter().all(|f| f.is_finite()) => {
+                let report = self.safety.enforce(&self.u, force, n, &Input::zeros());
+                if report.modified {
+                    status = if report.released {
+                        Status::Released
+                    } else {
+                        Status::Saturated
+                    };
+                    delta_u = report.delta_u;
+                    self.apply(&delta_u);
+                }
+                self.last_force = report.predicted_force;
+            }
+            _ => {}
+        }
         StepOutput {
             command: self.u,
-            delta_u: Input::zeros(),
+            delta_u,
             status,
             repeat_measurement: status == Status::RepeatMeasurement,
-            predicted_force: if force.iter().all(|f| f.is_finite()) {
-                *force
-            } else {
-                Pistons::repeat(f64::NAN)
-            },
+            predicted_force: self.last_force,
             qp: None,
             estimate: self.estimator.as_ref().map(|e| e.x),
             observed,
         }
+    }
+
+    /// `u <- u + du` with the pistons kept in [0, 1] against round-off; the configuration changes,
+    /// so the next step predicts and the fused registrations are dropped.
+    fn apply(&mut self, du: &Input) {
+        self.u += du;
+        for i in 0..ACTUATORS {
+            self.u[6 + i] = self.u[6 + i].clamp(0.0, 1.0);
+        }
+        self.predict_pending = true;
+        self.fusion.clear();
     }
 
     /// One iteration (see the module documentation).
@@ -218,6 +256,7 @@ impl Controller {
             self.u = Safety::release(&self.u, &obs.couch_pose);
             self.predict_pending = true;
             self.fusion.clear();
+            self.last_force = Pistons::zeros();
             return Ok(StepOutput {
                 command: self.u,
                 delta_u: self.u - before,
@@ -272,7 +311,12 @@ impl Controller {
         if !thesis_observable(&jacobians, &observed, self.settings.rank_tol)
             || !obs.forces.iter().all(|f| f.is_finite())
         {
-            return Ok(self.hold(Status::RepeatMeasurement, &obs.forces, observed));
+            return Ok(self.hold(
+                Status::RepeatMeasurement,
+                &obs.forces,
+                Some(&sensitivity),
+                observed,
+            ));
         }
 
         // Aligned: every registered ROI's 3D errors below the thresholds.
@@ -283,7 +327,7 @@ impl Controller {
                 && e.rows(3, 3).norm() < self.settings.aligned_translation
         });
         if aligned {
-            return Ok(self.hold(Status::Aligned, &obs.forces, observed));
+            return Ok(self.hold(Status::Aligned, &obs.forces, Some(&sensitivity), observed));
         }
 
         // Tracking rows: all ROIs with the observer, registered ones without.
@@ -322,13 +366,8 @@ impl Controller {
             Status::Correcting
         };
         let before = self.u;
-        self.u += report.delta_u;
-        // Round-off must not leave the box [0, 1].
-        for i in 0..ACTUATORS {
-            self.u[6 + i] = self.u[6 + i].clamp(0.0, 1.0);
-        }
-        self.predict_pending = true;
-        self.fusion.clear();
+        self.apply(&report.delta_u);
+        self.last_force = report.predicted_force;
         Ok(StepOutput {
             command: self.u,
             delta_u: self.u - before,
@@ -339,5 +378,261 @@ impl Controller {
             estimate: self.estimator.as_ref().map(|e| e.x),
             observed,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Roi;
+    use crate::params::Options;
+    use crate::synthetic::LinearModel;
+    use crate::testutil::*;
+    use crate::{input, Pistons};
+    use proptest::prelude::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Noise-free observation of the true configuration `(x, u)`.
+    fn observe(model: &LinearModel, x: &State, u: &Input) -> Observation {
+        let y = model.output(x, u);
+        let n = model.rois().len();
+        let f = model
+            .forces(&crate::joints_of(x), &crate::pistons_of(u))
+            .unwrap();
+        Observation {
+            poses: (0..n)
+                .map(|i| y.fixed_rows::<6>(6 * i).into_owned())
+                .collect(),
+            valid: vec![true; n],
+            forces: f.force,
+            couch_pose: crate::couch_command_of(u),
+            kill: false,
+        }
+    }
+
+    fn controller(model: &LinearModel, options: Options) -> Controller {
+        let mut s = Settings::thesis(model.rois().len());
+        s.options = options;
+        Controller::new(model, s, model.reference(), u0(model)).unwrap()
+    }
+
+    const ALL_OPTIONS: [Options; 4] = [
+        Options {
+            force_correction: true,
+            observer: true,
+        },
+        Options {
+            force_correction: true,
+            observer: false,
+        },
+        Options {
+            force_correction: false,
+            observer: true,
+        },
+        Options {
+            force_correction: false,
+            observer: false,
+        },
+    ];
+
+    #[test]
+    fn closed_loop_aligns_a_body_offset_in_every_variant() {
+        // Expected (noise-free, exact affine model): the first correction removes the body
+        // offset of Eq. (7-39) and the next measurement reports Aligned (Table 3-1 thresholds).
+        for options in ALL_OPTIONS {
+            let model = LinearModel::two_roi(41);
+            let mut c = controller(&model, options);
+            let mut rng = ChaCha8Rng::seed_from_u64(42);
+            let pb = body_offset(&mut rng, 1.0);
+            let mut statuses = Vec::new();
+            let mut errors = Vec::new();
+            for _ in 0..3 {
+                let u = *c.input();
+                let x = true_state(&model, &u, &pb);
+                errors.push((model.reference() - model.output(&x, &u)).amax());
+                let out = c.step(&model, &observe(&model, &x, &u)).unwrap();
+                statuses.push(out.status);
+            }
+            eprintln!("{options:?}: statuses {statuses:?}, max |r - y| per iteration {errors:?}");
+            assert!(matches!(
+                statuses[0],
+                Status::Correcting | Status::Saturated
+            ));
+            assert_eq!(statuses[1], Status::Aligned);
+            assert!(errors[1] < 0.1 * errors[0]);
+        }
+    }
+
+    #[test]
+    fn unobservable_registration_asks_for_a_repeat_and_repeats_are_fused() {
+        // Eq. (7-10): the body alone is not observable -> RepeatMeasurement, command held; a
+        // repeat in which only the skull registers completes O' (Eq. 7-14) -> correction.
+        for options in ALL_OPTIONS {
+            let model = LinearModel::two_roi(43);
+            let mut c = controller(&model, options);
+            let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(44), 1.0);
+            let u = *c.input();
+            let x = true_state(&model, &u, &pb);
+            let mut obs = observe(&model, &x, &u);
+            obs.valid = vec![true, false];
+            obs.poses[1] = Pose::repeat(1.0); // garbage that must not be used
+            let out = c.step(&model, &obs).unwrap();
+            assert_eq!(out.status, Status::RepeatMeasurement);
+            assert!(out.repeat_measurement);
+            assert_eq!(out.command, u);
+            let mut obs = observe(&model, &x, &u);
+            obs.valid = vec![false, true];
+            obs.poses[0][3] = f64::NAN;
+            let out = c.step(&model, &obs).unwrap();
+            assert_eq!(out.observed, vec![true, true], "{options:?}");
+            assert!(
+                matches!(out.status, Status::Correcting | Status::Saturated),
+                "{options:?}: {:?}",
+                out.status
+            );
+        }
+    }
+
+    #[test]
+    fn an_unregistered_roi_never_drives_the_correction_without_observer() {
+        // Body, C2 and skull; C2 fails: the command must not depend on C2's (absent) value.
+        let model = LinearModel::new(&[Roi::Body, Roi::C2, Roi::Skull], 45);
+        let options = Options {
+            force_correction: true,
+            observer: false,
+        };
+        let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(46), 1.0);
+        let mut commands = Vec::new();
+        for garbage in [0.0, 0.3, f64::NAN] {
+            let mut c = controller(&model, options);
+            let u = *c.input();
+            let x = true_state(&model, &u, &pb);
+            let mut obs = observe(&model, &x, &u);
+            obs.valid[1] = garbage.is_nan(); // NaN counts as invalid even when flagged valid
+            obs.poses[1] = Pose::repeat(garbage);
+            let out = c.step(&model, &obs).unwrap();
+            assert_eq!(out.observed, vec![true, false, true]);
+            commands.push(out.command);
+        }
+        assert_eq!(commands[0], commands[1]);
+        assert_eq!(commands[0], commands[2]);
+    }
+
+    #[test]
+    fn kill_switch_releases_and_holds_the_couch_in_the_same_step() {
+        let model = LinearModel::two_roi(47);
+        let mut c = controller(&model, Options::default());
+        let u = *c.input();
+        let x = true_state(&model, &u, &Pose::zeros());
+        let mut obs = observe(&model, &x, &u);
+        obs.kill = true;
+        obs.couch_pose = Pose::new(0.01, 0.0, 0.0, 0.002, 0.0, 0.0);
+        let out = c.step(&model, &obs).unwrap();
+        assert_eq!(out.status, Status::Released);
+        assert_eq!(crate::pistons_of(&out.command), Pistons::zeros());
+        assert_eq!(crate::couch_command_of(&out.command), obs.couch_pose);
+    }
+
+    #[test]
+    fn unknown_forces_ask_for_a_repeat() {
+        let model = LinearModel::two_roi(48);
+        let mut c = controller(&model, Options::default());
+        let u = *c.input();
+        let x = true_state(
+            &model,
+            &u,
+            &body_offset(&mut ChaCha8Rng::seed_from_u64(49), 1.0),
+        );
+        let mut obs = observe(&model, &x, &u);
+        obs.forces[3] = f64::NAN;
+        let out = c.step(&model, &obs).unwrap();
+        assert_eq!(out.status, Status::RepeatMeasurement);
+        assert_eq!(out.command, u);
+        assert!(out.predicted_force.iter().all(|f| f.is_finite()));
+    }
+
+    #[test]
+    fn construction_refuses_bad_parameters_by_name() {
+        let model = LinearModel::two_roi(50);
+        let mut s = Settings::thesis(2);
+        s.f_max = -1.0;
+        let err = Controller::new(&model, s, model.reference(), u0(&model)).unwrap_err();
+        assert!(err.to_string().contains("`f_max`"), "{err}");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+        #[test]
+        fn every_command_is_safe(
+            seed in 0u64..1_000_000,
+            options_index in 0usize..4,
+            pistons in proptest::collection::vec(0.0f64..=1.0, 8),
+            offset_scale in 0.0f64..4.0,
+            force_scale in 0.2f64..2.5,
+            valid in proptest::collection::vec(proptest::bool::weighted(0.8), 2),
+            nan_roi in proptest::option::weighted(0.2, 0usize..2),
+            nan_force in proptest::bool::weighted(0.1),
+            kill in proptest::bool::weighted(0.1),
+            steps in 1usize..3,
+        ) {
+            let model = LinearModel::two_roi(51);
+            let mut settings = Settings::thesis(2);
+            settings.options = ALL_OPTIONS[options_index];
+            let limits = settings.limits.clone();
+            let f_max = settings.f_max;
+            let u_start = input(&Pose::zeros(), &Pistons::from_column_slice(&pistons));
+            let mut c = Controller::new(&model, settings, model.reference(), u_start).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let pb = body_offset(&mut rng, offset_scale);
+            for _ in 0..steps {
+                let u = *c.input();
+                let x = true_state(&model, &u, &pb);
+                let mut obs = observe(&model, &x, &u);
+                obs.valid = valid.clone();
+                obs.forces *= force_scale;
+                if let Some(i) = nan_roi {
+                    obs.poses[i][(seed % 6) as usize] = f64::NAN;
+                }
+                if nan_force {
+                    obs.forces[(seed % 8) as usize] = f64::NAN;
+                }
+                obs.kill = kill;
+                let out = c.step(&model, &obs).unwrap();
+                let cmd = out.command;
+                prop_assert!(cmd.iter().all(|v| v.is_finite()), "NaN out: {:?}", cmd);
+                prop_assert!(out.predicted_force.iter().all(|v| v.is_finite()));
+                let um = crate::pistons_of(&cmd);
+                prop_assert!(um.iter().all(|&v| (0.0..=1.0).contains(&v)), "pistons {:?}", um);
+                if out.status == Status::Released {
+                    prop_assert_eq!(um, Pistons::zeros());
+                    if kill {
+                        prop_assert_eq!(crate::couch_command_of(&cmd), obs.couch_pose);
+                    }
+                } else {
+                    prop_assert!(!kill);
+                    for i in 0..6 {
+                        prop_assert!(out.delta_u[i].abs() <= limits.max_couch_step[i] * (1.0 + 1e-12));
+                    }
+                    for i in 6..14 {
+                        prop_assert!(out.delta_u[i].abs() <= limits.max_piston_step * (1.0 + 1e-12) + 1e-15);
+                    }
+                    if !nan_force {
+                        prop_assert!(
+                            out.predicted_force.max() <= f_max + limits.force_tolerance,
+                            "predicted {:?} status {:?}", out.predicted_force, out.status
+                        );
+                    }
+                }
+                if nan_force && !kill {
+                    prop_assert_eq!(out.status, Status::RepeatMeasurement);
+                    prop_assert_eq!(out.delta_u, Input::zeros());
+                }
+                if out.status == Status::RepeatMeasurement {
+                    prop_assert_eq!(out.delta_u, Input::zeros());
+                }
+            }
+        }
     }
 }
