@@ -68,16 +68,24 @@ pub struct Actuator {
     tables: Option<Arc<MechanicsTables>>,
     /// Limit point of the free-inflation curve of the chosen model (eta, p).
     limit: (f64, f64),
+    /// eta(u) at the nominal air charge on a u grid: only a Newton starting point.
+    eta_guess: Option<crate::interp::Cubic1>,
 }
 
-/// Safeguarded Newton on [lo, hi] for an increasing function with f(lo) <= 0 <= f(hi).
-fn newton_bracketed(
+/// Safeguarded Newton on [lo, hi] for an increasing function with f(lo) <= 0 <= f(hi),
+/// starting at `start` (midpoint if outside the bracket).
+fn newton_from(
     mut f: impl FnMut(f64) -> (f64, f64),
     mut lo: f64,
     mut hi: f64,
+    start: f64,
     tol: f64,
 ) -> f64 {
-    let mut x = 0.5 * (lo + hi);
+    let mut x = if start > lo && start < hi {
+        start
+    } else {
+        0.5 * (lo + hi)
+    };
     for _ in 0..100 {
         let (r, dr) = f(x);
         if r == 0.0 {
@@ -89,7 +97,7 @@ fn newton_bracketed(
             hi = x;
         }
         let mut next = x - r / dr;
-        if !(next > lo && next < hi) || !next.is_finite() {
+        if !(next > lo && next < hi && next.is_finite()) {
             next = 0.5 * (lo + hi);
         }
         if (next - x).abs() < tol || hi - lo < tol {
@@ -98,6 +106,11 @@ fn newton_bracketed(
         x = next;
     }
     x
+}
+
+/// [`newton_from`] started at the midpoint.
+fn newton_bracketed(f: impl FnMut(f64) -> (f64, f64), lo: f64, hi: f64, tol: f64) -> f64 {
+    newton_from(f, lo, hi, 0.5 * (lo + hi), tol)
 }
 
 impl Actuator {
@@ -109,7 +122,23 @@ impl Actuator {
             model: Model::Geometric,
             tables: None,
             limit: geometric::limit_point(),
-        })
+            eta_guess: None,
+        }
+        .with_guess())
+    }
+
+    /// Tabulate eta(u) at the nominal charge as a Newton starting point (65 nodes in u).
+    fn with_guess(mut self) -> Self {
+        let n = 65;
+        let gas = self.nominal_gas();
+        let etas = (0..n)
+            .map(|i| {
+                self.free_eta(i as f64 / (n - 1) as f64, gas)
+                    .unwrap_or(self.limit.0)
+            })
+            .collect();
+        self.eta_guess = Some(crate::interp::Cubic1::new(0.0, 1.0 / (n - 1) as f64, etas));
+        self
     }
 
     /// Actuator evaluated with the physical model; the contact model is the one of the tables.
@@ -128,7 +157,9 @@ impl Actuator {
             model,
             tables: Some(tables),
             limit,
-        })
+            eta_guess: None,
+        }
+        .with_guess())
     }
 
     /// Parameters.
@@ -203,7 +234,11 @@ impl Actuator {
                 eta_limit: eta_lim,
             });
         }
-        Ok(newton_bracketed(res, 0.0, eta_lim, 1e-14))
+        let start = match &self.eta_guess {
+            Some(g) if gas == self.nominal_gas() => g.eval(u).0,
+            _ => 0.5 * eta_lim,
+        };
+        Ok(newton_from(res, 0.0, eta_lim, start, 1e-12))
     }
 
     /// Free deflection delta(u) [m] with the nominal air charge.
@@ -351,23 +386,22 @@ impl Actuator {
                         bs,
                     )
                 };
-                if g(a_hi).0 < 0.0 {
-                    return Err(MembraneError::OutOfTableRange {
-                        name: "a/R (contact radius)",
-                        value: f64::NAN,
-                        min: 0.0,
-                        max: a_hi,
-                    });
-                }
-                let a = newton_bracketed(
+                // Start from the cut sphere of the geometric model (Eq. 5-16), usually within a
+                // few percent of the root.
+                let start = geometric::contact_radius(eta, xh);
+                let a = newton_from(
                     |a| {
                         let r = g(a);
                         (r.0, r.1)
                     },
                     0.0,
                     a_hi,
-                    1e-14,
+                    start,
+                    1e-13,
                 );
+                if a >= a_hi * (1.0 - 1e-12) && g(a_hi).0 < 0.0 {
+                    return Err(MembraneError::ContactBeyondTable { a_max: a_hi });
+                }
                 // Stiffness: implicit differentiation of G(D, a) = 0 with dD/dx_hat = -1.
                 // At a = 0 (just touching) G_a = 0 and a ~ sqrt(x); evaluate the one-sided limit
                 // at a vanishing compression instead.
@@ -377,7 +411,7 @@ impl Actuator {
                 let da = g_d / g_a; // da/dx_hat
                 let dp = s * (-c.p_d + c.p_a * da); // dP/dx_hat
                 let area_slope = 2.0 * PI * a_eval * rr * rr * da; // dA/dx_hat
-                let c = tab.eval(depth, a);
+                let c = if a_eval == a { c } else { tab.eval(depth, a) };
                 let (p, vm) = (c.p * s, c.v * r3);
                 let area = PI * (a * rr).powi(2);
                 st.contact_radius = a * rr;

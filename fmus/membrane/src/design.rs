@@ -56,9 +56,9 @@ pub fn preload_state(
     let f = |u: f64| -> Result<f64, MembraneError> {
         match act.state_at_gap(u, gap, gas) {
             Ok(st) => Ok(st.force - force),
-            Err(MembraneError::OutOfTableRange { name, .. }) if name.starts_with("a/R") => {
-                Ok(f64::INFINITY)
-            }
+            Err(MembraneError::ContactBeyondTable { .. }) => Ok(f64::INFINITY),
+            // Past the free-inflation limit point: inadmissible (Section 5-5-4), treat as "above".
+            Err(MembraneError::BeyondLimitPoint { .. }) => Ok(f64::INFINITY),
             Err(e) => Err(e),
         }
     };
@@ -79,7 +79,16 @@ pub fn preload_state(
         }
     }
     let u = 0.5 * (lo + hi);
-    Ok((u, act.state_at_gap(u, gap, gas)?))
+    let st = act.state_at_gap(u, gap, gas)?;
+    if (st.force / force - 1.0).abs() > 1e-6 {
+        // The bisection ended at a boundary (limit point or table edge), not at the preload.
+        return Err(MembraneError::InvalidParameter {
+            name: "force",
+            value: force,
+            reason: "not reachable at this gap before the limit point or the table edge",
+        });
+    }
+    Ok((u, st))
 }
 
 /// Fig. 5-7: stiffness [N/m] at the preload `force` for each gap [m]: `(gap, u, k)`.
@@ -91,4 +100,164 @@ pub fn stiffness_at_preload(
     gaps.iter()
         .map(|&g| preload_state(act, g, force).map(|(u, st)| (g, u, st.stiffness)))
         .collect()
+}
+
+/// Requirements of one actuator type in the optimisation of Section 5-6.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Requirement {
+    /// Preload force F_preload [N] (15 N side, F_g/2 = 21.4 N back).
+    pub preload: f64,
+    /// Minimum stiffness k_min [N/m] (Table 5-4: 5.9 kN/m side, 11.4 kN/m back).
+    pub min_stiffness: f64,
+    /// Largest membrane radius allowed [m] (Table 5-7: 40 mm side, 60 mm back).
+    pub max_radius: f64,
+}
+
+/// Outcome of the design for one actuator type at a given thickness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Design {
+    /// Membrane radius R [m].
+    pub radius: f64,
+    /// Piston volume V_piston [m^3].
+    pub piston_volume: f64,
+    /// Lowest stiffness at the preload over the working range [N/m].
+    pub min_stiffness: f64,
+}
+
+/// Working range of Section 5-4-1, discretised in 10 steps as in Section 5-6: 5..15 mm.
+pub fn working_range() -> Vec<f64> {
+    (0..10).map(|j| 5e-3 + 10e-3 * j as f64 / 9.0).collect()
+}
+
+/// Lowest stiffness at the preload over `gaps`, or `None` if the preload is not reachable at
+/// some gap with u <= 1.
+fn lowest_preload_stiffness(act: &Actuator, force: f64, gaps: &[f64]) -> Option<f64> {
+    let mut k = f64::INFINITY;
+    for &g in gaps {
+        let (_, st) = preload_state(act, g, force).ok()?;
+        k = k.min(st.stiffness);
+    }
+    Some(k)
+}
+
+/// Smallest design for one actuator type at thickness `h0` (Section 5-6, Eq. 5-32, with the
+/// constraints written out): for a radius R the smallest piston volume that reaches the preload
+/// at the far end of the working range with u <= 1 is found by bisection (more volume lowers the
+/// pressure stiffness, so the smallest is best); then the smallest R whose stiffness at the
+/// preload stays above k_min over the working range, again by bisection (stiffness grows with R).
+/// `make` builds the actuator for a parameter set (model choice, tables). `None`: infeasible.
+pub fn smallest_design(
+    base: &crate::params::ActuatorParams,
+    h0: f64,
+    req: &Requirement,
+    make: &dyn Fn(crate::params::ActuatorParams) -> Result<Actuator, MembraneError>,
+) -> Option<Design> {
+    let gaps = working_range();
+    let far = *gaps.last().expect("non-empty working range");
+    let with = |r: f64, v: f64| crate::params::ActuatorParams {
+        thickness: h0,
+        radius: r,
+        piston_volume: v,
+        ..base.clone()
+    };
+    // Smallest V (within the Table 5-7 bound 300 mL) reaching the preload at the far gap.
+    let volume_for = |r: f64| -> Option<f64> {
+        let reach = |v: f64| -> bool {
+            make(with(r, v))
+                .ok()
+                .is_some_and(|a| preload_state(&a, far, req.preload).is_ok())
+        };
+        let (mut lo, mut hi) = (1e-6, 300e-6);
+        if !reach(hi) {
+            return None;
+        }
+        for _ in 0..30 {
+            let mid = 0.5 * (lo + hi);
+            if reach(mid) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        Some(hi)
+    };
+    let feasible = |r: f64| -> Option<Design> {
+        let v = volume_for(r)?;
+        let act = make(with(r, v)).ok()?;
+        let k = lowest_preload_stiffness(&act, req.preload, &gaps)?;
+        (k >= req.min_stiffness).then_some(Design {
+            radius: r,
+            piston_volume: v,
+            min_stiffness: k,
+        })
+    };
+    let (mut lo, mut hi) = (20e-3, req.max_radius);
+    let mut best = feasible(hi)?;
+    for _ in 0..25 {
+        let mid = 0.5 * (lo + hi);
+        match feasible(mid) {
+            Some(d) => {
+                best = d;
+                hi = mid;
+            }
+            None => lo = mid,
+        }
+    }
+    Some(best)
+}
+
+/// Objective of Eq. (5-32): (h0 / 0.25 mm - 1)^2 + lambda ((R_side / 20 mm)^2 + (R_back / 20 mm)^2),
+/// lambda = 1e-2, with 20 mm the lower radius bound of Table 5-7.
+pub fn objective(h0: f64, r_side: f64, r_back: f64) -> f64 {
+    let lambda = 1e-2;
+    (h0 / 0.25e-3 - 1.0).powi(2) + lambda * ((r_side / 20e-3).powi(2) + (r_back / 20e-3).powi(2))
+}
+
+/// Parameter optimisation of Section 5-6: scan the thickness over `thicknesses` (Table 5-7 bounds
+/// 0.1-5 mm), design both actuator types at each (smallest feasible R and V) and keep the
+/// lowest objective of Eq. (5-32). Returns `(h0, side, back, objective)`.
+pub fn optimise(
+    base: &crate::params::ActuatorParams,
+    side: &Requirement,
+    back: &Requirement,
+    thicknesses: &[f64],
+    make: &dyn Fn(crate::params::ActuatorParams) -> Result<Actuator, MembraneError>,
+) -> Option<(f64, Design, Design, f64)> {
+    let mut best: Option<(f64, Design, Design, f64)> = None;
+    for &h0 in thicknesses {
+        let (Some(s), Some(b)) = (
+            smallest_design(base, h0, side, make),
+            smallest_design(base, h0, back, make),
+        ) else {
+            continue;
+        };
+        let j = objective(h0, s.radius, b.radius);
+        if best.as_ref().is_none_or(|bb| j < bb.3) {
+            best = Some((h0, s, b, j));
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_5_4_axial_rotation_is_reproduced() {
+        // Table 5-4, axial rotation: 1/2 M_axial / (L4^2 + 2 L3^2) / theta_y = 5.9 kN/m with
+        // M_axial = 0.43 N m (Table 5-3), Fig. 5-2 dimensions and theta_max = 0.3 deg.
+        let k = minimum_stiffness(&NeckDimensions::default(), 0.6e-3, 0.3f64.to_radians());
+        assert!((k[2] / 5.9e3 - 1.0).abs() < 0.01, "axial {}", k[2]);
+        // Extension and lateral bending do not reproduce 11.4 and 1.5 kN/m with L1 = 65 mm,
+        // L2 = 59 mm (they give ~13.7 and ~1.9 kN/m); see the crate report. Only sanity here:
+        assert!(k[0] > k[1] && k[0] > 0.0 && k[1] > 0.0);
+    }
+
+    #[test]
+    fn working_range_has_ten_steps_from_5_to_15_mm() {
+        let g = working_range();
+        assert_eq!(g.len(), 10);
+        assert!((g[0] - 5e-3).abs() < 1e-15 && (g[9] - 15e-3).abs() < 1e-15);
+    }
 }

@@ -27,6 +27,12 @@ pub enum MembraneError {
         /// Upper end of the table.
         max: f64,
     },
+    /// The equilibrium needs a larger contact radius than the tables hold (very large force).
+    #[error("the contact radius would exceed the tabulated a/R = {a_max}: the force is beyond the tables' range; regenerate them with a larger radius_max")]
+    ContactBeyondTable {
+        /// Largest tabulated contact radius over R.
+        a_max: f64,
+    },
     /// The closed system has no equilibrium on the stable branch (before the limit point).
     #[error("input u = {u}: the closed system would inflate the membrane past its limit point (eta > {eta_limit}); use a smaller piston volume or input")]
     BeyondLimitPoint {

@@ -219,6 +219,66 @@ impl Bicubic {
     }
 }
 
+/// Hermite basis on the unit interval: values `[h00, h10, h01, h11]` and their d/dt.
+#[inline]
+fn basis(t: f64) -> ([f64; 4], [f64; 4]) {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    (
+        [
+            2.0 * t3 - 3.0 * t2 + 1.0,
+            t3 - 2.0 * t2 + t,
+            -2.0 * t3 + 3.0 * t2,
+            t3 - t2,
+        ],
+        [
+            6.0 * t2 - 6.0 * t,
+            3.0 * t2 - 4.0 * t + 1.0,
+            -6.0 * t2 + 6.0 * t,
+            3.0 * t2 - 2.0 * t,
+        ],
+    )
+}
+
+impl Bicubic {
+    /// Evaluate two interpolants that share one grid at `(x, y)`, computing the cell and the
+    /// basis once (the run-time hot path evaluates ln p and v together).
+    pub fn eval_pair(first: &Bicubic, second: &Bicubic, x: f64, y: f64) -> [(f64, f64, f64); 2] {
+        debug_assert!(first.nx == second.nx && first.ny == second.ny);
+        let (i, t) = locate(x, first.x0, first.hx, first.nx);
+        let (j, s) = locate(y, first.y0, first.hy, first.ny);
+        let (hx, hy, ny) = (first.hx, first.hy, first.ny);
+        let (bt, dbt) = basis(t);
+        let (bs, dbs) = basis(s);
+        // Corner k = (di, dj): value weight uses index 2*di for the value basis, 2*di+1 for the
+        // slope basis (h00, h10 belong to the left node; h01, h11 to the right node).
+        let mut out = [(0.0, 0.0, 0.0); 2];
+        for (o, tab) in out.iter_mut().zip([first, second]) {
+            let (mut v, mut vx, mut vy) = (0.0, 0.0, 0.0);
+            for di in 0..2 {
+                for dj in 0..2 {
+                    let k = (i + di) * ny + j + dj;
+                    let (f, fx, fy, fxy) = (
+                        tab.f[k],
+                        tab.fx[k] * hx,
+                        tab.fy[k] * hy,
+                        tab.fxy[k] * hx * hy,
+                    );
+                    let (tv, tsl) = (bt[2 * di], bt[2 * di + 1]);
+                    let (dtv, dtsl) = (dbt[2 * di], dbt[2 * di + 1]);
+                    let (sv, ssl) = (bs[2 * dj], bs[2 * dj + 1]);
+                    let (dsv, dssl) = (dbs[2 * dj], dbs[2 * dj + 1]);
+                    v += tv * sv * f + tsl * sv * fx + tv * ssl * fy + tsl * ssl * fxy;
+                    vx += dtv * sv * f + dtsl * sv * fx + dtv * ssl * fy + dtsl * ssl * fxy;
+                    vy += tv * dsv * f + tsl * dsv * fx + tv * dssl * fy + tsl * dssl * fxy;
+                }
+            }
+            *o = (v, vx / hx, vy / hy);
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -248,5 +308,8 @@ mod tests {
         assert!((v - g(x, y)).abs() < 1e-12);
         assert!((gx - (2.0 * x * y + 4.0 * x * y * y)).abs() < 1e-11);
         assert!((gy - (x * x - 3.0 * y * y + 4.0 * x * x * y)).abs() < 1e-11);
+        // The fused evaluation agrees with the single one.
+        let [(v2, gx2, gy2), _] = Bicubic::eval_pair(&b, &b, x, y);
+        assert!((v2 - v).abs() < 1e-13 && (gx2 - gx).abs() < 1e-12 && (gy2 - gy).abs() < 1e-12);
     }
 }

@@ -120,8 +120,7 @@ impl ContactTable {
     /// Interpolated mechanics at plate distance D/R and contact radius a/R.
     pub fn eval(&self, depth: f64, a: f64) -> ContactPoint {
         let l = depth.ln();
-        let (lp, lp_l, lp_a) = self.ln_p.eval(l, a);
-        let (v, v_l, v_a) = self.v.eval(l, a);
+        let [(lp, lp_l, lp_a), (v, v_l, v_a)] = Bicubic::eval_pair(&self.ln_p, &self.v, l, a);
         let p = lp.exp();
         ContactPoint {
             p,

@@ -309,3 +309,52 @@ fn stiffness_at_preload_meets_table_5_4() {
         );
     }
 }
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs --release: generates the full tables"
+)]
+fn optimisation_of_section_5_6() {
+    // Section 5-6, Eq. (5-32). Check that can fail: the thesis' optimum (Table 5-7) satisfies
+    // the constraints in this model (stiffness_at_preload_meets_table_5_4), so at its thickness
+    // h0 = 0.23 mm the smallest feasible radii found here must not exceed 39.3 / 58.4 mm.
+    // The full optimum over h0 is printed for the report.
+    let tab = full(Contact::NoSlip);
+    let make = |p: ActuatorParams| Actuator::physical(p, tab.clone());
+    let side = design::Requirement {
+        preload: 15.0,
+        min_stiffness: 5.9e3,
+        max_radius: 40e-3,
+    };
+    let back = design::Requirement {
+        preload: 21.4,
+        min_stiffness: 11.4e3,
+        max_radius: 60e-3,
+    };
+    let base = ActuatorParams::side_optimal();
+    let s = design::smallest_design(&base, 0.23e-3, &side, &make).expect("side feasible");
+    let b = design::smallest_design(&base, 0.23e-3, &back, &make).expect("back feasible");
+    println!(
+        "h0 0.23 mm: side R {:.2} mm V {:.2} mL k_min {:.0}; back R {:.2} mm V {:.2} mL k_min {:.0}",
+        s.radius * 1e3,
+        s.piston_volume * 1e6,
+        s.min_stiffness,
+        b.radius * 1e3,
+        b.piston_volume * 1e6,
+        b.min_stiffness
+    );
+    assert!(s.radius <= 39.3e-3 + 1e-5 && b.radius <= 58.4e-3 + 1e-5);
+    let hs: Vec<f64> = (0..=14).map(|i| 0.18e-3 + 0.01e-3 * i as f64).collect();
+    let (h0, s, b, j) = design::optimise(&base, &side, &back, &hs, &make).expect("feasible");
+    println!(
+        "optimum: h0 {:.3} mm, R_side {:.2} mm, R_back {:.2} mm, V_side {:.2} mL, V_back {:.2} mL, objective {j:.5} (Table 5-7: 0.23, 39.3, 58.4, 73.1, 144.5; objective {:.5})",
+        h0 * 1e3,
+        s.radius * 1e3,
+        b.radius * 1e3,
+        s.piston_volume * 1e6,
+        b.piston_volume * 1e6,
+        design::objective(0.23e-3, 39.3e-3, 58.4e-3)
+    );
+    assert!(j <= design::objective(0.23e-3, 39.3e-3, 58.4e-3) + 1e-9);
+}

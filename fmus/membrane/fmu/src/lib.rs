@@ -1,1 +1,508 @@
-//! (in progress)
+//! FMU face of the membrane actuator: the variables of `Membrane.fmu` and their mapping onto the
+//! [`membrane`] physics crate (thesis Chapter 5). The interface contract is written out in
+//! `fmus/membrane/fmu/README.md`.
+//!
+//! One model serves all eight actuators of the device: the Integer parameter `set` picks the
+//! Table 5-7 side (1) or back (2) actuator. Data flow:
+//! * `fmi2Instantiate`: only the resource folder is remembered (parameters are not known yet);
+//! * `fmi2ExitInitializationMode`: parameters are checked (an error names the variable), the
+//!   precomputed tables of the chosen physical model are read from `resources/` (written at
+//!   packaging time by [`write_resources`](fmu_runtime::Model::write_resources)), the air charge
+//!   starts at V_atm (Eq. 5-12) and every output is computed;
+//! * inputs set -> outputs read: the outputs are a function of (u, x) and the current air charge
+//!   (direct feedthrough), recomputed without stepping, so the master can iterate the
+//!   anatomy-membrane loop and roll back with FMU states;
+//! * `fmi2DoStep`: the only place the air charge changes: the relief valve vents what it held
+//!   back at the step's inputs, then the leak loses `leak_rate * h`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use fmu_runtime::{ModelError, ModelInfo};
+use membrane::params::TABLE_5_7_TUBE_VOLUME;
+use membrane::pneumatic::AIR_DENSITY_ATM;
+use membrane::{
+    table_file, Actuator, ActuatorParams, ActuatorState, Contact, MechanicsTables, MembraneError,
+    PneumaticActuator, TableSpec,
+};
+use serde::{Deserialize, Serialize};
+
+/// Resource file of the no-slip contact tables (`model` = 1).
+pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+/// Resource file of the frictionless contact tables (`model` = 2).
+pub const FRICTIONLESS_TABLES: &str = "membrane-frictionless.tables";
+
+/// Default opening pressure of the relief valve [Pa]. The thesis asks for a valve (Section
+/// 5-4-4) but gives no threshold; 40 kPa is about twice the highest pressure the Table 5-7
+/// actuators need for their preload over the 5-15 mm working range (see the README).
+pub const DEFAULT_RELIEF_PRESSURE: f64 = 40e3;
+
+/// The outputs that depend directly on both inputs.
+const BOTH: &[&str] = &["piston", "compression"];
+/// The outputs of free inflation depend on the piston only.
+const PISTON: &[&str] = &["piston"];
+
+fmu_runtime::variables! {
+    /// The variables of the membrane FMU (SI units; display units for people).
+    pub struct MembraneVars {
+        /// Actuator input u: piston position, 0 retracted .. 1 fully in (Section 5-5), held over the step.
+        piston: f64 = 0.5 => input().min(0.0).max(1.0),
+        /// Compression x of the membrane by the contact surface, from the free-inflation apex (Fig. 6-4).
+        compression: f64 = 0.0 => input().unit("m").display("mm").min(0.0),
+
+        /// Gauge pressure P of the closed system (Eq. 5-12).
+        pressure: f64 = 0.0 => output().unit("Pa").display("kPa").depends_on(BOTH),
+        /// Clamping force F = P pi a^2 (Eq. 5-13).
+        force: f64 = 0.0 => output().unit("N").depends_on(BOTH),
+        /// Actuator stiffness k = dF/dx (Eq. 5-14).
+        stiffness: f64 = 0.0 => output().unit("N/m").display("kN/m").depends_on(BOTH),
+        /// Free-inflation deflection delta(u) of the membrane apex with the current air charge.
+        free_deflection: f64 = 0.0 => output().unit("m").display("mm").depends_on(PISTON),
+        /// Sphere radius R0(u) of free inflation (Eq. 5-9); a flat membrane reports the largest finite double.
+        sphere_radius: f64 = 0.0 => output().unit("m").display("mm").depends_on(PISTON),
+        /// Radius a of the contact area with the contact surface (0 without contact).
+        contact_radius: f64 = 0.0 => output().unit("m").display("mm").depends_on(BOTH),
+        /// Volume V_mem enclosed by the membrane.
+        membrane_volume: f64 = 0.0 => output().unit("m3").display("mL").depends_on(BOTH),
+        /// Distance d = delta(u) - x of the contact surface from the clamp plane.
+        gap: f64 = 0.0 => output().unit("m").display("mm").depends_on(BOTH),
+        /// Distance of the contact surface estimated from input and pressure (Section 5-7-4), nominal air charge.
+        estimated_gap: f64 = 0.0 => output().unit("m").display("mm").depends_on(BOTH),
+        /// True while the pressure would exceed relief_pressure: the valve is open and holds it there.
+        relief_valve_open: bool = false => output().depends_on(BOTH),
+        /// Air charge of the closed system as volume at atmospheric pressure; changes only in a step.
+        air_charge: f64 = 0.0 => output().unit("m3").display("mL"),
+
+        /// Actuator set of Table 5-7: 1 side (R side_radius, V side_piston_volume), 2 back (back_*).
+        set: i32 = 1 => parameter().min(1.0).max(2.0),
+        /// Membrane model: 0 geometric (Section 5-5-2), 1 physical no-slip, 2 physical frictionless (5-5-3).
+        model: i32 = 1 => parameter().min(0.0).max(2.0),
+        /// Initial membrane thickness h0 (Table 5-7: 0.23 mm, both sets).
+        thickness: f64 = ActuatorParams::side_optimal().thickness => parameter().unit("m").display("mm").min(0.0),
+        /// Membrane radius R of the side set (Table 5-7: 39.3 mm); used when set = 1.
+        side_radius: f64 = ActuatorParams::side_optimal().radius => parameter().unit("m").display("mm").min(0.0),
+        /// Membrane radius R of the back set (Table 5-7: 58.4 mm); used when set = 2.
+        back_radius: f64 = ActuatorParams::back_optimal().radius => parameter().unit("m").display("mm").min(0.0),
+        /// Piston volume V_piston of the side set (Table 5-7: 73.1 mL); used when set = 1.
+        side_piston_volume: f64 = ActuatorParams::side_optimal().piston_volume => parameter().unit("m3").display("mL").min(0.0),
+        /// Piston volume V_piston of the back set (Table 5-7: 144.5 mL); used when set = 2.
+        back_piston_volume: f64 = ActuatorParams::back_optimal().piston_volume => parameter().unit("m3").display("mL").min(0.0),
+        /// Tube (dead) volume V_tube (Table 5-7's value is lost; Table 5-8's 12.6 mL).
+        tube_volume: f64 = TABLE_5_7_TUBE_VOLUME => parameter().unit("m3").display("mL").min(0.0),
+        /// Young's modulus E of the latex (Table 5-7: 1.4 MPa).
+        youngs_modulus: f64 = ActuatorParams::side_optimal().youngs_modulus => parameter().unit("Pa").min(0.0),
+        /// Input offset u_off (Table 5-8): the effective input is u + u_off, in [0, 1).
+        input_offset: f64 = 0.0 => parameter().min(0.0).max(1.0),
+        /// Whether a relief valve is fitted (Section 5-4-4).
+        relief_valve: bool = false => parameter(),
+        /// Gauge opening pressure of the relief valve (no thesis value; see the README).
+        relief_pressure: f64 = DEFAULT_RELIEF_PRESSURE => parameter().unit("Pa").display("kPa").min(0.0),
+        /// Air leak for fault studies, as volume at atmospheric pressure per second; tunable.
+        leak_rate: f64 = 0.0 => parameter().tunable().unit("m3/s").display("mL/s").min(0.0),
+
+        /// Membrane radius R in use (side_radius or back_radius, by set).
+        radius: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Piston volume V_piston in use (side_piston_volume or back_piston_volume, by set).
+        piston_volume: f64 = 0.0 => calculated_parameter().unit("m3").display("mL"),
+        /// Free deflection at the limit point of free inflation of the chosen model (Section 5-5-4).
+        limit_deflection: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Gauge pressure at the limit point of free inflation of the chosen model (Section 5-5-4).
+        limit_pressure: f64 = 0.0 => calculated_parameter().unit("Pa").display("kPa"),
+    }
+}
+
+/// The membrane model behind `Membrane.fmu`. Before initialization there is only the resource
+/// folder; the actuator is built from the parameters at the end of initialization.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MembraneFmu {
+    resources: Option<PathBuf>,
+    core: Option<Core>,
+}
+
+/// The initialized actuator: its parameters, the tables of its model and its air charge.
+/// The tables are shared between an instance and its saved FMU states (`Arc`) and are part of
+/// a serialized state, so that a state restores anywhere.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Core {
+    params: ActuatorParams,
+    #[serde(with = "shared_tables")]
+    tables: Option<Arc<MechanicsTables>>,
+    /// Air charge [m^3 at P_atm]; V_atm at initialization (Eq. 5-12).
+    gas: f64,
+    /// Air vented by the relief valve so far [m^3 at P_atm].
+    vented: f64,
+    /// Air lost by the leak so far [m^3 at P_atm].
+    leaked: f64,
+}
+
+/// Serde for `Option<Arc<MechanicsTables>>` without serde's `rc` feature.
+mod shared_tables {
+    use super::*;
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(
+        t: &Option<Arc<MechanicsTables>>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        t.as_deref().serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<Option<Arc<MechanicsTables>>, D::Error> {
+        Ok(Option::<MechanicsTables>::deserialize(d)?.map(Arc::new))
+    }
+}
+
+/// Everything one evaluation at (u, x) gives the outputs.
+#[derive(Debug, Clone, Copy)]
+struct Evaluation {
+    state: ActuatorState,
+    estimated_gap: f64,
+}
+
+impl MembraneVars {
+    /// The actuator parameters these variables describe, or an error naming the variable.
+    fn actuator_params(&self) -> Result<ActuatorParams, ModelError> {
+        let (radius, piston_volume) = match self.set {
+            1 => (self.side_radius, self.side_piston_volume),
+            2 => (self.back_radius, self.back_piston_volume),
+            s => {
+                return Err(param_error(
+                    "set",
+                    s,
+                    "must be 1 (side actuator) or 2 (back actuator), Table 5-7",
+                ))
+            }
+        };
+        positive("thickness", self.thickness, "membrane thickness h0")?;
+        positive("side_radius", self.side_radius, "membrane radius R")?;
+        positive("back_radius", self.back_radius, "membrane radius R")?;
+        positive("youngs_modulus", self.youngs_modulus, "Young's modulus E")?;
+        non_negative("side_piston_volume", self.side_piston_volume, "V_piston")?;
+        non_negative("back_piston_volume", self.back_piston_volume, "V_piston")?;
+        non_negative("tube_volume", self.tube_volume, "V_tube")?;
+        if piston_volume + self.tube_volume <= 0.0 {
+            let name = if self.set == 1 {
+                "side_piston_volume"
+            } else {
+                "back_piston_volume"
+            };
+            return Err(param_error(
+                name,
+                piston_volume,
+                "with tube_volume = 0 the system holds no air; V_piston + V_tube must be > 0",
+            ));
+        }
+        if !(0.0..1.0).contains(&self.input_offset) {
+            return Err(param_error(
+                "input_offset",
+                self.input_offset,
+                "the input offset u_off must lie in [0, 1)",
+            ));
+        }
+        if self.relief_valve {
+            positive(
+                "relief_pressure",
+                self.relief_pressure,
+                "opening pressure of the relief valve",
+            )?;
+        }
+        non_negative("leak_rate", self.leak_rate, "leak rate")?;
+        let params = ActuatorParams {
+            thickness: self.thickness,
+            radius,
+            youngs_modulus: self.youngs_modulus,
+            piston_volume,
+            tube_volume: self.tube_volume,
+            input_offset: self.input_offset,
+            relief_pressure: self.relief_valve.then_some(self.relief_pressure),
+            leak_rate: leak_mass_rate(self.leak_rate),
+        };
+        // The library checks the same domain; a refusal here would be a gap in the checks above.
+        params
+            .validate()
+            .map_err(|e| ModelError::Error(format!("parameters: {e}")))?;
+        Ok(params)
+    }
+
+    fn set_outputs(&mut self, e: &Evaluation, gas: f64) {
+        let s = &e.state;
+        self.pressure = s.pressure;
+        self.force = s.force;
+        self.stiffness = s.stiffness;
+        self.free_deflection = s.free_deflection;
+        // A flat membrane has an infinite sphere radius; keep the output finite.
+        self.sphere_radius = s.sphere_radius.min(f64::MAX);
+        self.contact_radius = s.contact_radius;
+        self.membrane_volume = s.membrane_volume;
+        self.gap = s.gap;
+        self.estimated_gap = e.estimated_gap;
+        self.relief_valve_open = s.relief_open;
+        self.air_charge = gas;
+    }
+}
+
+/// The leak as the library takes it: mass flow [kg/s] of air (volume at P_atm times density).
+fn leak_mass_rate(volume_rate: f64) -> f64 {
+    volume_rate * AIR_DENSITY_ATM
+}
+
+fn param_error(name: &str, value: impl std::fmt::Display, why: &str) -> ModelError {
+    ModelError::Error(format!("parameter {name} = {value}: {why}"))
+}
+
+fn positive(name: &str, v: f64, what: &str) -> Result<(), ModelError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(param_error(
+            name,
+            v,
+            &format!("{what} must be finite and > 0"),
+        ))
+    }
+}
+
+fn non_negative(name: &str, v: f64, what: &str) -> Result<(), ModelError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(param_error(
+            name,
+            v,
+            &format!("{what} must be finite and >= 0"),
+        ))
+    }
+}
+
+/// A physics refusal at an input point: the master may retry with other inputs (fmi2Discard).
+fn input_error(u: f64, x: f64, e: MembraneError) -> ModelError {
+    ModelError::Discard(format!(
+        "inputs piston = {u}, compression = {x} m: {e}; outputs keep their previous values"
+    ))
+}
+
+/// Which contact model and table file a `model` value needs (`None`: geometric, no tables).
+fn contact_of(model: i32) -> Result<Option<(Contact, &'static str)>, ModelError> {
+    match model {
+        0 => Ok(None),
+        1 => Ok(Some((Contact::NoSlip, NO_SLIP_TABLES))),
+        2 => Ok(Some((Contact::Frictionless, FRICTIONLESS_TABLES))),
+        m => Err(param_error(
+            "model",
+            m,
+            "must be 0 (geometric), 1 (physical, no-slip) or 2 (physical, frictionless)",
+        )),
+    }
+}
+
+/// Reads the precomputed tables for `model` from the FMU's resource folder. Missing tables
+/// refuse initialization: solving the physical model directly would take seconds per
+/// instance, and a silent switch to another model would change the results.
+fn load_tables(
+    resources: Option<&Path>,
+    model: i32,
+    contact: Contact,
+    file: &str,
+) -> Result<Arc<MechanicsTables>, ModelError> {
+    let advice = "repackage the FMU with fmu-pack (it writes the tables into resources/), \
+                  or set model = 0 (geometric), which needs no tables";
+    let dir = resources.ok_or_else(|| {
+        ModelError::Error(format!(
+            "parameter model = {model} needs the table file resources/{file}, but the importer \
+             gave no usable fmuResourceLocation; {advice}"
+        ))
+    })?;
+    let path = dir.join(file);
+    let tables = table_file::load(&path).map_err(|e| {
+        ModelError::Error(format!(
+            "parameter model = {model} needs the table file {}: {e}; {advice}",
+            path.display()
+        ))
+    })?;
+    if tables.contact.contact != contact {
+        return Err(ModelError::Error(format!(
+            "{}: holds {:?} contact tables, model = {model} needs {contact:?}; {advice}",
+            path.display(),
+            tables.contact.contact
+        )));
+    }
+    Ok(Arc::new(tables))
+}
+
+impl Core {
+    fn actuator(&self) -> Result<Actuator, ModelError> {
+        let built = match &self.tables {
+            None => Actuator::geometric(self.params.clone()),
+            Some(t) => Actuator::physical(self.params.clone(), t.clone()),
+        };
+        built.map_err(|e| ModelError::Error(format!("parameters: {e}")))
+    }
+
+    /// The state at input u and compression x with the current air charge; every refusal of
+    /// the physics (beyond the limit point, x beyond delta(u), outside the tables) and every
+    /// non-finite result is a Discard naming the inputs.
+    fn evaluate(&self, u: f64, x: f64) -> Result<Evaluation, ModelError> {
+        let act = self.actuator()?;
+        let state = act
+            .state_with_gas(u, x, self.gas)
+            .map_err(|e| input_error(u, x, e))?;
+        // What a controller would estimate from u and this pressure (Section 5-7-4).
+        let estimated_gap = act
+            .estimate_gap(u, state.pressure)
+            .map_err(|e| input_error(u, x, e))?;
+        let s = &state;
+        let finite = [
+            s.pressure,
+            s.force,
+            s.stiffness,
+            s.free_deflection,
+            s.contact_radius,
+            s.membrane_volume,
+            s.gap,
+            s.gas_volume,
+            estimated_gap,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+            && !s.sphere_radius.is_nan();
+        if !finite {
+            return Err(input_error(
+                u,
+                x,
+                MembraneError::Integration {
+                    what: "actuator state",
+                    detail: format!("non-finite result {state:?}"),
+                },
+            ));
+        }
+        Ok(Evaluation {
+            state,
+            estimated_gap,
+        })
+    }
+}
+
+impl MembraneFmu {
+    fn core(&self) -> Result<&Core, ModelError> {
+        self.core
+            .as_ref()
+            .ok_or_else(|| ModelError::Error("membrane: used before initialization".into()))
+    }
+}
+
+impl fmu_runtime::Model for MembraneFmu {
+    type Vars = MembraneVars;
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "Membrane",
+        model_identifier: "Membrane",
+        description: "Closed-volume pneumatic membrane actuator (thesis Ch. 5): pressure, clamping \
+                      force and stiffness at piston input u and compression x (direct \
+                      feedthrough), Table 5-7 side or back set, geometric or physical model \
+                      (precomputed tables), relief valve and leak.",
+        default_step: 1.0,
+        default_stop: 6.0,
+    };
+
+    fn new(_vars: &MembraneVars, resources: Option<&Path>) -> Result<Self, ModelError> {
+        Ok(MembraneFmu {
+            resources: resources.map(Path::to_path_buf),
+            core: None,
+        })
+    }
+
+    fn exit_initialization(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
+        let params = vars.actuator_params()?;
+        let tables = match contact_of(vars.model)? {
+            None => None,
+            Some((contact, file)) => Some(load_tables(
+                self.resources.as_deref(),
+                vars.model,
+                contact,
+                file,
+            )?),
+        };
+        let core = Core {
+            gas: params.atmospheric_volume(),
+            params,
+            tables,
+            vented: 0.0,
+            leaked: 0.0,
+        };
+        let act = core.actuator()?;
+        let (limit_deflection, limit_pressure) = act.limit_point();
+        let e = core.evaluate(vars.piston, vars.compression).map_err(|e| {
+            // Initialization cannot be completed at these start inputs.
+            ModelError::Error(format!("initialization: {e}"))
+        })?;
+        vars.radius = core.params.radius;
+        vars.piston_volume = core.params.piston_volume;
+        vars.limit_deflection = limit_deflection;
+        vars.limit_pressure = limit_pressure;
+        vars.set_outputs(&e, core.gas);
+        self.core = Some(core);
+        Ok(())
+    }
+
+    fn update_outputs(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
+        let core = self.core()?;
+        let e = core.evaluate(vars.piston, vars.compression)?;
+        vars.set_outputs(&e, core.gas);
+        Ok(())
+    }
+
+    fn do_step(&mut self, _t: f64, h: f64, vars: &mut MembraneVars) -> Result<(), ModelError> {
+        let (u, x) = (vars.piston, vars.compression);
+        let mut next = self.core()?.clone();
+        let now = next.evaluate(u, x)?;
+        // Relief valve (Section 5-4-4): the air above the charge that holds the opening
+        // pressure at this plate position is vented.
+        if now.state.relief_open {
+            next.vented += next.gas - now.state.gas_volume;
+            next.gas = now.state.gas_volume;
+        }
+        // Leak over the step, through the library's bookkeeping (leak_rate is tunable).
+        next.params.leak_rate = leak_mass_rate(vars.leak_rate);
+        let mut pa = PneumaticActuator {
+            actuator: next.actuator()?,
+            gas_volume: next.gas,
+            vented: next.vented,
+            leaked: next.leaked,
+        };
+        pa.leak(h)
+            .map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
+        next.gas = pa.gas_volume;
+        next.leaked = pa.leaked;
+        // Outputs at t + h; nothing has changed yet if this is refused.
+        let after = next.evaluate(u, x)?;
+        vars.set_outputs(&after, next.gas);
+        self.core = Some(next);
+        Ok(())
+    }
+
+    /// Writes the no-slip and the frictionless tables on the default grid of
+    /// [`TableSpec::default`]. Deterministic: pure arithmetic, single-threaded, printed with
+    /// shortest round-trip formatting, so the packaged FMU is byte-reproducible.
+    fn write_resources(dir: &Path) -> Result<(), String> {
+        write_tables(dir, &TableSpec::default())
+    }
+}
+
+/// Generates and writes both table files for grid `spec` into `dir`.
+pub fn write_tables(dir: &Path, spec: &TableSpec) -> Result<(), String> {
+    for (contact, file) in [
+        (Contact::NoSlip, NO_SLIP_TABLES),
+        (Contact::Frictionless, FRICTIONLESS_TABLES),
+    ] {
+        let tables = MechanicsTables::generate(contact, spec)
+            .map_err(|e| format!("generating the {contact:?} tables: {e}"))?;
+        table_file::save(&tables, &dir.join(file)).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fmu_runtime::export_fmu!(MembraneFmu);
+
+#[cfg(test)]
+mod tests;

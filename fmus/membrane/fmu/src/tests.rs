@@ -1,0 +1,618 @@
+//! Unit tests of the FMU face, calling the `Model` impl directly.
+//!
+//! Physical-model tests read tables from a resource folder written by [`write_tables`] on a
+//! coarse grid (cheap in debug builds; same file format and loading path as the packaged
+//! FMU). The test of the real, default-grid resources generates the full tables (seconds
+//! optimised, minutes unoptimised) and is ignored in debug builds; `make test` runs
+//! `cargo test --release`, which includes it.
+
+use super::*;
+use fmu_runtime::modeldesc::Causality;
+use fmu_runtime::{Kind, Model, Variables};
+use std::sync::OnceLock;
+
+/// Coarse grid covering D/R in [0.1, 0.5]: gaps of 3.9-19.7 mm for the side set.
+fn coarse_spec() -> TableSpec {
+    TableSpec {
+        depth_min: 0.1,
+        depth_max: 0.5,
+        n_depth: 9,
+        radius_max: 1.0,
+        n_radius: 11,
+        eta_min: 0.005,
+        eta_max: 1.3,
+        n_eta: 40,
+        substeps: 1,
+    }
+}
+
+/// A resource folder holding coarse tables, written once per test binary.
+fn resources() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        write_tables(d.path(), &coarse_spec()).unwrap();
+        d
+    })
+    .path()
+}
+
+fn initialized(vars: &mut MembraneVars) -> Result<MembraneFmu, ModelError> {
+    let mut m = MembraneFmu::new(vars, Some(resources()))?;
+    m.exit_initialization(vars)?;
+    Ok(m)
+}
+
+/// The library's actuator for the same parameters, built independently of the FMU face.
+fn library_actuator(prm: ActuatorParams, model: i32) -> Actuator {
+    match model {
+        0 => Actuator::geometric(prm).unwrap(),
+        1 => Actuator::physical(
+            prm,
+            Arc::new(table_file::load(&resources().join(NO_SLIP_TABLES)).unwrap()),
+        )
+        .unwrap(),
+        2 => Actuator::physical(
+            prm,
+            Arc::new(table_file::load(&resources().join(FRICTIONLESS_TABLES)).unwrap()),
+        )
+        .unwrap(),
+        _ => unreachable!(),
+    }
+}
+
+/// (u, gap) points inside the coarse tables for both sets (gap / R in [0.1, 0.5]).
+const POINTS: [(f64, f64); 3] = [(0.5, 8e-3), (0.7, 10e-3), (0.9, 12e-3)];
+
+#[test]
+fn declaration_passes_the_runtime_checks_and_describes() {
+    assert_eq!(fmu_runtime::check::<MembraneVars>(), Vec::<String>::new());
+    let xml = fmu_runtime::model_description_xml::<MembraneFmu>();
+    assert!(xml.contains("modelName=\"Membrane\""), "{xml}");
+    assert!(xml.contains("modelIdentifier=\"Membrane\""), "{xml}");
+    assert!(xml.contains("DisplayUnit name=\"kPa\""), "{xml}");
+    // Every variable has a description; value references are positions.
+    for (i, v) in MembraneVars::decls().iter().enumerate() {
+        assert!(!v.description.is_empty(), "{} has no description", v.name);
+        assert_eq!(v.value_reference as usize, i);
+    }
+}
+
+#[test]
+fn direct_feedthrough_is_declared() {
+    let d = MembraneVars::decls();
+    let find = |n: &str| d.iter().find(|v| v.name == n).unwrap();
+    let index = |n: &str| (find(n).value_reference + 1).to_string(); // 1-based in the XML
+    for n in [
+        "pressure",
+        "force",
+        "stiffness",
+        "contact_radius",
+        "membrane_volume",
+        "gap",
+        "estimated_gap",
+        "relief_valve_open",
+    ] {
+        assert_eq!(find(n).spec.depends_on, &["piston", "compression"], "{n}");
+    }
+    for n in ["free_deflection", "sphere_radius"] {
+        assert_eq!(find(n).spec.depends_on, &["piston"], "{n}");
+    }
+    assert!(find("air_charge").spec.depends_on.is_empty());
+    // Inputs: u in [0, 1], x >= 0 (the runtime refuses values outside on set).
+    let u = find("piston");
+    assert_eq!(
+        (u.spec.causality, u.spec.min, u.spec.max),
+        (Causality::Input, Some(0.0), Some(1.0))
+    );
+    let x = find("compression");
+    assert_eq!((x.spec.causality, x.spec.min), (Causality::Input, Some(0.0)));
+    assert_eq!(find("relief_valve_open").kind, Kind::Boolean);
+    // The generated ModelStructure lists the dependencies of force on both inputs.
+    let xml = fmu_runtime::model_description_xml::<MembraneFmu>();
+    let deps = format!(
+        "index=\"{}\" dependencies=\"{} {}\"",
+        index("force"),
+        index("piston"),
+        index("compression")
+    );
+    assert!(xml.contains(&deps), "{deps} not in {xml}");
+}
+
+#[test]
+fn outputs_equal_the_library_for_every_model_and_set() {
+    for model in [0, 1, 2] {
+        for set in [1, 2] {
+            let mut v = MembraneVars {
+                model,
+                set,
+                ..Default::default()
+            };
+            let mut m = initialized(&mut v).unwrap();
+            let prm = if set == 1 {
+                ActuatorParams::side_optimal()
+            } else {
+                ActuatorParams::back_optimal()
+            };
+            assert_eq!((v.radius, v.piston_volume), (prm.radius, prm.piston_volume));
+            let act = library_actuator(prm, model);
+            assert_eq!(
+                (v.limit_deflection, v.limit_pressure),
+                act.limit_point(),
+                "model {model} set {set}"
+            );
+            for (u, gap) in POINTS {
+                let x = act.free_deflection(u).unwrap() - gap;
+                v.piston = u;
+                v.compression = x;
+                m.update_outputs(&mut v).unwrap();
+                let st = act.state(u, x).unwrap();
+                let est = act.estimate_gap(u, st.pressure).unwrap();
+                let case = format!("model {model} set {set} u {u} x {x}");
+                assert_eq!(v.pressure, st.pressure, "{case}");
+                assert_eq!(v.force, st.force, "{case}");
+                assert_eq!(v.stiffness, st.stiffness, "{case}");
+                assert_eq!(v.free_deflection, st.free_deflection, "{case}");
+                assert_eq!(v.sphere_radius, st.sphere_radius, "{case}");
+                assert_eq!(v.contact_radius, st.contact_radius, "{case}");
+                assert_eq!(v.membrane_volume, st.membrane_volume, "{case}");
+                assert_eq!(v.gap, st.gap, "{case}");
+                assert_eq!(v.estimated_gap, est, "{case}");
+                assert_eq!(v.air_charge, act.nominal_gas(), "{case}");
+                assert!(!v.relief_valve_open && v.force > 0.0, "{case}: in contact");
+            }
+        }
+    }
+}
+
+#[test]
+fn stiffness_output_is_the_slope_of_the_force_output() {
+    // Eq. (5-14): k = dF/dx; checked against a central difference of the force output over
+    // the compression input (independent of the analytic derivative the library uses).
+    for model in [0, 1, 2] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        let x0 = v.free_deflection - 10e-3;
+        let h = 1e-6;
+        let mut force_at = |x: f64| {
+            v.compression = x;
+            m.update_outputs(&mut v).unwrap();
+            (v.force, v.stiffness)
+        };
+        let (fp, _) = force_at(x0 + h);
+        let (fm, _) = force_at(x0 - h);
+        let (_, k) = force_at(x0);
+        let fd = (fp - fm) / (2.0 * h);
+        assert!(k > 0.0, "model {model}: k = {k}");
+        assert!(
+            ((k - fd) / fd).abs() < 1e-3,
+            "model {model}: k = {k}, central difference {fd}"
+        );
+    }
+}
+
+#[test]
+fn estimated_gap_recovers_the_gap() {
+    // Section 5-7-4: the estimator inverts the same model, so with the nominal charge and no
+    // valve it returns the true distance d = delta - x (up to its solver tolerance).
+    for model in [0, 1, 2] {
+        let mut v = MembraneVars {
+            model,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        for (u, gap) in POINTS {
+            v.piston = u;
+            v.compression = 0.0;
+            m.update_outputs(&mut v).unwrap();
+            // Free inflation: no contact, the estimate is delta(u) itself.
+            assert_eq!(v.estimated_gap, v.free_deflection);
+            v.compression = v.free_deflection - gap;
+            m.update_outputs(&mut v).unwrap();
+            assert!(
+                (v.estimated_gap - gap).abs() < 1e-7,
+                "model {model} u {u}: estimated {} m, true {gap} m",
+                v.estimated_gap
+            );
+        }
+    }
+}
+
+#[test]
+fn set_overrides_choose_the_parameters_in_use() {
+    // A back actuator with a custom radius: only back_radius matters for set = 2.
+    let mut v = MembraneVars {
+        set: 2,
+        model: 0,
+        back_radius: 50e-3,
+        side_radius: 20e-3,
+        thickness: 0.3e-3,
+        youngs_modulus: 1.57e6,
+        input_offset: 0.05,
+        tube_volume: 1.25e-5,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    assert_eq!((v.radius, v.piston_volume), (50e-3, 144.5e-6));
+    let prm = ActuatorParams {
+        thickness: 0.3e-3,
+        radius: 50e-3,
+        youngs_modulus: 1.57e6,
+        piston_volume: 144.5e-6,
+        tube_volume: 1.25e-5,
+        input_offset: 0.05,
+        relief_pressure: None,
+        leak_rate: 0.0,
+    };
+    let act = Actuator::geometric(prm).unwrap();
+    v.piston = 0.6;
+    v.compression = 2e-3;
+    m.update_outputs(&mut v).unwrap();
+    assert_eq!(v.force, act.state(0.6, 2e-3).unwrap().force);
+}
+
+#[test]
+fn compression_changes_outputs_without_a_step() {
+    let mut v = MembraneVars::default();
+    let mut m = initialized(&mut v).unwrap();
+    let delta = v.free_deflection;
+    // Initialization at the start inputs u = 0.5, x = 0: free inflation.
+    assert_eq!((v.force, v.contact_radius, v.gap), (0.0, 0.0, delta));
+    v.compression = delta - 8e-3;
+    m.update_outputs(&mut v).unwrap();
+    let f1 = v.force;
+    v.compression = delta - 7e-3;
+    m.update_outputs(&mut v).unwrap();
+    assert!(f1 > 0.0 && v.force > f1, "more compression presses harder");
+    // Going back gives the same numbers again: no hidden state in update_outputs.
+    v.compression = delta - 8e-3;
+    m.update_outputs(&mut v).unwrap();
+    assert_eq!(v.force, f1);
+    assert_eq!(v.air_charge, ActuatorParams::side_optimal().atmospheric_volume());
+}
+
+#[test]
+fn model_state_round_trip_resumes() {
+    let mut v = MembraneVars {
+        leak_rate: 1e-8,
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.compression = v.free_deflection - 10e-3;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    let saved = postcard::to_allocvec(&(&m, &v)).unwrap();
+    let (mut m2, mut v2): (MembraneFmu, MembraneVars) = postcard::from_bytes(&saved).unwrap();
+    assert_eq!(v, v2);
+    for k in 1..6 {
+        v.piston = 0.7 + 0.01 * k as f64;
+        v2.piston = v.piston;
+        m.do_step(k as f64, 1.0, &mut v).unwrap();
+        m2.do_step(k as f64, 1.0, &mut v2).unwrap();
+        assert_eq!(v, v2);
+    }
+    // A clone (what fmi2GetFMUstate keeps) rolls back exactly.
+    let snapshot = (m.clone(), v.clone());
+    m.do_step(6.0, 1.0, &mut v).unwrap();
+    assert!(v.air_charge < snapshot.1.air_charge);
+    let (mut m3, mut v3) = snapshot;
+    let mut v4 = v3.clone();
+    let mut m4 = m3.clone();
+    m3.do_step(6.0, 1.0, &mut v3).unwrap();
+    assert_eq!(v3, v);
+    m4.update_outputs(&mut v4).unwrap();
+    assert!(v4.air_charge > v.air_charge);
+}
+
+#[test]
+fn leak_removes_rate_times_step() {
+    // Definition of leak_rate: volume at P_atm per second; over h the charge drops by rate * h.
+    let rate = 2e-8; // m^3/s = 0.02 mL/s
+    let mut v = MembraneVars {
+        model: 0,
+        leak_rate: rate,
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.compression = v.free_deflection - 10e-3;
+    m.update_outputs(&mut v).unwrap();
+    let (gas0, p0) = (v.air_charge, v.pressure);
+    m.do_step(0.0, 5.0, &mut v).unwrap();
+    assert!((gas0 - v.air_charge - rate * 5.0).abs() < 1e-15);
+    assert!(v.pressure < p0, "less air, lower pressure at the same x");
+    // The same as the library's state with that charge.
+    let act = library_actuator(ActuatorParams::side_optimal(), 0);
+    let st = act
+        .state_with_gas(0.7, v.compression, v.air_charge)
+        .unwrap();
+    assert_eq!(v.pressure, st.pressure);
+    // leak_rate is tunable: setting it to 0 stops the loss.
+    v.leak_rate = 0.0;
+    let gas1 = v.air_charge;
+    m.do_step(5.0, 5.0, &mut v).unwrap();
+    assert_eq!(v.air_charge, gas1);
+}
+
+#[test]
+fn relief_valve_holds_the_opening_pressure_and_vents_in_the_step() {
+    for model in [0, 1] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        v.compression = v.free_deflection - 8e-3;
+        m.update_outputs(&mut v).unwrap();
+        let p_tight = v.pressure;
+        // A valve that opens at half that pressure.
+        let pr = 0.5 * p_tight;
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            relief_valve: true,
+            relief_pressure: pr,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        let x = v.free_deflection - 8e-3;
+        v.compression = x;
+        m.update_outputs(&mut v).unwrap();
+        assert!(v.relief_valve_open, "model {model}");
+        assert_eq!(v.pressure, pr);
+        let gas0 = v.air_charge;
+        // The library's relief state tells how much air the valve vents.
+        let mut prm = ActuatorParams::side_optimal();
+        prm.relief_pressure = Some(pr);
+        let st = library_actuator(prm, model).state(0.7, x).unwrap();
+        assert!(st.relief_open && st.gas_volume < gas0);
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        assert_eq!(v.air_charge, st.gas_volume, "model {model}");
+        // With the air vented the pressure at this compression does not exceed the threshold.
+        assert!(v.pressure <= pr * (1.0 + 1e-9), "model {model}: {}", v.pressure);
+    }
+}
+
+#[test]
+fn bad_parameters_are_refused_naming_the_variable() {
+    let d = MembraneVars::default;
+    let cases: Vec<(MembraneVars, &str)> = vec![
+        (
+            MembraneVars {
+                thickness: 0.0,
+                ..d()
+            },
+            "thickness",
+        ),
+        (
+            MembraneVars {
+                side_radius: -1e-3,
+                ..d()
+            },
+            "side_radius",
+        ),
+        (
+            MembraneVars {
+                set: 2,
+                back_radius: 0.0,
+                ..d()
+            },
+            "back_radius",
+        ),
+        (
+            MembraneVars {
+                side_piston_volume: -1e-6,
+                ..d()
+            },
+            "side_piston_volume",
+        ),
+        (
+            MembraneVars {
+                set: 2,
+                back_piston_volume: 0.0,
+                tube_volume: 0.0,
+                ..d()
+            },
+            "back_piston_volume",
+        ),
+        (
+            MembraneVars {
+                tube_volume: -1e-6,
+                ..d()
+            },
+            "tube_volume",
+        ),
+        (
+            MembraneVars {
+                youngs_modulus: 0.0,
+                ..d()
+            },
+            "youngs_modulus",
+        ),
+        (
+            MembraneVars {
+                input_offset: 1.0,
+                ..d()
+            },
+            "input_offset",
+        ),
+        (
+            MembraneVars {
+                relief_valve: true,
+                relief_pressure: 0.0,
+                ..d()
+            },
+            "relief_pressure",
+        ),
+        (MembraneVars { set: 3, ..d() }, "set"),
+        (MembraneVars { model: 5, ..d() }, "model"),
+        (
+            MembraneVars {
+                leak_rate: f64::NAN,
+                ..d()
+            },
+            "leak_rate",
+        ),
+    ];
+    for (mut v, name) in cases {
+        match initialized(&mut v) {
+            Err(ModelError::Error(msg)) => {
+                assert!(
+                    msg.contains(&format!("parameter {name} =")),
+                    "{msg} should name {name}"
+                )
+            }
+            other => panic!("{name}: expected ModelError::Error, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn physical_model_without_resources_is_refused_geometric_runs() {
+    for (model, file) in [(1, NO_SLIP_TABLES), (2, FRICTIONLESS_TABLES)] {
+        let mut v = MembraneVars {
+            model,
+            ..Default::default()
+        };
+        let mut m = MembraneFmu::new(&v, None).unwrap();
+        match m.exit_initialization(&mut v) {
+            Err(ModelError::Error(msg)) => {
+                assert!(msg.contains("model = ") && msg.contains(file), "{msg}")
+            }
+            other => panic!("expected an error, got {other:?}"),
+        }
+        // A folder without the file names the path it tried.
+        let empty = tempfile::tempdir().unwrap();
+        let mut m = MembraneFmu::new(&v, Some(empty.path())).unwrap();
+        match m.exit_initialization(&mut v) {
+            Err(ModelError::Error(msg)) => assert!(
+                msg.contains(&empty.path().join(file).display().to_string()),
+                "{msg}"
+            ),
+            other => panic!("expected an error, got {other:?}"),
+        }
+    }
+    let mut v = MembraneVars {
+        model: 0,
+        ..Default::default()
+    };
+    let mut m = MembraneFmu::new(&v, None).unwrap();
+    m.exit_initialization(&mut v).unwrap();
+    assert!(v.free_deflection > 0.0);
+}
+
+#[test]
+fn physics_refusals_discard_and_keep_the_outputs() {
+    for model in [0, 1] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        v.compression = v.free_deflection - 10e-3;
+        m.update_outputs(&mut v).unwrap();
+        let before = v.clone();
+        // Compression beyond the free deflection: the plate behind the clamp plane.
+        v.compression = before.free_deflection + 1e-3;
+        let e = m.update_outputs(&mut v).unwrap_err();
+        match &e {
+            ModelError::Discard(msg) => {
+                assert!(msg.contains("piston = 0.7") && msg.contains("compression ="))
+            }
+            other => panic!("expected Discard, got {other:?}"),
+        }
+        assert_eq!(
+            MembraneVars {
+                compression: before.compression,
+                ..v.clone()
+            },
+            before,
+            "outputs are kept"
+        );
+        // do_step refuses the same way and changes nothing.
+        let e2 = m.do_step(0.0, 1.0, &mut v).unwrap_err();
+        assert!(matches!(e2, ModelError::Discard(_)));
+        assert_eq!(v.pressure, before.pressure);
+    }
+    // Physical model: a plate very close to the clamp plane lies outside the tables
+    // (gap / R = 0.05 < 0.1 of the coarse grid).
+    let mut v = MembraneVars {
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.compression = v.free_deflection - 0.05 * v.radius;
+    assert!(matches!(
+        m.update_outputs(&mut v),
+        Err(ModelError::Discard(msg)) if msg.contains("table")
+    ));
+}
+
+#[test]
+fn inflation_past_the_limit_point_is_a_discard() {
+    // A piston volume far above Table 5-7's inflates the membrane past the limit point
+    // (Section 5-5-4) at full input.
+    let mut v = MembraneVars {
+        model: 0,
+        side_piston_volume: 2e-3,
+        piston: 0.0,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.piston = 1.0;
+    match m.update_outputs(&mut v) {
+        Err(ModelError::Discard(msg)) => assert!(msg.contains("limit point"), "{msg}"),
+        other => panic!("expected Discard, got {other:?}"),
+    }
+}
+
+#[test]
+fn flat_membrane_reports_finite_outputs() {
+    // u + u_off = 0: flat membrane at atmospheric pressure (Eq. 5-12), R0 infinite.
+    let mut v = MembraneVars {
+        model: 0,
+        piston: 0.0,
+        ..Default::default()
+    };
+    initialized(&mut v).unwrap();
+    assert_eq!((v.free_deflection, v.pressure, v.force), (0.0, 0.0, 0.0));
+    assert_eq!(v.sphere_radius, f64::MAX);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "generates the full default tables; run with --release"
+)]
+fn packaged_resources_are_deterministic_and_load() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    MembraneFmu::write_resources(a.path()).unwrap();
+    MembraneFmu::write_resources(b.path()).unwrap();
+    for file in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+        let (x, y) = (
+            std::fs::read(a.path().join(file)).unwrap(),
+            std::fs::read(b.path().join(file)).unwrap(),
+        );
+        assert!(!x.is_empty());
+        assert!(x == y, "{file} differs between two generations");
+    }
+    // The default-grid tables reproduce the library's tables generated in memory.
+    let mut v = MembraneVars {
+        piston: 0.6,
+        ..Default::default()
+    };
+    let mut m = MembraneFmu::new(&v, Some(a.path())).unwrap();
+    m.exit_initialization(&mut v).unwrap();
+    let t = MechanicsTables::generate(Contact::NoSlip, &TableSpec::default()).unwrap();
+    let act = Actuator::physical(ActuatorParams::side_optimal(), Arc::new(t)).unwrap();
+    v.compression = v.free_deflection - 10e-3;
+    m.update_outputs(&mut v).unwrap();
+    let st = act.state(0.6, v.compression).unwrap();
+    assert_eq!((v.force, v.stiffness), (st.force, st.stiffness));
+}
