@@ -8,6 +8,32 @@ fn main() {
     let model: i32 = std::env::args().nth(1).map_or(1, |s| s.parse().unwrap());
     let dir = tempfile::tempdir().unwrap();
     membrane_fmu::write_tables(dir.path(), &membrane::TableSpec::default()).unwrap();
+    // Pressure at the preload force (15 N side, 21.4 N back, Section 5-4-2) over the working
+    // range: what the default relief-valve threshold is compared with.
+    for (prm, f, contact) in [
+        (
+            membrane::ActuatorParams::side_optimal(),
+            15.0,
+            membrane::Contact::NoSlip,
+        ),
+        (
+            membrane::ActuatorParams::back_optimal(),
+            21.4,
+            membrane::Contact::NoSlip,
+        ),
+    ] {
+        let t = membrane::table_file::load(&dir.path().join(membrane_fmu::NO_SLIP_TABLES)).unwrap();
+        assert_eq!(t.contact.contact, contact);
+        let act = membrane::Actuator::physical(prm, std::sync::Arc::new(t)).unwrap();
+        print!("preload {f} N:");
+        for g in 5..=15 {
+            match membrane::design::preload_state(&act, g as f64 * 1e-3, f) {
+                Ok((u, st)) => print!(" {g} mm u {u:.3} P {:.2} kPa;", st.pressure * 1e-3),
+                Err(e) => print!(" {g} mm: {e};"),
+            }
+        }
+        println!();
+    }
     for set in [1, 2] {
         let mut v = MembraneVars {
             set,

@@ -33,9 +33,10 @@ pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
 pub const FRICTIONLESS_TABLES: &str = "membrane-frictionless.tables";
 
 /// Default opening pressure of the relief valve [Pa]. The thesis asks for a valve (Section
-/// 5-4-4) but gives no threshold; 40 kPa is about twice the highest pressure the Table 5-7
-/// actuators need for their preload over the 5-15 mm working range (see the README).
-pub const DEFAULT_RELIEF_PRESSURE: f64 = 40e3;
+/// 5-4-4) but gives no threshold; 15 kPa is about twice the highest pressure the Table 5-7
+/// actuators need for their preload over the 5-15 mm gaps (7.4 kPa: side set, 15 N at 15 mm,
+/// no-slip model; `examples/sweep.rs` prints it). The valve is off by default.
+pub const DEFAULT_RELIEF_PRESSURE: f64 = 15e3;
 
 /// The outputs that depend directly on both inputs.
 const BOTH: &[&str] = &["piston", "compression"];
@@ -397,7 +398,8 @@ impl fmu_runtime::Model for MembraneFmu {
     const INFO: ModelInfo = ModelInfo {
         model_name: "Membrane",
         model_identifier: "Membrane",
-        description: "Closed-volume pneumatic membrane actuator (thesis Ch. 5): pressure, clamping \
+        description:
+            "Closed-volume pneumatic membrane actuator (thesis Ch. 5): pressure, clamping \
                       force and stiffness at piston input u and compression x (direct \
                       feedthrough), Table 5-7 side or back set, geometric or physical model \
                       (precomputed tables), relief valve and leak.",

@@ -106,7 +106,10 @@ fn direct_feedthrough_is_declared() {
         (Causality::Input, Some(0.0), Some(1.0))
     );
     let x = find("compression");
-    assert_eq!((x.spec.causality, x.spec.min), (Causality::Input, Some(0.0)));
+    assert_eq!(
+        (x.spec.causality, x.spec.min),
+        (Causality::Input, Some(0.0))
+    );
     assert_eq!(find("relief_valve_open").kind, Kind::Boolean);
     // The generated ModelStructure lists the dependencies of force on both inputs.
     let xml = fmu_runtime::model_description_xml::<MembraneFmu>();
@@ -272,7 +275,10 @@ fn compression_changes_outputs_without_a_step() {
     v.compression = delta - 8e-3;
     m.update_outputs(&mut v).unwrap();
     assert_eq!(v.force, f1);
-    assert_eq!(v.air_charge, ActuatorParams::side_optimal().atmospheric_volume());
+    assert_eq!(
+        v.air_charge,
+        ActuatorParams::side_optimal().atmospheric_volume()
+    );
 }
 
 #[test]
@@ -295,17 +301,16 @@ fn model_state_round_trip_resumes() {
         m2.do_step(k as f64, 1.0, &mut v2).unwrap();
         assert_eq!(v, v2);
     }
-    // A clone (what fmi2GetFMUstate keeps) rolls back exactly.
-    let snapshot = (m.clone(), v.clone());
+    // A clone (what fmi2GetFMUstate keeps) rolls back exactly: stepping again from it gives
+    // the same result, and the leaked air is back.
+    let (m_saved, v_saved) = (m.clone(), v.clone());
     m.do_step(6.0, 1.0, &mut v).unwrap();
-    assert!(v.air_charge < snapshot.1.air_charge);
-    let (mut m3, mut v3) = snapshot;
-    let mut v4 = v3.clone();
-    let mut m4 = m3.clone();
+    assert!(v.air_charge < v_saved.air_charge);
+    let (mut m3, mut v3) = (m_saved, v_saved);
+    m3.update_outputs(&mut v3).unwrap();
+    assert!(v3.air_charge > v.air_charge);
     m3.do_step(6.0, 1.0, &mut v3).unwrap();
     assert_eq!(v3, v);
-    m4.update_outputs(&mut v4).unwrap();
-    assert!(v4.air_charge > v.air_charge);
 }
 
 #[test]
@@ -321,10 +326,10 @@ fn leak_removes_rate_times_step() {
     let mut m = initialized(&mut v).unwrap();
     v.compression = v.free_deflection - 10e-3;
     m.update_outputs(&mut v).unwrap();
-    let (gas0, p0) = (v.air_charge, v.pressure);
+    let (gas0, delta0) = (v.air_charge, v.free_deflection);
     m.do_step(0.0, 5.0, &mut v).unwrap();
     assert!((gas0 - v.air_charge - rate * 5.0).abs() < 1e-15);
-    assert!(v.pressure < p0, "less air, lower pressure at the same x");
+    assert!(v.free_deflection < delta0, "less air inflates less");
     // The same as the library's state with that charge.
     let act = library_actuator(ActuatorParams::side_optimal(), 0);
     let st = act
@@ -374,7 +379,11 @@ fn relief_valve_holds_the_opening_pressure_and_vents_in_the_step() {
         m.do_step(0.0, 1.0, &mut v).unwrap();
         assert_eq!(v.air_charge, st.gas_volume, "model {model}");
         // With the air vented the pressure at this compression does not exceed the threshold.
-        assert!(v.pressure <= pr * (1.0 + 1e-9), "model {model}: {}", v.pressure);
+        assert!(
+            v.pressure <= pr * (1.0 + 1e-9),
+            "model {model}: {}",
+            v.pressure
+        );
     }
 }
 
