@@ -344,13 +344,7 @@ pub fn compression(
     let n = d / rho;
     let gradient = -(j.transpose() * n);
     let proj = Matrix3::identity() - n * n.transpose();
-    let mut hessian = -(j.transpose() * proj * j) / rho;
-    let hess = state.hessian_from_jacobian(&j6);
-    for a in 0..5 {
-        for b in 0..5 {
-            hessian[(a, b)] -= n.dot(&hess.position(a, b));
-        }
-    }
+    let hessian = -(j.transpose() * proj * j) / rho - state.contracted_position_hessian(&j6, &n);
     Compression {
         contact: p,
         centre,

@@ -227,6 +227,31 @@ impl<const N: usize> ChainState<N> {
         PointHessian { h }
     }
 
+    /// The position Hessian contracted with a vector, `sum_c w_c d2p_c / dq_i dq_j`
+    /// `= w . (a_min(i,j) x v_max(i,j))` (Eqs. 6-16, 6-19), from the point's Jacobian: the fast
+    /// path of [`ChainState::hessian_from_jacobian`] for potentials `w . p`.
+    pub fn contracted_position_hessian(
+        &self,
+        j: &SMatrix<f64, 6, N>,
+        w: &Vector3<f64>,
+    ) -> SMatrix<f64, N, N> {
+        let mut h = SMatrix::<f64, N, N>::zeros();
+        for i in 0..N {
+            if !self.revolute[i] {
+                continue;
+            }
+            // w . (a_i x v) = v . (w x a_i)
+            let wa = w.cross(&self.direction[i]);
+            for jj in i..N {
+                let v = j.fixed_view::<3, 1>(3, jj);
+                let e = wa.x * v[0] + wa.y * v[1] + wa.z * v[2];
+                h[(i, jj)] = e;
+                h[(jj, i)] = e;
+            }
+        }
+        h
+    }
+
     /// Jacobian of the pose vector `d c / d q` of a frame of link `k` (reference transform
     /// `h0`): the angular rows are mapped from the angular velocity to the rates of the
     /// Tait-Bryan angles, `E^-1 J_omega` (valid for `|beta| < 90 deg`).

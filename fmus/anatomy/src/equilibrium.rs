@@ -221,15 +221,11 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         let jc = s.jacobian(skull, &m.cog_reference());
         let fg = self.loads.gravity;
         gradient -= jc.fixed_rows::<3>(3).transpose() * fg;
-        let hc = s.hessian_from_jacobian(&jc);
-        for a in 0..5 {
-            for b in 0..5 {
-                hessian[(a, b)] -= fg.dot(&hc.position(a, b));
-            }
-        }
+        hessian -= s.contracted_position_hessian(&jc, &fg);
         // External moment: virtual work M^T J_omega dq.
         let mo = self.loads.moment;
         if mo != Vector3::zeros() {
+            let hc = s.hessian_from_jacobian(&jc);
             gradient -= jc.fixed_rows::<3>(0).transpose() * mo;
             for j in 0..5 {
                 for i in 0..j {

@@ -1,0 +1,42 @@
+//! Speed of the two inner loops: forward kinematics plus the skull Jacobian (goal <= 1 us), and
+//! one equilibrium solve with the linear test law (goal <= 20 us).
+
+use anatomy::actuator::{nominal_geometry, LinearSpring};
+use anatomy::equilibrium::{Loads, Problem, Settings};
+use anatomy::{Coordinates, HeadNeck, Roi};
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+
+fn kinematics(c: &mut Criterion) {
+    let m = HeadNeck::thesis();
+    let q = Coordinates::new(0.003, -0.002, 0.05, -0.04, 0.1);
+    c.bench_function("forward kinematics + skull Jacobian", |b| {
+        b.iter(|| {
+            let s = m.forward(black_box(&q));
+            m.roi_jacobian(&s, Roi::Skull)
+        })
+    });
+}
+
+fn equilibrium(c: &mut Criterion) {
+    let m = HeadNeck::thesis();
+    let geom = nominal_geometry();
+    let mut law = LinearSpring::nominal();
+    law.input[2] += 0.01;
+    law.input[7] -= 0.005;
+    let p = Problem {
+        model: &m,
+        actuators: &geom,
+        law: &law,
+        loads: Loads::supine(&m),
+    };
+    let settings = Settings::default();
+    c.bench_function("equilibrium solve (linear test law, from q = 0)", |b| {
+        b.iter(|| {
+            p.solve(black_box(&Coordinates::zeros()), &settings)
+                .unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, kinematics, equilibrium);
+criterion_main!(benches);
