@@ -19,6 +19,7 @@ from conftest import FMU_DIR, INPUTS
 CASES = {
     "Couch": (6.0, 1.0),
     "XRay": (6.0, 1.0),
+    "Membrane": (6.0, 1.0),
 }
 
 
