@@ -28,33 +28,33 @@ use crate::tables::MechanicsTables;
 /// Everything about the actuator at one (u, x), SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ActuatorState {
-    /// Gauge pressure P [Pa] (Eq. 5-12).
+    /// Gauge pressure P \[Pa\] (Eq. 5-12).
     pub pressure: f64,
-    /// Clamping force F = P A [N] (Eq. 5-13).
+    /// Clamping force F = P A \[N\] (Eq. 5-13).
     pub force: f64,
-    /// Stiffness k = dF/dx [N/m] (Eq. 5-14).
+    /// Stiffness k = dF/dx \[N/m\] (Eq. 5-14).
     pub stiffness: f64,
-    /// Pressure-change part of k, A dP/dx [N/m].
+    /// Pressure-change part of k, A dP/dx \[N/m\].
     pub stiffness_pressure: f64,
-    /// Area-change part of k, P dA/dx [N/m].
+    /// Area-change part of k, P dA/dx \[N/m\].
     pub stiffness_area: f64,
-    /// Free-inflation deflection delta(u) [m].
+    /// Free-inflation deflection delta(u) \[m\].
     pub free_deflection: f64,
-    /// Sphere radius R0(u) of free inflation [m] (Eq. 5-9).
+    /// Sphere radius R0(u) of free inflation \[m\] (Eq. 5-9).
     pub sphere_radius: f64,
-    /// Contact radius a [m].
+    /// Contact radius a \[m\].
     pub contact_radius: f64,
-    /// Contact area A = pi a^2 [m^2].
+    /// Contact area A = pi a^2 \[m^2\].
     pub contact_area: f64,
-    /// Compression x [m].
+    /// Compression x \[m\].
     pub compression: f64,
-    /// Distance of the contact surface from the clamp plane d = delta(u) - x [m].
+    /// Distance of the contact surface from the clamp plane d = delta(u) - x \[m\].
     pub gap: f64,
-    /// Membrane volume V_mem [m^3].
+    /// Membrane volume V_mem \[m^3\].
     pub membrane_volume: f64,
-    /// Total volume V of the closed system [m^3] (Eq. 5-11).
+    /// Total volume V of the closed system \[m^3\] (Eq. 5-11).
     pub total_volume: f64,
-    /// Air charge after this evaluation, as volume at atmospheric pressure [m^3].
+    /// Air charge after this evaluation, as volume at atmospheric pressure \[m^3\].
     pub gas_volume: f64,
     /// True when the relief valve is open (pressure held at the opening pressure).
     pub relief_open: bool,
@@ -72,7 +72,7 @@ pub struct Actuator {
     eta_guess: Option<crate::interp::Cubic1>,
 }
 
-/// Safeguarded Newton on [lo, hi] for an increasing function with f(lo) <= 0 <= f(hi),
+/// Safeguarded Newton on \[lo, hi\] for an increasing function with f(lo) <= 0 <= f(hi),
 /// starting at `start` (midpoint if outside the bracket).
 fn newton_from(
     mut f: impl FnMut(f64) -> (f64, f64),
@@ -172,7 +172,7 @@ impl Actuator {
         self.model
     }
 
-    /// Limit point of free inflation in SI: (deflection [m], gauge pressure [Pa]).
+    /// Limit point of free inflation in SI: (deflection \[m\], gauge pressure \[Pa\]).
     pub fn limit_point(&self) -> (f64, f64) {
         (
             self.limit.0 * self.params.radius,
@@ -185,7 +185,7 @@ impl Actuator {
         self.params.atmospheric_volume()
     }
 
-    /// Volume outside the membrane (piston and tube) at input u [m^3].
+    /// Volume outside the membrane (piston and tube) at input u \[m^3\].
     fn rest_volume(&self, u: f64) -> f64 {
         let u_eff = u + self.params.input_offset;
         total_volume(
@@ -241,25 +241,25 @@ impl Actuator {
         Ok(newton_from(res, 0.0, eta_lim, start, 1e-12))
     }
 
-    /// Free deflection delta(u) [m] with the nominal air charge.
+    /// Free deflection delta(u) \[m\] with the nominal air charge.
     pub fn free_deflection(&self, u: f64) -> Result<f64, MembraneError> {
         unit_interval("u", u)?;
         Ok(self.free_eta(u, self.nominal_gas())? * self.params.radius)
     }
 
-    /// Free-inflation gauge pressure [Pa] at input u with the nominal air charge.
+    /// Free-inflation gauge pressure \[Pa\] at input u with the nominal air charge.
     pub fn free_pressure(&self, u: f64) -> Result<f64, MembraneError> {
         unit_interval("u", u)?;
         let eta = self.free_eta(u, self.nominal_gas())?;
         Ok(self.free_curve(eta).0 * self.params.pressure_scale())
     }
 
-    /// State at input u and compression x [m] with the nominal air charge.
+    /// State at input u and compression x \[m\] with the nominal air charge.
     pub fn state(&self, u: f64, x: f64) -> Result<ActuatorState, MembraneError> {
         self.state_with_gas(u, x, self.nominal_gas())
     }
 
-    /// State at input u and compression x [m] with air charge `gas` [m^3 at P_atm].
+    /// State at input u and compression x \[m\] with air charge `gas` \[m^3 at P_atm\].
     pub fn state_with_gas(&self, u: f64, x: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
         unit_interval("u", u)?;
         non_negative("x (compression)", x)?;
@@ -276,7 +276,7 @@ impl Actuator {
         self.evaluate(u, eta, x, gas)
     }
 
-    /// State at input u with the contact surface at distance `gap` [m] from the clamp plane
+    /// State at input u with the contact surface at distance `gap` \[m\] from the clamp plane
     /// (no contact if `gap` >= delta(u)); air charge `gas`.
     pub fn state_at_gap(&self, u: f64, gap: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
         unit_interval("u", u)?;
@@ -537,11 +537,11 @@ impl Actuator {
 pub struct PneumaticActuator {
     /// The actuator.
     pub actuator: Actuator,
-    /// Current air charge [m^3 at P_atm]; starts at V_atm.
+    /// Current air charge \[m^3 at P_atm\]; starts at V_atm.
     pub gas_volume: f64,
-    /// Total air vented by the relief valve so far [m^3 at P_atm].
+    /// Total air vented by the relief valve so far \[m^3 at P_atm\].
     pub vented: f64,
-    /// Total air lost by leaking so far [m^3 at P_atm].
+    /// Total air lost by leaking so far \[m^3 at P_atm\].
     pub leaked: f64,
 }
 
@@ -567,7 +567,7 @@ impl PneumaticActuator {
         Ok(())
     }
 
-    /// Evaluate at input u with the contact surface `gap` [m] from the clamp plane; if the relief
+    /// Evaluate at input u with the contact surface `gap` \[m\] from the clamp plane; if the relief
     /// valve opens the vented air is removed from the charge.
     pub fn update(&mut self, u: f64, gap: f64) -> Result<ActuatorState, MembraneError> {
         let st = self.actuator.state_at_gap(u, gap, self.gas_volume)?;

@@ -4,16 +4,16 @@
 use crate::actuator::{Actuator, ActuatorState};
 use crate::error::{positive, MembraneError};
 
-/// Head-and-neck dimensions of Fig. 5-2 [m] (median male, [49]).
+/// Head-and-neck dimensions of Fig. 5-2 \[m\] (median male, \[49\]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NeckDimensions {
-    /// L1 [m].
+    /// L1 \[m\].
     pub l1: f64,
-    /// L2 [m].
+    /// L2 \[m\].
     pub l2: f64,
-    /// L3 [m].
+    /// L3 \[m\].
     pub l3: f64,
-    /// L4 [m].
+    /// L4 \[m\].
     pub l4: f64,
 }
 
@@ -29,9 +29,9 @@ impl Default for NeckDimensions {
     }
 }
 
-/// Minimum actuator stiffnesses [N/m] of Table 5-4 for extension, lateral bending and axial
+/// Minimum actuator stiffnesses \[N/m\] of Table 5-4 for extension, lateral bending and axial
 /// rotation, from the subconscious moments of Table 5-3 (1.30, 0.64, 0.43 N m), the maximum
-/// translation `delta_max` [m] and rotation `theta_max` [rad] (Table 3-1: 0.6 mm, 0.3 deg).
+/// translation `delta_max` \[m\] and rotation `theta_max` \[rad\] (Table 3-1: 0.6 mm, 0.3 deg).
 pub fn minimum_stiffness(dim: &NeckDimensions, delta_max: f64, theta_max: f64) -> [f64; 3] {
     let (m_ext, m_lat, m_ax) = (1.30, 0.64, 0.43);
     let s = dim.l1 + dim.l2;
@@ -41,8 +41,8 @@ pub fn minimum_stiffness(dim: &NeckDimensions, delta_max: f64, theta_max: f64) -
     [extension, lateral, axial]
 }
 
-/// The input u at which the actuator presses with `force` [N] on a surface at `gap` [m]
-/// (nominal air charge), and the state there. The force grows with u, so bisection on [0, 1].
+/// The input u at which the actuator presses with `force` \[N\] on a surface at `gap` \[m\]
+/// (nominal air charge), and the state there. The force grows with u, so bisection on \[0, 1\].
 pub fn preload_state(
     act: &Actuator,
     gap: f64,
@@ -91,7 +91,7 @@ pub fn preload_state(
     Ok((u, st))
 }
 
-/// Fig. 5-7: stiffness [N/m] at the preload `force` for each gap [m]: `(gap, u, k)`.
+/// Fig. 5-7: stiffness \[N/m\] at the preload `force` for each gap \[m\]: `(gap, u, k)`.
 pub fn stiffness_at_preload(
     act: &Actuator,
     force: f64,
@@ -105,22 +105,22 @@ pub fn stiffness_at_preload(
 /// Requirements of one actuator type in the optimisation of Section 5-6.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Requirement {
-    /// Preload force F_preload [N] (15 N side, F_g/2 = 21.4 N back).
+    /// Preload force F_preload \[N\] (15 N side, F_g/2 = 21.4 N back).
     pub preload: f64,
-    /// Minimum stiffness k_min [N/m] (Table 5-4: 5.9 kN/m side, 11.4 kN/m back).
+    /// Minimum stiffness k_min \[N/m\] (Table 5-4: 5.9 kN/m side, 11.4 kN/m back).
     pub min_stiffness: f64,
-    /// Largest membrane radius allowed [m] (Table 5-7: 40 mm side, 60 mm back).
+    /// Largest membrane radius allowed \[m\] (Table 5-7: 40 mm side, 60 mm back).
     pub max_radius: f64,
 }
 
 /// Outcome of the design for one actuator type at a given thickness.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Design {
-    /// Membrane radius R [m].
+    /// Membrane radius R \[m\].
     pub radius: f64,
-    /// Piston volume V_piston [m^3].
+    /// Piston volume V_piston \[m^3\].
     pub piston_volume: f64,
-    /// Lowest stiffness at the preload over the working range [N/m].
+    /// Lowest stiffness at the preload over the working range \[N/m\].
     pub min_stiffness: f64,
 }
 

@@ -16,19 +16,19 @@ use crate::pneumatic::{boyle_pressure, total_volume};
 /// Result of a direct closed-system solve (SI units).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DirectState {
-    /// Free deflection delta(u) [m].
+    /// Free deflection delta(u) \[m\].
     pub free_deflection: f64,
-    /// Gauge pressure [Pa].
+    /// Gauge pressure \[Pa\].
     pub pressure: f64,
-    /// Contact force P pi a^2 [N].
+    /// Contact force P pi a^2 \[N\].
     pub force: f64,
-    /// Contact radius [m].
+    /// Contact radius \[m\].
     pub contact_radius: f64,
-    /// Membrane volume [m^3].
+    /// Membrane volume \[m^3\].
     pub membrane_volume: f64,
 }
 
-/// Illinois (modified regula falsi) root of `f` on [a, b] with f(a) < 0 < f(b).
+/// Illinois (modified regula falsi) root of `f` on \[a, b\] with f(a) < 0 < f(b).
 fn illinois(
     mut f: impl FnMut(f64) -> Result<f64, MembraneError>,
     mut a: f64,
@@ -112,7 +112,7 @@ pub fn free_eta(prm: &ActuatorParams, u: f64) -> Result<Profile, MembraneError> 
     Ok(res(eta)?.1)
 }
 
-/// Closed-system state at input u and compression x [m] by direct solves of the physical model.
+/// Closed-system state at input u and compression x \[m\] by direct solves of the physical model.
 /// `h` is the marching step in a/R (0.01 is plenty).
 pub fn closed_state(
     prm: &ActuatorParams,

@@ -1,5 +1,5 @@
 //! Geometric membrane model, Section 5-5-2: the membrane is a spherical cap during free
-//! inflation (pressure Eq. 5-15 from [55]) and a cap cut flat by the plate under compression
+//! inflation (pressure Eq. 5-15 from \[55\]) and a cap cut flat by the plate under compression
 //! (Eqs. 5-16, 5-17), the sphere keeping the radius R0(u) of free inflation (Eq. 5-9).
 //!
 //! Functions take and return dimensionless quantities: eta = delta / R, lengths / R,

@@ -56,7 +56,7 @@ fn hermite(f0: f64, f1: f64, d0: f64, d1: f64, t: f64) -> (f64, f64) {
     (v, dv)
 }
 
-/// Locate `x` on the grid `x0 + i h`, i in 0..n: returns (cell index, local coordinate in [0, 1]).
+/// Locate `x` on the grid `x0 + i h`, i in 0..n: returns (cell index, local coordinate in \[0, 1\]).
 #[inline]
 fn locate(x: f64, x0: f64, h: f64, n: usize) -> (usize, f64) {
     let s = (x - x0) / h;
@@ -109,7 +109,7 @@ impl Cubic1 {
     }
 }
 
-/// A uniform 2-D bicubic Hermite interpolant; samples stored row-major, `f[i * ny + j]` at
+/// A uniform 2-D bicubic Hermite interpolant; samples stored row-major, `f\[i * ny + j\]` at
 /// `(x0 + i hx, y0 + j hy)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Bicubic {
@@ -219,7 +219,7 @@ impl Bicubic {
     }
 }
 
-/// Hermite basis on the unit interval: values `[h00, h10, h01, h11]` and their d/dt.
+/// Hermite basis on the unit interval: values `\[h00, h10, h01, h11\]` and their d/dt.
 #[inline]
 fn basis(t: f64) -> ([f64; 4], [f64; 4]) {
     let t2 = t * t;

@@ -16,6 +16,28 @@
 //!
 //! Units are SI at the public surface of [`actuator`] and [`params`]; the model modules are
 //! dimensionless (lengths / R, pressure / (E h0 / R)).
+//!
+//! # Modelling decisions (where the thesis leaves room)
+//! * Input offset: the effective input is u + u_off, so the fitted u_off = 0.05 starts the
+//!   membrane "already slightly inflated" (Section 5-7-2). V_atm = V_piston + V_tube is the
+//!   volume at atmospheric pressure with a flat membrane (u + u_off = 0). See [`pneumatic`].
+//! * Frictionless contact is integrated in the material coordinate from rho* = a / lambda_c
+//!   rather than in r after Eq. (5-26): same boundary value problem, no division by cos(alpha).
+//! * No-slip contact: the thesis' iteration Delta a = lambda_xi Delta rho* is integrated as the
+//!   ODE d rho*/d a = 1 / lambda_xi(rho*+) (RK4 in a) along inflation at a fixed plate; each
+//!   stage is a two-parameter shooting solve. The no-slip state therefore is the one reached by
+//!   inflating against a fixed plate (Test 1 of Section 5-7-2), as in the thesis' tables.
+//! * Tables are dimensionless and generic (any R, h0, E); Boyle's law is applied at run time by
+//!   a one-dimensional Newton solve, and the stiffness is the exact total derivative of F along
+//!   the closed system, obtained from the interpolants' derivatives by implicit differentiation.
+//! * Relief valve: when the pressure would exceed the opening pressure, the state at the same
+//!   plate position with P held at the opening pressure is returned, with the air charge that
+//!   Boyle's law then requires (the excess is vented). Leak: air mass per second, converted to
+//!   volume at P_atm with the density of air at 20 degC. Both act on the air charge carried by
+//!   [`PneumaticActuator`]; [`Actuator::state`] uses the nominal charge.
+//! * Only the stable branch of free inflation (eta <= eta_limit) is admitted: a state whose
+//!   free deflection delta(u) would pass the limit point is an error, even if a plate would stop
+//!   the membrane earlier (x is measured from delta(u), Section 5-5).
 
 pub mod actuator;
 pub mod design;

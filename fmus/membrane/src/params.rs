@@ -18,21 +18,21 @@ pub enum Model {
 /// Parameters of one actuator module (membrane, tube, piston; Fig. 5-4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActuatorParams {
-    /// Initial membrane thickness h0 [m].
+    /// Initial membrane thickness h0 \[m\].
     pub thickness: f64,
-    /// Clamp radius of the membrane R [m].
+    /// Clamp radius of the membrane R \[m\].
     pub radius: f64,
-    /// Young's modulus of the latex E [Pa].
+    /// Young's modulus of the latex E \[Pa\].
     pub youngs_modulus: f64,
-    /// Swept piston volume V_piston = L_piston pi r_piston^2 [m^3] (Eq. 5-11).
+    /// Swept piston volume V_piston = L_piston pi r_piston^2 \[m^3\] (Eq. 5-11).
     pub piston_volume: f64,
-    /// Tube (dead) volume V_tube = L_tube pi r_tube^2 [m^3] (Eq. 5-11).
+    /// Tube (dead) volume V_tube = L_tube pi r_tube^2 \[m^3\] (Eq. 5-11).
     pub tube_volume: f64,
     /// Input offset u_off (Table 5-8): the effective input is u + u_off.
     pub input_offset: f64,
-    /// Gauge opening pressure of the relief valve [Pa] (Section 5-4-4); `None`: no valve.
+    /// Gauge opening pressure of the relief valve \[Pa\] (Section 5-4-4); `None`: no valve.
     pub relief_pressure: Option<f64>,
-    /// Leak rate of air [kg/s] for fault studies; 0 for a tight system.
+    /// Leak rate of air \[kg/s\] for fault studies; 0 for a tight system.
     pub leak_rate: f64,
 }
 
@@ -113,13 +113,13 @@ impl ActuatorParams {
         Ok(())
     }
 
-    /// Pressure scale E h0 / R [Pa] of the dimensionless model.
+    /// Pressure scale E h0 / R \[Pa\] of the dimensionless model.
     pub fn pressure_scale(&self) -> f64 {
         self.youngs_modulus * self.thickness / self.radius
     }
 
     /// V_atm of Eq. (5-12): system volume at atmospheric pressure with a flat membrane
-    /// (u_eff = 0), V_piston + V_tube [m^3]. It is also the nominal air charge.
+    /// (u_eff = 0), V_piston + V_tube \[m^3\]. It is also the nominal air charge.
     pub fn atmospheric_volume(&self) -> f64 {
         self.piston_volume + self.tube_volume
     }

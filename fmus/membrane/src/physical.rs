@@ -1,9 +1,9 @@
 //! Physical membrane model, Section 5-5-3: large-deformation axisymmetric inflation of a
-//! clamped circular neo-Hookean membrane (Long, Hyde et al. [55], Eqs. 5-18..5-25).
+//! clamped circular neo-Hookean membrane (Long, Hyde et al. \[55\], Eqs. 5-18..5-25).
 //!
 //! Everything here is dimensionless: lengths are divided by the clamp radius R, line tensions by
 //! E h0 and the pressure by E h0 / R. The meridian is integrated in the material coordinate
-//! rho in (0, 1] with the state `[lambda_xi, alpha, lambda_phi, z, v]` (Eq. 5-19 plus the enclosed
+//! rho in (0, 1] with the state `\[lambda_xi, alpha, lambda_phi, z, v\]` (Eq. 5-19 plus the enclosed
 //! volume v = int pi r^2 dz). z is measured upwards from the lowest point (pole or contact plane),
 //! so at the clamp z(1) equals the deflection delta (free) or the plate distance D (contact).
 //!
@@ -38,7 +38,7 @@ const RHO_POLE: f64 = 1e-4;
 /// Newton tolerance on the clamp residuals (dimensionless).
 const NEWTON_TOL: f64 = 1e-11;
 
-/// Meridian state `[lambda_xi, alpha, lambda_phi, z, v]`.
+/// Meridian state `\[lambda_xi, alpha, lambda_phi, z, v\]`.
 pub type Meridian = SVector<f64, 5>;
 
 /// Line tension T_xi / (E h0), Eq. (5-22).

@@ -11,14 +11,14 @@
 //!   venting by the relief valve or a leak lowers it, Boyle's law then reads
 //!   (P + P_atm) V = P_atm V_gas, which for V_gas = V_atm is Eq. (5-12).
 
-/// Atmospheric pressure P_atm [Pa] (Section 5-5-1).
+/// Atmospheric pressure P_atm \[Pa\] (Section 5-5-1).
 pub const P_ATM: f64 = 101.3e3;
 
-/// Density of air at P_atm and 20 degC [kg/m^3] (ideal gas, M = 28.96 g/mol), used to convert a
+/// Density of air at P_atm and 20 degC \[kg/m^3\] (ideal gas, M = 28.96 g/mol), used to convert a
 /// leak rate in kg/s into a loss of gas volume at atmospheric pressure.
 pub const AIR_DENSITY_ATM: f64 = P_ATM * 0.028_964 / (8.314_462 * 293.15);
 
-/// Gauge pressure [Pa] of the closed system, Eq. (5-12) with a general air charge:
+/// Gauge pressure \[Pa\] of the closed system, Eq. (5-12) with a general air charge:
 /// P = P_atm (V_gas / V - 1).
 pub fn boyle_pressure(gas_volume: f64, total_volume: f64) -> f64 {
     P_ATM * (gas_volume / total_volume - 1.0)

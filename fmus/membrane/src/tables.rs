@@ -4,7 +4,7 @@
 //! The tables hold the dimensionless mechanics only, so one set serves every actuator size,
 //! thickness and modulus; Boyle's law (closed system, Eq. 5-12) is composed with them at run time
 //! by a one-dimensional Newton solve. Contents:
-//! * free inflation over eta = delta / R in [eta_min, eta_max]: p / eta^3 and v / eta, which are
+//! * free inflation over eta = delta / R in \[eta_min, eta_max\]: p / eta^3 and v / eta, which are
 //!   smooth and finite as eta -> 0 (p ~ eta^3, v ~ eta, Foppl-Hencky), plus the limit point;
 //! * constrained inflation (one contact model) over (ln D, a), D = plate distance / R,
 //!   a = contact radius / R: ln p and v. ln D makes the D^3 growth of the touch pressure linear
@@ -19,7 +19,7 @@ use crate::interp::{Bicubic, Cubic1};
 use crate::physical::{self, Contact};
 
 /// Grid of the tables. Defaults cover gaps 5-15 mm for membranes of radius 20-60 mm with room to
-/// spare: D/R in [0.05, 0.8], a/R in [0, 1].
+/// spare: D/R in \[0.05, 0.8\], a/R in \[0, 1\].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TableSpec {
     /// Smallest plate distance D/R.

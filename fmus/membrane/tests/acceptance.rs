@@ -358,3 +358,22 @@ fn optimisation_of_section_5_6() {
     );
     assert!(j <= design::objective(0.23e-3, 39.3e-3, 58.4e-3) + 1e-9);
 }
+
+#[test]
+fn input_offset_starts_the_membrane_inflated() {
+    // Section 5-7-2: with the fitted u_off (Table 5-8) "the membrane starts already slightly
+    // inflated": at u = 0 the effective input is u_off > 0. Without offset u = 0 is flat at
+    // atmospheric pressure (V = V_atm, Eq. 5-12).
+    for contact in [None, Some(Contact::NoSlip)] {
+        let make = |p: ActuatorParams| match contact {
+            None => Actuator::geometric(p).unwrap(),
+            Some(c) => Actuator::physical(p, coarse(c)).unwrap(),
+        };
+        let fitted = make(ActuatorParams::tested_side_fitted());
+        assert!(fitted.free_deflection(0.0).unwrap() > 0.0);
+        assert!(fitted.free_pressure(0.0).unwrap() > 0.0);
+        let initial = make(ActuatorParams::tested_side_initial());
+        assert_eq!(initial.free_deflection(0.0).unwrap(), 0.0);
+        assert_eq!(initial.free_pressure(0.0).unwrap(), 0.0);
+    }
+}
