@@ -5,6 +5,7 @@
 //! (`set_*`/`do_step`/`get_*`)* → `terminate`; `reset` returns to instantiated. `Drop` calls
 //! `fmi2FreeInstance`.
 
+use std::collections::VecDeque;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::sync::{Arc, Mutex};
 
@@ -71,7 +72,7 @@ struct LogEnv {
     instance_name: String,
     verbose: bool,
     forward: Option<LogSink>,
-    records: Mutex<Vec<LogRecord>>,
+    records: Mutex<VecDeque<LogRecord>>,
 }
 
 /// Called by `cradle_fmi2_logger` (logger.c) with the formatted message.
@@ -114,9 +115,9 @@ unsafe extern "C" fn log_sink(
         }
         let mut recs = env.records.lock().unwrap_or_else(|p| p.into_inner());
         if recs.len() >= MAX_RECORDS {
-            recs.remove(0);
+            recs.pop_front();
         }
-        recs.push(record);
+        recs.push_back(record);
     }));
 }
 
@@ -173,7 +174,7 @@ impl Instance {
             instance_name: name.to_string(),
             verbose: options.verbose,
             forward: options.sink,
-            records: Mutex::new(Vec::new()),
+            records: Mutex::new(VecDeque::new()),
         });
         let callbacks = Box::new(ffi::Fmi2CallbackFunctions {
             logger: ffi::cradle_fmi2_logger,
@@ -212,7 +213,7 @@ impl Instance {
                 .records
                 .lock()
                 .ok()
-                .and_then(|r| r.last().map(|r| r.message.clone()));
+                .and_then(|r| r.back().map(|r| r.message.clone()));
             return Err(FmiError::Instantiate {
                 instance: name.to_string(),
                 last_message,
@@ -245,7 +246,7 @@ impl Instance {
         self.env
             .records
             .lock()
-            .map(|r| r.clone())
+            .map(|r| r.iter().cloned().collect())
             .unwrap_or_default()
     }
 
@@ -255,7 +256,7 @@ impl Instance {
             .records
             .lock()
             .ok()
-            .and_then(|r| r.last().map(|r| r.message.clone()))
+            .and_then(|r| r.back().map(|r| r.message.clone()))
     }
 
     fn check(&mut self, function: &'static str, raw: c_int) -> Result<Status, FmiError> {
