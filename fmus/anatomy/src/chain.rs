@@ -199,6 +199,17 @@ impl<const N: usize> ChainState<N> {
         j
     }
 
+    /// Jacobian of a point offset by `b = R_e p_0` from the point whose Jacobian is `j`
+    /// (Eqs. 6-17, 6-18): `J' = [I 0; -b~ I] J`.
+    pub fn offset_jacobian(j: &SMatrix<f64, 6, N>, b: &Vector3<f64>) -> SMatrix<f64, 6, N> {
+        let mut out = *j;
+        let w = j.fixed_rows::<3>(0);
+        let shift = -skew(b) * w;
+        let v = j.fixed_rows::<3>(3) + shift;
+        out.fixed_rows_mut::<3>(3).copy_from(&v);
+        out
+    }
+
     /// Geometric Jacobian of the point of link `k` with reference position `p0`.
     pub fn jacobian(&self, k: usize, p0: &Vector3<f64>) -> SMatrix<f64, 6, N> {
         self.jacobian_at(k, &self.point(k, p0))
@@ -206,6 +217,7 @@ impl<const N: usize> ChainState<N> {
 
     /// Hessian of a point from its Jacobian (Eqs. 6-16, 6-19):
     /// `H_ij = diag(a_i~, a_i~) J_j` for `i <= j`, `H_ji = H_ij`; `a_i = 0` for prismatic joints.
+    #[allow(clippy::needless_range_loop)] // h[i][jj] and h[jj][i] are written together
     pub fn hessian_from_jacobian(&self, j: &SMatrix<f64, 6, N>) -> PointHessian<N> {
         let mut h = [[Vector6::zeros(); N]; N];
         for i in 0..N {
@@ -280,6 +292,23 @@ mod tests {
             .transform_point(&Point3::new(1.0, 0.0, 0.0));
         assert!((p.coords - Vector3::new(0.5, 0.5, 0.0)).norm() < 1e-15);
         assert!((t.axis_point() - Vector3::new(0.5, 0.0, 0.0)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn offset_jacobian_is_the_jacobian_of_the_offset_point() {
+        // Eq. (6-18) against Eq. (6-15) evaluated directly at the offset point.
+        let chain = Chain {
+            twists: [
+                Twist::prismatic(Vector3::x()),
+                Twist::revolute(Vector3::z(), Vector3::new(0.0, 0.1, 0.0)),
+                Twist::revolute(Vector3::new(1.0, 1.0, 0.0), Vector3::new(0.0, 0.2, 0.05)),
+            ],
+        };
+        let s = chain.forward(&Vector3::new(0.01, 0.3, -0.2));
+        let p = s.point(3, &Vector3::new(0.0, 0.25, 0.0));
+        let b = Vector3::new(0.03, 0.04, -0.02);
+        let j = ChainState::offset_jacobian(&s.jacobian_at(3, &p), &b);
+        assert!((j - s.jacobian_at(3, &(p + b))).amax() < 1e-15);
     }
 
     #[test]

@@ -478,8 +478,8 @@ mod tests {
         // is pushed off-centre in every direction.
         let mut l = LinearSpring::nominal();
         let d = [0.004, -0.006, 0.009, -0.01, 0.007, -0.003, 0.002, 0.008];
-        for i in 0..COUNT {
-            l.input[i] += d[i];
+        for (u, du) in l.input.iter_mut().zip(d) {
+            *u += du;
         }
         l
     }

@@ -242,6 +242,50 @@ impl LowerNeck {
     }
 }
 
+/// Pose and Jacobians of one ROI, whichever model carries it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoiOutput {
+    /// Pose in the body frame (Eq. 6-12).
+    pub pose: Pose,
+    /// Pose-vector Jacobian `d c / d q` (Euler-angle rates in the angular rows).
+    pub pose_jacobian: Jacobian,
+    /// Geometric Jacobian `[omega; p']` (Eq. 6-15), the `J_i` of Eq. (7-5).
+    pub jacobian: Jacobian,
+}
+
+/// Pose and Jacobians of an ROI at `q`: analytic for body, C2 and skull; for C5 by the stitch
+/// and central differences (its geometric Jacobian is mapped from the pose-vector one,
+/// `omega = E(angles) d(angles)/dq`).
+pub fn roi_output(
+    model: &HeadNeck,
+    lower: &LowerNeck,
+    q: &Coordinates,
+    roi: crate::neck::Roi,
+) -> Result<RoiOutput, StitchError> {
+    if !q.iter().all(|x| x.is_finite()) {
+        return Err(StitchError::NotFinite);
+    }
+    let s = model.forward(q);
+    if let Some(pose) = model.roi_pose(&s, roi) {
+        return Ok(RoiOutput {
+            pose,
+            pose_jacobian: model.roi_pose_jacobian(&s, roi).expect("on the chain"),
+            jacobian: model.roi_jacobian(&s, roi).expect("on the chain"),
+        });
+    }
+    let st = lower.stitch(model, q, None)?;
+    let pj = lower.c5_jacobian(model, q)?;
+    let e = crate::pose::angular_velocity_map(&st.c5_pose.fixed_rows::<3>(0).into_owned());
+    let mut j = pj;
+    j.fixed_rows_mut::<3>(0)
+        .copy_from(&(e * pj.fixed_rows::<3>(0)));
+    Ok(RoiOutput {
+        pose: st.c5_pose,
+        pose_jacobian: pj,
+        jacobian: j,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -292,6 +336,24 @@ mod tests {
             "z {}",
             c[5]
         );
+    }
+
+    #[test]
+    fn roi_outputs_of_all_four_rois() {
+        // The chain ROIs come out of the analytic path, C5 out of the stitch; the stacked
+        // geometric Jacobian of all four has rank 5 (Eq. 7-10).
+        let m = HeadNeck::thesis();
+        let ln = LowerNeck::thesis();
+        let q = Coordinates::new(0.001, -0.002, 0.01, 0.02, 0.03);
+        let mut stacked = SMatrix::<f64, 24, 5>::zeros();
+        for roi in crate::neck::Roi::ALL {
+            let o = roi_output(&m, &ln, &q, roi).unwrap();
+            stacked
+                .fixed_rows_mut::<6>(6 * roi.index())
+                .copy_from(&o.jacobian);
+        }
+        let sv = stacked.svd(false, false).singular_values;
+        assert_eq!(sv.iter().filter(|x| **x > 1e-9 * sv.max()).count(), 5);
     }
 
     #[test]

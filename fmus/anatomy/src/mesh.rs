@@ -9,6 +9,7 @@
 //! * neck: an elliptic cylinder around the cervical spine, 120 mm wide and 110 mm deep,
 //!   centred at `z = 0`, from `y = -30 mm` to `y = 170 mm` (assumptions), carried rigidly by
 //!   link C2 (the neck is really a deformable tube; for the contacts it moves with C2).
+//!
 //! All Table 5-2 points lie within 10 mm of this surface.
 //!
 //! Data flow: layout (device frame) + body offset + `q` -> rays in the body frame -> each ray
