@@ -1,9 +1,9 @@
 //! The FMI 2.0 Co-Simulation importer: from an `.fmu` file to running instances.
 //!
 //! Data flows in three steps. [`Fmu::load`] unzips the archive safely into a fresh temporary
-//! directory ([`archive`]), reads and validates `modelDescription.xml` (with `modeldesc`),
+//! directory (module `archive`), reads and validates `modelDescription.xml` (with `modeldesc`),
 //! opens `binaries/linux64/<modelIdentifier>.so` and resolves every FMI 2.0 CS function into
-//! a table of function pointers ([`ffi`]). [`Fmu::instantiate`] then creates an [`Instance`]
+//! a table of function pointers (module `ffi`). [`Fmu::instantiate`] then creates an [`Instance`]
 //! that owns one `fmi2Component`, routes the FMU's log messages to its own log buffer (and to
 //! a caller-given sink), and offers typed, checked access to variables by name plus raw
 //! value-reference paths for hot loops.
