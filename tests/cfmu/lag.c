@@ -295,6 +295,11 @@ EXPORT fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[
             return fmi2Error;
         }
         snprintf(c->v.label, sizeof c->v.label, "%s", value[i]);
+        /* Straight to the importer's variadic logger with arguments, so a long value
+           exercises its formatting beyond any fixed buffer. */
+        if (c->logging)
+            c->cb->logger(c->cb->componentEnvironment, c->name, fmi2OK, "logAll",
+                          "label set to '%s' (%zu chars)", value[i], strlen(value[i]));
     }
     return fmi2OK;
 }

@@ -126,6 +126,25 @@ fn log_messages_are_routed_with_the_instance_name_and_never_used_as_formats() {
 }
 
 #[test]
+fn long_log_messages_arrive_whole() {
+    // lag.c's fmi2SetString logs "label set to '%s' (%zu chars)" with the value as an
+    // argument; 3000 characters is beyond the shim's 1024-byte stack buffer (logger.c).
+    let lag = lag_fmu();
+    let fmu = Fmu::load(&lag.fmu).unwrap();
+    let options = InstanceOptions {
+        logging_on: true,
+        ..Default::default()
+    };
+    let mut inst = fmu.instantiate("lag", options).unwrap();
+    let long: String = "ab%d".repeat(750);
+    inst.set_string("label", &long).unwrap();
+    assert_eq!(
+        inst.last_log_message().unwrap(),
+        format!("label set to '{long}' (3000 chars)")
+    );
+}
+
+#[test]
 fn a_failing_call_names_the_function_status_and_last_message() {
     let lag = lag_fmu();
     let fmu = Fmu::load(&lag.fmu).unwrap();
