@@ -328,6 +328,13 @@ pub struct Compression {
 
 /// Compression `x(q, u)` of Eq. (6-32), its gradient (Eq. 6-34) and Hessian
 /// `d2x/dq2 = -(J^T (I - n n^T) J / |d| + sum_c n_c d2p_c/dq2)`.
+///
+/// The head is a point `p_nu` against the membrane's sphere, so a sideways motion `s` of the
+/// contact lowers the compression, `d2x/ds2 = -1/|d|`: a compressed actuator has a transverse
+/// stiffness `-F/|d|` (a ball on a dome), where a real membrane on a flat cheek has a small
+/// positive shear stiffness (about 1 kN/m, Section 5-2). Whether an equilibrium is a minimum
+/// therefore depends on the actuator stiffness against `F/|d|`
+/// ([`crate::equilibrium::Equilibrium::stability_margin`]).
 pub fn compression(
     state: &ChainState<5>,
     g: &ActuatorGeometry,
@@ -453,6 +460,20 @@ mod tests {
         }
         eprintln!("largest relative compression-derivative deviation: {worst:e}");
         assert!(worst < 1e-7, "{worst:e}");
+    }
+
+    #[test]
+    fn point_contact_has_negative_transverse_stiffness() {
+        // Analytic: moving the contact sideways by s from the axis gives
+        // x = R0 - sqrt(rho^2 + s^2), so d2x/ds2 = -1/rho at s = 0. For a back actuator (axis z)
+        // the prismatic x joint q1 is such a sideways motion: the energy F x has a transverse
+        // stiffness -F/rho (a membrane pushing on a point is a ball on a dome).
+        let m = HeadNeck::thesis();
+        let s = m.forward(&Coordinates::zeros());
+        let g = nominal_geometry()[7];
+        let c = compression(&s, &g, 0.03, 0.035);
+        assert!((c.hessian[(0, 0)] + 1.0 / c.distance).abs() < 1e-12);
+        assert!(c.gradient[0].abs() < 1e-15);
     }
 
     #[test]

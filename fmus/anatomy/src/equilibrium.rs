@@ -145,6 +145,17 @@ pub struct Equilibrium {
 }
 
 impl Equilibrium {
+    /// Smallest eigenvalue of the symmetric part of the Hessian. Positive: a minimum of `Pi`
+    /// (stable). Negative: a saddle, which the point-contact compression of Eq. (6-32) can
+    /// produce (each compressed actuator has a transverse stiffness `-F / |p_nu - p_0|`, see
+    /// [`crate::actuator::compression`]); the solver finds stationary points, as the thesis'
+    /// `min ||delta Pi||^2` (Eq. 6-24) does.
+    pub fn stability_margin(&self) -> f64 {
+        (0.5 * (self.hessian + self.hessian.transpose()))
+            .symmetric_eigenvalues()
+            .min()
+    }
+
     /// Actuator forces, N.
     pub fn forces(&self) -> PerActuator {
         PerActuator::from_fn(|i, _| self.actuators[i].force)
@@ -671,6 +682,36 @@ mod tests {
             5,
             "{sv:?}"
         );
+    }
+
+    #[test]
+    fn clamping_modes_span_three_dimensions_on_the_side_actuators() {
+        // Section 7-3-1: three input directions do not move the head (the two sets of three
+        // opposing side actuators): rank(d q_eq / d u) = 5 leaves a 3-dimensional null space.
+        // With this layout it lies (almost) entirely on the side actuators.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let eq = p
+            .solve(&Coordinates::zeros(), &Settings::default())
+            .unwrap();
+        assert!(eq.stability_margin() > 0.0);
+        let dq = p.input_sensitivity(&eq).unwrap();
+        let svd = dq.transpose().svd(true, false);
+        let u = svd.u.unwrap(); // 8 x 5: the row space of dq/du
+        let projector = SMatrix::<f64, COUNT, COUNT>::identity() - u * u.transpose();
+        // Null-space projector: rank 3; its back-actuator block is small.
+        let ev = projector.symmetric_eigenvalues();
+        assert_eq!(ev.iter().filter(|e| **e > 0.5).count(), 3, "{ev:?}");
+        let back = projector.fixed_view::<2, 2>(6, 6).amax();
+        eprintln!("null-space projector, back block {back:e}");
+        assert!(back < 1e-2, "{back}");
     }
 
     #[test]
