@@ -421,6 +421,34 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         n
     }
 
+    /// Fixation (Section 7-5-3, Table 7-4): the equilibrium with `moment` added to the loads,
+    /// started from `eq0` (the equilibrium without it), and the change of the skull's pose
+    /// vector (component-wise difference of Eq. 6-8 vectors, the 1D errors of Table 7-4).
+    pub fn fixation_response(
+        &self,
+        eq0: &Equilibrium,
+        moment: &Vector3<f64>,
+        settings: &Settings,
+    ) -> Result<(Equilibrium, crate::pose::Pose), EquilibriumError> {
+        let loaded = Problem {
+            model: self.model,
+            actuators: self.actuators,
+            law: self.law,
+            loads: Loads {
+                moment: self.loads.moment + moment,
+                ..self.loads
+            },
+        };
+        let eq = loaded.solve(&eq0.q, settings)?;
+        let skull = |q: &Coordinates| {
+            self.model
+                .roi_pose(&self.model.forward(q), crate::neck::Roi::Skull)
+                .expect("skull is on the chain")
+        };
+        let dy = skull(&eq.q) - skull(&eq0.q);
+        Ok((eq, dy))
+    }
+
     /// Statics check at `q`: for every joint, the load of all forces and moments acting
     /// distal to it, projected on the joint's axis, minus its spring load (Section 6-3-1).
     /// Uses the actuator forces `F n` at the contact points, gravity at the CoG and the
@@ -682,6 +710,46 @@ mod tests {
             5,
             "{sv:?}"
         );
+    }
+
+    #[test]
+    fn small_moment_response_is_the_linearised_one() {
+        // Expected (independent, first order): dq = H^-1 J_omega^T M for a small moment, and
+        // the skull's pose change J_pose dq. M = 0.01 N m about each axis: the second-order
+        // remainder is below 2 % of the response.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let eq0 = p
+            .solve(&Coordinates::zeros(), &Settings::default())
+            .unwrap();
+        let s = m.forward(&eq0.q);
+        let j = m.roi_jacobian(&s, crate::neck::Roi::Skull).unwrap();
+        let jp = m.roi_pose_jacobian(&s, crate::neck::Roi::Skull).unwrap();
+        for k in 0..3 {
+            let mut mo = Vector3::zeros();
+            mo[k] = 0.01;
+            let (eq, dy) = p
+                .fixation_response(&eq0, &mo, &Settings::default())
+                .unwrap();
+            let dq_lin = eq0
+                .hessian
+                .lu()
+                .solve(&(j.fixed_rows::<3>(0).transpose() * mo))
+                .unwrap();
+            let dy_lin = jp * dq_lin;
+            assert!(
+                (eq.q - eq0.q - dq_lin).amax() < 0.02 * dq_lin.amax(),
+                "axis {k}"
+            );
+            assert!((dy - dy_lin).amax() < 0.02 * dy_lin.amax(), "axis {k}");
+        }
     }
 
     #[test]

@@ -21,6 +21,29 @@
 //! * [`placement`]: head placement by inverse kinematics (Eq. 6-20).
 //!
 //! Everything is SI (m, rad, N) and pure: no I/O, no global state.
+//!
+//! # Typical use (one step of Section 7-5-1)
+//! body offset -> [`placement::place_head`] -> [`mesh::contacts`] (ray cast) ->
+//! [`equilibrium::Problem::solve`] with an [`actuator::ActuatorLaw`] -> `q_eq`, forces,
+//! [`equilibrium::Problem::input_sensitivity`] (`d q_eq / d u`) and ROI poses/Jacobians
+//! ([`lower_neck::roi_output`]). See `tests/pipeline.rs`.
+//!
+//! # Readings and choices (each is documented in its module)
+//! * Table 6-4's garbled rotation points are reconstructed from `v = u x omega` and checked
+//!   against Table 6-1's lengths ([`neck`]).
+//! * Poses use extrinsic XYZ (`R = Rz Ry Rx`) as the text says, extracted with `atan2`; the
+//!   printed Eq. (6-10) is the intrinsic form ([`pose`]).
+//! * The geometric Jacobian drives the potential; the pose-vector Jacobian drives fits of pose
+//!   vectors (head placement) ([`chain`]).
+//! * C5 comes from the thesis' inverse-kinematics stitch of a 15-coordinate lower neck, on a
+//!   slightly lordotic arc so that the stitch is exact ([`lower_neck`]).
+//! * A3's position, the back pair's reading of Fig. 5-3, the links the actuators press on and
+//!   the base plates are choices ([`actuator`]).
+//! * The actuator energy uses the physical sign `dU/dx = +F` (Eq. 6-31 prints `-F`); the
+//!   point contact of Eq. (6-32) gives each actuator a negative transverse stiffness
+//!   `-F/|p_nu - p_0|`, so equilibria are checked for stability ([`equilibrium`]).
+//! * The head mesh is generated (ellipsoid and elliptic cylinder), not the thesis' [74]
+//!   ([`mesh`]).
 
 pub mod actuator;
 pub mod chain;
