@@ -1,8 +1,8 @@
 //! A parametric head-and-neck surface and the contact points of the actuators on it, found by
 //! casting each actuator's axis onto the posed surface (Section 7-5-1b, Fig. 7-2) with the
-//! Moller-Trumbore ray-triangle intersection [75].
+//! Moller-Trumbore ray-triangle intersection (ref. 75).
 //!
-//! The thesis imports a generic head model [74] scaled to its dimensions; that mesh is not
+//! The thesis imports a generic head model (ref. 74) scaled to its dimensions; that mesh is not
 //! available, so the surface is generated here:
 //! * head: an ellipsoid, breadth 152 mm (Table 6-1), AP length 190 mm and height 230 mm
 //!   (assumptions for a median male), centred at `(0, 190, 10) mm`, carried by the skull;
@@ -22,7 +22,7 @@ use crate::neck::{Coordinates, HeadNeck, Link, C3_C2_POINT};
 use crate::pose::{transform_from_pose, Pose};
 use nalgebra::Vector3;
 
-/// Moller-Trumbore ray-triangle intersection [75]: the ray parameter `t > 0` with
+/// Moller-Trumbore ray-triangle intersection (ref. 75): the ray parameter `t > 0` with
 /// `origin + t dir` inside the triangle, and the barycentric `(u, v)`.
 pub fn ray_triangle(
     origin: &Vector3<f64>,
