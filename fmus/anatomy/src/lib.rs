@@ -42,7 +42,7 @@
 //! * The actuator energy uses the physical sign `dU/dx = +F` (Eq. 6-31 prints `-F`); the
 //!   point contact of Eq. (6-32) gives each actuator a negative transverse stiffness
 //!   `-F/|p_nu - p_0|`, so equilibria are checked for stability ([`equilibrium`]).
-//! * The head mesh is generated (ellipsoid and elliptic cylinder), not the thesis' (ref. 74)
+//! * The head mesh is generated (ellipsoid and elliptic cylinder), not the thesis' mesh (ref. 74)
 //!   ([`mesh`]).
 
 pub mod actuator;
