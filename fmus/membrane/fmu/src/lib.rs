@@ -72,7 +72,7 @@ fmu_runtime::variables! {
         /// True while the pressure would exceed relief_pressure: the valve is open and holds it there.
         relief_valve_open: bool = false => output().depends_on(BOTH),
         /// Air charge of the closed system as volume at atmospheric pressure; changes only in a step.
-        air_charge: f64 = 0.0 => output().unit("m3").display("mL"),
+        air_charge: f64 = 0.0 => output().discrete().unit("m3").display("mL"),
 
         /// Actuator set of Table 5-7: 1 side (R side_radius, V side_piston_volume), 2 back (back_*).
         set: i32 = 1 => parameter().min(1.0).max(2.0),
