@@ -249,6 +249,10 @@ fn solve(
         .tol_gap_abs(TOL)
         .tol_gap_rel(TOL)
         .tol_feas(TOL)
+        // Ruiz equilibration raised the iteration count on these problems (19 vs 12, measured);
+        // presolve only removes infinite bounds, of which there are none.
+        .equilibrate_enable(false)
+        .presolve_enable(false)
         .build()
         .expect("valid Clarabel settings");
     let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(sol.a.nrows())];
