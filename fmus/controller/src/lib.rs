@@ -26,6 +26,25 @@
 //! by the tests and the benchmark.
 //!
 //! Units are SI throughout (rad, m, N); a pose is `[rx, ry, rz, tx, ty, tz]` (Eq. 6-8).
+//!
+//! # Modelling choices (where the thesis leaves room)
+//! * Tracking weight, Eq. (7-22): `L_0` is read as standard deviations (0.4 deg, 0.7 mm), so
+//!   `W = (L^T L)^-1 = diag(1/sigma^2)` and `||L^-1 e||^2` is dimensionless ([`params`]).
+//! * Pose errors `r - y` are component-wise, as the linearisation of Eq. (7-5) treats them.
+//! * `M_k` uses the known structure `M_k = C_k B_k + D_k` (`A_11 = 0`); the SVD-based
+//!   controllability normal form gives the same matrix and is tested against it ([`linear`]).
+//! * The minimum-force penalty is exact via slack variables; `F_max`, the piston range and the
+//!   per-iteration step limits are hard constraints of the same QP ([`control`]).
+//! * Without force correction: bounded least squares with a Tikhonov term on the null space of
+//!   `L^-1 M` only, so the unconstrained optimum is exactly Eq. (7-26) ([`control`]).
+//! * Observability (Eq. 7-10) is judged on the ROIs registered since the last correction
+//!   (repeats are fused, Eqs. 7-12..7-15); unobservable or unknown forces: `RepeatMeasurement`.
+//! * A repeat measurement (no correction in between) is an EKF update without a prediction: the
+//!   configuration did not change, so no process noise is added.
+//! * `Aligned` (the stop heuristic of Section 7-5-1 step 3, not given in the thesis): every
+//!   registered ROI's 3D errors below 1.1 deg and 1.9 mm (Table 3-1, App. B-3); the command is
+//!   then held.
+//! * Measured forces are used as `F_k` (Section 7-5-1 steps 4, 7); `N_k` comes from the model.
 
 pub mod control;
 pub mod controller;
@@ -152,6 +171,7 @@ pub(crate) mod testutil {
         )
     }
 
+    /// The reference input `[0, u_ref]`.
     pub fn u0(model: &LinearModel) -> Input {
         input(&Pose::zeros(), &model.u_ref)
     }

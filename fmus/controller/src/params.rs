@@ -264,7 +264,8 @@ mod tests {
 
     #[test]
     fn invalid_parameters_are_refused_by_name() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut Settings)>)> = vec![
+        type Edit = Box<dyn Fn(&mut Settings)>;
+        let cases: Vec<(&str, Edit)> = vec![
             ("f_min", Box::new(|s| s.f_min = -1.0)),
             ("f_min", Box::new(|s| s.f_min = 0.0)),
             ("f_max", Box::new(|s| s.f_max = -5.0)),

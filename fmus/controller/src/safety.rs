@@ -197,3 +197,86 @@ impl Safety {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sensitivity where each piston raises its own force by 30 N per unit input (the order
+    /// of `k s` of the synthetic model) and nothing else.
+    fn diagonal_n() -> SMatrix<f64, ACTUATORS, INPUT_DIM> {
+        let mut n = SMatrix::zeros();
+        for i in 0..ACTUATORS {
+            n[(i, 6 + i)] = 30.0;
+        }
+        n
+    }
+
+    fn safety() -> Safety {
+        Safety {
+            limits: Limits::default(),
+            f_max: 40.0,
+        }
+    }
+
+    #[test]
+    fn steps_are_clamped_and_non_finite_proposals_replaced() {
+        let u = crate::input(&Pose::zeros(), &Pistons::repeat(0.9));
+        let f = Pistons::repeat(20.0);
+        let mut p = Input::zeros();
+        p[0] = 1.0; // 57 deg: far beyond 2 deg
+        p[6] = 0.5; // beyond the 0.25 step and the piston's upper bound 1 - 0.9
+        p[7] = -0.5; // beyond the step
+        let r = safety().enforce(&u, &f, &diagonal_n(), &p);
+        assert!(r.modified && !r.released);
+        assert!((r.delta_u[0] - 2f64.to_radians()).abs() < 1e-15);
+        assert!((r.delta_u[6] - 0.1).abs() < 1e-12, "{}", r.delta_u[6]);
+        assert!((r.delta_u[7] + 0.25).abs() < 1e-15);
+        p[3] = f64::NAN;
+        let r = safety().enforce(&u, &f, &diagonal_n(), &p);
+        assert_eq!(r.delta_u, Input::zeros());
+        assert!(r.modified);
+    }
+
+    #[test]
+    fn force_above_f_max_is_prevented_deflated_or_released() {
+        let s = safety();
+        let u = crate::input(&Pose::zeros(), &Pistons::repeat(0.5));
+        // 1) A step that would push a force from 35 N to 35 + 30 * 0.25 = 42.5 N is scaled
+        //    back to reach exactly F_max = 40 N (a = 5 / 7.5).
+        let mut f = Pistons::repeat(20.0);
+        f[2] = 35.0;
+        let mut p = Input::zeros();
+        p[6 + 2] = 0.25;
+        p[6 + 3] = 0.2;
+        let r = s.enforce(&u, &f, &diagonal_n(), &p);
+        assert!((r.predicted_force[2] - 40.0).abs() < 1e-12);
+        assert!(
+            (r.delta_u[6 + 3] - 0.2 * 5.0 / 7.5).abs() < 1e-12,
+            "same direction"
+        );
+        // 2) Already 45 N: every piston deflates by its step limit, 45 - 7.5 = 37.5 N.
+        f[2] = 45.0;
+        let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
+        assert!(!r.released);
+        assert!((r.predicted_force[2] - 37.5).abs() < 1e-12);
+        // 3) 60 N cannot be relieved within one step: release, u^m = 0, force 0 (Eq. 5-12).
+        f[2] = 60.0;
+        let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
+        assert!(r.released);
+        assert_eq!(crate::pistons_of(&(u + r.delta_u)), Pistons::zeros());
+        assert_eq!(crate::couch_command_of(&r.delta_u), Pose::zeros());
+    }
+
+    #[test]
+    fn kill_switch_holds_the_couch_and_releases() {
+        let u = crate::input(&Pose::repeat(0.01), &Pistons::repeat(0.7));
+        let pose = Pose::new(0.0, 0.0, 0.02, 0.0, 0.0, 0.003);
+        let r = Safety::release(&u, &pose);
+        assert_eq!(crate::couch_command_of(&r), pose);
+        assert_eq!(crate::pistons_of(&r), Pistons::zeros());
+        // An unknown couch pose keeps the current couch command.
+        let r = Safety::release(&u, &Pose::repeat(f64::NAN));
+        assert_eq!(crate::couch_command_of(&r), Pose::repeat(0.01));
+    }
+}

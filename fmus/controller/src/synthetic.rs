@@ -91,7 +91,7 @@ impl LinearModel {
                 };
             }
             // keep every column clearly non-zero
-            skull[(if c < 2 { 3 + c } else { c - 2 }, c)] += if c < 2 { 1.0 } else { 1.0 };
+            skull[(if c < 2 { 3 + c } else { c - 2 }, c)] += 1.0;
         }
         let mut jacobians = Vec::new();
         let mut c0 = Vec::new();
