@@ -519,6 +519,76 @@ mod tests {
         assert_eq!(commands[0], commands[2]);
     }
 
+    /// The synthetic model with a force sensitivity that depends on the pistons (stiffening
+    /// membranes), so that re-linearisation is visible in `N_k`.
+    struct Stiffening(LinearModel);
+    impl NominalModel for Stiffening {
+        fn rois(&self) -> &[Roi] {
+            self.0.rois()
+        }
+        fn output(&self, x: &State, u: &Input) -> DVector<f64> {
+            self.0.output(x, u)
+        }
+        fn kinematic_jacobians(&self, q: &crate::Joints) -> Vec<Matrix6x5<f64>> {
+            self.0.kinematic_jacobians(q)
+        }
+        fn equilibrium(
+            &self,
+            c: &Pose,
+            b: &Pose,
+            p: &Pistons,
+        ) -> Result<crate::Equilibrium, ModelError> {
+            self.0.equilibrium(c, b, p)
+        }
+        fn forces(&self, q: &crate::Joints, p: &Pistons) -> Result<crate::Forces, ModelError> {
+            let mut f = self.0.forces(q, p)?;
+            f.d_pistons *= 1.0 + p.sum();
+            Ok(f)
+        }
+    }
+
+    #[test]
+    fn without_observer_m_and_n_are_held_from_the_initial_state() {
+        // Section 7-5-1 step 6: the F_max rows of the QP are N_k / F_max (Eq. 7-29); without
+        // observer they stay those of the initial state although the input changes, with the
+        // observer they follow the linearisation point.
+        let model = Stiffening(LinearModel::two_roi(52));
+        let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(53), 3.0);
+        for observer in [false, true] {
+            let options = Options {
+                force_correction: false,
+                observer,
+            };
+            let mut s = Settings::thesis(2);
+            s.options = options;
+            let mut c = Controller::new(&model, s, model.0.reference(), u0(&model.0)).unwrap();
+            let mut data = Vec::new();
+            for k in 0..2 {
+                let u = *c.input();
+                let x = true_state(&model.0, &u, &pb);
+                let mut obs = observe(&model.0, &x, &u);
+                obs.forces = model
+                    .forces(&crate::joints_of(&x), &crate::pistons_of(&u))
+                    .unwrap()
+                    .force;
+                // a growing registration bias keeps a misalignment so that both steps correct
+                obs.poses[1][0] += 0.02 * (k + 1) as f64;
+                let out = c.step(&model, &obs).unwrap();
+                let qp = out
+                    .qp
+                    .unwrap_or_else(|| panic!("a correction, got {:?}", out.status));
+                data.push((qp.a.rows(0, 8).into_owned(), u));
+            }
+            assert_ne!(data[0].1, data[1].1, "the input changed");
+            let changed = (&data[0].0 - &data[1].0).amax();
+            if observer {
+                assert!(changed > 1e-6, "re-linearised: {changed}");
+            } else {
+                assert_eq!(changed, 0.0, "held");
+            }
+        }
+    }
+
     #[test]
     fn kill_switch_releases_and_holds_the_couch_in_the_same_step() {
         let model = LinearModel::two_roi(47);
