@@ -670,6 +670,13 @@ mod tests {
                 }
                 obs.kill = kill;
                 let out = c.step(&model, &obs).unwrap();
+                if let Some(qp) = out.qp.as_ref().filter(|q| q.outcome.usable()) {
+                    let k = qp.kkt_residuals();
+                    prop_assert!(
+                        k.stationarity < 1e-6 && k.primal < 1e-6 && k.dual < 1e-6 && k.complementarity < 1e-6,
+                        "KKT {:?}", k
+                    );
+                }
                 let cmd = out.command;
                 prop_assert!(cmd.iter().all(|v| v.is_finite()), "NaN out: {:?}", cmd);
                 prop_assert!(out.predicted_force.iter().all(|v| v.is_finite()));
