@@ -190,6 +190,7 @@ fn stiffness_output_is_the_slope_of_the_force_output() {
         let (fm, _) = force_at(x0 - h);
         let (_, k) = force_at(x0);
         let fd = (fp - fm) / (2.0 * h);
+        println!("model {model}: k {k:.3} N/m, central difference {fd:.3} N/m");
         assert!(k > 0.0, "model {model}: k = {k}");
         assert!(
             ((k - fd) / fd).abs() < 1e-3,
@@ -216,6 +217,10 @@ fn estimated_gap_recovers_the_gap() {
             assert_eq!(v.estimated_gap, v.free_deflection);
             v.compression = v.free_deflection - gap;
             m.update_outputs(&mut v).unwrap();
+            println!(
+                "model {model} u {u}: estimated gap - gap = {:.1e} m",
+                v.estimated_gap - gap
+            );
             assert!(
                 (v.estimated_gap - gap).abs() < 1e-7,
                 "model {model} u {u}: estimated {} m, true {gap} m",
@@ -624,4 +629,33 @@ fn packaged_resources_are_deterministic_and_load() {
     m.update_outputs(&mut v).unwrap();
     let st = act.state(0.6, v.compression).unwrap();
     assert_eq!((v.force, v.stiffness), (st.force, st.stiffness));
+    // And the FMU on its packaged tables agrees with the library's table-free direct solve
+    // (shooting + Boyle) to the library's own table acceptance tolerance, 1e-4 relative.
+    for (model, contact) in [(1, Contact::NoSlip), (2, Contact::Frictionless)] {
+        for set in [1, 2] {
+            let mut v = MembraneVars {
+                model,
+                set,
+                piston: 0.6,
+                ..Default::default()
+            };
+            let mut m = MembraneFmu::new(&v, Some(a.path())).unwrap();
+            m.exit_initialization(&mut v).unwrap();
+            v.compression = v.free_deflection - 10e-3;
+            m.update_outputs(&mut v).unwrap();
+            let prm = if set == 1 {
+                ActuatorParams::side_optimal()
+            } else {
+                ActuatorParams::back_optimal()
+            };
+            let d =
+                membrane::direct::closed_state(&prm, contact, 0.6, v.compression, 0.01).unwrap();
+            let (ep, ef) = (v.pressure / d.pressure - 1.0, v.force / d.force - 1.0);
+            println!("{contact:?} set {set}: rel. error P {ep:.1e}, F {ef:.1e}");
+            assert!(
+                ep.abs() <= 1e-4 && ef.abs() <= 1e-4,
+                "{contact:?} set {set}: rel. error P {ep:e}, F {ef:e}"
+            );
+        }
+    }
 }
