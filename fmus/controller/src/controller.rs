@@ -646,8 +646,10 @@ mod tests {
             nan_force in proptest::bool::weighted(0.1),
             kill in proptest::bool::weighted(0.1),
             steps in 1usize..3,
+            paired in proptest::bool::ANY,
         ) {
-            let model = LinearModel::two_roi(51);
+            // Both force models: rank N = 8 (springs) and rank N = 5 (thesis, paired rows).
+            let model = if paired { LinearModel::two_roi(51).with_paired_forces() } else { LinearModel::two_roi(51) };
             let mut settings = Settings::thesis(2);
             settings.options = ALL_OPTIONS[options_index];
             let limits = settings.limits.clone();

@@ -345,9 +345,27 @@ mod tests {
             assert!((d - n.column(j)).amax() < 1e-5 * n.amax(), "column {j}");
         }
         let nd = DMatrix::from_column_slice(8, 14, n.as_slice());
-        // Reported (not the thesis' 5): a linear spring model gives rank 8, see the report.
-        let s = nd.svd(false, false).singular_values;
-        eprintln!("singular values of N_k: {s}");
+        // The spring model: rank 8 (synthetic module docs); the paired variant: rank 5 as in
+        // Section 7-3-2.
+        let s = nd.clone().svd(false, false).singular_values;
+        eprintln!(
+            "singular values of N_k (spring model): {:.3?}",
+            s.as_slice()
+        );
+        assert_eq!(numerical_rank(&nd, 1e-9), 8);
+        let paired = LinearModel::two_roi(7).with_paired_forces();
+        let f = paired.forces(&eq.q, &crate::pistons_of(&u)).unwrap();
+        let np = force_sensitivity(&eq, &f);
+        let npd = DMatrix::from_column_slice(8, 14, np.as_slice());
+        eprintln!(
+            "singular values of N_k (paired): {:.3?}",
+            npd.clone().svd(false, false).singular_values.as_slice()
+        );
+        assert_eq!(numerical_rank(&npd, 1e-9), 5);
+        // The side forces of a pair move together.
+        for p in 0..3 {
+            assert!((np.row(2 * p) - np.row(2 * p + 1)).amax() < 1e-12);
+        }
     }
 
     #[test]

@@ -16,6 +16,13 @@
 //! Parameters (Section 7-5-4): neck length `L` moves the skull along the neck (CC axis) one to
 //! one; head mass `m` adds a gravity load `tau_g (m - m_0)` to the equilibrium.
 //!
+//! Force rank: the spring model gives `rank N_k = 8` (all singular values clearly non-zero).
+//! The thesis states `rank N_k = 5`, "the two back actuators and three independent side
+//! actuators" (Section 7-3-2): the forces of an opposing pair change together. That is the limit
+//! of a laterally free, antero-posteriorly rigid neck; [`LinearModel::with_paired_forces`] builds
+//! it directly by replacing the two rows of each pair of `dF/dq` and `dF/du^m` by their mean,
+//! which gives `rank N_k = 5` exactly.
+//!
 //! Random entries come from a fixed-seed SplitMix64, so the model is the same on every run.
 
 use nalgebra::{DMatrix, DVector, Matrix5, Matrix5x6, Matrix6x5, SMatrix, Vector5};
@@ -61,6 +68,8 @@ pub struct LinearModel {
     pub theta0: [f64; 2],
     /// Joint load per kg of head mass, `tau_g` (N or N m per kg).
     pub tau_g: Joints,
+    /// Pair rows of the force Jacobians averaged (`rank N_k = 5`, module docs).
+    pub paired_forces: bool,
 }
 
 impl LinearModel {
@@ -176,7 +185,44 @@ impl LinearModel {
             f0,
             theta0: [0.194, 4.36],
             tau_g,
+            paired_forces: false,
         }
+    }
+
+    /// The same model with `rank N_k = 5` (module docs).
+    pub fn with_paired_forces(mut self) -> Self {
+        self.paired_forces = true;
+        self
+    }
+
+    /// Force Jacobians `(dF/dq, dF/du^m)`; with paired forces the rows of each opposing pair are
+    /// replaced by `P` = their mean, applied to `dF/dq` and to `N_m = dF/dq dq/du^m + dF/du^m`.
+    fn force_jacobians(
+        &self,
+    ) -> (
+        SMatrix<f64, ACTUATORS, JOINTS>,
+        SMatrix<f64, ACTUATORS, ACTUATORS>,
+    ) {
+        let kc = SMatrix::<f64, ACTUATORS, ACTUATORS>::from_diagonal(&self.k);
+        let dq = -(kc * self.g);
+        let du = kc * self.stroke;
+        if !self.paired_forces {
+            return (dq, du);
+        }
+        let mut pair = SMatrix::<f64, ACTUATORS, ACTUATORS>::identity();
+        for p in 0..3 {
+            for (r, c) in [
+                (2 * p, 2 * p),
+                (2 * p, 2 * p + 1),
+                (2 * p + 1, 2 * p),
+                (2 * p + 1, 2 * p + 1),
+            ] {
+                pair[(r, c)] = 0.5;
+            }
+        }
+        let dq_p = pair * dq;
+        let nm = pair * (dq * self.d_pistons() + du);
+        (dq_p, nm - dq_p * self.d_pistons())
     }
 
     /// `(K_neck + G^T K G)`, the stiffness of the clamped neck.
@@ -264,12 +310,12 @@ impl NominalModel for LinearModel {
     }
 
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
-        let kc = SMatrix::<f64, ACTUATORS, ACTUATORS>::from_diagonal(&self.k);
-        let compression = (pistons - self.u_ref) * self.stroke - self.g * (q - self.q_ref);
+        // Affine: F = F0 + dF/dq (q - q_ref) + dF/du^m (u^m - u_ref) (= k (s du - g^T dq)).
+        let (d_joints, d_pistons) = self.force_jacobians();
         Ok(Forces {
-            force: self.f0 + kc * compression,
-            d_joints: -(kc * self.g),
-            d_pistons: kc * self.stroke,
+            force: self.f0 + d_joints * (q - self.q_ref) + d_pistons * (pistons - self.u_ref),
+            d_joints,
+            d_pistons,
         })
     }
 }
