@@ -308,9 +308,12 @@ impl Controller {
             (None, None) => unreachable!("either observer or held matrices"),
         };
 
-        if !thesis_observable(&jacobians, &observed, self.settings.rank_tol)
-            || !obs.forces.iter().all(|f| f.is_finite())
-        {
+        let observable = if self.settings.require_observability {
+            thesis_observable(&jacobians, &observed, self.settings.rank_tol)
+        } else {
+            observed.iter().any(|&o| o)
+        };
+        if !observable || !obs.forces.iter().all(|f| f.is_finite()) {
             return Ok(self.hold(
                 Status::RepeatMeasurement,
                 &obs.forces,
@@ -491,6 +494,40 @@ mod tests {
                 "{options:?}: {:?}",
                 out.status
             );
+        }
+    }
+
+    #[test]
+    fn a_single_roi_corrects_only_when_observability_is_waived() {
+        // Fig. 7-7: the skull alone is not observable (Eq. 7-10); by default the controller asks
+        // for a repeat, with `require_observability = false` it corrects.
+        let model = LinearModel::new(&[Roi::Skull], 54);
+        let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(55), 1.0);
+        for (require, expected_correction) in [(true, false), (false, true)] {
+            for options in ALL_OPTIONS {
+                let mut s = Settings::thesis(1);
+                s.options = options;
+                s.require_observability = require;
+                let mut c = Controller::new(&model, s, model.reference(), u0(&model)).unwrap();
+                let u = *c.input();
+                let x = true_state(&model, &u, &pb);
+                let out = c.step(&model, &observe(&model, &x, &u)).unwrap();
+                let corrected = matches!(out.status, Status::Correcting | Status::Saturated);
+                assert_eq!(
+                    corrected, expected_correction,
+                    "{options:?} require {require}: {:?}",
+                    out.status
+                );
+                if !require && !options.observer {
+                    // Without observer the measured skull error is removed in one step.
+                    let x1 = true_state(&model, c.input(), &pb);
+                    let e1 = (model.reference() - model.output(&x1, c.input())).amax();
+                    assert!(
+                        e1 < 0.1 * (model.reference() - model.output(&x, &u)).amax(),
+                        "{e1}"
+                    );
+                }
+            }
         }
     }
 

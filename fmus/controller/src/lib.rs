@@ -39,6 +39,8 @@
 //!   `L^-1 M` only, so the unconstrained optimum is exactly Eq. (7-26) ([`control`]).
 //! * Observability (Eq. 7-10) is judged on the ROIs registered since the last correction
 //!   (repeats are fused, Eqs. 7-12..7-15); unobservable or unknown forces: `RepeatMeasurement`.
+//!   `Settings::require_observability = false` waives the rank test for single-ROI runs
+//!   (Fig. 7-7).
 //! * A repeat measurement (no correction in between) is an EKF update without a prediction: the
 //!   configuration did not change, so no process noise is added.
 //! * `Aligned` (the stop heuristic of Section 7-5-1 step 3, not given in the thesis): every

@@ -76,6 +76,10 @@ pub struct Settings {
     pub aligned_rotation: f64,
     /// ... and its 3D translation error below this (1.9 mm, Table 3-1, App. B-3).
     pub aligned_translation: f64,
+    /// Refuse to correct when the registered ROIs do not make the system observable (Eq. 7-10)
+    /// and ask for a repeat instead (default). `false` allows the single-ROI runs of Fig. 7-7
+    /// ("a system with a single ROI is not observable"), which still need at least one ROI.
+    pub require_observability: bool,
     /// Safety limits.
     pub limits: Limits,
 }
@@ -191,6 +195,7 @@ impl Settings {
             tikhonov: 1e-3,
             aligned_rotation: deg(1.1),
             aligned_translation: mm(1.9),
+            require_observability: true,
             limits: Limits::default(),
         }
     }
