@@ -37,6 +37,10 @@ fn panic_message(p: &Box<dyn Any + Send>) -> String {
 }
 
 /// Runs `body` on the instance behind `c`. A null `c` is `fmi2Error` (nothing to log to).
+///
+/// This is the hot path of every call, so everything that only happens when logging is on
+/// or a call fails (formatting, logging, the state transition) is out of line.
+#[inline(always)]
 unsafe fn with<M: Model>(
     c: fmi2Component,
     function: &'static str,
@@ -50,22 +54,43 @@ unsafe fn with<M: Model>(
     let r = catch_unwind(AssertUnwindSafe(|| {
         // SAFETY: `c` is a live component of this model (caller's contract).
         let i = unsafe { &mut *inst };
-        i.trace(|| format!("{function}({})", args()));
+        if i.enabled(Category::Calls) {
+            trace_call(i, function, args);
+        }
         body(i)
     }));
-    // SAFETY: as above; the borrow inside the closure has ended.
-    let i = unsafe { &mut *inst };
     match r {
         Ok(Ok(s)) => s,
-        Ok(Err(f)) => i.fail(f),
-        Err(p) => i.fail(Failure {
-            status: fmi2Fatal,
-            message: format!("{function}: panic inside the FMU: {}", panic_message(&p)),
-        }),
+        // SAFETY: as above; the borrow inside the closure has ended.
+        Ok(Err(f)) => failed(unsafe { &mut *inst }, f),
+        Err(p) => panicked(unsafe { &mut *inst }, function, p),
     }
 }
 
+/// The `logCalls` line of a call: `function(args)`.
+#[cold]
+#[inline(never)]
+fn trace_call<M: Model>(i: &Instance<M>, function: &str, args: impl FnOnce() -> String) {
+    i.log(fmi2OK, Category::Calls, &format!("{function}({})", args()));
+}
+
+#[cold]
+#[inline(never)]
+fn failed<M: Model>(i: &mut Instance<M>, f: Failure) -> fmi2Status {
+    i.fail(f)
+}
+
+#[cold]
+#[inline(never)]
+fn panicked<M: Model>(i: &mut Instance<M>, function: &str, p: Box<dyn Any + Send>) -> fmi2Status {
+    i.fail(Failure {
+        status: fmi2Fatal,
+        message: format!("{function}: panic inside the FMU: {}", panic_message(&p)),
+    })
+}
+
 /// `nvr` elements at `p`, or a failure naming the array if it is null while `nvr > 0`.
+#[inline]
 unsafe fn slice<'a, T>(
     function: &str,
     what: &str,
@@ -75,15 +100,14 @@ unsafe fn slice<'a, T>(
     if n == 0 {
         Ok(&[])
     } else if p.is_null() {
-        Err(Failure::error(format!(
-            "{function}: {what} is NULL but nvr = {n}"
-        )))
+        Err(null_array(function, what, n))
     } else {
         // SAFETY: caller's contract: `p` points to `n` elements.
         Ok(unsafe { std::slice::from_raw_parts(p, n) })
     }
 }
 
+#[inline]
 unsafe fn slice_mut<'a, T>(
     function: &str,
     what: &str,
@@ -93,13 +117,17 @@ unsafe fn slice_mut<'a, T>(
     if n == 0 {
         Ok(&mut [])
     } else if p.is_null() {
-        Err(Failure::error(format!(
-            "{function}: {what} is NULL but nvr = {n}"
-        )))
+        Err(null_array(function, what, n))
     } else {
         // SAFETY: caller's contract.
         Ok(unsafe { std::slice::from_raw_parts_mut(p, n) })
     }
+}
+
+#[cold]
+#[inline(never)]
+fn null_array(function: &str, what: &str, n: usize) -> Failure {
+    Failure::error(format!("{function}: {what} is NULL but nvr = {n}"))
 }
 
 /// A C string argument: `None` if NULL, `Err(bytes)` if not UTF-8.

@@ -337,6 +337,7 @@ impl<M: Model> Instance<M> {
         &self.core.vars
     }
 
+    #[inline]
     pub(crate) fn enabled(&self, c: Category) -> bool {
         self.enabled & c.bit() != 0
     }
@@ -371,16 +372,23 @@ impl<M: Model> Instance<M> {
     }
 
     /// Refuses the call unless the instance is in one of `allowed`.
+    #[inline]
     pub fn require(&self, function: &str, allowed: States) -> Result<(), Failure> {
         if allowed.contains(self.core.state) {
             Ok(())
         } else {
-            Err(Failure::error(format!(
-                "{function}: not allowed in state {} ({})",
-                self.core.state,
-                hint(function, self.core.state)
-            )))
+            Err(self.refusal(function))
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn refusal(&self, function: &str) -> Failure {
+        Failure::error(format!(
+            "{function}: not allowed in state {} ({})",
+            self.core.state,
+            hint(function, self.core.state)
+        ))
     }
 
     /// Logs a failure and applies its state transition: `fmi2Error` -> Error (FMI 2.0
@@ -396,29 +404,37 @@ impl<M: Model> Instance<M> {
         f.status
     }
 
-    fn decl(&self, function: &str, vr: u32) -> Result<&VarDecl, Failure> {
-        self.decls.get(vr as usize).ok_or_else(|| {
-            Failure::error(format!(
-                "{function}: unknown value reference {vr} (this FMU has {} variables, 0..{})",
-                self.decls.len(),
-                self.decls.len().saturating_sub(1)
-            ))
-        })
+    #[cold]
+    #[inline(never)]
+    fn unknown_vr(&self, function: &str, vr: u32) -> Failure {
+        Failure::error(format!(
+            "{function}: unknown value reference {vr} (this FMU has {} variables, 0..{})",
+            self.decls.len(),
+            self.decls.len().saturating_sub(1)
+        ))
     }
 
+    #[inline]
     fn typed_decl(&self, function: &str, vr: u32, kind: Kind) -> Result<&VarDecl, Failure> {
-        let d = self.decl(function, vr)?;
-        if d.kind != kind {
-            return Err(Failure::error(format!(
-                "{function}: variable `{}` (vr {vr}) is {} {}, not {} {}",
-                d.name,
-                article(d.kind),
-                kind_name(d.kind),
-                article(kind),
-                kind_name(kind)
-            )));
+        match self.decls.get(vr as usize) {
+            Some(d) if d.kind == kind => Ok(d),
+            Some(d) => Err(Self::wrong_kind(function, d, kind)),
+            None => Err(self.unknown_vr(function, vr)),
         }
-        Ok(d)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn wrong_kind(function: &str, d: &VarDecl, kind: Kind) -> Failure {
+        Failure::error(format!(
+            "{function}: variable `{}` (vr {}) is {} {}, not {} {}",
+            d.name,
+            d.value_reference,
+            article(d.kind),
+            kind_name(d.kind),
+            article(kind),
+            kind_name(kind)
+        ))
     }
 
     /// Checks the value references of a get and brings direct-feedthrough outputs up to date
@@ -739,25 +755,19 @@ impl<M: Model> Instance<M> {
     }
 
     pub fn do_step(&mut self, t: f64, h: f64) -> CallResult {
-        let f = "fmi2DoStep";
-        self.require(f, allowed::DO_STEP)?;
-        if !h.is_finite() || h <= 0.0 {
-            return Err(Failure::error(format!(
-                "{f}: communicationStepSize = {h} must be positive and finite"
-            )));
+        self.require("fmi2DoStep", allowed::DO_STEP)?;
+        // Positive and finite (a NaN fails both comparisons).
+        if !(h > 0.0 && h < f64::INFINITY) {
+            return Err(step_refused(StepRefusal::Size, t, h, 0.0, 0.0));
         }
         let now = self.core.time;
         let tol = 1e-9 * now.abs().max(1.0);
         if t.is_nan() || (t - now).abs() > tol {
-            return Err(Failure::error(format!(
-                "{f}: currentCommunicationPoint = {t} does not match the instance's time {now} (tolerance {tol:e})"
-            )));
+            return Err(step_refused(StepRefusal::Time, t, h, now, tol));
         }
         if let Some(stop) = self.core.stop_time {
             if now + h > stop + 1e-9 * stop.abs().max(1.0) {
-                return Err(Failure::error(format!(
-                    "{f}: step from {now} by {h} ends after stopTime = {stop} given to fmi2SetupExperiment"
-                )));
+                return Err(step_refused(StepRefusal::Stop, t, h, now, stop));
             }
         }
         let Core { model, vars, .. } = &mut self.core;
@@ -768,18 +778,24 @@ impl<M: Model> Instance<M> {
                 self.core.last_step_status = fmi2Status::fmi2OK as i32;
                 Ok(fmi2Status::fmi2OK)
             }
-            Err(ModelError::Discard(m)) => {
+            Err(e) => Err(self.step_failed(now, h, e)),
+        }
+    }
+
+    /// The model refused or failed the step from `now` by `h`.
+    #[cold]
+    #[inline(never)]
+    fn step_failed(&mut self, now: f64, h: f64, e: ModelError) -> Failure {
+        let f = "fmi2DoStep";
+        match e {
+            ModelError::Discard(m) => {
                 self.core.state = StepFailed;
                 self.core.last_step_status = fmi2Status::fmi2Discard as i32;
-                Err(Failure::discard(format!(
+                Failure::discard(format!(
                     "{f}: step from t = {now} by h = {h} discarded: {m}"
-                )))
+                ))
             }
-            Err(e) => Err(prefix(
-                f,
-                &format!("step from t = {now} by h = {h} failed"),
-                e,
-            )),
+            e => prefix(f, &format!("step from t = {now} by h = {h} failed"), e),
         }
     }
 
@@ -830,6 +846,33 @@ impl<M: Model> Instance<M> {
         }
         Ok(fmi2Status::fmi2OK)
     }
+}
+
+/// Why `fmi2DoStep` refused its arguments.
+enum StepRefusal {
+    /// `h` is not positive and finite.
+    Size,
+    /// `t` is not the instance's time `now` within `tol` (the last two arguments).
+    Time,
+    /// The step from `now` by `h` passes the stop time (the last argument).
+    Stop,
+}
+
+#[cold]
+#[inline(never)]
+fn step_refused(why: StepRefusal, t: f64, h: f64, now: f64, x: f64) -> Failure {
+    let f = "fmi2DoStep";
+    Failure::error(match why {
+        StepRefusal::Size => {
+            format!("{f}: communicationStepSize = {h} must be positive and finite")
+        }
+        StepRefusal::Time => format!(
+            "{f}: currentCommunicationPoint = {t} does not match the instance's time {now} (tolerance {x:e})"
+        ),
+        StepRefusal::Stop => format!(
+            "{f}: step from {now} by {h} ends after stopTime = {x} given to fmi2SetupExperiment"
+        ),
+    })
 }
 
 fn article(k: Kind) -> &'static str {
