@@ -305,41 +305,49 @@ macro_rules! variables {
                 )*
                 out
             }
+            #[inline(never)]
             fn get_real(&self, vr: u32) -> Option<f64> {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::as_real(&self.$field); } i += 1; )*
                 None
             }
+            #[inline(never)]
             fn get_integer(&self, vr: u32) -> Option<i32> {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::as_integer(&self.$field); } i += 1; )*
                 None
             }
+            #[inline(never)]
             fn get_boolean(&self, vr: u32) -> Option<bool> {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::as_boolean(&self.$field); } i += 1; )*
                 None
             }
+            #[inline(never)]
             fn get_string(&self, vr: u32) -> Option<&str> {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::as_str(&self.$field); } i += 1; )*
                 None
             }
+            #[inline(never)]
             fn set_real(&mut self, vr: u32, v: f64) -> bool {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::set_real(&mut self.$field, v); } i += 1; )*
                 false
             }
+            #[inline(never)]
             fn set_integer(&mut self, vr: u32, v: i32) -> bool {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::set_integer(&mut self.$field, v); } i += 1; )*
                 false
             }
+            #[inline(never)]
             fn set_boolean(&mut self, vr: u32, v: bool) -> bool {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::set_boolean(&mut self.$field, v); } i += 1; )*
                 false
             }
+            #[inline(never)]
             fn set_string(&mut self, vr: u32, v: &str) -> bool {
                 let mut i: u32 = 0;
                 $( if vr == i { return $crate::decl::FmiValue::set_str(&mut self.$field, v); } i += 1; )*
