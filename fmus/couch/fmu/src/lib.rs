@@ -171,9 +171,14 @@ impl fmu_runtime::Model for CouchFmu {
             .couch
             .as_mut()
             .ok_or_else(|| ModelError::Error("couch: do_step before initialization".into()))?;
-        let e = couch.execute(&vars.command()).map_err(command_error)?;
-        vars.set_achieved(&e.achieved, e.limited.saturated());
-        Ok(())
+        // Matched in place: moving the Execution out of the Result copies it twice.
+        match couch.execute(&vars.command()) {
+            Ok(ref e) => {
+                vars.set_achieved(&e.achieved, e.limited.saturated());
+                Ok(())
+            }
+            Err(e) => Err(command_error(e)),
+        }
     }
 }
 
