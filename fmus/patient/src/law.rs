@@ -1,0 +1,196 @@
+//! The eight membrane actuators of Chapter 5 as the anatomy's [`ActuatorLaw`].
+//!
+//! Six side actuators carry the side set of Table 5-7 (h0 0.23 mm, R 39.3 mm, V 73.1 mL), the
+//! back pair the back set (R 58.4 mm, V 144.5 mL). Each is a closed pneumatic system (Eq. 5-12):
+//! at a fixed piston input `u` the force `F(x, u)` (Eq. 5-13) and stiffness `k = dF/dx`
+//! (Eq. 5-14) follow from the compression alone, so holding `u` is holding the pistons (Boyle's
+//! law, the membranes act as nonlinear springs).
+//!
+//! The membrane library gives `F`, `k`, `delta(u)` and `R0(u)` but no derivatives in `u`; the
+//! law takes `d delta/du` and `dF/du|_x` by central differences in `u` (step `1e-6`, one-sided
+//! at the bounds) and `d R0/du` from Eq. (5-9), `R0 = (delta^2 + R^2)/(2 delta)`, by the chain
+//! rule.
+
+use std::cell::Cell;
+use std::sync::Arc;
+
+use anatomy::actuator::{Actuator as Slot, ActuatorLaw, InputSensitivity, PerActuator, COUNT};
+use membrane::{Actuator, ActuatorParams, MechanicsTables};
+
+use crate::PatientError;
+
+/// Step in `u` of the central differences.
+const DU: f64 = 1e-6;
+
+/// Which membrane model evaluates the actuators (Section 5-5).
+#[derive(Debug, Clone)]
+pub enum MembraneModel {
+    /// Spherical-cap approximation (Section 5-5-2): no tables, fast, less accurate.
+    Geometric,
+    /// Physical model (Section 5-5-3) from precomputed tables shared by all eight actuators
+    /// (the tables are dimensionless, so one set serves both sizes).
+    Physical(Arc<MechanicsTables>),
+}
+
+/// The eight actuators in the order of [`Slot::ALL`] (`A1-, A2-, A3-, A1+, A2+, A3+, A4, A5`).
+#[derive(Debug, Clone)]
+pub struct Membranes {
+    pub actuators: [Actuator; COUNT],
+}
+
+impl Membranes {
+    /// Table 5-7: side set for the six side actuators, back set for A4 and A5.
+    pub fn table_5_7(model: &MembraneModel) -> Result<Self, PatientError> {
+        let make = |p: ActuatorParams| match model {
+            MembraneModel::Geometric => Actuator::geometric(p),
+            MembraneModel::Physical(t) => Actuator::physical(p, t.clone()),
+        };
+        let side = make(ActuatorParams::side_optimal())?;
+        let back = make(ActuatorParams::back_optimal())?;
+        Ok(Membranes {
+            actuators: std::array::from_fn(|i| if i < 6 { side.clone() } else { back.clone() }),
+        })
+    }
+
+    /// Force on a contact at distance `gap` (the stroke) from the clamp plane at input `u`
+    /// (0 without contact), N.
+    pub fn force_at_gap(&self, i: usize, u: f64, gap: f64) -> Result<f64, PatientError> {
+        let a = &self.actuators[i];
+        Ok(a.state_at_gap(u, gap.max(0.0), a.nominal_gas())?.force)
+    }
+
+    /// The input `u` in `[0, 1]` at which actuator `i` presses with `force` on a contact at
+    /// `gap` from its clamp plane: bisection on `u` (the force grows with `u` at a fixed gap).
+    pub fn input_for_force(&self, i: usize, gap: f64, force: f64) -> Result<f64, PatientError> {
+        let f = |u: f64| self.force_at_gap(i, u, gap).map(|x| x - force);
+        let (mut lo, mut hi) = (0.0, 1.0);
+        if f(hi)? < 0.0 {
+            return Err(PatientError::Unreachable {
+                actuator: Slot::ALL[i].name(),
+                force,
+                gap,
+            });
+        }
+        if f(lo)? >= 0.0 {
+            return Ok(0.0);
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if f(mid)? < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        // Secant polish on the final bracket.
+        let (fl, fh) = (f(lo)?, f(hi)?);
+        Ok(if fh != fl {
+            lo - fl * (hi - lo) / (fh - fl)
+        } else {
+            hi
+        }
+        .clamp(lo, hi))
+    }
+}
+
+/// The membranes at fixed inputs `u^m`, as an [`ActuatorLaw`].
+///
+/// `delta(u)` and `R0(u)` are evaluated once; the last `(x, F, k)` of each actuator is cached
+/// because the equilibrium asks for force and stiffness at the same compression. A membrane
+/// error (compression beyond the free deflection or the tables) gives `NaN`, which the
+/// equilibrium solver rejects as a step.
+pub struct MembraneLaw<'a> {
+    membranes: &'a Membranes,
+    input: PerActuator,
+    free: [(f64, f64); COUNT],
+    cache: Cell<[(f64, f64, f64); COUNT]>,
+}
+
+impl<'a> MembraneLaw<'a> {
+    /// The law at inputs `u` (each in `[0, 1]`).
+    pub fn new(membranes: &'a Membranes, u: &PerActuator) -> Result<Self, PatientError> {
+        let mut free = [(0.0, 0.0); COUNT];
+        for i in 0..COUNT {
+            let a = &membranes.actuators[i];
+            let delta = a.free_deflection(u[i])?;
+            if delta <= 0.0 {
+                return Err(PatientError::Flat {
+                    actuator: Slot::ALL[i].name(),
+                    input: u[i],
+                });
+            }
+            let r = a.params().radius;
+            free[i] = (delta, 0.5 * (delta * delta + r * r) / delta); // Eq. (5-9)
+        }
+        Ok(MembraneLaw {
+            membranes,
+            input: *u,
+            free,
+            cache: Cell::new([(f64::NAN, 0.0, 0.0); COUNT]),
+        })
+    }
+
+    /// Inputs.
+    pub fn input(&self) -> &PerActuator {
+        &self.input
+    }
+
+    fn eval(&self, i: usize, x: f64) -> (f64, f64) {
+        if x <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let mut c = self.cache.get();
+        if c[i].0 == x {
+            return (c[i].1, c[i].2);
+        }
+        let (f, k) = match self.membranes.actuators[i].state(self.input[i], x) {
+            Ok(s) => (s.force, s.stiffness),
+            Err(_) => (f64::NAN, f64::NAN),
+        };
+        c[i] = (x, f, k);
+        self.cache.set(c);
+        (f, k)
+    }
+
+    fn bracket(&self, i: usize) -> (f64, f64) {
+        let u = self.input[i];
+        ((u + DU).min(1.0), (u - DU).max(0.0))
+    }
+}
+
+impl ActuatorLaw for MembraneLaw<'_> {
+    fn force(&self, a: Slot, x: f64) -> f64 {
+        self.eval(a.index(), x).0
+    }
+    fn stiffness(&self, a: Slot, x: f64) -> f64 {
+        self.eval(a.index(), x).1
+    }
+    fn free_deflection(&self, a: Slot) -> f64 {
+        self.free[a.index()].0
+    }
+    fn sphere_radius(&self, a: Slot) -> f64 {
+        self.free[a.index()].1
+    }
+    fn input_sensitivity(&self, a: Slot, x: f64) -> InputSensitivity {
+        let i = a.index();
+        let act = &self.membranes.actuators[i];
+        let (up, um) = self.bracket(i);
+        let h = up - um;
+        let d = |u: f64| act.free_deflection(u).unwrap_or(f64::NAN);
+        let dd = (d(up) - d(um)) / h;
+        let delta = self.free[i].0;
+        let r = act.params().radius;
+        let dr0 = 0.5 * (1.0 - r * r / (delta * delta)) * dd; // d/du of Eq. (5-9)
+        let force = if x > 0.0 {
+            let f = |u: f64| act.state(u, x).map(|s| s.force).unwrap_or(f64::NAN);
+            (f(up) - f(um)) / h
+        } else {
+            0.0
+        };
+        InputSensitivity {
+            force,
+            free_deflection: dd,
+            sphere_radius: dr0,
+        }
+    }
+}
