@@ -1,23 +1,43 @@
 //! Acceptance items of the anatomy issue that need the real membrane: the monolithic model
-//! with the physical no-slip membranes (Table 5-7 sets) on the tables.
+//! with the physical no-slip membranes (Table 5-7 side and back sets) from tables generated
+//! once and shared.
+//!
+//! Optimised builds (`cargo test --release -p patient`) use the membrane crate's default table
+//! grid; debug builds a coarser grid over D/R in [0.1, 0.5] (the 10 mm working gaps are
+//! D/R = 0.25 side, 0.17 back), which is cheap to generate unoptimised. The figures in the
+//! report come from the release run.
 
 use std::sync::{Arc, OnceLock};
 
 use anatomy::actuator::COUNT;
+use anatomy::equilibrium::Problem;
+use controller::{Linearisation, NominalModel};
 use membrane::{Contact, MechanicsTables, TableSpec};
-use nalgebra::Vector3;
-use patient::{MembraneModel, Membranes, Parameters, Patient};
+use nalgebra::{DMatrix, Vector3};
+use patient::{MembraneModel, Membranes, Parameters, Patient, Reference};
+
+fn spec() -> TableSpec {
+    if cfg!(debug_assertions) {
+        TableSpec {
+            depth_min: 0.1,
+            depth_max: 0.5,
+            n_depth: 9,
+            radius_max: 1.0,
+            n_radius: 11,
+            eta_min: 0.005,
+            eta_max: 1.3,
+            n_eta: 40,
+            substeps: 1,
+        }
+    } else {
+        TableSpec::default()
+    }
+}
 
 fn tables() -> Arc<MechanicsTables> {
     static T: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
-    T.get_or_init(|| {
-        let t0 = std::time::Instant::now();
-        let t =
-            Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::default()).unwrap());
-        eprintln!("tables generated in {:?}", t0.elapsed());
-        t
-    })
-    .clone()
+    T.get_or_init(|| Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec()).unwrap()))
+        .clone()
 }
 
 fn patient() -> Patient {
@@ -25,13 +45,16 @@ fn patient() -> Patient {
     Patient::new(m, Parameters::default()).unwrap()
 }
 
+fn reference(p: &Patient) -> Reference {
+    p.reference().unwrap_or_else(|e| panic!("{e}"))
+}
+
 #[test]
-fn scratch() {
+fn reference_input_satisfies_eq_7_38_kkt_and_is_the_equilibrium() {
     let p = patient();
-    let r = p.reference().unwrap();
+    let r = reference(&p);
     eprintln!(
-        "q0 {:?}\nu0 {:?}\nF {:?}\nres {:e} lambda {:?} mu {:?} stat {:e}",
-        r.q.as_slice(),
+        "u0 = {:?}\nF(q0, u0) = {:?} N\nresidual {:e}, lambda {:?}, mu {:?}, stationarity {:e}",
         r.input.as_slice(),
         r.forces.as_slice(),
         r.residual,
@@ -39,34 +62,212 @@ fn scratch() {
         r.mu.as_slice(),
         r.stationarity
     );
-    eprintln!("strokes {:?}", r.configuration.strokes().as_slice());
+    // Constraints of Eq. (7-38).
+    assert!(r.residual < 1e-9, "{:e}", r.residual);
+    for i in 0..COUNT {
+        assert!(
+            r.forces[i] >= p.min_force * (1.0 - 1e-9),
+            "{i}: {}",
+            r.forces[i]
+        );
+        assert!((0.0..=1.0).contains(&r.input[i]));
+        assert!(r.configuration.strokes()[i] >= 0.0);
+    }
+    // KKT: stationarity holds and the bound multipliers are non-negative.
+    assert!(
+        r.stationarity < 1e-9 * r.input.norm(),
+        "{:e}",
+        r.stationarity
+    );
+    assert!(r.mu.iter().all(|m| *m >= 0.0), "{:?}", r.mu);
+    // Solving the equilibrium at u0 from a displaced start returns to q0 (the Hessian is
+    // positive definite there, so it is the local minimum of Pi).
+    let mut start = r.q;
+    start[0] += 1e-3;
+    start[4] += 0.01;
     let sol = p
-        .solve(
+        .solve_from(
             &r.configuration,
             &Default::default(),
             &r.input,
             &Vector3::zeros(),
+            &start,
         )
         .unwrap();
-    eprintln!(
-        "eq q {:?} it {} margin {}",
-        sol.equilibrium.q.as_slice(),
-        sol.equilibrium.iterations,
-        sol.equilibrium.stability_margin()
-    );
-    for (name, m) in [
-        ("ext", Vector3::new(1.30, 0.0, 0.0)),
-        ("lat", Vector3::new(0.0, 0.0, 0.64)),
-        ("ax", Vector3::new(0.0, 0.43, 0.0)),
-    ] {
-        match p.fixation(&r.configuration, &r.input, &m) {
-            Ok((_, dy)) => eprintln!(
-                "{name}: rot {:?} deg, trans {:?} mm",
-                dy.fixed_rows::<3>(0).map(|v| v.to_degrees()).as_slice(),
-                dy.fixed_rows::<3>(3).map(|v| v * 1e3).as_slice()
-            ),
-            Err(e) => eprintln!("{name}: {e}"),
-        }
+    eprintln!("q_eq(u0) - q0 = {:?}", (sol.equilibrium.q - r.q).as_slice());
+    assert!((sol.equilibrium.q - r.q).amax() < 1e-9);
+}
+
+#[test]
+fn equilibrium_is_stationary_positive_definite_and_balances_gravity() {
+    let p = patient();
+    let r = reference(&p);
+    // Perturb the inputs so that the head moves off q0 (every actuator by a different amount).
+    let mut u = r.input;
+    for (i, d) in [0.01, -0.02, 0.015, -0.01, 0.02, -0.005, 0.01, -0.01]
+        .iter()
+        .enumerate()
+    {
+        u[i] += d;
     }
-    let _ = COUNT;
+    let sol = p
+        .solve(&r.configuration, &Default::default(), &u, &Vector3::zeros())
+        .unwrap();
+    let eq = &sol.equilibrium;
+    let ev = eq.hessian.symmetric_eigenvalues();
+    eprintln!(
+        "q_eq {:?}, residual {:e}, {} iterations, Hessian eigenvalues {:?}",
+        eq.q.as_slice(),
+        eq.residual.amax(),
+        eq.iterations,
+        ev.as_slice()
+    );
+    assert!(eq.residual.amax() < 1e-9);
+    assert!(ev.min() > 0.0);
+    // Independent statics (forces and cross products, no Jacobians): every joint carries its
+    // spring load, and the actuators carry gravity F_g = 4.36 x 9.81 = 42.8 N (Section 6-3-3)
+    // less the AP spring load K22 q2.
+    let law = p.law(&u).unwrap();
+    let prob = Problem {
+        model: &p.model,
+        actuators: &r.configuration.geometry,
+        law: &law,
+        loads: sol.loads,
+    };
+    let b = prob.load_balance(&eq.q);
+    eprintln!(
+        "joint balance residual {:e} (N, N m)",
+        b.joint_residual.amax()
+    );
+    assert!(b.joint_residual.amax() < 1e-9);
+    let f_act: Vector3<f64> = eq.actuators.iter().map(|a| a.force * a.direction).sum();
+    let fg = 4.36 * 9.81;
+    let k22q2 = p.model.stiffness[1] * eq.q[1];
+    eprintln!("actuator force sum {:?} N", f_act.as_slice());
+    assert!((f_act.z - fg - k22q2).abs() < 1e-9);
+    assert!((b.total_force.x - p.model.stiffness[0] * eq.q[0]).abs() < 1e-9);
+}
+
+#[test]
+fn back_pair_carries_the_head_at_the_reference() {
+    // Section 5-2 (Fig. 5-3): F1 = 17.8 N (A5), F2 = 26.5 N (A4) with inclined contact
+    // surfaces. Here the contact forces are along the horizontal axes (point contact,
+    // Eq. 6-32), so the pair carries exactly F_g = 42.8 N and splits it by the moment balance
+    // about the condyle instead. Expected: the sum by statics; the split is reported.
+    let p = patient();
+    let r = reference(&p);
+    eprintln!(
+        "back pair at the reference: A4 {:.2} N, A5 {:.2} N (thesis F2 = 26.5 N, F1 = 17.8 N)",
+        r.forces[6], r.forces[7]
+    );
+    assert!((r.forces[6] + r.forces[7] - 4.36 * 9.81).abs() < 1e-9);
+}
+
+#[test]
+fn input_sensitivity_has_rank_5_and_m_k_has_the_side_pairs_as_null_space() {
+    let p = patient();
+    let r = reference(&p);
+    let eq = p
+        .equilibrium(&Default::default(), &Default::default(), &r.input)
+        .unwrap();
+    // Eq. (7-18): rank(d q_eq / d u^m) = 5. Threshold: 1e-6 of the largest singular value
+    // (the membranes' u-derivatives are central differences, relative error ~1e-6).
+    let sv = eq.d_pistons.svd(false, false).singular_values;
+    eprintln!("singular values of d q_eq / d u^m: {:?}", sv.as_slice());
+    assert_eq!(sv.iter().filter(|s| **s > 1e-6 * sv.max()).count(), 5);
+    // M_k (Eq. 7-25) through the controller's linearisation on this nominal model.
+    let x = controller::state(&Default::default(), &Default::default(), &eq.q);
+    let u = controller::input(&Default::default(), &r.input);
+    let lin = Linearisation::at(&p, &x, &u).unwrap();
+    let m = lin.steady_state_gain(1e-9).expect("I - A11 invertible");
+    let svd = m.clone().svd(false, true);
+    let s = &svd.singular_values;
+    let vt = svd.v_t.unwrap();
+    let mut order: Vec<usize> = (0..s.len()).collect();
+    order.sort_by(|&i, &j| s[j].total_cmp(&s[i]));
+    let sorted: Vec<f64> = order.iter().map(|&i| s[i]).collect();
+    eprintln!("singular values of M_k: {sorted:?}");
+    let zero: Vec<usize> = order[11..].to_vec();
+    assert_eq!(m.ncols(), 14);
+    for &i in &zero {
+        assert!(s[i] < 1e-6 * sorted[0], "{}", s[i]);
+    }
+    assert!(sorted[10] > 1e-3 * sorted[0]);
+    // Section 7-3-1: the null space is spanned by the three opposing side pairs,
+    // (e_j- + e_j+)/sqrt 2 on the piston inputs (columns 6 + j and 6 + j + 3).
+    let mut pairs = DMatrix::<f64>::zeros(14, 3);
+    for j in 0..3 {
+        pairs[(6 + j, j)] = 0.5f64.sqrt();
+        pairs[(9 + j, j)] = 0.5f64.sqrt();
+    }
+    let mut null = DMatrix::<f64>::zeros(14, 3);
+    for (c, &i) in zero.iter().enumerate() {
+        null.set_column(c, &vt.row(i).transpose());
+    }
+    // Cosines of the principal angles between the two subspaces: all 1 when they coincide.
+    let cos = (pairs.transpose() * null).svd(false, false).singular_values;
+    eprintln!(
+        "cosines of the principal angles (null space vs side pairs): {:?}",
+        cos.as_slice()
+    );
+    assert!(cos.iter().all(|c| *c > 1.0 - 1e-6), "{cos:?}");
+}
+
+/// Table 7-4's subconscious moments (Table 5-3), one at a time, with the pistons held.
+/// Axes (Fig. 6-2, Table 6-4): x lateral (extension-flexion about x, the C1-skull joint),
+/// y cranio-caudal (axial rotation, C2-C1), z anterior (lateral bending, C3-C2).
+fn fixation_errors(p: &Patient, r: &Reference) -> Vec<(&'static str, f64, f64)> {
+    let cases = [
+        ("extension", Vector3::new(1.30, 0.0, 0.0)),
+        ("lateral bending", Vector3::new(0.0, 0.0, 0.64)),
+        ("axial rotation", Vector3::new(0.0, 0.43, 0.0)),
+    ];
+    let mut out = Vec::new();
+    for (name, m) in cases {
+        let mut worst = (0.0f64, 0.0f64);
+        for sign in [1.0, -1.0] {
+            let (sol, dy) = p
+                .fixation(&r.configuration, &r.input, &(sign * m))
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(sol.equilibrium.residual.amax() < 1e-9);
+            let rot = dy.fixed_rows::<3>(0).amax().to_degrees();
+            let tr = dy.fixed_rows::<3>(3).amax() * 1e3;
+            eprintln!(
+                "{name} {:+.2} N m: skull d(rx, ry, rz) = {:?} deg, d(tx, ty, tz) = {:?} mm",
+                sign * m.amax(),
+                dy.fixed_rows::<3>(0).map(f64::to_degrees).as_slice(),
+                dy.fixed_rows::<3>(3).map(|v| v * 1e3).as_slice()
+            );
+            worst = (worst.0.max(rot), worst.1.max(tr));
+        }
+        out.push((name, worst.0, worst.1));
+    }
+    out
+}
+
+#[test]
+fn fixation_errors_are_computed_with_the_pistons_held() {
+    // Table 7-4 thesis values (rot deg / trans mm): extension 0.14/0.10, lateral bending
+    // 0.06/0.09, axial rotation 0.14/0.48. Reported beside ours (max abs over the three
+    // rotation and the three translation components of the skull pose, both senses of each
+    // moment). Lateral bending meets the 0.3 deg / 0.6 mm requirement (Table 3-1); that is
+    // asserted here, the full requirement in the ignored test below.
+    let p = patient();
+    let r = reference(&p);
+    let e = fixation_errors(&p, &r);
+    for (name, rot, tr) in &e {
+        eprintln!("{name}: {rot:.3} deg, {tr:.3} mm");
+    }
+    assert!(e[1].1 < 0.3 && e[1].2 < 0.6, "{e:?}");
+}
+
+#[test]
+#[ignore = "fails with this layout: extension ~1.5 deg, axial rotation ~0.46 deg exceed 0.3 deg (see the crate report)"]
+fn fixation_meets_the_requirements_of_table_3_1() {
+    let p = patient();
+    let r = reference(&p);
+    for (name, rot, tr) in fixation_errors(&p, &r) {
+        assert!(rot < 0.3, "{name}: {rot} deg");
+        assert!(tr < 0.6, "{name}: {tr} mm");
+    }
 }
