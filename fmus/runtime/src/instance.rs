@@ -439,6 +439,7 @@ impl<M: Model> Instance<M> {
 
     /// Checks the value references of a get and brings direct-feedthrough outputs up to date
     /// (calls `M::update_outputs` once if an input changed and an output is read).
+    #[inline(always)]
     fn prepare_get(&mut self, function: &str, vrs: &[u32], kind: Kind) -> Result<(), Failure> {
         let mut reads_output = false;
         for &vr in vrs {
@@ -458,6 +459,7 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
+    #[inline(always)]
     pub fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
         let f = "fmi2GetReal";
         self.require(f, allowed::GET)?;
@@ -468,6 +470,7 @@ impl<M: Model> Instance<M> {
         Ok(fmi2Status::fmi2OK)
     }
 
+    #[inline(always)]
     pub fn get_integer(&mut self, vrs: &[u32], out: &mut [i32]) -> CallResult {
         let f = "fmi2GetInteger";
         self.require(f, allowed::GET)?;
@@ -478,6 +481,7 @@ impl<M: Model> Instance<M> {
         Ok(fmi2Status::fmi2OK)
     }
 
+    #[inline(always)]
     pub fn get_boolean(&mut self, vrs: &[u32], out: &mut [fmi2Boolean]) -> CallResult {
         let f = "fmi2GetBoolean";
         self.require(f, allowed::GET)?;
@@ -754,6 +758,7 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    #[inline(always)]
     pub fn do_step(&mut self, t: f64, h: f64) -> CallResult {
         self.require("fmi2DoStep", allowed::DO_STEP)?;
         // Positive and finite (a NaN fails both comparisons).
