@@ -517,7 +517,34 @@ impl<M: Model> Instance<M> {
     }
 
     /// Whether `d` may be set in the current state (FMI 2.0 section 4.2.4, table footnotes).
+    /// The common cases (an input, a tunable parameter, a fixed parameter before the end of
+    /// initialization) are answered inline; every other case, and every refusal, is decided
+    /// by [`Self::settable_in_detail`].
+    #[inline]
     fn check_settable(&self, function: &str, d: &VarDecl) -> Result<(), Failure> {
+        let setting_state = matches!(
+            self.core.state,
+            Instantiated | InitializationMode | StepComplete
+        );
+        let common = match d.spec.causality {
+            Causality::Input => d.variability() != Variability::Constant,
+            Causality::Parameter => match d.variability() {
+                Variability::Tunable => true,
+                Variability::Fixed => self.core.state != StepComplete,
+                _ => false,
+            },
+            _ => false,
+        };
+        if setting_state && common {
+            Ok(())
+        } else {
+            self.settable_in_detail(function, d)
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn settable_in_detail(&self, function: &str, d: &VarDecl) -> Result<(), Failure> {
         let (c, v) = (d.spec.causality, d.variability());
         let n = d.name;
         let refuse = |why: String| {
@@ -565,7 +592,26 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    /// `v` within the declared min/max; the message (cold) shows the value as `shown`.
+    #[inline]
     fn check_range(
+        function: &str,
+        d: &VarDecl,
+        v: f64,
+        shown: &dyn fmt::Display,
+    ) -> Result<(), Failure> {
+        let below = matches!(d.spec.min, Some(lo) if v < lo);
+        let above = matches!(d.spec.max, Some(hi) if v > hi);
+        if below || above {
+            Self::out_of_range(function, d, v, shown)
+        } else {
+            Ok(())
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn out_of_range(
         function: &str,
         d: &VarDecl,
         v: f64,
@@ -591,6 +637,7 @@ impl<M: Model> Instance<M> {
     }
 
     /// Checks every (vr, value) pair before setting any, so a refused call changes nothing.
+    #[inline(always)]
     fn prepare_set<T>(
         &self,
         function: &str,
@@ -616,14 +663,12 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    #[inline(always)]
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> CallResult {
         let f = "fmi2SetReal";
         let dirty = self.prepare_set(f, Kind::Real, vrs, values, |d, &v| {
             if !v.is_finite() {
-                return Err(Failure::error(format!(
-                    "{f}: `{}` (vr {}) = {v} is not a finite number",
-                    d.name, d.value_reference
-                )));
+                return Err(not_finite(f, d, v));
             }
             Self::check_range(f, d, v, &v)
         })?;
@@ -634,6 +679,7 @@ impl<M: Model> Instance<M> {
         Ok(fmi2Status::fmi2OK)
     }
 
+    #[inline(always)]
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> CallResult {
         let f = "fmi2SetInteger";
         let dirty = self.prepare_set(f, Kind::Integer, vrs, values, |d, &v| {
@@ -646,6 +692,7 @@ impl<M: Model> Instance<M> {
         Ok(fmi2Status::fmi2OK)
     }
 
+    #[inline(always)]
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[fmi2Boolean]) -> CallResult {
         let f = "fmi2SetBoolean";
         let dirty = self.prepare_set(f, Kind::Boolean, vrs, values, |_, _| Ok(()))?;
@@ -851,6 +898,15 @@ impl<M: Model> Instance<M> {
         }
         Ok(fmi2Status::fmi2OK)
     }
+}
+
+#[cold]
+#[inline(never)]
+fn not_finite(function: &str, d: &VarDecl, v: f64) -> Failure {
+    Failure::error(format!(
+        "{function}: `{}` (vr {}) = {v} is not a finite number",
+        d.name, d.value_reference
+    ))
 }
 
 /// Why `fmi2DoStep` refused its arguments.
