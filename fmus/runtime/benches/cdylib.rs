@@ -12,6 +12,8 @@
 //! ```
 //!
 //! `CRADLE_BENCH_OUTPUT` names the output read (default: the first output of the model).
+//! With `CRADLE_BENCH_INPUT=<name of a Real input>` each round also sets that input (to its
+//! start value) before the step: `fmi2SetReal` + `fmi2DoStep` + `fmi2GetReal`.
 //! A binary without `cradle_model_description` (a C FMU, as the floor to compare with) is
 //! measured with `CRADLE_BENCH_GUID` and `CRADLE_BENCH_VR` given instead.
 //! With `CRADLE_BENCH_PAIRS=<n>` it runs `n` pairs once and prints the last value instead of
@@ -68,22 +70,40 @@ type Unary = unsafe extern "C" fn(fmi2Component) -> fmi2Status;
 type Free = unsafe extern "C" fn(fmi2Component);
 type DoStep = unsafe extern "C" fn(fmi2Component, f64, f64, fmi2Boolean) -> fmi2Status;
 type GetReal = unsafe extern "C" fn(fmi2Component, *const u32, usize, *mut f64) -> fmi2Status;
+type SetReal = unsafe extern "C" fn(fmi2Component, *const u32, usize, *const f64) -> fmi2Status;
 
 struct Fns {
     do_step: DoStep,
     get_real: GetReal,
+    set_real: SetReal,
     free: Free,
 }
 
-fn load(path: &str) -> (libloading::Library, Fns, fmi2Component, u32, Box<CEnv>) {
+/// What one round does: the output read and, optionally, the input set (vr, value).
+#[derive(Clone, Copy)]
+struct Round {
+    output: u32,
+    input: Option<(u32, f64)>,
+}
+
+fn load(path: &str) -> (libloading::Library, Fns, fmi2Component, Round, Box<CEnv>) {
     let lib = unsafe { libloading::Library::new(path) }.expect("dlopen");
     unsafe {
-        let (guid, vr) = match (
+        let (guid, round) = match (
             std::env::var("CRADLE_BENCH_GUID"),
             std::env::var("CRADLE_BENCH_VR"),
         ) {
             // A binary without `cradle_model_description` (e.g. a C FMU, for reference).
-            (Ok(g), Ok(vr)) => (g, vr.parse().expect("CRADLE_BENCH_VR: a value reference")),
+            (Ok(g), Ok(vr)) => {
+                let output = vr.parse().expect("CRADLE_BENCH_VR: a value reference");
+                (
+                    g,
+                    Round {
+                        output,
+                        input: None,
+                    },
+                )
+            }
             _ => {
                 let describe: Describe = *lib.get(b"cradle_model_description\0").unwrap();
                 let n = describe(std::ptr::null_mut(), 0);
@@ -91,17 +111,24 @@ fn load(path: &str) -> (libloading::Library, Fns, fmi2Component, u32, Box<CEnv>)
                 describe(buf.as_mut_ptr() as *mut c_char, buf.len());
                 let xml = std::str::from_utf8(&buf[..n]).unwrap();
                 let md = modeldesc::ModelDescription::from_xml(xml).expect("model description");
-                let out = match std::env::var("CRADLE_BENCH_OUTPUT") {
-                    Ok(name) => md.variable_by_name(&name).expect("no such variable"),
+                let real = |name: &str| {
+                    let v = md.variable_by_name(name).expect("no such variable");
+                    assert_eq!(v.var_type.type_name(), "Real", "{name} is not a Real");
+                    v
+                };
+                let output = match std::env::var("CRADLE_BENCH_OUTPUT") {
+                    Ok(name) => real(&name),
                     Err(_) => md.outputs().next().expect("the model has no output"),
                 };
-                assert_eq!(
-                    out.var_type.type_name(),
-                    "Real",
-                    "{} is not a Real",
-                    out.name
-                );
-                (md.guid.clone(), out.value_reference)
+                let input = std::env::var("CRADLE_BENCH_INPUT").ok().map(|name| {
+                    let v = real(&name);
+                    (v.value_reference, v.real_start().unwrap_or(0.0))
+                });
+                let round = Round {
+                    output: output.value_reference,
+                    input,
+                };
+                (md.guid.clone(), round)
             }
         };
 
@@ -112,6 +139,7 @@ fn load(path: &str) -> (libloading::Library, Fns, fmi2Component, u32, Box<CEnv>)
         let fns = Fns {
             do_step: *lib.get(b"fmi2DoStep\0").unwrap(),
             get_real: *lib.get(b"fmi2GetReal\0").unwrap(),
+            set_real: *lib.get(b"fmi2SetReal\0").unwrap(),
             free: *lib.get(b"fmi2FreeInstance\0").unwrap(),
         };
         let mut env = Box::new(CEnv {
@@ -132,19 +160,22 @@ fn load(path: &str) -> (libloading::Library, Fns, fmi2Component, u32, Box<CEnv>)
         assert_eq!(setup(c, 0, 0.0, 0.0, 0, 0.0), fmi2Status::fmi2OK);
         assert_eq!(enter(c), fmi2Status::fmi2OK);
         assert_eq!(exit(c), fmi2Status::fmi2OK);
-        (lib, fns, c, vr, env)
+        (lib, fns, c, round, env)
     }
 }
 
-/// One pair; a communication step that is a power of two keeps `t` exact.
+/// One round; a communication step that is a power of two keeps `t` exact.
 #[inline(always)]
-fn pair(fns: &Fns, c: fmi2Component, vr: u32, t: &mut f64) -> f64 {
+fn round(fns: &Fns, c: fmi2Component, r: Round, t: &mut f64) -> f64 {
     let h = 0.5;
     let mut v = 0.0;
     unsafe {
+        if let Some((vr, value)) = r.input {
+            assert_eq!((fns.set_real)(c, &vr, 1, &value), fmi2Status::fmi2OK);
+        }
         assert_eq!((fns.do_step)(c, *t, h, fmi2True), fmi2Status::fmi2OK);
         *t += h;
-        assert_eq!((fns.get_real)(c, &vr, 1, &mut v), fmi2Status::fmi2OK);
+        assert_eq!((fns.get_real)(c, &r.output, 1, &mut v), fmi2Status::fmi2OK);
     }
     v
 }
@@ -154,19 +185,24 @@ fn main() {
         eprintln!("CRADLE_BENCH_CDYLIB is not set: nothing to measure");
         return;
     };
-    let (_lib, fns, c, vr, _env) = load(&path);
+    let (_lib, fns, c, r, _env) = load(&path);
     let mut t = 0.0;
     if let Ok(n) = std::env::var("CRADLE_BENCH_PAIRS") {
         let n: u64 = n.parse().expect("CRADLE_BENCH_PAIRS: a count");
         let mut last = 0.0;
         for _ in 0..n {
-            last = pair(&fns, c, black_box(vr), &mut t);
+            last = round(&fns, c, black_box(r), &mut t);
         }
-        println!("{n} pairs, last value {last:?}, t = {t}");
+        println!("{n} rounds, last value {last:?}, t = {t}");
     } else {
+        let label = if r.input.is_some() {
+            "cdylib/set_real+do_step+get_real"
+        } else {
+            "cdylib/do_step+get_real"
+        };
         let mut crit = Criterion::default().configure_from_args();
-        crit.bench_function("cdylib/do_step+get_real", |b| {
-            b.iter(|| black_box(pair(&fns, c, black_box(vr), &mut t)))
+        crit.bench_function(label, |b| {
+            b.iter(|| black_box(round(&fns, c, black_box(r), &mut t)))
         });
         crit.final_summary();
     }
