@@ -16,3 +16,9 @@ pub mod simulate;
 // Owned by the "system" engineer: SSP system structure and scenario tables.
 pub mod scenario;
 pub mod system;
+
+// Owned by the "master" engineer: the master algorithm of thesis Sec. 7-5 (cradle run).
+pub mod algorithm;
+pub mod execution;
+pub mod observer;
+pub mod report;

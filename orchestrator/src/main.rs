@@ -26,6 +26,49 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run scenarios of the master algorithm (thesis Sec. 7-5, Algorithm 1) on the co-simulated
+    /// system of an .ssd, write results/<scenario>/ and print a summary table.
+    ///
+    /// Each trial draws a body offset (Eq. 7-39) from its own seed, initialises every FMU of the
+    /// system (the anatomy places the head by inverse kinematics; the controller starts from
+    /// the reference input, Eq. 7-38) and runs the correction iterations, one communication
+    /// step of 1 s each: controller -> couch -> anatomy + membranes (algebraic loop solved in
+    /// the step by FMU-state rollback) -> X-ray -> controller. Trials run in parallel; results
+    /// do not depend on --threads. Per scenario, results/<scenario>/ gets trials.csv,
+    /// summary.csv, run.json (FMU SHA-256 and GUIDs, scenario row, version) and PNG plots;
+    /// all folders are written at the end, none on error.
+    #[command(
+        after_help = "Examples:\n  cradle run\n  cradle run --only two_roi_fc_ob --trials 20 --threads 2\n  cradle run --scenarios scenarios/smoke.csv --out /tmp/results"
+    )]
+    Run {
+        /// Scenario table (columns: scenarios/README.md).
+        #[arg(long, default_value = "scenarios/thesis.csv")]
+        scenarios: PathBuf,
+        /// The system (SSP .ssd); FMU sources are relative to its folder.
+        #[arg(long, default_value = "scenarios/system.ssd")]
+        system: PathBuf,
+        /// Run only this scenario (repeatable, or comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+        /// Override every scenario's number of trials.
+        #[arg(long)]
+        trials: Option<u32>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Output folder; each scenario writes <out>/<name>/.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Tolerance on the compressions for the algebraic loop [m].
+        #[arg(long, default_value_t = 1e-12)]
+        loop_tolerance: f64,
+        /// Most tries of the algebraic loop per step.
+        #[arg(long, default_value_t = 50)]
+        loop_max_iterations: u32,
+        /// Do not write the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
     /// Print an FMU's model information and its variables (like `fmpy info`).
     #[command(after_help = "Example:\n  cradle inspect target/fmus/couch.fmu")]
     Inspect {
@@ -137,10 +180,77 @@ fn run_simulate(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn run_master(
+    scenarios: &Path,
+    system: &Path,
+    only: &[String],
+    trials: Option<u32>,
+    threads: Option<usize>,
+    out: &Path,
+    loop_tolerance: f64,
+    loop_max_iterations: u32,
+    no_plots: bool,
+) -> Result<()> {
+    use std::io::IsTerminal;
+    if !(loop_tolerance > 0.0) {
+        bail!("--loop-tolerance must be > 0, not {loop_tolerance}");
+    }
+    if trials == Some(0) {
+        bail!("--trials must be at least 1");
+    }
+    let threads = match threads {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let opts = cradle::report::RunOptions {
+        scenarios: scenarios.to_path_buf(),
+        system: system.to_path_buf(),
+        only: only.to_vec(),
+        trials,
+        threads,
+        out: out.to_path_buf(),
+        loop_settings: cradle::algorithm::LoopSettings {
+            tolerance: loop_tolerance,
+            max_iterations: loop_max_iterations,
+        },
+        progress: std::io::stderr().is_terminal(),
+        plots: !no_plots,
+    };
+    let (results, table) = cradle::report::run(&opts)?;
+    print!("{table}");
+    for r in &results {
+        println!("wrote {}", r.folder.display());
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match &cli.command {
         Command::Inspect { fmu } => inspect(fmu),
+        Command::Run {
+            scenarios,
+            system,
+            only,
+            trials,
+            threads,
+            out,
+            loop_tolerance,
+            loop_max_iterations,
+            no_plots,
+        } => run_master(
+            scenarios,
+            system,
+            only,
+            *trials,
+            *threads,
+            out,
+            *loop_tolerance,
+            *loop_max_iterations,
+            *no_plots,
+        ),
         Command::Simulate {
             fmu,
             input,

@@ -1,0 +1,690 @@
+//! The master algorithm: one trial of thesis Algorithm 1 on the co-simulated system of
+//! Fig. 7-1, one communication step (h = 1 s) per correction iteration.
+//!
+//! The master knows only the order of Fig. 7-1 and which components form the algebraic
+//! loop; every value moves along a connection of the `.ssd` ([`crate::execution`]).
+//! Per iteration `k` (time `t = k h`, `k` an integer step count):
+//!
+//! 1. controller -> couch: the couch executes the command (`fmi2DoStep`);
+//! 2. couch and controller -> anatomy and membranes: the algebraic loop (static equilibrium
+//!    with the membrane forces) is solved inside the step across the FMU boundary:
+//!    `fmi2GetFMUstate` of the anatomy before, then repeatedly: membranes evaluated at the
+//!    anatomy's compressions (direct feedthrough) -> anatomy steps (equilibrium with each
+//!    membrane linearised at that point) -> if the compressions moved by more than
+//!    [`LoopSettings::tolerance`], `fmi2SetFMUstate` and retry with the new compressions.
+//!    Once converged the membranes step with the converged compressions;
+//! 3. anatomy -> X-ray: the X-ray system measures the ROIs;
+//! 4. X-ray, membranes, couch -> controller: the controller computes the next command.
+//!
+//! The controller's outputs after initialisation are the reference equilibrium input
+//! (Eq. 7-38), so iteration 0 shows the uncorrected error of the body offset and iteration
+//! `k` the error after `k` corrections (Algorithm 1: k = 0..4).
+//!
+//! Each trial's randomness comes from [`crate::scenario::trial_seed`]: the body offset of
+//! each fraction is drawn from N(0, diag(sd^2)) (Eq. 7-39) with ChaCha20 (rand_chacha,
+//! `seed_from_u64(trial seed)`, Box-Muller on two uniforms per normal, see
+//! [`draw_body_offsets`]); the couch, X-ray and controller get seeds [`component_seed`].
+
+use rand::RngCore;
+use rand::SeedableRng;
+use rand_chacha::ChaCha20Rng;
+
+use crate::execution::{Execution, LoadError, Slot, StepError, SystemModel, Value};
+use crate::import::FmuState;
+use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
+use crate::scenario::{splitmix64, Roi, Scenario, StopRule};
+
+/// The component names of Fig. 7-1 the master needs.
+pub const COUCH: &str = "couch";
+pub const XRAY: &str = "xray";
+pub const ANATOMY: &str = "anatomy";
+pub const CONTROLLER: &str = "controller";
+
+/// Pose axes, in the order of every pose vector: `[rx, ry, rz, tx, ty, tz]`.
+pub const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
+
+/// The communication step: one correction iteration per second.
+pub const STEP: f64 = 1.0;
+
+/// How the algebraic loop is solved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopSettings {
+    /// Largest change of any loop value (the compressions, m) between two tries that counts
+    /// as converged. Default 1e-12 m.
+    pub tolerance: f64,
+    /// Most tries per step; more is a failed trial. Default 50.
+    pub max_iterations: u32,
+}
+
+impl Default for LoopSettings {
+    fn default() -> Self {
+        LoopSettings {
+            tolerance: 1e-12,
+            max_iterations: 50,
+        }
+    }
+}
+
+/// The seed handed to component number `salt` (couch 1, X-ray 2, controller 3) of a trial:
+/// the top 31 bits of `splitmix64(trial_seed + salt)`, a non-negative fmi2Integer.
+pub fn component_seed(trial_seed: u64, salt: u64) -> i32 {
+    (splitmix64(trial_seed.wrapping_add(salt)) >> 33) as i32
+}
+
+/// Salts of [`component_seed`].
+pub const COUCH_SALT: u64 = 1;
+pub const XRAY_SALT: u64 = 2;
+pub const CONTROLLER_SALT: u64 = 3;
+
+/// A uniform in [0, 1) from 53 bits of a u64 (rand's `Standard` for f64).
+fn uniform(rng: &mut ChaCha20Rng) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Body offsets of `fractions` fractions of a trial, each `[rx, ry, rz, tx, ty, tz]` (rad, m)
+/// drawn from N(0, diag(sd^2)) (Eq. 7-39). ChaCha20 seeded by `seed_from_u64(trial_seed)`;
+/// each standard normal is Box-Muller `sqrt(-2 ln(1 - u1)) cos(2 pi u2)` of two uniforms
+/// (written out so that an independent master, tests/fmpy/master.py, draws the same).
+pub fn draw_body_offsets(trial_seed: u64, sd: &[f64; 6], fractions: u32) -> Vec<[f64; 6]> {
+    let mut rng = ChaCha20Rng::seed_from_u64(trial_seed);
+    (0..fractions)
+        .map(|_| {
+            let mut p = [0.0; 6];
+            for (x, s) in p.iter_mut().zip(sd) {
+                let u1 = uniform(&mut rng);
+                let u2 = uniform(&mut rng);
+                let z = (-2.0 * (1.0 - u1).ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+                *x = s * z;
+            }
+            p
+        })
+        .collect()
+}
+
+/// A value the master sets at initialisation from the scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Binding {
+    pub component: &'static str,
+    pub variable: String,
+    pub value: Value,
+    /// A required binding whose variable the FMU lacks is a load error; an optional one is
+    /// skipped (and listed as skipped in run.json).
+    pub required: bool,
+}
+
+fn bind(
+    component: &'static str,
+    variable: impl Into<String>,
+    value: Value,
+    required: bool,
+) -> Binding {
+    Binding {
+        component,
+        variable: variable.into(),
+        value,
+        required,
+    }
+}
+
+/// What the scenario sets in each FMU for trial seed `seed`, fraction `fraction`, with body
+/// offset `offset`.
+pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Vec<Binding> {
+    use Value::*;
+    let mut b = vec![
+        bind(
+            COUCH,
+            "seed",
+            Integer(component_seed(seed, COUCH_SALT)),
+            true,
+        ),
+        bind(XRAY, "seed", Integer(component_seed(seed, XRAY_SALT)), true),
+    ];
+    for roi in Roi::ALL {
+        b.push(bind(
+            XRAY,
+            format!("enabled_{}", roi.as_str()),
+            Boolean(s.rois.contains(&roi)),
+            true,
+        ));
+    }
+    if !s.measurement_noise {
+        b.push(bind(XRAY, "sigma_rotation", Real(0.0), true));
+        b.push(bind(XRAY, "sigma_translation", Real(0.0), true));
+    }
+    for (axis, v) in AXES.iter().zip(offset) {
+        b.push(bind(ANATOMY, format!("body_offset_{axis}"), Real(*v), true));
+    }
+    b.push(bind(
+        ANATOMY,
+        "neck_length_scale",
+        Real(s.patient.neck_length_scale),
+        false,
+    ));
+    b.push(bind(
+        ANATOMY,
+        "head_mass",
+        Real(s.patient.head_mass_at(fraction)),
+        false,
+    ));
+    if let Some(f) = &s.fixation {
+        let name = match f.moment {
+            crate::scenario::FixationMoment::Extension => "extension",
+            crate::scenario::FixationMoment::LateralBending => "lateral_bending",
+            crate::scenario::FixationMoment::AxialRotation => "axial_rotation",
+        };
+        b.push(bind(
+            ANATOMY,
+            format!("fixation_moment_{name}"),
+            Real(f.magnitude),
+            false,
+        ));
+    }
+    b.push(bind(
+        CONTROLLER,
+        "seed",
+        Integer(component_seed(seed, CONTROLLER_SALT)),
+        false,
+    ));
+    b.push(bind(
+        CONTROLLER,
+        "force_correction",
+        Boolean(s.force_correction),
+        false,
+    ));
+    b.push(bind(CONTROLLER, "observer", Boolean(s.observer), false));
+    b.push(bind(
+        CONTROLLER,
+        "parameter_estimation",
+        Boolean(s.parameter_estimation),
+        false,
+    ));
+    b.push(bind(
+        CONTROLLER,
+        "measurement_noise",
+        Boolean(s.measurement_noise),
+        false,
+    ));
+    b.push(bind(
+        CONTROLLER,
+        "force_noise_sd",
+        Real(s.force_noise_sd),
+        false,
+    ));
+    b.push(bind(
+        CONTROLLER,
+        "min_clamping_force",
+        Real(s.min_clamping_force),
+        false,
+    ));
+    b.push(bind(
+        CONTROLLER,
+        "max_clamping_force",
+        Real(s.max_clamping_force),
+        false,
+    ));
+    for roi in Roi::ALL {
+        b.push(bind(
+            CONTROLLER,
+            format!("use_{}", roi.as_str()),
+            Boolean(s.rois.contains(&roi)),
+            false,
+        ));
+    }
+    b
+}
+
+/// The master's plan for a loaded system: the components of Fig. 7-1 by index, the loop,
+/// and the slots the observer reads. Built once per run; shared by all workers.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub couch: usize,
+    pub xray: usize,
+    pub anatomy: usize,
+    pub controller: usize,
+    /// The loop members other than the anatomy (components with connections both to and
+    /// from it: the membranes), in `.ssd` order.
+    pub loop_members: Vec<usize>,
+    /// Loop values sent from the anatomy to the members: (source slot, member).
+    pub tear: Vec<(Slot, usize)>,
+    pub settings: LoopSettings,
+    /// Per ROI of Roi::ALL: the anatomy's true pose slots and the X-ray's measured pose and
+    /// valid slots (None when a system lacks the ROI).
+    pub true_pose: Vec<Option<[Slot; 6]>>,
+    pub measured_pose: Vec<Option<[Slot; 6]>>,
+    pub valid: Vec<Option<Slot>>,
+    /// Force output of each loop member.
+    pub forces: Vec<Slot>,
+    pub status: Option<Slot>,
+    /// Which optional bindings each component has (component index, variable).
+    pub skipped: Vec<(String, String)>,
+}
+
+impl Plan {
+    /// Finds the components of Fig. 7-1 and the loop in `model`, and adds the observer's
+    /// probes to it (so call before making executions).
+    pub fn new(model: &mut SystemModel, settings: LoopSettings) -> Result<Plan, LoadError> {
+        let couch = model.index(COUCH)?;
+        let xray = model.index(XRAY)?;
+        let anatomy = model.index(ANATOMY)?;
+        let controller = model.index(CONTROLLER)?;
+        let (into, out_of) = model.neighbours(anatomy);
+        let loop_members: Vec<usize> = (0..model.components.len())
+            .filter(|c| {
+                into.contains(c) && out_of.contains(c) && ![couch, xray, controller].contains(c)
+            })
+            .collect();
+        let tear = model
+            .links
+            .iter()
+            .filter(|l| l.from.component == anatomy && loop_members.contains(&l.to))
+            .map(|l| (l.from, l.to))
+            .collect();
+        let pose = |model: &mut SystemModel,
+                    comp: &str,
+                    prefix: &str|
+         -> Result<Option<[Slot; 6]>, LoadError> {
+            let ci = model.index(comp)?;
+            if !AXES
+                .iter()
+                .all(|a| model.has_variable(ci, &format!("{prefix}_{a}")))
+            {
+                return Ok(None);
+            }
+            let mut s = Vec::new();
+            for a in AXES {
+                s.push(model.probe(comp, &format!("{prefix}_{a}"))?);
+            }
+            Ok(Some(s.try_into().expect("six axes")))
+        };
+        let mut true_pose = Vec::new();
+        let mut measured_pose = Vec::new();
+        let mut valid = Vec::new();
+        for roi in Roi::ALL {
+            let r = roi.as_str();
+            true_pose.push(pose(model, ANATOMY, r)?);
+            measured_pose.push(pose(model, XRAY, &format!("measured_{r}"))?);
+            let v = format!("valid_{r}");
+            valid.push(if model.has_variable(xray, &v) {
+                Some(model.probe(XRAY, &v)?)
+            } else {
+                None
+            });
+        }
+        let mut forces = Vec::new();
+        for &m in &loop_members {
+            let name = model.components[m].name.clone();
+            forces.push(model.probe(&name, "force")?);
+        }
+        let status = if model.has_variable(controller, "status") {
+            Some(model.probe(CONTROLLER, "status")?)
+        } else {
+            None
+        };
+        Ok(Plan {
+            couch,
+            xray,
+            anatomy,
+            controller,
+            loop_members,
+            tear,
+            settings,
+            true_pose,
+            measured_pose,
+            valid,
+            forces,
+            status,
+            skipped: Vec::new(),
+        })
+    }
+
+    /// Checks a scenario's bindings against the FMUs: a missing required variable is an
+    /// error; missing optional ones are remembered in `skipped`.
+    pub fn check_bindings(&mut self, model: &SystemModel, s: &Scenario) -> Result<(), LoadError> {
+        self.skipped.clear();
+        for b in bindings(s, 0, 0, &[0.0; 6]) {
+            let c = model.index(b.component)?;
+            if !model.has_variable(c, &b.variable) {
+                if b.required {
+                    return Err(LoadError::Unsupported {
+                        component: b.component.to_string(),
+                        message: format!(
+                            "the FMU has no variable `{}`, which the master sets from the scenario",
+                            b.variable
+                        ),
+                    });
+                }
+                self.skipped
+                    .push((b.component.to_string(), b.variable.clone()));
+            }
+        }
+        Ok(())
+    }
+
+    fn values_for(&self, model: &SystemModel, c: usize, all: &[Binding]) -> Vec<(String, Value)> {
+        let name = &model.components[c].name;
+        all.iter()
+            .filter(|b| b.component == name && model.has_variable(c, &b.variable))
+            .map(|b| (b.variable.clone(), b.value.clone()))
+            .collect()
+    }
+}
+
+/// Reusable FMU-state slots of one worker (fmi2GetFMUstate into the same memory each step).
+#[derive(Default)]
+pub struct Scratch {
+    anatomy_state: Option<FmuState>,
+    sent: Vec<f64>,
+}
+
+impl Scratch {
+    /// Frees the saved states (call before the execution is dropped).
+    pub fn release(&mut self, ex: &mut Execution<'_>, plan: &Plan) {
+        if let Some(s) = self.anatomy_state.take() {
+            let _ = ex.free(plan.anatomy, s);
+        }
+    }
+}
+
+/// Solves the algebraic loop of step `k`; returns the number of tries.
+pub fn solve_loop(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    k: u64,
+) -> Result<u32, TrialFailure> {
+    ex.save(plan.anatomy, &mut scratch.anatomy_state)?;
+    for attempt in 1..=plan.settings.max_iterations {
+        if attempt > 1 {
+            ex.restore(plan.anatomy, scratch.anatomy_state.as_ref().expect("saved"))?;
+        }
+        // The loop values as they stand: the anatomy's compressions from its last try
+        // (or from the previous step), sent to the membranes.
+        scratch.sent.clear();
+        for (slot, _) in &plan.tear {
+            scratch.sent.push(ex.real(*slot));
+        }
+        for &m in &plan.loop_members {
+            ex.propagate_into(m)?;
+            ex.refresh(m)?; // direct feedthrough: force, stiffness at these compressions
+        }
+        ex.propagate_into(plan.anatomy)?;
+        ex.step(plan.anatomy, k, STEP)?;
+        let change = plan
+            .tear
+            .iter()
+            .zip(&scratch.sent)
+            .map(|((slot, _), old)| (ex.real(*slot) - old).abs())
+            .fold(0.0, f64::max);
+        if change.is_nan() {
+            return Err(TrialFailure::Loop(format!(
+                "step {k}: the loop values are not finite after try {attempt}"
+            )));
+        }
+        if change <= plan.settings.tolerance {
+            for &m in &plan.loop_members {
+                ex.propagate_into(m)?;
+                ex.step(m, k, STEP)?;
+            }
+            return Ok(attempt);
+        }
+    }
+    Err(TrialFailure::Loop(format!(
+        "step {k}: the algebraic loop did not converge to {:e} in {} tries",
+        plan.settings.tolerance, plan.settings.max_iterations
+    )))
+}
+
+/// An error and its sources, joined by ": " (for a record, where there is no anyhow).
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
+}
+
+/// Why a trial stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum TrialFailure {
+    #[error(transparent)]
+    Fmi(#[from] StepError),
+    #[error("{0}")]
+    Loop(String),
+}
+
+/// Runs trial `trial` (0-based) of scenario `s` on the worker's execution `ex`.
+pub fn run_trial(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    trial: u32,
+) -> TrialRecord {
+    let seed = s.trial_seed(u64::from(trial));
+    let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
+    let mut record = TrialRecord {
+        trial,
+        seed,
+        body_offsets: offsets.clone(),
+        iterations: Vec::new(),
+        outcome: TrialOutcome::Ok,
+    };
+    if let Err(e) = run_fractions(ex, plan, scratch, s, seed, &offsets, &mut record) {
+        record.outcome = TrialOutcome::Failed(error_chain(&e));
+    }
+    record
+}
+
+fn run_fractions(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    seed: u64,
+    offsets: &[[f64; 6]],
+    record: &mut TrialRecord,
+) -> Result<(), TrialFailure> {
+    let model = ex.model;
+    let mut k: u64 = 0;
+    for (fraction, offset) in offsets.iter().enumerate() {
+        let fraction = fraction as u32;
+        let all = bindings(s, seed, fraction, offset);
+        // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
+        scratch.release(ex, plan);
+        // A new fraction: the patient lies down anew; everything but the controller (which
+        // keeps its estimates across fractions, Sec. 7-4) starts over.
+        for c in 0..model.components.len() {
+            if fraction > 0 && c == plan.controller {
+                continue;
+            }
+            let values = plan.values_for(model, c, &all);
+            ex.initialise(c, &values)?;
+        }
+        for iteration in 0..s.iterations {
+            // 1. controller -> couch.
+            ex.propagate_into(plan.couch)?;
+            ex.step(plan.couch, k, STEP)?;
+            // 2. the algebraic loop: anatomy and membranes.
+            let loop_iterations = solve_loop(ex, plan, scratch, k)?;
+            // 3. anatomy -> X-ray.
+            ex.propagate_into(plan.xray)?;
+            ex.step(plan.xray, k, STEP)?;
+            // 4. -> controller.
+            ex.propagate_into(plan.controller)?;
+            ex.step(plan.controller, k, STEP)?;
+            let it = observe(ex, plan, s, fraction, iteration, loop_iterations);
+            let aligned = it.rois.iter().all(|r| r.measured_within(s));
+            record.iterations.push(it);
+            k += 1;
+            if s.stop_rule == StopRule::Aligned && aligned {
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn pose_of(ex: &Execution<'_>, slots: &[Slot; 6]) -> [f64; 6] {
+    slots.map(|s| ex.real(s))
+}
+
+fn observe(
+    ex: &Execution<'_>,
+    plan: &Plan,
+    s: &Scenario,
+    fraction: u32,
+    iteration: u32,
+    loop_iterations: u32,
+) -> IterationRecord {
+    let mut rois = Vec::new();
+    for (i, roi) in Roi::ALL.iter().enumerate() {
+        if !s.rois.contains(roi) {
+            continue;
+        }
+        let truth = plan.true_pose[i].as_ref().map(|p| pose_of(ex, p));
+        let measured = plan.measured_pose[i].as_ref().map(|p| pose_of(ex, p));
+        let valid = plan.valid[i].map(|v| ex.boolean(v)).unwrap_or(false);
+        rois.push(RoiRecord {
+            roi: *roi,
+            truth: truth.unwrap_or([f64::NAN; 6]),
+            measured: measured.unwrap_or([f64::NAN; 6]),
+            valid,
+        });
+    }
+    IterationRecord {
+        fraction,
+        iteration,
+        rois,
+        forces: plan.forces.iter().map(|f| ex.real(*f)).collect(),
+        loop_iterations,
+        status: plan.status.map(|s| ex.value(s) as i64),
+    }
+}
+
+/// Runs every trial of scenario `s` on `threads` workers (rayon), each with its own
+/// instances of the system, instantiated once and reset (fmi2Reset) between trials. Trials
+/// are handed out one at a time and collected by index, so the result does not depend on the
+/// thread count. `on_trial` is called after each trial (e.g. to advance a progress bar).
+pub fn run_scenario(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+    threads: usize,
+    on_trial: &(dyn Fn() + Sync),
+) -> Result<Vec<TrialRecord>, StepError> {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::Mutex;
+    let threads = threads.clamp(1, s.trials.max(1) as usize);
+    let next = AtomicU32::new(0);
+    let results: Mutex<Vec<Option<TrialRecord>>> = Mutex::new(vec![None; s.trials as usize]);
+    let first_error: Mutex<Option<StepError>> = Mutex::new(None);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    pool.scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|_| {
+                let mut ex = match Execution::new(model) {
+                    Ok(ex) => ex,
+                    Err(e) => {
+                        first_error.lock().unwrap().get_or_insert(e);
+                        return;
+                    }
+                };
+                let mut scratch = Scratch::default();
+                loop {
+                    let trial = next.fetch_add(1, Ordering::Relaxed);
+                    if trial >= s.trials {
+                        break;
+                    }
+                    let record = run_trial(&mut ex, plan, &mut scratch, s, trial);
+                    let failed = !record.ok();
+                    results.lock().unwrap()[trial as usize] = Some(record);
+                    on_trial();
+                    if failed {
+                        // Instances may be in fmi2Error: start the next trial on fresh ones.
+                        scratch.release(&mut ex, plan);
+                        drop(ex);
+                        ex = match Execution::new(model) {
+                            Ok(ex) => ex,
+                            Err(e) => {
+                                first_error.lock().unwrap().get_or_insert(e);
+                                return;
+                            }
+                        };
+                    }
+                }
+                scratch.release(&mut ex, plan);
+            });
+        }
+    });
+    if let Some(e) = first_error.into_inner().unwrap() {
+        return Err(e);
+    }
+    Ok(results
+        .into_inner()
+        .unwrap()
+        .into_iter()
+        .map(|r| r.expect("every trial ran"))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn component_seeds_are_non_negative_and_distinct() {
+        // fmi2Integer seeds must be >= 0 for the couch/X-ray (their seed is cast via u32);
+        // 31 bits guarantee it. Distinct salts give distinct streams (checked on 1000 seeds).
+        for t in 0..1000u64 {
+            let a = component_seed(t, COUCH_SALT);
+            let b = component_seed(t, XRAY_SALT);
+            assert!(a >= 0 && b >= 0);
+            assert_ne!(a, b);
+        }
+    }
+
+    #[test]
+    fn body_offsets_have_the_scenario_covariance() {
+        // Eq. (7-39): sample SD of 20000 draws within 3 % of the requested SD, zero SD gives 0.
+        let sd = [0.0, 0.0, 0.01745, 0.002236, 0.002236, 0.0];
+        let n = 20000;
+        let draws: Vec<[f64; 6]> = (0..n)
+            .flat_map(|t| draw_body_offsets(crate::scenario::trial_seed(7, t), &sd, 1))
+            .collect();
+        for a in 0..6 {
+            let mean = draws.iter().map(|d| d[a]).sum::<f64>() / n as f64;
+            let var = draws.iter().map(|d| (d[a] - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            if sd[a] == 0.0 {
+                assert_eq!(var, 0.0);
+            } else {
+                assert!(
+                    (var.sqrt() / sd[a] - 1.0).abs() < 0.03,
+                    "axis {a}: {}",
+                    var.sqrt()
+                );
+                // Standard error of the mean is sd/sqrt(n) ~ 0.7 % of sd; allow 4 of them.
+                assert!(
+                    mean.abs() < 4.0 * sd[a] / (n as f64).sqrt(),
+                    "axis {a} mean {mean}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn chacha20_stream_matches_rand_chacha_reference() {
+        // rand_chacha 0.3's ChaCha20Rng::from_seed([0; 32]) first u32 outputs are the RFC 7539
+        // section 2.3.2-style zero-key block: 0xade0b876, 0x903df1a0 (RFC 7539 A.1 test vector 1,
+        // first two words of the keystream, little-endian). An independent check that the
+        // generator is ChaCha with 20 rounds, which master.py re-implements.
+        let mut rng = ChaCha20Rng::from_seed([0u8; 32]);
+        assert_eq!(rng.next_u32(), 0xade0_b876);
+        assert_eq!(rng.next_u32(), 0x903d_f1a0);
+    }
+}

@@ -1,0 +1,556 @@
+//! The execution: the loaded system (every FMU of the `.ssd`, its connections resolved to
+//! value references once, at load time) and one worker's instances of it.
+//!
+//! Data flows in two steps. [`SystemModel::load`] reads the `.ssd`, loads each component's
+//! FMU (once: workers share the loaded libraries), runs [`crate::system::check`] on the
+//! wiring, and turns every connection into a [`Link`] from a source slot (a value reference
+//! in a component's output cache) to a destination value reference. Variables the observer
+//! wants to read are added to the same caches with [`SystemModel::probe`]. Then each worker
+//! makes an [`Execution`]: one instance per component. The algorithm drives it through a
+//! few verbs: [`Execution::refresh`] (read a component's cached outputs),
+//! [`Execution::propagate_into`] (set a component's inputs from the caches of their
+//! sources, one `fmi2Set*` call per type), [`Execution::step`], and save/restore of FMU
+//! states for the algebraic loop. Names are looked up only here, before the hot loop.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+use thiserror::Error;
+
+use crate::import::{BaseType, FmiError, Fmu, FmuState, ImportError, Instance, InstanceOptions};
+use crate::system::{self, ParameterValue, SsdError, SystemStructure};
+
+/// What can go wrong while loading the system.
+#[derive(Debug, Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Ssd(#[from] SsdError),
+    #[error("component `{component}`: missing FMU file {}", path.display())]
+    MissingFmu { component: String, path: PathBuf },
+    #[error("component `{component}`: cannot load FMU {}", path.display())]
+    Fmu {
+        component: String,
+        path: PathBuf,
+        source: ImportError,
+    },
+    #[error("{} ({} problem{} in all)", first, count, if *count == 1 { "" } else { "s" })]
+    Wiring { first: String, count: usize },
+    #[error("component `{component}`: {message}")]
+    Unsupported { component: String, message: String },
+    #[error("the system has no component `{0}`, which the master algorithm needs")]
+    MissingComponent(String),
+    #[error("component `{component}`: cannot read {}", path.display())]
+    Io {
+        component: String,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// The FMI type of a linked or probed variable (Enumeration is moved as Integer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Real,
+    Integer,
+    Boolean,
+}
+
+impl Kind {
+    fn of(base: BaseType) -> Option<Kind> {
+        match base {
+            BaseType::Real => Some(Kind::Real),
+            BaseType::Integer | BaseType::Enumeration => Some(Kind::Integer),
+            BaseType::Boolean => Some(Kind::Boolean),
+            BaseType::String => None,
+        }
+    }
+}
+
+/// A place in a component's output cache.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slot {
+    pub component: usize,
+    pub kind: Kind,
+    pub index: usize,
+}
+
+/// One connection, resolved: the value in `from` is set into `to_vr` of component `to`.
+#[derive(Debug, Clone, Copy)]
+pub struct Link {
+    pub from: Slot,
+    pub to: usize,
+    pub to_vr: u32,
+}
+
+/// The value references a component's cache holds, per type.
+#[derive(Debug, Clone, Default)]
+struct Cache<T> {
+    vrs: Vec<u32>,
+    values: Vec<T>,
+}
+
+/// The inputs of a component: destination value references and their source slots.
+#[derive(Debug, Clone, Default)]
+struct Inputs {
+    real_vrs: Vec<u32>,
+    real_src: Vec<(usize, usize)>,
+    int_vrs: Vec<u32>,
+    int_src: Vec<(usize, usize)>,
+    bool_vrs: Vec<u32>,
+    bool_src: Vec<(usize, usize)>,
+}
+
+/// A component of the loaded system.
+#[derive(Debug, Clone)]
+pub struct ComponentModel {
+    pub name: String,
+    pub path: PathBuf,
+    pub fmu: Fmu,
+    /// SHA-256 of the `.fmu` file, lower-case hex.
+    pub sha256: String,
+    pub guid: String,
+    /// Parameter bindings from the `.ssd` (applied at every initialisation).
+    pub ssd_parameters: Vec<(String, ParameterValue)>,
+    real: Vec<u32>,
+    int: Vec<u32>,
+    boolean: Vec<u32>,
+    inputs: Inputs,
+}
+
+/// The system of the `.ssd` with every FMU loaded and every connection resolved.
+#[derive(Debug, Clone)]
+pub struct SystemModel {
+    pub structure: SystemStructure,
+    pub components: Vec<ComponentModel>,
+    pub links: Vec<Link>,
+}
+
+/// A value to set before initialisation (a parameter, or an input's start value).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    Real(f64),
+    Integer(i32),
+    Boolean(bool),
+}
+
+fn sha256_file(path: &Path) -> std::io::Result<String> {
+    let bytes = std::fs::read(path)?;
+    let digest = Sha256::digest(&bytes);
+    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+impl SystemModel {
+    /// Loads the system of `ssd`; `sources` replaces the FMU of named components first
+    /// (e.g. a scenario's couch). Every wiring problem is found; the message names the first.
+    pub fn load(ssd: &Path, sources: &[(String, PathBuf)]) -> Result<SystemModel, LoadError> {
+        let mut structure = SystemStructure::load(ssd)?;
+        for (component, path) in sources {
+            if structure
+                .replace_source(component, path.to_string_lossy().into_owned())
+                .is_none()
+            {
+                return Err(LoadError::MissingComponent(component.clone()));
+            }
+        }
+        Self::from_structure(structure)
+    }
+
+    /// As [`SystemModel::load`], from a structure already read.
+    pub fn from_structure(structure: SystemStructure) -> Result<SystemModel, LoadError> {
+        let mut fmus: HashMap<String, Fmu> = HashMap::new();
+        let mut components = Vec::new();
+        for c in &structure.components {
+            let path = structure.fmu_path(c);
+            if !path.is_file() {
+                return Err(LoadError::MissingFmu {
+                    component: c.name.clone(),
+                    path,
+                });
+            }
+            // One load per file: membranes 1..8 share one library.
+            let fmu = match fmus.get(&path.to_string_lossy().into_owned()) {
+                Some(f) => f.clone(),
+                None => {
+                    let f = Fmu::load(&path).map_err(|source| LoadError::Fmu {
+                        component: c.name.clone(),
+                        path: path.clone(),
+                        source,
+                    })?;
+                    fmus.insert(path.to_string_lossy().into_owned(), f.clone());
+                    f
+                }
+            };
+            let sha256 = sha256_file(&path).map_err(|source| LoadError::Io {
+                component: c.name.clone(),
+                path: path.clone(),
+                source,
+            })?;
+            components.push(ComponentModel {
+                name: c.name.clone(),
+                guid: fmu.model_description().guid.clone(),
+                path,
+                fmu,
+                sha256,
+                ssd_parameters: c
+                    .parameters
+                    .iter()
+                    .map(|p| (p.name.clone(), p.value.clone()))
+                    .collect(),
+                real: Vec::new(),
+                int: Vec::new(),
+                boolean: Vec::new(),
+                inputs: Inputs::default(),
+            });
+        }
+        let descriptions: HashMap<String, modeldesc::ModelDescription> = components
+            .iter()
+            .map(|c| (c.name.clone(), c.fmu.model_description().clone()))
+            .collect();
+        if let Err(errors) = system::check(&structure, &descriptions) {
+            return Err(LoadError::Wiring {
+                first: errors[0].to_string(),
+                count: errors.len(),
+            });
+        }
+        let mut model = SystemModel {
+            structure,
+            components,
+            links: Vec::new(),
+        };
+        let connections = model.structure.connections.clone();
+        for conn in &connections {
+            let (Some(se), Some(ee)) = (&conn.start_element, &conn.end_element) else {
+                return Err(LoadError::Unsupported {
+                    component: conn.start(),
+                    message: "connections to system connectors are not supported by the master"
+                        .into(),
+                });
+            };
+            let from = model.probe(se, &conn.start_connector)?;
+            let to = model.index(ee)?;
+            let var = model.components[to]
+                .fmu
+                .variable(&conn.end_connector)
+                .expect("checked by system::check");
+            let to_vr = var.value_reference;
+            let ins = &mut model.components[to].inputs;
+            let src = (from.component, from.index);
+            match from.kind {
+                Kind::Real => {
+                    ins.real_vrs.push(to_vr);
+                    ins.real_src.push(src)
+                }
+                Kind::Integer => {
+                    ins.int_vrs.push(to_vr);
+                    ins.int_src.push(src)
+                }
+                Kind::Boolean => {
+                    ins.bool_vrs.push(to_vr);
+                    ins.bool_src.push(src)
+                }
+            }
+            model.links.push(Link { from, to, to_vr });
+        }
+        Ok(model)
+    }
+
+    /// The index of the component called `name`.
+    pub fn index(&self, name: &str) -> Result<usize, LoadError> {
+        self.components
+            .iter()
+            .position(|c| c.name == name)
+            .ok_or_else(|| LoadError::MissingComponent(name.to_string()))
+    }
+
+    /// Whether component `name` has a variable `variable`.
+    pub fn has_variable(&self, component: usize, variable: &str) -> bool {
+        self.components[component].fmu.variable(variable).is_some()
+    }
+
+    /// The cache slot of variable `variable` of component `component` (added if new).
+    pub fn probe(&mut self, component: &str, variable: &str) -> Result<Slot, LoadError> {
+        let ci = self.index(component)?;
+        let c = &mut self.components[ci];
+        let var = c
+            .fmu
+            .variable(variable)
+            .ok_or_else(|| LoadError::Unsupported {
+                component: component.to_string(),
+                message: format!("the FMU has no variable `{variable}`"),
+            })?;
+        let kind = Kind::of(BaseType::of(var)).ok_or_else(|| LoadError::Unsupported {
+            component: component.to_string(),
+            message: format!("String variable `{variable}` cannot be moved or observed"),
+        })?;
+        let vr = var.value_reference;
+        let list = match kind {
+            Kind::Real => &mut c.real,
+            Kind::Integer => &mut c.int,
+            Kind::Boolean => &mut c.boolean,
+        };
+        let index = match list.iter().position(|&v| v == vr) {
+            Some(i) => i,
+            None => {
+                list.push(vr);
+                list.len() - 1
+            }
+        };
+        Ok(Slot {
+            component: ci,
+            kind,
+            index,
+        })
+    }
+
+    /// The components that feed `component` and that it feeds (by the connections).
+    pub fn neighbours(&self, component: usize) -> (Vec<usize>, Vec<usize>) {
+        let mut feeds_it = Vec::new();
+        let mut fed_by_it = Vec::new();
+        for l in &self.links {
+            if l.to == component && !feeds_it.contains(&l.from.component) {
+                feeds_it.push(l.from.component);
+            }
+            if l.from.component == component && !fed_by_it.contains(&l.to) {
+                fed_by_it.push(l.to);
+            }
+        }
+        (feeds_it, fed_by_it)
+    }
+}
+
+/// One live instance with its caches.
+struct Live {
+    instance: Instance,
+    real: Cache<f64>,
+    int: Cache<i32>,
+    boolean: Cache<bool>,
+}
+
+/// One worker's instances of the system, instantiated once and reset between trials.
+pub struct Execution<'m> {
+    pub model: &'m SystemModel,
+    live: Vec<Live>,
+    buf_real: Vec<f64>,
+    buf_int: Vec<i32>,
+    buf_bool: Vec<bool>,
+}
+
+/// A failed FMI call, naming the component.
+#[derive(Debug, Error)]
+#[error("component `{component}`")]
+pub struct StepError {
+    pub component: String,
+    #[source]
+    pub source: FmiError,
+}
+
+impl<'m> Execution<'m> {
+    /// Instantiates every component (instance name = component name).
+    pub fn new(model: &'m SystemModel) -> Result<Execution<'m>, StepError> {
+        let mut live = Vec::with_capacity(model.components.len());
+        for c in &model.components {
+            let instance = c
+                .fmu
+                .instantiate(&c.name, InstanceOptions::default())
+                .map_err(|source| StepError {
+                    component: c.name.clone(),
+                    source,
+                })?;
+            live.push(Live {
+                instance,
+                real: Cache {
+                    vrs: c.real.clone(),
+                    values: vec![0.0; c.real.len()],
+                },
+                int: Cache {
+                    vrs: c.int.clone(),
+                    values: vec![0; c.int.len()],
+                },
+                boolean: Cache {
+                    vrs: c.boolean.clone(),
+                    values: vec![false; c.boolean.len()],
+                },
+            });
+        }
+        Ok(Execution {
+            model,
+            live,
+            buf_real: Vec::new(),
+            buf_int: Vec::new(),
+            buf_bool: Vec::new(),
+        })
+    }
+
+    fn err(&self, c: usize) -> impl Fn(FmiError) -> StepError + '_ {
+        move |source| StepError {
+            component: self.model.components[c].name.clone(),
+            source,
+        }
+    }
+
+    /// The instance of component `c` (for by-name access outside the hot loop).
+    pub fn instance(&mut self, c: usize) -> &mut Instance {
+        &mut self.live[c].instance
+    }
+
+    /// Initialises component `c`: setup (start 0, no stop time), enter initialisation, the
+    /// `.ssd`'s bindings, then `values` (by name), exit initialisation; then reads its cache.
+    /// A component that has run before is reset first.
+    pub fn initialise(&mut self, c: usize, values: &[(String, Value)]) -> Result<(), StepError> {
+        let model = self.model;
+        let comp = &model.components[c];
+        let e = |source| StepError {
+            component: comp.name.clone(),
+            source,
+        };
+        let inst = &mut self.live[c].instance;
+        if inst.mode() != crate::import::Mode::Instantiated {
+            inst.reset().map_err(e)?;
+        }
+        inst.setup_experiment(None, 0.0, None).map_err(e)?;
+        inst.enter_initialization_mode().map_err(e)?;
+        for (name, value) in &comp.ssd_parameters {
+            match value {
+                ParameterValue::Real { value, .. } => inst.set_real(name, *value),
+                ParameterValue::Integer(v) => inst.set_integer(name, *v as i32),
+                ParameterValue::Boolean(v) => inst.set_boolean(name, *v),
+                ParameterValue::String(v) => inst.set_string(name, v),
+            }
+            .map_err(e)?;
+        }
+        for (name, value) in values {
+            match value {
+                Value::Real(v) => inst.set_real(name, *v),
+                Value::Integer(v) => inst.set_integer(name, *v),
+                Value::Boolean(v) => inst.set_boolean(name, *v),
+            }
+            .map_err(e)?;
+        }
+        inst.exit_initialization_mode().map_err(e)?;
+        self.refresh(c)
+    }
+
+    /// Reads component `c`'s cached outputs (one `fmi2Get*` call per type).
+    pub fn refresh(&mut self, c: usize) -> Result<(), StepError> {
+        let l = &mut self.live[c];
+        let r = (|| {
+            if !l.real.vrs.is_empty() {
+                l.instance.get_real_vr(&l.real.vrs, &mut l.real.values)?;
+            }
+            if !l.int.vrs.is_empty() {
+                l.instance.get_integer_vr(&l.int.vrs, &mut l.int.values)?;
+            }
+            if !l.boolean.vrs.is_empty() {
+                l.instance
+                    .get_boolean_vr(&l.boolean.vrs, &mut l.boolean.values)?;
+            }
+            Ok(())
+        })();
+        r.map_err(self.err(c))
+    }
+
+    /// Sets component `c`'s connected inputs from the caches of their sources.
+    pub fn propagate_into(&mut self, c: usize) -> Result<(), StepError> {
+        let ins = &self.model.components[c].inputs;
+        self.buf_real.clear();
+        for &(s, i) in &ins.real_src {
+            self.buf_real.push(self.live[s].real.values[i]);
+        }
+        self.buf_int.clear();
+        for &(s, i) in &ins.int_src {
+            self.buf_int.push(self.live[s].int.values[i]);
+        }
+        self.buf_bool.clear();
+        for &(s, i) in &ins.bool_src {
+            self.buf_bool.push(self.live[s].boolean.values[i]);
+        }
+        let inst = &mut self.live[c].instance;
+        let r = (|| {
+            if !ins.real_vrs.is_empty() {
+                inst.set_real_vr(&ins.real_vrs, &self.buf_real)?;
+            }
+            if !ins.int_vrs.is_empty() {
+                inst.set_integer_vr(&ins.int_vrs, &self.buf_int)?;
+            }
+            if !ins.bool_vrs.is_empty() {
+                inst.set_boolean_vr(&ins.bool_vrs, &self.buf_bool)?;
+            }
+            Ok(())
+        })();
+        r.map_err(self.err(c))
+    }
+
+    /// `fmi2DoStep(t, h)` on component `c`, then reads its cache. Time is given as an integer
+    /// step count `k` of step `h`, so that `t = k * h` carries no accumulated rounding.
+    pub fn step(&mut self, c: usize, k: u64, h: f64) -> Result<(), StepError> {
+        let t = k as f64 * h;
+        let status = self.live[c].instance.do_step(t, h).map_err(self.err(c))?;
+        if status != crate::import::Status::Ok && status != crate::import::Status::Warning {
+            return Err(StepError {
+                component: self.model.components[c].name.clone(),
+                source: FmiError::Call {
+                    function: "fmi2DoStep",
+                    status,
+                    instance: self.model.components[c].name.clone(),
+                    last_message: self.live[c].instance.last_log_message(),
+                },
+            });
+        }
+        self.refresh(c)
+    }
+
+    /// `fmi2GetFMUstate` of component `c`, reusing `slot` when given (fmi2GetFMUstate with a
+    /// non-NULL state updates it in place).
+    pub fn save(&mut self, c: usize, slot: &mut Option<FmuState>) -> Result<(), StepError> {
+        let inst = &mut self.live[c].instance;
+        let r = match slot {
+            Some(s) => inst.update_fmu_state(s),
+            None => inst.get_fmu_state().map(|s| *slot = Some(s)),
+        };
+        r.map_err(self.err(c))
+    }
+
+    /// `fmi2SetFMUstate` of component `c`.
+    pub fn restore(&mut self, c: usize, state: &FmuState) -> Result<(), StepError> {
+        self.live[c]
+            .instance
+            .set_fmu_state(state)
+            .map_err(self.err(c))
+    }
+
+    /// Frees a saved state.
+    pub fn free(&mut self, c: usize, state: FmuState) -> Result<(), StepError> {
+        self.live[c]
+            .instance
+            .free_fmu_state(state)
+            .map_err(self.err(c))
+    }
+
+    /// The cached value of a Real slot.
+    pub fn real(&self, s: Slot) -> f64 {
+        debug_assert_eq!(s.kind, Kind::Real);
+        self.live[s.component].real.values[s.index]
+    }
+
+    /// The cached value of an Integer slot.
+    pub fn integer(&self, s: Slot) -> i32 {
+        debug_assert_eq!(s.kind, Kind::Integer);
+        self.live[s.component].int.values[s.index]
+    }
+
+    /// The cached value of a Boolean slot.
+    pub fn boolean(&self, s: Slot) -> bool {
+        debug_assert_eq!(s.kind, Kind::Boolean);
+        self.live[s.component].boolean.values[s.index]
+    }
+
+    /// A slot's value as f64 (Booleans as 0/1), for records.
+    pub fn value(&self, s: Slot) -> f64 {
+        match s.kind {
+            Kind::Real => self.real(s),
+            Kind::Integer => self.integer(s) as f64,
+            Kind::Boolean => self.boolean(s) as u8 as f64,
+        }
+    }
+}

@@ -1,0 +1,241 @@
+//! The observer: what the master records of each trial, and the error measures of thesis
+//! Section 7-5-2 computed from it.
+//!
+//! A [`TrialRecord`] holds, per correction iteration, each aligned ROI's true pose (the
+//! anatomy's output: the ROI's deviation from its planned pose) and measured pose (the
+//! X-ray's output), the clamping forces, the loop iterations used and the controller's
+//! status. The alignment error of a ROI is its true pose: the 3D rotational error is the
+//! norm of the rotation components, the 3D translational error that of the translation
+//! components (Appendix B-3, Eq. B-1), the 1D errors are the components themselves.
+
+use crate::scenario::{Roi, Scenario};
+
+/// One ROI in one iteration. Poses `[rx, ry, rz, tx, ty, tz]` in rad and m.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoiRecord {
+    pub roi: Roi,
+    pub truth: [f64; 6],
+    pub measured: [f64; 6],
+    pub valid: bool,
+}
+
+/// The norm of three components.
+pub fn norm3(v: &[f64]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+impl RoiRecord {
+    /// 3D rotational alignment error, rad (Eq. B-1 on the rotation components).
+    pub fn rotation_error(&self) -> f64 {
+        norm3(&self.truth[0..3])
+    }
+
+    /// 3D translational alignment error, m (Eq. B-1 on the translation components).
+    pub fn translation_error(&self) -> f64 {
+        norm3(&self.truth[3..6])
+    }
+
+    /// Whether the measured pose is within the scenario's tolerances (the `aligned` stop
+    /// rule: it sees only what the X-ray shows).
+    pub fn measured_within(&self, s: &Scenario) -> bool {
+        self.valid
+            && norm3(&self.measured[0..3]) <= s.rotation_tolerance
+            && norm3(&self.measured[3..6]) <= s.translation_tolerance
+    }
+
+    /// Whether the true pose is within the tolerances (the success share of Fig. 7-3).
+    pub fn within(&self, s: &Scenario) -> bool {
+        self.rotation_error() <= s.rotation_tolerance
+            && self.translation_error() <= s.translation_tolerance
+    }
+}
+
+/// One correction iteration of a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationRecord {
+    pub fraction: u32,
+    pub iteration: u32,
+    pub rois: Vec<RoiRecord>,
+    /// Force of each membrane (loop member), N, after the step.
+    pub forces: Vec<f64>,
+    /// Tries the algebraic loop needed in this step.
+    pub loop_iterations: u32,
+    /// The controller's `status` output, if it has one.
+    pub status: Option<i64>,
+}
+
+impl IterationRecord {
+    /// Mean clamping force of the membranes, N (Fig. 7-8's clamping force).
+    pub fn mean_force(&self) -> f64 {
+        if self.forces.is_empty() {
+            return f64::NAN;
+        }
+        self.forces.iter().sum::<f64>() / self.forces.len() as f64
+    }
+}
+
+/// How a trial ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrialOutcome {
+    Ok,
+    /// An FMU call failed or the loop did not converge; the thesis discards such trials
+    /// (Sec. 7-5-1, 2c). The iterations before the failure are kept.
+    Failed(String),
+}
+
+/// Everything recorded of one trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialRecord {
+    pub trial: u32,
+    pub seed: u64,
+    /// Body offset of each fraction (rad, m).
+    pub body_offsets: Vec<[f64; 6]>,
+    pub iterations: Vec<IterationRecord>,
+    pub outcome: TrialOutcome,
+}
+
+impl TrialRecord {
+    pub fn ok(&self) -> bool {
+        self.outcome == TrialOutcome::Ok
+    }
+
+    /// The record of iteration `i` of the last fraction, carrying the last one forward when
+    /// the `aligned` stop rule ended the trial earlier (the patient stays where it was).
+    pub fn at(&self, fraction: u32, i: u32) -> Option<&IterationRecord> {
+        let of_fraction: Vec<&IterationRecord> = self
+            .iterations
+            .iter()
+            .filter(|r| r.fraction == fraction)
+            .collect();
+        of_fraction
+            .iter()
+            .find(|r| r.iteration == i)
+            .or_else(|| of_fraction.last())
+            .copied()
+    }
+}
+
+/// Percentile `p` (0..=100) of `v` by linear interpolation between order statistics
+/// (numpy's default, "linear" method).
+pub fn percentile(v: &[f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let h = (s.len() - 1) as f64 * p / 100.0;
+    let lo = h.floor() as usize;
+    let hi = h.ceil() as usize;
+    s[lo] + (h - lo as f64) * (s[hi] - s[lo])
+}
+
+/// Root mean square.
+pub fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The statistics of one iteration over all successful trials (Fig. 7-3, Table 7-2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationSummary {
+    pub fraction: u32,
+    pub iteration: u32,
+    pub trials: usize,
+    /// Of the 3D rotational errors (deg) of every trial and ROI: median, RMS, 95th percentile.
+    pub rotation_median_deg: f64,
+    pub rotation_rms_deg: f64,
+    pub rotation_p95_deg: f64,
+    pub translation_median_mm: f64,
+    pub translation_rms_mm: f64,
+    pub translation_p95_mm: f64,
+    /// 1D RMS per axis (LR, CC, AP) of rotations (deg) and translations (mm), Table 7-2.
+    pub rotation_rms_1d_deg: [f64; 3],
+    pub translation_rms_1d_mm: [f64; 3],
+    /// Share of trials in which every ROI meets both tolerances.
+    pub success_share: f64,
+    /// Mean over trials of the mean membrane force, N (Fig. 7-8).
+    pub mean_force_n: f64,
+    pub mean_loop_iterations: f64,
+    pub max_loop_iterations: u32,
+}
+
+/// Summaries per (fraction, iteration) of the successful trials.
+pub fn summarise(s: &Scenario, trials: &[TrialRecord]) -> Vec<IterationSummary> {
+    let ok: Vec<&TrialRecord> = trials.iter().filter(|t| t.ok()).collect();
+    let mut out = Vec::new();
+    for fraction in 0..s.fractions {
+        for i in 0..s.iterations {
+            let recs: Vec<&IterationRecord> = ok.iter().filter_map(|t| t.at(fraction, i)).collect();
+            let mut rot = Vec::new();
+            let mut tra = Vec::new();
+            let mut r1 = [Vec::new(), Vec::new(), Vec::new()];
+            let mut t1 = [Vec::new(), Vec::new(), Vec::new()];
+            let mut success = 0usize;
+            for r in &recs {
+                for roi in &r.rois {
+                    rot.push(roi.rotation_error().to_degrees());
+                    tra.push(roi.translation_error() * 1e3);
+                    for a in 0..3 {
+                        r1[a].push(roi.truth[a].to_degrees());
+                        t1[a].push(roi.truth[3 + a] * 1e3);
+                    }
+                }
+                if r.rois.iter().all(|roi| roi.within(s)) {
+                    success += 1;
+                }
+            }
+            let n = recs.len();
+            out.push(IterationSummary {
+                fraction,
+                iteration: i,
+                trials: n,
+                rotation_median_deg: percentile(&rot, 50.0),
+                rotation_rms_deg: rms(&rot),
+                rotation_p95_deg: percentile(&rot, 95.0),
+                translation_median_mm: percentile(&tra, 50.0),
+                translation_rms_mm: rms(&tra),
+                translation_p95_mm: percentile(&tra, 95.0),
+                rotation_rms_1d_deg: [rms(&r1[0]), rms(&r1[1]), rms(&r1[2])],
+                translation_rms_1d_mm: [rms(&t1[0]), rms(&t1[1]), rms(&t1[2])],
+                success_share: if n == 0 {
+                    f64::NAN
+                } else {
+                    success as f64 / n as f64
+                },
+                mean_force_n: if n == 0 {
+                    f64::NAN
+                } else {
+                    recs.iter().map(|r| r.mean_force()).sum::<f64>() / n as f64
+                },
+                mean_loop_iterations: if n == 0 {
+                    f64::NAN
+                } else {
+                    recs.iter().map(|r| r.loop_iterations as f64).sum::<f64>() / n as f64
+                },
+                max_loop_iterations: recs.iter().map(|r| r.loop_iterations).max().unwrap_or(0),
+            });
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentile_matches_numpy_linear() {
+        // numpy.percentile([1, 2, 3, 4], 95) = 3.85 (linear: 3 + 0.85 * (4 - 3)); median 2.5.
+        assert!((percentile(&[4.0, 1.0, 3.0, 2.0], 95.0) - 3.85).abs() < 1e-12);
+        assert_eq!(percentile(&[4.0, 1.0, 3.0, 2.0], 50.0), 2.5);
+    }
+
+    #[test]
+    fn rms_and_norm_by_hand() {
+        // sqrt((9 + 16) / 2) and the 3-4-0 triangle.
+        assert!((rms(&[3.0, 4.0]) - (12.5f64).sqrt()).abs() < 1e-15);
+        assert_eq!(norm3(&[3.0, 4.0, 0.0]), 5.0);
+    }
+}
