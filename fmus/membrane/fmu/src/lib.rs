@@ -14,9 +14,16 @@
 //!   anatomy-membrane loop and roll back with FMU states;
 //! * `fmi2DoStep`: the only place the air charge changes: the relief valve vents what it held
 //!   back at the step's inputs, then the leak loses `leak_rate * h`.
+//!
+//! Cost: the library's [`Actuator`] pre-tabulates eta(u) when it is built (65 free-inflation
+//! solves), so it is built once, at initialization, and kept (rebuilt only when the tunable
+//! `leak_rate` changes, or after an FMU state was deserialized); a read then costs one (u, x)
+//! evaluation plus the Section 5-7-4 gap estimate. The tables are a resource, not state: a
+//! serialized FMU state names them by file and fingerprint and re-attaches them on restore
+//! (see [`Core`]).
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, Weak};
 
 use fmu_runtime::{ModelError, ModelInfo};
 use membrane::params::TABLE_5_7_TUBE_VOLUME;
@@ -42,6 +49,8 @@ pub const DEFAULT_RELIEF_PRESSURE: f64 = 15e3;
 const BOTH: &[&str] = &["piston", "compression"];
 /// The outputs of free inflation depend on the piston only.
 const PISTON: &[&str] = &["piston"];
+/// The echo of the compression input depends on it alone.
+const COMPRESSION: &[&str] = &["compression"];
 
 fmu_runtime::variables! {
     /// The variables of the membrane FMU (SI units; display units for people).
@@ -109,6 +118,11 @@ fmu_runtime::variables! {
         limit_deflection: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
         /// Gauge pressure at the limit point of free inflation of the chosen model (Section 5-5-4).
         limit_pressure: f64 = 0.0 => calculated_parameter().unit("Pa").display("kPa"),
+
+        // Declared last so that the value references of the variables above stay as they were.
+        /// The compression input x at which force and stiffness were evaluated (an echo): the
+        /// linearised spring is F(x') = force + stiffness (x' - evaluated_compression).
+        evaluated_compression: f64 = 0.0 => output().unit("m").display("mm").depends_on(COMPRESSION),
     }
 }
 
@@ -120,39 +134,112 @@ pub struct MembraneFmu {
     core: Option<Core>,
 }
 
-/// The initialized actuator: its parameters, the tables of its model and its air charge.
-/// The tables are shared between an instance and its saved FMU states (`Arc`) and are part of
-/// a serialized state, so that a state restores anywhere.
+/// The initialized actuator: its parameters, the tables of its model, its air charge, and the
+/// library's [`Actuator`] built from them.
+///
+/// Serialized (fmi2SerializeFMUstate) are the parameters, the air bookkeeping and a
+/// [`TableRef`] naming the tables; the actuator and the tables themselves are derived data and
+/// skipped. On deserialization the tables are re-attached by fingerprint from any instance of
+/// this FMU in the process that has them loaded, else read again from a resource folder whose
+/// file has that fingerprint; the actuator is rebuilt at the first use. Both are deterministic
+/// functions of what was serialized, so a restored state continues bit-identically.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Core {
     params: ActuatorParams,
-    #[serde(with = "shared_tables")]
-    tables: Option<Arc<MechanicsTables>>,
+    /// The tables of a physical model (`None`: geometric model).
+    tables: Option<TableRef>,
     /// Air charge [m^3 at P_atm]; V_atm at initialization (Eq. 5-12).
     gas: f64,
     /// Air vented by the relief valve so far [m^3 at P_atm].
     vented: f64,
     /// Air lost by the leak so far [m^3 at P_atm].
     leaked: f64,
+    /// The library's actuator for `params` and the tables, built once (`None` only after
+    /// deserialization, until the first use).
+    #[serde(skip)]
+    actuator: Option<Actuator>,
 }
 
-/// Serde for `Option<Arc<MechanicsTables>>` without serde's `rc` feature.
-mod shared_tables {
+/// The precomputed tables a physical model uses, by reference: what a serialized state needs
+/// to find the same tables again. The tables (about 120 kB) are shared between an instance and
+/// its FMU states (`Arc`) and are not serialized.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(from = "TableKey", into = "TableKey")]
+struct TableRef {
+    key: TableKey,
+    /// `None` only after deserialization when no live instance had these tables.
+    data: Option<Arc<MechanicsTables>>,
+}
+
+/// The serialized identity of a table file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct TableKey {
+    /// The `model` parameter the tables serve (1 no-slip, 2 frictionless).
+    model: i32,
+    /// File name inside `resources/`.
+    file: String,
+    /// FNV-1a (64 bit) of the file's bytes.
+    fingerprint: u64,
+}
+
+impl From<TableKey> for TableRef {
+    /// Deserialization: attach the tables if an instance in this process has them loaded.
+    fn from(key: TableKey) -> Self {
+        let data = loaded::find(key.fingerprint);
+        TableRef { key, data }
+    }
+}
+
+impl From<TableRef> for TableKey {
+    fn from(t: TableRef) -> Self {
+        t.key
+    }
+}
+
+/// Process-wide bookkeeping that lets a deserialized FMU state find its tables again: the
+/// tables any instance currently holds (weakly: they are freed with the last instance and
+/// state that uses them) and every resource folder an instance was given at fmi2Instantiate.
+/// A cache of resources only; no simulation state lives here.
+mod loaded {
     use super::*;
-    use serde::{Deserializer, Serializer};
 
-    pub fn serialize<S: Serializer>(
-        t: &Option<Arc<MechanicsTables>>,
-        s: S,
-    ) -> Result<S::Ok, S::Error> {
-        t.as_deref().serialize(s)
+    static TABLES: Mutex<Vec<(u64, Weak<MechanicsTables>)>> = Mutex::new(Vec::new());
+    static FOLDERS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+    /// Live tables with this fingerprint, if any.
+    pub fn find(fingerprint: u64) -> Option<Arc<MechanicsTables>> {
+        let list = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        list.iter()
+            .filter(|(f, _)| *f == fingerprint)
+            .find_map(|(_, w)| w.upgrade())
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(
-        d: D,
-    ) -> Result<Option<Arc<MechanicsTables>>, D::Error> {
-        Ok(Option::<MechanicsTables>::deserialize(d)?.map(Arc::new))
+    /// Remembers loaded tables (and forgets freed ones).
+    pub fn register(fingerprint: u64, tables: &Arc<MechanicsTables>) {
+        let mut list = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        list.retain(|(_, w)| w.strong_count() > 0);
+        list.push((fingerprint, Arc::downgrade(tables)));
     }
+
+    /// Remembers a resource folder an instance was given.
+    pub fn remember_folder(dir: &Path) {
+        let mut list = FOLDERS.lock().unwrap_or_else(|e| e.into_inner());
+        if !list.iter().any(|d| d == dir) {
+            list.push(dir.to_path_buf());
+        }
+    }
+
+    /// The resource folders instances of this process were given, oldest first.
+    pub fn folders() -> Vec<PathBuf> {
+        FOLDERS.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+/// FNV-1a, 64 bit: a fingerprint of a table file (not a security hash; it tells files apart).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// Everything one evaluation at (u, x) gives the outputs.
@@ -241,6 +328,7 @@ impl MembraneVars {
         self.estimated_gap = e.estimated_gap;
         self.relief_valve_open = s.relief_open;
         self.air_charge = gas;
+        self.evaluated_compression = s.compression;
     }
 }
 
@@ -300,13 +388,14 @@ fn contact_of(model: i32) -> Result<Option<(Contact, &'static str)>, ModelError>
 
 /// Reads the precomputed tables for `model` from the FMU's resource folder. Missing tables
 /// refuse initialization: solving the physical model directly would take seconds per
-/// instance, and a silent switch to another model would change the results.
+/// instance, and a silent switch to another model would change the results. Tables another
+/// instance has already loaded from an identical file are shared instead of parsed again.
 fn load_tables(
     resources: Option<&Path>,
     model: i32,
     contact: Contact,
     file: &str,
-) -> Result<Arc<MechanicsTables>, ModelError> {
+) -> Result<TableRef, ModelError> {
     let advice = "repackage the FMU with fmu-pack (it writes the tables into resources/), \
                   or set model = 0 (geometric), which needs no tables";
     let dir = resources.ok_or_else(|| {
@@ -316,12 +405,22 @@ fn load_tables(
         ))
     })?;
     let path = dir.join(file);
-    let tables = table_file::load(&path).map_err(|e| {
+    let refuse = |e: &dyn std::fmt::Display| {
         ModelError::Error(format!(
             "parameter model = {model} needs the table file {}: {e}; {advice}",
             path.display()
         ))
-    })?;
+    };
+    let bytes = std::fs::read(&path).map_err(|e| refuse(&e))?;
+    let fingerprint = fnv1a(&bytes);
+    let tables = match loaded::find(fingerprint) {
+        Some(t) => t,
+        None => {
+            let t = Arc::new(table_file::read_tables(&bytes[..]).map_err(|e| refuse(&e))?);
+            loaded::register(fingerprint, &t);
+            t
+        }
+    };
     if tables.contact.contact != contact {
         return Err(ModelError::Error(format!(
             "{}: holds {:?} contact tables, model = {model} needs {contact:?}; {advice}",
@@ -329,67 +428,137 @@ fn load_tables(
             tables.contact.contact
         )));
     }
-    Ok(Arc::new(tables))
+    Ok(TableRef {
+        key: TableKey {
+            model,
+            file: file.to_owned(),
+            fingerprint,
+        },
+        data: Some(tables),
+    })
+}
+
+impl TableRef {
+    /// The tables, re-attached after deserialization if need be: from an instance of this
+    /// process that holds them, else from the first resource folder (the state's own, then
+    /// those of this process' instances) whose file has the recorded fingerprint.
+    fn attach(&mut self, resources: Option<&Path>) -> Result<Arc<MechanicsTables>, ModelError> {
+        if let Some(t) = &self.data {
+            return Ok(t.clone());
+        }
+        let k = &self.key;
+        let mut folders: Vec<PathBuf> = resources.map(Path::to_path_buf).into_iter().collect();
+        folders.extend(loaded::folders());
+        let found = loaded::find(k.fingerprint).or_else(|| {
+            folders.iter().find_map(|dir| {
+                let bytes = std::fs::read(dir.join(&k.file)).ok()?;
+                if fnv1a(&bytes) != k.fingerprint {
+                    return None;
+                }
+                let t = Arc::new(table_file::read_tables(&bytes[..]).ok()?);
+                loaded::register(k.fingerprint, &t);
+                Some(t)
+            })
+        });
+        let t = found.ok_or_else(|| {
+            let looked: Vec<String> = folders.iter().map(|d| d.display().to_string()).collect();
+            ModelError::Error(format!(
+                "the FMU state uses the tables resources/{} (model = {}, fingerprint {:016x}), \
+                 which no instance in this process holds and no resource folder has (looked in \
+                 [{}]); restore the state into an instance of the same Membrane.fmu",
+                k.file,
+                k.model,
+                k.fingerprint,
+                looked.join(", ")
+            ))
+        })?;
+        self.data = Some(t.clone());
+        Ok(t)
+    }
 }
 
 impl Core {
-    fn actuator(&self) -> Result<Actuator, ModelError> {
-        let built = match &self.tables {
-            None => Actuator::geometric(self.params.clone()),
-            Some(t) => Actuator::physical(self.params.clone(), t.clone()),
+    /// The library's actuator for `params` (built once: see [`Core::ready`]).
+    fn build(
+        params: &ActuatorParams,
+        tables: Option<Arc<MechanicsTables>>,
+    ) -> Result<Actuator, ModelError> {
+        let built = match tables {
+            None => Actuator::geometric(params.clone()),
+            Some(t) => Actuator::physical(params.clone(), t),
         };
         built.map_err(|e| ModelError::Error(format!("parameters: {e}")))
     }
 
-    /// The state at input u and compression x with the current air charge; every refusal of
-    /// the physics (beyond the limit point, x beyond delta(u), outside the tables) and every
-    /// non-finite result is a Discard naming the inputs.
-    fn evaluate(&self, u: f64, x: f64) -> Result<Evaluation, ModelError> {
-        let act = self.actuator()?;
-        let state = act
-            .state_with_gas(u, x, self.gas)
-            .map_err(|e| input_error(u, x, e))?;
-        // What a controller would estimate from u and this pressure (Section 5-7-4).
-        let estimated_gap = act
-            .estimate_gap(u, state.pressure)
-            .map_err(|e| input_error(u, x, e))?;
-        let s = &state;
-        let finite = [
-            s.pressure,
-            s.force,
-            s.stiffness,
-            s.free_deflection,
-            s.contact_radius,
-            s.membrane_volume,
-            s.gap,
-            s.gas_volume,
-            estimated_gap,
-        ]
-        .iter()
-        .all(|v| v.is_finite())
-            && !s.sphere_radius.is_nan();
-        if !finite {
-            return Err(input_error(
-                u,
-                x,
-                MembraneError::Integration {
-                    what: "actuator state",
-                    detail: format!("non-finite result {state:?}"),
-                },
-            ));
+    /// Builds the actuator if it is missing (after deserialization).
+    fn ready(&mut self, resources: Option<&Path>) -> Result<(), ModelError> {
+        if self.actuator.is_none() {
+            let tables = match &mut self.tables {
+                None => None,
+                Some(t) => Some(t.attach(resources)?),
+            };
+            self.actuator = Some(Self::build(&self.params, tables)?);
         }
-        Ok(Evaluation {
-            state,
-            estimated_gap,
-        })
+        Ok(())
+    }
+
+    /// The actuator; [`Core::ready`] has built it.
+    fn act(&self) -> &Actuator {
+        self.actuator.as_ref().expect("built by Core::ready")
     }
 }
 
+/// The state at input u and compression x with air charge `gas`; every refusal of the physics
+/// (beyond the limit point, x beyond delta(u), outside the tables) and every non-finite result
+/// is a Discard naming the inputs.
+fn evaluate(act: &Actuator, u: f64, x: f64, gas: f64) -> Result<Evaluation, ModelError> {
+    let state = act
+        .state_with_gas(u, x, gas)
+        .map_err(|e| input_error(u, x, e))?;
+    // What a controller would estimate from u and this pressure (Section 5-7-4).
+    let estimated_gap = act
+        .estimate_gap(u, state.pressure)
+        .map_err(|e| input_error(u, x, e))?;
+    let s = &state;
+    let finite = [
+        s.pressure,
+        s.force,
+        s.stiffness,
+        s.free_deflection,
+        s.contact_radius,
+        s.membrane_volume,
+        s.gap,
+        s.gas_volume,
+        estimated_gap,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+        && !s.sphere_radius.is_nan();
+    if !finite {
+        return Err(input_error(
+            u,
+            x,
+            MembraneError::Integration {
+                what: "actuator state",
+                detail: format!("non-finite result {state:?}"),
+            },
+        ));
+    }
+    Ok(Evaluation {
+        state,
+        estimated_gap,
+    })
+}
+
 impl MembraneFmu {
-    fn core(&self) -> Result<&Core, ModelError> {
-        self.core
-            .as_ref()
-            .ok_or_else(|| ModelError::Error("membrane: used before initialization".into()))
+    /// The initialized core with its actuator built.
+    fn ready(&mut self) -> Result<&mut Core, ModelError> {
+        let core = self
+            .core
+            .as_mut()
+            .ok_or_else(|| ModelError::Error("membrane: used before initialization".into()))?;
+        core.ready(self.resources.as_deref())?;
+        Ok(core)
     }
 }
 
@@ -408,6 +577,10 @@ impl fmu_runtime::Model for MembraneFmu {
     };
 
     fn new(_vars: &MembraneVars, resources: Option<&Path>) -> Result<Self, ModelError> {
+        if let Some(dir) = resources {
+            // A place where a deserialized FMU state may find its tables again.
+            loaded::remember_folder(dir);
+        }
         Ok(MembraneFmu {
             resources: resources.map(Path::to_path_buf),
             core: None,
@@ -425,64 +598,93 @@ impl fmu_runtime::Model for MembraneFmu {
                 file,
             )?),
         };
-        let core = Core {
-            gas: params.atmospheric_volume(),
-            params,
-            tables,
-            vented: 0.0,
-            leaked: 0.0,
-        };
-        let act = core.actuator()?;
-        let (limit_deflection, limit_pressure) = act.limit_point();
-        let e = core.evaluate(vars.piston, vars.compression).map_err(|e| {
+        let actuator = Core::build(&params, tables.as_ref().and_then(|t| t.data.clone()))?;
+        let gas = params.atmospheric_volume();
+        let (limit_deflection, limit_pressure) = actuator.limit_point();
+        let e = evaluate(&actuator, vars.piston, vars.compression, gas).map_err(|e| {
             // Initialization cannot be completed at these start inputs.
             ModelError::Error(format!("initialization: {e}"))
         })?;
-        vars.radius = core.params.radius;
-        vars.piston_volume = core.params.piston_volume;
+        vars.radius = params.radius;
+        vars.piston_volume = params.piston_volume;
         vars.limit_deflection = limit_deflection;
         vars.limit_pressure = limit_pressure;
-        vars.set_outputs(&e, core.gas);
-        self.core = Some(core);
+        vars.set_outputs(&e, gas);
+        self.core = Some(Core {
+            params,
+            tables,
+            gas,
+            vented: 0.0,
+            leaked: 0.0,
+            actuator: Some(actuator),
+        });
         Ok(())
     }
 
     fn update_outputs(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
-        let core = self.core()?;
-        let e = core.evaluate(vars.piston, vars.compression)?;
+        let core = self.ready()?;
+        let e = evaluate(core.act(), vars.piston, vars.compression, core.gas)?;
         vars.set_outputs(&e, core.gas);
         Ok(())
     }
 
     fn do_step(&mut self, _t: f64, h: f64, vars: &mut MembraneVars) -> Result<(), ModelError> {
         let (u, x) = (vars.piston, vars.compression);
-        let mut next = self.core()?.clone();
-        let now = next.evaluate(u, x)?;
+        let core = self.ready()?;
+        // Nothing in `core` changes until the step has succeeded (a discard changes nothing).
+        let now = evaluate(core.act(), u, x, core.gas)?;
+        let (mut gas, mut vented) = (core.gas, core.vented);
         // Relief valve (Section 5-4-4): the air above the charge that holds the opening
         // pressure at this plate position is vented.
         if now.state.relief_open {
-            next.vented += next.gas - now.state.gas_volume;
-            next.gas = now.state.gas_volume;
+            vented += gas - now.state.gas_volume;
+            gas = now.state.gas_volume;
         }
-        // Leak over the step, through the library's bookkeeping (leak_rate is tunable).
-        next.params.leak_rate = leak_mass_rate(vars.leak_rate);
-        let mut pa = PneumaticActuator {
-            actuator: next.actuator()?,
-            gas_volume: next.gas,
-            vented: next.vented,
-            leaked: next.leaked,
+        // Leak over the step, through the library's bookkeeping. leak_rate is tunable: a new
+        // value needs an actuator built with it (kept only if the step succeeds).
+        let rate = leak_mass_rate(vars.leak_rate);
+        let changed = rate.to_bits() != core.params.leak_rate.to_bits();
+        let actuator = if changed {
+            let mut params = core.params.clone();
+            params.leak_rate = rate;
+            let tables = core.tables.as_ref().and_then(|t| t.data.clone());
+            Core::build(&params, tables)?
+        } else {
+            // Lent to the library's bookkeeping and put back below: no clone, no rebuild.
+            core.actuator.take().expect("built by Core::ready")
         };
-        pa.leak(h)
-            .map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
-        next.gas = pa.gas_volume;
-        next.leaked = pa.leaked;
+        let mut pa = PneumaticActuator {
+            actuator,
+            gas_volume: gas,
+            vented,
+            leaked: core.leaked,
+        };
+        let leak = pa.leak(h);
+        let PneumaticActuator {
+            actuator,
+            gas_volume: gas,
+            leaked,
+            ..
+        } = pa;
+        let fresh = if changed {
+            Some(actuator)
+        } else {
+            core.actuator = Some(actuator);
+            None
+        };
+        leak.map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
         // Outputs at t + h; nothing has changed yet if this is refused.
-        let after = next.evaluate(u, x)?;
-        vars.set_outputs(&after, next.gas);
-        self.core = Some(next);
+        let after = evaluate(fresh.as_ref().unwrap_or(core.act()), u, x, gas)?;
+        core.gas = gas;
+        core.vented = vented;
+        core.leaked = leaked;
+        if let Some(a) = fresh {
+            core.params.leak_rate = rate;
+            core.actuator = Some(a);
+        }
+        vars.set_outputs(&after, core.gas);
         Ok(())
     }
-
     /// Writes the no-slip and the frictionless tables on the default grid of
     /// [`TableSpec::default`]. Deterministic: pure arithmetic, single-threaded, printed with
     /// shortest round-trip formatting, so the packaged FMU is byte-reproducible.

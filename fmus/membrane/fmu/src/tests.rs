@@ -99,6 +99,10 @@ fn direct_feedthrough_is_declared() {
         assert_eq!(find(n).spec.depends_on, &["piston"], "{n}");
     }
     assert!(find("air_charge").spec.depends_on.is_empty());
+    assert_eq!(
+        find("evaluated_compression").spec.depends_on,
+        &["compression"]
+    );
     // Inputs: u in [0, 1], x >= 0 (the runtime refuses values outside on set).
     let u = find("piston");
     assert_eq!(
@@ -162,6 +166,7 @@ fn outputs_equal_the_library_for_every_model_and_set() {
                 assert_eq!(v.gap, st.gap, "{case}");
                 assert_eq!(v.estimated_gap, est, "{case}");
                 assert_eq!(v.air_charge, act.nominal_gas(), "{case}");
+                assert_eq!(v.evaluated_compression, x, "{case}");
                 assert!(!v.relief_valve_open && v.force > 0.0, "{case}: in contact");
             }
         }
@@ -658,4 +663,199 @@ fn packaged_resources_are_deterministic_and_load() {
             );
         }
     }
+}
+
+#[test]
+fn evaluated_compression_is_the_compression_of_force_and_stiffness() {
+    // The Anatomy FMU builds F(x') = force + stiffness (x' - evaluated_compression): the echo
+    // must be the x the library evaluated at, also when a later read is discarded.
+    for model in [0, 1] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        assert_eq!(v.evaluated_compression, 0.0, "start input x = 0");
+        let x1 = v.free_deflection - 10e-3;
+        v.compression = x1;
+        m.update_outputs(&mut v).unwrap();
+        assert_eq!(v.evaluated_compression, x1);
+        let (f1, k1) = (v.force, v.stiffness);
+        // The linearised spring predicts the force 0.1 mm further to first order: the
+        // remainder is second order in the offset (k varies by well under 10 % over 0.1 mm).
+        let dx = 1e-4;
+        v.compression = x1 + dx;
+        m.update_outputs(&mut v).unwrap();
+        let linear = f1 + k1 * (v.compression - x1);
+        println!(
+            "model {model}: F {:.4} N, linearised {linear:.4} N",
+            v.force
+        );
+        assert!((v.force - linear).abs() < 0.1 * k1 * dx, "model {model}");
+        // A discarded read keeps force, stiffness and their compression together.
+        let kept = v.clone();
+        v.compression = kept.free_deflection + 1e-3;
+        assert!(matches!(
+            m.update_outputs(&mut v),
+            Err(ModelError::Discard(_))
+        ));
+        assert_eq!(
+            (v.evaluated_compression, v.force, v.stiffness),
+            (kept.evaluated_compression, kept.force, kept.stiffness)
+        );
+        assert_ne!(v.evaluated_compression, v.compression);
+        // A step reports the outputs at t + h for the held input.
+        v.compression = x1;
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        assert_eq!(v.evaluated_compression, x1);
+    }
+}
+
+/// Serialized FMU state of the model, as the runtime's fmi2SerializeFMUstate carries it.
+fn serialized(m: &MembraneFmu, v: &MembraneVars) -> Vec<u8> {
+    postcard::to_allocvec(&(m, v)).unwrap()
+}
+
+/// Steps `m` through a fixed input sequence (piston ramp, leak rate changed half-way) and
+/// returns the variables after each step.
+fn run(m: &mut MembraneFmu, v: &mut MembraneVars, t0: f64) -> Vec<MembraneVars> {
+    (0..6)
+        .map(|k| {
+            v.piston = 0.7 + 0.01 * k as f64;
+            if k == 3 {
+                v.leak_rate = 3e-8;
+            }
+            m.do_step(t0 + k as f64, 1.0, v).unwrap();
+            v.clone()
+        })
+        .collect()
+}
+
+#[test]
+fn serialized_state_names_its_tables_and_restores_bit_identically_in_another_instance() {
+    // Instance A on the shared coarse tables, stepped with a leak.
+    let mut va = MembraneVars {
+        leak_rate: 1e-8,
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut a = initialized(&mut va).unwrap();
+    va.compression = va.free_deflection - 10e-3;
+    a.do_step(0.0, 1.0, &mut va).unwrap();
+    let bytes = serialized(&a, &va);
+    // The tables are a resource: the state holds a reference (file name and fingerprint).
+    let table_bytes = std::fs::read(resources().join(NO_SLIP_TABLES))
+        .unwrap()
+        .len();
+    println!(
+        "serialized state {} bytes, table file {table_bytes} bytes",
+        bytes.len()
+    );
+    assert!(bytes.len() < 1024, "{} bytes", bytes.len());
+    // Instance B: another resource folder holding copies of the same files, initialized,
+    // then the state restored into it (what fmi2DeSerializeFMUstate + fmi2SetFMUstate do).
+    let copy = tempfile::tempdir().unwrap();
+    for f in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+        std::fs::copy(resources().join(f), copy.path().join(f)).unwrap();
+    }
+    let mut vb = MembraneVars::default();
+    let mut b = MembraneFmu::new(&vb, Some(copy.path())).unwrap();
+    b.exit_initialization(&mut vb).unwrap();
+    (b, vb) = postcard::from_bytes(&bytes).unwrap();
+    assert_eq!(vb, va);
+    // Both continue identically, bit for bit (assert_eq! on f64 fields), through a change of
+    // the tunable leak_rate (which rebuilds the actuator) ...
+    let (ra, rb) = (run(&mut a, &mut va, 1.0), run(&mut b, &mut vb, 1.0));
+    assert_eq!(ra, rb);
+    assert!(ra[5].air_charge < ra[0].air_charge, "the leak acts");
+    // ... and their states serialize to the same bytes.
+    assert_eq!(serialized(&a, &va), serialized(&b, &vb));
+}
+
+#[test]
+fn restored_state_reads_its_tables_again_when_no_instance_holds_them() {
+    // Tables no other test uses (a different eta grid), so that once A is dropped no live
+    // instance holds them and the restore must read a file with the recorded fingerprint.
+    let spec = TableSpec {
+        n_eta: 41,
+        ..coarse_spec()
+    };
+    let first = tempfile::tempdir().unwrap();
+    write_tables(first.path(), &spec).unwrap();
+    let mut va = MembraneVars {
+        leak_rate: 1e-8,
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut a = MembraneFmu::new(&va, Some(first.path())).unwrap();
+    a.exit_initialization(&mut va).unwrap();
+    va.compression = va.free_deflection - 10e-3;
+    a.do_step(0.0, 1.0, &mut va).unwrap();
+    let bytes = serialized(&a, &va);
+    let expected = run(&mut a, &mut va, 1.0);
+    drop(a);
+    // The FMU is unpacked elsewhere; A's folder is gone. B is instantiated there (not
+    // initialized), so its folder is known.
+    let second = tempfile::tempdir().unwrap();
+    for f in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+        std::fs::copy(first.path().join(f), second.path().join(f)).unwrap();
+    }
+    drop(first);
+    let _b = MembraneFmu::new(&MembraneVars::default(), Some(second.path())).unwrap();
+    let (mut m, mut v): (MembraneFmu, MembraneVars) = postcard::from_bytes(&bytes).unwrap();
+    let core = m.core.as_ref().unwrap();
+    assert!(
+        core.actuator.is_none() && core.tables.as_ref().unwrap().data.is_none(),
+        "nothing live to attach"
+    );
+    assert_eq!(run(&mut m, &mut v, 1.0), expected);
+}
+
+#[test]
+fn restored_state_without_its_tables_is_an_error_naming_them() {
+    let mut v = MembraneVars::default();
+    let m = initialized(&mut v).unwrap();
+    let (mut m, mut v): (MembraneFmu, MembraneVars) =
+        postcard::from_bytes(&serialized(&m, &v)).unwrap();
+    // A state of tables that exist nowhere: another fingerprint, nothing attached.
+    let core = m.core.as_mut().unwrap();
+    core.actuator = None;
+    let t = core.tables.as_mut().unwrap();
+    t.key.fingerprint ^= 1;
+    t.data = None;
+    match m.update_outputs(&mut v) {
+        Err(ModelError::Error(msg)) => {
+            assert!(
+                msg.contains(NO_SLIP_TABLES) && msg.contains("same Membrane.fmu"),
+                "{msg}"
+            )
+        }
+        other => panic!("expected an error, got {other:?}"),
+    }
+}
+
+#[test]
+fn discarded_step_after_a_leak_rate_change_changes_nothing() {
+    let mut v = MembraneVars {
+        piston: 0.7,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.compression = v.free_deflection - 10e-3;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    let before = postcard::to_allocvec(&m).unwrap();
+    // New leak rate, and an input the physics refuses: the step is discarded.
+    v.leak_rate = 1e-8;
+    v.compression = v.free_deflection + 1e-3;
+    assert!(matches!(
+        m.do_step(1.0, 1.0, &mut v),
+        Err(ModelError::Discard(_))
+    ));
+    assert_eq!(postcard::to_allocvec(&m).unwrap(), before);
+    // The next good step uses the new rate: 1e-8 m^3/s over 1 s.
+    v.compression = v.free_deflection - 10e-3;
+    let gas = v.air_charge;
+    m.do_step(1.0, 1.0, &mut v).unwrap();
+    assert!((gas - v.air_charge - 1e-8).abs() < 1e-18);
 }
