@@ -79,7 +79,7 @@ pub fn fitted_layout(gap: f64) -> Result<[Placement; COUNT], PatientError> {
 pub const NECK_LENGTH: f64 = 0.194;
 
 /// Patient parameters (Section 7-4).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Parameters {
     /// Neck length scale `s` (1 = the thesis' median male).
     pub neck_length_scale: f64,

@@ -1,1 +1,711 @@
-//! (in progress)
+//! FMU face of the head-neck anatomy (thesis Ch. 6): `Anatomy.fmu`.
+//!
+//! The anatomy-membrane algebraic loop is solved ACROSS the FMU boundary. Each membrane FMU
+//! reports its force, stiffness, free deflection and sphere radius at a compression; this FMU
+//! takes each actuator as the spring linearised there,
+//! `F_i(x) = force_i + stiffness_i (x - evaluated_compression_i)` (0 for `x <= 0`), with the
+//! point-contact compression of Eq. (6-32) from `delta_i` and `R0_i`, solves the static
+//! equilibrium (Eq. 6-24, gravity rotated by couch and body, Eq. 6-26) in `fmi2DoStep`, and
+//! outputs the new compressions. The master iterates membranes(x) -> anatomy doStep -> x',
+//! restoring the anatomy's FMU state saved before the loop while `|x' - x| > tol`. At the fixed
+//! point the linearisation is exact, so the result is the monolithic equilibrium (tested in
+//! `src/tests.rs` against the `patient` crate). The loop is Newton's method on the coupled
+//! system: each pass uses the exact tangent of the membranes at the current compressions.
+//!
+//! At `exit_initialization` the head is placed by inverse kinematics for the body offset and
+//! the contacts are found by ray casting (Section 7-5-1 step 2), with the device of the
+//! `patient` crate ([`patient::model::fitted_layout`]: base plates 10 mm behind the head
+//! surface of the median patient).
+//!
+//! Bad inputs are refused with a message naming the variable: a negative force or stiffness,
+//! a non-positive free deflection or sphere radius (`fmi2Discard`, nothing changed); bad
+//! parameters or a body offset that leaves no feasible contact (`fmi2Error` at
+//! initialization). NaN never reaches the model (the runtime refuses it).
+
+use anatomy::actuator::{
+    compression, Actuator as Slot, ActuatorGeometry, ActuatorLaw, InputSensitivity, COUNT,
+};
+use anatomy::equilibrium::{Loads, Problem, Settings};
+use anatomy::lower_neck::{roi_output, LowerNeck};
+use anatomy::pose::compose;
+use anatomy::{Coordinates, Pose, Roi};
+use fmu_runtime::{ModelError, ModelInfo};
+use nalgebra::{Vector3, Vector5};
+use patient::model::Parameters;
+use serde::{Deserialize, Serialize};
+
+fmu_runtime::variables! {
+    /// The variables of the anatomy FMU (SI units; display units for people). Frame of Fig. 6-2
+    /// (x LR, y CC, z AP); poses `[rx ry rz tx ty tz]`, extrinsic XYZ (Eq. 6-8).
+    pub struct AnatomyVars {
+        /// Couch pose, rotation about x (LR): rotates gravity in the body frame (Eq. 6-26).
+        couch_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Couch pose, rotation about y (CC): rotates gravity in the body frame (Eq. 6-26).
+        couch_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Couch pose, rotation about z (AP): rotates gravity in the body frame (Eq. 6-26).
+        couch_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Couch pose, translation along x (LR): rotates gravity in the body frame (Eq. 6-26).
+        couch_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Couch pose, translation along y (CC): rotates gravity in the body frame (Eq. 6-26).
+        couch_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Couch pose, translation along z (AP): rotates gravity in the body frame (Eq. 6-26).
+        couch_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 1 (A1-) at evaluated_compression_1 (Eq. 5-13).
+        force_1: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 1 (A1-) at evaluated_compression_1 (Eq. 5-14).
+        stiffness_1: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 1 (A1-).
+        free_deflection_1: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 1 (A1-) (Eq. 5-9).
+        sphere_radius_1: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_1 and stiffness_1 were evaluated; negative (the start value): this FMU's own last compression_1.
+        evaluated_compression_1: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 2 (A2-) at evaluated_compression_2 (Eq. 5-13).
+        force_2: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 2 (A2-) at evaluated_compression_2 (Eq. 5-14).
+        stiffness_2: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 2 (A2-).
+        free_deflection_2: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 2 (A2-) (Eq. 5-9).
+        sphere_radius_2: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_2 and stiffness_2 were evaluated; negative (the start value): this FMU's own last compression_2.
+        evaluated_compression_2: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 3 (A3-) at evaluated_compression_3 (Eq. 5-13).
+        force_3: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 3 (A3-) at evaluated_compression_3 (Eq. 5-14).
+        stiffness_3: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 3 (A3-).
+        free_deflection_3: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 3 (A3-) (Eq. 5-9).
+        sphere_radius_3: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_3 and stiffness_3 were evaluated; negative (the start value): this FMU's own last compression_3.
+        evaluated_compression_3: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 4 (A1+) at evaluated_compression_4 (Eq. 5-13).
+        force_4: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 4 (A1+) at evaluated_compression_4 (Eq. 5-14).
+        stiffness_4: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 4 (A1+).
+        free_deflection_4: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 4 (A1+) (Eq. 5-9).
+        sphere_radius_4: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_4 and stiffness_4 were evaluated; negative (the start value): this FMU's own last compression_4.
+        evaluated_compression_4: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 5 (A2+) at evaluated_compression_5 (Eq. 5-13).
+        force_5: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 5 (A2+) at evaluated_compression_5 (Eq. 5-14).
+        stiffness_5: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 5 (A2+).
+        free_deflection_5: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 5 (A2+) (Eq. 5-9).
+        sphere_radius_5: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_5 and stiffness_5 were evaluated; negative (the start value): this FMU's own last compression_5.
+        evaluated_compression_5: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 6 (A3+) at evaluated_compression_6 (Eq. 5-13).
+        force_6: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 6 (A3+) at evaluated_compression_6 (Eq. 5-14).
+        stiffness_6: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 6 (A3+).
+        free_deflection_6: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 6 (A3+) (Eq. 5-9).
+        sphere_radius_6: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_6 and stiffness_6 were evaluated; negative (the start value): this FMU's own last compression_6.
+        evaluated_compression_6: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 7 (A4) at evaluated_compression_7 (Eq. 5-13).
+        force_7: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 7 (A4) at evaluated_compression_7 (Eq. 5-14).
+        stiffness_7: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 7 (A4).
+        free_deflection_7: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 7 (A4) (Eq. 5-9).
+        sphere_radius_7: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_7 and stiffness_7 were evaluated; negative (the start value): this FMU's own last compression_7.
+        evaluated_compression_7: f64 = -1.0 => input().unit("m").display("mm"),
+        /// Force F of membrane 8 (A5) at evaluated_compression_8 (Eq. 5-13).
+        force_8: f64 = 0.0 => input().unit("N"),
+        /// Stiffness k = dF/dx of membrane 8 (A5) at evaluated_compression_8 (Eq. 5-14).
+        stiffness_8: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        /// Free-inflation deflection delta of membrane 8 (A5).
+        free_deflection_8: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Free-inflation sphere radius R0 of membrane 8 (A5) (Eq. 5-9).
+        sphere_radius_8: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Compression at which force_8 and stiffness_8 were evaluated; negative (the start value): this FMU's own last compression_8.
+        evaluated_compression_8: f64 = -1.0 => input().unit("m").display("mm"),
+        /// External moment on the skull about x (LR), body frame (fixation studies, Table 7-4).
+        moment_x: f64 = 0.0 => input().unit("N.m"),
+        /// External moment on the skull about y (CC), body frame (fixation studies, Table 7-4).
+        moment_y: f64 = 0.0 => input().unit("N.m"),
+        /// External moment on the skull about z (AP), body frame (fixation studies, Table 7-4).
+        moment_z: f64 = 0.0 => input().unit("N.m"),
+        /// Joint coordinate q_1: LR translation (prismatic), at equilibrium (Table 6-4).
+        q_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Joint coordinate q_2: AP translation (prismatic), at equilibrium (Table 6-4).
+        q_2: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Joint coordinate q_3: lateral bending (C3-C2), at equilibrium (Table 6-4).
+        q_3: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Joint coordinate q_4: axial rotation (C2-C1), at equilibrium (Table 6-4).
+        q_4: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Joint coordinate q_5: extension-flexion (C1-skull), at equilibrium (Table 6-4).
+        q_5: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the body (T1) in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the body (T1) in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the body (T1) in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the body (T1) in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the body (T1) in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the body (T1) in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        body_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C5 in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C5 in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C5 in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C5 in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C5 in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C5 in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c5_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C2 in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C2 in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C2 in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the vertebra C2 in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C2 in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the vertebra C2 in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        c2_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the skull (head CoG) in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the skull (head CoG) in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the skull (head CoG) in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Pose of the skull (head CoG) in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the skull (head CoG) in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Pose of the skull (head CoG) in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        skull_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 1 (A1-) at the equilibrium (Eq. 6-32).
+        compression_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 1 (A1-): contact surface to clamp plane.
+        gap_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 2 (A2-) at the equilibrium (Eq. 6-32).
+        compression_2: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 2 (A2-): contact surface to clamp plane.
+        gap_2: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 3 (A3-) at the equilibrium (Eq. 6-32).
+        compression_3: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 3 (A3-): contact surface to clamp plane.
+        gap_3: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 4 (A1+) at the equilibrium (Eq. 6-32).
+        compression_4: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 4 (A1+): contact surface to clamp plane.
+        gap_4: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 5 (A2+) at the equilibrium (Eq. 6-32).
+        compression_5: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 5 (A2+): contact surface to clamp plane.
+        gap_5: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 6 (A3+) at the equilibrium (Eq. 6-32).
+        compression_6: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 6 (A3+): contact surface to clamp plane.
+        gap_6: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 7 (A4) at the equilibrium (Eq. 6-32).
+        compression_7: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 7 (A4): contact surface to clamp plane.
+        gap_7: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Compression x of membrane 8 (A5) at the equilibrium (Eq. 6-32).
+        compression_8: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Gap delta - x of membrane 8 (A5): contact surface to clamp plane.
+        gap_8: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Largest component of grad Pi at the solution (N or N m).
+        equilibrium_residual: f64 = 0.0 => output().discrete(),
+        /// Head mass (Table 6-1: 4.36 kg; Eq. 7-40).
+        head_mass: f64 = anatomy::neck::HEAD_MASS => parameter().unit("kg").min(0.0),
+        /// Neck length scale s (1: the median male; see the patient crate).
+        neck_length_scale: f64 = 1.0 => parameter().min(0.5).max(1.5),
+        /// Joint stiffness K_11, LR translation (Eq. 6-28: 87.49).
+        joint_stiffness_1: f64 = 87.49 => parameter().unit("N/m").min(0.0),
+        /// Joint stiffness K_22, AP translation (Eq. 6-28: 51.87).
+        joint_stiffness_2: f64 = 51.87 => parameter().unit("N/m").min(0.0),
+        /// Joint stiffness K_33, lateral bending (Eq. 6-28: 1.06).
+        joint_stiffness_3: f64 = 1.06 => parameter().unit("N.m/rad").min(0.0),
+        /// Joint stiffness K_44, axial rotation (Eq. 6-28: 1.63).
+        joint_stiffness_4: f64 = 1.63 => parameter().unit("N.m/rad").min(0.0),
+        /// Joint stiffness K_55, extension-flexion (Eq. 6-28: 0.68).
+        joint_stiffness_5: f64 = 0.68 => parameter().unit("N.m/rad").min(0.0),
+        /// Body offset p^b, rotation about x (LR) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Body offset p^b, rotation about y (CC) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Body offset p^b, rotation about z (AP) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_rz: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Body offset p^b, translation along x (LR) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_tx: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Body offset p^b, translation along y (CC) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_ty: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Body offset p^b, translation along z (AP) (Section 7-5-1 step 2; Eq. 7-39).
+        body_offset_tz: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// ROIs computed: bit mask 1 body, 2 C5, 4 C2, 8 skull (15: all).
+        rois: i32 = 15 => parameter().min(0.0).max(15.0),
+    }
+}
+
+/// One actuator linearised at the compression the membrane was evaluated at.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Linearised {
+    pub force: f64,
+    pub stiffness: f64,
+    pub free_deflection: f64,
+    pub sphere_radius: f64,
+    pub evaluated_compression: f64,
+}
+
+/// The eight linearised membranes as an [`ActuatorLaw`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LinearisedLaw(pub [Linearised; COUNT]);
+
+impl ActuatorLaw for LinearisedLaw {
+    fn force(&self, a: Slot, x: f64) -> f64 {
+        let l = &self.0[a.index()];
+        if x <= 0.0 {
+            0.0
+        } else {
+            (l.force + l.stiffness * (x - l.evaluated_compression)).max(0.0)
+        }
+    }
+    fn stiffness(&self, a: Slot, x: f64) -> f64 {
+        let l = &self.0[a.index()];
+        if x <= 0.0 || l.force + l.stiffness * (x - l.evaluated_compression) <= 0.0 {
+            0.0
+        } else {
+            l.stiffness
+        }
+    }
+    fn free_deflection(&self, a: Slot) -> f64 {
+        self.0[a.index()].free_deflection
+    }
+    fn sphere_radius(&self, a: Slot) -> f64 {
+        self.0[a.index()].sphere_radius
+    }
+    fn input_sensitivity(&self, _a: Slot, _x: f64) -> InputSensitivity {
+        // The FMU has no piston inputs: the membranes own them.
+        InputSensitivity::default()
+    }
+}
+
+/// What the anatomy keeps between steps (serialised as the FMU state).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Core {
+    parameters: Parameters,
+    body_offset: Pose,
+    geometry: [ActuatorGeometry; COUNT],
+    /// The last equilibrium (start of the next solve).
+    q: Coordinates,
+    /// The last compressions output.
+    compression: [f64; COUNT],
+}
+
+/// The anatomy model behind `Anatomy.fmu`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AnatomyFmu {
+    core: Option<Core>,
+}
+
+impl AnatomyVars {
+    fn couch(&self) -> Pose {
+        Pose::new(
+            self.couch_rx,
+            self.couch_ry,
+            self.couch_rz,
+            self.couch_tx,
+            self.couch_ty,
+            self.couch_tz,
+        )
+    }
+
+    fn body_offset(&self) -> Pose {
+        Pose::new(
+            self.body_offset_rx,
+            self.body_offset_ry,
+            self.body_offset_rz,
+            self.body_offset_tx,
+            self.body_offset_ty,
+            self.body_offset_tz,
+        )
+    }
+
+    fn parameters(&self) -> Parameters {
+        Parameters {
+            neck_length_scale: self.neck_length_scale,
+            head_mass: self.head_mass,
+            stiffness: Vector5::new(
+                self.joint_stiffness_1,
+                self.joint_stiffness_2,
+                self.joint_stiffness_3,
+                self.joint_stiffness_4,
+                self.joint_stiffness_5,
+            ),
+        }
+    }
+
+    /// `(force, stiffness, free_deflection, sphere_radius, evaluated_compression)` per actuator.
+    fn membrane_inputs(&self) -> [[f64; 5]; COUNT] {
+        [
+            [
+                self.force_1,
+                self.stiffness_1,
+                self.free_deflection_1,
+                self.sphere_radius_1,
+                self.evaluated_compression_1,
+            ],
+            [
+                self.force_2,
+                self.stiffness_2,
+                self.free_deflection_2,
+                self.sphere_radius_2,
+                self.evaluated_compression_2,
+            ],
+            [
+                self.force_3,
+                self.stiffness_3,
+                self.free_deflection_3,
+                self.sphere_radius_3,
+                self.evaluated_compression_3,
+            ],
+            [
+                self.force_4,
+                self.stiffness_4,
+                self.free_deflection_4,
+                self.sphere_radius_4,
+                self.evaluated_compression_4,
+            ],
+            [
+                self.force_5,
+                self.stiffness_5,
+                self.free_deflection_5,
+                self.sphere_radius_5,
+                self.evaluated_compression_5,
+            ],
+            [
+                self.force_6,
+                self.stiffness_6,
+                self.free_deflection_6,
+                self.sphere_radius_6,
+                self.evaluated_compression_6,
+            ],
+            [
+                self.force_7,
+                self.stiffness_7,
+                self.free_deflection_7,
+                self.sphere_radius_7,
+                self.evaluated_compression_7,
+            ],
+            [
+                self.force_8,
+                self.stiffness_8,
+                self.free_deflection_8,
+                self.sphere_radius_8,
+                self.evaluated_compression_8,
+            ],
+        ]
+    }
+
+    /// The linearised law, or a Discard naming the first bad input. `own` are this FMU's
+    /// last compressions (used where evaluated_compression_i < 0).
+    fn law(&self, own: &[f64; COUNT]) -> Result<LinearisedLaw, ModelError> {
+        let inp = self.membrane_inputs();
+        let mut out = [Linearised {
+            force: 0.0,
+            stiffness: 0.0,
+            free_deflection: 0.0,
+            sphere_radius: 0.0,
+            evaluated_compression: 0.0,
+        }; COUNT];
+        for i in 0..COUNT {
+            let [f, k, d, r, x] = inp[i];
+            let n = i + 1;
+            let bad = |name: &str, v: f64, why: &str| {
+                Err(ModelError::Discard(format!(
+                    "input {name}_{n} = {v}: {why}; the step is refused and nothing changed"
+                )))
+            };
+            if f < 0.0 {
+                return bad("force", f, "a membrane force cannot be negative");
+            }
+            if k < 0.0 {
+                return bad("stiffness", k, "a membrane stiffness cannot be negative");
+            }
+            if !(d > 0.0) {
+                return bad(
+                    "free_deflection",
+                    d,
+                    "must be positive (a flat membrane touches nothing)",
+                );
+            }
+            if !(r > 0.0) {
+                return bad("sphere_radius", r, "must be positive");
+            }
+            out[i] = Linearised {
+                force: f,
+                stiffness: k,
+                free_deflection: d,
+                sphere_radius: r,
+                evaluated_compression: if x < 0.0 { own[i] } else { x },
+            };
+        }
+        Ok(LinearisedLaw(out))
+    }
+
+    fn moment(&self) -> Vector3<f64> {
+        Vector3::new(self.moment_x, self.moment_y, self.moment_z)
+    }
+
+    fn set_q(&mut self, q: &Coordinates) {
+        self.q_1 = q[0];
+        self.q_2 = q[1];
+        self.q_3 = q[2];
+        self.q_4 = q[3];
+        self.q_5 = q[4];
+    }
+
+    fn set_actuators(&mut self, x: &[f64; COUNT], gap: &[f64; COUNT]) {
+        let xs = [
+            &mut self.compression_1,
+            &mut self.compression_2,
+            &mut self.compression_3,
+            &mut self.compression_4,
+            &mut self.compression_5,
+            &mut self.compression_6,
+            &mut self.compression_7,
+            &mut self.compression_8,
+        ];
+        for (o, v) in xs.into_iter().zip(x) {
+            *o = *v;
+        }
+        let gs = [
+            &mut self.gap_1,
+            &mut self.gap_2,
+            &mut self.gap_3,
+            &mut self.gap_4,
+            &mut self.gap_5,
+            &mut self.gap_6,
+            &mut self.gap_7,
+            &mut self.gap_8,
+        ];
+        for (o, v) in gs.into_iter().zip(gap) {
+            *o = *v;
+        }
+    }
+
+    fn set_roi(&mut self, roi: Roi, p: &Pose) {
+        let o = match roi {
+            Roi::Body => [
+                &mut self.body_rx,
+                &mut self.body_ry,
+                &mut self.body_rz,
+                &mut self.body_tx,
+                &mut self.body_ty,
+                &mut self.body_tz,
+            ],
+            Roi::C5 => [
+                &mut self.c5_rx,
+                &mut self.c5_ry,
+                &mut self.c5_rz,
+                &mut self.c5_tx,
+                &mut self.c5_ty,
+                &mut self.c5_tz,
+            ],
+            Roi::C2 => [
+                &mut self.c2_rx,
+                &mut self.c2_ry,
+                &mut self.c2_rz,
+                &mut self.c2_tx,
+                &mut self.c2_ty,
+                &mut self.c2_tz,
+            ],
+            Roi::Skull => [
+                &mut self.skull_rx,
+                &mut self.skull_ry,
+                &mut self.skull_rz,
+                &mut self.skull_tx,
+                &mut self.skull_ty,
+                &mut self.skull_tz,
+            ],
+        };
+        for (o, v) in o.into_iter().zip(p.iter()) {
+            *o = *v;
+        }
+    }
+}
+
+fn param_error(variable: &str, e: impl std::fmt::Display) -> ModelError {
+    ModelError::Error(format!("parameter {variable}: {e}"))
+}
+
+impl Core {
+    /// Compressions and gaps at `q` for `law` (Eq. 6-32).
+    fn actuators(&self, q: &Coordinates, law: &LinearisedLaw) -> ([f64; COUNT], [f64; COUNT]) {
+        let m = self.parameters.head_neck();
+        let s = m.forward(q);
+        let mut x = [0.0; COUNT];
+        let mut gap = [0.0; COUNT];
+        for (i, a) in Slot::ALL.into_iter().enumerate() {
+            let c = compression(
+                &s,
+                &self.geometry[i],
+                law.free_deflection(a),
+                law.sphere_radius(a),
+            );
+            x[i] = c.compression;
+            gap[i] = law.free_deflection(a) - c.compression;
+        }
+        (x, gap)
+    }
+
+    /// Outputs at `q` (ROIs in the device frame: p^b + c(q)).
+    fn write(
+        &self,
+        vars: &mut AnatomyVars,
+        q: &Coordinates,
+        x: &[f64; COUNT],
+        gap: &[f64; COUNT],
+        residual: f64,
+    ) -> Result<(), ModelError> {
+        let m = self.parameters.head_neck();
+        let lower = LowerNeck::thesis();
+        let mut poses = Vec::new();
+        for roi in Roi::ALL {
+            if vars.rois & (1 << roi.index()) == 0 {
+                poses.push((roi, Pose::zeros()));
+                continue;
+            }
+            let c = roi_output(&m, &lower, q, roi)
+                .map_err(|e| ModelError::Discard(format!("ROI {}: {e}", roi.name())))?;
+            poses.push((roi, compose(&self.body_offset, &c.pose)));
+        }
+        vars.set_q(q);
+        for (roi, p) in poses {
+            vars.set_roi(roi, &p);
+        }
+        vars.set_actuators(x, gap);
+        vars.equilibrium_residual = residual;
+        Ok(())
+    }
+}
+
+impl fmu_runtime::Model for AnatomyFmu {
+    type Vars = AnatomyVars;
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "Anatomy",
+        model_identifier: "Anatomy",
+        description: "Head-neck anatomy (thesis Ch. 6): static equilibrium of the five-joint neck \
+                      under gravity and eight membrane actuators, each taken as the spring \
+                      linearised at the compression its membrane was evaluated at; ROI poses and \
+                      new compressions. Head placed by inverse kinematics and contacts by ray \
+                      casting for the body offset at initialization.",
+        default_step: 1.0,
+        default_stop: 3.0,
+    };
+
+    fn new(_vars: &AnatomyVars, _resources: Option<&std::path::Path>) -> Result<Self, ModelError> {
+        Ok(AnatomyFmu { core: None })
+    }
+
+    fn exit_initialization(&mut self, vars: &mut AnatomyVars) -> Result<(), ModelError> {
+        let parameters = vars.parameters();
+        parameters.validate().map_err(|e| match e {
+            patient::PatientError::Invalid { name, .. } => param_error(
+                if name == "joint stiffness" {
+                    "joint_stiffness_*"
+                } else {
+                    name
+                },
+                e,
+            ),
+            other => ModelError::Error(other.to_string()),
+        })?;
+        let body_offset = vars.body_offset();
+        // The patient crate's configuration (placement + ray cast on its fitted device); the
+        // membrane model inside it is not used here.
+        let p = patient::Patient::new(
+            patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
+                .map_err(|e| ModelError::Error(e.to_string()))?,
+            parameters,
+        )
+        .map_err(|e| ModelError::Error(e.to_string()))?;
+        let cfg = p.configure(&body_offset).map_err(|e| {
+            param_error(
+                "body_offset_*",
+                format!("no feasible placement/contact for this body offset: {e}"),
+            )
+        })?;
+        let core = Core {
+            parameters,
+            body_offset,
+            geometry: cfg.geometry,
+            q: cfg.placed,
+            compression: [0.0; COUNT],
+        };
+        // Initial outputs: the placed head; compressions from the membrane inputs if they are
+        // usable (else 0).
+        let (x, gap) = match vars.law(&core.compression) {
+            Ok(law) => core.actuators(&core.q, &law),
+            Err(_) => ([0.0; COUNT], [0.0; COUNT]),
+        };
+        let q = core.q;
+        core.write(vars, &q, &x, &gap, 0.0)?;
+        self.core = Some(Core {
+            compression: x,
+            ..core
+        });
+        Ok(())
+    }
+
+    fn do_step(&mut self, _t: f64, _h: f64, vars: &mut AnatomyVars) -> Result<(), ModelError> {
+        let core = self
+            .core
+            .as_ref()
+            .ok_or_else(|| ModelError::Error("anatomy: do_step before initialization".into()))?;
+        let law = vars.law(&core.compression)?;
+        let m = core.parameters.head_neck();
+        let total = compose(&vars.couch(), &core.body_offset);
+        let r = anatomy::pose::rotation_from_angles(&Vector3::new(total[0], total[1], total[2]));
+        let loads = Loads {
+            moment: vars.moment(),
+            ..Loads::rotated(&m, &r.inverse())
+        };
+        let problem = Problem {
+            model: &m,
+            actuators: &core.geometry,
+            law: &law,
+            loads,
+        };
+        let eq = problem
+            .solve(&core.q, &Settings::default())
+            .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
+        let (x, gap) = core.actuators(&eq.q, &law);
+        let mut next = core.clone();
+        next.q = eq.q;
+        next.compression = x;
+        // Compute every output before changing anything (a Discard leaves the variables).
+        let mut out = vars.clone();
+        next.write(&mut out, &eq.q, &x, &gap, eq.residual.amax())?;
+        *vars = out;
+        self.core = Some(next);
+        Ok(())
+    }
+}
+
+fmu_runtime::export_fmu!(AnatomyFmu);
+
+#[cfg(test)]
+mod tests;

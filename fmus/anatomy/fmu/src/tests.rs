@@ -1,0 +1,253 @@
+//! Unit tests of the FMU face, calling the `Model` impl directly (no FFI).
+
+use super::*;
+use fmu_runtime::Model;
+use membrane::{Contact, MechanicsTables, TableSpec};
+use patient::{MembraneModel, Membranes, Patient};
+use std::sync::{Arc, OnceLock};
+
+fn spec() -> TableSpec {
+    if cfg!(debug_assertions) {
+        // Coarse grid over D/R in [0.1, 0.5] (cheap unoptimised); the 10 mm working gaps are
+        // D/R = 0.25 (side) and 0.17 (back).
+        TableSpec {
+            depth_min: 0.1,
+            depth_max: 0.5,
+            n_depth: 9,
+            radius_max: 1.0,
+            n_radius: 11,
+            eta_min: 0.005,
+            eta_max: 1.3,
+            n_eta: 40,
+            substeps: 1,
+        }
+    } else {
+        TableSpec::default()
+    }
+}
+
+fn membranes() -> Membranes {
+    static T: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
+    let t = T
+        .get_or_init(|| Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec()).unwrap()))
+        .clone();
+    Membranes::table_5_7(&MembraneModel::Physical(t)).unwrap()
+}
+
+/// Sets the membrane inputs of actuator `i` (0-based).
+fn set_membrane(vars: &mut AnatomyVars, i: usize, v: [f64; 5]) {
+    let f = match i {
+        0 => [
+            &mut vars.force_1,
+            &mut vars.stiffness_1,
+            &mut vars.free_deflection_1,
+            &mut vars.sphere_radius_1,
+            &mut vars.evaluated_compression_1,
+        ],
+        1 => [
+            &mut vars.force_2,
+            &mut vars.stiffness_2,
+            &mut vars.free_deflection_2,
+            &mut vars.sphere_radius_2,
+            &mut vars.evaluated_compression_2,
+        ],
+        2 => [
+            &mut vars.force_3,
+            &mut vars.stiffness_3,
+            &mut vars.free_deflection_3,
+            &mut vars.sphere_radius_3,
+            &mut vars.evaluated_compression_3,
+        ],
+        3 => [
+            &mut vars.force_4,
+            &mut vars.stiffness_4,
+            &mut vars.free_deflection_4,
+            &mut vars.sphere_radius_4,
+            &mut vars.evaluated_compression_4,
+        ],
+        4 => [
+            &mut vars.force_5,
+            &mut vars.stiffness_5,
+            &mut vars.free_deflection_5,
+            &mut vars.sphere_radius_5,
+            &mut vars.evaluated_compression_5,
+        ],
+        5 => [
+            &mut vars.force_6,
+            &mut vars.stiffness_6,
+            &mut vars.free_deflection_6,
+            &mut vars.sphere_radius_6,
+            &mut vars.evaluated_compression_6,
+        ],
+        6 => [
+            &mut vars.force_7,
+            &mut vars.stiffness_7,
+            &mut vars.free_deflection_7,
+            &mut vars.sphere_radius_7,
+            &mut vars.evaluated_compression_7,
+        ],
+        _ => [
+            &mut vars.force_8,
+            &mut vars.stiffness_8,
+            &mut vars.free_deflection_8,
+            &mut vars.sphere_radius_8,
+            &mut vars.evaluated_compression_8,
+        ],
+    };
+    for (o, x) in f.into_iter().zip(v) {
+        *o = x;
+    }
+}
+
+fn compressions(vars: &AnatomyVars) -> [f64; COUNT] {
+    [
+        vars.compression_1,
+        vars.compression_2,
+        vars.compression_3,
+        vars.compression_4,
+        vars.compression_5,
+        vars.compression_6,
+        vars.compression_7,
+        vars.compression_8,
+    ]
+}
+
+/// The membranes evaluated at compressions `x` (input `u`), fed to the anatomy's inputs.
+fn feed(
+    vars: &mut AnatomyVars,
+    m: &Membranes,
+    u: &anatomy::actuator::PerActuator,
+    x: &[f64; COUNT],
+) {
+    for i in 0..COUNT {
+        let a = &m.actuators[i];
+        let s = a.state(u[i], x[i].max(0.0)).unwrap();
+        set_membrane(
+            vars,
+            i,
+            [
+                s.force,
+                s.stiffness,
+                s.free_deflection,
+                s.sphere_radius,
+                x[i].max(0.0),
+            ],
+        );
+    }
+}
+
+#[test]
+fn declaration_is_consistent() {
+    assert!(
+        fmu_runtime::check::<AnatomyVars>().is_empty(),
+        "{:?}",
+        fmu_runtime::check::<AnatomyVars>()
+    );
+}
+
+#[test]
+fn master_loop_across_the_boundary_reaches_the_monolithic_equilibrium() {
+    // Acceptance item: membranes(x) -> anatomy doStep -> x', restoring the anatomy's state
+    // while |x' - x| > tol, reaches the monolithic equilibrium (patient crate, anatomy and
+    // membranes linked directly) to 1e-9 m in q.
+    let m = membranes();
+    let patient = Patient::new(m.clone(), Parameters::default()).unwrap();
+    let r = patient.reference().unwrap();
+    // Inputs off the reference so that the head moves (every actuator differently).
+    let mut u = r.input;
+    for (i, d) in [0.01, -0.02, 0.015, -0.01, 0.02, -0.005, 0.01, -0.01]
+        .iter()
+        .enumerate()
+    {
+        u[i] += d;
+    }
+    let mono = patient
+        .solve(&r.configuration, &Pose::zeros(), &u, &Vector3::zeros())
+        .unwrap()
+        .equilibrium;
+
+    let mut vars = AnatomyVars::default();
+    // Start: membranes at the placed head's compressions (delta(u), R0(u) known beforehand).
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    feed(&mut vars, &m, &u, &[0.0; COUNT]);
+    fmu.exit_initialization(&mut vars).unwrap();
+    let mut x = compressions(&vars);
+    let saved = (fmu.clone(), vars.clone());
+    let mut iterations = 0;
+    loop {
+        iterations += 1;
+        assert!(iterations <= 30, "no fixed point");
+        let (f0, v0) = saved.clone();
+        fmu = f0;
+        vars = v0;
+        feed(&mut vars, &m, &u, &x);
+        fmu.do_step(0.0, 1.0, &mut vars).unwrap();
+        let xn = compressions(&vars);
+        let dx = xn
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!("iteration {iterations}: |x' - x| = {dx:e} m");
+        x = xn;
+        if dx < 1e-12 {
+            break;
+        }
+    }
+    let q = Coordinates::new(vars.q_1, vars.q_2, vars.q_3, vars.q_4, vars.q_5);
+    let dq = (q - mono.q).amax();
+    eprintln!(
+        "loop: {iterations} iterations, |q - q_mono| = {dq:e}, residual {:e}",
+        vars.equilibrium_residual
+    );
+    assert!(dq < 1e-9, "{dq:e}");
+    assert!(vars.equilibrium_residual < 1e-9);
+    // The skull pose output is p^b + c_skull(q) of the monolithic q.
+    let s = patient.model.forward(&mono.q);
+    let skull = patient.model.roi_pose(&s, Roi::Skull).unwrap();
+    assert!((vars.skull_rx - skull[0]).abs() < 1e-9 && (vars.skull_tz - skull[5]).abs() < 1e-9);
+}
+
+#[test]
+fn bad_inputs_are_refused_naming_the_variable() {
+    let m = membranes();
+    let u = anatomy::actuator::PerActuator::repeat(0.65);
+    let mut vars = AnatomyVars::default();
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    feed(&mut vars, &m, &u, &[0.0; COUNT]);
+    fmu.exit_initialization(&mut vars).unwrap();
+    let before = vars.clone();
+    let mut bad = vars.clone();
+    bad.force_3 = -1.0;
+    let e = fmu.do_step(0.0, 1.0, &mut bad).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Discard(s) if s.contains("force_3")),
+        "{e:?}"
+    );
+    assert_eq!(bad.q_1, before.q_1);
+    let mut bad = vars.clone();
+    bad.sphere_radius_7 = 0.0;
+    let e = fmu.do_step(0.0, 1.0, &mut bad).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Discard(s) if s.contains("sphere_radius_7")),
+        "{e:?}"
+    );
+    // A body offset that puts the head outside the device: no feasible contact.
+    let mut vars = AnatomyVars::default();
+    // 150 mm cranial: the neck has no CC joint to bring the head back, the axes miss it.
+    vars.body_offset_ty = 0.15;
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    let e = fmu.exit_initialization(&mut vars).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Error(s) if s.contains("body_offset")),
+        "{e:?}"
+    );
+    let mut vars = AnatomyVars::default();
+    vars.head_mass = 0.0;
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    let e = fmu.exit_initialization(&mut vars).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Error(s) if s.contains("head_mass")),
+        "{e:?}"
+    );
+}
