@@ -62,7 +62,7 @@ unsafe fn with<M: Model>(
     match r {
         Ok(Ok(s)) => s,
         // SAFETY: as above; the borrow inside the closure has ended.
-        Ok(Err(f)) => failed(unsafe { &mut *inst }, f),
+        Ok(Err(f)) => failed(unsafe { &mut *inst }, *f),
         Err(p) => panicked(unsafe { &mut *inst }, function, p),
     }
 }
@@ -511,7 +511,7 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
     with::<M>(c, f, String::new, |i| {
         i.require(f, allowed::FMU_STATE)?;
         if state.is_null() {
-            return Err(Failure::error(format!("{f}: FMUstate* is NULL")));
+            return Err(Failure::error(format!("{f}: FMUstate* is NULL")).into());
         }
         // SAFETY: non-null out pointer.
         let slot = unsafe { &mut *state };
@@ -614,7 +614,7 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(
         i.require(f, allowed::FMU_STATE)?;
         let snap = unsafe { snapshot_ref::<M>(f, i, state)? };
         if size.is_null() {
-            return Err(Failure::error(format!("{f}: size is NULL")));
+            return Err(Failure::error(format!("{f}: size is NULL")).into());
         }
         let n = serialize_core(&snap.guid, &snap.core)
             .map_err(|e| Failure::error(format!("{f}: {e}")))?
@@ -644,7 +644,7 @@ pub unsafe fn serialize_fmu_state<M: Model>(
                 return Err(Failure::error(format!(
                 "{f}: buffer of {size} bytes is too small, {} needed (ask fmi2SerializedFMUstateSize)",
                 bytes.len()
-            )));
+            )).into());
             }
             let out = unsafe { slice_mut(f, "serializedState", buf as *mut u8, bytes.len())? };
             out.copy_from_slice(&bytes);
@@ -667,7 +667,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
         |i| {
             i.require(f, allowed::FMU_STATE)?;
             if state.is_null() {
-                return Err(Failure::error(format!("{f}: FMUstate* is NULL")));
+                return Err(Failure::error(format!("{f}: FMUstate* is NULL")).into());
             }
             let bytes = unsafe { slice(f, "serializedState", buf as *const u8, size)? };
             let core = deserialize_core::<M>(&i.guid, bytes)
@@ -701,7 +701,8 @@ pub unsafe fn get_directional_derivative<M: Model>(
             i.require(f, allowed::DIRECTIONAL_DERIVATIVE)?;
             Err(Failure::error(format!(
                 "{f}: not provided by this FMU (providesDirectionalDerivative=\"false\")"
-            )))
+            ))
+            .into())
         },
     )
 }
@@ -722,7 +723,8 @@ pub unsafe fn set_real_input_derivatives<M: Model>(
             i.require(f, allowed::SET_INPUT_DERIVATIVES)?;
             Err(Failure::error(format!(
                 "{f}: not supported by this FMU (canInterpolateInputs=\"false\")"
-            )))
+            ))
+            .into())
         },
     )
 }
@@ -743,7 +745,8 @@ pub unsafe fn get_real_output_derivatives<M: Model>(
             i.require(f, allowed::GET_OUTPUT_DERIVATIVES)?;
             Err(Failure::error(format!(
                 "{f}: not supported by this FMU (maxOutputDerivativeOrder=\"0\")"
-            )))
+            ))
+            .into())
         },
     )
 }
@@ -797,7 +800,7 @@ unsafe fn status<M: Model, T>(
         |i| {
             i.require(f, allowed::GET_STATUS)?;
             if value.is_null() {
-                return Err(Failure::error(format!("{f}: value is NULL")));
+                return Err(Failure::error(format!("{f}: value is NULL")).into());
             }
             match answer(i, kind) {
                 Some(v) => {
@@ -808,7 +811,8 @@ unsafe fn status<M: Model, T>(
                 None => Err(Failure::discard(format!(
                     "{f}: {} is not available from this function",
                     status_kind_name(kind)
-                ))),
+                ))
+                .into()),
             }
         },
     )

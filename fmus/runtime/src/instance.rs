@@ -190,7 +190,9 @@ impl From<ModelError> for Failure {
     }
 }
 
-pub type CallResult = Result<fmi2Status, Failure>;
+/// The failure is boxed so that a `CallResult` (16 bytes) comes back in registers: every call
+/// returns one, and failures are rare.
+pub type CallResult = Result<fmi2Status, Box<Failure>>;
 
 /// What an FMU state holds: everything that determines the instance's future behaviour.
 #[derive(Clone, Serialize, Deserialize)]
@@ -741,15 +743,14 @@ impl<M: Model> Instance<M> {
         let f = "fmi2SetupExperiment";
         self.require(f, allowed::SETUP_EXPERIMENT)?;
         if !start.is_finite() {
-            return Err(Failure::error(format!(
-                "{f}: startTime = {start} is not finite"
-            )));
+            return Err(Failure::error(format!("{f}: startTime = {start} is not finite")).into());
         }
         if let Some(stop) = stop {
             if stop.is_nan() || stop < start {
                 return Err(Failure::error(format!(
                     "{f}: stopTime = {stop} is before startTime = {start}"
-                )));
+                ))
+                .into());
             }
         }
         let _ = tolerance; // no error-controlled integration inside: the tolerance is not used
@@ -801,7 +802,7 @@ impl<M: Model> Instance<M> {
                 self.event("reset to start values");
                 Ok(fmi2Status::fmi2OK)
             }
-            Err(e) => Err(prefix(f, "model could not be created again", e)),
+            Err(e) => Err(prefix(f, "model could not be created again", e).into()),
         }
     }
 
@@ -810,16 +811,16 @@ impl<M: Model> Instance<M> {
         self.require("fmi2DoStep", allowed::DO_STEP)?;
         // Positive and finite (a NaN fails both comparisons).
         if !(h > 0.0 && h < f64::INFINITY) {
-            return Err(step_refused(StepRefusal::Size, t, h, 0.0, 0.0));
+            return Err(step_refused(StepRefusal::Size, t, h, 0.0, 0.0).into());
         }
         let now = self.core.time;
         let tol = 1e-9 * now.abs().max(1.0);
         if t.is_nan() || (t - now).abs() > tol {
-            return Err(step_refused(StepRefusal::Time, t, h, now, tol));
+            return Err(step_refused(StepRefusal::Time, t, h, now, tol).into());
         }
         if let Some(stop) = self.core.stop_time {
             if now + h > stop + 1e-9 * stop.abs().max(1.0) {
-                return Err(step_refused(StepRefusal::Stop, t, h, now, stop));
+                return Err(step_refused(StepRefusal::Stop, t, h, now, stop).into());
             }
         }
         let Core { model, vars, .. } = &mut self.core;
@@ -830,7 +831,7 @@ impl<M: Model> Instance<M> {
                 self.core.last_step_status = fmi2Status::fmi2OK as i32;
                 Ok(fmi2Status::fmi2OK)
             }
-            Err(e) => Err(self.step_failed(now, h, e)),
+            Err(e) => Err(self.step_failed(now, h, e).into()),
         }
     }
 
@@ -870,10 +871,9 @@ impl<M: Model> Instance<M> {
         for c in categories {
             let name = match c {
                 None => {
-                    return Err(Failure::error(format!(
-                        "{f}: category NULL (known: {})",
-                        known()
-                    )))
+                    return Err(
+                        Failure::error(format!("{f}: category NULL (known: {})", known())).into(),
+                    )
                 }
                 Some(Err(b)) => String::from_utf8_lossy(b).into_owned(),
                 Some(Ok(s)) => s.to_string(),
@@ -884,7 +884,8 @@ impl<M: Model> Instance<M> {
                     return Err(Failure::error(format!(
                         "{f}: unknown log category `{name}` (known: {})",
                         known()
-                    )))
+                    ))
+                    .into())
                 }
             }
         }
