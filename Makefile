@@ -52,14 +52,10 @@ fmus: build
 	done
 
 # --- the two commands --------------------------------------------------------------------------
+# The thesis cases of Sec. 7-5 (scenarios/thesis.csv, 100 trials each) through the master
+# algorithm on scenarios/system.ssd; results/<scenario>/ and a summary table on stdout.
 run: fmus
-	@mkdir -p results/demo
-	$(RELEASE)/cradle simulate $(FMU_DIR)/Couch.fmu --input scenarios/inputs/couch.csv \
-	  --stop-time 5 --step 1 --output results/demo/couch.csv
-	$(RELEASE)/cradle simulate $(FMU_DIR)/XRay.fmu --input scenarios/inputs/xray.csv \
-	  --stop-time 5 --step 1 --output results/demo/xray.csv
-	@echo "--- couch (achieved pose per correction iteration) ---"; cat results/demo/couch.csv
-	@echo "--- x-ray (measured skull pose, validity, dose) ---"; cat results/demo/xray.csv
+	$(RELEASE)/cradle run --scenarios scenarios/thesis.csv --system scenarios/system.ssd --out results
 
 test: deps venv fmus
 	$(CARGO) test --workspace --release
