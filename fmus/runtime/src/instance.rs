@@ -420,18 +420,17 @@ impl<M: Model> Instance<M> {
     fn typed_decl(&self, function: &str, vr: u32, kind: Kind) -> Result<&VarDecl, Failure> {
         match self.decls.get(vr as usize) {
             Some(d) if d.kind == kind => Ok(d),
-            Some(d) => Err(Self::wrong_kind(function, d, kind)),
+            Some(d) => Err(Self::wrong_kind(function, vr, d, kind)),
             None => Err(self.unknown_vr(function, vr)),
         }
     }
 
     #[cold]
     #[inline(never)]
-    fn wrong_kind(function: &str, d: &VarDecl, kind: Kind) -> Failure {
+    fn wrong_kind(function: &str, vr: u32, d: &VarDecl, kind: Kind) -> Failure {
         Failure::error(format!(
-            "{function}: variable `{}` (vr {}) is {} {}, not {} {}",
+            "{function}: variable `{}` (vr {vr}) is {} {}, not {} {}",
             d.name,
-            d.value_reference,
             article(d.kind),
             kind_name(d.kind),
             article(kind),
