@@ -119,10 +119,12 @@ fmu_runtime::variables! {
         /// Gauge pressure at the limit point of free inflation of the chosen model (Section 5-5-4).
         limit_pressure: f64 = 0.0 => calculated_parameter().unit("Pa").display("kPa"),
 
-        // Declared last so that the value references of the variables above stay as they were.
+        // Later additions, declared last so that the value references above stay as they were.
         /// The compression input x at which force and stiffness were evaluated (an echo): the
         /// linearised spring is F(x') = force + stiffness (x' - evaluated_compression).
         evaluated_compression: f64 = 0.0 => output().unit("m").display("mm").depends_on(COMPRESSION),
+        /// Whether estimated_gap is computed (Section 5-7-4 estimator, most of the cost of a physical-model read); false: estimated_gap is 0.
+        gap_estimate: bool = true => parameter(),
     }
 }
 
@@ -154,10 +156,28 @@ struct Core {
     vented: f64,
     /// Air lost by the leak so far [m^3 at P_atm].
     leaked: f64,
+    /// Parameter `gap_estimate`: compute `estimated_gap` (Section 5-7-4).
+    gap_estimate: bool,
     /// The library's actuator for `params` and the tables, built once (`None` only after
     /// deserialization, until the first use).
     #[serde(skip)]
     actuator: Option<Actuator>,
+    /// The last successful evaluation and its inputs: the same (u, x, air charge) is not
+    /// evaluated twice (a step after a read at the same inputs, repeated reads). A pure
+    /// function of them and of the actuator, so a cache only; emptied with the actuator.
+    #[serde(skip)]
+    memo: Option<Memo>,
+}
+
+/// An evaluation and the (u, x, air charge) it was made at, bit patterns.
+#[derive(Debug, Clone, Copy)]
+struct Memo {
+    key: [u64; 3],
+    eval: Evaluation,
+}
+
+fn memo_key(u: f64, x: f64, gas: f64) -> [u64; 3] {
+    [u.to_bits(), x.to_bits(), gas.to_bits()]
 }
 
 /// The precomputed tables a physical model uses, by reference: what a serialized state needs
@@ -498,8 +518,20 @@ impl Core {
                 Some(t) => Some(t.attach(resources)?),
             };
             self.actuator = Some(Self::build(&self.params, tables)?);
+            self.memo = None;
         }
         Ok(())
+    }
+
+    /// [`evaluate`] with this core's actuator, through the memo of the last evaluation.
+    fn evaluate(&mut self, u: f64, x: f64, gas: f64) -> Result<Evaluation, ModelError> {
+        let key = memo_key(u, x, gas);
+        if let Some(m) = self.memo.filter(|m| m.key == key) {
+            return Ok(m.eval);
+        }
+        let eval = evaluate(self.act(), u, x, gas, self.gap_estimate)?;
+        self.memo = Some(Memo { key, eval });
+        Ok(eval)
     }
 
     /// The actuator; [`Core::ready`] has built it.
@@ -510,15 +542,24 @@ impl Core {
 
 /// The state at input u and compression x with air charge `gas`; every refusal of the physics
 /// (beyond the limit point, x beyond delta(u), outside the tables) and every non-finite result
-/// is a Discard naming the inputs.
-fn evaluate(act: &Actuator, u: f64, x: f64, gas: f64) -> Result<Evaluation, ModelError> {
+/// is a Discard naming the inputs. Without `gap_estimate` the estimated gap is 0.
+fn evaluate(
+    act: &Actuator,
+    u: f64,
+    x: f64,
+    gas: f64,
+    gap_estimate: bool,
+) -> Result<Evaluation, ModelError> {
     let state = act
         .state_with_gas(u, x, gas)
         .map_err(|e| input_error(u, x, e))?;
     // What a controller would estimate from u and this pressure (Section 5-7-4).
-    let estimated_gap = act
-        .estimate_gap(u, state.pressure)
-        .map_err(|e| input_error(u, x, e))?;
+    let estimated_gap = if gap_estimate {
+        act.estimate_gap(u, state.pressure)
+            .map_err(|e| input_error(u, x, e))?
+    } else {
+        0.0
+    };
     let s = &state;
     let finite = [
         s.pressure,
@@ -601,7 +642,8 @@ impl fmu_runtime::Model for MembraneFmu {
         let actuator = Core::build(&params, tables.as_ref().and_then(|t| t.data.clone()))?;
         let gas = params.atmospheric_volume();
         let (limit_deflection, limit_pressure) = actuator.limit_point();
-        let e = evaluate(&actuator, vars.piston, vars.compression, gas).map_err(|e| {
+        let (u, x) = (vars.piston, vars.compression);
+        let e = evaluate(&actuator, u, x, gas, vars.gap_estimate).map_err(|e| {
             // Initialization cannot be completed at these start inputs.
             ModelError::Error(format!("initialization: {e}"))
         })?;
@@ -616,14 +658,19 @@ impl fmu_runtime::Model for MembraneFmu {
             gas,
             vented: 0.0,
             leaked: 0.0,
+            gap_estimate: vars.gap_estimate,
             actuator: Some(actuator),
+            memo: Some(Memo {
+                key: memo_key(u, x, gas),
+                eval: e,
+            }),
         });
         Ok(())
     }
 
     fn update_outputs(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
         let core = self.ready()?;
-        let e = evaluate(core.act(), vars.piston, vars.compression, core.gas)?;
+        let e = core.evaluate(vars.piston, vars.compression, core.gas)?;
         vars.set_outputs(&e, core.gas);
         Ok(())
     }
@@ -632,7 +679,7 @@ impl fmu_runtime::Model for MembraneFmu {
         let (u, x) = (vars.piston, vars.compression);
         let core = self.ready()?;
         // Nothing in `core` changes until the step has succeeded (a discard changes nothing).
-        let now = evaluate(core.act(), u, x, core.gas)?;
+        let now = core.evaluate(u, x, core.gas)?;
         let (mut gas, mut vented) = (core.gas, core.vented);
         // Relief valve (Section 5-4-4): the air above the charge that holds the opening
         // pressure at this plate position is vented.
@@ -673,18 +720,26 @@ impl fmu_runtime::Model for MembraneFmu {
             None
         };
         leak.map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
-        // Outputs at t + h; nothing has changed yet if this is refused.
-        let after = evaluate(fresh.as_ref().unwrap_or(core.act()), u, x, gas)?;
+        // Outputs at t + h; nothing but the memo has changed yet if this is refused.
+        let after = match &fresh {
+            Some(a) => evaluate(a, u, x, gas, core.gap_estimate)?,
+            None => core.evaluate(u, x, gas)?,
+        };
         core.gas = gas;
         core.vented = vented;
         core.leaked = leaked;
         if let Some(a) = fresh {
             core.params.leak_rate = rate;
             core.actuator = Some(a);
+            core.memo = Some(Memo {
+                key: memo_key(u, x, gas),
+                eval: after,
+            });
         }
         vars.set_outputs(&after, core.gas);
         Ok(())
     }
+
     /// Writes the no-slip and the frictionless tables on the default grid of
     /// [`TableSpec::default`]. Deterministic: pure arithmetic, single-threaded, printed with
     /// shortest round-trip formatting, so the packaged FMU is byte-reproducible.

@@ -859,3 +859,65 @@ fn discarded_step_after_a_leak_rate_change_changes_nothing() {
     m.do_step(1.0, 1.0, &mut v).unwrap();
     assert!((gas - v.air_charge - 1e-8).abs() < 1e-18);
 }
+
+#[test]
+fn gap_estimate_off_changes_only_estimated_gap() {
+    for model in [0, 1, 2] {
+        let outputs = |gap_estimate: bool| {
+            let mut v = MembraneVars {
+                model,
+                piston: 0.7,
+                leak_rate: 1e-8,
+                gap_estimate,
+                ..Default::default()
+            };
+            let mut m = initialized(&mut v).unwrap();
+            v.compression = v.free_deflection - 10e-3;
+            m.update_outputs(&mut v).unwrap();
+            let read = v.clone();
+            m.do_step(0.0, 1.0, &mut v).unwrap();
+            (read, v)
+        };
+        let (on, off) = (outputs(true), outputs(false));
+        for (a, b) in [(&on.0, &off.0), (&on.1, &off.1)] {
+            assert!(
+                a.estimated_gap > 0.0 && b.estimated_gap == 0.0,
+                "model {model}"
+            );
+            let same = MembraneVars {
+                estimated_gap: a.estimated_gap,
+                gap_estimate: true,
+                ..b.clone()
+            };
+            assert_eq!(&same, a, "model {model}");
+        }
+    }
+}
+
+#[test]
+fn memo_of_the_last_evaluation_is_invisible() {
+    // A step right after a read at the same inputs reuses that read's evaluation; it must
+    // give what a step without the read gives (valve venting and leak change the charge).
+    for model in [0, 1] {
+        let start = MembraneVars {
+            model,
+            piston: 0.7,
+            leak_rate: 1e-8,
+            relief_valve: true,
+            relief_pressure: 2e3,
+            ..Default::default()
+        };
+        let (mut va, mut vb) = (start.clone(), start);
+        let (mut a, mut b) = (initialized(&mut va).unwrap(), initialized(&mut vb).unwrap());
+        for k in 0..4 {
+            let x = va.free_deflection - (10e-3 - 1e-3 * k as f64);
+            va.compression = x;
+            vb.compression = x;
+            a.update_outputs(&mut va).unwrap();
+            assert!(va.relief_valve_open, "model {model}: the valve vents");
+            a.do_step(k as f64, 1.0, &mut va).unwrap();
+            b.do_step(k as f64, 1.0, &mut vb).unwrap();
+            assert_eq!(va, vb, "model {model} step {k}");
+        }
+    }
+}
