@@ -1,1 +1,963 @@
-//! (in progress)
+//! FMU face of the intrafraction controller (thesis Ch. 7): the variables of `Controller.fmu` and
+//! their mapping onto the [`controller`] library, with the monolithic [`patient`] model as the
+//! nominal model (Eq. 7-4).
+//!
+//! Data flow:
+//! * `fmi2Instantiate`: only the resource folder is remembered;
+//! * `fmi2ExitInitializationMode`: the parameters are checked (an error names the FMU
+//!   variable), the nominal model is built (anatomy of Ch. 6 + the eight Table 5-7 membranes,
+//!   physical no-slip model from the tables in `resources/` or the geometric model), the
+//!   reference configuration and its equilibrium input are solved (Eq. 7-38) and the
+//!   controller starts there (Section 7-5-1 step 1). The outputs then ARE that input: pistons
+//!   `u0^m`, couch command 0, predicted forces `F(q0, u0)`, `status` = 0;
+//! * `fmi2DoStep`: one correction iteration of Algorithm 1 (Section 7-5-1 steps 4-7): the
+//!   inputs hold this iteration's registration (`measured_<roi>_*`, `valid_<roi>`), the
+//!   measured forces and the current couch pose; [`controller::Controller::step`] returns the
+//!   next command, which is written to the outputs for `t + h`.
+//!
+//! # Status (`status`, Integer)
+//! | value | meaning |
+//! |---|---|
+//! | 0 | initialized: no iteration yet, outputs are the Eq. (7-38) reference input |
+//! | 1 | aligned: every registered ROI within 1.1 deg / 1.9 mm (3D); command held |
+//! | 2 | correcting: a correction was commanded |
+//! | 3 | repeat measurement: not observable (Eq. 7-10) or forces unknown; command held |
+//! | 4 | saturated: a correction was commanded but a limit was active |
+//! | 5 | released: kill switch or force fallback; pistons 0 |
+//! | 6 | model failure: the nominal model refused (e.g. no equilibrium at the estimate); the controller state is rolled back, the command held and a repeat measurement asked for |
+//!
+//! `status_text` (a local String, for people) says the same in words, with the model's message
+//! on a failure.
+//!
+//! # Choices
+//! * Body offset of the force model: [`controller::NominalModel::forces`] takes no body
+//!   offset, the patient model uses its `body_offset` field for the contacts. Before each
+//!   iteration the face sets it to the current estimate's `p^b` (observer), so that `N_k`
+//!   (Eq. 7-27) is evaluated at the estimated contacts; without observer it stays 0.
+//! * FMU state serialization: the library's `Controller` is not serde-serialisable (private
+//!   fields, not derived). A serialized state holds the parameters and the journal of every
+//!   observation stepped so far; deserializing rebuilds the nominal model and the controller and
+//!   replays the journal. The library is deterministic, so the restored controller is
+//!   bit-identical (tested). In-memory FMU states (get/set) are plain clones.
+//! * Nothing is random: no seed parameter.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use controller::params::{deg, mm, pose_covariance};
+use controller::{
+    Controller, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS, STATE_DIM,
+};
+use fmu_runtime::{ModelError, ModelInfo};
+use membrane::{table_file, Contact, MechanicsTables, TableSpec};
+use nalgebra::{SMatrix, Vector6};
+use patient::{MembraneModel, Membranes, Parameters, Patient};
+use serde::{Deserialize, Serialize};
+
+/// Resource file of the no-slip contact tables (`membrane_model` = 1); the same grid and file
+/// name as `Membrane.fmu`'s, so the nominal model uses the plant's membrane tables.
+pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+
+/// Status value: initialized, no iteration yet.
+pub const STATUS_INITIALIZED: i32 = 0;
+/// Status value of a nominal-model failure (see the crate docs).
+pub const STATUS_MODEL_FAILURE: i32 = 6;
+
+/// The FMU's value of a library [`Status`] (see the table in the crate docs).
+pub fn status_code(s: Status) -> i32 {
+    match s {
+        Status::Aligned => 1,
+        Status::Correcting => 2,
+        Status::RepeatMeasurement => 3,
+        Status::Saturated => 4,
+        Status::Released => 5,
+    }
+}
+
+fn status_text(s: Status) -> &'static str {
+    match s {
+        Status::Aligned => "aligned",
+        Status::Correcting => "correcting",
+        Status::RepeatMeasurement => "repeat measurement",
+        Status::Saturated => "saturated",
+        Status::Released => "released",
+    }
+}
+
+/// The ROIs in the X-ray FMU's order (body, c5, c2, skull), which is also the order of the
+/// nominal model's output blocks.
+const ROIS: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
+
+fmu_runtime::variables! {
+    /// The variables of the controller FMU (SI units; display units for people). Poses:
+    /// `[rx, ry, rz, tx, ty, tz]`, Tait-Bryan XYZ (Eq. 6-8), frame of Fig. 6-2.
+    pub struct ControllerVars {
+        /// Registered pose of the body: rotation about x (LR).
+        measured_body_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the body: rotation about y (CC).
+        measured_body_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the body: rotation about z (AP).
+        measured_body_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the body: translation along x (LR).
+        measured_body_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of the body: translation along y (CC).
+        measured_body_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of the body: translation along z (AP).
+        measured_body_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C5: rotation about x (LR).
+        measured_c5_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C5: rotation about y (CC).
+        measured_c5_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C5: rotation about z (AP).
+        measured_c5_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C5: translation along x (LR).
+        measured_c5_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C5: translation along y (CC).
+        measured_c5_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C5: translation along z (AP).
+        measured_c5_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C2: rotation about x (LR).
+        measured_c2_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C2: rotation about y (CC).
+        measured_c2_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C2: rotation about z (AP).
+        measured_c2_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of C2: translation along x (LR).
+        measured_c2_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C2: translation along y (CC).
+        measured_c2_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of C2: translation along z (AP).
+        measured_c2_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of the skull: rotation about x (LR).
+        measured_skull_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the skull: rotation about y (CC).
+        measured_skull_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the skull: rotation about z (AP).
+        measured_skull_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Registered pose of the skull: translation along x (LR).
+        measured_skull_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of the skull: translation along y (CC).
+        measured_skull_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Registered pose of the skull: translation along z (AP).
+        measured_skull_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// The body was registered this iteration (O_k, Eq. 7-13); false: its pose is ignored.
+        valid_body: bool = false => input(),
+        /// C5 was registered this iteration (O_k, Eq. 7-13).
+        valid_c5: bool = false => input(),
+        /// C2 was registered this iteration (O_k, Eq. 7-13).
+        valid_c2: bool = false => input(),
+        /// The skull was registered this iteration (O_k, Eq. 7-13).
+        valid_skull: bool = false => input(),
+        /// Measured clamping force of actuator 1 (A1-), Section 7-5-1 step 4.
+        force_1: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 2 (A2-).
+        force_2: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 3 (A3-).
+        force_3: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 4 (A1+).
+        force_4: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 5 (A2+).
+        force_5: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 6 (A3+).
+        force_6: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 7 (A4, back).
+        force_7: f64 = 0.0 => input().unit("N"),
+        /// Measured clamping force of actuator 8 (A5, back).
+        force_8: f64 = 0.0 => input().unit("N"),
+        /// Current couch pose: rotation about x (LR); held when the kill switch is pressed.
+        couch_rx: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Current couch pose: rotation about y (CC).
+        couch_ry: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Current couch pose: rotation about z (AP).
+        couch_rz: f64 = 0.0 => input().unit("rad").display("deg"),
+        /// Current couch pose: translation along x (LR).
+        couch_tx: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Current couch pose: translation along y (CC).
+        couch_ty: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Current couch pose: translation along z (AP).
+        couch_tz: f64 = 0.0 => input().unit("m").display("mm"),
+        /// Kill switch (Section 3-3-3): release every membrane and hold the couch, in this step.
+        kill_switch: bool = false => input(),
+
+        /// Commanded couch pose u^c: rotation about x (LR); 0 at initialization.
+        couch_command_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Commanded couch pose u^c: rotation about y (CC).
+        couch_command_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Commanded couch pose u^c: rotation about z (AP).
+        couch_command_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
+        /// Commanded couch pose u^c: translation along x (LR).
+        couch_command_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Commanded couch pose u^c: translation along y (CC).
+        couch_command_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Commanded couch pose u^c: translation along z (AP).
+        couch_command_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
+        /// Piston input u^m of actuator 1 (A1-) in [0, 1]; the Eq. (7-38) input at initialization.
+        piston_1: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 2 (A2-) in [0, 1].
+        piston_2: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 3 (A3-) in [0, 1].
+        piston_3: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 4 (A1+) in [0, 1].
+        piston_4: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 5 (A2+) in [0, 1].
+        piston_5: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 6 (A3+) in [0, 1].
+        piston_6: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 7 (A4, back) in [0, 1].
+        piston_7: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Piston input u^m of actuator 8 (A5, back) in [0, 1].
+        piston_8: f64 = 0.0 => output().discrete().min(0.0).max(1.0),
+        /// Predicted clamping force of actuator 1 after the command, F + N du (Eq. 7-27); F(q0, u0) at initialization.
+        predicted_force_1: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 2 after the command.
+        predicted_force_2: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 3 after the command.
+        predicted_force_3: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 4 after the command.
+        predicted_force_4: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 5 after the command.
+        predicted_force_5: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 6 after the command.
+        predicted_force_6: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 7 after the command.
+        predicted_force_7: f64 = 0.0 => output().discrete().unit("N"),
+        /// Predicted clamping force of actuator 8 after the command.
+        predicted_force_8: f64 = 0.0 => output().discrete().unit("N"),
+        /// 0 initialized, 1 aligned, 2 correcting, 3 repeat measurement, 4 saturated, 5 released, 6 model failure.
+        status: i32 = STATUS_INITIALIZED => output().min(0.0).max(6.0),
+        /// Ask the radiographer for a repeat measurement (status 3 or 6); the command is held.
+        repeat_measurement: bool = false => output(),
+        /// The status in words (with the nominal model's message on a failure).
+        status_text: String = String::from("not initialized") => local(),
+        /// Number of correction iterations (fmi2DoStep calls) since initialization.
+        iteration: i32 = 0 => local(),
+
+        /// Minimum clamping force F_min (Section 7-3-2, Section 5-4-2: 15 N).
+        f_min: f64 = 15.0 => parameter().unit("N").min(0.0),
+        /// Maximum clamping force F_max (no thesis value; 40 N, the controller library's default).
+        f_max: f64 = 40.0 => parameter().unit("N").min(0.0),
+        /// Regularisation weight lambda of Table 7-1 (0.1: below the tracking term, note 1).
+        lambda: f64 = 0.1 => parameter().min(0.0),
+        /// Penalty weight sigma of Table 7-1 (100: above the tracking term, note 2).
+        sigma: f64 = 100.0 => parameter().min(0.0),
+        /// Tracking weight L_0 (Eq. 7-22) read as a standard deviation: rotations, 0.4 deg.
+        weight_sigma_rotation: f64 = deg(0.4) => parameter().unit("rad").display("deg").min(0.0),
+        /// Tracking weight L_0 (Eq. 7-22) read as a standard deviation: translations, 0.7 mm.
+        weight_sigma_translation: f64 = mm(0.7) => parameter().unit("m").display("mm").min(0.0),
+        /// Relative weight w of the body in Eq. (7-22) (thesis: all equal).
+        weight_body: f64 = 1.0 => parameter().min(0.0),
+        /// Relative weight w of C5 in Eq. (7-22).
+        weight_c5: f64 = 1.0 => parameter().min(0.0),
+        /// Relative weight w of C2 in Eq. (7-22).
+        weight_c2: f64 = 1.0 => parameter().min(0.0),
+        /// Relative weight w of the skull in Eq. (7-22).
+        weight_skull: f64 = 1.0 => parameter().min(0.0),
+        /// Use the body registration (Section 7-5-2: body and skull by default).
+        use_body: bool = true => parameter(),
+        /// Use the C5 registration.
+        use_c5: bool = false => parameter(),
+        /// Use the C2 registration.
+        use_c2: bool = false => parameter(),
+        /// Use the skull registration.
+        use_skull: bool = true => parameter(),
+        /// Process noise Q (Eq. 7-33) as a standard deviation: couch rotations, 0.05 deg.
+        q_couch_rotation: f64 = deg(0.05) => parameter().unit("rad").display("deg").min(0.0),
+        /// Process noise Q (Eq. 7-33): couch translations, 0.1 mm.
+        q_couch_translation: f64 = mm(0.1) => parameter().unit("m").display("mm").min(0.0),
+        /// Process noise Q (Eq. 7-33): body-offset rotations, 0.05 deg (Q_body = Q_couch).
+        q_body_rotation: f64 = deg(0.05) => parameter().unit("rad").display("deg").min(0.0),
+        /// Process noise Q (Eq. 7-33): body-offset translations, 0.1 mm.
+        q_body_translation: f64 = mm(0.1) => parameter().unit("m").display("mm").min(0.0),
+        /// Process noise Q (Eq. 7-33): the two prismatic neck joints, 1 mm.
+        q_device_translation: f64 = mm(1.0) => parameter().unit("m").display("mm").min(0.0),
+        /// Process noise Q (Eq. 7-33): the three revolute neck joints, 0.5 deg.
+        q_device_rotation: f64 = deg(0.5) => parameter().unit("rad").display("deg").min(0.0),
+        /// Measurement noise R_X-ray (Eq. 7-34) as a standard deviation: rotations, 0.3 deg.
+        r_rotation: f64 = deg(0.3) => parameter().unit("rad").display("deg").min(0.0),
+        /// Measurement noise R_X-ray (Eq. 7-34): translations, 0.4 mm.
+        r_translation: f64 = mm(0.4) => parameter().unit("m").display("mm").min(0.0),
+        /// Prior of the body offset estimate: rotations, 1 deg (Eq. 7-39's rz; also used for rx, ry).
+        prior_body_rotation: f64 = deg(1.0) => parameter().unit("rad").display("deg").min(0.0),
+        /// Prior of the body offset estimate: translations, sqrt(5) mm (Eq. 7-39's tx, ty; also tz).
+        prior_body_translation: f64 = mm(5f64.sqrt()) => parameter().unit("m").display("mm").min(0.0),
+        /// Per-iteration couch step limit, rotations (no thesis value; 2 deg).
+        max_couch_step_rotation: f64 = deg(2.0) => parameter().unit("rad").display("deg").min(0.0),
+        /// Per-iteration couch step limit, translations (no thesis value; 10 mm).
+        max_couch_step_translation: f64 = mm(10.0) => parameter().unit("m").display("mm").min(0.0),
+        /// Per-iteration piston step limit, fraction of the stroke (no thesis value; 0.25).
+        max_piston_step: f64 = 0.25 => parameter().min(0.0).max(1.0),
+        /// Aligned when every registered ROI's 3D rotation error is below this (Table 3-1: 1.1 deg).
+        aligned_rotation: f64 = deg(1.1) => parameter().unit("rad").display("deg").min(0.0),
+        /// ... and its 3D translation error below this (Table 3-1, App. B-3: 1.9 mm).
+        aligned_translation: f64 = mm(1.9) => parameter().unit("m").display("mm").min(0.0),
+        /// Constrained QP with clamping-force correction (Table 7-1); false: bounded least squares.
+        force_correction: bool = true => parameter(),
+        /// Extended Kalman filter (Section 7-3-3); false: M_k, N_k of the initial state are held.
+        observer: bool = true => parameter(),
+        /// Ask for a repeat when the registered ROIs are not observable (Eq. 7-10); false allows single-ROI runs (Fig. 7-7).
+        require_observability: bool = true => parameter(),
+        /// Nominal patient: neck length scale s (Section 7-4; 1 = the thesis' median male, 0.194 m, Eq. 7-40).
+        neck_length_scale: f64 = 1.0 => parameter().min(0.5).max(1.5),
+        /// Nominal patient: head mass (Table 6-1: 4.36 kg).
+        head_mass: f64 = anatomy_head_mass() => parameter().unit("kg").min(0.0),
+        /// Membrane model of the nominal model: 0 geometric (Section 5-5-2), 1 physical no-slip (5-5-3, tables in resources/).
+        membrane_model: i32 = 1 => parameter().min(0.0).max(1.0),
+
+        /// Equilibrium residual ||grad Pi(q0, u0)||_inf of the reference (Eq. 7-38), N or N m.
+        reference_residual: f64 = 0.0 => calculated_parameter(),
+    }
+}
+
+/// The thesis' head mass (Table 6-1), from the patient crate's defaults.
+fn anatomy_head_mass() -> f64 {
+    Parameters::default().head_mass
+}
+
+/// Everything the controller is built from: the checked parameters, and where the tables are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Config {
+    resources: Option<PathBuf>,
+    /// Indices into [`ROIS`] of the ROIs used, in output order.
+    rois: Vec<usize>,
+    membrane_model: i32,
+    neck_length_scale: f64,
+    head_mass: f64,
+    options: controller::Options,
+    f_min: f64,
+    f_max: f64,
+    lambda: f64,
+    sigma: f64,
+    weight_sigma: (f64, f64),
+    roi_weights: Vec<f64>,
+    q: [f64; 6],
+    r: (f64, f64),
+    prior: (f64, f64),
+    couch_step: (f64, f64),
+    piston_step: f64,
+    aligned: (f64, f64),
+    require_observability: bool,
+}
+
+/// One observation as stepped, in plain arrays (the journal of a serialized state).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Entry {
+    poses: Vec<[f64; 6]>,
+    valid: Vec<bool>,
+    forces: [f64; ACTUATORS],
+    couch: [f64; 6],
+    kill: bool,
+}
+
+impl Entry {
+    fn observation(&self) -> Observation {
+        Observation {
+            poses: self
+                .poses
+                .iter()
+                .map(|p| Pose::from_column_slice(p))
+                .collect(),
+            valid: self.valid.clone(),
+            forces: Pistons::from_column_slice(&self.forces),
+            couch_pose: Pose::from_column_slice(&self.couch),
+            kill: self.kill,
+        }
+    }
+}
+
+/// What one iteration gave the outputs.
+#[derive(Debug, Clone, PartialEq)]
+struct Outcome {
+    command: controller::Input,
+    predicted_force: Pistons,
+    status: i32,
+    repeat: bool,
+    text: String,
+}
+
+/// The initialized controller: the nominal model, the library's controller, the journal.
+#[derive(Debug, Clone)]
+struct Core {
+    config: Config,
+    journal: Vec<Entry>,
+    patient: Patient,
+    controller: Controller,
+    /// The reference input of Eq. (7-38) and its forces (the initial outputs).
+    reference_input: Pistons,
+    reference_forces: Pistons,
+    reference_residual: f64,
+}
+
+impl Config {
+    fn from_vars(v: &ControllerVars, resources: Option<&Path>) -> Result<Self, ModelError> {
+        positive("f_min", v.f_min)?;
+        positive("f_max", v.f_max)?;
+        non_negative("lambda", v.lambda)?;
+        non_negative("sigma", v.sigma)?;
+        positive("weight_sigma_rotation", v.weight_sigma_rotation)?;
+        positive("weight_sigma_translation", v.weight_sigma_translation)?;
+        let uses = [v.use_body, v.use_c5, v.use_c2, v.use_skull];
+        let weights = [
+            ("weight_body", v.weight_body),
+            ("weight_c5", v.weight_c5),
+            ("weight_c2", v.weight_c2),
+            ("weight_skull", v.weight_skull),
+        ];
+        let rois: Vec<usize> = (0..4).filter(|&i| uses[i]).collect();
+        if rois.is_empty() {
+            return Err(ModelError::Error(
+                "parameters use_body, use_c5, use_c2, use_skull are all false: the controller \
+                 needs at least one ROI (two, e.g. body and skull, for observability, Eq. 7-10)"
+                    .into(),
+            ));
+        }
+        for &i in &rois {
+            positive(weights[i].0, weights[i].1)?;
+        }
+        let q = [
+            ("q_couch_rotation", v.q_couch_rotation),
+            ("q_couch_translation", v.q_couch_translation),
+            ("q_body_rotation", v.q_body_rotation),
+            ("q_body_translation", v.q_body_translation),
+            ("q_device_translation", v.q_device_translation),
+            ("q_device_rotation", v.q_device_rotation),
+        ];
+        for (name, s) in q {
+            sigma_positive(name, "Q (Eq. 7-33)", s)?;
+        }
+        sigma_positive("r_rotation", "R_X-ray (Eq. 7-34)", v.r_rotation)?;
+        sigma_positive("r_translation", "R_X-ray (Eq. 7-34)", v.r_translation)?;
+        sigma_positive("prior_body_rotation", "P_0", v.prior_body_rotation)?;
+        sigma_positive("prior_body_translation", "P_0", v.prior_body_translation)?;
+        positive("max_couch_step_rotation", v.max_couch_step_rotation)?;
+        positive("max_couch_step_translation", v.max_couch_step_translation)?;
+        positive("max_piston_step", v.max_piston_step)?;
+        positive("aligned_rotation", v.aligned_rotation)?;
+        positive("aligned_translation", v.aligned_translation)?;
+        if !(v.neck_length_scale > 0.5 && v.neck_length_scale < 1.5) {
+            return Err(param_error(
+                "neck_length_scale",
+                v.neck_length_scale,
+                "must lie in (0.5, 1.5)",
+            ));
+        }
+        positive("head_mass", v.head_mass)?;
+        if !(0..=1).contains(&v.membrane_model) {
+            return Err(param_error(
+                "membrane_model",
+                v.membrane_model,
+                "must be 0 (geometric) or 1 (physical, no-slip)",
+            ));
+        }
+        Ok(Config {
+            resources: resources.map(Path::to_path_buf),
+            roi_weights: rois.iter().map(|&i| weights[i].1).collect(),
+            rois,
+            membrane_model: v.membrane_model,
+            neck_length_scale: v.neck_length_scale,
+            head_mass: v.head_mass,
+            options: controller::Options {
+                force_correction: v.force_correction,
+                observer: v.observer,
+            },
+            f_min: v.f_min,
+            f_max: v.f_max,
+            lambda: v.lambda,
+            sigma: v.sigma,
+            weight_sigma: (v.weight_sigma_rotation, v.weight_sigma_translation),
+            q: q.map(|(_, s)| s),
+            r: (v.r_rotation, v.r_translation),
+            prior: (v.prior_body_rotation, v.prior_body_translation),
+            couch_step: (v.max_couch_step_rotation, v.max_couch_step_translation),
+            piston_step: v.max_piston_step,
+            aligned: (v.aligned_rotation, v.aligned_translation),
+            require_observability: v.require_observability,
+        })
+    }
+
+    /// The library's settings: `Q` (Eq. 7-33), `R` (Eq. 7-34) and the prior from the sigmas.
+    fn settings(&self) -> Settings {
+        let mut s = Settings::thesis(self.rois.len());
+        s.options = self.options;
+        s.f_min = self.f_min;
+        s.f_max = self.f_max;
+        s.lambda = self.lambda;
+        s.sigma = self.sigma;
+        s.weight_sigma_rotation = self.weight_sigma.0;
+        s.weight_sigma_translation = self.weight_sigma.1;
+        s.roi_weights = self.roi_weights.clone();
+        let [qcr, qct, qbr, qbt, qdt, qdr] = self.q;
+        let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
+        q.fixed_view_mut::<6, 6>(0, 0)
+            .copy_from(&pose_covariance(qcr, qct));
+        q.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&pose_covariance(qbr, qbt));
+        for i in 0..2 {
+            q[(12 + i, 12 + i)] = qdt * qdt;
+        }
+        for i in 2..5 {
+            q[(12 + i, 12 + i)] = qdr * qdr;
+        }
+        // Prior: couch and device as Q, body offset from the prior sigmas (params::thesis_prior).
+        let mut p0 = q;
+        p0.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&pose_covariance(self.prior.0, self.prior.1));
+        s.q = q;
+        s.p0 = p0;
+        s.r_xray = pose_covariance(self.r.0, self.r.1);
+        let (cr, ct) = self.couch_step;
+        s.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
+        s.limits.max_piston_step = self.piston_step;
+        s.aligned_rotation = self.aligned.0;
+        s.aligned_translation = self.aligned.1;
+        s.require_observability = self.require_observability;
+        s
+    }
+
+    /// The membrane model of the nominal patient: the geometric model, or the physical no-slip
+    /// model from the packaged tables.
+    fn membranes(&self) -> Result<MembraneModel, ModelError> {
+        if self.membrane_model == 0 {
+            return Ok(MembraneModel::Geometric);
+        }
+        let advice = "repackage the FMU with fmu-pack (it writes the tables into resources/), \
+                      or set membrane_model = 0 (geometric), which needs no tables";
+        let dir = self.resources.as_deref().ok_or_else(|| {
+            ModelError::Error(format!(
+                "parameter membrane_model = 1 needs resources/{NO_SLIP_TABLES}, but the importer \
+                 gave no usable fmuResourceLocation; {advice}"
+            ))
+        })?;
+        let path = dir.join(NO_SLIP_TABLES);
+        let tables = table_file::load(&path).map_err(|e| {
+            ModelError::Error(format!(
+                "parameter membrane_model = 1 needs {}: {e}; {advice}",
+                path.display()
+            ))
+        })?;
+        if tables.contact.contact != Contact::NoSlip {
+            return Err(ModelError::Error(format!(
+                "{} holds {:?} tables, membrane_model = 1 needs no-slip ones; {advice}",
+                path.display(),
+                tables.contact.contact
+            )));
+        }
+        Ok(MembraneModel::Physical(Arc::new(tables)))
+    }
+}
+
+fn param_error(name: &str, value: impl std::fmt::Display, why: &str) -> ModelError {
+    ModelError::Error(format!("parameter {name} = {value}: {why}"))
+}
+
+fn positive(name: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(param_error(name, v, "must be finite and > 0"))
+    }
+}
+
+fn non_negative(name: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(param_error(name, v, "must be finite and >= 0"))
+    }
+}
+
+/// A standard deviation of a covariance: > 0 makes the matrix positive definite.
+fn sigma_positive(name: &str, matrix: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(param_error(
+            name,
+            v,
+            &format!("a standard deviation of {matrix} must be finite and > 0 (the covariance must be positive definite)"),
+        ))
+    }
+}
+
+impl Core {
+    /// Build the nominal model, solve the reference (Eq. 7-38) and start the controller there.
+    fn build(config: Config) -> Result<Self, ModelError> {
+        let model = config.membranes()?;
+        let membranes = Membranes::table_5_7(&model)
+            .map_err(|e| ModelError::Error(format!("nominal model: membranes: {e}")))?;
+        let parameters = Parameters {
+            neck_length_scale: config.neck_length_scale,
+            head_mass: config.head_mass,
+            ..Parameters::default()
+        };
+        let mut patient = Patient::new(membranes, parameters)
+            .map_err(|e| ModelError::Error(format!("nominal model: {e}")))?;
+        patient.rois = config.rois.iter().map(|&i| ROIS[i]).collect();
+        patient.min_force = config.f_min;
+        let reference = patient.reference().map_err(|e| {
+            ModelError::Error(format!(
+                "reference input (Eq. 7-38) with f_min = {} N: {e}",
+                config.f_min
+            ))
+        })?;
+        let u0 = controller::input(&Pose::zeros(), &reference.input);
+        let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
+        let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
+        let controller = Controller::new(&patient, config.settings(), y_ref, u0)
+            .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
+        Ok(Core {
+            config,
+            journal: Vec::new(),
+            patient,
+            controller,
+            reference_input: reference.input,
+            reference_forces: reference.forces,
+            reference_residual: reference.residual,
+        })
+    }
+
+    /// One correction iteration. On a nominal-model failure the controller is rolled back and
+    /// the command held (status 6).
+    fn step(&mut self, entry: Entry) -> Outcome {
+        let obs = entry.observation();
+        self.journal.push(entry);
+        let before = self.controller.clone();
+        let u = *self.controller.input();
+        if let Some(est) = self.controller.estimate() {
+            self.patient.body_offset = controller::body_of(&est.x);
+        }
+        match self.controller.step(&self.patient, &obs) {
+            Ok(out) => Outcome {
+                command: out.command,
+                predicted_force: out.predicted_force,
+                status: status_code(out.status),
+                repeat: out.repeat_measurement,
+                text: status_text(out.status).to_string(),
+            },
+            Err(e) => {
+                self.controller = before;
+                Outcome {
+                    command: u,
+                    predicted_force: Pistons::repeat(f64::NAN),
+                    status: STATUS_MODEL_FAILURE,
+                    repeat: true,
+                    text: format!("model failure, command held: {e}"),
+                }
+            }
+        }
+    }
+
+    /// Rebuild from the configuration and replay the journal (deserialization).
+    fn replay(config: Config, journal: Vec<Entry>) -> Result<Self, ModelError> {
+        let mut core = Core::build(config)?;
+        for e in journal {
+            core.step(e);
+        }
+        Ok(core)
+    }
+}
+
+/// Serialized form of [`Core`]: the configuration and the journal (see the crate docs).
+#[derive(Serialize, Deserialize)]
+struct Journal {
+    config: Config,
+    journal: Vec<Entry>,
+}
+
+impl Serialize for Core {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        Journal {
+            config: self.config.clone(),
+            journal: self.journal.clone(),
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Core {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let j = Journal::deserialize(d)?;
+        Core::replay(j.config, j.journal).map_err(serde::de::Error::custom)
+    }
+}
+
+/// The controller behind `Controller.fmu`. Before initialization there is only the resource
+/// folder.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ControllerFmu {
+    resources: Option<PathBuf>,
+    core: Option<Core>,
+}
+
+impl ControllerFmu {
+    /// The nominal model (after initialization), e.g. to compute the reference output.
+    pub fn nominal_model(&self) -> Option<&Patient> {
+        self.core.as_ref().map(|c| &c.patient)
+    }
+
+    /// The library's controller (after initialization): settings, estimate, current input.
+    pub fn controller(&self) -> Option<&Controller> {
+        self.core.as_ref().map(|c| &c.controller)
+    }
+
+    /// The input currently commanded, `u_k = [u^c, u^m]` (after initialization).
+    pub fn command(&self) -> Option<controller::Input> {
+        self.controller().map(|c| *c.input())
+    }
+}
+
+impl ControllerVars {
+    fn entry(&self, rois: &[usize]) -> Entry {
+        let all = [
+            [
+                self.measured_body_rx,
+                self.measured_body_ry,
+                self.measured_body_rz,
+                self.measured_body_tx,
+                self.measured_body_ty,
+                self.measured_body_tz,
+            ],
+            [
+                self.measured_c5_rx,
+                self.measured_c5_ry,
+                self.measured_c5_rz,
+                self.measured_c5_tx,
+                self.measured_c5_ty,
+                self.measured_c5_tz,
+            ],
+            [
+                self.measured_c2_rx,
+                self.measured_c2_ry,
+                self.measured_c2_rz,
+                self.measured_c2_tx,
+                self.measured_c2_ty,
+                self.measured_c2_tz,
+            ],
+            [
+                self.measured_skull_rx,
+                self.measured_skull_ry,
+                self.measured_skull_rz,
+                self.measured_skull_tx,
+                self.measured_skull_ty,
+                self.measured_skull_tz,
+            ],
+        ];
+        let valid = [
+            self.valid_body,
+            self.valid_c5,
+            self.valid_c2,
+            self.valid_skull,
+        ];
+        Entry {
+            poses: rois.iter().map(|&i| all[i]).collect(),
+            valid: rois.iter().map(|&i| valid[i]).collect(),
+            forces: [
+                self.force_1,
+                self.force_2,
+                self.force_3,
+                self.force_4,
+                self.force_5,
+                self.force_6,
+                self.force_7,
+                self.force_8,
+            ],
+            couch: self.couch_pose(),
+            kill: self.kill_switch,
+        }
+    }
+
+    fn couch_pose(&self) -> [f64; 6] {
+        [
+            self.couch_rx,
+            self.couch_ry,
+            self.couch_rz,
+            self.couch_tx,
+            self.couch_ty,
+            self.couch_tz,
+        ]
+    }
+
+    fn pistons(&self) -> [f64; ACTUATORS] {
+        [
+            self.piston_1,
+            self.piston_2,
+            self.piston_3,
+            self.piston_4,
+            self.piston_5,
+            self.piston_6,
+            self.piston_7,
+            self.piston_8,
+        ]
+    }
+
+    fn couch_command(&self) -> [f64; 6] {
+        [
+            self.couch_command_rx,
+            self.couch_command_ry,
+            self.couch_command_rz,
+            self.couch_command_tx,
+            self.couch_command_ty,
+            self.couch_command_tz,
+        ]
+    }
+
+    fn predicted_forces(&self) -> [f64; ACTUATORS] {
+        [
+            self.predicted_force_1,
+            self.predicted_force_2,
+            self.predicted_force_3,
+            self.predicted_force_4,
+            self.predicted_force_5,
+            self.predicted_force_6,
+            self.predicted_force_7,
+            self.predicted_force_8,
+        ]
+    }
+
+    /// Write an outcome, with the face's own safety net: every output finite (a non-finite
+    /// value keeps the previous output), pistons in [0, 1], and with the kill switch pistons 0
+    /// and the couch commanded to its current pose (if that is finite).
+    fn set_outputs(&mut self, o: &Outcome) {
+        let mut couch = self.couch_command();
+        let mut pistons = self.pistons();
+        let mut forces = self.predicted_forces();
+        for i in 0..6 {
+            if o.command[i].is_finite() {
+                couch[i] = o.command[i];
+            }
+        }
+        for i in 0..ACTUATORS {
+            if o.command[6 + i].is_finite() {
+                pistons[i] = o.command[6 + i];
+            }
+            pistons[i] = pistons[i].clamp(0.0, 1.0);
+            if o.predicted_force[i].is_finite() {
+                forces[i] = o.predicted_force[i];
+            }
+        }
+        if self.kill_switch {
+            pistons = [0.0; ACTUATORS];
+            forces = [0.0; ACTUATORS];
+            let pose = self.couch_pose();
+            if pose.iter().all(|v| v.is_finite()) {
+                couch = pose;
+            }
+        }
+        [
+            &mut self.couch_command_rx,
+            &mut self.couch_command_ry,
+            &mut self.couch_command_rz,
+            &mut self.couch_command_tx,
+            &mut self.couch_command_ty,
+            &mut self.couch_command_tz,
+        ]
+        .into_iter()
+        .zip(couch)
+        .for_each(|(o, v)| *o = v);
+        [
+            &mut self.piston_1,
+            &mut self.piston_2,
+            &mut self.piston_3,
+            &mut self.piston_4,
+            &mut self.piston_5,
+            &mut self.piston_6,
+            &mut self.piston_7,
+            &mut self.piston_8,
+        ]
+        .into_iter()
+        .zip(pistons)
+        .for_each(|(o, v)| *o = v);
+        [
+            &mut self.predicted_force_1,
+            &mut self.predicted_force_2,
+            &mut self.predicted_force_3,
+            &mut self.predicted_force_4,
+            &mut self.predicted_force_5,
+            &mut self.predicted_force_6,
+            &mut self.predicted_force_7,
+            &mut self.predicted_force_8,
+        ]
+        .into_iter()
+        .zip(forces)
+        .for_each(|(o, v)| *o = v);
+        self.status = if self.kill_switch {
+            status_code(Status::Released)
+        } else {
+            o.status
+        };
+        self.repeat_measurement = o.repeat && !self.kill_switch;
+        self.status_text.clone_from(&o.text);
+    }
+}
+
+impl fmu_runtime::Model for ControllerFmu {
+    type Vars = ControllerVars;
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "Controller",
+        model_identifier: "Controller",
+        description:
+            "Intrafraction controller (thesis Ch. 7): per correction iteration, EKF on the \
+                      registered ROI poses, linearisation of the anatomy + membrane nominal model, \
+                      constrained QP with clamping-force correction (Table 7-1) and a safety \
+                      layer; outputs the couch command and the eight piston inputs. Starts at the \
+                      Eq. (7-38) reference input.",
+        default_step: 1.0,
+        default_stop: 5.0,
+    };
+
+    fn new(_vars: &ControllerVars, resources: Option<&Path>) -> Result<Self, ModelError> {
+        Ok(ControllerFmu {
+            resources: resources.map(Path::to_path_buf),
+            core: None,
+        })
+    }
+
+    fn exit_initialization(&mut self, vars: &mut ControllerVars) -> Result<(), ModelError> {
+        let config = Config::from_vars(vars, self.resources.as_deref())?;
+        let core = Core::build(config)?;
+        let init = Outcome {
+            command: controller::input(&Pose::zeros(), &core.reference_input),
+            predicted_force: core.reference_forces,
+            status: STATUS_INITIALIZED,
+            repeat: false,
+            text: "initialized: reference input of Eq. (7-38)".into(),
+        };
+        // The initial outputs are the reference input whatever the inputs say.
+        let kill = std::mem::replace(&mut vars.kill_switch, false);
+        vars.set_outputs(&init);
+        vars.kill_switch = kill;
+        vars.reference_residual = core.reference_residual;
+        vars.iteration = 0;
+        self.core = Some(core);
+        Ok(())
+    }
+
+    fn do_step(&mut self, _t: f64, _h: f64, vars: &mut ControllerVars) -> Result<(), ModelError> {
+        let core = self
+            .core
+            .as_mut()
+            .ok_or_else(|| ModelError::Error("controller: do_step before initialization".into()))?;
+        let entry = vars.entry(&core.config.rois);
+        let outcome = core.step(entry);
+        vars.set_outputs(&outcome);
+        vars.iteration += 1;
+        Ok(())
+    }
+
+    /// Writes the no-slip tables on the membrane crate's default grid (the same file as
+    /// `Membrane.fmu`'s `model` = 1), deterministic.
+    fn write_resources(dir: &Path) -> Result<(), String> {
+        write_tables(dir, &TableSpec::default())
+    }
+}
+
+/// Generates and writes the no-slip table file for grid `spec` into `dir`.
+pub fn write_tables(dir: &Path, spec: &TableSpec) -> Result<(), String> {
+    let tables = MechanicsTables::generate(Contact::NoSlip, spec)
+        .map_err(|e| format!("generating the no-slip tables: {e}"))?;
+    table_file::save(&tables, &dir.join(NO_SLIP_TABLES)).map_err(|e| e.to_string())
+}
+
+fmu_runtime::export_fmu!(ControllerFmu);
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,359 @@
+//! Unit tests of the FMU face, calling the `Model` impl directly.
+//!
+//! The plant in these tests is the nominal model itself (the patient crate, same parameters),
+//! noise-free: the measurements are its own outputs `y = g(x, u)` at the true equilibrium for
+//! a body offset, and the forces its own `F(q, u^m)` at the true contacts. Most tests use the
+//! geometric membranes (no tables); one builds the physical no-slip model from a coarse table
+//! file in a temporary resource folder (same file format and loading path as the packaged FMU).
+//! Run optimised (`cargo test --release -p controller-fmu`): one iteration is ~0.1 s there.
+
+use super::*;
+use controller::{Input, NominalModel, Roi};
+use fmu_runtime::Model;
+
+/// Coarse grid covering D/R in [0.1, 0.5] (the patient crate's debug grid; the 10 mm
+/// working gaps are D/R = 0.25 side, 0.17 back).
+fn coarse_spec() -> TableSpec {
+    TableSpec {
+        depth_min: 0.1,
+        depth_max: 0.5,
+        n_depth: 9,
+        radius_max: 1.0,
+        n_radius: 11,
+        eta_min: 0.005,
+        eta_max: 1.3,
+        n_eta: 40,
+        substeps: 1,
+    }
+}
+
+fn geometric_vars() -> ControllerVars {
+    ControllerVars {
+        membrane_model: 0,
+        ..Default::default()
+    }
+}
+
+fn initialized(
+    vars: &mut ControllerVars,
+    resources: Option<&Path>,
+) -> Result<ControllerFmu, ModelError> {
+    let mut m = ControllerFmu::new(vars, resources)?;
+    m.exit_initialization(vars)?;
+    Ok(m)
+}
+
+/// The patient crate's model as the FMU builds it by default (body and skull, Section 7-5-2).
+fn plant(model: MembraneModel) -> Patient {
+    let mut p = Patient::new(Membranes::table_5_7(&model).unwrap(), Parameters::default()).unwrap();
+    p.rois = vec![Roi::Body, Roi::Skull];
+    p
+}
+
+fn pistons(v: &ControllerVars) -> Pistons {
+    Pistons::from_column_slice(&v.pistons())
+}
+
+fn command(v: &ControllerVars) -> Input {
+    controller::input(&Pose::from_column_slice(&v.couch_command()), &pistons(v))
+}
+
+/// What the plant shows at input `u` with body offset `pb`: ROI poses (body, skull) and forces.
+fn measure(p: &Patient, u: &Input, pb: &Pose) -> (nalgebra::DVector<f64>, Pistons) {
+    let couch = controller::couch_command_of(u);
+    let um = controller::pistons_of(u);
+    let eq = p.equilibrium(&couch, pb, &um).unwrap();
+    let x = controller::state(&couch, pb, &eq.q);
+    let mut at = p.clone();
+    at.body_offset = *pb;
+    let f = at.forces(&eq.q, &um).unwrap().force;
+    (p.output(&x, u), f)
+}
+
+/// Feed the plant's measurement to the inputs (body = block 0, skull = block 1).
+fn set_inputs(v: &mut ControllerVars, y: &nalgebra::DVector<f64>, f: &Pistons, couch: &Pose) {
+    let b = y.rows(0, 6);
+    let s = y.rows(6, 6);
+    (
+        v.measured_body_rx,
+        v.measured_body_ry,
+        v.measured_body_rz,
+        v.measured_body_tx,
+        v.measured_body_ty,
+        v.measured_body_tz,
+    ) = (b[0], b[1], b[2], b[3], b[4], b[5]);
+    (
+        v.measured_skull_rx,
+        v.measured_skull_ry,
+        v.measured_skull_rz,
+        v.measured_skull_tx,
+        v.measured_skull_ty,
+        v.measured_skull_tz,
+    ) = (s[0], s[1], s[2], s[3], s[4], s[5]);
+    v.valid_body = true;
+    v.valid_skull = true;
+    (
+        v.force_1, v.force_2, v.force_3, v.force_4, v.force_5, v.force_6, v.force_7, v.force_8,
+    ) = (f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7]);
+    (
+        v.couch_rx, v.couch_ry, v.couch_rz, v.couch_tx, v.couch_ty, v.couch_tz,
+    ) = (couch[0], couch[1], couch[2], couch[3], couch[4], couch[5]);
+}
+
+/// Largest 3D rotation (deg) and translation (mm) error over the ROIs (App. B-3).
+fn errors_3d(r: &nalgebra::DVector<f64>, y: &nalgebra::DVector<f64>) -> (f64, f64) {
+    let e = r - y;
+    let n = e.len() / 6;
+    let rot = (0..n)
+        .map(|i| e.rows(6 * i, 3).norm().to_degrees())
+        .fold(0.0, f64::max);
+    let tra = (0..n)
+        .map(|i| e.rows(6 * i + 3, 3).norm() * 1e3)
+        .fold(0.0, f64::max);
+    (rot, tra)
+}
+
+/// `||L^-1 (r - y)||^2`, Eq. (7-22), with the default sigmas 0.4 deg and 0.7 mm.
+fn weighted(r: &nalgebra::DVector<f64>, y: &nalgebra::DVector<f64>) -> f64 {
+    let e = r - y;
+    (0..e.len())
+        .map(|i| e[i] / if i % 6 < 3 { deg(0.4) } else { mm(0.7) })
+        .map(|x| x * x)
+        .sum()
+}
+
+/// The reference output `r = g(x0, u0)` of the patient crate's Eq. (7-38) reference.
+fn reference_output(p: &Patient) -> (nalgebra::DVector<f64>, patient::Reference) {
+    let r = p.reference().unwrap();
+    let u0 = controller::input(&Pose::zeros(), &r.input);
+    let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &r.q);
+    (p.output(&x0, &u0), r)
+}
+
+/// A body offset inside Eq. (7-39)'s spread: 0.5 deg about AP, 1 mm LR, -1 mm CC.
+fn body_offset() -> Pose {
+    Pose::new(0.0, 0.0, deg(0.5), mm(1.0), mm(-1.0), 0.0)
+}
+
+#[test]
+fn declaration_passes_the_runtime_check() {
+    let problems = fmu_runtime::check::<ControllerVars>();
+    assert!(problems.is_empty(), "{problems:#?}");
+}
+
+#[test]
+fn initial_outputs_are_the_eq_7_38_reference_input() {
+    // Expected: the patient crate's own Patient::reference() (Eq. 7-38) for the same patient,
+    // couch command 0 (Section 7-5-1 step 1), forces F(q0, u0).
+    let mut v = geometric_vars();
+    v.couch_rx = 0.01; // inputs at initialization do not move the start
+    v.kill_switch = true;
+    initialized(&mut v, None).unwrap();
+    let r = plant(MembraneModel::Geometric).reference().unwrap();
+    eprintln!(
+        "geometric: u0 = {:?}, F = {:?} N, residual {:e}",
+        v.pistons(),
+        v.predicted_forces(),
+        v.reference_residual
+    );
+    assert_eq!(pistons(&v), r.input);
+    assert_eq!(v.predicted_forces(), <[f64; 8]>::from(r.forces));
+    assert_eq!(v.couch_command(), [0.0; 6]);
+    assert_eq!(v.status, STATUS_INITIALIZED);
+    assert!(!v.repeat_measurement);
+    assert_eq!(v.reference_residual, r.residual);
+}
+
+#[test]
+fn physical_membranes_come_from_the_resource_tables() {
+    // Expected: the patient crate's reference with the same (coarse) no-slip tables.
+    let dir = tempfile::tempdir().unwrap();
+    write_tables(dir.path(), &coarse_spec()).unwrap();
+    let mut v = ControllerVars::default();
+    assert_eq!(v.membrane_model, 1, "physical no-slip is the default");
+    initialized(&mut v, Some(dir.path())).unwrap();
+    let tables = table_file::load(&dir.path().join(NO_SLIP_TABLES)).unwrap();
+    let r = plant(MembraneModel::Physical(Arc::new(tables)))
+        .reference()
+        .unwrap();
+    eprintln!("no-slip (coarse tables): u0 = {:?}", v.pistons());
+    assert_eq!(pistons(&v), r.input);
+    // Without resources the physical model is refused, naming the variable.
+    let err = initialized(&mut ControllerVars::default(), None).unwrap_err();
+    assert!(
+        matches!(&err, ModelError::Error(m) if m.contains("membrane_model")),
+        "{err}"
+    );
+}
+
+#[test]
+fn one_iteration_reduces_a_small_misalignment() {
+    // Noise-free nominal plant (module docs) with a body offset above the aligned thresholds:
+    // the tracking error the controller minimises, ||L^-1 (r - y)||^2 of Eq. (7-22) with the
+    // default sigmas 0.4 deg / 0.7 mm, must drop after the first correction for every
+    // controller variant of Fig. 7-4, and by more than half without the observer (which then
+    // uses the measurement itself; with the observer the first step acts on the EKF estimate
+    // from one registration, which the thesis also finds no better after one iteration,
+    // Fig. 7-4a). (The 3D errors are printed; the translation of a ROI
+    // can grow while the weighted sum drops, because C_k = [I I J] treats pose errors
+    // component-wise and ignores the lever arm of a rotation, Eq. 7-5.)
+    let p = plant(MembraneModel::Geometric);
+    let (r, _) = reference_output(&p);
+    let mut failures = Vec::new();
+    for pb in [
+        Pose::new(0.0, 0.0, deg(1.0), mm(2.0), mm(-2.0), 0.0),
+        Pose::new(0.0, 0.0, 0.0, mm(3.0), mm(-3.0), 0.0),
+    ] {
+        for (force_correction, observer) in
+            [(true, true), (true, false), (false, true), (false, false)]
+        {
+            let mut v = ControllerVars {
+                force_correction,
+                observer,
+                ..geometric_vars()
+            };
+            let mut m = initialized(&mut v, None).unwrap();
+            let mut errs = Vec::new();
+            let mut tracking = Vec::new();
+            let mut statuses = Vec::new();
+            for _ in 0..2 {
+                let u = command(&v);
+                let (y, f) = measure(&p, &u, &pb);
+                errs.push(errors_3d(&r, &y));
+                tracking.push(weighted(&r, &y));
+                set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+                m.do_step(0.0, 1.0, &mut v).unwrap();
+                statuses.push(v.status_text.clone());
+                assert!(pistons(&v).iter().all(|u| (0.0..=1.0).contains(u)));
+            }
+            eprintln!(
+                "pb {:?} FC {force_correction} OB {observer}: 3D errors (deg, mm) {errs:.3?}, ||L^-1 e||^2 {tracking:.2?}, {statuses:?}",
+                pb.as_slice()
+            );
+            let factor = if observer { 1.0 } else { 0.5 };
+            if !(tracking[1] < factor * tracking[0]) {
+                failures.push((pb, force_correction, observer));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+#[test]
+fn kill_switch_releases_and_holds_the_couch_in_the_same_step() {
+    let p = plant(MembraneModel::Geometric);
+    let mut v = geometric_vars();
+    let mut m = initialized(&mut v, None).unwrap();
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &body_offset());
+    let couch = Pose::new(deg(0.3), 0.0, deg(-0.2), mm(2.0), 0.0, mm(-1.0));
+    set_inputs(&mut v, &y, &f, &couch);
+    v.kill_switch = true;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    assert_eq!(v.pistons(), [0.0; 8]);
+    assert_eq!(v.couch_command(), <[f64; 6]>::from(couch));
+    assert_eq!(v.status, status_code(Status::Released));
+    assert_eq!(v.predicted_forces(), [0.0; 8]);
+    assert!(!v.repeat_measurement);
+}
+
+#[test]
+fn invalid_or_nan_registrations_ask_for_a_repeat_without_nan_out() {
+    // Eq. (7-10): the body alone is not observable; a NaN pose counts as not registered.
+    let p = plant(MembraneModel::Geometric);
+    let mut v = geometric_vars();
+    let mut m = initialized(&mut v, None).unwrap();
+    let start = (v.couch_command(), v.pistons());
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &body_offset());
+    for case in ["skull invalid", "skull NaN", "force NaN"] {
+        set_inputs(&mut v, &y, &f, &Pose::zeros());
+        match case {
+            "skull invalid" => v.valid_skull = false,
+            "skull NaN" => v.measured_skull_tx = f64::NAN,
+            _ => v.force_3 = f64::NAN,
+        }
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        assert_eq!(v.status, status_code(Status::RepeatMeasurement), "{case}");
+        assert!(v.repeat_measurement, "{case}");
+        assert_eq!((v.couch_command(), v.pistons()), start, "{case}: held");
+        assert!(
+            v.couch_command()
+                .iter()
+                .chain(v.pistons().iter())
+                .chain(v.predicted_forces().iter())
+                .all(|x| x.is_finite()),
+            "{case}"
+        );
+    }
+}
+
+#[test]
+fn bad_parameters_are_refused_naming_the_variable() {
+    type Edit = fn(&mut ControllerVars);
+    let cases: [(&str, Edit); 12] = [
+        ("f_min", |v| v.f_min = -1.0),
+        ("f_max", |v| v.f_max = -1.0),
+        ("lambda", |v| v.lambda = -0.1),
+        ("sigma", |v| v.sigma = -1.0),
+        ("weight_sigma_rotation", |v| v.weight_sigma_rotation = 0.0),
+        ("q_device_rotation", |v| v.q_device_rotation = -1e-3),
+        ("q_couch_translation", |v| v.q_couch_translation = 0.0),
+        ("r_rotation", |v| v.r_rotation = 0.0),
+        ("r_translation", |v| v.r_translation = f64::NAN),
+        ("max_piston_step", |v| v.max_piston_step = 0.0),
+        ("use_body", |v| {
+            v.use_body = false;
+            v.use_skull = false
+        }),
+        ("membrane_model", |v| v.membrane_model = 3),
+    ];
+    for (name, edit) in cases {
+        let mut v = geometric_vars();
+        edit(&mut v);
+        match initialized(&mut v, None) {
+            Err(ModelError::Error(msg)) => assert!(msg.contains(name), "{name}: {msg}"),
+            Err(e) => panic!("{name}: wrong kind {e:?}"),
+            Ok(_) => panic!("{name}: accepted"),
+        }
+    }
+}
+
+#[test]
+fn serialized_state_restores_bit_identically() {
+    // Two iterations, serialize (postcard, as the runtime does), restore, and compare the
+    // controllers (PartialEq over every field) and the next iteration's outputs bit for bit.
+    let p = plant(MembraneModel::Geometric);
+    let pb = body_offset();
+    let mut v = geometric_vars();
+    let mut m = initialized(&mut v, None).unwrap();
+    for _ in 0..2 {
+        let u = command(&v);
+        let (y, f) = measure(&p, &u, &pb);
+        set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+    }
+    let bytes = postcard::to_allocvec(&(&m, &v)).unwrap();
+    eprintln!("serialized state after 2 iterations: {} bytes", bytes.len());
+    let (mut m2, mut v2): (ControllerFmu, ControllerVars) = postcard::from_bytes(&bytes).unwrap();
+    let (a, b) = (m.core.as_ref().unwrap(), m2.core.as_ref().unwrap());
+    assert_eq!(a.controller, b.controller);
+    assert_eq!(a.journal, b.journal);
+    assert_eq!(v, v2);
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &pb);
+    set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+    set_inputs(&mut v2, &y, &f, &controller::couch_command_of(&u));
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    m2.do_step(0.0, 1.0, &mut v2).unwrap();
+    let bits = |v: &ControllerVars| {
+        v.couch_command()
+            .iter()
+            .chain(v.pistons().iter())
+            .chain(v.predicted_forces().iter())
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&v), bits(&v2));
+    assert_eq!((v.status, &v.status_text), (v2.status, &v2.status_text));
+}
