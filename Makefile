@@ -40,6 +40,12 @@ deps:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libclang-dev) \
 	    || { echo "error: could not install libclang-dev; install it and re-run" >&2; exit 1; }; \
 	fi
+	@# A sans-serif font for the text of `cradle actuator plots` (plotters finds it via fontconfig).
+	@if ! fc-list 2>/dev/null | grep -qi 'sans'; then \
+	  echo "installing fonts-dejavu-core (text of the actuator figures)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq fonts-dejavu-core fontconfig) \
+	    || { echo "error: could not install fonts-dejavu-core; install it and re-run" >&2; exit 1; }; \
+	fi
 
 # --- build -------------------------------------------------------------------------------------
 build:

@@ -22,3 +22,6 @@ pub mod algorithm;
 pub mod execution;
 pub mod observer;
 pub mod report;
+
+// Owned by the "actuator" engineer: actuator design figures and tables (cradle actuator).
+pub mod actuator;

@@ -117,6 +117,11 @@ enum Command {
         #[arg(long)]
         verbose: bool,
     },
+    /// Actuator design (thesis Ch. 5): figures, Table 5-4 and the Section 5-6 optimisation.
+    Actuator {
+        #[command(subcommand)]
+        command: cradle::actuator::ActuatorCommand,
+    },
 }
 
 fn inspect(path: &Path) -> Result<()> {
@@ -251,6 +256,7 @@ fn main() -> ExitCode {
             *loop_max_iterations,
             *no_plots,
         ),
+        Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
         Command::Simulate {
             fmu,
             input,
