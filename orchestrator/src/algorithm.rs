@@ -166,62 +166,35 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
         Real(s.patient.head_mass_at(fraction)),
         false,
     ));
-    if let Some(f) = &s.fixation {
-        let name = match f.moment {
-            crate::scenario::FixationMoment::Extension => "extension",
-            crate::scenario::FixationMoment::LateralBending => "lateral_bending",
-            crate::scenario::FixationMoment::AxialRotation => "axial_rotation",
-        };
-        b.push(bind(
-            ANATOMY,
-            format!("fixation_moment_{name}"),
-            Real(f.magnitude),
-            false,
-        ));
+    let mask: i32 = s
+        .rois
+        .iter()
+        .map(|r| match r {
+            Roi::Body => 1,
+            Roi::C5 => 2,
+            Roi::C2 => 4,
+            Roi::Skull => 8,
+        })
+        .sum();
+    b.push(bind(ANATOMY, "rois", Integer(mask), false));
+    let seed_c = component_seed(seed, CONTROLLER_SALT);
+    let optional = [
+        ("seed", Integer(seed_c)),
+        ("force_correction", Boolean(s.force_correction)),
+        ("observer", Boolean(s.observer)),
+        ("parameter_estimation", Boolean(s.parameter_estimation)),
+        ("measurement_noise", Boolean(s.measurement_noise)),
+        ("force_noise_sd", Real(s.force_noise_sd)),
+        ("f_min", Real(s.min_clamping_force)),
+        ("f_max", Real(s.max_clamping_force)),
+        ("aligned_rotation", Real(s.rotation_tolerance)),
+        ("aligned_translation", Real(s.translation_tolerance)),
+        // One ROI is not observable (Sec. 7-2-2); the thesis still runs it (Fig. 7-7).
+        ("require_observability", Boolean(s.rois.len() > 1)),
+    ];
+    for (name, value) in optional {
+        b.push(bind(CONTROLLER, name, value, false));
     }
-    b.push(bind(
-        CONTROLLER,
-        "seed",
-        Integer(component_seed(seed, CONTROLLER_SALT)),
-        false,
-    ));
-    b.push(bind(
-        CONTROLLER,
-        "force_correction",
-        Boolean(s.force_correction),
-        false,
-    ));
-    b.push(bind(CONTROLLER, "observer", Boolean(s.observer), false));
-    b.push(bind(
-        CONTROLLER,
-        "parameter_estimation",
-        Boolean(s.parameter_estimation),
-        false,
-    ));
-    b.push(bind(
-        CONTROLLER,
-        "measurement_noise",
-        Boolean(s.measurement_noise),
-        false,
-    ));
-    b.push(bind(
-        CONTROLLER,
-        "force_noise_sd",
-        Real(s.force_noise_sd),
-        false,
-    ));
-    b.push(bind(
-        CONTROLLER,
-        "min_clamping_force",
-        Real(s.min_clamping_force),
-        false,
-    ));
-    b.push(bind(
-        CONTROLLER,
-        "max_clamping_force",
-        Real(s.max_clamping_force),
-        false,
-    ));
     for roi in Roi::ALL {
         b.push(bind(
             CONTROLLER,
@@ -478,6 +451,54 @@ pub fn run_trial(
     record
 }
 
+/// Starts fraction `fraction` of a trial: (re-)initialises every component with the
+/// scenario's bindings, except the controller after the first fraction (it keeps its
+/// estimates across fractions, Sec. 7-4). Frees the loop's saved state first.
+pub fn start_fraction(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    seed: u64,
+    fraction: u32,
+    offset: &[f64; 6],
+) -> Result<(), TrialFailure> {
+    let model = ex.model;
+    let all = bindings(s, seed, fraction, offset);
+    // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
+    scratch.release(ex, plan);
+    for c in 0..model.components.len() {
+        if fraction > 0 && c == plan.controller {
+            continue;
+        }
+        let values = plan.values_for(model, c, &all);
+        ex.initialise(c, &values)?;
+    }
+    Ok(())
+}
+
+/// One correction iteration, communication step `k` (Fig. 7-1): controller -> couch ->
+/// anatomy and membranes (the loop) -> X-ray -> controller. Returns the loop's tries.
+pub fn iterate(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    k: u64,
+) -> Result<u32, TrialFailure> {
+    // 1. controller -> couch.
+    ex.propagate_into(plan.couch)?;
+    ex.step(plan.couch, k, STEP)?;
+    // 2. the algebraic loop: anatomy and membranes.
+    let loop_iterations = solve_loop(ex, plan, scratch, k)?;
+    // 3. anatomy -> X-ray.
+    ex.propagate_into(plan.xray)?;
+    ex.step(plan.xray, k, STEP)?;
+    // 4. -> controller.
+    ex.propagate_into(plan.controller)?;
+    ex.step(plan.controller, k, STEP)?;
+    Ok(loop_iterations)
+}
+
 fn run_fractions(
     ex: &mut Execution<'_>,
     plan: &Plan,
@@ -487,34 +508,12 @@ fn run_fractions(
     offsets: &[[f64; 6]],
     record: &mut TrialRecord,
 ) -> Result<(), TrialFailure> {
-    let model = ex.model;
     let mut k: u64 = 0;
     for (fraction, offset) in offsets.iter().enumerate() {
         let fraction = fraction as u32;
-        let all = bindings(s, seed, fraction, offset);
-        // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
-        scratch.release(ex, plan);
-        // A new fraction: the patient lies down anew; everything but the controller (which
-        // keeps its estimates across fractions, Sec. 7-4) starts over.
-        for c in 0..model.components.len() {
-            if fraction > 0 && c == plan.controller {
-                continue;
-            }
-            let values = plan.values_for(model, c, &all);
-            ex.initialise(c, &values)?;
-        }
+        start_fraction(ex, plan, scratch, s, seed, fraction, offset)?;
         for iteration in 0..s.iterations {
-            // 1. controller -> couch.
-            ex.propagate_into(plan.couch)?;
-            ex.step(plan.couch, k, STEP)?;
-            // 2. the algebraic loop: anatomy and membranes.
-            let loop_iterations = solve_loop(ex, plan, scratch, k)?;
-            // 3. anatomy -> X-ray.
-            ex.propagate_into(plan.xray)?;
-            ex.step(plan.xray, k, STEP)?;
-            // 4. -> controller.
-            ex.propagate_into(plan.controller)?;
-            ex.step(plan.controller, k, STEP)?;
+            let loop_iterations = iterate(ex, plan, scratch, k)?;
             let it = observe(ex, plan, s, fraction, iteration, loop_iterations);
             let aligned = it.rois.iter().all(|r| r.measured_within(s));
             record.iterations.push(it);

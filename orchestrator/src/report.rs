@@ -19,6 +19,7 @@ use crate::execution::SystemModel;
 use crate::observer::{IterationSummary, TrialOutcome, TrialRecord};
 use crate::scenario::Scenario;
 
+pub mod compare;
 pub mod plots;
 
 /// The program's version, recorded in every result.

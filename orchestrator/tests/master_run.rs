@@ -244,3 +244,15 @@ fn bad_input_gives_one_line_and_no_results() {
         "no partial results"
     );
 }
+
+/// Writes the stand-in system into $CRADLE_STANDIN_DIR, for tests/fmpy/test_master.py (which
+/// runs it through the FMPy master and through `cradle run`). Ignored in normal runs.
+#[test]
+#[ignore]
+fn export_standin_system() {
+    let dir =
+        PathBuf::from(std::env::var_os("CRADLE_STANDIN_DIR").expect("set CRADLE_STANDIN_DIR"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ssd = standin_system(&dir);
+    println!("{}", ssd.display());
+}

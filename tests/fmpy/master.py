@@ -1,0 +1,431 @@
+"""An independent master for the cradle system, written with FMPy's FMU2Slave.
+
+It runs one scenario row of a scenario table on the system of an SSP .ssd with the same
+algorithm as `cradle run` (orchestrator/src/algorithm.rs), written again from its description
+rather than translated: the same seeds (SplitMix64 trial seeds, ChaCha20 body offsets with
+Box-Muller, component seeds), the same order per correction iteration (controller -> couch ->
+anatomy + membranes, the algebraic loop solved by fmi2GetFMUstate/fmi2SetFMUstate rollback
+-> X-ray -> controller) and writes the same trials.csv (without the '#' provenance lines).
+
+Usage: python master.py --system system.ssd --scenarios table.csv --only NAME --out trials.csv
+       [--loop-tolerance 1e-12] [--loop-max-iterations 50]
+
+Only the scenario columns the algorithm reads are interpreted; defaults are those of
+scenarios/README.md.
+"""
+import argparse
+import csv
+import math
+import os
+import struct
+import sys
+import time
+import xml.etree.ElementTree as ET
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+MASK64 = (1 << 64) - 1
+GOLDEN_GAMMA = 0x9E3779B97F4A7C15
+AXES = ["rx", "ry", "rz", "tx", "ty", "tz"]
+ROIS = ["body", "c5", "c2", "skull"]
+COUCH_SALT, XRAY_SALT, CONTROLLER_SALT = 1, 2, 3
+
+
+# ---------------------------------------------------------------- seeds (scenarios/README.md)
+def splitmix64(x):
+    z = (x + GOLDEN_GAMMA) & MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
+    return z ^ (z >> 31)
+
+
+def trial_seed(seed, trial):
+    return splitmix64(seed ^ ((trial * GOLDEN_GAMMA) & MASK64))
+
+
+def component_seed(seed, salt):
+    return splitmix64((seed + salt) & MASK64) >> 33
+
+
+# ------------------------------------------------- ChaCha20 (RFC 7539 block, 64-bit counter)
+def _rotl(v, c):
+    return ((v << c) & 0xFFFFFFFF) | (v >> (32 - c))
+
+
+def _quarter(s, a, b, c, d):
+    s[a] = (s[a] + s[b]) & 0xFFFFFFFF; s[d] = _rotl(s[d] ^ s[a], 16)
+    s[c] = (s[c] + s[d]) & 0xFFFFFFFF; s[b] = _rotl(s[b] ^ s[c], 12)
+    s[a] = (s[a] + s[b]) & 0xFFFFFFFF; s[d] = _rotl(s[d] ^ s[a], 8)
+    s[c] = (s[c] + s[d]) & 0xFFFFFFFF; s[b] = _rotl(s[b] ^ s[c], 7)
+
+
+class ChaCha20:
+    """rand_chacha 0.3's ChaCha20Rng: key from the seed, 64-bit block counter in words 12-13,
+    stream 0 in words 14-15; output words in block order; next_u64 = lo | hi << 32."""
+
+    def __init__(self, seed32):
+        self.key = list(struct.unpack("<8I", seed32))
+        self.counter = 0
+        self.buf = []
+
+    @classmethod
+    def seed_from_u64(cls, state):
+        # rand_core 0.6 SeedableRng::seed_from_u64: PCG32 fills the 32-byte seed, 4 bytes a step.
+        mul, inc = 6364136223846793005, 11634580027462260723
+        out = b""
+        for _ in range(8):
+            state = (state * mul + inc) & MASK64
+            xorshifted = (((state >> 18) ^ state) >> 27) & 0xFFFFFFFF
+            rot = state >> 59
+            x = ((xorshifted >> rot) | (xorshifted << ((32 - rot) & 31))) & 0xFFFFFFFF
+            out += struct.pack("<I", x)
+        return cls(out)
+
+    def _block(self):
+        c = [0x61707865, 0x3320646E, 0x79622D32, 0x6B206574]
+        init = c + self.key + [self.counter & 0xFFFFFFFF, self.counter >> 32, 0, 0]
+        s = list(init)
+        for _ in range(10):
+            _quarter(s, 0, 4, 8, 12); _quarter(s, 1, 5, 9, 13)
+            _quarter(s, 2, 6, 10, 14); _quarter(s, 3, 7, 11, 15)
+            _quarter(s, 0, 5, 10, 15); _quarter(s, 1, 6, 11, 12)
+            _quarter(s, 2, 7, 8, 13); _quarter(s, 3, 4, 9, 14)
+        self.counter += 1
+        self.buf += [(a + b) & 0xFFFFFFFF for a, b in zip(s, init)]
+
+    def next_u32(self):
+        if not self.buf:
+            self._block()
+        return self.buf.pop(0)
+
+    def next_u64(self):
+        lo = self.next_u32()
+        hi = self.next_u32()
+        return lo | (hi << 32)
+
+    def uniform(self):
+        return (self.next_u64() >> 11) * (1.0 / (1 << 53))
+
+
+def draw_body_offsets(seed, sd, fractions):
+    rng = ChaCha20.seed_from_u64(seed)
+    out = []
+    for _ in range(fractions):
+        p = []
+        for s in sd:
+            u1 = rng.uniform()
+            u2 = rng.uniform()
+            z = math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+            p.append(s * z)
+        out.append(p)
+    return out
+
+
+# ------------------------------------------------------------------------- scenario row
+def read_scenario(path, name):
+    with open(path, newline="") as f:
+        lines = [l for l in f if not l.lstrip().startswith("#")]
+    for row in csv.DictReader(lines):
+        row = {k.strip(): (v or "").strip() for k, v in row.items()}
+        if row["name"] == name:
+            break
+    else:
+        raise SystemExit(f"no scenario {name} in {path}")
+
+    def get(col, default):
+        v = row.get(col, "")
+        return v if v != "" else default
+
+    def b(col, default):
+        return get(col, default) == "true"
+
+    d2r = math.pi / 180.0
+    sd = [float(get("offset_sd_rx_deg", "0")) * d2r, float(get("offset_sd_ry_deg", "0")) * d2r,
+          float(get("offset_sd_rz_deg", "1")) * d2r, float(get("offset_sd_tx_mm", "2.23606797749979")) / 1e3,
+          float(get("offset_sd_ty_mm", "2.23606797749979")) / 1e3, float(get("offset_sd_tz_mm", "0")) / 1e3]
+    fixation = get("fixation_moment", "none")
+    return dict(
+        name=name, seed=int(row["seed"]), trials=int(get("trials", "100")),
+        iterations=int(get("iterations", "5")), rois=get("rois", "body+skull").split("+"), sd=sd,
+        force_correction=b("force_correction", "true"), observer=b("observer", "true"),
+        parameter_estimation=b("parameter_estimation", "false"),
+        measurement_noise=b("measurement_noise", "true"),
+        force_noise_sd=float(get("force_noise_sd_N", "1")), f_min=float(get("f_min_N", "15")),
+        f_max=float(get("f_max_N", "40")), stop_rule=get("stop_rule", "fixed"),
+        rot_tol=float(get("align_tol_rot_deg", "1.1")) * d2r,
+        trans_tol=float(get("align_tol_trans_mm", "1.9")) / 1e3,
+        fractions=int(get("fractions", "1")), neck_length_scale=float(get("neck_length_scale", "1")),
+        head_mass=float(get("head_mass_kg", "4.36")),
+        head_mass_factor=float(get("head_mass_factor_per_10_fractions", "1")),
+        fixation=None if fixation == "none" else (fixation, float(get("fixation_moment_Nm", "0"))),
+    )
+
+
+def bindings(s, seed, fraction, offset):
+    """(component, variable, type, value, required), as algorithm::bindings."""
+    b = [("couch", "seed", "i", component_seed(seed, COUCH_SALT), True),
+         ("xray", "seed", "i", component_seed(seed, XRAY_SALT), True)]
+    for r in ROIS:
+        b.append(("xray", f"enabled_{r}", "b", r in s["rois"], True))
+    if not s["measurement_noise"]:
+        b += [("xray", "sigma_rotation", "r", 0.0, True), ("xray", "sigma_translation", "r", 0.0, True)]
+    for a, v in zip(AXES, offset):
+        b.append(("anatomy", f"body_offset_{a}", "r", v, True))
+    b.append(("anatomy", "neck_length_scale", "r", s["neck_length_scale"], False))
+    mass = s["head_mass"] * s["head_mass_factor"] ** (fraction / 10.0)
+    b.append(("anatomy", "head_mass", "r", mass, False))
+    mask = sum({"body": 1, "c5": 2, "c2": 4, "skull": 8}[r] for r in s["rois"])
+    b.append(("anatomy", "rois", "i", mask, False))
+    b += [("controller", "seed", "i", component_seed(seed, CONTROLLER_SALT), False),
+          ("controller", "force_correction", "b", s["force_correction"], False),
+          ("controller", "observer", "b", s["observer"], False),
+          ("controller", "parameter_estimation", "b", s["parameter_estimation"], False),
+          ("controller", "measurement_noise", "b", s["measurement_noise"], False),
+          ("controller", "force_noise_sd", "r", s["force_noise_sd"], False),
+          ("controller", "f_min", "r", s["f_min"], False),
+          ("controller", "f_max", "r", s["f_max"], False),
+          ("controller", "aligned_rotation", "r", s["rot_tol"], False),
+          ("controller", "aligned_translation", "r", s["trans_tol"], False),
+          ("controller", "require_observability", "b", len(s["rois"]) > 1, False)]
+    for r in ROIS:
+        b.append(("controller", f"use_{r}", "b", r in s["rois"], False))
+    return b
+
+
+# ------------------------------------------------------------------------------ system
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+
+
+class Component:
+    def __init__(self, name, path):
+        self.name = name
+        self.md = read_model_description(path)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.dir = extract(path)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+        self.fresh = True
+        self.params = []
+        self.inputs = []   # (source component, source name, destination vr, type)
+        self.cache = {}    # output name -> value, read after init / step / feedthrough
+        self.outputs = []  # names cached
+
+    def type_of(self, name):
+        t = self.vars[name].type
+        return {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}[t]
+
+    def set(self, name, t, value):
+        vr = [self.vars[name].valueReference]
+        if t == "r":
+            self.fmu.setReal(vr, [float(value)])
+        elif t == "i":
+            self.fmu.setInteger(vr, [int(value)])
+        else:
+            self.fmu.setBoolean(vr, [bool(value)])
+
+    def refresh(self):
+        for n in self.outputs:
+            t = self.type_of(n)
+            vr = [self.vars[n].valueReference]
+            self.cache[n] = (self.fmu.getReal(vr) if t == "r" else
+                             self.fmu.getInteger(vr) if t == "i" else self.fmu.getBoolean(vr))[0]
+
+
+class System:
+    def __init__(self, ssd):
+        root = ET.parse(ssd).getroot()
+        base = os.path.dirname(os.path.abspath(ssd))
+        self.components = {}
+        self.order = []
+        for c in root.iter(f"{{{NS['ssd']}}}Component"):
+            comp = Component(c.get("name"), os.path.join(base, c.get("source").removeprefix("file:")))
+            for p in c.iter(f"{{{NS['ssv']}}}Parameter"):
+                child = list(p)[0]
+                tag = child.tag.split("}")[1]
+                t = {"Real": "r", "Integer": "i", "Boolean": "b"}[tag]
+                v = child.get("value")
+                v = float(v) if t == "r" else int(v) if t == "i" else v == "true"
+                comp.params.append((p.get("name"), t, v))
+            self.components[comp.name] = comp
+            self.order.append(comp.name)
+        self.links = []
+        for k in root.iter(f"{{{NS['ssd']}}}Connection"):
+            a, ac, b, bc = (k.get("startElement"), k.get("startConnector"), k.get("endElement"),
+                            k.get("endConnector"))
+            self.links.append((a, ac, b, bc))
+            src, dst = self.components[a], self.components[b]
+            if ac not in src.outputs:
+                src.outputs.append(ac)
+            dst.inputs.append((a, ac, bc, dst.type_of(bc)))
+
+    def probe(self, comp, name):
+        c = self.components[comp]
+        if name not in c.outputs:
+            c.outputs.append(name)
+
+    def propagate_into(self, name):
+        c = self.components[name]
+        for src, sname, dname, t in c.inputs:
+            c.set(dname, t, self.components[src].cache[sname])
+
+    def step(self, name, k):
+        c = self.components[name]
+        c.fmu.doStep(currentCommunicationPoint=k * 1.0, communicationStepSize=1.0)
+        c.refresh()
+
+    def initialise(self, name, values):
+        c = self.components[name]
+        if not c.fresh:
+            c.fmu.reset()
+        c.fresh = False
+        c.fmu.setupExperiment(startTime=0.0)
+        c.fmu.enterInitializationMode()
+        for n, t, v in c.params:
+            c.set(n, t, v)
+        for n, t, v in values:
+            c.set(n, t, v)
+        c.fmu.exitInitializationMode()
+        c.refresh()
+
+
+class Master:
+    # Time spent inside FMI calls is measured by wrapping every FMU2Slave method used.
+    def __init__(self, ssd, tol, max_iter):
+        self.sys = System(ssd)
+        self.tol, self.max_iter = tol, max_iter
+        C = self.sys.components
+        into = {l[0] for l in self.sys.links if l[2] == "anatomy"}
+        out_of = {l[2] for l in self.sys.links if l[0] == "anatomy"}
+        self.members = [n for n in self.sys.order if n in into and n in out_of
+                        and n not in ("couch", "xray", "controller")]
+        self.tear = [(l[1], l[2]) for l in self.sys.links if l[0] == "anatomy" and l[2] in self.members]
+        for r in ROIS:
+            for a in AXES:
+                if f"{r}_{a}" in C["anatomy"].vars:
+                    self.sys.probe("anatomy", f"{r}_{a}")
+                if f"measured_{r}_{a}" in C["xray"].vars:
+                    self.sys.probe("xray", f"measured_{r}_{a}")
+            if f"valid_{r}" in C["xray"].vars:
+                self.sys.probe("xray", f"valid_{r}")
+        for m in self.members:
+            self.sys.probe(m, "force")
+        if "status" in C["controller"].vars:
+            self.sys.probe("controller", "status")
+        self.state = None
+
+    def solve_loop(self, k):
+        A = self.sys.components["anatomy"]
+        if self.state is not None:
+            A.fmu.freeFMUState(self.state)
+        self.state = A.fmu.getFMUState()
+        for attempt in range(1, self.max_iter + 1):
+            if attempt > 1:
+                A.fmu.setFMUState(self.state)
+            sent = [A.cache[n] for n, _ in self.tear]
+            for m in self.members:
+                self.sys.propagate_into(m)
+                self.sys.components[m].refresh()
+            self.sys.propagate_into("anatomy")
+            self.sys.step("anatomy", k)
+            change = max(abs(A.cache[n] - old) for (n, _), old in zip(self.tear, sent))
+            if math.isnan(change):
+                raise RuntimeError(f"step {k}: the loop values are not finite after try {attempt}")
+            if change <= self.tol:
+                for m in self.members:
+                    self.sys.propagate_into(m)
+                    self.sys.step(m, k)
+                return attempt
+        raise RuntimeError(f"step {k}: the algebraic loop did not converge")
+
+    def trial(self, s, trial):
+        seed = trial_seed(s["seed"], trial)
+        offsets = draw_body_offsets(seed, s["sd"], s["fractions"])
+        rows = []
+        k = 0
+        C = self.sys.components
+        for fraction, offset in enumerate(offsets):
+            bs = bindings(s, seed, fraction, offset)
+            if self.state is not None:
+                C["anatomy"].fmu.freeFMUState(self.state)
+                self.state = None
+            for name in self.sys.order:
+                if fraction > 0 and name == "controller":
+                    continue
+                vals = [(v, t, x) for c, v, t, x, _req in bs if c == name and v in C[name].vars]
+                self.sys.initialise(name, vals)
+            for it in range(s["iterations"]):
+                self.sys.propagate_into("couch")
+                self.sys.step("couch", k)
+                loops = self.solve_loop(k)
+                self.sys.propagate_into("xray")
+                self.sys.step("xray", k)
+                self.sys.propagate_into("controller")
+                self.sys.step("controller", k)
+                rois = []
+                for r in ROIS:
+                    if r not in s["rois"]:
+                        continue
+                    truth = [C["anatomy"].cache.get(f"{r}_{a}", math.nan) for a in AXES]
+                    meas = [C["xray"].cache.get(f"measured_{r}_{a}", math.nan) for a in AXES]
+                    valid = bool(C["xray"].cache.get(f"valid_{r}", False))
+                    rois.append((r, truth, meas, valid))
+                forces = [C[m].cache["force"] for m in self.members]
+                status = C["controller"].cache.get("status")
+                rows.append((fraction, it, offset, rois, forces, loops, status))
+                k += 1
+                aligned = all(v and norm3(m[0:3]) <= s["rot_tol"] and norm3(m[3:6]) <= s["trans_tol"]
+                              for _r, _t, m, v in rois)
+                if s["stop_rule"] == "aligned" and aligned:
+                    break
+        return seed, rows
+
+
+def norm3(v):
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def display(p):
+    return [math.degrees(p[0]), math.degrees(p[1]), math.degrees(p[2]), p[3] * 1e3, p[4] * 1e3, p[5] * 1e3]
+
+
+def header(n_forces):
+    pose = lambda pre: [f"{pre}{a}_{'deg' if i < 3 else 'mm'}" for i, a in enumerate(AXES)]
+    h = ["trial", "seed", "fraction", "iteration", "roi", "status"] + pose("offset_")
+    h += ["rotation_error_deg", "translation_error_mm"] + pose("true_") + pose("measured_") + ["valid"]
+    h += [f"force_{i}_N" for i in range(1, n_forces + 1)]
+    return h + ["mean_force_N", "loop_iterations", "controller_status"]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--system", required=True)
+    ap.add_argument("--scenarios", required=True)
+    ap.add_argument("--only", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--loop-tolerance", type=float, default=1e-12)
+    ap.add_argument("--loop-max-iterations", type=int, default=50)
+    a = ap.parse_args(argv)
+    s = read_scenario(a.scenarios, a.only)
+    t0 = time.perf_counter()
+    m = Master(a.system, a.loop_tolerance, a.loop_max_iterations)
+    with open(a.out, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header(len(m.members)))
+        for trial in range(s["trials"]):
+            seed, rows = m.trial(s, trial)
+            for fraction, it, offset, rois, forces, loops, status in rows:
+                for r, truth, meas, valid in rois:
+                    w.writerow([trial, seed, fraction, it, r, "ok"] + [repr(x) for x in display(offset)]
+                               + [repr(math.degrees(norm3(truth[0:3]))), repr(norm3(truth[3:6]) * 1e3)]
+                               + [repr(x) for x in display(truth)] + [repr(x) for x in display(meas)]
+                               + [int(valid)] + [repr(x) for x in forces]
+                               + [repr(sum(forces) / len(forces)) if forces else "nan", loops,
+                                  "" if status is None else status])
+    print(f"fmpy master: {s['trials']} trials in {time.perf_counter() - t0:.3f} s", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
