@@ -309,6 +309,12 @@ fn write_png(
         draw(&root).map_err(|e| plot_err(&e))?;
         root.present().map_err(|e| plot_err(&e))?;
     }
+    // tempfile creates the file private (0600); a figure is for everyone to read.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o644)).map_err(io)?;
+    }
     tmp.persist(path).map_err(|e| io(e.error))?;
     Ok(())
 }
@@ -451,7 +457,7 @@ pub fn plot_stiffness(path: &Path, curves: &[StiffnessCurve]) -> Result<(), Actu
         root.fill(&WHITE)?;
         let mut ch = ChartBuilder::on(root)
             .caption(
-                "Actuator stiffness at the nominal preload (cf. thesis Fig. 5-7)",
+                "Stiffness at the nominal preload, no-slip model (cf. thesis Fig. 5-7)",
                 (FONT, 24),
             )
             .margin(20)
@@ -668,7 +674,7 @@ pub fn plots(opts: &PlotOptions, log: &mut dyn FnMut(&str)) -> Result<Vec<PathBu
         }
         curves.push(StiffnessCurve {
             label: format!(
-                "{name}, F = {force} N (R {:.1} mm, V {:.1} mL)",
+                "{name} (Table 5-7), F = {force} N: R {:.1} mm, V {:.1} mL",
                 mm(prm.radius),
                 prm.piston_volume * 1e6
             ),
