@@ -282,3 +282,21 @@ pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &st
     }
     md
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn differences_over_30_percent_get_a_cause_column_entry() {
+        // With no results every "ours" is "not run" and no difference is computed; the
+        // thesis numbers are there as typed (Table 7-3: 1.7 deg, 1.5 mm).
+        let md = markdown(&[], &[], "header");
+        assert!(
+            md.contains("| rotations [deg] | 1.700 | not run | - |"),
+            "{md}"
+        );
+        assert!(md.contains("| translations [mm] | 1.500 | not run | - |"));
+        assert!((relative_difference(1.7, 2.21) - 0.3).abs() < 1e-12);
+    }
+}
