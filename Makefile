@@ -13,8 +13,8 @@ PYTEST_VERSION := 8.3.5
 FMU_DIR      := target/fmus
 RELEASE      := target/release
 # FMU face crates (cdylibs) and the library file each produces.
-FMU_CRATES   := couch-fmu xray-fmu membrane-fmu
-FMU_LIBS     := couch_fmu xray_fmu membrane_fmu
+FMU_CRATES   := couch-fmu xray-fmu membrane-fmu controller-fmu anatomy-fmu
+FMU_LIBS     := couch_fmu xray_fmu membrane_fmu controller_fmu anatomy_fmu
 
 .PHONY: all fmus build test test-rust test-fmpy run bench deps venv clean help
 

@@ -37,6 +37,8 @@ use serde::{Deserialize, Serialize};
 fmu_runtime::variables! {
     /// The variables of the anatomy FMU (SI units; display units for people). Frame of Fig. 6-2
     /// (x LR, y CC, z AP); poses `[rx ry rz tx ty tz]`, extrinsic XYZ (Eq. 6-8).
+    /// Start values of the membrane inputs: the Table 5-7 membranes at the reference
+    /// configuration (Eq. 7-38: 15 N side, the back pair carrying the head), 6 digits.
     pub struct AnatomyVars {
         /// Couch pose, rotation about x (LR): rotates gravity in the body frame (Eq. 6-26).
         couch_rx: f64 = 0.0 => input().unit("rad").display("deg"),
@@ -51,83 +53,83 @@ fmu_runtime::variables! {
         /// Couch pose, translation along z (AP): rotates gravity in the body frame (Eq. 6-26).
         couch_tz: f64 = 0.0 => input().unit("m").display("mm"),
         /// Force F of membrane 1 (A1-) at evaluated_compression_1 (Eq. 5-13).
-        force_1: f64 = 0.0 => input().unit("N"),
+        force_1: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 1 (A1-) at evaluated_compression_1 (Eq. 5-14).
-        stiffness_1: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_1: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 1 (A1-).
-        free_deflection_1: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_1: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 1 (A1-) (Eq. 5-9).
-        sphere_radius_1: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_1: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_1 and stiffness_1 were evaluated; negative (the start value): this FMU's own last compression_1.
         evaluated_compression_1: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 2 (A2-) at evaluated_compression_2 (Eq. 5-13).
-        force_2: f64 = 0.0 => input().unit("N"),
+        force_2: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 2 (A2-) at evaluated_compression_2 (Eq. 5-14).
-        stiffness_2: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_2: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 2 (A2-).
-        free_deflection_2: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_2: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 2 (A2-) (Eq. 5-9).
-        sphere_radius_2: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_2: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_2 and stiffness_2 were evaluated; negative (the start value): this FMU's own last compression_2.
         evaluated_compression_2: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 3 (A3-) at evaluated_compression_3 (Eq. 5-13).
-        force_3: f64 = 0.0 => input().unit("N"),
+        force_3: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 3 (A3-) at evaluated_compression_3 (Eq. 5-14).
-        stiffness_3: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_3: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 3 (A3-).
-        free_deflection_3: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_3: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 3 (A3-) (Eq. 5-9).
-        sphere_radius_3: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_3: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_3 and stiffness_3 were evaluated; negative (the start value): this FMU's own last compression_3.
         evaluated_compression_3: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 4 (A1+) at evaluated_compression_4 (Eq. 5-13).
-        force_4: f64 = 0.0 => input().unit("N"),
+        force_4: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 4 (A1+) at evaluated_compression_4 (Eq. 5-14).
-        stiffness_4: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_4: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 4 (A1+).
-        free_deflection_4: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_4: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 4 (A1+) (Eq. 5-9).
-        sphere_radius_4: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_4: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_4 and stiffness_4 were evaluated; negative (the start value): this FMU's own last compression_4.
         evaluated_compression_4: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 5 (A2+) at evaluated_compression_5 (Eq. 5-13).
-        force_5: f64 = 0.0 => input().unit("N"),
+        force_5: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 5 (A2+) at evaluated_compression_5 (Eq. 5-14).
-        stiffness_5: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_5: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 5 (A2+).
-        free_deflection_5: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_5: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 5 (A2+) (Eq. 5-9).
-        sphere_radius_5: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_5: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_5 and stiffness_5 were evaluated; negative (the start value): this FMU's own last compression_5.
         evaluated_compression_5: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 6 (A3+) at evaluated_compression_6 (Eq. 5-13).
-        force_6: f64 = 0.0 => input().unit("N"),
+        force_6: f64 = 15.0 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 6 (A3+) at evaluated_compression_6 (Eq. 5-14).
-        stiffness_6: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_6: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 6 (A3+).
-        free_deflection_6: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_6: f64 = 0.0168458 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 6 (A3+) (Eq. 5-9).
-        sphere_radius_6: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_6: f64 = 0.0542649 => input().unit("m").display("mm"),
         /// Compression at which force_6 and stiffness_6 were evaluated; negative (the start value): this FMU's own last compression_6.
         evaluated_compression_6: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 7 (A4) at evaluated_compression_7 (Eq. 5-13).
-        force_7: f64 = 0.0 => input().unit("N"),
+        force_7: f64 = 22.5715 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 7 (A4) at evaluated_compression_7 (Eq. 5-14).
-        stiffness_7: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_7: f64 = 19761.4 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 7 (A4).
-        free_deflection_7: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_7: f64 = 0.0171591 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 7 (A4) (Eq. 5-9).
-        sphere_radius_7: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_7: f64 = 0.10796 => input().unit("m").display("mm"),
         /// Compression at which force_7 and stiffness_7 were evaluated; negative (the start value): this FMU's own last compression_7.
         evaluated_compression_7: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 8 (A5) at evaluated_compression_8 (Eq. 5-13).
-        force_8: f64 = 0.0 => input().unit("N"),
+        force_8: f64 = 20.2001 => input().unit("N"),
         /// Stiffness k = dF/dx of membrane 8 (A5) at evaluated_compression_8 (Eq. 5-14).
-        stiffness_8: f64 = 0.0 => input().unit("N/m").display("kN/m"),
+        stiffness_8: f64 = 18073.6 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 8 (A5).
-        free_deflection_8: f64 = 0.0 => input().unit("m").display("mm"),
+        free_deflection_8: f64 = 0.016977 => input().unit("m").display("mm"),
         /// Free-inflation sphere radius R0 of membrane 8 (A5) (Eq. 5-9).
-        sphere_radius_8: f64 = 0.0 => input().unit("m").display("mm"),
+        sphere_radius_8: f64 = 0.108935 => input().unit("m").display("mm"),
         /// Compression at which force_8 and stiffness_8 were evaluated; negative (the start value): this FMU's own last compression_8.
         evaluated_compression_8: f64 = -1.0 => input().unit("m").display("mm"),
         /// External moment on the skull about x (LR), body frame (fixation studies, Table 7-4).
