@@ -20,6 +20,7 @@ CASES = {
     "Couch": (6.0, 1.0),
     "XRay": (6.0, 1.0),
     "Membrane": (6.0, 1.0),
+    "Controller": (6.0, 1.0),
 }
 
 

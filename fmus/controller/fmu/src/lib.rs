@@ -305,6 +305,54 @@ fmu_runtime::variables! {
 
         /// Equilibrium residual ||grad Pi(q0, u0)||_inf of the reference (Eq. 7-38), N or N m.
         reference_residual: f64 = 0.0 => calculated_parameter(),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        reference_body_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        reference_body_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        reference_body_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        reference_body_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        reference_body_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        reference_body_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        reference_c5_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        reference_c5_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        reference_c5_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        reference_c5_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        reference_c5_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        reference_c5_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        reference_c2_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        reference_c2_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        reference_c2_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        reference_c2_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        reference_c2_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        reference_c2_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        reference_skull_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        reference_skull_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        reference_skull_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        reference_skull_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        reference_skull_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        reference_skull_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
     }
 }
 
@@ -385,6 +433,8 @@ struct Core {
     reference_input: Pistons,
     reference_forces: Pistons,
     reference_residual: f64,
+    /// Reference poses of all four ROIs (body, c5, c2, skull), used or not.
+    reference_poses: [[f64; 6]; 4],
 }
 
 impl Config {
@@ -602,6 +652,11 @@ impl Core {
         let u0 = controller::input(&Pose::zeros(), &reference.input);
         let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
         let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
+        let mut all = patient.clone();
+        all.rois = ROIS.to_vec();
+        let y_all = controller::NominalModel::output(&all, &x0, &u0);
+        let reference_poses: [[f64; 6]; 4] =
+            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
         let controller = Controller::new(&patient, config.settings(), y_ref, u0)
             .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
         Ok(Core {
@@ -612,6 +667,7 @@ impl Core {
             reference_input: reference.input,
             reference_forces: reference.forces,
             reference_residual: reference.residual,
+            reference_poses,
         })
     }
 
@@ -763,6 +819,54 @@ impl ControllerVars {
             couch: self.couch_pose(),
             kill: self.kill_switch,
         }
+    }
+
+    /// The reference poses of all four ROIs (body, c5, c2, skull).
+    fn set_reference(&mut self, r: &[[f64; 6]; 4]) {
+        [
+            &mut self.reference_body_rx,
+            &mut self.reference_body_ry,
+            &mut self.reference_body_rz,
+            &mut self.reference_body_tx,
+            &mut self.reference_body_ty,
+            &mut self.reference_body_tz,
+        ]
+        .into_iter()
+        .zip(r[0])
+        .for_each(|(o, v)| *o = v);
+        [
+            &mut self.reference_c5_rx,
+            &mut self.reference_c5_ry,
+            &mut self.reference_c5_rz,
+            &mut self.reference_c5_tx,
+            &mut self.reference_c5_ty,
+            &mut self.reference_c5_tz,
+        ]
+        .into_iter()
+        .zip(r[1])
+        .for_each(|(o, v)| *o = v);
+        [
+            &mut self.reference_c2_rx,
+            &mut self.reference_c2_ry,
+            &mut self.reference_c2_rz,
+            &mut self.reference_c2_tx,
+            &mut self.reference_c2_ty,
+            &mut self.reference_c2_tz,
+        ]
+        .into_iter()
+        .zip(r[2])
+        .for_each(|(o, v)| *o = v);
+        [
+            &mut self.reference_skull_rx,
+            &mut self.reference_skull_ry,
+            &mut self.reference_skull_rz,
+            &mut self.reference_skull_tx,
+            &mut self.reference_skull_ty,
+            &mut self.reference_skull_tz,
+        ]
+        .into_iter()
+        .zip(r[3])
+        .for_each(|(o, v)| *o = v);
     }
 
     fn couch_pose(&self) -> [f64; 6] {
@@ -926,6 +1030,7 @@ impl fmu_runtime::Model for ControllerFmu {
         vars.set_outputs(&init);
         vars.kill_switch = kill;
         vars.reference_residual = core.reference_residual;
+        vars.set_reference(&core.reference_poses);
         vars.iteration = 0;
         self.core = Some(core);
         Ok(())

@@ -162,6 +162,27 @@ fn initial_outputs_are_the_eq_7_38_reference_input() {
     assert_eq!(v.status, STATUS_INITIALIZED);
     assert!(!v.repeat_measurement);
     assert_eq!(v.reference_residual, r.residual);
+    // The reference poses r = g(x0, u0) of the ROIs in use (body, skull).
+    let (y_ref, _) = reference_output(&plant(MembraneModel::Geometric));
+    let body = [
+        v.reference_body_rx,
+        v.reference_body_ry,
+        v.reference_body_rz,
+        v.reference_body_tx,
+        v.reference_body_ty,
+        v.reference_body_tz,
+    ];
+    let skull = [
+        v.reference_skull_rx,
+        v.reference_skull_ry,
+        v.reference_skull_rz,
+        v.reference_skull_tx,
+        v.reference_skull_ty,
+        v.reference_skull_tz,
+    ];
+    eprintln!("reference body {body:?}, skull {skull:?}");
+    assert_eq!(body.as_slice(), y_ref.rows(0, 6).as_slice());
+    assert_eq!(skull.as_slice(), y_ref.rows(6, 6).as_slice());
 }
 
 #[test]
