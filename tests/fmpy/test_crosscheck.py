@@ -21,6 +21,7 @@ CASES = {
     "XRay": (6.0, 1.0),
     "Membrane": (6.0, 1.0),
     "Controller": (6.0, 1.0),
+    "Anatomy": (4.0, 1.0),
 }
 
 
