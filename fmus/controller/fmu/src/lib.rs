@@ -681,7 +681,7 @@ impl Core {
         if let Some(est) = self.controller.estimate() {
             self.patient.body_offset = controller::body_of(&est.x);
         }
-        match self.controller.step(&self.patient, &obs) {
+        match self.controller.step(&Memo::new(&self.patient), &obs) {
             Ok(out) => Outcome {
                 command: out.command,
                 predicted_force: out.predicted_force,
@@ -709,6 +709,72 @@ impl Core {
             core.step(e);
         }
         Ok(core)
+    }
+}
+
+/// The nominal model with its last equilibrium remembered, for one iteration.
+///
+/// [`Controller::step`] with the observer asks for `q_eq` and its Jacobians twice at the same
+/// arguments (in `Linearisation::at` and for `N_k`); each call costs ~50 ms on the patient
+/// model (its `d q_eq / d p^b` are 12 finite-difference solves). The model is pure, so the
+/// remembered result is the one a second call would return, bit for bit.
+struct Memo<'a> {
+    patient: &'a Patient,
+    last: std::cell::RefCell<Option<([f64; 20], controller::Equilibrium)>>,
+}
+
+impl<'a> Memo<'a> {
+    fn new(patient: &'a Patient) -> Self {
+        Memo {
+            patient,
+            last: std::cell::RefCell::new(None),
+        }
+    }
+}
+
+impl controller::NominalModel for Memo<'_> {
+    fn rois(&self) -> &[Roi] {
+        self.patient.rois()
+    }
+    fn output(&self, x: &controller::State, u: &controller::Input) -> nalgebra::DVector<f64> {
+        self.patient.output(x, u)
+    }
+    fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
+        self.patient.kinematic_jacobians(q)
+    }
+    fn output_jacobian(
+        &self,
+        x: &controller::State,
+        u: &controller::Input,
+    ) -> nalgebra::DMatrix<f64> {
+        self.patient.output_jacobian(x, u)
+    }
+    fn equilibrium(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        let mut key = [0.0; 20];
+        key[..6].copy_from_slice(couch.as_slice());
+        key[6..12].copy_from_slice(body.as_slice());
+        key[12..].copy_from_slice(pistons.as_slice());
+        let same = |k: &[f64; 20]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            if same(k) {
+                return Ok(eq.clone());
+            }
+        }
+        let eq = self.patient.equilibrium(couch, body, pistons)?;
+        *self.last.borrow_mut() = Some((key, eq.clone()));
+        Ok(eq)
+    }
+    fn forces(
+        &self,
+        q: &controller::Joints,
+        pistons: &Pistons,
+    ) -> Result<controller::Forces, controller::ModelError> {
+        self.patient.forces(q, pistons)
     }
 }
 

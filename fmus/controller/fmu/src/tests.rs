@@ -378,3 +378,23 @@ fn serialized_state_restores_bit_identically() {
     assert_eq!(bits(&v), bits(&v2));
     assert_eq!((v.status, &v.status_text), (v2.status, &v2.status_text));
 }
+
+#[test]
+fn the_remembered_equilibrium_changes_nothing() {
+    // Memo only returns what the patient model returned for the same arguments: one
+    // iteration through Memo and one through the patient model directly must agree bit for bit
+    // (Controller: PartialEq over every field, StepOutput including the QP).
+    let p = plant(MembraneModel::Geometric);
+    let mut v = geometric_vars();
+    let m = initialized(&mut v, None).unwrap();
+    let core = m.core.as_ref().unwrap();
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &body_offset());
+    set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+    let obs = v.entry(&core.config.rois).observation();
+    let (mut a, mut b) = (core.controller.clone(), core.controller.clone());
+    let oa = a.step(&core.patient, &obs).unwrap();
+    let ob = b.step(&Memo::new(&core.patient), &obs).unwrap();
+    assert_eq!(oa, ob);
+    assert_eq!(a, b);
+}
