@@ -13,6 +13,25 @@
 //!   [`Patient`].
 //!
 //! Pure: no I/O, no global state. SI units.
+//!
+//! # Readings and choices
+//! * The device is fitted to the median patient ([`model::fitted_layout`]): the Table 5-2
+//!   axes are ray cast onto the generated head and neck at rest and each base plate sits
+//!   10 mm ([`model::BASE_GAP`]) behind the hit point, in the 5-15 mm working range of the
+//!   Table 5-7 designs. The anatomy crate's nominal 25 mm stand-off from the Table 5-2 points
+//!   gives ray-cast strokes of about 33 mm, beyond the ~25 mm free deflection the Table 5-7
+//!   membranes reach at `u = 1`.
+//! * The membranes' `u`-derivatives (`d delta/du`, `dF/du` at fixed `x`) are central
+//!   differences (the membrane library has no analytic ones); `d R0/du` follows from Eq. (5-9).
+//! * The reference input (Eq. 7-38) is solved in the forces (see [`Patient::reference`]) and its
+//!   KKT conditions are checked numerically.
+//! * `d q_eq / d p^b` is by central differences through placement, ray cast and equilibrium;
+//!   `d q_eq / d u^c` and `d q_eq / d u^m` by the implicit function theorem.
+//! * Fixation (Table 7-4) with this anatomy layout: lateral bending meets the 0.3 deg / 0.6 mm
+//!   requirement; extension (about 1.5 deg) and axial rotation (about 0.46 deg) do not. The
+//!   back actuator A4 (y = 135 mm) sits only 11.5 mm above the extension axis through the
+//!   occipital condyle (y = 123.5 mm), so the back pair has little lever arm against an
+//!   extension moment once the AP translation q2 is free (see `tests/acceptance.rs`).
 
 pub mod law;
 pub mod model;

@@ -22,6 +22,7 @@
 //!   (the anatomy library fixes them).
 //! * Head mass `m` (gravity, Eq. 6-36).
 //! * Joint stiffness `diag(K)` (Eq. 6-28).
+//!
 //! The device (actuator layout, its centre used as the placement target) does not change
 //! with the patient.
 //!
@@ -295,7 +296,7 @@ impl Patient {
             &placed.q,
         )?;
         for (i, ct) in c.iter().enumerate() {
-            if !(ct.stroke > 0.0) {
+            if ct.stroke.is_nan() || ct.stroke <= 0.0 {
                 return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {
                     actuator: Slot::ALL[i].name(),
                     depth: -ct.stroke,

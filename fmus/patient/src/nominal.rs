@@ -208,3 +208,145 @@ impl ParametricModel for Patient {
         Ok(p.output(&xe, u))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! Derivatives of the nominal model against re-evaluation (central differences), with the
+    //! geometric membranes (no tables: fast in debug builds).
+    use super::*;
+    use crate::{MembraneModel, Membranes};
+
+    fn patient() -> Patient {
+        Patient::new(
+            Membranes::table_5_7(&MembraneModel::Geometric).unwrap(),
+            Parameters::default(),
+        )
+        .unwrap()
+    }
+
+    fn off_reference(p: &Patient) -> Pistons {
+        let mut u = p.reference().unwrap().input;
+        for (i, d) in [0.01, -0.02, 0.015, -0.01, 0.02, -0.005, 0.01, -0.01]
+            .iter()
+            .enumerate()
+        {
+            u[i] += d;
+        }
+        u
+    }
+
+    #[test]
+    fn equilibrium_jacobians_match_re_solving() {
+        let p = patient();
+        let u = off_reference(&p);
+        let couch = Pose::new(0.01, -0.02, 0.015, 0.0, 0.0, 0.0);
+        let body = Pose::new(0.0, 0.0, 0.01, 0.001, -0.001, 0.0);
+        let eq = p.equilibrium(&couch, &body, &u).unwrap();
+        let q = |c: &Pose, b: &Pose, u: &Pistons| p.equilibrium(c, b, u).unwrap().q;
+        // d q / d u^m: step 1e-5 in u.
+        let h = 1e-5;
+        let mut worst: f64 = 0.0;
+        for j in 0..COUNT {
+            let (mut up, mut um) = (u, u);
+            up[j] += h;
+            um[j] -= h;
+            let fd = (q(&couch, &body, &up) - q(&couch, &body, &um)) / (2.0 * h);
+            worst = worst.max((eq.d_pistons.column(j) - fd).amax() / eq.d_pistons.amax());
+        }
+        eprintln!("d q/d u^m: relative deviation {worst:e}");
+        assert!(worst < 1e-4, "{worst:e}");
+        // d q / d u^c (rotations only act, through gravity): step 1e-5 rad.
+        let mut worst: f64 = 0.0;
+        for j in 0..6 {
+            let (mut cp, mut cm) = (couch, couch);
+            cp[j] += h;
+            cm[j] -= h;
+            let fd = (q(&cp, &body, &u) - q(&cm, &body, &u)) / (2.0 * h);
+            worst = worst.max((eq.d_couch.column(j) - fd).amax() / eq.d_couch.amax());
+        }
+        eprintln!("d q/d u^c: relative deviation {worst:e}");
+        assert!(worst < 1e-4, "{worst:e}");
+        assert_eq!(eq.d_couch.columns(3, 3).amax(), 0.0);
+    }
+
+    #[test]
+    fn force_derivatives_match_differences() {
+        let p = patient();
+        let u = off_reference(&p);
+        let q = Joints::new(0.0005, -0.0003, 0.004, -0.003, 0.005);
+        let f = p.forces(&q, &u).unwrap();
+        let h = 1e-7;
+        let mut worst: f64 = 0.0;
+        for j in 0..5 {
+            let (mut qp, mut qm) = (q, q);
+            qp[j] += h;
+            qm[j] -= h;
+            let fd =
+                (p.forces(&qp, &u).unwrap().force - p.forces(&qm, &u).unwrap().force) / (2.0 * h);
+            worst = worst.max((f.d_joints.column(j) - fd).amax() / f.d_joints.amax());
+        }
+        let h = 1e-5;
+        for j in 0..COUNT {
+            let (mut up, mut um) = (u, u);
+            up[j] += h;
+            um[j] -= h;
+            let fd =
+                (p.forces(&q, &up).unwrap().force - p.forces(&q, &um).unwrap().force) / (2.0 * h);
+            worst = worst.max((f.d_pistons.column(j) - fd).amax() / f.d_pistons.amax());
+        }
+        eprintln!("dF/dq, dF/du: relative deviation {worst:e}");
+        assert!(worst < 1e-4, "{worst:e}");
+    }
+
+    #[test]
+    fn longer_neck_moves_the_skull_cranially_and_heavier_head_sinks() {
+        // Expected by construction (module note of `model`): s = 1.1 moves the condyle, and
+        // the rigid head with it, by 0.1 x 123.5 mm along y; a heavier head is pushed
+        // further into the back membranes (q2, the AP translation, decreases).
+        let p = patient();
+        let u = p.reference().unwrap().input;
+        let x = controller::state(&Pose::zeros(), &Pose::zeros(), &Joints::zeros());
+        let inp = controller::input(&Pose::zeros(), &u);
+        let y0 = p
+            .output_with_parameters(&x, &inp, &p.nominal_parameters())
+            .unwrap();
+        let y1 = p
+            .output_with_parameters(&x, &inp, &DVector::from_vec(vec![1.1, 4.36]))
+            .unwrap();
+        // At q = 0 the skull ROI moves by exactly (s - 1) y_condyle.
+        let long = p
+            .with_parameters(Parameters {
+                neck_length_scale: 1.1,
+                ..p.parameters
+            })
+            .unwrap();
+        let skull = |m: &anatomy::HeadNeck| {
+            m.roi_pose(&m.forward(&Joints::zeros()), anatomy::Roi::Skull)
+                .unwrap()
+        };
+        let d = skull(&long.model) - skull(&p.model);
+        assert!((d[4] - 0.1 * 0.1235).abs() < 1e-15 && d.fixed_rows::<3>(0).amax() == 0.0);
+        // In equilibrium the head placement (Eq. 6-20) takes part of the shift back with the
+        // rotations (there is no CC joint): the skull (first ROI, ty = row 4) still moves
+        // cranially, by less than the full 12.35 mm.
+        let dy = y1[4] - y0[4];
+        eprintln!("skull ty shift in equilibrium for s = 1.1: {dy} m");
+        assert!(dy > 0.0 && dy < 0.1 * 0.1235, "{dy}");
+        let heavy = p
+            .with_parameters(Parameters {
+                head_mass: 5.0,
+                ..p.parameters
+            })
+            .unwrap();
+        let q0 = p.equilibrium(&Pose::zeros(), &Pose::zeros(), &u).unwrap().q;
+        let q1 = heavy
+            .equilibrium(&Pose::zeros(), &Pose::zeros(), &u)
+            .unwrap()
+            .q;
+        assert!(q1[1] < q0[1], "{} {}", q1[1], q0[1]);
+        let j = p
+            .parameter_jacobian(&x, &inp, &p.nominal_parameters())
+            .unwrap();
+        assert!(j.iter().all(|v| v.is_finite()) && j.column(0).amax() > 0.0);
+    }
+}

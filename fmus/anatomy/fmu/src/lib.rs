@@ -446,14 +446,14 @@ impl AnatomyVars {
             if k < 0.0 {
                 return bad("stiffness", k, "a membrane stiffness cannot be negative");
             }
-            if !(d > 0.0) {
+            if d <= 0.0 {
                 return bad(
                     "free_deflection",
                     d,
                     "must be positive (a flat membrane touches nothing)",
                 );
             }
-            if !(r > 0.0) {
+            if r <= 0.0 {
                 return bad("sphere_radius", r, "must be positive");
             }
             out[i] = Linearised {

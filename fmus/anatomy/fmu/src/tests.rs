@@ -233,17 +233,21 @@ fn bad_inputs_are_refused_naming_the_variable() {
         "{e:?}"
     );
     // A body offset that puts the head outside the device: no feasible contact.
-    let mut vars = AnatomyVars::default();
     // 150 mm cranial: the neck has no CC joint to bring the head back, the axes miss it.
-    vars.body_offset_ty = 0.15;
+    let mut vars = AnatomyVars {
+        body_offset_ty: 0.15,
+        ..Default::default()
+    };
     let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
     let e = fmu.exit_initialization(&mut vars).unwrap_err();
     assert!(
         matches!(&e, ModelError::Error(s) if s.contains("body_offset")),
         "{e:?}"
     );
-    let mut vars = AnatomyVars::default();
-    vars.head_mass = 0.0;
+    let mut vars = AnatomyVars {
+        head_mass: 0.0,
+        ..Default::default()
+    };
     let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
     let e = fmu.exit_initialization(&mut vars).unwrap_err();
     assert!(
