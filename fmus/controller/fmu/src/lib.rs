@@ -990,9 +990,9 @@ impl ControllerVars {
         let mut couch = self.couch_command();
         let mut pistons = self.pistons();
         let mut forces = self.predicted_forces();
-        for i in 0..6 {
-            if o.command[i].is_finite() {
-                couch[i] = o.command[i];
+        for (c, v) in couch.iter_mut().zip(o.command.iter()) {
+            if v.is_finite() {
+                *c = *v;
             }
         }
         for i in 0..ACTUATORS {

@@ -252,7 +252,8 @@ fn one_iteration_reduces_a_small_misalignment() {
                 pb.as_slice()
             );
             let factor = if observer { 1.0 } else { 0.5 };
-            if !(tracking[1] < factor * tracking[0]) {
+            // (written so that a NaN error counts as a failure)
+            if tracking[1].is_nan() || tracking[1] >= factor * tracking[0] {
                 failures.push((pb, force_correction, observer));
             }
         }
@@ -397,4 +398,31 @@ fn the_remembered_equilibrium_changes_nothing() {
     let ob = b.step(&Memo::new(&core.patient), &obs).unwrap();
     assert_eq!(oa, ob);
     assert_eq!(a, b);
+}
+
+#[test]
+fn a_nominal_model_failure_rolls_back_and_holds() {
+    // A registration far outside the model's range (the skull 60 mm off the reference): the
+    // EKF estimate lands where the patient model finds no configuration (placement, contacts
+    // or equilibrium fail). Expected: status 6, the controller exactly as before the step, the
+    // command held, a repeat asked for, no NaN out.
+    let p = plant(MembraneModel::Geometric);
+    let mut v = geometric_vars();
+    let mut m = initialized(&mut v, None).unwrap();
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &Pose::zeros());
+    let before = m.controller().unwrap().clone();
+    let outputs = (v.couch_command(), v.pistons(), v.predicted_forces());
+    set_inputs(&mut v, &y, &f, &Pose::zeros());
+    v.measured_skull_tx += 0.06;
+    v.measured_body_tx -= 0.06;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    eprintln!("status {}: {}", v.status, v.status_text);
+    assert_eq!(v.status, STATUS_MODEL_FAILURE, "{}", v.status_text);
+    assert!(v.repeat_measurement);
+    assert_eq!(m.controller().unwrap(), &before);
+    assert_eq!(
+        (v.couch_command(), v.pistons(), v.predicted_forces()),
+        outputs
+    );
 }
