@@ -30,6 +30,17 @@
 //! on a failure.
 //!
 //! # Choices
+//! * Output Jacobian `C_k = dg/dx` (Eq. 7-5): by default (`exact_output_jacobian`) the face
+//!   differentiates the patient's output, i.e. the pose sum of Eq. (7-3), by central
+//!   differences, instead of the trait's block form `[I I J]` that the patient crate inherits.
+//!   The block form ignores that a couch or body rotation moves a ROI's translation by its
+//!   lever arm (the skull is ~0.18 m from the body origin); with it the EKF mis-attributes the
+//!   skull's translation and the observer variants barely improve in one iteration (tested:
+//!   `||L^-1 e||^2` 54.9 -> 46.3 with the block form, -> 3.5 with the exact one). This belongs
+//!   in the patient crate (`NominalModel::output_jacobian` override); the face does it until
+//!   then.
+//! * Within one iteration the last equilibrium is remembered ([`Controller::step`] asks twice
+//!   at the same arguments); bit-identical to asking again (tested).
 //! * Body offset of the force model: [`controller::NominalModel::forces`] takes no body
 //!   offset, the patient model uses its `body_offset` field for the contacts. Before each
 //!   iteration the face sets it to the current estimate's `p^b` (observer), so that `N_k`
@@ -296,6 +307,8 @@ fmu_runtime::variables! {
         observer: bool = true => parameter(),
         /// Ask for a repeat when the registered ROIs are not observable (Eq. 7-10); false allows single-ROI runs (Fig. 7-7).
         require_observability: bool = true => parameter(),
+        /// C_k = dg/dx (Eq. 7-5) by differentiating the pose sum of Eq. (7-3) (central differences); false: the block form [I I J] (component-wise pose errors).
+        exact_output_jacobian: bool = true => parameter(),
         /// Nominal patient: neck length scale s (Section 7-4; 1 = the thesis' median male, 0.194 m, Eq. 7-40).
         neck_length_scale: f64 = 1.0 => parameter().min(0.5).max(1.5),
         /// Nominal patient: head mass (Table 6-1: 4.36 kg).
@@ -384,6 +397,7 @@ struct Config {
     piston_step: f64,
     aligned: (f64, f64),
     require_observability: bool,
+    exact_output_jacobian: bool,
 }
 
 /// One observation as stepped, in plain arrays (the journal of a serialized state).
@@ -521,6 +535,7 @@ impl Config {
             piston_step: v.max_piston_step,
             aligned: (v.aligned_rotation, v.aligned_translation),
             require_observability: v.require_observability,
+            exact_output_jacobian: v.exact_output_jacobian,
         })
     }
 
@@ -657,7 +672,8 @@ impl Core {
         let y_all = controller::NominalModel::output(&all, &x0, &u0);
         let reference_poses: [[f64; 6]; 4] =
             std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
-        let controller = Controller::new(&patient, config.settings(), y_ref, u0)
+        let model = Memo::new(&patient, config.exact_output_jacobian);
+        let controller = Controller::new(&model, config.settings(), y_ref, u0)
             .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
         Ok(Core {
             config,
@@ -681,7 +697,8 @@ impl Core {
         if let Some(est) = self.controller.estimate() {
             self.patient.body_offset = controller::body_of(&est.x);
         }
-        match self.controller.step(&Memo::new(&self.patient), &obs) {
+        let model = Memo::new(&self.patient, self.config.exact_output_jacobian);
+        match self.controller.step(&model, &obs) {
             Ok(out) => Outcome {
                 command: out.command,
                 predicted_force: out.predicted_force,
@@ -720,13 +737,16 @@ impl Core {
 /// remembered result is the one a second call would return, bit for bit.
 struct Memo<'a> {
     patient: &'a Patient,
+    /// `C_k` by central differences of the pose sum (see [`Memo::output_jacobian`]).
+    exact_jacobian: bool,
     last: std::cell::RefCell<Option<([f64; 20], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
-    fn new(patient: &'a Patient) -> Self {
+    fn new(patient: &'a Patient, exact_jacobian: bool) -> Self {
         Memo {
             patient,
+            exact_jacobian,
             last: std::cell::RefCell::new(None),
         }
     }
@@ -742,12 +762,29 @@ impl controller::NominalModel for Memo<'_> {
     fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
         self.patient.kinematic_jacobians(q)
     }
+    /// `C_k = dg/dx` of Eq. (7-5). With `exact_output_jacobian` (default): central
+    /// differences (step 1e-7 rad / m) of the patient's output, i.e. of the pose sum of
+    /// Eq. (7-3), so that a couch or body rotation moves the ROIs' translations by its lever
+    /// arm. Otherwise the patient's own (the trait's default block form `[I I J]`).
     fn output_jacobian(
         &self,
         x: &controller::State,
         u: &controller::Input,
     ) -> nalgebra::DMatrix<f64> {
-        self.patient.output_jacobian(x, u)
+        if !self.exact_jacobian {
+            return self.patient.output_jacobian(x, u);
+        }
+        const H: f64 = 1e-7;
+        let n = 6 * self.patient.rois.len();
+        let mut c = nalgebra::DMatrix::zeros(n, STATE_DIM);
+        for j in 0..STATE_DIM {
+            let (mut xp, mut xm) = (*x, *x);
+            xp[j] += H;
+            xm[j] -= H;
+            let d = (self.patient.output(&xp, u) - self.patient.output(&xm, u)) / (2.0 * H);
+            c.set_column(j, &d);
+        }
+        c
     }
     fn equilibrium(
         &self,

@@ -211,13 +211,11 @@ fn physical_membranes_come_from_the_resource_tables() {
 fn one_iteration_reduces_a_small_misalignment() {
     // Noise-free nominal plant (module docs) with a body offset above the aligned thresholds:
     // the tracking error the controller minimises, ||L^-1 (r - y)||^2 of Eq. (7-22) with the
-    // default sigmas 0.4 deg / 0.7 mm, must drop after the first correction for every
-    // controller variant of Fig. 7-4, and by more than half without the observer (which then
-    // uses the measurement itself; with the observer the first step acts on the EKF estimate
-    // from one registration, which the thesis also finds no better after one iteration,
-    // Fig. 7-4a). (The 3D errors are printed; the translation of a ROI
-    // can grow while the weighted sum drops, because C_k = [I I J] treats pose errors
-    // component-wise and ignores the lever arm of a rotation, Eq. 7-5.)
+    // default sigmas 0.4 deg / 0.7 mm, must drop by more than half after the first correction
+    // for every controller variant of Fig. 7-4 with the exact C_k (the default). With the
+    // block form C_k = [I I J] (component-wise pose errors, no lever arm of a rotation) the
+    // EKF mis-attributes the skull's translation and the observer variants only have to
+    // improve at all (measured: 54.9 -> 46.3; the no-observer variants are unaffected).
     let p = plant(MembraneModel::Geometric);
     let (r, _) = reference_output(&p);
     let mut failures = Vec::new();
@@ -225,12 +223,18 @@ fn one_iteration_reduces_a_small_misalignment() {
         Pose::new(0.0, 0.0, deg(1.0), mm(2.0), mm(-2.0), 0.0),
         Pose::new(0.0, 0.0, 0.0, mm(3.0), mm(-3.0), 0.0),
     ] {
-        for (force_correction, observer) in
-            [(true, true), (true, false), (false, true), (false, false)]
-        {
+        for (force_correction, observer, exact) in [
+            (true, true, true),
+            (true, false, true),
+            (false, true, true),
+            (false, false, true),
+            (true, true, false),
+            (false, true, false),
+        ] {
             let mut v = ControllerVars {
                 force_correction,
                 observer,
+                exact_output_jacobian: exact,
                 ..geometric_vars()
             };
             let mut m = initialized(&mut v, None).unwrap();
@@ -248,13 +252,15 @@ fn one_iteration_reduces_a_small_misalignment() {
                 assert!(pistons(&v).iter().all(|u| (0.0..=1.0).contains(u)));
             }
             eprintln!(
-                "pb {:?} FC {force_correction} OB {observer}: 3D errors (deg, mm) {errs:.3?}, ||L^-1 e||^2 {tracking:.2?}, {statuses:?}",
+                "pb {:?} FC {force_correction} OB {observer} exact C {exact}: 3D errors (deg, mm) {errs:.3?}, ||L^-1 e||^2 {tracking:.2?}, {statuses:?}",
                 pb.as_slice()
             );
-            let factor = if observer { 1.0 } else { 0.5 };
+            // With the block form of C_k (exact_output_jacobian = false) the observer variants
+            // only have to improve at all: their EKF then ignores the lever arm of rotations.
+            let factor = if observer && !exact { 1.0 } else { 0.5 };
             // (written so that a NaN error counts as a failure)
             if tracking[1].is_nan() || tracking[1] >= factor * tracking[0] {
-                failures.push((pb, force_correction, observer));
+                failures.push((pb, force_correction, observer, exact));
             }
         }
     }
@@ -386,7 +392,10 @@ fn the_remembered_equilibrium_changes_nothing() {
     // iteration through Memo and one through the patient model directly must agree bit for bit
     // (Controller: PartialEq over every field, StepOutput including the QP).
     let p = plant(MembraneModel::Geometric);
-    let mut v = geometric_vars();
+    let mut v = ControllerVars {
+        exact_output_jacobian: false,
+        ..geometric_vars()
+    };
     let m = initialized(&mut v, None).unwrap();
     let core = m.core.as_ref().unwrap();
     let u = command(&v);
@@ -395,7 +404,8 @@ fn the_remembered_equilibrium_changes_nothing() {
     let obs = v.entry(&core.config.rois).observation();
     let (mut a, mut b) = (core.controller.clone(), core.controller.clone());
     let oa = a.step(&core.patient, &obs).unwrap();
-    let ob = b.step(&Memo::new(&core.patient), &obs).unwrap();
+    // (Memo with exact_output_jacobian = false delegates C_k to the patient as well.)
+    let ob = b.step(&Memo::new(&core.patient, false), &obs).unwrap();
     assert_eq!(oa, ob);
     assert_eq!(a, b);
 }
@@ -425,4 +435,48 @@ fn a_nominal_model_failure_rolls_back_and_holds() {
         (v.couch_command(), v.pistons(), v.predicted_forces()),
         outputs
     );
+}
+
+#[test]
+fn exact_output_jacobian_has_the_pose_sum_structure() {
+    // Analytic expectations for C = dg/dx at the reference (couch and body at 0):
+    // * couch and body translations move every ROI's translation 1:1 and nothing else;
+    // * couch and body rotations rotate every ROI's orientation 1:1 (rotation columns, rows
+    //   0-2 = I at zero pose) and move its translation by the lever arm w x p_i
+    //   (p_i the ROI position): d t / d r_z = (-p_y, p_x, 0);
+    // * the joint columns equal the block form's (the kinematic Jacobian J_i), since the pose
+    //   sum with a zero base is the identity map. The block form has no lever arm.
+    let mut v = geometric_vars();
+    let m = initialized(&mut v, None).unwrap();
+    let core = m.core.as_ref().unwrap();
+    let p = &core.patient;
+    let u = *core.controller.input();
+    let x = core.controller.estimate().unwrap().x;
+    let exact = Memo::new(p, true).output_jacobian(&x, &u);
+    let block = p.output_jacobian(&x, &u);
+    let y = p.output(&x, &u);
+    let mut worst: f64 = 0.0;
+    for i in 0..p.rois.len() {
+        let pos = y.fixed_rows::<3>(6 * i + 3);
+        for base in [0, 6] {
+            for k in 0..6 {
+                let col = exact.view((6 * i, base + k), (6, 1));
+                let mut expected = nalgebra::Vector6::<f64>::zeros();
+                if k < 3 {
+                    expected[k] = 1.0;
+                    let w = nalgebra::Vector3::<f64>::ith(k, 1.0);
+                    let lever = w.cross(&pos.into_owned());
+                    expected.fixed_rows_mut::<3>(3).copy_from(&lever);
+                } else {
+                    expected[k] = 1.0;
+                }
+                worst = worst.max((col - expected).amax());
+            }
+        }
+        let jq = exact.view((6 * i, 12), (6, 5)) - block.view((6 * i, 12), (6, 5));
+        worst = worst.max(jq.amax());
+    }
+    eprintln!("max |C_exact - analytic| = {worst:e}");
+    // Central differences with h = 1e-7 on O(1) functions: truncation ~h^2, round-off ~1e-9.
+    assert!(worst < 1e-6, "{worst:e}");
 }
