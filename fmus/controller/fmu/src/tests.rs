@@ -480,3 +480,32 @@ fn exact_output_jacobian_has_the_pose_sum_structure() {
     // Central differences with h = 1e-7 on O(1) functions: truncation ~h^2, round-off ~1e-9.
     assert!(worst < 1e-6, "{worst:e}");
 }
+
+#[test]
+fn physical_membranes_one_iteration_reduces_a_small_misalignment() {
+    // As `one_iteration_reduces_a_small_misalignment`, default variant (FC + OB, exact C_k),
+    // with the physical no-slip membranes from coarse resource tables on both sides.
+    let dir = tempfile::tempdir().unwrap();
+    write_tables(dir.path(), &coarse_spec()).unwrap();
+    let tables = table_file::load(&dir.path().join(NO_SLIP_TABLES)).unwrap();
+    let p = plant(MembraneModel::Physical(Arc::new(tables)));
+    let (r, _) = reference_output(&p);
+    let pb = Pose::new(0.0, 0.0, deg(1.0), mm(2.0), mm(-2.0), 0.0);
+    let mut v = ControllerVars::default();
+    let mut m = initialized(&mut v, Some(dir.path())).unwrap();
+    let mut tracking = Vec::new();
+    let mut errs = Vec::new();
+    for _ in 0..2 {
+        let u = command(&v);
+        let (y, f) = measure(&p, &u, &pb);
+        tracking.push(weighted(&r, &y));
+        errs.push(errors_3d(&r, &y));
+        set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+    }
+    eprintln!(
+        "no-slip: 3D errors (deg, mm) {errs:.3?}, ||L^-1 e||^2 {tracking:.2?}, last status {}",
+        v.status_text
+    );
+    assert!(tracking[1] < 0.5 * tracking[0], "{tracking:?}");
+}
