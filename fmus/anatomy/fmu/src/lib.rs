@@ -196,35 +196,35 @@ fmu_runtime::variables! {
         skull_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Pose of the skull (head CoG) in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 1 (A1-) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 1 (A1-) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 1 (A1-): contact surface to clamp plane.
         gap_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 2 (A2-) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 2 (A2-) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_2: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 2 (A2-): contact surface to clamp plane.
         gap_2: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 3 (A3-) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 3 (A3-) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_3: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 3 (A3-): contact surface to clamp plane.
         gap_3: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 4 (A1+) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 4 (A1+) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_4: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 4 (A1+): contact surface to clamp plane.
         gap_4: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 5 (A2+) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 5 (A2+) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_5: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 5 (A2+): contact surface to clamp plane.
         gap_5: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 6 (A3+) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 6 (A3+) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_6: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 6 (A3+): contact surface to clamp plane.
         gap_6: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 7 (A4) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 7 (A4) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_7: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 7 (A4): contact surface to clamp plane.
         gap_7: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Compression x of membrane 8 (A5) at the equilibrium (Eq. 6-32).
+        /// Compression x of membrane 8 (A5) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_8: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Gap delta - x of membrane 8 (A5): contact surface to clamp plane.
         gap_8: f64 = 0.0 => output().discrete().unit("m").display("mm"),
@@ -567,7 +567,9 @@ impl Core {
                 law.free_deflection(a),
                 law.sphere_radius(a),
             );
-            x[i] = c.compression;
+            // A membrane without contact has compression 0 (its FMU refuses x < 0); the gap
+            // keeps the true distance of the contact point from the clamp plane.
+            x[i] = c.compression.max(0.0);
             gap[i] = law.free_deflection(a) - c.compression;
         }
         (x, gap)
