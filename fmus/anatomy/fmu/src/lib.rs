@@ -312,6 +312,8 @@ pub struct Core {
     geometry: [ActuatorGeometry; COUNT],
     /// The last equilibrium (start of the next solve).
     q: Coordinates,
+    /// The placed head (Eq. 6-20): the second start when a solve from `q` fails.
+    placed: Coordinates,
     /// The last compressions output.
     compression: [f64; COUNT],
 }
@@ -657,6 +659,7 @@ impl fmu_runtime::Model for AnatomyFmu {
             body_offset,
             geometry: cfg.geometry,
             q: cfg.placed,
+            placed: cfg.placed,
             compression: [0.0; COUNT],
         };
         // Initial outputs: the placed head; compressions from the membrane inputs if they are
@@ -693,8 +696,10 @@ impl fmu_runtime::Model for AnatomyFmu {
             law: &law,
             loads,
         };
+        let settings = Settings::default();
         let eq = problem
-            .solve(&core.q, &Settings::default())
+            .solve(&core.q, &settings)
+            .or_else(|_| problem.solve(&core.placed, &settings))
             .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
         let (x, gap) = core.actuators(&eq.q, &law);
         let mut next = core.clone();
