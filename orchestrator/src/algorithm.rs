@@ -347,6 +347,9 @@ impl Plan {
 pub struct Scratch {
     anatomy_state: Option<FmuState>,
     sent: Vec<f64>,
+    /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
+    /// after its initialisation: the equilibrium pose of Eq. 7-38; zero if it has none).
+    pub reference: [[f64; 6]; 4],
 }
 
 impl Scratch {
@@ -467,11 +470,45 @@ pub fn start_fraction(
     let all = bindings(s, seed, fraction, offset);
     // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
     scratch.release(ex, plan);
+    // The controller first: its reference poses (Eq. 7-38's equilibrium, calculated
+    // parameters) are the X-ray's registration reference and the zero of the errors.
+    if fraction == 0 {
+        let values = plan.values_for(model, plan.controller, &all);
+        ex.initialise(plan.controller, &values)?;
+        scratch.reference = [[0.0; 6]; 4];
+        for (i, roi) in Roi::ALL.iter().enumerate() {
+            for (a, axis) in AXES.iter().enumerate() {
+                let name = format!("reference_{}_{axis}", roi.as_str());
+                if model.has_variable(plan.controller, &name) {
+                    scratch.reference[i][a] = ex
+                        .instance(plan.controller)
+                        .get_real(&name)
+                        .map_err(|source| StepError {
+                            component: CONTROLLER.to_string(),
+                            source,
+                        })?;
+                }
+            }
+        }
+    }
+    let mut xray_values = plan.values_for(model, plan.xray, &all);
+    for (i, roi) in Roi::ALL.iter().enumerate() {
+        for (a, axis) in AXES.iter().enumerate() {
+            let name = format!("reference_{}_{axis}", roi.as_str());
+            if model.has_variable(plan.xray, &name) {
+                xray_values.push((name, Value::Real(scratch.reference[i][a])));
+            }
+        }
+    }
     for c in 0..model.components.len() {
-        if fraction > 0 && c == plan.controller {
+        if c == plan.controller {
             continue;
         }
-        let values = plan.values_for(model, c, &all);
+        let values = if c == plan.xray {
+            xray_values.clone()
+        } else {
+            plan.values_for(model, c, &all)
+        };
         ex.initialise(c, &values)?;
     }
     Ok(())
@@ -514,7 +551,15 @@ fn run_fractions(
         start_fraction(ex, plan, scratch, s, seed, fraction, offset)?;
         for iteration in 0..s.iterations {
             let loop_iterations = iterate(ex, plan, scratch, k)?;
-            let it = observe(ex, plan, s, fraction, iteration, loop_iterations);
+            let it = observe(
+                ex,
+                plan,
+                &scratch.reference,
+                s,
+                fraction,
+                iteration,
+                loop_iterations,
+            );
             let aligned = it.rois.iter().all(|r| r.measured_within(s));
             record.iterations.push(it);
             k += 1;
@@ -533,6 +578,7 @@ fn pose_of(ex: &Execution<'_>, slots: &[Slot; 6]) -> [f64; 6] {
 fn observe(
     ex: &Execution<'_>,
     plan: &Plan,
+    reference: &[[f64; 6]; 4],
     s: &Scenario,
     fraction: u32,
     iteration: u32,
@@ -543,8 +589,12 @@ fn observe(
         if !s.rois.contains(roi) {
             continue;
         }
-        let truth = plan.true_pose[i].as_ref().map(|p| pose_of(ex, p));
-        let measured = plan.measured_pose[i].as_ref().map(|p| pose_of(ex, p));
+        // Errors are deviations from the reference pose, component by component (the 1D
+        // errors of Table 7-2; for rotations the difference of the XYZ angles, exact to
+        // first order in the small misalignments).
+        let rel = |p: [f64; 6]| std::array::from_fn::<f64, 6, _>(|a| p[a] - reference[i][a]);
+        let truth = plan.true_pose[i].as_ref().map(|p| rel(pose_of(ex, p)));
+        let measured = plan.measured_pose[i].as_ref().map(|p| rel(pose_of(ex, p)));
         let valid = plan.valid[i].map(|v| ex.boolean(v)).unwrap_or(false);
         rois.push(RoiRecord {
             roi: *roi,
@@ -605,16 +655,22 @@ pub fn run_scenario(
                     results.lock().unwrap()[trial as usize] = Some(record);
                     on_trial();
                     if failed {
-                        // Instances may be in fmi2Error: start the next trial on fresh ones.
+                        // The next trial starts with fmi2Reset of every instance (allowed
+                        // after fmi2Error, FMI 2.0 section 2.1.5); only if that fails are the
+                        // instances made anew.
                         scratch.release(&mut ex, plan);
-                        drop(ex);
-                        ex = match Execution::new(model) {
-                            Ok(ex) => ex,
-                            Err(e) => {
-                                first_error.lock().unwrap().get_or_insert(e);
-                                return;
-                            }
-                        };
+                        let reset_ok =
+                            (0..model.components.len()).all(|c| ex.instance(c).reset().is_ok());
+                        if !reset_ok {
+                            drop(ex);
+                            ex = match Execution::new(model) {
+                                Ok(ex) => ex,
+                                Err(e) => {
+                                    first_error.lock().unwrap().get_or_insert(e);
+                                    return;
+                                }
+                            };
+                        }
                     }
                 }
                 scratch.release(&mut ex, plan);

@@ -340,10 +340,15 @@ class Master:
                 return attempt
         raise RuntimeError(f"step {k}: the algebraic loop did not converge")
 
-    def trial(self, s, trial):
+    def renew(self):
+        """After a failed trial: fmi2Reset of every instance (as cradle does)."""
+        for c in self.sys.components.values():
+            c.fmu.reset()
+            c.fresh = True
+
+    def trial(self, s, trial, rows):
         seed = trial_seed(s["seed"], trial)
         offsets = draw_body_offsets(seed, s["sd"], s["fractions"])
-        rows = []
         k = 0
         C = self.sys.components
         for fraction, offset in enumerate(offsets):
@@ -351,10 +356,22 @@ class Master:
             if self.state is not None:
                 C["anatomy"].fmu.freeFMUState(self.state)
                 self.state = None
+            # The controller first: its reference poses (calculated parameters) are the
+            # X-ray's registration reference and the zero of the errors.
+            if fraction == 0:
+                ctl = C["controller"]
+                self.sys.initialise("controller",
+                                    [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
+                self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
+                                   if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
             for name in self.sys.order:
-                if fraction > 0 and name == "controller":
+                if name == "controller":
                     continue
                 vals = [(v, t, x) for c, v, t, x, _req in bs if c == name and v in C[name].vars]
+                if name == "xray":
+                    vals += [(f"reference_{r}_{a}", "r", self.reference[i][j])
+                             for i, r in enumerate(ROIS) for j, a in enumerate(AXES)
+                             if f"reference_{r}_{a}" in C["xray"].vars]
                 self.sys.initialise(name, vals)
             for it in range(s["iterations"]):
                 self.sys.propagate_into("couch")
@@ -368,8 +385,10 @@ class Master:
                 for r in ROIS:
                     if r not in s["rois"]:
                         continue
-                    truth = [C["anatomy"].cache.get(f"{r}_{a}", math.nan) for a in AXES]
-                    meas = [C["xray"].cache.get(f"measured_{r}_{a}", math.nan) for a in AXES]
+                    ref = self.reference[ROIS.index(r)]
+                    truth = [C["anatomy"].cache.get(f"{r}_{a}", math.nan) - ref[j] for j, a in enumerate(AXES)]
+                    meas = [C["xray"].cache.get(f"measured_{r}_{a}", math.nan) - ref[j]
+                            for j, a in enumerate(AXES)]
                     valid = bool(C["xray"].cache.get(f"valid_{r}", False))
                     rois.append((r, truth, meas, valid))
                 forces = [C[m].cache["force"] for m in self.members]
@@ -415,10 +434,18 @@ def main(argv=None):
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header(len(m.members)))
         for trial in range(s["trials"]):
-            seed, rows = m.trial(s, trial)
+            rows, outcome = [], "ok"
+            try:
+                seed, rows = m.trial(s, trial, rows)
+            except Exception as e:  # an FMU call failed or the loop did not converge
+                seed = trial_seed(s["seed"], trial)
+                outcome = f"failed: {e}"
+                m.renew()
+            if not rows and outcome != "ok":
+                w.writerow([trial, seed, "", "", "", outcome] + [""] * (len(header(len(m.members))) - 6))
             for fraction, it, offset, rois, forces, loops, status in rows:
                 for r, truth, meas, valid in rois:
-                    w.writerow([trial, seed, fraction, it, r, "ok"] + [repr(x) for x in display(offset)]
+                    w.writerow([trial, seed, fraction, it, r, outcome] + [repr(x) for x in display(offset)]
                                + [repr(math.degrees(norm3(truth[0:3]))), repr(norm3(truth[3:6]) * 1e3)]
                                + [repr(x) for x in display(truth)] + [repr(x) for x in display(meas)]
                                + [int(valid)] + [repr(x) for x in forces]

@@ -38,6 +38,8 @@ def system_fmus_exist(ssd):
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
+    if os.environ.get("CRADLE_MASTER_SYSTEM"):
+        return pathlib.Path(os.environ["CRADLE_MASTER_SYSTEM"])
     real = ROOT / "scenarios" / "system.ssd"
     if os.environ.get("CRADLE_MASTER_STANDIN") != "1" and system_fmus_exist(real):
         return real
@@ -56,6 +58,9 @@ def read_rows(path):
 
 def close(a, b):
     if a == b:
+        return True
+    # A failed trial: both masters say so; the messages come from different importers.
+    if a.startswith("failed") and b.startswith("failed"):
         return True
     try:
         x, y = float(a), float(b)

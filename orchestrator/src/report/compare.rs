@@ -244,6 +244,23 @@ pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &st
     let _ = writeln!(md, "# Validation: thesis Section 7-5 beside cradle\n");
     let _ = writeln!(md, "{header}\n");
     let _ = writeln!(md, "Thesis figures are typed from the thesis text (Section 7-5: Tables 7-2, 7-3, 7-4 and the captions of Figs. 7-3, 7-6, 7-9). Ours are from `cradle compare` (the run of `scenarios/thesis.csv`; per-scenario results in `results/`). A difference above 30 % carries a cause where one is established.\n");
+    if !results.is_empty() {
+        let _ = writeln!(md, "## Trials per scenario\n");
+        let _ = writeln!(md, "Failed trials (an FMU refused a step or a value, or the algebraic loop did not converge) are excluded from every statistic, as the thesis discards trials whose equilibrium fails (Sec. 7-5-1, 2c). Where many fail, the survivors are biased towards small body offsets, and every comparison below is affected; the reasons are in each scenario's `run.json`.\n");
+        let _ = writeln!(md, "| scenario | trials | failed |");
+        let _ = writeln!(md, "|---|---|---|");
+        for r in results {
+            let failed = r.trials.iter().filter(|t| !t.ok()).count();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} |",
+                r.scenario.name,
+                r.trials.len(),
+                failed
+            );
+        }
+        let _ = writeln!(md);
+    }
     for (title, rows) in rows(results) {
         let _ = writeln!(md, "## {title}\n");
         let _ = writeln!(
