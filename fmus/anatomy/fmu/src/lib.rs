@@ -585,8 +585,8 @@ fn potential(problem: &Problem<'_, LinearisedLaw>, law: &LinearisedLaw, q: &Coor
     pi - problem.loads.gravity.dot(&cog)
 }
 
-/// Largest step of [`bounded_step`]: 1 mm in the prismatic joints, 0.02 rad in the revolute.
-const MAX_STEP: [f64; 5] = [1e-3, 1e-3, 0.02, 0.02, 0.02];
+/// Largest step of [`bounded_step`]: 5 mm in the prismatic joints, 0.1 rad in the revolute.
+const MAX_STEP: [f64; 5] = [5e-3, 5e-3, 0.1, 0.1, 0.1];
 
 /// One modified-Newton descent step on `Pi` (Hessian shifted to positive definite, scaled to
 /// [`MAX_STEP`], Armijo backtracking) that keeps every contact in front of its base plate.
