@@ -17,6 +17,13 @@
 //! `patient` crate ([`patient::model::fitted_layout`]: base plates 10 mm behind the head
 //! surface of the median patient).
 //!
+//! If the linearised springs hold no equilibrium (membranes evaluated far from it, e.g. the
+//! first pass of a loop after a large head placement), the step outputs one bounded
+//! modified-Newton descent step on `Pi` instead (at most 5 mm / 0.1 rad), with
+//! `equilibrium_residual` = `|grad Pi|` there: the master re-evaluates the membranes closer
+//! to the solution, and a fixed point of its loop still has `grad Pi = 0`. The master must
+//! therefore check `equilibrium_residual`, not only `|x' - x|`.
+//!
 //! Bad inputs are refused with a message naming the variable: a negative force or stiffness,
 //! a non-positive free deflection or sphere radius (`fmi2Discard`, nothing changed); bad
 //! parameters or a body offset that leaves no feasible contact (`fmi2Error` at
