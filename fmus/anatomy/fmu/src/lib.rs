@@ -18,11 +18,12 @@
 //! surface of the median patient).
 //!
 //! If the linearised springs hold no equilibrium (membranes evaluated far from it, e.g. the
-//! first pass of a loop after a large head placement), the step outputs one bounded
-//! modified-Newton descent step on `Pi` instead (at most 5 mm / 0.1 rad), with
-//! `equilibrium_residual` = `|grad Pi|` there: the master re-evaluates the membranes closer
-//! to the solution, and a fixed point of its loop still has `grad Pi = 0`. The master must
-//! therefore check `equilibrium_residual`, not only `|x' - x|`.
+//! first pass of a loop after a large head placement), the step is discarded: a partial
+//! (descent) step instead would not work with the master's restore-and-repeat loop, whose
+//! every pass starts from the same saved state, so a fixed point of the loop would then not
+//! need to be an equilibrium. A master that under-relaxes the compressions it feeds back
+//! (`x <- x + a (x' - x)`) keeps each pass near the solution; see
+//! `examples/smoke_discard.rs` for a recorded case.
 //!
 //! Bad inputs are refused with a message naming the variable: a negative force or stiffness,
 //! a non-positive free deflection or sphere radius (`fmi2Discard`, nothing changed); bad
@@ -558,92 +559,6 @@ impl AnatomyVars {
     }
 }
 
-/// Total potential `Pi(q)` (Eqs. 6-21..6-38) for the linearised law: joint springs, the
-/// membranes' stored energy `U_i(x) = int_0^x F_i` and gravity. No external moment (it has no
-/// potential).
-fn potential(problem: &Problem<'_, LinearisedLaw>, law: &LinearisedLaw, q: &Coordinates) -> f64 {
-    let m = problem.model;
-    let s = m.forward(q);
-    let mut pi = 0.5 * (q.transpose() * m.stiffness_matrix() * q)[0];
-    for (i, a) in Slot::ALL.into_iter().enumerate() {
-        let c = compression(
-            &s,
-            &problem.actuators[i],
-            law.free_deflection(a),
-            law.sphere_radius(a),
-        );
-        let x = c.compression;
-        if x <= 0.0 {
-            continue;
-        }
-        let l = &law.0[i];
-        // F = max(0, f + k (s - x_e)) on (0, x]: zero below a.
-        let a0 = if l.stiffness > 0.0 {
-            (l.evaluated_compression - l.force / l.stiffness).max(0.0)
-        } else {
-            0.0
-        };
-        if x > a0 {
-            let dx = |y: f64| y - l.evaluated_compression;
-            pi += l.force * (x - a0) + 0.5 * l.stiffness * (dx(x).powi(2) - dx(a0).powi(2));
-        }
-    }
-    let cog = s.point(anatomy::neck::Link::Skull.index(), &m.cog_reference());
-    pi - problem.loads.gravity.dot(&cog)
-}
-
-/// Largest step of [`bounded_step`]: 5 mm in the prismatic joints, 0.1 rad in the revolute.
-const MAX_STEP: [f64; 5] = [5e-3, 5e-3, 0.1, 0.1, 0.1];
-
-/// One modified-Newton descent step on `Pi` (Hessian shifted to positive definite, scaled to
-/// [`MAX_STEP`], Armijo backtracking) that keeps every contact in front of its base plate.
-/// `None` if no such step lowers `Pi`.
-fn bounded_step(
-    problem: &Problem<'_, LinearisedLaw>,
-    law: &LinearisedLaw,
-    q0: &Coordinates,
-) -> Option<Coordinates> {
-    let q = *q0;
-    {
-        let e = problem.evaluate(&q);
-        let g = e.gradient;
-        if !g.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        let h = 0.5 * (e.hessian + e.hessian.transpose());
-        let lo = h.symmetric_eigenvalues().min();
-        let scale = h.diagonal().amax().max(1.0);
-        let shift = if lo < 1e-8 * scale {
-            1e-6 * scale - lo
-        } else {
-            0.0
-        };
-        let c = (h + nalgebra::Matrix5::identity() * shift).cholesky()?;
-        let mut step = -c.solve(&g);
-        let over = (0..5)
-            .map(|i| step[i].abs() / MAX_STEP[i])
-            .fold(1.0, f64::max);
-        step /= over;
-        let pi0 = potential(problem, law, &q);
-        let slope = g.dot(&step);
-        let mut t = 1.0;
-        while t > 1e-12 {
-            let qn = q + step * t;
-            let pin = potential(problem, law, &qn);
-            let feasible = problem
-                .evaluate(&qn)
-                .actuators
-                .iter()
-                .all(|a| a.stroke >= 0.0);
-            if feasible && pin.is_finite() && pin <= pi0 + 1e-4 * t * slope {
-                return Some(qn);
-            }
-            t *= 0.5;
-        }
-    }
-    None
-}
-
 fn param_error(variable: &str, e: impl std::fmt::Display) -> ModelError {
     ModelError::Error(format!("parameter {variable}: {e}"))
 }
@@ -790,33 +705,17 @@ impl fmu_runtime::Model for AnatomyFmu {
             loads,
         };
         let settings = Settings::default();
-        let conservative = loads.moment == Vector3::zeros();
         let eq = problem
             .solve(&core.q, &settings)
             .or_else(|_| problem.solve(&core.placed, &settings))
-            .map(|eq| (eq.q, eq.residual.amax()));
-        let (q, residual) = match eq {
-            Ok(r) => r,
-            // The linearised springs hold no equilibrium (the membranes were evaluated far
-            // from it): take one bounded descent step on Pi instead, so that the master's
-            // fixed-point iteration re-linearises the membranes closer to the solution. The
-            // step vanishes only where grad Pi = 0, so a fixed point of the master loop is
-            // still the equilibrium; equilibrium_residual reports |grad Pi| at the output.
-            Err(e) if conservative => {
-                let q = bounded_step(&problem, &law, &core.q).ok_or_else(|| {
-                    ModelError::Discard(format!("equilibrium: {e}; no descent step either"))
-                })?;
-                (q, problem.evaluate(&q).gradient.amax())
-            }
-            Err(e) => return Err(ModelError::Discard(format!("equilibrium: {e}"))),
-        };
-        let (x, gap) = core.actuators(&q, &law);
+            .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
+        let (x, gap) = core.actuators(&eq.q, &law);
         let mut next = core.clone();
-        next.q = q;
+        next.q = eq.q;
         next.compression = x;
         // Compute every output before changing anything (a Discard leaves the variables).
         let mut out = vars.clone();
-        next.write(&mut out, &q, &x, &gap, residual)?;
+        next.write(&mut out, &eq.q, &x, &gap, eq.residual.amax())?;
         *vars = out;
         self.core = Some(next);
         Ok(())
