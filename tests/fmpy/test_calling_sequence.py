@@ -23,25 +23,38 @@ from conftest import FMU_DIR
 FMI2_ERROR = 3
 
 
+# FMPy's logger proxy (fmpy/logging) keeps the Python logger in ONE static C variable per
+# process: every addLoggerProxy call overwrites it. So this module installs a single logger,
+# kept alive for the whole process, and routes messages into one list; a per-test logger that
+# is garbage-collected after its test would leave that C pointer dangling for later tests.
+MESSAGES = []
+
+
+def _log(env, instance, status, category, message):
+    MESSAGES.append((status, category.decode(), message.decode()))
+
+
+CALLBACKS = fmi2CallbackFunctions()
+CALLBACKS.logger = fmi2CallbackLoggerTYPE(_log)
+CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+addLoggerProxy(byref(CALLBACKS))  # formats the variadic message like a C logger
+
+
 class Slave:
-    """An FMPy FMU2Slave with a logger that keeps every message."""
+    """An FMPy FMU2Slave whose log messages are collected in MESSAGES."""
 
     def __init__(self, fmu_path):
         self.md = read_model_description(str(fmu_path))
         self.dir = extract(str(fmu_path), unzipdir=tempfile.mkdtemp())
-        self.messages = []
-
-        def log(env, instance, status, category, message):
-            self.messages.append((status, category.decode(), message.decode()))
-
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self.callbacks))  # formats the variadic message like a C logger
+        self.first_message = len(MESSAGES)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="seq")
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=False)
+        self.fmu.instantiate(callbacks=CALLBACKS, loggingOn=False)
+
+    @property
+    def messages(self):
+        return MESSAGES[self.first_message:]
 
     def vr(self, name):
         return next(v.valueReference for v in self.md.modelVariables if v.name == name)
@@ -50,8 +63,9 @@ class Slave:
         return next(v for v in self.md.modelVariables if v.causality == causality and v.type == type_)
 
     def last_message(self):
-        assert self.messages, "a failing call must log why"
-        return self.messages[-1][2]
+        msgs = self.messages
+        assert msgs, "a failing call must log why"
+        return msgs[-1][2]
 
     def initialize(self):
         self.fmu.setupExperiment(startTime=0.0)
@@ -65,7 +79,7 @@ class Slave:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-@pytest.fixture(params=["Couch", "XRay"])
+@pytest.fixture(params=["Couch", "XRay", "Membrane", "Anatomy", "Controller"])
 def slave(request):
     s = Slave(FMU_DIR / f"{request.param}.fmu")
     yield s
