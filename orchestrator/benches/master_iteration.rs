@@ -1,6 +1,7 @@
-//! One full correction iteration of the co-simulated system on one core (issue item 6: goal
-//! <= 0.5 ms): couch step, the algebraic loop with rollback (anatomy + 8 membranes), X-ray
-//! step, controller step, with every value moved along the `.ssd`'s connections.
+//! Correction iterations of the co-simulated system on one core (issue item 6: goal <= 0.5 ms
+//! per iteration): couch step, the algebraic loop with rollback (anatomy + 8 membranes), X-ray
+//! step, controller step, with every value moved along the `.ssd`'s connections. Measured as
+//! (trial of 5 iterations - initialisation) / 5, since a trial is what can be repeated.
 //!
 //! Systems: `scenarios/system.ssd` when all of its FMUs exist (`make fmus`), and always the
 //! stand-in system of tests/master_support (real Couch and XRay, C stand-ins for Anatomy,
@@ -28,21 +29,43 @@ fn bench_system(c: &mut Criterion, label: &str, ssd: &Path) {
     plan.check_bindings(&model, s).unwrap();
     let mut ex = Execution::new(&model).unwrap();
     let mut scratch = Scratch::default();
-    let seed = s.trial_seed(0);
-    let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
-    start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
-    let mut k = 0u64;
+    // The first trial of the scenario that runs its five iterations (the real FMUs refuse
+    // some body offsets, see docs/validation.md).
+    let mut chosen = None;
+    for trial in 0..100u64 {
+        let seed = s.trial_seed(trial);
+        let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+        let ok = start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).is_ok()
+            && (0..5u64).all(|k| iterate(&mut ex, &plan, &mut scratch, k).is_ok());
+        if ok {
+            chosen = Some((seed, offset));
+            break;
+        }
+        for comp in 0..model.components.len() {
+            let _ = ex.instance(comp).reset();
+        }
+    }
+    let (seed, offset) = chosen.expect("a trial that runs");
     let mut tries = 0u64;
-    c.bench_function(&format!("{label}: one correction iteration"), |b| {
-        b.iter(|| {
-            // Iterations follow each other as in a long trial (time k keeps counting).
-            tries += u64::from(iterate(&mut ex, &plan, &mut scratch, k).unwrap());
-            k += 1;
-        })
+    let mut n = 0u64;
+    c.bench_function(&format!("{label}: initialisation of a trial"), |b| {
+        b.iter(|| start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap())
     });
+    c.bench_function(
+        &format!("{label}: trial of 5 correction iterations (with initialisation)"),
+        |b| {
+            b.iter(|| {
+                start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+                for k in 0..5u64 {
+                    tries += u64::from(iterate(&mut ex, &plan, &mut scratch, k).unwrap());
+                    n += 1;
+                }
+            })
+        },
+    );
     println!(
         "{label}: mean loop tries per iteration {:.2}",
-        tries as f64 / k.max(1) as f64
+        tries as f64 / n.max(1) as f64
     );
     scratch.release(&mut ex, &plan);
 }
@@ -51,9 +74,12 @@ fn iteration(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     let standin = master_support::standin_system(dir.path());
     bench_system(c, "stand-in system", &standin);
-    let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd");
+    // $CRADLE_MASTER_SYSTEM names another .ssd (e.g. one whose sources point at a private build).
+    let real = std::env::var_os("CRADLE_MASTER_SYSTEM")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd"));
     match SystemModel::load(&real, &[]) {
-        Ok(_) => bench_system(c, "scenarios/system.ssd", &real),
+        Ok(_) => bench_system(c, "real FMUs", &real),
         Err(e) => eprintln!("scenarios/system.ssd not benchmarked: {e}"),
     }
 }

@@ -221,7 +221,7 @@ fn run_master(
     no_plots: bool,
 ) -> Result<()> {
     use std::io::IsTerminal;
-    if !(loop_tolerance > 0.0) {
+    if loop_tolerance.is_nan() || loop_tolerance <= 0.0 {
         bail!("--loop-tolerance must be > 0, not {loop_tolerance}");
     }
     if trials == Some(0) {

@@ -358,12 +358,12 @@ pub enum RunError {
     #[error("system {}", system.display())]
     Load {
         system: PathBuf,
-        source: crate::execution::LoadError,
+        source: Box<crate::execution::LoadError>,
     },
     #[error("scenario `{scenario}`")]
     Step {
         scenario: String,
-        source: crate::execution::StepError,
+        source: Box<crate::execution::StepError>,
     },
     #[error("no scenario named `{name}` in {} (it has: {available})", file.display())]
     NoSuchScenario {
@@ -422,7 +422,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
     }
     let load_err = |source| RunError::Load {
         system: opts.system.clone(),
-        source,
+        source: Box::new(source),
     };
     // Load every system (one per couch variant) and check every scenario's bindings before
     // running anything, so bad input fails at once.
@@ -473,7 +473,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             run_scenario(model, plan, &s, opts.threads, &|| bar.inc(1)).map_err(|source| {
                 RunError::Step {
                     scenario: s.name.clone(),
-                    source,
+                    source: Box::new(source),
                 }
             })?;
         bar.finish_and_clear();
