@@ -171,6 +171,10 @@ pub fn minimum_norm_correction(
     let sqrt_w = weights.map(f64::sqrt);
     let lm = DMatrix::from_fn(gain.nrows(), gain.ncols(), |i, j| sqrt_w[i] * gain[(i, j)]);
     let le = error.component_mul(&sqrt_w);
+    // nalgebra's SVD does not terminate on NaN/inf: a non-finite model gives no correction.
+    if !lm.iter().chain(le.iter()).all(|v| v.is_finite()) {
+        return Input::zeros();
+    }
     let svd = lm.svd(true, true);
     let smax = svd.singular_values.max();
     let tol = rank_tol * smax;
@@ -370,6 +374,12 @@ pub fn bounded_least_squares(pb: &TrackingProblem, tikhonov: f64, rank_tol: f64)
     let lm = DMatrix::from_fn(pb.gain.nrows(), INPUT_DIM, |i, j| {
         sqrt_w[i] * pb.gain[(i, j)]
     });
+    // nalgebra's SVD does not terminate on NaN/inf; such a model is refused before the QP.
+    let lm = if lm.iter().all(|v| v.is_finite()) {
+        lm
+    } else {
+        DMatrix::zeros(lm.nrows(), INPUT_DIM)
+    };
     let svd = lm.svd(false, true);
     let vt = svd.v_t.as_ref().expect("v_t computed");
     let smax = svd.singular_values.max();

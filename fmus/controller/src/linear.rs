@@ -150,7 +150,9 @@ pub fn force_sensitivity(eq: &Equilibrium, f: &Forces) -> SMatrix<f64, ACTUATORS
 
 /// Numerical rank of a matrix: singular values above `rank_tol * sigma_max`.
 pub fn numerical_rank(m: &DMatrix<f64>, rank_tol: f64) -> usize {
-    if m.is_empty() {
+    // nalgebra's SVD does not terminate on NaN/inf entries; a matrix that is not finite
+    // carries no usable direction, so it has rank 0 here (the caller then asks for a repeat).
+    if m.is_empty() || !m.iter().all(|v| v.is_finite()) {
         return 0;
     }
     let s = m.clone().svd(false, false).singular_values;
@@ -211,6 +213,17 @@ pub fn observability_rank(lin: &Linearisation, observed: &[bool], rank_tol: f64)
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn numerical_rank_of_a_non_finite_matrix_is_zero_and_terminates() {
+        // Regression: nalgebra's SVD loops forever on NaN; a 100-trial run hung here.
+        let mut m = DMatrix::<f64>::identity(6, 5);
+        assert_eq!(numerical_rank(&m, 1e-9), 5);
+        m[(2, 3)] = f64::NAN;
+        assert_eq!(numerical_rank(&m, 1e-9), 0);
+        m[(2, 3)] = f64::INFINITY;
+        assert_eq!(numerical_rank(&m, 1e-9), 0);
+    }
+
     use super::*;
     use crate::model::Roi;
     use crate::synthetic::LinearModel;
