@@ -141,7 +141,10 @@ pub fn read_signals(path: &Path) -> Result<Signals, CsvError> {
             })?;
             if c == 0 {
                 if !v.is_finite() {
-                    return Err(CsvError::NonFiniteTime { path: path.to_path_buf(), line });
+                    return Err(CsvError::NonFiniteTime {
+                        path: path.to_path_buf(),
+                        line,
+                    });
                 }
                 if let Some(&previous) = time.last() {
                     if v < previous {

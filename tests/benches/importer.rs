@@ -17,15 +17,23 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 mod support;
 
 fn fmu(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/fmus").join(format!("{name}.fmu"));
-    assert!(p.exists(), "{} is missing: run `make fmus` first", p.display());
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../target/fmus")
+        .join(format!("{name}.fmu"));
+    assert!(
+        p.exists(),
+        "{} is missing: run `make fmus` first",
+        p.display()
+    );
     p
 }
 
 fn step_and_get(c: &mut Criterion, label: &str, path: &std::path::Path, output: &str) {
     let fmu = Fmu::load(path).expect("load");
     let vr = fmu.real_vr(output, None).expect("output vr");
-    let mut inst = fmu.instantiate("bench", InstanceOptions::default()).expect("instantiate");
+    let mut inst = fmu
+        .instantiate("bench", InstanceOptions::default())
+        .expect("instantiate");
     inst.setup_experiment(None, 0.0, None).unwrap();
     inst.enter_initialization_mode().unwrap();
     inst.exit_initialization_mode().unwrap();
@@ -45,7 +53,12 @@ fn step_and_get(c: &mut Criterion, label: &str, path: &std::path::Path, output: 
 }
 
 fn benches(c: &mut Criterion) {
-    step_and_get(c, "importer/couch_fmu/do_step+get_real", &fmu("Couch"), "achieved_rx");
+    step_and_get(
+        c,
+        "importer/couch_fmu/do_step+get_real",
+        &fmu("Couch"),
+        "achieved_rx",
+    );
 
     let lag = support::lag_fmu();
     step_and_get(c, "importer/c_lag_fmu/do_step+get_real", &lag.fmu, "x");
