@@ -11,7 +11,7 @@ pub fn fmpy_python() -> Option<PathBuf> {
 }
 
 pub fn skip_note() {
-    println!("NOTE: skipping the FMPy check: /work/main/.venv (FMPy 0.3.32) does not exist");
+    println!("NOTE: skipping the FMPy check: the workspace .venv (FMPy 0.3.32, made by `make test`) does not exist");
 }
 
 /// Writes `md` as modelDescription.xml into a fresh directory and runs FMPy's

@@ -4,7 +4,7 @@
 //! with u(t_n) the input as FMPy 0.3.32 applies it before each doStep (right-hand value at a
 //! discontinuity, linear interpolation between rows, discrete columns held), and the time
 //! grid of FMPy's `simulateCS` (t = start + n h, extra points at input events when the FMU
-//! can vary its step). Where FMPy is installed (/work/main/.venv), one test also compares
+//! can vary its step). Where FMPy is installed (the workspace .venv), one test also compares
 //! against FMPy itself.
 
 #[path = "import_support.rs"]

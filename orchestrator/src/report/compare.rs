@@ -1,7 +1,7 @@
 //! `cradle compare`: the thesis' figures beside ours, written to `docs/validation.md`.
 //!
 //! The thesis numbers are typed from its text (Section 7-5, MSc thesis in
-//! /work/shared/seed, Tables 7-2, 7-3, 7-4 and the figures' captions and text); ours come
+//! ../shared/seed, Tables 7-2, 7-3, 7-4 and the figures' captions and text); ours come
 //! from the run of `scenarios/thesis.csv`. A difference above 30 % gets a cause column
 //! entry; where no cause is established it says so.
 
