@@ -74,7 +74,21 @@ impl Linearisation {
             &crate::body_of(x),
             &crate::pistons_of(u),
         )?;
-        Ok(Self::from_jacobians(&eq, model.output_jacobian(x, u)))
+        let c = model.output_jacobian(x, u);
+        // Model data enters the controller here: refuse non-finite values once, at the
+        // boundary, rather than letting them reach the SVDs and the QP downstream.
+        let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+        if !(finite(eq.q.as_slice())
+            && finite(eq.d_couch.as_slice())
+            && finite(eq.d_body.as_slice())
+            && finite(eq.d_pistons.as_slice())
+            && finite(c.as_slice()))
+        {
+            return Err(ModelError(
+                "nominal model returned a non-finite equilibrium or Jacobian".into(),
+            ));
+        }
+        Ok(Self::from_jacobians(&eq, c))
     }
 
     /// The controllability normal form from an SVD of `[B AB]` (Eq. 7-17): singular values
