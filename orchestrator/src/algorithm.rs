@@ -34,6 +34,8 @@ use crate::import::FmuState;
 use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
 use crate::scenario::{splitmix64, Roi, Scenario, StopRule};
 
+pub use crate::algebraic_loop::{solve_loop, LoopSettings};
+
 /// The component names of Fig. 7-1 the master needs.
 pub const COUCH: &str = "couch";
 pub const XRAY: &str = "xray";
@@ -45,25 +47,6 @@ pub const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 
 /// The communication step: one correction iteration per second.
 pub const STEP: f64 = 1.0;
-
-/// How the algebraic loop is solved.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoopSettings {
-    /// Largest change of any loop value (the compressions, m) between two tries that counts
-    /// as converged. Default 1e-12 m.
-    pub tolerance: f64,
-    /// Most tries per step; more is a failed trial. Default 50.
-    pub max_iterations: u32,
-}
-
-impl Default for LoopSettings {
-    fn default() -> Self {
-        LoopSettings {
-            tolerance: 1e-12,
-            max_iterations: 50,
-        }
-    }
-}
 
 /// The seed handed to component number `salt` (couch 1, X-ray 2, controller 3) of a trial:
 /// the top 31 bits of `splitmix64(trial_seed + salt)`, a non-negative fmi2Integer.
@@ -345,8 +328,8 @@ impl Plan {
 /// Reusable FMU-state slots of one worker (fmi2GetFMUstate into the same memory each step).
 #[derive(Default)]
 pub struct Scratch {
-    anatomy_state: Option<FmuState>,
-    sent: Vec<f64>,
+    pub(crate) anatomy_state: Option<FmuState>,
+    pub(crate) sent: Vec<f64>,
     /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
     /// after its initialisation: the equilibrium pose of Eq. 7-38; zero if it has none).
     pub reference: [[f64; 6]; 4],
@@ -359,55 +342,6 @@ impl Scratch {
             let _ = ex.free(plan.anatomy, s);
         }
     }
-}
-
-/// Solves the algebraic loop of step `k`; returns the number of tries.
-pub fn solve_loop(
-    ex: &mut Execution<'_>,
-    plan: &Plan,
-    scratch: &mut Scratch,
-    k: u64,
-) -> Result<u32, TrialFailure> {
-    ex.save(plan.anatomy, &mut scratch.anatomy_state)?;
-    for attempt in 1..=plan.settings.max_iterations {
-        if attempt > 1 {
-            ex.restore(plan.anatomy, scratch.anatomy_state.as_ref().expect("saved"))?;
-        }
-        // The loop values as they stand: the anatomy's compressions from its last try
-        // (or from the previous step), sent to the membranes.
-        scratch.sent.clear();
-        for (slot, _) in &plan.tear {
-            scratch.sent.push(ex.real(*slot));
-        }
-        for &m in &plan.loop_members {
-            ex.propagate_into(m)?;
-            ex.refresh(m)?; // direct feedthrough: force, stiffness at these compressions
-        }
-        ex.propagate_into(plan.anatomy)?;
-        ex.step(plan.anatomy, k, STEP)?;
-        let change = plan
-            .tear
-            .iter()
-            .zip(&scratch.sent)
-            .map(|((slot, _), old)| (ex.real(*slot) - old).abs())
-            .fold(0.0, f64::max);
-        if change.is_nan() {
-            return Err(TrialFailure::Loop(format!(
-                "step {k}: the loop values are not finite after try {attempt}"
-            )));
-        }
-        if change <= plan.settings.tolerance {
-            for &m in &plan.loop_members {
-                ex.propagate_into(m)?;
-                ex.step(m, k, STEP)?;
-            }
-            return Ok(attempt);
-        }
-    }
-    Err(TrialFailure::Loop(format!(
-        "step {k}: the algebraic loop did not converge to {:e} in {} tries",
-        plan.settings.tolerance, plan.settings.max_iterations
-    )))
 }
 
 /// An error and its sources, joined by ": " (for a record, where there is no anyhow).

@@ -18,6 +18,7 @@ pub mod scenario;
 pub mod system;
 
 // Owned by the "master" engineer: the master algorithm of thesis Sec. 7-5 (cradle run).
+pub mod algebraic_loop;
 pub mod algorithm;
 pub mod execution;
 pub mod observer;
