@@ -63,6 +63,8 @@ pub enum PatientError {
         force: f64,
         gap: f64,
     },
+    #[error("reference input (Eq. 7-38): {reason}")]
+    Reference { reason: &'static str },
     #[error("{name} = {value} is invalid: {reason}")]
     Invalid {
         name: &'static str,

@@ -41,7 +41,7 @@ use anatomy::neck::{thesis_stiffness, C1_SKULL_POINT, C3_C2_POINT, COG_OFFSET, H
 use anatomy::placement::{device_centre, place_head, PlacementSettings};
 use anatomy::pose::{compose, rotation_from_angles};
 use anatomy::{Coordinates, HeadNeck, Pose};
-use nalgebra::{Matrix5, SMatrix, Vector3, Vector5};
+use nalgebra::{DMatrix, DVector, SMatrix, Vector3, Vector5};
 
 use crate::law::{MembraneLaw, Membranes};
 use crate::PatientError;
@@ -213,9 +213,15 @@ pub struct Reference {
     pub residual: f64,
     /// KKT multipliers of the equilibrium constraint `grad Pi = 0` (Eq. 7-38, in `u` space).
     pub lambda: Vector5<f64>,
-    /// KKT multipliers of `F_i >= F_min` (zero for inactive constraints); all `>= 0` at a KKT
-    /// point.
+    /// KKT multipliers of the lower force bounds `F_i >= F_min - t_i` (zero for inactive
+    /// constraints); all `>= 0` at a KKT point.
     pub mu: PerActuator,
+    /// KKT multipliers of the side actuators' `F_i <= F_max` (zero when inactive); `>= 0` at a
+    /// KKT point.
+    pub nu: PerActuator,
+    /// Shortfall `t_i = max(0, F_min - F_i)` that no input can remove (step 1 of
+    /// [`Patient::reference_at`]), N; zero when Eq. (7-38)'s `F_min` bound holds.
+    pub shortfall: PerActuator,
     /// Norm of the stationarity residual `2u - B^T lambda - sum mu_i dF_i/du` of the KKT
     /// conditions.
     pub stationarity: f64,
@@ -242,6 +248,9 @@ pub struct Patient {
     pub placement: PlacementSettings,
     /// Minimum clamping force `F_min` of Eq. (7-38), 15 N (Section 5-4-2).
     pub min_force: f64,
+    /// Maximum clamping force `F_max` of the side actuators (Table 7-1) for the reference solve;
+    /// the thesis gives no value: unbounded by default.
+    pub max_force: f64,
 }
 
 impl Patient {
@@ -266,6 +275,7 @@ impl Patient {
             settings: Settings::default(),
             placement: PlacementSettings::default(),
             min_force: SIDE_PRELOAD,
+            max_force: f64::INFINITY,
         })
     }
 
@@ -370,83 +380,60 @@ impl Patient {
     }
 
     /// The reference configuration (no body offset, level couch, the head placed at the device
-    /// centre) and its equilibrium input, Eq. (7-38):
-    /// `min ||u||^2` s.t. `grad Pi(q0, u) = 0`, `F_i >= F_min`, stroke `>= 0`, `0 <= u <= 1`.
+    /// centre) and its equilibrium input, Eq. (7-38); see [`Patient::reference_at`].
+    pub fn reference(&self) -> Result<Reference, PatientError> {
+        let cfg = self.configure(&Pose::zeros())?;
+        self.reference_at(cfg)
+    }
+
+    /// The equilibrium input of Eq. (7-38) at the placed head of `cfg` (level couch):
+    /// `min ||u||^2` s.t. `grad Pi(q0, u) = 0`, `F_i >= F_min`, stroke `>= 0`, `0 <= u <= 1`,
+    /// with the side actuators' `F_i <= F_max` ([`Patient::max_force`]) added.
     ///
     /// Solved in the forces. At `q0` every contact lies on its actuator axis (the ray cast put
     /// it there), so the force directions are the axes whatever `u` is, and the equilibrium is
-    /// linear in the forces: `sum_i F_i dx_i/dq = J_cog^T f_g - K q0` (5 equations, 8
-    /// forces). Each force depends only on its own input and grows with it at a fixed stroke,
-    /// so minimising `||u||` is minimising each force. The side actuators come in opposing
-    /// pairs: each pair gets `F_min` on one side and `F_min + e_j` on the other (the side of
-    /// the sign of `e_j`); with the back pair's two forces that is 5 unknowns for the 5
-    /// equations, solved as a linear system with the pair sides re-chosen until the signs are
-    /// consistent. Each input then follows from its force by bisection (`F(u)` at the stroke),
-    /// and a few minimum-norm Newton steps on `grad Pi(q0, u) = 0` polish the result.
+    /// linear in the forces: `G F = b`, `G = [dx_i/dq]` (5 x 8), `b = J_cog^T f_g - K q0`. Each
+    /// force depends only on its own input and grows with it at a fixed stroke, so a smaller
+    /// force is a smaller input. The null space of `G` is spanned by the three opposing side
+    /// pairs (Section 7-3-1); the back pair's two forces are fixed by the equilibrium (they
+    /// carry the weight: `F_A4 + F_A5 = F_g = 42.8 N`), so `F_min` can bind them only up to
+    /// `F_g / 2` (Section 5-4-2's 21.4 N back preload). Beyond that the bound cannot hold for
+    /// any `u`, and `F_min` is treated as the thesis' controller treats it (Table 7-1, Section
+    /// 7-5-3: a soft constraint that yields to the hard `F_max`):
+    /// 1. the least shortfall `t`, `min sum t_i + 1e-3 sum t_i^2 / 2` s.t. `G F = b`,
+    ///    `F_i + t_i >= F_min`, `t >= 0`, `F >= 0`, `F_side <= F_max` (a QP, Clarabel);
+    /// 2. the least clamping force `min sum F_i^2` s.t. `G F = b`, `F_i >= F_min - t_i`,
+    ///    `F >= 0`, `F_side <= F_max` (a QP), its active set then solved exactly.
     ///
-    /// The KKT conditions of Eq. (7-38) are then checked, not assumed: with
-    /// `B = d grad Pi / du` the stationarity `2u = B^T lambda + sum mu_i dF_i/du` is solved for
-    /// `lambda` (from the inactive constraints) and `mu` (active ones), and returned with its
-    /// residual; a KKT point has `mu >= 0`.
-    pub fn reference(&self) -> Result<Reference, PatientError> {
-        let cfg = self.configure(&Pose::zeros())?;
+    /// With `t = 0` (the default `F_min = 15 N`) that is Eq. (7-38) as printed. `F_max` is
+    /// applied to the side actuators only, the ones whose clamping force the controller
+    /// corrects (`S_N = [I_6 0]`, Section 7-3-2): on the back pair it would be infeasible
+    /// whenever `2 F_max < F_g`. Each input then follows from its force by bisection (`F(u)` at
+    /// the stroke), and a few minimum-norm Newton steps on `grad Pi(q0, u) = 0` polish the
+    /// result.
+    ///
+    /// The KKT conditions of step 2 in `u` (Eq. 7-38 with the bounds `F_min - t_i`) are then
+    /// checked, not assumed: with `B = d grad Pi / du` the stationarity
+    /// `2u = B^T lambda + sum mu_i dF_i/du - sum nu_i dF_i/du` is solved for `lambda` and the
+    /// multipliers of the active lower (`mu`) and upper (`nu`, `F_max`) force bounds, and
+    /// returned with its residual; a KKT point has `mu, nu >= 0`.
+    pub fn reference_at(&self, cfg: Configuration) -> Result<Reference, PatientError> {
         let q0 = cfg.placed;
-        let loads = self.loads(&Pose::zeros(), &Pose::zeros(), &Vector3::zeros());
+        let loads = self.loads(&Pose::zeros(), &cfg.body_offset, &Vector3::zeros());
         let s = self.model.forward(&q0);
         // dx_i/dq at q0 for a sphere centre behind the contact (n = axis for on-axis contacts).
-        let g: Vec<Vector5<f64>> = cfg
-            .geometry
-            .iter()
-            .map(|ge| compression(&s, ge, 0.0, 1.0).gradient)
-            .collect();
+        let g: [Vector5<f64>; COUNT] =
+            std::array::from_fn(|i| compression(&s, &cfg.geometry[i], 0.0, 1.0).gradient);
         let skull = anatomy::neck::Link::Skull.index();
         let jc = s.jacobian(skull, &self.model.cog_reference());
         // grad Pi = K q0 + sum F_i g_i - J_cog^T f_g = 0.
         let b =
             jc.fixed_rows::<3>(3).transpose() * loads.gravity - self.model.stiffness_matrix() * q0;
-        let f_min = self.min_force;
-        let side_sum: Vector5<f64> = (0..6).map(|i| g[i]).sum();
-        let rhs = b - f_min * side_sum;
-        let mut sign = [1.0; 3];
-        let mut z = Vector5::zeros();
-        for _ in 0..8 {
-            let mut a = Matrix5::zeros();
-            a.set_column(0, &g[6]);
-            a.set_column(1, &g[7]);
-            for j in 0..3 {
-                let col = if sign[j] > 0.0 { g[j] } else { -g[j + 3] };
-                a.set_column(2 + j, &col);
-            }
-            z = a
-                .lu()
-                .solve(&rhs)
-                .ok_or(anatomy::equilibrium::EquilibriumError::Singular)?;
-            let new: [f64; 3] = std::array::from_fn(|j| if z[2 + j] >= 0.0 { 1.0 } else { -1.0 });
-            if new == sign {
-                break;
-            }
-            sign = new;
-        }
-        let mut forces = PerActuator::repeat(f_min);
-        forces[6] = z[0];
-        forces[7] = z[1];
-        for j in 0..3 {
-            let e = z[2 + j];
-            if e >= 0.0 {
-                forces[j] += e;
-            } else {
-                forces[j + 3] -= e;
-            }
-        }
-        for i in 6..8 {
-            if forces[i] < f_min {
-                return Err(PatientError::Invalid {
-                    name: Slot::ALL[i].name(),
-                    value: forces[i],
-                    reason: "the back pair would need less than F_min to carry the head: the F_min bound on the back pair is active, which this solve does not handle",
-                });
-            }
-        }
+        let bounds = ForceBounds {
+            min: self.min_force,
+            max: self.max_force,
+        };
+        let (forces, shortfall) = reference_forces(&g, &b, &bounds)?;
         let strokes = cfg.strokes();
         let mut u = PerActuator::zeros();
         for i in 0..COUNT {
@@ -480,7 +467,7 @@ impl Patient {
             r = rn;
             bm = bn;
         }
-        // KKT of Eq. (7-38) in u: 2u = B^T lambda + sum mu_i dF_i/du_i e_i.
+        // KKT of Eq. (7-38) in u: dF_i/du_i at the solution.
         let law = self.law(&u)?;
         let mut df = PerActuator::zeros();
         let mut f_at = PerActuator::zeros();
@@ -500,19 +487,36 @@ impl Patient {
             let dx_du = sens.sphere_radius - st.direction.dot(&dd_du);
             df[i] = sens.force + st.stiffness * dx_du;
         }
-        let active: Vec<usize> = (0..COUNT)
-            .filter(|&i| (f_at[i] - f_min).abs() < 1e-6 * f_min)
+        // Active bounds at the solution. Lower, `F_i >= F_min - t_i`: actuators without a
+        // shortfall at `F_min`, and side actuators held at `F_max = F_min - t_i` (the soft
+        // `F_min` yielding to the hard `F_max`). A back actuator with a shortfall is fixed by
+        // the equilibrium, not by a bound. Upper, `F_i <= F_max`: side actuators at `F_max`
+        // without a shortfall.
+        let tol = 1e-6 * self.min_force.max(1.0);
+        let at_max = |i: usize| i < SIDES && (f_at[i] - bounds.max).abs() < tol;
+        let lower: Vec<usize> = (0..COUNT)
+            .filter(|&i| {
+                (f_at[i] - (self.min_force - shortfall[i])).abs() < tol
+                    && (shortfall[i] <= tol || at_max(i))
+            })
             .collect();
-        // Unknowns [lambda (5), mu_active]; least squares (min norm) on the 8 stationarity rows.
-        let n = 5 + active.len();
+        let upper: Vec<usize> = (0..SIDES)
+            .filter(|&i| !lower.contains(&i) && at_max(i))
+            .collect();
+        // Unknowns [lambda (5), mu (lower), nu (upper)]; least squares (min norm) on the 8
+        // stationarity rows 2u = B^T lambda + mu_i dF_i/du - nu_i dF_i/du.
+        let n = 5 + lower.len() + upper.len();
         let mut a = nalgebra::DMatrix::<f64>::zeros(COUNT, n);
         for i in 0..COUNT {
             for k in 0..5 {
                 a[(i, k)] = bm[(k, i)];
             }
         }
-        for (c, &i) in active.iter().enumerate() {
+        for (c, &i) in lower.iter().enumerate() {
             a[(i, 5 + c)] = df[i];
+        }
+        for (c, &i) in upper.iter().enumerate() {
+            a[(i, 5 + lower.len() + c)] = -df[i];
         }
         let rhs = nalgebra::DVector::from_iterator(COUNT, u.iter().map(|v| 2.0 * v));
         let sol = a
@@ -522,8 +526,12 @@ impl Patient {
             .map_err(|_| anatomy::equilibrium::EquilibriumError::Singular)?;
         let lambda = Vector5::from_iterator(sol.iter().take(5).copied());
         let mut mu = PerActuator::zeros();
-        for (c, &i) in active.iter().enumerate() {
+        for (c, &i) in lower.iter().enumerate() {
             mu[i] = sol[5 + c];
+        }
+        let mut nu = PerActuator::zeros();
+        for (c, &i) in upper.iter().enumerate() {
+            nu[i] = sol[5 + lower.len() + c];
         }
         let stationarity = (&a * &sol - rhs).norm();
         let equilibrium_residual = e.gradient.amax();
@@ -532,9 +540,11 @@ impl Patient {
             q: q0,
             input: u,
             forces: f_at,
+            shortfall,
             residual: equilibrium_residual,
             lambda,
             mu,
+            nu,
             stationarity,
         })
     }
@@ -558,6 +568,205 @@ impl Patient {
         let dy = skull(&loaded.equilibrium.q) - skull(&base.equilibrium.q);
         Ok((loaded, dy))
     }
+}
+
+/// Bounds on the reference forces (see [`Patient::reference_at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ForceBounds {
+    /// `F_min` (soft beyond what the equilibrium allows), N.
+    min: f64,
+    /// `F_max` of the side actuators (hard), N; may be infinite.
+    max: f64,
+}
+
+/// Number of side actuators (the first six, `S_N = [I_6 0]`, Section 7-3-2).
+const SIDES: usize = 6;
+
+/// A convex QP `min 1/2 x^T P x + l^T x` s.t. `E x = e`, `A x <= c` by Clarabel; the primal
+/// solution.
+fn clarabel_qp(
+    p: &DMatrix<f64>,
+    l: &DVector<f64>,
+    eq: (&DMatrix<f64>, &DVector<f64>),
+    ineq: (&DMatrix<f64>, &DVector<f64>),
+) -> Result<DVector<f64>, PatientError> {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+        SupportedConeT, ZeroConeT,
+    };
+    let csc = |m: &DMatrix<f64>, upper: bool| {
+        let mut colptr = vec![0];
+        let mut rowval = Vec::new();
+        let mut nzval = Vec::new();
+        for j in 0..m.ncols() {
+            let last = if upper {
+                (j + 1).min(m.nrows())
+            } else {
+                m.nrows()
+            };
+            for i in 0..last {
+                if m[(i, j)] != 0.0 {
+                    rowval.push(i);
+                    nzval.push(m[(i, j)]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
+    };
+    let n = p.nrows();
+    let (ne, ni) = (eq.0.nrows(), ineq.0.nrows());
+    let mut a = DMatrix::<f64>::zeros(ne + ni, n);
+    a.rows_mut(0, ne).copy_from(eq.0);
+    a.rows_mut(ne, ni).copy_from(ineq.0);
+    let mut b = DVector::<f64>::zeros(ne + ni);
+    b.rows_mut(0, ne).copy_from(eq.1);
+    b.rows_mut(ne, ni).copy_from(ineq.1);
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .tol_gap_abs(1e-10)
+        .tol_gap_rel(1e-10)
+        .tol_feas(1e-10)
+        .build()
+        .expect("valid Clarabel settings");
+    let cones: [SupportedConeT<f64>; 2] = [ZeroConeT(ne), NonnegativeConeT(ni)];
+    let mut solver = DefaultSolver::new(
+        &csc(p, true),
+        l.as_slice(),
+        &csc(&a, false),
+        b.as_slice(),
+        &cones,
+        settings,
+    )
+    .map_err(|_| PatientError::Reference {
+        reason: "the QP data are invalid",
+    })?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            Ok(DVector::from_vec(solver.solution.x.clone()))
+        }
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            Err(PatientError::Reference {
+                reason: "no forces within the bounds hold the head at the reference (F >= 0, side F <= F_max)",
+            })
+        }
+        _ => Err(PatientError::Reference {
+            reason: "the QP solver did not converge",
+        }),
+    }
+}
+
+/// The forces of [`Patient::reference_at`] steps 1 and 2: `(F, t)` for `G F = b` (columns
+/// `g`).
+fn reference_forces(
+    g: &[Vector5<f64>; COUNT],
+    b: &Vector5<f64>,
+    bounds: &ForceBounds,
+) -> Result<(PerActuator, PerActuator), PatientError> {
+    let n = COUNT;
+    let gm = DMatrix::<f64>::from_fn(5, n, |r, c| g[c][r]);
+    let bv = DVector::from_column_slice(b.as_slice());
+    let sides_max = bounds.max.is_finite();
+    // Step 1: x = [F, t]; min sum t_i + 1/2 eps |t|^2. The linear term makes the optimum
+    // strictly complementary where no shortfall is needed (the interior-point iterates then
+    // reach t = 0 to the solver's tolerance; with |t|^2 alone the multiplier of t >= 0 is
+    // zero there and they stall near 1e-4 N); eps = 1e-3 /N keeps the split unique.
+    let rows = 3 * n + if sides_max { SIDES } else { 0 };
+    let mut a1 = DMatrix::<f64>::zeros(rows, 2 * n);
+    let mut c1 = DVector::<f64>::zeros(rows);
+    for i in 0..n {
+        // -F_i - t_i <= -F_min; -t_i <= 0; -F_i <= 0.
+        a1[(i, i)] = -1.0;
+        a1[(i, n + i)] = -1.0;
+        c1[i] = -bounds.min;
+        a1[(n + i, n + i)] = -1.0;
+        a1[(2 * n + i, i)] = -1.0;
+    }
+    if sides_max {
+        for i in 0..SIDES {
+            a1[(3 * n + i, i)] = 1.0;
+            c1[3 * n + i] = bounds.max;
+        }
+    }
+    let mut e1 = DMatrix::<f64>::zeros(5, 2 * n);
+    e1.columns_mut(0, n).copy_from(&gm);
+    let mut p1 = DMatrix::<f64>::zeros(2 * n, 2 * n);
+    let mut l1 = DVector::<f64>::zeros(2 * n);
+    for i in 0..n {
+        p1[(n + i, n + i)] = 1e-3;
+        l1[n + i] = 1.0;
+    }
+    let x1 = clarabel_qp(&p1, &l1, (&e1, &bv), (&a1, &c1))?;
+    // Shortfalls below the solver's accuracy are zero.
+    let t = PerActuator::from_fn(|i, _| {
+        let v = x1[n + i];
+        if v < 1e-6 {
+            0.0
+        } else {
+            v
+        }
+    });
+    // Step 2: min 1/2 |F|^2 with F_i >= F_min - t_i (and the same other bounds).
+    let lower = PerActuator::from_fn(|i, _| (bounds.min - t[i]).max(0.0));
+    let rows = n + if sides_max { SIDES } else { 0 };
+    let mut a2 = DMatrix::<f64>::zeros(rows, n);
+    let mut c2 = DVector::<f64>::zeros(rows);
+    for i in 0..n {
+        a2[(i, i)] = -1.0;
+        // A hair below the bound: the IPM solution of step 1 is accurate to ~1e-9.
+        c2[i] = -(lower[i] - 1e-7);
+    }
+    if sides_max {
+        for i in 0..SIDES {
+            a2[(n + i, i)] = 1.0;
+            c2[n + i] = bounds.max;
+        }
+    }
+    let x2 = clarabel_qp(
+        &DMatrix::identity(n, n),
+        &DVector::zeros(n),
+        (&gm, &bv),
+        (&a2, &c2),
+    )?;
+    // Active set solved exactly: forces at a bound take the bound, the others the
+    // minimum-norm solution of the remaining equilibrium rows.
+    let tol = 1e-5 * bounds.min.max(1.0);
+    let mut f = PerActuator::from_fn(|i, _| x2[i]);
+    let mut fixed = [false; COUNT];
+    for i in 0..n {
+        if t[i] == 0.0 && (x2[i] - lower[i]).abs() < tol {
+            f[i] = lower[i];
+            fixed[i] = true;
+        } else if i < SIDES && sides_max && (x2[i] - bounds.max).abs() < tol {
+            f[i] = bounds.max;
+            fixed[i] = true;
+        }
+    }
+    let free: Vec<usize> = (0..n).filter(|&i| !fixed[i]).collect();
+    if !free.is_empty() {
+        let mut r = bv.clone();
+        for i in (0..n).filter(|&i| fixed[i]) {
+            r -= gm.column(i) * f[i];
+        }
+        let gf = DMatrix::<f64>::from_fn(5, free.len(), |rr, c| gm[(rr, free[c])]);
+        if let Ok(z) = gf.clone().svd(true, true).solve(&r, 1e-12) {
+            let residual = (&gf * &z - &r).amax();
+            let within = free.iter().enumerate().all(|(c, &i)| {
+                z[c] >= lower[i] - tol && (i >= SIDES || !sides_max || z[c] <= bounds.max + tol)
+            });
+            if residual < 1e-10 * (1.0 + bv.amax()) && within {
+                for (c, &i) in free.iter().enumerate() {
+                    f[i] = z[c];
+                }
+            } else {
+                f = PerActuator::from_fn(|i, _| x2[i]);
+            }
+        }
+    }
+    Ok((f, t))
 }
 
 /// The anatomy ROI of a controller ROI.

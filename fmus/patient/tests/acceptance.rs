@@ -62,6 +62,7 @@ fn reference_input_satisfies_eq_7_38_kkt_and_is_the_equilibrium() {
         r.mu.as_slice(),
         r.stationarity
     );
+    check_reference(&p, &r);
     // Constraints of Eq. (7-38).
     assert!(r.residual < 1e-9, "{:e}", r.residual);
     for i in 0..COUNT {
@@ -96,6 +97,94 @@ fn reference_input_satisfies_eq_7_38_kkt_and_is_the_equilibrium() {
         .unwrap();
     eprintln!("q_eq(u0) - q0 = {:?}", (sol.equilibrium.q - r.q).as_slice());
     assert!((sol.equilibrium.q - r.q).amax() < 1e-9);
+}
+
+/// The checks of Eq. (7-38) shared by every `F_min`/`F_max` case: equilibrium at `q0`,
+/// the force bounds (with the shortfall the equilibrium forces, and `F_max` on the sides),
+/// `0 <= u <= 1`, the KKT stationarity with non-negative multipliers.
+fn check_reference(p: &Patient, r: &Reference) {
+    eprintln!(
+        "F_min {} N, F_max {} N: u0 = {:?}\nF = {:?} N, shortfall {:?} N\nresidual {:e}, mu {:?}, nu {:?}, stationarity {:e}",
+        p.min_force,
+        p.max_force,
+        r.input.as_slice(),
+        r.forces.as_slice(),
+        r.shortfall.as_slice(),
+        r.residual,
+        r.mu.as_slice(),
+        r.nu.as_slice(),
+        r.stationarity
+    );
+    assert!(r.residual < 1e-9, "{:e}", r.residual);
+    for i in 0..COUNT {
+        let lower = p.min_force - r.shortfall[i];
+        assert!(
+            r.forces[i] >= lower - 1e-9 * p.min_force,
+            "{i}: {}",
+            r.forces[i]
+        );
+        assert!(r.shortfall[i] >= 0.0);
+        if i < 6 {
+            assert!(
+                r.forces[i] <= p.max_force + 1e-9 * p.min_force,
+                "{i}: {}",
+                r.forces[i]
+            );
+        }
+        assert!((0.0..=1.0).contains(&r.input[i]));
+        assert!(r.configuration.strokes()[i] >= 0.0);
+    }
+    assert!(
+        r.stationarity < 1e-9 * r.input.norm(),
+        "{:e}",
+        r.stationarity
+    );
+    assert!(r.mu.iter().all(|m| *m >= 0.0), "{:?}", r.mu);
+    assert!(r.nu.iter().all(|m| *m >= 0.0), "{:?}", r.nu);
+}
+
+#[test]
+fn reference_with_f_min_25_n_holds_the_sides_and_reports_the_back_shortfall() {
+    // Fig. 7-8 case 2: F_min = 25 N. At q0 the back pair alone carries the weight
+    // (F_A4 + F_A5 = F_g = 4.36 x 9.81 = 42.77 N, Section 6-3-3; the side contacts push along x),
+    // so both back forces >= 25 N is impossible: their forces are the default case's
+    // (the equilibrium fixes them), the sides sit at 25 N, and the shortfall is reported.
+    let mut p = patient();
+    let base = reference(&p);
+    p.min_force = 25.0;
+    let r = reference(&p);
+    check_reference(&p, &r);
+    let fg = 4.36 * 9.81;
+    assert!((r.forces[6] + r.forces[7] - fg).abs() < 1e-9);
+    for i in 0..6 {
+        assert!((r.forces[i] - 25.0).abs() < 1e-9, "{i}: {}", r.forces[i]);
+        assert_eq!(r.shortfall[i], 0.0);
+    }
+    for i in 6..8 {
+        assert!((r.forces[i] - base.forces[i]).abs() < 1e-6, "{i}");
+        assert!((r.shortfall[i] - (25.0 - r.forces[i])).abs() < 1e-6, "{i}");
+    }
+}
+
+#[test]
+fn reference_with_f_min_above_f_max_keeps_f_max_on_the_sides() {
+    // Fig. 7-8 case 3 (scenarios/thesis.csv fmin_25_fmax_20): F_min = 25 N > F_max = 20 N.
+    // The hard F_max holds, the soft F_min yields (Section 7-5-3): every side force = 20 N
+    // with a 5 N shortfall; the back pair carries the weight as before.
+    let mut p = patient();
+    p.min_force = 25.0;
+    p.max_force = 20.0;
+    let r = reference(&p);
+    check_reference(&p, &r);
+    for i in 0..6 {
+        assert!((r.forces[i] - 20.0).abs() < 1e-9, "{i}: {}", r.forces[i]);
+        assert!(
+            (r.shortfall[i] - 5.0).abs() < 1e-6,
+            "{i}: {}",
+            r.shortfall[i]
+        );
+    }
+    assert!((r.forces[6] + r.forces[7] - 4.36 * 9.81).abs() < 1e-9);
 }
 
 #[test]
