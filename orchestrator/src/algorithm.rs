@@ -23,7 +23,22 @@
 //! Each trial's randomness comes from [`crate::scenario::trial_seed`]: the body offset of
 //! each fraction is drawn from N(0, diag(sd^2)) (Eq. 7-39) with ChaCha20 (rand_chacha,
 //! `seed_from_u64(trial seed)`, Box-Muller on two uniforms per normal, see
-//! [`draw_body_offsets`]); the couch, X-ray and controller get seeds [`component_seed`].
+//! [`draw_body_offsets`]); the couch, X-ray, controller and each membrane get seeds
+//! [`component_seed`] (salts [`COUCH_SALT`], [`XRAY_SALT`], [`CONTROLLER_SALT`] and
+//! [`MEMBRANE_SALT`] + i for the i-th loop member, 0-based, in `.ssd` order).
+//!
+//! Clocks: every FMU checks that `fmi2DoStep` starts at its own time. The plant (couch,
+//! X-ray, anatomy, membranes) is re-initialised at t = 0 at the start of each fraction and
+//! stepped at `t = k h`, `k` counting the plant's steps in the fraction; the controller is
+//! initialised once per trial and keeps its own count ([`Scratch::controller_step`]) across
+//! fractions (it keeps its estimates, Sec. 7-4).
+//!
+//! Fixation (Table 7-4, Sec. 7-5-3), when the scenario asks for it, follows the last
+//! correction of each fraction ([`fixate`]): the controller's last command is applied (couch
+//! step and the loop at the command's pistons: the aligned state), then with couch and pistons
+//! held (the closed membranes keep their air) the moment is set on the anatomy's
+//! `moment_x/y/z` and the loop solved again, once with each sense of the moment. The skull's
+//! pose change is the fixation error.
 
 use rand::RngCore;
 use rand::SeedableRng;
@@ -31,8 +46,11 @@ use rand_chacha::ChaCha20Rng;
 
 use crate::execution::{Execution, LoadError, Slot, StepError, SystemModel, Value};
 use crate::import::FmuState;
-use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
-use crate::scenario::{splitmix64, Roi, Scenario, StopRule};
+use crate::observer::{
+    EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
+    TrialRecord,
+};
+use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule};
 
 pub use crate::algebraic_loop::{solve_loop, LoopSettings};
 
@@ -58,6 +76,20 @@ pub fn component_seed(trial_seed: u64, salt: u64) -> i32 {
 pub const COUCH_SALT: u64 = 1;
 pub const XRAY_SALT: u64 = 2;
 pub const CONTROLLER_SALT: u64 = 3;
+/// Salt of the first loop member (membrane); member `i` (0-based, `.ssd` order) gets
+/// `MEMBRANE_SALT + i`, i.e. 4..=11 for the eight membranes.
+pub const MEMBRANE_SALT: u64 = 4;
+
+/// Standard deviation of the force measurement noise v_F when the scenario has measurement
+/// noise: the scenario's `force_noise_sd_N` (Sec. 7-5-1 step 4: v_F ~ N(0, I), i.e. 1 N);
+/// 0 without measurement noise (the noise-free Fig. 7-9 run).
+pub fn force_noise_sd(s: &Scenario) -> f64 {
+    if s.measurement_noise {
+        s.force_noise_sd
+    } else {
+        0.0
+    }
+}
 
 /// A uniform in [0, 1) from 53 bits of a u64 (rand's `Standard` for f64).
 fn uniform(rng: &mut ChaCha20Rng) -> f64 {
@@ -87,7 +119,7 @@ pub fn draw_body_offsets(trial_seed: u64, sd: &[f64; 6], fractions: u32) -> Vec<
 /// A value the master sets at initialisation from the scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Binding {
-    pub component: &'static str,
+    pub component: String,
     pub variable: String,
     pub value: Value,
     /// A required binding whose variable the FMU lacks is a load error; an optional one is
@@ -96,13 +128,13 @@ pub struct Binding {
 }
 
 fn bind(
-    component: &'static str,
+    component: impl Into<String>,
     variable: impl Into<String>,
     value: Value,
     required: bool,
 ) -> Binding {
     Binding {
-        component,
+        component: component.into(),
         variable: variable.into(),
         value,
         required,
@@ -167,7 +199,6 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
         ("observer", Boolean(s.observer)),
         ("parameter_estimation", Boolean(s.parameter_estimation)),
         ("measurement_noise", Boolean(s.measurement_noise)),
-        ("force_noise_sd", Real(s.force_noise_sd)),
         ("f_min", Real(s.min_clamping_force)),
         ("f_max", Real(s.max_clamping_force)),
         ("aligned_rotation", Real(s.rotation_tolerance)),
@@ -183,6 +214,29 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
             CONTROLLER,
             format!("use_{}", roi.as_str()),
             Boolean(s.rois.contains(&roi)),
+            false,
+        ));
+    }
+    b
+}
+
+/// What the scenario sets in each loop member (membrane) `members[i]` for trial seed `seed`:
+/// the force measurement noise (`force_noise_sd`, N, [`force_noise_sd`]) and its seed
+/// (`seed`, [`component_seed`] with salt [`MEMBRANE_SALT`] + i). Optional: a membrane FMU
+/// without them is listed as skipped in run.json.
+pub fn member_bindings(s: &Scenario, seed: u64, members: &[String]) -> Vec<Binding> {
+    let mut b = Vec::new();
+    for (i, m) in members.iter().enumerate() {
+        b.push(bind(
+            m.clone(),
+            "force_noise_sd",
+            Value::Real(force_noise_sd(s)),
+            false,
+        ));
+        b.push(bind(
+            m.clone(),
+            "seed",
+            Value::Integer(component_seed(seed, MEMBRANE_SALT + i as u64)),
             false,
         ));
     }
@@ -210,7 +264,14 @@ pub struct Plan {
     pub valid: Vec<Option<Slot>>,
     /// Force output of each loop member.
     pub forces: Vec<Slot>,
+    /// Component name of each loop member (the names [`member_bindings`] binds).
+    pub member_names: Vec<String>,
+    /// The controller's `estimated_*` outputs (parameter estimation, Sec. 7-4), by name.
+    pub estimates: Vec<(String, Slot)>,
     pub status: Option<Slot>,
+    /// Whether the anatomy has the moment inputs `moment_x`, `moment_y`, `moment_z` (N m)
+    /// of the fixation test.
+    pub has_moment: bool,
     /// Which optional bindings each component has (component index, variable).
     pub skipped: Vec<(String, String)>,
 }
@@ -267,9 +328,29 @@ impl Plan {
             });
         }
         let mut forces = Vec::new();
+        let mut member_names = Vec::new();
         for &m in &loop_members {
             let name = model.components[m].name.clone();
             forces.push(model.probe(&name, "force")?);
+            member_names.push(name);
+        }
+        let has_moment = MOMENT_INPUTS.iter().all(|v| model.has_variable(anatomy, v));
+        // The controller's parameter estimates (Sec. 7-4), read at the end of each fraction:
+        // every output named `estimated_*`.
+        let estimate_names: Vec<String> = model.components[controller]
+            .fmu
+            .model_description()
+            .model_variables
+            .iter()
+            .filter(|v| {
+                v.name.starts_with("estimated_") && v.causality == modeldesc::Causality::Output
+            })
+            .map(|v| v.name.clone())
+            .collect();
+        let mut estimates = Vec::new();
+        for n in estimate_names {
+            let slot = model.probe(CONTROLLER, &n)?;
+            estimates.push((n, slot));
         }
         let status = if model.has_variable(controller, "status") {
             Some(model.probe(CONTROLLER, "status")?)
@@ -288,7 +369,10 @@ impl Plan {
             measured_pose,
             valid,
             forces,
+            member_names,
+            estimates,
             status,
+            has_moment,
             skipped: Vec::new(),
         })
     }
@@ -297,8 +381,27 @@ impl Plan {
     /// error; missing optional ones are remembered in `skipped`.
     pub fn check_bindings(&mut self, model: &SystemModel, s: &Scenario) -> Result<(), LoadError> {
         self.skipped.clear();
-        for b in bindings(s, 0, 0, &[0.0; 6]) {
-            let c = model.index(b.component)?;
+        if s.fixation.is_some() {
+            if !self.has_moment {
+                return Err(LoadError::Unsupported {
+                    component: ANATOMY.to_string(),
+                    message: format!(
+                        "the FMU lacks the moment inputs {}, which the fixation test (Table 7-4) sets",
+                        MOMENT_INPUTS.join(", ")
+                    ),
+                });
+            }
+            if self.true_pose[Roi::Skull as usize].is_none() {
+                return Err(LoadError::Unsupported {
+                    component: ANATOMY.to_string(),
+                    message: "the FMU has no skull pose, whose change under the moment is the fixation error".into(),
+                });
+            }
+        }
+        let mut all = bindings(s, 0, 0, &[0.0; 6]);
+        all.extend(member_bindings(s, 0, &self.member_names));
+        for b in all {
+            let c = model.index(&b.component)?;
             if !model.has_variable(c, &b.variable) {
                 if b.required {
                     return Err(LoadError::Unsupported {
@@ -309,8 +412,7 @@ impl Plan {
                         ),
                     });
                 }
-                self.skipped
-                    .push((b.component.to_string(), b.variable.clone()));
+                self.skipped.push((b.component.clone(), b.variable.clone()));
             }
         }
         Ok(())
@@ -319,17 +421,22 @@ impl Plan {
     fn values_for(&self, model: &SystemModel, c: usize, all: &[Binding]) -> Vec<(String, Value)> {
         let name = &model.components[c].name;
         all.iter()
-            .filter(|b| b.component == name && model.has_variable(c, &b.variable))
+            .filter(|b| &b.component == name && model.has_variable(c, &b.variable))
             .map(|b| (b.variable.clone(), b.value.clone()))
             .collect()
     }
 }
+
+/// The anatomy's moment inputs (N m, about x LR, y CC, z AP of the anatomy frame).
+pub const MOMENT_INPUTS: [&str; 3] = ["moment_x", "moment_y", "moment_z"];
 
 /// Reusable FMU-state slots of one worker (fmi2GetFMUstate into the same memory each step).
 #[derive(Default)]
 pub struct Scratch {
     pub(crate) anatomy_state: Option<FmuState>,
     pub(crate) sent: Vec<f64>,
+    /// Steps the controller has taken since its initialisation (its clock, `t = n h`).
+    pub controller_step: u64,
     /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
     /// after its initialisation: the equilibrium pose of Eq. 7-38; zero if it has none).
     pub reference: [[f64; 6]; 4],
@@ -363,6 +470,8 @@ pub enum TrialFailure {
     Fmi(#[from] StepError),
     #[error("{0}")]
     Loop(String),
+    #[error("fixation test: {0}")]
+    Fixation(String),
 }
 
 /// Runs trial `trial` (0-based) of scenario `s` on the worker's execution `ex`.
@@ -373,6 +482,18 @@ pub fn run_trial(
     s: &Scenario,
     trial: u32,
 ) -> TrialRecord {
+    run_trial_with_extras(ex, plan, scratch, s, trial).0
+}
+
+/// [`run_trial`], with what the trial recorded beyond its iterations: the fixation test
+/// and the controller's parameter estimates per fraction.
+pub fn run_trial_with_extras(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    trial: u32,
+) -> (TrialRecord, TrialExtras) {
     let seed = s.trial_seed(u64::from(trial));
     let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
     let mut record = TrialRecord {
@@ -382,10 +503,20 @@ pub fn run_trial(
         iterations: Vec::new(),
         outcome: TrialOutcome::Ok,
     };
-    if let Err(e) = run_fractions(ex, plan, scratch, s, seed, &offsets, &mut record) {
+    let mut extras = TrialExtras::default();
+    if let Err(e) = run_fractions(
+        ex,
+        plan,
+        scratch,
+        s,
+        seed,
+        &offsets,
+        &mut record,
+        &mut extras,
+    ) {
         record.outcome = TrialOutcome::Failed(error_chain(&e));
     }
-    record
+    (record, extras)
 }
 
 /// Starts fraction `fraction` of a trial: (re-)initialises every component with the
@@ -401,7 +532,8 @@ pub fn start_fraction(
     offset: &[f64; 6],
 ) -> Result<(), TrialFailure> {
     let model = ex.model;
-    let all = bindings(s, seed, fraction, offset);
+    let mut all = bindings(s, seed, fraction, offset);
+    all.extend(member_bindings(s, seed, &plan.member_names));
     // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
     scratch.release(ex, plan);
     // The controller first: its reference poses (Eq. 7-38's equilibrium, calculated
@@ -409,6 +541,7 @@ pub fn start_fraction(
     if fraction == 0 {
         let values = plan.values_for(model, plan.controller, &all);
         ex.initialise(plan.controller, &values)?;
+        scratch.controller_step = 0;
         scratch.reference = [[0.0; 6]; 4];
         for (i, roi) in Roi::ALL.iter().enumerate() {
             for (a, axis) in AXES.iter().enumerate() {
@@ -464,10 +597,81 @@ pub fn iterate(
     // 3. anatomy -> X-ray.
     ex.propagate_into(plan.xray)?;
     ex.step(plan.xray, k, STEP)?;
-    // 4. -> controller.
+    // 4. -> controller, on its own clock (it runs across fractions).
     ex.propagate_into(plan.controller)?;
-    ex.step(plan.controller, k, STEP)?;
+    ex.step(plan.controller, scratch.controller_step, STEP)?;
+    scratch.controller_step += 1;
     Ok(loop_iterations)
+}
+
+/// The fixation test (Table 7-4, Sec. 7-5-3) after the last correction of a fraction, plant
+/// step `k` onwards (three steps: `k`, `k + 1`, `k + 2`):
+///
+/// 1. step `k`: the couch executes the controller's last command and the loop is solved at
+///    its pistons: the aligned state; the skull pose there is the base;
+/// 2. step `k + 1`: the moment `+M` (scenario type and magnitude) is set on the anatomy's
+///    `moment_x/y/z` and the loop solved again with the couch not stepped (its pose held) and
+///    the pistons held (no controller step: the membranes keep their inputs and air);
+/// 3. step `k + 2`: the same with `-M`.
+///
+/// Each record's skull pose change (loaded minus base) is a fixation error; the moment is
+/// set back to zero at the end. The X-ray and the controller are not stepped.
+pub fn fixate(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    fixation: &Fixation,
+    fraction: u32,
+    k: u64,
+) -> Result<Vec<FixationRecord>, TrialFailure> {
+    let skull = plan.true_pose[Roi::Skull as usize]
+        .as_ref()
+        .expect("checked by Plan::check_bindings");
+    let body = plan.true_pose[Roi::Body as usize].as_ref();
+    ex.propagate_into(plan.couch)?;
+    ex.step(plan.couch, k, STEP)?;
+    solve_loop(ex, plan, scratch, k)?;
+    let base = rel_pose(ex, skull, &scratch.reference[Roi::Skull as usize]);
+    let body_base = body.map(|b| rel_pose(ex, b, &scratch.reference[Roi::Body as usize]));
+    let mut out = Vec::new();
+    for (i, sense) in [1.0, -1.0].into_iter().enumerate() {
+        let moment = fixation.vector(sense);
+        set_moment(ex, plan, &moment)?;
+        let step = k + 1 + i as u64;
+        let loop_iterations = solve_loop(ex, plan, scratch, step)?;
+        out.push(FixationRecord {
+            fraction,
+            moment: fixation.moment,
+            sense: sense as i8,
+            vector: moment,
+            skull_base: base,
+            skull_loaded: rel_pose(ex, skull, &scratch.reference[Roi::Skull as usize]),
+            body: body_base.unwrap_or([f64::NAN; 6]),
+            forces: plan.forces.iter().map(|f| ex.real(*f)).collect(),
+            loop_iterations,
+        });
+    }
+    set_moment(ex, plan, &[0.0; 3])?;
+    Ok(out)
+}
+
+/// Sets the anatomy's moment inputs (by name: three calls per fixation, outside the loop).
+fn set_moment(ex: &mut Execution<'_>, plan: &Plan, m: &[f64; 3]) -> Result<(), StepError> {
+    for (name, v) in MOMENT_INPUTS.iter().zip(m) {
+        ex.instance(plan.anatomy)
+            .set_real(name, *v)
+            .map_err(|source| StepError {
+                component: ANATOMY.to_string(),
+                source,
+            })?;
+    }
+    Ok(())
+}
+
+/// A pose read from `slots`, minus `reference`, component by component.
+fn rel_pose(ex: &Execution<'_>, slots: &[Slot; 6], reference: &[f64; 6]) -> [f64; 6] {
+    let p = pose_of(ex, slots);
+    std::array::from_fn(|a| p[a] - reference[a])
 }
 
 fn run_fractions(
@@ -478,11 +682,13 @@ fn run_fractions(
     seed: u64,
     offsets: &[[f64; 6]],
     record: &mut TrialRecord,
+    extras: &mut TrialExtras,
 ) -> Result<(), TrialFailure> {
-    let mut k: u64 = 0;
     for (fraction, offset) in offsets.iter().enumerate() {
         let fraction = fraction as u32;
         start_fraction(ex, plan, scratch, s, seed, fraction, offset)?;
+        // The plant's clock restarts with its initialisation in each fraction.
+        let mut k: u64 = 0;
         for iteration in 0..s.iterations {
             let loop_iterations = iterate(ex, plan, scratch, k)?;
             let it = observe(
@@ -501,8 +707,22 @@ fn run_fractions(
                 break;
             }
         }
+        if let Some(f) = &s.fixation {
+            let records = fixate(ex, plan, scratch, f, fraction, k)
+                .map_err(|e| TrialFailure::Fixation(error_chain(&e)))?;
+            extras.fixation.extend(records);
+        }
+        extras.estimates.push(read_estimates(ex, plan, fraction));
     }
     Ok(())
+}
+
+/// The controller's `estimated_*` outputs at the end of fraction `fraction`.
+fn read_estimates(ex: &Execution<'_>, plan: &Plan, fraction: u32) -> EstimateRecord {
+    EstimateRecord {
+        fraction,
+        values: plan.estimates.iter().map(|(_, s)| ex.value(*s)).collect(),
+    }
 }
 
 fn pose_of(ex: &Execution<'_>, slots: &[Slot; 6]) -> [f64; 6] {
@@ -558,11 +778,26 @@ pub fn run_scenario(
     threads: usize,
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<Vec<TrialRecord>, StepError> {
+    Ok(run_scenario_with_extras(model, plan, s, threads, on_trial)?
+        .into_iter()
+        .map(|(r, _)| r)
+        .collect())
+}
+
+/// [`run_scenario`], with each trial's [`TrialExtras`].
+pub fn run_scenario_with_extras(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+    threads: usize,
+    on_trial: &(dyn Fn() + Sync),
+) -> Result<Vec<(TrialRecord, TrialExtras)>, StepError> {
     use std::sync::atomic::{AtomicU32, Ordering};
     use std::sync::Mutex;
     let threads = threads.clamp(1, s.trials.max(1) as usize);
     let next = AtomicU32::new(0);
-    let results: Mutex<Vec<Option<TrialRecord>>> = Mutex::new(vec![None; s.trials as usize]);
+    let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
+        Mutex::new(vec![None; s.trials as usize]);
     let first_error: Mutex<Option<StepError>> = Mutex::new(None);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -584,8 +819,8 @@ pub fn run_scenario(
                     if trial >= s.trials {
                         break;
                     }
-                    let record = run_trial(&mut ex, plan, &mut scratch, s, trial);
-                    let failed = !record.ok();
+                    let record = run_trial_with_extras(&mut ex, plan, &mut scratch, s, trial);
+                    let failed = !record.0.ok();
                     results.lock().unwrap()[trial as usize] = Some(record);
                     on_trial();
                     if failed {

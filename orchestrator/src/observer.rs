@@ -8,7 +8,7 @@
 //! norm of the rotation components, the 3D translational error that of the translation
 //! components (Appendix B-3, Eq. B-1), the 1D errors are the components themselves.
 
-use crate::scenario::{Roi, Scenario};
+use crate::scenario::{FixationMoment, Roi, Scenario};
 
 /// One ROI in one iteration. Poses `[rx, ry, rz, tx, ty, tz]` in rad and m.
 #[derive(Debug, Clone, PartialEq)]
@@ -113,6 +113,89 @@ impl TrialRecord {
             .or_else(|| of_fraction.last())
             .copied()
     }
+}
+
+/// One sense of the fixation test of a fraction (Table 7-4, [`crate::algorithm::fixate`]).
+/// Poses `[rx, ry, rz, tx, ty, tz]` relative to the reference, rad and m.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FixationRecord {
+    pub fraction: u32,
+    pub moment: FixationMoment,
+    /// +1 or -1.
+    pub sense: i8,
+    /// The applied moment `[M_x, M_y, M_z]`, N m, anatomy frame.
+    pub vector: [f64; 3],
+    /// The skull pose at the aligned state (before the moment) and under the moment.
+    pub skull_base: [f64; 6],
+    pub skull_loaded: [f64; 6],
+    /// The body pose (the moment does not move it: couch held); NaN without a body ROI.
+    pub body: [f64; 6],
+    /// Membrane forces under the moment, N.
+    pub forces: Vec<f64>,
+    pub loop_iterations: u32,
+}
+
+impl FixationRecord {
+    /// The skull's pose change under the moment, component by component.
+    pub fn change(&self) -> [f64; 6] {
+        std::array::from_fn(|a| self.skull_loaded[a] - self.skull_base[a])
+    }
+
+    /// 1D rotational fixation error, rad: the largest rotation component of the change
+    /// (as the monolithic `patient` crate's fixation test reports it).
+    pub fn rotation_1d(&self) -> f64 {
+        let d = self.change();
+        d[0].abs().max(d[1].abs()).max(d[2].abs())
+    }
+
+    /// 1D translational fixation error, m: the largest translation component of the change.
+    pub fn translation_1d(&self) -> f64 {
+        let d = self.change();
+        d[3].abs().max(d[4].abs()).max(d[5].abs())
+    }
+}
+
+/// The controller's parameter estimates (its `estimated_*` outputs, Sec. 7-4) at the end of
+/// a fraction, in the order of [`crate::algorithm::Plan::estimates`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimateRecord {
+    pub fraction: u32,
+    pub values: Vec<f64>,
+}
+
+/// What a trial recorded besides its iterations.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrialExtras {
+    /// Two records (senses +, -) per fraction when the scenario has a fixation moment.
+    pub fixation: Vec<FixationRecord>,
+    /// One record per completed fraction.
+    pub estimates: Vec<EstimateRecord>,
+}
+
+/// Table 7-4 from the fixation records of the successful trials: per trial the worse of the
+/// two senses, then the RMS over trials (as Table 7-2's 1D RMS). Returns (rotation deg,
+/// translation mm, trials).
+pub fn fixation_summary(trials: &[TrialRecord], extras: &[TrialExtras]) -> (f64, f64, usize) {
+    let mut rot = Vec::new();
+    let mut tra = Vec::new();
+    for (t, e) in trials.iter().zip(extras) {
+        if !t.ok() || e.fixation.is_empty() {
+            continue;
+        }
+        let r = e
+            .fixation
+            .iter()
+            .map(|f| f.rotation_1d())
+            .fold(0.0, f64::max);
+        let x = e
+            .fixation
+            .iter()
+            .map(|f| f.translation_1d())
+            .fold(0.0, f64::max);
+        rot.push(r.to_degrees());
+        tra.push(x * 1e3);
+    }
+    (rms(&rot), rms(&tra), rot.len())
 }
 
 /// Percentile `p` (0..=100) of `v` by linear interpolation between order statistics

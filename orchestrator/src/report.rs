@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use crate::algorithm::{LoopSettings, Plan, AXES};
 use crate::csvio::py_repr;
 use crate::execution::SystemModel;
-use crate::observer::{IterationSummary, TrialOutcome, TrialRecord};
+use crate::observer::{IterationSummary, TrialExtras, TrialOutcome, TrialRecord};
 use crate::scenario::Scenario;
 
 pub mod compare;
@@ -108,10 +108,7 @@ pub fn write_trials(
     out.write_all(header.as_bytes())?;
     writeln!(out, "{}", trials_header(n_forces).join(","))?;
     for t in trials {
-        let status = match &t.outcome {
-            TrialOutcome::Ok => "ok".to_string(),
-            TrialOutcome::Failed(m) => format!("\"failed: {}\"", m.replace('"', "'")),
-        };
+        let status = status_cell(t);
         for it in &t.iterations {
             let offset = pose_display(&t.body_offsets[it.fraction as usize]);
             for r in &it.rois {
@@ -148,6 +145,118 @@ pub fn write_trials(
                 status.clone(),
             ];
             row.resize(trials_header(n_forces).len(), String::new());
+            writeln!(out, "{}", row.join(","))?;
+        }
+    }
+    Ok(())
+}
+
+/// The header of fixation.csv.
+pub fn fixation_header(n_forces: usize) -> Vec<String> {
+    let mut h: Vec<String> = [
+        "trial",
+        "seed",
+        "fraction",
+        "status",
+        "moment",
+        "sense",
+        "moment_x_Nm",
+        "moment_y_Nm",
+        "moment_z_Nm",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    h.extend(pose_columns("skull_change_"));
+    h.push("rotation_1d_deg".into());
+    h.push("translation_1d_mm".into());
+    h.extend(pose_columns("skull_base_"));
+    for i in 1..=n_forces {
+        h.push(format!("force_{i}_N"));
+    }
+    h.push("loop_iterations".into());
+    h
+}
+
+fn status_cell(t: &TrialRecord) -> String {
+    match &t.outcome {
+        TrialOutcome::Ok => "ok".to_string(),
+        TrialOutcome::Failed(m) => format!("\"failed: {}\"", m.replace('"', "'")),
+    }
+}
+
+/// fixation.csv (Table 7-4): one row per (trial, fraction, sense of the moment) of the
+/// fixation test; the skull's pose change under the moment and its largest rotation and
+/// translation components (the 1D fixation errors).
+pub fn write_fixation(
+    out: &mut impl Write,
+    header: &str,
+    trials: &[TrialRecord],
+    extras: &[TrialExtras],
+    n_forces: usize,
+) -> std::io::Result<()> {
+    out.write_all(header.as_bytes())?;
+    writeln!(out, "{}", fixation_header(n_forces).join(","))?;
+    for (t, e) in trials.iter().zip(extras) {
+        let status = status_cell(t);
+        for f in &e.fixation {
+            let mut row = vec![
+                t.trial.to_string(),
+                t.seed.to_string(),
+                f.fraction.to_string(),
+                status.clone(),
+                f.moment.as_str().to_string(),
+                f.sense.to_string(),
+            ];
+            row.extend(f.vector.iter().map(|x| py_repr(*x)));
+            row.extend(pose_display(&f.change()).iter().map(|x| py_repr(*x)));
+            row.push(py_repr(deg(f.rotation_1d())));
+            row.push(py_repr(mm(f.translation_1d())));
+            row.extend(pose_display(&f.skull_base).iter().map(|x| py_repr(*x)));
+            for i in 0..n_forces {
+                row.push(f.forces.get(i).map_or(String::new(), |v| py_repr(*v)));
+            }
+            row.push(f.loop_iterations.to_string());
+            writeln!(out, "{}", row.join(","))?;
+        }
+    }
+    Ok(())
+}
+
+/// estimates.csv (Fig. 7-9): one row per (trial, fraction) with the controller's
+/// `estimated_*` outputs at the end of the fraction, and the patient's true neck length
+/// scale and head mass of that fraction (Eq. 7-40).
+pub fn write_estimates(
+    out: &mut impl Write,
+    header: &str,
+    s: &Scenario,
+    names: &[String],
+    trials: &[TrialRecord],
+    extras: &[TrialExtras],
+) -> std::io::Result<()> {
+    out.write_all(header.as_bytes())?;
+    let mut h = vec![
+        "trial".to_string(),
+        "seed".into(),
+        "fraction".into(),
+        "status".into(),
+        "true_neck_length_scale".into(),
+        "true_head_mass_kg".into(),
+    ];
+    h.extend(names.iter().cloned());
+    writeln!(out, "{}", h.join(","))?;
+    for (t, e) in trials.iter().zip(extras) {
+        let status = status_cell(t);
+        for r in &e.estimates {
+            let mut row = vec![
+                t.trial.to_string(),
+                t.seed.to_string(),
+                r.fraction.to_string(),
+                status.clone(),
+                py_repr(s.patient.neck_length_scale),
+                py_repr(s.patient.head_mass_at(r.fraction)),
+            ];
+            row.extend(r.values.iter().map(|x| py_repr(*x)));
             writeln!(out, "{}", row.join(","))?;
         }
     }
@@ -209,6 +318,7 @@ pub fn run_json(
     settings: &LoopSettings,
     threads: usize,
     trials: &[TrialRecord],
+    extras: &[TrialExtras],
 ) -> serde_json::Value {
     let fmus: Vec<serde_json::Value> = model
         .components
@@ -251,6 +361,16 @@ pub fn run_json(
         "trials": trials.len(),
         "failed_trials": failed,
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
+        "fixation": s.fixation.map(|f| {
+            let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);
+            serde_json::json!({
+                "moment": f.moment.as_str(),
+                "magnitude_Nm": f.magnitude,
+                "trials": n,
+                "rotation_1d_rms_deg": rot,
+                "translation_1d_rms_mm": tra,
+            })
+        }),
     })
 }
 
@@ -389,6 +509,10 @@ pub enum RunError {
 pub struct ScenarioResult {
     pub scenario: Scenario,
     pub trials: Vec<TrialRecord>,
+    /// Per trial (same order): the fixation test and the parameter estimates.
+    pub extras: Vec<TrialExtras>,
+    /// Names of the controller's `estimated_*` outputs, the columns of the estimates.
+    pub estimate_names: Vec<String>,
     pub summary: Vec<IterationSummary>,
     pub folder: PathBuf,
 }
@@ -396,7 +520,7 @@ pub struct ScenarioResult {
 /// Loads, runs and writes every selected scenario; returns the results (after the folders
 /// were committed) and the stdout table.
 pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
-    use crate::algorithm::{run_scenario, Plan};
+    use crate::algorithm::{run_scenario_with_extras, Plan};
     use crate::scenario::CouchVariant;
     let mut scenarios = crate::scenario::load(&opts.scenarios)?;
     if !opts.only.is_empty() {
@@ -469,14 +593,16 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .progress_chars("=> "),
         );
         bar.set_prefix(s.name.clone());
-        let trials =
-            run_scenario(model, plan, &s, opts.threads, &|| bar.inc(1)).map_err(|source| {
-                RunError::Step {
+        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) =
+            run_scenario_with_extras(model, plan, &s, opts.threads, &|| bar.inc(1))
+                .map_err(|source| RunError::Step {
                     scenario: s.name.clone(),
                     source: Box::new(source),
-                }
-            })?;
+                })?
+                .into_iter()
+                .unzip();
         bar.finish_and_clear();
+        let estimate_names: Vec<String> = plan.estimates.iter().map(|(n, _)| n.clone()).collect();
         let summary = crate::observer::summarise(&s, &trials);
         let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
         let header = provenance_lines(&s, model);
@@ -487,7 +613,26 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         let mut buf = Vec::new();
         write_summary(&mut buf, &header, &summary).map_err(io(&dir))?;
         write_file(&dir, "summary.csv", &buf).map_err(io(&dir))?;
-        let json = run_json(&s, model, plan, &opts.loop_settings, opts.threads, &trials);
+        if s.fixation.is_some() {
+            let mut buf = Vec::new();
+            write_fixation(&mut buf, &header, &trials, &extras, n_forces).map_err(io(&dir))?;
+            write_file(&dir, "fixation.csv", &buf).map_err(io(&dir))?;
+        }
+        if s.fractions > 1 || s.parameter_estimation {
+            let mut buf = Vec::new();
+            write_estimates(&mut buf, &header, &s, &estimate_names, &trials, &extras)
+                .map_err(io(&dir))?;
+            write_file(&dir, "estimates.csv", &buf).map_err(io(&dir))?;
+        }
+        let json = run_json(
+            &s,
+            model,
+            plan,
+            &opts.loop_settings,
+            opts.threads,
+            &trials,
+            &extras,
+        );
         let text = serde_json::to_string_pretty(&json).expect("json") + "\n";
         write_file(&dir, "run.json", text.as_bytes()).map_err(io(&dir))?;
         if opts.plots {
@@ -501,18 +646,31 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         }
         let failed = trials.iter().filter(|t| !t.ok()).count();
         table.push_str(&summary_table(&s, &summary, failed));
-        staged.push((s, trials, summary));
+        if let Some(f) = &s.fixation {
+            let (rot, tra, n) = crate::observer::fixation_summary(&trials, &extras);
+            let _ = writeln!(
+                table,
+                "  fixation ({} {:.2} N m, both senses, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
+                f.moment.as_str(),
+                f.magnitude
+            );
+        }
+        staged.push((s, trials, extras, estimate_names, summary));
     }
     let folders = staging.commit().map_err(io(&opts.out))?;
     let results = staged
         .into_iter()
         .zip(folders)
-        .map(|((scenario, trials, summary), folder)| ScenarioResult {
-            scenario,
-            trials,
-            summary,
-            folder,
-        })
+        .map(
+            |((scenario, trials, extras, estimate_names, summary), folder)| ScenarioResult {
+                scenario,
+                trials,
+                extras,
+                estimate_names,
+                summary,
+                folder,
+            },
+        )
         .collect();
     Ok((results, table))
 }

@@ -306,12 +306,44 @@ pub enum FixationMoment {
     AxialRotation,
 }
 
+impl FixationMoment {
+    /// The spelling in scenario tables (`extension`, `lateral_bending`, `axial_rotation`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FixationMoment::Extension => "extension",
+            FixationMoment::LateralBending => "lateral_bending",
+            FixationMoment::AxialRotation => "axial_rotation",
+        }
+    }
+
+    /// The axis of the anatomy frame (Fig. 6-2: x LR, y CC, z AP) the moment acts about:
+    /// extension (and flexion) about x, the C1-skull joint; axial rotation about y, the
+    /// C2-C1 joint; lateral bending about z, the C3-C2 joint (Table 6-4). The same mapping
+    /// as the monolithic `patient` crate's fixation test (`fmus/patient/tests/acceptance.rs`).
+    pub fn axis(self) -> usize {
+        match self {
+            FixationMoment::Extension => 0,
+            FixationMoment::AxialRotation => 1,
+            FixationMoment::LateralBending => 2,
+        }
+    }
+}
+
 /// A moment applied to the head after alignment.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Fixation {
     pub moment: FixationMoment,
     /// Magnitude in N m.
     pub magnitude: f64,
+}
+
+impl Fixation {
+    /// The moment vector `[M_x, M_y, M_z]` (N m, anatomy frame) of sense `sense` (+1 or -1).
+    pub fn vector(&self, sense: f64) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        m[self.moment.axis()] = sense * self.magnitude;
+        m
+    }
 }
 
 /// The patient's true parameters (the controller's model keeps the nominal ones).

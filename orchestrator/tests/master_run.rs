@@ -112,6 +112,89 @@ fn loop_converges_to_the_equilibrium_of_the_stand_in() {
 }
 
 #[test]
+fn fixation_moment_is_held_by_the_membranes_at_the_aligned_inputs() {
+    // Table 7-4 on the stand-in: after the corrections the master applies the controller's
+    // last command, then sets +M and -M (1.30 N m extension, about x) on the anatomy with the
+    // couch and the pistons held. Independent check of the loaded equilibrium, from
+    // standin.c's exact (not linearised) physics: on the loaded axis KN d = sum_i SIGN_i
+    // F_i + M with d = skull - body and the membrane forces at the converged compressions;
+    // the other axes do not move (the stand-in's axes are uncoupled); the two senses give
+    // opposite changes of nearly equal size (the membranes' cubic law makes them differ at
+    // second order).
+    let (d, ssd, _) = setup();
+    let sc = write_scenarios(
+        d.path(),
+        "name,seed,trials,iterations,rois,fixation_moment,fixation_moment_Nm\nfx,3,3,2,body+skull,extension,1.30\n",
+    );
+    let scenarios = cradle::scenario::load(&sc).unwrap();
+    let s = &scenarios[0];
+    let mut model = SystemModel::load(&ssd, &[]).unwrap();
+    let mut plan = Plan::new(&mut model, LoopSettings::default()).unwrap();
+    plan.check_bindings(&model, s).unwrap();
+    let trials = cradle::algorithm::run_scenario_with_extras(&model, &plan, s, 1, &|| {}).unwrap();
+    let (kn, axis, sign) = (
+        2000.0,
+        [3usize, 3, 4, 4, 0, 0, 2, 2],
+        [1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0],
+    );
+    for (t, e) in &trials {
+        assert!(t.ok(), "{:?}", t.outcome);
+        assert_eq!(t.iterations.len(), 2);
+        assert_eq!(e.fixation.len(), 2, "one record per sense");
+        for f in &e.fixation {
+            assert_eq!(f.vector, [f64::from(f.sense) * 1.30, 0.0, 0.0]);
+            let dfl = f.skull_loaded[0] - f.body[0];
+            let push: f64 = (0..8)
+                .filter(|&i| axis[i] == 0)
+                .map(|i| sign[i] * f.forces[i])
+                .sum();
+            assert!(
+                (kn * dfl - push - f.vector[0]).abs() < 1e-6,
+                "KN d = {} but forces + moment give {}",
+                kn * dfl,
+                push + f.vector[0]
+            );
+            let ch = f.change();
+            assert!(
+                ch[0] * f64::from(f.sense) > 0.0,
+                "the head turns with the moment"
+            );
+            for a in 1..6 {
+                assert!(ch[a].abs() < 1e-12, "axis {a} moved by {}", ch[a]);
+            }
+            assert_eq!(f.rotation_1d(), ch[0].abs());
+        }
+        let (p, m) = (e.fixation[0].change()[0], e.fixation[1].change()[0]);
+        assert!((p + m).abs() < 0.05 * p.abs(), "+M {p}, -M {m}");
+    }
+    // fixation.csv has the two rows per trial and the summary its RMS.
+    let out = d.path().join("out");
+    let r = run_cli(&ssd, &sc, &out, 1);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(out.join("fx/fixation.csv")).unwrap();
+    assert_eq!(
+        text.lines().filter(|l| !l.starts_with('#')).count(),
+        1 + 3 * 2
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("fx/run.json")).unwrap()).unwrap();
+    let recs: Vec<f64> = trials
+        .iter()
+        .map(|(_, e)| {
+            e.fixation
+                .iter()
+                .map(|f| f.rotation_1d().to_degrees())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    let rms = (recs.iter().map(|x| x * x).sum::<f64>() / recs.len() as f64).sqrt();
+    assert_eq!(
+        json["fixation"]["rotation_1d_rms_deg"].as_f64().unwrap(),
+        rms
+    );
+}
+
+#[test]
 fn trials_csv_is_identical_with_one_and_two_threads() {
     // Trials are collected by index and seeded by trial index only.
     let (d, ssd, sc) = setup();

@@ -117,6 +117,16 @@ pub fn anatomy_vars() -> Vec<Var> {
             Some("evaluated_compression"),
         ));
     }
+    for a in ["x", "y", "z"] {
+        o.push(v(
+            format!("moment_{a}"),
+            Ty::Real,
+            Cz::Input,
+            Some("N.m"),
+            "0",
+            Some("moment"),
+        ));
+    }
     pose("body_offset_", Cz::Parameter, "body_offset", &mut o);
     o.push(v(
         "neck_length_scale",

@@ -83,13 +83,14 @@ static void model_step(Comp *c, double h) { (void)h; model_feedthrough(c); }
 /* Eight membranes act along pose axes AXIS[i] with sign SIGN[i] on a head held by a neck of
  * stiffness KN per axis. Compression x_i = X0 - SIGN_i (o_a + d_a), with o the body offset
  * and d the neck deflection; equilibrium KN d_a = sum_i SIGN_i F_i(x_i) with
- * F_i(x) ~ F_i + k_i (x - xe_i) (linearised at the evaluated compression xe_i). */
+ * F_i(x) ~ F_i + k_i (x - xe_i) (linearised at the evaluated compression xe_i). An external
+ * moment M (moment_x/y/z) acts on the rotation axes 0..2: KN d_a = sum_i SIGN_i F_i + M_a. */
 static const int AXIS[8] = {3, 3, 4, 4, 0, 0, 2, 2};
 static const double SIGN[8] = {1, -1, 1, -1, 1, -1, 1, -1};
 static const double X0 = 0.06, KN = 2000.0;
 static const int FORCE[8] = LIST_force, STIFF[8] = LIST_stiffness, EVAL[8] = LIST_evaluated_compression;
 static const int COMPR[8] = LIST_compression, GAP[8] = LIST_gap;
-static const int COUCH[6] = LIST_couch, OFFSET[6] = LIST_body_offset;
+static const int COUCH[6] = LIST_couch, OFFSET[6] = LIST_body_offset, MOMENT[3] = LIST_moment;
 static const int BODY[6] = LIST_body, C5[6] = LIST_c5, C2[6] = LIST_c2, SKULL[6] = LIST_skull, Q[5] = LIST_q;
 static void start_values(Data *d) { START_VALUES }
 static void outputs(Comp *c, const double *dfl) {
@@ -116,6 +117,7 @@ static void model_feedthrough(Comp *c) { (void)c; }
 static void model_step(Comp *c, double h) {
   (void)h;
   double num[6] = {0}, den[6] = {KN, KN, KN, KN, KN, KN};
+  for (int a = 0; a < 3; a++) num[a] += c->d.r[MOMENT[a]];
   for (int i = 0; i < 8; i++) {
     int a = AXIS[i];
     double k = c->d.r[STIFF[i]], F = c->d.r[FORCE[i]], xe = c->d.r[EVAL[i]];
@@ -131,6 +133,7 @@ static void model_step(Comp *c, double h) {
     double x = X0 - SIGN[i] * (c->d.r[OFFSET[a]] + dfl[a]);
     sum[a] += SIGN[i] * (c->d.r[FORCE[i]] + c->d.r[STIFF[i]] * (x - c->d.r[EVAL[i]]));
   }
+  for (int a = 0; a < 3; a++) sum[a] += c->d.r[MOMENT[a]];
   for (int a = 0; a < 6; a++) res += fabs(KN * dfl[a] - sum[a]);
   R(equilibrium_residual) = res;
   outputs(c, dfl);
