@@ -156,8 +156,13 @@ fn rows_remember_their_line_and_raw_cells() {
 fn smoke_table_is_small() {
     let all = scenario::load(scenarios_dir().join("smoke.csv")).unwrap();
     assert!(!all.is_empty());
+    // At most 5 trials of at most 3 iterations each (make test runs them twice: cradle and
+    // the FMPy master); the alignment rows have exactly 5 x 3 (the FMPy acceptance size).
     for s in &all {
-        assert_eq!((s.trials, s.iterations), (5, 3), "{}", s.name);
+        assert!(s.trials <= 5 && s.iterations <= 3, "{}", s.name);
+        if s.fixation.is_none() {
+            assert_eq!((s.trials, s.iterations), (5, 3), "{}", s.name);
+        }
     }
 }
 

@@ -30,6 +30,10 @@ GOLDEN_GAMMA = 0x9E3779B97F4A7C15
 AXES = ["rx", "ry", "rz", "tx", "ty", "tz"]
 ROIS = ["body", "c5", "c2", "skull"]
 COUCH_SALT, XRAY_SALT, CONTROLLER_SALT = 1, 2, 3
+MEMBRANE_SALT = 4  # membrane i (0-based, .ssd order of the loop members) gets MEMBRANE_SALT + i
+MOMENT_INPUTS = ["moment_x", "moment_y", "moment_z"]
+# Fixation moment type -> axis of the anatomy frame (Fig. 6-2: x LR, y CC, z AP).
+MOMENT_AXIS = {"extension": 0, "axial_rotation": 1, "lateral_bending": 2}
 
 
 # ---------------------------------------------------------------- seeds (scenarios/README.md)
@@ -182,7 +186,6 @@ def bindings(s, seed, fraction, offset):
           ("controller", "observer", "b", s["observer"], False),
           ("controller", "parameter_estimation", "b", s["parameter_estimation"], False),
           ("controller", "measurement_noise", "b", s["measurement_noise"], False),
-          ("controller", "force_noise_sd", "r", s["force_noise_sd"], False),
           ("controller", "f_min", "r", s["f_min"], False),
           ("controller", "f_max", "r", s["f_max"], False),
           ("controller", "aligned_rotation", "r", s["rot_tol"], False),
@@ -190,6 +193,16 @@ def bindings(s, seed, fraction, offset):
           ("controller", "require_observability", "b", len(s["rois"]) > 1, False)]
     for r in ROIS:
         b.append(("controller", f"use_{r}", "b", r in s["rois"], False))
+    return b
+
+
+def member_bindings(s, seed, members):
+    """The membranes' force measurement noise (v_F, Sec. 7-5-1 step 4) and seeds."""
+    sd = s["force_noise_sd"] if s["measurement_noise"] else 0.0
+    b = []
+    for i, m in enumerate(members):
+        b.append((m, "force_noise_sd", "r", sd, False))
+        b.append((m, "seed", "i", component_seed(seed, MEMBRANE_SALT + i), False))
     return b
 
 
@@ -314,7 +327,13 @@ class Master:
             self.sys.probe(m, "force")
         if "status" in C["controller"].vars:
             self.sys.probe("controller", "status")
+        # The controller's parameter estimates (Sec. 7-4): its outputs named estimated_*.
+        self.estimates = [v.name for v in C["controller"].md.modelVariables
+                          if v.name.startswith("estimated_") and v.causality == "output"]
+        for n in self.estimates:
+            self.sys.probe("controller", n)
         self.state = None
+        self.controller_step = 0
 
     def solve_loop(self, k):
         A = self.sys.components["anatomy"]
@@ -346,13 +365,43 @@ class Master:
             c.fmu.reset()
             c.fresh = True
 
-    def trial(self, s, trial, rows):
+    def set_moment(self, m):
+        A = self.sys.components["anatomy"]
+        for n, v in zip(MOMENT_INPUTS, m):
+            A.set(n, "r", v)
+
+    def skull_pose(self, roi="skull"):
+        A = self.sys.components["anatomy"]
+        ref = self.reference[ROIS.index(roi)]
+        return [A.cache.get(f"{roi}_{a}", math.nan) - ref[j] for j, a in enumerate(AXES)]
+
+    def fixate(self, s, fraction, k, fixations):
+        """Table 7-4 after the last correction: apply the last command (couch step and loop:
+        the aligned state), then +M and -M on the anatomy with couch and pistons held."""
+        kind, magnitude = s["fixation"]
+        self.sys.propagate_into("couch")
+        self.sys.step("couch", k)
+        self.solve_loop(k)
+        base = self.skull_pose()
+        body = self.skull_pose("body") if "body_rx" in self.sys.components["anatomy"].vars else [math.nan] * 6
+        records = []  # kept only if both senses succeed, as cradle does
+        for i, sense in enumerate([1, -1]):
+            m = [0.0, 0.0, 0.0]
+            m[MOMENT_AXIS[kind]] = sense * magnitude
+            self.set_moment(m)
+            loops = self.solve_loop(k + 1 + i)
+            forces = [self.sys.components[n].cache["force"] for n in self.members]
+            records.append((fraction, kind, sense, m, base, self.skull_pose(), body, forces, loops))
+        self.set_moment([0.0, 0.0, 0.0])
+        fixations.extend(records)
+
+    def trial(self, s, trial, rows, fixations, estimates):
         seed = trial_seed(s["seed"], trial)
         offsets = draw_body_offsets(seed, s["sd"], s["fractions"])
-        k = 0
         C = self.sys.components
         for fraction, offset in enumerate(offsets):
-            bs = bindings(s, seed, fraction, offset)
+            bs = bindings(s, seed, fraction, offset) + member_bindings(s, seed, self.members)
+            k = 0  # the plant restarts at t = 0 with its initialisation in each fraction
             if self.state is not None:
                 C["anatomy"].fmu.freeFMUState(self.state)
                 self.state = None
@@ -362,6 +411,7 @@ class Master:
                 ctl = C["controller"]
                 self.sys.initialise("controller",
                                     [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
+                self.controller_step = 0
                 self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
                                    if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
             for name in self.sys.order:
@@ -380,7 +430,8 @@ class Master:
                 self.sys.propagate_into("xray")
                 self.sys.step("xray", k)
                 self.sys.propagate_into("controller")
-                self.sys.step("controller", k)
+                self.sys.step("controller", self.controller_step)  # its own clock, across fractions
+                self.controller_step += 1
                 rois = []
                 for r in ROIS:
                     if r not in s["rois"]:
@@ -399,6 +450,12 @@ class Master:
                               for _r, _t, m, v in rois)
                 if s["stop_rule"] == "aligned" and aligned:
                     break
+            if s["fixation"] is not None:
+                try:
+                    self.fixate(s, fraction, k, fixations)
+                except Exception as e:
+                    raise RuntimeError(f"fixation test: {e}") from e
+            estimates.append((fraction, [float(C["controller"].cache[n]) for n in self.estimates]))
         return seed, rows
 
 
@@ -418,29 +475,50 @@ def header(n_forces):
     return h + ["mean_force_N", "loop_iterations", "controller_status"]
 
 
+def fixation_header(n_forces):
+    pose = lambda pre: [f"{pre}{a}_{'deg' if i < 3 else 'mm'}" for i, a in enumerate(AXES)]
+    h = ["trial", "seed", "fraction", "status", "moment", "sense", "moment_x_Nm", "moment_y_Nm", "moment_z_Nm"]
+    h += pose("skull_change_") + ["rotation_1d_deg", "translation_1d_mm"] + pose("skull_base_")
+    return h + [f"force_{i}_N" for i in range(1, n_forces + 1)] + ["loop_iterations"]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--system", required=True)
     ap.add_argument("--scenarios", required=True)
     ap.add_argument("--only", required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--fixation-out", help="fixation.csv (scenarios with a fixation moment)")
+    ap.add_argument("--estimates-out", help="estimates.csv (the controller's estimated_* per fraction)")
     ap.add_argument("--loop-tolerance", type=float, default=1e-12)
     ap.add_argument("--loop-max-iterations", type=int, default=50)
     a = ap.parse_args(argv)
     s = read_scenario(a.scenarios, a.only)
     t0 = time.perf_counter()
     m = Master(a.system, a.loop_tolerance, a.loop_max_iterations)
+    fix_rows, est_rows = [], []
     with open(a.out, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header(len(m.members)))
         for trial in range(s["trials"]):
-            rows, outcome = [], "ok"
+            rows, outcome, fixations, estimates = [], "ok", [], []
             try:
-                seed, rows = m.trial(s, trial, rows)
+                seed, rows = m.trial(s, trial, rows, fixations, estimates)
             except Exception as e:  # an FMU call failed or the loop did not converge
                 seed = trial_seed(s["seed"], trial)
                 outcome = f"failed: {e}"
                 m.renew()
+            for fraction, kind, sense, mom, base, loaded, _body, forces, loops in fixations:
+                ch = [x - y for x, y in zip(loaded, base)]
+                rot = max(abs(x) for x in ch[0:3])
+                tra = max(abs(x) for x in ch[3:6])
+                fix_rows.append([trial, seed, fraction, outcome, kind, sense] + [repr(float(x)) for x in mom]
+                                + [repr(x) for x in display(ch)] + [repr(math.degrees(rot)), repr(tra * 1e3)]
+                                + [repr(x) for x in display(base)] + [repr(x) for x in forces] + [loops])
+            for fraction, values in estimates:
+                mass = s["head_mass"] * s["head_mass_factor"] ** (fraction / 10.0)
+                est_rows.append([trial, seed, fraction, outcome, repr(s["neck_length_scale"]), repr(mass)]
+                                + [repr(x) for x in values])
             if not rows and outcome != "ok":
                 w.writerow([trial, seed, "", "", "", outcome] + [""] * (len(header(len(m.members))) - 6))
             for fraction, it, offset, rois, forces, loops, status in rows:
@@ -451,6 +529,17 @@ def main(argv=None):
                                + [int(valid)] + [repr(x) for x in forces]
                                + [repr(sum(forces) / len(forces)) if forces else "nan", loops,
                                   "" if status is None else status])
+    if a.fixation_out and s["fixation"] is not None:
+        with open(a.fixation_out, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(fixation_header(len(m.members)))
+            w.writerows(fix_rows)
+    if a.estimates_out and (s["fractions"] > 1 or s["parameter_estimation"]):
+        with open(a.estimates_out, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(["trial", "seed", "fraction", "status", "true_neck_length_scale", "true_head_mass_kg"]
+                       + m.estimates)
+            w.writerows(est_rows)
     print(f"fmpy master: {s['trials']} trials in {time.perf_counter() - t0:.3f} s", file=sys.stderr)
 
 

@@ -1,12 +1,16 @@
 """The master algorithm cross-checked against an independent FMPy master (master.py).
 
-Runs each row of scenarios/smoke.csv (5 trials, 3 iterations) through `cradle run` and
-through master.py on the same system and requires every trials.csv value to agree to 1e-9
-(relative, or absolute below 1) and every non-numeric cell to be equal. The system is
-scenarios/system.ssd when all of its FMUs exist, otherwise the stand-in system of
-orchestrator/tests/master_support (real Couch and XRay, stand-in Anatomy, Membrane and
-Controller), exported by the ignored Rust test `export_standin_system`.
-Also reports the end-to-end time of both masters (the benchmark of the issue's item 6).
+Runs each row of scenarios/smoke.csv through `cradle run` and through master.py on the same
+system and requires every value of trials.csv (and of fixation.csv / estimates.csv where the
+scenario writes them) to agree to 1e-9 (relative, or absolute below 1) and every non-numeric
+cell to be equal. The alignment rows (5 trials x 3 iterations) must each have at least 5
+trials that succeed with 3 iterations (the acceptance of issue 6: agreement on >= 5 trials x
+3 iterations), the fixation row at least one trial whose fixation test succeeds; failed
+trials are compared only by their status, so a run where most fail would prove little.
+The system is scenarios/system.ssd when all of its FMUs exist (or $CRADLE_MASTER_SYSTEM),
+otherwise the stand-in system of orchestrator/tests/master_support (real Couch and XRay,
+stand-in Anatomy, Membrane and Controller), exported by the ignored Rust test
+`export_standin_system`. Also reports the end-to-end time of both masters.
 """
 import csv
 import math
@@ -71,7 +75,25 @@ def close(a, b):
     return abs(x - y) <= 1e-9 * max(1.0, abs(x), abs(y))
 
 
-@pytest.mark.parametrize("name", ["smoke_fc_ob", "smoke_nofc_noob"])
+def compare(ours, theirs, what):
+    """Every cell agrees; returns the largest absolute difference of numeric cells."""
+    assert ours[0] == theirs[0], f"{what}: same columns"
+    assert len(ours) == len(theirs), f"{what}: {len(ours)} rows from cradle, {len(theirs)} from fmpy"
+    worst = 0.0
+    for i, (a, b) in enumerate(zip(ours[1:], theirs[1:])):
+        for col, x, y in zip(ours[0], a, b):
+            assert close(x, y), f"{what} row {i + 1}, column {col}: cradle {x} vs fmpy {y}"
+            try:
+                worst = max(worst, abs(float(x) - float(y)))
+            except ValueError:
+                pass
+    return worst
+
+
+MIN_OK_TRIALS, MIN_ITERATIONS = 5, 3
+
+
+@pytest.mark.parametrize("name", ["smoke_fc_ob", "smoke_nofc_noob", "smoke_fixation"])
 def test_fmpy_master_agrees_with_cradle(system, tmp_path, name):
     t0 = time.perf_counter()
     r = subprocess.run([str(CRADLE), "run", "--system", str(system), "--scenarios", str(SCENARIOS),
@@ -81,23 +103,36 @@ def test_fmpy_master_agrees_with_cradle(system, tmp_path, name):
     assert r.returncode == 0, r.stderr
     t0 = time.perf_counter()
     master.main(["--system", str(system), "--scenarios", str(SCENARIOS), "--only", name,
-                 "--out", str(tmp_path / "fmpy.csv")])
+                 "--out", str(tmp_path / "fmpy.csv"), "--fixation-out", str(tmp_path / "fmpy_fixation.csv"),
+                 "--estimates-out", str(tmp_path / "fmpy_estimates.csv")])
     t_fmpy = time.perf_counter() - t0
-    ours = read_rows(tmp_path / "out" / name / "trials.csv")
-    theirs = read_rows(tmp_path / "fmpy.csv")
-    assert ours[0] == theirs[0], "same columns"
-    assert len(ours) == len(theirs) and len(ours) >= 1 + 5, (len(ours), len(theirs))
-    trials = {row[0] for row in ours[1:]}
-    assert len(trials) >= 5
-    ok = [row for row in ours[1:] if row[5] == "ok"]
-    print(f"\n{name}: {len(ok)} rows of successful trials compared value by value")
-    worst = 0.0
-    for i, (a, b) in enumerate(zip(ours[1:], theirs[1:])):
-        for col, x, y in zip(ours[0], a, b):
-            assert close(x, y), f"row {i + 1}, column {col}: cradle {x} vs fmpy {y}"
-            try:
-                worst = max(worst, abs(float(x) - float(y)))
-            except ValueError:
-                pass
-    print(f"\nlargest difference {worst:.3e}; end to end: cradle {t_cradle:.3f} s (process, 1 thread), "
+    out = tmp_path / "out" / name
+    ours = read_rows(out / "trials.csv")
+    worst = compare(ours, read_rows(tmp_path / "fmpy.csv"), "trials.csv")
+    col = {c: i for i, c in enumerate(ours[0])}
+    iterations = {}
+    for row in ours[1:]:
+        if row[col["status"]] == "ok":
+            iterations.setdefault(row[col["trial"]], set()).add(int(row[col["iteration"]]))
+    full = [t for t, its in iterations.items() if len(its) >= MIN_ITERATIONS]
+    n_trials = len({row[col["trial"]] for row in ours[1:]})
+    print(f"\n{name}: {len(full)} of {n_trials} trials succeeded with >= {MIN_ITERATIONS} iterations; "
+          f"{sum(1 for r in ours[1:] if r[col['status']] == 'ok')} rows of successful trials compared")
+    fixation = (out / "fixation.csv").exists()
+    for f, theirs in [("fixation.csv", "fmpy_fixation.csv"), ("estimates.csv", "fmpy_estimates.csv")]:
+        assert (out / f).exists() == (tmp_path / theirs).exists(), f"{f} written by one master only"
+        if (out / f).exists():
+            rows = read_rows(out / f)
+            worst = max(worst, compare(rows, read_rows(tmp_path / theirs), f))
+            ok_rows = [r for r in rows[1:] if r[3] == "ok"]
+            print(f"{name}: {f}: {len(ok_rows)} rows of successful trials compared")
+            if f == "fixation.csv":
+                assert ok_rows, (f"{name}: no trial's fixation test succeeded on {system}, so fixation.csv "
+                                 "agreement is not shown (see the failed trials' status in trials.csv)")
+    if not fixation:
+        assert len(full) >= MIN_OK_TRIALS, (
+            f"{name}: only {len(full)} of {n_trials} trials succeeded with >= {MIN_ITERATIONS} iterations "
+            f"on {system}; the FMPy agreement needs >= {MIN_OK_TRIALS} (failed trials are compared by status "
+            f"only; their reasons are in {out / 'run.json'})")
+    print(f"largest difference {worst:.3e}; end to end: cradle {t_cradle:.3f} s (process, 1 thread), "
           f"fmpy master {t_fmpy:.3f} s, ratio {t_fmpy / t_cradle:.1f}")
