@@ -23,6 +23,7 @@ pub mod algorithm;
 pub mod execution;
 pub mod observer;
 pub mod report;
+pub mod monolithic;
 
 // Owned by the "actuator" engineer: actuator design figures and tables (cradle actuator).
 pub mod actuator;

@@ -1,0 +1,2 @@
+//! One correction iteration monolithic vs co-simulated (placeholder, being written).
+fn main() {}

@@ -1,0 +1,751 @@
+//! The master algorithm of [`crate::algorithm`] with the models linked directly in one
+//! process: no FMI, no `.ssd`, no algebraic loop across a boundary. It exists to check the
+//! co-simulation against (`tests/monolithic.rs`) and to bench it against
+//! (`benches/monolithic.rs`: issue 6, co-simulated <= 1.3x monolithic).
+//!
+//! One trial here is the co-simulated trial of [`crate::algorithm::run_trial`] on
+//! `scenarios/system.ssd`: the same scenario row, trial seed ([`Scenario::trial_seed`]), body
+//! offsets ([`draw_body_offsets`]), component seeds ([`component_seed`]), bindings
+//! ([`crate::algorithm::bindings`]), iteration order (controller -> couch -> anatomy and
+//! membranes -> X-ray -> controller, Fig. 7-1) and records. The components are the physics
+//! libraries each FMU wraps, called the way its FMU face calls them:
+//!
+//! * couch: [`couch::Couch`] as `fmus/couch/fmu` (initialised with command 0, which the master
+//!   does not propagate before initialisation: achieved pose 0; seed `seed as u32`);
+//! * X-ray: [`xray::XRay`] as `fmus/xray/fmu` (ROI mask = scenario ROIs, zero sigma when the
+//!   scenario has no measurement noise, registration references from the controller's
+//!   reference poses; a failed registration reads pose 0 and valid false);
+//! * anatomy + eight membranes: the [`patient`] crate's monolithic equilibrium (anatomy with the
+//!   Table 5-7 membranes on the no-slip tables, as `Membrane.fmu` with `model` = 1). The
+//!   co-simulation's loop converges to this equilibrium (to its 1e-12 m tolerance in the
+//!   compressions); the solve starts from the last equilibrium and, if it fails, from the
+//!   placed head, as `fmus/anatomy/fmu` does. ROI outputs `p^b + c(q)` for the ROIs of the mask,
+//!   0 for the others; compressions `max(x, 0)`; forces of the membranes at those compressions;
+//! * controller: the [`controller`] library on the [`patient`] nominal model, mirroring
+//!   `fmus/controller/fmu/src/lib.rs` line by line: its parameters (FMU defaults, overridden by
+//!   the master's bindings), the reference solve of Eq. (7-38) and the initial outputs, the
+//!   body offset of the force model set from the estimate before each step, the remembered
+//!   equilibrium and the exact output Jacobian (central differences of the pose sum), the
+//!   roll-back on a model failure (status 6) and the output safety net (non-finite keeps the
+//!   previous output, pistons clamped to [0, 1]). Its `kill_switch` input is not connected in
+//!   `system.ssd`, so it is always false here.
+//!
+//! [`Variant`] switches two things away from the co-simulation for diagnosis: the ROI poses
+//! in the room frame (`p^c + p^b + c(q)`, the controller's own output model, Eq. 7-3, instead of
+//! the Anatomy FMU's `p^b + c(q)`), and the couch's execution error.
+
+use std::io::Read;
+use std::path::Path;
+use std::sync::Arc;
+
+use anatomy::actuator::{compression, Actuator as Slot, ActuatorLaw, COUNT};
+use anatomy::lower_neck::roi_output;
+use anatomy::pose::compose;
+use anatomy::Coordinates;
+use controller::params::{deg, mm, pose_covariance};
+use controller::{Controller, Observation, Pistons, Pose, Settings, Status, STATE_DIM};
+use membrane::{table_file, Contact, MechanicsTables, TableSpec};
+use nalgebra::{SMatrix, Vector3, Vector6};
+use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
+
+use crate::algorithm::{component_seed, draw_body_offsets, COUCH_SALT, XRAY_SALT};
+use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
+use crate::scenario::{Roi, Scenario, StopRule};
+
+/// File name of the no-slip tables inside a packed `Membrane.fmu`'s (and `Controller.fmu`'s)
+/// `resources/`.
+pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+
+/// Controller status of a nominal-model failure (as `Controller.fmu`).
+pub const STATUS_MODEL_FAILURE: i32 = 6;
+
+/// Why a monolithic trial stopped early (the co-simulation's fmi2Error / fmi2Discard).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Failure {
+    #[error("component `{component}`: {message}")]
+    Component {
+        component: &'static str,
+        message: String,
+    },
+    #[error("reading the membrane tables: {0}")]
+    Tables(String),
+}
+
+fn fail(component: &'static str) -> impl Fn(String) -> Failure {
+    move |message| Failure::Component { component, message }
+}
+
+/// Departures from the co-simulated system, for diagnosis. `Default` is the co-simulation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Variant {
+    /// ROI poses as the X-ray sees them in the room: the couch pose composed in front,
+    /// `p^c + p^b + c(q)` (Eq. 7-3, the controller's output model). False (the co-simulation):
+    /// `p^b + c(q)` as `Anatomy.fmu` outputs them.
+    pub rois_in_room_frame: bool,
+    /// No couch execution error (sigma 0). False (the co-simulation): Table 3-1's 0.05 deg /
+    /// 0.1 mm, which the master never switches off.
+    pub exact_couch: bool,
+}
+
+/// What every trial shares: the membrane tables of the plant and of the nominal model.
+#[derive(Debug, Clone)]
+pub struct Models {
+    /// No-slip tables of the plant's membranes (`Membrane.fmu`'s resources).
+    pub plant_tables: Arc<MechanicsTables>,
+    /// No-slip tables of the controller's nominal model (`Controller.fmu`'s resources).
+    pub nominal_tables: Arc<MechanicsTables>,
+    pub variant: Variant,
+}
+
+impl Models {
+    /// Both models on the same tables.
+    pub fn new(tables: Arc<MechanicsTables>) -> Models {
+        Models {
+            plant_tables: tables.clone(),
+            nominal_tables: tables,
+            variant: Variant::default(),
+        }
+    }
+
+    /// The tables generated on the membrane crate's default grid, as `fmu-pack` writes them
+    /// into the FMUs' resources (a few seconds).
+    pub fn generate() -> Result<Models, Failure> {
+        let t = MechanicsTables::generate(Contact::NoSlip, &TableSpec::default())
+            .map_err(|e| Failure::Tables(e.to_string()))?;
+        Ok(Models::new(Arc::new(t)))
+    }
+
+    /// The plant's tables from a packed `Membrane.fmu`, the nominal model's from a packed
+    /// `Controller.fmu`: exactly what the co-simulated system uses.
+    pub fn from_fmus(membrane_fmu: &Path, controller_fmu: &Path) -> Result<Models, Failure> {
+        Ok(Models {
+            plant_tables: Arc::new(tables_in_fmu(membrane_fmu)?),
+            nominal_tables: Arc::new(tables_in_fmu(controller_fmu)?),
+            variant: Variant::default(),
+        })
+    }
+}
+
+/// The bytes of `resources/membrane-noslip.tables` inside a packed FMU.
+pub fn table_bytes_in_fmu(fmu: &Path) -> Result<Vec<u8>, Failure> {
+    let err = |e: &dyn std::fmt::Display| Failure::Tables(format!("{}: {e}", fmu.display()));
+    let file = std::fs::File::open(fmu).map_err(|e| err(&e))?;
+    let mut zip = zip::ZipArchive::new(file).map_err(|e| err(&e))?;
+    let mut entry = zip
+        .by_name(&format!("resources/{NO_SLIP_TABLES}"))
+        .map_err(|e| err(&e))?;
+    let mut bytes = Vec::new();
+    entry.read_to_end(&mut bytes).map_err(|e| err(&e))?;
+    Ok(bytes)
+}
+
+fn tables_in_fmu(fmu: &Path) -> Result<MechanicsTables, Failure> {
+    let bytes = table_bytes_in_fmu(fmu)?;
+    table_file::read_tables(&bytes[..])
+        .map_err(|e| Failure::Tables(format!("{}: {e}", fmu.display())))
+}
+
+// --- the controller, as Controller.fmu ---------------------------------------------------------
+
+/// The ROIs in the X-ray's order (body, c5, c2, skull): the nominal model's output blocks.
+const CONTROLLER_ROIS: [controller::Roi; 4] = [
+    controller::Roi::Body,
+    controller::Roi::C5,
+    controller::Roi::C2,
+    controller::Roi::Skull,
+];
+
+/// `Controller.fmu`'s `status` value of a library [`Status`].
+fn status_code(s: Status) -> i32 {
+    match s {
+        Status::Aligned => 1,
+        Status::Correcting => 2,
+        Status::RepeatMeasurement => 3,
+        Status::Saturated => 4,
+        Status::Released => 5,
+    }
+}
+
+/// The controller's parameters: `Controller.fmu`'s declared defaults, with the values the
+/// master binds from the scenario (`force_correction`, `observer`, `f_min`, `f_max`,
+/// `aligned_*`, `require_observability`, `use_<roi>`; the FMU has no `seed`,
+/// `parameter_estimation`, `measurement_noise` or `force_noise_sd`, so those are skipped).
+#[derive(Debug, Clone)]
+struct ControllerConfig {
+    rois: Vec<usize>,
+    settings: Settings,
+    neck_length_scale: f64,
+    head_mass: f64,
+    exact_output_jacobian: bool,
+}
+
+impl ControllerConfig {
+    fn of(s: &Scenario) -> ControllerConfig {
+        let uses = Roi::ALL.map(|r| s.rois.contains(&r));
+        let rois: Vec<usize> = (0..4).filter(|&i| uses[i]).collect();
+        // Config::settings of the FMU, with the FMU's parameter defaults.
+        let mut st = Settings::thesis(rois.len());
+        st.options = controller::Options {
+            force_correction: s.force_correction,
+            observer: s.observer,
+        };
+        st.f_min = s.min_clamping_force;
+        st.f_max = s.max_clamping_force;
+        st.lambda = 0.1;
+        st.sigma = 100.0;
+        st.weight_sigma_rotation = deg(0.4);
+        st.weight_sigma_translation = mm(0.7);
+        st.roi_weights = rois.iter().map(|_| 1.0).collect();
+        let (qcr, qct, qbr, qbt, qdt, qdr) =
+            (deg(0.05), mm(0.1), deg(0.05), mm(0.1), mm(1.0), deg(0.5));
+        let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
+        q.fixed_view_mut::<6, 6>(0, 0)
+            .copy_from(&pose_covariance(qcr, qct));
+        q.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&pose_covariance(qbr, qbt));
+        for i in 0..2 {
+            q[(12 + i, 12 + i)] = qdt * qdt;
+        }
+        for i in 2..5 {
+            q[(12 + i, 12 + i)] = qdr * qdr;
+        }
+        let mut p0 = q;
+        p0.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&pose_covariance(deg(1.0), mm(5f64.sqrt())));
+        st.q = q;
+        st.p0 = p0;
+        st.r_xray = pose_covariance(deg(0.3), mm(0.4));
+        let (cr, ct) = (deg(2.0), mm(10.0));
+        st.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
+        st.limits.max_piston_step = 0.25;
+        st.aligned_rotation = s.rotation_tolerance;
+        st.aligned_translation = s.translation_tolerance;
+        // One ROI is not observable (Sec. 7-2-2); the master waives the test then.
+        st.require_observability = s.rois.len() > 1;
+        ControllerConfig {
+            rois,
+            settings: st,
+            neck_length_scale: 1.0,
+            head_mass: Parameters::default().head_mass,
+            exact_output_jacobian: true,
+        }
+    }
+}
+
+/// The nominal model with its last equilibrium remembered for one iteration (the FMU's `Memo`:
+/// [`Controller::step`] asks twice at the same arguments; the model is pure, so the answer is
+/// the one a second call would give, bit for bit), and `C_k` by central differences.
+struct Memo<'a> {
+    patient: &'a Patient,
+    exact_jacobian: bool,
+    last: std::cell::RefCell<Option<([f64; 20], controller::Equilibrium)>>,
+}
+
+impl<'a> Memo<'a> {
+    fn new(patient: &'a Patient, exact_jacobian: bool) -> Self {
+        Memo {
+            patient,
+            exact_jacobian,
+            last: std::cell::RefCell::new(None),
+        }
+    }
+}
+
+impl controller::NominalModel for Memo<'_> {
+    fn rois(&self) -> &[controller::Roi] {
+        self.patient.rois()
+    }
+    fn output(&self, x: &controller::State, u: &controller::Input) -> nalgebra::DVector<f64> {
+        self.patient.output(x, u)
+    }
+    fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
+        self.patient.kinematic_jacobians(q)
+    }
+    /// `C_k = dg/dx` (Eq. 7-5) by central differences (step 1e-7) of the pose sum of Eq. (7-3).
+    fn output_jacobian(
+        &self,
+        x: &controller::State,
+        u: &controller::Input,
+    ) -> nalgebra::DMatrix<f64> {
+        if !self.exact_jacobian {
+            return self.patient.output_jacobian(x, u);
+        }
+        const H: f64 = 1e-7;
+        let n = 6 * self.patient.rois.len();
+        let mut c = nalgebra::DMatrix::zeros(n, STATE_DIM);
+        for j in 0..STATE_DIM {
+            let (mut xp, mut xm) = (*x, *x);
+            xp[j] += H;
+            xm[j] -= H;
+            let d = (self.patient.output(&xp, u) - self.patient.output(&xm, u)) / (2.0 * H);
+            c.set_column(j, &d);
+        }
+        c
+    }
+    fn equilibrium(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        let mut key = [0.0; 20];
+        key[..6].copy_from_slice(couch.as_slice());
+        key[6..12].copy_from_slice(body.as_slice());
+        key[12..].copy_from_slice(pistons.as_slice());
+        let same = |k: &[f64; 20]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            if same(k) {
+                return Ok(eq.clone());
+            }
+        }
+        let eq = self.patient.equilibrium(couch, body, pistons)?;
+        *self.last.borrow_mut() = Some((key, eq.clone()));
+        Ok(eq)
+    }
+    fn forces(
+        &self,
+        q: &controller::Joints,
+        pistons: &Pistons,
+    ) -> Result<controller::Forces, controller::ModelError> {
+        self.patient.forces(q, pistons)
+    }
+}
+
+/// The controller and its outputs (`Controller.fmu`'s `Core` and output variables).
+#[derive(Debug, Clone)]
+struct ControllerUnit {
+    config: ControllerConfig,
+    patient: Patient,
+    controller: Controller,
+    couch_command: [f64; 6],
+    pistons: [f64; COUNT],
+    status: i32,
+    /// Reference poses of all four ROIs (body, c5, c2, skull).
+    reference: [[f64; 6]; 4],
+}
+
+impl ControllerUnit {
+    /// `exit_initialization`: nominal model, reference input (Eq. 7-38), controller there.
+    fn initialise(models: &Models, s: &Scenario) -> Result<ControllerUnit, Failure> {
+        let f = fail("controller");
+        let config = ControllerConfig::of(s);
+        let membranes =
+            Membranes::table_5_7(&MembraneModel::Physical(models.nominal_tables.clone()))
+                .map_err(|e| f(format!("nominal model: membranes: {e}")))?;
+        let parameters = Parameters {
+            neck_length_scale: config.neck_length_scale,
+            head_mass: config.head_mass,
+            ..Parameters::default()
+        };
+        let mut patient =
+            Patient::new(membranes, parameters).map_err(|e| f(format!("nominal model: {e}")))?;
+        patient.rois = config.rois.iter().map(|&i| CONTROLLER_ROIS[i]).collect();
+        patient.min_force = config.settings.f_min;
+        let reference = patient
+            .reference()
+            .map_err(|e| f(format!("reference input (Eq. 7-38): {e}")))?;
+        let u0 = controller::input(&Pose::zeros(), &reference.input);
+        let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
+        let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
+        let mut all = patient.clone();
+        all.rois = CONTROLLER_ROIS.to_vec();
+        let y_all = controller::NominalModel::output(&all, &x0, &u0);
+        let reference_poses: [[f64; 6]; 4] =
+            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
+        let model = Memo::new(&patient, config.exact_output_jacobian);
+        let ctl = Controller::new(&model, config.settings.clone(), y_ref, u0)
+            .map_err(|e| f(format!("controller: {e}")))?;
+        let mut unit = ControllerUnit {
+            config,
+            patient: patient.clone(),
+            controller: ctl,
+            couch_command: [0.0; 6],
+            pistons: [0.0; COUNT],
+            status: 0,
+            reference: reference_poses,
+        };
+        unit.set_outputs(&u0, 0);
+        Ok(unit)
+    }
+
+    /// `do_step`: one correction iteration; on a nominal-model failure the controller is
+    /// rolled back and the command held (status 6).
+    fn step(&mut self, obs: &Observation) {
+        let before = self.controller.clone();
+        let u = *self.controller.input();
+        if let Some(est) = self.controller.estimate() {
+            self.patient.body_offset = controller::body_of(&est.x);
+        }
+        let model = Memo::new(&self.patient, self.config.exact_output_jacobian);
+        let (command, status) = match self.controller.step(&model, obs) {
+            Ok(out) => (out.command, status_code(out.status)),
+            Err(_) => {
+                self.controller = before;
+                (u, STATUS_MODEL_FAILURE)
+            }
+        };
+        self.set_outputs(&command, status);
+    }
+
+    /// The FMU's output safety net: a non-finite value keeps the previous output, pistons in
+    /// [0, 1] (the kill switch is not connected, so never pressed).
+    fn set_outputs(&mut self, command: &controller::Input, status: i32) {
+        for (c, v) in self.couch_command.iter_mut().zip(command.iter()) {
+            if v.is_finite() {
+                *c = *v;
+            }
+        }
+        for i in 0..COUNT {
+            if command[6 + i].is_finite() {
+                self.pistons[i] = command[6 + i];
+            }
+            self.pistons[i] = self.pistons[i].clamp(0.0, 1.0);
+        }
+        self.status = status;
+    }
+}
+
+// --- the plant: anatomy + membranes, as Anatomy.fmu + 8 Membrane.fmu at the loop's fixed point -
+
+/// The patient in the device for one fraction.
+#[derive(Debug, Clone)]
+struct Plant {
+    patient: Patient,
+    cfg: Configuration,
+    /// The last equilibrium (start of the next solve).
+    q: Coordinates,
+    /// ROIs output (the Anatomy FMU's `rois` mask), order of [`Roi::ALL`].
+    mask: [bool; 4],
+    /// ROI poses (order of [`Roi::ALL`]; 0 for a ROI not in the mask).
+    rois: [[f64; 6]; 4],
+    /// The membranes' forces at the compressions `max(x, 0)`.
+    forces: [f64; COUNT],
+}
+
+impl Plant {
+    fn initialise(
+        models: &Models,
+        s: &Scenario,
+        fraction: u32,
+        offset: &[f64; 6],
+    ) -> Result<Plant, Failure> {
+        let f = fail("anatomy");
+        let parameters = Parameters {
+            neck_length_scale: s.patient.neck_length_scale,
+            head_mass: s.patient.head_mass_at(fraction),
+            ..Parameters::default()
+        };
+        let membranes = Membranes::table_5_7(&MembraneModel::Physical(models.plant_tables.clone()))
+            .map_err(|e| f(e.to_string()))?;
+        let patient = Patient::new(membranes, parameters).map_err(|e| f(e.to_string()))?;
+        let body = Pose::from_column_slice(offset);
+        let cfg = patient.configure(&body).map_err(|e| {
+            f(format!(
+                "no feasible placement/contact for this body offset: {e}"
+            ))
+        })?;
+        let mask = Roi::ALL.map(|r| s.rois.contains(&r));
+        Ok(Plant {
+            q: cfg.placed,
+            patient,
+            cfg,
+            mask,
+            rois: [[0.0; 6]; 4],
+            forces: [0.0; COUNT],
+        })
+    }
+
+    /// The equilibrium at couch pose `couch` and pistons `pistons`; its outputs.
+    fn step(
+        &mut self,
+        couch: &Pose,
+        pistons: &[f64; COUNT],
+        room_frame: bool,
+    ) -> Result<(), Failure> {
+        let f = fail("anatomy");
+        let u = Pistons::from_column_slice(pistons);
+        let zero = Vector3::zeros();
+        let p = &self.patient;
+        let sol = p
+            .solve_from(&self.cfg, couch, &u, &zero, &self.q)
+            .or_else(|_| p.solve_from(&self.cfg, couch, &u, &zero, &self.cfg.placed))
+            .map_err(|e| f(format!("equilibrium: {e}")))?;
+        let q = sol.equilibrium.q;
+        let law = p.law(&u).map_err(|e| f(e.to_string()))?;
+        let state = p.model.forward(&q);
+        let mut x = [0.0; COUNT];
+        let mut forces = [0.0; COUNT];
+        for (i, a) in Slot::ALL.into_iter().enumerate() {
+            let c = compression(
+                &state,
+                &self.cfg.geometry[i],
+                law.free_deflection(a),
+                law.sphere_radius(a),
+            );
+            x[i] = c.compression.max(0.0);
+            forces[i] = law.force(a, x[i]);
+            if !forces[i].is_finite() {
+                return Err(Failure::Component {
+                    component: "membrane",
+                    message: format!(
+                        "actuator {} at compression {} m: outside the membrane's range",
+                        a.name(),
+                        x[i]
+                    ),
+                });
+            }
+        }
+        let base = if room_frame {
+            compose(couch, &self.cfg.body_offset)
+        } else {
+            self.cfg.body_offset
+        };
+        let mut rois = [[0.0; 6]; 4];
+        for (i, roi) in anatomy::Roi::ALL.into_iter().enumerate() {
+            if !self.mask[i] {
+                continue;
+            }
+            let c = roi_output(&p.model, &p.lower, &q, roi)
+                .map_err(|e| f(format!("ROI {}: {e}", roi.name())))?;
+            let pose = compose(&base, &c.pose);
+            rois[i] = std::array::from_fn(|a| pose[a]);
+        }
+        self.q = q;
+        self.forces = forces;
+        self.rois = rois;
+        Ok(())
+    }
+}
+
+// --- the system ---------------------------------------------------------------------------------
+
+/// The X-ray's outputs after a measurement.
+#[derive(Debug, Clone, Copy, Default)]
+struct Measured {
+    poses: [[f64; 6]; 4],
+    valid: [bool; 4],
+}
+
+/// One worker's system: the components of Fig. 7-1 linked directly. `Clone` copies the whole
+/// state (random generators included), so an iteration can be repeated from a saved state.
+#[derive(Debug, Clone)]
+pub struct System<'m> {
+    models: &'m Models,
+    controller: Option<ControllerUnit>,
+    couch: Option<couch::Couch>,
+    xray: Option<xray::XRay>,
+    plant: Option<Plant>,
+    couch_pose: [f64; 6],
+    measured: Measured,
+}
+
+fn not_initialised(component: &'static str) -> Failure {
+    Failure::Component {
+        component,
+        message: "step before initialisation".into(),
+    }
+}
+
+impl<'m> System<'m> {
+    pub fn new(models: &'m Models) -> System<'m> {
+        System {
+            models,
+            controller: None,
+            couch: None,
+            xray: None,
+            plant: None,
+            couch_pose: [0.0; 6],
+            measured: Measured::default(),
+        }
+    }
+
+    /// The reference pose of each ROI of [`Roi::ALL`] (zero of the errors).
+    pub fn reference(&self) -> [[f64; 6]; 4] {
+        self.controller
+            .as_ref()
+            .map_or([[0.0; 6]; 4], |c| c.reference)
+    }
+
+    /// The couch command and pistons the controller outputs now (`u^c`, `u^m`).
+    pub fn command(&self) -> Option<([f64; 6], [f64; COUNT])> {
+        self.controller
+            .as_ref()
+            .map(|c| (c.couch_command, c.pistons))
+    }
+
+    /// As [`crate::algorithm::start_fraction`]: every component (re-)initialised, the
+    /// controller only at the first fraction.
+    pub fn start_fraction(
+        &mut self,
+        s: &Scenario,
+        seed: u64,
+        fraction: u32,
+        offset: &[f64; 6],
+    ) -> Result<(), Failure> {
+        if fraction == 0 {
+            self.controller = Some(ControllerUnit::initialise(self.models, s)?);
+        }
+        let reference = self.reference();
+        // Couch: Couch.fmu's parameters are its defaults; initialised with command 0.
+        let mut cs = couch::CouchSettings::default();
+        if self.models.variant.exact_couch {
+            cs.sigma = Pose::zeros();
+        }
+        let couch_seed = component_seed(seed, COUCH_SALT);
+        let c = couch::Couch::new(cs, u64::from(couch_seed as u32))
+            .map_err(|e| fail("couch")(e.to_string()))?;
+        let limited = c
+            .limit(&Pose::zeros())
+            .map_err(|e| fail("couch")(e.to_string()))?;
+        self.couch_pose = std::array::from_fn(|a| limited.pose[a]);
+        self.couch = Some(c);
+        // X-ray.
+        let mut xs = xray::XRaySettings::default();
+        if !s.measurement_noise {
+            xs.sigma = Pose::zeros();
+        }
+        for (i, roi) in Roi::ALL.iter().enumerate() {
+            xs.rois[i] = xray::RoiSettings {
+                enabled: s.rois.contains(roi),
+                dropout: 0.0,
+                reference: Vector3::new(reference[i][3], reference[i][4], reference[i][5]),
+            };
+        }
+        let xray_seed = component_seed(seed, XRAY_SALT);
+        self.xray = Some(
+            xray::XRay::new(xs, u64::from(xray_seed as u32))
+                .map_err(|e| fail("xray")(e.to_string()))?,
+        );
+        self.measured = Measured::default();
+        // Anatomy and membranes.
+        self.plant = Some(Plant::initialise(self.models, s, fraction, offset)?);
+        Ok(())
+    }
+
+    /// One correction iteration, step `k` (Fig. 7-1): controller -> couch -> anatomy and
+    /// membranes -> X-ray -> controller. Returns the equilibrium solver's accepted steps.
+    pub fn iterate(&mut self, _k: u64) -> Result<u32, Failure> {
+        let room = self.models.variant.rois_in_room_frame;
+        let ctl = self
+            .controller
+            .as_mut()
+            .ok_or(not_initialised("controller"))?;
+        // 1. controller -> couch.
+        let couch = self.couch.as_mut().ok_or(not_initialised("couch"))?;
+        let e = couch
+            .execute(&Pose::from_column_slice(&ctl.couch_command))
+            .map_err(|e| fail("couch")(e.to_string()))?;
+        self.couch_pose = std::array::from_fn(|a| e.achieved[a]);
+        // 2. anatomy and membranes (the loop's fixed point).
+        let plant = self.plant.as_mut().ok_or(not_initialised("anatomy"))?;
+        plant.step(&e.achieved, &ctl.pistons, room)?;
+        let iterations = 1;
+        // 3. anatomy -> X-ray.
+        let xr = self.xray.as_mut().ok_or(not_initialised("xray"))?;
+        let truth: [xray::Pose; 4] =
+            std::array::from_fn(|i| xray::Pose::from_column_slice(&plant.rois[i]));
+        let m = xr
+            .measure(&truth)
+            .map_err(|e| fail("xray")(e.to_string()))?;
+        for (i, reg) in m.rois.iter().enumerate() {
+            let p = reg.pose().unwrap_or_else(xray::Pose::zeros);
+            self.measured.poses[i] = std::array::from_fn(|a| p[a]);
+            self.measured.valid[i] = reg.is_valid();
+        }
+        // 4. X-ray, membranes, couch -> controller.
+        let rois = &ctl.config.rois;
+        let obs = Observation {
+            poses: rois
+                .iter()
+                .map(|&i| Pose::from_column_slice(&self.measured.poses[i]))
+                .collect(),
+            valid: rois.iter().map(|&i| self.measured.valid[i]).collect(),
+            forces: Pistons::from_column_slice(&plant.forces),
+            couch_pose: Pose::from_column_slice(&self.couch_pose),
+            kill: false,
+        };
+        ctl.step(&obs);
+        Ok(iterations)
+    }
+
+    /// The record of the iteration just done (as the co-simulation's observer).
+    fn observe(
+        &self,
+        s: &Scenario,
+        fraction: u32,
+        iteration: u32,
+        loop_iterations: u32,
+    ) -> IterationRecord {
+        let reference = self.reference();
+        let plant = self.plant.as_ref().expect("initialised");
+        let mut rois = Vec::new();
+        for (i, roi) in Roi::ALL.iter().enumerate() {
+            if !s.rois.contains(roi) {
+                continue;
+            }
+            let rel = |p: &[f64; 6]| std::array::from_fn::<f64, 6, _>(|a| p[a] - reference[i][a]);
+            rois.push(RoiRecord {
+                roi: *roi,
+                truth: rel(&plant.rois[i]),
+                measured: rel(&self.measured.poses[i]),
+                valid: self.measured.valid[i],
+            });
+        }
+        IterationRecord {
+            fraction,
+            iteration,
+            rois,
+            forces: plant.forces.to_vec(),
+            loop_iterations,
+            status: self.controller.as_ref().map(|c| i64::from(c.status)),
+        }
+    }
+}
+
+/// Trial `trial` (0-based) of scenario `s`, as [`crate::algorithm::run_trial`].
+pub fn run_trial(models: &Models, s: &Scenario, trial: u32) -> TrialRecord {
+    run_trial_with_commands(models, s, trial).0
+}
+
+/// The commands the controller gave after each iteration of a trial (`u^c`, `u^m`), with the
+/// trial's record: for comparisons of the commands themselves.
+pub fn run_trial_with_commands(
+    models: &Models,
+    s: &Scenario,
+    trial: u32,
+) -> (TrialRecord, Vec<([f64; 6], [f64; COUNT])>) {
+    let seed = s.trial_seed(u64::from(trial));
+    let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
+    let mut record = TrialRecord {
+        trial,
+        seed,
+        body_offsets: offsets.clone(),
+        iterations: Vec::new(),
+        outcome: TrialOutcome::Ok,
+    };
+    let mut commands = Vec::new();
+    let mut sys = System::new(models);
+    let mut k: u64 = 0;
+    let r = (|| -> Result<(), Failure> {
+        for (fraction, offset) in offsets.iter().enumerate() {
+            let fraction = fraction as u32;
+            sys.start_fraction(s, seed, fraction, offset)?;
+            for iteration in 0..s.iterations {
+                let n = sys.iterate(k)?;
+                let it = sys.observe(s, fraction, iteration, n);
+                let aligned = it.rois.iter().all(|r| r.measured_within(s));
+                record.iterations.push(it);
+                commands.push(sys.command().expect("initialised"));
+                k += 1;
+                if s.stop_rule == StopRule::Aligned && aligned {
+                    break;
+                }
+            }
+        }
+        Ok(())
+    })();
+    if let Err(e) = r {
+        record.outcome = TrialOutcome::Failed(e.to_string());
+    }
+    (record, commands)
+}
