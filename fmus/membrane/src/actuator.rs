@@ -2,7 +2,9 @@
 //!
 //! Data flow of one evaluation `state(u, x)`:
 //! 1. free inflation: find eta = delta(u)/R on the stable branch (0, eta_limit] where the
-//!    membrane pressure of the model equals Boyle's pressure of the closed system (Eq. 5-12);
+//!    membrane pressure of the model equals Boyle's pressure of the closed system (Eq. 5-12).
+//!    This depends on u (and the air charge) only: [`Actuator::at_input`] does it once and
+//!    returns an [`InflatedMembrane`] that runs steps 2-4 for any x;
 //! 2. contact: the plate sits at D = delta(u) - x from the clamp plane. Geometric model: the
 //!    free sphere is cut at x (Eqs. 5-16, 5-17). Physical model: find the contact radius a at
 //!    which the tabulated pressure p(D, a) equals Boyle's pressure of the tabulated volume v(D, a);
@@ -96,11 +98,20 @@ fn newton_from(
         } else {
             hi = x;
         }
-        let mut next = x - r / dr;
+        let step = -r / dr;
+        // Converged on the Newton step itself, before the bracket test: near the root the step
+        // can be below half an ulp of x, so x + step == x == lo (or hi) and a bracket test
+        // first would throw away a converged iterate for bisection steps that then stop up to
+        // `tol` away from the root (noise of ~1e-12 relative in the force, seen by the
+        // equilibrium solver as a non-smooth residual).
+        if step.abs() < tol {
+            return (x + step).clamp(lo, hi);
+        }
+        let mut next = x + step;
         if !(next > lo && next < hi && next.is_finite()) {
             next = 0.5 * (lo + hi);
         }
-        if (next - x).abs() < tol || hi - lo < tol {
+        if hi - lo < tol {
             return next;
         }
         x = next;
@@ -254,26 +265,42 @@ impl Actuator {
         Ok(self.free_curve(eta).0 * self.params.pressure_scale())
     }
 
+    /// The actuator at input u with the nominal air charge: free inflation solved once, then
+    /// [`InflatedMembrane::state`] evaluates any compression without re-solving it.
+    pub fn at_input(&self, u: f64) -> Result<InflatedMembrane<'_>, MembraneError> {
+        self.at_input_with_gas(u, self.nominal_gas())
+    }
+
+    /// The actuator at input u with air charge `gas` \[m^3 at P_atm\] (see [`Actuator::at_input`]).
+    pub fn at_input_with_gas(
+        &self,
+        u: f64,
+        gas: f64,
+    ) -> Result<InflatedMembrane<'_>, MembraneError> {
+        unit_interval("u", u)?;
+        crate::error::positive("gas volume", gas)?;
+        let eta = self.free_eta(u, gas)?;
+        Ok(InflatedMembrane {
+            actuator: self,
+            input: u,
+            gas,
+            eta,
+            rest: self.rest_volume(u),
+        })
+    }
+
     /// State at input u and compression x \[m\] with the nominal air charge.
     pub fn state(&self, u: f64, x: f64) -> Result<ActuatorState, MembraneError> {
         self.state_with_gas(u, x, self.nominal_gas())
     }
 
     /// State at input u and compression x \[m\] with air charge `gas` \[m^3 at P_atm\].
+    /// Solves free inflation at u on every call: to evaluate many compressions at one input,
+    /// use [`Actuator::at_input_with_gas`] once (same results, bit for bit).
     pub fn state_with_gas(&self, u: f64, x: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
         unit_interval("u", u)?;
         non_negative("x (compression)", x)?;
-        crate::error::positive("gas volume", gas)?;
-        let eta = self.free_eta(u, gas)?;
-        let delta = eta * self.params.radius;
-        if x > delta {
-            return Err(MembraneError::InvalidParameter {
-                name: "x (compression)",
-                value: x,
-                reason: "exceeds the free deflection delta(u): the plate would be behind the clamp plane",
-            });
-        }
-        self.evaluate(u, eta, x, gas)
+        self.at_input_with_gas(u, gas)?.state(x)
     }
 
     /// State at input u with the contact surface at distance `gap` \[m\] from the clamp plane
@@ -281,17 +308,21 @@ impl Actuator {
     pub fn state_at_gap(&self, u: f64, gap: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
         unit_interval("u", u)?;
         non_negative("gap", gap)?;
-        crate::error::positive("gas volume", gas)?;
-        let eta = self.free_eta(u, gas)?;
-        let delta = eta * self.params.radius;
-        self.evaluate(u, eta, (delta - gap).max(0.0), gas)
+        self.at_input_with_gas(u, gas)?.state_at_gap(gap)
     }
 
-    fn evaluate(&self, u: f64, eta: f64, x: f64, gas: f64) -> Result<ActuatorState, MembraneError> {
+    /// Step 2-4 of the module's data flow at a solved free inflation: `rest` is the volume
+    /// outside the membrane at the input, `eta` the free deflection there.
+    fn evaluate(
+        &self,
+        rest: f64,
+        eta: f64,
+        x: f64,
+        gas: f64,
+    ) -> Result<ActuatorState, MembraneError> {
         let prm = &self.params;
         let (rr, s) = (prm.radius, prm.pressure_scale());
         let r3 = rr.powi(3);
-        let rest = self.rest_volume(u);
         let delta = eta * rr;
         let sphere = if eta > 0.0 {
             geometric::sphere_radius(eta) * rr
@@ -529,6 +560,80 @@ impl Actuator {
                 Ok((0.5 * (lo + hi) * rr).min(delta))
             }
         }
+    }
+}
+
+/// An actuator at one fixed piston input u and air charge: what depends only on u (the free
+/// deflection delta(u) of step 1, the volume outside the membrane) is solved once by
+/// [`Actuator::at_input`], so that evaluating many compressions at that input, as the
+/// equilibrium of the anatomy does, costs only the contact solve (steps 2-4) each.
+/// [`InflatedMembrane::state`] equals [`Actuator::state_with_gas`] at the same (u, x, gas) bit
+/// for bit (both run the same code).
+#[derive(Debug, Clone, Copy)]
+pub struct InflatedMembrane<'a> {
+    actuator: &'a Actuator,
+    input: f64,
+    gas: f64,
+    /// Free deflection delta(u)/R.
+    eta: f64,
+    /// Volume outside the membrane at u (piston and tube) \[m^3\].
+    rest: f64,
+}
+
+impl<'a> InflatedMembrane<'a> {
+    /// The actuator.
+    pub fn actuator(&self) -> &'a Actuator {
+        self.actuator
+    }
+
+    /// Piston input u.
+    pub fn input(&self) -> f64 {
+        self.input
+    }
+
+    /// Air charge \[m^3 at P_atm\].
+    pub fn gas_volume(&self) -> f64 {
+        self.gas
+    }
+
+    /// Free-inflation deflection delta(u) \[m\].
+    pub fn free_deflection(&self) -> f64 {
+        self.eta * self.actuator.params.radius
+    }
+
+    /// Sphere radius R0(u) of free inflation \[m\] (Eq. 5-9); infinite for a flat membrane.
+    pub fn sphere_radius(&self) -> f64 {
+        if self.eta > 0.0 {
+            geometric::sphere_radius(self.eta) * self.actuator.params.radius
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Free-inflation gauge pressure \[Pa\].
+    pub fn free_pressure(&self) -> f64 {
+        self.actuator.free_curve(self.eta).0 * self.actuator.params.pressure_scale()
+    }
+
+    /// State at compression x \[m\] (0 <= x <= delta(u)).
+    pub fn state(&self, x: f64) -> Result<ActuatorState, MembraneError> {
+        non_negative("x (compression)", x)?;
+        if x > self.free_deflection() {
+            return Err(MembraneError::InvalidParameter {
+                name: "x (compression)",
+                value: x,
+                reason: "exceeds the free deflection delta(u): the plate would be behind the clamp plane",
+            });
+        }
+        self.actuator.evaluate(self.rest, self.eta, x, self.gas)
+    }
+
+    /// State with the contact surface at distance `gap` \[m\] from the clamp plane (no contact
+    /// if `gap` >= delta(u)).
+    pub fn state_at_gap(&self, gap: f64) -> Result<ActuatorState, MembraneError> {
+        non_negative("gap", gap)?;
+        let x = (self.free_deflection() - gap).max(0.0);
+        self.actuator.evaluate(self.rest, self.eta, x, self.gas)
     }
 }
 

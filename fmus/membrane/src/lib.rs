@@ -51,7 +51,7 @@ pub mod pneumatic;
 pub mod table_file;
 pub mod tables;
 
-pub use actuator::{Actuator, ActuatorState, PneumaticActuator};
+pub use actuator::{Actuator, ActuatorState, InflatedMembrane, PneumaticActuator};
 pub use error::MembraneError;
 pub use params::{ActuatorParams, Model};
 pub use physical::Contact;

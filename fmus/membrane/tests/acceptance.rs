@@ -377,3 +377,102 @@ fn input_offset_starts_the_membrane_inflated() {
         assert_eq!(initial.free_pressure(0.0).unwrap(), 0.0);
     }
 }
+
+/// Compressions over the whole stroke at inputs from 0.1 to 0.9, for both Table 5-7 sizes.
+fn grid(act: &Actuator) -> Vec<(f64, f64)> {
+    let mut pts = Vec::new();
+    for i in 1..=9 {
+        let u = 0.1 * i as f64;
+        let Ok(delta) = act.free_deflection(u) else {
+            continue;
+        };
+        for j in 0..=12 {
+            pts.push((u, delta * j as f64 / 12.0));
+        }
+    }
+    pts
+}
+
+#[test]
+fn inflated_membrane_equals_state_bit_for_bit() {
+    // Actuator::at_input solves free inflation once; its states must be exactly those of the
+    // one-shot Actuator::state (the reference path), values and errors alike.
+    for prm in [
+        ActuatorParams::side_optimal(),
+        ActuatorParams::back_optimal(),
+    ] {
+        for act in coarse_actuators(&prm) {
+            let gas = 0.97 * act.nominal_gas();
+            let mut compared = 0;
+            for (u, x) in grid(&act) {
+                let m = act.at_input(u).unwrap();
+                assert_eq!(m.input(), u);
+                assert_eq!(m.free_deflection(), act.free_deflection(u).unwrap());
+                assert_eq!(m.free_pressure(), act.free_pressure(u).unwrap());
+                let one_shot = act.state(u, x);
+                assert_eq!(m.state(x), one_shot, "{:?} u {u} x {x}", act.model());
+                if let Ok(st) = one_shot {
+                    assert_eq!(m.sphere_radius(), st.sphere_radius);
+                    compared += 1;
+                }
+                let gap = 0.5 * x;
+                assert_eq!(
+                    m.state_at_gap(gap),
+                    act.state_at_gap(u, gap, act.nominal_gas())
+                );
+                // A reduced air charge (after venting) goes through the same path.
+                let mg = act.at_input_with_gas(u, gas).unwrap();
+                assert_eq!(mg.state_at_gap(gap), act.state_at_gap(u, gap, gas));
+            }
+            assert!(compared >= 30, "{:?}: only {compared} states", act.model());
+            // Inputs outside [0, 1] and compressions beyond delta(u) are refused as before.
+            assert!(act.at_input(1.5).is_err());
+            let m = act.at_input(0.5).unwrap();
+            assert!(m.state(-1e-3).is_err());
+            assert!(m.state(m.free_deflection() * 1.01).is_err());
+        }
+    }
+}
+
+#[test]
+fn closed_system_is_solved_to_round_off() {
+    // Every state is a root of Boyle's law, Eq. (5-12): the membrane's pressure (the model's
+    // p(eta) in free inflation, the tables' p(D, a) in contact) equals the closed system's
+    // P_atm (V_atm / V - 1) at the state's total volume. Newton converges quadratically, so
+    // the residual must sit at the round-off of that difference, a few ulps of P_atm
+    // (64 eps P_atm = 1.4e-9 Pa), not at the iteration tolerance: a root returned 1e-13 off in
+    // a (contact radius / R) misses by G_a 1e-13 ~ 1e-8..1e-7 Pa.
+    use membrane::pneumatic::boyle_pressure;
+    let bound = 64.0 * f64::EPSILON * P_ATM;
+    for prm in [
+        ActuatorParams::side_optimal(),
+        ActuatorParams::back_optimal(),
+    ] {
+        for act in coarse_actuators(&prm) {
+            let mut worst = 0.0f64;
+            for (u, x) in grid(&act) {
+                let Ok(st) = act.state(u, x) else { continue };
+                let model_pressure = if x == 0.0 || act.model() == membrane::Model::Geometric {
+                    // Free inflation: the model's own free-inflation pressure at delta(u).
+                    act.free_pressure(u).unwrap()
+                } else {
+                    st.pressure
+                };
+                let r = if x == 0.0 || act.model() != membrane::Model::Geometric {
+                    model_pressure - boyle_pressure(st.gas_volume, st.total_volume)
+                } else {
+                    // Geometric contact: P is Boyle's by construction (Eq. 5-17); the root
+                    // solved is free inflation, checked at x = 0.
+                    0.0
+                };
+                worst = worst.max(r.abs());
+            }
+            assert!(
+                worst < bound,
+                "{:?} R {}: residual {worst:e} Pa (bound {bound:e})",
+                act.model(),
+                prm.radius
+            );
+        }
+    }
+}

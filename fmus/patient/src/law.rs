@@ -15,7 +15,7 @@ use std::cell::Cell;
 use std::sync::Arc;
 
 use anatomy::actuator::{Actuator as Slot, ActuatorLaw, InputSensitivity, PerActuator, COUNT};
-use membrane::{Actuator, ActuatorParams, MechanicsTables};
+use membrane::{Actuator, ActuatorParams, InflatedMembrane, MechanicsTables};
 
 use crate::PatientError;
 
@@ -95,13 +95,15 @@ impl Membranes {
 
 /// The membranes at fixed inputs `u^m`, as an [`ActuatorLaw`].
 ///
-/// `delta(u)` and `R0(u)` are evaluated once; the last `(x, F, k)` of each actuator is cached
-/// because the equilibrium asks for force and stiffness at the same compression. A membrane
-/// error (compression beyond the free deflection or the tables) gives `NaN`, which the
-/// equilibrium solver rejects as a step.
+/// Free inflation (`delta(u)`, `R0(u)`) is solved once per actuator
+/// ([`Actuator::at_input`]), so a force or stiffness costs only the contact solve; the last
+/// `(x, F, k)` of each actuator is cached because the equilibrium asks for force and stiffness
+/// at the same compression. A membrane error (compression beyond the free deflection or the
+/// tables) gives `NaN`, which the equilibrium solver rejects as a step.
 pub struct MembraneLaw<'a> {
     membranes: &'a Membranes,
     input: PerActuator,
+    inflated: [InflatedMembrane<'a>; COUNT],
     free: [(f64, f64); COUNT],
     cache: Cell<[(f64, f64, f64); COUNT]>,
 }
@@ -109,22 +111,26 @@ pub struct MembraneLaw<'a> {
 impl<'a> MembraneLaw<'a> {
     /// The law at inputs `u` (each in `[0, 1]`).
     pub fn new(membranes: &'a Membranes, u: &PerActuator) -> Result<Self, PatientError> {
+        let mut inflated = [None; COUNT];
         let mut free = [(0.0, 0.0); COUNT];
         for i in 0..COUNT {
-            let a = &membranes.actuators[i];
-            let delta = a.free_deflection(u[i])?;
+            let m = membranes.actuators[i].at_input(u[i])?;
+            let delta = m.free_deflection();
             if delta <= 0.0 {
                 return Err(PatientError::Flat {
                     actuator: Slot::ALL[i].name(),
                     input: u[i],
                 });
             }
-            let r = a.params().radius;
+            let r = membranes.actuators[i].params().radius;
             free[i] = (delta, 0.5 * (delta * delta + r * r) / delta); // Eq. (5-9)
+            inflated[i] = Some(m);
         }
+        let inflated = inflated.map(|m| m.expect("every actuator was inflated above"));
         Ok(MembraneLaw {
             membranes,
             input: *u,
+            inflated,
             free,
             cache: Cell::new([(f64::NAN, 0.0, 0.0); COUNT]),
         })
@@ -143,7 +149,7 @@ impl<'a> MembraneLaw<'a> {
         if c[i].0 == x {
             return (c[i].1, c[i].2);
         }
-        let (f, k) = match self.membranes.actuators[i].state(self.input[i], x) {
+        let (f, k) = match self.inflated[i].state(x) {
             Ok(s) => (s.force, s.stiffness),
             Err(_) => (f64::NAN, f64::NAN),
         };
@@ -176,14 +182,19 @@ impl ActuatorLaw for MembraneLaw<'_> {
         let act = &self.membranes.actuators[i];
         let (up, um) = self.bracket(i);
         let h = up - um;
-        let d = |u: f64| act.free_deflection(u).unwrap_or(f64::NAN);
-        let dd = (d(up) - d(um)) / h;
+        // Free inflation at both bracket inputs once; a failure (beyond the limit point)
+        // gives NaN derivatives.
+        let (mp, mm) = (act.at_input(up).ok(), act.at_input(um).ok());
+        let d = |m: &Option<InflatedMembrane>| m.map_or(f64::NAN, |m| m.free_deflection());
+        let dd = (d(&mp) - d(&mm)) / h;
         let delta = self.free[i].0;
         let r = act.params().radius;
         let dr0 = 0.5 * (1.0 - r * r / (delta * delta)) * dd; // d/du of Eq. (5-9)
         let force = if x > 0.0 {
-            let f = |u: f64| act.state(u, x).map(|s| s.force).unwrap_or(f64::NAN);
-            (f(up) - f(um)) / h
+            let f = |m: &Option<InflatedMembrane>| {
+                m.map_or(f64::NAN, |m| m.state(x).map_or(f64::NAN, |s| s.force))
+            };
+            (f(&mp) - f(&mm)) / h
         } else {
             0.0
         };
