@@ -9,11 +9,23 @@
 //! pushing along +x, the `+` side mirrored in x pushing along -x; then the back pair pushing
 //! along +z (anterior).
 //! * A1 `u = [-0.067 0.100 -0.010]`, A2 `u = [-0.075 0.222 -0.029]` (Table 5-2).
-//! * A3 "against the temples" has no printed position. It must realise wrench `W4` of Table 5-1
-//!   (an x-force at a point offset in both y and z from `W1`'s), so that the three side
-//!   actuators span `f_x`, `m_y`, `m_z` (LR translation, roll about the CC axis, yaw...
-//!   see the test). Chosen: `u = [-0.065 0.200 0.060]`: 100 mm above and 70 mm anterior of A1,
-//!   at the temple (anterior of the ear, at eye level), on the surface of the parametric head.
+//! * A3 "against the temples" has no printed position. Chosen: `u = [-0.063 0.222 0.0709]`,
+//!   from what the thesis does fix about it:
+//!   - its wrench `W4 = [0 1 -1 | 1 0 0]` (Table 5-1) sits at `u = [x 1 1]`, the same height
+//!     `u_y` as A2's `W2` (`u = [x 1 0]`) and offset from it in z only: so A3 is at A2's
+//!     height, `y = 0.222`;
+//!   - Table 5-4 sizes the side actuators with two of them at the height `L1 + L2` (lateral
+//!     bending: `L1^2 + 2 (L1 + L2)^2`) and with AP arms `L3` (twice) and `L4` about the
+//!     axial-rotation axis (axial rotation: `L4^2 + 2 L3^2`; `L3 = 43 mm`, `L4 = 57 mm`,
+//!     Fig. 5-2). A2 sits exactly `L3` behind the axis (`-0.029 - 0.0139 = -42.9 mm`, Table 6-4's
+//!     C2-C1 axis at `z = 13.9 mm`), so A3 is `L4` in front of it: `z = 0.0139 + 0.057`;
+//!   - Section 5-4-3: "the maximum distance, from center to center, between actuators A2 and
+//!     A3 is approximately 100 mm" (the reason for `R_side <= 40 mm`): here 100.6 mm between
+//!     the points (99.9 mm in y and z).
+//!   `x = -0.063` puts the point 8.7 mm outside the generated head, as A1 and A2 of Table 5-2
+//!   are (8 and 9 mm). The three side actuators then give independent `(f_x, m_y, m_z)` (W1,
+//!   W2, W4 of Eq. 5-7; see the test). The earlier choice `[-0.065 0.200 0.060]` met only the
+//!   W4 condition; the fixation it gave is in the Fixation section below.
 //! * A4 `u = [0 0.135 -0.065]`, A5 `u = [0 0.236 -0.065]`, `r = [0 0 1]` (Table 5-2).
 //!
 //! # The back pair and Fig. 5-3
@@ -114,7 +126,7 @@ pub struct Placement {
 /// Distance of the base plate outside the Table 5-2 point (assumption, see the module note).
 pub const BASE_STANDOFF: f64 = 0.025;
 /// A3's chosen point (see the module note).
-pub const A3_POINT: Vector3<f64> = Vector3::new(-0.065, 0.200, 0.060);
+pub const A3_POINT: Vector3<f64> = Vector3::new(-0.063, 0.222, 0.0709);
 
 /// The layout of Table 5-2 with the choices of the module note.
 pub fn thesis_layout() -> [Placement; COUNT] {

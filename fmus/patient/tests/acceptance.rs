@@ -305,25 +305,36 @@ fn input_sensitivity_has_rank_5_and_m_k_has_the_side_pairs_as_null_space() {
 /// Table 7-4's subconscious moments (Table 5-3), one at a time, with the pistons held.
 /// Axes (Fig. 6-2, Table 6-4): x lateral (extension-flexion about x, the C1-skull joint),
 /// y cranio-caudal (axial rotation, C2-C1), z anterior (lateral bending, C3-C2).
+/// Senses: `x = y x z`, so `+M_x` turns the crown (+y) towards the face (+z): flexion.
+/// Extension is `-M_x` (1.30 N m); flexion gets its own 0.52 N m (Table 5-3; reported, not a
+/// Table 7-4 row). Lateral bending and axial rotation are applied both ways (the layout is
+/// mirror-symmetric, so both give the same errors).
 fn fixation_errors(p: &Patient, r: &Reference) -> Vec<(&'static str, f64, f64)> {
-    let cases = [
-        ("extension", Vector3::new(1.30, 0.0, 0.0)),
-        ("lateral bending", Vector3::new(0.0, 0.0, 0.64)),
-        ("axial rotation", Vector3::new(0.0, 0.43, 0.0)),
+    let cases: [(&str, &[Vector3<f64>]); 4] = [
+        ("extension", &[Vector3::new(-1.30, 0.0, 0.0)]),
+        ("flexion (Table 5-3)", &[Vector3::new(0.52, 0.0, 0.0)]),
+        (
+            "lateral bending",
+            &[Vector3::new(0.0, 0.0, 0.64), Vector3::new(0.0, 0.0, -0.64)],
+        ),
+        (
+            "axial rotation",
+            &[Vector3::new(0.0, 0.43, 0.0), Vector3::new(0.0, -0.43, 0.0)],
+        ),
     ];
     let mut out = Vec::new();
-    for (name, m) in cases {
+    for (name, moments) in cases {
         let mut worst = (0.0f64, 0.0f64);
-        for sign in [1.0, -1.0] {
+        for m in moments {
             let (sol, dy) = p
-                .fixation(&r.configuration, &r.input, &(sign * m))
+                .fixation(&r.configuration, &r.input, m)
                 .unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(sol.equilibrium.residual.amax() < 1e-9);
             let rot = dy.fixed_rows::<3>(0).amax().to_degrees();
             let tr = dy.fixed_rows::<3>(3).amax() * 1e3;
             eprintln!(
-                "{name} {:+.2} N m: skull d(rx, ry, rz) = {:?} deg, d(tx, ty, tz) = {:?} mm",
-                sign * m.amax(),
+                "{name} M = {:?} N m: skull d(rx, ry, rz) = {:?} deg, d(tx, ty, tz) = {:?} mm",
+                m.as_slice(),
                 dy.fixed_rows::<3>(0).map(f64::to_degrees).as_slice(),
                 dy.fixed_rows::<3>(3).map(|v| v * 1e3).as_slice()
             );
@@ -347,7 +358,7 @@ fn fixation_errors_are_computed_with_the_pistons_held() {
     for (name, rot, tr) in &e {
         eprintln!("{name}: {rot:.3} deg, {tr:.3} mm");
     }
-    assert!(e[1].1 < 0.3 && e[1].2 < 0.6, "{e:?}");
+    assert!(e[2].1 < 0.3 && e[2].2 < 0.6, "{e:?}");
 }
 
 #[test]
