@@ -27,7 +27,7 @@ use crate::model::{ModelError, NominalModel};
 use crate::observer::StateEstimator;
 use crate::params::{ParameterError, Settings};
 use crate::safety::{Safety, Status};
-use crate::{Input, Pistons, Pose, State, ACTUATORS, INPUT_DIM};
+use crate::{Input, Joints, Pistons, Pose, State, ACTUATORS, INPUT_DIM};
 
 /// Why the controller could not be built or stepped.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -78,6 +78,9 @@ pub struct StepOutput {
     pub estimate: Option<State>,
     /// ROIs registered since the last correction.
     pub observed: Vec<bool>,
+    /// Fraction of the QP's step kept by the step check (1 without a check or when the
+    /// linearisation held; 0 when no fraction agreed with the nominal model).
+    pub step_scale: f64,
 }
 
 /// `M`, `N` and the Jacobians held without observer (Section 7-5-1 step 6).
@@ -86,6 +89,9 @@ struct Held {
     gain: DMatrix<f64>,
     sensitivity: SMatrix<f64, ACTUATORS, INPUT_DIM>,
     jacobians: Vec<Matrix6x5<f64>>,
+    /// The nominal model's `q_eq` at the current input without body offset: the base of the
+    /// step check (updated with each checked step).
+    q: Joints,
 }
 
 /// The intrafraction controller (see the module documentation).
@@ -150,6 +156,7 @@ impl Controller {
                 gain: lin.steady_state_gain_structured(),
                 sensitivity: force_sensitivity(&eq, &f),
                 jacobians: model.kinematic_jacobians(&eq.q),
+                q: eq.q,
             };
             (None, Some(held))
         };
@@ -166,7 +173,11 @@ impl Controller {
             estimator,
             held,
             fusion: RegistrationFusion::new(n),
-            predict_pending: false,
+            // The first registration shows the equilibrium `u0` reached from an unknown body
+            // offset: predicting once with `u0` turns the prior of `p^b` into the matching
+            // prior of `q` (`P <- A P A^T + Q`, `A` with `d q_eq / d p^b`), so that the first
+            // update attributes a measured offset to the body and the neck consistently.
+            predict_pending: true,
             safety,
             weights,
             last_force,
@@ -224,6 +235,7 @@ impl Controller {
             qp: None,
             estimate: self.estimator.as_ref().map(|e| e.x),
             observed,
+            step_scale: 1.0,
         }
     }
 
@@ -266,6 +278,7 @@ impl Controller {
                 qp: None,
                 estimate: self.estimator.as_ref().map(|e| e.x),
                 observed: vec![false; n],
+                step_scale: 1.0,
             });
         }
         let valid: Vec<bool> = (0..n)
@@ -282,14 +295,15 @@ impl Controller {
         let observed = self.fusion.covered();
 
         // Linearisation point (observer) or held matrices.
-        let (gain, sensitivity, jacobians, y_hat) = match (&self.estimator, &self.held) {
+        let (gain, sensitivity, jacobians, y_hat, base) = match (&self.estimator, &self.held) {
             (Some(est), _) => {
                 let lin = Linearisation::at(model, &est.x, &self.u)?;
                 let q = crate::joints_of(&est.x);
-                let eq = model.equilibrium(
+                let eq = model.equilibrium_near(
                     &crate::couch_command_of(&self.u),
                     &crate::body_of(&est.x),
                     &crate::pistons_of(&self.u),
+                    &q,
                 )?;
                 let f = model.forces(&q, &crate::pistons_of(&self.u))?;
                 (
@@ -297,6 +311,7 @@ impl Controller {
                     force_sensitivity(&eq, &f),
                     model.kinematic_jacobians(&q),
                     model.output(&est.x, &self.u),
+                    (crate::body_of(&est.x), eq.q),
                 )
             }
             (None, Some(h)) => (
@@ -304,6 +319,7 @@ impl Controller {
                 h.sensitivity,
                 h.jacobians.clone(),
                 self.fusion.estimate(),
+                (Pose::zeros(), h.q),
             ),
             (None, None) => unreachable!("either observer or held matrices"),
         };
@@ -358,12 +374,32 @@ impl Controller {
         } else {
             bounded_least_squares(&problem, self.settings.tikhonov, self.settings.rank_tol)
         };
+        let (proposal, step_scale, q_next) = if self.settings.step_check && qp.outcome.usable() {
+            self.check_step(
+                model,
+                &base,
+                &problem.gain,
+                &problem.weights,
+                &rows,
+                &qp.delta_u,
+            )
+        } else {
+            (qp.delta_u, 1.0, None)
+        };
         let report = self
             .safety
-            .enforce(&self.u, &obs.forces, &sensitivity, &qp.delta_u);
+            .enforce(&self.u, &obs.forces, &sensitivity, &proposal);
+        if let (Some(h), Some(q)) = (self.held.as_mut(), q_next) {
+            // A good start for the next check (it re-solves at the commanded input).
+            h.q = q;
+        }
         let status = if report.released {
             Status::Released
-        } else if !qp.outcome.usable() || report.modified || qp.limit_active(1e-7) {
+        } else if !qp.outcome.usable()
+            || report.modified
+            || step_scale < 1.0
+            || qp.limit_active(1e-7)
+        {
             Status::Saturated
         } else {
             Status::Correcting
@@ -380,7 +416,80 @@ impl Controller {
             qp: Some(qp),
             estimate: self.estimator.as_ref().map(|e| e.x),
             observed,
+            step_scale,
         })
+    }
+
+    /// The step check (a trust region on the linearisation): the output change the nominal
+    /// model predicts for `alpha du`, `g(u + alpha du, q_eq(u + alpha du)) - g(u, q_eq(u))` at
+    /// the base body offset and `q` (the estimate, or zero offset without observer), must
+    /// agree with the linear prediction `M alpha du` to `linearity_tolerance` in the weighted
+    /// norm `||W^1/2 .||` of Eq. (7-22) (relative to the larger of `||W^1/2 M alpha du||` and
+    /// 1, one standard deviation of `L_0`, so that a pure clamping-force step with almost no
+    /// predicted motion is judged absolutely). `alpha` starts at 1 and is halved. Scaling the
+    /// QP's solution keeps it inside the piston range, the step box and the `F_max` rows
+    /// (all convex and satisfied by `du = 0`). Returns the step, `alpha` (0 if no fraction
+    /// agreed: no correction) and the nominal `q_eq` at the accepted input.
+    fn check_step<M: NominalModel + ?Sized>(
+        &self,
+        model: &M,
+        base: &(Pose, Joints),
+        gain: &DMatrix<f64>,
+        weights: &DVector<f64>,
+        rows: &[usize],
+        du: &Input,
+    ) -> (Input, f64, Option<Joints>) {
+        let (body, q_start) = base;
+        // The base equilibrium at the current input (the held one may be from an earlier
+        // input without observer).
+        let q0 = &match self.estimator {
+            Some(_) => *q_start,
+            None => match model.equilibrium_point_near(
+                &crate::couch_command_of(&self.u),
+                body,
+                &crate::pistons_of(&self.u),
+                q_start,
+            ) {
+                Ok(q) => q,
+                Err(_) => return (Input::zeros(), 0.0, None),
+            },
+        };
+        let output = |u: &Input, q: &Joints| {
+            model
+                .output(&crate::state(&crate::couch_command_of(u), body, q), u)
+                .select_rows(rows)
+        };
+        let norm = |v: &DVector<f64>| {
+            v.iter()
+                .zip(weights.iter())
+                .map(|(e, w)| w * e * e)
+                .sum::<f64>()
+                .sqrt()
+        };
+        let y0 = output(&self.u, q0);
+        let mut alpha = 1.0;
+        for _ in 0..=self.settings.max_step_halvings {
+            let step = du * alpha;
+            let mut u1 = self.u + step;
+            for i in 0..ACTUATORS {
+                u1[6 + i] = u1[6 + i].clamp(0.0, 1.0);
+            }
+            if let Ok(q1) = model.equilibrium_point_near(
+                &crate::couch_command_of(&u1),
+                body,
+                &crate::pistons_of(&u1),
+                q0,
+            ) {
+                let nonlinear = output(&u1, &q1) - &y0;
+                let linear = gain * DVector::from_column_slice(step.as_slice());
+                let deviation = norm(&(&nonlinear - &linear));
+                if deviation <= self.settings.linearity_tolerance * norm(&linear).max(1.0) {
+                    return (step, alpha, Some(q1));
+                }
+            }
+            alpha *= 0.5;
+        }
+        (Input::zeros(), 0.0, None)
     }
 }
 

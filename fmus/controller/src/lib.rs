@@ -67,7 +67,9 @@ pub use controller::{Controller, ControllerError, Observation, StepOutput};
 pub use estimation::{ObservabilityReport, ParameterEstimator};
 pub use fusion::RegistrationFusion;
 pub use linear::{force_sensitivity, Linearisation, NormalForm};
-pub use model::{Equilibrium, Forces, ModelError, NominalModel, ParametricModel, Roi};
+pub use model::{
+    block_output_jacobian, Equilibrium, Forces, ModelError, NominalModel, ParametricModel, Roi,
+};
 pub use observer::StateEstimator;
 pub use params::{Options, ParameterError, Settings};
 pub use safety::{Limits, Safety, SafetyReport, Status};

@@ -63,16 +63,17 @@ impl Linearisation {
     }
 
     /// Linearise the model at `(x, u)`, Eq. (7-5). The equilibrium Jacobians are evaluated at
-    /// `(u^c, p^b, u^m)` and `C_k` at `x`.
+    /// `(u^c, p^b, u^m)` (the equilibrium reached from `x`'s `q`) and `C_k` at `x`.
     pub fn at<M: NominalModel + ?Sized>(
         model: &M,
         x: &State,
         u: &Input,
     ) -> Result<Self, ModelError> {
-        let eq = model.equilibrium(
+        let eq = model.equilibrium_near(
             &crate::couch_command_of(u),
             &crate::body_of(x),
             &crate::pistons_of(u),
+            &crate::joints_of(x),
         )?;
         let c = model.output_jacobian(x, u);
         // Model data enters the controller here: refuse non-finite values once, at the

@@ -67,20 +67,11 @@ pub trait NominalModel {
     /// Geometric Jacobians `J_i = d c_i / d q` (6x5) of the ROIs at `q`, Eq. (6-14).
     fn kinematic_jacobians(&self, q: &Joints) -> Vec<Matrix6x5<f64>>;
 
-    /// `C_k = dg/dx` (6n x 17). Default: the block structure `[I_6 I_6 J_i]` of Eq. (7-5);
-    /// override it if the pose sum of Eq. (7-3) should be differentiated exactly.
+    /// `C_k = dg/dx` (6n x 17). Default: the block structure `[I_6 I_6 J_i]` of Eq. (7-5)
+    /// ([`block_output_jacobian`]); override it if the pose sum of Eq. (7-3) should be
+    /// differentiated exactly.
     fn output_jacobian(&self, x: &State, _u: &Input) -> DMatrix<f64> {
-        let q = crate::joints_of(x);
-        let jac = self.kinematic_jacobians(&q);
-        let mut c = DMatrix::zeros(6 * jac.len(), STATE_DIM);
-        for (i, j) in jac.iter().enumerate() {
-            for r in 0..6 {
-                c[(6 * i + r, r)] = 1.0;
-                c[(6 * i + r, 6 + r)] = 1.0;
-            }
-            c.view_mut((6 * i, 12), (6, 5)).copy_from(j);
-        }
-        c
+        block_output_jacobian(self, x)
     }
 
     /// Equilibrium `q_eq(u^c, p^b, u^m)` and its Jacobians, Eqs. (7-4), (7-5).
@@ -91,9 +82,56 @@ pub trait NominalModel {
         pistons: &Pistons,
     ) -> Result<Equilibrium, ModelError>;
 
+    /// [`NominalModel::equilibrium`] searched from `start` (the controller passes its current
+    /// estimate of `q`). Where the potential has more than one minimum (soft membranes near
+    /// their limit point can hold the head nodded as well as upright), the equilibrium that
+    /// matters is the one the patient is in, i.e. the one reached from where the head is, not
+    /// from a fixed start: the plant moves continuously from its last equilibrium.
+    /// Default: ignores `start`.
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        let _ = start;
+        self.equilibrium(couch, body, pistons)
+    }
+
+    /// Only the equilibrium point of [`NominalModel::equilibrium_near`], without its
+    /// Jacobians (the controller's step check asks for several). Implementations should
+    /// refuse (`Err`) when no stable equilibrium is reached continuously from `start`: the
+    /// step check then shortens the step. Default: drops the Jacobians.
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Joints, ModelError> {
+        Ok(self.equilibrium_near(couch, body, pistons, start)?.q)
+    }
+
     /// Actuator forces `F(q, u^m)` and `dF/dq`, `dF/du^m`, Eqs. (5-13), (7-27). The forces do not
     /// depend on the couch input directly, only through `q`.
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError>;
+}
+
+/// The block form `[I_6 I_6 J_i]` of `C_k` in Eq. (7-5), with the geometric Jacobians
+/// `J_i` of [`NominalModel::kinematic_jacobians`] at the state's `q`.
+pub fn block_output_jacobian<M: NominalModel + ?Sized>(model: &M, x: &State) -> DMatrix<f64> {
+    let q = crate::joints_of(x);
+    let jac = model.kinematic_jacobians(&q);
+    let mut c = DMatrix::zeros(6 * jac.len(), STATE_DIM);
+    for (i, j) in jac.iter().enumerate() {
+        for r in 0..6 {
+            c[(6 * i + r, r)] = 1.0;
+            c[(6 * i + r, 6 + r)] = 1.0;
+        }
+        c.view_mut((6 * i, 12), (6, 5)).copy_from(j);
+    }
+    c
 }
 
 /// A nominal model with patient parameters `theta` (neck length, head mass, ...), Section 7-4.

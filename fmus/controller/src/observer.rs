@@ -42,7 +42,14 @@ impl StateEstimator {
     ) -> Result<(), ModelError> {
         let couch = crate::couch_command_of(u);
         let body = crate::body_of(&self.x);
-        let eq = model.equilibrium(&couch, &body, &crate::pistons_of(u))?;
+        // From the current estimate of q: the equilibrium the head moves to (see
+        // `NominalModel::equilibrium_near`).
+        let eq = model.equilibrium_near(
+            &couch,
+            &body,
+            &crate::pistons_of(u),
+            &crate::joints_of(&self.x),
+        )?;
         // F_k = df/dx at (x_hat_{k-1|k-1}, u), Eq. (F-1): only d q_eq / d p^b is non-trivial.
         let lin = Linearisation::from_jacobians(&eq, DMatrix::zeros(0, STATE_DIM));
         self.x = crate::state(&couch, &body, &eq.q);

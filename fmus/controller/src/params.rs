@@ -80,6 +80,16 @@ pub struct Settings {
     /// and ask for a repeat instead (default). `false` allows the single-ROI runs of Fig. 7-7
     /// ("a system with a single ROI is not observable"), which still need at least one ROI.
     pub require_observability: bool,
+    /// Check each correction on the nonlinear nominal model before it is commanded (a trust
+    /// region on the linearisation, see [`crate::controller`]): the step is halved until the
+    /// nominal model's change of the outputs agrees with the linear prediction `M_k du` to
+    /// `linearity_tolerance` (relative, in the weighted norm of Eq. 7-22). Default on.
+    pub step_check: bool,
+    /// Relative tolerance of the step check (default 0.5).
+    pub linearity_tolerance: f64,
+    /// Maximum number of halvings of the step check (default 6, i.e. down to 1/64); if even
+    /// the smallest step disagrees, no correction is commanded (`Saturated`).
+    pub max_step_halvings: u32,
     /// Safety limits.
     pub limits: Limits,
 }
@@ -196,6 +206,9 @@ impl Settings {
             aligned_rotation: deg(1.1),
             aligned_translation: mm(1.9),
             require_observability: true,
+            step_check: true,
+            linearity_tolerance: 0.5,
+            max_step_halvings: 6,
             limits: Limits::default(),
         }
     }
@@ -226,6 +239,7 @@ impl Settings {
         positive("tikhonov", self.tikhonov)?;
         positive("aligned_rotation", self.aligned_rotation)?;
         positive("aligned_translation", self.aligned_translation)?;
+        positive("linearity_tolerance", self.linearity_tolerance)?;
         self.limits.validate()
     }
 

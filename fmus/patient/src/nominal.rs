@@ -18,12 +18,12 @@ use controller::{
     Equilibrium, Forces, Input, Joints, ModelError, NominalModel, ParametricModel, Pistons, Pose,
     Roi, State,
 };
-use nalgebra::{DVector, Matrix5x6, Matrix6x5, SMatrix, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix5x6, Matrix6, Matrix6x5, SMatrix, Vector3};
 
 use anatomy::actuator::COUNT;
 use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
-use anatomy::pose::compose;
+use anatomy::pose::{angle_rate_map, angular_velocity_map, compose, rotation_from_angles, skew};
 
 use crate::model::{anatomy_roi, forces_at, Configuration, Parameters, Patient};
 use crate::PatientError;
@@ -49,8 +49,26 @@ impl Patient {
         couch: &Pose,
         pistons: &Pistons,
     ) -> Result<Equilibrium, PatientError> {
+        self.equilibrium_with_jacobians_from(cfg, couch, pistons, None)
+    }
+
+    /// [`Patient::equilibrium_with_jacobians`] with the search started at `start` (falling
+    /// back to the placed head if the search from `start` fails), see
+    /// [`controller::NominalModel::equilibrium_near`].
+    pub fn equilibrium_with_jacobians_from(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        pistons: &Pistons,
+        start: Option<&Joints>,
+    ) -> Result<Equilibrium, PatientError> {
         let zero = Vector3::zeros();
-        let sol = self.solve(cfg, couch, pistons, &zero)?;
+        let sol = match start {
+            Some(q) => self
+                .solve_from(cfg, couch, pistons, &zero, q)
+                .or_else(|_| self.solve(cfg, couch, pistons, &zero))?,
+            None => self.solve(cfg, couch, pistons, &zero)?,
+        };
         let eq = &sol.equilibrium;
         let law = self.law(pistons)?;
         let p = Problem {
@@ -106,9 +124,63 @@ impl Patient {
     }
 }
 
+/// The Jacobians of the pose sum `p = p1 + p2` of Eq. (7-3) with respect to `p1` and `p2`
+/// (6x6 each, pose vectors `[angles, translation]`).
+///
+/// With `R = R1 R2`, `t = R1 t2 + t1` and the angular velocities `w = E(a) a'` of the angle
+/// rates (`E` = [`angular_velocity_map`], fixed frame): a change of `p1` turns the sum by
+/// `w1` and moves its translation by `w1 x (R1 t2) + t1'`; a change of `p2` turns it by
+/// `R1 w2` and moves it by `R1 t2'`. The angle rates of the sum are `E(a)^-1 w`.
+pub fn pose_sum_jacobians(p1: &Pose, p2: &Pose) -> (Matrix6<f64>, Matrix6<f64>) {
+    let angles = |p: &Pose| p.fixed_rows::<3>(0).into_owned();
+    let sum = compose(p1, p2);
+    let e_inv = angle_rate_map(&angles(&sum));
+    let e1 = angular_velocity_map(&angles(p1));
+    let e2 = angular_velocity_map(&angles(p2));
+    let r1: Matrix3<f64> = *rotation_from_angles(&angles(p1)).matrix();
+    let t2 = p2.fixed_rows::<3>(3).into_owned();
+    let mut d1 = Matrix6::zeros();
+    d1.fixed_view_mut::<3, 3>(0, 0).copy_from(&(e_inv * e1));
+    d1.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-skew(&(r1 * t2)) * e1));
+    d1.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&Matrix3::identity());
+    let mut d2 = Matrix6::zeros();
+    d2.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(e_inv * r1 * e2));
+    d2.fixed_view_mut::<3, 3>(3, 3).copy_from(&r1);
+    (d1, d2)
+}
+
 impl NominalModel for Patient {
     fn rois(&self) -> &[Roi] {
         &self.rois
+    }
+
+    /// `C_k = dg/dx` of Eq. (7-5), differentiating the pose sum `p^c + p^b + c_i(q)` of
+    /// Eq. (7-3) exactly ([`pose_sum_jacobians`], and the pose-vector Jacobian `d c_i/dq`):
+    /// a couch or body rotation also moves each ROI's translation by its lever arm, which
+    /// the block form `[I I J_i]` of Eq. (7-5) leaves out (the skull is ~0.18 m from the body
+    /// origin). At zero couch and body pose the joint columns are the block form's up to
+    /// the difference between angle rates and angular velocity of `c_i`.
+    fn output_jacobian(&self, x: &State, _u: &Input) -> DMatrix<f64> {
+        let q = controller::joints_of(x);
+        let (pc, pb) = (controller::couch_of(x), controller::body_of(x));
+        let base = compose(&pc, &pb);
+        let (db_c, db_b) = pose_sum_jacobians(&pc, &pb);
+        let n = self.rois.len();
+        let mut c = DMatrix::from_element(6 * n, controller::STATE_DIM, f64::NAN);
+        for (i, r) in self.rois.iter().enumerate() {
+            let Ok(o) = roi_output(&self.model, &self.lower, &q, anatomy_roi(*r)) else {
+                continue;
+            };
+            let (dy_b, dy_c) = pose_sum_jacobians(&base, &o.pose);
+            c.view_mut((6 * i, 0), (6, 6)).copy_from(&(dy_b * db_c));
+            c.view_mut((6 * i, 6), (6, 6)).copy_from(&(dy_b * db_b));
+            c.view_mut((6 * i, 12), (6, 5))
+                .copy_from(&(dy_c * o.pose_jacobian));
+        }
+        c
     }
 
     fn output(&self, x: &State, _u: &Input) -> DVector<f64> {
@@ -143,6 +215,42 @@ impl NominalModel for Patient {
         let cfg = self.configure(body).map_err(err)?;
         self.equilibrium_with_jacobians(&cfg, couch, pistons)
             .map_err(err)
+    }
+
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        let cfg = self.configure(body).map_err(err)?;
+        self.equilibrium_with_jacobians_from(&cfg, couch, pistons, Some(start))
+            .map_err(err)
+    }
+
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Joints, ModelError> {
+        // Only from `start`, without the fallback to the placed head: the controller's step
+        // check asks whether the head can move continuously from where it is to a stable
+        // equilibrium, as the plant (the Anatomy FMU) solves from its last equilibrium.
+        let cfg = self.configure(body).map_err(err)?;
+        let sol = self
+            .solve_from(&cfg, couch, pistons, &Vector3::zeros(), start)
+            .map_err(err)?;
+        let margin = sol.equilibrium.stability_margin();
+        if !(margin > 0.0) {
+            return Err(ModelError(format!(
+                "the equilibrium reached from q = {:?} is not stable (smallest Hessian eigenvalue {margin:e})",
+                start.as_slice()
+            )));
+        }
+        Ok(sol.equilibrium.q)
     }
 
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
@@ -267,6 +375,48 @@ mod tests {
         eprintln!("d q/d u^c: relative deviation {worst:e}");
         assert!(worst < 1e-4, "{worst:e}");
         assert_eq!(eq.d_couch.columns(3, 3).amax(), 0.0);
+    }
+
+    #[test]
+    fn output_jacobian_is_the_derivative_of_the_pose_sum() {
+        // Expected: central differences (h = 1e-6) of g(x) = p^c + p^b + c_i(q) (Eq. 7-4) at
+        // a state with couch, body and neck all away from zero, for the four ROIs.
+        let mut p = patient();
+        p.rois = vec![Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
+        let x = controller::state(
+            &Pose::new(0.02, -0.015, 0.03, 0.004, -0.003, 0.002),
+            &Pose::new(-0.01, 0.02, 0.025, 0.003, 0.002, -0.001),
+            &Joints::new(0.0015, -0.001, 0.03, -0.02, 0.04),
+        );
+        let u = controller::input(&Pose::zeros(), &p.reference().unwrap().input);
+        let c = p.output_jacobian(&x, &u);
+        let h = 1e-6;
+        let (mut worst, mut worst_c5): (f64, f64) = (0.0, 0.0);
+        for j in 0..controller::STATE_DIM {
+            let (mut xp, mut xm) = (x, x);
+            xp[j] += h;
+            xm[j] -= h;
+            let d = c.column(j) - (p.output(&xp, &u) - p.output(&xm, &u)) / (2.0 * h);
+            for i in 0..4 {
+                let e = d.rows(6 * i, 6).amax();
+                if i == 1 {
+                    worst_c5 = worst_c5.max(e);
+                } else {
+                    worst = worst.max(e);
+                }
+            }
+        }
+        eprintln!(
+            "output Jacobian vs central differences: body, C2, skull {worst:e}; C5 {worst_c5:e}"
+        );
+        // Truncation ~h^2 = 1e-12 on O(1) functions, round-off ~1e-10.
+        assert!(worst < 1e-7, "{worst:e}");
+        // C5's pose Jacobian is the anatomy crate's own central difference of the stitch
+        // (Section 6-2-2 IK, solved iteratively): measured 8e-5, allowed 1e-3.
+        assert!(worst_c5 < 1e-3, "{worst_c5:e}");
+        // The block form [I I J] misses the lever arm of rotations: not within 1e-3.
+        let block = controller::block_output_jacobian(&p, &x);
+        assert!((&block - &c).amax() > 1e-3);
     }
 
     #[test]

@@ -30,15 +30,13 @@
 //! on a failure.
 //!
 //! # Choices
-//! * Output Jacobian `C_k = dg/dx` (Eq. 7-5): by default (`exact_output_jacobian`) the face
-//!   differentiates the patient's output, i.e. the pose sum of Eq. (7-3), by central
-//!   differences, instead of the trait's block form `[I I J]` that the patient crate inherits.
+//! * Output Jacobian `C_k = dg/dx` (Eq. 7-5): by default (`exact_output_jacobian`) the
+//!   patient crate's exact derivative of the pose sum of Eq. (7-3) (analytic), instead of the
+//!   trait's block form `[I I J]`.
 //!   The block form ignores that a couch or body rotation moves a ROI's translation by its
 //!   lever arm (the skull is ~0.18 m from the body origin); with it the EKF mis-attributes the
 //!   skull's translation and the observer variants barely improve in one iteration (tested:
-//!   `||L^-1 e||^2` 54.9 -> 46.3 with the block form, -> 3.5 with the exact one). This belongs
-//!   in the patient crate (`NominalModel::output_jacobian` override); the face does it until
-//!   then.
+//!   `||L^-1 e||^2` 54.9 -> 46.3 with the block form, -> 3.5 with the exact one).
 //! * Within one iteration the last equilibrium is remembered ([`Controller::step`] asks twice
 //!   at the same arguments); bit-identical to asking again (tested).
 //! * Body offset of the force model: [`controller::NominalModel::forces`] takes no body
@@ -57,7 +55,8 @@ use std::sync::Arc;
 
 use controller::params::{deg, mm, pose_covariance};
 use controller::{
-    Controller, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS, STATE_DIM,
+    Controller, NominalModel, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS,
+    STATE_DIM,
 };
 use fmu_runtime::{ModelError, ModelInfo};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
@@ -739,7 +738,7 @@ struct Memo<'a> {
     patient: &'a Patient,
     /// `C_k` by central differences of the pose sum (see [`Memo::output_jacobian`]).
     exact_jacobian: bool,
-    last: std::cell::RefCell<Option<([f64; 20], controller::Equilibrium)>>,
+    last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
@@ -749,6 +748,39 @@ impl<'a> Memo<'a> {
             exact_jacobian,
             last: std::cell::RefCell::new(None),
         }
+    }
+}
+
+impl Memo<'_> {
+    /// The patient's equilibrium (from `start` if given), or the remembered one for the same
+    /// arguments.
+    fn remembered(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: Option<&controller::Joints>,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        let mut key = [f64::NAN; 26];
+        key[..6].copy_from_slice(couch.as_slice());
+        key[6..12].copy_from_slice(body.as_slice());
+        key[12..20].copy_from_slice(pistons.as_slice());
+        key[20] = if start.is_some() { 1.0 } else { 0.0 };
+        if let Some(q) = start {
+            key[21..].copy_from_slice(q.as_slice());
+        }
+        let same = |k: &[f64; 26]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            if same(k) {
+                return Ok(eq.clone());
+            }
+        }
+        let eq = match start {
+            Some(q) => self.patient.equilibrium_near(couch, body, pistons, q)?,
+            None => self.patient.equilibrium(couch, body, pistons)?,
+        };
+        *self.last.borrow_mut() = Some((key, eq.clone()));
+        Ok(eq)
     }
 }
 
@@ -762,29 +794,20 @@ impl controller::NominalModel for Memo<'_> {
     fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
         self.patient.kinematic_jacobians(q)
     }
-    /// `C_k = dg/dx` of Eq. (7-5). With `exact_output_jacobian` (default): central
-    /// differences (step 1e-7 rad / m) of the patient's output, i.e. of the pose sum of
-    /// Eq. (7-3), so that a couch or body rotation moves the ROIs' translations by its lever
-    /// arm. Otherwise the patient's own (the trait's default block form `[I I J]`).
+    /// `C_k = dg/dx` of Eq. (7-5). With `exact_output_jacobian` (default): the patient's
+    /// own, the exact derivative of the pose sum of Eq. (7-3), so that a couch or body
+    /// rotation moves the ROIs' translations by its lever arm. Otherwise the block form
+    /// `[I I J]` of Eq. (7-5) ([`controller::block_output_jacobian`]).
     fn output_jacobian(
         &self,
         x: &controller::State,
         u: &controller::Input,
     ) -> nalgebra::DMatrix<f64> {
-        if !self.exact_jacobian {
-            return self.patient.output_jacobian(x, u);
+        if self.exact_jacobian {
+            self.patient.output_jacobian(x, u)
+        } else {
+            controller::block_output_jacobian(self.patient, x)
         }
-        const H: f64 = 1e-7;
-        let n = 6 * self.patient.rois.len();
-        let mut c = nalgebra::DMatrix::zeros(n, STATE_DIM);
-        for j in 0..STATE_DIM {
-            let (mut xp, mut xm) = (*x, *x);
-            xp[j] += H;
-            xm[j] -= H;
-            let d = (self.patient.output(&xp, u) - self.patient.output(&xm, u)) / (2.0 * H);
-            c.set_column(j, &d);
-        }
-        c
     }
     fn equilibrium(
         &self,
@@ -792,19 +815,26 @@ impl controller::NominalModel for Memo<'_> {
         body: &Pose,
         pistons: &Pistons,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        let mut key = [0.0; 20];
-        key[..6].copy_from_slice(couch.as_slice());
-        key[6..12].copy_from_slice(body.as_slice());
-        key[12..].copy_from_slice(pistons.as_slice());
-        let same = |k: &[f64; 20]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
-        if let Some((k, eq)) = self.last.borrow().as_ref() {
-            if same(k) {
-                return Ok(eq.clone());
-            }
-        }
-        let eq = self.patient.equilibrium(couch, body, pistons)?;
-        *self.last.borrow_mut() = Some((key, eq.clone()));
-        Ok(eq)
+        self.remembered(couch, body, pistons, None)
+    }
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        self.remembered(couch, body, pistons, Some(start))
+    }
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Joints, controller::ModelError> {
+        self.patient
+            .equilibrium_point_near(couch, body, pistons, start)
     }
     fn forces(
         &self,

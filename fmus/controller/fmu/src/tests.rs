@@ -404,15 +404,15 @@ fn the_remembered_equilibrium_changes_nothing() {
     let obs = v.entry(&core.config.rois).observation();
     let (mut a, mut b) = (core.controller.clone(), core.controller.clone());
     let oa = a.step(&core.patient, &obs).unwrap();
-    // (Memo with exact_output_jacobian = false delegates C_k to the patient as well.)
-    let ob = b.step(&Memo::new(&core.patient, false), &obs).unwrap();
+    // (Memo with exact_output_jacobian = true delegates C_k to the patient as well.)
+    let ob = b.step(&Memo::new(&core.patient, true), &obs).unwrap();
     assert_eq!(oa, ob);
     assert_eq!(a, b);
 }
 
 #[test]
 fn a_nominal_model_failure_rolls_back_and_holds() {
-    // A registration far outside the model's range (the skull 60 mm off the reference): the
+    // A registration far outside the model's range (the skull 150 mm off the reference): the
     // EKF estimate lands where the patient model finds no configuration (placement, contacts
     // or equilibrium fail). Expected: status 6, the controller exactly as before the step, the
     // command held, a repeat asked for, no NaN out.
@@ -424,8 +424,8 @@ fn a_nominal_model_failure_rolls_back_and_holds() {
     let before = m.controller().unwrap().clone();
     let outputs = (v.couch_command(), v.pistons(), v.predicted_forces());
     set_inputs(&mut v, &y, &f, &Pose::zeros());
-    v.measured_skull_tx += 0.06;
-    v.measured_body_tx -= 0.06;
+    v.measured_skull_tx += 0.15;
+    v.measured_body_tx -= 0.15;
     m.do_step(0.0, 1.0, &mut v).unwrap();
     eprintln!("status {}: {}", v.status, v.status_text);
     assert_eq!(v.status, STATUS_MODEL_FAILURE, "{}", v.status_text);
@@ -453,7 +453,7 @@ fn exact_output_jacobian_has_the_pose_sum_structure() {
     let u = *core.controller.input();
     let x = core.controller.estimate().unwrap().x;
     let exact = Memo::new(p, true).output_jacobian(&x, &u);
-    let block = p.output_jacobian(&x, &u);
+    let block = controller::block_output_jacobian(p, &x);
     let y = p.output(&x, &u);
     let mut worst: f64 = 0.0;
     for i in 0..p.rois.len() {
@@ -477,8 +477,8 @@ fn exact_output_jacobian_has_the_pose_sum_structure() {
         worst = worst.max(jq.amax());
     }
     eprintln!("max |C_exact - analytic| = {worst:e}");
-    // Central differences with h = 1e-7 on O(1) functions: truncation ~h^2, round-off ~1e-9.
-    assert!(worst < 1e-6, "{worst:e}");
+    // Analytic on both sides (the pose sum's derivative at a zero base is the identity map).
+    assert!(worst < 1e-12, "{worst:e}");
 }
 
 #[test]
