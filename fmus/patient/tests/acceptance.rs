@@ -11,10 +11,14 @@ use std::sync::{Arc, OnceLock};
 
 use anatomy::actuator::COUNT;
 use anatomy::equilibrium::Problem;
+use anatomy::Pose;
 use controller::{Linearisation, NominalModel};
 use membrane::{Contact, MechanicsTables, TableSpec};
 use nalgebra::{DMatrix, Vector3};
 use patient::{MembraneModel, Membranes, Parameters, Patient, Reference};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 fn spec() -> TableSpec {
     if cfg!(debug_assertions) {
@@ -370,4 +374,127 @@ fn fixation_meets_the_requirements_of_table_3_1() {
         assert!(rot < 0.3, "{name}: {rot} deg");
         assert!(tr < 0.6, "{name}: {tr} mm");
     }
+}
+
+/// Configure the patient for `offset` and solve the equilibrium at the reference input;
+/// `Ok(min force of the back pair, min stroke)` when the head is held: the equilibrium
+/// converged (residual < 1e-9, Hessian positive definite), every contact is in front of its
+/// base plate, and the back pair still presses on the head.
+fn held(p: &Patient, r: &Reference, offset: &Pose) -> Result<(f64, f64), String> {
+    let cfg = p.configure(offset).map_err(|e| format!("configure: {e}"))?;
+    let sol = p
+        .solve(&cfg, &Pose::zeros(), &r.input, &Vector3::zeros())
+        .map_err(|e| format!("solve: {e}"))?;
+    let eq = &sol.equilibrium;
+    if eq.residual.amax() >= 1e-9 {
+        return Err(format!("residual {:e}", eq.residual.amax()));
+    }
+    let h = 0.5 * (eq.hessian + eq.hessian.transpose());
+    if h.symmetric_eigenvalues().min() <= 0.0 {
+        return Err("Hessian not positive definite".into());
+    }
+    let stroke = eq
+        .actuators
+        .iter()
+        .map(|a| a.stroke)
+        .fold(f64::INFINITY, f64::min);
+    if stroke < 0.0 {
+        return Err(format!(
+            "a contact is {:e} m behind its base plate",
+            -stroke
+        ));
+    }
+    let back = eq.actuators[6].force.min(eq.actuators[7].force);
+    Ok((back, stroke))
+}
+
+#[test]
+fn layout_holds_the_head_for_drawn_body_offsets() {
+    // Body offsets of Eq. (7-39), P^b = diag(0, 0, 1 deg^2, 5 mm^2, 5 mm^2, 0): the 14 offsets
+    // at Mahalanobis distance 3 (a draw lies beyond it with probability 2.9 %) and 100 draws
+    // (ChaCha8, seed 739) are held at the reference input (the pistons of Eq. 7-38, before any
+    // correction): placed head, ray-cast contacts and a stable equilibrium with every contact
+    // in front of its base plate and the back pair pressing. Expected: all of them (the
+    // criterion is `held` above). Not held, and not asserted: all three of (rz, tx, ty) at
+    // 3 sigma at once (distance 5.2) with rz != 0 and ty = +6.7 mm: A4 loses contact and the
+    // stationary point is a saddle (see the module note of anatomy::actuator).
+    // The doubled offset of Fig. 7-6b (scenarios/thesis.csv: SD 2 deg and 5 mm on every axis)
+    // is drawn too and its share reported; asserted >= 80 % as a regression guard (measured
+    // with this layout: 84 of 100).
+    let p = patient();
+    let r = reference(&p);
+    let sd = [
+        0.0,
+        0.0,
+        1f64.to_radians(),
+        5f64.sqrt() * 1e-3,
+        5f64.sqrt() * 1e-3,
+        0.0,
+    ];
+    let mut worst_back = f64::INFINITY;
+    let mut worst_stroke = f64::INFINITY;
+    // The offsets at Mahalanobis distance 3 along the axes and the diagonals of (rz, tx, ty):
+    // +-3 sigma on one axis, or +-sqrt(3) sigma on all three.
+    let mut points: Vec<[f64; 3]> = Vec::new();
+    for a in 0..3 {
+        for sg in [-3.0, 3.0] {
+            let mut c = [0.0; 3];
+            c[a] = sg;
+            points.push(c);
+        }
+    }
+    for k in 0..8 {
+        let r3 = 3f64.sqrt();
+        points.push(std::array::from_fn(
+            |a| if k >> a & 1 == 1 { r3 } else { -r3 },
+        ));
+    }
+    for c in &points {
+        let o = Pose::new(0.0, 0.0, c[0] * sd[2], c[1] * sd[3], c[2] * sd[4], 0.0);
+        let (back, stroke) =
+            held(&p, &r, &o).unwrap_or_else(|e| panic!("3-sigma offset {c:?} sigma: {e}"));
+        worst_back = worst_back.min(back);
+        worst_stroke = worst_stroke.min(stroke);
+    }
+    eprintln!(
+        "Eq. 7-39 at Mahalanobis distance 3: all {} held; smallest back force {worst_back:.2} N, smallest stroke {:.2} mm",
+        points.len(),
+        worst_stroke * 1e3
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(739);
+    let mut draw = |sd: &[f64; 6]| {
+        Pose::from_fn(|i, _| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            sd[i] * z
+        })
+    };
+    for _ in 0..100 {
+        let o = draw(&sd);
+        let (back, stroke) =
+            held(&p, &r, &o).unwrap_or_else(|e| panic!("offset {:?}: {e}", o.as_slice()));
+        worst_back = worst_back.min(back);
+        worst_stroke = worst_stroke.min(stroke);
+    }
+    eprintln!(
+        "Eq. 7-39: 100 of 100 draws held; smallest back force {worst_back:.2} N, smallest stroke {:.2} mm",
+        worst_stroke * 1e3
+    );
+    let double = [
+        2f64.to_radians(),
+        2f64.to_radians(),
+        2f64.to_radians(),
+        5e-3,
+        5e-3,
+        5e-3,
+    ];
+    let mut ok = 0;
+    for _ in 0..100 {
+        let o = draw(&double);
+        match held(&p, &r, &o) {
+            Ok(_) => ok += 1,
+            Err(e) => eprintln!("doubled offset {:?}: {e}", o.as_slice()),
+        }
+    }
+    eprintln!("doubled offset (Fig. 7-6b): {ok} of 100 draws held");
+    assert!(ok >= 80, "{ok}");
 }
