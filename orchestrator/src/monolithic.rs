@@ -43,7 +43,9 @@ use anatomy::lower_neck::roi_output;
 use anatomy::pose::compose;
 use anatomy::Coordinates;
 use controller::params::{deg, mm, pose_covariance};
-use controller::{Controller, Observation, Pistons, Pose, Settings, Status, STATE_DIM};
+use controller::{
+    Controller, NominalModel, Observation, Pistons, Pose, Settings, Status, STATE_DIM,
+};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::{SMatrix, Vector3, Vector6};
 use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
@@ -234,11 +236,11 @@ impl ControllerConfig {
 
 /// The nominal model with its last equilibrium remembered for one iteration (the FMU's `Memo`:
 /// [`Controller::step`] asks twice at the same arguments; the model is pure, so the answer is
-/// the one a second call would give, bit for bit), and `C_k` by central differences.
+/// the one a second call would give, bit for bit), and the patient's exact `C_k`.
 struct Memo<'a> {
     patient: &'a Patient,
     exact_jacobian: bool,
-    last: std::cell::RefCell<Option<([f64; 20], controller::Equilibrium)>>,
+    last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
@@ -248,6 +250,37 @@ impl<'a> Memo<'a> {
             exact_jacobian,
             last: std::cell::RefCell::new(None),
         }
+    }
+
+    /// The patient's equilibrium (from `start` if given), or the remembered one for the same
+    /// arguments.
+    fn remembered(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: Option<&controller::Joints>,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        let mut key = [f64::NAN; 26];
+        key[..6].copy_from_slice(couch.as_slice());
+        key[6..12].copy_from_slice(body.as_slice());
+        key[12..20].copy_from_slice(pistons.as_slice());
+        key[20] = if start.is_some() { 1.0 } else { 0.0 };
+        if let Some(q) = start {
+            key[21..].copy_from_slice(q.as_slice());
+        }
+        let same = |k: &[f64; 26]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            if same(k) {
+                return Ok(eq.clone());
+            }
+        }
+        let eq = match start {
+            Some(q) => self.patient.equilibrium_near(couch, body, pistons, q)?,
+            None => self.patient.equilibrium(couch, body, pistons)?,
+        };
+        *self.last.borrow_mut() = Some((key, eq.clone()));
+        Ok(eq)
     }
 }
 
@@ -261,26 +294,18 @@ impl controller::NominalModel for Memo<'_> {
     fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
         self.patient.kinematic_jacobians(q)
     }
-    /// `C_k = dg/dx` (Eq. 7-5) by central differences (step 1e-7) of the pose sum of Eq. (7-3).
+    /// `C_k = dg/dx` (Eq. 7-5): the patient's exact derivative of the pose sum of Eq. (7-3),
+    /// or the block form `[I I J]`.
     fn output_jacobian(
         &self,
         x: &controller::State,
         u: &controller::Input,
     ) -> nalgebra::DMatrix<f64> {
-        if !self.exact_jacobian {
-            return self.patient.output_jacobian(x, u);
+        if self.exact_jacobian {
+            self.patient.output_jacobian(x, u)
+        } else {
+            controller::block_output_jacobian(self.patient, x)
         }
-        const H: f64 = 1e-7;
-        let n = 6 * self.patient.rois.len();
-        let mut c = nalgebra::DMatrix::zeros(n, STATE_DIM);
-        for j in 0..STATE_DIM {
-            let (mut xp, mut xm) = (*x, *x);
-            xp[j] += H;
-            xm[j] -= H;
-            let d = (self.patient.output(&xp, u) - self.patient.output(&xm, u)) / (2.0 * H);
-            c.set_column(j, &d);
-        }
-        c
     }
     fn equilibrium(
         &self,
@@ -288,19 +313,26 @@ impl controller::NominalModel for Memo<'_> {
         body: &Pose,
         pistons: &Pistons,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        let mut key = [0.0; 20];
-        key[..6].copy_from_slice(couch.as_slice());
-        key[6..12].copy_from_slice(body.as_slice());
-        key[12..].copy_from_slice(pistons.as_slice());
-        let same = |k: &[f64; 20]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
-        if let Some((k, eq)) = self.last.borrow().as_ref() {
-            if same(k) {
-                return Ok(eq.clone());
-            }
-        }
-        let eq = self.patient.equilibrium(couch, body, pistons)?;
-        *self.last.borrow_mut() = Some((key, eq.clone()));
-        Ok(eq)
+        self.remembered(couch, body, pistons, None)
+    }
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        self.remembered(couch, body, pistons, Some(start))
+    }
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Joints, controller::ModelError> {
+        self.patient
+            .equilibrium_point_near(couch, body, pistons, start)
     }
     fn forces(
         &self,

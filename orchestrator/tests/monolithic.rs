@@ -1,0 +1,289 @@
+//! The co-simulated trial (`scenarios/system.ssd`, the packed FMUs, the master of
+//! `cradle::algorithm`) against the same trial with the models linked directly
+//! (`cradle::monolithic`): same scenario row, seeds and body offsets, so the records must agree
+//! to the co-simulation's own accuracy. The algebraic loop stops when the compressions change by
+//! at most 1e-12 m between tries and the Newton-type loop converges quadratically, so the
+//! anatomy's equilibrium differs from the monolithic one by about that; through the joint
+//! stiffness and lever arms (~0.2 m) that is ~1e-11 in poses. So before the first correction
+//! (iteration 0) every ROI component must agree to 1e-9 rad / m and every force to 1e-6 N
+//! (membrane stiffness ~2e4 N/m times 1e-12 m is 2e-8 N). The controller's QP then amplifies
+//! these differences to its own termination accuracy, which bounds the later iterations (see
+//! [`check`]). Controller status and registration validity must be equal throughout.
+//!
+//! FMUs: `$CRADLE_FMU_DIR` if set, else `target/fmus` (`make fmus`; `make test` packs them
+//! first). The membrane tables of the monolithic models are read from the same packed FMUs.
+
+use std::path::{Path, PathBuf};
+
+use cradle::algorithm::{
+    draw_body_offsets, iterate, run_trial, start_fraction, LoopSettings, Plan, Scratch,
+};
+use cradle::execution::{Execution, SystemModel};
+use cradle::monolithic::{self, Models};
+use cradle::observer::TrialRecord;
+use cradle::scenario::Scenario;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn fmu_dir() -> PathBuf {
+    std::env::var_os("CRADLE_FMU_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target/fmus"))
+}
+
+fn scenarios(file: &str) -> Vec<Scenario> {
+    cradle::scenario::load(root().join("scenarios").join(file)).unwrap()
+}
+
+/// The default system with every FMU taken from `dir`.
+fn system(dir: &Path) -> (SystemModel, Plan) {
+    let file = |c: &str| match c {
+        "couch" => "Couch.fmu",
+        "xray" => "XRay.fmu",
+        "anatomy" => "Anatomy.fmu",
+        "controller" => "Controller.fmu",
+        _ => "Membrane.fmu",
+    };
+    let names = ["couch", "xray", "anatomy", "controller"]
+        .map(String::from)
+        .into_iter()
+        .chain((1..=8).map(|i| format!("membrane_{i}")));
+    let sources: Vec<(String, PathBuf)> = names
+        .map(|n| {
+            let p = dir.join(file(&n));
+            assert!(
+                p.is_file(),
+                "{} is missing: run `make fmus` or set CRADLE_FMU_DIR",
+                p.display()
+            );
+            (n, p)
+        })
+        .collect();
+    let mut model = SystemModel::load(&root().join("scenarios/system.ssd"), &sources).unwrap();
+    let plan = Plan::new(&mut model, LoopSettings::default()).unwrap();
+    (model, plan)
+}
+
+type Command = ([f64; 6], [f64; 8]);
+
+/// The controller's outputs after each iteration of a co-simulated trial (the records come
+/// from `run_trial`; this replays the trial, which is deterministic, to read the commands).
+fn cosim_commands(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    trial: u32,
+    iterations: usize,
+) -> Vec<Command> {
+    let seed = s.trial_seed(u64::from(trial));
+    let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
+    let mut out = Vec::new();
+    let mut k = 0;
+    'fractions: for (f, offset) in offsets.iter().enumerate() {
+        if start_fraction(ex, plan, scratch, s, seed, f as u32, offset).is_err() {
+            break;
+        }
+        for _ in 0..s.iterations {
+            if out.len() == iterations || iterate(ex, plan, scratch, k).is_err() {
+                break 'fractions;
+            }
+            k += 1;
+            let c = ex.instance(plan.controller);
+            let axes = ["rx", "ry", "rz", "tx", "ty", "tz"];
+            let couch = axes.map(|a| c.get_real(&format!("couch_command_{a}")).unwrap());
+            let pistons: [f64; 8] =
+                std::array::from_fn(|i| c.get_real(&format!("piston_{}", i + 1)).unwrap());
+            out.push((couch, pistons));
+        }
+    }
+    out
+}
+
+/// Largest differences between two trials' records and commands.
+#[derive(Debug, Default, Clone, Copy)]
+struct Diff {
+    /// Iteration 0 of each fraction (before any correction): the loop against the monolithic
+    /// equilibrium alone.
+    first_pose: f64,
+    first_force: f64,
+    /// All iterations.
+    rotation: f64,
+    translation: f64,
+    force: f64,
+    /// Couch commands (rad, m) and pistons (stroke fractions).
+    couch: f64,
+    pistons: f64,
+}
+
+fn diff(a: &TrialRecord, b: &TrialRecord, ca: &[Command], cb: &[Command]) -> Diff {
+    let mut d = Diff::default();
+    for (ia, ib) in a.iterations.iter().zip(&b.iterations) {
+        assert_eq!((ia.fraction, ia.iteration), (ib.fraction, ib.iteration));
+        assert_eq!(
+            ia.status, ib.status,
+            "controller status, iteration {}",
+            ia.iteration
+        );
+        for (ra, rb) in ia.rois.iter().zip(&ib.rois) {
+            assert_eq!(ra.roi, rb.roi);
+            assert_eq!(
+                ra.valid, rb.valid,
+                "valid {:?}, iteration {}",
+                ra.roi, ia.iteration
+            );
+            for c in 0..6 {
+                let e = (ra.truth[c] - rb.truth[c])
+                    .abs()
+                    .max((ra.measured[c] - rb.measured[c]).abs());
+                if ia.iteration == 0 {
+                    d.first_pose = d.first_pose.max(e);
+                }
+                if c < 3 {
+                    d.rotation = d.rotation.max(e);
+                } else {
+                    d.translation = d.translation.max(e);
+                }
+            }
+        }
+        for (fa, fb) in ia.forces.iter().zip(&ib.forces) {
+            d.force = d.force.max((fa - fb).abs());
+            if ia.iteration == 0 {
+                d.first_force = d.first_force.max((fa - fb).abs());
+            }
+        }
+    }
+    for (x, y) in ca.iter().zip(cb) {
+        for i in 0..6 {
+            d.couch = d.couch.max((x.0[i] - y.0[i]).abs());
+        }
+        for i in 0..8 {
+            d.pistons = d.pistons.max((x.1[i] - y.1[i]).abs());
+        }
+    }
+    d
+}
+
+/// Runs `trials` of `s` both ways; returns the worst differences over the trials that ran in
+/// both (a trial that fails in one must fail in the other, at the same iteration).
+fn compare(dir: &Path, models: &Models, s: &Scenario, trials: &[u32]) -> (Diff, usize) {
+    let (model, mut plan) = system(dir);
+    plan.check_bindings(&model, s).unwrap();
+    let mut ex = Execution::new(&model).unwrap();
+    let mut scratch = Scratch::default();
+    let mut worst = Diff::default();
+    let mut compared = 0;
+    for &t in trials {
+        // Each trial starts with a (re-)initialisation of every instance (fmi2Reset first).
+        let co = run_trial(&mut ex, &plan, &mut scratch, s, t);
+        let (mono, mono_cmd) = monolithic::run_trial_with_commands(models, s, t);
+        eprintln!(
+            "{} trial {t}: co-sim {} iterations {:?}, monolithic {} iterations {:?}",
+            s.name,
+            co.iterations.len(),
+            co.outcome,
+            mono.iterations.len(),
+            mono.outcome
+        );
+        assert_eq!(co.seed, mono.seed);
+        assert_eq!(co.body_offsets, mono.body_offsets);
+        assert_eq!(
+            co.ok(),
+            mono.ok(),
+            "{} trial {t}: co-sim {:?}, monolithic {:?}",
+            s.name,
+            co.outcome,
+            mono.outcome
+        );
+        assert_eq!(co.iterations.len(), mono.iterations.len());
+        let co_cmd = cosim_commands(&mut ex, &plan, &mut scratch, s, t, co.iterations.len());
+        let d = diff(&co, &mono, &co_cmd, &mono_cmd);
+        eprintln!("  {d:?}");
+        worst = Diff {
+            first_pose: worst.first_pose.max(d.first_pose),
+            first_force: worst.first_force.max(d.first_force),
+            rotation: worst.rotation.max(d.rotation),
+            translation: worst.translation.max(d.translation),
+            force: worst.force.max(d.force),
+            couch: worst.couch.max(d.couch),
+            pistons: worst.pistons.max(d.pistons),
+        };
+        if co.ok() {
+            compared += 1;
+        }
+    }
+    scratch.release(&mut ex, &plan);
+    (worst, compared)
+}
+
+fn models(dir: &Path) -> Models {
+    let a = monolithic::table_bytes_in_fmu(&dir.join("Membrane.fmu")).unwrap();
+    let b = monolithic::table_bytes_in_fmu(&dir.join("Controller.fmu")).unwrap();
+    // Both FMUs ship the no-slip tables of the same grid; identical bytes are expected (a
+    // difference would be a finding about the packaging, and is allowed for by reading each).
+    eprintln!("membrane and controller tables identical: {}", a == b);
+    Models::from_fmus(&dir.join("Membrane.fmu"), &dir.join("Controller.fmu")).unwrap()
+}
+
+/// The bounds of the module note: 1e-9 rad/m and 1e-6 N before the first correction (the loop
+/// alone); after it the commands agree only to the QP's termination (Clarabel's gap 1e-10,
+/// `controller::control::TOL`, on an objective whose curvature along the null space of `M` is
+/// `lambda` = 0.1, Table 7-1: `sqrt(2e-10 / 0.1)` ~ 4e-5), and the poses to that times the
+/// pistons' leverage (`d q_eq / d u^m`, largest singular value 0.26, issue 4): ~1e-5.
+fn check(d: Diff) {
+    assert!(
+        d.first_pose <= 1e-9,
+        "iteration 0: poses differ by {:e}",
+        d.first_pose
+    );
+    assert!(
+        d.first_force <= 1e-6,
+        "iteration 0: forces differ by {:e} N",
+        d.first_force
+    );
+    assert!(d.couch <= 4e-5, "couch commands differ by {:e}", d.couch);
+    assert!(d.pistons <= 4e-5, "pistons differ by {:e}", d.pistons);
+    assert!(
+        d.rotation <= 1e-5,
+        "rotation differs by {:e} rad",
+        d.rotation
+    );
+    assert!(
+        d.translation <= 1e-5,
+        "translation differs by {:e} m",
+        d.translation
+    );
+    assert!(d.force <= 1e-3, "force differs by {:e} N", d.force);
+}
+
+#[test]
+fn smoke_trials_agree_with_the_co_simulation() {
+    let dir = fmu_dir();
+    let m = models(&dir);
+    let mut total = 0;
+    for s in scenarios("smoke.csv") {
+        let (d, n) = compare(&dir, &m, &s, &[0, 1, 2]);
+        eprintln!("{}: worst {d:?} over {n} completed trials", s.name);
+        check(d);
+        total += n;
+    }
+    assert!(
+        total > 0,
+        "no trial completed in both: nothing was compared"
+    );
+}
+
+#[test]
+fn thesis_default_row_agrees_with_the_co_simulation() {
+    let dir = fmu_dir();
+    let m = models(&dir);
+    let s = scenarios("thesis.csv")
+        .into_iter()
+        .find(|s| s.name == "two_roi_fc_ob")
+        .unwrap();
+    let (d, n) = compare(&dir, &m, &s, &[0, 1]);
+    eprintln!("{}: worst {d:?} over {n} completed trials", s.name);
+    check(d);
+}
