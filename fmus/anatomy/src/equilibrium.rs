@@ -356,6 +356,209 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         })
     }
 
+    /// The angular part of the skull Jacobian applied to the external moment, `J_omega^T M`:
+    /// the generalised force of the moment (its virtual work per `dq`).
+    fn moment_force(&self, q: &Coordinates) -> Vector5<f64> {
+        let mo = self.loads.moment;
+        if mo == Vector3::zeros() {
+            return Vector5::zeros();
+        }
+        let m = self.model;
+        let s = m.forward(q);
+        let jc = s.jacobian(Link::Skull.index(), &m.cog_reference());
+        jc.fixed_rows::<3>(0).transpose() * mo
+    }
+}
+
+/// An [`ActuatorLaw`] whose force derives from a stored energy: `U(x) = int_0^x F`, so that
+/// `dU/dx = F` (Eq. 6-31 with the physical sign, see the module doc). With it the total
+/// potential itself is available and [`Problem::minimise`] can descend on it.
+pub trait ActuatorEnergy: ActuatorLaw {
+    /// Energy stored in actuator `a` at compression `x`, J; 0 without contact (`x <= 0`).
+    fn energy(&self, a: Actuator, x: f64) -> f64;
+}
+
+impl ActuatorEnergy for crate::actuator::LinearSpring {
+    fn energy(&self, a: Actuator, x: f64) -> f64 {
+        // F = k x for x > 0: U = k x^2 / 2.
+        let x = x.max(0.0);
+        0.5 * self.rate[a.index()] * x * x
+    }
+}
+
+/// Largest step of [`Problem::minimise`] in one iteration: 5 mm on a prismatic joint, 0.05 rad
+/// on a revolute one (a trust region: the point-contact potential is only locally convex, and
+/// a longer Newton step can pass a membrane's sphere centre, Eq. 6-32).
+const MAX_STEP: [f64; 5] = [5e-3, 5e-3, 0.05, 0.05, 0.05];
+
+impl<'a, L: ActuatorEnergy> Problem<'a, L> {
+    /// The conservative part of the total potential (Eqs. 6-21, 6-29, 6-31, 6-38):
+    /// `Pi_c(q) = 1/2 q^T K q + sum_i U_i(x_i(q)) - f_g'^T p_cog(q)`, J. The external moment
+    /// is not conservative (see the module doc) and not included.
+    pub fn potential(&self, q: &Coordinates) -> f64 {
+        let m = self.model;
+        let s = m.forward(q);
+        let mut pi = 0.5 * q.dot(&(m.stiffness_matrix() * q));
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let c = compression(
+                &s,
+                &self.actuators[i],
+                self.law.free_deflection(a),
+                self.law.sphere_radius(a),
+            );
+            pi += self.law.energy(a, c.compression);
+        }
+        pi - self
+            .loads
+            .gravity
+            .dot(&s.point(Link::Skull.index(), &m.cog_reference()))
+    }
+
+    /// A minimum of the total potential from `q0` (Eq. 6-24 as a minimisation, the principle
+    /// of minimum total potential energy of Section 6-3), globally convergent where
+    /// [`Problem::solve`]'s Gauss-Newton on `grad Pi` can stall (a local minimum of
+    /// `||grad Pi||^2` that is no stationary point, or a kink of the force law) or end on a
+    /// saddle of the point-contact potential.
+    ///
+    /// Newton's method with a modified Hessian and a backtracking line search: where the
+    /// symmetric part of the Hessian is positive definite the step is Newton's (quadratic
+    /// convergence at a minimum); elsewhere its eigenvalues are replaced by their magnitudes
+    /// (floored at `1e-8` of the largest), which gives a descent direction that moves away from
+    /// saddles. Each step is limited to [`MAX_STEP`] and accepted when the merit
+    /// `Pi_c(q) - W(q)` decreases (Armijo, `1e-4`), `W` the work of the external moment along
+    /// the step (trapezoidal rule on `J_omega^T M`; zero without a moment). Near the solution,
+    /// where the merit's change is at round-off level, a step that lowers `||grad Pi||` is
+    /// accepted. A step that would put a contact behind its base plate (stroke < 0) is
+    /// shortened. Converged when every component of `grad Pi` is below `settings.tolerance` and
+    /// the Hessian has no negative curvature (below `-1e-8` of its largest eigenvalue): at a
+    /// saddle the step follows the eigenvector of the lowest eigenvalue. Then every contact must be in front of its base plate, as in [`Problem::solve`].
+    pub fn minimise(
+        &self,
+        q0: &Coordinates,
+        settings: &Settings,
+    ) -> Result<Equilibrium, EquilibriumError> {
+        self.check_inputs(q0)?;
+        let finite = |e: &Evaluation| {
+            e.gradient.iter().all(|x| x.is_finite()) && e.hessian.iter().all(|x| x.is_finite())
+        };
+        let mut q = *q0;
+        let mut e = self.evaluate(&q);
+        if !finite(&e) {
+            return Err(EquilibriumError::NotFinite {
+                what: "potential gradient at q0",
+            });
+        }
+        let mut pi = self.potential(&q);
+        let mut gm = self.moment_force(&q);
+        let mut iterations = 0;
+        loop {
+            let g = e.gradient;
+            let sym = 0.5 * (e.hessian + e.hessian.transpose());
+            let eig = sym.symmetric_eigen();
+            let largest = eig.eigenvalues.amax();
+            let (imin, lowest) = eig.eigenvalues.argmin();
+            let stationary = g.amax() < settings.tolerance;
+            if stationary && lowest >= -1e-8 * largest {
+                break;
+            }
+            if iterations >= settings.max_iterations {
+                return Err(EquilibriumError::NoConvergence {
+                    iterations,
+                    residual: g.amax(),
+                });
+            }
+            let newton = if lowest > 1e-8 * largest {
+                e.hessian.lu().solve(&(-g)).filter(|d| d.dot(&g) < 0.0)
+            } else {
+                None
+            };
+            let mut d = if stationary {
+                // A saddle: leave it along the direction of negative curvature.
+                let v = eig.eigenvectors.column(imin).into_owned();
+                if v.dot(&g) > 0.0 {
+                    -v
+                } else {
+                    v
+                }
+            } else {
+                newton.unwrap_or_else(|| {
+                    let mut d = Vector5::zeros();
+                    for j in 0..5 {
+                        let v = eig.eigenvectors.column(j);
+                        let lambda = eig.eigenvalues[j].abs().max(1e-8 * largest);
+                        d -= v * (v.dot(&g) / lambda);
+                    }
+                    d
+                })
+            };
+            let scale = (0..5)
+                .map(|i| d[i].abs() / MAX_STEP[i])
+                .fold(if stationary { 0.0 } else { 1.0 }, f64::max);
+            d /= scale;
+            let slope = g.dot(&d);
+            let mut t = 1.0;
+            let mut accepted = None;
+            for _ in 0..60 {
+                let qn = q + t * d;
+                let en = self.evaluate(&qn);
+                let pn = self.potential(&qn);
+                // The head stays in front of every base plate (stroke >= 0, Fig. 6-4) when it
+                // started there: behind a plate Eq. (6-32) no longer describes a contact.
+                let feasible = en
+                    .actuators
+                    .iter()
+                    .zip(&e.actuators)
+                    .all(|(a, b)| a.stroke >= 0.0 || b.stroke < 0.0);
+                if feasible && finite(&en) && pn.is_finite() {
+                    let gn = self.moment_force(&qn);
+                    let work = 0.5 * t * (gm + gn).dot(&d);
+                    let change = pn - pi - work;
+                    let armijo = change <= 1e-4 * t * slope && (!stationary || change < 0.0);
+                    let round_off = !stationary
+                        && change.abs() <= 1e-13 * (1.0 + pi.abs())
+                        && en.gradient.norm() < g.norm();
+                    if armijo || round_off {
+                        accepted = Some((qn, en, pn, gn));
+                        break;
+                    }
+                }
+                t *= 0.5;
+            }
+            match accepted {
+                Some((qn, en, pn, gn)) => {
+                    q = qn;
+                    e = en;
+                    pi = pn;
+                    gm = gn;
+                }
+                None => {
+                    return Err(EquilibriumError::NoConvergence {
+                        iterations,
+                        residual: e.gradient.amax(),
+                    })
+                }
+            }
+            iterations += 1;
+        }
+        for (i, st) in e.actuators.iter().enumerate() {
+            if st.stroke < 0.0 {
+                return Err(EquilibriumError::InfeasibleContact {
+                    actuator: Actuator::ALL[i].name(),
+                    depth: -st.stroke,
+                });
+            }
+        }
+        Ok(Equilibrium {
+            q,
+            residual: e.gradient,
+            hessian: e.hessian,
+            iterations,
+            actuators: e.actuators,
+        })
+    }
+}
+
+impl<'a, L: ActuatorLaw> Problem<'a, L> {
     /// `d2 Pi / dq du` (Eq. 6-25), column `i` for actuator `i`:
     /// `(dF/du + k dx/du) dx/dq + F d(dx/dq)/du`, with `dx/du = R0' + (delta' - R0') n . r_0`
     /// and `d(dx/dq)/du = -J^T (I - n n^T) dd/du / |d|`, `dd/du = -(delta' - R0') r_0`.
@@ -619,6 +822,126 @@ mod tests {
                 assert!((eq.hessian.column(i) - d).amax() < 1e-6 * (1.0 + d.amax()));
             }
         }
+    }
+
+    #[test]
+    fn potential_gradient_matches_differences_of_the_potential() {
+        // Expected: central differences (h = 1e-6) of Pi_c; grad Pi from evaluate (no moment).
+        use rand::SeedableRng;
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads {
+                gravity: Vector3::new(3.0, -5.0, -42.0),
+                moment: Vector3::zeros(),
+            },
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut worst: f64 = 0.0;
+        for _ in 0..20 {
+            let q = crate::neck::tests::random_q(&mut rng) * 0.2;
+            let g = p.evaluate(&q).gradient;
+            let h = 1e-6;
+            for i in 0..5 {
+                let mut qp = q;
+                let mut qm = q;
+                qp[i] += h;
+                qm[i] -= h;
+                let d = (p.potential(&qp) - p.potential(&qm)) / (2.0 * h);
+                worst = worst.max((g[i] - d).abs() / (1.0 + d.abs()));
+            }
+        }
+        assert!(worst < 1e-6, "{worst:e}");
+    }
+
+    #[test]
+    fn minimise_finds_the_stationary_point_of_solve_and_it_is_a_minimum() {
+        // Expected: the Levenberg-Marquardt solution of the same problem (an independent
+        // method), here a minimum (positive definite Hessian), with and without a moment.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        for mo in [Vector3::zeros(), Vector3::new(0.3, 0.2, -0.4)] {
+            let p = Problem {
+                model: &m,
+                actuators: &geom,
+                law: &law,
+                loads: Loads {
+                    moment: mo,
+                    ..Loads::supine(&m)
+                },
+            };
+            let s = Settings {
+                tolerance: 1e-12,
+                ..Settings::default()
+            };
+            let a = p.solve(&Coordinates::zeros(), &s).unwrap();
+            let b = p.minimise(&Coordinates::zeros(), &s).unwrap();
+            eprintln!(
+                "moment {:?}: minimise {} iterations, LM {}; |q - q_LM| = {:e}",
+                mo.as_slice(),
+                b.iterations,
+                a.iterations,
+                (a.q - b.q).amax()
+            );
+            assert!((a.q - b.q).amax() < 1e-10);
+            assert!(b.residual.amax() < 1e-12);
+            assert!(b.stability_margin() > 0.0);
+            // Statics (no Jacobian) agree.
+            assert!(p.load_balance(&b.q).joint_residual.amax() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn minimise_leaves_a_saddle_for_the_minimum() {
+        // Levenberg-Marquardt on grad Pi finds stationary points, saddles included: with the
+        // test law it ends on a saddle from the seventh random start of seed 5 (scaled 0.1;
+        // margin -17.3 when this test was written; the point contact's transverse -F/|d|,
+        // Eq. 6-32). Started exactly there, minimise must leave along the negative curvature
+        // and reach the minimum. Expected: the equilibrium that solve finds from q = 0 (a
+        // minimum, see the first test), an independent method and start.
+        use rand::SeedableRng;
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let s = Settings::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let q0 = (0..7)
+            .map(|_| crate::neck::tests::random_q(&mut rng) * 0.1)
+            .last()
+            .unwrap();
+        let saddle = p.solve(&q0, &s).unwrap();
+        assert!(
+            saddle.stability_margin() < 0.0,
+            "no saddle from this start any more ({}); pick another",
+            saddle.stability_margin()
+        );
+        let minimum = p.solve(&Coordinates::zeros(), &s).unwrap();
+        assert!(minimum.stability_margin() > 0.0);
+        let b = p.minimise(&saddle.q, &s).unwrap();
+        eprintln!(
+            "saddle margin {}, minimise: margin {}, {} iterations, potential {} -> {}; |q - q_min| {:e}",
+            saddle.stability_margin(),
+            b.stability_margin(),
+            b.iterations,
+            p.potential(&saddle.q),
+            p.potential(&b.q),
+            (b.q - minimum.q).amax()
+        );
+        assert!(b.stability_margin() > 0.0);
+        assert!(b.residual.amax() < 1e-9);
+        assert!(p.potential(&b.q) < p.potential(&saddle.q));
+        assert!((b.q - minimum.q).amax() < 1e-9);
     }
 
     #[test]

@@ -1,9 +1,11 @@
-//! Reproduces an open problem seen in the system smoke scenario (`smoke_fc_ob`, trial 0,
-//! step 0): with the membrane inputs the master fed in (recorded from the FMPy master) and
-//! body offset rz = -2.2 deg, tx = -2.2 mm, ty = +4.4 mm, the Anatomy FMU's equilibrium solve
-//! does not converge (Levenberg-Marquardt stalls at a residual of 0.61). The monolithic model
-//! at the reference input converges from the placed head (stable, margin 49) and from q = 0
-//! to a saddle (margin -6.4): the point-contact potential has several stationary points.
+//! A step recorded in the system smoke scenario (`smoke_fc_ob`, trial 0, step 0): with the
+//! membrane inputs the master fed in (recorded from the FMPy master) and body offset
+//! rz = -2.2 deg, tx = -2.2 mm, ty = +4.4 mm. With the tangent-line springs and the
+//! Gauss-Newton solve the Anatomy FMU discarded it (Levenberg-Marquardt stalled at a residual
+//! of 0.61); with the power-law springs and the minimisation it finds the equilibrium (also a
+//! test, `recorded_discard_of_the_smoke_scenario_now_finds_the_equilibrium`). The monolithic
+//! model at the reference input converges from the placed head (stable, margin 49) and from
+//! q = 0 to a saddle (margin -6.4): the point-contact potential has several stationary points.
 //! `cargo run --release -p anatomy-fmu --example smoke_discard`.
 
 #![allow(clippy::field_reassign_with_default)] // recorded values, set one by one

@@ -1,29 +1,38 @@
 //! FMU face of the head-neck anatomy (thesis Ch. 6): `Anatomy.fmu`.
 //!
 //! The anatomy-membrane algebraic loop is solved ACROSS the FMU boundary. Each membrane FMU
-//! reports its force, stiffness, free deflection and sphere radius at a compression; this FMU
-//! takes each actuator as the spring linearised there,
-//! `F_i(x) = force_i + stiffness_i (x - evaluated_compression_i)` (0 for `x <= 0`), with the
-//! point-contact compression of Eq. (6-32) from `delta_i` and `R0_i`, solves the static
-//! equilibrium (Eq. 6-24, gravity rotated by couch and body, Eq. 6-26) in `fmi2DoStep`, and
-//! outputs the new compressions. The master iterates membranes(x) -> anatomy doStep -> x',
-//! restoring the anatomy's FMU state saved before the loop while `|x' - x| > tol`. At the fixed
-//! point the linearisation is exact, so the result is the monolithic equilibrium (tested in
-//! `src/tests.rs` against the `patient` crate). The loop is Newton's method on the coupled
-//! system: each pass uses the exact tangent of the membranes at the current compressions.
+//! reports its force `F_e`, stiffness `k_e`, free deflection and sphere radius at a
+//! compression `x_e`; inside one try this FMU takes each actuator as the spring
+//! `F_i(x) = F_e (x / x_e)^n`, `n = max(k_e x_e / F_e, 1)` ([`PowerSpring`]: the same force and
+//! slope at `x_e` as the membrane), with the point-contact compression of Eq. (6-32) from
+//! `delta_i` and `R0_i`, finds the minimum of the total potential (Eq. 6-24, gravity rotated by
+//! couch and body, Eq. 6-26; [`Problem::minimise`]) in `fmi2DoStep`, and outputs the new
+//! compressions. The master iterates membranes(x) -> anatomy doStep -> x', restoring the
+//! anatomy's FMU state saved before the loop while `|x' - x| > tol`: each try starts from the
+//! saved equilibrium, so its outputs depend only on its inputs and the saved state. At the
+//! fixed point every membrane is evaluated at its own compression and the spring model passes
+//! through `(x_e, F_e)`, so the result is the equilibrium with the true membrane laws (tested in
+//! `src/tests.rs` against the monolithic `patient` crate); since the model also has the
+//! membrane's slope there, the loop converges like Newton's method near it.
+//!
+//! Why not the tangent line `F_e + k_e (x - x_e)` (the first design): the Table 5-7 membranes
+//! stiffen steeply (`k x / F` = 3 to 6.5 at the working point), so the line loses all its force
+//! 1-2 mm below `x_e` and has a kink there; a try after the pistons moved then often held no
+//! equilibrium, or one that the Gauss-Newton solve on `grad Pi` could not reach (it stalled
+//! on a local minimum of `||grad Pi||^2`, e.g. at 0.61 N m in `examples/smoke_discard.rs`).
+//! The power law through the same point keeps a pushing, smooth, convex spring for every
+//! `x > 0`. A membrane evaluated out of contact reports `F = k = 0`; its spring is then the
+//! one kept from the last step in which it was in contact ([`Core::prior`]), or the stand-in
+//! [`PowerSpring::stand_in`], so that it can push again in the next try.
+//!
+//! The minimisation (Newton with a modified Hessian, line search, trust region) ends at a
+//! minimum, not at a saddle of the point-contact potential; a try whose springs cannot hold
+//! the head in front of every base plate is discarded (`fmi2Discard`, nothing changed).
 //!
 //! At `exit_initialization` the head is placed by inverse kinematics for the body offset and
 //! the contacts are found by ray casting (Section 7-5-1 step 2), with the device of the
 //! `patient` crate ([`patient::model::fitted_layout`]: base plates 10 mm behind the head
 //! surface of the median patient).
-//!
-//! If the linearised springs hold no equilibrium (membranes evaluated far from it, e.g. the
-//! first pass of a loop after a large head placement), the step is discarded: a partial
-//! (descent) step instead would not work with the master's restore-and-repeat loop, whose
-//! every pass starts from the same saved state, so a fixed point of the loop would then not
-//! need to be an equilibrium. A master that under-relaxes the compressions it feeds back
-//! (`x <- x + a (x' - x)`) keeps each pass near the solution; see
-//! `examples/smoke_discard.rs` for a recorded case.
 //!
 //! Bad inputs are refused with a message naming the variable: a negative force or stiffness,
 //! a non-positive free deflection or sphere radius (`fmi2Discard`, nothing changed); bad
@@ -32,8 +41,9 @@
 
 use anatomy::actuator::{
     compression, Actuator as Slot, ActuatorGeometry, ActuatorLaw, InputSensitivity, COUNT,
+    MIN_STIFFNESS, SIDE_PRELOAD,
 };
-use anatomy::equilibrium::{Loads, Problem, Settings};
+use anatomy::equilibrium::{ActuatorEnergy, Loads, Problem, Settings};
 use anatomy::lower_neck::{roi_output, LowerNeck};
 use anatomy::pose::compose;
 use anatomy::{Coordinates, Pose, Roi};
@@ -269,9 +279,10 @@ fmu_runtime::variables! {
     }
 }
 
-/// One actuator linearised at the compression the membrane was evaluated at.
+/// One membrane as its FMU reported it: force and stiffness at the compression it was
+/// evaluated at, and its free inflation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Linearised {
+pub struct Tangent {
     pub force: f64,
     pub stiffness: f64,
     pub free_deflection: f64,
@@ -279,32 +290,119 @@ pub struct Linearised {
     pub evaluated_compression: f64,
 }
 
-/// The eight linearised membranes as an [`ActuatorLaw`].
+/// The spring of one actuator inside a try: a power law through the evaluated point,
+/// `F(x) = F_e (x / x_e)^n` for `x > 0` (0 otherwise), `n = max(k_e x_e / F_e, 1)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct LinearisedLaw(pub [Linearised; COUNT]);
+pub struct PowerSpring {
+    /// Force at `reference`, N.
+    pub force: f64,
+    /// Compression `x_e` of the reference point, m.
+    pub reference: f64,
+    /// Exponent `n >= 1`.
+    pub exponent: f64,
+}
 
-impl ActuatorLaw for LinearisedLaw {
-    fn force(&self, a: Slot, x: f64) -> f64 {
-        let l = &self.0[a.index()];
+impl PowerSpring {
+    /// The power law with force `F_e` and slope `k_e` at `x_e` (`k_e x_e / F_e < 1` gives the
+    /// straight line through the origin and the point); `None` without a contact force.
+    pub fn through(t: &Tangent) -> Option<Self> {
+        let (f, k, x) = (t.force, t.stiffness, t.evaluated_compression);
+        (x > 0.0 && f > 0.0).then(|| PowerSpring {
+            force: f,
+            reference: x,
+            exponent: (k * x / f).max(1.0),
+        })
+    }
+
+    fn force(&self, x: f64) -> f64 {
         if x <= 0.0 {
             0.0
         } else {
-            (l.force + l.stiffness * (x - l.evaluated_compression)).max(0.0)
+            self.force * (x / self.reference).powf(self.exponent)
+        }
+    }
+
+    fn stiffness(&self, x: f64) -> f64 {
+        if x <= 0.0 {
+            0.0
+        } else {
+            self.exponent * self.force(x) / x
+        }
+    }
+
+    fn energy(&self, x: f64) -> f64 {
+        if x <= 0.0 {
+            0.0
+        } else {
+            self.force(x) * x / (self.exponent + 1.0)
+        }
+    }
+}
+
+/// The eight membranes inside one try of the master's loop, as an [`ActuatorLaw`]: each a
+/// [`PowerSpring`] through the force and stiffness its FMU reported. Where the membrane reported
+/// no contact force (evaluated at `x_e = 0`, where a membrane has `F = k = 0`), the spring the
+/// anatomy kept from the last step in which that membrane was in contact (`prior`) stands in,
+/// so that an actuator which lost contact in one try still pushes in the next; without one, the
+/// straight line `k_e x`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TangentLaw {
+    pub tangent: [Tangent; COUNT],
+    pub spring: [Option<PowerSpring>; COUNT],
+}
+
+impl PowerSpring {
+    /// The stand-in before a membrane has reported a contact force: the Section 5-4-2 design
+    /// point, 15 N preload at the minimum stiffness 7.75 kN/m, with exponent 4 (the Table 5-7
+    /// membranes near their working point have `k x / F` = 3 to 6.5: no-slip tables, u = 0.4
+    /// to 0.9, x = 5 to 9 mm). It only shapes the iteration: a loop's fixed point has every
+    /// membrane evaluated at its own compression.
+    pub fn stand_in() -> Self {
+        let exponent = 4.0;
+        PowerSpring {
+            force: SIDE_PRELOAD,
+            reference: exponent * SIDE_PRELOAD / MIN_STIFFNESS,
+            exponent,
+        }
+    }
+}
+
+impl TangentLaw {
+    /// The law for the membrane inputs `tangent`, with the springs `prior` where a membrane
+    /// reports no contact force (and [`PowerSpring::stand_in`] where there is no prior).
+    pub fn new(tangent: [Tangent; COUNT], prior: &[Option<PowerSpring>; COUNT]) -> Self {
+        let spring = std::array::from_fn(|i| {
+            Some(
+                PowerSpring::through(&tangent[i])
+                    .or(prior[i])
+                    .unwrap_or_else(PowerSpring::stand_in),
+            )
+        });
+        TangentLaw { tangent, spring }
+    }
+}
+
+impl ActuatorLaw for TangentLaw {
+    fn force(&self, a: Slot, x: f64) -> f64 {
+        let i = a.index();
+        match &self.spring[i] {
+            Some(s) => s.force(x),
+            None => self.tangent[i].stiffness * x.max(0.0),
         }
     }
     fn stiffness(&self, a: Slot, x: f64) -> f64 {
-        let l = &self.0[a.index()];
-        if x <= 0.0 || l.force + l.stiffness * (x - l.evaluated_compression) <= 0.0 {
-            0.0
-        } else {
-            l.stiffness
+        let i = a.index();
+        match &self.spring[i] {
+            Some(s) => s.stiffness(x),
+            None if x > 0.0 => self.tangent[i].stiffness,
+            None => 0.0,
         }
     }
     fn free_deflection(&self, a: Slot) -> f64 {
-        self.0[a.index()].free_deflection
+        self.tangent[a.index()].free_deflection
     }
     fn sphere_radius(&self, a: Slot) -> f64 {
-        self.0[a.index()].sphere_radius
+        self.tangent[a.index()].sphere_radius
     }
     fn input_sensitivity(&self, _a: Slot, _x: f64) -> InputSensitivity {
         // The FMU has no piston inputs: the membranes own them.
@@ -312,28 +410,41 @@ impl ActuatorLaw for LinearisedLaw {
     }
 }
 
+impl ActuatorEnergy for TangentLaw {
+    fn energy(&self, a: Slot, x: f64) -> f64 {
+        let i = a.index();
+        match &self.spring[i] {
+            Some(s) => s.energy(x),
+            None => 0.5 * self.tangent[i].stiffness * x.max(0.0).powi(2),
+        }
+    }
+}
+
 /// What the anatomy keeps between steps (serialised as the FMU state).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Core {
-    parameters: Parameters,
-    body_offset: Pose,
-    geometry: [ActuatorGeometry; COUNT],
+    pub parameters: Parameters,
+    pub body_offset: Pose,
+    pub geometry: [ActuatorGeometry; COUNT],
     /// The last equilibrium (start of the next solve).
-    q: Coordinates,
+    pub q: Coordinates,
     /// The placed head (Eq. 6-20): the second start when a solve from `q` fails.
-    placed: Coordinates,
+    pub placed: Coordinates,
     /// The last compressions output.
-    compression: [f64; COUNT],
+    pub compression: [f64; COUNT],
+    /// Per membrane, the spring of the last step (or of initialization) in which it reported a
+    /// contact force ([`TangentLaw`]).
+    pub prior: [Option<PowerSpring>; COUNT],
 }
 
 /// The anatomy model behind `Anatomy.fmu`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AnatomyFmu {
-    core: Option<Core>,
+    pub core: Option<Core>,
 }
 
 impl AnatomyVars {
-    fn couch(&self) -> Pose {
+    pub fn couch(&self) -> Pose {
         Pose::new(
             self.couch_rx,
             self.couch_ry,
@@ -431,11 +542,11 @@ impl AnatomyVars {
         ]
     }
 
-    /// The linearised law, or a Discard naming the first bad input. `own` are this FMU's
-    /// last compressions (used where evaluated_compression_i < 0).
-    fn law(&self, own: &[f64; COUNT]) -> Result<LinearisedLaw, ModelError> {
+    /// The membranes as reported, or a Discard naming the first bad input. `own` are this
+    /// FMU's last compressions (used where evaluated_compression_i < 0).
+    pub fn tangents(&self, own: &[f64; COUNT]) -> Result<[Tangent; COUNT], ModelError> {
         let inp = self.membrane_inputs();
-        let mut out = [Linearised {
+        let mut out = [Tangent {
             force: 0.0,
             stiffness: 0.0,
             free_deflection: 0.0,
@@ -466,7 +577,7 @@ impl AnatomyVars {
             if r <= 0.0 {
                 return bad("sphere_radius", r, "must be positive");
             }
-            out[i] = Linearised {
+            out[i] = Tangent {
                 force: f,
                 stiffness: k,
                 free_deflection: d,
@@ -474,10 +585,10 @@ impl AnatomyVars {
                 evaluated_compression: if x < 0.0 { own[i] } else { x },
             };
         }
-        Ok(LinearisedLaw(out))
+        Ok(out)
     }
 
-    fn moment(&self) -> Vector3<f64> {
+    pub fn moment(&self) -> Vector3<f64> {
         Vector3::new(self.moment_x, self.moment_y, self.moment_z)
     }
 
@@ -565,7 +676,7 @@ fn param_error(variable: &str, e: impl std::fmt::Display) -> ModelError {
 
 impl Core {
     /// Compressions and gaps at `q` for `law` (Eq. 6-32).
-    fn actuators(&self, q: &Coordinates, law: &LinearisedLaw) -> ([f64; COUNT], [f64; COUNT]) {
+    fn actuators(&self, q: &Coordinates, law: &TangentLaw) -> ([f64; COUNT], [f64; COUNT]) {
         let m = self.parameters.head_neck();
         let s = m.forward(q);
         let mut x = [0.0; COUNT];
@@ -622,10 +733,11 @@ impl fmu_runtime::Model for AnatomyFmu {
         model_name: "Anatomy",
         model_identifier: "Anatomy",
         description: "Head-neck anatomy (thesis Ch. 6): static equilibrium of the five-joint neck \
-                      under gravity and eight membrane actuators, each taken as the spring \
-                      linearised at the compression its membrane was evaluated at; ROI poses and \
-                      new compressions. Head placed by inverse kinematics and contacts by ray \
-                      casting for the body offset at initialization.",
+                      under gravity and eight membrane actuators, each taken as the power-law \
+                      spring with the force and stiffness its membrane reported at the \
+                      compression it was evaluated at; ROI poses and new compressions. Head \
+                      placed by inverse kinematics and contacts by ray casting for the body \
+                      offset at initialization.",
         default_step: 1.0,
         default_stop: 3.0,
     };
@@ -662,18 +774,23 @@ impl fmu_runtime::Model for AnatomyFmu {
                 format!("no feasible placement/contact for this body offset: {e}"),
             )
         })?;
-        let core = Core {
+        let mut core = Core {
             parameters,
             body_offset,
             geometry: cfg.geometry,
             q: cfg.placed,
             placed: cfg.placed,
             compression: [0.0; COUNT],
+            prior: [None; COUNT],
         };
         // Initial outputs: the placed head; compressions from the membrane inputs if they are
         // usable (else 0).
-        let (x, gap) = match vars.law(&core.compression) {
-            Ok(law) => core.actuators(&core.q, &law),
+        let (x, gap) = match vars.tangents(&core.compression) {
+            Ok(t) => {
+                let law = TangentLaw::new(t, &core.prior);
+                core.prior = law.spring;
+                core.actuators(&core.q, &law)
+            }
             Err(_) => ([0.0; COUNT], [0.0; COUNT]),
         };
         let q = core.q;
@@ -690,7 +807,7 @@ impl fmu_runtime::Model for AnatomyFmu {
             .core
             .as_ref()
             .ok_or_else(|| ModelError::Error("anatomy: do_step before initialization".into()))?;
-        let law = vars.law(&core.compression)?;
+        let law = TangentLaw::new(vars.tangents(&core.compression)?, &core.prior);
         let m = core.parameters.head_neck();
         let total = compose(&vars.couch(), &core.body_offset);
         let r = anatomy::pose::rotation_from_angles(&Vector3::new(total[0], total[1], total[2]));
@@ -704,15 +821,19 @@ impl fmu_runtime::Model for AnatomyFmu {
             law: &law,
             loads,
         };
-        let settings = Settings::default();
+        let settings = Settings {
+            max_iterations: 200,
+            ..Settings::default()
+        };
         let eq = problem
-            .solve(&core.q, &settings)
-            .or_else(|_| problem.solve(&core.placed, &settings))
+            .minimise(&core.q, &settings)
+            .or_else(|_| problem.minimise(&core.placed, &settings))
             .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
         let (x, gap) = core.actuators(&eq.q, &law);
         let mut next = core.clone();
         next.q = eq.q;
         next.compression = x;
+        next.prior = law.spring;
         // Compute every output before changing anything (a Discard leaves the variables).
         let mut out = vars.clone();
         next.write(&mut out, &eq.q, &x, &gap, eq.residual.amax())?;

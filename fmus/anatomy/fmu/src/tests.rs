@@ -255,3 +255,152 @@ fn bad_inputs_are_refused_naming_the_variable() {
         "{e:?}"
     );
 }
+
+#[test]
+fn power_spring_matches_the_reported_tangent_and_derives_from_its_energy() {
+    // Expected: F(x_e) = F_e and dF/dx(x_e) = k_e (the tangent the membrane reported; it makes
+    // the loop's fixed point the equilibrium with the true law, and Newton-like near it);
+    // k = dF/dx and F = dU/dx by central differences (h = 1e-9 m).
+    let cases = [
+        // (F_e, k_e, x_e): Table 5-7 membranes near their working point (n = 4.2, 5.4) and a
+        // softening tangent (k x / F < 1: the straight line through the origin).
+        (18.1, 10.7e3, 7.16e-3),
+        (116.1, 66.8e3, 9.39e-3),
+        (10.0, 500.0, 5e-3),
+    ];
+    for (f, k, x) in cases {
+        let t = Tangent {
+            force: f,
+            stiffness: k,
+            free_deflection: 0.017,
+            sphere_radius: 0.054,
+            evaluated_compression: x,
+        };
+        let s = PowerSpring::through(&t).unwrap();
+        assert!((s.force(x) - f).abs() < 1e-12 * f);
+        if k * x >= f {
+            assert!((s.stiffness(x) - k).abs() < 1e-9 * k);
+        } else {
+            assert!((s.stiffness(x) - f / x).abs() < 1e-9 * k);
+        }
+        let h = 1e-9;
+        for xi in [0.3 * x, x, 2.0 * x] {
+            let dk = (s.force(xi + h) - s.force(xi - h)) / (2.0 * h);
+            let du = (s.energy(xi + h) - s.energy(xi - h)) / (2.0 * h);
+            assert!(
+                (dk - s.stiffness(xi)).abs() < 1e-5 * s.stiffness(xi),
+                "{dk}"
+            );
+            assert!((du - s.force(xi)).abs() < 1e-5 * s.force(xi), "{du}");
+        }
+        assert_eq!(s.force(0.0), 0.0);
+        assert_eq!(s.energy(-1e-3), 0.0);
+    }
+    // No contact force reported (x_e = 0, where a membrane has F = k = 0): no spring of its
+    // own; the law falls back on the prior, then on the stand-in.
+    let none = Tangent {
+        force: 0.0,
+        stiffness: 0.0,
+        free_deflection: 0.017,
+        sphere_radius: 0.054,
+        evaluated_compression: 0.0,
+    };
+    assert!(PowerSpring::through(&none).is_none());
+    let law = TangentLaw::new([none; COUNT], &[None; COUNT]);
+    assert_eq!(law.spring[0], Some(PowerSpring::stand_in()));
+    // The stand-in is the Section 5-4-2 design point: 15 N at 7.75 kN/m.
+    let s = PowerSpring::stand_in();
+    assert!((s.force(s.reference) - 15.0).abs() < 1e-12);
+    assert!((s.stiffness(s.reference) - 7.75e3).abs() < 1e-9);
+}
+
+#[test]
+fn recorded_discard_of_the_smoke_scenario_now_finds_the_equilibrium() {
+    // The step of `examples/smoke_discard.rs` (recorded from the FMPy master: smoke_fc_ob,
+    // trial 0, step 0), which the Gauss-Newton solve refused (it stalled at a residual of
+    // 0.61 N m). Expected: a stationary point of the anatomy's own spring model (residual
+    // below 1e-9) that is a minimum (positive definite Hessian), checked by statics without
+    // the Jacobians (Problem::load_balance) at the output q.
+    let mut v = AnatomyVars {
+        body_offset_rz: -0.038122644171235835,
+        body_offset_tx: -0.0021622111990394865,
+        body_offset_ty: 0.004357380695415341,
+        rois: 9,
+        ..Default::default()
+    };
+    let mut f = AnatomyFmu::new(&v, None).unwrap();
+    f.exit_initialization(&mut v).unwrap();
+    let x = [
+        0.00716372807894456,
+        0.007209811763680109,
+        0.0072532749356852624,
+        0.007568621030779148,
+        0.007195761098856501,
+        0.007480837032994889,
+        0.00938540108844893,
+        0.006909154259091013,
+    ];
+    let force = [
+        18.12226505107054,
+        18.61997938006948,
+        19.10036217862202,
+        22.917912422691746,
+        18.466968280149082,
+        21.795014643128773,
+        116.08752685149365,
+        19.00802192809621,
+    ];
+    let stiffness = [
+        10671.610840746971,
+        10929.512761835054,
+        11176.297993865492,
+        13064.027010903572,
+        10850.45761541638,
+        12521.369335691064,
+        66821.69070331768,
+        17060.481872894256,
+    ];
+    let side = (0.016845805135439148, 0.054264878881181706);
+    let free = [
+        side,
+        side,
+        side,
+        side,
+        side,
+        side,
+        (0.017159113292622895, 0.10795998329884367),
+        (0.016977023415075496, 0.10893485959239262),
+    ];
+    for i in 0..COUNT {
+        set_membrane(
+            &mut v,
+            i,
+            [force[i], stiffness[i], free[i].0, free[i].1, x[i]],
+        );
+    }
+    let prior = f.core.as_ref().unwrap().prior;
+    f.do_step(0.0, 1.0, &mut v).unwrap();
+    let q = Coordinates::new(v.q_1, v.q_2, v.q_3, v.q_4, v.q_5);
+    eprintln!(
+        "q {:?}, residual {:e}",
+        q.as_slice(),
+        v.equilibrium_residual
+    );
+    assert!(v.equilibrium_residual < 1e-9);
+    // The same problem rebuilt here: the law from the inputs, gravity for a level couch.
+    let core = f.core.as_ref().unwrap();
+    let law = TangentLaw::new(v.tangents(&x).unwrap(), &prior);
+    let m = core.parameters.head_neck();
+    let r = anatomy::pose::rotation_from_angles(&Vector3::new(0.0, 0.0, v.body_offset_rz));
+    let p = Problem {
+        model: &m,
+        actuators: &core.geometry,
+        law: &law,
+        loads: Loads::rotated(&m, &r.inverse()),
+    };
+    let e = p.evaluate(&q);
+    assert!(e.gradient.amax() < 1e-9);
+    let ev = e.hessian.symmetric_eigenvalues();
+    assert!(ev.min() > 0.0, "{ev:?}");
+    assert!(p.load_balance(&q).joint_residual.amax() < 1e-9);
+}
