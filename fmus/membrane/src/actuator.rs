@@ -312,13 +312,15 @@ impl Actuator {
     }
 
     /// Step 2-4 of the module's data flow at a solved free inflation: `rest` is the volume
-    /// outside the membrane at the input, `eta` the free deflection there.
+    /// outside the membrane at the input, `eta` the free deflection there; `start` a first
+    /// guess of the contact radius a/R for the physical models (the cut sphere without one).
     fn evaluate(
         &self,
         rest: f64,
         eta: f64,
         x: f64,
         gas: f64,
+        start: Option<f64>,
     ) -> Result<ActuatorState, MembraneError> {
         let prm = &self.params;
         let (rr, s) = (prm.radius, prm.pressure_scale());
@@ -406,8 +408,9 @@ impl Actuator {
                         max: d_hi,
                     });
                 }
+                let row = tab.at_depth(depth);
                 let g = |a: f64| {
-                    let c = tab.eval(depth, a);
+                    let c = row.eval(a);
                     let vt = rest + c.v * r3;
                     let bs = boyle_slope(gas, vt);
                     (
@@ -417,9 +420,13 @@ impl Actuator {
                         bs,
                     )
                 };
-                // Start from the cut sphere of the geometric model (Eq. 5-16), usually within a
-                // few percent of the root.
-                let start = geometric::contact_radius(eta, xh);
+                // Start from the caller's guess if it lies inside the table, else from the cut
+                // sphere of the geometric model (Eq. 5-16), which is smaller than the root (by
+                // up to ~20 % at half the stroke; Newton then needs 5-10 steps).
+                let start = match start {
+                    Some(a) if a > 0.0 && a < a_hi => a,
+                    _ => geometric::contact_radius(eta, xh),
+                };
                 let a = newton_from(
                     |a| {
                         let r = g(a);
@@ -442,7 +449,7 @@ impl Actuator {
                 let da = g_d / g_a; // da/dx_hat
                 let dp = s * (-c.p_d + c.p_a * da); // dP/dx_hat
                 let area_slope = 2.0 * PI * a_eval * rr * rr * da; // dA/dx_hat
-                let c = if a_eval == a { c } else { tab.eval(depth, a) };
+                let c = if a_eval == a { c } else { row.eval(a) };
                 let (p, vm) = (c.p * s, c.v * r3);
                 let area = PI * (a * rr).powi(2);
                 st.contact_radius = a * rr;
@@ -615,8 +622,8 @@ impl<'a> InflatedMembrane<'a> {
         self.actuator.free_curve(self.eta).0 * self.actuator.params.pressure_scale()
     }
 
-    /// State at compression x \[m\] (0 <= x <= delta(u)).
-    pub fn state(&self, x: f64) -> Result<ActuatorState, MembraneError> {
+    /// 0 <= x <= delta(u).
+    fn check_compression(&self, x: f64) -> Result<(), MembraneError> {
         non_negative("x (compression)", x)?;
         if x > self.free_deflection() {
             return Err(MembraneError::InvalidParameter {
@@ -625,7 +632,33 @@ impl<'a> InflatedMembrane<'a> {
                 reason: "exceeds the free deflection delta(u): the plate would be behind the clamp plane",
             });
         }
-        self.actuator.evaluate(self.rest, self.eta, x, self.gas)
+        Ok(())
+    }
+
+    /// State at compression x \[m\] (0 <= x <= delta(u)).
+    pub fn state(&self, x: f64) -> Result<ActuatorState, MembraneError> {
+        self.check_compression(x)?;
+        self.actuator
+            .evaluate(self.rest, self.eta, x, self.gas, None)
+    }
+
+    /// [`InflatedMembrane::state`] with the contact solve started from `near`, an earlier state
+    /// of this membrane (same actuator and input), extrapolated to x with its own dA/dx
+    /// (`stiffness_area = P dA/dx`). Meant for a sequence of nearby compressions, as in the
+    /// iterations of an equilibrium: the contact Newton then needs one or two steps instead of
+    /// five to ten. The start changes only the path, not the root: the state agrees with
+    /// [`InflatedMembrane::state`] to the round-off of the solve (about 1e-15 relative).
+    /// A `near` without contact (or from elsewhere) falls back to the usual start.
+    pub fn state_near(&self, x: f64, near: &ActuatorState) -> Result<ActuatorState, MembraneError> {
+        self.check_compression(x)?;
+        let rr = self.actuator.params.radius;
+        let (a0, p0) = (near.contact_radius, near.pressure);
+        // dA/dx = 2 pi a da/dx, so da/dx = (P dA/dx) / (2 pi a P).
+        let slope = near.stiffness_area / (2.0 * PI * a0 * p0);
+        let guess = (a0 + slope * (x - near.compression)) / rr;
+        let start = (a0 > 0.0 && guess.is_finite()).then_some(guess);
+        self.actuator
+            .evaluate(self.rest, self.eta, x, self.gas, start)
     }
 
     /// State with the contact surface at distance `gap` \[m\] from the clamp plane (no contact
@@ -633,7 +666,8 @@ impl<'a> InflatedMembrane<'a> {
     pub fn state_at_gap(&self, gap: f64) -> Result<ActuatorState, MembraneError> {
         non_negative("gap", gap)?;
         let x = (self.free_deflection() - gap).max(0.0);
-        self.actuator.evaluate(self.rest, self.eta, x, self.gas)
+        self.actuator
+            .evaluate(self.rest, self.eta, x, self.gas, None)
     }
 }
 

@@ -60,7 +60,9 @@ fn hermite(f0: f64, f1: f64, d0: f64, d1: f64, t: f64) -> (f64, f64) {
 #[inline]
 fn locate(x: f64, x0: f64, h: f64, n: usize) -> (usize, f64) {
     let s = (x - x0) / h;
-    let i = (s.floor().max(0.0) as usize).min(n - 2);
+    // Truncation of a non-negative number is its floor (and NaN.max(0) is 0, as
+    // NaN.floor().max(0) was): no libm call on the hot path.
+    let i = (s.max(0.0) as usize).min(n - 2);
     (i, s - i as f64)
 }
 
@@ -123,6 +125,9 @@ pub struct Bicubic {
     fx: Vec<f64>,
     fy: Vec<f64>,
     fxy: Vec<f64>,
+    /// Per node `[f, fx hx, fy hy, fxy hx hy]` (the Hermite data of a unit cell) in one place:
+    /// what [`Bicubic::eval_pair`] reads, four loads from one cache line per corner.
+    nodes: Vec<[f64; 4]>,
 }
 
 impl Bicubic {
@@ -148,6 +153,9 @@ impl Bicubic {
                 fxy[i * ny + j] = d;
             }
         }
+        let nodes = (0..nx * ny)
+            .map(|k| [f[k], fx[k] * hx, fy[k] * hy, fxy[k] * hx * hy])
+            .collect();
         Self {
             x0,
             hx,
@@ -159,6 +167,7 @@ impl Bicubic {
             fx,
             fy,
             fxy,
+            nodes,
         }
     }
 
@@ -244,26 +253,53 @@ impl Bicubic {
     /// Evaluate two interpolants that share one grid at `(x, y)`, computing the cell and the
     /// basis once (the run-time hot path evaluates ln p and v together).
     pub fn eval_pair(first: &Bicubic, second: &Bicubic, x: f64, y: f64) -> [(f64, f64, f64); 2] {
+        PairRow::new(first, second, x).eval(y)
+    }
+}
+
+/// Two interpolants that share one grid, at a fixed `x`: the x-cell and its Hermite basis are
+/// computed once for many `y` (a Newton solve in y at fixed x). [`PairRow::eval`] is exactly
+/// [`Bicubic::eval_pair`] at that x.
+#[derive(Debug, Clone, Copy)]
+pub struct PairRow<'a> {
+    first: &'a Bicubic,
+    second: &'a Bicubic,
+    i: usize,
+    bt: [f64; 4],
+    dbt: [f64; 4],
+}
+
+impl<'a> PairRow<'a> {
+    /// The row of `first` and `second` (same grid) at `x`.
+    pub fn new(first: &'a Bicubic, second: &'a Bicubic, x: f64) -> Self {
         debug_assert!(first.nx == second.nx && first.ny == second.ny);
         let (i, t) = locate(x, first.x0, first.hx, first.nx);
+        let (bt, dbt) = basis(t);
+        Self {
+            first,
+            second,
+            i,
+            bt,
+            dbt,
+        }
+    }
+
+    /// Values and partial derivatives `(f, df/dx, df/dy)` of both interpolants at `y`.
+    pub fn eval(&self, y: f64) -> [(f64, f64, f64); 2] {
+        let first = self.first;
         let (j, s) = locate(y, first.y0, first.hy, first.ny);
         let (hx, hy, ny) = (first.hx, first.hy, first.ny);
-        let (bt, dbt) = basis(t);
+        let (bt, dbt) = (&self.bt, &self.dbt);
         let (bs, dbs) = basis(s);
         // Corner k = (di, dj): value weight uses index 2*di for the value basis, 2*di+1 for the
         // slope basis (h00, h10 belong to the left node; h01, h11 to the right node).
         let mut out = [(0.0, 0.0, 0.0); 2];
-        for (o, tab) in out.iter_mut().zip([first, second]) {
+        for (o, tab) in out.iter_mut().zip([first, self.second]) {
             let (mut v, mut vx, mut vy) = (0.0, 0.0, 0.0);
             for di in 0..2 {
                 for dj in 0..2 {
-                    let k = (i + di) * ny + j + dj;
-                    let (f, fx, fy, fxy) = (
-                        tab.f[k],
-                        tab.fx[k] * hx,
-                        tab.fy[k] * hy,
-                        tab.fxy[k] * hx * hy,
-                    );
+                    let k = (self.i + di) * ny + j + dj;
+                    let [f, fx, fy, fxy] = tab.nodes[k];
                     let (tv, tsl) = (bt[2 * di], bt[2 * di + 1]);
                     let (dtv, dtsl) = (dbt[2 * di], dbt[2 * di + 1]);
                     let (sv, ssl) = (bs[2 * dj], bs[2 * dj + 1]);

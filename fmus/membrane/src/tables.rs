@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::MembraneError;
-use crate::interp::{Bicubic, Cubic1};
+use crate::interp::{Bicubic, Cubic1, PairRow};
 use crate::physical::{self, Contact};
 
 /// Grid of the tables. Defaults cover gaps 5-15 mm for membranes of radius 20-60 mm with room to
@@ -119,8 +119,32 @@ impl ContactTable {
     }
     /// Interpolated mechanics at plate distance D/R and contact radius a/R.
     pub fn eval(&self, depth: f64, a: f64) -> ContactPoint {
-        let l = depth.ln();
-        let [(lp, lp_l, lp_a), (v, v_l, v_a)] = Bicubic::eval_pair(&self.ln_p, &self.v, l, a);
+        self.at_depth(depth).eval(a)
+    }
+
+    /// The table at one plate distance D/R, for many contact radii (the contact solve at a
+    /// fixed plate): ln D and its grid cell are found once.
+    pub fn at_depth(&self, depth: f64) -> ContactRow<'_> {
+        ContactRow {
+            row: PairRow::new(&self.ln_p, &self.v, depth.ln()),
+            depth,
+        }
+    }
+}
+
+/// [`ContactTable`] at a fixed plate distance; [`ContactRow::eval`] equals
+/// [`ContactTable::eval`] at that distance bit for bit.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactRow<'a> {
+    row: PairRow<'a>,
+    depth: f64,
+}
+
+impl ContactRow<'_> {
+    /// Interpolated mechanics at contact radius a/R.
+    pub fn eval(&self, a: f64) -> ContactPoint {
+        let [(lp, lp_l, lp_a), (v, v_l, v_a)] = self.row.eval(a);
+        let depth = self.depth;
         let p = lp.exp();
         ContactPoint {
             p,

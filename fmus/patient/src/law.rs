@@ -15,7 +15,7 @@ use std::cell::Cell;
 use std::sync::Arc;
 
 use anatomy::actuator::{Actuator as Slot, ActuatorLaw, InputSensitivity, PerActuator, COUNT};
-use membrane::{Actuator, ActuatorParams, InflatedMembrane, MechanicsTables};
+use membrane::{Actuator, ActuatorParams, ActuatorState, InflatedMembrane, MechanicsTables};
 
 use crate::PatientError;
 
@@ -96,16 +96,21 @@ impl Membranes {
 /// The membranes at fixed inputs `u^m`, as an [`ActuatorLaw`].
 ///
 /// Free inflation (`delta(u)`, `R0(u)`) is solved once per actuator
-/// ([`Actuator::at_input`]), so a force or stiffness costs only the contact solve; the last
-/// `(x, F, k)` of each actuator is cached because the equilibrium asks for force and stiffness
-/// at the same compression. A membrane error (compression beyond the free deflection or the
-/// tables) gives `NaN`, which the equilibrium solver rejects as a step.
+/// ([`Actuator::at_input`]), so a force or stiffness costs only the contact solve, and that
+/// solve starts from the actuator's last state ([`InflatedMembrane::state_near`]: one or two
+/// Newton steps between the nearby compressions of an equilibrium iteration; the result
+/// depends on the start only at round-off, ~1e-15 relative). The last `(x, F, k)` of each
+/// actuator is cached because the equilibrium asks for force and stiffness at the same
+/// compression. A membrane error (compression beyond the free deflection or the tables) gives
+/// `NaN`, which the equilibrium solver rejects as a step.
 pub struct MembraneLaw<'a> {
     membranes: &'a Membranes,
     input: PerActuator,
     inflated: [InflatedMembrane<'a>; COUNT],
     free: [(f64, f64); COUNT],
-    cache: Cell<[(f64, f64, f64); COUNT]>,
+    cache: [Cell<(f64, f64, f64)>; COUNT],
+    /// Last successful state of each actuator: the start of its next contact solve.
+    last: [Cell<Option<ActuatorState>>; COUNT],
 }
 
 impl<'a> MembraneLaw<'a> {
@@ -132,7 +137,8 @@ impl<'a> MembraneLaw<'a> {
             input: *u,
             inflated,
             free,
-            cache: Cell::new([(f64::NAN, 0.0, 0.0); COUNT]),
+            cache: std::array::from_fn(|_| Cell::new((f64::NAN, 0.0, 0.0))),
+            last: std::array::from_fn(|_| Cell::new(None)),
         })
     }
 
@@ -145,16 +151,23 @@ impl<'a> MembraneLaw<'a> {
         if x <= 0.0 {
             return (0.0, 0.0);
         }
-        let mut c = self.cache.get();
-        if c[i].0 == x {
-            return (c[i].1, c[i].2);
+        let c = self.cache[i].get();
+        if c.0 == x {
+            return (c.1, c.2);
         }
-        let (f, k) = match self.inflated[i].state(x) {
-            Ok(s) => (s.force, s.stiffness),
+        let m = &self.inflated[i];
+        let state = match self.last[i].get() {
+            Some(near) => m.state_near(x, &near),
+            None => m.state(x),
+        };
+        let (f, k) = match state {
+            Ok(s) => {
+                self.last[i].set(Some(s));
+                (s.force, s.stiffness)
+            }
             Err(_) => (f64::NAN, f64::NAN),
         };
-        c[i] = (x, f, k);
-        self.cache.set(c);
+        self.cache[i].set((x, f, k));
         (f, k)
     }
 
@@ -202,6 +215,76 @@ impl ActuatorLaw for MembraneLaw<'_> {
             force,
             free_deflection: dd,
             sphere_radius: dr0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use membrane::{Contact, TableSpec};
+
+    /// Coarse no-slip tables (D/R 0.1-0.5 covers the 5-15 mm strokes of both sizes here),
+    /// cheap to generate in a debug build.
+    fn coarse_tables() -> Arc<MechanicsTables> {
+        let spec = TableSpec {
+            depth_min: 0.1,
+            depth_max: 0.5,
+            n_depth: 9,
+            n_radius: 11,
+            n_eta: 40,
+            ..TableSpec::default()
+        };
+        Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec).unwrap())
+    }
+
+    #[test]
+    fn law_matches_the_one_shot_membrane_states() {
+        // The law solves free inflation once per input and warm-starts each contact solve from
+        // the actuator's previous state; the reference is the membrane library's one-shot
+        // Actuator::state(u, x), which re-solves everything from scratch. A sequence of
+        // compressions converging like an equilibrium iteration (steps 1e-3 .. 1e-14 m, both
+        // signs) must give the same force and stiffness to 1e-12 relative (the round-off of
+        // the contact solve is ~1e-14), and delta(u), R0(u) exactly.
+        for (name, model) in [
+            ("geometric", MembraneModel::Geometric),
+            ("no-slip", MembraneModel::Physical(coarse_tables())),
+        ] {
+            let m = Membranes::table_5_7(&model).unwrap();
+            let u: PerActuator = PerActuator::from_fn(|i, _| 0.45 + 0.05 * i as f64);
+            let law = MembraneLaw::new(&m, &u).unwrap();
+            for (i, slot) in Slot::ALL.into_iter().enumerate() {
+                let a = &m.actuators[i];
+                let delta = a.free_deflection(u[i]).unwrap();
+                assert_eq!(law.free_deflection(slot), delta);
+                let r = a.params().radius;
+                assert_eq!(
+                    law.sphere_radius(slot),
+                    0.5 * (delta * delta + r * r) / delta
+                );
+                // The contact 0.15 R from the clamp plane (inside the coarse table's D/R).
+                let target = delta - 0.15 * r;
+                assert!(target > 2e-3, "{name} {}: stroke {target}", slot.name());
+                let mut x = target + 1e-3;
+                let mut worst = 0.0f64;
+                for k in 0..12 {
+                    let one_shot = a.state(u[i], x).unwrap();
+                    let (f, kk) = (law.force(slot, x), law.stiffness(slot, x));
+                    let rel = |v: f64, w: f64| ((v - w) / w).abs();
+                    worst = worst
+                        .max(rel(f, one_shot.force))
+                        .max(rel(kk, one_shot.stiffness));
+                    let step = 10f64.powi(-(k + 3)) * if k % 2 == 0 { -1.0 } else { 1.0 };
+                    x = target + step;
+                }
+                eprintln!(
+                    "{name} {}: law vs one-shot state {worst:e} relative",
+                    slot.name()
+                );
+                assert!(worst < 1e-12, "{name} {}: {worst:e}", slot.name());
+                // No contact: no force.
+                assert_eq!(law.force(slot, -1e-3), 0.0);
+            }
         }
     }
 }
