@@ -22,6 +22,7 @@
 //!   - Section 5-4-3: "the maximum distance, from center to center, between actuators A2 and
 //!     A3 is approximately 100 mm" (the reason for `R_side <= 40 mm`): here 100.6 mm between
 //!     the points (99.9 mm in y and z).
+//!
 //!   `x = -0.063` puts the point 8.7 mm outside the generated head, as A1 and A2 of Table 5-2
 //!   are (8 and 9 mm). The three side actuators then give independent `(f_x, m_y, m_z)` (W1,
 //!   W2, W4 of Eq. 5-7; see the test). The earlier choice `[-0.065 0.200 0.060]` met only the
@@ -40,19 +41,101 @@
 //! Eq. (6-32) (used by the thesis' simulations and here) directs the force from the membrane's
 //! sphere centre to the contact point, so it does not see the surface inclination; the ray
 //! cast ([`crate::mesh`]) reports the surface normal at each contact for a contact model that
-//! does.
+//! does. On the generated head the inclinations at the fitted contacts are 26.5 deg (A4) and
+//! 21.6 deg (A5) (24.2 and 19.8 deg on the analytic ellipsoid); an ellipse through the two
+//! Table 5-2 heights with the thesis' 12.5 and 18.8 deg and this head's AP semi-axis (95 mm)
+//! has its centre at `y = 176 mm`, the CoG height of Table 5-2, and a height of 272 mm: the
+//! thesis' mesh is at its most posterior at the CoG height, ours 14 mm higher (the generated
+//! head is an assumption, see [`crate::mesh`]; such a head would also reach A1's height, so
+//! it is not adopted).
 //!
 //! # Which link each actuator presses on
 //! Decided from the heights: A1 (y = 100 mm) lies between the C3-C2 joint (79.6 mm) and C2
 //! (112 mm): link C2. A2, A3, A5 are on the head: skull. A4 (y = 135 mm, above the occipital
 //! condyle at 123.5 mm) presses on the occiput/nape just above the C1-skull joint: skull (this
 //! is also what the rigid-head balance of Eq. (5-8) assumes). With the mesh the link follows
-//! from the surface that the ray hits.
+//! from the surface that the ray hits (A4's ray meets the head's underside, 18 mm behind the
+//! neck surface). Checked against the alternative: A4 on the neck (C2) takes the reference
+//! split to A4 20.26 N / A5 22.51 N, the reverse of the thesis' F2 = 26.5 N > F1 = 17.8 N
+//! (A4 on the skull: 22.57 / 20.20 N), so A4 stays on the skull.
 //!
 //! # Base plates
-//! The thesis gives points on the axes, not the membrane base plates `p_mu`. We place each base
-//! plate on its axis 25 mm outside the Table 5-2 point, `p_mu = u - 0.025 r`, fixed to the
-//! device (so `J_mu = 0` in Eq. 6-34). This is an assumption (it sets the strokes).
+//! The thesis gives points on the axes, not the membrane base plates `p_mu`. Here each base
+//! plate sits on its axis 25 mm outside the Table 5-2 point, `p_mu = u - 0.025 r`, fixed to the
+//! device (so `J_mu = 0` in Eq. 6-34). This is an assumption (it sets the strokes). The
+//! `patient` crate fits the device to the generated head instead: 10 mm from the ray-cast
+//! contact, the middle of Section 5-4-1's 5-15 mm working range (the median patient in the
+//! middle of a 10 mm size band). The closed-volume stiffness depends on it (Table 5-7
+//! membranes at the reference forces): 7.5 mm gives 11.4 kN/m side and 26.6 / 24.6 kN/m back,
+//! 10 mm 9.0 and 19.8 / 18.1 kN/m, 12.5 mm 7.4 and 15.3 / 13.9 kN/m, 15 mm 6.2 and
+//! 12.2 / 11.0 kN/m (5 mm leaves the membrane tables). 10 mm is kept: a gap chosen for the
+//! fixation numbers would be tuning.
+//!
+//! # Fixation (Table 7-4): what limits it
+//! Measured at the reference of the `patient` crate (Table 5-7 membranes, pistons held,
+//! `cargo test --release -p patient --test acceptance -- --nocapture`), rotation deg /
+//! translation mm of the skull (max component), thesis' Table 7-4 in brackets, requirement
+//! 0.3 / 0.6 (Table 3-1):
+//!
+//! | moment | this layout | earlier A3 `[.. 0.200 0.060]` | thesis |
+//! |---|---|---|---|
+//! | extension 1.30 N m (`-M_x`) | 1.181 / 0.397 | 1.155 / 0.390 | 0.14 / 0.10 |
+//! | flexion 0.52 N m (Table 5-3) | 0.386 / 0.123 | 0.377 / 0.120 | - |
+//! | lateral bending 0.64 N m | 0.221 / 0.001 | 0.270 / 0.064 | 0.06 / 0.09 |
+//! | axial rotation 0.43 N m | 0.329 / 0.077 | 0.457 / 0.144 | 0.14 / 0.48 |
+//!
+//! (The earlier figure "extension 1.508 deg" was the flexion sense at 1.30 N m, `+M_x`:
+//! `x = y x z`, so `+M_x` turns the crown towards the face.) Lateral bending meets the
+//! requirement; axial rotation misses it by 10 %, extension by a factor 4. The causes, from the
+//! Hessian `H` of `Pi` at the reference (actuator terms `k g g^T + F d2x/dq2`, per actuator):
+//! * **Extension** is resisted by the back pair alone (the side forces are along x). With
+//!   `k_A4 = 19.8 kN/m`, `k_A5 = 18.1 kN/m` (above Table 5-4's 11.4 kN/m) and arms about the
+//!   C1-skull axis of 11.5 mm and 112.5 mm, `H_55 = 2.6 + 228.7 + 0.68 (joint) - 23.5
+//!   (point-contact and gravity terms) = 208.5 N m/rad`. But the AP translation `q2` is nearly
+//!   free (`K_22 = 51.87 N/m`, Eq. 6-28) and the same pair couples it to the rotation
+//!   (`H_22 = 35989 N/m`, `H_25 = 2136 N/rad`): against a pure moment the head turns about a
+//!   point between A4 and A5 and the stiffness is the Schur complement
+//!   `H_55 - H_25^2 / H_22 = 81.8 N m/rad` (0.91 deg at 1.30 N m, linear). What counts then
+//!   is the pair's spacing (101 mm), not A4's 11.5 mm arm about the condyle: putting A4 on the
+//!   neck (a pure `q2` spring) only gives 0.69 deg (linear) / 0.93 deg. Over the motion the
+//!   membranes are far from linear (each back force changes by about 15 N of 20 N), which
+//!   takes it to 1.18 deg; in the flexion sense at 1.30 N m A5 unloads and the solve finds no
+//!   nearby equilibrium.
+//! * Table 5-4 sizes the back actuators for a head that turns about a fixed C4 with the pair at
+//!   `L1 = 65` and `L1 + L2 = 124 mm` from it (`sum L^2 = 0.0196 m^2`). The Chapter 6 chain
+//!   has neither: extension is at the condyle (`sum arm^2 = 0.0128 m^2`) and the neck can
+//!   translate. With `q1`, `q2` held (the Table 5-4 picture, `K_11 = K_22 = 1e7 N/m`)
+//!   extension would meet it, 0.283 deg / 0.292 mm (0.36 deg linear), and lateral bending
+//!   would be 0.053 deg / 0.085 mm, close to the thesis' 0.06 / 0.09 (axial rotation stays
+//!   0.329 deg).
+//! * **Inclined back surfaces** (Fig. 5-3) do not help: with the forces along the contact
+//!   normals instead of the axes (not Eq. 6-32's model), the pair's generalised directions in
+//!   `(q2, q5)` become `(0.895, 49.4 mm)` and `(0.930, 75.6 mm)` with this mesh's
+//!   inclinations, an effective spacing of 21.7 mm instead of 101 mm; with the thesis' 12.5 and
+//!   18.8 deg at the Table 5-2 points, 51.9 mm.
+//! * **Axial rotation**: `H_44 = 77.1 N m/rad`: A2 and A3 (arms 42.9 and 57 mm about the
+//!   C2-C1 axis, both sides) give 91.6, the joint 1.63, the point contacts' negative
+//!   transverse stiffness (`-F/|d|`, a ball on a dome, see [`compression`]) and gravity -16.2. Table 5-4's
+//!   formula also counts A1 (two actuators at `L3`) and no negative terms; here A1 presses on
+//!   C2, below the C2-C1 joint, and does not turn with the skull.
+//! * **Lateral bending**: the free LR translation `q1` couples the same way
+//!   (`H_33 = 721`, Schur complement 167 N m/rad).
+//!
+//! With Table 5-2's back pair, Eq. (6-28)'s joint stiffness, Eq. (6-32)'s point contact and the
+//! Table 5-7 membranes at the mid-range gap, extension cannot meet 0.3 deg; we did not find the
+//! difference that gives the thesis' 0.14 deg.
+//!
+//! # Body offsets (Eq. 7-39)
+//! With this layout and the reference input (before any correction), the `patient` crate's
+//! test holds the head for 100 of 100 draws of Eq. (7-39) and for the 14 offsets at
+//! Mahalanobis distance 3 (strokes 6.9 mm and more, back forces 19.9 N and more); for 84 of 100
+//! draws of the doubled offset (2 deg, 5 mm on every axis). Not held: all of `(rz, tx, ty)` at
+//! 3 sigma at once with `rz != 0` and `ty = +6.7 mm` (the chain has no CC joint, so a CC body
+//! offset moves the head along the inclined back surfaces; A4's stroke grows and it loses
+//! contact, leaving a saddle). The co-simulation's "a4 ... 0.7 m behind its base plate" is
+//! not a missing contact: every Eq. 7-39 draw starts with A4 in contact at 8-12 mm; 0.65-0.71 m
+//! is where the head comes to rest on the neck springs alone (`F_g / K_22 = 0.82 m`), i.e. the
+//! equilibrium iteration left the contact basin.
 
 use crate::chain::ChainState;
 use crate::neck::Link;

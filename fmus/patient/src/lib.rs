@@ -27,11 +27,15 @@
 //!   KKT conditions are checked numerically.
 //! * `d q_eq / d p^b` is by central differences through placement, ray cast and equilibrium;
 //!   `d q_eq / d u^c` and `d q_eq / d u^m` by the implicit function theorem.
-//! * Fixation (Table 7-4) with this anatomy layout: lateral bending meets the 0.3 deg / 0.6 mm
-//!   requirement; extension (about 1.5 deg) and axial rotation (about 0.46 deg) do not. The
-//!   back actuator A4 (y = 135 mm) sits only 11.5 mm above the extension axis through the
-//!   occipital condyle (y = 123.5 mm), so the back pair has little lever arm against an
-//!   extension moment once the AP translation q2 is free (see `tests/acceptance.rs`).
+//! * The reference input (Eq. 7-38) with `F_min` above what the equilibrium allows: at `q0`
+//!   the back pair alone carries the weight (`F_A4 + F_A5 = F_g = 42.8 N`), so `F_min > 21.4 N`
+//!   cannot hold on both; `F_min` is then soft (the least shortfall, as the thesis' controller
+//!   treats it, Table 7-1) and `F_max` hard on the side actuators ([`Patient::reference_at`]).
+//! * Fixation (Table 7-4): extension 1.18 deg / 0.40 mm, lateral bending 0.22 / 0.001, axial
+//!   rotation 0.33 / 0.08 (thesis 0.14/0.10, 0.06/0.09, 0.14/0.48; requirement 0.3 / 0.6):
+//!   only lateral bending meets it. The cause (the nearly free AP translation of Eq. 6-28
+//!   turns the back pair into a couple with its 101 mm spacing; Table 5-4's fixed C4 pivot)
+//!   is worked out in the module note of `anatomy::actuator`.
 
 pub mod law;
 pub mod model;

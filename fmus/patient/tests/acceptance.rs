@@ -353,9 +353,11 @@ fn fixation_errors(p: &Patient, r: &Reference) -> Vec<(&'static str, f64, f64)> 
 fn fixation_errors_are_computed_with_the_pistons_held() {
     // Table 7-4 thesis values (rot deg / trans mm): extension 0.14/0.10, lateral bending
     // 0.06/0.09, axial rotation 0.14/0.48. Reported beside ours (max abs over the three
-    // rotation and the three translation components of the skull pose, both senses of each
-    // moment). Lateral bending meets the 0.3 deg / 0.6 mm requirement (Table 3-1); that is
-    // asserted here, the full requirement in the ignored test below.
+    // rotation and the three translation components of the skull pose; senses as in
+    // `fixation_errors`). Lateral bending meets the 0.3 deg / 0.6 mm requirement (Table 3-1);
+    // that is asserted here, the full requirement in the ignored test below. Measured:
+    // extension 1.181 deg / 0.397 mm, flexion (0.52 N m) 0.386 / 0.123, lateral bending
+    // 0.221 / 0.001, axial rotation 0.329 / 0.077 (causes: module note of anatomy::actuator).
     let p = patient();
     let r = reference(&p);
     let e = fixation_errors(&p, &r);
@@ -366,7 +368,7 @@ fn fixation_errors_are_computed_with_the_pistons_held() {
 }
 
 #[test]
-#[ignore = "fails with this layout: extension ~1.5 deg, axial rotation ~0.46 deg exceed 0.3 deg (see the crate report)"]
+#[ignore = "fails: extension 1.18 deg, flexion 0.39 deg, axial rotation 0.33 deg exceed 0.3 deg; the free AP/LR neck translations of Eq. 6-28 limit the back pair to its 101 mm spacing (anatomy::actuator, Fixation)"]
 fn fixation_meets_the_requirements_of_table_3_1() {
     let p = patient();
     let r = reference(&p);
