@@ -287,3 +287,113 @@ fn thesis_default_row_agrees_with_the_co_simulation() {
     eprintln!("{}: worst {d:?} over {n} completed trials", s.name);
     check(d);
 }
+
+/// Diagnosis of the error growth of `results/two_roi_fc_ob/summary.csv` (not a check: run with
+/// `cargo test --release -p cradle --test monolithic -- --ignored --nocapture`). Monolithic
+/// trials of `two_roi_fc_ob` with and without measurement noise, with an exact couch, and with
+/// the ROI poses in the room frame (Eq. 7-3); per iteration the RMS over the completed trials
+/// of each DOF's error (skull and body) and of the commands (couch; pistons minus their
+/// reference input).
+#[test]
+#[ignore]
+fn diagnose_error_growth() {
+    let dir = fmu_dir();
+    let base = models(&dir);
+    let row = scenarios("thesis.csv")
+        .into_iter()
+        .find(|s| s.name == "two_roi_fc_ob")
+        .unwrap();
+    let trials: u32 = std::env::var("CRADLE_DIAG_TRIALS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(30);
+    let variants = [
+        ("co-sim semantics, noise", true, false, false),
+        ("co-sim semantics, no X-ray noise", false, false, false),
+        (
+            "co-sim semantics, no X-ray noise, exact couch",
+            false,
+            true,
+            false,
+        ),
+        ("room-frame ROIs (Eq. 7-3), noise", true, false, true),
+        (
+            "room-frame ROIs (Eq. 7-3), no X-ray noise, exact couch",
+            false,
+            true,
+            true,
+        ),
+    ];
+    for (label, noise, exact_couch, room) in variants {
+        let mut s = row.clone();
+        s.measurement_noise = noise;
+        s.trials = trials;
+        let mut m = base.clone();
+        m.variant = monolithic::Variant {
+            rois_in_room_frame: room,
+            exact_couch,
+        };
+        let runs: Vec<_> = (0..trials)
+            .map(|t| monolithic::run_trial_with_commands(&m, &s, t))
+            .collect();
+        // The reference input u0: the controller's pistons before any step equal it; take it
+        // from a fresh system.
+        let mut sys = monolithic::System::new(&m);
+        sys.start_fraction(&s, s.trial_seed(0), 0, &[0.0; 6])
+            .unwrap();
+        let (_, u0) = sys.command().unwrap();
+        let ok: Vec<_> = runs.iter().filter(|(r, _)| r.ok()).collect();
+        println!("\n== {label}: {} of {trials} trials completed ==", ok.len());
+        println!(
+            "it | skull rms rx ry rz [deg] tx ty tz [mm] | body rms rx ry rz [deg] tx ty tz [mm] | 3D rot/trans rms skull | couch cmd rms rz [deg] tx ty [mm] | pistons-u0 rms | status counts"
+        );
+        for it in 0..s.iterations as usize {
+            let mut sk = [0.0; 6];
+            let mut bo = [0.0; 6];
+            let (mut r3, mut t3) = (0.0, 0.0);
+            let mut cc = [0.0; 6];
+            let mut pu = 0.0;
+            let mut status = std::collections::BTreeMap::new();
+            for (r, c) in &ok {
+                let rec = &r.iterations[it];
+                for roi in &rec.rois {
+                    let target = match roi.roi {
+                        cradle::scenario::Roi::Skull => &mut sk,
+                        _ => &mut bo,
+                    };
+                    for a in 0..6 {
+                        target[a] += roi.truth[a] * roi.truth[a];
+                    }
+                    if roi.roi == cradle::scenario::Roi::Skull {
+                        r3 += roi.rotation_error().powi(2);
+                        t3 += roi.translation_error().powi(2);
+                    }
+                }
+                for a in 0..6 {
+                    cc[a] += c[it].0[a] * c[it].0[a];
+                }
+                pu += (0..8).map(|i| (c[it].1[i] - u0[i]).powi(2)).sum::<f64>() / 8.0;
+                *status.entry(rec.status.unwrap_or(-1)).or_insert(0) += 1;
+            }
+            let n = ok.len().max(1) as f64;
+            let rms = |v: f64| (v / n).sqrt();
+            let deg = 180.0 / std::f64::consts::PI;
+            println!(
+                "{it} | {:.3} {:.3} {:.3} {:.2} {:.2} {:.2} | {:.3} {:.3} {:.3} {:.2} {:.2} {:.2} | {:.3} deg {:.2} mm | {:.3} {:.2} {:.2} | {:.4} | {:?}",
+                rms(sk[0]) * deg, rms(sk[1]) * deg, rms(sk[2]) * deg,
+                rms(sk[3]) * 1e3, rms(sk[4]) * 1e3, rms(sk[5]) * 1e3,
+                rms(bo[0]) * deg, rms(bo[1]) * deg, rms(bo[2]) * deg,
+                rms(bo[3]) * 1e3, rms(bo[4]) * 1e3, rms(bo[5]) * 1e3,
+                rms(r3) * deg, rms(t3) * 1e3,
+                rms(cc[2]) * deg, rms(cc[3]) * 1e3, rms(cc[4]) * 1e3,
+                rms(pu), status
+            );
+        }
+        let failed: Vec<String> = runs
+            .iter()
+            .filter(|(r, _)| !r.ok())
+            .map(|(r, _)| format!("{}@{}", r.trial, r.iterations.len()))
+            .collect();
+        println!("failed (trial@iterations done): {}", failed.join(" "));
+    }
+}
