@@ -37,8 +37,9 @@
 //! correction of each fraction ([`fixate`]): the controller's last command is applied (couch
 //! step and the loop at the command's pistons: the aligned state), then with couch and pistons
 //! held (the closed membranes keep their air) the moment is set on the anatomy's
-//! `moment_x/y/z` and the loop solved again, once with each sense of the moment. The skull's
-//! pose change is the fixation error.
+//! `moment_x/y/z` and the loop solved again, once per sense of the moment (extension: -M_x;
+//! lateral bending, axial rotation: both senses). The skull's pose change is the fixation
+//! error.
 
 use rand::RngCore;
 use rand::SeedableRng;
@@ -609,10 +610,11 @@ pub fn iterate(
 ///
 /// 1. step `k`: the couch executes the controller's last command and the loop is solved at
 ///    its pistons: the aligned state; the skull pose there is the base;
-/// 2. step `k + 1`: the moment `+M` (scenario type and magnitude) is set on the anatomy's
-///    `moment_x/y/z` and the loop solved again with the couch not stepped (its pose held) and
-///    the pistons held (no controller step: the membranes keep their inputs and air);
-/// 3. step `k + 2`: the same with `-M`.
+/// 2. step `k + 1`: the moment (scenario type and magnitude, first sense of
+///    [`Fixation::senses`]) is set on the anatomy's `moment_x/y/z` and the loop solved again
+///    with the couch not stepped (its pose held) and the pistons held (no controller step:
+///    the membranes keep their inputs and air);
+/// 3. step `k + 2` (lateral bending, axial rotation): the same in the other sense.
 ///
 /// Each record's skull pose change (loaded minus base) is a fixation error; the moment is
 /// set back to zero at the end. The X-ray and the controller are not stepped.
@@ -634,7 +636,7 @@ pub fn fixate(
     let base = rel_pose(ex, skull, &scratch.reference[Roi::Skull as usize]);
     let body_base = body.map(|b| rel_pose(ex, b, &scratch.reference[Roi::Body as usize]));
     let mut out = Vec::new();
-    for (i, sense) in [1.0, -1.0].into_iter().enumerate() {
+    for (i, &sense) in fixation.senses().iter().enumerate() {
         let moment = fixation.vector(sense);
         set_moment(ex, plan, &moment)?;
         let step = k + 1 + i as u64;

@@ -289,7 +289,28 @@ fn run_compare(
         results.first().map_or(0, |r| r.scenario.trials),
         if trials.is_some() { " (overridden by --trials)" } else { "" }
     );
-    let md = cradle::report::compare::markdown(&results, &[], &header);
+    // Evidence for the cause column: Table 7-4 with the same models solved monolithically,
+    // on the membrane tables of the run's Membrane.fmu.
+    let evidence = {
+        use cradle::report::compare;
+        let moments = compare::fixation_moments(&results);
+        let membrane_fmu = cradle::system::SystemStructure::load(system)
+            .ok()
+            .and_then(|st| {
+                st.components
+                    .iter()
+                    .find(|c| c.name.starts_with("membrane"))
+                    .map(|c| st.fmu_path(c))
+            });
+        compare::Evidence {
+            monolithic_fixation: match (moments.is_empty(), membrane_fmu) {
+                (true, _) => None,
+                (false, Some(fmu)) => Some(compare::monolithic_fixation(&fmu, &moments)),
+                (false, None) => Some(Err("the system has no membrane component".into())),
+            },
+        }
+    };
+    let md = cradle::report::compare::markdown(&results, &evidence, &header);
     let tmp = doc.with_extension("md.partial");
     if let Some(dir) = doc.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -166,14 +166,15 @@ pub struct EstimateRecord {
 /// What a trial recorded besides its iterations.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrialExtras {
-    /// Two records (senses +, -) per fraction when the scenario has a fixation moment.
+    /// One record per sense of the moment per fraction when the scenario has a fixation
+    /// moment ([`crate::scenario::Fixation::senses`]).
     pub fixation: Vec<FixationRecord>,
     /// One record per completed fraction.
     pub estimates: Vec<EstimateRecord>,
 }
 
-/// Table 7-4 from the fixation records of the successful trials: per trial the worse of the
-/// two senses, then the RMS over trials (as Table 7-2's 1D RMS). Returns (rotation deg,
+/// Table 7-4 from the fixation records of the successful trials: per trial the worst of its
+/// senses, then the RMS over trials (as Table 7-2's 1D RMS). Returns (rotation deg,
 /// translation mm, trials).
 pub fn fixation_summary(trials: &[TrialRecord], extras: &[TrialExtras]) -> (f64, f64, usize) {
     let mut rot = Vec::new();

@@ -513,6 +513,8 @@ pub struct ScenarioResult {
     pub extras: Vec<TrialExtras>,
     /// Names of the controller's `estimated_*` outputs, the columns of the estimates.
     pub estimate_names: Vec<String>,
+    /// Optional bindings the FMUs lack (component, variable), as in run.json.
+    pub skipped: Vec<(String, String)>,
     pub summary: Vec<IterationSummary>,
     pub folder: PathBuf,
 }
@@ -650,25 +652,35 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             let (rot, tra, n) = crate::observer::fixation_summary(&trials, &extras);
             let _ = writeln!(
                 table,
-                "  fixation ({} {:.2} N m, both senses, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
+                "  fixation ({} {:.2} N m, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
                 f.moment.as_str(),
                 f.magnitude
             );
         }
-        staged.push((s, trials, extras, estimate_names, summary));
+        staged.push((
+            s,
+            trials,
+            extras,
+            estimate_names,
+            plan.skipped.clone(),
+            summary,
+        ));
     }
     let folders = staging.commit().map_err(io(&opts.out))?;
     let results = staged
         .into_iter()
         .zip(folders)
         .map(
-            |((scenario, trials, extras, estimate_names, summary), folder)| ScenarioResult {
-                scenario,
-                trials,
-                extras,
-                estimate_names,
-                summary,
-                folder,
+            |((scenario, trials, extras, estimate_names, skipped, summary), folder)| {
+                ScenarioResult {
+                    scenario,
+                    trials,
+                    extras,
+                    estimate_names,
+                    skipped,
+                    summary,
+                    folder,
+                }
             },
         )
         .collect();

@@ -338,6 +338,18 @@ pub struct Fixation {
 }
 
 impl Fixation {
+    /// The senses the moment is applied in, one at a time. The frame is right-handed
+    /// (`x = y x z`), so `+M_x` turns the crown (+y) towards the face (+z): flexion.
+    /// Extension is therefore `-M_x` only (Table 5-3 gives flexion its own, smaller 0.52 N m;
+    /// the same convention as `fmus/patient/tests/acceptance.rs`). Lateral bending and axial
+    /// rotation have no preferred sense: both.
+    pub fn senses(&self) -> &'static [f64] {
+        match self.moment {
+            FixationMoment::Extension => &[-1.0],
+            FixationMoment::LateralBending | FixationMoment::AxialRotation => &[1.0, -1.0],
+        }
+    }
+
     /// The moment vector `[M_x, M_y, M_z]` (N m, anatomy frame) of sense `sense` (+1 or -1).
     pub fn vector(&self, sense: f64) -> [f64; 3] {
         let mut m = [0.0; 3];
@@ -865,6 +877,23 @@ mod tests {
         assert!((p.head_mass_at(10) - 4.36 * 0.95).abs() < 1e-12);
         assert!((p.head_mass_at(1) - 4.36 * 0.95f64.powf(0.1)).abs() < 1e-12);
         assert_eq!(p.head_mass_at(0), 4.36);
+    }
+
+    #[test]
+    fn fixation_moments_act_about_the_joint_axes_in_their_senses() {
+        // Table 6-4 / Fig. 6-2 axes (x LR: extension-flexion, y CC: axial rotation, z AP:
+        // lateral bending); right-handed, so extension is -M_x (as fmus/patient's test).
+        let f = |moment, magnitude| Fixation { moment, magnitude };
+        let ext = f(FixationMoment::Extension, 1.30);
+        assert_eq!(ext.senses(), &[-1.0]);
+        assert_eq!(ext.vector(-1.0), [-1.30, 0.0, 0.0]);
+        let lat = f(FixationMoment::LateralBending, 0.64);
+        assert_eq!(lat.senses(), &[1.0, -1.0]);
+        assert_eq!(lat.vector(1.0), [0.0, 0.0, 0.64]);
+        assert_eq!(
+            f(FixationMoment::AxialRotation, 0.43).vector(-1.0),
+            [0.0, -0.43, 0.0]
+        );
     }
 
     #[test]

@@ -114,8 +114,8 @@ fn loop_converges_to_the_equilibrium_of_the_stand_in() {
 #[test]
 fn fixation_moment_is_held_by_the_membranes_at_the_aligned_inputs() {
     // Table 7-4 on the stand-in: after the corrections the master applies the controller's
-    // last command, then sets +M and -M (1.30 N m extension, about x) on the anatomy with the
-    // couch and the pistons held. Independent check of the loaded equilibrium, from
+    // last command, then sets +M and -M (0.64 N m lateral bending, about z) on the anatomy
+    // with the couch and the pistons held. Independent check of the loaded equilibrium, from
     // standin.c's exact (not linearised) physics: on the loaded axis KN d = sum_i SIGN_i
     // F_i + M with d = skull - body and the membrane forces at the converged compressions;
     // the other axes do not move (the stand-in's axes are uncoupled); the two senses give
@@ -124,7 +124,7 @@ fn fixation_moment_is_held_by_the_membranes_at_the_aligned_inputs() {
     let (d, ssd, _) = setup();
     let sc = write_scenarios(
         d.path(),
-        "name,seed,trials,iterations,rois,fixation_moment,fixation_moment_Nm\nfx,3,3,2,body+skull,extension,1.30\n",
+        "name,seed,trials,iterations,rois,fixation_moment,fixation_moment_Nm\nfx,3,3,2,body+skull,lateral_bending,0.64\n",
     );
     let scenarios = cradle::scenario::load(&sc).unwrap();
     let s = &scenarios[0];
@@ -142,29 +142,29 @@ fn fixation_moment_is_held_by_the_membranes_at_the_aligned_inputs() {
         assert_eq!(t.iterations.len(), 2);
         assert_eq!(e.fixation.len(), 2, "one record per sense");
         for f in &e.fixation {
-            assert_eq!(f.vector, [f64::from(f.sense) * 1.30, 0.0, 0.0]);
-            let dfl = f.skull_loaded[0] - f.body[0];
+            assert_eq!(f.vector, [0.0, 0.0, f64::from(f.sense) * 0.64]);
+            let dfl = f.skull_loaded[2] - f.body[2];
             let push: f64 = (0..8)
-                .filter(|&i| axis[i] == 0)
+                .filter(|&i| axis[i] == 2)
                 .map(|i| sign[i] * f.forces[i])
                 .sum();
             assert!(
-                (kn * dfl - push - f.vector[0]).abs() < 1e-6,
+                (kn * dfl - push - f.vector[2]).abs() < 1e-6,
                 "KN d = {} but forces + moment give {}",
                 kn * dfl,
-                push + f.vector[0]
+                push + f.vector[2]
             );
             let ch = f.change();
             assert!(
-                ch[0] * f64::from(f.sense) > 0.0,
+                ch[2] * f64::from(f.sense) > 0.0,
                 "the head turns with the moment"
             );
-            for a in 1..6 {
+            for a in [0, 1, 3, 4, 5] {
                 assert!(ch[a].abs() < 1e-12, "axis {a} moved by {}", ch[a]);
             }
-            assert_eq!(f.rotation_1d(), ch[0].abs());
+            assert_eq!(f.rotation_1d(), ch[2].abs());
         }
-        let (p, m) = (e.fixation[0].change()[0], e.fixation[1].change()[0]);
+        let (p, m) = (e.fixation[0].change()[2], e.fixation[1].change()[2]);
         assert!((p + m).abs() < 0.05 * p.abs(), "+M {p}, -M {m}");
     }
     // fixation.csv has the two rows per trial and the summary its RMS.

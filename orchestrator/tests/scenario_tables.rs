@@ -44,7 +44,7 @@ fn assert_sd(s: &Scenario, expected: [f64; 6]) {
 #[test]
 fn thesis_table_has_the_section_7_5_cases() {
     let all = scenario::load(scenarios_dir().join("thesis.csv")).unwrap();
-    assert_eq!(all.len(), 13);
+    assert_eq!(all.len(), 14);
 
     // Figs. 7-3/7-4/7-5: body+skull with and without force correction x observer.
     let mut combos: Vec<(bool, bool)> = [
@@ -108,6 +108,26 @@ fn thesis_table_has_the_section_7_5_cases() {
     assert!(close(pe.patient.neck_length(), 0.194 * 1.1));
     assert_eq!(pe.patient.head_mass, 4.36);
     assert!(close(pe.patient.head_mass_at(10), 4.36 * 0.95));
+    // Its twin without the estimation: the same row but for that option (the gain of Fig. 7-9
+    // is their difference).
+    let off = by_name(&all, "parameter_estimation_off");
+    assert!(!off.parameter_estimation);
+    assert_eq!(
+        (
+            off.seed,
+            off.trials,
+            off.fractions,
+            off.patient,
+            off.measurement_noise
+        ),
+        (
+            pe.seed,
+            pe.trials,
+            pe.fractions,
+            pe.patient,
+            pe.measurement_noise
+        )
+    );
 
     // Every row except the doubled one uses Eq. (7-39); alignment rows 100 trials x 5 iterations
     // (Algorithm 1); every row F_min 15 N unless Fig. 7-8 says otherwise.
@@ -115,7 +135,7 @@ fn thesis_table_has_the_section_7_5_cases() {
         if s.name != "three_roi_double_offset" {
             assert_sd(s, eq_7_39_sd());
         }
-        if s.name != "parameter_estimation" {
+        if !s.name.starts_with("parameter_estimation") {
             assert_eq!(
                 (s.trials, s.iterations, s.fractions),
                 (100, 5, 1),

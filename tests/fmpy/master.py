@@ -377,7 +377,7 @@ class Master:
 
     def fixate(self, s, fraction, k, fixations):
         """Table 7-4 after the last correction: apply the last command (couch step and loop:
-        the aligned state), then +M and -M on the anatomy with couch and pistons held."""
+        the aligned state), then the moment on the anatomy with couch and pistons held."""
         kind, magnitude = s["fixation"]
         self.sys.propagate_into("couch")
         self.sys.step("couch", k)
@@ -385,7 +385,8 @@ class Master:
         base = self.skull_pose()
         body = self.skull_pose("body") if "body_rx" in self.sys.components["anatomy"].vars else [math.nan] * 6
         records = []  # kept only if both senses succeed, as cradle does
-        for i, sense in enumerate([1, -1]):
+        # Extension is -M_x (x = y cross z: +M_x is flexion); the other two both ways.
+        for i, sense in enumerate([-1] if kind == "extension" else [1, -1]):
             m = [0.0, 0.0, 0.0]
             m[MOMENT_AXIS[kind]] = sense * magnitude
             self.set_moment(m)

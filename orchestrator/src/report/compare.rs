@@ -8,7 +8,8 @@
 use std::fmt::Write as _;
 
 use super::ScenarioResult;
-use crate::observer::IterationSummary;
+use crate::observer::{fixation_summary, IterationSummary, TrialRecord};
+use crate::scenario::FixationMoment;
 
 /// One compared quantity.
 pub struct Row {
@@ -16,6 +17,144 @@ pub struct Row {
     pub thesis: Option<f64>,
     pub ours: Option<f64>,
     pub source: &'static str,
+    /// The cause of a difference above 30 %, with its evidence; `None`: not established.
+    pub cause: Option<String>,
+}
+
+/// Evidence computed outside the co-simulated run, for the cause column.
+#[derive(Debug, Clone, Default)]
+pub struct Evidence {
+    /// The monolithic model's fixation errors at the reference configuration, per moment
+    /// type: (type, rotation deg, translation mm); [`monolithic_fixation`]. `Err`: why it
+    /// could not be computed.
+    pub monolithic_fixation: Option<Result<Vec<MonolithicFixation>, String>>,
+}
+
+/// One moment type of [`monolithic_fixation`]: (rotation deg, translation mm), or why the
+/// monolithic equilibrium under the moment could not be found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonolithicFixation {
+    pub moment: FixationMoment,
+    pub errors: Result<(f64, f64), String>,
+}
+
+/// Table 7-4 with the same anatomy and membranes solved monolithically (the `patient` crate,
+/// no FMI): the Eq. (7-38) reference configuration and input, each moment applied in its
+/// senses ([`crate::scenario::Fixation::senses`]) with the pistons held ([`patient::Patient::fixation`]), the worst absolute rotation
+/// and translation component of the skull's pose change, as for the co-simulated test. The
+/// membranes use the no-slip tables packed in `membrane_fmu` (the co-simulation's).
+pub fn monolithic_fixation(
+    membrane_fmu: &std::path::Path,
+    moments: &[(FixationMoment, f64)],
+) -> Result<Vec<MonolithicFixation>, String> {
+    use std::io::Read;
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", membrane_fmu.display());
+    let file = std::fs::File::open(membrane_fmu).map_err(|e| err(&e))?;
+    let mut zip = zip::ZipArchive::new(file).map_err(|e| err(&e))?;
+    let mut entry = zip
+        .by_name("resources/membrane-noslip.tables")
+        .map_err(|e| err(&e))?;
+    let mut bytes = Vec::new();
+    entry.read_to_end(&mut bytes).map_err(|e| err(&e))?;
+    let tables = membrane::table_file::read_tables(&bytes[..]).map_err(|e| err(&e))?;
+    let model = patient::MembraneModel::Physical(std::sync::Arc::new(tables));
+    let membranes = patient::Membranes::table_5_7(&model).map_err(|e| err(&e))?;
+    let p =
+        patient::Patient::new(membranes, patient::Parameters::default()).map_err(|e| err(&e))?;
+    let r = p.reference().map_err(|e| err(&e))?;
+    let mut out = Vec::new();
+    for &(kind, magnitude) in moments {
+        let f = crate::scenario::Fixation {
+            moment: kind,
+            magnitude,
+        };
+        let errors = (|| {
+            let (mut rot, mut tra) = (0.0f64, 0.0f64);
+            for &sense in f.senses() {
+                let v = f.vector(sense);
+                let m = nalgebra::Vector3::new(v[0], v[1], v[2]);
+                let (_, dy) = p
+                    .fixation(&r.configuration, &r.input, &m)
+                    .map_err(|e| format!("sense {sense:+}: {e}"))?;
+                rot = rot.max(dy.fixed_rows::<3>(0).amax());
+                tra = tra.max(dy.fixed_rows::<3>(3).amax());
+            }
+            Ok((rot.to_degrees(), tra * 1e3))
+        })();
+        out.push(MonolithicFixation {
+            moment: kind,
+            errors,
+        });
+    }
+    Ok(out)
+}
+
+/// The moment types and magnitudes of the fixation scenarios among `results`.
+pub fn fixation_moments(results: &[ScenarioResult]) -> Vec<(FixationMoment, f64)> {
+    results
+        .iter()
+        .filter_map(|r| r.scenario.fixation.map(|f| (f.moment, f.magnitude)))
+        .collect()
+}
+
+/// Where and why a trial failed, from its failure message: the phase (initialisation, a
+/// correction step, the fixation test), the component, and what went wrong in words.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct FailureCause {
+    pub phase: &'static str,
+    pub component: String,
+    pub what: String,
+}
+
+/// Classifies a failed trial's message (the `reason` of run.json's `failed_trials`).
+pub fn failure_cause(reason: &str) -> FailureCause {
+    let phase = if reason.starts_with("fixation test:") {
+        "fixation test"
+    } else if reason.contains("fmi2ExitInitializationMode")
+        || reason.contains("fmi2EnterInitializationMode")
+    {
+        "initialisation"
+    } else {
+        "correction step"
+    };
+    let component = reason
+        .split_once("component `")
+        .and_then(|(_, rest)| rest.split_once('`'))
+        .map(|(c, _)| {
+            // The eight membranes are one cause.
+            match c.strip_prefix("membrane_") {
+                Some(n) if n.chars().all(|d| d.is_ascii_digit()) => "membrane_i".to_string(),
+                _ => c.to_string(),
+            }
+        })
+        .unwrap_or_else(|| "master".to_string());
+    const KNOWN: &[(&str, &str)] = &[
+        ("no equilibrium after", "no equilibrium: the membranes, linearised at the loop's compressions, hold no equilibrium (Newton gives up)"),
+        ("is infeasible", "an actuator loses contact: the head is behind its base plate (stroke < 0)"),
+        ("could not be stitched", "the lower neck cannot be stitched for C5 (Sec. 6-2-2 inverse kinematics)"),
+        ("reference input (Eq.", "the Eq. (7-38) reference input is refused for this F_min / F_max"),
+        ("exceeds the free deflection", "a membrane's compression exceeds its free deflection"),
+        ("outside the table range", "a membrane's gap is outside its precomputed table range"),
+        ("no feasible placement", "no feasible head placement for the body offset"),
+        ("did not converge", "the algebraic loop did not converge"),
+        ("not finite", "the loop values are not finite"),
+    ];
+    let what = KNOWN
+        .iter()
+        .find(|(k, _)| reason.contains(k))
+        .map(|(_, w)| w.to_string())
+        .unwrap_or_else(|| {
+            let msg = reason
+                .rsplit_once("last FMU log message: ")
+                .map_or(reason, |(_, m)| m.strip_suffix(')').unwrap_or(m));
+            let short: String = msg.chars().take(100).collect();
+            format!("other: {short}")
+        });
+    FailureCause {
+        phase,
+        component,
+        what,
+    }
 }
 
 fn summary<'a>(
@@ -43,8 +182,85 @@ pub fn relative_difference(thesis: f64, ours: f64) -> f64 {
     (ours - thesis).abs() / thesis.abs()
 }
 
+/// (failed, trials) of scenario `name`, if it ran.
+fn failures(results: &[ScenarioResult], name: &str) -> Option<(usize, usize)> {
+    let r = results.iter().find(|r| r.scenario.name == name)?;
+    Some((r.trials.iter().filter(|t| !t.ok()).count(), r.trials.len()))
+}
+
+/// Above this share of failed trials a scenario's statistics are over a biased set of survivors.
+const SURVIVOR_LIMIT: f64 = 0.1;
+
+/// "not established" with the failure share of the scenarios a row comes from, when above
+/// [`SURVIVOR_LIMIT`].
+fn not_established(results: &[ScenarioResult], names: &[&str]) -> Option<String> {
+    let notes: Vec<String> = names
+        .iter()
+        .filter_map(|n| {
+            let (f, t) = failures(results, n)?;
+            (t > 0 && f as f64 / t as f64 > SURVIVOR_LIMIT)
+                .then(|| format!("{f} of {t} trials of `{n}` failed"))
+        })
+        .collect();
+    if notes.is_empty() {
+        None
+    } else {
+        Some(format!(
+            "not established ({}; survivors only, see the status section)",
+            notes.join(", ")
+        ))
+    }
+}
+
+/// Table 7-4 of the thesis: (scenario, type, moment N m, rotation deg, translation mm).
+pub const TABLE_7_4: [(&str, FixationMoment, f64, f64, f64); 3] = [
+    (
+        "fixation_extension",
+        FixationMoment::Extension,
+        1.30,
+        0.14,
+        0.10,
+    ),
+    (
+        "fixation_lateral_bending",
+        FixationMoment::LateralBending,
+        0.64,
+        0.06,
+        0.09,
+    ),
+    (
+        "fixation_axial_rotation",
+        FixationMoment::AxialRotation,
+        0.43,
+        0.14,
+        0.48,
+    ),
+];
+
+/// The twin of the parameter-estimation scenario without the estimation (same seed, so the
+/// same body offsets): Fig. 7-9's gain is the difference of the two runs.
+pub const PE_ON: &str = "parameter_estimation";
+pub const PE_OFF: &str = "parameter_estimation_off";
+
+/// Mean over fractions of the 3D RMS errors (deg, mm) after the last iteration of each.
+fn mean_last_iteration(r: &ScenarioResult) -> Option<(f64, f64)> {
+    let last: Vec<&IterationSummary> = r
+        .summary
+        .iter()
+        .filter(|s| s.iteration + 1 == r.scenario.iterations && s.trials > 0)
+        .collect();
+    if last.len() < r.scenario.fractions as usize || last.is_empty() {
+        return None;
+    }
+    let n = last.len() as f64;
+    Some((
+        last.iter().map(|s| s.rotation_rms_deg).sum::<f64>() / n,
+        last.iter().map(|s| s.translation_rms_mm).sum::<f64>() / n,
+    ))
+}
+
 /// The rows of every table compared.
-pub fn rows(results: &[ScenarioResult]) -> Vec<(&'static str, Vec<Row>)> {
+pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static str, Vec<Row>)> {
     let mut tables = Vec::new();
     // Table 7-2: 1D RMS errors after one correction. Row labels are lost in the thesis text
     // extraction; the text ("the rotational error in AP-direction has doubled" with force
@@ -90,6 +306,7 @@ pub fn rows(results: &[ScenarioResult]) -> Vec<(&'static str, Vec<Row>)> {
                 thesis: Some(thesis[i]),
                 ours: ours.map(|o| o[i]),
                 source: "Table 7-2",
+                cause: not_established(results, &[name]),
             });
         }
     }
@@ -99,6 +316,7 @@ pub fn rows(results: &[ScenarioResult]) -> Vec<(&'static str, Vec<Row>)> {
     ));
     // Table 7-3: 3D RMS errors after a single iteration, two ROIs, w/ FC and observer.
     let s = summary(results, "two_roi_fc_ob", 1);
+    let cause = not_established(results, &["two_roi_fc_ob"]);
     tables.push((
         "Table 7-3: 3D RMS alignment errors after a single iteration",
         vec![
@@ -107,73 +325,100 @@ pub fn rows(results: &[ScenarioResult]) -> Vec<(&'static str, Vec<Row>)> {
                 thesis: Some(1.7),
                 ours: s.map(|s| s.rotation_rms_deg),
                 source: "Table 7-3",
+                cause: cause.clone(),
             },
             Row {
                 what: "translations [mm]".into(),
                 thesis: Some(1.5),
                 ours: s.map(|s| s.translation_rms_mm),
                 source: "Table 7-3",
+                cause,
             },
         ],
     ));
-    // Table 7-4: fixation errors under an applied moment (1D).
+    // Table 7-4: fixation errors under an applied moment (1D): per trial the worst component
+    // over both senses, RMS over the successful trials.
+    let mono = match &evidence.monolithic_fixation {
+        Some(Ok(v)) => v.clone(),
+        _ => Vec::new(),
+    };
+    let mut r74 = Vec::new();
+    for (name, kind, moment, rot_t, tra_t) in TABLE_7_4 {
+        let r = results.iter().find(|r| r.scenario.name == name);
+        let ours = r.map(|r| fixation_summary(&r.trials, &r.extras));
+        let magnitude = r
+            .and_then(|r| r.scenario.fixation)
+            .map_or(moment, |f| f.magnitude);
+        let m = mono
+            .iter()
+            .find(|m| m.moment == kind)
+            .and_then(|m| m.errors.clone().ok());
+        for (i, (unit, thesis)) in [("rotation [deg]", rot_t), ("translation [mm]", tra_t)]
+            .into_iter()
+            .enumerate()
+        {
+            let value = ours.map(|(rot, tra, n)| {
+                if n == 0 {
+                    f64::NAN
+                } else if i == 0 {
+                    rot
+                } else {
+                    tra
+                }
+            });
+            let cause = match (m, value) {
+                (Some((mr, mt)), Some(v)) if v.is_finite() => {
+                    let mv = if i == 0 { mr } else { mt };
+                    if relative_difference(mv, v) <= 0.3 {
+                        Some(format!(
+                            "model, not co-simulation: the same anatomy and membranes solved monolithically (patient crate, reference configuration) give {mv:.3}; which part of the model differs from the thesis' is not established"
+                        ))
+                    } else {
+                        Some(format!(
+                            "not established (the monolithic model at the reference configuration gives {mv:.3})"
+                        ))
+                    }
+                }
+                _ => not_established(results, &[name]),
+            };
+            r74.push(Row {
+                what: format!(
+                    "{} {magnitude:.2} N m, {unit}",
+                    kind.as_str().replace('_', " ")
+                ),
+                thesis: Some(thesis),
+                ours: value,
+                source: "Table 7-4",
+                cause,
+            });
+        }
+    }
     tables.push((
-        "Table 7-4: 1D fixation errors under an applied moment",
-        vec![
-            Row {
-                what: "extension 1.30 N m, rotation [deg]".into(),
-                thesis: Some(0.14),
-                ours: None,
-                source: "Table 7-4",
-            },
-            Row {
-                what: "extension 1.30 N m, translation [mm]".into(),
-                thesis: Some(0.10),
-                ours: None,
-                source: "Table 7-4",
-            },
-            Row {
-                what: "lateral bending 0.64 N m, rotation [deg]".into(),
-                thesis: Some(0.06),
-                ours: None,
-                source: "Table 7-4",
-            },
-            Row {
-                what: "lateral bending 0.64 N m, translation [mm]".into(),
-                thesis: Some(0.09),
-                ours: None,
-                source: "Table 7-4",
-            },
-            Row {
-                what: "axial rotation 0.43 N m, rotation [deg]".into(),
-                thesis: Some(0.14),
-                ours: None,
-                source: "Table 7-4",
-            },
-            Row {
-                what: "axial rotation 0.43 N m, translation [mm]".into(),
-                thesis: Some(0.48),
-                ours: None,
-                source: "Table 7-4",
-            },
-        ],
+        "Table 7-4: 1D fixation errors under an applied moment (RMS over trials of the worst component and sense; extension -M_x only)",
+        r74,
     ));
     // Fig. 7-3: with FC the rotational requirement is not met after one iteration, the
     // translational is (text of Sec. 7-5-2); we report the 95th percentiles against 1.1 / 1.9.
     let fc = summary(results, "two_roi_fc_ob", 1);
     let nofc = summary(results, "two_roi_nofc_ob", 1);
+    let row = |what: &str, ours: Option<f64>| Row {
+        what: what.into(),
+        thesis: None,
+        ours,
+        source: "Fig. 7-3",
+        cause: None,
+    };
     tables.push((
         "Fig. 7-3: 95th percentile of the 3D errors after one correction (requirements 1.1 deg, 1.9 mm)",
         vec![
-            Row { what: "w/ FC, rotation p95 [deg] (thesis: above 1.1)".into(), thesis: None, ours: fc.map(|s| s.rotation_p95_deg), source: "Fig. 7-3" },
-            Row { what: "w/ FC, translation p95 [mm] (thesis: below 1.9)".into(), thesis: None, ours: fc.map(|s| s.translation_p95_mm), source: "Fig. 7-3" },
-            Row { what: "w/o FC, rotation p95 [deg] (thesis: below 1.1)".into(), thesis: None, ours: nofc.map(|s| s.rotation_p95_deg), source: "Fig. 7-3" },
-            Row { what: "w/o FC, translation p95 [mm] (thesis: below 1.9)".into(), thesis: None, ours: nofc.map(|s| s.translation_p95_mm), source: "Fig. 7-3" },
+            row("w/ FC, rotation p95 [deg] (thesis: above 1.1)", fc.map(|s| s.rotation_p95_deg)),
+            row("w/ FC, translation p95 [mm] (thesis: below 1.9)", fc.map(|s| s.translation_p95_mm)),
+            row("w/o FC, rotation p95 [deg] (thesis: below 1.1)", nofc.map(|s| s.rotation_p95_deg)),
+            row("w/o FC, translation p95 [mm] (thesis: below 1.9)", nofc.map(|s| s.translation_p95_mm)),
         ],
     ));
     // Fig. 7-6: (a) four ROIs: upper whisker of the translational error after one iteration
     // at 6.5 mm; (b) doubled offset: rotational error doubles (ratio to the two-ROI case 2).
-    let four = summary(results, "four_roi", 1);
     let three = summary(results, "three_roi_double_offset", 1);
     let ratio = match (three, fc) {
         (Some(a), Some(b)) => Some(a.rotation_rms_deg / b.rotation_rms_deg),
@@ -192,38 +437,32 @@ pub fn rows(results: &[ScenarioResult]) -> Vec<(&'static str, Vec<Row>)> {
                 .collect();
             crate::observer::percentile(&v, 99.3)
         });
-    let _ = four;
     tables.push((
         "Fig. 7-6: more than two ROIs",
         vec![
-            Row { what: "(a) four ROIs: upper whisker (99.3 %) of the translational error after one iteration [mm]".into(), thesis: Some(6.5), ours: whisker, source: "Fig. 7-6a caption" },
-            Row { what: "(b) doubled offset: rotational RMS over the two-ROI case".into(), thesis: Some(2.0), ours: ratio, source: "Fig. 7-6b caption" },
+            Row { what: "(a) four ROIs: upper whisker (99.3 %) of the translational error after one iteration [mm]".into(), thesis: Some(6.5), ours: whisker, source: "Fig. 7-6a caption", cause: not_established(results, &["four_roi"]) },
+            Row { what: "(b) doubled offset: rotational RMS over the two-ROI case".into(), thesis: Some(2.0), ours: ratio, source: "Fig. 7-6b caption", cause: not_established(results, &["three_roi_double_offset", "two_roi_fc_ob"]) },
         ],
     ));
-    // Fig. 7-9: gain of parameter estimation over ten fractions: ~4e-3 deg and 0.015 mm.
-    let pe = results
-        .iter()
-        .find(|r| r.scenario.name == "parameter_estimation");
-    let gain = pe.and_then(|r| {
-        let first = r
-            .summary
-            .iter()
-            .find(|s| s.fraction == 0 && s.iteration + 1 == r.scenario.iterations)?;
-        let last = r
-            .summary
-            .iter()
-            .rev()
-            .find(|s| s.iteration + 1 == r.scenario.iterations)?;
-        Some((
-            first.rotation_rms_deg - last.rotation_rms_deg,
-            first.translation_rms_mm - last.translation_rms_mm,
-        ))
-    });
+    // Fig. 7-9: the gain of parameter estimation: the same patient and body offsets with and
+    // without it (our reading of "the performance gain", ~4e-3 deg and 0.015 mm): the mean
+    // over the fractions of the 3D RMS error after the last iteration, without minus with.
+    let on = results.iter().find(|r| r.scenario.name == PE_ON);
+    let off = results.iter().find(|r| r.scenario.name == PE_OFF);
+    let gain = match (
+        on.and_then(mean_last_iteration),
+        off.and_then(mean_last_iteration),
+    ) {
+        (Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
+        _ if on.is_some() && off.is_some() => Some((f64::NAN, f64::NAN)),
+        _ => None,
+    };
+    let cause = not_established(results, &[PE_ON, PE_OFF]);
     tables.push((
-        "Fig. 7-9: parameter estimation over ten fractions (gain of the last fraction over the first, after the last iteration)",
+        "Fig. 7-9: gain of parameter estimation over ten fractions (mean 3D RMS after the last iteration, without minus with)",
         vec![
-            Row { what: "rotation gain [deg]".into(), thesis: Some(4e-3), ours: gain.map(|g| g.0), source: "Fig. 7-9 caption" },
-            Row { what: "translation gain [mm]".into(), thesis: Some(0.015), ours: gain.map(|g| g.1), source: "Fig. 7-9 caption" },
+            Row { what: "rotation gain [deg]".into(), thesis: Some(4e-3), ours: gain.map(|g| g.0), source: "Fig. 7-9 caption", cause: cause.clone() },
+            Row { what: "translation gain [mm]".into(), thesis: Some(0.015), ours: gain.map(|g| g.1), source: "Fig. 7-9 caption", cause },
         ],
     ));
     tables
@@ -237,16 +476,225 @@ fn num(x: Option<f64>) -> String {
     }
 }
 
-/// docs/validation.md. `causes` gives, per row label, an established cause of a > 30 %
-/// difference; rows without one say "not established".
-pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &str) -> String {
+/// RMS of `f` over the successful (`ok`) or failed trials' first-fraction body offsets.
+fn offset_rms(trials: &[TrialRecord], ok: bool, f: impl Fn(&[f64; 6]) -> f64) -> (f64, usize) {
+    let v: Vec<f64> = trials
+        .iter()
+        .filter(|t| t.ok() == ok)
+        .filter_map(|t| t.body_offsets.first().map(&f))
+        .collect();
+    (crate::observer::rms(&v), v.len())
+}
+
+/// The status section, written from the run: failures by cause, the survivors' bias, the
+/// closed loop over the iterations, what the comparison establishes and what is missing.
+pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
+    use std::collections::BTreeMap;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "## Status of this comparison (generated from this run)\n"
+    );
+    if results.is_empty() {
+        let _ = writeln!(md, "Nothing was run.");
+        return md;
+    }
+    let total: usize = results.iter().map(|r| r.trials.len()).sum();
+    let failed: usize = results
+        .iter()
+        .map(|r| r.trials.iter().filter(|t| !t.ok()).count())
+        .sum();
+    let _ = writeln!(
+        md,
+        "**{failed} of {total} trials failed ({:.0} %)** and are excluded from every statistic above. By cause (from each failed trial's message; `run.json` has them in full):\n",
+        100.0 * failed as f64 / total.max(1) as f64
+    );
+    let mut by: BTreeMap<FailureCause, BTreeMap<String, usize>> = BTreeMap::new();
+    for r in results {
+        for t in &r.trials {
+            if let crate::observer::TrialOutcome::Failed(m) = &t.outcome {
+                *by.entry(failure_cause(m))
+                    .or_default()
+                    .entry(r.scenario.name.clone())
+                    .or_default() += 1;
+            }
+        }
+    }
+    let mut causes: Vec<(usize, FailureCause, BTreeMap<String, usize>)> = by
+        .into_iter()
+        .map(|(c, m)| (m.values().sum(), c, m))
+        .collect();
+    causes.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    let _ = writeln!(md, "| trials | phase | component | what | scenarios |");
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    for (n, c, m) in &causes {
+        let scen: Vec<String> = m.iter().map(|(s, k)| format!("{s} {k}")).collect();
+        let _ = writeln!(
+            md,
+            "| {n} | {} | {} | {} | {} |",
+            c.phase,
+            c.component,
+            c.what.replace('|', "/"),
+            scen.join(", ")
+        );
+    }
+    let _ = writeln!(md);
+    // Survivors' bias: body offsets of surviving vs failed trials of the default scenario.
+    if let Some(r) = results.iter().find(|r| r.scenario.name == "two_roi_fc_ob") {
+        let (rz_ok, n_ok) = offset_rms(&r.trials, true, |p| p[2].to_degrees());
+        let (rz_bad, n_bad) = offset_rms(&r.trials, false, |p| p[2].to_degrees());
+        let (t_ok, _) = offset_rms(&r.trials, true, |p| {
+            (p[3] * p[3] + p[4] * p[4]).sqrt() * 1e3
+        });
+        let (t_bad, _) = offset_rms(&r.trials, false, |p| {
+            (p[3] * p[3] + p[4] * p[4]).sqrt() * 1e3
+        });
+        if n_ok > 0 && n_bad > 0 {
+            let _ = writeln!(
+                md,
+                "- **Survivors' bias** (`two_roi_fc_ob`): the RMS body offset of the {n_ok} surviving trials is {rz_ok:.2} deg (rz) and {t_ok:.2} mm (|t|, LR-CC), of the {n_bad} failed ones {rz_bad:.2} deg and {t_bad:.2} mm (Eq. 7-39 asks for 1 deg and {:.2} mm). {}",
+                10f64.sqrt(),
+                if t_ok < t_bad || rz_ok < rz_bad {
+                    "The survivors are the smaller offsets: their statistics are not those of Eq. (7-39)."
+                } else {
+                    "The survivors' offsets are not smaller than the failed ones'."
+                }
+            );
+        }
+        // The closed loop over the iterations.
+        let rows: Vec<&IterationSummary> = r.summary.iter().filter(|s| s.fraction == 0).collect();
+        if rows.len() >= 2 && rows.iter().all(|s| s.trials > 0) {
+            let rot: Vec<String> = rows
+                .iter()
+                .map(|s| format!("{:.3}", s.rotation_rms_deg))
+                .collect();
+            let tra: Vec<String> = rows
+                .iter()
+                .map(|s| format!("{:.3}", s.translation_rms_mm))
+                .collect();
+            let (first, last) = (rows[1], rows[rows.len() - 1]);
+            let trend = if last.rotation_rms_deg > first.rotation_rms_deg * 1.05
+                || last.translation_rms_mm > first.translation_rms_mm * 1.05
+            {
+                "the errors grow after the first correction: the closed loop makes the alignment worse for these trials (cause not established)"
+            } else {
+                "the errors do not grow after the first correction"
+            };
+            let _ = writeln!(
+                md,
+                "- **Over the iterations** (`two_roi_fc_ob`, survivors, `summary.csv`): 3D RMS rotation {} deg, translation {} mm for iterations 0..{}; {trend}.",
+                rot.join(" / "),
+                tra.join(" / "),
+                rows.len() - 1
+            );
+        }
+    }
+    // What the comparison establishes.
+    let aligned: Vec<&str> = ["two_roi_fc_ob", "two_roi_nofc_ob"].to_vec();
+    let biased: Vec<String> = aligned
+        .iter()
+        .filter_map(|n| {
+            let (f, t) = failures(results, n)?;
+            (t > 0 && f as f64 / t as f64 > SURVIVOR_LIMIT).then(|| format!("`{n}` {f} of {t}"))
+        })
+        .collect();
+    if biased.is_empty() {
+        let _ = writeln!(md, "- **What this establishes**: the Table 7-2 / 7-3 scenarios lose at most {:.0} % of their trials, so their statistics are over (nearly) the thesis' distribution of body offsets; causes of the differences are listed where shown, \"not established\" otherwise.", 100.0 * SURVIVOR_LIMIT);
+    } else {
+        let _ = writeln!(md, "- **What this establishes**: too many trials of the Table 7-2 / 7-3 scenarios fail ({}), so their statistics are over a biased set of survivors and **no figure of Tables 7-2, 7-3 or Figs. 7-3, 7-6 is yet a valid comparison with the thesis**; the differences are listed, their causes are not established. What the run does establish: the co-simulated system runs the thesis' procedure end to end, with the failures above as the open problem.", biased.join(", "));
+    }
+    // Table 7-4.
+    let mono = match &evidence.monolithic_fixation {
+        Some(Ok(v)) => Some(v),
+        Some(Err(e)) => {
+            let _ = writeln!(md, "- Table 7-4, monolithic cross-check not computed: {e}");
+            None
+        }
+        None => None,
+    };
+    let mut fix = Vec::new();
+    for (name, kind, _, rot_t, tra_t) in TABLE_7_4 {
+        let Some(r) = results.iter().find(|r| r.scenario.name == name) else {
+            continue;
+        };
+        let (rot, tra, n) = fixation_summary(&r.trials, &r.extras);
+        let m = match mono.and_then(|v| v.iter().find(|m| m.moment == kind)) {
+            Some(MonolithicFixation {
+                errors: Ok((a, b)), ..
+            }) => format!("; monolithic at the reference configuration {a:.3} deg / {b:.3} mm"),
+            Some(MonolithicFixation { errors: Err(e), .. }) => {
+                format!("; the monolithic model at the reference configuration finds no equilibrium under this moment ({e})")
+            }
+            None => String::new(),
+        };
+        fix.push(if n == 0 {
+            format!(
+                "{}: no trial completed the test{m} (thesis {rot_t} deg / {tra_t} mm)",
+                kind.as_str()
+            )
+        } else {
+            format!(
+                "{}: {rot:.3} deg / {tra:.3} mm over {n} trials{m} (thesis {rot_t} / {tra_t})",
+                kind.as_str()
+            )
+        });
+    }
+    if !fix.is_empty() {
+        let _ = writeln!(
+            md,
+            "- **Table 7-4** (fixation after alignment, the moment on the anatomy with couch and pistons held; extension -M_x, the others both senses; `fixation.csv`): {}. Requirement (Table 3-1): 0.3 deg / 0.6 mm.",
+            fix.join("; ")
+        );
+    }
+    // Fig. 7-9 and the options the FMUs lack.
+    if let Some(r) = results.iter().find(|r| r.scenario.name == PE_ON) {
+        if r.estimate_names.is_empty() {
+            let _ = writeln!(md, "- **Fig. 7-9 not reproduced**: the Controller FMU has no `estimated_*` outputs, so the parameter estimates (Sec. 7-4, Eq. 7-40) cannot be read.");
+        } else if r
+            .skipped
+            .iter()
+            .any(|(c, v)| c == "controller" && v == "parameter_estimation")
+        {
+            let _ = writeln!(md, "- **Fig. 7-9 not reproduced**: the Controller FMU has no `parameter_estimation` parameter.");
+        }
+    }
+    let mut skipped: Vec<String> = results
+        .iter()
+        .flat_map(|r| r.skipped.iter().map(|(c, v)| format!("`{c}.{v}`")))
+        .collect();
+    skipped.sort();
+    skipped.dedup();
+    let noise = results.iter().any(|r| {
+        r.scenario.measurement_noise
+            && r.skipped
+                .iter()
+                .any(|(c, v)| c.starts_with("membrane") && v == "force_noise_sd")
+    });
+    if noise {
+        let _ = writeln!(md, "- **Force measurement noise** (Sec. 7-5-1 step 4, v_F ~ N(0, I)) is not modelled: the Membrane FMU has no `force_noise_sd`.");
+    } else {
+        let _ = writeln!(md, "- **Force measurement noise** (Sec. 7-5-1 step 4): each membrane's `measured_force` (what the controller reads) carries N(0, ({} N)^2) noise where the scenario has measurement noise.", results.first().map_or(1.0, |r| r.scenario.force_noise_sd));
+    }
+    if !skipped.is_empty() {
+        let _ = writeln!(
+            md,
+            "- Optional bindings the FMUs lack (skipped): {}.",
+            skipped.join(", ")
+        );
+    }
+    md
+}
+
+/// docs/validation.md: the tables, a cause for each difference above 30 % ("not
+/// established" where none is shown), and the status section, all from `results`.
+pub fn markdown(results: &[ScenarioResult], evidence: &Evidence, header: &str) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# Validation: thesis Section 7-5 beside cradle\n");
     let _ = writeln!(md, "{header}\n");
-    let _ = writeln!(md, "Thesis figures are typed from the thesis text (Section 7-5: Tables 7-2, 7-3, 7-4 and the captions of Figs. 7-3, 7-6, 7-9). Ours are from `cradle compare` (the run of `scenarios/thesis.csv`; per-scenario results in `results/`). A difference above 30 % carries a cause where one is established.\n");
+    let _ = writeln!(md, "Thesis figures are typed from the thesis text (Section 7-5: Tables 7-2, 7-3, 7-4 and the captions of Figs. 7-3, 7-6, 7-9). Ours are from `cradle compare` (the run of `scenarios/thesis.csv`; per-scenario results in `results/`). A difference above 30 % carries a cause where one is shown by evidence, \"not established\" otherwise. Every part of this file, the status section included, is written by `cradle compare`.\n");
     if !results.is_empty() {
         let _ = writeln!(md, "## Trials per scenario\n");
-        let _ = writeln!(md, "Failed trials (an FMU refused a step or a value, or the algebraic loop did not converge) are excluded from every statistic, as the thesis discards trials whose equilibrium fails (Sec. 7-5-1, 2c). Where many fail, the survivors are biased towards small body offsets, and every comparison below is affected; the reasons are in each scenario's `run.json`.\n");
+        let _ = writeln!(md, "Failed trials (an FMU refused a step or a value, or the algebraic loop did not converge) are excluded from every statistic, as the thesis discards trials whose equilibrium fails (Sec. 7-5-1, 2c). Their causes are counted in the status section at the end.\n");
         let _ = writeln!(md, "| scenario | trials | failed |");
         let _ = writeln!(md, "|---|---|---|");
         for r in results {
@@ -261,7 +709,7 @@ pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &st
         }
         let _ = writeln!(md);
     }
-    for (title, rows) in rows(results) {
+    for (title, rows) in rows(results, evidence) {
         let _ = writeln!(md, "## {title}\n");
         let _ = writeln!(
             md,
@@ -273,16 +721,13 @@ pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &st
                 (Some(t), Some(o)) if o.is_finite() => {
                     let d = relative_difference(t, o);
                     let cause = if d > 0.3 {
-                        causes
-                            .iter()
-                            .find(|(k, _)| r.what.starts_with(k))
-                            .map_or("not established", |c| c.1)
+                        r.cause.as_deref().unwrap_or("not established").to_string()
                     } else {
-                        ""
+                        String::new()
                     };
                     (format!("{:+.0} %", 100.0 * (o - t) / t), cause)
                 }
-                _ => ("-".to_string(), ""),
+                _ => ("-".to_string(), String::new()),
             };
             let _ = writeln!(
                 md,
@@ -297,6 +742,56 @@ pub fn markdown(results: &[ScenarioResult], causes: &[(&str, &str)], header: &st
         }
         let _ = writeln!(md);
     }
+    md.push_str(&estimates_section(results));
+    md.push_str(&status(results, evidence));
+    md
+}
+
+/// Fig. 7-9's estimates per fraction (the parameter-estimation scenario's `estimates.csv`),
+/// beside the true values of Eq. (7-40), with the errors after the last iteration.
+fn estimates_section(results: &[ScenarioResult]) -> String {
+    let mut md = String::new();
+    let Some(r) = results.iter().find(|r| r.scenario.name == PE_ON) else {
+        return md;
+    };
+    if r.estimate_names.is_empty() {
+        return md;
+    }
+    let _ = writeln!(
+        md,
+        "## Fig. 7-9: the controller's estimates per fraction (`{PE_ON}`, trial 0)\n"
+    );
+    let mut h = vec![
+        "fraction".to_string(),
+        "true neck length scale".into(),
+        "true head mass [kg]".into(),
+    ];
+    h.extend(r.estimate_names.iter().map(|n| format!("`{n}`")));
+    h.push("rotation RMS after the last iteration [deg]".into());
+    h.push("translation RMS [mm]".into());
+    let _ = writeln!(md, "| {} |", h.join(" | "));
+    let _ = writeln!(md, "|{}", "---|".repeat(h.len()));
+    if let (Some(t), Some(e)) = (r.trials.first(), r.extras.first()) {
+        for est in &e.estimates {
+            let last = r
+                .summary
+                .iter()
+                .find(|s| s.fraction == est.fraction && s.iteration + 1 == r.scenario.iterations);
+            let mut row = vec![
+                est.fraction.to_string(),
+                format!("{:.3}", r.scenario.patient.neck_length_scale),
+                format!("{:.4}", r.scenario.patient.head_mass_at(est.fraction)),
+            ];
+            row.extend(est.values.iter().map(|v| format!("{v:.4}")));
+            row.push(last.map_or("-".into(), |s| format!("{:.3}", s.rotation_rms_deg)));
+            row.push(last.map_or("-".into(), |s| format!("{:.3}", s.translation_rms_mm)));
+            let _ = writeln!(md, "| {} |", row.join(" | "));
+        }
+        if !t.ok() {
+            let _ = writeln!(md, "\nThe trial failed after the fractions listed.");
+        }
+    }
+    let _ = writeln!(md);
     md
 }
 
@@ -308,12 +803,42 @@ mod tests {
     fn differences_over_30_percent_get_a_cause_column_entry() {
         // With no results every "ours" is "not run" and no difference is computed; the
         // thesis numbers are there as typed (Table 7-3: 1.7 deg, 1.5 mm).
-        let md = markdown(&[], &[], "header");
+        let md = markdown(&[], &Evidence::default(), "header");
         assert!(
             md.contains("| rotations [deg] | 1.700 | not run | - |"),
             "{md}"
         );
         assert!(md.contains("| translations [mm] | 1.500 | not run | - |"));
         assert!((relative_difference(1.7, 2.21) - 0.3).abs() < 1e-12);
+        assert!(md.contains("## Status of this comparison"), "{md}");
+    }
+
+    #[test]
+    fn failures_are_classified_by_phase_component_and_cause() {
+        // Messages as the master records them (shortened copies from a thesis.csv run).
+        let step = "component `anatomy`: fmi2DoStep returned fmi2Discard for instance 'anatomy' (last FMU log message: fmi2DoStep: step from t = 1 by h = 1 discarded: equilibrium: no equilibrium after 19 iterations: largest residual 6.1e-1 (N or N m))";
+        let c = failure_cause(step);
+        assert_eq!(
+            (c.phase, c.component.as_str()),
+            ("correction step", "anatomy")
+        );
+        assert!(c.what.starts_with("no equilibrium"), "{c:?}");
+        let init = "component `controller`: fmi2ExitInitializationMode returned fmi2Error for instance 'controller' (last FMU log message: fmi2ExitInitializationMode: initialization refused: reference input (Eq. 7-38) with f_min = 25 N: ...)";
+        let c = failure_cause(init);
+        assert_eq!(
+            (c.phase, c.component.as_str()),
+            ("initialisation", "controller")
+        );
+        assert!(c.what.contains("7-38"), "{c:?}");
+        let fix = format!("fixation test: {}", step.replace("anatomy", "membrane_7"));
+        let c = failure_cause(&fix);
+        assert_eq!(
+            (c.phase, c.component.as_str()),
+            ("fixation test", "membrane_i")
+        );
+        let other = "component `xray`: fmi2DoStep returned fmi2Error for instance 'xray' (last FMU log message: something new)";
+        assert_eq!(failure_cause(other).what, "other: something new");
+        let lp = "step 3: the algebraic loop did not converge to 1e-12 in 50 tries";
+        assert_eq!(failure_cause(lp).component, "master");
     }
 }
