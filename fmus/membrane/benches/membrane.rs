@@ -1,5 +1,6 @@
-//! Benchmarks of the issue: one (u, x) evaluation from the tables (goal <= 1 us), one direct
-//! physical solve, and table generation (goal <= 10 s on the 2-core machine).
+//! Benchmarks of the issue: one (u, x) evaluation from the tables (goal <= 1 us), the same at a
+//! fixed input (`Actuator::at_input`, cold and warm-started), one direct physical solve, and
+//! table generation (goal <= 10 s on the 2-core machine).
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -15,6 +16,17 @@ fn table_evaluation(c: &mut Criterion) {
     c.bench_function("state(u, x) from no-slip tables", |b| {
         b.iter(|| act.state(black_box(0.6), black_box(x)).unwrap())
     });
+    // At a fixed input (the equilibrium's case): free inflation solved once.
+    let m = act.at_input(0.6).unwrap();
+    c.bench_function("InflatedMembrane::state(x) from no-slip tables", |b| {
+        b.iter(|| m.state(black_box(x)).unwrap())
+    });
+    // Warm start from the state 1 um away (a late equilibrium iteration).
+    let near = m.state(x - 1e-6).unwrap();
+    c.bench_function(
+        "InflatedMembrane::state_near(x) from no-slip tables, 1 um away",
+        |b| b.iter(|| m.state_near(black_box(x), &near).unwrap()),
+    );
     let geo = Actuator::geometric(ActuatorParams::side_optimal()).unwrap();
     c.bench_function("state(u, x) geometric model", |b| {
         b.iter(|| geo.state(black_box(0.6), black_box(x)).unwrap())
