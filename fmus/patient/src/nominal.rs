@@ -20,10 +20,15 @@ use controller::{
 };
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix5x6, Matrix6, Matrix6x5, SMatrix, Vector3};
 
-use anatomy::actuator::COUNT;
+use anatomy::actuator::{ActuatorGeometry, Placement, COUNT};
 use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
+use anatomy::mesh::{geometry, ray_triangle, Contact, HeadNeckMesh, MeshError, TriMesh};
+use anatomy::neck::{HeadNeck, Link, C3_C2_POINT};
+use anatomy::placement::place_head;
+use anatomy::pose::transform_from_pose;
 use anatomy::pose::{angle_rate_map, angular_velocity_map, compose, rotation_from_angles, skew};
+use anatomy::Coordinates;
 
 use crate::model::{anatomy_roi, forces_at, Configuration, Parameters, Patient};
 use crate::PatientError;
@@ -39,6 +44,113 @@ impl Patient {
             .iter()
             .map(|r| Ok(roi_output(&self.model, &self.lower, q, anatomy_roi(*r))?.pose))
             .collect()
+    }
+
+    /// The configuration for a body offset `body` close to that of `cfg`: the head placed by
+    /// Eq. (6-20) from `cfg`'s placed head, and each actuator's axis intersected with the
+    /// plane of the facet it hits in `cfg` (the ray cast's surface is piecewise flat, so for
+    /// a small change this is the ray cast itself, without searching the mesh). For the
+    /// derivatives with respect to the body offset.
+    pub fn configure_near(
+        &self,
+        cfg: &Configuration,
+        body: &Pose,
+    ) -> Result<Configuration, PatientError> {
+        let placed = place_head(
+            &self.model,
+            &self.device_centre,
+            body,
+            &cfg.placed,
+            &self.placement,
+        )?;
+        let old = self.model.forward(&cfg.placed);
+        let new = self.model.forward(&placed.q);
+        let hb_inv = transform_from_pose(body).inverse();
+        let contacts: Vec<Contact> = (0..COUNT)
+            .map(|i| {
+                let c0 = &cfg.contacts[i];
+                // The part the ray was cast on: the head mesh moves with the skull, the neck
+                // mesh with C2 (anatomy::mesh::contacts).
+                let cast = if c0.geometry.link == Link::Skull {
+                    Link::Skull
+                } else {
+                    Link::C2
+                };
+                let g0 = old.link_motion(cast.index());
+                let g = new.link_motion(cast.index());
+                let p_ref = g0.inverse_transform_point(&c0.point.into()).coords;
+                let n_ref = g0.rotation.inverse() * c0.normal;
+                let pl = &self.layout[i];
+                let base = hb_inv.transform_point(&pl.base.into()).coords;
+                let axis = hb_inv.rotation * pl.axis;
+                let o = g.inverse_transform_point(&base.into()).coords;
+                let d = g.rotation.inverse() * axis;
+                let t = n_ref.dot(&(p_ref - o)) / n_ref.dot(&d);
+                let hit = o + t * d;
+                let point = g.transform_point(&hit.into()).coords;
+                let normal = g.rotation * n_ref;
+                let (link, contact) = if c0.geometry.link == Link::LowerNeck {
+                    let g_low = new.link_motion(Link::LowerNeck.index());
+                    (
+                        Link::LowerNeck,
+                        g_low.inverse_transform_point(&point.into()).coords,
+                    )
+                } else {
+                    (cast, hit)
+                };
+                Contact {
+                    geometry: ActuatorGeometry {
+                        base,
+                        axis,
+                        link,
+                        contact,
+                    },
+                    point,
+                    normal,
+                    stroke: (point - base).dot(&axis),
+                    inclination: (-normal.dot(&axis)).clamp(-1.0, 1.0).acos(),
+                }
+            })
+            .collect();
+        let contacts: [Contact; COUNT] = contacts.try_into().expect("one per actuator");
+        Ok(Configuration {
+            body_offset: *body,
+            placed: placed.q,
+            geometry: geometry(&contacts),
+            contacts,
+        })
+    }
+
+    /// [`Patient::configure`] with the ray cast accelerated by `mesh` (bounding spheres of
+    /// triangle clusters, [`FastMesh`]); the same contacts bit for bit (tested).
+    pub fn configure_fast(
+        &self,
+        mesh: &FastMesh,
+        body: &Pose,
+    ) -> Result<Configuration, PatientError> {
+        let placed = place_head(
+            &self.model,
+            &self.device_centre,
+            body,
+            &Coordinates::zeros(),
+            &self.placement,
+        )?;
+        let c = mesh.contacts(&self.model, &self.mesh, &self.layout, body, &placed.q)?;
+        for (i, ct) in c.iter().enumerate() {
+            if ct.stroke.is_nan() || ct.stroke <= 0.0 {
+                return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {
+                    actuator: anatomy::actuator::Actuator::ALL[i].name(),
+                    depth: -ct.stroke,
+                }
+                .into());
+            }
+        }
+        Ok(Configuration {
+            body_offset: *body,
+            placed: placed.q,
+            geometry: geometry(&c),
+            contacts: c,
+        })
     }
 
     /// The equilibrium and its Jacobians for a configuration already made (see the module
@@ -99,21 +211,32 @@ impl Patient {
                 .ok_or(anatomy::equilibrium::EquilibriumError::Singular)?;
             d_couch.set_column(j, &col);
         }
+        // d q_eq / d p^b by the implicit function theorem on grad Pi(q, p^b) = 0:
+        // -H^-1 d(grad Pi)/d p^b at fixed q, the partial derivative by central differences
+        // (step 1e-6) of the gradient with the configuration of the perturbed body offset:
+        // placement (Eq. 6-20, from the current placed head) and contacts on the facets hit
+        // now (`configure_near`), gravity (Eq. 6-26).
         let mut d_body = Matrix5x6::zeros();
         let hb = 1e-6;
+        let gradient = |b: &Pose| -> Result<nalgebra::Vector5<f64>, PatientError> {
+            let c = self.configure_near(cfg, b)?;
+            let p = Problem {
+                model: &self.model,
+                actuators: &c.geometry,
+                law: &law,
+                loads: self.loads(couch, b, &zero),
+            };
+            Ok(p.evaluate(&eq.q).gradient)
+        };
         for j in 0..6 {
             let (mut bp, mut bm) = (cfg.body_offset, cfg.body_offset);
             bp[j] += hb;
             bm[j] -= hb;
-            let qp = self
-                .solve_from(&self.configure(&bp)?, couch, pistons, &zero, &eq.q)?
-                .equilibrium
-                .q;
-            let qm = self
-                .solve_from(&self.configure(&bm)?, couch, pistons, &zero, &eq.q)?
-                .equilibrium
-                .q;
-            d_body.set_column(j, &((qp - qm) / (2.0 * hb)));
+            let dg = (gradient(&bp)? - gradient(&bm)?) / (2.0 * hb);
+            let col = h_lu
+                .solve(&(-dg))
+                .ok_or(anatomy::equilibrium::EquilibriumError::Singular)?;
+            d_body.set_column(j, &col);
         }
         Ok(Equilibrium {
             q: eq.q,
@@ -121,6 +244,213 @@ impl Patient {
             d_body,
             d_pistons,
         })
+    }
+}
+
+impl Patient {
+    /// [`controller::NominalModel::equilibrium_point_near`] in configuration `cfg`.
+    pub fn equilibrium_point_in(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Joints, ModelError> {
+        // Only from `start`, without the fallback to the placed head: the controller's step
+        // check asks whether the head can move continuously from where it is to a stable
+        // equilibrium, as the plant (the Anatomy FMU) solves from its last equilibrium.
+        let sol = self
+            .solve_from(cfg, couch, pistons, &Vector3::zeros(), start)
+            .map_err(err)?;
+        let margin = sol.equilibrium.stability_margin();
+        if !(margin > 0.0) {
+            return Err(ModelError(format!(
+                "the equilibrium reached from q = {:?} is not stable (smallest Hessian eigenvalue {margin:e})",
+                start.as_slice()
+            )));
+        }
+        Ok(sol.equilibrium.q)
+    }
+
+    /// [`controller::NominalModel::forces`] at the contacts of configuration `cfg`.
+    pub fn forces_in(
+        &self,
+        cfg: &Configuration,
+        q: &Joints,
+        pistons: &Pistons,
+    ) -> Result<Forces, ModelError> {
+        let law = self.law(pistons).map_err(err)?;
+        let (force, d_joints, du) = forces_at(&self.model, cfg, &law, q);
+        if !force.iter().all(|f| f.is_finite()) {
+            return Err(ModelError(format!(
+                "actuator forces are not finite at q = {:?} (compression beyond the membrane's range)",
+                q.as_slice()
+            )));
+        }
+        Ok(Forces {
+            force,
+            d_joints,
+            d_pistons: SMatrix::<f64, COUNT, COUNT>::from_diagonal(&du),
+        })
+    }
+}
+
+/// Number of consecutive triangles per bounding sphere of [`FastMesh`].
+const CLUSTER: usize = 16;
+
+/// A triangle mesh with a bounding sphere around each run of [`CLUSTER`] consecutive
+/// triangles (the generated meshes are made in strips, so a run is compact): a ray tests a
+/// cluster's triangles only when it passes through its sphere.
+#[derive(Debug, Clone, PartialEq)]
+struct Clustered {
+    /// (centre, radius) per cluster.
+    spheres: Vec<(Vector3<f64>, f64)>,
+}
+
+impl Clustered {
+    fn new(mesh: &TriMesh) -> Self {
+        let spheres = mesh
+            .triangles
+            .chunks(CLUSTER)
+            .map(|tris| {
+                let pts: Vec<Vector3<f64>> = tris
+                    .iter()
+                    .flat_map(|t| t.map(|i| mesh.vertices[i as usize]))
+                    .collect();
+                let (mut lo, mut hi) = (pts[0], pts[0]);
+                for p in &pts {
+                    lo = lo.inf(p);
+                    hi = hi.sup(p);
+                }
+                let c = (lo + hi) / 2.0;
+                let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+                // A margin against round-off: the sphere must contain every hit point.
+                (c, r * (1.0 + 1e-9) + 1e-9)
+            })
+            .collect();
+        Clustered { spheres }
+    }
+
+    /// The same hit as [`TriMesh::cast`] (nearest `t`, first triangle on ties; triangles
+    /// are visited in the same order and a skipped one cannot be hit).
+    fn cast(
+        &self,
+        mesh: &TriMesh,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<anatomy::mesh::Hit> {
+        let dd = dir.norm_squared();
+        let mut best: Option<(f64, usize)> = None;
+        for (k, (c, r)) in self.spheres.iter().enumerate() {
+            // Distance of the centre from the ray's line; behind the origin: skip.
+            let v = c - origin;
+            let tc = v.dot(dir) / dd;
+            let closest = v - tc * dir;
+            if closest.norm_squared() > r * r || (tc < 0.0 && v.norm_squared() > r * r) {
+                continue;
+            }
+            let first = k * CLUSTER;
+            for (j, tri) in mesh.triangles[first..(first + CLUSTER).min(mesh.triangles.len())]
+                .iter()
+                .enumerate()
+            {
+                let [a, b, cc] = tri.map(|i| mesh.vertices[i as usize]);
+                if let Some((t, _, _)) = ray_triangle(origin, dir, &a, &b, &cc) {
+                    if best.is_none_or(|(bt, _)| t < bt) {
+                        best = Some((t, first + j));
+                    }
+                }
+            }
+        }
+        best.map(|(t, k)| {
+            let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
+            anatomy::mesh::Hit {
+                t,
+                point: origin + t * dir,
+                normal: (b - a).cross(&(c - a)).normalize(),
+            }
+        })
+    }
+}
+
+/// The head and neck meshes of a patient prepared for fast ray casting (Section 7-5-1 step
+/// 2b); build it once per mesh ([`FastMesh::new`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FastMesh {
+    head: Clustered,
+    neck: Clustered,
+}
+
+impl FastMesh {
+    pub fn new(mesh: &HeadNeckMesh) -> Self {
+        FastMesh {
+            head: Clustered::new(&mesh.head),
+            neck: Clustered::new(&mesh.neck),
+        }
+    }
+
+    /// [`anatomy::mesh::contacts`] with the accelerated cast: the same algorithm, line for
+    /// line, and the same result.
+    pub fn contacts(
+        &self,
+        model: &HeadNeck,
+        mesh: &HeadNeckMesh,
+        layout: &[Placement; COUNT],
+        body_offset: &Pose,
+        q: &Coordinates,
+    ) -> Result<[Contact; COUNT], MeshError> {
+        if !(body_offset.iter().all(|x| x.is_finite()) && q.iter().all(|x| x.is_finite())) {
+            return Err(MeshError::NotFinite);
+        }
+        let hb_inv = transform_from_pose(body_offset).inverse();
+        let s = model.forward(q);
+        let g_skull = s.link_motion(Link::Skull.index());
+        let g_c2 = s.link_motion(Link::C2.index());
+        let g_low = s.link_motion(Link::LowerNeck.index());
+        let mut out = Vec::with_capacity(COUNT);
+        for (i, pl) in layout.iter().enumerate() {
+            let base = hb_inv.transform_point(&pl.base.into()).coords;
+            let axis = hb_inv.rotation * pl.axis;
+            let cast = |g: &anatomy::pose::Transform, m: &TriMesh, f: &Clustered| {
+                let gi = g.inverse();
+                let o = gi.transform_point(&base.into()).coords;
+                let d = gi.rotation * axis;
+                f.cast(m, &o, &d)
+            };
+            let head = cast(&g_skull, &mesh.head, &self.head);
+            let neck = cast(&g_c2, &mesh.neck, &self.neck);
+            let (link, hit, g) = match (head, neck) {
+                (Some(h), Some(n)) if n.t < h.t => (Link::C2, n, g_c2),
+                (Some(h), _) => (Link::Skull, h, g_skull),
+                (None, Some(n)) => (Link::C2, n, g_c2),
+                (None, None) => {
+                    return Err(MeshError::Miss(anatomy::actuator::Actuator::ALL[i].name()))
+                }
+            };
+            let point = g.transform_point(&hit.point.into()).coords;
+            let normal = g.rotation * hit.normal;
+            let (link, contact) = if link == Link::C2 && hit.point.y < C3_C2_POINT.y {
+                (
+                    Link::LowerNeck,
+                    g_low.inverse().transform_point(&point.into()).coords,
+                )
+            } else {
+                (link, hit.point)
+            };
+            out.push(Contact {
+                geometry: ActuatorGeometry {
+                    base,
+                    axis,
+                    link,
+                    contact,
+                },
+                point,
+                normal,
+                stroke: (point - base).dot(&axis),
+                inclination: (-normal.dot(&axis)).clamp(-1.0, 1.0).acos(),
+            });
+        }
+        Ok(out.try_into().expect("one contact per actuator"))
     }
 }
 
@@ -236,38 +566,110 @@ impl NominalModel for Patient {
         pistons: &Pistons,
         start: &Joints,
     ) -> Result<Joints, ModelError> {
-        // Only from `start`, without the fallback to the placed head: the controller's step
-        // check asks whether the head can move continuously from where it is to a stable
-        // equilibrium, as the plant (the Anatomy FMU) solves from its last equilibrium.
         let cfg = self.configure(body).map_err(err)?;
-        let sol = self
-            .solve_from(&cfg, couch, pistons, &Vector3::zeros(), start)
-            .map_err(err)?;
-        let margin = sol.equilibrium.stability_margin();
-        if !(margin > 0.0) {
-            return Err(ModelError(format!(
-                "the equilibrium reached from q = {:?} is not stable (smallest Hessian eigenvalue {margin:e})",
-                start.as_slice()
-            )));
-        }
-        Ok(sol.equilibrium.q)
+        self.equilibrium_point_in(&cfg, couch, pistons, start)
     }
 
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
         let cfg = self.configure(&self.body_offset).map_err(err)?;
-        let law = self.law(pistons).map_err(err)?;
-        let (force, d_joints, du) = forces_at(&self.model, &cfg, &law, q);
-        if !force.iter().all(|f| f.is_finite()) {
-            return Err(ModelError(format!(
-                "actuator forces are not finite at q = {:?} (compression beyond the membrane's range)",
-                q.as_slice()
-            )));
+        self.forces_in(&cfg, q, pistons)
+    }
+}
+
+/// The patient as the controller's nominal model with the configurations (placement and ray
+/// cast, Section 7-5-1 steps 2a, 2b) made fast: the ray cast accelerated ([`FastMesh`]) and
+/// the last few configurations remembered (the controller asks several times per iteration
+/// at the same body offset). Same results as [`Patient`]'s own [`NominalModel`] (tested).
+#[derive(Debug, Clone)]
+pub struct Nominal {
+    pub patient: Patient,
+    mesh: FastMesh,
+    cache: std::cell::RefCell<Vec<Configuration>>,
+}
+
+impl Nominal {
+    /// Remembered configurations.
+    const CACHE: usize = 4;
+
+    pub fn new(patient: Patient) -> Self {
+        Nominal {
+            mesh: FastMesh::new(&patient.mesh),
+            patient,
+            cache: Default::default(),
         }
-        Ok(Forces {
-            force,
-            d_joints,
-            d_pistons: SMatrix::<f64, COUNT, COUNT>::from_diagonal(&du),
-        })
+    }
+
+    /// The configuration for body offset `body` (remembered, or made).
+    pub fn configuration(&self, body: &Pose) -> Result<Configuration, ModelError> {
+        let same = |c: &Configuration| {
+            c.body_offset
+                .iter()
+                .zip(body.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        };
+        if let Some(c) = self.cache.borrow().iter().find(|c| same(c)) {
+            return Ok(c.clone());
+        }
+        let c = self.patient.configure_fast(&self.mesh, body).map_err(err)?;
+        let mut cache = self.cache.borrow_mut();
+        if cache.len() == Self::CACHE {
+            cache.remove(0);
+        }
+        cache.push(c.clone());
+        Ok(c)
+    }
+}
+
+impl NominalModel for Nominal {
+    fn rois(&self) -> &[Roi] {
+        self.patient.rois()
+    }
+    fn output(&self, x: &State, u: &Input) -> DVector<f64> {
+        self.patient.output(x, u)
+    }
+    fn output_jacobian(&self, x: &State, u: &Input) -> DMatrix<f64> {
+        self.patient.output_jacobian(x, u)
+    }
+    fn kinematic_jacobians(&self, q: &Joints) -> Vec<Matrix6x5<f64>> {
+        self.patient.kinematic_jacobians(q)
+    }
+    fn equilibrium(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+    ) -> Result<Equilibrium, ModelError> {
+        let cfg = self.configuration(body)?;
+        self.patient
+            .equilibrium_with_jacobians(&cfg, couch, pistons)
+            .map_err(err)
+    }
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        let cfg = self.configuration(body)?;
+        self.patient
+            .equilibrium_with_jacobians_from(&cfg, couch, pistons, Some(start))
+            .map_err(err)
+    }
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Joints, ModelError> {
+        let cfg = self.configuration(body)?;
+        self.patient
+            .equilibrium_point_in(&cfg, couch, pistons, start)
+    }
+    fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        let cfg = self.configuration(&self.patient.body_offset)?;
+        self.patient.forces_in(&cfg, q, pistons)
     }
 }
 
@@ -375,6 +777,56 @@ mod tests {
         eprintln!("d q/d u^c: relative deviation {worst:e}");
         assert!(worst < 1e-4, "{worst:e}");
         assert_eq!(eq.d_couch.columns(3, 3).amax(), 0.0);
+        // d q / d p^b (implicit function theorem with the facet-plane re-cast) against
+        // re-solving with the full placement and ray cast: step 1e-6 rad / m (within the
+        // facets hit at this offset). Both differences carry the placement's convergence
+        // tolerance: solved from different starts the placed head differs by up to 3e-10
+        // (measured, AP translation, the flattest direction of Eq. 6-20's cost), i.e. 3e-4
+        // in a difference quotient; measured deviation 1e-4 of the largest entry.
+        let mut worst: f64 = 0.0;
+        let h = 1e-6;
+        for j in 0..6 {
+            let (mut bp, mut bm) = (body, body);
+            bp[j] += h;
+            bm[j] -= h;
+            let fd = (q(&couch, &bp, &u) - q(&couch, &bm, &u)) / (2.0 * h);
+            worst = worst.max((eq.d_body.column(j) - fd).amax() / eq.d_body.amax());
+        }
+        eprintln!("d q/d p^b: relative deviation {worst:e}");
+        assert!(worst < 1e-3, "{worst:e}");
+    }
+
+    #[test]
+    fn fast_configuration_is_the_ray_cast_bit_for_bit() {
+        // Expected: anatomy::mesh::contacts (brute force over all triangles) through
+        // Patient::configure, identical to the accelerated cast, at body offsets up to three
+        // standard deviations of Eq. (7-39) and beyond; and the Nominal wrapper's
+        // equilibrium and forces identical to the patient's own.
+        let p = patient();
+        let fast = FastMesh::new(&p.mesh);
+        for pb in [
+            Pose::zeros(),
+            Pose::new(0.0, 0.0, 0.01, 0.002, -0.002, 0.0),
+            Pose::new(0.01, -0.01, -0.05, -0.007, 0.006, 0.002),
+            Pose::new(-0.02, 0.03, 0.03, 0.004, 0.008, -0.003),
+        ] {
+            let a = p.configure(&pb).unwrap();
+            let b = p.configure_fast(&fast, &pb).unwrap();
+            assert_eq!(a, b, "{pb:?}");
+        }
+        let mut nominal = Nominal::new(p.clone());
+        let mut p = p;
+        let pb = Pose::new(0.0, 0.0, 0.01, 0.002, -0.002, 0.0);
+        nominal.patient.body_offset = pb;
+        p.body_offset = pb;
+        let u = off_reference(&p);
+        let a = p.equilibrium(&Pose::zeros(), &pb, &u).unwrap();
+        let b = nominal.equilibrium(&Pose::zeros(), &pb, &u).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(
+            p.forces(&a.q, &u).unwrap(),
+            nominal.forces(&a.q, &u).unwrap()
+        );
     }
 
     #[test]

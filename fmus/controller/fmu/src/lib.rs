@@ -61,6 +61,7 @@ use controller::{
 use fmu_runtime::{ModelError, ModelInfo};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::{SMatrix, Vector6};
+use patient::nominal::Nominal;
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 use serde::{Deserialize, Serialize};
 
@@ -440,7 +441,8 @@ struct Outcome {
 struct Core {
     config: Config,
     journal: Vec<Entry>,
-    patient: Patient,
+    /// The nominal model (the patient with fast, remembered configurations).
+    nominal: Nominal,
     controller: Controller,
     /// The reference input of Eq. (7-38) and its forces (the initial outputs).
     reference_input: Pistons,
@@ -671,13 +673,14 @@ impl Core {
         let y_all = controller::NominalModel::output(&all, &x0, &u0);
         let reference_poses: [[f64; 6]; 4] =
             std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
-        let model = Memo::new(&patient, config.exact_output_jacobian);
+        let nominal = Nominal::new(patient);
+        let model = Memo::new(&nominal, config.exact_output_jacobian);
         let controller = Controller::new(&model, config.settings(), y_ref, u0)
             .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
         Ok(Core {
             config,
             journal: Vec::new(),
-            patient,
+            nominal,
             controller,
             reference_input: reference.input,
             reference_forces: reference.forces,
@@ -694,9 +697,9 @@ impl Core {
         let before = self.controller.clone();
         let u = *self.controller.input();
         if let Some(est) = self.controller.estimate() {
-            self.patient.body_offset = controller::body_of(&est.x);
+            self.nominal.patient.body_offset = controller::body_of(&est.x);
         }
-        let model = Memo::new(&self.patient, self.config.exact_output_jacobian);
+        let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         match self.controller.step(&model, &obs) {
             Ok(out) => Outcome {
                 command: out.command,
@@ -735,14 +738,14 @@ impl Core {
 /// model (its `d q_eq / d p^b` are 12 finite-difference solves). The model is pure, so the
 /// remembered result is the one a second call would return, bit for bit.
 struct Memo<'a> {
-    patient: &'a Patient,
+    patient: &'a Nominal,
     /// `C_k` by central differences of the pose sum (see [`Memo::output_jacobian`]).
     exact_jacobian: bool,
     last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
-    fn new(patient: &'a Patient, exact_jacobian: bool) -> Self {
+    fn new(patient: &'a Nominal, exact_jacobian: bool) -> Self {
         Memo {
             patient,
             exact_jacobian,
@@ -880,7 +883,7 @@ pub struct ControllerFmu {
 impl ControllerFmu {
     /// The nominal model (after initialization), e.g. to compute the reference output.
     pub fn nominal_model(&self) -> Option<&Patient> {
-        self.core.as_ref().map(|c| &c.patient)
+        self.core.as_ref().map(|c| &c.nominal.patient)
     }
 
     /// The library's controller (after initialization): settings, estimate, current input.

@@ -388,9 +388,10 @@ fn serialized_state_restores_bit_identically() {
 
 #[test]
 fn the_remembered_equilibrium_changes_nothing() {
-    // Memo only returns what the patient model returned for the same arguments: one
-    // iteration through Memo and one through the patient model directly must agree bit for bit
-    // (Controller: PartialEq over every field, StepOutput including the QP).
+    // Memo only returns what the patient model returned for the same arguments, and the
+    // fast configurations of `patient::nominal::Nominal` are the patient's own: one
+    // iteration through Memo and one through the patient model directly must agree bit for
+    // bit (Controller: PartialEq over every field, StepOutput including the QP).
     let p = plant(MembraneModel::Geometric);
     let mut v = ControllerVars {
         exact_output_jacobian: false,
@@ -403,9 +404,9 @@ fn the_remembered_equilibrium_changes_nothing() {
     set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
     let obs = v.entry(&core.config.rois).observation();
     let (mut a, mut b) = (core.controller.clone(), core.controller.clone());
-    let oa = a.step(&core.patient, &obs).unwrap();
+    let oa = a.step(&core.nominal.patient, &obs).unwrap();
     // (Memo with exact_output_jacobian = true delegates C_k to the patient as well.)
-    let ob = b.step(&Memo::new(&core.patient, true), &obs).unwrap();
+    let ob = b.step(&Memo::new(&core.nominal, true), &obs).unwrap();
     assert_eq!(oa, ob);
     assert_eq!(a, b);
 }
@@ -449,10 +450,10 @@ fn exact_output_jacobian_has_the_pose_sum_structure() {
     let mut v = geometric_vars();
     let m = initialized(&mut v, None).unwrap();
     let core = m.core.as_ref().unwrap();
-    let p = &core.patient;
+    let p = &core.nominal.patient;
     let u = *core.controller.input();
     let x = core.controller.estimate().unwrap().x;
-    let exact = Memo::new(p, true).output_jacobian(&x, &u);
+    let exact = Memo::new(&core.nominal, true).output_jacobian(&x, &u);
     let block = controller::block_output_jacobian(p, &x);
     let y = p.output(&x, &u);
     let mut worst: f64 = 0.0;
