@@ -49,6 +49,12 @@
 //! head is an assumption, see [`crate::mesh`]; such a head would also reach A1's height, so
 //! it is not adopted).
 //!
+//! At the reference the pair carries `F_g` and splits it by the moment balance about the
+//! C1-skull axis: A4 22.57 N, A5 20.20 N with Section 6-3-3's CoG (182.7 mm high, the
+//! [`crate::neck`] default); Table 5-2's CoG (176 mm) would give 25.41 / 17.36 N, next to
+//! the thesis' F2 = 26.5 N, F1 = 17.8 N (whose magnitudes also carry the CC components of the
+//! inclined contacts). The split is the CoG reading, not the layout.
+//!
 //! # Which link each actuator presses on
 //! Decided from the heights: A1 (y = 100 mm) lies between the C3-C2 joint (79.6 mm) and C2
 //! (112 mm): link C2. A2, A3, A5 are on the head: skull. A4 (y = 135 mm, above the occipital

@@ -246,14 +246,29 @@ fn back_pair_carries_the_head_at_the_reference() {
     // Section 5-2 (Fig. 5-3): F1 = 17.8 N (A5), F2 = 26.5 N (A4) with inclined contact
     // surfaces. Here the contact forces are along the horizontal axes (point contact,
     // Eq. 6-32), so the pair carries exactly F_g = 42.8 N and splits it by the moment balance
-    // about the condyle instead. Expected: the sum by statics; the split is reported.
+    // about the C1-skull axis (q0 = 0: the joint spring is unloaded; the side forces along x
+    // have no moment about it): F_A4 (y4 - yc) + F_A5 (y5 - yc) = F_g (y_cog - yc), with the
+    // contact heights y4 = 135, y5 = 236 mm (Table 5-2), yc = 123.5 mm (Table 6-4) and the
+    // CoG of Section 6-3-3, y_cog = 123.5 + 59.2 mm. Expected: both by this statics.
+    // With Table 5-2's CoG height (176 mm) the same balance gives A4 25.41 N, A5 17.36 N,
+    // near the thesis' split: the difference from ours is the CoG reading (crate neck).
     let p = patient();
     let r = reference(&p);
+    let fg = 4.36 * 9.81;
+    let (y4, y5, yc) = (0.135, 0.236, 0.1235);
+    let split = |y_cog: f64| {
+        let f5 = fg * (y_cog - y4) / (y5 - y4);
+        (fg - f5, f5)
+    };
+    let (f4, f5) = split(yc + 0.0592);
+    let (t4, t5) = split(0.176);
     eprintln!(
-        "back pair at the reference: A4 {:.2} N, A5 {:.2} N (thesis F2 = 26.5 N, F1 = 17.8 N)",
+        "back pair at the reference: A4 {:.2} N, A5 {:.2} N (statics {f4:.2} / {f5:.2} N; with Table 5-2's CoG {t4:.2} / {t5:.2} N; thesis F2 = 26.5 N, F1 = 17.8 N)",
         r.forces[6], r.forces[7]
     );
-    assert!((r.forces[6] + r.forces[7] - 4.36 * 9.81).abs() < 1e-9);
+    assert!((r.forces[6] + r.forces[7] - fg).abs() < 1e-9);
+    assert!((r.forces[6] - f4).abs() < 1e-9, "{} vs {f4}", r.forces[6]);
+    assert!((r.forces[7] - f5).abs() < 1e-9, "{} vs {f5}", r.forces[7]);
 }
 
 #[test]
