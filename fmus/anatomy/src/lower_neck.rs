@@ -157,8 +157,38 @@ impl LowerNeck {
             .norm_squared()
     }
 
-    /// Stitch the lower neck to the model at `q` (Gauss-Newton with Marquardt damping), from
-    /// `start` (or zero).
+    /// `d(A^T r)/d theta`, the exact Hessian of half the objective, by central differences
+    /// (`h = 1e-7`) of the analytic gradient `A^T r`.
+    fn newton_hessian(&self, t: &Transform, theta: &Angles) -> SMatrix<f64, DOF, DOF> {
+        let h = 1e-7;
+        let mut hm = SMatrix::<f64, DOF, DOF>::zeros();
+        for i in 0..DOF {
+            let mut tp = *theta;
+            let mut tm = *theta;
+            tp[i] += h;
+            tm[i] -= h;
+            let (rp, ap) = self.residual(t, &tp);
+            let (rm, am) = self.residual(t, &tm);
+            hm.set_column(
+                i,
+                &((ap.transpose() * rp - am.transpose() * rm) / (2.0 * h)),
+            );
+        }
+        0.5 * (hm + hm.transpose())
+    }
+
+    /// Stitch the lower neck to the model at `q` from `start` (or zero): Gauss-Newton with
+    /// Marquardt damping, switched to Newton's method (the exact Hessian,
+    /// [`LowerNeck::newton_hessian`], with the same damping) once Gauss-Newton slows down.
+    ///
+    /// The switch matters when the target is out of the chain's reach (lateral or AP
+    /// translations `q1`, `q2` of about 1 cm: the lower neck cannot stretch): the optimum then
+    /// keeps a residual (a mismatch of about 0.1 mm, below the X-ray noise), and Gauss-Newton,
+    /// which drops the residual's curvature, converges only linearly there (cost still
+    /// creeping after 100 iterations, the "could not be stitched" failures of the thesis
+    /// scenarios with the doubled body offset). Converged when the gradient of the objective is
+    /// below `1e-9`, when no step lowers it any more (round-off), or when a step is below
+    /// `1e-13` rad.
     pub fn stitch(
         &self,
         model: &HeadNeck,
@@ -172,18 +202,27 @@ impl LowerNeck {
         let mut theta = start.copied().unwrap_or_else(Angles::zeros);
         let (mut r, mut a) = self.residual(&t, &theta);
         let mut mu = 1e-9;
-        let max_it = 100;
+        let max_it = 200;
         let mut iterations = 0;
+        let mut newton = false;
         loop {
+            let n = a.transpose() * a;
+            let g = a.transpose() * r;
+            if g.amax() < 1e-9 {
+                break;
+            }
             if iterations >= max_it {
                 return Err(StitchError::NoConvergence(max_it));
             }
-            let n = a.transpose() * a;
-            let g = a.transpose() * r;
             let cost = r.norm_squared();
+            let hess = if newton {
+                self.newton_hessian(&t, &theta)
+            } else {
+                n
+            };
             let mut accepted = None;
             while mu < 1e12 {
-                let mut d = n;
+                let mut d = hess;
                 for i in 0..DOF {
                     d[(i, i)] += mu * n[(i, i)];
                 }
@@ -203,6 +242,8 @@ impl LowerNeck {
             let Some((step, tn, rn, an)) = accepted else {
                 break; // no decrease possible: converged to machine precision
             };
+            // Gauss-Newton gained less than 10 % of the cost: a residual problem, go Newton.
+            newton |= cost - rn.norm_squared() < 0.1 * cost;
             theta = tn;
             r = rn;
             a = an;
@@ -336,6 +377,37 @@ mod tests {
             "z {}",
             c[5]
         );
+    }
+
+    #[test]
+    fn stitch_out_of_reach_converges_to_the_least_squares_optimum() {
+        // A placed head of the doubled-offset scenario (Fig. 7-6b: SD 2 deg, 5 mm; q1 = 10 mm
+        // LR): the C3-C2 point is out of the lower neck's reach, so the optimum keeps a
+        // residual. Gauss-Newton alone stopped after 100 iterations with the cost still
+        // creeping. Expected: a stationary point of the objective (central differences,
+        // h = 1e-7, relative to the size of the objective) with a mismatch below the X-ray
+        // noise (0.3 deg, 0.4 mm, Table 3-1); the C5 Jacobian then exists as well.
+        let m = HeadNeck::thesis();
+        let ln = LowerNeck::thesis();
+        let q = Coordinates::new(0.0102, -0.00297, -0.01388, 0.0113, 0.05115);
+        let st = ln.stitch(&m, &q, None).unwrap();
+        let cost = ln.cost(&m, &q, &st.theta);
+        eprintln!(
+            "out of reach: {} iterations, cost {cost:.6}, mismatch {:.2e} rad, {:.2e} m",
+            st.iterations, st.rotation_mismatch, st.position_mismatch
+        );
+        assert!(st.position_mismatch > 1e-5, "the target was reachable");
+        assert!(st.rotation_mismatch < 0.3f64.to_radians() && st.position_mismatch < 0.4e-3);
+        let h = 1e-7;
+        for i in 0..DOF {
+            let mut tp = st.theta;
+            let mut tm = st.theta;
+            tp[i] += h;
+            tm[i] -= h;
+            let g = (ln.cost(&m, &q, &tp) - ln.cost(&m, &q, &tm)) / (2.0 * h);
+            assert!(g.abs() < 1e-4 * (1.0 + cost), "d cost / d theta{i} = {g}");
+        }
+        assert!(ln.c5_jacobian(&m, &q).is_ok());
     }
 
     #[test]
