@@ -67,8 +67,8 @@ pub enum PatientError {
         force: f64,
         gap: f64,
     },
-    #[error("reference input (Eq. 7-38): {reason}")]
-    Reference { reason: &'static str },
+    #[error("reference input (Eq. 7-38), step {step} of Patient::reference_at: {reason}")]
+    Reference { step: u8, reason: &'static str },
     #[error("{name} = {value} is invalid: {reason}")]
     Invalid {
         name: &'static str,

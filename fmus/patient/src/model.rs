@@ -585,6 +585,7 @@ const SIDES: usize = 6;
 /// A convex QP `min 1/2 x^T P x + l^T x` s.t. `E x = e`, `A x <= c` by Clarabel; the primal
 /// solution.
 fn clarabel_qp(
+    step: u8,
     p: &DMatrix<f64>,
     l: &DVector<f64>,
     eq: (&DMatrix<f64>, &DVector<f64>),
@@ -641,6 +642,7 @@ fn clarabel_qp(
         settings,
     )
     .map_err(|_| PatientError::Reference {
+        step,
         reason: "the QP data are invalid",
     })?;
     solver.solve();
@@ -650,10 +652,12 @@ fn clarabel_qp(
         }
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
             Err(PatientError::Reference {
+                step,
                 reason: "no forces within the bounds hold the head at the reference (F >= 0, side F <= F_max)",
             })
         }
         _ => Err(PatientError::Reference {
+            step,
             reason: "the QP solver did not converge",
         }),
     }
@@ -699,7 +703,7 @@ fn reference_forces(
         p1[(n + i, n + i)] = 1e-3;
         l1[n + i] = 1.0;
     }
-    let x1 = clarabel_qp(&p1, &l1, (&e1, &bv), (&a1, &c1))?;
+    let x1 = clarabel_qp(1, &p1, &l1, (&e1, &bv), (&a1, &c1))?;
     // Shortfalls below the solver's accuracy are zero.
     let t = PerActuator::from_fn(|i, _| {
         let v = x1[n + i];
@@ -716,8 +720,11 @@ fn reference_forces(
     let mut c2 = DVector::<f64>::zeros(rows);
     for i in 0..n {
         a2[(i, i)] = -1.0;
-        // A hair below the bound: the IPM solution of step 1 is accurate to ~1e-9.
-        c2[i] = -(lower[i] - 1e-7);
+        // Below the bound by a margin: step 1's interior-point solution is accurate to ~1e-9,
+        // and a force with a shortfall is pinned by the equilibrium, so a bound at exactly its
+        // value would leave step 2 a feasible set of zero width. The exact active-set solve
+        // below restores the bounds.
+        c2[i] = -(lower[i] - if t[i] > 0.0 { 1e-4 } else { 1e-7 });
     }
     if sides_max {
         for i in 0..SIDES {
@@ -726,6 +733,7 @@ fn reference_forces(
         }
     }
     let x2 = clarabel_qp(
+        2,
         &DMatrix::identity(n, n),
         &DVector::zeros(n),
         (&gm, &bv),
