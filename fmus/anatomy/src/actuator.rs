@@ -75,11 +75,13 @@
 //! membranes at the reference forces): 7.5 mm gives 11.4 kN/m side and 26.6 / 24.6 kN/m back,
 //! 10 mm 9.0 and 19.8 / 18.1 kN/m, 12.5 mm 7.4 and 15.3 / 13.9 kN/m, 15 mm 6.2 and
 //! 12.2 / 11.0 kN/m (5 mm leaves the membrane tables). 10 mm is kept: a gap chosen for the
-//! fixation numbers would be tuning.
+//! fixation numbers would be tuning. (At 7.5 mm axial rotation would pass, 0.245 deg, and
+//! extension would still fail, 0.73 deg.)
 //!
 //! # Fixation (Table 7-4): what limits it
 //! Measured at the reference of the `patient` crate (Table 5-7 membranes, pistons held,
-//! `cargo test --release -p patient --test acceptance -- --nocapture`), rotation deg /
+//! `cargo test --release -p patient --test acceptance -- --nocapture`; the variants below by
+//! `cargo run --release -p patient --example fixation_study`), rotation deg /
 //! translation mm of the skull (max component), thesis' Table 7-4 in brackets, requirement
 //! 0.3 / 0.6 (Table 3-1):
 //!
