@@ -670,7 +670,10 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
                 return Err(Failure::error(format!("{f}: FMUstate* is NULL")).into());
             }
             let bytes = unsafe { slice(f, "serializedState", buf as *const u8, size)? };
-            let core = deserialize_core::<M>(&i.guid, bytes)
+            let mut core = deserialize_core::<M>(&i.guid, bytes)
+                .map_err(|e| Failure::error(format!("{f}: {e}")))?;
+            core.model
+                .deserialized(&i.core.model, i.resources.as_deref())
                 .map_err(|e| Failure::error(format!("{f}: {e}")))?;
             let b = Box::new(Snapshot {
                 magic: SNAPSHOT_MAGIC,

@@ -106,4 +106,18 @@ pub trait Model: Clone + Send + serde::Serialize + serde::de::DeserializeOwned +
     fn write_resources(_dir: &Path) -> Result<(), String> {
         Ok(())
     }
+
+    /// Completes a model just deserialized from an FMU state (fmi2DeSerializeFMUstate), before
+    /// the state is handed out. `instance` is the current model of the instance the state is
+    /// deserialized into and `resources` that instance's resource folder: derived data a model
+    /// does not serialize (e.g. tables read from `resources/`) is taken from there, so that no
+    /// process-wide registry is needed. An `Err` refuses the deserialization (fmi2Error).
+    /// Default: nothing to complete.
+    fn deserialized(
+        &mut self,
+        _instance: &Self,
+        _resources: Option<&Path>,
+    ) -> Result<(), ModelError> {
+        Ok(())
+    }
 }

@@ -13,17 +13,24 @@
 //!   (direct feedthrough), recomputed without stepping, so the master can iterate the
 //!   anatomy-membrane loop and roll back with FMU states;
 //! * `fmi2DoStep`: the only place the air charge changes: the relief valve vents what it held
-//!   back at the step's inputs, then the leak loses `leak_rate * h`.
+//!   back at the step's inputs, then the leak loses `leak_rate * h`;
+//! * force sensor (Section 7-5-1, step 4): `measured_force` is `force` plus a noise sample
+//!   v_F ~ N(0, `force_noise_sd`^2) drawn once per communication point (at initialization and
+//!   at the end of every successful `fmi2DoStep`) from the instance's seeded generator, so
+//!   the many reads of one algebraic-loop iteration all see the same sample; generator and
+//!   sample are part of the FMU state.
 //!
 //! Cost: the library's [`Actuator`] pre-tabulates eta(u) when it is built (65 free-inflation
 //! solves), so it is built once, at initialization, and kept (rebuilt only when the tunable
 //! `leak_rate` changes, or after an FMU state was deserialized); a read then costs one (u, x)
-//! evaluation plus the Section 5-7-4 gap estimate. The tables are a resource, not state: a
-//! serialized FMU state names them by file and fingerprint and re-attaches them on restore
-//! (see [`Core`]).
+//! evaluation plus the Section 5-7-4 gap estimate. The tables are a resource, not state: each
+//! instance reads its own from its resource folder at initialization and shares them (`Arc`)
+//! only with the FMU states it saves; a serialized FMU state names them by file and
+//! fingerprint, and deserializing it into an instance takes that instance's tables (or reads
+//! the file from that instance's resource folder). No process-wide registry (see [`Core`]).
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::Arc;
 
 use fmu_runtime::{ModelError, ModelInfo};
 use membrane::params::TABLE_5_7_TUBE_VOLUME;
@@ -32,6 +39,9 @@ use membrane::{
     table_file, Actuator, ActuatorParams, ActuatorState, Contact, MechanicsTables, MembraneError,
     PneumaticActuator, TableSpec,
 };
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// Resource file of the no-slip contact tables (`model` = 1).
@@ -125,6 +135,12 @@ fmu_runtime::variables! {
         evaluated_compression: f64 = 0.0 => output().unit("m").display("mm").depends_on(COMPRESSION),
         /// Whether estimated_gap is computed (Section 5-7-4 estimator, most of the cost of a physical-model read); false: estimated_gap is 0.
         gap_estimate: bool = true => parameter(),
+        /// Force as the sensor measures it: force + v_F, v_F ~ N(0, force_noise_sd^2) drawn once per communication point (Section 7-5-1, step 4).
+        measured_force: f64 = 0.0 => output().unit("N").depends_on(BOTH),
+        /// Standard deviation of the force sensor noise v_F (the thesis' simulations: 1 N); 0: measured_force = force.
+        force_noise_sd: f64 = 0.0 => parameter().unit("N").min(0.0),
+        /// Seed of the force-noise generator (ChaCha8); equal seeds give identical noise, so give each membrane instance its own.
+        seed: i32 = 1 => parameter(),
     }
 }
 
@@ -139,12 +155,14 @@ pub struct MembraneFmu {
 /// The initialized actuator: its parameters, the tables of its model, its air charge, and the
 /// library's [`Actuator`] built from them.
 ///
-/// Serialized (fmi2SerializeFMUstate) are the parameters, the air bookkeeping and a
-/// [`TableRef`] naming the tables; the actuator and the tables themselves are derived data and
-/// skipped. On deserialization the tables are re-attached by fingerprint from any instance of
-/// this FMU in the process that has them loaded, else read again from a resource folder whose
-/// file has that fingerprint; the actuator is rebuilt at the first use. Both are deterministic
-/// functions of what was serialized, so a restored state continues bit-identically.
+/// Serialized (fmi2SerializeFMUstate) are the parameters, the air bookkeeping, the force
+/// sensor's generator and a [`TableRef`] naming the tables; the actuator and the tables
+/// themselves are derived data and skipped. On deserialization into an instance
+/// ([`fmu_runtime::Model::deserialized`]) the tables are taken from that instance if it holds
+/// the same ones (same fingerprint), else read from that instance's resource folder (the file
+/// must have the recorded fingerprint); the actuator is rebuilt at the first use. Both are
+/// deterministic functions of what was serialized, so a restored state continues
+/// bit-identically.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Core {
     params: ActuatorParams,
@@ -158,6 +176,8 @@ struct Core {
     leaked: f64,
     /// Parameter `gap_estimate`: compute `estimated_gap` (Section 5-7-4).
     gap_estimate: bool,
+    /// The force sensor's noise: generator and the sample of the current communication point.
+    sensor: ForceSensor,
     /// The library's actuator for `params` and the tables, built once (`None` only after
     /// deserialization, until the first use).
     #[serde(skip)]
@@ -167,6 +187,44 @@ struct Core {
     /// function of them and of the actuator, so a cache only; emptied with the actuator.
     #[serde(skip)]
     memo: Option<Memo>,
+}
+
+/// The force sensor of Section 7-5-1 (step 4): additive Gaussian noise v_F ~ N(0, sd^2) on the
+/// measured force, one sample per communication point. `Serialize` captures the generator's
+/// exact position, so a restored FMU state continues the same noise sequence.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ForceSensor {
+    /// Standard deviation sd \[N\] (parameter `force_noise_sd`).
+    sd: f64,
+    rng: ChaCha8Rng,
+    /// v_F of the current communication point \[N\].
+    noise: f64,
+}
+
+/// ChaCha stream of the force-noise generator: keeps it independent of the Couch and XRay
+/// generators when the same seed number is given to several FMUs.
+const NOISE_STREAM: u64 = 0x6d65_6d62_7261_6e65; // "membrane"
+
+impl ForceSensor {
+    /// A sensor seeded with `seed` (the Integer parameter, as the Couch and XRay FMUs take it),
+    /// with the sample of the first communication point drawn.
+    fn new(sd: f64, seed: i32) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(u64::from(seed as u32));
+        rng.set_stream(NOISE_STREAM);
+        let mut s = ForceSensor {
+            sd,
+            rng,
+            noise: 0.0,
+        };
+        s.draw();
+        s
+    }
+
+    /// Draws v_F for the next communication point (one standard normal per call, whatever sd).
+    fn draw(&mut self) {
+        let z: f64 = self.rng.sample(StandardNormal);
+        self.noise = self.sd * z;
+    }
 }
 
 /// An evaluation and the (u, x, air charge) it was made at, bit patterns.
@@ -181,8 +239,8 @@ fn memo_key(u: f64, x: f64, gas: f64) -> [u64; 3] {
 }
 
 /// The precomputed tables a physical model uses, by reference: what a serialized state needs
-/// to find the same tables again. The tables (about 120 kB) are shared between an instance and
-/// its FMU states (`Arc`) and are not serialized.
+/// to find the same tables again. The tables (about 120 kB) are shared only between an
+/// instance and its FMU states (`Arc`) and are not serialized.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(from = "TableKey", into = "TableKey")]
 struct TableRef {
@@ -203,55 +261,16 @@ struct TableKey {
 }
 
 impl From<TableKey> for TableRef {
-    /// Deserialization: attach the tables if an instance in this process has them loaded.
+    /// Deserialization: the tables are attached afterwards, from the instance the state is
+    /// deserialized into (`MembraneFmu::deserialized`).
     fn from(key: TableKey) -> Self {
-        let data = loaded::find(key.fingerprint);
-        TableRef { key, data }
+        TableRef { key, data: None }
     }
 }
 
 impl From<TableRef> for TableKey {
     fn from(t: TableRef) -> Self {
         t.key
-    }
-}
-
-/// Process-wide bookkeeping that lets a deserialized FMU state find its tables again: the
-/// tables any instance currently holds (weakly: they are freed with the last instance and
-/// state that uses them) and every resource folder an instance was given at fmi2Instantiate.
-/// A cache of resources only; no simulation state lives here.
-mod loaded {
-    use super::*;
-
-    static TABLES: Mutex<Vec<(u64, Weak<MechanicsTables>)>> = Mutex::new(Vec::new());
-    static FOLDERS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
-
-    /// Live tables with this fingerprint, if any.
-    pub fn find(fingerprint: u64) -> Option<Arc<MechanicsTables>> {
-        let list = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-        list.iter()
-            .filter(|(f, _)| *f == fingerprint)
-            .find_map(|(_, w)| w.upgrade())
-    }
-
-    /// Remembers loaded tables (and forgets freed ones).
-    pub fn register(fingerprint: u64, tables: &Arc<MechanicsTables>) {
-        let mut list = TABLES.lock().unwrap_or_else(|e| e.into_inner());
-        list.retain(|(_, w)| w.strong_count() > 0);
-        list.push((fingerprint, Arc::downgrade(tables)));
-    }
-
-    /// Remembers a resource folder an instance was given.
-    pub fn remember_folder(dir: &Path) {
-        let mut list = FOLDERS.lock().unwrap_or_else(|e| e.into_inner());
-        if !list.iter().any(|d| d == dir) {
-            list.push(dir.to_path_buf());
-        }
-    }
-
-    /// The resource folders instances of this process were given, oldest first.
-    pub fn folders() -> Vec<PathBuf> {
-        FOLDERS.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 }
 
@@ -317,6 +336,11 @@ impl MembraneVars {
             )?;
         }
         non_negative("leak_rate", self.leak_rate, "leak rate")?;
+        non_negative(
+            "force_noise_sd",
+            self.force_noise_sd,
+            "standard deviation of the force noise",
+        )?;
         let params = ActuatorParams {
             thickness: self.thickness,
             radius,
@@ -334,10 +358,11 @@ impl MembraneVars {
         Ok(params)
     }
 
-    fn set_outputs(&mut self, e: &Evaluation, gas: f64) {
+    fn set_outputs(&mut self, e: &Evaluation, gas: f64, noise: f64) {
         let s = &e.state;
         self.pressure = s.pressure;
         self.force = s.force;
+        self.measured_force = s.force + noise;
         self.stiffness = s.stiffness;
         self.free_deflection = s.free_deflection;
         // A flat membrane has an infinite sphere radius; keep the output finite.
@@ -406,10 +431,9 @@ fn contact_of(model: i32) -> Result<Option<(Contact, &'static str)>, ModelError>
     }
 }
 
-/// Reads the precomputed tables for `model` from the FMU's resource folder. Missing tables
-/// refuse initialization: solving the physical model directly would take seconds per
-/// instance, and a silent switch to another model would change the results. Tables another
-/// instance has already loaded from an identical file are shared instead of parsed again.
+/// Reads the precomputed tables for `model` from the FMU's resource folder (each instance its
+/// own). Missing tables refuse initialization: solving the physical model directly would take
+/// seconds per instance, and a silent switch to another model would change the results.
 fn load_tables(
     resources: Option<&Path>,
     model: i32,
@@ -433,14 +457,7 @@ fn load_tables(
     };
     let bytes = std::fs::read(&path).map_err(|e| refuse(&e))?;
     let fingerprint = fnv1a(&bytes);
-    let tables = match loaded::find(fingerprint) {
-        Some(t) => t,
-        None => {
-            let t = Arc::new(table_file::read_tables(&bytes[..]).map_err(|e| refuse(&e))?);
-            loaded::register(fingerprint, &t);
-            t
-        }
-    };
+    let tables = Arc::new(table_file::read_tables(&bytes[..]).map_err(|e| refuse(&e))?);
     if tables.contact.contact != contact {
         return Err(ModelError::Error(format!(
             "{}: holds {:?} contact tables, model = {model} needs {contact:?}; {advice}",
@@ -459,39 +476,48 @@ fn load_tables(
 }
 
 impl TableRef {
-    /// The tables, re-attached after deserialization if need be: from an instance of this
-    /// process that holds them, else from the first resource folder (the state's own, then
-    /// those of this process' instances) whose file has the recorded fingerprint.
-    fn attach(&mut self, resources: Option<&Path>) -> Result<Arc<MechanicsTables>, ModelError> {
+    /// The tables, attached after deserialization if need be: from `instance` (the tables of
+    /// the instance the state goes into) if they have the recorded fingerprint, else read from
+    /// `resources` (that instance's folder), whose file must have that fingerprint.
+    fn attach(
+        &mut self,
+        instance: Option<&TableRef>,
+        resources: Option<&Path>,
+    ) -> Result<Arc<MechanicsTables>, ModelError> {
         if let Some(t) = &self.data {
             return Ok(t.clone());
         }
         let k = &self.key;
-        let mut folders: Vec<PathBuf> = resources.map(Path::to_path_buf).into_iter().collect();
-        folders.extend(loaded::folders());
-        let found = loaded::find(k.fingerprint).or_else(|| {
-            folders.iter().find_map(|dir| {
-                let bytes = std::fs::read(dir.join(&k.file)).ok()?;
-                if fnv1a(&bytes) != k.fingerprint {
-                    return None;
-                }
-                let t = Arc::new(table_file::read_tables(&bytes[..]).ok()?);
-                loaded::register(k.fingerprint, &t);
-                Some(t)
-            })
-        });
-        let t = found.ok_or_else(|| {
-            let looked: Vec<String> = folders.iter().map(|d| d.display().to_string()).collect();
+        if let Some(t) = instance
+            .filter(|i| i.key.fingerprint == k.fingerprint)
+            .and_then(|i| i.data.clone())
+        {
+            self.data = Some(t.clone());
+            return Ok(t);
+        }
+        let missing = |why: String| {
             ModelError::Error(format!(
                 "the FMU state uses the tables resources/{} (model = {}, fingerprint {:016x}), \
-                 which no instance in this process holds and no resource folder has (looked in \
-                 [{}]); restore the state into an instance of the same Membrane.fmu",
-                k.file,
-                k.model,
-                k.fingerprint,
-                looked.join(", ")
+                 which this instance does not hold and {why}; restore the state into an \
+                 instance of the same Membrane.fmu",
+                k.file, k.model, k.fingerprint
             ))
-        })?;
+        };
+        let dir = resources.ok_or_else(|| missing("it has no resource folder".into()))?;
+        let path = dir.join(&k.file);
+        let bytes = std::fs::read(&path)
+            .map_err(|e| missing(format!("{} cannot be read ({e})", path.display())))?;
+        if fnv1a(&bytes) != k.fingerprint {
+            return Err(missing(format!(
+                "{} has another fingerprint ({:016x})",
+                path.display(),
+                fnv1a(&bytes)
+            )));
+        }
+        let t = Arc::new(
+            table_file::read_tables(&bytes[..])
+                .map_err(|e| missing(format!("{} does not parse ({e})", path.display())))?,
+        );
         self.data = Some(t.clone());
         Ok(t)
     }
@@ -515,7 +541,7 @@ impl Core {
         if self.actuator.is_none() {
             let tables = match &mut self.tables {
                 None => None,
-                Some(t) => Some(t.attach(resources)?),
+                Some(t) => Some(t.attach(None, resources)?),
             };
             self.actuator = Some(Self::build(&self.params, tables)?);
             self.memo = None;
@@ -618,10 +644,6 @@ impl fmu_runtime::Model for MembraneFmu {
     };
 
     fn new(_vars: &MembraneVars, resources: Option<&Path>) -> Result<Self, ModelError> {
-        if let Some(dir) = resources {
-            // A place where a deserialized FMU state may find its tables again.
-            loaded::remember_folder(dir);
-        }
         Ok(MembraneFmu {
             resources: resources.map(Path::to_path_buf),
             core: None,
@@ -651,7 +673,9 @@ impl fmu_runtime::Model for MembraneFmu {
         vars.piston_volume = params.piston_volume;
         vars.limit_deflection = limit_deflection;
         vars.limit_pressure = limit_pressure;
-        vars.set_outputs(&e, gas);
+        // The sample of the first communication point is drawn here.
+        let sensor = ForceSensor::new(vars.force_noise_sd, vars.seed);
+        vars.set_outputs(&e, gas, sensor.noise);
         self.core = Some(Core {
             params,
             tables,
@@ -659,6 +683,7 @@ impl fmu_runtime::Model for MembraneFmu {
             vented: 0.0,
             leaked: 0.0,
             gap_estimate: vars.gap_estimate,
+            sensor,
             actuator: Some(actuator),
             memo: Some(Memo {
                 key: memo_key(u, x, gas),
@@ -671,7 +696,7 @@ impl fmu_runtime::Model for MembraneFmu {
     fn update_outputs(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
         let core = self.ready()?;
         let e = core.evaluate(vars.piston, vars.compression, core.gas)?;
-        vars.set_outputs(&e, core.gas);
+        vars.set_outputs(&e, core.gas, core.sensor.noise);
         Ok(())
     }
 
@@ -736,7 +761,26 @@ impl fmu_runtime::Model for MembraneFmu {
                 eval: after,
             });
         }
-        vars.set_outputs(&after, core.gas);
+        // The step has succeeded: the sensor's sample for the new communication point.
+        core.sensor.draw();
+        vars.set_outputs(&after, core.gas, core.sensor.noise);
+        Ok(())
+    }
+
+    /// A deserialized FMU state takes this instance's tables (same fingerprint) or reads them
+    /// from this instance's resource folder, and belongs to this instance's folder from now on.
+    fn deserialized(
+        &mut self,
+        instance: &Self,
+        resources: Option<&Path>,
+    ) -> Result<(), ModelError> {
+        self.resources = resources.map(Path::to_path_buf);
+        if let Some(core) = &mut self.core {
+            if let Some(t) = &mut core.tables {
+                let own = instance.core.as_ref().and_then(|c| c.tables.as_ref());
+                t.attach(own, resources)?;
+            }
+        }
         Ok(())
     }
 

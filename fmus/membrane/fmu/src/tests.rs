@@ -760,29 +760,47 @@ fn serialized_state_names_its_tables_and_restores_bit_identically_in_another_ins
         std::fs::copy(resources().join(f), copy.path().join(f)).unwrap();
     }
     let mut vb = MembraneVars::default();
-    let mut b = MembraneFmu::new(&vb, Some(copy.path())).unwrap();
-    b.exit_initialization(&mut vb).unwrap();
+    let mut instance = MembraneFmu::new(&vb, Some(copy.path())).unwrap();
+    instance.exit_initialization(&mut vb).unwrap();
+    let mut b: MembraneFmu;
     (b, vb) = postcard::from_bytes(&bytes).unwrap();
     assert_eq!(vb, va);
+    b.deserialized(&instance, Some(copy.path())).unwrap();
+    // The restored state shares the tables of the instance it went into (no file read, no
+    // registry): the same allocation.
+    let tables = |m: &MembraneFmu| {
+        m.core
+            .as_ref()
+            .unwrap()
+            .tables
+            .as_ref()
+            .unwrap()
+            .data
+            .clone()
+    };
+    assert!(Arc::ptr_eq(
+        &tables(&b).unwrap(),
+        &tables(&instance).unwrap()
+    ));
+    assert_eq!(b.resources.as_deref(), Some(copy.path()));
     // Both continue identically, bit for bit (assert_eq! on f64 fields), through a change of
     // the tunable leak_rate (which rebuilds the actuator) ...
     let (ra, rb) = (run(&mut a, &mut va, 1.0), run(&mut b, &mut vb, 1.0));
     assert_eq!(ra, rb);
     assert!(ra[5].air_charge < ra[0].air_charge, "the leak acts");
-    // ... and their states serialize to the same bytes.
+    // ... and their states serialize to the same bytes, but for the resource folder each
+    // belongs to.
+    b.resources = a.resources.clone();
     assert_eq!(serialized(&a, &va), serialized(&b, &vb));
 }
 
 #[test]
-fn restored_state_reads_its_tables_again_when_no_instance_holds_them() {
-    // Tables no other test uses (a different eta grid), so that once A is dropped no live
-    // instance holds them and the restore must read a file with the recorded fingerprint.
-    let spec = TableSpec {
-        n_eta: 41,
-        ..coarse_spec()
-    };
+fn restored_state_reads_its_tables_from_the_folder_of_its_instance() {
+    // The state is deserialized into an instance that holds no tables (instantiated, not
+    // initialized) in another folder; A and its folder are gone. The tables must be read from
+    // the new instance's folder, the file having the recorded fingerprint.
     let first = tempfile::tempdir().unwrap();
-    write_tables(first.path(), &spec).unwrap();
+    write_tables(first.path(), &coarse_spec()).unwrap();
     let mut va = MembraneVars {
         leak_rate: 1e-8,
         piston: 0.7,
@@ -795,21 +813,69 @@ fn restored_state_reads_its_tables_again_when_no_instance_holds_them() {
     let bytes = serialized(&a, &va);
     let expected = run(&mut a, &mut va, 1.0);
     drop(a);
-    // The FMU is unpacked elsewhere; A's folder is gone. B is instantiated there (not
-    // initialized), so its folder is known.
     let second = tempfile::tempdir().unwrap();
     for f in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
         std::fs::copy(first.path().join(f), second.path().join(f)).unwrap();
     }
     drop(first);
-    let _b = MembraneFmu::new(&MembraneVars::default(), Some(second.path())).unwrap();
+    let b = MembraneFmu::new(&MembraneVars::default(), Some(second.path())).unwrap();
     let (mut m, mut v): (MembraneFmu, MembraneVars) = postcard::from_bytes(&bytes).unwrap();
     let core = m.core.as_ref().unwrap();
     assert!(
         core.actuator.is_none() && core.tables.as_ref().unwrap().data.is_none(),
-        "nothing live to attach"
+        "a deserialized state carries no tables"
     );
+    m.deserialized(&b, Some(second.path())).unwrap();
+    assert!(m
+        .core
+        .as_ref()
+        .unwrap()
+        .tables
+        .as_ref()
+        .unwrap()
+        .data
+        .is_some());
     assert_eq!(run(&mut m, &mut v, 1.0), expected);
+    // Into an instance whose folder lacks the file, the deserialization is refused by name.
+    let empty = tempfile::tempdir().unwrap();
+    let c = MembraneFmu::new(&MembraneVars::default(), Some(empty.path())).unwrap();
+    let (mut m, _): (MembraneFmu, MembraneVars) = postcard::from_bytes(&bytes).unwrap();
+    match m.deserialized(&c, Some(empty.path())) {
+        Err(ModelError::Error(msg)) => {
+            assert!(
+                msg.contains(NO_SLIP_TABLES) && msg.contains("same Membrane.fmu"),
+                "{msg}"
+            )
+        }
+        other => panic!("expected an error, got {other:?}"),
+    }
+}
+
+#[test]
+fn every_instance_owns_its_tables() {
+    // No process-wide state: two instances initialized from the same folder each read their
+    // own tables; an FMU state saved from one (fmi2GetFMUstate keeps a clone) shares that
+    // instance's tables only.
+    let mut va = MembraneVars::default();
+    let a = initialized(&mut va).unwrap();
+    let mut vb = MembraneVars::default();
+    let b = initialized(&mut vb).unwrap();
+    let tables = |m: &MembraneFmu| {
+        m.core
+            .as_ref()
+            .unwrap()
+            .tables
+            .as_ref()
+            .unwrap()
+            .data
+            .clone()
+            .unwrap()
+    };
+    assert!(!Arc::ptr_eq(&tables(&a), &tables(&b)));
+    assert_eq!(*tables(&a), *tables(&b));
+    let saved = a.clone();
+    assert!(Arc::ptr_eq(&tables(&saved), &tables(&a)));
+    assert_eq!(va, vb);
 }
 
 #[test]
@@ -920,4 +986,170 @@ fn memo_of_the_last_evaluation_is_invisible() {
             assert_eq!(va, vb, "model {model} step {k}");
         }
     }
+}
+
+/// Two-sided z bound of the statistical tests of the force noise: P(|N(0,1)| > 4) = 6.3e-5 per
+/// check for a correct implementation (the seeds are fixed, so the tests are deterministic).
+const Z: f64 = 4.0;
+
+/// Chi-square quantile by the Wilson-Hilferty approximation, `k (1 - 2/(9k) + z sqrt(2/(9k)))^3`
+/// (relative error below 1e-5 for k in the thousands).
+fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// `measured_force - force` after each of `n` steps of a geometric-model membrane (cheap) with
+/// noise `sd` and `seed`, the compression changing every step.
+fn noise_samples(sd: f64, seed: i32, n: usize) -> Vec<f64> {
+    let mut v = MembraneVars {
+        model: 0,
+        piston: 0.7,
+        force_noise_sd: sd,
+        seed,
+        gap_estimate: false,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    let x0 = v.free_deflection - 10e-3;
+    let mut out = vec![v.measured_force - v.force];
+    for k in 1..n {
+        v.compression = x0 + 1e-3 * (k % 7) as f64;
+        m.do_step(k as f64, 1.0, &mut v).unwrap();
+        out.push(v.measured_force - v.force);
+    }
+    out
+}
+
+#[test]
+fn force_noise_has_the_declared_distribution() {
+    // Section 7-5-1 step 4: v_F ~ N(0, sd^2), here sd = 1 N (the thesis' value) and 2.5 N.
+    // Mean within +-Z sd / sqrt(n) (the mean of n normals has sd sd/sqrt(n)); variance in the
+    // chi-square band (n-1) s^2 / sd^2 ~ chi2(n-1) (exact for normal samples); lag-1
+    // correlation within +-Z / sqrt(n) (independent draws, one per communication point).
+    let n = 20_000;
+    for (sd, seed) in [(1.0, 11), (2.5, 12)] {
+        let x = noise_samples(sd, seed, n);
+        let nf = n as f64;
+        let mean = x.iter().sum::<f64>() / nf;
+        let var = x.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (nf - 1.0);
+        let lag1 = x
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / ((nf - 1.0) * var);
+        eprintln!(
+            "sd {sd}: n {n}, mean {mean:e}, std {:e}, lag-1 correlation {lag1:e}",
+            var.sqrt()
+        );
+        assert!(mean.abs() < Z * sd / nf.sqrt(), "mean {mean}");
+        let lo = chi2_quantile(nf - 1.0, -Z) * sd * sd / (nf - 1.0);
+        let hi = chi2_quantile(nf - 1.0, Z) * sd * sd / (nf - 1.0);
+        assert!(lo < var && var < hi, "variance {var} outside [{lo}, {hi}]");
+        assert!(lag1.abs() < Z / nf.sqrt(), "lag-1 correlation {lag1}");
+    }
+}
+
+#[test]
+fn force_noise_is_drawn_once_per_communication_point() {
+    // Many reads inside one communication step (the master's anatomy-membrane loop: other
+    // compressions, direct feedthrough) see one sample; the next successful step draws a new
+    // one; a discarded step draws none.
+    let mut v = MembraneVars {
+        piston: 0.7,
+        force_noise_sd: 1.0,
+        seed: 5,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    let x0 = v.free_deflection - 10e-3;
+    v.compression = x0;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    let sample = v.measured_force - v.force;
+    assert!(sample != 0.0);
+    for k in 0..5 {
+        v.compression = x0 + 0.5e-3 * k as f64;
+        m.update_outputs(&mut v).unwrap();
+        assert_eq!(v.measured_force, v.force + sample);
+    }
+    // A discarded step (compression beyond delta(u)) changes nothing, the sample included.
+    let before = postcard::to_allocvec(&m).unwrap();
+    v.compression = v.free_deflection + 1e-3;
+    assert!(matches!(
+        m.do_step(1.0, 1.0, &mut v),
+        Err(ModelError::Discard(_))
+    ));
+    assert_eq!(postcard::to_allocvec(&m).unwrap(), before);
+    v.compression = x0;
+    m.do_step(1.0, 1.0, &mut v).unwrap();
+    assert_ne!(v.measured_force - v.force, sample);
+}
+
+#[test]
+fn force_noise_is_deterministic_per_seed_and_zero_by_default() {
+    let a = noise_samples(1.0, 3, 50);
+    assert_eq!(a, noise_samples(1.0, 3, 50), "same seed, same noise");
+    let b = noise_samples(1.0, 4, 50);
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x != y),
+        "another seed, other noise"
+    );
+    // The default sd = 0: measured_force is force, exactly, for every model.
+    for model in [0, 1, 2] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        assert_eq!(v.force_noise_sd, 0.0);
+        let mut m = initialized(&mut v).unwrap();
+        v.compression = v.free_deflection - 10e-3;
+        for k in 0..3 {
+            m.do_step(k as f64, 1.0, &mut v).unwrap();
+            assert_eq!(v.measured_force, v.force, "model {model}");
+            assert!(v.force > 0.0);
+        }
+    }
+    // A negative sd is refused by name.
+    let mut v = MembraneVars {
+        force_noise_sd: -1.0,
+        ..Default::default()
+    };
+    match initialized(&mut v) {
+        Err(ModelError::Error(msg)) => assert!(msg.contains("force_noise_sd"), "{msg}"),
+        other => panic!("expected an error, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn force_noise_continues_from_a_restored_state() {
+    // The generator is part of the FMU state: an in-memory copy (fmi2GetFMUstate) and a
+    // serialized one (fmi2SerializeFMUstate, into another instance) both continue the noise
+    // sequence exactly where it was saved.
+    let mut v = MembraneVars {
+        piston: 0.7,
+        force_noise_sd: 1.0,
+        seed: 9,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    v.compression = v.free_deflection - 10e-3;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    let (copy, vcopy) = (m.clone(), v.clone());
+    let bytes = serialized(&m, &v);
+    let steps = |m: &mut MembraneFmu, v: &mut MembraneVars| -> Vec<f64> {
+        (1..6)
+            .map(|k| {
+                m.do_step(k as f64, 1.0, v).unwrap();
+                v.measured_force
+            })
+            .collect()
+    };
+    let expected = steps(&mut m, &mut v);
+    let (mut m1, mut v1) = (copy, vcopy);
+    assert_eq!(steps(&mut m1, &mut v1), expected);
+    let instance = initialized(&mut MembraneVars::default()).unwrap();
+    let (mut m2, mut v2): (MembraneFmu, MembraneVars) = postcard::from_bytes(&bytes).unwrap();
+    m2.deserialized(&instance, Some(resources())).unwrap();
+    assert_eq!(steps(&mut m2, &mut v2), expected);
 }
