@@ -774,6 +774,14 @@ fn reference_forces(
             }
         }
     }
+    // The shortfall of the final forces (step 1's to its accuracy).
+    let t = PerActuator::from_fn(|i, _| {
+        if t[i] > 0.0 {
+            (bounds.min - f[i]).max(0.0)
+        } else {
+            0.0
+        }
+    });
     Ok((f, t))
 }
 
