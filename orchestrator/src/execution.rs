@@ -389,6 +389,19 @@ impl<'m> Execution<'m> {
         }
     }
 
+    /// Starts measuring the time spent inside FMU code, on every instance (see
+    /// [`Instance::enable_timing`]): the master's own time is the rest.
+    pub fn enable_timing(&mut self) {
+        for l in &mut self.live {
+            l.instance.enable_timing();
+        }
+    }
+
+    /// The time spent inside FMU code since [`Execution::enable_timing`], over all instances.
+    pub fn fmu_time(&self) -> std::time::Duration {
+        self.live.iter().filter_map(|l| l.instance.fmu_time()).sum()
+    }
+
     /// The instance of component `c` (for by-name access outside the hot loop).
     pub fn instance(&mut self, c: usize) -> &mut Instance {
         &mut self.live[c].instance

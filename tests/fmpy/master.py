@@ -8,7 +8,14 @@ anatomy + membranes, the algebraic loop solved by fmi2GetFMUstate/fmi2SetFMUstat
 -> X-ray -> controller) and writes the same trials.csv (without the '#' provenance lines).
 
 Usage: python master.py --system system.ssd --scenarios table.csv --only NAME --out trials.csv
-       [--loop-tolerance 1e-12] [--loop-max-iterations 50]
+       [--fixation-out fixation.csv] [--estimates-out estimates.csv] [--trials N]
+       [--loop-tolerance 1e-12] [--loop-max-iterations 50] [--timing]
+
+--timing prints one line `timing: {json}` on stderr: the wall time of the run (reading the .ssd
+to the last trial, as `total_s`), of loading and instantiating the system (`load_s`) and the
+time spent in the FMUs' C functions after instantiation (`fmu_s`, measured
+around each ctypes call after instantiation, so it includes ctypes' own argument conversion:
+an upper bound of the FMU time, and the master's overhead `total_s - fmu_s` a lower bound).
 
 Only the scenario columns the algorithm reads are interpreted; defaults are those of
 scenarios/README.md.
@@ -304,8 +311,30 @@ class System:
         c.refresh()
 
 
+class TimedFunction:
+    """A ctypes FMI function whose calls add their duration to clock[0] (see --timing)."""
+
+    def __init__(self, f, clock):
+        self.f, self.clock = f, clock
+        self.restype, self.argtypes = f.restype, f.argtypes
+        self.argnames = getattr(f, "argnames", [])
+
+    def __call__(self, *args):
+        t0 = time.perf_counter()
+        r = self.f(*args)
+        self.clock[0] += time.perf_counter() - t0
+        return r
+
+
 class Master:
-    # Time spent inside FMI calls is measured by wrapping every FMU2Slave method used.
+    def enable_timing(self):
+        """Measure the time spent in the FMUs' functions from now on (self.fmu_clock[0], s)."""
+        self.fmu_clock = [0.0]
+        for c in self.sys.components.values():
+            fns = c.fmu._functions
+            for name in list(fns):
+                fns[name] = TimedFunction(fns[name], self.fmu_clock)
+
     def __init__(self, ssd, tol, max_iter):
         self.sys = System(ssd)
         self.tol, self.max_iter = tol, max_iter
@@ -491,12 +520,19 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--fixation-out", help="fixation.csv (scenarios with a fixation moment)")
     ap.add_argument("--estimates-out", help="estimates.csv (the controller's estimated_* per fraction)")
+    ap.add_argument("--trials", type=int, help="override the scenario's number of trials")
+    ap.add_argument("--timing", action="store_true", help="report the time spent inside the FMUs")
     ap.add_argument("--loop-tolerance", type=float, default=1e-12)
     ap.add_argument("--loop-max-iterations", type=int, default=50)
     a = ap.parse_args(argv)
     s = read_scenario(a.scenarios, a.only)
+    if a.trials is not None:
+        s["trials"] = a.trials
     t0 = time.perf_counter()
     m = Master(a.system, a.loop_tolerance, a.loop_max_iterations)
+    t_load = time.perf_counter() - t0  # reading the .ssd, unpacking, loading, instantiating
+    if a.timing:
+        m.enable_timing()
     fix_rows, est_rows = [], []
     with open(a.out, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
@@ -541,7 +577,13 @@ def main(argv=None):
             w.writerow(["trial", "seed", "fraction", "status", "true_neck_length_scale", "true_head_mass_kg"]
                        + m.estimates)
             w.writerows(est_rows)
-    print(f"fmpy master: {s['trials']} trials in {time.perf_counter() - t0:.3f} s", file=sys.stderr)
+    total = time.perf_counter() - t0
+    print(f"fmpy master: {s['trials']} trials in {total:.3f} s", file=sys.stderr)
+    if a.timing:
+        import json
+        print("timing: " + json.dumps({"total_s": total, "load_s": t_load, "fmu_s": m.fmu_clock[0],
+                                           "trials": s["trials"]}),
+              file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -137,6 +137,26 @@ pub struct Instance {
     // The FMU may keep the pointer to the callback struct, so it lives as long as we do.
     _callbacks: Box<ffi::Fmi2CallbackFunctions>,
     shared: Arc<Shared>,
+    /// Time spent inside the FMU's functions since [`Instance::enable_timing`] (None: not
+    /// measured, the default).
+    fmu_time: Option<std::time::Duration>,
+}
+
+/// Evaluates a call into the FMU, adding its duration to the instance's `fmu_time` when
+/// timing is on (two clock reads per call; nothing else when it is off).
+macro_rules! timed {
+    ($self:ident, $call:expr) => {{
+        if $self.fmu_time.is_some() {
+            let t0 = std::time::Instant::now();
+            let r = $call;
+            if let Some(t) = $self.fmu_time.as_mut() {
+                *t += t0.elapsed();
+            }
+            r
+        } else {
+            $call
+        }
+    }};
 }
 
 // SAFETY: FMI 2.0 (section 2.1.4) requires no thread affinity of an instance: its functions may
@@ -226,7 +246,20 @@ impl Instance {
             env,
             _callbacks: callbacks,
             shared,
+            fmu_time: None,
         })
+    }
+
+    /// Starts measuring the time spent inside the FMU's functions (from zero). Covers every
+    /// call the master makes after instantiation: setup, initialisation, steps, reset, FMU
+    /// states and the typed get/set calls.
+    pub fn enable_timing(&mut self) {
+        self.fmu_time = Some(std::time::Duration::ZERO);
+    }
+
+    /// The time measured since [`Instance::enable_timing`] (None if never enabled).
+    pub fn fmu_time(&self) -> Option<std::time::Duration> {
+        self.fmu_time
     }
 
     pub fn name(&self) -> &str {
@@ -306,7 +339,7 @@ impl Instance {
         stop_time: Option<f64>,
     ) -> Result<(), FmiError> {
         // SAFETY: plain values into a live component.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.setup_experiment)(
                 self.component,
                 tolerance.is_some() as c_int,
@@ -315,14 +348,16 @@ impl Instance {
                 stop_time.is_some() as c_int,
                 stop_time.unwrap_or(0.0),
             )
-        };
+        });
         self.check("fmi2SetupExperiment", s).map(drop)
     }
 
     /// `fmi2EnterInitializationMode`.
     pub fn enter_initialization_mode(&mut self) -> Result<(), FmiError> {
         // SAFETY: live component.
-        let s = unsafe { (self.shared.fns.enter_initialization_mode)(self.component) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.enter_initialization_mode)(self.component)
+        });
         self.check("fmi2EnterInitializationMode", s)?;
         self.mode = Mode::Initialization;
         Ok(())
@@ -331,7 +366,9 @@ impl Instance {
     /// `fmi2ExitInitializationMode`; the instance is then in step mode.
     pub fn exit_initialization_mode(&mut self) -> Result<(), FmiError> {
         // SAFETY: live component.
-        let s = unsafe { (self.shared.fns.exit_initialization_mode)(self.component) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.exit_initialization_mode)(self.component)
+        });
         self.check("fmi2ExitInitializationMode", s)?;
         self.mode = Mode::Step;
         Ok(())
@@ -341,9 +378,9 @@ impl Instance {
     /// `Err` with `status() == Some(Status::Discard)`.
     pub fn do_step(&mut self, current_time: f64, step_size: f64) -> Result<Status, FmiError> {
         // SAFETY: live component.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.do_step)(self.component, current_time, step_size, ffi::FMI2_TRUE)
-        };
+        });
         self.check("fmi2DoStep", s)
     }
 
@@ -366,7 +403,7 @@ impl Instance {
     /// `fmi2Reset`: back to the instantiated state with start values.
     pub fn reset(&mut self) -> Result<(), FmiError> {
         // SAFETY: live component.
-        let s = unsafe { (self.shared.fns.reset)(self.component) };
+        let s = timed!(self, unsafe { (self.shared.fns.reset)(self.component) });
         self.check("fmi2Reset", s)?;
         self.mode = Mode::Instantiated;
         Ok(())
@@ -520,7 +557,9 @@ impl Instance {
         self.require_state_support(false)?;
         let mut ptr: Fmi2FmuState = std::ptr::null_mut();
         // SAFETY: NULL in-pointer asks the FMU to allocate a new state.
-        let s = unsafe { (self.shared.fns.get_fmu_state)(self.component, &mut ptr) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.get_fmu_state)(self.component, &mut ptr)
+        });
         self.check("fmi2GetFMUstate", s)?;
         Ok(FmuState {
             ptr,
@@ -532,7 +571,9 @@ impl Instance {
     pub fn update_fmu_state(&mut self, state: &mut FmuState) -> Result<(), FmiError> {
         self.own(state)?;
         // SAFETY: the state came from this instance.
-        let s = unsafe { (self.shared.fns.get_fmu_state)(self.component, &mut state.ptr) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.get_fmu_state)(self.component, &mut state.ptr)
+        });
         self.check("fmi2GetFMUstate", s).map(drop)
     }
 
@@ -540,7 +581,9 @@ impl Instance {
     pub fn set_fmu_state(&mut self, state: &FmuState) -> Result<(), FmiError> {
         self.own(state)?;
         // SAFETY: the state came from this instance.
-        let s = unsafe { (self.shared.fns.set_fmu_state)(self.component, state.ptr) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.set_fmu_state)(self.component, state.ptr)
+        });
         self.check("fmi2SetFMUstate", s).map(drop)
     }
 
@@ -548,7 +591,9 @@ impl Instance {
     pub fn free_fmu_state(&mut self, mut state: FmuState) -> Result<(), FmiError> {
         self.own(&state)?;
         // SAFETY: the state came from this instance and is consumed here.
-        let s = unsafe { (self.shared.fns.free_fmu_state)(self.component, &mut state.ptr) };
+        let s = timed!(self, unsafe {
+            (self.shared.fns.free_fmu_state)(self.component, &mut state.ptr)
+        });
         self.check("fmi2FreeFMUstate", s).map(drop)
     }
 
@@ -614,9 +659,9 @@ impl Instance {
     pub fn get_real_vr(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmiError> {
         Self::lengths("fmi2GetReal", vrs.len(), values.len())?;
         // SAFETY: both slices have vrs.len() elements.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.get_real)(self.component, vrs.as_ptr(), vrs.len(), values.as_mut_ptr())
-        };
+        });
         self.check("fmi2GetReal", s).map(drop)
     }
 
@@ -624,9 +669,9 @@ impl Instance {
     pub fn set_real_vr(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmiError> {
         Self::lengths("fmi2SetReal", vrs.len(), values.len())?;
         // SAFETY: both slices have vrs.len() elements.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.set_real)(self.component, vrs.as_ptr(), vrs.len(), values.as_ptr())
-        };
+        });
         self.check("fmi2SetReal", s).map(drop)
     }
 
@@ -634,14 +679,14 @@ impl Instance {
     pub fn get_integer_vr(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmiError> {
         Self::lengths("fmi2GetInteger", vrs.len(), values.len())?;
         // SAFETY: both slices have vrs.len() elements; fmi2Integer is c_int = i32.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.get_integer)(
                 self.component,
                 vrs.as_ptr(),
                 vrs.len(),
                 values.as_mut_ptr(),
             )
-        };
+        });
         self.check("fmi2GetInteger", s).map(drop)
     }
 
@@ -649,9 +694,9 @@ impl Instance {
     pub fn set_integer_vr(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmiError> {
         Self::lengths("fmi2SetInteger", vrs.len(), values.len())?;
         // SAFETY: both slices have vrs.len() elements.
-        let s = unsafe {
+        let s = timed!(self, unsafe {
             (self.shared.fns.set_integer)(self.component, vrs.as_ptr(), vrs.len(), values.as_ptr())
-        };
+        });
         self.check("fmi2SetInteger", s).map(drop)
     }
 
@@ -662,14 +707,14 @@ impl Instance {
         let mut buf = [0 as ffi::Fmi2Boolean; 64];
         for (vr, out) in vrs.chunks(64).zip(values.chunks_mut(64)) {
             // SAFETY: `buf` has room for vr.len() <= 64 values.
-            let s = unsafe {
+            let s = timed!(self, unsafe {
                 (self.shared.fns.get_boolean)(
                     self.component,
                     vr.as_ptr(),
                     vr.len(),
                     buf.as_mut_ptr(),
                 )
-            };
+            });
             self.check("fmi2GetBoolean", s)?;
             for (o, b) in out.iter_mut().zip(buf.iter()) {
                 *o = *b != 0;
@@ -687,9 +732,9 @@ impl Instance {
                 *b = *v as ffi::Fmi2Boolean;
             }
             // SAFETY: `buf` holds vr.len() <= 64 values.
-            let s = unsafe {
+            let s = timed!(self, unsafe {
                 (self.shared.fns.set_boolean)(self.component, vr.as_ptr(), vr.len(), buf.as_ptr())
-            };
+            });
             self.check("fmi2SetBoolean", s)?;
         }
         Ok(())
