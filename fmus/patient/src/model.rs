@@ -414,9 +414,10 @@ impl Patient {
     ///
     /// The KKT conditions of step 2 in `u` (Eq. 7-38 with the bounds `F_min - t_i`) are then
     /// checked, not assumed: with `B = d grad Pi / du` the stationarity
-    /// `2u = B^T lambda + sum mu_i dF_i/du - sum nu_i dF_i/du` is solved for `lambda` and the
-    /// multipliers of the active lower (`mu`) and upper (`nu`, `F_max`) force bounds, and
-    /// returned with its residual; a KKT point has `mu, nu >= 0`.
+    /// `2u = B^T lambda + sum mu_i dF_i/du - sum nu_i dF_i/du` is solved for `lambda` (free)
+    /// and the multipliers of the active lower (`mu`) and upper (`nu`, `F_max`) force bounds,
+    /// held non-negative (non-negative least squares), and returned with its residual: a zero
+    /// residual is a KKT point.
     pub fn reference_at(&self, cfg: Configuration) -> Result<Reference, PatientError> {
         let q0 = cfg.placed;
         let loads = self.loads(&Pose::zeros(), &cfg.body_offset, &Vector3::zeros());
@@ -487,53 +488,53 @@ impl Patient {
             let dx_du = sens.sphere_radius - st.direction.dot(&dd_du);
             df[i] = sens.force + st.stiffness * dx_du;
         }
-        // Active bounds at the solution. Lower, `F_i >= F_min - t_i`: actuators without a
-        // shortfall at `F_min`, and side actuators held at `F_max = F_min - t_i` (the soft
-        // `F_min` yielding to the hard `F_max`). A back actuator with a shortfall is fixed by
-        // the equilibrium, not by a bound. Upper, `F_i <= F_max`: side actuators at `F_max`
-        // without a shortfall.
+        // Active bounds at the solution: lower, `F_i >= F_min - t_i` (the bounds of step 2),
+        // and upper, `F_i <= F_max` (side actuators at `F_max` whose lower bound is not also
+        // there).
         let tol = 1e-6 * self.min_force.max(1.0);
-        let at_max = |i: usize| i < SIDES && (f_at[i] - bounds.max).abs() < tol;
         let lower: Vec<usize> = (0..COUNT)
-            .filter(|&i| {
-                (f_at[i] - (self.min_force - shortfall[i])).abs() < tol
-                    && (shortfall[i] <= tol || at_max(i))
-            })
+            .filter(|&i| (f_at[i] - (self.min_force - shortfall[i])).abs() < tol)
             .collect();
         let upper: Vec<usize> = (0..SIDES)
-            .filter(|&i| !lower.contains(&i) && at_max(i))
+            .filter(|&i| !lower.contains(&i) && (f_at[i] - bounds.max).abs() < tol)
             .collect();
-        // Unknowns [lambda (5), mu (lower), nu (upper)]; least squares (min norm) on the 8
-        // stationarity rows 2u = B^T lambda + mu_i dF_i/du - nu_i dF_i/du.
-        let n = 5 + lower.len() + upper.len();
-        let mut a = nalgebra::DMatrix::<f64>::zeros(COUNT, n);
-        for i in 0..COUNT {
-            for k in 0..5 {
-                a[(i, k)] = bm[(k, i)];
-            }
-        }
+        // Stationarity 2u = B^T lambda + sum mu_i dF_i/du e_i - sum nu_i dF_i/du e_i with
+        // lambda free and mu, nu >= 0: the multiplier columns are projected off range(B^T)
+        // and the non-negative multipliers found by non-negative least squares; lambda then
+        // follows by least squares. A KKT point has a zero residual.
+        let bt = DMatrix::<f64>::from_fn(COUNT, 5, |i, k| bm[(k, i)]);
+        let m = lower.len() + upper.len();
+        let mut d = DMatrix::<f64>::zeros(COUNT, m);
         for (c, &i) in lower.iter().enumerate() {
-            a[(i, 5 + c)] = df[i];
+            d[(i, c)] = df[i];
         }
         for (c, &i) in upper.iter().enumerate() {
-            a[(i, 5 + lower.len() + c)] = -df[i];
+            d[(i, lower.len() + c)] = -df[i];
         }
-        let rhs = nalgebra::DVector::from_iterator(COUNT, u.iter().map(|v| 2.0 * v));
-        let sol = a
-            .clone()
-            .svd(true, true)
-            .solve(&rhs, 1e-12)
+        let rhs = DVector::from_iterator(COUNT, u.iter().map(|v| 2.0 * v));
+        let bt_svd = bt.clone().svd(true, true);
+        let project = |v: &DMatrix<f64>| -> Result<DMatrix<f64>, PatientError> {
+            let c = bt_svd
+                .solve(v, 1e-12)
+                .map_err(|_| anatomy::equilibrium::EquilibriumError::Singular)?;
+            Ok(v - &bt * c)
+        };
+        let pd = project(&d)?;
+        let pr = project(&DMatrix::from_column_slice(COUNT, 1, rhs.as_slice()))?;
+        let mult = nnls(&pd, &pr.column(0).into_owned());
+        let lam = bt_svd
+            .solve(&(&rhs - &d * &mult), 1e-12)
             .map_err(|_| anatomy::equilibrium::EquilibriumError::Singular)?;
-        let lambda = Vector5::from_iterator(sol.iter().take(5).copied());
+        let lambda = Vector5::from_iterator(lam.iter().copied());
         let mut mu = PerActuator::zeros();
         for (c, &i) in lower.iter().enumerate() {
-            mu[i] = sol[5 + c];
+            mu[i] = mult[c];
         }
         let mut nu = PerActuator::zeros();
         for (c, &i) in upper.iter().enumerate() {
-            nu[i] = sol[5 + lower.len() + c];
+            nu[i] = mult[lower.len() + c];
         }
-        let stationarity = (&a * &sol - rhs).norm();
+        let stationarity = (&bt * &lam + &d * &mult - rhs).norm();
         let equilibrium_residual = e.gradient.amax();
         Ok(Reference {
             configuration: cfg,
@@ -568,6 +569,58 @@ impl Patient {
         let dy = skull(&loaded.equilibrium.q) - skull(&base.equilibrium.q);
         Ok((loaded, dy))
     }
+}
+
+/// Non-negative least squares `min |E m - f|`, `m >= 0` (Lawson and Hanson's active-set
+/// method; the problems here have at most eight columns).
+fn nnls(e: &DMatrix<f64>, f: &DVector<f64>) -> DVector<f64> {
+    let n = e.ncols();
+    let mut m = DVector::<f64>::zeros(n);
+    let mut passive = vec![false; n];
+    let scale = e.amax().max(1e-300) * f.amax().max(1e-300);
+    let tol = 1e-12 * scale;
+    let solve_passive = |passive: &[bool]| -> DVector<f64> {
+        let cols: Vec<usize> = (0..n).filter(|&j| passive[j]).collect();
+        let ep = DMatrix::<f64>::from_fn(e.nrows(), cols.len(), |r, c| e[(r, cols[c])]);
+        let z = ep
+            .svd(true, true)
+            .solve(f, 1e-14)
+            .unwrap_or_else(|_| DVector::zeros(cols.len()));
+        let mut s = DVector::<f64>::zeros(n);
+        for (c, &j) in cols.iter().enumerate() {
+            s[j] = z[c];
+        }
+        s
+    };
+    for _ in 0..3 * n + 3 {
+        let w = e.transpose() * (f - e * &m);
+        let Some(j) = (0..n)
+            .filter(|&j| !passive[j] && w[j] > tol)
+            .max_by(|&a, &b| w[a].total_cmp(&w[b]))
+        else {
+            break;
+        };
+        passive[j] = true;
+        loop {
+            let s = solve_passive(&passive);
+            if (0..n).filter(|&i| passive[i]).all(|i| s[i] > 0.0) {
+                m = s;
+                break;
+            }
+            let alpha = (0..n)
+                .filter(|&i| passive[i] && s[i] <= 0.0)
+                .map(|i| m[i] / (m[i] - s[i]))
+                .fold(f64::INFINITY, f64::min);
+            m += alpha * (&s - &m);
+            for i in 0..n {
+                if passive[i] && m[i] <= 1e-15 {
+                    passive[i] = false;
+                    m[i] = 0.0;
+                }
+            }
+        }
+    }
+    m
 }
 
 /// Bounds on the reference forces (see [`Patient::reference_at`]).
@@ -819,4 +872,27 @@ pub(crate) fn forces_at<L: ActuatorLaw>(
         du[i] = sens.force + k * dx_du;
     }
     (f, dq, du)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nnls_matches_the_analytic_solution() {
+        // min |E m - f|, m >= 0 with E = [1 0; 0 1; 1 1], f = [2 -1 0]: unconstrained least
+        // squares gives m = (5/3, -4/3); with m2 = 0 held, (m1 - 2)^2 + 1 + m1^2 is least at
+        // m1 = 1, and the gradient E^T (f - E m) = (0, -2) confirms m = (1, 0) (analytic).
+        let e = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        let f = DVector::from_column_slice(&[2.0, -1.0, 0.0]);
+        let m = nnls(&e, &f);
+        assert!((m[0] - 1.0).abs() < 1e-14 && m[1] == 0.0, "{m}");
+        // An interior solution is the plain least-squares one: f = E (1, 2).
+        let f = &e * DVector::from_column_slice(&[1.0, 2.0]);
+        let m = nnls(&e, &f);
+        assert!(
+            (m[0] - 1.0).abs() < 1e-14 && (m[1] - 2.0).abs() < 1e-14,
+            "{m}"
+        );
+    }
 }

@@ -197,17 +197,24 @@ fn reference_at_an_offset_body_is_a_kkt_point_of_eq_7_38() {
     // deviation of Eq. (7-39) (rz 1 deg, tx = ty = 2.24 mm; gravity rotated with the body,
     // Eq. 6-26), so the side pairs carry lateral loads and only one side of each pair sits at
     // the bound. Expected: equilibrium, bounds and KKT (check_reference), for the default
-    // F_min, for F_min = 25 N and for the conflict F_min = 25 N > F_max = 20 N; and in the
-    // default case each side pair has exactly one actuator at F_min (the other above it).
+    // F_min, for F_min = 25 N, for the conflict F_min = 25 N > F_max = 20 N and for an F_max
+    // (15.05 N) just above F_min, which the pair loads exceed (the loaded side stops at
+    // F_max, the other yields below F_min); and in the default case each side pair has
+    // exactly one actuator at F_min (the other above it).
     let offset = Pose::new(0.0, 0.0, 1f64.to_radians(), 2.236e-3, 2.236e-3, 0.0);
-    for (f_min, f_max) in [(15.0, f64::INFINITY), (25.0, f64::INFINITY), (25.0, 20.0)] {
+    for (f_min, f_max) in [
+        (15.0, f64::INFINITY),
+        (25.0, f64::INFINITY),
+        (25.0, 20.0),
+        (15.0, 15.05),
+    ] {
         let mut p = patient();
         p.min_force = f_min;
         p.max_force = f_max;
         let cfg = p.configure(&offset).unwrap();
         let r = p.reference_at(cfg).unwrap_or_else(|e| panic!("{e}"));
         check_reference(&p, &r);
-        if f_min == 15.0 {
+        if f_min == 15.0 && f_max == f64::INFINITY {
             for j in 0..3 {
                 let at = [j, j + 3]
                     .iter()
