@@ -31,6 +31,8 @@ pub struct ParameterEstimator {
     pub p: DMatrix<f64>,
     pub q_theta: DMatrix<f64>,
     pub r_roi: Matrix6<f64>,
+    /// Gauss-Newton iterations of the update (1 = the plain EKF of Eq. 7-37; default 1).
+    pub iterations: usize,
 }
 
 impl ParameterEstimator {
@@ -45,6 +47,7 @@ impl ParameterEstimator {
             p: p0,
             q_theta,
             r_roi,
+            iterations: 1,
         }
     }
 
@@ -67,16 +70,6 @@ impl ParameterEstimator {
             })
             .collect();
         let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
-        let h = model
-            .parameter_jacobian(x_hat, u, &self.theta)?
-            .select_rows(&rows);
-        let report = observability(&h, &self.r_roi, used.len());
-        if used.is_empty() {
-            return Ok(report);
-        }
-        let y = model
-            .output_with_parameters(x_hat, u, &self.theta)?
-            .select_rows(&rows);
         let mut zv = DVector::zeros(rows.len());
         for (k, &i) in used.iter().enumerate() {
             zv.rows_mut(6 * k, 6).copy_from(&z[i]);
@@ -86,18 +79,48 @@ impl ParameterEstimator {
         for k in 0..used.len() {
             r.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&self.r_roi);
         }
-        let ph = &self.p * h.transpose();
-        let s = &h * &ph + &r;
-        let chol = s.cholesky().ok_or_else(|| {
-            ModelError("parameter innovation covariance not positive definite".into())
-        })?;
-        let k = chol.solve(&ph.transpose()).transpose();
-        self.theta += &k * (zv - y);
+        // Iterated EKF update (Gauss-Newton on the MAP objective): relinearise `y(theta)` at
+        // the current iterate, `theta_{i+1} = theta^- + K_i (z - y(theta_i) - H_i (theta^- -
+        // theta_i))`. With one iteration this is the EKF of Eq. (7-37); the output is far from
+        // linear in the neck length over 10 % (the contacts move), so one step overshoots.
+        let prior = self.theta.clone();
+        let mut theta = prior.clone();
+        let mut report = None;
+        let mut gain = None;
+        for _ in 0..self.iterations.max(1) {
+            let h = model
+                .parameter_jacobian(x_hat, u, &theta)?
+                .select_rows(&rows);
+            if report.is_none() {
+                report = Some(observability(&h, &self.r_roi, used.len()));
+            }
+            if used.is_empty() {
+                return Ok(report.expect("set above"));
+            }
+            let y = model
+                .output_with_parameters(x_hat, u, &theta)?
+                .select_rows(&rows);
+            let ph = &self.p * h.transpose();
+            let s = &h * &ph + &r;
+            let chol = s.cholesky().ok_or_else(|| {
+                ModelError("parameter innovation covariance not positive definite".into())
+            })?;
+            let k = chol.solve(&ph.transpose()).transpose();
+            let next = &prior + &k * (&zv - y - &h * (&prior - &theta));
+            let step = (&next - &theta).norm();
+            theta = next;
+            gain = Some((k, h));
+            if step <= 1e-10 * theta.norm().max(1.0) {
+                break;
+            }
+        }
+        let (k, h) = gain.expect("at least one iteration");
+        self.theta = theta;
         let np = self.theta.len();
         let ikh = DMatrix::identity(np, np) - &k * &h;
         self.p = &ikh * &self.p * ikh.transpose() + &k * r * k.transpose();
         self.p = (&self.p + self.p.transpose()) * 0.5;
-        Ok(report)
+        Ok(report.expect("at least one iteration"))
     }
 }
 

@@ -673,6 +673,23 @@ impl NominalModel for Nominal {
     }
 }
 
+impl ParametricModel for Nominal {
+    fn parameter_names(&self) -> Vec<String> {
+        self.patient.parameter_names()
+    }
+    fn nominal_parameters(&self) -> DVector<f64> {
+        self.patient.nominal_parameters()
+    }
+    fn output_with_parameters(
+        &self,
+        x: &State,
+        u: &Input,
+        theta: &DVector<f64>,
+    ) -> Result<DVector<f64>, ModelError> {
+        self.patient.output_with_parameters(x, u, theta)
+    }
+}
+
 impl ParametricModel for Patient {
     fn parameter_names(&self) -> Vec<String> {
         vec!["neck_length_scale [-]".into(), "head_mass [kg]".into()]
@@ -706,13 +723,16 @@ impl ParametricModel for Patient {
             .map_err(err)?;
         let body = controller::body_of(x);
         let cfg = p.configure(&body).map_err(err)?;
+        // From x's q (the equilibrium the head is in, see `equilibrium_near`), else from the
+        // placed head.
+        let (couch, pistons, zero) = (
+            controller::couch_command_of(u),
+            controller::pistons_of(u),
+            Vector3::zeros(),
+        );
         let sol = p
-            .solve(
-                &cfg,
-                &controller::couch_command_of(u),
-                &controller::pistons_of(u),
-                &Vector3::zeros(),
-            )
+            .solve_from(&cfg, &couch, &pistons, &zero, &controller::joints_of(x))
+            .or_else(|_| p.solve(&cfg, &couch, &pistons, &zero))
             .map_err(err)?;
         let xe = controller::state(&controller::couch_of(x), &body, &sol.equilibrium.q);
         Ok(p.output(&xe, u))

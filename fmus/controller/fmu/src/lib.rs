@@ -189,6 +189,8 @@ fmu_runtime::variables! {
         couch_tz: f64 = 0.0 => input().unit("m").display("mm"),
         /// Kill switch (Section 3-3-3): release every membrane and hold the couch, in this step.
         kill_switch: bool = false => input(),
+        /// Between fractions (Section 7-4): set true for one fmi2DoStep before the first iteration of the next fraction (no registration needed), then false. That step updates the parameter estimate (with parameter_estimation) and restarts the controller at the Eq. (7-38) input of the (personalised) nominal model; outputs: that input, status 0.
+        new_fraction: bool = false => input(),
 
         /// Commanded couch pose u^c: rotation about x (LR); 0 at initialization.
         couch_command_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
@@ -242,6 +244,10 @@ fmu_runtime::variables! {
         status_text: String = String::from("not initialized") => local(),
         /// Number of correction iterations (fmi2DoStep calls) since initialization.
         iteration: i32 = 0 => local(),
+        /// Estimated neck length scale of the nominal model (Section 7-4; the parameter neck_length_scale until the first update).
+        estimated_neck_length_scale: f64 = 1.0 => output().discrete(),
+        /// Estimated head mass of the nominal model (Section 7-4).
+        estimated_head_mass: f64 = anatomy_head_mass() => output().discrete().unit("kg"),
 
         /// Minimum clamping force F_min (Section 7-3-2, Section 5-4-2: 15 N).
         f_min: f64 = 15.0 => parameter().unit("N").min(0.0),
@@ -315,6 +321,16 @@ fmu_runtime::variables! {
         head_mass: f64 = anatomy_head_mass() => parameter().unit("kg").min(0.0),
         /// Membrane model of the nominal model: 0 geometric (Section 5-5-2), 1 physical no-slip (5-5-3, tables in resources/).
         membrane_model: i32 = 1 => parameter().min(0.0).max(1.0),
+        /// Parameter estimation between fractions (Section 7-4, Eqs. 7-35..7-37): at each new_fraction step an (iterated) EKF over (neck_length_scale, head_mass) updates with the last registration of the fraction, and the nominal model is rebuilt with the estimate.
+        parameter_estimation: bool = false => parameter(),
+        /// Prior standard deviation of the neck length scale estimate (P_theta at the start).
+        theta_prior_neck_length_scale: f64 = 0.1 => parameter().min(0.0),
+        /// Prior standard deviation of the head mass estimate.
+        theta_prior_head_mass: f64 = 0.5 => parameter().unit("kg").min(0.0),
+        /// Random walk of the neck length scale per fraction, Q_theta of Eq. (7-36) as a standard deviation (static parameter: small).
+        theta_walk_neck_length_scale: f64 = 1e-3 => parameter().min(0.0),
+        /// Random walk of the head mass per fraction, Q_theta of Eq. (7-36) (dynamic parameter).
+        theta_walk_head_mass: f64 = 0.05 => parameter().unit("kg").min(0.0),
 
         /// Equilibrium residual ||grad Pi(q0, u0)||_inf of the reference (Eq. 7-38), N or N m.
         reference_residual: f64 = 0.0 => calculated_parameter(),
@@ -398,6 +414,10 @@ struct Config {
     aligned: (f64, f64),
     require_observability: bool,
     exact_output_jacobian: bool,
+    parameter_estimation: bool,
+    /// Prior and random-walk standard deviations of (neck length scale, head mass).
+    theta_prior: (f64, f64),
+    theta_walk: (f64, f64),
 }
 
 /// One observation as stepped, in plain arrays (the journal of a serialized state).
@@ -408,6 +428,9 @@ struct Entry {
     forces: [f64; ACTUATORS],
     couch: [f64; 6],
     kill: bool,
+    /// The step between fractions (input `new_fraction`).
+    #[serde(default)]
+    new_fraction: bool,
 }
 
 impl Entry {
@@ -450,6 +473,14 @@ struct Core {
     reference_residual: f64,
     /// Reference poses of all four ROIs (body, c5, c2, skull), used or not.
     reference_poses: [[f64; 6]; 4],
+    /// The reference output `r` of the ROIs in use (fixed at treatment planning: kept when
+    /// the nominal model is personalised).
+    reference_output: nalgebra::DVector<f64>,
+    /// Parameter EKF of Section 7-4 (with `parameter_estimation`).
+    parameters: Option<controller::ParameterEstimator>,
+    /// The last valid registration of the fraction with the estimate after it and the input
+    /// under which it was taken (Eq. 7-37's `x_hat_l`, `u_l`, `y_l`).
+    last_registration: Option<(controller::State, controller::Input, Vec<Pose>, Vec<bool>)>,
 }
 
 impl Config {
@@ -506,6 +537,22 @@ impl Config {
             ));
         }
         positive("head_mass", v.head_mass)?;
+        sigma_positive(
+            "theta_prior_neck_length_scale",
+            "P_theta",
+            v.theta_prior_neck_length_scale,
+        )?;
+        sigma_positive("theta_prior_head_mass", "P_theta", v.theta_prior_head_mass)?;
+        sigma_positive(
+            "theta_walk_neck_length_scale",
+            "Q_theta (Eq. 7-36)",
+            v.theta_walk_neck_length_scale,
+        )?;
+        sigma_positive(
+            "theta_walk_head_mass",
+            "Q_theta (Eq. 7-36)",
+            v.theta_walk_head_mass,
+        )?;
         if !(0..=1).contains(&v.membrane_model) {
             return Err(param_error(
                 "membrane_model",
@@ -537,6 +584,9 @@ impl Config {
             aligned: (v.aligned_rotation, v.aligned_translation),
             require_observability: v.require_observability,
             exact_output_jacobian: v.exact_output_jacobian,
+            parameter_estimation: v.parameter_estimation,
+            theta_prior: (v.theta_prior_neck_length_scale, v.theta_prior_head_mass),
+            theta_walk: (v.theta_walk_neck_length_scale, v.theta_walk_head_mass),
         })
     }
 
@@ -647,12 +697,41 @@ fn sigma_positive(name: &str, matrix: &str, v: f64) -> Result<(), ModelError> {
 impl Core {
     /// Build the nominal model, solve the reference (Eq. 7-38) and start the controller there.
     fn build(config: Config) -> Result<Self, ModelError> {
+        let theta = (config.neck_length_scale, config.head_mass);
+        let mut core = Self::start(config, theta, None)?;
+        if core.config.parameter_estimation {
+            let (pn, pm) = core.config.theta_prior;
+            let (wn, wm) = core.config.theta_walk;
+            let diag = |a: f64, b: f64| {
+                nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![a * a, b * b]))
+            };
+            let mut est = controller::ParameterEstimator::new(
+                nalgebra::DVector::from_vec(vec![theta.0, theta.1]),
+                diag(pn, pm),
+                diag(wn, wm),
+                pose_covariance(core.config.r.0, core.config.r.1),
+            );
+            // Iterated update: the outputs are far from linear in the neck length.
+            est.iterations = 10;
+            core.parameters = Some(est);
+        }
+        Ok(core)
+    }
+
+    /// The nominal model with parameters `theta` (neck length scale, head mass), its reference
+    /// input (Eq. 7-38) and the controller started there; the reference output `r` is the
+    /// model's own unless given.
+    fn start(
+        config: Config,
+        theta: (f64, f64),
+        reference_output: Option<nalgebra::DVector<f64>>,
+    ) -> Result<Self, ModelError> {
         let model = config.membranes()?;
         let membranes = Membranes::table_5_7(&model)
             .map_err(|e| ModelError::Error(format!("nominal model: membranes: {e}")))?;
         let parameters = Parameters {
-            neck_length_scale: config.neck_length_scale,
-            head_mass: config.head_mass,
+            neck_length_scale: theta.0,
+            head_mass: theta.1,
             ..Parameters::default()
         };
         let mut patient = Patient::new(membranes, parameters)
@@ -667,7 +746,8 @@ impl Core {
         })?;
         let u0 = controller::input(&Pose::zeros(), &reference.input);
         let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
-        let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
+        let y_ref = reference_output
+            .unwrap_or_else(|| controller::NominalModel::output(&patient, &x0, &u0));
         let mut all = patient.clone();
         all.rois = ROIS.to_vec();
         let y_all = controller::NominalModel::output(&all, &x0, &u0);
@@ -675,7 +755,7 @@ impl Core {
             std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
         let nominal = Nominal::new(patient);
         let model = Memo::new(&nominal, config.exact_output_jacobian);
-        let controller = Controller::new(&model, config.settings(), y_ref, u0)
+        let controller = Controller::new(&model, config.settings(), y_ref.clone(), u0)
             .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
         Ok(Core {
             config,
@@ -686,14 +766,86 @@ impl Core {
             reference_forces: reference.forces,
             reference_residual: reference.residual,
             reference_poses,
+            reference_output: y_ref,
+            parameters: None,
+            last_registration: None,
         })
+    }
+
+    /// The step between fractions (input `new_fraction`): with parameter estimation, update
+    /// the estimate with the fraction's last registration (Eqs. 7-36, 7-37) and rebuild the
+    /// nominal model with it; then restart the controller at the model's Eq. (7-38) input
+    /// (a fresh EKF: the next fraction has a new body offset), keeping the reference output
+    /// `r` and the reference poses of the first fraction.
+    fn next_fraction(&mut self) -> Outcome {
+        let mut text = String::from("new fraction: reference input of Eq. (7-38)");
+        let mut theta = (
+            self.nominal.patient.parameters.neck_length_scale,
+            self.nominal.patient.parameters.head_mass,
+        );
+        let mut estimator = self.parameters.clone();
+        if let (Some(est), Some((x, u, z, valid))) =
+            (estimator.as_mut(), self.last_registration.as_ref())
+        {
+            match est.update_fraction(&self.nominal.patient, x, u, z, valid) {
+                Ok(_) if est.theta[0] > 0.5 && est.theta[0] < 1.5 && est.theta[1] > 0.0 => {
+                    theta = (est.theta[0], est.theta[1]);
+                    text = format!(
+                        "new fraction: parameters estimated (neck length scale {:.4}, head mass {:.3} kg)",
+                        theta.0, theta.1
+                    );
+                }
+                Ok(_) => {
+                    text = format!(
+                        "new fraction: parameter estimate out of range ({:?}) discarded",
+                        est.theta.as_slice()
+                    );
+                    estimator = self.parameters.clone();
+                }
+                Err(e) => {
+                    text = format!("new fraction: parameter update failed ({e}), kept");
+                    estimator = self.parameters.clone();
+                }
+            }
+        }
+        let poses = self.reference_poses;
+        match Core::start(
+            self.config.clone(),
+            theta,
+            Some(self.reference_output.clone()),
+        ) {
+            Ok(mut core) => {
+                core.journal = std::mem::take(&mut self.journal);
+                core.parameters = estimator;
+                core.reference_poses = poses;
+                *self = core;
+                Outcome {
+                    command: controller::input(&Pose::zeros(), &self.reference_input),
+                    predicted_force: self.reference_forces,
+                    status: STATUS_INITIALIZED,
+                    repeat: false,
+                    text,
+                }
+            }
+            Err(e) => Outcome {
+                command: *self.controller.input(),
+                predicted_force: Pistons::repeat(f64::NAN),
+                status: STATUS_MODEL_FAILURE,
+                repeat: true,
+                text: format!("new fraction: nominal model with {theta:?} refused ({e}); kept"),
+            },
+        }
     }
 
     /// One correction iteration. On a nominal-model failure the controller is rolled back and
     /// the command held (status 6).
     fn step(&mut self, entry: Entry) -> Outcome {
         let obs = entry.observation();
+        let new_fraction = entry.new_fraction;
         self.journal.push(entry);
+        if new_fraction {
+            return self.next_fraction();
+        }
         let before = self.controller.clone();
         let u = *self.controller.input();
         if let Some(est) = self.controller.estimate() {
@@ -701,13 +853,22 @@ impl Core {
         }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         match self.controller.step(&model, &obs) {
-            Ok(out) => Outcome {
-                command: out.command,
-                predicted_force: out.predicted_force,
-                status: status_code(out.status),
-                repeat: out.repeat_measurement,
-                text: status_text(out.status).to_string(),
-            },
+            Ok(out) => {
+                // Eq. (7-37): the last registration of the fraction, with the estimate after
+                // it and the input it was taken under.
+                if let Some(x) = out.estimate {
+                    if obs.valid.iter().any(|&v| v) && !obs.kill {
+                        self.last_registration = Some((x, u, obs.poses.clone(), obs.valid.clone()));
+                    }
+                }
+                Outcome {
+                    command: out.command,
+                    predicted_force: out.predicted_force,
+                    status: status_code(out.status),
+                    repeat: out.repeat_measurement,
+                    text: status_text(out.status).to_string(),
+                }
+            }
             Err(e) => {
                 self.controller = before;
                 Outcome {
@@ -954,6 +1115,7 @@ impl ControllerVars {
             ],
             couch: self.couch_pose(),
             kill: self.kill_switch,
+            new_fraction: self.new_fraction,
         }
     }
 
@@ -1166,6 +1328,8 @@ impl fmu_runtime::Model for ControllerFmu {
         vars.set_outputs(&init);
         vars.kill_switch = kill;
         vars.reference_residual = core.reference_residual;
+        vars.estimated_neck_length_scale = core.nominal.patient.parameters.neck_length_scale;
+        vars.estimated_head_mass = core.nominal.patient.parameters.head_mass;
         vars.set_reference(&core.reference_poses);
         vars.iteration = 0;
         self.core = Some(core);
@@ -1180,6 +1344,9 @@ impl fmu_runtime::Model for ControllerFmu {
         let entry = vars.entry(&core.config.rois);
         let outcome = core.step(entry);
         vars.set_outputs(&outcome);
+        let p = &core.nominal.patient.parameters;
+        vars.estimated_neck_length_scale = p.neck_length_scale;
+        vars.estimated_head_mass = p.head_mass;
         vars.iteration += 1;
         Ok(())
     }

@@ -510,3 +510,62 @@ fn physical_membranes_one_iteration_reduces_a_small_misalignment() {
     );
     assert!(tracking[1] < 0.5 * tracking[0], "{tracking:?}");
 }
+
+#[test]
+fn new_fraction_restarts_at_the_reference_input_and_keeps_the_estimate() {
+    // The step convention between fractions (input `new_fraction`, crate docs): the outputs
+    // return to the Eq. (7-38) input (status 0). Without parameter estimation the model is
+    // unchanged, so the input is the initial one bit for bit. With it, on the nominal plant
+    // itself (noise-free) the parameter update may move the estimate only slightly: the
+    // registration is explained by the nominal parameters (expected |d theta| < 1 % of
+    // theta), and the journal replay reproduces the whole state after the fraction change.
+    let p = plant(MembraneModel::Geometric);
+    for estimation in [false, true] {
+        let mut v = ControllerVars {
+            parameter_estimation: estimation,
+            ..geometric_vars()
+        };
+        let mut m = initialized(&mut v, None).unwrap();
+        let start = (v.couch_command(), v.pistons());
+        for _ in 0..2 {
+            let u = command(&v);
+            let (y, f) = measure(&p, &u, &body_offset());
+            set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+            m.do_step(0.0, 1.0, &mut v).unwrap();
+        }
+        v.new_fraction = true;
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        v.new_fraction = false;
+        eprintln!(
+            "estimation {estimation}: {} (scale {}, mass {})",
+            v.status_text, v.estimated_neck_length_scale, v.estimated_head_mass
+        );
+        assert_eq!(v.status, STATUS_INITIALIZED, "{}", v.status_text);
+        if estimation {
+            assert!((v.estimated_neck_length_scale - 1.0).abs() < 0.01);
+            assert!(
+                (v.estimated_head_mass - anatomy_head_mass()).abs() < 0.01 * anatomy_head_mass()
+            );
+        } else {
+            assert_eq!((v.couch_command(), v.pistons()), start);
+            assert_eq!(v.estimated_neck_length_scale, 1.0);
+        }
+        // The next fraction corrects again, and a restored state is the same controller.
+        let bytes = postcard::to_allocvec(&(&m, &v)).unwrap();
+        let (m2, _): (ControllerFmu, ControllerVars) = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!(m.controller(), m2.controller());
+        let u = command(&v);
+        let (y, f) = measure(
+            &p,
+            &u,
+            &Pose::new(0.0, 0.0, deg(-0.5), mm(-1.5), mm(1.0), 0.0),
+        );
+        set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        assert!(
+            [2, 4].contains(&v.status),
+            "estimation {estimation}: {}",
+            v.status_text
+        );
+    }
+}
