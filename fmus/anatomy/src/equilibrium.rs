@@ -97,6 +97,12 @@ pub enum EquilibriumError {
         "the Hessian of the potential is singular at the equilibrium; d q_eq / d u does not exist"
     )]
     Singular,
+    #[error("no equilibrium in front of the base plates: after {iterations} iterations (largest residual {residual:e} N or N m) the potential still falls towards actuator {actuator}'s base plate, where the point contact of Eq. (6-32) ends; the actuators cannot hold the head there")]
+    AgainstBasePlate {
+        actuator: &'static str,
+        iterations: usize,
+        residual: f64,
+    },
 }
 
 /// State of one actuator at a configuration.
@@ -429,7 +435,8 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
     /// the step (trapezoidal rule on `J_omega^T M`; zero without a moment). Near the solution,
     /// where the merit's change is at round-off level, a step that lowers `||grad Pi||` is
     /// accepted. A step that would put a contact behind its base plate (stroke < 0) is
-    /// shortened. Converged when every component of `grad Pi` is below `settings.tolerance` and
+    /// shortened; when no step remains, the head is held against that plate
+    /// ([`EquilibriumError::AgainstBasePlate`]). Converged when every component of `grad Pi` is below `settings.tolerance` and
     /// the Hessian has no negative curvature (below `-1e-8` of its largest eigenvalue): at a
     /// saddle the step follows the eigenvector of the lowest eigenvalue. Then every contact must be in front of its base plate, as in [`Problem::solve`].
     pub fn minimise(
@@ -498,6 +505,7 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
             let slope = g.dot(&d);
             let mut t = 1.0;
             let mut accepted = None;
+            let mut blocked = None;
             for _ in 0..60 {
                 let qn = q + t * d;
                 let en = self.evaluate(&qn);
@@ -509,6 +517,13 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
                     .iter()
                     .zip(&e.actuators)
                     .all(|(a, b)| a.stroke >= 0.0 || b.stroke < 0.0);
+                if !feasible {
+                    blocked = en
+                        .actuators
+                        .iter()
+                        .zip(&e.actuators)
+                        .position(|(a, b)| a.stroke < 0.0 && b.stroke >= 0.0);
+                }
                 if feasible && finite(&en) && pn.is_finite() {
                     let gn = self.moment_force(&qn);
                     let work = 0.5 * t * (gm + gn).dot(&d);
@@ -532,9 +547,16 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
                     gm = gn;
                 }
                 None => {
-                    return Err(EquilibriumError::NoConvergence {
-                        iterations,
-                        residual: e.gradient.amax(),
+                    return Err(match blocked {
+                        Some(i) => EquilibriumError::AgainstBasePlate {
+                            actuator: Actuator::ALL[i].name(),
+                            iterations,
+                            residual: e.gradient.amax(),
+                        },
+                        None => EquilibriumError::NoConvergence {
+                            iterations,
+                            residual: e.gradient.amax(),
+                        },
                     })
                 }
             }
@@ -942,6 +964,31 @@ mod tests {
         assert!(b.residual.amax() < 1e-9);
         assert!(p.potential(&b.q) < p.potential(&saddle.q));
         assert!((b.q - minimum.q).amax() < 1e-9);
+    }
+
+    #[test]
+    fn minimise_reports_a_head_held_against_a_back_plate() {
+        // Deflated membranes (u = 0.3: delta = 15 mm, less than the 25 mm standoff of the base
+        // plates) touch nothing, so gravity (posterior, -z) takes the head back until a contact
+        // reaches a base plate of the back pair (A4 or A5): the potential falls all the way.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let weak = LinearSpring::uniform(0.3);
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &weak,
+            loads: Loads::supine(&m),
+        };
+        let r = p.minimise(&Coordinates::zeros(), &Settings::default());
+        eprintln!("{r:?}");
+        assert!(
+            matches!(
+                r,
+                Err(EquilibriumError::AgainstBasePlate { actuator, .. }) if actuator == "a4" || actuator == "a5"
+            ),
+            "{r:?}"
+        );
     }
 
     #[test]
