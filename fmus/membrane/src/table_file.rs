@@ -1,4 +1,5 @@
-//! Reading and writing [`MechanicsTables`] as text: the one place in this crate that does I/O.
+//! Reading and writing [`MechanicsTables`] as text (and in a binary form): the one place in
+//! this crate that does I/O.
 //!
 //! Format (`membrane-tables 1`), UTF-8, one record per line, numbers in Rust's shortest
 //! round-trip `f64` formatting (so a written table reads back bit-identical):
@@ -12,6 +13,21 @@
 //! end
 //! ```
 //! Node derivatives of the interpolants are recomputed when reading (they are deterministic).
+//!
+//! A compact binary form of the same data (`membrane-tables-bin 1`, [`write_tables_binary`],
+//! [`read_tables_binary`]) is what an FMU instance reads at initialization: the samples as raw
+//! little-endian `f64`, about a quarter of the text's size and read without parsing numbers
+//! (the text parse was ~1.5 ms per instance). Both forms hold the same bits, so both read back
+//! to equal tables:
+//! ```text
+//! b"membrane-tables-bin 1\n"
+//! u8 contact (0 Frictionless, 1 NoSlip)
+//! f64 eta_limit, p_limit
+//! f64 depth_min, depth_max; u64 n_depth; f64 radius_max; u64 n_radius;
+//! f64 eta_min, eta_max; u64 n_eta; u64 substeps
+//! n_eta f64 p/eta^3, n_eta f64 v/eta
+//! n_depth*n_radius f64 ln(p), then as many v (D outer)
+//! ```
 
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -139,6 +155,21 @@ pub fn read_tables(r: impl BufRead) -> Result<MechanicsTables, MembraneError> {
     if next()?.trim() != "end" {
         return Err(bad("missing `end`"));
     }
+    assemble(contact, (lim[0], lim[1]), spec, [f, g, lp, vv])
+}
+
+/// The tables from their samples (free p/eta^3, v/eta; contact ln p, v) on the grid of `spec`.
+fn assemble(
+    contact: Contact,
+    limit: (f64, f64),
+    spec: TableSpec,
+    [f, g, lp, vv]: [Vec<f64>; 4],
+) -> Result<MechanicsTables, MembraneError> {
+    if spec.n_eta < 5 || spec.n_depth < 5 || spec.n_radius < 5 {
+        return Err(MembraneError::TableFile(
+            "malformed table file: every table axis needs at least 5 nodes".into(),
+        ));
+    }
     let h_eta = (spec.eta_max - spec.eta_min) / (spec.n_eta - 1) as f64;
     let l0 = spec.depth_min.ln();
     let hl = (spec.depth_max.ln() - l0) / (spec.n_depth - 1) as f64;
@@ -147,8 +178,8 @@ pub fn read_tables(r: impl BufRead) -> Result<MechanicsTables, MembraneError> {
         free: FreeTable {
             p_over_eta3: Cubic1::new(spec.eta_min, h_eta, f),
             v_over_eta: Cubic1::new(spec.eta_min, h_eta, g),
-            eta_limit: lim[0],
-            p_limit: lim[1],
+            eta_limit: limit.0,
+            p_limit: limit.1,
         },
         contact: ContactTable {
             contact,
@@ -157,6 +188,99 @@ pub fn read_tables(r: impl BufRead) -> Result<MechanicsTables, MembraneError> {
         },
         spec,
     })
+}
+
+/// Header of the binary form.
+const BINARY_MAGIC: &[u8] = b"membrane-tables-bin 1\n";
+
+/// Write `tables` in the binary form (see the module doc).
+pub fn write_tables_binary(
+    tables: &MechanicsTables,
+    mut w: impl Write,
+) -> Result<(), MembraneError> {
+    let s = &tables.spec;
+    let mut out = BINARY_MAGIC.to_vec();
+    out.push(match tables.contact.contact {
+        Contact::Frictionless => 0,
+        Contact::NoSlip => 1,
+    });
+    let f64s = |out: &mut Vec<u8>, xs: &[f64]| {
+        for x in xs {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    };
+    f64s(&mut out, &[tables.free.eta_limit, tables.free.p_limit]);
+    f64s(&mut out, &[s.depth_min, s.depth_max]);
+    out.extend_from_slice(&(s.n_depth as u64).to_le_bytes());
+    f64s(&mut out, &[s.radius_max]);
+    out.extend_from_slice(&(s.n_radius as u64).to_le_bytes());
+    f64s(&mut out, &[s.eta_min, s.eta_max]);
+    out.extend_from_slice(&(s.n_eta as u64).to_le_bytes());
+    out.extend_from_slice(&(s.substeps as u64).to_le_bytes());
+    f64s(&mut out, tables.free.p_over_eta3.samples());
+    f64s(&mut out, tables.free.v_over_eta.samples());
+    f64s(&mut out, tables.contact.ln_p.samples().2);
+    f64s(&mut out, tables.contact.v.samples().2);
+    w.write_all(&out).map_err(io_err)
+}
+
+/// Read tables written by [`write_tables_binary`]; a short, long or foreign input is an error.
+pub fn read_tables_binary(bytes: &[u8]) -> Result<MechanicsTables, MembraneError> {
+    let bad = |what: &str| MembraneError::TableFile(format!("malformed binary table file: {what}"));
+    let body = bytes
+        .strip_prefix(BINARY_MAGIC)
+        .ok_or_else(|| bad("header (expected `membrane-tables-bin 1`)"))?;
+    let (&c, mut rest) = body.split_first().ok_or_else(|| bad("unexpected end"))?;
+    let contact = match c {
+        0 => Contact::Frictionless,
+        1 => Contact::NoSlip,
+        _ => return Err(bad("contact model byte")),
+    };
+    // The header: 2 + 2 + 1 + 1 + 1 + 2 + 1 + 1 eight-byte words.
+    let mut words = [[0u8; 8]; 11];
+    for w in &mut words {
+        let (head, tail) = rest
+            .split_first_chunk::<8>()
+            .ok_or_else(|| bad("unexpected end"))?;
+        *w = *head;
+        rest = tail;
+    }
+    let real = |k: usize| f64::from_le_bytes(words[k]);
+    let count = |k: usize| usize::try_from(u64::from_le_bytes(words[k])).map_err(|_| bad("count"));
+    let limit = (real(0), real(1));
+    let (depth_min, depth_max, n_depth) = (real(2), real(3), count(4)?);
+    let (radius_max, n_radius) = (real(5), count(6)?);
+    let (eta_min, eta_max, n_eta, substeps) = (real(7), real(8), count(9)?, count(10)?);
+    let spec = TableSpec {
+        depth_min,
+        depth_max,
+        n_depth,
+        radius_max,
+        n_radius,
+        eta_min,
+        eta_max,
+        n_eta,
+        substeps,
+    };
+    let grid = n_depth
+        .checked_mul(n_radius)
+        .ok_or_else(|| bad("grid size"))?;
+    let expected = (2 * n_eta + 2 * grid) * 8;
+    if rest.len() != expected {
+        return Err(bad(&format!(
+            "{} bytes of samples, the grid needs {expected}",
+            rest.len()
+        )));
+    }
+    let mut take = |n: usize| -> Vec<f64> {
+        let (head, tail) = rest.split_at(n * 8);
+        rest = tail;
+        head.chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("chunks of 8")))
+            .collect()
+    };
+    let samples = [take(n_eta), take(n_eta), take(grid), take(grid)];
+    assemble(contact, limit, spec, samples)
 }
 
 /// Write `tables` to the file at `path`.

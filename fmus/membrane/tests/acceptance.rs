@@ -238,6 +238,33 @@ fn table_file_round_trip() {
 }
 
 #[test]
+fn binary_table_file_holds_the_same_tables() {
+    // The binary form carries the same bits as the text: both read back to the generated
+    // tables (PartialEq on every sample and node derivative), for both contact models.
+    for contact in [Contact::NoSlip, Contact::Frictionless] {
+        let tab = coarse(contact);
+        let (mut text, mut bin) = (Vec::new(), Vec::new());
+        table_file::write_tables(&tab, &mut text).unwrap();
+        table_file::write_tables_binary(&tab, &mut bin).unwrap();
+        assert_eq!(table_file::read_tables_binary(&bin).unwrap(), *tab);
+        assert_eq!(table_file::read_tables(text.as_slice()).unwrap(), *tab);
+        assert!(
+            bin.len() * 3 < text.len(),
+            "{} vs {} bytes",
+            bin.len(),
+            text.len()
+        );
+        // Truncated, extended or foreign bytes are refused, never misread.
+        assert!(table_file::read_tables_binary(&bin[..bin.len() - 1]).is_err());
+        let mut longer = bin.clone();
+        longer.push(0);
+        assert!(table_file::read_tables_binary(&longer).is_err());
+        assert!(table_file::read_tables_binary(&text).is_err());
+        assert!(table_file::read_tables_binary(&bin[..30]).is_err());
+    }
+}
+
+#[test]
 #[cfg_attr(
     debug_assertions,
     ignore = "needs --release: generates the full tables"

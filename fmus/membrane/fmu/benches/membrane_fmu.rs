@@ -59,6 +59,24 @@ fn bench(c: &mut Criterion) {
             });
         }
     }
+    // The master's case: eight instances alive at once (six side, two back), each
+    // instantiated and initialized; every instance reads its own tables.
+    g.bench_function("8 instances new + exit_initialization no-slip", |b| {
+        b.iter(|| {
+            let ms: Vec<_> = (0..8)
+                .map(|i| {
+                    let mut v = MembraneVars {
+                        set: if i < 6 { 1 } else { 2 },
+                        ..Default::default()
+                    };
+                    let mut m = MembraneFmu::new(&v, Some(dir.path())).unwrap();
+                    m.exit_initialization(&mut v).unwrap();
+                    (m, v.pressure)
+                })
+                .collect();
+            ms.len()
+        })
+    });
     g.bench_function("exit_initialization no-slip (reads the table file)", |b| {
         b.iter(|| {
             let mut v = MembraneVars::default();

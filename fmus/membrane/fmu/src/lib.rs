@@ -44,10 +44,15 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-/// Resource file of the no-slip contact tables (`model` = 1).
+/// Resource file of the no-slip contact tables (`model` = 1), text form (for people and other
+/// readers of the packaged FMU; the instances read [`NO_SLIP_TABLES_BINARY`]).
 pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
-/// Resource file of the frictionless contact tables (`model` = 2).
+/// Resource file of the frictionless contact tables (`model` = 2), text form.
 pub const FRICTIONLESS_TABLES: &str = "membrane-frictionless.tables";
+/// The no-slip tables in the binary form the instances read (`membrane::table_file`).
+pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
+/// The frictionless tables in the binary form the instances read.
+pub const FRICTIONLESS_TABLES_BINARY: &str = "membrane-frictionless.tables.bin";
 
 /// Default opening pressure of the relief valve [Pa]. The thesis asks for a valve (Section
 /// 5-4-4) but gives no threshold; 15 kPa is about twice the highest pressure the Table 5-7
@@ -421,8 +426,8 @@ fn input_error(u: f64, x: f64, e: MembraneError) -> ModelError {
 fn contact_of(model: i32) -> Result<Option<(Contact, &'static str)>, ModelError> {
     match model {
         0 => Ok(None),
-        1 => Ok(Some((Contact::NoSlip, NO_SLIP_TABLES))),
-        2 => Ok(Some((Contact::Frictionless, FRICTIONLESS_TABLES))),
+        1 => Ok(Some((Contact::NoSlip, NO_SLIP_TABLES_BINARY))),
+        2 => Ok(Some((Contact::Frictionless, FRICTIONLESS_TABLES_BINARY))),
         m => Err(param_error(
             "model",
             m,
@@ -457,7 +462,7 @@ fn load_tables(
     };
     let bytes = std::fs::read(&path).map_err(|e| refuse(&e))?;
     let fingerprint = fnv1a(&bytes);
-    let tables = Arc::new(table_file::read_tables(&bytes[..]).map_err(|e| refuse(&e))?);
+    let tables = Arc::new(table_file::read_tables_binary(&bytes).map_err(|e| refuse(&e))?);
     if tables.contact.contact != contact {
         return Err(ModelError::Error(format!(
             "{}: holds {:?} contact tables, model = {model} needs {contact:?}; {advice}",
@@ -515,7 +520,7 @@ impl TableRef {
             )));
         }
         let t = Arc::new(
-            table_file::read_tables(&bytes[..])
+            table_file::read_tables_binary(&bytes)
                 .map_err(|e| missing(format!("{} does not parse ({e})", path.display())))?,
         );
         self.data = Some(t.clone());
@@ -792,15 +797,24 @@ impl fmu_runtime::Model for MembraneFmu {
     }
 }
 
-/// Generates and writes both table files for grid `spec` into `dir`.
+/// Generates both tables for grid `spec` and writes each in both forms into `dir`: the text
+/// form (the format other readers of the FMU use) and the binary form the instances read.
 pub fn write_tables(dir: &Path, spec: &TableSpec) -> Result<(), String> {
-    for (contact, file) in [
-        (Contact::NoSlip, NO_SLIP_TABLES),
-        (Contact::Frictionless, FRICTIONLESS_TABLES),
+    for (contact, text, binary) in [
+        (Contact::NoSlip, NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY),
+        (
+            Contact::Frictionless,
+            FRICTIONLESS_TABLES,
+            FRICTIONLESS_TABLES_BINARY,
+        ),
     ] {
         let tables = MechanicsTables::generate(contact, spec)
             .map_err(|e| format!("generating the {contact:?} tables: {e}"))?;
-        table_file::save(&tables, &dir.join(file)).map_err(|e| e.to_string())?;
+        table_file::save(&tables, &dir.join(text)).map_err(|e| e.to_string())?;
+        let path = dir.join(binary);
+        let mut bytes = Vec::new();
+        table_file::write_tables_binary(&tables, &mut bytes).map_err(|e| e.to_string())?;
+        std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
 }

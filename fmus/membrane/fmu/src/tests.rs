@@ -493,7 +493,7 @@ fn bad_parameters_are_refused_naming_the_variable() {
 
 #[test]
 fn physical_model_without_resources_is_refused_geometric_runs() {
-    for (model, file) in [(1, NO_SLIP_TABLES), (2, FRICTIONLESS_TABLES)] {
+    for (model, file) in [(1, NO_SLIP_TABLES_BINARY), (2, FRICTIONLESS_TABLES_BINARY)] {
         let mut v = MembraneVars {
             model,
             ..Default::default()
@@ -613,13 +613,29 @@ fn packaged_resources_are_deterministic_and_load() {
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     MembraneFmu::write_resources(a.path()).unwrap();
     MembraneFmu::write_resources(b.path()).unwrap();
-    for file in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+    for file in [
+        NO_SLIP_TABLES,
+        FRICTIONLESS_TABLES,
+        NO_SLIP_TABLES_BINARY,
+        FRICTIONLESS_TABLES_BINARY,
+    ] {
         let (x, y) = (
             std::fs::read(a.path().join(file)).unwrap(),
             std::fs::read(b.path().join(file)).unwrap(),
         );
         assert!(!x.is_empty());
         assert!(x == y, "{file} differs between two generations");
+    }
+    // Text and binary forms hold the same tables.
+    for (text, binary) in [
+        (NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY),
+        (FRICTIONLESS_TABLES, FRICTIONLESS_TABLES_BINARY),
+    ] {
+        let bin = std::fs::read(a.path().join(binary)).unwrap();
+        assert_eq!(
+            table_file::read_tables_binary(&bin).unwrap(),
+            table_file::load(&a.path().join(text)).unwrap()
+        );
     }
     // The default-grid tables reproduce the library's tables generated in memory.
     let mut v = MembraneVars {
@@ -745,7 +761,7 @@ fn serialized_state_names_its_tables_and_restores_bit_identically_in_another_ins
     a.do_step(0.0, 1.0, &mut va).unwrap();
     let bytes = serialized(&a, &va);
     // The tables are a resource: the state holds a reference (file name and fingerprint).
-    let table_bytes = std::fs::read(resources().join(NO_SLIP_TABLES))
+    let table_bytes = std::fs::read(resources().join(NO_SLIP_TABLES_BINARY))
         .unwrap()
         .len();
     println!(
@@ -756,7 +772,7 @@ fn serialized_state_names_its_tables_and_restores_bit_identically_in_another_ins
     // Instance B: another resource folder holding copies of the same files, initialized,
     // then the state restored into it (what fmi2DeSerializeFMUstate + fmi2SetFMUstate do).
     let copy = tempfile::tempdir().unwrap();
-    for f in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+    for f in [NO_SLIP_TABLES_BINARY, FRICTIONLESS_TABLES_BINARY] {
         std::fs::copy(resources().join(f), copy.path().join(f)).unwrap();
     }
     let mut vb = MembraneVars::default();
@@ -814,7 +830,7 @@ fn restored_state_reads_its_tables_from_the_folder_of_its_instance() {
     let expected = run(&mut a, &mut va, 1.0);
     drop(a);
     let second = tempfile::tempdir().unwrap();
-    for f in [NO_SLIP_TABLES, FRICTIONLESS_TABLES] {
+    for f in [NO_SLIP_TABLES_BINARY, FRICTIONLESS_TABLES_BINARY] {
         std::fs::copy(first.path().join(f), second.path().join(f)).unwrap();
     }
     drop(first);
@@ -843,7 +859,7 @@ fn restored_state_reads_its_tables_from_the_folder_of_its_instance() {
     match m.deserialized(&c, Some(empty.path())) {
         Err(ModelError::Error(msg)) => {
             assert!(
-                msg.contains(NO_SLIP_TABLES) && msg.contains("same Membrane.fmu"),
+                msg.contains(NO_SLIP_TABLES_BINARY) && msg.contains("same Membrane.fmu"),
                 "{msg}"
             )
         }
@@ -893,7 +909,7 @@ fn restored_state_without_its_tables_is_an_error_naming_them() {
     match m.update_outputs(&mut v) {
         Err(ModelError::Error(msg)) => {
             assert!(
-                msg.contains(NO_SLIP_TABLES) && msg.contains("same Membrane.fmu"),
+                msg.contains(NO_SLIP_TABLES_BINARY) && msg.contains("same Membrane.fmu"),
                 "{msg}"
             )
         }
