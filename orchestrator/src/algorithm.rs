@@ -270,6 +270,9 @@ pub struct Plan {
     /// The controller's `estimated_*` outputs (parameter estimation, Sec. 7-4), by name.
     pub estimates: Vec<(String, Slot)>,
     pub status: Option<Slot>,
+    /// Whether the controller has the Boolean input `new_fraction` (Sec. 7-4: one step
+    /// between fractions updates its parameter estimate and restarts it at Eq. 7-38).
+    pub has_new_fraction: bool,
     /// Whether the anatomy has the moment inputs `moment_x`, `moment_y`, `moment_z` (N m)
     /// of the fixation test.
     pub has_moment: bool,
@@ -336,6 +339,7 @@ impl Plan {
             member_names.push(name);
         }
         let has_moment = MOMENT_INPUTS.iter().all(|v| model.has_variable(anatomy, v));
+        let has_new_fraction = model.has_variable(controller, NEW_FRACTION);
         // The controller's parameter estimates (Sec. 7-4), read at the end of each fraction:
         // every output named `estimated_*`.
         let estimate_names: Vec<String> = model.components[controller]
@@ -374,6 +378,7 @@ impl Plan {
             estimates,
             status,
             has_moment,
+            has_new_fraction,
             skipped: Vec::new(),
         })
     }
@@ -427,6 +432,9 @@ impl Plan {
             .collect()
     }
 }
+
+/// The controller's input marking the step between fractions.
+pub const NEW_FRACTION: &str = "new_fraction";
 
 /// The anatomy's moment inputs (N m, about x LR, y CC, z AP of the anatomy frame).
 pub const MOMENT_INPUTS: [&str; 3] = ["moment_x", "moment_y", "moment_z"];
@@ -521,8 +529,11 @@ pub fn run_trial_with_extras(
 }
 
 /// Starts fraction `fraction` of a trial: (re-)initialises every component with the
-/// scenario's bindings, except the controller after the first fraction (it keeps its
-/// estimates across fractions, Sec. 7-4). Frees the loop's saved state first.
+/// scenario's bindings, except the controller after the first fraction: it keeps its
+/// estimates across fractions (Sec. 7-4) and, if it has the input `new_fraction`, takes one
+/// step with it true (no new inputs), in which it updates its parameter estimate from the
+/// last registration of the previous fraction and restarts at the Eq. (7-38) input of its
+/// (personalised) nominal model. Frees the loop's saved state first.
 pub fn start_fraction(
     ex: &mut Execution<'_>,
     plan: &Plan,
@@ -558,6 +569,20 @@ pub fn start_fraction(
                 }
             }
         }
+    }
+    if fraction > 0 && plan.has_new_fraction {
+        let set = |ex: &mut Execution<'_>, v: bool| {
+            ex.instance(plan.controller)
+                .set_boolean(NEW_FRACTION, v)
+                .map_err(|source| StepError {
+                    component: CONTROLLER.to_string(),
+                    source,
+                })
+        };
+        set(ex, true)?;
+        ex.step(plan.controller, scratch.controller_step, STEP)?;
+        scratch.controller_step += 1;
+        set(ex, false)?;
     }
     let mut xray_values = plan.values_for(model, plan.xray, &all);
     for (i, roi) in Roi::ALL.iter().enumerate() {
@@ -719,7 +744,8 @@ fn run_fractions(
     Ok(())
 }
 
-/// The controller's `estimated_*` outputs at the end of fraction `fraction`.
+/// The controller's `estimated_*` outputs at the end of fraction `fraction`: the estimate it
+/// used in that fraction (updated in the `new_fraction` step at the fraction's start).
 fn read_estimates(ex: &Execution<'_>, plan: &Plan, fraction: u32) -> EstimateRecord {
     EstimateRecord {
         fraction,

@@ -444,6 +444,13 @@ class Master:
                 self.controller_step = 0
                 self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
                                    if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
+            elif "new_fraction" in C["controller"].vars:
+                # Between fractions (Sec. 7-4): one controller step with new_fraction true.
+                ctl = C["controller"]
+                ctl.set("new_fraction", "b", True)
+                self.sys.step("controller", self.controller_step)
+                self.controller_step += 1
+                ctl.set("new_fraction", "b", False)
             for name in self.sys.order:
                 if name == "controller":
                     continue
