@@ -738,6 +738,9 @@ impl Core {
             .map_err(|e| ModelError::Error(format!("nominal model: {e}")))?;
         patient.rois = config.rois.iter().map(|&i| ROIS[i]).collect();
         patient.min_force = config.f_min;
+        // The safety bound of the controller holds from the start (Fig. 7-8 case 3: with
+        // F_min > F_max the side forces end at F_max).
+        patient.max_force = config.f_max;
         let reference = patient.reference().map_err(|e| {
             ModelError::Error(format!(
                 "reference input (Eq. 7-38) with f_min = {} N: {e}",

@@ -569,3 +569,47 @@ fn new_fraction_restarts_at_the_reference_input_and_keeps_the_estimate() {
         );
     }
 }
+
+#[test]
+fn initialisation_with_f_min_25_n_and_with_f_min_above_f_max() {
+    // Fig. 7-8 cases 2 and 3. Expected: initialisation succeeds (the reference of Eq. 7-38
+    // with the F_min bound active, patient crate); with F_min = 25 N every side actuator
+    // presses with at least 25 N; with F_min = 25 N > F_max = 20 N the hard bound wins (the
+    // soft F_min yields, Table 7-1 note 2): every side force at most F_max. Then one
+    // correction of a body offset runs (no model failure) and the predicted forces respect
+    // F_max.
+    let p = plant(MembraneModel::Geometric);
+    for (f_min, f_max) in [(25.0, 40.0), (25.0, 20.0)] {
+        let mut v = ControllerVars {
+            f_min,
+            f_max,
+            ..geometric_vars()
+        };
+        let mut m = initialized(&mut v, None)
+            .unwrap_or_else(|e| panic!("F_min {f_min}, F_max {f_max}: {e}"));
+        let f = v.predicted_forces();
+        eprintln!(
+            "F_min {f_min} F_max {f_max}: reference forces {f:.3?}, u0 {:.3?}",
+            v.pistons()
+        );
+        let tol = 1e-6 * f_min;
+        for side in &f[..6] {
+            if f_min <= f_max {
+                assert!(*side >= f_min - tol, "{f:?}");
+            } else {
+                assert!(*side <= f_max + tol, "{f:?}");
+            }
+        }
+        let u = command(&v);
+        let (y, forces) = measure(&p, &u, &body_offset());
+        set_inputs(&mut v, &y, &forces, &controller::couch_command_of(&u));
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        eprintln!(
+            "  first step: {} predicted {:.3?}",
+            v.status_text,
+            v.predicted_forces()
+        );
+        assert_ne!(v.status, STATUS_MODEL_FAILURE, "{}", v.status_text);
+        assert!(v.predicted_forces().iter().all(|x| *x <= f_max + 1e-6));
+    }
+}
