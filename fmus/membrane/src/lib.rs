@@ -11,7 +11,8 @@
 //! * [`pneumatic`]: Boyle's law of the closed system, Eqs. (5-11), (5-12);
 //! * [`actuator`]: both composed into pressure, force (Eq. 5-13) and analytic stiffness
 //!   (Eq. 5-14) at an input u and compression x, the relief valve, a leak, and the contact
-//!   distance estimate of Section 5-7-4;
+//!   distance estimate of Section 5-7-4; [`Actuator::at_input`] solves the free inflation of
+//!   one input once ([`InflatedMembrane`]) for the many compressions of an equilibrium;
 //! * [`params`]: parameters and the thesis' parameter sets (Tables 5-7, 5-8).
 //!
 //! Units are SI at the public surface of [`actuator`] and [`params`]; the model modules are
