@@ -11,7 +11,11 @@
 //! The residual is in pose-vector coordinates, so its Jacobian uses the pose-vector Jacobian
 //! (Euler-angle rates in the angular rows, [`crate::chain::ChainState::pose_jacobian`]), not the
 //! geometric one. Solved by Levenberg-Marquardt on the stacked residual
-//! `[L^-1 (r - c(q)); sqrt(lambda) K q]`.
+//! `[L^-1 (r - c(q)); sqrt(lambda) K q]`, with the exact Hessian (central differences of the
+//! analytic gradient) in place of Gauss-Newton's `A^T A` once Gauss-Newton slows down: with a
+//! large body offset the five joints cannot bring the skull to the centre, the optimum keeps a
+//! residual, and Gauss-Newton then converges only linearly (the "did not converge in 100
+//! iterations" of the doubled-offset scenario).
 
 use crate::neck::{Coordinates, HeadNeck, Roi};
 use crate::pose::{angle_rate_map, pose_from_transform, transform_from_pose, Pose};
@@ -157,16 +161,37 @@ pub fn place_head(
         }
         (y, r, a)
     };
+    // The exact Hessian of half the objective, d(A^T r)/dq, by central differences
+    // (h = 1e-7) of the analytic gradient.
+    let newton_hessian = |q: &Coordinates| {
+        let h = 1e-7;
+        let mut hm = Matrix5::<f64>::zeros();
+        for i in 0..5 {
+            let mut qp = *q;
+            let mut qm = *q;
+            qp[i] += h;
+            qm[i] -= h;
+            let (_, rp, ap) = build(&qp);
+            let (_, rm, am) = build(&qm);
+            hm.set_column(
+                i,
+                &((ap.transpose() * rp - am.transpose() * rm) / (2.0 * h)),
+            );
+        }
+        0.5 * (hm + hm.transpose())
+    };
     let mut q = *q0;
     let (mut y, mut r, mut a) = build(&q);
     let mut mu = 1e-6;
+    let mut newton = false;
     for it in 0..settings.max_iterations {
         let n: Matrix5<f64> = a.transpose() * a;
         let g: Vector5<f64> = a.transpose() * r;
         let cost = r.norm_squared();
+        let hess = if newton { newton_hessian(&q) } else { n };
         let mut step = None;
         while mu < 1e12 {
-            let mut d = n;
+            let mut d = hess;
             for i in 0..5 {
                 d[(i, i)] += mu * n[(i, i)];
             }
@@ -186,6 +211,9 @@ pub fn place_head(
             // No decrease possible: at the minimum to machine precision.
             return Ok(finish(q, y, target, r.norm_squared(), it));
         };
+        // Gauss-Newton gained less than 10 % of the cost: the offset cannot be compensated
+        // fully (a residual problem, where Gauss-Newton converges only linearly): go Newton.
+        newton |= cost - rn.norm_squared() < 0.1 * cost;
         q = qn;
         y = yn;
         r = rn;
@@ -268,6 +296,32 @@ mod tests {
             placement_cost(&m, &r, &off, &p.q, &s)
                 < placement_cost(&m, &r, &off, &Coordinates::zeros(), &s)
         );
+    }
+
+    #[test]
+    fn large_offset_converges_to_a_stationary_cost() {
+        // A draw of the doubled-offset scenario (Fig. 7-6b: SD 2 deg and 5 mm on every axis)
+        // that Gauss-Newton alone did not finish in 100 iterations (the optimum keeps a large
+        // residual: 3 deg about y, 11 mm AP). Expected: a stationary point of the objective
+        // (central differences, h = 1e-7, relative to the objective) in few iterations.
+        let m = HeadNeck::thesis();
+        let r = device_centre(&m);
+        let off = Pose::new(0.015085, 0.053106, 0.003146, -0.004578, -0.009450, 0.011052);
+        let s = PlacementSettings::default();
+        let p = place_head(&m, &r, &off, &Coordinates::zeros(), &s).unwrap();
+        let cost = placement_cost(&m, &r, &off, &p.q, &s);
+        eprintln!("{} iterations, cost {cost}", p.iterations);
+        assert!(p.iterations < 30);
+        let h = 1e-7;
+        for i in 0..5 {
+            let mut qp = p.q;
+            let mut qm = p.q;
+            qp[i] += h;
+            qm[i] -= h;
+            let g = (placement_cost(&m, &r, &off, &qp, &s) - placement_cost(&m, &r, &off, &qm, &s))
+                / (2.0 * h);
+            assert!(g.abs() < 1e-5 * (1.0 + cost), "d cost / d q{} = {g}", i + 1);
+        }
     }
 
     #[test]
