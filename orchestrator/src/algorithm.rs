@@ -483,6 +483,13 @@ pub enum TrialFailure {
     Fixation(String),
 }
 
+impl TrialFailure {
+    /// Whether the controller's FMU failed (the trial cannot go on to another fraction).
+    pub fn is_controller(&self) -> bool {
+        matches!(self, TrialFailure::Fmi(e) if e.component == CONTROLLER)
+    }
+}
+
 /// Runs trial `trial` (0-based) of scenario `s` on the worker's execution `ex`.
 pub fn run_trial(
     ex: &mut Execution<'_>,
@@ -701,6 +708,14 @@ fn rel_pose(ex: &Execution<'_>, slots: &[Slot; 6], reference: &[f64; 6]) -> [f64
     std::array::from_fn(|a| p[a] - reference[a])
 }
 
+/// Runs every fraction of a trial. With more than one fraction (one patient over a course of
+/// treatment, Fig. 7-9), a fraction in which a plant FMU fails (an equilibrium the anatomy
+/// cannot find, a membrane refusing its inputs, the loop not converging) is discarded, as
+/// the thesis discards such simulations (Sec. 7-5-1, 2c): its iterations are dropped, the
+/// failure is recorded in [`TrialExtras::failed_fractions`] and the patient continues with
+/// the next fraction (the plant is initialised anew; the controller goes on). A controller
+/// failure, or every fraction failing, fails the trial.
+#[allow(clippy::too_many_arguments)]
 fn run_fractions(
     ex: &mut Execution<'_>,
     plan: &Plan,
@@ -713,33 +728,61 @@ fn run_fractions(
 ) -> Result<(), TrialFailure> {
     for (fraction, offset) in offsets.iter().enumerate() {
         let fraction = fraction as u32;
-        start_fraction(ex, plan, scratch, s, seed, fraction, offset)?;
-        // The plant's clock restarts with its initialisation in each fraction.
-        let mut k: u64 = 0;
-        for iteration in 0..s.iterations {
-            let loop_iterations = iterate(ex, plan, scratch, k)?;
-            let it = observe(
-                ex,
-                plan,
-                &scratch.reference,
-                s,
-                fraction,
-                iteration,
-                loop_iterations,
-            );
-            let aligned = it.rois.iter().all(|r| r.measured_within(s));
-            record.iterations.push(it);
-            k += 1;
-            if s.stop_rule == StopRule::Aligned && aligned {
-                break;
+        let outcome = run_fraction(ex, plan, scratch, s, seed, fraction, offset, record, extras);
+        match outcome {
+            Ok(()) => {}
+            Err(e) if s.fractions > 1 && !e.is_controller() => {
+                record.iterations.retain(|it| it.fraction != fraction);
+                extras.fixation.retain(|f| f.fraction != fraction);
+                extras.failed_fractions.push((fraction, error_chain(&e)));
+                if extras.failed_fractions.len() == offsets.len() {
+                    return Err(e);
+                }
             }
-        }
-        if let Some(f) = &s.fixation {
-            let records = fixate(ex, plan, scratch, f, fraction, k)
-                .map_err(|e| TrialFailure::Fixation(error_chain(&e)))?;
-            extras.fixation.extend(records);
+            Err(e) => return Err(e),
         }
         extras.estimates.push(read_estimates(ex, plan, fraction));
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_fraction(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    seed: u64,
+    fraction: u32,
+    offset: &[f64; 6],
+    record: &mut TrialRecord,
+    extras: &mut TrialExtras,
+) -> Result<(), TrialFailure> {
+    start_fraction(ex, plan, scratch, s, seed, fraction, offset)?;
+    // The plant's clock restarts with its initialisation in each fraction.
+    let mut k: u64 = 0;
+    for iteration in 0..s.iterations {
+        let loop_iterations = iterate(ex, plan, scratch, k)?;
+        let it = observe(
+            ex,
+            plan,
+            &scratch.reference,
+            s,
+            fraction,
+            iteration,
+            loop_iterations,
+        );
+        let aligned = it.rois.iter().all(|r| r.measured_within(s));
+        record.iterations.push(it);
+        k += 1;
+        if s.stop_rule == StopRule::Aligned && aligned {
+            break;
+        }
+    }
+    if let Some(f) = &s.fixation {
+        let records = fixate(ex, plan, scratch, f, fraction, k)
+            .map_err(|e| TrialFailure::Fixation(error_chain(&e)))?;
+        extras.fixation.extend(records);
     }
     Ok(())
 }

@@ -169,8 +169,11 @@ pub struct TrialExtras {
     /// One record per sense of the moment per fraction when the scenario has a fixation
     /// moment ([`crate::scenario::Fixation::senses`]).
     pub fixation: Vec<FixationRecord>,
-    /// One record per completed fraction.
+    /// One record per fraction run (discarded ones included).
     pub estimates: Vec<EstimateRecord>,
+    /// Fractions discarded because a plant FMU failed in them (multi-fraction scenarios),
+    /// with the failure.
+    pub failed_fractions: Vec<(u32, String)>,
 }
 
 /// Table 7-4 from the fixation records of the successful trials: per trial the worst of its

@@ -242,6 +242,7 @@ pub fn write_estimates(
         "status".into(),
         "true_neck_length_scale".into(),
         "true_head_mass_kg".into(),
+        "fraction_status".into(),
     ];
     h.extend(names.iter().cloned());
     writeln!(out, "{}", h.join(","))?;
@@ -255,6 +256,10 @@ pub fn write_estimates(
                 status.clone(),
                 py_repr(s.patient.neck_length_scale),
                 py_repr(s.patient.head_mass_at(r.fraction)),
+                match e.failed_fractions.iter().find(|(f, _)| *f == r.fraction) {
+                    Some((_, m)) => format!("\"failed: {}\"", m.replace('"', "'")),
+                    None => "ok".to_string(),
+                },
             ];
             row.extend(r.values.iter().map(|x| py_repr(*x)));
             writeln!(out, "{}", row.join(","))?;
@@ -360,6 +365,9 @@ pub fn run_json(
         "threads": threads,
         "trials": trials.len(),
         "failed_trials": failed,
+        "failed_fractions": trials.iter().zip(extras).flat_map(|(t, e)| {
+            e.failed_fractions.iter().map(move |(f, m)| serde_json::json!({"trial": t.trial, "fraction": f, "reason": m}))
+        }).collect::<Vec<_>>(),
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
         "fixation": s.fixation.map(|f| {
             let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);

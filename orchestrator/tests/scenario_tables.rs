@@ -177,10 +177,11 @@ fn smoke_table_is_small() {
     let all = scenario::load(scenarios_dir().join("smoke.csv")).unwrap();
     assert!(!all.is_empty());
     // At most 5 trials of at most 3 iterations each (make test runs them twice: cradle and
-    // the FMPy master); the alignment rows have exactly 5 x 3 (the FMPy acceptance size).
+    // the FMPy master); the single-fraction alignment rows have exactly 5 x 3 (the FMPy
+    // acceptance size).
     for s in &all {
         assert!(s.trials <= 5 && s.iterations <= 3, "{}", s.name);
-        if s.fixation.is_none() {
+        if s.fixation.is_none() && s.fractions == 1 {
             assert_eq!((s.trials, s.iterations), (5, 3), "{}", s.name);
         }
     }

@@ -218,6 +218,14 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 
 
+class ComponentError(Exception):
+    """An FMI call of component `component` failed."""
+
+    def __init__(self, component, error):
+        super().__init__(f"component `{component}`: {error}")
+        self.component = component
+
+
 class Component:
     def __init__(self, name, path):
         self.name = name
@@ -247,6 +255,12 @@ class Component:
             self.fmu.setBoolean(vr, [bool(value)])
 
     def refresh(self):
+        try:
+            self._refresh()
+        except Exception as e:
+            raise ComponentError(self.name, e) from e
+
+    def _refresh(self):
         for n in self.outputs:
             t = self.type_of(n)
             vr = [self.vars[n].valueReference]
@@ -288,15 +302,29 @@ class System:
 
     def propagate_into(self, name):
         c = self.components[name]
-        for src, sname, dname, t in c.inputs:
-            c.set(dname, t, self.components[src].cache[sname])
+        try:
+            for src, sname, dname, t in c.inputs:
+                c.set(dname, t, self.components[src].cache[sname])
+        except Exception as e:
+            raise ComponentError(name, e) from e
 
     def step(self, name, k):
         c = self.components[name]
-        c.fmu.doStep(currentCommunicationPoint=k * 1.0, communicationStepSize=1.0)
+        try:
+            c.fmu.doStep(currentCommunicationPoint=k * 1.0, communicationStepSize=1.0)
+        except Exception as e:
+            raise ComponentError(name, e) from e
         c.refresh()
 
     def initialise(self, name, values):
+        try:
+            self._initialise(name, values)
+        except ComponentError:
+            raise
+        except Exception as e:
+            raise ComponentError(name, e) from e
+
+    def _initialise(self, name, values):
         c = self.components[name]
         if not c.fresh:
             c.fmu.reset()
@@ -425,75 +453,95 @@ class Master:
         self.set_moment([0.0, 0.0, 0.0])
         fixations.extend(records)
 
-    def trial(self, s, trial, rows, fixations, estimates):
+    def trial(self, s, trial, rows, fixations, estimates, failed_fractions):
+        """A trial; with more than one fraction, a fraction in which a plant FMU fails is
+        discarded and the patient goes on (as algorithm::run_fractions)."""
         seed = trial_seed(s["seed"], trial)
         offsets = draw_body_offsets(seed, s["sd"], s["fractions"])
         C = self.sys.components
         for fraction, offset in enumerate(offsets):
-            bs = bindings(s, seed, fraction, offset) + member_bindings(s, seed, self.members)
-            k = 0  # the plant restarts at t = 0 with its initialisation in each fraction
-            if self.state is not None:
-                C["anatomy"].fmu.freeFMUState(self.state)
-                self.state = None
-            # The controller first: its reference poses (calculated parameters) are the
-            # X-ray's registration reference and the zero of the errors.
-            if fraction == 0:
-                ctl = C["controller"]
-                self.sys.initialise("controller",
-                                    [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
-                self.controller_step = 0
-                self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
-                                   if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
-            elif "new_fraction" in C["controller"].vars:
-                # Between fractions (Sec. 7-4): one controller step with new_fraction true.
-                ctl = C["controller"]
-                ctl.set("new_fraction", "b", True)
-                self.sys.step("controller", self.controller_step)
-                self.controller_step += 1
-                ctl.set("new_fraction", "b", False)
-            for name in self.sys.order:
-                if name == "controller":
-                    continue
-                vals = [(v, t, x) for c, v, t, x, _req in bs if c == name and v in C[name].vars]
-                if name == "xray":
-                    vals += [(f"reference_{r}_{a}", "r", self.reference[i][j])
-                             for i, r in enumerate(ROIS) for j, a in enumerate(AXES)
-                             if f"reference_{r}_{a}" in C["xray"].vars]
-                self.sys.initialise(name, vals)
-            for it in range(s["iterations"]):
-                self.sys.propagate_into("couch")
-                self.sys.step("couch", k)
-                loops = self.solve_loop(k)
-                self.sys.propagate_into("xray")
-                self.sys.step("xray", k)
-                self.sys.propagate_into("controller")
-                self.sys.step("controller", self.controller_step)  # its own clock, across fractions
-                self.controller_step += 1
-                rois = []
-                for r in ROIS:
-                    if r not in s["rois"]:
-                        continue
-                    ref = self.reference[ROIS.index(r)]
-                    truth = [C["anatomy"].cache.get(f"{r}_{a}", math.nan) - ref[j] for j, a in enumerate(AXES)]
-                    meas = [C["xray"].cache.get(f"measured_{r}_{a}", math.nan) - ref[j]
-                            for j, a in enumerate(AXES)]
-                    valid = bool(C["xray"].cache.get(f"valid_{r}", False))
-                    rois.append((r, truth, meas, valid))
-                forces = [C[m].cache["force"] for m in self.members]
-                status = C["controller"].cache.get("status")
-                rows.append((fraction, it, offset, rois, forces, loops, status))
-                k += 1
-                aligned = all(v and norm3(m[0:3]) <= s["rot_tol"] and norm3(m[3:6]) <= s["trans_tol"]
-                              for _r, _t, m, v in rois)
-                if s["stop_rule"] == "aligned" and aligned:
-                    break
-            if s["fixation"] is not None:
-                try:
-                    self.fixate(s, fraction, k, fixations)
-                except Exception as e:
-                    raise RuntimeError(f"fixation test: {e}") from e
+            try:
+                self.fraction(s, seed, fraction, offset, rows, fixations)
+            except Exception as e:
+                controller = isinstance(e, ComponentError) and e.component == "controller"
+                if s["fractions"] == 1 or controller:
+                    raise
+                rows[:] = [r for r in rows if r[0] != fraction]
+                fixations[:] = [f for f in fixations if f[0] != fraction]
+                failed_fractions.append((fraction, str(e)))
+                if len(failed_fractions) == len(offsets):
+                    raise
             estimates.append((fraction, [float(C["controller"].cache[n]) for n in self.estimates]))
         return seed, rows
+
+    def fraction(self, s, seed, fraction, offset, rows, fixations):
+        """One fraction of a trial (as algorithm::run_fraction)."""
+        C = self.sys.components
+        bs = bindings(s, seed, fraction, offset) + member_bindings(s, seed, self.members)
+        k = 0  # the plant restarts at t = 0 with its initialisation in each fraction
+        if self.state is not None:
+            try:  # as cradle: a failed free (the FMU in its error state) is ignored
+                C["anatomy"].fmu.freeFMUState(self.state)
+            except Exception:
+                pass
+            self.state = None
+        # The controller first: its reference poses (calculated parameters) are the
+        # X-ray's registration reference and the zero of the errors.
+        if fraction == 0:
+            ctl = C["controller"]
+            self.sys.initialise("controller",
+                                [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
+            self.controller_step = 0
+            self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
+                               if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
+        elif "new_fraction" in C["controller"].vars:
+            # Between fractions (Sec. 7-4): one controller step with new_fraction true.
+            ctl = C["controller"]
+            ctl.set("new_fraction", "b", True)
+            self.sys.step("controller", self.controller_step)
+            self.controller_step += 1
+            ctl.set("new_fraction", "b", False)
+        for name in self.sys.order:
+            if name == "controller":
+                continue
+            vals = [(v, t, x) for c, v, t, x, _req in bs if c == name and v in C[name].vars]
+            if name == "xray":
+                vals += [(f"reference_{r}_{a}", "r", self.reference[i][j])
+                         for i, r in enumerate(ROIS) for j, a in enumerate(AXES)
+                         if f"reference_{r}_{a}" in C["xray"].vars]
+            self.sys.initialise(name, vals)
+        for it in range(s["iterations"]):
+            self.sys.propagate_into("couch")
+            self.sys.step("couch", k)
+            loops = self.solve_loop(k)
+            self.sys.propagate_into("xray")
+            self.sys.step("xray", k)
+            self.sys.propagate_into("controller")
+            self.sys.step("controller", self.controller_step)  # its own clock, across fractions
+            self.controller_step += 1
+            rois = []
+            for r in ROIS:
+                if r not in s["rois"]:
+                    continue
+                ref = self.reference[ROIS.index(r)]
+                truth = [C["anatomy"].cache.get(f"{r}_{a}", math.nan) - ref[j] for j, a in enumerate(AXES)]
+                meas = [C["xray"].cache.get(f"measured_{r}_{a}", math.nan) - ref[j]
+                        for j, a in enumerate(AXES)]
+                valid = bool(C["xray"].cache.get(f"valid_{r}", False))
+                rois.append((r, truth, meas, valid))
+            forces = [C[m].cache["force"] for m in self.members]
+            status = C["controller"].cache.get("status")
+            rows.append((fraction, it, offset, rois, forces, loops, status))
+            k += 1
+            aligned = all(v and norm3(m[0:3]) <= s["rot_tol"] and norm3(m[3:6]) <= s["trans_tol"]
+                          for _r, _t, m, v in rois)
+            if s["stop_rule"] == "aligned" and aligned:
+                break
+        if s["fixation"] is not None:
+            try:
+                self.fixate(s, fraction, k, fixations)
+            except Exception as e:
+                raise RuntimeError(f"fixation test: {e}") from e
 
 
 def norm3(v):
@@ -545,9 +593,9 @@ def main(argv=None):
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header(len(m.members)))
         for trial in range(s["trials"]):
-            rows, outcome, fixations, estimates = [], "ok", [], []
+            rows, outcome, fixations, estimates, failed_fractions = [], "ok", [], [], []
             try:
-                seed, rows = m.trial(s, trial, rows, fixations, estimates)
+                seed, rows = m.trial(s, trial, rows, fixations, estimates, failed_fractions)
             except Exception as e:  # an FMU call failed or the loop did not converge
                 seed = trial_seed(s["seed"], trial)
                 outcome = f"failed: {e}"
@@ -561,7 +609,8 @@ def main(argv=None):
                                 + [repr(x) for x in display(base)] + [repr(x) for x in forces] + [loops])
             for fraction, values in estimates:
                 mass = s["head_mass"] * s["head_mass_factor"] ** (fraction / 10.0)
-                est_rows.append([trial, seed, fraction, outcome, repr(s["neck_length_scale"]), repr(mass)]
+                fstatus = next((f"failed: {m_}" for f_, m_ in failed_fractions if f_ == fraction), "ok")
+                est_rows.append([trial, seed, fraction, outcome, repr(s["neck_length_scale"]), repr(mass), fstatus]
                                 + [repr(x) for x in values])
             if not rows and outcome != "ok":
                 w.writerow([trial, seed, "", "", "", outcome] + [""] * (len(header(len(m.members))) - 6))
@@ -581,8 +630,8 @@ def main(argv=None):
     if a.estimates_out and (s["fractions"] > 1 or s["parameter_estimation"]):
         with open(a.estimates_out, "w", newline="") as f:
             w = csv.writer(f, lineterminator="\n")
-            w.writerow(["trial", "seed", "fraction", "status", "true_neck_length_scale", "true_head_mass_kg"]
-                       + m.estimates)
+            w.writerow(["trial", "seed", "fraction", "status", "true_neck_length_scale", "true_head_mass_kg",
+                        "fraction_status"] + m.estimates)
             w.writerows(est_rows)
     total = time.perf_counter() - t0
     print(f"fmpy master: {s['trials']} trials in {total:.3f} s", file=sys.stderr)

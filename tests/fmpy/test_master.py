@@ -5,7 +5,8 @@ system and requires every value of trials.csv (and of fixation.csv / estimates.c
 scenario writes them) to agree to 1e-9 (relative, or absolute below 1) and every non-numeric
 cell to be equal. The alignment rows (5 trials x 3 iterations) must each have at least 5
 trials that succeed with 3 iterations (the acceptance of issue 6: agreement on >= 5 trials x
-3 iterations), the fixation row at least one trial whose fixation test succeeds; failed
+3 iterations), the fixation row at least one trial whose fixation test succeeds, the
+multi-fraction row at least one completed fraction of a successful trial; failed
 trials are compared only by their status, so a run where most fail would prove little.
 The system is scenarios/system.ssd when all of its FMUs exist (or $CRADLE_MASTER_SYSTEM),
 otherwise the stand-in system of orchestrator/tests/master_support (real Couch and XRay,
@@ -93,7 +94,7 @@ def compare(ours, theirs, what):
 MIN_OK_TRIALS, MIN_ITERATIONS = 5, 3
 
 
-@pytest.mark.parametrize("name", ["smoke_fc_ob", "smoke_nofc_noob", "smoke_fixation"])
+@pytest.mark.parametrize("name", ["smoke_fc_ob", "smoke_nofc_noob", "smoke_fixation", "smoke_fractions"])
 def test_fmpy_master_agrees_with_cradle(system, tmp_path, name):
     t0 = time.perf_counter()
     r = subprocess.run([str(CRADLE), "run", "--system", str(system), "--scenarios", str(SCENARIOS),
@@ -129,7 +130,11 @@ def test_fmpy_master_agrees_with_cradle(system, tmp_path, name):
             if f == "fixation.csv":
                 assert ok_rows, (f"{name}: no trial's fixation test succeeded on {system}, so fixation.csv "
                                  "agreement is not shown (see the failed trials' status in trials.csv)")
-    if not fixation:
+    if (out / "estimates.csv").exists():
+        est = read_rows(out / "estimates.csv")
+        ok_fractions = [r for r in est[1:] if r[3] == "ok" and r[6] == "ok"]
+        assert ok_fractions, f"{name}: no fraction completed, so estimates.csv agreement is not shown"
+    elif not fixation:
         assert len(full) >= MIN_OK_TRIALS, (
             f"{name}: only {len(full)} of {n_trials} trials succeeded with >= {MIN_ITERATIONS} iterations "
             f"on {system}; the FMPy agreement needs >= {MIN_OK_TRIALS} (failed trials are compared by status "
