@@ -247,6 +247,25 @@ fn solve(
     if !finite {
         return sol;
     }
+    // The problems are small and dense: a dense interior-point method first (about ten
+    // times faster than Clarabel's sparse one here, measured), Clarabel if it does not
+    // converge.
+    if let Some((v, z, s, iterations)) = dense_interior_point(&sol.p, &sol.q, &sol.a, &sol.b) {
+        if v.iter().all(|x| x.is_finite()) {
+            sol.outcome = QpOutcome::Solved;
+            sol.iterations = iterations;
+            sol.delta_u = Input::from_iterator(v.iter().take(INPUT_DIM).copied());
+            sol.primal = v;
+            sol.dual = z;
+            sol.slack = s;
+            return sol;
+        }
+    }
+    clarabel(sol)
+}
+
+/// Solve `sol`'s problem data with Clarabel (the fallback of [`solve`]).
+fn clarabel(mut sol: QpSolution) -> QpSolution {
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
@@ -286,6 +305,78 @@ fn solve(
         sol.outcome = QpOutcome::NumericalError;
     }
     sol
+}
+
+/// Mehrotra predictor-corrector interior-point method for the dense convex QP
+/// `min 1/2 v^T P v + q^T v  s.t.  A v + s = b, s >= 0` (the form handed to Clarabel), from an
+/// infeasible start. Each iteration solves the reduced Newton system
+/// `(P + A^T (Z/S) A) dv = -r_d - A^T S^-1 (r_c + Z r_p)` by Cholesky (n = 14 or 20
+/// variables). Stops when the primal and dual residuals are below `TOL (1 + ||b||)`,
+/// `TOL (1 + ||q||)` and the mean complementarity below `TOL`; `None` after 60 iterations
+/// or on a failed factorisation (the caller then uses Clarabel).
+fn dense_interior_point(
+    p: &DMatrix<f64>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Option<(DVector<f64>, DVector<f64>, DVector<f64>, u32)> {
+    let (m, n) = (a.nrows(), a.ncols());
+    let mut v = DVector::zeros(n);
+    let mut s = b.map(|bi| bi.max(1.0));
+    let mut z = DVector::from_element(m, 1.0);
+    let at = a.transpose();
+    let bn = 1.0 + b.amax();
+    let qn = 1.0 + q.amax();
+    // Largest step in (0, 1] keeping x + alpha dx > 0.
+    let max_step = |x: &DVector<f64>, dx: &DVector<f64>| {
+        x.iter()
+            .zip(dx.iter())
+            .filter(|(_, d)| **d < 0.0)
+            .map(|(xi, d)| -xi / d)
+            .fold(1.0f64, f64::min)
+    };
+    for it in 0..60u32 {
+        let rd = p * &v + q + &at * &z;
+        let rp = a * &v + &s - b;
+        let mu = s.dot(&z) / m as f64;
+        if rp.amax() <= TOL * bn && rd.amax() <= TOL * qn && mu <= TOL {
+            return Some((v, z, s, it));
+        }
+        let w = z.component_div(&s);
+        let mut h = p.clone();
+        // h += A^T W A
+        let wa = DMatrix::from_fn(m, n, |i, j| w[i] * a[(i, j)]);
+        h += &at * wa;
+        let chol = h.cholesky()?;
+        // Newton direction for a complementarity target `rc` (rows of Z ds + S dz = rc).
+        let direction = |rc: &DVector<f64>| {
+            let t = (rc + z.component_mul(&rp)).component_div(&s);
+            let dv = chol.solve(&(-&rd - &at * &t));
+            let ds = -&rp - a * &dv;
+            let dz = (rc - z.component_mul(&ds)).component_div(&s);
+            (dv, ds, dz)
+        };
+        let rc_aff = -s.component_mul(&z);
+        let (_, ds_a, dz_a) = direction(&rc_aff);
+        let alpha_a = max_step(&s, &ds_a).min(max_step(&z, &dz_a));
+        let mu_aff = (&s + &ds_a * alpha_a).dot(&(&z + &dz_a * alpha_a)) / m as f64;
+        let sigma = (mu_aff / mu).powi(3).clamp(0.0, 1.0);
+        let rc = rc_aff.add_scalar(sigma * mu) - ds_a.component_mul(&dz_a);
+        let (dv, ds, dz) = direction(&rc);
+        let alpha = (0.99 * max_step(&s, &ds).min(max_step(&z, &dz))).min(1.0);
+        v += &dv * alpha;
+        s += &ds * alpha;
+        z += &dz * alpha;
+        if !(v
+            .iter()
+            .chain(s.iter())
+            .chain(z.iter())
+            .all(|x| x.is_finite()))
+        {
+            return None;
+        }
+    }
+    None
 }
 
 /// Rows shared by both QPs: `N du / F_max <= 1 - F / F_max` (8) and `lo <= du <= hi` (28).
@@ -470,6 +561,44 @@ mod tests {
         let u1 = c.u + du;
         let x1 = true_state(&c.model, &u1, &crate::body_of(&c.x));
         c.model.output(&x1, &u1)
+    }
+
+    #[test]
+    fn dense_interior_point_agrees_with_clarabel() {
+        // Expected: the same QP solved by Clarabel (an independent solver) gives the same
+        // step, for both QPs, small and large (saturating) offsets, and F_min > F_max.
+        let limits = Limits::default();
+        let mut worst: f64 = 0.0;
+        for seed in 0..20 {
+            let scale = [0.5, 1.0, 3.0, 6.0][seed as usize % 4];
+            let (f_min, f_max) = if seed % 5 == 0 {
+                (30.0, 25.0)
+            } else {
+                (15.0, 40.0)
+            };
+            let c = case(100 + seed, scale, &limits, f_min, f_max);
+            for dense in [
+                force_correction(&c.problem),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+            ] {
+                assert!(dense.outcome.usable(), "{:?}", dense.outcome);
+                let reference = clarabel(QpSolution {
+                    outcome: QpOutcome::NumericalError,
+                    delta_u: Input::zeros(),
+                    primal: DVector::zeros(dense.p.nrows()),
+                    dual: DVector::zeros(dense.a.nrows()),
+                    slack: DVector::zeros(dense.a.nrows()),
+                    iterations: 0,
+                    ..dense.clone()
+                });
+                assert!(reference.outcome.usable());
+                let d =
+                    (dense.delta_u - reference.delta_u).amax() / reference.delta_u.amax().max(1e-6);
+                worst = worst.max(d);
+            }
+        }
+        eprintln!("dense IPM vs Clarabel: worst relative step difference {worst:e}");
+        assert!(worst < QP_TOL, "{worst:e}");
     }
 
     #[test]

@@ -12,7 +12,8 @@
 //! 4. if every registered ROI is within 1.1 deg / 1.9 mm (3D, Table 3-1, App. B-3): `Aligned`,
 //!    command held (the stop heuristic of step 3, which the thesis leaves open);
 //! 5. linearise at the estimate (observer) or use `M`, `N` of the initial state (no observer);
-//! 6. QP (force correction) or bounded least squares; 7. the safety layer; 8. command.
+//! 6. QP (force correction) or bounded least squares; 7. the step check on the nonlinear
+//!    nominal model (see [`Controller::step`]'s `check_step`); 8. the safety layer; 9. command.
 //!
 //! Without the observer the tracking error uses only the rows of registered ROIs, so a ROI that
 //! is no longer observed never drives a correction. With the observer all ROIs are estimated

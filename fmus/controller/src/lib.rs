@@ -47,6 +47,20 @@
 //!   registered ROI's 3D errors below 1.1 deg and 1.9 mm (Table 3-1, App. B-3); the command is
 //!   then held.
 //! * Measured forces are used as `F_k` (Section 7-5-1 steps 4, 7); `N_k` comes from the model.
+//! * The first registration is preceded by one EKF prediction with `u0`: the initial state is
+//!   the equilibrium reached from an unknown body offset, so the prior of `q` is
+//!   `d q_eq/d p^b P_b (.)^T + Q` and correlated with `p^b` (without it the first update
+//!   mis-attributed ~1 deg between body and neck on the patient model).
+//! * Equilibria are searched from the current estimate of `q`
+//!   ([`NominalModel::equilibrium_near`]): the patient model has more than one (upright and
+//!   nodded) and the plant moves continuously.
+//! * Step check (`Settings::step_check`, not in the thesis): each correction is evaluated on
+//!   the nonlinear nominal model and halved until the model's output change agrees with
+//!   `M_k du` (relative tolerance 0.5) and a stable equilibrium is reached from the current
+//!   one; saturated 0.25-stroke steps otherwise drove the patient model to another
+//!   equilibrium (11-14 deg) or to none.
+//! * The QPs are solved by a dense Mehrotra interior-point method (Clarabel as fallback;
+//!   agreement tested): the problems have 14-20 variables and 36-48 rows.
 
 pub mod control;
 pub mod controller;
