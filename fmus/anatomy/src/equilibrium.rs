@@ -539,6 +539,15 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
                 }
                 t *= 0.5;
             }
+            // Creeping along a base plate (steps shortened to nothing by the plate): held
+            // against it.
+            if let (Some(i), true) = (blocked, t < 1e-9) {
+                return Err(EquilibriumError::AgainstBasePlate {
+                    actuator: Actuator::ALL[i].name(),
+                    iterations,
+                    residual: e.gradient.amax(),
+                });
+            }
             match accepted {
                 Some((qn, en, pn, gn)) => {
                     q = qn;
@@ -989,6 +998,42 @@ mod tests {
             ),
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn minimise_reports_a_head_tipped_onto_a_plate_by_a_moment() {
+        // Table 7-4's extension moment (1.30 N m about x, both senses) with the stand-in law:
+        // a back actuator loses contact from about 0.6 N m on (see the moment test above) and
+        // the head then rotates until a contact reaches a base plate. Expected: minimise stops
+        // there and names the plate, or, if the remaining actuators do hold the head, a
+        // minimum balanced by statics.
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        for mo in [Vector3::new(1.3, 0.0, 0.0), Vector3::new(-1.3, 0.0, 0.0)] {
+            let p = Problem {
+                model: &m,
+                actuators: &geom,
+                law: &law,
+                loads: Loads {
+                    moment: mo,
+                    ..Loads::supine(&m)
+                },
+            };
+            match p.minimise(&Coordinates::zeros(), &Settings::default()) {
+                Err(EquilibriumError::AgainstBasePlate {
+                    actuator,
+                    iterations,
+                    ..
+                }) => eprintln!("moment {mo:?}: against {actuator} after {iterations}"),
+                Ok(eq) => {
+                    eprintln!("moment {mo:?}: held, margin {}", eq.stability_margin());
+                    assert!(eq.stability_margin() > 0.0);
+                    assert!(p.load_balance(&eq.q).joint_residual.amax() < 1e-9);
+                }
+                Err(e) => panic!("moment {mo:?}: {e}"),
+            }
+        }
     }
 
     #[test]
