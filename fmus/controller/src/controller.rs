@@ -298,14 +298,17 @@ impl Controller {
         // Linearisation point (observer) or held matrices.
         let (gain, sensitivity, jacobians, y_hat, base) = match (&self.estimator, &self.held) {
             (Some(est), _) => {
-                let lin = Linearisation::at(model, &est.x, &self.u)?;
                 let q = crate::joints_of(&est.x);
-                let eq = model.equilibrium_near(
+                // M_k = C_k B_k and N_k need only d q_eq / d u (the A_k block d q_eq / d p^b
+                // is the EKF's, in its prediction).
+                let eq = model.equilibrium_for_correction_near(
                     &crate::couch_command_of(&self.u),
                     &crate::body_of(&est.x),
                     &crate::pistons_of(&self.u),
                     &q,
                 )?;
+                let lin =
+                    Linearisation::checked(eq.clone(), model.output_jacobian(&est.x, &self.u))?;
                 let f = model.forces(&q, &crate::pistons_of(&self.u))?;
                 (
                     lin.steady_state_gain_structured(),

@@ -76,8 +76,12 @@ impl Linearisation {
             &crate::joints_of(x),
         )?;
         let c = model.output_jacobian(x, u);
-        // Model data enters the controller here: refuse non-finite values once, at the
-        // boundary, rather than letting them reach the SVDs and the QP downstream.
+        Self::checked(eq, c)
+    }
+
+    /// [`Linearisation::from_jacobians`] after refusing non-finite model data: model data
+    /// enters the controller here, once, rather than reaching the SVDs and the QP downstream.
+    pub fn checked(eq: Equilibrium, c: DMatrix<f64>) -> Result<Self, ModelError> {
         let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
         if !(finite(eq.q.as_slice())
             && finite(eq.d_couch.as_slice())

@@ -99,6 +99,20 @@ pub trait NominalModel {
         self.equilibrium(couch, body, pistons)
     }
 
+    /// [`NominalModel::equilibrium_near`] for the correction only: the gain `M_k = C_k B_k`
+    /// and `N_k` (Eqs. 7-25, 7-27) need `d_couch` and `d_pistons`, not `d_body` (which only
+    /// the EKF's prediction uses). Implementations may skip `d_body` and return zeros there.
+    /// Default: the full [`NominalModel::equilibrium_near`].
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        self.equilibrium_near(couch, body, pistons, start)
+    }
+
     /// Only the equilibrium point of [`NominalModel::equilibrium_near`], without its
     /// Jacobians (the controller's step check asks for several). Implementations should
     /// refuse (`Err`) when no stable equilibrium is reached continuously from `start`: the

@@ -174,6 +174,29 @@ impl Patient {
         pistons: &Pistons,
         start: Option<&Joints>,
     ) -> Result<Equilibrium, PatientError> {
+        self.jacobians(cfg, couch, pistons, start, true)
+    }
+
+    /// [`Patient::equilibrium_with_jacobians_from`] without `d q_eq / d p^b` (zeros), see
+    /// [`controller::NominalModel::equilibrium_for_correction_near`].
+    pub fn equilibrium_with_input_jacobians_from(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        pistons: &Pistons,
+        start: Option<&Joints>,
+    ) -> Result<Equilibrium, PatientError> {
+        self.jacobians(cfg, couch, pistons, start, false)
+    }
+
+    fn jacobians(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        pistons: &Pistons,
+        start: Option<&Joints>,
+        with_body: bool,
+    ) -> Result<Equilibrium, PatientError> {
         let zero = Vector3::zeros();
         let sol = match start {
             Some(q) => self
@@ -212,7 +235,7 @@ impl Patient {
             d_couch.set_column(j, &col);
         }
         // d q_eq / d p^b by the implicit function theorem on grad Pi(q, p^b) = 0:
-        // -H^-1 d(grad Pi)/d p^b at fixed q, the partial derivative by central differences
+        // -H^-1 d(grad Pi)/d p^b at fixed q, the partial derivative by forward differences
         // (step 1e-6) of the gradient with the configuration of the perturbed body offset:
         // placement (Eq. 6-20, from the current placed head) and contacts on the facets hit
         // now (`configure_near`), gravity (Eq. 6-26).
@@ -228,11 +251,17 @@ impl Patient {
             };
             Ok(p.evaluate(&eq.q).gradient)
         };
-        for j in 0..6 {
-            let (mut bp, mut bm) = (cfg.body_offset, cfg.body_offset);
+        // Forward differences: the truncation error (~1e-6 relative) is below the
+        // placement's convergence noise (see the tests), and it halves the cost.
+        let g0 = if with_body {
+            gradient(&cfg.body_offset)?
+        } else {
+            nalgebra::Vector5::zeros()
+        };
+        for j in (0..6).filter(|_| with_body) {
+            let mut bp = cfg.body_offset;
             bp[j] += hb;
-            bm[j] -= hb;
-            let dg = (gradient(&bp)? - gradient(&bm)?) / (2.0 * hb);
+            let dg = (gradient(&bp)? - g0) / hb;
             let col = h_lu
                 .solve(&(-dg))
                 .ok_or(anatomy::equilibrium::EquilibriumError::Singular)?;
@@ -559,6 +588,18 @@ impl NominalModel for Patient {
             .map_err(err)
     }
 
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        let cfg = self.configure(body).map_err(err)?;
+        self.equilibrium_with_input_jacobians_from(&cfg, couch, pistons, Some(start))
+            .map_err(err)
+    }
+
     fn equilibrium_point_near(
         &self,
         couch: &Pose,
@@ -654,6 +695,18 @@ impl NominalModel for Nominal {
         let cfg = self.configuration(body)?;
         self.patient
             .equilibrium_with_jacobians_from(&cfg, couch, pistons, Some(start))
+            .map_err(err)
+    }
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        let cfg = self.configuration(body)?;
+        self.patient
+            .equilibrium_with_input_jacobians_from(&cfg, couch, pistons, Some(start))
             .map_err(err)
     }
     fn equilibrium_point_near(

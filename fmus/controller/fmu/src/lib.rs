@@ -993,6 +993,16 @@ impl controller::NominalModel for Memo<'_> {
     ) -> Result<controller::Equilibrium, controller::ModelError> {
         self.remembered(couch, body, pistons, Some(start))
     }
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        self.patient
+            .equilibrium_for_correction_near(couch, body, pistons, start)
+    }
     fn equilibrium_point_near(
         &self,
         couch: &Pose,
