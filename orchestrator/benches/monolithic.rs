@@ -1,2 +1,224 @@
-//! One correction iteration monolithic vs co-simulated (placeholder, being written).
-fn main() {}
+//! One correction iteration of the co-simulated system against the same models linked
+//! directly in one process (issue 6: co-simulated <= 1.3x monolithic), same trial, one core.
+//!
+//! Co-simulated: `scenarios/system.ssd` with the FMUs of `$CRADLE_FMU_DIR` (default
+//! `target/fmus`), driven by `cradle::algorithm::{start_fraction, iterate}`. Monolithic:
+//! `cradle::monolithic::System` on the membrane tables of the same packed FMUs. The trial is
+//! the first of `two_roi_fc_ob` (scenarios/thesis.csv) that runs its five iterations both ways.
+//! A trial is what can be repeated, so an iteration is measured as
+//! (trial of 5 iterations - initialisation) / 5 for both; the monolithic iteration is also
+//! measured directly, from a cloned state. After criterion, one plain timing of both (median
+//! of repeated trials) prints the per-iteration times and their ratio.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+
+use cradle::algorithm::{
+    draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, Plan, Scratch, STEP,
+};
+use cradle::execution::{Execution, SystemModel};
+use cradle::monolithic::{Models, System};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn system(dir: &Path) -> Result<(SystemModel, Plan), String> {
+    let file = |c: &str| match c {
+        "couch" => "Couch.fmu",
+        "xray" => "XRay.fmu",
+        "anatomy" => "Anatomy.fmu",
+        "controller" => "Controller.fmu",
+        _ => "Membrane.fmu",
+    };
+    let sources: Vec<(String, PathBuf)> = ["couch", "xray", "anatomy", "controller"]
+        .map(String::from)
+        .into_iter()
+        .chain((1..=8).map(|i| format!("membrane_{i}")))
+        .map(|n| {
+            let p = dir.join(file(&n));
+            (n, p)
+        })
+        .collect();
+    let mut model = SystemModel::load(&root().join("scenarios/system.ssd"), &sources)
+        .map_err(|e| e.to_string())?;
+    let plan = Plan::new(&mut model, LoopSettings::default()).map_err(|e| e.to_string())?;
+    Ok((model, plan))
+}
+
+const ITERATIONS: u64 = 5;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn bench(c: &mut Criterion) {
+    let dir = std::env::var_os("CRADLE_FMU_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target/fmus"));
+    let (model, mut plan) = match system(&dir) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("monolithic bench skipped: the co-simulated system does not load: {e}");
+            return;
+        }
+    };
+    let models = Models::from_fmus(&dir.join("Membrane.fmu"), &dir.join("Controller.fmu"))
+        .expect("membrane tables in the packed FMUs");
+    let scenarios = cradle::scenario::load(root().join("scenarios/thesis.csv")).unwrap();
+    let s = scenarios
+        .iter()
+        .find(|s| s.name == "two_roi_fc_ob")
+        .expect("thesis row");
+    plan.check_bindings(&model, s).unwrap();
+    let mut ex = Execution::new(&model).unwrap();
+    let mut scratch = Scratch::default();
+    let mut mono = System::new(&models);
+    let mut chosen = None;
+    for trial in 0..100u64 {
+        let seed = s.trial_seed(trial);
+        let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+        let co = start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).is_ok()
+            && (0..ITERATIONS).all(|k| iterate(&mut ex, &plan, &mut scratch, k).is_ok());
+        let mo = mono.start_fraction(s, seed, 0, &offset).is_ok()
+            && (0..ITERATIONS).all(|k| mono.iterate(k).is_ok());
+        if co && mo {
+            chosen = Some((trial, seed, offset));
+            break;
+        }
+    }
+    let (trial, seed, offset) = chosen.expect("a trial that runs both ways");
+    println!("trial {trial} of {} (seed {seed})", s.name);
+
+    let mut group = c.benchmark_group("one correction iteration");
+    group.sample_size(10);
+    group.bench_function("co-simulated: initialisation of a trial", |b| {
+        b.iter(|| start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap())
+    });
+    group.bench_function(
+        "co-simulated: trial of 5 iterations (with initialisation)",
+        |b| {
+            b.iter(|| {
+                start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+                for k in 0..ITERATIONS {
+                    iterate(&mut ex, &plan, &mut scratch, k).unwrap();
+                }
+            })
+        },
+    );
+    group.bench_function("monolithic: initialisation of a trial", |b| {
+        b.iter(|| mono.start_fraction(s, seed, 0, &offset).unwrap())
+    });
+    group.bench_function(
+        "monolithic: trial of 5 iterations (with initialisation)",
+        |b| {
+            b.iter(|| {
+                mono.start_fraction(s, seed, 0, &offset).unwrap();
+                for k in 0..ITERATIONS {
+                    mono.iterate(k).unwrap();
+                }
+            })
+        },
+    );
+    mono.start_fraction(s, seed, 0, &offset).unwrap();
+    mono.iterate(0).unwrap();
+    let after_first = mono.clone();
+    group.bench_function("monolithic: iteration 1 from a cloned state", |b| {
+        b.iter_batched(
+            || after_first.clone(),
+            |mut m| m.iterate(1).unwrap(),
+            BatchSize::LargeInput,
+        )
+    });
+    group.finish();
+
+    // One plain timing of both, interleaved so that both see the same machine load.
+    let reps = 7;
+    let (mut co_init, mut co_trial, mut mo_init, mut mo_trial) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let t = Instant::now();
+        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+        co_init.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+        for k in 0..ITERATIONS {
+            iterate(&mut ex, &plan, &mut scratch, k).unwrap();
+        }
+        co_trial.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        mo_init.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        for k in 0..ITERATIONS {
+            mono.iterate(k).unwrap();
+        }
+        mo_trial.push(t.elapsed().as_secs_f64());
+    }
+    let n = ITERATIONS as f64;
+    let co = (median(co_trial) - median(co_init)) / n;
+    let mo = (median(mo_trial) - median(mo_init)) / n;
+    println!(
+        "per correction iteration (median of {reps} trials, (trial - initialisation) / 5): \
+         co-simulated {:.3} ms, monolithic {:.3} ms, ratio {:.3} (goal <= 1.3)",
+        co * 1e3,
+        mo * 1e3,
+        co / mo
+    );
+    // Where an iteration's time goes: the co-simulated iteration replayed part by part
+    // (exactly `cradle::algorithm::iterate`'s calls), the monolithic one from its own timer.
+    let mut co_parts = [0.0; 4];
+    let mut mo_parts = [0.0; 4];
+    let mut tries = 0u32;
+    for _ in 0..reps {
+        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        for k in 0..ITERATIONS {
+            let t0 = Instant::now();
+            ex.propagate_into(plan.couch).unwrap();
+            ex.step(plan.couch, k, STEP).unwrap();
+            let t1 = Instant::now();
+            tries += solve_loop(&mut ex, &plan, &mut scratch, k).unwrap();
+            let t2 = Instant::now();
+            ex.propagate_into(plan.xray).unwrap();
+            ex.step(plan.xray, k, STEP).unwrap();
+            let t3 = Instant::now();
+            ex.propagate_into(plan.controller).unwrap();
+            ex.step(plan.controller, scratch.controller_step, STEP)
+                .unwrap();
+            scratch.controller_step += 1;
+            let t4 = Instant::now();
+            for (p, d) in co_parts
+                .iter_mut()
+                .zip([t1 - t0, t2 - t1, t3 - t2, t4 - t3])
+            {
+                *p += d.as_secs_f64();
+            }
+            mono.iterate(k).unwrap();
+            for (p, d) in mo_parts.iter_mut().zip(mono.last_timing) {
+                *p += d;
+            }
+        }
+    }
+    let per = (reps as u64 * ITERATIONS) as f64;
+    let names = ["couch", "anatomy + membranes", "X-ray", "controller"];
+    for (i, name) in names.iter().enumerate() {
+        println!(
+            "  {name}: co-simulated {:.3} ms, monolithic {:.3} ms per iteration",
+            co_parts[i] / per * 1e3,
+            mo_parts[i] / per * 1e3
+        );
+    }
+    println!(
+        "  algebraic loop: {:.2} tries per iteration",
+        f64::from(tries) / per
+    );
+    scratch.release(&mut ex, &plan);
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -18,14 +18,21 @@
 //! * anatomy + eight membranes: the [`patient`] crate's monolithic equilibrium (anatomy with the
 //!   Table 5-7 membranes on the no-slip tables, as `Membrane.fmu` with `model` = 1). The
 //!   co-simulation's loop converges to this equilibrium (to its 1e-12 m tolerance in the
-//!   compressions); the solve starts from the last equilibrium and, if it fails, from the
-//!   placed head, as `fmus/anatomy/fmu` does. ROI outputs `p^b + c(q)` for the ROIs of the mask,
-//!   0 for the others; compressions `max(x, 0)`; forces of the membranes at those compressions;
+//!   compressions); the solve ([`Patient::solve_from`]) starts from the last equilibrium and,
+//!   if it fails, from the placed head, as `fmus/anatomy/fmu` does (which minimises the
+//!   potential of its per-try springs; both end at a stationary point of the same potential).
+//!   ROI outputs `p^b + c(q)` for the ROIs of the mask, 0 for the others; compressions
+//!   `max(x, 0)`; forces of the membranes at those compressions;
+//! * force sensors: each membrane's `measured_force` (what `system.ssd` feeds the controller)
+//!   is its force plus `v_F ~ N(0, sd^2)` as `Membrane.fmu` draws it: ChaCha8 seeded with the
+//!   membrane's `seed` ([`component_seed`] with salt [`MEMBRANE_SALT`] + i), its own stream, one
+//!   standard normal at initialisation and one after each step; `sd` is [`force_noise_sd`];
 //! * controller: the [`controller`] library on the [`patient`] nominal model, mirroring
 //!   `fmus/controller/fmu/src/lib.rs` line by line: its parameters (FMU defaults, overridden by
 //!   the master's bindings), the reference solve of Eq. (7-38) and the initial outputs, the
 //!   body offset of the force model set from the estimate before each step, the remembered
-//!   equilibrium and the exact output Jacobian (central differences of the pose sum), the
+//!   equilibrium (also when searched from a start, `equilibrium_near`) and the patient's exact
+//!   output Jacobian of the pose sum, the
 //!   roll-back on a model failure (status 6) and the output safety net (non-finite keeps the
 //!   previous output, pistons clamped to [0, 1]). Its `kill_switch` input is not connected in
 //!   `system.ssd`, so it is always false here.
@@ -48,11 +55,17 @@ use controller::{
 };
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::{SMatrix, Vector3, Vector6};
+use patient::nominal::Nominal;
 use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
 
-use crate::algorithm::{component_seed, draw_body_offsets, COUCH_SALT, XRAY_SALT};
+use crate::algorithm::{
+    component_seed, draw_body_offsets, force_noise_sd, COUCH_SALT, MEMBRANE_SALT, XRAY_SALT,
+};
 use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
 use crate::scenario::{Roi, Scenario, StopRule};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 /// File name of the no-slip tables inside a packed `Membrane.fmu`'s (and `Controller.fmu`'s)
 /// `resources/`.
@@ -238,13 +251,13 @@ impl ControllerConfig {
 /// [`Controller::step`] asks twice at the same arguments; the model is pure, so the answer is
 /// the one a second call would give, bit for bit), and the patient's exact `C_k`.
 struct Memo<'a> {
-    patient: &'a Patient,
+    patient: &'a Nominal,
     exact_jacobian: bool,
     last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
-    fn new(patient: &'a Patient, exact_jacobian: bool) -> Self {
+    fn new(patient: &'a Nominal, exact_jacobian: bool) -> Self {
         Memo {
             patient,
             exact_jacobian,
@@ -347,7 +360,8 @@ impl controller::NominalModel for Memo<'_> {
 #[derive(Debug, Clone)]
 struct ControllerUnit {
     config: ControllerConfig,
-    patient: Patient,
+    /// The nominal model (the patient with fast, remembered configurations).
+    nominal: Nominal,
     controller: Controller,
     couch_command: [f64; 6],
     pistons: [f64; COUNT],
@@ -373,6 +387,8 @@ impl ControllerUnit {
             Patient::new(membranes, parameters).map_err(|e| f(format!("nominal model: {e}")))?;
         patient.rois = config.rois.iter().map(|&i| CONTROLLER_ROIS[i]).collect();
         patient.min_force = config.settings.f_min;
+        // The controller's safety bound holds from the start (Fig. 7-8 case 3).
+        patient.max_force = config.settings.f_max;
         let reference = patient
             .reference()
             .map_err(|e| f(format!("reference input (Eq. 7-38): {e}")))?;
@@ -384,12 +400,13 @@ impl ControllerUnit {
         let y_all = controller::NominalModel::output(&all, &x0, &u0);
         let reference_poses: [[f64; 6]; 4] =
             std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
-        let model = Memo::new(&patient, config.exact_output_jacobian);
+        let nominal = Nominal::new(patient);
+        let model = Memo::new(&nominal, config.exact_output_jacobian);
         let ctl = Controller::new(&model, config.settings.clone(), y_ref, u0)
             .map_err(|e| f(format!("controller: {e}")))?;
         let mut unit = ControllerUnit {
             config,
-            patient: patient.clone(),
+            nominal,
             controller: ctl,
             couch_command: [0.0; 6],
             pistons: [0.0; COUNT],
@@ -406,9 +423,9 @@ impl ControllerUnit {
         let before = self.controller.clone();
         let u = *self.controller.input();
         if let Some(est) = self.controller.estimate() {
-            self.patient.body_offset = controller::body_of(&est.x);
+            self.nominal.patient.body_offset = controller::body_of(&est.x);
         }
-        let model = Memo::new(&self.patient, self.config.exact_output_jacobian);
+        let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         let (command, status) = match self.controller.step(&model, obs) {
             Ok(out) => (out.command, status_code(out.status)),
             Err(_) => {
@@ -551,6 +568,38 @@ impl Plant {
 
 // --- the system ---------------------------------------------------------------------------------
 
+/// ChaCha stream of `Membrane.fmu`'s force-noise generator ("membrane").
+const FORCE_NOISE_STREAM: u64 = 0x6d65_6d62_7261_6e65;
+
+/// A membrane's force sensor as `Membrane.fmu` has it: `measured_force = force + noise`, one
+/// sample per communication point (the first drawn at initialisation).
+#[derive(Debug, Clone)]
+struct ForceSensor {
+    sd: f64,
+    rng: ChaCha8Rng,
+    noise: f64,
+}
+
+impl ForceSensor {
+    fn new(sd: f64, seed: i32) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(u64::from(seed as u32));
+        rng.set_stream(FORCE_NOISE_STREAM);
+        let mut s = ForceSensor {
+            sd,
+            rng,
+            noise: 0.0,
+        };
+        s.draw();
+        s
+    }
+
+    /// One standard normal per call, whatever `sd`.
+    fn draw(&mut self) {
+        let z: f64 = self.rng.sample(StandardNormal);
+        self.noise = self.sd * z;
+    }
+}
+
 /// The X-ray's outputs after a measurement.
 #[derive(Debug, Clone, Copy, Default)]
 struct Measured {
@@ -567,8 +616,12 @@ pub struct System<'m> {
     couch: Option<couch::Couch>,
     xray: Option<xray::XRay>,
     plant: Option<Plant>,
+    sensors: Vec<ForceSensor>,
     couch_pose: [f64; 6],
     measured: Measured,
+    /// Wall time of the four parts of the last [`System::iterate`] (couch, anatomy and
+    /// membranes, X-ray, controller), s: where an iteration's time goes.
+    pub last_timing: [f64; 4],
 }
 
 fn not_initialised(component: &'static str) -> Failure {
@@ -586,8 +639,10 @@ impl<'m> System<'m> {
             couch: None,
             xray: None,
             plant: None,
+            sensors: Vec::new(),
             couch_pose: [0.0; 6],
             measured: Measured::default(),
+            last_timing: [0.0; 4],
         }
     }
 
@@ -649,8 +704,12 @@ impl<'m> System<'m> {
                 .map_err(|e| fail("xray")(e.to_string()))?,
         );
         self.measured = Measured::default();
-        // Anatomy and membranes.
+        // Anatomy and membranes, with the membranes' force sensors.
         self.plant = Some(Plant::initialise(self.models, s, fraction, offset)?);
+        let sd = force_noise_sd(s);
+        self.sensors = (0..COUNT as u64)
+            .map(|i| ForceSensor::new(sd, component_seed(seed, MEMBRANE_SALT + i)))
+            .collect();
         Ok(())
     }
 
@@ -658,6 +717,7 @@ impl<'m> System<'m> {
     /// membranes -> X-ray -> controller. Returns the equilibrium solver's accepted steps.
     pub fn iterate(&mut self, _k: u64) -> Result<u32, Failure> {
         let room = self.models.variant.rois_in_room_frame;
+        let t0 = std::time::Instant::now();
         let ctl = self
             .controller
             .as_mut()
@@ -668,10 +728,15 @@ impl<'m> System<'m> {
             .execute(&Pose::from_column_slice(&ctl.couch_command))
             .map_err(|e| fail("couch")(e.to_string()))?;
         self.couch_pose = std::array::from_fn(|a| e.achieved[a]);
+        let t1 = std::time::Instant::now();
         // 2. anatomy and membranes (the loop's fixed point).
         let plant = self.plant.as_mut().ok_or(not_initialised("anatomy"))?;
         plant.step(&e.achieved, &ctl.pistons, room)?;
+        for sensor in &mut self.sensors {
+            sensor.draw(); // the membranes' step: the sample of the new communication point
+        }
         let iterations = 1;
+        let t2 = std::time::Instant::now();
         // 3. anatomy -> X-ray.
         let xr = self.xray.as_mut().ok_or(not_initialised("xray"))?;
         let truth: [xray::Pose; 4] =
@@ -684,6 +749,7 @@ impl<'m> System<'m> {
             self.measured.poses[i] = std::array::from_fn(|a| p[a]);
             self.measured.valid[i] = reg.is_valid();
         }
+        let t3 = std::time::Instant::now();
         // 4. X-ray, membranes, couch -> controller.
         let rois = &ctl.config.rois;
         let obs = Observation {
@@ -692,11 +758,15 @@ impl<'m> System<'m> {
                 .map(|&i| Pose::from_column_slice(&self.measured.poses[i]))
                 .collect(),
             valid: rois.iter().map(|&i| self.measured.valid[i]).collect(),
-            forces: Pistons::from_column_slice(&plant.forces),
+            forces: Pistons::from_iterator(
+                (0..COUNT).map(|i| plant.forces[i] + self.sensors[i].noise),
+            ),
             couch_pose: Pose::from_column_slice(&self.couch_pose),
             kill: false,
         };
         ctl.step(&obs);
+        let t4 = std::time::Instant::now();
+        self.last_timing = [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_secs_f64());
         Ok(iterations)
     }
 
