@@ -735,9 +735,11 @@ fn run_fractions(
                 record.iterations.retain(|it| it.fraction != fraction);
                 extras.fixation.retain(|f| f.fraction != fraction);
                 extras.failed_fractions.push((fraction, error_chain(&e)));
+                extras.estimates.push(read_estimates(ex, plan, fraction));
                 if extras.failed_fractions.len() == offsets.len() {
                     return Err(e);
                 }
+                continue;
             }
             Err(e) => return Err(e),
         }

@@ -469,8 +469,10 @@ class Master:
                 rows[:] = [r for r in rows if r[0] != fraction]
                 fixations[:] = [f for f in fixations if f[0] != fraction]
                 failed_fractions.append((fraction, str(e)))
+                estimates.append((fraction, [float(C["controller"].cache[n]) for n in self.estimates]))
                 if len(failed_fractions) == len(offsets):
                     raise
+                continue
             estimates.append((fraction, [float(C["controller"].cache[n]) for n in self.estimates]))
         return seed, rows
 

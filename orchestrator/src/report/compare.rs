@@ -129,6 +129,7 @@ pub fn failure_cause(reason: &str) -> FailureCause {
         })
         .unwrap_or_else(|| "master".to_string());
     const KNOWN: &[(&str, &str)] = &[
+        ("no equilibrium in front of the base plates", "no equilibrium in front of the base plates: the potential falls towards an actuator's base plate (the actuators cannot hold the head)"),
         ("no equilibrium after", "no equilibrium: the membranes, linearised at the loop's compressions, hold no equilibrium (Newton gives up)"),
         ("is infeasible", "an actuator loses contact: the head is behind its base plate (stroke < 0)"),
         ("could not be stitched", "the lower neck cannot be stitched for C5 (Sec. 6-2-2 inverse kinematics)"),
@@ -190,6 +191,8 @@ fn failures(results: &[ScenarioResult], name: &str) -> Option<(usize, usize)> {
 
 /// Above this share of failed trials a scenario's statistics are over a biased set of survivors.
 const SURVIVOR_LIMIT: f64 = 0.1;
+/// Above this share the survivors are no longer even indicative of the scenario.
+const SEVERE_LIMIT: f64 = 0.3;
 
 /// "not established" with the failure share of the scenarios a row comes from, when above
 /// [`SURVIVOR_LIMIT`].
@@ -506,17 +509,26 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
         .sum();
     let _ = writeln!(
         md,
-        "**{failed} of {total} trials failed ({:.0} %)** and are excluded from every statistic above. By cause (from each failed trial's message; `run.json` has them in full):\n",
+        "**{failed} of {total} trials failed ({:.0} %)** and are excluded from every statistic above. By cause (from each failed trial's message, and each discarded fraction's in multi-fraction scenarios; `run.json` has them in full):\n",
         100.0 * failed as f64 / total.max(1) as f64
     );
     let mut by: BTreeMap<FailureCause, BTreeMap<String, usize>> = BTreeMap::new();
+    let mut add = |m: &str, scenario: String| {
+        *by.entry(failure_cause(m))
+            .or_default()
+            .entry(scenario)
+            .or_default() += 1;
+    };
     for r in results {
-        for t in &r.trials {
+        for (t, e) in r.trials.iter().zip(&r.extras) {
+            // Multi-fraction trials discard failed fractions and go on: count those too.
+            for (_, m) in &e.failed_fractions {
+                add(m, format!("{} (fractions)", r.scenario.name));
+            }
             if let crate::observer::TrialOutcome::Failed(m) = &t.outcome {
-                *by.entry(failure_cause(m))
-                    .or_default()
-                    .entry(r.scenario.name.clone())
-                    .or_default() += 1;
+                if e.failed_fractions.last().map(|(_, x)| x) != Some(m) {
+                    add(m, r.scenario.name.clone());
+                }
             }
         }
     }
@@ -525,7 +537,10 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
         .map(|(c, m)| (m.values().sum(), c, m))
         .collect();
     causes.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-    let _ = writeln!(md, "| trials | phase | component | what | scenarios |");
+    let _ = writeln!(
+        md,
+        "| count | phase | component | what | scenarios (trials; fractions where marked) |"
+    );
     let _ = writeln!(md, "|---|---|---|---|---|");
     for (n, c, m) in &causes {
         let scen: Vec<String> = m.iter().map(|(s, k)| format!("{s} {k}")).collect();
@@ -573,12 +588,15 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
                 .map(|s| format!("{:.3}", s.translation_rms_mm))
                 .collect();
             let (first, last) = (rows[1], rows[rows.len() - 1]);
-            let trend = if last.rotation_rms_deg > first.rotation_rms_deg * 1.05
-                || last.translation_rms_mm > first.translation_rms_mm * 1.05
-            {
-                "the errors grow after the first correction: the closed loop makes the alignment worse for these trials (cause not established)"
-            } else {
-                "the errors do not grow after the first correction"
+            let grows = |a: f64, b: f64| b > a * 1.05;
+            let trend = match (
+                grows(first.rotation_rms_deg, last.rotation_rms_deg),
+                grows(first.translation_rms_mm, last.translation_rms_mm),
+            ) {
+                (true, true) => "both errors grow after the first correction (cause not established)",
+                (true, false) => "the rotational error grows after the first correction (cause not established)",
+                (false, true) => "the translational error grows after the first correction (cause not established)",
+                (false, false) => "neither error grows after the first correction",
             };
             let _ = writeln!(
                 md,
@@ -598,7 +616,14 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
             (t > 0 && f as f64 / t as f64 > SURVIVOR_LIMIT).then(|| format!("`{n}` {f} of {t}"))
         })
         .collect();
-    if biased.is_empty() {
+    let worst = aligned
+        .iter()
+        .filter_map(|n| failures(results, n))
+        .map(|(f, t)| f as f64 / t.max(1) as f64)
+        .fold(0.0, f64::max);
+    if !biased.is_empty() && worst <= SEVERE_LIMIT {
+        let _ = writeln!(md, "- **What this establishes**: {} of the trials of the Table 7-2 / 7-3 scenarios fail ({}) and the failed ones have the larger offsets (above), so the statistics are over a somewhat biased set of survivors: **the figures of Tables 7-2, 7-3 and Figs. 7-3, 7-6 are indicative, not yet a valid comparison**; where they differ from the thesis by more than 30 % the cause is not established (no model difference has been shown to produce them). Table 7-4 is different: where the monolithic model, solved without FMI, gives the co-simulated figure (its cause column), that difference lies in the model, not in the co-simulation.", if worst > SURVIVOR_LIMIT { "up to ".to_string() + &format!("{:.0} %", 100.0 * worst) } else { String::new() }, biased.join(", "));
+    } else if biased.is_empty() {
         let _ = writeln!(md, "- **What this establishes**: the Table 7-2 / 7-3 scenarios lose at most {:.0} % of their trials, so their statistics are over (nearly) the thesis' distribution of body offsets; causes of the differences are listed where shown, \"not established\" otherwise.", 100.0 * SURVIVOR_LIMIT);
     } else {
         let _ = writeln!(md, "- **What this establishes**: too many trials of the Table 7-2 / 7-3 scenarios fail ({}), so their statistics are over a biased set of survivors and **no figure of Tables 7-2, 7-3 or Figs. 7-3, 7-6 is yet a valid comparison with the thesis**; the differences are listed, their causes are not established. What the run does establish: the co-simulated system runs the thesis' procedure end to end, with the failures above as the open problem.", biased.join(", "));
@@ -647,6 +672,51 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
         );
     }
     // Fig. 7-9 and the options the FMUs lack.
+    for name in [PE_ON, PE_OFF] {
+        let Some(r) = results.iter().find(|r| r.scenario.name == name) else {
+            continue;
+        };
+        let lost: usize = r.extras.iter().map(|e| e.failed_fractions.len()).sum();
+        let run: usize = r
+            .extras
+            .iter()
+            .map(|e| e.estimates.len().max(e.failed_fractions.len()))
+            .sum();
+        let total = r.trials.len() * r.scenario.fractions as usize;
+        let last = r
+            .extras
+            .iter()
+            .flat_map(|e| {
+                e.estimates
+                    .iter()
+                    .filter(|est| !e.failed_fractions.iter().any(|(f, _)| *f == est.fraction))
+            })
+            .last();
+        let est = match last {
+            Some(l) if !r.estimate_names.is_empty() => {
+                let v: Vec<String> = r
+                    .estimate_names
+                    .iter()
+                    .zip(&l.values)
+                    .map(|(n, v)| format!("`{n}` {v:.4}"))
+                    .collect();
+                format!(
+                    "; estimates used in the last completed fraction ({}): {} (true neck length scale {}, head mass {:.3} kg)",
+                    l.fraction,
+                    v.join(", "),
+                    r.scenario.patient.neck_length_scale,
+                    r.scenario.patient.head_mass_at(l.fraction)
+                )
+            }
+            _ => String::new(),
+        };
+        let _ = writeln!(
+            md,
+            "- **`{name}`** (Fig. 7-9): {} of {total} fractions completed ({lost} discarded, {} not reached){est}.",
+            run.saturating_sub(lost),
+            total.saturating_sub(run)
+        );
+    }
     if let Some(r) = results.iter().find(|r| r.scenario.name == PE_ON) {
         if r.estimate_names.is_empty() {
             let _ = writeln!(md, "- **Fig. 7-9 not reproduced**: the Controller FMU has no `estimated_*` outputs, so the parameter estimates (Sec. 7-4, Eq. 7-40) cannot be read.");
