@@ -114,6 +114,13 @@ fn main() {
         .ok()
         .map(|t| t.parse().unwrap());
     let python = env_path("CRADLE_PYTHON", root.join(".venv/bin/python"));
+    if !python.is_file() {
+        eprintln!(
+            "fmpy_vs_cradle: no Python at {} (make venv, or set CRADLE_PYTHON): not benchmarked",
+            python.display()
+        );
+        return;
+    }
     if let Err(e) = SystemModel::load(&ssd, &[]) {
         eprintln!("fmpy_vs_cradle: {} not benchmarked: {e}", ssd.display());
         return;
