@@ -107,9 +107,10 @@ fn bench(cr: &mut Criterion) {
         lambda: s.lambda,
         sigma: s.sigma,
     };
-    cr.bench_function("force-correction QP (clarabel)", |b| {
-        b.iter(|| black_box(force_correction(black_box(&pb))))
-    });
+    cr.bench_function(
+        "force-correction QP (dense interior point, Clarabel fallback)",
+        |b| b.iter(|| black_box(force_correction(black_box(&pb)))),
+    );
     let est = StateEstimator::new(x, s.p0, s.q, s.r_xray);
     cr.bench_function("EKF predict + update", |b| {
         b.iter(|| {

@@ -307,6 +307,9 @@ fn clarabel(mut sol: QpSolution) -> QpSolution {
     sol
 }
 
+/// Primal `v`, dual `z`, slack `s` and iterations of [`dense_interior_point`].
+type IpmSolution = (DVector<f64>, DVector<f64>, DVector<f64>, u32);
+
 /// Mehrotra predictor-corrector interior-point method for the dense convex QP
 /// `min 1/2 v^T P v + q^T v  s.t.  A v + s = b, s >= 0` (the form handed to Clarabel), from an
 /// infeasible start. Each iteration solves the reduced Newton system
@@ -319,7 +322,7 @@ fn dense_interior_point(
     q: &DVector<f64>,
     a: &DMatrix<f64>,
     b: &DVector<f64>,
-) -> Option<(DVector<f64>, DVector<f64>, DVector<f64>, u32)> {
+) -> Option<IpmSolution> {
     let (m, n) = (a.nrows(), a.ncols());
     let mut v = DVector::zeros(n);
     let mut s = b.map(|bi| bi.max(1.0));

@@ -292,7 +292,8 @@ impl Patient {
             .solve_from(cfg, couch, pistons, &Vector3::zeros(), start)
             .map_err(err)?;
         let margin = sol.equilibrium.stability_margin();
-        if !(margin > 0.0) {
+        // (NaN-safe: a non-finite margin is not stable either.)
+        if !matches!(margin.partial_cmp(&0.0), Some(std::cmp::Ordering::Greater)) {
             return Err(ModelError(format!(
                 "the equilibrium reached from q = {:?} is not stable (smallest Hessian eigenvalue {margin:e})",
                 start.as_slice()

@@ -18,6 +18,9 @@
 //!
 //! Geometric membranes (Section 5-5-2): no tables, a few seconds in release.
 
+// Negated comparisons on purpose: a NaN must count as a failure.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use controller::{Controller, NominalModel, Observation, Options, Pose, Roi, Settings, Status};
 use nalgebra::{DVector, Vector3};
 use patient::{MembraneModel, Membranes, Parameters, Patient};
