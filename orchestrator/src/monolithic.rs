@@ -37,9 +37,9 @@
 //!   previous output, pistons clamped to [0, 1]). Its `kill_switch` input is not connected in
 //!   `system.ssd`, so it is always false here.
 //!
-//! [`Variant`] switches two things away from the co-simulation for diagnosis: the ROI poses
-//! in the room frame (`p^c + p^b + c(q)`, the controller's own output model, Eq. 7-3, instead of
-//! the Anatomy FMU's `p^b + c(q)`), and the couch's execution error.
+//! [`Variant`] switches the couch's execution error off, for diagnosis. The ROI poses are in
+//! the room frame, `p^c + p^b + c(q)` (Eq. 7-3), as `Anatomy.fmu` outputs them and as the
+//! controller's output model predicts them.
 
 use std::io::Read;
 use std::path::Path;
@@ -93,10 +93,6 @@ fn fail(component: &'static str) -> impl Fn(String) -> Failure {
 /// Departures from the co-simulated system, for diagnosis. `Default` is the co-simulation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Variant {
-    /// ROI poses as the X-ray sees them in the room: the couch pose composed in front,
-    /// `p^c + p^b + c(q)` (Eq. 7-3, the controller's output model). False (the co-simulation):
-    /// `p^b + c(q)` as `Anatomy.fmu` outputs them.
-    pub rois_in_room_frame: bool,
     /// No couch execution error (sigma 0). False (the co-simulation): Table 3-1's 0.05 deg /
     /// 0.1 mm, which the master never switches off.
     pub exact_couch: bool,
@@ -505,12 +501,7 @@ impl Plant {
     }
 
     /// The equilibrium at couch pose `couch` and pistons `pistons`; its outputs.
-    fn step(
-        &mut self,
-        couch: &Pose,
-        pistons: &[f64; COUNT],
-        room_frame: bool,
-    ) -> Result<(), Failure> {
+    fn step(&mut self, couch: &Pose, pistons: &[f64; COUNT]) -> Result<(), Failure> {
         let f = fail("anatomy");
         let u = Pistons::from_column_slice(pistons);
         let zero = Vector3::zeros();
@@ -544,11 +535,8 @@ impl Plant {
                 });
             }
         }
-        let base = if room_frame {
-            compose(couch, &self.cfg.body_offset)
-        } else {
-            self.cfg.body_offset
-        };
+        // Eq. (7-3): the ROI in the room, carried by the couch and the body.
+        let base = compose(couch, &self.cfg.body_offset);
         let mut rois = [[0.0; 6]; 4];
         for (i, roi) in anatomy::Roi::ALL.into_iter().enumerate() {
             if !self.mask[i] {
@@ -716,7 +704,6 @@ impl<'m> System<'m> {
     /// One correction iteration, step `k` (Fig. 7-1): controller -> couch -> anatomy and
     /// membranes -> X-ray -> controller. Returns the equilibrium solver's accepted steps.
     pub fn iterate(&mut self, _k: u64) -> Result<u32, Failure> {
-        let room = self.models.variant.rois_in_room_frame;
         let t0 = std::time::Instant::now();
         let ctl = self
             .controller
@@ -731,7 +718,7 @@ impl<'m> System<'m> {
         let t1 = std::time::Instant::now();
         // 2. anatomy and membranes (the loop's fixed point).
         let plant = self.plant.as_mut().ok_or(not_initialised("anatomy"))?;
-        plant.step(&e.achieved, &ctl.pistons, room)?;
+        plant.step(&e.achieved, &ctl.pistons)?;
         for sensor in &mut self.sensors {
             sensor.draw(); // the membranes' step: the sample of the new communication point
         }

@@ -327,8 +327,8 @@ fn thesis_default_row_agrees_with_the_co_simulation() {
 
 /// Diagnosis of the error growth of `results/two_roi_fc_ob/summary.csv` (not a check: run with
 /// `cargo test --release -p cradle --test monolithic -- --ignored --nocapture`). Monolithic
-/// trials of `two_roi_fc_ob` with and without measurement noise, with an exact couch, and with
-/// the ROI poses in the room frame (Eq. 7-3); per iteration the RMS over the completed trials
+/// trials of `two_roi_fc_ob` with and without measurement noise and with an exact couch; per
+/// iteration the RMS over the completed trials
 /// of each DOF's error (skull and body) and of the commands (couch; pistons minus their
 /// reference input).
 #[test]
@@ -345,31 +345,16 @@ fn diagnose_error_growth() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(30);
     let variants = [
-        ("co-sim semantics, noise", true, false, false),
-        ("co-sim semantics, no X-ray noise", false, false, false),
-        (
-            "co-sim semantics, no X-ray noise, exact couch",
-            false,
-            true,
-            false,
-        ),
-        ("room-frame ROIs (Eq. 7-3), noise", true, false, true),
-        (
-            "room-frame ROIs (Eq. 7-3), no X-ray noise, exact couch",
-            false,
-            true,
-            true,
-        ),
+        ("co-sim semantics, noise", true, false),
+        ("co-sim semantics, no X-ray noise", false, false),
+        ("co-sim semantics, no X-ray noise, exact couch", false, true),
     ];
-    for (label, noise, exact_couch, room) in variants {
+    for (label, noise, exact_couch) in variants {
         let mut s = row.clone();
         s.measurement_noise = noise;
         s.trials = trials;
         let mut m = base.clone();
-        m.variant = monolithic::Variant {
-            rois_in_room_frame: room,
-            exact_couch,
-        };
+        m.variant = monolithic::Variant { exact_couch };
         let runs: Vec<_> = (0..trials)
             .map(|t| monolithic::run_trial_with_commands(&m, &s, t))
             .collect();

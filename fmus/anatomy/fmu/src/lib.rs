@@ -166,53 +166,53 @@ fmu_runtime::variables! {
         q_4: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
         /// Joint coordinate q_5: extension-flexion (C1-skull), at equilibrium (Table 6-4).
         q_5: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the body (T1) in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, rotation about x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the body (T1) in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, rotation about y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the body (T1) in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, rotation about z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the body (T1) in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, translation along x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the body (T1) in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, translation along y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the body (T1) in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the body (T1) in the treatment room, translation along z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         body_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C5 in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, rotation about x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C5 in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, rotation about y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C5 in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, rotation about z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C5 in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, translation along x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C5 in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, translation along y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C5 in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C5 in the treatment room, translation along z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c5_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C2 in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, rotation about x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C2 in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, rotation about y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C2 in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, rotation about z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the vertebra C2 in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, translation along x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C2 in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, translation along y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the vertebra C2 in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the vertebra C2 in the treatment room, translation along z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         c2_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the skull (head CoG) in the device frame, rotation about x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, rotation about x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_rx: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the skull (head CoG) in the device frame, rotation about y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, rotation about y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_ry: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the skull (head CoG) in the device frame, rotation about z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, rotation about z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_rz: f64 = 0.0 => output().discrete().unit("rad").display("deg"),
-        /// Pose of the skull (head CoG) in the device frame, translation along x (LR) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, translation along x (LR) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_tx: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the skull (head CoG) in the device frame, translation along y (CC) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, translation along y (CC) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_ty: f64 = 0.0 => output().discrete().unit("m").display("mm"),
-        /// Pose of the skull (head CoG) in the device frame, translation along z (AP) (p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
+        /// Pose of the skull (head CoG) in the treatment room, translation along z (AP) (p^c + p^b + c(q), Eq. 7-3); 0 when the ROI is not selected.
         skull_tz: f64 = 0.0 => output().discrete().unit("m").display("mm"),
         /// Compression x of membrane 1 (A1-) at the equilibrium (Eq. 6-32); 0 without contact.
         compression_1: f64 = 0.0 => output().discrete().unit("m").display("mm"),
@@ -696,7 +696,8 @@ impl Core {
         (x, gap)
     }
 
-    /// Outputs at `q` (ROIs in the device frame: p^b + c(q)).
+    /// Outputs at `q` (ROIs in the treatment room: p^c + p^b + c(q), Eq. 7-3, with the couch
+    /// pose of `vars`' inputs).
     fn write(
         &self,
         vars: &mut AnatomyVars,
@@ -707,6 +708,7 @@ impl Core {
     ) -> Result<(), ModelError> {
         let m = self.parameters.head_neck();
         let lower = LowerNeck::thesis();
+        let couch = vars.couch();
         let mut poses = Vec::new();
         for roi in Roi::ALL {
             if vars.rois & (1 << roi.index()) == 0 {
@@ -715,7 +717,9 @@ impl Core {
             }
             let c = roi_output(&m, &lower, q, roi)
                 .map_err(|e| ModelError::Discard(format!("ROI {}: {e}", roi.name())))?;
-            poses.push((roi, compose(&self.body_offset, &c.pose)));
+            // Eq. (7-3): the X-ray system sees the ROI in the room, where the couch pose
+            // p^c carries the body p^b, which carries the ROI's pose c(q) in the body frame.
+            poses.push((roi, compose(&couch, &compose(&self.body_offset, &c.pose))));
         }
         vars.set_q(q);
         for (roi, p) in poses {

@@ -171,29 +171,7 @@ fn master_loop_across_the_boundary_reaches_the_monolithic_equilibrium() {
     let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
     feed(&mut vars, &m, &u, &[0.0; COUNT]);
     fmu.exit_initialization(&mut vars).unwrap();
-    let mut x = compressions(&vars);
-    let saved = (fmu.clone(), vars.clone());
-    let mut iterations = 0;
-    loop {
-        iterations += 1;
-        assert!(iterations <= 30, "no fixed point");
-        let (f0, v0) = saved.clone();
-        fmu = f0;
-        vars = v0;
-        feed(&mut vars, &m, &u, &x);
-        fmu.do_step(0.0, 1.0, &mut vars).unwrap();
-        let xn = compressions(&vars);
-        let dx = xn
-            .iter()
-            .zip(&x)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        eprintln!("iteration {iterations}: |x' - x| = {dx:e} m");
-        x = xn;
-        if dx < 1e-12 {
-            break;
-        }
-    }
+    let iterations = converge(&mut fmu, &mut vars, &m, &u);
     let q = Coordinates::new(vars.q_1, vars.q_2, vars.q_3, vars.q_4, vars.q_5);
     let dq = (q - mono.q).amax();
     eprintln!(
@@ -206,6 +184,81 @@ fn master_loop_across_the_boundary_reaches_the_monolithic_equilibrium() {
     let s = patient.model.forward(&mono.q);
     let skull = patient.model.roi_pose(&s, Roi::Skull).unwrap();
     assert!((vars.skull_rx - skull[0]).abs() < 1e-9 && (vars.skull_tz - skull[5]).abs() < 1e-9);
+}
+
+/// The master's loop on one step: membranes at the anatomy's compressions, anatomy doStep,
+/// rollback to the state before the step while `|x' - x| > 1e-12 m`. Returns the tries.
+fn converge(
+    fmu: &mut AnatomyFmu,
+    vars: &mut AnatomyVars,
+    m: &Membranes,
+    u: &anatomy::actuator::PerActuator,
+) -> usize {
+    let mut x = compressions(vars);
+    let saved = (fmu.clone(), vars.clone());
+    let mut iterations = 0;
+    loop {
+        iterations += 1;
+        assert!(iterations <= 30, "no fixed point");
+        let (f0, v0) = saved.clone();
+        *fmu = f0;
+        *vars = v0;
+        feed(vars, m, u, &x);
+        fmu.do_step(0.0, 1.0, vars).unwrap();
+        let xn = compressions(vars);
+        let dx = xn
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!("iteration {iterations}: |x' - x| = {dx:e} m");
+        x = xn;
+        if dx < 1e-12 {
+            return iterations;
+        }
+    }
+}
+
+#[test]
+fn roi_poses_are_in_the_room_frame_carried_by_the_couch() {
+    // Eq. (7-3): the X-ray sees p^c + p^b + c(q). A pure couch translation does not rotate
+    // gravity (Eq. 6-26), so the equilibrium q is unchanged and every ROI output moves by
+    // exactly that translation (independent of the pose-composition code: R^c = I).
+    let m = membranes();
+    let patient = Patient::new(m.clone(), Parameters::default()).unwrap();
+    let u = patient.reference().unwrap().input;
+    let mut vars = AnatomyVars {
+        rois: 15,
+        ..AnatomyVars::default()
+    };
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    feed(&mut vars, &m, &u, &[0.0; COUNT]);
+    fmu.exit_initialization(&mut vars).unwrap();
+    converge(&mut fmu, &mut vars, &m, &u);
+    let before = vars.clone();
+    let t = [0.004, -0.003, 0.002];
+    vars.couch_tx = t[0];
+    vars.couch_ty = t[1];
+    vars.couch_tz = t[2];
+    converge(&mut fmu, &mut vars, &m, &u);
+    let q0 = [before.q_1, before.q_2, before.q_3, before.q_4, before.q_5];
+    let q1 = [vars.q_1, vars.q_2, vars.q_3, vars.q_4, vars.q_5];
+    for (a, b) in q0.iter().zip(&q1) {
+        assert!((a - b).abs() < 1e-12, "q moved: {a} -> {b}");
+    }
+    let pairs = [
+        (before.skull_rx, vars.skull_rx, 0.0),
+        (before.skull_tx, vars.skull_tx, t[0]),
+        (before.skull_ty, vars.skull_ty, t[1]),
+        (before.skull_tz, vars.skull_tz, t[2]),
+        (before.body_tx, vars.body_tx, t[0]),
+        (before.body_tz, vars.body_tz, t[2]),
+        (before.c2_ty, vars.c2_ty, t[1]),
+        (before.c5_tx, vars.c5_tx, t[0]),
+    ];
+    for (b, a, d) in pairs {
+        assert!((a - b - d).abs() < 1e-12, "{b} + {d} != {a}");
+    }
 }
 
 #[test]
