@@ -21,9 +21,9 @@ pub mod system;
 pub mod algebraic_loop;
 pub mod algorithm;
 pub mod execution;
+pub mod monolithic;
 pub mod observer;
 pub mod report;
-pub mod monolithic;
 
 // Owned by the "actuator" engineer: actuator design figures and tables (cradle actuator).
 pub mod actuator;
