@@ -27,6 +27,15 @@ use crate::physical::Contact;
 use crate::pneumatic::{boyle_pressure, boyle_slope, gas_volume_at, total_volume, AIR_DENSITY_ATM};
 use crate::tables::MechanicsTables;
 
+/// Penalty stiffness \[N/m\] of the base plate behind a membrane pressed flat (compression
+/// beyond the free deflection delta(u), see [`InflatedMembrane::state_extended`]). No thesis
+/// value: the plate is rigid. 1e6 N/m is over ten times the stiffest state the membrane model
+/// covers (72.5 kN/m for the side set at u = 0.7 at the coarse test tables' edge D/R = 0.1,
+/// printed by the FMU test `plate_closer_than_the_tables_continues_the_edge_state`), so a
+/// 20 N load presses 0.02 mm into it, while the anatomy-membrane loop still sees a finite
+/// spring.
+pub const BASE_PLATE_STIFFNESS: f64 = 1e6;
+
 /// Everything about the actuator at one (u, x), SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ActuatorState {
@@ -659,6 +668,81 @@ impl<'a> InflatedMembrane<'a> {
         let start = (a0 > 0.0 && guess.is_finite()).then_some(guess);
         self.actuator
             .evaluate(self.rest, self.eta, x, self.gas, start)
+    }
+
+    /// Largest compression the model itself covers: delta(u) for the geometric model (the cut
+    /// sphere holds down to the clamp plane), delta(u) - D_min for a physical model whose
+    /// contact tables end at the plate distance D_min (a hair inside, so that the depth lies in
+    /// the table after round-off); never below 0.
+    pub fn model_compression_limit(&self) -> f64 {
+        let delta = self.free_deflection();
+        match &self.actuator.tables {
+            None => delta,
+            Some(t) => {
+                let d_min = t.contact.depth_range().0 * self.actuator.params.radius;
+                (delta - d_min * (1.0 + 1e-9)).max(0.0)
+            }
+        }
+    }
+
+    /// State at any compression x >= 0, also beyond what the model covers, with a documented
+    /// contact law instead of a refusal (no thesis equation: the thesis never presses a
+    /// membrane that far):
+    /// * x <= x_m = [`InflatedMembrane::model_compression_limit`]: [`InflatedMembrane::state`];
+    /// * x_m < x <= delta(u) (a physical model's plate closer to the clamp plane than its
+    ///   tables reach): first-order continuation from the state at x_m: force, pressure
+    ///   (slope `stiffness_pressure / A`) and membrane volume (slope -A, exact for the cut
+    ///   sphere, Eq. 5-14) linear in x, stiffness and its parts held at their values at x_m;
+    ///   the contact area is F / P (capped at pi R^2);
+    /// * x > delta(u): the contact surface is pressed through the flattened membrane onto the
+    ///   base plate (gap = delta(u) - x < 0): the membrane keeps its state at delta(u) and the
+    ///   plate adds the penalty spring `BASE_PLATE_STIFFNESS * (x - delta(u))`, so the force
+    ///   is continuous and the stiffness is `BASE_PLATE_STIFFNESS`.
+    ///
+    /// Force is continuous in x and the reported stiffness is its one-sided derivative
+    /// everywhere, so the anatomy-membrane fixed point with these outputs is an equilibrium of
+    /// this extended model. A refusal remains only for an invalid x (negative or NaN) and for
+    /// what [`InflatedMembrane::state`] refuses at x_m (e.g. a contact radius beyond the table).
+    pub fn state_extended(&self, x: f64) -> Result<ActuatorState, MembraneError> {
+        non_negative("x (compression)", x)?;
+        let x_m = self.model_compression_limit();
+        if x <= x_m {
+            return self.state(x);
+        }
+        let rr = self.actuator.params.radius;
+        let delta = self.free_deflection();
+        let e = self.state(x_m)?;
+        let mut st = e;
+        // Continuation over the uncovered stretch (zero length for the geometric model).
+        let s = x.min(delta) - x_m;
+        if s > 0.0 {
+            let dp_dx = if e.contact_area > 0.0 {
+                e.stiffness_pressure / e.contact_area
+            } else {
+                0.0
+            };
+            st.force = e.force + e.stiffness * s;
+            st.pressure = e.pressure + dp_dx * s;
+            let full = PI * rr * rr;
+            st.contact_area = if st.pressure > 0.0 {
+                (st.force / st.pressure).min(full)
+            } else {
+                e.contact_area
+            };
+            st.contact_radius = (st.contact_area / PI).sqrt();
+            st.membrane_volume = (e.membrane_volume - e.contact_area * s).max(0.0);
+            st.total_volume = e.total_volume - (e.membrane_volume - st.membrane_volume);
+        }
+        st.compression = x;
+        st.gap = delta - x;
+        if x > delta {
+            // Base-plate contact: the membrane part is frozen at delta(u).
+            st.force += BASE_PLATE_STIFFNESS * (x - delta);
+            st.stiffness = BASE_PLATE_STIFFNESS;
+            st.stiffness_pressure = 0.0;
+            st.stiffness_area = 0.0;
+        }
+        Ok(st)
     }
 
     /// State with the contact surface at distance `gap` \[m\] from the clamp plane (no contact

@@ -52,7 +52,9 @@ pub mod pneumatic;
 pub mod table_file;
 pub mod tables;
 
-pub use actuator::{Actuator, ActuatorState, InflatedMembrane, PneumaticActuator};
+pub use actuator::{
+    Actuator, ActuatorState, InflatedMembrane, PneumaticActuator, BASE_PLATE_STIFFNESS,
+};
 pub use error::MembraneError;
 pub use params::{ActuatorParams, Model};
 pub use physical::Contact;

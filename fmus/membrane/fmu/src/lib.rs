@@ -572,8 +572,9 @@ impl Core {
 }
 
 /// The state at input u and compression x with air charge `gas`; every refusal of the physics
-/// (beyond the limit point, x beyond delta(u), outside the tables) and every non-finite result
-/// is a Discard naming the inputs. Without `gap_estimate` the estimated gap is 0.
+/// (beyond the limit point, a contact radius beyond the tables, an invalid input) and every
+/// non-finite result is a Discard naming the inputs. A compression beyond delta(u) or past the
+/// tables' smallest plate distance is answered by [`membrane::InflatedMembrane::state_extended`]. Without `gap_estimate` the estimated gap is 0.
 fn evaluate(
     act: &Actuator,
     u: f64,
@@ -581,13 +582,21 @@ fn evaluate(
     gas: f64,
     gap_estimate: bool,
 ) -> Result<Evaluation, ModelError> {
+    // Beyond what the model covers (x past delta(u), or a plate closer to the clamp plane than
+    // the tables reach) the library's documented contact law answers instead of a refusal:
+    // first-order continuation, then the base plate (`membrane::BASE_PLATE_STIFFNESS`).
     let state = act
-        .state_with_gas(u, x, gas)
+        .at_input_with_gas(u, gas)
+        .and_then(|m| m.state_extended(x))
         .map_err(|e| input_error(u, x, e))?;
-    // What a controller would estimate from u and this pressure (Section 5-7-4).
+    // What a controller would estimate from u and this pressure (Section 5-7-4). A pressure
+    // that the estimator's tables cannot place (plate closer than they reach) reports the
+    // smallest gap they can: the estimate is bounded there, not refused.
     let estimated_gap = if gap_estimate {
-        act.estimate_gap(u, state.pressure)
-            .map_err(|e| input_error(u, x, e))?
+        match act.estimate_gap(u, state.pressure) {
+            Err(MembraneError::OutOfTableRange { value, .. }) => value * act.params().radius,
+            r => r.map_err(|e| input_error(u, x, e))?,
+        }
     } else {
         0.0
     };

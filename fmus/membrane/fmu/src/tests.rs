@@ -537,8 +537,8 @@ fn physics_refusals_discard_and_keep_the_outputs() {
         v.compression = v.free_deflection - 10e-3;
         m.update_outputs(&mut v).unwrap();
         let before = v.clone();
-        // Compression beyond the free deflection: the plate behind the clamp plane.
-        v.compression = before.free_deflection + 1e-3;
+        // A negative compression is no input of the model (the plate off the membrane).
+        v.compression = -1e-3;
         let e = m.update_outputs(&mut v).unwrap_err();
         match &e {
             ModelError::Discard(msg) => {
@@ -559,18 +559,94 @@ fn physics_refusals_discard_and_keep_the_outputs() {
         assert!(matches!(e2, ModelError::Discard(_)));
         assert_eq!(v.pressure, before.pressure);
     }
-    // Physical model: a plate very close to the clamp plane lies outside the tables
-    // (gap / R = 0.05 < 0.1 of the coarse grid).
+}
+
+/// Force and stiffness at compression x (a read at the inputs).
+fn force_stiffness(m: &mut MembraneFmu, v: &mut MembraneVars, x: f64) -> (f64, f64) {
+    v.compression = x;
+    m.update_outputs(v).unwrap();
+    (v.force, v.stiffness)
+}
+
+#[test]
+fn compression_beyond_the_free_deflection_is_base_plate_contact() {
+    // Issue #6: x > delta(u) was a Discard; now the head presses the flattened membrane onto
+    // the base plate: F = F(delta) + BASE_PLATE_STIFFNESS (x - delta), k = BASE_PLATE_STIFFNESS
+    // (the contact law of membrane::InflatedMembrane::state_extended).
+    for model in [0, 1] {
+        let mut v = MembraneVars {
+            model,
+            piston: 0.7,
+            ..Default::default()
+        };
+        let mut m = initialized(&mut v).unwrap();
+        let delta = v.free_deflection;
+        let (f_delta, _) = force_stiffness(&mut m, &mut v, delta);
+        let (f, k) = force_stiffness(&mut m, &mut v, delta + 1e-3);
+        println!("model {model}: F(delta) {f_delta:.4} N, F(delta + 1 mm) {f:.4} N, k {k:.0} N/m");
+        assert!(v.gap < 0.0 && (v.gap + 1e-3).abs() < 1e-12, "gap {}", v.gap);
+        // Expected: the law itself, to round-off.
+        let expected = f_delta + membrane::BASE_PLATE_STIFFNESS * 1e-3;
+        assert!(
+            (f - expected).abs() < 1e-9 * expected,
+            "model {model}: {f} vs {expected}"
+        );
+        assert_eq!(k, membrane::BASE_PLATE_STIFFNESS);
+        // Continuous at delta: a step of 1 nm changes F by about k * 1 nm.
+        let (f_in, _) = force_stiffness(&mut m, &mut v, delta + 1e-9);
+        assert!((f_in - f_delta).abs() < 2.0 * membrane::BASE_PLATE_STIFFNESS * 1e-9);
+        // The step accepts it too, with finite outputs.
+        v.compression = delta + 1e-3;
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        assert!(v.force.is_finite() && v.pressure.is_finite());
+    }
+    // A flat membrane (u = 0, delta = 0): the plate alone carries the load.
+    let mut v = MembraneVars {
+        piston: 0.0,
+        ..Default::default()
+    };
+    let mut m = initialized(&mut v).unwrap();
+    assert_eq!(v.free_deflection, 0.0);
+    let (f, k) = force_stiffness(&mut m, &mut v, 5e-3);
+    // Expected: BASE_PLATE_STIFFNESS * 5 mm (no membrane force at a flat membrane).
+    assert!(
+        (f - membrane::BASE_PLATE_STIFFNESS * 5e-3).abs() < 1e-9,
+        "{f}"
+    );
+    assert_eq!(k, membrane::BASE_PLATE_STIFFNESS);
+}
+
+#[test]
+fn plate_closer_than_the_tables_continues_the_edge_state() {
+    // Physical model: the coarse test tables end at D/R = 0.1; between there and the clamp
+    // plane force and stiffness continue from the edge to first order (the stiffness held).
     let mut v = MembraneVars {
         piston: 0.7,
         ..Default::default()
     };
     let mut m = initialized(&mut v).unwrap();
-    v.compression = v.free_deflection - 0.05 * v.radius;
-    assert!(matches!(
-        m.update_outputs(&mut v),
-        Err(ModelError::Discard(msg)) if msg.contains("table")
-    ));
+    let (delta, rr) = (v.free_deflection, v.radius);
+    let x_m = delta - 0.1 * rr * (1.0 + 1e-9);
+    let (f_m, k_m) = force_stiffness(&mut m, &mut v, x_m);
+    for frac in [0.08, 0.05, 0.01] {
+        let x = delta - frac * rr;
+        let (f, k) = force_stiffness(&mut m, &mut v, x);
+        println!("D/R {frac}: F {f:.4} N, k {k:.1} N/m (edge: {f_m:.4} N, {k_m:.1} N/m)");
+        // Expected: the linear continuation F(x_m) + k(x_m) (x - x_m).
+        let expected = f_m + k_m * (x - x_m);
+        assert!((f - expected).abs() < 1e-9 * expected, "{f} vs {expected}");
+        assert_eq!(k, k_m);
+        assert!(v.pressure.is_finite() && v.pressure > 0.0);
+        assert!(v.contact_radius > 0.0 && v.contact_radius <= rr);
+        assert!((v.gap - frac * rr).abs() < 1e-12);
+    }
+    // Continuous at the table's edge: central finite difference of the tabulated force just
+    // inside equals the continuation's slope to the interpolation error (5 %).
+    let h = 1e-6;
+    let (f_lo, _) = force_stiffness(&mut m, &mut v, x_m - h);
+    let (f_hi, _) = force_stiffness(&mut m, &mut v, x_m + h);
+    let fd = (f_hi - f_lo) / (2.0 * h);
+    assert!((fd - k_m).abs() < 0.05 * k_m, "FD {fd} vs k {k_m}");
 }
 
 #[test]
@@ -711,7 +787,7 @@ fn evaluated_compression_is_the_compression_of_force_and_stiffness() {
         assert!((v.force - linear).abs() < 0.1 * k1 * dx, "model {model}");
         // A discarded read keeps force, stiffness and their compression together.
         let kept = v.clone();
-        v.compression = kept.free_deflection + 1e-3;
+        v.compression = -1e-3;
         assert!(matches!(
             m.update_outputs(&mut v),
             Err(ModelError::Discard(_))
@@ -929,7 +1005,7 @@ fn discarded_step_after_a_leak_rate_change_changes_nothing() {
     let before = postcard::to_allocvec(&m).unwrap();
     // New leak rate, and an input the physics refuses: the step is discarded.
     v.leak_rate = 1e-8;
-    v.compression = v.free_deflection + 1e-3;
+    v.compression = -1e-3;
     assert!(matches!(
         m.do_step(1.0, 1.0, &mut v),
         Err(ModelError::Discard(_))
@@ -1088,9 +1164,9 @@ fn force_noise_is_drawn_once_per_communication_point() {
         m.update_outputs(&mut v).unwrap();
         assert_eq!(v.measured_force, v.force + sample);
     }
-    // A discarded step (compression beyond delta(u)) changes nothing, the sample included.
+    // A discarded step (negative compression) changes nothing, the sample included.
     let before = postcard::to_allocvec(&m).unwrap();
-    v.compression = v.free_deflection + 1e-3;
+    v.compression = -1e-3;
     assert!(matches!(
         m.do_step(1.0, 1.0, &mut v),
         Err(ModelError::Discard(_))
