@@ -176,13 +176,13 @@ fn rows_remember_their_line_and_raw_cells() {
 fn smoke_table_is_small() {
     let all = scenario::load(scenarios_dir().join("smoke.csv")).unwrap();
     assert!(!all.is_empty());
-    // At most 5 trials of at most 3 iterations each (make test runs them twice: cradle and
-    // the FMPy master); the single-fraction alignment rows have exactly 5 x 3 (the FMPy
-    // acceptance size).
+    // At most 7 trials of at most 3 iterations each (make test runs them twice: cradle and
+    // the FMPy master); the single-fraction alignment rows have exactly 7 x 3 (the FMPy
+    // acceptance needs 5 x 3 that succeed; 2 spare for trials the plant fails).
     for s in &all {
-        assert!(s.trials <= 5 && s.iterations <= 3, "{}", s.name);
+        assert!(s.trials <= 7 && s.iterations <= 3, "{}", s.name);
         if s.fixation.is_none() && s.fractions == 1 {
-            assert_eq!((s.trials, s.iterations), (5, 3), "{}", s.name);
+            assert_eq!((s.trials, s.iterations), (7, 3), "{}", s.name);
         }
     }
 }

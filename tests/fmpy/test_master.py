@@ -3,7 +3,7 @@
 Runs each row of scenarios/smoke.csv through `cradle run` and through master.py on the same
 system and requires every value of trials.csv (and of fixation.csv / estimates.csv where the
 scenario writes them) to agree to 1e-9 (relative, or absolute below 1) and every non-numeric
-cell to be equal. The alignment rows (5 trials x 3 iterations) must each have at least 5
+cell to be equal. The alignment rows (7 trials x 3 iterations) must each have at least 5
 trials that succeed with 3 iterations (the acceptance of issue 6: agreement on >= 5 trials x
 3 iterations), the fixation row at least one trial whose fixation test succeeds, the
 multi-fraction row at least one completed fraction of a successful trial; failed
