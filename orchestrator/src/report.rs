@@ -397,7 +397,14 @@ pub fn summary_table(s: &Scenario, rows: &[IterationSummary], failed: usize) -> 
         }
     );
     let _ = writeln!(t, "  frac iter | rot median  rms   p95 [deg] | trans median  rms   p95 [mm] | aligned | force [N] | loop");
-    for r in rows {
+    if rows.iter().all(|r| r.trials == 0) {
+        let _ = writeln!(
+            t,
+            "  no trial completed: nothing to summarise (see run.json)"
+        );
+        return t;
+    }
+    for r in rows.iter().filter(|r| r.trials > 0) {
         let _ = writeln!(
             t,
             "  {:>4} {:>4} | {:>10.3} {:>5.3} {:>5.3}       | {:>12.3} {:>5.3} {:>5.3}      | {:>6.0}% | {:>9.2} | {:>4.1}",
