@@ -345,21 +345,7 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
             }
             iterations += 1;
         }
-        for (i, st) in e.actuators.iter().enumerate() {
-            if st.stroke < 0.0 {
-                return Err(EquilibriumError::InfeasibleContact {
-                    actuator: Actuator::ALL[i].name(),
-                    depth: -st.stroke,
-                });
-            }
-        }
-        Ok(Equilibrium {
-            q,
-            residual: e.gradient,
-            hessian: e.hessian,
-            iterations,
-            actuators: e.actuators,
-        })
+        converged(q, e, iterations)
     }
 
     /// The angular part of the skull Jacobian applied to the external moment, `J_omega^T M`:
@@ -571,21 +557,7 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
             }
             iterations += 1;
         }
-        for (i, st) in e.actuators.iter().enumerate() {
-            if st.stroke < 0.0 {
-                return Err(EquilibriumError::InfeasibleContact {
-                    actuator: Actuator::ALL[i].name(),
-                    depth: -st.stroke,
-                });
-            }
-        }
-        Ok(Equilibrium {
-            q,
-            residual: e.gradient,
-            hessian: e.hessian,
-            iterations,
-            actuators: e.actuators,
-        })
+        converged(q, e, iterations)
     }
 }
 
@@ -738,6 +710,30 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
             total_moment,
         }
     }
+}
+
+/// The equilibrium at a converged `q` (evaluation `e`), refused if a contact ended up behind
+/// its base plate (the end of both [`Problem::solve`] and [`Problem::minimise`]).
+fn converged(
+    q: Coordinates,
+    e: Evaluation,
+    iterations: usize,
+) -> Result<Equilibrium, EquilibriumError> {
+    for (i, st) in e.actuators.iter().enumerate() {
+        if st.stroke < 0.0 {
+            return Err(EquilibriumError::InfeasibleContact {
+                actuator: Actuator::ALL[i].name(),
+                depth: -st.stroke,
+            });
+        }
+    }
+    Ok(Equilibrium {
+        q,
+        residual: e.gradient,
+        hessian: e.hessian,
+        iterations,
+        actuators: e.actuators,
+    })
 }
 
 #[cfg(test)]
