@@ -251,7 +251,7 @@ fmu_runtime::variables! {
 
         /// Minimum clamping force F_min (Section 7-3-2, Section 5-4-2: 15 N).
         f_min: f64 = 15.0 => parameter().unit("N").min(0.0),
-        /// Maximum clamping force F_max (no thesis value; 40 N, the controller library's default).
+        /// Maximum clamping force F_max, a hard bound on each side actuator's force (S_N F, Eq. 7-29; not the back pair, which carries the head's weight F_g = 42.8 N); no thesis value, 40 N, the controller library's default.
         f_max: f64 = 40.0 => parameter().unit("N").min(0.0),
         /// Regularisation weight lambda of Table 7-1 (0.1: below the tracking term, note 1).
         lambda: f64 = 0.1 => parameter().min(0.0),
@@ -486,6 +486,7 @@ struct Core {
 impl Config {
     fn from_vars(v: &ControllerVars, resources: Option<&Path>) -> Result<Self, ModelError> {
         positive("f_min", v.f_min)?;
+        // F_max bounds the clamping force S_N F (side actuators only, controller::control).
         positive("f_max", v.f_max)?;
         non_negative("lambda", v.lambda)?;
         non_negative("sigma", v.sigma)?;
