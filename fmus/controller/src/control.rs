@@ -13,8 +13,23 @@
 //!   each `s_N,i` sits on the larger of its two lower bounds, i.e. equals the max() term.
 //!   (The thesis solves the non-smooth penalty with `fmincon`'s SQP; the slack form is the same
 //!   convex problem.)
-//! * hard: `N du / F_max <= 1 - F / F_max` (Eq. 7-29), `lo <= du <= hi` (pistons
-//!   `0 <= u^m + du^m <= 1` of Eq. 7-29 and the per-iteration step limits of the safety layer).
+//! * hard: `S_N N du / F_max <= 1 - S_N F / F_max` (Eq. 7-29, on the clamping force, see
+//!   below), `lo <= du <= hi` (pistons `0 <= u^m + du^m <= 1` of Eq. 7-29 and the
+//!   per-iteration step limits of the safety layer).
+//!
+//! `F_max` bounds the clamping force `S_N F`, the six side actuators (`S_N = [I_6 0]`), not all
+//! eight. Eq. (7-29) writes `F_k + N_k du <= F_max` without `S_N`, but read literally it
+//! contradicts the thesis' own Fig. 7-8 case 3 (`F_min` = 25 N > `F_max` = 20 N: "the clamping
+//! force correctly reaches the maximum force"): the back pair carries the head's weight,
+//! `F_g` = 42.8 N (Section 6-3-3), so the two back actuators cannot both stay below 20 N and
+//! the literal constraint is infeasible or drives the back pistons towards 0 (in the
+//! co-simulated `fmin_25_fmax_20` scenario 94 of 100 trials failed). Section 7-3-2 also says
+//! "only the clamping
+//! force of the side actuators is corrected", and the reference input (Eq. 7-38,
+//! `patient::Patient::reference`) applies `F_max` to the sides only. The back pair is not
+//! clamped by this constraint: its force is set by the head's weight (about `F_g / 2` each)
+//! and by the back inputs, which stay in `0 <= u^m <= 1` and within the per-iteration step
+//! limit, like every piston.
 //!
 //! Bounded least squares (no force correction): `||L^-1 (e - M du)||^2 + eps ||V_2^T du||^2` with
 //! the same hard constraints. `M` has a 3-dimensional null space (the opposing pairs), spanned by
@@ -22,8 +37,7 @@
 //! biasing the tracking: when no bound is active the optimum is exactly the minimum-norm step of
 //! Eq. (7-26) (a full `eps ||du||^2` would bias it by `O(eps / sigma_min^2)` and leave the
 //! objective too flat for the solver's gap tolerance to pin the null-space part). The `F_max`
-//! constraint is kept: the safety requirement
-//! holds with or without force correction.
+//! constraint is kept: the safety requirement holds with or without force correction.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -382,22 +396,24 @@ fn dense_interior_point(
     None
 }
 
-/// Rows shared by both QPs: `N du / F_max <= 1 - F / F_max` (8) and `lo <= du <= hi` (28).
+/// Rows shared by both QPs: `S_N N du / F_max <= 1 - S_N F / F_max` (6, the clamping force
+/// of the side actuators, see the module docs) and `lo <= du <= hi` (28).
 fn limit_constraints(pb: &TrackingProblem, nvar: usize) -> (DMatrix<f64>, DVector<f64>) {
-    let rows = ACTUATORS + 2 * INPUT_DIM;
+    let nf = SIDE_ACTUATORS;
+    let rows = nf + 2 * INPUT_DIM;
     let mut a = DMatrix::zeros(rows, nvar);
     let mut b = DVector::zeros(rows);
-    for i in 0..ACTUATORS {
+    for i in 0..nf {
         for j in 0..INPUT_DIM {
             a[(i, j)] = pb.sensitivity[(i, j)] / pb.f_max;
         }
         b[i] = 1.0 - pb.force[i] / pb.f_max;
     }
     for j in 0..INPUT_DIM {
-        a[(ACTUATORS + j, j)] = 1.0;
-        b[ACTUATORS + j] = pb.hi[j];
-        a[(ACTUATORS + INPUT_DIM + j, j)] = -1.0;
-        b[ACTUATORS + INPUT_DIM + j] = -pb.lo[j];
+        a[(nf + j, j)] = 1.0;
+        b[nf + j] = pb.hi[j];
+        a[(nf + INPUT_DIM + j, j)] = -1.0;
+        b[nf + INPUT_DIM + j] = -pb.lo[j];
     }
     (a, b)
 }
@@ -729,8 +745,8 @@ mod tests {
             let f_min = if seed % 3 == 0 { 25.0 } else { 15.0 };
             let mut c = case(100 + seed, 2.0, &limits, f_min, 40.0);
             if seed % 4 == 3 {
-                // F_max just above the current forces: the force limit becomes active.
-                c.problem.f_max = c.problem.force.max() + 0.5;
+                // F_max just above the current clamping forces: the force limit becomes active.
+                c.problem.f_max = c.problem.force.fixed_rows::<SIDE_ACTUATORS>(0).max() + 0.5;
             }
             for qp in [
                 force_correction(&c.problem),
@@ -788,23 +804,34 @@ mod tests {
 
     #[test]
     fn f_min_above_f_max_keeps_the_maximum_force() {
-        // Fig. 7-8 case 3: the soft minimum yields to the hard maximum; the solve succeeds and
-        // the clamping force reaches F_max.
-        let c = case(4, 1.0, &wide(), 30.0, 25.0);
-        assert!(c.problem.force.max() < 25.0);
-        let qp = force_correction(&c.problem);
-        assert_eq!(qp.outcome, QpOutcome::Solved);
-        check_kkt(&qp);
-        let after = c.problem.force + c.problem.sensitivity * qp.delta_u;
-        eprintln!(
-            "forces after the F_min > F_max step: {:.3?}",
-            after.as_slice()
-        );
-        assert!(after.max() <= 25.0 + 1e-6, "{}", after.max());
-        assert!(
-            after.fixed_rows::<6>(0).max() > 25.0 - 1e-4,
-            "reaches F_max"
-        );
+        // Fig. 7-8 case 3, F_min = 25 N > F_max = 20 N: the soft minimum yields to the hard
+        // maximum; the solve succeeds and the clamping force (S_N F, the side actuators)
+        // reaches F_max. The back pair (22 N each in the synthetic model, as F_g / 2 = 21.4 N
+        // in the thesis) is above F_max and not bounded by it (module docs).
+        for seed in [4u64, 14, 24] {
+            let c = case(seed, 1.0, &wide(), 25.0, 20.0);
+            let back = c.problem.force.fixed_rows::<2>(SIDE_ACTUATORS).min();
+            assert!(back > 20.0, "the back pair carries more than F_max: {back}");
+            for qp in [
+                force_correction(&c.problem),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+            ] {
+                assert_eq!(qp.outcome, QpOutcome::Solved, "seed {seed}");
+                check_kkt(&qp);
+                let after = c.problem.force + c.problem.sensitivity * qp.delta_u;
+                eprintln!(
+                    "seed {seed}: forces after the F_min > F_max step: {:.3?}",
+                    after.as_slice()
+                );
+                let clamping = after.fixed_rows::<SIDE_ACTUATORS>(0);
+                assert!(clamping.max() <= 20.0 + 1e-6, "{}", clamping.max());
+                if qp.p.nrows() > INPUT_DIM {
+                    // With force correction the penalty pushes towards F_min = 25 N, so the
+                    // clamping force ends at F_max.
+                    assert!(clamping.max() > 20.0 - 1e-4, "reaches F_max");
+                }
+            }
+        }
     }
 
     #[test]

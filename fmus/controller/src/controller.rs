@@ -201,7 +201,8 @@ impl Controller {
     }
 
     /// Hold the command. With known forces the zero step still passes the safety layer, so a
-    /// measured force above `F_max` is relieved (deflate, or release) even without a correction.
+    /// measured clamping force above `F_max` is relieved (deflate, or release) even without a
+    /// correction.
     fn hold(
         &mut self,
         status: Status,
@@ -699,7 +700,7 @@ mod tests {
 
     #[test]
     fn without_observer_m_and_n_are_held_from_the_initial_state() {
-        // Section 7-5-1 step 6: the F_max rows of the QP are N_k / F_max (Eq. 7-29); without
+        // Section 7-5-1 step 6: the F_max rows of the QP are S_N N_k / F_max (Eq. 7-29); without
         // observer they stay those of the initial state although the input changes, with the
         // observer they follow the linearisation point.
         let model = Stiffening(LinearModel::two_roi(52));
@@ -727,7 +728,7 @@ mod tests {
                 let qp = out
                     .qp
                     .unwrap_or_else(|| panic!("a correction, got {:?}", out.status));
-                data.push((qp.a.rows(0, 8).into_owned(), u));
+                data.push((qp.a.rows(0, crate::SIDE_ACTUATORS).into_owned(), u));
             }
             assert_ne!(data[0].1, data[1].1, "the input changed");
             let changed = (&data[0].0 - &data[1].0).amax();
@@ -797,12 +798,17 @@ mod tests {
             kill in proptest::bool::weighted(0.1),
             steps in 1usize..3,
             paired in proptest::bool::ANY,
+            low_f_max in proptest::bool::weighted(0.3),
         ) {
             // Both force models: rank N = 8 (springs) and rank N = 5 (thesis, paired rows).
             let model = if paired { LinearModel::two_roi(51).with_paired_forces() } else { LinearModel::two_roi(51) };
             let mut settings = Settings::thesis(2);
             settings.options = ALL_OPTIONS[options_index];
             let limits = settings.limits.clone();
+            // Fig. 7-8 case 3: F_max = 20 N, below the back pair's share of the head's weight.
+            if low_f_max {
+                settings.f_max = 20.0;
+            }
             let f_max = settings.f_max;
             let u_start = input(&Pose::zeros(), &Pistons::from_column_slice(&pistons));
             let mut c = Controller::new(&model, settings, model.reference(), u_start).unwrap();
@@ -848,8 +854,10 @@ mod tests {
                         prop_assert!(out.delta_u[i].abs() <= limits.max_piston_step * (1.0 + 1e-12) + 1e-15);
                     }
                     if !nan_force {
+                        // F_max bounds the clamping force S_N F (crate::control).
+                        let clamping = out.predicted_force.fixed_rows::<{ crate::SIDE_ACTUATORS }>(0).max();
                         prop_assert!(
-                            out.predicted_force.max() <= f_max + limits.force_tolerance,
+                            clamping <= f_max + limits.force_tolerance,
                             "predicted {:?} status {:?}", out.predicted_force, out.status
                         );
                     }

@@ -17,7 +17,7 @@
 //! constrained QP (Table 7-1, Eqs. 7-28, 7-29) or bounded least squares (Eq. 7-26 with bounds)
 //!        │
 //!        ▼
-//! safety layer (step limits, 0 <= u^m <= 1, F <= F_max, kill switch) ──► command u_{k+1}, Status
+//! safety layer (step limits, 0 <= u^m <= 1, S_N F <= F_max, kill switch) ──► command u_{k+1}, Status
 //! ```
 //!
 //! The physics (equilibrium of the head and neck, membrane forces) is not in this crate: it is
@@ -35,6 +35,10 @@
 //!   controllability normal form gives the same matrix and is tested against it ([`linear`]).
 //! * The minimum-force penalty is exact via slack variables; `F_max`, the piston range and the
 //!   per-iteration step limits are hard constraints of the same QP ([`control`]).
+//! * `F_max` bounds the clamping force `S_N F` (the six side actuators), in the QP and in the
+//!   safety layer, not all eight as Eq. (7-29) literally reads: the back pair carries the
+//!   head's weight (`F_g` = 42.8 N), so the literal form makes Fig. 7-8 case 3 (`F_max` =
+//!   20 N) infeasible ([`control`] gives the reasoning).
 //! * Without force correction: bounded least squares with a Tikhonov term on the null space of
 //!   `L^-1 M` only, so the unconstrained optimum is exactly Eq. (7-26) ([`control`]).
 //! * Observability (Eq. 7-10) is judged on the ROIs registered since the last correction
@@ -60,7 +64,7 @@
 //!   one; saturated 0.25-stroke steps otherwise drove the patient model to another
 //!   equilibrium (11-14 deg) or to none.
 //! * The QPs are solved by a dense Mehrotra interior-point method (Clarabel as fallback;
-//!   agreement tested): the problems have 14-20 variables and 36-48 rows.
+//!   agreement tested): the problems have 14-20 variables and 34-46 rows.
 
 pub mod control;
 pub mod controller;

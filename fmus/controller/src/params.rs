@@ -49,8 +49,11 @@ pub struct Settings {
     pub options: Options,
     /// Minimum clamping force `F_min` = 15 N (Section 7-3-2, Section 5-4-2).
     pub f_min: f64,
-    /// Maximum clamping force `F_max`, N. Not given numerically in the thesis; default 40 N
-    /// (an assumption; Fig. 7-8 case 3 uses `F_max < F_min`).
+    /// Maximum clamping force `F_max`, N: a hard bound on the force of each side actuator,
+    /// `S_N (F + N du) <= F_max` (the clamping force; Eq. 7-29 read with `S_N`, see
+    /// [`crate::control`]: the back pair carries the head's weight and is not bounded by it).
+    /// Not given numerically in the thesis; default 40 N (an assumption; Fig. 7-8 case 3 uses
+    /// `F_max` = 20 N < `F_min` = 25 N).
     pub f_max: f64,
     /// Regularisation weight `lambda` of Table 7-1 (default 0.1: below the tracking term, note 1).
     pub lambda: f64,

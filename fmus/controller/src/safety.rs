@@ -7,15 +7,21 @@
 //! * respects the per-iteration limits `|du_couch,i| <= max_couch_step_i`,
 //!   `|du_m,i| <= max_piston_step`,
 //! * keeps the pistons in `0 <= u^m + du^m <= 1`,
-//! * keeps the predicted clamping force `F + N du <= F_max`: the step is scaled back along its
-//!   direction; if even `du = 0` predicts a force above `F_max`, every piston is deflated by its
-//!   step limit, and if that still predicts too much the device is released (`u^m = 0`, zero
-//!   pressure and zero force by Eq. 5-12).
+//! * keeps the predicted clamping force `S_N (F + N du) <= F_max` (the six side actuators,
+//!   `S_N = [I_6 0]`; see [`crate::control`] for why not all eight): the step is scaled back
+//!   along its direction; if even `du = 0` predicts a clamping force above `F_max`, every side
+//!   piston is deflated by its step limit, and if that still predicts too much the device is
+//!   released (`u^m = 0`, zero pressure and zero force by Eq. 5-12).
+//!
+//! The back pair (actuators 7, 8) carries the head's weight (`F_g` = 42.8 N, Section 6-3-3)
+//! and is not bounded by `F_max`; what bounds its force is the weight it carries plus the
+//! neck's reaction to the back inputs, which are kept in `0 <= u^m <= 1` and moved at most
+//! `max_piston_step` per iteration like every piston; the kill switch releases it as well.
 //!
 //! [`Safety::release`] is the kill switch: `u^m = 0` and the couch commanded to its current pose,
 //! in the same step (it overrides the step limits on purpose).
 
-use crate::{Input, Pistons, Pose, ACTUATORS, INPUT_DIM};
+use crate::{Input, Pistons, Pose, ACTUATORS, INPUT_DIM, SIDE_ACTUATORS};
 use nalgebra::SMatrix;
 use nalgebra::Vector6;
 
@@ -43,7 +49,7 @@ pub struct Limits {
     pub max_couch_step: Vector6<f64>,
     /// Maximum piston change per iteration per actuator (fraction of stroke), default 0.25.
     pub max_piston_step: f64,
-    /// Tolerance on `F + N du <= F_max`, N (the QP's feasibility tolerance is ~1e-8).
+    /// Tolerance on `S_N (F + N du) <= F_max`, N (the QP's feasibility tolerance is ~1e-8).
     pub force_tolerance: f64,
 }
 
@@ -107,7 +113,8 @@ impl Limits {
 pub struct SafetyReport {
     /// The step actually commanded.
     pub delta_u: Input,
-    /// Predicted forces after the step, `F + N du` (zero when released).
+    /// Predicted forces after the step, `F + N du`, all eight (zero when released); `F_max`
+    /// bounds the first six (the clamping force `S_N F`).
     pub predicted_force: Pistons,
     /// The proposal was changed (clamped, scaled or replaced).
     pub modified: bool,
@@ -158,23 +165,27 @@ impl Safety {
             }
             du[i] = c;
         }
+        // F_max bounds the clamping force S_N F (the side actuators), module docs.
         let limit = self.f_max + self.limits.force_tolerance;
-        let over = |du: &Input| (force + n * du).iter().any(|&f| f > limit);
+        let clamping_over =
+            |f: &Pistons| f.fixed_rows::<SIDE_ACTUATORS>(0).iter().any(|&f| f > limit);
+        let over = |du: &Input| clamping_over(&(force + n * du));
         if over(&du) {
             modified = true;
-            if !force.iter().any(|&f| f > limit) {
-                // F + a N du is affine in a and feasible at a = 0: largest feasible a.
+            if !clamping_over(force) {
+                // S_N (F + a N du) is affine in a and feasible at a = 0: largest feasible a.
                 let nd = n * du;
                 let mut a = 1.0f64;
-                for i in 0..ACTUATORS {
+                for i in 0..SIDE_ACTUATORS {
                     if nd[i] > 0.0 {
                         a = a.min((self.f_max - force[i]) / nd[i]);
                     }
                 }
                 du *= a.clamp(0.0, 1.0);
             } else {
+                // Deflate the side pistons by their step limit; the back pair holds the head.
                 du = Input::zeros();
-                for i in 0..ACTUATORS {
+                for i in 0..SIDE_ACTUATORS {
                     du[6 + i] = lo[6 + i];
                 }
                 if over(&du) {
@@ -255,17 +266,51 @@ mod tests {
             (r.delta_u[6 + 3] - 0.2 * 5.0 / 7.5).abs() < 1e-12,
             "same direction"
         );
-        // 2) Already 45 N: every piston deflates by its step limit, 45 - 7.5 = 37.5 N.
+        // 2) Already 45 N: every side piston deflates by its step limit, 45 - 7.5 = 37.5 N;
+        //    the back pair, which holds the head, keeps its input.
         f[2] = 45.0;
         let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
         assert!(!r.released);
         assert!((r.predicted_force[2] - 37.5).abs() < 1e-12);
+        for i in 0..SIDE_ACTUATORS {
+            assert_eq!(r.delta_u[6 + i], -0.25);
+        }
+        assert_eq!(r.delta_u[6 + 6], 0.0);
+        assert_eq!(r.delta_u[6 + 7], 0.0);
         // 3) 60 N cannot be relieved within one step: release, u^m = 0, force 0 (Eq. 5-12).
         f[2] = 60.0;
         let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
         assert!(r.released);
         assert_eq!(crate::pistons_of(&(u + r.delta_u)), Pistons::zeros());
         assert_eq!(crate::couch_command_of(&r.delta_u), Pose::zeros());
+    }
+
+    #[test]
+    fn f_max_bounds_the_clamping_force_not_the_back_pair() {
+        // Fig. 7-8 case 3 (F_max = 20 N): the back pair carries the head's weight, about
+        // F_g / 2 = 21.4 N each (Section 5-4-2), above F_max; F_max applies to S_N F only.
+        let s = Safety {
+            limits: Limits::default(),
+            f_max: 20.0,
+        };
+        let u = crate::input(&Pose::zeros(), &Pistons::repeat(0.5));
+        let mut f = Pistons::repeat(15.0);
+        f[6] = 21.4;
+        f[7] = 21.4;
+        // A back step raising A7 to 21.4 + 30 * 0.1 = 24.4 N passes unchanged.
+        let mut p = Input::zeros();
+        p[6 + 6] = 0.1;
+        let r = s.enforce(&u, &f, &diagonal_n(), &p);
+        assert!(!r.modified && !r.released);
+        assert_eq!(r.delta_u, p);
+        assert!((r.predicted_force[6] - 24.4).abs() < 1e-12);
+        // A side step to 15 + 30 * 0.25 = 22.5 N is scaled back to F_max (a = 5 / 7.5), the
+        // back step with it (same direction).
+        p[6] = 0.25;
+        let r = s.enforce(&u, &f, &diagonal_n(), &p);
+        assert!(r.modified && !r.released);
+        assert!((r.predicted_force[0] - 20.0).abs() < 1e-12);
+        assert!((r.delta_u[6 + 6] - 0.1 * 5.0 / 7.5).abs() < 1e-12);
     }
 
     #[test]

@@ -576,7 +576,7 @@ fn initialisation_with_f_min_25_n_and_with_f_min_above_f_max() {
     // with the F_min bound active, patient crate); with F_min = 25 N every side actuator
     // presses with at least 25 N; with F_min = 25 N > F_max = 20 N the hard bound wins (the
     // soft F_min yields, Table 7-1 note 2): every side force at most F_max. Then one
-    // correction of a body offset runs (no model failure) and the predicted forces respect
+    // correction of a body offset runs (no model failure) and the predicted side forces respect
     // F_max.
     let p = plant(MembraneModel::Geometric);
     for (f_min, f_max) in [(25.0, 40.0), (25.0, 20.0)] {
@@ -610,6 +610,7 @@ fn initialisation_with_f_min_25_n_and_with_f_min_above_f_max() {
             v.predicted_forces()
         );
         assert_ne!(v.status, STATUS_MODEL_FAILURE, "{}", v.status_text);
-        assert!(v.predicted_forces().iter().all(|x| *x <= f_max + 1e-6));
+        // F_max bounds the clamping force S_N F: the side actuators, not the back pair.
+        assert!(v.predicted_forces()[..6].iter().all(|x| *x <= f_max + 1e-6));
     }
 }
