@@ -106,6 +106,10 @@ pub struct Models {
     /// No-slip tables of the controller's nominal model (`Controller.fmu`'s resources).
     pub nominal_tables: Arc<MechanicsTables>,
     pub variant: Variant,
+    /// Applied to the controller's settings after the FMU defaults and the scenario's
+    /// bindings, for diagnosis (e.g. the step check off); `None` (the co-simulation) leaves
+    /// them.
+    pub controller_settings: Option<fn(&mut Settings)>,
 }
 
 impl Models {
@@ -115,6 +119,7 @@ impl Models {
             plant_tables: tables.clone(),
             nominal_tables: tables,
             variant: Variant::default(),
+            controller_settings: None,
         }
     }
 
@@ -133,6 +138,7 @@ impl Models {
             plant_tables: Arc::new(tables_in_fmu(membrane_fmu)?),
             nominal_tables: Arc::new(tables_in_fmu(controller_fmu)?),
             variant: Variant::default(),
+            controller_settings: None,
         })
     }
 }
@@ -364,13 +370,18 @@ struct ControllerUnit {
     status: i32,
     /// Reference poses of all four ROIs (body, c5, c2, skull).
     reference: [[f64; 6]; 4],
+    /// What the last [`ControllerUnit::step`] returned (for diagnosis: step scale, QP, status).
+    last: Option<Result<controller::StepOutput, String>>,
 }
 
 impl ControllerUnit {
     /// `exit_initialization`: nominal model, reference input (Eq. 7-38), controller there.
     fn initialise(models: &Models, s: &Scenario) -> Result<ControllerUnit, Failure> {
         let f = fail("controller");
-        let config = ControllerConfig::of(s);
+        let mut config = ControllerConfig::of(s);
+        if let Some(adjust) = models.controller_settings {
+            adjust(&mut config.settings);
+        }
         let membranes =
             Membranes::table_5_7(&MembraneModel::Physical(models.nominal_tables.clone()))
                 .map_err(|e| f(format!("nominal model: membranes: {e}")))?;
@@ -408,6 +419,7 @@ impl ControllerUnit {
             pistons: [0.0; COUNT],
             status: 0,
             reference: reference_poses,
+            last: None,
         };
         unit.set_outputs(&u0, 0);
         Ok(unit)
@@ -423,9 +435,14 @@ impl ControllerUnit {
         }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         let (command, status) = match self.controller.step(&model, obs) {
-            Ok(out) => (out.command, status_code(out.status)),
-            Err(_) => {
+            Ok(out) => {
+                let r = (out.command, status_code(out.status));
+                self.last = Some(Ok(out));
+                r
+            }
+            Err(e) => {
                 self.controller = before;
+                self.last = Some(Err(e.to_string()));
                 (u, STATUS_MODEL_FAILURE)
             }
         };
@@ -646,6 +663,25 @@ impl<'m> System<'m> {
         self.controller
             .as_ref()
             .map(|c| (c.couch_command, c.pistons))
+    }
+
+    /// What the controller's last step returned (`Err`: the nominal-model failure that made it
+    /// hold the command, status 6), for diagnosis.
+    pub fn last_step(&self) -> Option<&Result<controller::StepOutput, String>> {
+        self.controller.as_ref().and_then(|c| c.last.as_ref())
+    }
+
+    /// The controller's nominal model (the patient crate, with the body offset of its last
+    /// estimate), for diagnosis.
+    pub fn nominal(&self) -> Option<&Nominal> {
+        self.controller.as_ref().map(|c| &c.nominal)
+    }
+
+    /// The true ROI poses of the plant now (room frame, order of [`Roi::ALL`]) and its `q`.
+    pub fn plant_state(&self) -> Option<([[f64; 6]; 4], [f64; 5])> {
+        self.plant
+            .as_ref()
+            .map(|p| (p.rois, std::array::from_fn(|i| p.q[i])))
     }
 
     /// As [`crate::algorithm::start_fraction`]: every component (re-)initialised, the
