@@ -12,10 +12,14 @@
 mod master_support;
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-use cradle::algorithm::{draw_body_offsets, iterate, start_fraction, LoopSettings, Plan, Scratch};
+use cradle::algorithm::{
+    draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
+    STEP,
+};
 use cradle::execution::{Execution, SystemModel};
 
 fn bench_system(c: &mut Criterion, label: &str, ssd: &Path) {
@@ -79,9 +83,348 @@ fn iteration(c: &mut Criterion) {
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd"));
     match SystemModel::load(&real, &[]) {
-        Ok(_) => bench_system(c, "real FMUs", &real),
+        Ok(_) => {
+            breakdown(&real);
+            bench_system(c, "real FMUs", &real)
+        }
         Err(e) => eprintln!("scenarios/system.ssd not benchmarked: {e}"),
     }
+}
+
+/// Time inside each component's FMU code so far (instance timing on).
+fn fmu_times(ex: &mut Execution<'_>) -> Vec<Duration> {
+    (0..ex.model.components.len())
+        .map(|c| ex.instance(c).fmu_time().unwrap_or_default())
+        .collect()
+}
+
+/// The mean of `n` calls of `f`, in microseconds.
+fn micro(n: u32, mut f: impl FnMut()) -> f64 {
+    let t = Instant::now();
+    for _ in 0..n {
+        f();
+    }
+    t.elapsed().as_secs_f64() / f64::from(n) * 1e6
+}
+
+/// What one stop rule's run of the breakdown measured.
+#[derive(Default)]
+struct Stats {
+    /// Per phase (couch, loop, X-ray, controller): wall time, and FMU time per component.
+    wall: [Duration; 4],
+    fmu: Vec<[Duration; 4]>,
+    init_wall: Duration,
+    init_fmu: Duration,
+    inits: u32,
+    iterations: u64,
+    failed: u32,
+    /// Steps by their number of tries.
+    tries: Vec<u64>,
+    /// log10 of the loop's largest change at try i, summed, and the number of steps summed.
+    change_log: Vec<(f64, u64)>,
+    /// Per completed iteration (trial, k): the loop values (compressions) and the true ROI
+    /// poses after it.
+    values: Vec<((u64, u64), Vec<f64>, Vec<f64>)>,
+}
+
+/// One trial of `s` (fraction 0, `s.iterations` iterations) replayed phase by phase with
+/// exactly `cradle::algorithm::iterate`'s calls, into `st` if it completes.
+fn timed_trial(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &cradle::scenario::Scenario,
+    trial: u64,
+    st: &mut Stats,
+    trace: bool,
+) {
+    let n_comp = ex.model.components.len();
+    st.fmu.resize(n_comp, [Duration::ZERO; 4]);
+    if st.change_log.is_empty() {
+        st.change_log = vec![(0.0, 0); 51];
+        st.tries = vec![0; 51];
+    }
+    let seed = s.trial_seed(trial);
+    let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+    let f0: Duration = fmu_times(ex).iter().sum();
+    let t0 = Instant::now();
+    let started = start_fraction(ex, plan, scratch, s, seed, 0, &offset);
+    st.init_wall += t0.elapsed();
+    st.init_fmu += fmu_times(ex).iter().sum::<Duration>() - f0;
+    st.inits += 1;
+    if started.is_err() {
+        st.failed += 1;
+        return;
+    }
+    let mut tw = [Duration::ZERO; 4];
+    let mut tf = vec![[Duration::ZERO; 4]; n_comp];
+    let mut hist = [0u64; 51];
+    let mut logs = vec![(0.0f64, 0u64); 51];
+    let mut values = Vec::new();
+    for k in 0..u64::from(s.iterations) {
+        let mut marks = vec![fmu_times(ex)];
+        let t0 = Instant::now();
+        let r = (|| -> Result<u32, cradle::algorithm::TrialFailure> {
+            ex.propagate_into(plan.couch)?;
+            ex.step(plan.couch, k, STEP)?;
+            Ok(0)
+        })();
+        let t1 = Instant::now();
+        marks.push(fmu_times(ex));
+        let t1b = Instant::now();
+        let tries = r.and_then(|_| solve_loop(ex, plan, scratch, k));
+        let t2 = Instant::now();
+        marks.push(fmu_times(ex));
+        let t2b = Instant::now();
+        let r = tries.and_then(|tries| {
+            ex.propagate_into(plan.xray)?;
+            ex.step(plan.xray, k, STEP)?;
+            Ok(tries)
+        });
+        let t3 = Instant::now();
+        marks.push(fmu_times(ex));
+        let t3b = Instant::now();
+        let r = r.and_then(|tries| {
+            ex.propagate_into(plan.controller)?;
+            ex.step(plan.controller, scratch.controller_step, STEP)?;
+            Ok(tries)
+        });
+        scratch.controller_step += 1;
+        let t4 = Instant::now();
+        marks.push(fmu_times(ex));
+        let Ok(tries) = r else {
+            st.failed += 1;
+            return;
+        };
+        for (w, d) in tw.iter_mut().zip([t1 - t0, t2 - t1b, t3 - t2b, t4 - t3b]) {
+            *w += d;
+        }
+        for (c, f) in tf.iter_mut().enumerate() {
+            for p in 0..4 {
+                f[p] += marks[p + 1][c] - marks[p][c];
+            }
+        }
+        hist[tries as usize] += 1;
+        for (i, ch) in scratch.loop_changes().iter().enumerate() {
+            logs[i].0 += ch.max(1e-300).log10();
+            logs[i].1 += 1;
+        }
+        if trace {
+            let t: Vec<String> = scratch
+                .loop_changes()
+                .iter()
+                .map(|c| format!("{c:.1e}"))
+                .collect();
+            println!(
+                "  {:?} trial {trial} step {k}: {}",
+                plan.loop_stop,
+                t.join(" ")
+            );
+        }
+        let x: Vec<f64> = plan.tear.iter().map(|(slot, _)| ex.real(*slot)).collect();
+        let poses: Vec<f64> = plan
+            .true_pose
+            .iter()
+            .flatten()
+            .flat_map(|p| p.map(|slot| ex.real(slot)))
+            .collect();
+        values.push(((trial, k), x, poses));
+    }
+    st.iterations += u64::from(s.iterations);
+    for p in 0..4 {
+        st.wall[p] += tw[p];
+        for c in 0..n_comp {
+            st.fmu[c][p] += tf[c][p];
+        }
+    }
+    for i in 0..51 {
+        st.tries[i] += hist[i];
+        st.change_log[i].0 += logs[i].0;
+        st.change_log[i].1 += logs[i].1;
+    }
+    st.values.extend(values);
+}
+
+fn print_stats(label: &str, model: &SystemModel, plan: &Plan, st: &Stats) {
+    let n_comp = model.components.len();
+    let per = |d: Duration| d.as_secs_f64() / st.iterations.max(1) as f64 * 1e3;
+    let name = |c: usize| model.components[c].name.as_str();
+    println!(
+        "{label}: {} iterations of completed trials ({} trials failed and skipped); ms per iteration",
+        st.iterations, st.failed
+    );
+    let phases = ["couch", "anatomy-membrane loop", "X-ray", "controller"];
+    let mut total_wall = 0.0;
+    let mut total_fmu = 0.0;
+    for (p, phase) in phases.iter().enumerate() {
+        let w = per(st.wall[p]);
+        let f: f64 = (0..n_comp).map(|c| per(st.fmu[c][p])).sum();
+        total_wall += w;
+        total_fmu += f;
+        let mut parts: Vec<String> = Vec::new();
+        let members: f64 = plan.loop_members.iter().map(|&m| per(st.fmu[m][p])).sum();
+        for c in 0..n_comp {
+            if !plan.loop_members.contains(&c) && per(st.fmu[c][p]) > 0.0 {
+                parts.push(format!("{} {:.4}", name(c), per(st.fmu[c][p])));
+            }
+        }
+        if members > 0.0 {
+            parts.push(format!(
+                "{} membranes {members:.4}",
+                plan.loop_members.len()
+            ));
+        }
+        println!(
+            "  {phase}: wall {w:.4}, in FMU code {f:.4} ({}), master's own {:.4}",
+            parts.join(", "),
+            w - f
+        );
+    }
+    println!(
+        "  total: wall {total_wall:.4}, in FMU code {total_fmu:.4}, master's own {:.4} ({:.1} %)",
+        total_wall - total_fmu,
+        100.0 * (total_wall - total_fmu) / total_wall
+    );
+    println!(
+        "  initialisation of a trial (start_fraction, every component): wall {:.4}, in FMU code {:.4}, master's own {:.4} ms per trial",
+        st.init_wall.as_secs_f64() / f64::from(st.inits) * 1e3,
+        st.init_fmu.as_secs_f64() / f64::from(st.inits) * 1e3,
+        (st.init_wall - st.init_fmu).as_secs_f64() / f64::from(st.inits) * 1e3
+    );
+    let steps: u64 = st.tries.iter().sum();
+    let tries: u64 = st.tries.iter().enumerate().map(|(i, n)| i as u64 * n).sum();
+    let hist: Vec<String> = st
+        .tries
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| **n > 0)
+        .map(|(i, n)| format!("{i}: {n}"))
+        .collect();
+    println!(
+        "  loop tries per step: mean {:.2} over {steps} steps (tries: steps {}); one fmi2GetFMUstate per step, fmi2SetFMUstate per try after the first",
+        tries as f64 / steps.max(1) as f64,
+        hist.join(", ")
+    );
+    let conv: Vec<String> = st
+        .change_log
+        .iter()
+        .take_while(|(_, n)| *n > 0)
+        .map(|(l, n)| format!("{:.1}", l / *n as f64))
+        .collect();
+    println!(
+        "  mean log10 of the largest compression change (m) at try 1, 2, ...: {}",
+        conv.join(", ")
+    );
+}
+
+/// Where one correction iteration's time goes, on `$CRADLE_BREAKDOWN_SCENARIO` (default
+/// `two_roi_fc_ob`, the first row of scenarios/thesis.csv): `$CRADLE_BREAKDOWN_TRIALS` trials
+/// (default 20) of its iterations, one core, every call into FMU code timed per instance
+/// ([`cradle::execution::Execution::enable_timing`]). The iteration is replayed phase by phase
+/// with exactly `cradle::algorithm::iterate`'s calls; the master's own time of a phase is its
+/// wall time minus the FMU time in it (the clock reads around each FMU call count as the
+/// master's). Each trial runs with both loop stop rules, one after the other (the same machine
+/// load), and their compressions and ROI poses are compared iteration by iteration. Failed
+/// trials are skipped. Then the per-call costs of the loop's FMI traffic, measured alone.
+/// `$CRADLE_BREAKDOWN_TRACE` set: every step's changes per try.
+fn breakdown(ssd: &Path) {
+    let scenarios = cradle::scenario::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/thesis.csv"),
+    )
+    .unwrap();
+    let name =
+        std::env::var("CRADLE_BREAKDOWN_SCENARIO").unwrap_or_else(|_| "two_roi_fc_ob".into());
+    let s = scenarios
+        .iter()
+        .find(|s| s.name == name)
+        .unwrap_or_else(|| panic!("no scenario {name} in scenarios/thesis.csv"));
+    let trials: u64 = std::env::var("CRADLE_BREAKDOWN_TRIALS")
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(20);
+    let trace = std::env::var_os("CRADLE_BREAKDOWN_TRACE").is_some();
+    let mut model = SystemModel::load(ssd, &[]).unwrap();
+    let mut predicted = Plan::new(&mut model, LoopSettings::default()).unwrap();
+    predicted.check_bindings(&model, s).unwrap();
+    let mut measured = predicted.clone();
+    measured.loop_stop = LoopStop::Measured;
+    let mut ex = Execution::new(&model).unwrap();
+    ex.enable_timing();
+    let mut scratch = Scratch::default();
+    let (mut sm, mut sp) = (Stats::default(), Stats::default());
+    for trial in 0..trials {
+        timed_trial(&mut ex, &measured, &mut scratch, s, trial, &mut sm, trace);
+        timed_trial(&mut ex, &predicted, &mut scratch, s, trial, &mut sp, trace);
+    }
+    println!(
+        "breakdown of one correction iteration: {} ({trials} trials), one core",
+        s.name
+    );
+    print_stats("loop stop Measured (the old rule)", &model, &measured, &sm);
+    print_stats("loop stop Predicted (the default)", &model, &predicted, &sp);
+    // The same fixed point: compare the iterations both rules completed.
+    let (mut dx, mut dp, mut n) = (0.0f64, 0.0f64, 0);
+    let mut by_k = vec![(0.0f64, 0.0f64); 64];
+    for (key, x, p) in &sp.values {
+        if let Some((_, xm, pm)) = sm.values.iter().find(|(k, _, _)| k == key) {
+            n += 1;
+            let e = &mut by_k[key.1 as usize];
+            for (a, b) in x.iter().zip(xm) {
+                dx = dx.max((a - b).abs());
+                e.0 = e.0.max((a - b).abs());
+            }
+            for (a, b) in p.iter().zip(pm) {
+                dp = dp.max((a - b).abs());
+                e.1 = e.1.max((a - b).abs());
+            }
+        }
+    }
+    let per_k: Vec<String> = by_k
+        .iter()
+        .take(s.iterations as usize)
+        .map(|(x, p)| format!("{x:.1e}/{p:.1e}"))
+        .collect();
+    println!(
+        "  largest difference compression/pose by iteration 0, 1, ...: {}",
+        per_k.join(", ")
+    );
+    println!(
+        "  Predicted against Measured over {n} iterations: largest difference of a compression {dx:.1e} m (tolerance {:.0e} m), of a true ROI pose component {dp:.1e} (rad or m)",
+        predicted.settings.tolerance
+    );
+    // Per-call costs of the loop's FMI traffic, alone (state as after the last trial).
+    let a = predicted.anatomy;
+    let m0 = predicted.loop_members[0];
+    let n = 2000;
+    let mut st = None;
+    ex.save(a, &mut st).unwrap();
+    let save = micro(n, || ex.save(a, &mut st).unwrap());
+    let restore = micro(n, || ex.restore(a, st.as_ref().unwrap()).unwrap());
+    let set_a = micro(n, || ex.propagate_into(a).unwrap());
+    let get_a = micro(n, || ex.refresh(a).unwrap());
+    let set_m = micro(n, || ex.propagate_into(m0).unwrap());
+    let get_m = micro(n, || ex.refresh(m0).unwrap());
+    println!(
+        "  per call (us, timing on): anatomy fmi2GetFMUstate (in place) {save:.2}, fmi2SetFMUstate {restore:.2}, \
+         inputs set {set_a:.2}, outputs get {get_a:.2}; one membrane: inputs set {set_m:.2}, \
+         outputs get (evaluates it) {get_m:.2}"
+    );
+    if let Some(st) = st {
+        ex.free(a, st).unwrap();
+    }
+    scratch.release(&mut ex, &predicted);
+    let seed = s.trial_seed(0);
+    let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+    let b = micro(n, || {
+        let mut all = cradle::algorithm::bindings(s, seed, 0, &offset);
+        all.extend(cradle::algorithm::member_bindings(
+            s,
+            seed,
+            &predicted.member_names,
+        ));
+        std::hint::black_box(all);
+    });
+    println!("  the scenario's bindings of a trial, as values by name: {b:.2} us");
 }
 
 criterion_group!(benches, iteration);

@@ -10,9 +10,10 @@
 //!    with the membrane forces) is solved inside the step across the FMU boundary:
 //!    `fmi2GetFMUstate` of the anatomy before, then repeatedly: membranes evaluated at the
 //!    anatomy's compressions (direct feedthrough) -> anatomy steps (equilibrium with each
-//!    membrane linearised at that point) -> if the compressions moved by more than
-//!    [`LoopSettings::tolerance`], `fmi2SetFMUstate` and retry with the new compressions.
-//!    Once converged the membranes step with the converged compressions;
+//!    membrane modelled by a spring through its force and slope at that point) -> unless the
+//!    compressions are within [`LoopSettings::tolerance`] of the fixed point ([`LoopStop`]),
+//!    `fmi2SetFMUstate` and retry with the new compressions. Once converged the membranes
+//!    step with the converged compressions;
 //! 3. anatomy -> X-ray: the X-ray system measures the ROIs;
 //! 4. X-ray, membranes, couch -> controller: the controller computes the next command.
 //!
@@ -53,7 +54,7 @@ use crate::observer::{
 };
 use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule};
 
-pub use crate::algebraic_loop::{solve_loop, LoopSettings};
+pub use crate::algebraic_loop::{solve_loop, LoopSettings, LoopStop};
 
 /// The component names of Fig. 7-1 the master needs.
 pub const COUCH: &str = "couch";
@@ -258,6 +259,8 @@ pub struct Plan {
     /// Loop values sent from the anatomy to the members: (source slot, member).
     pub tear: Vec<(Slot, usize)>,
     pub settings: LoopSettings,
+    /// When the loop counts as converged (default [`LoopStop::Predicted`]).
+    pub loop_stop: LoopStop,
     /// Per ROI of Roi::ALL: the anatomy's true pose slots and the X-ray's measured pose and
     /// valid slots (None when a system lacks the ROI).
     pub true_pose: Vec<Option<[Slot; 6]>>,
@@ -370,6 +373,7 @@ impl Plan {
             loop_members,
             tear,
             settings,
+            loop_stop: LoopStop::default(),
             true_pose,
             measured_pose,
             valid,
@@ -444,6 +448,8 @@ pub const MOMENT_INPUTS: [&str; 3] = ["moment_x", "moment_y", "moment_z"];
 pub struct Scratch {
     pub(crate) anatomy_state: Option<FmuState>,
     pub(crate) sent: Vec<f64>,
+    /// The largest change of a loop value at each try of the last [`solve_loop`] (m).
+    pub(crate) changes: Vec<f64>,
     /// Steps the controller has taken since its initialisation (its clock, `t = n h`).
     pub controller_step: u64,
     /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
@@ -452,6 +458,12 @@ pub struct Scratch {
 }
 
 impl Scratch {
+    /// The largest change of any loop value (m) at each try of the last [`solve_loop`], in
+    /// order: the last is the one that met the tolerance (or the last tried).
+    pub fn loop_changes(&self) -> &[f64] {
+        &self.changes
+    }
+
     /// Frees the saved states (call before the execution is dropped).
     pub fn release(&mut self, ex: &mut Execution<'_>, plan: &Plan) {
         if let Some(s) = self.anatomy_state.take() {

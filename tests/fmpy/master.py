@@ -354,6 +354,20 @@ class TimedFunction:
         return r
 
 
+def loop_converged(changes, tol):
+    """Whether the loop has converged after the tries whose largest changes of a loop value
+    are `changes` (m, in order): the last change is within `tol`, or the observed rate
+    rho = d_n / d_(n-1) < 1 bounds the distance of the last try's compressions from the fixed
+    point, rho / (1 - rho) * d_n (the a-posteriori bound of a contraction), by `tol`."""
+    last = changes[-1]
+    if last <= tol:
+        return True
+    if len(changes) < 2:
+        return False
+    rho = last / changes[-2]
+    return rho < 1.0 and rho / (1.0 - rho) * last <= tol
+
+
 class Master:
     def enable_timing(self):
         """Measure the time spent in the FMUs' functions from now on (self.fmu_clock[0], s)."""
@@ -393,10 +407,12 @@ class Master:
         self.controller_step = 0
 
     def solve_loop(self, k):
+        """The anatomy-membrane loop of step k with rollback; returns the number of tries."""
         A = self.sys.components["anatomy"]
         if self.state is not None:
             A.fmu.freeFMUState(self.state)
         self.state = A.fmu.getFMUState()
+        changes = []
         for attempt in range(1, self.max_iter + 1):
             if attempt > 1:
                 A.fmu.setFMUState(self.state)
@@ -409,7 +425,8 @@ class Master:
             change = max(abs(A.cache[n] - old) for (n, _), old in zip(self.tear, sent))
             if math.isnan(change):
                 raise RuntimeError(f"step {k}: the loop values are not finite after try {attempt}")
-            if change <= self.tol:
+            changes.append(change)
+            if loop_converged(changes, self.tol):
                 for m in self.members:
                     self.sys.propagate_into(m)
                     self.sys.step(m, k)
