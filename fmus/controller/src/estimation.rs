@@ -2,11 +2,38 @@
 //! parameters `theta`, Section 7-4, Eqs. (7-35)..(7-37).
 //!
 //! Per fraction l: predict `P <- P + Q_theta` (random walk, Eq. 7-36); update with the last
-//! X-ray measurement of the fraction through `y(x_hat_l, u_l, theta)` (Eq. 7-37), `H = dy/dtheta`.
-//! Each update also reports the observability of the parameters: the singular values of the
-//! noise-scaled Jacobian `R^-1/2 H` and, per parameter, the norm of its column (the thesis
-//! compares these: the head mass is ~2000x less observable than the neck length, Section 7-5-4).
-//! They depend on the parameters' units (m, kg); the ratio is only meaningful for those units.
+//! X-ray registration of the fraction through `y(x_hat_l, u_l, theta)` (Eq. 7-37),
+//! `H = dy/dtheta`. Each update also reports the observability of the parameters: the singular
+//! values of the noise-scaled Jacobian `R^-1/2 H` and, per parameter, the norm of its column
+//! (the thesis compares these: the head mass is ~2000x less observable than the neck length,
+//! Section 7-5-4). They depend on the parameters' units; the ratio is only meaningful for those
+//! units.
+//!
+//! # The state the update is evaluated at (where Eq. 7-37 leaves room)
+//! `x_hat_l = [p^c, p^b, q]` is the intrafraction EKF's final estimate, made with the nominal
+//! model of the fraction, i.e. with the parameters that are wrong. Taken literally, Eq. (7-37)
+//! then fits `theta` to a state that has already absorbed the model error. On the patient model
+//! with the neck 10 % longer than nominal (Eq. 7-40) the EKF explains the registration by a
+//! body offset 5.7 mm and 0.44 deg away from the true one (the body ROI, which measures
+//! `p^c + p^b` directly, is then 5.7 mm off) and by a couch 0.05 deg off its command; the
+//! literal update drove the neck length scale to 0.93 instead of 1.1. Hence, by default:
+//! * `q` is not taken from `x_hat`: `y(x, u, theta)` re-solves `q_eq(u^c, p^b, u^m; theta)`
+//!   ([`ParametricModel::output_with_parameters`]), `x_hat`'s `q` only starts the search;
+//! * `p^c` is the couch command `u^c` (Eq. 7-4: the couch follows its command; the EKF's `p^c`
+//!   only differs from it by the process noise of Eq. 7-33);
+//! * `p^b` is estimated with `theta` from the same registration ([`BodyOffset::Refitted`],
+//!   without prior information by default): the body offset is new in every fraction (Eq.
+//!   7-39) and the body ROI observes it directly, so it is a nuisance parameter of the update,
+//!   not carried between fractions. `theta` stays observable because the body ROI fixes `p^b`
+//!   and the skull then shows the neck; [`ObservabilityReport::body_unknown_singular_values`]
+//!   measures what is left of `R^-1/2 H` once `p^b` is estimated as well.
+//!   [`BodyOffset::FromEstimate`] is Eq. (7-37) literally.
+//!
+//! The update is the iterated EKF in information form (Gauss-Newton on the MAP objective
+//! `||theta - theta^-||^2_{P^-1} + ||z - y||^2_{R^-1}`, with a step-halving line search when more
+//! than one iteration is asked for): `y` is far from linear in the neck length over 10 %
+//! (with a longer neck the placed head nods by 13 deg, the contacts move). One iteration is the
+//! EKF of Eq. (7-37).
 
 use nalgebra::{DMatrix, DVector, Matrix6};
 
@@ -16,12 +43,49 @@ use crate::{Input, Pose, State};
 /// Observability of the parameters from one measurement.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObservabilityReport {
-    /// Singular values of `R^-1/2 H`, descending.
+    /// Singular values of `R^-1/2 H`, descending (`p^b` known).
     pub singular_values: DVector<f64>,
-    /// `||R^-1/2 H e_i||` per parameter.
+    /// `||R^-1/2 H e_i||` per parameter (`p^b` known).
     pub column_norms: DVector<f64>,
     /// `sigma_max / sigma_min` (infinite if a parameter is unobservable).
     pub condition: f64,
+    /// Singular values of `R^-1/2 H` projected onto the orthogonal complement of the range of
+    /// `R^-1/2 dy/dp^b`, descending: the observability of `theta` when the body offset is
+    /// estimated from the same registration (the square roots of the eigenvalues of the Schur
+    /// complement of the information matrix). Equal to `singular_values` when `p^b` is known.
+    pub body_unknown_singular_values: DVector<f64>,
+    /// Column norms of that projection, per parameter.
+    pub body_unknown_column_norms: DVector<f64>,
+}
+
+/// How the update treats the body offset `p^b` of the registration (module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub enum BodyOffset {
+    /// `x_hat`'s `p^b` and `p^c` as given: Eq. (7-37) literally.
+    FromEstimate,
+    /// `p^c = u^c`; `p^b` estimated with `theta` from the registration, starting at `x_hat`'s,
+    /// with prior information `information` (`P_b^-1`, rad^-2 and m^-2; zero: none). Needs
+    /// the body ROI: from the skull alone a body offset explains any pose, and `theta` keeps
+    /// its prior (tested). Should the information matrix be singular, the update falls back
+    /// to [`BodyOffset::FromEstimate`].
+    Refitted { information: Matrix6<f64> },
+}
+
+/// What one fraction's update did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FractionUpdate {
+    /// Observability at the prior (the first linearisation).
+    pub observability: ObservabilityReport,
+    /// The body offset at the estimate (refitted, or `x_hat`'s).
+    pub body_offset: Pose,
+    /// `p^b` was estimated with `theta` ([`BodyOffset::Refitted`] and the information matrix
+    /// was positive definite).
+    pub body_refitted: bool,
+    /// Gauss-Newton iterations taken.
+    pub iterations: usize,
+    /// `||R^-1/2 (z - y)||` at the prior and at the estimate.
+    pub residual_before: f64,
+    pub residual_after: f64,
 }
 
 /// EKF over `theta`.
@@ -33,7 +97,13 @@ pub struct ParameterEstimator {
     pub r_roi: Matrix6<f64>,
     /// Gauss-Newton iterations of the update (1 = the plain EKF of Eq. 7-37; default 1).
     pub iterations: usize,
+    /// Default: [`BodyOffset::Refitted`] without prior information (module docs).
+    pub body_offset: BodyOffset,
 }
+
+/// Step of the central differences in `p^b`, rad and m (the ray cast is piecewise linear over
+/// the mesh facets: a small step stays on the current facets).
+const BODY_STEP: f64 = 1e-6;
 
 impl ParameterEstimator {
     pub fn new(
@@ -48,11 +118,15 @@ impl ParameterEstimator {
             q_theta,
             r_roi,
             iterations: 1,
+            body_offset: BodyOffset::Refitted {
+                information: Matrix6::zeros(),
+            },
         }
     }
 
     /// One fraction: random-walk prediction and update with the final measurement `z` (valid
-    /// ROIs only) at the final estimate `x_hat` and input `u`.
+    /// ROIs only) at the final estimate `x_hat` and input `u`. See
+    /// [`ParameterEstimator::update_fraction_detailed`].
     pub fn update_fraction<M: ParametricModel + ?Sized>(
         &mut self,
         model: &M,
@@ -61,7 +135,23 @@ impl ParameterEstimator {
         z: &[Pose],
         valid: &[bool],
     ) -> Result<ObservabilityReport, ModelError> {
-        self.p += &self.q_theta; // Eq. (7-36)
+        Ok(self
+            .update_fraction_detailed(model, x_hat, u, z, valid)?
+            .observability)
+    }
+
+    /// [`ParameterEstimator::update_fraction`] with what the update did. On error the
+    /// estimator is unchanged.
+    pub fn update_fraction_detailed<M: ParametricModel + ?Sized>(
+        &mut self,
+        model: &M,
+        x_hat: &State,
+        u: &Input,
+        z: &[Pose],
+        valid: &[bool],
+    ) -> Result<FractionUpdate, ModelError> {
+        let np = self.theta.len();
+        let prior_p = &self.p + &self.q_theta; // Eq. (7-36)
         let used: Vec<usize> = (0..model.rois().len())
             .filter(|&i| {
                 i < z.len()
@@ -75,66 +165,186 @@ impl ParameterEstimator {
             zv.rows_mut(6 * k, 6).copy_from(&z[i]);
         }
         let m = rows.len();
-        let mut r = DMatrix::zeros(m, m);
+        // R^-1 (block diagonal).
+        let r_inv_roi = self
+            .r_roi
+            .try_inverse()
+            .ok_or_else(|| ModelError("measurement covariance R_X-ray is not invertible".into()))?;
+        let mut r_inv = DMatrix::zeros(m, m);
         for k in 0..used.len() {
-            r.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&self.r_roi);
+            r_inv.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&r_inv_roi);
         }
-        // Iterated EKF update (Gauss-Newton on the MAP objective): relinearise `y(theta)` at
-        // the current iterate, `theta_{i+1} = theta^- + K_i (z - y(theta_i) - H_i (theta^- -
-        // theta_i))`. With one iteration this is the EKF of Eq. (7-37); the output is far from
-        // linear in the neck length over 10 % (the contacts move), so one step overshoots.
-        let prior = self.theta.clone();
-        let mut theta = prior.clone();
-        let mut report = None;
-        let mut gain = None;
-        for _ in 0..self.iterations.max(1) {
-            let h = model
-                .parameter_jacobian(x_hat, u, &theta)?
-                .select_rows(&rows);
-            if report.is_none() {
-                report = Some(observability(&h, &self.r_roi, used.len()));
+        let prior_info = prior_p.clone().try_inverse().ok_or_else(|| {
+            ModelError("parameter covariance P_theta + Q_theta is not invertible".into())
+        })?;
+
+        // The state the output is evaluated at, and whether p^b is estimated too.
+        let mut x0 = *x_hat;
+        let body_info = match &self.body_offset {
+            BodyOffset::FromEstimate => None,
+            BodyOffset::Refitted { information } => {
+                x0.fixed_rows_mut::<6>(0)
+                    .copy_from(&crate::couch_command_of(u));
+                Some(*information)
             }
-            if used.is_empty() {
-                return Ok(report.expect("set above"));
+        };
+        let theta_prior = self.theta.clone();
+        let body_prior = crate::body_of(&x0);
+        let evaluate = |w: &DVector<f64>| -> Result<(DVector<f64>, State), ModelError> {
+            let mut x = x0;
+            if w.len() > np {
+                x.fixed_rows_mut::<6>(6).copy_from(&w.rows(np, 6));
             }
+            let theta = w.rows(0, np).into_owned();
             let y = model
-                .output_with_parameters(x_hat, u, &theta)?
+                .output_with_parameters(&x, u, &theta)?
                 .select_rows(&rows);
-            let ph = &self.p * h.transpose();
-            let s = &h * &ph + &r;
-            let chol = s.cholesky().ok_or_else(|| {
-                ModelError("parameter innovation covariance not positive definite".into())
+            Ok((y, x))
+        };
+        // dy/dw: the model's dy/dtheta and, refitting, central differences in p^b.
+        let jacobian = |w: &DVector<f64>, x: &State| -> Result<DMatrix<f64>, ModelError> {
+            let theta = w.rows(0, np).into_owned();
+            let ht = model.parameter_jacobian(x, u, &theta)?.select_rows(&rows);
+            if w.len() == np {
+                return Ok(ht);
+            }
+            let mut h = DMatrix::zeros(m, np + 6);
+            h.columns_mut(0, np).copy_from(&ht);
+            for k in 0..6 {
+                let mut xp = *x;
+                let mut xm = *x;
+                xp[6 + k] += BODY_STEP;
+                xm[6 + k] -= BODY_STEP;
+                let d = (model.output_with_parameters(&xp, u, &theta)?
+                    - model.output_with_parameters(&xm, u, &theta)?)
+                .select_rows(&rows)
+                    / (2.0 * BODY_STEP);
+                h.set_column(np + k, &d);
+            }
+            Ok(h)
+        };
+
+        let refit = body_info.is_some() && !used.is_empty();
+        let n = if refit { np + 6 } else { np };
+        let mut w_prior = DVector::zeros(n);
+        w_prior.rows_mut(0, np).copy_from(&theta_prior);
+        let mut lambda0 = DMatrix::zeros(n, n);
+        lambda0.view_mut((0, 0), (np, np)).copy_from(&prior_info);
+        if refit {
+            w_prior.rows_mut(np, 6).copy_from(&body_prior);
+            lambda0
+                .view_mut((np, np), (6, 6))
+                .copy_from(&body_info.expect("refit"));
+        }
+        let objective = |w: &DVector<f64>, y: &DVector<f64>| {
+            let d = w - &w_prior;
+            let r = &zv - y;
+            (d.transpose() * &lambda0 * &d)[0] + (r.transpose() * &r_inv * &r)[0]
+        };
+        let weighted = |y: &DVector<f64>| {
+            let r = &zv - y;
+            (r.transpose() * &r_inv * &r)[0].sqrt()
+        };
+
+        let mut w = w_prior.clone();
+        let (mut y, mut x) = evaluate(&w)?;
+        let residual_before = weighted(&y);
+        let mut h = jacobian(&w, &x)?;
+        let observability = observability_with_body(&h, np, &self.r_roi, used.len());
+        if used.is_empty() {
+            self.p = prior_p;
+            return Ok(FractionUpdate {
+                observability,
+                body_offset: crate::body_of(&x),
+                body_refitted: false,
+                iterations: 0,
+                residual_before,
+                residual_after: residual_before,
+            });
+        }
+        let mut info = &lambda0 + h.transpose() * &r_inv * &h;
+        if refit && info.clone().cholesky().is_none() {
+            // p^b not fixed by the valid ROIs: fall back to x_hat's p^b (Eq. 7-37 literally).
+            let mut literal = self.clone();
+            literal.body_offset = BodyOffset::FromEstimate;
+            let out = literal.update_fraction_detailed(model, x_hat, u, z, valid)?;
+            *self = Self {
+                body_offset: self.body_offset.clone(),
+                ..literal
+            };
+            return Ok(out);
+        }
+        let iterations = self.iterations.max(1);
+        let mut taken = 0;
+        let mut current = objective(&w, &y);
+        for it in 0..iterations {
+            // Gauss-Newton step of the MAP objective (information form of the iterated EKF):
+            // (Lambda^- + H^T R^-1 H) dw = H^T R^-1 (z - y) - Lambda^- (w - w^-).
+            let chol = info.clone().cholesky().ok_or_else(|| {
+                ModelError("parameter information matrix not positive definite".into())
             })?;
-            let k = chol.solve(&ph.transpose()).transpose();
-            let next = &prior + &k * (&zv - y - &h * (&prior - &theta));
-            let step = (&next - &theta).norm();
-            theta = next;
-            gain = Some((k, h));
-            if step <= 1e-10 * theta.norm().max(1.0) {
+            let g = h.transpose() * &r_inv * (&zv - &y) - &lambda0 * (&w - &w_prior);
+            let dw = chol.solve(&g);
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            for _ in 0..if iterations > 1 { 12 } else { 1 } {
+                let trial = &w + &dw * alpha;
+                match evaluate(&trial) {
+                    Ok((yt, xt)) => {
+                        let jt = objective(&trial, &yt);
+                        // One iteration is the plain EKF: the full step, always.
+                        if iterations == 1 || jt <= current {
+                            accepted = Some((trial, yt, xt, jt));
+                            break;
+                        }
+                    }
+                    Err(e) if iterations == 1 => return Err(e),
+                    Err(_) => {}
+                }
+                alpha *= 0.5;
+            }
+            let Some((wn, yn, xn, jn)) = accepted else {
+                break;
+            };
+            let step = (&wn - &w).amax();
+            w = wn;
+            y = yn;
+            x = xn;
+            current = jn;
+            taken = it + 1;
+            if iterations == 1 {
+                // The EKF's covariance update uses H at the prior.
+                break;
+            }
+            h = jacobian(&w, &x)?;
+            info = &lambda0 + h.transpose() * &r_inv * &h;
+            if step <= 1e-10 * w.amax().max(1.0) {
                 break;
             }
         }
-        let (k, h) = gain.expect("at least one iteration");
-        self.theta = theta;
-        let np = self.theta.len();
-        let ikh = DMatrix::identity(np, np) - &k * &h;
-        self.p = &ikh * &self.p * ikh.transpose() + &k * r * k.transpose();
-        self.p = (&self.p + self.p.transpose()) * 0.5;
-        Ok(report.expect("at least one iteration"))
+        // Posterior covariance of theta: the theta block of the inverse information (p^b
+        // marginalised).
+        let cov = info
+            .clone()
+            .try_inverse()
+            .ok_or_else(|| ModelError("parameter information matrix singular".into()))?;
+        let p = cov.view((0, 0), (np, np)).into_owned();
+        self.theta = w.rows(0, np).into_owned();
+        self.p = (&p + p.transpose()) * 0.5;
+        Ok(FractionUpdate {
+            observability,
+            body_offset: crate::body_of(&x),
+            body_refitted: refit,
+            iterations: taken,
+            residual_before,
+            residual_after: weighted(&y),
+        })
     }
 }
 
-/// Observability of `theta` from `H` (6m x p) with per-ROI noise `r_roi`.
-pub fn observability(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> ObservabilityReport {
-    let p = h.ncols();
-    if n_used == 0 {
-        return ObservabilityReport {
-            singular_values: DVector::zeros(p),
-            column_norms: DVector::zeros(p),
-            condition: f64::INFINITY,
-        };
-    }
-    // R^-1/2 from the Cholesky factor: ||L^-1 h||^2 = h^T R^-1 h.
+/// `R^-1/2 h` for `n_used` stacked ROI blocks (`R^-1/2` from the Cholesky factor of `r_roi`:
+/// `||L^-1 h||^2 = h^T R^-1 h`).
+fn noise_scaled(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> DMatrix<f64> {
     let l = r_roi
         .cholesky()
         .map(|c| c.l())
@@ -145,18 +355,84 @@ pub fn observability(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> O
         let solved = l.solve_lower_triangular(&block).unwrap_or(block);
         scaled.rows_mut(6 * k, 6).copy_from(&solved);
     }
-    let sv = scaled.clone().svd(false, false).singular_values;
-    let mut s: Vec<f64> = sv.iter().copied().collect();
+    scaled
+}
+
+/// Descending singular values and column norms of `a`.
+fn singular_values_and_norms(a: &DMatrix<f64>) -> (DVector<f64>, DVector<f64>) {
+    let mut s: Vec<f64> = a
+        .clone()
+        .svd(false, false)
+        .singular_values
+        .iter()
+        .copied()
+        .collect();
     s.sort_by(|a, b| b.total_cmp(a));
-    let condition = if s.last().copied().unwrap_or(0.0) > 0.0 {
-        s[0] / s[s.len() - 1]
+    (
+        DVector::from_vec(s),
+        DVector::from_fn(a.ncols(), |i, _| a.column(i).norm()),
+    )
+}
+
+/// Observability of `theta` from `H` (6m x p) with per-ROI noise `r_roi` (`p^b` known).
+pub fn observability(h: &DMatrix<f64>, r_roi: &Matrix6<f64>, n_used: usize) -> ObservabilityReport {
+    observability_with_body(h, h.ncols(), r_roi, n_used)
+}
+
+/// Observability of the first `np` columns of `h` (`theta`); the remaining columns, if any,
+/// are `dy/dp^b`, estimated from the same measurement (see
+/// [`ObservabilityReport::body_unknown_singular_values`]).
+pub fn observability_with_body(
+    h: &DMatrix<f64>,
+    np: usize,
+    r_roi: &Matrix6<f64>,
+    n_used: usize,
+) -> ObservabilityReport {
+    if n_used == 0 {
+        return ObservabilityReport {
+            singular_values: DVector::zeros(np),
+            column_norms: DVector::zeros(np),
+            condition: f64::INFINITY,
+            body_unknown_singular_values: DVector::zeros(np),
+            body_unknown_column_norms: DVector::zeros(np),
+        };
+    }
+    let scaled = noise_scaled(h, r_roi, n_used);
+    let ht = scaled.columns(0, np).into_owned();
+    let (singular_values, column_norms) = singular_values_and_norms(&ht);
+    let condition = if singular_values[np - 1] > 0.0 {
+        singular_values[0] / singular_values[np - 1]
     } else {
         f64::INFINITY
     };
+    let projected = if h.ncols() > np {
+        // Remove the part of each theta column that a body offset change explains.
+        let hb = scaled.columns(np, h.ncols() - np).into_owned();
+        let svd = hb.svd(true, false);
+        let u = svd.u.expect("u computed");
+        let smax = svd.singular_values.max();
+        let mut p = ht.clone();
+        for (k, &sv) in svd.singular_values.iter().enumerate() {
+            if sv > 1e-12 * smax {
+                let uk = u.column(k);
+                for j in 0..np {
+                    let c = uk.dot(&ht.column(j));
+                    p.column_mut(j).axpy(-c, &uk, 1.0);
+                }
+            }
+        }
+        p
+    } else {
+        ht
+    };
+    let (body_unknown_singular_values, body_unknown_column_norms) =
+        singular_values_and_norms(&projected);
     ObservabilityReport {
-        singular_values: DVector::from_vec(s),
-        column_norms: DVector::from_fn(p, |i, _| scaled.column(i).norm()),
+        singular_values,
+        column_norms,
         condition,
+        body_unknown_singular_values,
+        body_unknown_column_norms,
     }
 }
 
@@ -240,5 +516,168 @@ mod tests {
             rep.column_norms[0] > 10.0 * rep.column_norms[1],
             "mass less observable than length"
         );
+    }
+
+    #[test]
+    fn a_biased_body_offset_in_the_estimate_is_refitted() {
+        // The intrafraction EKF's x_hat carries the model error: here its body offset is 3 mm
+        // (CC) and 0.5 deg off the true one and its couch 0.05 deg off the command. The
+        // skull's CC translation moves one to one with the neck length and with p^b, so the
+        // literal update of Eq. (7-37) puts the 3 mm into the neck length. Expected: refitting
+        // p^b (module docs) recovers the true length (10 % longer, Eq. 7-40) to the prior's
+        // pull (the model is affine: Gauss-Newton is exact in one step), the body offset with
+        // it, and the literal update is off by about the 3 mm.
+        let model = LinearModel::two_roi(33);
+        let r = thesis_measurement_noise();
+        let theta0 = model.nominal_parameters();
+        let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.02f64.powi(2), 1.0]));
+        let q_theta = DMatrix::zeros(2, 2);
+        let mut truth = theta0.clone();
+        truth[0] *= 1.1;
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let pb = Pose::new(0.0, 0.0, 0.01, 0.002, -0.001, 0.0);
+        let x = true_state(&model, &u, &pb);
+        let y = model.output_with_parameters(&x, &u, &truth).unwrap();
+        let z: Vec<Pose> = (0..2)
+            .map(|i| y.fixed_rows::<6>(6 * i).into_owned())
+            .collect();
+        let mut x_hat = x;
+        x_hat[6 + 4] += 3e-3;
+        x_hat[6] += 0.5f64.to_radians();
+        x_hat[0] += 0.05f64.to_radians();
+        let mut refit = ParameterEstimator::new(theta0.clone(), p0.clone(), q_theta.clone(), r);
+        let up = refit
+            .update_fraction_detailed(&model, &x_hat, &u, &z, &[true, true])
+            .unwrap();
+        let mut literal = ParameterEstimator::new(theta0, p0, q_theta, r);
+        literal.body_offset = BodyOffset::FromEstimate;
+        literal
+            .update_fraction(&model, &x_hat, &u, &z, &[true, true])
+            .unwrap();
+        let (e_refit, e_literal) = (refit.theta[0] - truth[0], literal.theta[0] - truth[0]);
+        eprintln!(
+            "neck length error: refitted {:.4} mm, literal {:.4} mm; body offset error {:.2e}",
+            e_refit * 1e3,
+            e_literal * 1e3,
+            (up.body_offset - pb).amax()
+        );
+        // The prior (0.02 m on a 19.4 mm change) pulls the refitted estimate by ~16 um
+        // (measured); the criterion of Section 7-5-4 is the neck length to 1 mm.
+        assert!(up.body_refitted);
+        assert!(e_refit.abs() < 5e-5, "{e_refit}");
+        assert!((up.body_offset - pb).amax() < 5e-5);
+        assert!(e_literal.abs() > 2e-3, "{e_literal}");
+        assert!(
+            up.residual_after < 1e-2 * up.residual_before,
+            "{} -> {}",
+            up.residual_before,
+            up.residual_after
+        );
+    }
+
+    #[test]
+    fn without_the_body_roi_theta_is_not_observable_with_an_unknown_body_offset() {
+        // Only the skull registered: a body offset change can explain any skull pose, so the
+        // registration says nothing about theta once p^b is estimated too. Expected: the
+        // body-unknown singular values vanish (to the finite-difference round-off), theta and
+        // its covariance stay at the prior, and p^b absorbs the skull's offset. The literal
+        // update (x_hat's p^b) instead moves theta.
+        let model = LinearModel::two_roi(34);
+        let r = thesis_measurement_noise();
+        let theta0 = model.nominal_parameters();
+        let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.02f64.powi(2), 1.0]));
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let x = true_state(&model, &u, &Pose::zeros());
+        let mut truth = theta0.clone();
+        truth[0] *= 1.05;
+        let y = model.output_with_parameters(&x, &u, &truth).unwrap();
+        let z: Vec<Pose> = (0..2)
+            .map(|i| y.fixed_rows::<6>(6 * i).into_owned())
+            .collect();
+        let zero = DMatrix::zeros(2, 2);
+        let mut a = ParameterEstimator::new(theta0.clone(), p0.clone(), zero.clone(), r);
+        let up = a
+            .update_fraction_detailed(&model, &x, &u, &z, &[false, true])
+            .unwrap();
+        eprintln!(
+            "skull only: singular values p^b known {:?}, unknown {:?}",
+            up.observability.singular_values.as_slice(),
+            up.observability.body_unknown_singular_values.as_slice()
+        );
+        assert!(up.body_refitted);
+        assert!(
+            up.observability.body_unknown_singular_values.amax()
+                < 1e-6 * up.observability.singular_values[0]
+        );
+        assert!((&a.theta - &theta0).amax() < 1e-9, "{}", a.theta);
+        assert!((&a.p - &p0).amax() < 1e-9 * p0.amax(), "{}", a.p);
+        let mut b = ParameterEstimator::new(theta0.clone(), p0, zero, r);
+        b.body_offset = BodyOffset::FromEstimate;
+        b.update_fraction(&model, &x, &u, &z, &[false, true])
+            .unwrap();
+        assert!((b.theta[0] - truth[0]).abs() < 1e-4, "literal: {}", b.theta);
+    }
+
+    #[test]
+    fn body_unknown_observability_is_the_schur_complement() {
+        // Expected: the singular values of theta with p^b estimated too are the square roots
+        // of the eigenvalues of the Schur complement of the information matrix,
+        // I_tt - I_tb I_bb^-1 I_bt with I = H^T R^-1 H (computed here independently), and never
+        // above those with p^b known.
+        let model = LinearModel::two_roi(35);
+        let r = thesis_measurement_noise();
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let x = true_state(&model, &u, &Pose::zeros());
+        let theta = model.nominal_parameters();
+        let ht = analytic_parameter_jacobian(&model);
+        // dy/dp^b of the affine model: identity per ROI plus J_i d q_eq / d p^b.
+        let mut h = DMatrix::zeros(12, 8);
+        h.columns_mut(0, 2).copy_from(&ht);
+        for i in 0..2 {
+            let b = nalgebra::Matrix6::identity() + model.jacobians[i] * model.d_body;
+            h.view_mut((6 * i, 2), (6, 6)).copy_from(&b);
+        }
+        // Check that block against the model (central differences of the output).
+        for k in 0..6 {
+            let (mut xp, mut xm) = (x, x);
+            xp[6 + k] += 1e-6;
+            xm[6 + k] -= 1e-6;
+            let d = (model.output_with_parameters(&xp, &u, &theta).unwrap()
+                - model.output_with_parameters(&xm, &u, &theta).unwrap())
+                / 2e-6;
+            assert!((d - h.column(2 + k)).amax() < 1e-8);
+        }
+        let rep = observability_with_body(&h, 2, &r, 2);
+        let rinv = DMatrix::from_diagonal(&DVector::from_iterator(
+            12,
+            (0..12).map(|i| 1.0 / r[(i % 6, i % 6)]),
+        ));
+        let info = h.transpose() * rinv * &h;
+        let itt = info.view((0, 0), (2, 2)).into_owned();
+        let itb = info.view((0, 2), (2, 6)).into_owned();
+        let ibb = info.view((2, 2), (6, 6)).into_owned();
+        let schur = itt - &itb * ibb.try_inverse().unwrap() * itb.transpose();
+        let mut expected: Vec<f64> = schur
+            .symmetric_eigenvalues()
+            .iter()
+            .map(|v| v.max(0.0).sqrt())
+            .collect();
+        expected.sort_by(|a, b| b.total_cmp(a));
+        eprintln!(
+            "p^b known {:?}, p^b unknown {:?} (Schur {:?})",
+            rep.singular_values.as_slice(),
+            rep.body_unknown_singular_values.as_slice(),
+            expected
+        );
+        for (s, e) in rep.body_unknown_singular_values.iter().zip(&expected) {
+            assert!((s - e).abs() < 1e-6 * expected[0], "{s} vs {e}");
+        }
+        for (u, k) in rep
+            .body_unknown_singular_values
+            .iter()
+            .zip(rep.singular_values.iter())
+        {
+            assert!(*u <= k * (1.0 + 1e-12));
+        }
     }
 }

@@ -63,6 +63,11 @@
 //!   `M_k du` (relative tolerance 0.5) and a stable equilibrium is reached from the current
 //!   one; saturated 0.25-stroke steps otherwise drove the patient model to another
 //!   equilibrium (11-14 deg) or to none.
+//! * Parameter estimation between fractions (Section 7-4): Eq. (7-37)'s `y(x_hat, u, theta)`
+//!   is evaluated with the couch at its command and the body offset re-estimated with `theta`
+//!   from the same last registration (the EKF's `x_hat` has absorbed the model error: taken
+//!   literally, the neck length went to 0.93 instead of 1.1 on the patient model), as an
+//!   iterated EKF ([`estimation`]).
 //! * The QPs are solved by a dense Mehrotra interior-point method (Clarabel as fallback;
 //!   agreement tested): the problems have 14-20 variables and 34-46 rows.
 
@@ -82,7 +87,7 @@ pub use control::{
     QpSolution, TrackingProblem,
 };
 pub use controller::{Controller, ControllerError, Observation, StepOutput};
-pub use estimation::{ObservabilityReport, ParameterEstimator};
+pub use estimation::{BodyOffset, FractionUpdate, ObservabilityReport, ParameterEstimator};
 pub use fusion::RegistrationFusion;
 pub use linear::{force_sensitivity, Linearisation, NormalForm};
 pub use model::{
