@@ -290,23 +290,42 @@ fn run_compare(
         if trials.is_some() { " (overridden by --trials)" } else { "" }
     );
     // Evidence for the cause column: Table 7-4 with the same models solved monolithically,
-    // on the membrane tables of the run's Membrane.fmu.
+    // on the membrane tables of the run's Membrane.fmu; Table 7-2's first correction re-run
+    // monolithically on the tables of its Membrane.fmu and Controller.fmu.
     let evidence = {
         use cradle::report::compare;
         let moments = compare::fixation_moments(&results);
-        let membrane_fmu = cradle::system::SystemStructure::load(system)
-            .ok()
-            .and_then(|st| {
+        let structure = cradle::system::SystemStructure::load(system).ok();
+        let fmu_of = |prefix: &str| {
+            structure.as_ref().and_then(|st| {
                 st.components
                     .iter()
-                    .find(|c| c.name.starts_with("membrane"))
+                    .find(|c| c.name.starts_with(prefix))
                     .map(|c| st.fmu_path(c))
-            });
+            })
+        };
+        let membrane_fmu = fmu_of("membrane");
+        // Table 7-2's scenarios re-run monolithically (no noise; the first correction).
+        let t72: Vec<cradle::scenario::Scenario> = compare::TABLE_7_2
+            .iter()
+            .filter_map(|(_, name, _)| results.iter().find(|r| r.scenario.name == *name))
+            .map(|r| r.scenario.clone())
+            .collect();
         compare::Evidence {
-            monolithic_fixation: match (moments.is_empty(), membrane_fmu) {
+            monolithic_fixation: match (moments.is_empty(), &membrane_fmu) {
                 (true, _) => None,
-                (false, Some(fmu)) => Some(compare::monolithic_fixation(&fmu, &moments)),
+                (false, Some(fmu)) => Some(compare::monolithic_fixation(fmu, &moments)),
                 (false, None) => Some(Err("the system has no membrane component".into())),
+            },
+            monolithic_first_correction: match (t72.is_empty(), &membrane_fmu, fmu_of("controller"))
+            {
+                (true, _, _) => None,
+                (false, Some(m), Some(c)) => {
+                    Some(compare::monolithic_first_correction(m, &c, &t72))
+                }
+                _ => Some(Err(
+                    "the system has no membrane or controller component".into()
+                )),
             },
         }
     };

@@ -319,6 +319,77 @@ mod tests {
         assert_eq!(percentile(&[4.0, 1.0, 3.0, 2.0], 50.0), 2.5);
     }
 
+    /// Table 7-2's 1D RMS as `summarise` computes it (the thesis' Sec. 7-5-2 reading: per ROI
+    /// the error is its pose minus the reference in the room frame; the RMS pools trials and
+    /// ROIs), on a hand-made iteration: two trials, body and skull.
+    #[test]
+    fn one_d_rms_pools_trials_and_rois_and_adds_up_to_the_3d_rms() {
+        let mut s = crate::scenario::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/thesis.csv"
+        ))
+        .unwrap()
+        .into_iter()
+        .find(|s| s.name == "two_roi_fc_ob")
+        .unwrap();
+        s.iterations = 1;
+        s.fractions = 1;
+        // deg about LR, CC, AP, then mm along LR, CC, AP.
+        let roi = |roi, v: [f64; 6]| RoiRecord {
+            roi,
+            truth: std::array::from_fn(|a| {
+                if a < 3 {
+                    v[a].to_radians()
+                } else {
+                    v[a] * 1e-3
+                }
+            }),
+            measured: [0.0; 6],
+            valid: true,
+        };
+        let trial = |k: u32, body: [f64; 6], skull: [f64; 6]| TrialRecord {
+            trial: k,
+            seed: 0,
+            body_offsets: vec![[0.0; 6]],
+            iterations: vec![IterationRecord {
+                fraction: 0,
+                iteration: 0,
+                rois: vec![roi(Roi::Body, body), roi(Roi::Skull, skull)],
+                forces: vec![],
+                loop_iterations: 1,
+                status: None,
+            }],
+            outcome: TrialOutcome::Ok,
+        };
+        let trials = [
+            trial(
+                0,
+                [0.0, 0.0, 1.0, 2.0, 0.0, 0.0],
+                [2.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            ),
+            trial(
+                1,
+                [0.0, 0.0, -1.0, 0.0, 2.0, 0.0],
+                [-2.0, 1.0, 0.0, 0.0, 0.0, 3.0],
+            ),
+        ];
+        let r = &summarise(&s, &trials)[0];
+        // By hand over the four ROI records: LR rotation (4 + 4) / 4, CC (1) / 4, AP (1 + 1) / 4;
+        // LR translation 4 / 4, CC (1 + 4) / 4, AP 9 / 4.
+        let want = [2.0f64, 0.25, 0.5, 1.0, 1.25, 2.25].map(f64::sqrt);
+        for a in 0..3 {
+            assert!((r.rotation_rms_1d_deg[a] - want[a]).abs() < 1e-12, "{r:?}");
+            assert!(
+                (r.translation_rms_1d_mm[a] - want[3 + a]).abs() < 1e-12,
+                "{r:?}"
+            );
+        }
+        // Eq. (B-1) over the same records: 3D RMS^2 = the sum of the 1D RMS^2.
+        let sum = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>();
+        assert!((r.rotation_rms_deg.powi(2) - sum(&r.rotation_rms_1d_deg)).abs() < 1e-12);
+        assert!((r.translation_rms_mm.powi(2) - sum(&r.translation_rms_1d_mm)).abs() < 1e-12);
+    }
+
     #[test]
     fn rms_and_norm_by_hand() {
         // sqrt((9 + 16) / 2) and the 3-4-0 triangle.

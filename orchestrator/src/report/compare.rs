@@ -28,6 +28,473 @@ pub struct Evidence {
     /// type: (type, rotation deg, translation mm); [`monolithic_fixation`]. `Err`: why it
     /// could not be computed.
     pub monolithic_fixation: Option<Result<Vec<MonolithicFixation>, String>>,
+    /// The Table 7-2 scenarios' first correction re-run monolithically
+    /// ([`monolithic_first_correction`]).
+    pub monolithic_first_correction: Option<Result<Vec<MonolithicFirstCorrection>, String>>,
+}
+
+/// The Controller FMU's `status` output (`fmus/controller/fmu`, as [`crate::monolithic`]
+/// mirrors it): the status of the correction it just computed.
+pub mod status_code {
+    /// Every registered ROI within 1.1 deg / 1.9 mm: no step.
+    pub const ALIGNED: i64 = 1;
+    /// The QP's step applied whole.
+    pub const CORRECTING: i64 = 2;
+    /// The step was shortened (the step check on the nominal model) or ends on a hard limit
+    /// (piston range, per-iteration step, F_max).
+    pub const SATURATED: i64 = 4;
+    /// The nominal model failed; the command was held.
+    pub const MODEL_FAILURE: i64 = 6;
+}
+
+/// Table 7-2's 1D errors of one scenario taken apart, from its successful co-simulated
+/// trials (first fraction): before and after the first correction, per ROI, by what the
+/// controller did with the first correction (its status after iteration 0), and where the
+/// error to be corrected comes from. Components `[rx, ry, rz, tx, ty, tz]` = rotation about
+/// LR, CC, AP (deg) and translation along LR, CC, AP (mm), as Table 7-2 (Fig. 6-2 axes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisBreakdown {
+    pub trials: usize,
+    /// Trials whose first correction was applied whole ([`status_code::CORRECTING`]),
+    /// shortened or limited ([`status_code::SATURATED`]), held ([`status_code::MODEL_FAILURE`]),
+    /// not needed ([`status_code::ALIGNED`]).
+    pub whole: usize,
+    pub saturated: usize,
+    pub held: usize,
+    pub aligned: usize,
+    /// 1D RMS over trials and ROIs before the first correction (iteration 0) and after it
+    /// (iteration 1; what Table 7-2 and `summary.csv` report).
+    pub before: [f64; 6],
+    pub after: [f64; 6],
+    /// After, over the trials whose first correction was applied whole only (NaN if none).
+    pub after_whole: [f64; 6],
+    /// Before, over those same trials (they may have started smaller).
+    pub before_whole: [f64; 6],
+    /// Share of the squared error after the first correction that the saturated and held
+    /// trials carry (0..1).
+    pub share_not_whole: [f64; 6],
+    /// After, per ROI of the scenario.
+    pub by_roi: Vec<(crate::scenario::Roi, [f64; 6])>,
+    /// Before, the largest single linear dependence on the body offset: the ROI with the
+    /// larger error in this component, the body-offset component (index as above) that
+    /// explains it best, the slope (this component's unit per the offset component's unit) and
+    /// R^2 of the straight-line fit. `None` without offset variance.
+    pub origin: [Option<(crate::scenario::Roi, usize, f64, f64)>; 6],
+    /// The X-ray's registration error (measured - true), RMS over every valid registration of
+    /// the first fraction.
+    pub registration: [f64; 6],
+}
+
+/// Display unit of component `a` (deg for rotations, mm for translations).
+fn display(a: usize, v: f64) -> f64 {
+    if a < 3 {
+        v.to_degrees()
+    } else {
+        v * 1e3
+    }
+}
+
+/// Straight-line fit `y = a + b x`: (b, R^2); `None` if `x` has no variance.
+fn line_fit(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
+    let n = x.len() as f64;
+    if x.len() < 3 {
+        return None;
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|v| (v - mx).powi(2)).sum();
+    let syy: f64 = y.iter().map(|v| (v - my).powi(2)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    if sxx <= 0.0 || syy <= 0.0 {
+        return None;
+    }
+    Some((sxy / sxx, sxy * sxy / (sxx * syy)))
+}
+
+/// [`AxisBreakdown`] of `trials` (the successful ones; first fraction, iterations 0 and 1).
+/// `None` if no successful trial has both iterations.
+pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
+    use crate::observer::rms;
+    let ok: Vec<&TrialRecord> = trials
+        .iter()
+        .filter(|t| t.ok() && t.at(0, 0).is_some() && t.at(0, 1).is_some())
+        .collect();
+    if ok.is_empty() {
+        return None;
+    }
+    let status = |t: &TrialRecord| t.at(0, 0).and_then(|r| r.status);
+    let count = |code: i64| ok.iter().filter(|t| status(t) == Some(code)).count();
+    let comp = |sel: &dyn Fn(&TrialRecord) -> bool, it: u32, a: usize| -> Vec<f64> {
+        ok.iter()
+            .filter(|t| sel(t))
+            .flat_map(|t| t.at(0, it).map(|r| r.rois.clone()).unwrap_or_default())
+            .map(|roi| display(a, roi.truth[a]))
+            .collect()
+    };
+    let all = |_: &TrialRecord| true;
+    let whole = |t: &TrialRecord| status(t) == Some(status_code::CORRECTING);
+    let not_whole = |t: &TrialRecord| {
+        matches!(
+            status(t),
+            Some(status_code::SATURATED) | Some(status_code::MODEL_FAILURE)
+        )
+    };
+    let sumsq = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>();
+    let rois: Vec<crate::scenario::Roi> = ok[0].iterations[0].rois.iter().map(|r| r.roi).collect();
+    let by_roi: Vec<(crate::scenario::Roi, [f64; 6])> = rois
+        .iter()
+        .map(|&roi| {
+            let is = move |t: &TrialRecord, a: usize| -> Option<f64> {
+                t.at(0, 1)?
+                    .rois
+                    .iter()
+                    .find(|r| r.roi == roi)
+                    .map(|r| display(a, r.truth[a]))
+            };
+            (
+                roi,
+                std::array::from_fn(|a| {
+                    rms(&ok.iter().filter_map(|t| is(t, a)).collect::<Vec<_>>())
+                }),
+            )
+        })
+        .collect();
+    let origin = std::array::from_fn(|a| {
+        // The ROI with the larger error in this component before the correction.
+        let before_of = |roi: crate::scenario::Roi| -> Vec<(f64, [f64; 6])> {
+            ok.iter()
+                .filter_map(|t| {
+                    let r = t.at(0, 0)?.rois.iter().find(|r| r.roi == roi)?;
+                    let off = t.body_offsets.first()?;
+                    Some((
+                        display(a, r.truth[a]),
+                        std::array::from_fn(|b| display(b, off[b])),
+                    ))
+                })
+                .collect()
+        };
+        let roi = *rois.iter().max_by(|x, y| {
+            let r = |roi| rms(&before_of(roi).iter().map(|v| v.0).collect::<Vec<_>>());
+            r(**x).total_cmp(&r(**y))
+        })?;
+        let data = before_of(roi);
+        let y: Vec<f64> = data.iter().map(|v| v.0).collect();
+        (0..6)
+            .filter_map(|b| {
+                let x: Vec<f64> = data.iter().map(|v| v.1[b]).collect();
+                line_fit(&x, &y).map(|(slope, r2)| (roi, b, slope, r2))
+            })
+            .max_by(|p, q| p.3.total_cmp(&q.3))
+    });
+    let registration = std::array::from_fn(|a| {
+        let v: Vec<f64> = ok
+            .iter()
+            .flat_map(|t| t.iterations.iter().filter(|r| r.fraction == 0))
+            .flat_map(|r| r.rois.iter())
+            .filter(|roi| roi.valid)
+            .map(|roi| display(a, roi.measured[a] - roi.truth[a]))
+            .collect();
+        rms(&v)
+    });
+    Some(AxisBreakdown {
+        trials: ok.len(),
+        whole: count(status_code::CORRECTING),
+        saturated: count(status_code::SATURATED),
+        held: count(status_code::MODEL_FAILURE),
+        aligned: count(status_code::ALIGNED),
+        before: std::array::from_fn(|a| rms(&comp(&all, 0, a))),
+        after: std::array::from_fn(|a| rms(&comp(&all, 1, a))),
+        after_whole: std::array::from_fn(|a| rms(&comp(&whole, 1, a))),
+        before_whole: std::array::from_fn(|a| rms(&comp(&whole, 0, a))),
+        share_not_whole: std::array::from_fn(|a| {
+            let total = sumsq(&comp(&all, 1, a));
+            if total > 0.0 {
+                sumsq(&comp(&not_whole, 1, a)) / total
+            } else {
+                f64::NAN
+            }
+        }),
+        by_roi,
+        origin,
+        registration,
+    })
+}
+
+/// Table 7-2's components: name, unit, and the body offset's component in words.
+const COMPONENTS: [(&str, &str, &str); 6] = [
+    ("rotation about LR", "deg", "rotation about LR"),
+    ("rotation about CC", "deg", "rotation about CC"),
+    ("rotation about AP", "deg", "rotation about AP"),
+    ("translation along LR", "mm", "LR"),
+    ("translation along CC", "mm", "CC"),
+    ("translation along AP", "mm", "AP"),
+];
+
+/// The cause of a difference above 30 % in component `a` of Table 7-2 (thesis figure
+/// `thesis`), written from the run's [`AxisBreakdown`] and the monolithic re-run. A cause is
+/// stated as established only when the numbers show it:
+/// * ours above the thesis: the trials whose first correction was shortened, limited or held
+///   carry at least half of the squared error, and the trials with a whole first correction
+///   are not above the thesis by more than 30 %; then the difference is that the first
+///   correction is incomplete;
+/// * ours below the thesis: without measurement noise the component's square falls to half
+///   of ours or less (measurement noise, propagated through the correction, carries at least
+///   half of it), and before the correction the component is already below the thesis.
+///
+/// Otherwise the figures are given under "not established".
+pub fn table_7_2_cause(
+    a: usize,
+    thesis: f64,
+    b: &AxisBreakdown,
+    mono: Option<&MonolithicFirstCorrection>,
+) -> String {
+    let (_, u, _) = COMPONENTS[a];
+    let ours = b.after[a];
+    let rois: Vec<String> = b
+        .by_roi
+        .iter()
+        .map(|(r, v)| format!("{} {:.3}", r.as_str(), v[a]))
+        .collect();
+    let noise_free = mono.map(|m| m.noise_free[a]).filter(|v| v.is_finite());
+    let mut facts = Vec::new();
+    let established;
+    if ours > thesis {
+        facts.push(format!(
+            "after the first correction {} (it leaves {:.0} % of the {:.3} {u} before it)",
+            rois.join(", "),
+            100.0 * ours / b.before[a],
+            b.before[a]
+        ));
+        if let Some((roi, k, slope, r2)) = b.origin[a] {
+            if r2 >= 0.9 {
+                facts.push(format!(
+                    "before it the {}'s {} is {slope:.2} {u} per {} of the body offset's {} (R^2 {r2:.2}; Eq. 7-39)",
+                    roi.as_str(),
+                    COMPONENTS[a].0,
+                    COMPONENTS[k].1,
+                    COMPONENTS[k].0
+                ));
+            }
+        }
+        facts.push(format!(
+            "the controller shortened or limited the first correction (status Saturated) in {} and held it (its nominal model failed) in {} of {} trials; these carry {:.0} % of the squared error",
+            b.saturated,
+            b.held,
+            b.trials,
+            100.0 * b.share_not_whole[a]
+        ));
+        if let Some(m) = mono {
+            if m.shortened > 0 {
+                facts.push(format!(
+                    "of these, in the monolithic re-run, {} were shortened by the controller's step check, and in {} of them its own nominal model has no stable equilibrium at the whole step; {} were applied whole but end on a hard limit",
+                    m.shortened, m.unstable_at_whole_step, m.limited
+                ));
+            }
+            if m.whole_steps[a].is_finite() {
+                facts.push(format!(
+                    "with the step check off (every step whole, as the thesis' Sec. 7-5-1 step 7; monolithic) {:.3} {u}, and {} of {} trials fail",
+                    m.whole_steps[a], m.whole_steps_failed, m.runs
+                ));
+            }
+        }
+        facts.push(format!(
+            "the {} trials with a whole first correction give {:.3} (they started at {:.3})",
+            b.whole, b.after_whole[a], b.before_whole[a]
+        ));
+        if let Some(v) = noise_free {
+            facts.push(format!(
+                "without X-ray and force noise {v:.3} (monolithic){}",
+                if v >= 0.8 * ours {
+                    ", so not measurement noise"
+                } else {
+                    ""
+                }
+            ));
+        }
+        established = b.share_not_whole[a] >= 0.5 && b.after_whole[a] <= 1.3 * thesis;
+        if established {
+            return format!(
+                "incomplete first correction (a model difference: where our anatomy and membranes lose a stable equilibrium within the correction, which part of the model makes it so is not established): {}",
+                facts.join("; ")
+            );
+        }
+    } else {
+        facts.push(format!(
+            "the X-ray's registration error in this component is {:.3} {u} RMS (Table 3-1: 0.3 deg, 0.4 mm)",
+            b.registration[a]
+        ));
+        if let Some(v) = noise_free {
+            facts.push(format!("without X-ray and force noise {v:.3} (monolithic)"));
+        }
+        facts.push(format!(
+            "before the correction {:.3} {u} (the body offset of Eq. 7-39 has {} in this component)",
+            b.before[a],
+            if b.before[a] < thesis { "little" } else { "more" }
+        ));
+        // Noise carries at least half of the squared error: noise_free^2 <= ours^2 / 2.
+        established =
+            noise_free.is_some_and(|v| v * v <= 0.5 * ours * ours) && b.before[a] < thesis;
+        if established {
+            return format!(
+                "ours is measurement noise: {}; what makes the thesis' figure larger is not established",
+                facts.join("; ")
+            );
+        }
+    }
+    format!("not established; measured: {}", facts.join("; "))
+}
+
+/// What the monolithic model (the same models linked directly, [`crate::monolithic`]) says
+/// about the first correction of a Table 7-2 scenario, for the cause column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonolithicFirstCorrection {
+    pub scenario: String,
+    /// Successful trials of each run below.
+    pub trials: usize,
+    /// 1D RMS after one correction of the same trials without X-ray and force-sensor noise
+    /// (the couch's execution error kept), components as [`AxisBreakdown`].
+    pub noise_free: [f64; 6],
+    pub noise_free_trials: usize,
+    /// With noise (the co-simulation's trial): first corrections the controller's step check
+    /// shortened, and among them those at whose whole step the controller's own nominal model
+    /// has no stable equilibrium reached from the current one (so the check halves the step
+    /// until it has one, whatever its linearity tolerance).
+    pub shortened: usize,
+    pub unstable_at_whole_step: usize,
+    /// First corrections applied whole but ending on a hard limit (status Saturated, step
+    /// scale 1), with noise.
+    pub limited: usize,
+    /// The same trials with noise and the controller's step check switched off (the QP's
+    /// step applied whole, as Sec. 7-5-1 step 7 describes): 1D RMS after one correction, and
+    /// how many trials fail.
+    pub whole_steps: [f64; 6],
+    pub whole_steps_failed: usize,
+    /// Trials run in each variant (the scenario's).
+    pub runs: usize,
+}
+
+/// Does the controller's nominal model have a stable equilibrium at `u + du` (the first
+/// correction's whole QP step, pistons clamped to [0, 1]), reached from its equilibrium at `u`
+/// and the estimated body offset? The question of `controller::Controller`'s step check at
+/// alpha = 1. `None` when the step has no QP or estimate.
+fn stable_at_whole_step(
+    nominal: &patient::nominal::Nominal,
+    u: &controller::Input,
+    out: &controller::StepOutput,
+) -> Option<bool> {
+    use controller::NominalModel;
+    let x = out.estimate?;
+    let du = out.qp.as_ref()?.delta_u;
+    let body = controller::body_of(&x);
+    let q0 = nominal
+        .equilibrium_for_correction_near(
+            &controller::couch_command_of(u),
+            &body,
+            &controller::pistons_of(u),
+            &controller::joints_of(&x),
+        )
+        .ok()?
+        .q;
+    let mut u1 = u + du;
+    for i in 0..controller::ACTUATORS {
+        u1[6 + i] = u1[6 + i].clamp(0.0, 1.0);
+    }
+    Some(
+        nominal
+            .equilibrium_point_near(
+                &controller::couch_command_of(&u1),
+                &body,
+                &controller::pistons_of(&u1),
+                &q0,
+            )
+            .is_ok(),
+    )
+}
+
+/// [`MonolithicFirstCorrection`] of each scenario in `scenarios`, on the plant tables of
+/// `membrane_fmu` and the nominal model's of `controller_fmu` (the co-simulation's).
+pub fn monolithic_first_correction(
+    membrane_fmu: &std::path::Path,
+    controller_fmu: &std::path::Path,
+    scenarios: &[crate::scenario::Scenario],
+) -> Result<Vec<MonolithicFirstCorrection>, String> {
+    use crate::monolithic::{run_trial, Models, System};
+    use rayon::prelude::*;
+    let models = Models::from_fmus(membrane_fmu, controller_fmu).map_err(|e| e.to_string())?;
+    let mut out = Vec::new();
+    for s in scenarios {
+        let mut quiet = s.clone();
+        quiet.measurement_noise = false;
+        let records: Vec<TrialRecord> = (0..quiet.trials)
+            .into_par_iter()
+            .map(|t| run_trial(&models, &quiet, t))
+            .collect();
+        let after_one = |s: &crate::scenario::Scenario, records: &[TrialRecord]| {
+            let summary = crate::observer::summarise(s, records);
+            summary
+                .iter()
+                .find(|r| r.fraction == 0 && r.iteration == 1)
+                .map_or([f64::NAN; 6], |r| {
+                    let (a, b) = (r.rotation_rms_1d_deg, r.translation_rms_1d_mm);
+                    [a[0], a[1], a[2], b[0], b[1], b[2]]
+                })
+        };
+        let noise_free = after_one(&quiet, &records);
+        // The QP's step applied whole: the step check off.
+        fn no_step_check(st: &mut controller::Settings) {
+            st.step_check = false;
+        }
+        let mut whole = models.clone();
+        whole.controller_settings = Some(no_step_check);
+        let whole_records: Vec<TrialRecord> = (0..s.trials)
+            .into_par_iter()
+            .map(|t| run_trial(&whole, s, t))
+            .collect();
+        // The first correction with noise: shortened, and stable at the whole step?
+        let first: Vec<Option<(bool, Option<bool>, bool)>> = (0..s.trials)
+            .into_par_iter()
+            .map(|t| {
+                let seed = s.trial_seed(u64::from(t));
+                let offset = crate::algorithm::draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+                let mut sys = System::new(&models);
+                sys.start_fraction(s, seed, 0, &offset).ok()?;
+                let (c, p) = sys.command()?;
+                let u0 = controller::input(
+                    &controller::Pose::from_column_slice(&c),
+                    &controller::Pistons::from_column_slice(&p),
+                );
+                sys.iterate(0).ok()?;
+                let step = match sys.last_step()? {
+                    Ok(out) if out.step_scale < 1.0 => {
+                        (true, stable_at_whole_step(sys.nominal()?, &u0, out), false)
+                    }
+                    Ok(out) => (false, None, out.status == controller::Status::Saturated),
+                    Err(_) => (false, None, false),
+                };
+                // Counted only if the trial completes, as the statistics it explains.
+                for k in 1..s.iterations {
+                    sys.iterate(u64::from(k)).ok()?;
+                }
+                Some(step)
+            })
+            .collect();
+        out.push(MonolithicFirstCorrection {
+            scenario: s.name.clone(),
+            trials: first.iter().flatten().count(),
+            noise_free,
+            noise_free_trials: records.iter().filter(|t| t.ok()).count(),
+            shortened: first.iter().flatten().filter(|f| f.0).count(),
+            unstable_at_whole_step: first
+                .iter()
+                .flatten()
+                .filter(|f| f.1 == Some(false))
+                .count(),
+            limited: first.iter().flatten().filter(|f| f.2).count(),
+            whole_steps: after_one(s, &whole_records),
+            whole_steps_failed: whole_records.iter().filter(|t| !t.ok()).count(),
+            runs: s.trials as usize,
+        });
+    }
+    Ok(out)
 }
 
 /// One moment type of [`monolithic_fixation`]: (rotation deg, translation mm), or why the
@@ -215,6 +682,44 @@ fn not_established(results: &[ScenarioResult], names: &[&str]) -> Option<String>
     }
 }
 
+/// Table 7-2 of the thesis: (row, scenario, 1D errors rotation LR CC AP deg, translation LR
+/// CC AP mm). Row labels are lost in the thesis text extraction; the text ("the rotational
+/// error in AP-direction has doubled" with force correction) identifies the row with AP
+/// rotation 0.74 as w/ FC and 0.34 as w/o FC.
+pub const TABLE_7_2: [(&str, &str, [f64; 6]); 2] = [
+    (
+        "w/ FC",
+        "two_roi_fc_ob",
+        [0.27, 0.36, 0.74, 0.72, 0.29, 0.40],
+    ),
+    (
+        "w/o FC",
+        "two_roi_nofc_ob",
+        [0.31, 0.33, 0.34, 0.64, 0.27, 0.38],
+    ),
+];
+
+/// Table 7-3 of the thesis: (row, rotations deg, translations mm).
+pub const TABLE_7_3: [(&str, f64, f64); 3] = [
+    ("state of the art", 2.1, 3.5),
+    ("requirements", 1.2, 2.1),
+    ("simulation results", 1.7, 1.5),
+];
+
+/// The 1D figures Table 7-3's first two rows compare with: the current rigid-body correction
+/// errors (Sec. 3-3, Table 3-1's caption: 0.7 deg, 1.2 mm) and the requirement for the
+/// controller (Table 3-1, sigma_total: 0.4 deg, 0.7 mm).
+pub const TABLE_7_3_1D: [(f64, f64); 2] = [(0.7, 1.2), (0.4, 0.7)];
+
+/// The 3D RMS of a Table 7-2 row by Eq. (B-1) with independent components: the square root
+/// of the sum of the squared 1D RMS, (rotation, translation).
+pub fn rms_3d_of_1d(v: &[f64; 6]) -> (f64, f64) {
+    (
+        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
+        (v[3] * v[3] + v[4] * v[4] + v[5] * v[5]).sqrt(),
+    )
+}
+
 /// Table 7-4 of the thesis: (scenario, type, moment N m, rotation deg, translation mm).
 pub const TABLE_7_4: [(&str, FixationMoment, f64, f64, f64); 3] = [
     (
@@ -268,21 +773,19 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
     // Table 7-2: 1D RMS errors after one correction. Row labels are lost in the thesis text
     // extraction; the text ("the rotational error in AP-direction has doubled" with force
     // correction) identifies the row with AP rotation 0.74 as w/ FC and 0.34 as w/o FC.
-    let t72: [(&str, &str, [f64; 6]); 2] = [
-        (
-            "w/ FC",
-            "two_roi_fc_ob",
-            [0.27, 0.36, 0.74, 0.72, 0.29, 0.40],
-        ),
-        (
-            "w/o FC",
-            "two_roi_nofc_ob",
-            [0.31, 0.33, 0.34, 0.64, 0.27, 0.38],
-        ),
-    ];
+    let t72 = TABLE_7_2;
     let mut r72 = Vec::new();
+    let mono72 = match &evidence.monolithic_first_correction {
+        Some(Ok(v)) => v.clone(),
+        _ => Vec::new(),
+    };
     for (label, name, thesis) in t72 {
         let s = summary(results, name, 1);
+        let breakdown = results
+            .iter()
+            .find(|r| r.scenario.name == name)
+            .and_then(|r| axis_breakdown(&r.trials));
+        let mono = mono72.iter().find(|m| m.scenario == name);
         let ours = s.map(|s| {
             [
                 s.rotation_rms_1d_deg[0],
@@ -304,12 +807,25 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
         .iter()
         .enumerate()
         {
+            // The survivors' note, if the scenario lost many trials, follows the cause.
+            let survivors = not_established(results, &[name]);
+            let cause = breakdown.as_ref().map(|b| {
+                let c = table_7_2_cause(i, thesis[i], b, mono);
+                match &survivors {
+                    Some(n) => format!(
+                        "{c} ({})",
+                        n.trim_start_matches("not established (")
+                            .trim_end_matches(')')
+                    ),
+                    None => c,
+                }
+            });
             r72.push(Row {
                 what: format!("{label}, {axis}"),
                 thesis: Some(thesis[i]),
                 ours: ours.map(|o| o[i]),
                 source: "Table 7-2",
-                cause: not_established(results, &[name]),
+                cause: cause.or(survivors),
             });
         }
     }
@@ -489,6 +1005,102 @@ fn offset_rms(trials: &[TrialRecord], ok: bool, f: impl Fn(&[f64; 6]) -> f64) ->
     (crate::observer::rms(&v), v.len())
 }
 
+/// The status bullets on Tables 7-2 and 7-3: the thesis' two tables against each other under
+/// Eq. (B-1), ours likewise, and Table 7-2 of `two_roi_fc_ob` taken apart.
+fn tables_7_2_7_3_status(results: &[ScenarioResult]) -> String {
+    let mut md = String::new();
+    let (_, _, fc) = TABLE_7_2[0];
+    let (r3, t3) = rms_3d_of_1d(&fc);
+    let (_, sim_r, sim_t) = TABLE_7_3[2];
+    let ratios: Vec<String> = TABLE_7_3[..2]
+        .iter()
+        .zip(TABLE_7_3_1D)
+        .map(|((name, r, t), (r1, t1))| {
+            format!(
+                "{name} {r} deg = {:.2} x {r1}, {t} mm = {:.2} x {t1}",
+                r / r1,
+                t / t1
+            )
+        })
+        .collect();
+    let qm = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let ours = summary(results, "two_roi_fc_ob", 1).map(|s| {
+        let v = [
+            s.rotation_rms_1d_deg[0],
+            s.rotation_rms_1d_deg[1],
+            s.rotation_rms_1d_deg[2],
+            s.translation_rms_1d_mm[0],
+            s.translation_rms_1d_mm[1],
+            s.translation_rms_1d_mm[2],
+        ];
+        let (a, b) = rms_3d_of_1d(&v);
+        format!(
+            " Ours (`two_roi_fc_ob`, iteration 1): sqrt of the sum of our squared 1D RMS is {a:.3} deg / {b:.3} mm, our 3D RMS {:.3} deg / {:.3} mm (the same records: 1D RMS per component pooled over trials and ROIs, room frame minus reference, Sec. 7-5-2), so our two tables agree with each other; our Table 7-3 agreeing with the thesis' is a comparison across the thesis' inconsistency and does not validate Table 7-2.",
+            s.rotation_rms_deg, s.translation_rms_mm
+        )
+    });
+    let _ = writeln!(
+        md,
+        "- **The thesis' Tables 7-2 and 7-3 against each other**: with independent components, Eq. (B-1) gives 3D RMS^2 = the sum of the 1D RMS^2; Table 7-2 (w/ FC) then gives {r3:.2} deg / {t3:.2} mm against Table 7-3's {sim_r} / {sim_t} (factor {:.2} / {:.2}). Table 7-3's other rows are 3 x the 1D figures they stand for ({}), not sqrt(3) x as Eq. (B-1) would make them, and 3 x the quadratic mean of Table 7-2 (w/ FC) is {:.2} deg / {:.2} mm; so Table 7-3 is not on Table 7-2's scale under Eq. (B-1), and Appendix B-3 defines no other.{}",
+        sim_r / r3,
+        sim_t / t3,
+        ratios.join("; "),
+        3.0 * qm(&fc[..3]),
+        3.0 * qm(&fc[3..]),
+        ours.unwrap_or_default()
+    );
+    if let Some(b) = results
+        .iter()
+        .find(|r| r.scenario.name == "two_roi_fc_ob")
+        .and_then(|r| axis_breakdown(&r.trials))
+    {
+        let comps = |v: &[f64; 6]| {
+            format!(
+                "{:.3} {:.3} {:.3} deg, {:.3} {:.3} {:.3} mm",
+                v[0], v[1], v[2], v[3], v[4], v[5]
+            )
+        };
+        let offsets: Vec<String> = results
+            .iter()
+            .find(|r| r.scenario.name == "two_roi_fc_ob")
+            .map(|r| {
+                let ok: Vec<&TrialRecord> = r.trials.iter().filter(|t| t.ok()).collect();
+                (0..6)
+                    .filter(|&a| r.scenario.body_offset_sd[a] > 0.0)
+                    .map(|a| {
+                        let v: Vec<f64> = ok
+                            .iter()
+                            .filter_map(|t| t.body_offsets.first().map(|o| display(a, o[a])))
+                            .collect();
+                        format!(
+                            "{} {:.2} {} (SD {:.2})",
+                            COMPONENTS[a].2,
+                            crate::observer::rms(&v),
+                            COMPONENTS[a].1,
+                            display(a, r.scenario.body_offset_sd[a])
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let _ = writeln!(
+            md,
+            "- **Table 7-2 taken apart** (`two_roi_fc_ob`, {} trials, components LR CC AP): the first correction was applied whole in {}, shortened or limited (Saturated) in {}, held (nominal-model failure) in {}, not needed (aligned) in {}. 1D RMS before it {}; after it {}; after a whole first correction {}. The X-ray's registration error {} (Table 3-1: 0.3 deg, 0.4 mm per component). Body offsets of these trials, RMS: {} (Eq. 7-39).",
+            b.trials,
+            b.whole,
+            b.saturated,
+            b.held,
+            b.aligned,
+            comps(&b.before),
+            comps(&b.after),
+            comps(&b.after_whole),
+            comps(&b.registration),
+            offsets.join(", ")
+        );
+    }
+    md
+}
+
 /// The status section, written from the run: failures by cause, the survivors' bias, the
 /// closed loop over the iterations, what the comparison establishes and what is missing.
 pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
@@ -607,6 +1219,7 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
             );
         }
     }
+    md.push_str(&tables_7_2_7_3_status(results));
     // What the comparison establishes.
     let aligned: Vec<&str> = ["two_roi_fc_ob", "two_roi_nofc_ob"].to_vec();
     let biased: Vec<String> = aligned
@@ -881,6 +1494,163 @@ mod tests {
         assert!(md.contains("| translations [mm] | 1.500 | not run | - |"));
         assert!((relative_difference(1.7, 2.21) - 0.3).abs() < 1e-12);
         assert!(md.contains("## Status of this comparison"), "{md}");
+    }
+
+    use crate::observer::{IterationRecord, RoiRecord, TrialOutcome};
+    use crate::scenario::Roi;
+
+    /// A pose with rotation about LR `rx_deg` and translation along CC `ty_mm`, in rad and m.
+    fn pose(rx_deg: f64, ty_mm: f64) -> [f64; 6] {
+        [rx_deg.to_radians(), 0.0, 0.0, 0.0, ty_mm * 1e-3, 0.0]
+    }
+
+    /// Iteration `i` with body and skull at the given true poses; every registration is off by
+    /// +0.3 deg about LR.
+    fn iteration(i: u32, status: i64, body: [f64; 6], skull: [f64; 6]) -> IterationRecord {
+        let roi = |roi, truth: [f64; 6]| {
+            let mut measured = truth;
+            measured[0] += 0.3f64.to_radians();
+            RoiRecord {
+                roi,
+                truth,
+                measured,
+                valid: true,
+            }
+        };
+        IterationRecord {
+            fraction: 0,
+            iteration: i,
+            rois: vec![roi(Roi::Body, body), roi(Roi::Skull, skull)],
+            forces: vec![15.0; 8],
+            loop_iterations: 1,
+            status: Some(status),
+        }
+    }
+
+    /// Three successful trials with CC body offsets 1, -2, 3 mm: before the correction the body
+    /// sits at its offset and the skull nods by 1 deg per mm of it; after it the skull is at
+    /// 0.1, -1, 2 deg and the body aligned. The first correction was whole, saturated, held.
+    /// A fourth trial failed and must be ignored.
+    fn records() -> Vec<TrialRecord> {
+        let mut v: Vec<TrialRecord> = [(1.0, 0.1, 2), (-2.0, -1.0, 4), (3.0, 2.0, 6)]
+            .into_iter()
+            .enumerate()
+            .map(|(k, (ty, after, status))| TrialRecord {
+                trial: k as u32,
+                seed: k as u64,
+                body_offsets: vec![pose(0.0, ty)],
+                iterations: vec![
+                    iteration(0, status, pose(0.0, ty), pose(ty, 0.0)),
+                    iteration(1, 2, pose(0.0, 0.0), pose(after, 0.0)),
+                ],
+                outcome: TrialOutcome::Ok,
+            })
+            .collect();
+        v.push(TrialRecord {
+            trial: 3,
+            seed: 3,
+            body_offsets: vec![pose(0.0, 50.0)],
+            iterations: vec![iteration(0, 2, pose(9.0, 9.0), pose(9.0, 9.0))],
+            outcome: TrialOutcome::Failed("x".into()),
+        });
+        v
+    }
+
+    #[test]
+    fn axis_breakdown_by_hand() {
+        let b = axis_breakdown(&records()).unwrap();
+        assert_eq!(
+            (b.trials, b.whole, b.saturated, b.held, b.aligned),
+            (3, 1, 1, 1, 0)
+        );
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        // Rotation about LR, pooled over 3 trials x 2 ROIs (the body's are 0):
+        // before sqrt((1 + 4 + 9) / 6), after sqrt((0.01 + 1 + 4) / 6), deg.
+        assert!(close(b.before[0], (14.0f64 / 6.0).sqrt()), "{b:?}");
+        assert!(close(b.after[0], (5.01f64 / 6.0).sqrt()));
+        // The whole-step trial alone: after sqrt(0.01 / 2), before sqrt(1 / 2).
+        assert!(close(b.after_whole[0], (0.005f64).sqrt()));
+        assert!(close(b.before_whole[0], (0.5f64).sqrt()));
+        // Saturated and held carry (1 + 4) / 5.01 of the squared error after.
+        assert!(close(b.share_not_whole[0], 5.0 / 5.01));
+        // Per ROI after: skull sqrt(5.01 / 3), body 0.
+        let skull = b.by_roi.iter().find(|(r, _)| *r == Roi::Skull).unwrap().1;
+        let body = b.by_roi.iter().find(|(r, _)| *r == Roi::Body).unwrap().1;
+        assert!(close(skull[0], (5.01f64 / 3.0).sqrt()) && body[0] == 0.0);
+        // Translation along CC before: body 1, -2, 3 mm, skull 0.
+        assert!(close(b.before[4], (14.0f64 / 6.0).sqrt()));
+        // Origin of the skull's nod: 1 deg per mm of the CC offset (index 4), exactly linear.
+        let (roi, k, slope, r2) = b.origin[0].unwrap();
+        assert_eq!((roi, k), (Roi::Skull, 4));
+        assert!(close(slope, 1.0) && close(r2, 1.0), "{slope} {r2}");
+        // The body's CC translation follows its own offset one to one.
+        let (roi, k, slope, _) = b.origin[4].unwrap();
+        assert_eq!((roi, k), (Roi::Body, 4));
+        assert!(close(slope, 1.0));
+        // Registration error: +0.3 deg about LR on every valid registration, 0 elsewhere.
+        assert!(close(b.registration[0], 0.3) && b.registration[4] == 0.0);
+    }
+
+    #[test]
+    fn eq_b_1_on_table_7_2() {
+        // sqrt(0.27^2 + 0.36^2 + 0.74^2) = sqrt(0.7501), sqrt(0.72^2 + 0.29^2 + 0.40^2) =
+        // sqrt(0.7625) (by hand): the thesis' 3D RMS implied by Table 7-2 w/ FC.
+        let (r, t) = rms_3d_of_1d(&TABLE_7_2[0].2);
+        assert!((r - 0.7501f64.sqrt()).abs() < 1e-12 && (t - 0.7625f64.sqrt()).abs() < 1e-12);
+    }
+
+    fn breakdown(after: f64, after_whole: f64, share: f64) -> AxisBreakdown {
+        AxisBreakdown {
+            trials: 10,
+            whole: 3,
+            saturated: 6,
+            held: 1,
+            aligned: 0,
+            before: [2.0; 6],
+            after: [after; 6],
+            after_whole: [after_whole; 6],
+            before_whole: [1.0; 6],
+            share_not_whole: [share; 6],
+            by_roi: vec![(Roi::Skull, [after; 6])],
+            origin: [None; 6],
+            registration: [0.3; 6],
+        }
+    }
+
+    #[test]
+    fn table_7_2_cause_only_when_the_numbers_show_it() {
+        // Ours 1.0 against 0.27: the whole-step trials give 0.3 (within 30 % of 0.27) and the
+        // others carry 90 % of the squared error: incomplete first correction.
+        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.3, 0.9), None);
+        assert!(c.starts_with("incomplete first correction"), "{c}");
+        assert!(c.contains("give 0.300") && c.contains("carry 90 %"), "{c}");
+        // The whole-step trials as large as the thesis x 1.5: not established.
+        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.41, 0.9), None);
+        assert!(c.starts_with("not established"), "{c}");
+        // Ours 0.19 below 0.36; before the correction 2.0 > 0.36, so not established even
+        // though without noise only 0.1 is left.
+        let mono = MonolithicFirstCorrection {
+            scenario: "s".into(),
+            trials: 10,
+            noise_free: [0.1; 6],
+            noise_free_trials: 10,
+            shortened: 0,
+            unstable_at_whole_step: 0,
+            limited: 0,
+            whole_steps: [f64::NAN; 6],
+            whole_steps_failed: 0,
+            runs: 10,
+        };
+        let c = table_7_2_cause(1, 0.36, &breakdown(0.19, 0.2, 0.5), Some(&mono));
+        assert!(c.starts_with("not established"), "{c}");
+        // With little to correct (before 0.06) it is measurement noise: 0.1^2 <= 0.19^2 / 2.
+        let mut b = breakdown(0.19, 0.2, 0.5);
+        b.before = [0.06; 6];
+        let c = table_7_2_cause(1, 0.36, &b, Some(&mono));
+        assert!(c.starts_with("ours is measurement noise"), "{c}");
+        // Without the monolithic noise-free figure the noise share is not shown.
+        let c = table_7_2_cause(1, 0.36, &b, None);
+        assert!(c.starts_with("not established"), "{c}");
     }
 
     #[test]
