@@ -59,6 +59,8 @@ pub struct ObservabilityReport {
 }
 
 /// How the update treats the body offset `p^b` of the registration (module docs).
+// One per estimator, never in a collection: the 288-byte variant needs no box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum BodyOffset {
     /// `x_hat`'s `p^b` and `p^c` as given: Eq. (7-37) literally.
