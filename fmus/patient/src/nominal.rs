@@ -8,9 +8,11 @@
 //!   - `d q_eq / d u^c`: the couch rotation turns gravity (Eq. 6-26):
 //!     `H^-1 J_cog^T d f_g'/d u^c`, with `d f_g'/d u^c` by central differences of the rotation
 //!     (step 1e-7 rad); the couch translation does not act;
-//!   - `d q_eq / d p^b`: central differences (step 1e-6 rad / m) of the whole pipeline
-//!     (placement, ray cast, equilibrium). The ray cast is piecewise linear over the mesh
-//!     facets, so this is the derivative on the current facets.
+//!   - `d q_eq / d p^b`: implicit function theorem, `-H^-1 d(grad Pi)/d p^b` at fixed `q`,
+//!     the partial derivative by central differences (step 1e-6 rad / m) of the gradient
+//!     through placement (to first order, by the placement's own implicit function theorem)
+//!     and ray cast. The ray cast is piecewise linear over the mesh facets, so this is the
+//!     derivative on the current facets.
 //! * `forces(q, u^m)`: at the contacts of [`Patient::body_offset`] (the trait passes no body
 //!   offset); `dF/dq = k dx/dq` and the diagonal `dF/du = dF/du|_x + k dx/du`.
 
@@ -18,14 +20,16 @@ use controller::{
     Equilibrium, Forces, Input, Joints, ModelError, NominalModel, ParametricModel, Pistons, Pose,
     Roi, State,
 };
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix5x6, Matrix6, Matrix6x5, SMatrix, Vector3};
+use nalgebra::{
+    DMatrix, DVector, Matrix3, Matrix5, Matrix5x6, Matrix6, Matrix6x5, SMatrix, Vector3, Vector5,
+};
 
 use anatomy::actuator::{ActuatorGeometry, Placement, COUNT};
 use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
 use anatomy::mesh::{geometry, ray_triangle, Contact, HeadNeckMesh, MeshError, TriMesh};
 use anatomy::neck::{HeadNeck, Link, C3_C2_POINT};
-use anatomy::placement::place_head;
+use anatomy::placement::{place_head, skull_in_device};
 use anatomy::pose::transform_from_pose;
 use anatomy::pose::{angle_rate_map, angular_velocity_map, compose, rotation_from_angles, skew};
 use anatomy::Coordinates;
@@ -35,6 +39,17 @@ use crate::PatientError;
 
 fn err(e: PatientError) -> ModelError {
     ModelError(e.to_string())
+}
+
+/// An angle wrapped to `(-pi, pi]` (as the placement residual of Eq. 6-20).
+fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f64::consts::PI {
+        r - t
+    } else {
+        r
+    }
 }
 
 impl Patient {
@@ -63,8 +78,20 @@ impl Patient {
             &cfg.placed,
             &self.placement,
         )?;
+        Ok(self.configure_placed(cfg, body, &placed.q))
+    }
+
+    /// [`Patient::configure_near`] with the head placed at `placed` instead of by Eq. (6-20)
+    /// (the derivatives with respect to the body offset take the placement to first order,
+    /// [`Patient::placement_sensitivity`]).
+    pub fn configure_placed(
+        &self,
+        cfg: &Configuration,
+        body: &Pose,
+        placed: &Coordinates,
+    ) -> Configuration {
         let old = self.model.forward(&cfg.placed);
-        let new = self.model.forward(&placed.q);
+        let new = self.model.forward(placed);
         let hb_inv = transform_from_pose(body).inverse();
         let contacts: Vec<Contact> = (0..COUNT)
             .map(|i| {
@@ -113,16 +140,68 @@ impl Patient {
             })
             .collect();
         let contacts: [Contact; COUNT] = contacts.try_into().expect("one per actuator");
-        Ok(Configuration {
+        Configuration {
             body_offset: *body,
-            placed: placed.q,
+            placed: *placed,
             geometry: geometry(&contacts),
             contacts,
-        })
+        }
     }
 
-    /// [`Patient::configure`] with the ray cast accelerated by `mesh` (bounding spheres of
-    /// triangle clusters, [`FastMesh`]); the same contacts bit for bit (tested).
+    /// `d q* / d p^b` (5x6) of the head placement of Eq. (6-20) at `cfg` (whose `placed`
+    /// solves it for `cfg.body_offset`), by the implicit function theorem on its stationarity
+    /// `G(q, p^b) = A^T r = 0` (`r` the stacked residual, `A = dr/dq`, half the objective's
+    /// gradient): `-(dG/dq)^-1 dG/dp^b`, both partial derivatives by central differences of
+    /// the analytic `G` (step 1e-7 rad / m, as the placement's own Newton Hessian).
+    pub fn placement_sensitivity(
+        &self,
+        cfg: &Configuration,
+    ) -> Result<Matrix5x6<f64>, PatientError> {
+        let s = &self.placement;
+        let sqrt_l = s.lambda.sqrt();
+        // G = A^T r with r = [L^-1 (r0 - c(q)); sqrt(lambda) K q] and A = [-L^-1 J; sqrt(lambda) K]
+        // (anatomy::placement: the pose-vector Jacobian J, angles wrapped to (-pi, pi]).
+        let g = |q: &Coordinates, b: &Pose| -> Vector5<f64> {
+            let (y, j) = skull_in_device(&self.model, b, q);
+            let mut e = self.device_centre - y;
+            for i in 0..3 {
+                e[i] = wrap_angle(e[i]);
+            }
+            let mut out = Vector5::zeros();
+            for k in 0..5 {
+                let mut v = 0.0;
+                for row in 0..6 {
+                    v += (-j[(row, k)] / s.scale[row]) * (e[row] / s.scale[row]);
+                }
+                let kk = sqrt_l * self.model.stiffness[k];
+                out[k] = v + kk * (self.model.stiffness[k] * q[k] * sqrt_l);
+            }
+            out
+        };
+        let h = 1e-7;
+        let (q0, b0) = (cfg.placed, cfg.body_offset);
+        let mut gq = Matrix5::zeros();
+        for i in 0..5 {
+            let (mut qp, mut qm) = (q0, q0);
+            qp[i] += h;
+            qm[i] -= h;
+            gq.set_column(i, &((g(&qp, &b0) - g(&qm, &b0)) / (2.0 * h)));
+        }
+        let gq = 0.5 * (gq + gq.transpose());
+        let mut gb = Matrix5x6::zeros();
+        for i in 0..6 {
+            let (mut bp, mut bm) = (b0, b0);
+            bp[i] += h;
+            bm[i] -= h;
+            gb.set_column(i, &((g(&q0, &bp) - g(&q0, &bm)) / (2.0 * h)));
+        }
+        gq.lu()
+            .solve(&(-gb))
+            .ok_or(anatomy::equilibrium::EquilibriumError::Singular.into())
+    }
+
+    /// [`Patient::configure`] with the ray cast accelerated by `mesh` (a bounding-volume
+    /// hierarchy, [`FastMesh`]); the same contacts bit for bit (tested).
     pub fn configure_fast(
         &self,
         mesh: &FastMesh,
@@ -235,33 +314,38 @@ impl Patient {
             d_couch.set_column(j, &col);
         }
         // d q_eq / d p^b by the implicit function theorem on grad Pi(q, p^b) = 0:
-        // -H^-1 d(grad Pi)/d p^b at fixed q, the partial derivative by forward differences
+        // -H^-1 d(grad Pi)/d p^b at fixed q, the partial derivative by central differences
         // (step 1e-6) of the gradient with the configuration of the perturbed body offset:
-        // placement (Eq. 6-20, from the current placed head) and contacts on the facets hit
-        // now (`configure_near`), gravity (Eq. 6-26).
+        // the head placed to first order (Eq. 6-20 by its own implicit function theorem,
+        // `placement_sensitivity`; in a central difference the second-order term of the
+        // placement cancels, so this is the central difference of the re-placed head to
+        // O(h^2)), contacts on the facets hit now (`configure_placed`), gravity (Eq. 6-26).
+        // (Re-placing the head for each difference cost 7 placements per call; the forward
+        // differences used with it carried a truncation error of ~1e-5 relative in the
+        // controller's commands on the closed-loop tests, see the tests.)
         let mut d_body = Matrix5x6::zeros();
         let hb = 1e-6;
-        let gradient = |b: &Pose| -> Result<nalgebra::Vector5<f64>, PatientError> {
-            let c = self.configure_near(cfg, b)?;
+        let d_placed = if with_body {
+            self.placement_sensitivity(cfg)?
+        } else {
+            Matrix5x6::zeros()
+        };
+        let gradient = |b: &Pose| -> Vector5<f64> {
+            let placed = cfg.placed + d_placed * (b - cfg.body_offset);
+            let c = self.configure_placed(cfg, b, &placed);
             let p = Problem {
                 model: &self.model,
                 actuators: &c.geometry,
                 law: &law,
                 loads: self.loads(couch, b, &zero),
             };
-            Ok(p.evaluate(&eq.q).gradient)
-        };
-        // Forward differences: the truncation error (~1e-6 relative) is below the
-        // placement's convergence noise (see the tests), and it halves the cost.
-        let g0 = if with_body {
-            gradient(&cfg.body_offset)?
-        } else {
-            nalgebra::Vector5::zeros()
+            p.evaluate(&eq.q).gradient
         };
         for j in (0..6).filter(|_| with_body) {
-            let mut bp = cfg.body_offset;
+            let (mut bp, mut bm) = (cfg.body_offset, cfg.body_offset);
             bp[j] += hb;
-            let dg = (gradient(&bp)? - g0) / hb;
+            bm[j] -= hb;
+            let dg = (gradient(&bp) - gradient(&bm)) / (2.0 * hb);
             let col = h_lu
                 .solve(&(-dg))
                 .ok_or(anatomy::equilibrium::EquilibriumError::Singular)?;
@@ -325,69 +409,167 @@ impl Patient {
     }
 }
 
-/// Number of consecutive triangles per bounding sphere of [`FastMesh`].
-const CLUSTER: usize = 16;
+/// Largest number of triangles in a leaf of a [`Bvh`].
+const LEAF: usize = 8;
 
-/// A triangle mesh with a bounding sphere around each run of [`CLUSTER`] consecutive
-/// triangles (the generated meshes are made in strips, so a run is compact): a ray tests a
-/// cluster's triangles only when it passes through its sphere.
-#[derive(Debug, Clone, PartialEq)]
-struct Clustered {
-    /// (centre, radius) per cluster.
-    spheres: Vec<(Vector3<f64>, f64)>,
+/// An axis-aligned box `(lo, hi)` around points, widened by a margin against round-off (it
+/// must contain every hit point of its triangles): 1e-9 m, far above the round-off of the
+/// slab test's `t` at these sizes (0.1 m, ~1e-17 m).
+fn bounding_box(points: impl Iterator<Item = Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in points {
+        lo = lo.inf(&p);
+        hi = hi.sup(&p);
+    }
+    (lo.add_scalar(-1e-9), hi.add_scalar(1e-9))
 }
 
-impl Clustered {
+/// A node of a [`Bvh`]: its box and either two children or a run of triangles.
+#[derive(Debug, Clone, PartialEq)]
+struct Node {
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+    /// Children (indices into the nodes), or `None` for a leaf.
+    children: Option<(usize, usize)>,
+    /// Leaf: the range of [`Bvh::order`] holding its triangles.
+    first: usize,
+    count: usize,
+}
+
+/// A bounding-volume hierarchy (axis-aligned boxes, median split of the triangle centroids
+/// along the longest axis) over a triangle mesh, for [`TriMesh::cast`] without testing every
+/// triangle.
+#[derive(Debug, Clone, PartialEq)]
+struct Bvh {
+    nodes: Vec<Node>,
+    /// Triangle indices, grouped by leaf.
+    order: Vec<usize>,
+}
+
+impl Bvh {
     fn new(mesh: &TriMesh) -> Self {
-        let spheres = mesh
-            .triangles
-            .chunks(CLUSTER)
-            .map(|tris| {
-                let pts: Vec<Vector3<f64>> = tris
-                    .iter()
-                    .flat_map(|t| t.map(|i| mesh.vertices[i as usize]))
-                    .collect();
-                let (mut lo, mut hi) = (pts[0], pts[0]);
-                for p in &pts {
-                    lo = lo.inf(p);
-                    hi = hi.sup(p);
-                }
-                let c = (lo + hi) / 2.0;
-                let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
-                // A margin against round-off: the sphere must contain every hit point.
-                (c, r * (1.0 + 1e-9) + 1e-9)
-            })
-            .collect();
-        Clustered { spheres }
+        let mut bvh = Bvh {
+            nodes: Vec::new(),
+            order: (0..mesh.triangles.len()).collect(),
+        };
+        let centroid = |k: usize| {
+            let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
+            (a + b + c) / 3.0
+        };
+        let centroids: Vec<Vector3<f64>> = (0..mesh.triangles.len()).map(centroid).collect();
+        bvh.build(mesh, &centroids, 0, mesh.triangles.len());
+        bvh
     }
 
-    /// The same hit as [`TriMesh::cast`] (nearest `t`, first triangle on ties; triangles
-    /// are visited in the same order and a skipped one cannot be hit).
+    /// Builds the node over `order[first..first + count]`; returns its index.
+    fn build(
+        &mut self,
+        mesh: &TriMesh,
+        centroids: &[Vector3<f64>],
+        first: usize,
+        count: usize,
+    ) -> usize {
+        let tris = &self.order[first..first + count];
+        let (lo, hi) = bounding_box(
+            tris.iter()
+                .flat_map(|&k| mesh.triangles[k].map(|i| mesh.vertices[i as usize])),
+        );
+        let index = self.nodes.len();
+        self.nodes.push(Node {
+            lo,
+            hi,
+            children: None,
+            first,
+            count,
+        });
+        if count > LEAF {
+            let axis = (hi - lo).imax();
+            let tris = &mut self.order[first..first + count];
+            // Deterministic: ties in the centroid broken by the triangle index.
+            tris.sort_by(|&a, &b| {
+                centroids[a][axis]
+                    .total_cmp(&centroids[b][axis])
+                    .then(a.cmp(&b))
+            });
+            let half = count / 2;
+            let left = self.build(mesh, centroids, first, half);
+            let right = self.build(mesh, centroids, first + half, count - half);
+            self.nodes[index].children = Some((left, right));
+        }
+        index
+    }
+
+    /// Where the ray `origin + t dir` (`inv` = 1 / dir componentwise) enters node `n`'s box,
+    /// or `None` if it misses it or the box lies wholly behind the origin. (A zero direction
+    /// component gives infinite slabs; a NaN from `0 * inf` is dropped by `max`/`min`, which
+    /// only widens the slab.)
+    fn entry(&self, n: usize, origin: &Vector3<f64>, inv: &Vector3<f64>) -> Option<f64> {
+        let node = &self.nodes[n];
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..3 {
+            let a = (node.lo[i] - origin[i]) * inv[i];
+            let b = (node.hi[i] - origin[i]) * inv[i];
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        (t0 <= t1 && t1 >= 0.0).then_some(t0)
+    }
+
+    /// The same hit as [`TriMesh::cast`]: the nearest `t`, the first triangle on ties (the
+    /// tie is broken explicitly by the triangle index, so the order of the visit does not
+    /// matter), every triangle tested with the same [`ray_triangle`]. A node is skipped only
+    /// if the ray misses its box (it cannot hit its triangles) or enters it beyond the
+    /// nearest hit found so far (its triangles' `t` would be larger and not replace it).
     fn cast(
         &self,
         mesh: &TriMesh,
         origin: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> Option<anatomy::mesh::Hit> {
-        let dd = dir.norm_squared();
+        let inv = dir.map(|d| 1.0 / d);
         let mut best: Option<(f64, usize)> = None;
-        for (k, (c, r)) in self.spheres.iter().enumerate() {
-            // Distance of the centre from the ray's line; behind the origin: skip.
-            let v = c - origin;
-            let tc = v.dot(dir) / dd;
-            let closest = v - tc * dir;
-            if closest.norm_squared() > r * r || (tc < 0.0 && v.norm_squared() > r * r) {
+        let beyond =
+            |entry: f64, best: &Option<(f64, usize)>| best.is_some_and(|(bt, _)| entry > bt);
+        let mut stack: Vec<(usize, f64)> = Vec::with_capacity(64);
+        if self.nodes.is_empty() {
+            return None;
+        }
+        if let Some(e) = self.entry(0, origin, &inv) {
+            stack.push((0, e));
+        }
+        while let Some((n, e)) = stack.pop() {
+            if beyond(e, &best) {
                 continue;
             }
-            let first = k * CLUSTER;
-            for (j, tri) in mesh.triangles[first..(first + CLUSTER).min(mesh.triangles.len())]
-                .iter()
-                .enumerate()
-            {
-                let [a, b, cc] = tri.map(|i| mesh.vertices[i as usize]);
-                if let Some((t, _, _)) = ray_triangle(origin, dir, &a, &b, &cc) {
-                    if best.is_none_or(|(bt, _)| t < bt) {
-                        best = Some((t, first + j));
+            let node = &self.nodes[n];
+            match node.children {
+                Some((l, r)) => {
+                    let el = self.entry(l, origin, &inv);
+                    let er = self.entry(r, origin, &inv);
+                    // The nearer child is visited first (pushed last).
+                    match (el, er) {
+                        (Some(a), Some(b)) if a <= b => {
+                            stack.push((r, b));
+                            stack.push((l, a));
+                        }
+                        (Some(a), Some(b)) => {
+                            stack.push((l, a));
+                            stack.push((r, b));
+                        }
+                        (Some(a), None) => stack.push((l, a)),
+                        (None, Some(b)) => stack.push((r, b)),
+                        (None, None) => {}
+                    }
+                }
+                None => {
+                    for &k in &self.order[node.first..node.first + node.count] {
+                        let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
+                        if let Some((t, _, _)) = ray_triangle(origin, dir, &a, &b, &c) {
+                            if best.is_none_or(|(bt, bk)| t < bt || (t == bt && k < bk)) {
+                                best = Some((t, k));
+                            }
+                        }
                     }
                 }
             }
@@ -407,15 +589,15 @@ impl Clustered {
 /// 2b); build it once per mesh ([`FastMesh::new`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FastMesh {
-    head: Clustered,
-    neck: Clustered,
+    head: Bvh,
+    neck: Bvh,
 }
 
 impl FastMesh {
     pub fn new(mesh: &HeadNeckMesh) -> Self {
         FastMesh {
-            head: Clustered::new(&mesh.head),
-            neck: Clustered::new(&mesh.neck),
+            head: Bvh::new(&mesh.head),
+            neck: Bvh::new(&mesh.neck),
         }
     }
 
@@ -441,7 +623,7 @@ impl FastMesh {
         for (i, pl) in layout.iter().enumerate() {
             let base = hb_inv.transform_point(&pl.base.into()).coords;
             let axis = hb_inv.rotation * pl.axis;
-            let cast = |g: &anatomy::pose::Transform, m: &TriMesh, f: &Clustered| {
+            let cast = |g: &anatomy::pose::Transform, m: &TriMesh, f: &Bvh| {
                 let gi = g.inverse();
                 let o = gi.transform_point(&base.into()).coords;
                 let d = gi.rotation * axis;
@@ -901,6 +1083,125 @@ mod tests {
             p.forces(&a.q, &u).unwrap(),
             nominal.forces(&a.q, &u).unwrap()
         );
+    }
+
+    #[test]
+    fn bvh_cast_is_the_brute_force_cast_bit_for_bit() {
+        // Expected: TriMesh::cast (every triangle tested), identical in t, point and normal
+        // (or both missing), for rays from the actuator bases towards the head with random
+        // directions around their axes, from random points around and inside the head in
+        // random directions (rays that enter and leave the surface several times), and along
+        // the coordinate axes.
+        use rand::{Rng, SeedableRng};
+        let p = patient();
+        let fast = FastMesh::new(&p.mesh);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut unit = || {
+            let v: Vector3<f64> = Vector3::new(
+                rng.gen_range(-1.0f64..1.0),
+                rng.gen_range(-1.0f64..1.0),
+                rng.gen_range(-1.0f64..1.0),
+            );
+            v / v.norm().max(1e-3)
+        };
+        let (mut rays, mut hits) = (0, 0);
+        for (mesh, f) in [(&p.mesh.head, &fast.head), (&p.mesh.neck, &fast.neck)] {
+            let mut check = |o: Vector3<f64>, d: Vector3<f64>| {
+                let a = mesh.cast(&o, &d);
+                let b = f.cast(mesh, &o, &d);
+                assert_eq!(a, b, "ray {o:?} + t {d:?}");
+                rays += 1;
+                hits += a.is_some() as usize;
+            };
+            for pl in &p.layout {
+                for _ in 0..50 {
+                    check(pl.base, pl.axis + 0.2 * unit());
+                }
+            }
+            for _ in 0..400 {
+                check(unit() * 0.15, unit() * 0.7);
+            }
+            // Directions along the axes (zero components: infinite slabs in the box test).
+            for k in 0..60 {
+                let mut d = Vector3::zeros();
+                d[k % 3] = if k % 2 == 0 { 1.0 } else { -0.5 };
+                check(unit() * 0.1, d);
+            }
+        }
+        eprintln!("{rays} rays, {hits} hits");
+        assert!(hits > rays / 4 && hits < rays);
+    }
+
+    #[test]
+    fn placement_sensitivity_matches_re_placing() {
+        // Expected: central differences (step 1e-6 rad / m) of the placed head of Eq. (6-20)
+        // re-solved by anatomy::placement::place_head, at the reference body offset and at an
+        // Eq. (7-39)-sized one. Both carry the placement's convergence noise (step tolerance
+        // 1e-12 -> ~1e-6 in a difference quotient with h = 1e-6).
+        let p = patient();
+        for body in [
+            Pose::zeros(),
+            Pose::new(0.01, -0.005, 0.02, 0.003, -0.004, 0.001),
+        ] {
+            let cfg = p.configure(&body).unwrap();
+            let d = p.placement_sensitivity(&cfg).unwrap();
+            let placed = |b: &Pose| {
+                place_head(&p.model, &p.device_centre, b, &cfg.placed, &p.placement)
+                    .unwrap()
+                    .q
+            };
+            let h = 1e-6;
+            let mut worst: f64 = 0.0;
+            for j in 0..6 {
+                let (mut bp, mut bm) = (body, body);
+                bp[j] += h;
+                bm[j] -= h;
+                let fd = (placed(&bp) - placed(&bm)) / (2.0 * h);
+                worst = worst.max((d.column(j) - fd).amax() / d.amax());
+            }
+            eprintln!("d q*/d p^b at {body:?}: relative deviation from re-placing {worst:e}");
+            assert!(worst < 1e-7, "{worst:e}");
+        }
+    }
+
+    #[test]
+    fn body_jacobian_equals_central_differences_with_the_head_re_placed() {
+        // Expected: the same implicit-function-theorem formula with the head re-placed by
+        // Eq. (6-20) for each difference (`configure_near`, the placement solved again)
+        // instead of placed to first order: in a central difference the placement's
+        // second-order term cancels, so the two agree up to the placement's convergence
+        // noise (step tolerance 1e-12, i.e. ~1e-7 relative in a quotient with h = 1e-6).
+        let p = patient();
+        let u = off_reference(&p);
+        let couch = Pose::new(0.01, -0.02, 0.015, 0.0, 0.0, 0.0);
+        let body = Pose::new(0.0, 0.0, 0.01, 0.001, -0.001, 0.0);
+        let cfg = p.configure(&body).unwrap();
+        let eq = p.equilibrium_with_jacobians(&cfg, &couch, &u).unwrap();
+        let law = p.law(&u).unwrap();
+        let zero = Vector3::zeros();
+        let gradient = |b: &Pose| {
+            let c = p.configure_near(&cfg, b).unwrap();
+            Problem {
+                model: &p.model,
+                actuators: &c.geometry,
+                law: &law,
+                loads: p.loads(&couch, b, &zero),
+            }
+            .evaluate(&eq.q)
+        };
+        let hessian = gradient(&body).hessian;
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for j in 0..6 {
+            let (mut bp, mut bm) = (body, body);
+            bp[j] += h;
+            bm[j] -= h;
+            let dg = (gradient(&bp).gradient - gradient(&bm).gradient) / (2.0 * h);
+            let col = hessian.lu().solve(&(-dg)).unwrap();
+            worst = worst.max((eq.d_body.column(j) - col).amax() / eq.d_body.amax());
+        }
+        eprintln!("d q/d p^b vs central differences with the head re-placed: {worst:e}");
+        assert!(worst < 1e-7, "{worst:e}");
     }
 
     #[test]
