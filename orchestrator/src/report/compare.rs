@@ -274,6 +274,12 @@ pub fn table_7_2_cause(
                     COMPONENTS[k].0
                 ));
             }
+            if let Some(v) = mono.and_then(|m| m.without_offset[k]) {
+                facts.push(format!(
+                    "without the body offset's {} (its SD set to 0, the other components drawn as before; monolithic, with noise) {:.3} {u}",
+                    COMPONENTS[k].0, v[a]
+                ));
+            }
         }
         facts.push(format!(
             "the controller shortened or limited the first correction (status Saturated) in {} and held it (its nominal model failed) in {} of {} trials; these carry {:.0} % of the squared error",
@@ -285,9 +291,21 @@ pub fn table_7_2_cause(
         if let Some(m) = mono {
             if m.shortened > 0 {
                 facts.push(format!(
-                    "of these, in the monolithic re-run, {} were shortened by the controller's step check, and in {} of them its own nominal model has no stable equilibrium at the whole step; {} were applied whole but end on a hard limit",
-                    m.shortened, m.unstable_at_whole_step, m.limited
+                    "of these, in the monolithic re-run, {} were shortened by the controller's step check (to {:.2} of the step on average), and in {} of them its own nominal model has no stable equilibrium at the whole step; {} were applied whole but end on a hard limit",
+                    m.shortened, m.shortened_scale, m.unstable_at_whole_step, m.limited
                 ));
+                let body = b
+                    .by_roi
+                    .iter()
+                    .find(|(r, _)| *r == crate::scenario::Roi::Body);
+                if body
+                    .is_some_and(|(_, v)| v[a] * v[a] >= 0.5 * ours * ours * b.by_roi.len() as f64)
+                {
+                    facts.push(
+                        "the body carries most of it: its pose is the couch's to correct (Eq. 7-3, p^c + p^b), which the controller's model does exactly, but the step check scales the couch's part of the step with the pistons'"
+                            .to_string(),
+                    );
+                }
             }
             if m.whole_steps[a].is_finite() {
                 facts.push(format!(
@@ -360,6 +378,8 @@ pub struct MonolithicFirstCorrection {
     /// until it has one, whatever its linearity tolerance).
     pub shortened: usize,
     pub unstable_at_whole_step: usize,
+    /// Mean step scale (alpha) of the shortened first corrections.
+    pub shortened_scale: f64,
     /// First corrections applied whole but ending on a hard limit (status Saturated, step
     /// scale 1), with noise.
     pub limited: usize,
@@ -370,6 +390,10 @@ pub struct MonolithicFirstCorrection {
     pub whole_steps_failed: usize,
     /// Trials run in each variant (the scenario's).
     pub runs: usize,
+    /// Per body-offset component with a non-zero SD: the 1D RMS after one correction with
+    /// that component's SD set to 0 (the others drawn as before: the same standard normals),
+    /// with noise.
+    pub without_offset: [Option<[f64; 6]>; 6],
 }
 
 /// Does the controller's nominal model have a stable equilibrium at `u + du` (the first
@@ -449,8 +473,21 @@ pub fn monolithic_first_correction(
             .into_par_iter()
             .map(|t| run_trial(&whole, s, t))
             .collect();
+        // One body-offset component at a time switched off.
+        let without_offset: [Option<[f64; 6]>; 6] = std::array::from_fn(|k| {
+            if s.body_offset_sd[k] <= 0.0 {
+                return None;
+            }
+            let mut sk = s.clone();
+            sk.body_offset_sd[k] = 0.0;
+            let records: Vec<TrialRecord> = (0..sk.trials)
+                .into_par_iter()
+                .map(|t| run_trial(&models, &sk, t))
+                .collect();
+            Some(after_one(&sk, &records))
+        });
         // The first correction with noise: shortened, and stable at the whole step?
-        let first: Vec<Option<(bool, Option<bool>, bool)>> = (0..s.trials)
+        let first: Vec<Option<(bool, Option<bool>, bool, f64)>> = (0..s.trials)
             .into_par_iter()
             .map(|t| {
                 let seed = s.trial_seed(u64::from(t));
@@ -464,11 +501,19 @@ pub fn monolithic_first_correction(
                 );
                 sys.iterate(0).ok()?;
                 let step = match sys.last_step()? {
-                    Ok(out) if out.step_scale < 1.0 => {
-                        (true, stable_at_whole_step(sys.nominal()?, &u0, out), false)
-                    }
-                    Ok(out) => (false, None, out.status == controller::Status::Saturated),
-                    Err(_) => (false, None, false),
+                    Ok(out) if out.step_scale < 1.0 => (
+                        true,
+                        stable_at_whole_step(sys.nominal()?, &u0, out),
+                        false,
+                        out.step_scale,
+                    ),
+                    Ok(out) => (
+                        false,
+                        None,
+                        out.status == controller::Status::Saturated,
+                        1.0,
+                    ),
+                    Err(_) => (false, None, false, f64::NAN),
                 };
                 // Counted only if the trial completes, as the statistics it explains.
                 for k in 1..s.iterations {
@@ -489,9 +534,19 @@ pub fn monolithic_first_correction(
                 .filter(|f| f.1 == Some(false))
                 .count(),
             limited: first.iter().flatten().filter(|f| f.2).count(),
+            shortened_scale: {
+                let v: Vec<f64> = first
+                    .iter()
+                    .flatten()
+                    .filter(|f| f.0)
+                    .map(|f| f.3)
+                    .collect();
+                v.iter().sum::<f64>() / v.len().max(1) as f64
+            },
             whole_steps: after_one(s, &whole_records),
             whole_steps_failed: whole_records.iter().filter(|t| !t.ok()).count(),
             runs: s.trials as usize,
+            without_offset,
         });
     }
     Ok(out)
@@ -1636,10 +1691,12 @@ mod tests {
             noise_free_trials: 10,
             shortened: 0,
             unstable_at_whole_step: 0,
+            shortened_scale: f64::NAN,
             limited: 0,
             whole_steps: [f64::NAN; 6],
             whole_steps_failed: 0,
             runs: 10,
+            without_offset: [None; 6],
         };
         let c = table_7_2_cause(1, 0.36, &breakdown(0.19, 0.2, 0.5), Some(&mono));
         assert!(c.starts_with("not established"), "{c}");
