@@ -415,6 +415,23 @@ fn breakdown(ssd: &Path) {
     scratch.release(&mut ex, &predicted);
     let seed = s.trial_seed(0);
     let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+    // The master's own time of start_fraction, repeated on one trial: median and least of
+    // 50 (the least is the one least disturbed by other processes on the machine).
+    let mut own: Vec<f64> = (0..50)
+        .map(|_| {
+            let f0: Duration = fmu_times(&mut ex).iter().sum();
+            let t0 = Instant::now();
+            start_fraction(&mut ex, &predicted, &mut scratch, s, seed, 0, &offset).unwrap();
+            let wall = t0.elapsed();
+            (wall - (fmu_times(&mut ex).iter().sum::<Duration>() - f0)).as_secs_f64() * 1e6
+        })
+        .collect();
+    own.sort_by(f64::total_cmp);
+    println!(
+        "  start_fraction, the master's own time (us): median {:.1}, least {:.1} of 50",
+        own[25], own[0]
+    );
+    scratch.release(&mut ex, &predicted);
     let b = micro(n, || {
         let mut all = cradle::algorithm::bindings(s, seed, 0, &offset);
         all.extend(cradle::algorithm::member_bindings(

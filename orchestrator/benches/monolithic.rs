@@ -16,7 +16,8 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 use cradle::algorithm::{
-    draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, Plan, Scratch, STEP,
+    draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
+    STEP,
 };
 use cradle::execution::{Execution, SystemModel};
 use cradle::monolithic::{Models, System};
@@ -135,10 +136,15 @@ fn bench(c: &mut Criterion) {
     });
     group.finish();
 
-    // One plain timing of both, interleaved so that both see the same machine load.
+    // One plain timing of both, interleaved so that both see the same machine load; the
+    // co-simulation also with the loop's old stop rule (LoopStop::Measured: one confirming
+    // try more per step), for the before/after of the stop rule in one run.
     let reps = 7;
     let (mut co_init, mut co_trial, mut mo_init, mut mo_trial) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut old_trial = Vec::new();
+    let mut old_plan = plan.clone();
+    old_plan.loop_stop = LoopStop::Measured;
     for _ in 0..reps {
         let t = Instant::now();
         start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
@@ -150,6 +156,12 @@ fn bench(c: &mut Criterion) {
         }
         co_trial.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
+        start_fraction(&mut ex, &old_plan, &mut scratch, s, seed, 0, &offset).unwrap();
+        for k in 0..ITERATIONS {
+            iterate(&mut ex, &old_plan, &mut scratch, k).unwrap();
+        }
+        old_trial.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
         mono.start_fraction(s, seed, 0, &offset).unwrap();
         mo_init.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
@@ -160,14 +172,19 @@ fn bench(c: &mut Criterion) {
         mo_trial.push(t.elapsed().as_secs_f64());
     }
     let n = ITERATIONS as f64;
-    let co = (median(co_trial) - median(co_init)) / n;
+    let co_init = median(co_init);
+    let co = (median(co_trial) - co_init) / n;
+    let old = (median(old_trial) - co_init) / n;
     let mo = (median(mo_trial) - median(mo_init)) / n;
     println!(
         "per correction iteration (median of {reps} trials, (trial - initialisation) / 5): \
-         co-simulated {:.3} ms, monolithic {:.3} ms, ratio {:.3} (goal <= 1.3)",
+         co-simulated {:.3} ms, monolithic {:.3} ms, ratio {:.3} (goal <= 1.3); \
+         co-simulated with the old loop stop (Measured) {:.3} ms, ratio {:.3}",
         co * 1e3,
         mo * 1e3,
-        co / mo
+        co / mo,
+        old * 1e3,
+        old / mo
     );
     // Where an iteration's time goes: the co-simulated iteration replayed part by part
     // (exactly `cradle::algorithm::iterate`'s calls), the monolithic one from its own timer.

@@ -46,7 +46,7 @@ use rand::RngCore;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 
-use crate::execution::{Execution, LoadError, Slot, StepError, SystemModel, Value};
+use crate::execution::{Execution, InitValues, LoadError, Slot, StepError, SystemModel, Value};
 use crate::import::FmuState;
 use crate::observer::{
     EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
@@ -143,46 +143,62 @@ fn bind(
     }
 }
 
+/// Receives each binding in turn: component, variable (formatted only if the receiver
+/// needs the name), value, required.
+type Emit<'e> = dyn FnMut(&str, std::fmt::Arguments<'_>, Value, bool) + 'e;
+
 /// What the scenario sets in each FMU for trial seed `seed`, fraction `fraction`, with body
 /// offset `offset`.
 pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Vec<Binding> {
+    let mut b = Vec::new();
+    visit_bindings(s, seed, fraction, offset, &mut |c, v, value, required| {
+        b.push(bind(c, v.to_string(), value, required))
+    });
+    b
+}
+
+/// [`bindings`], one at a time into `emit` (no names built unless `emit` builds them).
+fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emit: &mut Emit) {
     use Value::*;
-    let mut b = vec![
-        bind(
-            COUCH,
-            "seed",
-            Integer(component_seed(seed, COUCH_SALT)),
-            true,
-        ),
-        bind(XRAY, "seed", Integer(component_seed(seed, XRAY_SALT)), true),
-    ];
+    emit(
+        COUCH,
+        format_args!("seed"),
+        Integer(component_seed(seed, COUCH_SALT)),
+        true,
+    );
+    emit(
+        XRAY,
+        format_args!("seed"),
+        Integer(component_seed(seed, XRAY_SALT)),
+        true,
+    );
     for roi in Roi::ALL {
-        b.push(bind(
+        emit(
             XRAY,
-            format!("enabled_{}", roi.as_str()),
+            format_args!("enabled_{}", roi.as_str()),
             Boolean(s.rois.contains(&roi)),
             true,
-        ));
+        );
     }
     if !s.measurement_noise {
-        b.push(bind(XRAY, "sigma_rotation", Real(0.0), true));
-        b.push(bind(XRAY, "sigma_translation", Real(0.0), true));
+        emit(XRAY, format_args!("sigma_rotation"), Real(0.0), true);
+        emit(XRAY, format_args!("sigma_translation"), Real(0.0), true);
     }
     for (axis, v) in AXES.iter().zip(offset) {
-        b.push(bind(ANATOMY, format!("body_offset_{axis}"), Real(*v), true));
+        emit(ANATOMY, format_args!("body_offset_{axis}"), Real(*v), true);
     }
-    b.push(bind(
+    emit(
         ANATOMY,
-        "neck_length_scale",
+        format_args!("neck_length_scale"),
         Real(s.patient.neck_length_scale),
         false,
-    ));
-    b.push(bind(
+    );
+    emit(
         ANATOMY,
-        "head_mass",
+        format_args!("head_mass"),
         Real(s.patient.head_mass_at(fraction)),
         false,
-    ));
+    );
     let mask: i32 = s
         .rois
         .iter()
@@ -193,7 +209,7 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
             Roi::Skull => 8,
         })
         .sum();
-    b.push(bind(ANATOMY, "rois", Integer(mask), false));
+    emit(ANATOMY, format_args!("rois"), Integer(mask), false);
     let seed_c = component_seed(seed, CONTROLLER_SALT);
     let optional = [
         ("seed", Integer(seed_c)),
@@ -209,17 +225,16 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
         ("require_observability", Boolean(s.rois.len() > 1)),
     ];
     for (name, value) in optional {
-        b.push(bind(CONTROLLER, name, value, false));
+        emit(CONTROLLER, format_args!("{name}"), value, false);
     }
     for roi in Roi::ALL {
-        b.push(bind(
+        emit(
             CONTROLLER,
-            format!("use_{}", roi.as_str()),
+            format_args!("use_{}", roi.as_str()),
             Boolean(s.rois.contains(&roi)),
             false,
-        ));
+        );
     }
-    b
 }
 
 /// What the scenario sets in each loop member (membrane) `members[i]` for trial seed `seed`:
@@ -228,21 +243,88 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
 /// without them is listed as skipped in run.json.
 pub fn member_bindings(s: &Scenario, seed: u64, members: &[String]) -> Vec<Binding> {
     let mut b = Vec::new();
+    visit_member_bindings(s, seed, members, &mut |c, v, value, required| {
+        b.push(bind(c, v.to_string(), value, required))
+    });
+    b
+}
+
+/// [`member_bindings`], one at a time into `emit`.
+fn visit_member_bindings(s: &Scenario, seed: u64, members: &[String], emit: &mut Emit) {
     for (i, m) in members.iter().enumerate() {
-        b.push(bind(
-            m.clone(),
-            "force_noise_sd",
+        emit(
+            m,
+            format_args!("force_noise_sd"),
             Value::Real(force_noise_sd(s)),
             false,
-        ));
-        b.push(bind(
-            m.clone(),
-            "seed",
+        );
+        emit(
+            m,
+            format_args!("seed"),
             Value::Integer(component_seed(seed, MEMBRANE_SALT + i as u64)),
             false,
-        ));
+        );
     }
-    b
+}
+
+/// The bindings of the last initialisation resolved to value references, so that the next
+/// one looks up no name: each binding is recognised by its component and variable name
+/// (formatted into one reused buffer and compared) and resolved only when it differs.
+#[derive(Debug, Default)]
+struct Resolved {
+    /// The model the targets belong to (its address).
+    model: usize,
+    /// Per binding, in the order of the last pass: component, variable, and where its value
+    /// goes (component index and value reference; None: not set, as `Plan::check_bindings`
+    /// reports).
+    names: Vec<(String, String, Option<(usize, u32)>)>,
+    next: usize,
+    buf: String,
+}
+
+impl Resolved {
+    fn begin(&mut self, model: &SystemModel) {
+        let id = model as *const SystemModel as usize;
+        if self.model != id {
+            self.model = id;
+            self.names.clear();
+        }
+        self.next = 0;
+    }
+
+    /// Where binding number `self.next` goes.
+    fn target(
+        &mut self,
+        model: &SystemModel,
+        component: &str,
+        variable: std::fmt::Arguments<'_>,
+        value: &Value,
+    ) -> Result<Option<(usize, u32)>, StepError> {
+        use std::fmt::Write as _;
+        self.buf.clear();
+        let _ = self.buf.write_fmt(variable);
+        let i = self.next;
+        self.next += 1;
+        if let Some((c, v, t)) = self.names.get(i) {
+            if c == component && *v == self.buf {
+                return Ok(*t);
+            }
+        }
+        let target = match model.index(component) {
+            Ok(ci) => model
+                .init_target(ci, &self.buf, value)
+                .map_err(|source| StepError {
+                    component: component.to_string(),
+                    source,
+                })?
+                .map(|vr| (ci, vr)),
+            Err(_) => None,
+        };
+        self.names.truncate(i);
+        self.names
+            .push((component.to_string(), self.buf.clone(), target));
+        Ok(target)
+    }
 }
 
 /// The master's plan for a loaded system: the components of Fig. 7-1 by index, the loop,
@@ -272,6 +354,9 @@ pub struct Plan {
     pub member_names: Vec<String>,
     /// The controller's `estimated_*` outputs (parameter estimation, Sec. 7-4), by name.
     pub estimates: Vec<(String, Slot)>,
+    /// The controller's reference pose `reference_<roi>_<axis>` per ROI of Roi::ALL and axis
+    /// (None where it has none).
+    pub reference: [[Option<Slot>; 6]; 4],
     pub status: Option<Slot>,
     /// Whether the controller has the Boolean input `new_fraction` (Sec. 7-4: one step
     /// between fractions updates its parameter estimate and restarts it at Eq. 7-38).
@@ -343,6 +428,15 @@ impl Plan {
         }
         let has_moment = MOMENT_INPUTS.iter().all(|v| model.has_variable(anatomy, v));
         let has_new_fraction = model.has_variable(controller, NEW_FRACTION);
+        let mut reference = [[None; 6]; 4];
+        for (i, roi) in Roi::ALL.iter().enumerate() {
+            for (a, axis) in AXES.iter().enumerate() {
+                let name = format!("reference_{}_{axis}", roi.as_str());
+                if model.has_variable(controller, &name) {
+                    reference[i][a] = Some(model.probe(CONTROLLER, &name)?);
+                }
+            }
+        }
         // The controller's parameter estimates (Sec. 7-4), read at the end of each fraction:
         // every output named `estimated_*`.
         let estimate_names: Vec<String> = model.components[controller]
@@ -380,6 +474,7 @@ impl Plan {
             forces,
             member_names,
             estimates,
+            reference,
             status,
             has_moment,
             has_new_fraction,
@@ -427,14 +522,6 @@ impl Plan {
         }
         Ok(())
     }
-
-    fn values_for(&self, model: &SystemModel, c: usize, all: &[Binding]) -> Vec<(String, Value)> {
-        let name = &model.components[c].name;
-        all.iter()
-            .filter(|b| &b.component == name && model.has_variable(c, &b.variable))
-            .map(|b| (b.variable.clone(), b.value.clone()))
-            .collect()
-    }
 }
 
 /// The controller's input marking the step between fractions.
@@ -455,6 +542,10 @@ pub struct Scratch {
     /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
     /// after its initialisation: the equilibrium pose of Eq. 7-38; zero if it has none).
     pub reference: [[f64; 6]; 4],
+    /// The scenario's bindings resolved to value references, and their values per component
+    /// for the initialisation under way ([`start_fraction`]).
+    resolved: Resolved,
+    inits: Vec<InitValues>,
 }
 
 impl Scratch {
@@ -563,28 +654,41 @@ pub fn start_fraction(
     offset: &[f64; 6],
 ) -> Result<(), TrialFailure> {
     let model = ex.model;
-    let mut all = bindings(s, seed, fraction, offset);
-    all.extend(member_bindings(s, seed, &plan.member_names));
     // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
     scratch.release(ex, plan);
+    // The scenario's values by component, by value reference (resolved once, see Resolved).
+    let Scratch {
+        resolved, inits, ..
+    } = scratch;
+    inits.resize_with(model.components.len(), InitValues::default);
+    inits.iter_mut().for_each(InitValues::clear);
+    resolved.begin(model);
+    let mut failure = None;
+    let mut add = |c: &str, v: std::fmt::Arguments<'_>, value: Value, _required: bool| {
+        if failure.is_some() {
+            return;
+        }
+        match resolved.target(model, c, v, &value) {
+            Ok(Some((ci, vr))) => inits[ci].push(vr, &value),
+            Ok(None) => {}
+            Err(e) => failure = Some(e),
+        }
+    };
+    visit_bindings(s, seed, fraction, offset, &mut add);
+    visit_member_bindings(s, seed, &plan.member_names, &mut add);
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
     // The controller first: its reference poses (Eq. 7-38's equilibrium, calculated
     // parameters) are the X-ray's registration reference and the zero of the errors.
     if fraction == 0 {
-        let values = plan.values_for(model, plan.controller, &all);
-        ex.initialise(plan.controller, &values)?;
+        ex.initialise_with(plan.controller, &scratch.inits[plan.controller])?;
         scratch.controller_step = 0;
         scratch.reference = [[0.0; 6]; 4];
-        for (i, roi) in Roi::ALL.iter().enumerate() {
-            for (a, axis) in AXES.iter().enumerate() {
-                let name = format!("reference_{}_{axis}", roi.as_str());
-                if model.has_variable(plan.controller, &name) {
-                    scratch.reference[i][a] = ex
-                        .instance(plan.controller)
-                        .get_real(&name)
-                        .map_err(|source| StepError {
-                            component: CONTROLLER.to_string(),
-                            source,
-                        })?;
+        for (i, slots) in plan.reference.iter().enumerate() {
+            for (a, slot) in slots.iter().enumerate() {
+                if let Some(slot) = slot {
+                    scratch.reference[i][a] = ex.real(*slot);
                 }
             }
         }
@@ -603,12 +707,19 @@ pub fn start_fraction(
         scratch.controller_step += 1;
         set(ex, false)?;
     }
-    let mut xray_values = plan.values_for(model, plan.xray, &all);
+    // The X-ray's registration reference: the controller's reference poses.
+    let Scratch {
+        resolved,
+        inits,
+        reference,
+        ..
+    } = scratch;
     for (i, roi) in Roi::ALL.iter().enumerate() {
         for (a, axis) in AXES.iter().enumerate() {
-            let name = format!("reference_{}_{axis}", roi.as_str());
-            if model.has_variable(plan.xray, &name) {
-                xray_values.push((name, Value::Real(scratch.reference[i][a])));
+            let value = Value::Real(reference[i][a]);
+            let name = format_args!("reference_{}_{axis}", roi.as_str());
+            if let Some((ci, vr)) = resolved.target(model, XRAY, name, &value)? {
+                inits[ci].push(vr, &value);
             }
         }
     }
@@ -616,12 +727,7 @@ pub fn start_fraction(
         if c == plan.controller {
             continue;
         }
-        let values = if c == plan.xray {
-            xray_values.clone()
-        } else {
-            plan.values_for(model, c, &all)
-        };
-        ex.initialise(c, &values)?;
+        ex.initialise_with(c, &scratch.inits[c])?;
     }
     Ok(())
 }

@@ -112,6 +112,11 @@ pub struct ComponentModel {
     pub guid: String,
     /// Parameter bindings from the `.ssd` (applied at every initialisation).
     pub ssd_parameters: Vec<(String, ParameterValue)>,
+    /// The `.ssd` bindings resolved to value references at load time; `ssd_by_name` holds
+    /// those set by name (Strings, and any the FMU does not take, so that the initialisation
+    /// reports them as setting by name would).
+    ssd_init: InitValues,
+    ssd_by_name: Vec<(String, ParameterValue)>,
     real: Vec<u32>,
     int: Vec<u32>,
     boolean: Vec<u32>,
@@ -132,6 +137,48 @@ pub enum Value {
     Real(f64),
     Integer(i32),
     Boolean(bool),
+}
+
+/// Values to set at initialisation by value reference, one `fmi2Set*` call per type
+/// ([`Execution::initialise_with`]). Filled anew for each initialisation, without allocating
+/// once the vectors have grown.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InitValues {
+    pub real_vrs: Vec<u32>,
+    pub reals: Vec<f64>,
+    pub int_vrs: Vec<u32>,
+    pub ints: Vec<i32>,
+    pub bool_vrs: Vec<u32>,
+    pub bools: Vec<bool>,
+}
+
+impl InitValues {
+    pub fn clear(&mut self) {
+        self.real_vrs.clear();
+        self.reals.clear();
+        self.int_vrs.clear();
+        self.ints.clear();
+        self.bool_vrs.clear();
+        self.bools.clear();
+    }
+
+    /// Adds `value` for value reference `vr` (its type chooses the list).
+    pub fn push(&mut self, vr: u32, value: &Value) {
+        match *value {
+            Value::Real(v) => {
+                self.real_vrs.push(vr);
+                self.reals.push(v);
+            }
+            Value::Integer(v) => {
+                self.int_vrs.push(vr);
+                self.ints.push(v);
+            }
+            Value::Boolean(v) => {
+                self.bool_vrs.push(vr);
+                self.bools.push(v);
+            }
+        }
+    }
 }
 
 fn sha256_file(path: &Path) -> std::io::Result<String> {
@@ -197,6 +244,8 @@ impl SystemModel {
                     .iter()
                     .map(|p| (p.name.clone(), p.value.clone()))
                     .collect(),
+                ssd_init: InitValues::default(),
+                ssd_by_name: Vec::new(),
                 real: Vec::new(),
                 int: Vec::new(),
                 boolean: Vec::new(),
@@ -212,6 +261,20 @@ impl SystemModel {
                 first: errors[0].to_string(),
                 count: errors.len(),
             });
+        }
+        for comp in &mut components {
+            for (name, value) in &comp.ssd_parameters {
+                let value_of = match value {
+                    ParameterValue::Real { value, .. } => Some(Value::Real(*value)),
+                    ParameterValue::Integer(v) => i32::try_from(*v).ok().map(Value::Integer),
+                    ParameterValue::Boolean(v) => Some(Value::Boolean(*v)),
+                    ParameterValue::String(_) => None,
+                };
+                match value_of.and_then(|v| Some((init_target(&comp.fmu, name, &v).ok()??, v))) {
+                    Some((vr, v)) => comp.ssd_init.push(vr, &v),
+                    None => comp.ssd_by_name.push((name.clone(), value.clone())),
+                }
+            }
         }
         let mut model = SystemModel {
             structure,
@@ -261,6 +324,18 @@ impl SystemModel {
             .iter()
             .position(|c| c.name == name)
             .ok_or_else(|| LoadError::MissingComponent(name.to_string()))
+    }
+
+    /// The value reference `value` is set into when bound to `variable` of component
+    /// `component` at initialisation: None if the FMU has no such variable, an error if the
+    /// variable's type does not take the value (as setting it by name would report).
+    pub fn init_target(
+        &self,
+        component: usize,
+        variable: &str,
+        value: &Value,
+    ) -> Result<Option<u32>, FmiError> {
+        init_target(&self.components[component].fmu, variable, value)
     }
 
     /// Whether component `name` has a variable `variable`.
@@ -317,6 +392,29 @@ impl SystemModel {
         }
         (feeds_it, fed_by_it)
     }
+}
+
+fn init_target(fmu: &Fmu, variable: &str, value: &Value) -> Result<Option<u32>, FmiError> {
+    let Some(var) = fmu.variable(variable) else {
+        return Ok(None);
+    };
+    let actual = BaseType::of(var);
+    let (ok, expected) = match value {
+        Value::Real(_) => (actual == BaseType::Real, BaseType::Real),
+        Value::Integer(_) => (
+            matches!(actual, BaseType::Integer | BaseType::Enumeration),
+            BaseType::Integer,
+        ),
+        Value::Boolean(_) => (actual == BaseType::Boolean, BaseType::Boolean),
+    };
+    if !ok {
+        return Err(FmiError::WrongType {
+            name: variable.to_string(),
+            expected: expected.as_str(),
+            actual: actual.as_str(),
+        });
+    }
+    Ok(Some(var.value_reference))
 }
 
 /// One live instance with its caches.
@@ -440,6 +538,50 @@ impl<'m> Execution<'m> {
             }
             .map_err(e)?;
         }
+        inst.exit_initialization_mode().map_err(e)?;
+        self.refresh(c)
+    }
+
+    /// As [`Execution::initialise`], with the values by value reference ([`InitValues`]) and
+    /// the `.ssd`'s bindings resolved at load time: one `fmi2Set*` call per type for each.
+    /// The `.ssd`'s bindings are set first, so a value of `values` for the same variable
+    /// wins, as in [`Execution::initialise`].
+    pub fn initialise_with(&mut self, c: usize, values: &InitValues) -> Result<(), StepError> {
+        let model = self.model;
+        let comp = &model.components[c];
+        let e = |source| StepError {
+            component: comp.name.clone(),
+            source,
+        };
+        let inst = &mut self.live[c].instance;
+        if inst.mode() != crate::import::Mode::Instantiated {
+            inst.reset().map_err(e)?;
+        }
+        inst.setup_experiment(None, 0.0, None).map_err(e)?;
+        inst.enter_initialization_mode().map_err(e)?;
+        let set = |inst: &mut Instance, v: &InitValues| -> Result<(), FmiError> {
+            if !v.real_vrs.is_empty() {
+                inst.set_real_vr(&v.real_vrs, &v.reals)?;
+            }
+            if !v.int_vrs.is_empty() {
+                inst.set_integer_vr(&v.int_vrs, &v.ints)?;
+            }
+            if !v.bool_vrs.is_empty() {
+                inst.set_boolean_vr(&v.bool_vrs, &v.bools)?;
+            }
+            Ok(())
+        };
+        set(inst, &comp.ssd_init).map_err(e)?;
+        for (name, value) in &comp.ssd_by_name {
+            match value {
+                ParameterValue::Real { value, .. } => inst.set_real(name, *value),
+                ParameterValue::Integer(v) => inst.set_integer(name, *v as i32),
+                ParameterValue::Boolean(v) => inst.set_boolean(name, *v),
+                ParameterValue::String(v) => inst.set_string(name, v),
+            }
+            .map_err(e)?;
+        }
+        set(inst, values).map_err(e)?;
         inst.exit_initialization_mode().map_err(e)?;
         self.refresh(c)
     }
