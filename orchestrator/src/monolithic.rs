@@ -537,7 +537,7 @@ impl Plant {
                 &state,
                 &self.cfg.geometry[i],
                 law.free_deflection(a),
-                law.sphere_radius(a),
+                law.sphere_curvature(a),
             );
             x[i] = c.compression.max(0.0);
             forces[i] = law.force(a, x[i]);

@@ -68,7 +68,7 @@ fn membranes_bind_side_and_back_sets() {
 fn every_connection_joins_declared_connectors_of_matching_kind_type_and_unit() {
     let sys = default_system();
     // Fig. 7-1 wiring: 6 + 6 + 6 couch poses, 8 pistons, 8 compressions, 8 x 5 membrane
-    // outputs into the anatomy (force, stiffness, free deflection, sphere radius and the
+    // outputs into the anatomy (force, stiffness, free deflection, sphere curvature and the
     // evaluated compression), 4 x 6 true ROI poses, 4 x 6 + 4 measurements, 8 forces.
     assert_eq!(sys.connections.len(), 6 + 6 + 6 + 8 + 8 + 40 + 24 + 28 + 8);
     for c in &sys.connections {

@@ -290,19 +290,30 @@ pub fn nominal_geometry() -> [ActuatorGeometry; COUNT] {
 /// How an actuator's force, stiffness and inflation depend on its compression `x` and its
 /// input `u`. The law holds the current inputs; the equilibrium asks it at the current
 /// compressions. A full membrane model (Section 5-5) or its linearisation at the current
-/// compression (force, stiffness, `delta`, `R0`) can implement it.
+/// compression (force, stiffness, `delta`, `kappa`) can implement it.
 pub trait ActuatorLaw {
     /// Force `F(x, u)` (Eq. 5-13), N, pushing the head away from the membrane; 0 without
     /// contact (`x <= 0`).
     fn force(&self, a: Actuator, x: f64) -> f64;
     /// Stiffness `k = dF/dx` (Eq. 5-14), N/m.
     fn stiffness(&self, a: Actuator, x: f64) -> f64;
-    /// Deflection during free inflation `delta(u)`, m.
+    /// Deflection during free inflation `delta(u)`, m; 0 for a flat membrane (`u = 0` can
+    /// give it, Table 7-1: `0 <= u <= 1`).
     fn free_deflection(&self, a: Actuator) -> f64;
-    /// Radius of the free-inflation sphere `R0(u)` (Eq. 5-9), m.
-    fn sphere_radius(&self, a: Actuator) -> f64;
+    /// Curvature `kappa = 1/R0 = 2 delta / (R^2 + delta^2)` of the free-inflation sphere
+    /// (Eq. 5-9), 1/m; 0 for a flat membrane (`R0` infinite).
+    fn sphere_curvature(&self, a: Actuator) -> f64;
     /// Derivatives with respect to the actuator's own input `u` (for `d q_eq / d u`).
     fn input_sensitivity(&self, a: Actuator, x: f64) -> InputSensitivity;
+    /// Stiffness of the base plate behind the membrane, N/m, if the law lets the head rest on
+    /// it: the plate is then the plane through `p_mu` across the axis, pushing along `r_0`
+    /// with `K_p (-d)` on a contact at stroke `d < 0` (a penalty spring, not a thesis
+    /// equation: the thesis' plate is rigid), and the law's own force ends at the flattened
+    /// membrane (`x <= delta`; see [`crate::equilibrium`]). `None` (the default): the point
+    /// contact of Eq. (6-32) ends at the plate and a head behind it is refused.
+    fn base_plate_stiffness(&self, _a: Actuator) -> Option<f64> {
+        None
+    }
 }
 
 /// Derivatives of a law with respect to its input `u` at fixed compression `x`.
@@ -312,15 +323,27 @@ pub struct InputSensitivity {
     pub force: f64,
     /// `d delta / du`, m.
     pub free_deflection: f64,
-    /// `d R0 / du`, m.
-    pub sphere_radius: f64,
+    /// `d kappa / du`, 1/m (finite also at `delta = 0`, where `d R0 / du` is not).
+    pub sphere_curvature: f64,
+}
+
+/// Curvature of the free-inflation sphere of a membrane of radius `radius` with free
+/// deflection `delta`, `kappa = 1/R0 = 2 delta / (R^2 + delta^2)` (Eq. 5-9), and its
+/// derivative in `delta`, `d kappa / d delta = 2 (R^2 - delta^2) / (R^2 + delta^2)^2`. Both are
+/// finite at `delta = 0` (a flat membrane: `kappa = 0`).
+pub fn sphere_curvature(radius: f64, delta: f64) -> (f64, f64) {
+    let q = radius * radius + delta * delta;
+    (
+        2.0 * delta / q,
+        2.0 * (radius * radius - delta * delta) / (q * q),
+    )
 }
 
 /// A test law: a linear spring in compression, `F = k x` for `x > 0` (0 otherwise), on a
 /// membrane of undeformed radius `R` whose free deflection is `delta = u delta_max` and whose
-/// free-inflation sphere has the radius of Eq. (5-9), `R0 = (R/2)(eta + 1/eta)`,
-/// `eta = delta/R`. Not the thesis' membrane: a stand-in with the same interface and a real
-/// dependence on `u` (through `delta` and `R0`).
+/// free-inflation sphere has the curvature of Eq. (5-9), `kappa = 2 delta / (R^2 + delta^2)`.
+/// Not the thesis' membrane: a stand-in with the same interface and a real dependence on `u`
+/// (through `delta` and `kappa`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LinearSpring {
     /// Inputs `u` in `[0, 1]`.
@@ -386,36 +409,45 @@ impl ActuatorLaw for LinearSpring {
     fn free_deflection(&self, a: Actuator) -> f64 {
         self.input[a.index()] * self.max_deflection[a.index()]
     }
-    fn sphere_radius(&self, a: Actuator) -> f64 {
-        let r = self.radius[a.index()];
-        let d = self.free_deflection(a);
-        0.5 * (d + r * r / d) // Eq. (5-9)
+    fn sphere_curvature(&self, a: Actuator) -> f64 {
+        sphere_curvature(self.radius[a.index()], self.free_deflection(a)).0 // Eq. (5-9)
     }
     fn input_sensitivity(&self, a: Actuator, _x: f64) -> InputSensitivity {
         let i = a.index();
-        let r = self.radius[i];
-        let d = self.free_deflection(a);
         let dd = self.max_deflection[i];
+        let (_, dk) = sphere_curvature(self.radius[i], self.free_deflection(a));
         InputSensitivity {
             force: 0.0,
             free_deflection: dd,
-            sphere_radius: 0.5 * (1.0 - r * r / (d * d)) * dd,
+            sphere_curvature: dk * dd,
         }
     }
 }
 
 /// The compression of one actuator and its derivatives at one configuration.
+///
+/// The membrane's dome is the free-inflation sphere through the apex `p_mu + delta r_0` with
+/// curvature `kappa = 1/R0` (Eq. 5-9); its centre `p_0 = p_mu + (delta - R0) r_0` (Fig. 6-4)
+/// is not stored, since it is at infinity for a flat membrane (`kappa = 0`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Compression {
     /// Contact point `p_nu(q)`, body frame.
     pub contact: Vector3<f64>,
-    /// Sphere centre `p_0 = p_mu + (delta - R0) r_0` (Fig. 6-4).
-    pub centre: Vector3<f64>,
-    /// Unit vector from the sphere centre to the contact point: the direction of the force on
-    /// the head.
+    /// Offset of the contact from the apex of free inflation, `w = p_nu - p_mu - delta r_0`.
+    pub offset: Vector3<f64>,
+    /// Actuation axis `r_0` (unit).
+    pub axis: Vector3<f64>,
+    /// Curvature `kappa = 1/R0` of the sphere, 1/m (0: flat membrane).
+    pub curvature: f64,
+    /// `|kappa w + r_0| = |p_nu - p_0| / R0`: the distance from the sphere centre in sphere
+    /// radii (1 for a flat membrane).
+    pub scale: f64,
+    /// Unit vector from the sphere centre to the contact point, `(kappa w + r_0) / |kappa w +
+    /// r_0|`: the direction of the force on the head (`r_0` for a flat membrane).
     pub normal: Vector3<f64>,
-    /// Distance `|p_nu - p_0|`.
-    pub distance: f64,
+    /// `1 / |p_nu - p_0| = kappa / |kappa w + r_0|`, 1/m: the transverse curvature of the
+    /// compression (0 for a flat membrane).
+    pub inverse_distance: f64,
     /// Compression `x = R0 - |p_nu - p_0|` (Eq. 6-32).
     pub compression: f64,
     /// Stroke `d = (p_nu - p_mu) . r_0`: distance of the contact from the base plate along the
@@ -427,10 +459,40 @@ pub struct Compression {
     pub hessian: SMatrix<f64, 5, 5>,
     /// Jacobian of the contact point, `[0 I] J_nu`.
     pub contact_jacobian: SMatrix<f64, 3, 5>,
+    /// `dx / d delta = n . r_0` at fixed `q` and `kappa`.
+    pub deflection_derivative: f64,
+    /// `dx / d kappa` at fixed `q` and `delta`, m^2: `-(1 - n . r_0) / kappa^2`, in the form
+    /// `-|w_perp|^2 / (|kappa w + r_0| (|kappa w + r_0| + 1 + kappa w . r_0))` that holds at
+    /// `kappa = 0` (`-|w_perp|^2 / 2`, the sagitta of a shallow dome), `w_perp` the part of `w`
+    /// across the axis.
+    pub curvature_derivative: f64,
+}
+
+impl Compression {
+    /// `dx/du` and `d(dx/dq)/du` at fixed `q` for an input that changes the free deflection by
+    /// `d_delta` and the curvature by `d_kappa` (per unit of the input):
+    /// `dx/du = (n . r_0) delta' + (dx/dkappa) kappa'` and
+    /// `d(dx/dq)/du = -J^T (I - n n^T) (w kappa' - kappa r_0 delta') / |kappa w + r_0|`.
+    pub fn input_derivatives(&self, d_delta: f64, d_kappa: f64) -> (f64, Vector5<f64>) {
+        let dx = self.deflection_derivative * d_delta + self.curvature_derivative * d_kappa;
+        let dv = self.offset * d_kappa - self.axis * (self.curvature * d_delta);
+        let n = self.normal;
+        let dn = (dv - n * n.dot(&dv)) / self.scale;
+        (dx, -(self.contact_jacobian.transpose() * dn))
+    }
 }
 
 /// Compression `x(q, u)` of Eq. (6-32), its gradient (Eq. 6-34) and Hessian
-/// `d2x/dq2 = -(J^T (I - n n^T) J / |d| + sum_c n_c d2p_c/dq2)`.
+/// `d2x/dq2 = -(J^T (I - n n^T) J kappa / |kappa w + r_0| + sum_c n_c d2p_c/dq2)`, with the
+/// sphere given by its curvature `kappa = 1/R0` so that a flat membrane (`kappa = 0`) is an
+/// ordinary state.
+///
+/// With `w = p_nu - p_mu - delta r_0` the contact's offset from the apex, `p_nu - p_0 =
+/// w + R0 r_0` and `x = R0 - |w + R0 r_0|`; multiplying by the conjugate,
+/// `x = -(2 w . r_0 + kappa |w|^2) / (1 + |kappa w + r_0|)`, exact for every `kappa >= 0` and
+/// free of cancellation (`|kappa w + r_0| = sqrt(1 + 2 kappa w.r_0 + kappa^2 |w|^2)` for a unit
+/// axis). At `kappa = 0` it is the plane of the apex, `x = delta - (p_nu - p_mu) . r_0`: the
+/// on-axis form of Eq. (6-33), now for every contact point.
 ///
 /// The head is a point `p_nu` against the membrane's sphere, so a sideways motion `s` of the
 /// contact lowers the compression, `d2x/ds2 = -1/|d|`: a compressed actuator has a transverse
@@ -442,29 +504,48 @@ pub fn compression(
     state: &ChainState<5>,
     g: &ActuatorGeometry,
     free_deflection: f64,
-    sphere_radius: f64,
+    sphere_curvature: f64,
 ) -> Compression {
     let k = g.link.index();
+    let kappa = sphere_curvature;
+    let r0 = g.axis;
     let p = state.point(k, &g.contact);
     let j6 = state.jacobian_at(k, &p);
     let j: SMatrix<f64, 3, 5> = j6.fixed_rows::<3>(3).into_owned();
-    let centre = g.base + (free_deflection - sphere_radius) * g.axis;
-    let d = p - centre;
-    let rho = d.norm();
-    let n = d / rho;
+    let w = p - g.base - free_deflection * r0;
+    let a = w.dot(&r0);
+    let v = kappa * w + r0;
+    let s = v.norm();
+    let n = v / s;
+    let x = -(2.0 * a + kappa * w.norm_squared()) / (1.0 + s);
     let gradient = -(j.transpose() * n);
     let proj = Matrix3::identity() - n * n.transpose();
-    let hessian = -(j.transpose() * proj * j) / rho - state.contracted_position_hessian(&j6, &n);
+    let inverse_distance = kappa / s;
+    let hessian =
+        -(j.transpose() * proj * j) * inverse_distance - state.contracted_position_hessian(&j6, &n);
+    let nr = n.dot(&r0);
+    let near_pole = s + 1.0 + kappa * a;
+    let curvature_derivative = if near_pole > 0.5 {
+        -(w - a * r0).norm_squared() / (s * near_pole)
+    } else {
+        // Near the antipode of the apex (far inside the sphere, `kappa |w| > 1/2`).
+        -(1.0 - nr) / (kappa * kappa)
+    };
     Compression {
         contact: p,
-        centre,
+        offset: w,
+        axis: r0,
+        curvature: kappa,
+        scale: s,
         normal: n,
-        distance: rho,
-        compression: sphere_radius - rho,
-        stroke: (p - g.base).dot(&g.axis),
+        inverse_distance,
+        compression: x,
+        stroke: (p - g.base).dot(&r0),
         gradient,
         hessian,
         contact_jacobian: j,
+        deflection_derivative: nr,
+        curvature_derivative,
     }
 }
 
@@ -519,7 +600,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let s = m.forward(&Coordinates::zeros());
         for g in nominal_geometry() {
-            let c = compression(&s, &g, 0.035, 0.03);
+            let c = compression(&s, &g, 0.035, 1.0 / 0.03);
             let e = 0.035 - (g.contact - g.base).norm();
             assert!((c.compression - e).abs() < 1e-15);
             assert!((c.stroke - BASE_STANDOFF).abs() < 1e-15);
@@ -544,14 +625,14 @@ mod tests {
                     axis: tilt * g0.axis,
                     ..g0
                 };
-                let c = compression(&m.forward(&q), &g, 0.035, 0.04);
+                let c = compression(&m.forward(&q), &g, 0.035, 1.0 / 0.04);
                 for i in 0..5 {
                     let mut qp = q;
                     let mut qm = q;
                     qp[i] += h;
                     qm[i] -= h;
-                    let cp = compression(&m.forward(&qp), &g, 0.035, 0.04);
-                    let cm = compression(&m.forward(&qm), &g, 0.035, 0.04);
+                    let cp = compression(&m.forward(&qp), &g, 0.035, 1.0 / 0.04);
+                    let cm = compression(&m.forward(&qm), &g, 0.035, 1.0 / 0.04);
                     let dx = (cp.compression - cm.compression) / (2.0 * h);
                     worst = worst.max((c.gradient[i] - dx).abs());
                     // Relative to the size of the column: near the sphere centre d2x/dq2 grows
@@ -574,14 +655,16 @@ mod tests {
         let m = HeadNeck::thesis();
         let s = m.forward(&Coordinates::zeros());
         let g = nominal_geometry()[7];
-        let c = compression(&s, &g, 0.03, 0.035);
-        assert!((c.hessian[(0, 0)] + 1.0 / c.distance).abs() < 1e-12);
+        let c = compression(&s, &g, 0.03, 1.0 / 0.035);
+        assert!((c.hessian[(0, 0)] + c.inverse_distance).abs() < 1e-12);
+        // On the axis, |p_nu - p_0| = R0 - (delta - stroke) = 35 - (30 - 25) mm.
+        assert!((c.inverse_distance - 1.0 / 0.030).abs() < 1e-9);
         assert!(c.gradient[0].abs() < 1e-15);
     }
 
     #[test]
     fn test_law_sensitivities_match_differences() {
-        // Expected: central differences in u of delta(u) and R0(u) (Eq. 5-9).
+        // Expected: central differences in u of delta(u) and kappa(u) (Eq. 5-9).
         let a = Actuator::A2Neg;
         let h = 1e-6;
         let law = LinearSpring::uniform(0.7);
@@ -591,8 +674,198 @@ mod tests {
         lm.input[a.index()] -= h;
         let s = law.input_sensitivity(a, 0.01);
         let dd = (lp.free_deflection(a) - lm.free_deflection(a)) / (2.0 * h);
-        let dr = (lp.sphere_radius(a) - lm.sphere_radius(a)) / (2.0 * h);
+        let dk = (lp.sphere_curvature(a) - lm.sphere_curvature(a)) / (2.0 * h);
         assert!((s.free_deflection - dd).abs() < 1e-8);
-        assert!((s.sphere_radius - dr).abs() < 1e-8);
+        assert!((s.sphere_curvature - dk).abs() < 1e-6 * dk.abs());
+    }
+
+    /// Largest deviation of `compression`'s gradient and Hessian from central differences
+    /// (h = 1e-6) of `x(q)` and of the gradient over 100 random configurations (a third of the
+    /// kinematic test range) on tilted axes, relative to the column size for the Hessian; and
+    /// the largest `|x|` seen.
+    fn derivative_deviation(delta: f64, kappa: f64, seed: u64) -> (f64, f64) {
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let tilt = Rotation3::from_euler_angles(0.1, -0.2, 0.15);
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        let mut largest: f64 = 0.0;
+        for _ in 0..100 {
+            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
+            for g0 in nominal_geometry() {
+                let g = ActuatorGeometry {
+                    axis: tilt * g0.axis,
+                    ..g0
+                };
+                let c = compression(&m.forward(&q), &g, delta, kappa);
+                largest = largest.max(c.compression.abs());
+                for i in 0..5 {
+                    let mut qp = q;
+                    let mut qm = q;
+                    qp[i] += h;
+                    qm[i] -= h;
+                    let cp = compression(&m.forward(&qp), &g, delta, kappa);
+                    let cm = compression(&m.forward(&qm), &g, delta, kappa);
+                    let dx = (cp.compression - cm.compression) / (2.0 * h);
+                    worst = worst.max((c.gradient[i] - dx).abs());
+                    let dg = (cp.gradient - cm.gradient) / (2.0 * h);
+                    worst = worst.max((c.hessian.column(i) - dg).abs().max() / (1.0 + dg.amax()));
+                }
+            }
+        }
+        (worst, largest)
+    }
+
+    #[test]
+    fn flat_and_nearly_flat_membranes_have_exact_derivatives() {
+        // A piston at u = 0 gives a flat membrane (delta = 0, kappa = 0, Table 7-1 allows it).
+        // Expected: central differences (h = 1e-6) as in the curved case, at kappa = 0 and at
+        // kappa = 1e-9 1/m (R0 = 1e6 km), both with delta = 0 and with delta = 5 mm.
+        for delta in [0.0, 0.005] {
+            for kappa in [0.0, 1e-9] {
+                let (worst, largest) = derivative_deviation(delta, kappa, 633);
+                eprintln!("delta {delta}, kappa {kappa:e}: deviation {worst:e}, |x| <= {largest}");
+                assert!(largest.is_finite() && largest > 1e-3);
+                assert!(worst < 1e-7, "delta {delta}, kappa {kappa:e}: {worst:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn flat_membrane_is_the_plane_of_eq_6_33_and_the_limit_of_tiny_curvature() {
+        // kappa = 0: x = delta - (p_nu - p_mu) . r_0 (the plane through the apex; Eq. 6-33's
+        // on-axis form, analytic), force along r_0, no transverse curvature (Hessian = the
+        // kinematic term only). kappa = 1e-9 1/m: the sphere's x differs from the plane by
+        // about the sagitta kappa |w_perp|^2 / 2 and its normal by about kappa |w_perp|
+        // (analytic, first order in kappa; w_perp the contact's offset across the axis).
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(934);
+        let tilt = Rotation3::from_euler_angles(-0.12, 0.07, 0.2);
+        for _ in 0..50 {
+            let q = crate::neck::tests::random_q(&mut rng);
+            let s = m.forward(&q);
+            for g0 in nominal_geometry() {
+                let g = ActuatorGeometry {
+                    axis: tilt * g0.axis,
+                    ..g0
+                };
+                for delta in [0.0, 0.012] {
+                    let c = compression(&s, &g, delta, 0.0);
+                    let plane = delta - (c.contact - g.base).dot(&g.axis);
+                    assert!((c.compression - plane).abs() < 1e-15, "{c:?}");
+                    assert!((c.normal - g.axis).amax() < 1e-15);
+                    assert_eq!(c.inverse_distance, 0.0);
+                    assert!((c.compression + c.stroke - delta).abs() < 1e-15);
+                    let t = compression(&s, &g, delta, 1e-9);
+                    let wp = (c.offset - c.offset.dot(&g.axis) * g.axis).norm();
+                    let sagitta = 0.5e-9 * wp * wp;
+                    assert!(
+                        (c.compression - t.compression - sagitta).abs() < 1e-3 * sagitta + 1e-16
+                    );
+                    assert!((t.normal - c.normal).norm() < 1.001e-9 * wp + 1e-16);
+                    assert!((t.gradient - c.gradient).amax() < 1e-9);
+                    assert!((t.hessian - c.hessian).amax() < 1e-9 * (1.0 + c.hessian.amax()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn curvature_form_is_the_sphere_of_eq_6_32() {
+        // Independent implementation: the centre form of Fig. 6-4 / Eq. (6-32),
+        // p_0 = p_mu + (delta - R0) r_0, x = R0 - |p_nu - p_0|, n = (p_nu - p_0)/|p_nu - p_0|,
+        // at R0 = 40 mm and 3 m (curved and shallow domes).
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(935);
+        for _ in 0..50 {
+            let q = crate::neck::tests::random_q(&mut rng) / 2.0;
+            let s = m.forward(&q);
+            for g in nominal_geometry() {
+                for r0 in [0.04, 3.0] {
+                    let delta = 0.03;
+                    let c = compression(&s, &g, delta, 1.0 / r0);
+                    let d = c.contact - (g.base + (delta - r0) * g.axis);
+                    assert!((c.compression - (r0 - d.norm())).abs() < 1e-14 * r0.max(1.0));
+                    assert!((c.normal - d / d.norm()).amax() < 1e-14);
+                    assert!((c.inverse_distance - 1.0 / d.norm()).abs() < 1e-12 / d.norm());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn input_derivatives_match_differences_in_deflection_and_curvature() {
+        // Expected: central differences (h = 1e-7 m in delta, 1e-5 1/m in kappa; the formula
+        // holds for kappa < 0 too, so the difference is central also at kappa = 0) of x and of
+        // dx/dq at fixed q, through Compression::input_derivatives with (1, 0) and (0, 1).
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(936);
+        let tilt = Rotation3::from_euler_angles(0.1, -0.2, 0.15);
+        let mut worst: f64 = 0.0;
+        for _ in 0..30 {
+            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
+            let s = m.forward(&q);
+            for g0 in nominal_geometry() {
+                let g = ActuatorGeometry {
+                    axis: tilt * g0.axis,
+                    ..g0
+                };
+                for (delta, kappa) in [(0.0, 0.0), (0.02, 0.0), (0.02, 1e-9), (0.03, 25.0)] {
+                    let c = compression(&s, &g, delta, kappa);
+                    let (dxd, dgd) = c.input_derivatives(1.0, 0.0);
+                    let (dxk, dgk) = c.input_derivatives(0.0, 1.0);
+                    let hd = 1e-7;
+                    let (p, n) = (
+                        compression(&s, &g, delta + hd, kappa),
+                        compression(&s, &g, delta - hd, kappa),
+                    );
+                    worst = worst.max((dxd - (p.compression - n.compression) / (2.0 * hd)).abs());
+                    worst = worst.max((dgd - (p.gradient - n.gradient) / (2.0 * hd)).amax());
+                    let hk = 1e-5;
+                    let (p, n) = (
+                        compression(&s, &g, delta, kappa + hk),
+                        compression(&s, &g, delta, kappa - hk),
+                    );
+                    // dx/dkappa is of size |w_perp|^2 / 2 ~ 1e-3 m^2.
+                    worst = worst.max((dxk - (p.compression - n.compression) / (2.0 * hk)).abs());
+                    worst = worst.max((dgk - (p.gradient - n.gradient) / (2.0 * hk)).amax());
+                }
+            }
+        }
+        eprintln!("largest input-derivative deviation {worst:e}");
+        assert!(worst < 1e-7, "{worst:e}");
+    }
+
+    #[test]
+    fn compression_derivative_in_u_at_a_flat_membrane_is_the_one_sided_difference() {
+        // At u = 0 (flat membrane) the input cannot go lower: expected a forward difference
+        // (h = 1e-8, truncation O(h) ~ 1e-8 relative) of x(q, u) of the test law, against
+        // dx/du = (n.r_0) delta' + (dx/dkappa) kappa' with delta' = delta_max and
+        // kappa' = 2 delta_max / R^2 (d/du of Eq. 5-9 at delta = 0).
+        let m = HeadNeck::thesis();
+        let mut rng = ChaCha8Rng::seed_from_u64(937);
+        let law = LinearSpring::uniform(0.0);
+        let h = 1e-8;
+        let mut up = law;
+        up.input = PerActuator::repeat(h);
+        let mut worst: f64 = 0.0;
+        for _ in 0..30 {
+            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
+            let s = m.forward(&q);
+            for (g, a) in nominal_geometry().iter().zip(Actuator::ALL) {
+                assert_eq!(law.sphere_curvature(a), 0.0);
+                let sens = law.input_sensitivity(a, 0.0);
+                assert!((sens.sphere_curvature - 2.0 * 0.05 / (0.03 * 0.03)).abs() < 1e-12);
+                let c = compression(&s, g, law.free_deflection(a), law.sphere_curvature(a));
+                let (dx, dg) = c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
+                let cu = compression(&s, g, up.free_deflection(a), up.sphere_curvature(a));
+                let fd = (cu.compression - c.compression) / h;
+                let fdg = (cu.gradient - c.gradient) / h;
+                worst = worst.max((dx - fd).abs() / dx.abs().max(1e-3));
+                worst = worst.max((dg - fdg).amax() / (1.0 + dg.amax()));
+            }
+        }
+        eprintln!("dx/du at u = 0 vs forward difference: {worst:e}");
+        assert!(worst < 1e-6, "{worst:e}");
     }
 }

@@ -26,9 +26,11 @@
 //! `M != 0` the returned `hessian` is the Jacobian of the residual and its symmetric part is
 //! what a positive-definiteness check should use.
 
-use crate::actuator::{compression, Actuator, ActuatorGeometry, ActuatorLaw, PerActuator, COUNT};
+use crate::actuator::{
+    compression, Actuator, ActuatorGeometry, ActuatorLaw, Compression, PerActuator, COUNT,
+};
 use crate::neck::{Coordinates, HeadNeck, Link};
-use nalgebra::{Matrix3, Matrix5, Rotation3, SMatrix, Vector3, Vector5};
+use nalgebra::{Matrix5, Rotation3, SMatrix, Vector3, Vector5};
 
 /// `d q_eq / d u^m` (Eq. 7-18).
 pub type InputSensitivity = SMatrix<f64, 5, COUNT>;
@@ -122,6 +124,9 @@ pub struct ActuatorState {
     pub direction: Vector3<f64>,
     /// `dx/dq` (Eq. 6-34).
     pub gradient: Vector5<f64>,
+    /// Force of the base plate on a contact behind it (along `r_0`), N; 0 in front of it or
+    /// for a law without a plate ([`ActuatorLaw::base_plate_stiffness`]).
+    pub plate_force: f64,
 }
 
 /// `grad Pi` and its Jacobian at one configuration.
@@ -210,6 +215,7 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
             contact: Vector3::zeros(),
             direction: Vector3::zeros(),
             gradient: Vector5::zeros(),
+            plate_force: 0.0,
         }; COUNT];
         for (i, a) in Actuator::ALL.into_iter().enumerate() {
             let g = &self.actuators[i];
@@ -217,12 +223,19 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
                 &s,
                 g,
                 self.law.free_deflection(a),
-                self.law.sphere_radius(a),
+                self.law.sphere_curvature(a),
             );
-            let f = self.law.force(a, c.compression);
-            let kk = self.law.stiffness(a, c.compression);
+            let (f, kk) = self.membrane_force(a, &c);
             gradient += f * c.gradient;
             hessian += kk * c.gradient * c.gradient.transpose() + f * c.hessian;
+            let mut plate_force = 0.0;
+            if let Some(kp) = self.plate_behind(a, &c) {
+                // E = K_p d^2 / 2 for d < 0, d = (p_nu - p_mu) . r_0.
+                let (gd, hd) = stroke_derivatives(&s, g, &c);
+                plate_force = -kp * c.stroke;
+                gradient += kp * c.stroke * gd;
+                hessian += kp * gd * gd.transpose() + kp * c.stroke * hd;
+            }
             states[i] = ActuatorState {
                 compression: c.compression,
                 force: f,
@@ -231,6 +244,7 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
                 contact: c.contact,
                 direction: c.normal,
                 gradient: c.gradient,
+                plate_force,
             };
         }
         // Gravity, Eq. (6-38): V = -f_g'^T p_cog.
@@ -258,6 +272,41 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         }
     }
 
+    /// Force and stiffness of actuator `a`'s membrane at compression `c`: the law's, except
+    /// that a law with a base plate ([`ActuatorLaw::base_plate_stiffness`]) is flat against
+    /// it from `x = delta` on, where its force stays `F(delta)` (stiffness 0) and the plate
+    /// takes the rest ([`Problem::plate_behind`]).
+    fn membrane_force(&self, a: Actuator, c: &Compression) -> (f64, f64) {
+        let delta = self.law.free_deflection(a);
+        if self.law.base_plate_stiffness(a).is_some() && c.compression > delta {
+            (self.law.force(a, delta), 0.0)
+        } else {
+            (
+                self.law.force(a, c.compression),
+                self.law.stiffness(a, c.compression),
+            )
+        }
+    }
+
+    /// Energy of actuator `a`'s membrane at `c`, consistent with [`Problem::membrane_force`].
+    fn membrane_energy(&self, a: Actuator, c: &Compression) -> f64
+    where
+        L: ActuatorEnergy,
+    {
+        let delta = self.law.free_deflection(a);
+        if self.law.base_plate_stiffness(a).is_some() && c.compression > delta {
+            self.law.energy(a, delta) + self.law.force(a, delta) * (c.compression - delta)
+        } else {
+            self.law.energy(a, c.compression)
+        }
+    }
+
+    /// The plate's stiffness `K_p` if actuator `a`'s law has a base plate and the contact is
+    /// behind it (stroke < 0).
+    fn plate_behind(&self, a: Actuator, c: &Compression) -> Option<f64> {
+        self.law.base_plate_stiffness(a).filter(|_| c.stroke < 0.0)
+    }
+
     fn check_inputs(&self, q0: &Coordinates) -> Result<(), EquilibriumError> {
         let finite3 = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
         if !q0.iter().all(|x| x.is_finite()) {
@@ -273,9 +322,11 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
                 });
             }
             let a = Actuator::ALL[i];
-            if !(self.law.free_deflection(a).is_finite() && self.law.sphere_radius(a).is_finite()) {
+            if !(self.law.free_deflection(a).is_finite()
+                && self.law.sphere_curvature(a).is_finite())
+            {
                 return Err(EquilibriumError::NotFinite {
-                    what: "law: free deflection or sphere radius",
+                    what: "law: free deflection or sphere curvature",
                 });
             }
         }
@@ -345,7 +396,7 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
             }
             iterations += 1;
         }
-        converged(q, e, iterations)
+        converged(self.law, q, e, iterations)
     }
 
     /// The angular part of the skull Jacobian applied to the external moment, `J_omega^T M`:
@@ -396,9 +447,12 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
                 &s,
                 &self.actuators[i],
                 self.law.free_deflection(a),
-                self.law.sphere_radius(a),
+                self.law.sphere_curvature(a),
             );
-            pi += self.law.energy(a, c.compression);
+            pi += self.membrane_energy(a, &c);
+            if let Some(kp) = self.plate_behind(a, &c) {
+                pi += 0.5 * kp * c.stroke * c.stroke;
+            }
         }
         pi - self
             .loads
@@ -421,7 +475,8 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
     /// the step (trapezoidal rule on `J_omega^T M`; zero without a moment). Near the solution,
     /// where the merit's change is at round-off level, a step that lowers `||grad Pi||` is
     /// accepted. A step that would put a contact behind its base plate (stroke < 0) is
-    /// shortened; when no step remains, the head is held against that plate
+    /// shortened unless the law carries the plate ([`ActuatorLaw::carries_base_plate`]: the
+    /// head may then rest on it); when no step remains, the head is held against that plate
     /// ([`EquilibriumError::AgainstBasePlate`]). Converged when every component of `grad Pi` is below `settings.tolerance` and
     /// the Hessian has no negative curvature (below `-1e-8` of its largest eigenvalue): at a
     /// saddle the step follows the eigenvector of the lowest eigenvalue. Then every contact must be in front of its base plate, as in [`Problem::solve`].
@@ -497,18 +552,16 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
                 let en = self.evaluate(&qn);
                 let pn = self.potential(&qn);
                 // The head stays in front of every base plate (stroke >= 0, Fig. 6-4) when it
-                // started there: behind a plate Eq. (6-32) no longer describes a contact.
-                let feasible = en
-                    .actuators
-                    .iter()
-                    .zip(&e.actuators)
-                    .all(|(a, b)| a.stroke >= 0.0 || b.stroke < 0.0);
+                // started there: behind a plate Eq. (6-32) no longer describes a contact,
+                // unless the law carries the plate (the head then rests on it).
+                let crosses = |i: usize| {
+                    en.actuators[i].stroke < 0.0
+                        && e.actuators[i].stroke >= 0.0
+                        && self.law.base_plate_stiffness(Actuator::ALL[i]).is_none()
+                };
+                let feasible = !(0..COUNT).any(crosses);
                 if !feasible {
-                    blocked = en
-                        .actuators
-                        .iter()
-                        .zip(&e.actuators)
-                        .position(|(a, b)| a.stroke < 0.0 && b.stroke >= 0.0);
+                    blocked = (0..COUNT).position(crosses);
                 }
                 if feasible && finite(&en) && pn.is_finite() {
                     let gn = self.moment_force(&qn);
@@ -557,14 +610,17 @@ impl<'a, L: ActuatorEnergy> Problem<'a, L> {
             }
             iterations += 1;
         }
-        converged(q, e, iterations)
+        converged(self.law, q, e, iterations)
     }
 }
 
 impl<'a, L: ActuatorLaw> Problem<'a, L> {
     /// `d2 Pi / dq du` (Eq. 6-25), column `i` for actuator `i`:
-    /// `(dF/du + k dx/du) dx/dq + F d(dx/dq)/du`, with `dx/du = R0' + (delta' - R0') n . r_0`
-    /// and `d(dx/dq)/du = -J^T (I - n n^T) dd/du / |d|`, `dd/du = -(delta' - R0') r_0`.
+    /// `(dF/du + k dx/du) dx/dq + F d(dx/dq)/du`, with `x(q, delta(u), kappa(u))`:
+    /// `dx/du = (n . r_0) delta' + (dx/dkappa) kappa'` and
+    /// `d(dx/dq)/du = -J^T (I - n n^T) (w kappa' - kappa r_0 delta') / |kappa w + r_0|`
+    /// ([`crate::actuator::Compression::input_derivatives`]; finite for a flat membrane,
+    /// where `R0' = -kappa'/kappa^2` is not).
     pub fn mixed_hessian(&self, q: &Coordinates) -> InputSensitivity {
         let s = self.model.forward(q);
         let mut b = InputSensitivity::zeros();
@@ -574,15 +630,13 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
                 &s,
                 g,
                 self.law.free_deflection(a),
-                self.law.sphere_radius(a),
+                self.law.sphere_curvature(a),
             );
             let sens = self.law.input_sensitivity(a, c.compression);
             let f = self.law.force(a, c.compression);
             let k = self.law.stiffness(a, c.compression);
-            let dd_du = -(sens.free_deflection - sens.sphere_radius) * g.axis;
-            let dx_du = sens.sphere_radius - c.normal.dot(&dd_du);
-            let proj = Matrix3::identity() - c.normal * c.normal.transpose();
-            let dgrad_du = -(c.contact_jacobian.transpose() * (proj * dd_du)) / c.distance;
+            let (dx_du, dgrad_du) =
+                c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
             let col = (sens.force + k * dx_du) * c.gradient + f * dgrad_du;
             b.set_column(i, &col);
         }
@@ -614,12 +668,11 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
                 &s,
                 g,
                 self.law.free_deflection(a),
-                self.law.sphere_radius(a),
+                self.law.sphere_curvature(a),
             );
             let sens = self.law.input_sensitivity(a, c.compression);
             let k = self.law.stiffness(a, c.compression);
-            let dd_du = -(sens.free_deflection - sens.sphere_radius) * g.axis;
-            let dx_du = sens.sphere_radius - c.normal.dot(&dd_du);
+            let (dx_du, _) = c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
             let row = k * c.gradient.transpose() * dq_du;
             n.set_row(i, &row);
             n[(i, i)] += sens.force + k * dx_du;
@@ -668,12 +721,24 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         for (i, a) in Actuator::ALL.into_iter().enumerate() {
             let g = &self.actuators[i];
             let p = s.point(g.link.index(), &g.contact);
-            let centre =
-                g.base + (self.law.free_deflection(a) - self.law.sphere_radius(a)) * g.axis;
-            let d = p - centre;
-            let x = self.law.sphere_radius(a) - d.norm();
-            let f = self.law.force(a, x) * d.normalize();
+            // Eq. (6-32) with the sphere by its curvature: w = p_nu - p_mu - delta r_0,
+            // p_nu - p_0 = R0 (kappa w + r_0), x = R0 - |p_nu - p_0|.
+            let kappa = self.law.sphere_curvature(a);
+            let delta = self.law.free_deflection(a);
+            let w = p - g.base - delta * g.axis;
+            let v = kappa * w + g.axis;
+            let mut x = -(2.0 * w.dot(&g.axis) + kappa * w.norm_squared()) / (1.0 + v.norm());
+            let plate = self.law.base_plate_stiffness(a);
+            if plate.is_some() {
+                x = x.min(delta);
+            }
+            let f = self.law.force(a, x) * v.normalize();
             forces.push((g.link.index(), p, f));
+            // The base plate: K_p (-d) along r_0 on a contact behind it.
+            let d = (p - g.base).dot(&g.axis);
+            if let (Some(kp), true) = (plate, d < 0.0) {
+                forces.push((g.link.index(), p, -kp * d * g.axis));
+            }
         }
         let skull = Link::Skull.index();
         forces.push((
@@ -712,15 +777,31 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
     }
 }
 
+/// `d d / dq = J^T r_0` and `d2 d / dq2 = sum_c r_0c d2 p_c / dq2` of the stroke
+/// `d = (p_nu - p_mu) . r_0` (the base plate is device-fixed).
+fn stroke_derivatives(
+    s: &crate::chain::ChainState<5>,
+    g: &ActuatorGeometry,
+    c: &Compression,
+) -> (Vector5<f64>, Matrix5<f64>) {
+    let j6 = s.jacobian_at(g.link.index(), &c.contact);
+    (
+        c.contact_jacobian.transpose() * g.axis,
+        s.contracted_position_hessian(&j6, &g.axis),
+    )
+}
+
 /// The equilibrium at a converged `q` (evaluation `e`), refused if a contact ended up behind
-/// its base plate (the end of both [`Problem::solve`] and [`Problem::minimise`]).
-fn converged(
+/// its base plate where the law does not carry the plate (the end of both [`Problem::solve`]
+/// and [`Problem::minimise`]).
+fn converged<L: ActuatorLaw>(
+    law: &L,
     q: Coordinates,
     e: Evaluation,
     iterations: usize,
 ) -> Result<Equilibrium, EquilibriumError> {
     for (i, st) in e.actuators.iter().enumerate() {
-        if st.stroke < 0.0 {
+        if st.stroke < 0.0 && law.base_plate_stiffness(Actuator::ALL[i]).is_none() {
             return Err(EquilibriumError::InfeasibleContact {
                 actuator: Actuator::ALL[i].name(),
                 depth: -st.stroke,
@@ -994,6 +1075,110 @@ mod tests {
             ),
             "{r:?}"
         );
+    }
+
+    /// The test law with a base plate of `K_p = 1e6 N/m` (the value of
+    /// `membrane::BASE_PLATE_STIFFNESS`, repeated: no dependency here).
+    struct OnPlate(LinearSpring);
+
+    const PLATE: f64 = 1e6;
+
+    impl ActuatorLaw for OnPlate {
+        fn force(&self, a: Actuator, x: f64) -> f64 {
+            self.0.force(a, x)
+        }
+        fn stiffness(&self, a: Actuator, x: f64) -> f64 {
+            self.0.stiffness(a, x)
+        }
+        fn free_deflection(&self, a: Actuator) -> f64 {
+            self.0.free_deflection(a)
+        }
+        fn sphere_curvature(&self, a: Actuator) -> f64 {
+            self.0.sphere_curvature(a)
+        }
+        fn input_sensitivity(&self, a: Actuator, x: f64) -> crate::actuator::InputSensitivity {
+            self.0.input_sensitivity(a, x)
+        }
+        fn base_plate_stiffness(&self, _a: Actuator) -> Option<f64> {
+            Some(PLATE)
+        }
+    }
+
+    impl ActuatorEnergy for OnPlate {
+        fn energy(&self, a: Actuator, x: f64) -> f64 {
+            self.0.energy(a, x)
+        }
+    }
+
+    #[test]
+    fn a_law_with_the_base_plate_holds_the_head_on_the_plate() {
+        // The back plates moved up to 3 mm behind their contacts and the back membranes at
+        // u = 0.04 (delta = 2 mm: flat at 15.5 N, less than the 21.4 N each must carry), the
+        // side actuators at their preloads (they keep the head centred), with a law that has a
+        // base plate: gravity takes the head 3 mm back onto the back plates, which hold it.
+        // Expected: a minimum balanced by statics (joint residual < 1e-9, independent of the
+        // Jacobians; the plate forces included), the actuators and plates carrying gravity less
+        // the neck's AP spring (Section 6-3-3's F_g = 4.36 * 9.81 N), the back contacts pressed
+        // into their plates by only F_plate / K_p (< 0.05 mm), the back membranes flat against
+        // them at F(delta) = 7750 N/m * 2 mm.
+        let m = HeadNeck::thesis();
+        let mut geom = nominal_geometry();
+        for g in &mut geom[6..] {
+            g.base = g.contact - 0.003 * g.axis;
+        }
+        let mut spring = law();
+        spring.input[6] = 0.04;
+        spring.input[7] = 0.04;
+        let law = OnPlate(spring);
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let eq = p
+            .minimise(
+                &Coordinates::zeros(),
+                &Settings {
+                    max_iterations: 2000,
+                    ..Settings::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+        let b = p.load_balance(&eq.q);
+        let strokes: Vec<f64> = eq.actuators.iter().map(|a| a.stroke).collect();
+        eprintln!(
+            "on the plate: q {:?}, strokes {strokes:?}, forces {:?}, margin {}, balance {:e}",
+            eq.q.as_slice(),
+            eq.forces().as_slice(),
+            eq.stability_margin(),
+            b.joint_residual.amax()
+        );
+        assert!(eq.stability_margin() > 0.0);
+        assert!(b.joint_residual.amax() < 1e-9, "{:?}", b.joint_residual);
+        let fg = 4.36 * 9.81;
+        let f_act: Vector3<f64> = eq
+            .actuators
+            .iter()
+            .zip(&geom)
+            .map(|(a, g)| a.force * a.direction + a.plate_force * g.axis)
+            .sum();
+        assert!((f_act.z - fg - m.stiffness[1] * eq.q[1]).abs() < 1e-9);
+        let mut on_plate = 0;
+        for (a, g) in eq.actuators.iter().zip(&geom) {
+            if a.stroke < 0.0 {
+                on_plate += 1;
+                assert!(a.stroke > -5e-5, "{a:?}");
+                assert!((a.plate_force + PLATE * a.stroke).abs() < 1e-9);
+                assert_eq!(g.axis, Vector3::z(), "only the back plates hold the head");
+            } else {
+                assert_eq!(a.plate_force, 0.0);
+            }
+        }
+        assert!(on_plate == 2);
+        for a in &eq.actuators[6..] {
+            assert!((a.force - 7750.0 * 0.002).abs() < 1e-9, "{a:?}");
+        }
     }
 
     #[test]

@@ -51,8 +51,9 @@ pub struct ActuatorState {
     pub stiffness_area: f64,
     /// Free-inflation deflection delta(u) \[m\].
     pub free_deflection: f64,
-    /// Sphere radius R0(u) of free inflation \[m\] (Eq. 5-9).
-    pub sphere_radius: f64,
+    /// Curvature kappa(u) = 1/R0(u) of the free-inflation sphere \[1/m\] (Eq. 5-9); 0 for a
+    /// flat membrane.
+    pub sphere_curvature: f64,
     /// Contact radius a \[m\].
     pub contact_radius: f64,
     /// Contact area A = pi a^2 \[m^2\].
@@ -335,11 +336,7 @@ impl Actuator {
         let (rr, s) = (prm.radius, prm.pressure_scale());
         let r3 = rr.powi(3);
         let delta = eta * rr;
-        let sphere = if eta > 0.0 {
-            geometric::sphere_radius(eta) * rr
-        } else {
-            f64::INFINITY
-        };
+        let curvature = geometric::sphere_curvature(eta) / rr;
         let mut st = ActuatorState {
             pressure: 0.0,
             force: 0.0,
@@ -347,7 +344,7 @@ impl Actuator {
             stiffness_pressure: 0.0,
             stiffness_area: 0.0,
             free_deflection: delta,
-            sphere_radius: sphere,
+            sphere_curvature: curvature,
             contact_radius: 0.0,
             contact_area: 0.0,
             compression: x,
@@ -617,13 +614,10 @@ impl<'a> InflatedMembrane<'a> {
         self.eta * self.actuator.params.radius
     }
 
-    /// Sphere radius R0(u) of free inflation \[m\] (Eq. 5-9); infinite for a flat membrane.
-    pub fn sphere_radius(&self) -> f64 {
-        if self.eta > 0.0 {
-            geometric::sphere_radius(self.eta) * self.actuator.params.radius
-        } else {
-            f64::INFINITY
-        }
+    /// Curvature kappa(u) = 1/R0(u) of the free-inflation sphere \[1/m\] (Eq. 5-9); 0 for a
+    /// flat membrane.
+    pub fn sphere_curvature(&self) -> f64 {
+        geometric::sphere_curvature(self.eta) / self.actuator.params.radius
     }
 
     /// Free-inflation gauge pressure \[Pa\].

@@ -28,6 +28,12 @@ pub fn sphere_radius(eta: f64) -> f64 {
     0.5 * (eta + 1.0 / eta)
 }
 
+/// Curvature R / R0 of a cap with deflection eta, Eq. (5-9): 2 eta / (1 + eta^2); 0 for a
+/// flat membrane (eta = 0), where [`sphere_radius`] is infinite.
+pub fn sphere_curvature(eta: f64) -> f64 {
+    2.0 * eta / (1.0 + eta * eta)
+}
+
 /// Free (uncompressed) spherical-cap volume / R^3: Eq. (5-17) at x = 0,
 /// pi R0 delta^2 - pi delta^3 / 3 = pi eta (3 + eta^2) / 6.
 pub fn free_volume(eta: f64) -> f64 {
@@ -77,6 +83,15 @@ mod tests {
         let (eta, p) = limit_point();
         assert!((eta - 1.2588).abs() < 1e-4, "eta_limit = {eta}");
         assert!((p - 0.6118).abs() < 1e-4, "p_limit = {p}");
+    }
+
+    #[test]
+    fn curvature_is_the_inverse_sphere_radius_and_zero_when_flat() {
+        // Eq. (5-9): R0/R = (eta + 1/eta)/2, so R/R0 = 2 eta/(1 + eta^2); a flat cap has none.
+        for &eta in &[1e-9, 0.1, 0.5, 1.0, 1.3] {
+            assert!((sphere_curvature(eta) * sphere_radius(eta) - 1.0).abs() < 1e-15);
+        }
+        assert_eq!(sphere_curvature(0.0), 0.0);
     }
 
     #[test]

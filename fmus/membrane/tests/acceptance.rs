@@ -439,7 +439,7 @@ fn inflated_membrane_equals_state_bit_for_bit() {
                 let one_shot = act.state(u, x);
                 assert_eq!(m.state(x), one_shot, "{:?} u {u} x {x}", act.model());
                 if let Ok(st) = one_shot {
-                    assert_eq!(m.sphere_radius(), st.sphere_radius);
+                    assert_eq!(m.sphere_curvature(), st.sphere_curvature);
                     compared += 1;
                 }
                 let gap = 0.5 * x;

@@ -28,7 +28,7 @@ fn main() {
             "force",
             "stiffness",
             "free_deflection",
-            "sphere_radius",
+            "sphere_curvature",
             "evaluated_compression",
         ] {
             head.push(format!("\"{n}_{i}\""));
@@ -52,7 +52,13 @@ fn main() {
         for i in 0..8 {
             let x = sol.equilibrium.actuators[i].compression;
             let s = m.actuators[i].state(r.input[i], x).unwrap();
-            for y in [s.force, s.stiffness, s.free_deflection, s.sphere_radius, x] {
+            for y in [
+                s.force,
+                s.stiffness,
+                s.free_deflection,
+                s.sphere_curvature,
+                x,
+            ] {
                 v.push(format!("{y:?}"));
             }
         }

@@ -6,15 +6,19 @@
 //! (Eq. 5-14) follow from the compression alone, so holding `u` is holding the pistons (Boyle's
 //! law, the membranes act as nonlinear springs).
 //!
-//! The membrane library gives `F`, `k`, `delta(u)` and `R0(u)` but no derivatives in `u`; the
-//! law takes `d delta/du` and `dF/du|_x` by central differences in `u` (step `1e-6`, one-sided
-//! at the bounds) and `d R0/du` from Eq. (5-9), `R0 = (delta^2 + R^2)/(2 delta)`, by the chain
-//! rule.
+//! The membrane library gives `F`, `k`, `delta(u)` and the sphere of free inflation but no
+//! derivatives in `u`; the law takes `d delta/du` and `dF/du|_x` by central differences in `u`
+//! (step `1e-6`, one-sided at the bounds) and `d kappa/du` from Eq. (5-9),
+//! `kappa = 1/R0 = 2 delta/(delta^2 + R^2)`, by the chain rule. A piston at `u = 0` may leave a
+//! membrane flat (`delta = kappa = 0`, Table 7-1 allows `u = 0`): the actuator then touches
+//! nothing in front of its base plate, an ordinary state of the law.
 
 use std::cell::Cell;
 use std::sync::Arc;
 
-use anatomy::actuator::{Actuator as Slot, ActuatorLaw, InputSensitivity, PerActuator, COUNT};
+use anatomy::actuator::{
+    sphere_curvature, Actuator as Slot, ActuatorLaw, InputSensitivity, PerActuator, COUNT,
+};
 use membrane::{Actuator, ActuatorParams, ActuatorState, InflatedMembrane, MechanicsTables};
 
 use crate::PatientError;
@@ -95,7 +99,7 @@ impl Membranes {
 
 /// The membranes at fixed inputs `u^m`, as an [`ActuatorLaw`].
 ///
-/// Free inflation (`delta(u)`, `R0(u)`) is solved once per actuator
+/// Free inflation (`delta(u)`, `kappa(u)`) is solved once per actuator
 /// ([`Actuator::at_input`]), so a force or stiffness costs only the contact solve, and that
 /// solve starts from the actuator's last state ([`InflatedMembrane::state_near`]: one or two
 /// Newton steps between the nearby compressions of an equilibrium iteration; the result
@@ -121,14 +125,8 @@ impl<'a> MembraneLaw<'a> {
         for i in 0..COUNT {
             let m = membranes.actuators[i].at_input(u[i])?;
             let delta = m.free_deflection();
-            if delta <= 0.0 {
-                return Err(PatientError::Flat {
-                    actuator: Slot::ALL[i].name(),
-                    input: u[i],
-                });
-            }
             let r = membranes.actuators[i].params().radius;
-            free[i] = (delta, 0.5 * (delta * delta + r * r) / delta); // Eq. (5-9)
+            free[i] = (delta, sphere_curvature(r, delta).0); // Eq. (5-9)
             inflated[i] = Some(m);
         }
         let inflated = inflated.map(|m| m.expect("every actuator was inflated above"));
@@ -187,7 +185,7 @@ impl ActuatorLaw for MembraneLaw<'_> {
     fn free_deflection(&self, a: Slot) -> f64 {
         self.free[a.index()].0
     }
-    fn sphere_radius(&self, a: Slot) -> f64 {
+    fn sphere_curvature(&self, a: Slot) -> f64 {
         self.free[a.index()].1
     }
     fn input_sensitivity(&self, a: Slot, x: f64) -> InputSensitivity {
@@ -202,7 +200,7 @@ impl ActuatorLaw for MembraneLaw<'_> {
         let dd = (d(&mp) - d(&mm)) / h;
         let delta = self.free[i].0;
         let r = act.params().radius;
-        let dr0 = 0.5 * (1.0 - r * r / (delta * delta)) * dd; // d/du of Eq. (5-9)
+        let dk = sphere_curvature(r, delta).1 * dd; // d/du of Eq. (5-9)
         let force = if x > 0.0 {
             let f = |m: &Option<InflatedMembrane>| {
                 m.map_or(f64::NAN, |m| m.state(x).map_or(f64::NAN, |s| s.force))
@@ -214,7 +212,7 @@ impl ActuatorLaw for MembraneLaw<'_> {
         InputSensitivity {
             force,
             free_deflection: dd,
-            sphere_radius: dr0,
+            sphere_curvature: dk,
         }
     }
 }
@@ -245,7 +243,7 @@ mod tests {
         // Actuator::state(u, x), which re-solves everything from scratch. A sequence of
         // compressions converging like an equilibrium iteration (steps 1e-3 .. 1e-14 m, both
         // signs) must give the same force and stiffness to 1e-12 relative (the round-off of
-        // the contact solve is ~1e-14), and delta(u), R0(u) exactly.
+        // the contact solve is ~1e-14), and delta(u), kappa(u) exactly.
         for (name, model) in [
             ("geometric", MembraneModel::Geometric),
             ("no-slip", MembraneModel::Physical(coarse_tables())),
@@ -259,8 +257,8 @@ mod tests {
                 assert_eq!(law.free_deflection(slot), delta);
                 let r = a.params().radius;
                 assert_eq!(
-                    law.sphere_radius(slot),
-                    0.5 * (delta * delta + r * r) / delta
+                    law.sphere_curvature(slot),
+                    2.0 * delta / (r * r + delta * delta)
                 );
                 // The contact 0.15 R from the clamp plane (inside the coarse table's D/R).
                 let target = delta - 0.15 * r;

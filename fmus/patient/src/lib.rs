@@ -57,10 +57,6 @@ pub enum PatientError {
     Mesh(#[from] anatomy::mesh::MeshError),
     #[error("C5 stitch: {0}")]
     Stitch(#[from] anatomy::lower_neck::StitchError),
-    #[error(
-        "actuator {actuator} is flat at u = {input}: no free deflection, it cannot touch the head"
-    )]
-    Flat { actuator: &'static str, input: f64 },
     #[error("actuator {actuator} cannot press with {force} N on a contact {gap} m from its clamp plane even at u = 1")]
     Unreachable {
         actuator: &'static str,

@@ -479,13 +479,19 @@ impl Patient {
             loads,
         };
         let e = p.evaluate(&q0);
-        for i in 0..COUNT {
+        let s0 = self.model.forward(&q0);
+        for (i, slot) in Slot::ALL.into_iter().enumerate() {
             let st = &e.actuators[i];
             f_at[i] = st.force;
-            let sens = law.input_sensitivity(Slot::ALL[i], st.compression);
-            let ge = &cfg.geometry[i];
-            let dd_du = -(sens.free_deflection - sens.sphere_radius) * ge.axis;
-            let dx_du = sens.sphere_radius - st.direction.dot(&dd_du);
+            let sens = law.input_sensitivity(slot, st.compression);
+            // x(q0, delta(u), kappa(u)) (Eq. 6-32): dx/du through delta and kappa.
+            let c = compression(
+                &s0,
+                &cfg.geometry[i],
+                law.free_deflection(slot),
+                law.sphere_curvature(slot),
+            );
+            let (dx_du, _) = c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
             df[i] = sens.force + st.stiffness * dx_du;
         }
         // Active bounds at the solution: lower, `F_i >= F_min - t_i` (the bounds of step 2),
@@ -862,13 +868,12 @@ pub(crate) fn forces_at<L: ActuatorLaw>(
     let mut du = PerActuator::zeros();
     for (i, a) in Slot::ALL.into_iter().enumerate() {
         let g = &cfg.geometry[i];
-        let c = compression(&s, g, law.free_deflection(a), law.sphere_radius(a));
+        let c = compression(&s, g, law.free_deflection(a), law.sphere_curvature(a));
         let k = law.stiffness(a, c.compression);
         f[i] = law.force(a, c.compression);
         dq.set_row(i, &(k * c.gradient.transpose()));
         let sens = law.input_sensitivity(a, c.compression);
-        let dd_du = -(sens.free_deflection - sens.sphere_radius) * g.axis;
-        let dx_du = sens.sphere_radius - c.normal.dot(&dd_du);
+        let (dx_du, _) = c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
         du[i] = sens.force + k * dx_du;
     }
     (f, dq, du)

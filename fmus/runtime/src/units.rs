@@ -102,6 +102,11 @@ pub const KNOWN: &[UnitDef] = &[
         displays: &[d("mL", 1e6), d("L", 1e3)],
     },
     UnitDef {
+        name: "1/m",
+        base: e(0, -1, 0, 0),
+        displays: &[],
+    },
+    UnitDef {
         name: "m/s",
         base: e(0, 1, -1, 0),
         displays: &[d("mm/s", 1e3)],

@@ -101,12 +101,12 @@ pub fn anatomy_vars() -> Vec<Var> {
             Some("free_deflection"),
         ));
         o.push(v(
-            format!("sphere_radius_{i}"),
+            format!("sphere_curvature_{i}"),
             Ty::Real,
             Cz::Input,
-            Some("m"),
+            Some("1/m"),
             "0",
-            Some("sphere_radius"),
+            Some("sphere_curvature"),
         ));
         o.push(v(
             format!("evaluated_compression_{i}"),
@@ -193,7 +193,14 @@ pub fn membrane_vars() -> Vec<Var> {
         v("force", Ty::Real, Cz::Output, Some("N"), "", None),
         v("stiffness", Ty::Real, Cz::Output, Some("N/m"), "", None),
         v("free_deflection", Ty::Real, Cz::Output, Some("m"), "", None),
-        v("sphere_radius", Ty::Real, Cz::Output, Some("m"), "", None),
+        v(
+            "sphere_curvature",
+            Ty::Real,
+            Cz::Output,
+            Some("1/m"),
+            "",
+            None,
+        ),
         v(
             "evaluated_compression",
             Ty::Real,
@@ -496,7 +503,7 @@ pub fn standin_ssd(extra: &[(&str, &str)]) -> String {
             ("force", "force"),
             ("stiffness", "stiffness"),
             ("free_deflection", "free_deflection"),
-            ("sphere_radius", "sphere_radius"),
+            ("sphere_curvature", "sphere_curvature"),
             ("evaluated_compression", "evaluated_compression"),
         ] {
             link(format!("{m}.{o}"), format!("anatomy.{inp}_{i}"));

@@ -73,7 +73,7 @@ static void model_feedthrough(Comp *c) {
   R(force) = K0 * y + K3 * y * y * y;
   R(stiffness) = K0 + 3.0 * K3 * y * y;
   R(free_deflection) = 0.01 * R(piston);
-  R(sphere_radius) = 0.05;
+  R(sphere_curvature) = 20.0; /* 1 / (0.05 m) */
   R(evaluated_compression) = R(compression);
 }
 static void model_step(Comp *c, double h) { (void)h; model_feedthrough(c); }

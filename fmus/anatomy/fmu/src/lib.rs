@@ -1,11 +1,11 @@
 //! FMU face of the head-neck anatomy (thesis Ch. 6): `Anatomy.fmu`.
 //!
 //! The anatomy-membrane algebraic loop is solved ACROSS the FMU boundary. Each membrane FMU
-//! reports its force `F_e`, stiffness `k_e`, free deflection and sphere radius at a
+//! reports its force `F_e`, stiffness `k_e`, free deflection and sphere curvature at a
 //! compression `x_e`; inside one try this FMU takes each actuator as the spring
 //! `F_i(x) = F_e (x / x_e)^n`, `n = max(k_e x_e / F_e, 1)` ([`PowerSpring`]: the same force and
 //! slope at `x_e` as the membrane), with the point-contact compression of Eq. (6-32) from
-//! `delta_i` and `R0_i`, finds the minimum of the total potential (Eq. 6-24, gravity rotated by
+//! `delta_i` and `kappa_i = 1/R0_i` (0 for a flat membrane), finds the minimum of the total potential (Eq. 6-24, gravity rotated by
 //! couch and body, Eq. 6-26; [`Problem::minimise`]) in `fmi2DoStep`, and outputs the new
 //! compressions. The master iterates membranes(x) -> anatomy doStep -> x', restoring the
 //! anatomy's FMU state saved before the loop while `|x' - x| > tol`: each try starts from the
@@ -26,16 +26,22 @@
 //! [`PowerSpring::stand_in`], so that it can push again in the next try.
 //!
 //! The minimisation (Newton with a modified Hessian, line search, trust region) ends at a
-//! minimum, not at a saddle of the point-contact potential; a try whose springs cannot hold
-//! the head in front of every base plate is discarded (`fmi2Discard`, nothing changed).
+//! minimum, not at a saddle of the point-contact potential. A head that the membranes cannot
+//! hold in front of a base plate rests on it: each plate is the plane behind its membrane with
+//! the Membrane FMU's penalty stiffness (1e6 N/m, `membrane::BASE_PLATE_STIFFNESS`), the
+//! membrane pressed flat against it is evaluated at `x = delta` (the `compression_i` output is
+//! at most `free_deflection_i`; `gap_i` is negative by the depth). A try whose minimisation
+//! fails otherwise is discarded (`fmi2Discard`, nothing changed).
 //!
 //! At `exit_initialization` the head is placed by inverse kinematics for the body offset and
 //! the contacts are found by ray casting (Section 7-5-1 step 2), with the device of the
 //! `patient` crate ([`patient::model::fitted_layout`]: base plates 10 mm behind the head
 //! surface of the median patient).
 //!
-//! Bad inputs are refused with a message naming the variable: a negative force or stiffness,
-//! a non-positive free deflection or sphere radius (`fmi2Discard`, nothing changed); bad
+//! Bad inputs are refused with a message naming the variable: a negative force, stiffness,
+//! free deflection or sphere curvature (`fmi2Discard`, nothing changed); a flat membrane
+//! (`free_deflection = sphere_curvature = 0`, a piston at `u = 0`) is a valid input that
+//! touches nothing in front of its base plate; bad
 //! parameters or a body offset that leaves no feasible contact (`fmi2Error` at
 //! initialization). NaN never reaches the model (the runtime refuses it).
 
@@ -76,8 +82,8 @@ fmu_runtime::variables! {
         stiffness_1: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 1 (A1-).
         free_deflection_1: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 1 (A1-) (Eq. 5-9).
-        sphere_radius_1: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 1 (A1-) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_1: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_1 and stiffness_1 were evaluated; negative (the start value): this FMU's own last compression_1.
         evaluated_compression_1: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 2 (A2-) at evaluated_compression_2 (Eq. 5-13).
@@ -86,8 +92,8 @@ fmu_runtime::variables! {
         stiffness_2: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 2 (A2-).
         free_deflection_2: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 2 (A2-) (Eq. 5-9).
-        sphere_radius_2: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 2 (A2-) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_2: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_2 and stiffness_2 were evaluated; negative (the start value): this FMU's own last compression_2.
         evaluated_compression_2: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 3 (A3-) at evaluated_compression_3 (Eq. 5-13).
@@ -96,8 +102,8 @@ fmu_runtime::variables! {
         stiffness_3: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 3 (A3-).
         free_deflection_3: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 3 (A3-) (Eq. 5-9).
-        sphere_radius_3: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 3 (A3-) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_3: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_3 and stiffness_3 were evaluated; negative (the start value): this FMU's own last compression_3.
         evaluated_compression_3: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 4 (A1+) at evaluated_compression_4 (Eq. 5-13).
@@ -106,8 +112,8 @@ fmu_runtime::variables! {
         stiffness_4: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 4 (A1+).
         free_deflection_4: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 4 (A1+) (Eq. 5-9).
-        sphere_radius_4: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 4 (A1+) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_4: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_4 and stiffness_4 were evaluated; negative (the start value): this FMU's own last compression_4.
         evaluated_compression_4: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 5 (A2+) at evaluated_compression_5 (Eq. 5-13).
@@ -116,8 +122,8 @@ fmu_runtime::variables! {
         stiffness_5: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 5 (A2+).
         free_deflection_5: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 5 (A2+) (Eq. 5-9).
-        sphere_radius_5: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 5 (A2+) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_5: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_5 and stiffness_5 were evaluated; negative (the start value): this FMU's own last compression_5.
         evaluated_compression_5: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 6 (A3+) at evaluated_compression_6 (Eq. 5-13).
@@ -126,8 +132,8 @@ fmu_runtime::variables! {
         stiffness_6: f64 = 9001.73 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 6 (A3+).
         free_deflection_6: f64 = 0.0168458 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 6 (A3+) (Eq. 5-9).
-        sphere_radius_6: f64 = 0.0542649 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 6 (A3+) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_6: f64 = 18.4281 => input().unit("1/m"),
         /// Compression at which force_6 and stiffness_6 were evaluated; negative (the start value): this FMU's own last compression_6.
         evaluated_compression_6: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 7 (A4) at evaluated_compression_7 (Eq. 5-13).
@@ -136,8 +142,8 @@ fmu_runtime::variables! {
         stiffness_7: f64 = 19761.4 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 7 (A4).
         free_deflection_7: f64 = 0.0171591 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 7 (A4) (Eq. 5-9).
-        sphere_radius_7: f64 = 0.10796 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 7 (A4) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_7: f64 = 9.26269 => input().unit("1/m"),
         /// Compression at which force_7 and stiffness_7 were evaluated; negative (the start value): this FMU's own last compression_7.
         evaluated_compression_7: f64 = -1.0 => input().unit("m").display("mm"),
         /// Force F of membrane 8 (A5) at evaluated_compression_8 (Eq. 5-13).
@@ -146,8 +152,8 @@ fmu_runtime::variables! {
         stiffness_8: f64 = 18073.6 => input().unit("N/m").display("kN/m"),
         /// Free-inflation deflection delta of membrane 8 (A5).
         free_deflection_8: f64 = 0.016977 => input().unit("m").display("mm"),
-        /// Free-inflation sphere radius R0 of membrane 8 (A5) (Eq. 5-9).
-        sphere_radius_8: f64 = 0.108935 => input().unit("m").display("mm"),
+        /// Curvature kappa = 1/R0 of the free-inflation sphere of membrane 8 (A5) (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature_8: f64 = 9.17979 => input().unit("1/m"),
         /// Compression at which force_8 and stiffness_8 were evaluated; negative (the start value): this FMU's own last compression_8.
         evaluated_compression_8: f64 = -1.0 => input().unit("m").display("mm"),
         /// External moment on the skull about x (LR), body frame (fixation studies, Table 7-4).
@@ -279,6 +285,15 @@ fmu_runtime::variables! {
     }
 }
 
+/// Largest `|q_i - q_placed,i|` of an accepted equilibrium (the head's move from where it was
+/// placed in the device at initialization): the range of the anatomy crate's kinematic
+/// tests (`neck::tests::random_q`: +-20 mm on the prismatic joints, +-30 deg on the revolute
+/// ones). Beyond it the eight point contacts no longer describe a head in the device: with the
+/// head resting on a base plate, the extension moment of Table 7-4 swung it by 171 deg about
+/// A5's contact in 8 of 100 fixation trials (the back of the head passes through the plate
+/// between the contact points, which the model does not see). No thesis number.
+const TESTED_RANGE: [f64; 5] = [0.02, 0.02, 0.5236, 0.5236, 0.5236];
+
 /// One membrane as its FMU reported it: force and stiffness at the compression it was
 /// evaluated at, and its free inflation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -286,7 +301,8 @@ pub struct Tangent {
     pub force: f64,
     pub stiffness: f64,
     pub free_deflection: f64,
-    pub sphere_radius: f64,
+    /// Curvature `kappa = 1/R0` of the free-inflation sphere (Eq. 5-9), 1/m; 0 when flat.
+    pub sphere_curvature: f64,
     pub evaluated_compression: f64,
 }
 
@@ -401,12 +417,19 @@ impl ActuatorLaw for TangentLaw {
     fn free_deflection(&self, a: Slot) -> f64 {
         self.tangent[a.index()].free_deflection
     }
-    fn sphere_radius(&self, a: Slot) -> f64 {
-        self.tangent[a.index()].sphere_radius
+    fn sphere_curvature(&self, a: Slot) -> f64 {
+        self.tangent[a.index()].sphere_curvature
     }
     fn input_sensitivity(&self, _a: Slot, _x: f64) -> InputSensitivity {
         // The FMU has no piston inputs: the membranes own them.
         InputSensitivity::default()
+    }
+    fn base_plate_stiffness(&self, _a: Slot) -> Option<f64> {
+        // The head may rest on a base plate (the membrane pressed flat against it): the plate
+        // is the Membrane FMU's, 1e6 N/m (`membrane::BASE_PLATE_STIFFNESS`), here as the plane
+        // behind the membrane; the membrane itself is evaluated at most at x = delta
+        // ([`Core::actuators`]), so the Membrane FMU's own plate term is never double counted.
+        Some(membrane::BASE_PLATE_STIFFNESS)
     }
 }
 
@@ -480,63 +503,63 @@ impl AnatomyVars {
         }
     }
 
-    /// `(force, stiffness, free_deflection, sphere_radius, evaluated_compression)` per actuator.
+    /// `(force, stiffness, free_deflection, sphere_curvature, evaluated_compression)` per actuator.
     fn membrane_inputs(&self) -> [[f64; 5]; COUNT] {
         [
             [
                 self.force_1,
                 self.stiffness_1,
                 self.free_deflection_1,
-                self.sphere_radius_1,
+                self.sphere_curvature_1,
                 self.evaluated_compression_1,
             ],
             [
                 self.force_2,
                 self.stiffness_2,
                 self.free_deflection_2,
-                self.sphere_radius_2,
+                self.sphere_curvature_2,
                 self.evaluated_compression_2,
             ],
             [
                 self.force_3,
                 self.stiffness_3,
                 self.free_deflection_3,
-                self.sphere_radius_3,
+                self.sphere_curvature_3,
                 self.evaluated_compression_3,
             ],
             [
                 self.force_4,
                 self.stiffness_4,
                 self.free_deflection_4,
-                self.sphere_radius_4,
+                self.sphere_curvature_4,
                 self.evaluated_compression_4,
             ],
             [
                 self.force_5,
                 self.stiffness_5,
                 self.free_deflection_5,
-                self.sphere_radius_5,
+                self.sphere_curvature_5,
                 self.evaluated_compression_5,
             ],
             [
                 self.force_6,
                 self.stiffness_6,
                 self.free_deflection_6,
-                self.sphere_radius_6,
+                self.sphere_curvature_6,
                 self.evaluated_compression_6,
             ],
             [
                 self.force_7,
                 self.stiffness_7,
                 self.free_deflection_7,
-                self.sphere_radius_7,
+                self.sphere_curvature_7,
                 self.evaluated_compression_7,
             ],
             [
                 self.force_8,
                 self.stiffness_8,
                 self.free_deflection_8,
-                self.sphere_radius_8,
+                self.sphere_curvature_8,
                 self.evaluated_compression_8,
             ],
         ]
@@ -550,11 +573,11 @@ impl AnatomyVars {
             force: 0.0,
             stiffness: 0.0,
             free_deflection: 0.0,
-            sphere_radius: 0.0,
+            sphere_curvature: 0.0,
             evaluated_compression: 0.0,
         }; COUNT];
         for i in 0..COUNT {
-            let [f, k, d, r, x] = inp[i];
+            let [f, k, d, kappa, x] = inp[i];
             let n = i + 1;
             let bad = |name: &str, v: f64, why: &str| {
                 Err(ModelError::Discard(format!(
@@ -567,21 +590,26 @@ impl AnatomyVars {
             if k < 0.0 {
                 return bad("stiffness", k, "a membrane stiffness cannot be negative");
             }
-            if d <= 0.0 {
+            // A flat membrane (u = 0) has delta = kappa = 0: a valid state (Table 7-1).
+            if !(d.is_finite() && d >= 0.0) {
                 return bad(
                     "free_deflection",
                     d,
-                    "must be positive (a flat membrane touches nothing)",
+                    "must be finite and non-negative (0: a flat membrane)",
                 );
             }
-            if r <= 0.0 {
-                return bad("sphere_radius", r, "must be positive");
+            if !(kappa.is_finite() && kappa >= 0.0) {
+                return bad(
+                    "sphere_curvature",
+                    kappa,
+                    "must be finite and non-negative (0: a flat membrane)",
+                );
             }
             out[i] = Tangent {
                 force: f,
                 stiffness: k,
                 free_deflection: d,
-                sphere_radius: r,
+                sphere_curvature: kappa,
                 evaluated_compression: if x < 0.0 { own[i] } else { x },
             };
         }
@@ -686,11 +714,13 @@ impl Core {
                 &s,
                 &self.geometry[i],
                 law.free_deflection(a),
-                law.sphere_radius(a),
+                law.sphere_curvature(a),
             );
-            // A membrane without contact has compression 0 (its FMU refuses x < 0); the gap
-            // keeps the true distance of the contact point from the clamp plane.
-            x[i] = c.compression.max(0.0);
+            // A membrane without contact has compression 0 (its FMU refuses x < 0); one pressed
+            // flat against its base plate has x = delta (the plate takes the rest, see
+            // `TangentLaw::base_plate_stiffness`); the gap keeps the true distance of the
+            // contact point from the clamp plane (negative behind it).
+            x[i] = c.compression.min(law.free_deflection(a)).max(0.0);
             gap[i] = law.free_deflection(a) - c.compression;
         }
         (x, gap)
@@ -825,14 +855,32 @@ impl fmu_runtime::Model for AnatomyFmu {
             law: &law,
             loads,
         };
+        // Tolerance 1e-9 N (N m): a contact resting on a base plate (1e6 N/m) puts the
+        // round-off of grad Pi at K_p |p| eps = 1e6 * 0.25 m * 2.2e-16 = 5.5e-11 N, above the
+        // library's default 1e-11 (where 22 of the fixation trials then stopped one step short);
+        // 1e-9 N moves a contact by at most 1e-9 / 7.75e3 N/m = 1.3e-13 m, below the master's
+        // loop tolerance of 1e-12 m.
         let settings = Settings {
             max_iterations: 200,
+            tolerance: 1e-9,
             ..Settings::default()
         };
         let eq = problem
             .minimise(&core.q, &settings)
             .or_else(|_| problem.minimise(&core.placed, &settings))
             .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
+        let moved = eq.q - core.placed;
+        if let Some(i) = (0..5).find(|&i| moved[i].abs() > TESTED_RANGE[i]) {
+            return Err(ModelError::Discard(format!(
+                "equilibrium: q_{} = {} is {} from the placed head, outside the range in which \
+                 the chain and its point contacts are tested (+-20 mm, +-30 deg): the head has \
+                 turned away from the device's eight contact points (a minimum of this model, \
+                 not of a head in the device)",
+                i + 1,
+                eq.q[i],
+                moved[i]
+            )));
+        }
         let (x, gap) = core.actuators(&eq.q, &law);
         let mut next = core.clone();
         next.q = eq.q;

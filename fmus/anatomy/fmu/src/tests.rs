@@ -41,56 +41,56 @@ fn set_membrane(vars: &mut AnatomyVars, i: usize, v: [f64; 5]) {
             &mut vars.force_1,
             &mut vars.stiffness_1,
             &mut vars.free_deflection_1,
-            &mut vars.sphere_radius_1,
+            &mut vars.sphere_curvature_1,
             &mut vars.evaluated_compression_1,
         ],
         1 => [
             &mut vars.force_2,
             &mut vars.stiffness_2,
             &mut vars.free_deflection_2,
-            &mut vars.sphere_radius_2,
+            &mut vars.sphere_curvature_2,
             &mut vars.evaluated_compression_2,
         ],
         2 => [
             &mut vars.force_3,
             &mut vars.stiffness_3,
             &mut vars.free_deflection_3,
-            &mut vars.sphere_radius_3,
+            &mut vars.sphere_curvature_3,
             &mut vars.evaluated_compression_3,
         ],
         3 => [
             &mut vars.force_4,
             &mut vars.stiffness_4,
             &mut vars.free_deflection_4,
-            &mut vars.sphere_radius_4,
+            &mut vars.sphere_curvature_4,
             &mut vars.evaluated_compression_4,
         ],
         4 => [
             &mut vars.force_5,
             &mut vars.stiffness_5,
             &mut vars.free_deflection_5,
-            &mut vars.sphere_radius_5,
+            &mut vars.sphere_curvature_5,
             &mut vars.evaluated_compression_5,
         ],
         5 => [
             &mut vars.force_6,
             &mut vars.stiffness_6,
             &mut vars.free_deflection_6,
-            &mut vars.sphere_radius_6,
+            &mut vars.sphere_curvature_6,
             &mut vars.evaluated_compression_6,
         ],
         6 => [
             &mut vars.force_7,
             &mut vars.stiffness_7,
             &mut vars.free_deflection_7,
-            &mut vars.sphere_radius_7,
+            &mut vars.sphere_curvature_7,
             &mut vars.evaluated_compression_7,
         ],
         _ => [
             &mut vars.force_8,
             &mut vars.stiffness_8,
             &mut vars.free_deflection_8,
-            &mut vars.sphere_radius_8,
+            &mut vars.sphere_curvature_8,
             &mut vars.evaluated_compression_8,
         ],
     };
@@ -121,7 +121,12 @@ fn feed(
 ) {
     for i in 0..COUNT {
         let a = &m.actuators[i];
-        let s = a.state(u[i], x[i].max(0.0)).unwrap();
+        // As the Membrane FMU: past delta(u) (or the tables' edge) the documented
+        // continuation onto the base plate (membrane::InflatedMembrane::state_extended).
+        let s = a
+            .at_input(u[i])
+            .and_then(|m| m.state_extended(x[i].max(0.0)))
+            .unwrap();
         set_membrane(
             vars,
             i,
@@ -129,7 +134,7 @@ fn feed(
                 s.force,
                 s.stiffness,
                 s.free_deflection,
-                s.sphere_radius,
+                s.sphere_curvature,
                 x[i].max(0.0),
             ],
         );
@@ -167,7 +172,7 @@ fn master_loop_across_the_boundary_reaches_the_monolithic_equilibrium() {
         .equilibrium;
 
     let mut vars = AnatomyVars::default();
-    // Start: membranes at the placed head's compressions (delta(u), R0(u) known beforehand).
+    // Start: membranes at the placed head's compressions (delta(u), kappa(u) known beforehand).
     let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
     feed(&mut vars, &m, &u, &[0.0; COUNT]);
     fmu.exit_initialization(&mut vars).unwrap();
@@ -184,6 +189,55 @@ fn master_loop_across_the_boundary_reaches_the_monolithic_equilibrium() {
     let s = patient.model.forward(&mono.q);
     let skull = patient.model.roi_pose(&s, Roi::Skull).unwrap();
     assert!((vars.skull_rx - skull[0]).abs() < 1e-9 && (vars.skull_tz - skull[5]).abs() < 1e-9);
+}
+
+#[test]
+fn a_flat_membrane_is_a_valid_input_and_the_head_may_rest_on_its_plate() {
+    // A piston at u = 0 (Table 7-1: 0 <= u <= 1) leaves its membrane flat: the membrane
+    // reports free_deflection = 0 and sphere_curvature = 0, which the FMU used to refuse
+    // (144 of the 192 failed trials of the thesis run). Here A1- (on C2) is flat at the
+    // reference inputs of Eq. (7-38): nothing opposes A1+'s 15 N on C2 but the soft LR neck
+    // (K_11 q_1, Eq. 6-28), so C2 goes over to A1-'s base plate (10 mm away) and rests on it:
+    // the monolithic patient crate, whose membrane law ends at delta(u), finds no equilibrium
+    // there. Expected: the master's loop reaches a fixed point (|x' - x| < 1e-12 m); the flat
+    // membrane is evaluated at x = delta = 0 (no force) and C2 is pressed into A1-'s plate
+    // (K_p = 1e6 N/m, membrane::BASE_PLATE_STIFFNESS) by F_plate / K_p only (gap_1 < 0, above
+    // -0.1 mm); independent statics (Problem::load_balance, no Jacobians, the plate force
+    // included) with the springs of the fixed point balance every joint to 1e-9.
+    let m = membranes();
+    let patient = Patient::new(m.clone(), Parameters::default()).unwrap();
+    let mut u = patient.reference().unwrap().input;
+    u[0] = 0.0;
+    let mut vars = AnatomyVars::default();
+    let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+    feed(&mut vars, &m, &u, &[0.0; COUNT]);
+    assert_eq!(
+        (vars.free_deflection_1, vars.sphere_curvature_1),
+        (0.0, 0.0)
+    );
+    fmu.exit_initialization(&mut vars).unwrap();
+    let iterations = converge(&mut fmu, &mut vars, &m, &u);
+    let x = compressions(&vars);
+    let f1 = vars.force_1;
+    eprintln!(
+        "flat A1-: {iterations} tries, x {x:?}, gap_1 {} m, F_1 {f1} N, residual {:e}",
+        vars.gap_1, vars.equilibrium_residual
+    );
+    assert!(vars.equilibrium_residual < 1e-9);
+    assert!(x[0] == 0.0 && f1 == 0.0, "{x:?}");
+    assert!(vars.gap_1 < 0.0 && vars.gap_1 > -1e-4, "{}", vars.gap_1);
+    let core = fmu.core.as_ref().unwrap();
+    let law = TangentLaw::new(vars.tangents(&core.compression).unwrap(), &core.prior);
+    let model = core.parameters.head_neck();
+    let p = Problem {
+        model: &model,
+        actuators: &core.geometry,
+        law: &law,
+        loads: Loads::supine(&model),
+    };
+    let b = p.load_balance(&core.q);
+    eprintln!("statics: joint residual {:e}", b.joint_residual.amax());
+    assert!(b.joint_residual.amax() < 1e-9, "{:?}", b.joint_residual);
 }
 
 /// The master's loop on one step: membranes at the anatomy's compressions, anatomy doStep,
@@ -279,10 +333,24 @@ fn bad_inputs_are_refused_naming_the_variable() {
     );
     assert_eq!(bad.q_1, before.q_1);
     let mut bad = vars.clone();
-    bad.sphere_radius_7 = 0.0;
+    bad.sphere_curvature_7 = -1.0;
     let e = fmu.do_step(0.0, 1.0, &mut bad).unwrap_err();
     assert!(
-        matches!(&e, ModelError::Discard(s) if s.contains("sphere_radius_7")),
+        matches!(&e, ModelError::Discard(s) if s.contains("sphere_curvature_7")),
+        "{e:?}"
+    );
+    let mut bad = vars.clone();
+    bad.free_deflection_2 = -1e-3;
+    let e = fmu.do_step(0.0, 1.0, &mut bad).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Discard(s) if s.contains("free_deflection_2")),
+        "{e:?}"
+    );
+    let mut bad = vars.clone();
+    bad.sphere_curvature_4 = f64::INFINITY;
+    let e = fmu.do_step(0.0, 1.0, &mut bad).unwrap_err();
+    assert!(
+        matches!(&e, ModelError::Discard(s) if s.contains("sphere_curvature_4")),
         "{e:?}"
     );
     // A body offset that puts the head outside the device: no feasible contact.
@@ -326,7 +394,7 @@ fn power_spring_matches_the_reported_tangent_and_derives_from_its_energy() {
             force: f,
             stiffness: k,
             free_deflection: 0.017,
-            sphere_radius: 0.054,
+            sphere_curvature: 1.0 / 0.054,
             evaluated_compression: x,
         };
         let s = PowerSpring::through(&t).unwrap();
@@ -355,7 +423,7 @@ fn power_spring_matches_the_reported_tangent_and_derives_from_its_energy() {
         force: 0.0,
         stiffness: 0.0,
         free_deflection: 0.017,
-        sphere_radius: 0.054,
+        sphere_curvature: 1.0 / 0.054,
         evaluated_compression: 0.0,
     };
     assert!(PowerSpring::through(&none).is_none());

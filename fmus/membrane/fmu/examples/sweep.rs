@@ -55,9 +55,9 @@ fn main() {
             v.compression = 0.0;
             match m.update_outputs(&mut v) {
                 Ok(()) => println!(
-                    "  u {u:.1}: delta {:.2} mm, R0 {:.1} mm, P_free {:.2} kPa",
+                    "  u {u:.1}: delta {:.2} mm, kappa {:.2} 1/m, P_free {:.2} kPa",
                     v.free_deflection * 1e3,
-                    v.sphere_radius * 1e3,
+                    v.sphere_curvature,
                     v.pressure * 1e-3
                 ),
                 Err(e) => println!("  u {u:.1}: {e}"),

@@ -83,8 +83,8 @@ fmu_runtime::variables! {
         stiffness: f64 = 0.0 => output().unit("N/m").display("kN/m").depends_on(BOTH),
         /// Free-inflation deflection delta(u) of the membrane apex with the current air charge.
         free_deflection: f64 = 0.0 => output().unit("m").display("mm").depends_on(PISTON),
-        /// Sphere radius R0(u) of free inflation (Eq. 5-9); a flat membrane reports the largest finite double.
-        sphere_radius: f64 = 0.0 => output().unit("m").display("mm").depends_on(PISTON),
+        /// Curvature kappa(u) = 1/R0(u) of the free-inflation sphere (Eq. 5-9); 0 for a flat membrane.
+        sphere_curvature: f64 = 0.0 => output().unit("1/m").depends_on(PISTON),
         /// Radius a of the contact area with the contact surface (0 without contact).
         contact_radius: f64 = 0.0 => output().unit("m").display("mm").depends_on(BOTH),
         /// Volume V_mem enclosed by the membrane.
@@ -370,8 +370,7 @@ impl MembraneVars {
         self.measured_force = s.force + noise;
         self.stiffness = s.stiffness;
         self.free_deflection = s.free_deflection;
-        // A flat membrane has an infinite sphere radius; keep the output finite.
-        self.sphere_radius = s.sphere_radius.min(f64::MAX);
+        self.sphere_curvature = s.sphere_curvature;
         self.contact_radius = s.contact_radius;
         self.membrane_volume = s.membrane_volume;
         self.gap = s.gap;
@@ -606,6 +605,7 @@ fn evaluate(
         s.force,
         s.stiffness,
         s.free_deflection,
+        s.sphere_curvature,
         s.contact_radius,
         s.membrane_volume,
         s.gap,
@@ -613,8 +613,7 @@ fn evaluate(
         estimated_gap,
     ]
     .iter()
-    .all(|v| v.is_finite())
-        && !s.sphere_radius.is_nan();
+    .all(|v| v.is_finite());
     if !finite {
         return Err(input_error(
             u,

@@ -71,6 +71,8 @@ fn declaration_passes_the_runtime_checks_and_describes() {
     assert!(xml.contains("modelName=\"Membrane\""), "{xml}");
     assert!(xml.contains("modelIdentifier=\"Membrane\""), "{xml}");
     assert!(xml.contains("DisplayUnit name=\"kPa\""), "{xml}");
+    // The sphere's curvature has its own unit definition (1/m, base unit m^-1).
+    assert!(xml.contains("<Unit name=\"1/m\">"), "{xml}");
     // Every variable has a description; value references are positions.
     for (i, v) in MembraneVars::decls().iter().enumerate() {
         assert!(!v.description.is_empty(), "{} has no description", v.name);
@@ -95,7 +97,7 @@ fn direct_feedthrough_is_declared() {
     ] {
         assert_eq!(find(n).spec.depends_on, &["piston", "compression"], "{n}");
     }
-    for n in ["free_deflection", "sphere_radius"] {
+    for n in ["free_deflection", "sphere_curvature"] {
         assert_eq!(find(n).spec.depends_on, &["piston"], "{n}");
     }
     assert!(find("air_charge").spec.depends_on.is_empty());
@@ -142,7 +144,7 @@ fn outputs_equal_the_library_for_every_model_and_set() {
                 ActuatorParams::back_optimal()
             };
             assert_eq!((v.radius, v.piston_volume), (prm.radius, prm.piston_volume));
-            let act = library_actuator(prm, model);
+            let act = library_actuator(prm.clone(), model);
             assert_eq!(
                 (v.limit_deflection, v.limit_pressure),
                 act.limit_point(),
@@ -160,7 +162,11 @@ fn outputs_equal_the_library_for_every_model_and_set() {
                 assert_eq!(v.force, st.force, "{case}");
                 assert_eq!(v.stiffness, st.stiffness, "{case}");
                 assert_eq!(v.free_deflection, st.free_deflection, "{case}");
-                assert_eq!(v.sphere_radius, st.sphere_radius, "{case}");
+                assert_eq!(v.sphere_curvature, st.sphere_curvature, "{case}");
+                // Eq. (5-9): kappa = 1/R0 = 2 delta / (delta^2 + R^2).
+                let d = v.free_deflection;
+                let r0 = (d * d + prm.radius * prm.radius) / (2.0 * d);
+                assert!((v.sphere_curvature * r0 - 1.0).abs() < 1e-14, "{case}");
                 assert_eq!(v.contact_radius, st.contact_radius, "{case}");
                 assert_eq!(v.membrane_volume, st.membrane_volume, "{case}");
                 assert_eq!(v.gap, st.gap, "{case}");
@@ -669,7 +675,7 @@ fn inflation_past_the_limit_point_is_a_discard() {
 
 #[test]
 fn flat_membrane_reports_finite_outputs() {
-    // u + u_off = 0: flat membrane at atmospheric pressure (Eq. 5-12), R0 infinite.
+    // u + u_off = 0: flat membrane at atmospheric pressure (Eq. 5-12), R0 infinite, kappa 0.
     let mut v = MembraneVars {
         model: 0,
         piston: 0.0,
@@ -677,7 +683,7 @@ fn flat_membrane_reports_finite_outputs() {
     };
     initialized(&mut v).unwrap();
     assert_eq!((v.free_deflection, v.pressure, v.force), (0.0, 0.0, 0.0));
-    assert_eq!(v.sphere_radius, f64::MAX);
+    assert_eq!(v.sphere_curvature, 0.0);
 }
 
 #[test]
