@@ -125,6 +125,55 @@ fn nominal_at_step(
             .map_err(|e| e.to_string())
     };
     let full = at(1.0);
+    if std::env::var_os("T72_PISTONS").is_some() {
+        // The whole step's pistons (before clamping) and the membranes' forces at the start.
+        let u1 = u + du;
+        let p: Vec<String> = (0..8).map(|i| format!("{:+.3}", u1[6 + i])).collect();
+        let d: Vec<String> = (0..8).map(|i| format!("{:+.3}", du[6 + i])).collect();
+        // The forces the controller's force model gives (contacts of the body offset it
+        // was last set to, `nominal.patient.body_offset`) and those at the estimate's.
+        let show = |n: &patient::nominal::Nominal| {
+            n.forces(&q0, &controller::pistons_of(u))
+                .map(|f| {
+                    f.force
+                        .iter()
+                        .map(|x| format!("{x:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                })
+                .unwrap_or_else(|e| e.to_string())
+        };
+        let mut at_estimate = nominal.clone();
+        at_estimate.patient.body_offset = body;
+        let f = format!(
+            "{} (model's body offset {:?}); at the estimate's body offset: {}",
+            show(nominal),
+            nominal.patient.body_offset.as_slice(),
+            show(&at_estimate)
+        );
+        let couch: Vec<String> = (0..6)
+            .map(|a| {
+                format!(
+                    "{:+.3}",
+                    if a < 3 {
+                        du[a].to_degrees()
+                    } else {
+                        du[a] * 1e3
+                    }
+                )
+            })
+            .collect();
+        eprintln!(
+            "whole step: pistons {} (du {}), couch du {} deg/mm; forces at start {f}; full step {}",
+            p.join(" "),
+            d.join(" "),
+            couch.join(" "),
+            match &full {
+                Ok(()) => "ok".to_string(),
+                Err(e) => e.chars().take(100).collect(),
+            }
+        );
+    }
     let mut alpha = 1.0;
     while alpha > 1.0 / 64.0 && at(alpha).is_err() {
         alpha *= 0.5;
@@ -292,26 +341,54 @@ fn main() -> anyhow::Result<()> {
     }
     type Adjust = Option<fn(&mut controller::Settings)>;
     // (label, X-ray and force noise, exact couch, controller settings)
-    let variants: [(&str, bool, bool, Adjust); 7] = [
-        ("as co-simulated", true, false, None),
-        ("no measurement noise", false, false, None),
-        ("no noise, exact couch", false, true, None),
-        ("no step check", true, false, Some(no_step_check)),
-        ("no noise/couch/check", false, true, Some(no_step_check)),
+    let variants: [(&str, bool, bool, Adjust, bool); 9] = [
+        ("as co-simulated", true, false, None, false),
+        ("no measurement noise", false, false, None, false),
+        ("no noise, exact couch", false, true, None, false),
+        ("no step check", true, false, Some(no_step_check), false),
+        (
+            "no noise/couch/check",
+            false,
+            true,
+            Some(no_step_check),
+            false,
+        ),
         (
             "step check tolerance 0.25",
             true,
             false,
             Some(tolerance_quarter),
+            false,
         ),
-        ("step check tolerance 1", true, false, Some(tolerance_one)),
+        (
+            "step check tolerance 1",
+            true,
+            false,
+            Some(tolerance_one),
+            false,
+        ),
+        (
+            "force model at the true body offset",
+            true,
+            false,
+            None,
+            true,
+        ),
+        (
+            "true-body forces, no step check",
+            true,
+            false,
+            Some(no_step_check),
+            true,
+        ),
     ];
-    for (label, noise, exact_couch, adjust) in variants {
+    for (label, noise, exact_couch, adjust, true_body) in variants {
         let mut s = row.clone();
         s.measurement_noise = noise;
         let mut m = base.clone();
         m.variant = Variant { exact_couch };
         m.controller_settings = adjust;
+        m.force_model_at_true_body = true_body;
         let runs: Vec<Option<Trial>> = (0..trials)
             .into_par_iter()
             .map_with(nominal.clone(), |n, t| run(&m, n, &s, t))

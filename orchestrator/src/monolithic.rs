@@ -110,6 +110,10 @@ pub struct Models {
     /// bindings, for diagnosis (e.g. the step check off); `None` (the co-simulation) leaves
     /// them.
     pub controller_settings: Option<fn(&mut Settings)>,
+    /// For diagnosis: the controller's force model (`Nominal::forces`, its contacts) at the
+    /// plant's true body offset instead of the controller's estimate before the step (what
+    /// `Controller.fmu` does; `false`, the co-simulation).
+    pub force_model_at_true_body: bool,
 }
 
 impl Models {
@@ -120,6 +124,7 @@ impl Models {
             nominal_tables: tables,
             variant: Variant::default(),
             controller_settings: None,
+            force_model_at_true_body: false,
         }
     }
 
@@ -139,6 +144,7 @@ impl Models {
             nominal_tables: Arc::new(tables_in_fmu(controller_fmu)?),
             variant: Variant::default(),
             controller_settings: None,
+            force_model_at_true_body: false,
         })
     }
 }
@@ -427,11 +433,14 @@ impl ControllerUnit {
 
     /// `do_step`: one correction iteration; on a nominal-model failure the controller is
     /// rolled back and the command held (status 6).
-    fn step(&mut self, obs: &Observation) {
+    fn step(&mut self, obs: &Observation, true_body: Option<&Pose>) {
         let before = self.controller.clone();
         let u = *self.controller.input();
         if let Some(est) = self.controller.estimate() {
             self.nominal.patient.body_offset = controller::body_of(&est.x);
+        }
+        if let Some(b) = true_body {
+            self.nominal.patient.body_offset = *b;
         }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         let (command, status) = match self.controller.step(&model, obs) {
@@ -787,7 +796,11 @@ impl<'m> System<'m> {
             couch_pose: Pose::from_column_slice(&self.couch_pose),
             kill: false,
         };
-        ctl.step(&obs);
+        let true_body = self
+            .models
+            .force_model_at_true_body
+            .then_some(&plant.cfg.body_offset);
+        ctl.step(&obs, true_body);
         let t4 = std::time::Instant::now();
         self.last_timing = [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_secs_f64());
         Ok(iterations)
