@@ -205,7 +205,7 @@ impl SystemModel {
 
     /// As [`SystemModel::load`], from a structure already read.
     pub fn from_structure(structure: SystemStructure) -> Result<SystemModel, LoadError> {
-        let mut fmus: HashMap<String, Fmu> = HashMap::new();
+        let mut fmus: HashMap<String, (Fmu, String)> = HashMap::new();
         let mut components = Vec::new();
         for c in &structure.components {
             let path = structure.fmu_path(c);
@@ -215,8 +215,8 @@ impl SystemModel {
                     path,
                 });
             }
-            // One load per file: membranes 1..8 share one library.
-            let fmu = match fmus.get(&path.to_string_lossy().into_owned()) {
+            // One load (and one SHA-256) per file: membranes 1..8 share one library.
+            let (fmu, sha256) = match fmus.get(&path.to_string_lossy().into_owned()) {
                 Some(f) => f.clone(),
                 None => {
                     let f = Fmu::load(&path).map_err(|source| LoadError::Fmu {
@@ -224,15 +224,18 @@ impl SystemModel {
                         path: path.clone(),
                         source,
                     })?;
-                    fmus.insert(path.to_string_lossy().into_owned(), f.clone());
-                    f
+                    let sha256 = sha256_file(&path).map_err(|source| LoadError::Io {
+                        component: c.name.clone(),
+                        path: path.clone(),
+                        source,
+                    })?;
+                    fmus.insert(
+                        path.to_string_lossy().into_owned(),
+                        (f.clone(), sha256.clone()),
+                    );
+                    (f, sha256)
                 }
             };
-            let sha256 = sha256_file(&path).map_err(|source| LoadError::Io {
-                component: c.name.clone(),
-                path: path.clone(),
-                source,
-            })?;
             components.push(ComponentModel {
                 name: c.name.clone(),
                 guid: fmu.model_description().guid.clone(),
