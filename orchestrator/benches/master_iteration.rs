@@ -7,6 +7,12 @@
 //! stand-in system of tests/master_support (real Couch and XRay, C stand-ins for Anatomy,
 //! Membrane and Controller whose own work is a few hundred flops: that figure is the
 //! master's own cost plus the FMI calls, i.e. the co-simulation overhead).
+//!
+//! Before criterion, on the real system: [`breakdown`], where an iteration's time goes (per
+//! phase and FMU, the master's own time, the loop's tries and convergence, the FMI calls'
+//! costs) under both loop stop rules in one run. Environment: `CRADLE_MASTER_SYSTEM` (the
+//! `.ssd`), `CRADLE_FMU_DIR` (the stand-in system's Couch and XRay), `CRADLE_BREAKDOWN_*`.
+//! Only the breakdown: `cargo bench --bench master_iteration -- no-such-bench`.
 
 #[path = "../tests/master_support/mod.rs"]
 mod master_support;
@@ -20,7 +26,7 @@ use cradle::algorithm::{
     draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
     STEP,
 };
-use cradle::execution::{Execution, SystemModel};
+use cradle::execution::{Execution, Kind, SystemModel};
 
 fn bench_system(c: &mut Criterion, label: &str, ssd: &Path) {
     let scenarios = cradle::scenario::load(
@@ -222,12 +228,20 @@ fn timed_trial(
             );
         }
         let x: Vec<f64> = plan.tear.iter().map(|(slot, _)| ex.real(*slot)).collect();
-        let poses: Vec<f64> = plan
+        let mut poses: Vec<f64> = plan
             .true_pose
             .iter()
             .flatten()
             .flat_map(|p| p.map(|slot| ex.real(slot)))
             .collect();
+        // Then the controller's outputs (its next command), as they leave along the links.
+        poses.extend(
+            ex.model
+                .links
+                .iter()
+                .filter(|l| l.from.component == plan.controller && l.from.kind == Kind::Real)
+                .map(|l| ex.real(l.from)),
+        );
         values.push(((trial, k), x, poses));
     }
     st.iterations += u64::from(s.iterations);
@@ -364,7 +378,8 @@ fn breakdown(ssd: &Path) {
     print_stats("loop stop Predicted (the default)", &model, &predicted, &sp);
     // The same fixed point: compare the iterations both rules completed.
     let (mut dx, mut dp, mut n) = (0.0f64, 0.0f64, 0);
-    let mut by_k = vec![(0.0f64, 0.0f64); 64];
+    let mut by_k = vec![(0.0f64, 0.0f64, 0.0f64); 64];
+    let n_pose = predicted.true_pose.iter().flatten().count() * 6;
     for (key, x, p) in &sp.values {
         if let Some((_, xm, pm)) = sm.values.iter().find(|(k, _, _)| k == key) {
             n += 1;
@@ -373,19 +388,22 @@ fn breakdown(ssd: &Path) {
                 dx = dx.max((a - b).abs());
                 e.0 = e.0.max((a - b).abs());
             }
-            for (a, b) in p.iter().zip(pm) {
+            for (a, b) in p[..n_pose].iter().zip(&pm[..n_pose]) {
                 dp = dp.max((a - b).abs());
                 e.1 = e.1.max((a - b).abs());
+            }
+            for (a, b) in p[n_pose..].iter().zip(&pm[n_pose..]) {
+                e.2 = e.2.max((a - b).abs() / a.abs().max(1e-3));
             }
         }
     }
     let per_k: Vec<String> = by_k
         .iter()
         .take(s.iterations as usize)
-        .map(|(x, p)| format!("{x:.1e}/{p:.1e}"))
+        .map(|(x, p, c)| format!("{x:.1e}/{p:.1e}/{c:.1e}"))
         .collect();
     println!(
-        "  largest difference compression/pose by iteration 0, 1, ...: {}",
+        "  largest difference by iteration 0, 1, ...: compression (m) / true ROI pose (rad, m) / controller output after it (relative, or absolute below 1e-3): {}",
         per_k.join(", ")
     );
     println!(

@@ -51,6 +51,19 @@ fn system(dir: &Path) -> Result<(SystemModel, Plan), String> {
 
 const ITERATIONS: u64 = 5;
 
+/// The plain timings (s) of the repeated trials.
+#[derive(Default)]
+struct Timings {
+    co_init: Vec<f64>,
+    co_trial: Vec<f64>,
+    co_direct: Vec<f64>,
+    old_trial: Vec<f64>,
+    old_direct: Vec<f64>,
+    mo_init: Vec<f64>,
+    mo_trial: Vec<f64>,
+    mo_direct: Vec<f64>,
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -138,46 +151,69 @@ fn bench(c: &mut Criterion) {
 
     // One plain timing of both, interleaved so that both see the same machine load; the
     // co-simulation also with the loop's old stop rule (LoopStop::Measured: one confirming
-    // try more per step), for the before/after of the stop rule in one run.
-    let reps = 7;
-    let (mut co_init, mut co_trial, mut mo_init, mut mo_trial) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut old_trial = Vec::new();
+    // try more per step), for the before/after of the stop rule in one run. Two figures:
+    // (trial - initialisation) / 5, each timed separately as criterion does above, and the
+    // iterations of a trial timed directly (the sum of its `iterate` calls), which does not
+    // depend on an initialisation costing the same alone as before a trial.
+    let reps = 15;
+    let mut t = Timings::default();
     let mut old_plan = plan.clone();
     old_plan.loop_stop = LoopStop::Measured;
     for _ in 0..reps {
-        let t = Instant::now();
+        let t0 = Instant::now();
         start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
-        co_init.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
-        for k in 0..ITERATIONS {
-            iterate(&mut ex, &plan, &mut scratch, k).unwrap();
+        t.co_init.push(t0.elapsed().as_secs_f64());
+        for (p, trial, direct) in [
+            (&plan, &mut t.co_trial, &mut t.co_direct),
+            (&old_plan, &mut t.old_trial, &mut t.old_direct),
+        ] {
+            let t0 = Instant::now();
+            start_fraction(&mut ex, p, &mut scratch, s, seed, 0, &offset).unwrap();
+            let mut sum = 0.0;
+            for k in 0..ITERATIONS {
+                let t1 = Instant::now();
+                iterate(&mut ex, p, &mut scratch, k).unwrap();
+                sum += t1.elapsed().as_secs_f64();
+            }
+            trial.push(t0.elapsed().as_secs_f64());
+            direct.push(sum);
         }
-        co_trial.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        start_fraction(&mut ex, &old_plan, &mut scratch, s, seed, 0, &offset).unwrap();
-        for k in 0..ITERATIONS {
-            iterate(&mut ex, &old_plan, &mut scratch, k).unwrap();
-        }
-        old_trial.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
+        let t0 = Instant::now();
         mono.start_fraction(s, seed, 0, &offset).unwrap();
-        mo_init.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
+        t.mo_init.push(t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
         mono.start_fraction(s, seed, 0, &offset).unwrap();
+        let mut sum = 0.0;
         for k in 0..ITERATIONS {
+            let t1 = Instant::now();
             mono.iterate(k).unwrap();
+            sum += t1.elapsed().as_secs_f64();
         }
-        mo_trial.push(t.elapsed().as_secs_f64());
+        t.mo_trial.push(t0.elapsed().as_secs_f64());
+        t.mo_direct.push(sum);
     }
     let n = ITERATIONS as f64;
-    let co_init = median(co_init);
-    let co = (median(co_trial) - co_init) / n;
-    let old = (median(old_trial) - co_init) / n;
-    let mo = (median(mo_trial) - median(mo_init)) / n;
+    let co_init = median(t.co_init);
+    let co = (median(t.co_trial) - co_init) / n;
+    let old = (median(t.old_trial) - co_init) / n;
+    let mo = (median(t.mo_trial) - median(t.mo_init)) / n;
     println!(
         "per correction iteration (median of {reps} trials, (trial - initialisation) / 5): \
+         co-simulated {:.3} ms, monolithic {:.3} ms, ratio {:.3} (goal <= 1.3); \
+         co-simulated with the old loop stop (Measured) {:.3} ms, ratio {:.3}",
+        co * 1e3,
+        mo * 1e3,
+        co / mo,
+        old * 1e3,
+        old / mo
+    );
+    let (co, old, mo) = (
+        median(t.co_direct) / n,
+        median(t.old_direct) / n,
+        median(t.mo_direct) / n,
+    );
+    println!(
+        "per correction iteration (median of {reps} trials, the iterations timed directly): \
          co-simulated {:.3} ms, monolithic {:.3} ms, ratio {:.3} (goal <= 1.3); \
          co-simulated with the old loop stop (Measured) {:.3} ms, ratio {:.3}",
         co * 1e3,

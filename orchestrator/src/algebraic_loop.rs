@@ -9,17 +9,20 @@
 //! the membrane's force and slope at the evaluated compression and minimises the potential for
 //! it (see its module doc), so a try is a Newton-like step on the coupled system and its fixed
 //! point is the equilibrium with the true membrane laws. Measured on `two_roi_fc_ob`: the
-//! largest change per try falls quadratically, `d_{n+1} ~ 40 /m * d_n^2` (e.g. 1e-6, 4e-11,
-//! 3e-17 m; `benches/master_iteration.rs` prints the traces), so a Newton step built by the
-//! master from the stiffness outputs, or Aitken/Anderson acceleration, has nothing to add.
+//! largest change per try falls quadratically, `d_{n+1} ~ 25..150 /m * d_n^2` (e.g. 1e-6,
+//! 4e-11, 3e-17 m; `benches/master_iteration.rs` prints the traces with
+//! `CRADLE_BREAKDOWN_TRACE=1`), so a Newton step built by the master from the stiffness
+//! outputs, or Aitken/Anderson acceleration, has nothing to add.
 //!
 //! When it has converged ([`LoopStop`]): the default, [`LoopStop::Predicted`], stops as soon as
 //! the distance of the compressions from the fixed point, bounded from the last two changes as
 //! for any contraction, is within [`LoopSettings::tolerance`]. The old rule,
 //! [`LoopStop::Measured`], ran one try more to see the change itself within the tolerance:
 //! with quadratic convergence that try changes nothing but the last bits (1e-17 m) and was one
-//! try in three or four. Once converged the membranes step with the compressions of the last
-//! try.
+//! try in three or four. On `two_roi_fc_ob` (40 trials x 5 iterations, FMUs of a0042d0):
+//! 3.59 -> 2.84 tries per step; iteration 0 of each trial (same inputs under both rules) ends
+//! within 2.6e-16 m of the old rule's compressions. Once converged the membranes step with the
+//! compressions of the last try.
 //!
 //! Kept apart from the rest of the master so that the loop's numerics can change without
 //! touching the iteration order; `tests/fmpy/master.py` mirrors [`solve_loop`] and
@@ -150,8 +153,8 @@ mod tests {
 
     #[test]
     fn measured_stop_needs_the_change_itself_within_the_tolerance() {
-        // A trace of two_roi_fc_ob (trial 1, step 2; benches/master_iteration.rs): the third
-        // try only confirms.
+        // A trace of two_roi_fc_ob (trial 1, step 2; benches/master_iteration.rs with the FMUs
+        // of 9a9cdcc): the third try only confirms.
         let trace = [9.8e-7, 3.8e-11, 2.8e-17];
         let tries = (1..=3)
             .find(|&n| LoopStop::Measured.converged(&trace[..n], TOL))
