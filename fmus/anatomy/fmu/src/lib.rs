@@ -292,7 +292,13 @@ fmu_runtime::variables! {
 /// head resting on a base plate, the extension moment of Table 7-4 swung it by 171 deg about
 /// A5's contact in 8 of 100 fixation trials (the back of the head passes through the plate
 /// between the contact points, which the model does not see). No thesis number.
-const TESTED_RANGE: [f64; 5] = [0.02, 0.02, 0.5236, 0.5236, 0.5236];
+const TESTED_RANGE: [f64; 5] = [
+    0.02,
+    0.02,
+    std::f64::consts::FRAC_PI_6,
+    std::f64::consts::FRAC_PI_6,
+    std::f64::consts::FRAC_PI_6,
+];
 
 /// One membrane as its FMU reported it: force and stiffness at the compression it was
 /// evaluated at, and its free inflation.
