@@ -43,6 +43,9 @@ pub mod status_code {
     /// The step was shortened (the step check on the nominal model) or ends on a hard limit
     /// (piston range, per-iteration step, F_max).
     pub const SATURATED: i64 = 4;
+    /// Every membrane released (`u^m = 0`): the kill switch, or the safety layer's last
+    /// resort when a measured force above F_max cannot be relieved within one step.
+    pub const RELEASED: i64 = 5;
     /// The nominal model failed; the command was held.
     pub const MODEL_FAILURE: i64 = 6;
 }
@@ -62,6 +65,10 @@ pub struct AxisBreakdown {
     pub saturated: usize,
     pub held: usize,
     pub aligned: usize,
+    /// Trials whose first correction released every membrane ([`status_code::RELEASED`]), and
+    /// the largest membrane force measured before it in them (N).
+    pub released: usize,
+    pub released_max_force: f64,
     /// 1D RMS over trials and ROIs before the first correction (iteration 0) and after it
     /// (iteration 1; what Table 7-2 and `summary.csv` report).
     pub before: [f64; 6],
@@ -70,9 +77,12 @@ pub struct AxisBreakdown {
     pub after_whole: [f64; 6],
     /// Before, over those same trials (they may have started smaller).
     pub before_whole: [f64; 6],
-    /// Share of the squared error after the first correction that the saturated and held
-    /// trials carry (0..1).
+    /// Share of the squared error after the first correction that the saturated, held and
+    /// released trials carry (0..1).
     pub share_not_whole: [f64; 6],
+    /// Share the released trials carry, and the 1D RMS after without them.
+    pub share_released: [f64; 6],
+    pub after_not_released: [f64; 6],
     /// After, per ROI of the scenario.
     pub by_roi: Vec<(crate::scenario::Roi, [f64; 6])>,
     /// Before, the largest single linear dependence on the body offset: the ROI with the
@@ -135,9 +145,13 @@ pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
     let not_whole = |t: &TrialRecord| {
         matches!(
             status(t),
-            Some(status_code::SATURATED) | Some(status_code::MODEL_FAILURE)
+            Some(status_code::SATURATED)
+                | Some(status_code::MODEL_FAILURE)
+                | Some(status_code::RELEASED)
         )
     };
+    let released = |t: &TrialRecord| status(t) == Some(status_code::RELEASED);
+    let kept = |t: &TrialRecord| status(t) != Some(status_code::RELEASED);
     let sumsq = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>();
     let rois: Vec<crate::scenario::Roi> = ok[0].iterations[0].rois.iter().map(|r| r.roi).collect();
     let by_roi: Vec<(crate::scenario::Roi, [f64; 6])> = rois
@@ -201,6 +215,13 @@ pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
         saturated: count(status_code::SATURATED),
         held: count(status_code::MODEL_FAILURE),
         aligned: count(status_code::ALIGNED),
+        released: count(status_code::RELEASED),
+        released_max_force: ok
+            .iter()
+            .filter(|t| released(t))
+            .filter_map(|t| t.at(0, 0))
+            .flat_map(|r| r.forces.iter().copied())
+            .fold(f64::NAN, f64::max),
         before: std::array::from_fn(|a| rms(&comp(&all, 0, a))),
         after: std::array::from_fn(|a| rms(&comp(&all, 1, a))),
         after_whole: std::array::from_fn(|a| rms(&comp(&whole, 1, a))),
@@ -213,6 +234,15 @@ pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
                 f64::NAN
             }
         }),
+        share_released: std::array::from_fn(|a| {
+            let total = sumsq(&comp(&all, 1, a));
+            if total > 0.0 {
+                sumsq(&comp(&released, 1, a)) / total
+            } else {
+                f64::NAN
+            }
+        }),
+        after_not_released: std::array::from_fn(|a| rms(&comp(&kept, 1, a))),
         by_roi,
         origin,
         registration,
@@ -246,6 +276,7 @@ pub fn table_7_2_cause(
     thesis: f64,
     b: &AxisBreakdown,
     mono: Option<&MonolithicFirstCorrection>,
+    f_max: f64,
 ) -> String {
     let (_, u, _) = COMPONENTS[a];
     let ours = b.after[a];
@@ -257,6 +288,25 @@ pub fn table_7_2_cause(
     let noise_free = mono.map(|m| m.noise_free[a]).filter(|v| v.is_finite());
     let mut facts = Vec::new();
     let established;
+    let released = (b.released > 0).then(|| {
+        format!(
+            "in {} of {} trials the first correction released every membrane (status Released: the safety layer's last resort when a measured force above F_max = {f_max} N cannot be relieved within one piston step; up to {:.1} N before it) and the head dropped towards the base plates; these carry {:.0} % of the squared error, without them {:.3} {u}",
+            b.released,
+            b.trials,
+            b.released_max_force,
+            100.0 * b.share_released[a],
+            b.after_not_released[a]
+        )
+    });
+    if ours > thesis && b.share_released[a] >= 0.5 {
+        return format!(
+            "membranes released by the safety layer: {}",
+            released.unwrap_or_default()
+        );
+    }
+    if let Some(r) = released {
+        facts.push(r);
+    }
     if ours > thesis {
         facts.push(format!(
             "after the first correction {} (it leaves {:.0} % of the {:.3} {u} before it)",
@@ -282,7 +332,7 @@ pub fn table_7_2_cause(
             }
         }
         facts.push(format!(
-            "the controller shortened or limited the first correction (status Saturated) in {} and held it (its nominal model failed) in {} of {} trials; these carry {:.0} % of the squared error",
+            "the controller shortened or limited the first correction (status Saturated) in {} and held it (its nominal model failed) in {} of {} trials; these and the released ones carry {:.0} % of the squared error",
             b.saturated,
             b.held,
             b.trials,
@@ -841,6 +891,10 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
             .find(|r| r.scenario.name == name)
             .and_then(|r| axis_breakdown(&r.trials));
         let mono = mono72.iter().find(|m| m.scenario == name);
+        let f_max = results
+            .iter()
+            .find(|r| r.scenario.name == name)
+            .map_or(f64::NAN, |r| r.scenario.max_clamping_force);
         let ours = s.map(|s| {
             [
                 s.rotation_rms_1d_deg[0],
@@ -865,7 +919,7 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
             // The survivors' note, if the scenario lost many trials, follows the cause.
             let survivors = not_established(results, &[name]);
             let cause = breakdown.as_ref().map(|b| {
-                let c = table_7_2_cause(i, thesis[i], b, mono);
+                let c = table_7_2_cause(i, thesis[i], b, mono, f_max);
                 match &survivors {
                     Some(n) => format!(
                         "{c} ({})",
@@ -1140,12 +1194,13 @@ fn tables_7_2_7_3_status(results: &[ScenarioResult]) -> String {
             .unwrap_or_default();
         let _ = writeln!(
             md,
-            "- **Table 7-2 taken apart** (`two_roi_fc_ob`, {} trials, components LR CC AP): the first correction was applied whole in {}, shortened or limited (Saturated) in {}, held (nominal-model failure) in {}, not needed (aligned) in {}. 1D RMS before it {}; after it {}; after a whole first correction {}. The X-ray's registration error {} (Table 3-1: 0.3 deg, 0.4 mm per component). Body offsets of these trials, RMS: {} (Eq. 7-39).",
+            "- **Table 7-2 taken apart** (`two_roi_fc_ob`, {} trials, components LR CC AP): the first correction was applied whole in {}, shortened or limited (Saturated) in {}, held (nominal-model failure) in {}, not needed (aligned) in {}, released every membrane in {}. 1D RMS before it {}; after it {}; after a whole first correction {}. The X-ray's registration error {} (Table 3-1: 0.3 deg, 0.4 mm per component). Body offsets of these trials, RMS: {} (Eq. 7-39).",
             b.trials,
             b.whole,
             b.saturated,
             b.held,
             b.aligned,
+            b.released,
             comps(&b.before),
             comps(&b.after),
             comps(&b.after_whole),
@@ -1647,6 +1702,26 @@ mod tests {
     }
 
     #[test]
+    fn released_trials_are_counted_apart() {
+        // The held trial of `records` released instead: its skull at 2 deg after is 4 of the
+        // 5.01 deg^2 summed; without it sqrt((0.01 + 1) / 4).
+        let mut v = records();
+        v[2].iterations[0].status = Some(status_code::RELEASED);
+        let b = axis_breakdown(&v).unwrap();
+        assert_eq!((b.held, b.released, b.saturated), (0, 1, 1));
+        assert!((b.share_released[0] - 4.0 / 5.01).abs() < 1e-12);
+        assert!((b.after_not_released[0] - (1.01f64 / 4.0).sqrt()).abs() < 1e-12);
+        assert_eq!(b.released_max_force, 15.0);
+        assert!((b.share_not_whole[0] - 5.0 / 5.01).abs() < 1e-12);
+        let c = table_7_2_cause(0, 0.27, &b, None, 40.0);
+        assert!(
+            c.starts_with("membranes released by the safety layer"),
+            "{c}"
+        );
+        assert!(c.contains("carry 80 %"), "{c}");
+    }
+
+    #[test]
     fn eq_b_1_on_table_7_2() {
         // sqrt(0.27^2 + 0.36^2 + 0.74^2) = sqrt(0.7501), sqrt(0.72^2 + 0.29^2 + 0.40^2) =
         // sqrt(0.7625) (by hand): the thesis' 3D RMS implied by Table 7-2 w/ FC.
@@ -1661,11 +1736,15 @@ mod tests {
             saturated: 6,
             held: 1,
             aligned: 0,
+            released: 0,
+            released_max_force: f64::NAN,
             before: [2.0; 6],
             after: [after; 6],
             after_whole: [after_whole; 6],
             before_whole: [1.0; 6],
             share_not_whole: [share; 6],
+            share_released: [0.0; 6],
+            after_not_released: [after; 6],
             by_roi: vec![(Roi::Skull, [after; 6])],
             origin: [None; 6],
             registration: [0.3; 6],
@@ -1676,11 +1755,11 @@ mod tests {
     fn table_7_2_cause_only_when_the_numbers_show_it() {
         // Ours 1.0 against 0.27: the whole-step trials give 0.3 (within 30 % of 0.27) and the
         // others carry 90 % of the squared error: incomplete first correction.
-        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.3, 0.9), None);
+        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.3, 0.9), None, 40.0);
         assert!(c.starts_with("incomplete first correction"), "{c}");
         assert!(c.contains("give 0.300") && c.contains("carry 90 %"), "{c}");
         // The whole-step trials as large as the thesis x 1.5: not established.
-        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.41, 0.9), None);
+        let c = table_7_2_cause(0, 0.27, &breakdown(1.0, 0.41, 0.9), None, 40.0);
         assert!(c.starts_with("not established"), "{c}");
         // Ours 0.19 below 0.36; before the correction 2.0 > 0.36, so not established even
         // though without noise only 0.1 is left.
@@ -1698,15 +1777,15 @@ mod tests {
             runs: 10,
             without_offset: [None; 6],
         };
-        let c = table_7_2_cause(1, 0.36, &breakdown(0.19, 0.2, 0.5), Some(&mono));
+        let c = table_7_2_cause(1, 0.36, &breakdown(0.19, 0.2, 0.5), Some(&mono), 40.0);
         assert!(c.starts_with("not established"), "{c}");
         // With little to correct (before 0.06) it is measurement noise: 0.1^2 <= 0.19^2 / 2.
         let mut b = breakdown(0.19, 0.2, 0.5);
         b.before = [0.06; 6];
-        let c = table_7_2_cause(1, 0.36, &b, Some(&mono));
+        let c = table_7_2_cause(1, 0.36, &b, Some(&mono), 40.0);
         assert!(c.starts_with("ours is measurement noise"), "{c}");
         // Without the monolithic noise-free figure the noise share is not shown.
-        let c = table_7_2_cause(1, 0.36, &b, None);
+        let c = table_7_2_cause(1, 0.36, &b, None, 40.0);
         assert!(c.starts_with("not established"), "{c}");
     }
 
