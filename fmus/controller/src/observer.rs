@@ -7,7 +7,7 @@
 //! `P = (I - K H) P^- (I - K H)^T + K R K^T`, algebraically equal to App. F's `(I - K H) P^-`
 //! for the optimal gain but symmetric and positive semidefinite in floating point.
 
-use nalgebra::{DMatrix, DVector, Matrix6, SMatrix};
+use nalgebra::{DMatrix, DVector, Matrix6, SMatrix, SVector};
 
 use crate::linear::Linearisation;
 use crate::model::{ModelError, NominalModel};
@@ -77,9 +77,65 @@ impl StateEstimator {
         if used.is_empty() {
             return Ok(0);
         }
+        let c = model.output_jacobian(&self.x, u);
+        let y = model.output(&self.x, u);
+        // Static sizes for 1..4 ROIs (the thesis' ROI sets), heap matrices beyond.
+        match used.len() {
+            1 => self.update_rows::<6>(&c, &y, z, &used),
+            2 => self.update_rows::<12>(&c, &y, z, &used),
+            3 => self.update_rows::<18>(&c, &y, z, &used),
+            4 => self.update_rows::<24>(&c, &y, z, &used),
+            _ => self.update_dynamic(&c, &y, z, &used),
+        }?;
+        Ok(used.len())
+    }
+
+    /// The update of [`StateEstimator::update`] with the `M / 6` ROIs `used`, given the
+    /// stacked output Jacobian `c` and output `y` of all ROIs.
+    fn update_rows<const M: usize>(
+        &mut self,
+        c: &DMatrix<f64>,
+        y: &DVector<f64>,
+        z: &[Pose],
+        used: &[usize],
+    ) -> Result<(), ModelError> {
+        let mut h = SMatrix::<f64, M, STATE_DIM>::zeros();
+        let mut innovation = SVector::<f64, M>::zeros();
+        let mut r = SMatrix::<f64, M, M>::zeros();
+        for (k, &i) in used.iter().enumerate() {
+            h.fixed_view_mut::<6, STATE_DIM>(6 * k, 0)
+                .copy_from(&c.fixed_view::<6, STATE_DIM>(6 * i, 0));
+            innovation
+                .fixed_rows_mut::<6>(6 * k)
+                .copy_from(&(z[i] - y.fixed_rows::<6>(6 * i)));
+            r.fixed_view_mut::<6, 6>(6 * k, 6 * k)
+                .copy_from(&self.r_roi);
+        }
+        let ph = self.p * h.transpose();
+        let s = h * ph + r;
+        let chol = s
+            .cholesky()
+            .ok_or_else(|| ModelError("innovation covariance not positive definite".into()))?;
+        // K = P H^T S^-1
+        let k = chol.solve(&ph.transpose()).transpose();
+        self.x += k * innovation;
+        let ikh = Cov::identity() - k * h;
+        let pn = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        self.p = (pn + pn.transpose()) * 0.5;
+        Ok(())
+    }
+
+    /// [`StateEstimator::update_rows`] for any number of ROIs (heap matrices).
+    fn update_dynamic(
+        &mut self,
+        c: &DMatrix<f64>,
+        y: &DVector<f64>,
+        z: &[Pose],
+        used: &[usize],
+    ) -> Result<(), ModelError> {
         let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
-        let h = model.output_jacobian(&self.x, u).select_rows(&rows);
-        let y = model.output(&self.x, u).select_rows(&rows);
+        let h = c.select_rows(&rows);
+        let y = y.select_rows(&rows);
         let mut zv = DVector::zeros(rows.len());
         for (k, &i) in used.iter().enumerate() {
             zv.rows_mut(6 * k, 6).copy_from(&z[i]);
@@ -106,7 +162,7 @@ impl StateEstimator {
         let pn = &ikh * pd * ikh.transpose() + &k * r * k.transpose();
         self.p = Cov::from_iterator(pn.iter().copied());
         self.p = (self.p + self.p.transpose()) * 0.5;
-        Ok(used.len())
+        Ok(())
     }
 }
 
@@ -239,6 +295,38 @@ mod tests {
         assert!((mt / st - 1.5958).abs() < 0.04, "{}", mt / st);
         // After several iterations the estimate beats a single measurement (Fig. 7-5).
         assert!(est_rot[iterations - 1] < mr && est_trans[iterations - 1] < mt);
+    }
+
+    #[test]
+    fn static_and_heap_updates_agree() {
+        // Expected: the same formulas with fixed-size and heap matrices give the same estimate
+        // up to round-off (different summation orders), for one and two ROIs.
+        let model = LinearModel::two_roi(23);
+        let u = input(&Pose::zeros(), &model.u_ref);
+        let x0 = true_state(&model, &u, &Pose::new(0.0, 0.0, 0.01, 2e-3, -1e-3, 0.0));
+        let est = StateEstimator::new(
+            x0,
+            thesis_prior(),
+            thesis_process_noise(),
+            thesis_measurement_noise(),
+        );
+        let c = model.output_jacobian(&est.x, &u);
+        let y = model.output(&est.x, &u);
+        let z = [
+            y.fixed_rows::<6>(0) + Pose::repeat(1e-3),
+            y.fixed_rows::<6>(6) - Pose::repeat(2e-3),
+        ];
+        for used in [vec![1], vec![0, 1]] {
+            let (mut a, mut b) = (est.clone(), est.clone());
+            match used.len() {
+                1 => a.update_rows::<6>(&c, &y, &z, &used).unwrap(),
+                _ => a.update_rows::<12>(&c, &y, &z, &used).unwrap(),
+            }
+            b.update_dynamic(&c, &y, &z, &used).unwrap();
+            let dx = (a.x - b.x).amax() / (a.x - est.x).amax();
+            let dp = (a.p - b.p).amax() / a.p.amax();
+            assert!(dx < 1e-12 && dp < 1e-12, "{used:?}: {dx:e} {dp:e}");
+        }
     }
 
     #[test]

@@ -1,15 +1,78 @@
 //! Cost of one correction iteration through the `Model` impl: `do_step` with a registration
 //! of body and skull (EKF update, linearisation of the anatomy + membrane nominal model at the
 //! estimate, QP, safety layer), geometric and physical no-slip membranes (packaged tables).
-//! The goal in the controller issue is 200 us per step.
+//! The goal in the controller issue is 200 us per step. Also the nominal model's parts of a
+//! step (configuration, equilibrium with and without d q_eq / d p^b, equilibrium point).
+//! `CONTROLLER_BENCH_CLOCK=cpu` measures the benchmarking thread's CPU time instead of wall
+//! time (on a machine shared with other jobs).
 use std::hint::black_box;
 
 use controller::{NominalModel, Pose};
 use controller_fmu::{ControllerFmu, ControllerVars};
-use criterion::{criterion_group, criterion_main, Criterion};
-use fmu_runtime::Model;
+use std::time::Duration;
 
-fn bench(c: &mut Criterion) {
+use criterion::measurement::{Measurement, ValueFormatter};
+use criterion::{Criterion, Throughput};
+use fmu_runtime::Model;
+use patient::nominal::{FastMesh, Nominal};
+
+/// The CPU time of the benchmarking thread (`/proc/thread-self/schedstat`, ns), for a machine
+/// shared with other jobs, where wall time mostly measures the others' load.
+struct ThreadCpu;
+
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .expect("/proc/thread-self/schedstat (Linux) for CONTROLLER_BENCH_CLOCK=cpu")
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = Duration;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> Duration {
+        Duration::from_nanos(thread_cpu_ns().saturating_sub(start))
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &Micros
+    }
+}
+
+/// CPU time in microseconds.
+struct Micros;
+
+impl ValueFormatter for Micros {
+    fn scale_values(&self, _typical: f64, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e3);
+        "us (cpu)"
+    }
+    fn scale_throughputs(
+        &self,
+        _typical: f64,
+        _t: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e3);
+        "us (cpu)"
+    }
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+fn bench<M: Measurement>(c: &mut Criterion<M>) {
     let dir = tempfile::tempdir().unwrap();
     ControllerFmu::write_resources(dir.path()).unwrap();
     let mut g = c.benchmark_group("controller-fmu");
@@ -63,6 +126,54 @@ fn bench(c: &mut Criterion) {
                 criterion::BatchSize::SmallInput,
             )
         });
+        // The nominal model's parts of one step (Section 7-5-1 steps 2a-2c) at the same
+        // point: the configuration of a new body offset (placement Eq. 6-20 + ray cast), the
+        // equilibrium with all Jacobians (EKF prediction, d q_eq / d p^b included), with the
+        // input Jacobians only (M_k, N_k), and the equilibrium point alone (step check).
+        let nominal = Nominal::new(p.clone());
+        let mesh = FastMesh::new(&p.mesh);
+        let pistons = controller::pistons_of(&u);
+        // From the controller's initial estimate of q (as in its first iteration).
+        let q0 = controller::joints_of(&m.controller().unwrap().estimate().unwrap().x);
+        g.bench_function(
+            format!("nominal {name}: configuration (placement + ray cast)"),
+            |b| b.iter(|| black_box(p.configure_fast(&mesh, black_box(&pb)).unwrap())),
+        );
+        g.bench_function(
+            format!("nominal {name}: equilibrium + d/du + d/dp^b"),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        nominal
+                            .equilibrium_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
+                            .unwrap(),
+                    )
+                })
+            },
+        );
+        g.bench_function(format!("nominal {name}: equilibrium + d/du"), |b| {
+            b.iter(|| {
+                black_box(
+                    nominal
+                        .equilibrium_for_correction_near(
+                            &Pose::zeros(),
+                            black_box(&pb),
+                            &pistons,
+                            &q0,
+                        )
+                        .unwrap(),
+                )
+            })
+        });
+        g.bench_function(format!("nominal {name}: equilibrium point"), |b| {
+            b.iter(|| {
+                black_box(
+                    nominal
+                        .equilibrium_point_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
+                        .unwrap(),
+                )
+            })
+        });
         g.bench_function(format!("exit_initialization {name}"), |b| {
             b.iter(|| {
                 let mut v = ControllerVars {
@@ -78,5 +189,17 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+/// Wall time (criterion's default), or with `CONTROLLER_BENCH_CLOCK=cpu` the thread's CPU time.
+fn main() {
+    if std::env::var("CONTROLLER_BENCH_CLOCK").as_deref() == Ok("cpu") {
+        let mut c = Criterion::default()
+            .with_measurement(ThreadCpu)
+            .configure_from_args();
+        bench(&mut c);
+        c.final_summary();
+    } else {
+        let mut c = Criterion::default().configure_from_args();
+        bench(&mut c);
+        c.final_summary();
+    }
+}
