@@ -898,10 +898,11 @@ impl Core {
 
 /// The nominal model with its last equilibrium remembered, for one iteration.
 ///
-/// [`Controller::step`] with the observer asks for `q_eq` and its Jacobians twice at the same
-/// arguments (in `Linearisation::at` and for `N_k`); each call costs ~50 ms on the patient
-/// model (its `d q_eq / d p^b` are 12 finite-difference solves). The model is pure, so the
-/// remembered result is the one a second call would return, bit for bit.
+/// A repeated question at the same arguments (e.g. `Linearisation::at` after the EKF's
+/// prediction) is answered from memory; with all Jacobians a call costs ~45 us (geometric) to
+/// ~100 us (no-slip) of CPU time on the patient model (`cargo bench -p controller-fmu`). The
+/// model is pure, so the remembered result is the one a second call would return, bit for
+/// bit.
 struct Memo<'a> {
     patient: &'a Nominal,
     /// `C_k` by central differences of the pose sum (see [`Memo::output_jacobian`]).
