@@ -237,6 +237,7 @@ fn solve(
     a: DMatrix<f64>,
     b: DVector<f64>,
     limit_rows: std::ops::Range<usize>,
+    first_input: usize,
 ) -> QpSolution {
     let finite = p
         .iter()
@@ -268,18 +269,31 @@ fn solve(
         if v.iter().all(|x| x.is_finite()) {
             sol.outcome = QpOutcome::Solved;
             sol.iterations = iterations;
-            sol.delta_u = Input::from_iterator(v.iter().take(INPUT_DIM).copied());
+            sol.delta_u = input_of(&v, first_input);
             sol.primal = v;
             sol.dual = z;
             sol.slack = s;
             return sol;
         }
     }
-    clarabel(sol)
+    clarabel(sol, first_input)
 }
 
-/// Solve `sol`'s problem data with Clarabel (the fallback of [`solve`]).
-fn clarabel(mut sol: QpSolution) -> QpSolution {
+/// The step `du` held in `v`: variable `k` is input `first_input + k` (inputs past the
+/// variables stay zero, variables past the inputs are slacks).
+fn input_of(v: &DVector<f64>, first_input: usize) -> Input {
+    let mut du = Input::zeros();
+    for (k, &x) in v.iter().enumerate() {
+        if first_input + k < INPUT_DIM {
+            du[first_input + k] = x;
+        }
+    }
+    du
+}
+
+/// Solve `sol`'s problem data with Clarabel (the fallback of [`solve`]); variable `k` is
+/// input `first_input + k`.
+fn clarabel(mut sol: QpSolution, first_input: usize) -> QpSolution {
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
@@ -314,7 +328,7 @@ fn clarabel(mut sol: QpSolution) -> QpSolution {
     sol.dual = DVector::from_vec(s.z.clone());
     sol.slack = DVector::from_vec(s.s.clone());
     if sol.outcome.usable() && sol.primal.iter().all(|v| v.is_finite()) {
-        sol.delta_u = Input::from_iterator(sol.primal.iter().take(INPUT_DIM).copied());
+        sol.delta_u = input_of(&sol.primal, first_input);
     } else if sol.outcome.usable() {
         sol.outcome = QpOutcome::NumericalError;
     }
@@ -468,7 +482,7 @@ pub fn force_correction(pb: &TrackingProblem) -> QpSolution {
         a[(r, INPUT_DIM + k)] = -1.0;
         b[r] = sn_f[k] / pb.f_min - 1.0;
     }
-    solve(p, q, a, b, 0..nl)
+    solve(p, q, a, b, 0..nl, 0)
 }
 
 /// Bounded least squares without force correction (Section 7-5-1 step 7; see module docs).
@@ -504,7 +518,39 @@ pub fn bounded_least_squares(pb: &TrackingProblem, tikhonov: f64, rank_tol: f64)
     let q = mtwe * -2.0;
     let (a, b) = limit_constraints(pb, INPUT_DIM);
     let nl = a.nrows();
-    solve(p, q, a, b, 0..nl)
+    solve(p, q, a, b, 0..nl, 0)
+}
+
+/// The minimum-norm deflation of the side pistons that brings the predicted clamping force
+/// to `F_max` (the safety layer's fallback when the measured `S_N F` is above `F_max`, see
+/// [`crate::safety`]): `min ||du_s||^2` over the six side-piston steps `du_s` subject to
+/// `-u^m_s <= du_s <= 0` and `S_N (F + N du) <= F_max` (Eq. 7-29's row, with `N_k` of
+/// Eq. 7-27), the couch and the back pair held (`du = 0` there). The constraint couples the
+/// actuators: deflating one moves the head towards it and can raise its same-side
+/// neighbours' forces. `PrimalInfeasible` when no deflation in the box satisfies the bound.
+pub fn deflation_step(
+    force: &Pistons,
+    sensitivity: &SMatrix<f64, ACTUATORS, INPUT_DIM>,
+    u: &Input,
+    f_max: f64,
+) -> QpSolution {
+    let ns = SIDE_ACTUATORS;
+    let p = DMatrix::identity(ns, ns) * 2.0;
+    let q = DVector::zeros(ns);
+    let mut a = DMatrix::zeros(3 * ns, ns);
+    let mut b = DVector::zeros(3 * ns);
+    for i in 0..ns {
+        // (S_N N)_{i, side} du_s / F_max <= 1 - (S_N F)_i / F_max
+        for j in 0..ns {
+            a[(i, j)] = sensitivity[(i, 6 + j)] / f_max;
+        }
+        b[i] = 1.0 - force[i] / f_max;
+        // du_s <= 0 (deflation only) and -du_s <= u^m_s
+        a[(ns + i, i)] = 1.0;
+        a[(2 * ns + i, i)] = -1.0;
+        b[2 * ns + i] = u[6 + i].clamp(0.0, 1.0);
+    }
+    solve(p, q, a, b, 0..3 * ns, 6)
 }
 
 #[cfg(test)]
@@ -601,15 +647,18 @@ mod tests {
                 bounded_least_squares(&c.problem, 1e-3, 1e-9),
             ] {
                 assert!(dense.outcome.usable(), "{:?}", dense.outcome);
-                let reference = clarabel(QpSolution {
-                    outcome: QpOutcome::NumericalError,
-                    delta_u: Input::zeros(),
-                    primal: DVector::zeros(dense.p.nrows()),
-                    dual: DVector::zeros(dense.a.nrows()),
-                    slack: DVector::zeros(dense.a.nrows()),
-                    iterations: 0,
-                    ..dense.clone()
-                });
+                let reference = clarabel(
+                    QpSolution {
+                        outcome: QpOutcome::NumericalError,
+                        delta_u: Input::zeros(),
+                        primal: DVector::zeros(dense.p.nrows()),
+                        dual: DVector::zeros(dense.a.nrows()),
+                        slack: DVector::zeros(dense.a.nrows()),
+                        iterations: 0,
+                        ..dense.clone()
+                    },
+                    0,
+                );
                 assert!(reference.outcome.usable());
                 let d =
                     (dense.delta_u - reference.delta_u).amax() / reference.delta_u.amax().max(1e-6);

@@ -12,7 +12,9 @@
 //! 4. if every registered ROI is within 1.1 deg / 1.9 mm (3D, Table 3-1, App. B-3): `Aligned`,
 //!    command held (the stop heuristic of step 3, which the thesis leaves open);
 //! 5. linearise at the estimate (observer) or use `M`, `N` of the initial state (no observer);
-//! 6. QP (force correction) or bounded least squares; 7. the step check on the nonlinear
+//! 6. QP (force correction) or bounded least squares, in [`crate::Limits::correction_box`] (the
+//!    side pistons may deflate to `u^m = 0` when the measured clamping force is above `F_max`,
+//!    the relief rule of [`crate::safety`]); 7. the step check on the nonlinear
 //!    nominal model (see [`Controller::step`]'s `check_step`); 8. the safety layer; 9. command.
 //!
 //! Without the observer the tracking error uses only the rows of registered ROIs, so a ROI that
@@ -360,7 +362,12 @@ impl Controller {
             .flat_map(|i| 6 * i..6 * i + 6)
             .collect();
         let error = (&self.reference - &y_hat).select_rows(&rows);
-        let (lo, hi) = self.settings.limits.step_box(&self.u);
+        // With S_N F above F_max the side pistons may deflate beyond the step limit
+        // (the relief rule of crate::safety).
+        let (lo, hi) =
+            self.settings
+                .limits
+                .correction_box(&self.u, &obs.forces, self.settings.f_max);
         let problem = TrackingProblem {
             gain: gain.select_rows(&rows),
             weights: self.weights.select_rows(&rows),
@@ -850,8 +857,15 @@ mod tests {
                     for i in 0..6 {
                         prop_assert!(out.delta_u[i].abs() <= limits.max_couch_step[i] * (1.0 + 1e-12));
                     }
+                    // Relief rule (crate::safety): with the measured clamping force above F_max
+                    // the side pistons may deflate beyond the step limit (u^m >= 0 still holds).
+                    let relieving = !nan_force && limits.clamping_over(&obs.forces, f_max);
                     for i in 6..14 {
-                        prop_assert!(out.delta_u[i].abs() <= limits.max_piston_step * (1.0 + 1e-12) + 1e-15);
+                        let step = limits.max_piston_step * (1.0 + 1e-12) + 1e-15;
+                        prop_assert!(out.delta_u[i] <= step);
+                        if !(relieving && i < 6 + crate::SIDE_ACTUATORS) {
+                            prop_assert!(out.delta_u[i] >= -step);
+                        }
                     }
                     if !nan_force {
                         // F_max bounds the clamping force S_N F (crate::control).

@@ -5,13 +5,33 @@
 //! [`Safety::enforce`] takes a proposed step `du` and returns a step that
 //! * is finite (a non-finite proposal is replaced by `du = 0`),
 //! * respects the per-iteration limits `|du_couch,i| <= max_couch_step_i`,
-//!   `|du_m,i| <= max_piston_step`,
+//!   `|du_m,i| <= max_piston_step` (but see the relief rule below),
 //! * keeps the pistons in `0 <= u^m + du^m <= 1`,
 //! * keeps the predicted clamping force `S_N (F + N du) <= F_max` (the six side actuators,
-//!   `S_N = [I_6 0]`; see [`crate::control`] for why not all eight): the step is scaled back
-//!   along its direction; if even `du = 0` predicts a clamping force above `F_max`, every side
-//!   piston is deflated by its step limit, and if that still predicts too much the device is
-//!   released (`u^m = 0`, zero pressure and zero force by Eq. 5-12).
+//!   `S_N = [I_6 0]`; see [`crate::control`] for why not all eight) whenever any step can.
+//!
+//! **Relief rule: a measured clamping force above `F_max` is relieved by deflating, not by
+//! releasing the patient.** When `S_N F > F_max` (e.g. a body offset of Eq. 7-39 pressing the
+//! head into one pair at the first measurement) the side pistons may deflate further than the
+//! per-iteration step limit, down to `u^m = 0`, as far as the force bound needs
+//! ([`Limits::correction_box`]: lower bounds `-u^m` on the six side pistons; their upper
+//! bounds, the back pair's and the couch's limits stay). Reason: deflation is what the kill
+//! switch does in full, and it is the safe direction for the actuator deflated; the step
+//! limit exists to make corrections gradual (Section 3-3-3), which must not keep a force
+//! above the safe maximum, nor turn a relievable force into a release that drops the head on
+//! the base plates. Deflating one actuator moves the head towards it and can raise its
+//! same-side neighbours' forces, so the relief goes through the force constraint with `N_k`
+//! (Eq. 7-27), never a blind per-actuator rule:
+//! 1. the QP (Table 7-1) is solved with this box, and its proposal is accepted when its
+//!    predicted `S_N (F + N du) <= F_max`, even though `du = 0` is infeasible;
+//! 2. otherwise the minimum-norm deflation-only step over the six side pistons
+//!    ([`crate::control::deflation_step`], box `[-u^m, 0]`, couch and back pair held) that
+//!    satisfies the bound;
+//! 3. the device is released (`u^m = 0`, zero pressure and zero force by Eq. 5-12) only when
+//!    no step in that box predicts `S_N (F + N du) <= F_max`.
+//!
+//! When the measured clamping force is within `F_max`, a proposal predicting more is scaled
+//! back along its direction (`du = 0` is feasible, so the largest feasible scale exists).
 //!
 //! The back pair (actuators 7, 8) carries the head's weight (`F_g` = 42.8 N, Section 6-3-3)
 //! and is not bounded by `F_max`; what bounds its force is the weight it carries plus the
@@ -21,6 +41,7 @@
 //! [`Safety::release`] is the kill switch: `u^m = 0` and the couch commanded to its current pose,
 //! in the same step (it overrides the step limits on purpose).
 
+use crate::control::deflation_step;
 use crate::{Input, Pistons, Pose, ACTUATORS, INPUT_DIM, SIDE_ACTUATORS};
 use nalgebra::SMatrix;
 use nalgebra::Vector6;
@@ -106,6 +127,28 @@ impl Limits {
         }
         (lo, hi)
     }
+
+    /// The measured clamping force `S_N F` is above `F_max` (beyond the tolerance).
+    pub fn clamping_over(&self, force: &Pistons, f_max: f64) -> bool {
+        let limit = f_max + self.force_tolerance;
+        force
+            .fixed_rows::<SIDE_ACTUATORS>(0)
+            .iter()
+            .any(|&f| f > limit)
+    }
+
+    /// The box of one correction: [`Limits::step_box`], except that with the measured clamping
+    /// force above `F_max` the six side pistons may deflate to `u^m = 0` (lower bounds
+    /// `-u^m`), the relief rule of the module docs. A non-finite force gives the step box.
+    pub fn correction_box(&self, u: &Input, force: &Pistons, f_max: f64) -> (Input, Input) {
+        let (mut lo, hi) = self.step_box(u);
+        if self.clamping_over(force, f_max) {
+            for i in 0..SIDE_ACTUATORS {
+                lo[6 + i] = -u[6 + i].clamp(0.0, 1.0);
+            }
+        }
+        (lo, hi)
+    }
 }
 
 /// What the safety layer did to a proposal.
@@ -141,7 +184,9 @@ impl Safety {
         crate::input(&couch, &Pistons::zeros())
     }
 
-    /// Make `proposal` safe for the current input `u`, forces `force` and sensitivity `n`.
+    /// Make `proposal` safe for the current input `u`, forces `force` and sensitivity `n`
+    /// (module docs: clamp to [`Limits::correction_box`], then scale back, relieve by the
+    /// minimum-norm deflation, or release).
     pub fn enforce(
         &self,
         u: &Input,
@@ -149,7 +194,7 @@ impl Safety {
         n: &SMatrix<f64, ACTUATORS, INPUT_DIM>,
         proposal: &Input,
     ) -> SafetyReport {
-        let (lo, hi) = self.limits.step_box(u);
+        let (lo, hi) = self.limits.correction_box(u, force, self.f_max);
         let mut modified = false;
         let mut du = if proposal.iter().all(|v| v.is_finite()) {
             *proposal
@@ -166,45 +211,47 @@ impl Safety {
             du[i] = c;
         }
         // F_max bounds the clamping force S_N F (the side actuators), module docs.
-        let limit = self.f_max + self.limits.force_tolerance;
-        let clamping_over =
-            |f: &Pistons| f.fixed_rows::<SIDE_ACTUATORS>(0).iter().any(|&f| f > limit);
-        let over = |du: &Input| clamping_over(&(force + n * du));
-        if over(&du) {
-            modified = true;
-            if !clamping_over(force) {
-                // S_N (F + a N du) is affine in a and feasible at a = 0: largest feasible a.
-                let nd = n * du;
-                let mut a = 1.0f64;
-                for i in 0..SIDE_ACTUATORS {
-                    if nd[i] > 0.0 {
-                        a = a.min((self.f_max - force[i]) / nd[i]);
-                    }
-                }
-                du *= a.clamp(0.0, 1.0);
-            } else {
-                // Deflate the side pistons by their step limit; the back pair holds the head.
-                du = Input::zeros();
-                for i in 0..SIDE_ACTUATORS {
-                    du[6 + i] = lo[6 + i];
-                }
-                if over(&du) {
-                    let mut released = Self::release(u, &crate::couch_command_of(u)) - u;
-                    released.fixed_rows_mut::<6>(0).fill(0.0);
-                    return SafetyReport {
-                        delta_u: released,
-                        predicted_force: Pistons::zeros(),
-                        modified: true,
-                        released: true,
-                    };
-                }
-            }
-        }
-        SafetyReport {
+        let over = |du: &Input| self.limits.clamping_over(&(force + n * du), self.f_max);
+        let accept = |du: Input, modified: bool| SafetyReport {
             delta_u: du,
             predicted_force: force + n * du,
             modified,
             released: false,
+        };
+        if !over(&du) {
+            return accept(du, modified);
+        }
+        if !self.limits.clamping_over(force, self.f_max) {
+            // S_N (F + a N du) is affine in a and feasible at a = 0: largest feasible a.
+            let nd = n * du;
+            let mut a = 1.0f64;
+            for i in 0..SIDE_ACTUATORS {
+                if nd[i] > 0.0 {
+                    a = a.min((self.f_max - force[i]) / nd[i]);
+                }
+            }
+            return accept(du * a.clamp(0.0, 1.0), true);
+        }
+        // Above F_max already: the minimum-norm deflation of the side pistons that satisfies
+        // the bound through N (the neighbours' forces included).
+        let relief = deflation_step(force, n, u, self.f_max);
+        if relief.outcome.usable() {
+            let mut d = relief.delta_u;
+            for i in 0..SIDE_ACTUATORS {
+                d[6 + i] = d[6 + i].clamp(lo[6 + i], 0.0);
+            }
+            if !over(&d) {
+                return accept(d, true);
+            }
+        }
+        // No deflation in [-u^m, 0] relieves the clamping force: release (Eq. 5-12).
+        let mut released = Self::release(u, &crate::couch_command_of(u)) - u;
+        released.fixed_rows_mut::<6>(0).fill(0.0);
+        SafetyReport {
+            delta_u: released,
+            predicted_force: Pistons::zeros(),
+            modified: true,
+            released: true,
         }
     }
 }
@@ -266,23 +313,199 @@ mod tests {
             (r.delta_u[6 + 3] - 0.2 * 5.0 / 7.5).abs() < 1e-12,
             "same direction"
         );
-        // 2) Already 45 N: every side piston deflates by its step limit, 45 - 7.5 = 37.5 N;
-        //    the back pair, which holds the head, keeps its input.
+        // 2) Already 45 N: the minimum-norm deflation that meets F_max deflates A3 alone by
+        //    (45 - 40) / 30 = 1/6 (diagonal N); the back pair, which holds the head, and the
+        //    other side pistons keep their inputs.
         f[2] = 45.0;
         let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
-        assert!(!r.released);
-        assert!((r.predicted_force[2] - 37.5).abs() < 1e-12);
-        for i in 0..SIDE_ACTUATORS {
-            assert_eq!(r.delta_u[6 + i], -0.25);
+        assert!(r.modified && !r.released);
+        assert!((r.predicted_force[2] - 40.0).abs() < 1e-6);
+        assert!((r.delta_u[6 + 2] + 1.0 / 6.0).abs() < 1e-6);
+        // The other pistons sit on their bound du = 0 with a zero multiplier (degenerate), which
+        // an interior-point solution approaches to O(sqrt(TOL)) ~ 1e-5 only.
+        for i in (0..ACTUATORS).filter(|&i| i != 2) {
+            assert!(r.delta_u[6 + i].abs() < 3e-5, "{i}: {}", r.delta_u[6 + i]);
         }
-        assert_eq!(r.delta_u[6 + 6], 0.0);
-        assert_eq!(r.delta_u[6 + 7], 0.0);
-        // 3) 60 N cannot be relieved within one step: release, u^m = 0, force 0 (Eq. 5-12).
+        // 3) 50 N needs (50 - 40) / 30 = 1/3, beyond the step limit 0.25 but within u^m = 0.5:
+        //    deflated, not released (the relief rule, module docs).
+        f[2] = 50.0;
+        let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
+        assert!(!r.released);
+        assert!((r.delta_u[6 + 2] + 1.0 / 3.0).abs() < 1e-6);
+        assert!(r.predicted_force[2] <= 40.0 + 1e-6);
+        // 4) 60 N needs 2/3 > u^m = 0.5: no deflation relieves it; release, u^m = 0, force 0
+        //    (Eq. 5-12).
         f[2] = 60.0;
         let r = s.enforce(&u, &f, &diagonal_n(), &Input::zeros());
         assert!(r.released);
         assert_eq!(crate::pistons_of(&(u + r.delta_u)), Pistons::zeros());
         assert_eq!(crate::couch_command_of(&r.delta_u), Pose::zeros());
+    }
+
+    #[test]
+    fn relief_accounts_for_the_neighbours_through_n() {
+        // A1 at 45 N, its same-side neighbour A3 at 39 N; deflating either raises the other by
+        // 10 N per unit (the head moves towards the deflated one). A blind rule deflating A1 by
+        // 5 / 30 would put A3 at 39 + 10 / 6 = 40.67 N > F_max. The minimum-norm deflation has
+        // both bounds active: 30 x - 10 y = 5, -10 x + 30 y = -1, so x = 140 / 800 = 0.175,
+        // y = 20 / 800 = 0.025 (KKT multipliers 0.01375, 0.00625 > 0: solved by hand).
+        let s = safety();
+        let u = crate::input(&Pose::zeros(), &Pistons::repeat(0.5));
+        let mut n = diagonal_n();
+        n[(0, 6 + 2)] = -10.0;
+        n[(2, 6)] = -10.0;
+        let mut f = Pistons::repeat(20.0);
+        f[0] = 45.0;
+        f[2] = 39.0;
+        let r = s.enforce(&u, &f, &n, &Input::zeros());
+        assert!(!r.released);
+        assert!((r.delta_u[6] + 0.175).abs() < 1e-6, "{}", r.delta_u[6]);
+        assert!(
+            (r.delta_u[6 + 2] + 0.025).abs() < 1e-6,
+            "{}",
+            r.delta_u[6 + 2]
+        );
+        assert!((r.predicted_force[0] - 40.0).abs() < 1e-5);
+        assert!((r.predicted_force[2] - 40.0).abs() < 1e-5);
+        // A feasible proposal (here deflating A1 by 0.4 and A3 by 0.2, beyond the step limit)
+        // is accepted although du = 0 is infeasible: 45 - 12 + 2 = 35, 39 + 4 - 6 = 37 N.
+        let mut p = Input::zeros();
+        p[6] = -0.4;
+        p[6 + 2] = -0.2;
+        let r = s.enforce(&u, &f, &n, &p);
+        assert!(!r.modified && !r.released);
+        assert_eq!(r.delta_u, p);
+        // Inflating beyond the step limit is still clamped, and the back pair keeps its box.
+        p[6 + 1] = 0.4;
+        p[6 + 6] = -0.4;
+        let r = s.enforce(&u, &f, &n, &p);
+        assert!(r.modified);
+        assert!(r.delta_u[6 + 1] <= 0.25 && r.delta_u[6 + 6] >= -0.25);
+    }
+
+    /// Independent check of "no deflation relieves the force": the LP
+    /// `min t  s.t.  (S_N (F + N du))_i - F_max <= t,  -u^m_s <= du_s <= 0`, solved with
+    /// Clarabel directly (variables `[du_s (6); t]`); the minimum `t*` is <= 0 iff a relieving
+    /// deflation exists.
+    fn least_excess(
+        u: &Input,
+        f: &Pistons,
+        n: &SMatrix<f64, ACTUATORS, INPUT_DIM>,
+        f_max: f64,
+    ) -> f64 {
+        use clarabel::algebra::CscMatrix;
+        use clarabel::solver::{
+            DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+        };
+        let ns = SIDE_ACTUATORS;
+        let nv = ns + 1;
+        let rows = 3 * ns;
+        let mut a = nalgebra::DMatrix::<f64>::zeros(rows, nv);
+        let mut b = vec![0.0; rows];
+        for i in 0..ns {
+            for j in 0..ns {
+                a[(i, j)] = n[(i, 6 + j)];
+            }
+            a[(i, ns)] = -1.0;
+            b[i] = f_max - f[i];
+            a[(ns + i, i)] = 1.0;
+            a[(2 * ns + i, i)] = -1.0;
+            b[2 * ns + i] = u[6 + i].clamp(0.0, 1.0);
+        }
+        let mut colptr = vec![0];
+        let mut rowval = Vec::new();
+        let mut nzval = Vec::new();
+        for j in 0..nv {
+            for i in 0..rows {
+                if a[(i, j)] != 0.0 {
+                    rowval.push(i);
+                    nzval.push(a[(i, j)]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        let ac = CscMatrix::new(rows, nv, colptr, rowval, nzval);
+        let pc = CscMatrix::zeros((nv, nv));
+        let mut q = vec![0.0; nv];
+        q[ns] = 1.0;
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .build()
+            .unwrap();
+        let mut solver =
+            DefaultSolver::new(&pc, &q, &ac, &b, &[NonnegativeConeT(rows)], settings).unwrap();
+        solver.solve();
+        assert_eq!(solver.solution.status, SolverStatus::Solved);
+        solver.solution.x[ns]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 300, ..Default::default() })]
+
+        /// Starts above and below F_max, random coupled sensitivities and proposals: the
+        /// command keeps 0 <= u <= 1 and the couch and back step limits; side pistons step
+        /// beyond the limit only downwards and only when S_N F > F_max; the predicted
+        /// clamping force is within F_max unless released, and release happens only when the
+        /// independent LP finds no relieving deflation.
+        #[test]
+        fn relief_is_safe_and_releases_only_when_nothing_else_can(
+            pistons in proptest::collection::vec(0.0f64..=1.0, 8),
+            forces in proptest::collection::vec(0.0f64..70.0, 6),
+            diagonal in proptest::collection::vec(10.0f64..50.0, 6),
+            coupling in proptest::collection::vec(-15.0f64..15.0, 36),
+            couch_coupling in proptest::collection::vec(-200.0f64..200.0, 36),
+            proposal in proptest::collection::vec(-0.6f64..0.6, 14),
+        ) {
+            let s = safety();
+            let u = crate::input(&Pose::zeros(), &Pistons::from_column_slice(&pistons));
+            let mut n = SMatrix::<f64, ACTUATORS, INPUT_DIM>::zeros();
+            for i in 0..SIDE_ACTUATORS {
+                for j in 0..SIDE_ACTUATORS {
+                    n[(i, 6 + j)] = if i == j { diagonal[i] } else { coupling[6 * i + j] };
+                    n[(i, j)] = couch_coupling[6 * i + j];
+                }
+            }
+            for i in 0..ACTUATORS {
+                n[(i, 6 + i)] = n[(i, 6 + i)].max(10.0);
+            }
+            let mut f = Pistons::repeat(21.4);
+            for i in 0..SIDE_ACTUATORS {
+                f[i] = forces[i];
+            }
+            let mut p = Input::from_column_slice(&proposal);
+            for i in 0..6 {
+                p[i] *= 0.05; // rad, m: around the couch step limits
+            }
+            let r = s.enforce(&u, &f, &n, &p);
+            let u1 = u + r.delta_u;
+            let um = crate::pistons_of(&u1);
+            proptest::prop_assert!(um.iter().all(|&v| (-1e-12..=1.0 + 1e-12).contains(&v)), "{:?}", um);
+            for i in 0..6 {
+                proptest::prop_assert!(r.delta_u[i].abs() <= s.limits.max_couch_step[i] * (1.0 + 1e-12));
+            }
+            let over = s.limits.clamping_over(&f, s.f_max);
+            let excess = least_excess(&u, &f, &n, s.f_max);
+            if r.released {
+                proptest::prop_assert!(over, "released from a force within F_max");
+                proptest::prop_assert_eq!(um, Pistons::zeros());
+                proptest::prop_assert!(excess > -1e-6, "a relieving deflation existed: t* = {}", excess);
+            } else {
+                let step = s.limits.max_piston_step * (1.0 + 1e-12);
+                for i in 0..ACTUATORS {
+                    proptest::prop_assert!(r.delta_u[6 + i] <= step);
+                    if !(over && i < SIDE_ACTUATORS) {
+                        proptest::prop_assert!(r.delta_u[6 + i] >= -step);
+                    }
+                }
+                let predicted = f + n * r.delta_u;
+                proptest::prop_assert_eq!(predicted, r.predicted_force);
+                let clamping = predicted.fixed_rows::<SIDE_ACTUATORS>(0).max();
+                proptest::prop_assert!(clamping <= s.f_max + s.limits.force_tolerance, "{}", clamping);
+            }
+            if over && excess < -1e-6 {
+                proptest::prop_assert!(!r.released, "relievable (t* = {}) but released", excess);
+            }
+        }
     }
 
     #[test]
