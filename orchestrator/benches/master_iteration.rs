@@ -212,8 +212,11 @@ fn timed_trial(
         }
         hist[tries as usize] += 1;
         for (i, ch) in scratch.loop_changes().iter().enumerate() {
-            logs[i].0 += ch.max(1e-300).log10();
-            logs[i].1 += 1;
+            // A change of exactly 0 (nothing moved: the step changed no input) has no log.
+            if *ch > 0.0 {
+                logs[i].0 += ch.log10();
+                logs[i].1 += 1;
+            }
         }
         if trace {
             let t: Vec<String> = scratch
@@ -326,7 +329,7 @@ fn print_stats(label: &str, model: &SystemModel, plan: &Plan, st: &Stats) {
         .map(|(l, n)| format!("{:.1}", l / *n as f64))
         .collect();
     println!(
-        "  mean log10 of the largest compression change (m) at try 1, 2, ...: {}",
+        "  mean log10 of the largest compression change (m, changes of 0 left out) at try 1, 2, ...: {}",
         conv.join(", ")
     );
 }
@@ -415,7 +418,46 @@ fn breakdown(ssd: &Path) {
     let m0 = predicted.loop_members[0];
     let n = 2000;
     let mut st = None;
-    ex.save(a, &mut st).unwrap();
+    // One anatomy try (restore, inputs, fmi2DoStep) at the start of a step, and at its fixed
+    // point (the confirming try of the old rule): trial 0's step 2 replayed.
+    {
+        let seed = s.trial_seed(0);
+        let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+        start_fraction(&mut ex, &predicted, &mut scratch, s, seed, 0, &offset).unwrap();
+        for k in 0..2 {
+            iterate(&mut ex, &predicted, &mut scratch, k).unwrap();
+        }
+        ex.propagate_into(predicted.couch).unwrap();
+        ex.step(predicted.couch, 2, STEP).unwrap();
+        ex.save(a, &mut st).unwrap();
+        for &m in &predicted.loop_members {
+            ex.propagate_into(m).unwrap();
+            ex.refresh(m).unwrap();
+        }
+        let first = micro(200, || {
+            ex.restore(a, st.as_ref().unwrap()).unwrap();
+            ex.propagate_into(a).unwrap();
+            ex.step(a, 2, STEP).unwrap();
+        });
+        // Converge by hand, then time the try at the fixed point.
+        for _ in 0..12 {
+            for &m in &predicted.loop_members {
+                ex.propagate_into(m).unwrap();
+                ex.refresh(m).unwrap();
+            }
+            ex.restore(a, st.as_ref().unwrap()).unwrap();
+            ex.propagate_into(a).unwrap();
+            ex.step(a, 2, STEP).unwrap();
+        }
+        let fixed = micro(200, || {
+            ex.restore(a, st.as_ref().unwrap()).unwrap();
+            ex.propagate_into(a).unwrap();
+            ex.step(a, 2, STEP).unwrap();
+        });
+        println!(
+            "  one anatomy try (restore, inputs, step; us): first try of a step {first:.1}, at the fixed point {fixed:.1}"
+        );
+    }
     let save = micro(n, || ex.save(a, &mut st).unwrap());
     let restore = micro(n, || ex.restore(a, st.as_ref().unwrap()).unwrap());
     let set_a = micro(n, || ex.propagate_into(a).unwrap());
