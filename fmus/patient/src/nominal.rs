@@ -25,6 +25,7 @@ use nalgebra::{
 };
 
 use anatomy::actuator::{ActuatorGeometry, Placement, COUNT};
+use anatomy::chain::ChainState;
 use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
 use anatomy::mesh::{geometry, ray_triangle, Contact, HeadNeckMesh, MeshError, TriMesh};
@@ -90,7 +91,18 @@ impl Patient {
         body: &Pose,
         placed: &Coordinates,
     ) -> Configuration {
-        let old = self.model.forward(&cfg.placed);
+        self.configure_placed_from(cfg, &self.model.forward(&cfg.placed), body, placed)
+    }
+
+    /// [`Patient::configure_placed`] with the chain state at `cfg.placed` given (`old`, the
+    /// same for every difference of one derivative).
+    fn configure_placed_from(
+        &self,
+        cfg: &Configuration,
+        old: &ChainState<5>,
+        body: &Pose,
+        placed: &Coordinates,
+    ) -> Configuration {
         let new = self.model.forward(placed);
         let hb_inv = transform_from_pose(body).inverse();
         let contacts: Vec<Contact> = (0..COUNT)
@@ -330,9 +342,10 @@ impl Patient {
         } else {
             Matrix5x6::zeros()
         };
+        let old = self.model.forward(&cfg.placed);
         let gradient = |b: &Pose| -> Vector5<f64> {
             let placed = cfg.placed + d_placed * (b - cfg.body_offset);
-            let c = self.configure_placed(cfg, b, &placed);
+            let c = self.configure_placed_from(cfg, &old, b, &placed);
             let p = Problem {
                 model: &self.model,
                 actuators: &c.geometry,
