@@ -130,8 +130,12 @@ struct Stats {
     change_log: Vec<(f64, u64)>,
     /// Per completed iteration (trial, k): the loop values (compressions) and the true ROI
     /// poses after it.
-    values: Vec<((u64, u64), Vec<f64>, Vec<f64>)>,
+    values: Vec<Record>,
 }
+
+/// One completed iteration: (trial, k), the loop values, the true ROI poses and the
+/// controller's outputs.
+type Record = ((u64, u64), Vec<f64>, Vec<f64>);
 
 /// One trial of `s` (fraction 0, `s.iterations` iterations) replayed phase by phase with
 /// exactly `cradle::algorithm::iterate`'s calls, into `st` if it completes.
@@ -250,8 +254,8 @@ fn timed_trial(
     st.iterations += u64::from(s.iterations);
     for p in 0..4 {
         st.wall[p] += tw[p];
-        for c in 0..n_comp {
-            st.fmu[c][p] += tf[c][p];
+        for (total, f) in st.fmu.iter_mut().zip(&tf) {
+            total[p] += f[p];
         }
     }
     for i in 0..51 {

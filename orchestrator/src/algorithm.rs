@@ -277,10 +277,13 @@ struct Resolved {
     /// Per binding, in the order of the last pass: component, variable, and where its value
     /// goes (component index and value reference; None: not set, as `Plan::check_bindings`
     /// reports).
-    names: Vec<(String, String, Option<(usize, u32)>)>,
+    names: Vec<(String, String, Option<Target>)>,
     next: usize,
     buf: String,
 }
+
+/// Where a binding's value goes: component index and value reference.
+type Target = (usize, u32);
 
 impl Resolved {
     fn begin(&mut self, model: &SystemModel) {
@@ -299,7 +302,7 @@ impl Resolved {
         component: &str,
         variable: std::fmt::Arguments<'_>,
         value: &Value,
-    ) -> Result<Option<(usize, u32)>, StepError> {
+    ) -> Result<Option<Target>, StepError> {
         use std::fmt::Write as _;
         self.buf.clear();
         let _ = self.buf.write_fmt(variable);
