@@ -763,6 +763,63 @@ mod tests {
     }
 
     #[test]
+    fn a_clamping_force_above_f_max_is_relieved_by_deflating_beyond_the_step_limit() {
+        // The relief rule (crate::safety): A3 measured 0.4 (N_33 + N_34) above F_max, which a
+        // deflation of its pair by the step limit 0.25 cannot relieve but one of 0.4 <= u^m =
+        // 0.5 can (before the rule this released the device). Expected, for every option
+        // set: no release, the predicted clamping force within F_max, A3 deflated beyond the
+        // step limit, the pistons in [0, 1], the couch within its step limits.
+        let model = LinearModel::two_roi(61);
+        let u = u0(&model);
+        let x = true_state(
+            &model,
+            &u,
+            &body_offset(&mut ChaCha8Rng::seed_from_u64(62), 1.0),
+        );
+        let eq = model
+            .equilibrium(
+                &crate::couch_command_of(&u),
+                &crate::body_of(&x),
+                &crate::pistons_of(&u),
+            )
+            .unwrap();
+        let f = model.forces(&eq.q, &crate::pistons_of(&u)).unwrap();
+        // In the synthetic model A3, A4 are an opposing pair: inflating either squeezes A3
+        // (N_33 = 8.3, N_34 = 7.1 N per unit); the couch moves A3 by under 0.1 N per step.
+        let n = force_sensitivity(&eq, &f);
+        let pair = n[(2, 6 + 2)] + n[(2, 6 + 3)];
+        assert!(pair > 0.0, "deflating the pair relieves A3: {pair}");
+        for options in ALL_OPTIONS {
+            let mut c = controller(&model, options);
+            let f_max = c.settings().f_max;
+            let limits = c.settings().limits.clone();
+            let mut obs = observe(&model, &x, &u);
+            obs.forces[2] = f_max + 0.4 * pair;
+            let out = c.step(&model, &obs).unwrap();
+            assert_ne!(out.status, Status::Released, "{options:?}");
+            let clamping = out
+                .predicted_force
+                .fixed_rows::<{ crate::SIDE_ACTUATORS }>(0)
+                .max();
+            assert!(clamping <= f_max + limits.force_tolerance, "{clamping}");
+            eprintln!(
+                "{options:?}: A3 {:.1} N -> predicted {:.1} N, du_3 = {:.3}, status {:?}",
+                obs.forces[2], out.predicted_force[2], out.delta_u[8], out.status
+            );
+            assert!(
+                out.delta_u[6 + 2] < -limits.max_piston_step,
+                "{}",
+                out.delta_u[8]
+            );
+            let um = crate::pistons_of(&out.command);
+            assert!(um.iter().all(|&v| (0.0..=1.0).contains(&v)));
+            for i in 0..6 {
+                assert!(out.delta_u[i].abs() <= limits.max_couch_step[i] * (1.0 + 1e-12));
+            }
+        }
+    }
+
+    #[test]
     fn unknown_forces_ask_for_a_repeat() {
         let model = LinearModel::two_roi(48);
         let mut c = controller(&model, Options::default());
