@@ -15,7 +15,8 @@
 //!   convex problem.)
 //! * hard: `S_N N du / F_max <= 1 - S_N F / F_max` (Eq. 7-29, on the clamping force, see
 //!   below), `lo <= du <= hi` (pistons `0 <= u^m + du^m <= 1` of Eq. 7-29 and the
-//!   per-iteration step limits of the safety layer).
+//!   per-iteration step limits of the safety layer; with the measured `S_N F` above `F_max`
+//!   the side pistons' lower bounds are `-u^m`, the relief rule of [`crate::safety`]).
 //!
 //! `F_max` bounds the clamping force `S_N F`, the six side actuators (`S_N = [I_6 0]`), not all
 //! eight. Eq. (7-29) writes `F_k + N_k du <= F_max` without `S_N`, but read literally it
@@ -60,7 +61,7 @@ pub struct TrackingProblem {
     pub force: Pistons,
     /// `N_k` (8x14), Eq. (7-27).
     pub sensitivity: SMatrix<f64, ACTUATORS, INPUT_DIM>,
-    /// Bounds on the step, `lo <= du <= hi` ([`crate::Limits::step_box`]).
+    /// Bounds on the step, `lo <= du <= hi` ([`crate::Limits::correction_box`]).
     pub lo: Input,
     pub hi: Input,
     pub f_min: f64,

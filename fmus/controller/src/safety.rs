@@ -33,6 +33,11 @@
 //! When the measured clamping force is within `F_max`, a proposal predicting more is scaled
 //! back along its direction (`du = 0` is feasible, so the largest feasible scale exists).
 //!
+//! The feasibility test is the linear prediction with `N_k`, so a release still happens when
+//! `N_k` says the side forces barely respond to the side pistons (seen in `two_roi_fc_ob`
+//! trials 0 and 13, where `N_k` is taken at the controller's estimate before the first
+//! correction, not at the true body offset; at the true body offset both are relieved).
+//!
 //! The back pair (actuators 7, 8) carries the head's weight (`F_g` = 42.8 N, Section 6-3-3)
 //! and is not bounded by `F_max`; what bounds its force is the weight it carries plus the
 //! neck's reaction to the back inputs, which are kept in `0 <= u^m <= 1` and moved at most
