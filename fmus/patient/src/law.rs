@@ -154,23 +154,13 @@ impl<'a> MembraneLaw<'a> {
             return (c.1, c.2);
         }
         let m = &self.inflated[i];
-        // Within the model's range the warm-started solve; beyond it (up to delta(u), where
-        // the anatomy flattens the membrane onto its base plate) the Membrane FMU's own
-        // continuation, so that this law and the co-simulated membranes agree.
-        let extended = x > m.model_compression_limit();
-        let state = if extended {
-            m.state_extended(x)
-        } else {
-            match self.last[i].get() {
-                Some(near) => m.state_near(x, &near),
-                None => m.state(x),
-            }
+        let state = match self.last[i].get() {
+            Some(near) => m.state_near(x, &near),
+            None => m.state(x),
         };
         let (f, k) = match state {
             Ok(s) => {
-                if !extended {
-                    self.last[i].set(Some(s));
-                }
+                self.last[i].set(Some(s));
                 (s.force, s.stiffness)
             }
             Err(_) => (f64::NAN, f64::NAN),
@@ -197,12 +187,6 @@ impl ActuatorLaw for MembraneLaw<'_> {
     }
     fn sphere_curvature(&self, a: Slot) -> f64 {
         self.free[a.index()].1
-    }
-    fn base_plate_stiffness(&self, _a: Slot) -> Option<f64> {
-        // The head may rest on a base plate (a membrane pressed flat against it), with the
-        // Membrane FMU's penalty stiffness, as the Anatomy FMU's law does: the monolithic
-        // patient and the co-simulation describe the same contact.
-        Some(membrane::BASE_PLATE_STIFFNESS)
     }
     fn input_sensitivity(&self, a: Slot, x: f64) -> InputSensitivity {
         let i = a.index();
