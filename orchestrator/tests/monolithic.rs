@@ -126,9 +126,6 @@ struct Diff {
     pistons: f64,
 }
 
-/// The Controller FMU's status value "released" (controller_fmu::status_code).
-const RELEASED: i64 = 5;
-
 fn diff(a: &TrialRecord, b: &TrialRecord, ca: &[Command], cb: &[Command]) -> Diff {
     let mut d = Diff::default();
     for (ia, ib) in a.iterations.iter().zip(&b.iterations) {
@@ -224,32 +221,15 @@ fn compare(dir: &Path, models: &Models, s: &Scenario, trials: &[u32]) -> (Diff, 
         );
         assert_eq!(co.seed, mono.seed);
         assert_eq!(co.body_offsets, mono.body_offsets);
-        // The one difference of model allowed: after the safety layer has released every
-        // membrane (controller status 5), the head rests on the base plates, which the
-        // Anatomy FMU's law carries and the monolithic patient's does not (it then finds no
-        // equilibrium). Up to the release both must agree; the trial is then not counted.
-        let released_at = co
-            .iterations
-            .iter()
-            .position(|i| i.status == Some(RELEASED));
-        let parted_by_release =
-            !mono.ok() && co.ok() && released_at.is_some_and(|k| mono.iterations.len() == k + 1);
-        if parted_by_release {
-            eprintln!(
-                "  released at iteration {}: compared up to it, not counted",
-                released_at.unwrap_or(0)
-            );
-        } else {
-            assert_eq!(
-                co.ok(),
-                mono.ok(),
-                "{} trial {t}: co-sim {:?}, monolithic {:?}",
-                s.name,
-                co.outcome,
-                mono.outcome
-            );
-            assert_eq!(co.iterations.len(), mono.iterations.len());
-        }
+        assert_eq!(
+            co.ok(),
+            mono.ok(),
+            "{} trial {t}: co-sim {:?}, monolithic {:?}",
+            s.name,
+            co.outcome,
+            mono.outcome
+        );
+        assert_eq!(co.iterations.len(), mono.iterations.len());
         let co_cmd = cosim_commands(&mut ex, &plan, &mut scratch, s, t, co.iterations.len());
         let d = diff(&co, &mono, &co_cmd, &mono_cmd);
         eprintln!("  {d:?}");
@@ -264,7 +244,7 @@ fn compare(dir: &Path, models: &Models, s: &Scenario, trials: &[u32]) -> (Diff, 
             couch: worst.couch.max(d.couch),
             pistons: worst.pistons.max(d.pistons),
         };
-        if co.ok() && !parted_by_release {
+        if co.ok() {
             compared += 1;
         }
     }
