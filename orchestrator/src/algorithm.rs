@@ -587,6 +587,12 @@ pub enum TrialFailure {
     Loop(String),
     #[error("fixation test: {0}")]
     Fixation(String),
+    /// The controller reported `status` = 5, released (the kill switch or its safety layer's
+    /// last resort against a clamping force above F_max): every membrane is deflated and the
+    /// head lies on the base plates, so the alignment procedure ends there. The trial (or,
+    /// with several fractions, the fraction) is counted apart from the alignment results.
+    #[error("released: the controller released every membrane (status 5) at iteration {iteration}; the alignment stops there")]
+    Released { iteration: u32 },
 }
 
 impl TrialFailure {
@@ -896,8 +902,12 @@ fn run_fraction(
             loop_iterations,
         );
         let aligned = it.rois.iter().all(|r| r.measured_within(s));
+        let released = it.status == Some(crate::report::compare::status_code::RELEASED);
         record.iterations.push(it);
         k += 1;
+        if released {
+            return Err(TrialFailure::Released { iteration });
+        }
         if s.stop_rule == StopRule::Aligned && aligned {
             break;
         }

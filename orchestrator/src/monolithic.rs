@@ -84,6 +84,9 @@ pub enum Failure {
     },
     #[error("reading the membrane tables: {0}")]
     Tables(String),
+    /// As [`crate::algorithm::TrialFailure::Released`] (same message).
+    #[error("released: the controller released every membrane (status 5) at iteration {iteration}; the alignment stops there")]
+    Released { iteration: u32 },
 }
 
 fn fail(component: &'static str) -> impl Fn(String) -> Failure {
@@ -872,9 +875,14 @@ pub fn run_trial_with_commands(
                 let n = sys.iterate(k)?;
                 let it = sys.observe(s, fraction, iteration, n);
                 let aligned = it.rois.iter().all(|r| r.measured_within(s));
+                let released = it.status == Some(crate::report::compare::status_code::RELEASED);
                 record.iterations.push(it);
                 commands.push(sys.command().expect("initialised"));
                 k += 1;
+                if released {
+                    // As the co-simulation's master (run_fraction): the alignment ends.
+                    return Err(Failure::Released { iteration });
+                }
                 if s.stop_rule == StopRule::Aligned && aligned {
                     break;
                 }

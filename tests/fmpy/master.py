@@ -218,6 +218,10 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 
 
+class Released(Exception):
+    """The controller released every membrane (status 5): the trial or fraction ends (as cradle)."""
+
+
 class ComponentError(Exception):
     """An FMI call of component `component` failed."""
 
@@ -552,6 +556,9 @@ class Master:
             status = C["controller"].cache.get("status")
             rows.append((fraction, it, offset, rois, forces, loops, status))
             k += 1
+            if status is not None and int(status) == 5:  # as cradle: TrialFailure::Released
+                raise Released(f"released: the controller released every membrane (status 5) at iteration {it}; "
+                               "the alignment stops there")
             aligned = all(v and norm3(m[0:3]) <= s["rot_tol"] and norm3(m[3:6]) <= s["trans_tol"]
                           for _r, _t, m, v in rois)
             if s["stop_rule"] == "aligned" and aligned:
