@@ -578,6 +578,34 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
     s
 }
 
+/// The Controller FMU's `status` output (`fmus/controller/fmu`, as [`crate::monolithic`]
+/// mirrors it): the status of the correction it just computed.
+pub mod status_code {
+    /// Every registered ROI within 1.1 deg / 1.9 mm: no step.
+    pub const ALIGNED: i64 = 1;
+    /// The QP's step applied whole.
+    pub const CORRECTING: i64 = 2;
+    /// The step was shortened (the step check on the nominal model) or ends on a hard limit
+    /// (piston range, per-iteration step, F_max).
+    pub const SATURATED: i64 = 4;
+    /// Every membrane released (`u^m = 0`): the kill switch, or the safety layer's last
+    /// resort when a measured force above F_max cannot be relieved within one step.
+    pub const RELEASED: i64 = 5;
+    /// The nominal model failed; the command was held.
+    pub const MODEL_FAILURE: i64 = 6;
+}
+
+/// The controller reported `status` = [`status_code::RELEASED`] (the kill switch or its
+/// safety layer's last resort against a clamping force above F_max): every membrane is
+/// deflated and the head lies on the base plates, so the alignment procedure ends there. The
+/// trial (or, with several fractions, the fraction) is counted apart from the alignment
+/// results.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("released: the controller released every membrane (status 5) at iteration {iteration}; the alignment stops there")]
+pub struct Released {
+    pub iteration: u32,
+}
+
 /// Why a trial stopped early.
 #[derive(Debug, thiserror::Error)]
 pub enum TrialFailure {
@@ -587,12 +615,9 @@ pub enum TrialFailure {
     Loop(String),
     #[error("fixation test: {0}")]
     Fixation(String),
-    /// The controller reported `status` = 5, released (the kill switch or its safety layer's
-    /// last resort against a clamping force above F_max): every membrane is deflated and the
-    /// head lies on the base plates, so the alignment procedure ends there. The trial (or,
-    /// with several fractions, the fraction) is counted apart from the alignment results.
-    #[error("released: the controller released every membrane (status 5) at iteration {iteration}; the alignment stops there")]
-    Released { iteration: u32 },
+    /// The controller released the patient ([`Released`]).
+    #[error(transparent)]
+    Released(#[from] Released),
 }
 
 impl TrialFailure {
@@ -902,11 +927,11 @@ fn run_fraction(
             loop_iterations,
         );
         let aligned = it.rois.iter().all(|r| r.measured_within(s));
-        let released = it.status == Some(crate::report::compare::status_code::RELEASED);
+        let released = it.status == Some(status_code::RELEASED);
         record.iterations.push(it);
         k += 1;
         if released {
-            return Err(TrialFailure::Released { iteration });
+            return Err(Released { iteration }.into());
         }
         if s.stop_rule == StopRule::Aligned && aligned {
             break;

@@ -509,46 +509,10 @@ impl<'m> Execution<'m> {
     }
 
     /// Initialises component `c`: setup (start 0, no stop time), enter initialisation, the
-    /// `.ssd`'s bindings, then `values` (by name), exit initialisation; then reads its cache.
-    /// A component that has run before is reset first.
-    pub fn initialise(&mut self, c: usize, values: &[(String, Value)]) -> Result<(), StepError> {
-        let model = self.model;
-        let comp = &model.components[c];
-        let e = |source| StepError {
-            component: comp.name.clone(),
-            source,
-        };
-        let inst = &mut self.live[c].instance;
-        if inst.mode() != crate::import::Mode::Instantiated {
-            inst.reset().map_err(e)?;
-        }
-        inst.setup_experiment(None, 0.0, None).map_err(e)?;
-        inst.enter_initialization_mode().map_err(e)?;
-        for (name, value) in &comp.ssd_parameters {
-            match value {
-                ParameterValue::Real { value, .. } => inst.set_real(name, *value),
-                ParameterValue::Integer(v) => inst.set_integer(name, *v as i32),
-                ParameterValue::Boolean(v) => inst.set_boolean(name, *v),
-                ParameterValue::String(v) => inst.set_string(name, v),
-            }
-            .map_err(e)?;
-        }
-        for (name, value) in values {
-            match value {
-                Value::Real(v) => inst.set_real(name, *v),
-                Value::Integer(v) => inst.set_integer(name, *v),
-                Value::Boolean(v) => inst.set_boolean(name, *v),
-            }
-            .map_err(e)?;
-        }
-        inst.exit_initialization_mode().map_err(e)?;
-        self.refresh(c)
-    }
-
-    /// As [`Execution::initialise`], with the values by value reference ([`InitValues`]) and
-    /// the `.ssd`'s bindings resolved at load time: one `fmi2Set*` call per type for each.
-    /// The `.ssd`'s bindings are set first, so a value of `values` for the same variable
-    /// wins, as in [`Execution::initialise`].
+    /// `.ssd`'s bindings (resolved at load time), then `values` by value reference
+    /// ([`InitValues`]; one `fmi2Set*` call per type for each), exit initialisation; then
+    /// reads its cache. A component that has run before is reset first. The `.ssd`'s
+    /// bindings are set first, so a value of `values` for the same variable wins.
     pub fn initialise_with(&mut self, c: usize, values: &InitValues) -> Result<(), StepError> {
         let model = self.model;
         let comp = &model.components[c];

@@ -84,9 +84,9 @@ pub enum Failure {
     },
     #[error("reading the membrane tables: {0}")]
     Tables(String),
-    /// As [`crate::algorithm::TrialFailure::Released`] (same message).
-    #[error("released: the controller released every membrane (status 5) at iteration {iteration}; the alignment stops there")]
-    Released { iteration: u32 },
+    /// The controller released the patient ([`crate::algorithm::Released`]).
+    #[error(transparent)]
+    Released(#[from] crate::algorithm::Released),
 }
 
 fn fail(component: &'static str) -> impl Fn(String) -> Failure {
@@ -875,13 +875,13 @@ pub fn run_trial_with_commands(
                 let n = sys.iterate(k)?;
                 let it = sys.observe(s, fraction, iteration, n);
                 let aligned = it.rois.iter().all(|r| r.measured_within(s));
-                let released = it.status == Some(crate::report::compare::status_code::RELEASED);
+                let released = it.status == Some(crate::algorithm::status_code::RELEASED);
                 record.iterations.push(it);
                 commands.push(sys.command().expect("initialised"));
                 k += 1;
                 if released {
                     // As the co-simulation's master (run_fraction): the alignment ends.
-                    return Err(Failure::Released { iteration });
+                    return Err(crate::algorithm::Released { iteration }.into());
                 }
                 if s.stop_rule == StopRule::Aligned && aligned {
                     break;

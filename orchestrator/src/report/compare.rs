@@ -33,22 +33,7 @@ pub struct Evidence {
     pub monolithic_first_correction: Option<Result<Vec<MonolithicFirstCorrection>, String>>,
 }
 
-/// The Controller FMU's `status` output (`fmus/controller/fmu`, as [`crate::monolithic`]
-/// mirrors it): the status of the correction it just computed.
-pub mod status_code {
-    /// Every registered ROI within 1.1 deg / 1.9 mm: no step.
-    pub const ALIGNED: i64 = 1;
-    /// The QP's step applied whole.
-    pub const CORRECTING: i64 = 2;
-    /// The step was shortened (the step check on the nominal model) or ends on a hard limit
-    /// (piston range, per-iteration step, F_max).
-    pub const SATURATED: i64 = 4;
-    /// Every membrane released (`u^m = 0`): the kill switch, or the safety layer's last
-    /// resort when a measured force above F_max cannot be relieved within one step.
-    pub const RELEASED: i64 = 5;
-    /// The nominal model failed; the command was held.
-    pub const MODEL_FAILURE: i64 = 6;
-}
+pub use crate::algorithm::status_code;
 
 /// Table 7-2's 1D errors of one scenario taken apart, from its successful co-simulated
 /// trials (first fraction): before and after the first correction, per ROI, by what the
