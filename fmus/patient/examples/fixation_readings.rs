@@ -267,6 +267,8 @@ struct Run {
     skull: Vec<Pose>,
     body: Vec<(f64, f64)>,
     status: Vec<String>,
+    /// Per iteration: back pistons (A4, A5) and their forces, N.
+    back: Vec<(f64, f64, f64, f64)>,
     failure: Option<String>,
 }
 
@@ -303,6 +305,7 @@ fn closed_loop(
         skull: Vec::new(),
         body: Vec::new(),
         status: Vec::new(),
+        back: Vec::new(),
         failure: None,
     };
     for k in 0..=iterations {
@@ -322,6 +325,9 @@ fn closed_loop(
         let y = NominalModel::output(&truth, &x, &u);
         let e = &y - &r;
         run.skull.push(e.fixed_rows::<6>(skull_row).into_owned());
+        if let Ok(f) = NominalModel::forces(&truth, &q, &um) {
+            run.back.push((um[6], um[7], f.force[6], f.force[7]));
+        }
         if variant.two_rois {
             run.body.push(one_d(&e.fixed_rows::<6>(0).into_owned()));
         }
@@ -437,13 +443,30 @@ fn part_a(plant: &Patient, iterations: usize, trials: usize) {
             let mut notes = Vec::new();
             let mut statuses = std::collections::BTreeMap::<String, usize>::new();
             let mut medians: Vec<Vec<f64>> = vec![Vec::new(); iterations + 1];
-            let mut worst: Option<(f64, usize, Vec<Pose>, Vec<String>)> = None;
+            type Worst = (
+                f64,
+                usize,
+                Vec<Pose>,
+                Vec<String>,
+                Vec<(f64, f64, f64, f64)>,
+            );
+            let mut worst: Option<Worst> = None;
+            let mut far = 0usize;
             for t in 0..trials {
                 let mut rng = ChaCha8Rng::seed_from_u64(740 + t as u64);
                 let run = closed_loop(plant, &v, &m, iterations, Some(&mut rng));
                 let last = run.skull.last().map(|d| one_d(d).0).unwrap_or(0.0);
+                if last > 1.0 {
+                    far += 1;
+                }
                 if worst.as_ref().is_none_or(|w| last > w.0) {
-                    worst = Some((last, t, run.skull.clone(), run.status.clone()));
+                    worst = Some((
+                        last,
+                        t,
+                        run.skull.clone(),
+                        run.status.clone(),
+                        run.back.clone(),
+                    ));
                 }
                 for (k, d) in run.skull.iter().enumerate() {
                     let (r, tr) = one_d(d);
@@ -477,15 +500,26 @@ fn part_a(plant: &Patient, iterations: usize, trials: usize) {
                 })
                 .collect();
             println!(
-                "{name}: [{}]; statuses {:?} {}",
+                "{name}: [{}]; statuses {:?}; {far} of {trials} trials end above 1 deg {}",
                 cells.join(", "),
                 statuses,
                 notes.join("; ")
             );
-            if let Some((_, t, skull, status)) = worst {
+            if let Some((_, t, skull, status, back)) = worst {
                 println!("      worst trial {t}, statuses [{}]:", status.join(" "));
                 for (k, d) in skull.iter().enumerate() {
-                    println!("        k = {k}: {}", components(d));
+                    let b =
+                        back.get(k)
+                            .copied()
+                            .unwrap_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN));
+                    println!(
+                        "        k = {k}: {}; u A4 {:.3} A5 {:.3}, F A4 {:.2} A5 {:.2} N",
+                        components(d),
+                        b.0,
+                        b.1,
+                        b.2,
+                        b.3
+                    );
                 }
             }
         }
@@ -821,6 +855,33 @@ fn part_d(p: &Patient, r: &Reference) {
         ("A2 contact", p.layout[1].point),
         ("A3 contact", p.layout[2].point),
     ];
+    // Constant clamping force (every actuator's k = 0: a force-controlled actuator): what is left
+    // of the Hessian is the joints, gravity and the point contacts' geometric terms.
+    let e = {
+        let law = p.law(&r.u).expect("law");
+        Problem {
+            model: &p.model,
+            actuators: &r.cfg.geometry,
+            law: &law,
+            loads: p.loads(&Pose::zeros(), &Pose::zeros(), &Vector3::zeros()),
+        }
+        .evaluate(&r.q)
+    };
+    let mut h0 = h;
+    for a in e.actuators.iter() {
+        h0 -= a.stiffness * a.gradient * a.gradient.transpose();
+    }
+    let eig = (0.5 * (h0 + h0.transpose())).symmetric_eigenvalues();
+    println!(
+        "constant clamping forces (all k = 0): Hessian eigenvalues {:.2?} (N/m, N m/rad mixed):\n\
+         {}",
+        eig.as_slice(),
+        if eig.min() <= 0.0 {
+            "not positive definite: no stable fixation at all"
+        } else {
+            "positive definite"
+        }
+    );
     println!("CoG lever arm (largest translation component per unit rotation, mm) about x | z | y through:");
     for (name, pt) in points {
         let d = cog - pt;
