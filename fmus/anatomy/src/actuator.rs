@@ -133,6 +133,43 @@
 //! Table 5-7 membranes at the mid-range gap, extension cannot meet 0.3 deg; we did not find the
 //! difference that gives the thesis' 0.14 deg.
 //!
+//! Further readings, each tested on the same reference with the physics unchanged
+//! (`cargo run --release -p patient --example fixation_readings`; write-up with all figures in
+//! `docs/fixation.md`), extension / lateral bending / axial rotation, deg / mm:
+//! * **After the controller has acted** (moment on the plant from the start, the `controller`
+//!   crate on the nominal model, observer and force correction, body + skull): noise-free after
+//!   one correction 0.004 / 0.268, 0.061 / 0.027, 0.053 / 0.003 (after four 0.190 / 0.261,
+//!   0.073 / 0.029, 0.075 / 0.003). The translations miss the thesis' (0.10, 0.09, 0.48 mm): a
+//!   corrected fixation removes the axial translation instead of leaving 0.48 mm. With the X-ray
+//!   and force noise (40 trials) the noise floor alone is 0.324 / 0.459 (RMS of the worst
+//!   component after one correction), above every thesis figure but the 0.48 mm, and extension
+//!   is unstable: in 25 of 40 trials A4 (down from 22.57 to 6.56 N under the moment) loses
+//!   contact after a noisy correction and the head rests on A5 at about -3.5 deg. Ruled out.
+//! * **What the moment acts on**: as joint torques, or between skull and C2 / C1 / trunk, each
+//!   chain joint has one axis, so the moment loads either that joint (the figures above, to the
+//!   printed digits) or none (zero). A force at the CoG whose moment about C4 (`y = 70 mm`,
+//!   assumed) is the moment: 0.029 / 0.263, 0.058 / 0.119, 0.133 / 0.275 (the "axial" one is a
+//!   13 N lateral push). Ruled out.
+//! * **Table 5-4's working point** (no-slip model, 15 N side, 21.4 N back) is ours: back
+//!   25.6 / 18.9 / 14.6 / 11.6 kN/m and side 11.4 / 9.0 / 7.4 / 6.2 kN/m at 7.5 / 10 / 12.5 /
+//!   15 mm, all above Table 5-4's minima. A back pair at exactly 11.4 kN/m gives 1.724 deg /
+//!   0.515 mm here; 0.3 deg needs 51.6 kN/m (21.5 with the translations held), 0.14 deg
+//!   107 kN/m (43.9 held). Table 5-4's formulas with Fig. 5-2's dimensions give 13.7 and
+//!   1.89 kN/m for the printed 11.4 and 1.5 (5.91 for 5.9). Its rigid levers about C4 with our
+//!   membranes at 7.5 mm give 0.148 / 0.321, 0.046 / 0.100, 0.156 / 0.155: rotations near the
+//!   thesis', translations not.
+//! * **Implied by the thesis' figures**: `M / theta` = 532, 611, 176 N m/rad (ours 81.8, 165.9,
+//!   74.9; `H_55 = 208.5`, `H_33 = 721`, `H_44 = 77.1`), and the skull's translation per
+//!   rotation 41, 86, 196 mm (ours 18.0, 0.3, 13.4). 41 mm is no joint (the condyle gives
+//!   59.2 mm); 196 mm is farther than any point of the head from the CoG's y axis (at most
+//!   110 mm), so the axial 0.48 mm cannot be a rotation about a fixed axis of this anatomy.
+//!   Constant clamping forces (all `k = 0`) leave no stable fixation (Hessian eigenvalues all
+//!   negative); Table 5-2's CoG gives 1.013 / 0.325, 0.221 / 0.024, 0.328 / 0.046.
+//!
+//! Only lateral bending is reproduced within 30 %, by the neck translations held
+//! (0.053 / 0.085) and by Table 5-4's rigid levers at 7.5 mm; no reading reproduces extension
+//! or axial rotation.
+//!
 //! # Body offsets (Eq. 7-39)
 //! With this layout and the reference input (before any correction), the `patient` crate's
 //! test holds the head for 100 of 100 draws of Eq. (7-39) and for the 14 offsets at

@@ -893,6 +893,38 @@ fn part_d(p: &Patient, r: &Reference) {
             arm(Vector3::y())
         );
     }
+    // Table 5-2's CoG ([0 176 27] mm) instead of Section 6-3-3's (the skull ROI moves with it).
+    let mut p2 = p.clone();
+    p2.model.cog_offset = Vector3::new(0.0, 0.176, 0.027) - C1_SKULL_POINT;
+    // The same head in the same place: the placement target follows the ROI.
+    p2.device_centre = anatomy::placement::device_centre(&p2.model);
+    match p2.reference() {
+        Ok(r2) => {
+            let cells: Vec<String> = MODES
+                .iter()
+                .map(|(mode, m)| {
+                    match p2.fixation(&r2.configuration, &r2.input, &Vector3::from(*m)) {
+                        Ok((_, d)) => format!("{mode} {}", fmt(&d)),
+                        Err(e) => format!("{mode}: {e}"),
+                    }
+                })
+                .collect();
+            println!(
+                "Table 5-2's CoG [0 176 27] mm (back forces {:.2} / {:.2} N): {}",
+                r2.forces[6],
+                r2.forces[7],
+                cells.join(", ")
+            );
+        }
+        Err(e) => println!("Table 5-2's CoG: no reference: {e}"),
+    }
+    println!(
+        "Table 7-2's metric (1D RMS pooled over the registered ROIs, body + skull; the body does\n\
+         not move with the pistons held): skull / sqrt(2); pooled over the three directions as\n\
+         well: skull / sqrt(6): extension {:.3} / {:.3} deg",
+        1.181 / 2f64.sqrt(),
+        1.181 / 6f64.sqrt()
+    );
     println!(
         "1D vs 3D (Eq. B-1/B-2): one non-zero component makes the 3D error equal to the 1D one;\n\
          read as 3D/1.60 (mu' = 1.60 sigma) our extension would be {:.3} deg, as 3D/sqrt(3) {:.3} deg",
