@@ -25,6 +25,12 @@
 //! one kept from the last step in which it was in contact ([`Core::prior`]), or the stand-in
 //! [`PowerSpring::stand_in`], so that it can push again in the next try.
 //!
+//! A try trusts each spring only within [`TRUST_BAND`] (3 mm) of the compression its membrane
+//! was evaluated at: beyond it a stiff penalty (zero at and near `x_e`, so the fixed point is
+//! unchanged) keeps the head from falling far through a power law that is wrong there; the
+//! next try re-evaluates the membranes where the head went. Without it the 1.1-neck patient of
+//! Eq. (7-40) at the nominal Eq. (7-38) input cycled or ran away (Fig. 7-9 scenario).
+//!
 //! The minimisation (Newton with a modified Hessian, line search, trust region) ends at a
 //! minimum, not at a saddle of the point-contact potential. A head that the membranes cannot
 //! hold in front of a base plate rests on it: each plate is the plane behind its membrane with
@@ -300,6 +306,24 @@ const TESTED_RANGE: [f64; 5] = [
     std::f64::consts::FRAC_PI_6,
 ];
 
+/// Half-width of the band of compressions around the evaluated one, `x_e +- TRUST_BAND`, in
+/// which a try trusts its spring model of a membrane ([`TangentLaw`]): beyond it the try's
+/// potential adds the penalty `TRUST_STIFFNESS (|x - x_e| - TRUST_BAND)^2 / 2`, so one try
+/// moves no compression much more than this and the next try re-evaluates the membrane there.
+/// Inside the band the law is the power spring alone, and at the loop's fixed point every
+/// compression equals its `x_e`, so the fixed point (the equilibrium with the true membrane
+/// laws) is unchanged. Why: the power law through one point can be far off a few mm away
+/// (a no-slip membrane reporting 1.75 N at 4.0 mm reports 426 N at the 17 mm the head fell to
+/// through that model), and the plain iteration then cycles or runs away (the 1.1-neck patient
+/// of Eq. 7-40 at the nominal Eq. 7-38 input, see `src/tests.rs`). 3 mm: about the compression
+/// change of the largest first try on the thesis scenarios, none of which it changes. No
+/// thesis number.
+pub const TRUST_BAND: f64 = 3e-3;
+
+/// Stiffness of the trust band's walls, N/m: the base plates' penalty
+/// (`membrane::BASE_PLATE_STIFFNESS`), stiff against any membrane of Table 5-7.
+pub const TRUST_STIFFNESS: f64 = membrane::BASE_PLATE_STIFFNESS;
+
 /// One membrane as its FMU reported it: force and stiffness at the compression it was
 /// evaluated at, and its free inflation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -404,21 +428,43 @@ impl TangentLaw {
     }
 }
 
+impl TangentLaw {
+    /// How far `x` lies outside the trusted band `[x_e - TRUST_BAND, x_e + TRUST_BAND]` of
+    /// actuator `i` (positive above, negative below, 0 inside).
+    fn outside(&self, i: usize, x: f64) -> f64 {
+        let e = self.tangent[i].evaluated_compression;
+        if x > e + TRUST_BAND {
+            x - e - TRUST_BAND
+        } else if x < e - TRUST_BAND {
+            x - e + TRUST_BAND
+        } else {
+            0.0
+        }
+    }
+}
+
 impl ActuatorLaw for TangentLaw {
     fn force(&self, a: Slot, x: f64) -> f64 {
         let i = a.index();
-        match &self.spring[i] {
+        let spring = match &self.spring[i] {
             Some(s) => s.force(x),
             None => self.tangent[i].stiffness * x.max(0.0),
-        }
+        };
+        spring + TRUST_STIFFNESS * self.outside(i, x)
     }
     fn stiffness(&self, a: Slot, x: f64) -> f64 {
         let i = a.index();
-        match &self.spring[i] {
+        let spring = match &self.spring[i] {
             Some(s) => s.stiffness(x),
             None if x > 0.0 => self.tangent[i].stiffness,
             None => 0.0,
-        }
+        };
+        spring
+            + if self.outside(i, x) != 0.0 {
+                TRUST_STIFFNESS
+            } else {
+                0.0
+            }
     }
     fn free_deflection(&self, a: Slot) -> f64 {
         self.tangent[a.index()].free_deflection
@@ -442,10 +488,11 @@ impl ActuatorLaw for TangentLaw {
 impl ActuatorEnergy for TangentLaw {
     fn energy(&self, a: Slot, x: f64) -> f64 {
         let i = a.index();
-        match &self.spring[i] {
+        let spring = match &self.spring[i] {
             Some(s) => s.energy(x),
             None => 0.5 * self.tangent[i].stiffness * x.max(0.0).powi(2),
-        }
+        };
+        spring + 0.5 * TRUST_STIFFNESS * self.outside(i, x).powi(2)
     }
 }
 

@@ -525,3 +525,83 @@ fn recorded_discard_of_the_smoke_scenario_now_finds_the_equilibrium() {
     assert!(ev.min() > 0.0, "{ev:?}");
     assert!(p.load_balance(&q).joint_residual.amax() < 1e-9);
 }
+
+#[test]
+fn a_longer_neck_at_the_nominal_input_reaches_a_stable_equilibrium_of_the_patient() {
+    // Eq. (7-40), Fig. 7-9 (scenario parameter_estimation): the patient's neck is 10 % longer
+    // than the controller's nominal model, and each fraction starts at the nominal model's
+    // Eq. (7-38) input. The median patient's device puts the longer neck's head at the device
+    // centre by a 13.8 deg extension (patient::Patient::configure, Eq. 6-20), the temple
+    // actuators A3 then have 4.0-4.7 mm of stroke instead of 10 mm and the nominal input
+    // presses them to 112-228 N. The loop used to cycle between two heads 18 deg apart (body
+    // offset 0) or to run away to q_5 = -1.76 rad (fraction 1): the power spring of A4 through
+    // 1.75 N at 4.0 mm had the head fall 13 mm into a membrane that then reported 426 N.
+    // Expected: the master's loop reaches a fixed point (|x' - x| < 1e-12 m, at most 30 tries;
+    // converge) whose q is an equilibrium of the patient crate's own model (its membrane law
+    // evaluated directly, no spring model: |grad Pi| < 1e-9 N, N m) and a minimum there
+    // (Hessian positive definite); a monolithic Newton solve (patient crate) started at it
+    // stays within 1e-9 m / rad. The head is placed exactly as the patient crate places it
+    // (same neck_length_scale, no unit slip on the way into the FMU).
+    let m = membranes();
+    let base = Patient::new(m.clone(), Parameters::default()).unwrap();
+    let u = base.reference().unwrap().input;
+    let p = base
+        .with_parameters(Parameters {
+            neck_length_scale: 1.1,
+            ..base.parameters
+        })
+        .unwrap();
+    // Body offsets: none, and fraction 1 of parameter_estimation (seed 1, trial 0; cradle's
+    // draw_body_offsets, rounded to 1 um / 1 urad): rz, tx, ty.
+    for [rz, tx, ty] in [[0.0, 0.0, 0.0], [-0.005066, -0.003609, 0.00134]] {
+        let pb = Pose::new(0.0, 0.0, rz, tx, ty, 0.0);
+        let cfg = p.configure(&pb).unwrap();
+        let mut vars = AnatomyVars {
+            neck_length_scale: 1.1,
+            body_offset_rz: rz,
+            body_offset_tx: tx,
+            body_offset_ty: ty,
+            rois: 9,
+            ..AnatomyVars::default()
+        };
+        let mut fmu = AnatomyFmu::new(&vars, None).unwrap();
+        feed(&mut vars, &m, &u, &[0.0; COUNT]);
+        fmu.exit_initialization(&mut vars).unwrap();
+        let placed = Coordinates::new(vars.q_1, vars.q_2, vars.q_3, vars.q_4, vars.q_5);
+        assert_eq!(placed, cfg.placed);
+        let tries = converge(&mut fmu, &mut vars, &m, &u);
+        let q = Coordinates::new(vars.q_1, vars.q_2, vars.q_3, vars.q_4, vars.q_5);
+        let law = p.law(&u).unwrap();
+        let problem = Problem {
+            model: &p.model,
+            actuators: &cfg.geometry,
+            law: &law,
+            loads: p.loads(&Pose::zeros(), &pb, &Vector3::zeros()),
+        };
+        let e = problem.evaluate(&q);
+        let eig = e.hessian.symmetric_eigenvalues();
+        let mono = p
+            .solve_from(&cfg, &Pose::zeros(), &u, &Vector3::zeros(), &q)
+            .unwrap()
+            .equilibrium;
+        let from_placed = p.solve(&cfg, &Pose::zeros(), &u, &Vector3::zeros());
+        eprintln!(
+            "offset {:?}: {tries} tries, q {:?} (placed {:?}); patient model there: |grad| {:e}, \
+             smallest Hessian eigenvalue {:e}; Newton from it moves {:e}; the patient crate's \
+             solve from the placed head: {:?}",
+            [rz, tx, ty],
+            q.as_slice(),
+            placed.as_slice(),
+            e.gradient.amax(),
+            eig.min(),
+            (mono.q - q).amax(),
+            from_placed.map(|s| (
+                s.equilibrium.q.as_slice().to_vec(),
+                s.equilibrium.hessian.symmetric_eigenvalues().min()
+            ))
+        );
+        assert!(e.gradient.amax() < 1e-9, "{:e}", e.gradient.amax());
+        assert!(eig.min() > 0.0, "{eig:?}");
+        assert!((mono.q - q).amax() < 1e-9, "{:e}", (mono.q - q).amax());
+    }
+}
