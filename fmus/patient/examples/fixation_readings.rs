@@ -282,6 +282,28 @@ fn closed_loop(
     iterations: usize,
     mut rng: Option<&mut ChaCha8Rng>,
 ) -> Run {
+    closed_loop_from(
+        plant,
+        variant,
+        moment,
+        0,
+        &Pose::zeros(),
+        iterations,
+        rng.as_deref_mut(),
+    )
+}
+
+/// [`closed_loop`] with body offset `pb` and the moment acting from the registration
+/// `onset` on (before it the controller aligns the patient).
+fn closed_loop_from(
+    plant: &Patient,
+    variant: &Variant,
+    moment_on: &Vector3<f64>,
+    onset: usize,
+    pb: &Pose,
+    iterations: usize,
+    mut rng: Option<&mut ChaCha8Rng>,
+) -> Run {
     let rois = variant.rois();
     let mut np = plant.clone();
     np.rois = rois.clone();
@@ -292,9 +314,12 @@ fn closed_loop(
     let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &r0.q);
     let r = NominalModel::output(np, &x0, &u0);
     let mut c = Controller::new(&nominal, variant.settings(), r.clone(), u0).expect("controller");
-    let pb = Pose::zeros();
+    let pb = *pb;
+    let zero = Vector3::zeros();
     let mut truth = plant.clone();
     truth.rois = rois.clone();
+    // The plant's force sensors see the plant's own contacts (NominalModel::forces uses them).
+    truth.body_offset = pb;
     let cfg = truth.configure(&pb).expect("plant placement");
     let skull_row = 6 * rois
         .iter()
@@ -309,6 +334,7 @@ fn closed_loop(
         failure: None,
     };
     for k in 0..=iterations {
+        let moment = if k >= onset { moment_on } else { &zero };
         let u = *c.input();
         let (couch, um) = (controller::couch_command_of(&u), controller::pistons_of(&u));
         q = match truth
@@ -522,6 +548,85 @@ fn part_a(plant: &Patient, iterations: usize, trials: usize) {
                     );
                 }
             }
+        }
+    }
+    let onset = 3;
+    println!(
+        "\n### after alignment: body offset drawn from Eq. (7-39) (rz 1 deg, tx ty sqrt(5) mm),\n\
+         {onset} corrections without a moment, then the moment and {} more corrections; X-ray\n\
+         and force noise, FC on, body + skull, {trials} trials. Median over the trials that ran\n\
+         through of the skull's worst component, from the registration before the moment on",
+        iterations
+    );
+    let v = VARIANTS[0];
+    let mut cases: Vec<(String, Vector3<f64>)> = MODES
+        .iter()
+        .map(|(n, m)| (n.to_string(), Vector3::from(*m)))
+        .collect();
+    cases.push(("no moment".into(), Vector3::zeros()));
+    for (name, m) in cases {
+        let n = onset + iterations;
+        // Per registration: the worst components (deg, mm) of the trials that ran through.
+        let mut per_k: Vec<Vec<(f64, f64)>> = vec![Vec::new(); n + 1];
+        let mut done = 0usize;
+        let mut failed = 0usize;
+        let mut far = 0usize;
+        let mut reasons = std::collections::BTreeMap::<String, usize>::new();
+        for t in 0..trials {
+            let mut rng = ChaCha8Rng::seed_from_u64(7390 + t as u64);
+            let mut z = || -> f64 { rng.sample(StandardNormal) };
+            let pb = Pose::new(
+                0.0,
+                0.0,
+                DEG * z(),
+                5f64.sqrt() * 1e-3 * z(),
+                5f64.sqrt() * 1e-3 * z(),
+                0.0,
+            );
+            let run = closed_loop_from(plant, &v, &m, onset, &pb, n, Some(&mut rng));
+            if let Some(f) = &run.failure {
+                failed += 1;
+                let key: String = f.chars().take(70).collect();
+                *reasons.entry(key).or_default() += 1;
+                continue;
+            }
+            done += 1;
+            if one_d(&run.skull[n]).0 > 1.0 {
+                far += 1;
+            }
+            for (k, d) in run.skull.iter().enumerate() {
+                per_k[k].push(one_d(d));
+            }
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v[v.len() / 2]
+            }
+        };
+        let cells: Vec<String> = per_k
+            .iter()
+            .enumerate()
+            .skip(onset - 1)
+            .map(|(k, e)| {
+                let mut r: Vec<f64> = e.iter().map(|x| x.0).collect();
+                let mut t: Vec<f64> = e.iter().map(|x| x.1).collect();
+                format!(
+                    "k={k}{} {:.3}/{:.3}",
+                    if k == onset { " (moment on)" } else { "" },
+                    median(&mut r),
+                    median(&mut t)
+                )
+            })
+            .collect();
+        println!(
+            "{name}: medians [{}]; {done} ran through, {failed} failed, {far} end above 1 deg",
+            cells.join(", ")
+        );
+        for (why, count) in reasons {
+            println!("      {count} x {why}...");
         }
     }
 }
