@@ -8,7 +8,7 @@
 //! cargo run --release -p patient --example fixation_readings [-- OPTIONS]
 //!   --parts abcd     which readings (default all)
 //!   --iterations N   corrections of the closed loop, part (a) (default 4)
-//!   --trials N       noisy closed-loop trials per moment, part (a) (default 10)
+//!   --trials N       noisy closed-loop trials per moment, part (a) (default 40)
 //! ```
 //!
 //! * (a) Table 7-4 after the controller has acted: the moment on the plant's skull from the
@@ -1054,7 +1054,7 @@ fn main() {
         .cloned()
         .unwrap_or_else(|| "abcd".into());
     let iterations = value("--iterations", 4);
-    let trials = value("--trials", 10);
+    let trials = value("--trials", 40);
     let t = Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::default()).unwrap());
     let m = Membranes::table_5_7(&MembraneModel::Physical(t)).unwrap();
     let mut p = Patient::new(m, Parameters::default()).unwrap();
