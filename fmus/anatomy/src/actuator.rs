@@ -164,7 +164,9 @@
 //!   59.2 mm); 196 mm is farther than any point of the head from the CoG's y axis (at most
 //!   110 mm), so the axial 0.48 mm cannot be a rotation about a fixed axis of this anatomy.
 //!   Constant clamping forces (all `k = 0`) leave no stable fixation (Hessian eigenvalues all
-//!   negative); Table 5-2's CoG gives 1.013 / 0.325, 0.221 / 0.024, 0.328 / 0.046.
+//!   negative); Table 5-2's CoG gives 1.013 / 0.325, 0.221 / 0.024, 0.328 / 0.046. A what-if
+//!   tangential contact stiffness (not in Eq. 6-32) equal to each normal one gives 0.125 / 0.039,
+//!   0.080 / 0.000, 0.061 / 0.056: rotations of the thesis' size, not its translations.
 //!
 //! Only lateral bending is reproduced within 30 %, by the neck translations held
 //! (0.053 / 0.085) and by Table 5-4's rigid levers at 7.5 mm; no reading reproduces extension

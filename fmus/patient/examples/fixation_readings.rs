@@ -960,6 +960,37 @@ fn part_d(p: &Patient, r: &Reference) {
         ("A2 contact", p.layout[1].point),
         ("A3 contact", p.layout[2].point),
     ];
+    // What-if (not the thesis' model: Eq. 6-32 is a frictionless point contact): a tangential
+    // stiffness at every contact, `ratio` times the actuator's normal stiffness, as a no-slip
+    // patch gripping the head would give; linear, pistons held.
+    println!(
+        "what-if, tangential contact stiffness k_t = ratio x k at every contact (linear; Eq. 6-32 has none):"
+    );
+    for ratio in [0.25, 0.5, 1.0, 2.0] {
+        let mut ht = h;
+        for (i, g) in r.cfg.geometry.iter().enumerate() {
+            let j = s0
+                .jacobian(g.link.index(), &g.contact)
+                .fixed_rows::<3>(3)
+                .into_owned();
+            let n = r.cfg.geometry[i].axis;
+            let t = nalgebra::Matrix3::identity() - n * n.transpose();
+            ht += ratio * r.stiffness[i] * j.transpose() * t * j;
+        }
+        let ct = ht.try_inverse().expect("regular");
+        let cells: Vec<String> = MODES
+            .iter()
+            .map(|(mode, m)| {
+                let dy = j_roi * (ct * (jw.transpose() * Vector3::from(*m)));
+                format!(
+                    "{mode} {:.3}/{:.3}",
+                    dy.fixed_rows::<3>(0).amax() / DEG,
+                    dy.fixed_rows::<3>(3).amax() * 1e3
+                )
+            })
+            .collect();
+        println!("   ratio {ratio}: {}", cells.join(", "));
+    }
     // Constant clamping force (every actuator's k = 0: a force-controlled actuator): what is left
     // of the Hessian is the joints, gravity and the point contacts' geometric terms.
     let e = {
