@@ -280,17 +280,9 @@ fn closed_loop(
     variant: &Variant,
     moment: &Vector3<f64>,
     iterations: usize,
-    mut rng: Option<&mut ChaCha8Rng>,
+    rng: Option<&mut ChaCha8Rng>,
 ) -> Run {
-    closed_loop_from(
-        plant,
-        variant,
-        moment,
-        0,
-        &Pose::zeros(),
-        iterations,
-        rng.as_deref_mut(),
-    )
+    closed_loop_from(plant, variant, moment, 0, &Pose::zeros(), iterations, rng)
 }
 
 /// [`closed_loop`] with body offset `pb` and the moment acting from the registration
