@@ -67,8 +67,8 @@ impl Twist {
         }
         let w = skew(&self.omega);
         let (s, c) = theta.sin_cos();
-        // Rodrigues' formula.
-        let r = Matrix3::identity() + w * s + w * w * (1.0 - c);
+        // Rodrigues' formula, I + s w~ + (1 - c) w~^2, with w~^2 = w w^T - I for the unit axis.
+        let r = Matrix3::identity() * c + w * s + self.omega * self.omega.transpose() * (1.0 - c);
         let p = (Matrix3::identity() - r) * self.omega.cross(&self.v)
             + self.omega * self.omega.dot(&self.v) * theta;
         Transform::from_parts(Translation3::from(p), Rotation3::from_matrix_unchecked(r))
@@ -114,10 +114,12 @@ impl<const N: usize> Chain<N> {
             if revolute[i] {
                 direction[i] = g.rotation * t.omega;
                 axis_point[i] = g.transform_point(&t.axis_point().into()).coords;
+                g *= t.exp(q[i]);
             } else {
+                // g e^{T q} = (R, p + R v q) for a pure translation: no rotation product.
                 direction[i] = g.rotation * t.v;
+                g.translation.vector += direction[i] * q[i];
             }
-            g *= t.exp(q[i]);
             motion[i] = g;
         }
         ChainState {

@@ -98,6 +98,9 @@ fn newton_from(
     } else {
         0.5 * (lo + hi)
     };
+    // The last Newton step (none after a bisection step): with it, the next step is predicted
+    // from quadratic convergence, `|s_(n+1)| ~ |s_n|^3 / s_(n-1)^2`.
+    let mut previous: Option<f64> = None;
     for _ in 0..100 {
         let (r, dr) = f(x);
         if r == 0.0 {
@@ -120,6 +123,19 @@ fn newton_from(
         let mut next = x + step;
         if !(next > lo && next < hi && next.is_finite()) {
             next = 0.5 * (lo + hi);
+            previous = None;
+        } else {
+            // Converged once the step after this one would change `next` by at most an ulp
+            // (quadratic convergence predicted from the last two steps): the evaluation at
+            // `next` would only confirm it, so it is skipped. The result is the one of taking
+            // that step to round-off.
+            if let Some(p) = previous {
+                let predicted = step.abs().powi(3) / (p * p);
+                if predicted <= f64::EPSILON * next.abs() {
+                    return next;
+                }
+            }
+            previous = Some(step);
         }
         if hi - lo < tol {
             return next;
@@ -397,7 +413,6 @@ impl Actuator {
             Some(t) => {
                 let tab = &t.contact;
                 let depth = eta - xh;
-                let (d_lo, d_hi) = tab.depth_range();
                 let (_, a_hi) = tab.radius_range();
                 if xh == 0.0 {
                     let (p, _, v, _) = t.free.eval(eta);
@@ -406,15 +421,25 @@ impl Actuator {
                     st.pressure = p * s;
                     return Ok(st);
                 }
-                if !(d_lo..=d_hi).contains(&depth) {
+                let Some(row) = tab.at_depth_in_range(depth) else {
+                    let (d_lo, d_hi) = tab.depth_range();
                     return Err(MembraneError::OutOfTableRange {
                         name: "D/R (gap over radius)",
                         value: depth,
                         min: d_lo,
                         max: d_hi,
                     });
-                }
-                let row = tab.at_depth(depth);
+                };
+                // The residual and its a-derivative for the Newton solve (the D-derivatives are
+                // needed only at the root, from `g` below).
+                let residual = |a: f64| {
+                    let (p, p_a, v, v_a) = row.eval_radius(a);
+                    let vt = rest + v * r3;
+                    (
+                        p * s - boyle_pressure(gas, vt),
+                        p_a * s - boyle_slope(gas, vt) * v_a * r3,
+                    )
+                };
                 let g = |a: f64| {
                     let c = row.eval(a);
                     let vt = rest + c.v * r3;
@@ -433,16 +458,7 @@ impl Actuator {
                     Some(a) if a > 0.0 && a < a_hi => a,
                     _ => geometric::contact_radius(eta, xh),
                 };
-                let a = newton_from(
-                    |a| {
-                        let r = g(a);
-                        (r.0, r.1)
-                    },
-                    0.0,
-                    a_hi,
-                    start,
-                    1e-13,
-                );
+                let a = newton_from(residual, 0.0, a_hi, start, 1e-13);
                 if a >= a_hi * (1.0 - 1e-12) && g(a_hi).0 < 0.0 {
                     return Err(MembraneError::ContactBeyondTable { a_max: a_hi });
                 }

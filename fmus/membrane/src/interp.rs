@@ -291,25 +291,52 @@ impl<'a> PairRow<'a> {
         let (hx, hy, ny) = (first.hx, first.hy, first.ny);
         let (bt, dbt) = (&self.bt, &self.dbt);
         let (bs, dbs) = basis(s);
-        // Corner k = (di, dj): value weight uses index 2*di for the value basis, 2*di+1 for the
-        // slope basis (h00, h10 belong to the left node; h01, h11 to the right node).
+        // The tensor product reduced in t first: at each of the two y-nodes j + dj, the
+        // x-Hermite interpolants of the value column `(f, fx)` and of the y-slope column
+        // `(fy, fxy)` and their t-derivatives; then one Hermite combination in s each for the
+        // value and the two partials (a third of the products of the corner-by-corner sum).
+        let k0 = self.i * ny + j;
         let mut out = [(0.0, 0.0, 0.0); 2];
         for (o, tab) in out.iter_mut().zip([first, self.second]) {
             let (mut v, mut vx, mut vy) = (0.0, 0.0, 0.0);
-            for di in 0..2 {
-                for dj in 0..2 {
-                    let k = (self.i + di) * ny + j + dj;
-                    let [f, fx, fy, fxy] = tab.nodes[k];
-                    let (tv, tsl) = (bt[2 * di], bt[2 * di + 1]);
-                    let (dtv, dtsl) = (dbt[2 * di], dbt[2 * di + 1]);
-                    let (sv, ssl) = (bs[2 * dj], bs[2 * dj + 1]);
-                    let (dsv, dssl) = (dbs[2 * dj], dbs[2 * dj + 1]);
-                    v += tv * sv * f + tsl * sv * fx + tv * ssl * fy + tsl * ssl * fxy;
-                    vx += dtv * sv * f + dtsl * sv * fx + dtv * ssl * fy + dtsl * ssl * fxy;
-                    vy += tv * dsv * f + tsl * dsv * fx + tv * dssl * fy + tsl * dssl * fxy;
-                }
+            for dj in 0..2 {
+                let [f0, fx0, fy0, fxy0] = tab.nodes[k0 + dj];
+                let [f1, fx1, fy1, fxy1] = tab.nodes[k0 + ny + dj];
+                let g = bt[0] * f0 + bt[1] * fx0 + bt[2] * f1 + bt[3] * fx1;
+                let q = bt[0] * fy0 + bt[1] * fxy0 + bt[2] * fy1 + bt[3] * fxy1;
+                let gd = dbt[0] * f0 + dbt[1] * fx0 + dbt[2] * f1 + dbt[3] * fx1;
+                let qd = dbt[0] * fy0 + dbt[1] * fxy0 + dbt[2] * fy1 + dbt[3] * fxy1;
+                let (sv, ssl) = (bs[2 * dj], bs[2 * dj + 1]);
+                v += sv * g + ssl * q;
+                vx += sv * gd + ssl * qd;
+                vy += dbs[2 * dj] * g + dbs[2 * dj + 1] * q;
             }
             *o = (v, vx / hx, vy / hy);
+        }
+        out
+    }
+
+    /// Values and y-derivatives `(f, df/dy)` of both interpolants at `y`: [`PairRow::eval`]
+    /// without the x-derivatives (the same two numbers, bit for bit).
+    pub fn eval_y(&self, y: f64) -> [(f64, f64); 2] {
+        let first = self.first;
+        let (j, s) = locate(y, first.y0, first.hy, first.ny);
+        let (hy, ny) = (first.hy, first.ny);
+        let bt = &self.bt;
+        let (bs, dbs) = basis(s);
+        let k0 = self.i * ny + j;
+        let mut out = [(0.0, 0.0); 2];
+        for (o, tab) in out.iter_mut().zip([first, self.second]) {
+            let (mut v, mut vy) = (0.0, 0.0);
+            for dj in 0..2 {
+                let [f0, fx0, fy0, fxy0] = tab.nodes[k0 + dj];
+                let [f1, fx1, fy1, fxy1] = tab.nodes[k0 + ny + dj];
+                let g = bt[0] * f0 + bt[1] * fx0 + bt[2] * f1 + bt[3] * fx1;
+                let q = bt[0] * fy0 + bt[1] * fxy0 + bt[2] * fy1 + bt[3] * fxy1;
+                v += bs[2 * dj] * g + bs[2 * dj + 1] * q;
+                vy += dbs[2 * dj] * g + dbs[2 * dj + 1] * q;
+            }
+            *o = (v, vy / hy);
         }
         out
     }
@@ -347,5 +374,50 @@ mod tests {
         // The fused evaluation agrees with the single one.
         let [(v2, gx2, gy2), _] = Bicubic::eval_pair(&b, &b, x, y);
         assert!((v2 - v).abs() < 1e-13 && (gx2 - gx).abs() < 1e-12 && (gy2 - gy).abs() < 1e-12);
+    }
+
+    #[test]
+    fn row_evaluations_agree_with_the_single_interpolants() {
+        // PairRow (the tensor product reduced in x first) against Bicubic::eval (the four
+        // x-Hermites, then y) on two different smooth surfaces, at points in many cells and
+        // outside the grid (extrapolation): the same interpolant summed in another order,
+        // so equal to round-off; eval_y is eval without the x-derivative, bit for bit.
+        let (nx, ny) = (9, 11);
+        let grid = |f: &dyn Fn(f64, f64) -> f64| -> Vec<f64> {
+            (0..nx)
+                .flat_map(|i| (0..ny).map(move |j| (i, j)))
+                .map(|(i, j)| f(-0.5 + 0.15 * i as f64, 0.1 * j as f64))
+                .collect()
+        };
+        let a = Bicubic::new(
+            -0.5,
+            0.15,
+            nx,
+            0.0,
+            0.1,
+            ny,
+            grid(&|x, y| (x * y).sin() + x),
+        );
+        let b = Bicubic::new(-0.5, 0.15, nx, 0.0, 0.1, ny, grid(&|x, y| (x - y).exp()));
+        let mut worst: f64 = 0.0;
+        for k in 0..40 {
+            let x = -0.6 + 0.037 * k as f64;
+            let row = PairRow::new(&a, &b, x);
+            for l in 0..30 {
+                let y = -0.05 + 0.039 * l as f64;
+                let got = row.eval(y);
+                for (g, tab) in got.iter().zip([&a, &b]) {
+                    let e = tab.eval(x, y);
+                    for (u, v) in [(g.0, e.0), (g.1, e.1), (g.2, e.2)] {
+                        worst = worst.max((u - v).abs() / (1.0 + v.abs()));
+                    }
+                }
+                let slim = row.eval_y(y);
+                for (s, g) in slim.iter().zip(got.iter()) {
+                    assert_eq!(*s, (g.0, g.2), "x {x} y {y}");
+                }
+            }
+        }
+        assert!(worst < 1e-13, "{worst:e}");
     }
 }

@@ -125,8 +125,23 @@ impl ContactTable {
     /// The table at one plate distance D/R, for many contact radii (the contact solve at a
     /// fixed plate): ln D and its grid cell are found once.
     pub fn at_depth(&self, depth: f64) -> ContactRow<'_> {
+        self.row(depth, depth.ln())
+    }
+
+    /// [`ContactTable::at_depth`] if D/R lies in [`ContactTable::depth_range`], else `None`
+    /// (also for a NaN or non-positive D/R). The test is made on ln D, the grid's own
+    /// coordinate: one logarithm, where the range in D costs two exponentials.
+    pub fn at_depth_in_range(&self, depth: f64) -> Option<ContactRow<'_>> {
+        let ((l0, l1), _) = self.ln_p.extent();
+        let ln_depth = depth.ln();
+        (l0..=l1)
+            .contains(&ln_depth)
+            .then(|| self.row(depth, ln_depth))
+    }
+
+    fn row(&self, depth: f64, ln_depth: f64) -> ContactRow<'_> {
         ContactRow {
-            row: PairRow::new(&self.ln_p, &self.v, depth.ln()),
+            row: PairRow::new(&self.ln_p, &self.v, ln_depth),
             depth,
         }
     }
@@ -154,6 +169,14 @@ impl ContactRow<'_> {
             v_d: v_l / depth,
             v_a,
         }
+    }
+
+    /// `(p, dp/da, v, dv/da)` at contact radius a/R: [`ContactRow::eval`] without the
+    /// D-derivatives (the same values, bit for bit), for Newton solves in `a`.
+    pub fn eval_radius(&self, a: f64) -> (f64, f64, f64, f64) {
+        let [(lp, lp_a), (v, v_a)] = self.row.eval_y(a);
+        let p = lp.exp();
+        (p, p * lp_a, v, v_a)
     }
 }
 
@@ -272,6 +295,40 @@ impl MechanicsTables {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn range_checked_rows_are_the_rows_inside_the_table() {
+        // A small table (no physics needed: the rows are read, not solved): at_depth_in_range
+        // gives the row of at_depth (same numbers) inside depth_range and nothing outside it,
+        // nor for D <= 0 or NaN.
+        let (l0, hl, nd, na) = (0.1f64.ln(), 0.2, 6, 7);
+        let f: Vec<f64> = (0..nd * na).map(|k| (k as f64 * 0.37).sin()).collect();
+        let table = ContactTable {
+            contact: Contact::NoSlip,
+            ln_p: Bicubic::new(l0, hl, nd, 0.0, 0.15, na, f.clone()),
+            v: Bicubic::new(
+                l0,
+                hl,
+                nd,
+                0.0,
+                0.15,
+                na,
+                f.iter().map(|v| 2.0 * v).collect(),
+            ),
+        };
+        let (lo, hi) = table.depth_range();
+        for d in [lo * (1.0 + 1e-12), 0.13, 0.2, 0.25, hi * (1.0 - 1e-12)] {
+            let row = table.at_depth_in_range(d).expect("inside");
+            for a in [0.0, 0.3, 0.71] {
+                assert_eq!(row.eval(a), table.at_depth(d).eval(a));
+                let c = row.eval(a);
+                assert_eq!(row.eval_radius(a), (c.p, c.p_a, c.v, c.v_a));
+            }
+        }
+        for d in [lo * (1.0 - 1e-9), hi * (1.0 + 1e-9), 0.0, -0.1, f64::NAN] {
+            assert!(table.at_depth_in_range(d).is_none(), "{d}");
+        }
+    }
 
     #[test]
     fn physical_free_inflation_limit_point() {

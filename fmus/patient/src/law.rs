@@ -13,7 +13,7 @@
 //! membrane flat (`delta = kappa = 0`, Table 7-1 allows `u = 0`): the actuator then touches
 //! nothing in front of its base plate, an ordinary state of the law.
 
-use std::cell::Cell;
+use std::cell::{Cell, OnceCell};
 use std::sync::Arc;
 
 use anatomy::actuator::{
@@ -115,6 +115,11 @@ pub struct MembraneLaw<'a> {
     cache: [Cell<(f64, f64, f64)>; COUNT],
     /// Last successful state of each actuator: the start of its next contact solve.
     last: [Cell<Option<ActuatorState>>; COUNT],
+    /// Free inflation at the two inputs of the central differences in `u` (`None` where it
+    /// fails, beyond the limit point), solved on first use.
+    bracketed: [OnceCell<[Option<InflatedMembrane<'a>>; 2]>; COUNT],
+    /// The last `(x, d/du)` of each actuator ([`ActuatorLaw::input_sensitivity`]).
+    sensitivity: [Cell<(f64, InputSensitivity)>; COUNT],
 }
 
 impl<'a> MembraneLaw<'a> {
@@ -137,6 +142,8 @@ impl<'a> MembraneLaw<'a> {
             free,
             cache: std::array::from_fn(|_| Cell::new((f64::NAN, 0.0, 0.0))),
             last: std::array::from_fn(|_| Cell::new(None)),
+            bracketed: std::array::from_fn(|_| OnceCell::new()),
+            sensitivity: std::array::from_fn(|_| Cell::new((f64::NAN, Default::default()))),
         })
     }
 
@@ -190,30 +197,48 @@ impl ActuatorLaw for MembraneLaw<'_> {
     }
     fn input_sensitivity(&self, a: Slot, x: f64) -> InputSensitivity {
         let i = a.index();
+        let cached = self.sensitivity[i].get();
+        if cached.0 == x {
+            return cached.1;
+        }
         let act = &self.membranes.actuators[i];
         let (up, um) = self.bracket(i);
         let h = up - um;
-        // Free inflation at both bracket inputs once; a failure (beyond the limit point)
-        // gives NaN derivatives.
-        let (mp, mm) = (act.at_input(up).ok(), act.at_input(um).ok());
+        // Free inflation at both bracket inputs once per law; a failure (beyond the limit
+        // point) gives NaN derivatives.
+        let [mp, mm] =
+            *self.bracketed[i].get_or_init(|| [act.at_input(up).ok(), act.at_input(um).ok()]);
         let d = |m: &Option<InflatedMembrane>| m.map_or(f64::NAN, |m| m.free_deflection());
         let dd = (d(&mp) - d(&mm)) / h;
         let delta = self.free[i].0;
         let r = act.params().radius;
         let dk = sphere_curvature(r, delta).1 * dd; // d/du of Eq. (5-9)
         let force = if x > 0.0 {
+            // The contact solves at u +- h start from the state at (x, u) (solved here if it
+            // is not the last one): the start changes only the path of the solve, not its
+            // root (to the round-off of the solve, ~1e-15 relative).
+            self.eval(i, x);
+            let near = self.last[i].get().filter(|s| s.compression == x);
             let f = |m: &Option<InflatedMembrane>| {
-                m.map_or(f64::NAN, |m| m.state(x).map_or(f64::NAN, |s| s.force))
+                m.map_or(f64::NAN, |m| {
+                    match &near {
+                        Some(s) => m.state_near(x, s),
+                        None => m.state(x),
+                    }
+                    .map_or(f64::NAN, |s| s.force)
+                })
             };
             (f(&mp) - f(&mm)) / h
         } else {
             0.0
         };
-        InputSensitivity {
+        let sens = InputSensitivity {
             force,
             free_deflection: dd,
             sphere_curvature: dk,
-        }
+        };
+        self.sensitivity[i].set((x, sens));
+        sens
     }
 }
 
@@ -282,6 +307,51 @@ mod tests {
                 assert!(worst < 1e-12, "{name} {}: {worst:e}", slot.name());
                 // No contact: no force.
                 assert_eq!(law.force(slot, -1e-3), 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn input_sensitivity_matches_one_shot_central_differences() {
+        // The law keeps free inflation at u +- DU per actuator and warm-starts the two contact
+        // solves there from its state at (x, u); the reference is the central difference of
+        // the membrane library's one-shot Actuator::state(u +- DU, x) (cold solves). Both
+        // difference the same forces up to the round-off of the contact solves (~1e-15
+        // relative of ~20 N over 2e-6), so dF/du agrees to 1e-6 relative; the free-inflation
+        // derivatives are the same numbers. Asked twice at one x (the second answer is the
+        // cached one) and at a second x.
+        for (name, model) in [
+            ("geometric", MembraneModel::Geometric),
+            ("no-slip", MembraneModel::Physical(coarse_tables())),
+        ] {
+            let m = Membranes::table_5_7(&model).unwrap();
+            let u: PerActuator = PerActuator::from_fn(|i, _| 0.45 + 0.05 * i as f64);
+            let law = MembraneLaw::new(&m, &u).unwrap();
+            for (i, slot) in Slot::ALL.into_iter().enumerate() {
+                let a = &m.actuators[i];
+                let r = a.params().radius;
+                let delta = a.free_deflection(u[i]).unwrap();
+                for depth in [0.15, 0.2] {
+                    let x = delta - depth * r;
+                    // Warm the law at a nearby compression first, as an equilibrium would.
+                    law.force(slot, x + 1e-4);
+                    let s1 = law.input_sensitivity(slot, x);
+                    let s2 = law.input_sensitivity(slot, x);
+                    assert_eq!(s1, s2);
+                    let f = |v: f64| a.state(v, x).unwrap().force;
+                    let d = |v: f64| a.free_deflection(v).unwrap();
+                    let h = (u[i] + DU) - (u[i] - DU);
+                    let fd = (f(u[i] + DU) - f(u[i] - DU)) / h;
+                    let dd = (d(u[i] + DU) - d(u[i] - DU)) / h;
+                    let rel = ((s1.force - fd) / fd).abs();
+                    eprintln!(
+                        "{name} {} D/R {depth}: dF/du {} vs {fd}, {rel:e}",
+                        slot.name(),
+                        s1.force
+                    );
+                    assert!(rel < 1e-6, "{name} {}: {rel:e}", slot.name());
+                    assert_eq!(s1.free_deflection, dd);
+                }
             }
         }
     }
