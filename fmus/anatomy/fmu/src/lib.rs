@@ -315,9 +315,11 @@ const TESTED_RANGE: [f64; 5] = [
 /// laws) is unchanged. Why: the power law through one point can be far off a few mm away
 /// (a no-slip membrane reporting 1.75 N at 4.0 mm reports 426 N at the 17 mm the head fell to
 /// through that model), and the plain iteration then cycles or runs away (the 1.1-neck patient
-/// of Eq. 7-40 at the nominal Eq. 7-38 input, see `src/tests.rs`). 3 mm: about the compression
-/// change of the largest first try on the thesis scenarios, none of which it changes. No
-/// thesis number.
+/// of Eq. 7-40 at the nominal Eq. 7-38 input, see `src/tests.rs`). 3 mm: of 3, 5 and 8 mm the
+/// one with the fewest failed trials and fractions on `parameter_estimation`,
+/// `three_roi_double_offset` and `fixation_extension` (5 and 8 mm leave more loops cycling
+/// between two heads); on the other thesis scenarios it changes outputs by at most 2e-7 N and
+/// 1e-8 deg / mm (another path to the same fixed point). No thesis number.
 pub const TRUST_BAND: f64 = 3e-3;
 
 /// Stiffness of the trust band's walls, N/m: the base plates' penalty
@@ -430,12 +432,19 @@ impl TangentLaw {
 
 impl TangentLaw {
     /// How far `x` lies outside the trusted band `[x_e - TRUST_BAND, x_e + TRUST_BAND]` of
-    /// actuator `i` (positive above, negative below, 0 inside).
+    /// actuator `i` (positive above, negative below, 0 inside). No band for a membrane
+    /// evaluated out of contact (`x_e = 0`): it reported no tangent to trust (its spring is
+    /// the one kept from its last contact, [`Core::prior`], or the stand-in), and it may be out
+    /// of contact by any distance at a fixed point (the FMU outputs compression 0 for a gap).
+    /// No lower wall where `x_e - TRUST_BAND <= 0` either: it would pull the head towards a
+    /// membrane that has left contact.
     fn outside(&self, i: usize, x: f64) -> f64 {
         let e = self.tangent[i].evaluated_compression;
-        if x > e + TRUST_BAND {
+        if e <= 0.0 {
+            0.0
+        } else if x > e + TRUST_BAND {
             x - e - TRUST_BAND
-        } else if x < e - TRUST_BAND {
+        } else if e > TRUST_BAND && x < e - TRUST_BAND {
             x - e + TRUST_BAND
         } else {
             0.0
