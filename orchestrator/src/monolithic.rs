@@ -113,9 +113,9 @@ pub struct Models {
     /// bindings, for diagnosis (e.g. the step check off); `None` (the co-simulation) leaves
     /// them.
     pub controller_settings: Option<fn(&mut Settings)>,
-    /// For diagnosis: the controller's force model (`Nominal::forces`, its contacts) at the
-    /// plant's true body offset instead of the controller's estimate before the step (what
-    /// `Controller.fmu` does; `false`, the co-simulation).
+    /// For diagnosis: the controller's force model (`NominalModel::forces_at`, its contacts)
+    /// at the plant's true body offset instead of the body offset the controller linearises
+    /// at, its estimate (what `Controller.fmu` does; `false`, the co-simulation).
     pub force_model_at_true_body: bool,
 }
 
@@ -264,6 +264,9 @@ impl ControllerConfig {
 struct Memo<'a> {
     patient: &'a Nominal,
     exact_jacobian: bool,
+    /// For diagnosis ([`Models::force_model_at_true_body`]): the body offset of the force
+    /// model, in place of the one the controller asks at.
+    force_body: Option<Pose>,
     last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
@@ -272,6 +275,7 @@ impl<'a> Memo<'a> {
         Memo {
             patient,
             exact_jacobian,
+            force_body: None,
             last: std::cell::RefCell::new(None),
         }
     }
@@ -365,6 +369,15 @@ impl controller::NominalModel for Memo<'_> {
     ) -> Result<controller::Forces, controller::ModelError> {
         self.patient.forces(q, pistons)
     }
+    fn forces_at(
+        &self,
+        body: &Pose,
+        q: &controller::Joints,
+        pistons: &Pistons,
+    ) -> Result<controller::Forces, controller::ModelError> {
+        self.patient
+            .forces_at(self.force_body.as_ref().unwrap_or(body), q, pistons)
+    }
 }
 
 /// The controller and its outputs (`Controller.fmu`'s `Core` and output variables).
@@ -439,13 +452,8 @@ impl ControllerUnit {
     fn step(&mut self, obs: &Observation, true_body: Option<&Pose>) {
         let before = self.controller.clone();
         let u = *self.controller.input();
-        if let Some(est) = self.controller.estimate() {
-            self.nominal.patient.body_offset = controller::body_of(&est.x);
-        }
-        if let Some(b) = true_body {
-            self.nominal.patient.body_offset = *b;
-        }
-        let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
+        let mut model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
+        model.force_body = true_body.copied();
         let (command, status) = match self.controller.step(&model, obs) {
             Ok(out) => {
                 let r = (out.command, status_code(out.status));

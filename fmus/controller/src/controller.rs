@@ -154,7 +154,8 @@ impl Controller {
             )
         } else {
             let lin = Linearisation::at(model, &x0, &u0)?;
-            let f = model.forces(&eq.q, &crate::pistons_of(&u0))?;
+            // N_k at the configuration of `q_eq`: zero body offset (Section 7-5-1 step 6).
+            let f = model.forces_at(&Pose::zeros(), &eq.q, &crate::pistons_of(&u0))?;
             let held = Held {
                 gain: lin.steady_state_gain_structured(),
                 sensitivity: force_sensitivity(&eq, &f),
@@ -163,7 +164,9 @@ impl Controller {
             };
             (None, Some(held))
         };
-        let last_force = model.forces(&eq.q, &crate::pistons_of(&u0))?.force;
+        let last_force = model
+            .forces_at(&Pose::zeros(), &eq.q, &crate::pistons_of(&u0))?
+            .force;
         let safety = Safety {
             limits: settings.limits.clone(),
             f_max: settings.f_max,
@@ -312,7 +315,10 @@ impl Controller {
                 )?;
                 let lin =
                     Linearisation::checked(eq.clone(), model.output_jacobian(&est.x, &self.u))?;
-                let f = model.forces(&q, &crate::pistons_of(&self.u))?;
+                // F and dF/dq, dF/du^m with the contacts at the estimated body offset, the
+                // one of `eq` (not a body offset from an earlier estimate).
+                let f =
+                    model.forces_at(&crate::body_of(&est.x), &q, &crate::pistons_of(&self.u))?;
                 (
                     lin.steady_state_gain_structured(),
                     force_sensitivity(&eq, &f),
@@ -744,6 +750,96 @@ mod tests {
             } else {
                 assert_eq!(changed, 0.0, "held");
             }
+        }
+    }
+
+    /// The synthetic model with contacts that move with the body offset: `forces_at(p^b, ..)`
+    /// scales `dF/du^m` by `1 + 200 |p^b_t|` (per metre of body translation), `forces` is the
+    /// zero-offset law (what a force model left at a stale body offset would give).
+    struct BodyContacts(LinearModel);
+    impl NominalModel for BodyContacts {
+        fn rois(&self) -> &[Roi] {
+            self.0.rois()
+        }
+        fn output(&self, x: &State, u: &Input) -> DVector<f64> {
+            self.0.output(x, u)
+        }
+        fn kinematic_jacobians(&self, q: &crate::Joints) -> Vec<Matrix6x5<f64>> {
+            self.0.kinematic_jacobians(q)
+        }
+        fn equilibrium(
+            &self,
+            c: &Pose,
+            b: &Pose,
+            p: &Pistons,
+        ) -> Result<crate::Equilibrium, ModelError> {
+            self.0.equilibrium(c, b, p)
+        }
+        fn forces(&self, q: &crate::Joints, p: &Pistons) -> Result<crate::Forces, ModelError> {
+            self.0.forces(q, p)
+        }
+        fn forces_at(
+            &self,
+            body: &Pose,
+            q: &crate::Joints,
+            p: &Pistons,
+        ) -> Result<crate::Forces, ModelError> {
+            let mut f = self.0.forces(q, p)?;
+            f.d_pistons *= 1.0 + 200.0 * body.fixed_rows::<3>(3).norm();
+            Ok(f)
+        }
+    }
+
+    #[test]
+    fn the_correction_takes_the_forces_at_the_estimated_body_offset() {
+        // Defect fixed: N_k (Eq. 7-27) was taken from a force model whose contacts were at the
+        // estimate *before* the update (zero body offset at the first correction). Expected,
+        // with the observer: the predicted forces F + N du equal an independent evaluation
+        // with N from `force_sensitivity` of the equilibrium and `forces_at` at the body
+        // offset of the estimate after the update (to round-off); N at zero offset would
+        // predict differently (checked, so the comparison can fail). Without observer N is
+        // held from the initial state at zero offset (Section 7-5-1 step 6).
+        let model = BodyContacts(LinearModel::two_roi(63));
+        let pb = Pose::new(0.0, 0.0, 0.5f64.to_radians(), 3e-3, -2e-3, 0.0);
+        for force_correction in [true, false] {
+            let mut s = Settings::thesis(2);
+            s.options = Options {
+                force_correction,
+                observer: true,
+            };
+            let mut c = Controller::new(&model, s, model.0.reference(), u0(&model.0)).unwrap();
+            let u = *c.input();
+            let x = true_state(&model.0, &u, &pb);
+            let mut obs = observe(&model.0, &x, &u);
+            obs.forces = model
+                .forces_at(&pb, &crate::joints_of(&x), &crate::pistons_of(&u))
+                .unwrap()
+                .force;
+            let out = c.step(&model, &obs).unwrap();
+            assert!(out.qp.is_some(), "a correction: {:?}", out.status);
+            assert_ne!(out.status, Status::Released);
+            let est = out.estimate.unwrap();
+            let (body, q, um) = (
+                crate::body_of(&est),
+                crate::joints_of(&est),
+                crate::pistons_of(&u),
+            );
+            assert!(
+                body.fixed_rows::<3>(3).norm() > 1e-3,
+                "offset estimated: {body:?}"
+            );
+            let eq = model
+                .equilibrium(&crate::couch_command_of(&u), &body, &um)
+                .unwrap();
+            let n = force_sensitivity(&eq, &model.forces_at(&body, &q, &um).unwrap());
+            let n_stale = force_sensitivity(&eq, &model.forces(&q, &um).unwrap());
+            let expected = obs.forces + n * out.delta_u;
+            let stale = obs.forces + n_stale * out.delta_u;
+            let err = (out.predicted_force - expected).amax();
+            let gap = (stale - expected).amax();
+            eprintln!("force correction {force_correction}: |predicted - F(p^b_hat)| {err:.1e} N, stale N_k would differ by {gap:.3} N");
+            assert!(err < 1e-9, "{err}");
+            assert!(gap > 1e-2, "{gap}");
         }
     }
 

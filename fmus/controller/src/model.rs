@@ -130,6 +130,18 @@ pub trait NominalModel {
     /// Actuator forces `F(q, u^m)` and `dF/dq`, `dF/du^m`, Eqs. (5-13), (7-27). The forces do not
     /// depend on the couch input directly, only through `q`.
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError>;
+
+    /// [`NominalModel::forces`] with the head in the device at body offset `body`: the
+    /// actuators' contacts with the head (Section 7-5-1 steps 2a, 2b: placement and ray cast)
+    /// depend on where the body puts the head, so `F(q, u^m)` and its derivatives do too. The
+    /// controller passes the body offset of the configuration it linearises at (the
+    /// estimate's, after the update with the current registration; zero without observer,
+    /// where `q_eq` is taken at zero offset as well), the one its equilibrium uses.
+    /// Default: [`NominalModel::forces`] (for models whose forces do not depend on `p^b`).
+    fn forces_at(&self, body: &Pose, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        let _ = body;
+        self.forces(q, pistons)
+    }
 }
 
 /// The block form `[I_6 I_6 J_i]` of `C_k` in Eq. (7-5), with the geometric Jacobians

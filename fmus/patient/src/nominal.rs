@@ -13,8 +13,9 @@
 //!     through placement (to first order, by the placement's own implicit function theorem)
 //!     and ray cast. The ray cast is piecewise linear over the mesh facets, so this is the
 //!     derivative on the current facets.
-//! * `forces(q, u^m)`: at the contacts of [`Patient::body_offset`] (the trait passes no body
-//!   offset); `dF/dq = k dx/dq` and the diagonal `dF/du = dF/du|_x + k dx/du`.
+//! * `forces_at(p^b, q, u^m)`: at the contacts of the configuration for `p^b`
+//!   ([`Patient::configure`]); `forces(q, u^m)` at those of [`Patient::body_offset`].
+//!   `dF/dq = k dx/dq` and the diagonal `dF/du = dF/du|_x + k dx/du`.
 
 use controller::{
     Equilibrium, Forces, Input, Joints, ModelError, NominalModel, ParametricModel, Pistons, Pose,
@@ -290,9 +291,7 @@ impl Patient {
     ) -> Result<Equilibrium, PatientError> {
         let zero = Vector3::zeros();
         let sol = match start {
-            Some(q) => self
-                .solve_from(cfg, couch, pistons, &zero, q)
-                .or_else(|_| self.solve(cfg, couch, pistons, &zero))?,
+            Some(q) => self.stable_solution(cfg, couch, pistons, q)?,
             None => self.solve(cfg, couch, pistons, &zero)?,
         };
         let eq = &sol.equilibrium;
@@ -373,7 +372,87 @@ impl Patient {
     }
 }
 
+/// Distances (rad / m along the unit eigenvector of the Hessian's most negative eigenvalue)
+/// from a saddle at which the equilibrium search is restarted ([`Patient::stable_solution`]).
+const ESCAPE_STEPS: [f64; 3] = [0.01, 0.03, 0.1];
+
 impl Patient {
+    /// The equilibrium searched from `start`, falling back to the placed head, for the
+    /// linearisation ([`controller::NominalModel::equilibrium_near`]): a *stable* one. The
+    /// solver finds stationary points of the potential (Eq. 6-24), and from a start far from
+    /// the nominal model's own equilibrium (the EKF's estimate of `q` while the nominal
+    /// parameters are off, e.g. the neck 10 % short at the first fraction of Eq. 7-40) Newton
+    /// can converge to a saddle (seen: smallest Hessian eigenvalue -7 N m, the neck joints
+    /// bent 0.34 rad against 0.08 rad at the stable equilibrium from the placed head). A
+    /// saddle is no configuration the head rests in: linearised there, `M_k`, `N_k` are
+    /// meaningless and the step check, which asks for a stable equilibrium reached from it
+    /// ([`Patient::equilibrium_point_in`]), refuses every step, so the correction is held
+    /// for good. Order: stable from `start`; stable from the placed head; else the first
+    /// that converged (from `start`), as before.
+    fn stable_solution(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<crate::model::Solution, PatientError> {
+        let zero = Vector3::zeros();
+        let stable = |s: &crate::model::Solution| {
+            matches!(
+                s.equilibrium.stability_margin().partial_cmp(&0.0),
+                Some(std::cmp::Ordering::Greater)
+            )
+        };
+        // From a saddle the head rolls off along the direction of negative curvature: search
+        // again from either side of it, and keep the stable equilibrium nearest `start`.
+        let escape = |saddle: &crate::model::Solution| -> Option<crate::model::Solution> {
+            let h = saddle.equilibrium.hessian;
+            let eig = (0.5 * (h + h.transpose())).symmetric_eigen();
+            let i = eig.eigenvalues.imin();
+            let v = eig.eigenvectors.column(i).into_owned();
+            for step in ESCAPE_STEPS {
+                let best = [1.0, -1.0]
+                    .iter()
+                    .filter_map(|sign| {
+                        let q = saddle.equilibrium.q + v * (sign * step);
+                        self.solve_from(cfg, couch, pistons, &zero, &q)
+                            .ok()
+                            .filter(stable)
+                    })
+                    .min_by(|a, b| {
+                        let da = (a.equilibrium.q - start).norm();
+                        let db = (b.equilibrium.q - start).norm();
+                        da.total_cmp(&db)
+                    });
+                if best.is_some() {
+                    return best;
+                }
+            }
+            None
+        };
+        let from_start = self.solve_from(cfg, couch, pistons, &zero, start);
+        match &from_start {
+            Ok(s) if stable(s) => return from_start,
+            Ok(s) => {
+                if let Some(e) = escape(s) {
+                    return Ok(e);
+                }
+            }
+            Err(_) => {}
+        }
+        let placed = self.solve(cfg, couch, pistons, &zero);
+        match &placed {
+            Ok(p) if stable(p) => return placed,
+            Ok(p) => {
+                if let Some(e) = escape(p) {
+                    return Ok(e);
+                }
+            }
+            Err(_) => {}
+        }
+        from_start.or(placed)
+    }
+
     /// [`controller::NominalModel::equilibrium_point_near`] in configuration `cfg`.
     pub fn equilibrium_point_in(
         &self,
@@ -808,7 +887,11 @@ impl NominalModel for Patient {
     }
 
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
-        let cfg = self.configure(&self.body_offset).map_err(err)?;
+        self.forces_at(&self.body_offset, q, pistons)
+    }
+
+    fn forces_at(&self, body: &Pose, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        let cfg = self.configure(body).map_err(err)?;
         self.forces_in(&cfg, q, pistons)
     }
 }
@@ -917,7 +1000,10 @@ impl NominalModel for Nominal {
             .equilibrium_point_in(&cfg, couch, pistons, start)
     }
     fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
-        let cfg = self.configuration(&self.patient.body_offset)?;
+        self.forces_at(&self.patient.body_offset, q, pistons)
+    }
+    fn forces_at(&self, body: &Pose, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        let cfg = self.configuration(body)?;
         self.patient.forces_in(&cfg, q, pistons)
     }
 }
@@ -972,16 +1058,12 @@ impl ParametricModel for Patient {
             .map_err(err)?;
         let body = controller::body_of(x);
         let cfg = p.configure(&body).map_err(err)?;
-        // From x's q (the equilibrium the head is in, see `equilibrium_near`), else from the
-        // placed head.
-        let (couch, pistons, zero) = (
-            controller::couch_command_of(u),
-            controller::pistons_of(u),
-            Vector3::zeros(),
-        );
+        // The stable equilibrium from x's q (the equilibrium the head is in, see
+        // `equilibrium_near`), else from the placed head (`Patient::stable_solution`): the
+        // refit must not explain the registration by a saddle of the potential.
+        let (couch, pistons) = (controller::couch_command_of(u), controller::pistons_of(u));
         let sol = p
-            .solve_from(&cfg, &couch, &pistons, &zero, &controller::joints_of(x))
-            .or_else(|_| p.solve(&cfg, &couch, &pistons, &zero))
+            .stable_solution(&cfg, &couch, &pistons, &controller::joints_of(x))
             .map_err(err)?;
         let xe = controller::state(&controller::couch_of(x), &body, &sol.equilibrium.q);
         Ok(p.output(&xe, u))
@@ -1012,6 +1094,68 @@ mod tests {
             u[i] += d;
         }
         u
+    }
+
+    #[test]
+    fn the_linearisation_and_the_refit_take_a_stable_equilibrium_not_a_saddle() {
+        // The nominal (neck scale 1) patient under the pistons of Eq. (7-38) fitted to a neck
+        // 10 % longer (the first fraction of Eq. 7-40), searched from the head bent 0.25 rad
+        // in the last joint (where that longer-necked plant holds it, roughly): the solver
+        // converges to a saddle (precondition, asserted). Expected: `equilibrium_near`
+        // (linearisation) and `output_with_parameters` (refit) answer with a stable
+        // equilibrium (smallest Hessian eigenvalue > 0, and a search started there stays
+        // there to 1e-9); the step check's `equilibrium_point_near` still refuses the saddle
+        // start (it asks for a continuous path, unchanged).
+        let p = patient();
+        let longer = p
+            .with_parameters(Parameters {
+                neck_length_scale: 1.1,
+                ..p.parameters
+            })
+            .unwrap();
+        let u = longer.reference().unwrap().input;
+        let cfg = p.configure(&Pose::zeros()).unwrap();
+        let zero = Vector3::zeros();
+        let start = Joints::new(0.0, -0.01, -0.01, 0.0, 0.25);
+        let saddle = p
+            .solve_from(&cfg, &Pose::zeros(), &u, &zero, &start)
+            .unwrap()
+            .equilibrium;
+        assert!(saddle.stability_margin() < 0.0, "precondition: a saddle");
+        let eq = p
+            .equilibrium_near(&Pose::zeros(), &Pose::zeros(), &u, &start)
+            .unwrap();
+        let again = p
+            .solve_from(&cfg, &Pose::zeros(), &u, &zero, &eq.q)
+            .unwrap()
+            .equilibrium;
+        eprintln!(
+            "saddle {:.4?} (margin {:.2}); linearised at {:.4?} (margin {:.2})",
+            saddle.q.as_slice(),
+            saddle.stability_margin(),
+            eq.q.as_slice(),
+            again.stability_margin()
+        );
+        assert!(again.stability_margin() > 0.0);
+        assert!((again.q - eq.q).amax() < 1e-9);
+        let nominal = Nominal::new(p.clone());
+        let eq_n = nominal
+            .equilibrium_near(&Pose::zeros(), &Pose::zeros(), &u, &start)
+            .unwrap();
+        assert!((eq_n.q - eq.q).amax() < 1e-12);
+        let ui = controller::input(&Pose::zeros(), &u);
+        let x_start = controller::state(&Pose::zeros(), &Pose::zeros(), &start);
+        let y = p
+            .output_with_parameters(&x_start, &ui, &p.nominal_parameters())
+            .unwrap();
+        let y_stable = p.output(
+            &controller::state(&Pose::zeros(), &Pose::zeros(), &eq.q),
+            &ui,
+        );
+        assert!((y - y_stable).amax() < 1e-9);
+        assert!(p
+            .equilibrium_point_near(&Pose::zeros(), &Pose::zeros(), &u, &start)
+            .is_err());
     }
 
     #[test]

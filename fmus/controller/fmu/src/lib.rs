@@ -39,10 +39,12 @@
 //!   `||L^-1 e||^2` 54.9 -> 46.3 with the block form, -> 3.5 with the exact one).
 //! * Within one iteration the last equilibrium is remembered ([`Controller::step`] asks twice
 //!   at the same arguments); bit-identical to asking again (tested).
-//! * Body offset of the force model: [`controller::NominalModel::forces`] takes no body
-//!   offset, the patient model uses its `body_offset` field for the contacts. Before each
-//!   iteration the face sets it to the current estimate's `p^b` (observer), so that `N_k`
-//!   (Eq. 7-27) is evaluated at the estimated contacts; without observer it stays 0.
+//! * Body offset of the force model: the controller asks for `F`, `dF/dq`, `dF/du^m`
+//!   ([`controller::NominalModel::forces_at`]) at the body offset of its linearisation point,
+//!   the estimate's `p^b` after the update with the current registration (observer; zero
+//!   without), so `N_k` (Eq. 7-27) is taken at the same contacts as `q_eq`. (Before, the
+//!   face set the patient's `body_offset` field from the estimate *before* the step, so at
+//!   the first correction the contacts were those of offset zero.)
 //! * FMU state serialization: the library's `Controller` is not serde-serialisable (private
 //!   fields, not derived). A serialized state holds the parameters and the journal of every
 //!   observation stepped so far; deserializing rebuilds the nominal model and the controller and
@@ -852,9 +854,6 @@ impl Core {
         }
         let before = self.controller.clone();
         let u = *self.controller.input();
-        if let Some(est) = self.controller.estimate() {
-            self.nominal.patient.body_offset = controller::body_of(&est.x);
-        }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         match self.controller.step(&model, &obs) {
             Ok(out) => {
@@ -1021,6 +1020,14 @@ impl controller::NominalModel for Memo<'_> {
         pistons: &Pistons,
     ) -> Result<controller::Forces, controller::ModelError> {
         self.patient.forces(q, pistons)
+    }
+    fn forces_at(
+        &self,
+        body: &Pose,
+        q: &controller::Joints,
+        pistons: &Pistons,
+    ) -> Result<controller::Forces, controller::ModelError> {
+        self.patient.forces_at(body, q, pistons)
     }
 }
 

@@ -614,3 +614,56 @@ fn initialisation_with_f_min_25_n_and_with_f_min_above_f_max() {
         assert!(v.predicted_forces()[..6].iter().all(|x| *x <= f_max + 1e-6));
     }
 }
+
+#[test]
+fn the_correction_s_forces_are_at_the_estimated_body_offset() {
+    // Defect fixed: before each step the face set the force model's contacts to the body
+    // offset of the estimate *before* the update, so at the first correction `F`, `dF/dq`,
+    // `dF/du^m` and `N_k` (Eq. 7-27) were those of offset zero. Expected: the predicted
+    // forces the FMU outputs, `F + N du`, equal an independent evaluation with the patient
+    // model's own `NominalModel` impl (placement and brute-force ray cast, no cache) of
+    // `N_k` at the body offset of the estimate after the update (to 1e-9 N); `N_k` at zero
+    // offset predicts differently (checked, so the comparison can fail). Body offset: 1 deg
+    // axial, 2.2 mm LR and CC (one sd of Eq. 7-39).
+    let mut v = geometric_vars();
+    let mut m = initialized(&mut v, None).unwrap();
+    let p = plant(MembraneModel::Geometric);
+    let pb = Pose::new(0.0, 0.0, deg(1.0), mm(2.2), mm(-2.2), 0.0);
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &pb);
+    set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    assert!(
+        [Status::Correcting, Status::Saturated]
+            .map(status_code)
+            .contains(&v.status),
+        "a correction: status {}",
+        v.status
+    );
+    let du = command(&v) - u;
+    assert!(du.amax() > 1e-4, "{du:?}");
+    let core = m.core.as_ref().unwrap();
+    let est = core.controller.estimate().unwrap().x;
+    let (couch, body, q, um) = (
+        controller::couch_command_of(&u),
+        controller::body_of(&est),
+        controller::joints_of(&est),
+        controller::pistons_of(&u),
+    );
+    let patient = &core.nominal.patient;
+    let eq = patient
+        .equilibrium_for_correction_near(&couch, &body, &um, &q)
+        .unwrap();
+    let n = controller::force_sensitivity(&eq, &patient.forces_at(&body, &q, &um).unwrap());
+    let n_zero =
+        controller::force_sensitivity(&eq, &patient.forces_at(&Pose::zeros(), &q, &um).unwrap());
+    let predicted = Pistons::from_column_slice(&v.predicted_forces());
+    let err = (predicted - (f + n * du)).amax();
+    let gap = ((f + n_zero * du) - (f + n * du)).amax();
+    eprintln!(
+        "estimated p^b {:.4?}: |predicted - (F + N(p^b_hat) du)| {err:.1e} N; N at zero offset differs by {gap:.2} N",
+        body.as_slice()
+    );
+    assert!(err < 1e-9, "{err}");
+    assert!(gap > 0.1, "{gap}");
+}

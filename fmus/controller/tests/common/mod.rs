@@ -74,8 +74,7 @@ pub fn fraction(
     // Keep correcting (the stop heuristic would end the fraction early).
     s.aligned_rotation = 1e-12;
     s.aligned_translation = 1e-12;
-    let mut nominal = nominal.clone();
-    let mut c = Controller::new(&nominal, s, r.clone(), *u0).map_err(|e| e.to_string())?;
+    let mut c = Controller::new(nominal, s, r.clone(), *u0).map_err(|e| e.to_string())?;
     let cfg = plant
         .configure(pb)
         .map_err(|e| format!("plant placement: {e}"))?;
@@ -97,8 +96,6 @@ pub fn fraction(
         let x = controller::state(&couch, pb, &q);
         let y = plant.output(&x, &u);
         errors.push(errors_3d(r, &y));
-        // As the FMU face: the force model's contacts at the estimated body offset.
-        nominal.patient.body_offset = controller::body_of(&c.estimate().unwrap().x);
         let poses: Vec<Pose> = (0..2)
             .map(|i| y.fixed_rows::<6>(6 * i).into_owned())
             .collect();
@@ -113,7 +110,7 @@ pub fn fraction(
             kill: false,
         };
         let out = c
-            .step(&nominal, &obs)
+            .step(nominal, &obs)
             .map_err(|e| format!("controller, iteration {k}: {e}"))?;
         last = Some((out.estimate.unwrap(), u, poses, x));
     }
