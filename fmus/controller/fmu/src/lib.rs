@@ -814,12 +814,45 @@ impl Core {
                 }
             }
         }
+        self.restart(theta, estimator, text)
+    }
+
+    /// The second half of [`Core::next_fraction`]: the nominal model with `theta`, its Eq.
+    /// (7-38) input and a fresh controller, carrying the journal, `estimator` and the reference
+    /// poses over. If the nominal model refuses `theta` (an estimate), the estimate is
+    /// discarded and the parameters of the fraction just ended are kept.
+    fn restart(
+        &mut self,
+        mut theta: (f64, f64),
+        mut estimator: Option<controller::ParameterEstimator>,
+        mut text: String,
+    ) -> Outcome {
         let poses = self.reference_poses;
-        match Core::start(
+        let kept = (
+            self.nominal.patient.parameters.neck_length_scale,
+            self.nominal.patient.parameters.head_mass,
+        );
+        let started = match Core::start(
             self.config.clone(),
             theta,
             Some(self.reference_output.clone()),
         ) {
+            // The estimate passed the range check but the nominal model refuses it (e.g. no
+            // Eq. 7-38 input within the force bounds for that head mass): discard it and
+            // restart with the parameters of the fraction just ended, which the nominal model
+            // accepted, rather than hold the last command (after a release: every membrane
+            // deflated, for the whole next fraction).
+            Err(e) if theta != kept => {
+                text = format!(
+                    "new fraction: nominal model with the estimate {theta:?} refused ({e}); estimate discarded, parameters {kept:?} kept"
+                );
+                estimator = self.parameters.clone();
+                theta = kept;
+                Core::start(self.config.clone(), kept, Some(self.reference_output.clone()))
+            }
+            other => other,
+        };
+        match started {
             Ok(mut core) => {
                 core.journal = std::mem::take(&mut self.journal);
                 core.parameters = estimator;

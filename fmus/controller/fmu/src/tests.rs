@@ -667,3 +667,53 @@ fn the_correction_s_forces_are_at_the_estimated_body_offset() {
     assert!(err < 1e-9, "{err}");
     assert!(gap > 0.1, "{gap}");
 }
+
+#[test]
+fn a_refused_estimate_is_discarded_and_the_next_fraction_starts_at_the_reference_input() {
+    // The Fig. 7-9 run: a fraction ends released (here by the kill switch: u^m = 0), and
+    // the parameter update gives an estimate in range that the nominal model refuses (here
+    // a neck length scale of 1.3, given to `Core::restart` in place of the update's result:
+    // with it a side actuator cannot press with F_min even at u = 1, so Eq. 7-38 has no
+    // input; asserted as a precondition). Before, `new_fraction` then
+    // reported a model failure (status 6) and held the released command, every membrane
+    // deflated for the whole next fraction. Expected: status 0, the estimate discarded, the
+    // outputs at the Eq. (7-38) input of the parameters kept (the initial input bit for bit:
+    // the same model), and the next fraction corrects.
+    let p = plant(MembraneModel::Geometric);
+    let mut v = ControllerVars {
+        parameter_estimation: true,
+        ..geometric_vars()
+    };
+    let mut m = initialized(&mut v, None).unwrap();
+    let start = (v.couch_command(), v.pistons());
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &body_offset());
+    set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    v.kill_switch = true;
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    v.kill_switch = false;
+    assert_eq!(v.status, status_code(Status::Released));
+    assert_eq!(v.pistons(), [0.0; 8]);
+    let core = m.core.as_mut().unwrap();
+    let long = (1.3, anatomy_head_mass());
+    assert!(
+        Core::start(core.config.clone(), long, None).is_err(),
+        "precondition: the nominal model refuses {long:?}"
+    );
+    // The update's result replaced by the refused estimate (the second half of
+    // `next_fraction`), then the step's outputs set as `do_step` sets them.
+    let estimator = core.parameters.clone();
+    let o = core.restart(long, estimator, "new fraction: parameters estimated".into());
+    v.set_outputs(&o);
+    eprintln!("{}", v.status_text);
+    assert_eq!(v.status, STATUS_INITIALIZED, "{}", v.status_text);
+    assert!(v.status_text.contains("discarded"), "{}", v.status_text);
+    assert_eq!((v.couch_command(), v.pistons()), start);
+    assert_eq!(v.estimated_head_mass, anatomy_head_mass());
+    let u = command(&v);
+    let (y, f) = measure(&p, &u, &body_offset());
+    set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
+    m.do_step(0.0, 1.0, &mut v).unwrap();
+    assert!([2, 4].contains(&v.status), "{}", v.status_text);
+}
