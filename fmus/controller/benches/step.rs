@@ -1,13 +1,96 @@
 //! One controller step on the synthetic two-ROI model (Section 7-5-2): EKF predict + update,
 //! linearisation from the model's Jacobians (M_k, N_k), the force-correction QP and the safety
 //! layer. Goal: <= 200 us. Also the pieces on their own.
+//! `CONTROLLER_BENCH_CLOCK=cpu` measures the benchmarking thread's CPU time instead of wall
+//! time (on a machine shared with other jobs).
 
 use controller::synthetic::LinearModel;
 use controller::{
     force_correction, force_sensitivity, input, Controller, Linearisation, NominalModel,
     Observation, Options, Pistons, Pose, Settings, StateEstimator, TrackingProblem,
 };
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter};
+use criterion::{black_box, Criterion, Throughput};
+use std::time::Duration;
+
+/// The CPU time of the benchmarking thread, for a machine shared with other jobs, where wall
+/// time mostly measures the others' load. `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` (ns
+/// resolution; `/proc/thread-self/schedstat` advances only at scheduler ticks, too coarse for
+/// the microsecond pieces here), called through the C library that std already links.
+struct ThreadCpu;
+
+#[repr(C)]
+struct Timespec {
+    tv_sec: i64,
+    tv_nsec: i64,
+}
+
+extern "C" {
+    fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+}
+
+/// Linux' `CLOCK_THREAD_CPUTIME_ID`.
+const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec (x86_64/aarch64 Linux layout: two 64-bit
+    // fields); the call only writes it.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(
+        rc, 0,
+        "clock_gettime(CLOCK_THREAD_CPUTIME_ID) for CONTROLLER_BENCH_CLOCK=cpu"
+    );
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = Duration;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> Duration {
+        Duration::from_nanos(thread_cpu_ns().saturating_sub(start))
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &Micros
+    }
+}
+
+/// CPU time in microseconds.
+struct Micros;
+
+impl ValueFormatter for Micros {
+    fn scale_values(&self, _typical: f64, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e3);
+        "us (cpu)"
+    }
+    fn scale_throughputs(
+        &self,
+        _typical: f64,
+        _t: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e3);
+        "us (cpu)"
+    }
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
 
 fn setup(options: Options) -> (LinearModel, Controller, Observation) {
     let model = LinearModel::two_roi(7);
@@ -33,7 +116,7 @@ fn setup(options: Options) -> (LinearModel, Controller, Observation) {
     (model, c, obs)
 }
 
-fn bench(cr: &mut Criterion) {
+fn bench<M: Measurement + 'static>(cr: &mut Criterion<M>) {
     for (name, options) in [
         (
             "step/fc+observer",
@@ -107,6 +190,11 @@ fn bench(cr: &mut Criterion) {
         lambda: s.lambda,
         sigma: s.sigma,
     };
+    let qp = force_correction(&pb);
+    eprintln!(
+        "force-correction QP: {:?} in {} interior-point iterations",
+        qp.outcome, qp.iterations
+    );
     cr.bench_function(
         "force-correction QP (dense interior point, Clarabel fallback)",
         |b| b.iter(|| black_box(force_correction(black_box(&pb)))),
@@ -122,5 +210,17 @@ fn bench(cr: &mut Criterion) {
     let _ = Pistons::zeros();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+/// Wall time (criterion's default), or with `CONTROLLER_BENCH_CLOCK=cpu` the thread's CPU time.
+fn main() {
+    if std::env::var("CONTROLLER_BENCH_CLOCK").as_deref() == Ok("cpu") {
+        let mut c = Criterion::default()
+            .with_measurement(ThreadCpu)
+            .configure_from_args();
+        bench(&mut c);
+        c.final_summary();
+    } else {
+        let mut c = Criterion::default().configure_from_args();
+        bench(&mut c);
+        c.final_summary();
+    }
+}

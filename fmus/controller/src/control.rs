@@ -2,17 +2,26 @@
 //! the constrained controller with force correction (Table 7-1, Eqs. 7-28, 7-29) and the bounded
 //! least-squares controller used without force correction (Section 7-5-1 step 7).
 //!
-//! The constrained problems are solved with Clarabel, written as
-//! `min 1/2 v^T P v + q^T v  s.t.  A v + s = b, s >= 0`.
+//! The constrained problems are written as `min 1/2 v^T P v + q^T v  s.t.  A v + s = b,
+//! s >= 0` (Clarabel's form) and solved by a small interior-point method that exploits their
+//! structure ([`dense_interior_point`]: bounds on the diagonal, the penalty slacks
+//! eliminated, one 14 x 14 Cholesky factorisation per iteration), with Clarabel as the
+//! fallback when it does not converge (infeasible problems) and as the reference in the
+//! tests.
 //!
 //! Force correction, variables `v = [du (14); s_N (6)]`:
 //! * tracking `||L^-1 (e - M du)||^2 = (e - M du)^T W (e - M du)`, `e = r - y_k`;
 //! * regularisation `lambda ||1 - S_N (F + N du) / F_min||^2`;
 //! * penalty `sigma ||max(0, 1 - S_N (F + N du) / F_min)||^2`, made exact with slacks:
-//!   `sigma ||s_N||^2` with `s_N >= 0` and `s_N >= 1 - S_N (F + N du) / F_min`. At the optimum
-//!   each `s_N,i` sits on the larger of its two lower bounds, i.e. equals the max() term.
-//!   (The thesis solves the non-smooth penalty with `fmincon`'s SQP; the slack form is the same
-//!   convex problem.)
+//!   `sigma ||s_N||^2` with `s_N >= 1 - S_N (F + N du) / F_min`. At the optimum each
+//!   `s_N,i` equals the max() term: for fixed `du`, `min sigma s^2` over `s >= t` is
+//!   `s = max(0, t)`, since `s = 0` is the unconstrained minimum. A bound `s_N >= 0` would
+//!   therefore not change the solution (it did hold the rows in an earlier version, and the
+//!   tests compare with that formulation solved by Clarabel), but it made every inactive
+//!   penalty a degenerate pair for the interior-point method (`s_N -> 0` with its multiplier
+//!   `2 sigma s_N -> 0`), which slowed the final iterations to linear convergence (11 -> 6
+//!   iterations on the bench problem, measured). (The thesis solves the non-smooth penalty
+//!   with `fmincon`'s SQP; the slack form is the same convex problem.)
 //! * hard: `S_N N du / F_max <= 1 - S_N F / F_max` (Eq. 7-29, on the clamping force, see
 //!   below), `lo <= du <= hi` (pistons `0 <= u^m + du^m <= 1` of Eq. 7-29 and the
 //!   per-iteration step limits of the safety layer; with the measured `S_N F` above `F_max`
@@ -240,12 +249,13 @@ fn solve(
     limit_rows: std::ops::Range<usize>,
     first_input: usize,
 ) -> QpSolution {
-    let finite = p
-        .iter()
-        .chain(q.iter())
-        .chain(a.iter())
-        .chain(b.iter())
-        .all(|v| v.is_finite());
+    // (A branch-free fold per slice: this check ran at a tenth of the solve's cost as an
+    // early-exit chain.)
+    let all_finite = |x: &[f64]| x.iter().fold(true, |ok, v| ok & v.is_finite());
+    let finite = all_finite(p.as_slice())
+        && all_finite(q.as_slice())
+        && all_finite(a.as_slice())
+        && all_finite(b.as_slice());
     let n = p.nrows();
     let mut sol = QpSolution {
         outcome: QpOutcome::NumericalError,
@@ -263,9 +273,9 @@ fn solve(
     if !finite {
         return sol;
     }
-    // The problems are small and dense: a dense interior-point method first (about ten
-    // times faster than Clarabel's sparse one here, measured), Clarabel if it does not
-    // converge.
+    // The problems are small and structured: the interior-point method that exploits the
+    // structure first (about 30 times faster than Clarabel's sparse one here, measured),
+    // Clarabel if it does not converge.
     if let Some((v, z, s, iterations)) = dense_interior_point(&sol.p, &sol.q, &sol.a, &sol.b) {
         if v.iter().all(|x| x.is_finite()) {
             sol.outcome = QpOutcome::Solved;
@@ -339,13 +349,383 @@ fn clarabel(mut sol: QpSolution, first_input: usize) -> QpSolution {
 /// Primal `v`, dual `z`, slack `s` and iterations of [`dense_interior_point`].
 type IpmSolution = (DVector<f64>, DVector<f64>, DVector<f64>, u32);
 
+/// The structure of `A` and `P` that the Newton system of [`dense_interior_point`] exploits.
+///
+/// * Rows with one nonzero are bounds (the step box, `s_N >= 0`): they add to the diagonal of
+///   `P + A^T (Z/S) A` only.
+/// * "Separable" variables (the penalty slacks `s_N`) have no off-diagonal entry in `P`, and
+///   each appears in at most one general row, which holds no other separable variable. Their
+///   block of the Newton matrix is diagonal and is eliminated (Schur complement): a general
+///   row `r` holding slack `k` then acts on the dense variables with the weight
+///   `w_r D'_k / (D'_k + w_r a_rk^2)`, `D'_k` being the slack's own diagonal (`P_kk` and its
+///   bounds), and the Cholesky factorisation is of the 14 x 14 block of `du` only.
+///
+/// Variables are held in the order `[dense; separable]` inside the solver.
+struct Structure {
+    /// Original index of each internal variable (dense first).
+    order: Vec<usize>,
+    dense: usize,
+    /// Dense block of `P` (row-major, `dense x dense`) and its packed lower triangle.
+    p_dense: Vec<f64>,
+    p_lower: Vec<f64>,
+    /// Diagonal of `P` on the separable variables.
+    p_sep: Vec<f64>,
+    /// Bound rows: (row, internal variable, coefficient).
+    bounds: Vec<(usize, usize, f64)>,
+    /// General rows: the row index, their dense part (`dense` entries each, in `coef`) and
+    /// the separable variable (internal index minus `dense`) with its coefficient.
+    general: Vec<(usize, Option<(usize, f64)>)>,
+    coef: Vec<f64>,
+    /// For each general row, its direction (the general row whose dense part it is a multiple
+    /// of, itself if none earlier) and the multiple: the `F_max` row and the penalty row of an
+    /// actuator share `(S_N N)_k`. Used for the Newton matrix only (one rank-one term per
+    /// direction); the residuals use the rows as they are.
+    direction: Vec<(usize, f64)>,
+}
+
+impl Structure {
+    fn of(p: &DMatrix<f64>, a: &DMatrix<f64>) -> Self {
+        let (m, n) = (a.nrows(), a.ncols());
+        let col = |j: usize| &a.as_slice()[j * m..(j + 1) * m];
+        let mut row_nnz = vec![0usize; m];
+        for j in 0..n {
+            for (c, &x) in row_nnz.iter_mut().zip(col(j)) {
+                *c += (x != 0.0) as usize;
+            }
+        }
+        // Separable candidates in index order; a general row may take one of them.
+        let mut row_taken = vec![false; m];
+        let mut separable = vec![false; n];
+        for j in 0..n {
+            let pj = &p.as_slice()[j * n..(j + 1) * n];
+            let diagonal_p = (0..n).all(|i| i == j || (pj[i] == 0.0 && p[(j, i)] == 0.0));
+            if !diagonal_p {
+                continue;
+            }
+            let mut general = col(j)
+                .iter()
+                .enumerate()
+                .filter(|&(i, &x)| x != 0.0 && row_nnz[i] > 1);
+            match (general.next(), general.next()) {
+                (None, _) => separable[j] = true,
+                (Some((i, _)), None) if !row_taken[i] => {
+                    separable[j] = true;
+                    row_taken[i] = true;
+                }
+                _ => {}
+            }
+        }
+        let order: Vec<usize> = (0..n)
+            .filter(|&j| !separable[j])
+            .chain((0..n).filter(|&j| separable[j]))
+            .collect();
+        let dense = order.iter().filter(|&&j| !separable[j]).count();
+        let mut internal = vec![0; n];
+        for (k, &j) in order.iter().enumerate() {
+            internal[j] = k;
+        }
+        // (Column-major slices: P is symmetric up to rounding; entry (i, j) is pc(j)[i].)
+        let pc = |j: usize| &p.as_slice()[j * n..(j + 1) * n];
+        let mut p_dense = Vec::with_capacity(dense * dense);
+        let mut p_lower = Vec::with_capacity(dense * (dense + 1) / 2);
+        for (r, &i) in order[..dense].iter().enumerate() {
+            for (c, &j) in order[..dense].iter().enumerate() {
+                p_dense.push(pc(j)[i]);
+                if c <= r {
+                    p_lower.push(pc(j)[i]);
+                }
+            }
+        }
+        let p_sep = order[dense..].iter().map(|&j| pc(j)[j]).collect();
+        // Rows: the first nonzero of each row, then the rows' entries column by column.
+        let mut first = vec![usize::MAX; m];
+        for j in (0..n).rev() {
+            for (f, &x) in first.iter_mut().zip(col(j)) {
+                if x != 0.0 {
+                    *f = j;
+                }
+            }
+        }
+        let mut bounds = Vec::with_capacity(m);
+        let mut general = Vec::with_capacity(m);
+        let mut general_of = vec![usize::MAX; m];
+        for i in 0..m {
+            if row_nnz[i] <= 1 {
+                // (A row of zeros is kept as a bound with coefficient 0.)
+                let j = if first[i] == usize::MAX { 0 } else { first[i] };
+                bounds.push((i, internal[j], col(j)[i]));
+            } else {
+                general_of[i] = general.len();
+                general.push((i, None));
+            }
+        }
+        let mut coef = vec![0.0; general.len() * dense];
+        for (k, &j) in order.iter().enumerate() {
+            for (i, &x) in col(j).iter().enumerate() {
+                let g = general_of[i];
+                if g == usize::MAX || x == 0.0 {
+                    continue;
+                }
+                if k < dense {
+                    coef[g * dense + k] = x;
+                } else {
+                    general[g].1 = Some((k - dense, x));
+                }
+            }
+        }
+        let row = |g: usize| &coef[g * dense..(g + 1) * dense];
+        // Largest entry of each row: (index, value).
+        let peak: Vec<(usize, f64)> = (0..general.len())
+            .map(|g| {
+                row(g)
+                    .iter()
+                    .enumerate()
+                    .fold((0, 0.0f64), |best, (j, &x)| {
+                        if x.abs() > best.1.abs() {
+                            (j, x)
+                        } else {
+                            best
+                        }
+                    })
+            })
+            .collect();
+        let mut direction: Vec<(usize, f64)> = Vec::with_capacity(general.len());
+        for g in 0..general.len() {
+            // Row g = c row h to 1e-13 of its largest entry, c fixed at h's largest entry.
+            let tol = 1e-13 * peak[g].1.abs();
+            let d = (0..g)
+                .filter(|&h| direction[h].0 == h && peak[h].1 != 0.0)
+                .find_map(|h| {
+                    let c = row(g)[peak[h].0] / peak[h].1;
+                    row(g)
+                        .iter()
+                        .zip(row(h))
+                        .all(|(x, y)| (x - c * y).abs() <= tol)
+                        .then_some((h, c))
+                })
+                .unwrap_or((g, 1.0));
+            direction.push(d);
+        }
+        Self {
+            order,
+            dense,
+            p_dense,
+            p_lower,
+            p_sep,
+            bounds,
+            general,
+            coef,
+            direction,
+        }
+    }
+
+    fn row(&self, g: usize) -> &[f64] {
+        &self.coef[g * self.dense..(g + 1) * self.dense]
+    }
+
+    /// `out = A x` (`x` internal).
+    fn mul(&self, x: &[f64], out: &mut [f64]) {
+        for &(i, j, c) in &self.bounds {
+            out[i] = c * x[j];
+        }
+        for (g, &(i, sep)) in self.general.iter().enumerate() {
+            let mut y = dot(self.row(g), &x[..self.dense]);
+            if let Some((k, c)) = sep {
+                y += c * x[self.dense + k];
+            }
+            out[i] = y;
+        }
+    }
+
+    /// `out += A^T y` (`out` internal).
+    fn mul_transpose_add(&self, y: &[f64], out: &mut [f64]) {
+        for &(i, j, c) in &self.bounds {
+            out[j] += c * y[i];
+        }
+        let (out_dense, out_sep) = out.split_at_mut(self.dense);
+        for (g, &(i, sep)) in self.general.iter().enumerate() {
+            let yi = y[i];
+            for (o, a) in out_dense.iter_mut().zip(self.row(g)) {
+                *o += a * yi;
+            }
+            if let Some((k, c)) = sep {
+                out_sep[k] += c * yi;
+            }
+        }
+    }
+}
+
+/// In-place Cholesky factorisation `H = L L^T` of the packed lower triangle `h` (row-major,
+/// row `i` at `i (i + 1) / 2`); `inv_diag` receives `1 / L_ii`. `false` if `H` is not
+/// (numerically) positive definite.
+fn cholesky_packed(h: &mut [f64], inv_diag: &mut [f64]) -> bool {
+    for i in 0..inv_diag.len() {
+        let ri = i * (i + 1) / 2;
+        for j in 0..=i {
+            let rj = j * (j + 1) / 2;
+            let x = h[ri + j] - dot(&h[ri..ri + j], &h[rj..rj + j]);
+            if i == j {
+                if !(x > 0.0 && x.is_finite()) {
+                    return false;
+                }
+                let d = x.sqrt();
+                h[ri + i] = d;
+                inv_diag[i] = 1.0 / d;
+            } else {
+                h[ri + j] = x * inv_diag[j];
+            }
+        }
+    }
+    true
+}
+
+/// Solve `L L^T x = x` in place with the factor of [`cholesky_packed`].
+fn cholesky_solve_packed(l: &[f64], inv_diag: &[f64], x: &mut [f64]) {
+    let n = inv_diag.len();
+    for i in 0..n {
+        let ri = i * (i + 1) / 2;
+        x[i] = (x[i] - dot(&l[ri..ri + i], &x[..i])) * inv_diag[i];
+    }
+    for i in (0..n).rev() {
+        let ri = i * (i + 1) / 2;
+        let xi = x[i] * inv_diag[i];
+        x[i] = xi;
+        for (xk, lik) in x[..i].iter_mut().zip(&l[ri..ri + i]) {
+            *xk -= lik * xi;
+        }
+    }
+}
+
+/// Largest step in (0, 1] keeping `x + alpha dx > 0`.
+fn max_step(x: &[f64], dx: &[f64]) -> f64 {
+    x.iter()
+        .zip(dx)
+        .filter(|(_, d)| **d < 0.0)
+        .map(|(xi, d)| -xi / d)
+        .fold(1.0f64, f64::min)
+}
+
+fn amax(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(a, b)| a * b).sum()
+}
+
+/// The Newton matrix `P + A^T W A` (`W = diag(w)`, `w = z / s`) of one interior-point
+/// iteration, factorised through [`Structure`]: the Cholesky factor of the dense block's
+/// Schur complement and the diagonal of the separable block.
+struct Newton {
+    /// Packed lower triangle of the Schur complement, then its factor `L`.
+    l: Vec<f64>,
+    /// `1 / L_ii`.
+    inv_diag: Vec<f64>,
+    /// The separable variables' diagonal without (`own`) and with (`sep`) their general row.
+    d_own: Vec<f64>,
+    d_sep: Vec<f64>,
+    /// `w` of the factorisation.
+    w: Vec<f64>,
+    /// Weight of each direction's rank-one term ([`Structure::direction`]).
+    dir_w: Vec<f64>,
+}
+
+impl Newton {
+    fn new(st: &Structure, m: usize) -> Self {
+        let ns = st.p_sep.len();
+        Self {
+            l: vec![0.0; st.p_lower.len()],
+            inv_diag: vec![0.0; st.dense],
+            d_own: vec![0.0; ns],
+            d_sep: vec![0.0; ns],
+            w: vec![0.0; m],
+            dir_w: vec![0.0; st.general.len()],
+        }
+    }
+
+    /// Assemble and factorise the matrix for the row weights `self.w`; `false` if it is not
+    /// (numerically) positive definite.
+    fn factor(&mut self, st: &Structure) -> bool {
+        let nd = st.dense;
+        let (h, w) = (&mut self.l, &self.w);
+        h.copy_from_slice(&st.p_lower);
+        self.d_own.copy_from_slice(&st.p_sep);
+        for &(i, j, c) in &st.bounds {
+            let x = w[i] * c * c;
+            if j < nd {
+                h[j * (j + 3) / 2] += x;
+            } else {
+                self.d_own[j - nd] += x;
+            }
+        }
+        self.d_sep.copy_from_slice(&self.d_own);
+        self.dir_w.fill(0.0);
+        for (g, &(i, sep)) in st.general.iter().enumerate() {
+            // A general row holding separable variable k acts on the dense block with the
+            // weight w_r D'_k / (D'_k + w_r a_rk^2) once k is eliminated.
+            let mut wg = w[i];
+            if let Some((k, c)) = sep {
+                let wc2 = w[i] * c * c;
+                self.d_sep[k] += wc2;
+                wg *= self.d_own[k] / (self.d_own[k] + wc2);
+            }
+            let (d, c) = st.direction[g];
+            self.dir_w[d] += wg * c * c;
+        }
+        for (g, &wg) in self.dir_w.iter().enumerate() {
+            if wg == 0.0 {
+                continue;
+            }
+            let row = st.row(g);
+            for (r, &ar) in row.iter().enumerate() {
+                let f = wg * ar;
+                if f != 0.0 {
+                    let start = r * (r + 1) / 2;
+                    for (x, &ac) in h[start..start + r + 1].iter_mut().zip(&row[..=r]) {
+                        *x += f * ac;
+                    }
+                }
+            }
+        }
+        self.d_sep.iter().all(|d| *d > 0.0 && d.is_finite())
+            && cholesky_packed(&mut self.l, &mut self.inv_diag)
+    }
+
+    /// Solve `(P + A^T W A) x = x` in place (internal variable order).
+    fn solve(&self, st: &Structure, x: &mut [f64]) {
+        let (x_dense, x_sep) = x.split_at_mut(st.dense);
+        // Eliminate the separable variables: rhs_d -= H_ds D^-1 rhs_s, column k of H_ds being
+        // w_r a_rk a_r,dense for the general row r holding k.
+        for (g, &(i, sep)) in st.general.iter().enumerate() {
+            if let Some((k, c)) = sep {
+                let f = self.w[i] * c * x_sep[k] / self.d_sep[k];
+                for (o, a) in x_dense.iter_mut().zip(st.row(g)) {
+                    *o -= a * f;
+                }
+            }
+        }
+        cholesky_solve_packed(&self.l, &self.inv_diag, x_dense);
+        // Back-substitute: x_k = (rhs_k - H_kd x_d) / D_k.
+        for (g, &(i, sep)) in st.general.iter().enumerate() {
+            if let Some((k, c)) = sep {
+                x_sep[k] -= self.w[i] * c * dot(st.row(g), x_dense);
+            }
+        }
+        for (x, d) in x_sep.iter_mut().zip(&self.d_sep) {
+            *x /= d;
+        }
+    }
+}
+
 /// Mehrotra predictor-corrector interior-point method for the dense convex QP
 /// `min 1/2 v^T P v + q^T v  s.t.  A v + s = b, s >= 0` (the form handed to Clarabel), from an
 /// infeasible start. Each iteration solves the reduced Newton system
-/// `(P + A^T (Z/S) A) dv = -r_d - A^T S^-1 (r_c + Z r_p)` by Cholesky (n = 14 or 20
-/// variables). Stops when the primal and dual residuals are below `TOL (1 + ||b||)`,
-/// `TOL (1 + ||q||)` and the mean complementarity below `TOL`; `None` after 60 iterations
-/// or on a failed factorisation (the caller then uses Clarabel).
+/// `(P + A^T (Z/S) A) dv = -r_d - A^T S^-1 (r_c + Z r_p)`, by Cholesky of its dense block
+/// after eliminating the bounds and the penalty slacks ([`Structure`], [`Newton`]; 6 or 14
+/// variables), all buffers allocated before the first iteration. Stops when the primal and
+/// dual residuals are below `TOL (1 + ||b||)`, `TOL (1 + ||q||)` and the mean
+/// complementarity below `TOL`; `None` after 60 iterations or on a failed factorisation (the
+/// caller then uses Clarabel).
 fn dense_interior_point(
     p: &DMatrix<f64>,
     q: &DVector<f64>,
@@ -353,58 +733,106 @@ fn dense_interior_point(
     b: &DVector<f64>,
 ) -> Option<IpmSolution> {
     let (m, n) = (a.nrows(), a.ncols());
-    let mut v = DVector::zeros(n);
-    let mut s = b.map(|bi| bi.max(1.0));
-    let mut z = DVector::from_element(m, 1.0);
-    let at = a.transpose();
-    let bn = 1.0 + b.amax();
-    let qn = 1.0 + q.amax();
-    // Largest step in (0, 1] keeping x + alpha dx > 0.
-    let max_step = |x: &DVector<f64>, dx: &DVector<f64>| {
-        x.iter()
-            .zip(dx.iter())
-            .filter(|(_, d)| **d < 0.0)
-            .map(|(xi, d)| -xi / d)
-            .fold(1.0f64, f64::min)
-    };
-    for it in 0..60u32 {
-        let rd = p * &v + q + &at * &z;
-        let rp = a * &v + &s - b;
-        let mu = s.dot(&z) / m as f64;
-        if rp.amax() <= TOL * bn && rd.amax() <= TOL * qn && mu <= TOL {
-            return Some((v, z, s, it));
+    let st = Structure::of(p, a);
+    let nd = st.dense;
+    let b = b.as_slice();
+    let q: Vec<f64> = st.order.iter().map(|&j| q[j]).collect();
+    let bn = 1.0 + amax(b);
+    let qn = 1.0 + amax(&q);
+    let mut newton = Newton::new(&st, m);
+    let (mut v, mut rd, mut dv) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let [mut s, mut z, mut rp, mut inv_s, mut rc, mut ds_a, mut dz_a, mut ds, mut dz, mut t] =
+        std::array::from_fn(|_| vec![0.0; m]);
+    // Start (as CVXOPT's coneqp): the solution of the Newton system with W = I,
+    // (P + A^T A) v = A^T b - q, s = b - A v, z = -s, both shifted to be >= 1.
+    newton.w.fill(1.0);
+    if !newton.factor(&st) {
+        return None;
+    }
+    v.iter_mut().zip(&q).for_each(|(x, qi)| *x = -qi);
+    st.mul_transpose_add(b, &mut v);
+    newton.solve(&st, &mut v);
+    st.mul(&v, &mut s);
+    for i in 0..m {
+        s[i] = b[i] - s[i];
+        z[i] = -s[i];
+    }
+    for x in [&mut s, &mut z] {
+        let shift = -x.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+        if shift >= 0.0 {
+            x.iter_mut().for_each(|xi| *xi += 1.0 + shift);
         }
-        let w = z.component_div(&s);
-        let mut h = p.clone();
-        // h += A^T W A
-        let wa = DMatrix::from_fn(m, n, |i, j| w[i] * a[(i, j)]);
-        h += &at * wa;
-        let chol = h.cholesky()?;
-        // Newton direction for a complementarity target `rc` (rows of Z ds + S dz = rc).
-        let direction = |rc: &DVector<f64>| {
-            let t = (rc + z.component_mul(&rp)).component_div(&s);
-            let dv = chol.solve(&(-&rd - &at * &t));
-            let ds = -&rp - a * &dv;
-            let dz = (rc - z.component_mul(&ds)).component_div(&s);
-            (dv, ds, dz)
-        };
-        let rc_aff = -s.component_mul(&z);
-        let (_, ds_a, dz_a) = direction(&rc_aff);
+    }
+    for it in 0..60u32 {
+        // r_d = P v + q + A^T z
+        for i in 0..nd {
+            rd[i] = dot(&st.p_dense[i * nd..(i + 1) * nd], &v[..nd]) + q[i];
+        }
+        for (k, &pk) in st.p_sep.iter().enumerate() {
+            rd[nd + k] = pk * v[nd + k] + q[nd + k];
+        }
+        st.mul_transpose_add(&z, &mut rd);
+        // r_p = A v + s - b
+        st.mul(&v, &mut rp);
+        for i in 0..m {
+            rp[i] += s[i] - b[i];
+        }
+        let mu = dot(&s, &z) / m as f64;
+        if amax(&rp) <= TOL * bn && amax(&rd) <= TOL * qn && mu <= TOL {
+            let mut primal = DVector::zeros(n);
+            for (k, &j) in st.order.iter().enumerate() {
+                primal[j] = v[k];
+            }
+            return Some((primal, DVector::from_vec(z), DVector::from_vec(s), it));
+        }
+        for i in 0..m {
+            inv_s[i] = 1.0 / s[i];
+            newton.w[i] = z[i] * inv_s[i];
+        }
+        if !newton.factor(&st) {
+            return None;
+        }
+        // Newton direction for a complementarity target rc (rows of Z ds + S dz = rc):
+        // dv = (P + A^T W A)^-1 (-r_d - A^T S^-1 (rc + Z r_p)), ds = -r_p - A dv,
+        // dz = S^-1 (rc - Z ds).
+        let direction =
+            |rc: &[f64], t: &mut [f64], dv: &mut [f64], ds: &mut [f64], dz: &mut [f64]| {
+                for i in 0..m {
+                    t[i] = -(rc[i] + z[i] * rp[i]) * inv_s[i];
+                }
+                dv.iter_mut().zip(&rd).for_each(|(d, r)| *d = -r);
+                st.mul_transpose_add(t, dv);
+                newton.solve(&st, dv);
+                st.mul(dv, ds);
+                for i in 0..m {
+                    ds[i] = -rp[i] - ds[i];
+                    dz[i] = (rc[i] - z[i] * ds[i]) * inv_s[i];
+                }
+            };
+        // Predictor (affine scaling), then the centred corrector.
+        for i in 0..m {
+            rc[i] = -s[i] * z[i];
+        }
+        direction(&rc, &mut t, &mut dv, &mut ds_a, &mut dz_a);
         let alpha_a = max_step(&s, &ds_a).min(max_step(&z, &dz_a));
-        let mu_aff = (&s + &ds_a * alpha_a).dot(&(&z + &dz_a * alpha_a)) / m as f64;
+        let mu_aff = (0..m)
+            .map(|i| (s[i] + ds_a[i] * alpha_a) * (z[i] + dz_a[i] * alpha_a))
+            .sum::<f64>()
+            / m as f64;
         let sigma = (mu_aff / mu).powi(3).clamp(0.0, 1.0);
-        let rc = rc_aff.add_scalar(sigma * mu) - ds_a.component_mul(&dz_a);
-        let (dv, ds, dz) = direction(&rc);
-        let alpha = (0.99 * max_step(&s, &ds).min(max_step(&z, &dz))).min(1.0);
-        v += &dv * alpha;
-        s += &ds * alpha;
-        z += &dz * alpha;
-        if !(v
-            .iter()
-            .chain(s.iter())
-            .chain(z.iter())
-            .all(|x| x.is_finite()))
-        {
+        for i in 0..m {
+            rc[i] += sigma * mu - ds_a[i] * dz_a[i];
+        }
+        direction(&rc, &mut t, &mut dv, &mut ds, &mut dz);
+        let alpha = (0.999 * max_step(&s, &ds).min(max_step(&z, &dz))).min(1.0);
+        for i in 0..n {
+            v[i] += dv[i] * alpha;
+        }
+        for i in 0..m {
+            s[i] += ds[i] * alpha;
+            z[i] += dz[i] * alpha;
+        }
+        if !(v.iter().chain(&s).chain(&z).all(|x| x.is_finite())) {
             return None;
         }
     }
@@ -467,16 +895,14 @@ pub fn force_correction(pb: &TrackingProblem) -> QpSolution {
     }
     let (al, bl) = limit_constraints(pb, nvar);
     let nl = al.nrows();
-    let rows = nl + 2 * ns;
+    let rows = nl + ns;
     let mut a = DMatrix::zeros(rows, nvar);
     let mut b = DVector::zeros(rows);
     a.rows_mut(0, nl).copy_from(&al);
     b.rows_mut(0, nl).copy_from(&bl);
     for k in 0..ns {
-        // -s_k <= 0
-        a[(nl + k, INPUT_DIM + k)] = -1.0;
-        // 1 - (S_N (F + N du))_k / F_min - s_k <= 0
-        let r = nl + ns + k;
+        // 1 - (S_N (F + N du))_k / F_min - s_k <= 0 (no s_k >= 0 row: module docs)
+        let r = nl + k;
         for j in 0..INPUT_DIM {
             a[(r, j)] = -sn_n[(k, j)] / pb.f_min;
         }
@@ -897,5 +1323,173 @@ mod tests {
         assert_eq!(qp.outcome, QpOutcome::PrimalInfeasible);
         assert!(!qp.outcome.usable());
         assert_eq!(qp.delta_u, Input::zeros());
+    }
+
+    /// `sol`'s problem solved by Clarabel alone, with rows `-s_N,k <= 0` appended when it has
+    /// penalty slacks: the formulation of the earlier version (module docs), an independent
+    /// reference for both the solver and the dropped rows.
+    fn clarabel_with_slack_bounds(sol: &QpSolution) -> QpSolution {
+        let (n, m) = (sol.p.nrows(), sol.a.nrows());
+        let ns = n.saturating_sub(INPUT_DIM);
+        let mut a = sol.a.clone().resize_vertically(m + ns, 0.0);
+        for k in 0..ns {
+            a[(m + k, INPUT_DIM + k)] = -1.0;
+        }
+        clarabel(
+            QpSolution {
+                outcome: QpOutcome::NumericalError,
+                delta_u: Input::zeros(),
+                primal: DVector::zeros(n),
+                dual: DVector::zeros(m + ns),
+                slack: DVector::zeros(m + ns),
+                iterations: 0,
+                a,
+                b: sol.b.clone().resize_vertically(m + ns, 0.0),
+                ..sol.clone()
+            },
+            0,
+        )
+    }
+
+    fn objective(sol: &QpSolution, v: &DVector<f64>) -> f64 {
+        0.5 * v.dot(&(&sol.p * v)) + sol.q.dot(v)
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            failure_persistence: None,
+            ..Default::default()
+        })]
+
+        /// Random problems of both QPs (offsets, step limits, F_min, F_max, lambda, sigma,
+        /// including sigma = 0 and F_min > F_max; lambda > 0, which with M's null space makes
+        /// the minimiser unique, Section 7-3-2): the structured interior-point method gives
+        /// the step and the objective of Clarabel (an independent solver) on the formulation
+        /// with the `s_N >= 0` rows, and satisfies the KKT conditions of its own problem; when
+        /// Clarabel finds the problem infeasible, no step is returned.
+        #[test]
+        fn structured_interior_point_agrees_with_clarabel_on_random_problems(
+            seed in 0u64..1_000_000,
+            scale in 0.2f64..6.0,
+            piston_step in 0.005f64..0.45,
+            couch_step in 5e-4f64..0.1,
+            f_min in 10.0f64..30.0,
+            f_max in 15.0f64..45.0,
+            lambda in 0.01f64..1.0,
+            sigma_choice in 0usize..4,
+        ) {
+            let limits = Limits {
+                max_couch_step: nalgebra::Vector6::repeat(couch_step),
+                max_piston_step: piston_step,
+                force_tolerance: 1e-6,
+            };
+            let mut c = case(seed, scale, &limits, f_min, f_max);
+            c.problem.lambda = lambda;
+            c.problem.sigma = [0.0, 1.0, 100.0, 1000.0][sigma_choice];
+            for fast in [
+                force_correction(&c.problem),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+            ] {
+                let reference = clarabel_with_slack_bounds(&fast);
+                if !reference.outcome.usable() {
+                    proptest::prop_assert!(!fast.outcome.usable(), "{:?} vs {:?}", fast.outcome, reference.outcome);
+                    proptest::prop_assert_eq!(fast.delta_u, Input::zeros());
+                    continue;
+                }
+                proptest::prop_assert!(fast.outcome.usable(), "{:?}", fast.outcome);
+                check_kkt(&fast);
+                // Same minimiser: for a convex QP and a feasible v, f(v) - f(v*) >=
+                // 1/2 |v - v*|_P^2, so the objective and the P-norm distance are the measures
+                // that do not depend on how flat the objective is along M's null space
+                // (curvature lambda only). Tolerances: both solvers stop at gap and
+                // feasibility TOL = 1e-10 relative; 1e-8 relative to the objective's scale.
+                let n = fast.p.nrows();
+                let v_ref = reference.primal.rows(0, n).into_owned();
+                let scale = 1.0 + objective(&fast, &v_ref).abs();
+                let f_diff = (objective(&fast, &fast.primal) - objective(&fast, &v_ref)).abs();
+                let dv = &fast.primal - &v_ref;
+                let p_dist = 0.5 * dv.dot(&(&fast.p * &dv));
+                proptest::prop_assert!(f_diff <= 1e-8 * scale, "objective differs by {f_diff:e} ({scale:e})");
+                proptest::prop_assert!(p_dist <= 1e-8 * scale, "1/2 |dv|_P^2 = {p_dist:e} ({scale:e})");
+                // And the step itself, to 1e-3 of its size (1e-9 absolute for zero steps): the
+                // flat directions allow sqrt(TOL / curvature) differences.
+                let d = (fast.delta_u - reference.delta_u).amax();
+                proptest::prop_assert!(
+                    d <= 1e-3 * reference.delta_u.amax() + 1e-9,
+                    "step differs by {d:e} (|du| = {:e})", reference.delta_u.amax()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn an_infeasible_problem_falls_back_to_clarabel() {
+        // The infeasible case above: the interior-point method does not return a point
+        // (it has no infeasibility certificate), Clarabel then reports PrimalInfeasible.
+        let limits = Limits {
+            max_couch_step: nalgebra::Vector6::repeat(1e-3),
+            max_piston_step: 1e-4,
+            force_tolerance: 1e-6,
+        };
+        let c = case(5, 1.0, &limits, 15.0, 10.0);
+        let qp = force_correction(&c.problem);
+        assert!(dense_interior_point(&qp.p, &qp.q, &qp.a, &qp.b).is_none());
+        assert_eq!(qp.outcome, QpOutcome::PrimalInfeasible);
+        assert!(qp.iterations > 0, "Clarabel ran");
+        assert_eq!(qp.delta_u, Input::zeros());
+    }
+
+    #[test]
+    fn a_non_finite_problem_is_a_numerical_error() {
+        // A NaN in the model (a failed linearisation) reaches neither solver.
+        let mut c = case(6, 1.0, &wide(), 15.0, 40.0);
+        c.problem.sensitivity[(2, 7)] = f64::NAN;
+        for qp in [
+            force_correction(&c.problem),
+            bounded_least_squares(&c.problem, 1e-3, 1e-9),
+        ] {
+            assert_eq!(qp.outcome, QpOutcome::NumericalError);
+            assert_eq!((qp.delta_u, qp.iterations), (Input::zeros(), 0));
+        }
+    }
+
+    #[test]
+    fn a_zero_width_box_gives_the_zero_step() {
+        // Degenerate: lo = hi = 0 for every input (both rows of each box pair active, the
+        // feasible set of du is one point), forces within F_max. Expected: du = 0 (the only
+        // feasible step), to the solver tolerance, with the KKT conditions met.
+        let limits = Limits {
+            max_couch_step: nalgebra::Vector6::zeros(),
+            max_piston_step: 0.0,
+            force_tolerance: 1e-6,
+        };
+        let c = case(7, 1.0, &limits, 25.0, 40.0);
+        assert_eq!(
+            (c.problem.lo, c.problem.hi),
+            (Input::zeros(), Input::zeros())
+        );
+        for qp in [
+            force_correction(&c.problem),
+            bounded_least_squares(&c.problem, 1e-3, 1e-9),
+        ] {
+            assert_eq!(qp.outcome, QpOutcome::Solved);
+            check_kkt(&qp);
+            assert!(qp.delta_u.amax() < 1e-9, "{}", qp.delta_u.amax());
+            assert!(qp.limit_active(1e-7));
+        }
+    }
+
+    #[test]
+    fn the_solution_is_bit_identical_on_repetition() {
+        // Determinism: no state, threads or clocks in the solvers.
+        for seed in [8u64, 9] {
+            let c = case(seed, 3.0, &Limits::default(), 25.0, 20.0);
+            assert_eq!(force_correction(&c.problem), force_correction(&c.problem));
+            assert_eq!(
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9)
+            );
+        }
     }
 }
