@@ -34,9 +34,11 @@
 //! back along its direction (`du = 0` is feasible, so the largest feasible scale exists).
 //!
 //! The feasibility test is the linear prediction with `N_k`, so a release still happens when
-//! `N_k` says the side forces barely respond to the side pistons (seen in `two_roi_fc_ob`
-//! trials 0 and 13, where `N_k` is taken at the controller's estimate before the first
-//! correction, not at the true body offset; at the true body offset both are relieved).
+//! `N_k` says the side forces barely respond to the side pistons. (Seen in `two_roi_fc_ob`
+//! trials 0 and 13 while `N_k` was taken with the force model's contacts at the estimate
+//! *before* the update, offset zero at the first correction; with `N_k` at the estimated body
+//! offset, [`crate::NominalModel::forces_at`], no trial of the thesis table's two-ROI rows
+//! is released: 43 releases in 1202 trials before, 3 after.)
 //!
 //! The back pair (actuators 7, 8) carries the head's weight (`F_g` = 42.8 N, Section 6-3-3)
 //! and is not bounded by `F_max`; what bounds its force is the weight it carries plus the
