@@ -274,8 +274,9 @@ fn solve(
         return sol;
     }
     // The problems are small and structured: the interior-point method that exploits the
-    // structure first (about 30 times faster than Clarabel's sparse one here, measured),
-    // Clarabel if it does not converge.
+    // structure first (the unstructured dense one it replaced was already about ten times
+    // faster than Clarabel's sparse one here, and this one is about three times faster than
+    // that, benches/step.rs), Clarabel if it does not converge.
     if let Some((v, z, s, iterations)) = dense_interior_point(&sol.p, &sol.q, &sol.a, &sol.b) {
         if v.iter().all(|x| x.is_finite()) {
             sol.outcome = QpOutcome::Solved;
@@ -351,7 +352,7 @@ type IpmSolution = (DVector<f64>, DVector<f64>, DVector<f64>, u32);
 
 /// The structure of `A` and `P` that the Newton system of [`dense_interior_point`] exploits.
 ///
-/// * Rows with one nonzero are bounds (the step box, `s_N >= 0`): they add to the diagonal of
+/// * Rows with one nonzero are bounds (the step box): they add to the diagonal of
 ///   `P + A^T (Z/S) A` only.
 /// * "Separable" variables (the penalty slacks `s_N`) have no off-diagonal entry in `P`, and
 ///   each appears in at most one general row, which holds no other separable variable. Their
@@ -359,8 +360,11 @@ type IpmSolution = (DVector<f64>, DVector<f64>, DVector<f64>, u32);
 ///   row `r` holding slack `k` then acts on the dense variables with the weight
 ///   `w_r D'_k / (D'_k + w_r a_rk^2)`, `D'_k` being the slack's own diagonal (`P_kk` and its
 ///   bounds), and the Cholesky factorisation is of the 14 x 14 block of `du` only.
+/// * General rows whose dense parts are multiples of one another (the `F_max` and penalty
+///   rows of an actuator) share one rank-one term of the Newton matrix ([`Self::direction`]).
 ///
-/// Variables are held in the order `[dense; separable]` inside the solver.
+/// The structure is found from the numbers (exact zeros), not assumed, so any problem in
+/// this form is solved; one without it only costs more. Variables are held in the order `[dense; separable]` inside the solver.
 struct Structure {
     /// Original index of each internal variable (dense first).
     order: Vec<usize>,
@@ -387,10 +391,15 @@ impl Structure {
     fn of(p: &DMatrix<f64>, a: &DMatrix<f64>) -> Self {
         let (m, n) = (a.nrows(), a.ncols());
         let col = |j: usize| &a.as_slice()[j * m..(j + 1) * m];
+        // Nonzeros and the last nonzero column of each row (the column of a bound).
         let mut row_nnz = vec![0usize; m];
+        let mut last = vec![0usize; m];
         for j in 0..n {
-            for (c, &x) in row_nnz.iter_mut().zip(col(j)) {
-                *c += (x != 0.0) as usize;
+            for ((c, l), &x) in row_nnz.iter_mut().zip(&mut last).zip(col(j)) {
+                if x != 0.0 {
+                    *c += 1;
+                    *l = j;
+                }
             }
         }
         // Separable candidates in index order; a general row may take one of them.
@@ -437,41 +446,22 @@ impl Structure {
             }
         }
         let p_sep = order[dense..].iter().map(|&j| pc(j)[j]).collect();
-        // Rows: the first nonzero of each row, then the rows' entries column by column.
-        let mut first = vec![usize::MAX; m];
-        for j in (0..n).rev() {
-            for (f, &x) in first.iter_mut().zip(col(j)) {
-                if x != 0.0 {
-                    *f = j;
-                }
-            }
-        }
         let mut bounds = Vec::with_capacity(m);
         let mut general = Vec::with_capacity(m);
-        let mut general_of = vec![usize::MAX; m];
+        let mut coef = Vec::with_capacity(m * dense);
         for i in 0..m {
             if row_nnz[i] <= 1 {
                 // (A row of zeros is kept as a bound with coefficient 0.)
-                let j = if first[i] == usize::MAX { 0 } else { first[i] };
+                let j = last[i];
                 bounds.push((i, internal[j], col(j)[i]));
-            } else {
-                general_of[i] = general.len();
-                general.push((i, None));
+                continue;
             }
-        }
-        let mut coef = vec![0.0; general.len() * dense];
-        for (k, &j) in order.iter().enumerate() {
-            for (i, &x) in col(j).iter().enumerate() {
-                let g = general_of[i];
-                if g == usize::MAX || x == 0.0 {
-                    continue;
-                }
-                if k < dense {
-                    coef[g * dense + k] = x;
-                } else {
-                    general[g].1 = Some((k - dense, x));
-                }
-            }
+            coef.extend(order[..dense].iter().map(|&j| col(j)[i]));
+            let sep = order[dense..]
+                .iter()
+                .find(|&&j| col(j)[i] != 0.0)
+                .map(|&j| (internal[j] - dense, col(j)[i]));
+            general.push((i, sep));
         }
         let row = |g: usize| &coef[g * dense..(g + 1) * dense];
         // Largest entry of each row: (index, value).
@@ -560,21 +550,20 @@ impl Structure {
 /// (numerically) positive definite.
 fn cholesky_packed(h: &mut [f64], inv_diag: &mut [f64]) -> bool {
     for i in 0..inv_diag.len() {
-        let ri = i * (i + 1) / 2;
-        for j in 0..=i {
-            let rj = j * (j + 1) / 2;
-            let x = h[ri + j] - dot(&h[ri..ri + j], &h[rj..rj + j]);
-            if i == j {
-                if !(x > 0.0 && x.is_finite()) {
-                    return false;
-                }
-                let d = x.sqrt();
-                h[ri + i] = d;
-                inv_diag[i] = 1.0 / d;
-            } else {
-                h[ri + j] = x * inv_diag[j];
-            }
+        // Rows before i (factored) and row i.
+        let (done, rest) = h.split_at_mut(i * (i + 1) / 2);
+        let row = &mut rest[..=i];
+        for j in 0..i {
+            let rj = &done[j * (j + 1) / 2..][..j];
+            row[j] = (row[j] - dot(&row[..j], rj)) * inv_diag[j];
         }
+        let x = row[i] - dot(&row[..i], &row[..i]);
+        if !(x > 0.0 && x.is_finite()) {
+            return false;
+        }
+        let d = x.sqrt();
+        row[i] = d;
+        inv_diag[i] = 1.0 / d;
     }
     true
 }
@@ -832,7 +821,8 @@ fn dense_interior_point(
             s[i] += ds[i] * alpha;
             z[i] += dz[i] * alpha;
         }
-        if !(v.iter().chain(&s).chain(&z).all(|x| x.is_finite())) {
+        let finite = |x: &[f64]| x.iter().fold(true, |ok, v| ok & v.is_finite());
+        if !(finite(&v) && finite(&s) && finite(&z)) {
             return None;
         }
     }
