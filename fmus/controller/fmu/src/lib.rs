@@ -848,7 +848,11 @@ impl Core {
                 );
                 estimator = self.parameters.clone();
                 theta = kept;
-                Core::start(self.config.clone(), kept, Some(self.reference_output.clone()))
+                Core::start(
+                    self.config.clone(),
+                    kept,
+                    Some(self.reference_output.clone()),
+                )
             }
             other => other,
         };
