@@ -1,5 +1,8 @@
 //! One monolithic equilibrium solve (anatomy + eight membranes linked directly), physical
-//! no-slip membranes from tables and the geometric model; goal <= 20 us with tables.
+//! no-slip membranes from tables and the geometric model; goal <= 20 us with tables (issue
+//! #4). Also the same solve started at a nearby equilibrium (the repeated solves of the
+//! controller and the master) and the solve with its Jacobians (the controller's nominal
+//! model).
 
 use std::sync::Arc;
 
@@ -26,12 +29,39 @@ fn bench(c: &mut Criterion) {
             u[i] += d;
         }
         let zero = Vector3::zeros();
+        // The equilibrium at inputs 2e-3 off `u` (about 0.1 mm of free deflection): the start
+        // of a warm-started solve, as the controller's and the master's repeated solves are.
+        let nearby = {
+            let mut v = u;
+            for (i, x) in v.iter_mut().enumerate() {
+                *x += if i % 2 == 0 { 2e-3 } else { -2e-3 };
+            }
+            p.solve(&r.configuration, &Default::default(), &v, &zero)
+                .unwrap()
+                .equilibrium
+                .q
+        };
         c.bench_function(&format!("equilibrium solve, {name}"), |b| {
             b.iter(|| {
                 p.solve(&r.configuration, &Default::default(), black_box(&u), &zero)
                     .unwrap()
             })
         });
+        c.bench_function(
+            &format!("equilibrium solve from a nearby equilibrium, {name}"),
+            |b| {
+                b.iter(|| {
+                    p.solve_from(
+                        &r.configuration,
+                        &Default::default(),
+                        black_box(&u),
+                        &zero,
+                        &nearby,
+                    )
+                    .unwrap()
+                })
+            },
+        );
         c.bench_function(
             &format!("equilibrium + Jacobians (NominalModel), {name}"),
             |b| {
