@@ -696,6 +696,8 @@ pub fn failure_cause(reason: &str) -> FailureCause {
         ("no feasible placement", "no feasible head placement for the body offset"),
         ("did not converge", "the algebraic loop did not converge"),
         ("not finite", "the loop values are not finite"),
+        ("from the placed head, outside the range", "the equilibrium lies beyond the Anatomy FMU's tested range (+-20 mm, +-30 deg from the placed head): the head has turned away from the device's contact points"),
+        ("released every membrane (status 5)", "released: the controller released every membrane (status 5), the head rests on the base plates"),
     ];
     let what = KNOWN
         .iter()
@@ -984,7 +986,7 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
                     let mv = if i == 0 { mr } else { mt };
                     if relative_difference(mv, v) <= 0.3 {
                         Some(format!(
-                            "model, not co-simulation: the same anatomy and membranes solved monolithically (patient crate, reference configuration) give {mv:.3}; which part of the model differs from the thesis' is not established"
+                            "model, not co-simulation: the same anatomy and membranes solved monolithically (patient crate, reference configuration) give {mv:.3}; which part of the model differs from the thesis' is not established (docs/fixation.md: the readings tested and ruled out, e.g. a corrected fixation, joint torques, Table 5-4's working point and rigid levers)"
                         ))
                     } else {
                         Some(format!(
@@ -1801,5 +1803,20 @@ mod tests {
         assert_eq!(failure_cause(other).what, "other: something new");
         let lp = "step 3: the algebraic loop did not converge to 1e-12 in 50 tries";
         assert_eq!(failure_cause(lp).component, "master");
+        // Two messages that differ only in their numbers are one cause (the Anatomy FMU's
+        // tested-range guard, copied from a fixation_extension run).
+        let guard = |q: &str| {
+            format!("fixation test: component `anatomy`: fmi2DoStep returned fmi2Discard for instance 'anatomy' (last FMU log message: fmi2DoStep: step from t = 6 by h = 1 discarded: equilibrium: q_2 = {q} is 0.0203 from the placed head, outside the range in which the chain and its point contacts are tested (+-20 mm, +-30 deg): the head has turned away)")
+        };
+        assert_eq!(
+            failure_cause(&guard("0.0160")),
+            failure_cause(&guard("0.0225"))
+        );
+        assert!(failure_cause(&guard("0.0160"))
+            .what
+            .contains("tested range"));
+        let released = "released: the controller released every membrane (status 5) at iteration 4; the alignment stops there";
+        assert_eq!(failure_cause(released).component, "master");
+        assert!(failure_cause(released).what.starts_with("released"));
     }
 }
