@@ -98,9 +98,6 @@ fn newton_from(
     } else {
         0.5 * (lo + hi)
     };
-    // The last Newton step (none after a bisection step): with it, the next step is predicted
-    // from quadratic convergence, `|s_(n+1)| ~ |s_n|^3 / s_(n-1)^2`.
-    let mut previous: Option<f64> = None;
     for _ in 0..100 {
         let (r, dr) = f(x);
         if r == 0.0 {
@@ -123,19 +120,6 @@ fn newton_from(
         let mut next = x + step;
         if !(next > lo && next < hi && next.is_finite()) {
             next = 0.5 * (lo + hi);
-            previous = None;
-        } else {
-            // Converged once the step after this one would change `next` by at most an ulp
-            // (quadratic convergence predicted from the last two steps): the evaluation at
-            // `next` would only confirm it, so it is skipped. The result is the one of taking
-            // that step to round-off.
-            if let Some(p) = previous {
-                let predicted = step.abs().powi(3) / (p * p);
-                if predicted <= f64::EPSILON * next.abs() {
-                    return next;
-                }
-            }
-            previous = Some(step);
         }
         if hi - lo < tol {
             return next;
