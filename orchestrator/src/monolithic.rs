@@ -856,13 +856,16 @@ pub fn run_trial(models: &Models, s: &Scenario, trial: u32) -> TrialRecord {
     run_trial_with_commands(models, s, trial).0
 }
 
+/// The controller's commands after one iteration: couch `u^c` and pistons `u^m`.
+pub type Commands = ([f64; 6], [f64; COUNT]);
+
 /// The commands the controller gave after each iteration of a trial (`u^c`, `u^m`), with the
 /// trial's record: for comparisons of the commands themselves.
 pub fn run_trial_with_commands(
     models: &Models,
     s: &Scenario,
     trial: u32,
-) -> (TrialRecord, Vec<([f64; 6], [f64; COUNT])>) {
+) -> (TrialRecord, Vec<Commands>) {
     let seed = s.trial_seed(u64::from(trial));
     let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
     let mut record = TrialRecord {

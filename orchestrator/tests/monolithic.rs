@@ -417,16 +417,16 @@ fn diagnose_error_growth() {
                         cradle::scenario::Roi::Skull => &mut sk,
                         _ => &mut bo,
                     };
-                    for a in 0..6 {
-                        target[a] += roi.truth[a] * roi.truth[a];
+                    for (t, x) in target.iter_mut().zip(roi.truth.iter()) {
+                        *t += x * x;
                     }
                     if roi.roi == cradle::scenario::Roi::Skull {
                         r3 += roi.rotation_error().powi(2);
                         t3 += roi.translation_error().powi(2);
                     }
                 }
-                for a in 0..6 {
-                    cc[a] += c[it].0[a] * c[it].0[a];
+                for (acc, x) in cc.iter_mut().zip(c[it].0.iter()) {
+                    *acc += x * x;
                 }
                 pu += (0..8).map(|i| (c[it].1[i] - u0[i]).powi(2)).sum::<f64>() / 8.0;
                 *status.entry(rec.status.unwrap_or(-1)).or_insert(0) += 1;

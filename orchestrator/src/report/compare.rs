@@ -522,7 +522,10 @@ pub fn monolithic_first_correction(
             Some(after_one(&sk, &records))
         });
         // The first correction with noise: shortened, and stable at the whole step?
-        let first: Vec<Option<(bool, Option<bool>, bool, f64)>> = (0..s.trials)
+        // Per trial: shortened, stable at the whole step (when shortened), applied whole,
+        // and the step scale.
+        type FirstStep = (bool, Option<bool>, bool, f64);
+        let first: Vec<Option<FirstStep>> = (0..s.trials)
             .into_par_iter()
             .map(|t| {
                 let seed = s.trial_seed(u64::from(t));
