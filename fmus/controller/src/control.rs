@@ -1345,6 +1345,30 @@ mod tests {
         0.5 * v.dot(&(&sol.p * v)) + sol.q.dot(v)
     }
 
+    /// The case a CI run's proptest found (shrunk): sigma = 0, where Clarabel on the
+    /// formulation with the `s_N >= 0` rows stops without a certificate. The structured
+    /// interior point's step must still satisfy its problem's KKT conditions.
+    #[test]
+    fn a_case_where_the_reference_gives_up_still_has_a_kkt_step() {
+        let limits = Limits {
+            max_couch_step: nalgebra::Vector6::repeat(0.007933446245821171),
+            max_piston_step: 0.3572247137290158,
+            force_tolerance: 1e-6,
+        };
+        let mut c = case(170887, 0.2, &limits, 10.0, 20.581884599163843);
+        c.problem.lambda = 0.01;
+        c.problem.sigma = 0.0;
+        for fast in [
+            force_correction(&c.problem),
+            bounded_least_squares(&c.problem, 1e-3, 1e-9),
+        ] {
+            let reference = clarabel_with_slack_bounds(&fast);
+            println!("fast {:?}, reference {:?}", fast.outcome, reference.outcome);
+            assert!(fast.outcome.usable(), "{:?}", fast.outcome);
+            check_kkt(&fast);
+        }
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig {
             cases: 256,
@@ -1382,9 +1406,19 @@ mod tests {
                 bounded_least_squares(&c.problem, 1e-3, 1e-9),
             ] {
                 let reference = clarabel_with_slack_bounds(&fast);
-                if !reference.outcome.usable() {
+                if matches!(reference.outcome, QpOutcome::PrimalInfeasible | QpOutcome::DualInfeasible) {
                     proptest::prop_assert!(!fast.outcome.usable(), "{:?} vs {:?}", fast.outcome, reference.outcome);
                     proptest::prop_assert_eq!(fast.delta_u, Input::zeros());
+                    continue;
+                }
+                if !reference.outcome.usable() {
+                    // The reference gave up without a certificate (lack of progress, e.g. with
+                    // sigma = 0, where the slacks have no cost; seen once in a CI run): there is
+                    // nothing to compare with, so a step, if any, must carry its own optimality
+                    // certificate, the KKT conditions of its convex problem.
+                    if fast.outcome.usable() {
+                        check_kkt(&fast);
+                    }
                     continue;
                 }
                 proptest::prop_assert!(fast.outcome.usable(), "{:?}", fast.outcome);
