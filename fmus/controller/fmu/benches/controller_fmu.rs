@@ -9,68 +9,15 @@ use std::hint::black_box;
 
 use controller::{NominalModel, Pose};
 use controller_fmu::{ControllerFmu, ControllerVars};
-use std::time::Duration;
 
-use criterion::measurement::{Measurement, ValueFormatter};
-use criterion::{Criterion, Throughput};
+use criterion::measurement::Measurement;
+use criterion::Criterion;
 use fmu_runtime::Model;
 use patient::nominal::{FastMesh, Nominal};
 
-/// The CPU time of the benchmarking thread (`/proc/thread-self/schedstat`, ns), for a machine
-/// shared with other jobs, where wall time mostly measures the others' load.
-struct ThreadCpu;
-
-fn thread_cpu_ns() -> u64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse().ok())
-        .expect("/proc/thread-self/schedstat (Linux) for CONTROLLER_BENCH_CLOCK=cpu")
-}
-
-impl Measurement for ThreadCpu {
-    type Intermediate = u64;
-    type Value = Duration;
-    fn start(&self) -> u64 {
-        thread_cpu_ns()
-    }
-    fn end(&self, start: u64) -> Duration {
-        Duration::from_nanos(thread_cpu_ns().saturating_sub(start))
-    }
-    fn add(&self, a: &Duration, b: &Duration) -> Duration {
-        *a + *b
-    }
-    fn zero(&self) -> Duration {
-        Duration::ZERO
-    }
-    fn to_f64(&self, v: &Duration) -> f64 {
-        v.as_nanos() as f64
-    }
-    fn formatter(&self) -> &dyn ValueFormatter {
-        &Micros
-    }
-}
-
-/// CPU time in microseconds.
-struct Micros;
-
-impl ValueFormatter for Micros {
-    fn scale_values(&self, _typical: f64, values: &mut [f64]) -> &'static str {
-        values.iter_mut().for_each(|v| *v /= 1e3);
-        "us (cpu)"
-    }
-    fn scale_throughputs(
-        &self,
-        _typical: f64,
-        _t: &Throughput,
-        values: &mut [f64],
-    ) -> &'static str {
-        values.iter_mut().for_each(|v| *v /= 1e3);
-        "us (cpu)"
-    }
-    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
-        "ns"
-    }
-}
+#[path = "../../benches/support/thread_cpu.rs"]
+mod thread_cpu;
+use thread_cpu::ThreadCpu;
 
 fn bench<M: Measurement>(c: &mut Criterion<M>) {
     let dir = tempfile::tempdir().unwrap();
