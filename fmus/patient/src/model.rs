@@ -14,17 +14,25 @@
 //! with the body; only the body offset changes the contacts.
 //!
 //! # Patient parameters (Section 7-4, Eq. 7-40)
-//! * Neck length scale `s`: the neck from T1 to the occipital condyle is stretched by `s`
-//!   along the CC axis (the C3-C2 and C1-skull rotation points and the neck mesh scale with
-//!   `s`); the head is rigid and moves with the condyle (CoG, skull ROI, head mesh shifted by
-//!   `(s - 1) y_condyle`). The thesis' neck length (C7 to CoG, 0.194 m, Eq. 7-40) then grows by
-//!   `(s - 1) 123.5 mm`. The C2 ROI frame and the lower neck (C5) keep their nominal places
-//!   (the anatomy library fixes them).
+//! * Neck length scale `s`: the thesis' neck length `L` (C7 to the head's CoG, 0.194 m, the
+//!   first parameter of Eq. 7-40) becomes `s L`. The neck from T1 to the occipital condyle is
+//!   stretched along the CC axis by the factor `s' = 1 + (s - 1) L / y_condyle` (the C3-C2 and
+//!   C1-skull rotation points and the neck mesh scale with `s'`; `y_condyle` = 123.5 mm), so
+//!   that the head, rigid, moves with the condyle by `(s - 1) L` (CoG, skull ROI, head mesh).
+//!   The C2 ROI frame and the lower neck (C5) keep their nominal places (the anatomy library
+//!   fixes them).
 //! * Head mass `m` (gravity, Eq. 6-36).
 //! * Joint stiffness `diag(K)` (Eq. 6-28).
 //!
 //! The device (actuator layout, its centre used as the placement target) does not change
-//! with the patient.
+//! with the patient. The patient lies in it with his own head at rest in the device's centre:
+//! a patient whose neck differs from nominal has his body shifted by the *seat*
+//! ([`Parameters::seat`]), the translation that brings his skull at `q = 0` to the device
+//! centre. The body offset `p^b` of a fraction (Eq. 7-39) is measured from the seated body:
+//! the body's pose in the device is `seat + p^b` ([`Patient::seated`]). Without the seat the
+//! placement of Eq. (6-20) would bend a longer neck to put the skull where the nominal one is
+//! (a 1.1x neck: the head tilted about 14 deg, forces up to 230 N). For the nominal patient the
+//! seat is exactly zero.
 //!
 //! # The reference input, Eq. (7-38)
 //! See [`Patient::reference`].
@@ -137,14 +145,30 @@ impl Parameters {
         Ok(())
     }
 
-    /// The neck length C7 to CoG that this scale gives (see the module note), m.
+    /// The neck length C7 to CoG that this scale gives (see the module note), m: `s L`.
     pub fn neck_length(&self) -> f64 {
-        NECK_LENGTH + (self.neck_length_scale - 1.0) * C1_SKULL_POINT.y
+        NECK_LENGTH + (self.stretch() - 1.0) * C1_SKULL_POINT.y
+    }
+
+    /// The stretch `s'` of the neck from T1 to the condyle that makes the neck length (C7 to
+    /// CoG) `s L` (module note): `s' - 1 = (s - 1) L / y_condyle`.
+    pub fn stretch(&self) -> f64 {
+        1.0 + (self.neck_length_scale - 1.0) * NECK_LENGTH / C1_SKULL_POINT.y
+    }
+
+    /// The seat: the translation (m, device frame) of this patient's body that puts his
+    /// skull at `q = 0` where the nominal patient's is, the device centre (module note).
+    /// The neck parameters change lengths only, so the skull's orientation at `q = 0` is the
+    /// nominal one and a translation suffices. Exactly zero for the nominal neck.
+    pub fn seat(&self) -> Vector3<f64> {
+        let nominal = device_centre(&HeadNeck::thesis());
+        let own = device_centre(&self.head_neck());
+        nominal.fixed_rows::<3>(3) - own.fixed_rows::<3>(3)
     }
 
     /// The head-neck chain with these parameters.
     pub fn head_neck(&self) -> HeadNeck {
-        let s = self.neck_length_scale;
+        let s = self.stretch();
         let mut m = HeadNeck::thesis();
         m.chain.twists[2] = Twist::revolute(Vector3::z(), s * C3_C2_POINT);
         let condyle = Vector3::new(0.0, s * C1_SKULL_POINT.y, C1_SKULL_POINT.z);
@@ -159,7 +183,7 @@ impl Parameters {
 
     /// The head-neck mesh with these parameters: head shifted with the condyle, neck stretched.
     pub fn mesh(&self) -> HeadNeckMesh {
-        let s = self.neck_length_scale;
+        let s = self.stretch();
         let mut mesh = HeadNeckMesh::thesis();
         let shift = (s - 1.0) * C1_SKULL_POINT.y;
         for v in &mut mesh.head.vertices {
@@ -241,6 +265,8 @@ pub struct Patient {
     pub rois: Vec<controller::Roi>,
     /// The placement target: the skull's pose at the device centre (nominal patient).
     pub device_centre: Pose,
+    /// [`Parameters::seat`] of `parameters` (m, device frame).
+    pub seat: Vector3<f64>,
     /// Body offset whose contacts [`controller::NominalModel::forces`] uses (it gets no body
     /// offset of its own).
     pub body_offset: Pose,
@@ -271,6 +297,7 @@ impl Patient {
                 controller::Roi::Body,
             ],
             device_centre: device_centre(&HeadNeck::thesis()),
+            seat: parameters.seat(),
             body_offset: Pose::zeros(),
             settings: Settings::default(),
             placement: PlacementSettings::default(),
@@ -286,15 +313,27 @@ impl Patient {
         p.parameters = parameters;
         p.model = parameters.head_neck();
         p.mesh = parameters.mesh();
+        p.seat = parameters.seat();
         Ok(p)
+    }
+
+    /// The body's pose in the device for body offset `body` (Eq. 7-39, from the seated body):
+    /// `seat + p^b`, the pose sum (Eq. 7-3) of the seat's pure translation and `p^b`.
+    pub fn seated(&self, body: &Pose) -> Pose {
+        let mut b = *body;
+        for i in 0..3 {
+            b[3 + i] += self.seat[i];
+        }
+        b
     }
 
     /// Place the head for a body offset and find the contacts (Section 7-5-1 steps 2a, 2b).
     pub fn configure(&self, body_offset: &Pose) -> Result<Configuration, PatientError> {
+        let in_device = self.seated(body_offset);
         let placed = place_head(
             &self.model,
             &self.device_centre,
-            body_offset,
+            &in_device,
             &Coordinates::zeros(),
             &self.placement,
         )?;
@@ -302,7 +341,7 @@ impl Patient {
             &self.model,
             &self.mesh,
             &self.layout,
-            body_offset,
+            &in_device,
             &placed.q,
         )?;
         for (i, ct) in c.iter().enumerate() {

@@ -76,7 +76,7 @@ impl Patient {
         let placed = place_head(
             &self.model,
             &self.device_centre,
-            body,
+            &self.seated(body),
             &cfg.placed,
             &self.placement,
         )?;
@@ -105,7 +105,7 @@ impl Patient {
         placed: &Coordinates,
     ) -> Configuration {
         let new = self.model.forward(placed);
-        let hb_inv = transform_from_pose(body).inverse();
+        let hb_inv = transform_from_pose(&self.seated(body)).inverse();
         let contacts: Vec<Contact> = (0..COUNT)
             .map(|i| {
                 let c0 = &cfg.contacts[i];
@@ -175,7 +175,7 @@ impl Patient {
         // G = A^T r with r = [L^-1 (r0 - c(q)); sqrt(lambda) K q] and A = [-L^-1 J; sqrt(lambda) K]
         // (anatomy::placement: the pose-vector Jacobian J, angles wrapped to (-pi, pi]).
         let g = |q: &Coordinates, b: &Pose| -> Vector5<f64> {
-            let (y, j) = skull_in_device(&self.model, b, q);
+            let (y, j) = skull_in_device(&self.model, &self.seated(b), q);
             let mut e = self.device_centre - y;
             for i in 0..3 {
                 e[i] = wrap_angle(e[i]);
@@ -220,14 +220,15 @@ impl Patient {
         mesh: &FastMesh,
         body: &Pose,
     ) -> Result<Configuration, PatientError> {
+        let in_device = self.seated(body);
         let placed = place_head(
             &self.model,
             &self.device_centre,
-            body,
+            &in_device,
             &Coordinates::zeros(),
             &self.placement,
         )?;
-        let c = mesh.contacts(&self.model, &self.mesh, &self.layout, body, &placed.q)?;
+        let c = mesh.contacts(&self.model, &self.mesh, &self.layout, &in_device, &placed.q)?;
         for (i, ct) in c.iter().enumerate() {
             if ct.stroke.is_nan() || ct.stroke <= 0.0 {
                 return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {
@@ -341,19 +342,34 @@ impl Patient {
         } else {
             Matrix5x6::zeros()
         };
+        if !with_body {
+            return Ok(Equilibrium {
+                q: eq.q,
+                d_couch,
+                d_body,
+                d_pistons,
+            });
+        }
         let old = self.model.forward(&cfg.placed);
+        // The gradient alone (no Hessian), at the fixed `q` whose chain state `s` all
+        // differences share, with the membranes linearised about their compressions at the
+        // equilibrium (`F(x) ~ F(x0) + k(x0) (x - x0)`, [`Linearised`]): the perturbed
+        // compressions differ from `x0` by `O(hb)`, and the central difference of the dropped
+        // `F''/2 (x - x0)^2` is `O(hb^2)` (~1e-12 relative), far below its round-off (~1e-9
+        // relative at hb = 1e-6), so the contact solves of the membrane law are not repeated.
+        let linear = Linearised::at(&law, &eq.actuators);
         let gradient = |b: &Pose| -> Vector5<f64> {
             let placed = cfg.placed + d_placed * (b - cfg.body_offset);
             let c = self.configure_placed_from(cfg, &old, b, &placed);
             let p = Problem {
                 model: &self.model,
                 actuators: &c.geometry,
-                law: &law,
+                law: &linear,
                 loads: self.loads(couch, b, &zero),
             };
-            p.evaluate(&eq.q).gradient
+            p.gradient_in(&s, &eq.q)
         };
-        for j in (0..6).filter(|_| with_body) {
+        for j in 0..6 {
             let (mut bp, mut bm) = (cfg.body_offset, cfg.body_offset);
             bp[j] += hb;
             bm[j] -= hb;
@@ -369,6 +385,63 @@ impl Patient {
             d_body,
             d_pistons,
         })
+    }
+}
+
+/// A law linearised in the compression about `x0` per actuator: `F(x0) + k(x0) (x - x0)`
+/// with force and stiffness taken from `law` at `x0`; everything else (free inflation, input
+/// derivatives, base plate) is `law`'s. An actuator without contact at `x0` keeps `law`'s own
+/// force. For the differences in the body offset of `d q_eq / d p^b` ([`Patient::jacobians`]),
+/// which move the compressions only by the difference step.
+struct Linearised<'a, L: anatomy::actuator::ActuatorLaw> {
+    law: &'a L,
+    /// `(x0, F(x0), k(x0))` per actuator.
+    at: [(f64, f64, f64); COUNT],
+}
+
+impl<'a, L: anatomy::actuator::ActuatorLaw> Linearised<'a, L> {
+    /// About the compressions of the actuator states `states` (an equilibrium's).
+    fn at(law: &'a L, states: &[anatomy::equilibrium::ActuatorState; COUNT]) -> Self {
+        let at = std::array::from_fn(|i| {
+            let (a, x) = (anatomy::actuator::Actuator::ALL[i], states[i].compression);
+            (x, law.force(a, x), law.stiffness(a, x))
+        });
+        Linearised { law, at }
+    }
+}
+
+impl<L: anatomy::actuator::ActuatorLaw> anatomy::actuator::ActuatorLaw for Linearised<'_, L> {
+    fn force(&self, a: anatomy::actuator::Actuator, x: f64) -> f64 {
+        let (x0, f0, k0) = self.at[a.index()];
+        if x0 > 0.0 && x > 0.0 {
+            f0 + k0 * (x - x0)
+        } else {
+            self.law.force(a, x)
+        }
+    }
+    fn stiffness(&self, a: anatomy::actuator::Actuator, x: f64) -> f64 {
+        let (x0, _, k0) = self.at[a.index()];
+        if x0 > 0.0 && x > 0.0 {
+            k0
+        } else {
+            self.law.stiffness(a, x)
+        }
+    }
+    fn free_deflection(&self, a: anatomy::actuator::Actuator) -> f64 {
+        self.law.free_deflection(a)
+    }
+    fn sphere_curvature(&self, a: anatomy::actuator::Actuator) -> f64 {
+        self.law.sphere_curvature(a)
+    }
+    fn input_sensitivity(
+        &self,
+        a: anatomy::actuator::Actuator,
+        x: f64,
+    ) -> anatomy::actuator::InputSensitivity {
+        self.law.input_sensitivity(a, x)
+    }
+    fn base_plate_stiffness(&self, a: anatomy::actuator::Actuator) -> Option<f64> {
+        self.law.base_plate_stiffness(a)
     }
 }
 
@@ -799,7 +872,9 @@ impl NominalModel for Patient {
     /// the difference between angle rates and angular velocity of `c_i`.
     fn output_jacobian(&self, x: &State, _u: &Input) -> DMatrix<f64> {
         let q = controller::joints_of(x);
-        let (pc, pb) = (controller::couch_of(x), controller::body_of(x));
+        // The body in the room: couch, then the seated body (Patient::seated, a translation
+        // added to p^b, so d(seat + p^b)/d p^b = I).
+        let (pc, pb) = (controller::couch_of(x), self.seated(&controller::body_of(x)));
         let base = compose(&pc, &pb);
         let (db_c, db_b) = pose_sum_jacobians(&pc, &pb);
         let n = self.rois.len();
@@ -819,7 +894,10 @@ impl NominalModel for Patient {
 
     fn output(&self, x: &State, _u: &Input) -> DVector<f64> {
         let q = controller::joints_of(x);
-        let base = compose(&controller::couch_of(x), &controller::body_of(x));
+        let base = compose(
+            &controller::couch_of(x),
+            &self.seated(&controller::body_of(x)),
+        );
         let mut y = DVector::from_element(6 * self.rois.len(), f64::NAN);
         if let Ok(poses) = self.roi_poses(&q) {
             for (i, c) in poses.iter().enumerate() {
@@ -1434,9 +1512,10 @@ mod tests {
 
     #[test]
     fn longer_neck_moves_the_skull_cranially_and_heavier_head_sinks() {
-        // Expected by construction (module note of `model`): s = 1.1 moves the condyle, and
-        // the rigid head with it, by 0.1 x 123.5 mm along y; a heavier head is pushed
-        // further into the back membranes (q2, the AP translation, decreases).
+        // Expected by construction (module note of `model`): s = 1.1 makes the neck length
+        // (C7 to the CoG, 0.194 m, Eq. 7-40) 10 % longer, so the rigid head moves by
+        // 0.1 x 0.194 m along y in the body frame; a heavier head is pushed further into the
+        // back membranes (q2, the AP translation, decreases).
         let p = patient();
         let u = p.reference().unwrap().input;
         let x = controller::state(&Pose::zeros(), &Pose::zeros(), &Joints::zeros());
@@ -1447,7 +1526,7 @@ mod tests {
         let y1 = p
             .output_with_parameters(&x, &inp, &DVector::from_vec(vec![1.1, 4.36]))
             .unwrap();
-        // At q = 0 the skull ROI moves by exactly (s - 1) y_condyle.
+        // At q = 0 the skull ROI moves by exactly (s - 1) L in the body frame.
         let long = p
             .with_parameters(Parameters {
                 neck_length_scale: 1.1,
@@ -1459,13 +1538,20 @@ mod tests {
                 .unwrap()
         };
         let d = skull(&long.model) - skull(&p.model);
-        assert!((d[4] - 0.1 * 0.1235).abs() < 1e-15 && d.fixed_rows::<3>(0).amax() == 0.0);
-        // In equilibrium the head placement (Eq. 6-20) takes part of the shift back with the
-        // rotations (there is no CC joint): the skull (first ROI, ty = row 4) still moves
-        // cranially, by less than the full 12.35 mm.
+        assert!(
+            (d[4] - 0.1 * crate::model::NECK_LENGTH).abs() < 1e-15
+                && d.fixed_rows::<3>(0).amax() == 0.0
+        );
+        // In the room the seat (Patient::seated) puts the body that much towards the feet, so
+        // the skull (first ROI, ty = row 4) stays at the device centre: the head rests on the
+        // same membranes at the same compressions and its CoG keeps its lever about the
+        // condyle (it moves with it), so at the reference input the equilibrium stays q = 0
+        // (seen: to the bit). Bound: far less than the 19.4 mm. The body ROI (third) moves by
+        // the seat exactly.
         let dy = y1[4] - y0[4];
-        eprintln!("skull ty shift in equilibrium for s = 1.1: {dy} m");
-        assert!(dy > 0.0 && dy < 0.1 * 0.1235, "{dy}");
+        eprintln!("skull ty shift in equilibrium for s = 1.1: {dy} m ({} -> {}); skull {:?} -> {:?}", y0[4], y1[4], y0.rows(0, 6).as_slice(), y1.rows(0, 6).as_slice());
+        assert!(dy.abs() < 0.1 * 0.1 * crate::model::NECK_LENGTH, "{dy}");
+        assert!((y1[12 + 4] - y0[12 + 4] - long.seat.y).abs() < 1e-15);
         let heavy = p
             .with_parameters(Parameters {
                 head_mass: 5.0,

@@ -262,7 +262,7 @@ fmu_runtime::variables! {
         equilibrium_residual: f64 = 0.0 => output().discrete(),
         /// Head mass (Table 6-1: 4.36 kg; Eq. 7-40).
         head_mass: f64 = anatomy::neck::HEAD_MASS => parameter().unit("kg").min(0.0),
-        /// Neck length scale s (1: the median male; see the patient crate).
+        /// Neck length scale s: the neck length C7 to the head's CoG is s x 0.194 m (Eq. 7-40); a patient whose neck differs lies with his body shifted so that his skull at q = 0 is at the device centre (the seat, see the patient crate).
         neck_length_scale: f64 = 1.0 => parameter().min(0.5).max(1.5),
         /// Joint stiffness K_11, LR translation (Eq. 6-28: 87.49).
         joint_stiffness_1: f64 = 87.49 => parameter().unit("N/m").min(0.0),
@@ -274,7 +274,7 @@ fmu_runtime::variables! {
         joint_stiffness_4: f64 = 1.63 => parameter().unit("N.m/rad").min(0.0),
         /// Joint stiffness K_55, extension-flexion (Eq. 6-28: 0.68).
         joint_stiffness_5: f64 = 0.68 => parameter().unit("N.m/rad").min(0.0),
-        /// Body offset p^b, rotation about x (LR) (Section 7-5-1 step 2; Eq. 7-39).
+        /// Body offset p^b from the seated body, rotation about x (LR) (Section 7-5-1 step 2; Eq. 7-39).
         body_offset_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
         /// Body offset p^b, rotation about y (CC) (Section 7-5-1 step 2; Eq. 7-39).
         body_offset_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
@@ -509,7 +509,9 @@ impl ActuatorEnergy for TangentLaw {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Core {
     pub parameters: Parameters,
-    pub body_offset: Pose,
+    /// The body's pose in the device: the seat of a patient whose neck differs from nominal
+    /// plus the body offset parameters (`patient::Patient::seated`).
+    pub body_in_device: Pose,
     pub geometry: [ActuatorGeometry; COUNT],
     /// The last equilibrium (start of the next solve).
     pub q: Coordinates,
@@ -811,7 +813,7 @@ impl Core {
                 .map_err(|e| ModelError::Discard(format!("ROI {}: {e}", roi.name())))?;
             // Eq. (7-3): the X-ray system sees the ROI in the room, where the couch pose
             // p^c carries the body p^b, which carries the ROI's pose c(q) in the body frame.
-            poses.push((roi, compose(&couch, &compose(&self.body_offset, &c.pose))));
+            poses.push((roi, compose(&couch, &compose(&self.body_in_device, &c.pose))));
         }
         vars.set_q(q);
         for (roi, p) in poses {
@@ -872,7 +874,7 @@ impl fmu_runtime::Model for AnatomyFmu {
         })?;
         let mut core = Core {
             parameters,
-            body_offset,
+            body_in_device: p.seated(&body_offset),
             geometry: cfg.geometry,
             q: cfg.placed,
             placed: cfg.placed,
@@ -905,7 +907,7 @@ impl fmu_runtime::Model for AnatomyFmu {
             .ok_or_else(|| ModelError::Error("anatomy: do_step before initialization".into()))?;
         let law = TangentLaw::new(vars.tangents(&core.compression)?, &core.prior);
         let m = core.parameters.head_neck();
-        let total = compose(&vars.couch(), &core.body_offset);
+        let total = compose(&vars.couch(), &core.body_in_device);
         let r = anatomy::pose::rotation_from_angles(&Vector3::new(total[0], total[1], total[2]));
         let loads = Loads {
             moment: vars.moment(),
