@@ -84,6 +84,71 @@ pub fn fitted_layout(gap: f64) -> Result<[Placement; COUNT], PatientError> {
     Ok(layout)
 }
 
+/// The device as built: [`fitted_layout`]`(BASE_GAP)` recorded (axis, hit point, base plate,
+/// link touched, in thesis_layout's order A1..A8), so that making a [`Patient`] (every FMU
+/// initialization) does not cast the eight axes on the whole mesh again (about 1.5 ms). The
+/// test `device_layout_is_the_fitted_layout` checks it against `fitted_layout` bit for bit.
+pub fn device_layout() -> [Placement; COUNT] {
+    use anatomy::neck::Link;
+    const BUILT: [([f64; 3], [f64; 3], [f64; 3], Link); COUNT] = [
+        (
+            [1.0, 0.0, 0.0],
+            [-0.05896524098557441, 0.1, -0.01],
+            [-0.06896524098557441, 0.1, -0.01],
+            Link::C2,
+        ),
+        (
+            [1.0, 0.0, 0.0],
+            [-0.06585118347548577, 0.222, -0.029],
+            [-0.07585118347548576, 0.222, -0.029],
+            Link::Skull,
+        ),
+        (
+            [1.0, 0.0, 0.0],
+            [-0.054187287207358444, 0.222, 0.0709],
+            [-0.06418728720735845, 0.222, 0.0709],
+            Link::Skull,
+        ),
+        (
+            [-1.0, 0.0, 0.0],
+            [0.05896524098557441, 0.1, -0.01],
+            [0.06896524098557441, 0.1, -0.01],
+            Link::C2,
+        ),
+        (
+            [-1.0, 0.0, 0.0],
+            [0.06585118347548577, 0.222, -0.029],
+            [0.07585118347548576, 0.222, -0.029],
+            Link::Skull,
+        ),
+        (
+            [-1.0, 0.0, 0.0],
+            [0.054187287207358444, 0.222, 0.0709],
+            [0.06418728720735845, 0.222, 0.0709],
+            Link::Skull,
+        ),
+        (
+            [0.0, 0.0, 1.0],
+            [0.0, 0.135, -0.07339167084389991],
+            [0.0, 0.135, -0.08339167084389991],
+            Link::Skull,
+        ),
+        (
+            [0.0, 0.0, 1.0],
+            [0.0, 0.236, -0.07699049356816029],
+            [0.0, 0.236, -0.08699049356816028],
+            Link::Skull,
+        ),
+    ];
+    let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
+    BUILT.map(|(axis, point, base, link)| Placement {
+        axis: v(axis),
+        point: v(point),
+        base: v(base),
+        link,
+    })
+}
+
 /// The thesis' neck length, C7 to the head's CoG, 0.194 m (Eq. 7-40).
 pub const NECK_LENGTH: f64 = 0.194;
 
@@ -289,7 +354,7 @@ impl Patient {
             model: parameters.head_neck(),
             mesh: parameters.mesh(),
             lower: LowerNeck::thesis(),
-            layout: fitted_layout(BASE_GAP)?,
+            layout: device_layout(),
             membranes,
             rois: vec![
                 controller::Roi::Skull,
@@ -337,13 +402,7 @@ impl Patient {
             &Coordinates::zeros(),
             &self.placement,
         )?;
-        let c = contacts(
-            &self.model,
-            &self.mesh,
-            &self.layout,
-            &in_device,
-            &placed.q,
-        )?;
+        let c = contacts(&self.model, &self.mesh, &self.layout, &in_device, &placed.q)?;
         for (i, ct) in c.iter().enumerate() {
             if ct.stroke.is_nan() || ct.stroke <= 0.0 {
                 return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {
@@ -921,6 +980,13 @@ pub(crate) fn forces_at<L: ActuatorLaw>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn device_layout_is_the_fitted_layout() {
+        // The recorded device against the ray cast that fits it (bit for bit, so that no
+        // result changes by recording it).
+        assert_eq!(device_layout(), fitted_layout(BASE_GAP).unwrap());
+    }
 
     #[test]
     fn nnls_matches_the_analytic_solution() {

@@ -812,8 +812,12 @@ impl Core {
             let c = roi_output(&m, &lower, q, roi)
                 .map_err(|e| ModelError::Discard(format!("ROI {}: {e}", roi.name())))?;
             // Eq. (7-3): the X-ray system sees the ROI in the room, where the couch pose
-            // p^c carries the body p^b, which carries the ROI's pose c(q) in the body frame.
-            poses.push((roi, compose(&couch, &compose(&self.body_in_device, &c.pose))));
+            // p^c carries the seated body (seat + p^b), which carries the ROI's pose c(q) in
+            // the body frame.
+            poses.push((
+                roi,
+                compose(&couch, &compose(&self.body_in_device, &c.pose)),
+            ));
         }
         vars.set_q(q);
         for (roi, p) in poses {
