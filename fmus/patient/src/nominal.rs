@@ -651,13 +651,16 @@ impl Bvh {
         if count > LEAF {
             let axis = (hi - lo).imax();
             let tris = &mut self.order[first..first + count];
-            // Deterministic: ties in the centroid broken by the triangle index.
-            tris.sort_by(|&a, &b| {
+            let half = count / 2;
+            // The `half` triangles of smallest centroid go left: a partition (linear) rather
+            // than a sort, since only the two sets matter (boxes, and the cast breaks ties by
+            // the triangle index). Deterministic: the order is total, ties in the centroid
+            // broken by the triangle index.
+            tris.select_nth_unstable_by(half, |&a, &b| {
                 centroids[a][axis]
                     .total_cmp(&centroids[b][axis])
                     .then(a.cmp(&b))
             });
-            let half = count / 2;
             let left = self.build(mesh, centroids, first, half);
             let right = self.build(mesh, centroids, first + half, count - half);
             self.nodes[index].children = Some((left, right));
