@@ -588,6 +588,30 @@ pub fn compression(
     }
 }
 
+/// The compression `x` (Eq. 6-32) and its gradient `dx/dq` (Eq. 6-34) alone, for a gradient
+/// of the potential without its Hessian ([`crate::equilibrium::Problem::gradient_in`]): the
+/// same operations as [`compression`], so the same numbers bit for bit (tested).
+pub fn compression_gradient(
+    state: &ChainState<5>,
+    g: &ActuatorGeometry,
+    free_deflection: f64,
+    sphere_curvature: f64,
+) -> (f64, Vector5<f64>) {
+    let k = g.link.index();
+    let kappa = sphere_curvature;
+    let r0 = g.axis;
+    let p = state.point(k, &g.contact);
+    let j6 = state.jacobian_at(k, &p);
+    let j: SMatrix<f64, 3, 5> = j6.fixed_rows::<3>(3).into_owned();
+    let w = p - g.base - free_deflection * r0;
+    let a = w.dot(&r0);
+    let v = kappa * w + r0;
+    let s = v.norm();
+    let n = v / s;
+    let x = -(2.0 * a + kappa * w.norm_squared()) / (1.0 + s);
+    (x, -(j.transpose() * n))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -27,8 +27,10 @@
 //! what a positive-definiteness check should use.
 
 use crate::actuator::{
-    compression, Actuator, ActuatorGeometry, ActuatorLaw, Compression, PerActuator, COUNT,
+    compression, compression_gradient, Actuator, ActuatorGeometry, ActuatorLaw, Compression,
+    PerActuator, COUNT,
 };
+use crate::chain::ChainState;
 use crate::neck::{Coordinates, HeadNeck, Link};
 use nalgebra::{Matrix5, Rotation3, SMatrix, Vector3, Vector5};
 
@@ -270,6 +272,46 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
             hessian,
             actuators: states,
         }
+    }
+
+    /// `grad Pi` at `q` alone (Eqs. 6-29, 6-31, 6-34, 6-38): [`Problem::evaluate`]`(q)
+    /// .gradient` bit for bit (the same operations, tested) without the Hessian, and without
+    /// asking the law for stiffnesses.
+    pub fn gradient(&self, q: &Coordinates) -> Vector5<f64> {
+        self.gradient_in(&self.model.forward(q), q)
+    }
+
+    /// [`Problem::gradient`] with the chain state at `q` given (`state = model.forward(q)`,
+    /// e.g. the same for several problems that differ only in the actuator geometry or the
+    /// loads, as the differences in the body offset of a linearisation).
+    pub fn gradient_in(&self, state: &ChainState<5>, q: &Coordinates) -> Vector5<f64> {
+        let m = self.model;
+        let s = state;
+        let mut gradient = m.stiffness_matrix() * q;
+        for (i, a) in Actuator::ALL.into_iter().enumerate() {
+            let g = &self.actuators[i];
+            let (delta, kappa) = (self.law.free_deflection(a), self.law.sphere_curvature(a));
+            if self.law.base_plate_stiffness(a).is_some() {
+                // The plate's terms need the whole compression (stroke derivatives).
+                let c = compression(s, g, delta, kappa);
+                let f = self.membrane_force(a, &c).0;
+                gradient += f * c.gradient;
+                if let Some(kp) = self.plate_behind(a, &c) {
+                    let (gd, _) = stroke_derivatives(s, g, &c);
+                    gradient += kp * c.stroke * gd;
+                }
+                continue;
+            }
+            let (x, dx) = compression_gradient(s, g, delta, kappa);
+            gradient += self.law.force(a, x) * dx;
+        }
+        let jc = s.jacobian(Link::Skull.index(), &m.cog_reference());
+        gradient -= jc.fixed_rows::<3>(3).transpose() * self.loads.gravity;
+        let mo = self.loads.moment;
+        if mo != Vector3::zeros() {
+            gradient -= jc.fixed_rows::<3>(0).transpose() * mo;
+        }
+        gradient
     }
 
     /// Force and stiffness of actuator `a`'s membrane at compression `c`: the law's, except
@@ -1108,6 +1150,53 @@ mod tests {
         fn energy(&self, a: Actuator, x: f64) -> f64 {
             self.0.energy(a, x)
         }
+    }
+
+    #[test]
+    fn gradient_alone_is_the_evaluation_s_gradient_bit_for_bit() {
+        // Expected: Problem::gradient repeats evaluate's operations for grad Pi, so the same
+        // bits, at random configurations, with and without an applied moment, and with a law
+        // that has a base plate, the back plates put where some contacts lie behind them
+        // (the plate's terms).
+        use rand::SeedableRng;
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let mut behind = nominal_geometry();
+        for g in &mut behind[6..] {
+            g.base = g.contact - 0.0005 * g.axis;
+        }
+        let spring = law();
+        let plate = OnPlate(spring);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let (mut checked, mut plates) = (0, 0);
+        for moment in [Vector3::zeros(), Vector3::new(0.3, -0.2, 0.5)] {
+            let loads = Loads {
+                gravity: Vector3::new(3.0, -5.0, -42.0),
+                moment,
+            };
+            for _ in 0..20 {
+                let q = crate::neck::tests::random_q(&mut rng) * 0.2;
+                let a = Problem {
+                    model: &m,
+                    actuators: &geom,
+                    law: &spring,
+                    loads,
+                };
+                let b = Problem {
+                    model: &m,
+                    actuators: &behind,
+                    law: &plate,
+                    loads,
+                };
+                assert_eq!(a.gradient(&q), a.evaluate(&q).gradient, "{q:?}");
+                let e = b.evaluate(&q);
+                assert_eq!(b.gradient(&q), e.gradient, "{q:?}");
+                plates += e.actuators.iter().filter(|s| s.plate_force != 0.0).count();
+                checked += 2;
+            }
+        }
+        eprintln!("{checked} gradients, {plates} plate contacts");
+        assert!(plates > 0);
     }
 
     #[test]
