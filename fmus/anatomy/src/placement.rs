@@ -18,7 +18,7 @@
 //! iterations" of the doubled-offset scenario).
 
 use crate::neck::{Coordinates, HeadNeck, Roi};
-use crate::pose::{angle_rate_map, pose_from_transform, transform_from_pose, Pose};
+use crate::pose::{angle_rate_map, pose_from_transform, transform_from_pose, Pose, Transform};
 use nalgebra::{Matrix5, SMatrix, SVector, Vector5};
 
 /// Settings of the head placement. Defaults: `L = diag(2 deg x3, 1 mm x3)` (a 2 deg rotation
@@ -87,12 +87,22 @@ pub fn skull_in_device(
     body_offset: &Pose,
     q: &Coordinates,
 ) -> (Pose, SMatrix<f64, 6, 5>) {
-    let hb = transform_from_pose(body_offset);
+    skull_in_device_from(model, &transform_from_pose(body_offset), q)
+}
+
+/// [`skull_in_device`] with the body offset given as its transform `hb` (the same numbers;
+/// for many evaluations at one body offset, as in [`place_head`]).
+fn skull_in_device_from(
+    model: &HeadNeck,
+    hb: &Transform,
+    q: &Coordinates,
+) -> (Pose, SMatrix<f64, 6, 5>) {
     let s = model.forward(q);
     let (link, h0) = model.roi_frame(Roi::Skull).expect("skull is on the chain");
-    let f = hb * s.frame(link.index(), &h0);
+    let frame = s.frame(link.index(), &h0);
+    let f = hb * frame;
     let y = pose_from_transform(&f);
-    let j = s.jacobian_at(link.index(), &s.frame(link.index(), &h0).translation.vector);
+    let j = s.jacobian_at(link.index(), &frame.translation.vector);
     let rb = hb.rotation.matrix();
     let e_inv = angle_rate_map(&y.fixed_rows::<3>(0).into_owned());
     let mut jd = SMatrix::<f64, 6, 5>::zeros();
@@ -147,8 +157,9 @@ pub fn place_head(
         return Err(PlacementError::NotFinite);
     }
     let sqrt_l = settings.lambda.sqrt();
+    let hb = transform_from_pose(body_offset);
     let build = |q: &Coordinates| {
-        let (y, j) = skull_in_device(model, body_offset, q);
+        let (y, j) = skull_in_device_from(model, &hb, q);
         let r = residual(model, target, &y, q, settings);
         let mut a = SMatrix::<f64, 11, 5>::zeros();
         for row in 0..6 {

@@ -291,12 +291,14 @@ impl Patient {
         with_body: bool,
     ) -> Result<Equilibrium, PatientError> {
         let zero = Vector3::zeros();
+        // One law for the search and the Jacobians: its free inflations are solved once, and
+        // the derivatives start from the contact states the search ended in.
+        let law = self.law(pistons)?;
         let sol = match start {
-            Some(q) => self.stable_solution(cfg, couch, pistons, q)?,
-            None => self.solve(cfg, couch, pistons, &zero)?,
+            Some(q) => self.stable_solution_with(cfg, couch, &law, q)?,
+            None => self.solve_with(cfg, couch, &law, &cfg.placed)?,
         };
         let eq = &sol.equilibrium;
-        let law = self.law(pistons)?;
         let p = Problem {
             model: &self.model,
             actuators: &cfg.geometry,
@@ -469,7 +471,17 @@ impl Patient {
         pistons: &Pistons,
         start: &Joints,
     ) -> Result<crate::model::Solution, PatientError> {
-        let zero = Vector3::zeros();
+        self.stable_solution_with(cfg, couch, &self.law(pistons)?, start)
+    }
+
+    /// [`Patient::stable_solution`] with the membrane law given ([`Patient::solve_with`]).
+    fn stable_solution_with(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &crate::law::MembraneLaw,
+        start: &Joints,
+    ) -> Result<crate::model::Solution, PatientError> {
         let stable = |s: &crate::model::Solution| {
             matches!(
                 s.equilibrium.stability_margin().partial_cmp(&0.0),
@@ -488,9 +500,7 @@ impl Patient {
                     .iter()
                     .filter_map(|sign| {
                         let q = saddle.equilibrium.q + v * (sign * step);
-                        self.solve_from(cfg, couch, pistons, &zero, &q)
-                            .ok()
-                            .filter(stable)
+                        self.solve_with(cfg, couch, law, &q).ok().filter(stable)
                     })
                     .min_by(|a, b| {
                         let da = (a.equilibrium.q - start).norm();
@@ -503,7 +513,7 @@ impl Patient {
             }
             None
         };
-        let from_start = self.solve_from(cfg, couch, pistons, &zero, start);
+        let from_start = self.solve_with(cfg, couch, law, start);
         match &from_start {
             Ok(s) if stable(s) => return from_start,
             Ok(s) => {
@@ -513,7 +523,7 @@ impl Patient {
             }
             Err(_) => {}
         }
-        let placed = self.solve(cfg, couch, pistons, &zero);
+        let placed = self.solve_with(cfg, couch, law, &cfg.placed);
         match &placed {
             Ok(p) if stable(p) => return placed,
             Ok(p) => {
@@ -524,6 +534,28 @@ impl Patient {
             Err(_) => {}
         }
         from_start.or(placed)
+    }
+
+    /// [`Patient::solve_from`] without an external moment, with the membrane law at the
+    /// inputs given (`law`, [`Patient::law`]), so that several solves and the Jacobians at
+    /// one input share its free inflations and contact states (the result depends on the
+    /// contact states it starts from only at the round-off of the contact solve).
+    fn solve_with(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &crate::law::MembraneLaw,
+        start: &Joints,
+    ) -> Result<crate::model::Solution, PatientError> {
+        let loads = self.loads(couch, &cfg.body_offset, &Vector3::zeros());
+        let p = Problem {
+            model: &self.model,
+            actuators: &cfg.geometry,
+            law,
+            loads,
+        };
+        let equilibrium = p.solve(start, &self.settings)?;
+        Ok(crate::model::Solution { equilibrium, loads })
     }
 
     /// [`controller::NominalModel::equilibrium_point_near`] in configuration `cfg`.
