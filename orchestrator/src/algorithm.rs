@@ -21,6 +21,14 @@
 //! (Eq. 7-38), so iteration 0 shows the uncorrected error of the body offset and iteration
 //! `k` the error after `k` corrections (Algorithm 1: k = 0..4).
 //!
+//! The reference pose (Algorithm 1, Sec. 7-5-1 step 1) is the patient's: before the first
+//! trial of a scenario each worker plans it ([`planned_reference`]: the scenario's patient
+//! with a zero body offset at the controller's reference input, as the planning CT shows
+//! him), and every trial's controller aligns to it (`planned_<roi>_<axis>`,
+//! `use_planned_reference`), the X-ray registers against it and the errors are measured from
+//! it. For the nominal patient it equals the controller's own reference to the loop's
+//! tolerance; for another (Eq. 7-40's longer neck) it is where that patient lies.
+//!
 //! Each trial's randomness comes from [`crate::scenario::trial_seed`]: the body offset of
 //! each fraction is drawn from N(0, diag(sd^2)) (Eq. 7-39) with ChaCha20 (rand_chacha,
 //! `seed_from_u64(trial seed)`, Box-Muller on two uniforms per normal, see
@@ -367,6 +375,11 @@ pub struct Plan {
     /// Whether the anatomy has the moment inputs `moment_x`, `moment_y`, `moment_z` (N m)
     /// of the fixation test.
     pub has_moment: bool,
+    /// Whether the controller takes a planned reference: the Boolean parameter
+    /// [`USE_PLANNED_REFERENCE`] and `planned_<roi>_<axis>` for every ROI of Roi::ALL and
+    /// axis. Then the master plans each scenario ([`planned_reference`]); a controller
+    /// without them (e.g. a vendor's) keeps its own reference poses.
+    pub has_planned_reference: bool,
     /// Which optional bindings each component has (component index, variable).
     pub skipped: Vec<(String, String)>,
 }
@@ -431,6 +444,11 @@ impl Plan {
         }
         let has_moment = MOMENT_INPUTS.iter().all(|v| model.has_variable(anatomy, v));
         let has_new_fraction = model.has_variable(controller, NEW_FRACTION);
+        let has_planned_reference = model.has_variable(controller, USE_PLANNED_REFERENCE)
+            && Roi::ALL.iter().all(|r| {
+                AXES.iter()
+                    .all(|a| model.has_variable(controller, &format!("planned_{}_{a}", r.as_str())))
+            });
         let mut reference = [[None; 6]; 4];
         for (i, roi) in Roi::ALL.iter().enumerate() {
             for (a, axis) in AXES.iter().enumerate() {
@@ -481,6 +499,7 @@ impl Plan {
             status,
             has_moment,
             has_new_fraction,
+            has_planned_reference,
             skipped: Vec::new(),
         })
     }
@@ -530,6 +549,29 @@ impl Plan {
 /// The controller's input marking the step between fractions.
 pub const NEW_FRACTION: &str = "new_fraction";
 
+/// The controller's Boolean parameter: track the planned poses `planned_<roi>_<axis>`.
+pub const USE_PLANNED_REFERENCE: &str = "use_planned_reference";
+
+/// Where the reference poses of a run (the X-ray's registration reference, the zero of the
+/// errors and, when planned, the controller's `r`) come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReferenceSource {
+    /// The planning step ([`planned_reference`]): the patient's own poses in the device.
+    Planned,
+    /// The controller's `reference_<roi>_<axis>` (its nominal model at Eq. 7-38): a
+    /// controller without the planned-reference parameters.
+    Controller,
+}
+
+impl ReferenceSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReferenceSource::Planned => "planned",
+            ReferenceSource::Controller => "controller",
+        }
+    }
+}
+
 /// The anatomy's moment inputs (N m, about x LR, y CC, z AP of the anatomy frame).
 pub const MOMENT_INPUTS: [&str; 3] = ["moment_x", "moment_y", "moment_z"];
 
@@ -542,9 +584,17 @@ pub struct Scratch {
     pub(crate) changes: Vec<f64>,
     /// Steps the controller has taken since its initialisation (its clock, `t = n h`).
     pub controller_step: u64,
-    /// The reference pose of each ROI of Roi::ALL (the controller's `reference_<roi>_<axis>`
-    /// after its initialisation: the equilibrium pose of Eq. 7-38; zero if it has none).
+    /// The reference pose of each ROI of Roi::ALL: the planned reference
+    /// ([`planned_reference`]) when the controller takes one, else the controller's
+    /// `reference_<roi>_<axis>` after its initialisation (the equilibrium pose of Eq. 7-38;
+    /// zero if it has none).
     pub reference: [[f64; 6]; 4],
+    /// Where [`Scratch::reference`] came from (None before the first fraction started).
+    pub reference_source: Option<ReferenceSource>,
+    /// The planned reference of the last scenario planned by this worker, with what it was
+    /// planned from (the planning bindings, formatted): computed once per worker and
+    /// scenario ([`planned_reference`]).
+    planned: Option<(usize, String, [[f64; 6]; 4])>,
     /// The scenario's bindings resolved to value references, and their values per component
     /// for the initialisation under way ([`start_fraction`]).
     resolved: Resolved,
@@ -618,12 +668,21 @@ pub enum TrialFailure {
     /// The controller released the patient ([`Released`]).
     #[error(transparent)]
     Released(#[from] Released),
+    /// The planning step ([`planned_reference`]) failed: no reference for the trial.
+    #[error("planning the reference pose: {0}")]
+    Planning(String),
 }
 
 impl TrialFailure {
     /// Whether the controller's FMU failed (the trial cannot go on to another fraction).
     pub fn is_controller(&self) -> bool {
         matches!(self, TrialFailure::Fmi(e) if e.component == CONTROLLER)
+    }
+
+    /// Whether the trial cannot go on to another fraction: the controller failed, or there
+    /// is no planned reference to align to.
+    pub fn ends_trial(&self) -> bool {
+        self.is_controller() || matches!(self, TrialFailure::Planning(_))
     }
 }
 
@@ -672,25 +731,18 @@ pub fn run_trial_with_extras(
     (record, extras)
 }
 
-/// Starts fraction `fraction` of a trial: (re-)initialises every component with the
-/// scenario's bindings, except the controller after the first fraction: it keeps its
-/// estimates across fractions (Sec. 7-4) and, if it has the input `new_fraction`, takes one
-/// step with it true (no new inputs), in which it updates its parameter estimate from the
-/// last registration of the previous fraction and restarts at the Eq. (7-38) input of its
-/// (personalised) nominal model. Frees the loop's saved state first.
-pub fn start_fraction(
-    ex: &mut Execution<'_>,
+/// Fills `scratch.inits` with what the scenario sets in each component for trial seed
+/// `seed`, fraction `fraction`, body offset `offset` (resolved once, see [`Resolved`]).
+#[allow(clippy::too_many_arguments)]
+fn fill_inits(
+    model: &SystemModel,
     plan: &Plan,
     scratch: &mut Scratch,
     s: &Scenario,
     seed: u64,
     fraction: u32,
     offset: &[f64; 6],
-) -> Result<(), TrialFailure> {
-    let model = ex.model;
-    // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
-    scratch.release(ex, plan);
-    // The scenario's values by component, by value reference (resolved once, see Resolved).
+) -> Result<(), StepError> {
     let Scratch {
         resolved, inits, ..
     } = scratch;
@@ -710,20 +762,177 @@ pub fn start_fraction(
     };
     visit_bindings(s, seed, fraction, offset, &mut add);
     visit_member_bindings(s, seed, &plan.member_names, &mut add);
-    if let Some(e) = failure {
-        return Err(e.into());
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
     }
-    // The controller first: its reference poses (Eq. 7-38's equilibrium, calculated
-    // parameters) are the X-ray's registration reference and the zero of the errors.
+}
+
+/// The couch parameters the planning step sets to zero (no execution error), if the couch
+/// has them.
+pub const PLANNING_COUCH_ZERO: [&str; 2] = ["sigma_rotation", "sigma_translation"];
+
+/// The planned reference of scenario `s`: the pose of each ROI of Roi::ALL (zero for a ROI
+/// the scenario does not measure) of the scenario's patient lying in the device at the
+/// controller's reference configuration, as the planning CT of this patient shows it (thesis
+/// Sec. 7-5-1 step 1, Algorithm 1: "generating a reference configuration with a
+/// corresponding reference pose"; the reference pose is the patient's, not the controller's
+/// nominal model's, which differ when the patient does, e.g. Eq. 7-40's longer neck).
+///
+/// Computed as one iteration's first half on the worker's own instances: the controller is
+/// initialised with the scenario's fraction-0 bindings and its initial outputs (the Eq. 7-38
+/// input, couch command 0) are the reference configuration; the plant (couch, anatomy,
+/// membranes) is initialised with the fraction-0 bindings but a zero body offset and a
+/// couch without execution error ([`PLANNING_COUCH_ZERO`], when the couch has them); the
+/// controller's outputs go to the couch, which steps, and the anatomy-membrane loop is solved
+/// as in [`iterate`]; the anatomy's ROI poses are the planned reference. The bindings are
+/// those of trial 0's seed, but nothing random reaches the poses (the X-ray is not used, the
+/// membranes' force noise is only on `measured_force`), so the result does not depend on the
+/// trial, and every worker computes the same bits. Remembered per worker ([`Scratch`]) for
+/// the scenario; every instance is re-initialised by the trial afterwards.
+pub fn planned_reference(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+) -> Result<[[f64; 6]; 4], TrialFailure> {
+    let model = ex.model;
+    let id = model as *const SystemModel as usize;
+    let seed = s.trial_seed(0);
+    let zero = [0.0; 6];
+    let key = format!(
+        "{:?} {:?}",
+        bindings(s, seed, 0, &zero),
+        member_bindings(s, seed, &plan.member_names)
+    );
+    if let Some((m, k, poses)) = &scratch.planned {
+        if *m == id && *k == key {
+            return Ok(*poses);
+        }
+    }
+    scratch.release(ex, plan);
+    fill_inits(model, plan, scratch, s, seed, 0, &zero)?;
+    for name in PLANNING_COUCH_ZERO {
+        let value = Value::Real(0.0);
+        let target = model
+            .init_target(plan.couch, name, &value)
+            .map_err(|source| StepError {
+                component: COUCH.to_string(),
+                source,
+            })?;
+        if let Some(vr) = target {
+            scratch.inits[plan.couch].push(vr, &value);
+        }
+    }
+    ex.initialise_with(plan.controller, &scratch.inits[plan.controller])?;
+    let plant: Vec<usize> = [plan.couch, plan.anatomy]
+        .into_iter()
+        .chain(plan.loop_members.iter().copied())
+        .collect();
+    for &c in &plant {
+        ex.initialise_with(c, &scratch.inits[c])?;
+    }
+    ex.propagate_into(plan.couch)?;
+    ex.step(plan.couch, 0, STEP)?;
+    solve_loop(ex, plan, scratch, 0)?;
+    let mut poses = [[0.0; 6]; 4];
+    for (i, roi) in Roi::ALL.iter().enumerate() {
+        if !s.rois.contains(roi) {
+            continue;
+        }
+        let Some(slots) = &plan.true_pose[i] else {
+            continue;
+        };
+        poses[i] = pose_of(ex, slots);
+        if !poses[i].iter().all(|v| v.is_finite()) {
+            return Err(TrialFailure::Loop(format!(
+                "the anatomy's {} pose at the reference configuration is not finite: {:?}",
+                roi.as_str(),
+                poses[i]
+            )));
+        }
+    }
+    scratch.release(ex, plan);
+    scratch.planned = Some((id, key, poses));
+    Ok(poses)
+}
+
+/// Starts fraction `fraction` of a trial: (re-)initialises every component with the
+/// scenario's bindings, except the controller after the first fraction: it keeps its
+/// estimates across fractions (Sec. 7-4) and, if it has the input `new_fraction`, takes one
+/// step with it true (no new inputs), in which it updates its parameter estimate from the
+/// last registration of the previous fraction and restarts at the Eq. (7-38) input of its
+/// (personalised) nominal model. Frees the loop's saved state first.
+///
+/// At the first fraction, when the controller takes a planned reference
+/// ([`Plan::has_planned_reference`]), the scenario is planned first ([`planned_reference`],
+/// once per worker) and the controller is initialised with `planned_<roi>_<axis>` and
+/// [`USE_PLANNED_REFERENCE`] true: it aligns the patient to his own planned poses, which are
+/// also the X-ray's registration reference and the zero of the errors. A controller without
+/// those parameters (a vendor's) keeps today's behaviour: its own `reference_<roi>_<axis>`
+/// (the nominal model's poses at Eq. 7-38) are the registration reference and the zero.
+pub fn start_fraction(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    s: &Scenario,
+    seed: u64,
+    fraction: u32,
+    offset: &[f64; 6],
+) -> Result<(), TrialFailure> {
+    let model = ex.model;
+    // Free the saved state before any reset; fmi2GetFMUstate makes a fresh one.
+    scratch.release(ex, plan);
+    let planned = if fraction == 0 && plan.has_planned_reference {
+        Some(
+            planned_reference(ex, plan, scratch, s)
+                .map_err(|e| TrialFailure::Planning(error_chain(&e)))?,
+        )
+    } else {
+        None
+    };
+    // The scenario's values by component, by value reference (resolved once, see Resolved).
+    fill_inits(model, plan, scratch, s, seed, fraction, offset)?;
+    // The controller first: its reference poses (planned, or Eq. 7-38's equilibrium,
+    // calculated parameters) are the X-ray's registration reference and the zero of the
+    // errors.
     if fraction == 0 {
+        if let Some(p) = &planned {
+            let Scratch {
+                resolved, inits, ..
+            } = scratch;
+            let value = Value::Boolean(true);
+            let name = format_args!("{USE_PLANNED_REFERENCE}");
+            if let Some((ci, vr)) = resolved.target(model, CONTROLLER, name, &value)? {
+                inits[ci].push(vr, &value);
+            }
+            for (i, roi) in Roi::ALL.iter().enumerate() {
+                for (a, axis) in AXES.iter().enumerate() {
+                    let value = Value::Real(p[i][a]);
+                    let name = format_args!("planned_{}_{axis}", roi.as_str());
+                    if let Some((ci, vr)) = resolved.target(model, CONTROLLER, name, &value)? {
+                        inits[ci].push(vr, &value);
+                    }
+                }
+            }
+        }
         ex.initialise_with(plan.controller, &scratch.inits[plan.controller])?;
         scratch.controller_step = 0;
-        scratch.reference = [[0.0; 6]; 4];
-        for (i, slots) in plan.reference.iter().enumerate() {
-            for (a, slot) in slots.iter().enumerate() {
-                if let Some(slot) = slot {
-                    scratch.reference[i][a] = ex.real(*slot);
+        match planned {
+            Some(p) => {
+                scratch.reference = p;
+                scratch.reference_source = Some(ReferenceSource::Planned);
+            }
+            None => {
+                scratch.reference = [[0.0; 6]; 4];
+                for (i, slots) in plan.reference.iter().enumerate() {
+                    for (a, slot) in slots.iter().enumerate() {
+                        if let Some(slot) = slot {
+                            scratch.reference[i][a] = ex.real(*slot);
+                        }
+                    }
                 }
+                scratch.reference_source = Some(ReferenceSource::Controller);
             }
         }
     }
@@ -741,7 +950,7 @@ pub fn start_fraction(
         scratch.controller_step += 1;
         set(ex, false)?;
     }
-    // The X-ray's registration reference: the controller's reference poses.
+    // The X-ray's registration reference.
     let Scratch {
         resolved,
         inits,
@@ -883,7 +1092,7 @@ fn run_fractions(
         let outcome = run_fraction(ex, plan, scratch, s, seed, fraction, offset, record, extras);
         match outcome {
             Ok(()) => {}
-            Err(e) if s.fractions > 1 && !e.is_controller() => {
+            Err(e) if s.fractions > 1 && !e.ends_trial() => {
                 record.iterations.retain(|it| it.fraction != fraction);
                 extras.fixation.retain(|f| f.fraction != fraction);
                 extras.failed_fractions.push((fraction, error_chain(&e)));
@@ -1021,8 +1230,28 @@ pub fn run_scenario_with_extras(
     threads: usize,
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<Vec<(TrialRecord, TrialExtras)>, StepError> {
+    Ok(run_scenario_with_reference(model, plan, s, threads, on_trial)?.0)
+}
+
+/// The reference poses a run used (each ROI of Roi::ALL) and where they came from.
+pub type RunReference = (ReferenceSource, [[f64; 6]; 4]);
+
+/// Each trial's record and extras, with the reference poses of the run.
+pub type RunWithReference = (Vec<(TrialRecord, TrialExtras)>, Option<RunReference>);
+
+/// [`run_scenario_with_extras`], with the reference poses the trials used (the same in
+/// every worker: the planning step, or the controller's initialisation, is deterministic);
+/// None if no trial got as far as its first fraction's controller.
+pub fn run_scenario_with_reference(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+    threads: usize,
+    on_trial: &(dyn Fn() + Sync),
+) -> Result<RunWithReference, StepError> {
     use std::sync::atomic::{AtomicU32, Ordering};
     use std::sync::Mutex;
+    let reference: Mutex<Option<RunReference>> = Mutex::new(None);
     let threads = threads.clamp(1, s.trials.max(1) as usize);
     let next = AtomicU32::new(0);
     let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
@@ -1072,18 +1301,25 @@ pub fn run_scenario_with_extras(
                     }
                 }
                 scratch.release(&mut ex, plan);
+                if let Some(source) = scratch.reference_source {
+                    reference
+                        .lock()
+                        .unwrap()
+                        .get_or_insert((source, scratch.reference));
+                }
             });
         }
     });
     if let Some(e) = first_error.into_inner().unwrap() {
         return Err(e);
     }
-    Ok(results
+    let results = results
         .into_inner()
         .unwrap()
         .into_iter()
         .map(|r| r.expect("every trial ran"))
-        .collect())
+        .collect();
+    Ok((results, reference.into_inner().unwrap()))
 }
 
 #[cfg(test)]

@@ -13,8 +13,8 @@
 //! * couch: [`couch::Couch`] as `fmus/couch/fmu` (initialised with command 0, which the master
 //!   does not propagate before initialisation: achieved pose 0; seed `seed as u32`);
 //! * X-ray: [`xray::XRay`] as `fmus/xray/fmu` (ROI mask = scenario ROIs, zero sigma when the
-//!   scenario has no measurement noise, registration references from the controller's
-//!   reference poses; a failed registration reads pose 0 and valid false);
+//!   scenario has no measurement noise, registration references from the planned reference
+//!   poses; a failed registration reads pose 0 and valid false);
 //! * anatomy + eight membranes: the [`patient`] crate's monolithic equilibrium (anatomy with the
 //!   Table 5-7 membranes on the no-slip tables, as `Membrane.fmu` with `model` = 1). The
 //!   co-simulation's loop converges to this equilibrium (to its 1e-12 m tolerance in the
@@ -30,6 +30,8 @@
 //! * controller: the [`controller`] library on the [`patient`] nominal model, mirroring
 //!   `fmus/controller/fmu/src/lib.rs` line by line: its parameters (FMU defaults, overridden by
 //!   the master's bindings), the reference solve of Eq. (7-38) and the initial outputs, the
+//!   planned reference poses as `r` (the master's planning step,
+//!   [`crate::algorithm::planned_reference`], here [`System::planned_reference`]), the
 //!   body offset of the force model set from the estimate before each step, the remembered
 //!   equilibrium (also when searched from a start, `equilibrium_near`) and the patient's exact
 //!   output Jacobian of the pose sum, the
@@ -397,8 +399,14 @@ struct ControllerUnit {
 }
 
 impl ControllerUnit {
-    /// `exit_initialization`: nominal model, reference input (Eq. 7-38), controller there.
-    fn initialise(models: &Models, s: &Scenario) -> Result<ControllerUnit, Failure> {
+    /// `exit_initialization`: nominal model, reference input (Eq. 7-38), controller there;
+    /// with `planned` (`use_planned_reference` and `planned_<roi>_<axis>`), `r` is the
+    /// planned poses of the ROIs in use instead of the nominal model's own.
+    fn initialise(
+        models: &Models,
+        s: &Scenario,
+        planned: Option<&[[f64; 6]; 4]>,
+    ) -> Result<ControllerUnit, Failure> {
         let f = fail("controller");
         let mut config = ControllerConfig::of(s);
         if let Some(adjust) = models.controller_settings {
@@ -423,12 +431,24 @@ impl ControllerUnit {
             .map_err(|e| f(format!("reference input (Eq. 7-38): {e}")))?;
         let u0 = controller::input(&Pose::zeros(), &reference.input);
         let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
-        let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
-        let mut all = patient.clone();
-        all.rois = CONTROLLER_ROIS.to_vec();
-        let y_all = controller::NominalModel::output(&all, &x0, &u0);
-        let reference_poses: [[f64; 6]; 4] =
-            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
+        let (y_ref, reference_poses) = match planned {
+            Some(p) => (
+                nalgebra::DVector::from_iterator(
+                    6 * config.rois.len(),
+                    config.rois.iter().flat_map(|&i| p[i]),
+                ),
+                *p,
+            ),
+            None => {
+                let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
+                let mut all = patient.clone();
+                all.rois = CONTROLLER_ROIS.to_vec();
+                let y_all = controller::NominalModel::output(&all, &x0, &u0);
+                let poses: [[f64; 6]; 4] =
+                    std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
+                (y_ref, poses)
+            }
+        };
         let nominal = Nominal::new(patient);
         let model = Memo::new(&nominal, config.exact_output_jacobian);
         let ctl = Controller::new(&model, config.settings.clone(), y_ref, u0)
@@ -572,8 +592,9 @@ impl Plant {
                 });
             }
         }
-        // Eq. (7-3): the ROI in the room, carried by the couch and the body.
-        let base = compose(couch, &self.cfg.body_offset);
+        // Eq. (7-3): the ROI in the room, carried by the couch and the body, which lies in
+        // the device at its seat plus the body offset (`Patient::seated`, as Anatomy.fmu).
+        let base = compose(couch, &p.seated(&self.cfg.body_offset));
         let mut rois = [[0.0; 6]; 4];
         for (i, roi) in anatomy::Roi::ALL.into_iter().enumerate() {
             if !self.mask[i] {
@@ -647,6 +668,9 @@ pub struct System<'m> {
     /// Wall time of the four parts of the last [`System::iterate`] (couch, anatomy and
     /// membranes, X-ray, controller), s: where an iteration's time goes.
     pub last_timing: [f64; 4],
+    /// The planned reference of the last scenario planned ([`System::planned_reference`]),
+    /// with what it was planned from (the planning bindings, formatted).
+    planned: Option<(String, [[f64; 6]; 4])>,
 }
 
 fn not_initialised(component: &'static str) -> Failure {
@@ -668,7 +692,38 @@ impl<'m> System<'m> {
             couch_pose: [0.0; 6],
             measured: Measured::default(),
             last_timing: [0.0; 4],
+            planned: None,
         }
+    }
+
+    /// The planned reference of scenario `s`, as [`crate::algorithm::planned_reference`]:
+    /// the controller initialised on the scenario (its Eq. 7-38 input, couch command 0), the
+    /// couch without execution error executing that command, the plant with the fraction-0
+    /// patient and a zero body offset at its equilibrium under that input; its ROI poses
+    /// (zero for a ROI the scenario does not measure). Remembered for the scenario.
+    pub fn planned_reference(&mut self, s: &Scenario) -> Result<[[f64; 6]; 4], Failure> {
+        let seed = s.trial_seed(0);
+        let zero = [0.0; 6];
+        let key = format!("{:?}", crate::algorithm::bindings(s, seed, 0, &zero));
+        if let Some((k, p)) = &self.planned {
+            if *k == key {
+                return Ok(*p);
+            }
+        }
+        let ctl = ControllerUnit::initialise(self.models, s, None)?;
+        let cs = couch::CouchSettings {
+            sigma: Pose::zeros(),
+            ..Default::default()
+        };
+        let mut c = couch::Couch::new(cs, u64::from(component_seed(seed, COUCH_SALT) as u32))
+            .map_err(|e| fail("couch")(e.to_string()))?;
+        let e = c
+            .execute(&Pose::from_column_slice(&ctl.couch_command))
+            .map_err(|e| fail("couch")(e.to_string()))?;
+        let mut plant = Plant::initialise(self.models, s, 0, &zero)?;
+        plant.step(&e.achieved, &ctl.pistons)?;
+        self.planned = Some((key, plant.rois));
+        Ok(plant.rois)
     }
 
     /// The reference pose of each ROI of [`Roi::ALL`] (zero of the errors).
@@ -714,7 +769,9 @@ impl<'m> System<'m> {
         offset: &[f64; 6],
     ) -> Result<(), Failure> {
         if fraction == 0 {
-            self.controller = Some(ControllerUnit::initialise(self.models, s)?);
+            // The co-simulation's planning step (Controller.fmu has use_planned_reference).
+            let planned = self.planned_reference(s)?;
+            self.controller = Some(ControllerUnit::initialise(self.models, s, Some(&planned))?);
         }
         let reference = self.reference();
         // Couch: Couch.fmu's parameters are its defaults; initialised with command 0.

@@ -382,6 +382,30 @@ pub fn run_json(
     })
 }
 
+/// run.json's `reference_poses`: the reference pose of each ROI (the X-ray's registration
+/// reference and the zero of the errors; with `source` "planned" also the controller's `r`,
+/// from the planning step of [`crate::algorithm::planned_reference`]; "controller": the
+/// controller's own `reference_<roi>_<axis>`), rotations in deg and translations in mm, axes
+/// `[rx, ry, rz, tx, ty, tz]`; null if no trial got that far.
+pub fn reference_json(reference: Option<&crate::algorithm::RunReference>) -> serde_json::Value {
+    let Some((source, poses)) = reference else {
+        return serde_json::Value::Null;
+    };
+    let mut m = serde_json::Map::new();
+    m.insert("source".into(), source.as_str().into());
+    m.insert(
+        "axes".into(),
+        serde_json::json!(["rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm"]),
+    );
+    for (roi, p) in crate::scenario::Roi::ALL.iter().zip(poses) {
+        let display: Vec<f64> = (0..6)
+            .map(|a| if a < 3 { p[a].to_degrees() } else { p[a] * 1e3 })
+            .collect();
+        m.insert(roi.as_str().into(), serde_json::json!(display));
+    }
+    serde_json::Value::Object(m)
+}
+
 /// The table printed on stdout for one scenario.
 pub fn summary_table(s: &Scenario, rows: &[IterationSummary], failed: usize) -> String {
     let mut t = String::new();
@@ -537,7 +561,7 @@ pub struct ScenarioResult {
 /// Loads, runs and writes every selected scenario; returns the results (after the folders
 /// were committed) and the stdout table.
 pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
-    use crate::algorithm::{run_scenario_with_extras, Plan};
+    use crate::algorithm::{run_scenario_with_reference, Plan};
     use crate::scenario::CouchVariant;
     let mut scenarios = crate::scenario::load(&opts.scenarios)?;
     if !opts.only.is_empty() {
@@ -610,14 +634,14 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .progress_chars("=> "),
         );
         bar.set_prefix(s.name.clone());
-        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) =
-            run_scenario_with_extras(model, plan, &s, opts.threads, &|| bar.inc(1))
-                .map_err(|source| RunError::Step {
+        let (results, reference) =
+            run_scenario_with_reference(model, plan, &s, opts.threads, &|| bar.inc(1)).map_err(
+                |source| RunError::Step {
                     scenario: s.name.clone(),
                     source: Box::new(source),
-                })?
-                .into_iter()
-                .unzip();
+                },
+            )?;
+        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
         bar.finish_and_clear();
         let estimate_names: Vec<String> = plan.estimates.iter().map(|(n, _)| n.clone()).collect();
         let summary = crate::observer::summarise(&s, &trials);
@@ -641,7 +665,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 .map_err(io(&dir))?;
             write_file(&dir, "estimates.csv", &buf).map_err(io(&dir))?;
         }
-        let json = run_json(
+        let mut json = run_json(
             &s,
             model,
             plan,
@@ -650,6 +674,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             &trials,
             &extras,
         );
+        json["reference_poses"] = reference_json(reference.as_ref());
         let text = serde_json::to_string_pretty(&json).expect("json") + "\n";
         write_file(&dir, "run.json", text.as_bytes()).map_err(io(&dir))?;
         if opts.plots {

@@ -359,6 +359,75 @@ fn thesis_default_row_agrees_with_the_co_simulation() {
     assert!(n > 0, "no trial completed in both: nothing was compared");
 }
 
+/// The planning step (`cradle::algorithm::planned_reference`, Algorithm 1's reference pose of
+/// the patient) against the monolithic one (`monolithic::System::planned_reference`): the
+/// same poses to the loop's accuracy (1e-9 rad / m, as iteration 0 above). For the nominal
+/// patient (neck scale 1) the planned poses are the controller's own reference poses
+/// (`reference_<roi>_<axis>` of a controller initialised without them: the same patient model
+/// at the same Eq. 7-38 input, so equal to the loop's accuracy); for the Eq. 7-40 patient
+/// (neck scale 1.1) they differ (another neck, another equilibrium). A second call is the
+/// remembered value, bit for bit.
+#[test]
+fn planned_reference_agrees_with_the_monolithic_one() {
+    let dir = fmu_dir();
+    let models = models(&dir);
+    let (model, mut plan) = system(&dir);
+    assert!(
+        plan.has_planned_reference,
+        "Controller.fmu takes a planned reference"
+    );
+    let rows = scenarios("thesis.csv");
+    let axes = ["rx", "ry", "rz", "tx", "ty", "tz"];
+    for name in ["two_roi_fc_ob", "four_roi", "parameter_estimation"] {
+        let s = rows.iter().find(|s| s.name == name).unwrap();
+        plan.check_bindings(&model, s).unwrap();
+        let mut ex = Execution::new(&model).unwrap();
+        let mut scratch = Scratch::default();
+        let co = cradle::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
+        // The controller as the planning step left it: initialised without planned poses.
+        let own: Vec<[f64; 6]> = cradle::scenario::Roi::ALL
+            .iter()
+            .map(|r| {
+                axes.map(|a| {
+                    ex.instance(plan.controller)
+                        .get_real(&format!("reference_{}_{a}", r.as_str()))
+                        .unwrap()
+                })
+            })
+            .collect();
+        let again = cradle::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
+        assert_eq!(
+            co.map(|p| p.map(f64::to_bits)),
+            again.map(|p| p.map(f64::to_bits))
+        );
+        scratch.release(&mut ex, &plan);
+        let mono = monolithic::System::new(&models)
+            .planned_reference(s)
+            .unwrap();
+        let (mut d_mono, mut d_own): (f64, f64) = (0.0, 0.0);
+        for (i, roi) in cradle::scenario::Roi::ALL.iter().enumerate() {
+            if !s.rois.contains(roi) {
+                assert_eq!(co[i], [0.0; 6], "{name}: unmeasured {roi:?}");
+                continue;
+            }
+            for a in 0..6 {
+                d_mono = d_mono.max((co[i][a] - mono[i][a]).abs());
+                d_own = d_own.max((co[i][a] - own[i][a]).abs());
+            }
+        }
+        eprintln!(
+            "{name}: planned skull {:?}; co-sim vs monolithic {d_mono:.1e}, planned vs the controller's own {d_own:.1e}",
+            co[3]
+        );
+        assert!(d_mono <= 1e-9, "{name}: {d_mono:e}");
+        if s.patient.neck_length_scale == 1.0 {
+            assert!(d_own <= 1e-9, "{name}: {d_own:e}");
+        } else {
+            assert!(d_own > 1e-6, "{name}: {d_own:e}");
+        }
+    }
+}
+
 /// Diagnosis of the error growth of `results/two_roi_fc_ob/summary.csv` (not a check: run with
 /// `cargo test --release -p cradle --test monolithic -- --ignored --nocapture`). Monolithic
 /// trials of `two_roi_fc_ob` with and without measurement noise and with an exact couch; per

@@ -222,6 +222,11 @@ class Released(Exception):
     """The controller released every membrane (status 5): the trial or fraction ends (as cradle)."""
 
 
+class PlanningError(Exception):
+    """The planning step failed: the trial has no reference to align to (as cradle's
+    TrialFailure::Planning, which ends the trial whatever the number of fractions)."""
+
+
 class ComponentError(Exception):
     """An FMI call of component `component` failed."""
 
@@ -409,6 +414,56 @@ class Master:
             self.sys.probe("controller", n)
         self.state = None
         self.controller_step = 0
+        # A controller that takes a planned reference (algorithm::Plan::has_planned_reference);
+        # one without these parameters (a vendor's) keeps its own reference poses.
+        cv = C["controller"].vars
+        self.has_planned = "use_planned_reference" in cv and all(
+            f"planned_{r}_{a}" in cv for r in ROIS for a in AXES)
+        self.planned = None  # (what it was planned from, poses): once per scenario
+
+    def free_state(self):
+        if self.state is not None:
+            try:  # as cradle: a failed free (the FMU in its error state) is ignored
+                self.sys.components["anatomy"].fmu.freeFMUState(self.state)
+            except Exception:
+                pass
+            self.state = None
+
+    def planned_reference(self, s):
+        """The planning step (algorithm::planned_reference): the patient's own ROI poses at the
+        controller's reference configuration. Controller initialised with the fraction-0
+        bindings (trial 0's seeds); couch (execution error zero), anatomy and membranes with
+        the fraction-0 bindings and a zero body offset; the controller's initial outputs into
+        the couch, one couch step and the loop of step 0; the anatomy's poses of the scenario's
+        ROIs (zero for the others)."""
+        seed = trial_seed(s["seed"], 0)
+        zero = [0.0] * 6
+        bs = bindings(s, seed, 0, zero) + member_bindings(s, seed, self.members)
+        key = repr(bs)
+        if self.planned is not None and self.planned[0] == key:
+            return self.planned[1]
+        C = self.sys.components
+        self.free_state()
+        ctl = C["controller"]
+        self.sys.initialise("controller",
+                            [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
+        for name in ["couch", "anatomy"] + self.members:
+            vals = [(v, t, x) for c, v, t, x, _r in bs if c == name and v in C[name].vars]
+            if name == "couch":
+                vals += [(n, "r", 0.0) for n in ("sigma_rotation", "sigma_translation") if n in C[name].vars]
+            self.sys.initialise(name, vals)
+        self.sys.propagate_into("couch")
+        self.sys.step("couch", 0)
+        self.solve_loop(0)
+        A = C["anatomy"]
+        poses = [[float(A.cache[f"{r}_{a}"]) if r in s["rois"] and f"{r}_{a}" in A.vars else 0.0 for a in AXES]
+                 for r in ROIS]
+        for r, p in zip(ROIS, poses):
+            if not all(math.isfinite(x) for x in p):
+                raise RuntimeError(f"the anatomy's {r} pose at the reference configuration is not finite")
+        self.free_state()
+        self.planned = (key, poses)
+        return poses
 
     def solve_loop(self, k):
         """The anatomy-membrane loop of step k with rollback; returns the number of tries."""
@@ -485,7 +540,7 @@ class Master:
                 self.fraction(s, seed, fraction, offset, rows, fixations)
             except Exception as e:
                 controller = isinstance(e, ComponentError) and e.component == "controller"
-                if s["fractions"] == 1 or controller:
+                if s["fractions"] == 1 or controller or isinstance(e, PlanningError):
                     raise
                 rows[:] = [r for r in rows if r[0] != fraction]
                 fixations[:] = [f for f in fixations if f[0] != fraction]
@@ -502,21 +557,29 @@ class Master:
         C = self.sys.components
         bs = bindings(s, seed, fraction, offset) + member_bindings(s, seed, self.members)
         k = 0  # the plant restarts at t = 0 with its initialisation in each fraction
-        if self.state is not None:
-            try:  # as cradle: a failed free (the FMU in its error state) is ignored
-                C["anatomy"].fmu.freeFMUState(self.state)
-            except Exception:
-                pass
-            self.state = None
-        # The controller first: its reference poses (calculated parameters) are the
-        # X-ray's registration reference and the zero of the errors.
+        self.free_state()
+        # The controller first: its reference poses (planned, or its own calculated
+        # parameters) are the X-ray's registration reference and the zero of the errors.
         if fraction == 0:
             ctl = C["controller"]
-            self.sys.initialise("controller",
-                                [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars])
+            planned = None
+            if self.has_planned:
+                try:
+                    planned = self.planned_reference(s)
+                except Exception as e:
+                    raise PlanningError(f"planning the reference pose: {e}") from e
+            vals = [(v, t, x) for c, v, t, x, _r in bs if c == "controller" and v in ctl.vars]
+            if planned is not None:
+                vals += [("use_planned_reference", "b", True)]
+                vals += [(f"planned_{r}_{a}", "r", planned[i][j]) for i, r in enumerate(ROIS)
+                         for j, a in enumerate(AXES)]
+            self.sys.initialise("controller", vals)
             self.controller_step = 0
-            self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
-                               if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
+            if planned is not None:
+                self.reference = [list(p) for p in planned]
+            else:
+                self.reference = [[ctl.fmu.getReal([ctl.vars[f"reference_{r}_{a}"].valueReference])[0]
+                                   if f"reference_{r}_{a}" in ctl.vars else 0.0 for a in AXES] for r in ROIS]
         elif "new_fraction" in C["controller"].vars:
             # Between fractions (Sec. 7-4): one controller step with new_fraction true.
             ctl = C["controller"]

@@ -50,6 +50,14 @@
 //!   observation stepped so far; deserializing rebuilds the nominal model and the controller and
 //!   replays the journal. The library is deterministic, so the restored controller is
 //!   bit-identical (tested). In-memory FMU states (get/set) are plain clones.
+//! * Reference `r` (Eq. 7-22): by default the nominal model's ROI poses at its Eq. (7-38)
+//!   reference configuration. With `use_planned_reference` the parameters
+//!   `planned_<roi>_<axis>` replace them: Algorithm 1 (Sec. 7-5-1 step 1) takes the reference
+//!   pose of the patient (in the clinic the planning CT of this patient in the device), which
+//!   equals the nominal model's only when the patient is the nominal one. The planned poses
+//!   are what every part of the controller aligns to (the objective, the aligned test, the
+//!   status) and what `reference_<roi>_<axis>` report; they are kept across `new_fraction`
+//!   restarts (fixed at treatment planning) and in serialized states.
 //! * Nothing is random: no seed parameter.
 
 use std::path::{Path, PathBuf};
@@ -100,6 +108,12 @@ fn status_text(s: Status) -> &'static str {
 /// The ROIs in the X-ray FMU's order (body, c5, c2, skull), which is also the order of the
 /// nominal model's output blocks.
 const ROIS: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
+
+/// The ROIs' names in the variable names (`planned_<roi>_<axis>`), order of [`ROIS`].
+const ROI_NAMES: [&str; 4] = ["body", "c5", "c2", "skull"];
+
+/// Pose axes in the variable names, in the order of a pose vector.
+const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 
 fmu_runtime::variables! {
     /// The variables of the controller FMU (SI units; display units for people). Poses:
@@ -334,55 +348,106 @@ fmu_runtime::variables! {
         /// Random walk of the head mass per fraction, Q_theta of Eq. (7-36) (dynamic parameter).
         theta_walk_head_mass: f64 = 0.05 => parameter().unit("kg").min(0.0),
 
+        /// Track the planned poses `planned_<roi>_<axis>` (the patient's own reference pose of Algorithm 1 / Sec. 7-5-1 step 1: the planning CT of this patient in the device) instead of the nominal model's poses at its Eq. (7-38) reference configuration; false: the nominal model's.
+        use_planned_reference: bool = false => parameter(),
+        /// Planned reference pose of the body (room frame; used with use_planned_reference, must then be finite for every ROI in use): rotation about x (LR).
+        planned_body_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the body: rotation about y (CC).
+        planned_body_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the body: rotation about z (AP).
+        planned_body_rz: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the body: translation along x (LR).
+        planned_body_tx: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of the body: translation along y (CC).
+        planned_body_ty: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of the body: translation along z (AP).
+        planned_body_tz: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C5: rotation about x (LR).
+        planned_c5_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C5: rotation about y (CC).
+        planned_c5_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C5: rotation about z (AP).
+        planned_c5_rz: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C5: translation along x (LR).
+        planned_c5_tx: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C5: translation along y (CC).
+        planned_c5_ty: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C5: translation along z (AP).
+        planned_c5_tz: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C2: rotation about x (LR).
+        planned_c2_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C2: rotation about y (CC).
+        planned_c2_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C2: rotation about z (AP).
+        planned_c2_rz: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of C2: translation along x (LR).
+        planned_c2_tx: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C2: translation along y (CC).
+        planned_c2_ty: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of C2: translation along z (AP).
+        planned_c2_tz: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of the skull: rotation about x (LR).
+        planned_skull_rx: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the skull: rotation about y (CC).
+        planned_skull_ry: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the skull: rotation about z (AP).
+        planned_skull_rz: f64 = 0.0 => parameter().unit("rad").display("deg"),
+        /// Planned reference pose of the skull: translation along x (LR).
+        planned_skull_tx: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of the skull: translation along y (CC).
+        planned_skull_ty: f64 = 0.0 => parameter().unit("m").display("mm"),
+        /// Planned reference pose of the skull: translation along z (AP).
+        planned_skull_tz: f64 = 0.0 => parameter().unit("m").display("mm"),
+
         /// Equilibrium residual ||grad Pi(q0, u0)||_inf of the reference (Eq. 7-38), N or N m.
         reference_residual: f64 = 0.0 => calculated_parameter(),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about x (LR).
         reference_body_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about y (CC).
         reference_body_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about z (AP).
         reference_body_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along x (LR).
         reference_body_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along y (CC).
         reference_body_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of the body (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        /// Reference pose r of the body the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_body_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about x (LR).
         reference_c5_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about y (CC).
         reference_c5_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about z (AP).
         reference_c5_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along x (LR).
         reference_c5_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along y (CC).
         reference_c5_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C5 (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        /// Reference pose r of C5 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_c5_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about x (LR).
         reference_c2_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about y (CC).
         reference_c2_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about z (AP).
         reference_c2_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along x (LR).
         reference_c2_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along y (CC).
         reference_c2_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of C2 (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        /// Reference pose r of C2 the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_c2_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about x (LR).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about x (LR).
         reference_skull_rx: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about y (CC).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about y (CC).
         reference_skull_ry: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): rotation about z (AP).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): rotation about z (AP).
         reference_skull_rz: f64 = 0.0 => calculated_parameter().unit("rad").display("deg"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along x (LR).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along x (LR).
         reference_skull_tx: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along y (CC).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along y (CC).
         reference_skull_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
-        /// Reference pose r of the skull (nominal model at the Eq. 7-38 reference configuration): translation along z (AP).
+        /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_skull_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
     }
 }
@@ -420,6 +485,10 @@ struct Config {
     /// Prior and random-walk standard deviations of (neck length scale, head mass).
     theta_prior: (f64, f64),
     theta_walk: (f64, f64),
+    /// With `use_planned_reference`: the planned poses of all four ROIs (body, c5, c2,
+    /// skull), which replace the nominal model's reference poses as `r` (Eq. 7-22).
+    #[serde(default)]
+    planned: Option<[[f64; 6]; 4]>,
 }
 
 /// One observation as stepped, in plain arrays (the journal of a serialized state).
@@ -556,6 +625,23 @@ impl Config {
             "Q_theta (Eq. 7-36)",
             v.theta_walk_head_mass,
         )?;
+        let planned = if v.use_planned_reference {
+            let all = v.planned();
+            for &i in &rois {
+                for (a, axis) in AXES.iter().enumerate() {
+                    if !all[i][a].is_finite() {
+                        return Err(param_error(
+                            &format!("planned_{}_{axis}", ROI_NAMES[i]),
+                            all[i][a],
+                            "must be finite: use_planned_reference is true and the ROI is in use",
+                        ));
+                    }
+                }
+            }
+            Some(all)
+        } else {
+            None
+        };
         if !(0..=1).contains(&v.membrane_model) {
             return Err(param_error(
                 "membrane_model",
@@ -590,6 +676,7 @@ impl Config {
             parameter_estimation: v.parameter_estimation,
             theta_prior: (v.theta_prior_neck_length_scale, v.theta_prior_head_mass),
             theta_walk: (v.theta_walk_neck_length_scale, v.theta_walk_head_mass),
+            planned,
         })
     }
 
@@ -752,13 +839,24 @@ impl Core {
         })?;
         let u0 = controller::input(&Pose::zeros(), &reference.input);
         let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
-        let y_ref = reference_output
-            .unwrap_or_else(|| controller::NominalModel::output(&patient, &x0, &u0));
-        let mut all = patient.clone();
-        all.rois = ROIS.to_vec();
-        let y_all = controller::NominalModel::output(&all, &x0, &u0);
-        let reference_poses: [[f64; 6]; 4] =
-            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
+        // r of Eq. (7-22): the planned poses of the ROIs in use (use_planned_reference), or
+        // the nominal model's own at the reference configuration (Sec. 7-5-1 step 1).
+        let y_ref = reference_output.unwrap_or_else(|| match &config.planned {
+            Some(p) => nalgebra::DVector::from_iterator(
+                6 * config.rois.len(),
+                config.rois.iter().flat_map(|&i| p[i]),
+            ),
+            None => controller::NominalModel::output(&patient, &x0, &u0),
+        });
+        let reference_poses: [[f64; 6]; 4] = match &config.planned {
+            Some(p) => *p,
+            None => {
+                let mut all = patient.clone();
+                all.rois = ROIS.to_vec();
+                let y_all = controller::NominalModel::output(&all, &x0, &u0);
+                std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]))
+            }
+        };
         let nominal = Nominal::new(patient);
         let model = Memo::new(&nominal, config.exact_output_jacobian);
         let controller = Controller::new(&model, config.settings(), y_ref.clone(), u0)
@@ -1176,6 +1274,44 @@ impl ControllerVars {
             kill: self.kill_switch,
             new_fraction: self.new_fraction,
         }
+    }
+
+    /// The planned poses `planned_<roi>_<axis>` of all four ROIs (body, c5, c2, skull).
+    fn planned(&self) -> [[f64; 6]; 4] {
+        [
+            [
+                self.planned_body_rx,
+                self.planned_body_ry,
+                self.planned_body_rz,
+                self.planned_body_tx,
+                self.planned_body_ty,
+                self.planned_body_tz,
+            ],
+            [
+                self.planned_c5_rx,
+                self.planned_c5_ry,
+                self.planned_c5_rz,
+                self.planned_c5_tx,
+                self.planned_c5_ty,
+                self.planned_c5_tz,
+            ],
+            [
+                self.planned_c2_rx,
+                self.planned_c2_ry,
+                self.planned_c2_rz,
+                self.planned_c2_tx,
+                self.planned_c2_ty,
+                self.planned_c2_tz,
+            ],
+            [
+                self.planned_skull_rx,
+                self.planned_skull_ry,
+                self.planned_skull_rz,
+                self.planned_skull_tx,
+                self.planned_skull_ty,
+                self.planned_skull_tz,
+            ],
+        ]
     }
 
     /// The reference poses of all four ROIs (body, c5, c2, skull).
