@@ -290,19 +290,30 @@ impl Patient {
         start: Option<&Joints>,
         with_body: bool,
     ) -> Result<Equilibrium, PatientError> {
-        let zero = Vector3::zeros();
         // One law for the search and the Jacobians: its free inflations are solved once, and
         // the derivatives start from the contact states the search ended in.
-        let law = self.law(pistons)?;
+        self.jacobians_with(cfg, couch, &self.law(pistons)?, start, with_body)
+    }
+
+    /// [`Patient::jacobians`] with the membrane law at the inputs given.
+    fn jacobians_with(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &crate::law::MembraneLaw,
+        start: Option<&Joints>,
+        with_body: bool,
+    ) -> Result<Equilibrium, PatientError> {
+        let zero = Vector3::zeros();
         let sol = match start {
-            Some(q) => self.stable_solution_with(cfg, couch, &law, q)?,
-            None => self.solve_with(cfg, couch, &law, &cfg.placed)?,
+            Some(q) => self.stable_solution_with(cfg, couch, law, q)?,
+            None => self.solve_with(cfg, couch, law, &cfg.placed)?,
         };
         let eq = &sol.equilibrium;
         let p = Problem {
             model: &self.model,
             actuators: &cfg.geometry,
-            law: &law,
+            law,
             loads: sol.loads,
         };
         let d_pistons = p.input_sensitivity(eq)?;
@@ -359,7 +370,7 @@ impl Patient {
         // compressions differ from `x0` by `O(hb)`, and the central difference of the dropped
         // `F''/2 (x - x0)^2` is `O(hb^2)` (~1e-12 relative), far below its round-off (~1e-9
         // relative at hb = 1e-6), so the contact solves of the membrane law are not repeated.
-        let linear = Linearised::at(&law, &eq.actuators);
+        let linear = Linearised::at(law, &eq.actuators);
         let gradient = |b: &Pose| -> Vector5<f64> {
             let placed = cfg.placed + d_placed * (b - cfg.body_offset);
             let c = self.configure_placed_from(cfg, &old, b, &placed);
@@ -590,8 +601,17 @@ impl Patient {
         q: &Joints,
         pistons: &Pistons,
     ) -> Result<Forces, ModelError> {
-        let law = self.law(pistons).map_err(err)?;
-        let (force, d_joints, du) = forces_at(&self.model, cfg, &law, q);
+        self.forces_with(cfg, &self.law(pistons).map_err(err)?, q)
+    }
+
+    /// [`Patient::forces_in`] with the membrane law at the inputs given.
+    fn forces_with(
+        &self,
+        cfg: &Configuration,
+        law: &crate::law::MembraneLaw,
+        q: &Joints,
+    ) -> Result<Forces, ModelError> {
+        let (force, d_joints, du) = forces_at(&self.model, cfg, law, q);
         if !force.iter().all(|f| f.is_finite()) {
             return Err(ModelError(format!(
                 "actuator forces are not finite at q = {:?} (compression beyond the membrane's range)",
@@ -1012,12 +1032,30 @@ impl NominalModel for Patient {
 /// The patient as the controller's nominal model with the configurations (placement and ray
 /// cast, Section 7-5-1 steps 2a, 2b) made fast: the ray cast accelerated ([`FastMesh`]) and
 /// the last few configurations remembered (the controller asks several times per iteration
-/// at the same body offset). Same results as [`Patient`]'s own [`NominalModel`] (tested).
+/// at the same body offset). Same results as [`Patient`]'s own [`NominalModel`] (tested),
+/// except that the forces after a correction linearisation share its membrane law (equal
+/// to the round-off of the contact solve).
 #[derive(Debug, Clone)]
 pub struct Nominal {
     pub patient: Patient,
     mesh: FastMesh,
     cache: std::cell::RefCell<Vec<Configuration>>,
+    /// The forces at the start of the last correction linearisation (see
+    /// [`NominalModel::equilibrium_for_correction_near`] below), keyed by body offset, `q` and
+    /// inputs bit for bit.
+    forces: std::cell::RefCell<Option<(ForcesKey, Forces)>>,
+}
+
+/// Body offset, joints and piston inputs, bit for bit.
+type ForcesKey = [u64; 19];
+
+fn forces_key(body: &Pose, q: &Joints, pistons: &Pistons) -> ForcesKey {
+    let mut k = [0; 19];
+    let all = body.iter().chain(q.iter()).chain(pistons.iter());
+    for (slot, v) in k.iter_mut().zip(all) {
+        *slot = v.to_bits();
+    }
+    k
 }
 
 impl Nominal {
@@ -1029,6 +1067,7 @@ impl Nominal {
             mesh: FastMesh::new(&patient.mesh),
             patient,
             cache: Default::default(),
+            forces: Default::default(),
         }
     }
 
@@ -1096,10 +1135,22 @@ impl NominalModel for Nominal {
         pistons: &Pistons,
         start: &Joints,
     ) -> Result<Equilibrium, ModelError> {
+        // The controller asks next for the forces at `start` with the same body offset and
+        // inputs (`forces_at`, for N_k and F): they are made here with the same membrane law
+        // (free inflations at u and u +- 1e-6 and contact states shared; the same forces to the
+        // round-off of the contact solve) and remembered.
         let cfg = self.configuration(body)?;
-        self.patient
-            .equilibrium_with_input_jacobians_from(&cfg, couch, pistons, Some(start))
-            .map_err(err)
+        let law = self.patient.law(pistons).map_err(err)?;
+        let eq = self
+            .patient
+            .jacobians_with(&cfg, couch, &law, Some(start), false)
+            .map_err(err)?;
+        *self.forces.borrow_mut() = self
+            .patient
+            .forces_with(&cfg, &law, start)
+            .ok()
+            .map(|f| (forces_key(body, start, pistons), f));
+        Ok(eq)
     }
     fn equilibrium_point_near(
         &self,
@@ -1116,6 +1167,11 @@ impl NominalModel for Nominal {
         self.forces_at(&self.patient.body_offset, q, pistons)
     }
     fn forces_at(&self, body: &Pose, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        if let Some((k, f)) = self.forces.borrow().as_ref() {
+            if *k == forces_key(body, q, pistons) {
+                return Ok(f.clone());
+            }
+        }
         let cfg = self.configuration(body)?;
         self.patient.forces_in(&cfg, q, pistons)
     }
