@@ -304,11 +304,23 @@ impl Patient {
         start: Option<&Joints>,
         with_body: bool,
     ) -> Result<Equilibrium, PatientError> {
-        let zero = Vector3::zeros();
         let sol = match start {
             Some(q) => self.stable_solution_with(cfg, couch, law, q)?,
             None => self.solve_with(cfg, couch, law, &cfg.placed)?,
         };
+        self.jacobians_at(cfg, couch, law, &sol, with_body)
+    }
+
+    /// The Jacobians of [`Patient::jacobians_with`] at the solution `sol` found with `law`.
+    fn jacobians_at(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &crate::law::MembraneLaw,
+        sol: &crate::model::Solution,
+        with_body: bool,
+    ) -> Result<Equilibrium, PatientError> {
+        let zero = Vector3::zeros();
         let eq = &sol.equilibrium;
         let p = Problem {
             model: &self.model,
@@ -1044,6 +1056,21 @@ pub struct Nominal {
     /// [`NominalModel::equilibrium_for_correction_near`] below), keyed by body offset, `q` and
     /// inputs bit for bit.
     forces: std::cell::RefCell<Option<(ForcesKey, Forces)>>,
+    /// The last [`NominalModel::equilibrium`] (searched from the placed head), keyed by couch
+    /// pose, body offset and inputs bit for bit, if it is stable (see `equilibrium_near`).
+    last: std::cell::RefCell<Option<(EquilibriumKey, Equilibrium)>>,
+}
+
+/// Couch pose, body offset and piston inputs, bit for bit.
+type EquilibriumKey = [u64; 20];
+
+fn equilibrium_key(couch: &Pose, body: &Pose, pistons: &Pistons) -> EquilibriumKey {
+    let mut k = [0; 20];
+    let all = couch.iter().chain(body.iter()).chain(pistons.iter());
+    for (slot, v) in k.iter_mut().zip(all) {
+        *slot = v.to_bits();
+    }
+    k
 }
 
 /// Body offset, joints and piston inputs, bit for bit.
@@ -1068,6 +1095,7 @@ impl Nominal {
             patient,
             cache: Default::default(),
             forces: Default::default(),
+            last: Default::default(),
         }
     }
 
@@ -1112,10 +1140,25 @@ impl NominalModel for Nominal {
         pistons: &Pistons,
     ) -> Result<Equilibrium, ModelError> {
         let cfg = self.configuration(body)?;
-        self.patient
-            .equilibrium_with_jacobians(&cfg, couch, pistons)
-            .map_err(err)
+        let law = self.patient.law(pistons).map_err(err)?;
+        let sol = self
+            .patient
+            .solve_with(&cfg, couch, &law, &cfg.placed)
+            .map_err(err)?;
+        let eq = self
+            .patient
+            .jacobians_at(&cfg, couch, &law, &sol, true)
+            .map_err(err)?;
+        let stable = sol.equilibrium.stability_margin() > 0.0;
+        *self.last.borrow_mut() =
+            stable.then(|| (equilibrium_key(couch, body, pistons), eq.clone()));
+        Ok(eq)
     }
+    /// Searched from a `start` that is the remembered stable equilibrium at the same
+    /// arguments (the controller's first prediction after `Controller::new`, from the
+    /// equilibrium it started at): the remembered result, which the search would return
+    /// again (it starts converged, and the Jacobians are the same ones) up to the round-off
+    /// of the membrane law's contact solves.
     fn equilibrium_near(
         &self,
         couch: &Pose,
@@ -1123,6 +1166,15 @@ impl NominalModel for Nominal {
         pistons: &Pistons,
         start: &Joints,
     ) -> Result<Equilibrium, ModelError> {
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            let same_start =
+                eq.q.iter()
+                    .zip(start.iter())
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+            if same_start && *k == equilibrium_key(couch, body, pistons) {
+                return Ok(eq.clone());
+            }
+        }
         let cfg = self.configuration(body)?;
         self.patient
             .equilibrium_with_jacobians_from(&cfg, couch, pistons, Some(start))

@@ -57,6 +57,28 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
             let nominal = Nominal::new(p.clone());
             nominal.configuration(&Pose::zeros()).unwrap();
             let mut c = m.controller().unwrap().clone();
+            // The true body offset: the bench point, or CONTROLLER_BENCH_BREAKDOWN_OFFSET
+            // ("rx,ry,rz,tx,ty,tz" in deg and mm).
+            let pb = match std::env::var("CONTROLLER_BENCH_BREAKDOWN_OFFSET") {
+                Ok(text) => {
+                    let v: Vec<f64> = text.split(',').map(|x| x.trim().parse().unwrap()).collect();
+                    let (r, t) = (
+                        v[0..3].iter().map(|d| d.to_radians()),
+                        v[3..6].iter().map(|m| m * 1e-3),
+                    );
+                    Pose::from_iterator(r.chain(t))
+                }
+                Err(_) => pb,
+            };
+            let q = p
+                .equilibrium(&Pose::zeros(), &pb, &controller::pistons_of(&u))
+                .unwrap()
+                .q;
+            let y = p.output(&controller::state(&Pose::zeros(), &pb, &q), &u);
+            let f = p
+                .forces_at(&pb, &q, &controller::pistons_of(&u))
+                .unwrap()
+                .force;
             let obs = controller::Observation {
                 poses: vec![
                     y.fixed_rows::<6>(0).into_owned(),
@@ -69,7 +91,7 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
             };
             let mut q_plant = q;
             let mut obs = obs;
-            for k in 0..4 {
+            for k in 0..5 {
                 // The least of 15 repetitions from the same state, per call.
                 let mut best: Option<(f64, Vec<(String, f64)>)> = None;
                 let mut out = None;
