@@ -90,7 +90,9 @@ pub fn fitted_layout(gap: f64) -> Result<[Placement; COUNT], PatientError> {
 /// test `device_layout_is_the_fitted_layout` checks it against `fitted_layout` bit for bit.
 pub fn device_layout() -> [Placement; COUNT] {
     use anatomy::neck::Link;
-    const BUILT: [([f64; 3], [f64; 3], [f64; 3], Link); COUNT] = [
+    /// Axis, hit point, base plate, link.
+    type Built = ([f64; 3], [f64; 3], [f64; 3], Link);
+    const BUILT: [Built; COUNT] = [
         (
             [1.0, 0.0, 0.0],
             [-0.05896524098557441, 0.1, -0.01],

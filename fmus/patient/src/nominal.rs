@@ -941,7 +941,10 @@ impl NominalModel for Patient {
         let q = controller::joints_of(x);
         // The body in the room: couch, then the seated body (Patient::seated, a translation
         // added to p^b, so d(seat + p^b)/d p^b = I).
-        let (pc, pb) = (controller::couch_of(x), self.seated(&controller::body_of(x)));
+        let (pc, pb) = (
+            controller::couch_of(x),
+            self.seated(&controller::body_of(x)),
+        );
         let base = compose(&pc, &pb);
         let (db_c, db_b) = pose_sum_jacobians(&pc, &pb);
         let n = self.rois.len();
@@ -1692,7 +1695,13 @@ mod tests {
         // (seen: to the bit). Bound: far less than the 19.4 mm. The body ROI (third) moves by
         // the seat exactly.
         let dy = y1[4] - y0[4];
-        eprintln!("skull ty shift in equilibrium for s = 1.1: {dy} m ({} -> {}); skull {:?} -> {:?}", y0[4], y1[4], y0.rows(0, 6).as_slice(), y1.rows(0, 6).as_slice());
+        eprintln!(
+            "skull ty shift in equilibrium for s = 1.1: {dy} m ({} -> {}); skull {:?} -> {:?}",
+            y0[4],
+            y1[4],
+            y0.rows(0, 6).as_slice(),
+            y1.rows(0, 6).as_slice()
+        );
         assert!(dy.abs() < 0.1 * 0.1 * crate::model::NECK_LENGTH, "{dy}");
         assert!((y1[12 + 4] - y0[12 + 4] - long.seat.y).abs() < 1e-15);
         let heavy = p

@@ -92,7 +92,7 @@ fn room_frame_outputs_carry_the_seat() {
     let c = long.output_jacobian(&x, &u);
     let h = 1e-6;
     for j in 0..controller::STATE_DIM {
-        let (mut xp, mut xm) = (x.clone(), x.clone());
+        let (mut xp, mut xm) = (x, x);
         xp[j] += h;
         xm[j] -= h;
         let fd = (long.output(&xp, &u) - long.output(&xm, &u)) / (2.0 * h);
