@@ -382,6 +382,20 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         q0: &Coordinates,
         settings: &Settings,
     ) -> Result<Equilibrium, EquilibriumError> {
+        self.solve_until(q0, settings, |_, _, _| false)
+    }
+
+    /// [`Problem::solve`] that gives up ([`EquilibriumError::NoConvergence`]) as soon as
+    /// `give_up(iterations, q, evaluation)` is true at an iterate that has not converged (asked
+    /// once per iterate, before its step; `iterations` accepted steps so far): for a caller
+    /// that knows early that the search cannot end where it wants (back at a known saddle, or
+    /// crawling). With a `give_up` that is never true, the same iterates as [`Problem::solve`].
+    pub fn solve_until(
+        &self,
+        q0: &Coordinates,
+        settings: &Settings,
+        mut give_up: impl FnMut(usize, &Coordinates, &Evaluation) -> bool,
+    ) -> Result<Equilibrium, EquilibriumError> {
         self.check_inputs(q0)?;
         let mut q = *q0;
         let mut e = self.evaluate(&q);
@@ -396,7 +410,7 @@ impl<'a, L: ActuatorLaw> Problem<'a, L> {
         let mut mu = settings.initial_damping;
         let mut iterations = 0;
         while e.gradient.amax() >= settings.tolerance {
-            if iterations >= settings.max_iterations {
+            if iterations >= settings.max_iterations || give_up(iterations, &q, &e) {
                 return Err(EquilibriumError::NoConvergence {
                     iterations,
                     residual: e.gradient.amax(),
@@ -919,6 +933,48 @@ mod tests {
         assert!((b.total_force.x - m.stiffness[0] * eq.q[0]).abs() < 1e-9);
         for a in &eq.actuators {
             assert!(a.compression > 0.0 && a.stroke > 0.0);
+        }
+    }
+
+    #[test]
+    fn solve_until_is_solve_unless_it_gives_up_and_then_where_asked() {
+        // Never giving up: the same iterates as `solve` (bit for bit). Giving up at the third
+        // iterate: NoConvergence after two accepted steps, asked with the iterate `solve`
+        // reached there (its q after two steps is asked as the third call's q).
+        let m = HeadNeck::thesis();
+        let geom = nominal_geometry();
+        let law = law();
+        let p = Problem {
+            model: &m,
+            actuators: &geom,
+            law: &law,
+            loads: Loads::supine(&m),
+        };
+        let s = Settings::default();
+        let q0 = Coordinates::new(1e-3, -1e-3, 0.02, -0.03, 0.05);
+        let eq = p.solve(&q0, &s).unwrap();
+        assert!(eq.iterations >= 3, "{} iterations", eq.iterations);
+        let mut asked = Vec::new();
+        let same = p
+            .solve_until(&q0, &s, |n, q, e| {
+                asked.push((n, *q, e.gradient));
+                false
+            })
+            .unwrap();
+        assert_eq!(same, eq);
+        assert_eq!(asked.len(), eq.iterations);
+        assert!(asked.iter().enumerate().all(|(i, a)| a.0 == i));
+        assert_eq!(asked[0].1, q0);
+        let r = p.solve_until(&q0, &s, |n, _, _| n == 2);
+        match r {
+            Err(EquilibriumError::NoConvergence {
+                iterations,
+                residual,
+            }) => {
+                assert_eq!(iterations, 2);
+                assert_eq!(residual, asked[2].2.amax());
+            }
+            other => panic!("{other:?}"),
         }
     }
 

@@ -474,6 +474,46 @@ impl<L: anatomy::actuator::ActuatorLaw> anatomy::actuator::ActuatorLaw for Linea
 /// from a saddle at which the equilibrium search is restarted ([`Patient::stable_solution`]).
 const ESCAPE_STEPS: [f64; 3] = [0.01, 0.03, 0.1];
 
+/// An escape search ([`Patient::stable_solution`]) gives up as crawling when, after
+/// [`CRAWL_AFTER`] accepted steps, the last [`CRAWL_WINDOW`] steps have not cut `||grad Pi||`
+/// by [`CRAWL_FACTOR`] and the Hessian there is indefinite. Where the potential is not
+/// convex (the head rolling on the back pair with one back membrane off its contact, as at
+/// the saddles of the Controller FMU bench's breakdown at a 1.2 deg / 2.5 mm offset) the
+/// step the damping lets through is short along the negative-curvature direction, and
+/// Levenberg-Marquardt crawls (`||grad Pi||` -1..-4 % a step) back to the saddle, or stalls
+/// at a side membrane's contact onset (`x = 0`, a kink of the law where `||grad Pi||` has a
+/// local minimum that is no equilibrium) until the damping reaches its limit, or takes all
+/// 100 steps. In that breakdown no escape search found a stable equilibrium; in the
+/// parameter-estimation test every search took the same course with and without this test.
+/// (A search from `start` is not cut: 2 of its 982 there crawled 25 steps to a stable one.)
+const CRAWL_AFTER: usize = 20;
+/// See [`CRAWL_AFTER`].
+const CRAWL_WINDOW: usize = 10;
+/// See [`CRAWL_AFTER`].
+const CRAWL_FACTOR: f64 = 0.1;
+
+/// The crawl test of [`CRAWL_AFTER`] for one search (it keeps the residuals it was asked
+/// about).
+fn crawling() -> impl FnMut(usize, &Joints, &anatomy::equilibrium::Evaluation) -> bool {
+    let mut norms: Vec<f64> = Vec::new();
+    move |_, _, e| {
+        norms.push(e.gradient.norm());
+        let n = norms.len() - 1;
+        n >= CRAWL_AFTER
+            && norms[n] > CRAWL_FACTOR * norms[n - CRAWL_WINDOW]
+            && (0.5 * (e.hessian + e.hessian.transpose()))
+                .symmetric_eigenvalues()
+                .min()
+                < 0.0
+    }
+}
+
+/// An escape search ([`Patient::stable_solution`]) is back at the saddle it left when its
+/// iterate is this close to it (largest component, m or rad): there Levenberg-Marquardt
+/// converges to that saddle (nondegenerate, |smallest eigenvalue| of a few N m), a result
+/// the escape discards.
+const BACK_AT_SADDLE: f64 = 1e-7;
+
 impl Patient {
     /// The equilibrium searched from `start`, falling back to the placed head, for the
     /// linearisation ([`controller::NominalModel::equilibrium_near`]): a *stable* one. The
@@ -486,7 +526,9 @@ impl Patient {
     /// meaningless and the step check, which asks for a stable equilibrium reached from it
     /// ([`Patient::equilibrium_point_in`]), refuses every step, so the correction is held
     /// for good. Order: stable from `start`; stable from the placed head; else the first
-    /// that converged (from `start`), as before.
+    /// that converged (from `start`), as before. The escapes from a saddle give up when they
+    /// are back at their saddle ([`BACK_AT_SADDLE`]) or crawl ([`CRAWL_AFTER`]); the
+    /// searches from `start` and from the placed head run their 100 steps.
     fn stable_solution(
         &self,
         cfg: &Configuration,
@@ -518,12 +560,20 @@ impl Patient {
             let eig = (0.5 * (h + h.transpose())).symmetric_eigen();
             let i = eig.eigenvalues.imin();
             let v = eig.eigenvectors.column(i).into_owned();
+            let qs = saddle.equilibrium.q;
             for step in ESCAPE_STEPS {
                 let best = [1.0, -1.0]
                     .iter()
                     .filter_map(|sign| {
-                        let q = saddle.equilibrium.q + v * (sign * step);
-                        self.solve_with(cfg, couch, law, &q).ok().filter(stable)
+                        let q = qs + v * (sign * step);
+                        let mut crawl = crawling();
+                        let give_up =
+                            |n: usize, q: &Joints, e: &anatomy::equilibrium::Evaluation| {
+                                (q - qs).amax() < BACK_AT_SADDLE || crawl(n, q, e)
+                            };
+                        self.solve_until_with(cfg, couch, law, &q, give_up)
+                            .ok()
+                            .filter(stable)
                     })
                     .min_by(|a, b| {
                         let da = (a.equilibrium.q - start).norm();
@@ -570,6 +620,19 @@ impl Patient {
         law: &crate::law::MembraneLaw,
         start: &Joints,
     ) -> Result<crate::model::Solution, PatientError> {
+        self.solve_until_with(cfg, couch, law, start, |_, _, _| false)
+    }
+
+    /// [`Patient::solve_with`] that gives up when `give_up` says so
+    /// ([`Problem::solve_until`]).
+    fn solve_until_with(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &crate::law::MembraneLaw,
+        start: &Joints,
+        give_up: impl FnMut(usize, &Joints, &anatomy::equilibrium::Evaluation) -> bool,
+    ) -> Result<crate::model::Solution, PatientError> {
         let loads = self.loads(couch, &cfg.body_offset, &Vector3::zeros());
         let p = Problem {
             model: &self.model,
@@ -577,7 +640,7 @@ impl Patient {
             law,
             loads,
         };
-        let equilibrium = p.solve(start, &self.settings)?;
+        let equilibrium = p.solve_until(start, &self.settings, give_up)?;
         Ok(crate::model::Solution { equilibrium, loads })
     }
 
