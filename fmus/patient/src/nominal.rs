@@ -486,6 +486,7 @@ const ESCAPE_STEPS: [f64; 3] = [0.01, 0.03, 0.1];
 /// 100 steps. In that breakdown no escape search found a stable equilibrium; in the
 /// parameter-estimation test every search took the same course with and without this test.
 /// (A search from `start` is not cut: 2 of its 982 there crawled 25 steps to a stable one.)
+/// The step check's search ([`Patient::equilibrium_point_in`]) gives up by the same test.
 const CRAWL_AFTER: usize = 20;
 /// See [`CRAWL_AFTER`].
 const CRAWL_WINDOW: usize = 10;
@@ -654,9 +655,14 @@ impl Patient {
     ) -> Result<Joints, ModelError> {
         // Only from `start`, without the fallback to the placed head: the controller's step
         // check asks whether the head can move continuously from where it is to a stable
-        // equilibrium, as the plant (the Anatomy FMU) solves from its last equilibrium.
+        // equilibrium, as the plant (the Anatomy FMU) solves from its last equilibrium. A
+        // search that crawls ([`CRAWL_AFTER`]) gives up: in the two-ROI co-simulation (40
+        // trials) and the parameter-estimation test every step-check search longer than 20
+        // steps ended on a saddle (26-62 steps) or failed (71-100), refused either way.
+        // (`Patient::solve_from` without a moment, the same law and loads.)
+        let law = self.law(pistons).map_err(err)?;
         let sol = self
-            .solve_from(cfg, couch, pistons, &Vector3::zeros(), start)
+            .solve_until_with(cfg, couch, &law, start, crawling())
             .map_err(err)?;
         let margin = sol.equilibrium.stability_margin();
         // (NaN-safe: a non-finite margin is not stable either.)
