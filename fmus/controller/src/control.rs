@@ -1369,6 +1369,117 @@ mod tests {
         }
     }
 
+    /// The checks of the proptest below for one problem.
+    #[allow(clippy::too_many_arguments)]
+    fn agrees_with_clarabel(
+        seed: u64,
+        scale: f64,
+        piston_step: f64,
+        couch_step: f64,
+        f_min: f64,
+        f_max: f64,
+        lambda: f64,
+        sigma_choice: usize,
+    ) -> Result<(), proptest::test_runner::TestCaseError> {
+        let limits = Limits {
+            max_couch_step: nalgebra::Vector6::repeat(couch_step),
+            max_piston_step: piston_step,
+            force_tolerance: 1e-6,
+        };
+        let mut c = case(seed, scale, &limits, f_min, f_max);
+        c.problem.lambda = lambda;
+        c.problem.sigma = [0.0, 1.0, 100.0, 1000.0][sigma_choice];
+        for fast in [
+            force_correction(&c.problem),
+            bounded_least_squares(&c.problem, 1e-3, 1e-9),
+        ] {
+            let reference = clarabel_with_slack_bounds(&fast);
+            if matches!(
+                reference.outcome,
+                QpOutcome::PrimalInfeasible | QpOutcome::DualInfeasible
+            ) {
+                proptest::prop_assert!(
+                    !fast.outcome.usable(),
+                    "{:?} vs {:?}",
+                    fast.outcome,
+                    reference.outcome
+                );
+                proptest::prop_assert_eq!(fast.delta_u, Input::zeros());
+                continue;
+            }
+            if !reference.outcome.usable() {
+                // The reference gave up without a certificate (lack of progress, e.g. with
+                // sigma = 0, where the slacks have no cost; seen once in a CI run): there is
+                // nothing to compare with, so a step, if any, must carry its own optimality
+                // certificate, the KKT conditions of its convex problem.
+                if fast.outcome.usable() {
+                    check_kkt(&fast);
+                }
+                continue;
+            }
+            proptest::prop_assert!(fast.outcome.usable(), "{:?}", fast.outcome);
+            check_kkt(&fast);
+            // Same minimiser: for a convex QP and a feasible v, f(v) - f(v*) >=
+            // 1/2 |v - v*|_P^2, so the objective and the P-norm distance are the measures
+            // that do not depend on how flat the objective is along M's null space
+            // (curvature lambda only). Tolerances: both solvers stop at gap and
+            // feasibility TOL = 1e-10 relative; 1e-8 relative to the objective's scale.
+            let n = fast.p.nrows();
+            let v_ref = reference.primal.rows(0, n).into_owned();
+            let scale = 1.0 + objective(&fast, &v_ref).abs();
+            let f_diff = (objective(&fast, &fast.primal) - objective(&fast, &v_ref)).abs();
+            let dv = &fast.primal - &v_ref;
+            let p_dist = 0.5 * dv.dot(&(&fast.p * &dv));
+            proptest::prop_assert!(
+                f_diff <= 1e-8 * scale,
+                "objective differs by {f_diff:e} ({scale:e})"
+            );
+            proptest::prop_assert!(
+                p_dist <= 1e-8 * scale,
+                "1/2 |dv|_P^2 = {p_dist:e} ({scale:e})"
+            );
+            // And the step itself, to 1e-3 of its size (1e-9 absolute for zero steps), plus
+            // what the P-distance tolerance above allows along the flattest direction of the
+            // step: P is block diagonal (inputs, slacks), so 1/2 |dv|_P^2 >= 1/2 mu |du|^2
+            // with mu the least eigenvalue of the input block (lambda N^T N where M is flat),
+            // i.e. |du| <= sqrt(2e-8 scale / mu). (A CI run's proptest found a step 4.9e-3
+            // apart, relative, with lambda = 0.01 and sigma = 0, both objectives equal to
+            // the tolerance: a flat direction, not a wrong step.)
+            let mu = fast
+                .p
+                .view((0, 0), (INPUT_DIM, INPUT_DIM))
+                .into_owned()
+                .symmetric_eigenvalues()
+                .min()
+                .max(f64::MIN_POSITIVE);
+            let flat = (2e-8 * scale / mu).sqrt();
+            let d = (fast.delta_u - reference.delta_u).amax();
+            proptest::prop_assert!(
+                d <= 1e-3 * reference.delta_u.amax() + flat + 1e-9,
+                "step differs by {d:e} (|du| = {:e}, flat-direction allowance {flat:e})",
+                reference.delta_u.amax()
+            );
+        }
+        Ok(())
+    }
+
+    /// The case a CI run's proptest found (shrunk): lambda = 0.01, sigma = 0; the two steps
+    /// 4.9e-3 apart (relative) along a flat direction with equal objectives.
+    #[test]
+    fn a_flat_direction_case_agrees_within_its_tolerance() {
+        agrees_with_clarabel(
+            853662,
+            3.738107692612665,
+            0.08149078804120889,
+            0.04110987514867584,
+            21.158741779937582,
+            38.000287239342235,
+            0.01,
+            0,
+        )
+        .unwrap();
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig {
             cases: 256,
@@ -1393,57 +1504,7 @@ mod tests {
             lambda in 0.01f64..1.0,
             sigma_choice in 0usize..4,
         ) {
-            let limits = Limits {
-                max_couch_step: nalgebra::Vector6::repeat(couch_step),
-                max_piston_step: piston_step,
-                force_tolerance: 1e-6,
-            };
-            let mut c = case(seed, scale, &limits, f_min, f_max);
-            c.problem.lambda = lambda;
-            c.problem.sigma = [0.0, 1.0, 100.0, 1000.0][sigma_choice];
-            for fast in [
-                force_correction(&c.problem),
-                bounded_least_squares(&c.problem, 1e-3, 1e-9),
-            ] {
-                let reference = clarabel_with_slack_bounds(&fast);
-                if matches!(reference.outcome, QpOutcome::PrimalInfeasible | QpOutcome::DualInfeasible) {
-                    proptest::prop_assert!(!fast.outcome.usable(), "{:?} vs {:?}", fast.outcome, reference.outcome);
-                    proptest::prop_assert_eq!(fast.delta_u, Input::zeros());
-                    continue;
-                }
-                if !reference.outcome.usable() {
-                    // The reference gave up without a certificate (lack of progress, e.g. with
-                    // sigma = 0, where the slacks have no cost; seen once in a CI run): there is
-                    // nothing to compare with, so a step, if any, must carry its own optimality
-                    // certificate, the KKT conditions of its convex problem.
-                    if fast.outcome.usable() {
-                        check_kkt(&fast);
-                    }
-                    continue;
-                }
-                proptest::prop_assert!(fast.outcome.usable(), "{:?}", fast.outcome);
-                check_kkt(&fast);
-                // Same minimiser: for a convex QP and a feasible v, f(v) - f(v*) >=
-                // 1/2 |v - v*|_P^2, so the objective and the P-norm distance are the measures
-                // that do not depend on how flat the objective is along M's null space
-                // (curvature lambda only). Tolerances: both solvers stop at gap and
-                // feasibility TOL = 1e-10 relative; 1e-8 relative to the objective's scale.
-                let n = fast.p.nrows();
-                let v_ref = reference.primal.rows(0, n).into_owned();
-                let scale = 1.0 + objective(&fast, &v_ref).abs();
-                let f_diff = (objective(&fast, &fast.primal) - objective(&fast, &v_ref)).abs();
-                let dv = &fast.primal - &v_ref;
-                let p_dist = 0.5 * dv.dot(&(&fast.p * &dv));
-                proptest::prop_assert!(f_diff <= 1e-8 * scale, "objective differs by {f_diff:e} ({scale:e})");
-                proptest::prop_assert!(p_dist <= 1e-8 * scale, "1/2 |dv|_P^2 = {p_dist:e} ({scale:e})");
-                // And the step itself, to 1e-3 of its size (1e-9 absolute for zero steps): the
-                // flat directions allow sqrt(TOL / curvature) differences.
-                let d = (fast.delta_u - reference.delta_u).amax();
-                proptest::prop_assert!(
-                    d <= 1e-3 * reference.delta_u.amax() + 1e-9,
-                    "step differs by {d:e} (|du| = {:e})", reference.delta_u.amax()
-                );
-            }
+            agrees_with_clarabel(seed, scale, piston_step, couch_step, f_min, f_max, lambda, sigma_choice)?;
         }
     }
 
