@@ -592,9 +592,9 @@ pub struct Scratch {
     /// Where [`Scratch::reference`] came from (None before the first fraction started).
     pub reference_source: Option<ReferenceSource>,
     /// The planned reference of the last scenario planned by this worker, with what it was
-    /// planned from (the planning bindings, formatted): computed once per worker and
-    /// scenario ([`planned_reference`]).
-    planned: Option<(usize, String, [[f64; 6]; 4])>,
+    /// planned from (the system and the scenario row, which determine the planning
+    /// bindings): computed once per worker and scenario ([`planned_reference`]).
+    planned: Option<(usize, Box<Scenario>, [[f64; 6]; 4])>,
     /// The scenario's bindings resolved to value references, and their values per component
     /// for the initialisation under way ([`start_fraction`]).
     resolved: Resolved,
@@ -800,13 +800,11 @@ pub fn planned_reference(
     let id = model as *const SystemModel as usize;
     let seed = s.trial_seed(0);
     let zero = [0.0; 6];
-    let key = format!(
-        "{:?} {:?}",
-        bindings(s, seed, 0, &zero),
-        member_bindings(s, seed, &plan.member_names)
-    );
+    // The planning bindings are those of trial 0's seed, fraction 0 and a zero body offset:
+    // a function of the system and the scenario row alone, so those are the cache's key
+    // (compared, not formatted: this runs at the start of every trial).
     if let Some((m, k, poses)) = &scratch.planned {
-        if *m == id && *k == key {
+        if *m == id && **k == *s {
             return Ok(*poses);
         }
     }
@@ -853,7 +851,7 @@ pub fn planned_reference(
         }
     }
     scratch.release(ex, plan);
-    scratch.planned = Some((id, key, poses));
+    scratch.planned = Some((id, Box::new(s.clone()), poses));
     Ok(poses)
 }
 

@@ -545,19 +545,19 @@ pub fn compression(
     free_deflection: f64,
     sphere_curvature: f64,
 ) -> Compression {
-    let k = g.link.index();
     let kappa = sphere_curvature;
     let r0 = g.axis;
-    let p = state.point(k, &g.contact);
-    let j6 = state.jacobian_at(k, &p);
-    let j: SMatrix<f64, 3, 5> = j6.fixed_rows::<3>(3).into_owned();
-    let w = p - g.base - free_deflection * r0;
-    let a = w.dot(&r0);
-    let v = kappa * w + r0;
-    let s = v.norm();
-    let n = v / s;
-    let x = -(2.0 * a + kappa * w.norm_squared()) / (1.0 + s);
-    let gradient = -(j.transpose() * n);
+    let SphereContact {
+        p,
+        j6,
+        j,
+        w,
+        a,
+        s,
+        n,
+        x,
+        gradient,
+    } = sphere_contact(state, g, free_deflection, kappa);
     let proj = Matrix3::identity() - n * n.transpose();
     let inverse_distance = kappa / s;
     let hessian =
@@ -590,15 +590,39 @@ pub fn compression(
 
 /// The compression `x` (Eq. 6-32) and its gradient `dx/dq` (Eq. 6-34) alone, for a gradient
 /// of the potential without its Hessian ([`crate::equilibrium::Problem::gradient_in`]): the
-/// same operations as [`compression`], so the same numbers bit for bit (tested).
+/// first part of [`compression`], so the same numbers bit for bit (tested).
 pub fn compression_gradient(
     state: &ChainState<5>,
     g: &ActuatorGeometry,
     free_deflection: f64,
     sphere_curvature: f64,
 ) -> (f64, Vector5<f64>) {
+    let c = sphere_contact(state, g, free_deflection, sphere_curvature);
+    (c.x, c.gradient)
+}
+
+/// The contact against the membrane's sphere at `state` (see [`compression`]): contact point
+/// `p` and its Jacobians, apex offset `w`, `a = w . r_0`, `s = |kappa w + r_0|`, normal `n`,
+/// compression `x` (Eq. 6-32) and its gradient (Eq. 6-34).
+struct SphereContact {
+    p: Vector3<f64>,
+    j6: SMatrix<f64, 6, 5>,
+    j: SMatrix<f64, 3, 5>,
+    w: Vector3<f64>,
+    a: f64,
+    s: f64,
+    n: Vector3<f64>,
+    x: f64,
+    gradient: Vector5<f64>,
+}
+
+fn sphere_contact(
+    state: &ChainState<5>,
+    g: &ActuatorGeometry,
+    free_deflection: f64,
+    kappa: f64,
+) -> SphereContact {
     let k = g.link.index();
-    let kappa = sphere_curvature;
     let r0 = g.axis;
     let p = state.point(k, &g.contact);
     let j6 = state.jacobian_at(k, &p);
@@ -609,7 +633,18 @@ pub fn compression_gradient(
     let s = v.norm();
     let n = v / s;
     let x = -(2.0 * a + kappa * w.norm_squared()) / (1.0 + s);
-    (x, -(j.transpose() * n))
+    let gradient = -(j.transpose() * n);
+    SphereContact {
+        p,
+        j6,
+        j,
+        w,
+        a,
+        s,
+        n,
+        x,
+        gradient,
+    }
 }
 
 #[cfg(test)]

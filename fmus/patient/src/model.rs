@@ -457,14 +457,29 @@ impl Patient {
         start: &Coordinates,
     ) -> Result<Solution, PatientError> {
         let law = self.law(u)?;
+        self.solve_in_law(cfg, couch, &law, moment, start, |_, _, _| false)
+    }
+
+    /// [`Patient::solve_from`] with the membrane law given (`law`, [`Patient::law`]: several
+    /// solves at one input can share its free inflations and contact states), giving up when
+    /// `give_up` says so ([`Problem::solve_until`]; never: [`Problem::solve`]).
+    pub(crate) fn solve_in_law(
+        &self,
+        cfg: &Configuration,
+        couch: &Pose,
+        law: &MembraneLaw,
+        moment: &Vector3<f64>,
+        start: &Coordinates,
+        give_up: impl FnMut(usize, &Coordinates, &anatomy::equilibrium::Evaluation) -> bool,
+    ) -> Result<Solution, PatientError> {
         let loads = self.loads(couch, &cfg.body_offset, moment);
         let p = Problem {
             model: &self.model,
             actuators: &cfg.geometry,
-            law: &law,
+            law,
             loads,
         };
-        let equilibrium = p.solve(start, &self.settings)?;
+        let equilibrium = p.solve_until(start, &self.settings, give_up)?;
         Ok(Solution { equilibrium, loads })
     }
 

@@ -634,15 +634,7 @@ impl Patient {
         start: &Joints,
         give_up: impl FnMut(usize, &Joints, &anatomy::equilibrium::Evaluation) -> bool,
     ) -> Result<crate::model::Solution, PatientError> {
-        let loads = self.loads(couch, &cfg.body_offset, &Vector3::zeros());
-        let p = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-        };
-        let equilibrium = p.solve_until(start, &self.settings, give_up)?;
-        Ok(crate::model::Solution { equilibrium, loads })
+        self.solve_in_law(cfg, couch, law, &Vector3::zeros(), start, give_up)
     }
 
     /// [`controller::NominalModel::equilibrium_point_near`] in configuration `cfg`.
@@ -659,7 +651,7 @@ impl Patient {
         // search that crawls ([`CRAWL_AFTER`]) gives up: in the two-ROI co-simulation (40
         // trials) and the parameter-estimation test every step-check search longer than 20
         // steps ended on a saddle (26-62 steps) or failed (71-100), refused either way.
-        // (`Patient::solve_from` without a moment, the same law and loads.)
+        // (`Patient::solve_in_law` without a moment, as `Patient::solve_from`.)
         let law = self.law(pistons).map_err(err)?;
         let sol = self
             .solve_until_with(cfg, couch, &law, start, crawling())

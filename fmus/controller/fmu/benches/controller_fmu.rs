@@ -291,6 +291,16 @@ fn bits(p: &[f64]) -> u64 {
     p.iter().fold(0u64, |h, v| h.rotate_left(7) ^ v.to_bits())
 }
 
+/// A call's label: its name and the low bits of its body offset, inputs and start.
+fn tag(name: &str, b: &Pose, p: &controller::Pistons, s: &controller::Joints) -> String {
+    format!(
+        "{name} b{:x} u{:x} s{:x}",
+        bits(b.as_slice()) & 0xffff,
+        bits(p.as_slice()) & 0xffff,
+        bits(s.as_slice()) & 0xffff
+    )
+}
+
 impl NominalModel for Timed<'_> {
     fn rois(&self) -> &[controller::Roi] {
         self.inner.rois()
@@ -326,15 +336,9 @@ impl NominalModel for Timed<'_> {
         p: &controller::Pistons,
         s: &controller::Joints,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.time(
-            &format!(
-                "equilibrium_near b{:x} u{:x} s{:x}",
-                bits(b.as_slice()) & 0xffff,
-                bits(p.as_slice()) & 0xffff,
-                bits(s.as_slice()) & 0xffff
-            ),
-            || self.inner.equilibrium_near(c, b, p, s),
-        )
+        self.time(&tag("equilibrium_near", b, p, s), || {
+            self.inner.equilibrium_near(c, b, p, s)
+        })
     }
     fn equilibrium_for_correction_near(
         &self,
@@ -343,15 +347,9 @@ impl NominalModel for Timed<'_> {
         p: &controller::Pistons,
         s: &controller::Joints,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.time(
-            &format!(
-                "equilibrium_for_correction_near b{:x} u{:x} s{:x}",
-                bits(b.as_slice()) & 0xffff,
-                bits(p.as_slice()) & 0xffff,
-                bits(s.as_slice()) & 0xffff
-            ),
-            || self.inner.equilibrium_for_correction_near(c, b, p, s),
-        )
+        self.time(&tag("equilibrium_for_correction_near", b, p, s), || {
+            self.inner.equilibrium_for_correction_near(c, b, p, s)
+        })
     }
     fn equilibrium_point_near(
         &self,
@@ -360,15 +358,9 @@ impl NominalModel for Timed<'_> {
         p: &controller::Pistons,
         s: &controller::Joints,
     ) -> Result<controller::Joints, controller::ModelError> {
-        self.time(
-            &format!(
-                "equilibrium_point_near b{:x} u{:x} s{:x}",
-                bits(b.as_slice()) & 0xffff,
-                bits(p.as_slice()) & 0xffff,
-                bits(s.as_slice()) & 0xffff
-            ),
-            || self.inner.equilibrium_point_near(c, b, p, s),
-        )
+        self.time(&tag("equilibrium_point_near", b, p, s), || {
+            self.inner.equilibrium_point_near(c, b, p, s)
+        })
     }
     fn forces(
         &self,
