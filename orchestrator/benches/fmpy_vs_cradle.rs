@@ -27,6 +27,7 @@ use std::time::{Duration, Instant};
 
 use cradle::algorithm::{run_trial_with_extras, LoopSettings, Plan, Scratch};
 use cradle::execution::{Execution, SystemModel};
+use cradle::import::{LoadOptions, Unpack};
 
 fn env_path(var: &str, default: PathBuf) -> PathBuf {
     std::env::var_os(var).map(PathBuf::from).unwrap_or(default)
@@ -57,7 +58,13 @@ struct Split {
 }
 
 /// cradle in this process, one worker.
-fn cradle_split(ssd: &Path, table: &Path, name: &str, trials: Option<u32>) -> Split {
+fn cradle_split(
+    ssd: &Path,
+    table: &Path,
+    name: &str,
+    trials: Option<u32>,
+    unpack: &Unpack,
+) -> Split {
     let mut s = cradle::scenario::load(table)
         .unwrap()
         .into_iter()
@@ -67,7 +74,11 @@ fn cradle_split(ssd: &Path, table: &Path, name: &str, trials: Option<u32>) -> Sp
         s.trials = n;
     }
     let t0 = Instant::now();
-    let mut model = SystemModel::load(ssd, &[]).unwrap();
+    let options = LoadOptions {
+        unpack: unpack.clone(),
+        ..LoadOptions::default()
+    };
+    let mut model = SystemModel::load_with(ssd, &[], &options).unwrap();
     let mut plan = Plan::new(&mut model, LoopSettings::default()).unwrap();
     plan.check_bindings(&model, &s).unwrap();
     let load = t0.elapsed();
@@ -130,25 +141,38 @@ fn main() {
         .map(|n| vec!["--trials".to_string(), n.to_string()])
         .unwrap_or_default();
 
-    // 1. End to end, one process each.
-    let t0 = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args(["run", "--threads", "1", "--no-plots", "--only", &name])
-        .args(&trial_args)
-        .arg("--system")
-        .arg(&ssd)
-        .arg("--scenarios")
-        .arg(&table)
-        .arg("--out")
-        .arg(dir.path().join("cradle"))
-        .output()
-        .unwrap();
-    let e2e_cradle = t0.elapsed();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // 1. End to end, one process each, the least of three runs each. cradle as a user runs
+    // it: FMUs unpacked into its cache (a cache folder of this run, filled by a first run
+    // that is not timed), and with --no-fmu-cache (unpacked into temporary folders on every
+    // run, as FMPy does).
+    let cache = dir.path().join("fmu-cache");
+    let cradle_run = |extra: &[&std::ffi::OsStr]| {
+        let t0 = Instant::now();
+        let out = Command::new(env!("CARGO_BIN_EXE_cradle"))
+            .args(["run", "--threads", "1", "--no-plots", "--only", &name])
+            .args(&trial_args)
+            .arg("--system")
+            .arg(&ssd)
+            .arg("--scenarios")
+            .arg(&table)
+            .arg("--out")
+            .arg(dir.path().join("cradle"))
+            .args(extra)
+            .output()
+            .unwrap();
+        let t = t0.elapsed();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        t
+    };
+    let cached_args = [std::ffi::OsStr::new("--fmu-cache"), cache.as_os_str()];
+    cradle_run(&cached_args);
+    let best = |f: &dyn Fn() -> Duration| (0..3).map(|_| f()).min().unwrap();
+    let e2e_cradle = best(&|| cradle_run(&cached_args));
+    let e2e_cradle_nocache = best(&|| cradle_run(&[std::ffi::OsStr::new("--no-fmu-cache")]));
     let master = root.join("tests/fmpy/master.py");
     let fmpy = |extra: &[&str], csv: &Path| {
         let t0 = Instant::now();
@@ -173,7 +197,7 @@ fn main() {
         );
         (t, String::from_utf8_lossy(&out.stderr).into_owned())
     };
-    let (e2e_fmpy, _) = fmpy(&[], &dir.path().join("fmpy.csv"));
+    let e2e_fmpy = best(&|| fmpy(&[], &dir.path().join("fmpy.csv")).0);
     let ours = data_rows(&dir.path().join("cradle").join(&name).join("trials.csv"));
     let theirs = data_rows(&dir.path().join("fmpy.csv"));
     let same = ours.len() == theirs.len()
@@ -183,7 +207,8 @@ fn main() {
             .all(|(a, b)| (a[5] == "ok") == (b[5] == "ok") && a[..5] == b[..5]);
 
     // 2. The split: FMU time and the master's own.
-    let split = cradle_split(&ssd, &table, &name, trials);
+    let split = cradle_split(&ssd, &table, &name, trials, &Unpack::Cache(cache.clone()));
+    let split_nocache = cradle_split(&ssd, &table, &name, trials, &Unpack::Temporary);
     let c_ok = split.ok;
     let (_, log) = fmpy(&["--timing"], &dir.path().join("fmpy_timed.csv"));
     let line = log
@@ -215,10 +240,12 @@ fn main() {
         }
     );
     println!(
-        "  end to end (one process each): cradle {:.3} s, fmpy {:.3} s, ratio {:.1}x (goal >= 10x)",
+        "  end to end (one process each, least of 3): cradle {:.3} s, fmpy {:.3} s, ratio {:.1}x (goal >= 10x); cradle --no-fmu-cache {:.3} s, ratio {:.1}x",
         e2e_cradle.as_secs_f64(),
         e2e_fmpy.as_secs_f64(),
-        e2e_fmpy.as_secs_f64() / e2e_cradle.as_secs_f64()
+        e2e_fmpy.as_secs_f64() / e2e_cradle.as_secs_f64(),
+        e2e_cradle_nocache.as_secs_f64(),
+        e2e_fmpy.as_secs_f64() / e2e_cradle_nocache.as_secs_f64()
     );
     println!(
         "  in FMU code: cradle {c_fmu:.3} s of {c_total:.3} s, fmpy {f_fmu:.3} s of {f_total:.3} s"
@@ -235,8 +262,9 @@ fn main() {
     let c_trials = c_own - split.load.as_secs_f64();
     let f_trials = f_total - f_load - f_fmu;
     println!(
-        "  loading the system: cradle {:.2} ms (+ instantiation {:.2} ms, counted as FMU time), fmpy {:.2} ms (with instantiation)",
+        "  loading the system: cradle {:.2} ms from its FMU cache, {:.2} ms unpacking into temporary folders (+ instantiation {:.2} ms, counted as FMU time), fmpy {:.2} ms (with instantiation)",
         split.load.as_secs_f64() * 1e3,
+        split_nocache.load.as_secs_f64() * 1e3,
         split.instantiate.as_secs_f64() * 1e3,
         f_load * 1e3
     );

@@ -15,10 +15,11 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use sha2::{Digest, Sha256};
 use thiserror::Error;
 
-use crate::import::{BaseType, FmiError, Fmu, FmuState, ImportError, Instance, InstanceOptions};
+use crate::import::{
+    BaseType, FmiError, Fmu, FmuState, ImportError, Instance, InstanceOptions, LoadOptions,
+};
 use crate::system::{self, ParameterValue, SsdError, SystemStructure};
 
 /// What can go wrong while loading the system.
@@ -40,12 +41,6 @@ pub enum LoadError {
     Unsupported { component: String, message: String },
     #[error("the system has no component `{0}`, which the master algorithm needs")]
     MissingComponent(String),
-    #[error("component `{component}`: cannot read {}", path.display())]
-    Io {
-        component: String,
-        path: PathBuf,
-        source: std::io::Error,
-    },
 }
 
 /// The FMI type of a linked or probed variable (Enumeration is moved as Integer).
@@ -181,16 +176,20 @@ impl InitValues {
     }
 }
 
-fn sha256_file(path: &Path) -> std::io::Result<String> {
-    let bytes = std::fs::read(path)?;
-    let digest = Sha256::digest(&bytes);
-    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
-}
-
 impl SystemModel {
     /// Loads the system of `ssd`; `sources` replaces the FMU of named components first
     /// (e.g. a scenario's couch). Every wiring problem is found; the message names the first.
     pub fn load(ssd: &Path, sources: &[(String, PathBuf)]) -> Result<SystemModel, LoadError> {
+        Self::load_with(ssd, sources, &LoadOptions::default())
+    }
+
+    /// As [`SystemModel::load`], each FMU loaded with `options` (e.g. unpacked into a cache,
+    /// [`crate::import::Unpack::Cache`]).
+    pub fn load_with(
+        ssd: &Path,
+        sources: &[(String, PathBuf)],
+        options: &LoadOptions,
+    ) -> Result<SystemModel, LoadError> {
         let mut structure = SystemStructure::load(ssd)?;
         for (component, path) in sources {
             if structure
@@ -200,11 +199,19 @@ impl SystemModel {
                 return Err(LoadError::MissingComponent(component.clone()));
             }
         }
-        Self::from_structure(structure)
+        Self::from_structure_with(structure, options)
     }
 
     /// As [`SystemModel::load`], from a structure already read.
     pub fn from_structure(structure: SystemStructure) -> Result<SystemModel, LoadError> {
+        Self::from_structure_with(structure, &LoadOptions::default())
+    }
+
+    /// As [`SystemModel::load_with`], from a structure already read.
+    pub fn from_structure_with(
+        structure: SystemStructure,
+        options: &LoadOptions,
+    ) -> Result<SystemModel, LoadError> {
         let mut fmus: HashMap<String, (Fmu, String)> = HashMap::new();
         let mut components = Vec::new();
         for c in &structure.components {
@@ -219,16 +226,15 @@ impl SystemModel {
             let (fmu, sha256) = match fmus.get(&path.to_string_lossy().into_owned()) {
                 Some(f) => f.clone(),
                 None => {
-                    let f = Fmu::load(&path).map_err(|source| LoadError::Fmu {
-                        component: c.name.clone(),
-                        path: path.clone(),
-                        source,
+                    let f = Fmu::load_with_options(&path, options).map_err(|source| {
+                        LoadError::Fmu {
+                            component: c.name.clone(),
+                            path: path.clone(),
+                            source,
+                        }
                     })?;
-                    let sha256 = sha256_file(&path).map_err(|source| LoadError::Io {
-                        component: c.name.clone(),
-                        path: path.clone(),
-                        source,
-                    })?;
+                    // Of the bytes that were unpacked (read once).
+                    let sha256 = f.sha256().to_string();
                     fmus.insert(
                         path.to_string_lossy().into_owned(),
                         (f.clone(), sha256.clone()),

@@ -24,6 +24,51 @@ struct Cli {
     command: Command,
 }
 
+/// Where the FMUs are unpacked (`run` and `compare`).
+#[derive(clap::Args, Clone)]
+struct CacheArgs {
+    /// Unpack FMUs into this cache folder, once per distinct .fmu file (keyed by its SHA-256),
+    /// and reuse them on later runs. Default: $CRADLE_FMU_CACHE, else
+    /// $XDG_CACHE_HOME/cradle/fmus, else ~/.cache/cradle/fmus. Entries unused for 30 days are
+    /// removed; the folder may be deleted at any time.
+    #[arg(long, value_name = "DIR")]
+    fmu_cache: Option<PathBuf>,
+    /// Unpack every FMU into a fresh temporary folder instead, removed at exit.
+    #[arg(long, conflicts_with = "fmu_cache")]
+    no_fmu_cache: bool,
+}
+
+impl CacheArgs {
+    /// The load options these flags ask for. A cache folder that cannot be created is
+    /// reported on stderr and temporary folders are used instead (results do not depend on
+    /// where the FMUs are unpacked).
+    fn load_options(&self) -> cradle::import::LoadOptions {
+        use cradle::import::{create_cache_dir, default_cache_dir, LoadOptions, Unpack};
+        let dir = match (&self.fmu_cache, self.no_fmu_cache) {
+            (_, true) => None,
+            (Some(d), false) => Some(d.clone()),
+            (None, false) => default_cache_dir(),
+        };
+        let unpack = match dir {
+            None => Unpack::Temporary,
+            Some(d) => match create_cache_dir(&d) {
+                Ok(()) => Unpack::Cache(d),
+                Err(e) => {
+                    eprintln!(
+                        "warning: cannot use the FMU cache folder {} ({e}); unpacking into temporary folders",
+                        d.display()
+                    );
+                    Unpack::Temporary
+                }
+            },
+        };
+        LoadOptions {
+            unpack,
+            ..LoadOptions::default()
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run scenarios/thesis.csv and write docs/validation.md: the thesis' figures (Tables 7-2,
@@ -48,6 +93,8 @@ enum Command {
         /// The comparison document to write.
         #[arg(long, default_value = "docs/validation.md")]
         doc: PathBuf,
+        #[command(flatten)]
+        cache: CacheArgs,
     },
     /// Run scenarios of the master algorithm (thesis Sec. 7-5, Algorithm 1) on the co-simulated
     /// system of an .ssd, write results/<scenario>/ and print a summary table.
@@ -91,6 +138,8 @@ enum Command {
         /// Do not write the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        #[command(flatten)]
+        cache: CacheArgs,
     },
     /// Print an FMU's model information and its variables (like `fmpy info`).
     #[command(after_help = "Example:\n  cradle inspect target/fmus/couch.fmu")]
@@ -219,6 +268,7 @@ fn run_master(
     loop_tolerance: f64,
     loop_max_iterations: u32,
     no_plots: bool,
+    cache: &CacheArgs,
 ) -> Result<()> {
     use std::io::IsTerminal;
     if loop_tolerance.is_nan() || loop_tolerance <= 0.0 {
@@ -245,6 +295,7 @@ fn run_master(
         },
         progress: std::io::stderr().is_terminal(),
         plots: !no_plots,
+        load: cache.load_options(),
     };
     let (results, table) = cradle::report::run(&opts)?;
     print!("{table}");
@@ -261,6 +312,7 @@ fn run_compare(
     threads: Option<usize>,
     out: &Path,
     doc: &Path,
+    cache: &CacheArgs,
 ) -> Result<()> {
     use std::io::IsTerminal;
     let threads = match threads {
@@ -278,6 +330,7 @@ fn run_compare(
         loop_settings: cradle::algorithm::LoopSettings::default(),
         progress: std::io::stderr().is_terminal(),
         plots: true,
+        load: cache.load_options(),
     };
     let (results, table) = cradle::report::run(&opts)?;
     print!("{table}");
@@ -351,7 +404,8 @@ fn main() -> ExitCode {
             threads,
             out,
             doc,
-        } => run_compare(scenarios, system, *trials, *threads, out, doc),
+            cache,
+        } => run_compare(scenarios, system, *trials, *threads, out, doc, cache),
         Command::Run {
             scenarios,
             system,
@@ -362,6 +416,7 @@ fn main() -> ExitCode {
             loop_tolerance,
             loop_max_iterations,
             no_plots,
+            cache,
         } => run_master(
             scenarios,
             system,
@@ -372,6 +427,7 @@ fn main() -> ExitCode {
             *loop_tolerance,
             *loop_max_iterations,
             *no_plots,
+            cache,
         ),
         Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
         Command::Simulate {

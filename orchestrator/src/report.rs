@@ -507,6 +507,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Write the PNG plots.
     pub plots: bool,
+    /// How the FMUs are loaded (where they are unpacked).
+    pub load: crate::import::LoadOptions,
 }
 
 /// Why a run failed.
@@ -598,7 +600,8 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 CouchVariant::Default => vec![],
                 CouchVariant::Fmu(p) => vec![(crate::algorithm::COUCH.to_string(), p.clone())],
             };
-            let mut model = SystemModel::load(&opts.system, &sources).map_err(load_err)?;
+            let mut model =
+                SystemModel::load_with(&opts.system, &sources, &opts.load).map_err(load_err)?;
             let plan = Plan::new(&mut model, opts.loop_settings).map_err(load_err)?;
             systems.push((s.couch.clone(), model, plan));
         }

@@ -243,3 +243,148 @@ fn the_size_and_entry_caps_hold() {
         "{e}"
     );
 }
+
+// --- Unpacking into a cache (cradle::import::Unpack::Cache) ---
+
+use cradle::import::{LoadOptions, Unpack};
+
+fn cached(root: &std::path::Path) -> LoadOptions {
+    LoadOptions {
+        unpack: Unpack::Cache(root.to_path_buf()),
+        ..LoadOptions::default()
+    }
+}
+
+/// SHA-256 of a file by coreutils' `sha256sum` (an implementation independent of ours).
+fn sha256sum(path: &std::path::Path) -> String {
+    let out = std::process::Command::new("sha256sum")
+        .arg(path)
+        .output()
+        .expect("sha256sum runs");
+    String::from_utf8(out.stdout).unwrap()[..64].to_string()
+}
+
+/// Steps the lag FMU once from its start values: a cached tree must run like a fresh one.
+fn step_once(fmu: &Fmu) -> f64 {
+    let mut i = fmu.instantiate("lag1", InstanceOptions::default()).unwrap();
+    i.setup_experiment(None, 0.0, None).unwrap();
+    i.enter_initialization_mode().unwrap();
+    i.exit_initialization_mode().unwrap();
+    i.do_step(0.0, 0.1).unwrap();
+    i.get_real("x").unwrap()
+}
+
+#[test]
+fn a_cached_fmu_is_unpacked_once_under_its_sha256_and_runs_like_a_fresh_one() {
+    let lag = lag_fmu();
+    let cache = tempfile::tempdir().unwrap();
+    let root = cache.path().join("fmus");
+    let sha = sha256sum(&lag.fmu);
+    let fresh = Fmu::load(&lag.fmu).unwrap();
+    assert_eq!(fresh.sha256(), sha);
+    let a = Fmu::load_with_options(&lag.fmu, &cached(&root)).unwrap();
+    assert_eq!(a.sha256(), sha);
+    assert_eq!(a.unpacked_dir(), root.join(&sha));
+    // Private: what is in it is loaded as code.
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(&root).unwrap().permissions().mode();
+    assert_eq!(mode & 0o777, 0o700, "{mode:o}");
+    let so = root.join(&sha).join("binaries/linux64/lag.so");
+    let first_write = std::fs::metadata(&so).unwrap().modified().unwrap();
+    let b = Fmu::load_with_options(&lag.fmu, &cached(&root)).unwrap();
+    assert_eq!(b.unpacked_dir(), a.unpacked_dir());
+    // Reused, not written again; nothing left over beside the entry.
+    assert_eq!(
+        std::fs::metadata(&so).unwrap().modified().unwrap(),
+        first_write
+    );
+    let names: Vec<String> = std::fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, vec![sha.clone()]);
+    assert_eq!(step_once(&b).to_bits(), step_once(&fresh).to_bits());
+    // The entry outlives the Fmu (a temporary folder does not).
+    let tmp = fresh.unpacked_dir().to_path_buf();
+    drop((a, b, fresh));
+    assert!(root.join(&sha).is_dir());
+    assert!(!tmp.exists(), "{}", tmp.display());
+}
+
+#[test]
+fn an_incomplete_cache_entry_is_unpacked_again() {
+    let lag = lag_fmu();
+    let cache = tempfile::tempdir().unwrap();
+    let sha = sha256sum(&lag.fmu);
+    let entry = cache.path().join(&sha);
+    let so = entry.join("binaries/linux64/lag.so");
+    let size = std::fs::metadata(&lag.so).unwrap().len();
+    // A tree whose binary was truncated, then one whose binary was deleted.
+    for damage in [
+        &|p: &std::path::Path| std::fs::write(p, b"truncated").unwrap() as _,
+        &|p: &std::path::Path| std::fs::remove_file(p).unwrap() as _,
+    ] as [&dyn Fn(&std::path::Path); 2]
+    {
+        Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
+        damage(&so);
+        let fmu = Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
+        assert_eq!(std::fs::metadata(&so).unwrap().len(), size);
+        assert_eq!(std::fs::read(&so).unwrap(), std::fs::read(&lag.so).unwrap());
+        step_once(&fmu);
+    }
+    // The damaged trees were moved aside and removed.
+    let names: Vec<String> = std::fs::read_dir(cache.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, vec![sha]);
+}
+
+#[test]
+fn concurrent_loads_into_an_empty_cache_share_one_complete_entry() {
+    let lag = lag_fmu();
+    let cache = tempfile::tempdir().unwrap();
+    let fmus: Vec<Fmu> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..8)
+            .map(|_| s.spawn(|| Fmu::load_with_options(&lag.fmu, &cached(cache.path()))))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap().unwrap())
+            .collect()
+    });
+    for f in &fmus {
+        assert_eq!(f.unpacked_dir(), fmus[0].unpacked_dir());
+        step_once(f);
+    }
+    let names: Vec<String> = std::fs::read_dir(cache.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+}
+
+#[test]
+fn cache_entries_unused_for_30_days_are_removed_when_one_is_added() {
+    let lag = lag_fmu();
+    let cache = tempfile::tempdir().unwrap();
+    let old = std::time::SystemTime::now()
+        - std::time::Duration::from_secs((cradle::import::CACHE_MAX_AGE_DAYS + 1) * 86_400);
+    let recent = std::time::SystemTime::now() - std::time::Duration::from_secs(86_400);
+    let make = |name: &str, t: std::time::SystemTime| {
+        let d = cache.path().join(name);
+        std::fs::create_dir_all(d.join("resources")).unwrap();
+        std::fs::File::open(&d).unwrap().set_modified(t).unwrap();
+        d
+    };
+    let stale = make(&"a".repeat(64), old);
+    let kept = make(&"b".repeat(64), recent);
+    let foreign = make("not-an-entry", old);
+    let leftover = make(".unpack-crashed", old);
+    Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
+    assert!(!stale.exists());
+    assert!(!leftover.exists());
+    assert!(kept.exists());
+    // Only what looks like an entry (64 hex digits) or a leftover of ours is touched.
+    assert!(foreign.exists());
+}

@@ -185,6 +185,20 @@ fn collect_files(root: &Path, prefix: &str, out: &mut BTreeMap<String, Vec<u8>>)
     Ok(())
 }
 
+/// How an archive entry is stored: the shared library uncompressed ("stored"), everything
+/// else deflated (the two methods FMI 2.0 section 2.3 allows). The binary is what every
+/// importer unpacks on every load, and it is most of the archive (2.8 MB of the Controller
+/// FMU's 3.0 MB); inflating it was the largest part of `cradle`'s loading time (about 22 ms
+/// of the five FMUs' ~35 ms, perf, session 6). Stored, it costs a copy; the archive grows
+/// from ~1.2 MB to ~3.2 MB, which no one reads more than once.
+pub fn compression_of(name: &str) -> zip::CompressionMethod {
+    if name.starts_with("binaries/") {
+        zip::CompressionMethod::Stored
+    } else {
+        zip::CompressionMethod::Deflated
+    }
+}
+
 /// Packs `lib_path` into `<out_dir>/<modelName>.fmu`.
 pub fn pack(lib_path: &Path, out_dir: &Path) -> Result<Packed> {
     let res_dir =
@@ -237,7 +251,7 @@ pub fn pack(lib_path: &Path, out_dir: &Path) -> Result<Packed> {
                 Some(d) => {
                     zip.start_file(
                         name.as_str(),
-                        base.compression_method(zip::CompressionMethod::Deflated)
+                        base.compression_method(compression_of(name))
                             .unix_permissions(0o644),
                     )?;
                     zip.write_all(d)?;

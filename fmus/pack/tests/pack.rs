@@ -98,7 +98,14 @@ fn packs_the_expected_entries_sorted_with_fixed_metadata() {
             "{name}"
         );
         if !dir {
-            assert_eq!(*method, zip::CompressionMethod::Deflated, "{name}");
+            // The binary stored (unpacked on every load without inflating), the rest
+            // deflated.
+            let expected = if name.starts_with("binaries/") {
+                zip::CompressionMethod::Stored
+            } else {
+                zip::CompressionMethod::Deflated
+            };
+            assert_eq!(*method, expected, "{name}");
         }
     }
     let get = |n: &str| e.iter().find(|x| x.0 == n).unwrap().1.clone();

@@ -5,7 +5,7 @@
 //! in the zip headers are not trusted), so a zip bomb stops at the cap.
 
 use std::fs::File;
-use std::io::{Read, Write};
+use std::io::{Cursor, Read, Write};
 use std::path::{Component, Path, PathBuf};
 
 use super::ImportError;
@@ -59,14 +59,55 @@ pub(crate) fn safe_relative_path(name: &str) -> Result<PathBuf, String> {
 
 /// Unzips `fmu` into `dest` (an empty directory).
 pub(crate) fn extract(fmu: &Path, dest: &Path, limits: ExtractLimits) -> Result<(), ImportError> {
-    let file = File::open(fmu).map_err(|source| ImportError::Io {
+    let bytes = std::fs::read(fmu).map_err(|source| ImportError::Io {
         path: fmu.to_path_buf(),
         source,
     })?;
-    let mut zip = zip::ZipArchive::new(file).map_err(|source| ImportError::NotAZip {
+    extract_bytes(fmu, &bytes, dest, limits)
+}
+
+/// Opens the archive `bytes` (the content of `fmu`, named in errors).
+fn open<'a>(fmu: &Path, bytes: &'a [u8]) -> Result<zip::ZipArchive<Cursor<&'a [u8]>>, ImportError> {
+    zip::ZipArchive::new(Cursor::new(bytes)).map_err(|source| ImportError::NotAZip {
         path: fmu.to_path_buf(),
         reason: source.to_string(),
-    })?;
+    })
+}
+
+/// Whether `dir` holds what the archive `bytes` unpacks to: every file entry present as a
+/// regular file of the size the archive's central directory gives (a cheap check, one
+/// `stat` per entry, that an unpacked tree is complete; see `Unpack::Cache`).
+pub(crate) fn matches(fmu: &Path, bytes: &[u8], dir: &Path) -> Result<bool, ImportError> {
+    let mut zip = open(fmu, bytes)?;
+    for i in 0..zip.len() {
+        let entry = zip.by_index_raw(i).map_err(|source| ImportError::NotAZip {
+            path: fmu.to_path_buf(),
+            reason: source.to_string(),
+        })?;
+        let name = entry.name().to_string();
+        if entry.is_dir() || name.ends_with('/') {
+            continue;
+        }
+        let Ok(rel) = safe_relative_path(&name) else {
+            return Ok(false);
+        };
+        match std::fs::symlink_metadata(dir.join(rel)) {
+            Ok(m) if m.is_file() && m.len() == entry.size() => {}
+            _ => return Ok(false),
+        }
+    }
+    Ok(true)
+}
+
+/// Unzips the archive `bytes` (the content of `fmu`, named in errors) into `dest` (an empty
+/// directory).
+pub(crate) fn extract_bytes(
+    fmu: &Path,
+    bytes: &[u8],
+    dest: &Path,
+    limits: ExtractLimits,
+) -> Result<(), ImportError> {
+    let mut zip = open(fmu, bytes)?;
     if zip.len() > limits.max_entries {
         return Err(ImportError::TooManyEntries {
             count: zip.len(),

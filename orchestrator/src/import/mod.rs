@@ -210,7 +210,193 @@ pub(crate) struct Shared {
     pub(crate) md: ModelDescription,
     pub(crate) index: HashMap<String, usize>,
     pub(crate) resource_uri: String,
-    _dir: tempfile::TempDir,
+    /// SHA-256 of the `.fmu` file's bytes, lower-case hex: the bytes that were unpacked.
+    pub(crate) sha256: String,
+    _dir: Dir,
+}
+
+/// Where [`Fmu::load_with_options`] unpacks an archive.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum Unpack {
+    /// A fresh private temporary folder, removed when the `Fmu` and its last instance are
+    /// dropped.
+    #[default]
+    Temporary,
+    /// `<folder>/<SHA-256 of the .fmu>/`: unpacked once (into a private temporary folder
+    /// next to it, then renamed into place, so a reader never sees a half-written tree and
+    /// concurrent processes do not clash) and reused by every later load of the same bytes,
+    /// after checking that every file of the archive is there with its size. Saves writing
+    /// and deleting the unpacked files on every load (most of `cradle`'s loading time once
+    /// the bytes are hashed). Trees not used for [`CACHE_MAX_AGE_DAYS`] days are removed
+    /// when a new one is added. The folder is created private (0700): what is in it is
+    /// loaded as code.
+    Cache(PathBuf),
+}
+
+/// Cached unpacked trees not used for this many days are removed (see [`Unpack::Cache`]).
+pub const CACHE_MAX_AGE_DAYS: u64 = 30;
+
+/// How [`Fmu::load_with_options`] loads an archive.
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    pub limits: ExtractLimits,
+    pub unpack: Unpack,
+}
+
+/// The folder an FMU is unpacked in: owned (removed on drop) or a cache entry (kept).
+enum Dir {
+    Temporary(tempfile::TempDir),
+    Cached(PathBuf),
+}
+
+impl Dir {
+    fn path(&self) -> &Path {
+        match self {
+            Dir::Temporary(d) => d.path(),
+            Dir::Cached(p) => p,
+        }
+    }
+}
+
+/// The default cache folder of unpacked FMUs: `$CRADLE_FMU_CACHE` if set and not empty,
+/// else `$XDG_CACHE_HOME/cradle/fmus`, else `$HOME/.cache/cradle/fmus`; `None` without any.
+pub fn default_cache_dir() -> Option<PathBuf> {
+    let var = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    var("CRADLE_FMU_CACHE")
+        .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("cradle").join("fmus")))
+        .or_else(|| var("HOME").map(|d| d.join(".cache").join("cradle").join("fmus")))
+}
+
+/// Creates the cache folder `root` (private, 0700, when created here).
+pub fn create_cache_dir(root: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(root)
+}
+
+fn hex_sha256(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Reads and checks `dir/modelDescription.xml` (FMI 2.0 only).
+fn read_description(dir: &Path) -> Result<ModelDescription, ImportError> {
+    let md_path = dir.join("modelDescription.xml");
+    if !md_path.is_file() {
+        return Err(ImportError::NoModelDescription);
+    }
+    let bytes = std::fs::read(&md_path).map_err(|source| ImportError::Io {
+        path: md_path.clone(),
+        source,
+    })?;
+    let xml = String::from_utf8(bytes).map_err(|e| ImportError::Xml {
+        line: None,
+        column: None,
+        message: format!("not UTF-8 ({e})"),
+    })?;
+    // FMI 3.0 (or 1.0) descriptions have another schema: say which version it is before
+    // the 2.0 reader trips over it.
+    if let Some(found) = sniff_fmi_version(&xml) {
+        if found != "2.0" {
+            return Err(ImportError::FmiVersion { found });
+        }
+    }
+    let md = ModelDescription::from_xml(&xml).map_err(|e| ImportError::Xml {
+        line: e.line,
+        column: e.column,
+        message: e.message.clone(),
+    })?;
+    if md.fmi_version != "2.0" {
+        return Err(ImportError::FmiVersion {
+            found: md.fmi_version.clone(),
+        });
+    }
+    Ok(md)
+}
+
+/// The cache entry of the archive `bytes` (the content of `fmu`, SHA-256 `sha`) under
+/// `root`, unpacked first if it is missing or incomplete (see [`Unpack::Cache`]).
+fn unpack_cached(
+    fmu: &Path,
+    bytes: &[u8],
+    sha: &str,
+    root: &Path,
+    limits: ExtractLimits,
+) -> Result<PathBuf, ImportError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ImportError::Io { path, source }
+    };
+    let target = root.join(sha);
+    if target.is_dir() && archive::matches(fmu, bytes, &target)? {
+        // Best effort: the entry's time of last use, for the pruning below.
+        if let Ok(d) = std::fs::File::open(&target) {
+            let _ = d.set_modified(std::time::SystemTime::now());
+        }
+        return Ok(target);
+    }
+    create_cache_dir(root).map_err(io(root))?;
+    let tmp = tempfile::Builder::new()
+        .prefix(".unpack-")
+        .tempdir_in(root)
+        .map_err(io(root))?;
+    archive::extract_bytes(fmu, bytes, tmp.path(), limits)?;
+    if std::fs::rename(tmp.path(), &target).is_err() {
+        // Another process put a tree there first (then use it), or an incomplete one is in
+        // the way (then move it aside, to be removed, and put ours in its place).
+        if target.is_dir() && archive::matches(fmu, bytes, &target)? {
+            return Ok(target);
+        }
+        let aside = tempfile::Builder::new()
+            .prefix(".stale-")
+            .tempdir_in(root)
+            .map_err(io(root))?;
+        std::fs::rename(&target, aside.path().join("tree")).map_err(io(&target))?;
+        std::fs::rename(tmp.path(), &target).map_err(io(&target))?;
+    }
+    let _ = tmp.keep();
+    prune_cache(root, sha);
+    Ok(target)
+}
+
+/// Removes, best effort, the cache entries under `root` other than `keep` not used for
+/// [`CACHE_MAX_AGE_DAYS`] days, and leftovers of interrupted unpacking older than a day.
+fn prune_cache(root: &Path, keep: &str) {
+    let now = std::time::SystemTime::now();
+    let Ok(entries) = std::fs::read_dir(root) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let age = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| now.duration_since(t).ok())
+            .unwrap_or_default()
+            .as_secs();
+        let day = 24 * 3600;
+        let stale = if name.starts_with('.') {
+            age > day
+        } else {
+            name != keep
+                && name.len() == 64
+                && name.bytes().all(|b| b.is_ascii_hexdigit())
+                && age > CACHE_MAX_AGE_DAYS * day
+        };
+        if stale {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// An extracted FMU whose description was read, without loading its binary (for `inspect`).
@@ -230,36 +416,7 @@ impl Extracted {
                 source,
             })?;
         archive::extract(path, dir.path(), limits)?;
-        let md_path = dir.path().join("modelDescription.xml");
-        if !md_path.is_file() {
-            return Err(ImportError::NoModelDescription);
-        }
-        let bytes = std::fs::read(&md_path).map_err(|source| ImportError::Io {
-            path: md_path.clone(),
-            source,
-        })?;
-        let xml = String::from_utf8(bytes).map_err(|e| ImportError::Xml {
-            line: None,
-            column: None,
-            message: format!("not UTF-8 ({e})"),
-        })?;
-        // FMI 3.0 (or 1.0) descriptions have another schema: say which version it is before
-        // the 2.0 reader trips over it.
-        if let Some(found) = sniff_fmi_version(&xml) {
-            if found != "2.0" {
-                return Err(ImportError::FmiVersion { found });
-            }
-        }
-        let md = ModelDescription::from_xml(&xml).map_err(|e| ImportError::Xml {
-            line: e.line,
-            column: e.column,
-            message: e.message.clone(),
-        })?;
-        if md.fmi_version != "2.0" {
-            return Err(ImportError::FmiVersion {
-                found: md.fmi_version.clone(),
-            });
-        }
+        let md = read_description(dir.path())?;
         Ok(Extracted {
             dir,
             model_description: md,
@@ -323,10 +480,41 @@ impl Fmu {
     /// Loads an `.fmu`: unzip, read and validate the description, open the binary, resolve
     /// every FMI 2.0 CS function.
     pub fn load_with(path: &Path, limits: ExtractLimits) -> Result<Fmu, ImportError> {
-        let Extracted {
-            dir,
-            model_description: md,
-        } = Extracted::open(path, limits)?;
+        Fmu::load_with_options(
+            path,
+            &LoadOptions {
+                limits,
+                unpack: Unpack::Temporary,
+            },
+        )
+    }
+
+    /// Loads an `.fmu` as [`Fmu::load_with`] does, unpacked where `options.unpack` says. The
+    /// file is read once: its SHA-256 ([`Fmu::sha256`]) is of the bytes that were unpacked.
+    pub fn load_with_options(path: &Path, options: &LoadOptions) -> Result<Fmu, ImportError> {
+        let bytes = std::fs::read(path).map_err(|source| ImportError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let sha256 = hex_sha256(&bytes);
+        let dir = match &options.unpack {
+            Unpack::Temporary => {
+                let dir = tempfile::Builder::new()
+                    .prefix("cradle-fmu-")
+                    .tempdir()
+                    .map_err(|source| ImportError::Io {
+                        path: std::env::temp_dir(),
+                        source,
+                    })?;
+                archive::extract_bytes(path, &bytes, dir.path(), options.limits)?;
+                Dir::Temporary(dir)
+            }
+            Unpack::Cache(root) => {
+                Dir::Cached(unpack_cached(path, &bytes, &sha256, root, options.limits)?)
+            }
+        };
+        drop(bytes);
+        let md = read_description(dir.path())?;
         let Some(cs) = &md.co_simulation else {
             return Err(if md.has_model_exchange {
                 ImportError::ModelExchangeOnly {
@@ -392,6 +580,7 @@ impl Fmu {
                 md,
                 index,
                 resource_uri,
+                sha256,
                 _dir: dir,
             }),
         })
@@ -399,6 +588,16 @@ impl Fmu {
 
     pub fn model_description(&self) -> &ModelDescription {
         &self.shared.md
+    }
+
+    /// SHA-256 of the `.fmu` file as it was read and unpacked, lower-case hex.
+    pub fn sha256(&self) -> &str {
+        &self.shared.sha256
+    }
+
+    /// The folder the FMU is unpacked in (a temporary folder, or its cache entry).
+    pub fn unpacked_dir(&self) -> &Path {
+        self.shared._dir.path()
     }
 
     /// The `CoSimulation` element (always present in a loaded FMU).
