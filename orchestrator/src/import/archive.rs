@@ -5,7 +5,7 @@
 //! in the zip headers are not trusted), so a zip bomb stops at the cap.
 
 use std::fs::File;
-use std::io::{Cursor, Read, Write};
+use std::io::{Cursor, Read, Seek, Write};
 use std::path::{Component, Path, PathBuf};
 
 use super::ImportError;
@@ -74,11 +74,29 @@ fn open<'a>(fmu: &Path, bytes: &'a [u8]) -> Result<zip::ZipArchive<Cursor<&'a [u
     })
 }
 
-/// Whether `dir` holds what the archive `bytes` unpacks to: every file entry present as a
-/// regular file of the size the archive's central directory gives (a cheap check, one
-/// `stat` per entry, that an unpacked tree is complete; see `Unpack::Cache`).
-pub(crate) fn matches(fmu: &Path, bytes: &[u8], dir: &Path) -> Result<bool, ImportError> {
-    let mut zip = open(fmu, bytes)?;
+/// Whether `dir` holds what the archive `fmu` unpacks to (see [`matches`]); reads only the
+/// archive's central directory.
+pub(crate) fn matches_file(fmu: &Path, dir: &Path) -> Result<bool, ImportError> {
+    let file = File::open(fmu).map_err(|source| ImportError::Io {
+        path: fmu.to_path_buf(),
+        source,
+    })?;
+    matches(fmu, std::io::BufReader::new(file), dir)
+}
+
+/// Whether `dir` holds what the archive `reader` (the content of `fmu`, named in errors)
+/// unpacks to: every file entry present as a regular file of the size the archive's central
+/// directory gives (a cheap check, one `stat` per entry, that an unpacked tree is complete;
+/// see `Unpack::Cache`).
+pub(crate) fn matches<R: Read + Seek>(
+    fmu: &Path,
+    reader: R,
+    dir: &Path,
+) -> Result<bool, ImportError> {
+    let mut zip = zip::ZipArchive::new(reader).map_err(|source| ImportError::NotAZip {
+        path: fmu.to_path_buf(),
+        reason: source.to_string(),
+    })?;
     for i in 0..zip.len() {
         let entry = zip.by_index_raw(i).map_err(|source| ImportError::NotAZip {
             path: fmu.to_path_buf(),

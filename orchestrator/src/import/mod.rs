@@ -15,6 +15,7 @@ mod ffi;
 mod instance;
 
 use std::collections::HashMap;
+use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -323,6 +324,44 @@ fn read_description(dir: &Path) -> Result<ModelDescription, ImportError> {
     Ok(md)
 }
 
+/// SHA-256 of the file `path`, lower-case hex, read in blocks.
+fn sha256_of_file(path: &Path) -> Result<String, ImportError> {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let io = |source| ImportError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 18];
+    loop {
+        let n = f.read(&mut buf).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+/// The complete cache entry `root/sha` of the archive `fmu`, if there is one (and its time
+/// of last use set to now, best effort, for [`prune_cache`]).
+fn cache_hit(fmu: &Path, sha: &str, root: &Path) -> Result<Option<PathBuf>, ImportError> {
+    let target = root.join(sha);
+    if !target.is_dir() || !archive::matches_file(fmu, &target)? {
+        return Ok(None);
+    }
+    if let Ok(d) = std::fs::File::open(&target) {
+        let _ = d.set_modified(std::time::SystemTime::now());
+    }
+    Ok(Some(target))
+}
+
 /// The cache entry of the archive `bytes` (the content of `fmu`, SHA-256 `sha`) under
 /// `root`, unpacked first if it is missing or incomplete (see [`Unpack::Cache`]).
 fn unpack_cached(
@@ -337,12 +376,8 @@ fn unpack_cached(
         move |source| ImportError::Io { path, source }
     };
     let target = root.join(sha);
-    if target.is_dir() && archive::matches(fmu, bytes, &target)? {
-        // Best effort: the entry's time of last use, for the pruning below.
-        if let Ok(d) = std::fs::File::open(&target) {
-            let _ = d.set_modified(std::time::SystemTime::now());
-        }
-        return Ok(target);
+    if let Some(dir) = cache_hit(fmu, sha, root)? {
+        return Ok(dir);
     }
     create_cache_dir(root).map_err(io(root))?;
     let tmp = tempfile::Builder::new()
@@ -353,7 +388,7 @@ fn unpack_cached(
     if std::fs::rename(tmp.path(), &target).is_err() {
         // Another process put a tree there first (then use it), or an incomplete one is in
         // the way (then move it aside, to be removed, and put ours in its place).
-        if target.is_dir() && archive::matches(fmu, bytes, &target)? {
+        if target.is_dir() && archive::matches(fmu, Cursor::new(bytes), &target)? {
             return Ok(target);
         }
         let aside = tempfile::Builder::new()
@@ -492,13 +527,15 @@ impl Fmu {
     /// Loads an `.fmu` as [`Fmu::load_with`] does, unpacked where `options.unpack` says. The
     /// file is read once: its SHA-256 ([`Fmu::sha256`]) is of the bytes that were unpacked.
     pub fn load_with_options(path: &Path, options: &LoadOptions) -> Result<Fmu, ImportError> {
-        let bytes = std::fs::read(path).map_err(|source| ImportError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let sha256 = hex_sha256(&bytes);
-        let dir = match &options.unpack {
+        let read = || {
+            std::fs::read(path).map_err(|source| ImportError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        };
+        let (sha256, dir) = match &options.unpack {
             Unpack::Temporary => {
+                let bytes = read()?;
                 let dir = tempfile::Builder::new()
                     .prefix("cradle-fmu-")
                     .tempdir()
@@ -507,13 +544,24 @@ impl Fmu {
                         source,
                     })?;
                 archive::extract_bytes(path, &bytes, dir.path(), options.limits)?;
-                Dir::Temporary(dir)
+                (hex_sha256(&bytes), Dir::Temporary(dir))
             }
             Unpack::Cache(root) => {
-                Dir::Cached(unpack_cached(path, &bytes, &sha256, root, options.limits)?)
+                // A hit needs only the hash (streamed, no copy of the file in memory) and the
+                // archive's central directory; a miss reads the file and hashes what it
+                // unpacks.
+                let streamed = sha256_of_file(path)?;
+                match cache_hit(path, &streamed, root)? {
+                    Some(dir) => (streamed, Dir::Cached(dir)),
+                    None => {
+                        let bytes = read()?;
+                        let sha = hex_sha256(&bytes);
+                        let dir = unpack_cached(path, &bytes, &sha, root, options.limits)?;
+                        (sha, Dir::Cached(dir))
+                    }
+                }
             }
         };
-        drop(bytes);
         let md = read_description(dir.path())?;
         let Some(cs) = &md.co_simulation else {
             return Err(if md.has_model_exchange {
