@@ -795,9 +795,30 @@ impl<M: Model> Instance<M> {
         let f = "fmi2Reset";
         self.require(f, allowed::RESET)?;
         self.strings.clear();
-        match Self::fresh_core(self.resources.as_deref()) {
-            Ok(core) => {
-                self.core = core;
+        let vars = M::Vars::default();
+        match self.core.model.reset(&vars, self.resources.as_deref()) {
+            Ok(()) => {
+                // Everything but the model as `fresh_core` makes it (the pattern names every
+                // field, so a new one cannot be forgotten here).
+                let Core {
+                    state,
+                    vars: v,
+                    model: _,
+                    time,
+                    start_time,
+                    stop_time,
+                    dirty,
+                    last_successful_time,
+                    last_step_status,
+                } = &mut self.core;
+                *state = Instantiated;
+                *v = vars;
+                *time = 0.0;
+                *start_time = 0.0;
+                *stop_time = None;
+                *dirty = false;
+                *last_successful_time = 0.0;
+                *last_step_status = fmi2Status::fmi2OK as i32;
                 self.event("reset to start values");
                 Ok(fmi2Status::fmi2OK)
             }

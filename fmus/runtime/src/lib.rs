@@ -53,6 +53,75 @@ pub enum ModelError {
     Fatal(String),
 }
 
+/// Derived data of a model instance that depends only on some key (its parameters, the
+/// resource folder): built once and kept across `fmi2Reset` ([`Model::reset`]), shared (not
+/// copied) with the instance's FMU states, and built again only when the key changes. Keys
+/// are compared bit for bit, by their postcard serialization (so `-0.0` differs from `0.0`,
+/// and a NaN equals the same NaN). Not serialized (mark the field `#[serde(skip)]`; a
+/// deserialized state starts empty and may take its instance's, [`Model::deserialized`]).
+/// It belongs to one instance and its states: there is no process-wide cache.
+///
+/// The data must be a deterministic function of the key: a model that uses it must behave
+/// exactly as one that builds the data afresh.
+pub struct Kept<T> {
+    slot: Option<(Vec<u8>, std::sync::Arc<T>)>,
+}
+
+impl<T> Default for Kept<T> {
+    fn default() -> Self {
+        Kept { slot: None }
+    }
+}
+
+impl<T> Clone for Kept<T> {
+    fn clone(&self) -> Self {
+        Kept {
+            slot: self.slot.clone(),
+        }
+    }
+}
+
+impl<T> std::fmt::Debug for Kept<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.slot {
+            None => f.write_str("Kept(empty)"),
+            Some((k, _)) => write!(f, "Kept(key of {} bytes)", k.len()),
+        }
+    }
+}
+
+impl<T> Kept<T> {
+    /// The data kept for `key`, or `build()`'s, which is then kept for `key` (replacing what
+    /// was kept for another key). A key that cannot be serialized is never kept.
+    pub fn get_or_try_insert<K: serde::Serialize + ?Sized, E>(
+        &mut self,
+        key: &K,
+        build: impl FnOnce() -> Result<T, E>,
+    ) -> Result<std::sync::Arc<T>, E> {
+        let Ok(bytes) = postcard::to_stdvec(key) else {
+            return build().map(std::sync::Arc::new);
+        };
+        if let Some((k, v)) = &self.slot {
+            if *k == bytes {
+                return Ok(v.clone());
+            }
+        }
+        let v = std::sync::Arc::new(build()?);
+        self.slot = Some((bytes, v.clone()));
+        Ok(v)
+    }
+
+    /// The data kept, if any, whatever its key.
+    pub fn get(&self) -> Option<&std::sync::Arc<T>> {
+        self.slot.as_ref().map(|(_, v)| v)
+    }
+
+    /// Forgets the data.
+    pub fn clear(&mut self) {
+        self.slot = None;
+    }
+}
+
 /// Static facts about a model that end up in modelDescription.xml.
 #[derive(Debug, Clone, Copy)]
 pub struct ModelInfo {
@@ -70,7 +139,7 @@ pub struct ModelInfo {
 /// pointers, states, types, NaN and min/max before any of these is called.
 ///
 /// Calling sequence, as the runtime enforces it (FMI 2.0 CS state machine):
-/// `new` (fmi2Instantiate, and again on fmi2Reset) -> parameters and inputs set ->
+/// `new` (fmi2Instantiate; [`Model::reset`] on fmi2Reset) -> parameters and inputs set ->
 /// `exit_initialization` (fmi2ExitInitializationMode) -> repeated { inputs set ->
 /// `update_outputs` when an output is read after an input changed -> `do_step` } ->
 /// dropped (fmi2FreeInstance).
@@ -81,6 +150,18 @@ pub trait Model: Clone + Send + serde::Serialize + serde::de::DeserializeOwned +
     /// Creates the model's internal state. `resources` is the unpacked `resources/` folder
     /// when the importer gave a usable `fmuResourceLocation`.
     fn new(vars: &Self::Vars, resources: Option<&Path>) -> Result<Self, ModelError>;
+
+    /// fmi2Reset: makes this model what [`Model::new`] with the start values `vars` and the
+    /// instance's `resources` would make it, so that the instance behaves as a fresh one from
+    /// here on. A model may keep derived data that depends only on its resources and
+    /// parameters (e.g. tables read from `resources/`, a mesh built for some parameters, in a
+    /// [`Kept`]) for a later initialization with the same parameters, provided that the
+    /// results are the same as without it. On `Err` the instance goes to the Error state.
+    /// Default: `*self = Self::new(vars, resources)?`.
+    fn reset(&mut self, vars: &Self::Vars, resources: Option<&Path>) -> Result<(), ModelError> {
+        *self = Self::new(vars, resources)?;
+        Ok(())
+    }
 
     /// Validates parameters and computes the initial outputs and calculated parameters.
     /// An `Err` here refuses initialization (fmi2Error with the message).

@@ -530,6 +530,64 @@ fn reset_returns_to_start_values() {
 }
 
 #[test]
+fn reset_keeps_derived_data_for_the_same_parameters_only() {
+    // Lag keeps `upper` (label in upper case) across fmi2Reset (Model::reset): a reset
+    // instance has the start values and is initialized again with the same result, building
+    // the derived data again only when the parameter it depends on changes; FMU states share
+    // it, and a state restored after a reset continues as it would have.
+    let m = Master::new();
+    let label = |c: fmi2Component, text: &str| {
+        let s = CString::new(text).unwrap();
+        let p = s.as_ptr();
+        assert_eq!(unsafe { ffi::set_string::<Lag>(c, &LABEL, 1, &p) }, fmi2OK);
+    };
+    let echo = |c: fmi2Component| {
+        let mut p: [fmi2String; 1] = [std::ptr::null()];
+        assert_eq!(
+            unsafe { ffi::get_string::<Lag>(c, &ECHO, 1, p.as_mut_ptr()) },
+            fmi2OK
+        );
+        unsafe { CStr::from_ptr(p[0]) }
+            .to_str()
+            .unwrap()
+            .to_string()
+    };
+    let init = |c: fmi2Component| unsafe {
+        ffi::enter_initialization_mode::<Lag>(c);
+        assert_eq!(ffi::exit_initialization_mode::<Lag>(c), fmi2OK);
+    };
+    let c = m.instantiate("a");
+    label(c, "abc");
+    init(c);
+    assert_eq!((echo(c), inst(c).model().upper_builds), ("ABC".into(), 1));
+    set_r(c, U, 2.0);
+    step(c, 0.0, 0.1);
+    let mut s: fmi2FMUstate = std::ptr::null_mut();
+    assert_eq!(unsafe { ffi::get_fmu_state::<Lag>(c, &mut s) }, fmi2OK);
+    let y1 = real(c, Y);
+    assert_eq!(unsafe { ffi::reset::<Lag>(c) }, fmi2OK);
+    assert_eq!(state(c), State::Instantiated);
+    assert_eq!(inst(c).vars(), &model::LagVars::default());
+    assert_eq!(inst(c).model().feedthrough_calls, 0);
+    label(c, "abc");
+    init(c);
+    assert_eq!((echo(c), inst(c).model().upper_builds), ("ABC".into(), 1));
+    assert_eq!(unsafe { ffi::reset::<Lag>(c) }, fmi2OK);
+    label(c, "xyz");
+    init(c);
+    assert_eq!((echo(c), inst(c).model().upper_builds), ("XYZ".into(), 2));
+    // The state taken before the resets: same time, same output, same next step.
+    assert_eq!(unsafe { ffi::set_fmu_state::<Lag>(c, s) }, fmi2OK);
+    assert_eq!(
+        (inst(c).time(), real(c, Y), echo(c)),
+        (0.1, y1, "ABC".into())
+    );
+    assert_eq!(step(c, 0.1, 0.1), fmi2OK);
+    unsafe { ffi::free_fmu_state::<Lag>(c, &mut s) };
+    free(c);
+}
+
+#[test]
 fn calculated_parameter_is_computed_at_initialization() {
     let m = Master::new();
     let c = m.instantiate("a");

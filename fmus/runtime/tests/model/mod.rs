@@ -41,6 +41,12 @@ fmu_runtime::variables! {
 pub struct Lag {
     pub resources: Option<PathBuf>,
     pub feedthrough_calls: u32,
+    /// `label` in upper case, derived data kept across fmi2Reset ([`Model::reset`]).
+    #[serde(skip)]
+    pub upper: fmu_runtime::Kept<String>,
+    /// How often `upper` was built (kept across resets with it).
+    #[serde(skip)]
+    pub upper_builds: u32,
 }
 
 impl Model for Lag {
@@ -57,7 +63,17 @@ impl Model for Lag {
         Ok(Lag {
             resources: resources.map(Path::to_path_buf),
             feedthrough_calls: 0,
+            upper: Default::default(),
+            upper_builds: 0,
         })
+    }
+
+    fn reset(&mut self, vars: &LagVars, resources: Option<&Path>) -> Result<(), ModelError> {
+        let (upper, builds) = (std::mem::take(&mut self.upper), self.upper_builds);
+        *self = Self::new(vars, resources)?;
+        self.upper = upper;
+        self.upper_builds = builds;
+        Ok(())
     }
 
     fn exit_initialization(&mut self, v: &mut LagVars) -> Result<(), ModelError> {
@@ -74,7 +90,12 @@ impl Model for Lag {
         }
         v.rate = 1.0 / v.tau;
         v.y = v.u;
-        v.echo = v.label.to_uppercase();
+        let builds = &mut self.upper_builds;
+        let upper = self.upper.get_or_try_insert(&v.label, || {
+            *builds += 1;
+            Ok::<_, ModelError>(v.label.to_uppercase())
+        })?;
+        v.echo = upper.as_ref().clone();
         self.update_outputs(v)
     }
 
