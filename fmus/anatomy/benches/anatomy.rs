@@ -1,8 +1,13 @@
 //! Speed of the two inner loops: forward kinematics plus the skull Jacobian (goal <= 1 us), and
-//! one equilibrium solve with the linear test law (goal <= 20 us).
+//! one equilibrium solve with the linear test law (goal <= 20 us); and of what an FMU
+//! initialization makes once per mesh: the mesh, its ray-cast hierarchy, and the eight
+//! contacts by brute force and through the hierarchy.
 
+use anatomy::actuator::thesis_layout;
 use anatomy::actuator::{nominal_geometry, LinearSpring};
 use anatomy::equilibrium::{Loads, Problem, Settings};
+use anatomy::mesh::{contacts, FastMesh, HeadNeckMesh};
+use anatomy::Pose;
 use anatomy::{Coordinates, HeadNeck, Roi};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
@@ -38,5 +43,28 @@ fn equilibrium(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, kinematics, equilibrium);
+fn mesh(c: &mut Criterion) {
+    let m = HeadNeck::thesis();
+    let layout = thesis_layout();
+    let (pb, q) = (Pose::zeros(), Coordinates::zeros());
+    c.bench_function("mesh: HeadNeckMesh::thesis", |b| {
+        b.iter(HeadNeckMesh::thesis)
+    });
+    let mesh = HeadNeckMesh::thesis();
+    c.bench_function("mesh: FastMesh::new (head and neck BVH)", |b| {
+        b.iter(|| FastMesh::new(black_box(&mesh)))
+    });
+    let fast = FastMesh::new(&mesh);
+    c.bench_function("mesh: eight contacts, brute force", |b| {
+        b.iter(|| contacts(&m, &mesh, &layout, black_box(&pb), &q).unwrap())
+    });
+    c.bench_function("mesh: eight contacts, BVH", |b| {
+        b.iter(|| {
+            fast.contacts(&m, &mesh, &layout, black_box(&pb), &q)
+                .unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, kinematics, equilibrium, mesh);
 criterion_main!(benches);

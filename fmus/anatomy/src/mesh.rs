@@ -16,6 +16,10 @@
 //! taken into the reference coordinates of the head and neck parts (inverse link motion) ->
 //! nearest hit -> [`Contact`] (an [`ActuatorGeometry`] for the equilibrium, plus the surface
 //! normal). A hit on the neck below the C3-C2 joint is assigned to the lower-neck link.
+//!
+//! The nearest hit is found by testing every triangle ([`TriMesh::cast`], [`contacts`]) or,
+//! with the same result bit for bit, through a bounding-volume hierarchy built once per mesh
+//! ([`Bvh`], [`FastMesh`], [`FastMesh::contacts`]).
 
 use crate::actuator::{Actuator, ActuatorGeometry, Placement, COUNT};
 use crate::neck::{Coordinates, HeadNeck, Link, C3_C2_POINT};
@@ -82,6 +86,13 @@ pub struct Hit {
 impl TriMesh {
     /// Nearest intersection of the ray with the mesh (brute force over all triangles).
     pub fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
+        self.nearest(origin, dir)
+            .map(|(t, k)| self.hit(origin, dir, t, k))
+    }
+
+    /// The ray parameter and index of the triangle [`TriMesh::cast`] hits: the smallest `t`,
+    /// the first triangle among equal `t`.
+    fn nearest(&self, origin: &Vector3<f64>, dir: &Vector3<f64>) -> Option<(f64, usize)> {
         let mut best: Option<(f64, usize)> = None;
         for (k, tri) in self.triangles.iter().enumerate() {
             let [a, b, c] = tri.map(|i| self.vertices[i as usize]);
@@ -91,14 +102,17 @@ impl TriMesh {
                 }
             }
         }
-        best.map(|(t, k)| {
-            let [a, b, c] = self.triangles[k].map(|i| self.vertices[i as usize]);
-            Hit {
-                t,
-                point: origin + t * dir,
-                normal: (b - a).cross(&(c - a)).normalize(),
-            }
-        })
+        best
+    }
+
+    /// The hit at ray parameter `t` on triangle `k`.
+    fn hit(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t: f64, k: usize) -> Hit {
+        let [a, b, c] = self.triangles[k].map(|i| self.vertices[i as usize]);
+        Hit {
+            t,
+            point: origin + t * dir,
+            normal: (b - a).cross(&(c - a)).normalize(),
+        }
     }
 
     /// Orient every triangle so that its normal points away from `inside(centroid)`.
@@ -111,6 +125,237 @@ impl TriMesh {
                 tri.swap(1, 2);
             }
         }
+    }
+}
+
+/// Largest number of triangles in a leaf of a [`Bvh`].
+const LEAF: usize = 8;
+
+/// An axis-aligned box `(lo, hi)`, raw (no margin).
+type Aabb = (Vector3<f64>, Vector3<f64>);
+
+/// The union of boxes (exact: componentwise min and max).
+fn union(boxes: impl Iterator<Item = Aabb>) -> Aabb {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for (a, b) in boxes {
+        lo = lo.inf(&a);
+        hi = hi.sup(&b);
+    }
+    (lo, hi)
+}
+
+/// The union of the boxes `boxes[k]` (`[lo, hi]` per component) of the triangles `tris`:
+/// [`union`] on plain arrays (the same min and max, a loop the compiler vectorises).
+fn union_of(boxes: &[[[f64; 3]; 2]], tris: &[usize]) -> Aabb {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for &k in tris {
+        let [a, b] = &boxes[k];
+        for i in 0..3 {
+            lo[i] = lo[i].min(a[i]);
+            hi[i] = hi[i].max(b[i]);
+        }
+    }
+    (Vector3::from(lo), Vector3::from(hi))
+}
+
+/// A node's box widened by a margin against round-off (it must contain every hit point of
+/// its triangles): 1e-9 m, far above the round-off of the slab test's `t` at these sizes
+/// (0.1 m, ~1e-17 m).
+fn widened((lo, hi): Aabb) -> Aabb {
+    (lo.add_scalar(-1e-9), hi.add_scalar(1e-9))
+}
+
+/// A node of a [`Bvh`]: its box and either two children or a run of triangles.
+#[derive(Debug, Clone, PartialEq)]
+struct Node {
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+    /// Children (indices into the nodes), or `None` for a leaf.
+    children: Option<(usize, usize)>,
+    /// Leaf: the range of [`Bvh::order`] holding its triangles.
+    first: usize,
+    count: usize,
+}
+
+/// A bounding-volume hierarchy (axis-aligned boxes, median split of the triangle centroids
+/// along the longest axis of the node's box) over a [`TriMesh`], for [`TriMesh::cast`]
+/// without testing every triangle: [`Bvh::cast`] gives the same hit bit for bit. Built for
+/// one mesh ([`Bvh::new`]); casting on another mesh is a logic error (checked by the triangle
+/// count only).
+#[derive(Clone, PartialEq)]
+pub struct Bvh {
+    nodes: Vec<Node>,
+    /// Triangle indices, grouped by leaf.
+    order: Vec<usize>,
+}
+
+impl std::fmt::Debug for Bvh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Bvh({} triangles, {} nodes)",
+            self.order.len(),
+            self.nodes.len()
+        )
+    }
+}
+
+impl Bvh {
+    pub fn new(mesh: &TriMesh) -> Self {
+        let n = mesh.triangles.len();
+        let mut bvh = Bvh {
+            nodes: Vec::with_capacity(2 * n.div_ceil(LEAF)),
+            order: (0..n).collect(),
+        };
+        // Per triangle: its box and its centroid. A node's box is the union of its
+        // triangles' boxes, i.e. the box of their vertices exactly (min and max are exact).
+        let mut boxes = Vec::with_capacity(n);
+        let mut centroids = Vec::with_capacity(n);
+        for tri in &mesh.triangles {
+            let [a, b, c] = tri.map(|i| mesh.vertices[i as usize]);
+            let (lo, hi) = (a.inf(&b).inf(&c), a.sup(&b).sup(&c));
+            boxes.push([[lo.x, lo.y, lo.z], [hi.x, hi.y, hi.z]]);
+            let m = (a + b + c) / 3.0;
+            centroids.push([m.x, m.y, m.z]);
+        }
+        let mut keys = Vec::with_capacity(n);
+        bvh.build(&boxes, &centroids, &mut keys, 0, n);
+        bvh
+    }
+
+    /// Builds the node over `order[first..first + count]`; returns its index. `keys` is
+    /// scratch space.
+    fn build(
+        &mut self,
+        boxes: &[[[f64; 3]; 2]],
+        centroids: &[[f64; 3]],
+        keys: &mut Vec<(f64, usize)>,
+        first: usize,
+        count: usize,
+    ) -> usize {
+        let tris = &self.order[first..first + count];
+        let (lo, hi) = widened(union_of(boxes, tris));
+        let index = self.nodes.len();
+        self.nodes.push(Node {
+            lo,
+            hi,
+            children: None,
+            first,
+            count,
+        });
+        if count > LEAF {
+            let axis = (hi - lo).imax();
+            let tris = &mut self.order[first..first + count];
+            let half = count / 2;
+            // The `half` triangles of smallest centroid go left: a partition (linear) rather
+            // than a sort, since only the two sets matter (boxes, and the cast breaks ties by
+            // the triangle index). Deterministic: the order is total, ties in the centroid
+            // broken by the triangle index. (On (centroid, index) pairs in one array: the
+            // comparisons read no other memory.)
+            keys.clear();
+            keys.extend(tris.iter().map(|&k| (centroids[k][axis], k)));
+            keys.select_nth_unstable_by(half, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (slot, &(_, k)) in tris.iter_mut().zip(keys.iter()) {
+                *slot = k;
+            }
+            let left = self.build(boxes, centroids, keys, first, half);
+            let right = self.build(boxes, centroids, keys, first + half, count - half);
+            self.nodes[index].children = Some((left, right));
+        }
+        index
+    }
+
+    /// Where the ray `origin + t dir` (`inv` = 1 / dir componentwise) enters node `n`'s box,
+    /// or `None` if it misses it or the box lies wholly behind the origin. (A zero direction
+    /// component gives infinite slabs; a NaN from `0 * inf` is dropped by `max`/`min`, which
+    /// only widens the slab.)
+    fn entry(&self, n: usize, origin: &Vector3<f64>, inv: &Vector3<f64>) -> Option<f64> {
+        let node = &self.nodes[n];
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..3 {
+            let a = (node.lo[i] - origin[i]) * inv[i];
+            let b = (node.hi[i] - origin[i]) * inv[i];
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        (t0 <= t1 && t1 >= 0.0).then_some(t0)
+    }
+
+    /// The same hit as [`TriMesh::cast`] on `mesh` (the mesh this was built for): the nearest
+    /// `t`, the first triangle on ties (the tie is broken explicitly by the triangle index, so
+    /// the order of the visit does not matter), every triangle tested with the same
+    /// [`ray_triangle`]. A node is skipped only if the ray misses its box (it cannot hit its
+    /// triangles) or enters it beyond the nearest hit found so far (its triangles' `t` would
+    /// be larger and not replace it).
+    pub fn cast(&self, mesh: &TriMesh, origin: &Vector3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
+        self.nearest(mesh, origin, dir)
+            .map(|(t, k)| mesh.hit(origin, dir, t, k))
+    }
+
+    /// [`TriMesh::nearest`] through the hierarchy.
+    fn nearest(
+        &self,
+        mesh: &TriMesh,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<(f64, usize)> {
+        assert_eq!(
+            self.order.len(),
+            mesh.triangles.len(),
+            "Bvh::cast on a mesh it was not built for"
+        );
+        if self.nodes.is_empty() {
+            return None;
+        }
+        let inv = dir.map(|d| 1.0 / d);
+        let mut best: Option<(f64, usize)> = None;
+        let beyond =
+            |entry: f64, best: &Option<(f64, usize)>| best.is_some_and(|(bt, _)| entry > bt);
+        // Depth <= log2(triangles) + 1, and a visit pushes at most two: 64 slots suffice for
+        // any mesh that fits in memory; a Vec only beyond (never, in practice).
+        let mut stack: Vec<(usize, f64)> = Vec::with_capacity(64);
+        if let Some(e) = self.entry(0, origin, &inv) {
+            stack.push((0, e));
+        }
+        while let Some((n, e)) = stack.pop() {
+            if beyond(e, &best) {
+                continue;
+            }
+            let node = &self.nodes[n];
+            match node.children {
+                Some((l, r)) => {
+                    let el = self.entry(l, origin, &inv);
+                    let er = self.entry(r, origin, &inv);
+                    // The nearer child is visited first (pushed last).
+                    match (el, er) {
+                        (Some(a), Some(b)) if a <= b => {
+                            stack.push((r, b));
+                            stack.push((l, a));
+                        }
+                        (Some(a), Some(b)) => {
+                            stack.push((l, a));
+                            stack.push((r, b));
+                        }
+                        (Some(a), None) => stack.push((l, a)),
+                        (None, Some(b)) => stack.push((r, b)),
+                        (None, None) => {}
+                    }
+                }
+                None => {
+                    for &k in &self.order[node.first..node.first + node.count] {
+                        let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
+                        if let Some((t, _, _)) = ray_triangle(origin, dir, &a, &b, &c) {
+                            if best.is_none_or(|(bt, bk)| t < bt || (t == bt && k < bk)) {
+                                best = Some((t, k));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best
     }
 }
 
@@ -259,6 +504,53 @@ pub fn contacts(
     body_offset: &Pose,
     q: &Coordinates,
 ) -> Result<[Contact; COUNT], MeshError> {
+    contacts_by(model, layout, body_offset, q, |part, o, d| match part {
+        Part::Head => mesh.head.cast(o, d),
+        Part::Neck => mesh.neck.cast(o, d),
+    })
+}
+
+/// The head and neck meshes of a [`HeadNeckMesh`] prepared for fast ray casting: a [`Bvh`]
+/// each, built once per mesh ([`FastMesh::new`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FastMesh {
+    pub head: Bvh,
+    pub neck: Bvh,
+}
+
+impl FastMesh {
+    pub fn new(mesh: &HeadNeckMesh) -> Self {
+        FastMesh {
+            head: Bvh::new(&mesh.head),
+            neck: Bvh::new(&mesh.neck),
+        }
+    }
+
+    /// [`contacts`] with the accelerated cast on `mesh` (the mesh this was built for): the
+    /// same algorithm (one body) and the same result bit for bit.
+    pub fn contacts(
+        &self,
+        model: &HeadNeck,
+        mesh: &HeadNeckMesh,
+        layout: &[Placement; COUNT],
+        body_offset: &Pose,
+        q: &Coordinates,
+    ) -> Result<[Contact; COUNT], MeshError> {
+        contacts_by(model, layout, body_offset, q, |part, o, d| match part {
+            Part::Head => self.head.cast(&mesh.head, o, d),
+            Part::Neck => self.neck.cast(&mesh.neck, o, d),
+        })
+    }
+}
+
+/// [`contacts`] with the nearest hit on a part's reference mesh given by `cast`.
+fn contacts_by(
+    model: &HeadNeck,
+    layout: &[Placement; COUNT],
+    body_offset: &Pose,
+    q: &Coordinates,
+    cast: impl Fn(Part, &Vector3<f64>, &Vector3<f64>) -> Option<Hit>,
+) -> Result<[Contact; COUNT], MeshError> {
     if !(body_offset.iter().all(|x| x.is_finite()) && q.iter().all(|x| x.is_finite())) {
         return Err(MeshError::NotFinite);
     }
@@ -271,14 +563,14 @@ pub fn contacts(
     for (i, pl) in layout.iter().enumerate() {
         let base = hb_inv.transform_point(&pl.base.into()).coords;
         let axis = hb_inv.rotation * pl.axis;
-        let cast = |g: &crate::pose::Transform, m: &TriMesh| {
+        let cast = |g: &crate::pose::Transform, part: Part| {
             let gi = g.inverse();
             let o = gi.transform_point(&base.into()).coords;
             let d = gi.rotation * axis;
-            m.cast(&o, &d)
+            cast(part, &o, &d)
         };
-        let head = cast(&g_skull, &mesh.head);
-        let neck = cast(&g_c2, &mesh.neck);
+        let head = cast(&g_skull, Part::Head);
+        let neck = cast(&g_c2, Part::Neck);
         let (link, hit, g) = match (head, neck) {
             (Some(h), Some(n)) if n.t < h.t => (Link::C2, n, g_c2),
             (Some(h), _) => (Link::Skull, h, g_skull),
@@ -427,6 +719,152 @@ mod tests {
         let c2 = contacts(&m, &mesh, &layout, &yaw, &Coordinates::zeros()).unwrap();
         for i in 0..8 {
             assert!((c2[i].point - c0[i].point).norm() > 1e-4, "{i}");
+        }
+    }
+
+    /// `check(origin, dir)` on the rays of `bvh_cast_is_the_brute_force_cast_bit_for_bit`:
+    /// from the actuator bases towards the head with random directions around their axes, from
+    /// random points around and inside the head in random directions (rays that enter and
+    /// leave the surface several times), along the coordinate axes, and through vertices and
+    /// edge midpoints of `mesh` (hits shared by several triangles).
+    fn rays(mesh: &TriMesh, mut check: impl FnMut(Vector3<f64>, Vector3<f64>)) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut unit = || {
+            let v: Vector3<f64> = Vector3::new(
+                rng.gen_range(-1.0f64..1.0),
+                rng.gen_range(-1.0f64..1.0),
+                rng.gen_range(-1.0f64..1.0),
+            );
+            v / v.norm().max(1e-3)
+        };
+        for pl in &thesis_layout() {
+            for _ in 0..50 {
+                check(pl.base, pl.axis + 0.2 * unit());
+            }
+        }
+        for _ in 0..400 {
+            check(unit() * 0.15, unit() * 0.7);
+        }
+        // Directions along the axes (zero components: infinite slabs in the box test).
+        for k in 0..60 {
+            let mut d = Vector3::zeros();
+            d[k % 3] = if k % 2 == 0 { 1.0 } else { -0.5 };
+            check(unit() * 0.1, d);
+        }
+        // Through vertices and edge midpoints, from outside and from the centre of the box.
+        let (lo, hi) = union(mesh.vertices.iter().map(|v| (*v, *v)));
+        let centre = (lo + hi) / 2.0;
+        for (j, tri) in mesh.triangles.iter().enumerate().step_by(7) {
+            let [a, b, _] = tri.map(|i| mesh.vertices[i as usize]);
+            for target in [a, (a + b) / 2.0] {
+                let from = if j % 2 == 0 {
+                    centre
+                } else {
+                    target + 0.3 * (target - centre).normalize()
+                };
+                check(from, target - from);
+            }
+        }
+    }
+
+    #[test]
+    fn bvh_cast_is_the_brute_force_cast_bit_for_bit() {
+        // Expected: TriMesh::cast (every triangle tested), identical in t, point and normal
+        // (or both missing), on the head and neck of the thesis mesh, also after the neck
+        // parameters moved the vertices (as patient::Parameters::mesh does).
+        let mut stretched = HeadNeckMesh::thesis();
+        for v in &mut stretched.head.vertices {
+            v.y += 0.012;
+        }
+        for v in &mut stretched.neck.vertices {
+            v.y *= 1.06;
+        }
+        let (mut n, mut hits) = (0, 0);
+        for mesh in [HeadNeckMesh::thesis(), stretched] {
+            let fast = FastMesh::new(&mesh);
+            for (m, f) in [(&mesh.head, &fast.head), (&mesh.neck, &fast.neck)] {
+                rays(m, |o, d| {
+                    let a = m.cast(&o, &d);
+                    let b = f.cast(m, &o, &d);
+                    assert_eq!(a, b, "ray {o:?} + t {d:?}");
+                    n += 1;
+                    hits += a.is_some() as usize;
+                });
+            }
+        }
+        eprintln!("{n} rays, {hits} hits");
+        assert!(hits > n / 4 && hits < n);
+    }
+
+    #[test]
+    fn bvh_cast_breaks_ties_as_the_brute_force_cast() {
+        // A mesh whose every triangle appears twice (the same vertices in the same order, so
+        // every hit is a tie in t bit for bit): the brute-force cast takes the lower index
+        // (its strict `<`), and so must the BVH, whose leaves hold the two copies in any order
+        // and the copies of one triangle possibly in different leaves (equal centroids).
+        // Expected: the same (t, index) as TriMesh::nearest, and the index that of the first
+        // copy; again with the copies' halves swapped (the tie then goes to the other half).
+        let base = HeadNeckMesh::thesis().head;
+        let n = base.triangles.len();
+        let mut twice = base.clone();
+        twice.triangles.extend_from_slice(&base.triangles);
+        let mut swapped = twice.clone();
+        swapped.triangles.rotate_left(n);
+        for mesh in [&twice, &swapped] {
+            let bvh = Bvh::new(mesh);
+            let (mut rays_cast, mut ties) = (0, 0);
+            rays(mesh, |o, d| {
+                let a = mesh.nearest(&o, &d);
+                assert_eq!(a, bvh.nearest(mesh, &o, &d), "ray {o:?} + t {d:?}");
+                assert_eq!(a.map(|(t, k)| (t, k % n)), base.nearest(&o, &d));
+                assert!(a.is_none_or(|(_, k)| k < n));
+                rays_cast += 1;
+                ties += a.is_some() as usize;
+            });
+            assert!(ties > rays_cast / 4, "{ties} ties of {rays_cast} rays");
+        }
+        // The copies do land in different leaves (else the test would not test the tie-break
+        // across leaves): some triangle's two copies are in two leaves.
+        let bvh = Bvh::new(&twice);
+        let mut leaf = vec![usize::MAX; 2 * n];
+        for (li, node) in bvh.nodes.iter().enumerate() {
+            if node.children.is_none() {
+                for &k in &bvh.order[node.first..node.first + node.count] {
+                    leaf[k] = li;
+                }
+            }
+        }
+        assert!((0..n).any(|k| leaf[k] != leaf[k + n]));
+    }
+
+    #[test]
+    fn fast_contacts_are_the_brute_force_contacts_bit_for_bit() {
+        // Expected: contacts (every triangle tested) at body offsets and head poses around the
+        // reference, identical to FastMesh::contacts.
+        let m = HeadNeck::thesis();
+        let mesh = HeadNeckMesh::thesis();
+        let fast = FastMesh::new(&mesh);
+        let layout = thesis_layout();
+        for (pb, q) in [
+            (Pose::zeros(), Coordinates::zeros()),
+            (
+                Pose::new(0.0, 0.0, 0.01, 0.002, -0.002, 0.0),
+                Coordinates::new(0.001, 0.0, 0.01, 0.0, -0.02),
+            ),
+            (
+                Pose::new(0.01, -0.01, -0.05, -0.007, 0.006, 0.002),
+                Coordinates::new(0.002, -0.003, 0.02, -0.03, 0.05),
+            ),
+            (
+                Pose::new(-0.02, 0.03, 0.03, 0.004, 0.008, -0.003),
+                Coordinates::zeros(),
+            ),
+        ] {
+            let a = contacts(&m, &mesh, &layout, &pb, &q);
+            let b = fast.contacts(&m, &mesh, &layout, &pb, &q);
+            assert_eq!(a, b, "{pb:?} {q:?}");
+            assert!(a.is_ok());
         }
     }
 

@@ -44,7 +44,7 @@ use anatomy::actuator::{
 use anatomy::chain::Twist;
 use anatomy::equilibrium::{Equilibrium, Loads, Problem, Settings};
 use anatomy::lower_neck::LowerNeck;
-use anatomy::mesh::{contacts, geometry, Contact, HeadNeckMesh};
+use anatomy::mesh::{contacts, geometry, Contact, FastMesh, HeadNeckMesh, MeshError};
 use anatomy::neck::{thesis_stiffness, C1_SKULL_POINT, C3_C2_POINT, COG_OFFSET, HEAD_MASS};
 use anatomy::placement::{device_centre, place_head, PlacementSettings};
 use anatomy::pose::{compose, rotation_from_angles};
@@ -53,6 +53,7 @@ use nalgebra::{DMatrix, DVector, SMatrix, Vector3, Vector5};
 
 use crate::law::{MembraneLaw, Membranes};
 use crate::PatientError;
+use std::sync::Arc;
 
 /// Gap between each base plate and the head surface along its axis at the reference
 /// configuration, 10 mm: the middle of the 5-15 mm working gaps of the Table 5-7 designs
@@ -323,7 +324,12 @@ pub struct Reference {
 pub struct Patient {
     pub parameters: Parameters,
     pub model: HeadNeck,
+    /// The head-neck mesh of `parameters` ([`Parameters::mesh`]). Read it, do not change it:
+    /// the ray cast goes through `fast`, built for this mesh ([`Patient::with_parameters`]
+    /// makes both for other parameters).
     pub mesh: HeadNeckMesh,
+    /// `mesh` prepared for fast ray casting (shared between clones).
+    fast: Arc<FastMesh>,
     pub lower: LowerNeck,
     /// Actuator layout in the device frame (Table 5-2).
     pub layout: [Placement; COUNT],
@@ -351,10 +357,12 @@ impl Patient {
     /// (Section 7-5-2's default set).
     pub fn new(membranes: Membranes, parameters: Parameters) -> Result<Self, PatientError> {
         parameters.validate()?;
+        let mesh = parameters.mesh();
         Ok(Patient {
             parameters,
             model: parameters.head_neck(),
-            mesh: parameters.mesh(),
+            fast: Arc::new(FastMesh::new(&mesh)),
+            mesh,
             lower: LowerNeck::thesis(),
             layout: device_layout(),
             membranes,
@@ -379,9 +387,18 @@ impl Patient {
         let mut p = self.clone();
         p.parameters = parameters;
         p.model = parameters.head_neck();
-        p.mesh = parameters.mesh();
+        // The mesh depends on the neck length scale only (a new head mass keeps it).
+        if parameters.neck_length_scale.to_bits() != self.parameters.neck_length_scale.to_bits() {
+            p.mesh = parameters.mesh();
+            p.fast = Arc::new(FastMesh::new(&p.mesh));
+        }
         p.seat = parameters.seat();
         Ok(p)
+    }
+
+    /// The mesh prepared for fast ray casting (see [`Patient::mesh`]).
+    pub fn fast_mesh(&self) -> &FastMesh {
+        &self.fast
     }
 
     /// The body's pose in the device for body offset `body` (Eq. 7-39, from the seated body):
@@ -395,7 +412,30 @@ impl Patient {
     }
 
     /// Place the head for a body offset and find the contacts (Section 7-5-1 steps 2a, 2b).
+    /// The ray cast goes through the mesh's bounding-volume hierarchy ([`FastMesh`]): the
+    /// same contacts bit for bit as testing every triangle ([`Patient::configure_exhaustive`]).
     pub fn configure(&self, body_offset: &Pose) -> Result<Configuration, PatientError> {
+        self.configure_by(body_offset, |in_device, q| {
+            self.fast
+                .contacts(&self.model, &self.mesh, &self.layout, in_device, q)
+        })
+    }
+
+    /// [`Patient::configure`] with the ray cast testing every triangle of the mesh
+    /// ([`anatomy::mesh::contacts`]): the reference of the accelerated cast.
+    pub fn configure_exhaustive(&self, body_offset: &Pose) -> Result<Configuration, PatientError> {
+        self.configure_by(body_offset, |in_device, q| {
+            contacts(&self.model, &self.mesh, &self.layout, in_device, q)
+        })
+    }
+
+    /// [`Patient::configure`] with the contacts of the placed head (body pose in the device,
+    /// `q`) found by `contacts`.
+    pub(crate) fn configure_by(
+        &self,
+        body_offset: &Pose,
+        contacts: impl FnOnce(&Pose, &Coordinates) -> Result<[Contact; COUNT], MeshError>,
+    ) -> Result<Configuration, PatientError> {
         let in_device = self.seated(body_offset);
         let placed = place_head(
             &self.model,
@@ -404,7 +444,7 @@ impl Patient {
             &Coordinates::zeros(),
             &self.placement,
         )?;
-        let c = contacts(&self.model, &self.mesh, &self.layout, &in_device, &placed.q)?;
+        let c = contacts(&in_device, &placed.q)?;
         for (i, ct) in c.iter().enumerate() {
             if ct.stroke.is_nan() || ct.stroke <= 0.0 {
                 return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {

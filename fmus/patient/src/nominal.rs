@@ -25,12 +25,12 @@ use nalgebra::{
     DMatrix, DVector, Matrix3, Matrix5, Matrix5x6, Matrix6, Matrix6x5, SMatrix, Vector3, Vector5,
 };
 
-use anatomy::actuator::{ActuatorGeometry, Placement, COUNT};
+use anatomy::actuator::{ActuatorGeometry, COUNT};
 use anatomy::chain::ChainState;
 use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
-use anatomy::mesh::{geometry, ray_triangle, Contact, HeadNeckMesh, MeshError, TriMesh};
-use anatomy::neck::{HeadNeck, Link, C3_C2_POINT};
+use anatomy::mesh::{geometry, Contact};
+use anatomy::neck::Link;
 use anatomy::placement::{place_head, skull_in_device};
 use anatomy::pose::transform_from_pose;
 use anatomy::pose::{angle_rate_map, angular_velocity_map, compose, rotation_from_angles, skew};
@@ -213,36 +213,16 @@ impl Patient {
             .ok_or(anatomy::equilibrium::EquilibriumError::Singular.into())
     }
 
-    /// [`Patient::configure`] with the ray cast accelerated by `mesh` (a bounding-volume
-    /// hierarchy, [`FastMesh`]); the same contacts bit for bit (tested).
+    /// [`Patient::configure`] with the ray cast through `mesh` (built for [`Patient::mesh`]:
+    /// [`Patient::configure`] itself casts through the patient's own, [`Patient::fast_mesh`]);
+    /// the same contacts bit for bit (tested).
     pub fn configure_fast(
         &self,
         mesh: &FastMesh,
         body: &Pose,
     ) -> Result<Configuration, PatientError> {
-        let in_device = self.seated(body);
-        let placed = place_head(
-            &self.model,
-            &self.device_centre,
-            &in_device,
-            &Coordinates::zeros(),
-            &self.placement,
-        )?;
-        let c = mesh.contacts(&self.model, &self.mesh, &self.layout, &in_device, &placed.q)?;
-        for (i, ct) in c.iter().enumerate() {
-            if ct.stroke.is_nan() || ct.stroke <= 0.0 {
-                return Err(anatomy::equilibrium::EquilibriumError::InfeasibleContact {
-                    actuator: anatomy::actuator::Actuator::ALL[i].name(),
-                    depth: -ct.stroke,
-                }
-                .into());
-            }
-        }
-        Ok(Configuration {
-            body_offset: *body,
-            placed: placed.q,
-            geometry: geometry(&c),
-            contacts: c,
+        self.configure_by(body, |in_device, q| {
+            mesh.contacts(&self.model, &self.mesh, &self.layout, in_device, q)
         })
     }
 
@@ -699,265 +679,9 @@ impl Patient {
     }
 }
 
-/// Largest number of triangles in a leaf of a [`Bvh`].
-const LEAF: usize = 8;
-
-/// An axis-aligned box `(lo, hi)` around points, widened by a margin against round-off (it
-/// must contain every hit point of its triangles): 1e-9 m, far above the round-off of the
-/// slab test's `t` at these sizes (0.1 m, ~1e-17 m).
-fn bounding_box(points: impl Iterator<Item = Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
-    let mut lo = Vector3::repeat(f64::INFINITY);
-    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-    for p in points {
-        lo = lo.inf(&p);
-        hi = hi.sup(&p);
-    }
-    (lo.add_scalar(-1e-9), hi.add_scalar(1e-9))
-}
-
-/// A node of a [`Bvh`]: its box and either two children or a run of triangles.
-#[derive(Debug, Clone, PartialEq)]
-struct Node {
-    lo: Vector3<f64>,
-    hi: Vector3<f64>,
-    /// Children (indices into the nodes), or `None` for a leaf.
-    children: Option<(usize, usize)>,
-    /// Leaf: the range of [`Bvh::order`] holding its triangles.
-    first: usize,
-    count: usize,
-}
-
-/// A bounding-volume hierarchy (axis-aligned boxes, median split of the triangle centroids
-/// along the longest axis) over a triangle mesh, for [`TriMesh::cast`] without testing every
-/// triangle.
-#[derive(Debug, Clone, PartialEq)]
-struct Bvh {
-    nodes: Vec<Node>,
-    /// Triangle indices, grouped by leaf.
-    order: Vec<usize>,
-}
-
-impl Bvh {
-    fn new(mesh: &TriMesh) -> Self {
-        let mut bvh = Bvh {
-            nodes: Vec::new(),
-            order: (0..mesh.triangles.len()).collect(),
-        };
-        let centroid = |k: usize| {
-            let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
-            (a + b + c) / 3.0
-        };
-        let centroids: Vec<Vector3<f64>> = (0..mesh.triangles.len()).map(centroid).collect();
-        bvh.build(mesh, &centroids, 0, mesh.triangles.len());
-        bvh
-    }
-
-    /// Builds the node over `order[first..first + count]`; returns its index.
-    fn build(
-        &mut self,
-        mesh: &TriMesh,
-        centroids: &[Vector3<f64>],
-        first: usize,
-        count: usize,
-    ) -> usize {
-        let tris = &self.order[first..first + count];
-        let (lo, hi) = bounding_box(
-            tris.iter()
-                .flat_map(|&k| mesh.triangles[k].map(|i| mesh.vertices[i as usize])),
-        );
-        let index = self.nodes.len();
-        self.nodes.push(Node {
-            lo,
-            hi,
-            children: None,
-            first,
-            count,
-        });
-        if count > LEAF {
-            let axis = (hi - lo).imax();
-            let tris = &mut self.order[first..first + count];
-            let half = count / 2;
-            // The `half` triangles of smallest centroid go left: a partition (linear) rather
-            // than a sort, since only the two sets matter (boxes, and the cast breaks ties by
-            // the triangle index). Deterministic: the order is total, ties in the centroid
-            // broken by the triangle index.
-            tris.select_nth_unstable_by(half, |&a, &b| {
-                centroids[a][axis]
-                    .total_cmp(&centroids[b][axis])
-                    .then(a.cmp(&b))
-            });
-            let left = self.build(mesh, centroids, first, half);
-            let right = self.build(mesh, centroids, first + half, count - half);
-            self.nodes[index].children = Some((left, right));
-        }
-        index
-    }
-
-    /// Where the ray `origin + t dir` (`inv` = 1 / dir componentwise) enters node `n`'s box,
-    /// or `None` if it misses it or the box lies wholly behind the origin. (A zero direction
-    /// component gives infinite slabs; a NaN from `0 * inf` is dropped by `max`/`min`, which
-    /// only widens the slab.)
-    fn entry(&self, n: usize, origin: &Vector3<f64>, inv: &Vector3<f64>) -> Option<f64> {
-        let node = &self.nodes[n];
-        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-        for i in 0..3 {
-            let a = (node.lo[i] - origin[i]) * inv[i];
-            let b = (node.hi[i] - origin[i]) * inv[i];
-            t0 = t0.max(a.min(b));
-            t1 = t1.min(a.max(b));
-        }
-        (t0 <= t1 && t1 >= 0.0).then_some(t0)
-    }
-
-    /// The same hit as [`TriMesh::cast`]: the nearest `t`, the first triangle on ties (the
-    /// tie is broken explicitly by the triangle index, so the order of the visit does not
-    /// matter), every triangle tested with the same [`ray_triangle`]. A node is skipped only
-    /// if the ray misses its box (it cannot hit its triangles) or enters it beyond the
-    /// nearest hit found so far (its triangles' `t` would be larger and not replace it).
-    fn cast(
-        &self,
-        mesh: &TriMesh,
-        origin: &Vector3<f64>,
-        dir: &Vector3<f64>,
-    ) -> Option<anatomy::mesh::Hit> {
-        let inv = dir.map(|d| 1.0 / d);
-        let mut best: Option<(f64, usize)> = None;
-        let beyond =
-            |entry: f64, best: &Option<(f64, usize)>| best.is_some_and(|(bt, _)| entry > bt);
-        let mut stack: Vec<(usize, f64)> = Vec::with_capacity(64);
-        if self.nodes.is_empty() {
-            return None;
-        }
-        if let Some(e) = self.entry(0, origin, &inv) {
-            stack.push((0, e));
-        }
-        while let Some((n, e)) = stack.pop() {
-            if beyond(e, &best) {
-                continue;
-            }
-            let node = &self.nodes[n];
-            match node.children {
-                Some((l, r)) => {
-                    let el = self.entry(l, origin, &inv);
-                    let er = self.entry(r, origin, &inv);
-                    // The nearer child is visited first (pushed last).
-                    match (el, er) {
-                        (Some(a), Some(b)) if a <= b => {
-                            stack.push((r, b));
-                            stack.push((l, a));
-                        }
-                        (Some(a), Some(b)) => {
-                            stack.push((l, a));
-                            stack.push((r, b));
-                        }
-                        (Some(a), None) => stack.push((l, a)),
-                        (None, Some(b)) => stack.push((r, b)),
-                        (None, None) => {}
-                    }
-                }
-                None => {
-                    for &k in &self.order[node.first..node.first + node.count] {
-                        let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
-                        if let Some((t, _, _)) = ray_triangle(origin, dir, &a, &b, &c) {
-                            if best.is_none_or(|(bt, bk)| t < bt || (t == bt && k < bk)) {
-                                best = Some((t, k));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        best.map(|(t, k)| {
-            let [a, b, c] = mesh.triangles[k].map(|i| mesh.vertices[i as usize]);
-            anatomy::mesh::Hit {
-                t,
-                point: origin + t * dir,
-                normal: (b - a).cross(&(c - a)).normalize(),
-            }
-        })
-    }
-}
-
-/// The head and neck meshes of a patient prepared for fast ray casting (Section 7-5-1 step
-/// 2b); build it once per mesh ([`FastMesh::new`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct FastMesh {
-    head: Bvh,
-    neck: Bvh,
-}
-
-impl FastMesh {
-    pub fn new(mesh: &HeadNeckMesh) -> Self {
-        FastMesh {
-            head: Bvh::new(&mesh.head),
-            neck: Bvh::new(&mesh.neck),
-        }
-    }
-
-    /// [`anatomy::mesh::contacts`] with the accelerated cast: the same algorithm, line for
-    /// line, and the same result.
-    pub fn contacts(
-        &self,
-        model: &HeadNeck,
-        mesh: &HeadNeckMesh,
-        layout: &[Placement; COUNT],
-        body_offset: &Pose,
-        q: &Coordinates,
-    ) -> Result<[Contact; COUNT], MeshError> {
-        if !(body_offset.iter().all(|x| x.is_finite()) && q.iter().all(|x| x.is_finite())) {
-            return Err(MeshError::NotFinite);
-        }
-        let hb_inv = transform_from_pose(body_offset).inverse();
-        let s = model.forward(q);
-        let g_skull = s.link_motion(Link::Skull.index());
-        let g_c2 = s.link_motion(Link::C2.index());
-        let g_low = s.link_motion(Link::LowerNeck.index());
-        let mut out = Vec::with_capacity(COUNT);
-        for (i, pl) in layout.iter().enumerate() {
-            let base = hb_inv.transform_point(&pl.base.into()).coords;
-            let axis = hb_inv.rotation * pl.axis;
-            let cast = |g: &anatomy::pose::Transform, m: &TriMesh, f: &Bvh| {
-                let gi = g.inverse();
-                let o = gi.transform_point(&base.into()).coords;
-                let d = gi.rotation * axis;
-                f.cast(m, &o, &d)
-            };
-            let head = cast(&g_skull, &mesh.head, &self.head);
-            let neck = cast(&g_c2, &mesh.neck, &self.neck);
-            let (link, hit, g) = match (head, neck) {
-                (Some(h), Some(n)) if n.t < h.t => (Link::C2, n, g_c2),
-                (Some(h), _) => (Link::Skull, h, g_skull),
-                (None, Some(n)) => (Link::C2, n, g_c2),
-                (None, None) => {
-                    return Err(MeshError::Miss(anatomy::actuator::Actuator::ALL[i].name()))
-                }
-            };
-            let point = g.transform_point(&hit.point.into()).coords;
-            let normal = g.rotation * hit.normal;
-            let (link, contact) = if link == Link::C2 && hit.point.y < C3_C2_POINT.y {
-                (
-                    Link::LowerNeck,
-                    g_low.inverse().transform_point(&point.into()).coords,
-                )
-            } else {
-                (link, hit.point)
-            };
-            out.push(Contact {
-                geometry: ActuatorGeometry {
-                    base,
-                    axis,
-                    link,
-                    contact,
-                },
-                point,
-                normal,
-                stroke: (point - base).dot(&axis),
-                inclination: (-normal.dot(&axis)).clamp(-1.0, 1.0).acos(),
-            });
-        }
-        Ok(out.try_into().expect("one contact per actuator"))
-    }
-}
+/// The head and neck meshes prepared for fast ray casting (a bounding-volume hierarchy each,
+/// now in the anatomy crate, which casts through it for every [`Patient::configure`]).
+pub use anatomy::mesh::FastMesh;
 
 /// The Jacobians of the pose sum `p = p1 + p2` of Eq. (7-3) with respect to `p1` and `p2`
 /// (6x6 each, pose vectors `[angles, translation]`).
@@ -1106,15 +830,15 @@ impl NominalModel for Patient {
 }
 
 /// The patient as the controller's nominal model with the configurations (placement and ray
-/// cast, Section 7-5-1 steps 2a, 2b) made fast: the ray cast accelerated ([`FastMesh`]) and
-/// the last few configurations remembered (the controller asks several times per iteration
-/// at the same body offset). Same results as [`Patient`]'s own [`NominalModel`] (tested),
+/// cast, Section 7-5-1 steps 2a, 2b) made fast: the ray cast accelerated (the patient's
+/// [`FastMesh`]) and the last few configurations remembered (the controller asks several
+/// times per iteration at the same body offset). Same results as [`Patient`]'s own
+/// [`NominalModel`] (tested),
 /// except that the forces after a correction linearisation share its membrane law (equal
 /// to the round-off of the contact solve).
 #[derive(Debug, Clone)]
 pub struct Nominal {
     pub patient: Patient,
-    mesh: FastMesh,
     cache: std::cell::RefCell<Vec<Configuration>>,
     /// The forces at the start of the last correction linearisation (see
     /// [`NominalModel::equilibrium_for_correction_near`] below), keyed by body offset, `q` and
@@ -1155,7 +879,6 @@ impl Nominal {
 
     pub fn new(patient: Patient) -> Self {
         Nominal {
-            mesh: FastMesh::new(&patient.mesh),
             patient,
             cache: Default::default(),
             forces: Default::default(),
@@ -1174,7 +897,7 @@ impl Nominal {
         if let Some(c) = self.cache.borrow().iter().find(|c| same(c)) {
             return Ok(c.clone());
         }
-        let c = self.patient.configure_fast(&self.mesh, body).map_err(err)?;
+        let c = self.patient.configure(body).map_err(err)?;
         let mut cache = self.cache.borrow_mut();
         if cache.len() == Self::CACHE {
             cache.remove(0);
@@ -1497,20 +1220,30 @@ mod tests {
     #[test]
     fn fast_configuration_is_the_ray_cast_bit_for_bit() {
         // Expected: anatomy::mesh::contacts (brute force over all triangles) through
-        // Patient::configure, identical to the accelerated cast, at body offsets up to three
-        // standard deviations of Eq. (7-39) and beyond; and the Nominal wrapper's
-        // equilibrium and forces identical to the patient's own.
+        // Patient::configure_exhaustive, identical to the accelerated cast (Patient::configure
+        // with the patient's own FastMesh, configure_fast with another built for the same
+        // mesh), at body offsets up to three standard deviations of Eq. (7-39) and beyond, for
+        // the nominal neck and a longer one; and the Nominal wrapper's equilibrium and forces
+        // identical to the patient's own.
         let p = patient();
-        let fast = FastMesh::new(&p.mesh);
-        for pb in [
-            Pose::zeros(),
-            Pose::new(0.0, 0.0, 0.01, 0.002, -0.002, 0.0),
-            Pose::new(0.01, -0.01, -0.05, -0.007, 0.006, 0.002),
-            Pose::new(-0.02, 0.03, 0.03, 0.004, 0.008, -0.003),
-        ] {
-            let a = p.configure(&pb).unwrap();
-            let b = p.configure_fast(&fast, &pb).unwrap();
-            assert_eq!(a, b, "{pb:?}");
+        let longer = p
+            .with_parameters(Parameters {
+                neck_length_scale: 1.1,
+                ..p.parameters
+            })
+            .unwrap();
+        for p in [&p, &longer] {
+            let fast = FastMesh::new(&p.mesh);
+            for pb in [
+                Pose::zeros(),
+                Pose::new(0.0, 0.0, 0.01, 0.002, -0.002, 0.0),
+                Pose::new(0.01, -0.01, -0.05, -0.007, 0.006, 0.002),
+                Pose::new(-0.02, 0.03, 0.03, 0.004, 0.008, -0.003),
+            ] {
+                let a = p.configure_exhaustive(&pb).unwrap();
+                assert_eq!(a, p.configure(&pb).unwrap(), "{pb:?}");
+                assert_eq!(a, p.configure_fast(&fast, &pb).unwrap(), "{pb:?}");
+            }
         }
         let mut nominal = Nominal::new(p.clone());
         let mut p = p;
@@ -1525,53 +1258,6 @@ mod tests {
             p.forces(&a.q, &u).unwrap(),
             nominal.forces(&a.q, &u).unwrap()
         );
-    }
-
-    #[test]
-    fn bvh_cast_is_the_brute_force_cast_bit_for_bit() {
-        // Expected: TriMesh::cast (every triangle tested), identical in t, point and normal
-        // (or both missing), for rays from the actuator bases towards the head with random
-        // directions around their axes, from random points around and inside the head in
-        // random directions (rays that enter and leave the surface several times), and along
-        // the coordinate axes.
-        use rand::{Rng, SeedableRng};
-        let p = patient();
-        let fast = FastMesh::new(&p.mesh);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let mut unit = || {
-            let v: Vector3<f64> = Vector3::new(
-                rng.gen_range(-1.0f64..1.0),
-                rng.gen_range(-1.0f64..1.0),
-                rng.gen_range(-1.0f64..1.0),
-            );
-            v / v.norm().max(1e-3)
-        };
-        let (mut rays, mut hits) = (0, 0);
-        for (mesh, f) in [(&p.mesh.head, &fast.head), (&p.mesh.neck, &fast.neck)] {
-            let mut check = |o: Vector3<f64>, d: Vector3<f64>| {
-                let a = mesh.cast(&o, &d);
-                let b = f.cast(mesh, &o, &d);
-                assert_eq!(a, b, "ray {o:?} + t {d:?}");
-                rays += 1;
-                hits += a.is_some() as usize;
-            };
-            for pl in &p.layout {
-                for _ in 0..50 {
-                    check(pl.base, pl.axis + 0.2 * unit());
-                }
-            }
-            for _ in 0..400 {
-                check(unit() * 0.15, unit() * 0.7);
-            }
-            // Directions along the axes (zero components: infinite slabs in the box test).
-            for k in 0..60 {
-                let mut d = Vector3::zeros();
-                d[k % 3] = if k % 2 == 0 { 1.0 } else { -0.5 };
-                check(unit() * 0.1, d);
-            }
-        }
-        eprintln!("{rays} rays, {hits} hits");
-        assert!(hits > rays / 4 && hits < rays);
     }
 
     #[test]
