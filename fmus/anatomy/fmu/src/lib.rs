@@ -59,7 +59,7 @@ use anatomy::equilibrium::{ActuatorEnergy, Loads, Problem, Settings};
 use anatomy::lower_neck::{roi_output, LowerNeck};
 use anatomy::pose::compose;
 use anatomy::{Coordinates, Pose, Roi};
-use fmu_runtime::{ModelError, ModelInfo};
+use fmu_runtime::{Kept, ModelError, ModelInfo};
 use nalgebra::{Vector3, Vector5};
 use patient::model::Parameters;
 use serde::{Deserialize, Serialize};
@@ -528,6 +528,12 @@ pub struct Core {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AnatomyFmu {
     pub core: Option<Core>,
+    /// The patient crate's patient for the last parameters (chain, mesh and its ray-cast
+    /// hierarchy: a pure function of the parameters, compared bit for bit), kept across
+    /// fmi2Reset so that a trial with the same parameters only places the head and casts the
+    /// rays for its body offset. Not serialized.
+    #[serde(skip)]
+    patient: Kept<patient::Patient>,
 }
 
 impl AnatomyVars {
@@ -845,7 +851,32 @@ impl fmu_runtime::Model for AnatomyFmu {
     };
 
     fn new(_vars: &AnatomyVars, _resources: Option<&std::path::Path>) -> Result<Self, ModelError> {
-        Ok(AnatomyFmu { core: None })
+        Ok(AnatomyFmu {
+            core: None,
+            patient: Kept::default(),
+        })
+    }
+
+    /// A fresh model that keeps the patient of the last parameters.
+    fn reset(
+        &mut self,
+        vars: &AnatomyVars,
+        resources: Option<&std::path::Path>,
+    ) -> Result<(), ModelError> {
+        let patient = std::mem::take(&mut self.patient);
+        *self = Self::new(vars, resources)?;
+        self.patient = patient;
+        Ok(())
+    }
+
+    /// A deserialized state keeps (shares) this instance's patient for later resets.
+    fn deserialized(
+        &mut self,
+        instance: &Self,
+        _resources: Option<&std::path::Path>,
+    ) -> Result<(), ModelError> {
+        self.patient = instance.patient.clone();
+        Ok(())
     }
 
     fn exit_initialization(&mut self, vars: &mut AnatomyVars) -> Result<(), ModelError> {
@@ -864,12 +895,14 @@ impl fmu_runtime::Model for AnatomyFmu {
         let body_offset = vars.body_offset();
         // The patient crate's configuration (placement + ray cast on its fitted device); the
         // membrane model inside it is not used here.
-        let p = patient::Patient::new(
-            patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
-                .map_err(|e| ModelError::Error(e.to_string()))?,
-            parameters,
-        )
-        .map_err(|e| ModelError::Error(e.to_string()))?;
+        let p = self.patient.get_or_try_insert(&parameters, || {
+            patient::Patient::new(
+                patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
+                    .map_err(|e| ModelError::Error(e.to_string()))?,
+                parameters,
+            )
+            .map_err(|e| ModelError::Error(e.to_string()))
+        })?;
         let cfg = p.configure(&body_offset).map_err(|e| {
             param_error(
                 "body_offset_*",

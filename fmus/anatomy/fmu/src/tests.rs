@@ -605,3 +605,57 @@ fn a_longer_neck_at_the_nominal_input_reaches_a_stable_equilibrium_of_the_patien
         assert!((mono.q - q).amax() < 1e-9, "{:e}", (mono.q - q).amax());
     }
 }
+
+#[test]
+fn a_reset_instance_runs_as_a_fresh_one() {
+    // fmi2Reset keeps the patient (mesh, ray-cast hierarchy) of the last parameters
+    // (Model::reset). Expected: after a reset, every variable after initialization and after
+    // the master's loop (with FMU-state rollback, as `converge` does) bit for bit as a fresh
+    // instance's, for another body offset with the same parameters (patient kept) and for a
+    // longer neck (patient rebuilt).
+    let m = membranes();
+    let u = Patient::new(m.clone(), Parameters::default())
+        .unwrap()
+        .reference()
+        .unwrap()
+        .input;
+    let run = |fmu: &mut AnatomyFmu, start: &AnatomyVars| {
+        let mut vars = start.clone();
+        feed(&mut vars, &m, &u, &[0.0; COUNT]);
+        fmu.exit_initialization(&mut vars).unwrap();
+        let init = vars.clone();
+        converge(fmu, &mut vars, &m, &u);
+        (init, vars)
+    };
+    let offset = AnatomyVars {
+        body_offset_rz: 0.01,
+        body_offset_tx: 0.002,
+        body_offset_ty: -0.002,
+        ..AnatomyVars::default()
+    };
+    let longer = AnatomyVars {
+        neck_length_scale: 1.05,
+        ..AnatomyVars::default()
+    };
+    let starts = [
+        AnatomyVars::default(),
+        offset,
+        longer,
+        AnatomyVars::default(),
+    ];
+    let mut fmu = AnatomyFmu::new(&starts[0], None).unwrap();
+    let mut kept: Option<Arc<Patient>> = None;
+    for (k, start) in starts.iter().enumerate() {
+        if k > 0 {
+            fmu.reset(&AnatomyVars::default(), None).unwrap();
+            assert!(fmu.core.is_none());
+        }
+        let mut fresh = AnatomyFmu::new(start, None).unwrap();
+        assert_eq!(run(&mut fmu, start), run(&mut fresh, start), "start {k}");
+        let now = fmu.patient.get().cloned().unwrap();
+        // Kept for the offset (same parameters), rebuilt for the longer neck and back.
+        let reused = kept.as_ref().is_some_and(|p| Arc::ptr_eq(p, &now));
+        assert_eq!(reused, k == 1, "start {k}");
+        kept = Some(now);
+    }
+}

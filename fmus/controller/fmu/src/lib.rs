@@ -61,14 +61,14 @@
 //! * Nothing is random: no seed parameter.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 
 use controller::params::{deg, mm, pose_covariance};
 use controller::{
     Controller, NominalModel, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS,
     STATE_DIM,
 };
-use fmu_runtime::{ModelError, ModelInfo};
+use fmu_runtime::{Kept, ModelError, ModelInfo};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::{SMatrix, Vector6};
 use patient::nominal::Nominal;
@@ -78,6 +78,12 @@ use serde::{Deserialize, Serialize};
 /// Resource file of the no-slip contact tables (`membrane_model` = 1); the same grid and file
 /// name as `Membrane.fmu`'s, so the nominal model uses the plant's membrane tables.
 pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+
+/// The same tables in the binary form (`membrane::table_file::write_tables_binary`, as
+/// `Membrane.fmu` ships them), which the controller reads: parsed several times faster than the
+/// text, to the same values bit for bit (the text is written with shortest round-trip
+/// formatting). The text form stays for other readers of the FMU.
+pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
 
 /// Status value: initialized, no iteration yet.
 pub const STATUS_INITIALIZED: i32 = 0;
@@ -733,8 +739,17 @@ impl Config {
                  gave no usable fmuResourceLocation; {advice}"
             ))
         })?;
-        let path = dir.join(NO_SLIP_TABLES);
-        let tables = table_file::load(&path).map_err(|e| {
+        // The binary form if the FMU has it (packed by this version), else the text.
+        let binary = dir.join(NO_SLIP_TABLES_BINARY);
+        let (path, tables) = match std::fs::read(&binary) {
+            Ok(bytes) => (binary, table_file::read_tables_binary(&bytes)),
+            Err(_) => {
+                let path = dir.join(NO_SLIP_TABLES);
+                let tables = table_file::load(&path);
+                (path, tables)
+            }
+        };
+        let tables = tables.map_err(|e| {
             ModelError::Error(format!(
                 "parameter membrane_model = 1 needs {}: {e}; {advice}",
                 path.display()
@@ -816,9 +831,23 @@ impl Core {
         theta: (f64, f64),
         reference_output: Option<nalgebra::DVector<f64>>,
     ) -> Result<Self, ModelError> {
-        let model = config.membranes()?;
-        let membranes = Membranes::table_5_7(&model)
-            .map_err(|e| ModelError::Error(format!("nominal model: membranes: {e}")))?;
+        Self::start_with(config, theta, reference_output, None)
+    }
+
+    /// [`Core::start`] with the membranes given if `membranes` is `Some` (those of an earlier
+    /// start with the same configuration: a pure function of it, so the same actuators,
+    /// without reading the tables again).
+    fn start_with(
+        config: Config,
+        theta: (f64, f64),
+        reference_output: Option<nalgebra::DVector<f64>>,
+        membranes: Option<Membranes>,
+    ) -> Result<Self, ModelError> {
+        let membranes = match membranes {
+            Some(m) => m,
+            None => Membranes::table_5_7(&config.membranes()?)
+                .map_err(|e| ModelError::Error(format!("nominal model: membranes: {e}")))?,
+        };
         let parameters = Parameters {
             neck_length_scale: theta.0,
             head_mass: theta.1,
@@ -930,10 +959,13 @@ impl Core {
             self.nominal.patient.parameters.neck_length_scale,
             self.nominal.patient.parameters.head_mass,
         );
-        let started = match Core::start(
+        // The membranes depend on the configuration only, which a new fraction keeps.
+        let membranes = || Some(self.nominal.patient.membranes.clone());
+        let started = match Core::start_with(
             self.config.clone(),
             theta,
             Some(self.reference_output.clone()),
+            membranes(),
         ) {
             // The estimate passed the range check but the nominal model refuses it (e.g. no
             // Eq. 7-38 input within the force bounds for that head mass): discard it and
@@ -946,10 +978,11 @@ impl Core {
                 );
                 estimator = self.parameters.clone();
                 theta = kept;
-                Core::start(
+                Core::start_with(
                     self.config.clone(),
                     kept,
                     Some(self.reference_output.clone()),
+                    membranes(),
                 )
             }
             other => other,
@@ -1196,6 +1229,14 @@ impl<'de> Deserialize<'de> for Core {
 pub struct ControllerFmu {
     resources: Option<PathBuf>,
     core: Option<Core>,
+    /// The core as [`Core::build`] makes it for a configuration (nominal model with its mesh
+    /// and ray-cast hierarchy, the tables, the reference input of Eq. 7-38, the controller
+    /// started there), kept across fmi2Reset: a trial after a reset with the same parameters
+    /// starts from a copy of it instead of building it again. `Core::build` is a pure
+    /// function of the configuration (compared bit for bit), so the copy is the core it would
+    /// build. Not serialized (a serialized state rebuilds its core from its configuration).
+    #[serde(skip)]
+    built: Kept<Mutex<Core>>,
 }
 
 impl ControllerFmu {
@@ -1505,12 +1546,24 @@ impl fmu_runtime::Model for ControllerFmu {
         Ok(ControllerFmu {
             resources: resources.map(Path::to_path_buf),
             core: None,
+            built: Kept::default(),
         })
+    }
+
+    /// A fresh model that keeps the core built for the last configuration.
+    fn reset(&mut self, vars: &ControllerVars, resources: Option<&Path>) -> Result<(), ModelError> {
+        let built = std::mem::take(&mut self.built);
+        *self = Self::new(vars, resources)?;
+        self.built = built;
+        Ok(())
     }
 
     fn exit_initialization(&mut self, vars: &mut ControllerVars) -> Result<(), ModelError> {
         let config = Config::from_vars(vars, self.resources.as_deref())?;
-        let core = Core::build(config)?;
+        let built = self
+            .built
+            .get_or_try_insert(&config, || Core::build(config.clone()).map(Mutex::new))?;
+        let core = built.lock().unwrap_or_else(PoisonError::into_inner).clone();
         let init = Outcome {
             command: controller::input(&Pose::zeros(), &core.reference_input),
             predicted_force: core.reference_forces,
@@ -1546,6 +1599,16 @@ impl fmu_runtime::Model for ControllerFmu {
         Ok(())
     }
 
+    /// A deserialized state keeps (shares) this instance's built core for later resets.
+    fn deserialized(
+        &mut self,
+        instance: &Self,
+        _resources: Option<&Path>,
+    ) -> Result<(), ModelError> {
+        self.built = instance.built.clone();
+        Ok(())
+    }
+
     /// Writes the no-slip tables on the membrane crate's default grid (the same file as
     /// `Membrane.fmu`'s `model` = 1), deterministic.
     fn write_resources(dir: &Path) -> Result<(), String> {
@@ -1557,7 +1620,10 @@ impl fmu_runtime::Model for ControllerFmu {
 pub fn write_tables(dir: &Path, spec: &TableSpec) -> Result<(), String> {
     let tables = MechanicsTables::generate(Contact::NoSlip, spec)
         .map_err(|e| format!("generating the no-slip tables: {e}"))?;
-    table_file::save(&tables, &dir.join(NO_SLIP_TABLES)).map_err(|e| e.to_string())
+    table_file::save(&tables, &dir.join(NO_SLIP_TABLES)).map_err(|e| e.to_string())?;
+    let mut bytes = Vec::new();
+    table_file::write_tables_binary(&tables, &mut bytes).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join(NO_SLIP_TABLES_BINARY), bytes).map_err(|e| e.to_string())
 }
 
 fmu_runtime::export_fmu!(ControllerFmu);

@@ -194,11 +194,20 @@ fn physical_membranes_come_from_the_resource_tables() {
     assert_eq!(v.membrane_model, 1, "physical no-slip is the default");
     initialized(&mut v, Some(dir.path())).unwrap();
     let tables = table_file::load(&dir.path().join(NO_SLIP_TABLES)).unwrap();
+    // The binary form the FMU reads holds the same tables as the text form, bit for bit.
+    let binary = std::fs::read(dir.path().join(NO_SLIP_TABLES_BINARY)).unwrap();
+    let from_binary = table_file::read_tables_binary(&binary).unwrap();
+    assert_eq!(format!("{from_binary:?}"), format!("{tables:?}"));
     let r = plant(MembraneModel::Physical(Arc::new(tables)))
         .reference()
         .unwrap();
     eprintln!("no-slip (coarse tables): u0 = {:?}", v.pistons());
     assert_eq!(pistons(&v), r.input);
+    // With the text form only (an FMU packed before the binary form), the same input.
+    std::fs::remove_file(dir.path().join(NO_SLIP_TABLES_BINARY)).unwrap();
+    let mut w = ControllerVars::default();
+    initialized(&mut w, Some(dir.path())).unwrap();
+    assert_eq!(pistons(&w), r.input);
     // Without resources the physical model is refused, naming the variable.
     let err = initialized(&mut ControllerVars::default(), None).unwrap_err();
     assert!(
@@ -934,4 +943,53 @@ fn a_non_finite_planned_pose_of_a_roi_in_use_is_refused() {
     v.planned_body_rx = f64::NAN;
     initialized(&mut v, None).unwrap();
     assert_eq!(reported_reference(&v), ok);
+}
+
+#[test]
+fn a_reset_instance_runs_as_a_fresh_one() {
+    // fmi2Reset keeps the core built for the last parameters (Model::reset, `built`). Expected:
+    // after a reset every output of initialization and of two iterations bit for bit as a
+    // fresh instance's, with the same parameters (the kept core reused, not rebuilt) and with
+    // another F_min (rebuilt: the initial input differs), and back.
+    let p = plant(MembraneModel::Geometric);
+    let pb = body_offset();
+    let run = |m: &mut ControllerFmu, v: &mut ControllerVars| {
+        m.exit_initialization(v).unwrap();
+        let mut bits = vec![output_bits(v)];
+        for _ in 0..2 {
+            let u = command(v);
+            let (y, f) = measure(&p, &u, &pb);
+            set_inputs(v, &y, &f, &controller::couch_command_of(&u));
+            m.do_step(0.0, 1.0, v).unwrap();
+            bits.push(output_bits(v));
+        }
+        bits
+    };
+    let fresh = |v: &ControllerVars| {
+        let mut v = v.clone();
+        let mut m = ControllerFmu::new(&v, None).unwrap();
+        run(&mut m, &mut v)
+    };
+    let nominal = geometric_vars();
+    let other = ControllerVars {
+        f_min: 18.0,
+        ..geometric_vars()
+    };
+    let (a, b) = (fresh(&nominal), fresh(&other));
+    assert_ne!(a[0], b[0]);
+    let mut v = nominal.clone();
+    let mut m = ControllerFmu::new(&v, None).unwrap();
+    assert_eq!(run(&mut m, &mut v), a);
+    let kept = m.built.get().cloned().unwrap();
+    for (vars, expected, reused) in [
+        (&nominal, &a, true),
+        (&other, &b, false),
+        (&nominal, &a, false),
+    ] {
+        m.reset(&ControllerVars::default(), None).unwrap();
+        assert!(m.core.is_none());
+        let mut v = vars.clone();
+        assert_eq!(&run(&mut m, &mut v), expected);
+        assert_eq!(Arc::ptr_eq(m.built.get().unwrap(), &kept), reused);
+    }
 }

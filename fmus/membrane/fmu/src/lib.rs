@@ -32,7 +32,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use fmu_runtime::{ModelError, ModelInfo};
+use fmu_runtime::{Kept, ModelError, ModelInfo};
 use membrane::params::TABLE_5_7_TUBE_VOLUME;
 use membrane::pneumatic::AIR_DENSITY_ATM;
 use membrane::{
@@ -155,6 +155,12 @@ fmu_runtime::variables! {
 pub struct MembraneFmu {
     resources: Option<PathBuf>,
     core: Option<Core>,
+    /// The tables and the library's actuator for the last (parameters, model), kept across
+    /// fmi2Reset: a trial with the same parameters does not read and parse the tables nor
+    /// build the actuator again. Both are pure functions of the parameters and the resource
+    /// file (compared bit for bit); not serialized.
+    #[serde(skip)]
+    built: Kept<(Option<TableRef>, Actuator)>,
 }
 
 /// The initialized actuator: its parameters, the tables of its model, its air charge, and the
@@ -660,21 +666,30 @@ impl fmu_runtime::Model for MembraneFmu {
         Ok(MembraneFmu {
             resources: resources.map(Path::to_path_buf),
             core: None,
+            built: Kept::default(),
         })
+    }
+
+    /// A fresh model that keeps the tables and actuator of the last parameters.
+    fn reset(&mut self, vars: &MembraneVars, resources: Option<&Path>) -> Result<(), ModelError> {
+        let built = std::mem::take(&mut self.built);
+        *self = Self::new(vars, resources)?;
+        self.built = built;
+        Ok(())
     }
 
     fn exit_initialization(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
         let params = vars.actuator_params()?;
-        let tables = match contact_of(vars.model)? {
-            None => None,
-            Some((contact, file)) => Some(load_tables(
-                self.resources.as_deref(),
-                vars.model,
-                contact,
-                file,
-            )?),
-        };
-        let actuator = Core::build(&params, tables.as_ref().and_then(|t| t.data.clone()))?;
+        let resources = self.resources.as_deref();
+        let built = self.built.get_or_try_insert(&(&params, vars.model), || {
+            let tables = match contact_of(vars.model)? {
+                None => None,
+                Some((contact, file)) => Some(load_tables(resources, vars.model, contact, file)?),
+            };
+            let actuator = Core::build(&params, tables.as_ref().and_then(|t| t.data.clone()))?;
+            Ok::<_, ModelError>((tables, actuator))
+        })?;
+        let (tables, actuator) = (built.0.clone(), built.1.clone());
         let gas = params.atmospheric_volume();
         let (limit_deflection, limit_pressure) = actuator.limit_point();
         let (u, x) = (vars.piston, vars.compression);
@@ -788,6 +803,7 @@ impl fmu_runtime::Model for MembraneFmu {
         resources: Option<&Path>,
     ) -> Result<(), ModelError> {
         self.resources = resources.map(Path::to_path_buf);
+        self.built = instance.built.clone();
         if let Some(core) = &mut self.core {
             if let Some(t) = &mut core.tables {
                 let own = instance.core.as_ref().and_then(|c| c.tables.as_ref());

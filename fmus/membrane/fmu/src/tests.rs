@@ -1251,3 +1251,53 @@ fn force_noise_continues_from_a_restored_state() {
     m2.deserialized(&instance, Some(resources())).unwrap();
     assert_eq!(steps(&mut m2, &mut v2), expected);
 }
+
+#[test]
+fn a_reset_instance_runs_as_a_fresh_one() {
+    // fmi2Reset keeps the tables and the actuator of the last parameters (Model::reset).
+    // Expected: after a reset, every variable after initialization and after three steps (with
+    // a read in between) bit for bit as a fresh instance's, with the same parameters (kept,
+    // the same Arc), the back set and the geometric model (rebuilt), and back.
+    let run = |m: &mut MembraneFmu, start: &MembraneVars| {
+        let mut v = start.clone();
+        m.exit_initialization(&mut v).unwrap();
+        let mut seen = vec![v.clone()];
+        for (k, (u, x)) in POINTS.into_iter().enumerate() {
+            v.piston = u;
+            v.compression = x * 0.5;
+            m.update_outputs(&mut v).unwrap();
+            seen.push(v.clone());
+            m.do_step(k as f64, 1.0, &mut v).unwrap();
+            seen.push(v.clone());
+        }
+        seen
+    };
+    let side = MembraneVars {
+        force_noise_sd: 0.05,
+        ..MembraneVars::default()
+    };
+    let back = MembraneVars {
+        set: 2,
+        ..side.clone()
+    };
+    let geometric = MembraneVars {
+        model: 0,
+        ..side.clone()
+    };
+    let starts = [side.clone(), side.clone(), back, geometric, side];
+    let mut m = MembraneFmu::new(&starts[0], Some(resources())).unwrap();
+    let mut kept = None;
+    for (k, start) in starts.iter().enumerate() {
+        if k > 0 {
+            m.reset(&MembraneVars::default(), Some(resources()))
+                .unwrap();
+            assert!(m.core.is_none());
+        }
+        let mut fresh = MembraneFmu::new(start, Some(resources())).unwrap();
+        assert_eq!(run(&mut m, start), run(&mut fresh, start), "start {k}");
+        let now = m.built.get().cloned().unwrap();
+        let reused = kept.as_ref().is_some_and(|p| Arc::ptr_eq(p, &now));
+        assert_eq!(reused, k == 1, "start {k}");
+        kept = Some(now);
+    }
+}
