@@ -257,6 +257,65 @@ impl Controller {
         self.fusion.clear();
     }
 
+    /// The linearisation at the estimate (observer): `M_k` (structured steady-state gain),
+    /// `N_k` and the base of the step check (body offset of the estimate, `q_eq`).
+    #[allow(clippy::type_complexity)]
+    fn linearise<M: NominalModel + ?Sized>(
+        &self,
+        model: &M,
+    ) -> Result<
+        (
+            DMatrix<f64>,
+            SMatrix<f64, ACTUATORS, INPUT_DIM>,
+            (Pose, Joints),
+        ),
+        ControllerError,
+    > {
+        let est = self.estimator.as_ref().expect("observer");
+        let q = crate::joints_of(&est.x);
+        // M_k = C_k B_k and N_k need only d q_eq / d u (the A_k block d q_eq / d p^b is the
+        // EKF's, in its prediction).
+        let eq = model.equilibrium_for_correction_near(
+            &crate::couch_command_of(&self.u),
+            &crate::body_of(&est.x),
+            &crate::pistons_of(&self.u),
+            &q,
+        )?;
+        let lin = Linearisation::checked(eq.clone(), model.output_jacobian(&est.x, &self.u))?;
+        // F and dF/dq, dF/du^m with the contacts at the estimated body offset, the one of
+        // `eq` (not a body offset from an earlier estimate).
+        let f = model.forces_at(&crate::body_of(&est.x), &q, &crate::pistons_of(&self.u))?;
+        Ok((
+            lin.steady_state_gain_structured(),
+            force_sensitivity(&eq, &f),
+            (crate::body_of(&est.x), eq.q),
+        ))
+    }
+
+    /// `N_k` for [`Controller::hold`]: the held one without observer. With the observer the
+    /// linearisation (an equilibrium search) is made only when the safety layer uses it: the
+    /// held (zero) step passes [`Safety::enforce`], which with the measured clamping force
+    /// not above `F_max` accepts it unchanged with the predicted force `F + N 0 = F` whatever
+    /// `N` is; so then a zero `N` gives the same report. `None` when the forces are not
+    /// finite (the hold does not use `N`).
+    fn hold_sensitivity<M: NominalModel + ?Sized>(
+        &self,
+        model: &M,
+        force: &Pistons,
+    ) -> Result<Option<SMatrix<f64, ACTUATORS, INPUT_DIM>>, ControllerError> {
+        if let Some(h) = &self.held {
+            return Ok(Some(h.sensitivity));
+        }
+        if !force.iter().all(|f| f.is_finite()) {
+            return Ok(None);
+        }
+        if self.safety.limits.clamping_over(force, self.safety.f_max) {
+            Ok(Some(self.linearise(model)?.1))
+        } else {
+            Ok(Some(SMatrix::zeros()))
+        }
+    }
+
     /// One iteration (see the module documentation).
     pub fn step<M: NominalModel + ?Sized>(
         &mut self,
@@ -301,54 +360,21 @@ impl Controller {
         self.fusion.push(&obs.poses, &valid);
         let observed = self.fusion.covered();
 
-        // Linearisation point (observer) or held matrices.
-        let (gain, sensitivity, jacobians, y_hat, base) = match (&self.estimator, &self.held) {
-            (Some(est), _) => {
-                let q = crate::joints_of(&est.x);
-                // M_k = C_k B_k and N_k need only d q_eq / d u (the A_k block d q_eq / d p^b
-                // is the EKF's, in its prediction).
-                let eq = model.equilibrium_for_correction_near(
-                    &crate::couch_command_of(&self.u),
-                    &crate::body_of(&est.x),
-                    &crate::pistons_of(&self.u),
-                    &q,
-                )?;
-                let lin =
-                    Linearisation::checked(eq.clone(), model.output_jacobian(&est.x, &self.u))?;
-                // F and dF/dq, dF/du^m with the contacts at the estimated body offset, the
-                // one of `eq` (not a body offset from an earlier estimate).
-                let f =
-                    model.forces_at(&crate::body_of(&est.x), &q, &crate::pistons_of(&self.u))?;
-                (
-                    lin.steady_state_gain_structured(),
-                    force_sensitivity(&eq, &f),
-                    model.kinematic_jacobians(&q),
-                    model.output(&est.x, &self.u),
-                    (crate::body_of(&est.x), eq.q),
-                )
-            }
-            (None, Some(h)) => (
-                h.gain.clone(),
-                h.sensitivity,
-                h.jacobians.clone(),
-                self.fusion.estimate(),
-                (Pose::zeros(), h.q),
-            ),
+        // The ROIs' kinematic Jacobians at the estimate (observer) or the held ones, for the
+        // observability test.
+        let jacobians = match (&self.estimator, &self.held) {
+            (Some(est), _) => model.kinematic_jacobians(&crate::joints_of(&est.x)),
+            (None, Some(h)) => h.jacobians.clone(),
             (None, None) => unreachable!("either observer or held matrices"),
         };
-
         let observable = if self.settings.require_observability {
             thesis_observable(&jacobians, &observed, self.settings.rank_tol)
         } else {
             observed.iter().any(|&o| o)
         };
         if !observable || !obs.forces.iter().all(|f| f.is_finite()) {
-            return Ok(self.hold(
-                Status::RepeatMeasurement,
-                &obs.forces,
-                Some(&sensitivity),
-                observed,
-            ));
+            let n = self.hold_sensitivity(model, &obs.forces)?;
+            return Ok(self.hold(Status::RepeatMeasurement, &obs.forces, n.as_ref(), observed));
         }
 
         // Aligned: every registered ROI's 3D errors below the thresholds.
@@ -359,8 +385,24 @@ impl Controller {
                 && e.rows(3, 3).norm() < self.settings.aligned_translation
         });
         if aligned {
-            return Ok(self.hold(Status::Aligned, &obs.forces, Some(&sensitivity), observed));
+            let n = self.hold_sensitivity(model, &obs.forces)?;
+            return Ok(self.hold(Status::Aligned, &obs.forces, n.as_ref(), observed));
         }
+
+        // Linearisation point (observer) or held matrices.
+        let (gain, sensitivity, y_hat, base) = match &self.held {
+            None => {
+                let (gain, sensitivity, base) = self.linearise(model)?;
+                let est = self.estimator.as_ref().expect("observer");
+                (gain, sensitivity, model.output(&est.x, &self.u), base)
+            }
+            Some(h) => (
+                h.gain.clone(),
+                h.sensitivity,
+                self.fusion.estimate(),
+                (Pose::zeros(), h.q),
+            ),
+        };
 
         // Tracking rows: all ROIs with the observer, registered ones without.
         let rows: Vec<usize> = (0..n)

@@ -55,8 +55,35 @@ impl RegistrationFusion {
         self.rows.iter().filter(|(i, _)| *i == roi).count()
     }
 
-    /// `y_hat` of Eq. (7-15) (6n), via the SVD of `O'`.
+    /// `y_hat` of Eq. (7-15) (6n). `O'` stacks one 6x6 identity block per registration in the
+    /// columns of its ROI, so `O'^T O' = diag(count_i I_6)` and `O'^T z'` sums each ROI's
+    /// registrations: the minimum-norm least-squares solution `V_1 Sigma^-1 U_1^T z'` of the
+    /// SVD is the per-ROI mean (singular values `sqrt(count_i)`), and zero for a ROI not
+    /// registered (singular value 0, outside `V_1`). Computed in that closed form (the SVD of
+    /// the 6m x 6n `O'` cost ~3 us a step; the same values to round-off, tested against it).
     pub fn estimate(&self) -> DVector<f64> {
+        let mut sum = DVector::zeros(6 * self.n_rois);
+        let mut count = vec![0usize; self.n_rois];
+        for (i, p) in &self.rows {
+            for r in 0..6 {
+                sum[6 * i + r] += p[r];
+            }
+            count[*i] += 1;
+        }
+        for (i, &c) in count.iter().enumerate() {
+            if c > 1 {
+                for r in 0..6 {
+                    sum[6 * i + r] /= c as f64;
+                }
+            }
+        }
+        sum
+    }
+
+    /// [`RegistrationFusion::estimate`] by the SVD of `O'` (Eq. 7-15 as written), for the
+    /// tests.
+    #[cfg(test)]
+    fn estimate_svd(&self) -> DVector<f64> {
         let n = 6 * self.n_rois;
         let m = 6 * self.rows.len();
         if m == 0 {
@@ -108,5 +135,36 @@ mod tests {
         f.clear();
         assert_eq!(f.covered(), vec![false; 3]);
         assert_eq!(f.estimate(), DVector::zeros(18));
+    }
+
+    #[test]
+    fn the_closed_form_is_the_svd_solution_of_eq_7_15() {
+        // Expected: the minimum-norm least-squares solution of O' y = z' by the SVD of O'
+        // (Eq. 7-15 as written), for random registrations of 1..4 ROIs repeated 0..3 times
+        // each with random validity; equal to the SVD's round-off (measured 7e-15 on poses up
+        // to 0.05, with the mean of repeats; allowed 1e-13).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut worst: f64 = 0.0;
+        for _ in 0..200 {
+            let n = rng.gen_range(1..=4);
+            let mut f = RegistrationFusion::new(n);
+            for _ in 0..rng.gen_range(0..=3) {
+                let poses: Vec<Pose> = (0..n)
+                    .map(|_| Pose::from_fn(|_, _| rng.gen_range(-0.05..0.05)))
+                    .collect();
+                let valid: Vec<bool> = (0..n).map(|_| rng.gen_bool(0.7)).collect();
+                f.push(&poses, &valid);
+            }
+            let (a, b) = (f.estimate(), f.estimate_svd());
+            worst = worst.max((&a - &b).amax());
+            assert!((&a - &b).amax() <= 1e-13, "{a} vs {b}");
+            for i in 0..n {
+                if f.count(i) == 0 {
+                    assert_eq!(a.rows(6 * i, 6).amax(), 0.0);
+                }
+            }
+        }
+        eprintln!("closed form vs SVD: largest deviation {worst:e}");
     }
 }
