@@ -135,6 +135,7 @@ const LEAF: usize = 8;
 type Aabb = (Vector3<f64>, Vector3<f64>);
 
 /// The union of boxes (exact: componentwise min and max).
+#[cfg(test)]
 fn union(boxes: impl Iterator<Item = Aabb>) -> Aabb {
     let mut lo = Vector3::repeat(f64::INFINITY);
     let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -146,7 +147,7 @@ fn union(boxes: impl Iterator<Item = Aabb>) -> Aabb {
 }
 
 /// The union of the boxes `boxes[k]` (`[lo, hi]` per component) of the triangles `tris`:
-/// [`union`] on plain arrays (the same min and max, a loop the compiler vectorises).
+/// componentwise min and max (exact) on plain arrays, a loop the compiler vectorises.
 fn union_of(boxes: &[[[f64; 3]; 2]], tris: &[usize]) -> Aabb {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
@@ -170,8 +171,11 @@ fn widened((lo, hi): Aabb) -> Aabb {
 /// A node of a [`Bvh`]: its box and either two children or a run of triangles.
 #[derive(Debug, Clone, PartialEq)]
 struct Node {
+    /// The box with the margin ([`widened`]), as the cast tests it.
     lo: Vector3<f64>,
     hi: Vector3<f64>,
+    /// The box without the margin: the exact min and max of its triangles' vertices.
+    raw: Aabb,
     /// Children (indices into the nodes), or `None` for a leaf.
     children: Option<(usize, usize)>,
     /// Leaf: the range of [`Bvh::order`] holding its triangles.
@@ -236,11 +240,13 @@ impl Bvh {
         count: usize,
     ) -> usize {
         let tris = &self.order[first..first + count];
-        let (lo, hi) = widened(union_of(boxes, tris));
+        let raw = union_of(boxes, tris);
+        let (lo, hi) = widened(raw);
         let index = self.nodes.len();
         self.nodes.push(Node {
             lo,
             hi,
+            raw,
             children: None,
             first,
             count,
@@ -265,6 +271,25 @@ impl Bvh {
             self.nodes[index].children = Some((left, right));
         }
         index
+    }
+
+    /// The hierarchy of the mesh whose vertices are this one's with `y` replaced by `f(y)`
+    /// (the same `f`, evaluated the same way, as applied to the vertices), without building it
+    /// again: the same tree with each box's `y` extent mapped. Exact for a monotone `f` (e.g.
+    /// `y + c`, `y * s`): rounding is monotone, so the min and max of the mapped vertices are
+    /// the mapped min and max, bit for bit, and every box holds its triangles as a box built
+    /// on the mapped mesh would ([`Bvh::cast`] then gives the brute-force hit, whatever the
+    /// tree).
+    pub fn map_y(&self, f: impl Fn(f64) -> f64) -> Bvh {
+        let mut out = self.clone();
+        for node in &mut out.nodes {
+            let (mut lo, mut hi) = node.raw;
+            let (a, b) = (f(lo.y), f(hi.y));
+            (lo.y, hi.y) = (a.min(b), a.max(b));
+            node.raw = (lo, hi);
+            (node.lo, node.hi) = widened(node.raw);
+        }
+        out
     }
 
     /// Where the ray `origin + t dir` (`inv` = 1 / dir componentwise) enters node `n`'s box,
@@ -526,6 +551,15 @@ impl FastMesh {
         }
     }
 
+    /// [`Bvh::map_y`] of the head's and the neck's hierarchies: for the mesh whose head
+    /// vertices have `y` replaced by `head(y)` and neck vertices by `neck(y)`.
+    pub fn map_y(&self, head: impl Fn(f64) -> f64, neck: impl Fn(f64) -> f64) -> FastMesh {
+        FastMesh {
+            head: self.head.map_y(head),
+            neck: self.neck.map_y(neck),
+        }
+    }
+
     /// [`contacts`] with the accelerated cast on `mesh` (the mesh this was built for): the
     /// same algorithm (one body) and the same result bit for bit.
     pub fn contacts(
@@ -773,16 +807,28 @@ mod tests {
         // Expected: TriMesh::cast (every triangle tested), identical in t, point and normal
         // (or both missing), on the head and neck of the thesis mesh, also after the neck
         // parameters moved the vertices (as patient::Parameters::mesh does).
-        let mut stretched = HeadNeckMesh::thesis();
-        for v in &mut stretched.head.vertices {
-            v.y += 0.012;
-        }
-        for v in &mut stretched.neck.vertices {
-            v.y *= 1.06;
+        // And with the hierarchy of the thesis mesh mapped (FastMesh::map_y) instead of one
+        // built on the stretched mesh, for a longer and a shorter neck.
+        let thesis = HeadNeckMesh::thesis();
+        let thesis_fast = FastMesh::new(&thesis);
+        let mut cases = vec![(thesis.clone(), FastMesh::new(&thesis))];
+        for (shift, scale) in [(0.012, 1.06), (-0.03, 0.7)] {
+            let mut stretched = thesis.clone();
+            for v in &mut stretched.head.vertices {
+                v.y += shift;
+            }
+            for v in &mut stretched.neck.vertices {
+                v.y *= scale;
+            }
+            let mapped = thesis_fast.map_y(|y| y + shift, |y| y * scale);
+            // (Here the same tree and boxes as built on the stretched mesh; in general the
+            // tree may differ, the hits may not.)
+            eprintln!("mapped == built: {}", mapped == FastMesh::new(&stretched));
+            cases.push((stretched.clone(), FastMesh::new(&stretched)));
+            cases.push((stretched, mapped));
         }
         let (mut n, mut hits) = (0, 0);
-        for mesh in [HeadNeckMesh::thesis(), stretched] {
-            let fast = FastMesh::new(&mesh);
+        for (mesh, fast) in &cases {
             for (m, f) in [(&mesh.head, &fast.head), (&mesh.neck, &fast.neck)] {
                 rays(m, |o, d| {
                     let a = m.cast(&o, &d);

@@ -251,9 +251,13 @@ impl Parameters {
 
     /// The head-neck mesh with these parameters: head shifted with the condyle, neck stretched.
     pub fn mesh(&self) -> HeadNeckMesh {
-        let s = self.stretch();
-        let mut mesh = HeadNeckMesh::thesis();
-        let shift = (s - 1.0) * C1_SKULL_POINT.y;
+        self.mesh_from(&HeadNeckMesh::thesis())
+    }
+
+    /// [`Parameters::mesh`] from the thesis mesh `thesis` ([`HeadNeckMesh::thesis`]).
+    pub fn mesh_from(&self, thesis: &HeadNeckMesh) -> HeadNeckMesh {
+        let (shift, s) = self.mesh_map();
+        let mut mesh = thesis.clone();
         for v in &mut mesh.head.vertices {
             v.y += shift;
         }
@@ -261,6 +265,20 @@ impl Parameters {
             v.y *= s;
         }
         mesh
+    }
+
+    /// The ray-cast hierarchy of [`Parameters::mesh_from`]`(thesis)` from `fast`, the one of
+    /// `thesis` (the same maps of `y` on its boxes, [`FastMesh::map_y`]: no new build).
+    pub fn fast_mesh_from(&self, fast: &FastMesh) -> FastMesh {
+        let (shift, s) = self.mesh_map();
+        fast.map_y(|y| y + shift, |y| y * s)
+    }
+
+    /// What [`Parameters::mesh_from`] does to the thesis mesh: the head's `y += shift`, the
+    /// neck's `y *= s` (`s` > 0: both maps increasing).
+    fn mesh_map(&self) -> (f64, f64) {
+        let s = self.stretch();
+        ((s - 1.0) * C1_SKULL_POINT.y, s)
     }
 }
 
@@ -330,6 +348,9 @@ pub struct Patient {
     pub mesh: HeadNeckMesh,
     /// `mesh` prepared for fast ray casting (shared between clones).
     fast: Arc<FastMesh>,
+    /// The thesis mesh and its hierarchy, which `mesh` and `fast` are mapped from (for
+    /// [`Patient::with_parameters`]: a new neck length without a new build).
+    thesis: Arc<(HeadNeckMesh, FastMesh)>,
     pub lower: LowerNeck,
     /// Actuator layout in the device frame (Table 5-2).
     pub layout: [Placement; COUNT],
@@ -357,11 +378,14 @@ impl Patient {
     /// (Section 7-5-2's default set).
     pub fn new(membranes: Membranes, parameters: Parameters) -> Result<Self, PatientError> {
         parameters.validate()?;
-        let mesh = parameters.mesh();
+        let thesis = HeadNeckMesh::thesis();
+        let thesis_fast = FastMesh::new(&thesis);
+        let mesh = parameters.mesh_from(&thesis);
         Ok(Patient {
             parameters,
             model: parameters.head_neck(),
-            fast: Arc::new(FastMesh::new(&mesh)),
+            fast: Arc::new(parameters.fast_mesh_from(&thesis_fast)),
+            thesis: Arc::new((thesis, thesis_fast)),
             mesh,
             lower: LowerNeck::thesis(),
             layout: device_layout(),
@@ -389,8 +413,8 @@ impl Patient {
         p.model = parameters.head_neck();
         // The mesh depends on the neck length scale only (a new head mass keeps it).
         if parameters.neck_length_scale.to_bits() != self.parameters.neck_length_scale.to_bits() {
-            p.mesh = parameters.mesh();
-            p.fast = Arc::new(FastMesh::new(&p.mesh));
+            p.mesh = parameters.mesh_from(&self.thesis.0);
+            p.fast = Arc::new(parameters.fast_mesh_from(&self.thesis.1));
         }
         p.seat = parameters.seat();
         Ok(p)
