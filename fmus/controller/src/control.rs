@@ -273,11 +273,15 @@ fn solve(
     if !finite {
         return sol;
     }
-    // The problems are small and structured: the interior-point method that exploits the
-    // structure first (the unstructured dense one it replaced was already about ten times
-    // faster than Clarabel's sparse one here, and this one is about three times faster than
-    // that, benches/step.rs), Clarabel if it does not converge.
-    if let Some((v, z, s, iterations)) = dense_interior_point(&sol.p, &sol.q, &sol.a, &sol.b) {
+    // The problems are small and structured: the active-set method first (exact KKT point of
+    // the strictly convex problem in a few dual steps, [`active_set`]), the interior-point
+    // method that exploits the structure if it gives up (the unstructured dense one it
+    // replaced was already about ten times faster than Clarabel's sparse one here, and this
+    // one is about three times faster than that, benches/step.rs), Clarabel if that does not
+    // converge either.
+    let first = active_set(&sol.p, &sol.q, &sol.a, &sol.b)
+        .or_else(|| dense_interior_point(&sol.p, &sol.q, &sol.a, &sol.b));
+    if let Some((v, z, s, iterations)) = first {
         if v.iter().all(|x| x.is_finite()) {
             sol.outcome = QpOutcome::Solved;
             sol.iterations = iterations;
@@ -345,6 +349,109 @@ fn clarabel(mut sol: QpSolution, first_input: usize) -> QpSolution {
         sol.outcome = QpOutcome::NumericalError;
     }
     sol
+}
+
+/// Most changes of the active set in [`active_set`] before it gives up.
+const ACTIVE_SET_STEPS: usize = 60;
+
+/// Primal-dual active-set method for the strictly convex QP
+/// `min 1/2 v^T P v + q^T v  s.t.  A v <= b` (Clarabel's form, `s = b - A v`), for the problems
+/// here whose optimum has few active rows (the penalty slacks of the clamping forces, the odd
+/// bound). With `P = L L^T` (Cholesky; `None` if `P` is not positive definite, where the
+/// optimum need not be unique), the equality-constrained optimum on a working set `W` of rows
+/// is `v = v0 - P^-1 A_W^T z_W` with `v0 = -P^-1 q` and the multipliers from the Schur
+/// complement `(Y_W^T Y_W) z_W = A_W v0 - b_W`, `Y_W = L^-1 A_W^T` (Cholesky again; `None`
+/// if the rows of `W` are dependent). From `W` empty: a row with `z < -TOL (1 + ||q||)`
+/// leaves `W` (the most negative), else the most violated row (`A v - b > TOL (1 + ||b||)`)
+/// enters, else `v` is the KKT point: stationary by construction, primal feasible and
+/// dual feasible to the interior-point method's tolerances ([`dense_interior_point`]),
+/// complementary exactly (`z = 0` off `W`, `s = 0` on `W` to round-off). Strict convexity
+/// makes that point the unique optimum, the one the interior-point method approaches to its
+/// tolerance. `None` (the caller then runs the interior-point method) after
+/// [`ACTIVE_SET_STEPS`] changes of `W` (the method can cycle on degenerate problems) or on
+/// non-finite values. Returns the primal, dual, slack and the number of changes of `W`.
+fn active_set(
+    p: &DMatrix<f64>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Option<IpmSolution> {
+    let (m, n) = (a.nrows(), a.ncols());
+    if p.nrows() != n || q.len() != n || b.len() != m {
+        return None;
+    }
+    let chol = p.clone().cholesky()?;
+    let v0 = chol.solve(&(-q));
+    let av0 = a * &v0;
+    let bn = 1.0 + b.amax();
+    let qn = 1.0 + q.amax();
+    let mut w: Vec<usize> = Vec::new();
+    // Y_W's columns, L^-1 a_r for the rows r of W.
+    let mut y: Vec<DVector<f64>> = Vec::new();
+    let mut in_w = vec![false; m];
+    for changes in 0..=ACTIVE_SET_STEPS {
+        let k = w.len();
+        let (v, z_w) = if k == 0 {
+            (v0.clone(), DVector::zeros(0))
+        } else {
+            let g = DMatrix::from_fn(k, k, |i, j| y[i].dot(&y[j]));
+            let rhs = DVector::from_fn(k, |i, _| av0[w[i]] - b[w[i]]);
+            let z_w = g.cholesky()?.solve(&rhs);
+            let mut atz = DVector::zeros(n);
+            for (i, &r) in w.iter().enumerate() {
+                for j in 0..n {
+                    atz[j] += a[(r, j)] * z_w[i];
+                }
+            }
+            (&v0 - chol.solve(&atz), z_w)
+        };
+        if !(v.iter().all(|x| x.is_finite()) && z_w.iter().all(|x| x.is_finite())) {
+            return None;
+        }
+        if changes == ACTIVE_SET_STEPS {
+            return None;
+        }
+        // A row whose multiplier has the wrong sign leaves the working set.
+        if let Some((i, &zi)) = z_w.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1)) {
+            if zi < -TOL * qn {
+                in_w[w[i]] = false;
+                w.remove(i);
+                y.remove(i);
+                continue;
+            }
+        }
+        // The most violated row enters it.
+        let av = a * &v;
+        let worst = (0..m)
+            .filter(|&r| !in_w[r])
+            .map(|r| (r, av[r] - b[r]))
+            .max_by(|x, y| x.1.total_cmp(&y.1));
+        match worst {
+            Some((r, viol)) if viol > TOL * bn => {
+                let col = a.row(r).transpose();
+                y.push(chol.l().solve_lower_triangular(&col)?);
+                w.push(r);
+                in_w[r] = true;
+            }
+            _ => {
+                let mut z = DVector::zeros(m);
+                for (i, &r) in w.iter().enumerate() {
+                    z[r] = z_w[i];
+                }
+                // Verified, not assumed (the working set's rows hold and the point is
+                // stationary only as far as the Schur complement is well conditioned): the
+                // interior-point method's stopping test on every row.
+                let rd = p * &v + q + a.transpose() * &z;
+                let feasible = (0..m).all(|r| av[r] - b[r] <= TOL * bn);
+                if !(feasible && rd.amax() <= TOL * qn) {
+                    return None;
+                }
+                let s = b - av;
+                return Some((v, z, s, changes as u32));
+            }
+        }
+    }
+    None
 }
 
 /// Primal `v`, dual `z`, slack `s` and iterations of [`dense_interior_point`].
@@ -1461,6 +1568,57 @@ mod tests {
             );
         }
         Ok(())
+    }
+
+    #[test]
+    fn the_active_set_method_finds_the_interior_point_optimum() {
+        // Expected: on the problems of `dense_interior_point_agrees_with_clarabel` (small and
+        // saturating offsets, F_min > F_max, both QPs) the active-set method's KKT point and
+        // the interior-point method's solution are the same optimum (strictly convex, P
+        // positive definite): equal objectives and P-distance 1/2 |dv|_P^2 (the measures of
+        // `agrees_with_clarabel`, which do not depend on how flat the objective is along M's
+        // null space) to the interior-point method's tolerance (1e-10; allowed 1e-10
+        // relative to the objective's scale), and complementary exactly; and the active-set
+        // method answers on all of them.
+        let limits = Limits::default();
+        let (mut worst, mut answered, mut total): (f64, usize, usize) = (0.0, 0, 0);
+        for seed in 0..40 {
+            let scale = [0.5, 1.0, 3.0, 6.0][seed as usize % 4];
+            let (f_min, f_max) = if seed % 5 == 0 {
+                (30.0, 25.0)
+            } else {
+                (15.0, 40.0)
+            };
+            let c = case(100 + seed, scale, &limits, f_min, f_max);
+            for qp in [
+                force_correction(&c.problem),
+                bounded_least_squares(&c.problem, 1e-3, 1e-9),
+            ] {
+                total += 1;
+                let ipm = dense_interior_point(&qp.p, &qp.q, &qp.a, &qp.b).expect("converges");
+                let Some(active) = active_set(&qp.p, &qp.q, &qp.a, &qp.b) else {
+                    continue;
+                };
+                answered += 1;
+                let scale = 1.0 + objective(&qp, &ipm.0).abs();
+                let f_diff = (objective(&qp, &active.0) - objective(&qp, &ipm.0)).abs();
+                let dv = &active.0 - &ipm.0;
+                let p_dist = 0.5 * dv.dot(&(&qp.p * &dv));
+                worst = worst.max(f_diff.max(p_dist) / scale);
+                // Complementary exactly: no multiplier off the working set.
+                assert!(active
+                    .1
+                    .iter()
+                    .zip(active.2.iter())
+                    .all(|(z, s)| *z == 0.0 || s.abs() <= 1e-9));
+            }
+        }
+        eprintln!(
+            "active set vs interior point: {answered} of {total} answered, objective and \
+             P-distance within {worst:e} of the objective's scale"
+        );
+        assert_eq!(answered, total);
+        assert!(worst < 1e-10, "{worst:e}");
     }
 
     /// The case a CI run's proptest found (shrunk): lambda = 0.01, sigma = 0; the two steps
