@@ -168,3 +168,26 @@ def test_fmu_state_round_trip_is_bit_identical(slave):
     assert slave.fmu.getReal(outs) == first
     slave.fmu.freeFMUstate(state)
     slave.fmu.freeFMUstate(restored)
+
+
+def test_a_wrong_guid_is_refused_after_a_right_one_in_the_same_binary(slave):
+    # FMI 2.0 section 2.1.5: fmi2Instantiate checks fmuGUID against the binary's. The binary
+    # remembers its GUID after the first instantiation (the slave fixture's, right GUID); a
+    # second FMU2Slave on the same unzipped folder loads the same library, so this checks the
+    # remembered value, in both directions.
+    wrong = "{00000000-0000-0000-0000-000000000000}"
+    other = FMU2Slave(guid=wrong, unzipDirectory=slave.dir,
+                      modelIdentifier=slave.md.coSimulation.modelIdentifier, instanceName="wrong")
+    with pytest.raises(Exception):
+        other.instantiate(callbacks=CALLBACKS, loggingOn=False)
+    msg = slave.last_message()
+    assert wrong in msg and slave.md.guid in msg, msg
+    right = FMU2Slave(guid=slave.md.guid, unzipDirectory=slave.dir,
+                      modelIdentifier=slave.md.coSimulation.modelIdentifier, instanceName="right")
+    right.instantiate(callbacks=CALLBACKS, loggingOn=False)
+    try:
+        right.setupExperiment(startTime=0.0)
+        right.enterInitializationMode()
+        right.exitInitializationMode()
+    finally:
+        right.freeInstance()

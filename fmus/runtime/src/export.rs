@@ -44,9 +44,24 @@ macro_rules! export_fmu {
                 visible: fmi2Boolean,
                 logging_on: fmi2Boolean,
             ) -> fmi2Component {
+                // The binary's GUID, computed once per loaded binary: a constant of it
+                // (immutable once set; no state of any instance).
+                static GUID: ::std::sync::OnceLock<String> = ::std::sync::OnceLock::new();
+                let binary_guid = || {
+                    ::std::borrow::Cow::Borrowed(
+                        GUID.get_or_init(|| $crate::describe::guid::<M>()).as_str(),
+                    )
+                };
                 unsafe {
-                    ffi::instantiate::<M>(
-                        name, fmu_type, guid, resources, functions, visible, logging_on,
+                    ffi::instantiate_with::<M>(
+                        &binary_guid,
+                        name,
+                        fmu_type,
+                        guid,
+                        resources,
+                        functions,
+                        visible,
+                        logging_on,
                     )
                 }
             }

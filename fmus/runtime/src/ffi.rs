@@ -192,6 +192,37 @@ pub unsafe fn instantiate<M: Model>(
     fmu_guid: fmi2String,
     resource_location: fmi2String,
     functions: *const fmi2CallbackFunctions,
+    visible: fmi2Boolean,
+    logging_on: fmi2Boolean,
+) -> fmi2Component {
+    let guid = || std::borrow::Cow::Owned(describe::guid::<M>());
+    unsafe {
+        instantiate_with::<M>(
+            &guid,
+            instance_name,
+            fmu_type,
+            fmu_guid,
+            resource_location,
+            functions,
+            visible,
+            logging_on,
+        )
+    }
+}
+
+/// [`instantiate`] with the binary's GUID given by `binary_guid` (called once, inside the
+/// panic guard). [`export_fmu!`](crate::export_fmu) passes one that computes
+/// [`describe::guid`] once per loaded binary and remembers it: the GUID is a constant of the
+/// binary (a hash of its model description), and computing it (writing the whole description
+/// and hashing it) was most of an instantiation, e.g. 0.65 ms of the Controller FMU's.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn instantiate_with<M: Model>(
+    binary_guid: &dyn Fn() -> std::borrow::Cow<'static, str>,
+    instance_name: fmi2String,
+    fmu_type: c_int,
+    fmu_guid: fmi2String,
+    resource_location: fmi2String,
+    functions: *const fmi2CallbackFunctions,
     _visible: fmi2Boolean,
     logging_on: fmi2Boolean,
 ) -> fmi2Component {
@@ -218,7 +249,7 @@ pub unsafe fn instantiate<M: Model>(
                     M::INFO.model_name
                 ));
             }
-            let guid = describe::guid::<M>();
+            let guid = binary_guid().into_owned();
             match unsafe { c_str(fmu_guid) } {
             Some(Ok(g)) if g == guid => {}
             Some(Ok(g)) => {
