@@ -3,11 +3,12 @@
 //! least-squares controller used without force correction (Section 7-5-1 step 7).
 //!
 //! The constrained problems are written as `min 1/2 v^T P v + q^T v  s.t.  A v + s = b,
-//! s >= 0` (Clarabel's form) and solved by a small interior-point method that exploits their
-//! structure ([`dense_interior_point`]: bounds on the diagonal, the penalty slacks
-//! eliminated, one 14 x 14 Cholesky factorisation per iteration), with Clarabel as the
-//! fallback when it does not converge (infeasible problems) and as the reference in the
-//! tests.
+//! s >= 0` (Clarabel's form) and solved by an active-set method ([`active_set`]: the exact
+//! KKT point of the strictly convex problem, verified, in a few changes of the working set),
+//! then, where it gives up, by a small interior-point method that exploits their structure
+//! ([`dense_interior_point`]: bounds on the diagonal, the penalty slacks eliminated, one
+//! 14 x 14 Cholesky factorisation per iteration), with Clarabel as the fallback when that
+//! does not converge either (infeasible problems) and as the reference in the tests.
 //!
 //! Force correction, variables `v = [du (14); s_N (6)]`:
 //! * tracking `||L^-1 (e - M du)||^2 = (e - M du)^T W (e - M du)`, `e = r - y_k`;

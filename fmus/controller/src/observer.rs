@@ -9,7 +9,6 @@
 
 use nalgebra::{DMatrix, DVector, Matrix6, SMatrix, SVector};
 
-use crate::linear::Linearisation;
 use crate::model::{ModelError, NominalModel};
 use crate::{Input, Pose, State, STATE_DIM};
 
@@ -50,10 +49,22 @@ impl StateEstimator {
             &crate::pistons_of(u),
             &crate::joints_of(&self.x),
         )?;
-        // F_k = df/dx at (x_hat_{k-1|k-1}, u), Eq. (F-1): only d q_eq / d p^b is non-trivial.
-        let lin = Linearisation::from_jacobians(&eq, DMatrix::zeros(0, STATE_DIM));
+        // F_k = df/dx at (x_hat_{k-1|k-1}, u), Eq. (F-1): only d q_eq / d p^b is non-trivial,
+        // F = [0 0 0; 0 I 0; 0 D 0] (crate::Linearisation::from_jacobians), D = d q_eq / d p^b.
+        // F P F^T in its blocks: with P_bb the body block, [P_bb, P_bb D^T; D P_bb,
+        // D P_bb D^T] on (p^b, q) and zero elsewhere (the dense 17x17 products summed the
+        // same nonzero terms and zeros).
         self.x = crate::state(&couch, &body, &eq.q);
-        self.p = lin.a * self.p * lin.a.transpose() + self.q;
+        let pbb = self.p.fixed_view::<6, 6>(6, 6).into_owned();
+        let d = eq.d_body;
+        let dp = d * pbb;
+        let mut fpf = Cov::zeros();
+        fpf.fixed_view_mut::<6, 6>(6, 6).copy_from(&pbb);
+        fpf.fixed_view_mut::<5, 6>(12, 6).copy_from(&dp);
+        fpf.fixed_view_mut::<6, 5>(6, 12).copy_from(&dp.transpose());
+        fpf.fixed_view_mut::<5, 5>(12, 12)
+            .copy_from(&(dp * d.transpose()));
+        self.p = fpf + self.q;
         self.p = (self.p + self.p.transpose()) * 0.5;
         Ok(())
     }
@@ -119,8 +130,11 @@ impl StateEstimator {
         // K = P H^T S^-1
         let k = chol.solve(&ph.transpose()).transpose();
         self.x += k * innovation;
-        let ikh = Cov::identity() - k * h;
-        let pn = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        // Joseph form (I - K H) P (I - K H)^T + K R K^T, the products regrouped: with
+        // T = (I - K H) P = P - K (P H^T)^T (P symmetric), it is T + (K R - T H^T) K^T
+        // (four 17x12-sized products instead of two 17x17x17 ones and three more).
+        let t = self.p - k * ph.transpose();
+        let pn = t + (k * r - t * h.transpose()) * k.transpose();
         self.p = (pn + pn.transpose()) * 0.5;
         Ok(())
     }
@@ -186,6 +200,63 @@ mod tests {
     /// Draw from N(0, cov) with the Cholesky factor `l`.
     fn draw<const N: usize>(rng: &mut ChaCha8Rng, l: &SMatrix<f64, N, N>) -> SMatrix<f64, N, 1> {
         l * SMatrix::<f64, N, 1>::from_fn(|_, _| n(rng))
+    }
+
+    #[test]
+    fn prediction_and_update_are_the_dense_formulas() {
+        // Expected: App. F written out densely: P^- = F P F^T + Q with F the 17x17 A_k of
+        // Linearisation::from_jacobians (Eq. F-1), and the Joseph form
+        // (I - K H) P^- (I - K H)^T + K R K^T with K = P^- H^T S^-1, for a random positive
+        // definite P and a body offset away from zero (d q_eq / d p^b nonzero); equal to
+        // round-off (1e-14 relative to |P|).
+        let model = LinearModel::two_roi(31);
+        let mut rng = ChaCha8Rng::seed_from_u64(32);
+        let g = SMatrix::<f64, STATE_DIM, STATE_DIM>::from_fn(|_, _| 1e-3 * n(&mut rng));
+        let p0 = g * g.transpose() + thesis_prior();
+        let u = input(&Pose::new(0.01, 0.0, -0.02, 1e-3, 0.0, 0.0), &model.u_ref);
+        let pb = body_offset(&mut rng, 1.0);
+        let x0 = true_state(&model, &u, &pb);
+        let mut est =
+            StateEstimator::new(x0, p0, thesis_process_noise(), thesis_measurement_noise());
+        est.predict(&model, &u).unwrap();
+        let eq = model
+            .equilibrium_near(
+                &crate::couch_command_of(&u),
+                &crate::body_of(&x0),
+                &crate::pistons_of(&u),
+                &crate::joints_of(&x0),
+            )
+            .unwrap();
+        assert!(eq.d_body.amax() > 0.0);
+        let a = crate::Linearisation::from_jacobians(&eq, DMatrix::zeros(0, STATE_DIM)).a;
+        let pm = a * p0 * a.transpose() + thesis_process_noise();
+        let pm = (pm + pm.transpose()) * 0.5;
+        let scale = pm.amax();
+        let e_predict = (est.p - pm).amax() / scale;
+        // Update with both ROIs, registrations off the prediction.
+        let x = est.x;
+        let y = model.output(&x, &u);
+        let z: Vec<Pose> = (0..2)
+            .map(|i| y.fixed_rows::<6>(6 * i).into_owned() + Pose::repeat(1e-3 * (i + 1) as f64))
+            .collect();
+        est.update(&model, &u, &z, &[true, true]).unwrap();
+        let h = SMatrix::<f64, 12, STATE_DIM>::from_iterator(
+            model.output_jacobian(&x, &u).iter().copied(),
+        );
+        let mut r = SMatrix::<f64, 12, 12>::zeros();
+        r.fixed_view_mut::<6, 6>(0, 0)
+            .copy_from(&thesis_measurement_noise());
+        r.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&thesis_measurement_noise());
+        let s = h * pm * h.transpose() + r;
+        let k = pm * h.transpose() * s.try_inverse().unwrap();
+        let ikh = SMatrix::<f64, STATE_DIM, STATE_DIM>::identity() - k * h;
+        let pn = ikh * pm * ikh.transpose() + k * r * k.transpose();
+        let pn = (pn + pn.transpose()) * 0.5;
+        let e_update = (est.p - pn).amax() / pn.amax();
+        eprintln!("P^- vs dense F P F^T + Q: {e_predict:e}; P+ vs the Joseph form: {e_update:e}");
+        assert!(e_predict < 1e-14, "{e_predict:e}");
+        assert!(e_update < 1e-14, "{e_update:e}");
     }
 
     #[test]
