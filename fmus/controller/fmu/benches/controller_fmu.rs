@@ -10,7 +10,8 @@
 //! criterion, the nominal-model calls of four library `Controller::step`s from the bench point
 //! (plant response fed back) with the CPU time of each (least of 15 repetitions; the
 //! configurations remembered from the first repetition, so a new body offset's placement and
-//! ray cast, ~25 us, is missing from these figures).
+//! ray cast, ~25 us, is missing from these figures). `CONTROLLER_BENCH_COMMANDS=1` prints the
+//! FMU's commands after the first three iterations (to compare builds).
 use std::hint::black_box;
 
 use controller::{NominalModel, Pose};
@@ -164,6 +165,13 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
             for k in 2..=3 {
                 m.do_step(0.0, 1.0, &mut v).unwrap();
                 let u = m.command().unwrap();
+                if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
+                    eprintln!(
+                        "{name}: command after iteration {}: {:?}",
+                        k - 1,
+                        u.as_slice()
+                    );
+                }
                 let pistons = controller::pistons_of(&u);
                 q_plant = p
                     .equilibrium_near(&Pose::zeros(), &pb, &pistons, &q_plant)
@@ -175,6 +183,10 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
                 let later = (m.clone(), v.clone());
                 let mut probe = later.clone();
                 probe.0.do_step(0.0, 1.0, &mut probe.1).unwrap();
+                if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
+                    let u = probe.0.command().unwrap();
+                    eprintln!("{name}: command after iteration {k}: {:?}", u.as_slice());
+                }
                 let nth = if k == 2 { "second" } else { "third" };
                 eprintln!("{name}: the {nth} iteration's status: {}", probe.1.status);
                 g.bench_function(format!("do_step {name} ({nth} iteration)"), |b| {
