@@ -281,6 +281,17 @@ pub fn create_cache_dir(root: &Path) -> std::io::Result<()> {
         .create(root)
 }
 
+/// A fresh private temporary folder to unpack an FMU into.
+fn private_temp_dir() -> Result<tempfile::TempDir, ImportError> {
+    tempfile::Builder::new()
+        .prefix("cradle-fmu-")
+        .tempdir()
+        .map_err(|source| ImportError::Io {
+            path: std::env::temp_dir(),
+            source,
+        })
+}
+
 fn hex_sha256(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
     Sha256::digest(bytes)
@@ -443,13 +454,7 @@ pub struct Extracted {
 impl Extracted {
     /// Unzips `path` and parses `modelDescription.xml`; refuses anything but FMI 2.0.
     pub fn open(path: &Path, limits: ExtractLimits) -> Result<Extracted, ImportError> {
-        let dir = tempfile::Builder::new()
-            .prefix("cradle-fmu-")
-            .tempdir()
-            .map_err(|source| ImportError::Io {
-                path: std::env::temp_dir(),
-                source,
-            })?;
+        let dir = private_temp_dir()?;
         archive::extract(path, dir.path(), limits)?;
         let md = read_description(dir.path())?;
         Ok(Extracted {
@@ -536,13 +541,7 @@ impl Fmu {
         let (sha256, dir) = match &options.unpack {
             Unpack::Temporary => {
                 let bytes = read()?;
-                let dir = tempfile::Builder::new()
-                    .prefix("cradle-fmu-")
-                    .tempdir()
-                    .map_err(|source| ImportError::Io {
-                        path: std::env::temp_dir(),
-                        source,
-                    })?;
+                let dir = private_temp_dir()?;
                 archive::extract_bytes(path, &bytes, dir.path(), options.limits)?;
                 (hex_sha256(&bytes), Dir::Temporary(dir))
             }
