@@ -382,6 +382,7 @@ fn active_set(
         return None;
     }
     let chol = p.clone().cholesky()?;
+    let l = chol.l();
     let v0 = chol.solve(&(-q));
     let av0 = a * &v0;
     let bn = 1.0 + b.amax();
@@ -398,13 +399,12 @@ fn active_set(
             let g = DMatrix::from_fn(k, k, |i, j| y[i].dot(&y[j]));
             let rhs = DVector::from_fn(k, |i, _| av0[w[i]] - b[w[i]]);
             let z_w = g.cholesky()?.solve(&rhs);
-            let mut atz = DVector::zeros(n);
-            for (i, &r) in w.iter().enumerate() {
-                for j in 0..n {
-                    atz[j] += a[(r, j)] * z_w[i];
-                }
+            // P^-1 A_W^T z_W = L^-T (Y_W z_W).
+            let mut yz = DVector::zeros(n);
+            for (yi, zi) in y.iter().zip(z_w.iter()) {
+                yz.axpy(*zi, yi, 1.0);
             }
-            (&v0 - chol.solve(&atz), z_w)
+            (&v0 - l.tr_solve_lower_triangular(&yz)?, z_w)
         };
         if !(v.iter().all(|x| x.is_finite()) && z_w.iter().all(|x| x.is_finite())) {
             return None;
@@ -430,7 +430,7 @@ fn active_set(
         match worst {
             Some((r, viol)) if viol > TOL * bn => {
                 let col = a.row(r).transpose();
-                y.push(chol.l().solve_lower_triangular(&col)?);
+                y.push(l.solve_lower_triangular(&col)?);
                 w.push(r);
                 in_w[r] = true;
             }
