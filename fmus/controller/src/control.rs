@@ -1527,12 +1527,28 @@ mod tests {
             }
             proptest::prop_assert!(fast.outcome.usable(), "{:?}", fast.outcome);
             check_kkt(&fast);
+            let n = fast.p.nrows();
+            if reference.outcome == QpOutcome::AlmostSolved {
+                // Clarabel stopped at its reduced accuracy (defaults reduced_tol_gap_rel =
+                // 5e-5, reduced_tol_feas = 1e-4), not at TOL: its point may lie off the
+                // feasible set by that much, and its objective below the optimum (seen in a
+                // run: 1.2e-5 of the scale, seed 743665, sigma = 0, with our method's KKT
+                // conditions met). Compared at that accuracy only; the step carries its own
+                // certificate (the KKT conditions, checked above).
+                let v_ref = reference.primal.rows(0, n).into_owned();
+                let scale = 1.0 + objective(&fast, &v_ref).abs();
+                let f_diff = (objective(&fast, &fast.primal) - objective(&fast, &v_ref)).abs();
+                proptest::prop_assert!(
+                    f_diff <= 1e-4 * scale,
+                    "objective differs from Clarabel's AlmostSolved by {f_diff:e} ({scale:e})"
+                );
+                continue;
+            }
             // Same minimiser: for a convex QP and a feasible v, f(v) - f(v*) >=
             // 1/2 |v - v*|_P^2, so the objective and the P-norm distance are the measures
             // that do not depend on how flat the objective is along M's null space
             // (curvature lambda only). Tolerances: both solvers stop at gap and
             // feasibility TOL = 1e-10 relative; 1e-8 relative to the objective's scale.
-            let n = fast.p.nrows();
             let v_ref = reference.primal.rows(0, n).into_owned();
             let scale = 1.0 + objective(&fast, &v_ref).abs();
             let f_diff = (objective(&fast, &fast.primal) - objective(&fast, &v_ref)).abs();
