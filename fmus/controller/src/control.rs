@@ -1153,24 +1153,33 @@ mod tests {
         c.model.output(&x1, &u1)
     }
 
+    /// The test problems of both QPs for seeds `0..n`: small and large (saturating)
+    /// offsets, F_min > F_max every fifth seed (the default limits).
+    fn problem_set(n: u64) -> Vec<[QpSolution; 2]> {
+        (0..n)
+            .map(|seed| {
+                let scale = [0.5, 1.0, 3.0, 6.0][seed as usize % 4];
+                let (f_min, f_max) = if seed % 5 == 0 {
+                    (30.0, 25.0)
+                } else {
+                    (15.0, 40.0)
+                };
+                let c = case(100 + seed, scale, &Limits::default(), f_min, f_max);
+                [
+                    force_correction(&c.problem),
+                    bounded_least_squares(&c.problem, 1e-3, 1e-9),
+                ]
+            })
+            .collect()
+    }
+
     #[test]
     fn dense_interior_point_agrees_with_clarabel() {
         // Expected: the same QP solved by Clarabel (an independent solver) gives the same
         // step, for both QPs, small and large (saturating) offsets, and F_min > F_max.
-        let limits = Limits::default();
         let mut worst: f64 = 0.0;
-        for seed in 0..20 {
-            let scale = [0.5, 1.0, 3.0, 6.0][seed as usize % 4];
-            let (f_min, f_max) = if seed % 5 == 0 {
-                (30.0, 25.0)
-            } else {
-                (15.0, 40.0)
-            };
-            let c = case(100 + seed, scale, &limits, f_min, f_max);
-            for dense in [
-                force_correction(&c.problem),
-                bounded_least_squares(&c.problem, 1e-3, 1e-9),
-            ] {
+        for problems in problem_set(20) {
+            for dense in problems {
                 assert!(dense.outcome.usable(), "{:?}", dense.outcome);
                 let reference = clarabel(
                     QpSolution {
@@ -1597,20 +1606,9 @@ mod tests {
         // null space) to the interior-point method's tolerance (1e-10; allowed 1e-10
         // relative to the objective's scale), and complementary exactly; and the active-set
         // method answers on all of them.
-        let limits = Limits::default();
         let (mut worst, mut answered, mut total): (f64, usize, usize) = (0.0, 0, 0);
-        for seed in 0..40 {
-            let scale = [0.5, 1.0, 3.0, 6.0][seed as usize % 4];
-            let (f_min, f_max) = if seed % 5 == 0 {
-                (30.0, 25.0)
-            } else {
-                (15.0, 40.0)
-            };
-            let c = case(100 + seed, scale, &limits, f_min, f_max);
-            for qp in [
-                force_correction(&c.problem),
-                bounded_least_squares(&c.problem, 1e-3, 1e-9),
-            ] {
+        for problems in problem_set(40) {
+            for qp in problems {
                 total += 1;
                 let ipm = dense_interior_point(&qp.p, &qp.q, &qp.a, &qp.b).expect("converges");
                 let Some(active) = active_set(&qp.p, &qp.q, &qp.a, &qp.b) else {
