@@ -29,8 +29,8 @@ struct Cli {
 struct CacheArgs {
     /// Unpack FMUs into this cache folder, once per distinct .fmu file (keyed by its SHA-256),
     /// and reuse them on later runs. Default: $CRADLE_FMU_CACHE, else
-    /// $XDG_CACHE_HOME/cradle/fmus, else ~/.cache/cradle/fmus. Entries unused for 30 days are
-    /// removed; the folder may be deleted at any time.
+    /// $XDG_CACHE_HOME/cradle/fmus, else ~/.cache/cradle/fmus. Entries unused for 30 days, and
+    /// the least recently used beyond 64, are removed; the folder may be deleted at any time.
     #[arg(long, value_name = "DIR")]
     fmu_cache: Option<PathBuf>,
     /// Unpack every FMU into a fresh temporary folder instead, removed at exit.

@@ -388,3 +388,26 @@ fn cache_entries_unused_for_30_days_are_removed_when_one_is_added() {
     // Only what looks like an entry (64 hex digits) or a leftover of ours is touched.
     assert!(foreign.exists());
 }
+
+#[test]
+fn at_most_cache_max_entries_are_kept_the_least_recently_used_go() {
+    let lag = lag_fmu();
+    let cache = tempfile::tempdir().unwrap();
+    let max = cradle::import::CACHE_MAX_ENTRIES;
+    // `max` other entries used 1..=max hours ago (entry i, i hours): one too many with ours.
+    let entry = |i: usize| cache.path().join(format!("{i:064x}"));
+    for i in 1..=max {
+        let d = entry(i);
+        std::fs::create_dir_all(&d).unwrap();
+        let t = std::time::SystemTime::now() - std::time::Duration::from_secs(3600 * i as u64);
+        std::fs::File::open(&d).unwrap().set_modified(t).unwrap();
+    }
+    let fmu = Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
+    // The least recently used (max hours ago) went; every other one and ours stay.
+    assert!(!entry(max).exists());
+    for i in 1..max {
+        assert!(entry(i).exists(), "{i}");
+    }
+    assert!(fmu.unpacked_dir().is_dir());
+    assert_eq!(std::fs::read_dir(cache.path()).unwrap().count(), max);
+}

@@ -229,13 +229,18 @@ pub enum Unpack {
     /// after checking that every file of the archive is there with its size. Saves writing
     /// and deleting the unpacked files on every load (most of `cradle`'s loading time once
     /// the bytes are hashed). Trees not used for [`CACHE_MAX_AGE_DAYS`] days are removed
-    /// when a new one is added. The folder is created private (0700): what is in it is
+    /// when a new one is added, and the least recently used beyond [`CACHE_MAX_ENTRIES`]. The folder is created private (0700): what is in it is
     /// loaded as code.
     Cache(PathBuf),
 }
 
 /// Cached unpacked trees not used for this many days are removed (see [`Unpack::Cache`]).
 pub const CACHE_MAX_AGE_DAYS: u64 = 30;
+
+/// At most this many cached trees are kept (one per FMU file: our five take ~6.3 MB together,
+/// so about twelve builds, ~80 MB): when one is added beyond it, the least recently used go
+/// (see [`Unpack::Cache`]).
+pub const CACHE_MAX_ENTRIES: usize = 64;
 
 /// How [`Fmu::load_with_options`] loads an archive.
 #[derive(Debug, Clone, Default)]
@@ -421,6 +426,9 @@ fn prune_cache(root: &Path, keep: &str) {
     let Ok(entries) = std::fs::read_dir(root) else {
         return;
     };
+    let day = 24 * 3600;
+    // The other entries that remain, with their age (s), for the count cap below.
+    let mut kept: Vec<(u64, PathBuf)> = Vec::new();
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         let age = e
@@ -430,17 +438,28 @@ fn prune_cache(root: &Path, keep: &str) {
             .and_then(|t| now.duration_since(t).ok())
             .unwrap_or_default()
             .as_secs();
-        let day = 24 * 3600;
         let stale = if name.starts_with('.') {
             age > day
+        } else if name != keep && name.len() == 64 && name.bytes().all(|b| b.is_ascii_hexdigit()) {
+            if age <= CACHE_MAX_AGE_DAYS * day {
+                kept.push((age, e.path()));
+                false
+            } else {
+                true
+            }
         } else {
-            name != keep
-                && name.len() == 64
-                && name.bytes().all(|b| b.is_ascii_hexdigit())
-                && age > CACHE_MAX_AGE_DAYS * day
+            false
         };
         if stale {
             let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+    // At most CACHE_MAX_ENTRIES entries, `keep` included: the least recently used go first.
+    if kept.len() + 1 > CACHE_MAX_ENTRIES {
+        kept.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
+        let excess = kept.len() + 1 - CACHE_MAX_ENTRIES;
+        for (_, path) in kept.iter().take(excess) {
+            let _ = std::fs::remove_dir_all(path);
         }
     }
 }
