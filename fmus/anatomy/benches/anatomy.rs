@@ -5,7 +5,7 @@
 
 use anatomy::actuator::thesis_layout;
 use anatomy::actuator::{nominal_geometry, LinearSpring};
-use anatomy::equilibrium::{Loads, Problem, Settings};
+use anatomy::equilibrium::{Problem, Settings};
 use anatomy::mesh::{contacts, FastMesh, HeadNeckMesh};
 use anatomy::Pose;
 use anatomy::{Coordinates, HeadNeck, Roi};
@@ -28,12 +28,7 @@ fn equilibrium(c: &mut Criterion) {
     let mut law = LinearSpring::nominal();
     law.input[2] += 0.01;
     law.input[7] -= 0.005;
-    let p = Problem {
-        model: &m,
-        actuators: &geom,
-        law: &law,
-        loads: Loads::supine(&m),
-    };
+    let p = Problem::supine(&m, &geom, &law);
     let settings = Settings::default();
     c.bench_function("equilibrium solve (linear test law, from q = 0)", |b| {
         b.iter(|| {

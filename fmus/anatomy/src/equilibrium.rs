@@ -200,6 +200,21 @@ pub struct Problem<'a, L: ActuatorLaw> {
 }
 
 impl<'a, L: ActuatorLaw> Problem<'a, L> {
+    /// The problem of a supine patient on a level couch, no applied moment
+    /// ([`Loads::supine`]).
+    pub fn supine(
+        model: &'a HeadNeck,
+        actuators: &'a [ActuatorGeometry; COUNT],
+        law: &'a L,
+    ) -> Self {
+        Problem {
+            model,
+            actuators,
+            law,
+            loads: Loads::supine(model),
+        }
+    }
+
     /// `grad Pi` and `d2 Pi/dq2` at `q` (Eqs. 6-29, 6-31, 6-34, 6-38).
     pub fn evaluate(&self, q: &Coordinates) -> Evaluation {
         let m = self.model;
@@ -895,12 +910,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let eq = p
             .solve(&Coordinates::zeros(), &Settings::default())
             .unwrap();
@@ -944,12 +954,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let s = Settings::default();
         let q0 = Coordinates::new(1e-3, -1e-3, 0.02, -0.03, 0.05);
         let eq = p.solve(&q0, &s).unwrap();
@@ -1114,12 +1119,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let s = Settings::default();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let q0 = (0..7)
@@ -1158,12 +1158,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let weak = LinearSpring::uniform(0.3);
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &weak,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &weak);
         let r = p.minimise(&Coordinates::zeros(), &Settings::default());
         eprintln!("{r:?}");
         assert!(
@@ -1275,12 +1270,7 @@ mod tests {
         spring.input[6] = 0.04;
         spring.input[7] = 0.04;
         let law = OnPlate(spring);
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let eq = p
             .minimise(
                 &Coordinates::zeros(),
@@ -1417,12 +1407,7 @@ mod tests {
             .unwrap_or_else(|e| panic!("{e}"))
         };
         let eq = solve(&law0);
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law0,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law0);
         let dq = p.input_sensitivity(&eq).unwrap();
         let n = p.force_sensitivity(&eq, &dq);
         let h = 1e-4;
@@ -1461,12 +1446,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let eq0 = p
             .solve(&Coordinates::zeros(), &Settings::default())
             .unwrap();
@@ -1501,12 +1481,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let eq = p
             .solve(&Coordinates::zeros(), &Settings::default())
             .unwrap();
@@ -1528,12 +1503,7 @@ mod tests {
         let m = HeadNeck::thesis();
         let geom = nominal_geometry();
         let law = law();
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &law,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &law);
         let mut q = Coordinates::zeros();
         q[2] = f64::NAN;
         assert!(matches!(
@@ -1543,12 +1513,7 @@ mod tests {
         // Deflated membranes (u = 0.3: delta = 15 mm < 25 mm standoff) cannot hold the head:
         // gravity pushes it back until it passes the back base plates.
         let weak = LinearSpring::uniform(0.3);
-        let p = Problem {
-            model: &m,
-            actuators: &geom,
-            law: &weak,
-            loads: Loads::supine(&m),
-        };
+        let p = Problem::supine(&m, &geom, &weak);
         let r = p.solve(&Coordinates::zeros(), &Settings::default());
         assert!(
             matches!(

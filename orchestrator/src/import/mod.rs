@@ -378,8 +378,9 @@ fn cache_hit(fmu: &Path, sha: &str, root: &Path) -> Result<Option<PathBuf>, Impo
     Ok(Some(target))
 }
 
-/// The cache entry of the archive `bytes` (the content of `fmu`, SHA-256 `sha`) under
-/// `root`, unpacked first if it is missing or incomplete (see [`Unpack::Cache`]).
+/// Unpacks the archive `bytes` (the content of `fmu`, SHA-256 `sha`) into its cache entry
+/// under `root` after [`cache_hit`] found none complete (see [`Unpack::Cache`]); an entry that
+/// appears meanwhile (another process) is used if complete, replaced if not.
 fn unpack_cached(
     fmu: &Path,
     bytes: &[u8],
@@ -392,9 +393,6 @@ fn unpack_cached(
         move |source| ImportError::Io { path, source }
     };
     let target = root.join(sha);
-    if let Some(dir) = cache_hit(fmu, sha, root)? {
-        return Ok(dir);
-    }
     create_cache_dir(root).map_err(io(root))?;
     let tmp = tempfile::Builder::new()
         .prefix(".unpack-")
