@@ -213,7 +213,7 @@ pub(crate) struct Shared {
     pub(crate) resource_uri: String,
     /// SHA-256 of the `.fmu` file's bytes, lower-case hex: the bytes that were unpacked.
     pub(crate) sha256: String,
-    _dir: Dir,
+    dir: Dir,
 }
 
 /// Where [`Fmu::load_with_options`] unpacks an archive.
@@ -645,7 +645,7 @@ impl Fmu {
                 index,
                 resource_uri,
                 sha256,
-                _dir: dir,
+                dir,
             }),
         })
     }
@@ -661,7 +661,7 @@ impl Fmu {
 
     /// The folder the FMU is unpacked in (a temporary folder, or its cache entry).
     pub fn unpacked_dir(&self) -> &Path {
-        self.shared._dir.path()
+        self.shared.dir.path()
     }
 
     /// The `CoSimulation` element (always present in a loaded FMU).
