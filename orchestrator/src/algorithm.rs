@@ -168,12 +168,18 @@ pub fn bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6]) -> Ve
 /// [`bindings`], one at a time into `emit` (no names built unless `emit` builds them).
 fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emit: &mut Emit) {
     use Value::*;
+    // Optional: the couch contract (fmus/couch/README.md) makes every parameter optional; a
+    // vendor's deterministic couch has no seed.
     emit(
         COUCH,
         format_args!("seed"),
         Integer(component_seed(seed, COUCH_SALT)),
-        true,
+        false,
     );
+    if !s.couch_error {
+        emit(COUCH, format_args!("sigma_rotation"), Real(0.0), false);
+        emit(COUCH, format_args!("sigma_translation"), Real(0.0), false);
+    }
     emit(
         XRAY,
         format_args!("seed"),
@@ -1204,7 +1210,9 @@ fn observe(
 }
 
 /// Runs every trial of scenario `s` on `threads` workers (rayon), each with its own
-/// instances of the system, instantiated once and reset (fmi2Reset) between trials. Trials
+/// instances of the system, instantiated once and reset (fmi2Reset) between trials. A system
+/// with an FMU that can be instantiated only once per process runs on one worker
+/// ([`SystemModel::workers`]). Trials
 /// are handed out one at a time and collected by index, so the result does not depend on the
 /// thread count. `on_trial` is called after each trial (e.g. to advance a progress bar).
 pub fn run_scenario(
@@ -1250,7 +1258,8 @@ pub fn run_scenario_with_reference(
     use std::sync::atomic::{AtomicU32, Ordering};
     use std::sync::Mutex;
     let reference: Mutex<Option<RunReference>> = Mutex::new(None);
-    let threads = threads.clamp(1, s.trials.max(1) as usize);
+    // One worker if a component can be instantiated only once per process.
+    let threads = model.workers(threads).clamp(1, s.trials.max(1) as usize);
     let next = AtomicU32::new(0);
     let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
         Mutex::new(vec![None; s.trials as usize]);

@@ -176,6 +176,14 @@ impl InitValues {
     }
 }
 
+/// Whether `fmu` declares `canBeInstantiatedOnlyOncePerProcess="true"`.
+fn once_per_process(fmu: &Fmu) -> bool {
+    fmu.model_description()
+        .co_simulation
+        .as_ref()
+        .is_some_and(|cs| cs.can_be_instantiated_only_once_per_process)
+}
+
 impl SystemModel {
     /// Loads the system of `ssd`; `sources` replaces the FMU of named components first
     /// (e.g. a scenario's couch). Every wiring problem is found; the message names the first.
@@ -261,6 +269,26 @@ impl SystemModel {
                 inputs: Inputs::default(),
             });
         }
+        // An FMU that can be instantiated only once per process (FMI 2.0 section 4.3.1: it
+        // keeps process-wide state) can serve one component only: a worker instantiates every
+        // component at once. [`SystemModel::once_per_process`] limits the workers to one.
+        // Compared by content: equal files unpack to one cached folder and one library.
+        for (i, c) in components.iter().enumerate() {
+            if !once_per_process(&c.fmu) {
+                continue;
+            }
+            if let Some(first) = components[..i].iter().find(|o| o.sha256 == c.sha256) {
+                return Err(LoadError::Unsupported {
+                    component: c.name.clone(),
+                    message: format!(
+                        "its FMU {} declares canBeInstantiatedOnlyOncePerProcess=\"true\" and \
+                         component `{}` uses the same FMU: one process cannot hold both instances",
+                        c.path.display(),
+                        first.name
+                    ),
+                });
+            }
+        }
         let descriptions: HashMap<String, modeldesc::ModelDescription> = components
             .iter()
             .map(|c| (c.name.clone(), c.fmu.model_description().clone()))
@@ -328,6 +356,28 @@ impl SystemModel {
     }
 
     /// The index of the component called `name`.
+    /// The components whose FMU declares `canBeInstantiatedOnlyOncePerProcess="true"`: while
+    /// there is one, the master runs a single worker (one instance of each component in the
+    /// process), whatever thread count was asked for. Results do not depend on the count.
+    pub fn once_per_process(&self) -> Vec<&str> {
+        self.components
+            .iter()
+            .filter(|c| once_per_process(&c.fmu))
+            .map(|c| c.name.as_str())
+            .collect()
+    }
+
+    /// The number of workers that may run this system in one process when `requested` are
+    /// asked for: 1 if any component can be instantiated only once per process
+    /// ([`SystemModel::once_per_process`]), else `requested`.
+    pub fn workers(&self, requested: usize) -> usize {
+        if self.once_per_process().is_empty() {
+            requested
+        } else {
+            requested.min(1)
+        }
+    }
+
     pub fn index(&self, name: &str) -> Result<usize, LoadError> {
         self.components
             .iter()

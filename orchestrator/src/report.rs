@@ -363,6 +363,9 @@ pub fn run_json(
         "loop_tolerance_m": settings.tolerance,
         "loop_max_iterations": settings.max_iterations,
         "threads": threads,
+        // The workers that ran (one if an FMU can be instantiated only once per process).
+        "workers": model.workers(threads).clamp(1, trials.len().max(1)),
+        "once_per_process": model.once_per_process(),
         "trials": trials.len(),
         "failed_trials": failed,
         "failed_fractions": trials.iter().zip(extras).flat_map(|(t, e)| {
@@ -624,6 +627,42 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .find(|(v, _, _)| *v == s.couch)
             .expect("loaded");
         plan.check_bindings(model, &s).map_err(load_err)?;
+        let workers = model.workers(opts.threads).clamp(1, s.trials.max(1) as usize);
+        if workers < opts.threads.min(s.trials as usize) {
+            eprintln!(
+                "note: scenario `{}`: {} can be instantiated only once per process \
+                 (canBeInstantiatedOnlyOncePerProcess); running on 1 worker instead of {} \
+                 (the results do not depend on it)",
+                s.name,
+                model
+                    .once_per_process()
+                    .iter()
+                    .map(|c| format!("component `{c}`"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                opts.threads.min(s.trials as usize)
+            );
+        }
+        if let CouchVariant::Fmu(path) = &s.couch {
+            let missing: Vec<&str> = plan
+                .skipped
+                .iter()
+                .filter(|(c, _)| c == crate::algorithm::COUCH)
+                .map(|(_, v)| v.as_str())
+                .collect();
+            if !missing.is_empty() {
+                eprintln!(
+                    "note: scenario `{}`: the couch FMU {} has no {}; not set (optional, see fmus/couch/README.md)",
+                    s.name,
+                    path.display(),
+                    missing
+                        .iter()
+                        .map(|v| format!("`{v}`"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+        }
         let bar = if opts.progress {
             indicatif::ProgressBar::new(u64::from(s.trials))
         } else {

@@ -180,6 +180,13 @@ pub const COLUMNS: &[Column] = &[
         meaning: "Couch FMU: `default` keeps the couch component's source in the .ssd; a path replaces it (a vendor's couch).",
     },
     Column {
+        name: "couch_error",
+        unit: "",
+        default: Some("true"),
+        range: "true or false",
+        meaning: "Couch execution error v ~ N(0, Q_couch) (Eqs. 7-31, 7-33; Table 3-1: 0.05 deg, 0.1 mm); false sets the couch's `sigma_rotation` and `sigma_translation` to 0 (a couch FMU without them is left as it is).",
+    },
+    Column {
         name: "stop_rule",
         unit: "",
         default: Some("fixed"),
@@ -421,6 +428,8 @@ pub struct Scenario {
     /// F_max, N.
     pub max_clamping_force: f64,
     pub couch: CouchVariant,
+    /// The couch's execution error on (its `sigma_*` parameters left as they are).
+    pub couch_error: bool,
     pub stop_rule: StopRule,
     /// Rotational alignment requirement, rad.
     pub rotation_tolerance: f64,
@@ -762,6 +771,7 @@ impl Row<'_> {
             min_clamping_force: self.number("f_min_N", true)?,
             max_clamping_force: self.number("f_max_N", true)?,
             couch,
+            couch_error: self.boolean("couch_error")?,
             stop_rule,
             rotation_tolerance: self.number("align_tol_rot_deg", true)?.to_radians(),
             translation_tolerance: self.number("align_tol_trans_mm", true)? * 1e-3,

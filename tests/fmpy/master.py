@@ -156,12 +156,14 @@ def read_scenario(path, name):
           float(get("offset_sd_rz_deg", "1")) * d2r, float(get("offset_sd_tx_mm", "2.23606797749979")) / 1e3,
           float(get("offset_sd_ty_mm", "2.23606797749979")) / 1e3, float(get("offset_sd_tz_mm", "0")) / 1e3]
     fixation = get("fixation_moment", "none")
-    return dict(
+    couch = get("couch", "default")  # a vendor's couch: a path relative to the table's folder
+    couch = None if couch == "default" else os.path.join(os.path.dirname(os.path.abspath(path)), couch)
+    return dict(couch=couch,
         name=name, seed=int(row["seed"]), trials=int(get("trials", "100")),
         iterations=int(get("iterations", "5")), rois=get("rois", "body+skull").split("+"), sd=sd,
         force_correction=b("force_correction", "true"), observer=b("observer", "true"),
         parameter_estimation=b("parameter_estimation", "false"),
-        measurement_noise=b("measurement_noise", "true"),
+        measurement_noise=b("measurement_noise", "true"), couch_error=b("couch_error", "true"),
         force_noise_sd=float(get("force_noise_sd_N", "1")), f_min=float(get("f_min_N", "15")),
         f_max=float(get("f_max_N", "40")), stop_rule=get("stop_rule", "fixed"),
         rot_tol=float(get("align_tol_rot_deg", "1.1")) * d2r,
@@ -175,8 +177,10 @@ def read_scenario(path, name):
 
 def bindings(s, seed, fraction, offset):
     """(component, variable, type, value, required), as algorithm::bindings."""
-    b = [("couch", "seed", "i", component_seed(seed, COUCH_SALT), True),
+    b = [("couch", "seed", "i", component_seed(seed, COUCH_SALT), False),
          ("xray", "seed", "i", component_seed(seed, XRAY_SALT), True)]
+    if not s["couch_error"]:
+        b += [("couch", "sigma_rotation", "r", 0.0, False), ("couch", "sigma_translation", "r", 0.0, False)]
     for r in ROIS:
         b.append(("xray", f"enabled_{r}", "b", r in s["rois"], True))
     if not s["measurement_noise"]:
@@ -278,13 +282,17 @@ class Component:
 
 
 class System:
-    def __init__(self, ssd):
+    def __init__(self, ssd, sources=None):
+        """`sources` replaces the FMU of named components (a scenario's couch)."""
+        sources = sources or {}
         root = ET.parse(ssd).getroot()
         base = os.path.dirname(os.path.abspath(ssd))
         self.components = {}
         self.order = []
         for c in root.iter(f"{{{NS['ssd']}}}Component"):
-            comp = Component(c.get("name"), os.path.join(base, c.get("source").removeprefix("file:")))
+            name = c.get("name")
+            path = sources.get(name) or os.path.join(base, c.get("source").removeprefix("file:"))
+            comp = Component(name, path)
             for p in c.iter(f"{{{NS['ssv']}}}Parameter"):
                 child = list(p)[0]
                 tag = child.tag.split("}")[1]
@@ -386,8 +394,8 @@ class Master:
             for name in list(fns):
                 fns[name] = TimedFunction(fns[name], self.fmu_clock)
 
-    def __init__(self, ssd, tol, max_iter):
-        self.sys = System(ssd)
+    def __init__(self, ssd, tol, max_iter, sources=None):
+        self.sys = System(ssd, sources)
         self.tol, self.max_iter = tol, max_iter
         C = self.sys.components
         into = {l[0] for l in self.sys.links if l[2] == "anatomy"}
@@ -673,7 +681,8 @@ def main(argv=None):
     if a.trials is not None:
         s["trials"] = a.trials
     t0 = time.perf_counter()
-    m = Master(a.system, a.loop_tolerance, a.loop_max_iterations)
+    m = Master(a.system, a.loop_tolerance, a.loop_max_iterations,
+               {"couch": s["couch"]} if s["couch"] else None)
     t_load = time.perf_counter() - t0  # reading the .ssd, unpacking, loading, instantiating
     if a.timing:
         m.enable_timing()

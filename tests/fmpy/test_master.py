@@ -141,3 +141,43 @@ def test_fmpy_master_agrees_with_cradle(system, tmp_path, name):
             f"only; their reasons are in {out / 'run.json'})")
     print(f"largest difference {worst:.3e}; end to end: cradle {t_cradle:.3f} s (process, 1 thread), "
           f"fmpy master {t_fmpy:.3f} s, ratio {t_fmpy / t_cradle:.1f}")
+
+
+def build_vendor_couch(tmp_path):
+    """tests/cfmu/vendor_couch.c (a couch written to fmus/couch/README.md's contract, once per
+    process, no seed, no saturated output) compiled with the system C compiler and zipped."""
+    import zipfile
+    cfmu = ROOT / "tests" / "cfmu"
+    so = tmp_path / "vendor_couch.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O1", "-o", str(so), str(cfmu / "vendor_couch.c"), "-lm"],
+                   check=True)
+    fmu = tmp_path / "VendorCouch.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(cfmu / "vendor_couch.xml", "modelDescription.xml")
+        z.write(so, "binaries/linux64/vendor_couch.so")
+    return fmu
+
+
+def test_fmpy_master_agrees_with_cradle_on_a_vendor_couch(system, tmp_path):
+    """A vendor's couch in a scenario's `couch` column: FMPy validates it, and both masters
+    run the same patients through it and agree to 1e-9, as on our couch."""
+    fmu = build_vendor_couch(tmp_path)
+    from fmpy.validation import validate_fmu
+    problems = validate_fmu(str(fmu))
+    assert not problems, problems
+    table = tmp_path / "vendor.csv"
+    table.write_text("name,seed,trials,iterations,rois,couch,offset_sd_rz_deg\n"
+                     "vendor,11,5,3,body+skull,VendorCouch.fmu,4\n")
+    r = subprocess.run([str(CRADLE), "run", "--system", str(system), "--scenarios", str(table),
+                        "--out", str(tmp_path / "out"), "--threads", "2", "--no-plots"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "can be instantiated only once per process" in r.stderr, r.stderr
+    master.main(["--system", str(system), "--scenarios", str(table), "--only", "vendor",
+                 "--out", str(tmp_path / "fmpy.csv")])
+    ours = read_rows(tmp_path / "out" / "vendor" / "trials.csv")
+    worst = compare(ours, read_rows(tmp_path / "fmpy.csv"), "trials.csv")
+    col = {c: i for i, c in enumerate(ours[0])}
+    ok = {row[col["trial"]] for row in ours[1:] if row[col["status"]] == "ok"}
+    assert len(ok) >= 3, f"only {len(ok)} of 5 trials succeeded through the vendor couch"
+    print(f"\nvendor couch: {len(ok)} of 5 trials ok; largest difference {worst:.3e}")

@@ -1,0 +1,185 @@
+//! A vendor's couch dropped into the real cradle system (fmus/couch/README.md is the contract):
+//! `tests/cfmu/vendor_couch.c`, written in C independently of our Rust couch, with only the
+//! required variables (no `saturated`, no `seed`, no execution error, parameters of its own
+//! names) and `canBeInstantiatedOnlyOncePerProcess="true"` backed by process-wide state (a
+//! second live instance is refused). Built here with the system C compiler; no binary is
+//! committed. Needs the real FMUs (`make fmus`, or $CRADLE_FMU_DIR).
+
+mod master_support;
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use cradle::execution::{LoadError, SystemModel};
+
+fn cfmu() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/cfmu")
+}
+
+/// Compiles and zips the vendor couch into `dir/VendorCouch.fmu`.
+fn vendor_couch(dir: &Path) -> PathBuf {
+    let so = dir.join("vendor_couch.so");
+    let status = Command::new("cc")
+        .args(["-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o"])
+        .arg(&so)
+        .arg(cfmu().join("vendor_couch.c"))
+        .arg("-lm")
+        .status()
+        .expect("the system C compiler `cc` is needed for this test");
+    assert!(status.success(), "cc failed on tests/cfmu/vendor_couch.c");
+    let fmu = dir.join("VendorCouch.fmu");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
+    let opts = zip::write::SimpleFileOptions::default();
+    zip.start_file("modelDescription.xml", opts).unwrap();
+    zip.write_all(&std::fs::read(cfmu().join("vendor_couch.xml")).unwrap())
+        .unwrap();
+    zip.start_file("binaries/linux64/vendor_couch.so", opts)
+        .unwrap();
+    zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
+    zip.finish().unwrap();
+    fmu
+}
+
+/// scenarios/system.ssd, with its FMU sources pointing at the real FMUs, in `dir`.
+fn real_system(dir: &Path) -> PathBuf {
+    let real = master_support::real_fmu_dir();
+    assert!(
+        real.join("Anatomy.fmu").is_file(),
+        "{} has no FMUs: run `make fmus` or set CRADLE_FMU_DIR",
+        real.display()
+    );
+    let ssd = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd");
+    let text = std::fs::read_to_string(ssd).unwrap();
+    let moved = text.replace(
+        "source=\"../target/fmus/",
+        &format!("source=\"{}/", real.canonicalize().unwrap().display()),
+    );
+    assert_ne!(moved, text, "system.ssd names its FMUs as ../target/fmus/*.fmu");
+    let out = dir.join("system.ssd");
+    std::fs::write(&out, moved).unwrap();
+    out
+}
+
+fn run(ssd: &Path, scenarios: &Path, out: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args(["run", "--threads", "2", "--no-plots", "--no-fmu-cache"])
+        .arg("--system")
+        .arg(ssd)
+        .arg("--scenarios")
+        .arg(scenarios)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// The data rows of a results CSV (the `#` provenance lines name the FMUs, which differ).
+fn data_rows(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn a_vendor_couch_drops_in_and_matches_ours_without_execution_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = vendor_couch(dir.path());
+    let ssd = real_system(dir.path());
+    // The same patients twice: through the vendor's couch, and through ours with its
+    // execution error off (couch_error = false sets sigma_* = 0; the vendor's has none).
+    // A 4 deg SD yaw offset takes some commands past the 3 deg travel of both couches, so
+    // their limits are exercised too. Two independent implementations of the contract's
+    // "achieved = clamp(command)" must give the same bits in every result.
+    let table = format!(
+        "name,seed,trials,iterations,rois,couch,couch_error,offset_sd_rz_deg\n\
+         vendor,7,6,3,body+skull,{},false,4\n\
+         ours,7,6,3,body+skull,default,false,4\n",
+        fmu.display()
+    );
+    let sc = dir.path().join("scenarios.csv");
+    std::fs::write(&sc, table).unwrap();
+    let out = dir.path().join("out");
+    let r = run(&ssd, &sc, &out);
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{stderr}");
+    for f in ["trials.csv", "summary.csv"] {
+        let (v, o) = (
+            data_rows(&out.join("vendor").join(f)),
+            data_rows(&out.join("ours").join(f)),
+        );
+        assert!(v.len() > 1, "{f} has data");
+        assert!(v == o, "{f}: the vendor's couch and ours differ");
+    }
+    // The limits were reached: some true yaw offsets are beyond the couch's 3 deg.
+    let header: Vec<String> = data_rows(&out.join("vendor/trials.csv"))[0]
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let col = header.iter().position(|h| h == "offset_rz_deg").unwrap();
+    let beyond = data_rows(&out.join("vendor/trials.csv"))[1..]
+        .iter()
+        .filter(|l| l.split(',').nth(col).unwrap().parse::<f64>().unwrap().abs() > 3.0)
+        .count();
+    assert!(beyond > 0, "no trial needs more than the couch's travel");
+    // The vendor's FMU can be instantiated only once per process: one worker ran it, and the
+    // user is told; ours ran on the two asked for.
+    assert!(
+        stderr.contains("scenario `vendor`: component `couch` can be instantiated only once per process"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("has no `seed`, `sigma_rotation`, `sigma_translation`; not set"),
+        "the skipped optional binding is reported: {stderr}"
+    );
+    let json = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(name).join("run.json")).unwrap())
+            .unwrap()
+    };
+    assert_eq!(json("vendor")["workers"], 1);
+    assert_eq!(json("vendor")["once_per_process"][0], "couch");
+    assert_eq!(json("ours")["workers"], 2);
+    let skipped = json("vendor")["optional_bindings_skipped"].clone();
+    for v in ["couch.seed", "couch.sigma_rotation", "couch.sigma_translation"] {
+        assert!(
+            skipped.as_array().unwrap().iter().any(|s| s == v),
+            "{v} not in {skipped}"
+        );
+    }
+}
+
+#[test]
+fn a_once_per_process_fmu_cannot_serve_two_components() {
+    // A worker instantiates every component at once, so one such FMU behind two components
+    // cannot run in one process: refused at load, naming both.
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = vendor_couch(dir.path());
+    let ssd = real_system(dir.path());
+    let sources = [
+        ("couch".to_string(), fmu.clone()),
+        ("membrane_3".to_string(), fmu.clone()),
+    ];
+    match SystemModel::load(&ssd, &sources) {
+        Err(e @ LoadError::Unsupported { .. }) => {
+            let m = e.to_string();
+            assert!(
+                m.starts_with("component `membrane_3`: its FMU ")
+                    && m.contains("canBeInstantiatedOnlyOncePerProcess")
+                    && m.contains("component `couch` uses the same FMU"),
+                "{m}"
+            );
+        }
+        Err(e) => panic!("expected the once-per-process refusal, got: {e}"),
+        Ok(_) => panic!("a once-per-process FMU behind two components was accepted"),
+    }
+    // Behind one component it loads, and the master runs one worker whatever is asked.
+    let model = SystemModel::load(&ssd, &sources[..1]).unwrap();
+    assert_eq!(model.once_per_process(), vec!["couch"]);
+    assert_eq!(model.workers(8), 1);
+    let ours = SystemModel::load(&ssd, &[]).unwrap();
+    assert!(ours.once_per_process().is_empty());
+    assert_eq!(ours.workers(8), 8);
+}
