@@ -180,18 +180,22 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
         emit(COUCH, format_args!("sigma_rotation"), Real(0.0), false);
         emit(COUCH, format_args!("sigma_translation"), Real(0.0), false);
     }
+    // The X-ray's seed and ROI mask are optional too (fmus/xray/README.md): a vendor's FMU
+    // may have neither (it then registers every ROI it has; the controller uses only the
+    // scenario's). Its noise parameters are required when the scenario turns the noise off:
+    // a noise-free run cannot be had from an FMU without them.
     emit(
         XRAY,
         format_args!("seed"),
         Integer(component_seed(seed, XRAY_SALT)),
-        true,
+        false,
     );
     for roi in Roi::ALL {
         emit(
             XRAY,
             format_args!("enabled_{}", roi.as_str()),
             Boolean(s.rois.contains(&roi)),
-            true,
+            false,
         );
     }
     if !s.measurement_noise {
@@ -1332,6 +1336,42 @@ pub fn run_scenario_with_reference(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_what_a_run_cannot_do_without_is_a_required_binding() {
+        // fmus/couch/README.md and fmus/xray/README.md make every parameter of a drop-in
+        // optional. Required: the body offset (the trial's patient) and, when the scenario
+        // asks for noise-free registration, the X-ray's noise parameters.
+        let table = "name,seed,trials,iterations,measurement_noise,couch_error\n\
+                     a,1,1,1,false,false\nb,1,1,1,true,true\n";
+        let all = crate::scenario::parse(table, std::path::Path::new("t.csv")).unwrap();
+        let required = |s: &Scenario| -> Vec<String> {
+            bindings(s, 1, 0, &[0.0; 6])
+                .into_iter()
+                .filter(|b| b.required)
+                .map(|b| format!("{}.{}", b.component, b.variable))
+                .collect()
+        };
+        let offsets: Vec<String> = AXES
+            .iter()
+            .map(|a| format!("anatomy.body_offset_{a}"))
+            .collect();
+        let mut quiet = vec!["xray.sigma_rotation".to_string(), "xray.sigma_translation".into()];
+        quiet.extend(offsets.clone());
+        assert_eq!(required(&all[0]), quiet);
+        assert_eq!(required(&all[1]), offsets);
+        // couch_error = false asks the couch for sigma_* = 0, optionally.
+        let couch: Vec<(String, bool)> = bindings(&all[0], 1, 0, &[0.0; 6])
+            .into_iter()
+            .filter(|b| b.component == COUCH)
+            .map(|b| (b.variable, b.required))
+            .collect();
+        assert_eq!(
+            couch,
+            [("seed", false), ("sigma_rotation", false), ("sigma_translation", false)]
+                .map(|(v, r)| (v.to_string(), r))
+        );
+    }
 
     #[test]
     fn component_seeds_are_non_negative_and_distinct() {

@@ -178,11 +178,11 @@ def read_scenario(path, name):
 def bindings(s, seed, fraction, offset):
     """(component, variable, type, value, required), as algorithm::bindings."""
     b = [("couch", "seed", "i", component_seed(seed, COUCH_SALT), False),
-         ("xray", "seed", "i", component_seed(seed, XRAY_SALT), True)]
+         ("xray", "seed", "i", component_seed(seed, XRAY_SALT), False)]
     if not s["couch_error"]:
         b += [("couch", "sigma_rotation", "r", 0.0, False), ("couch", "sigma_translation", "r", 0.0, False)]
     for r in ROIS:
-        b.append(("xray", f"enabled_{r}", "b", r in s["rois"], True))
+        b.append(("xray", f"enabled_{r}", "b", r in s["rois"], False))
     if not s["measurement_noise"]:
         b += [("xray", "sigma_rotation", "r", 0.0, True), ("xray", "sigma_translation", "r", 0.0, True)]
     for a, v in zip(AXES, offset):
