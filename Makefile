@@ -16,7 +16,7 @@ RELEASE      := target/release
 FMU_CRATES   := couch-fmu xray-fmu membrane-fmu controller-fmu anatomy-fmu
 FMU_LIBS     := couch_fmu xray_fmu membrane_fmu controller_fmu anatomy_fmu
 
-.PHONY: all fmus build test test-rust test-fmpy run bench deps venv clean help
+.PHONY: all fmus build test test-rust test-fmpy run bench crosscheck deps venv clean help
 
 all: fmus
 
@@ -25,6 +25,8 @@ help:
 	@echo "make test   run every test (Rust, FFI, FMPy cross-check)"
 	@echo "make fmus   build target/fmus/*.fmu"
 	@echo "make bench  run the criterion benchmarks"
+	@echo "make crosscheck SCENARIOS=table.csv [ONLY=a,b] [SYSTEM=x.ssd] [TRIALS=n]"
+	@echo "            run a scenario table through cradle and through the FMPy master, compare every cell"
 
 # --- machine setup -----------------------------------------------------------------------------
 venv: $(VENV)/.installed
@@ -66,6 +68,14 @@ run: fmus
 test: deps venv fmus
 	$(CARGO) test --workspace --release
 	CRADLE_ROOT=$(CURDIR) $(PY) -m pytest -q tests/fmpy
+
+# Cross-check your own scenario table (default: scenarios/smoke.csv) against the independent FMPy
+# master (tests/fmpy/master.py): every result cell to 1e-9; exits non-zero at the first disagreement.
+SCENARIOS ?= scenarios/smoke.csv
+SYSTEM    ?= scenarios/system.ssd
+crosscheck: venv fmus
+	$(PY) tests/fmpy/crosscheck.py --scenarios $(SCENARIOS) --system $(SYSTEM) \
+	  $(if $(ONLY),--only $(ONLY)) $(if $(TRIALS),--trials $(TRIALS))
 
 bench: fmus
 	$(CARGO) bench --workspace

@@ -13,8 +13,6 @@ otherwise the stand-in system of orchestrator/tests/master_support (real Couch a
 stand-in Anatomy, Membrane and Controller), exported by the ignored Rust test
 `export_standin_system`. Also reports the end-to-end time of both masters.
 """
-import csv
-import math
 import os
 import pathlib
 import subprocess
@@ -56,39 +54,9 @@ def system(tmp_path_factory):
     return out / "system.ssd"
 
 
-def read_rows(path):
-    with open(path, newline="") as f:
-        return list(csv.reader(l for l in f if not l.startswith("#")))
-
-
-def close(a, b):
-    if a == b:
-        return True
-    # A failed trial: both masters say so; the messages come from different importers.
-    if a.startswith("failed") and b.startswith("failed"):
-        return True
-    try:
-        x, y = float(a), float(b)
-    except ValueError:
-        return False
-    if math.isnan(x) and math.isnan(y):
-        return True
-    return abs(x - y) <= 1e-9 * max(1.0, abs(x), abs(y))
-
-
-def compare(ours, theirs, what):
-    """Every cell agrees; returns the largest absolute difference of numeric cells."""
-    assert ours[0] == theirs[0], f"{what}: same columns"
-    assert len(ours) == len(theirs), f"{what}: {len(ours)} rows from cradle, {len(theirs)} from fmpy"
-    worst = 0.0
-    for i, (a, b) in enumerate(zip(ours[1:], theirs[1:])):
-        for col, x, y in zip(ours[0], a, b):
-            assert close(x, y), f"{what} row {i + 1}, column {col}: cradle {x} vs fmpy {y}"
-            try:
-                worst = max(worst, abs(float(x) - float(y)))
-            except ValueError:
-                pass
-    return worst
+# The cell-by-cell comparison is crosscheck.py's (also `make crosscheck`); it raises
+# crosscheck.Disagreement naming file, row and column.
+from crosscheck import compare, read_rows  # noqa: E402
 
 
 MIN_OK_TRIALS, MIN_ITERATIONS = 5, 3
@@ -181,3 +149,20 @@ def test_fmpy_master_agrees_with_cradle_on_a_vendor_couch(system, tmp_path):
     ok = {row[col["trial"]] for row in ours[1:] if row[col["status"]] == "ok"}
     assert len(ok) >= 3, f"only {len(ok)} of 5 trials succeeded through the vendor couch"
     print(f"\nvendor couch: {len(ok)} of 5 trials ok; largest difference {worst:.3e}")
+
+
+def test_crosscheck_cli_agrees_and_reports_a_disagreement(system, tmp_path, capsys):
+    """`make crosscheck` (crosscheck.py): exit 0 and one line per scenario when the masters
+    agree; a changed cell is reported by file, row and column; an unknown scenario is refused."""
+    import crosscheck
+    assert crosscheck.main(["--scenarios", str(SCENARIOS), "--only", "smoke_nofc_noob",
+                            "--system", str(system), "--out", str(tmp_path)]) == 0
+    assert "agree    smoke_nofc_noob: 21 rows, " in capsys.readouterr().out
+    ours = read_rows(tmp_path / "smoke_nofc_noob" / "cradle" / "smoke_nofc_noob" / "trials.csv")
+    theirs = read_rows(tmp_path / "smoke_nofc_noob" / "fmpy_trials.csv")
+    col = ours[0].index("true_rx_deg")
+    theirs[3][col] = repr(float(theirs[3][col]) * (1 + 1e-6) + 1e-6)
+    with pytest.raises(crosscheck.Disagreement, match=r"t row 3, column true_rx_deg: cradle "):
+        crosscheck.compare(ours, theirs, "t")
+    assert crosscheck.main(["--scenarios", str(SCENARIOS), "--only", "nope", "--system", str(system)]) == 2
+    assert "no scenario nope" in capsys.readouterr().err
