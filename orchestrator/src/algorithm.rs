@@ -1259,14 +1259,30 @@ pub fn run_scenario_with_reference(
     threads: usize,
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<RunWithReference, StepError> {
-    use std::sync::atomic::{AtomicU32, Ordering};
+    let all: Vec<u32> = (0..s.trials).collect();
+    run_trials_with_reference(model, plan, s, &all, threads, on_trial)
+}
+
+/// [`run_scenario_with_reference`] for the trials `trials` of the scenario only (each trial
+/// index < `s.trials`; a shard of the run, see [`crate::shard`]). A trial's result depends on
+/// its index alone (its seed is `s.trial_seed(index)`), so a trial gives the same record in
+/// any subset, on any number of workers. Records are returned in the order of `trials`.
+pub fn run_trials_with_reference(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+    trials: &[u32],
+    threads: usize,
+    on_trial: &(dyn Fn() + Sync),
+) -> Result<RunWithReference, StepError> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::Mutex;
     let reference: Mutex<Option<RunReference>> = Mutex::new(None);
     // One worker if a component can be instantiated only once per process.
-    let threads = model.workers(threads).clamp(1, s.trials.max(1) as usize);
-    let next = AtomicU32::new(0);
+    let threads = model.workers(threads).clamp(1, trials.len().max(1));
+    let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
-        Mutex::new(vec![None; s.trials as usize]);
+        Mutex::new(vec![None; trials.len()]);
     let first_error: Mutex<Option<StepError>> = Mutex::new(None);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -1284,13 +1300,13 @@ pub fn run_scenario_with_reference(
                 };
                 let mut scratch = Scratch::default();
                 loop {
-                    let trial = next.fetch_add(1, Ordering::Relaxed);
-                    if trial >= s.trials {
+                    let slot = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&trial) = trials.get(slot) else {
                         break;
-                    }
+                    };
                     let record = run_trial_with_extras(&mut ex, plan, &mut scratch, s, trial);
                     let failed = !record.0.ok();
-                    results.lock().unwrap()[trial as usize] = Some(record);
+                    results.lock().unwrap()[slot] = Some(record);
                     on_trial();
                     if failed {
                         // The next trial starts with fmi2Reset of every instance (allowed

@@ -138,8 +138,35 @@ enum Command {
         /// Do not write the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        /// Run only shard K of N: trials K-1, K-1+N, K-1+2N, ... of each scenario, and write
+        /// the shard's files (shard.json, records.txt) instead of the results. Run the N
+        /// shards anywhere (other processes or machines, same FMUs), then `cradle merge`:
+        /// the results equal one unsharded run's, byte for byte.
+        #[arg(long, value_name = "K/N", value_parser = cradle::shard::Shard::parse)]
+        shard: Option<cradle::shard::Shard>,
         #[command(flatten)]
         cache: CacheArgs,
+    },
+    /// Join the shards of `cradle run --shard K/N` into the results of one run.
+    ///
+    /// Checks that the shards belong together (the same scenario rows, settings and FMUs by
+    /// SHA-256; every shard and every trial exactly once) and writes <out>/<scenario>/ as
+    /// `cradle run` would have: trials.csv, summary.csv, fixation.csv, estimates.csv and the
+    /// plots are byte for byte those of an unsharded run; run.json lists the shards under
+    /// `merged_from`. Nothing is written if a check fails. Needs no FMUs.
+    #[command(
+        after_help = "Example:\n  cradle run --only two_roi_fc_ob --shard 1/2 --out /tmp/s1 &\n  cradle run --only two_roi_fc_ob --shard 2/2 --out /tmp/s2\n  cradle merge /tmp/s1 /tmp/s2 --out results"
+    )]
+    Merge {
+        /// The shards' output folders (each holds <scenario>/shard.json and records.txt).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Output folder; each scenario writes <out>/<name>/.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Do not write the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// Print an FMU's model information and its variables (like `fmpy info`).
     #[command(after_help = "Example:\n  cradle inspect target/fmus/couch.fmu")]
@@ -268,6 +295,7 @@ fn run_master(
     loop_tolerance: f64,
     loop_max_iterations: u32,
     no_plots: bool,
+    shard: Option<cradle::shard::Shard>,
     cache: &CacheArgs,
 ) -> Result<()> {
     use std::io::IsTerminal;
@@ -296,8 +324,23 @@ fn run_master(
         progress: std::io::stderr().is_terminal(),
         plots: !no_plots,
         load: cache.load_options(),
+        shard,
     };
     let (results, table) = cradle::report::run(&opts)?;
+    print!("{table}");
+    for r in &results {
+        println!("wrote {}", r.folder.display());
+    }
+    Ok(())
+}
+
+fn run_merge(shards: &[PathBuf], out: &Path, no_plots: bool) -> Result<()> {
+    let opts = cradle::report::MergeOptions {
+        shards: shards.to_vec(),
+        out: out.to_path_buf(),
+        plots: !no_plots,
+    };
+    let (results, table) = cradle::report::merge(&opts)?;
     print!("{table}");
     for r in &results {
         println!("wrote {}", r.folder.display());
@@ -331,6 +374,7 @@ fn run_compare(
         progress: std::io::stderr().is_terminal(),
         plots: true,
         load: cache.load_options(),
+        shard: None,
     };
     let (results, table) = cradle::report::run(&opts)?;
     print!("{table}");
@@ -416,6 +460,7 @@ fn main() -> ExitCode {
             loop_tolerance,
             loop_max_iterations,
             no_plots,
+            shard,
             cache,
         } => run_master(
             scenarios,
@@ -427,8 +472,14 @@ fn main() -> ExitCode {
             *loop_tolerance,
             *loop_max_iterations,
             *no_plots,
+            *shard,
             cache,
         ),
+        Command::Merge {
+            shards,
+            out,
+            no_plots,
+        } => run_merge(shards, out, *no_plots),
         Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
         Command::Simulate {
             fmu,

@@ -343,14 +343,7 @@ pub fn run_json(
         .iter()
         .map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone())))
         .collect();
-    let failed: Vec<serde_json::Value> = trials
-        .iter()
-        .filter_map(|t| match &t.outcome {
-            TrialOutcome::Failed(m) => Some(serde_json::json!({"trial": t.trial, "reason": m})),
-            TrialOutcome::Ok => None,
-        })
-        .collect();
-    serde_json::json!({
+    let mut json = serde_json::json!({
         "program": "cradle",
         "version": VERSION,
         "scenario": s.name,
@@ -366,13 +359,42 @@ pub fn run_json(
         // The workers that ran (one if an FMU can be instantiated only once per process).
         "workers": model.workers(threads).clamp(1, trials.len().max(1)),
         "once_per_process": model.once_per_process(),
-        "trials": trials.len(),
-        "failed_trials": failed,
-        "failed_fractions": trials.iter().zip(extras).flat_map(|(t, e)| {
-            e.failed_fractions.iter().map(move |(f, m)| serde_json::json!({"trial": t.trial, "fraction": f, "reason": m}))
-        }).collect::<Vec<_>>(),
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
-        "fixation": s.fixation.map(|f| {
+    });
+    run_json_results(&mut json, s, trials, extras);
+    json
+}
+
+/// The parts of run.json that come from the trials: their count, the failed trials and
+/// fractions, and the fixation summary.
+pub fn run_json_results(
+    json: &mut serde_json::Value,
+    s: &Scenario,
+    trials: &[TrialRecord],
+    extras: &[TrialExtras],
+) {
+    let failed: Vec<serde_json::Value> = trials
+        .iter()
+        .filter_map(|t| match &t.outcome {
+            TrialOutcome::Failed(m) => Some(serde_json::json!({"trial": t.trial, "reason": m})),
+            TrialOutcome::Ok => None,
+        })
+        .collect();
+    json["trials"] = trials.len().into();
+    json["failed_trials"] = failed.into();
+    json["failed_fractions"] = trials
+        .iter()
+        .zip(extras)
+        .flat_map(|(t, e)| {
+            e.failed_fractions.iter().map(move |(f, m)| {
+                serde_json::json!({"trial": t.trial, "fraction": f, "reason": m})
+            })
+        })
+        .collect::<Vec<_>>()
+        .into();
+    json["fixation"] = match s.fixation {
+        None => serde_json::Value::Null,
+        Some(f) => {
             let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);
             serde_json::json!({
                 "moment": f.moment.as_str(),
@@ -381,8 +403,8 @@ pub fn run_json(
                 "rotation_1d_rms_deg": rot,
                 "translation_1d_rms_mm": tra,
             })
-        }),
-    })
+        }
+    };
 }
 
 /// run.json's `reference_poses`: the reference pose of each ROI (the X-ray's registration
@@ -512,6 +534,9 @@ pub struct RunOptions {
     pub plots: bool,
     /// How the FMUs are loaded (where they are unpacked).
     pub load: crate::import::LoadOptions,
+    /// Run only this shard's trials and write shard files for `cradle merge`
+    /// ([`crate::shard`]) instead of the results.
+    pub shard: Option<crate::shard::Shard>,
 }
 
 /// Why a run failed.
@@ -535,6 +560,9 @@ pub enum RunError {
         file: PathBuf,
         available: String,
     },
+    /// Shards that cannot be merged, or whose files cannot be read: one line naming them.
+    #[error("{0}")]
+    Merge(String),
     #[error("cannot write results in {}", path.display())]
     Io {
         path: PathBuf,
@@ -563,10 +591,90 @@ pub struct ScenarioResult {
     pub folder: PathBuf,
 }
 
+/// What one scenario's result files are written from: by `cradle run`, and by `cradle merge`
+/// from the records of its shards.
+pub struct ScenarioFiles<'a> {
+    pub scenario: &'a Scenario,
+    /// The `#` provenance lines of the CSV files ([`provenance_lines`]).
+    pub header: &'a str,
+    pub n_forces: usize,
+    pub estimate_names: &'a [String],
+    pub trials: &'a [TrialRecord],
+    pub extras: &'a [TrialExtras],
+    /// The whole of run.json.
+    pub json: serde_json::Value,
+}
+
+/// Writes trials.csv, summary.csv, run.json, fixation.csv and estimates.csv where the
+/// scenario has them, and the plots if `plots`, into `dir`; returns the summary.
+pub fn write_scenario(
+    dir: &Path,
+    f: &ScenarioFiles<'_>,
+    plots: bool,
+) -> Result<Vec<IterationSummary>, RunError> {
+    let io = |source| RunError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let s = f.scenario;
+    let summary = crate::observer::summarise(s, f.trials);
+    let mut buf = Vec::new();
+    write_trials(&mut buf, f.header, f.trials, f.n_forces).map_err(io)?;
+    write_file(dir, "trials.csv", &buf).map_err(io)?;
+    let mut buf = Vec::new();
+    write_summary(&mut buf, f.header, &summary).map_err(io)?;
+    write_file(dir, "summary.csv", &buf).map_err(io)?;
+    if s.fixation.is_some() {
+        let mut buf = Vec::new();
+        write_fixation(&mut buf, f.header, f.trials, f.extras, f.n_forces).map_err(io)?;
+        write_file(dir, "fixation.csv", &buf).map_err(io)?;
+    }
+    if s.fractions > 1 || s.parameter_estimation {
+        let mut buf = Vec::new();
+        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras)
+            .map_err(io)?;
+        write_file(dir, "estimates.csv", &buf).map_err(io)?;
+    }
+    let text = serde_json::to_string_pretty(&f.json).expect("json") + "\n";
+    write_file(dir, "run.json", text.as_bytes()).map_err(io)?;
+    if plots {
+        crate::report::plots::write_all(dir, s, f.trials, &summary).map_err(|(name, message)| {
+            RunError::Plot {
+                scenario: s.name.clone(),
+                name,
+                message,
+            }
+        })?;
+    }
+    Ok(summary)
+}
+
+/// The stdout table of one scenario: [`summary_table`] and the fixation line.
+pub fn scenario_table(
+    s: &Scenario,
+    summary: &[IterationSummary],
+    trials: &[TrialRecord],
+    extras: &[TrialExtras],
+) -> String {
+    let failed = trials.iter().filter(|t| !t.ok()).count();
+    let mut table = summary_table(s, summary, failed);
+    if let Some(f) = &s.fixation {
+        let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);
+        let _ = writeln!(
+            table,
+            "  fixation ({} {:.2} N m, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
+            f.moment.as_str(),
+            f.magnitude
+        );
+    }
+    table
+}
+
 /// Loads, runs and writes every selected scenario; returns the results (after the folders
-/// were committed) and the stdout table.
+/// were committed) and the stdout table. With [`RunOptions::shard`], each scenario's folder
+/// gets the shard's files instead ([`crate::shard`]; the results' `summary` is then empty).
 pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
-    use crate::algorithm::{run_scenario_with_reference, Plan};
+    use crate::algorithm::Plan;
     use crate::scenario::CouchVariant;
     let mut scenarios = crate::scenario::load(&opts.scenarios)?;
     if !opts.only.is_empty() {
@@ -676,37 +784,80 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .progress_chars("=> "),
         );
         bar.set_prefix(s.name.clone());
-        let (results, reference) =
-            run_scenario_with_reference(model, plan, &s, opts.threads, &|| bar.inc(1)).map_err(
-                |source| RunError::Step {
-                    scenario: s.name.clone(),
-                    source: Box::new(source),
-                },
-            )?;
-        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
+        let shard_trials = opts.shard.map(|sh| sh.trials(s.trials));
+        let all: Vec<u32>;
+        let which: &[u32] = match &shard_trials {
+            Some(t) => t,
+            None => {
+                all = (0..s.trials).collect();
+                &all
+            }
+        };
+        bar.set_length(which.len() as u64);
+        let (results, reference) = crate::algorithm::run_trials_with_reference(
+            model,
+            plan,
+            &s,
+            which,
+            opts.threads,
+            &|| bar.inc(1),
+        )
+        .map_err(|source| RunError::Step {
+            scenario: s.name.clone(),
+            source: Box::new(source),
+        })?;
         bar.finish_and_clear();
         let estimate_names: Vec<String> = plan.estimates.iter().map(|(n, _)| n.clone()).collect();
-        let summary = crate::observer::summarise(&s, &trials);
         let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
         let header = provenance_lines(&s, model);
         let n_forces = plan.forces.len();
-        let mut buf = Vec::new();
-        write_trials(&mut buf, &header, &trials, n_forces).map_err(io(&dir))?;
-        write_file(&dir, "trials.csv", &buf).map_err(io(&dir))?;
-        let mut buf = Vec::new();
-        write_summary(&mut buf, &header, &summary).map_err(io(&dir))?;
-        write_file(&dir, "summary.csv", &buf).map_err(io(&dir))?;
-        if s.fixation.is_some() {
-            let mut buf = Vec::new();
-            write_fixation(&mut buf, &header, &trials, &extras, n_forces).map_err(io(&dir))?;
-            write_file(&dir, "fixation.csv", &buf).map_err(io(&dir))?;
+        if let Some(shard) = opts.shard {
+            let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) =
+                results.iter().cloned().unzip();
+            let run = run_json(
+                &s,
+                model,
+                plan,
+                &opts.loop_settings,
+                opts.threads,
+                &trials,
+                &extras,
+            );
+            let manifest = serde_json::json!({
+                "shard": shard.to_string(),
+                "index": shard.index,
+                "count": shard.count,
+                "trials_total": s.trials,
+                "trials": which,
+                "scenario_columns": s.raw.iter().map(|(k, v)| [k, v]).collect::<Vec<_>>(),
+                "header": header,
+                "n_forces": n_forces,
+                "estimate_names": estimate_names,
+                "run": run,
+            });
+            let text = serde_json::to_string_pretty(&manifest).expect("json") + "\n";
+            write_file(&dir, crate::shard::MANIFEST, text.as_bytes()).map_err(io(&dir))?;
+            let records = crate::shard::write_records(reference.as_ref(), &results);
+            write_file(&dir, crate::shard::RECORDS, records.as_bytes()).map_err(io(&dir))?;
+            let failed = trials.iter().filter(|t| !t.ok()).count();
+            let _ = writeln!(
+                table,
+                "{} shard {shard}: {} of {} trials ({failed} failed); join the shards with `cradle merge`",
+                s.name,
+                trials.len(),
+                s.trials
+            );
+            staged.push((
+                s,
+                trials,
+                extras,
+                estimate_names,
+                plan.skipped.clone(),
+                Vec::new(),
+            ));
+            continue;
         }
-        if s.fractions > 1 || s.parameter_estimation {
-            let mut buf = Vec::new();
-            write_estimates(&mut buf, &header, &s, &estimate_names, &trials, &extras)
-                .map_err(io(&dir))?;
-            write_file(&dir, "estimates.csv", &buf).map_err(io(&dir))?;
-        }
+        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
         let mut json = run_json(
             &s,
             model,
@@ -717,28 +868,17 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             &extras,
         );
         json["reference_poses"] = reference_json(reference.as_ref());
-        let text = serde_json::to_string_pretty(&json).expect("json") + "\n";
-        write_file(&dir, "run.json", text.as_bytes()).map_err(io(&dir))?;
-        if opts.plots {
-            crate::report::plots::write_all(&dir, &s, &trials, &summary).map_err(
-                |(name, message)| RunError::Plot {
-                    scenario: s.name.clone(),
-                    name,
-                    message,
-                },
-            )?;
-        }
-        let failed = trials.iter().filter(|t| !t.ok()).count();
-        table.push_str(&summary_table(&s, &summary, failed));
-        if let Some(f) = &s.fixation {
-            let (rot, tra, n) = crate::observer::fixation_summary(&trials, &extras);
-            let _ = writeln!(
-                table,
-                "  fixation ({} {:.2} N m, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
-                f.moment.as_str(),
-                f.magnitude
-            );
-        }
+        let out = ScenarioFiles {
+            scenario: &s,
+            header: &header,
+            n_forces,
+            estimate_names: &estimate_names,
+            trials: &trials,
+            extras: &extras,
+            json,
+        };
+        let summary = write_scenario(&dir, &out, opts.plots)?;
+        table.push_str(&scenario_table(&s, &summary, &trials, &extras));
         staged.push((
             s,
             trials,
@@ -767,4 +907,325 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         )
         .collect();
     Ok((results, table))
+}
+
+/// What `cradle merge` does, as options.
+#[derive(Debug, Clone)]
+pub struct MergeOptions {
+    /// The output folders of the shards' `cradle run --shard K/N`.
+    pub shards: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub plots: bool,
+}
+
+/// One shard of one scenario, as read back.
+struct ShardPart {
+    folder: PathBuf,
+    manifest: serde_json::Value,
+    reference: Option<crate::algorithm::RunReference>,
+    records: Vec<(TrialRecord, TrialExtras)>,
+}
+
+/// Joins the shards of `cradle run --shard K/N` ([`crate::shard`]): checks that they belong
+/// together and writes each scenario's results as one unsharded run would have (the same
+/// trials.csv, summary.csv, fixation.csv, estimates.csv and plots, byte for byte); run.json
+/// lists the shards in `merged_from`. Nothing is written if any check fails.
+pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
+    use crate::shard::{read_records, MANIFEST, RECORDS};
+    let bad = |m: String| RunError::Merge(m);
+    if opts.shards.is_empty() {
+        return Err(bad("no shard folders given".into()));
+    }
+    // The scenarios of each folder: its subfolders with a shard manifest.
+    let mut names_of = Vec::new();
+    for f in &opts.shards {
+        let entries = fs::read_dir(f).map_err(|e| bad(format!("{}: {e}", f.display())))?;
+        let mut names: Vec<String> = Vec::new();
+        for e in entries {
+            let e = e.map_err(|e| bad(format!("{}: {e}", f.display())))?;
+            if e.path().join(MANIFEST).is_file() {
+                names.push(e.file_name().to_string_lossy().into_owned());
+            }
+        }
+        names.sort();
+        if names.is_empty() {
+            return Err(bad(format!(
+                "{}: no shard results in it (no */{MANIFEST}; write them with `cradle run --shard K/N`)",
+                f.display()
+            )));
+        }
+        names_of.push(names);
+    }
+    for (f, names) in opts.shards.iter().zip(&names_of).skip(1) {
+        if *names != names_of[0] {
+            return Err(bad(format!(
+                "{} has the scenarios {} but {} has {}",
+                f.display(),
+                names.join(", "),
+                opts.shards[0].display(),
+                names_of[0].join(", ")
+            )));
+        }
+    }
+    let mut merged = Vec::new();
+    for name in &names_of[0] {
+        let mut parts = Vec::new();
+        for f in &opts.shards {
+            let folder = f.join(name);
+            let read = |file: &str| {
+                let p = folder.join(file);
+                fs::read_to_string(&p).map_err(|e| bad(format!("{}: {e}", p.display())))
+            };
+            let manifest: serde_json::Value = serde_json::from_str(&read(MANIFEST)?)
+                .map_err(|e| bad(format!("{}: {e}", folder.join(MANIFEST).display())))?;
+            let (reference, records) = read_records(&read(RECORDS)?, &folder.join(RECORDS))
+                .map_err(|e| bad(e.to_string()))?;
+            parts.push(ShardPart {
+                folder,
+                manifest,
+                reference,
+                records,
+            });
+        }
+        merged.push(merge_scenario(name, parts)?);
+    }
+    // In the order of the scenario table.
+    merged.sort_by_key(|m| (m.0.origin.line, m.0.name.clone()));
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| RunError::Io { path, source }
+    };
+    let mut staging = Staging::new(&opts.out).map_err(io(&opts.out))?;
+    let mut staged = Vec::new();
+    let mut table = String::new();
+    for (s, header, n_forces, estimate_names, skipped, trials, extras, json) in merged {
+        let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
+        let files = ScenarioFiles {
+            scenario: &s,
+            header: &header,
+            n_forces,
+            estimate_names: &estimate_names,
+            trials: &trials,
+            extras: &extras,
+            json,
+        };
+        let summary = write_scenario(&dir, &files, opts.plots)?;
+        table.push_str(&scenario_table(&s, &summary, &trials, &extras));
+        staged.push((s, trials, extras, estimate_names, skipped, summary));
+    }
+    let folders = staging.commit().map_err(io(&opts.out))?;
+    let results = staged
+        .into_iter()
+        .zip(folders)
+        .map(
+            |((scenario, trials, extras, estimate_names, skipped, summary), folder)| {
+                ScenarioResult {
+                    scenario,
+                    trials,
+                    extras,
+                    estimate_names,
+                    skipped,
+                    summary,
+                    folder,
+                }
+            },
+        )
+        .collect();
+    Ok((results, table))
+}
+
+/// A scenario merged from its shards: the scenario, the CSV header, the number of forces,
+/// the estimate names, the skipped bindings, the trials and extras, and run.json.
+type Merged = (
+    Scenario,
+    String,
+    usize,
+    Vec<String>,
+    Vec<(String, String)>,
+    Vec<TrialRecord>,
+    Vec<TrialExtras>,
+    serde_json::Value,
+);
+
+fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError> {
+    let bad = |m: String| RunError::Merge(format!("scenario `{name}`: {m}"));
+    let first = &parts[0];
+    let m0 = &first.manifest;
+    let count = m0["count"].as_u64().unwrap_or(0);
+    // Every shard once.
+    let mut seen: Vec<Option<&Path>> = vec![None; count as usize];
+    for p in &parts {
+        let (k, n) = (p.manifest["index"].as_u64(), p.manifest["count"].as_u64());
+        let (Some(k), Some(n)) = (k, n) else {
+            return Err(bad(format!("{}: no shard index in {}", p.folder.display(), crate::shard::MANIFEST)));
+        };
+        if n != count {
+            return Err(bad(format!(
+                "{} is a shard of {n} but {} of {count}",
+                p.folder.display(),
+                first.folder.display()
+            )));
+        }
+        let slot = &mut seen[(k - 1) as usize];
+        if let Some(other) = slot {
+            return Err(bad(format!(
+                "{} and {} are both shard {k}/{n}",
+                other.display(),
+                p.folder.display()
+            )));
+        }
+        *slot = Some(&p.folder);
+    }
+    let missing: Vec<String> = (1..=count)
+        .filter(|k| seen[(*k - 1) as usize].is_none())
+        .map(|k| format!("{k}/{count}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(bad(format!("shard {} missing", missing.join(", "))));
+    }
+    // The same scenario, system, FMUs and settings in every shard.
+    let fmus = |m: &serde_json::Value| -> Vec<(String, String)> {
+        m["run"]["fmus"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|f| {
+                        (
+                            f["component"].as_str().unwrap_or("").to_string(),
+                            f["sha256"].as_str().unwrap_or("").to_string(),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    for p in &parts[1..] {
+        let m = &p.manifest;
+        let differs = |what: &str| {
+            bad(format!(
+                "{} and {} differ in {what}",
+                first.folder.display(),
+                p.folder.display()
+            ))
+        };
+        for key in ["scenario_columns", "trials_total", "n_forces", "estimate_names"] {
+            if m[key] != m0[key] {
+                return Err(differs(key));
+            }
+        }
+        for key in [
+            "version",
+            "step_size_s",
+            "loop_tolerance_m",
+            "loop_max_iterations",
+            "optional_bindings_skipped",
+        ] {
+            if m["run"][key] != m0["run"][key] {
+                return Err(differs(key));
+            }
+        }
+        let (a, b) = (fmus(m0), fmus(m));
+        if a != b {
+            let which = a
+                .iter()
+                .zip(&b)
+                .find(|(x, y)| x != y)
+                .map_or("the list of FMUs".to_string(), |(x, _)| {
+                    format!("the FMU of component `{}` (SHA-256)", x.0)
+                });
+            return Err(differs(&which));
+        }
+        if let (Some(x), Some(y)) = (&first.reference, &p.reference) {
+            if format!("{x:?}") != format!("{y:?}") {
+                return Err(differs("the reference poses"));
+            }
+        }
+    }
+    // Every trial once, each from the shard that owns it.
+    let total = m0["trials_total"].as_u64().unwrap_or(0) as u32;
+    let mut records: Vec<(TrialRecord, TrialExtras)> = Vec::new();
+    for p in &parts {
+        let k = p.manifest["index"].as_u64().unwrap_or(0) as u32;
+        let shard = crate::shard::Shard {
+            index: k,
+            count: count as u32,
+        };
+        let want = shard.trials(total);
+        let got: Vec<u32> = p.records.iter().map(|(t, _)| t.trial).collect();
+        if got != want {
+            return Err(bad(format!(
+                "{} holds trials {:?}, shard {shard} of {total} trials has {:?}",
+                p.folder.join(crate::shard::RECORDS).display(),
+                got,
+                want
+            )));
+        }
+        records.extend(p.records.iter().cloned());
+    }
+    records.sort_by_key(|(t, _)| t.trial);
+    // The scenario, from its row as the table had it.
+    let columns: Vec<(String, String)> = m0["scenario_columns"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|kv| {
+                    (
+                        kv[0].as_str().unwrap_or("").to_string(),
+                        kv[1].as_str().unwrap_or("").to_string(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut csv_text = Vec::new();
+    {
+        let mut w = csv::Writer::from_writer(&mut csv_text);
+        w.write_record(columns.iter().map(|(k, _)| k))
+            .and_then(|_| w.write_record(columns.iter().map(|(_, v)| v)))
+            .map_err(|e| bad(e.to_string()))?;
+        w.flush().map_err(|e| bad(e.to_string()))?;
+    }
+    let file = PathBuf::from(m0["run"]["scenario_file"].as_str().unwrap_or(name));
+    let mut s = crate::scenario::parse(&String::from_utf8_lossy(&csv_text), &file)
+        .map_err(|e| bad(format!("its scenario row: {e}")))?
+        .pop()
+        .ok_or_else(|| bad("its scenario row is empty".into()))?;
+    s.trials = total;
+    s.origin.line = m0["run"]["scenario_line"].as_u64().unwrap_or(0);
+    let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = records.into_iter().unzip();
+    let mut json = m0["run"].clone();
+    run_json_results(&mut json, &s, &trials, &extras);
+    let reference = parts.iter().find_map(|p| p.reference);
+    json["reference_poses"] = reference_json(reference.as_ref());
+    json["threads"] = serde_json::Value::Null;
+    json["workers"] = serde_json::Value::Null;
+    json["merged_from"] = parts
+        .iter()
+        .map(|p| {
+            serde_json::json!({
+                "folder": p.folder.display().to_string(),
+                "shard": p.manifest["shard"],
+                "threads": p.manifest["run"]["threads"],
+                "workers": p.manifest["run"]["workers"],
+            })
+        })
+        .collect::<Vec<_>>()
+        .into();
+    let header = m0["header"].as_str().unwrap_or("").to_string();
+    let n_forces = m0["n_forces"].as_u64().unwrap_or(0) as usize;
+    let estimate_names: Vec<String> = m0["estimate_names"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
+        .unwrap_or_default();
+    let skipped: Vec<(String, String)> = m0["run"]["optional_bindings_skipped"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str())
+                .filter_map(|v| v.split_once('.'))
+                .map(|(c, v)| (c.to_string(), v.to_string()))
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok((s, header, n_forces, estimate_names, skipped, trials, extras, json))
 }

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use cradle::execution::{LoadError, SystemModel};
+use master_support::real_system;
 
 fn cfmu() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/cfmu")
@@ -39,26 +40,6 @@ fn vendor_couch(dir: &Path) -> PathBuf {
     zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
     zip.finish().unwrap();
     fmu
-}
-
-/// scenarios/system.ssd, with its FMU sources pointing at the real FMUs, in `dir`.
-fn real_system(dir: &Path) -> PathBuf {
-    let real = master_support::real_fmu_dir();
-    assert!(
-        real.join("Anatomy.fmu").is_file(),
-        "{} has no FMUs: run `make fmus` or set CRADLE_FMU_DIR",
-        real.display()
-    );
-    let ssd = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd");
-    let text = std::fs::read_to_string(ssd).unwrap();
-    let moved = text.replace(
-        "source=\"../target/fmus/",
-        &format!("source=\"{}/", real.canonicalize().unwrap().display()),
-    );
-    assert_ne!(moved, text, "system.ssd names its FMUs as ../target/fmus/*.fmu");
-    let out = dir.join("system.ssd");
-    std::fs::write(&out, moved).unwrap();
-    out
 }
 
 fn run(ssd: &Path, scenarios: &Path, out: &Path) -> std::process::Output {
@@ -182,4 +163,56 @@ fn a_once_per_process_fmu_cannot_serve_two_components() {
     let ours = SystemModel::load(&ssd, &[]).unwrap();
     assert!(ours.once_per_process().is_empty());
     assert_eq!(ours.workers(8), 8);
+}
+
+#[test]
+fn a_once_per_process_couch_runs_in_parallel_as_shards_in_separate_processes() {
+    // One process holds one instance; two shard processes at once run it on two cores, and
+    // their merge is the one-worker run, byte for byte.
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = vendor_couch(dir.path());
+    let ssd = real_system(dir.path());
+    let sc = dir.path().join("scenarios.csv");
+    std::fs::write(
+        &sc,
+        format!(
+            "name,seed,trials,iterations,rois,couch\nv,3,6,3,body+skull,{}\n",
+            fmu.display()
+        ),
+    )
+    .unwrap();
+    let shard = |k: u32| {
+        Command::new(env!("CARGO_BIN_EXE_cradle"))
+            .args(["run", "--no-plots", "--no-fmu-cache", "--threads", "1"])
+            .arg("--shard")
+            .arg(format!("{k}/2"))
+            .arg("--system")
+            .arg(&ssd)
+            .arg("--scenarios")
+            .arg(&sc)
+            .arg("--out")
+            .arg(dir.path().join(format!("s{k}")))
+            .spawn()
+            .unwrap()
+    };
+    let (mut a, mut b) = (shard(1), shard(2));
+    assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+    let merged = dir.path().join("merged");
+    let m = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .arg("merge")
+        .arg(dir.path().join("s1"))
+        .arg(dir.path().join("s2"))
+        .args(["--no-plots", "--out"])
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let one = dir.path().join("one");
+    let r = run(&ssd, &sc, &one);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for f in ["trials.csv", "summary.csv"] {
+        let x = std::fs::read(one.join("v").join(f)).unwrap();
+        let y = std::fs::read(merged.join("v").join(f)).unwrap();
+        assert!(x == y, "{f}: the merged shards differ from the one-worker run");
+    }
 }

@@ -530,3 +530,24 @@ pub fn write_scenarios(dir: &Path, text: &str) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// scenarios/system.ssd, with its FMU sources pointing at the real FMUs ([`real_fmu_dir`]),
+/// written into `dir`.
+pub fn real_system(dir: &Path) -> PathBuf {
+    let real = real_fmu_dir();
+    assert!(
+        real.join("Anatomy.fmu").is_file(),
+        "{} has no FMUs: run `make fmus` or set CRADLE_FMU_DIR",
+        real.display()
+    );
+    let ssd = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd");
+    let text = std::fs::read_to_string(ssd).unwrap();
+    let moved = text.replace(
+        "source=\"../target/fmus/",
+        &format!("source=\"{}/", real.canonicalize().unwrap().display()),
+    );
+    assert_ne!(moved, text, "system.ssd names its FMUs as ../target/fmus/*.fmu");
+    let out = dir.join("system.ssd");
+    std::fs::write(&out, moved).unwrap();
+    out
+}

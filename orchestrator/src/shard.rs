@@ -1,0 +1,613 @@
+//! Sharded runs: `cradle run --shard K/N` runs every N-th trial of each scenario, starting at
+//! trial K-1, and `cradle merge` joins the N shards into the results one `cradle run` writes.
+//!
+//! A trial's result depends on its index alone (its seed is derived from the scenario seed
+//! and the index, Seeds in `scenarios/README.md`; each worker has its own FMU instances), so
+//! shards can run in separate processes or on separate machines, e.g. to run an FMU that can
+//! be instantiated only once per process on several cores, or a Monte Carlo study over a
+//! cluster. Trials are dealt round-robin (trial t to shard `t mod N + 1`), which spreads the
+//! scenario's costly and cheap trials alike over the shards.
+//!
+//! A shard writes, per scenario, `shard.json` (which shard, the scenario row, the provenance
+//! and the run's settings) and `records.txt`: every record of its trials in the internal
+//! units, each number written with Rust's shortest round-trip formatting, so that parsing
+//! gives back the same bits. `cradle merge` checks that the shards belong together (same
+//! scenario row, system and FMUs by SHA-256, same settings, every shard once, every trial
+//! once) and writes the results from the joined records through the same code as `cradle
+//! run`: trials.csv, summary.csv, fixation.csv, estimates.csv and the plots are those of an
+//! unsharded run, byte for byte; run.json says which shards it was merged from.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::algorithm::{ReferenceSource, RunReference};
+use crate::observer::{
+    EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
+    TrialRecord,
+};
+use crate::scenario::{FixationMoment, Roi};
+
+/// Shard `index` (1-based) of `count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: u32,
+    pub count: u32,
+}
+
+impl Shard {
+    /// Parses `K/N` (1 <= K <= N).
+    pub fn parse(text: &str) -> Result<Shard, String> {
+        let bad = || format!("--shard `{text}`: expected K/N with 1 <= K <= N, e.g. 2/4");
+        let (k, n) = text.split_once('/').ok_or_else(bad)?;
+        let index: u32 = k.trim().parse().map_err(|_| bad())?;
+        let count: u32 = n.trim().parse().map_err(|_| bad())?;
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The trials of a scenario with `trials` trials that this shard runs.
+    pub fn trials(&self, trials: u32) -> Vec<u32> {
+        (self.index - 1..trials).step_by(self.count as usize).collect()
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// The name of a shard's record file in its scenario folder.
+pub const RECORDS: &str = "records.txt";
+/// The name of a shard's manifest in its scenario folder.
+pub const MANIFEST: &str = "shard.json";
+
+/// A record file that cannot be read back.
+#[derive(Debug, thiserror::Error)]
+#[error("{}:{line}: {message}", file.display())]
+pub struct RecordsError {
+    pub file: PathBuf,
+    pub line: usize,
+    pub message: String,
+}
+
+fn push_f64s(out: &mut String, values: &[f64]) {
+    for v in values {
+        // Shortest round-trip; "NaN", "inf", "-inf" and "-0" parse back as themselves.
+        let _ = write!(out, " {v}");
+    }
+}
+
+/// Text without line breaks (failure messages are single lines; this makes sure).
+fn one_line(text: &str) -> String {
+    text.replace(['\n', '\r'], " ")
+}
+
+/// Writes the records of trials and, on the first line, the run's reference poses.
+///
+/// Format, one item per line, space-separated: `reference <source|-> 24 numbers`; per trial
+/// `trial <index> <seed> <fractions> <iterations> <fixations> <estimates> <failed fractions>`,
+/// then one `offset` line per fraction (6 numbers), per iteration `iteration <fraction>
+/// <iteration> <loop iterations> <status|-> <rois> <forces> <forces...>` followed by its
+/// `roi <name> <valid 0|1> <truth 6> <measured 6>` lines, then the `fixation`, `estimate` and
+/// `failed_fraction` lines, and last `outcome ok` or `outcome failed <message>`.
+pub fn write_records(
+    reference: Option<&RunReference>,
+    records: &[(TrialRecord, TrialExtras)],
+) -> String {
+    let mut out = String::new();
+    match reference {
+        None => out.push_str("reference -\n"),
+        Some((source, poses)) => {
+            out.push_str("reference ");
+            out.push_str(source.as_str());
+            for p in poses {
+                push_f64s(&mut out, p);
+            }
+            out.push('\n');
+        }
+    }
+    for (t, e) in records {
+        let _ = writeln!(
+            out,
+            "trial {} {} {} {} {} {} {}",
+            t.trial,
+            t.seed,
+            t.body_offsets.len(),
+            t.iterations.len(),
+            e.fixation.len(),
+            e.estimates.len(),
+            e.failed_fractions.len()
+        );
+        for o in &t.body_offsets {
+            out.push_str("offset");
+            push_f64s(&mut out, o);
+            out.push('\n');
+        }
+        for it in &t.iterations {
+            let status = it.status.map_or("-".to_string(), |s| s.to_string());
+            let _ = write!(
+                out,
+                "iteration {} {} {} {} {} {}",
+                it.fraction,
+                it.iteration,
+                it.loop_iterations,
+                status,
+                it.rois.len(),
+                it.forces.len()
+            );
+            push_f64s(&mut out, &it.forces);
+            out.push('\n');
+            for r in &it.rois {
+                let _ = write!(out, "roi {} {}", r.roi.as_str(), u8::from(r.valid));
+                push_f64s(&mut out, &r.truth);
+                push_f64s(&mut out, &r.measured);
+                out.push('\n');
+            }
+        }
+        for f in &e.fixation {
+            let _ = write!(
+                out,
+                "fixation {} {} {} {} {}",
+                f.fraction,
+                f.moment.as_str(),
+                f.sense,
+                f.loop_iterations,
+                f.forces.len()
+            );
+            push_f64s(&mut out, &f.vector);
+            push_f64s(&mut out, &f.skull_base);
+            push_f64s(&mut out, &f.skull_loaded);
+            push_f64s(&mut out, &f.body);
+            push_f64s(&mut out, &f.forces);
+            out.push('\n');
+        }
+        for est in &e.estimates {
+            let _ = write!(out, "estimate {} {}", est.fraction, est.values.len());
+            push_f64s(&mut out, &est.values);
+            out.push('\n');
+        }
+        for (fraction, message) in &e.failed_fractions {
+            let _ = writeln!(out, "failed_fraction {fraction} {}", one_line(message));
+        }
+        match &t.outcome {
+            TrialOutcome::Ok => out.push_str("outcome ok\n"),
+            TrialOutcome::Failed(m) => {
+                let _ = writeln!(out, "outcome failed {}", one_line(m));
+            }
+        }
+    }
+    out
+}
+
+/// The lines of a record file, with the position of each for messages.
+struct Lines<'a> {
+    file: &'a Path,
+    lines: std::iter::Enumerate<std::str::Lines<'a>>,
+    line: usize,
+}
+
+/// The words of one line.
+struct Words<'a> {
+    file: &'a Path,
+    line: usize,
+    words: std::str::SplitAsciiWhitespace<'a>,
+    rest: &'a str,
+}
+
+impl<'a> Lines<'a> {
+    fn next(&mut self, tag: &str) -> Result<Words<'a>, RecordsError> {
+        let Some((i, text)) = self.lines.next() else {
+            return Err(RecordsError {
+                file: self.file.to_path_buf(),
+                line: self.line + 1,
+                message: format!("the file ends where a `{tag}` line was expected"),
+            });
+        };
+        self.line = i + 1;
+        let mut w = Words {
+            file: self.file,
+            line: self.line,
+            words: text.split_ascii_whitespace(),
+            rest: text,
+        };
+        let first = w.word()?;
+        if first != tag {
+            return Err(w.error(format!("expected a `{tag}` line, found `{first}`")));
+        }
+        Ok(w)
+    }
+}
+
+impl<'a> Words<'a> {
+    fn error(&self, message: String) -> RecordsError {
+        RecordsError {
+            file: self.file.to_path_buf(),
+            line: self.line,
+            message,
+        }
+    }
+
+    fn word(&mut self) -> Result<&'a str, RecordsError> {
+        let w = self
+            .words
+            .next()
+            .ok_or_else(|| self.error("the line ends early".into()))?;
+        // What follows this word (for a message at the end of a line).
+        let at = w.as_ptr() as usize - self.rest.as_ptr() as usize + w.len();
+        self.rest = &self.rest[at..];
+        Ok(w)
+    }
+
+    /// The rest of the line after the words read so far, without its leading space.
+    fn rest(&mut self) -> String {
+        self.rest.strip_prefix(' ').unwrap_or(self.rest).to_string()
+    }
+
+    fn parse<T: std::str::FromStr>(&mut self, what: &str) -> Result<T, RecordsError> {
+        let w = self.word()?;
+        w.parse()
+            .map_err(|_| self.error(format!("`{w}` is not a valid {what}")))
+    }
+
+    fn f64s<const N: usize>(&mut self) -> Result<[f64; N], RecordsError> {
+        let mut a = [0.0; N];
+        for v in &mut a {
+            *v = self.parse("number")?;
+        }
+        Ok(a)
+    }
+
+    fn vec(&mut self, n: usize) -> Result<Vec<f64>, RecordsError> {
+        (0..n).map(|_| self.parse("number")).collect()
+    }
+
+    fn end(&mut self) -> Result<(), RecordsError> {
+        match self.words.next() {
+            None => Ok(()),
+            Some(w) => Err(self.error(format!("unexpected `{w}` at the end of the line"))),
+        }
+    }
+}
+
+/// Reads what [`write_records`] wrote; `file` names the file in messages.
+pub fn read_records(
+    text: &str,
+    file: &Path,
+) -> Result<(Option<RunReference>, Vec<(TrialRecord, TrialExtras)>), RecordsError> {
+    let mut lines = Lines {
+        file,
+        lines: text.lines().enumerate(),
+        line: 0,
+    };
+    let mut w = lines.next("reference")?;
+    let source = w.word()?;
+    let reference = match source {
+        "-" => None,
+        s => {
+            let source = match s {
+                "planned" => ReferenceSource::Planned,
+                "controller" => ReferenceSource::Controller,
+                other => return Err(w.error(format!("unknown reference source `{other}`"))),
+            };
+            let mut poses = [[0.0; 6]; 4];
+            for p in &mut poses {
+                *p = w.f64s()?;
+            }
+            Some((source, poses))
+        }
+    };
+    w.end()?;
+    let mut records = Vec::new();
+    loop {
+        // Another trial, or the end of the file.
+        let mut peek = lines.lines.clone();
+        match peek.next() {
+            None => break,
+            Some((_, l)) if l.trim().is_empty() && peek.all(|(_, l)| l.trim().is_empty()) => break,
+            _ => {}
+        }
+        let mut w = lines.next("trial")?;
+        let trial: u32 = w.parse("trial index")?;
+        let seed: u64 = w.parse("seed")?;
+        let counts: [usize; 5] = [
+            w.parse("count")?,
+            w.parse("count")?,
+            w.parse("count")?,
+            w.parse("count")?,
+            w.parse("count")?,
+        ];
+        w.end()?;
+        let [n_offsets, n_iterations, n_fixations, n_estimates, n_failed] = counts;
+        let mut body_offsets = Vec::with_capacity(n_offsets);
+        for _ in 0..n_offsets {
+            let mut w = lines.next("offset")?;
+            body_offsets.push(w.f64s()?);
+            w.end()?;
+        }
+        let mut iterations = Vec::with_capacity(n_iterations);
+        for _ in 0..n_iterations {
+            let mut w = lines.next("iteration")?;
+            let fraction = w.parse("fraction")?;
+            let iteration = w.parse("iteration")?;
+            let loop_iterations = w.parse("count")?;
+            let status = match w.word()? {
+                "-" => None,
+                s => Some(
+                    s.parse()
+                        .map_err(|_| w.error(format!("`{s}` is not a valid status")))?,
+                ),
+            };
+            let n_rois: usize = w.parse("count")?;
+            let n_forces: usize = w.parse("count")?;
+            let forces = w.vec(n_forces)?;
+            w.end()?;
+            let mut rois = Vec::with_capacity(n_rois);
+            for _ in 0..n_rois {
+                let mut w = lines.next("roi")?;
+                let name = w.word()?;
+                let roi = Roi::ALL
+                    .into_iter()
+                    .find(|r| r.as_str() == name)
+                    .ok_or_else(|| w.error(format!("unknown ROI `{name}`")))?;
+                let valid = match w.word()? {
+                    "0" => false,
+                    "1" => true,
+                    v => return Err(w.error(format!("`{v}` is not 0 or 1"))),
+                };
+                let truth = w.f64s()?;
+                let measured = w.f64s()?;
+                w.end()?;
+                rois.push(RoiRecord {
+                    roi,
+                    truth,
+                    measured,
+                    valid,
+                });
+            }
+            iterations.push(IterationRecord {
+                fraction,
+                iteration,
+                rois,
+                forces,
+                loop_iterations,
+                status,
+            });
+        }
+        let mut extras = TrialExtras::default();
+        for _ in 0..n_fixations {
+            let mut w = lines.next("fixation")?;
+            let fraction = w.parse("fraction")?;
+            let name = w.word()?;
+            let moment = [
+                FixationMoment::Extension,
+                FixationMoment::LateralBending,
+                FixationMoment::AxialRotation,
+            ]
+            .into_iter()
+            .find(|m| m.as_str() == name)
+            .ok_or_else(|| w.error(format!("unknown moment `{name}`")))?;
+            let sense = w.parse("sense")?;
+            let loop_iterations = w.parse("count")?;
+            let n_forces: usize = w.parse("count")?;
+            let vector = w.f64s()?;
+            let skull_base = w.f64s()?;
+            let skull_loaded = w.f64s()?;
+            let body = w.f64s()?;
+            let forces = w.vec(n_forces)?;
+            w.end()?;
+            extras.fixation.push(FixationRecord {
+                fraction,
+                moment,
+                sense,
+                vector,
+                skull_base,
+                skull_loaded,
+                body,
+                forces,
+                loop_iterations,
+            });
+        }
+        for _ in 0..n_estimates {
+            let mut w = lines.next("estimate")?;
+            let fraction = w.parse("fraction")?;
+            let n: usize = w.parse("count")?;
+            let values = w.vec(n)?;
+            w.end()?;
+            extras.estimates.push(EstimateRecord { fraction, values });
+        }
+        for _ in 0..n_failed {
+            let mut w = lines.next("failed_fraction")?;
+            let fraction = w.parse("fraction")?;
+            extras.failed_fractions.push((fraction, w.rest()));
+        }
+        let mut w = lines.next("outcome")?;
+        let outcome = match w.word()? {
+            "ok" => {
+                w.end()?;
+                TrialOutcome::Ok
+            }
+            "failed" => TrialOutcome::Failed(w.rest()),
+            other => return Err(w.error(format!("unknown outcome `{other}`"))),
+        };
+        records.push((
+            TrialRecord {
+                trial,
+                seed,
+                body_offsets,
+                iterations,
+                outcome,
+            },
+            extras,
+        ));
+    }
+    Ok((reference, records))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_deal_every_trial_once() {
+        for n in 1..6u32 {
+            for trials in [1u32, 5, 7, 100] {
+                let mut all: Vec<u32> = (1..=n)
+                    .flat_map(|k| Shard { index: k, count: n }.trials(trials))
+                    .collect();
+                all.sort_unstable();
+                assert_eq!(all, (0..trials).collect::<Vec<_>>(), "{n} shards, {trials}");
+            }
+        }
+        assert_eq!(Shard::parse("2/3").unwrap().trials(8), vec![1, 4, 7]);
+        for bad in ["0/3", "4/3", "3", "a/b", "1/0", ""] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    fn sample() -> (Option<RunReference>, Vec<(TrialRecord, TrialExtras)>) {
+        // Awkward numbers: signed zero, NaN, infinities, subnormals, a value with 17
+        // significant digits, the largest and smallest normal numbers.
+        let odd = [
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            5e-324,
+            0.1 + 0.2,
+        ];
+        let ok = (
+            TrialRecord {
+                trial: 3,
+                seed: u64::MAX,
+                body_offsets: vec![odd, [1.0, -2.5, f64::MAX, f64::MIN_POSITIVE, 1e-300, 7.0]],
+                iterations: vec![
+                    IterationRecord {
+                        fraction: 0,
+                        iteration: 0,
+                        rois: vec![
+                            RoiRecord {
+                                roi: Roi::Body,
+                                truth: odd,
+                                measured: [0.25; 6],
+                                valid: true,
+                            },
+                            RoiRecord {
+                                roi: Roi::Skull,
+                                truth: [std::f64::consts::PI; 6],
+                                measured: [f64::NAN; 6],
+                                valid: false,
+                            },
+                        ],
+                        forces: vec![15.000000000000002, 0.0],
+                        loop_iterations: 4,
+                        status: Some(-2),
+                    },
+                    IterationRecord {
+                        fraction: 1,
+                        iteration: 2,
+                        rois: vec![],
+                        forces: vec![],
+                        loop_iterations: 0,
+                        status: None,
+                    },
+                ],
+                outcome: TrialOutcome::Ok,
+            },
+            TrialExtras {
+                fixation: vec![FixationRecord {
+                    fraction: 1,
+                    moment: FixationMoment::LateralBending,
+                    sense: -1,
+                    vector: [0.0, 0.0, -0.64],
+                    skull_base: odd,
+                    skull_loaded: [1e-17; 6],
+                    body: [f64::NAN; 6],
+                    forces: vec![1.0; 8],
+                    loop_iterations: 9,
+                }],
+                estimates: vec![EstimateRecord {
+                    fraction: 0,
+                    values: vec![1.1, 4.36],
+                }],
+                failed_fractions: vec![(2, "anatomy: the equilibrium lies  beyond ".into())],
+            },
+        );
+        let failed = (
+            TrialRecord {
+                trial: 8,
+                seed: 0,
+                body_offsets: vec![[0.0; 6]],
+                iterations: vec![],
+                outcome: TrialOutcome::Failed("couch: fmi2DoStep returned fmi2Error:  x".into()),
+            },
+            TrialExtras::default(),
+        );
+        let reference = Some((ReferenceSource::Planned, [odd, [2.0; 6], [-1e-9; 6], [0.0; 6]]));
+        (reference, vec![ok, failed])
+    }
+
+    /// Bit-for-bit equality (NaN equal to NaN), which PartialEq on the records is not.
+    fn bits(r: &(Option<RunReference>, Vec<(TrialRecord, TrialExtras)>)) -> String {
+        format!("{r:?}")
+            + &r.1
+                .iter()
+                .flat_map(|(t, e)| {
+                    let mut v: Vec<f64> = t.body_offsets.concat();
+                    for it in &t.iterations {
+                        v.extend(&it.forces);
+                        for roi in &it.rois {
+                            v.extend(roi.truth);
+                            v.extend(roi.measured);
+                        }
+                    }
+                    for f in &e.fixation {
+                        v.extend(f.vector);
+                        v.extend(f.skull_base);
+                        v.extend(f.skull_loaded);
+                        v.extend(f.body);
+                        v.extend(&f.forces);
+                    }
+                    v.into_iter().map(|x| format!("{:016x}", x.to_bits()))
+                })
+                .collect::<String>()
+    }
+
+    #[test]
+    fn records_read_back_bit_for_bit() {
+        let r = sample();
+        let text = write_records(r.0.as_ref(), &r.1);
+        let back = read_records(&text, Path::new("r.txt")).unwrap();
+        // NaN's payload is not kept (Rust prints every NaN as "NaN"); the sample's are the
+        // standard quiet NaN, which is what parsing gives.
+        assert_eq!(bits(&back), bits(&r));
+        // And again: the text is a fixed point.
+        assert_eq!(write_records(back.0.as_ref(), &back.1), text);
+        let none = read_records(&write_records(None, &[]), Path::new("e.txt")).unwrap();
+        assert!(none.0.is_none() && none.1.is_empty());
+    }
+
+    #[test]
+    fn a_damaged_record_file_is_reported_by_line() {
+        let r = sample();
+        let text = write_records(r.0.as_ref(), &r.1);
+        // Cut inside the second trial: its outcome line is missing.
+        let cut: String = text.lines().take(text.lines().count() - 1).map(|l| l.to_string() + "\n").collect();
+        let e = read_records(&cut, Path::new("a/records.txt")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "a/records.txt:{}: the file ends where a `outcome` line was expected",
+                text.lines().count()
+            )
+        );
+        let bad = text.replacen("roi skull 0", "roi skull 2", 1);
+        let e = read_records(&bad, Path::new("b.txt")).unwrap_err();
+        assert!(e.to_string().starts_with("b.txt:7: `2` is not 0 or 1"), "{e}");
+        let bad = text.replacen("offset -0 NaN", "offset -0 x", 1);
+        let e = read_records(&bad, Path::new("c.txt")).unwrap_err();
+        assert!(e.to_string().starts_with("c.txt:3: `x` is not a valid number"), "{e}");
+    }
+}

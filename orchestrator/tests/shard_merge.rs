@@ -1,0 +1,188 @@
+//! `cradle run --shard K/N` and `cradle merge` on the real system (scenarios/smoke.csv): the
+//! merged results are those of one unsharded run, byte for byte, and shards that do not
+//! belong together are refused with one line, writing nothing. Needs the real FMUs
+//! (`make fmus`, or $CRADLE_FMU_DIR).
+
+mod master_support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use master_support::real_system;
+
+fn smoke() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.csv")
+}
+
+fn cradle(args: &[&str], extra: &[&Path]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args(args)
+        .args(extra)
+        .output()
+        .unwrap();
+    out
+}
+
+fn run(ssd: &Path, sc: &Path, out: &Path, threads: &str, shard: Option<&str>) -> Output {
+    let mut args = vec!["run", "--no-fmu-cache", "--threads", threads];
+    if let Some(s) = shard {
+        args.extend(["--shard", s]);
+    }
+    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args(args)
+        .arg("--system")
+        .arg(ssd)
+        .arg("--scenarios")
+        .arg(sc)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    r
+}
+
+fn merge(out: &Path, shards: &[&Path]) -> Output {
+    let mut args: Vec<&Path> = shards.to_vec();
+    args.extend([Path::new("--out"), out]);
+    cradle(&["merge"], &args)
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn merged_shards_equal_one_run_byte_for_byte() {
+    let d = tempfile::tempdir().unwrap();
+    let ssd = real_system(d.path());
+    let whole = d.path().join("whole");
+    run(&ssd, &smoke(), &whole, "2", None);
+    // Three shards, on different thread counts; merged in a shuffled order.
+    let shards: Vec<PathBuf> = (1..=3).map(|k| d.path().join(format!("s{k}"))).collect();
+    for (k, (s, threads)) in shards.iter().zip(["1", "2", "1"]).enumerate() {
+        let r = run(&ssd, &smoke(), s, threads, Some(&format!("{}/3", k + 1)));
+        let stdout = String::from_utf8_lossy(&r.stdout);
+        assert!(stdout.contains(&format!("smoke_fc_ob shard {}/3: ", k + 1)), "{stdout}");
+        // A shard writes its records, not results.
+        assert_eq!(files(&s.join("smoke_fc_ob")), ["records.txt", "shard.json"]);
+    }
+    let merged = d.path().join("merged");
+    let m = merge(&merged, &[&shards[2], &shards[0], &shards[1]]);
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let scenarios = files(&whole);
+    assert_eq!(files(&merged), scenarios);
+    for name in &scenarios {
+        let (w, g) = (whole.join(name), merged.join(name));
+        assert_eq!(files(&g), files(&w), "{name}: the same files");
+        for f in files(&w) {
+            let (a, b) = (std::fs::read(w.join(&f)).unwrap(), std::fs::read(g.join(&f)).unwrap());
+            if f == "run.json" {
+                // The same, except who ran it.
+                let parse = |x: &[u8]| -> serde_json::Value { serde_json::from_slice(x).unwrap() };
+                let (mut a, mut b) = (parse(&a), parse(&b));
+                assert_eq!(b["merged_from"].as_array().unwrap().len(), 3);
+                for key in ["threads", "workers", "merged_from"] {
+                    a.as_object_mut().unwrap().remove(key);
+                    b.as_object_mut().unwrap().remove(key);
+                }
+                assert_eq!(a, b, "{name}/run.json");
+            } else {
+                assert!(a == b, "{name}/{f} differs between the merged shards and one run");
+            }
+        }
+    }
+    // The stdout table is the run's.
+    let table = |o: &Output| -> String {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| !l.starts_with("wrote "))
+            .map(|l| l.to_string() + "\n")
+            .collect()
+    };
+    let again = d.path().join("again");
+    let one = run(&ssd, &smoke(), &again, "1", None);
+    assert_eq!(table(&m), table(&one));
+}
+
+#[test]
+fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
+    let d = tempfile::tempdir().unwrap();
+    let ssd = real_system(d.path());
+    let sc = d.path().join("one.csv");
+    std::fs::write(&sc, "name,seed,trials,iterations,rois\nx,4,5,2,body+skull\n").unwrap();
+    let s: Vec<PathBuf> = (1..=3).map(|k| d.path().join(format!("s{k}"))).collect();
+    for (k, dir) in s.iter().enumerate() {
+        run(&ssd, &sc, dir, "1", Some(&format!("{}/3", k + 1)));
+    }
+    let out = d.path().join("out");
+    let refused = |shards: &[&Path], needle: &str| {
+        let r = merge(&out, shards);
+        let err = String::from_utf8_lossy(&r.stderr).into_owned();
+        assert!(!r.status.success(), "accepted: {needle}");
+        assert_eq!(err.lines().count(), 1, "one line: {err}");
+        assert!(err.contains(needle), "expected `{needle}` in: {err}");
+        assert!(
+            !out.join("x").exists(),
+            "results written although the merge was refused"
+        );
+    };
+    refused(&[&s[0], &s[1]], "scenario `x`: shard 3/3 missing");
+    refused(&[&s[0], &s[1], &s[1]], "are both shard 2/3");
+    // A shard of another scenario row (a different seed).
+    let other = d.path().join("other.csv");
+    std::fs::write(&other, "name,seed,trials,iterations,rois\nx,5,5,2,body+skull\n").unwrap();
+    let o = d.path().join("o3");
+    run(&ssd, &other, &o, "1", Some("3/3"));
+    refused(&[&s[0], &s[1], &o], "differ in scenario_columns");
+    // A shard run on other FMUs.
+    let t = d.path().join("t3");
+    copy_dir(&s[2], &t);
+    let manifest = t.join("x/shard.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let sha = text.split("\"sha256\": \"").nth(1).unwrap()[..64].to_string();
+    std::fs::write(&manifest, text.replace(&sha, &"0".repeat(64))).unwrap();
+    refused(
+        &[&s[0], &s[1], &t],
+        "differ in the FMU of component `couch` (SHA-256)",
+    );
+    // A damaged record file: named with its line.
+    let r3 = d.path().join("r3");
+    copy_dir(&s[2], &r3);
+    let records = r3.join("x/records.txt");
+    let text = std::fs::read_to_string(&records).unwrap();
+    let cut = text.lines().count() - 1;
+    std::fs::write(
+        &records,
+        text.lines().take(cut).collect::<Vec<_>>().join("\n") + "\n",
+    )
+    .unwrap();
+    refused(
+        &[&s[0], &s[1], &r3],
+        &format!("x/records.txt:{}: the file ends where a `outcome` line was expected", cut + 1),
+    );
+    // A folder without shards.
+    refused(&[&s[0], d.path()], "no shard results in it");
+    // And the three that belong together merge.
+    let r = merge(&out, &[&s[0], &s[1], &s[2]]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(out.join("x/trials.csv").is_file());
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
