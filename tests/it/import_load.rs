@@ -319,17 +319,28 @@ fn an_incomplete_cache_entry_is_unpacked_again() {
     let entry = cache.path().join(&sha);
     let so = entry.join("binaries/linux64/lag.so");
     let size = std::fs::metadata(&lag.so).unwrap().len();
-    // A tree whose binary was truncated, then one whose binary was deleted.
+    // A tree whose binary was truncated, one whose binary was deleted, and one whose binary
+    // has one byte changed (same size: only its CRC-32 shows it).
+    let flip = |p: &std::path::Path| {
+        let mut bytes = std::fs::read(p).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0x01;
+        std::fs::write(p, bytes).unwrap();
+    };
     for damage in [
         &|p: &std::path::Path| std::fs::write(p, b"truncated").unwrap() as _,
         &|p: &std::path::Path| std::fs::remove_file(p).unwrap() as _,
-    ] as [&dyn Fn(&std::path::Path); 2]
+        &flip,
+    ] as [&dyn Fn(&std::path::Path); 3]
     {
         Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
         damage(&so);
         let fmu = Fmu::load_with_options(&lag.fmu, &cached(cache.path())).unwrap();
         assert_eq!(std::fs::metadata(&so).unwrap().len(), size);
-        assert_eq!(std::fs::read(&so).unwrap(), std::fs::read(&lag.so).unwrap());
+        assert!(
+            std::fs::read(&so).unwrap() == std::fs::read(&lag.so).unwrap(),
+            "the damaged cached binary was not unpacked again"
+        );
         step_once(&fmu);
     }
     // The damaged trees were moved aside and removed.

@@ -86,8 +86,11 @@ pub(crate) fn matches_file(fmu: &Path, dir: &Path) -> Result<bool, ImportError> 
 
 /// Whether `dir` holds what the archive `reader` (the content of `fmu`, named in errors)
 /// unpacks to: every file entry present as a regular file of the size the archive's central
-/// directory gives (a cheap check, one `stat` per entry, that an unpacked tree is complete;
-/// see `Unpack::Cache`).
+/// directory gives (one `stat` per entry: the tree is complete), and every file under
+/// `binaries/` (the code that will run) with the CRC-32 the central directory gives, so
+/// that a cached library changed in place, even to the same size, is not run under the
+/// `.fmu`'s SHA-256 (see `Unpack::Cache`). CRC-32 finds accidental damage, not a
+/// deliberate change: the cache folder is private (0700).
 pub(crate) fn matches<R: Read + Seek>(
     fmu: &Path,
     reader: R,
@@ -109,12 +112,30 @@ pub(crate) fn matches<R: Read + Seek>(
         let Ok(rel) = safe_relative_path(&name) else {
             return Ok(false);
         };
-        match std::fs::symlink_metadata(dir.join(rel)) {
+        let path = dir.join(rel);
+        match std::fs::symlink_metadata(&path) {
             Ok(m) if m.is_file() && m.len() == entry.size() => {}
             _ => return Ok(false),
         }
+        if name.starts_with("binaries/") && crc32_of(&path).ok() != Some(entry.crc32()) {
+            return Ok(false);
+        }
     }
     Ok(true)
+}
+
+/// CRC-32 (IEEE, as zip uses) of a file's content.
+fn crc32_of(path: &Path) -> std::io::Result<u32> {
+    let mut file = File::open(path)?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            return Ok(hasher.finalize());
+        }
+        hasher.update(&buf[..n]);
+    }
 }
 
 /// Unzips the archive `bytes` (the content of `fmu`, named in errors) into `dest` (an empty
