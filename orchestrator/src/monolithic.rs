@@ -27,17 +27,24 @@
 //!   is its force plus `v_F ~ N(0, sd^2)` as `Membrane.fmu` draws it: ChaCha8 seeded with the
 //!   membrane's `seed` ([`component_seed`] with salt [`MEMBRANE_SALT`] + i), its own stream, one
 //!   standard normal at initialisation and one after each step; `sd` is [`force_noise_sd`];
-//! * controller: the [`controller`] library on the [`patient`] nominal model, mirroring
-//!   `fmus/controller/fmu/src/lib.rs` line by line: its parameters (FMU defaults, overridden by
-//!   the master's bindings), the reference solve of Eq. (7-38) and the initial outputs, the
-//!   planned reference poses as `r` (the master's planning step,
+//! * controller: the [`controller`] library on the [`patient`] nominal model, as
+//!   `fmus/controller/fmu/src/lib.rs` runs it. One definition with the FMU, in
+//!   [`controller::face`]: the parameters' defaults and the settings they make
+//!   ([`controller::face::Tuning`], here with the master's bindings), the ROI order, the
+//!   roll-back on a model failure (status 6), the output safety net (non-finite keeps the
+//!   previous output, pistons clamped to [0, 1]) and the status numbering. Mirrored here,
+//!   because they need the patient crate, which the controller crate does not know: the
+//!   nominal model and the reference solve of Eq. (7-38) with the initial outputs, the planned
+//!   reference poses as `r` (the master's planning step,
 //!   [`crate::algorithm::planned_reference`], here [`System::planned_reference`]), the
-//!   body offset of the force model set from the estimate before each step, the remembered
-//!   equilibrium (also when searched from a start, `equilibrium_near`) and the patient's exact
-//!   output Jacobian of the pose sum, the
-//!   roll-back on a model failure (status 6) and the output safety net (non-finite keeps the
-//!   previous output, pistons clamped to [0, 1]). Its `kill_switch` input is not connected in
-//!   `system.ssd`, so it is always false here.
+//!   remembered equilibrium (`Memo`, also when searched from a start, `equilibrium_near`) and
+//!   the patient's exact output Jacobian of the pose sum; the force model is asked at the body
+//!   offset the controller linearises at. One difference from the FMU's `Memo`: this one does
+//!   not pass `equilibrium_for_correction_near` to the patient, so the correction is
+//!   linearised with the full (remembered) `equilibrium_near` instead of the patient's
+//!   input-only one (see `Memo`). The `new_fraction` step (parameter estimation between
+//!   fractions) is not mirrored: the controller is initialised at the first fraction only. Its
+//!   `kill_switch` input is not connected in `system.ssd`, so it is always false here.
 //!
 //! [`Variant`] switches the couch's execution error off, for diagnosis. The ROI poses are in
 //! the room frame, `p^c + p^b + c(q)` (Eq. 7-3), as `Anatomy.fmu` outputs them and as the
@@ -51,12 +58,10 @@ use anatomy::actuator::{compression, Actuator as Slot, ActuatorLaw, COUNT};
 use anatomy::lower_neck::roi_output;
 use anatomy::pose::compose;
 use anatomy::Coordinates;
-use controller::params::{deg, mm, pose_covariance};
-use controller::{
-    Controller, NominalModel, Observation, Pistons, Pose, Settings, Status, STATE_DIM,
-};
+use controller::face::{self, RotationTranslation, Tuning, ROIS as CONTROLLER_ROIS};
+use controller::{Controller, NominalModel, Observation, Pistons, Pose, Settings};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
-use nalgebra::{SMatrix, Vector3, Vector6};
+use nalgebra::Vector3;
 use patient::nominal::Nominal;
 use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
 
@@ -73,8 +78,8 @@ use rand_distr::StandardNormal;
 /// `resources/`.
 pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
 
-/// Controller status of a nominal-model failure (as `Controller.fmu`).
-pub const STATUS_MODEL_FAILURE: i32 = 6;
+/// Controller status of a nominal-model failure (`Controller.fmu`'s, [`controller::face`]).
+pub use controller::face::STATUS_MODEL_FAILURE;
 
 /// Why a monolithic trial stopped early (the co-simulation's fmi2Error / fmi2Discard).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -175,29 +180,12 @@ fn tables_in_fmu(fmu: &Path) -> Result<MechanicsTables, Failure> {
 
 // --- the controller, as Controller.fmu ---------------------------------------------------------
 
-/// The ROIs in the X-ray's order (body, c5, c2, skull): the nominal model's output blocks.
-const CONTROLLER_ROIS: [controller::Roi; 4] = [
-    controller::Roi::Body,
-    controller::Roi::C5,
-    controller::Roi::C2,
-    controller::Roi::Skull,
-];
-
-/// `Controller.fmu`'s `status` value of a library [`Status`].
-fn status_code(s: Status) -> i32 {
-    match s {
-        Status::Aligned => 1,
-        Status::Correcting => 2,
-        Status::RepeatMeasurement => 3,
-        Status::Saturated => 4,
-        Status::Released => 5,
-    }
-}
-
-/// The controller's parameters: `Controller.fmu`'s declared defaults, with the values the
-/// master binds from the scenario (`force_correction`, `observer`, `f_min`, `f_max`,
-/// `aligned_*`, `require_observability`, `use_<roi>`; the FMU has no `seed`,
-/// `parameter_estimation`, `measurement_noise` or `force_noise_sd`, so those are skipped).
+/// The controller's parameters: `Controller.fmu`'s defaults ([`Tuning::defaults`] and the
+/// other constants of [`controller::face`]: the FMU declares its start values from them),
+/// with the values the master binds from the scenario (`force_correction`, `observer`,
+/// `f_min`, `f_max`, `aligned_*`, `require_observability`, `use_<roi>`; the FMU has no
+/// `seed`, `measurement_noise` or `force_noise_sd`, and `parameter_estimation` acts only at
+/// the `new_fraction` step, which is not mirrored).
 #[derive(Debug, Clone)]
 struct ControllerConfig {
     rois: Vec<usize>,
@@ -211,51 +199,27 @@ impl ControllerConfig {
     fn of(s: &Scenario) -> ControllerConfig {
         let uses = Roi::ALL.map(|r| s.rois.contains(&r));
         let rois: Vec<usize> = (0..4).filter(|&i| uses[i]).collect();
-        // Config::settings of the FMU, with the FMU's parameter defaults.
-        let mut st = Settings::thesis(rois.len());
-        st.options = controller::Options {
+        // The FMU's defaults and its settings builder (one definition), with the master's
+        // bindings.
+        let mut tuning = Tuning::defaults(rois.len());
+        tuning.options = controller::Options {
             force_correction: s.force_correction,
             observer: s.observer,
         };
-        st.f_min = s.min_clamping_force;
-        st.f_max = s.max_clamping_force;
-        st.lambda = 0.1;
-        st.sigma = 100.0;
-        st.weight_sigma_rotation = deg(0.4);
-        st.weight_sigma_translation = mm(0.7);
-        st.roi_weights = rois.iter().map(|_| 1.0).collect();
-        let (qcr, qct, qbr, qbt, qdt, qdr) =
-            (deg(0.05), mm(0.1), deg(0.05), mm(0.1), mm(1.0), deg(0.5));
-        let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
-        q.fixed_view_mut::<6, 6>(0, 0)
-            .copy_from(&pose_covariance(qcr, qct));
-        q.fixed_view_mut::<6, 6>(6, 6)
-            .copy_from(&pose_covariance(qbr, qbt));
-        for i in 0..2 {
-            q[(12 + i, 12 + i)] = qdt * qdt;
-        }
-        for i in 2..5 {
-            q[(12 + i, 12 + i)] = qdr * qdr;
-        }
-        let mut p0 = q;
-        p0.fixed_view_mut::<6, 6>(6, 6)
-            .copy_from(&pose_covariance(deg(1.0), mm(5f64.sqrt())));
-        st.q = q;
-        st.p0 = p0;
-        st.r_xray = pose_covariance(deg(0.3), mm(0.4));
-        let (cr, ct) = (deg(2.0), mm(10.0));
-        st.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
-        st.limits.max_piston_step = 0.25;
-        st.aligned_rotation = s.rotation_tolerance;
-        st.aligned_translation = s.translation_tolerance;
+        tuning.f_min = s.min_clamping_force;
+        tuning.f_max = s.max_clamping_force;
+        tuning.aligned = RotationTranslation {
+            rotation: s.rotation_tolerance,
+            translation: s.translation_tolerance,
+        };
         // One ROI is not observable (Sec. 7-2-2); the master waives the test then.
-        st.require_observability = s.rois.len() > 1;
+        tuning.require_observability = s.rois.len() > 1;
         ControllerConfig {
             rois,
-            settings: st,
-            neck_length_scale: 1.0,
+            settings: tuning.settings(),
+            neck_length_scale: face::NECK_LENGTH_SCALE,
             head_mass: Parameters::default().head_mass,
-            exact_output_jacobian: true,
+            exact_output_jacobian: face::EXACT_OUTPUT_JACOBIAN,
         }
     }
 }
@@ -263,6 +227,11 @@ impl ControllerConfig {
 /// The nominal model with its last equilibrium remembered for one iteration (the FMU's `Memo`:
 /// [`Controller::step`] asks twice at the same arguments; the model is pure, so the answer is
 /// the one a second call would give, bit for bit), and the patient's exact `C_k`.
+///
+/// Unlike the FMU's, it leaves `equilibrium_for_correction_near` to the trait's default (the
+/// remembered full `equilibrium_near`), where the FMU's asks the patient's input-only
+/// linearisation, which also makes the forces the controller asks next with the same membrane
+/// law: the same to the round-off of the membrane contact solve, not bit for bit.
 struct Memo<'a> {
     patient: &'a Nominal,
     exact_jacobian: bool,
@@ -463,25 +432,23 @@ impl ControllerUnit {
             reference: reference_poses,
             last: None,
         };
-        unit.set_outputs(&u0, 0);
+        unit.set_outputs(&u0, face::STATUS_INITIALIZED);
         Ok(unit)
     }
 
     /// `do_step`: one correction iteration; on a nominal-model failure the controller is
     /// rolled back and the command held (status 6).
     fn step(&mut self, obs: &Observation, true_body: Option<&Pose>) {
-        let before = self.controller.clone();
         let u = *self.controller.input();
         let mut model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         model.force_body = true_body.copied();
-        let (command, status) = match self.controller.step(&model, obs) {
+        let (command, status) = match face::step_or_roll_back(&mut self.controller, &model, obs) {
             Ok(out) => {
-                let r = (out.command, status_code(out.status));
+                let r = (out.command, face::status_code(out.status));
                 self.last = Some(Ok(out));
                 r
             }
             Err(e) => {
-                self.controller = before;
                 self.last = Some(Err(e.to_string()));
                 (u, STATUS_MODEL_FAILURE)
             }
@@ -489,20 +456,16 @@ impl ControllerUnit {
         self.set_outputs(&command, status);
     }
 
-    /// The FMU's output safety net: a non-finite value keeps the previous output, pistons in
-    /// [0, 1] (the kill switch is not connected, so never pressed).
+    /// The FMU's output safety net ([`face::safe_command`]): a non-finite value keeps the
+    /// previous output, pistons in [0, 1] (the kill switch is not connected, so never pressed).
     fn set_outputs(&mut self, command: &controller::Input, status: i32) {
-        for (c, v) in self.couch_command.iter_mut().zip(command.iter()) {
-            if v.is_finite() {
-                *c = *v;
-            }
-        }
-        for i in 0..COUNT {
-            if command[6 + i].is_finite() {
-                self.pistons[i] = command[6 + i];
-            }
-            self.pistons[i] = self.pistons[i].clamp(0.0, 1.0);
-        }
+        let previous = controller::input(
+            &Pose::from(self.couch_command),
+            &Pistons::from(self.pistons),
+        );
+        let command = face::safe_command(&previous, command);
+        self.couch_command = controller::couch_command_of(&command).into();
+        self.pistons = controller::pistons_of(&command).into();
         self.status = status;
     }
 }

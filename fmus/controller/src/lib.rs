@@ -74,6 +74,7 @@
 pub mod control;
 pub mod controller;
 pub mod estimation;
+pub mod face;
 pub mod fusion;
 pub mod linear;
 pub mod model;

@@ -59,18 +59,27 @@
 //!   status) and what `reference_<roi>_<axis>` report; they are kept across `new_fraction`
 //!   restarts (fixed at treatment planning) and in serialized states.
 //! * Nothing is random: no seed parameter.
+//! * What this face does besides FMI and what needs no patient model is in the library,
+//!   [`controller::face`], which `cradle`'s monolithic runner (the models linked directly)
+//!   calls as well: the tuning parameters' defaults (the start values declared here) and the
+//!   settings they make, the ROI order, the status numbering, the roll-back on a model failure
+//!   and the output safety net.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use controller::params::{deg, mm, pose_covariance};
+use controller::face::{
+    self, ProcessNoise, RotationTranslation, Tuning, EXACT_OUTPUT_JACOBIAN, NECK_LENGTH_SCALE,
+    ROIS, ROI_WEIGHT,
+};
+use controller::params::pose_covariance;
+#[cfg(test)]
+use controller::params::{deg, mm}; // for the tests (`use super::*`)
 use controller::{
     Controller, NominalModel, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS,
-    STATE_DIM,
 };
 use fmu_runtime::{Kept, ModelError, ModelInfo};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
-use nalgebra::{SMatrix, Vector6};
 use patient::nominal::Nominal;
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 use serde::{Deserialize, Serialize};
@@ -85,21 +94,9 @@ pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
 /// formatting). The text form stays for other readers of the FMU.
 pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
 
-/// Status value: initialized, no iteration yet.
-pub const STATUS_INITIALIZED: i32 = 0;
-/// Status value of a nominal-model failure (see the crate docs).
-pub const STATUS_MODEL_FAILURE: i32 = 6;
-
-/// The FMU's value of a library [`Status`] (see the table in the crate docs).
-pub fn status_code(s: Status) -> i32 {
-    match s {
-        Status::Aligned => 1,
-        Status::Correcting => 2,
-        Status::RepeatMeasurement => 3,
-        Status::Saturated => 4,
-        Status::Released => 5,
-    }
-}
+/// The `status` values (see the table in the crate docs), shared with `cradle`'s monolithic
+/// runner through the library ([`controller::face`]).
+pub use controller::face::{status_code, STATUS_INITIALIZED, STATUS_MODEL_FAILURE};
 
 fn status_text(s: Status) -> &'static str {
     match s {
@@ -110,10 +107,6 @@ fn status_text(s: Status) -> &'static str {
         Status::Released => "released",
     }
 }
-
-/// The ROIs in the X-ray FMU's order (body, c5, c2, skull), which is also the order of the
-/// nominal model's output blocks.
-const ROIS: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
 
 /// The ROIs' names in the variable names (`planned_<roi>_<axis>`), order of [`ROIS`].
 const ROI_NAMES: [&str; 4] = ["body", "c5", "c2", "skull"];
@@ -267,30 +260,30 @@ fmu_runtime::variables! {
         /// Number of correction iterations (fmi2DoStep calls) since initialization.
         iteration: i32 = 0 => local(),
         /// Estimated neck length scale of the nominal model (Section 7-4; the parameter neck_length_scale until the first update).
-        estimated_neck_length_scale: f64 = 1.0 => output().discrete(),
+        estimated_neck_length_scale: f64 = NECK_LENGTH_SCALE => output().discrete(),
         /// Estimated head mass of the nominal model (Section 7-4).
         estimated_head_mass: f64 = anatomy_head_mass() => output().discrete().unit("kg"),
 
         /// Minimum clamping force F_min (Section 7-3-2, Section 5-4-2: 15 N).
-        f_min: f64 = 15.0 => parameter().unit("N").min(0.0),
+        f_min: f64 = defaults().f_min => parameter().unit("N").min(0.0),
         /// Maximum clamping force F_max, a hard bound on each side actuator's force (S_N F, Eq. 7-29; not the back pair, which carries the head's weight F_g = 42.8 N); no thesis value, 40 N, the controller library's default.
-        f_max: f64 = 40.0 => parameter().unit("N").min(0.0),
+        f_max: f64 = defaults().f_max => parameter().unit("N").min(0.0),
         /// Regularisation weight lambda of Table 7-1 (0.1: below the tracking term, note 1).
-        lambda: f64 = 0.1 => parameter().min(0.0),
+        lambda: f64 = defaults().lambda => parameter().min(0.0),
         /// Penalty weight sigma of Table 7-1 (100: above the tracking term, note 2).
-        sigma: f64 = 100.0 => parameter().min(0.0),
+        sigma: f64 = defaults().sigma => parameter().min(0.0),
         /// Tracking weight L_0 (Eq. 7-22) read as a standard deviation: rotations, 0.4 deg.
-        weight_sigma_rotation: f64 = deg(0.4) => parameter().unit("rad").display("deg").min(0.0),
+        weight_sigma_rotation: f64 = defaults().weight_sigma.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Tracking weight L_0 (Eq. 7-22) read as a standard deviation: translations, 0.7 mm.
-        weight_sigma_translation: f64 = mm(0.7) => parameter().unit("m").display("mm").min(0.0),
+        weight_sigma_translation: f64 = defaults().weight_sigma.translation => parameter().unit("m").display("mm").min(0.0),
         /// Relative weight w of the body in Eq. (7-22) (thesis: all equal).
-        weight_body: f64 = 1.0 => parameter().min(0.0),
+        weight_body: f64 = ROI_WEIGHT => parameter().min(0.0),
         /// Relative weight w of C5 in Eq. (7-22).
-        weight_c5: f64 = 1.0 => parameter().min(0.0),
+        weight_c5: f64 = ROI_WEIGHT => parameter().min(0.0),
         /// Relative weight w of C2 in Eq. (7-22).
-        weight_c2: f64 = 1.0 => parameter().min(0.0),
+        weight_c2: f64 = ROI_WEIGHT => parameter().min(0.0),
         /// Relative weight w of the skull in Eq. (7-22).
-        weight_skull: f64 = 1.0 => parameter().min(0.0),
+        weight_skull: f64 = ROI_WEIGHT => parameter().min(0.0),
         /// Use the body registration (Section 7-5-2: body and skull by default).
         use_body: bool = true => parameter(),
         /// Use the C5 registration.
@@ -300,45 +293,45 @@ fmu_runtime::variables! {
         /// Use the skull registration.
         use_skull: bool = true => parameter(),
         /// Process noise Q (Eq. 7-33) as a standard deviation: couch rotations, 0.05 deg.
-        q_couch_rotation: f64 = deg(0.05) => parameter().unit("rad").display("deg").min(0.0),
+        q_couch_rotation: f64 = defaults().q.couch.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Process noise Q (Eq. 7-33): couch translations, 0.1 mm.
-        q_couch_translation: f64 = mm(0.1) => parameter().unit("m").display("mm").min(0.0),
+        q_couch_translation: f64 = defaults().q.couch.translation => parameter().unit("m").display("mm").min(0.0),
         /// Process noise Q (Eq. 7-33): body-offset rotations, 0.05 deg (Q_body = Q_couch).
-        q_body_rotation: f64 = deg(0.05) => parameter().unit("rad").display("deg").min(0.0),
+        q_body_rotation: f64 = defaults().q.body.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Process noise Q (Eq. 7-33): body-offset translations, 0.1 mm.
-        q_body_translation: f64 = mm(0.1) => parameter().unit("m").display("mm").min(0.0),
+        q_body_translation: f64 = defaults().q.body.translation => parameter().unit("m").display("mm").min(0.0),
         /// Process noise Q (Eq. 7-33): the two prismatic neck joints, 1 mm.
-        q_device_translation: f64 = mm(1.0) => parameter().unit("m").display("mm").min(0.0),
+        q_device_translation: f64 = defaults().q.device_translation => parameter().unit("m").display("mm").min(0.0),
         /// Process noise Q (Eq. 7-33): the three revolute neck joints, 0.5 deg.
-        q_device_rotation: f64 = deg(0.5) => parameter().unit("rad").display("deg").min(0.0),
+        q_device_rotation: f64 = defaults().q.device_rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Measurement noise R_X-ray (Eq. 7-34) as a standard deviation: rotations, 0.3 deg.
-        r_rotation: f64 = deg(0.3) => parameter().unit("rad").display("deg").min(0.0),
+        r_rotation: f64 = defaults().r.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Measurement noise R_X-ray (Eq. 7-34): translations, 0.4 mm.
-        r_translation: f64 = mm(0.4) => parameter().unit("m").display("mm").min(0.0),
+        r_translation: f64 = defaults().r.translation => parameter().unit("m").display("mm").min(0.0),
         /// Prior of the body offset estimate: rotations, 1 deg (Eq. 7-39's rz; also used for rx, ry).
-        prior_body_rotation: f64 = deg(1.0) => parameter().unit("rad").display("deg").min(0.0),
+        prior_body_rotation: f64 = defaults().prior.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Prior of the body offset estimate: translations, sqrt(5) mm (Eq. 7-39's tx, ty; also tz).
-        prior_body_translation: f64 = mm(5f64.sqrt()) => parameter().unit("m").display("mm").min(0.0),
+        prior_body_translation: f64 = defaults().prior.translation => parameter().unit("m").display("mm").min(0.0),
         /// Per-iteration couch step limit, rotations (no thesis value; 2 deg).
-        max_couch_step_rotation: f64 = deg(2.0) => parameter().unit("rad").display("deg").min(0.0),
+        max_couch_step_rotation: f64 = defaults().couch_step.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// Per-iteration couch step limit, translations (no thesis value; 10 mm).
-        max_couch_step_translation: f64 = mm(10.0) => parameter().unit("m").display("mm").min(0.0),
+        max_couch_step_translation: f64 = defaults().couch_step.translation => parameter().unit("m").display("mm").min(0.0),
         /// Per-iteration piston step limit, fraction of the stroke (no thesis value; 0.25).
-        max_piston_step: f64 = 0.25 => parameter().min(0.0).max(1.0),
+        max_piston_step: f64 = defaults().piston_step => parameter().min(0.0).max(1.0),
         /// Aligned when every registered ROI's 3D rotation error is below this (Table 3-1: 1.1 deg).
-        aligned_rotation: f64 = deg(1.1) => parameter().unit("rad").display("deg").min(0.0),
+        aligned_rotation: f64 = defaults().aligned.rotation => parameter().unit("rad").display("deg").min(0.0),
         /// ... and its 3D translation error below this (Table 3-1, App. B-3: 1.9 mm).
-        aligned_translation: f64 = mm(1.9) => parameter().unit("m").display("mm").min(0.0),
+        aligned_translation: f64 = defaults().aligned.translation => parameter().unit("m").display("mm").min(0.0),
         /// Constrained QP with clamping-force correction (Table 7-1); false: bounded least squares.
-        force_correction: bool = true => parameter(),
+        force_correction: bool = defaults().options.force_correction => parameter(),
         /// Extended Kalman filter (Section 7-3-3); false: M_k, N_k of the initial state are held.
-        observer: bool = true => parameter(),
+        observer: bool = defaults().options.observer => parameter(),
         /// Ask for a repeat when the registered ROIs are not observable (Eq. 7-10); false allows single-ROI runs (Fig. 7-7).
-        require_observability: bool = true => parameter(),
+        require_observability: bool = defaults().require_observability => parameter(),
         /// C_k = dg/dx (Eq. 7-5) by differentiating the pose sum of Eq. (7-3) (central differences); false: the block form [I I J] (component-wise pose errors).
-        exact_output_jacobian: bool = true => parameter(),
+        exact_output_jacobian: bool = EXACT_OUTPUT_JACOBIAN => parameter(),
         /// Nominal patient: neck length scale s (Section 7-4; 1 = the thesis' median male, 0.194 m, Eq. 7-40).
-        neck_length_scale: f64 = 1.0 => parameter().min(0.5).max(1.5),
+        neck_length_scale: f64 = NECK_LENGTH_SCALE => parameter().min(0.5).max(1.5),
         /// Nominal patient: head mass (Table 6-1: 4.36 kg).
         head_mass: f64 = anatomy_head_mass() => parameter().unit("kg").min(0.0),
         /// Membrane model of the nominal model: 0 geometric (Section 5-5-2), 1 physical no-slip (5-5-3, tables in resources/).
@@ -463,6 +456,13 @@ fn anatomy_head_mass() -> f64 {
     Parameters::default().head_mass
 }
 
+/// The start values of the tuning parameters: the library's defaults ([`Tuning::defaults`],
+/// shared with `cradle`'s monolithic runner); the per-ROI weights are `weight_<roi>`,
+/// [`ROI_WEIGHT`] each.
+fn defaults() -> Tuning {
+    Tuning::defaults(0)
+}
+
 /// Everything the controller is built from: the checked parameters, and where the tables are.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Config {
@@ -472,20 +472,8 @@ struct Config {
     membrane_model: i32,
     neck_length_scale: f64,
     head_mass: f64,
-    options: controller::Options,
-    f_min: f64,
-    f_max: f64,
-    lambda: f64,
-    sigma: f64,
-    weight_sigma: (f64, f64),
-    roi_weights: Vec<f64>,
-    q: [f64; 6],
-    r: (f64, f64),
-    prior: (f64, f64),
-    couch_step: (f64, f64),
-    piston_step: f64,
-    aligned: (f64, f64),
-    require_observability: bool,
+    /// What the library's [`Settings`] are made from ([`Tuning::settings`]).
+    tuning: Tuning,
     exact_output_jacobian: bool,
     parameter_estimation: bool,
     /// Prior and random-walk standard deviations of (neck length scale, head mass).
@@ -655,13 +643,11 @@ impl Config {
                 "must be 0 (geometric) or 1 (physical, no-slip)",
             ));
         }
-        Ok(Config {
-            resources: resources.map(Path::to_path_buf),
-            roi_weights: rois.iter().map(|&i| weights[i].1).collect(),
-            rois,
-            membrane_model: v.membrane_model,
-            neck_length_scale: v.neck_length_scale,
-            head_mass: v.head_mass,
+        let pair = |rotation, translation| RotationTranslation {
+            rotation,
+            translation,
+        };
+        let tuning = Tuning {
             options: controller::Options {
                 force_correction: v.force_correction,
                 observer: v.observer,
@@ -670,14 +656,28 @@ impl Config {
             f_max: v.f_max,
             lambda: v.lambda,
             sigma: v.sigma,
-            weight_sigma: (v.weight_sigma_rotation, v.weight_sigma_translation),
-            q: q.map(|(_, s)| s),
-            r: (v.r_rotation, v.r_translation),
-            prior: (v.prior_body_rotation, v.prior_body_translation),
-            couch_step: (v.max_couch_step_rotation, v.max_couch_step_translation),
+            weight_sigma: pair(v.weight_sigma_rotation, v.weight_sigma_translation),
+            roi_weights: rois.iter().map(|&i| weights[i].1).collect(),
+            q: ProcessNoise {
+                couch: pair(v.q_couch_rotation, v.q_couch_translation),
+                body: pair(v.q_body_rotation, v.q_body_translation),
+                device_translation: v.q_device_translation,
+                device_rotation: v.q_device_rotation,
+            },
+            r: pair(v.r_rotation, v.r_translation),
+            prior: pair(v.prior_body_rotation, v.prior_body_translation),
+            couch_step: pair(v.max_couch_step_rotation, v.max_couch_step_translation),
             piston_step: v.max_piston_step,
-            aligned: (v.aligned_rotation, v.aligned_translation),
+            aligned: pair(v.aligned_rotation, v.aligned_translation),
             require_observability: v.require_observability,
+        };
+        Ok(Config {
+            resources: resources.map(Path::to_path_buf),
+            rois,
+            membrane_model: v.membrane_model,
+            neck_length_scale: v.neck_length_scale,
+            head_mass: v.head_mass,
+            tuning,
             exact_output_jacobian: v.exact_output_jacobian,
             parameter_estimation: v.parameter_estimation,
             theta_prior: (v.theta_prior_neck_length_scale, v.theta_prior_head_mass),
@@ -686,43 +686,10 @@ impl Config {
         })
     }
 
-    /// The library's settings: `Q` (Eq. 7-33), `R` (Eq. 7-34) and the prior from the sigmas.
+    /// The library's settings: `Q` (Eq. 7-33), `R` (Eq. 7-34) and the prior from the sigmas
+    /// ([`Tuning::settings`]).
     fn settings(&self) -> Settings {
-        let mut s = Settings::thesis(self.rois.len());
-        s.options = self.options;
-        s.f_min = self.f_min;
-        s.f_max = self.f_max;
-        s.lambda = self.lambda;
-        s.sigma = self.sigma;
-        s.weight_sigma_rotation = self.weight_sigma.0;
-        s.weight_sigma_translation = self.weight_sigma.1;
-        s.roi_weights = self.roi_weights.clone();
-        let [qcr, qct, qbr, qbt, qdt, qdr] = self.q;
-        let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
-        q.fixed_view_mut::<6, 6>(0, 0)
-            .copy_from(&pose_covariance(qcr, qct));
-        q.fixed_view_mut::<6, 6>(6, 6)
-            .copy_from(&pose_covariance(qbr, qbt));
-        for i in 0..2 {
-            q[(12 + i, 12 + i)] = qdt * qdt;
-        }
-        for i in 2..5 {
-            q[(12 + i, 12 + i)] = qdr * qdr;
-        }
-        // Prior: couch and device as Q, body offset from the prior sigmas (params::thesis_prior).
-        let mut p0 = q;
-        p0.fixed_view_mut::<6, 6>(6, 6)
-            .copy_from(&pose_covariance(self.prior.0, self.prior.1));
-        s.q = q;
-        s.p0 = p0;
-        s.r_xray = pose_covariance(self.r.0, self.r.1);
-        let (cr, ct) = self.couch_step;
-        s.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
-        s.limits.max_piston_step = self.piston_step;
-        s.aligned_rotation = self.aligned.0;
-        s.aligned_translation = self.aligned.1;
-        s.require_observability = self.require_observability;
-        s
+        self.tuning.settings()
     }
 
     /// The membrane model of the nominal patient: the geometric model, or the physical no-slip
@@ -814,7 +781,10 @@ impl Core {
                 nalgebra::DVector::from_vec(vec![theta.0, theta.1]),
                 diag(pn, pm),
                 diag(wn, wm),
-                pose_covariance(core.config.r.0, core.config.r.1),
+                pose_covariance(
+                    core.config.tuning.r.rotation,
+                    core.config.tuning.r.translation,
+                ),
             );
             // Iterated update: the outputs are far from linear in the neck length.
             est.iterations = 10;
@@ -856,14 +826,14 @@ impl Core {
         let mut patient = Patient::new(membranes, parameters)
             .map_err(|e| ModelError::Error(format!("nominal model: {e}")))?;
         patient.rois = config.rois.iter().map(|&i| ROIS[i]).collect();
-        patient.min_force = config.f_min;
+        patient.min_force = config.tuning.f_min;
         // The safety bound of the controller holds from the start (Fig. 7-8 case 3: with
         // F_min > F_max the side forces end at F_max).
-        patient.max_force = config.f_max;
+        patient.max_force = config.tuning.f_max;
         let reference = patient.reference().map_err(|e| {
             ModelError::Error(format!(
                 "reference input (Eq. 7-38) with f_min = {} N: {e}",
-                config.f_min
+                config.tuning.f_min
             ))
         })?;
         let u0 = controller::input(&Pose::zeros(), &reference.input);
@@ -1020,10 +990,9 @@ impl Core {
         if new_fraction {
             return self.next_fraction();
         }
-        let before = self.controller.clone();
         let u = *self.controller.input();
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
-        match self.controller.step(&model, &obs) {
+        match face::step_or_roll_back(&mut self.controller, &model, &obs) {
             Ok(out) => {
                 // Eq. (7-37): the last registration of the fraction, with the estimate after
                 // it and the input it was taken under.
@@ -1040,16 +1009,13 @@ impl Core {
                     text: status_text(out.status).to_string(),
                 }
             }
-            Err(e) => {
-                self.controller = before;
-                Outcome {
-                    command: u,
-                    predicted_force: Pistons::repeat(f64::NAN),
-                    status: STATUS_MODEL_FAILURE,
-                    repeat: true,
-                    text: format!("model failure, command held: {e}"),
-                }
-            }
+            Err(e) => Outcome {
+                command: u,
+                predicted_force: Pistons::repeat(f64::NAN),
+                status: STATUS_MODEL_FAILURE,
+                repeat: true,
+                text: format!("model failure, command held: {e}"),
+            },
         }
     }
 
@@ -1452,26 +1418,20 @@ impl ControllerVars {
     }
 
     /// Write an outcome, with the face's own safety net: every output finite (a non-finite
-    /// value keeps the previous output), pistons in [0, 1], and with the kill switch pistons 0
-    /// and the couch commanded to its current pose (if that is finite).
+    /// value keeps the previous output), pistons in [0, 1] ([`face::safe_command`]), and with
+    /// the kill switch pistons 0 and the couch commanded to its current pose (if that is
+    /// finite).
     fn set_outputs(&mut self, o: &Outcome) {
-        let mut couch = self.couch_command();
-        let mut pistons = self.pistons();
-        let mut forces = self.predicted_forces();
-        for (c, v) in couch.iter_mut().zip(o.command.iter()) {
-            if v.is_finite() {
-                *c = *v;
-            }
-        }
-        for i in 0..ACTUATORS {
-            if o.command[6 + i].is_finite() {
-                pistons[i] = o.command[6 + i];
-            }
-            pistons[i] = pistons[i].clamp(0.0, 1.0);
-            if o.predicted_force[i].is_finite() {
-                forces[i] = o.predicted_force[i];
-            }
-        }
+        let previous = controller::input(
+            &Pose::from(self.couch_command()),
+            &Pistons::from(self.pistons()),
+        );
+        let command = face::safe_command(&previous, &o.command);
+        let mut couch: [f64; 6] = controller::couch_command_of(&command).into();
+        let mut pistons: [f64; ACTUATORS] = controller::pistons_of(&command).into();
+        let mut forces: [f64; ACTUATORS] =
+            face::finite_or_previous(&Pistons::from(self.predicted_forces()), &o.predicted_force)
+                .into();
         if self.kill_switch {
             pistons = [0.0; ACTUATORS];
             forces = [0.0; ACTUATORS];

@@ -1,0 +1,382 @@
+//! What the Controller FMU does around [`Controller`] besides FMI, in plain Rust, so that the
+//! FMU (`fmus/controller/fmu`) and `cradle`'s monolithic runner (`orchestrator/src/monolithic.rs`,
+//! the models linked directly) run one definition of it instead of two copies:
+//!
+//! * [`Tuning`]: the FMU's tuning parameters, standard deviations and limits as a user sets
+//!   them, with their defaults ([`Tuning::defaults`], the FMU's declared start values) and the
+//!   [`Settings`] they make ([`Tuning::settings`]: `Q`, `P_0`, `R_X-ray` from the sigmas);
+//!   [`ROI_WEIGHT`], [`NECK_LENGTH_SCALE`], [`EXACT_OUTPUT_JACOBIAN`], the defaults of the other
+//!   parameters both use;
+//! * [`ROIS`]: the ROIs in the X-ray's order, which is the order of the nominal model's output
+//!   blocks;
+//! * one iteration: [`step_or_roll_back`] (a nominal-model failure leaves the controller as it
+//!   was, so the command is held), the output safety net [`safe_command`] and
+//!   [`finite_or_previous`], and the `status` numbering [`status_code`].
+//!
+//! Data flow: parameters -> [`Tuning::settings`] -> [`Controller::new`]; per iteration
+//! [`step_or_roll_back`] -> [`safe_command`] -> outputs, with [`status_code`] of its status
+//! or [`STATUS_MODEL_FAILURE`].
+//!
+//! The nominal model itself (the patient crate's anatomy + membranes) and the reference solve
+//! of Eq. (7-38) are not here: this crate does not know the patient model.
+
+use nalgebra::{SMatrix, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::params::{deg, mm, pose_covariance};
+use crate::{
+    Controller, ControllerError, Input, NominalModel, Observation, Options, Roi, Settings, Status,
+    StepOutput, ACTUATORS, STATE_DIM,
+};
+
+/// The ROIs in the X-ray's order (body, c5, c2, skull), also the order of the nominal model's
+/// output blocks; indices into it select the ROIs in use.
+pub const ROIS: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
+
+/// Default relative weight `w` of each ROI in Eq. (7-22) (thesis: all equal).
+pub const ROI_WEIGHT: f64 = 1.0;
+
+/// Default neck length scale `s` of the nominal patient (Section 7-4; 1 = the thesis' median
+/// male, Eq. 7-40).
+pub const NECK_LENGTH_SCALE: f64 = 1.0;
+
+/// Default form of `C_k = dg/dx` (Eq. 7-5): the nominal model's exact derivative of the pose
+/// sum of Eq. (7-3) (`true`), not the block form `[I I J]`.
+pub const EXACT_OUTPUT_JACOBIAN: bool = true;
+
+/// `status` value: initialised, no iteration yet (outputs: the Eq. 7-38 reference input).
+pub const STATUS_INITIALIZED: i32 = 0;
+/// `status` value of a nominal-model failure: the controller rolled back, the command held
+/// and a repeat measurement asked for.
+pub const STATUS_MODEL_FAILURE: i32 = 6;
+
+/// The `status` value of a library [`Status`]: 1 aligned, 2 correcting, 3 repeat
+/// measurement, 4 saturated, 5 released (0 and 6: [`STATUS_INITIALIZED`],
+/// [`STATUS_MODEL_FAILURE`]).
+pub fn status_code(s: Status) -> i32 {
+    match s {
+        Status::Aligned => 1,
+        Status::Correcting => 2,
+        Status::RepeatMeasurement => 3,
+        Status::Saturated => 4,
+        Status::Released => 5,
+    }
+}
+
+/// A value for rotations (rad) and one for translations (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RotationTranslation {
+    pub rotation: f64,
+    pub translation: f64,
+}
+
+/// Process noise `Q` of Eq. (7-33) as standard deviations per block of the state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProcessNoise {
+    /// `Q_couch`: rotations (rad), translations (m).
+    pub couch: RotationTranslation,
+    /// `Q_body`: rotations (rad), translations (m).
+    pub body: RotationTranslation,
+    /// `Q_device`: the two prismatic neck joints, m.
+    pub device_translation: f64,
+    /// `Q_device`: the three revolute neck joints, rad.
+    pub device_rotation: f64,
+}
+
+/// The controller's parameters as the Controller FMU takes them (SI units): standard
+/// deviations and limits from which [`Tuning::settings`] builds the library's [`Settings`].
+/// What [`Settings`] has beyond these is [`Settings::thesis`]'s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tuning {
+    /// Force correction (Table 7-1) and observer (Section 7-3-3).
+    pub options: Options,
+    /// Minimum clamping force `F_min`, N.
+    pub f_min: f64,
+    /// Maximum clamping force `F_max`, N (side actuators, see [`Settings::f_max`]).
+    pub f_max: f64,
+    /// Regularisation weight `lambda` of Table 7-1.
+    pub lambda: f64,
+    /// Penalty weight `sigma` of Table 7-1.
+    pub sigma: f64,
+    /// Tracking weight `L_0` (Eq. 7-22) read as standard deviations.
+    pub weight_sigma: RotationTranslation,
+    /// Relative weight `w` of each ROI in use (Eq. 7-22), in output order.
+    pub roi_weights: Vec<f64>,
+    /// Process noise `Q` (Eq. 7-33).
+    pub q: ProcessNoise,
+    /// Measurement noise `R_X-ray` (Eq. 7-34) per ROI.
+    pub r: RotationTranslation,
+    /// Prior of the body offset estimate (the `p^b` block of `P_0`; couch and device as `Q`).
+    pub prior: RotationTranslation,
+    /// Per-iteration couch step limit.
+    pub couch_step: RotationTranslation,
+    /// Per-iteration piston step limit, fraction of the stroke.
+    pub piston_step: f64,
+    /// Aligned when every registered ROI's 3D rotation and translation errors are below these.
+    pub aligned: RotationTranslation,
+    /// Ask for a repeat when the registered ROIs are not observable (Eq. 7-10).
+    pub require_observability: bool,
+}
+
+impl Tuning {
+    /// The defaults (the Controller FMU's start values) for `n_rois` ROIs, each of weight
+    /// [`ROI_WEIGHT`]:
+    /// `F_min` 15 N (Sections 7-3-2, 5-4-2), `F_max` 40 N (no thesis value), `lambda` 0.1 and
+    /// `sigma` 100 (Table 7-1 notes 1, 2), `L_0` 0.4 deg / 0.7 mm (Eq. 7-22), `Q` 0.05 deg /
+    /// 0.1 mm for couch and body, 1 mm / 0.5 deg for the neck joints (Eq. 7-33), `R_X-ray`
+    /// 0.3 deg / 0.4 mm (Eq. 7-34), body-offset prior 1 deg / sqrt(5) mm (Eq. 7-39's rz and
+    /// tx, ty, used for all three axes), step limits 2 deg / 10 mm and 0.25 stroke (no thesis
+    /// values), aligned below 1.1 deg / 1.9 mm (Table 3-1, App. B-3), observability required.
+    pub fn defaults(n_rois: usize) -> Tuning {
+        Tuning {
+            options: Options::default(),
+            f_min: 15.0,
+            f_max: 40.0,
+            lambda: 0.1,
+            sigma: 100.0,
+            weight_sigma: RotationTranslation {
+                rotation: deg(0.4),
+                translation: mm(0.7),
+            },
+            roi_weights: vec![ROI_WEIGHT; n_rois],
+            q: ProcessNoise {
+                couch: RotationTranslation {
+                    rotation: deg(0.05),
+                    translation: mm(0.1),
+                },
+                body: RotationTranslation {
+                    rotation: deg(0.05),
+                    translation: mm(0.1),
+                },
+                device_translation: mm(1.0),
+                device_rotation: deg(0.5),
+            },
+            r: RotationTranslation {
+                rotation: deg(0.3),
+                translation: mm(0.4),
+            },
+            prior: RotationTranslation {
+                rotation: deg(1.0),
+                translation: mm(5f64.sqrt()),
+            },
+            couch_step: RotationTranslation {
+                rotation: deg(2.0),
+                translation: mm(10.0),
+            },
+            piston_step: 0.25,
+            aligned: RotationTranslation {
+                rotation: deg(1.1),
+                translation: mm(1.9),
+            },
+            require_observability: true,
+        }
+    }
+
+    /// The library's settings for the ROIs of [`Tuning::roi_weights`]: `Q` (Eq. 7-33) and
+    /// `R_X-ray` (Eq. 7-34) from the sigmas, `P_0` as `Q` with the body-offset block from
+    /// [`Tuning::prior`]; the rest [`Settings::thesis`].
+    pub fn settings(&self) -> Settings {
+        let mut s = Settings::thesis(self.roi_weights.len());
+        s.options = self.options;
+        s.f_min = self.f_min;
+        s.f_max = self.f_max;
+        s.lambda = self.lambda;
+        s.sigma = self.sigma;
+        s.weight_sigma_rotation = self.weight_sigma.rotation;
+        s.weight_sigma_translation = self.weight_sigma.translation;
+        s.roi_weights = self.roi_weights.clone();
+        let qn = &self.q;
+        let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
+        q.fixed_view_mut::<6, 6>(0, 0)
+            .copy_from(&pose_covariance(qn.couch.rotation, qn.couch.translation));
+        q.fixed_view_mut::<6, 6>(6, 6)
+            .copy_from(&pose_covariance(qn.body.rotation, qn.body.translation));
+        for i in 0..2 {
+            q[(12 + i, 12 + i)] = qn.device_translation * qn.device_translation;
+        }
+        for i in 2..5 {
+            q[(12 + i, 12 + i)] = qn.device_rotation * qn.device_rotation;
+        }
+        let mut p0 = q;
+        p0.fixed_view_mut::<6, 6>(6, 6).copy_from(&pose_covariance(
+            self.prior.rotation,
+            self.prior.translation,
+        ));
+        s.q = q;
+        s.p0 = p0;
+        s.r_xray = pose_covariance(self.r.rotation, self.r.translation);
+        let (cr, ct) = (self.couch_step.rotation, self.couch_step.translation);
+        s.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
+        s.limits.max_piston_step = self.piston_step;
+        s.aligned_rotation = self.aligned.rotation;
+        s.aligned_translation = self.aligned.translation;
+        s.require_observability = self.require_observability;
+        s
+    }
+}
+
+/// One iteration, [`Controller::step`]; if it fails (the nominal model refused, e.g. no
+/// equilibrium at the estimate) the controller is rolled back to where it was before the call,
+/// so that its input, the command to hold, and its estimate are those before this iteration.
+pub fn step_or_roll_back<M: NominalModel + ?Sized>(
+    controller: &mut Controller,
+    model: &M,
+    obs: &Observation,
+) -> Result<StepOutput, ControllerError> {
+    let before = controller.clone();
+    controller
+        .step(model, obs)
+        .inspect_err(|_| *controller = before)
+}
+
+/// The output safety net on a command `u = [u^c, u^m]`: a component that is not finite keeps
+/// its `previous` value, and the pistons are clamped to [0, 1].
+pub fn safe_command(previous: &Input, command: &Input) -> Input {
+    let mut out = finite_or_previous(previous, command);
+    for i in 0..ACTUATORS {
+        out[6 + i] = out[6 + i].clamp(0.0, 1.0);
+    }
+    out
+}
+
+/// `value` with every component that is not finite replaced by that of `previous` (an output
+/// keeps its last finite value, e.g. the predicted forces after a model failure).
+pub fn finite_or_previous<const N: usize>(
+    previous: &nalgebra::SVector<f64, N>,
+    value: &nalgebra::SVector<f64, N>,
+) -> nalgebra::SVector<f64, N> {
+    nalgebra::SVector::from_fn(|i, _| {
+        if value[i].is_finite() {
+            value[i]
+        } else {
+            previous[i]
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{thesis_measurement_noise, thesis_prior, thesis_process_noise};
+    use crate::Pistons;
+
+    /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, Table 3-1, Section 7-3-2):
+    /// the settings they make equal [`Settings::thesis`]'s matrices to round-off (the prior is
+    /// written as (sqrt 5 mm)^2 here and 5 (1 mm)^2 there), and the rest exactly.
+    #[test]
+    fn defaults_make_the_thesis_settings() {
+        let s = Tuning::defaults(2).settings();
+        let t = Settings::thesis(2);
+        let close = |a: &SMatrix<f64, STATE_DIM, STATE_DIM>,
+                     b: &SMatrix<f64, STATE_DIM, STATE_DIM>| {
+            (a - b).amax() <= 1e-15 * b.amax()
+        };
+        assert!(close(&s.q, &thesis_process_noise()));
+        assert!(close(&s.p0, &thesis_prior()));
+        assert!((s.r_xray - thesis_measurement_noise()).amax() <= 1e-15 * s.r_xray.amax());
+        assert_eq!(s.f_min, t.f_min);
+        assert_eq!(s.f_max, t.f_max);
+        assert_eq!(s.lambda, t.lambda);
+        assert_eq!(s.sigma, t.sigma);
+        assert_eq!(s.weight_sigma_rotation, t.weight_sigma_rotation);
+        assert_eq!(s.weight_sigma_translation, t.weight_sigma_translation);
+        assert_eq!(s.roi_weights, vec![1.0, 1.0]);
+        assert_eq!(s.aligned_rotation, t.aligned_rotation);
+        assert_eq!(s.aligned_translation, t.aligned_translation);
+        assert_eq!(s.options, t.options);
+        assert!(s.require_observability);
+        // Couch step 2 deg / 10 mm (Limits::default's values), piston step 0.25.
+        assert_eq!(s.limits.max_piston_step, 0.25);
+        for a in 0..3 {
+            assert!((s.limits.max_couch_step[a] - 2f64.to_radians()).abs() < 1e-18);
+            assert!((s.limits.max_couch_step[3 + a] - 0.01).abs() < 1e-18);
+        }
+        s.validate(2).unwrap();
+    }
+
+    /// Each sigma lands in its own block of `Q`, `P_0`, `R` (squared), each limit in its own
+    /// entry: distinct values, read back.
+    #[test]
+    fn each_parameter_lands_in_its_place() {
+        let mut t = Tuning::defaults(3);
+        t.q = ProcessNoise {
+            couch: RotationTranslation {
+                rotation: 2.0,
+                translation: 3.0,
+            },
+            body: RotationTranslation {
+                rotation: 5.0,
+                translation: 7.0,
+            },
+            device_translation: 11.0,
+            device_rotation: 13.0,
+        };
+        t.prior = RotationTranslation {
+            rotation: 17.0,
+            translation: 19.0,
+        };
+        t.r = RotationTranslation {
+            rotation: 23.0,
+            translation: 29.0,
+        };
+        t.couch_step = RotationTranslation {
+            rotation: 0.3,
+            translation: 0.05,
+        };
+        t.roi_weights = vec![1.0, 2.0, 4.0];
+        let s = t.settings();
+        let diag = |m: &SMatrix<f64, STATE_DIM, STATE_DIM>| -> Vec<f64> {
+            (0..STATE_DIM).map(|i| m[(i, i)]).collect()
+        };
+        let sq = |v: f64, n: usize| vec![v * v; n];
+        let q: Vec<f64> = [
+            sq(2.0, 3),
+            sq(3.0, 3),
+            sq(5.0, 3),
+            sq(7.0, 3),
+            sq(11.0, 2),
+            sq(13.0, 3),
+        ]
+        .concat();
+        assert_eq!(diag(&s.q), q);
+        let p0: Vec<f64> = [
+            sq(2.0, 3),
+            sq(3.0, 3),
+            sq(17.0, 3),
+            sq(19.0, 3),
+            sq(11.0, 2),
+            sq(13.0, 3),
+        ]
+        .concat();
+        assert_eq!(diag(&s.p0), p0);
+        assert_eq!(s.q.amax(), 169.0);
+        assert_eq!((s.q - SMatrix::from_diagonal(&s.q.diagonal())).amax(), 0.0);
+        assert_eq!(
+            s.r_xray.diagonal().as_slice(),
+            &[529.0, 529.0, 529.0, 841.0, 841.0, 841.0]
+        );
+        assert_eq!(
+            s.limits.max_couch_step.as_slice(),
+            &[0.3, 0.3, 0.3, 0.05, 0.05, 0.05]
+        );
+        assert_eq!(s.roi_weights, vec![1.0, 2.0, 4.0]);
+    }
+
+    #[test]
+    fn safety_net_keeps_the_last_finite_value_and_clamps_the_pistons() {
+        let previous = Input::from_fn(|i, _| 0.01 * i as f64);
+        let mut u = Input::from_fn(|i, _| 0.5 + 0.1 * i as f64);
+        u[1] = f64::NAN;
+        u[7] = f64::INFINITY;
+        u[8] = -0.2;
+        let out = safe_command(&previous, &u);
+        assert_eq!(out[0], 0.5);
+        assert_eq!(out[1], previous[1]);
+        assert_eq!(out[5], u[5]);
+        assert_eq!(out[6], 1.0); // 1.1 clamped
+        assert_eq!(out[7], previous[7]);
+        assert_eq!(out[8], 0.0);
+        let f = finite_or_previous(&Pistons::repeat(3.0), &Pistons::repeat(f64::NAN));
+        assert_eq!(f, Pistons::repeat(3.0));
+    }
+}
