@@ -1372,7 +1372,10 @@ mod tests {
             .iter()
             .map(|a| format!("anatomy.body_offset_{a}"))
             .collect();
-        let mut quiet = vec!["xray.sigma_rotation".to_string(), "xray.sigma_translation".into()];
+        let mut quiet = vec![
+            "xray.sigma_rotation".to_string(),
+            "xray.sigma_translation".into(),
+        ];
         quiet.extend(offsets.clone());
         assert_eq!(required(&all[0]), quiet);
         assert_eq!(required(&all[1]), offsets);
@@ -1384,8 +1387,12 @@ mod tests {
             .collect();
         assert_eq!(
             couch,
-            [("seed", false), ("sigma_rotation", false), ("sigma_translation", false)]
-                .map(|(v, r)| (v.to_string(), r))
+            [
+                ("seed", false),
+                ("sigma_rotation", false),
+                ("sigma_translation", false)
+            ]
+            .map(|(v, r)| (v.to_string(), r))
         );
     }
 

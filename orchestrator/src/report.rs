@@ -386,9 +386,9 @@ pub fn run_json_results(
         .iter()
         .zip(extras)
         .flat_map(|(t, e)| {
-            e.failed_fractions.iter().map(move |(f, m)| {
-                serde_json::json!({"trial": t.trial, "fraction": f, "reason": m})
-            })
+            e.failed_fractions.iter().map(
+                move |(f, m)| serde_json::json!({"trial": t.trial, "fraction": f, "reason": m}),
+            )
         })
         .collect::<Vec<_>>()
         .into();
@@ -631,20 +631,19 @@ pub fn write_scenario(
     }
     if s.fractions > 1 || s.parameter_estimation {
         let mut buf = Vec::new();
-        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras)
-            .map_err(io)?;
+        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras).map_err(io)?;
         write_file(dir, "estimates.csv", &buf).map_err(io)?;
     }
     let text = serde_json::to_string_pretty(&f.json).expect("json") + "\n";
     write_file(dir, "run.json", text.as_bytes()).map_err(io)?;
     if plots {
-        crate::report::plots::write_all(dir, s, f.trials, &summary).map_err(|(name, message)| {
-            RunError::Plot {
+        crate::report::plots::write_all(dir, s, f.trials, &summary).map_err(
+            |(name, message)| RunError::Plot {
                 scenario: s.name.clone(),
                 name,
                 message,
-            }
-        })?;
+            },
+        )?;
     }
     Ok(summary)
 }
@@ -735,7 +734,9 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .find(|(v, _, _)| *v == s.couch)
             .expect("loaded");
         plan.check_bindings(model, &s).map_err(load_err)?;
-        let workers = model.workers(opts.threads).clamp(1, s.trials.max(1) as usize);
+        let workers = model
+            .workers(opts.threads)
+            .clamp(1, s.trials.max(1) as usize);
         if workers < opts.threads.min(s.trials as usize) {
             eprintln!(
                 "note: scenario `{}`: {} can be instantiated only once per process \
@@ -847,14 +848,15 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 trials.len(),
                 s.trials
             );
-            staged.push((
-                s,
+            staged.push(ScenarioResult {
+                scenario: s,
                 trials,
                 extras,
                 estimate_names,
-                plan.skipped.clone(),
-                Vec::new(),
-            ));
+                skipped: plan.skipped.clone(),
+                summary: Vec::new(),
+                folder: PathBuf::new(),
+            });
             continue;
         }
         let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
@@ -879,33 +881,17 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         };
         let summary = write_scenario(&dir, &out, opts.plots)?;
         table.push_str(&scenario_table(&s, &summary, &trials, &extras));
-        staged.push((
-            s,
+        staged.push(ScenarioResult {
+            scenario: s,
             trials,
             extras,
             estimate_names,
-            plan.skipped.clone(),
+            skipped: plan.skipped.clone(),
             summary,
-        ));
+            folder: PathBuf::new(),
+        });
     }
-    let folders = staging.commit().map_err(io(&opts.out))?;
-    let results = staged
-        .into_iter()
-        .zip(folders)
-        .map(
-            |((scenario, trials, extras, estimate_names, skipped, summary), folder)| {
-                ScenarioResult {
-                    scenario,
-                    trials,
-                    extras,
-                    estimate_names,
-                    skipped,
-                    summary,
-                    folder,
-                }
-            },
-        )
-        .collect();
+    let results = commit(staging, staged).map_err(io(&opts.out))?;
     Ok((results, table))
 }
 
@@ -990,7 +976,7 @@ pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunEr
         merged.push(merge_scenario(name, parts)?);
     }
     // In the order of the scenario table.
-    merged.sort_by_key(|m| (m.0.origin.line, m.0.name.clone()));
+    merged.sort_by_key(|m| (m.0.scenario.origin.line, m.0.scenario.name.clone()));
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| RunError::Io { path, source }
@@ -998,54 +984,45 @@ pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunEr
     let mut staging = Staging::new(&opts.out).map_err(io(&opts.out))?;
     let mut staged = Vec::new();
     let mut table = String::new();
-    for (s, header, n_forces, estimate_names, skipped, trials, extras, json) in merged {
-        let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
+    for (mut r, header, n_forces, json) in merged {
+        let dir = staging.folder(&r.scenario.name).map_err(io(&opts.out))?;
         let files = ScenarioFiles {
-            scenario: &s,
+            scenario: &r.scenario,
             header: &header,
             n_forces,
-            estimate_names: &estimate_names,
-            trials: &trials,
-            extras: &extras,
+            estimate_names: &r.estimate_names,
+            trials: &r.trials,
+            extras: &r.extras,
             json,
         };
-        let summary = write_scenario(&dir, &files, opts.plots)?;
-        table.push_str(&scenario_table(&s, &summary, &trials, &extras));
-        staged.push((s, trials, extras, estimate_names, skipped, summary));
+        r.summary = write_scenario(&dir, &files, opts.plots)?;
+        table.push_str(&scenario_table(
+            &r.scenario,
+            &r.summary,
+            &r.trials,
+            &r.extras,
+        ));
+        staged.push(r);
     }
-    let folders = staging.commit().map_err(io(&opts.out))?;
-    let results = staged
-        .into_iter()
-        .zip(folders)
-        .map(
-            |((scenario, trials, extras, estimate_names, skipped, summary), folder)| {
-                ScenarioResult {
-                    scenario,
-                    trials,
-                    extras,
-                    estimate_names,
-                    skipped,
-                    summary,
-                    folder,
-                }
-            },
-        )
-        .collect();
+    let results = commit(staging, staged).map_err(io(&opts.out))?;
     Ok((results, table))
 }
 
-/// A scenario merged from its shards: the scenario, the CSV header, the number of forces,
-/// the estimate names, the skipped bindings, the trials and extras, and run.json.
-type Merged = (
-    Scenario,
-    String,
-    usize,
-    Vec<String>,
-    Vec<(String, String)>,
-    Vec<TrialRecord>,
-    Vec<TrialExtras>,
-    serde_json::Value,
-);
+/// A scenario merged from its shards (its summary and folder not yet written), the CSV
+/// header, the number of forces and run.json.
+type Merged = (ScenarioResult, String, usize, serde_json::Value);
+
+/// Commits the staged folders and gives each result its folder.
+fn commit(
+    staging: Staging,
+    mut staged: Vec<ScenarioResult>,
+) -> std::io::Result<Vec<ScenarioResult>> {
+    let folders = staging.commit()?;
+    for (r, folder) in staged.iter_mut().zip(folders) {
+        r.folder = folder;
+    }
+    Ok(staged)
+}
 
 fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError> {
     let bad = |m: String| RunError::Merge(format!("scenario `{name}`: {m}"));
@@ -1057,7 +1034,11 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
     for p in &parts {
         let (k, n) = (p.manifest["index"].as_u64(), p.manifest["count"].as_u64());
         let (Some(k), Some(n)) = (k, n) else {
-            return Err(bad(format!("{}: no shard index in {}", p.folder.display(), crate::shard::MANIFEST)));
+            return Err(bad(format!(
+                "{}: no shard index in {}",
+                p.folder.display(),
+                crate::shard::MANIFEST
+            )));
         };
         if n != count {
             return Err(bad(format!(
@@ -1108,7 +1089,12 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
                 p.folder.display()
             ))
         };
-        for key in ["scenario_columns", "trials_total", "n_forces", "estimate_names"] {
+        for key in [
+            "scenario_columns",
+            "trials_total",
+            "n_forces",
+            "estimate_names",
+        ] {
             if m[key] != m0[key] {
                 return Err(differs(key));
             }
@@ -1215,7 +1201,11 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
     let n_forces = m0["n_forces"].as_u64().unwrap_or(0) as usize;
     let estimate_names: Vec<String> = m0["estimate_names"]
         .as_array()
-        .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(str::to_string))
+                .collect()
+        })
         .unwrap_or_default();
     let skipped: Vec<(String, String)> = m0["run"]["optional_bindings_skipped"]
         .as_array()
@@ -1227,5 +1217,14 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
                 .collect()
         })
         .unwrap_or_default();
-    Ok((s, header, n_forces, estimate_names, skipped, trials, extras, json))
+    let result = ScenarioResult {
+        scenario: s,
+        trials,
+        extras,
+        estimate_names,
+        skipped,
+        summary: Vec::new(),
+        folder: PathBuf::new(),
+    };
+    Ok((result, header, n_forces, json))
 }

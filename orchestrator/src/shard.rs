@@ -49,7 +49,9 @@ impl Shard {
 
     /// The trials of a scenario with `trials` trials that this shard runs.
     pub fn trials(&self, trials: u32) -> Vec<u32> {
-        (self.index - 1..trials).step_by(self.count as usize).collect()
+        (self.index - 1..trials)
+            .step_by(self.count as usize)
+            .collect()
     }
 }
 
@@ -545,7 +547,10 @@ mod tests {
             },
             TrialExtras::default(),
         );
-        let reference = Some((ReferenceSource::Planned, [odd, [2.0; 6], [-1e-9; 6], [0.0; 6]]));
+        let reference = Some((
+            ReferenceSource::Planned,
+            [odd, [2.0; 6], [-1e-9; 6], [0.0; 6]],
+        ));
         (reference, vec![ok, failed])
     }
 
@@ -594,7 +599,11 @@ mod tests {
         let r = sample();
         let text = write_records(r.0.as_ref(), &r.1);
         // Cut inside the second trial: its outcome line is missing.
-        let cut: String = text.lines().take(text.lines().count() - 1).map(|l| l.to_string() + "\n").collect();
+        let cut: String = text
+            .lines()
+            .take(text.lines().count() - 1)
+            .map(|l| l.to_string() + "\n")
+            .collect();
         let e = read_records(&cut, Path::new("a/records.txt")).unwrap_err();
         assert_eq!(
             e.to_string(),
@@ -605,9 +614,16 @@ mod tests {
         );
         let bad = text.replacen("roi skull 0", "roi skull 2", 1);
         let e = read_records(&bad, Path::new("b.txt")).unwrap_err();
-        assert!(e.to_string().starts_with("b.txt:7: `2` is not 0 or 1"), "{e}");
+        assert!(
+            e.to_string().starts_with("b.txt:7: `2` is not 0 or 1"),
+            "{e}"
+        );
         let bad = text.replacen("offset -0 NaN", "offset -0 x", 1);
         let e = read_records(&bad, Path::new("c.txt")).unwrap_err();
-        assert!(e.to_string().starts_with("c.txt:3: `x` is not a valid number"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("c.txt:3: `x` is not a valid number"),
+            "{e}"
+        );
     }
 }

@@ -68,7 +68,10 @@ fn merged_shards_equal_one_run_byte_for_byte() {
     for (k, (s, threads)) in shards.iter().zip(["1", "2", "1"]).enumerate() {
         let r = run(&ssd, &smoke(), s, threads, Some(&format!("{}/3", k + 1)));
         let stdout = String::from_utf8_lossy(&r.stdout);
-        assert!(stdout.contains(&format!("smoke_fc_ob shard {}/3: ", k + 1)), "{stdout}");
+        assert!(
+            stdout.contains(&format!("smoke_fc_ob shard {}/3: ", k + 1)),
+            "{stdout}"
+        );
         // A shard writes its records, not results.
         assert_eq!(files(&s.join("smoke_fc_ob")), ["records.txt", "shard.json"]);
     }
@@ -81,7 +84,10 @@ fn merged_shards_equal_one_run_byte_for_byte() {
         let (w, g) = (whole.join(name), merged.join(name));
         assert_eq!(files(&g), files(&w), "{name}: the same files");
         for f in files(&w) {
-            let (a, b) = (std::fs::read(w.join(&f)).unwrap(), std::fs::read(g.join(&f)).unwrap());
+            let (a, b) = (
+                std::fs::read(w.join(&f)).unwrap(),
+                std::fs::read(g.join(&f)).unwrap(),
+            );
             if f == "run.json" {
                 // The same, except who ran it.
                 let parse = |x: &[u8]| -> serde_json::Value { serde_json::from_slice(x).unwrap() };
@@ -93,7 +99,10 @@ fn merged_shards_equal_one_run_byte_for_byte() {
                 }
                 assert_eq!(a, b, "{name}/run.json");
             } else {
-                assert!(a == b, "{name}/{f} differs between the merged shards and one run");
+                assert!(
+                    a == b,
+                    "{name}/{f} differs between the merged shards and one run"
+                );
             }
         }
     }
@@ -115,7 +124,11 @@ fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let sc = d.path().join("one.csv");
-    std::fs::write(&sc, "name,seed,trials,iterations,rois\nx,4,5,2,body+skull\n").unwrap();
+    std::fs::write(
+        &sc,
+        "name,seed,trials,iterations,rois\nx,4,5,2,body+skull\n",
+    )
+    .unwrap();
     let s: Vec<PathBuf> = (1..=3).map(|k| d.path().join(format!("s{k}"))).collect();
     for (k, dir) in s.iter().enumerate() {
         run(&ssd, &sc, dir, "1", Some(&format!("{}/3", k + 1)));
@@ -136,7 +149,11 @@ fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
     refused(&[&s[0], &s[1], &s[1]], "are both shard 2/3");
     // A shard of another scenario row (a different seed).
     let other = d.path().join("other.csv");
-    std::fs::write(&other, "name,seed,trials,iterations,rois\nx,5,5,2,body+skull\n").unwrap();
+    std::fs::write(
+        &other,
+        "name,seed,trials,iterations,rois\nx,5,5,2,body+skull\n",
+    )
+    .unwrap();
     let o = d.path().join("o3");
     run(&ssd, &other, &o, "1", Some("3/3"));
     refused(&[&s[0], &s[1], &o], "differ in scenario_columns");
@@ -164,7 +181,10 @@ fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
     .unwrap();
     refused(
         &[&s[0], &s[1], &r3],
-        &format!("x/records.txt:{}: the file ends where a `outcome` line was expected", cut + 1),
+        &format!(
+            "x/records.txt:{}: the file ends where a `outcome` line was expected",
+            cut + 1
+        ),
     );
     // A folder without shards.
     refused(&[&s[0], d.path()], "no shard results in it");

@@ -109,7 +109,9 @@ fn a_vendor_couch_drops_in_and_matches_ours_without_execution_error() {
     // The vendor's FMU can be instantiated only once per process: one worker ran it, and the
     // user is told; ours ran on the two asked for.
     assert!(
-        stderr.contains("scenario `vendor`: component `couch` can be instantiated only once per process"),
+        stderr.contains(
+            "scenario `vendor`: component `couch` can be instantiated only once per process"
+        ),
         "{stderr}"
     );
     assert!(
@@ -124,7 +126,11 @@ fn a_vendor_couch_drops_in_and_matches_ours_without_execution_error() {
     assert_eq!(json("vendor")["once_per_process"][0], "couch");
     assert_eq!(json("ours")["workers"], 2);
     let skipped = json("vendor")["optional_bindings_skipped"].clone();
-    for v in ["couch.seed", "couch.sigma_rotation", "couch.sigma_translation"] {
+    for v in [
+        "couch.seed",
+        "couch.sigma_rotation",
+        "couch.sigma_translation",
+    ] {
         assert!(
             skipped.as_array().unwrap().iter().any(|s| s == v),
             "{v} not in {skipped}"
@@ -213,6 +219,9 @@ fn a_once_per_process_couch_runs_in_parallel_as_shards_in_separate_processes() {
     for f in ["trials.csv", "summary.csv"] {
         let x = std::fs::read(one.join("v").join(f)).unwrap();
         let y = std::fs::read(merged.join("v").join(f)).unwrap();
-        assert!(x == y, "{f}: the merged shards differ from the one-worker run");
+        assert!(
+            x == y,
+            "{f}: the merged shards differ from the one-worker run"
+        );
     }
 }

@@ -546,7 +546,10 @@ pub fn real_system(dir: &Path) -> PathBuf {
         "source=\"../target/fmus/",
         &format!("source=\"{}/", real.canonicalize().unwrap().display()),
     );
-    assert_ne!(moved, text, "system.ssd names its FMUs as ../target/fmus/*.fmu");
+    assert_ne!(
+        moved, text,
+        "system.ssd names its FMUs as ../target/fmus/*.fmu"
+    );
     let out = dir.join("system.ssd");
     std::fs::write(&out, moved).unwrap();
     out
