@@ -812,18 +812,17 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
         let header = provenance_lines(&s, model);
         let n_forces = plan.forces.len();
+        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
+        let mut json = run_json(
+            &s,
+            model,
+            plan,
+            &opts.loop_settings,
+            opts.threads,
+            &trials,
+            &extras,
+        );
         if let Some(shard) = opts.shard {
-            let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) =
-                results.iter().cloned().unzip();
-            let run = run_json(
-                &s,
-                model,
-                plan,
-                &opts.loop_settings,
-                opts.threads,
-                &trials,
-                &extras,
-            );
             let manifest = serde_json::json!({
                 "shard": shard.to_string(),
                 "index": shard.index,
@@ -834,11 +833,11 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 "header": header,
                 "n_forces": n_forces,
                 "estimate_names": estimate_names,
-                "run": run,
+                "run": json,
             });
             let text = serde_json::to_string_pretty(&manifest).expect("json") + "\n";
             write_file(&dir, crate::shard::MANIFEST, text.as_bytes()).map_err(io(&dir))?;
-            let records = crate::shard::write_records(reference.as_ref(), &results);
+            let records = crate::shard::write_records(reference.as_ref(), &trials, &extras);
             write_file(&dir, crate::shard::RECORDS, records.as_bytes()).map_err(io(&dir))?;
             let failed = trials.iter().filter(|t| !t.ok()).count();
             let _ = writeln!(
@@ -859,16 +858,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             });
             continue;
         }
-        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
-        let mut json = run_json(
-            &s,
-            model,
-            plan,
-            &opts.loop_settings,
-            opts.threads,
-            &trials,
-            &extras,
-        );
         json["reference_poses"] = reference_json(reference.as_ref());
         let out = ScenarioFiles {
             scenario: &s,

@@ -97,7 +97,8 @@ fn one_line(text: &str) -> String {
 /// `failed_fraction` lines, and last `outcome ok` or `outcome failed <message>`.
 pub fn write_records(
     reference: Option<&RunReference>,
-    records: &[(TrialRecord, TrialExtras)],
+    trials: &[TrialRecord],
+    extras: &[TrialExtras],
 ) -> String {
     let mut out = String::new();
     match reference {
@@ -111,7 +112,7 @@ pub fn write_records(
             out.push('\n');
         }
     }
-    for (t, e) in records {
+    for (t, e) in trials.iter().zip(extras) {
         let _ = writeln!(
             out,
             "trial {} {} {} {} {} {} {}",
@@ -580,24 +581,31 @@ mod tests {
                 .collect::<String>()
     }
 
+    fn split(r: &[(TrialRecord, TrialExtras)]) -> (Vec<TrialRecord>, Vec<TrialExtras>) {
+        r.iter().cloned().unzip()
+    }
+
     #[test]
     fn records_read_back_bit_for_bit() {
         let r = sample();
-        let text = write_records(r.0.as_ref(), &r.1);
+        let text = write_records(r.0.as_ref(), &split(&r.1).0, &split(&r.1).1);
         let back = read_records(&text, Path::new("r.txt")).unwrap();
         // NaN's payload is not kept (Rust prints every NaN as "NaN"); the sample's are the
         // standard quiet NaN, which is what parsing gives.
         assert_eq!(bits(&back), bits(&r));
         // And again: the text is a fixed point.
-        assert_eq!(write_records(back.0.as_ref(), &back.1), text);
-        let none = read_records(&write_records(None, &[]), Path::new("e.txt")).unwrap();
+        assert_eq!(
+            write_records(back.0.as_ref(), &split(&back.1).0, &split(&back.1).1),
+            text
+        );
+        let none = read_records(&write_records(None, &[], &[]), Path::new("e.txt")).unwrap();
         assert!(none.0.is_none() && none.1.is_empty());
     }
 
     #[test]
     fn a_damaged_record_file_is_reported_by_line() {
         let r = sample();
-        let text = write_records(r.0.as_ref(), &r.1);
+        let text = write_records(r.0.as_ref(), &split(&r.1).0, &split(&r.1).1);
         // Cut inside the second trial: its outcome line is missing.
         let cut: String = text
             .lines()
