@@ -31,20 +31,19 @@
 //!   `fmus/controller/fmu/src/lib.rs` runs it. One definition with the FMU, in
 //!   [`controller::face`]: the parameters' defaults and the settings they make
 //!   ([`controller::face::Tuning`], here with the master's bindings), the ROI order, the
-//!   roll-back on a model failure (status 6), the output safety net (non-finite keeps the
-//!   previous output, pistons clamped to [0, 1]) and the status numbering. Mirrored here,
-//!   because they need the patient crate, which the controller crate does not know: the
-//!   nominal model and the reference solve of Eq. (7-38) with the initial outputs, the planned
-//!   reference poses as `r` (the master's planning step,
-//!   [`crate::algorithm::planned_reference`], here [`System::planned_reference`]), the
-//!   remembered equilibrium (`Memo`, also when searched from a start, `equilibrium_near`) and
-//!   the patient's exact output Jacobian of the pose sum; the force model is asked at the body
-//!   offset the controller linearises at. One difference from the FMU's `Memo`: this one does
-//!   not pass `equilibrium_for_correction_near` to the patient, so the correction is
-//!   linearised with the full (remembered) `equilibrium_near` instead of the patient's
-//!   input-only one (see `Memo`). The `new_fraction` step (parameter estimation between
-//!   fractions) is not mirrored: the controller is initialised at the first fraction only. Its
-//!   `kill_switch` input is not connected in `system.ssd`, so it is always false here.
+//!   remembered equilibrium and the patient's exact output Jacobian of the pose sum
+//!   ([`controller::face::Remembered`]), the roll-back on a model failure (status 6), the
+//!   output safety net (non-finite keeps the previous output, pistons clamped to [0, 1]) and
+//!   the status numbering. Mirrored here, because they need the patient crate, which the
+//!   controller crate does not know: the nominal model and the reference solve of Eq. (7-38)
+//!   with the initial outputs, and the planned reference poses as `r` (the master's planning
+//!   step, [`crate::algorithm::planned_reference`], here [`System::planned_reference`]); the
+//!   force model is asked at the body offset the controller linearises at. One difference from
+//!   the FMU: the correction is linearised with the remembered full `equilibrium_near`, not
+//!   the patient's input-only `equilibrium_for_correction_near` (see `Memo`). The
+//!   `new_fraction` step (parameter estimation between fractions) is not mirrored: the
+//!   controller is initialised at the first fraction only. Its `kill_switch` input is not
+//!   connected in `system.ssd`, so it is always false here.
 //!
 //! [`Variant`] switches the couch's execution error off, for diagnosis. The ROI poses are in
 //! the room frame, `p^c + p^b + c(q)` (Eq. 7-3), as `Anatomy.fmu` outputs them and as the
@@ -59,7 +58,7 @@ use anatomy::lower_neck::roi_output;
 use anatomy::pose::compose;
 use anatomy::Coordinates;
 use controller::face::{self, RotationTranslation, Tuning, ROIS as CONTROLLER_ROIS};
-use controller::{Controller, NominalModel, Observation, Pistons, Pose, Settings};
+use controller::{Controller, Observation, Pistons, Pose, Settings};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
 use patient::nominal::Nominal;
@@ -224,87 +223,48 @@ impl ControllerConfig {
     }
 }
 
-/// The nominal model with its last equilibrium remembered for one iteration (the FMU's `Memo`:
-/// [`Controller::step`] asks twice at the same arguments; the model is pure, so the answer is
-/// the one a second call would give, bit for bit), and the patient's exact `C_k`.
+/// The FMU's nominal model of one iteration, [`face::Remembered`] on the patient (its last
+/// equilibrium remembered, the patient's exact `C_k`), with two departures:
 ///
-/// Unlike the FMU's, it leaves `equilibrium_for_correction_near` to the trait's default (the
-/// remembered full `equilibrium_near`), where the FMU's asks the patient's input-only
-/// linearisation, which also makes the forces the controller asks next with the same membrane
-/// law: the same to the round-off of the membrane contact solve, not bit for bit.
+/// * `equilibrium_for_correction_near` is the remembered full `equilibrium_near` (the trait's
+///   default, which this runner had before the FMU's model passed it to the patient's
+///   input-only linearisation, which also makes the forces the controller asks next with the
+///   same membrane law). Kept so that the monolithic results stay as they were; the two agree
+///   to the round-off of the membrane contact solve, which a trial can amplify (measured on
+///   thesis.csv, 2 trials per row: commands by up to 2.3e-5 in `four_roi` trial 0). Deleting
+///   the method makes this runner the FMU's.
+/// * For diagnosis ([`Models::force_model_at_true_body`]): the force model at `force_body`.
 struct Memo<'a> {
-    patient: &'a Nominal,
-    exact_jacobian: bool,
-    /// For diagnosis ([`Models::force_model_at_true_body`]): the body offset of the force
-    /// model, in place of the one the controller asks at.
+    remembered: face::Remembered<'a, Nominal>,
+    /// The body offset of the force model, in place of the one the controller asks at.
     force_body: Option<Pose>,
-    last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
 }
 
 impl<'a> Memo<'a> {
     fn new(patient: &'a Nominal, exact_jacobian: bool) -> Self {
         Memo {
-            patient,
-            exact_jacobian,
+            remembered: face::Remembered::new(patient, exact_jacobian),
             force_body: None,
-            last: std::cell::RefCell::new(None),
         }
-    }
-
-    /// The patient's equilibrium (from `start` if given), or the remembered one for the same
-    /// arguments.
-    fn remembered(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-        start: Option<&controller::Joints>,
-    ) -> Result<controller::Equilibrium, controller::ModelError> {
-        let mut key = [f64::NAN; 26];
-        key[..6].copy_from_slice(couch.as_slice());
-        key[6..12].copy_from_slice(body.as_slice());
-        key[12..20].copy_from_slice(pistons.as_slice());
-        key[20] = if start.is_some() { 1.0 } else { 0.0 };
-        if let Some(q) = start {
-            key[21..].copy_from_slice(q.as_slice());
-        }
-        let same = |k: &[f64; 26]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
-        if let Some((k, eq)) = self.last.borrow().as_ref() {
-            if same(k) {
-                return Ok(eq.clone());
-            }
-        }
-        let eq = match start {
-            Some(q) => self.patient.equilibrium_near(couch, body, pistons, q)?,
-            None => self.patient.equilibrium(couch, body, pistons)?,
-        };
-        *self.last.borrow_mut() = Some((key, eq.clone()));
-        Ok(eq)
     }
 }
 
 impl controller::NominalModel for Memo<'_> {
     fn rois(&self) -> &[controller::Roi] {
-        self.patient.rois()
+        self.remembered.rois()
     }
     fn output(&self, x: &controller::State, u: &controller::Input) -> nalgebra::DVector<f64> {
-        self.patient.output(x, u)
+        self.remembered.output(x, u)
     }
     fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
-        self.patient.kinematic_jacobians(q)
+        self.remembered.kinematic_jacobians(q)
     }
-    /// `C_k = dg/dx` (Eq. 7-5): the patient's exact derivative of the pose sum of Eq. (7-3),
-    /// or the block form `[I I J]`.
     fn output_jacobian(
         &self,
         x: &controller::State,
         u: &controller::Input,
     ) -> nalgebra::DMatrix<f64> {
-        if self.exact_jacobian {
-            self.patient.output_jacobian(x, u)
-        } else {
-            controller::block_output_jacobian(self.patient, x)
-        }
+        self.remembered.output_jacobian(x, u)
     }
     fn equilibrium(
         &self,
@@ -312,7 +272,7 @@ impl controller::NominalModel for Memo<'_> {
         body: &Pose,
         pistons: &Pistons,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.remembered(couch, body, pistons, None)
+        self.remembered.equilibrium(couch, body, pistons)
     }
     fn equilibrium_near(
         &self,
@@ -321,7 +281,18 @@ impl controller::NominalModel for Memo<'_> {
         pistons: &Pistons,
         start: &controller::Joints,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.remembered(couch, body, pistons, Some(start))
+        self.remembered
+            .equilibrium_near(couch, body, pistons, start)
+    }
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &controller::Joints,
+    ) -> Result<controller::Equilibrium, controller::ModelError> {
+        self.remembered
+            .equilibrium_near(couch, body, pistons, start)
     }
     fn equilibrium_point_near(
         &self,
@@ -330,7 +301,7 @@ impl controller::NominalModel for Memo<'_> {
         pistons: &Pistons,
         start: &controller::Joints,
     ) -> Result<controller::Joints, controller::ModelError> {
-        self.patient
+        self.remembered
             .equilibrium_point_near(couch, body, pistons, start)
     }
     fn forces(
@@ -338,7 +309,7 @@ impl controller::NominalModel for Memo<'_> {
         q: &controller::Joints,
         pistons: &Pistons,
     ) -> Result<controller::Forces, controller::ModelError> {
-        self.patient.forces(q, pistons)
+        self.remembered.forces(q, pistons)
     }
     fn forces_at(
         &self,
@@ -346,7 +317,7 @@ impl controller::NominalModel for Memo<'_> {
         q: &controller::Joints,
         pistons: &Pistons,
     ) -> Result<controller::Forces, controller::ModelError> {
-        self.patient
+        self.remembered
             .forces_at(self.force_body.as_ref().unwrap_or(body), q, pistons)
     }
 }

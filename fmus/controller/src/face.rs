@@ -9,24 +9,29 @@
 //!   parameters both use;
 //! * [`ROIS`]: the ROIs in the X-ray's order, which is the order of the nominal model's output
 //!   blocks;
+//! * [`Remembered`]: the nominal model with its last equilibrium remembered for one iteration,
+//!   and the choice of `C_k`;
 //! * one iteration: [`step_or_roll_back`] (a nominal-model failure leaves the controller as it
 //!   was, so the command is held), the output safety net [`safe_command`] and
 //!   [`finite_or_previous`], and the `status` numbering [`status_code`].
 //!
 //! Data flow: parameters -> [`Tuning::settings`] -> [`Controller::new`]; per iteration
-//! [`step_or_roll_back`] -> [`safe_command`] -> outputs, with [`status_code`] of its status
-//! or [`STATUS_MODEL_FAILURE`].
+//! [`step_or_roll_back`] on a fresh [`Remembered`] model -> [`safe_command`] -> outputs, with
+//! [`status_code`] of its status or [`STATUS_MODEL_FAILURE`].
 //!
 //! The nominal model itself (the patient crate's anatomy + membranes) and the reference solve
 //! of Eq. (7-38) are not here: this crate does not know the patient model.
 
-use nalgebra::{SMatrix, Vector6};
+use std::cell::RefCell;
+
+use nalgebra::{DMatrix, DVector, Matrix6x5, SMatrix, Vector6};
 use serde::{Deserialize, Serialize};
 
+use crate::model::{block_output_jacobian, Equilibrium, Forces, ModelError};
 use crate::params::{deg, mm, pose_covariance};
 use crate::{
-    Controller, ControllerError, Input, NominalModel, Observation, Options, Roi, Settings, Status,
-    StepOutput, ACTUATORS, STATE_DIM,
+    Controller, ControllerError, Input, Joints, NominalModel, Observation, Options, Pistons, Pose,
+    Roi, Settings, State, Status, StepOutput, ACTUATORS, STATE_DIM,
 };
 
 /// The ROIs in the X-ray's order (body, c5, c2, skull), also the order of the nominal model's
@@ -215,6 +220,132 @@ impl Tuning {
     }
 }
 
+/// The nominal model `M` with its last equilibrium remembered, for one iteration (make a new
+/// one per [`Controller::step`]).
+///
+/// A repeated question at the same arguments, bit for bit (e.g. `Linearisation::at` after the
+/// EKF's prediction), is answered from memory; with all Jacobians a call costs ~45 us
+/// (geometric) to ~100 us (no-slip) of CPU time on the patient model (`cargo bench -p
+/// controller-fmu`). The model is pure ([`NominalModel`]'s contract), so the remembered result
+/// is the one a second call would return, bit for bit. Every other method is `M`'s.
+pub struct Remembered<'a, M: ?Sized> {
+    model: &'a M,
+    /// `C_k` (Eq. 7-5): the model's own [`NominalModel::output_jacobian`] (the patient's is
+    /// the exact derivative of the pose sum of Eq. 7-3), else the block form `[I I J]`
+    /// ([`block_output_jacobian`]).
+    own_output_jacobian: bool,
+    /// Key (couch, body, pistons, whether a start, start) and the answer.
+    last: RefCell<Option<([f64; 26], Equilibrium)>>,
+}
+
+impl<'a, M: NominalModel + ?Sized> Remembered<'a, M> {
+    /// `model`, with its own `C_k` if `own_output_jacobian` (the FMU's
+    /// `exact_output_jacobian`), else the block form.
+    pub fn new(model: &'a M, own_output_jacobian: bool) -> Self {
+        Remembered {
+            model,
+            own_output_jacobian,
+            last: RefCell::new(None),
+        }
+    }
+
+    /// The model's equilibrium (from `start` if given), or the remembered one for the same
+    /// arguments.
+    fn remembered(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: Option<&Joints>,
+    ) -> Result<Equilibrium, ModelError> {
+        let mut key = [f64::NAN; 26];
+        key[..6].copy_from_slice(couch.as_slice());
+        key[6..12].copy_from_slice(body.as_slice());
+        key[12..20].copy_from_slice(pistons.as_slice());
+        key[20] = if start.is_some() { 1.0 } else { 0.0 };
+        if let Some(q) = start {
+            key[21..].copy_from_slice(q.as_slice());
+        }
+        let same = |k: &[f64; 26]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
+        if let Some((k, eq)) = self.last.borrow().as_ref() {
+            if same(k) {
+                return Ok(eq.clone());
+            }
+        }
+        let eq = match start {
+            Some(q) => self.model.equilibrium_near(couch, body, pistons, q)?,
+            None => self.model.equilibrium(couch, body, pistons)?,
+        };
+        *self.last.borrow_mut() = Some((key, eq.clone()));
+        Ok(eq)
+    }
+}
+
+impl<M: NominalModel + ?Sized> NominalModel for Remembered<'_, M> {
+    fn rois(&self) -> &[Roi] {
+        self.model.rois()
+    }
+    fn output(&self, x: &State, u: &Input) -> DVector<f64> {
+        self.model.output(x, u)
+    }
+    fn kinematic_jacobians(&self, q: &Joints) -> Vec<Matrix6x5<f64>> {
+        self.model.kinematic_jacobians(q)
+    }
+    /// `C_k = dg/dx` of Eq. (7-5): the model's own (for the patient the exact derivative of
+    /// the pose sum of Eq. 7-3, so that a couch or body rotation moves the ROIs' translations
+    /// by its lever arm), or the block form `[I I J]` ([`block_output_jacobian`]).
+    fn output_jacobian(&self, x: &State, u: &Input) -> DMatrix<f64> {
+        if self.own_output_jacobian {
+            self.model.output_jacobian(x, u)
+        } else {
+            block_output_jacobian(self.model, x)
+        }
+    }
+    fn equilibrium(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+    ) -> Result<Equilibrium, ModelError> {
+        self.remembered(couch, body, pistons, None)
+    }
+    fn equilibrium_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        self.remembered(couch, body, pistons, Some(start))
+    }
+    fn equilibrium_for_correction_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Equilibrium, ModelError> {
+        self.model
+            .equilibrium_for_correction_near(couch, body, pistons, start)
+    }
+    fn equilibrium_point_near(
+        &self,
+        couch: &Pose,
+        body: &Pose,
+        pistons: &Pistons,
+        start: &Joints,
+    ) -> Result<Joints, ModelError> {
+        self.model
+            .equilibrium_point_near(couch, body, pistons, start)
+    }
+    fn forces(&self, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        self.model.forces(q, pistons)
+    }
+    fn forces_at(&self, body: &Pose, q: &Joints, pistons: &Pistons) -> Result<Forces, ModelError> {
+        self.model.forces_at(body, q, pistons)
+    }
+}
+
 /// One iteration, [`Controller::step`]; if it fails (the nominal model refused, e.g. no
 /// equilibrium at the estimate) the controller is rolled back to where it was before the call,
 /// so that its input, the command to hold, and its estimate are those before this iteration.
@@ -258,7 +389,6 @@ pub fn finite_or_previous<const N: usize>(
 mod tests {
     use super::*;
     use crate::params::{thesis_measurement_noise, thesis_prior, thesis_process_noise};
-    use crate::Pistons;
 
     /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, Table 3-1, Section 7-3-2):
     /// the settings they make equal [`Settings::thesis`]'s matrices to round-off (the prior is
@@ -360,6 +490,70 @@ mod tests {
             &[0.3, 0.3, 0.3, 0.05, 0.05, 0.05]
         );
         assert_eq!(s.roi_weights, vec![1.0, 2.0, 4.0]);
+    }
+
+    /// Counts the equilibrium searches of the model it wraps.
+    struct Counting<'a> {
+        model: &'a crate::synthetic::LinearModel,
+        searches: std::cell::Cell<u32>,
+    }
+
+    impl NominalModel for Counting<'_> {
+        fn rois(&self) -> &[Roi] {
+            self.model.rois()
+        }
+        fn output(&self, x: &State, u: &Input) -> DVector<f64> {
+            self.model.output(x, u)
+        }
+        fn kinematic_jacobians(&self, q: &Joints) -> Vec<Matrix6x5<f64>> {
+            self.model.kinematic_jacobians(q)
+        }
+        fn equilibrium(&self, c: &Pose, b: &Pose, p: &Pistons) -> Result<Equilibrium, ModelError> {
+            self.searches.set(self.searches.get() + 1);
+            self.model.equilibrium(c, b, p)
+        }
+        fn forces(&self, q: &Joints, p: &Pistons) -> Result<Forces, ModelError> {
+            self.model.forces(q, p)
+        }
+    }
+
+    /// The same question twice is one search and the same answer; another question (a piston
+    /// changed in its last bit, a start given) is a new search, answered as the model answers.
+    #[test]
+    fn remembered_answers_a_repeated_question_from_memory() {
+        let lin = crate::synthetic::LinearModel::two_roi(7);
+        let model = Counting {
+            model: &lin,
+            searches: std::cell::Cell::new(0),
+        };
+        let memo = Remembered::new(&model, true);
+        let couch = Pose::new(0.01, 0.0, -0.02, 1e-3, 0.0, 2e-3);
+        let body = Pose::new(0.0, 0.0, 0.01, -1e-3, 1e-3, 0.0);
+        let mut pistons = Pistons::repeat(0.4);
+        let a = memo.equilibrium(&couch, &body, &pistons).unwrap();
+        let b = memo.equilibrium(&couch, &body, &pistons).unwrap();
+        assert_eq!(model.searches.get(), 1);
+        assert_eq!(a, b);
+        assert_eq!(a, lin.equilibrium(&couch, &body, &pistons).unwrap());
+        pistons[3] = f64::from_bits(pistons[3].to_bits() + 1);
+        let c = memo.equilibrium(&couch, &body, &pistons).unwrap();
+        assert_eq!(model.searches.get(), 2);
+        assert_eq!(c, lin.equilibrium(&couch, &body, &pistons).unwrap());
+        // From a start: another key (the default equilibrium_near searches again).
+        memo.equilibrium_near(&couch, &body, &pistons, &c.q)
+            .unwrap();
+        assert_eq!(model.searches.get(), 3);
+        memo.equilibrium_near(&couch, &body, &pistons, &c.q)
+            .unwrap();
+        assert_eq!(model.searches.get(), 3);
+        // C_k: the model's own, or the block form.
+        let x = crate::state(&couch, &body, &c.q);
+        let u = crate::input(&couch, &pistons);
+        assert_eq!(memo.output_jacobian(&x, &u), model.output_jacobian(&x, &u));
+        assert_eq!(
+            Remembered::new(&model, false).output_jacobian(&x, &u),
+            block_output_jacobian(&model, &x)
+        );
     }
 
     #[test]

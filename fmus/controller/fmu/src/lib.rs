@@ -62,8 +62,8 @@
 //! * What this face does besides FMI and what needs no patient model is in the library,
 //!   [`controller::face`], which `cradle`'s monolithic runner (the models linked directly)
 //!   calls as well: the tuning parameters' defaults (the start values declared here) and the
-//!   settings they make, the ROI order, the status numbering, the roll-back on a model failure
-//!   and the output safety net.
+//!   settings they make, the ROI order, the remembered equilibrium and the choice of `C_k`,
+//!   the status numbering, the roll-back on a model failure and the output safety net.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -75,9 +75,7 @@ use controller::face::{
 use controller::params::pose_covariance;
 #[cfg(test)]
 use controller::params::{deg, mm}; // for the tests (`use super::*`)
-use controller::{
-    Controller, NominalModel, Observation, Pistons, Pose, Roi, Settings, Status, ACTUATORS,
-};
+use controller::{Controller, Observation, Pistons, Pose, Settings, Status, ACTUATORS};
 use fmu_runtime::{Kept, ModelError, ModelInfo};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use patient::nominal::Nominal;
@@ -1029,141 +1027,9 @@ impl Core {
     }
 }
 
-/// The nominal model with its last equilibrium remembered, for one iteration.
-///
-/// A repeated question at the same arguments (e.g. `Linearisation::at` after the EKF's
-/// prediction) is answered from memory; with all Jacobians a call costs ~45 us (geometric) to
-/// ~100 us (no-slip) of CPU time on the patient model (`cargo bench -p controller-fmu`). The
-/// model is pure, so the remembered result is the one a second call would return, bit for
-/// bit.
-struct Memo<'a> {
-    patient: &'a Nominal,
-    /// `C_k` by central differences of the pose sum (see [`Memo::output_jacobian`]).
-    exact_jacobian: bool,
-    last: std::cell::RefCell<Option<([f64; 26], controller::Equilibrium)>>,
-}
-
-impl<'a> Memo<'a> {
-    fn new(patient: &'a Nominal, exact_jacobian: bool) -> Self {
-        Memo {
-            patient,
-            exact_jacobian,
-            last: std::cell::RefCell::new(None),
-        }
-    }
-}
-
-impl Memo<'_> {
-    /// The patient's equilibrium (from `start` if given), or the remembered one for the same
-    /// arguments.
-    fn remembered(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-        start: Option<&controller::Joints>,
-    ) -> Result<controller::Equilibrium, controller::ModelError> {
-        let mut key = [f64::NAN; 26];
-        key[..6].copy_from_slice(couch.as_slice());
-        key[6..12].copy_from_slice(body.as_slice());
-        key[12..20].copy_from_slice(pistons.as_slice());
-        key[20] = if start.is_some() { 1.0 } else { 0.0 };
-        if let Some(q) = start {
-            key[21..].copy_from_slice(q.as_slice());
-        }
-        let same = |k: &[f64; 26]| k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits());
-        if let Some((k, eq)) = self.last.borrow().as_ref() {
-            if same(k) {
-                return Ok(eq.clone());
-            }
-        }
-        let eq = match start {
-            Some(q) => self.patient.equilibrium_near(couch, body, pistons, q)?,
-            None => self.patient.equilibrium(couch, body, pistons)?,
-        };
-        *self.last.borrow_mut() = Some((key, eq.clone()));
-        Ok(eq)
-    }
-}
-
-impl controller::NominalModel for Memo<'_> {
-    fn rois(&self) -> &[Roi] {
-        self.patient.rois()
-    }
-    fn output(&self, x: &controller::State, u: &controller::Input) -> nalgebra::DVector<f64> {
-        self.patient.output(x, u)
-    }
-    fn kinematic_jacobians(&self, q: &controller::Joints) -> Vec<nalgebra::Matrix6x5<f64>> {
-        self.patient.kinematic_jacobians(q)
-    }
-    /// `C_k = dg/dx` of Eq. (7-5). With `exact_output_jacobian` (default): the patient's
-    /// own, the exact derivative of the pose sum of Eq. (7-3), so that a couch or body
-    /// rotation moves the ROIs' translations by its lever arm. Otherwise the block form
-    /// `[I I J]` of Eq. (7-5) ([`controller::block_output_jacobian`]).
-    fn output_jacobian(
-        &self,
-        x: &controller::State,
-        u: &controller::Input,
-    ) -> nalgebra::DMatrix<f64> {
-        if self.exact_jacobian {
-            self.patient.output_jacobian(x, u)
-        } else {
-            controller::block_output_jacobian(self.patient, x)
-        }
-    }
-    fn equilibrium(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-    ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.remembered(couch, body, pistons, None)
-    }
-    fn equilibrium_near(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-        start: &controller::Joints,
-    ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.remembered(couch, body, pistons, Some(start))
-    }
-    fn equilibrium_for_correction_near(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-        start: &controller::Joints,
-    ) -> Result<controller::Equilibrium, controller::ModelError> {
-        self.patient
-            .equilibrium_for_correction_near(couch, body, pistons, start)
-    }
-    fn equilibrium_point_near(
-        &self,
-        couch: &Pose,
-        body: &Pose,
-        pistons: &Pistons,
-        start: &controller::Joints,
-    ) -> Result<controller::Joints, controller::ModelError> {
-        self.patient
-            .equilibrium_point_near(couch, body, pistons, start)
-    }
-    fn forces(
-        &self,
-        q: &controller::Joints,
-        pistons: &Pistons,
-    ) -> Result<controller::Forces, controller::ModelError> {
-        self.patient.forces(q, pistons)
-    }
-    fn forces_at(
-        &self,
-        body: &Pose,
-        q: &controller::Joints,
-        pistons: &Pistons,
-    ) -> Result<controller::Forces, controller::ModelError> {
-        self.patient.forces_at(body, q, pistons)
-    }
-}
+/// The nominal model with its last equilibrium remembered, for one iteration, and `C_k` by
+/// `exact_output_jacobian` ([`face::Remembered`], shared with `cradle`'s monolithic runner).
+type Memo<'a> = face::Remembered<'a, Nominal>;
 
 /// Serialized form of [`Core`]: the configuration and the journal (see the crate docs).
 #[derive(Serialize, Deserialize)]
