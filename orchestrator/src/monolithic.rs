@@ -710,7 +710,8 @@ impl<'m> System<'m> {
         let reference = self.reference();
         // Couch: Couch.fmu's parameters are its defaults; initialised with command 0.
         let mut cs = couch::CouchSettings::default();
-        if self.models.variant.exact_couch {
+        // The scenario's couch_error = false sets the co-simulation's sigma_* to 0 as well.
+        if self.models.variant.exact_couch || !s.couch_error {
             cs.sigma = Pose::zeros();
         }
         let couch_seed = component_seed(seed, COUCH_SALT);

@@ -522,3 +522,22 @@ fn diagnose_error_growth() {
         println!("failed (trial@iterations done): {}", failed.join(" "));
     }
 }
+
+/// A row with `couch_error = false` (the couch's sigma_* set to 0): the monolithic couch
+/// has no execution error either, and the two agree as on the default row.
+#[test]
+fn a_row_without_couch_error_agrees_with_the_co_simulation() {
+    let dir = fmu_dir();
+    let m = models(&dir);
+    let s = cradle::scenario::parse(
+        "name,seed,trials,iterations,rois,couch_error\nexact_couch,1,2,5,body+skull,false\n",
+        "inline.csv",
+    )
+    .unwrap()
+    .remove(0);
+    assert!(!s.couch_error);
+    let (d, n) = compare(&dir, &m, &s, &[0, 1]);
+    eprintln!("{}: worst {d:?} over {n} completed trials", s.name);
+    check(d);
+    assert!(n > 0, "no trial completed in both: nothing was compared");
+}
