@@ -73,9 +73,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-/// File name of the no-slip tables inside a packed `Membrane.fmu`'s (and `Controller.fmu`'s)
-/// `resources/`.
-pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+/// The no-slip tables' file in both FMUs' resources (one definition, in the membrane crate).
+pub use membrane::table_file::NO_SLIP_TABLES;
 
 /// Controller status of a nominal-model failure (`Controller.fmu`'s, [`controller::face`]).
 pub use controller::face::STATUS_MODEL_FAILURE;

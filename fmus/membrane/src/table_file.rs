@@ -29,6 +29,17 @@
 //! n_depth*n_radius f64 ln(p), then as many v (D outer)
 //! ```
 
+/// File name of the no-slip contact tables in text form: what `Membrane.fmu` and
+/// `Controller.fmu` ship under `resources/` (for people and other readers), and what the
+/// monolithic runner reads from them. One definition for the FMUs and the importer.
+pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
+/// File name of the frictionless contact tables, text form.
+pub const FRICTIONLESS_TABLES: &str = "membrane-frictionless.tables";
+/// The no-slip tables in the binary form the FMU instances read ([`read_tables_binary`]).
+pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
+/// The frictionless tables in binary form.
+pub const FRICTIONLESS_TABLES_BINARY: &str = "membrane-frictionless.tables.bin";
+
 use std::io::{BufRead, Write};
 use std::path::Path;
 

@@ -82,15 +82,12 @@ use patient::nominal::Nominal;
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 use serde::{Deserialize, Serialize};
 
-/// Resource file of the no-slip contact tables (`membrane_model` = 1); the same grid and file
-/// name as `Membrane.fmu`'s, so the nominal model uses the plant's membrane tables.
-pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
-
-/// The same tables in the binary form (`membrane::table_file::write_tables_binary`, as
-/// `Membrane.fmu` ships them), which the controller reads: parsed several times faster than the
-/// text, to the same values bit for bit (the text is written with shortest round-trip
-/// formatting). The text form stays for other readers of the FMU.
-pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
+/// Resource files of the no-slip contact tables (`membrane_model` = 1): the same grid and file
+/// names as `Membrane.fmu`'s, so the nominal model uses the plant's membrane tables. The
+/// controller reads the binary form (`membrane::table_file::write_tables_binary`), parsed
+/// several times faster than the text to the same values bit for bit; the text form stays for
+/// other readers of the FMU.
+pub use membrane::table_file::{NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY};
 
 /// The `status` values (see the table in the crate docs), shared with `cradle`'s monolithic
 /// runner through the library ([`controller::face`]).

@@ -44,15 +44,12 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-/// Resource file of the no-slip contact tables (`model` = 1), text form (for people and other
-/// readers of the packaged FMU; the instances read [`NO_SLIP_TABLES_BINARY`]).
-pub const NO_SLIP_TABLES: &str = "membrane-noslip.tables";
-/// Resource file of the frictionless contact tables (`model` = 2), text form.
-pub const FRICTIONLESS_TABLES: &str = "membrane-frictionless.tables";
-/// The no-slip tables in the binary form the instances read (`membrane::table_file`).
-pub const NO_SLIP_TABLES_BINARY: &str = "membrane-noslip.tables.bin";
-/// The frictionless tables in the binary form the instances read.
-pub const FRICTIONLESS_TABLES_BINARY: &str = "membrane-frictionless.tables.bin";
+/// The resource files of the contact tables: no-slip (`model` = 1) and frictionless
+/// (`model` = 2), each as text (for people and other readers of the packaged FMU) and in the
+/// binary form the instances read (`membrane::table_file`).
+pub use membrane::table_file::{
+    FRICTIONLESS_TABLES, FRICTIONLESS_TABLES_BINARY, NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY,
+};
 
 /// Default opening pressure of the relief valve [Pa]. The thesis asks for a valve (Section
 /// 5-4-4) but gives no threshold; 15 kPa is about twice the highest pressure the Table 5-7
