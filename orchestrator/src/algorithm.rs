@@ -741,6 +741,19 @@ pub fn run_trial_with_extras(
     (record, extras)
 }
 
+/// What `cradle check` runs: instantiates every component of `model` and starts trial 0's
+/// first fraction of `s` as a run does (the planning step and every FMU's initialisation with
+/// the scenario's bindings), then frees the instances. No correction iteration is run.
+pub fn check_start(model: &SystemModel, plan: &Plan, s: &Scenario) -> Result<(), String> {
+    let mut ex = Execution::new(model).map_err(|e| error_chain(&e))?;
+    let mut scratch = Scratch::default();
+    let seed = s.trial_seed(0);
+    let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
+    let started = start_fraction(&mut ex, plan, &mut scratch, s, seed, 0, &offsets[0]);
+    scratch.release(&mut ex, plan);
+    started.map_err(|e| error_chain(&e))
+}
+
 /// Fills `scratch.inits` with what the scenario sets in each component for trial seed
 /// `seed`, fraction `fraction`, body offset `offset` (resolved once, see [`Resolved`]).
 #[allow(clippy::too_many_arguments)]

@@ -147,6 +147,36 @@ enum Command {
         #[command(flatten)]
         cache: CacheArgs,
     },
+    /// Check a system and scenario table without running a trial (e.g. after swapping in a
+    /// vendor's FMU).
+    ///
+    /// Does everything `cradle run` does before its first correction iteration, for each
+    /// selected scenario: loads every FMU the scenarios need (a scenario's `couch` column
+    /// included), checks the wiring of the .ssd (units, types, causalities), the scenario's
+    /// bindings, instantiates every component and initialises the system for the first trial
+    /// (planning step included). Prints each system's components with their SHA-256 and the
+    /// capabilities that change how they are run, and per scenario the workers a run would use
+    /// and the optional parameters the FMUs lack. Exit status 1 with a one-line error at the
+    /// first problem. Writes nothing.
+    #[command(
+        after_help = "Examples:\n  cradle check\n  cradle check --scenarios my_table.csv --only vendor_row"
+    )]
+    Check {
+        /// Scenario table (columns: scenarios/README.md).
+        #[arg(long, default_value = "scenarios/thesis.csv")]
+        scenarios: PathBuf,
+        /// The system (SSP .ssd); FMU sources are relative to its folder.
+        #[arg(long, default_value = "scenarios/system.ssd")]
+        system: PathBuf,
+        /// Check only this scenario (repeatable, or comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+        /// Worker threads a run would ask for (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[command(flatten)]
+        cache: CacheArgs,
+    },
     /// Join the shards of `cradle run --shard K/N` into the results of one run.
     ///
     /// Checks that the shards belong together (the same scenario rows, settings and FMUs by
@@ -334,6 +364,36 @@ fn run_master(
     Ok(())
 }
 
+fn run_check(
+    scenarios: &Path,
+    system: &Path,
+    only: &[String],
+    threads: Option<usize>,
+    cache: &CacheArgs,
+) -> Result<()> {
+    let threads = match threads {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let opts = cradle::report::RunOptions {
+        scenarios: scenarios.to_path_buf(),
+        system: system.to_path_buf(),
+        only: only.to_vec(),
+        trials: None,
+        threads,
+        out: PathBuf::new(),
+        loop_settings: cradle::algorithm::LoopSettings::default(),
+        progress: false,
+        plots: false,
+        load: cache.load_options(),
+        shard: None,
+    };
+    print!("{}", cradle::report::check(&opts)?);
+    println!("ok: `cradle run` can start every selected scenario");
+    Ok(())
+}
+
 fn run_merge(shards: &[PathBuf], out: &Path, no_plots: bool) -> Result<()> {
     let opts = cradle::report::MergeOptions {
         shards: shards.to_vec(),
@@ -480,6 +540,13 @@ fn main() -> ExitCode {
             out,
             no_plots,
         } => run_merge(shards, out, *no_plots),
+        Command::Check {
+            scenarios,
+            system,
+            only,
+            threads,
+            cache,
+        } => run_check(scenarios, system, only, *threads, cache),
         Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
         Command::Simulate {
             fmu,

@@ -560,6 +560,9 @@ pub enum RunError {
         file: PathBuf,
         available: String,
     },
+    /// `cradle check`: the system could not be instantiated or initialised for a scenario.
+    #[error("scenario `{scenario}`: {message}")]
+    Check { scenario: String, message: String },
     /// Shards that cannot be merged, or whose files cannot be read: one line naming them.
     #[error("{0}")]
     Merge(String),
@@ -669,10 +672,19 @@ pub fn scenario_table(
     table
 }
 
-/// Loads, runs and writes every selected scenario; returns the results (after the folders
-/// were committed) and the stdout table. With [`RunOptions::shard`], each scenario's folder
-/// gets the shard's files instead ([`crate::shard`]; the results' `summary` is then empty).
-pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
+/// The scenarios a run selects, each system they need (one per couch variant) loaded and
+/// planned, and every scenario's bindings checked: everything that can fail before a trial
+/// runs, so bad input fails at once.
+type Loaded = (
+    Vec<Scenario>,
+    Vec<(
+        crate::scenario::CouchVariant,
+        SystemModel,
+        crate::algorithm::Plan,
+    )>,
+);
+
+fn load_run(opts: &RunOptions) -> Result<Loaded, RunError> {
     use crate::algorithm::Plan;
     use crate::scenario::CouchVariant;
     let mut scenarios = crate::scenario::load(&opts.scenarios)?;
@@ -701,8 +713,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         system: opts.system.clone(),
         source: Box::new(source),
     };
-    // Load every system (one per couch variant) and check every scenario's bindings before
-    // running anything, so bad input fails at once.
     let mut systems: Vec<(CouchVariant, SystemModel, Plan)> = Vec::new();
     for s in &scenarios {
         if !systems.iter().any(|(v, _, _)| *v == s.couch) {
@@ -721,6 +731,104 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .expect("loaded");
         plan.check_bindings(model, s).map_err(load_err)?;
     }
+    Ok((scenarios, systems))
+}
+
+/// `cradle check`: what `cradle run` would do with these options, without running a trial.
+/// Loads every system the scenarios need (each FMU unpacked, its description read, the wiring
+/// checked), checks each scenario's bindings, instantiates every component once (the FMUs'
+/// GUID and instantiation checked) and initialises the system for each scenario's first trial
+/// as a run does; returns a report: per system its components (FMU, SHA-256, capabilities that
+/// change how it is run), per scenario the workers it would use and the optional parameters
+/// the FMUs lack.
+pub fn check(opts: &RunOptions) -> Result<String, RunError> {
+    let (scenarios, mut systems) = load_run(opts)?;
+    let mut out = String::new();
+    for (variant, model, _) in &systems {
+        let _ = writeln!(
+            out,
+            "system {}{}: {} components, {} connections: wiring OK",
+            model.structure.file.display(),
+            match variant {
+                crate::scenario::CouchVariant::Default => String::new(),
+                crate::scenario::CouchVariant::Fmu(p) => format!(" with couch {}", p.display()),
+            },
+            model.components.len(),
+            model.structure.connections.len()
+        );
+        for c in &model.components {
+            let md = c.fmu.model_description();
+            let cs = md.co_simulation.as_ref();
+            let mut notes = Vec::new();
+            if cs.is_some_and(|cs| cs.can_be_instantiated_only_once_per_process) {
+                notes.push("canBeInstantiatedOnlyOncePerProcess: one worker per process");
+            }
+            if cs.is_some_and(|cs| cs.needs_execution_tool) {
+                notes.push("needsExecutionTool: its tool must be installed here");
+            }
+            let _ = writeln!(
+                out,
+                "  {:<12} {} ({}, sha256 {}){}",
+                c.name,
+                md.model_name,
+                c.path.display(),
+                &c.sha256[..12],
+                if notes.is_empty() {
+                    String::new()
+                } else {
+                    format!("; {}", notes.join("; "))
+                }
+            );
+        }
+    }
+    for s in &scenarios {
+        let (_, model, plan) = systems
+            .iter_mut()
+            .find(|(v, _, _)| *v == s.couch)
+            .expect("loaded");
+        plan.check_bindings(model, s)
+            .map_err(|source| RunError::Load {
+                system: opts.system.clone(),
+                source: Box::new(source),
+            })?;
+        // Instantiate and initialise as trial 0 of the scenario starts.
+        crate::algorithm::check_start(model, plan, s).map_err(|message| RunError::Check {
+            scenario: s.name.clone(),
+            message,
+        })?;
+        let workers = model
+            .workers(opts.threads)
+            .clamp(1, s.trials.max(1) as usize);
+        let skipped: Vec<String> = plan
+            .skipped
+            .iter()
+            .map(|(c, v)| format!("{c}.{v}"))
+            .collect();
+        let _ = writeln!(
+            out,
+            "scenario `{}`: {} trials on {workers} worker{}; bindings OK{}",
+            s.name,
+            s.trials,
+            if workers == 1 { "" } else { "s" },
+            if skipped.is_empty() {
+                String::new()
+            } else {
+                format!("; not set (the FMUs lack them): {}", skipped.join(", "))
+            }
+        );
+    }
+    Ok(out)
+}
+
+/// Loads, runs and writes every selected scenario; returns the results (after the folders
+/// were committed) and the stdout table. With [`RunOptions::shard`], each scenario's folder
+/// gets the shard's files instead ([`crate::shard`]; the results' `summary` is then empty).
+pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
+    let load_err = |source| RunError::Load {
+        system: opts.system.clone(),
+        source: Box::new(source),
+    };
+    let (scenarios, mut systems) = load_run(opts)?;
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| RunError::Io { path, source }
@@ -752,7 +860,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 opts.threads.min(s.trials as usize)
             );
         }
-        if let CouchVariant::Fmu(path) = &s.couch {
+        if let crate::scenario::CouchVariant::Fmu(path) = &s.couch {
             let missing: Vec<&str> = plan
                 .skipped
                 .iter()

@@ -20,6 +20,11 @@ fn cfmu() -> PathBuf {
 
 /// Compiles and zips the vendor couch into `dir/VendorCouch.fmu`.
 fn vendor_couch(dir: &Path) -> PathBuf {
+    vendor_couch_with(dir, "VendorCouch.fmu", |xml| xml)
+}
+
+/// [`vendor_couch`] into `dir/name`, its model description passed through `edit`.
+fn vendor_couch_with(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let so = dir.join("vendor_couch.so");
     let status = Command::new("cc")
         .args(["-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o"])
@@ -29,12 +34,12 @@ fn vendor_couch(dir: &Path) -> PathBuf {
         .status()
         .expect("the system C compiler `cc` is needed for this test");
     assert!(status.success(), "cc failed on tests/cfmu/vendor_couch.c");
-    let fmu = dir.join("VendorCouch.fmu");
+    let fmu = dir.join(name);
     let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
     let opts = zip::write::SimpleFileOptions::default();
     zip.start_file("modelDescription.xml", opts).unwrap();
-    zip.write_all(&std::fs::read(cfmu().join("vendor_couch.xml")).unwrap())
-        .unwrap();
+    let xml = std::fs::read_to_string(cfmu().join("vendor_couch.xml")).unwrap();
+    zip.write_all(edit(xml).as_bytes()).unwrap();
     zip.start_file("binaries/linux64/vendor_couch.so", opts)
         .unwrap();
     zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
@@ -224,4 +229,60 @@ fn a_once_per_process_couch_runs_in_parallel_as_shards_in_separate_processes() {
             "{f}: the merged shards differ from the one-worker run"
         );
     }
+}
+
+#[test]
+fn cradle_check_reports_a_vendor_couch_before_any_trial_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = vendor_couch(dir.path());
+    // The binary refuses this one at fmi2Instantiate: its description's GUID is not the
+    // binary's (only instantiating finds that).
+    let wrong = vendor_couch_with(dir.path(), "WrongGuid.fmu", |xml| {
+        xml.replace(
+            "{5e0d7c1a-93b2-4c61-a0f4-7d2c8b1e4a55}",
+            "{00000000-0000-0000-0000-000000000001}",
+        )
+    });
+    let ssd = real_system(dir.path());
+    let sc = dir.path().join("scenarios.csv");
+    std::fs::write(
+        &sc,
+        format!(
+            "name,seed,trials,iterations,rois,couch\nv,3,6,3,body+skull,{}\nw,3,6,3,body+skull,{}\n",
+            fmu.display(),
+            wrong.display()
+        ),
+    )
+    .unwrap();
+    let check = |only: &str| {
+        Command::new(env!("CARGO_BIN_EXE_cradle"))
+            .args(["check", "--no-fmu-cache", "--threads", "2", "--only", only])
+            .arg("--system")
+            .arg(&ssd)
+            .arg("--scenarios")
+            .arg(&sc)
+            .output()
+            .unwrap()
+    };
+    let ok = check("v");
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(
+        stdout.contains("VendorCouch (")
+            && stdout.contains("canBeInstantiatedOnlyOncePerProcess: one worker per process")
+            && stdout.contains("scenario `v`: 6 trials on 1 worker; bindings OK; not set (the FMUs lack them): couch.seed"),
+        "{stdout}"
+    );
+    let bad = check("w");
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success(), "the wrong GUID passed the check");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: scenario `w`: ") && stderr.contains("GUID mismatch"),
+        "{stderr}"
+    );
 }
