@@ -612,7 +612,10 @@ pub fn monolithic_fixation(
     let file = std::fs::File::open(membrane_fmu).map_err(|e| err(&e))?;
     let mut zip = zip::ZipArchive::new(file).map_err(|e| err(&e))?;
     let mut entry = zip
-        .by_name(&format!("resources/{}", membrane::table_file::NO_SLIP_TABLES))
+        .by_name(&format!(
+            "resources/{}",
+            membrane::table_file::NO_SLIP_TABLES
+        ))
         .map_err(|e| err(&e))?;
     let mut bytes = Vec::new();
     entry.read_to_end(&mut bytes).map_err(|e| err(&e))?;
