@@ -275,11 +275,12 @@ impl<'a> Words<'a> {
     }
 }
 
+/// What a record file holds: the run's reference poses (if a trial got that far) and each
+/// trial's record with its extras.
+pub type Records = (Option<RunReference>, Vec<(TrialRecord, TrialExtras)>);
+
 /// Reads what [`write_records`] wrote; `file` names the file in messages.
-pub fn read_records(
-    text: &str,
-    file: &Path,
-) -> Result<(Option<RunReference>, Vec<(TrialRecord, TrialExtras)>), RecordsError> {
+pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
     let mut lines = Lines {
         file,
         lines: text.lines().enumerate(),
@@ -470,7 +471,7 @@ mod tests {
         }
     }
 
-    fn sample() -> (Option<RunReference>, Vec<(TrialRecord, TrialExtras)>) {
+    fn sample() -> Records {
         // Awkward numbers: signed zero, NaN, infinities, subnormals, a value with 17
         // significant digits, the largest and smallest normal numbers.
         let odd = [
@@ -556,7 +557,7 @@ mod tests {
     }
 
     /// Bit-for-bit equality (NaN equal to NaN), which PartialEq on the records is not.
-    fn bits(r: &(Option<RunReference>, Vec<(TrialRecord, TrialExtras)>)) -> String {
+    fn bits(r: &Records) -> String {
         format!("{r:?}")
             + &r.1
                 .iter()
