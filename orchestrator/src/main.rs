@@ -144,6 +144,13 @@ enum Command {
         /// the results equal one unsharded run's, byte for byte.
         #[arg(long, value_name = "K/N", value_parser = cradle::shard::Shard::parse)]
         shard: Option<cradle::shard::Shard>,
+        /// Run the trials in N processes of this program (shards 1/N..N/N, merged at the end
+        /// as `cradle merge` does; --threads is shared out among them): the same results as
+        /// one process. Each process holds its own instances of every FMU, so an FMU that
+        /// can be instantiated only once per process runs N at a time, and an FMU that
+        /// crashes takes one process down, reported, not this one.
+        #[arg(long, value_name = "N", conflicts_with = "shard")]
+        processes: Option<u32>,
         #[command(flatten)]
         cache: CacheArgs,
     },
@@ -326,6 +333,7 @@ fn run_master(
     loop_max_iterations: u32,
     no_plots: bool,
     shard: Option<cradle::shard::Shard>,
+    processes: Option<u32>,
     cache: &CacheArgs,
 ) -> Result<()> {
     use std::io::IsTerminal;
@@ -340,6 +348,23 @@ fn run_master(
         Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
+    match processes {
+        Some(0) => bail!("--processes must be at least 1"),
+        Some(n) if n > 1 => {
+            let child_args = ChildArgs {
+                scenarios,
+                system,
+                only,
+                trials,
+                threads: (threads / n as usize).max(1),
+                loop_tolerance,
+                loop_max_iterations,
+                cache,
+            };
+            return run_in_processes(&child_args, n, out, no_plots);
+        }
+        _ => {}
+    }
     let opts = cradle::report::RunOptions {
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
@@ -362,6 +387,114 @@ fn run_master(
         println!("wrote {}", r.folder.display());
     }
     Ok(())
+}
+
+/// What each shard process of `cradle run --processes N` is given.
+struct ChildArgs<'a> {
+    scenarios: &'a Path,
+    system: &'a Path,
+    only: &'a [String],
+    trials: Option<u32>,
+    threads: usize,
+    loop_tolerance: f64,
+    loop_max_iterations: u32,
+    cache: &'a CacheArgs,
+}
+
+/// `cradle run --processes N`: runs shards 1/N..N/N as child processes of this program into
+/// a temporary folder, then merges them into `out` (nothing is written there if a shard
+/// fails). The children's notes are passed on once each.
+fn run_in_processes(a: &ChildArgs<'_>, n: u32, out: &Path, no_plots: bool) -> Result<()> {
+    use std::process::{Command, Stdio};
+    let exe = std::env::current_exe().context("cannot find this program to start its shards")?;
+    let tmp = tempfile::Builder::new()
+        .prefix(".cradle-shards-")
+        .tempdir()
+        .context("cannot create a temporary folder for the shards")?;
+    eprintln!(
+        "running {n} shard processes of {} thread{} each",
+        a.threads,
+        if a.threads == 1 { "" } else { "s" }
+    );
+    let mut children = Vec::new();
+    for k in 1..=n {
+        let mut cmd = Command::new(&exe);
+        cmd.arg("run")
+            .arg("--scenarios")
+            .arg(a.scenarios)
+            .arg("--system")
+            .arg(a.system)
+            .args(["--threads", &a.threads.to_string()])
+            .args(["--loop-tolerance", &a.loop_tolerance.to_string()])
+            .args(["--loop-max-iterations", &a.loop_max_iterations.to_string()])
+            .args(["--shard", &format!("{k}/{n}"), "--no-plots"])
+            .arg("--out")
+            .arg(tmp.path().join(k.to_string()));
+        if !a.only.is_empty() {
+            cmd.args(["--only", &a.only.join(",")]);
+        }
+        if let Some(t) = a.trials {
+            cmd.args(["--trials", &t.to_string()]);
+        }
+        match (&a.cache.fmu_cache, a.cache.no_fmu_cache) {
+            (_, true) => {
+                cmd.arg("--no-fmu-cache");
+            }
+            (Some(d), false) => {
+                cmd.arg("--fmu-cache").arg(d);
+            }
+            (None, false) => {}
+        }
+        let child = cmd
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("cannot start shard {k}/{n}"))?;
+        children.push((k, child));
+    }
+    let mut notes: Vec<String> = Vec::new();
+    let mut failed = Vec::new();
+    for (k, child) in children {
+        let done = child
+            .wait_with_output()
+            .with_context(|| format!("shard {k}/{n} did not finish"))?;
+        let stderr = String::from_utf8_lossy(&done.stderr).into_owned();
+        for line in stderr
+            .lines()
+            .filter(|l| l.starts_with("note: ") || l.starts_with("warning: "))
+        {
+            if !notes.iter().any(|x| x == line) {
+                notes.push(line.to_string());
+            }
+        }
+        if !done.status.success() {
+            let last = stderr
+                .lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("");
+            let how = match done.status.code() {
+                Some(c) => format!("exit status {c}"),
+                None => "killed by a signal".to_string(),
+            };
+            failed.push(format!("shard {k}/{n} failed ({how}): {last}"));
+        }
+    }
+    for line in &notes {
+        eprintln!("{line}");
+    }
+    if let Some(first) = failed.first() {
+        bail!(
+            "{first}{}; nothing written",
+            if failed.len() > 1 {
+                format!(" (and {} more)", failed.len() - 1)
+            } else {
+                String::new()
+            }
+        );
+    }
+    let shards: Vec<PathBuf> = (1..=n).map(|k| tmp.path().join(k.to_string())).collect();
+    run_merge(&shards, out, no_plots)
 }
 
 fn run_check(
@@ -521,6 +654,7 @@ fn main() -> ExitCode {
             loop_max_iterations,
             no_plots,
             shard,
+            processes,
             cache,
         } => run_master(
             scenarios,
@@ -533,6 +667,7 @@ fn main() -> ExitCode {
             *loop_max_iterations,
             *no_plots,
             *shard,
+            *processes,
             cache,
         ),
         Command::Merge {

@@ -206,3 +206,80 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+#[test]
+fn processes_n_runs_shards_in_child_processes_with_the_results_of_one_run() {
+    let d = tempfile::tempdir().unwrap();
+    let ssd = real_system(d.path());
+    let whole = d.path().join("whole");
+    run(&ssd, &smoke(), &whole, "1", None);
+    let split = d.path().join("split");
+    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args([
+            "run",
+            "--no-fmu-cache",
+            "--threads",
+            "2",
+            "--processes",
+            "3",
+        ])
+        .arg("--system")
+        .arg(&ssd)
+        .arg("--scenarios")
+        .arg(smoke())
+        .arg("--out")
+        .arg(&split)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("running 3 shard processes of 1 thread each"),
+        "{stderr}"
+    );
+    for name in files(&whole) {
+        for f in files(&whole.join(&name)) {
+            if f == "run.json" {
+                let json: serde_json::Value =
+                    serde_json::from_slice(&std::fs::read(split.join(&name).join(&f)).unwrap())
+                        .unwrap();
+                assert_eq!(json["merged_from"].as_array().unwrap().len(), 3);
+                continue;
+            }
+            let a = std::fs::read(whole.join(&name).join(&f)).unwrap();
+            let b = std::fs::read(split.join(&name).join(&f)).unwrap();
+            assert!(
+                a == b,
+                "{name}/{f} differs between --processes 3 and one process"
+            );
+        }
+    }
+    // A shard that fails is named, and nothing is written.
+    let sc = d.path().join("bad.csv");
+    std::fs::write(
+        &sc,
+        "name,seed,trials,iterations,rois,couch\nb,1,4,2,skull,missing.fmu\n",
+    )
+    .unwrap();
+    let out = d.path().join("none");
+    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args(["run", "--processes", "2"])
+        .arg("--system")
+        .arg(&ssd)
+        .arg("--scenarios")
+        .arg(&sc)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    let last = stderr.lines().last().unwrap();
+    assert!(
+        last.starts_with("error: shard 1/2 failed (exit status 1): error: ")
+            && last.contains("missing.fmu")
+            && last.ends_with("(and 1 more); nothing written"),
+        "{stderr}"
+    );
+    assert!(!out.join("b").exists());
+}
