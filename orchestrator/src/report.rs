@@ -1137,6 +1137,13 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
                 crate::shard::MANIFEST
             )));
         };
+        if k == 0 || k > n {
+            return Err(bad(format!(
+                "{}: shard {k}/{n} in {} is not a shard (1 <= K <= N)",
+                p.folder.display(),
+                crate::shard::MANIFEST
+            )));
+        }
         if n != count {
             return Err(bad(format!(
                 "{} is a shard of {n} but {} of {count}",

@@ -325,13 +325,13 @@ pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
         ];
         w.end()?;
         let [n_offsets, n_iterations, n_fixations, n_estimates, n_failed] = counts;
-        let mut body_offsets = Vec::with_capacity(n_offsets);
+        let mut body_offsets = Vec::new();
         for _ in 0..n_offsets {
             let mut w = lines.next("offset")?;
             body_offsets.push(w.f64s()?);
             w.end()?;
         }
-        let mut iterations = Vec::with_capacity(n_iterations);
+        let mut iterations = Vec::new();
         for _ in 0..n_iterations {
             let mut w = lines.next("iteration")?;
             let fraction = w.parse("fraction")?;
@@ -348,7 +348,7 @@ pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
             let n_forces: usize = w.parse("count")?;
             let forces = w.vec(n_forces)?;
             w.end()?;
-            let mut rois = Vec::with_capacity(n_rois);
+            let mut rois = Vec::new();
             for _ in 0..n_rois {
                 let mut w = lines.next("roi")?;
                 let name = w.word()?;

@@ -186,6 +186,16 @@ fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
             cut + 1
         ),
     );
+    // A manifest whose shard index is out of range.
+    let i3 = d.path().join("i3");
+    copy_dir(&s[2], &i3);
+    let manifest = i3.join("x/shard.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    std::fs::write(&manifest, text.replacen("\"index\": 3", "\"index\": 9", 1)).unwrap();
+    refused(
+        &[&s[0], &s[1], &i3],
+        "shard 9/3 in shard.json is not a shard",
+    );
     // A folder without shards.
     refused(&[&s[0], d.path()], "no shard results in it");
     // And the three that belong together merge.
