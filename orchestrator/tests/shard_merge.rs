@@ -15,29 +15,32 @@ fn smoke() -> PathBuf {
 }
 
 fn cradle(args: &[&str], extra: &[&Path]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_cradle"))
+    Command::new(env!("CARGO_BIN_EXE_cradle"))
         .args(args)
         .args(extra)
         .output()
-        .unwrap();
-    out
+        .unwrap()
+}
+
+/// `cradle run <args> --system ssd --scenarios sc --out out`, as it ends.
+fn run_with(args: &[&str], ssd: &Path, sc: &Path, out: &Path) -> Output {
+    let paths = [
+        Path::new("--system"),
+        ssd,
+        Path::new("--scenarios"),
+        sc,
+        Path::new("--out"),
+        out,
+    ];
+    cradle(&[&["run"], args].concat(), &paths)
 }
 
 fn run(ssd: &Path, sc: &Path, out: &Path, threads: &str, shard: Option<&str>) -> Output {
-    let mut args = vec!["run", "--no-fmu-cache", "--threads", threads];
+    let mut args = vec!["--no-fmu-cache", "--threads", threads];
     if let Some(s) = shard {
         args.extend(["--shard", s]);
     }
-    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args(args)
-        .arg("--system")
-        .arg(ssd)
-        .arg("--scenarios")
-        .arg(sc)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
+    let r = run_with(&args, ssd, sc, out);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     r
 }
@@ -224,23 +227,12 @@ fn processes_n_runs_shards_in_child_processes_with_the_results_of_one_run() {
     let whole = d.path().join("whole");
     run(&ssd, &smoke(), &whole, "1", None);
     let split = d.path().join("split");
-    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args([
-            "run",
-            "--no-fmu-cache",
-            "--threads",
-            "2",
-            "--processes",
-            "3",
-        ])
-        .arg("--system")
-        .arg(&ssd)
-        .arg("--scenarios")
-        .arg(smoke())
-        .arg("--out")
-        .arg(&split)
-        .output()
-        .unwrap();
+    let r = run_with(
+        &["--no-fmu-cache", "--threads", "2", "--processes", "3"],
+        &ssd,
+        &smoke(),
+        &split,
+    );
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{stderr}");
     assert!(
@@ -272,16 +264,7 @@ fn processes_n_runs_shards_in_child_processes_with_the_results_of_one_run() {
     )
     .unwrap();
     let out = d.path().join("none");
-    let r = Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args(["run", "--processes", "2"])
-        .arg("--system")
-        .arg(&ssd)
-        .arg("--scenarios")
-        .arg(&sc)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let r = run_with(&["--processes", "2"], &ssd, &sc, &out);
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success());
     let last = stderr.lines().last().unwrap();
