@@ -38,10 +38,9 @@
 //!   controller crate does not know: the nominal model and the reference solve of Eq. (7-38)
 //!   with the initial outputs, and the planned reference poses as `r` (the master's planning
 //!   step, [`crate::algorithm::planned_reference`], here [`System::planned_reference`]); the
-//!   force model is asked at the body offset the controller linearises at. One difference from
-//!   the FMU: the correction is linearised with the remembered full `equilibrium_near`, not
-//!   the patient's input-only `equilibrium_for_correction_near` (see `Memo`). The
-//!   `new_fraction` step (parameter estimation between fractions) is not mirrored: the
+//!   force model is asked at the body offset the controller linearises at, and the correction
+//!   is linearised with the patient's input-only `equilibrium_for_correction_near`, as the
+//!   FMU's. The `new_fraction` step (parameter estimation between fractions) is not mirrored: the
 //!   controller is initialised at the first fraction only. Its `kill_switch` input is not
 //!   connected in `system.ssd`, so it is always false here.
 //!
@@ -223,16 +222,9 @@ impl ControllerConfig {
 }
 
 /// The FMU's nominal model of one iteration, [`face::Remembered`] on the patient (its last
-/// equilibrium remembered, the patient's exact `C_k`), with two departures:
-///
-/// * `equilibrium_for_correction_near` is the remembered full `equilibrium_near` (the trait's
-///   default, which this runner had before the FMU's model passed it to the patient's
-///   input-only linearisation, which also makes the forces the controller asks next with the
-///   same membrane law). Kept so that the monolithic results stay as they were; the two agree
-///   to the round-off of the membrane contact solve, which a trial can amplify (measured on
-///   thesis.csv, 2 trials per row: commands by up to 2.3e-5 in `four_roi` trial 0). Deleting
-///   the method makes this runner the FMU's.
-/// * For diagnosis ([`Models::force_model_at_true_body`]): the force model at `force_body`.
+/// equilibrium remembered, the patient's exact `C_k`, the patient's input-only linearisation
+/// for the correction, as `Controller.fmu`), with one departure for diagnosis
+/// ([`Models::force_model_at_true_body`]): the force model at `force_body`.
 struct Memo<'a> {
     remembered: face::Remembered<'a, Nominal>,
     /// The body offset of the force model, in place of the one the controller asks at.
@@ -291,7 +283,7 @@ impl controller::NominalModel for Memo<'_> {
         start: &controller::Joints,
     ) -> Result<controller::Equilibrium, controller::ModelError> {
         self.remembered
-            .equilibrium_near(couch, body, pistons, start)
+            .equilibrium_for_correction_near(couch, body, pistons, start)
     }
     fn equilibrium_point_near(
         &self,
