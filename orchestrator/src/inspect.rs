@@ -130,6 +130,45 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
             }
         }
     }
+    if let Some(cs) = &md.co_simulation {
+        // Not in `fmpy info`: the flags that decide how an importer may run the FMU (cradle's
+        // master runs one worker per process for canBeInstantiatedOnlyOncePerProcess, and
+        // needs canGetAndSetFMUstate of the anatomy only).
+        let _ = writeln!(s);
+        let _ = writeln!(s, "Co-Simulation Capabilities");
+        let _ = writeln!(s);
+        let yes = |b: bool| if b { "yes" } else { "no" };
+        for (label, v) in [
+            ("needsExecutionTool", yes(cs.needs_execution_tool)),
+            (
+                "canBeInstantiatedOnlyOncePerProcess",
+                yes(cs.can_be_instantiated_only_once_per_process),
+            ),
+            (
+                "canHandleVariableCommunicationStepSize",
+                yes(cs.can_handle_variable_communication_step_size),
+            ),
+            ("canInterpolateInputs", yes(cs.can_interpolate_inputs)),
+            ("canRunAsynchronuously", yes(cs.can_run_asynchronuously)),
+            ("canGetAndSetFMUstate", yes(cs.can_get_and_set_fmu_state)),
+            ("canSerializeFMUstate", yes(cs.can_serialize_fmu_state)),
+            (
+                "providesDirectionalDerivative",
+                yes(cs.provides_directional_derivative),
+            ),
+            (
+                "canNotUseMemoryManagementFunctions",
+                yes(cs.can_not_use_memory_management_functions),
+            ),
+        ] {
+            let _ = writeln!(s, "  {label:<40} {v}");
+        }
+        let _ = writeln!(
+            s,
+            "  {:<40} {}",
+            "maxOutputDerivativeOrder", cs.max_output_derivative_order
+        );
+    }
     let _ = writeln!(s);
     let _ = writeln!(s, "Variables (all)");
     let _ = writeln!(s);

@@ -98,6 +98,13 @@ fn inspect_prints_model_info_and_the_variable_table() {
         "  Stop Time          2",
         "Causality",
         "Start Value",
+        // The capabilities, as tests/cfmu/modelDescription.xml declares them.
+        "Co-Simulation Capabilities",
+        "  canHandleVariableCommunicationStepSize   yes",
+        "  canGetAndSetFMUstate                     yes",
+        "  canBeInstantiatedOnlyOncePerProcess      no",
+        "  needsExecutionTool                       no",
+        "  maxOutputDerivativeOrder                 0",
     ] {
         assert!(text.contains(needle), "missing '{needle}' in:\n{text}");
     }
