@@ -1292,7 +1292,7 @@ pub fn run_trials_with_reference(
     use std::sync::Mutex;
     let reference: Mutex<Option<RunReference>> = Mutex::new(None);
     // One worker if a component can be instantiated only once per process.
-    let threads = model.workers(threads).clamp(1, trials.len().max(1));
+    let threads = model.workers(threads, trials.len());
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
         Mutex::new(vec![None; trials.len()]);

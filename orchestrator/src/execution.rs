@@ -367,14 +367,15 @@ impl SystemModel {
             .collect()
     }
 
-    /// The number of workers that may run this system in one process when `requested` are
-    /// asked for: 1 if any component can be instantiated only once per process
-    /// ([`SystemModel::once_per_process`]), else `requested`.
-    pub fn workers(&self, requested: usize) -> usize {
+    /// The number of workers that run `trials` trials of this system in one process when
+    /// `requested` are asked for: 1 if any component can be instantiated only once per
+    /// process ([`SystemModel::once_per_process`]), else `requested`, at least 1 and at most
+    /// one per trial.
+    pub fn workers(&self, requested: usize, trials: usize) -> usize {
         if self.once_per_process().is_empty() {
-            requested
+            requested.clamp(1, trials.max(1))
         } else {
-            requested.min(1)
+            1
         }
     }
 

@@ -357,7 +357,7 @@ pub fn run_json(
         "loop_max_iterations": settings.max_iterations,
         "threads": threads,
         // The workers that ran (one if an FMU can be instantiated only once per process).
-        "workers": model.workers(threads).clamp(1, trials.len().max(1)),
+        "workers": model.workers(threads, trials.len()),
         "once_per_process": model.once_per_process(),
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
     });
@@ -594,6 +594,12 @@ pub struct ScenarioResult {
     pub folder: PathBuf,
 }
 
+/// An I/O error at `path`, as a [`RunError`].
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError {
+    let path = path.to_path_buf();
+    move |source| RunError::Io { path, source }
+}
+
 /// What one scenario's result files are written from: by `cradle run`, and by `cradle merge`
 /// from the records of its shards.
 pub struct ScenarioFiles<'a> {
@@ -615,30 +621,27 @@ pub fn write_scenario(
     f: &ScenarioFiles<'_>,
     plots: bool,
 ) -> Result<Vec<IterationSummary>, RunError> {
-    let io = |source| RunError::Io {
-        path: dir.to_path_buf(),
-        source,
-    };
     let s = f.scenario;
     let summary = crate::observer::summarise(s, f.trials);
     let mut buf = Vec::new();
-    write_trials(&mut buf, f.header, f.trials, f.n_forces).map_err(io)?;
-    write_file(dir, "trials.csv", &buf).map_err(io)?;
+    write_trials(&mut buf, f.header, f.trials, f.n_forces).map_err(io(dir))?;
+    write_file(dir, "trials.csv", &buf).map_err(io(dir))?;
     let mut buf = Vec::new();
-    write_summary(&mut buf, f.header, &summary).map_err(io)?;
-    write_file(dir, "summary.csv", &buf).map_err(io)?;
+    write_summary(&mut buf, f.header, &summary).map_err(io(dir))?;
+    write_file(dir, "summary.csv", &buf).map_err(io(dir))?;
     if s.fixation.is_some() {
         let mut buf = Vec::new();
-        write_fixation(&mut buf, f.header, f.trials, f.extras, f.n_forces).map_err(io)?;
-        write_file(dir, "fixation.csv", &buf).map_err(io)?;
+        write_fixation(&mut buf, f.header, f.trials, f.extras, f.n_forces).map_err(io(dir))?;
+        write_file(dir, "fixation.csv", &buf).map_err(io(dir))?;
     }
     if s.fractions > 1 || s.parameter_estimation {
         let mut buf = Vec::new();
-        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras).map_err(io)?;
-        write_file(dir, "estimates.csv", &buf).map_err(io)?;
+        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras)
+            .map_err(io(dir))?;
+        write_file(dir, "estimates.csv", &buf).map_err(io(dir))?;
     }
     let text = serde_json::to_string_pretty(&f.json).expect("json") + "\n";
-    write_file(dir, "run.json", text.as_bytes()).map_err(io)?;
+    write_file(dir, "run.json", text.as_bytes()).map_err(io(dir))?;
     if plots {
         crate::report::plots::write_all(dir, s, f.trials, &summary).map_err(
             |(name, message)| RunError::Plot {
@@ -796,9 +799,7 @@ pub fn check(opts: &RunOptions) -> Result<String, RunError> {
             scenario: s.name.clone(),
             message,
         })?;
-        let workers = model
-            .workers(opts.threads)
-            .clamp(1, s.trials.max(1) as usize);
+        let workers = model.workers(opts.threads, s.trials as usize);
         let skipped: Vec<String> = plan
             .skipped
             .iter()
@@ -829,10 +830,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         source: Box::new(source),
     };
     let (scenarios, mut systems) = load_run(opts)?;
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| RunError::Io { path, source }
-    };
     let mut staging = Staging::new(&opts.out).map_err(io(&opts.out))?;
     let mut staged = Vec::new();
     let mut table = String::new();
@@ -842,10 +839,9 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .find(|(v, _, _)| *v == s.couch)
             .expect("loaded");
         plan.check_bindings(model, &s).map_err(load_err)?;
-        let workers = model
-            .workers(opts.threads)
-            .clamp(1, s.trials.max(1) as usize);
-        if workers < opts.threads.min(s.trials as usize) {
+        let workers = model.workers(opts.threads, s.trials as usize);
+        let asked = opts.threads.min(s.trials as usize);
+        if workers < asked {
             eprintln!(
                 "note: scenario `{}`: {} can be instantiated only once per process \
                  (canBeInstantiatedOnlyOncePerProcess); running on 1 worker instead of {} \
@@ -857,7 +853,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                     .map(|c| format!("component `{c}`"))
                     .collect::<Vec<_>>()
                     .join(", "),
-                opts.threads.min(s.trials as usize)
+                asked
             );
         }
         if let crate::scenario::CouchVariant::Fmu(path) = &s.couch {
@@ -1074,10 +1070,6 @@ pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunEr
     }
     // In the order of the scenario table.
     merged.sort_by_key(|m| (m.0.scenario.origin.line, m.0.scenario.name.clone()));
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| RunError::Io { path, source }
-    };
     let mut staging = Staging::new(&opts.out).map_err(io(&opts.out))?;
     let mut staged = Vec::new();
     let mut table = String::new();

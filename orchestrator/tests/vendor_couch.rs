@@ -170,10 +170,10 @@ fn a_once_per_process_fmu_cannot_serve_two_components() {
     // Behind one component it loads, and the master runs one worker whatever is asked.
     let model = SystemModel::load(&ssd, &sources[..1]).unwrap();
     assert_eq!(model.once_per_process(), vec!["couch"]);
-    assert_eq!(model.workers(8), 1);
+    assert_eq!(model.workers(8, 100), 1);
     let ours = SystemModel::load(&ssd, &[]).unwrap();
     assert!(ours.once_per_process().is_empty());
-    assert_eq!(ours.workers(8), 8);
+    assert_eq!(ours.workers(8, 100), 8);
 }
 
 #[test]
