@@ -1378,14 +1378,32 @@ pub fn run_trials_with_reference(
     threads: usize,
     on_trial: &OnTrial<'_>,
 ) -> Result<RunWithReference, StepError> {
+    run_trials_streaming(model, plan, s, trials, threads, on_trial, true)
+}
+
+/// [`run_trials_with_reference`]; with `keep` false the records are given to `on_trial` only
+/// (which journals them) and not kept: the returned records are empty, and memory stays flat
+/// in the number of trials.
+pub fn run_trials_streaming(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+    trials: &[u32],
+    threads: usize,
+    on_trial: &OnTrial<'_>,
+    keep: bool,
+) -> Result<RunWithReference, StepError> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::Mutex;
     let reference: Mutex<Option<RunReference>> = Mutex::new(None);
     // One worker if a component can be instantiated only once per process.
     let threads = model.workers(threads, trials.len());
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> =
-        Mutex::new(vec![None; trials.len()]);
+    let results: Mutex<Vec<Option<(TrialRecord, TrialExtras)>>> = Mutex::new(if keep {
+        vec![None; trials.len()]
+    } else {
+        Vec::new()
+    });
     let first_error: Mutex<Option<StepError>> = Mutex::new(None);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -1433,7 +1451,9 @@ pub fn run_trials_with_reference(
                     let failed = !record.0.ok();
                     let reference = scratch.reference_source.map(|r| (r, scratch.reference));
                     on_trial(&record, reference.as_ref());
-                    results.lock().unwrap()[slot] = Some(record);
+                    if keep {
+                        results.lock().unwrap()[slot] = Some(record);
+                    }
                     if failed {
                         // The next trial starts with fmi2Reset of every instance (allowed
                         // after fmi2Error, FMI 2.0 section 2.1.5); only if that fails are the

@@ -151,7 +151,7 @@ enum Command {
         /// `cradle merge`.
         #[arg(long, default_value_t = 0.5, value_name = "SHARE")]
         max_failed_share: f64,
-        /// Do not write the PNG plots.
+        /// Do not write the PNG plots. (A shard writes none: give it to `cradle merge`.)
         #[arg(long)]
         no_plots: bool,
         /// Run only shard K of N: trials K-1, K-1+N, K-1+2N, ... of each scenario, and write
@@ -632,6 +632,12 @@ fn run_master(
     if trials == Some(0) {
         bail!("--trials must be at least 1");
     }
+    if no_plots && shard.is_some() {
+        bail!(
+            "--no-plots has no effect with --shard: a shard writes its records, not plots; \
+             give --no-plots to `cradle merge`, which draws them"
+        );
+    }
     let threads = match threads {
         Some(0) => bail!("--threads must be at least 1"),
         Some(n) => n,
@@ -713,6 +719,7 @@ fn run_master(
         journal: Some(journal.unwrap_or_else(|| out.join(cradle::report::JOURNAL_DIR))),
         cleanup: Some(cleanup.clone()),
         breadcrumb,
+        keep_records: false,
     };
     let (results, table) = cradle::report::run(&opts)?;
     print!("{table}");
@@ -943,7 +950,7 @@ fn child_command(
         .args(["--threads", &a.threads.to_string()])
         .args(["--loop-tolerance", &a.loop_tolerance.to_string()])
         .args(["--loop-max-iterations", &a.loop_max_iterations.to_string()])
-        .args(["--shard", &format!("{k}/{n}"), "--no-plots"])
+        .args(["--shard", &format!("{k}/{n}")])
         .arg("--out")
         .arg(out)
         .arg("--journal")
@@ -1164,6 +1171,7 @@ fn run_isolated(
                 resume: true,
                 cleanup: None,
                 breadcrumb: None,
+                keep_records: false,
             };
             match cradle::report::record_lost_trial(&opts, &cause)? {
                 Some((scenario, trial)) => {
@@ -1294,6 +1302,7 @@ fn run_check(
         resume: false,
         cleanup: None,
         breadcrumb: None,
+        keep_records: false,
     };
     print!("{}", cradle::report::check(&opts)?);
     println!("ok: `cradle run` can start every selected scenario");
@@ -1349,6 +1358,7 @@ fn run_compare(
         resume: false,
         cleanup: None,
         breadcrumb: None,
+        keep_records: true,
     };
     let (results, table) = cradle::report::run(&opts)?;
     print!("{table}");

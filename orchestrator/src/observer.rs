@@ -184,26 +184,7 @@ pub struct TrialExtras {
 /// senses, then the RMS over trials (as Table 7-2's 1D RMS). Returns (rotation deg,
 /// translation mm, trials).
 pub fn fixation_summary(trials: &[TrialRecord], extras: &[TrialExtras]) -> (f64, f64, usize) {
-    let mut rot = Vec::new();
-    let mut tra = Vec::new();
-    for (t, e) in trials.iter().zip(extras) {
-        if !t.ok() || e.fixation.is_empty() {
-            continue;
-        }
-        let r = e
-            .fixation
-            .iter()
-            .map(|f| f.rotation_1d())
-            .fold(0.0, f64::max);
-        let x = e
-            .fixation
-            .iter()
-            .map(|f| f.translation_1d())
-            .fold(0.0, f64::max);
-        rot.push(r.to_degrees());
-        tra.push(x * 1e3);
-    }
-    (rms(&rot), rms(&tra), rot.len())
+    crate::report::Tally::of(trials, extras).fixation()
 }
 
 /// Percentile `p` (0..=100) of `v` by linear interpolation between order statistics
@@ -252,64 +233,14 @@ pub struct IterationSummary {
     pub max_loop_iterations: u32,
 }
 
-/// Summaries per (fraction, iteration) of the successful trials.
+/// Summaries per (fraction, iteration) of the successful trials: what
+/// [`crate::report::stream::SummaryAcc`] gathers as the trials of a run come, here from a slice.
 pub fn summarise(s: &Scenario, trials: &[TrialRecord]) -> Vec<IterationSummary> {
-    let ok: Vec<&TrialRecord> = trials.iter().filter(|t| t.ok()).collect();
-    let mut out = Vec::new();
-    for fraction in 0..s.fractions {
-        for i in 0..s.iterations {
-            let recs: Vec<&IterationRecord> = ok.iter().filter_map(|t| t.at(fraction, i)).collect();
-            let mut rot = Vec::new();
-            let mut tra = Vec::new();
-            let mut r1 = [Vec::new(), Vec::new(), Vec::new()];
-            let mut t1 = [Vec::new(), Vec::new(), Vec::new()];
-            let mut success = 0usize;
-            for r in &recs {
-                for roi in &r.rois {
-                    rot.push(roi.rotation_error().to_degrees());
-                    tra.push(roi.translation_error() * 1e3);
-                    for a in 0..3 {
-                        r1[a].push(roi.truth[a].to_degrees());
-                        t1[a].push(roi.truth[3 + a] * 1e3);
-                    }
-                }
-                if r.rois.iter().all(|roi| roi.within(s)) {
-                    success += 1;
-                }
-            }
-            let n = recs.len();
-            out.push(IterationSummary {
-                fraction,
-                iteration: i,
-                trials: n,
-                rotation_median_deg: percentile(&rot, 50.0),
-                rotation_rms_deg: rms(&rot),
-                rotation_p95_deg: percentile(&rot, 95.0),
-                translation_median_mm: percentile(&tra, 50.0),
-                translation_rms_mm: rms(&tra),
-                translation_p95_mm: percentile(&tra, 95.0),
-                rotation_rms_1d_deg: [rms(&r1[0]), rms(&r1[1]), rms(&r1[2])],
-                translation_rms_1d_mm: [rms(&t1[0]), rms(&t1[1]), rms(&t1[2])],
-                success_share: if n == 0 {
-                    f64::NAN
-                } else {
-                    success as f64 / n as f64
-                },
-                mean_force_n: if n == 0 {
-                    f64::NAN
-                } else {
-                    recs.iter().map(|r| r.mean_force()).sum::<f64>() / n as f64
-                },
-                mean_loop_iterations: if n == 0 {
-                    f64::NAN
-                } else {
-                    recs.iter().map(|r| r.loop_iterations as f64).sum::<f64>() / n as f64
-                },
-                max_loop_iterations: recs.iter().map(|r| r.loop_iterations).max().unwrap_or(0),
-            });
-        }
+    let mut acc = crate::report::stream::SummaryAcc::in_memory(s);
+    for t in trials {
+        acc.push(s, t).expect("in memory: no I/O");
     }
-    out
+    acc.summary().expect("in memory: no I/O")
 }
 
 #[cfg(test)]

@@ -4,6 +4,10 @@
 //! settings, bindings skipped) and PNG plots (Figs. 7-3, 7-4, 7-8); and a summary table for
 //! stdout.
 //!
+//! The files are written as the trials come, in trial order, one trial at a time
+//! ([`stream`]): `cradle run` reads its trials back from its journal, `cradle merge` reads
+//! the shards' record files side by side, so memory stays flat in the number of trials.
+//!
 //! Nothing is written in place: [`Staging`] builds each scenario's folder under a hidden
 //! temporary name in the output folder and [`Staging::commit`] renames all of them at the
 //! end, so an error leaves no half-written results (only the previous ones, untouched).
@@ -21,6 +25,9 @@ use crate::scenario::Scenario;
 
 pub mod compare;
 pub mod plots;
+pub mod stream;
+
+pub use stream::Tally;
 
 /// The program's version, recorded in every result.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -98,59 +105,53 @@ pub fn trials_header(n_forces: usize) -> Vec<String> {
     h
 }
 
-/// trials.csv: one row per (trial, fraction, iteration, ROI); a failed trial also gets one
-/// row with its status and no values.
-pub fn write_trials(
-    out: &mut impl Write,
-    header: &str,
-    trials: &[TrialRecord],
-    n_forces: usize,
-) -> std::io::Result<()> {
-    out.write_all(header.as_bytes())?;
-    writeln!(out, "{}", trials_header(n_forces).join(","))?;
-    for t in trials {
-        let status = status_cell(t);
-        for it in &t.iterations {
-            let offset = pose_display(&t.body_offsets[it.fraction as usize]);
-            for r in &it.rois {
-                let mut row = vec![
-                    t.trial.to_string(),
-                    t.seed.to_string(),
-                    it.fraction.to_string(),
-                    it.iteration.to_string(),
-                    r.roi.as_str().to_string(),
-                    status.clone(),
-                ];
-                row.extend(offset.iter().map(|x| py_repr(*x)));
-                row.push(py_repr(deg(r.rotation_error())));
-                row.push(py_repr(mm(r.translation_error())));
-                row.extend(pose_display(&r.truth).iter().map(|x| py_repr(*x)));
-                row.extend(pose_display(&r.measured).iter().map(|x| py_repr(*x)));
-                row.push((r.valid as u8).to_string());
-                for i in 0..n_forces {
-                    row.push(it.forces.get(i).map_or(String::new(), |f| py_repr(*f)));
-                }
-                row.push(py_repr(it.mean_force()));
-                row.push(it.loop_iterations.to_string());
-                row.push(it.status.map_or(String::new(), |s| s.to_string()));
-                row.push(it.stability_margin.map_or(String::new(), py_repr));
-                writeln!(out, "{}", row.join(","))?;
-            }
-        }
-        if t.iterations.is_empty() && !t.ok() {
+/// trials.csv's rows of one trial: one per (fraction, iteration, ROI); a failed trial
+/// without iterations gets one row with its status and no values.
+pub fn trial_rows(out: &mut String, t: &TrialRecord, n_forces: usize) {
+    let status = status_cell(t);
+    let push_row = |out: &mut String, row: &[String]| {
+        out.push_str(&row.join(","));
+        out.push('\n');
+    };
+    for it in &t.iterations {
+        let offset = pose_display(&t.body_offsets[it.fraction as usize]);
+        for r in &it.rois {
             let mut row = vec![
                 t.trial.to_string(),
                 t.seed.to_string(),
-                String::new(),
-                String::new(),
-                String::new(),
+                it.fraction.to_string(),
+                it.iteration.to_string(),
+                r.roi.as_str().to_string(),
                 status.clone(),
             ];
-            row.resize(trials_header(n_forces).len(), String::new());
-            writeln!(out, "{}", row.join(","))?;
+            row.extend(offset.iter().map(|x| py_repr(*x)));
+            row.push(py_repr(deg(r.rotation_error())));
+            row.push(py_repr(mm(r.translation_error())));
+            row.extend(pose_display(&r.truth).iter().map(|x| py_repr(*x)));
+            row.extend(pose_display(&r.measured).iter().map(|x| py_repr(*x)));
+            row.push((r.valid as u8).to_string());
+            for i in 0..n_forces {
+                row.push(it.forces.get(i).map_or(String::new(), |f| py_repr(*f)));
+            }
+            row.push(py_repr(it.mean_force()));
+            row.push(it.loop_iterations.to_string());
+            row.push(it.status.map_or(String::new(), |s| s.to_string()));
+            row.push(it.stability_margin.map_or(String::new(), py_repr));
+            push_row(out, &row);
         }
     }
-    Ok(())
+    if t.iterations.is_empty() && !t.ok() {
+        let mut row = vec![
+            t.trial.to_string(),
+            t.seed.to_string(),
+            String::new(),
+            String::new(),
+            String::new(),
+            status,
+        ];
+        row.resize(trials_header(n_forces).len(), String::new());
+        push_row(out, &row);
+    }
 }
 
 /// The header of fixation.csv.
@@ -187,56 +188,37 @@ fn status_cell(t: &TrialRecord) -> String {
     }
 }
 
-/// fixation.csv (Table 7-4): one row per (trial, fraction, sense of the moment) of the
-/// fixation test; the skull's pose change under the moment and its largest rotation and
+/// fixation.csv's rows of one trial (Table 7-4): one per (fraction, sense of the moment) of
+/// the fixation test; the skull's pose change under the moment and its largest rotation and
 /// translation components (the 1D fixation errors).
-pub fn write_fixation(
-    out: &mut impl Write,
-    header: &str,
-    trials: &[TrialRecord],
-    extras: &[TrialExtras],
-    n_forces: usize,
-) -> std::io::Result<()> {
-    out.write_all(header.as_bytes())?;
-    writeln!(out, "{}", fixation_header(n_forces).join(","))?;
-    for (t, e) in trials.iter().zip(extras) {
-        let status = status_cell(t);
-        for f in &e.fixation {
-            let mut row = vec![
-                t.trial.to_string(),
-                t.seed.to_string(),
-                f.fraction.to_string(),
-                status.clone(),
-                f.moment.as_str().to_string(),
-                f.sense.to_string(),
-            ];
-            row.extend(f.vector.iter().map(|x| py_repr(*x)));
-            row.extend(pose_display(&f.change()).iter().map(|x| py_repr(*x)));
-            row.push(py_repr(deg(f.rotation_1d())));
-            row.push(py_repr(mm(f.translation_1d())));
-            row.extend(pose_display(&f.skull_base).iter().map(|x| py_repr(*x)));
-            for i in 0..n_forces {
-                row.push(f.forces.get(i).map_or(String::new(), |v| py_repr(*v)));
-            }
-            row.push(f.loop_iterations.to_string());
-            writeln!(out, "{}", row.join(","))?;
+pub fn fixation_rows(out: &mut String, t: &TrialRecord, e: &TrialExtras, n_forces: usize) {
+    let status = status_cell(t);
+    for f in &e.fixation {
+        let mut row = vec![
+            t.trial.to_string(),
+            t.seed.to_string(),
+            f.fraction.to_string(),
+            status.clone(),
+            f.moment.as_str().to_string(),
+            f.sense.to_string(),
+        ];
+        row.extend(f.vector.iter().map(|x| py_repr(*x)));
+        row.extend(pose_display(&f.change()).iter().map(|x| py_repr(*x)));
+        row.push(py_repr(deg(f.rotation_1d())));
+        row.push(py_repr(mm(f.translation_1d())));
+        row.extend(pose_display(&f.skull_base).iter().map(|x| py_repr(*x)));
+        for i in 0..n_forces {
+            row.push(f.forces.get(i).map_or(String::new(), |v| py_repr(*v)));
         }
+        row.push(f.loop_iterations.to_string());
+        out.push_str(&row.join(","));
+        out.push('\n');
     }
-    Ok(())
 }
 
-/// estimates.csv (Fig. 7-9): one row per (trial, fraction) with the controller's
-/// `estimated_*` outputs at the end of the fraction, and the patient's true neck length
-/// scale and head mass of that fraction (Eq. 7-40).
-pub fn write_estimates(
-    out: &mut impl Write,
-    header: &str,
-    s: &Scenario,
-    names: &[String],
-    trials: &[TrialRecord],
-    extras: &[TrialExtras],
-) -> std::io::Result<()> {
-    out.write_all(header.as_bytes())?;
+/// The header of estimates.csv: the controller's `estimated_*` outputs after the trial's
+/// columns.
+pub fn estimates_header(names: &[String]) -> Vec<String> {
     let mut h = vec![
         "trial".to_string(),
         "seed".into(),
@@ -247,27 +229,31 @@ pub fn write_estimates(
         "fraction_status".into(),
     ];
     h.extend(names.iter().cloned());
-    writeln!(out, "{}", h.join(","))?;
-    for (t, e) in trials.iter().zip(extras) {
-        let status = status_cell(t);
-        for r in &e.estimates {
-            let mut row = vec![
-                t.trial.to_string(),
-                t.seed.to_string(),
-                r.fraction.to_string(),
-                status.clone(),
-                py_repr(s.patient.neck_length_scale),
-                py_repr(s.patient.head_mass_at(r.fraction)),
-                match e.failed_fractions.iter().find(|(f, _)| *f == r.fraction) {
-                    Some((_, m)) => format!("\"failed: {}\"", m.replace('"', "'")),
-                    None => "ok".to_string(),
-                },
-            ];
-            row.extend(r.values.iter().map(|x| py_repr(*x)));
-            writeln!(out, "{}", row.join(","))?;
-        }
+    h
+}
+
+/// estimates.csv's rows of one trial (Fig. 7-9): one per fraction with the controller's
+/// `estimated_*` outputs at the end of the fraction, and the patient's true neck length scale
+/// and head mass of that fraction (Eq. 7-40).
+pub fn estimate_rows(out: &mut String, s: &Scenario, t: &TrialRecord, e: &TrialExtras) {
+    let status = status_cell(t);
+    for r in &e.estimates {
+        let mut row = vec![
+            t.trial.to_string(),
+            t.seed.to_string(),
+            r.fraction.to_string(),
+            status.clone(),
+            py_repr(s.patient.neck_length_scale),
+            py_repr(s.patient.head_mass_at(r.fraction)),
+            match e.failed_fractions.iter().find(|(f, _)| *f == r.fraction) {
+                Some((_, m)) => format!("\"failed: {}\"", m.replace('"', "'")),
+                None => "ok".to_string(),
+            },
+        ];
+        row.extend(r.values.iter().map(|x| py_repr(*x)));
+        out.push_str(&row.join(","));
+        out.push('\n');
     }
-    Ok(())
 }
 
 /// summary.csv: one row per (fraction, iteration).
@@ -324,8 +310,7 @@ pub fn run_json(
     plan: &Plan,
     settings: &LoopSettings,
     threads: usize,
-    trials: &[TrialRecord],
-    extras: &[TrialExtras],
+    n_trials: usize,
 ) -> serde_json::Value {
     let fmus: Vec<serde_json::Value> = model
         .components
@@ -345,7 +330,7 @@ pub fn run_json(
         .iter()
         .map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone())))
         .collect();
-    let mut json = serde_json::json!({
+    let json = serde_json::json!({
         "program": "cradle",
         "version": VERSION,
         "scenario": s.name,
@@ -359,54 +344,11 @@ pub fn run_json(
         "loop_max_iterations": settings.max_iterations,
         "threads": threads,
         // The workers that ran (one if an FMU can be instantiated only once per process).
-        "workers": model.workers(threads, trials.len()),
+        "workers": model.workers(threads, n_trials),
         "once_per_process": model.once_per_process(),
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
     });
-    run_json_results(&mut json, s, trials, extras);
     json
-}
-
-/// The parts of run.json that come from the trials: their count, the failed trials and
-/// fractions, and the fixation summary.
-pub fn run_json_results(
-    json: &mut serde_json::Value,
-    s: &Scenario,
-    trials: &[TrialRecord],
-    extras: &[TrialExtras],
-) {
-    let failed: Vec<serde_json::Value> = trials
-        .iter()
-        .filter_map(|t| match &t.outcome {
-            TrialOutcome::Failed(m) => Some(serde_json::json!({"trial": t.trial, "reason": m})),
-            TrialOutcome::Ok => None,
-        })
-        .collect();
-    json["trials"] = trials.len().into();
-    json["failed_trials"] = failed.into();
-    json["failed_fractions"] = trials
-        .iter()
-        .zip(extras)
-        .flat_map(|(t, e)| {
-            e.failed_fractions.iter().map(
-                move |(f, m)| serde_json::json!({"trial": t.trial, "fraction": f, "reason": m}),
-            )
-        })
-        .collect::<Vec<_>>()
-        .into();
-    json["fixation"] = match s.fixation {
-        None => serde_json::Value::Null,
-        Some(f) => {
-            let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);
-            serde_json::json!({
-                "moment": f.moment.as_str(),
-                "magnitude_Nm": f.magnitude,
-                "trials": n,
-                "rotation_1d_rms_deg": rot,
-                "translation_1d_rms_mm": tra,
-            })
-        }
-    };
 }
 
 /// run.json's `reference_poses`: the reference pose of each ROI (the X-ray's registration
@@ -611,6 +553,10 @@ pub struct RunOptions {
     /// Record every FMI call in this breadcrumb file ([`crate::import::Breadcrumb`]): a worker
     /// of `cradle run --isolate`, whose supervisor reads it when the worker dies.
     pub breadcrumb: Option<PathBuf>,
+    /// Keep every trial's record in the results ([`ScenarioResult::trials`]), for analyses
+    /// over them (`cradle compare`). Without it the result files are written from the
+    /// journal a trial at a time and memory stays flat in the number of trials.
+    pub keep_records: bool,
 }
 
 /// The temporary folders of a run that an interrupt handler removes (under the lock) before
@@ -667,15 +613,42 @@ pub enum RunError {
 #[derive(Debug, Clone)]
 pub struct ScenarioResult {
     pub scenario: Scenario,
+    /// Every trial's record, if the run kept them ([`RunOptions::keep_records`]; `cradle
+    /// compare`); otherwise empty: the records are in the result files, and memory stays flat
+    /// in the number of trials.
     pub trials: Vec<TrialRecord>,
-    /// Per trial (same order): the fixation test and the parameter estimates.
+    /// Per trial (same order): the fixation test and the parameter estimates (kept as
+    /// `trials`).
     pub extras: Vec<TrialExtras>,
+    /// The trials' counts, failures and fixation summary (whether or not they were kept).
+    pub tally: Tally,
     /// Names of the controller's `estimated_*` outputs, the columns of the estimates.
     pub estimate_names: Vec<String>,
     /// Optional bindings the FMUs lack (component, variable), as in run.json.
     pub skipped: Vec<(String, String)>,
     pub summary: Vec<IterationSummary>,
     pub folder: PathBuf,
+}
+
+impl ScenarioResult {
+    /// The result of records in memory (no folder, no bindings skipped).
+    pub fn of_records(
+        scenario: Scenario,
+        trials: Vec<TrialRecord>,
+        extras: Vec<TrialExtras>,
+        summary: Vec<IterationSummary>,
+    ) -> ScenarioResult {
+        ScenarioResult {
+            tally: Tally::of(&trials, &extras),
+            scenario,
+            trials,
+            extras,
+            estimate_names: Vec::new(),
+            skipped: Vec::new(),
+            summary,
+            folder: PathBuf::new(),
+        }
+    }
 }
 
 /// The exit-status rule of `cradle run` and `cradle merge` (their results are written
@@ -685,8 +658,7 @@ pub fn failure_gate(results: &[ScenarioResult], max_failed_share: f64) -> Result
     let bad: Vec<String> = results
         .iter()
         .filter_map(|r| {
-            let total = r.trials.len();
-            let failed = r.trials.iter().filter(|t| !t.ok()).count();
+            let (total, failed) = (r.tally.total, r.tally.failed);
             let share = failed as f64 / total.max(1) as f64;
             (total > 0 && (failed == total || share > max_failed_share)).then(|| {
                 format!(
@@ -712,71 +684,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError {
     move |source| RunError::Io { path, source }
 }
 
-/// What one scenario's result files are written from: by `cradle run`, and by `cradle merge`
-/// from the records of its shards.
-pub struct ScenarioFiles<'a> {
-    pub scenario: &'a Scenario,
-    /// The `#` provenance lines of the CSV files ([`provenance_lines`]).
-    pub header: &'a str,
-    pub n_forces: usize,
-    pub estimate_names: &'a [String],
-    pub trials: &'a [TrialRecord],
-    pub extras: &'a [TrialExtras],
-    /// The whole of run.json.
-    pub json: serde_json::Value,
-}
-
-/// Writes trials.csv, summary.csv, run.json, fixation.csv and estimates.csv where the
-/// scenario has them, and the plots if `plots`, into `dir`; returns the summary.
-pub fn write_scenario(
-    dir: &Path,
-    f: &ScenarioFiles<'_>,
-    plots: bool,
-) -> Result<Vec<IterationSummary>, RunError> {
-    let s = f.scenario;
-    let summary = crate::observer::summarise(s, f.trials);
-    let mut buf = Vec::new();
-    write_trials(&mut buf, f.header, f.trials, f.n_forces).map_err(io(dir))?;
-    write_file(dir, "trials.csv", &buf).map_err(io(dir))?;
-    let mut buf = Vec::new();
-    write_summary(&mut buf, f.header, &summary).map_err(io(dir))?;
-    write_file(dir, "summary.csv", &buf).map_err(io(dir))?;
-    if s.fixation.is_some() {
-        let mut buf = Vec::new();
-        write_fixation(&mut buf, f.header, f.trials, f.extras, f.n_forces).map_err(io(dir))?;
-        write_file(dir, "fixation.csv", &buf).map_err(io(dir))?;
-    }
-    if s.fractions > 1 || s.parameter_estimation {
-        let mut buf = Vec::new();
-        write_estimates(&mut buf, f.header, s, f.estimate_names, f.trials, f.extras)
-            .map_err(io(dir))?;
-        write_file(dir, "estimates.csv", &buf).map_err(io(dir))?;
-    }
-    let text = serde_json::to_string_pretty(&f.json).expect("json") + "\n";
-    write_file(dir, "run.json", text.as_bytes()).map_err(io(dir))?;
-    if plots {
-        crate::report::plots::write_all(dir, s, f.trials, &summary).map_err(
-            |(name, message)| RunError::Plot {
-                scenario: s.name.clone(),
-                name,
-                message,
-            },
-        )?;
-    }
-    Ok(summary)
-}
-
 /// The stdout table of one scenario: [`summary_table`] and the fixation line.
-pub fn scenario_table(
-    s: &Scenario,
-    summary: &[IterationSummary],
-    trials: &[TrialRecord],
-    extras: &[TrialExtras],
-) -> String {
-    let failed = trials.iter().filter(|t| !t.ok()).count();
-    let mut table = summary_table(s, summary, failed);
+pub fn scenario_table(s: &Scenario, summary: &[IterationSummary], tally: &Tally) -> String {
+    let mut table = summary_table(s, summary, tally.failed);
     if let Some(f) = &s.fixation {
-        let (rot, tra, n) = crate::observer::fixation_summary(trials, extras);
+        let (rot, tra, n) = tally.fixation();
         let _ = writeln!(
             table,
             "  fixation ({} {:.2} N m, {n} trials): 1D RMS {rot:.3} deg, {tra:.3} mm",
@@ -872,14 +784,13 @@ pub fn record_lost_trial(
     };
     for s in select_scenarios(opts)? {
         let path = crate::shard::journal_file(dir, &s.name);
-        let mut done = Vec::new();
-        if path.exists() {
-            let text = fs::read_to_string(&path).map_err(io(&path))?;
-            let (_, records) = complete_journal(&path, &text)?;
-            done = records.iter().map(|(t, _)| t.trial).collect();
-        }
+        let done = if path.exists() {
+            complete_journal(&path)?
+        } else {
+            Default::default()
+        };
         let share = shard.trials(s.trials);
-        if let Some(&trial) = share.iter().find(|t| !done.contains(t)) {
+        if let Some(&trial) = share.iter().find(|t| !done.contains(**t)) {
             let seed = s.trial_seed(u64::from(trial));
             let offsets = crate::algorithm::draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
             let record = crate::shard::lost_trial(trial, seed, offsets, cause);
@@ -896,19 +807,19 @@ pub fn record_lost_trial(
     Ok(None)
 }
 
-/// The records of the journal `path` (its content `text`), after cutting off a chunk that a
-/// kill left half-written (its trial runs again), so that appending goes on after the last
-/// complete chunk.
-fn complete_journal(path: &Path, text: &str) -> Result<crate::shard::Records, RunError> {
-    let complete = crate::shard::journal_complete_len(text);
-    if complete < text.len() {
+/// The index of the journal `path`, after cutting off a chunk that a kill left half-written
+/// (its trial runs again), so that appending goes on after the last complete chunk.
+fn complete_journal(path: &Path) -> Result<crate::shard::JournalIndex, RunError> {
+    let index =
+        crate::shard::JournalIndex::scan(path).map_err(|e| RunError::Merge(e.to_string()))?;
+    if index.complete_len < index.len {
         fs::OpenOptions::new()
             .write(true)
             .open(path)
-            .and_then(|f| f.set_len(complete as u64))
+            .and_then(|f| f.set_len(index.complete_len))
             .map_err(io(path))?;
     }
-    crate::shard::read_journal(&text[..complete], path).map_err(|e| RunError::Merge(e.to_string()))
+    Ok(index)
 }
 
 /// `cradle check`: what `cradle run` would do with these options, without running a trial.
@@ -993,6 +904,38 @@ pub fn check(opts: &RunOptions) -> Result<String, RunError> {
         );
     }
     Ok(out)
+}
+
+/// A scenario's trials in trial order: read back from its journal one at a time (the last
+/// complete chunk of each trial), or from the records a run without a journal kept.
+struct TrialSource<'a, I> {
+    which: &'a [u32],
+    at: usize,
+    index: Option<(&'a Path, &'a crate::shard::JournalIndex)>,
+    file: Option<fs::File>,
+    in_memory: I,
+}
+
+impl<I: Iterator<Item = (TrialRecord, TrialExtras)>> TrialSource<'_, I> {
+    fn next(&mut self) -> Result<Option<(TrialRecord, TrialExtras)>, RunError> {
+        let Some((path, index)) = self.index else {
+            return Ok(self.in_memory.next());
+        };
+        let Some(&trial) = self.which.get(self.at) else {
+            return Ok(None);
+        };
+        self.at += 1;
+        let record = index
+            .read(path, &mut self.file, trial)
+            .map_err(|e| RunError::Resume(e.to_string()))?;
+        match record {
+            Some(r) => Ok(Some(r)),
+            None => Err(RunError::Resume(format!(
+                "{}: the journal has no record of trial {trial}",
+                path.display()
+            ))),
+        }
+    }
 }
 
 /// Loads, runs and writes every selected scenario; returns the results (after the folders
@@ -1084,7 +1027,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             .journal
             .as_ref()
             .map(|d| crate::shard::journal_file(d, &s.name));
-        let (mut prior_reference, mut prior) = (None, Vec::new());
         let header = provenance_lines(&s, model);
         // The provenance lines but the first (which names the table file and its line: a
         // resume may read the same row from a moved table).
@@ -1099,10 +1041,13 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 opts.shard.map_or("-".to_string(), |sh| sh.to_string())
             ),
         );
+        // The trials an earlier run (or worker) of this one journaled.
+        let mut prior = crate::shard::JournalIndex::default();
         if let Some(path) = journal_path.as_ref().filter(|p| p.exists()) {
-            let text = std::fs::read_to_string(path).map_err(io(path))?;
             if opts.resume {
-                let found = crate::shard::journal_fingerprint(&text);
+                let found = crate::shard::JournalIndex::scan(path)
+                    .map_err(|e| RunError::Resume(e.to_string()))?
+                    .fingerprint;
                 // A worker's journal begun by its supervisor (the worker died before it wrote
                 // one) has no fingerprint yet.
                 if found != fingerprint && !(found.is_empty() && opts.shard.is_some()) {
@@ -1120,21 +1065,16 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                         s.name
                     )));
                 }
-                (prior_reference, prior) = complete_journal(path, &text)?;
-                prior.retain(|(t, _)| which.contains(&t.trial));
+                prior = complete_journal(path)?;
                 eprintln!(
                     "note: scenario `{}`: resuming with {} of {} trials from {}",
                     s.name,
-                    prior.len(),
+                    which.iter().filter(|t| prior.contains(**t)).count(),
                     which.len(),
                     path.display()
                 );
             } else {
-                // Its finished trials, for the note: one end line each.
-                let done = text
-                    .lines()
-                    .filter(|l| *l == crate::shard::JOURNAL_END)
-                    .count();
+                let done = crate::shard::JournalIndex::scan(path).map_or(0, |index| index.chunks);
                 fs::remove_file(path).map_err(io(path))?;
                 eprintln!(
                     "note: scenario `{}`: removed the journal of an interrupted run ({done} \
@@ -1154,8 +1094,9 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         let todo: Vec<u32> = which
             .iter()
             .copied()
-            .filter(|t| !prior.iter().any(|(r, _)| r.trial == *t))
+            .filter(|t| !prior.contains(*t))
             .collect();
+        let done_before = which.len() - todo.len();
         let journal = match &journal_path {
             Some(path) => Some(std::sync::Mutex::new(
                 std::fs::OpenOptions::new()
@@ -1168,8 +1109,10 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         };
         let journal_error: std::sync::Mutex<Option<std::io::Error>> = Default::default();
         bar.set_length(which.len() as u64);
-        bar.inc(prior.len() as u64);
-        let (mut results, reference) = crate::algorithm::run_trials_with_reference(
+        bar.inc(done_before as u64);
+        // With a journal, the records are read back from it in trial order, a trial at a
+        // time; without one (`cradle compare`, `cradle check`) they are kept in memory.
+        let (in_memory, reference) = crate::algorithm::run_trials_streaming(
             model,
             plan,
             &s,
@@ -1186,40 +1129,69 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 }
                 bar.inc(1)
             },
+            journal.is_none(),
         )
         .map_err(|source| RunError::Step {
             scenario: s.name.clone(),
             source: Box::new(source),
         })?;
         bar.finish_and_clear();
+        drop(journal);
         if let (Some(e), Some(path)) = (journal_error.into_inner().unwrap(), &journal_path) {
             return Err(io(path)(e));
         }
-        let reference = reference.or(prior_reference);
-        if !prior.is_empty() {
-            results.extend(prior);
-            results.sort_by_key(|(t, _)| t.trial);
-        }
+        let bad_journal = |e: crate::shard::RecordsError| RunError::Resume(e.to_string());
+        let (index, reference) = match &journal_path {
+            Some(path) => {
+                let index = crate::shard::JournalIndex::scan(path).map_err(bad_journal)?;
+                let reference = match reference {
+                    Some(r) => Some(r),
+                    None => index.reference(path).map_err(bad_journal)?,
+                };
+                (Some((path, index)), reference)
+            }
+            None => (None, reference),
+        };
+        let in_memory = in_memory.into_iter();
         let estimate_names: Vec<String> = plan.estimates.iter().map(|(n, _)| n.clone()).collect();
         let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
         let n_forces = plan.forces.len();
-        let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = results.into_iter().unzip();
-        let mut json = run_json(
+        let json = run_json(
             &s,
             model,
             plan,
             &opts.loop_settings,
             opts.threads,
-            &trials,
-            &extras,
+            which.len(),
         );
+        // The trials in trial order, from the journal or from memory.
+        let mut records = TrialSource {
+            which,
+            at: 0,
+            index: index.as_ref().map(|(p, i)| (p.as_path(), i)),
+            file: None,
+            in_memory,
+        };
         if let Some(shard) = opts.shard {
+            let mut w =
+                stream::RecordsWriter::create(&dir.join(crate::shard::RECORDS), reference.as_ref())
+                    .map_err(io(&dir))?;
+            let mut kept = (Vec::new(), Vec::new());
+            while let Some((t, e)) = records.next()? {
+                w.push(&t, &e).map_err(io(&dir))?;
+                if opts.keep_records {
+                    kept.0.push(t);
+                    kept.1.push(e);
+                }
+            }
+            let tally = w.finish().map_err(io(&dir))?;
+            let mut json = json;
+            tally.write_json(&mut json, &s);
             let manifest = serde_json::json!({
                 "shard": shard.to_string(),
                 "index": shard.index,
                 "count": shard.count,
                 "trials_total": s.trials,
-                "trials": which,
                 "scenario_columns": s.raw.iter().map(|(k, v)| [k, v]).collect::<Vec<_>>(),
                 "header": header,
                 "n_forces": n_forces,
@@ -1228,20 +1200,16 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             });
             let text = serde_json::to_string_pretty(&manifest).expect("json") + "\n";
             write_file(&dir, crate::shard::MANIFEST, text.as_bytes()).map_err(io(&dir))?;
-            let records = crate::shard::write_records(reference.as_ref(), &trials, &extras);
-            write_file(&dir, crate::shard::RECORDS, records.as_bytes()).map_err(io(&dir))?;
-            let failed = trials.iter().filter(|t| !t.ok()).count();
             let _ = writeln!(
                 table,
-                "{} shard {shard}: {} of {} trials ({failed} failed); join the shards with `cradle merge`",
-                s.name,
-                trials.len(),
-                s.trials
+                "{} shard {shard}: {} of {} trials ({} failed); join the shards with `cradle merge`",
+                s.name, tally.total, s.trials, tally.failed
             );
             staged.push(ScenarioResult {
                 scenario: s,
-                trials,
-                extras,
+                trials: kept.0,
+                extras: kept.1,
+                tally,
                 estimate_names,
                 skipped: plan.skipped.clone(),
                 summary: Vec::new(),
@@ -1249,25 +1217,31 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             });
             continue;
         }
+        let mut json = json;
         json["reference_poses"] = reference_json(reference.as_ref());
-        let out = ScenarioFiles {
-            scenario: &s,
-            header: &header,
+        let mut w = stream::ScenarioWriter::new(
+            &dir,
+            &s,
+            &header,
             n_forces,
-            estimate_names: &estimate_names,
-            trials: &trials,
-            extras: &extras,
-            json,
-        };
-        let summary = write_scenario(&dir, &out, opts.plots)?;
-        table.push_str(&scenario_table(&s, &summary, &trials, &extras));
+            &estimate_names,
+            opts.keep_records,
+        )
+        .map_err(io(&dir))?;
+        while let Some((t, e)) = records.next()? {
+            w.push(&t, &e).map_err(io(&dir))?;
+        }
+        let written = w.finish(json, opts.plots)?;
+        table.push_str(&scenario_table(&s, &written.summary, &written.tally));
+        let (trials, extras) = written.kept.unwrap_or_default();
         staged.push(ScenarioResult {
             scenario: s,
             trials,
             extras,
+            tally: written.tally,
             estimate_names,
             skipped: plan.skipped.clone(),
-            summary,
+            summary: written.summary,
             folder: PathBuf::new(),
         });
     }
@@ -1300,20 +1274,38 @@ pub struct MergeOptions {
     pub plots: bool,
 }
 
-/// One shard of one scenario, as read back.
+/// One shard of one scenario: its folder, manifest and the reference poses of its records.
 struct ShardPart {
     folder: PathBuf,
     manifest: serde_json::Value,
     reference: Option<crate::algorithm::RunReference>,
-    records: Vec<(TrialRecord, TrialExtras)>,
+}
+
+impl ShardPart {
+    fn records_path(&self) -> PathBuf {
+        self.folder.join(crate::shard::RECORDS)
+    }
+
+    /// Its record file, opened for reading a trial at a time (its first line read).
+    fn records(
+        &self,
+    ) -> Result<crate::shard::RecordsReader<std::io::BufReader<fs::File>>, RunError> {
+        let path = self.records_path();
+        let file = fs::File::open(&path)
+            .map_err(|e| RunError::Merge(format!("{}: {e}", path.display())))?;
+        crate::shard::RecordsReader::new(std::io::BufReader::with_capacity(1 << 16, file), &path)
+            .map_err(|e| RunError::Merge(e.to_string()))
+    }
 }
 
 /// Joins the shards of `cradle run --shard K/N` ([`crate::shard`]): checks that they belong
 /// together and writes each scenario's results as one unsharded run would have (the same
 /// trials.csv, summary.csv, fixation.csv, estimates.csv and plots, byte for byte); run.json
-/// lists the shards in `merged_from`. Nothing is written if any check fails.
+/// lists the shards in `merged_from`. The shards' record files are read side by side, a trial
+/// at a time, so memory stays flat in the number of trials. Nothing is written if any check
+/// fails.
 pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunError> {
-    use crate::shard::{read_records, MANIFEST, RECORDS};
+    use crate::shard::MANIFEST;
     let bad = |m: String| RunError::Merge(m);
     if opts.shards.is_empty() {
         return Err(bad("no shard folders given".into()));
@@ -1351,60 +1343,114 @@ pub fn merge(opts: &MergeOptions) -> Result<(Vec<ScenarioResult>, String), RunEr
             )));
         }
     }
+    // Every scenario checked before anything is written.
     let mut merged = Vec::new();
     for name in &names_of[0] {
         let mut parts = Vec::new();
         for f in &opts.shards {
             let folder = f.join(name);
-            let read = |file: &str| {
-                let p = folder.join(file);
-                fs::read_to_string(&p).map_err(|e| bad(format!("{}: {e}", p.display())))
-            };
-            let manifest: serde_json::Value = serde_json::from_str(&read(MANIFEST)?)
-                .map_err(|e| bad(format!("{}: {e}", folder.join(MANIFEST).display())))?;
-            let (reference, records) = read_records(&read(RECORDS)?, &folder.join(RECORDS))
-                .map_err(|e| bad(e.to_string()))?;
-            parts.push(ShardPart {
+            let p = folder.join(MANIFEST);
+            let text = fs::read_to_string(&p).map_err(|e| bad(format!("{}: {e}", p.display())))?;
+            let manifest: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", p.display())))?;
+            let mut part = ShardPart {
                 folder,
                 manifest,
-                reference,
-                records,
-            });
+                reference: None,
+            };
+            part.reference = part.records()?.reference;
+            parts.push(part);
         }
         merged.push(merge_scenario(name, parts)?);
     }
     // In the order of the scenario table.
-    merged.sort_by_key(|m| (m.0.scenario.origin.line, m.0.scenario.name.clone()));
+    merged.sort_by_key(|m| (m.scenario.origin.line, m.scenario.name.clone()));
     let mut staging = Staging::new(&opts.out, None).map_err(io(&opts.out))?;
     let mut staged = Vec::new();
     let mut table = String::new();
-    for (mut r, header, n_forces, json) in merged {
-        let dir = staging.folder(&r.scenario.name).map_err(io(&opts.out))?;
-        let files = ScenarioFiles {
-            scenario: &r.scenario,
-            header: &header,
-            n_forces,
-            estimate_names: &r.estimate_names,
-            trials: &r.trials,
-            extras: &r.extras,
-            json,
-        };
-        r.summary = write_scenario(&dir, &files, opts.plots)?;
-        table.push_str(&scenario_table(
-            &r.scenario,
-            &r.summary,
-            &r.trials,
-            &r.extras,
-        ));
-        staged.push(r);
+    for m in merged {
+        let dir = staging.folder(&m.scenario.name).map_err(io(&opts.out))?;
+        let s = &m.scenario;
+        let fail = |message: String| RunError::Merge(format!("scenario `{}`: {message}", s.name));
+        let mut w =
+            stream::ScenarioWriter::new(&dir, s, &m.header, m.n_forces, &m.estimate_names, false)
+                .map_err(io(&dir))?;
+        // Trial t is in shard t mod N + 1 (crate::shard), the parts are in shard order.
+        let count = m.parts.len() as u32;
+        let mut readers = m
+            .parts
+            .iter()
+            .map(ShardPart::records)
+            .collect::<Result<Vec<_>, _>>()?;
+        for t in 0..s.trials {
+            let k = (t % count) as usize;
+            let shard = crate::shard::Shard {
+                index: k as u32 + 1,
+                count,
+            };
+            let path = m.parts[k].records_path();
+            match readers[k]
+                .next_trial()
+                .map_err(|e| RunError::Merge(e.to_string()))?
+            {
+                Some((r, e)) if r.trial == t => w.push(&r, &e).map_err(io(&dir))?,
+                Some((r, _)) => {
+                    return Err(fail(format!(
+                        "{} holds trial {} where shard {shard} of {} trials has trial {t}",
+                        path.display(),
+                        r.trial,
+                        s.trials
+                    )))
+                }
+                None => {
+                    return Err(fail(format!(
+                        "{} ends before trial {t}, which shard {shard} of {} trials has",
+                        path.display(),
+                        s.trials
+                    )))
+                }
+            }
+        }
+        for (k, r) in readers.iter_mut().enumerate() {
+            if let Some((extra, _)) = r.next_trial().map_err(|e| RunError::Merge(e.to_string()))? {
+                return Err(fail(format!(
+                    "{} holds trial {} beyond the share of shard {}/{count} of {} trials",
+                    m.parts[k].records_path().display(),
+                    extra.trial,
+                    k + 1,
+                    s.trials
+                )));
+            }
+        }
+        let written = w.finish(m.json, opts.plots)?;
+        table.push_str(&scenario_table(s, &written.summary, &written.tally));
+        staged.push(ScenarioResult {
+            scenario: m.scenario,
+            trials: Vec::new(),
+            extras: Vec::new(),
+            tally: written.tally,
+            estimate_names: m.estimate_names,
+            skipped: m.skipped,
+            summary: written.summary,
+            folder: PathBuf::new(),
+        });
     }
     let results = commit(staging, staged).map_err(io(&opts.out))?;
     Ok((results, table))
 }
 
-/// A scenario merged from its shards (its summary and folder not yet written), the CSV
-/// header, the number of forces and run.json.
-type Merged = (ScenarioResult, String, usize, serde_json::Value);
+/// A scenario to merge from its shards, checked: the scenario, the CSV header, the number of
+/// forces, the estimates' names, the bindings skipped, run.json without the trials' part,
+/// and the shards in shard order.
+struct Merged {
+    scenario: Scenario,
+    header: String,
+    n_forces: usize,
+    estimate_names: Vec<String>,
+    skipped: Vec<(String, String)>,
+    json: serde_json::Value,
+    parts: Vec<ShardPart>,
+}
 
 /// Commits the staged folders and gives each result its folder.
 fn commit(
@@ -1418,7 +1464,10 @@ fn commit(
     Ok(staged)
 }
 
-fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError> {
+/// Checks that the shards of scenario `name` belong together: every shard once, the same
+/// scenario row, system, FMUs (SHA-256), settings and reference poses. (That each holds its
+/// share of the trials, in order, is checked as they are read.)
+fn merge_scenario(name: &str, mut parts: Vec<ShardPart>) -> Result<Merged, RunError> {
     let bad = |m: String| RunError::Merge(format!("scenario `{name}`: {m}"));
     let first = &parts[0];
     let m0 = &first.manifest;
@@ -1528,28 +1577,7 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
             }
         }
     }
-    // Every trial once, each from the shard that owns it.
     let total = m0["trials_total"].as_u64().unwrap_or(0) as u32;
-    let mut records: Vec<(TrialRecord, TrialExtras)> = Vec::new();
-    for p in &parts {
-        let k = p.manifest["index"].as_u64().unwrap_or(0) as u32;
-        let shard = crate::shard::Shard {
-            index: k,
-            count: count as u32,
-        };
-        let want = shard.trials(total);
-        let got: Vec<u32> = p.records.iter().map(|(t, _)| t.trial).collect();
-        if got != want {
-            return Err(bad(format!(
-                "{} holds trials {:?}, shard {shard} of {total} trials has {:?}",
-                p.folder.join(crate::shard::RECORDS).display(),
-                got,
-                want
-            )));
-        }
-        records.extend(p.records.iter().cloned());
-    }
-    records.sort_by_key(|(t, _)| t.trial);
     // The scenario, from its row as the table had it.
     let columns: Vec<(String, String)> = m0["scenario_columns"]
         .as_array()
@@ -1579,9 +1607,7 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
         .ok_or_else(|| bad("its scenario row is empty".into()))?;
     s.trials = total;
     s.origin.line = m0["run"]["scenario_line"].as_u64().unwrap_or(0);
-    let (trials, extras): (Vec<TrialRecord>, Vec<TrialExtras>) = records.into_iter().unzip();
     let mut json = m0["run"].clone();
-    run_json_results(&mut json, &s, &trials, &extras);
     let reference = parts.iter().find_map(|p| p.reference);
     json["reference_poses"] = reference_json(reference.as_ref());
     json["threads"] = serde_json::Value::Null;
@@ -1618,16 +1644,16 @@ fn merge_scenario(name: &str, parts: Vec<ShardPart>) -> Result<Merged, RunError>
                 .collect()
         })
         .unwrap_or_default();
-    let result = ScenarioResult {
+    parts.sort_by_key(|p| p.manifest["index"].as_u64());
+    Ok(Merged {
         scenario: s,
-        trials,
-        extras,
+        header,
+        n_forces,
         estimate_names,
         skipped,
-        summary: Vec::new(),
-        folder: PathBuf::new(),
-    };
-    Ok((result, header, n_forces, json))
+        json,
+        parts,
+    })
 }
 
 #[cfg(test)]
@@ -1669,6 +1695,7 @@ mod tests {
             resume: true,
             cleanup: None,
             breadcrumb: None,
+            keep_records: false,
         };
         assert_eq!(
             record_lost_trial(&opts, "the worker process died").unwrap(),

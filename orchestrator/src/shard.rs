@@ -137,6 +137,15 @@ pub fn write_records(
     trials: &[TrialRecord],
     extras: &[TrialExtras],
 ) -> String {
+    let mut out = reference_line(reference);
+    for (t, e) in trials.iter().zip(extras) {
+        push_trial(&mut out, t, e);
+    }
+    out
+}
+
+/// The first line of a record file: the run's reference poses.
+pub fn reference_line(reference: Option<&RunReference>) -> String {
     let mut out = String::new();
     match reference {
         None => out.push_str("reference -\n"),
@@ -149,81 +158,83 @@ pub fn write_records(
             out.push('\n');
         }
     }
-    for (t, e) in trials.iter().zip(extras) {
-        let _ = writeln!(
+    out
+}
+
+/// Appends one trial's lines of a record file ([`write_records`]).
+pub fn push_trial(out: &mut String, t: &TrialRecord, e: &TrialExtras) {
+    let _ = writeln!(
+        out,
+        "trial {} {} {} {} {} {} {}",
+        t.trial,
+        t.seed,
+        t.body_offsets.len(),
+        t.iterations.len(),
+        e.fixation.len(),
+        e.estimates.len(),
+        e.failed_fractions.len()
+    );
+    for o in &t.body_offsets {
+        out.push_str("offset");
+        push_f64s(out, o);
+        out.push('\n');
+    }
+    for it in &t.iterations {
+        let status = it.status.map_or("-".to_string(), |s| s.to_string());
+        let margin = it
+            .stability_margin
+            .map_or("-".to_string(), |m| m.to_string());
+        let _ = write!(
             out,
-            "trial {} {} {} {} {} {} {}",
-            t.trial,
-            t.seed,
-            t.body_offsets.len(),
-            t.iterations.len(),
-            e.fixation.len(),
-            e.estimates.len(),
-            e.failed_fractions.len()
+            "iteration {} {} {} {} {} {} {}",
+            it.fraction,
+            it.iteration,
+            it.loop_iterations,
+            status,
+            margin,
+            it.rois.len(),
+            it.forces.len()
         );
-        for o in &t.body_offsets {
-            out.push_str("offset");
-            push_f64s(&mut out, o);
+        push_f64s(out, &it.forces);
+        out.push('\n');
+        for r in &it.rois {
+            let _ = write!(out, "roi {} {}", r.roi.as_str(), u8::from(r.valid));
+            push_f64s(out, &r.truth);
+            push_f64s(out, &r.measured);
             out.push('\n');
-        }
-        for it in &t.iterations {
-            let status = it.status.map_or("-".to_string(), |s| s.to_string());
-            let margin = it
-                .stability_margin
-                .map_or("-".to_string(), |m| m.to_string());
-            let _ = write!(
-                out,
-                "iteration {} {} {} {} {} {} {}",
-                it.fraction,
-                it.iteration,
-                it.loop_iterations,
-                status,
-                margin,
-                it.rois.len(),
-                it.forces.len()
-            );
-            push_f64s(&mut out, &it.forces);
-            out.push('\n');
-            for r in &it.rois {
-                let _ = write!(out, "roi {} {}", r.roi.as_str(), u8::from(r.valid));
-                push_f64s(&mut out, &r.truth);
-                push_f64s(&mut out, &r.measured);
-                out.push('\n');
-            }
-        }
-        for f in &e.fixation {
-            let _ = write!(
-                out,
-                "fixation {} {} {} {} {}",
-                f.fraction,
-                f.moment.as_str(),
-                f.sense,
-                f.loop_iterations,
-                f.forces.len()
-            );
-            push_f64s(&mut out, &f.vector);
-            push_f64s(&mut out, &f.skull_base);
-            push_f64s(&mut out, &f.skull_loaded);
-            push_f64s(&mut out, &f.body);
-            push_f64s(&mut out, &f.forces);
-            out.push('\n');
-        }
-        for est in &e.estimates {
-            let _ = write!(out, "estimate {} {}", est.fraction, est.values.len());
-            push_f64s(&mut out, &est.values);
-            out.push('\n');
-        }
-        for (fraction, message) in &e.failed_fractions {
-            let _ = writeln!(out, "failed_fraction {fraction} {}", one_line(message));
-        }
-        match &t.outcome {
-            TrialOutcome::Ok => out.push_str("outcome ok\n"),
-            TrialOutcome::Failed(m) => {
-                let _ = writeln!(out, "outcome failed {}", one_line(m));
-            }
         }
     }
-    out
+    for f in &e.fixation {
+        let _ = write!(
+            out,
+            "fixation {} {} {} {} {}",
+            f.fraction,
+            f.moment.as_str(),
+            f.sense,
+            f.loop_iterations,
+            f.forces.len()
+        );
+        push_f64s(out, &f.vector);
+        push_f64s(out, &f.skull_base);
+        push_f64s(out, &f.skull_loaded);
+        push_f64s(out, &f.body);
+        push_f64s(out, &f.forces);
+        out.push('\n');
+    }
+    for est in &e.estimates {
+        let _ = write!(out, "estimate {} {}", est.fraction, est.values.len());
+        push_f64s(out, &est.values);
+        out.push('\n');
+    }
+    for (fraction, message) in &e.failed_fractions {
+        let _ = writeln!(out, "failed_fraction {fraction} {}", one_line(message));
+    }
+    match &t.outcome {
+        TrialOutcome::Ok => out.push_str("outcome ok\n"),
+        TrialOutcome::Failed(m) => {
+            let _ = writeln!(out, "outcome failed {}", one_line(m));
+        }
+    }
 }
 
 /// The lines of a record file, with the position of each for messages.
@@ -231,6 +242,8 @@ struct Lines<'a> {
     file: &'a Path,
     lines: std::iter::Enumerate<std::str::Lines<'a>>,
     line: usize,
+    /// The line number in the file of the text's first line, less one.
+    base: usize,
 }
 
 /// The words of one line.
@@ -246,11 +259,11 @@ impl<'a> Lines<'a> {
         let Some((i, text)) = self.lines.next() else {
             return Err(RecordsError {
                 file: self.file.to_path_buf(),
-                line: self.line + 1,
+                line: self.line.max(self.base) + 1,
                 message: format!("the file ends where a `{tag}` line was expected"),
             });
         };
-        self.line = i + 1;
+        self.line = self.base + i + 1;
         let mut w = Words {
             file: self.file,
             line: self.line,
@@ -322,11 +335,34 @@ pub type Records = (Option<RunReference>, Vec<(TrialRecord, TrialExtras)>);
 
 /// Reads what [`write_records`] wrote; `file` names the file in messages.
 pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
+    read_records_from(text, file, 1)
+}
+
+/// [`read_records`] of text that starts at line `first_line` of `file`.
+fn read_records_from(text: &str, file: &Path, first_line: usize) -> Result<Records, RecordsError> {
     let mut lines = Lines {
         file,
         lines: text.lines().enumerate(),
-        line: 0,
+        line: first_line - 1,
+        base: first_line - 1,
     };
+    let reference = read_reference(&mut lines)?;
+    let mut records = Vec::new();
+    loop {
+        // Another trial, or the end of the file.
+        let mut peek = lines.lines.clone();
+        match peek.next() {
+            None => break,
+            Some((_, l)) if l.trim().is_empty() && peek.all(|(_, l)| l.trim().is_empty()) => break,
+            _ => {}
+        }
+        records.push(read_trial(&mut lines)?);
+    }
+    Ok((reference, records))
+}
+
+/// The `reference` line of a record file.
+fn read_reference(lines: &mut Lines<'_>) -> Result<Option<RunReference>, RecordsError> {
     let mut w = lines.next("reference")?;
     let source = w.word()?;
     let reference = match source {
@@ -345,15 +381,12 @@ pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
         }
     };
     w.end()?;
-    let mut records = Vec::new();
-    loop {
-        // Another trial, or the end of the file.
-        let mut peek = lines.lines.clone();
-        match peek.next() {
-            None => break,
-            Some((_, l)) if l.trim().is_empty() && peek.all(|(_, l)| l.trim().is_empty()) => break,
-            _ => {}
-        }
+    Ok(reference)
+}
+
+/// One trial's lines of a record file, from its `trial` line to its `outcome` line.
+fn read_trial(lines: &mut Lines<'_>) -> Result<(TrialRecord, TrialExtras), RecordsError> {
+    {
         let mut w = lines.next("trial")?;
         let trial: u32 = w.parse("trial index")?;
         let seed: u64 = w.parse("seed")?;
@@ -485,7 +518,7 @@ pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
             "failed" => TrialOutcome::Failed(w.rest()),
             other => return Err(w.error(format!("unknown outcome `{other}`"))),
         };
-        records.push((
+        Ok((
             TrialRecord {
                 trial,
                 seed,
@@ -494,9 +527,8 @@ pub fn read_records(text: &str, file: &Path) -> Result<Records, RecordsError> {
                 outcome,
             },
             extras,
-        ));
+        ))
     }
-    Ok((reference, records))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -541,36 +573,6 @@ pub fn lost_trial(trial: u32, seed: u64, body_offsets: Vec<[f64; 6]>, cause: &st
     }
 }
 
-/// The end (in bytes) of the last complete chunk of a journal, or of its fingerprint lines
-/// when no chunk is complete: what is after it was cut by a kill and is dropped before the
-/// journal is appended to again.
-pub fn journal_complete_len(text: &str) -> usize {
-    let (mut complete, mut at) = (0, 0);
-    for line in text.split_inclusive('\n') {
-        at += line.len();
-        let whole = line.strip_suffix('\n');
-        if whole == Some(JOURNAL_END)
-            || (whole.is_some_and(|l| l.starts_with('#')) && complete == at - line.len())
-        {
-            complete = at;
-        }
-    }
-    complete
-}
-
-/// The fingerprint of the run that wrote a journal: its leading `#` lines (the results'
-/// provenance lines and the run settings, [`journal_header`]).
-pub fn journal_fingerprint(text: &str) -> &str {
-    let mut at = 0;
-    for line in text.split_inclusive('\n') {
-        if !line.starts_with('#') || !line.ends_with('\n') {
-            break;
-        }
-        at += line.len();
-    }
-    &text[..at]
-}
-
 /// The fingerprint a journal starts with: the cradle version, `provenance` (`#` lines of the
 /// results, which name the scenario row and every FMU with its SHA-256) and a line of the
 /// settings that change the results.
@@ -581,36 +583,262 @@ pub fn journal_header(provenance: &str, settings: &str) -> String {
     )
 }
 
-/// Reads a journal: the reference poses of its first chunk that has them, and every complete
-/// chunk's trial (the last record of a trial wins, in the order of the file).
-pub fn read_journal(text: &str, file: &Path) -> Result<Records, RecordsError> {
-    let mut reference = None;
-    let mut trials: Vec<(TrialRecord, TrialExtras)> = Vec::new();
-    let mut chunk = String::new();
-    let mut first_line = 1;
-    for (i, line) in text.lines().enumerate() {
-        if line.starts_with('#') && chunk.is_empty() {
-            // The fingerprint ([`journal_header`]).
-            first_line = i + 2;
-        } else if line == JOURNAL_END {
-            let (r, records) = read_records(&chunk, file).map_err(|mut e| {
-                e.line += first_line - 1;
-                e
-            })?;
-            reference = reference.or(r);
-            for rec in records {
-                trials.retain(|(t, _)| t.trial != rec.0.trial);
-                trials.push(rec);
+/// Where each trial's chunk is in a journal, from one pass over the file that holds one line
+/// at a time (a journal of 100,000 trials is some 150 MB; only 24 bytes per trial are kept).
+#[derive(Debug, Clone, Default)]
+pub struct JournalIndex {
+    /// The leading `#` lines: the fingerprint of the run that wrote it ([`journal_header`]).
+    pub fingerprint: String,
+    /// The end (in bytes) of the last complete chunk, or of the fingerprint when no chunk is
+    /// complete: what is after it was cut by a kill and is dropped before the journal is
+    /// appended to again (its trial runs again, with the same result).
+    pub complete_len: u64,
+    /// The journal's length in bytes.
+    pub len: u64,
+    /// The number of complete chunks (a trial may have more than one: the last one wins).
+    pub chunks: usize,
+    /// The last complete chunk of each trial, by trial.
+    entries: Vec<JournalEntry>,
+    /// The first chunk that has the run's reference poses.
+    reference: Option<JournalEntry>,
+}
+
+/// A complete chunk of a journal: its trial, first line (1-based) and bytes (without the
+/// [`JOURNAL_END`] line).
+#[derive(Debug, Clone, Copy)]
+struct JournalEntry {
+    trial: u32,
+    line: u32,
+    offset: u64,
+    len: u32,
+}
+
+impl JournalIndex {
+    /// Scans the journal `path`.
+    pub fn scan(path: &Path) -> Result<JournalIndex, RecordsError> {
+        use std::io::BufRead as _;
+        let error = |line: usize, message: String| RecordsError {
+            file: path.to_path_buf(),
+            line,
+            message,
+        };
+        let file = std::fs::File::open(path).map_err(|e| error(0, e.to_string()))?;
+        let mut input = std::io::BufReader::with_capacity(1 << 16, file);
+        let mut index = JournalIndex::default();
+        let (mut at, mut line_no) = (0u64, 0usize);
+        // The chunk being read: its first byte and line, its trial, whether it has the
+        // reference poses.
+        let mut chunk: Option<(u64, usize)> = None;
+        let (mut trial, mut has_reference) = (None, false);
+        let mut line = Vec::new();
+        loop {
+            line.clear();
+            let n = input
+                .read_until(b'\n', &mut line)
+                .map_err(|e| error(line_no + 1, e.to_string()))?;
+            if n == 0 {
+                break;
             }
-            chunk.clear();
-            first_line = i + 2;
-        } else {
-            chunk.push_str(line);
-            chunk.push('\n');
+            line_no += 1;
+            let start = at;
+            at += n as u64;
+            let Some(text) = line.strip_suffix(b"\n") else {
+                // A last line without its line break: cut by a kill.
+                break;
+            };
+            if chunk.is_none() && text.starts_with(b"#") && index.complete_len == start {
+                index.fingerprint.push_str(&String::from_utf8_lossy(&line));
+                index.complete_len = at;
+            } else if text == JOURNAL_END.as_bytes() {
+                let Some((offset, first)) = chunk.take() else {
+                    return Err(error(line_no, "a chunk's end without a chunk".into()));
+                };
+                let Some(t) = trial.take() else {
+                    return Err(error(first, "a chunk without a `trial` line".into()));
+                };
+                let entry = JournalEntry {
+                    trial: t,
+                    line: first as u32,
+                    offset,
+                    len: (start - offset) as u32,
+                };
+                index.entries.push(entry);
+                if std::mem::take(&mut has_reference) && index.reference.is_none() {
+                    index.reference = Some(entry);
+                }
+                index.chunks += 1;
+                index.complete_len = at;
+            } else {
+                if chunk.is_none() {
+                    chunk = Some((start, line_no));
+                    has_reference =
+                        text.starts_with(b"reference ") && text != b"reference -".as_slice();
+                }
+                if trial.is_none() {
+                    if let Some(rest) = text.strip_prefix(b"trial ") {
+                        let word = String::from_utf8_lossy(rest);
+                        let word = word.split(' ').next().unwrap_or("");
+                        trial = Some(word.parse().map_err(|_| {
+                            error(line_no, format!("`{word}` is not a valid trial index"))
+                        })?);
+                    }
+                }
+            }
+        }
+        index.len = at;
+        // By trial; of a trial's chunks the last one in the file.
+        index.entries.sort_by_key(|e| e.trial);
+        let mut kept: Vec<JournalEntry> = Vec::with_capacity(index.entries.len());
+        for e in index.entries.drain(..) {
+            match kept.last_mut() {
+                Some(last) if last.trial == e.trial => *last = e,
+                _ => kept.push(e),
+            }
+        }
+        index.entries = kept;
+        Ok(index)
+    }
+
+    /// The trials that have a complete chunk, in increasing order.
+    pub fn trials(&self) -> impl Iterator<Item = u32> + '_ {
+        self.entries.iter().map(|e| e.trial)
+    }
+
+    /// Whether trial `trial` has a complete chunk.
+    pub fn contains(&self, trial: u32) -> bool {
+        self.entries
+            .binary_search_by_key(&trial, |e| e.trial)
+            .is_ok()
+    }
+
+    /// The reference poses of the first chunk that has them.
+    pub fn reference(&self, path: &Path) -> Result<Option<RunReference>, RecordsError> {
+        match self.reference {
+            None => Ok(None),
+            Some(e) => Ok(read_chunk(path, &mut None, e)?.0),
         }
     }
-    // An incomplete last chunk (cut by a kill) is left unread: its trial runs again.
-    Ok((reference, trials))
+
+    /// Reads trial `trial`'s record back (None: the journal has no complete chunk of it);
+    /// `file` keeps the journal open between calls.
+    pub fn read(
+        &self,
+        path: &Path,
+        file: &mut Option<std::fs::File>,
+        trial: u32,
+    ) -> Result<Option<(TrialRecord, TrialExtras)>, RecordsError> {
+        let Ok(i) = self.entries.binary_search_by_key(&trial, |e| e.trial) else {
+            return Ok(None);
+        };
+        let (_, mut records) = read_chunk(path, file, self.entries[i])?;
+        Ok(records.pop())
+    }
+}
+
+/// The records of one journal chunk.
+fn read_chunk(
+    path: &Path,
+    file: &mut Option<std::fs::File>,
+    e: JournalEntry,
+) -> Result<Records, RecordsError> {
+    use std::io::{Read as _, Seek as _};
+    let error = |message: String| RecordsError {
+        file: path.to_path_buf(),
+        line: e.line as usize,
+        message,
+    };
+    if file.is_none() {
+        *file = Some(std::fs::File::open(path).map_err(|x| error(x.to_string()))?);
+    }
+    let f = file.as_mut().expect("opened");
+    let mut bytes = vec![0; e.len as usize];
+    f.seek(std::io::SeekFrom::Start(e.offset))
+        .and_then(|_| f.read_exact(&mut bytes))
+        .map_err(|x| error(x.to_string()))?;
+    let text = String::from_utf8(bytes).map_err(|_| error("not UTF-8 text".into()))?;
+    read_records_from(&text, path, e.line as usize)
+}
+
+/// Reads a record file ([`write_records`]) trial by trial, holding one trial's lines at a time:
+/// `cradle merge` of shards of 100,000 trials in flat memory.
+pub struct RecordsReader<R> {
+    input: R,
+    file: PathBuf,
+    /// Lines read so far.
+    line: usize,
+    /// The run's reference poses (the file's first line).
+    pub reference: Option<RunReference>,
+    text: String,
+}
+
+impl<R: std::io::BufRead> RecordsReader<R> {
+    /// Reads the first line; `file` names the file in messages.
+    pub fn new(input: R, file: &Path) -> Result<Self, RecordsError> {
+        let mut r = RecordsReader {
+            input,
+            file: file.to_path_buf(),
+            line: 0,
+            reference: None,
+            text: String::new(),
+        };
+        if !r.read_line()? {
+            r.text.clear();
+        }
+        let mut lines = Lines {
+            file,
+            lines: r.text.lines().enumerate(),
+            line: 0,
+            base: 0,
+        };
+        r.reference = read_reference(&mut lines)?;
+        Ok(r)
+    }
+
+    /// Appends the next line to `text`; false at the end of the file.
+    fn read_line(&mut self) -> Result<bool, RecordsError> {
+        let n = self
+            .input
+            .read_line(&mut self.text)
+            .map_err(|e| RecordsError {
+                file: self.file.clone(),
+                line: self.line + 1,
+                message: e.to_string(),
+            })?;
+        self.line += usize::from(n > 0);
+        Ok(n > 0)
+    }
+
+    /// The next trial, or None at the end of the file.
+    pub fn next_trial(&mut self) -> Result<Option<(TrialRecord, TrialExtras)>, RecordsError> {
+        self.text.clear();
+        // Blank lines between trials (and at the end) are skipped.
+        let mut first = self.line + 1;
+        loop {
+            let at = self.text.len();
+            if !self.read_line()? {
+                break;
+            }
+            let line = &self.text[at..];
+            if at == 0 && line.trim().is_empty() {
+                self.text.clear();
+                first = self.line + 1;
+                continue;
+            }
+            if line.starts_with("outcome") {
+                break;
+            }
+        }
+        if self.text.is_empty() {
+            return Ok(None);
+        }
+        let mut lines = Lines {
+            file: &self.file,
+            lines: self.text.lines().enumerate(),
+            line: first - 1,
+            base: first - 1,
+        };
+        read_trial(&mut lines).map(Some)
+    }
 }
 
 #[cfg(test)]
@@ -804,6 +1032,106 @@ mod tests {
         );
         let none = read_records(&write_records(None, &[], &[]), Path::new("e.txt")).unwrap();
         assert!(none.0.is_none() && none.1.is_empty());
+    }
+
+    /// Every trial of a record file through [`RecordsReader`], one at a time.
+    fn stream(text: &str, file: &str) -> Result<Records, RecordsError> {
+        let mut r = RecordsReader::new(std::io::Cursor::new(text.as_bytes()), Path::new(file))?;
+        let mut trials = Vec::new();
+        while let Some(t) = r.next_trial()? {
+            trials.push(t);
+        }
+        Ok((r.reference, trials))
+    }
+
+    #[test]
+    fn a_record_file_read_a_trial_at_a_time_is_the_file_read_whole() {
+        let r = sample();
+        let text = write_records(r.0.as_ref(), &split(&r.1).0, &split(&r.1).1);
+        // read_records (the whole text at once) is the reference.
+        assert_eq!(bits(&stream(&text, "r.txt").unwrap()), bits(&r));
+        assert_eq!(
+            bits(&stream(&(text.clone() + "\n\n"), "r.txt").unwrap()),
+            bits(&r)
+        );
+        let none = stream(&write_records(None, &[], &[]), "e.txt").unwrap();
+        assert!(none.0.is_none() && none.1.is_empty());
+        // The same messages, at the same lines.
+        let cut: String = text
+            .lines()
+            .take(text.lines().count() - 1)
+            .map(|l| l.to_string() + "\n")
+            .collect();
+        for bad in [
+            cut,
+            text.replacen("roi skull 0", "roi skull 2", 1),
+            text.replacen("offset -0 NaN", "offset -0 x", 1),
+            text.replacen("outcome failed", "outcome maybe", 1),
+        ] {
+            let whole = read_records(&bad, Path::new("a/records.txt")).unwrap_err();
+            let streamed = stream(&bad, "a/records.txt").unwrap_err();
+            assert_eq!(streamed.to_string(), whole.to_string());
+        }
+    }
+
+    #[test]
+    fn a_journal_index_finds_the_last_complete_chunk_of_each_trial() {
+        // A fingerprint; trial 8 (no reference yet), trial 3 (with the reference), trial 8
+        // again (a resumed worker ran it once more: the last one wins); then half a chunk,
+        // cut by a kill.
+        let r = sample();
+        let (ok, failed) = (&r.1[0], &r.1[1]);
+        let mut again = failed.clone();
+        again.0.outcome = TrialOutcome::Failed("the second time".into());
+        let fingerprint = journal_header("# fmu a: x sha256=1 guid=2\n", "trials=9");
+        let chunks = [
+            journal_chunk(None, &failed.0, &failed.1),
+            journal_chunk(r.0.as_ref(), &ok.0, &ok.1),
+            journal_chunk(r.0.as_ref(), &again.0, &again.1),
+        ];
+        let complete = format!("{fingerprint}{}", chunks.concat());
+        let text = format!("{complete}{}", &chunks[1][..chunks[1].len() / 2]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.journal");
+        std::fs::write(&path, &text).unwrap();
+        let index = JournalIndex::scan(&path).unwrap();
+        assert_eq!(index.fingerprint, fingerprint);
+        assert_eq!(index.complete_len, complete.len() as u64);
+        assert_eq!(index.len, text.len() as u64);
+        assert_eq!(index.chunks, 3);
+        assert_eq!(index.trials().collect::<Vec<_>>(), vec![3, 8]);
+        assert!(index.contains(3) && index.contains(8) && !index.contains(0));
+        let mut file = None;
+        let three = index.read(&path, &mut file, 3).unwrap().unwrap();
+        let eight = index.read(&path, &mut file, 8).unwrap().unwrap();
+        assert_eq!(
+            bits(&(r.0, vec![three, eight])),
+            bits(&(r.0, vec![ok.clone(), again]))
+        );
+        assert!(index.read(&path, &mut file, 0).unwrap().is_none());
+        assert_eq!(
+            format!("{:?}", index.reference(&path).unwrap()),
+            format!("{:?}", r.0)
+        );
+        // A fingerprint alone: nothing complete beyond it.
+        std::fs::write(&path, format!("{fingerprint}trial 1")).unwrap();
+        let index = JournalIndex::scan(&path).unwrap();
+        assert_eq!(index.complete_len, fingerprint.len() as u64);
+        assert_eq!(index.trials().count(), 0);
+        // A damaged chunk is named by its line when it is read.
+        let bad = complete.replacen("roi skull 0", "roi skull 2", 1);
+        std::fs::write(&path, &bad).unwrap();
+        let index = JournalIndex::scan(&path).unwrap();
+        let e = index.read(&path, &mut None, 3).unwrap_err().to_string();
+        let line = bad
+            .lines()
+            .position(|l| l.starts_with("roi skull 2"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.contains(&format!("a.journal:{line}: `2` is not 0 or 1")),
+            "{e}"
+        );
     }
 
     #[test]

@@ -108,7 +108,7 @@ pub fn scripts(o: &SubmitOptions) -> (String, String) {
     }
     array.push_str(&common);
     let mut run = format!(
-        "exec {} run --shard \"$SLURM_ARRAY_TASK_ID/{}\" --resume --no-plots --scenarios {} \
+        "exec {} run --shard \"$SLURM_ARRAY_TASK_ID/{}\" --resume --scenarios {} \
          --system {} --threads \"${{SLURM_CPUS_PER_TASK:-1}}\"",
         q(&o.cradle),
         o.tasks,
@@ -458,7 +458,7 @@ mod tests {
         }
         // The single quote of the path survives bash (POSIX quoting: '\'' ends, escapes, reopens).
         assert!(array.contains(
-            "exec '/opt/cradle/bin/cradle' run --shard \"$SLURM_ARRAY_TASK_ID/3\" --resume --no-plots \
+            "exec '/opt/cradle/bin/cradle' run --shard \"$SLURM_ARRAY_TASK_ID/3\" --resume \
              --scenarios '/data/it'\\''s a table.csv' --system '/data/system.ssd' \
              --threads \"${SLURM_CPUS_PER_TASK:-1}\" --only 'a,b' --trials 100 \
              --out '/scratch/study/shards'\"/$SLURM_ARRAY_TASK_ID\""

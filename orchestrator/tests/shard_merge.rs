@@ -199,8 +199,41 @@ fn shards_that_do_not_belong_together_are_refused_and_nothing_is_written() {
         &[&s[0], &s[1], &i3],
         "shard 9/3 in shard.json is not a shard",
     );
+    // Record files that do not hold their share of the trials (5 trials in 3 shards: shard
+    // 2/3 has trials 1 and 4), found as the merge reads them a trial at a time.
+    let short = d.path().join("short2");
+    copy_dir(&s[1], &short);
+    let records = short.join("x/records.txt");
+    let text = std::fs::read_to_string(&records).unwrap();
+    let last = text.rfind("\ntrial ").unwrap() + 1;
+    std::fs::write(&records, &text[..last]).unwrap();
+    refused(
+        &[&s[0], &short, &s[2]],
+        "records.txt ends before trial 4, which shard 2/3 of 5 trials has",
+    );
+    std::fs::write(&records, text.replacen("\ntrial 4 ", "\ntrial 7 ", 1)).unwrap();
+    refused(
+        &[&s[0], &short, &s[2]],
+        "records.txt holds trial 7 where shard 2/3 of 5 trials has trial 4",
+    );
+    std::fs::write(&records, text.clone() + &text[last..]).unwrap();
+    refused(
+        &[&s[0], &short, &s[2]],
+        "records.txt holds trial 4 beyond the share of shard 2/3 of 5 trials",
+    );
     // A folder without shards.
     refused(&[&s[0], d.path()], "no shard results in it");
+    // A shard draws no plots: --no-plots belongs to the merge.
+    let p = d.path().join("p1");
+    let r = run_with(&["--shard", "1/3", "--no-plots"], &ssd, &sc, &p);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("--no-plots has no effect with --shard") && err.contains("`cradle merge`"),
+        "{err}"
+    );
+    assert!(!p.exists());
     // And the three that belong together merge.
     let r = merge(&out, &[&s[0], &s[1], &s[2]]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

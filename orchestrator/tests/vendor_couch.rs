@@ -201,7 +201,7 @@ fn a_once_per_process_couch_runs_in_parallel_as_shards_in_separate_processes() {
     .unwrap();
     let shard = |k: u32| {
         Command::new(env!("CARGO_BIN_EXE_cradle"))
-            .args(["run", "--no-plots", "--no-fmu-cache", "--threads", "1"])
+            .args(["run", "--no-fmu-cache", "--threads", "1"])
             .arg("--shard")
             .arg(format!("{k}/2"))
             .arg("--system")

@@ -1959,18 +1959,16 @@ mod tests {
                 TrialOutcome::Failed("x".into())
             },
         };
-        let result = |s: &crate::scenario::Scenario, oks: &[bool]| ScenarioResult {
-            scenario: s.clone(),
-            trials: oks
-                .iter()
-                .enumerate()
-                .map(|(k, &ok)| trial(k as u32, ok))
-                .collect(),
-            extras: vec![Default::default(); oks.len()],
-            estimate_names: vec![],
-            skipped: vec![],
-            summary: vec![],
-            folder: std::path::PathBuf::new(),
+        let result = |s: &crate::scenario::Scenario, oks: &[bool]| {
+            ScenarioResult::of_records(
+                s.clone(),
+                oks.iter()
+                    .enumerate()
+                    .map(|(k, &ok)| trial(k as u32, ok))
+                    .collect(),
+                vec![Default::default(); oks.len()],
+                vec![],
+            )
         };
         let half = result(&scenarios[0], &[true, false, true, false]);
         let most = result(&scenarios[1], &[false, false, true, false]);
@@ -2004,18 +2002,15 @@ mod tests {
             iterations: its,
             outcome: TrialOutcome::Ok,
         };
-        let result = ScenarioResult {
+        let result = ScenarioResult::of_records(
             scenario,
-            trials: vec![
+            vec![
                 trial(0, vec![with(Some(2.0)), with(Some(-0.5))]),
                 trial(1, vec![with(Some(0.0)), with(Some(7.0)), with(None)]),
             ],
-            extras: vec![Default::default(), Default::default()],
-            estimate_names: vec![],
-            skipped: vec![],
-            summary: vec![],
-            folder: std::path::PathBuf::new(),
-        };
+            vec![Default::default(), Default::default()],
+            vec![],
+        );
         let results = [result];
         assert_eq!(stability(&results), vec![("two".to_string(), 2, 4, -0.5)]);
         let line = stability_status(&results);
@@ -2110,15 +2105,8 @@ mod tests {
         let scenario =
             crate::scenario::parse("name,seed\ntwo_roi_fc_ob,1\n", "t.csv").unwrap()[0].clone();
         let summary = crate::observer::summarise(&scenario, &trials);
-        let result = ScenarioResult {
-            extras: vec![Default::default(); trials.len()],
-            scenario,
-            trials,
-            estimate_names: vec![],
-            skipped: vec![],
-            summary,
-            folder: std::path::PathBuf::new(),
-        };
+        let extras = vec![Default::default(); trials.len()];
+        let result = ScenarioResult::of_records(scenario, trials, extras, summary);
         let md = markdown(&[result], &Evidence::default(), "header");
         let row = md
             .lines()

@@ -1,12 +1,14 @@
 //! PNG plots of one scenario (plotters, bitmap backend): box plots of the 3D errors per
 //! iteration (thesis Fig. 7-3), exceedance curves after the first and the last iteration
-//! (Fig. 7-4) and the mean clamping force per iteration (Fig. 7-8).
+//! (Fig. 7-4) and the mean clamping force per iteration (Fig. 7-8), from what
+//! [`super::stream`] gathered of the trials.
 
 use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::observer::{IterationSummary, TrialRecord};
+use super::stream::{BoxStats, PlotData};
+use crate::observer::IterationSummary;
 use crate::scenario::Scenario;
 
 type PlotResult = Result<(), (String, String)>;
@@ -15,44 +17,26 @@ fn err<E: std::fmt::Display>(name: &str) -> impl Fn(E) -> (String, String) + '_ 
     move |e| (name.to_string(), e.to_string())
 }
 
-/// The 3D errors (deg, mm) of every successful trial and ROI at iteration `i` of the last
-/// fraction.
-fn errors_at(s: &Scenario, trials: &[TrialRecord], i: u32) -> (Vec<f64>, Vec<f64>) {
-    let f = s.fractions - 1;
-    let mut rot = Vec::new();
-    let mut tra = Vec::new();
-    for t in trials.iter().filter(|t| t.ok()) {
-        if let Some(r) = t.at(f, i) {
-            for roi in &r.rois {
-                rot.push(roi.rotation_error().to_degrees());
-                tra.push(roi.translation_error() * 1e3);
-            }
-        }
-    }
-    (rot, tra)
-}
-
 /// Writes fig7-3_boxplots.png, fig7-4_exceedance.png, fig7-8_clamping_force.png.
 pub fn write_all(
     dir: &Path,
     s: &Scenario,
-    trials: &[TrialRecord],
+    data: &PlotData,
     summary: &[IterationSummary],
 ) -> PlotResult {
-    boxplots(&dir.join("fig7-3_boxplots.png"), s, trials)?;
-    exceedance(&dir.join("fig7-4_exceedance.png"), s, trials)?;
+    boxplots(&dir.join("fig7-3_boxplots.png"), s, data)?;
+    exceedance(&dir.join("fig7-4_exceedance.png"), s, data)?;
     force(&dir.join("fig7-8_clamping_force.png"), s, summary)?;
     Ok(())
 }
 
-fn boxplots(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
+fn boxplots(path: &Path, s: &Scenario, data: &PlotData) -> PlotResult {
     let name = "fig7-3_boxplots.png";
     let e = err::<Box<dyn std::error::Error>>(name);
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.into()))?;
     let panels = root.split_evenly((1, 2));
     let n = s.iterations;
-    let data: Vec<(Vec<f64>, Vec<f64>)> = (0..n).map(|i| errors_at(s, trials, i)).collect();
     for (p, (title, tol, pick)) in panels.iter().zip([
         (
             "3D rotational error [deg]",
@@ -65,17 +49,12 @@ fn boxplots(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
             1usize,
         ),
     ]) {
-        let series: Vec<&Vec<f64>> = data
+        let series: Vec<&BoxStats> = data.boxes.iter().map(|b| &b[pick]).collect();
+        let ymax = series
             .iter()
-            .map(|d| if pick == 0 { &d.0 } else { &d.1 })
-            .collect();
-        let ymax = series.iter().flat_map(|v| v.iter()).fold(tol, |a, &b| {
-            if b.is_finite() {
-                a.max(b)
-            } else {
-                a
-            }
-        }) * 1.1;
+            .filter_map(|b| b.max_finite)
+            .fold(tol, f64::max)
+            * 1.1;
         let mut chart = ChartBuilder::on(p)
             .caption(format!("{}: {title}", s.name), ("sans-serif", 16))
             .margin(10)
@@ -94,9 +73,12 @@ fn boxplots(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
                 series
                     .iter()
                     .enumerate()
-                    .filter(|(_, v)| !v.is_empty())
-                    .map(|(i, v)| {
-                        let q = Quartiles::new(v);
+                    .filter(|(_, b)| b.n > 0 && b.quartiles.iter().all(|q| q.is_finite()))
+                    .map(|(i, b)| {
+                        // Quartiles of five values whose quartiles are these (the fences,
+                        // 1.5 IQR beyond them, follow).
+                        let [q1, median, q3] = b.quartiles;
+                        let q = Quartiles::new(&[q1, q1, median, q3, q3]);
                         Boxplot::new_vertical(SegmentValue::CenterOf(i as u32), &q).width(20)
                     }),
             )
@@ -113,12 +95,10 @@ fn boxplots(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
             .map_err(|x| e(x.into()))?;
         chart
             .draw_series(LineSeries::new(
-                series.iter().enumerate().map(|(i, v)| {
-                    (
-                        SegmentValue::CenterOf(i as u32),
-                        crate::observer::percentile(v, 95.0) as f32,
-                    )
-                }),
+                series
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| (SegmentValue::CenterOf(i as u32), b.p95 as f32)),
                 RED.stroke_width(2),
             ))
             .map_err(|x| e(x.into()))?;
@@ -127,42 +107,22 @@ fn boxplots(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
     Ok(())
 }
 
-fn exceedance(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
+fn exceedance(path: &Path, s: &Scenario, data: &PlotData) -> PlotResult {
     let name = "fig7-4_exceedance.png";
     let e = err::<Box<dyn std::error::Error>>(name);
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.into()))?;
     let panels = root.split_evenly((1, 2));
-    let iters: Vec<u32> = if s.iterations > 2 {
-        vec![1, s.iterations - 1]
-    } else {
-        vec![s.iterations - 1]
-    };
     for (p, (title, pick)) in panels.iter().zip([
         ("3D rotational error [deg]", 0usize),
         ("3D translational error [mm]", 1usize),
     ]) {
-        let curves: Vec<(u32, Vec<f64>)> = iters
-            .iter()
-            .map(|&i| {
-                let d = errors_at(s, trials, i);
-                let mut v = if pick == 0 { d.0 } else { d.1 };
-                v.retain(|x| x.is_finite());
-                v.sort_by(|a, b| a.total_cmp(b));
-                (i, v)
-            })
-            .collect();
-        let xmax = curves
-            .iter()
-            .flat_map(|(_, v)| v.last())
-            .fold(1e-3f64, |a, &b| a.max(b))
-            * 1.05;
         let mut chart = ChartBuilder::on(p)
             .caption(format!("{}: P(error > e)", s.name), ("sans-serif", 16))
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(50)
-            .build_cartesian_2d(0f64..xmax, 0f64..1f64)
+            .build_cartesian_2d(0f64..data.xmax[pick], 0f64..1f64)
             .map_err(|x| e(x.into()))?;
         chart
             .configure_mesh()
@@ -170,14 +130,11 @@ fn exceedance(path: &Path, s: &Scenario, trials: &[TrialRecord]) -> PlotResult {
             .y_desc("probability of exceeding")
             .draw()
             .map_err(|x| e(x.into()))?;
-        for (ci, (i, v)) in curves.iter().enumerate() {
-            let n = v.len().max(1) as f64;
+        for (ci, (i, curves)) in data.exceedance.iter().enumerate() {
             let color = Palette99::pick(ci).to_rgba();
             chart
                 .draw_series(LineSeries::new(
-                    v.iter()
-                        .enumerate()
-                        .map(|(j, x)| (*x, 1.0 - (j as f64 + 1.0) / n)),
+                    curves[pick].iter().copied(),
                     color.stroke_width(2),
                 ))
                 .map_err(|x| e(x.into()))?
