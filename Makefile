@@ -17,7 +17,7 @@ RELEASE      := target/release
 FMU_CRATES   := couch-fmu xray-fmu membrane-fmu controller-fmu anatomy-fmu
 FMU_LIBS     := couch_fmu xray_fmu membrane_fmu controller_fmu anatomy_fmu
 
-.PHONY: all fmus build test test-rust test-fmpy run bench crosscheck deps venv clean help
+.PHONY: all fmus build test test-rust test-fmpy run bench bench-study crosscheck deps venv clean help
 
 all: fmus
 
@@ -26,6 +26,8 @@ help:
 	@echo "make test   run every test (Rust, FFI, FMPy cross-check)"
 	@echo "make fmus   build target/fmus/*.fmu"
 	@echo "make bench  run the criterion benchmarks"
+	@echo "make bench-study [TRIALS=100000 TASKS=20]"
+	@echo "            a Monte Carlo study with --processes 2 and on a single-node Slurm cluster: equal results, wall times, merge memory"
 	@echo "make crosscheck SCENARIOS=table.csv [ONLY=a,b] [SYSTEM=x.ssd] [TRIALS=n]"
 	@echo "            run a scenario table through cradle and through the FMPy master, compare every cell"
 
@@ -86,6 +88,10 @@ crosscheck: venv fmus
 
 bench: fmus
 	$(CARGO) bench --workspace
+
+# Issue #19's cluster benchmark (minutes, 2 GB of disk; not part of `make bench`): see the script.
+bench-study: deps fmus
+	TRIALS=$(or $(TRIALS),100000) TASKS=$(or $(TASKS),20) bash tests/slurm/bench_study.sh
 
 clean:
 	$(CARGO) clean

@@ -26,6 +26,7 @@ pub mod execution;
 pub mod monolithic;
 pub mod observer;
 pub mod report;
+pub mod requirements;
 
 // Owned by the "actuator" engineer: actuator design figures and tables (cradle actuator).
 pub mod actuator;

@@ -154,6 +154,8 @@ enum Command {
         /// Do not write the PNG plots. (A shard writes none: give it to `cradle merge`.)
         #[arg(long)]
         no_plots: bool,
+        #[command(flatten)]
+        judging: JudgingArgs,
         /// Run only shard K of N: trials K-1, K-1+N, K-1+2N, ... of each scenario, and write
         /// the shard's files (shard.json, records.txt) instead of the results. Run the N
         /// shards anywhere (other processes or machines, same FMUs), then `cradle merge`:
@@ -256,6 +258,8 @@ enum Command {
         /// share of its trials (0..1), or all of them.
         #[arg(long, default_value_t = 0.5, value_name = "SHARE")]
         max_failed_share: f64,
+        #[command(flatten)]
+        judging: JudgingArgs,
     },
     /// Print an FMU's model information and its variables (like `fmpy info`).
     #[command(after_help = "Example:\n  cradle inspect target/fmus/couch.fmu")]
@@ -317,6 +321,91 @@ enum Command {
     },
 }
 
+/// The requirement verdicts of `cradle run` and `cradle merge`.
+#[derive(clap::Args, Debug, Clone)]
+struct JudgingArgs {
+    /// Judge every scenario on this requirements table (columns: id, text, quantity,
+    /// statistic, iteration, threshold, source; see scenarios/requirements.csv) and write
+    /// <out>/requirements.csv with a verdict line per scenario on stdout. `cradle run`'s
+    /// default: requirements.csv beside the scenario table, if there is one.
+    #[arg(long, value_name = "FILE")]
+    requirements: Option<PathBuf>,
+    /// Exit with status 3 (after writing every result) when a scenario fails a requirement.
+    #[arg(long)]
+    require: bool,
+}
+
+/// A requirements table to judge the results on, and whether a miss is an error.
+struct Judging {
+    table: Option<cradle::requirements::Requirements>,
+    require: bool,
+}
+
+impl JudgingArgs {
+    /// The table (read and checked now, before anything runs): the one given, else for
+    /// `cradle run` requirements.csv beside the scenario table.
+    fn load(&self, beside: Option<&Path>) -> Result<Judging> {
+        let path = match (&self.requirements, beside) {
+            (Some(p), _) => Some(p.clone()),
+            (None, Some(table)) => Some(
+                table
+                    .parent()
+                    .unwrap_or(Path::new("."))
+                    .join(cradle::requirements::VERDICTS),
+            )
+            .filter(|p| p.is_file()),
+            (None, None) => None,
+        };
+        let table = match path {
+            Some(p) => Some(cradle::requirements::Requirements::load(&p)?),
+            None => None,
+        };
+        if self.require && table.is_none() {
+            bail!("--require needs a requirements table (--requirements FILE)");
+        }
+        Ok(Judging {
+            table,
+            require: self.require,
+        })
+    }
+}
+
+/// After the results are written: the requirement verdicts (<out>/requirements.csv and stdout),
+/// then the exit-status rules: too many failed trials (status 1), a requirement missed with
+/// --require (status 3).
+fn finish_results(
+    results: &[cradle::report::ScenarioResult],
+    out: &Path,
+    judging: &Judging,
+    max_failed_share: f64,
+) -> Result<()> {
+    let mut missed = Vec::new();
+    if let Some(table) = &judging.table {
+        let (lines, failed) = cradle::requirements::write_verdicts(results, table, out)
+            .with_context(|| {
+                format!(
+                    "cannot write {}",
+                    out.join(cradle::requirements::VERDICTS).display()
+                )
+            })?;
+        print!("{lines}");
+        println!(
+            "wrote {}",
+            out.join(cradle::requirements::VERDICTS).display()
+        );
+        missed = failed;
+    }
+    cradle::report::failure_gate(results, max_failed_share).map_err(anyhow::Error::msg)?;
+    if judging.require && !missed.is_empty() {
+        return Err(cradle::requirements::RequirementsMissed {
+            scenarios: missed,
+            file: out.join(cradle::requirements::VERDICTS),
+        }
+        .into());
+    }
+    Ok(())
+}
+
 /// The options of `cradle slurm submit`.
 #[derive(clap::Args)]
 struct SubmitArgs {
@@ -357,6 +446,8 @@ struct SubmitArgs {
     /// The merge writes no PNG plots.
     #[arg(long)]
     no_plots: bool,
+    #[command(flatten)]
+    judging: JudgingArgs,
 }
 
 #[derive(Subcommand)]
@@ -369,7 +460,7 @@ enum SlurmCommand {
     #[command(
         after_help = "Example:\n  cradle slurm submit --scenarios scenarios/thesis.csv --out /scratch/study --tasks 20 --time 2:00:00 --partition short\n  squeue -u $USER            # watch the jobs\n  ls /scratch/study/results  # the merged results, once the merge job ran"
     )]
-    Submit(SubmitArgs),
+    Submit(Box<SubmitArgs>),
     /// Which shards of a submitted study are done, queued (with Slurm's state) or missing
     /// (failed, cancelled, never run), with the trials each has journaled; and, if any is
     /// missing, the command that resubmits only those and re-points the merge.
@@ -466,7 +557,8 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
         mem,
         sbatch_arg,
         no_plots,
-    } = command;
+        judging,
+    } = &**command;
     if !(1..=10000).contains(tasks) {
         bail!("--tasks must be at least 1 and at most 10000, not {tasks}; nothing written");
     }
@@ -480,6 +572,11 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
     };
     let scenarios = absolute(scenarios, "scenario table")?;
     let system = absolute(system, "system")?;
+    // The requirements table, checked now; the merge job judges the results on it.
+    let requirements = match judging.load(Some(&scenarios))?.table {
+        Some(t) => Some(absolute(&t.file, "requirements table")?),
+        None => None,
+    };
     // The table must be good before anything is submitted.
     let table = cradle::scenario::load(&scenarios)?;
     for name in only {
@@ -506,6 +603,8 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
         mem: mem.clone(),
         sbatch_args: sbatch_arg.clone(),
         no_plots: *no_plots,
+        requirements,
+        require: judging.require,
         sbatch,
         scenario_names: table
             .iter()
@@ -609,6 +708,7 @@ fn run_master(
     loop_max_iterations: u32,
     max_failed_share: f64,
     no_plots: bool,
+    judging: &JudgingArgs,
     sharding: Sharding,
     cache: &CacheArgs,
     cleanup: &cradle::report::Cleanup,
@@ -638,6 +738,21 @@ fn run_master(
              give --no-plots to `cradle merge`, which draws them"
         );
     }
+    if shard.is_some() && (judging.requirements.is_some() || judging.require) {
+        bail!(
+            "--requirements and --require have no effect with --shard: a shard's share is not \
+             the result; give them to `cradle merge`, which judges it"
+        );
+    }
+    // A shard is judged by its merge.
+    let judging = if shard.is_some() {
+        Judging {
+            table: None,
+            require: false,
+        }
+    } else {
+        judging.load(Some(scenarios))?
+    };
     let threads = match threads {
         Some(0) => bail!("--threads must be at least 1"),
         Some(n) => n,
@@ -668,6 +783,7 @@ fn run_master(
             out,
             no_plots,
             max_failed_share,
+            judging: &judging,
             journals: &journals,
             cleanup,
         };
@@ -691,6 +807,7 @@ fn run_master(
                 out,
                 no_plots,
                 max_failed_share,
+                judging: &judging,
                 journals: &journals,
                 cleanup,
             };
@@ -728,7 +845,7 @@ fn run_master(
     }
     // A shard's share is its part of the trials: `cradle merge` judges the whole.
     if opts.shard.is_none() {
-        cradle::report::failure_gate(&results, max_failed_share).map_err(anyhow::Error::msg)?;
+        finish_results(&results, out, &judging, max_failed_share)?;
     }
     Ok(())
 }
@@ -792,6 +909,7 @@ struct Ends<'a> {
     out: &'a Path,
     no_plots: bool,
     max_failed_share: f64,
+    judging: &'a Judging,
     journals: &'a Path,
     cleanup: &'a cradle::report::Cleanup,
 }
@@ -1191,7 +1309,13 @@ fn run_isolated(
         eprintln!("{line}");
     }
     let shards: Vec<PathBuf> = (1..=n).map(|k| tmp.path().join(k.to_string())).collect();
-    run_merge(&shards, ends.out, ends.no_plots, ends.max_failed_share)?;
+    run_merge(
+        &shards,
+        ends.out,
+        ends.no_plots,
+        ends.max_failed_share,
+        ends.judging,
+    )?;
     remove_journals(ends);
     Ok(())
 }
@@ -1269,7 +1393,13 @@ fn run_in_processes(a: &ChildArgs<'_>, n: u32, ends: &Ends<'_>) -> Result<()> {
         );
     }
     let shards: Vec<PathBuf> = (1..=n).map(|k| tmp.path().join(k.to_string())).collect();
-    run_merge(&shards, ends.out, ends.no_plots, ends.max_failed_share)?;
+    run_merge(
+        &shards,
+        ends.out,
+        ends.no_plots,
+        ends.max_failed_share,
+        ends.judging,
+    )?;
     remove_journals(ends);
     Ok(())
 }
@@ -1309,7 +1439,13 @@ fn run_check(
     Ok(())
 }
 
-fn run_merge(shards: &[PathBuf], out: &Path, no_plots: bool, max_failed_share: f64) -> Result<()> {
+fn run_merge(
+    shards: &[PathBuf],
+    out: &Path,
+    no_plots: bool,
+    max_failed_share: f64,
+    judging: &Judging,
+) -> Result<()> {
     check_share(max_failed_share)?;
     let opts = cradle::report::MergeOptions {
         shards: shards.to_vec(),
@@ -1321,8 +1457,7 @@ fn run_merge(shards: &[PathBuf], out: &Path, no_plots: bool, max_failed_share: f
     for r in &results {
         println!("wrote {}", r.folder.display());
     }
-    cradle::report::failure_gate(&results, max_failed_share).map_err(anyhow::Error::msg)?;
-    Ok(())
+    finish_results(&results, out, judging, max_failed_share)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1486,6 +1621,7 @@ fn main() -> ExitCode {
             loop_max_iterations,
             max_failed_share,
             no_plots,
+            judging,
             shard,
             processes,
             isolate,
@@ -1505,6 +1641,7 @@ fn main() -> ExitCode {
             *loop_max_iterations,
             *max_failed_share,
             *no_plots,
+            judging,
             Sharding {
                 shard: *shard,
                 processes: *processes,
@@ -1521,7 +1658,10 @@ fn main() -> ExitCode {
             out,
             no_plots,
             max_failed_share,
-        } => run_merge(shards, out, *no_plots, *max_failed_share),
+            judging,
+        } => judging
+            .load(None)
+            .and_then(|j| run_merge(shards, out, *no_plots, *max_failed_share, &j)),
         Command::Check {
             scenarios,
             system,
@@ -1563,6 +1703,8 @@ fn main() -> ExitCode {
             eprintln!("error: {line}");
             if met_fatal(&e) {
                 ExitCode::from(EXIT_FATAL)
+            } else if e.is::<cradle::requirements::RequirementsMissed>() {
+                ExitCode::from(EXIT_REQUIREMENTS)
             } else {
                 ExitCode::FAILURE
             }
@@ -1574,6 +1716,10 @@ fn main() -> ExitCode {
 /// are journaled; `--resume` continues in a new process). A worker of `--isolate` that exits
 /// with it is replaced by its supervisor.
 const EXIT_FATAL: u8 = 75;
+
+/// The exit status of `cradle run --require` / `cradle merge --require` when a scenario failed a
+/// requirement (the results and verdicts are written).
+const EXIT_REQUIREMENTS: u8 = 3;
 
 /// Whether the run stopped because an FMU returned fmi2Fatal.
 fn met_fatal(e: &anyhow::Error) -> bool {

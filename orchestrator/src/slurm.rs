@@ -28,6 +28,10 @@ pub struct SubmitOptions {
     /// More `#SBATCH` lines for both jobs, as given (`--qos=long`).
     pub sbatch_args: Vec<String>,
     pub no_plots: bool,
+    /// The requirements table the merge judges the results on (absolute), and whether a miss
+    /// fails the merge job (`--require`).
+    pub requirements: Option<PathBuf>,
+    pub require: bool,
     /// The `sbatch` program (found on PATH by the caller).
     pub sbatch: PathBuf,
     /// The names of the scenarios the study runs (the table's, `only` applied).
@@ -137,13 +141,21 @@ pub fn scripts(o: &SubmitOptions) -> (String, String) {
          #SBATCH --output={log}\n\
          {common}\
          set -euo pipefail\n\
-         exec {cradle} merge {shards}{plots} --out {out}\n",
+         exec {cradle} merge {shards}{plots}{judging} --out {out}\n",
         n = o.tasks,
         results = o.out.join("results").display(),
         log = logs.join("merge.log").display(),
         cradle = q(&o.cradle),
         shards = shards.join(" "),
         plots = if o.no_plots { " --no-plots" } else { "" },
+        judging = match &o.requirements {
+            None => String::new(),
+            Some(r) => format!(
+                " --requirements {}{}",
+                q(r),
+                if o.require { " --require" } else { "" }
+            ),
+        },
         out = q(&o.out.join("results")),
     );
     (array, merge)
@@ -436,6 +448,8 @@ mod tests {
             mem: Some("4G".into()),
             sbatch_args: vec!["--qos=low".into()],
             no_plots: false,
+            requirements: None,
+            require: false,
             sbatch: "sbatch".into(),
             scenario_names: vec!["a".into(), "b".into()],
         }

@@ -45,10 +45,28 @@ fn run(ssd: &Path, sc: &Path, out: &Path, threads: &str, shard: Option<&str>) ->
     r
 }
 
+/// `cradle merge` of `shards` into `out`, judged on scenarios/requirements.csv (as a run of
+/// scenarios/smoke.csv is, by default).
 fn merge(out: &Path, shards: &[&Path]) -> Output {
+    let requirements = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/requirements.csv");
     let mut args: Vec<&Path> = shards.to_vec();
-    args.extend([Path::new("--out"), out]);
+    args.extend([
+        Path::new("--requirements"),
+        &requirements,
+        Path::new("--out"),
+        out,
+    ]);
     cradle(&["merge"], &args)
+}
+
+/// The scenario folders of an output folder (a run of scenarios/smoke.csv also writes
+/// requirements.csv, from scenarios/requirements.csv beside it; a merge judges only with
+/// --requirements).
+fn scenario_dirs(dir: &Path) -> Vec<String> {
+    files(dir)
+        .into_iter()
+        .filter(|n| dir.join(n).is_dir())
+        .collect()
 }
 
 fn files(dir: &Path) -> Vec<String> {
@@ -81,8 +99,12 @@ fn merged_shards_equal_one_run_byte_for_byte() {
     let merged = d.path().join("merged");
     let m = merge(&merged, &[&shards[2], &shards[0], &shards[1]]);
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
-    let scenarios = files(&whole);
-    assert_eq!(files(&merged), scenarios);
+    let scenarios = scenario_dirs(&whole);
+    assert_eq!(scenario_dirs(&merged), scenarios);
+    assert_eq!(
+        std::fs::read(merged.join("requirements.csv")).unwrap(),
+        std::fs::read(whole.join("requirements.csv")).unwrap()
+    );
     for name in &scenarios {
         let (w, g) = (whole.join(name), merged.join(name));
         assert_eq!(files(&g), files(&w), "{name}: the same files");
@@ -272,7 +294,12 @@ fn processes_n_runs_shards_in_child_processes_with_the_results_of_one_run() {
         stderr.contains("running 3 shard processes of 1 thread each"),
         "{stderr}"
     );
-    for name in files(&whole) {
+    // Both judged on scenarios/requirements.csv, beside the table, alike.
+    assert_eq!(
+        std::fs::read(split.join("requirements.csv")).unwrap(),
+        std::fs::read(whole.join("requirements.csv")).unwrap()
+    );
+    for name in scenario_dirs(&whole) {
         for f in files(&whole.join(&name)) {
             if f == "run.json" {
                 let json: serde_json::Value =
