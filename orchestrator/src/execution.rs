@@ -41,6 +41,9 @@ pub enum LoadError {
     Unsupported { component: String, message: String },
     #[error("the system has no component `{0}`, which the master algorithm needs")]
     MissingComponent(String),
+    /// An SSP archive that cannot be read.
+    #[error("{0}")]
+    Archive(String),
 }
 
 /// The FMI type of a linked or probed variable (Enumeration is moved as Integer).
@@ -201,7 +204,17 @@ impl SystemModel {
         sources: &[(String, PathBuf)],
         options: &LoadOptions,
     ) -> Result<SystemModel, LoadError> {
-        let mut structure = SystemStructure::load(ssd)?;
+        // An SSP archive is unpacked while its FMUs are loaded (they are unpacked again, into
+        // the cache or their own folders).
+        let (mut structure, archive) = if crate::ssp::is_archive(ssd) {
+            let opened = crate::ssp::open(ssd).map_err(|e| match e {
+                crate::ssp::SspError::Ssd(e) => LoadError::Ssd(e),
+                other => LoadError::Archive(other.to_string()),
+            })?;
+            (opened.structure.clone(), Some(opened))
+        } else {
+            (SystemStructure::load(ssd)?, None)
+        };
         for (component, path) in sources {
             if structure
                 .replace_source(component, path.to_string_lossy().into_owned())
@@ -210,7 +223,27 @@ impl SystemModel {
                 return Err(LoadError::MissingComponent(component.clone()));
             }
         }
-        Self::from_structure_with(structure, options)
+        // Files of an archive are named as inside it: `X.ssp/resources/Couch.fmu`.
+        let inside = |path: &mut PathBuf| {
+            if let Some(opened) = &archive {
+                if let Ok(rel) = path.strip_prefix(opened.dir()) {
+                    *path = ssd.join(rel);
+                }
+            }
+        };
+        let mut model = Self::from_structure_with(structure, options).map_err(|mut e| {
+            if let LoadError::MissingFmu { path, .. } | LoadError::Fmu { path, .. } = &mut e {
+                inside(path);
+            }
+            e
+        })?;
+        if archive.is_some() {
+            for c in &mut model.components {
+                inside(&mut c.path);
+            }
+            model.structure.base_dir = ssd.to_path_buf();
+        }
+        Ok(model)
     }
 
     /// As [`SystemModel::load`], from a structure already read.

@@ -125,7 +125,7 @@ enum Command {
         /// Scenario table (columns: scenarios/README.md).
         #[arg(long, default_value = "scenarios/thesis.csv")]
         scenarios: PathBuf,
-        /// The system (SSP .ssd); FMU sources are relative to its folder.
+        /// The system: an SSP .ssd (FMU sources relative to its folder) or an .ssp archive.
         #[arg(long, default_value = "scenarios/system.ssd")]
         system: PathBuf,
         /// Run only this scenario (repeatable, or comma-separated).
@@ -222,7 +222,7 @@ enum Command {
         /// Scenario table (columns: scenarios/README.md).
         #[arg(long, default_value = "scenarios/thesis.csv")]
         scenarios: PathBuf,
-        /// The system (SSP .ssd); FMU sources are relative to its folder.
+        /// The system: an SSP .ssd (FMU sources relative to its folder) or an .ssp archive.
         #[arg(long, default_value = "scenarios/system.ssd")]
         system: PathBuf,
         /// Check only this scenario (repeatable, or comma-separated).
@@ -318,6 +318,38 @@ enum Command {
     Slurm {
         #[command(subcommand)]
         command: SlurmCommand,
+    },
+    /// SSP archives (.ssp): the system, its FMUs and parameter sets in one file, as FMI
+    /// toolchains exchange them. `cradle run --system X.ssp` runs one.
+    Ssp {
+        #[command(subcommand)]
+        command: SspCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum SspCommand {
+    /// Write an SSP 1.0 archive: SystemStructure.ssd (the system, its FMU sources rewritten
+    /// to resources/), every FMU, and resources/<scenario>.ssv per scenario row with the FMU
+    /// parameters the row sets (by SSP's system-level names, component.variable; the seeds
+    /// and the body offset, which change from trial to trial, are left out). `cradle run
+    /// --system X.ssp` on it gives the results of the system it was made from.
+    #[command(
+        after_help = "Example:\n  cradle ssp export --out cradle.ssp\n  cradle run --system cradle.ssp --only two_roi_fc_ob"
+    )]
+    Export {
+        /// The system (SSP .ssd).
+        #[arg(long, default_value = "scenarios/system.ssd")]
+        system: PathBuf,
+        /// Scenario table: one parameter set per row.
+        #[arg(long, default_value = "scenarios/thesis.csv")]
+        scenarios: PathBuf,
+        /// Only these rows (repeatable, or comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+        /// The archive to write (replaced atomically).
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -1671,6 +1703,27 @@ fn main() -> ExitCode {
         } => run_check(scenarios, system, only, *threads, cache),
         Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
         Command::Slurm { command } => run_slurm(command),
+        Command::Ssp {
+            command:
+                SspCommand::Export {
+                    system,
+                    scenarios,
+                    only,
+                    out,
+                },
+        } => cradle::ssp::export(&cradle::ssp::ExportOptions {
+            system: system.clone(),
+            scenarios: scenarios.clone(),
+            only: only.clone(),
+            out: out.clone(),
+        })
+        .map_err(anyhow::Error::from)
+        .map(|listing| {
+            for line in listing {
+                println!("  {line}");
+            }
+            println!("wrote {}", out.display());
+        }),
         Command::Simulate {
             fmu,
             input,

@@ -13,8 +13,9 @@
 //! that one component's `source`) sees every mismatch in one run.
 //!
 //! Only what the master algorithm needs is supported: one flat `ssd:System` of FMU
-//! components. Nested systems, external `.ssv` parameter files, parameter mappings and
-//! connection transformations are refused with a message rather than silently ignored,
+//! components; parameter sets inline or in `.ssv` files of their own. Nested systems,
+//! parameter mappings and connection transformations are refused with a message rather than
+//! silently ignored,
 //! because ignoring them would change what the system computes.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -123,8 +124,10 @@ pub struct Connection {
 pub struct Parameter {
     pub name: String,
     pub value: ParameterValue,
-    /// Line of the `ssv:Parameter` element in the `.ssd`.
+    /// Line of the `ssv:Parameter` element in the `.ssd`, or in `file`.
     pub line: usize,
+    /// The parameter set file (`.ssv`) it was read from; None: inline in the `.ssd`.
+    pub file: Option<PathBuf>,
 }
 
 /// The value child of `ssv:Parameter`.
@@ -243,7 +246,24 @@ impl SystemStructure {
     /// messages, and component sources resolve against its folder.
     pub fn parse(text: &str, file: impl AsRef<Path>) -> Result<SystemStructure, SsdError> {
         let file = file.as_ref();
-        let ctx = Ctx { file, text };
+        let base = file.parent().unwrap_or(Path::new(""));
+        SystemStructure::parse_in(text, file, base, base)
+    }
+
+    /// [`SystemStructure::parse`] with sources resolving against `base` (an SSP archive's
+    /// unpacked folder), named `label` in messages (the archive).
+    pub fn parse_in(
+        text: &str,
+        file: &Path,
+        base: &Path,
+        label: &Path,
+    ) -> Result<SystemStructure, SsdError> {
+        let ctx = Ctx {
+            file,
+            text,
+            base,
+            label,
+        };
         let root = ctx.tree()?;
         ctx.system_structure(&root)
     }
@@ -359,6 +379,10 @@ impl Node {
 struct Ctx<'a> {
     file: &'a Path,
     text: &'a str,
+    /// The folder that sources (FMUs, parameter sets) resolve against.
+    base: &'a Path,
+    /// How that folder is named in messages (an archive's unpacked folder by the archive).
+    label: &'a Path,
 }
 
 impl<'a> Ctx<'a> {
@@ -607,11 +631,7 @@ impl<'a> Ctx<'a> {
             description_name,
             version,
             file: self.file.to_path_buf(),
-            base_dir: self
-                .file
-                .parent()
-                .map(Path::to_path_buf)
-                .unwrap_or_default(),
+            base_dir: self.base.to_path_buf(),
             connectors,
             components,
             connections,
@@ -712,29 +732,68 @@ impl<'a> Ctx<'a> {
     }
 
     fn binding(&self, node: &Node, out: &mut Vec<Parameter>) -> Result<(), SsdError> {
-        if let Some(src) = node.attr("source") {
-            return Err(self.invalid(node, format!("external parameter file `{src}` is not supported; put the ssv:ParameterSet inline in ssd:ParameterValues")));
-        }
         if let Some(m) = self.kid(node, NS_SSD, "ParameterMapping")? {
             return Err(self.invalid(m, "parameter mappings are not supported"));
         }
         let prefix = node.attr("prefix").unwrap_or("");
+        if let Some(src) = node.attr("source") {
+            // A parameter set in a file of its own (SSP 1.0 section 5.3.5), relative to the
+            // .ssd's folder (an archive's resources/).
+            if self.kid(node, NS_SSD, "ParameterValues")?.is_some() {
+                return Err(self.invalid(
+                    node,
+                    "a parameter binding has either a source or ssd:ParameterValues, not both",
+                ));
+            }
+            let path = self.base.join(src);
+            let label = self.label.join(src);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                self.invalid(node, format!("cannot read the parameter set `{src}`: {e}"))
+            })?;
+            let ssv = Ctx {
+                file: &label,
+                text: &text,
+                base: self.base,
+                label: self.label,
+            };
+            let root = ssv.tree()?;
+            if root.local != "ParameterSet" {
+                return Err(ssv.invalid(&root, "root element must be ssv:ParameterSet"));
+            }
+            if root.ns.as_deref() != Some(NS_SSV) {
+                return Err(ssv.wrong_ns(&root, NS_SSV));
+            }
+            return ssv.parameter_set(&root, prefix, Some(&label), out);
+        }
         let values = self
             .kid(node, NS_SSD, "ParameterValues")?
-            .ok_or_else(|| self.invalid(node, "missing <ssd:ParameterValues>"))?;
+            .ok_or_else(|| self.invalid(node, "missing <ssd:ParameterValues> (or a source)"))?;
         for set in self.kids(values, NS_SSV, "ParameterSet")? {
-            let Some(params) = self.kid(set, NS_SSV, "Parameters")? else {
-                continue;
-            };
-            for p in self.kids(params, NS_SSV, "Parameter")? {
-                let name = format!("{prefix}{}", self.req_attr(p, "name")?);
-                let value = self.parameter_value(p, &name)?;
-                out.push(Parameter {
-                    name,
-                    value,
-                    line: self.line(p),
-                });
-            }
+            self.parameter_set(set, prefix, None, out)?;
+        }
+        Ok(())
+    }
+
+    /// The parameters of an `ssv:ParameterSet`; `file` is the `.ssv` it is in, if not inline.
+    fn parameter_set(
+        &self,
+        set: &Node,
+        prefix: &str,
+        file: Option<&Path>,
+        out: &mut Vec<Parameter>,
+    ) -> Result<(), SsdError> {
+        let Some(params) = self.kid(set, NS_SSV, "Parameters")? else {
+            return Ok(());
+        };
+        for p in self.kids(params, NS_SSV, "Parameter")? {
+            let name = format!("{prefix}{}", self.req_attr(p, "name")?);
+            let value = self.parameter_value(p, &name)?;
+            out.push(Parameter {
+                name,
+                value,
+                line: self.line(p),
+                file: file.map(Path::to_path_buf),
+            });
         }
         Ok(())
     }
@@ -996,8 +1055,12 @@ pub enum ConnectionError {
         component: String,
         connector: String,
     },
-    #[error("component `{component}`: parameter binding `{parameter}` = {value}: {problem}")]
+    #[error(
+        "component `{component}`: parameter binding `{parameter}` = {value}{origin}: {problem}"
+    )]
     Binding {
+        /// Where the binding is, if in a parameter set file: ` (file:line)`.
+        origin: String,
         component: String,
         parameter: String,
         value: ParameterValue,
@@ -1054,6 +1117,10 @@ pub fn check(
         for p in &c.parameters {
             if let Some(problem) = binding_problem(md, p) {
                 errors.push(ConnectionError::Binding {
+                    origin: p
+                        .file
+                        .as_ref()
+                        .map_or(String::new(), |f| format!(" ({}:{})", f.display(), p.line)),
                     component: c.name.clone(),
                     parameter: p.name.clone(),
                     value: p.value.clone(),
@@ -1273,6 +1340,8 @@ mod tests {
         let ctx = Ctx {
             file: Path::new("x.ssd"),
             text: "ab\nxcd\n",
+            base: Path::new(""),
+            label: Path::new(""),
         };
         assert_eq!(ctx.line_col(0), (1, 1));
         assert_eq!(ctx.line_col(4), (2, 2));

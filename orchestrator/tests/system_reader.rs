@@ -233,12 +233,68 @@ fn bad_parameter_value_is_refused() {
 }
 
 #[test]
-fn external_parameter_files_are_refused_not_ignored() {
-    let body = "  <ssd:System name=\"s\"><ssd:Elements><ssd:Component name=\"c\" source=\"C.fmu\">\n    <ssd:ParameterBindings><ssd:ParameterBinding source=\"p.ssv\"/></ssd:ParameterBindings>\n  </ssd:Component></ssd:Elements></ssd:System>\n";
-    assert_eq!(
-        error(body),
-        format!("dir/t.ssd:{}: <ssd:ParameterBinding>: external parameter file `p.ssv` is not supported; put the ssv:ParameterSet inline in ssd:ParameterValues", at(body, "<ssd:ParameterBinding ", 0))
+fn external_parameter_files_are_read_and_named_in_messages() {
+    // SSP 1.0 section 5.3.5: ssd:ParameterBinding source="p.ssv", relative to the .ssd.
+    let body = "  <ssd:System name=\"s\"><ssd:Elements><ssd:Component name=\"c\" source=\"C.fmu\">\n    <ssd:ParameterBindings><ssd:ParameterBinding source=\"p.ssv\" prefix=\"sub.\"/></ssd:ParameterBindings>\n  </ssd:Component></ssd:Elements></ssd:System>\n";
+    // Without the file: the binding is named where it is.
+    let e = error(body);
+    assert!(
+        e.starts_with(&format!(
+            "dir/t.ssd:{}: <ssd:ParameterBinding>: cannot read the parameter set `p.ssv`: ",
+            at(body, "<ssd:ParameterBinding ", 0)
+        )),
+        "{e}"
     );
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("t.ssd"), document(body)).unwrap();
+    let ssv = |params: &str| {
+        format!(
+            "<?xml version=\"1.0\"?>\n<ssv:ParameterSet xmlns:ssv=\"http://ssp-standard.org/SSP1/SystemStructureParameterValues\" version=\"1.0\" name=\"p\">\n  <ssv:Parameters>\n{params}  </ssv:Parameters>\n</ssv:ParameterSet>\n"
+        )
+    };
+    std::fs::write(
+        d.path().join("p.ssv"),
+        ssv("    <ssv:Parameter name=\"k\"><ssv:Real value=\"2.5\" unit=\"m\"/></ssv:Parameter>\n    <ssv:Parameter name=\"on\"><ssv:Boolean value=\"true\"/></ssv:Parameter>\n"),
+    )
+    .unwrap();
+    let s = SystemStructure::load(d.path().join("t.ssd")).unwrap();
+    let c = &s.components[0];
+    assert_eq!(c.parameters.len(), 2);
+    assert_eq!(c.parameters[0].name, "sub.k");
+    assert_eq!(
+        c.parameters[0].value,
+        ParameterValue::Real {
+            value: 2.5,
+            unit: Some("m".into())
+        }
+    );
+    assert_eq!(c.parameter("sub.on"), Some(&ParameterValue::Boolean(true)));
+    // Its line in the .ssv, and the file.
+    assert_eq!(c.parameters[1].line, 5);
+    assert_eq!(
+        c.parameters[1].file.as_deref(),
+        Some(d.path().join("p.ssv").as_path())
+    );
+    // A bad value in it is named by the .ssv's line.
+    std::fs::write(
+        d.path().join("p.ssv"),
+        ssv("    <ssv:Parameter name=\"k\"><ssv:Real value=\"fast\"/></ssv:Parameter>\n"),
+    )
+    .unwrap();
+    let e = SystemStructure::load(d.path().join("t.ssd"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with(&format!("{}:4:", d.path().join("p.ssv").display()))
+            && e.contains("parameter `sub.k`: `fast` is not a number"),
+        "{e}"
+    );
+    // Not a parameter set.
+    std::fs::write(d.path().join("p.ssv"), "<x/>").unwrap();
+    let e = SystemStructure::load(d.path().join("t.ssd"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("root element must be ssv:ParameterSet"), "{e}");
 }
 
 #[test]

@@ -10,7 +10,7 @@
 //!
 //! All `unsafe` code of the orchestrator lives in this module.
 
-mod archive;
+pub(crate) mod archive;
 pub mod breadcrumb;
 mod ffi;
 mod instance;
