@@ -2,8 +2,9 @@
 #
 # Everything a fresh machine needs beyond the Rust toolchain, gcc and Python 3.11 is installed here:
 # a Python venv with a pinned FMPy (for the independent cross-check), libclang (for the
-# rust-fmi crate's bindgen, used as an independent importer in the tests), and slurm-wlm with
-# munge (a real single-node Slurm cluster for the tests of `cradle slurm`).
+# rust-fmi crate's bindgen, used as an independent importer in the tests), slurm-wlm with
+# munge (a real single-node Slurm cluster for the tests of `cradle slurm`), and chromium (a
+# headless browser for the test of the results page).
 
 SHELL        := /bin/bash
 CARGO        ?= cargo
@@ -50,6 +51,12 @@ deps:
 	  echo "installing slurm-wlm and munge (the test Slurm cluster of cradle slurm)"; \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge) \
 	    || { echo "error: could not install slurm-wlm and munge; install them and re-run" >&2; exit 1; }; \
+	fi
+	@# Headless Chromium opens results/index.html in orchestrator/tests/report_html.rs.
+	@if ! command -v chromium >/dev/null; then \
+	  echo "installing chromium (headless, for the test of the results page)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
+	    || { echo "error: could not install chromium; install it and re-run" >&2; exit 1; }; \
 	fi
 	@# A sans-serif font for the text of `cradle actuator plots` (plotters finds it via fontconfig).
 	@if ! fc-list 2>/dev/null | grep -qi 'sans'; then \

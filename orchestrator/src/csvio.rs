@@ -249,6 +249,17 @@ pub fn write_result_file(path: &Path, result: &SimulationResult) -> std::io::Res
         w.flush()?;
     }
     tmp.as_file().sync_all()?;
+    persist_readable(tmp, path)
+}
+
+/// Moves a finished temporary file to `path` (an atomic rename), readable by everyone as the
+/// other result files are (tempfile creates it private, 0600).
+pub fn persist_readable(tmp: tempfile::NamedTempFile, path: &Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o644))?;
+    }
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
 }

@@ -403,7 +403,7 @@ impl JudgingArgs {
 }
 
 /// After the results are written: the requirement verdicts (<out>/requirements.csv and stdout),
-/// then the exit-status rules: too many failed trials (status 1), a requirement missed with
+/// the page <out>/index.html, then the exit-status rules: too many failed trials (status 1), a requirement missed with
 /// --require (status 3).
 fn finish_results(
     results: &[cradle::report::ScenarioResult],
@@ -412,8 +412,9 @@ fn finish_results(
     max_failed_share: f64,
 ) -> Result<()> {
     let mut missed = Vec::new();
+    let mut judgements = Vec::new();
     if let Some(table) = &judging.table {
-        let (lines, failed) = cradle::requirements::write_verdicts(results, table, out)
+        let (lines, failed, all) = cradle::requirements::write_verdicts(results, table, out)
             .with_context(|| {
                 format!(
                     "cannot write {}",
@@ -426,7 +427,26 @@ fn finish_results(
             out.join(cradle::requirements::VERDICTS).display()
         );
         missed = failed;
+        judgements = all;
     }
+    // The page to open: every scenario of the run, its verdicts, plots and provenance.
+    let command_line = std::env::args()
+        .map(|a| {
+            if !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c))
+            {
+                a
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    let verdicts = judging.table.as_ref().map(|t| (t, judgements.as_slice()));
+    let page = cradle::report::html::write(results, verdicts, &command_line, out)
+        .with_context(|| format!("cannot write {}", out.join("index.html").display()))?;
+    println!("wrote {}", page.display());
     cradle::report::failure_gate(results, max_failed_share).map_err(anyhow::Error::msg)?;
     if judging.require && !missed.is_empty() {
         return Err(cradle::requirements::RequirementsMissed {

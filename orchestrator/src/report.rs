@@ -24,6 +24,7 @@ use crate::observer::{IterationSummary, TrialExtras, TrialOutcome, TrialRecord};
 use crate::scenario::Scenario;
 
 pub mod compare;
+pub mod html;
 pub mod plots;
 pub mod stream;
 

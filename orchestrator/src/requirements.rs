@@ -411,26 +411,31 @@ pub struct RequirementsMissed {
 /// The name of the verdicts file in the output folder.
 pub const VERDICTS: &str = "requirements.csv";
 
+/// What [`write_verdicts`] found: the stdout lines, the scenarios that failed a requirement,
+/// every judgement.
+pub type Verdicts = (String, Vec<String>, Vec<Judgement>);
+
 /// Judges `results` on `reqs`, writes `<out>/requirements.csv` (atomically: a temporary file
-/// renamed) and returns the stdout lines and the scenarios that failed a requirement.
+/// renamed) and returns the stdout lines, the scenarios that failed a requirement and the
+/// judgements.
 pub fn write_verdicts(
     results: &[ScenarioResult],
     reqs: &Requirements,
     out: &Path,
-) -> std::io::Result<(String, Vec<String>)> {
+) -> std::io::Result<Verdicts> {
     let judgements = judge_all(results, reqs);
     let mut tmp = tempfile::Builder::new()
         .prefix(&format!(".{VERDICTS}.partial-{}-", std::process::id()))
         .tempfile_in(out)?;
     std::io::Write::write_all(&mut tmp, csv_text(reqs, &judgements).as_bytes())?;
-    tmp.persist(out.join(VERDICTS)).map_err(|e| e.error)?;
+    crate::csvio::persist_readable(tmp, &out.join(VERDICTS))?;
     let mut failed: Vec<String> = Vec::new();
     for j in judgements.iter().filter(|j| j.verdict == Verdict::Fail) {
         if !failed.contains(&j.scenario) {
             failed.push(j.scenario.clone());
         }
     }
-    Ok((verdict_lines(reqs, &judgements), failed))
+    Ok((verdict_lines(reqs, &judgements), failed, judgements))
 }
 
 /// `<out>/requirements.csv`.

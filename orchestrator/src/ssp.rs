@@ -332,7 +332,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         }
         zip.finish().map_err(zerr)?;
     }
-    tmp.persist(&o.out).map_err(|e| io(e.error))?;
+    crate::csvio::persist_readable(tmp, &o.out).map_err(io)?;
     Ok(listing)
 }
 

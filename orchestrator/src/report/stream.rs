@@ -506,6 +506,11 @@ impl Tally {
         }
     }
 
+    /// The failed trials: `{"trial": k, "reason": "..."}` each, as run.json lists them.
+    pub fn failed_trials(&self) -> &[serde_json::Value] {
+        &self.failed_trials
+    }
+
     /// Table 7-4: the RMS over successful trials of each one's worst 1D rotation (deg) and
     /// translation (mm) under the fixation moment, and how many trials.
     pub fn fixation(&self) -> (f64, f64, usize) {

@@ -584,9 +584,9 @@ pub fn real_system(dir: &Path) -> PathBuf {
     out
 }
 
-/// Every file under `out` but run.json (which records how a run was made: a resume, shards),
-/// by path relative to it, with its bytes; hidden entries included, so that a left-over staging
-/// folder or journal is a difference.
+/// Every file under `out` but run.json and index.html (which record how a run was made: a
+/// resume, shards, the command line), by path relative to it, with its bytes; hidden entries
+/// included, so that a left-over staging folder or journal is a difference.
 pub fn result_files(out: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files = Vec::new();
     let mut todo = vec![out.to_path_buf()];
@@ -595,7 +595,9 @@ pub fn result_files(out: &Path) -> Vec<(String, Vec<u8>)> {
             let p = e.unwrap().path();
             if p.is_dir() {
                 todo.push(p);
-            } else if p.file_name().unwrap() != "run.json" {
+            } else if !["run.json", "index.html"]
+                .contains(&p.file_name().unwrap().to_str().unwrap())
+            {
                 let rel = p.strip_prefix(out).unwrap().to_string_lossy().into_owned();
                 files.push((rel, std::fs::read(&p).unwrap()));
             }
