@@ -1360,7 +1360,16 @@ fn run_isolated(
     for line in &notes {
         eprintln!("{line}");
     }
-    let shards: Vec<PathBuf> = (1..=n).map(|k| tmp.path().join(k.to_string())).collect();
+    merge_workers(tmp.path(), n, ends)
+}
+
+/// `cradle run --processes N`: runs shards 1/N..N/N as child processes of this program into
+/// a temporary folder, then merges them into `out` (nothing is written there if a shard
+/// fails). The children's notes are passed on once each.
+/// The end of `--processes` and `--isolate`: the `n` shards in `dir`/1..n merged into the
+/// results, then the workers' journals removed.
+fn merge_workers(dir: &Path, n: u32, ends: &Ends<'_>) -> Result<()> {
+    let shards: Vec<PathBuf> = (1..=n).map(|k| dir.join(k.to_string())).collect();
     run_merge(
         &shards,
         ends.out,
@@ -1372,9 +1381,6 @@ fn run_isolated(
     Ok(())
 }
 
-/// `cradle run --processes N`: runs shards 1/N..N/N as child processes of this program into
-/// a temporary folder, then merges them into `out` (nothing is written there if a shard
-/// fails). The children's notes are passed on once each.
 fn run_in_processes(a: &ChildArgs<'_>, n: u32, ends: &Ends<'_>) -> Result<()> {
     use std::process::Stdio;
     let exe = std::env::current_exe().context("cannot find this program to start its shards")?;
@@ -1444,16 +1450,7 @@ fn run_in_processes(a: &ChildArgs<'_>, n: u32, ends: &Ends<'_>) -> Result<()> {
             }
         );
     }
-    let shards: Vec<PathBuf> = (1..=n).map(|k| tmp.path().join(k.to_string())).collect();
-    run_merge(
-        &shards,
-        ends.out,
-        ends.no_plots,
-        ends.max_failed_share,
-        ends.judging,
-    )?;
-    remove_journals(ends);
-    Ok(())
+    merge_workers(tmp.path(), n, ends)
 }
 
 fn run_check(

@@ -259,14 +259,7 @@ mod tests {
     /// ROIs), on a hand-made iteration: two trials, body and skull.
     #[test]
     fn one_d_rms_pools_trials_and_rois_and_adds_up_to_the_3d_rms() {
-        let mut s = crate::scenario::load(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../scenarios/thesis.csv"
-        ))
-        .unwrap()
-        .into_iter()
-        .find(|s| s.name == "two_roi_fc_ob")
-        .unwrap();
+        let mut s = crate::scenario::thesis_row("two_roi_fc_ob");
         s.iterations = 1;
         s.fractions = 1;
         // deg about LR, CC, AP, then mm along LR, CC, AP.

@@ -980,6 +980,19 @@ pub fn columns_markdown() -> String {
     s
 }
 
+/// A row of scenarios/thesis.csv, for the unit tests of what summarises records.
+#[cfg(test)]
+pub(crate) fn thesis_row(name: &str) -> Scenario {
+    load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/thesis.csv"
+    ))
+    .expect("scenarios/thesis.csv")
+    .into_iter()
+    .find(|s| s.name == name)
+    .expect("the row")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -262,12 +262,13 @@ fn results_record_provenance_and_every_trial() {
     let cells: Vec<&str> = first.split(',').collect();
     let rz_deg: f64 = cells[8].parse().unwrap();
     assert_eq!(rz_deg, off[2].to_degrees());
-    // Nothing staged is left behind.
-    let left: Vec<_> = std::fs::read_dir(&out)
+    // Nothing staged is left behind: the two scenario folders and the results page.
+    let mut left: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
-        .map(|e| e.unwrap().file_name())
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert_eq!(left.len(), 2, "{left:?}");
+    left.sort();
+    assert_eq!(left, ["index.html", "sa", "sb"]);
 }
 
 fn assert_one_line_error(out: &std::process::Output, needle: &str) {

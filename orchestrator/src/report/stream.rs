@@ -821,14 +821,7 @@ mod tests {
     /// trial 3 failed, trial 5 stopping after its first iteration of fraction 1.
     fn records() -> (Scenario, Vec<TrialRecord>) {
         use crate::observer::{IterationRecord, RoiRecord};
-        let mut s = crate::scenario::load(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../scenarios/thesis.csv"
-        ))
-        .unwrap()
-        .into_iter()
-        .find(|s| s.name == "two_roi_fc_ob")
-        .unwrap();
+        let mut s = crate::scenario::thesis_row("two_roi_fc_ob");
         s.fractions = 2;
         s.iterations = 3;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
