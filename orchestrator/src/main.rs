@@ -1367,10 +1367,11 @@ fn run_isolated(
 /// a temporary folder, then merges them into `out` (nothing is written there if a shard
 /// fails). The children's notes are passed on once each.
 /// The end of `--processes` and `--isolate`: the `n` shards in `dir`/1..n merged into the
-/// results, then the workers' journals removed.
+/// results, then the workers' journals removed (also when the exit-status rules fail the run:
+/// its results are complete).
 fn merge_workers(dir: &Path, n: u32, ends: &Ends<'_>) -> Result<()> {
     let shards: Vec<PathBuf> = (1..=n).map(|k| dir.join(k.to_string())).collect();
-    run_merge(
+    let judged = run_merge(
         &shards,
         ends.out,
         ends.no_plots,
@@ -1378,7 +1379,7 @@ fn merge_workers(dir: &Path, n: u32, ends: &Ends<'_>) -> Result<()> {
         ends.judging,
     )?;
     remove_journals(ends);
-    Ok(())
+    judged
 }
 
 fn run_in_processes(a: &ChildArgs<'_>, n: u32, ends: &Ends<'_>) -> Result<()> {
@@ -1488,13 +1489,15 @@ fn run_check(
     Ok(())
 }
 
+/// `cradle merge`: Err if nothing was written; Ok with the outcome of the exit-status rules
+/// ([`finish_results`]) once the results are in place.
 fn run_merge(
     shards: &[PathBuf],
     out: &Path,
     no_plots: bool,
     max_failed_share: f64,
     judging: &Judging,
-) -> Result<()> {
+) -> Result<Result<()>> {
     check_share(max_failed_share)?;
     let opts = cradle::report::MergeOptions {
         shards: shards.to_vec(),
@@ -1506,7 +1509,7 @@ fn run_merge(
     for r in &results {
         println!("wrote {}", r.folder.display());
     }
-    finish_results(&results, out, judging, max_failed_share)
+    Ok(finish_results(&results, out, judging, max_failed_share))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1710,7 +1713,7 @@ fn main() -> ExitCode {
             judging,
         } => judging
             .load(None)
-            .and_then(|j| run_merge(shards, out, *no_plots, *max_failed_share, &j)),
+            .and_then(|j| run_merge(shards, out, *no_plots, *max_failed_share, &j)?),
         Command::Check {
             scenarios,
             system,

@@ -76,6 +76,18 @@ fn a_run_whose_trials_all_fail_exits_1_after_writing_its_results() {
         assert!(trials.contains("failed: "), "{s}: {trials}");
         assert!(out.join(s).join("run.json").is_file());
     }
+    // The same in two worker processes: the same status, and no worker journal left behind
+    // (the results are complete; a later run there would take it for an interrupted one).
+    let two = dir.path().join("two");
+    let o = run(
+        &ssd,
+        &sc,
+        &two,
+        &["--loop-max-iterations", "1", "--processes", "2"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(two.join("sa/trials.csv").is_file());
+    assert!(!two.join(".cradle-journal").exists());
     // The same run with every trial allowed to fail is still an error: all of them did.
     let o = run(
         &ssd,
