@@ -813,6 +813,12 @@ pub fn record_lost_trial(
 fn complete_journal(path: &Path) -> Result<crate::shard::JournalIndex, RunError> {
     let index =
         crate::shard::JournalIndex::scan(path).map_err(|e| RunError::Merge(e.to_string()))?;
+    cut_incomplete(path, &index)?;
+    Ok(index)
+}
+
+/// Cuts off what follows the last complete chunk of the journal `path` (`index` its scan).
+fn cut_incomplete(path: &Path, index: &crate::shard::JournalIndex) -> Result<(), RunError> {
     if index.complete_len < index.len {
         fs::OpenOptions::new()
             .write(true)
@@ -820,7 +826,7 @@ fn complete_journal(path: &Path) -> Result<crate::shard::JournalIndex, RunError>
             .and_then(|f| f.set_len(index.complete_len))
             .map_err(io(path))?;
     }
-    Ok(index)
+    Ok(())
 }
 
 /// `cradle check`: what `cradle run` would do with these options, without running a trial.
@@ -1046,9 +1052,10 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         let mut prior = crate::shard::JournalIndex::default();
         if let Some(path) = journal_path.as_ref().filter(|p| p.exists()) {
             if opts.resume {
-                let found = crate::shard::JournalIndex::scan(path)
-                    .map_err(|e| RunError::Resume(e.to_string()))?
-                    .fingerprint;
+                // One pass: the fingerprint checked, then the same index taken.
+                let index = crate::shard::JournalIndex::scan(path)
+                    .map_err(|e| RunError::Resume(e.to_string()))?;
+                let found = index.fingerprint.as_str();
                 // A worker's journal begun by its supervisor (the worker died before it wrote
                 // one) has no fingerprint yet.
                 if found != fingerprint && !(found.is_empty() && opts.shard.is_some()) {
@@ -1066,7 +1073,8 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                         s.name
                     )));
                 }
-                prior = complete_journal(path)?;
+                cut_incomplete(path, &index)?;
+                prior = index;
                 eprintln!(
                     "note: scenario `{}`: resuming with {} of {} trials from {}",
                     s.name,
@@ -1157,7 +1165,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
         let estimate_names: Vec<String> = plan.estimates.iter().map(|(n, _)| n.clone()).collect();
         let dir = staging.folder(&s.name).map_err(io(&opts.out))?;
         let n_forces = plan.forces.len();
-        let json = run_json(
+        let mut json = run_json(
             &s,
             model,
             plan,
@@ -1186,7 +1194,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
                 }
             }
             let tally = w.finish().map_err(io(&dir))?;
-            let mut json = json;
             tally.write_json(&mut json, &s);
             let manifest = serde_json::json!({
                 "shard": shard.to_string(),
@@ -1218,7 +1225,6 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
             });
             continue;
         }
-        let mut json = json;
         json["reference_poses"] = reference_json(reference.as_ref());
         let mut w = stream::ScenarioWriter::new(
             &dir,

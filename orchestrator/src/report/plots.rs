@@ -45,8 +45,14 @@ pub fn write_png(
     let mut palette: Vec<[u8; 3]> = Vec::new();
     let mut index: std::collections::HashMap<[u8; 3], u8> = Default::default();
     let mut indices = Vec::with_capacity(rgb.len() / 3);
+    // Most pixels repeat the one before them: looked up only when the colour changes.
+    let mut last: Option<([u8; 3], u8)> = None;
     for px in rgb.chunks_exact(3) {
         let c = [px[0], px[1], px[2]];
+        if let Some((_, i)) = last.filter(|(lc, _)| *lc == c) {
+            indices.push(i);
+            continue;
+        }
         let i = match index.get(&c) {
             Some(&i) => i,
             None if palette.len() < 256 => {
@@ -60,6 +66,7 @@ pub fn write_png(
                 break;
             }
         };
+        last = Some((c, i));
         indices.push(i);
     }
     let file = std::io::BufWriter::new(std::fs::File::create(path)?);
