@@ -14,9 +14,10 @@ FMPY_VERSION := 0.3.32
 PYTEST_VERSION := 8.3.5
 FMU_DIR      := target/fmus
 RELEASE      := target/release
-# FMU face crates (cdylibs) and the library file each produces.
-FMU_CRATES   := couch-fmu xray-fmu membrane-fmu controller-fmu anatomy-fmu
-FMU_LIBS     := couch_fmu xray_fmu membrane_fmu controller_fmu anatomy_fmu
+# The crates that build the FMUs' shared libraries, and the library file each produces
+# (Anatomy.fmu and Membrane.fmu from cdylib/ shells of their faces, which Plant.fmu links too).
+FMU_CRATES   := couch-fmu xray-fmu membrane-fmu-cdylib controller-fmu anatomy-fmu-cdylib plant-fmu
+FMU_LIBS     := couch_fmu xray_fmu membrane_fmu_cdylib controller_fmu anatomy_fmu_cdylib plant_fmu
 
 .PHONY: all fmus build test test-rust test-fmpy run bench bench-study crosscheck deps venv clean help
 

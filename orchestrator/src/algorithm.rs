@@ -460,7 +460,24 @@ impl Plan {
     pub fn new(model: &mut SystemModel, settings: LoopSettings) -> Result<Plan, LoadError> {
         let couch = model.index(COUCH)?;
         let xray = model.index(XRAY)?;
-        let anatomy = model.index(ANATOMY)?;
+        let anatomy = model.index(ANATOMY).map_err(|e| {
+            match model
+                .components
+                .iter()
+                .find(|c| c.name == crate::ssp::plant::PLANT)
+            {
+                // The plant variant of `cradle ssp export --plant`.
+                Some(_) => LoadError::Unsupported {
+                    component: crate::ssp::plant::PLANT.to_string(),
+                    message: "this is the plant variant for masters that do not solve \
+                              algebraic loops (Plant.fmu in place of the anatomy and its \
+                              membranes); cradle's master runs the separate FMUs: give it the \
+                              archive written without --plant, or the .ssd"
+                        .to_string(),
+                },
+                None => e,
+            }
+        })?;
         let controller = model.index(CONTROLLER)?;
         // Every input is fed by a connection, bound in the .ssd or set by this master.
         let driven: Vec<(&str, &str)> = std::iter::once((CONTROLLER, NEW_FRACTION))
@@ -836,6 +853,76 @@ pub fn check_start(model: &SystemModel, plan: &Plan, s: &Scenario) -> Result<(),
     let started = start_fraction(&mut ex, plan, &mut scratch, s, seed, 0, &offsets[0]);
     scratch.release(&mut ex, plan);
     started.map_err(|e| error_chain(&e))
+}
+
+/// The reference parameters this master sets at the start of every trial of `s` (the same
+/// in each: the planning step uses trial 0's seed and no body offset, and the controller's
+/// own reference is its nominal model's), as bindings for a master that does not set them
+/// (`cradle ssp export`'s parameter sets): the X-ray's registration reference
+/// `reference_<roi>_<axis>`, with a planned reference the controller's
+/// [`USE_PLANNED_REFERENCE`] and `planned_<roi>_<axis>`, and the controller's initial command
+/// as the start values of the loop members' inputs it feeds (their pistons: what this master
+/// propagates into them at the first step). Starts trial 0 as [`check_start`] does.
+pub fn reference_bindings(
+    model: &SystemModel,
+    plan: &Plan,
+    s: &Scenario,
+) -> Result<Vec<Binding>, String> {
+    let mut ex = Execution::new(model).map_err(|e| error_chain(&e))?;
+    let mut scratch = Scratch::default();
+    let seed = s.trial_seed(0);
+    let offsets = draw_body_offsets(seed, &s.body_offset_sd, s.fractions);
+    let started = start_fraction(&mut ex, plan, &mut scratch, s, seed, 0, &offsets[0]);
+    // The controller's initial command into the loop members (their piston inputs), which
+    // this master propagates at the first step: read before the instances are freed.
+    let mut out = Vec::new();
+    if started.is_ok() {
+        let controller = &model.components[plan.controller].name;
+        for k in &model.structure.connections {
+            let (Some(from), Some(to)) = (&k.start_element, &k.end_element) else {
+                continue;
+            };
+            if from != controller || !plan.member_names.contains(to) {
+                continue;
+            }
+            let value = ex
+                .instance(plan.controller)
+                .get_real(&k.start_connector)
+                .map_err(|e| format!("{controller}.{}: {e}", k.start_connector))?;
+            out.push(bind(
+                to.clone(),
+                k.end_connector.clone(),
+                Value::Real(value),
+                true,
+            ));
+        }
+    }
+    scratch.release(&mut ex, plan);
+    started.map_err(|e| error_chain(&e))?;
+    let has = |c: usize, v: &str| model.has_variable(c, v);
+    let planned = scratch.reference_source == Some(ReferenceSource::Planned);
+    if planned {
+        out.push(bind(
+            CONTROLLER,
+            USE_PLANNED_REFERENCE,
+            Value::Boolean(true),
+            true,
+        ));
+    }
+    for (i, roi) in Roi::ALL.iter().enumerate() {
+        for (a, axis) in AXES.iter().enumerate() {
+            let value = Value::Real(scratch.reference[i][a]);
+            let name = format!("planned_{}_{axis}", roi.as_str());
+            if planned && has(plan.controller, &name) {
+                out.push(bind(CONTROLLER, name, value.clone(), true));
+            }
+            let name = format!("reference_{}_{axis}", roi.as_str());
+            if has(plan.xray, &name) {
+                out.push(bind(XRAY, name, value, true));
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Fills `scratch.inits` with what the scenario sets in each component for trial seed

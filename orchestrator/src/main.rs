@@ -334,8 +334,14 @@ enum SspCommand {
     /// parameters the row sets (by SSP's system-level names, component.variable; the seeds
     /// and the body offset, which change from trial to trial, are left out). `cradle run
     /// --system X.ssp` on it gives the results of the system it was made from.
+    ///
+    /// With --plant: the variant for masters that do not solve algebraic loops (FMPy's
+    /// simulate_ssp, most SSP tools): the anatomy and its eight membranes replaced by one
+    /// Plant.fmu, which solves their loop inside each step; names `anatomy.V` -> `plant.V`,
+    /// `membrane_i.V` -> `plant.V_i` (`plant.membrane_gap_i`). cradle's own master runs the
+    /// separate FMUs (cradle run does not take the plant variant).
     #[command(
-        after_help = "Example:\n  cradle ssp export --out cradle.ssp\n  cradle run --system cradle.ssp --only two_roi_fc_ob"
+        after_help = "Examples:\n  cradle ssp export --out cradle.ssp\n  cradle run --system cradle.ssp --only two_roi_fc_ob\n  cradle ssp export --plant --out cradle-plant.ssp   # for a generic master"
     )]
     Export {
         /// The system (SSP .ssd).
@@ -350,6 +356,12 @@ enum SspCommand {
         /// The archive to write (replaced atomically).
         #[arg(long)]
         out: PathBuf,
+        /// Write the plant variant (Plant.fmu in place of the anatomy and the membranes).
+        #[arg(long)]
+        plant: bool,
+        /// The Plant.fmu of --plant [default: Plant.fmu beside the anatomy's FMU].
+        #[arg(long, requires = "plant")]
+        plant_fmu: Option<PathBuf>,
     },
 }
 
@@ -1730,20 +1742,26 @@ fn main() -> ExitCode {
                     scenarios,
                     only,
                     out,
+                    plant,
+                    plant_fmu,
                 },
-        } => cradle::ssp::export(&cradle::ssp::ExportOptions {
-            system: system.clone(),
-            scenarios: scenarios.clone(),
-            only: only.clone(),
-            out: out.clone(),
-        })
-        .map_err(anyhow::Error::from)
-        .map(|listing| {
-            for line in listing {
-                println!("  {line}");
-            }
-            println!("wrote {}", out.display());
-        }),
+        } => cradle::ssp::plant_fmu_of(system, *plant, plant_fmu.as_deref())
+            .and_then(|plant| {
+                cradle::ssp::export(&cradle::ssp::ExportOptions {
+                    system: system.clone(),
+                    scenarios: scenarios.clone(),
+                    only: only.clone(),
+                    out: out.clone(),
+                    plant,
+                })
+            })
+            .map_err(anyhow::Error::from)
+            .map(|listing| {
+                for line in listing {
+                    println!("  {line}");
+                }
+                println!("wrote {}", out.display());
+            }),
         Command::Simulate {
             fmu,
             input,

@@ -11,14 +11,22 @@
 //! `cradle ssp export` writes one ([`export`]): the system's `.ssd` with every component's
 //! source rewritten to `resources/<file>`, the FMUs, and one `resources/<scenario>.ssv` per
 //! scenario row with the FMU parameters the row sets (SSP's system-level names,
-//! `component.variable`), so that another tool can reproduce the row's parameterisation. The
-//! values that change from trial to trial (the seeds, the body offset drawn from the row's
-//! distribution) are left out of it: they are the Monte Carlo's, not the row's.
+//! `component.variable`), so that another tool can reproduce the row's parameterisation: the
+//! scenario's bindings, and the reference poses this master sets at the start of each trial
+//! (the X-ray's registration reference and, from the planning step, the controller's planned
+//! reference; [`crate::algorithm::reference_bindings`]). The values that change from trial to
+//! trial (the seeds, the body offset drawn from the row's distribution) are left out of it:
+//! they are the Monte Carlo's, not the row's.
+//!
+//! `cradle ssp export --plant` writes the variant for masters that do not solve algebraic
+//! loops ([`plant`]).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::system::SystemStructure;
+
+pub mod plant;
 
 /// The system structure's name inside an archive (SSP 1.0 section 4.2).
 pub const SSD_NAME: &str = "SystemStructure.ssd";
@@ -173,6 +181,8 @@ pub struct ExportOptions {
     pub scenarios: PathBuf,
     pub only: Vec<String>,
     pub out: PathBuf,
+    /// The plant variant ([`plant`]) with this `Plant.fmu`.
+    pub plant: Option<PathBuf>,
 }
 
 /// The parameters scenario `s` sets that are the same in every trial (a binding whose value
@@ -205,6 +215,43 @@ fn row_parameters(
                 .is_some_and(|c| c.fmu.variable(&x.variable).is_some())
         })
         .collect()
+}
+
+/// The `Plant.fmu` of `cradle ssp export --plant`: `given`, else `Plant.fmu` in the folder of
+/// the FMU of the system's `anatomy` component; `None` without `--plant`.
+pub fn plant_fmu_of(
+    system: &Path,
+    plant: bool,
+    given: Option<&Path>,
+) -> Result<Option<PathBuf>, crate::report::RunError> {
+    use crate::report::RunError;
+    if !plant {
+        return Ok(None);
+    }
+    if let Some(p) = given {
+        return Ok(Some(p.to_path_buf()));
+    }
+    let structure = SystemStructure::load(system).map_err(|e| RunError::Merge(e.to_string()))?;
+    let anatomy = structure
+        .components
+        .iter()
+        .find(|c| c.name == crate::algorithm::ANATOMY)
+        .ok_or_else(|| {
+            RunError::Merge(format!(
+                "{}: no component `{}` to put Plant.fmu beside; give --plant-fmu",
+                system.display(),
+                crate::algorithm::ANATOMY
+            ))
+        })?;
+    let path = structure.fmu_path(anatomy).with_file_name("Plant.fmu");
+    if !path.is_file() {
+        return Err(RunError::Merge(format!(
+            "{}: no such file (the plant FMU beside the anatomy's; `make fmus` builds it, or give \
+             --plant-fmu)",
+            path.display()
+        )));
+    }
+    Ok(Some(path))
 }
 
 /// Writes the archive (atomically: a temporary file beside `out`, renamed at the end); returns
@@ -251,10 +298,33 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     // The FMUs, once each, under resources/ by file name (the component's name first if two
     // files share one).
     let structure = &model.structure;
+    let plant_fmu = match &o.plant {
+        None => None,
+        Some(p) => Some(crate::import::Fmu::load(p).map_err(|e| {
+            RunError::Merge(format!("{}: cannot load the plant FMU: {e}", p.display()))
+        })?),
+    };
+    let parts = plant_fmu
+        .as_ref()
+        .map(|f| plant::Parts::new(&model, &plan, f));
     let mut files: Vec<(PathBuf, String)> = Vec::new();
     let mut sources: Vec<(String, String)> = Vec::new();
-    for c in &structure.components {
-        let path = structure.fmu_path(c);
+    let in_plant = |c: &crate::system::Component| {
+        o.plant.is_some()
+            && (c.name == model.components[plan.anatomy].name
+                || plan.member_names.contains(&c.name))
+    };
+    let mut components: Vec<(String, PathBuf)> = structure
+        .components
+        .iter()
+        .filter(|c| !in_plant(c))
+        .map(|c| (c.name.clone(), structure.fmu_path(c)))
+        .collect();
+    if let Some(p) = &o.plant {
+        components.push((plant::PLANT.to_string(), p.clone()));
+    }
+    for (name, path) in &components {
+        let (name, path) = (name.clone(), path.clone());
         let entry = match files.iter().find(|(p, _)| *p == path) {
             Some((_, e)) => e.clone(),
             None => {
@@ -263,20 +333,29 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
                     .map_or("component.fmu".into(), |f| f.to_string_lossy().into_owned());
                 let mut e = format!("resources/{file}");
                 if files.iter().any(|(_, x)| *x == e) {
-                    e = format!("resources/{}-{file}", c.name);
+                    e = format!("resources/{name}-{file}");
                 }
                 files.push((path.clone(), e.clone()));
                 e
             }
         };
-        sources.push((c.name.clone(), entry));
+        sources.push((name, entry));
     }
-    let text = std::fs::read_to_string(&o.system).map_err(|source| RunError::Io {
-        path: o.system.clone(),
-        source,
-    })?;
-    let ssd =
-        rewrite_sources(&text, &o.system, &sources).map_err(|e| RunError::Merge(e.to_string()))?;
+    let ssd = match &parts {
+        None => {
+            let text = std::fs::read_to_string(&o.system).map_err(|source| RunError::Io {
+                path: o.system.clone(),
+                source,
+            })?;
+            rewrite_sources(&text, &o.system, &sources)
+                .map_err(|e| RunError::Merge(e.to_string()))?
+        }
+        Some(parts) => {
+            let entry = &sources.last().expect("the plant's entry").1;
+            plant::system(structure, parts, entry, &sources)
+                .map_err(|e| RunError::Merge(format!("{}: {e}", o.system.display())))?
+        }
+    };
     let dir = o
         .out
         .parent()
@@ -320,7 +399,21 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         }
         for s in &scenarios {
             let entry = format!("resources/{}.ssv", s.name);
-            let params = row_parameters(s, &model, &plan);
+            let mut params = row_parameters(s, &model, &plan);
+            params.extend(
+                crate::algorithm::reference_bindings(&model, &plan, s).map_err(|e| {
+                    RunError::Merge(format!(
+                        "scenario `{}`: cannot find its reference poses: {e}",
+                        s.name
+                    ))
+                })?,
+            );
+            if let Some(parts) = &parts {
+                params = parts
+                    .bindings(&params)
+                    .map_err(|e| RunError::Merge(format!("scenario `{}`: {e}", s.name)))?;
+                params.extend(plant::generic_master_bindings(structure, &plan, &model));
+            }
             zip.start_file(&entry, options).map_err(zerr)?;
             zip.write_all(parameter_set(&s.name, &params).as_bytes())
                 .map_err(io)?;

@@ -363,3 +363,125 @@ fn a_parameter_set_file_the_system_binds_is_applied_as_an_inline_one() {
     );
     assert!(!out.exists());
 }
+
+/// Issue #20 item 2: the plant variant. `cradle ssp export --plant` writes the system with
+/// Plant.fmu (found beside the anatomy's FMU) in place of the anatomy and the eight membranes:
+/// the parts' connections to the rest re-attached to `plant` under the plant's names, the
+/// connections among them dropped, the rows' parameters renamed (anatomy.V -> plant.V,
+/// membrane_i.V -> plant.V_i) with what a generic master needs added (the controller's
+/// initial pistons as the plant's start values, held for one step; the controller's latency
+/// 4, the longest path controller -> couch -> plant -> X-ray -> controller). cradle's own
+/// master refuses the variant in one line; a missing Plant.fmu is one line, nothing written.
+/// (FMPy runs it: tests/fmpy/test_ssp.py.)
+#[test]
+fn the_plant_variant_replaces_the_anatomy_and_its_membranes_by_plant_fmu() {
+    let d = tempfile::tempdir().unwrap();
+    let ssd = real_system(d.path());
+    let out = d.path().join("plant.ssp");
+    let o = cradle(
+        &["ssp", "export", "--plant", "--only", "smoke_fc_ob"],
+        &[
+            ("--system", &ssd),
+            ("--scenarios", &smoke()),
+            ("--out", &out),
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut z = zip::ZipArchive::new(std::fs::File::open(&out).unwrap()).unwrap();
+    let mut names: Vec<String> = (0..z.len())
+        .map(|i| z.by_index(i).unwrap().name().to_string())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "SystemStructure.ssd",
+            "resources/Controller.fmu",
+            "resources/Couch.fmu",
+            "resources/Plant.fmu",
+            "resources/XRay.fmu",
+            "resources/smoke_fc_ob.ssv"
+        ]
+    );
+    let read = |z: &mut zip::ZipArchive<std::fs::File>, n: &str| {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut z.by_name(n).unwrap(), &mut s).unwrap();
+        s
+    };
+    let system = read(&mut z, "SystemStructure.ssd");
+    let original = std::fs::read_to_string(&ssd).unwrap();
+    let count = |t: &str, n: &str| t.matches(n).count();
+    // Every connection with a part at one end, re-attached; none among the parts.
+    assert!(!system.contains("\"anatomy\"") && !system.contains("membrane_"));
+    assert!(system.contains(
+        "startElement=\"controller\" startConnector=\"piston_7\" endElement=\"plant\" endConnector=\"piston_7\""
+    ));
+    assert!(system.contains(
+        "startElement=\"plant\" startConnector=\"measured_force_3\" endElement=\"controller\" endConnector=\"force_3\""
+    ));
+    assert!(system.contains(
+        "startElement=\"plant\" startConnector=\"skull_rz\" endElement=\"xray\" endConnector=\"true_skull_rz\""
+    ));
+    let inside = |t: &str| {
+        t.lines()
+            .filter(|l| l.contains("<ssd:Connection "))
+            .filter(|l| {
+                let ends = ["startElement=\"", "endElement=\""].map(|k| {
+                    let i = l.find(k).unwrap() + k.len();
+                    l[i..].split('"').next().unwrap().to_string()
+                });
+                ends.iter()
+                    .all(|e| e == "anatomy" || e.starts_with("membrane_"))
+            })
+            .count()
+    };
+    assert_eq!(
+        count(&system, "<ssd:Connection "),
+        count(&original, "<ssd:Connection ") - inside(&original)
+    );
+    // The X-ray's unconnected `measure` input is left out (a generic master would set it 0).
+    assert!(!system.contains("<ssd:Connector name=\"measure\""));
+    // The membranes' .ssd bindings, renamed onto the plant.
+    assert!(system.contains("<ssv:Parameter name=\"set_7\"><ssv:Integer value=\"2\"/>"));
+    assert!(
+        system.contains("<ssv:Parameter name=\"gap_estimate_1\"><ssv:Boolean value=\"false\"/>")
+    );
+    let set = read(&mut z, "resources/smoke_fc_ob.ssv");
+    assert!(
+        !set.contains("\"anatomy.") && !set.contains("\"membrane_"),
+        "{set}"
+    );
+    for p in [
+        "plant.relief_force_1",
+        "plant.force_noise_sd_8",
+        "plant.rois",
+        "plant.piston_8",
+        "xray.reference_skull_ty",
+        "controller.planned_skull_ty",
+    ] {
+        assert!(set.contains(&format!("name=\"{p}\"")), "{p} not in {set}");
+    }
+    assert!(
+        set.contains("<ssv:Parameter name=\"plant.pistons_from_time\"><ssv:Real value=\"1.0\"/>")
+    );
+    assert!(set.contains(
+        "<ssv:Parameter name=\"controller.measurement_latency\"><ssv:Integer value=\"4\"/>"
+    ));
+    // cradle's master refuses it in one line.
+    let o = run(&out, &d.path().join("results"), &[]);
+    one_line_error(&o, "plant variant");
+    assert!(!d.path().join("results").exists());
+    // No Plant.fmu: one line, nothing written.
+    let x = d.path().join("x.ssp");
+    let o = cradle(
+        &["ssp", "export", "--plant"],
+        &[
+            ("--system", &ssd),
+            ("--scenarios", &smoke()),
+            ("--out", &x),
+            ("--plant-fmu", &d.path().join("nowhere/Plant.fmu")),
+        ],
+    );
+    one_line_error(&o, "nowhere/Plant.fmu: cannot load the plant FMU");
+    assert!(!x.exists());
+}

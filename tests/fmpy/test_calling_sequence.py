@@ -79,7 +79,7 @@ class Slave:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-@pytest.fixture(params=["Couch", "XRay", "Membrane", "Anatomy", "Controller"])
+@pytest.fixture(params=["Couch", "XRay", "Membrane", "Anatomy", "Controller", "Plant"])
 def slave(request):
     s = Slave(FMU_DIR / f"{request.param}.fmu")
     yield s

@@ -1240,7 +1240,7 @@ impl fmu_runtime::Model for AnatomyFmu {
     }
 }
 
-fmu_runtime::export_fmu!(AnatomyFmu);
+// The C entry points are exported by `cdylib/` (Anatomy.fmu) and, with the membranes, by `fmus/plant` (Plant.fmu).
 
 #[cfg(test)]
 mod tests;

@@ -456,6 +456,8 @@ fmu_runtime::variables! {
         reference_skull_ty: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
         /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_skull_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
+        /// Communication steps from a command to the first registration that sees it executed: 1 under cradle's master (controller, couch, plant, X-ray in turn within a step); 4 under a master that steps every FMU at once from the others' last outputs (FMPy's simulate_ssp: couch, plant, X-ray and controller each one step later). After a correction the controller holds its command for measurement_latency - 1 steps (status 3, a new registration asked for), not taking the registrations of a patient that has not moved yet for its answer; the kill switch acts at once.
+        measurement_latency: i32 = 1 => parameter().min(1.0),
     }
 }
 
@@ -496,6 +498,13 @@ struct Config {
     /// The nominal model's head placement (Eq. 6-20) and back of the head.
     placement: patient::CcPlacement,
     back: patient::BackShape,
+    /// `measurement_latency` (>= 1).
+    #[serde(default = "one")]
+    latency: u32,
+}
+
+fn one() -> u32 {
+    1
 }
 
 /// One observation as stepped, in plain arrays (the journal of a serialized state).
@@ -559,6 +568,9 @@ struct Core {
     /// The last valid registration of the fraction with the estimate after it and the input
     /// under which it was taken (Eq. 7-37's `x_hat_l`, `u_l`, `y_l`).
     last_registration: Option<(controller::State, controller::Input, Vec<Pose>, Vec<bool>)>,
+    /// Steps left to hold the last correction before a registration is used again
+    /// (`measurement_latency` - 1 after each correction; rebuilt by the journal's replay).
+    waiting: u32,
 }
 
 impl Config {
@@ -737,6 +749,15 @@ impl Config {
             },
             placement: cc,
             back,
+            latency: u32::try_from(v.measurement_latency)
+                .ok()
+                .filter(|&l| l >= 1)
+                .ok_or_else(|| {
+                    ModelError::Error(format!(
+                        "measurement_latency = {} must be at least 1",
+                        v.measurement_latency
+                    ))
+                })?,
         })
     }
 
@@ -1015,6 +1036,7 @@ impl Core {
             reference_output: y_ref,
             parameters: None,
             last_registration: None,
+            waiting: 0,
         })
     }
 
@@ -1131,12 +1153,32 @@ impl Core {
         let new_fraction = entry.new_fraction;
         self.journal.push(entry);
         if new_fraction {
+            self.waiting = 0;
             return self.next_fraction();
         }
         let u = *self.controller.input();
+        if self.waiting > 0 && !obs.kill {
+            self.waiting -= 1;
+            return Outcome {
+                command: u,
+                predicted_force: Pistons::repeat(f64::NAN),
+                status: status_code(controller::Status::RepeatMeasurement),
+                repeat: true,
+                text: format!(
+                    "waiting for the registration after the last correction (measurement_latency \
+                     {}: {} more step(s))",
+                    self.config.latency, self.waiting
+                ),
+            };
+        }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         match face::step_or_roll_back(&mut self.controller, &model, &obs) {
             Ok(out) => {
+                self.waiting = if out.command != u && !obs.kill {
+                    self.config.latency - 1
+                } else {
+                    0
+                };
                 // Eq. (7-37): the last registration of the fraction, with the estimate after
                 // it and the input it was taken under.
                 if let Some(x) = out.estimate {

@@ -1121,3 +1121,55 @@ mod damaged_states {
         assert!(r.steps > n && r.error > 4 * n && r.mutated > n, "{r:?}");
     }
 }
+
+#[test]
+fn with_a_measurement_latency_a_correction_is_held_until_its_registration_arrives() {
+    // measurement_latency 3: after the first correction the next two registrations (of a
+    // patient that has not moved yet: here the same registration again) are not used, the
+    // command is held with status 3 (repeat measurement); the third step corrects again from
+    // where latency 1 would have been at its second step. The kill switch is never held back.
+    let p = plant(MembraneModel::Geometric);
+    let pb = Pose::new(0.0, 0.0, deg(1.0), mm(2.0), mm(-2.0), 0.0);
+    let run = |latency: i32, steps: usize, kill_at: Option<usize>| {
+        let mut v = ControllerVars {
+            measurement_latency: latency,
+            ..geometric_vars()
+        };
+        let mut m = initialized(&mut v, None).unwrap();
+        let u0 = command(&v);
+        let (y, f) = measure(&p, &u0, &pb);
+        let mut out = Vec::new();
+        for k in 0..steps {
+            // The registration of the patient under the initial command each time: what a
+            // master with that latency shows the controller before its command is executed.
+            set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u0));
+            v.kill_switch = kill_at == Some(k);
+            m.do_step(k as f64, 1.0, &mut v).unwrap();
+            out.push((v.status, output_bits(&v)));
+        }
+        out
+    };
+    let one = run(1, 1, None);
+    let three = run(3, 4, None);
+    assert_ne!(one[0].0, STATUS_MODEL_FAILURE);
+    assert_eq!(three[0], one[0], "the first correction is latency 1's");
+    for k in [1, 2] {
+        assert_eq!(
+            three[k].0,
+            status_code(Status::RepeatMeasurement),
+            "step {k}"
+        );
+        assert_eq!(three[k].1, three[0].1, "step {k}: the command is held");
+    }
+    assert_ne!(three[3].1, three[0].1, "step 3 corrects again");
+    // The kill switch in a held step releases at once.
+    let killed = run(3, 2, Some(1));
+    assert_eq!(killed[1].0, status_code(Status::Released));
+    // A latency below 1 is refused, naming the variable.
+    let mut v = ControllerVars {
+        measurement_latency: 0,
+        ..geometric_vars()
+    };
+    let e = initialized(&mut v, None).unwrap_err();
+    assert!(e.to_string().contains("measurement_latency"), "{e}");
+}

@@ -973,7 +973,7 @@ pub fn write_tables(dir: &Path, spec: &TableSpec) -> Result<(), String> {
     Ok(())
 }
 
-fmu_runtime::export_fmu!(MembraneFmu);
+// The C entry points are exported by `cdylib/` (Membrane.fmu) and, with the anatomy, by `fmus/plant` (Plant.fmu).
 
 #[cfg(test)]
 mod tests;
