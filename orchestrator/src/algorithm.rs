@@ -265,6 +265,17 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
             false,
         );
     }
+    // The patient's own surface, in the plant only (the nominal model keeps the generated
+    // head, as it keeps the nominal neck): its axes here, its path by name
+    // ([`string_bindings`]).
+    if let Some(surface) = &s.surface {
+        emit(
+            ANATOMY,
+            format_args!("{SURFACE_AXES}"),
+            Integer(surface.axes().code()),
+            true,
+        );
+    }
     let seed_c = component_seed(seed, CONTROLLER_SALT);
     let optional = [
         ("seed", Integer(seed_c)),
@@ -291,6 +302,20 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
             false,
         );
     }
+}
+
+/// The Anatomy FMU's String parameter: the patient's own surface file.
+pub const SURFACE: &str = "surface";
+/// The Anatomy FMU's parameter: the axes of the surface file (0 model, 1 RAS).
+pub const SURFACE_AXES: &str = "surface_axes";
+
+/// The String parameters the scenario sets (component, variable, value), by name at each
+/// initialisation: the surface file's absolute path, when the scenario has one. Required.
+pub fn string_bindings(s: &Scenario) -> Vec<(&'static str, &'static str, String)> {
+    s.surface
+        .iter()
+        .map(|f| (ANATOMY, SURFACE, f.path.to_string_lossy().into_owned()))
+        .collect()
 }
 
 /// What the scenario sets in each loop member (membrane) `members[i]` for trial seed `seed`:
@@ -621,6 +646,10 @@ impl Plan {
         }
         let mut all = bindings(s, 0, 0, &[0.0; 6]);
         all.extend(member_bindings(s, 0, &self.member_names));
+        for (c, variable, _) in string_bindings(s) {
+            // A String set by name at initialisation: only its presence is checked here.
+            all.push(bind(c, variable, Value::Integer(0), true));
+        }
         for b in all {
             let c = model.index(&b.component)?;
             if !model.has_variable(c, &b.variable) {
@@ -869,6 +898,11 @@ fn fill_inits(
     };
     visit_bindings(s, seed, fraction, offset, &mut add);
     visit_member_bindings(s, seed, &plan.member_names, &mut add);
+    for (c, variable, value) in string_bindings(s) {
+        if let Ok(ci) = model.index(c) {
+            inits[ci].strings.push((variable, value));
+        }
+    }
     match failure {
         Some(e) => Err(e),
         None => Ok(()),

@@ -151,6 +151,8 @@ pub struct InitValues {
     pub ints: Vec<i32>,
     pub bool_vrs: Vec<u32>,
     pub bools: Vec<bool>,
+    /// String values by variable name (the Anatomy FMU's `surface`): set one by one, by name.
+    pub strings: Vec<(&'static str, String)>,
 }
 
 impl InitValues {
@@ -161,6 +163,7 @@ impl InitValues {
         self.ints.clear();
         self.bool_vrs.clear();
         self.bools.clear();
+        self.strings.clear();
     }
 
     /// Adds `value` for value reference `vr` (its type chooses the list).
@@ -652,6 +655,9 @@ impl<'m> Execution<'m> {
             }
             if !v.bool_vrs.is_empty() {
                 inst.set_boolean_vr(&v.bool_vrs, &v.bools)?;
+            }
+            for (name, value) in &v.strings {
+                inst.set_string(name, value)?;
             }
             Ok(())
         };

@@ -51,7 +51,7 @@
 //! controller's output model predicts them.
 
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use anatomy::actuator::{Actuator as Slot, ActuatorLaw, COUNT};
@@ -129,18 +129,23 @@ pub struct Models {
     /// back), and a trial starts from a copy (`Patient::with_parameters`: the same patient as
     /// `Patient::new` with those parameters; a pure function of its inputs, so sharing it
     /// changes no result).
-    prototypes: Arc<Mutex<Vec<(usize, patient::BackShape, Patient)>>>,
+    /// Per tables (address), back of the head and surface file (path, RAS axes).
+    #[allow(clippy::type_complexity)]
+    prototypes: Arc<Mutex<Vec<(usize, patient::BackShape, Option<(PathBuf, bool)>, Patient)>>>,
 }
 
 impl Models {
     /// The patient with `parameters` on the membranes of `tables` (the plant's or the
-    /// nominal model's), from a prototype per tables and back of the head.
+    /// nominal model's), on the patient's own `surface` if given (the plant), from a
+    /// prototype per tables, back of the head and surface.
     fn patient(
         &self,
         tables: &Arc<MechanicsTables>,
         parameters: Parameters,
+        surface: Option<&crate::scenario::Surface>,
     ) -> Result<Patient, String> {
         let key = Arc::as_ptr(tables) as usize;
+        let own = surface.map(|f| (f.path.clone(), f.ras));
         let proto = {
             let mut cache = self
                 .prototypes
@@ -148,9 +153,9 @@ impl Models {
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
             match cache
                 .iter()
-                .find(|(k, b, _)| *k == key && *b == parameters.back)
+                .find(|(k, b, f, _)| *k == key && *b == parameters.back && *f == own)
             {
-                Some((_, _, p)) => p.clone(),
+                Some((_, _, _, p)) => p.clone(),
                 None => {
                     let membranes = Membranes::table_5_7(&MembraneModel::Physical(tables.clone()))
                         .map_err(|e| format!("membranes: {e}"))?;
@@ -162,7 +167,11 @@ impl Models {
                         },
                     )
                     .map_err(|e| e.to_string())?;
-                    cache.push((key, parameters.back, p.clone()));
+                    let p = match surface {
+                        Some(f) => p.with_surface(f.mesh()?),
+                        None => p,
+                    };
+                    cache.push((key, parameters.back, own, p.clone()));
                     p
                 }
             }
@@ -399,7 +408,7 @@ impl ControllerUnit {
             ..Parameters::default()
         };
         let mut patient = models
-            .patient(&models.nominal_tables, parameters)
+            .patient(&models.nominal_tables, parameters, None)
             .map_err(|e| f(format!("nominal model: {e}")))?;
         patient.rois = config.rois.iter().map(|&i| CONTROLLER_ROIS[i]).collect();
         patient.contact = contact_settings(s);
@@ -550,7 +559,7 @@ impl Plant {
             ..Parameters::default()
         };
         let mut patient = models
-            .patient(&models.plant_tables, parameters)
+            .patient(&models.plant_tables, parameters, s.surface.as_ref())
             .map_err(&f)?;
         patient.contact = contact_settings(s);
         patient.placement.cc = cc_placement(s);

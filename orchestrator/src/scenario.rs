@@ -280,6 +280,20 @@ pub const COLUMNS: &[Column] = &[
         meaning: "Back of the head in the plant and the nominal model: `generated` the generated head at Table 5-2's heights; `thesis` Fig. 5-3's back (A4, A5 at 41.3 / 59.5 mm from the CoG on an occiput inclined 12.5 / 18.8 deg).",
     },
     Column {
+        name: "surface",
+        unit: "",
+        default: Some(""),
+        range: "empty, or a path to a closed .stl, .ply or .obj mesh (relative to the CSV file's folder)",
+        meaning: "The patient's own head-and-neck surface in the plant (Anatomy.fmu's `surface`; the controller's nominal model keeps the generated head): scaled to the generated head's breadth (Table 6-1), registered to its box and split at the condyle into the part the skull and the part C2 carries (docs/surface.md). Empty: the generated head. Read and checked (closed, some triangles, finite) when the table is read.",
+    },
+    Column {
+        name: "surface_axes",
+        unit: "",
+        default: Some("model"),
+        range: "model or ras",
+        meaning: "Axes of the `surface` file: `model` the model frame (x LR, y CC, z AP, Fig. 6-2); `ras` x right, y anterior, z superior (FreeSurfer, MNE-Python).",
+    },
+    Column {
         name: "friction_coefficient",
         unit: "",
         default: Some("0.5"),
@@ -476,6 +490,48 @@ pub struct Anatomy {
     pub thesis_back: bool,
 }
 
+/// The patient's own surface (`surface`, `surface_axes` columns; Anatomy.fmu's `surface`,
+/// `surface_axes`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Surface {
+    /// The mesh file, absolute.
+    pub path: PathBuf,
+    /// RAS axes (else the model frame).
+    pub ras: bool,
+    /// The registration's scale (model m per file unit) and the parts' triangle counts
+    /// (head, neck), for `cradle check`.
+    pub scale: f64,
+    pub triangles: (usize, usize),
+}
+
+impl Surface {
+    /// The axes as Anatomy.fmu's `surface_axes` code.
+    pub fn axes(&self) -> anatomy::surface::Axes {
+        if self.ras {
+            anatomy::surface::Axes::Ras
+        } else {
+            anatomy::surface::Axes::Model
+        }
+    }
+
+    /// Reads and registers the file (one line naming it on failure).
+    pub fn mesh(&self) -> Result<anatomy::mesh::HeadNeckMesh, String> {
+        read_surface(&self.path, self.axes()).map(|(m, _)| m)
+    }
+}
+
+/// The registered mesh of the file `path`; the error names it.
+pub fn read_surface(
+    path: &Path,
+    axes: anatomy::surface::Axes,
+) -> Result<(anatomy::mesh::HeadNeckMesh, anatomy::surface::Registration), String> {
+    let shown = path.display();
+    let format = anatomy::surface::Format::of(&path.to_string_lossy())
+        .ok_or_else(|| format!("{shown}: not a mesh file name (.stl, .ply or .obj)"))?;
+    let bytes = std::fs::read(path).map_err(|e| format!("{shown}: {e}"))?;
+    anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))
+}
+
 /// The contact laws a scenario can ask for (the Anatomy and Controller FMUs' `contact`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -552,6 +608,8 @@ pub struct Scenario {
     pub contact: Contact,
     /// Head placement and back of the head of the plant and the nominal model.
     pub anatomy: Anatomy,
+    /// The patient's own surface in the plant; `None`: the generated head.
+    pub surface: Option<Surface>,
     pub origin: Origin,
     /// The row as written: (column, cell) for every column of the file, in file order.
     pub raw: Vec<(String, String)>,
@@ -909,6 +967,33 @@ impl Row<'_> {
                 }
             },
         };
+        let ras = match self.cell("surface_axes")? {
+            "model" => false,
+            "ras" => true,
+            other => {
+                return Err(self.error("surface_axes", format!("`{other}` is not model or ras")))
+            }
+        };
+        let surface = match self.cell("surface")? {
+            "" => None,
+            path => {
+                let joined = base_dir.join(path);
+                let path = std::path::absolute(&joined).unwrap_or(joined);
+                let axes = if ras {
+                    anatomy::surface::Axes::Ras
+                } else {
+                    anatomy::surface::Axes::Model
+                };
+                let (mesh, reg) =
+                    read_surface(&path, axes).map_err(|e| self.error("surface", e))?;
+                Some(Surface {
+                    path,
+                    ras,
+                    scale: reg.scale,
+                    triangles: (mesh.head.triangles.len(), mesh.neck.triangles.len()),
+                })
+            }
+        };
         let contact = Contact {
             law,
             friction: self.number("friction_coefficient", false)?,
@@ -947,6 +1032,7 @@ impl Row<'_> {
             fixation,
             contact,
             anatomy,
+            surface,
             origin: Origin {
                 file: self.file.to_path_buf(),
                 line: self.line,

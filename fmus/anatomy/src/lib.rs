@@ -18,6 +18,8 @@
 //!   a selectable alternative to the generated head;
 //! * [`mesh`]: a parametric head-and-neck surface and ray casting of the actuator axes
 //!   (Section 7-5-1b);
+//! * [`surface`]: the patient's own surface from a mesh file (STL, PLY, OBJ) in place of the
+//!   generated one, registered to the chain as it is (parsed from bytes: no I/O here);
 //! * [`equilibrium`]: minimum total potential energy (Eqs. 6-21..6-38), Newton/LM solve,
 //!   `d q_eq / d u` (Eq. 7-18) and an independent load balance;
 //! * [`placement`]: head placement by inverse kinematics (Eq. 6-20).
@@ -57,6 +59,7 @@ pub mod mesh;
 pub mod neck;
 pub mod placement;
 pub mod pose;
+pub mod surface;
 
 pub use neck::{Coordinates, HeadNeck, Jacobian, Link, Roi, RoiSet};
 pub use pose::{Pose, Transform};

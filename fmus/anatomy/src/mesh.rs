@@ -480,6 +480,22 @@ impl HeadNeckMesh {
         }
         let nz = shape.neck_z;
         neck.orient(|p| Vector3::new(0.0, p.y, nz));
+        // The tube's ends closed by fans about their centres (outward: -y at the bottom, +y at
+        // the top), after the tube's triangles: a closed surface, as a file must be
+        // ([`crate::surface`]). The top cap lies inside the head ellipsoid (at 170 mm it is
+        // 15 mm inside it across, 28 mm along AP) and the bottom one 130 mm below the lowest
+        // actuator, so a ray from outside meets the tube's side or the head first: no contact
+        // is on a cap.
+        let bottom = neck.vertices.len() as u32;
+        neck.vertices
+            .push(Vector3::new(0.0, shape.neck_y.0, shape.neck_z));
+        neck.vertices
+            .push(Vector3::new(0.0, shape.neck_y.1, shape.neck_z));
+        for j in 0..n {
+            neck.triangles.push([bottom, idx(0, j), idx(0, j + 1)]);
+            neck.triangles
+                .push([bottom + 1, idx(rings, j + 1), idx(rings, j)]);
+        }
         HeadNeckMesh { shape, head, neck }
     }
 
@@ -499,13 +515,16 @@ fn ellipsoid_mesh(c: Vector3<f64>, r: Vector3<f64>, n: usize) -> TriMesh {
     };
     for i in 0..=nlat {
         let phi = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / nlat as f64;
+        // At the poles cos(phi) is exactly 0 (its f64 value, 6e-17, would put the pole's `n`
+        // copies 1e-17 m apart): the pole is one point, and the surface closed.
+        let cos_phi = if i == 0 || i == nlat { 0.0 } else { phi.cos() };
         for j in 0..n {
             let lam = std::f64::consts::TAU * j as f64 / n as f64;
             head.vertices.push(
                 c + Vector3::new(
-                    r.x * phi.cos() * lam.cos(),
+                    r.x * cos_phi * lam.cos(),
                     r.y * phi.sin(),
-                    r.z * phi.cos() * lam.sin(),
+                    r.z * cos_phi * lam.sin(),
                 ),
             );
         }
@@ -513,11 +532,14 @@ fn ellipsoid_mesh(c: Vector3<f64>, r: Vector3<f64>, n: usize) -> TriMesh {
     let idx = |i: usize, j: usize| (i * n + j % n) as u32;
     for i in 0..nlat {
         for j in 0..n {
-            if i > 0 {
+            // Next to a pole one of the two is degenerate (two corners on the pole): the band
+            // at the south pole keeps the fan triangle (pole, ring, ring), the band at the
+            // north pole (ring, pole, ring).
+            if i + 1 < nlat {
                 head.triangles
                     .push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
             }
-            if i + 1 < nlat {
+            if i > 0 {
                 head.triangles
                     .push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
             }

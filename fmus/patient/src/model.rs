@@ -402,6 +402,9 @@ pub struct Patient {
     /// and `fast` are mapped from (for [`Patient::with_parameters`]: a new neck length without
     /// a new build).
     thesis: Arc<(HeadNeckMesh, FastMesh)>,
+    /// Whether `thesis` is the patient's own surface ([`Patient::with_surface`]) rather than
+    /// the mesh of [`Parameters::back`].
+    own_surface: bool,
     pub lower: LowerNeck,
     /// Actuator layout in the device frame (Table 5-2), fitted to the nominal patient with
     /// [`Parameters::back`] ([`fitted_layout_for`]).
@@ -502,6 +505,7 @@ impl Patient {
             model: parameters.head_neck(),
             fast: Arc::new(parameters.fast_mesh_from(&thesis_fast)),
             thesis: Arc::new((thesis, thesis_fast)),
+            own_surface: false,
             mesh,
             lower: LowerNeck::thesis(),
             layout,
@@ -530,7 +534,9 @@ impl Patient {
         p.model = parameters.head_neck();
         if parameters.back != self.parameters.back {
             let (thesis, thesis_fast, layout) = nominal_device(parameters.back)?;
-            p.thesis = Arc::new((thesis, thesis_fast));
+            if !self.own_surface {
+                p.thesis = Arc::new((thesis, thesis_fast));
+            }
             p.layout = layout;
         }
         // The mesh depends on the back and the neck length scale only (a new head mass keeps
@@ -543,6 +549,28 @@ impl Patient {
         }
         p.seat = parameters.seat();
         Ok(p)
+    }
+
+    /// The same patient on his own surface `surface` (registered to the chain,
+    /// [`anatomy::surface::register`]) in place of the generated head (`docs/surface.md`).
+    /// The device stays the one fitted to the nominal head of [`Parameters::back`]: it is
+    /// built once and the patient lies in it, so his surface meets the axes where it is (a
+    /// stroke other than [`BASE_GAP`], or none). The neck length scale maps it as it maps the
+    /// generated mesh ([`Parameters::mesh_from`]: the head part moved with the condyle, the
+    /// neck part stretched).
+    pub fn with_surface(&self, surface: HeadNeckMesh) -> Self {
+        let mut p = self.clone();
+        let fast = FastMesh::new(&surface);
+        p.mesh = p.parameters.mesh_from(&surface);
+        p.fast = Arc::new(p.parameters.fast_mesh_from(&fast));
+        p.thesis = Arc::new((surface, fast));
+        p.own_surface = true;
+        p
+    }
+
+    /// Whether the patient lies on his own surface ([`Patient::with_surface`]).
+    pub fn own_surface(&self) -> bool {
+        self.own_surface
     }
 
     /// The mesh prepared for fast ray casting (see [`Patient::mesh`]).

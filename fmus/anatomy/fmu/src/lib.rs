@@ -317,6 +317,10 @@ fmu_runtime::variables! {
         placement: i32 = 1 => parameter().min(0.0).max(1.0),
         /// Back of the head: 0 the generated head at Table 5-2's heights, 1 the thesis' back (Fig. 5-3: A4, A5 at 41.3 / 59.5 mm from the CoG on an occiput inclined 12.5 / 18.8 deg; anatomy::back).
         back: i32 = 1 => parameter().min(0.0).max(1.0),
+        /// The patient's own head-and-neck surface in place of the generated head: a closed mesh file (.stl, .ply or .obj; an absolute path or relative to the working directory), scaled to the generated head's breadth (Table 6-1) and registered to its box (docs/surface.md); empty: the generated head.
+        surface: String = String::new() => parameter(),
+        /// Axes of the surface file: 0 the model frame (x LR, y CC, z AP), 1 RAS (x right, y anterior, z superior: FreeSurfer, MNE).
+        surface_axes: i32 = 0 => parameter().min(0.0).max(1.0),
         /// Coulomb friction coefficient mu of skin on the membrane (contact = 1): in-vivo silicone on skin 0.61 +- 0.21, dry skin about 0.5.
         friction_coefficient: f64 = anatomy::contact::DEFAULT_FRICTION => parameter().min(0.0),
         /// Factor on the membranes' reported tangential stiffness k_t (contact = 1; 1 as reported, a sensitivity knob).
@@ -852,6 +856,21 @@ fn cc_placement(code: i32) -> Result<CcPlacement, ModelError> {
     }
 }
 
+/// The registered surface of the mesh file `path` (the `surface` parameter); the error names
+/// the file.
+fn read_surface(
+    path: &str,
+    axes: anatomy::surface::Axes,
+) -> Result<anatomy::mesh::HeadNeckMesh, ModelError> {
+    let bad = |e: &dyn std::fmt::Display| param_error("surface", format!("{path}: {e}"));
+    let format = anatomy::surface::Format::of(path)
+        .ok_or_else(|| bad(&"not a mesh file name (.stl, .ply or .obj)"))?;
+    let bytes = std::fs::read(path).map_err(|e| bad(&e))?;
+    anatomy::surface::load(&bytes, format, axes)
+        .map(|(mesh, _)| mesh)
+        .map_err(|e| bad(&e))
+}
+
 fn param_error(variable: &str, e: impl std::fmt::Display) -> ModelError {
     ModelError::Error(format!("parameter {variable}: {e}"))
 }
@@ -1114,7 +1133,14 @@ impl fmu_runtime::Model for AnatomyFmu {
         // The patient crate's configuration (placement + ray cast on its fitted device); the
         // membrane model inside it is not used here.
         let cc = cc_placement(vars.placement)?;
-        let p = self.patient.get_or_try_insert(&(&parameters, cc), || {
+        let axes = anatomy::surface::Axes::from_code(vars.surface_axes).ok_or_else(|| {
+            param_error(
+                "surface_axes",
+                format!("{} is no axes (0 model, 1 RAS)", vars.surface_axes),
+            )
+        })?;
+        let key = (&parameters, cc, vars.surface.as_str(), vars.surface_axes);
+        let p = self.patient.get_or_try_insert(&key, || {
             let mut p = patient::Patient::new(
                 patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
                     .map_err(|e| ModelError::Error(e.to_string()))?,
@@ -1122,6 +1148,9 @@ impl fmu_runtime::Model for AnatomyFmu {
             )
             .map_err(|e| ModelError::Error(e.to_string()))?;
             p.placement.cc = cc;
+            if !vars.surface.is_empty() {
+                p = p.with_surface(read_surface(&vars.surface, axes)?);
+            }
             Ok::<_, ModelError>(p)
         })?;
         let cfg = p.configure(&body_offset).map_err(|e| {
