@@ -18,6 +18,7 @@ pub mod scenario;
 pub mod shard;
 pub mod slurm;
 pub mod ssp;
+pub mod surface;
 pub mod system;
 
 // Owned by the "master" engineer: the master algorithm of thesis Sec. 7-5 (cradle run).

@@ -213,8 +213,9 @@ enum Command {
     /// bindings, instantiates every component and initialises the system for the first trial
     /// (planning step included). Prints each system's components with their SHA-256 and the
     /// capabilities that change how they are run, and per scenario the workers a run would use
-    /// and the optional parameters the FMUs lack. Exit status 1 with a one-line error at the
-    /// first problem. Writes nothing.
+    /// and the optional parameters the FMUs lack. A scenario with its own `surface` first gets,
+    /// per actuator, whether its axis meets the surface at rest and where (docs/surface.md).
+    /// Exit status 1 with a one-line error at the first problem. Writes nothing.
     #[command(
         after_help = "Examples:\n  cradle check\n  cradle check --scenarios my_table.csv --only vendor_row"
     )]
@@ -1484,6 +1485,18 @@ fn run_check(
         breadcrumb: None,
         keep_records: false,
     };
+    // A scenario's own surface first: per actuator whether its axis meets it and where,
+    // also when the check then fails on an actuator that misses it.
+    let table = cradle::scenario::load(scenarios)?;
+    for s in table
+        .iter()
+        .filter(|s| only.is_empty() || only.contains(&s.name))
+    {
+        print!(
+            "{}",
+            cradle::surface::report(s).map_err(|e| anyhow::anyhow!(e))?
+        );
+    }
     print!("{}", cradle::report::check(&opts)?);
     println!("ok: `cradle run` can start every selected scenario");
     Ok(())

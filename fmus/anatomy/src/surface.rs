@@ -108,11 +108,14 @@ pub enum SurfaceError {
 /// as on the generated neck ([`crate::mesh`]).
 pub const SPLIT: f64 = 0.1235;
 
+/// Vertices and triangles (vertex indices) as a file gives them.
+type Soup = (Vec<[f64; 3]>, Vec<[usize; 3]>);
+
 /// The triangles of a mesh file, welded and checked (module note), in the file's frame and
 /// units.
 pub fn parse(bytes: &[u8], format: Format) -> Result<TriMesh, SurfaceError> {
     let parse_error = |reason: String| SurfaceError::Parse { format, reason };
-    let (vertices, faces): (Vec<[f64; 3]>, Vec<[usize; 3]>) = match format {
+    let (vertices, faces): Soup = match format {
         Format::Stl => {
             let m = stl_io::read_stl(&mut Cursor::new(bytes))
                 .map_err(|e| parse_error(e.to_string()))?;
@@ -128,7 +131,6 @@ pub fn parse(bytes: &[u8], format: Format) -> Result<TriMesh, SurfaceError> {
                 single_index: false,
                 ignore_points: true,
                 ignore_lines: true,
-                ..Default::default()
             };
             let (models, _) = tobj::load_obj_buf(&mut Cursor::new(bytes), &options, |_| {
                 Err(tobj::LoadError::OpenFileFailed)
@@ -154,7 +156,7 @@ pub fn parse(bytes: &[u8], format: Format) -> Result<TriMesh, SurfaceError> {
 
 /// The vertices and triangles of a PLY file: element `vertex` with `x`, `y`, `z`, element
 /// `face` with a list `vertex_indices` (or `vertex_index`).
-fn read_ply(bytes: &[u8]) -> Result<(Vec<[f64; 3]>, Vec<[usize; 3]>), String> {
+fn read_ply(bytes: &[u8]) -> Result<Soup, String> {
     use ply_rs_bw::ply::Property;
     let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
     let ply = parser
@@ -318,7 +320,8 @@ pub fn register(file: &TriMesh, axes: Axes) -> Result<(HeadNeckMesh, Registratio
     let (lo, hi) = bounding_box(vertices.iter());
     let (glo, ghi) = generated_box();
     let breadth = hi.x - lo.x;
-    if !(breadth > 0.0) {
+    // (Finite: the vertices are.)
+    if breadth <= 0.0 {
         return Err(SurfaceError::Flat);
     }
     let scale = (ghi.x - glo.x) / breadth;

@@ -573,6 +573,29 @@ impl Patient {
         self.own_surface
     }
 
+    /// Where each actuator's axis meets the surface with the patient seated at rest (no body
+    /// offset, `q = 0`, as the device is fitted, [`fitted_layout_for`]): its contact, or the
+    /// miss. Each axis is cast on its own, so one miss does not hide the others.
+    pub fn meetings(&self) -> [Result<Contact, MeshError>; COUNT] {
+        let body = self.seated(&Pose::zeros());
+        std::array::from_fn(|i| {
+            let alone = [self.layout[i]; COUNT];
+            self.fast
+                .contacts(
+                    &self.model,
+                    &self.mesh,
+                    &alone,
+                    &body,
+                    &Coordinates::zeros(),
+                )
+                .map(|c| c[0])
+                .map_err(|e| match e {
+                    MeshError::Miss(_) => MeshError::Miss(Slot::ALL[i].name()),
+                    other => other,
+                })
+        })
+    }
+
     /// The mesh prepared for fast ray casting (see [`Patient::mesh`]).
     pub fn fast_mesh(&self) -> &FastMesh {
         &self.fast

@@ -1,0 +1,166 @@
+//! The patient's own surface (issue #20 item 3, docs/surface.md): the `surface` column with
+//! the generated head and neck written to a file at test time gives the built-in head's
+//! results; `cradle check` reports per actuator where its axis meets the surface; a file
+//! that is no closed mesh is one line naming it, with nothing written.
+//!
+//! Needs the packed FMUs (`make fmus`): the system is scenarios/system.ssd.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use anatomy::mesh::HeadNeckMesh;
+use anatomy::surface::{joined, write_obj, write_ply, write_stl};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn cradle() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_cradle"))
+}
+
+/// A table of thesis.csv's row `two_roi_fc_ob` with 3 trials on the generated head
+/// (`back = generated`: the built-in mesh written out is the generated one) and `surface`.
+fn table(dir: &Path, name: &str, surface: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("scenarios/thesis.csv")).unwrap();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let header = lines.next().unwrap();
+    let row = lines.find(|l| l.starts_with("two_roi_fc_ob,")).unwrap();
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        format!("{header},back,surface,surface_axes\n{row},generated,{surface},model\n"),
+    )
+    .unwrap();
+    path
+}
+
+fn run(table: &Path, out: &Path) -> Output {
+    cradle()
+        .args(["run", "--threads", "2", "--no-plots", "--trials", "3"])
+        .arg("--system")
+        .arg(root().join("scenarios/system.ssd"))
+        .arg("--scenarios")
+        .arg(table)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+fn check(table: &Path) -> Output {
+    cradle()
+        .arg("check")
+        .arg("--system")
+        .arg(root().join("scenarios/system.ssd"))
+        .arg("--scenarios")
+        .arg(table)
+        .output()
+        .unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// The data rows of a result file (its `#` lines name the FMUs and the row as written).
+fn data(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn the_generated_head_read_from_a_file_gives_the_built_in_results() {
+    // Written in f64 (PLY, OBJ) the file is the built-in mesh (registered by the identity,
+    // split into the same two parts: anatomy::surface's unit tests), so every data row of
+    // trials.csv and summary.csv equals the run without the column.
+    let dir = tempfile::tempdir().unwrap();
+    let g = joined(&HeadNeckMesh::thesis());
+    std::fs::write(dir.path().join("head.ply"), write_ply(&g)).unwrap();
+    std::fs::write(dir.path().join("head.obj"), write_obj(&g)).unwrap();
+    let base = dir.path().join("base");
+    let r = run(&table(dir.path(), "base.csv", ""), &base);
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    for file in ["head.ply", "head.obj"] {
+        let out = dir.path().join(file.replace('.', "_"));
+        let r = run(&table(dir.path(), &format!("{file}.csv"), file), &out);
+        assert!(r.status.success(), "{}", text(&r.stderr));
+        for f in ["trials.csv", "summary.csv"] {
+            let (a, b) = (
+                data(&base.join("two_roi_fc_ob").join(f)),
+                data(&out.join("two_roi_fc_ob").join(f)),
+            );
+            assert!(a.len() > 3, "{f}: {} rows", a.len());
+            assert_eq!(a, b, "{file}: {f}");
+        }
+    }
+}
+
+#[test]
+fn check_reports_where_each_axis_meets_the_surface() {
+    // The generated head written to binary STL (f32: within 1e-7 m of the built-in one): every
+    // actuator meets it where it meets the built-in head, to the report's 0.1 mm, and 8 of 8
+    // meet it.
+    let dir = tempfile::tempdir().unwrap();
+    let g = joined(&HeadNeckMesh::thesis());
+    std::fs::write(dir.path().join("head.stl"), write_stl(&g)).unwrap();
+    let r = check(&table(dir.path(), "stl.csv", "head.stl"));
+    let out = text(&r.stdout);
+    assert!(r.status.success(), "{}{}", out, text(&r.stderr));
+    let lines: Vec<&str> = out.lines().filter(|l| l.contains("meets the")).collect();
+    assert_eq!(lines.len(), 8, "{out}");
+    for l in &lines {
+        // "  a1_neg: meets the neck (C2) at (x, y, z) mm, ...; nominal head: (x, y, z) mm, ..."
+        let own = l.split(" at ").nth(1).unwrap().split(" mm").next().unwrap();
+        let nominal = l
+            .split("nominal head: ")
+            .nth(1)
+            .unwrap()
+            .split(" mm")
+            .next()
+            .unwrap();
+        assert_eq!(own, nominal, "{l}");
+        assert!(
+            l.contains("+0.0 mm beyond the nominal 10 mm gap") || l.contains("-0.0 mm"),
+            "{l}"
+        );
+    }
+    assert!(out.contains("8 of 8 actuators meet the surface"), "{out}");
+}
+
+#[test]
+fn a_file_that_is_no_closed_mesh_is_one_line_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = joined(&HeadNeckMesh::thesis());
+    // No triangles: the vertices alone.
+    let mut empty = g.clone();
+    empty.triangles.clear();
+    std::fs::write(dir.path().join("empty.ply"), write_ply(&empty)).unwrap();
+    // Open: one triangle removed (its three edges then belong to one triangle each).
+    let mut open = g.clone();
+    open.triangles.remove(0);
+    std::fs::write(dir.path().join("open.obj"), write_obj(&open)).unwrap();
+    std::fs::write(dir.path().join("junk.stl"), b"solid x\nnot a facet\n").unwrap();
+    for (file, needle) in [
+        ("empty.ply", "it has no triangles"),
+        ("open.obj", "it is not closed: 3 edges"),
+        ("junk.stl", "not a readable Stl file"),
+        ("missing.ply", "No such file"),
+        ("head.vtk", "not a mesh file name"),
+    ] {
+        let t = table(dir.path(), &format!("{file}.csv"), file);
+        let out = dir.path().join(format!("out_{file}"));
+        for o in [run(&t, &out), check(&t)] {
+            assert!(!o.status.success(), "{file}");
+            let err = text(&o.stderr);
+            assert_eq!(err.trim_end().lines().count(), 1, "{file}: {err}");
+            assert!(err.contains(file) && err.contains(needle), "{file}: {err}");
+            assert!(err.contains("column `surface`"), "{err}");
+        }
+        assert!(!out.exists(), "{file}: {} was written", out.display());
+    }
+}
