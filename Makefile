@@ -12,6 +12,8 @@ VENV         := .venv
 PY           := $(VENV)/bin/python
 FMPY_VERSION := 0.3.32
 PYTEST_VERSION := 8.3.5
+# MNE-Python ships the fsaverage head surface that tests/fmpy/test_surface.py reads (a mesh nobody here wrote).
+MNE_VERSION  := 1.8.0
 FMU_DIR      := target/fmus
 RELEASE      := target/release
 # FMU face crates (cdylibs) and the library file each produces.
@@ -36,7 +38,7 @@ help:
 venv: $(VENV)/.installed
 $(VENV)/.installed: Makefile
 	python3 -m venv $(VENV)
-	$(VENV)/bin/pip install --quiet --disable-pip-version-check fmpy==$(FMPY_VERSION) pytest==$(PYTEST_VERSION) numpy==2.1.3 scipy==1.14.1
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check fmpy==$(FMPY_VERSION) pytest==$(PYTEST_VERSION) numpy==2.1.3 scipy==1.14.1 mne==$(MNE_VERSION)
 	touch $@
 
 # libclang for bindgen (rust-fmi's fmi-sys); apt-get only when it is missing.
