@@ -1502,6 +1502,24 @@ fn run_check(
     Ok(())
 }
 
+/// `cradle ssp export` writes the parameters a row sets as .ssv values, and the surface
+/// file's path is a String set by name at initialisation, which it does not write yet: a row
+/// with a `surface` is refused rather than exported without it.
+fn refuse_surface_in_ssp(scenarios: &Path, only: &[String]) -> Result<()> {
+    let table = cradle::scenario::load(scenarios)?;
+    if let Some(s) = table
+        .iter()
+        .find(|s| s.surface.is_some() && (only.is_empty() || only.contains(&s.name)))
+    {
+        bail!(
+            "{}: scenario `{}` has its own `surface`, which `cradle ssp export` does not export yet; export the rows without it",
+            scenarios.display(),
+            s.name
+        );
+    }
+    Ok(())
+}
+
 /// `cradle merge`: Err if nothing was written; Ok with the outcome of the exit-status rules
 /// ([`finish_results`]) once the results are in place.
 fn run_merge(
@@ -1744,19 +1762,22 @@ fn main() -> ExitCode {
                     only,
                     out,
                 },
-        } => cradle::ssp::export(&cradle::ssp::ExportOptions {
-            system: system.clone(),
-            scenarios: scenarios.clone(),
-            only: only.clone(),
-            out: out.clone(),
-        })
-        .map_err(anyhow::Error::from)
-        .map(|listing| {
-            for line in listing {
-                println!("  {line}");
-            }
-            println!("wrote {}", out.display());
-        }),
+        } => refuse_surface_in_ssp(scenarios, only)
+            .and_then(|()| {
+                cradle::ssp::export(&cradle::ssp::ExportOptions {
+                    system: system.clone(),
+                    scenarios: scenarios.clone(),
+                    only: only.clone(),
+                    out: out.clone(),
+                })
+                .map_err(anyhow::Error::from)
+            })
+            .map(|listing| {
+                for line in listing {
+                    println!("  {line}");
+                }
+                println!("wrote {}", out.display());
+            }),
         Command::Simulate {
             fmu,
             input,

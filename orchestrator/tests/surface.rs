@@ -164,3 +164,30 @@ fn a_file_that_is_no_closed_mesh_is_one_line_and_nothing_is_written() {
         assert!(!out.exists(), "{file}: {} was written", out.display());
     }
 }
+
+#[test]
+fn ssp_export_refuses_a_row_with_its_own_surface() {
+    // The surface's path is a String set by name, which the .ssv export does not write yet:
+    // refused in one line rather than exported without it; no archive written.
+    let dir = tempfile::tempdir().unwrap();
+    let g = joined(&HeadNeckMesh::thesis());
+    std::fs::write(dir.path().join("head.ply"), write_ply(&g)).unwrap();
+    let out = dir.path().join("x.ssp");
+    let o = cradle()
+        .args(["ssp", "export", "--system"])
+        .arg(root().join("scenarios/system.ssd"))
+        .arg("--scenarios")
+        .arg(table(dir.path(), "t.csv", "head.ply"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("surface") && err.contains("two_roi_fc_ob"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

@@ -158,7 +158,11 @@ def read_scenario(path, name):
     fixation = get("fixation_moment", "none")
     couch = get("couch", "default")  # a vendor's couch: a path relative to the table's folder
     couch = None if couch == "default" else os.path.join(os.path.dirname(os.path.abspath(path)), couch)
-    return dict(couch=couch,
+    # The patient's own surface (Anatomy.fmu's String `surface`): a path relative to the table.
+    surface = get("surface", "")
+    surface = None if surface == "" else os.path.join(os.path.dirname(os.path.abspath(path)), surface)
+    return dict(couch=couch, surface=surface,
+        surface_axes={"model": 0, "ras": 1}[get("surface_axes", "model")],
         name=name, seed=int(row["seed"]), trials=int(get("trials", "100")),
         iterations=int(get("iterations", "5")), rois=get("rois", "body+skull").split("+"), sd=sd,
         force_correction=b("force_correction", "true"), observer=b("observer", "true"),
@@ -204,6 +208,9 @@ def bindings(s, seed, fraction, offset):
               (c, "tangential_stiffness_scale", "r", s["kt_scale"], False),
               (c, "placement", "i", s["placement"], False),
               (c, "back", "i", s["back"], False)]
+    if s["surface"] is not None:  # the plant only; the nominal model keeps the generated head
+        b += [("anatomy", "surface_axes", "i", s["surface_axes"], True),
+              ("anatomy", "surface", "s", s["surface"], True)]
     b += [("controller", "seed", "i", component_seed(seed, CONTROLLER_SALT), False),
           ("controller", "force_correction", "b", s["force_correction"], False),
           ("controller", "observer", "b", s["observer"], False),
@@ -281,6 +288,8 @@ class Component:
             self.fmu.setReal(vr, [float(value)])
         elif t == "i":
             self.fmu.setInteger(vr, [int(value)])
+        elif t == "s":
+            self.fmu.setString(vr, [str(value)])
         else:
             self.fmu.setBoolean(vr, [bool(value)])
 

@@ -132,3 +132,49 @@ def test_cradle_check_reports_where_the_axes_meet_fsaverage(tmp_path):
     for name, thesis in FIG_5_3.items():
         print(f"{name}: surface inclination on fsaverage {expected[name][1]:.1f} deg, "
               f"Fig. 5-3 {thesis} deg")
+
+
+def test_both_masters_run_fsaverage_alike(tmp_path):
+    # thesis.csv's default row on fsaverage, 3 trials, through cradle run and the FMPy master
+    # (master.py sets Anatomy.fmu's String `surface` with fmi2SetString): every cell of
+    # trials.csv agrees to crosscheck.py's 1e-9, and the results differ from the same row on
+    # the generated head (the surface reached the plant in both masters). F_max is raised to
+    # 1000 N: the device stays fitted to the nominal head, and fsaverage's back of the head
+    # comes 7 mm nearer A5's base plate (check's report above), so at F_max = 40 N the
+    # controller releases every membrane at the first iteration of every trial (A5 starts at
+    # about 8.7 kN) and the run fails its failure gate, which crosscheck.py takes for a failed
+    # run.
+    import csv
+    import io
+    import sys
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+    import crosscheck
+
+    assert CRADLE.is_file(), f"{CRADLE} is not built (make build)"
+    fsaverage_ply(tmp_path / "fsaverage-head.ply")
+    text = (ROOT / "scenarios" / "thesis.csv").read_text().splitlines()
+    rows = list(csv.DictReader(l for l in text if not l.startswith("#")))
+    row = dict(next(r for r in rows if r["name"] == "two_roi_fc_ob"), f_max_N="1000")
+
+    def write(path, **extra):
+        out = io.StringIO()
+        w = csv.DictWriter(out, fieldnames=list(row) + list(extra), lineterminator="\n")
+        w.writeheader()
+        w.writerow({**row, **extra})
+        path.write_text(out.getvalue())
+
+    table = tmp_path / "t.csv"
+    write(table, surface="fsaverage-head.ply", surface_axes="ras")
+    system = ROOT / "scenarios" / "system.ssd"
+    worst, n, ok, trials = crosscheck.crosscheck(CRADLE, system, table, "two_roi_fc_ob",
+                                                 tmp_path / "fs", trials=3)
+    print(f"fsaverage: {n} rows, {ok} of {trials} trials ok, largest difference {worst:.3e}")
+    assert n >= 3 and ok >= 1, (n, ok)
+    plain = tmp_path / "plain.csv"
+    write(plain)
+    subprocess.run([str(CRADLE), "run", "--system", str(system), "--scenarios", str(plain),
+                    "--out", str(tmp_path / "plain"), "--trials", "3", "--no-plots"],
+                   check=True, capture_output=True)
+    a = crosscheck.read_rows(tmp_path / "plain" / "two_roi_fc_ob" / "trials.csv")
+    b = crosscheck.read_rows(tmp_path / "fs" / "cradle" / "two_roi_fc_ob" / "trials.csv")
+    assert a[0] == b[0] and a[1:] != b[1:]

@@ -161,6 +161,35 @@ impl<M: Model> Master<M> {
         c
     }
 
+    /// Instantiated, set up at t = 0 without stop time and in initialization mode, for
+    /// parameters the caller sets before [`Master::exit_initialization`].
+    pub fn initializing(&self, name: &str, resources: Option<&std::path::Path>) -> fmi2Component {
+        let c = self.instantiate(name, resources);
+        unsafe {
+            assert_eq!(
+                ffi::setup_experiment::<M>(c, fmi2False, 0.0, 0.0, fmi2False, 0.0),
+                fmi2Status::fmi2OK
+            );
+            assert_eq!(ffi::enter_initialization_mode::<M>(c), fmi2Status::fmi2OK);
+        }
+        c
+    }
+
+    /// fmi2ExitInitializationMode.
+    pub fn exit_initialization(&self, c: fmi2Component) -> fmi2Status {
+        unsafe { ffi::exit_initialization_mode::<M>(c) }
+    }
+
+    /// Sets the String variable `name` (fmi2SetString).
+    pub fn set_string(&self, c: fmi2Component, name: &str, v: &str) -> fmi2Status {
+        let d = vr_decl::<M>(name);
+        assert!(matches!(d.kind, crate::Kind::String), "{name} is no String");
+        let text = std::ffi::CString::new(v).expect("no NUL in a test string");
+        let p = text.as_ptr();
+        // SAFETY: one value reference and one NUL-terminated string, alive across the call.
+        unsafe { ffi::set_string::<M>(c, &d.value_reference, 1, &p) }
+    }
+
     /// Sets the variable `name` (Real, Integer or Boolean: `v != 0`).
     pub fn set(&self, c: fmi2Component, name: &str, v: f64) -> fmi2Status {
         let d = vr_decl::<M>(name);

@@ -902,3 +902,68 @@ mod damaged_states {
         assert!(r.steps > n && r.error > 4 * n && r.mutated > n, "{r:?}");
     }
 }
+
+// ---------------------------------------------------- the patient's own surface (issue #20 item 3)
+
+mod surface_file {
+    use crate::AnatomyFmu;
+    use fmu_runtime::fmi2::fmi2Status;
+    use fmu_runtime::testing::Master;
+
+    #[test]
+    fn a_surface_that_is_no_closed_mesh_is_fmi2error_with_a_log_line_naming_the_file() {
+        // Through the C ABI: fmi2SetString of `surface` to a file that is not there, to a
+        // mesh with one triangle removed (not closed) and to one without triangles:
+        // fmi2ExitInitializationMode returns fmi2Error and the last log line names the file
+        // and what is wrong with it; the generated head written out initialises.
+        let dir = std::env::temp_dir().join(format!("anatomy-fmu-surface-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let g = anatomy::surface::joined(&anatomy::mesh::HeadNeckMesh::thesis());
+        let mut open = g.clone();
+        open.triangles.pop();
+        let mut empty = g.clone();
+        empty.triangles.clear();
+        let write = |name: &str, text: String| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p.to_string_lossy().into_owned()
+        };
+        let cases = [
+            (
+                dir.join("missing.ply").to_string_lossy().into_owned(),
+                "No such file",
+            ),
+            (
+                write("open.ply", anatomy::surface::write_ply(&open)),
+                "not closed",
+            ),
+            (
+                write("empty.obj", anatomy::surface::write_obj(&empty)),
+                "no triangles",
+            ),
+        ];
+        let m = Master::<AnatomyFmu>::new();
+        for (path, what) in &cases {
+            let c = m.initializing("a", None);
+            assert_eq!(m.set_string(c, "surface", path), fmi2Status::fmi2OK);
+            assert_eq!(m.exit_initialization(c), fmi2Status::fmi2Error, "{path}");
+            let last = m.last();
+            assert!(
+                last.contains("surface") && last.contains(path.as_str()) && last.contains(what),
+                "{last}"
+            );
+            m.free(c);
+        }
+        let good = write("head.ply", anatomy::surface::write_ply(&g));
+        let c = m.initializing("a", None);
+        assert_eq!(m.set_string(c, "surface", &good), fmi2Status::fmi2OK);
+        assert_eq!(
+            m.exit_initialization(c),
+            fmi2Status::fmi2OK,
+            "{:#?}",
+            m.messages()
+        );
+        m.free(c);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
