@@ -71,6 +71,9 @@ pub fn provenance_lines(s: &Scenario, model: &SystemModel) -> String {
     );
     let row: Vec<String> = s.raw.iter().map(|(k, v)| format!("{k}={v}")).collect();
     let _ = writeln!(h, "# scenario row: {}", row.join(", "));
+    if let Some(f) = &s.surface {
+        let _ = writeln!(h, "# surface: {} sha256={}", f.path.display(), f.sha256);
+    }
     for c in &model.components {
         let _ = writeln!(
             h,
@@ -349,6 +352,15 @@ pub fn run_json(
         "once_per_process": model.once_per_process(),
         "optional_bindings_skipped": plan.skipped.iter().map(|(c, v)| format!("{c}.{v}")).collect::<Vec<_>>(),
     });
+    let mut json = json;
+    if let Some(f) = &s.surface {
+        json["surface"] = serde_json::json!({
+            "file": f.path.display().to_string(),
+            "sha256": f.sha256,
+            "axes": if f.ras { "ras" } else { "model" },
+            "scale": f.scale,
+        });
+    }
     json
 }
 

@@ -502,6 +502,9 @@ pub struct Surface {
     /// (head, neck), for `cradle check`.
     pub scale: f64,
     pub triangles: (usize, usize),
+    /// The file's SHA-256 (hex) as read when the table was read: recorded in the results'
+    /// provenance, so a journal of a run on another file is refused on resume.
+    pub sha256: String,
 }
 
 impl Surface {
@@ -525,11 +528,34 @@ pub fn read_surface(
     path: &Path,
     axes: anatomy::surface::Axes,
 ) -> Result<(anatomy::mesh::HeadNeckMesh, anatomy::surface::Registration), String> {
+    read_surface_bytes(path, axes).map(|(m, r, _)| (m, r))
+}
+
+/// [`read_surface`] and the file's SHA-256 (hex).
+#[allow(clippy::type_complexity)]
+fn read_surface_bytes(
+    path: &Path,
+    axes: anatomy::surface::Axes,
+) -> Result<
+    (
+        anatomy::mesh::HeadNeckMesh,
+        anatomy::surface::Registration,
+        String,
+    ),
+    String,
+> {
+    use sha2::Digest as _;
     let shown = path.display();
     let format = anatomy::surface::Format::of(&path.to_string_lossy())
         .ok_or_else(|| format!("{shown}: not a mesh file name (.stl, .ply or .obj)"))?;
     let bytes = std::fs::read(path).map_err(|e| format!("{shown}: {e}"))?;
-    anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))
+    let sha256 = sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let (mesh, reg) =
+        anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))?;
+    Ok((mesh, reg, sha256))
 }
 
 /// The contact laws a scenario can ask for (the Anatomy and Controller FMUs' `contact`).
@@ -984,13 +1010,14 @@ impl Row<'_> {
                 } else {
                     anatomy::surface::Axes::Model
                 };
-                let (mesh, reg) =
-                    read_surface(&path, axes).map_err(|e| self.error("surface", e))?;
+                let (mesh, reg, sha256) =
+                    read_surface_bytes(&path, axes).map_err(|e| self.error("surface", e))?;
                 Some(Surface {
                     path,
                     ras,
                     scale: reg.scale,
                     triangles: (mesh.head.triangles.len(), mesh.neck.triangles.len()),
+                    sha256,
                 })
             }
         };

@@ -529,3 +529,37 @@ fn a_row_without_couch_error_agrees_with_the_co_simulation() {
     check(d);
     assert!(n > 0, "no trial completed in both: nothing was compared");
 }
+
+#[test]
+fn a_row_on_its_own_surface_agrees_with_the_co_simulation() {
+    // The `surface` column in both: Anatomy.fmu reads the file (its String `surface`), the
+    // monolithic plant takes the same registered mesh (`Patient::with_surface`). The surface
+    // is a generated head 10 mm taller and 10 mm longer than the built-in one (semi-axes 120
+    // and 100 mm), written to PLY; registered, its back lies 10 mm nearer the back pair's
+    // plates, so F_max is raised to 1000 N to keep the controller from releasing the
+    // membranes (as for fsaverage, tests/fmpy/test_surface.py).
+    let dir = fmu_dir();
+    let m = models(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let shape = anatomy::mesh::Shape {
+        head_semi_axes: nalgebra::Vector3::new(anatomy::neck::HEAD_BREADTH / 2.0, 0.120, 0.100),
+        ..anatomy::mesh::Shape::default()
+    };
+    let own = anatomy::surface::joined(&anatomy::mesh::HeadNeckMesh::generate(shape, 64));
+    std::fs::write(
+        tmp.path().join("own.ply"),
+        anatomy::surface::write_ply(&own),
+    )
+    .unwrap();
+    let s = cradle::scenario::parse(
+        "name,seed,trials,iterations,rois,surface,f_max_N\nown_surface,1,2,5,body+skull,own.ply,1000\n",
+        tmp.path().join("inline.csv"),
+    )
+    .unwrap()
+    .remove(0);
+    assert!(s.surface.is_some());
+    let (d, n) = compare(&dir, &m, &s, &[0, 1]);
+    eprintln!("{}: worst {d:?} over {n} completed trials", s.name);
+    check(d);
+    assert!(n > 0, "no trial completed in both: nothing was compared");
+}

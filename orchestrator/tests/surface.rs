@@ -97,6 +97,14 @@ fn the_generated_head_read_from_a_file_gives_the_built_in_results() {
             assert!(a.len() > 3, "{f}: {} rows", a.len());
             assert_eq!(a, b, "{file}: {f}");
         }
+        // The file is in the provenance: trials.csv's `#` lines and run.json, by SHA-256.
+        let trials = std::fs::read_to_string(out.join("two_roi_fc_ob/trials.csv")).unwrap();
+        assert!(trials.contains(&format!("/{file} sha256=")), "{file}");
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("two_roi_fc_ob/run.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(json["surface"]["sha256"].as_str().unwrap().len(), 64);
     }
 }
 
