@@ -1,6 +1,6 @@
 """The patient's own surface from a file nobody here wrote (issue #20 item 3, docs/surface.md):
 MNE-Python's fsaverage head surface (`mne/data/fsaverage/fsaverage-head.fif`, the outer skin
-of FreeSurfer's average subject as a BEM surface: RAS axes, metres, watertight, 2562 vertices,
+of FreeSurfer's average subject as a BEM surface: RAS axes, metres, watertight, 2033 vertices,
 down to about C2), converted to PLY here at test time, in the `surface` column of a table;
 `cradle check` reports per actuator whether its axis meets it and where.
 

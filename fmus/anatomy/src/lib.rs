@@ -47,7 +47,8 @@
 //!   point contact of Eq. (6-32) gives each actuator a negative transverse stiffness
 //!   `-F/|p_nu - p_0|`, so equilibria are checked for stability ([`equilibrium`]).
 //! * The head mesh is generated (ellipsoid and elliptic cylinder), not the thesis' mesh (ref. 74)
-//!   ([`mesh`]).
+//!   ([`mesh`]); a patient's own closed surface from a file can replace it, scaled to the
+//!   generated head's breadth and registered to its box ([`surface`], `docs/surface.md`).
 
 pub mod actuator;
 pub mod back;

@@ -7,8 +7,12 @@
 //! * head: an ellipsoid, breadth 152 mm (Table 6-1), AP length 190 mm and height 230 mm
 //!   (assumptions for a median male), centred at `(0, 190, 10) mm`, carried by the skull;
 //! * neck: an elliptic cylinder around the cervical spine, 120 mm wide and 110 mm deep,
-//!   centred at `z = 0`, from `y = -30 mm` to `y = 170 mm` (assumptions), carried rigidly by
-//!   link C2 (the neck is really a deformable tube; for the contacts it moves with C2).
+//!   centred at `z = 0`, from `y = -30 mm` to `y = 170 mm` (assumptions), closed by flat caps,
+//!   carried rigidly by link C2 (the neck is really a deformable tube; for the contacts it
+//!   moves with C2).
+//!
+//! Both are closed surfaces, as a patient's own surface from a file must be
+//! ([`crate::surface`], which can take the generated one's place).
 //!
 //! All Table 5-2 points lie within 10 mm of this surface.
 //!
