@@ -52,6 +52,9 @@ pub fn report(s: &Scenario) -> Result<String, String> {
                 BASE_GAP * 1e3,
                 c.inclination.to_degrees()
             ),
+            Err(anatomy::mesh::MeshError::Inside(_)) => {
+                "its base plate is inside the surface (the axis leaves it first)".to_string()
+            }
             Err(_) => "misses the surface".to_string(),
         };
         let nominal = match &g[i] {
@@ -64,7 +67,13 @@ pub fn report(s: &Scenario) -> Result<String, String> {
         };
         let _ = writeln!(out, "  {name}: {line}; {nominal}");
     }
-    let meets = o.iter().filter(|c| c.is_ok()).count();
+    let meets = o
+        .iter()
+        .filter(|c| {
+            c.as_ref()
+                .is_ok_and(|c| c.inclination <= std::f64::consts::FRAC_PI_2)
+        })
+        .count();
     let _ = writeln!(
         out,
         "  {meets} of {COUNT} actuators meet the surface; Fig. 5-3's back-contact inclinations: a4 12.5 deg, a5 18.8 deg"

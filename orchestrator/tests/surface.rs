@@ -199,3 +199,60 @@ fn ssp_export_refuses_a_row_with_its_own_surface() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn check_says_which_base_plates_are_inside_a_surface_that_does_not_fit() {
+    // A closed box 152 mm broad, 230 mm tall and 190 mm deep (the generated head's box):
+    // registered by the identity to x in +-76 mm, y 75..305 mm, z -85..105 mm. The side
+    // plates sit within 76 mm of the midline (A1 69 mm, A2 75.9 mm, A3 64.2 mm) and A4's at
+    // z = -83.4 mm, so they are inside it; A5's, at z = -87.0 mm and Table 5-2's 236 mm, is
+    // behind its back face (z = -85 mm), 2 mm from it (patient::model::device_layout, the
+    // generated back of the table's rows).
+    let dir = tempfile::tempdir().unwrap();
+    let (x, y0, y1, z0, z1) = (0.076, 0.075, 0.305, -0.085, 0.105);
+    let c = |i: u32| {
+        format!(
+            "v {:?} {:?} {:?}\n",
+            if i & 1 == 0 { -x } else { x },
+            if i & 2 == 0 { y0 } else { y1 },
+            if i & 4 == 0 { z0 } else { z1 }
+        )
+    };
+    let mut obj: String = (0..8).map(c).collect();
+    // Faces (1-based OBJ indices), each a quad of outward winding, fanned by the reader.
+    for f in [
+        "1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6",
+    ] {
+        obj.push_str(&format!("f {f}\n"));
+    }
+    std::fs::write(dir.path().join("box.obj"), obj).unwrap();
+    let t = table(dir.path(), "box.csv", "box.obj");
+    let r = check(&t);
+    let out = text(&r.stdout);
+    let line = |name: &str| {
+        out.lines()
+            .find(|l| l.starts_with(&format!("  {name}: ")))
+            .unwrap_or_else(|| panic!("{name}: {out}"))
+            .to_string()
+    };
+    for name in [
+        "a1_neg", "a2_neg", "a3_neg", "a1_pos", "a2_pos", "a3_pos", "a4",
+    ] {
+        assert!(
+            line(name).contains("its base plate is inside the surface"),
+            "{}",
+            line(name)
+        );
+    }
+    assert!(
+        line("a5")
+            .contains("meets the skull at (0.0, 236.0, -85.0) mm, 2.0 mm from its base plate"),
+        "{out}"
+    );
+    assert!(out.contains("1 of 8 actuators meet the surface"), "{out}");
+    // The FMU check then fails on the first of them, in one line.
+    assert!(!r.status.success());
+    let err = text(&r.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("is inside the head and neck"), "{err}");
+}

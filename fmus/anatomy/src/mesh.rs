@@ -574,6 +574,8 @@ pub struct Contact {
 pub enum MeshError {
     #[error("the axis of actuator {0} misses the head and neck; the body offset or head pose is too large, or the layout does not face the head")]
     Miss(&'static str),
+    #[error("the base plate of actuator {0} is inside the head and neck (its axis leaves the surface first); the body offset or head pose is too large, or the surface does not fit the device")]
+    Inside(&'static str),
     #[error("body offset or q is not finite")]
     NotFinite,
 }
@@ -671,6 +673,11 @@ fn contacts_by(
         };
         let point = g.transform_point(&hit.point.into()).coords;
         let normal = g.rotation * hit.normal;
+        // The first crossing of an outward-oriented closed surface along the axis leaves it
+        // (outward normal along the axis) only if the base plate is inside.
+        if normal.dot(&axis) > 0.0 {
+            return Err(MeshError::Inside(Actuator::ALL[i].name()));
+        }
         let (link, contact) = if link == Link::C2 && hit.point.y < C3_C2_POINT.y {
             (
                 Link::LowerNeck,

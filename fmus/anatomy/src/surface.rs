@@ -631,6 +631,23 @@ mod tests {
     }
 
     #[test]
+    fn a_base_plate_inside_the_surface_is_an_error_not_a_contact() {
+        // A1's base plate moved to the neck axis, inside the tube: its axis leaves the tube
+        // first (the outward normal along the axis), which is no contact.
+        let g = HeadNeckMesh::thesis();
+        let mut layout = thesis_layout();
+        layout[0].base = Vector3::new(0.0, layout[0].base.y, layout[0].base.z);
+        let r = contacts(
+            &HeadNeck::thesis(),
+            &g,
+            &layout,
+            &Pose::zeros(),
+            &Coordinates::zeros(),
+        );
+        assert_eq!(r.unwrap_err(), crate::mesh::MeshError::Inside("a1_neg"));
+    }
+
+    #[test]
     fn bad_meshes_are_refused() {
         let g = HeadNeckMesh::thesis();
         // No triangles: a PLY with vertices only.

@@ -591,6 +591,7 @@ impl Patient {
                 .map(|c| c[0])
                 .map_err(|e| match e {
                     MeshError::Miss(_) => MeshError::Miss(Slot::ALL[i].name()),
+                    MeshError::Inside(_) => MeshError::Inside(Slot::ALL[i].name()),
                     other => other,
                 })
         })
