@@ -86,6 +86,7 @@ import sys
 def out(s): code.append(s)
 code=[]
 apar=[d['name'] for d in A if d['spec'].startswith('parameter()')]
+strs={d['name'] for d in A+M if d['ty']=='String'}
 ain=[d['name'] for d in A if d['name'].startswith(('couch_','moment_'))]
 aout=[d['name'] for d in A if d['spec'].startswith('output()')]
 mpar=[d['name'] for d in M if d['spec'].startswith('parameter()')]
@@ -94,7 +95,7 @@ mout=[d['name'] for d in M if d['spec'].startswith('output()')]
 out('impl PlantVars {')
 out('    /// The anatomy\'s parameters, into `a`.')
 out('    pub(crate) fn to_anatomy_parameters(&self, a: &mut AnatomyVars) {')
-for n in apar: out(f'        a.{n} = self.{n};')
+for n in apar: out(f'        a.{n} = self.{n}.clone();' if n in strs else f'        a.{n} = self.{n};')
 out('    }')
 out('')
 out('    /// The plant\'s couch pose and moments, into the anatomy\'s inputs `a`.')

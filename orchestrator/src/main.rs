@@ -213,8 +213,9 @@ enum Command {
     /// bindings, instantiates every component and initialises the system for the first trial
     /// (planning step included). Prints each system's components with their SHA-256 and the
     /// capabilities that change how they are run, and per scenario the workers a run would use
-    /// and the optional parameters the FMUs lack. Exit status 1 with a one-line error at the
-    /// first problem. Writes nothing.
+    /// and the optional parameters the FMUs lack. A scenario with its own `surface` first gets,
+    /// per actuator, whether its axis meets the surface at rest and where (docs/surface.md).
+    /// Exit status 1 with a one-line error at the first problem. Writes nothing.
     #[command(
         after_help = "Examples:\n  cradle check\n  cradle check --scenarios my_table.csv --only vendor_row"
     )]
@@ -1496,8 +1497,38 @@ fn run_check(
         breadcrumb: None,
         keep_records: false,
     };
+    // A scenario's own surface first: per actuator whether its axis meets it and where,
+    // also when the check then fails on an actuator that misses it.
+    let table = cradle::scenario::load(scenarios)?;
+    for s in table
+        .iter()
+        .filter(|s| only.is_empty() || only.contains(&s.name))
+    {
+        print!(
+            "{}",
+            cradle::surface::report(s).map_err(|e| anyhow::anyhow!(e))?
+        );
+    }
     print!("{}", cradle::report::check(&opts)?);
     println!("ok: `cradle run` can start every selected scenario");
+    Ok(())
+}
+
+/// `cradle ssp export` writes the parameters a row sets as .ssv values, and the surface
+/// file's path is a String set by name at initialisation, which it does not write yet: a row
+/// with a `surface` is refused rather than exported without it.
+fn refuse_surface_in_ssp(scenarios: &Path, only: &[String]) -> Result<()> {
+    let table = cradle::scenario::load(scenarios)?;
+    if let Some(s) = table
+        .iter()
+        .find(|s| s.surface.is_some() && (only.is_empty() || only.contains(&s.name)))
+    {
+        bail!(
+            "{}: scenario `{}` has its own `surface`, which `cradle ssp export` does not export yet; export the rows without it",
+            scenarios.display(),
+            s.name
+        );
+    }
     Ok(())
 }
 
@@ -1745,7 +1776,11 @@ fn main() -> ExitCode {
                     plant,
                     plant_fmu,
                 },
-        } => cradle::ssp::plant_fmu_of(system, *plant, plant_fmu.as_deref())
+        } => refuse_surface_in_ssp(scenarios, only)
+            .and_then(|()| {
+                cradle::ssp::plant_fmu_of(system, *plant, plant_fmu.as_deref())
+                    .map_err(anyhow::Error::from)
+            })
             .and_then(|plant| {
                 cradle::ssp::export(&cradle::ssp::ExportOptions {
                     system: system.clone(),
@@ -1754,8 +1789,8 @@ fn main() -> ExitCode {
                     out: out.clone(),
                     plant,
                 })
+                .map_err(anyhow::Error::from)
             })
-            .map_err(anyhow::Error::from)
             .map(|listing| {
                 for line in listing {
                     println!("  {line}");

@@ -7,8 +7,12 @@
 //! * head: an ellipsoid, breadth 152 mm (Table 6-1), AP length 190 mm and height 230 mm
 //!   (assumptions for a median male), centred at `(0, 190, 10) mm`, carried by the skull;
 //! * neck: an elliptic cylinder around the cervical spine, 120 mm wide and 110 mm deep,
-//!   centred at `z = 0`, from `y = -30 mm` to `y = 170 mm` (assumptions), carried rigidly by
-//!   link C2 (the neck is really a deformable tube; for the contacts it moves with C2).
+//!   centred at `z = 0`, from `y = -30 mm` to `y = 170 mm` (assumptions), closed by flat caps,
+//!   carried rigidly by link C2 (the neck is really a deformable tube; for the contacts it
+//!   moves with C2).
+//!
+//! Both are closed surfaces, as a patient's own surface from a file must be
+//! ([`crate::surface`], which can take the generated one's place).
 //!
 //! All Table 5-2 points lie within 10 mm of this surface.
 //!
@@ -480,6 +484,22 @@ impl HeadNeckMesh {
         }
         let nz = shape.neck_z;
         neck.orient(|p| Vector3::new(0.0, p.y, nz));
+        // The tube's ends closed by fans about their centres (outward: -y at the bottom, +y at
+        // the top), after the tube's triangles: a closed surface, as a file must be
+        // ([`crate::surface`]). The top cap lies inside the head ellipsoid (at 170 mm it is
+        // 15 mm inside it across, 28 mm along AP) and the bottom one 130 mm below the lowest
+        // actuator, so a ray from outside meets the tube's side or the head first: no contact
+        // is on a cap.
+        let bottom = neck.vertices.len() as u32;
+        neck.vertices
+            .push(Vector3::new(0.0, shape.neck_y.0, shape.neck_z));
+        neck.vertices
+            .push(Vector3::new(0.0, shape.neck_y.1, shape.neck_z));
+        for j in 0..n {
+            neck.triangles.push([bottom, idx(0, j), idx(0, j + 1)]);
+            neck.triangles
+                .push([bottom + 1, idx(rings, j + 1), idx(rings, j)]);
+        }
         HeadNeckMesh { shape, head, neck }
     }
 
@@ -499,13 +519,16 @@ fn ellipsoid_mesh(c: Vector3<f64>, r: Vector3<f64>, n: usize) -> TriMesh {
     };
     for i in 0..=nlat {
         let phi = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / nlat as f64;
+        // At the poles cos(phi) is exactly 0 (its f64 value, 6e-17, would put the pole's `n`
+        // copies 1e-17 m apart): the pole is one point, and the surface closed.
+        let cos_phi = if i == 0 || i == nlat { 0.0 } else { phi.cos() };
         for j in 0..n {
             let lam = std::f64::consts::TAU * j as f64 / n as f64;
             head.vertices.push(
                 c + Vector3::new(
-                    r.x * phi.cos() * lam.cos(),
+                    r.x * cos_phi * lam.cos(),
                     r.y * phi.sin(),
-                    r.z * phi.cos() * lam.sin(),
+                    r.z * cos_phi * lam.sin(),
                 ),
             );
         }
@@ -513,11 +536,14 @@ fn ellipsoid_mesh(c: Vector3<f64>, r: Vector3<f64>, n: usize) -> TriMesh {
     let idx = |i: usize, j: usize| (i * n + j % n) as u32;
     for i in 0..nlat {
         for j in 0..n {
-            if i > 0 {
+            // Next to a pole one of the two is degenerate (two corners on the pole): the band
+            // at the south pole keeps the fan triangle (pole, ring, ring), the band at the
+            // north pole (ring, pole, ring).
+            if i + 1 < nlat {
                 head.triangles
                     .push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
             }
-            if i + 1 < nlat {
+            if i > 0 {
                 head.triangles
                     .push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
             }
@@ -548,6 +574,8 @@ pub struct Contact {
 pub enum MeshError {
     #[error("the axis of actuator {0} misses the head and neck; the body offset or head pose is too large, or the layout does not face the head")]
     Miss(&'static str),
+    #[error("the base plate of actuator {0} is inside the head and neck (its axis leaves the surface first); the body offset or head pose is too large, or the surface does not fit the device")]
+    Inside(&'static str),
     #[error("body offset or q is not finite")]
     NotFinite,
 }
@@ -645,6 +673,11 @@ fn contacts_by(
         };
         let point = g.transform_point(&hit.point.into()).coords;
         let normal = g.rotation * hit.normal;
+        // The first crossing of an outward-oriented closed surface along the axis leaves it
+        // (outward normal along the axis) only if the base plate is inside.
+        if normal.dot(&axis) > 0.0 {
+            return Err(MeshError::Inside(Actuator::ALL[i].name()));
+        }
         let (link, contact) = if link == Link::C2 && hit.point.y < C3_C2_POINT.y {
             (
                 Link::LowerNeck,

@@ -412,6 +412,10 @@ fmu_runtime::variables! {
         placement: i32 = anatomy_start().placement => parameter().min(0.0).max(1.0),
         /// Back of the head: 0 the generated head at Table 5-2's heights, 1 the thesis' back (Fig. 5-3: A4, A5 at 41.3 / 59.5 mm from the CoG on an occiput inclined 12.5 / 18.8 deg; anatomy::back).
         back: i32 = anatomy_start().back => parameter().min(0.0).max(1.0),
+        /// The patient's own head-and-neck surface in place of the generated head: a closed mesh file (.stl, .ply or .obj; an absolute path or relative to the working directory), scaled to the generated head's breadth (Table 6-1) and registered to its box (docs/surface.md); empty: the generated head.
+        surface: String = anatomy_start().surface => parameter(),
+        /// Axes of the surface file: 0 the model frame (x LR, y CC, z AP), 1 RAS (x right, y anterior, z superior: FreeSurfer, MNE).
+        surface_axes: i32 = anatomy_start().surface_axes => parameter().min(0.0).max(1.0),
         /// Coulomb friction coefficient mu of skin on the membrane (contact = 1): in-vivo silicone on skin 0.61 +- 0.21, dry skin about 0.5.
         friction_coefficient: f64 = anatomy_start().friction_coefficient => parameter().min(0.0),
         /// Factor on the membranes' reported tangential stiffness k_t (contact = 1; 1 as reported, a sensitivity knob).

@@ -26,6 +26,8 @@ impl PlantVars {
         a.contact = self.contact;
         a.placement = self.placement;
         a.back = self.back;
+        a.surface = self.surface.clone();
+        a.surface_axes = self.surface_axes;
         a.friction_coefficient = self.friction_coefficient;
         a.tangential_stiffness_scale = self.tangential_stiffness_scale;
     }
