@@ -500,6 +500,13 @@ impl HeadNeckMesh {
             neck.triangles
                 .push([bottom + 1, idx(rings, j + 1), idx(rings, j)]);
         }
+        // Every vertex on the f32 grid (a move of at most 6e-8 of a coordinate, 1.2e-8 m at
+        // 0.2 m): an STL file, which stores f32, then holds the generated head exactly, and a
+        // patient's surface read from it gives the built-in head's results bit for bit
+        // ([`crate::surface`]).
+        for v in head.vertices.iter_mut().chain(neck.vertices.iter_mut()) {
+            *v = v.map(|x| x as f32 as f64);
+        }
         HeadNeckMesh { shape, head, neck }
     }
 
@@ -785,11 +792,14 @@ mod tests {
             assert_eq!(c[i].geometry.link, l, "{}", Actuator::ALL[i].name());
             assert_eq!(layout[i].link, l);
         }
-        // Mirror symmetry of the side pairs.
+        // Mirror symmetry of the side pairs, to the f32 grid the vertices lie on (one unit in
+        // the last place of f32 at 0.25 m: 1.5e-8 m; mirrored vertices can round apart by one).
         for i in 0..3 {
             let (a, b) = (c[i].point, c[i + 3].point);
+            let tol = 3e-8;
             assert!(
-                (a.x + b.x).abs() < 1e-12 && (a.y - b.y).abs() < 1e-12 && (a.z - b.z).abs() < 1e-12
+                (a.x + b.x).abs() < tol && (a.y - b.y).abs() < tol && (a.z - b.z).abs() < tol,
+                "{a:?} vs {b:?}"
             );
         }
     }

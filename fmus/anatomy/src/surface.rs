@@ -572,27 +572,22 @@ mod tests {
     }
 
     #[test]
-    fn the_generated_head_written_to_stl_reads_back_as_rounded_to_f32() {
-        // STL holds f32: the read-back equals the generated head with every vertex rounded to
-        // f32 and registered the same way, and its contacts lie within 1e-6 m (f32 round-off
-        // at 0.3 m is 3e-8 m; the scale to the breadth moves points by less than 1e-7 m) of
-        // the built-in head's.
+    fn the_generated_head_written_to_stl_reads_back_as_itself() {
+        // STL holds f32, and the generated head's vertices lie on the f32 grid
+        // ([`HeadNeckMesh::generate`]): the read-back registers by the identity and its
+        // contacts are the built-in head's, bit for bit.
         let g = HeadNeckMesh::thesis();
         let file = joined(&g);
-        let (read, _) = load(&write_stl(&file), Format::Stl, Axes::Model).unwrap();
-        let mut rounded = file.clone();
-        for v in &mut rounded.vertices {
-            *v = v.map(|x| x as f32 as f64);
-        }
-        let rounded = parse(write_ply(&rounded).as_bytes(), Format::Ply).unwrap();
-        let (expected, _) = register(&rounded, Axes::Model).unwrap();
-        assert_eq!(contacts_at(&read), contacts_at(&expected));
-        for (a, b) in contacts_at(&read).iter().zip(contacts_at(&g)) {
-            for (x, y) in a.iter().zip(&b) {
-                assert!((x.point - y.point).norm() < 1e-6);
-                assert_eq!(x.geometry.link, y.geometry.link);
-            }
-        }
+        assert!(file
+            .vertices
+            .iter()
+            .all(|v| v.iter().all(|&x| x as f32 as f64 == x)));
+        let (read, reg) = load(&write_stl(&file), Format::Stl, Axes::Model).unwrap();
+        assert_eq!(reg.scale, 1.0);
+        assert_eq!(reg.shift, Vector3::zeros());
+        assert_eq!(read.head.triangles.len(), g.head.triangles.len());
+        assert_eq!(read.neck.triangles.len(), g.neck.triangles.len());
+        assert_eq!(contacts_at(&read), contacts_at(&g));
     }
 
     #[test]

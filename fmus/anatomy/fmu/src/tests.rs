@@ -854,9 +854,14 @@ mod damaged_states {
         let (_, x) = m.get(a, "compression_1");
         m.free(a);
         assert!(x > 0.0, "{x}");
-        // Its last copy is the reference of the spring kept for actuator 6 (the symmetric
-        // one, same compression), which comes after the compressions.
-        forged_state_is_refused(&run(), &|p| replace_last(p, x, f64::NAN), "reference: NaN");
+        // Its last copy is the core's compression of actuator 1: no later field holds the same
+        // bits (the head's vertices lie on the f32 grid, which breaks the mirror symmetry of
+        // the side pairs in the last bits).
+        forged_state_is_refused(
+            &run(),
+            &|p| replace_last(p, x, f64::NAN),
+            "compression NaN of actuator 1 must be finite",
+        );
         // The friction coefficient of the core (after the parameter's copy) made negative.
         let mu = anatomy::contact::DEFAULT_FRICTION;
         forged_state_is_refused(
