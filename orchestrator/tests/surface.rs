@@ -75,17 +75,19 @@ fn data(path: &Path) -> Vec<String> {
 
 #[test]
 fn the_generated_head_read_from_a_file_gives_the_built_in_results() {
-    // Written in f64 (PLY, OBJ) the file is the built-in mesh (registered by the identity,
-    // split into the same two parts: anatomy::surface's unit tests), so every data row of
-    // trials.csv and summary.csv equals the run without the column.
+    // Written in f64 (PLY, OBJ) or f32 (binary STL: the generated head's vertices lie on the
+    // f32 grid) the file is the built-in mesh (registered by the identity, split into the same
+    // two parts: anatomy::surface's unit tests), so every data row of trials.csv and
+    // summary.csv equals the run without the column.
     let dir = tempfile::tempdir().unwrap();
     let g = joined(&HeadNeckMesh::thesis());
     std::fs::write(dir.path().join("head.ply"), write_ply(&g)).unwrap();
     std::fs::write(dir.path().join("head.obj"), write_obj(&g)).unwrap();
+    std::fs::write(dir.path().join("head.stl"), write_stl(&g)).unwrap();
     let base = dir.path().join("base");
     let r = run(&table(dir.path(), "base.csv", ""), &base);
     assert!(r.status.success(), "{}", text(&r.stderr));
-    for file in ["head.ply", "head.obj"] {
+    for file in ["head.ply", "head.obj", "head.stl"] {
         let out = dir.path().join(file.replace('.', "_"));
         let r = run(&table(dir.path(), &format!("{file}.csv"), file), &out);
         assert!(r.status.success(), "{}", text(&r.stderr));
@@ -110,9 +112,8 @@ fn the_generated_head_read_from_a_file_gives_the_built_in_results() {
 
 #[test]
 fn check_reports_where_each_axis_meets_the_surface() {
-    // The generated head written to binary STL (f32: within 1e-7 m of the built-in one): every
-    // actuator meets it where it meets the built-in head, to the report's 0.1 mm, and 8 of 8
-    // meet it.
+    // The generated head written to binary STL (exact: its vertices lie on the f32 grid):
+    // every actuator meets it where it meets the built-in head, and 8 of 8 meet it.
     let dir = tempfile::tempdir().unwrap();
     let g = joined(&HeadNeckMesh::thesis());
     std::fs::write(dir.path().join("head.stl"), write_stl(&g)).unwrap();
