@@ -332,9 +332,11 @@ enum Command {
 enum SspCommand {
     /// Write an SSP 1.0 archive: SystemStructure.ssd (the system, its FMU sources rewritten
     /// to resources/), every FMU, and resources/<scenario>.ssv per scenario row with the FMU
-    /// parameters the row sets (by SSP's system-level names, component.variable; the seeds
-    /// and the body offset, which change from trial to trial, are left out). `cradle run
-    /// --system X.ssp` on it gives the results of the system it was made from.
+    /// parameters the row sets (by SSP's system-level names, component.variable) and those
+    /// this master sets at the start of each trial (the X-ray's registration reference, the
+    /// controller's planned reference, its initial pistons); the seeds and the body offset,
+    /// which change from trial to trial, are left out. `cradle run --system X.ssp` on it gives
+    /// the results of the system it was made from.
     ///
     /// With --plant: the variant for masters that do not solve algebraic loops (FMPy's
     /// simulate_ssp, most SSP tools): the anatomy and its eight membranes replaced by one
