@@ -309,15 +309,14 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         .map(|f| plant::Parts::new(&model, &plan, f));
     let mut files: Vec<(PathBuf, String)> = Vec::new();
     let mut sources: Vec<(String, String)> = Vec::new();
-    let in_plant = |c: &crate::system::Component| {
-        o.plant.is_some()
-            && (c.name == model.components[plan.anatomy].name
-                || plan.member_names.contains(&c.name))
-    };
+    // What every row's parameter set of the plant variant adds (the same for each row).
+    let generic = parts
+        .as_ref()
+        .map(|p| p.generic_master_bindings(structure, &plan, &model));
     let mut components: Vec<(String, PathBuf)> = structure
         .components
         .iter()
-        .filter(|c| !in_plant(c))
+        .filter(|c| !parts.as_ref().is_some_and(|p| p.contains(&c.name)))
         .map(|c| (c.name.clone(), structure.fmu_path(c)))
         .collect();
     if let Some(p) = &o.plant {
@@ -412,7 +411,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
                 params = parts
                     .bindings(&params)
                     .map_err(|e| RunError::Merge(format!("scenario `{}`: {e}", s.name)))?;
-                params.extend(plant::generic_master_bindings(structure, &plan, &model));
+                params.extend(generic.iter().flatten().cloned());
             }
             zip.start_file(&entry, options).map_err(zerr)?;
             zip.write_all(parameter_set(&s.name, &params).as_bytes())

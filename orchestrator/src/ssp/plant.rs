@@ -107,61 +107,64 @@ impl<'a> Parts<'a> {
             })
             .collect()
     }
-}
 
-/// What the plant variant's parameter sets add for a master that steps every component once
-/// per communication step from the others' last outputs, with connections started at 0
-/// (FMPy's `simulate_ssp`):
-///
-/// * the plant holds its pistons at their start values (the controller's initial command, set
-///   in the same parameter set) for the first step, which such a master gives pistons 0;
-/// * the controller's `measurement_latency` is the longest path of connections from the
-///   controller back to it (controller -> couch -> plant -> X-ray -> controller: 4): a
-///   command reaches the registration that sees it that many steps later, and the controller
-///   holds it until then (where the controller has the parameter).
-pub fn generic_master_bindings(
-    structure: &SystemStructure,
-    plan: &Plan,
-    model: &SystemModel,
-) -> Vec<Binding> {
-    use crate::execution::Value;
-    let mut out = vec![Binding {
-        component: PLANT.to_string(),
-        variable: "pistons_from_time".to_string(),
-        value: Value::Real(crate::algorithm::STEP),
-        required: true,
-    }];
-    let controller = &model.components[plan.controller].name;
-    if model.has_variable(plan.controller, "measurement_latency") {
-        let parts = |c: &str| {
-            c == model.components[plan.anatomy].name || plan.member_names.iter().any(|m| m == c)
-        };
-        // The plant variant's components: the plant's parts are one node.
-        let node = |c: &str| {
-            if parts(c) {
-                PLANT.to_string()
-            } else {
-                c.to_string()
-            }
-        };
-        let mut edges: Vec<(String, String)> = Vec::new();
-        for k in &structure.connections {
-            if let (Some(a), Some(b)) = (&k.start_element, &k.end_element) {
-                let e = (node(a), node(b));
-                if e.0 != e.1 && !edges.contains(&e) {
-                    edges.push(e);
+    /// Whether `component` is one of the plant's parts.
+    pub fn contains(&self, component: &str) -> bool {
+        self.part(component).is_some()
+    }
+
+    /// What the plant variant's parameter sets add for a master that steps every component once
+    /// per communication step from the others' last outputs, with connections started at 0
+    /// (FMPy's `simulate_ssp`):
+    ///
+    /// * the plant holds its pistons at their start values (the controller's initial command, set
+    ///   in the same parameter set) for the first step, which such a master gives pistons 0;
+    /// * the controller's `measurement_latency` is the longest path of connections from the
+    ///   controller back to it (controller -> couch -> plant -> X-ray -> controller: 4): a
+    ///   command reaches the registration that sees it that many steps later, and the controller
+    ///   holds it until then (where the controller has the parameter).
+    pub fn generic_master_bindings(
+        &self,
+        structure: &SystemStructure,
+        plan: &Plan,
+        model: &SystemModel,
+    ) -> Vec<Binding> {
+        use crate::execution::Value;
+        let mut out = vec![Binding {
+            component: PLANT.to_string(),
+            variable: "pistons_from_time".to_string(),
+            value: Value::Real(crate::algorithm::STEP),
+            required: true,
+        }];
+        let controller = &model.components[plan.controller].name;
+        if model.has_variable(plan.controller, "measurement_latency") {
+            // The plant variant's components: the plant's parts are one node.
+            let node = |c: &str| {
+                if self.contains(c) {
+                    PLANT.to_string()
+                } else {
+                    c.to_string()
+                }
+            };
+            let mut edges: Vec<(String, String)> = Vec::new();
+            for k in &structure.connections {
+                if let (Some(a), Some(b)) = (&k.start_element, &k.end_element) {
+                    let e = (node(a), node(b));
+                    if e.0 != e.1 && !edges.contains(&e) {
+                        edges.push(e);
+                    }
                 }
             }
+            let latency = longest_cycle(&edges, controller).max(1);
+            out.push(Binding {
+                component: controller.clone(),
+                variable: "measurement_latency".to_string(),
+                value: Value::Integer(latency as i32),
+                required: true,
+            });
         }
-        let latency = longest_cycle(&edges, controller).max(1);
-        out.push(Binding {
-            component: controller.clone(),
-            variable: "measurement_latency".to_string(),
-            value: Value::Integer(latency as i32),
-            required: true,
-        });
+        out
     }
-    out
 }
 
 /// The number of edges of the longest simple cycle through `start` (0 if none).
@@ -341,7 +344,7 @@ pub fn system(
                 k.line
             ));
         };
-        let inside = (parts.part(s).is_some(), parts.part(e).is_some());
+        let inside = (parts.contains(s), parts.contains(e));
         if inside == (true, true) {
             continue;
         }
@@ -396,7 +399,7 @@ pub fn system(
         attr(&structure.name)
     );
     for c in &structure.components {
-        if parts.part(&c.name).is_some() {
+        if parts.contains(&c.name) {
             continue;
         }
         let source = sources
