@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use cradle::algorithm::{run_trial_with_extras, LoopSettings, Plan, Scratch};
 use cradle::execution::{Execution, SystemModel};
-use cradle::import::{LoadOptions, Unpack};
+use fmi_import::{LoadOptions, Unpack};
 
 fn env_path(var: &str, default: PathBuf) -> PathBuf {
     std::env::var_os(var).map(PathBuf::from).unwrap_or(default)

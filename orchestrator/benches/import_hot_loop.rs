@@ -7,7 +7,7 @@ mod support;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
-use cradle::import::{Fmu, InstanceOptions};
+use fmi_import::{Fmu, InstanceOptions};
 
 fn hot_loop(c: &mut Criterion) {
     let lag = support::lag_fmu();

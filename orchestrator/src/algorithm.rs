@@ -55,12 +55,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 
 use crate::execution::{Execution, InitValues, LoadError, Slot, StepError, SystemModel, Value};
-use crate::import::FmuState;
 use crate::observer::{
     EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
     TrialRecord,
 };
 use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule};
+use fmi_import::FmuState;
 
 pub use crate::algebraic_loop::{solve_loop, LoopSettings, LoopStop};
 
@@ -1563,7 +1563,7 @@ pub fn run_trials_streaming(
                             on_trial(&record, reference.as_ref());
                             first_error.lock().unwrap().get_or_insert(StepError {
                                 component,
-                                source: crate::import::FmiError::FatalStop { earlier, trial },
+                                source: fmi_import::FmiError::FatalStop { earlier, trial },
                             });
                         }
                         // Dropping `ex` frees the other FMUs' instances, not that FMU's.

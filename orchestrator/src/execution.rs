@@ -17,10 +17,10 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::import::{
+use crate::system::{self, ParameterValue, SsdError, SystemStructure};
+use fmi_import::{
     BaseType, FmiError, Fmu, FmuState, ImportError, Instance, InstanceOptions, LoadOptions,
 };
-use crate::system::{self, ParameterValue, SsdError, SystemStructure};
 
 /// What can go wrong while loading the system.
 #[derive(Debug, Error)]
@@ -129,7 +129,7 @@ pub struct SystemModel {
     pub links: Vec<Link>,
     /// Where the instances record each FMI call (a worker of `cradle run --isolate`, so that
     /// its supervisor can say what was running when it died).
-    pub breadcrumb: Option<std::sync::Arc<crate::import::Breadcrumb>>,
+    pub breadcrumb: Option<std::sync::Arc<fmi_import::Breadcrumb>>,
 }
 
 /// A value to set before initialisation (a parameter, or an input's start value).
@@ -201,7 +201,7 @@ impl SystemModel {
     }
 
     /// As [`SystemModel::load`], each FMU loaded with `options` (e.g. unpacked into a cache,
-    /// [`crate::import::Unpack::Cache`]).
+    /// [`fmi_import::Unpack::Cache`]).
     pub fn load_with(
         ssd: &Path,
         sources: &[(String, PathBuf)],
@@ -558,7 +558,7 @@ impl<'m> Execution<'m> {
     pub fn saw_fatal(&self) -> bool {
         self.live
             .iter()
-            .any(|l| l.instance.mode() == crate::import::Mode::Fatal)
+            .any(|l| l.instance.mode() == fmi_import::Mode::Fatal)
     }
 
     /// Instantiates every component (instance name = component name).
@@ -641,7 +641,7 @@ impl<'m> Execution<'m> {
             source,
         };
         let inst = &mut self.live[c].instance;
-        if inst.mode() != crate::import::Mode::Instantiated {
+        if inst.mode() != fmi_import::Mode::Instantiated {
             inst.reset().map_err(e)?;
         }
         inst.setup_experiment(None, 0.0, None).map_err(e)?;
@@ -731,7 +731,7 @@ impl<'m> Execution<'m> {
     pub fn step(&mut self, c: usize, k: u64, h: f64) -> Result<(), StepError> {
         let t = k as f64 * h;
         let status = self.live[c].instance.do_step(t, h).map_err(self.err(c))?;
-        if status != crate::import::Status::Ok && status != crate::import::Status::Warning {
+        if status != fmi_import::Status::Ok && status != fmi_import::Status::Warning {
             return Err(StepError {
                 component: self.model.components[c].name.clone(),
                 source: FmiError::Call {

@@ -7,7 +7,7 @@ use std::fmt::Write;
 
 use modeldesc::{ModelDescription, VariableType};
 
-use crate::import::{causality_str, real_display_unit, real_unit, variability_str, BaseType};
+use fmi_import::{causality_str, real_display_unit, real_unit, variability_str, BaseType};
 
 /// A number as it is usually spelled in a modelDescription.xml (FMPy prints the attribute
 /// text): shortest round-trip digits, no `.0` on whole numbers, exponent only when far from 1.

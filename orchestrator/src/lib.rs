@@ -1,17 +1,9 @@
 //! cradle: the orchestrator of the adaptive head-and-neck immobilisation co-simulation.
 //!
-//! So far: [`import`] loads FMI 2.0 Co-Simulation FMUs and runs instances of them;
-//! [`simulate`] steps one FMU with FMPy's input/recording semantics; [`csvio`] reads and
-//! writes the FMI cross-check CSV files; [`inspect`] describes an FMU like `fmpy info`.
-//!
-//! All FFI lives in [`import`]; the rest of the crate is safe Rust (enforced below).
-#![deny(unsafe_code)]
+//! The importer is the crate `fmi-import`; [`inspect`] describes an FMU like `fmpy info`.
+#![forbid(unsafe_code)]
 
-pub mod csvio;
-#[allow(unsafe_code)]
-pub mod import;
 pub mod inspect;
-pub mod simulate;
 
 // Owned by the "system" engineer: SSP system structure and scenario tables.
 pub mod scenario;

@@ -8,9 +8,9 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
-use cradle::csvio;
-use cradle::import::{ExtractLimits, Extracted, Fmu, InstanceOptions};
-use cradle::simulate::{simulate, SimulationOptions};
+use fmi_import::csvio;
+use fmi_import::simulate::{simulate, SimulationOptions};
+use fmi_import::{ExtractLimits, Extracted, Fmu, InstanceOptions};
 
 /// cradle: FMI 2.0 Co-Simulation tools for the adaptive head-and-neck immobilisation device.
 #[derive(Parser)]
@@ -42,8 +42,8 @@ impl CacheArgs {
     /// The load options these flags ask for. A cache folder that cannot be created is
     /// reported on stderr and temporary folders are used instead (results do not depend on
     /// where the FMUs are unpacked).
-    fn load_options(&self) -> cradle::import::LoadOptions {
-        use cradle::import::{create_cache_dir, default_cache_dir, LoadOptions, Unpack};
+    fn load_options(&self) -> fmi_import::LoadOptions {
+        use fmi_import::{create_cache_dir, default_cache_dir, LoadOptions, Unpack};
         let dir = match (&self.fmu_cache, self.no_fmu_cache) {
             (_, true) => None,
             (Some(d), false) => Some(d.clone()),
@@ -1334,7 +1334,7 @@ fn run_isolated(
             };
             // What the worker was doing: the FMI call it made last (a crash or a hang inside
             // an FMU is inside that call).
-            let cause = match cradle::import::breadcrumb::read(&crumb(k)) {
+            let cause = match fmi_import::breadcrumb::read(&crumb(k)) {
                 Some((function, instance)) => {
                     format!("{cause} (its last FMI call: {function} of component `{instance}`)")
                 }
@@ -1853,8 +1853,8 @@ const EXIT_REQUIREMENTS: u8 = 3;
 fn met_fatal(e: &anyhow::Error) -> bool {
     e.chain().any(|cause| {
         cause
-            .downcast_ref::<cradle::import::FmiError>()
-            .is_some_and(|f| f.status() == Some(cradle::import::Status::Fatal))
+            .downcast_ref::<fmi_import::FmiError>()
+            .is_some_and(|f| f.status() == Some(fmi_import::Status::Fatal))
     })
 }
 

@@ -18,10 +18,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::algorithm::{LoopSettings, Plan, AXES};
-use crate::csvio::py_repr;
 use crate::execution::SystemModel;
 use crate::observer::{IterationSummary, TrialExtras, TrialOutcome, TrialRecord};
 use crate::scenario::Scenario;
+use fmi_import::csvio::py_repr;
 
 pub mod compare;
 pub mod html;
@@ -545,7 +545,7 @@ pub struct RunOptions {
     /// Write the PNG plots.
     pub plots: bool,
     /// How the FMUs are loaded (where they are unpacked).
-    pub load: crate::import::LoadOptions,
+    pub load: fmi_import::LoadOptions,
     /// Run only this shard's trials and write shard files for `cradle merge`
     /// ([`crate::shard`]) instead of the results.
     pub shard: Option<crate::shard::Shard>,
@@ -563,7 +563,7 @@ pub struct RunOptions {
     /// staged result folders are registered here while they exist, and the lock is held
     /// while they are moved into place, so that an interrupt removes none half-moved.
     pub cleanup: Option<Cleanup>,
-    /// Record every FMI call in this breadcrumb file ([`crate::import::Breadcrumb`]): a worker
+    /// Record every FMI call in this breadcrumb file ([`fmi_import::Breadcrumb`]): a worker
     /// of `cradle run --isolate`, whose supervisor reads it when the worker dies.
     pub breadcrumb: Option<PathBuf>,
     /// Keep every trial's record in the results ([`ScenarioResult::trials`]), for analyses
@@ -967,7 +967,7 @@ pub fn run(opts: &RunOptions) -> Result<(Vec<ScenarioResult>, String), RunError>
     };
     let (scenarios, mut systems) = load_run(opts)?;
     if let Some(path) = &opts.breadcrumb {
-        let crumb = std::sync::Arc::new(crate::import::Breadcrumb::create(path).map_err(io(path))?);
+        let crumb = std::sync::Arc::new(fmi_import::Breadcrumb::create(path).map_err(io(path))?);
         for (_, model, _) in &mut systems {
             model.breadcrumb = Some(crumb.clone());
         }

@@ -428,7 +428,7 @@ pub fn write_verdicts(
         .prefix(&format!(".{VERDICTS}.partial-{}-", std::process::id()))
         .tempfile_in(out)?;
     std::io::Write::write_all(&mut tmp, csv_text(reqs, &judgements).as_bytes())?;
-    crate::csvio::persist_readable(tmp, &out.join(VERDICTS))?;
+    fmi_import::csvio::persist_readable(tmp, &out.join(VERDICTS))?;
     let mut failed: Vec<String> = Vec::new();
     for j in judgements.iter().filter(|j| j.verdict == Verdict::Fail) {
         if !failed.contains(&j.scenario) {
@@ -460,7 +460,7 @@ pub fn csv_text(reqs: &Requirements, judgements: &[Judgement]) -> String {
             let value = if j.value.is_nan() {
                 String::new()
             } else {
-                crate::csvio::py_repr(j.value)
+                fmi_import::csvio::py_repr(j.value)
             };
             let _ = w.write_record([
                 j.scenario.as_str(),
@@ -470,7 +470,7 @@ pub fn csv_text(reqs: &Requirements, judgements: &[Judgement]) -> String {
                 r.statistic.as_str(),
                 j.at.as_str(),
                 value.as_str(),
-                crate::csvio::py_repr(r.threshold).as_str(),
+                fmi_import::csvio::py_repr(r.threshold).as_str(),
                 j.verdict.as_str(),
                 r.source.as_str(),
             ]);

@@ -75,7 +75,7 @@ pub fn open(path: &Path) -> Result<Opened, SspError> {
         .prefix(".cradle-ssp-")
         .tempdir()
         .map_err(|e| bad(format!("cannot unpack it: {e}")))?;
-    crate::import::archive::extract(path, dir.path(), Default::default())
+    fmi_import::archive::extract(path, dir.path(), Default::default())
         .map_err(|e| bad(format!("not a usable SSP archive: {e}")))?;
     let ssd = dir.path().join(SSD_NAME);
     if !ssd.is_file() {
@@ -161,7 +161,7 @@ pub fn parameter_set(name: &str, bindings: &[crate::algorithm::Binding]) -> Stri
     ));
     for b in bindings {
         let value = match b.value {
-            Value::Real(v) => format!("<ssv:Real value=\"{}\"/>", crate::csvio::py_repr(v)),
+            Value::Real(v) => format!("<ssv:Real value=\"{}\"/>", fmi_import::csvio::py_repr(v)),
             Value::Integer(v) => format!("<ssv:Integer value=\"{v}\"/>"),
             Value::Boolean(v) => format!("<ssv:Boolean value=\"{v}\"/>"),
         };
@@ -300,7 +300,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     let structure = &model.structure;
     let plant_fmu = match &o.plant {
         None => None,
-        Some(p) => Some(crate::import::Fmu::load(p).map_err(|e| {
+        Some(p) => Some(fmi_import::Fmu::load(p).map_err(|e| {
             RunError::Merge(format!("{}: cannot load the plant FMU: {e}", p.display()))
         })?),
     };
@@ -424,7 +424,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         }
         zip.finish().map_err(zerr)?;
     }
-    crate::csvio::persist_readable(tmp, &o.out).map_err(io)?;
+    fmi_import::csvio::persist_readable(tmp, &o.out).map_err(io)?;
     Ok(listing)
 }
 

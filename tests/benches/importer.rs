@@ -10,8 +10,8 @@
 use std::path::PathBuf;
 
 use couch::{Couch, CouchSettings, Pose};
-use cradle::import::{Fmu, InstanceOptions};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use fmi_import::{Fmu, InstanceOptions};
 
 #[path = "../it/import_support.rs"]
 mod support;

@@ -4,7 +4,7 @@
 #[path = "import_support.rs"]
 mod support;
 
-use cradle::import::{required_symbols, ExtractLimits, Fmu, ImportError, InstanceOptions};
+use fmi_import::{required_symbols, ExtractLimits, Fmu, ImportError, InstanceOptions};
 use support::*;
 
 fn load_err(path: &std::path::Path) -> String {
@@ -244,9 +244,9 @@ fn the_size_and_entry_caps_hold() {
     );
 }
 
-// --- Unpacking into a cache (cradle::import::Unpack::Cache) ---
+// --- Unpacking into a cache (fmi_import::Unpack::Cache) ---
 
-use cradle::import::{LoadOptions, Unpack};
+use fmi_import::{LoadOptions, Unpack};
 
 fn cached(root: &std::path::Path) -> LoadOptions {
     LoadOptions {
@@ -395,7 +395,7 @@ fn cache_entries_unused_for_30_days_are_removed_when_one_is_added() {
     let lag = lag_fmu();
     let cache = tempfile::tempdir().unwrap();
     let old = std::time::SystemTime::now()
-        - std::time::Duration::from_secs((cradle::import::CACHE_MAX_AGE_DAYS + 1) * 86_400);
+        - std::time::Duration::from_secs((fmi_import::CACHE_MAX_AGE_DAYS + 1) * 86_400);
     let recent = std::time::SystemTime::now() - std::time::Duration::from_secs(86_400);
     let make = |name: &str, t: std::time::SystemTime| {
         let d = cache.path().join(name);
@@ -419,7 +419,7 @@ fn cache_entries_unused_for_30_days_are_removed_when_one_is_added() {
 fn at_most_cache_max_entries_are_kept_the_least_recently_used_go() {
     let lag = lag_fmu();
     let cache = tempfile::tempdir().unwrap();
-    let max = cradle::import::CACHE_MAX_ENTRIES;
+    let max = fmi_import::CACHE_MAX_ENTRIES;
     // `max` other entries used 1..=max hours ago (entry i, i hours): one too many with ours.
     let entry = |i: usize| cache.path().join(format!("{i:064x}"));
     for i in 1..=max {

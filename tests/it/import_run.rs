@@ -8,10 +8,10 @@ mod support;
 
 use std::sync::{Arc, Mutex};
 
-use cradle::import::{FmiError, Fmu, InstanceOptions, LogRecord, Mode, Status};
+use fmi_import::{FmiError, Fmu, InstanceOptions, LogRecord, Mode, Status};
 use support::*;
 
-fn initialized(fmu: &Fmu, tau: f64, x0: f64) -> cradle::import::Instance {
+fn initialized(fmu: &Fmu, tau: f64, x0: f64) -> fmi_import::Instance {
     let mut inst = fmu.instantiate("lag", InstanceOptions::default()).unwrap();
     inst.setup_experiment(None, 0.0, Some(1.0)).unwrap();
     inst.set_real("tau", tau).unwrap();

@@ -1,4 +1,4 @@
-//! `cradle::simulate` on the C test FMU, against references computed here:
+//! `fmi_import::simulate` on the C test FMU, against references computed here:
 //! the explicit-Euler recursion of the lag (tests/cfmu/lag.c),
 //!     x_{n+1} = x_n + (t_{n+1} - t_n) (gain k u(t_n) - x_n) / tau,
 //! with u(t_n) the input as FMPy 0.3.32 applies it before each doStep (right-hand value at a
@@ -10,9 +10,9 @@
 #[path = "import_support.rs"]
 mod support;
 
-use cradle::csvio::read_signals;
-use cradle::import::Fmu;
-use cradle::simulate::{simulate, SimulateError, SimulationOptions, SimulationResult};
+use fmi_import::csvio::read_signals;
+use fmi_import::simulate::{simulate, SimulateError, SimulationOptions, SimulationResult};
+use fmi_import::Fmu;
 use support::*;
 
 fn run(
@@ -323,7 +323,7 @@ fn output_is_byte_identical_to_fmpy_on_events_discrete_changes_and_tunables() {
     assert!(status.success());
     let ours = run(&lag.fmu, Some(csv), 1.7, 0.1, &[]).unwrap();
     let mut buf = Vec::new();
-    cradle::csvio::write_result(&mut buf, &ours).unwrap();
+    fmi_import::csvio::write_result(&mut buf, &ours).unwrap();
     let ours = String::from_utf8(buf).unwrap();
     let theirs = std::fs::read_to_string(&reference).unwrap();
     // Same grid, same interpolation, same Euler steps, same number spelling: the files are

@@ -261,6 +261,6 @@ pub fn write(
         .tempfile_in(out)?;
     std::io::Write::write_all(&mut tmp, text.as_bytes())?;
     let path = out.join("index.html");
-    crate::csvio::persist_readable(tmp, &path)?;
+    fmi_import::csvio::persist_readable(tmp, &path)?;
     Ok(path)
 }

@@ -18,8 +18,8 @@ use std::fmt::Write as _;
 
 use crate::algorithm::{Binding, Plan};
 use crate::execution::SystemModel;
-use crate::import::Fmu;
 use crate::system::{Component, ConnectorKind, DataType, ParameterValue, SystemStructure};
+use fmi_import::Fmu;
 use modeldesc::{Causality, VariableType};
 
 /// The plant's name in the exported system.
@@ -214,7 +214,11 @@ fn write_type(out: &mut String, t: &Option<DataType>) {
 fn write_value(out: &mut String, v: &ParameterValue) {
     match v {
         ParameterValue::Real { value, unit } => {
-            let _ = write!(out, "<ssv:Real value=\"{}\"", crate::csvio::py_repr(*value));
+            let _ = write!(
+                out,
+                "<ssv:Real value=\"{}\"",
+                fmi_import::csvio::py_repr(*value)
+            );
             if let Some(u) = unit {
                 let _ = write!(out, " unit=\"{}\"", attr(u));
             }
@@ -308,7 +312,7 @@ fn plant_connector(
     let md = plant.model_description();
     let t = match &v.var_type {
         VariableType::Real { .. } => DataType::Real {
-            unit: crate::import::real_unit(md, v).map(str::to_string),
+            unit: fmi_import::real_unit(md, v).map(str::to_string),
         },
         VariableType::Integer { .. } => DataType::Integer,
         VariableType::Boolean { .. } => DataType::Boolean,
@@ -440,10 +444,10 @@ pub fn system(
     if let Some(d) = &structure.default_experiment {
         out.push_str("  <ssd:DefaultExperiment");
         if let Some(t) = d.start_time {
-            let _ = write!(out, " startTime=\"{}\"", crate::csvio::py_repr(t));
+            let _ = write!(out, " startTime=\"{}\"", fmi_import::csvio::py_repr(t));
         }
         if let Some(t) = d.stop_time {
-            let _ = write!(out, " stopTime=\"{}\"", crate::csvio::py_repr(t));
+            let _ = write!(out, " stopTime=\"{}\"", fmi_import::csvio::py_repr(t));
         }
         out.push_str("/>\n");
     }

@@ -13,7 +13,7 @@ use std::collections::HashMap;
 use modeldesc::{Causality, ModelDescription, Variability, VariableType};
 
 use crate::csvio::Signals;
-use crate::import::{BaseType, FmiError, Fmu, Instance, InstanceOptions, Status};
+use crate::{BaseType, FmiError, Fmu, Instance, InstanceOptions, Status};
 
 /// Python's `math.isclose(a, b)` with its defaults (rel_tol = 1e-9, abs_tol = 0).
 pub fn isclose(a: f64, b: f64) -> bool {
@@ -158,7 +158,7 @@ impl Input {
                 return Err(SimulateError::NotAnInput {
                     column: column.clone(),
                     name: var.name.clone(),
-                    causality: crate::import::causality_str(var.causality),
+                    causality: crate::causality_str(var.causality),
                 });
             }
         }
@@ -577,7 +577,7 @@ pub fn parse_real_start(
     let Some(unit) = unit else {
         return Ok(v);
     };
-    let base = crate::import::real_unit(md, var);
+    let base = crate::real_unit(md, var);
     if base == Some(unit) {
         return Ok(v);
     }

@@ -58,7 +58,7 @@ pub(crate) fn safe_relative_path(name: &str) -> Result<PathBuf, String> {
 }
 
 /// Unzips `fmu` into `dest` (an empty directory).
-pub(crate) fn extract(fmu: &Path, dest: &Path, limits: ExtractLimits) -> Result<(), ImportError> {
+pub fn extract(fmu: &Path, dest: &Path, limits: ExtractLimits) -> Result<(), ImportError> {
     let bytes = std::fs::read(fmu).map_err(|source| ImportError::Io {
         path: fmu.to_path_buf(),
         source,

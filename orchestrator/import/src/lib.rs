@@ -8,12 +8,21 @@
 //! a caller-given sink), and offers typed, checked access to variables by name plus raw
 //! value-reference paths for hot loops.
 //!
-//! All `unsafe` code of the orchestrator lives in this module.
+//! [`simulate`] steps one FMU with FMPy's input and recording semantics, and [`csvio`] reads
+//! and writes the CSV files of that cross-check. The crate knows nothing of the system it is
+//! used in; `examples/run_fmu.rs` runs any FMU from the command line.
+//!
+//! All `unsafe` code of cradle's master side lives in `ffi`, `instance`, `breadcrumb` and the
+//! few C-string helpers here.
 
-pub(crate) mod archive;
+pub mod archive;
 pub mod breadcrumb;
+#[deny(unsafe_code)]
+pub mod csvio;
 mod ffi;
 mod instance;
+#[deny(unsafe_code)]
+pub mod simulate;
 
 use std::collections::HashMap;
 use std::io::Cursor;
