@@ -489,11 +489,11 @@ impl Plan {
             match model
                 .components
                 .iter()
-                .find(|c| c.name == crate::ssp::plant::PLANT)
+                .find(|c| c.name == crate::ssp_export::plant::PLANT)
             {
                 // The plant variant of `cradle ssp export --plant`.
                 Some(_) => LoadError::Unsupported {
-                    component: crate::ssp::plant::PLANT.to_string(),
+                    component: crate::ssp_export::plant::PLANT.to_string(),
                     message: "this is the plant variant for masters that do not solve \
                               algebraic loops (Plant.fmu in place of the anatomy and its \
                               membranes); cradle's master runs the separate FMUs: give it the \
@@ -508,7 +508,7 @@ impl Plan {
         let driven: Vec<(&str, &str)> = std::iter::once((CONTROLLER, NEW_FRACTION))
             .chain(MOMENT_INPUTS.iter().map(|m| (ANATOMY, *m)))
             .collect();
-        let unfed = crate::system::unfed_inputs(
+        let unfed = ssp::unfed_inputs(
             &model.structure,
             |name| {
                 let c = model.components.iter().find(|c| c.name == name)?;

@@ -2,7 +2,7 @@
 //! value references once, at load time) and one worker's instances of it.
 //!
 //! Data flows in two steps. [`SystemModel::load`] reads the `.ssd`, loads each component's
-//! FMU (once: workers share the loaded libraries), runs [`crate::system::check`] on the
+//! FMU (once: workers share the loaded libraries), runs [`ssp::check`] on the
 //! wiring, and turns every connection into a [`Link`] from a source slot (a value reference
 //! in a component's output cache) to a destination value reference. Variables the observer
 //! wants to read are added to the same caches with [`SystemModel::probe`]. Then each worker
@@ -17,10 +17,10 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::system::{self, ParameterValue, SsdError, SystemStructure};
 use fmi_import::{
     BaseType, FmiError, Fmu, FmuState, ImportError, Instance, InstanceOptions, LoadOptions,
 };
+use ssp::{self as system, ParameterValue, SsdError, SystemStructure};
 
 /// What can go wrong while loading the system.
 #[derive(Debug, Error)]
@@ -209,9 +209,9 @@ impl SystemModel {
     ) -> Result<SystemModel, LoadError> {
         // An SSP archive is unpacked while its FMUs are loaded (they are unpacked again, into
         // the cache or their own folders).
-        let (mut structure, archive) = if crate::ssp::is_archive(ssd) {
-            let opened = crate::ssp::open(ssd).map_err(|e| match e {
-                crate::ssp::SspError::Ssd(e) => LoadError::Ssd(e),
+        let (mut structure, archive) = if ssp::is_archive(ssd) {
+            let opened = ssp::open(ssd).map_err(|e| match e {
+                ssp::SspError::Ssd(e) => LoadError::Ssd(e),
                 other => LoadError::Archive(other.to_string()),
             })?;
             (opened.structure.clone(), Some(opened))

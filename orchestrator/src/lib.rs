@@ -9,9 +9,8 @@ pub mod inspect;
 pub mod scenario;
 pub mod shard;
 pub mod slurm;
-pub mod ssp;
+pub mod ssp_export;
 pub mod surface;
-pub mod system;
 
 // Owned by the "master" engineer: the master algorithm of thesis Sec. 7-5 (cradle run).
 pub mod algebraic_loop;

@@ -1623,7 +1623,7 @@ fn run_compare(
     let evidence = {
         use cradle::report::compare;
         let moments = compare::fixation_moments(&results);
-        let structure = cradle::system::SystemStructure::load(system).ok();
+        let structure = ssp::SystemStructure::load(system).ok();
         let fmu_of = |prefix: &str| {
             structure.as_ref().and_then(|st| {
                 st.components
@@ -1780,11 +1780,11 @@ fn main() -> ExitCode {
                 },
         } => refuse_surface_in_ssp(scenarios, only)
             .and_then(|()| {
-                cradle::ssp::plant_fmu_of(system, *plant, plant_fmu.as_deref())
+                cradle::ssp_export::plant_fmu_of(system, *plant, plant_fmu.as_deref())
                     .map_err(anyhow::Error::from)
             })
             .and_then(|plant| {
-                cradle::ssp::export(&cradle::ssp::ExportOptions {
+                cradle::ssp_export::export(&cradle::ssp_export::ExportOptions {
                     system: system.clone(),
                     scenarios: scenarios.clone(),
                     only: only.clone(),

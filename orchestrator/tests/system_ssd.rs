@@ -4,13 +4,11 @@
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 
-use cradle::system::{
-    self, ConnectionError, ConnectorKind, DataType, ParameterValue, SystemStructure,
-};
 use modeldesc::{
     Causality, IntegerAttributes, ModelDescription, RealAttributes, ScalarVariable, Variability,
     VariableType,
 };
+use ssp::{self, ConnectionError, ConnectorKind, DataType, ParameterValue, SystemStructure};
 
 fn ssd_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd")
@@ -132,7 +130,7 @@ fn every_input_but_two_bound_ones_is_fed_exactly_once() {
 }
 
 /// A model description whose variables are exactly the component's declared connectors.
-fn description_from_connectors(comp: &system::Component) -> ModelDescription {
+fn description_from_connectors(comp: &ssp::Component) -> ModelDescription {
     let mut md = ModelDescription {
         fmi_version: "2.0".into(),
         model_name: comp.name.clone(),
@@ -194,7 +192,7 @@ fn default_system_passes_the_check() {
         .iter()
         .map(|c| (c.name.clone(), description_from_connectors(c)))
         .collect();
-    assert_eq!(system::check(&sys, &fmus), Ok(()));
+    assert_eq!(ssp::check(&sys, &fmus), Ok(()));
 }
 
 #[test]
@@ -220,7 +218,7 @@ fn a_vendor_couch_in_other_units_is_reported_on_every_connection() {
     if let VariableType::Real { attrs, .. } = &mut rx.var_type {
         attrs.unit = Some("deg".into());
     }
-    let errors = system::check(&sys, &fmus).unwrap_err();
+    let errors = ssp::check(&sys, &fmus).unwrap_err();
     let lines: Vec<String> = errors.iter().map(ToString::to_string).collect();
     assert_eq!(
         lines,

@@ -17,6 +17,15 @@
 //! parameter mappings and connection transformations are refused with a message rather than
 //! silently ignored,
 //! because ignoring them would change what the system computes.
+//!
+//! [`archive`] reads and [`ssv`] writes the other files of SSP: `.ssp` archives and parameter
+//! sets. The crate knows the FMI model description (`modeldesc`), not the system it describes.
+#![forbid(unsafe_code)]
+
+pub mod archive;
+pub mod ssv;
+
+pub use archive::{is_archive, open, Opened, SspError};
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fmt;

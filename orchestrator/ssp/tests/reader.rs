@@ -1,7 +1,7 @@
 //! Reading `.ssd` files: what is modelled, what is tolerated, and the messages (file, line,
 //! column, element) for what is refused.
 
-use cradle::system::{ConnectorKind, DataType, ParameterValue, SsdError, SystemStructure};
+use ssp::{ConnectorKind, DataType, ParameterValue, SsdError, SystemStructure};
 
 const NS: &str = r#"xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
     xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"

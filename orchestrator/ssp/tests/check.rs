@@ -4,10 +4,10 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use cradle::system::{self, SystemStructure};
 use modeldesc::{
     Causality, ModelDescription, RealAttributes, ScalarVariable, Variability, VariableType,
 };
+use ssp::{self as system, SystemStructure};
 
 const HEAD: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription version="1.0" name="t"

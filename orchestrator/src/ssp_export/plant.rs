@@ -18,9 +18,9 @@ use std::fmt::Write as _;
 
 use crate::algorithm::{Binding, Plan};
 use crate::execution::SystemModel;
-use crate::system::{Component, ConnectorKind, DataType, ParameterValue, SystemStructure};
 use fmi_import::Fmu;
 use modeldesc::{Causality, VariableType};
+use ssp::{Component, ConnectorKind, DataType, ParameterValue, SystemStructure};
 
 /// The plant's name in the exported system.
 pub const PLANT: &str = "plant";
@@ -392,9 +392,9 @@ pub fn system(
         out,
         "<ssd:SystemStructureDescription\n    xmlns:ssd=\"{}\"\n    xmlns:ssc=\"{}\"\n    \
          xmlns:ssv=\"{}\"\n    version=\"1.0\" name=\"{}\">",
-        crate::system::NS_SSD,
-        crate::system::NS_SSC,
-        crate::system::NS_SSV,
+        ssp::NS_SSD,
+        ssp::NS_SSC,
+        ssp::NS_SSV,
         attr(&structure.description_name)
     );
     let _ = writeln!(

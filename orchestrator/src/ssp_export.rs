@@ -1,178 +1,41 @@
-//! SSP archives (SSP 1.0, section 4: an `.ssp` is a zip with `SystemStructure.ssd` at its
-//! root and the files it names, FMUs and parameter sets, under `resources/`): the form in which
-//! FMI toolchains exchange a system.
-//!
-//! `cradle run --system X.ssp` reads one: the archive is unpacked (with the FMU importer's
-//! checks: no entry outside the archive's folder, no symlink, bounded size) into a private
-//! temporary folder, its `SystemStructure.ssd` is read there and its components' sources
-//! resolve inside it. The FMUs are loaded from there as from any folder, so run.json records
-//! the SHA-256 of each FMU in the archive; it names them `X.ssp/resources/<file>`.
-//!
-//! `cradle ssp export` writes one ([`export`]): the system's `.ssd` with every component's
-//! source rewritten to `resources/<file>`, the FMUs, and one `resources/<scenario>.ssv` per
-//! scenario row with the FMU parameters the row sets (SSP's system-level names,
-//! `component.variable`), so that another tool can reproduce the row's parameterisation: the
-//! scenario's bindings, and the reference poses this master sets at the start of each trial
-//! (the X-ray's registration reference and, from the planning step, the controller's planned
-//! reference; [`crate::algorithm::reference_bindings`]). The values that change from trial to
-//! trial (the seeds, the body offset drawn from the row's distribution) are left out of it:
-//! they are the Monte Carlo's, not the row's.
+//! `cradle ssp export` ([`export`]): the system's `.ssd` with every component's source
+//! rewritten to `resources/<file>`, the FMUs, and one `resources/<scenario>.ssv` per scenario
+//! row with the FMU parameters the row sets (SSP's system-level names, `component.variable`),
+//! so that another tool can reproduce the row's parameterisation: the scenario's bindings, and
+//! the reference poses this master sets at the start of each trial (the X-ray's registration
+//! reference and, from the planning step, the controller's planned reference;
+//! [`crate::algorithm::reference_bindings`]). The values that change from trial to trial (the
+//! seeds, the body offset drawn from the row's distribution) are left out of it: they are the
+//! Monte Carlo's, not the row's.
 //!
 //! `cradle ssp export --plant` writes the variant for masters that do not solve algebraic
-//! loops ([`plant`]).
+//! loops ([`plant`]). Reading an archive is the `ssp` crate's ([`ssp::archive::open`]).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::system::SystemStructure;
+use ssp::archive::{rewrite_sources, SSD_NAME};
+use ssp::SystemStructure;
 
 pub mod plant;
 
-/// The system structure's name inside an archive (SSP 1.0 section 4.2).
-pub const SSD_NAME: &str = "SystemStructure.ssd";
-
-/// Whether `path` names an SSP archive (by its extension, `.ssp`).
-pub fn is_archive(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("ssp"))
-}
-
-/// An unpacked archive: its system structure (component sources resolving inside the
-/// unpacked folder, which is removed when this is dropped).
-pub struct Opened {
-    pub structure: SystemStructure,
-    dir: tempfile::TempDir,
-}
-
-impl Opened {
-    /// The folder the archive is unpacked into.
-    pub fn dir(&self) -> &Path {
-        self.dir.path()
-    }
-}
-
-/// A system archive that cannot be used: one line naming it.
-#[derive(Debug, thiserror::Error)]
-pub enum SspError {
-    #[error("{}: {message}", path.display())]
-    Archive { path: PathBuf, message: String },
-    #[error(transparent)]
-    Ssd(#[from] crate::system::SsdError),
-    #[error("cannot write {}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-}
-
-/// Unpacks the archive `path` and reads its `SystemStructure.ssd`.
-pub fn open(path: &Path) -> Result<Opened, SspError> {
-    let bad = |message: String| SspError::Archive {
-        path: path.to_path_buf(),
-        message,
-    };
-    let dir = tempfile::Builder::new()
-        .prefix(".cradle-ssp-")
-        .tempdir()
-        .map_err(|e| bad(format!("cannot unpack it: {e}")))?;
-    fmi_import::archive::extract(path, dir.path(), Default::default())
-        .map_err(|e| bad(format!("not a usable SSP archive: {e}")))?;
-    let ssd = dir.path().join(SSD_NAME);
-    if !ssd.is_file() {
-        return Err(bad(format!(
-            "no {SSD_NAME} at the root of the archive (SSP 1.0 section 4.2)"
-        )));
-    }
-    let text = std::fs::read_to_string(&ssd).map_err(|e| bad(format!("{SSD_NAME}: {e}")))?;
-    // Messages name the files inside the archive.
-    let mut structure = SystemStructure::parse_in(&text, &path.join(SSD_NAME), dir.path(), path)?;
-    structure.file = path.to_path_buf();
-    Ok(Opened { structure, dir })
-}
-
-/// The `.ssd` text with the `source` of every `ssd:Component` replaced by `sources[name]`.
-fn rewrite_sources(
-    text: &str,
-    file: &Path,
-    sources: &[(String, String)],
-) -> Result<String, SspError> {
-    use quick_xml::events::{BytesStart, Event};
-    let bad = |message: String| SspError::Archive {
-        path: file.to_path_buf(),
-        message,
-    };
-    let mut reader = quick_xml::Reader::from_str(text);
-    let mut writer = quick_xml::Writer::new(Vec::new());
-    loop {
-        let event = reader.read_event().map_err(|e| bad(format!("XML: {e}")))?;
-        let rewrite = |e: &BytesStart<'_>| -> Result<Option<BytesStart<'static>>, SspError> {
-            if e.local_name().as_ref() != b"Component" {
-                return Ok(None);
-            }
-            let mut name = None;
-            for a in e.attributes() {
-                let a = a.map_err(|x| bad(format!("XML: {x}")))?;
-                if a.key.as_ref() == b"name" {
-                    name = Some(String::from_utf8_lossy(&a.value).into_owned());
-                }
-            }
-            let Some(new) = name.and_then(|n| sources.iter().find(|(c, _)| *c == n)) else {
-                return Ok(None);
-            };
-            let tag = String::from_utf8_lossy(e.name().as_ref()).into_owned();
-            let mut out = BytesStart::new(tag);
-            for a in e.attributes() {
-                let a = a.map_err(|x| bad(format!("XML: {x}")))?;
-                if a.key.as_ref() == b"source" {
-                    out.push_attribute(("source", new.1.as_str()));
-                } else {
-                    out.push_attribute(a);
-                }
-            }
-            Ok(Some(out))
-        };
-        let written = match &event {
-            Event::Eof => break,
-            Event::Start(e) => rewrite(e)?.map(Event::Start),
-            Event::Empty(e) => rewrite(e)?.map(Event::Empty),
-            _ => None,
-        };
-        writer
-            .write_event(written.unwrap_or(event))
-            .map_err(|e| bad(format!("XML: {e}")))?;
-    }
-    String::from_utf8(writer.into_inner()).map_err(|_| bad("not UTF-8".into()))
-}
-
-/// Escapes text for an XML attribute value.
-fn attr(s: &str) -> String {
-    quick_xml::escape::escape(s).into_owned()
-}
-
-/// One `ssv:ParameterSet` (SSP 1.0 section 6) of `bindings`, named `name`.
-pub fn parameter_set(name: &str, bindings: &[crate::algorithm::Binding]) -> String {
+/// An SSP parameter set's entries for `bindings`.
+fn ssv_parameters(bindings: &[crate::algorithm::Binding]) -> Vec<(String, ssp::ParameterValue)> {
     use crate::execution::Value;
-    let mut out = String::new();
-    out.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-    out.push_str(&format!(
-        "<ssv:ParameterSet xmlns:ssv=\"{}\" version=\"1.0\" name=\"{}\">\n  <ssv:Parameters>\n",
-        crate::system::NS_SSV,
-        attr(name)
-    ));
-    for b in bindings {
-        let value = match b.value {
-            Value::Real(v) => format!("<ssv:Real value=\"{}\"/>", fmi_import::csvio::py_repr(v)),
-            Value::Integer(v) => format!("<ssv:Integer value=\"{v}\"/>"),
-            Value::Boolean(v) => format!("<ssv:Boolean value=\"{v}\"/>"),
-        };
-        out.push_str(&format!(
-            "    <ssv:Parameter name=\"{}.{}\">{value}</ssv:Parameter>\n",
-            attr(&b.component),
-            attr(&b.variable)
-        ));
-    }
-    out.push_str("  </ssv:Parameters>\n</ssv:ParameterSet>\n");
-    out
+    bindings
+        .iter()
+        .map(|b| {
+            let value = match b.value {
+                Value::Real(v) => ssp::ParameterValue::Real {
+                    value: v,
+                    unit: None,
+                },
+                Value::Integer(v) => ssp::ParameterValue::Integer(v.into()),
+                Value::Boolean(v) => ssp::ParameterValue::Boolean(v),
+            };
+            (format!("{}.{}", b.component, b.variable), value)
+        })
+        .collect()
 }
 
 /// What `cradle ssp export` writes.
@@ -414,7 +277,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
                 params.extend(generic.iter().flatten().cloned());
             }
             zip.start_file(&entry, options).map_err(zerr)?;
-            zip.write_all(parameter_set(&s.name, &params).as_bytes())
+            zip.write_all(ssp::ssv::parameter_set(&s.name, &ssv_parameters(&params)).as_bytes())
                 .map_err(io)?;
             listing.push(format!(
                 "{entry} ({} parameters of scenario `{}`)",
@@ -426,54 +289,4 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     }
     fmi_import::csvio::persist_readable(tmp, &o.out).map_err(io)?;
     Ok(listing)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn component_sources_are_rewritten_and_the_rest_kept() {
-        let text = "<?xml version=\"1.0\"?>\n<!-- a system -->\n<ssd:SystemStructureDescription xmlns:ssd=\"x\">\n  <ssd:Component name=\"a\" source=\"../a.fmu\" type=\"application/x-fmu-sharedlibrary\">\n    <ssd:Connectors/>\n  </ssd:Component>\n  <ssd:Component source='b.fmu' name=\"b\"/>\n</ssd:SystemStructureDescription>\n";
-        let out = rewrite_sources(
-            text,
-            Path::new("s.ssd"),
-            &[
-                ("a".into(), "resources/a.fmu".into()),
-                ("b".into(), "resources/b&c.fmu".into()),
-            ],
-        )
-        .unwrap();
-        assert_eq!(
-            out,
-            text.replace("source=\"../a.fmu\"", "source=\"resources/a.fmu\"")
-                .replace("source='b.fmu'", "source=\"resources/b&amp;c.fmu\"")
-        );
-    }
-
-    #[test]
-    fn a_parameter_set_names_each_parameter_by_component_and_variable() {
-        use crate::algorithm::Binding;
-        use crate::execution::Value;
-        let b = |c: &str, v: &str, value| Binding {
-            component: c.into(),
-            variable: v.into(),
-            value,
-            required: false,
-        };
-        let text = parameter_set(
-            "row <1>",
-            &[
-                b("controller", "f_max", Value::Real(40.0)),
-                b("anatomy", "rois", Value::Integer(9)),
-                b("controller", "observer", Value::Boolean(true)),
-            ],
-        );
-        assert!(text.contains("name=\"row &lt;1&gt;\""));
-        assert!(text.contains(
-            "<ssv:Parameter name=\"controller.f_max\"><ssv:Real value=\"40.0\"/></ssv:Parameter>"
-        ));
-        assert!(text.contains("<ssv:Parameter name=\"anatomy.rois\"><ssv:Integer value=\"9\"/>"));
-        assert!(text.contains("<ssv:Boolean value=\"true\"/>"));
-    }
 }
