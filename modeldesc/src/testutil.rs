@@ -1,17 +1,20 @@
 //! Test helpers: FMPy 0.3.32 (in the workspace's `.venv`) as an independent reader and
-//! validator. Tests that use it print a note and pass when the venv does not exist.
+//! validator. A test that uses it fails, saying so in one line, when the venv does not exist.
 
 use crate::ModelDescription;
 use std::path::{Path, PathBuf};
 
-/// `.venv/bin/python` of the workspace, if it exists.
-pub fn fmpy_python() -> Option<PathBuf> {
-    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    python.exists().then_some(python)
-}
-
-pub fn skip_note() {
-    println!("NOTE: skipping the FMPy check: the workspace .venv (FMPy 0.3.32, made by `make test`) does not exist");
+/// `.venv/bin/python` of the workspace. Panics with a one-line reason when it does not
+/// exist: a test that needs FMPy fails without it, it does not pass unchecked.
+pub fn fmpy_python() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let python = root.join(".venv/bin/python");
+    assert!(
+        python.exists(),
+        "FMPy is missing: this test needs the workspace venv with FMPy 0.3.32 at {}: run `make venv`",
+        python.display()
+    );
+    python
 }
 
 /// Writes `md` as modelDescription.xml into a fresh directory and runs FMPy's

@@ -898,7 +898,7 @@ fn unsigned(b: &[u8], p: &mut usize) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testutil::{fmpy_python, run_fmpy, skip_note};
+    use crate::testutil::{fmpy_python, run_fmpy};
 
     const VENDOR: &str = include_str!("../tests/fixtures/vendor_bouncing_ball.xml");
     const DAHLQUIST: &str = include_str!("../tests/fixtures/dahlquist.xml");
@@ -914,13 +914,11 @@ mod tests {
 
     /// Asserts that `validate` reports exactly `expected`, and, for rules taken from FMPy,
     /// that FMPy 0.3.32 rejects the same description too (an independent check that the
-    /// rule matches FMPy's; skipped without the venv).
+    /// rule matches FMPy's; fails without the venv).
     fn assert_violations(md: &ModelDescription, expected: &[&str], fmpy_rejects: bool) {
         assert_eq!(messages(md), expected);
         if fmpy_rejects {
-            let Some(python) = fmpy_python() else {
-                return skip_note();
-            };
+            let python = fmpy_python();
             let name = format!("violation-{:x}", md.to_xml().len() * 31 + expected.len());
             match run_fmpy(&python, &name, md, "") {
                 Ok(_) => panic!("FMPy accepts the description that violates {expected:?}"),

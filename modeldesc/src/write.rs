@@ -472,7 +472,7 @@ fn escape(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testutil::{fmpy_python, run_fmpy, skip_note};
+    use crate::testutil::{fmpy_python, run_fmpy};
     use crate::validate;
 
     const VENDOR: &str = include_str!("../tests/fixtures/vendor_bouncing_ball.xml");
@@ -952,9 +952,7 @@ mod tests {
 
     #[test]
     fn fmpy_accepts_what_we_write() {
-        let Some(python) = fmpy_python() else {
-            return skip_note();
-        };
+        let python = fmpy_python();
         // Everything-description: FMPy must see the same numbers and strings we wrote.
         let ok = |name, md: &ModelDescription, probe| {
             run_fmpy(&python, name, md, probe)
