@@ -127,13 +127,20 @@ def test_unknown_value_reference_is_an_error(slave):
 
 
 def test_value_outside_declared_bounds_is_an_error(slave):
-    bounded = [v for v in slave.md.modelVariables
-               if v.causality in ("input", "parameter") and v.type == "Real" and v.max is not None]
-    if not bounded:
-        pytest.skip("no bounded real input or parameter")
-    v = bounded[0]
-    too_big = float(v.max) + 1.0 + abs(float(v.max))
-    expect_error(slave, lambda: slave.fmu.setReal([v.valueReference], [too_big]), v.name)
+    # Above the first declared max; an FMU whose reals have a min only (Couch: the sigmas >= 0)
+    # gets a value below its first declared min.
+    reals = [v for v in slave.md.modelVariables
+             if v.causality in ("input", "parameter") and v.type == "Real"]
+    above = [v for v in reals if v.max is not None]
+    below = [v for v in reals if v.min is not None]
+    assert above or below, f"{slave.md.modelName} declares no bounded real input or parameter"
+    if above:
+        v = above[0]
+        outside = float(v.max) + 1.0 + abs(float(v.max))
+    else:
+        v = below[0]
+        outside = float(v.min) - 1.0 - abs(float(v.min))
+    expect_error(slave, lambda: slave.fmu.setReal([v.valueReference], [outside]), v.name)
 
 
 def test_after_an_error_the_process_lives_and_a_new_instance_works(slave):
