@@ -4,8 +4,8 @@
 //! with u(t_n) the input as FMPy 0.3.32 applies it before each doStep (right-hand value at a
 //! discontinuity, linear interpolation between rows, discrete columns held), and the time
 //! grid of FMPy's `simulateCS` (t = start + n h, extra points at input events when the FMU
-//! can vary its step). Where FMPy is installed (the workspace .venv), one test also compares
-//! against FMPy itself.
+//! can vary its step). One test also compares against FMPy itself (the workspace .venv,
+//! `make venv`), and fails without it.
 
 #[path = "import_support.rs"]
 mod support;
@@ -287,18 +287,23 @@ fn malformed_input_csv_names_line_and_column() {
     assert!(e.to_string().contains("line 2: 3 cells"), "{e}");
 }
 
-/// FMPy itself, if the project's venv has it.
-fn fmpy() -> Option<std::path::PathBuf> {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/fmpy");
-    p.is_file().then_some(p)
+/// FMPy itself, from the project's venv; panics with a one-line reason without it.
+fn fmpy() -> std::path::PathBuf {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap();
+    let p = root.join(".venv/bin/fmpy");
+    assert!(
+        p.is_file(),
+        "FMPy is missing: this test needs the workspace venv with FMPy 0.3.32 at {}: run `make venv`",
+        p.display()
+    );
+    p
 }
 
 #[test]
 fn output_is_byte_identical_to_fmpy_on_events_discrete_changes_and_tunables() {
-    let Some(fmpy) = fmpy() else {
-        eprintln!("skipped: no FMPy at .venv/bin/fmpy");
-        return;
-    };
+    let fmpy = fmpy();
     let lag = lag_fmu();
     // Off-grid jump at 0.55, discrete changes of k/enable/gain, a jump at a grid point 0.3.
     let csv = "\"time\",\"u\",\"k\",\"enable\",\"gain\"\n0,0,1,1,1\n0.3,1,1,1,1\n0.3,2,1,1,1\n\
