@@ -19,7 +19,8 @@
 //! Inputs (environment): `CRADLE_MASTER_SYSTEM` (default `scenarios/system.ssd`, which needs
 //! `make fmus`), `CRADLE_BENCH_SCENARIOS` (default `scenarios/smoke.csv`),
 //! `CRADLE_BENCH_SCENARIO` (default `smoke_nofc_noob`), `CRADLE_BENCH_TRIALS` (default: the
-//! row's), `CRADLE_PYTHON` (default `.venv/bin/python`).
+//! row's), `CRADLE_PYTHON` (default `.venv/bin/python`, which needs `make venv`). Without
+//! the Python or the system's FMUs it panics with a one-line reason: it never skips.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -125,16 +126,14 @@ fn main() {
         .ok()
         .map(|t| t.parse().unwrap());
     let python = env_path("CRADLE_PYTHON", root.join(".venv/bin/python"));
-    if !python.is_file() {
-        eprintln!(
-            "fmpy_vs_cradle: no Python at {} (make venv, or set CRADLE_PYTHON): not benchmarked",
-            python.display()
-        );
-        return;
-    }
+    // Without FMPy or the FMUs this benchmark fails, saying why in one line.
+    assert!(
+        python.is_file(),
+        "fmpy_vs_cradle: FMPy is missing: no Python at {} (make venv, or set CRADLE_PYTHON)",
+        python.display()
+    );
     if let Err(e) = SystemModel::load(&ssd, &[]) {
-        eprintln!("fmpy_vs_cradle: {} not benchmarked: {e}", ssd.display());
-        return;
+        panic!("fmpy_vs_cradle: the system does not load: {e} (make fmus, or set CRADLE_MASTER_SYSTEM)");
     }
     let dir = tempfile::tempdir().unwrap();
     let trial_args: Vec<String> = trials
