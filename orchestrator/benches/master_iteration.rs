@@ -3,7 +3,8 @@
 //! step, controller step, with every value moved along the `.ssd`'s connections. Measured as
 //! (trial of 5 iterations - initialisation) / 5, since a trial is what can be repeated.
 //!
-//! Systems: `scenarios/system.ssd` when all of its FMUs exist (`make fmus`), and always the
+//! Systems: `scenarios/system.ssd` (its FMUs: `make fmus`; without them the bench panics with
+//! a one-line reason, it does not skip the real system), and the
 //! stand-in system of tests/master_support (real Couch and XRay, C stand-ins for Anatomy,
 //! Membrane and Controller whose own work is a few hundred flops: that figure is the
 //! master's own cost plus the FMI calls, i.e. the co-simulation overhead).
@@ -81,20 +82,18 @@ fn bench_system(c: &mut Criterion, label: &str, ssd: &Path) {
 }
 
 fn iteration(c: &mut Criterion) {
-    let dir = tempfile::tempdir().unwrap();
-    let standin = master_support::standin_system(dir.path());
-    bench_system(c, "stand-in system", &standin);
     // $CRADLE_MASTER_SYSTEM names another .ssd (e.g. one whose sources point at a private build).
     let real = std::env::var_os("CRADLE_MASTER_SYSTEM")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/system.ssd"));
-    match SystemModel::load(&real, &[]) {
-        Ok(_) => {
-            breakdown(&real);
-            bench_system(c, "real FMUs", &real)
-        }
-        Err(e) => eprintln!("scenarios/system.ssd not benchmarked: {e}"),
+    if let Err(e) = SystemModel::load(&real, &[]) {
+        panic!("master_iteration: the system does not load: {e} (make fmus, or set CRADLE_MASTER_SYSTEM)");
     }
+    let dir = tempfile::tempdir().unwrap();
+    let standin = master_support::standin_system(dir.path());
+    bench_system(c, "stand-in system", &standin);
+    breakdown(&real);
+    bench_system(c, "real FMUs", &real)
 }
 
 /// Time inside each component's FMU code so far (instance timing on).

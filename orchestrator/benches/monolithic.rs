@@ -75,10 +75,9 @@ fn bench(c: &mut Criterion) {
         .unwrap_or_else(|| root().join("target/fmus"));
     let (model, mut plan) = match system(&dir) {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("monolithic bench skipped: the co-simulated system does not load: {e}");
-            return;
-        }
+        Err(e) => panic!(
+            "monolithic: the co-simulated system does not load: {e} (make fmus, or set CRADLE_FMU_DIR)"
+        ),
     };
     let models = Models::from_fmus(&dir.join("Membrane.fmu"), &dir.join("Controller.fmu"))
         .expect("membrane tables in the packed FMUs");
