@@ -8,10 +8,12 @@ trials that succeed with 3 iterations (the acceptance of issue 6: agreement on >
 3 iterations), the fixation row at least one trial whose fixation test succeeds, the
 multi-fraction row at least one completed fraction of a successful trial; failed
 trials are compared only by their status, so a run where most fail would prove little.
-The system is scenarios/system.ssd when all of its FMUs exist (or $CRADLE_MASTER_SYSTEM),
-otherwise the stand-in system of orchestrator/tests/master_support (real Couch and XRay,
-stand-in Anatomy, Membrane and Controller), exported by the ignored Rust test
-`export_standin_system`. Also reports the end-to-end time of both masters.
+The system is scenarios/system.ssd (its FMUs: `make fmus`), or the .ssd named by
+$CRADLE_MASTER_SYSTEM; if one of its FMUs is missing, the tests fail with one line naming it.
+The stand-in system of orchestrator/tests/master_support (real Couch and XRay, stand-in
+Anatomy, Membrane and Controller), exported by the ignored Rust test `export_standin_system`,
+is used only when asked for by name: CRADLE_MASTER_SYSTEM=standin (or CRADLE_MASTER_STANDIN=1).
+Also reports the end-to-end time of both masters.
 """
 import os
 import pathlib
@@ -32,26 +34,48 @@ SCENARIOS = ROOT / "scenarios" / "smoke.csv"
 CRADLE = pathlib.Path(os.environ.get("CRADLE_BIN", ROOT / "target" / "release" / "cradle"))
 
 
-def system_fmus_exist(ssd):
+def missing_fmus(ssd):
+    """The FMU files that the components of `ssd` name and that do not exist."""
     root = ET.parse(ssd).getroot()
     base = ssd.parent
-    return all((base / c.get("source")).is_file()
-               for c in root.iter("{http://ssp-standard.org/SSP1/SystemStructureDescription}Component"))
+    return [base / c.get("source")
+            for c in root.iter("{http://ssp-standard.org/SSP1/SystemStructureDescription}Component")
+            if not (base / c.get("source")).is_file()]
+
+
+def shown(path):
+    """`path` relative to the workspace where it lies inside it (target/fmus/Anatomy.fmu)."""
+    path = pathlib.Path(os.path.normpath(path))
+    try:
+        return path.relative_to(os.path.normpath(ROOT))
+    except ValueError:
+        return path
+
+
+def standin_asked_for():
+    return (os.environ.get("CRADLE_MASTER_SYSTEM") == "standin"
+            or os.environ.get("CRADLE_MASTER_STANDIN") == "1")
 
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    if os.environ.get("CRADLE_MASTER_SYSTEM"):
-        return pathlib.Path(os.environ["CRADLE_MASTER_SYSTEM"])
-    real = ROOT / "scenarios" / "system.ssd"
-    if os.environ.get("CRADLE_MASTER_STANDIN") != "1" and system_fmus_exist(real):
-        return real
-    out = tmp_path_factory.mktemp("standin")
-    env = dict(os.environ, CRADLE_STANDIN_DIR=str(out))
-    subprocess.run(["cargo", "test", "--release", "-q", "-p", "cradle", "--test", "master_run",
-                    "export_standin_system", "--", "--ignored", "--exact"],
-                   cwd=ROOT, env=env, check=True, capture_output=True)
-    return out / "system.ssd"
+    if standin_asked_for():
+        out = tmp_path_factory.mktemp("standin")
+        env = dict(os.environ, CRADLE_STANDIN_DIR=str(out))
+        r = subprocess.run(["cargo", "test", "--release", "-q", "-p", "cradle", "--test", "master_run",
+                            "export_standin_system", "--", "--ignored", "--exact"],
+                           cwd=ROOT, env=env, capture_output=True, text=True)
+        assert r.returncode == 0, f"exporting the stand-in system failed:\n{r.stdout}{r.stderr}"
+        return out / "system.ssd"
+    ssd = pathlib.Path(os.environ.get("CRADLE_MASTER_SYSTEM") or ROOT / "scenarios" / "system.ssd")
+    if not ssd.is_file():
+        pytest.fail(f"{shown(ssd)} missing (CRADLE_MASTER_SYSTEM names a .ssd, or `standin`)",
+                    pytrace=False)
+    missing = missing_fmus(ssd)
+    if missing:
+        pytest.fail(f"{shown(missing[0])} missing: run make fmus (or CRADLE_MASTER_SYSTEM=standin "
+                    "for the stand-in system)", pytrace=False)
+    return ssd
 
 
 # The cell-by-cell comparison is crosscheck.py's (also `make crosscheck`); it raises
