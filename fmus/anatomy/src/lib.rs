@@ -22,7 +22,9 @@
 //!   generated one, registered to the chain as it is (parsed from bytes: no I/O here);
 //! * [`equilibrium`]: minimum total potential energy (Eqs. 6-21..6-38), Newton/LM solve,
 //!   `d q_eq / d u` (Eq. 7-18) and an independent load balance;
-//! * [`placement`]: head placement by inverse kinematics (Eq. 6-20).
+//! * [`placement`]: head placement by inverse kinematics (Eq. 6-20);
+//! * [`membrane_spring`]: the membranes as springs within one try of the anatomy-membrane loop
+//!   solved across the FMU boundary (`Anatomy.fmu`, `docs/coupling.md`).
 //!
 //! Everything is SI (m, rad, N) and pure: no I/O, no global state.
 //!
@@ -56,6 +58,7 @@ pub mod chain;
 pub mod contact;
 pub mod equilibrium;
 pub mod lower_neck;
+pub mod membrane_spring;
 pub mod mesh;
 pub mod neck;
 pub mod placement;

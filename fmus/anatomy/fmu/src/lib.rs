@@ -1,43 +1,19 @@
 //! FMU face of the head-neck anatomy (thesis Ch. 6): `Anatomy.fmu`.
 //!
 //! The anatomy-membrane algebraic loop is solved ACROSS the FMU boundary. Each membrane FMU
-//! reports its force `F_e`, stiffness `k_e`, free deflection and sphere curvature at a
-//! compression `x_e`; inside one try this FMU takes each actuator as the spring
-//! `F_i(x) = F_e (x / x_e)^n`, `n = max(k_e x_e / F_e, 1)` ([`PowerSpring`]: the same force and
-//! slope at `x_e` as the membrane), with the point-contact compression of Eq. (6-32) from
-//! `delta_i` and `kappa_i = 1/R0_i` (0 for a flat membrane), finds the minimum of the total potential (Eq. 6-24, gravity rotated by
-//! couch and body, Eq. 6-26; [`Problem::minimise`]) in `fmi2DoStep`, and outputs the new
-//! compressions. The master iterates membranes(x) -> anatomy doStep -> x', restoring the
-//! anatomy's FMU state saved before the loop while `|x' - x| > tol`: each try starts from the
-//! saved equilibrium, so its outputs depend only on its inputs and the saved state. At the
-//! fixed point every membrane is evaluated at its own compression and the spring model passes
-//! through `(x_e, F_e)`, so the result is the equilibrium with the true membrane laws (tested in
-//! `src/tests.rs` against the monolithic `patient` crate); since the model also has the
-//! membrane's slope there, the loop converges like Newton's method near it.
-//!
-//! Why not the tangent line `F_e + k_e (x - x_e)` (the first design): the Table 5-7 membranes
-//! stiffen steeply (`k x / F` = 3 to 6.5 at the working point), so the line loses all its force
-//! 1-2 mm below `x_e` and has a kink there; a try after the pistons moved then often held no
-//! equilibrium, or one that the Gauss-Newton solve on `grad Pi` could not reach (it stalled
-//! on a local minimum of `||grad Pi||^2`, e.g. at 0.61 N m in `examples/smoke_discard.rs`).
-//! The power law through the same point keeps a pushing, smooth, convex spring for every
-//! `x > 0`. A membrane evaluated out of contact reports `F = k = 0`; its spring is then the
-//! one kept from the last step in which it was in contact ([`Core::prior`]), or the stand-in
-//! [`PowerSpring::stand_in`], so that it can push again in the next try.
-//!
-//! A try trusts each spring only within [`TRUST_BAND`] (3 mm) of the compression its membrane
-//! was evaluated at: beyond it a stiff penalty (zero at and near `x_e`, so the fixed point is
-//! unchanged) keeps the head from falling far through a power law that is wrong there; the
-//! next try re-evaluates the membranes where the head went. Without it the 1.1-neck patient of
-//! Eq. (7-40) at the nominal Eq. (7-38) input cycled or ran away (Fig. 7-9 scenario).
-//!
-//! The minimisation (Newton with a modified Hessian, line search, trust region) ends at a
-//! minimum, not at a saddle of the point-contact potential. A head that the membranes cannot
-//! hold in front of a base plate rests on it: each plate is the plane behind its membrane with
-//! the Membrane FMU's penalty stiffness (1e6 N/m, `membrane::BASE_PLATE_STIFFNESS`), the
-//! membrane pressed flat against it is evaluated at `x = delta` (the `compression_i` output is
-//! at most `free_deflection_i`; `gap_i` is negative by the depth). A try whose minimisation
-//! fails otherwise is discarded (`fmi2Discard`, nothing changed).
+//! reports its force, stiffness, free deflection and sphere curvature at a compression `x_e`;
+//! in `fmi2DoStep` this FMU takes the eight as the springs of one try
+//! ([`anatomy::membrane_spring`]: a power law through each reported point with its slope,
+//! trusted within [`TRUST_BAND`] of it) with the point-contact compression of Eq. (6-32),
+//! finds the minimum of the total potential (Eq. 6-24, gravity rotated by couch and body,
+//! Eq. 6-26; [`Problem::minimise`]) and outputs the new compressions. The master restores the anatomy's FMU state saved before the loop between
+//! tries, so each try's outputs depend only on its inputs and the saved state; at the fixed
+//! point it is the equilibrium with the true membrane laws. A membrane that reports no contact
+//! force keeps the spring of its last contact ([`Core::prior`]). A head the membranes cannot
+//! hold rests on the base plates (the Membrane FMU's penalty stiffness,
+//! `membrane::BASE_PLATE_STIFFNESS`; the membrane pressed flat is evaluated at `x = delta`);
+//! a try whose minimisation fails is discarded (`fmi2Discard`, nothing changed). The
+//! derivation and the choices: `docs/coupling.md`.
 //!
 //! At `exit_initialization` the head is placed by inverse kinematics for the body offset and
 //! the contacts are found by ray casting (Section 7-5-1 step 2), with the device of the
@@ -51,13 +27,10 @@
 //! parameters or a body offset that leaves no feasible contact (`fmi2Error` at
 //! initialization). NaN never reaches the model (the runtime refuses it).
 
-use anatomy::actuator::{
-    Actuator as Slot, ActuatorGeometry, ActuatorLaw, InputSensitivity, PerActuator, COUNT,
-    MIN_STIFFNESS, SIDE_PRELOAD,
-};
+use anatomy::actuator::{Actuator as Slot, ActuatorGeometry, ActuatorLaw, PerActuator, COUNT};
 use anatomy::back::BackShape;
 use anatomy::contact::{ContactKind, ContactLaw, StuckPatch, POINT};
-use anatomy::equilibrium::{ActuatorEnergy, Loads, Problem, Settings};
+use anatomy::equilibrium::{Loads, Problem, Settings};
 use anatomy::lower_neck::{roi_output, LowerNeck};
 use anatomy::placement::CcPlacement;
 use anatomy::pose::compose;
@@ -343,204 +316,9 @@ const TESTED_RANGE: [f64; 5] = [
     std::f64::consts::FRAC_PI_6,
 ];
 
-/// Half-width of the band of compressions around the evaluated one, `x_e +- TRUST_BAND`, in
-/// which a try trusts its spring model of a membrane ([`TangentLaw`]): beyond it the try's
-/// potential adds the penalty `TRUST_STIFFNESS (|x - x_e| - TRUST_BAND)^2 / 2`, so one try
-/// moves no compression much more than this and the next try re-evaluates the membrane there.
-/// Inside the band the law is the power spring alone, and at the loop's fixed point every
-/// compression equals its `x_e`, so the fixed point (the equilibrium with the true membrane
-/// laws) is unchanged. Why: the power law through one point can be far off a few mm away
-/// (a no-slip membrane reporting 1.75 N at 4.0 mm reports 426 N at the 17 mm the head fell to
-/// through that model), and the plain iteration then cycles or runs away (the 1.1-neck patient
-/// of Eq. 7-40 at the nominal Eq. 7-38 input, see `src/tests.rs`). 3 mm: of 3, 5 and 8 mm the
-/// one with the fewest failed trials and fractions on `parameter_estimation`,
-/// `three_roi_double_offset` and `fixation_extension` (5 and 8 mm leave more loops cycling
-/// between two heads); on the other thesis scenarios it changes outputs by at most 2e-7 N and
-/// 1e-8 deg / mm (another path to the same fixed point). No thesis number.
-pub const TRUST_BAND: f64 = 3e-3;
-
-/// Stiffness of the trust band's walls, N/m: the base plates' penalty
-/// (`membrane::BASE_PLATE_STIFFNESS`), stiff against any membrane of Table 5-7.
-pub const TRUST_STIFFNESS: f64 = membrane::BASE_PLATE_STIFFNESS;
-
-/// One membrane as its FMU reported it: force and stiffness at the compression it was
-/// evaluated at, and its free inflation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Tangent {
-    pub force: f64,
-    pub stiffness: f64,
-    pub free_deflection: f64,
-    /// Curvature `kappa = 1/R0` of the free-inflation sphere (Eq. 5-9), 1/m; 0 when flat.
-    pub sphere_curvature: f64,
-    pub evaluated_compression: f64,
-}
-
-/// The spring of one actuator inside a try: a power law through the evaluated point,
-/// `F(x) = F_e (x / x_e)^n` for `x > 0` (0 otherwise), `n = max(k_e x_e / F_e, 1)`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PowerSpring {
-    /// Force at `reference`, N.
-    pub force: f64,
-    /// Compression `x_e` of the reference point, m.
-    pub reference: f64,
-    /// Exponent `n >= 1`.
-    pub exponent: f64,
-}
-
-impl PowerSpring {
-    /// The power law with force `F_e` and slope `k_e` at `x_e` (`k_e x_e / F_e < 1` gives the
-    /// straight line through the origin and the point); `None` without a contact force.
-    pub fn through(t: &Tangent) -> Option<Self> {
-        let (f, k, x) = (t.force, t.stiffness, t.evaluated_compression);
-        (x > 0.0 && f > 0.0).then(|| PowerSpring {
-            force: f,
-            reference: x,
-            exponent: (k * x / f).max(1.0),
-        })
-    }
-
-    fn force(&self, x: f64) -> f64 {
-        if x <= 0.0 {
-            0.0
-        } else {
-            self.force * (x / self.reference).powf(self.exponent)
-        }
-    }
-
-    fn stiffness(&self, x: f64) -> f64 {
-        if x <= 0.0 {
-            0.0
-        } else {
-            self.exponent * self.force(x) / x
-        }
-    }
-
-    fn energy(&self, x: f64) -> f64 {
-        if x <= 0.0 {
-            0.0
-        } else {
-            self.force(x) * x / (self.exponent + 1.0)
-        }
-    }
-}
-
-/// The eight membranes inside one try of the master's loop, as an [`ActuatorLaw`]: each a
-/// [`PowerSpring`] through the force and stiffness its FMU reported. Where the membrane reported
-/// no contact force (evaluated at `x_e = 0`, where a membrane has `F = k = 0`), the spring the
-/// anatomy kept from the last step in which that membrane was in contact (`prior`) stands in,
-/// so that an actuator which lost contact in one try still pushes in the next; without one, the
-/// straight line `k_e x`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TangentLaw {
-    pub tangent: [Tangent; COUNT],
-    pub spring: [Option<PowerSpring>; COUNT],
-}
-
-impl PowerSpring {
-    /// The stand-in before a membrane has reported a contact force: the Section 5-4-2 design
-    /// point, 15 N preload at the minimum stiffness 7.75 kN/m, with exponent 4 (the Table 5-7
-    /// membranes near their working point have `k x / F` = 3 to 6.5: no-slip tables, u = 0.4
-    /// to 0.9, x = 5 to 9 mm). It only shapes the iteration: a loop's fixed point has every
-    /// membrane evaluated at its own compression.
-    pub fn stand_in() -> Self {
-        let exponent = 4.0;
-        PowerSpring {
-            force: SIDE_PRELOAD,
-            reference: exponent * SIDE_PRELOAD / MIN_STIFFNESS,
-            exponent,
-        }
-    }
-}
-
-impl TangentLaw {
-    /// The law for the membrane inputs `tangent`, with the springs `prior` where a membrane
-    /// reports no contact force (and [`PowerSpring::stand_in`] where there is no prior).
-    pub fn new(tangent: [Tangent; COUNT], prior: &[Option<PowerSpring>; COUNT]) -> Self {
-        let spring = std::array::from_fn(|i| {
-            Some(
-                PowerSpring::through(&tangent[i])
-                    .or(prior[i])
-                    .unwrap_or_else(PowerSpring::stand_in),
-            )
-        });
-        TangentLaw { tangent, spring }
-    }
-}
-
-impl TangentLaw {
-    /// How far `x` lies outside the trusted band `[x_e - TRUST_BAND, x_e + TRUST_BAND]` of
-    /// actuator `i` (positive above, negative below, 0 inside). No band for a membrane
-    /// evaluated out of contact (`x_e = 0`): it reported no tangent to trust (its spring is
-    /// the one kept from its last contact, [`Core::prior`], or the stand-in), and it may be out
-    /// of contact by any distance at a fixed point (the FMU outputs compression 0 for a gap).
-    /// No lower wall where `x_e - TRUST_BAND <= 0` either: it would pull the head towards a
-    /// membrane that has left contact.
-    fn outside(&self, i: usize, x: f64) -> f64 {
-        let e = self.tangent[i].evaluated_compression;
-        if e <= 0.0 {
-            0.0
-        } else if x > e + TRUST_BAND {
-            x - e - TRUST_BAND
-        } else if e > TRUST_BAND && x < e - TRUST_BAND {
-            x - e + TRUST_BAND
-        } else {
-            0.0
-        }
-    }
-}
-
-impl ActuatorLaw for TangentLaw {
-    fn force(&self, a: Slot, x: f64) -> f64 {
-        let i = a.index();
-        let spring = match &self.spring[i] {
-            Some(s) => s.force(x),
-            None => self.tangent[i].stiffness * x.max(0.0),
-        };
-        spring + TRUST_STIFFNESS * self.outside(i, x)
-    }
-    fn stiffness(&self, a: Slot, x: f64) -> f64 {
-        let i = a.index();
-        let spring = match &self.spring[i] {
-            Some(s) => s.stiffness(x),
-            None if x > 0.0 => self.tangent[i].stiffness,
-            None => 0.0,
-        };
-        spring
-            + if self.outside(i, x) != 0.0 {
-                TRUST_STIFFNESS
-            } else {
-                0.0
-            }
-    }
-    fn free_deflection(&self, a: Slot) -> f64 {
-        self.tangent[a.index()].free_deflection
-    }
-    fn sphere_curvature(&self, a: Slot) -> f64 {
-        self.tangent[a.index()].sphere_curvature
-    }
-    fn input_sensitivity(&self, _a: Slot, _x: f64) -> InputSensitivity {
-        // The FMU has no piston inputs: the membranes own them.
-        InputSensitivity::default()
-    }
-    fn base_plate_stiffness(&self, _a: Slot) -> Option<f64> {
-        // The head may rest on a base plate (the membrane pressed flat against it): the plate
-        // is the Membrane FMU's, 1e6 N/m (`membrane::BASE_PLATE_STIFFNESS`), here as the plane
-        // behind the membrane; the membrane itself is evaluated at most at x = delta
-        // ([`Core::actuators`]), so the Membrane FMU's own plate term is never double counted.
-        Some(membrane::BASE_PLATE_STIFFNESS)
-    }
-}
-
-impl ActuatorEnergy for TangentLaw {
-    fn energy(&self, a: Slot, x: f64) -> f64 {
-        let i = a.index();
-        let spring = match &self.spring[i] {
-            Some(s) => s.energy(x),
-            None => 0.5 * self.tangent[i].stiffness * x.max(0.0).powi(2),
-        };
-        spring + 0.5 * TRUST_STIFFNESS * self.outside(i, x).powi(2)
-    }
-}
+/// How one try models the membranes: the anatomy crate's ([`anatomy::membrane_spring`]),
+/// on the Membrane FMU's base plates (`membrane::BASE_PLATE_STIFFNESS`).
+pub use anatomy::membrane_spring::{PowerSpring, Tangent, TangentLaw, TRUST_BAND};
 
 /// What the anatomy keeps between steps (serialised as the FMU state).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -1177,7 +955,7 @@ impl fmu_runtime::Model for AnatomyFmu {
         // usable (else 0).
         let (x, gap) = match vars.tangents(&core.compression) {
             Ok(t) => {
-                let law = TangentLaw::new(t, &core.prior);
+                let law = TangentLaw::new(t, &core.prior, membrane::BASE_PLATE_STIFFNESS);
                 core.prior = law.spring;
                 let contact: &dyn ContactLaw = match contact {
                     ContactKind::Point => &POINT,
@@ -1207,7 +985,7 @@ impl fmu_runtime::Model for AnatomyFmu {
             Some(p) => p,
             None => &POINT,
         };
-        let law = TangentLaw::new(tangents, &core.prior);
+        let law = TangentLaw::new(tangents, &core.prior, membrane::BASE_PLATE_STIFFNESS);
         let m = core.parameters.head_neck();
         let total = compose(&vars.couch(), &core.body_in_device);
         let r = anatomy::pose::rotation_from_angles(&Vector3::new(total[0], total[1], total[2]));

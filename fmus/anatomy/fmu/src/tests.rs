@@ -297,7 +297,11 @@ fn a_flat_membrane_is_a_valid_input_and_the_head_may_rest_on_its_plate() {
     assert!(x[0] == 0.0 && f1 == 0.0, "{x:?}");
     assert!(vars.gap_1 < 0.0 && vars.gap_1 > -1e-4, "{}", vars.gap_1);
     let core = fmu.core.as_ref().unwrap();
-    let law = TangentLaw::new(vars.tangents(&core.compression).unwrap(), &core.prior);
+    let law = TangentLaw::new(
+        vars.tangents(&core.compression).unwrap(),
+        &core.prior,
+        membrane::BASE_PLATE_STIFFNESS,
+    );
     let model = core.parameters.head_neck();
     let p = Problem {
         model: &model,
@@ -449,64 +453,6 @@ fn bad_inputs_are_refused_naming_the_variable() {
 }
 
 #[test]
-fn power_spring_matches_the_reported_tangent_and_derives_from_its_energy() {
-    // Expected: F(x_e) = F_e and dF/dx(x_e) = k_e (the tangent the membrane reported; it makes
-    // the loop's fixed point the equilibrium with the true law, and Newton-like near it);
-    // k = dF/dx and F = dU/dx by central differences (h = 1e-9 m).
-    let cases = [
-        // (F_e, k_e, x_e): Table 5-7 membranes near their working point (n = 4.2, 5.4) and a
-        // softening tangent (k x / F < 1: the straight line through the origin).
-        (18.1, 10.7e3, 7.16e-3),
-        (116.1, 66.8e3, 9.39e-3),
-        (10.0, 500.0, 5e-3),
-    ];
-    for (f, k, x) in cases {
-        let t = Tangent {
-            force: f,
-            stiffness: k,
-            free_deflection: 0.017,
-            sphere_curvature: 1.0 / 0.054,
-            evaluated_compression: x,
-        };
-        let s = PowerSpring::through(&t).unwrap();
-        assert!((s.force(x) - f).abs() < 1e-12 * f);
-        if k * x >= f {
-            assert!((s.stiffness(x) - k).abs() < 1e-9 * k);
-        } else {
-            assert!((s.stiffness(x) - f / x).abs() < 1e-9 * k);
-        }
-        let h = 1e-9;
-        for xi in [0.3 * x, x, 2.0 * x] {
-            let dk = (s.force(xi + h) - s.force(xi - h)) / (2.0 * h);
-            let du = (s.energy(xi + h) - s.energy(xi - h)) / (2.0 * h);
-            assert!(
-                (dk - s.stiffness(xi)).abs() < 1e-5 * s.stiffness(xi),
-                "{dk}"
-            );
-            assert!((du - s.force(xi)).abs() < 1e-5 * s.force(xi), "{du}");
-        }
-        assert_eq!(s.force(0.0), 0.0);
-        assert_eq!(s.energy(-1e-3), 0.0);
-    }
-    // No contact force reported (x_e = 0, where a membrane has F = k = 0): no spring of its
-    // own; the law falls back on the prior, then on the stand-in.
-    let none = Tangent {
-        force: 0.0,
-        stiffness: 0.0,
-        free_deflection: 0.017,
-        sphere_curvature: 1.0 / 0.054,
-        evaluated_compression: 0.0,
-    };
-    assert!(PowerSpring::through(&none).is_none());
-    let law = TangentLaw::new([none; COUNT], &[None; COUNT]);
-    assert_eq!(law.spring[0], Some(PowerSpring::stand_in()));
-    // The stand-in is the Section 5-4-2 design point: 15 N at 7.75 kN/m.
-    let s = PowerSpring::stand_in();
-    assert!((s.force(s.reference) - 15.0).abs() < 1e-12);
-    assert!((s.stiffness(s.reference) - 7.75e3).abs() < 1e-9);
-}
-
-#[test]
 fn recorded_discard_of_the_smoke_scenario_now_finds_the_equilibrium() {
     // The step of `examples/smoke_discard.rs` (recorded from the FMPy master: smoke_fc_ob,
     // trial 0, step 0), which the Gauss-Newton solve refused (it stalled at a residual of
@@ -581,7 +527,11 @@ fn recorded_discard_of_the_smoke_scenario_now_finds_the_equilibrium() {
     assert!(v.equilibrium_residual < 1e-9);
     // The same problem rebuilt here: the law from the inputs, gravity for a level couch.
     let core = f.core.as_ref().unwrap();
-    let law = TangentLaw::new(v.tangents(&x).unwrap(), &prior);
+    let law = TangentLaw::new(
+        v.tangents(&x).unwrap(),
+        &prior,
+        membrane::BASE_PLATE_STIFFNESS,
+    );
     let m = core.parameters.head_neck();
     let r = anatomy::pose::rotation_from_angles(&Vector3::new(0.0, 0.0, v.body_offset_rz));
     let p = Problem {
