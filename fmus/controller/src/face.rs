@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::{block_output_jacobian, Equilibrium, Forces, ModelError};
 use crate::params::{deg, mm, pose_covariance};
+use crate::safety::Limits;
 use crate::{
     Controller, ControllerError, Input, Joints, NominalModel, Observation, Options, Pistons, Pose,
     Roi, Settings, State, Status, StepOutput, ACTUATORS, STATE_DIM,
@@ -90,7 +91,6 @@ pub struct ProcessNoise {
 
 /// The controller's parameters as the Controller FMU takes them (SI units): standard
 /// deviations and limits from which [`Tuning::settings`] builds the library's [`Settings`].
-/// What [`Settings`] has beyond these is [`Settings::thesis`]'s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tuning {
     /// Force correction (Table 7-1) and observer (Section 7-3-3).
@@ -127,8 +127,8 @@ pub struct Tuning {
 }
 
 impl Tuning {
-    /// The defaults (the Controller FMU's start values) for `n_rois` ROIs, each of weight
-    /// [`ROI_WEIGHT`]:
+    /// The defaults (the Controller FMU's start values, and through [`Settings::thesis`] the
+    /// library's) for `n_rois` ROIs, each of weight [`ROI_WEIGHT`]:
     /// `F_min` 15 N (Sections 7-3-2, 5-4-2), `F_max` 40 N (no thesis value), `lambda` 0.1 and
     /// `sigma` 100 (Table 7-1 notes 1, 2), `L_0` 0.4 deg / 0.7 mm (Eq. 7-22), `Q` 0.05 deg /
     /// 0.1 mm for couch and body, 1 mm / 0.5 deg for the neck joints (Eq. 7-33), `R_X-ray`
@@ -183,17 +183,11 @@ impl Tuning {
 
     /// The library's settings for the ROIs of [`Tuning::roi_weights`]: `Q` (Eq. 7-33) and
     /// `R_X-ray` (Eq. 7-34) from the sigmas, `P_0` as `Q` with the body-offset block from
-    /// [`Tuning::prior`]; the rest [`Settings::thesis`].
+    /// [`Tuning::prior`]. What no tuning parameter sets: singular-value tolerance 1e-9
+    /// (Eqs. 7-10, 7-26), Tikhonov weight 1e-3, the step check on with tolerance 0.5 and at most
+    /// 6 halvings, force tolerance 1e-6 N (no thesis values). [`Settings::thesis`] is this of
+    /// [`Tuning::defaults`].
     pub fn settings(&self) -> Settings {
-        let mut s = Settings::thesis(self.roi_weights.len());
-        s.options = self.options;
-        s.f_min = self.f_min;
-        s.f_max = self.f_max;
-        s.lambda = self.lambda;
-        s.sigma = self.sigma;
-        s.weight_sigma_rotation = self.weight_sigma.rotation;
-        s.weight_sigma_translation = self.weight_sigma.translation;
-        s.roi_weights = self.roi_weights.clone();
         let qn = &self.q;
         let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
         q.fixed_view_mut::<6, 6>(0, 0)
@@ -211,17 +205,34 @@ impl Tuning {
             self.prior.rotation,
             self.prior.translation,
         ));
-        s.q = q;
-        s.p0 = p0;
-        s.r_xray = pose_covariance(self.r.rotation, self.r.translation);
         let (cr, ct) = (self.couch_step.rotation, self.couch_step.translation);
-        s.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
-        s.limits.max_piston_step = self.piston_step;
-        s.aligned_rotation = self.aligned.rotation;
-        s.aligned_translation = self.aligned.translation;
-        s.hold_when_aligned = self.hold_when_aligned;
-        s.require_observability = self.require_observability;
-        s
+        Settings {
+            options: self.options,
+            f_min: self.f_min,
+            f_max: self.f_max,
+            lambda: self.lambda,
+            sigma: self.sigma,
+            weight_sigma_rotation: self.weight_sigma.rotation,
+            weight_sigma_translation: self.weight_sigma.translation,
+            roi_weights: self.roi_weights.clone(),
+            q,
+            r_xray: pose_covariance(self.r.rotation, self.r.translation),
+            p0,
+            rank_tol: 1e-9,
+            tikhonov: 1e-3,
+            aligned_rotation: self.aligned.rotation,
+            aligned_translation: self.aligned.translation,
+            hold_when_aligned: self.hold_when_aligned,
+            require_observability: self.require_observability,
+            step_check: true,
+            linearity_tolerance: 0.5,
+            max_step_halvings: 6,
+            limits: Limits {
+                max_couch_step: Vector6::new(cr, cr, cr, ct, ct, ct),
+                max_piston_step: self.piston_step,
+                force_tolerance: 1e-6,
+            },
+        }
     }
 }
 
@@ -393,40 +404,60 @@ pub fn finite_or_previous<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::{thesis_measurement_noise, thesis_prior, thesis_process_noise};
 
-    /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, Table 3-1, Section 7-3-2):
-    /// the settings they make equal [`Settings::thesis`]'s matrices to round-off (the prior is
-    /// written as (sqrt 5 mm)^2 here and 5 (1 mm)^2 there), and the rest exactly.
+    /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, 7-39, Table 3-1, Section
+    /// 7-3-2), written out here in degrees and millimetres; `Settings::thesis` is what they
+    /// make.
     #[test]
     fn defaults_make_the_thesis_settings() {
         let s = Tuning::defaults(2).settings();
-        let t = Settings::thesis(2);
-        let close = |a: &SMatrix<f64, STATE_DIM, STATE_DIM>,
-                     b: &SMatrix<f64, STATE_DIM, STATE_DIM>| {
-            (a - b).amax() <= 1e-15 * b.amax()
-        };
-        assert!(close(&s.q, &thesis_process_noise()));
-        assert!(close(&s.p0, &thesis_prior()));
-        assert!((s.r_xray - thesis_measurement_noise()).amax() <= 1e-15 * s.r_xray.amax());
-        assert_eq!(s.f_min, t.f_min);
-        assert_eq!(s.f_max, t.f_max);
-        assert_eq!(s.lambda, t.lambda);
-        assert_eq!(s.sigma, t.sigma);
-        assert_eq!(s.weight_sigma_rotation, t.weight_sigma_rotation);
-        assert_eq!(s.weight_sigma_translation, t.weight_sigma_translation);
+        assert_eq!(s, Settings::thesis(2));
+        let rad = |d: f64| d * std::f64::consts::PI / 180.0;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-15 * b.abs();
+        // Q (Eq. 7-33): couch and body 0.05 deg / 0.1 mm, neck joints 1 mm / 0.5 deg.
+        let q: Vec<f64> = [
+            [rad(0.05).powi(2); 3],
+            [1e-8; 3],
+            [rad(0.05).powi(2); 3],
+            [1e-8; 3],
+        ]
+        .concat()
+        .into_iter()
+        .chain([1e-6, 1e-6])
+        .chain([rad(0.5).powi(2); 3])
+        .collect();
+        // P_0: as Q, the body offset 1 deg^2 and 5 mm^2 (Eq. 7-39).
+        let mut p0 = q.clone();
+        p0[6..9].copy_from_slice(&[rad(1.0).powi(2); 3]);
+        p0[9..12].copy_from_slice(&[5e-6; 3]);
+        for i in 0..STATE_DIM {
+            assert!(close(s.q[(i, i)], q[i]), "Q_{i}");
+            assert!(close(s.p0[(i, i)], p0[i]), "P0_{i}");
+        }
+        assert_eq!((s.q - SMatrix::from_diagonal(&s.q.diagonal())).amax(), 0.0);
+        // R_X-ray (Eq. 7-34): 0.3 deg / 0.4 mm.
+        for a in 0..3 {
+            assert!(close(s.r_xray[(a, a)], rad(0.3).powi(2)));
+            assert!(close(s.r_xray[(3 + a, 3 + a)], 0.16e-6));
+        }
+        assert_eq!(
+            (s.f_min, s.f_max, s.lambda, s.sigma),
+            (15.0, 40.0, 0.1, 100.0)
+        );
+        assert!(close(s.weight_sigma_rotation, rad(0.4)));
+        assert!(close(s.weight_sigma_translation, 0.7e-3));
         assert_eq!(s.roi_weights, vec![1.0, 1.0]);
-        assert_eq!(s.aligned_rotation, t.aligned_rotation);
-        assert_eq!(s.aligned_translation, t.aligned_translation);
-        assert_eq!(s.hold_when_aligned, t.hold_when_aligned);
-        assert_eq!(s.options, t.options);
-        assert!(s.require_observability);
-        // Couch step 2 deg / 10 mm (Limits::default's values), piston step 0.25.
+        assert!(close(s.aligned_rotation, rad(1.1)));
+        assert!(close(s.aligned_translation, 1.9e-3));
+        assert!(s.hold_when_aligned && s.require_observability);
+        assert_eq!(s.options, Options::default());
+        // Couch step 2 deg / 10 mm, piston step 0.25.
         assert_eq!(s.limits.max_piston_step, 0.25);
         for a in 0..3 {
             assert!((s.limits.max_couch_step[a] - 2f64.to_radians()).abs() < 1e-18);
             assert!((s.limits.max_couch_step[3 + a] - 0.01).abs() < 1e-18);
         }
+        assert_eq!(s.limits, Limits::default());
         s.validate(2).unwrap();
     }
 

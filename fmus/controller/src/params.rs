@@ -114,37 +114,24 @@ pub fn pose_covariance(rot: f64, trans: f64) -> Matrix6<f64> {
     ))
 }
 
-/// `Q` of Eq. (7-33): `Q_couch = diag((0.05 deg)^2 I_3, (0.1 mm)^2 I_3)`, `Q_body = Q_couch`,
-/// `Q_device = diag((1 mm)^2 I_2, (0.5 deg)^2 I_3)`.
+/// `Q` of Eq. (7-33) with the thesis' values ([`Settings::thesis`]): `Q_couch = diag((0.05
+/// deg)^2 I_3, (0.1 mm)^2 I_3)`, `Q_body = Q_couch`, `Q_device = diag((1 mm)^2 I_2, (0.5 deg)^2
+/// I_3)`.
 pub fn thesis_process_noise() -> SMatrix<f64, STATE_DIM, STATE_DIM> {
-    let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
-    let couch = pose_covariance(deg(0.05), mm(0.1));
-    q.fixed_view_mut::<6, 6>(0, 0).copy_from(&couch);
-    q.fixed_view_mut::<6, 6>(6, 6).copy_from(&couch);
-    for i in 0..2 {
-        q[(12 + i, 12 + i)] = mm(1.0).powi(2);
-    }
-    for i in 2..5 {
-        q[(12 + i, 12 + i)] = deg(0.5).powi(2);
-    }
-    q
+    Settings::thesis(0).q
 }
 
-/// `R_X-ray` of Eq. (7-34): `diag((0.3 deg)^2 I_3, (0.4 mm)^2 I_3)`.
+/// `R_X-ray` of Eq. (7-34) with the thesis' values ([`Settings::thesis`]): `diag((0.3 deg)^2
+/// I_3, (0.4 mm)^2 I_3)`.
 pub fn thesis_measurement_noise() -> Matrix6<f64> {
-    pose_covariance(deg(0.3), mm(0.4))
+    Settings::thesis(0).r_xray
 }
 
-/// Prior of the initial estimate: couch and device as `Q`, body offset from Eq. (7-39)
-/// `diag(0, 0, 1 deg^2, 5 mm^2, 5 mm^2, 0)` with its zero entries raised to the largest
-/// entry of their group (1 deg^2 and 5 mm^2) so that the prior is positive definite.
+/// Prior of the initial estimate ([`Settings::thesis`]): couch and device as `Q`, body offset
+/// from Eq. (7-39) `diag(0, 0, 1 deg^2, 5 mm^2, 5 mm^2, 0)` with its zero entries raised to the
+/// largest entry of their group (1 deg^2 and 5 mm^2) so that the prior is positive definite.
 pub fn thesis_prior() -> SMatrix<f64, STATE_DIM, STATE_DIM> {
-    let mut p = thesis_process_noise();
-    for i in 0..3 {
-        p[(6 + i, 6 + i)] = deg(1.0).powi(2);
-        p[(9 + i, 9 + i)] = 5.0 * mm(1.0).powi(2);
-    }
-    p
+    Settings::thesis(0).p0
 }
 
 /// Why a parameter was refused.
@@ -195,31 +182,11 @@ pub(crate) fn check_spd<const N: usize>(
 }
 
 impl Settings {
-    /// The thesis' values for `n_rois` ROIs (Table 3-1, Eqs. 7-22, 7-33, 7-34, Section 7-3-2).
+    /// The thesis' values for `n_rois` ROIs (Table 3-1, Eqs. 7-22, 7-33, 7-34, Section 7-3-2):
+    /// the Controller FMU's defaults, [`crate::face::Tuning::defaults`] (where each value is
+    /// given with its source), and the settings they make.
     pub fn thesis(n_rois: usize) -> Self {
-        Self {
-            options: Options::default(),
-            f_min: 15.0,
-            f_max: 40.0,
-            lambda: 0.1,
-            sigma: 100.0,
-            weight_sigma_rotation: deg(0.4),
-            weight_sigma_translation: mm(0.7),
-            roi_weights: vec![1.0; n_rois],
-            q: thesis_process_noise(),
-            r_xray: thesis_measurement_noise(),
-            p0: thesis_prior(),
-            rank_tol: 1e-9,
-            tikhonov: 1e-3,
-            aligned_rotation: deg(1.1),
-            aligned_translation: mm(1.9),
-            hold_when_aligned: true,
-            require_observability: true,
-            step_check: true,
-            linearity_tolerance: 0.5,
-            max_step_halvings: 6,
-            limits: Limits::default(),
-        }
+        crate::face::Tuning::defaults(n_rois).settings()
     }
 
     /// Refuse unusable parameters, naming the first one at fault. `F_min` must be > 0 (the

@@ -82,13 +82,9 @@ pub struct Limits {
 }
 
 impl Default for Limits {
+    /// Those of [`crate::Settings::thesis`] (from [`crate::face::Tuning::defaults`]).
     fn default() -> Self {
-        let r = 2f64.to_radians();
-        Self {
-            max_couch_step: Vector6::new(r, r, r, 0.01, 0.01, 0.01),
-            max_piston_step: 0.25,
-            force_tolerance: 1e-6,
-        }
+        crate::Settings::thesis(0).limits
     }
 }
 
