@@ -36,13 +36,12 @@
 //!   remembered equilibrium and the patient's exact output Jacobian of the pose sum
 //!   ([`controller::face::Remembered`]), the roll-back on a model failure (status 6), the
 //!   output safety net (non-finite keeps the previous output, pistons clamped to [0, 1]) and
-//!   the status numbering. Mirrored here, because they need the patient crate, which the
-//!   controller crate does not know: the nominal model and the reference solve of Eq. (7-38)
-//!   with the initial outputs, and the planned reference poses as `r` (the master's planning
-//!   step, [`crate::algorithm::planned_reference`], here [`System::planned_reference`]); the
-//!   force model is asked at the body offset the controller linearises at, and the correction
-//!   is linearised with the patient's input-only `equilibrium_for_correction_near`, as the
-//!   FMU's. The `new_fraction` step (parameter estimation between fractions) is not mirrored: the
+//!   the status numbering, and the start-up ([`controller::face::start`] on the patient: the
+//!   reference solve of Eq. (7-38), the initial outputs, the planned reference poses as `r`,
+//!   from the master's planning step, [`crate::algorithm::planned_reference`], here
+//!   [`System::planned_reference`]). As in the FMU, the force model is asked at the body
+//!   offset the controller linearises at, and the correction is linearised with the patient's
+//!   input-only `equilibrium_for_correction_near`. The `new_fraction` step (parameter estimation between fractions) is not mirrored: the
 //!   controller is initialised at the first fraction only. Its `kill_switch` input is not
 //!   connected in `system.ssd`, so it is always false here.
 //!
@@ -59,7 +58,7 @@ use anatomy::contact::ContactKind;
 use anatomy::lower_neck::roi_output;
 use anatomy::pose::compose;
 use anatomy::Coordinates;
-use controller::face::{self, RotationTranslation, Tuning, ROIS as CONTROLLER_ROIS};
+use controller::face::{self, RotationTranslation, Tuning};
 use controller::{Controller, Observation, Pistons, Pose, Settings};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
@@ -410,50 +409,33 @@ impl ControllerUnit {
         let mut patient = models
             .patient(&models.nominal_tables, parameters, None)
             .map_err(|e| f(format!("nominal model: {e}")))?;
-        patient.rois = config.rois.iter().map(|&i| CONTROLLER_ROIS[i]).collect();
         patient.contact = contact_settings(s);
         patient.placement.cc = cc_placement(s);
-        patient.min_force = config.settings.f_min;
-        // The controller's safety bound holds from the start (Fig. 7-8 case 3).
-        patient.max_force = config.settings.f_max;
-        let reference = patient
-            .reference()
-            .map_err(|e| f(format!("reference input (Eq. 7-38): {e}")))?;
-        let u0 = controller::input(&Pose::zeros(), &reference.input);
-        let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
-        let (y_ref, reference_poses) = match planned {
-            Some(p) => (
-                nalgebra::DVector::from_iterator(
-                    6 * config.rois.len(),
-                    config.rois.iter().flat_map(|&i| p[i]),
-                ),
-                *p,
-            ),
-            None => {
-                let y_ref = controller::NominalModel::output(&patient, &x0, &u0);
-                let mut all = patient.clone();
-                all.rois = CONTROLLER_ROIS.to_vec();
-                let y_all = controller::NominalModel::output(&all, &x0, &u0);
-                let poses: [[f64; 6]; 4] =
-                    std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]));
-                (y_ref, poses)
-            }
-        };
-        let nominal = Nominal::new(patient);
-        let model = Memo::new(&nominal, config.exact_output_jacobian);
-        let ctl = Controller::new(&model, config.settings.clone(), y_ref, u0)
-            .map_err(|e| f(format!("controller: {e}")))?;
+        let started = face::start(
+            patient,
+            face::StartUp {
+                rois: &config.rois,
+                settings: config.settings.clone(),
+                exact_output_jacobian: config.exact_output_jacobian,
+                planned,
+                reference_output: None,
+            },
+        )
+        .map_err(|e| match e {
+            face::StartError::Reference(e) => f(format!("reference input (Eq. 7-38): {e}")),
+            face::StartError::Controller(e) => f(format!("controller: {e}")),
+        })?;
         let mut unit = ControllerUnit {
             config,
-            nominal,
-            controller: ctl,
+            nominal: started.nominal,
+            controller: started.controller,
             couch_command: [0.0; 6],
             pistons: [0.0; COUNT],
             status: 0,
-            reference: reference_poses,
+            reference: started.reference_poses,
             last: None,
         };
-        unit.set_outputs(&u0, face::STATUS_INITIALIZED);
+        unit.set_outputs(&started.input, face::STATUS_INITIALIZED);
         Ok(unit)
     }
 

@@ -11,16 +11,21 @@
 //!   blocks;
 //! * [`Remembered`]: the nominal model with its last equilibrium remembered for one iteration,
 //!   and the choice of `C_k`;
+//! * the start-up [`start`] (Section 7-5-1 step 1): the nominal model's reference solve of
+//!   Eq. (7-38), the reference output `r` and the controller started there, on any model that
+//!   implements [`StartModel`] (the patient crate implements it for its patient);
 //! * one iteration: [`step_or_roll_back`] (a nominal-model failure leaves the controller as it
-//!   was, so the command is held), the output safety net [`safe_command`] and
-//!   [`finite_or_previous`], and the `status` numbering [`status_code`].
+//!   was, so the command is held), the hold of [`MeasurementLatency`] after a correction, the
+//!   output safety net [`safe_command`] and [`finite_or_previous`], and the `status` numbering
+//!   [`status_code`].
 //!
-//! Data flow: parameters -> [`Tuning::settings`] -> [`Controller::new`]; per iteration
-//! [`step_or_roll_back`] on a fresh [`Remembered`] model -> [`safe_command`] -> outputs, with
-//! [`status_code`] of its status or [`STATUS_MODEL_FAILURE`].
+//! Data flow: parameters -> [`Tuning::settings`] -> [`start`] (-> [`Controller::new`]); per
+//! iteration [`MeasurementLatency::hold`], [`step_or_roll_back`] on a fresh [`Remembered`]
+//! model -> [`safe_command`] -> outputs, with [`status_code`] of its status or
+//! [`STATUS_MODEL_FAILURE`].
 //!
-//! The nominal model itself (the patient crate's anatomy + membranes) and the reference solve
-//! of Eq. (7-38) are not here: this crate does not know the patient model.
+//! The nominal model itself (the patient crate's anatomy + membranes) is not here: this crate
+//! does not know the patient model.
 
 use std::cell::RefCell;
 
@@ -233,6 +238,185 @@ impl Tuning {
                 force_tolerance: 1e-6,
             },
         }
+    }
+}
+
+/// What [`start`] asks of the nominal model beyond [`NominalModel`]: which ROIs to answer for,
+/// the clamping-force bounds of its reference solve, the reference solve of Eq. (7-38) itself
+/// and the form the controller iterates on. The patient crate implements it for its patient.
+pub trait StartModel: NominalModel + Clone {
+    /// The model the controller iterates on (the patient with its configurations remembered).
+    type Iterated: NominalModel;
+    /// Why the reference solve failed.
+    type Error;
+    /// Answer for `rois` (output blocks in this order).
+    fn set_rois(&mut self, rois: Vec<Roi>);
+    /// The bounds `F_min`, `F_max` (N) of the reference solve (Eq. 7-38, Table 7-1).
+    fn set_force_bounds(&mut self, f_min: f64, f_max: f64);
+    /// The reference configuration and its equilibrium input (Eq. 7-38).
+    fn reference_input(&self) -> Result<ReferenceInput, Self::Error>;
+    /// The model to iterate on.
+    fn iterated(self) -> Self::Iterated;
+}
+
+/// The nominal model's reference configuration and its equilibrium input (Eq. 7-38).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceInput {
+    /// `u0^m`.
+    pub input: Pistons,
+    /// The joints `q0` of the reference configuration.
+    pub q: Joints,
+    /// Forces at `(q0, u0)`, N.
+    pub forces: Pistons,
+    /// `||grad Pi(q0, u0)||_inf` of the solve (N, N m).
+    pub residual: f64,
+}
+
+/// What the controller is started with besides its nominal model.
+#[derive(Debug, Clone)]
+pub struct StartUp<'a> {
+    /// Indices into [`ROIS`] of the ROIs in use, in output order.
+    pub rois: &'a [usize],
+    pub settings: Settings,
+    /// `C_k` by the model's own output Jacobian ([`Remembered::new`]).
+    pub exact_output_jacobian: bool,
+    /// The planned poses of all four ROIs (`use_planned_reference`), which replace the
+    /// model's as `r` (Eq. 7-22) and as the reference poses.
+    pub planned: Option<&'a [[f64; 6]; 4]>,
+    /// `r` itself, kept from an earlier start (fixed at treatment planning); `None`: the
+    /// planned poses, or the model's own at its reference configuration.
+    pub reference_output: Option<DVector<f64>>,
+}
+
+/// The started controller and what it was started at.
+#[derive(Debug, Clone)]
+pub struct Started<N> {
+    /// The nominal model to iterate on.
+    pub nominal: N,
+    pub controller: Controller,
+    pub reference: ReferenceInput,
+    /// The initial command `u0 = [0, u0^m]`: couch command 0 and the reference input.
+    pub input: Input,
+    /// `r` of Eq. (7-22), the ROIs in use.
+    pub reference_output: DVector<f64>,
+    /// The reference poses of all four ROIs ([`ROIS`] order), used or not.
+    pub reference_poses: [[f64; 6]; 4],
+}
+
+/// Why [`start`] failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StartError<E> {
+    /// The nominal model's reference solve (Eq. 7-38).
+    Reference(E),
+    /// [`Controller::new`].
+    Controller(ControllerError),
+}
+
+/// The start-up of Section 7-5-1 step 1 (the FMU's `exit_initialization`): the nominal model
+/// answering for the ROIs in use, its reference input (Eq. 7-38) under `F_min` and `F_max`
+/// (the controller's safety bound holds from the start: Fig. 7-8 case 3, with `F_min > F_max`
+/// the side forces end at `F_max`), `r` (Eq. 7-22) and the controller started at
+/// `u0 = [0, u0^m]`, `x0 = [0, 0, q0]`.
+pub fn start<M: StartModel>(
+    mut model: M,
+    s: StartUp<'_>,
+) -> Result<Started<M::Iterated>, StartError<M::Error>> {
+    model.set_rois(s.rois.iter().map(|&i| ROIS[i]).collect());
+    model.set_force_bounds(s.settings.f_min, s.settings.f_max);
+    let reference = model.reference_input().map_err(StartError::Reference)?;
+    let u0 = crate::input(&Pose::zeros(), &reference.input);
+    let x0 = crate::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
+    let y_ref = s.reference_output.unwrap_or_else(|| match s.planned {
+        Some(p) => DVector::from_iterator(6 * s.rois.len(), s.rois.iter().flat_map(|&i| p[i])),
+        None => model.output(&x0, &u0),
+    });
+    let reference_poses: [[f64; 6]; 4] = match s.planned {
+        Some(p) => *p,
+        None => {
+            let mut all = model.clone();
+            all.set_rois(ROIS.to_vec());
+            let y_all = all.output(&x0, &u0);
+            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]))
+        }
+    };
+    let nominal = model.iterated();
+    let remembered = Remembered::new(&nominal, s.exact_output_jacobian);
+    let controller = Controller::new(&remembered, s.settings, y_ref.clone(), u0)
+        .map_err(StartError::Controller)?;
+    Ok(Started {
+        nominal,
+        controller,
+        reference,
+        input: u0,
+        reference_output: y_ref,
+        reference_poses,
+    })
+}
+
+/// Default `measurement_latency`: 1, cradle's master (controller, couch, plant, X-ray in turn
+/// within a step, so the next registration sees the command executed): no hold.
+pub const MEASUREMENT_LATENCY: u32 = 1;
+
+/// `measurement_latency`, communication steps `n >= 1` from a command to the first
+/// registration that sees it executed, and the hold it makes: after a correction the command
+/// is held for `n - 1` iterations (status 3, a new registration asked for), so that the
+/// registrations of a patient that has not moved yet are not taken for its answer; the kill
+/// switch is never held back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MeasurementLatency {
+    steps: u32,
+    waiting: u32,
+}
+
+impl Default for MeasurementLatency {
+    fn default() -> Self {
+        MeasurementLatency {
+            steps: MEASUREMENT_LATENCY,
+            waiting: 0,
+        }
+    }
+}
+
+impl MeasurementLatency {
+    /// A latency of `steps` communication steps; `None` below 1.
+    pub fn new(steps: u32) -> Option<Self> {
+        (steps >= 1).then_some(MeasurementLatency { steps, waiting: 0 })
+    }
+
+    /// The latency, communication steps.
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    /// Iterations left to hold the last correction.
+    pub fn waiting(&self) -> u32 {
+        self.waiting
+    }
+
+    /// At the start of an iteration: whether it holds the command (one iteration fewer left
+    /// then); never with the kill switch.
+    pub fn hold(&mut self, kill: bool) -> bool {
+        if self.waiting > 0 && !kill {
+            self.waiting -= 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// After an iteration that stepped the controller: hold the next `n - 1` iterations if it
+    /// changed the command (not under the kill switch), none otherwise.
+    pub fn stepped(&mut self, command_changed: bool, kill: bool) {
+        self.waiting = if command_changed && !kill {
+            self.steps - 1
+        } else {
+            0
+        };
+    }
+
+    /// A new fraction: nothing to wait for.
+    pub fn clear(&mut self) {
+        self.waiting = 0;
     }
 }
 
@@ -591,6 +775,29 @@ mod tests {
             Remembered::new(&model, false).output_jacobian(&x, &u),
             block_output_jacobian(&model, &x)
         );
+    }
+
+    /// Latency 3: a changed command holds the next two iterations, the kill switch none; an
+    /// unchanged command and a new fraction clear the hold; latency 0 is refused.
+    #[test]
+    fn a_measurement_latency_holds_a_correction_until_its_registration() {
+        let mut l = MeasurementLatency::new(3).unwrap();
+        l.stepped(true, false);
+        assert_eq!(l.waiting(), 2);
+        assert!(l.hold(false));
+        assert!(!l.hold(true), "the kill switch is never held back");
+        assert!(l.hold(false));
+        assert!(!l.hold(false));
+        l.stepped(true, true);
+        assert_eq!(l.waiting(), 0);
+        l.stepped(true, false);
+        l.clear();
+        assert!(!l.hold(false));
+        let mut one = MeasurementLatency::default();
+        assert_eq!(one.steps(), MEASUREMENT_LATENCY);
+        one.stepped(true, false);
+        assert!(!one.hold(false));
+        assert_eq!(MeasurementLatency::new(0), None);
     }
 
     #[test]

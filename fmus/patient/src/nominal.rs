@@ -927,6 +927,33 @@ impl Nominal {
     }
 }
 
+/// The patient as the controller's start-up needs it ([`controller::face::start`]): its ROIs,
+/// the force bounds of [`Patient::reference`] (Eq. 7-38) and the solve itself; the controller
+/// then iterates on [`Nominal`].
+impl controller::face::StartModel for Patient {
+    type Iterated = Nominal;
+    type Error = PatientError;
+    fn set_rois(&mut self, rois: Vec<Roi>) {
+        self.rois = rois;
+    }
+    fn set_force_bounds(&mut self, f_min: f64, f_max: f64) {
+        self.min_force = f_min;
+        self.max_force = f_max;
+    }
+    fn reference_input(&self) -> Result<controller::face::ReferenceInput, PatientError> {
+        let r = self.reference()?;
+        Ok(controller::face::ReferenceInput {
+            input: r.input,
+            q: r.q,
+            forces: r.forces,
+            residual: r.residual,
+        })
+    }
+    fn iterated(self) -> Nominal {
+        Nominal::new(self)
+    }
+}
+
 impl NominalModel for Nominal {
     fn rois(&self) -> &[Roi] {
         self.patient.rois()

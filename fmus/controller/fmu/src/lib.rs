@@ -69,8 +69,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use controller::face::{
-    self, ProcessNoise, RotationTranslation, Tuning, EXACT_OUTPUT_JACOBIAN, NECK_LENGTH_SCALE,
-    ROIS, ROI_WEIGHT,
+    self, ProcessNoise, RotationTranslation, StartError, Tuning, EXACT_OUTPUT_JACOBIAN,
+    NECK_LENGTH_SCALE, ROIS, ROI_WEIGHT,
 };
 use controller::params::pose_covariance;
 #[cfg(test)]
@@ -457,7 +457,7 @@ fmu_runtime::variables! {
         /// Reference pose r of the skull the controller tracks (nominal model at the Eq. 7-38 reference configuration; planned_* with use_planned_reference): translation along z (AP).
         reference_skull_tz: f64 = 0.0 => calculated_parameter().unit("m").display("mm"),
         /// Communication steps from a command to the first registration that sees it executed: 1 under cradle's master (controller, couch, plant, X-ray in turn within a step); 4 under a master that steps every FMU at once from the others' last outputs (FMPy's simulate_ssp: couch, plant, X-ray and controller each one step later). After a correction the controller holds its command for measurement_latency - 1 steps (status 3, a new registration asked for), not taking the registrations of a patient that has not moved yet for its answer; the kill switch acts at once.
-        measurement_latency: i32 = 1 => parameter().min(1.0),
+        measurement_latency: i32 = face::MEASUREMENT_LATENCY as i32 => parameter().min(1.0),
     }
 }
 
@@ -504,7 +504,7 @@ struct Config {
 }
 
 fn one() -> u32 {
-    1
+    face::MEASUREMENT_LATENCY
 }
 
 /// One observation as stepped, in plain arrays (the journal of a serialized state).
@@ -568,9 +568,9 @@ struct Core {
     /// The last valid registration of the fraction with the estimate after it and the input
     /// under which it was taken (Eq. 7-37's `x_hat_l`, `u_l`, `y_l`).
     last_registration: Option<(controller::State, controller::Input, Vec<Pose>, Vec<bool>)>,
-    /// Steps left to hold the last correction before a registration is used again
-    /// (`measurement_latency` - 1 after each correction; rebuilt by the journal's replay).
-    waiting: u32,
+    /// `measurement_latency` and the steps left to hold the last correction before a
+    /// registration is used again (rebuilt by the journal's replay).
+    latency: face::MeasurementLatency,
 }
 
 impl Config {
@@ -987,56 +987,44 @@ impl Core {
         };
         let mut patient = Patient::new(membranes, parameters)
             .map_err(|e| ModelError::Error(format!("nominal model: {e}")))?;
-        patient.rois = config.rois.iter().map(|&i| ROIS[i]).collect();
         patient.contact = config.contact;
         patient.placement.cc = config.placement;
-        patient.min_force = config.tuning.f_min;
-        // The safety bound of the controller holds from the start (Fig. 7-8 case 3: with
-        // F_min > F_max the side forces end at F_max).
-        patient.max_force = config.tuning.f_max;
-        let reference = patient.reference().map_err(|e| {
-            ModelError::Error(format!(
+        let started = face::start(
+            patient,
+            face::StartUp {
+                rois: &config.rois,
+                settings: config.settings(),
+                exact_output_jacobian: config.exact_output_jacobian,
+                planned: config.planned.as_ref(),
+                reference_output,
+            },
+        )
+        .map_err(|e| match e {
+            StartError::Reference(e) => ModelError::Error(format!(
                 "reference input (Eq. 7-38) with f_min = {} N: {e}",
                 config.tuning.f_min
+            )),
+            StartError::Controller(e) => ModelError::Error(format!("controller: {e}")),
+        })?;
+        let latency = face::MeasurementLatency::new(config.latency).ok_or_else(|| {
+            ModelError::Error(format!(
+                "measurement_latency = {} must be at least 1",
+                config.latency
             ))
         })?;
-        let u0 = controller::input(&Pose::zeros(), &reference.input);
-        let x0 = controller::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
-        // r of Eq. (7-22): the planned poses of the ROIs in use (use_planned_reference), or
-        // the nominal model's own at the reference configuration (Sec. 7-5-1 step 1).
-        let y_ref = reference_output.unwrap_or_else(|| match &config.planned {
-            Some(p) => nalgebra::DVector::from_iterator(
-                6 * config.rois.len(),
-                config.rois.iter().flat_map(|&i| p[i]),
-            ),
-            None => controller::NominalModel::output(&patient, &x0, &u0),
-        });
-        let reference_poses: [[f64; 6]; 4] = match &config.planned {
-            Some(p) => *p,
-            None => {
-                let mut all = patient.clone();
-                all.rois = ROIS.to_vec();
-                let y_all = controller::NominalModel::output(&all, &x0, &u0);
-                std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]))
-            }
-        };
-        let nominal = Nominal::new(patient);
-        let model = Memo::new(&nominal, config.exact_output_jacobian);
-        let controller = Controller::new(&model, config.settings(), y_ref.clone(), u0)
-            .map_err(|e| ModelError::Error(format!("controller: {e}")))?;
         Ok(Core {
             config,
             journal: Vec::new(),
-            nominal,
-            controller,
-            reference_input: reference.input,
-            reference_forces: reference.forces,
-            reference_residual: reference.residual,
-            reference_poses,
-            reference_output: y_ref,
+            nominal: started.nominal,
+            controller: started.controller,
+            reference_input: started.reference.input,
+            reference_forces: started.reference.forces,
+            reference_residual: started.reference.residual,
+            reference_poses: started.reference_poses,
+            reference_output: started.reference_output,
             parameters: None,
             last_registration: None,
-            waiting: 0,
+            latency,
         })
     }
 
@@ -1153,12 +1141,11 @@ impl Core {
         let new_fraction = entry.new_fraction;
         self.journal.push(entry);
         if new_fraction {
-            self.waiting = 0;
+            self.latency.clear();
             return self.next_fraction();
         }
         let u = *self.controller.input();
-        if self.waiting > 0 && !obs.kill {
-            self.waiting -= 1;
+        if self.latency.hold(obs.kill) {
             return Outcome {
                 command: u,
                 predicted_force: Pistons::repeat(f64::NAN),
@@ -1167,18 +1154,15 @@ impl Core {
                 text: format!(
                     "waiting for the registration after the last correction (measurement_latency \
                      {}: {} more step(s))",
-                    self.config.latency, self.waiting
+                    self.latency.steps(),
+                    self.latency.waiting()
                 ),
             };
         }
         let model = Memo::new(&self.nominal, self.config.exact_output_jacobian);
         match face::step_or_roll_back(&mut self.controller, &model, &obs) {
             Ok(out) => {
-                self.waiting = if out.command != u && !obs.kill {
-                    self.config.latency - 1
-                } else {
-                    0
-                };
+                self.latency.stepped(out.command != u, obs.kill);
                 // Eq. (7-37): the last registration of the fraction, with the estimate after
                 // it and the input it was taken under.
                 if let Some(x) = out.estimate {
