@@ -52,6 +52,8 @@
 //!   ([`mesh`]); a patient's own closed surface from a file can replace it, scaled to the
 //!   generated head's breadth and registered to its box ([`surface`], `docs/surface.md`).
 
+#![forbid(unsafe_code)]
+
 pub mod actuator;
 pub mod back;
 pub mod chain;

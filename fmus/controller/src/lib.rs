@@ -71,6 +71,8 @@
 //! * The QPs are solved by a dense Mehrotra interior-point method (Clarabel as fallback;
 //!   agreement tested): the problems have 14-20 variables and 34-46 rows.
 
+#![forbid(unsafe_code)]
+
 pub mod control;
 pub mod controller;
 pub mod estimation;

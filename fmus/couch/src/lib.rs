@@ -27,6 +27,8 @@
 //! `v_k` to the state (Eq. 7-31); for errors of a few hundredths of a degree this and the
 //! composition of Eq. (7-3) differ by far less than the error itself.
 
+#![forbid(unsafe_code)]
+
 use nalgebra::Vector6;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -43,6 +43,8 @@
 //!   free deflection delta(u) would pass the limit point is an error, even if a plate would stop
 //!   the membrane earlier (x is measured from delta(u), Section 5-5).
 
+#![forbid(unsafe_code)]
+
 pub mod actuator;
 pub mod design;
 pub mod direct;

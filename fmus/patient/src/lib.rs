@@ -37,6 +37,8 @@
 //!   turns the back pair into a couple with its 101 mm spacing; Table 5-4's fixed C4 pivot)
 //!   is worked out in the module note of `anatomy::actuator`.
 
+#![forbid(unsafe_code)]
+
 pub mod law;
 pub mod model;
 pub mod nominal;

@@ -26,6 +26,8 @@
 //!   so only the reference translations are settings. The reference defaults to 0 (the ROI's
 //!   pose in the planning CT is the origin of its pose error).
 
+#![forbid(unsafe_code)]
+
 use nalgebra::{Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
