@@ -11,16 +11,21 @@
 //!   blocks;
 //! * [`Remembered`]: the nominal model with its last equilibrium remembered for one iteration,
 //!   and the choice of `C_k`;
+//! * the start-up [`start`] (Section 7-5-1 step 1): the nominal model's reference solve of
+//!   Eq. (7-38), the reference output `r` and the controller started there, on any model that
+//!   implements [`StartModel`] (the patient crate implements it for its patient);
 //! * one iteration: [`step_or_roll_back`] (a nominal-model failure leaves the controller as it
-//!   was, so the command is held), the output safety net [`safe_command`] and
-//!   [`finite_or_previous`], and the `status` numbering [`status_code`].
+//!   was, so the command is held), the hold of [`MeasurementLatency`] after a correction, the
+//!   output safety net [`safe_command`] and [`finite_or_previous`], and the `status` numbering
+//!   [`status_code`].
 //!
-//! Data flow: parameters -> [`Tuning::settings`] -> [`Controller::new`]; per iteration
-//! [`step_or_roll_back`] on a fresh [`Remembered`] model -> [`safe_command`] -> outputs, with
-//! [`status_code`] of its status or [`STATUS_MODEL_FAILURE`].
+//! Data flow: parameters -> [`Tuning::settings`] -> [`start`] (-> [`Controller::new`]); per
+//! iteration [`MeasurementLatency::hold`], [`step_or_roll_back`] on a fresh [`Remembered`]
+//! model -> [`safe_command`] -> outputs, with [`status_code`] of its status or
+//! [`STATUS_MODEL_FAILURE`].
 //!
-//! The nominal model itself (the patient crate's anatomy + membranes) and the reference solve
-//! of Eq. (7-38) are not here: this crate does not know the patient model.
+//! The nominal model itself (the patient crate's anatomy + membranes) is not here: this crate
+//! does not know the patient model.
 
 use std::cell::RefCell;
 
@@ -29,6 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::{block_output_jacobian, Equilibrium, Forces, ModelError};
 use crate::params::{deg, mm, pose_covariance};
+use crate::safety::Limits;
 use crate::{
     Controller, ControllerError, Input, Joints, NominalModel, Observation, Options, Pistons, Pose,
     Roi, Settings, State, Status, StepOutput, ACTUATORS, STATE_DIM,
@@ -90,7 +96,6 @@ pub struct ProcessNoise {
 
 /// The controller's parameters as the Controller FMU takes them (SI units): standard
 /// deviations and limits from which [`Tuning::settings`] builds the library's [`Settings`].
-/// What [`Settings`] has beyond these is [`Settings::thesis`]'s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tuning {
     /// Force correction (Table 7-1) and observer (Section 7-3-3).
@@ -127,8 +132,8 @@ pub struct Tuning {
 }
 
 impl Tuning {
-    /// The defaults (the Controller FMU's start values) for `n_rois` ROIs, each of weight
-    /// [`ROI_WEIGHT`]:
+    /// The defaults (the Controller FMU's start values, and through [`Settings::thesis`] the
+    /// library's) for `n_rois` ROIs, each of weight [`ROI_WEIGHT`]:
     /// `F_min` 15 N (Sections 7-3-2, 5-4-2), `F_max` 40 N (no thesis value), `lambda` 0.1 and
     /// `sigma` 100 (Table 7-1 notes 1, 2), `L_0` 0.4 deg / 0.7 mm (Eq. 7-22), `Q` 0.05 deg /
     /// 0.1 mm for couch and body, 1 mm / 0.5 deg for the neck joints (Eq. 7-33), `R_X-ray`
@@ -183,17 +188,11 @@ impl Tuning {
 
     /// The library's settings for the ROIs of [`Tuning::roi_weights`]: `Q` (Eq. 7-33) and
     /// `R_X-ray` (Eq. 7-34) from the sigmas, `P_0` as `Q` with the body-offset block from
-    /// [`Tuning::prior`]; the rest [`Settings::thesis`].
+    /// [`Tuning::prior`]. What no tuning parameter sets: singular-value tolerance 1e-9
+    /// (Eqs. 7-10, 7-26), Tikhonov weight 1e-3, the step check on with tolerance 0.5 and at most
+    /// 6 halvings, force tolerance 1e-6 N (no thesis values). [`Settings::thesis`] is this of
+    /// [`Tuning::defaults`].
     pub fn settings(&self) -> Settings {
-        let mut s = Settings::thesis(self.roi_weights.len());
-        s.options = self.options;
-        s.f_min = self.f_min;
-        s.f_max = self.f_max;
-        s.lambda = self.lambda;
-        s.sigma = self.sigma;
-        s.weight_sigma_rotation = self.weight_sigma.rotation;
-        s.weight_sigma_translation = self.weight_sigma.translation;
-        s.roi_weights = self.roi_weights.clone();
         let qn = &self.q;
         let mut q = SMatrix::<f64, STATE_DIM, STATE_DIM>::zeros();
         q.fixed_view_mut::<6, 6>(0, 0)
@@ -211,17 +210,213 @@ impl Tuning {
             self.prior.rotation,
             self.prior.translation,
         ));
-        s.q = q;
-        s.p0 = p0;
-        s.r_xray = pose_covariance(self.r.rotation, self.r.translation);
         let (cr, ct) = (self.couch_step.rotation, self.couch_step.translation);
-        s.limits.max_couch_step = Vector6::new(cr, cr, cr, ct, ct, ct);
-        s.limits.max_piston_step = self.piston_step;
-        s.aligned_rotation = self.aligned.rotation;
-        s.aligned_translation = self.aligned.translation;
-        s.hold_when_aligned = self.hold_when_aligned;
-        s.require_observability = self.require_observability;
-        s
+        Settings {
+            options: self.options,
+            f_min: self.f_min,
+            f_max: self.f_max,
+            lambda: self.lambda,
+            sigma: self.sigma,
+            weight_sigma_rotation: self.weight_sigma.rotation,
+            weight_sigma_translation: self.weight_sigma.translation,
+            roi_weights: self.roi_weights.clone(),
+            q,
+            r_xray: pose_covariance(self.r.rotation, self.r.translation),
+            p0,
+            rank_tol: 1e-9,
+            tikhonov: 1e-3,
+            aligned_rotation: self.aligned.rotation,
+            aligned_translation: self.aligned.translation,
+            hold_when_aligned: self.hold_when_aligned,
+            require_observability: self.require_observability,
+            step_check: true,
+            linearity_tolerance: 0.5,
+            max_step_halvings: 6,
+            limits: Limits {
+                max_couch_step: Vector6::new(cr, cr, cr, ct, ct, ct),
+                max_piston_step: self.piston_step,
+                force_tolerance: 1e-6,
+            },
+        }
+    }
+}
+
+/// What [`start`] asks of the nominal model beyond [`NominalModel`]: which ROIs to answer for,
+/// the clamping-force bounds of its reference solve, the reference solve of Eq. (7-38) itself
+/// and the form the controller iterates on. The patient crate implements it for its patient.
+pub trait StartModel: NominalModel + Clone {
+    /// The model the controller iterates on (the patient with its configurations remembered).
+    type Iterated: NominalModel;
+    /// Why the reference solve failed.
+    type Error;
+    /// Answer for `rois` (output blocks in this order).
+    fn set_rois(&mut self, rois: Vec<Roi>);
+    /// The bounds `F_min`, `F_max` (N) of the reference solve (Eq. 7-38, Table 7-1).
+    fn set_force_bounds(&mut self, f_min: f64, f_max: f64);
+    /// The reference configuration and its equilibrium input (Eq. 7-38).
+    fn reference_input(&self) -> Result<ReferenceInput, Self::Error>;
+    /// The model to iterate on.
+    fn iterated(self) -> Self::Iterated;
+}
+
+/// The nominal model's reference configuration and its equilibrium input (Eq. 7-38).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceInput {
+    /// `u0^m`.
+    pub input: Pistons,
+    /// The joints `q0` of the reference configuration.
+    pub q: Joints,
+    /// Forces at `(q0, u0)`, N.
+    pub forces: Pistons,
+    /// `||grad Pi(q0, u0)||_inf` of the solve (N, N m).
+    pub residual: f64,
+}
+
+/// What the controller is started with besides its nominal model.
+#[derive(Debug, Clone)]
+pub struct StartUp<'a> {
+    /// Indices into [`ROIS`] of the ROIs in use, in output order.
+    pub rois: &'a [usize],
+    pub settings: Settings,
+    /// `C_k` by the model's own output Jacobian ([`Remembered::new`]).
+    pub exact_output_jacobian: bool,
+    /// The planned poses of all four ROIs (`use_planned_reference`), which replace the
+    /// model's as `r` (Eq. 7-22) and as the reference poses.
+    pub planned: Option<&'a [[f64; 6]; 4]>,
+    /// `r` itself, kept from an earlier start (fixed at treatment planning); `None`: the
+    /// planned poses, or the model's own at its reference configuration.
+    pub reference_output: Option<DVector<f64>>,
+}
+
+/// The started controller and what it was started at.
+#[derive(Debug, Clone)]
+pub struct Started<N> {
+    /// The nominal model to iterate on.
+    pub nominal: N,
+    pub controller: Controller,
+    pub reference: ReferenceInput,
+    /// The initial command `u0 = [0, u0^m]`: couch command 0 and the reference input.
+    pub input: Input,
+    /// `r` of Eq. (7-22), the ROIs in use.
+    pub reference_output: DVector<f64>,
+    /// The reference poses of all four ROIs ([`ROIS`] order), used or not.
+    pub reference_poses: [[f64; 6]; 4],
+}
+
+/// Why [`start`] failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StartError<E> {
+    /// The nominal model's reference solve (Eq. 7-38).
+    Reference(E),
+    /// [`Controller::new`].
+    Controller(ControllerError),
+}
+
+/// The start-up of Section 7-5-1 step 1 (the FMU's `exit_initialization`): the nominal model
+/// answering for the ROIs in use, its reference input (Eq. 7-38) under `F_min` and `F_max`
+/// (the controller's safety bound holds from the start: Fig. 7-8 case 3, with `F_min > F_max`
+/// the side forces end at `F_max`), `r` (Eq. 7-22) and the controller started at
+/// `u0 = [0, u0^m]`, `x0 = [0, 0, q0]`.
+pub fn start<M: StartModel>(
+    mut model: M,
+    s: StartUp<'_>,
+) -> Result<Started<M::Iterated>, StartError<M::Error>> {
+    model.set_rois(s.rois.iter().map(|&i| ROIS[i]).collect());
+    model.set_force_bounds(s.settings.f_min, s.settings.f_max);
+    let reference = model.reference_input().map_err(StartError::Reference)?;
+    let u0 = crate::input(&Pose::zeros(), &reference.input);
+    let x0 = crate::state(&Pose::zeros(), &Pose::zeros(), &reference.q);
+    let y_ref = s.reference_output.unwrap_or_else(|| match s.planned {
+        Some(p) => DVector::from_iterator(6 * s.rois.len(), s.rois.iter().flat_map(|&i| p[i])),
+        None => model.output(&x0, &u0),
+    });
+    let reference_poses: [[f64; 6]; 4] = match s.planned {
+        Some(p) => *p,
+        None => {
+            let mut all = model.clone();
+            all.set_rois(ROIS.to_vec());
+            let y_all = all.output(&x0, &u0);
+            std::array::from_fn(|i| std::array::from_fn(|c| y_all[6 * i + c]))
+        }
+    };
+    let nominal = model.iterated();
+    let remembered = Remembered::new(&nominal, s.exact_output_jacobian);
+    let controller = Controller::new(&remembered, s.settings, y_ref.clone(), u0)
+        .map_err(StartError::Controller)?;
+    Ok(Started {
+        nominal,
+        controller,
+        reference,
+        input: u0,
+        reference_output: y_ref,
+        reference_poses,
+    })
+}
+
+/// Default `measurement_latency`: 1, cradle's master (controller, couch, plant, X-ray in turn
+/// within a step, so the next registration sees the command executed): no hold.
+pub const MEASUREMENT_LATENCY: u32 = 1;
+
+/// `measurement_latency`, communication steps `n >= 1` from a command to the first
+/// registration that sees it executed, and the hold it makes: after a correction the command
+/// is held for `n - 1` iterations (status 3, a new registration asked for), so that the
+/// registrations of a patient that has not moved yet are not taken for its answer; the kill
+/// switch is never held back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MeasurementLatency {
+    steps: u32,
+    waiting: u32,
+}
+
+impl Default for MeasurementLatency {
+    fn default() -> Self {
+        MeasurementLatency {
+            steps: MEASUREMENT_LATENCY,
+            waiting: 0,
+        }
+    }
+}
+
+impl MeasurementLatency {
+    /// A latency of `steps` communication steps; `None` below 1.
+    pub fn new(steps: u32) -> Option<Self> {
+        (steps >= 1).then_some(MeasurementLatency { steps, waiting: 0 })
+    }
+
+    /// The latency, communication steps.
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    /// Iterations left to hold the last correction.
+    pub fn waiting(&self) -> u32 {
+        self.waiting
+    }
+
+    /// At the start of an iteration: whether it holds the command (one iteration fewer left
+    /// then); never with the kill switch.
+    pub fn hold(&mut self, kill: bool) -> bool {
+        if self.waiting > 0 && !kill {
+            self.waiting -= 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// After an iteration that stepped the controller: hold the next `n - 1` iterations if it
+    /// changed the command (not under the kill switch), none otherwise.
+    pub fn stepped(&mut self, command_changed: bool, kill: bool) {
+        self.waiting = if command_changed && !kill {
+            self.steps - 1
+        } else {
+            0
+        };
+    }
+
+    /// A new fraction: nothing to wait for.
+    pub fn clear(&mut self) {
+        self.waiting = 0;
     }
 }
 
@@ -393,40 +588,60 @@ pub fn finite_or_previous<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::{thesis_measurement_noise, thesis_prior, thesis_process_noise};
 
-    /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, Table 3-1, Section 7-3-2):
-    /// the settings they make equal [`Settings::thesis`]'s matrices to round-off (the prior is
-    /// written as (sqrt 5 mm)^2 here and 5 (1 mm)^2 there), and the rest exactly.
+    /// The defaults are the thesis' values (Eqs. 7-22, 7-33, 7-34, 7-39, Table 3-1, Section
+    /// 7-3-2), written out here in degrees and millimetres; `Settings::thesis` is what they
+    /// make.
     #[test]
     fn defaults_make_the_thesis_settings() {
         let s = Tuning::defaults(2).settings();
-        let t = Settings::thesis(2);
-        let close = |a: &SMatrix<f64, STATE_DIM, STATE_DIM>,
-                     b: &SMatrix<f64, STATE_DIM, STATE_DIM>| {
-            (a - b).amax() <= 1e-15 * b.amax()
-        };
-        assert!(close(&s.q, &thesis_process_noise()));
-        assert!(close(&s.p0, &thesis_prior()));
-        assert!((s.r_xray - thesis_measurement_noise()).amax() <= 1e-15 * s.r_xray.amax());
-        assert_eq!(s.f_min, t.f_min);
-        assert_eq!(s.f_max, t.f_max);
-        assert_eq!(s.lambda, t.lambda);
-        assert_eq!(s.sigma, t.sigma);
-        assert_eq!(s.weight_sigma_rotation, t.weight_sigma_rotation);
-        assert_eq!(s.weight_sigma_translation, t.weight_sigma_translation);
+        assert_eq!(s, Settings::thesis(2));
+        let rad = |d: f64| d * std::f64::consts::PI / 180.0;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-15 * b.abs();
+        // Q (Eq. 7-33): couch and body 0.05 deg / 0.1 mm, neck joints 1 mm / 0.5 deg.
+        let q: Vec<f64> = [
+            [rad(0.05).powi(2); 3],
+            [1e-8; 3],
+            [rad(0.05).powi(2); 3],
+            [1e-8; 3],
+        ]
+        .concat()
+        .into_iter()
+        .chain([1e-6, 1e-6])
+        .chain([rad(0.5).powi(2); 3])
+        .collect();
+        // P_0: as Q, the body offset 1 deg^2 and 5 mm^2 (Eq. 7-39).
+        let mut p0 = q.clone();
+        p0[6..9].copy_from_slice(&[rad(1.0).powi(2); 3]);
+        p0[9..12].copy_from_slice(&[5e-6; 3]);
+        for i in 0..STATE_DIM {
+            assert!(close(s.q[(i, i)], q[i]), "Q_{i}");
+            assert!(close(s.p0[(i, i)], p0[i]), "P0_{i}");
+        }
+        assert_eq!((s.q - SMatrix::from_diagonal(&s.q.diagonal())).amax(), 0.0);
+        // R_X-ray (Eq. 7-34): 0.3 deg / 0.4 mm.
+        for a in 0..3 {
+            assert!(close(s.r_xray[(a, a)], rad(0.3).powi(2)));
+            assert!(close(s.r_xray[(3 + a, 3 + a)], 0.16e-6));
+        }
+        assert_eq!(
+            (s.f_min, s.f_max, s.lambda, s.sigma),
+            (15.0, 40.0, 0.1, 100.0)
+        );
+        assert!(close(s.weight_sigma_rotation, rad(0.4)));
+        assert!(close(s.weight_sigma_translation, 0.7e-3));
         assert_eq!(s.roi_weights, vec![1.0, 1.0]);
-        assert_eq!(s.aligned_rotation, t.aligned_rotation);
-        assert_eq!(s.aligned_translation, t.aligned_translation);
-        assert_eq!(s.hold_when_aligned, t.hold_when_aligned);
-        assert_eq!(s.options, t.options);
-        assert!(s.require_observability);
-        // Couch step 2 deg / 10 mm (Limits::default's values), piston step 0.25.
+        assert!(close(s.aligned_rotation, rad(1.1)));
+        assert!(close(s.aligned_translation, 1.9e-3));
+        assert!(s.hold_when_aligned && s.require_observability);
+        assert_eq!(s.options, Options::default());
+        // Couch step 2 deg / 10 mm, piston step 0.25.
         assert_eq!(s.limits.max_piston_step, 0.25);
         for a in 0..3 {
             assert!((s.limits.max_couch_step[a] - 2f64.to_radians()).abs() < 1e-18);
             assert!((s.limits.max_couch_step[3 + a] - 0.01).abs() < 1e-18);
         }
+        assert_eq!(s.limits, Limits::default());
         s.validate(2).unwrap();
     }
 
@@ -560,6 +775,29 @@ mod tests {
             Remembered::new(&model, false).output_jacobian(&x, &u),
             block_output_jacobian(&model, &x)
         );
+    }
+
+    /// Latency 3: a changed command holds the next two iterations, the kill switch none; an
+    /// unchanged command and a new fraction clear the hold; latency 0 is refused.
+    #[test]
+    fn a_measurement_latency_holds_a_correction_until_its_registration() {
+        let mut l = MeasurementLatency::new(3).unwrap();
+        l.stepped(true, false);
+        assert_eq!(l.waiting(), 2);
+        assert!(l.hold(false));
+        assert!(!l.hold(true), "the kill switch is never held back");
+        assert!(l.hold(false));
+        assert!(!l.hold(false));
+        l.stepped(true, true);
+        assert_eq!(l.waiting(), 0);
+        l.stepped(true, false);
+        l.clear();
+        assert!(!l.hold(false));
+        let mut one = MeasurementLatency::default();
+        assert_eq!(one.steps(), MEASUREMENT_LATENCY);
+        one.stepped(true, false);
+        assert!(!one.hold(false));
+        assert_eq!(MeasurementLatency::new(0), None);
     }
 
     #[test]
