@@ -272,7 +272,7 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
         emit(
             ANATOMY,
             format_args!("{SURFACE_AXES}"),
-            Integer(surface.axes().code()),
+            Integer(surface.axes_code()),
             true,
         );
     }

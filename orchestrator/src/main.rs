@@ -645,7 +645,7 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
         None => None,
     };
     // The table must be good before anything is submitted.
-    let table = cradle::scenario::load(&scenarios)?;
+    let table = load_table(&scenarios)?;
     for name in only {
         if !table.iter().any(|s| &s.name == name) {
             bail!(
@@ -883,6 +883,7 @@ fn run_master(
         _ => {}
     }
     let opts = cradle::report::RunOptions {
+        read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: only.to_vec(),
@@ -1341,6 +1342,7 @@ fn run_isolated(
                 None => cause,
             };
             let opts = cradle::report::RunOptions {
+                read_surface: Some(cradle::surface::read),
                 scenarios: a.scenarios.to_path_buf(),
                 system: a.system.to_path_buf(),
                 only: a.only.to_vec(),
@@ -1482,6 +1484,7 @@ fn run_check(
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let opts = cradle::report::RunOptions {
+        read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: only.to_vec(),
@@ -1501,7 +1504,7 @@ fn run_check(
     };
     // A scenario's own surface first: per actuator whether its axis meets it and where,
     // also when the check then fails on an actuator that misses it.
-    let table = cradle::scenario::load(scenarios)?;
+    let table = load_table(scenarios)?;
     for s in table
         .iter()
         .filter(|s| only.is_empty() || only.contains(&s.name))
@@ -1520,7 +1523,7 @@ fn run_check(
 /// file's path is a String set by name at initialisation, which it does not write yet: a row
 /// with a `surface` is refused rather than exported without it.
 fn refuse_surface_in_ssp(scenarios: &Path, only: &[String]) -> Result<()> {
-    let table = cradle::scenario::load(scenarios)?;
+    let table = load_table(scenarios)?;
     if let Some(s) = table
         .iter()
         .find(|s| s.surface.is_some() && (only.is_empty() || only.contains(&s.name)))
@@ -1575,6 +1578,7 @@ fn run_compare(
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let opts = cradle::report::RunOptions {
+        read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: Vec::new(),
@@ -1599,6 +1603,7 @@ fn run_compare(
         None => None,
         Some(table) => {
             let opts = cradle::report::RunOptions {
+                read_surface: Some(cradle::surface::read),
                 scenarios: table.to_path_buf(),
                 out: out.join("sensitivity"),
                 ..opts.clone()
@@ -1856,6 +1861,14 @@ fn met_fatal(e: &anyhow::Error) -> bool {
             .downcast_ref::<fmi_import::FmiError>()
             .is_some_and(|f| f.status() == Some(fmi_import::Status::Fatal))
     })
+}
+
+/// A scenario table, with each row's own surface read (one line naming the row and the file
+/// when it cannot be).
+fn load_table(path: &Path) -> Result<Vec<cradle::scenario::Scenario>> {
+    let mut table = cradle::scenario::load(path)?;
+    cradle::scenario::check_surfaces(&mut table, cradle::surface::read)?;
+    Ok(table)
 }
 
 #[cfg(test)]

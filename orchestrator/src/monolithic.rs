@@ -167,7 +167,7 @@ impl Models {
                     )
                     .map_err(|e| e.to_string())?;
                     let p = match surface {
-                        Some(f) => p.with_surface(f.mesh()?),
+                        Some(f) => p.with_surface(crate::surface::mesh(f)?),
                         None => p,
                     };
                     cache.push((key, parameters.back, own, p.clone()));

@@ -358,7 +358,7 @@ pub fn run_json(
             "file": f.path.display().to_string(),
             "sha256": f.sha256,
             "axes": if f.ras { "ras" } else { "model" },
-            "scale": f.scale,
+            "scale": f.registration.map(|r| r.scale),
         });
     }
     json
@@ -570,6 +570,10 @@ pub struct RunOptions {
     /// over them (`cradle compare`). Without it the result files are written from the
     /// journal a trial at a time and memory stays flat in the number of trials.
     pub keep_records: bool,
+    /// Reads each selected scenario's own surface before anything runs (a file that cannot
+    /// be read is then one line naming it, and nothing is written); `None`: the Anatomy FMU
+    /// reads it when a trial starts.
+    pub read_surface: Option<crate::scenario::ReadSurface>,
 }
 
 /// The temporary folders of a run that an interrupt handler removes (under the lock) before
@@ -747,6 +751,9 @@ fn select_scenarios(opts: &RunOptions) -> Result<Vec<Scenario>, RunError> {
         for s in &mut scenarios {
             s.trials = n;
         }
+    }
+    if let Some(read) = opts.read_surface {
+        crate::scenario::check_surfaces(&mut scenarios, read)?;
     }
     Ok(scenarios)
 }
@@ -1708,6 +1715,7 @@ mod tests {
             loop_settings: LoopSettings::default(),
             progress: false,
             plots: false,
+            read_surface: None,
             load: Default::default(),
             shard: Some(crate::shard::Shard { index: 1, count: 2 }),
             journal: Some(journals),

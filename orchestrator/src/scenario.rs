@@ -498,64 +498,67 @@ pub struct Surface {
     pub path: PathBuf,
     /// RAS axes (else the model frame).
     pub ras: bool,
-    /// The registration's scale (model m per file unit) and the parts' triangle counts
-    /// (head, neck), for `cradle check`.
-    pub scale: f64,
-    pub triangles: (usize, usize),
     /// The file's SHA-256 (hex) as read when the table was read: recorded in the results'
     /// provenance, so a journal of a run on another file is refused on resume.
     pub sha256: String,
+    /// What reading the mesh found ([`check_surfaces`]); `None` until it is read.
+    pub registration: Option<SurfaceInfo>,
 }
+
+/// What reading and registering a surface file found, for the provenance and `cradle check`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SurfaceInfo {
+    /// Model m per file unit.
+    pub scale: f64,
+    /// Triangles of the parts (head, neck).
+    pub triangles: (usize, usize),
+}
+
+/// Reads and registers a surface file (`path`, RAS axes or not): the anatomy's reader, which
+/// the master does not link; the error is one line naming the file.
+pub type ReadSurface = fn(&Path, bool) -> Result<SurfaceInfo, String>;
 
 impl Surface {
-    /// The axes as Anatomy.fmu's `surface_axes` code.
-    pub fn axes(&self) -> anatomy::surface::Axes {
-        if self.ras {
-            anatomy::surface::Axes::Ras
-        } else {
-            anatomy::surface::Axes::Model
+    /// The axes as Anatomy.fmu's `surface_axes` code (0 model, 1 RAS).
+    pub fn axes_code(&self) -> i32 {
+        i32::from(self.ras)
+    }
+}
+
+/// Reads every scenario's surface with `read`, recording what it found; the first file that
+/// cannot be read is an error naming the table's line and the `surface` column.
+pub fn check_surfaces(scenarios: &mut [Scenario], read: ReadSurface) -> Result<(), ScenarioError> {
+    for s in scenarios {
+        let origin = s.origin.clone();
+        if let Some(f) = &mut s.surface {
+            let info = read(&f.path, f.ras).map_err(|message| ScenarioError::Value {
+                file: origin.file.clone(),
+                line: origin.line,
+                column: "surface".to_string(),
+                message,
+            })?;
+            f.registration = Some(info);
         }
     }
-
-    /// Reads and registers the file (one line naming it on failure).
-    pub fn mesh(&self) -> Result<anatomy::mesh::HeadNeckMesh, String> {
-        read_surface(&self.path, self.axes()).map(|(m, _)| m)
-    }
+    Ok(())
 }
 
-/// The registered mesh of the file `path`; the error names it.
-pub fn read_surface(
-    path: &Path,
-    axes: anatomy::surface::Axes,
-) -> Result<(anatomy::mesh::HeadNeckMesh, anatomy::surface::Registration), String> {
-    read_surface_bytes(path, axes).map(|(m, r, _)| (m, r))
-}
-
-/// [`read_surface`] and the file's SHA-256 (hex).
-#[allow(clippy::type_complexity)]
-fn read_surface_bytes(
-    path: &Path,
-    axes: anatomy::surface::Axes,
-) -> Result<
-    (
-        anatomy::mesh::HeadNeckMesh,
-        anatomy::surface::Registration,
-        String,
-    ),
-    String,
-> {
+/// The SHA-256 (hex) of the file `path`, after checking that its name is a mesh file's; the
+/// error names it.
+fn surface_sha256(path: &Path) -> Result<String, String> {
     use sha2::Digest as _;
     let shown = path.display();
-    let format = anatomy::surface::Format::of(&path.to_string_lossy())
-        .ok_or_else(|| format!("{shown}: not a mesh file name (.stl, .ply or .obj)"))?;
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    if ![".stl", ".ply", ".obj"].iter().any(|e| name.ends_with(e)) {
+        return Err(format!(
+            "{shown}: not a mesh file name (.stl, .ply or .obj)"
+        ));
+    }
     let bytes = std::fs::read(path).map_err(|e| format!("{shown}: {e}"))?;
-    let sha256 = sha2::Sha256::digest(&bytes)
+    Ok(sha2::Sha256::digest(&bytes)
         .iter()
         .map(|b| format!("{b:02x}"))
-        .collect();
-    let (mesh, reg) =
-        anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))?;
-    Ok((mesh, reg, sha256))
+        .collect())
 }
 
 /// The contact laws a scenario can ask for (the Anatomy and Controller FMUs' `contact`).
@@ -1005,19 +1008,12 @@ impl Row<'_> {
             path => {
                 let joined = base_dir.join(path);
                 let path = std::path::absolute(&joined).unwrap_or(joined);
-                let axes = if ras {
-                    anatomy::surface::Axes::Ras
-                } else {
-                    anatomy::surface::Axes::Model
-                };
-                let (mesh, reg, sha256) =
-                    read_surface_bytes(&path, axes).map_err(|e| self.error("surface", e))?;
+                let sha256 = surface_sha256(&path).map_err(|e| self.error("surface", e))?;
                 Some(Surface {
                     path,
                     ras,
-                    scale: reg.scale,
-                    triangles: (mesh.head.triangles.len(), mesh.neck.triangles.len()),
                     sha256,
+                    registration: None,
                 })
             }
         };

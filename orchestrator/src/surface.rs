@@ -9,7 +9,39 @@ use anatomy::actuator::{Actuator, COUNT};
 use patient::model::BASE_GAP;
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, Surface, SurfaceInfo};
+
+/// Reads and registers the mesh file `path` (RAS axes or the model's) with the anatomy's
+/// reader; the error is one line naming the file.
+pub fn read_mesh(
+    path: &std::path::Path,
+    ras: bool,
+) -> Result<(anatomy::mesh::HeadNeckMesh, anatomy::surface::Registration), String> {
+    let shown = path.display();
+    let format = anatomy::surface::Format::of(&path.to_string_lossy())
+        .ok_or_else(|| format!("{shown}: not a mesh file name (.stl, .ply or .obj)"))?;
+    let bytes = std::fs::read(path).map_err(|e| format!("{shown}: {e}"))?;
+    let axes = if ras {
+        anatomy::surface::Axes::Ras
+    } else {
+        anatomy::surface::Axes::Model
+    };
+    anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))
+}
+
+/// The [`crate::scenario::ReadSurface`] of cradle: [`read_mesh`]'s scale and triangle counts.
+pub fn read(path: &std::path::Path, ras: bool) -> Result<SurfaceInfo, String> {
+    let (mesh, reg) = read_mesh(path, ras)?;
+    Ok(SurfaceInfo {
+        scale: reg.scale,
+        triangles: (mesh.head.triangles.len(), mesh.neck.triangles.len()),
+    })
+}
+
+/// The registered mesh of a scenario's surface.
+pub fn mesh(surface: &Surface) -> Result<anatomy::mesh::HeadNeckMesh, String> {
+    read_mesh(&surface.path, surface.ras).map(|(m, _)| m)
+}
 
 /// The report's lines for scenario `s` (empty without a surface), or why the surface cannot
 /// be read (one line naming the file).
@@ -24,7 +56,9 @@ pub fn report(s: &Scenario) -> Result<String, String> {
     };
     let membranes = Membranes::table_5_7(&MembraneModel::Geometric).map_err(|e| e.to_string())?;
     let generated = Patient::new(membranes, parameters).map_err(|e| e.to_string())?;
-    let own = generated.with_surface(surface.mesh()?);
+    let (mesh, reg) = read_mesh(&surface.path, surface.ras)?;
+    let triangles = (mesh.head.triangles.len(), mesh.neck.triangles.len());
+    let own = generated.with_surface(mesh);
     let (g, o) = (generated.meetings(), own.meetings());
     let mut out = String::new();
     let _ = writeln!(
@@ -33,9 +67,9 @@ pub fn report(s: &Scenario) -> Result<String, String> {
         s.name,
         surface.path.display(),
         if surface.ras { "RAS" } else { "model" },
-        surface.scale,
-        surface.triangles.0,
-        surface.triangles.1
+        reg.scale,
+        triangles.0,
+        triangles.1
     );
     let mm = |v: &nalgebra::Vector3<f64>| {
         format!("({:.1}, {:.1}, {:.1}) mm", v.x * 1e3, v.y * 1e3, v.z * 1e3)
