@@ -8,7 +8,7 @@
 //! 1. end to end, one process each: `cradle run --threads 1 --no-plots` and `python master.py`
 //!    (start-up, loading and unpacking the FMUs, every trial, writing trials.csv);
 //! 2. the split: cradle in this process (load + instantiate + trials, one worker, with
-//!    [`cradle::execution::Execution::enable_timing`] measuring every call into FMU code after
+//!    [`master::execution::Execution::enable_timing`] measuring every call into FMU code after
 //!    instantiation) and master.py `--timing` (the same, measured around each ctypes call, so
 //!    ctypes' argument conversion counts as FMU time: FMPy's overhead is a lower bound). The
 //!    master's overhead is total minus FMU time.
@@ -26,9 +26,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use cradle::algorithm::{run_trial_with_extras, LoopSettings, Plan, Scratch};
-use cradle::execution::{Execution, SystemModel};
 use fmi_import::{LoadOptions, Unpack};
+use master::algorithm::{run_trial_with_extras, LoopSettings, Plan, Scratch};
+use master::execution::{Execution, SystemModel};
 
 fn env_path(var: &str, default: PathBuf) -> PathBuf {
     std::env::var_os(var).map(PathBuf::from).unwrap_or(default)
@@ -66,7 +66,7 @@ fn cradle_split(
     trials: Option<u32>,
     unpack: &Unpack,
 ) -> Split {
-    let mut s = cradle::scenario::load(table)
+    let mut s = master::scenario::load(table)
         .unwrap()
         .into_iter()
         .find(|s| s.name == name)

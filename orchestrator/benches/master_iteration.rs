@@ -23,14 +23,14 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-use cradle::algorithm::{
+use master::algorithm::{
     draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
     STEP,
 };
-use cradle::execution::{Execution, Kind, SystemModel};
+use master::execution::{Execution, Kind, SystemModel};
 
 fn bench_system(c: &mut Criterion, label: &str, ssd: &Path) {
-    let scenarios = cradle::scenario::load(
+    let scenarios = master::scenario::load(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/thesis.csv"),
     )
     .unwrap();
@@ -137,12 +137,12 @@ struct Stats {
 type Record = ((u64, u64), Vec<f64>, Vec<f64>);
 
 /// One trial of `s` (fraction 0, `s.iterations` iterations) replayed phase by phase with
-/// exactly `cradle::algorithm::iterate`'s calls, into `st` if it completes.
+/// exactly `master::algorithm::iterate`'s calls, into `st` if it completes.
 fn timed_trial(
     ex: &mut Execution<'_>,
     plan: &Plan,
     scratch: &mut Scratch,
-    s: &cradle::scenario::Scenario,
+    s: &master::scenario::Scenario,
     trial: u64,
     st: &mut Stats,
     trace: bool,
@@ -173,7 +173,7 @@ fn timed_trial(
     for k in 0..u64::from(s.iterations) {
         let mut marks = vec![fmu_times(ex)];
         let t0 = Instant::now();
-        let r = (|| -> Result<u32, cradle::algorithm::TrialFailure> {
+        let r = (|| -> Result<u32, master::algorithm::TrialFailure> {
             ex.propagate_into(plan.couch)?;
             ex.step(plan.couch, k, STEP)?;
             Ok(0)
@@ -340,15 +340,15 @@ fn print_stats(label: &str, model: &SystemModel, plan: &Plan, st: &Stats) {
 /// Where one correction iteration's time goes, on `$CRADLE_BREAKDOWN_SCENARIO` (default
 /// `two_roi_fc_ob`, the first row of scenarios/thesis.csv): `$CRADLE_BREAKDOWN_TRIALS` trials
 /// (default 20) of its iterations, one core, every call into FMU code timed per instance
-/// ([`cradle::execution::Execution::enable_timing`]). The iteration is replayed phase by phase
-/// with exactly `cradle::algorithm::iterate`'s calls; the master's own time of a phase is its
+/// ([`master::execution::Execution::enable_timing`]). The iteration is replayed phase by phase
+/// with exactly `master::algorithm::iterate`'s calls; the master's own time of a phase is its
 /// wall time minus the FMU time in it (the clock reads around each FMU call count as the
 /// master's). Each trial runs with both loop stop rules, one after the other (the same machine
 /// load), and their compressions and ROI poses are compared iteration by iteration. Failed
 /// trials are skipped. Then the per-call costs of the loop's FMI traffic, measured alone.
 /// `$CRADLE_BREAKDOWN_TRACE` set: every step's changes per try.
 fn breakdown(ssd: &Path) {
-    let scenarios = cradle::scenario::load(
+    let scenarios = master::scenario::load(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/thesis.csv"),
     )
     .unwrap();
@@ -496,8 +496,8 @@ fn breakdown(ssd: &Path) {
     );
     scratch.release(&mut ex, &predicted);
     let b = micro(n, || {
-        let mut all = cradle::algorithm::bindings(s, seed, 0, &offset);
-        all.extend(cradle::algorithm::member_bindings(
+        let mut all = master::algorithm::bindings(s, seed, 0, &offset);
+        all.extend(master::algorithm::member_bindings(
             s,
             seed,
             &predicted.member_names,

@@ -2,7 +2,7 @@
 //! directly in one process (issue 6: co-simulated <= 1.3x monolithic), same trial, one core.
 //!
 //! Co-simulated: `scenarios/system.ssd` with the FMUs of `$CRADLE_FMU_DIR` (default
-//! `target/fmus`), driven by `cradle::algorithm::{start_fraction, iterate}`. Monolithic:
+//! `target/fmus`), driven by `master::algorithm::{start_fraction, iterate}`. Monolithic:
 //! `cradle::monolithic::System` on the membrane tables of the same packed FMUs. The trial is
 //! the first of `two_roi_fc_ob` (scenarios/thesis.csv) that runs its five iterations both ways.
 //! A trial is what can be repeated, so an iteration is measured as
@@ -15,12 +15,12 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
-use cradle::algorithm::{
+use cradle::monolithic::{Models, System};
+use master::algorithm::{
     draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
     STEP,
 };
-use cradle::execution::{Execution, SystemModel};
-use cradle::monolithic::{Models, System};
+use master::execution::{Execution, SystemModel};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -81,7 +81,7 @@ fn bench(c: &mut Criterion) {
     };
     let models = Models::from_fmus(&dir.join("Membrane.fmu"), &dir.join("Controller.fmu"))
         .expect("membrane tables in the packed FMUs");
-    let scenarios = cradle::scenario::load(root().join("scenarios/thesis.csv")).unwrap();
+    let scenarios = master::scenario::load(root().join("scenarios/thesis.csv")).unwrap();
     let s = scenarios
         .iter()
         .find(|s| s.name == "two_roi_fc_ob")
@@ -222,7 +222,7 @@ fn bench(c: &mut Criterion) {
         old / mo
     );
     // Where an iteration's time goes: the co-simulated iteration replayed part by part
-    // (exactly `cradle::algorithm::iterate`'s calls), the monolithic one from its own timer.
+    // (exactly `master::algorithm::iterate`'s calls), the monolithic one from its own timer.
     let mut co_parts = [0.0; 4];
     let mut mo_parts = [0.0; 4];
     let mut tries = 0u32;

@@ -1,5 +1,5 @@
 //! How the first correction of a scenario went, in the monolithic re-run of `cradle compare`
-//! (`cradle::report::compare::monolithic_first_correction`): how many first corrections the
+//! (`cradle::compare::monolithic_first_correction`): how many first corrections the
 //! controller's step check shortened, at how many of those its own nominal model has no stable
 //! equilibrium at the QP's whole step, and how many were applied whole but ended on a hard limit.
 //!
@@ -18,7 +18,7 @@ fn main() {
     } else {
         vec!["two_roi_fc_ob"]
     };
-    let all = cradle::scenario::load(Path::new(table)).unwrap_or_else(|e| {
+    let all = master::scenario::load(Path::new(table)).unwrap_or_else(|e| {
         eprintln!("error: {e}");
         std::process::exit(1)
     });
@@ -27,7 +27,7 @@ fn main() {
         .filter(|s| rows.contains(&s.name.as_str()))
         .collect();
     let fmus = Path::new("target/fmus");
-    let out = cradle::report::compare::monolithic_first_correction(
+    let out = cradle::compare::monolithic_first_correction(
         &fmus.join("Membrane.fmu"),
         &fmus.join("Controller.fmu"),
         &chosen,

@@ -28,7 +28,7 @@
 use std::path::PathBuf;
 
 use cradle::monolithic::{Models, System, Variant};
-use cradle::scenario::{Roi, Scenario};
+use master::scenario::{Roi, Scenario};
 use rayon::prelude::*;
 
 /// The first correction of a trial, as the controller reported it.
@@ -188,7 +188,7 @@ fn run(
     trial: u32,
 ) -> Option<Trial> {
     let seed = s.trial_seed(u64::from(trial));
-    let offset = cradle::algorithm::draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+    let offset = master::algorithm::draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
     let mut sys = System::new(models);
     sys.start_fraction(s, seed, 0, &offset).ok()?;
     let reference = sys.reference();
@@ -275,10 +275,10 @@ fn stats(trials: &[&Trial], it: usize, roi: Option<Roi>) -> ([f64; 6], f64, f64)
     let one: [f64; 6] = std::array::from_fn(|a| rms(errs.iter().map(|e| e[a] * unit(a))));
     let rot = rms(errs
         .iter()
-        .map(|e| cradle::observer::norm3(&e[0..3]) * unit(0)));
+        .map(|e| master::observer::norm3(&e[0..3]) * unit(0)));
     let tra = rms(errs
         .iter()
-        .map(|e| cradle::observer::norm3(&e[3..6]) * unit(3)));
+        .map(|e| master::observer::norm3(&e[3..6]) * unit(3)));
     (one, rot, tra)
 }
 
@@ -306,7 +306,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let base = Models::from_fmus(&fmus.join("Membrane.fmu"), &fmus.join("Controller.fmu"))?;
-    let row = cradle::scenario::load(root.join("scenarios/thesis.csv"))?
+    let row = master::scenario::load(root.join("scenarios/thesis.csv"))?
         .into_iter()
         .find(|s| s.name == name)
         .ok_or_else(|| anyhow::anyhow!("no scenario {name}"))?;

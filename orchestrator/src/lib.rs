@@ -1,25 +1,16 @@
-//! cradle: the orchestrator of the adaptive head-and-neck immobilisation co-simulation.
+//! cradle: the command line of the adaptive head-and-neck immobilisation co-simulation, and
+//! the rendering of its results ([`plots`], [`html`], [`inspect`]). The master algorithm is
+//! the crate `master`, the importer `fmi-import`, the system structure `ssp`.
 //!
-//! The importer is the crate `fmi-import`; [`inspect`] describes an FMU like `fmpy info`.
+//! Still here until they move to a studies crate: the monolithic runner ([`monolithic`]), the
+//! thesis comparison ([`compare`]), the actuator design commands ([`actuator`]) and the check of
+//! a patient's own surface ([`surface`]).
 #![forbid(unsafe_code)]
 
-pub mod inspect;
-
-// Owned by the "system" engineer: SSP system structure and scenario tables.
-pub mod scenario;
-pub mod shard;
-pub mod slurm;
-pub mod ssp_export;
-pub mod surface;
-
-// Owned by the "master" engineer: the master algorithm of thesis Sec. 7-5 (cradle run).
-pub mod algebraic_loop;
-pub mod algorithm;
-pub mod execution;
-pub mod monolithic;
-pub mod observer;
-pub mod report;
-pub mod requirements;
-
-// Owned by the "actuator" engineer: actuator design figures and tables (cradle actuator).
 pub mod actuator;
+pub mod compare;
+pub mod html;
+pub mod inspect;
+pub mod monolithic;
+pub mod plots;
+pub mod surface;

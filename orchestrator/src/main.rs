@@ -85,7 +85,7 @@ enum Command {
         #[arg(long, default_value = "scenarios/system.ssd")]
         system: PathBuf,
         /// Override every scenario's number of trials (1 ..= 1000000, see scenarios/README.md).
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=cradle::scenario::MAX_TRIALS as i64))]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=master::scenario::MAX_TRIALS as i64))]
         trials: Option<u32>,
         /// Worker threads (default: all cores).
         #[arg(long)]
@@ -132,7 +132,7 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         only: Vec<String>,
         /// Override every scenario's number of trials (1 ..= 1000000, see scenarios/README.md).
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=cradle::scenario::MAX_TRIALS as i64))]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=master::scenario::MAX_TRIALS as i64))]
         trials: Option<u32>,
         /// Worker threads (default: all cores).
         #[arg(long)]
@@ -160,8 +160,8 @@ enum Command {
         /// the shard's files (shard.json, records.txt) instead of the results. Run the N
         /// shards anywhere (other processes or machines, same FMUs), then `cradle merge`:
         /// the results equal one unsharded run's, byte for byte.
-        #[arg(long, value_name = "K/N", value_parser = cradle::shard::Shard::parse)]
-        shard: Option<cradle::shard::Shard>,
+        #[arg(long, value_name = "K/N", value_parser = master::shard::Shard::parse)]
+        shard: Option<master::shard::Shard>,
         /// Run the trials in N processes of this program (shards 1/N..N/N, merged at the end
         /// as `cradle merge` does; --threads is shared out among them): the same results as
         /// one process. Each process holds its own instances of every FMU, so an FMU that
@@ -384,7 +384,7 @@ struct JudgingArgs {
 
 /// A requirements table to judge the results on, and whether a miss is an error.
 struct Judging {
-    table: Option<cradle::requirements::Requirements>,
+    table: Option<master::requirements::Requirements>,
     require: bool,
 }
 
@@ -398,13 +398,13 @@ impl JudgingArgs {
                 table
                     .parent()
                     .unwrap_or(Path::new("."))
-                    .join(cradle::requirements::VERDICTS),
+                    .join(master::requirements::VERDICTS),
             )
             .filter(|p| p.is_file()),
             (None, None) => None,
         };
         let table = match path {
-            Some(p) => Some(cradle::requirements::Requirements::load(&p)?),
+            Some(p) => Some(master::requirements::Requirements::load(&p)?),
             None => None,
         };
         if self.require && table.is_none() {
@@ -421,7 +421,7 @@ impl JudgingArgs {
 /// the page <out>/index.html, then the exit-status rules: too many failed trials (status 1), a requirement missed with
 /// --require (status 3).
 fn finish_results(
-    results: &[cradle::report::ScenarioResult],
+    results: &[master::report::ScenarioResult],
     out: &Path,
     judging: &Judging,
     max_failed_share: f64,
@@ -429,17 +429,17 @@ fn finish_results(
     let mut missed = Vec::new();
     let mut judgements = Vec::new();
     if let Some(table) = &judging.table {
-        let (lines, failed, all) = cradle::requirements::write_verdicts(results, table, out)
+        let (lines, failed, all) = master::requirements::write_verdicts(results, table, out)
             .with_context(|| {
                 format!(
                     "cannot write {}",
-                    out.join(cradle::requirements::VERDICTS).display()
+                    out.join(master::requirements::VERDICTS).display()
                 )
             })?;
         print!("{lines}");
         println!(
             "wrote {}",
-            out.join(cradle::requirements::VERDICTS).display()
+            out.join(master::requirements::VERDICTS).display()
         );
         missed = failed;
         judgements = all;
@@ -459,14 +459,14 @@ fn finish_results(
         .collect::<Vec<_>>()
         .join(" ");
     let verdicts = judging.table.as_ref().map(|t| (t, judgements.as_slice()));
-    let page = cradle::report::html::write(results, verdicts, &command_line, out)
+    let page = cradle::html::write(results, verdicts, &command_line, out)
         .with_context(|| format!("cannot write {}", out.join("index.html").display()))?;
     println!("wrote {}", page.display());
-    cradle::report::failure_gate(results, max_failed_share).map_err(anyhow::Error::msg)?;
+    master::report::failure_gate(results, max_failed_share).map_err(anyhow::Error::msg)?;
     if judging.require && !missed.is_empty() {
-        return Err(cradle::requirements::RequirementsMissed {
+        return Err(master::requirements::RequirementsMissed {
             scenarios: missed,
-            file: out.join(cradle::requirements::VERDICTS),
+            file: out.join(master::requirements::VERDICTS),
         }
         .into());
     }
@@ -493,7 +493,7 @@ struct SubmitArgs {
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
     /// Override every scenario's number of trials.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=cradle::scenario::MAX_TRIALS as i64))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=master::scenario::MAX_TRIALS as i64))]
     trials: Option<u32>,
     /// Slurm partition of both jobs.
     #[arg(long)]
@@ -545,12 +545,12 @@ enum SlurmCommand {
 
 fn run_slurm(command: &SlurmCommand) -> Result<()> {
     let tool = |name: &str| {
-        cradle::slurm::find_on_path(name).with_context(|| {
+        master::slurm::find_on_path(name).with_context(|| {
             format!("{name} is not on PATH: `cradle slurm` needs a Slurm client (install slurm-client, or run it on the cluster's login node)")
         })
     };
-    let missing_of = |out: &Path| -> Result<(cradle::slurm::Study, Vec<cradle::slurm::TaskState>)> {
-        Ok(cradle::slurm::status(out, &tool("squeue")?)?)
+    let missing_of = |out: &Path| -> Result<(master::slurm::Study, Vec<master::slurm::TaskState>)> {
+        Ok(master::slurm::status(out, &tool("squeue")?)?)
     };
     let command = match command {
         SlurmCommand::Status { out } => {
@@ -565,9 +565,9 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
             let mut missing = Vec::new();
             for (k, state, journaled) in &states {
                 let what = match state {
-                    cradle::slurm::ShardState::Done => "done".to_string(),
-                    cradle::slurm::ShardState::Queued(s) => s.to_lowercase(),
-                    cradle::slurm::ShardState::Missing => {
+                    master::slurm::ShardState::Done => "done".to_string(),
+                    master::slurm::ShardState::Queued(s) => s.to_lowercase(),
+                    master::slurm::ShardState::Missing => {
                         missing.push(*k);
                         "missing (failed, cancelled or not run)".to_string()
                     }
@@ -593,10 +593,10 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
             let (_, states) = missing_of(out)?;
             let missing: Vec<u32> = states
                 .iter()
-                .filter(|(_, s, _)| *s == cradle::slurm::ShardState::Missing)
+                .filter(|(_, s, _)| *s == master::slurm::ShardState::Missing)
                 .map(|(k, _, _)| *k)
                 .collect();
-            match cradle::slurm::resubmit(out, &missing, &tool("sbatch")?)? {
+            match master::slurm::resubmit(out, &missing, &tool("sbatch")?)? {
                 None => println!("no shard is missing: nothing resubmitted"),
                 Some((array, merge)) => println!(
                     "resubmitted shard(s) {} as array job {array} (they resume from their journals); merge job {merge} waits for them",
@@ -629,7 +629,7 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
     if !(1..=10000).contains(tasks) {
         bail!("--tasks must be at least 1 and at most 10000, not {tasks}; nothing written");
     }
-    let sbatch = cradle::slurm::find_on_path("sbatch").context(
+    let sbatch = master::slurm::find_on_path("sbatch").context(
         "sbatch is not on PATH: `cradle slurm submit` needs a Slurm client (install slurm-client, \
          or run it on the cluster's login node); nothing written",
     )?;
@@ -656,7 +656,7 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot write {}", out.display()))?;
     let out = absolute(out, "study folder")?;
-    let opts = cradle::slurm::SubmitOptions {
+    let opts = master::slurm::SubmitOptions {
         cradle: std::env::current_exe().context("cannot find this program for the jobs")?,
         scenarios,
         system,
@@ -679,7 +679,7 @@ fn run_slurm(command: &SlurmCommand) -> Result<()> {
             .map(|s| s.name.clone())
             .collect(),
     };
-    let s = cradle::slurm::submit(&opts)?;
+    let s = master::slurm::submit(&opts)?;
     println!(
         "submitted array job {} ({tasks} tasks: shard K/{tasks} into {}/K; script {})",
         s.array,
@@ -778,7 +778,7 @@ fn run_master(
     judging: &JudgingArgs,
     sharding: Sharding,
     cache: &CacheArgs,
-    cleanup: &cradle::report::Cleanup,
+    cleanup: &master::report::Cleanup,
 ) -> Result<()> {
     use std::io::IsTerminal;
     let Sharding {
@@ -882,7 +882,7 @@ fn run_master(
         }
         _ => {}
     }
-    let opts = cradle::report::RunOptions {
+    let opts = master::report::RunOptions {
         read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
@@ -890,23 +890,23 @@ fn run_master(
         trials,
         threads,
         out: out.to_path_buf(),
-        loop_settings: cradle::algorithm::LoopSettings {
+        loop_settings: master::algorithm::LoopSettings {
             tolerance: loop_tolerance,
             max_iterations: loop_max_iterations,
         },
         progress: std::io::stderr().is_terminal(),
-        plots: !no_plots,
+        plots: (!no_plots).then_some(cradle::plots::write_all as master::report::DrawPlots),
         load: cache.load_options(),
         shard,
         // A worker's journal folder (given by its supervisor, which resumes it always), else
         // the output folder's.
         resume: resume || journal.is_some(),
-        journal: Some(journal.unwrap_or_else(|| out.join(cradle::report::JOURNAL_DIR))),
+        journal: Some(journal.unwrap_or_else(|| out.join(master::report::JOURNAL_DIR))),
         cleanup: Some(cleanup.clone()),
         breadcrumb,
         keep_records: false,
     };
-    let (results, table) = cradle::report::run(&opts)?;
+    let (results, table) = master::report::run(&opts)?;
     print!("{table}");
     for r in &results {
         println!("wrote {}", r.folder.display());
@@ -961,7 +961,7 @@ fn check_share(share: f64) -> Result<()> {
 /// How `cradle run` splits its work: `--shard K/N`, `--processes N`, `--isolate` (with its
 /// trial timeout in seconds) and a worker's `--journal DIR`.
 struct Sharding {
-    shard: Option<cradle::shard::Shard>,
+    shard: Option<master::shard::Shard>,
     processes: Option<u32>,
     isolate: Option<f64>,
     journal: Option<PathBuf>,
@@ -979,14 +979,14 @@ struct Ends<'a> {
     max_failed_share: f64,
     judging: &'a Judging,
     journals: &'a Path,
-    cleanup: &'a cradle::report::Cleanup,
+    cleanup: &'a master::report::Cleanup,
 }
 
 /// The journal folder of the `n` shard processes of a `mode` (`processes`, `isolate`) run into
 /// `out`: `<out>/.cradle-journal/<mode>-<n>`. Without `resume`, an earlier one is removed.
 fn worker_journals(out: &Path, mode: &str, n: u32, resume: bool) -> Result<PathBuf> {
     let dir = out
-        .join(cradle::report::JOURNAL_DIR)
+        .join(master::report::JOURNAL_DIR)
         .join(format!("{mode}-{n}"));
     if !resume && dir.exists() {
         std::fs::remove_dir_all(&dir)
@@ -1006,7 +1006,7 @@ fn worker_journals(out: &Path, mode: &str, n: u32, resume: bool) -> Result<PathB
 /// the cache and the shards' folders go in it, and it is removed on every exit path (the
 /// interrupt handler included, [`handle_interrupts`]). Those of earlier runs that were killed
 /// (their process is gone) are removed. Must be called while this is the only thread.
-fn run_temp_dir(cleanup: &cradle::report::Cleanup) -> Option<tempfile::TempDir> {
+fn run_temp_dir(cleanup: &master::report::Cleanup) -> Option<tempfile::TempDir> {
     let base = std::env::temp_dir();
     if let Ok(entries) = std::fs::read_dir(&base) {
         for e in entries.flatten() {
@@ -1014,7 +1014,7 @@ fn run_temp_dir(cleanup: &cradle::report::Cleanup) -> Option<tempfile::TempDir> 
             let pid = name
                 .strip_prefix(".cradle-run-")
                 .and_then(|rest| rest.split('-').next()?.parse::<u32>().ok());
-            if pid.is_some_and(|pid| !cradle::report::process_runs(pid)) {
+            if pid.is_some_and(|pid| !master::report::process_runs(pid)) {
                 let _ = std::fs::remove_dir_all(e.path());
             }
         }
@@ -1029,7 +1029,7 @@ fn run_temp_dir(cleanup: &cradle::report::Cleanup) -> Option<tempfile::TempDir> 
 }
 
 /// Registers a temporary folder for the interrupt handler to remove.
-fn register(cleanup: &cradle::report::Cleanup, dir: &Path) {
+fn register(cleanup: &master::report::Cleanup, dir: &Path) {
     cleanup
         .lock()
         .unwrap_or_else(|e| e.into_inner())
@@ -1041,7 +1041,7 @@ fn register(cleanup: &cradle::report::Cleanup, dir: &Path) {
 /// (under the lock of `cleanup`, so never a result folder half-moved into place), says how the
 /// run continues, and exits with 128 + the signal number. Shard and worker processes die with
 /// this one ([`die_with_parent`]); finished trials stay in the journal for `--resume`.
-fn handle_interrupts(cleanup: cradle::report::Cleanup, run: bool) {
+fn handle_interrupts(cleanup: master::report::Cleanup, run: bool) {
     // SAFETY: the sigset is initialised by sigemptyset before use; pthread_sigmask and
     // sigwait take pointers to it that live as long as the calls.
     unsafe {
@@ -1072,7 +1072,7 @@ fn handle_interrupts(cleanup: cradle::report::Cleanup, run: bool) {
                     "interrupted by {name}; temporary folders removed. The finished trials are \
                      journaled in <out>/{}: `cradle run --resume` with the same arguments \
                      continues the run",
-                    cradle::report::JOURNAL_DIR
+                    master::report::JOURNAL_DIR
                 );
             } else {
                 eprintln!("interrupted by {name}");
@@ -1089,7 +1089,7 @@ fn handle_interrupts(cleanup: cradle::report::Cleanup, run: bool) {
 /// After the merge: the shards' journals are no longer needed.
 fn remove_journals(ends: &Ends<'_>) {
     let _ = std::fs::remove_dir_all(ends.journals);
-    let _ = std::fs::remove_dir(ends.out.join(cradle::report::JOURNAL_DIR));
+    let _ = std::fs::remove_dir(ends.out.join(master::report::JOURNAL_DIR));
 }
 
 /// Asks the kernel to kill the child with SIGKILL when this process dies (SIGKILL, a crash,
@@ -1341,7 +1341,7 @@ fn run_isolated(
                 }
                 None => cause,
             };
-            let opts = cradle::report::RunOptions {
+            let opts = master::report::RunOptions {
                 read_surface: Some(cradle::surface::read),
                 scenarios: a.scenarios.to_path_buf(),
                 system: a.system.to_path_buf(),
@@ -1349,18 +1349,18 @@ fn run_isolated(
                 trials: a.trials,
                 threads: 1,
                 out: PathBuf::new(),
-                loop_settings: cradle::algorithm::LoopSettings::default(),
+                loop_settings: master::algorithm::LoopSettings::default(),
                 progress: false,
-                plots: false,
+                plots: None,
                 load: a.cache.load_options(),
-                shard: Some(cradle::shard::Shard { index: k, count: n }),
+                shard: Some(master::shard::Shard { index: k, count: n }),
                 journal: Some(journal(k)),
                 resume: true,
                 cleanup: None,
                 breadcrumb: None,
                 keep_records: false,
             };
-            match cradle::report::record_lost_trial(&opts, &cause)? {
+            match master::report::record_lost_trial(&opts, &cause)? {
                 Some((scenario, trial)) => {
                     eprintln!(
                         "warning: scenario `{scenario}`, trial {trial}: {cause}; \
@@ -1483,7 +1483,7 @@ fn run_check(
         Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let opts = cradle::report::RunOptions {
+    let opts = master::report::RunOptions {
         read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
@@ -1491,9 +1491,9 @@ fn run_check(
         trials: None,
         threads,
         out: PathBuf::new(),
-        loop_settings: cradle::algorithm::LoopSettings::default(),
+        loop_settings: master::algorithm::LoopSettings::default(),
         progress: false,
-        plots: false,
+        plots: None,
         load: cache.load_options(),
         shard: None,
         journal: None,
@@ -1514,7 +1514,7 @@ fn run_check(
             cradle::surface::report(s).map_err(|e| anyhow::anyhow!(e))?
         );
     }
-    print!("{}", cradle::report::check(&opts)?);
+    print!("{}", master::report::check(&opts)?);
     println!("ok: `cradle run` can start every selected scenario");
     Ok(())
 }
@@ -1547,12 +1547,12 @@ fn run_merge(
     judging: &Judging,
 ) -> Result<Result<()>> {
     check_share(max_failed_share)?;
-    let opts = cradle::report::MergeOptions {
+    let opts = master::report::MergeOptions {
         shards: shards.to_vec(),
         out: out.to_path_buf(),
-        plots: !no_plots,
+        plots: (!no_plots).then_some(cradle::plots::write_all as master::report::DrawPlots),
     };
-    let (results, table) = cradle::report::merge(&opts)?;
+    let (results, table) = master::report::merge(&opts)?;
     print!("{table}");
     for r in &results {
         println!("wrote {}", r.folder.display());
@@ -1577,7 +1577,7 @@ fn run_compare(
         Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let opts = cradle::report::RunOptions {
+    let opts = master::report::RunOptions {
         read_surface: Some(cradle::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
@@ -1585,9 +1585,9 @@ fn run_compare(
         trials,
         threads,
         out: out.to_path_buf(),
-        loop_settings: cradle::algorithm::LoopSettings::default(),
+        loop_settings: master::algorithm::LoopSettings::default(),
         progress: std::io::stderr().is_terminal(),
-        plots: true,
+        plots: Some(cradle::plots::write_all),
         load: cache.load_options(),
         shard: None,
         journal: None,
@@ -1596,27 +1596,27 @@ fn run_compare(
         breadcrumb: None,
         keep_records: true,
     };
-    let (results, table) = cradle::report::run(&opts)?;
+    let (results, table) = master::report::run(&opts)?;
     print!("{table}");
     // The contact model's sensitivity (issue #15), same system and trials.
     let sensitivity_rows = match sensitivity {
         None => None,
         Some(table) => {
-            let opts = cradle::report::RunOptions {
+            let opts = master::report::RunOptions {
                 read_surface: Some(cradle::surface::read),
                 scenarios: table.to_path_buf(),
                 out: out.join("sensitivity"),
                 ..opts.clone()
             };
-            let (results, printed) = cradle::report::run(&opts)
+            let (results, printed) = master::report::run(&opts)
                 .with_context(|| format!("the sensitivity table {}", table.display()))?;
             print!("{printed}");
-            Some(Ok(cradle::report::compare::sensitivity_rows(&results)))
+            Some(Ok(cradle::compare::sensitivity_rows(&results)))
         }
     };
     let header = format!(
         "Generated by `cradle compare` (cradle {}) from {} on {}, {} trial(s) per scenario as in the table{}.",
-        cradle::report::VERSION,
+        master::report::VERSION,
         scenarios.display(),
         system.display(),
         results.first().map_or(0, |r| r.scenario.trials),
@@ -1626,7 +1626,7 @@ fn run_compare(
     // on the membrane tables of the run's Membrane.fmu; Table 7-2's first correction re-run
     // monolithically on the tables of its Membrane.fmu and Controller.fmu.
     let evidence = {
-        use cradle::report::compare;
+        use cradle::compare;
         let moments = compare::fixation_moments(&results);
         let structure = ssp::SystemStructure::load(system).ok();
         let fmu_of = |prefix: &str| {
@@ -1639,7 +1639,7 @@ fn run_compare(
         };
         let membrane_fmu = fmu_of("membrane");
         // Table 7-2's scenarios re-run monolithically (no noise; the first correction).
-        let t72: Vec<cradle::scenario::Scenario> = compare::TABLE_7_2
+        let t72: Vec<master::scenario::Scenario> = compare::TABLE_7_2
             .iter()
             .filter_map(|(_, name, _)| results.iter().find(|r| r.scenario.name == *name))
             .map(|r| r.scenario.clone())
@@ -1670,7 +1670,7 @@ fn run_compare(
             sensitivity: sensitivity_rows,
         }
     };
-    let md = cradle::report::compare::markdown(&results, &evidence, &header);
+    let md = cradle::compare::markdown(&results, &evidence, &header);
     let tmp = doc.with_extension("md.partial");
     if let Some(dir) = doc.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -1683,7 +1683,7 @@ fn run_compare(
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let cleanup = cradle::report::Cleanup::default();
+    let cleanup = master::report::Cleanup::default();
     // Before any other thread exists (it sets TMPDIR).
     let _run_tmp = match cli.command {
         Command::Run { .. } => run_temp_dir(&cleanup),
@@ -1785,11 +1785,11 @@ fn main() -> ExitCode {
                 },
         } => refuse_surface_in_ssp(scenarios, only)
             .and_then(|()| {
-                cradle::ssp_export::plant_fmu_of(system, *plant, plant_fmu.as_deref())
+                master::ssp_export::plant_fmu_of(system, *plant, plant_fmu.as_deref())
                     .map_err(anyhow::Error::from)
             })
             .and_then(|plant| {
-                cradle::ssp_export::export(&cradle::ssp_export::ExportOptions {
+                master::ssp_export::export(&master::ssp_export::ExportOptions {
                     system: system.clone(),
                     scenarios: scenarios.clone(),
                     only: only.clone(),
@@ -1836,7 +1836,7 @@ fn main() -> ExitCode {
             eprintln!("error: {line}");
             if met_fatal(&e) {
                 ExitCode::from(EXIT_FATAL)
-            } else if e.is::<cradle::requirements::RequirementsMissed>() {
+            } else if e.is::<master::requirements::RequirementsMissed>() {
                 ExitCode::from(EXIT_REQUIREMENTS)
             } else {
                 ExitCode::FAILURE
@@ -1865,9 +1865,9 @@ fn met_fatal(e: &anyhow::Error) -> bool {
 
 /// A scenario table, with each row's own surface read (one line naming the row and the file
 /// when it cannot be).
-fn load_table(path: &Path) -> Result<Vec<cradle::scenario::Scenario>> {
-    let mut table = cradle::scenario::load(path)?;
-    cradle::scenario::check_surfaces(&mut table, cradle::surface::read)?;
+fn load_table(path: &Path) -> Result<Vec<master::scenario::Scenario>> {
+    let mut table = master::scenario::load(path)?;
+    master::scenario::check_surfaces(&mut table, cradle::surface::read)?;
     Ok(table)
 }
 

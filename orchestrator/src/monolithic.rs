@@ -1,12 +1,12 @@
-//! The master algorithm of [`crate::algorithm`] with the models linked directly in one
+//! The master algorithm of [`master::algorithm`] with the models linked directly in one
 //! process: no FMI, no `.ssd`, no algebraic loop across a boundary. It exists to check the
 //! co-simulation against (`tests/monolithic.rs`) and to bench it against
 //! (`benches/monolithic.rs`: issue 6, co-simulated <= 1.3x monolithic).
 //!
-//! One trial here is the co-simulated trial of [`crate::algorithm::run_trial`] on
+//! One trial here is the co-simulated trial of [`master::algorithm::run_trial`] on
 //! `scenarios/system.ssd`: the same scenario row, trial seed ([`Scenario::trial_seed`]), body
 //! offsets ([`draw_body_offsets`]), component seeds ([`component_seed`]), bindings
-//! ([`crate::algorithm::bindings`]), iteration order (controller -> couch -> anatomy and
+//! ([`master::algorithm::bindings`]), iteration order (controller -> couch -> anatomy and
 //! membranes -> X-ray -> controller, Fig. 7-1) and records. The components are the physics
 //! libraries each FMU wraps, called the way its FMU face calls them:
 //!
@@ -38,7 +38,7 @@
 //!   output safety net (non-finite keeps the previous output, pistons clamped to [0, 1]) and
 //!   the status numbering, and the start-up ([`controller::face::start`] on the patient: the
 //!   reference solve of Eq. (7-38), the initial outputs, the planned reference poses as `r`,
-//!   from the master's planning step, [`crate::algorithm::planned_reference`], here
+//!   from the master's planning step, [`master::algorithm::planned_reference`], here
 //!   [`System::planned_reference`]). As in the FMU, the force model is asked at the body
 //!   offset the controller linearises at, and the correction is linearised with the patient's
 //!   input-only `equilibrium_for_correction_near`. The `new_fraction` step (parameter estimation between fractions) is not mirrored: the
@@ -65,11 +65,11 @@ use nalgebra::Vector3;
 use patient::nominal::Nominal;
 use patient::{Configuration, ContactSettings, MembraneModel, Membranes, Parameters, Patient};
 
-use crate::algorithm::{
+use master::algorithm::{
     component_seed, draw_body_offsets, force_noise_sd, COUCH_SALT, MEMBRANE_SALT, XRAY_SALT,
 };
-use crate::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
-use crate::scenario::{ContactLaw, Roi, Scenario, StopRule};
+use master::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
+use master::scenario::{ContactLaw, Roi, Scenario, StopRule};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -90,9 +90,9 @@ pub enum Failure {
     },
     #[error("reading the membrane tables: {0}")]
     Tables(String),
-    /// The controller released the patient ([`crate::algorithm::Released`]).
+    /// The controller released the patient ([`master::algorithm::Released`]).
     #[error(transparent)]
-    Released(#[from] crate::algorithm::Released),
+    Released(#[from] master::algorithm::Released),
 }
 
 fn fail(component: &'static str) -> impl Fn(String) -> Failure {
@@ -141,7 +141,7 @@ impl Models {
         &self,
         tables: &Arc<MechanicsTables>,
         parameters: Parameters,
-        surface: Option<&crate::scenario::Surface>,
+        surface: Option<&master::scenario::Surface>,
     ) -> Result<Patient, String> {
         let key = Arc::as_ptr(tables) as usize;
         let own = surface.map(|f| (f.path.clone(), f.ras));
@@ -725,7 +725,7 @@ impl<'m> System<'m> {
         }
     }
 
-    /// The planned reference of scenario `s`, as [`crate::algorithm::planned_reference`]:
+    /// The planned reference of scenario `s`, as [`master::algorithm::planned_reference`]:
     /// the controller initialised on the scenario (its Eq. 7-38 input, couch command 0), the
     /// couch without execution error executing that command, the plant with the fraction-0
     /// patient and a zero body offset at its equilibrium under that input; its ROI poses
@@ -733,7 +733,7 @@ impl<'m> System<'m> {
     pub fn planned_reference(&mut self, s: &Scenario) -> Result<[[f64; 6]; 4], Failure> {
         let seed = s.trial_seed(0);
         let zero = [0.0; 6];
-        let key = format!("{:?}", crate::algorithm::bindings(s, seed, 0, &zero));
+        let key = format!("{:?}", master::algorithm::bindings(s, seed, 0, &zero));
         if let Some((k, p)) = &self.planned {
             if *k == key {
                 return Ok(*p);
@@ -788,7 +788,7 @@ impl<'m> System<'m> {
             .map(|p| (p.rois, std::array::from_fn(|i| p.q[i])))
     }
 
-    /// As [`crate::algorithm::start_fraction`]: every component (re-)initialised, the
+    /// As [`master::algorithm::start_fraction`]: every component (re-)initialised, the
     /// controller only at the first fraction.
     pub fn start_fraction(
         &mut self,
@@ -939,7 +939,7 @@ impl<'m> System<'m> {
     }
 }
 
-/// Trial `trial` (0-based) of scenario `s`, as [`crate::algorithm::run_trial`].
+/// Trial `trial` (0-based) of scenario `s`, as [`master::algorithm::run_trial`].
 pub fn run_trial(models: &Models, s: &Scenario, trial: u32) -> TrialRecord {
     run_trial_with_commands(models, s, trial).0
 }
@@ -974,13 +974,13 @@ pub fn run_trial_with_commands(
                 let n = sys.iterate(k)?;
                 let it = sys.observe(s, fraction, iteration, n);
                 let aligned = it.rois.iter().all(|r| r.measured_within(s));
-                let released = it.status == Some(crate::algorithm::status_code::RELEASED);
+                let released = it.status == Some(master::algorithm::status_code::RELEASED);
                 record.iterations.push(it);
                 commands.push(sys.command().expect("initialised"));
                 k += 1;
                 if released {
                     // As the co-simulation's master (run_fraction): the alignment ends.
-                    return Err(crate::algorithm::Released { iteration }.into());
+                    return Err(master::algorithm::Released { iteration }.into());
                 }
                 if s.stop_rule == StopRule::Aligned && aligned {
                     break;

@@ -9,7 +9,7 @@ use anatomy::actuator::{Actuator, COUNT};
 use patient::model::BASE_GAP;
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 
-use crate::scenario::{Scenario, Surface, SurfaceInfo};
+use master::scenario::{Scenario, Surface, SurfaceInfo};
 
 /// Reads and registers the mesh file `path` (RAS axes or the model's) with the anatomy's
 /// reader; the error is one line naming the file.
@@ -29,7 +29,7 @@ pub fn read_mesh(
     anatomy::surface::load(&bytes, format, axes).map_err(|e| format!("{shown}: {e}"))
 }
 
-/// The [`crate::scenario::ReadSurface`] of cradle: [`read_mesh`]'s scale and triangle counts.
+/// The [`master::scenario::ReadSurface`] of cradle: [`read_mesh`]'s scale and triangle counts.
 pub fn read(path: &std::path::Path, ras: bool) -> Result<SurfaceInfo, String> {
     let (mesh, reg) = read_mesh(path, ras)?;
     Ok(SurfaceInfo {

@@ -7,8 +7,8 @@ mod master_support;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use cradle::algorithm::{draw_body_offsets, run_scenario, LoopSettings, Plan};
-use cradle::execution::SystemModel;
+use master::algorithm::{draw_body_offsets, run_scenario, LoopSettings, Plan};
+use master::execution::SystemModel;
 
 use master_support::*;
 
@@ -47,7 +47,7 @@ fn loop_converges_to_the_equilibrium_of_the_stand_in() {
     // exact equilibrium), i.e. the anatomy's reported residual is ~0 and the loop took more
     // than one try (the force law is nonlinear) but few (Newton converges quadratically).
     let (_d, ssd, sc) = setup();
-    let scenarios = cradle::scenario::load(&sc).unwrap();
+    let scenarios = master::scenario::load(&sc).unwrap();
     let mut model = SystemModel::load(&ssd, &[]).unwrap();
     let mut plan = Plan::new(&mut model, LoopSettings::default()).unwrap();
     assert_eq!(
@@ -79,12 +79,12 @@ fn loop_converges_to_the_equilibrium_of_the_stand_in() {
             let body = it
                 .rois
                 .iter()
-                .find(|r| r.roi == cradle::scenario::Roi::Body)
+                .find(|r| r.roi == master::scenario::Roi::Body)
                 .unwrap();
             let skull = it
                 .rois
                 .iter()
-                .find(|r| r.roi == cradle::scenario::Roi::Skull)
+                .find(|r| r.roi == master::scenario::Roi::Skull)
                 .unwrap();
             for a in 0..6 {
                 let d = skull.truth[a] - body.truth[a];
@@ -126,12 +126,12 @@ fn fixation_moment_is_held_by_the_membranes_at_the_aligned_inputs() {
         d.path(),
         "name,seed,trials,iterations,rois,fixation_moment,fixation_moment_Nm\nfx,3,3,2,body+skull,lateral_bending,0.64\n",
     );
-    let scenarios = cradle::scenario::load(&sc).unwrap();
+    let scenarios = master::scenario::load(&sc).unwrap();
     let s = &scenarios[0];
     let mut model = SystemModel::load(&ssd, &[]).unwrap();
     let mut plan = Plan::new(&mut model, LoopSettings::default()).unwrap();
     plan.check_bindings(&model, s).unwrap();
-    let trials = cradle::algorithm::run_scenario_with_extras(&model, &plan, s, 1, &|| {}).unwrap();
+    let trials = master::algorithm::run_scenario_with_extras(&model, &plan, s, 1, &|| {}).unwrap();
     let (kn, axis, sign) = (
         2000.0,
         [3usize, 3, 4, 4, 0, 0, 2, 2],
@@ -256,7 +256,7 @@ fn results_record_provenance_and_every_trial() {
     assert!(text.starts_with("# cradle "));
     assert!(text.contains("# fmu couch: ") && text.contains(&hex));
     // The body offset in trials.csv is the one drawn from the trial seed (Eq. 7-39).
-    let s = &cradle::scenario::load(&sc).unwrap()[0];
+    let s = &master::scenario::load(&sc).unwrap()[0];
     let off = draw_body_offsets(s.trial_seed(0), &s.body_offset_sd, 1)[0];
     let first = text.lines().find(|l| l.starts_with("0,")).unwrap();
     let cells: Vec<&str> = first.split(',').collect();

@@ -1,5 +1,5 @@
 //! The co-simulated trial (`scenarios/system.ssd`, the packed FMUs, the master of
-//! `cradle::algorithm`) against the same trial with the models linked directly
+//! `master::algorithm`) against the same trial with the models linked directly
 //! (`cradle::monolithic`): same scenario row, seeds and body offsets, so the records must agree
 //! to the co-simulation's own accuracy. The algebraic loop stops when the compressions change by
 //! at most 1e-12 m between tries and the Newton-type loop converges quadratically, so the
@@ -23,13 +23,13 @@ mod master_support;
 
 use std::path::{Path, PathBuf};
 
-use cradle::algorithm::{
+use cradle::monolithic::{self, Models};
+use master::algorithm::{
     draw_body_offsets, iterate, run_trial, start_fraction, LoopSettings, Plan, Scratch,
 };
-use cradle::execution::{Execution, SystemModel};
-use cradle::monolithic::{self, Models};
-use cradle::observer::TrialRecord;
-use cradle::scenario::Scenario;
+use master::execution::{Execution, SystemModel};
+use master::observer::TrialRecord;
+use master::scenario::Scenario;
 
 use master_support::{packed_sources, real_fmu_dir};
 
@@ -42,7 +42,7 @@ fn fmu_dir() -> PathBuf {
 }
 
 fn scenarios(file: &str) -> Vec<Scenario> {
-    cradle::scenario::load(root().join("scenarios").join(file)).unwrap()
+    master::scenario::load(root().join("scenarios").join(file)).unwrap()
 }
 
 /// The default system with every FMU taken from `dir`.
@@ -347,7 +347,7 @@ fn thesis_default_row_agrees_with_the_co_simulation() {
     assert!(n > 0, "no trial completed in both: nothing was compared");
 }
 
-/// The planning step (`cradle::algorithm::planned_reference`, Algorithm 1's reference pose of
+/// The planning step (`master::algorithm::planned_reference`, Algorithm 1's reference pose of
 /// the patient) against the monolithic one (`monolithic::System::planned_reference`): the
 /// same poses to the loop's accuracy (1e-9 rad / m, as iteration 0 above). For the nominal
 /// patient (neck scale 1) the planned poses are the controller's own reference poses
@@ -371,9 +371,9 @@ fn planned_reference_agrees_with_the_monolithic_one() {
         plan.check_bindings(&model, s).unwrap();
         let mut ex = Execution::new(&model).unwrap();
         let mut scratch = Scratch::default();
-        let co = cradle::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
+        let co = master::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
         // The controller as the planning step left it: initialised without planned poses.
-        let own: Vec<[f64; 6]> = cradle::scenario::Roi::ALL
+        let own: Vec<[f64; 6]> = master::scenario::Roi::ALL
             .iter()
             .map(|r| {
                 axes.map(|a| {
@@ -383,7 +383,7 @@ fn planned_reference_agrees_with_the_monolithic_one() {
                 })
             })
             .collect();
-        let again = cradle::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
+        let again = master::algorithm::planned_reference(&mut ex, &plan, &mut scratch, s).unwrap();
         assert_eq!(
             co.map(|p| p.map(f64::to_bits)),
             again.map(|p| p.map(f64::to_bits))
@@ -393,7 +393,7 @@ fn planned_reference_agrees_with_the_monolithic_one() {
             .planned_reference(s)
             .unwrap();
         let (mut d_mono, mut d_own): (f64, f64) = (0.0, 0.0);
-        for (i, roi) in cradle::scenario::Roi::ALL.iter().enumerate() {
+        for (i, roi) in master::scenario::Roi::ALL.iter().enumerate() {
             if !s.rois.contains(roi) {
                 assert_eq!(co[i], [0.0; 6], "{name}: unmeasured {roi:?}");
                 continue;
@@ -471,13 +471,13 @@ fn diagnose_error_growth() {
                 let rec = &r.iterations[it];
                 for roi in &rec.rois {
                     let target = match roi.roi {
-                        cradle::scenario::Roi::Skull => &mut sk,
+                        master::scenario::Roi::Skull => &mut sk,
                         _ => &mut bo,
                     };
                     for (t, x) in target.iter_mut().zip(roi.truth.iter()) {
                         *t += x * x;
                     }
-                    if roi.roi == cradle::scenario::Roi::Skull {
+                    if roi.roi == master::scenario::Roi::Skull {
                         r3 += roi.rotation_error().powi(2);
                         t3 += roi.translation_error().powi(2);
                     }
@@ -517,7 +517,7 @@ fn diagnose_error_growth() {
 fn a_row_without_couch_error_agrees_with_the_co_simulation() {
     let dir = fmu_dir();
     let m = models(&dir);
-    let s = cradle::scenario::parse(
+    let s = master::scenario::parse(
         "name,seed,trials,iterations,rois,couch_error\nexact_couch,1,2,5,body+skull,false\n",
         "inline.csv",
     )
@@ -551,7 +551,7 @@ fn a_row_on_its_own_surface_agrees_with_the_co_simulation() {
         anatomy::surface::write_ply(&own),
     )
     .unwrap();
-    let s = cradle::scenario::parse(
+    let s = master::scenario::parse(
         "name,seed,trials,iterations,rois,surface,f_max_N\nown_surface,1,2,5,body+skull,own.ply,1000\n",
         tmp.path().join("inline.csv"),
     )

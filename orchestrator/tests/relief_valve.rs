@@ -26,11 +26,11 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
-use cradle::algorithm::{
+use master::algorithm::{
     draw_body_offsets, iterate, run_trial_with_extras, start_fraction, LoopSettings, Plan, Scratch,
 };
-use cradle::execution::{Execution, SystemModel};
-use cradle::scenario::Scenario;
+use master::execution::{Execution, SystemModel};
+use master::scenario::Scenario;
 
 use master_support::{packed_sources, real_fmu_dir};
 
@@ -261,7 +261,7 @@ fn rows() -> &'static [Row] {
     static ROWS: OnceLock<Vec<Row>> = OnceLock::new();
     ROWS.get_or_init(|| {
         let (model, mut plan) = system();
-        let rows = cradle::scenario::load(root().join("scenarios/thesis.csv")).unwrap();
+        let rows = master::scenario::load(root().join("scenarios/thesis.csv")).unwrap();
         assert_eq!(rows.len(), 14, "every row of thesis.csv");
         rows.into_iter()
             .map(|s| {

@@ -142,7 +142,7 @@ fn the_thesis_page_with_its_images_stays_under_5_mb() {
 fn chromium() -> PathBuf {
     ["chromium", "chromium-browser"]
         .iter()
-        .find_map(|n| cradle::slurm::find_on_path(n))
+        .find_map(|n| master::slurm::find_on_path(n))
         .expect("headless Chromium is needed for this test and is missing: `make deps` installs Debian's chromium")
 }
 

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use cradle::scenario::{columns_markdown, COLUMNS};
+use master::scenario::{columns_markdown, COLUMNS};
 
 const BEGIN: &str = "<!-- columns:begin -->\n";
 const END: &str = "<!-- columns:end -->";

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use cradle::scenario::{self, CouchVariant, FixationMoment, Roi, Scenario, StopRule};
+use master::scenario::{self, CouchVariant, FixationMoment, Roi, Scenario, StopRule};
 
 fn scenarios_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios")

@@ -11,7 +11,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use cradle::execution::{LoadError, SystemModel};
+use master::execution::{LoadError, SystemModel};
 use master_support::{real_system, result_files};
 
 fn cfmu() -> PathBuf {
@@ -356,9 +356,9 @@ impl Hostile {
             .arg(self.dir.join(out));
         // The couch seed of trial 2 (scenario seed 7), as cradle derives it
         // (orchestrator/src/algorithm.rs: component_seed, COUCH_SALT).
-        let seed = cradle::algorithm::component_seed(
-            cradle::scenario::trial_seed(7, 2),
-            cradle::algorithm::COUCH_SALT,
+        let seed = master::algorithm::component_seed(
+            master::scenario::trial_seed(7, 2),
+            master::algorithm::COUCH_SALT,
         );
         match fault {
             Some(how) => cmd

@@ -768,7 +768,7 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
     s
 }
 
-/// The Controller FMU's `status` output (`fmus/controller/fmu`, as [`crate::monolithic`]
+/// The Controller FMU's `status` output (`fmus/controller/fmu`, as cradle's monolithic runner
 /// mirrors it): the status of the correction it just computed.
 pub mod status_code {
     /// Every registered ROI within 1.1 deg / 1.9 mm: no step.

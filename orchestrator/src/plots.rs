@@ -1,15 +1,15 @@
 //! PNG plots of one scenario (plotters, bitmap backend): box plots of the 3D errors per
 //! iteration (thesis Fig. 7-3), exceedance curves after the first and the last iteration
 //! (Fig. 7-4) and the mean clamping force per iteration (Fig. 7-8), from what
-//! [`super::stream`] gathered of the trials.
+//! [`master::report::stream`] gathered of the trials.
 
 use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::stream::{BoxStats, PlotData};
-use crate::observer::IterationSummary;
-use crate::scenario::Scenario;
+use master::observer::IterationSummary;
+use master::report::stream::{BoxStats, PlotData};
+use master::scenario::Scenario;
 
 type PlotResult = Result<(), (String, String)>;
 

@@ -1094,7 +1094,7 @@ pub fn columns_markdown() -> String {
 pub(crate) fn thesis_row(name: &str) -> Scenario {
     load(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/thesis.csv"
+        "/../../scenarios/thesis.csv"
     ))
     .expect("scenarios/thesis.csv")
     .into_iter()

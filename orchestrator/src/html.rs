@@ -7,8 +7,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::ScenarioResult;
-use crate::requirements::{Judgement, Requirements};
+use master::report::ScenarioResult;
+use master::requirements::{Judgement, Requirements};
 
 fn esc(s: &str) -> String {
     quick_xml::escape::escape(s).into_owned()
@@ -64,7 +64,7 @@ pub fn page(
     let _ = writeln!(
         h,
         "<h1>cradle results</h1>\n<p>cradle {} &middot; <code>{}</code></p>",
-        esc(super::VERSION),
+        esc(master::report::VERSION),
         esc(command_line)
     );
     // The overview: one row per scenario.
@@ -81,7 +81,7 @@ pub fn page(
                 .collect();
             let failed = of
                 .iter()
-                .filter(|j| j.verdict == crate::requirements::Verdict::Fail)
+                .filter(|j| j.verdict == master::requirements::Verdict::Fail)
                 .count();
             if failed > 0 {
                 format!(
@@ -175,9 +175,9 @@ fn scenario(
                 continue;
             };
             let class = match j.verdict {
-                crate::requirements::Verdict::Pass => "pass",
-                crate::requirements::Verdict::Fail => "fail",
-                crate::requirements::Verdict::NotApplicable => "na",
+                master::requirements::Verdict::Pass => "pass",
+                master::requirements::Verdict::Fail => "fail",
+                master::requirements::Verdict::NotApplicable => "na",
             };
             let _ = writeln!(
                 h,

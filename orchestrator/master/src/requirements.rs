@@ -536,7 +536,10 @@ mod tests {
 
     #[test]
     fn the_shipped_table_parses() {
-        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/requirements.csv");
+        let file = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../scenarios/requirements.csv"
+        );
         let r = Requirements::load(Path::new(file)).unwrap();
         // Table 3-1: alignment 1.1 deg / 1.9 mm, fixation 0.3 deg / 0.6 mm.
         let threshold = |q: Quantity| {

@@ -669,7 +669,7 @@ impl<'a> ScenarioWriter<'a> {
     pub fn finish(
         mut self,
         mut json: serde_json::Value,
-        plots: bool,
+        plots: Option<super::DrawPlots>,
     ) -> Result<Written, super::RunError> {
         let dir = self.dir.clone();
         let io = |e| super::RunError::Io {
@@ -690,15 +690,15 @@ impl<'a> ScenarioWriter<'a> {
         self.tally.write_json(&mut json, self.s);
         let text = serde_json::to_string_pretty(&json).expect("json") + "\n";
         super::write_file(&self.dir, "run.json", text.as_bytes()).map_err(io)?;
-        if plots {
+        if let Some(draw) = plots {
             let data = self.summary.plot_data().map_err(io)?;
-            super::plots::write_all(&self.dir, self.s, &data, &summary).map_err(
-                |(name, message)| super::RunError::Plot {
+            draw(&self.dir, self.s, &data, &summary).map_err(|(name, message)| {
+                super::RunError::Plot {
                     scenario: self.s.name.clone(),
                     name,
                     message,
-                },
-            )?;
+                }
+            })?;
         }
         Ok(Written {
             summary,

@@ -7,9 +7,9 @@
 
 use std::fmt::Write as _;
 
-use super::ScenarioResult;
-use crate::observer::{fixation_summary, IterationSummary, TrialRecord};
-use crate::scenario::FixationMoment;
+use master::observer::{fixation_summary, IterationSummary, TrialRecord};
+use master::report::ScenarioResult;
+use master::scenario::FixationMoment;
 
 /// One compared quantity.
 pub struct Row {
@@ -163,7 +163,7 @@ fn sensitivity_section(evidence: &Evidence) -> String {
     md
 }
 
-pub use crate::algorithm::status_code;
+pub use master::algorithm::status_code;
 
 /// Table 7-2's 1D errors of one scenario taken apart, from its successful co-simulated
 /// trials (first fraction): before and after the first correction, per ROI, by what the
@@ -199,12 +199,12 @@ pub struct AxisBreakdown {
     pub share_released: [f64; 6],
     pub after_not_released: [f64; 6],
     /// After, per ROI of the scenario.
-    pub by_roi: Vec<(crate::scenario::Roi, [f64; 6])>,
+    pub by_roi: Vec<(master::scenario::Roi, [f64; 6])>,
     /// Before, the largest single linear dependence on the body offset: the ROI with the
     /// larger error in this component, the body-offset component (index as above) that
     /// explains it best, the slope (this component's unit per the offset component's unit) and
     /// R^2 of the straight-line fit. `None` without offset variance.
-    pub origin: [Option<(crate::scenario::Roi, usize, f64, f64)>; 6],
+    pub origin: [Option<(master::scenario::Roi, usize, f64, f64)>; 6],
     /// The X-ray's registration error (measured - true), RMS over every valid registration of
     /// the first fraction.
     pub registration: [f64; 6],
@@ -238,7 +238,7 @@ fn line_fit(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
 /// [`AxisBreakdown`] of `trials` (the successful ones; first fraction, iterations 0 and 1).
 /// `None` if no successful trial has both iterations.
 pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
-    use crate::observer::rms;
+    use master::observer::rms;
     let ok: Vec<&TrialRecord> = trials
         .iter()
         .filter(|t| t.ok() && t.at(0, 0).is_some() && t.at(0, 1).is_some())
@@ -268,8 +268,8 @@ pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
     let released = |t: &TrialRecord| status(t) == Some(status_code::RELEASED);
     let kept = |t: &TrialRecord| status(t) != Some(status_code::RELEASED);
     let sumsq = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>();
-    let rois: Vec<crate::scenario::Roi> = ok[0].iterations[0].rois.iter().map(|r| r.roi).collect();
-    let by_roi: Vec<(crate::scenario::Roi, [f64; 6])> = rois
+    let rois: Vec<master::scenario::Roi> = ok[0].iterations[0].rois.iter().map(|r| r.roi).collect();
+    let by_roi: Vec<(master::scenario::Roi, [f64; 6])> = rois
         .iter()
         .map(|&roi| {
             let is = move |t: &TrialRecord, a: usize| -> Option<f64> {
@@ -289,7 +289,7 @@ pub fn axis_breakdown(trials: &[TrialRecord]) -> Option<AxisBreakdown> {
         .collect();
     let origin = std::array::from_fn(|a| {
         // The ROI with the larger error in this component before the correction.
-        let before_of = |roi: crate::scenario::Roi| -> Vec<(f64, [f64; 6])> {
+        let before_of = |roi: master::scenario::Roi| -> Vec<(f64, [f64; 6])> {
             ok.iter()
                 .filter_map(|t| {
                     let r = t.at(0, 0)?.rois.iter().find(|r| r.roi == roi)?;
@@ -462,7 +462,7 @@ pub fn table_7_2_cause(
                 let body = b
                     .by_roi
                     .iter()
-                    .find(|(r, _)| *r == crate::scenario::Roi::Body);
+                    .find(|(r, _)| *r == master::scenario::Roi::Body);
                 if body
                     .is_some_and(|(_, v)| v[a] * v[a] >= 0.5 * ours * ours * b.by_roi.len() as f64)
                 {
@@ -604,7 +604,7 @@ fn stable_at_whole_step(
 pub fn monolithic_first_correction(
     membrane_fmu: &std::path::Path,
     controller_fmu: &std::path::Path,
-    scenarios: &[crate::scenario::Scenario],
+    scenarios: &[master::scenario::Scenario],
 ) -> Result<Vec<MonolithicFirstCorrection>, String> {
     use crate::monolithic::{run_trial, Models, System};
     use rayon::prelude::*;
@@ -617,8 +617,8 @@ pub fn monolithic_first_correction(
             .into_par_iter()
             .map(|t| run_trial(&models, &quiet, t))
             .collect();
-        let after_one = |s: &crate::scenario::Scenario, records: &[TrialRecord]| {
-            let summary = crate::observer::summarise(s, records);
+        let after_one = |s: &master::scenario::Scenario, records: &[TrialRecord]| {
+            let summary = master::observer::summarise(s, records);
             summary
                 .iter()
                 .find(|r| r.fraction == 0 && r.iteration == 1)
@@ -659,7 +659,7 @@ pub fn monolithic_first_correction(
             .into_par_iter()
             .map(|t| {
                 let seed = s.trial_seed(u64::from(t));
-                let offset = crate::algorithm::draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+                let offset = master::algorithm::draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
                 let mut sys = System::new(&models);
                 sys.start_fraction(s, seed, 0, &offset).ok()?;
                 let (c, p) = sys.command()?;
@@ -730,13 +730,13 @@ pub struct MonolithicFixation {
 
 /// Table 7-4 with the same anatomy and membranes solved monolithically (the `patient` crate,
 /// no FMI): the Eq. (7-38) reference configuration and input, each moment applied in its
-/// senses ([`crate::scenario::Fixation::senses`]) with the pistons held ([`patient::Patient::fixation`]), the worst absolute rotation
+/// senses ([`master::scenario::Fixation::senses`]) with the pistons held ([`patient::Patient::fixation`]), the worst absolute rotation
 /// and translation component of the skull's pose change, as for the co-simulated test. The
 /// membranes use the no-slip tables packed in `membrane_fmu` (the co-simulation's).
 pub fn monolithic_fixation(
     membrane_fmu: &std::path::Path,
     moments: &[(FixationMoment, f64)],
-    like: Option<&crate::scenario::Scenario>,
+    like: Option<&master::scenario::Scenario>,
 ) -> Result<Vec<MonolithicFixation>, String> {
     use std::io::Read;
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", membrane_fmu.display());
@@ -770,7 +770,7 @@ pub fn monolithic_fixation(
     let r = p.reference().map_err(|e| err(&e))?;
     let mut out = Vec::new();
     for &(kind, magnitude) in moments {
-        let f = crate::scenario::Fixation {
+        let f = master::scenario::Fixation {
             moment: kind,
             magnitude,
         };
@@ -1257,7 +1257,7 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
                 .filter_map(|t| t.at(0, 1))
                 .flat_map(|it| it.rois.iter().map(|roi| roi.translation_error() * 1e3))
                 .collect();
-            crate::observer::percentile(&v, 99.3)
+            master::observer::percentile(&v, 99.3)
         });
     tables.push((
         "Fig. 7-6: more than two ROIs",
@@ -1309,7 +1309,7 @@ fn offset_rms(trials: &[TrialRecord], ok: bool, f: impl Fn(&[f64; 6]) -> f64) ->
         .filter(|t| t.ok() == ok)
         .filter_map(|t| t.body_offsets.first().map(&f))
         .collect();
-    (crate::observer::rms(&v), v.len())
+    (master::observer::rms(&v), v.len())
 }
 
 /// Stability of the plant's equilibria (issue #15): per scenario, how many of the equilibria
@@ -1475,7 +1475,7 @@ fn tables_7_2_7_3_status(results: &[ScenarioResult]) -> String {
                         format!(
                             "{} {:.2} {} (SD {:.2})",
                             COMPONENTS[a].2,
-                            crate::observer::rms(&v),
+                            master::observer::rms(&v),
                             COMPONENTS[a].1,
                             display(a, r.scenario.body_offset_sd[a])
                         )
@@ -1538,7 +1538,7 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
             for (_, m) in &e.failed_fractions {
                 add(m, format!("{} (fractions)", r.scenario.name));
             }
-            if let crate::observer::TrialOutcome::Failed(m) = &t.outcome {
+            if let master::observer::TrialOutcome::Failed(m) = &t.outcome {
                 if e.failed_fractions.last().map(|(_, x)| x) != Some(m) {
                     add(m, r.scenario.name.clone());
                 }
@@ -1902,8 +1902,8 @@ mod tests {
         assert!(md.contains("## Status of this comparison"), "{md}");
     }
 
-    use crate::observer::{IterationRecord, RoiRecord, TrialOutcome};
-    use crate::scenario::Roi;
+    use master::observer::{IterationRecord, RoiRecord, TrialOutcome};
+    use master::scenario::Roi;
 
     #[test]
     fn ap_rotation_below_the_thesis_is_explained_by_the_thesis_force_correction_inflation() {
@@ -1947,7 +1947,7 @@ mod tests {
     fn the_failure_gate_names_scenarios_above_the_share_or_with_every_trial_failed() {
         // `cradle run`'s exit rule: 2 of 4 failed is within 0.5, 3 of 4 is not; 1 of 1 failed
         // is an error at any share.
-        let scenarios = crate::scenario::parse("name,seed\na,1\nb,2\nc,3\n", "t.csv").unwrap();
+        let scenarios = master::scenario::parse("name,seed\na,1\nb,2\nc,3\n", "t.csv").unwrap();
         let trial = |k: u32, ok: bool| TrialRecord {
             trial: k,
             seed: 0,
@@ -1959,7 +1959,7 @@ mod tests {
                 TrialOutcome::Failed("x".into())
             },
         };
-        let result = |s: &crate::scenario::Scenario, oks: &[bool]| {
+        let result = |s: &master::scenario::Scenario, oks: &[bool]| {
             ScenarioResult::of_records(
                 s.clone(),
                 oks.iter()
@@ -1973,7 +1973,7 @@ mod tests {
         let half = result(&scenarios[0], &[true, false, true, false]);
         let most = result(&scenarios[1], &[false, false, true, false]);
         let all = result(&scenarios[2], &[false]);
-        let gate = crate::report::failure_gate;
+        let gate = master::report::failure_gate;
         assert_eq!(gate(std::slice::from_ref(&half), 0.5), Ok(()));
         let e = gate(&[half.clone(), most.clone()], 0.5).unwrap_err();
         assert!(
@@ -1989,7 +1989,7 @@ mod tests {
     fn stability_counts_strict_minima_per_scenario_and_names_the_saddles() {
         // Four recorded equilibria, one a saddle (margin < 0) and one flat (margin 0, not a
         // strict minimum); an iteration without the output (a vendor's anatomy) is not counted.
-        let scenario = crate::scenario::parse("name,seed\ntwo,1\n", "t.csv").unwrap()[0].clone();
+        let scenario = master::scenario::parse("name,seed\ntwo,1\n", "t.csv").unwrap()[0].clone();
         assert_eq!(scenario.rois.len(), 2);
         let with = |m: Option<f64>| IterationRecord {
             stability_margin: m,
@@ -2103,8 +2103,8 @@ mod tests {
             })
             .collect();
         let scenario =
-            crate::scenario::parse("name,seed\ntwo_roi_fc_ob,1\n", "t.csv").unwrap()[0].clone();
-        let summary = crate::observer::summarise(&scenario, &trials);
+            master::scenario::parse("name,seed\ntwo_roi_fc_ob,1\n", "t.csv").unwrap()[0].clone();
+        let summary = master::observer::summarise(&scenario, &trials);
         let extras = vec![Default::default(); trials.len()];
         let result = ScenarioResult::of_records(scenario, trials, extras, summary);
         let md = markdown(&[result], &Evidence::default(), "header");

@@ -23,10 +23,13 @@ use crate::observer::{IterationSummary, TrialExtras, TrialOutcome, TrialRecord};
 use crate::scenario::Scenario;
 use fmi_import::csvio::py_repr;
 
-pub mod compare;
-pub mod html;
-pub mod plots;
 pub mod stream;
+
+/// Draws a scenario's figures into its result folder from what [`stream`] gathered of its
+/// trials and its summary rows; the error is (figure, why). The renderer is the caller's
+/// (`cradle` draws Figs. 7-3, 7-4 and 7-8).
+pub type DrawPlots =
+    fn(&Path, &Scenario, &stream::PlotData, &[IterationSummary]) -> Result<(), (String, String)>;
 
 pub use stream::Tally;
 
@@ -542,8 +545,8 @@ pub struct RunOptions {
     pub loop_settings: LoopSettings,
     /// Draw a progress bar on stderr.
     pub progress: bool,
-    /// Write the PNG plots.
-    pub plots: bool,
+    /// Draw each scenario's figures with this.
+    pub plots: Option<DrawPlots>,
     /// How the FMUs are loaded (where they are unpacked).
     pub load: fmi_import::LoadOptions,
     /// Run only this shard's trials and write shard files for `cradle merge`
@@ -1297,7 +1300,8 @@ pub struct MergeOptions {
     /// The output folders of the shards' `cradle run --shard K/N`.
     pub shards: Vec<PathBuf>,
     pub out: PathBuf,
-    pub plots: bool,
+    /// Draw each scenario's figures with this.
+    pub plots: Option<DrawPlots>,
 }
 
 /// One shard of one scenario: its folder, manifest and the reference poses of its records.
@@ -1714,7 +1718,7 @@ mod tests {
             out: PathBuf::new(),
             loop_settings: LoopSettings::default(),
             progress: false,
-            plots: false,
+            plots: None,
             read_surface: None,
             load: Default::default(),
             shard: Some(crate::shard::Shard { index: 1, count: 2 }),
