@@ -313,7 +313,7 @@ enum Command {
     /// Actuator design (thesis Ch. 5): figures, Table 5-4 and the Section 5-6 optimisation.
     Actuator {
         #[command(subcommand)]
-        command: cradle::actuator::ActuatorCommand,
+        command: studies::actuator::ActuatorCommand,
     },
     /// Run a study on a Slurm cluster (sbatch): an array job of shards, then their merge.
     Slurm {
@@ -883,7 +883,7 @@ fn run_master(
         _ => {}
     }
     let opts = master::report::RunOptions {
-        read_surface: Some(cradle::surface::read),
+        read_surface: Some(studies::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: only.to_vec(),
@@ -1342,7 +1342,7 @@ fn run_isolated(
                 None => cause,
             };
             let opts = master::report::RunOptions {
-                read_surface: Some(cradle::surface::read),
+                read_surface: Some(studies::surface::read),
                 scenarios: a.scenarios.to_path_buf(),
                 system: a.system.to_path_buf(),
                 only: a.only.to_vec(),
@@ -1484,7 +1484,7 @@ fn run_check(
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let opts = master::report::RunOptions {
-        read_surface: Some(cradle::surface::read),
+        read_surface: Some(studies::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: only.to_vec(),
@@ -1511,7 +1511,7 @@ fn run_check(
     {
         print!(
             "{}",
-            cradle::surface::report(s).map_err(|e| anyhow::anyhow!(e))?
+            studies::surface::report(s).map_err(|e| anyhow::anyhow!(e))?
         );
     }
     print!("{}", master::report::check(&opts)?);
@@ -1578,7 +1578,7 @@ fn run_compare(
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let opts = master::report::RunOptions {
-        read_surface: Some(cradle::surface::read),
+        read_surface: Some(studies::surface::read),
         scenarios: scenarios.to_path_buf(),
         system: system.to_path_buf(),
         only: Vec::new(),
@@ -1603,7 +1603,7 @@ fn run_compare(
         None => None,
         Some(table) => {
             let opts = master::report::RunOptions {
-                read_surface: Some(cradle::surface::read),
+                read_surface: Some(studies::surface::read),
                 scenarios: table.to_path_buf(),
                 out: out.join("sensitivity"),
                 ..opts.clone()
@@ -1611,7 +1611,7 @@ fn run_compare(
             let (results, printed) = master::report::run(&opts)
                 .with_context(|| format!("the sensitivity table {}", table.display()))?;
             print!("{printed}");
-            Some(Ok(cradle::compare::sensitivity_rows(&results)))
+            Some(Ok(studies::compare::sensitivity_rows(&results)))
         }
     };
     let header = format!(
@@ -1626,7 +1626,7 @@ fn run_compare(
     // on the membrane tables of the run's Membrane.fmu; Table 7-2's first correction re-run
     // monolithically on the tables of its Membrane.fmu and Controller.fmu.
     let evidence = {
-        use cradle::compare;
+        use studies::compare;
         let moments = compare::fixation_moments(&results);
         let structure = ssp::SystemStructure::load(system).ok();
         let fmu_of = |prefix: &str| {
@@ -1670,7 +1670,7 @@ fn run_compare(
             sensitivity: sensitivity_rows,
         }
     };
-    let md = cradle::compare::markdown(&results, &evidence, &header);
+    let md = studies::compare::markdown(&results, &evidence, &header);
     let tmp = doc.with_extension("md.partial");
     if let Some(dir) = doc.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -1771,7 +1771,7 @@ fn main() -> ExitCode {
             threads,
             cache,
         } => run_check(scenarios, system, only, *threads, cache),
-        Command::Actuator { command } => cradle::actuator::run(command).map_err(Into::into),
+        Command::Actuator { command } => studies::actuator::run(command).map_err(Into::into),
         Command::Slurm { command } => run_slurm(command),
         Command::Ssp {
             command:
@@ -1867,7 +1867,7 @@ fn met_fatal(e: &anyhow::Error) -> bool {
 /// when it cannot be).
 fn load_table(path: &Path) -> Result<Vec<master::scenario::Scenario>> {
     let mut table = master::scenario::load(path)?;
-    master::scenario::check_surfaces(&mut table, cradle::surface::read)?;
+    master::scenario::check_surfaces(&mut table, studies::surface::read)?;
     Ok(table)
 }
 

@@ -1,6 +1,6 @@
 //! The co-simulated trial (`scenarios/system.ssd`, the packed FMUs, the master of
 //! `master::algorithm`) against the same trial with the models linked directly
-//! (`cradle::monolithic`): same scenario row, seeds and body offsets, so the records must agree
+//! (`studies::monolithic`): same scenario row, seeds and body offsets, so the records must agree
 //! to the co-simulation's own accuracy. The algebraic loop stops when the compressions change by
 //! at most 1e-12 m between tries and the Newton-type loop converges quadratically, so the
 //! anatomy's equilibrium differs from the monolithic one by about that; through the joint
@@ -23,13 +23,13 @@ mod master_support;
 
 use std::path::{Path, PathBuf};
 
-use cradle::monolithic::{self, Models};
 use master::algorithm::{
     draw_body_offsets, iterate, run_trial, start_fraction, LoopSettings, Plan, Scratch,
 };
 use master::execution::{Execution, SystemModel};
 use master::observer::TrialRecord;
 use master::scenario::Scenario;
+use studies::monolithic::{self, Models};
 
 use master_support::{packed_sources, real_fmu_dir};
 

@@ -82,7 +82,7 @@
 //! # Fixation (Table 7-4): what limits it
 //! Measured at the reference of the `patient` crate (Table 5-7 membranes, pistons held,
 //! `cargo test --release -p patient --test acceptance -- --nocapture`; the variants below by
-//! `cargo run --release -p patient --example fixation_study`), rotation deg /
+//! `cargo run --release -p studies --example fixation_study`), rotation deg /
 //! translation mm of the skull (max component), thesis' Table 7-4 in brackets, requirement
 //! 0.3 / 0.6 (Table 3-1):
 //!
@@ -135,7 +135,7 @@
 //! difference that gives the thesis' 0.14 deg.
 //!
 //! Further readings, each tested on the same reference with the physics unchanged
-//! (`cargo run --release -p patient --example fixation_readings`; write-up with all figures in
+//! (`cargo run --release -p studies --example fixation_readings`; write-up with all figures in
 //! `docs/fixation.md`), extension / lateral bending / axial rotation, deg / mm:
 //! * **After the controller has acted** (moment on the plant from the start, the `controller`
 //!   crate on the nominal model, observer and force correction, body + skull): noise-free after

@@ -4,7 +4,7 @@
 //! eight Membrane.fmu, the loop solved by cradle's master with rollback); here the same two
 //! models, linked as Rust libraries (the `anatomy-fmu` and `membrane-fmu` faces), are coupled
 //! inside `fmi2DoStep` by the master's own loop ([`PlantFmu::solve_loop`], the operations of
-//! `orchestrator/src/algebraic_loop.rs` in the same order): each try evaluates the membranes at
+//! `orchestrator/master/src/algebraic_loop.rs` in the same order): each try evaluates the membranes at
 //! the compressions as they stand, restores the anatomy to the state before the step and steps
 //! it; converged when the compressions settle to `loop_tolerance`; then the membranes step.
 //! So a step of this FMU is a step of the separate FMUs under cradle's master, value for value.
@@ -125,7 +125,7 @@ fn membrane_part(i: usize) -> String {
 }
 
 impl PlantFmu {
-    /// The loop of one step (`orchestrator/src/algebraic_loop.rs`' `solve_loop`, the same
+    /// The loop of one step (`orchestrator/master/src/algebraic_loop.rs`' `solve_loop`, the same
     /// operations in the same order): returns the tries. On `Err` the caller restores the
     /// plant.
     fn solve_loop(&mut self, t: f64, h: f64, vars: &PlantVars) -> Result<u32, ModelError> {
@@ -214,7 +214,7 @@ impl PlantFmu {
     }
 }
 
-/// The master's convergence test (`LoopStop::Predicted` of `orchestrator/src/algebraic_loop.rs`):
+/// The master's convergence test (`LoopStop::Predicted` of `orchestrator/master/src/algebraic_loop.rs`):
 /// the last change within the tolerance, or the observed contraction rate `rho` bounding the
 /// distance from the fixed point, `rho / (1 - rho) * d_n`, by it.
 fn converged(changes: &[f64], tolerance: f64) -> bool {

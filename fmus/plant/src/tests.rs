@@ -1,7 +1,7 @@
 //! The plant against its parts: its variables are the two faces' (names, units, ranges), and
 //! a step of Plant.fmu is the step of Anatomy.fmu and eight Membrane.fmu driven through their C
 //! entry points by a master's loop with FMU-state rollback (written here again, from
-//! `orchestrator/src/algebraic_loop.rs`), bit for bit.
+//! `orchestrator/master/src/algebraic_loop.rs`), bit for bit.
 
 use super::*;
 use fmu_runtime::decl::{Kind, Variables};

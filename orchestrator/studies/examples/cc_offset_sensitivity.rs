@@ -5,7 +5,7 @@
 //! write-up is `docs/cc_offset.md`.
 //!
 //! ```text
-//! cargo run --release -p patient --example cc_offset_sensitivity [-- OPTIONS]
+//! cargo run --release -p studies --example cc_offset_sensitivity [-- OPTIONS]
 //!   --parts abcde   which parts (default all)
 //!   --trials N      closed-loop first corrections per variant, part (e) (default 40)
 //! ```

@@ -1,6 +1,6 @@
 //! Where the 1D errors of Table 7-2 come from (issue #6: a cause for each difference above
 //! 30 %). The two-ROI scenario of `scenarios/thesis.csv` is run with the models linked
-//! directly (`cradle::monolithic`, the co-simulation's trial to 1e-9) in variants that switch
+//! directly (`studies::monolithic`, the co-simulation's trial to 1e-9) in variants that switch
 //! one source of error off at a time, and the first correction of every trial is classified
 //! by what the controller did with it (its status and `StepOutput`):
 //!
@@ -15,7 +15,7 @@
 //! class, with the 3D RMS (Table 7-3).
 //!
 //! ```text
-//! cargo run --release -p cradle --example table_7_2_attribution -- \
+//! cargo run --release -p studies --example table_7_2_attribution -- \
 //!     [--fmus target/fmus] [--trials 100] [--scenario two_roi_fc_ob] [--dump PREFIX]
 //! ```
 //!
@@ -27,9 +27,9 @@
 
 use std::path::PathBuf;
 
-use cradle::monolithic::{Models, System, Variant};
 use master::scenario::{Roi, Scenario};
 use rayon::prelude::*;
+use studies::monolithic::{Models, System, Variant};
 
 /// The first correction of a trial, as the controller reported it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,7 +87,7 @@ fn limit_of(u: &controller::Input, out: &controller::StepOutput, s: &Scenario) -
 }
 
 /// The step check's question, asked again outside the controller: does the controller's
-/// nominal model (the patient crate on the Controller.fmu tables, as `cradle::monolithic`
+/// nominal model (the patient crate on the Controller.fmu tables, as `studies::monolithic`
 /// builds it) have a stable equilibrium at `u + alpha du`, reached from the equilibrium at
 /// `u`? (`controller::Controller::check_step` halves alpha until it has one and the output
 /// change agrees with `M alpha du`.)
@@ -290,7 +290,7 @@ fn line(label: &str, n: usize, (one, rot, tra): ([f64; 6], f64, f64)) -> String 
 }
 
 fn main() -> anyhow::Result<()> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut fmus = root.join("target/fmus");
     let mut trials = 100u32;
     let mut name = "two_roi_fc_ob".to_string();
@@ -310,7 +310,7 @@ fn main() -> anyhow::Result<()> {
         .into_iter()
         .find(|s| s.name == name)
         .ok_or_else(|| anyhow::anyhow!("no scenario {name}"))?;
-    // The controller's nominal model as `cradle::monolithic` (and Controller.fmu) builds it.
+    // The controller's nominal model as `studies::monolithic` (and Controller.fmu) builds it.
     let mut patient = patient::Patient::new(
         patient::Membranes::table_5_7(&patient::MembraneModel::Physical(
             base.nominal_tables.clone(),

@@ -7,7 +7,7 @@
 //! `docs/cc_offset.md`.
 //!
 //! ```text
-//! cargo run --release -p patient --example back_and_placement
+//! cargo run --release -p studies --example back_and_placement
 //! ```
 //!
 //! Per variant:

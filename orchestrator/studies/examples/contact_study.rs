@@ -4,7 +4,7 @@
 //! input of Eq. (7-38). Figures for `docs/contact.md`.
 //!
 //! ```text
-//! cargo run --release -p patient --example contact_study [-- --parts abc]
+//! cargo run --release -p studies --example contact_study [-- --parts abc]
 //! ```
 //! * (a) the reference equilibrium: smallest Hessian eigenvalue, each membrane's `k_t`;
 //! * (b) Table 7-4: the Table 5-3 moments on the skull with the pistons held;

@@ -738,19 +738,8 @@ pub fn monolithic_fixation(
     moments: &[(FixationMoment, f64)],
     like: Option<&master::scenario::Scenario>,
 ) -> Result<Vec<MonolithicFixation>, String> {
-    use std::io::Read;
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", membrane_fmu.display());
-    let file = std::fs::File::open(membrane_fmu).map_err(|e| err(&e))?;
-    let mut zip = zip::ZipArchive::new(file).map_err(|e| err(&e))?;
-    let mut entry = zip
-        .by_name(&format!(
-            "resources/{}",
-            membrane::table_file::NO_SLIP_TABLES
-        ))
-        .map_err(|e| err(&e))?;
-    let mut bytes = Vec::new();
-    entry.read_to_end(&mut bytes).map_err(|e| err(&e))?;
-    let tables = membrane::table_file::read_tables(&bytes[..]).map_err(|e| err(&e))?;
+    let tables = crate::monolithic::tables_in_fmu(membrane_fmu).map_err(|e| e.to_string())?;
     let model = patient::MembraneModel::Physical(std::sync::Arc::new(tables));
     let membranes = patient::Membranes::table_5_7(&model).map_err(|e| err(&e))?;
     // The contact law, head placement and back of the scenarios' system (`like`; the patient

@@ -1,6 +1,6 @@
 //! Prints `tests/fmpy/inputs/Anatomy.csv`: constant membrane inputs (Table 5-7 membranes at the
 //! reference configuration of Eq. 7-38, evaluated at the monolithic equilibrium) with small couch
-//! rotations and skull moments over four rows. `cargo run --release -p patient --example anatomy_csv`.
+//! rotations and skull moments over four rows. `cargo run --release -p studies --example anatomy_csv`.
 
 fn main() {
     use std::sync::Arc;

@@ -225,7 +225,8 @@ pub fn table_bytes_in_fmu(fmu: &Path) -> Result<Vec<u8>, Failure> {
     Ok(bytes)
 }
 
-fn tables_in_fmu(fmu: &Path) -> Result<MechanicsTables, Failure> {
+/// The membranes' no-slip tables packed in an FMU ([`table_bytes_in_fmu`]).
+pub fn tables_in_fmu(fmu: &Path) -> Result<MechanicsTables, Failure> {
     let bytes = table_bytes_in_fmu(fmu)?;
     table_file::read_tables(&bytes[..])
         .map_err(|e| Failure::Tables(format!("{}: {e}", fmu.display())))

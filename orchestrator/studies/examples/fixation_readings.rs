@@ -5,7 +5,7 @@
 //! beside the reference. The evidence is written up in `docs/fixation.md`.
 //!
 //! ```text
-//! cargo run --release -p patient --example fixation_readings [-- OPTIONS]
+//! cargo run --release -p studies --example fixation_readings [-- OPTIONS]
 //!   --parts abcd     which readings (default all)
 //!   --iterations N   corrections of the closed loop, part (a) (default 4)
 //!   --trials N       noisy closed-loop trials per moment, part (a) (default 40)

@@ -3,7 +3,7 @@
 //!
 //! Co-simulated: `scenarios/system.ssd` with the FMUs of `$CRADLE_FMU_DIR` (default
 //! `target/fmus`), driven by `master::algorithm::{start_fraction, iterate}`. Monolithic:
-//! `cradle::monolithic::System` on the membrane tables of the same packed FMUs. The trial is
+//! `studies::monolithic::System` on the membrane tables of the same packed FMUs. The trial is
 //! the first of `two_roi_fc_ob` (scenarios/thesis.csv) that runs its five iterations both ways.
 //! A trial is what can be repeated, so an iteration is measured as
 //! (trial of 5 iterations - initialisation) / 5 for both; the monolithic iteration is also
@@ -15,15 +15,15 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
-use cradle::monolithic::{Models, System};
 use master::algorithm::{
     draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
     STEP,
 };
 use master::execution::{Execution, SystemModel};
+use studies::monolithic::{Models, System};
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 fn system(dir: &Path) -> Result<(SystemModel, Plan), String> {

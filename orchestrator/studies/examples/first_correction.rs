@@ -1,10 +1,10 @@
 //! How the first correction of a scenario went, in the monolithic re-run of `cradle compare`
-//! (`cradle::compare::monolithic_first_correction`): how many first corrections the
+//! (`studies::compare::monolithic_first_correction`): how many first corrections the
 //! controller's step check shortened, at how many of those its own nominal model has no stable
 //! equilibrium at the QP's whole step, and how many were applied whole but ended on a hard limit.
 //!
 //! ```text
-//! cargo run --release -p cradle --example first_correction -- [TABLE [ROW ...]]
+//! cargo run --release -p studies --example first_correction -- [TABLE [ROW ...]]
 //! ```
 //! (default: `scenarios/thesis.csv`, row `two_roi_fc_ob`; the FMUs of `target/fmus`).
 
@@ -27,7 +27,7 @@ fn main() {
         .filter(|s| rows.contains(&s.name.as_str()))
         .collect();
     let fmus = Path::new("target/fmus");
-    let out = cradle::compare::monolithic_first_correction(
+    let out = studies::compare::monolithic_first_correction(
         &fmus.join("Membrane.fmu"),
         &fmus.join("Controller.fmu"),
         &chosen,

@@ -3,7 +3,7 @@
 //! reference) and nonlinear (the equilibrium re-solved with the pistons held), for the layout
 //! and for the variants the note discusses: A3's earlier choice, A4 on the neck, the neck
 //! translations held (Table 5-4's fixed pivot) and other base-plate gaps.
-//! `cargo run --release -p patient --example fixation_study`.
+//! `cargo run --release -p studies --example fixation_study`.
 
 use std::sync::Arc;
 
