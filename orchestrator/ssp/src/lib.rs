@@ -4,9 +4,9 @@
 //! Data flows in two steps. [`SystemStructure::load`] reads the `.ssd` (XML, with quick-xml)
 //! into plain data: components (each an FMU file named by a path relative to the `.ssd`'s
 //! folder, with its declared connectors and inline parameter values) and connections
-//! (start element/connector -> end element/connector). Elements, attributes and
-//! annotations the model does not need are skipped; the three SSP 1.0 namespaces are
-//! checked. Then, once the importer has read each FMU's modelDescription, [`check`] verifies
+//! (start element/connector -> end element/connector), and the system's annotations
+//! (`ssc:Annotation`, kept whole for the tool that knows their `type`). Elements and
+//! attributes the model does not need are skipped; the three SSP 1.0 namespaces are checked. Then, once the importer has read each FMU's modelDescription, [`check`] verifies
 //! the wiring against them — every end exists, causalities, types and units agree, no input
 //! is fed twice, parameter bindings name parameters, every FMU file exists — and returns
 //! all problems at once, so that a user who swaps the couch for a vendor's FMU (by editing
@@ -69,6 +69,45 @@ pub struct SystemStructure {
     pub components: Vec<Component>,
     pub connections: Vec<Connection>,
     pub default_experiment: Option<DefaultExperiment>,
+    /// `ssd:System/ssd:Annotations/ssc:Annotation`, in file order: kept whole for the tool
+    /// that knows the annotation's `type` (e.g. a master's sequence of steps).
+    pub annotations: Vec<Annotation>,
+}
+
+/// `ssc:Annotation` (SSP 1.0 section 5.1): a `type` in reverse domain name notation and at
+/// most one element of content, in any namespace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Annotation {
+    /// `type`.
+    pub kind: String,
+    /// The content element, if any.
+    pub content: Option<Element>,
+    /// Line of the `ssc:Annotation` start tag in the `.ssd`.
+    pub line: usize,
+}
+
+/// An XML element of an annotation's content: names resolved, unprefixed attributes only.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Element {
+    /// The name as written (`seq:Step`).
+    pub qname: String,
+    pub namespace: Option<String>,
+    pub local: String,
+    pub attributes: Vec<(String, String)>,
+    pub children: Vec<Element>,
+    /// 1-based line and column of the start tag in the `.ssd`.
+    pub line: usize,
+    pub column: usize,
+}
+
+impl Element {
+    /// The value of attribute `name`.
+    pub fn attr(&self, name: &str) -> Option<&str> {
+        self.attributes
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.as_str())
+    }
 }
 
 /// `ssd:Component`: one FMU instance.
@@ -278,6 +317,23 @@ impl SystemStructure {
     }
 
     /// The component called `name`.
+    /// The annotation of the system with type `kind`, if any.
+    pub fn annotation(&self, kind: &str) -> Option<&Annotation> {
+        self.annotations.iter().find(|a| a.kind == kind)
+    }
+
+    /// An error at `element` of one of this system's annotations (for the tool that reads
+    /// it): `file:line:column: <element>: message`.
+    pub fn invalid(&self, element: &Element, message: impl Into<String>) -> SsdError {
+        SsdError::Invalid {
+            file: self.file.clone(),
+            line: element.line,
+            column: element.column,
+            element: element.qname.clone(),
+            message: message.into(),
+        }
+    }
+
     pub fn component(&self, name: &str) -> Option<&Component> {
         self.components.iter().find(|c| c.name == name)
     }
@@ -635,6 +691,7 @@ impl<'a> Ctx<'a> {
                 connections.push(self.connection(c)?);
             }
         }
+        let annotations = self.annotations(system)?;
         Ok(SystemStructure {
             name,
             description_name,
@@ -645,7 +702,61 @@ impl<'a> Ctx<'a> {
             components,
             connections,
             default_experiment,
+            annotations,
         })
+    }
+
+    /// The `ssc:Annotation`s of `node`'s `ssd:Annotations` (an `Annotations` element in
+    /// another namespace is skipped, as other unknown elements are). Two of one type are an
+    /// error: a reader could not tell which one holds.
+    fn annotations(&self, node: &Node) -> Result<Vec<Annotation>, SsdError> {
+        let mut out: Vec<Annotation> = Vec::new();
+        let lists = node
+            .children
+            .iter()
+            .filter(|c| c.local == "Annotations" && c.ns.as_deref() == Some(NS_SSD));
+        for list in lists {
+            for a in self.kids(list, NS_SSC, "Annotation")? {
+                let kind = self.req_attr(a, "type")?.to_string();
+                if let Some(first) = out.iter().find(|o| o.kind == kind) {
+                    return Err(self.invalid(
+                        a,
+                        format!(
+                            "a second annotation of type `{kind}` (the first is on line {})",
+                            first.line
+                        ),
+                    ));
+                }
+                let content =
+                    match a.children.as_slice() {
+                        [] => None,
+                        [one] => Some(self.element(one)),
+                        [_, second, ..] => return Err(self.invalid(
+                            second,
+                            "an annotation holds at most one element (SSP 1.0); wrap them in one",
+                        )),
+                    };
+                out.push(Annotation {
+                    kind,
+                    content,
+                    line: self.line(a),
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    fn element(&self, node: &Node) -> Element {
+        let (line, column) = self.line_col(node.offset);
+        Element {
+            qname: node.qname.clone(),
+            namespace: node.ns.clone(),
+            local: node.local.clone(),
+            attributes: node.attrs.clone(),
+            children: node.children.iter().map(|c| self.element(c)).collect(),
+            line,
+            column,
+        }
     }
 
     fn component(&self, node: &Node) -> Result<Component, SsdError> {
