@@ -2,8 +2,9 @@
 //! Fig. 7-1, one communication step (h = 1 s) per correction iteration.
 //!
 //! The master knows only the order of Fig. 7-1 and which components form the algebraic
-//! loop; every value moves along a connection of the `.ssd` ([`crate::execution`]).
-//! Per iteration `k` (time `t = k h`, `k` an integer step count):
+//! loop, both read from the `.ssd` ([`crate::sequence`]); every value moves along a
+//! connection of the `.ssd` ([`crate::execution`]). Per iteration `k` (time `t = k h`, `k` an
+//! integer step count), in the default order:
 //!
 //! 1. controller -> couch: the couch executes the command (`fmi2DoStep`);
 //! 2. couch and controller -> anatomy and membranes: the algebraic loop (static equilibrium
@@ -16,6 +17,9 @@
 //!    step with the converged compressions;
 //! 3. anatomy -> X-ray: the X-ray system measures the ROIs;
 //! 4. X-ray, membranes, couch -> controller: the controller computes the next command.
+//!
+//! A component the sequence adds without a role (e.g. a monitor) is stepped where it stands,
+//! its inputs set from their connections first.
 //!
 //! The controller's outputs after initialisation are the reference equilibrium input
 //! (Eq. 7-38), so iteration 0 shows the uncorrected error of the body offset and iteration
@@ -60,11 +64,13 @@ use crate::observer::{
     TrialRecord,
 };
 use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule};
+use crate::sequence::{Role, Sequence};
 use fmi_import::FmuState;
 
 pub use crate::algebraic_loop::{solve_loop, LoopSettings, LoopStop};
 
-/// The component names of Fig. 7-1 the master needs.
+/// The component names of Fig. 7-1: the default of each role ([`crate::sequence`]), and the
+/// components the scenario's bindings address (renamed by [`Sequence::rename`]).
 pub const COUCH: &str = "couch";
 pub const XRAY: &str = "xray";
 pub const ANATOMY: &str = "anatomy";
@@ -431,10 +437,25 @@ impl Resolved {
     }
 }
 
+/// One stage of a correction iteration ([`iterate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Set the component's inputs from their connections, step it at the plant's clock.
+    Step(usize),
+    /// The algebraic loop ([`solve_loop`]).
+    Loop,
+    /// The controller, on its own clock.
+    Controller,
+}
+
 /// The master's plan for a loaded system: the components of Fig. 7-1 by index, the loop,
 /// and the slots the observer reads. Built once per run; shared by all workers.
 #[derive(Debug, Clone)]
 pub struct Plan {
+    /// Who plays which role, and the order of a correction iteration.
+    pub sequence: Sequence,
+    /// The sequence's steps by component index, in order.
+    pub stages: Vec<Stage>,
     pub couch: usize,
     pub xray: usize,
     pub anatomy: usize,
@@ -483,9 +504,17 @@ impl Plan {
     /// Finds the components of Fig. 7-1 and the loop in `model`, and adds the observer's
     /// probes to it (so call before making executions).
     pub fn new(model: &mut SystemModel, settings: LoopSettings) -> Result<Plan, LoadError> {
-        let couch = model.index(COUCH)?;
-        let xray = model.index(XRAY)?;
-        let anatomy = model.index(ANATOMY).map_err(|e| {
+        let sequence = Sequence::of(&model.structure)?;
+        let name = |r: Role| sequence.component(r).to_string();
+        let (couch_name, xray_name, anatomy_name, controller_name) = (
+            name(Role::Couch),
+            name(Role::Imager),
+            name(Role::Loop),
+            name(Role::Controller),
+        );
+        let couch = model.index(&couch_name)?;
+        let xray = model.index(&xray_name)?;
+        let anatomy = model.index(&anatomy_name).map_err(|e| {
             match model
                 .components
                 .iter()
@@ -503,10 +532,10 @@ impl Plan {
                 None => e,
             }
         })?;
-        let controller = model.index(CONTROLLER)?;
+        let controller = model.index(&controller_name)?;
         // Every input is fed by a connection, bound in the .ssd or set by this master.
-        let driven: Vec<(&str, &str)> = std::iter::once((CONTROLLER, NEW_FRACTION))
-            .chain(MOMENT_INPUTS.iter().map(|m| (ANATOMY, *m)))
+        let driven: Vec<(&str, &str)> = std::iter::once((controller_name.as_str(), NEW_FRACTION))
+            .chain(MOMENT_INPUTS.iter().map(|m| (anatomy_name.as_str(), *m)))
             .collect();
         let unfed = ssp::unfed_inputs(
             &model.structure,
@@ -522,12 +551,48 @@ impl Plan {
                 count: unfed.len(),
             });
         }
+        // The stages in order, by index; a component with a step is no loop member.
+        let mut stepped = Vec::new();
+        let mut stages = Vec::new();
+        for step in &sequence.steps {
+            let c = model.index(&step.component)?;
+            stepped.push(c);
+            stages.push(match step.role {
+                Some(Role::Loop) => Stage::Loop,
+                Some(Role::Controller) => Stage::Controller,
+                Some(Role::Couch | Role::Imager) | None => Stage::Step(c),
+            });
+        }
         let (into, out_of) = model.neighbours(anatomy);
         let loop_members: Vec<usize> = (0..model.components.len())
-            .filter(|c| {
-                into.contains(c) && out_of.contains(c) && ![couch, xray, controller].contains(c)
-            })
+            .filter(|c| into.contains(c) && out_of.contains(c) && !stepped.contains(c))
             .collect();
+        // A declared sequence steps every component (a default one keeps a vendor's system
+        // as it was).
+        if sequence.declared {
+            if let Some(c) = model
+                .components
+                .iter()
+                .enumerate()
+                .find(|(i, _)| !stepped.contains(i) && !loop_members.contains(i))
+            {
+                let a = model
+                    .structure
+                    .annotation(crate::sequence::ANNOTATION_TYPE)
+                    .expect("declared");
+                return Err(LoadError::Ssd(ssp::SsdError::Invalid {
+                    file: model.structure.file.clone(),
+                    line: a.line,
+                    column: 1,
+                    element: "ssc:Annotation".into(),
+                    message: format!(
+                        "component `{}` has no step in the sequence and is no member of the \
+                         loop (connected both to and from `{anatomy_name}`); add a step for it",
+                        c.1.name
+                    ),
+                }));
+            }
+        }
         let tear = model
             .links
             .iter()
@@ -556,11 +621,11 @@ impl Plan {
         let mut valid = Vec::new();
         for roi in Roi::ALL {
             let r = roi.as_str();
-            true_pose.push(pose(model, ANATOMY, r)?);
-            measured_pose.push(pose(model, XRAY, &format!("measured_{r}"))?);
+            true_pose.push(pose(model, &anatomy_name, r)?);
+            measured_pose.push(pose(model, &xray_name, &format!("measured_{r}"))?);
             let v = format!("valid_{r}");
             valid.push(if model.has_variable(xray, &v) {
-                Some(model.probe(XRAY, &v)?)
+                Some(model.probe(&xray_name, &v)?)
             } else {
                 None
             });
@@ -584,7 +649,7 @@ impl Plan {
             for (a, axis) in AXES.iter().enumerate() {
                 let name = format!("reference_{}_{axis}", roi.as_str());
                 if model.has_variable(controller, &name) {
-                    reference[i][a] = Some(model.probe(CONTROLLER, &name)?);
+                    reference[i][a] = Some(model.probe(&controller_name, &name)?);
                 }
             }
         }
@@ -602,20 +667,22 @@ impl Plan {
             .collect();
         let mut estimates = Vec::new();
         for n in estimate_names {
-            let slot = model.probe(CONTROLLER, &n)?;
+            let slot = model.probe(&controller_name, &n)?;
             estimates.push((n, slot));
         }
         let status = if model.has_variable(controller, "status") {
-            Some(model.probe(CONTROLLER, "status")?)
+            Some(model.probe(&controller_name, "status")?)
         } else {
             None
         };
         let stability_margin = if model.has_variable(anatomy, "stability_margin") {
-            Some(model.probe(ANATOMY, "stability_margin")?)
+            Some(model.probe(&anatomy_name, "stability_margin")?)
         } else {
             None
         };
         Ok(Plan {
+            sequence,
+            stages,
             couch,
             xray,
             anatomy,
@@ -647,7 +714,7 @@ impl Plan {
         if s.fixation.is_some() {
             if !self.has_moment {
                 return Err(LoadError::Unsupported {
-                    component: ANATOMY.to_string(),
+                    component: self.sequence.component(Role::Loop).to_string(),
                     message: format!(
                         "the FMU lacks the moment inputs {}, which the fixation test (Table 7-4) sets",
                         MOMENT_INPUTS.join(", ")
@@ -656,7 +723,7 @@ impl Plan {
             }
             if self.true_pose[Roi::Skull as usize].is_none() {
                 return Err(LoadError::Unsupported {
-                    component: ANATOMY.to_string(),
+                    component: self.sequence.component(Role::Loop).to_string(),
                     message: "the FMU has no skull pose, whose change under the moment is the fixation error".into(),
                 });
             }
@@ -667,7 +734,8 @@ impl Plan {
             // A String set by name at initialisation: only its presence is checked here.
             all.push(bind(c, variable, Value::Integer(0), true));
         }
-        for b in all {
+        for mut b in all {
+            b.component = self.sequence.rename(&b.component).to_string();
             let c = model.index(&b.component)?;
             if !model.has_variable(c, &b.variable) {
                 if b.required {
@@ -930,9 +998,13 @@ pub fn reference_bindings(
     started.map_err(|e| error_chain(&e))?;
     let has = |c: usize, v: &str| model.has_variable(c, v);
     let planned = scratch.reference_source == Some(ReferenceSource::Planned);
+    let (controller, xray) = (
+        &model.components[plan.controller].name,
+        &model.components[plan.xray].name,
+    );
     if planned {
         out.push(bind(
-            CONTROLLER,
+            controller,
             USE_PLANNED_REFERENCE,
             Value::Boolean(true),
             true,
@@ -943,11 +1015,11 @@ pub fn reference_bindings(
             let value = Value::Real(scratch.reference[i][a]);
             let name = format!("planned_{}_{axis}", roi.as_str());
             if planned && has(plan.controller, &name) {
-                out.push(bind(CONTROLLER, name, value.clone(), true));
+                out.push(bind(controller, name, value.clone(), true));
             }
             let name = format!("reference_{}_{axis}", roi.as_str());
             if has(plan.xray, &name) {
-                out.push(bind(XRAY, name, value, true));
+                out.push(bind(xray, name, value, true));
             }
         }
     }
@@ -977,7 +1049,7 @@ fn fill_inits(
         if failure.is_some() {
             return;
         }
-        match resolved.target(model, c, v, &value) {
+        match resolved.target(model, plan.sequence.rename(c), v, &value) {
             Ok(Some((ci, vr))) => inits[ci].push(vr, &value),
             Ok(None) => {}
             Err(e) => failure = Some(e),
@@ -986,7 +1058,7 @@ fn fill_inits(
     visit_bindings(s, seed, fraction, offset, &mut add);
     visit_member_bindings(s, seed, &plan.member_names, &mut add);
     for (c, variable, value) in string_bindings(s) {
-        if let Ok(ci) = model.index(c) {
+        if let Ok(ci) = model.index(plan.sequence.rename(c)) {
             inits[ci].strings.push((variable, value));
         }
     }
@@ -1043,7 +1115,7 @@ pub fn planned_reference(
         let target = model
             .init_target(plan.couch, name, &value)
             .map_err(|source| StepError {
-                component: COUCH.to_string(),
+                component: model.components[plan.couch].name.clone(),
                 source,
             })?;
         if let Some(vr) = target {
@@ -1129,14 +1201,15 @@ pub fn start_fraction(
             } = scratch;
             let value = Value::Boolean(true);
             let name = format_args!("{USE_PLANNED_REFERENCE}");
-            if let Some((ci, vr)) = resolved.target(model, CONTROLLER, name, &value)? {
+            let controller = &model.components[plan.controller].name;
+            if let Some((ci, vr)) = resolved.target(model, controller, name, &value)? {
                 inits[ci].push(vr, &value);
             }
             for (i, roi) in Roi::ALL.iter().enumerate() {
                 for (a, axis) in AXES.iter().enumerate() {
                     let value = Value::Real(p[i][a]);
                     let name = format_args!("planned_{}_{axis}", roi.as_str());
-                    if let Some((ci, vr)) = resolved.target(model, CONTROLLER, name, &value)? {
+                    if let Some((ci, vr)) = resolved.target(model, controller, name, &value)? {
                         inits[ci].push(vr, &value);
                     }
                 }
@@ -1167,7 +1240,7 @@ pub fn start_fraction(
             ex.instance(plan.controller)
                 .set_boolean(NEW_FRACTION, v)
                 .map_err(|source| StepError {
-                    component: CONTROLLER.to_string(),
+                    component: model.components[plan.controller].name.clone(),
                     source,
                 })
         };
@@ -1187,7 +1260,8 @@ pub fn start_fraction(
         for (a, axis) in AXES.iter().enumerate() {
             let value = Value::Real(reference[i][a]);
             let name = format_args!("reference_{}_{axis}", roi.as_str());
-            if let Some((ci, vr)) = resolved.target(model, XRAY, name, &value)? {
+            let xray = &model.components[plan.xray].name;
+            if let Some((ci, vr)) = resolved.target(model, xray, name, &value)? {
                 inits[ci].push(vr, &value);
             }
         }
@@ -1201,26 +1275,31 @@ pub fn start_fraction(
     Ok(())
 }
 
-/// One correction iteration, communication step `k` (Fig. 7-1): controller -> couch ->
-/// anatomy and membranes (the loop) -> X-ray -> controller. Returns the loop's tries.
+/// One correction iteration, communication step `k` (Fig. 7-1), in the order of
+/// [`Plan::stages`] (by default controller -> couch -> anatomy and membranes (the loop) ->
+/// X-ray -> controller). Returns the loop's tries.
 pub fn iterate(
     ex: &mut Execution<'_>,
     plan: &Plan,
     scratch: &mut Scratch,
     k: u64,
 ) -> Result<u32, TrialFailure> {
-    // 1. controller -> couch.
-    ex.propagate_into(plan.couch)?;
-    ex.step(plan.couch, k, STEP)?;
-    // 2. the algebraic loop: anatomy and membranes.
-    let loop_iterations = solve_loop(ex, plan, scratch, k)?;
-    // 3. anatomy -> X-ray.
-    ex.propagate_into(plan.xray)?;
-    ex.step(plan.xray, k, STEP)?;
-    // 4. -> controller, on its own clock (it runs across fractions).
-    ex.propagate_into(plan.controller)?;
-    ex.step(plan.controller, scratch.controller_step, STEP)?;
-    scratch.controller_step += 1;
+    let mut loop_iterations = 0;
+    for stage in &plan.stages {
+        match *stage {
+            Stage::Step(c) => {
+                ex.propagate_into(c)?;
+                ex.step(c, k, STEP)?;
+            }
+            Stage::Loop => loop_iterations = solve_loop(ex, plan, scratch, k)?,
+            // On its own clock (it runs across fractions).
+            Stage::Controller => {
+                ex.propagate_into(plan.controller)?;
+                ex.step(plan.controller, scratch.controller_step, STEP)?;
+                scratch.controller_step += 1;
+            }
+        }
+    }
     Ok(loop_iterations)
 }
 
@@ -1282,7 +1361,7 @@ fn set_moment(ex: &mut Execution<'_>, plan: &Plan, m: &[f64; 3]) -> Result<(), S
         ex.instance(plan.anatomy)
             .set_real(name, *v)
             .map_err(|source| StepError {
-                component: ANATOMY.to_string(),
+                component: ex.model.components[plan.anatomy].name.clone(),
                 source,
             })?;
     }

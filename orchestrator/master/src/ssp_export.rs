@@ -60,6 +60,9 @@ fn row_parameters(
         let seed = s.trial_seed(k);
         let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
         let mut b = bindings(s, seed, 0, &offset);
+        for x in &mut b {
+            x.component = plan.sequence.rename(&x.component).to_string();
+        }
         b.extend(member_bindings(s, seed, &plan.member_names));
         b
     };

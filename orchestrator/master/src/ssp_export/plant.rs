@@ -13,6 +13,11 @@
 //! connected to: a generic master sets every input connector at every step, from 0 when
 //! nothing feeds it (FMPy: `connector.value = 0.0`), which would switch the X-ray's `measure`
 //! off; left out, the input keeps its start value.
+//!
+//! The variant carries no `org.cradle.sequence` annotation ([`crate::sequence`]): it is for
+//! masters that step every component once per step in their own order, and has no loop role
+//! to give (cradle's master refuses it, [`crate::algorithm::Plan::new`]). The archive written
+//! without the plant option keeps the `.ssd`'s annotation as it is.
 
 use std::fmt::Write as _;
 
