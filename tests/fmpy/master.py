@@ -6,6 +6,8 @@ rather than translated: the same seeds (SplitMix64 trial seeds, ChaCha20 body of
 Box-Muller, component seeds), the same order per correction iteration (controller -> couch ->
 anatomy + membranes, the algebraic loop solved by fmi2GetFMUstate/fmi2SetFMUstate rollback
 -> X-ray -> controller) and writes the same trials.csv (without the '#' provenance lines).
+It follows only that default sequence: a system whose org.cradle.sequence annotation declares
+another (other names, another order, a component of its own) is refused in one line.
 
 Usage: python master.py --system system.ssd --scenarios table.csv --only NAME --out trials.csv
        [--fixation-out fixation.csv] [--estimates-out estimates.csv] [--trials N]
@@ -243,6 +245,7 @@ def member_bindings(s, seed, members):
 
 # ------------------------------------------------------------------------------ system
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 
 
@@ -307,11 +310,33 @@ class Component:
                              self.fmu.getInteger(vr) if t == "i" else self.fmu.getBoolean(vr))[0]
 
 
+# The sequence of one correction iteration this master follows (component, role): cradle's
+# default (orchestrator/master/src/sequence.rs), declared or not in the .ssd's annotation.
+SEQUENCE_TYPE = "org.cradle.sequence"
+SEQUENCE_NS = "urn:org.cradle:sequence"
+DEFAULT_SEQUENCE = [("couch", "couch"), ("anatomy", "loop"), ("xray", "imager"),
+                    ("controller", "controller")]
+
+
+def check_sequence(root, ssd):
+    """Refuses, in one line, a system whose sequence annotation is not the default one."""
+    system = root.find(f"{{{NS['ssd']}}}System")
+    for a in system.findall(f"{{{NS['ssd']}}}Annotations/{{{NS['ssc']}}}Annotation"):
+        if a.get("type") != SEQUENCE_TYPE:
+            continue
+        steps = [(e.get("component"), e.get("role")) for e in a.iter(f"{{{SEQUENCE_NS}}}Step")]
+        if steps != DEFAULT_SEQUENCE:
+            order = ", ".join(f"{c} ({r or 'no role'})" for c, r in steps)
+            raise SystemExit(f"{ssd}: the {SEQUENCE_TYPE} annotation steps {order}; this master "
+                             "follows only couch, anatomy (loop), xray, controller")
+
+
 class System:
     def __init__(self, ssd, sources=None):
         """`sources` replaces the FMU of named components (a scenario's couch)."""
         sources = sources or {}
         root = ET.parse(ssd).getroot()
+        check_sequence(root, ssd)
         base = os.path.dirname(os.path.abspath(ssd))
         self.components = {}
         self.order = []

@@ -192,3 +192,18 @@ def test_crosscheck_cli_agrees_and_reports_a_disagreement(system, tmp_path, caps
         crosscheck.compare(ours, theirs, "t")
     assert crosscheck.main(["--scenarios", str(SCENARIOS), "--only", "nope", "--system", str(system)]) == 2
     assert "no scenario nope" in capsys.readouterr().err
+
+
+def test_master_refuses_a_sequence_it_does_not_follow():
+    # master.py steps the default sequence only: scenarios/system.ssd declares it; a sixth
+    # component with a step of its own is refused in one line, before any FMU is loaded.
+    text = (ROOT / "scenarios" / "system.ssd").read_text()
+    master.check_sequence(ET.fromstring(text), "system.ssd")
+    controller = '<seq:Step component="controller" role="controller"/>'
+    assert text.count(controller) == 1
+    monitored = text.replace(controller, '<seq:Step component="monitor"/>' + controller)
+    with pytest.raises(SystemExit) as e:
+        master.check_sequence(ET.fromstring(monitored), "monitored.ssd")
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("monitored.ssd: the org.cradle.sequence") \
+        and "monitor (no role)" in msg, msg
