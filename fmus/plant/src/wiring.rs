@@ -290,6 +290,7 @@ impl PlantVars {
         self.equilibrium_residual = a.equilibrium_residual;
         self.stability_margin = a.stability_margin;
         self.sliding_patches = a.sliding_patches;
+        self.status = a.status;
     }
 
     /// Membrane `i`'s (0-based) outputs and calculated parameters, from `m`.
@@ -310,6 +311,7 @@ impl PlantVars {
                 self.air_charge_1 = m.air_charge;
                 self.evaluated_compression_1 = m.evaluated_compression;
                 self.measured_force_1 = m.measured_force;
+                self.status_1 = m.status;
                 self.base_plate_force_1 = m.base_plate_force;
                 self.relief_pressure_1 = m.relief_pressure;
                 self.radius_1 = m.radius;
@@ -332,6 +334,7 @@ impl PlantVars {
                 self.air_charge_2 = m.air_charge;
                 self.evaluated_compression_2 = m.evaluated_compression;
                 self.measured_force_2 = m.measured_force;
+                self.status_2 = m.status;
                 self.base_plate_force_2 = m.base_plate_force;
                 self.relief_pressure_2 = m.relief_pressure;
                 self.radius_2 = m.radius;
@@ -354,6 +357,7 @@ impl PlantVars {
                 self.air_charge_3 = m.air_charge;
                 self.evaluated_compression_3 = m.evaluated_compression;
                 self.measured_force_3 = m.measured_force;
+                self.status_3 = m.status;
                 self.base_plate_force_3 = m.base_plate_force;
                 self.relief_pressure_3 = m.relief_pressure;
                 self.radius_3 = m.radius;
@@ -376,6 +380,7 @@ impl PlantVars {
                 self.air_charge_4 = m.air_charge;
                 self.evaluated_compression_4 = m.evaluated_compression;
                 self.measured_force_4 = m.measured_force;
+                self.status_4 = m.status;
                 self.base_plate_force_4 = m.base_plate_force;
                 self.relief_pressure_4 = m.relief_pressure;
                 self.radius_4 = m.radius;
@@ -398,6 +403,7 @@ impl PlantVars {
                 self.air_charge_5 = m.air_charge;
                 self.evaluated_compression_5 = m.evaluated_compression;
                 self.measured_force_5 = m.measured_force;
+                self.status_5 = m.status;
                 self.base_plate_force_5 = m.base_plate_force;
                 self.relief_pressure_5 = m.relief_pressure;
                 self.radius_5 = m.radius;
@@ -420,6 +426,7 @@ impl PlantVars {
                 self.air_charge_6 = m.air_charge;
                 self.evaluated_compression_6 = m.evaluated_compression;
                 self.measured_force_6 = m.measured_force;
+                self.status_6 = m.status;
                 self.base_plate_force_6 = m.base_plate_force;
                 self.relief_pressure_6 = m.relief_pressure;
                 self.radius_6 = m.radius;
@@ -442,6 +449,7 @@ impl PlantVars {
                 self.air_charge_7 = m.air_charge;
                 self.evaluated_compression_7 = m.evaluated_compression;
                 self.measured_force_7 = m.measured_force;
+                self.status_7 = m.status;
                 self.base_plate_force_7 = m.base_plate_force;
                 self.relief_pressure_7 = m.relief_pressure;
                 self.radius_7 = m.radius;
@@ -464,6 +472,7 @@ impl PlantVars {
                 self.air_charge_8 = m.air_charge;
                 self.evaluated_compression_8 = m.evaluated_compression;
                 self.measured_force_8 = m.measured_force;
+                self.status_8 = m.status;
                 self.base_plate_force_8 = m.base_plate_force;
                 self.relief_pressure_8 = m.relief_pressure;
                 self.radius_8 = m.radius;

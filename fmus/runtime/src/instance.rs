@@ -439,13 +439,15 @@ impl<M: Model> Instance<M> {
     }
 
     /// Checks the value references of a get and brings direct-feedthrough outputs up to date
-    /// (calls `M::update_outputs` once if an input changed and an output is read).
+    /// (calls `M::update_outputs` once if an input changed and an output that depends on an
+    /// input is read; an output without direct feedthrough, such as a `status`, reads as it
+    /// stands).
     #[inline(always)]
     fn prepare_get(&mut self, function: &str, vrs: &[u32], kind: Kind) -> Result<(), Failure> {
         let mut reads_output = false;
         for &vr in vrs {
-            reads_output |=
-                self.typed_decl(function, vr, kind)?.spec.causality == Causality::Output;
+            let spec = &self.typed_decl(function, vr, kind)?.spec;
+            reads_output |= spec.causality == Causality::Output && !spec.depends_on.is_empty();
         }
         // Before exit_initialization the model has not computed anything yet; values read in
         // initialization mode are the current ones (start values or values set).

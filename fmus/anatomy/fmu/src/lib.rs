@@ -256,6 +256,8 @@ fmu_runtime::variables! {
         stability_margin: f64 = 0.0 => output().discrete(),
         /// Number of contact patches sliding at the equilibrium (their Coulomb bound mu F_n active; contact = 1).
         sliding_patches: i32 = 0 => output().discrete(),
+        /// Why the last fmi2ExitInitializationMode or fmi2DoStep was refused (AnatomyStatus): 0 not refused, 1 invalid parameter, 2 no feasible placement, 3 invalid membrane input, 4 no equilibrium, 5 no equilibrium in front of the base plates, 6 head behind a base plate, 7 head off the device (outside the tested range), 8 C5 not stitched, 9 other. Set before the call returns; readable after fmi2Discard, and after fmi2Error as the FMI 2.0 state table allows (for diagnosis).
+        status: i32 = 0 => output().min(0.0).max(9.0),
         /// Head mass (Table 6-1: 4.36 kg; Eq. 7-40).
         head_mass: f64 = anatomy::neck::HEAD_MASS => parameter().unit("kg").min(0.0),
         /// Neck length scale s: the neck length C7 to the head's CoG is s x 0.194 m (Eq. 7-40); a patient whose neck differs lies with his body shifted so that his skull at q = 0 is at the device centre (the seat, see the patient crate).
@@ -649,6 +651,57 @@ fn read_surface(
         .map_err(|e| bad(&e))
 }
 
+/// The values of the `status` output: why the anatomy refused its last
+/// `fmi2ExitInitializationMode` (fmi2Error) or `fmi2DoStep` (fmi2Discard; fmi2Error only
+/// before initialisation). The FMU sets it before returning; after a good call it is `Ok`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(i32)]
+pub enum AnatomyStatus {
+    /// The last call was not refused.
+    Ok = 0,
+    /// A parameter is invalid (initialisation).
+    InvalidParameter = 1,
+    /// No feasible head placement or contact for the body offset (initialisation).
+    NoPlacement = 2,
+    /// A membrane input is invalid (negative force, stiffness, ...).
+    InvalidInput = 3,
+    /// No equilibrium: the minimisation gives up (or a value is not finite).
+    NoEquilibrium = 4,
+    /// No equilibrium in front of the base plates: the potential falls towards a base plate.
+    BasePlates = 5,
+    /// An actuator loses contact: the head is behind its base plate (stroke < 0).
+    BehindBasePlate = 6,
+    /// The equilibrium lies outside the tested range (+-20 mm, +-30 deg from the placed head):
+    /// the head has turned away from the device's contact points.
+    HeadOffDevice = 7,
+    /// The lower neck cannot be stitched for C5.
+    NotStitched = 8,
+    /// Anything else (a call out of order).
+    Other = 9,
+}
+
+impl AnatomyStatus {
+    /// The status of an equilibrium the minimisation refused.
+    fn of_equilibrium(e: &anatomy::equilibrium::EquilibriumError) -> AnatomyStatus {
+        use anatomy::equilibrium::EquilibriumError as E;
+        match e {
+            E::AgainstBasePlate { .. } => AnatomyStatus::BasePlates,
+            E::InfeasibleContact { .. } => AnatomyStatus::BehindBasePlate,
+            E::NotFinite { .. } | E::NoConvergence { .. } | E::Singular => {
+                AnatomyStatus::NoEquilibrium
+            }
+        }
+    }
+}
+
+/// A refused call: its `status` and its error.
+type Refused = (AnatomyStatus, ModelError);
+
+/// `map_err` for a refusal with status `s`.
+fn refused(s: AnatomyStatus) -> impl FnOnce(ModelError) -> Refused {
+    move |e| (s, e)
+}
+
 fn param_error(variable: &str, e: impl std::fmt::Display) -> ModelError {
     ModelError::Error(format!("parameter {variable}: {e}"))
 }
@@ -868,73 +921,104 @@ impl fmu_runtime::Model for AnatomyFmu {
     }
 
     fn exit_initialization(&mut self, vars: &mut AnatomyVars) -> Result<(), ModelError> {
+        let r = self.initialise(vars);
+        vars.status = r.as_ref().map_or_else(|(s, _)| *s, |_| AnatomyStatus::Ok) as i32;
+        r.map_err(|(_, e)| e)
+    }
+
+    fn do_step(&mut self, _t: f64, _h: f64, vars: &mut AnatomyVars) -> Result<(), ModelError> {
+        let r = self.step(vars);
+        vars.status = r.as_ref().map_or_else(|(s, _)| *s, |_| AnatomyStatus::Ok) as i32;
+        r.map_err(|(_, e)| e)
+    }
+}
+
+impl AnatomyFmu {
+    fn initialise(&mut self, vars: &mut AnatomyVars) -> Result<(), Refused> {
         let parameters = vars.parameters();
-        parameters.validate().map_err(|e| match e {
-            patient::PatientError::Invalid { name, .. } => param_error(
-                if name == "joint stiffness" {
-                    "joint_stiffness_*"
-                } else {
-                    name
-                },
-                e,
-            ),
-            other => ModelError::Error(other.to_string()),
-        })?;
+        parameters
+            .validate()
+            .map_err(|e| match e {
+                patient::PatientError::Invalid { name, .. } => param_error(
+                    if name == "joint stiffness" {
+                        "joint_stiffness_*"
+                    } else {
+                        name
+                    },
+                    e,
+                ),
+                other => ModelError::Error(other.to_string()),
+            })
+            .map_err(refused(AnatomyStatus::InvalidParameter))?;
         if !(0..=1).contains(&vars.back) {
-            return Err(param_error(
+            return Err(refused(AnatomyStatus::InvalidParameter)(param_error(
                 "back",
                 format!(
                     "{} is no back of the head (0 generated, 1 the thesis')",
                     vars.back
                 ),
-            ));
+            )));
         }
-        let contact = ContactKind::from_code(vars.contact).ok_or_else(|| {
-            param_error(
-                "contact",
-                format!("{} is no contact law (0 point, 1 stuck)", vars.contact),
-            )
-        })?;
+        let contact = ContactKind::from_code(vars.contact)
+            .ok_or_else(|| {
+                param_error(
+                    "contact",
+                    format!("{} is no contact law (0 point, 1 stuck)", vars.contact),
+                )
+            })
+            .map_err(refused(AnatomyStatus::InvalidParameter))?;
         if !(vars.friction_coefficient.is_finite() && vars.friction_coefficient >= 0.0) {
-            return Err(param_error(
+            return Err(refused(AnatomyStatus::InvalidParameter)(param_error(
                 "friction_coefficient",
                 format!("{} must be finite and >= 0", vars.friction_coefficient),
-            ));
+            )));
         }
         if !(vars.tangential_stiffness_scale.is_finite() && vars.tangential_stiffness_scale > 0.0) {
-            return Err(param_error(
+            return Err(refused(AnatomyStatus::InvalidParameter)(param_error(
                 "tangential_stiffness_scale",
                 format!("{} must be finite and > 0", vars.tangential_stiffness_scale),
-            ));
+            )));
         }
         let body_offset = vars.body_offset();
         // The patient crate's configuration (placement + ray cast on its fitted device); the
         // membrane model inside it is not used here.
-        let cc = cc_placement(vars.placement)?;
-        let axes = anatomy::surface::Axes::from_code(vars.surface_axes).ok_or_else(|| {
-            param_error(
-                "surface_axes",
-                format!("{} is no axes (0 model, 1 RAS)", vars.surface_axes),
-            )
-        })?;
+        let cc = cc_placement(vars.placement).map_err(refused(AnatomyStatus::InvalidParameter))?;
+        let axes = anatomy::surface::Axes::from_code(vars.surface_axes)
+            .ok_or_else(|| {
+                param_error(
+                    "surface_axes",
+                    format!("{} is no axes (0 model, 1 RAS)", vars.surface_axes),
+                )
+            })
+            .map_err(refused(AnatomyStatus::InvalidParameter))?;
         let key = (&parameters, cc, vars.surface.as_str(), vars.surface_axes);
-        let p = self.patient.get_or_try_insert(&key, || {
-            let mut p = patient::Patient::new(
-                patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
-                    .map_err(|e| ModelError::Error(e.to_string()))?,
-                parameters,
-            )
-            .map_err(|e| ModelError::Error(e.to_string()))?;
-            p.placement.cc = cc;
-            if !vars.surface.is_empty() {
-                p = p.with_surface(read_surface(&vars.surface, axes)?);
-            }
-            Ok::<_, ModelError>(p)
-        })?;
+        let p = self
+            .patient
+            .get_or_try_insert(&key, || {
+                let mut p = patient::Patient::new(
+                    patient::Membranes::table_5_7(&patient::MembraneModel::Geometric)
+                        .map_err(|e| ModelError::Error(e.to_string()))?,
+                    parameters,
+                )
+                .map_err(|e| ModelError::Error(e.to_string()))?;
+                p.placement.cc = cc;
+                if !vars.surface.is_empty() {
+                    p = p.with_surface(read_surface(&vars.surface, axes)?);
+                }
+                Ok::<_, ModelError>(p)
+            })
+            .map_err(refused(AnatomyStatus::InvalidParameter))?;
         let cfg = p.configure(&body_offset).map_err(|e| {
-            param_error(
-                "body_offset_*",
-                format!("no feasible placement/contact for this body offset: {e}"),
+            let s = match e {
+                patient::PatientError::Stitch(_) => AnatomyStatus::NotStitched,
+                _ => AnatomyStatus::NoPlacement,
+            };
+            (
+                s,
+                param_error(
+                    "body_offset_*",
+                    format!("no feasible placement/contact for this body offset: {e}"),
+                ),
             )
         })?;
         let mut core = Core {
@@ -966,7 +1050,8 @@ impl fmu_runtime::Model for AnatomyFmu {
             Err(_) => ([0.0; COUNT], [0.0; COUNT]),
         };
         let q = core.q;
-        core.write(vars, &q, &x, &gap, 0.0)?;
+        core.write(vars, &q, &x, &gap, 0.0)
+            .map_err(refused(AnatomyStatus::NotStitched))?;
         self.core = Some(Core {
             compression: x,
             ..core
@@ -974,13 +1059,19 @@ impl fmu_runtime::Model for AnatomyFmu {
         Ok(())
     }
 
-    fn do_step(&mut self, _t: f64, _h: f64, vars: &mut AnatomyVars) -> Result<(), ModelError> {
+    fn step(&mut self, vars: &mut AnatomyVars) -> Result<(), Refused> {
         let core = self
             .core
             .as_ref()
-            .ok_or_else(|| ModelError::Error("anatomy: do_step before initialization".into()))?;
-        let tangents = vars.tangents(&core.compression)?;
-        let patches = core.patches(&tangents, &vars.tangential_stiffnesses()?);
+            .ok_or_else(|| ModelError::Error("anatomy: do_step before initialization".into()))
+            .map_err(refused(AnatomyStatus::Other))?;
+        let tangents = vars
+            .tangents(&core.compression)
+            .map_err(refused(AnatomyStatus::InvalidInput))?;
+        let kt = vars
+            .tangential_stiffnesses()
+            .map_err(refused(AnatomyStatus::InvalidInput))?;
+        let patches = core.patches(&tangents, &kt);
         let contact: &dyn ContactLaw = match &patches {
             Some(p) => p,
             None => &POINT,
@@ -1013,10 +1104,16 @@ impl fmu_runtime::Model for AnatomyFmu {
         let eq = problem
             .minimise(&core.q, &settings)
             .or_else(|_| problem.minimise(&core.placed, &settings))
-            .map_err(|e| ModelError::Discard(format!("equilibrium: {e}")))?;
+            .map_err(|e| {
+                (
+                    AnatomyStatus::of_equilibrium(&e),
+                    ModelError::Discard(format!("equilibrium: {e}")),
+                )
+            })?;
         let moved = eq.q - core.placed;
         if let Some(i) = (0..5).find(|&i| moved[i].abs() > TESTED_RANGE[i]) {
-            return Err(ModelError::Discard(format!(
+            return Err(refused(AnatomyStatus::HeadOffDevice)(ModelError::Discard(
+                format!(
                 "equilibrium: q_{} = {} is {} from the placed head, outside the range in which \
                  the chain and its point contacts are tested (+-20 mm, +-30 deg): the head has \
                  turned away from the device's eight contact points (a minimum of this model, \
@@ -1024,6 +1121,7 @@ impl fmu_runtime::Model for AnatomyFmu {
                 i + 1,
                 eq.q[i],
                 moved[i]
+            ),
             )));
         }
         let (x, gap) = core.actuators(&eq.q, &law, contact);
@@ -1038,7 +1136,8 @@ impl fmu_runtime::Model for AnatomyFmu {
         }
         // Compute every output before changing anything (a Discard leaves the variables).
         let mut out = vars.clone();
-        next.write(&mut out, &eq.q, &x, &gap, eq.residual.amax())?;
+        next.write(&mut out, &eq.q, &x, &gap, eq.residual.amax())
+            .map_err(refused(AnatomyStatus::NotStitched))?;
         out.stability_margin = eq.stability_margin();
         out.sliding_patches = eq.actuators.iter().filter(|a| a.sliding).count() as i32;
         *vars = out;

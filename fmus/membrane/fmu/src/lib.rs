@@ -159,6 +159,8 @@ fmu_runtime::variables! {
         force_noise_sd: f64 = 0.0 => parameter().unit("N").min(0.0),
         /// Seed of the force-noise generator (ChaCha8); equal seeds give identical noise, so give each membrane instance its own.
         seed: i32 = 1 => parameter(),
+        /// Why the last fmi2ExitInitializationMode, fmi2DoStep or update of the direct-feedthrough outputs was refused (MembraneStatus): 0 not refused, 1 invalid parameter or missing tables, 2 compression outside [0, delta(u)], 3 beyond the tables' range, 4 no state at these inputs (limit point, shooting, integration, not finite), 5 other. Set before the call returns; it depends on no input, so it can be read after the refusal (after fmi2Discard, and after fmi2Error as the FMI 2.0 state table allows, for diagnosis).
+        status: i32 = 0 => output().min(0.0).max(5.0),
         /// Force limit F_max the relief valve is set for (Section 5-4-4): the valve-open force P_r A(d, P_r) (Eq. 5-13) stays within it at every gap d from where P_F(d) = relief_pressure up (5 mm at the latest, at every gap down to pressed flat if relief_pressure <= relief_force / (pi R^2)).
         relief_force: f64 = DEFAULT_RELIEF_FORCE => parameter().unit("N").min(0.0),
         /// The part of force carried by the base plate behind a membrane pressed flat (compression beyond free_deflection); force - base_plate_force is the membrane's own P A (Eq. 5-13), which the relief valve limits.
@@ -464,11 +466,69 @@ fn non_negative(name: &str, v: f64, what: &str) -> Result<(), ModelError> {
     }
 }
 
+/// The values of the `status` output: why the membrane refused its last call. The FMU sets
+/// it before returning; after a good call it is `Ok`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(i32)]
+pub enum MembraneStatus {
+    /// The last call was not refused.
+    Ok = 0,
+    /// A parameter is invalid or the tables it needs are missing (initialisation).
+    InvalidParameter = 1,
+    /// The compression is outside `[0, delta(u)]` (beyond the free deflection).
+    Compression = 2,
+    /// The state is beyond the precomputed tables' range.
+    TableRange = 3,
+    /// No state at these inputs: past the limit point, no convergence, not finite.
+    NoState = 4,
+    /// Anything else (a call out of order, the leak).
+    Other = 5,
+}
+
+impl MembraneStatus {
+    fn of(e: &MembraneError) -> MembraneStatus {
+        match e {
+            MembraneError::InvalidParameter { name, .. } if name.starts_with("x ") => {
+                MembraneStatus::Compression
+            }
+            MembraneError::OutOfTableRange { .. } | MembraneError::ContactBeyondTable { .. } => {
+                MembraneStatus::TableRange
+            }
+            _ => MembraneStatus::NoState,
+        }
+    }
+}
+
+/// A refused call: its `status` and its error.
+#[derive(Debug)]
+struct Refusal {
+    status: MembraneStatus,
+    error: ModelError,
+}
+
+impl From<ModelError> for Refusal {
+    fn from(error: ModelError) -> Refusal {
+        Refusal {
+            status: MembraneStatus::Other,
+            error,
+        }
+    }
+}
+
+/// `status` after a call that returned `r`, and its error.
+fn settle<T>(vars: &mut MembraneVars, r: Result<T, Refusal>) -> Result<T, ModelError> {
+    vars.status = r.as_ref().map_or_else(|e| e.status, |_| MembraneStatus::Ok) as i32;
+    r.map_err(|e| e.error)
+}
+
 /// A physics refusal at an input point: the master may retry with other inputs (fmi2Discard).
-fn input_error(u: f64, x: f64, e: MembraneError) -> ModelError {
-    ModelError::Discard(format!(
-        "inputs piston = {u}, compression = {x} m: {e}; outputs keep their previous values"
-    ))
+fn input_error(u: f64, x: f64, e: MembraneError) -> Refusal {
+    Refusal {
+        status: MembraneStatus::of(&e),
+        error: ModelError::Discard(format!(
+            "inputs piston = {u}, compression = {x} m: {e}; outputs keep their previous values"
+        )),
+    }
 }
 
 /// Which contact model and table file a `model` value needs (`None`: geometric, no tables).
@@ -604,7 +664,7 @@ impl Core {
     }
 
     /// [`evaluate`] with this core's actuator, through the memo of the last evaluation.
-    fn evaluate(&mut self, u: f64, x: f64, gas: f64) -> Result<Evaluation, ModelError> {
+    fn evaluate(&mut self, u: f64, x: f64, gas: f64) -> Result<Evaluation, Refusal> {
         let key = memo_key(u, x, gas);
         if let Some(m) = self.memo.filter(|m| m.key == key) {
             return Ok(m.eval);
@@ -630,7 +690,7 @@ fn evaluate(
     x: f64,
     gas: f64,
     gap_estimate: bool,
-) -> Result<Evaluation, ModelError> {
+) -> Result<Evaluation, Refusal> {
     // Beyond what the model covers (x past delta(u), or a plate closer to the clamp plane than
     // the tables reach) the library's documented contact law answers instead of a refusal:
     // first-order continuation, then the base plate (`membrane::BASE_PLATE_STIFFNESS`).
@@ -724,143 +784,18 @@ impl fmu_runtime::Model for MembraneFmu {
     }
 
     fn exit_initialization(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
-        let base = vars.actuator_params()?;
-        let hold = if vars.set == 1 {
-            vars.side_hold_force
-        } else {
-            vars.back_hold_force
-        };
-        let relief = vars.relief_valve.then_some((vars.relief_force, hold));
-        let resources = self.resources.as_deref();
-        let built = self.built.get_or_try_insert(
-            &(
-                &base,
-                relief.map(|(f, h)| (f.to_bits(), h.to_bits())),
-                vars.model,
-            ),
-            || {
-                let tables = match contact_of(vars.model)? {
-                    None => None,
-                    Some((contact, file)) => {
-                        Some(load_tables(resources, vars.model, contact, file)?)
-                    }
-                };
-                let data = tables.as_ref().and_then(|t| t.data.clone());
-                let mut actuator = Core::build(&base, data.clone())?;
-                if let Some((force, hold)) = relief {
-                    let mut params = base.clone();
-                    params.relief_pressure = Some(opening_pressure(&actuator, force, hold)?);
-                    actuator = Core::build(&params, data)?;
-                }
-                Ok::<_, ModelError>((tables, actuator))
-            },
-        )?;
-        let (tables, actuator) = (built.0.clone(), built.1.clone());
-        let params = actuator.params().clone();
-        vars.relief_pressure = params.relief_pressure.unwrap_or(0.0);
-        let gas = params.atmospheric_volume();
-        let (limit_deflection, limit_pressure) = actuator.limit_point();
-        let (u, x) = (vars.piston, vars.compression);
-        let e = evaluate(&actuator, u, x, gas, vars.gap_estimate).map_err(|e| {
-            // Initialization cannot be completed at these start inputs.
-            ModelError::Error(format!("initialization: {e}"))
-        })?;
-        vars.radius = params.radius;
-        vars.piston_volume = params.piston_volume;
-        vars.limit_deflection = limit_deflection;
-        vars.limit_pressure = limit_pressure;
-        // The sample of the first communication point is drawn here.
-        let sensor = ForceSensor::new(vars.force_noise_sd, vars.seed);
-        vars.set_outputs(&e, gas, sensor.noise);
-        self.core = Some(Core {
-            params,
-            tables,
-            gas,
-            vented: 0.0,
-            leaked: 0.0,
-            gap_estimate: vars.gap_estimate,
-            sensor,
-            actuator: Some(actuator),
-            memo: Some(Memo {
-                key: memo_key(u, x, gas),
-                eval: e,
-            }),
-        });
-        Ok(())
+        let r = self.initialise(vars);
+        settle(vars, r)
     }
 
     fn update_outputs(&mut self, vars: &mut MembraneVars) -> Result<(), ModelError> {
-        let core = self.ready()?;
-        let e = core.evaluate(vars.piston, vars.compression, core.gas)?;
-        vars.set_outputs(&e, core.gas, core.sensor.noise);
-        Ok(())
+        let r = self.update(vars);
+        settle(vars, r)
     }
 
     fn do_step(&mut self, _t: f64, h: f64, vars: &mut MembraneVars) -> Result<(), ModelError> {
-        let (u, x) = (vars.piston, vars.compression);
-        let core = self.ready()?;
-        // Nothing in `core` changes until the step has succeeded (a discard changes nothing).
-        let now = core.evaluate(u, x, core.gas)?;
-        let (mut gas, mut vented) = (core.gas, core.vented);
-        // Relief valve (Section 5-4-4): the air above the charge that holds the opening
-        // pressure at this plate position is vented.
-        if now.state.relief_open {
-            vented += gas - now.state.gas_volume;
-            gas = now.state.gas_volume;
-        }
-        // Leak over the step, through the library's bookkeeping. leak_rate is tunable: a new
-        // value needs an actuator built with it (kept only if the step succeeds).
-        let rate = leak_mass_rate(vars.leak_rate);
-        let changed = rate.to_bits() != core.params.leak_rate.to_bits();
-        let actuator = if changed {
-            let mut params = core.params.clone();
-            params.leak_rate = rate;
-            let tables = core.tables.as_ref().and_then(|t| t.data.clone());
-            Core::build(&params, tables)?
-        } else {
-            // Lent to the library's bookkeeping and put back below: no clone, no rebuild.
-            core.actuator.take().expect("built by Core::ready")
-        };
-        let mut pa = PneumaticActuator {
-            actuator,
-            gas_volume: gas,
-            vented,
-            leaked: core.leaked,
-        };
-        let leak = pa.leak(h);
-        let PneumaticActuator {
-            actuator,
-            gas_volume: gas,
-            leaked,
-            ..
-        } = pa;
-        let fresh = if changed {
-            Some(actuator)
-        } else {
-            core.actuator = Some(actuator);
-            None
-        };
-        leak.map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
-        // Outputs at t + h; nothing but the memo has changed yet if this is refused.
-        let after = match &fresh {
-            Some(a) => evaluate(a, u, x, gas, core.gap_estimate)?,
-            None => core.evaluate(u, x, gas)?,
-        };
-        core.gas = gas;
-        core.vented = vented;
-        core.leaked = leaked;
-        if let Some(a) = fresh {
-            core.params.leak_rate = rate;
-            core.actuator = Some(a);
-            core.memo = Some(Memo {
-                key: memo_key(u, x, gas),
-                eval: after,
-            });
-        }
-        // The step has succeeded: the sensor's sample for the new communication point.
-        core.sensor.draw();
-        vars.set_outputs(&after, core.gas, core.sensor.noise);
-        Ok(())
+        let r = self.step(h, vars);
+        settle(vars, r)
     }
 
     /// A decoded FMU state: after initialization there is a core; its actuator parameters
@@ -948,6 +883,158 @@ impl fmu_runtime::Model for MembraneFmu {
     /// shortest round-trip formatting, so the packaged FMU is byte-reproducible.
     fn write_resources(dir: &Path) -> Result<(), String> {
         write_tables(dir, &TableSpec::default())
+    }
+}
+
+impl MembraneFmu {
+    fn initialise(&mut self, vars: &mut MembraneVars) -> Result<(), Refusal> {
+        let invalid = |error| Refusal {
+            status: MembraneStatus::InvalidParameter,
+            error,
+        };
+        let base = vars.actuator_params().map_err(invalid)?;
+        let hold = if vars.set == 1 {
+            vars.side_hold_force
+        } else {
+            vars.back_hold_force
+        };
+        let relief = vars.relief_valve.then_some((vars.relief_force, hold));
+        let resources = self.resources.as_deref();
+        let built = self
+            .built
+            .get_or_try_insert(
+                &(
+                    &base,
+                    relief.map(|(f, h)| (f.to_bits(), h.to_bits())),
+                    vars.model,
+                ),
+                || {
+                    let tables = match contact_of(vars.model)? {
+                        None => None,
+                        Some((contact, file)) => {
+                            Some(load_tables(resources, vars.model, contact, file)?)
+                        }
+                    };
+                    let data = tables.as_ref().and_then(|t| t.data.clone());
+                    let mut actuator = Core::build(&base, data.clone())?;
+                    if let Some((force, hold)) = relief {
+                        let mut params = base.clone();
+                        params.relief_pressure = Some(opening_pressure(&actuator, force, hold)?);
+                        actuator = Core::build(&params, data)?;
+                    }
+                    Ok::<_, ModelError>((tables, actuator))
+                },
+            )
+            .map_err(invalid)?;
+        let (tables, actuator) = (built.0.clone(), built.1.clone());
+        let params = actuator.params().clone();
+        vars.relief_pressure = params.relief_pressure.unwrap_or(0.0);
+        let gas = params.atmospheric_volume();
+        let (limit_deflection, limit_pressure) = actuator.limit_point();
+        let (u, x) = (vars.piston, vars.compression);
+        let e = evaluate(&actuator, u, x, gas, vars.gap_estimate).map_err(|r| {
+            // Initialization cannot be completed at these start inputs.
+            Refusal {
+                status: r.status,
+                error: ModelError::Error(format!("initialization: {}", r.error)),
+            }
+        })?;
+        vars.radius = params.radius;
+        vars.piston_volume = params.piston_volume;
+        vars.limit_deflection = limit_deflection;
+        vars.limit_pressure = limit_pressure;
+        // The sample of the first communication point is drawn here.
+        let sensor = ForceSensor::new(vars.force_noise_sd, vars.seed);
+        vars.set_outputs(&e, gas, sensor.noise);
+        self.core = Some(Core {
+            params,
+            tables,
+            gas,
+            vented: 0.0,
+            leaked: 0.0,
+            gap_estimate: vars.gap_estimate,
+            sensor,
+            actuator: Some(actuator),
+            memo: Some(Memo {
+                key: memo_key(u, x, gas),
+                eval: e,
+            }),
+        });
+        Ok(())
+    }
+
+    fn update(&mut self, vars: &mut MembraneVars) -> Result<(), Refusal> {
+        let core = self.ready()?;
+        let e = core.evaluate(vars.piston, vars.compression, core.gas)?;
+        vars.set_outputs(&e, core.gas, core.sensor.noise);
+        Ok(())
+    }
+
+    fn step(&mut self, h: f64, vars: &mut MembraneVars) -> Result<(), Refusal> {
+        let (u, x) = (vars.piston, vars.compression);
+        let core = self.ready()?;
+        // Nothing in `core` changes until the step has succeeded (a discard changes nothing).
+        let now = core.evaluate(u, x, core.gas)?;
+        let (mut gas, mut vented) = (core.gas, core.vented);
+        // Relief valve (Section 5-4-4): the air above the charge that holds the opening
+        // pressure at this plate position is vented.
+        if now.state.relief_open {
+            vented += gas - now.state.gas_volume;
+            gas = now.state.gas_volume;
+        }
+        // Leak over the step, through the library's bookkeeping. leak_rate is tunable: a new
+        // value needs an actuator built with it (kept only if the step succeeds).
+        let rate = leak_mass_rate(vars.leak_rate);
+        let changed = rate.to_bits() != core.params.leak_rate.to_bits();
+        let actuator = if changed {
+            let mut params = core.params.clone();
+            params.leak_rate = rate;
+            let tables = core.tables.as_ref().and_then(|t| t.data.clone());
+            Core::build(&params, tables)?
+        } else {
+            // Lent to the library's bookkeeping and put back below: no clone, no rebuild.
+            core.actuator.take().expect("built by Core::ready")
+        };
+        let mut pa = PneumaticActuator {
+            actuator,
+            gas_volume: gas,
+            vented,
+            leaked: core.leaked,
+        };
+        let leak = pa.leak(h);
+        let PneumaticActuator {
+            actuator,
+            gas_volume: gas,
+            leaked,
+            ..
+        } = pa;
+        let fresh = if changed {
+            Some(actuator)
+        } else {
+            core.actuator = Some(actuator);
+            None
+        };
+        leak.map_err(|e| ModelError::Error(format!("leak over h = {h}: {e}")))?;
+        // Outputs at t + h; nothing but the memo has changed yet if this is refused.
+        let after = match &fresh {
+            Some(a) => evaluate(a, u, x, gas, core.gap_estimate)?,
+            None => core.evaluate(u, x, gas)?,
+        };
+        core.gas = gas;
+        core.vented = vented;
+        core.leaked = leaked;
+        if let Some(a) = fresh {
+            core.params.leak_rate = rate;
+            core.actuator = Some(a);
+            core.memo = Some(Memo {
+                key: memo_key(u, x, gas),
+                eval: after,
+            });
+        }
+        // The step has succeeded: the sensor's sample for the new communication point.
+        core.sensor.draw();
+        vars.set_outputs(&after, core.gas, core.sensor.noise);
+        Ok(())
     }
 }
 

@@ -557,13 +557,15 @@ fn physics_refusals_discard_and_keep_the_outputs() {
             }
             other => panic!("expected Discard, got {other:?}"),
         }
+        assert_eq!(v.status, MembraneStatus::Compression as i32, "status says why");
         assert_eq!(
             MembraneVars {
                 compression: before.compression,
+                status: before.status,
                 ..v.clone()
             },
             before,
-            "outputs are kept"
+            "outputs but status are kept"
         );
         // do_step refuses the same way and changes nothing.
         let e2 = m.do_step(0.0, 1.0, &mut v).unwrap_err();
