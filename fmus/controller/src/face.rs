@@ -60,6 +60,10 @@ pub const STATUS_INITIALIZED: i32 = 0;
 /// `status` value of a nominal-model failure: the controller rolled back, the command held
 /// and a repeat measurement asked for.
 pub const STATUS_MODEL_FAILURE: i32 = 6;
+/// `status` value of a refused initialisation (fmi2ExitInitializationMode returned fmi2Error:
+/// a parameter, or no nominal model or Eq. 7-38 reference input for them), set before the call
+/// returns so that a master can read why.
+pub const STATUS_REFUSED: i32 = 7;
 
 /// The `status` value of a library [`Status`]: 1 aligned, 2 correcting, 3 repeat
 /// measurement, 4 saturated, 5 released (0 and 6: [`STATUS_INITIALIZED`],

@@ -25,6 +25,7 @@
 //! | 4 | saturated: a correction was commanded but a limit was active |
 //! | 5 | released: kill switch or force fallback; pistons 0 |
 //! | 6 | model failure: the nominal model refused (e.g. no equilibrium at the estimate); the controller state is rolled back, the command held and a repeat measurement asked for |
+//! | 7 | refused: fmi2ExitInitializationMode returned fmi2Error (a parameter, or no nominal model or Eq. 7-38 reference input for them); readable after the refusal, as the FMI 2.0 state table allows in state error (for diagnosis) |
 //!
 //! `status_text` (a local String, for people) says the same in words, with the model's message
 //! on a failure.
@@ -92,7 +93,7 @@ pub use membrane::table_file::{NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY};
 
 /// The `status` values (see the table in the crate docs), shared with `cradle`'s monolithic
 /// runner through the library ([`controller::face`]).
-pub use controller::face::{status_code, STATUS_INITIALIZED, STATUS_MODEL_FAILURE};
+pub use controller::face::{status_code, STATUS_INITIALIZED, STATUS_MODEL_FAILURE, STATUS_REFUSED};
 
 fn status_text(s: Status) -> &'static str {
     match s {
@@ -247,8 +248,8 @@ fmu_runtime::variables! {
         predicted_force_7: f64 = 0.0 => output().discrete().unit("N"),
         /// Predicted clamping force of actuator 8 after the command.
         predicted_force_8: f64 = 0.0 => output().discrete().unit("N"),
-        /// 0 initialized, 1 aligned, 2 correcting, 3 repeat measurement, 4 saturated, 5 released, 6 model failure.
-        status: i32 = STATUS_INITIALIZED => output().min(0.0).max(6.0),
+        /// 0 initialized, 1 aligned, 2 correcting, 3 repeat measurement, 4 saturated, 5 released, 6 model failure, 7 initialisation refused (set before fmi2ExitInitializationMode returns fmi2Error).
+        status: i32 = STATUS_INITIALIZED => output().min(0.0).max(7.0),
         /// Ask the radiographer for a repeat measurement (status 3 or 6); the command is held.
         repeat_measurement: bool = false => output(),
         /// The status in words (with the nominal model's message on a failure).
@@ -1588,29 +1589,11 @@ impl fmu_runtime::Model for ControllerFmu {
     }
 
     fn exit_initialization(&mut self, vars: &mut ControllerVars) -> Result<(), ModelError> {
-        let config = Config::from_vars(vars, self.resources.as_deref())?;
-        let built = self
-            .built
-            .get_or_try_insert(&config, || Core::build(config.clone()).map(Mutex::new))?;
-        let core = built.lock().unwrap_or_else(PoisonError::into_inner).clone();
-        let init = Outcome {
-            command: controller::input(&Pose::zeros(), &core.reference_input),
-            predicted_force: core.reference_forces,
-            status: STATUS_INITIALIZED,
-            repeat: false,
-            text: "initialized: reference input of Eq. (7-38)".into(),
-        };
-        // The initial outputs are the reference input whatever the inputs say.
-        let kill = std::mem::replace(&mut vars.kill_switch, false);
-        vars.set_outputs(&init);
-        vars.kill_switch = kill;
-        vars.reference_residual = core.reference_residual;
-        vars.estimated_neck_length_scale = core.nominal.patient.parameters.neck_length_scale;
-        vars.estimated_head_mass = core.nominal.patient.parameters.head_mass;
-        vars.set_reference(&core.reference_poses);
-        vars.iteration = 0;
-        self.core = Some(core);
-        Ok(())
+        let r = self.initialise(vars);
+        if r.is_err() {
+            vars.status = STATUS_REFUSED;
+        }
+        r
     }
 
     fn do_step(&mut self, _t: f64, _h: f64, vars: &mut ControllerVars) -> Result<(), ModelError> {
@@ -1668,6 +1651,34 @@ impl fmu_runtime::Model for ControllerFmu {
     /// `Membrane.fmu`'s `model` = 1), deterministic.
     fn write_resources(dir: &Path) -> Result<(), String> {
         write_tables(dir, &TableSpec::default())
+    }
+}
+
+impl ControllerFmu {
+    fn initialise(&mut self, vars: &mut ControllerVars) -> Result<(), ModelError> {
+        let config = Config::from_vars(vars, self.resources.as_deref())?;
+        let built = self
+            .built
+            .get_or_try_insert(&config, || Core::build(config.clone()).map(Mutex::new))?;
+        let core = built.lock().unwrap_or_else(PoisonError::into_inner).clone();
+        let init = Outcome {
+            command: controller::input(&Pose::zeros(), &core.reference_input),
+            predicted_force: core.reference_forces,
+            status: STATUS_INITIALIZED,
+            repeat: false,
+            text: "initialized: reference input of Eq. (7-38)".into(),
+        };
+        // The initial outputs are the reference input whatever the inputs say.
+        let kill = std::mem::replace(&mut vars.kill_switch, false);
+        vars.set_outputs(&init);
+        vars.kill_switch = kill;
+        vars.reference_residual = core.reference_residual;
+        vars.estimated_neck_length_scale = core.nominal.patient.parameters.neck_length_scale;
+        vars.estimated_head_mass = core.nominal.patient.parameters.head_mass;
+        vars.set_reference(&core.reference_poses);
+        vars.iteration = 0;
+        self.core = Some(core);
+        Ok(())
     }
 }
 

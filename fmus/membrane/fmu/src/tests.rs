@@ -557,7 +557,11 @@ fn physics_refusals_discard_and_keep_the_outputs() {
             }
             other => panic!("expected Discard, got {other:?}"),
         }
-        assert_eq!(v.status, MembraneStatus::Compression as i32, "status says why");
+        assert_eq!(
+            v.status,
+            MembraneStatus::Compression as i32,
+            "status says why"
+        );
         assert_eq!(
             MembraneVars {
                 compression: before.compression,
