@@ -8,6 +8,7 @@
 use std::fmt::Write as _;
 
 use master::observer::{fixation_summary, IterationSummary, TrialRecord};
+use master::outcome::{Cause, Failure, Phase};
 use master::report::ScenarioResult;
 use master::scenario::FixationMoment;
 
@@ -803,8 +804,9 @@ pub fn fixation_moments(results: &[ScenarioResult]) -> Vec<(FixationMoment, f64)
         .collect()
 }
 
-/// Where and why a trial failed, from its failure message: the phase (initialisation, a
-/// correction step, the fixation test), the component, and what went wrong in words.
+/// Where and why a trial failed, from its typed failure ([`master::outcome::Failure`]): the
+/// phase (initialisation, a correction step, the fixation test), the component, and what went
+/// wrong in words.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct FailureCause {
     pub phase: &'static str,
@@ -812,53 +814,51 @@ pub struct FailureCause {
     pub what: String,
 }
 
-/// Classifies a failed trial's message (the `reason` of run.json's `failed_trials`).
-pub fn failure_cause(reason: &str) -> FailureCause {
-    let phase = if reason.starts_with("fixation test:") {
-        "fixation test"
-    } else if reason.contains("fmi2ExitInitializationMode")
-        || reason.contains("fmi2EnterInitializationMode")
-    {
-        "initialisation"
-    } else {
-        "correction step"
+/// Classifies a failed trial or fraction by its typed failure; one recorded without (a
+/// monolithic run, an older record) is `other`, with the start of its `message`.
+pub fn failure_cause(failure: Option<&Failure>, message: &str) -> FailureCause {
+    let Some(f) = failure else {
+        let short: String = message.chars().take(100).collect();
+        return FailureCause {
+            phase: "unrecorded",
+            component: "-".to_string(),
+            what: format!("other: {short}"),
+        };
     };
-    let component = reason
-        .split_once("component `")
-        .and_then(|(_, rest)| rest.split_once('`'))
-        .map(|(c, _)| {
-            // The eight membranes are one cause.
-            match c.strip_prefix("membrane_") {
-                Some(n) if n.chars().all(|d| d.is_ascii_digit()) => "membrane_i".to_string(),
-                _ => c.to_string(),
-            }
-        })
-        .unwrap_or_else(|| "master".to_string());
-    const KNOWN: &[(&str, &str)] = &[
-        ("no equilibrium in front of the base plates", "no equilibrium in front of the base plates: the potential falls towards an actuator's base plate (the actuators cannot hold the head)"),
-        ("no equilibrium after", "no equilibrium: the membranes, linearised at the loop's compressions, hold no equilibrium (Newton gives up)"),
-        ("is infeasible", "an actuator loses contact: the head is behind its base plate (stroke < 0)"),
-        ("could not be stitched", "the lower neck cannot be stitched for C5 (Sec. 6-2-2 inverse kinematics)"),
-        ("reference input (Eq.", "the Eq. (7-38) reference input is refused for this F_min / F_max"),
-        ("exceeds the free deflection", "a membrane's compression exceeds its free deflection"),
-        ("outside the table range", "a membrane's gap is outside its precomputed table range"),
-        ("no feasible placement", "no feasible head placement for the body offset"),
-        ("did not converge", "the algebraic loop did not converge"),
-        ("not finite", "the loop values are not finite"),
-        ("from the placed head, outside the range", "the equilibrium lies beyond the Anatomy FMU's tested range (+-20 mm, +-30 deg from the placed head): the head has turned away from the device's contact points"),
-        ("released every membrane (status 5)", "released: the controller released every membrane (status 5), the head rests on the base plates"),
-    ];
-    let what = KNOWN
-        .iter()
-        .find(|(k, _)| reason.contains(k))
-        .map(|(_, w)| w.to_string())
-        .unwrap_or_else(|| {
-            let msg = reason
-                .rsplit_once("last FMU log message: ")
-                .map_or(reason, |(_, m)| m.strip_suffix(')').unwrap_or(m));
-            let short: String = msg.chars().take(100).collect();
-            format!("other: {short}")
-        });
+    let phase = match f.phase {
+        Phase::Initialisation => "initialisation",
+        Phase::Step => "correction step",
+        Phase::Fixation => "fixation test",
+    };
+    let component = match f.component.as_deref() {
+        // The eight membranes are one cause.
+        Some(c) => match c.strip_prefix("membrane_") {
+            Some(n) if n.chars().all(|d| d.is_ascii_digit()) => "membrane_i".to_string(),
+            _ => c.to_string(),
+        },
+        None => "master".to_string(),
+    };
+    let what = match f.cause {
+        Cause::BasePlates => "no equilibrium in front of the base plates: the potential falls towards an actuator's base plate (the actuators cannot hold the head)".to_string(),
+        Cause::NoEquilibrium => "no equilibrium: the membranes, linearised at the loop's compressions, hold no equilibrium (Newton gives up)".to_string(),
+        Cause::BehindBasePlate => "an actuator loses contact: the head is behind its base plate (stroke < 0)".to_string(),
+        Cause::NotStitched => "the lower neck cannot be stitched for C5 (Sec. 6-2-2 inverse kinematics)".to_string(),
+        Cause::ControllerRefused => "the controller refused its initialisation: a parameter, or the Eq. (7-38) reference input for this F_min / F_max".to_string(),
+        Cause::MembraneCompression => "a membrane's compression is outside [0, its free deflection]".to_string(),
+        Cause::MembraneTableRange => "a membrane's state is outside its precomputed table range".to_string(),
+        Cause::MembraneNoState => "a membrane has no state at its inputs (past its limit point, no convergence)".to_string(),
+        Cause::NoPlacement => "no feasible head placement for the body offset".to_string(),
+        Cause::InvalidParameter => "an FMU refused a parameter".to_string(),
+        Cause::InvalidInput => "the anatomy refused a membrane input".to_string(),
+        Cause::LoopNotConverged => "the algebraic loop did not converge (or its values are not finite)".to_string(),
+        Cause::HeadOffDevice => "the equilibrium lies beyond the Anatomy FMU's tested range (+-20 mm, +-30 deg from the placed head): the head has turned away from the device's contact points".to_string(),
+        Cause::Released => "released: the controller released every membrane (status 5), the head rests on the base plates".to_string(),
+        Cause::ControllerModelFailure => "the controller's nominal model failed".to_string(),
+        Cause::Fmi { model, status } => format!(
+            "other: the {model:?} FMU refused a call ({})",
+            status.map_or("no status".to_string(), |s| format!("status {s}"))
+        ),
+    };
     FailureCause {
         phase,
         component,
@@ -1522,12 +1522,12 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
         .sum();
     let _ = writeln!(
         md,
-        "**{failed} of {total} trials failed ({:.0} %)** and are excluded from every statistic above. By cause (from each failed trial's message, and each discarded fraction's in multi-fraction scenarios; `run.json` has them in full):\n",
+        "**{failed} of {total} trials failed ({:.0} %)** and are excluded from every statistic above. By cause (each failed trial's typed cause, and each discarded fraction's in multi-fraction scenarios; `run.json` has the messages and causes in full):\n",
         100.0 * failed as f64 / total.max(1) as f64
     );
     let mut by: BTreeMap<FailureCause, BTreeMap<String, usize>> = BTreeMap::new();
-    let mut add = |m: &str, scenario: String| {
-        *by.entry(failure_cause(m))
+    let mut add = |f: Option<&Failure>, m: &str, scenario: String| {
+        *by.entry(failure_cause(f, m))
             .or_default()
             .entry(scenario)
             .or_default() += 1;
@@ -1535,12 +1535,12 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
     for r in results {
         for (t, e) in r.trials.iter().zip(&r.extras) {
             // Multi-fraction trials discard failed fractions and go on: count those too.
-            for (_, m) in &e.failed_fractions {
-                add(m, format!("{} (fractions)", r.scenario.name));
+            for (_, m, f) in &e.failed_fractions {
+                add(f.as_ref(), m, format!("{} (fractions)", r.scenario.name));
             }
             if let master::observer::TrialOutcome::Failed(m) = &t.outcome {
-                if e.failed_fractions.last().map(|(_, x)| x) != Some(m) {
-                    add(m, r.scenario.name.clone());
+                if e.failed_fractions.last().map(|(_, x, _)| x) != Some(m) {
+                    add(e.failure.as_ref(), m, r.scenario.name.clone());
                 }
             }
         }
@@ -1703,9 +1703,11 @@ pub fn status(results: &[ScenarioResult], evidence: &Evidence) -> String {
             .extras
             .iter()
             .flat_map(|e| {
-                e.estimates
-                    .iter()
-                    .filter(|est| !e.failed_fractions.iter().any(|(f, _)| *f == est.fraction))
+                e.estimates.iter().filter(|est| {
+                    !e.failed_fractions
+                        .iter()
+                        .any(|(f, _, _)| *f == est.fraction)
+                })
             })
             .last();
         let est = match last {
@@ -2248,45 +2250,67 @@ mod tests {
 
     #[test]
     fn failures_are_classified_by_phase_component_and_cause() {
-        // Messages as the master records them (shortened copies from a thesis.csv run).
-        let step = "component `anatomy`: fmi2DoStep returned fmi2Discard for instance 'anatomy' (last FMU log message: fmi2DoStep: step from t = 1 by h = 1 discarded: equilibrium: no equilibrium after 19 iterations: largest residual 6.1e-1 (N or N m))";
-        let c = failure_cause(step);
+        let f = |phase, component: Option<&str>, cause| Failure {
+            phase,
+            component: component.map(str::to_string),
+            cause,
+        };
+        let step = f(Phase::Step, Some("anatomy"), Cause::NoEquilibrium);
+        let c = failure_cause(Some(&step), "");
         assert_eq!(
             (c.phase, c.component.as_str()),
             ("correction step", "anatomy")
         );
         assert!(c.what.starts_with("no equilibrium"), "{c:?}");
-        let init = "component `controller`: fmi2ExitInitializationMode returned fmi2Error for instance 'controller' (last FMU log message: fmi2ExitInitializationMode: initialization refused: reference input (Eq. 7-38) with f_min = 25 N: ...)";
-        let c = failure_cause(init);
+        let init = f(
+            Phase::Initialisation,
+            Some("controller"),
+            Cause::ControllerRefused,
+        );
+        let c = failure_cause(Some(&init), "");
         assert_eq!(
             (c.phase, c.component.as_str()),
             ("initialisation", "controller")
         );
         assert!(c.what.contains("7-38"), "{c:?}");
-        let fix = format!("fixation test: {}", step.replace("anatomy", "membrane_7"));
-        let c = failure_cause(&fix);
+        let fix = f(
+            Phase::Fixation,
+            Some("membrane_7"),
+            Cause::MembraneTableRange,
+        );
+        let c = failure_cause(Some(&fix), "");
         assert_eq!(
             (c.phase, c.component.as_str()),
             ("fixation test", "membrane_i")
         );
-        let other = "component `xray`: fmi2DoStep returned fmi2Error for instance 'xray' (last FMU log message: something new)";
-        assert_eq!(failure_cause(other).what, "other: something new");
-        let lp = "step 3: the algebraic loop did not converge to 1e-12 in 50 tries";
-        assert_eq!(failure_cause(lp).component, "master");
-        // Two messages that differ only in their numbers are one cause (the Anatomy FMU's
-        // tested-range guard, copied from a fixation_extension run).
-        let guard = |q: &str| {
-            format!("fixation test: component `anatomy`: fmi2DoStep returned fmi2Discard for instance 'anatomy' (last FMU log message: fmi2DoStep: step from t = 6 by h = 1 discarded: equilibrium: q_2 = {q} is 0.0203 from the placed head, outside the range in which the chain and its point contacts are tested (+-20 mm, +-30 deg): the head has turned away)")
-        };
-        assert_eq!(
-            failure_cause(&guard("0.0160")),
-            failure_cause(&guard("0.0225"))
+        let other = f(
+            Phase::Step,
+            Some("xray"),
+            Cause::Fmi {
+                model: master::outcome::ModelKind::Other,
+                status: None,
+            },
         );
-        assert!(failure_cause(&guard("0.0160"))
+        assert!(failure_cause(Some(&other), "").what.starts_with("other:"));
+        let lp = f(Phase::Step, None, Cause::LoopNotConverged);
+        assert_eq!(failure_cause(Some(&lp), "").component, "master");
+        // The message does not take part: two that differ in their numbers are one cause.
+        let guard = f(Phase::Fixation, Some("anatomy"), Cause::HeadOffDevice);
+        assert_eq!(
+            failure_cause(Some(&guard), "q_2 = 0.0160"),
+            failure_cause(Some(&guard), "q_2 = 0.0225")
+        );
+        assert!(failure_cause(Some(&guard), "")
             .what
             .contains("tested range"));
-        let released = "released: the controller released every membrane (status 5) at iteration 4; the alignment stops there";
-        assert_eq!(failure_cause(released).component, "master");
-        assert!(failure_cause(released).what.starts_with("released"));
+        let released = f(Phase::Step, None, Cause::Released);
+        assert!(failure_cause(Some(&released), "")
+            .what
+            .starts_with("released"));
+        // Without a typed failure: other, with the message's start.
+        assert_eq!(
+            failure_cause(None, "something new").what,
+            "other: something new"
+        );
     }
 }

@@ -783,6 +783,9 @@ pub mod status_code {
     pub const RELEASED: i64 = 5;
     /// The nominal model failed; the command was held.
     pub const MODEL_FAILURE: i64 = 6;
+    /// The initialisation was refused (a parameter, or no Eq. 7-38 reference input); set
+    /// before fmi2ExitInitializationMode returns fmi2Error.
+    pub const REFUSED: i64 = 7;
 }
 
 /// The controller reported `status` = [`status_code::RELEASED`] (the kill switch or its
@@ -856,6 +859,8 @@ pub fn run_trial_with_extras(
         outcome: TrialOutcome::Ok,
     };
     let mut extras = TrialExtras::default();
+    // A refusal the master got over before this trial says nothing of its failure.
+    let _ = ex.refusal();
     if let Err(e) = run_fractions(
         ex,
         plan,
@@ -866,7 +871,13 @@ pub fn run_trial_with_extras(
         &mut record,
         &mut extras,
     ) {
-        record.outcome = TrialOutcome::Failed(error_chain(&e));
+        let message = error_chain(&e);
+        extras.failure = match extras.failed_fractions.last() {
+            // Every fraction failed: the last one's failure is the trial's.
+            Some((_, m, f)) if *m == message => f.clone(),
+            _ => Some(crate::outcome::classify(&e, ex.refusal())),
+        };
+        record.outcome = TrialOutcome::Failed(message);
     }
     (record, extras)
 }
@@ -1321,7 +1332,10 @@ fn run_fractions(
             Err(e) if s.fractions > 1 && !e.ends_trial() => {
                 record.iterations.retain(|it| it.fraction != fraction);
                 extras.fixation.retain(|f| f.fraction != fraction);
-                extras.failed_fractions.push((fraction, error_chain(&e)));
+                let failure = crate::outcome::classify(&e, ex.refusal());
+                extras
+                    .failed_fractions
+                    .push((fraction, error_chain(&e), Some(failure)));
                 extras.estimates.push(read_estimates(ex, plan, fraction));
                 if extras.failed_fractions.len() == offsets.len() {
                     return Err(e);

@@ -532,6 +532,29 @@ pub struct Execution<'m> {
     buf_real: Vec<f64>,
     buf_int: Vec<i32>,
     buf_bool: Vec<bool>,
+    /// The component whose last call was refused and its `status` output read after the
+    /// refusal ([`Execution::refusal`]).
+    refused: Option<(usize, Call, Option<i32>)>,
+}
+
+/// The call of a component that was refused ([`Execution::refusal`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Call {
+    /// One of the initialisation's calls (reset to fmi2ExitInitializationMode).
+    Initialisation,
+    /// fmi2DoStep.
+    DoStep,
+    /// Reading the outputs (fmi2Get*, the direct-feedthrough update).
+    GetOutputs,
+}
+
+/// A refused call: the component, the FMU's kind, the call and its `status` output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal<'m> {
+    pub component: &'m str,
+    pub model: crate::outcome::ModelKind,
+    pub call: Call,
+    pub status: Option<i32>,
 }
 
 /// A failed FMI call, naming the component.
@@ -600,7 +623,37 @@ impl<'m> Execution<'m> {
             buf_real: Vec::new(),
             buf_int: Vec::new(),
             buf_bool: Vec::new(),
+            refused: None,
         })
+    }
+
+    /// The component whose last fmi2ExitInitializationMode, fmi2DoStep or read of outputs
+    /// was refused, with the value of its Integer output `status` read right after the refusal
+    /// (`None` if it has none or it cannot be read): the FMU's own word for why (cradle's FMUs
+    /// document the values). FMI 2.0 allows reading values after fmi2Discard and, for
+    /// diagnosis, after fmi2Error. Taken: the next call returns `None` until another refusal.
+    pub fn refusal(&mut self) -> Option<Refusal<'m>> {
+        let model = self.model;
+        self.refused.take().map(|(c, call, status)| {
+            let comp = &model.components[c];
+            Refusal {
+                component: comp.name.as_str(),
+                model: crate::outcome::ModelKind::of(&comp.fmu.model_description().model_name),
+                call,
+                status,
+            }
+        })
+    }
+
+    /// Records that component `c`'s `call` was refused, with its `status` output.
+    #[cold]
+    fn refused(&mut self, c: usize, call: Call) {
+        let inst = &mut self.live[c].instance;
+        let status = match inst.mode() {
+            fmi_import::Mode::Fatal => None,
+            _ => inst.get_integer("status").ok(),
+        };
+        self.refused = Some((c, call, status));
     }
 
     fn err(&self, c: usize) -> impl Fn(FmiError) -> StepError + '_ {
@@ -634,6 +687,14 @@ impl<'m> Execution<'m> {
     /// reads its cache. A component that has run before is reset first. The `.ssd`'s
     /// bindings are set first, so a value of `values` for the same variable wins.
     pub fn initialise_with(&mut self, c: usize, values: &InitValues) -> Result<(), StepError> {
+        let r = self.initialise_inner(c, values);
+        if r.is_err() {
+            self.refused(c, Call::Initialisation);
+        }
+        r
+    }
+
+    fn initialise_inner(&mut self, c: usize, values: &InitValues) -> Result<(), StepError> {
         let model = self.model;
         let comp = &model.components[c];
         let e = |source| StepError {
@@ -692,6 +753,9 @@ impl<'m> Execution<'m> {
             }
             Ok(())
         })();
+        if r.is_err() {
+            self.refused(c, Call::GetOutputs);
+        }
         r.map_err(self.err(c))
     }
 
@@ -730,8 +794,15 @@ impl<'m> Execution<'m> {
     /// step count `k` of step `h`, so that `t = k * h` carries no accumulated rounding.
     pub fn step(&mut self, c: usize, k: u64, h: f64) -> Result<(), StepError> {
         let t = k as f64 * h;
-        let status = self.live[c].instance.do_step(t, h).map_err(self.err(c))?;
+        let status = match self.live[c].instance.do_step(t, h) {
+            Ok(s) => s,
+            Err(e) => {
+                self.refused(c, Call::DoStep);
+                return Err(self.err(c)(e));
+            }
+        };
         if status != fmi_import::Status::Ok && status != fmi_import::Status::Warning {
+            self.refused(c, Call::DoStep);
             return Err(StepError {
                 component: self.model.components[c].name.clone(),
                 source: FmiError::Call {

@@ -11,6 +11,7 @@ pub mod algebraic_loop;
 pub mod algorithm;
 pub mod execution;
 pub mod observer;
+pub mod outcome;
 pub mod report;
 pub mod requirements;
 pub mod scenario;

@@ -176,8 +176,10 @@ pub struct TrialExtras {
     /// One record per fraction run (discarded ones included).
     pub estimates: Vec<EstimateRecord>,
     /// Fractions discarded because a plant FMU failed in them (multi-fraction scenarios),
-    /// with the failure.
-    pub failed_fractions: Vec<(u32, String)>,
+    /// with the failure in words and typed (none where it was not recorded).
+    pub failed_fractions: Vec<(u32, String, Option<crate::outcome::Failure>)>,
+    /// The typed cause of the trial's failure ([`TrialOutcome::Failed`] has it in words).
+    pub failure: Option<crate::outcome::Failure>,
 }
 
 /// Table 7-4 from the fixation records of the successful trials: per trial the worst of its

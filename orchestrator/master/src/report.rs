@@ -252,8 +252,8 @@ pub fn estimate_rows(out: &mut String, s: &Scenario, t: &TrialRecord, e: &TrialE
             status.clone(),
             py_repr(s.patient.neck_length_scale),
             py_repr(s.patient.head_mass_at(r.fraction)),
-            match e.failed_fractions.iter().find(|(f, _)| *f == r.fraction) {
-                Some((_, m)) => format!("\"failed: {}\"", m.replace('"', "'")),
+            match e.failed_fractions.iter().find(|(f, _, _)| *f == r.fraction) {
+                Some((_, m, _)) => format!("\"failed: {}\"", m.replace('"', "'")),
                 None => "ok".to_string(),
             },
         ];

@@ -25,6 +25,7 @@ use crate::observer::{
     EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
     TrialRecord,
 };
+use crate::outcome::Failure;
 use crate::scenario::{FixationMoment, Roi};
 
 /// Shard `index` (1-based) of `count`.
@@ -226,13 +227,19 @@ pub fn push_trial(out: &mut String, t: &TrialRecord, e: &TrialExtras) {
         push_f64s(out, &est.values);
         out.push('\n');
     }
-    for (fraction, message) in &e.failed_fractions {
-        let _ = writeln!(out, "failed_fraction {fraction} {}", one_line(message));
+    let cause = |f: &Option<Failure>| f.as_ref().map_or("-".to_string(), |f| f.to_string());
+    for (fraction, message, failure) in &e.failed_fractions {
+        let _ = writeln!(
+            out,
+            "failed_fraction {fraction} {} {}",
+            cause(failure),
+            one_line(message)
+        );
     }
     match &t.outcome {
         TrialOutcome::Ok => out.push_str("outcome ok\n"),
         TrialOutcome::Failed(m) => {
-            let _ = writeln!(out, "outcome failed {}", one_line(m));
+            let _ = writeln!(out, "outcome failed {} {}", cause(&e.failure), one_line(m));
         }
     }
 }
@@ -507,7 +514,8 @@ fn read_trial(lines: &mut Lines<'_>) -> Result<(TrialRecord, TrialExtras), Recor
         for _ in 0..n_failed {
             let mut w = lines.next("failed_fraction")?;
             let fraction = w.parse("fraction")?;
-            extras.failed_fractions.push((fraction, w.rest()));
+            let (failure, message) = typed(w.rest());
+            extras.failed_fractions.push((fraction, message, failure));
         }
         let mut w = lines.next("outcome")?;
         let outcome = match w.word()? {
@@ -515,7 +523,11 @@ fn read_trial(lines: &mut Lines<'_>) -> Result<(TrialRecord, TrialExtras), Recor
                 w.end()?;
                 TrialOutcome::Ok
             }
-            "failed" => TrialOutcome::Failed(w.rest()),
+            "failed" => {
+                let (failure, message) = typed(w.rest());
+                extras.failure = failure;
+                TrialOutcome::Failed(message)
+            }
             other => return Err(w.error(format!("unknown outcome `{other}`"))),
         };
         Ok((
@@ -558,6 +570,18 @@ pub fn journal_chunk(
     text.push_str(JOURNAL_END);
     text.push('\n');
     text
+}
+
+/// A failure's typed cause (`-`: none) and its message, as [`push_trial`] writes them.
+fn typed(rest: String) -> (Option<Failure>, String) {
+    match rest.split_once(' ') {
+        Some(("-", m)) => (None, m.to_string()),
+        Some((w, m)) => match Failure::parse(w) {
+            Some(f) => (Some(f), m.to_string()),
+            None => (None, rest),
+        },
+        None => (None, rest),
+    }
 }
 
 /// The record of a trial that a worker process did not finish (it crashed, exited or ran
@@ -967,7 +991,16 @@ mod tests {
                     fraction: 0,
                     values: vec![1.1, 4.36],
                 }],
-                failed_fractions: vec![(2, "anatomy: the equilibrium lies  beyond ".into())],
+                failed_fractions: vec![(
+                    2,
+                    "anatomy: the equilibrium lies  beyond ".into(),
+                    Some(Failure {
+                        phase: crate::outcome::Phase::Step,
+                        component: Some("anatomy".into()),
+                        cause: crate::outcome::Cause::HeadOffDevice,
+                    }),
+                )],
+                failure: None,
             },
         );
         let failed = (
@@ -978,7 +1011,17 @@ mod tests {
                 iterations: vec![],
                 outcome: TrialOutcome::Failed("couch: fmi2DoStep returned fmi2Error:  x".into()),
             },
-            TrialExtras::default(),
+            TrialExtras {
+                failure: Some(Failure {
+                    phase: crate::outcome::Phase::Initialisation,
+                    component: Some("couch".into()),
+                    cause: crate::outcome::Cause::Fmi {
+                        model: crate::outcome::ModelKind::Other,
+                        status: None,
+                    },
+                }),
+                ..TrialExtras::default()
+            },
         );
         let reference = Some((
             ReferenceSource::Planned,

@@ -477,14 +477,17 @@ impl Tally {
 
     pub fn push(&mut self, t: &TrialRecord, e: &TrialExtras) {
         self.total += 1;
+        let cause = |f: &Option<crate::outcome::Failure>| f.as_ref().map(|f| f.to_string());
         if let TrialOutcome::Failed(m) = &t.outcome {
             self.failed += 1;
-            self.failed_trials
-                .push(serde_json::json!({"trial": t.trial, "reason": m}));
+            self.failed_trials.push(
+                serde_json::json!({"trial": t.trial, "reason": m, "cause": cause(&e.failure)}),
+            );
         }
-        for (f, m) in &e.failed_fractions {
-            self.failed_fractions
-                .push(serde_json::json!({"trial": t.trial, "fraction": f, "reason": m}));
+        for (f, m, c) in &e.failed_fractions {
+            self.failed_fractions.push(
+                serde_json::json!({"trial": t.trial, "fraction": f, "reason": m, "cause": cause(c)}),
+            );
         }
         // Table 7-4: per successful trial the worst of its senses.
         if t.ok() && !e.fixation.is_empty() {
