@@ -71,11 +71,7 @@ fn limit_of(u: &controller::Input, out: &controller::StepOutput, s: &Scenario) -
         "a piston at u = 1"
     } else if (0..8).any(|i| du[6 + i].abs() >= 0.25 - tol) {
         "a piston step of 0.25"
-    } else if out
-        .predicted_force
-        .iter()
-        .any(|f| *f >= s.max_clamping_force - 1e-3)
-    {
+    } else if out.predicted_force.iter().any(|f| *f >= s.f_max - 1e-3) {
         "F_max"
     } else if (0..3).any(|a| du[a].abs() >= 2f64.to_radians() - tol)
         || (3..6).any(|a| du[a].abs() >= 0.01 - tol)
@@ -327,8 +323,8 @@ fn main() -> anyhow::Result<()> {
             Roi::Skull => controller::Roi::Skull,
         })
         .collect();
-    patient.min_force = row.min_clamping_force;
-    patient.max_force = row.max_clamping_force;
+    patient.f_min = row.f_min;
+    patient.f_max = row.f_max;
     let nominal = patient::nominal::Nominal::new(patient);
     fn no_step_check(st: &mut controller::Settings) {
         st.step_check = false;

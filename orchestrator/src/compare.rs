@@ -1070,7 +1070,7 @@ pub fn rows(results: &[ScenarioResult], evidence: &Evidence) -> Vec<(&'static st
         let f_max = results
             .iter()
             .find(|r| r.scenario.name == name)
-            .map_or(f64::NAN, |r| r.scenario.max_clamping_force);
+            .map_or(f64::NAN, |r| r.scenario.f_max);
         let ours = s.map(|s| {
             [
                 s.rotation_rms_1d_deg[0],

@@ -259,8 +259,8 @@ impl ControllerConfig {
             force_correction: s.force_correction,
             observer: s.observer,
         };
-        tuning.f_min = s.min_clamping_force;
-        tuning.f_max = s.max_clamping_force;
+        tuning.f_min = s.f_min;
+        tuning.f_max = s.f_max;
         tuning.aligned = RotationTranslation {
             rotation: s.rotation_tolerance,
             translation: s.translation_tolerance,

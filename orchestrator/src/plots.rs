@@ -231,12 +231,7 @@ fn force(path: &Path, s: &Scenario, summary: &[IterationSummary]) -> PlotResult 
             .filter(|(_, r)| r.mean_force_n.is_finite())
             .map(|(i, r)| (i as f64, r.mean_force_n))
             .collect();
-        let ymax = pts
-            .iter()
-            .map(|p| p.1)
-            .fold(s.min_clamping_force, f64::max)
-            .max(s.max_clamping_force)
-            * 1.1;
+        let ymax = pts.iter().map(|p| p.1).fold(s.f_min, f64::max).max(s.f_max) * 1.1;
         let mut chart = ChartBuilder::on(root)
             .caption(
                 format!("{}: mean clamping force", s.name),
@@ -259,7 +254,7 @@ fn force(path: &Path, s: &Scenario, summary: &[IterationSummary]) -> PlotResult 
         chart
             .draw_series(pts.iter().map(|p| Circle::new(*p, 3, BLUE.filled())))
             .map_err(|x| e(x.into()))?;
-        for (lim, c) in [(s.min_clamping_force, BLACK), (s.max_clamping_force, RED)] {
+        for (lim, c) in [(s.f_min, BLACK), (s.f_max, RED)] {
             chart
                 .draw_series(LineSeries::new(
                     [(0.0, lim), ((summary.len().max(2) - 1) as f64, lim)],

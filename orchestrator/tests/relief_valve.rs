@@ -46,7 +46,7 @@ const SIDE: usize = 6;
 /// (algorithm::member_bindings).
 fn limit(s: &Scenario, i: usize) -> f64 {
     if i < SIDE {
-        s.max_clamping_force
+        s.f_max
     } else {
         40.0
     }
@@ -287,7 +287,7 @@ fn rows() -> &'static [Row] {
                 eprintln!(
                     "{:26} F_max {:>4} N, {}/{} trials ok: largest own force side {}, back {}; base plate {:.1} N; pressed flat before any command {:.2} N. Without the valve ({} trials): side {:.2} N, back {:.2} N",
                     s.name,
-                    s.max_clamping_force,
+                    s.f_max,
                     with.ok,
                     with.trials,
                     w(&with.side),

@@ -74,13 +74,10 @@ fn thesis_table_has_the_section_7_5_cases() {
 
     // Fig. 7-8 cases 2 and 3: F_min = 25 N; F_min = 25 N above F_max = 20 N.
     let fmin = by_name(&all, "fmin_25");
-    assert_eq!(fmin.min_clamping_force, 25.0);
-    assert!(fmin.max_clamping_force > 25.0);
+    assert_eq!(fmin.f_min, 25.0);
+    assert!(fmin.f_max > 25.0);
     let conflict = by_name(&all, "fmin_25_fmax_20");
-    assert_eq!(
-        (conflict.min_clamping_force, conflict.max_clamping_force),
-        (25.0, 20.0)
-    );
+    assert_eq!((conflict.f_min, conflict.f_max), (25.0, 20.0));
 
     // Table 7-4: one moment type at a time.
     for (name, moment, magnitude) in [
@@ -144,7 +141,7 @@ fn thesis_table_has_the_section_7_5_cases() {
             );
         }
         if !s.name.starts_with("fmin_25") {
-            assert_eq!(s.min_clamping_force, 15.0, "{}", s.name);
+            assert_eq!(s.f_min, 15.0, "{}", s.name);
         }
         assert_eq!(s.stop_rule, StopRule::Fixed);
         assert_eq!(s.couch, CouchVariant::Default);

@@ -39,7 +39,6 @@
 
 use anatomy::actuator::{
     compression, Actuator as Slot, ActuatorGeometry, ActuatorLaw, PerActuator, Placement, COUNT,
-    SIDE_PRELOAD,
 };
 use anatomy::back::BackShape;
 use anatomy::chain::Twist;
@@ -421,11 +420,12 @@ pub struct Patient {
     pub body_offset: Pose,
     pub settings: Settings,
     pub placement: PlacementSettings,
-    /// Minimum clamping force `F_min` of Eq. (7-38), 15 N (Section 5-4-2).
-    pub min_force: f64,
+    /// Minimum clamping force `F_min` of Eq. (7-38): by default the controller's
+    /// ([`controller::face::Tuning::defaults`], Controller.fmu's start value, 15 N).
+    pub f_min: f64,
     /// Maximum clamping force `F_max` of the side actuators (Table 7-1) for the reference solve;
     /// the thesis gives no value: unbounded by default.
-    pub max_force: f64,
+    pub f_max: f64,
     /// How the membranes' forces act on the head ([`anatomy::contact`]).
     pub contact: ContactSettings,
 }
@@ -520,8 +520,8 @@ impl Patient {
             body_offset: Pose::zeros(),
             settings: Settings::default(),
             placement: PlacementSettings::default(),
-            min_force: SIDE_PRELOAD,
-            max_force: f64::INFINITY,
+            f_min: controller::face::Tuning::defaults(0).f_min,
+            f_max: f64::INFINITY,
             contact: ContactSettings::default(),
         })
     }
@@ -756,7 +756,7 @@ impl Patient {
 
     /// The equilibrium input of Eq. (7-38) at the placed head of `cfg` (level couch):
     /// `min ||u||^2` s.t. `grad Pi(q0, u) = 0`, `F_i >= F_min`, stroke `>= 0`, `0 <= u <= 1`,
-    /// with the side actuators' `F_i <= F_max` ([`Patient::max_force`]) added.
+    /// with the side actuators' `F_i <= F_max` ([`Patient::f_max`]) added.
     ///
     /// Solved in the forces. At `q0` every contact lies on its actuator axis (the ray cast put
     /// it there), so the force directions are the axes whatever `u` is, and the equilibrium is
@@ -799,8 +799,8 @@ impl Patient {
         let b =
             jc.fixed_rows::<3>(3).transpose() * loads.gravity - self.model.stiffness_matrix() * q0;
         let bounds = ForceBounds {
-            min: self.min_force,
-            max: self.max_force,
+            min: self.f_min,
+            max: self.f_max,
         };
         let (forces, shortfall) = reference_forces(&g, &b, &bounds)?;
         let strokes = cfg.strokes();
@@ -867,9 +867,9 @@ impl Patient {
         // Active bounds at the solution: lower, `F_i >= F_min - t_i` (the bounds of step 2),
         // and upper, `F_i <= F_max` (side actuators at `F_max` whose lower bound is not also
         // there).
-        let tol = 1e-6 * self.min_force.max(1.0);
+        let tol = 1e-6 * self.f_min.max(1.0);
         let lower: Vec<usize> = (0..COUNT)
-            .filter(|&i| (f_at[i] - (self.min_force - shortfall[i])).abs() < tol)
+            .filter(|&i| (f_at[i] - (self.f_min - shortfall[i])).abs() < tol)
             .collect();
         let upper: Vec<usize> = (0..SIDES)
             .filter(|&i| !lower.contains(&i) && (f_at[i] - bounds.max).abs() < tol)

@@ -937,8 +937,8 @@ impl controller::face::StartModel for Patient {
         self.rois = rois;
     }
     fn set_force_bounds(&mut self, f_min: f64, f_max: f64) {
-        self.min_force = f_min;
-        self.max_force = f_max;
+        self.f_min = f_min;
+        self.f_max = f_max;
     }
     fn reference_input(&self) -> Result<controller::face::ReferenceInput, PatientError> {
         let r = self.reference()?;

@@ -71,7 +71,7 @@ fn reference_input_satisfies_eq_7_38_kkt_and_is_the_equilibrium() {
     assert!(r.residual < 1e-9, "{:e}", r.residual);
     for i in 0..COUNT {
         assert!(
-            r.forces[i] >= p.min_force * (1.0 - 1e-9),
+            r.forces[i] >= p.f_min * (1.0 - 1e-9),
             "{i}: {}",
             r.forces[i]
         );
@@ -109,8 +109,8 @@ fn reference_input_satisfies_eq_7_38_kkt_and_is_the_equilibrium() {
 fn check_reference(p: &Patient, r: &Reference) {
     eprintln!(
         "F_min {} N, F_max {} N: u0 = {:?}\nF = {:?} N, shortfall {:?} N\nresidual {:e}, mu {:?}, nu {:?}, stationarity {:e}",
-        p.min_force,
-        p.max_force,
+        p.f_min,
+        p.f_max,
         r.input.as_slice(),
         r.forces.as_slice(),
         r.shortfall.as_slice(),
@@ -121,16 +121,16 @@ fn check_reference(p: &Patient, r: &Reference) {
     );
     assert!(r.residual < 1e-9, "{:e}", r.residual);
     for i in 0..COUNT {
-        let lower = p.min_force - r.shortfall[i];
+        let lower = p.f_min - r.shortfall[i];
         assert!(
-            r.forces[i] >= lower - 1e-9 * p.min_force,
+            r.forces[i] >= lower - 1e-9 * p.f_min,
             "{i}: {}",
             r.forces[i]
         );
         assert!(r.shortfall[i] >= 0.0);
         if i < 6 {
             assert!(
-                r.forces[i] <= p.max_force + 1e-9 * p.min_force,
+                r.forces[i] <= p.f_max + 1e-9 * p.f_min,
                 "{i}: {}",
                 r.forces[i]
             );
@@ -155,7 +155,7 @@ fn reference_with_f_min_25_n_holds_the_sides_and_reports_the_back_shortfall() {
     // (the equilibrium fixes them), the sides sit at 25 N, and the shortfall is reported.
     let mut p = patient();
     let base = reference(&p);
-    p.min_force = 25.0;
+    p.f_min = 25.0;
     let r = reference(&p);
     check_reference(&p, &r);
     let fg = 4.36 * 9.81;
@@ -176,8 +176,8 @@ fn reference_with_f_min_above_f_max_keeps_f_max_on_the_sides() {
     // The hard F_max holds, the soft F_min yields (Section 7-5-3): every side force = 20 N
     // with a 5 N shortfall; the back pair carries the weight as before.
     let mut p = patient();
-    p.min_force = 25.0;
-    p.max_force = 20.0;
+    p.f_min = 25.0;
+    p.f_max = 20.0;
     let r = reference(&p);
     check_reference(&p, &r);
     for i in 0..6 {
@@ -209,8 +209,8 @@ fn reference_at_an_offset_body_is_a_kkt_point_of_eq_7_38() {
         (15.0, 15.05),
     ] {
         let mut p = patient();
-        p.min_force = f_min;
-        p.max_force = f_max;
+        p.f_min = f_min;
+        p.f_max = f_max;
         let cfg = p.configure(&offset).unwrap();
         let r = p.reference_at(cfg).unwrap_or_else(|e| panic!("{e}"));
         check_reference(&p, &r);

@@ -283,8 +283,8 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
         ("observer", Boolean(s.observer)),
         ("parameter_estimation", Boolean(s.parameter_estimation)),
         ("measurement_noise", Boolean(s.measurement_noise)),
-        ("f_min", Real(s.min_clamping_force)),
-        ("f_max", Real(s.max_clamping_force)),
+        ("f_min", Real(s.f_min)),
+        ("f_max", Real(s.f_max)),
         ("aligned_rotation", Real(s.rotation_tolerance)),
         ("aligned_translation", Real(s.translation_tolerance)),
         ("hold_when_aligned", Boolean(s.hold_when_aligned)),
@@ -358,12 +358,7 @@ fn visit_member_bindings(s: &Scenario, seed: u64, members: &[String], emit: &mut
         // controller's safety layer); the back pair carries the head's weight (21.4 N each,
         // above Fig. 7-8 case 3's F_max = 20 N) and keeps the FMU's default valve.
         if s.relief_valve && i < SIDE_MEMBRANES {
-            emit(
-                m,
-                format_args!("relief_force"),
-                Value::Real(s.max_clamping_force),
-                false,
-            );
+            emit(m, format_args!("relief_force"), Value::Real(s.f_max), false);
         }
     }
 }

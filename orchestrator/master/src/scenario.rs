@@ -614,14 +614,14 @@ pub struct Scenario {
     pub measurement_noise: bool,
     /// Force measurement noise SD, N.
     pub force_noise_sd: f64,
-    /// F_min, N.
-    pub min_clamping_force: f64,
-    /// F_max, N.
-    pub max_clamping_force: f64,
+    /// Minimum clamping force F_min, N (`f_min_N`; the controller's `f_min`).
+    pub f_min: f64,
+    /// Maximum clamping force F_max, N (`f_max_N`; the controller's `f_max`).
+    pub f_max: f64,
     pub couch: CouchVariant,
     /// The couch's execution error on (its `sigma_*` parameters left as they are).
     pub couch_error: bool,
-    /// The membranes' relief valve fitted (Sec. 5-4-4), set for `max_clamping_force`.
+    /// The membranes' relief valve fitted (Sec. 5-4-4), set for `f_max`.
     pub relief_valve: bool,
     pub stop_rule: StopRule,
     /// The controller holds its command while aligned (its `hold_when_aligned`).
@@ -1036,8 +1036,8 @@ impl Row<'_> {
             parameter_estimation: self.boolean("parameter_estimation")?,
             measurement_noise: self.boolean("measurement_noise")?,
             force_noise_sd: self.number("force_noise_sd_N", false)?,
-            min_clamping_force: self.number("f_min_N", true)?,
-            max_clamping_force: self.number("f_max_N", true)?,
+            f_min: self.number("f_min_N", true)?,
+            f_max: self.number("f_max_N", true)?,
             couch,
             couch_error: self.boolean("couch_error")?,
             relief_valve: self.boolean("relief_valve")?,
@@ -1119,7 +1119,7 @@ mod tests {
         let s = &minimal("", "").unwrap()[0];
         assert_eq!((s.trials, s.iterations, s.fractions), (100, 5, 1)); // Algorithm 1
         assert_eq!(s.rois, vec![Roi::Body, Roi::Skull]); // Sec. 7-5-2
-        assert_eq!(s.min_clamping_force, 15.0); // Sec. 7-3-2
+        assert_eq!(s.f_min, 15.0); // Sec. 7-3-2
         assert!(s.force_correction && s.observer && !s.parameter_estimation);
         assert_eq!(s.fixation, None);
         assert_eq!(s.couch, CouchVariant::Default);
