@@ -58,7 +58,7 @@ use anatomy::contact::ContactKind;
 use anatomy::lower_neck::roi_output;
 use anatomy::pose::compose;
 use anatomy::Coordinates;
-use controller::face::{self, RotationTranslation, Tuning};
+use controller::face::{self, Tuning};
 use controller::{Controller, Observation, Pistons, Pose, Settings};
 use membrane::{table_file, Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
@@ -66,8 +66,10 @@ use patient::nominal::Nominal;
 use patient::{Configuration, ContactSettings, MembraneModel, Membranes, Parameters, Patient};
 
 use master::algorithm::{
-    component_seed, draw_body_offsets, force_noise_sd, COUCH_SALT, MEMBRANE_SALT, XRAY_SALT,
+    component_seed, draw_body_offsets, force_noise_sd, plain_bindings, CONTROLLER, COUCH_SALT,
+    MEMBRANE_SALT, XRAY_SALT,
 };
+use master::execution::Value;
 use master::observer::{IterationRecord, RoiRecord, TrialOutcome, TrialRecord};
 use master::scenario::{ContactLaw, Roi, Scenario, StopRule};
 use rand::{Rng, SeedableRng};
@@ -255,17 +257,34 @@ impl ControllerConfig {
         // The FMU's defaults and its settings builder (one definition), with the master's
         // bindings.
         let mut tuning = Tuning::defaults(rois.len());
-        tuning.options = controller::Options {
-            force_correction: s.force_correction,
-            observer: s.observer,
-        };
-        tuning.f_min = s.f_min;
-        tuning.f_max = s.f_max;
-        tuning.aligned = RotationTranslation {
-            rotation: s.rotation_tolerance,
-            translation: s.translation_tolerance,
-        };
-        tuning.hold_when_aligned = s.hold_when_aligned;
+        for (component, variable, value) in plain_bindings(s) {
+            if component != CONTROLLER {
+                continue;
+            }
+            match (variable, value) {
+                ("force_correction", Value::Boolean(v)) => tuning.options.force_correction = v,
+                ("observer", Value::Boolean(v)) => tuning.options.observer = v,
+                ("f_min", Value::Real(v)) => tuning.f_min = v,
+                ("f_max", Value::Real(v)) => tuning.f_max = v,
+                ("aligned_rotation", Value::Real(v)) => tuning.aligned.rotation = v,
+                ("aligned_translation", Value::Real(v)) => tuning.aligned.translation = v,
+                ("hold_when_aligned", Value::Boolean(v)) => tuning.hold_when_aligned = v,
+                // The nominal model's contact law and placement: ControllerUnit::initialise.
+                (
+                    "contact"
+                    | "friction_coefficient"
+                    | "tangential_stiffness_scale"
+                    | "placement"
+                    | "back",
+                    _,
+                ) => {}
+                // Not mirrored (see above).
+                ("parameter_estimation" | "measurement_noise", _) => {}
+                (v, value) => {
+                    panic!("the monolithic runner does not mirror controller.{v} = {value:?}")
+                }
+            }
+        }
         // One ROI is not observable (Sec. 7-2-2); the master waives the test then.
         tuning.require_observability = s.rois.len() > 1;
         ControllerConfig {

@@ -59,7 +59,7 @@ use crate::observer::{
     EstimateRecord, FixationRecord, IterationRecord, RoiRecord, TrialExtras, TrialOutcome,
     TrialRecord,
 };
-use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule};
+use crate::scenario::{splitmix64, Fixation, Roi, Scenario, StopRule, COLUMNS};
 use fmi_import::FmuState;
 
 pub use crate::algebraic_loop::{solve_loop, LoopSettings, LoopStop};
@@ -211,12 +211,6 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
     }
     emit(
         ANATOMY,
-        format_args!("neck_length_scale"),
-        Real(s.patient.neck_length_scale),
-        false,
-    );
-    emit(
-        ANATOMY,
         format_args!("head_mass"),
         Real(s.patient.head_mass_at(fraction)),
         false,
@@ -232,38 +226,10 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
         })
         .sum();
     emit(ANATOMY, format_args!("rois"), Integer(mask), false);
-    // The contact law, the same for the plant and the controller's nominal model.
-    for component in [ANATOMY, CONTROLLER] {
-        emit(
-            component,
-            format_args!("contact"),
-            Integer(s.contact.law.code()),
-            false,
-        );
-        emit(
-            component,
-            format_args!("friction_coefficient"),
-            Real(s.contact.friction),
-            false,
-        );
-        emit(
-            component,
-            format_args!("tangential_stiffness_scale"),
-            Real(s.contact.stiffness_scale),
-            false,
-        );
-        emit(
-            component,
-            format_args!("placement"),
-            Integer(s.anatomy.cc_free as i32),
-            false,
-        );
-        emit(
-            component,
-            format_args!("back"),
-            Integer(s.anatomy.thesis_back as i32),
-            false,
-        );
+    // The plain parameters (the contact law and placement the same for the plant and the
+    // nominal model).
+    for (component, variable, value) in plain_bindings(s) {
+        emit(component, format_args!("{variable}"), value, false);
     }
     // The patient's own surface, in the plant only (the nominal model keeps the generated
     // head, as it keeps the nominal neck): its axes here, its path by name
@@ -276,24 +242,19 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
             true,
         );
     }
-    let seed_c = component_seed(seed, CONTROLLER_SALT);
-    let optional = [
-        ("seed", Integer(seed_c)),
-        ("force_correction", Boolean(s.force_correction)),
-        ("observer", Boolean(s.observer)),
-        ("parameter_estimation", Boolean(s.parameter_estimation)),
-        ("measurement_noise", Boolean(s.measurement_noise)),
-        ("f_min", Real(s.f_min)),
-        ("f_max", Real(s.f_max)),
-        ("aligned_rotation", Real(s.rotation_tolerance)),
-        ("aligned_translation", Real(s.translation_tolerance)),
-        ("hold_when_aligned", Boolean(s.hold_when_aligned)),
-        // One ROI is not observable (Sec. 7-2-2); the thesis still runs it (Fig. 7-7).
-        ("require_observability", Boolean(s.rois.len() > 1)),
-    ];
-    for (name, value) in optional {
-        emit(CONTROLLER, format_args!("{name}"), value, false);
-    }
+    emit(
+        CONTROLLER,
+        format_args!("seed"),
+        Integer(component_seed(seed, CONTROLLER_SALT)),
+        false,
+    );
+    // One ROI is not observable (Sec. 7-2-2); the thesis still runs it (Fig. 7-7).
+    emit(
+        CONTROLLER,
+        format_args!("require_observability"),
+        Boolean(s.rois.len() > 1),
+        false,
+    );
     for roi in Roi::ALL {
         emit(
             CONTROLLER,
@@ -302,6 +263,23 @@ fn visit_bindings(s: &Scenario, seed: u64, fraction: u32, offset: &[f64; 6], emi
             false,
         );
     }
+}
+
+/// The plain parameters of scenario `s`: (component, variable, value) for each target of
+/// each column of the table that has a value ([`crate::scenario::Column::value`]), in the
+/// table's order. Optional bindings, part of [`bindings`].
+pub fn plain_bindings(
+    s: &Scenario,
+) -> impl Iterator<Item = (&'static str, &'static str, Value)> + '_ {
+    COLUMNS.iter().flat_map(move |column| {
+        let value = column.value;
+        column.targets.iter().filter_map(move |target| {
+            let (component, variable) = target
+                .split_once('.')
+                .expect("a target is component.variable");
+            value.map(|get| (component, variable, get(s)))
+        })
+    })
 }
 
 /// The Anatomy FMU's String parameter: the patient's own surface file.
