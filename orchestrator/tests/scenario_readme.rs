@@ -1,9 +1,10 @@
 //! `scenarios/README.md` documents exactly the columns the code knows: the table between its
-//! markers is `columns_markdown()`, generated from `COLUMNS`.
+//! markers is `columns_markdown()`, generated from `COLUMNS`; `scenarios/columns.json`, what
+//! tests/fmpy/master.py reads, is `columns_json()`. `UPDATE_SCENARIO_README=1` rewrites both.
 
 use std::path::PathBuf;
 
-use master::scenario::{columns_markdown, COLUMNS};
+use master::scenario::{columns_json, columns_markdown, COLUMNS};
 
 const BEGIN: &str = "<!-- columns:begin -->\n";
 const END: &str = "<!-- columns:end -->";
@@ -39,5 +40,20 @@ fn readme_lists_exactly_the_known_columns() {
     assert_eq!(
         documented, generated,
         "README column table is stale; run with UPDATE_SCENARIO_README=1"
+    );
+}
+
+#[test]
+fn columns_json_is_the_table() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios/columns.json");
+    let generated = columns_json();
+    if std::env::var_os("UPDATE_SCENARIO_README").is_some() {
+        std::fs::write(&path, &generated).unwrap();
+        return;
+    }
+    let written = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        written == generated,
+        "scenarios/columns.json is stale; run with UPDATE_SCENARIO_README=1"
     );
 }

@@ -17,11 +17,13 @@ time spent in the FMUs' C functions after instantiation (`fmu_s`, measured
 around each ctypes call after instantiation, so it includes ctypes' own argument conversion:
 an upper bound of the FMU time, and the master's overhead `total_s - fmu_s` a lower bound).
 
-Only the scenario columns the algorithm reads are interpreted; defaults are those of
-scenarios/README.md.
+Only the scenario columns the algorithm reads are interpreted. The columns' defaults, and
+which FMU variables the plain parameter columns set (with their SI factors and checks), come
+from scenarios/columns.json, the table cradle reads them from; the rest is written here.
 """
 import argparse
 import csv
+import json
 import math
 import os
 import struct
@@ -134,6 +136,30 @@ def draw_body_offsets(seed, sd, fractions):
 
 
 # ------------------------------------------------------------------------- scenario row
+COLUMNS_JSON = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "scenarios",
+                            "columns.json")
+with open(COLUMNS_JSON) as _f:
+    COLUMNS = {c["name"]: c for c in json.load(_f)["columns"]}
+FMI_TYPE = {"Real": "r", "Integer": "i", "Boolean": "b"}
+
+
+def si_value(column, cell):
+    """A checked cell of a plain column (columns.json's kind) as its targets take it."""
+    c = COLUMNS[column]
+    if c["kind"] == "boolean":
+        if cell not in ("true", "false"):
+            raise SystemExit(f"column {column}: `{cell}` is not true or false")
+        return cell == "true"
+    if c["kind"] == "choice":
+        if cell not in c["choices"]:
+            raise SystemExit(f"column {column}: `{cell}` is not one of {c['choices']}")
+        return c["choices"].index(cell)
+    x = float(cell)
+    if not (math.isfinite(x) and (x > 0 or (c["bound"] == ">=0" and x == 0))):
+        raise SystemExit(f"column {column}: `{cell}` is not a number {c['bound']}")
+    return x * c["si"]
+
+
 def read_scenario(path, name):
     with open(path, newline="") as f:
         lines = [l for l in f if not l.lstrip().startswith("#")]
@@ -144,44 +170,46 @@ def read_scenario(path, name):
     else:
         raise SystemExit(f"no scenario {name} in {path}")
 
-    def get(col, default):
-        v = row.get(col, "")
-        return v if v != "" else default
+    unknown = set(row) - set(COLUMNS)
+    if unknown:
+        raise SystemExit(f"{path}: unknown columns {sorted(unknown)}")
 
-    def b(col, default):
-        return get(col, default) == "true"
+    def get(col):
+        v = row.get(col, "")
+        return v if v != "" else COLUMNS[col]["default"]
+
+    def b(col):
+        return get(col) == "true"
 
     d2r = math.pi / 180.0
-    sd = [float(get("offset_sd_rx_deg", "0")) * d2r, float(get("offset_sd_ry_deg", "0")) * d2r,
-          float(get("offset_sd_rz_deg", "1")) * d2r, float(get("offset_sd_tx_mm", "2.23606797749979")) / 1e3,
-          float(get("offset_sd_ty_mm", "2.23606797749979")) / 1e3, float(get("offset_sd_tz_mm", "0")) / 1e3]
-    fixation = get("fixation_moment", "none")
-    couch = get("couch", "default")  # a vendor's couch: a path relative to the table's folder
+    sd = [float(get("offset_sd_rx_deg")) * d2r, float(get("offset_sd_ry_deg")) * d2r,
+          float(get("offset_sd_rz_deg")) * d2r, float(get("offset_sd_tx_mm")) / 1e3,
+          float(get("offset_sd_ty_mm")) / 1e3, float(get("offset_sd_tz_mm")) / 1e3]
+    fixation = get("fixation_moment")
+    couch = get("couch")  # a vendor's couch: a path relative to the table's folder
     couch = None if couch == "default" else os.path.join(os.path.dirname(os.path.abspath(path)), couch)
     # The patient's own surface (Anatomy.fmu's String `surface`): a path relative to the table.
-    surface = get("surface", "")
+    surface = get("surface")
     surface = None if surface == "" else os.path.join(os.path.dirname(os.path.abspath(path)), surface)
-    return dict(couch=couch, surface=surface,
-        surface_axes={"model": 0, "ras": 1}[get("surface_axes", "model")],
-        name=name, seed=int(row["seed"]), trials=int(get("trials", "100")),
-        iterations=int(get("iterations", "5")), rois=get("rois", "body+skull").split("+"), sd=sd,
-        force_correction=b("force_correction", "true"), observer=b("observer", "true"),
-        parameter_estimation=b("parameter_estimation", "false"),
-        measurement_noise=b("measurement_noise", "true"), couch_error=b("couch_error", "true"),
-        relief_valve=b("relief_valve", "true"), hold_when_aligned=b("hold_when_aligned", "false"),
-        force_noise_sd=float(get("force_noise_sd_N", "1")), f_min=float(get("f_min_N", "15")),
-        f_max=float(get("f_max_N", "40")), stop_rule=get("stop_rule", "fixed"),
-        rot_tol=float(get("align_tol_rot_deg", "1.1")) * d2r,
-        trans_tol=float(get("align_tol_trans_mm", "1.9")) / 1e3,
-        fractions=int(get("fractions", "1")), neck_length_scale=float(get("neck_length_scale", "1")),
-        head_mass=float(get("head_mass_kg", "4.36")),
-        head_mass_factor=float(get("head_mass_factor_per_10_fractions", "1")),
-        fixation=None if fixation == "none" else (fixation, float(get("fixation_moment_Nm", "0"))),
-        contact={"point": 0, "stuck": 1}[get("contact", "stuck")],
-        placement={"cc_weighted": 0, "cc_free": 1}[get("placement", "cc_free")],
-        back={"generated": 0, "thesis": 1}[get("back", "thesis")],
-        friction=float(get("friction_coefficient", "0.5")),
-        kt_scale=float(get("tangential_stiffness_scale", "1")),
+    # The plain parameters: (component, variable, type, value) for every target of a column
+    # that has them, in the table's order.
+    plain = [(*t.split("."), FMI_TYPE[c["type"]], si_value(c["name"], get(c["name"])))
+             for c in COLUMNS.values() if "type" in c for t in c["targets"]]
+    return dict(couch=couch, surface=surface, plain=plain,
+        surface_axes={"model": 0, "ras": 1}[get("surface_axes")],
+        name=name, seed=int(row["seed"]), trials=int(get("trials")),
+        iterations=int(get("iterations")), rois=get("rois").split("+"), sd=sd,
+        parameter_estimation=b("parameter_estimation"),
+        measurement_noise=b("measurement_noise"), couch_error=b("couch_error"),
+        relief_valve=b("relief_valve"),
+        force_noise_sd=float(get("force_noise_sd_N")), f_max=si_value("f_max_N", get("f_max_N")),
+        stop_rule=get("stop_rule"),
+        rot_tol=si_value("align_tol_rot_deg", get("align_tol_rot_deg")),
+        trans_tol=si_value("align_tol_trans_mm", get("align_tol_trans_mm")),
+        fractions=int(get("fractions")), neck_length_scale=float(get("neck_length_scale")),
+        head_mass=float(get("head_mass_kg")),
+        head_mass_factor=float(get("head_mass_factor_per_10_fractions")),
+        fixation=None if fixation == "none" else (fixation, float(get("fixation_moment_Nm"))),
     )
 
 
@@ -197,30 +225,15 @@ def bindings(s, seed, fraction, offset):
         b += [("xray", "sigma_rotation", "r", 0.0, True), ("xray", "sigma_translation", "r", 0.0, True)]
     for a, v in zip(AXES, offset):
         b.append(("anatomy", f"body_offset_{a}", "r", v, True))
-    b.append(("anatomy", "neck_length_scale", "r", s["neck_length_scale"], False))
     mass = s["head_mass"] * s["head_mass_factor"] ** (fraction / 10.0)
     b.append(("anatomy", "head_mass", "r", mass, False))
     mask = sum({"body": 1, "c5": 2, "c2": 4, "skull": 8}[r] for r in s["rois"])
     b.append(("anatomy", "rois", "i", mask, False))
-    for c in ("anatomy", "controller"):
-        b += [(c, "contact", "i", s["contact"], False),
-              (c, "friction_coefficient", "r", s["friction"], False),
-              (c, "tangential_stiffness_scale", "r", s["kt_scale"], False),
-              (c, "placement", "i", s["placement"], False),
-              (c, "back", "i", s["back"], False)]
+    b += [(c, v, t, x, False) for c, v, t, x in s["plain"]]  # columns.json's plain parameters
     if s["surface"] is not None:  # the plant only; the nominal model keeps the generated head
         b += [("anatomy", "surface_axes", "i", s["surface_axes"], True),
               ("anatomy", "surface", "s", s["surface"], True)]
     b += [("controller", "seed", "i", component_seed(seed, CONTROLLER_SALT), False),
-          ("controller", "force_correction", "b", s["force_correction"], False),
-          ("controller", "observer", "b", s["observer"], False),
-          ("controller", "parameter_estimation", "b", s["parameter_estimation"], False),
-          ("controller", "measurement_noise", "b", s["measurement_noise"], False),
-          ("controller", "f_min", "r", s["f_min"], False),
-          ("controller", "f_max", "r", s["f_max"], False),
-          ("controller", "aligned_rotation", "r", s["rot_tol"], False),
-          ("controller", "aligned_translation", "r", s["trans_tol"], False),
-          ("controller", "hold_when_aligned", "b", s["hold_when_aligned"], False),
           ("controller", "require_observability", "b", len(s["rois"]) > 1, False)]
     for r in ROIS:
         b.append(("controller", f"use_{r}", "b", r in s["rois"], False))

@@ -1309,6 +1309,58 @@ pub fn columns_markdown() -> String {
     s
 }
 
+/// [`COLUMNS`] as JSON (`scenarios/columns.json`, for masters that do not link this crate):
+/// per column its name, unit, default (null: required), range, meaning, kind (`custom`,
+/// `count` with `max`, `boolean`, `number` with `bound` `>0` or `>=0` and `si`, the factor
+/// from the CSV unit to SI, `choice` with `choices`, a choice's code being its index), the
+/// FMI type and `targets` (`component.variable`) of a plain parameter, and `sets`.
+pub fn columns_json() -> String {
+    use serde_json::{json, Map, Value as Json};
+    let columns: Vec<Json> = COLUMNS
+        .iter()
+        .map(|c| {
+            let mut o = Map::new();
+            o.insert("name".into(), json!(c.name));
+            o.insert("unit".into(), json!(c.unit));
+            o.insert("default".into(), json!(c.default));
+            o.insert("range".into(), json!(c.range));
+            o.insert("meaning".into(), json!(c.meaning));
+            let (kind, fmi_type) = match c.kind {
+                Kind::Custom => ("custom", None),
+                Kind::Count { max } => {
+                    o.insert("max".into(), json!(max));
+                    ("count", None)
+                }
+                Kind::Boolean => ("boolean", Some("Boolean")),
+                Kind::Number { bound, si } => {
+                    let bound = match bound {
+                        Bound::Positive => ">0",
+                        Bound::NonNegative => ">=0",
+                    };
+                    o.insert("bound".into(), json!(bound));
+                    o.insert("si".into(), json!(si));
+                    ("number", Some("Real"))
+                }
+                Kind::Choice(words) => {
+                    o.insert("choices".into(), json!(words));
+                    ("choice", Some("Integer"))
+                }
+            };
+            o.insert("kind".into(), json!(kind));
+            if c.value.is_some() {
+                o.insert("type".into(), json!(fmi_type));
+            }
+            o.insert("targets".into(), json!(c.targets));
+            o.insert("sets".into(), json!(c.sets));
+            Json::Object(o)
+        })
+        .collect();
+    let mut s =
+        serde_json::to_string_pretty(&json!({ "columns": columns })).expect("the table serialises");
+    s.push('\n');
+    s
+}
+
 /// A row of scenarios/thesis.csv, for the unit tests of what summarises records.
 #[cfg(test)]
 pub(crate) fn thesis_row(name: &str) -> Scenario {
