@@ -1,5 +1,6 @@
-//! Scenario tables: the shipped tables parse to the thesis' cases, and every kind of bad
-//! input gives one line naming file, line and column.
+//! Scenario tables: the shipped tables parse to the thesis' cases, every kind of bad input
+//! gives one line naming file, line and column, and the default of a column bound to an FMU
+//! parameter is that parameter's start value in target/fmus (`make fmus`).
 
 use std::path::{Path, PathBuf};
 
@@ -356,4 +357,76 @@ fn duplicate_names_are_refused() {
 fn ragged_rows_are_refused() {
     let msg = error("name,seed\na,1,2\n");
     assert!(msg.starts_with("t.csv:2: malformed CSV:"), "{msg}");
+}
+
+/// Where a bound column's default may differ from the FMU's start value, and why.
+const START_DIFFERS: &[(&str, &str)] = &[(
+    "controller.hold_when_aligned",
+    "the table's false is Algorithm 1's correction at every iteration; the FMU's true the stop heuristic Sec. 7-5-1 step 3 says is used in practice",
+)];
+
+/// Bound variables an FMU of target/fmus may lack (each binding is optional).
+const ABSENT: &[(&str, &str)] = &[(
+    "controller.measurement_noise",
+    "Controller.fmu has no noise of its own",
+)];
+
+#[test]
+fn a_bound_columns_default_is_the_fmus_start_value() {
+    use master::execution::Value;
+    use modeldesc::VariableType;
+    let dir = std::env::var_os("CRADLE_FMU_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/fmus"));
+    let file = |component: &str| match component {
+        "anatomy" => "Anatomy.fmu",
+        "controller" => "Controller.fmu",
+        c => panic!("no FMU for component {c}"),
+    };
+    let mut checked = 0;
+    for c in scenario::COLUMNS.iter().filter(|c| c.value.is_some()) {
+        let default = c.kind.si_value(c.default.unwrap()).unwrap();
+        for target in c.targets {
+            let (component, variable) = target.split_once('.').unwrap();
+            let path = dir.join(file(component));
+            let fmu = fmi_import::Fmu::load(&path).unwrap_or_else(|e| {
+                panic!("{}: {e} (build the FMUs with `make fmus`)", path.display())
+            });
+            let Some(v) = fmu.model_description().variable_by_name(variable) else {
+                assert!(
+                    ABSENT.iter().any(|(t, _)| t == target),
+                    "{}: {} has no {variable}",
+                    c.name,
+                    path.display()
+                );
+                continue;
+            };
+            let start = match &v.var_type {
+                VariableType::Real { start, .. } => start.map(Value::Real),
+                VariableType::Integer { start, .. } | VariableType::Enumeration { start, .. } => {
+                    start.map(Value::Integer)
+                }
+                VariableType::Boolean { start, .. } => start.map(Value::Boolean),
+                VariableType::String { .. } => None,
+            };
+            let agree = match (&start, &default) {
+                (Some(Value::Real(a)), Value::Real(b)) => close(*a, *b),
+                (Some(a), b) => a == b,
+                (None, _) => false,
+            };
+            let excused = START_DIFFERS.iter().any(|(t, _)| t == target);
+            assert!(
+                agree != excused,
+                "{}: default {default:?}, {target} starts at {start:?}{}",
+                c.name,
+                if excused {
+                    " (listed as differing)"
+                } else {
+                    ""
+                }
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 15, "{checked} targets checked");
 }
