@@ -12,7 +12,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use master_support::real_system;
+use master_support::{data_rows, real_system, run_cradle};
 
 const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 
@@ -97,29 +97,6 @@ fn with_monitor(system: &str, fmu: &Path, log: &Path, step: &str) -> String {
     text
 }
 
-fn run(ssd: &Path, scenarios: &Path, out: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args(["run", "--threads", "1", "--no-plots", "--no-fmu-cache"])
-        .arg("--system")
-        .arg(ssd)
-        .arg("--scenarios")
-        .arg(scenarios)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap()
-}
-
-/// The data rows of a results CSV (the `#` provenance lines name the FMUs, which differ).
-fn data_rows(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(str::to_string)
-        .collect()
-}
-
 #[test]
 fn a_monitor_added_in_the_ssd_sees_the_skull_pose_and_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -136,7 +113,7 @@ fn a_monitor_added_in_the_ssd_sees_the_skull_pose_and_changes_nothing() {
     std::fs::write(&sc, table).unwrap();
     let (with, without) = (dir.path().join("with"), dir.path().join("without"));
     for (system, out) in [(&ssd, &with), (&plain, &without)] {
-        let r = run(system, &sc, out);
+        let r = run_cradle(system, &sc, out, 1);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     }
     // Nothing moved: every result file's data rows are those of the run without the monitor.
@@ -231,7 +208,7 @@ fn a_bad_step_is_a_one_line_error_and_nothing_is_written() {
         let line = text.lines().position(|l| l.contains(step)).unwrap() + 1;
         std::fs::write(&ssd, text).unwrap();
         let out = dir.path().join("out");
-        let r = run(&ssd, &sc, &out);
+        let r = run_cradle(&ssd, &sc, &out, 1);
         let stderr = String::from_utf8_lossy(&r.stderr);
         assert!(!r.status.success(), "{step} was accepted");
         let at = format!("bad.ssd:{line}:");
@@ -246,7 +223,7 @@ fn a_bad_step_is_a_one_line_error_and_nothing_is_written() {
     let ssd = dir.path().join("bad.ssd");
     let text = with_monitor(&system, &fmu, &log, "");
     std::fs::write(&ssd, text).unwrap();
-    let r = run(&ssd, &sc, &dir.path().join("out"));
+    let r = run_cradle(&ssd, &sc, &dir.path().join("out"), 1);
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(
         !r.status.success() && stderr.contains("component `monitor` has no step in the sequence"),

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use master::execution::{LoadError, SystemModel};
-use master_support::{real_system, result_files};
+use master_support::{data_rows, real_system, result_files, run_cradle};
 
 fn cfmu() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/cfmu")
@@ -54,29 +54,6 @@ fn build_couch(dir: &Path, name: &str, flags: &[&str], edit: impl Fn(String) -> 
     fmu
 }
 
-fn run(ssd: &Path, scenarios: &Path, out: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .args(["run", "--threads", "2", "--no-plots", "--no-fmu-cache"])
-        .arg("--system")
-        .arg(ssd)
-        .arg("--scenarios")
-        .arg(scenarios)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap()
-}
-
-/// The data rows of a results CSV (the `#` provenance lines name the FMUs, which differ).
-fn data_rows(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(str::to_string)
-        .collect()
-}
-
 #[test]
 fn a_vendor_couch_drops_in_and_matches_ours_without_execution_error() {
     let dir = tempfile::tempdir().unwrap();
@@ -96,7 +73,7 @@ fn a_vendor_couch_drops_in_and_matches_ours_without_execution_error() {
     let sc = dir.path().join("scenarios.csv");
     std::fs::write(&sc, table).unwrap();
     let out = dir.path().join("out");
-    let r = run(&ssd, &sc, &out);
+    let r = run_cradle(&ssd, &sc, &out, 2);
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{stderr}");
     for f in ["trials.csv", "summary.csv"] {
@@ -226,7 +203,7 @@ fn a_once_per_process_couch_runs_in_parallel_as_shards_in_separate_processes() {
         .unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     let one = dir.path().join("one");
-    let r = run(&ssd, &sc, &one);
+    let r = run_cradle(&ssd, &sc, &one, 2);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     for f in ["trials.csv", "summary.csv"] {
         let x = std::fs::read(one.join("v").join(f)).unwrap();

@@ -606,3 +606,29 @@ pub fn result_files(out: &Path) -> Vec<(String, Vec<u8>)> {
     files.sort();
     files
 }
+
+/// `cradle run --system ssd --scenarios scenarios --out out` on `threads` threads, without
+/// plots or the FMU cache.
+pub fn run_cradle(ssd: &Path, scenarios: &Path, out: &Path, threads: u32) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .args(["run", "--no-plots", "--no-fmu-cache", "--threads"])
+        .arg(threads.to_string())
+        .arg("--system")
+        .arg(ssd)
+        .arg("--scenarios")
+        .arg(scenarios)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// The data rows of a results CSV (the `#` provenance lines name the FMUs, which differ).
+pub fn data_rows(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(str::to_string)
+        .collect()
+}
