@@ -73,119 +73,148 @@ pub fn check<V: Variables>() -> Vec<String> {
                 d.value_reference
             ));
         }
-        if let Some(u) = d.spec.unit {
-            match units::find(u) {
-                None => out.push(format!("{n}: unit `{u}` is not in units::KNOWN")),
-                Some(def) => {
-                    if let Some(du) = d.spec.display_unit {
-                        if !def.displays.iter().any(|x| x.name == du) {
-                            out.push(format!("{n}: display unit `{du}` is not defined for unit `{u}` in units::KNOWN"));
-                        }
-                    }
-                }
-            }
-        } else if let Some(du) = d.spec.display_unit {
-            out.push(format!("{n}: display unit `{du}` without a unit"));
-        }
-        if d.kind != Kind::Real && (d.spec.unit.is_some() || d.spec.nominal.is_some()) {
-            out.push(format!(
-                "{n}: unit/nominal only apply to Real variables, this is {:?}",
-                d.kind
-            ));
-        }
-        if matches!(d.kind, Kind::Boolean | Kind::String)
-            && (d.spec.min.is_some() || d.spec.max.is_some())
-        {
-            out.push(format!(
-                "{n}: min/max do not apply to {:?} variables",
-                d.kind
-            ));
-        }
-        if let (Some(lo), Some(hi)) = (d.spec.min, d.spec.max) {
-            if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
-                out.push(format!("{n}: min {lo} is not <= max {hi}"));
-            }
-        }
-        if d.kind == Kind::Integer {
-            for (what, v) in [("min", d.spec.min), ("max", d.spec.max)] {
-                if let Some(v) = v {
-                    if v.fract() != 0.0 || v < i32::MIN as f64 || v > i32::MAX as f64 {
-                        out.push(format!("{n}: {what} {v} is not an fmi2Integer"));
+        check_unit(d, &mut out);
+        check_range(d, &mut out);
+        check_start(d, &start, &mut out);
+        check_roles(d, &mut out);
+        check_depends_on(d, &decls, &mut out);
+    }
+    out
+}
+
+/// The unit and display unit of `d`: known to [`units::KNOWN`], a display unit only with its unit.
+fn check_unit(d: &VarDecl, out: &mut Vec<String>) {
+    let n = d.name;
+    if let Some(u) = d.spec.unit {
+        match units::find(u) {
+            None => out.push(format!("{n}: unit `{u}` is not in units::KNOWN")),
+            Some(def) => {
+                if let Some(du) = d.spec.display_unit {
+                    if !def.displays.iter().any(|x| x.name == du) {
+                        out.push(format!("{n}: display unit `{du}` is not defined for unit `{u}` in units::KNOWN"));
                     }
                 }
             }
         }
-        if has_start(d) {
-            let s = match d.kind {
-                Kind::Real => start.get_real(d.value_reference),
-                Kind::Integer => start.get_integer(d.value_reference).map(f64::from),
-                _ => None,
-            };
-            if let Some(s) = s {
-                if !s.is_finite() {
-                    out.push(format!("{n}: start value {s} is not finite"));
+    } else if let Some(du) = d.spec.display_unit {
+        out.push(format!("{n}: display unit `{du}` without a unit"));
+    }
+}
+
+/// Unit, nominal, min and max only where they apply to `d`'s type, and min <= max.
+fn check_range(d: &VarDecl, out: &mut Vec<String>) {
+    let n = d.name;
+    if d.kind != Kind::Real && (d.spec.unit.is_some() || d.spec.nominal.is_some()) {
+        out.push(format!(
+            "{n}: unit/nominal only apply to Real variables, this is {:?}",
+            d.kind
+        ));
+    }
+    if matches!(d.kind, Kind::Boolean | Kind::String)
+        && (d.spec.min.is_some() || d.spec.max.is_some())
+    {
+        out.push(format!(
+            "{n}: min/max do not apply to {:?} variables",
+            d.kind
+        ));
+    }
+    if let (Some(lo), Some(hi)) = (d.spec.min, d.spec.max) {
+        if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
+            out.push(format!("{n}: min {lo} is not <= max {hi}"));
+        }
+    }
+    if d.kind == Kind::Integer {
+        for (what, v) in [("min", d.spec.min), ("max", d.spec.max)] {
+            if let Some(v) = v {
+                if v.fract() != 0.0 || v < i32::MIN as f64 || v > i32::MAX as f64 {
+                    out.push(format!("{n}: {what} {v} is not an fmi2Integer"));
                 }
-                if d.spec.min.is_some_and(|lo| s < lo) || d.spec.max.is_some_and(|hi| s > hi) {
-                    out.push(format!(
-                        "{n}: start value {s} is outside [{:?}, {:?}]",
-                        d.spec.min, d.spec.max
-                    ));
-                }
-            }
-        }
-        let var = d.variability();
-        if d.kind != Kind::Real && var == Variability::Continuous {
-            out.push(format!(
-                "{n}: only Real variables can be continuous, this is {:?}",
-                d.kind
-            ));
-        }
-        match (d.spec.causality, var) {
-            (
-                Causality::Parameter | Causality::CalculatedParameter,
-                Variability::Fixed | Variability::Tunable,
-            ) => {}
-            (Causality::Parameter | Causality::CalculatedParameter, v) => out.push(format!(
-                "{n}: a {:?} must be fixed or tunable, not {v:?}",
-                d.spec.causality
-            )),
-            (
-                Causality::Input,
-                Variability::Constant | Variability::Fixed | Variability::Tunable,
-            ) => out.push(format!(
-                "{n}: an input must be discrete or continuous, not {var:?}"
-            )),
-            _ => {}
-        }
-        match (d.spec.causality, d.spec.initial) {
-            (Causality::Input, Some(i)) => {
-                out.push(format!("{n}: an input must not have initial (got {i:?})"))
-            }
-            (Causality::Parameter, Some(i)) if i != Initial::Exact => out.push(format!(
-                "{n}: a parameter's initial must be exact, not {i:?}"
-            )),
-            (Causality::CalculatedParameter, Some(Initial::Exact)) => out.push(format!(
-                "{n}: a calculated parameter's initial must be calculated or approx"
-            )),
-            _ => {}
-        }
-        if !d.spec.depends_on.is_empty() && d.spec.causality != Causality::Output {
-            out.push(format!("{n}: depends_on is only meaningful for outputs"));
-        }
-        for dep in d.spec.depends_on {
-            match decls.iter().find(|x| x.name == *dep) {
-                None => out.push(format!(
-                    "{n}: depends_on names `{dep}`, which is not a variable"
-                )),
-                Some(x) if x.spec.causality != Causality::Input => out.push(format!(
-                    "{n}: depends_on names `{dep}`, which is a {:?}, not an input",
-                    x.spec.causality
-                )),
-                _ => {}
             }
         }
     }
-    out
+}
+
+/// A start value `d` carries is finite and within its min/max.
+fn check_start<V: Variables>(d: &VarDecl, start: &V, out: &mut Vec<String>) {
+    let n = d.name;
+    if has_start(d) {
+        let s = match d.kind {
+            Kind::Real => start.get_real(d.value_reference),
+            Kind::Integer => start.get_integer(d.value_reference).map(f64::from),
+            _ => None,
+        };
+        if let Some(s) = s {
+            if !s.is_finite() {
+                out.push(format!("{n}: start value {s} is not finite"));
+            }
+            if d.spec.min.is_some_and(|lo| s < lo) || d.spec.max.is_some_and(|hi| s > hi) {
+                out.push(format!(
+                    "{n}: start value {s} is outside [{:?}, {:?}]",
+                    d.spec.min, d.spec.max
+                ));
+            }
+        }
+    }
+}
+
+/// The variability and `initial` that `d`'s causality allows.
+fn check_roles(d: &VarDecl, out: &mut Vec<String>) {
+    let n = d.name;
+    let var = d.variability();
+    if d.kind != Kind::Real && var == Variability::Continuous {
+        out.push(format!(
+            "{n}: only Real variables can be continuous, this is {:?}",
+            d.kind
+        ));
+    }
+    match (d.spec.causality, var) {
+        (
+            Causality::Parameter | Causality::CalculatedParameter,
+            Variability::Fixed | Variability::Tunable,
+        ) => {}
+        (Causality::Parameter | Causality::CalculatedParameter, v) => out.push(format!(
+            "{n}: a {:?} must be fixed or tunable, not {v:?}",
+            d.spec.causality
+        )),
+        (Causality::Input, Variability::Constant | Variability::Fixed | Variability::Tunable) => {
+            out.push(format!(
+                "{n}: an input must be discrete or continuous, not {var:?}"
+            ))
+        }
+        _ => {}
+    }
+    match (d.spec.causality, d.spec.initial) {
+        (Causality::Input, Some(i)) => {
+            out.push(format!("{n}: an input must not have initial (got {i:?})"))
+        }
+        (Causality::Parameter, Some(i)) if i != Initial::Exact => out.push(format!(
+            "{n}: a parameter's initial must be exact, not {i:?}"
+        )),
+        (Causality::CalculatedParameter, Some(Initial::Exact)) => out.push(format!(
+            "{n}: a calculated parameter's initial must be calculated or approx"
+        )),
+        _ => {}
+    }
+}
+
+/// `depends_on` only for outputs, naming inputs among `decls`.
+fn check_depends_on(d: &VarDecl, decls: &[VarDecl], out: &mut Vec<String>) {
+    let n = d.name;
+    if !d.spec.depends_on.is_empty() && d.spec.causality != Causality::Output {
+        out.push(format!("{n}: depends_on is only meaningful for outputs"));
+    }
+    for dep in d.spec.depends_on {
+        match decls.iter().find(|x| x.name == *dep) {
+            None => out.push(format!(
+                "{n}: depends_on names `{dep}`, which is not a variable"
+            )),
+            Some(x) if x.spec.causality != Causality::Input => out.push(format!(
+                "{n}: depends_on names `{dep}`, which is a {:?}, not an input",
+                x.spec.causality
+            )),
+            _ => {}
+        }
+    }
 }
 
 fn scalar_variable<V: Variables>(d: &VarDecl, start: &V) -> ScalarVariable {

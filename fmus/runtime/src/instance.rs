@@ -462,41 +462,48 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
+    /// `fmi2Get*` of one type: state and value-reference checks, the outputs brought up to
+    /// date, then `read` of each variable into `out`.
     #[inline(always)]
-    pub fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
-        let f = "fmi2GetReal";
+    fn get_values<T>(
+        &mut self,
+        f: &'static str,
+        kind: Kind,
+        vrs: &[u32],
+        out: &mut [T],
+        read: impl Fn(&M::Vars, u32) -> T,
+    ) -> CallResult {
         self.require(f, allowed::GET)?;
-        self.prepare_get(f, vrs, Kind::Real)?;
+        self.prepare_get(f, vrs, kind)?;
         for (o, &vr) in out.iter_mut().zip(vrs) {
-            *o = self.core.vars.get_real(vr).expect("kind checked");
+            *o = read(&self.core.vars, vr);
         }
         Ok(fmi2Status::fmi2OK)
+    }
+
+    #[inline(always)]
+    pub fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
+        self.get_values("fmi2GetReal", Kind::Real, vrs, out, |v, vr| {
+            v.get_real(vr).expect("kind checked")
+        })
     }
 
     #[inline(always)]
     pub fn get_integer(&mut self, vrs: &[u32], out: &mut [i32]) -> CallResult {
-        let f = "fmi2GetInteger";
-        self.require(f, allowed::GET)?;
-        self.prepare_get(f, vrs, Kind::Integer)?;
-        for (o, &vr) in out.iter_mut().zip(vrs) {
-            *o = self.core.vars.get_integer(vr).expect("kind checked");
-        }
-        Ok(fmi2Status::fmi2OK)
+        self.get_values("fmi2GetInteger", Kind::Integer, vrs, out, |v, vr| {
+            v.get_integer(vr).expect("kind checked")
+        })
     }
 
     #[inline(always)]
     pub fn get_boolean(&mut self, vrs: &[u32], out: &mut [fmi2Boolean]) -> CallResult {
-        let f = "fmi2GetBoolean";
-        self.require(f, allowed::GET)?;
-        self.prepare_get(f, vrs, Kind::Boolean)?;
-        for (o, &vr) in out.iter_mut().zip(vrs) {
-            *o = if self.core.vars.get_boolean(vr).expect("kind checked") {
+        self.get_values("fmi2GetBoolean", Kind::Boolean, vrs, out, |v, vr| {
+            if v.get_boolean(vr).expect("kind checked") {
                 fmi2True
             } else {
                 fmi2False
-            };
-        }
-        Ok(fmi2Status::fmi2OK)
+            }
+        })
     }
 
     /// Fills `out` with pointers to C strings owned by the instance; they stay valid until
