@@ -6,50 +6,10 @@ use crate::model::Lag;
 use fmu_runtime::ffi;
 use fmu_runtime::fmi2::*;
 use fmu_runtime::instance::{Instance, State};
-use std::cell::RefCell;
-use std::ffi::{c_char, c_int, c_void, CStr, CString};
+use std::ffi::{c_int, CString};
 
-extern "C" {
-    fn cradle_test_logger(
-        env: fmi2ComponentEnvironment,
-        instance: fmi2String,
-        status: fmi2Status,
-        category: fmi2String,
-        fmt: fmi2String,
-        ...
-    );
-}
-
-#[repr(C)]
-struct CEnv {
-    sink: extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char),
-    user: *mut c_void,
-}
-
-#[derive(Debug, Clone)]
-pub struct Entry {
-    pub instance: String,
-    pub status: i32,
-    pub category: String,
-    pub message: String,
-}
-
-extern "C" fn sink(
-    user: *mut c_void,
-    inst: *const c_char,
-    status: c_int,
-    cat: *const c_char,
-    msg: *const c_char,
-) {
-    let log = unsafe { &*(user as *const RefCell<Vec<Entry>>) };
-    let s = |p: *const c_char| unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned();
-    log.borrow_mut().push(Entry {
-        instance: s(inst),
-        status,
-        category: s(cat),
-        message: s(msg),
-    });
-}
+pub use fmu_runtime::testing::Entry;
+use fmu_runtime::testing::Logger;
 
 // Value references of LagVars, in declaration order.
 pub const U: u32 = 0;
@@ -70,30 +30,15 @@ pub use fmi2Status::*;
 
 /// One master with its logger; owns the environment the instances log into.
 pub struct Master {
-    log: Box<RefCell<Vec<Entry>>>,
-    env: Box<CEnv>,
+    logger: Logger,
     pub callbacks: fmi2CallbackFunctions,
 }
 
 impl Master {
     pub fn new() -> Master {
-        let log = Box::new(RefCell::new(Vec::new()));
-        let mut env = Box::new(CEnv {
-            sink,
-            user: &*log as *const _ as *mut c_void,
-        });
-        let callbacks = fmi2CallbackFunctions {
-            logger: Some(cradle_test_logger),
-            allocateMemory: None,
-            freeMemory: None,
-            stepFinished: None,
-            componentEnvironment: &mut *env as *mut CEnv as *mut c_void,
-        };
-        Master {
-            log,
-            env,
-            callbacks,
-        }
+        let logger = Logger::new();
+        let callbacks = logger.callbacks;
+        Master { logger, callbacks }
     }
 
     pub fn guid() -> String {
@@ -148,23 +93,19 @@ impl Master {
     }
 
     pub fn entries(&self) -> Vec<Entry> {
-        self.log.borrow().clone()
+        self.logger.entries()
     }
 
     pub fn messages(&self) -> Vec<String> {
-        self.log
-            .borrow()
-            .iter()
-            .map(|e| e.message.clone())
-            .collect()
+        self.logger.messages()
     }
 
     pub fn last(&self) -> Entry {
-        self.log.borrow().last().cloned().expect("no log entry")
+        self.logger.entries().pop().expect("no log entry")
     }
 
     pub fn clear(&self) {
-        self.log.borrow_mut().clear();
+        self.logger.clear();
     }
 
     /// Asserts that some logged message contains all of `parts`.
