@@ -218,9 +218,7 @@ mod tests {
     const DEG: f64 = std::f64::consts::PI / 180.0;
 
     fn initialized(vars: &mut CouchVars) -> Result<CouchFmu, ModelError> {
-        let mut m = CouchFmu::new(vars, None)?;
-        m.exit_initialization(vars)?;
-        Ok(m)
+        fmu_runtime::testing::initialized(vars, None)
     }
 
     fn achieved(v: &CouchVars) -> Pose {
@@ -327,51 +325,17 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused_naming_the_variable() {
-        let cases: [(CouchVars, &str); 5] = [
-            (
-                CouchVars {
-                    dof: 5,
-                    ..Default::default()
-                },
-                "dof",
-            ),
-            (
-                CouchVars {
-                    sigma_rotation: -0.1,
-                    ..Default::default()
-                },
-                "sigma_rotation",
-            ),
-            (
-                CouchVars {
-                    sigma_translation: -1e-4,
-                    ..Default::default()
-                },
-                "sigma_translation",
-            ),
-            (
-                CouchVars {
-                    limit_ry: 0.0,
-                    ..Default::default()
-                },
-                "limit_ry",
-            ),
-            (
-                CouchVars {
-                    limit_tz: -0.01,
-                    ..Default::default()
-                },
-                "limit_tz",
-            ),
-        ];
-        for (mut v, name) in cases {
-            match initialized(&mut v) {
-                Err(ModelError::Error(msg)) => {
-                    assert!(msg.contains(name), "{msg} should name {name}")
-                }
-                other => panic!("{name}: expected ModelError::Error, got {other:?}"),
-            }
-        }
+        fmu_runtime::testing::bad_parameters_are_refused(
+            CouchVars::default,
+            &[
+                ("dof", |v| v.dof = 5),
+                ("sigma_rotation", |v| v.sigma_rotation = -0.1),
+                ("sigma_translation", |v| v.sigma_translation = -1e-4),
+                ("limit_ry", |v| v.limit_ry = 0.0),
+                ("limit_tz", |v| v.limit_tz = -0.01),
+            ],
+            initialized,
+        );
     }
 
     #[test]
@@ -382,18 +346,13 @@ mod tests {
         };
         let mut m = initialized(&mut v).unwrap();
         m.do_step(0.0, 1.0, &mut v).unwrap();
-        let saved = postcard::to_allocvec(&(&m, &v)).unwrap();
-        let (mut m2, mut v2): (CouchFmu, CouchVars) = postcard::from_bytes(&saved).unwrap();
-        for k in 1..10 {
-            m.do_step(k as f64, 1.0, &mut v).unwrap();
-            m2.do_step(k as f64, 1.0, &mut v2).unwrap();
-            assert_eq!(v, v2);
-        }
+        fmu_runtime::testing::round_trip_resumes(&mut m, &mut v, 1..10, |_, _| {});
     }
 
     // ------------------------------------------------ damaged FMU states (issue #17, item 11)
 
-    use fmu_runtime::testing::{damaged_states_are_refused, fuzz_calls, fuzz_states, Master, Run};
+    use fmu_runtime::testing::{check_damaged_states, check_fuzz_calls, check_fuzz_states};
+    use fmu_runtime::testing::{Master, Run};
     use rand_chacha::rand_core::{RngCore, SeedableRng};
 
     fn ready(m: &Master<CouchFmu>, name: &str) -> fmu_runtime::fmi2::fmi2Component {
@@ -416,19 +375,13 @@ mod tests {
     }
 
     fn run() -> Run<'static, CouchFmu> {
-        Run {
-            ready: &ready,
-            inputs: &inputs,
-            h: 1.0,
-            warmup: 3,
-        }
+        Run::new(&ready, &inputs, 1.0, 3)
     }
 
     #[test]
     fn a_damaged_serialized_state_is_refused_and_the_instance_stays_usable() {
-        let n = damaged_states_are_refused(&run(), 400);
+        let n = check_damaged_states(&run());
         eprintln!("couch: {n} damaged states refused");
-        assert!(n > 500, "{n}");
     }
 
     #[test]
@@ -453,19 +406,14 @@ mod tests {
         m.free(a);
 
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11);
-        let r = fuzz_states(&run(), 3000, &mut || rng.next_u64());
-        eprintln!("couch: {r:?}");
-        assert_eq!((r.fatal, r.panics), (0, 0), "{r:?}");
-        assert_eq!(r.tried, r.refused + r.accepted);
+        let r = check_fuzz_states("couch", &run(), 3000, &mut || rng.next_u64());
         assert!(r.refused_inside > 100, "{r:?}");
     }
 
     #[test]
     fn random_call_sequences_never_return_fatal() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_03);
-        let r = fuzz_calls(&run(), 200, 50, &mut || rng.next_u64());
-        eprintln!("couch: {r:?}");
-        assert_eq!((r.fatal, r.own_refused), (0, 0), "{r:?}");
+        let r = check_fuzz_calls("couch", &run(), 200, 50, &mut || rng.next_u64());
         // The sequences reach the parts they are for (counts of this seed, with margin).
         assert!(r.steps > 500 && r.error > 1000 && r.mutated > 300, "{r:?}");
     }

@@ -450,9 +450,7 @@ mod tests {
     const DEG: f64 = std::f64::consts::PI / 180.0;
 
     fn initialized(vars: &mut XRayVars) -> Result<XRayFmu, ModelError> {
-        let mut m = XRayFmu::new(vars, None)?;
-        m.exit_initialization(vars)?;
-        Ok(m)
+        fmu_runtime::testing::initialized(vars, None)
     }
 
     fn measured(v: &mut XRayVars) -> [(Pose, bool); 4] {
@@ -611,58 +609,18 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused_naming_the_variable() {
-        let cases: [(XRayVars, &str); 6] = [
-            (
-                XRayVars {
-                    sigma_rotation: -0.1,
-                    ..Default::default()
-                },
-                "sigma_rotation",
-            ),
-            (
-                XRayVars {
-                    sigma_translation: -1e-4,
-                    ..Default::default()
-                },
-                "sigma_translation",
-            ),
-            (
-                XRayVars {
-                    capture_range: 0.0,
-                    ..Default::default()
-                },
-                "capture_range",
-            ),
-            (
-                XRayVars {
-                    dropout_c2: 1.2,
-                    ..Default::default()
-                },
-                "dropout_c2",
-            ),
-            (
-                XRayVars {
-                    dropout_skull: -0.1,
-                    ..Default::default()
-                },
-                "dropout_skull",
-            ),
-            (
-                XRayVars {
-                    dose_per_image: -1.0,
-                    ..Default::default()
-                },
-                "dose_per_image",
-            ),
-        ];
-        for (mut v, name) in cases {
-            match initialized(&mut v) {
-                Err(ModelError::Error(msg)) => {
-                    assert!(msg.contains(name), "{msg} should name {name}")
-                }
-                other => panic!("{name}: expected ModelError::Error, got {other:?}"),
-            }
-        }
+        fmu_runtime::testing::bad_parameters_are_refused(
+            XRayVars::default,
+            &[
+                ("sigma_rotation", |v| v.sigma_rotation = -0.1),
+                ("sigma_translation", |v| v.sigma_translation = -1e-4),
+                ("capture_range", |v| v.capture_range = 0.0),
+                ("dropout_c2", |v| v.dropout_c2 = 1.2),
+                ("dropout_skull", |v| v.dropout_skull = -0.1),
+                ("dose_per_image", |v| v.dose_per_image = -1.0),
+            ],
+            initialized,
+        );
     }
 
     #[test]
@@ -673,22 +631,14 @@ mod tests {
         });
         let mut m = initialized(&mut v).unwrap();
         m.do_step(0.0, 1.0, &mut v).unwrap();
-        let saved = postcard::to_allocvec(&(&m, &v)).unwrap();
-        let (mut m2, mut v2): (XRayFmu, XRayVars) = postcard::from_bytes(&saved).unwrap();
-        for k in 1..20 {
-            m.do_step(f64::from(k), 1.0, &mut v).unwrap();
-            m2.do_step(f64::from(k), 1.0, &mut v2).unwrap();
-            assert_eq!(v, v2);
-        }
+        fmu_runtime::testing::round_trip_resumes(&mut m, &mut v, 1..20, |_, _| {});
     }
 
     // ------------------------------------------------ damaged FMU states (issue #17, item 11)
 
     use fmu_runtime::fmi2::fmi2Component;
-    use fmu_runtime::testing::{
-        damaged_states_are_refused, forged_state_is_refused, fuzz_calls, fuzz_states, replace_last,
-        Master, Run,
-    };
+    use fmu_runtime::testing::{check_damaged_states, check_fuzz_calls, check_fuzz_states};
+    use fmu_runtime::testing::{forged_state_is_refused, replace_last, Master, Run};
     use rand_chacha::rand_core::{RngCore, SeedableRng};
 
     fn ready(m: &Master<XRayFmu>, name: &str) -> fmi2Component {
@@ -711,12 +661,7 @@ mod tests {
     }
 
     fn run() -> Run<'static, XRayFmu> {
-        Run {
-            ready: &ready,
-            inputs: &inputs,
-            h: 1.0,
-            warmup: 3,
-        }
+        Run::new(&ready, &inputs, 1.0, 3)
     }
 
     #[test]
@@ -740,19 +685,13 @@ mod tests {
 
     #[test]
     fn a_damaged_serialized_state_is_refused_and_the_instance_stays_usable() {
-        let n = damaged_states_are_refused(&run(), 400);
-        // Every header bit (22 bytes), 400 payload bits, 6 truncations, 2 extensions and the
-        // foreign GUID: > 500 (the exact count depends on the payload's length).
-        assert!(n > 500, "{n}");
+        check_damaged_states(&run());
     }
 
     #[test]
     fn fuzzed_serialized_states_never_reach_a_panic() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_04);
-        let r = fuzz_states(&run(), 3000, &mut || rng.next_u64());
-        eprintln!("xray: {r:?}");
-        assert_eq!((r.fatal, r.panics), (0, 0), "{r:?}");
-        assert_eq!(r.tried, r.refused + r.accepted);
+        let r = check_fuzz_states("xray", &run(), 3000, &mut || rng.next_u64());
         // Kinds 3-8 (2/3 of the mutations) are refused past the envelope often enough that
         // the FMU's checks are exercised (a count of this seed, with margin).
         assert!(r.refused_inside > 100, "{r:?}");
@@ -761,9 +700,7 @@ mod tests {
     #[test]
     fn random_call_sequences_never_return_fatal() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_05);
-        let r = fuzz_calls(&run(), 200, 50, &mut || rng.next_u64());
-        eprintln!("xray: {r:?}");
-        assert_eq!((r.fatal, r.own_refused), (0, 0), "{r:?}");
+        let r = check_fuzz_calls("xray", &run(), 200, 50, &mut || rng.next_u64());
         // The sequences reach the parts they are for (counts of this seed, with margin).
         assert!(r.steps > 500 && r.error > 1000 && r.mutated > 300, "{r:?}");
     }
