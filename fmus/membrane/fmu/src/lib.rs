@@ -51,6 +51,11 @@ pub use membrane::table_file::{
     FRICTIONLESS_TABLES, FRICTIONLESS_TABLES_BINARY, NO_SLIP_TABLES, NO_SLIP_TABLES_BINARY,
 };
 
+mod params;
+mod tables;
+use params::*;
+use tables::*;
+
 /// Default force limit the relief valve is set for [N]: the controller's F_max (Table 7-1;
 /// the thesis gives no value, 40 N is this project's, as the scenario column `f_max_N`).
 /// The master binds each scenario's F_max.
@@ -272,49 +277,6 @@ fn memo_key(u: f64, x: f64, gas: f64) -> [u64; 3] {
     [u.to_bits(), x.to_bits(), gas.to_bits()]
 }
 
-/// The precomputed tables a physical model uses, by reference: what a serialized state needs
-/// to find the same tables again. The tables (about 120 kB) are shared only between an
-/// instance and its FMU states (`Arc`) and are not serialized.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(from = "TableKey", into = "TableKey")]
-struct TableRef {
-    key: TableKey,
-    /// `None` only after deserialization when no live instance had these tables.
-    data: Option<Arc<MechanicsTables>>,
-}
-
-/// The serialized identity of a table file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct TableKey {
-    /// The `model` parameter the tables serve (1 no-slip, 2 frictionless).
-    model: i32,
-    /// File name inside `resources/`.
-    file: String,
-    /// FNV-1a (64 bit) of the file's bytes.
-    fingerprint: u64,
-}
-
-impl From<TableKey> for TableRef {
-    /// Deserialization: the tables are attached afterwards, from the instance the state is
-    /// deserialized into (`MembraneFmu::deserialized`).
-    fn from(key: TableKey) -> Self {
-        TableRef { key, data: None }
-    }
-}
-
-impl From<TableRef> for TableKey {
-    fn from(t: TableRef) -> Self {
-        t.key
-    }
-}
-
-/// FNV-1a, 64 bit: a fingerprint of a table file (not a security hash; it tells files apart).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
 /// Everything one evaluation at (u, x) gives the outputs.
 #[derive(Debug, Clone, Copy)]
 struct Evaluation {
@@ -322,148 +284,6 @@ struct Evaluation {
     estimated_gap: f64,
     /// k_t of a stuck patch in `state` (`membrane::tangential_stiffness`).
     tangential_stiffness: f64,
-}
-
-impl MembraneVars {
-    /// The actuator parameters these variables describe, or an error naming the variable.
-    fn actuator_params(&self) -> Result<ActuatorParams, ModelError> {
-        let (radius, piston_volume) = match self.set {
-            1 => (self.side_radius, self.side_piston_volume),
-            2 => (self.back_radius, self.back_piston_volume),
-            s => {
-                return Err(param_error(
-                    "set",
-                    s,
-                    "must be 1 (side actuator) or 2 (back actuator), Table 5-7",
-                ))
-            }
-        };
-        positive("thickness", self.thickness, "membrane thickness h0")?;
-        positive("side_radius", self.side_radius, "membrane radius R")?;
-        positive("back_radius", self.back_radius, "membrane radius R")?;
-        positive("youngs_modulus", self.youngs_modulus, "Young's modulus E")?;
-        non_negative("side_piston_volume", self.side_piston_volume, "V_piston")?;
-        non_negative("back_piston_volume", self.back_piston_volume, "V_piston")?;
-        non_negative("tube_volume", self.tube_volume, "V_tube")?;
-        if piston_volume + self.tube_volume <= 0.0 {
-            let name = if self.set == 1 {
-                "side_piston_volume"
-            } else {
-                "back_piston_volume"
-            };
-            return Err(param_error(
-                name,
-                piston_volume,
-                "with tube_volume = 0 the system holds no air; V_piston + V_tube must be > 0",
-            ));
-        }
-        if !(0.0..1.0).contains(&self.input_offset) {
-            return Err(param_error(
-                "input_offset",
-                self.input_offset,
-                "the input offset u_off must lie in [0, 1)",
-            ));
-        }
-        if self.relief_valve {
-            positive(
-                "relief_force",
-                self.relief_force,
-                "force limit of the relief valve",
-            )?;
-            positive(
-                "side_hold_force",
-                self.side_hold_force,
-                "force the relief valve must hold at 15 mm",
-            )?;
-            positive(
-                "back_hold_force",
-                self.back_hold_force,
-                "force the relief valve must hold at 15 mm",
-            )?;
-        }
-        non_negative("leak_rate", self.leak_rate, "leak rate")?;
-        non_negative(
-            "force_noise_sd",
-            self.force_noise_sd,
-            "standard deviation of the force noise",
-        )?;
-        let params = ActuatorParams {
-            thickness: self.thickness,
-            radius,
-            youngs_modulus: self.youngs_modulus,
-            piston_volume,
-            tube_volume: self.tube_volume,
-            input_offset: self.input_offset,
-            // Chosen from relief_force at initialization (`with_relief_valve`).
-            relief_pressure: None,
-            leak_rate: leak_mass_rate(self.leak_rate),
-        };
-        // The library checks the same domain; a refusal here would be a gap in the checks above.
-        params
-            .validate()
-            .map_err(|e| ModelError::Error(format!("parameters: {e}")))?;
-        Ok(params)
-    }
-
-    fn set_outputs(&mut self, e: &Evaluation, gas: f64, noise: f64) {
-        let s = &e.state;
-        self.pressure = s.pressure;
-        self.force = s.force;
-        self.base_plate_force = s.base_plate_force;
-        self.measured_force = s.force + noise;
-        self.stiffness = s.stiffness;
-        self.tangential_stiffness = e.tangential_stiffness;
-        self.free_deflection = s.free_deflection;
-        self.sphere_curvature = s.sphere_curvature;
-        self.contact_radius = s.contact_radius;
-        self.membrane_volume = s.membrane_volume;
-        self.gap = s.gap;
-        self.estimated_gap = e.estimated_gap;
-        self.relief_valve_open = s.relief_open;
-        self.air_charge = gas;
-        self.evaluated_compression = s.compression;
-    }
-}
-
-/// The opening pressure of a valve set for the force limit `force` [N] that must hold `hold`
-/// [N] at the far end of the working range (Section 5-4-4;
-/// [`membrane::design::relief_opening_pressure`]; `docs/actuator.md`, relief valve).
-fn opening_pressure(actuator: &Actuator, force: f64, hold: f64) -> Result<f64, ModelError> {
-    membrane::design::relief_opening_pressure(actuator, force, hold)
-        .map_err(|e| param_error("relief_force", force, &format!("no opening pressure: {e}")))
-}
-
-/// The leak as the library takes it: mass flow [kg/s] of air (volume at P_atm times density).
-fn leak_mass_rate(volume_rate: f64) -> f64 {
-    volume_rate * AIR_DENSITY_ATM
-}
-
-fn param_error(name: &str, value: impl std::fmt::Display, why: &str) -> ModelError {
-    ModelError::Error(format!("parameter {name} = {value}: {why}"))
-}
-
-fn positive(name: &str, v: f64, what: &str) -> Result<(), ModelError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(param_error(
-            name,
-            v,
-            &format!("{what} must be finite and > 0"),
-        ))
-    }
-}
-
-fn non_negative(name: &str, v: f64, what: &str) -> Result<(), ModelError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(param_error(
-            name,
-            v,
-            &format!("{what} must be finite and >= 0"),
-        ))
-    }
 }
 
 /// The values of the `status` output: why the membrane refused its last call. The FMU sets
@@ -528,112 +348,6 @@ fn input_error(u: f64, x: f64, e: MembraneError) -> Refusal {
         error: ModelError::Discard(format!(
             "inputs piston = {u}, compression = {x} m: {e}; outputs keep their previous values"
         )),
-    }
-}
-
-/// Which contact model and table file a `model` value needs (`None`: geometric, no tables).
-fn contact_of(model: i32) -> Result<Option<(Contact, &'static str)>, ModelError> {
-    match model {
-        0 => Ok(None),
-        1 => Ok(Some((Contact::NoSlip, NO_SLIP_TABLES_BINARY))),
-        2 => Ok(Some((Contact::Frictionless, FRICTIONLESS_TABLES_BINARY))),
-        m => Err(param_error(
-            "model",
-            m,
-            "must be 0 (geometric), 1 (physical, no-slip) or 2 (physical, frictionless)",
-        )),
-    }
-}
-
-/// Reads the precomputed tables for `model` from the FMU's resource folder (each instance its
-/// own). Missing tables refuse initialization: solving the physical model directly would take
-/// seconds per instance, and a silent switch to another model would change the results.
-fn load_tables(
-    resources: Option<&Path>,
-    model: i32,
-    contact: Contact,
-    file: &str,
-) -> Result<TableRef, ModelError> {
-    let advice = "repackage the FMU with fmu-pack (it writes the tables into resources/), \
-                  or set model = 0 (geometric), which needs no tables";
-    let dir = resources.ok_or_else(|| {
-        ModelError::Error(format!(
-            "parameter model = {model} needs the table file resources/{file}, but the importer \
-             gave no usable fmuResourceLocation; {advice}"
-        ))
-    })?;
-    let path = dir.join(file);
-    let refuse = |e: &dyn std::fmt::Display| {
-        ModelError::Error(format!(
-            "parameter model = {model} needs the table file {}: {e}; {advice}",
-            path.display()
-        ))
-    };
-    let bytes = std::fs::read(&path).map_err(|e| refuse(&e))?;
-    let fingerprint = fnv1a(&bytes);
-    let tables = Arc::new(table_file::read_tables_binary(&bytes).map_err(|e| refuse(&e))?);
-    if tables.contact.contact != contact {
-        return Err(ModelError::Error(format!(
-            "{}: holds {:?} contact tables, model = {model} needs {contact:?}; {advice}",
-            path.display(),
-            tables.contact.contact
-        )));
-    }
-    Ok(TableRef {
-        key: TableKey {
-            model,
-            file: file.to_owned(),
-            fingerprint,
-        },
-        data: Some(tables),
-    })
-}
-
-impl TableRef {
-    /// The tables, attached after deserialization if need be: from `instance` (the tables of
-    /// the instance the state goes into) if they have the recorded fingerprint, else read from
-    /// `resources` (that instance's folder), whose file must have that fingerprint.
-    fn attach(
-        &mut self,
-        instance: Option<&TableRef>,
-        resources: Option<&Path>,
-    ) -> Result<Arc<MechanicsTables>, ModelError> {
-        if let Some(t) = &self.data {
-            return Ok(t.clone());
-        }
-        let k = &self.key;
-        if let Some(t) = instance
-            .filter(|i| i.key.fingerprint == k.fingerprint)
-            .and_then(|i| i.data.clone())
-        {
-            self.data = Some(t.clone());
-            return Ok(t);
-        }
-        let missing = |why: String| {
-            ModelError::Error(format!(
-                "the FMU state uses the tables resources/{} (model = {}, fingerprint {:016x}), \
-                 which this instance does not hold and {why}; restore the state into an \
-                 instance of the same Membrane.fmu",
-                k.file, k.model, k.fingerprint
-            ))
-        };
-        let dir = resources.ok_or_else(|| missing("it has no resource folder".into()))?;
-        let path = dir.join(&k.file);
-        let bytes = std::fs::read(&path)
-            .map_err(|e| missing(format!("{} cannot be read ({e})", path.display())))?;
-        if fnv1a(&bytes) != k.fingerprint {
-            return Err(missing(format!(
-                "{} has another fingerprint ({:016x})",
-                path.display(),
-                fnv1a(&bytes)
-            )));
-        }
-        let t = Arc::new(
-            table_file::read_tables_binary(&bytes)
-                .map_err(|e| missing(format!("{} does not parse ({e})", path.display())))?,
-        );
-        self.data = Some(t.clone());
-        Ok(t)
     }
 }
 
