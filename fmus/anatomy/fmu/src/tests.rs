@@ -762,11 +762,9 @@ fn bad_contact_parameters_are_refused_naming_the_variable() {
 
 mod damaged_states {
     use crate::AnatomyFmu;
-    use fmu_runtime::fmi2::{fmi2Component, fmi2Status};
-    use fmu_runtime::testing::{
-        damaged_states_are_refused, forged_state_is_refused, fuzz_calls, fuzz_states, replace_last,
-        Master, Run,
-    };
+    use fmu_runtime::fmi2::fmi2Component;
+    use fmu_runtime::testing::{check_damaged_states, check_fuzz_calls, check_fuzz_states};
+    use fmu_runtime::testing::{forged_state_is_refused, replace_last, Master, Run};
     use rand_chacha::rand_core::{RngCore, SeedableRng};
 
     /// The FMU's defaults (the membranes' inputs are their start values, Table 5-7 at the
@@ -783,26 +781,14 @@ mod damaged_states {
     }
 
     fn run() -> Run<'static, AnatomyFmu> {
-        Run {
-            ready: &ready,
-            inputs: &inputs,
-            h: 1.0,
-            warmup: 2,
-        }
+        Run::new(&ready, &inputs, 1.0, 2)
     }
 
     #[test]
     fn a_forged_compression_or_friction_is_refused_and_the_instance_steps_on() {
         // A compression after the warm-up, read as its output (= the core's `compression`,
         // serialized after the variables, so its last copy in the bytes).
-        let m = Master::<AnatomyFmu>::new();
-        let a = ready(&m, "a");
-        for k in 0..run().warmup {
-            inputs(&m, a, k);
-            assert_eq!(m.step(a, 1.0), fmi2Status::fmi2OK, "{:#?}", m.messages());
-        }
-        let (_, x) = m.get(a, "compression_1");
-        m.free(a);
+        let x = run().after_warmup("compression_1");
         assert!(x > 0.0, "{x}");
         // Its last copy is the core's compression of actuator 1: no later field holds the same
         // bits (the head's vertices lie on the f32 grid, which breaks the mirror symmetry of
@@ -823,10 +809,7 @@ mod damaged_states {
 
     #[test]
     fn a_damaged_serialized_state_is_refused_and_the_instance_stays_usable() {
-        let n = damaged_states_are_refused(&run(), 400);
-        // Every header bit (22 bytes), 400 payload bits, 6 truncations, 2 extensions and the
-        // foreign GUID: > 500 (the exact count depends on the payload's length).
-        assert!(n > 500, "{n}");
+        check_damaged_states(&run());
     }
 
     #[test]
@@ -834,11 +817,7 @@ mod damaged_states {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_08);
         // Each accepted state is stepped three times (an equilibrium each): few unoptimised.
         let n = if cfg!(debug_assertions) { 60 } else { 400 };
-        let t = std::time::Instant::now();
-        let r = fuzz_states(&run(), n, &mut || rng.next_u64());
-        eprintln!("anatomy: {r:?} in {:?}", t.elapsed());
-        assert_eq!((r.fatal, r.panics), (0, 0), "{r:?}");
-        assert_eq!(r.tried, r.refused + r.accepted);
+        let r = check_fuzz_states("anatomy", &run(), n, &mut || rng.next_u64());
         // Kinds 3-8 (2/3 of the mutations) are refused past the envelope often enough that
         // the FMU's checks are exercised (a count of this seed, with margin).
         assert!(r.refused_inside > n / 10, "{r:?}");
@@ -848,10 +827,7 @@ mod damaged_states {
     fn random_call_sequences_never_return_fatal() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_09);
         let n = if cfg!(debug_assertions) { 10 } else { 60 };
-        let t = std::time::Instant::now();
-        let r = fuzz_calls(&run(), n, 40, &mut || rng.next_u64());
-        eprintln!("anatomy: {r:?} in {:?}", t.elapsed());
-        assert_eq!((r.fatal, r.own_refused), (0, 0), "{r:?}");
+        let r = check_fuzz_calls("anatomy", &run(), n, 40, &mut || rng.next_u64());
         // The sequences reach the parts they are for (counts of this seed, with margin: 1 in
         // 4 calls is a step, 3 in 20 a (de)serialization; about a third are refused).
         assert!(r.steps > n && r.error > 4 * n && r.mutated > n, "{r:?}");
