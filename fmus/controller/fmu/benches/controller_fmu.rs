@@ -55,95 +55,7 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
         set_measured(&mut v, &y, &f);
         let start = (m.clone(), v.clone());
         if std::env::var("CONTROLLER_BENCH_BREAKDOWN").is_ok() {
-            let nominal = Nominal::new(p.clone());
-            nominal.configuration(&Pose::zeros()).unwrap();
-            let mut c = m.controller().unwrap().clone();
-            // The true body offset: the bench point, or CONTROLLER_BENCH_BREAKDOWN_OFFSET
-            // ("rx,ry,rz,tx,ty,tz" in deg and mm).
-            let pb = match std::env::var("CONTROLLER_BENCH_BREAKDOWN_OFFSET") {
-                Ok(text) => {
-                    let v: Vec<f64> = text.split(',').map(|x| x.trim().parse().unwrap()).collect();
-                    let (r, t) = (
-                        v[0..3].iter().map(|d| d.to_radians()),
-                        v[3..6].iter().map(|m| m * 1e-3),
-                    );
-                    Pose::from_iterator(r.chain(t))
-                }
-                Err(_) => pb,
-            };
-            let q = p
-                .equilibrium(&Pose::zeros(), &pb, &controller::pistons_of(&u))
-                .unwrap()
-                .q;
-            let y = p.output(&controller::state(&Pose::zeros(), &pb, &q), &u);
-            let f = p
-                .forces_at(&pb, &q, &controller::pistons_of(&u))
-                .unwrap()
-                .force;
-            let obs = controller::Observation {
-                poses: vec![
-                    y.fixed_rows::<6>(0).into_owned(),
-                    y.fixed_rows::<6>(6).into_owned(),
-                ],
-                valid: vec![true, true],
-                forces: f,
-                couch_pose: Pose::zeros(),
-                kill: false,
-            };
-            let mut q_plant = q;
-            let mut obs = obs;
-            for k in 0..5 {
-                // The least of 15 repetitions from the same state, per call.
-                let mut best: Option<(f64, Vec<(String, f64)>)> = None;
-                let mut out = None;
-                for _ in 0..15 {
-                    let mut cc = c.clone();
-                    let t = Timed {
-                        inner: &nominal,
-                        log: Default::default(),
-                    };
-                    let t0 = ThreadCpu.start();
-                    let o = cc.step(&t, &obs).unwrap();
-                    let total = ThreadCpu.end(t0).as_secs_f64() * 1e6;
-                    let log = t.log.into_inner();
-                    best = Some(match best {
-                        None => (total, log),
-                        Some((bt, bl)) => (
-                            bt.min(total),
-                            bl.into_iter()
-                                .zip(log)
-                                .map(|(a, b)| (a.0, a.1.min(b.1)))
-                                .collect(),
-                        ),
-                    });
-                    out = Some((cc, o));
-                }
-                let (total, log) = best.unwrap();
-                let (cc, out) = out.unwrap();
-                c = cc;
-                let sum: f64 = log.iter().map(|e| e.1).sum();
-                eprintln!(
-                    "{name} step {k}: {:?} total {total:.1} us, model calls {sum:.1} us",
-                    out.status
-                );
-                for (n, d) in log.iter() {
-                    eprintln!("    {d:8.1} us  {n}");
-                }
-                let u = out.command;
-                q_plant = p
-                    .equilibrium_near(&Pose::zeros(), &pb, &controller::pistons_of(&u), &q_plant)
-                    .unwrap()
-                    .q;
-                let y = p.output(&controller::state(&Pose::zeros(), &pb, &q_plant), &u);
-                obs.poses = vec![
-                    y.fixed_rows::<6>(0).into_owned(),
-                    y.fixed_rows::<6>(6).into_owned(),
-                ];
-                obs.forces = p
-                    .forces_at(&pb, &q_plant, &controller::pistons_of(&u))
-                    .unwrap()
-                    .force;
-            }
+            breakdown(name, &p, &m, &u, &pb);
         }
         g.bench_function(format!("do_step {name} (first iteration)"), |b| {
             b.iter_batched(
@@ -155,100 +67,8 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
                 criterion::BatchSize::SmallInput,
             )
         });
-        // Later iterations: the plant (the nominal patient itself at the true body offset,
-        // its equilibrium followed from the last one) answers each command, and the next
-        // call starts from that state. The second iteration predicts (EKF, with
-        // d q_eq / d p^b) after the first one's correction; the third holds (aligned) here.
-        {
-            let (mut m, mut v) = start.clone();
-            let mut q_plant = q;
-            for k in 2..=3 {
-                m.do_step(0.0, 1.0, &mut v).unwrap();
-                let u = m.command().unwrap();
-                if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
-                    eprintln!(
-                        "{name}: command after iteration {}: {:?}",
-                        k - 1,
-                        u.as_slice()
-                    );
-                }
-                let pistons = controller::pistons_of(&u);
-                q_plant = p
-                    .equilibrium_near(&Pose::zeros(), &pb, &pistons, &q_plant)
-                    .unwrap()
-                    .q;
-                let y = p.output(&controller::state(&Pose::zeros(), &pb, &q_plant), &u);
-                let f = p.forces_at(&pb, &q_plant, &pistons).unwrap().force;
-                set_measured(&mut v, &y, &f);
-                let later = (m.clone(), v.clone());
-                let mut probe = later.clone();
-                probe.0.do_step(0.0, 1.0, &mut probe.1).unwrap();
-                if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
-                    let u = probe.0.command().unwrap();
-                    eprintln!("{name}: command after iteration {k}: {:?}", u.as_slice());
-                }
-                let nth = if k == 2 { "second" } else { "third" };
-                eprintln!("{name}: the {nth} iteration's status: {}", probe.1.status);
-                g.bench_function(format!("do_step {name} ({nth} iteration)"), |b| {
-                    b.iter_batched(
-                        || later.clone(),
-                        |(mut m, mut v)| {
-                            m.do_step(0.0, 1.0, &mut v).unwrap();
-                            black_box(v.status)
-                        },
-                        criterion::BatchSize::SmallInput,
-                    )
-                });
-            }
-        }
-        // The nominal model's parts of one step (Section 7-5-1 steps 2a-2c) at the same
-        // point: the configuration of a new body offset (placement Eq. 6-20 + ray cast), the
-        // equilibrium with all Jacobians (EKF prediction, d q_eq / d p^b included), with the
-        // input Jacobians only (M_k, N_k), and the equilibrium point alone (step check).
-        let nominal = Nominal::new(p.clone());
-        let mesh = FastMesh::new(&p.mesh);
-        let pistons = controller::pistons_of(&u);
-        // From the controller's initial estimate of q (as in its first iteration).
-        let q0 = controller::joints_of(&m.controller().unwrap().estimate().unwrap().x);
-        g.bench_function(
-            format!("nominal {name}: configuration (placement + ray cast)"),
-            |b| b.iter(|| black_box(p.configure_fast(&mesh, black_box(&pb)).unwrap())),
-        );
-        g.bench_function(
-            format!("nominal {name}: equilibrium + d/du + d/dp^b"),
-            |b| {
-                b.iter(|| {
-                    black_box(
-                        nominal
-                            .equilibrium_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
-                            .unwrap(),
-                    )
-                })
-            },
-        );
-        g.bench_function(format!("nominal {name}: equilibrium + d/du"), |b| {
-            b.iter(|| {
-                black_box(
-                    nominal
-                        .equilibrium_for_correction_near(
-                            &Pose::zeros(),
-                            black_box(&pb),
-                            &pistons,
-                            &q0,
-                        )
-                        .unwrap(),
-                )
-            })
-        });
-        g.bench_function(format!("nominal {name}: equilibrium point"), |b| {
-            b.iter(|| {
-                black_box(
-                    nominal
-                        .equilibrium_point_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
-                        .unwrap(),
-                )
-            })
-        });
+        later_iterations(&mut g, name, &start, &p, &pb, q);
+        nominal_parts(&mut g, name, &p, &m, &u, &pb);
         g.bench_function(format!("exit_initialization {name}"), |b| {
             b.iter(|| {
                 let mut v = ControllerVars {
@@ -262,6 +82,216 @@ fn bench<M: Measurement>(c: &mut Criterion<M>) {
         });
     }
     g.finish();
+}
+
+/// The nominal-model calls of five library `Controller::step`s from the bench point (the
+/// plant's response fed back), each with its CPU time: the least of 15 repetitions.
+fn breakdown(
+    name: &str,
+    p: &patient::Patient,
+    m: &ControllerFmu,
+    u: &controller::Input,
+    pb: &Pose,
+) {
+    let (p, u, pb) = (p, *u, *pb);
+    let nominal = Nominal::new(p.clone());
+    nominal.configuration(&Pose::zeros()).unwrap();
+    let mut c = m.controller().unwrap().clone();
+    // The true body offset: the bench point, or CONTROLLER_BENCH_BREAKDOWN_OFFSET
+    // ("rx,ry,rz,tx,ty,tz" in deg and mm).
+    let pb = match std::env::var("CONTROLLER_BENCH_BREAKDOWN_OFFSET") {
+        Ok(text) => {
+            let v: Vec<f64> = text.split(',').map(|x| x.trim().parse().unwrap()).collect();
+            let (r, t) = (
+                v[0..3].iter().map(|d| d.to_radians()),
+                v[3..6].iter().map(|m| m * 1e-3),
+            );
+            Pose::from_iterator(r.chain(t))
+        }
+        Err(_) => pb,
+    };
+    let q = p
+        .equilibrium(&Pose::zeros(), &pb, &controller::pistons_of(&u))
+        .unwrap()
+        .q;
+    let y = p.output(&controller::state(&Pose::zeros(), &pb, &q), &u);
+    let f = p
+        .forces_at(&pb, &q, &controller::pistons_of(&u))
+        .unwrap()
+        .force;
+    let obs = controller::Observation {
+        poses: vec![
+            y.fixed_rows::<6>(0).into_owned(),
+            y.fixed_rows::<6>(6).into_owned(),
+        ],
+        valid: vec![true, true],
+        forces: f,
+        couch_pose: Pose::zeros(),
+        kill: false,
+    };
+    let mut q_plant = q;
+    let mut obs = obs;
+    for k in 0..5 {
+        // The least of 15 repetitions from the same state, per call.
+        let mut best: Option<(f64, Vec<(String, f64)>)> = None;
+        let mut out = None;
+        for _ in 0..15 {
+            let mut cc = c.clone();
+            let t = Timed {
+                inner: &nominal,
+                log: Default::default(),
+            };
+            let t0 = ThreadCpu.start();
+            let o = cc.step(&t, &obs).unwrap();
+            let total = ThreadCpu.end(t0).as_secs_f64() * 1e6;
+            let log = t.log.into_inner();
+            best = Some(match best {
+                None => (total, log),
+                Some((bt, bl)) => (
+                    bt.min(total),
+                    bl.into_iter()
+                        .zip(log)
+                        .map(|(a, b)| (a.0, a.1.min(b.1)))
+                        .collect(),
+                ),
+            });
+            out = Some((cc, o));
+        }
+        let (total, log) = best.unwrap();
+        let (cc, out) = out.unwrap();
+        c = cc;
+        let sum: f64 = log.iter().map(|e| e.1).sum();
+        eprintln!(
+            "{name} step {k}: {:?} total {total:.1} us, model calls {sum:.1} us",
+            out.status
+        );
+        for (n, d) in log.iter() {
+            eprintln!("    {d:8.1} us  {n}");
+        }
+        let u = out.command;
+        q_plant = p
+            .equilibrium_near(&Pose::zeros(), &pb, &controller::pistons_of(&u), &q_plant)
+            .unwrap()
+            .q;
+        let y = p.output(&controller::state(&Pose::zeros(), &pb, &q_plant), &u);
+        obs.poses = vec![
+            y.fixed_rows::<6>(0).into_owned(),
+            y.fixed_rows::<6>(6).into_owned(),
+        ];
+        obs.forces = p
+            .forces_at(&pb, &q_plant, &controller::pistons_of(&u))
+            .unwrap()
+            .force;
+    }
+}
+
+/// Later iterations: the plant (the nominal patient itself at the true body offset,
+/// its equilibrium followed from the last one) answers each command, and the next
+/// call starts from that state. The second iteration predicts (EKF, with
+/// d q_eq / d p^b) after the first one's correction; the third holds (aligned) here.
+fn later_iterations<M: Measurement>(
+    g: &mut criterion::BenchmarkGroup<'_, M>,
+    name: &str,
+    start: &(ControllerFmu, ControllerVars),
+    p: &patient::Patient,
+    pb: &Pose,
+    q: controller::Joints,
+) {
+    let pb = *pb;
+    let (mut m, mut v) = start.clone();
+    let mut q_plant = q;
+    for k in 2..=3 {
+        m.do_step(0.0, 1.0, &mut v).unwrap();
+        let u = m.command().unwrap();
+        if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
+            eprintln!(
+                "{name}: command after iteration {}: {:?}",
+                k - 1,
+                u.as_slice()
+            );
+        }
+        let pistons = controller::pistons_of(&u);
+        q_plant = p
+            .equilibrium_near(&Pose::zeros(), &pb, &pistons, &q_plant)
+            .unwrap()
+            .q;
+        let y = p.output(&controller::state(&Pose::zeros(), &pb, &q_plant), &u);
+        let f = p.forces_at(&pb, &q_plant, &pistons).unwrap().force;
+        set_measured(&mut v, &y, &f);
+        let later = (m.clone(), v.clone());
+        let mut probe = later.clone();
+        probe.0.do_step(0.0, 1.0, &mut probe.1).unwrap();
+        if std::env::var("CONTROLLER_BENCH_COMMANDS").is_ok() {
+            let u = probe.0.command().unwrap();
+            eprintln!("{name}: command after iteration {k}: {:?}", u.as_slice());
+        }
+        let nth = if k == 2 { "second" } else { "third" };
+        eprintln!("{name}: the {nth} iteration's status: {}", probe.1.status);
+        g.bench_function(format!("do_step {name} ({nth} iteration)"), |b| {
+            b.iter_batched(
+                || later.clone(),
+                |(mut m, mut v)| {
+                    m.do_step(0.0, 1.0, &mut v).unwrap();
+                    black_box(v.status)
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    }
+}
+
+/// The nominal model's parts of one step (Section 7-5-1 steps 2a-2c) at the same
+/// point: the configuration of a new body offset (placement Eq. 6-20 + ray cast), the
+/// equilibrium with all Jacobians (EKF prediction, d q_eq / d p^b included), with the
+/// input Jacobians only (M_k, N_k), and the equilibrium point alone (step check).
+fn nominal_parts<M: Measurement>(
+    g: &mut criterion::BenchmarkGroup<'_, M>,
+    name: &str,
+    p: &patient::Patient,
+    m: &ControllerFmu,
+    u: &controller::Input,
+    pb: &Pose,
+) {
+    let pb = *pb;
+    let nominal = Nominal::new(p.clone());
+    let mesh = FastMesh::new(&p.mesh);
+    let pistons = controller::pistons_of(u);
+    // From the controller's initial estimate of q (as in its first iteration).
+    let q0 = controller::joints_of(&m.controller().unwrap().estimate().unwrap().x);
+    g.bench_function(
+        format!("nominal {name}: configuration (placement + ray cast)"),
+        |b| b.iter(|| black_box(p.configure_fast(&mesh, black_box(&pb)).unwrap())),
+    );
+    g.bench_function(
+        format!("nominal {name}: equilibrium + d/du + d/dp^b"),
+        |b| {
+            b.iter(|| {
+                black_box(
+                    nominal
+                        .equilibrium_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
+                        .unwrap(),
+                )
+            })
+        },
+    );
+    g.bench_function(format!("nominal {name}: equilibrium + d/du"), |b| {
+        b.iter(|| {
+            black_box(
+                nominal
+                    .equilibrium_for_correction_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
+                    .unwrap(),
+            )
+        })
+    });
+    g.bench_function(format!("nominal {name}: equilibrium point"), |b| {
+        b.iter(|| {
+            black_box(
+                nominal
+                    .equilibrium_point_near(&Pose::zeros(), black_box(&pb), &pistons, &q0)
+                    .unwrap(),
+            )
+        })
+    });
 }
 
 /// The registration (body and skull ROIs) `y` and the forces `f` as the FMU's inputs.

@@ -50,9 +50,7 @@ fn initialized(
     vars: &mut ControllerVars,
     resources: Option<&Path>,
 ) -> Result<ControllerFmu, ModelError> {
-    let mut m = ControllerFmu::new(vars, resources)?;
-    m.exit_initialization(vars)?;
-    Ok(m)
+    fmu_runtime::testing::initialized(vars, resources)
 }
 
 /// The patient crate's model as the FMU builds it by default (body and skull, Section 7-5-2).
@@ -339,8 +337,7 @@ fn invalid_or_nan_registrations_ask_for_a_repeat_without_nan_out() {
 
 #[test]
 fn bad_parameters_are_refused_naming_the_variable() {
-    type Edit = fn(&mut ControllerVars);
-    let cases: [(&str, Edit); 12] = [
+    let cases: [fmu_runtime::testing::BadParameter<ControllerVars>; 12] = [
         ("f_min", |v| v.f_min = -1.0),
         ("f_max", |v| v.f_max = -1.0),
         ("lambda", |v| v.lambda = -0.1),
@@ -357,15 +354,9 @@ fn bad_parameters_are_refused_naming_the_variable() {
         }),
         ("membrane_model", |v| v.membrane_model = 3),
     ];
-    for (name, edit) in cases {
-        let mut v = geometric_vars();
-        edit(&mut v);
-        match initialized(&mut v, None) {
-            Err(ModelError::Error(msg)) => assert!(msg.contains(name), "{name}: {msg}"),
-            Err(e) => panic!("{name}: wrong kind {e:?}"),
-            Ok(_) => panic!("{name}: accepted"),
-        }
-    }
+    fmu_runtime::testing::bad_parameters_are_refused(geometric_vars, &cases, |v| {
+        initialized(v, None)
+    });
 }
 
 #[test]
@@ -746,78 +737,7 @@ fn a_refused_estimate_is_discarded_and_the_next_fraction_starts_at_the_reference
     assert!([2, 4].contains(&v.status), "{}", v.status_text);
 }
 
-/// The reported reference poses `reference_<roi>_<axis>` (body, c5, c2, skull).
-fn reported_reference(v: &ControllerVars) -> [[f64; 6]; 4] {
-    [
-        [
-            v.reference_body_rx,
-            v.reference_body_ry,
-            v.reference_body_rz,
-            v.reference_body_tx,
-            v.reference_body_ty,
-            v.reference_body_tz,
-        ],
-        [
-            v.reference_c5_rx,
-            v.reference_c5_ry,
-            v.reference_c5_rz,
-            v.reference_c5_tx,
-            v.reference_c5_ty,
-            v.reference_c5_tz,
-        ],
-        [
-            v.reference_c2_rx,
-            v.reference_c2_ry,
-            v.reference_c2_rz,
-            v.reference_c2_tx,
-            v.reference_c2_ty,
-            v.reference_c2_tz,
-        ],
-        [
-            v.reference_skull_rx,
-            v.reference_skull_ry,
-            v.reference_skull_rz,
-            v.reference_skull_tx,
-            v.reference_skull_ty,
-            v.reference_skull_tz,
-        ],
-    ]
-}
-
-/// Sets `planned_<roi>_<axis>` to `p` (body, c5, c2, skull) and `use_planned_reference`.
-fn set_planned(v: &mut ControllerVars, p: &[[f64; 6]; 4]) {
-    v.use_planned_reference = true;
-    [
-        &mut v.planned_body_rx,
-        &mut v.planned_body_ry,
-        &mut v.planned_body_rz,
-        &mut v.planned_body_tx,
-        &mut v.planned_body_ty,
-        &mut v.planned_body_tz,
-        &mut v.planned_c5_rx,
-        &mut v.planned_c5_ry,
-        &mut v.planned_c5_rz,
-        &mut v.planned_c5_tx,
-        &mut v.planned_c5_ty,
-        &mut v.planned_c5_tz,
-        &mut v.planned_c2_rx,
-        &mut v.planned_c2_ry,
-        &mut v.planned_c2_rz,
-        &mut v.planned_c2_tx,
-        &mut v.planned_c2_ty,
-        &mut v.planned_c2_tz,
-        &mut v.planned_skull_rx,
-        &mut v.planned_skull_ry,
-        &mut v.planned_skull_rz,
-        &mut v.planned_skull_tx,
-        &mut v.planned_skull_ty,
-        &mut v.planned_skull_tz,
-    ]
-    .into_iter()
-    .zip(p.iter().flatten())
-    .for_each(|(o, x)| *o = *x);
-}
-
+/// The bits of every output (couch command, pistons, predicted forces).
 fn output_bits(v: &ControllerVars) -> Vec<u64> {
     v.couch_command()
         .iter()
@@ -825,136 +745,6 @@ fn output_bits(v: &ControllerVars) -> Vec<u64> {
         .chain(v.predicted_forces().iter())
         .map(|x| x.to_bits())
         .collect()
-}
-
-#[test]
-fn planned_reference_equal_to_the_own_one_changes_nothing() {
-    // With use_planned_reference and planned poses = the nominal model's own reference poses
-    // (what reference_* report without it), the controller is the same one: every output bit
-    // for bit over two iterations, a new_fraction restart with parameter estimation (which
-    // rebuilds the nominal model and must keep the planned r), a serialized state restored,
-    // and one more iteration.
-    let p = plant(MembraneModel::Geometric);
-    let mut own = ControllerVars {
-        parameter_estimation: true,
-        ..geometric_vars()
-    };
-    let mut m_own = initialized(&mut own, None).unwrap();
-    let r = reported_reference(&own);
-    let mut planned = ControllerVars {
-        parameter_estimation: true,
-        ..geometric_vars()
-    };
-    set_planned(&mut planned, &r);
-    let mut m_planned = initialized(&mut planned, None).unwrap();
-    assert_eq!(reported_reference(&planned), r);
-    assert_eq!(output_bits(&own), output_bits(&planned));
-    let run = |m: &mut ControllerFmu, v: &mut ControllerVars, pb: &Pose| {
-        let u = command(v);
-        let (y, f) = measure(&p, &u, pb);
-        set_inputs(v, &y, &f, &controller::couch_command_of(&u));
-        m.do_step(0.0, 1.0, v).unwrap();
-    };
-    for _ in 0..2 {
-        run(&mut m_own, &mut own, &body_offset());
-        run(&mut m_planned, &mut planned, &body_offset());
-        assert_eq!(output_bits(&own), output_bits(&planned));
-        assert_eq!(own.status, planned.status);
-    }
-    for v in [&mut own, &mut planned] {
-        v.new_fraction = true;
-    }
-    m_own.do_step(0.0, 1.0, &mut own).unwrap();
-    m_planned.do_step(0.0, 1.0, &mut planned).unwrap();
-    for v in [&mut own, &mut planned] {
-        v.new_fraction = false;
-    }
-    assert_eq!(output_bits(&own), output_bits(&planned));
-    assert_eq!(own.status_text, planned.status_text);
-    let bytes = postcard::to_allocvec(&(&m_planned, &planned)).unwrap();
-    let (mut m2, mut v2): (ControllerFmu, ControllerVars) = postcard::from_bytes(&bytes).unwrap();
-    assert_eq!(m2.controller(), m_planned.controller());
-    let pb = Pose::new(0.0, 0.0, deg(-0.5), mm(-1.5), mm(1.0), 0.0);
-    run(&mut m_own, &mut own, &pb);
-    run(&mut m_planned, &mut planned, &pb);
-    run(&mut m2, &mut v2, &pb);
-    assert_eq!(output_bits(&own), output_bits(&planned));
-    assert_eq!(output_bits(&v2), output_bits(&planned));
-    assert_eq!(reported_reference(&v2), r);
-}
-
-#[test]
-fn a_shifted_planned_pose_moves_the_first_command_toward_it() {
-    // Plant = nominal model, noise-free, with a body offset. Planned poses = the own reference
-    // with body and skull shifted +3 mm LR (x): the patient is to lie 3 mm further left, so the
-    // first couch command must move +x relative to the unshifted case (the couch carries both
-    // ROIs rigidly; Eq. 7-3), by a sizeable part of the 3 mm; and the reported reference is
-    // the shifted one. The same shift of -3 mm moves it the other way.
-    let p = plant(MembraneModel::Geometric);
-    let first = |shift: f64| {
-        let mut v = geometric_vars();
-        let r0 = {
-            let mut w = geometric_vars();
-            initialized(&mut w, None).unwrap();
-            reported_reference(&w)
-        };
-        let mut r = r0;
-        if shift != 0.0 {
-            r[0][3] += shift;
-            r[3][3] += shift;
-            set_planned(&mut v, &r);
-        }
-        let mut m = initialized(&mut v, None).unwrap();
-        assert_eq!(reported_reference(&v), r);
-        let u = command(&v);
-        let (y, f) = measure(&p, &u, &body_offset());
-        set_inputs(&mut v, &y, &f, &controller::couch_command_of(&u));
-        m.do_step(0.0, 1.0, &mut v).unwrap();
-        (v.couch_command(), v.status_text.clone())
-    };
-    let (c0, s0) = first(0.0);
-    let (cp, sp) = first(mm(3.0));
-    let (cm, sm) = first(mm(-3.0));
-    eprintln!(
-        "couch tx: unshifted {:.3} mm ({s0}), +3 mm {:.3} mm ({sp}), -3 mm {:.3} mm ({sm})",
-        c0[3] * 1e3,
-        cp[3] * 1e3,
-        cm[3] * 1e3
-    );
-    assert!(cp[3] - c0[3] > mm(1.0), "{:?} vs {:?}", cp, c0);
-    assert!(c0[3] - cm[3] > mm(1.0), "{:?} vs {:?}", cm, c0);
-}
-
-#[test]
-fn a_non_finite_planned_pose_of_a_roi_in_use_is_refused() {
-    let ok = {
-        let mut w = geometric_vars();
-        initialized(&mut w, None).unwrap();
-        reported_reference(&w)
-    };
-    // Skull in use (the default body + skull): refused, naming the variable.
-    for bad in [f64::NAN, f64::INFINITY] {
-        let mut r = ok;
-        r[3][5] = bad;
-        let mut v = geometric_vars();
-        set_planned(&mut v, &r);
-        let err = initialized(&mut v, None).unwrap_err();
-        assert!(
-            matches!(&err, ModelError::Error(m) if m.contains("planned_skull_tz")),
-            "{err}"
-        );
-    }
-    // C5 not in use: its planned pose is not read.
-    let mut r = ok;
-    r[1][0] = f64::NAN;
-    let mut v = geometric_vars();
-    set_planned(&mut v, &r);
-    initialized(&mut v, None).unwrap();
-    // Without use_planned_reference the planned values are not read at all.
-    let mut v = geometric_vars();
-    v.planned_body_rx = f64::NAN;
-    initialized(&mut v, None).unwrap();
-    assert_eq!(reported_reference(&v), ok);
 }
 
 #[test]
@@ -1008,120 +798,6 @@ fn a_reset_instance_runs_as_a_fresh_one() {
 
 // ---------------------------------------------------- damaged FMU states (issue #17, item 11)
 
-mod damaged_states {
-    use crate::ControllerFmu;
-    use fmu_runtime::fmi2::fmi2Component;
-    use fmu_runtime::instance;
-    use fmu_runtime::testing::{
-        damaged_states_are_refused, forged_state_is_refused, fuzz_calls, fuzz_states, Master, Run,
-    };
-    use rand_chacha::rand_core::{RngCore, SeedableRng};
-
-    /// The geometric membranes (no tables), the other parameters the FMU's defaults (body
-    /// and skull in use).
-    fn ready(m: &Master<ControllerFmu>, name: &str) -> fmi2Component {
-        m.ready(name, None, &[("membrane_model", 0.0)])
-    }
-
-    /// Registrations of body and skull a few millimetres off, once invalid, with forces and
-    /// the couch's pose.
-    fn inputs(m: &Master<ControllerFmu>, c: fmi2Component, k: usize) {
-        let s = (k as f64 + 1.0).sin();
-        for (n, v) in [
-            ("measured_body_tx", 0.002 * s),
-            ("measured_body_rz", 0.004 * s),
-            ("measured_skull_ty", -0.003),
-            ("measured_skull_rx", 0.01 * s),
-            ("valid_body", 1.0),
-            ("valid_skull", if k % 3 == 2 { 0.0 } else { 1.0 }),
-            ("force_1", 10.0),
-            ("force_7", 12.0),
-            ("couch_tx", 0.001 * s),
-        ] {
-            m.set(c, n, v);
-        }
-    }
-
-    fn run() -> Run<'static, ControllerFmu> {
-        Run {
-            ready: &ready,
-            inputs: &inputs,
-            h: 1.0,
-            warmup: 2,
-        }
-    }
-
-    type Payload = (String, instance::Core<ControllerFmu>);
-
-    /// `payload` decoded, changed by `f` and encoded again (a state the controller wrote
-    /// itself but with wrong values: the journal is serialized as it is, unchecked).
-    fn forged(payload: &mut Vec<u8>, f: impl Fn(&mut crate::Core)) {
-        let (guid, mut core): Payload = postcard::from_bytes(payload).unwrap();
-        f(core.model.core.as_mut().expect("initialized"));
-        *payload = postcard::to_stdvec(&(guid, core)).unwrap();
-    }
-
-    #[test]
-    fn a_forged_roi_index_or_journal_is_refused_and_the_instance_steps_on() {
-        // The reported panic (index out of bounds in the replay): a ROI index beyond the
-        // four ROIs. Expected message: Config::validate's.
-        let msg = forged_state_is_refused(
-            &run(),
-            &|p| forged(p, |c| c.config.rois = vec![0, 7]),
-            "controller configuration: ROIs in use [0, 7] must be distinct increasing indices",
-        );
-        eprintln!("{msg}");
-        // A journal entry with one pose for two ROIs in use.
-        forged_state_is_refused(
-            &run(),
-            &|p| forged(p, |c| _ = c.journal[1].poses.pop()),
-            "controller journal entry 1: 1 poses and 2 validity flags for 2 ROIs in use",
-        );
-        // A non-finite force in the journal (the runtime refuses non-finite inputs).
-        forged_state_is_refused(
-            &run(),
-            &|p| forged(p, |c| c.journal[0].forces[3] = f64::NAN),
-            "controller journal entry 0: a pose, force or couch pose is not finite",
-        );
-    }
-
-    #[test]
-    fn a_damaged_serialized_state_is_refused_and_the_instance_stays_usable() {
-        let n = damaged_states_are_refused(&run(), 400);
-        // Every header bit (22 bytes), 400 payload bits, 6 truncations, 2 extensions and the
-        // foreign GUID: > 500 (the exact count depends on the payload's length).
-        assert!(n > 500, "{n}");
-    }
-
-    #[test]
-    fn fuzzed_serialized_states_never_reach_a_panic() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_0a);
-        // An accepted state is rebuilt and its journal replayed: few unoptimised.
-        let n = if cfg!(debug_assertions) { 24 } else { 80 };
-        let t = std::time::Instant::now();
-        let r = fuzz_states(&run(), n, &mut || rng.next_u64());
-        eprintln!("controller: {r:?} in {:?}", t.elapsed());
-        assert_eq!((r.fatal, r.panics), (0, 0), "{r:?}");
-        assert_eq!(r.tried, r.refused + r.accepted);
-        // Kinds 3-8 (2/3 of the mutations) are refused past the envelope often enough that
-        // the FMU's checks are exercised (a count of this seed, with margin).
-        assert!(r.refused_inside > n / 10, "{r:?}");
-    }
-
-    #[test]
-    fn random_call_sequences_never_return_fatal() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x17_11_0b);
-        let n = if cfg!(debug_assertions) { 4 } else { 30 };
-        let t = std::time::Instant::now();
-        let r = fuzz_calls(&run(), n, 40, &mut || rng.next_u64());
-        eprintln!("controller: {r:?} in {:?}", t.elapsed());
-        assert_eq!((r.fatal, r.own_refused), (0, 0), "{r:?}");
-        // The sequences reach the parts they are for (counts of this seed, with margin: 1 in
-        // 4 calls is a step, 3 in 20 a (de)serialization; about a third are refused).
-        assert!(r.steps > n && r.error > 4 * n && r.mutated > n, "{r:?}");
-    }
-}
-
 #[test]
 fn with_a_measurement_latency_a_correction_is_held_until_its_registration_arrives() {
     // measurement_latency 3: after the first correction the next two registrations (of a
@@ -1173,3 +849,6 @@ fn with_a_measurement_latency_a_correction_is_held_until_its_registration_arrive
     let e = initialized(&mut v, None).unwrap_err();
     assert!(e.to_string().contains("measurement_latency"), "{e}");
 }
+
+mod damaged_states;
+mod planned;
