@@ -263,17 +263,17 @@ fn master_loop_with_stuck_patches_reaches_the_monolithic_equilibrium() {
 
 #[test]
 fn a_flat_membrane_is_a_valid_input_and_the_head_may_rest_on_its_plate() {
-    // A piston at u = 0 (Table 7-1: 0 <= u <= 1) leaves its membrane flat: the membrane
-    // reports free_deflection = 0 and sphere_curvature = 0, which the FMU used to refuse
-    // (144 of the 192 failed trials of the thesis run). Here A1- (on C2) is flat at the
-    // reference inputs of Eq. (7-38): nothing opposes A1+'s 15 N on C2 but the soft LR neck
-    // (K_11 q_1, Eq. 6-28), so C2 goes over to A1-'s base plate (10 mm away) and rests on it:
-    // the monolithic patient crate, whose membrane law ends at delta(u), finds no equilibrium
-    // there. Expected: the master's loop reaches a fixed point (|x' - x| < 1e-12 m); the flat
-    // membrane is evaluated at x = delta = 0 (no force) and C2 is pressed into A1-'s plate
-    // (K_p = 1e6 N/m, membrane::BASE_PLATE_STIFFNESS) by F_plate / K_p only (gap_1 < 0, above
-    // -0.1 mm); independent statics (Problem::load_balance, no Jacobians, the plate force
-    // included) with the springs of the fixed point balance every joint to 1e-9.
+    // A piston at u = 0 (Table 7-1: 0 <= u <= 1) leaves its membrane flat: the membrane reports
+    // free_deflection = 0 and sphere_curvature = 0, a valid input: refusing it would fail every
+    // trial of the thesis run in which a piston reaches 0. Here A1- (on C2) is flat at the
+    // reference inputs of Eq. (7-38): nothing opposes A1+'s 15 N on C2 but the soft LR neck (K_11
+    // q_1, Eq. 6-28), so C2 goes over to A1-'s base plate (10 mm away) and rests on it: the
+    // monolithic patient crate, whose membrane law ends at delta(u), finds no equilibrium there.
+    // Expected: the master's loop reaches a fixed point (|x' - x| < 1e-12 m); the flat membrane is
+    // evaluated at x = delta = 0 (no force) and C2 is pressed into A1-'s plate (K_p = 1e6 N/m,
+    // membrane::BASE_PLATE_STIFFNESS) by F_plate / K_p only (gap_1 < 0, above -0.1 mm); independent
+    // statics (Problem::load_balance, no Jacobians, the plate force included) with the springs of
+    // the fixed point balance every joint to 1e-9.
     let m = membranes();
     let patient = Patient::new(m.clone(), Parameters::default()).unwrap();
     let mut u = patient.reference().unwrap().input;
@@ -555,9 +555,9 @@ fn a_longer_neck_at_the_nominal_input_reaches_a_stable_equilibrium_of_the_patien
     // Eq. (7-38) input. The median patient's device puts the longer neck's head at the device
     // centre by a 13.8 deg extension (patient::Patient::configure, Eq. 6-20), the temple
     // actuators A3 then have 4.0-4.7 mm of stroke instead of 10 mm and the nominal input
-    // presses them to 112-228 N. The loop used to cycle between two heads 18 deg apart (body
-    // offset 0) or to run away to q_5 = -1.76 rad (fraction 1): the power spring of A4 through
-    // 1.75 N at 4.0 mm had the head fall 13 mm into a membrane that then reported 426 N.
+    // presses them to 112-228 N. The hazard: a loop that cycles between two heads 18 deg apart
+    // (body offset 0) or runs away to q_5 = -1.76 rad (fraction 1), e.g. when a power spring
+    // of A4 through 1.75 N at 4.0 mm lets the head fall 13 mm into a membrane that reports 426 N.
     // Expected: the master's loop reaches a fixed point (|x' - x| < 1e-12 m, at most 30 tries;
     // converge) whose q is an equilibrium of the patient crate's own model (its membrane law
     // evaluated directly, no spring model: |grad Pi| < 1e-9 N, N m) and a minimum there

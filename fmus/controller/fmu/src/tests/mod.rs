@@ -707,10 +707,9 @@ fn a_refused_estimate_is_discarded_and_the_next_fraction_starts_at_the_reference
     assert_eq!(v.status, status_code(Status::Released));
     assert_eq!(v.pistons(), [0.0; 8]);
     let core = m.core.as_mut().unwrap();
-    // The first of these in-range estimates that the nominal model refuses. A neck length
-    // scale of 1.3 was refused until the seat (c12a87c: a patient whose neck differs lies with
-    // his skull at the device centre), which the nominal model now accepts (geometric
-    // membranes: every scale in (0.5, 1.5) tried); a head mass of 100 kg is refused (the back
+    // The first of these in-range estimates that the nominal model refuses. Every neck length
+    // scale in (0.5, 1.5) is accepted (geometric membranes: the seat puts a patient whose neck
+    // differs with his skull at the device centre); a head mass of 100 kg is refused (the back
     // actuator A4 cannot carry its ~520 N share even at u = 1), and the update can run away
     // in the head mass.
     let mass = anatomy_head_mass();

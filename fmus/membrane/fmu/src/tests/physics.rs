@@ -13,8 +13,8 @@ fn force_stiffness(m: &mut MembraneFmu, v: &mut MembraneVars, x: f64) -> (f64, f
 
 #[test]
 fn compression_beyond_the_free_deflection_is_base_plate_contact() {
-    // Issue #6: x > delta(u) was a Discard; now the head presses the flattened membrane onto
-    // the base plate: F = F(delta) + BASE_PLATE_STIFFNESS (x - delta), k = BASE_PLATE_STIFFNESS
+    // x > delta(u) is no Discard: the head presses the flattened membrane onto the base
+    // plate: F = F(delta) + BASE_PLATE_STIFFNESS (x - delta), k = BASE_PLATE_STIFFNESS
     // (the contact law of membrane::InflatedMembrane::state_extended).
     for model in [0, 1] {
         let mut v = MembraneVars {
