@@ -29,11 +29,10 @@ use anatomy::back::BackShape;
 use anatomy::placement::skull_in_device;
 use anatomy::placement::CcPlacement;
 use anatomy::Pose;
+use master::scenario::DEG;
 use membrane::{Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
 use patient::{MembraneModel, Membranes, Parameters, Patient, Reference};
-
-const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// A body offset along CC (`t_y`), mm.
 fn cc(mm: f64) -> Pose {

@@ -39,6 +39,7 @@ use anatomy::neck::C1_SKULL_POINT;
 use anatomy::placement::{place_head, skull_in_device, PlacementSettings};
 use anatomy::{Coordinates, Pose};
 use controller::{Controller, NominalModel, Observation, Settings};
+use master::scenario::DEG;
 use membrane::{Contact, MechanicsTables, TableSpec};
 use nalgebra::{Matrix2, Vector2, Vector3};
 use patient::nominal::Nominal;
@@ -46,8 +47,6 @@ use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-
-const DEG: f64 = std::f64::consts::PI / 180.0;
 const A4: usize = 6;
 const A5: usize = 7;
 /// CC body offsets, mm.

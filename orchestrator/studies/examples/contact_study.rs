@@ -17,12 +17,11 @@ use std::sync::Arc;
 use anatomy::actuator::{Actuator, PerActuator};
 use anatomy::contact::ContactKind;
 use anatomy::{Coordinates, Pose, Roi};
+use master::scenario::DEG;
 use membrane::{Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
 use patient::model::ContactSettings;
 use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient, Solution};
-
-const DEG: f64 = std::f64::consts::PI / 180.0;
 /// Table 5-3's moments (body frame; extension is -M_x) and Table 7-4's figures (deg / mm).
 const MODES: [(&str, [f64; 3], (f64, f64)); 3] = [
     ("extension 1.30 N m", [-1.30, 0.0, 0.0], (0.14, 0.10)),
