@@ -29,6 +29,7 @@ use std::path::PathBuf;
 
 use master::scenario::{Roi, Scenario};
 use rayon::prelude::*;
+use studies::compare::StepTrial;
 use studies::monolithic::{Models, System, Variant};
 
 /// The first correction of a trial, as the controller reported it.
@@ -93,33 +94,9 @@ fn nominal_at_step(
     out: &controller::StepOutput,
 ) -> Option<(Result<(), String>, f64)> {
     use controller::NominalModel;
-    let x = out.estimate?;
-    let du = out.qp.as_ref()?.delta_u;
-    let body = controller::body_of(&x);
-    let q0 = nominal
-        .equilibrium_for_correction_near(
-            &controller::couch_command_of(u),
-            &body,
-            &controller::pistons_of(u),
-            &controller::joints_of(&x),
-        )
-        .ok()?
-        .q;
-    let at = |alpha: f64| {
-        let mut u1 = u + du * alpha;
-        for i in 0..8 {
-            u1[6 + i] = u1[6 + i].clamp(0.0, 1.0);
-        }
-        nominal
-            .equilibrium_point_near(
-                &controller::couch_command_of(&u1),
-                &body,
-                &controller::pistons_of(&u1),
-                &q0,
-            )
-            .map(|_| ())
-            .map_err(|e| e.to_string())
-    };
+    let step = StepTrial::new(nominal, u, out)?;
+    let (du, body, q0) = (step.du, step.body, step.q0);
+    let at = |alpha: f64| step.at(alpha).map(|_| ()).map_err(|e| e.to_string());
     let full = at(1.0);
     if std::env::var_os("T72_PISTONS").is_some() {
         // The whole step's pistons (before clamping) and the membranes' forces at the start.
@@ -391,135 +368,145 @@ fn main() -> anyhow::Result<()> {
             .collect();
         let ok: Vec<&Trial> = runs.iter().flatten().collect();
         if let Some(prefix) = &dump {
-            // One line per trial, iteration and ROI: errors in deg and mm.
-            let mut out = String::from("trial,class,step_scale,iteration,roi,rx,ry,rz,tx,ty,tz\n");
-            for t in &ok {
-                for (it, rois) in t.errors.iter().enumerate() {
-                    for (r, e) in rois {
-                        let v: Vec<String> = (0..6)
-                            .map(|a| {
-                                format!("{}", if a < 3 { e[a].to_degrees() } else { e[a] * 1e3 })
-                            })
-                            .collect();
-                        out += &format!(
-                            "{},{:?},{},{it},{},{}\n",
-                            t.trial,
-                            t.class,
-                            t.step_scale,
-                            r.as_str(),
-                            v.join(",")
-                        );
-                    }
-                }
-            }
-            let file = format!(
-                "{}-{}.csv",
-                prefix.display(),
-                label.replace([' ', ',', '/'], "_")
-            );
-            std::fs::write(&file, out)?;
+            dump_trials(prefix, label, &ok)?;
         }
+        print_variant(&name, label, trials, &ok);
+    }
+    Ok(())
+}
+
+/// `PREFIX-<variant>.csv`: one line per trial, iteration and ROI, the errors in deg and mm.
+fn dump_trials(prefix: &std::path::Path, label: &str, ok: &[&Trial]) -> anyhow::Result<()> {
+    // One line per trial, iteration and ROI: errors in deg and mm.
+    let mut out = String::from("trial,class,step_scale,iteration,roi,rx,ry,rz,tx,ty,tz\n");
+    for t in ok {
+        for (it, rois) in t.errors.iter().enumerate() {
+            for (r, e) in rois {
+                let v: Vec<String> = (0..6)
+                    .map(|a| format!("{}", if a < 3 { e[a].to_degrees() } else { e[a] * 1e3 }))
+                    .collect();
+                out += &format!(
+                    "{},{:?},{},{it},{},{}\n",
+                    t.trial,
+                    t.class,
+                    t.step_scale,
+                    r.as_str(),
+                    v.join(",")
+                );
+            }
+        }
+    }
+    let file = format!(
+        "{}-{}.csv",
+        prefix.display(),
+        label.replace([' ', ',', '/'], "_")
+    );
+    std::fs::write(&file, out)?;
+    Ok(())
+}
+
+/// The statistics of one variant: pooled, per ROI and per class of the first correction,
+/// then why first steps were cut, limited or held.
+fn print_variant(name: &str, label: &str, trials: u32, ok: &[&Trial]) {
+    println!(
+        "\n== {name}, {label}: {} of {trials} trials completed ==",
+        ok.len()
+    );
+    for it in [0usize, 1] {
         println!(
-            "\n== {name}, {label}: {} of {trials} trials completed ==",
-            ok.len()
+            "{}",
+            line(
+                &format!("iteration {it}, pooled"),
+                ok.len(),
+                stats(ok, it, None)
+            )
         );
+    }
+    for roi in [Roi::Body, Roi::Skull] {
         for it in [0usize, 1] {
             println!(
                 "{}",
                 line(
-                    &format!("iteration {it}, pooled"),
+                    &format!("iteration {it}, {}", roi.as_str()),
                     ok.len(),
-                    stats(&ok, it, None)
+                    stats(ok, it, Some(roi))
                 )
             );
         }
-        for roi in [Roi::Body, Roi::Skull] {
-            for it in [0usize, 1] {
-                println!(
-                    "{}",
-                    line(
-                        &format!("iteration {it}, {}", roi.as_str()),
-                        ok.len(),
-                        stats(&ok, it, Some(roi))
-                    )
-                );
-            }
+    }
+    for c in CLASSES {
+        let sel: Vec<&Trial> = ok.iter().copied().filter(|t| t.class == c).collect();
+        if sel.is_empty() {
+            continue;
         }
-        for c in CLASSES {
-            let sel: Vec<&Trial> = ok.iter().copied().filter(|t| t.class == c).collect();
-            if sel.is_empty() {
-                continue;
-            }
-            let scale = rms(sel.iter().map(|t| t.step_scale).filter(|x| x.is_finite()));
-            println!(
-                "{}   (step scale rms {scale:.3}; iteration 0 3D {:.3} deg {:.3} mm)",
-                line(
-                    &format!("first step {c:?}"),
-                    sel.len(),
-                    stats(&sel, 1, None)
-                ),
-                stats(&sel, 0, None).1,
-                stats(&sel, 0, None).2
-            );
-        }
-        let cut: Vec<&(Result<(), String>, f64)> =
-            ok.iter().filter_map(|t| t.why_cut.as_ref()).collect();
-        if !cut.is_empty() {
-            let fails = cut.iter().filter(|(r, _)| r.is_err()).count();
-            let range = cut
-                .iter()
-                .filter(|(r, _)| r.as_ref().is_err_and(|e| e.contains("not finite")))
-                .count();
-            let same = ok
-                .iter()
-                .filter_map(|t| t.why_cut.as_ref().map(|(_, a)| (a, t.step_scale)))
-                .filter(|(a, s)| **a == *s)
-                .count();
-            println!(
-                "  step check: {} shortened first steps; at the full step the nominal model has no stable equilibrium in {fails} ({range} of them: forces not finite, compression beyond the membrane's range); in {same} the controller's alpha is the largest 2^-j with an equilibrium",
-                cut.len()
-            );
-            let mut msgs: Vec<String> = cut
-                .iter()
-                .filter_map(|(r, _)| r.as_ref().err())
-                .map(|e| {
-                    // The message without its numbers: one line per kind of failure.
-                    let cut = e.find(|c: char| c.is_ascii_digit()).unwrap_or(e.len());
-                    e[..cut].chars().take(120).collect()
-                })
-                .collect();
-            msgs.sort();
-            let mut counted: Vec<(String, usize)> = Vec::new();
-            for m in msgs {
-                match counted.last_mut() {
-                    Some((l, n)) if *l == m => *n += 1,
-                    _ => counted.push((m, 1)),
-                }
-            }
-            for (m, n) in counted {
-                println!("    {n:>3} x {m}");
-            }
-        }
-        let mut limits: Vec<&str> = ok.iter().filter_map(|t| t.limit).collect();
-        limits.sort();
-        for l in limits.iter().collect::<std::collections::BTreeSet<_>>() {
-            println!(
-                "  whole first step, saturated on {l}: {} trials",
-                limits.iter().filter(|x| *x == l).count()
-            );
-        }
-        let mut why: Vec<&str> = ok
+        let scale = rms(sel.iter().map(|t| t.step_scale).filter(|x| x.is_finite()));
+        println!(
+            "{}   (step scale rms {scale:.3}; iteration 0 3D {:.3} deg {:.3} mm)",
+            line(
+                &format!("first step {c:?}"),
+                sel.len(),
+                stats(&sel, 1, None)
+            ),
+            stats(&sel, 0, None).1,
+            stats(&sel, 0, None).2
+        );
+    }
+    let cut: Vec<&(Result<(), String>, f64)> =
+        ok.iter().filter_map(|t| t.why_cut.as_ref()).collect();
+    if !cut.is_empty() {
+        let fails = cut.iter().filter(|(r, _)| r.is_err()).count();
+        let range = cut
             .iter()
-            .filter_map(|t| t.held_because.as_deref())
+            .filter(|(r, _)| r.as_ref().is_err_and(|e| e.contains("not finite")))
+            .count();
+        let same = ok
+            .iter()
+            .filter_map(|t| t.why_cut.as_ref().map(|(_, a)| (a, t.step_scale)))
+            .filter(|(a, s)| **a == *s)
+            .count();
+        println!(
+            "  step check: {} shortened first steps; at the full step the nominal model has no stable equilibrium in {fails} ({range} of them: forces not finite, compression beyond the membrane's range); in {same} the controller's alpha is the largest 2^-j with an equilibrium",
+            cut.len()
+        );
+        let mut msgs: Vec<String> = cut
+            .iter()
+            .filter_map(|(r, _)| r.as_ref().err())
+            .map(|e| {
+                // The message without its numbers: one line per kind of failure.
+                let cut = e.find(|c: char| c.is_ascii_digit()).unwrap_or(e.len());
+                e[..cut].chars().take(120).collect()
+            })
             .collect();
-        why.sort();
-        why.dedup();
-        for w in why {
-            println!(
-                "  held because: {}",
-                w.chars().take(200).collect::<String>()
-            );
+        msgs.sort();
+        let mut counted: Vec<(String, usize)> = Vec::new();
+        for m in msgs {
+            match counted.last_mut() {
+                Some((l, n)) if *l == m => *n += 1,
+                _ => counted.push((m, 1)),
+            }
+        }
+        for (m, n) in counted {
+            println!("    {n:>3} x {m}");
         }
     }
-    Ok(())
+    let mut limits: Vec<&str> = ok.iter().filter_map(|t| t.limit).collect();
+    limits.sort();
+    for l in limits.iter().collect::<std::collections::BTreeSet<_>>() {
+        println!(
+            "  whole first step, saturated on {l}: {} trials",
+            limits.iter().filter(|x| *x == l).count()
+        );
+    }
+    let mut why: Vec<&str> = ok
+        .iter()
+        .filter_map(|t| t.held_because.as_deref())
+        .collect();
+    why.sort();
+    why.dedup();
+    for w in why {
+        println!(
+            "  held because: {}",
+            w.chars().take(200).collect::<String>()
+        );
+    }
 }
