@@ -644,6 +644,161 @@ fn back_variant(p: &Patient, back: &HeadNeckMesh) {
     }
 }
 
+/// (b) First-order estimates from the back contacts' slopes, with the placement's own
+/// rotation per mm (measured in (a) if it ran).
+fn section_b(p: &Patient, r: &Reference, ours: &Back, fit: &[f64; 5]) {
+    println!("\n## (b) first-order estimates from the back contacts' slopes");
+    // The placement's own rotation per mm (measured in (a), else measured here).
+    let a_p = if fit[0].is_finite() {
+        fit[0] * DEG * 1e3
+    } else {
+        let q = placed(p, &cc(1.0)).unwrap();
+        (skull(p, &cc(1.0), &q) - r.pose)[0] * 1e3
+    };
+    part_b("ours (generated mesh)", ours, a_p);
+    part_b(
+        "thesis' inclinations (Fig. 5-3) at our contacts",
+        &thesis_back(ours),
+        a_p,
+    );
+    part_b(
+        "thesis' inclinations, head kept level by the placement",
+        &thesis_back(ours),
+        0.0,
+    );
+    part_b("ours, head kept level by the placement", ours, 0.0);
+}
+
+/// (c) The placement weighting L of Eq. (6-20): its rotation scale.
+fn section_c(p: &Patient, r: &Reference, ours: &Back) {
+    println!(
+        "\n## (c) the placement weighting L of Eq. (6-20): rotation scale (default 2 deg per 1 mm)"
+    );
+    for rot_deg in [0.25, 0.5, 1.0, 2.0, 4.0] {
+        let mut v = p.clone();
+        v.placement = PlacementSettings {
+            scale: Pose::new(
+                rot_deg * DEG,
+                rot_deg * DEG,
+                rot_deg * DEG,
+                1e-3,
+                1e-3,
+                1e-3,
+            ),
+            ..PlacementSettings::default()
+        };
+        println!("L rotations {rot_deg} deg:");
+        println!("  {}", held_range(&v, None, r));
+        let f = part_a(&v, None, r, false);
+        println!(
+            "    first-order (point contacts at the placed head) {:+.3} deg/mm",
+            ours.material(f[0] * DEG * 1e3) / DEG * 1e-3
+        );
+    }
+}
+
+/// (c) The CC location left out of Eq. (6-20).
+fn section_c_cc(p: &Patient, r: &Reference, ours: &Back) {
+    // The CC location left out of Eq. (6-20) (no actuator acts along CC, so a CC error
+    // does not take the head from between the actuators): L's CC entry 1 km.
+    let mut v = p.clone();
+    v.placement.scale[4] = 1e3;
+    println!("L = 2 deg : 1 mm, CC location not weighted (L_y = 1 km):");
+    println!("  {}", held_range(&v, None, r));
+    let f = part_a(&v, None, r, false);
+    println!(
+        "    first-order (point contacts at the placed head) {:+.3} deg/mm",
+        ours.material(f[0] * DEG * 1e3) / DEG * 1e-3
+    );
+}
+
+/// (d) Other back surfaces for the back pair.
+fn section_d(p: &Patient) {
+    println!("\n## (d) other back surfaces for the back pair (the side actuators keep the generated head)");
+    // Our shape on a finer mesh (the analytic ellipsoid's slopes, not the 64-segment
+    // facets'); and an ellipsoid through the Table 5-2 heights with the thesis' Fig. 5-3
+    // inclinations and this head's AP semi-axis (the anatomy::actuator note: centre
+    // y = 176 mm, height 272 mm). Used for the back pair only: on the thesis-shaped head
+    // A1's axis would meet the head instead of the neck.
+    let thesis_shape = Shape {
+        head_centre: Vector3::new(0.0, 0.176, 0.010),
+        head_semi_axes: Vector3::new(0.076, 0.136, 0.095),
+        ..Shape::default()
+    };
+    let mut level = p.clone();
+    let rl = 0.25 * DEG;
+    level.placement.scale = Pose::new(rl, rl, rl, 1e-3, 1e-3, 1e-3);
+    for (label, shape, base) in [
+        (
+            "our shape, 256 segments (analytic slopes)",
+            Shape::default(),
+            p,
+        ),
+        (
+            "thesis' inclinations (12.5 deg at A4, 18.8 deg at A5)",
+            thesis_shape,
+            p,
+        ),
+        (
+            "thesis' inclinations, placement L = 0.25 deg : 1 mm",
+            thesis_shape,
+            &level,
+        ),
+    ] {
+        println!("### {label}");
+        back_variant(base, &HeadNeckMesh::generate(shape, 256));
+    }
+}
+
+/// (e) The first correction in the closed loop, per placement and body-offset SD.
+fn section_e(p: &Patient, trials: usize) {
+    println!("\n## (e) first correction, closed loop (FC on, observer, body + skull, noise), {trials} draws of Eq. (7-39)");
+    let mut level = p.clone();
+    let r = 0.25 * DEG;
+    level.placement.scale = Pose::new(r, r, r, 1e-3, 1e-3, 1e-3);
+    let mut no_cc_l = p.clone();
+    no_cc_l.placement.scale[4] = 1e3;
+    let eq = [DEG, 5f64.sqrt() * 1e-3, 5f64.sqrt() * 1e-3];
+    let no_cc = [eq[0], eq[1], 0.0];
+    let cc_only = [0.0, 0.0, eq[2]];
+    for (name, v, sd) in [
+        ("default placement (L = 2 deg : 1 mm), Eq. 7-39", p, eq),
+        ("placement L = 0.25 deg : 1 mm, Eq. 7-39", &level, eq),
+        (
+            "placement without the CC location (L_y = 1 km), Eq. 7-39",
+            &no_cc_l,
+            eq,
+        ),
+        ("default placement, CC SD 0", p, no_cc),
+        ("default placement, CC only", p, cc_only),
+        ("placement L = 0.25 deg : 1 mm, CC only", &level, cc_only),
+        (
+            "placement without the CC location, CC only",
+            &no_cc_l,
+            cc_only,
+        ),
+    ] {
+        println!("  {name}:");
+        let f = part_e(v, trials, sd);
+        println!(
+            "    {} of {trials} trials ran; skull rx RMS before {:.3} deg, after the first correction {:.3} deg ({} trials); \
+             shortened {} (mean step scale {:.2}), no stable nominal equilibrium at the whole step in {}{}",
+            f.ran,
+            (f.before / f.ran.max(1) as f64).sqrt() / DEG,
+            (f.after / f.after_n.max(1) as f64).sqrt() / DEG,
+            f.after_n,
+            f.shortened,
+            f.scale / f.shortened.max(1) as f64,
+            f.unstable,
+            if f.failures.is_empty() {
+                String::new()
+            } else {
+                format!("; failed: {}", f.failures.join(", "))
+            }
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let parts = args
@@ -679,145 +834,18 @@ fn main() {
         fit = part_a(&p, None, &r, true);
     }
     if parts.contains('b') {
-        println!("\n## (b) first-order estimates from the back contacts' slopes");
-        // The placement's own rotation per mm (measured in (a), else measured here).
-        let a_p = if fit[0].is_finite() {
-            fit[0] * DEG * 1e3
-        } else {
-            let q = placed(&p, &cc(1.0)).unwrap();
-            (skull(&p, &cc(1.0), &q) - r.pose)[0] * 1e3
-        };
-        part_b("ours (generated mesh)", &ours, a_p);
-        part_b(
-            "thesis' inclinations (Fig. 5-3) at our contacts",
-            &thesis_back(&ours),
-            a_p,
-        );
-        part_b(
-            "thesis' inclinations, head kept level by the placement",
-            &thesis_back(&ours),
-            0.0,
-        );
-        part_b("ours, head kept level by the placement", &ours, 0.0);
+        section_b(&p, &r, &ours, &fit);
     }
     if parts.contains('c') {
-        println!("\n## (c) the placement weighting L of Eq. (6-20): rotation scale (default 2 deg per 1 mm)");
-        for rot_deg in [0.25, 0.5, 1.0, 2.0, 4.0] {
-            let mut v = p.clone();
-            v.placement = PlacementSettings {
-                scale: Pose::new(
-                    rot_deg * DEG,
-                    rot_deg * DEG,
-                    rot_deg * DEG,
-                    1e-3,
-                    1e-3,
-                    1e-3,
-                ),
-                ..PlacementSettings::default()
-            };
-            println!("L rotations {rot_deg} deg:");
-            println!("  {}", held_range(&v, None, &r));
-            let f = part_a(&v, None, &r, false);
-            println!(
-                "    first-order (point contacts at the placed head) {:+.3} deg/mm",
-                ours.material(f[0] * DEG * 1e3) / DEG * 1e-3
-            );
-        }
+        section_c(&p, &r, &ours);
     }
     if parts.contains('c') {
-        // The CC location left out of Eq. (6-20) (no actuator acts along CC, so a CC error
-        // does not take the head from between the actuators): L's CC entry 1 km.
-        let mut v = p.clone();
-        v.placement.scale[4] = 1e3;
-        println!("L = 2 deg : 1 mm, CC location not weighted (L_y = 1 km):");
-        println!("  {}", held_range(&v, None, &r));
-        let f = part_a(&v, None, &r, false);
-        println!(
-            "    first-order (point contacts at the placed head) {:+.3} deg/mm",
-            ours.material(f[0] * DEG * 1e3) / DEG * 1e-3
-        );
+        section_c_cc(&p, &r, &ours);
     }
     if parts.contains('d') {
-        println!("\n## (d) other back surfaces for the back pair (the side actuators keep the generated head)");
-        // Our shape on a finer mesh (the analytic ellipsoid's slopes, not the 64-segment
-        // facets'); and an ellipsoid through the Table 5-2 heights with the thesis' Fig. 5-3
-        // inclinations and this head's AP semi-axis (the anatomy::actuator note: centre
-        // y = 176 mm, height 272 mm). Used for the back pair only: on the thesis-shaped head
-        // A1's axis would meet the head instead of the neck.
-        let thesis_shape = Shape {
-            head_centre: Vector3::new(0.0, 0.176, 0.010),
-            head_semi_axes: Vector3::new(0.076, 0.136, 0.095),
-            ..Shape::default()
-        };
-        let mut level = p.clone();
-        let rl = 0.25 * DEG;
-        level.placement.scale = Pose::new(rl, rl, rl, 1e-3, 1e-3, 1e-3);
-        for (label, shape, base) in [
-            (
-                "our shape, 256 segments (analytic slopes)",
-                Shape::default(),
-                &p,
-            ),
-            (
-                "thesis' inclinations (12.5 deg at A4, 18.8 deg at A5)",
-                thesis_shape,
-                &p,
-            ),
-            (
-                "thesis' inclinations, placement L = 0.25 deg : 1 mm",
-                thesis_shape,
-                &level,
-            ),
-        ] {
-            println!("### {label}");
-            back_variant(base, &HeadNeckMesh::generate(shape, 256));
-        }
+        section_d(&p);
     }
     if parts.contains('e') {
-        println!("\n## (e) first correction, closed loop (FC on, observer, body + skull, noise), {trials} draws of Eq. (7-39)");
-        let mut level = p.clone();
-        let r = 0.25 * DEG;
-        level.placement.scale = Pose::new(r, r, r, 1e-3, 1e-3, 1e-3);
-        let mut no_cc_l = p.clone();
-        no_cc_l.placement.scale[4] = 1e3;
-        let eq = [DEG, 5f64.sqrt() * 1e-3, 5f64.sqrt() * 1e-3];
-        let no_cc = [eq[0], eq[1], 0.0];
-        let cc_only = [0.0, 0.0, eq[2]];
-        for (name, v, sd) in [
-            ("default placement (L = 2 deg : 1 mm), Eq. 7-39", &p, eq),
-            ("placement L = 0.25 deg : 1 mm, Eq. 7-39", &level, eq),
-            (
-                "placement without the CC location (L_y = 1 km), Eq. 7-39",
-                &no_cc_l,
-                eq,
-            ),
-            ("default placement, CC SD 0", &p, no_cc),
-            ("default placement, CC only", &p, cc_only),
-            ("placement L = 0.25 deg : 1 mm, CC only", &level, cc_only),
-            (
-                "placement without the CC location, CC only",
-                &no_cc_l,
-                cc_only,
-            ),
-        ] {
-            println!("  {name}:");
-            let f = part_e(v, trials, sd);
-            println!(
-                "    {} of {trials} trials ran; skull rx RMS before {:.3} deg, after the first correction {:.3} deg ({} trials); \
-                 shortened {} (mean step scale {:.2}), no stable nominal equilibrium at the whole step in {}{}",
-                f.ran,
-                (f.before / f.ran.max(1) as f64).sqrt() / DEG,
-                (f.after / f.after_n.max(1) as f64).sqrt() / DEG,
-                f.after_n,
-                f.shortened,
-                f.scale / f.shortened.max(1) as f64,
-                f.unstable,
-                if f.failures.is_empty() {
-                    String::new()
-                } else {
-                    format!("; failed: {}", f.failures.join(", "))
-                }
-            );
-        }
+        section_e(&p, trials);
     }
 }

@@ -21,7 +21,7 @@ use master::scenario::DEG;
 use membrane::{Contact, MechanicsTables, TableSpec};
 use nalgebra::Vector3;
 use patient::model::ContactSettings;
-use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient, Solution};
+use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient, Reference, Solution};
 /// Table 5-3's moments (body frame; extension is -M_x) and Table 7-4's figures (deg / mm).
 const MODES: [(&str, [f64; 3], (f64, f64)); 3] = [
     ("extension 1.30 N m", [-1.30, 0.0, 0.0], (0.14, 0.10)),
@@ -72,6 +72,139 @@ fn label(c: &ContactSettings) -> String {
     }
 }
 
+/// One part of the study, on the reference patient, its reference and the contact laws.
+type Part = fn(&Patient, &Reference, &[ContactSettings]);
+
+/// (a) The reference equilibrium per contact law: its smallest Hessian eigenvalue, forces
+/// and tangential stiffness.
+fn part_a(base: &Patient, r: &Reference, contacts: &[ContactSettings]) {
+    let zero = Vector3::zeros();
+    println!("## (a) reference equilibrium (pistons at Eq. 7-38's input)\n");
+    println!("| contact | smallest Hessian eigenvalue | forces A1- A2- A3- A4 A5 [N] | k_t A1- A2- A3- A4 A5 [N/m] |");
+    println!("|---|---|---|---|");
+    for c in &contacts[..2] {
+        let mut p = base.clone();
+        p.contact = *c;
+        let (s, _) = solve(&p, &r.configuration, &r.input, &zero, &r.q, None).unwrap();
+        let law = p.law(&r.input).unwrap();
+        let f = s.equilibrium.forces();
+        let kt: Vec<String> = [0usize, 1, 2, 6, 7]
+            .iter()
+            .map(|&i| {
+                use anatomy::actuator::ActuatorLaw;
+                format!(
+                    "{:.0}",
+                    law.tangential_stiffness(
+                        Actuator::ALL[i],
+                        s.equilibrium.actuators[i].compression
+                    )
+                )
+            })
+            .collect();
+        println!(
+            "| {} | {:.2} | {:.2} {:.2} {:.2} {:.2} {:.2} | {} |",
+            label(c),
+            margin(&s),
+            f[0],
+            f[1],
+            f[2],
+            f[6],
+            f[7],
+            kt.join(" ")
+        );
+    }
+}
+
+/// (b) Table 7-4 per contact law: the moment on the skull with the pistons held.
+fn part_b(base: &Patient, r: &Reference, contacts: &[ContactSettings]) {
+    let zero = Vector3::zeros();
+    println!("\n## (b) Table 7-4: moment on the skull, pistons held (worst component, deg / mm)\n");
+    println!("| contact | extension | lateral bending | axial rotation |");
+    println!("|---|---|---|---|");
+    println!(
+        "| thesis (Table 7-4) | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} |",
+        MODES[0].2 .0, MODES[0].2 .1, MODES[1].2 .0, MODES[1].2 .1, MODES[2].2 .0, MODES[2].2 .1
+    );
+    for c in contacts {
+        let mut p = base.clone();
+        p.contact = *c;
+        let (s0, a0) = solve(&p, &r.configuration, &r.input, &zero, &r.q, None).unwrap();
+        let mut cells = Vec::new();
+        for (_, mo, _) in MODES {
+            let mo = Vector3::from(mo);
+            let cell = match solve(
+                &p,
+                &r.configuration,
+                &r.input,
+                &mo,
+                &s0.equilibrium.q,
+                Some(a0),
+            ) {
+                Ok((s, _)) => {
+                    let d = skull(&p, &s.equilibrium.q) - skull(&p, &s0.equilibrium.q);
+                    format!(
+                        "{:.3} / {:.3}",
+                        d.fixed_rows::<3>(0).amax() / DEG,
+                        d.fixed_rows::<3>(3).amax() * 1e3
+                    )
+                }
+                Err(e) => format!("fails ({})", e.chars().take(40).collect::<String>()),
+            };
+            cells.push(cell);
+        }
+        println!("| {} | {} |", label(c), cells.join(" | "));
+    }
+}
+
+/// (c) The smallest Hessian eigenvalue over CC body offsets, per contact law and placement.
+fn part_c(base: &Patient, r: &Reference, contacts: &[ContactSettings]) {
+    let zero = Vector3::zeros();
+    println!("\n## (c) CC body offsets at the reference input: smallest Hessian eigenvalue (x: no equilibrium)\n");
+    let offsets: Vec<f64> = (-8..=8).map(|v| v as f64).collect();
+    println!(
+        "| contact, placement | {} |",
+        offsets
+            .iter()
+            .map(|o| format!("{o:+.0}"))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    println!("|---|{}", "---|".repeat(offsets.len()));
+    for c in &contacts[..2] {
+        for cc_free in [false, true] {
+            let mut p = base.clone();
+            p.contact = *c;
+            if cc_free {
+                p.placement.scale[4] = 1e3; // L_y = 1 km: the CC location not weighted
+            }
+            let cells: Vec<String> = offsets
+                .iter()
+                .map(|ty| {
+                    let mut b = Pose::zeros();
+                    b[4] = ty * 1e-3;
+                    let Ok(cfg) = p.configure(&b) else {
+                        return "x".into();
+                    };
+                    match solve(&p, &cfg, &r.input, &zero, &cfg.placed, None) {
+                        Ok((s, _)) => format!("{:.1}", margin(&s)),
+                        Err(_) => "x".into(),
+                    }
+                })
+                .collect();
+            println!(
+                "| {}, {} | {} |",
+                label(c),
+                if cc_free {
+                    "CC left out"
+                } else {
+                    "CC weighted"
+                },
+                cells.join(" | ")
+            );
+        }
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let parts = args
@@ -104,132 +237,9 @@ fn main() {
             ..ContactSettings::stuck()
         },
     ];
-    let zero = Vector3::zeros();
-    if parts.contains('a') {
-        println!("## (a) reference equilibrium (pistons at Eq. 7-38's input)\n");
-        println!("| contact | smallest Hessian eigenvalue | forces A1- A2- A3- A4 A5 [N] | k_t A1- A2- A3- A4 A5 [N/m] |");
-        println!("|---|---|---|---|");
-        for c in &contacts[..2] {
-            let mut p = base.clone();
-            p.contact = *c;
-            let (s, _) = solve(&p, &r.configuration, &r.input, &zero, &r.q, None).unwrap();
-            let law = p.law(&r.input).unwrap();
-            let f = s.equilibrium.forces();
-            let kt: Vec<String> = [0usize, 1, 2, 6, 7]
-                .iter()
-                .map(|&i| {
-                    use anatomy::actuator::ActuatorLaw;
-                    format!(
-                        "{:.0}",
-                        law.tangential_stiffness(
-                            Actuator::ALL[i],
-                            s.equilibrium.actuators[i].compression
-                        )
-                    )
-                })
-                .collect();
-            println!(
-                "| {} | {:.2} | {:.2} {:.2} {:.2} {:.2} {:.2} | {} |",
-                label(c),
-                margin(&s),
-                f[0],
-                f[1],
-                f[2],
-                f[6],
-                f[7],
-                kt.join(" ")
-            );
-        }
-    }
-    if parts.contains('b') {
-        println!(
-            "\n## (b) Table 7-4: moment on the skull, pistons held (worst component, deg / mm)\n"
-        );
-        println!("| contact | extension | lateral bending | axial rotation |");
-        println!("|---|---|---|---|");
-        println!(
-            "| thesis (Table 7-4) | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} |",
-            MODES[0].2 .0,
-            MODES[0].2 .1,
-            MODES[1].2 .0,
-            MODES[1].2 .1,
-            MODES[2].2 .0,
-            MODES[2].2 .1
-        );
-        for c in &contacts {
-            let mut p = base.clone();
-            p.contact = *c;
-            let (s0, a0) = solve(&p, &r.configuration, &r.input, &zero, &r.q, None).unwrap();
-            let mut cells = Vec::new();
-            for (_, mo, _) in MODES {
-                let mo = Vector3::from(mo);
-                let cell = match solve(
-                    &p,
-                    &r.configuration,
-                    &r.input,
-                    &mo,
-                    &s0.equilibrium.q,
-                    Some(a0),
-                ) {
-                    Ok((s, _)) => {
-                        let d = skull(&p, &s.equilibrium.q) - skull(&p, &s0.equilibrium.q);
-                        format!(
-                            "{:.3} / {:.3}",
-                            d.fixed_rows::<3>(0).amax() / DEG,
-                            d.fixed_rows::<3>(3).amax() * 1e3
-                        )
-                    }
-                    Err(e) => format!("fails ({})", e.chars().take(40).collect::<String>()),
-                };
-                cells.push(cell);
-            }
-            println!("| {} | {} |", label(c), cells.join(" | "));
-        }
-    }
-    if parts.contains('c') {
-        println!("\n## (c) CC body offsets at the reference input: smallest Hessian eigenvalue (x: no equilibrium)\n");
-        let offsets: Vec<f64> = (-8..=8).map(|v| v as f64).collect();
-        println!(
-            "| contact, placement | {} |",
-            offsets
-                .iter()
-                .map(|o| format!("{o:+.0}"))
-                .collect::<Vec<_>>()
-                .join(" | ")
-        );
-        println!("|---|{}", "---|".repeat(offsets.len()));
-        for c in &contacts[..2] {
-            for cc_free in [false, true] {
-                let mut p = base.clone();
-                p.contact = *c;
-                if cc_free {
-                    p.placement.scale[4] = 1e3; // L_y = 1 km: the CC location not weighted
-                }
-                let cells: Vec<String> = offsets
-                    .iter()
-                    .map(|ty| {
-                        let mut b = Pose::zeros();
-                        b[4] = ty * 1e-3;
-                        let Ok(cfg) = p.configure(&b) else {
-                            return "x".into();
-                        };
-                        match solve(&p, &cfg, &r.input, &zero, &cfg.placed, None) {
-                            Ok((s, _)) => format!("{:.1}", margin(&s)),
-                            Err(_) => "x".into(),
-                        }
-                    })
-                    .collect();
-                println!(
-                    "| {}, {} | {} |",
-                    label(c),
-                    if cc_free {
-                        "CC left out"
-                    } else {
-                        "CC weighted"
-                    },
-                    cells.join(" | ")
-                );
-            }
+    for (part, run) in [('a', part_a as Part), ('b', part_b), ('c', part_c)] {
+        if parts.contains(part) {
+            run(&base, &r, &contacts);
         }
     }
 }
