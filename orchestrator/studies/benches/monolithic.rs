@@ -20,6 +20,7 @@ use master::algorithm::{
     STEP,
 };
 use master::execution::{Execution, SystemModel};
+use master::scenario::Scenario;
 use studies::monolithic::{Models, System};
 
 fn root() -> PathBuf {
@@ -50,6 +51,8 @@ fn system(dir: &Path) -> Result<(SystemModel, Plan), String> {
 }
 
 const ITERATIONS: u64 = 5;
+/// Trials of each plain timing.
+const REPS: u32 = 15;
 
 /// The plain timings (s) of the repeated trials.
 #[derive(Default)]
@@ -106,37 +109,55 @@ fn bench(c: &mut Criterion) {
     let (trial, seed, offset) = chosen.expect("a trial that runs both ways");
     println!("trial {trial} of {} (seed {seed})", s.name);
 
+    let trial = (seed, &offset);
+    criterion_iterations(c, &mut ex, &plan, &mut scratch, &mut mono, s, trial);
+    plain_timings(&mut ex, &plan, &mut scratch, &mut mono, s, trial);
+    time_per_part(&mut ex, &plan, &mut scratch, &mut mono, s, trial);
+    scratch.release(&mut ex, &plan);
+}
+
+/// Criterion's figures: an initialisation and a trial of both, and the monolithic iteration
+/// from a cloned state.
+fn criterion_iterations(
+    c: &mut Criterion,
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    mono: &mut System<'_>,
+    s: &Scenario,
+    (seed, offset): (u64, &[f64; 6]),
+) {
     let mut group = c.benchmark_group("one correction iteration");
     group.sample_size(10);
     group.bench_function("co-simulated: initialisation of a trial", |b| {
-        b.iter(|| start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap())
+        b.iter(|| start_fraction(ex, plan, scratch, s, seed, 0, offset).unwrap())
     });
     group.bench_function(
         "co-simulated: trial of 5 iterations (with initialisation)",
         |b| {
             b.iter(|| {
-                start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+                start_fraction(ex, plan, scratch, s, seed, 0, offset).unwrap();
                 for k in 0..ITERATIONS {
-                    iterate(&mut ex, &plan, &mut scratch, k).unwrap();
+                    iterate(ex, plan, scratch, k).unwrap();
                 }
             })
         },
     );
     group.bench_function("monolithic: initialisation of a trial", |b| {
-        b.iter(|| mono.start_fraction(s, seed, 0, &offset).unwrap())
+        b.iter(|| mono.start_fraction(s, seed, 0, offset).unwrap())
     });
     group.bench_function(
         "monolithic: trial of 5 iterations (with initialisation)",
         |b| {
             b.iter(|| {
-                mono.start_fraction(s, seed, 0, &offset).unwrap();
+                mono.start_fraction(s, seed, 0, offset).unwrap();
                 for k in 0..ITERATIONS {
                     mono.iterate(k).unwrap();
                 }
             })
         },
     );
-    mono.start_fraction(s, seed, 0, &offset).unwrap();
+    mono.start_fraction(s, seed, 0, offset).unwrap();
     mono.iterate(0).unwrap();
     let after_first = mono.clone();
     group.bench_function("monolithic: iteration 1 from a cloned state", |b| {
@@ -147,41 +168,51 @@ fn bench(c: &mut Criterion) {
         )
     });
     group.finish();
+}
 
+/// The plain timings of both, and their ratio.
+fn plain_timings(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    mono: &mut System<'_>,
+    s: &Scenario,
+    (seed, offset): (u64, &[f64; 6]),
+) {
     // One plain timing of both, interleaved so that both see the same machine load; the
     // co-simulation also with the loop's old stop rule (LoopStop::Measured: one confirming
     // try more per step), for the before/after of the stop rule in one run. Two figures:
     // (trial - initialisation) / 5, each timed separately as criterion does above, and the
     // iterations of a trial timed directly (the sum of its `iterate` calls), which does not
     // depend on an initialisation costing the same alone as before a trial.
-    let reps = 15;
+    let reps = REPS;
     let mut t = Timings::default();
     let mut old_plan = plan.clone();
     old_plan.loop_stop = LoopStop::Measured;
     for _ in 0..reps {
         let t0 = Instant::now();
-        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
+        start_fraction(ex, plan, scratch, s, seed, 0, offset).unwrap();
         t.co_init.push(t0.elapsed().as_secs_f64());
         for (p, trial, direct) in [
-            (&plan, &mut t.co_trial, &mut t.co_direct),
+            (plan, &mut t.co_trial, &mut t.co_direct),
             (&old_plan, &mut t.old_trial, &mut t.old_direct),
         ] {
             let t0 = Instant::now();
-            start_fraction(&mut ex, p, &mut scratch, s, seed, 0, &offset).unwrap();
+            start_fraction(ex, p, scratch, s, seed, 0, offset).unwrap();
             let mut sum = 0.0;
             for k in 0..ITERATIONS {
                 let t1 = Instant::now();
-                iterate(&mut ex, p, &mut scratch, k).unwrap();
+                iterate(ex, p, scratch, k).unwrap();
                 sum += t1.elapsed().as_secs_f64();
             }
             trial.push(t0.elapsed().as_secs_f64());
             direct.push(sum);
         }
         let t0 = Instant::now();
-        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        mono.start_fraction(s, seed, 0, offset).unwrap();
         t.mo_init.push(t0.elapsed().as_secs_f64());
         let t0 = Instant::now();
-        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        mono.start_fraction(s, seed, 0, offset).unwrap();
         let mut sum = 0.0;
         for k in 0..ITERATIONS {
             let t1 = Instant::now();
@@ -221,20 +252,32 @@ fn bench(c: &mut Criterion) {
         old * 1e3,
         old / mo
     );
+}
+
+/// Where an iteration's time goes, part by part.
+fn time_per_part(
+    ex: &mut Execution<'_>,
+    plan: &Plan,
+    scratch: &mut Scratch,
+    mono: &mut System<'_>,
+    s: &Scenario,
+    (seed, offset): (u64, &[f64; 6]),
+) {
+    let reps = REPS;
     // Where an iteration's time goes: the co-simulated iteration replayed part by part
     // (exactly `master::algorithm::iterate`'s calls), the monolithic one from its own timer.
     let mut co_parts = [0.0; 4];
     let mut mo_parts = [0.0; 4];
     let mut tries = 0u32;
     for _ in 0..reps {
-        start_fraction(&mut ex, &plan, &mut scratch, s, seed, 0, &offset).unwrap();
-        mono.start_fraction(s, seed, 0, &offset).unwrap();
+        start_fraction(ex, plan, scratch, s, seed, 0, offset).unwrap();
+        mono.start_fraction(s, seed, 0, offset).unwrap();
         for k in 0..ITERATIONS {
             let t0 = Instant::now();
             ex.propagate_into(plan.couch).unwrap();
             ex.step(plan.couch, k, STEP).unwrap();
             let t1 = Instant::now();
-            tries += solve_loop(&mut ex, &plan, &mut scratch, k).unwrap();
+            tries += solve_loop(ex, plan, scratch, k).unwrap();
             let t2 = Instant::now();
             ex.propagate_into(plan.xray).unwrap();
             ex.step(plan.xray, k, STEP).unwrap();
@@ -269,7 +312,6 @@ fn bench(c: &mut Criterion) {
         "  algebraic loop: {:.2} tries per iteration",
         f64::from(tries) / per
     );
-    scratch.release(&mut ex, &plan);
 }
 
 criterion_group!(benches, bench);
