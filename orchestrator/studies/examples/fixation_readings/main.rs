@@ -40,6 +40,7 @@ use std::sync::Arc;
 
 use anatomy::actuator::{Actuator, ActuatorLaw, InputSensitivity, PerActuator};
 use anatomy::equilibrium::{Loads, Problem};
+use anatomy::neck::Link;
 use anatomy::{Coordinates, Pose, Roi};
 use master::scenario::DEG;
 use membrane::{Contact, MechanicsTables, TableSpec};
@@ -108,6 +109,21 @@ fn reference(p: &Patient) -> Reference {
         cfg: r.configuration,
         u: r.input,
     }
+}
+
+/// The skull's rotational Jacobian (a moment `M` on the skull is the generalised force
+/// `J_w^T M`) and the skull ROI's pose Jacobian, at `q`.
+fn skull_jacobians(
+    p: &Patient,
+    q: &Coordinates,
+) -> (nalgebra::Matrix3x5<f64>, anatomy::neck::Jacobian) {
+    let s = p.model.forward(q);
+    let jw = s
+        .jacobian(Link::Skull.index(), &Vector3::zeros())
+        .fixed_rows::<3>(0)
+        .into_owned();
+    let j_roi = p.model.roi_jacobian(&s, Roi::Skull).expect("skull ROI");
+    (jw, j_roi)
 }
 
 /// `grad Pi(q) + diag(hold) (q - start) = tau` solved by Newton's method with a backtracking

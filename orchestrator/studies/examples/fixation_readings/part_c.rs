@@ -1,13 +1,12 @@
 //! Part (c) membranes and working point.
 
 use anatomy::equilibrium::Problem;
-use anatomy::neck::Link;
-use anatomy::{Pose, Roi};
+use anatomy::Pose;
 use master::scenario::DEG;
 use nalgebra::{Matrix5, Vector3, Vector5};
 use patient::Patient;
 
-use crate::{fmt, one_d, skull, solve_with_torques, LinearisedBack, Reference};
+use crate::{fmt, one_d, skull, skull_jacobians, solve_with_torques, LinearisedBack, Reference};
 
 pub(crate) fn part_c(p: &Patient, r: &Reference) {
     println!("\n## (c) membrane model and working point");
@@ -48,12 +47,7 @@ pub(crate) fn part_c(p: &Patient, r: &Reference) {
     let gravity = p.loads(&Pose::zeros(), &Pose::zeros(), &Vector3::zeros());
     let base = skull(p, &r.q);
     let ext = Vector3::new(-1.30, 0.0, 0.0);
-    let s0 = p.model.forward(&r.q);
-    let jw = s0
-        .jacobian(Link::Skull.index(), &Vector3::zeros())
-        .fixed_rows::<3>(0)
-        .into_owned();
-    let j_roi = p.model.roi_jacobian(&s0, Roi::Skull).expect("skull ROI");
+    let (jw, j_roi) = skull_jacobians(p, &r.q);
     let e0 = Problem {
         model: &p.model,
         actuators: &r.cfg.geometry,

@@ -1,24 +1,19 @@
 //! Part (d) stiffness and lever arms.
 
 use anatomy::equilibrium::Problem;
-use anatomy::neck::{Link, C1_SKULL_POINT, C2_C1_AXIS_Z, C3_C2_POINT};
-use anatomy::{Pose, Roi};
+use anatomy::neck::{C1_SKULL_POINT, C2_C1_AXIS_Z, C3_C2_POINT};
+use anatomy::Pose;
 use master::scenario::DEG;
 use nalgebra::Vector3;
 use patient::Patient;
 
-use crate::{fmt, Reference, MODES, THESIS};
+use crate::{fmt, skull_jacobians, Reference, MODES, THESIS};
 
 pub(crate) fn part_d(p: &Patient, r: &Reference) {
     println!("\n## (d) implied stiffness, lever arms, 1D vs 3D");
     let h = r.hessian;
     // Schur complement of the rotational block on the translations q1, q2, and the diagonal.
-    let s0 = p.model.forward(&r.q);
-    let jw = s0
-        .jacobian(Link::Skull.index(), &Vector3::zeros())
-        .fixed_rows::<3>(0)
-        .into_owned();
-    let j_roi = p.model.roi_jacobian(&s0, Roi::Skull).expect("skull ROI");
+    let (jw, j_roi) = skull_jacobians(p, &r.q);
     let c = h.try_inverse().expect("regular Hessian");
     for (i, (mode, m)) in MODES.iter().enumerate() {
         let m = Vector3::from(*m);
@@ -43,21 +38,17 @@ pub(crate) fn part_d(p: &Patient, r: &Reference) {
             h[(joint, joint)]
         );
     }
-    // Distance of the skull ROI (CoG) from points of the chain, per rotation axis: the largest
-    // translation component of the CoG for a unit rotation about an axis through the point.
-    let cog = p.model.cog_reference();
-    let points = [
-        ("T1 (origin)", Vector3::zeros()),
-        ("C4 (y = 70 mm, assumed)", Vector3::new(0.0, 0.070, 0.0)),
-        ("C3-C2 joint", C3_C2_POINT),
-        ("A1 height (y = 100 mm)", Vector3::new(0.0, 0.100, 0.0)),
-        ("C2 (axial axis)", Vector3::new(0.0, 0.11214, C2_C1_AXIS_Z)),
-        ("C1-skull (condyle)", C1_SKULL_POINT),
-        ("A4 contact", p.layout[6].point),
-        ("A5 contact", p.layout[7].point),
-        ("A2 contact", p.layout[1].point),
-        ("A3 contact", p.layout[2].point),
-    ];
+    tangential_what_if(p, r);
+    constant_force(p, r);
+    lever_arms(p);
+    table_5_2_cog(p);
+}
+
+/// A tangential stiffness at every contact, as a no-slip patch would give: the errors.
+fn tangential_what_if(p: &Patient, r: &Reference) {
+    let h = r.hessian;
+    let s0 = p.model.forward(&r.q);
+    let (jw, j_roi) = skull_jacobians(p, &r.q);
     // What-if (not the thesis' model: Eq. 6-32 is a frictionless point contact): a tangential
     // stiffness at every contact, `ratio` times the actuator's normal stiffness, as a no-slip
     // patch gripping the head would give; linear, pistons held.
@@ -89,6 +80,11 @@ pub(crate) fn part_d(p: &Patient, r: &Reference) {
             .collect();
         println!("   ratio {ratio}: {}", cells.join(", "));
     }
+}
+
+/// The Hessian left with constant clamping forces (every actuator's k = 0).
+fn constant_force(p: &Patient, r: &Reference) {
+    let h = r.hessian;
     // Constant clamping force (every actuator's k = 0: a force-controlled actuator): what is left
     // of the Hessian is the joints, gravity and the point contacts' geometric terms.
     let e = {
@@ -117,6 +113,25 @@ pub(crate) fn part_d(p: &Patient, r: &Reference) {
             "positive definite"
         }
     );
+}
+
+/// The skull ROI's (CoG's) lever arm about points of the chain.
+fn lever_arms(p: &Patient) {
+    // Distance of the skull ROI (CoG) from points of the chain, per rotation axis: the largest
+    // translation component of the CoG for a unit rotation about an axis through the point.
+    let cog = p.model.cog_reference();
+    let points = [
+        ("T1 (origin)", Vector3::zeros()),
+        ("C4 (y = 70 mm, assumed)", Vector3::new(0.0, 0.070, 0.0)),
+        ("C3-C2 joint", C3_C2_POINT),
+        ("A1 height (y = 100 mm)", Vector3::new(0.0, 0.100, 0.0)),
+        ("C2 (axial axis)", Vector3::new(0.0, 0.11214, C2_C1_AXIS_Z)),
+        ("C1-skull (condyle)", C1_SKULL_POINT),
+        ("A4 contact", p.layout[6].point),
+        ("A5 contact", p.layout[7].point),
+        ("A2 contact", p.layout[1].point),
+        ("A3 contact", p.layout[2].point),
+    ];
     println!("CoG lever arm (largest translation component per unit rotation, mm) about x | z | y through:");
     for (name, pt) in points {
         let d = cog - pt;
@@ -128,6 +143,10 @@ pub(crate) fn part_d(p: &Patient, r: &Reference) {
             arm(Vector3::y())
         );
     }
+}
+
+/// Table 5-2's CoG in place of Section 6-3-3's.
+fn table_5_2_cog(p: &Patient) {
     // Table 5-2's CoG ([0 176 27] mm) instead of Section 6-3-3's (the skull ROI moves with it).
     let mut p2 = p.clone();
     p2.model.cog_offset = Vector3::new(0.0, 0.176, 0.027) - C1_SKULL_POINT;
