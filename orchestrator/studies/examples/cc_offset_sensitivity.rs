@@ -47,6 +47,7 @@ use patient::{Configuration, MembraneModel, Membranes, Parameters, Patient};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use studies::compare::StepTrial;
 const A4: usize = 6;
 const A5: usize = 7;
 /// CC body offsets, mm.
@@ -541,54 +542,7 @@ fn part_e(plant: &Patient, trials: usize, sd: [f64; 3]) -> FirstCorrection {
             Err(_) => fail(&mut fc, "plant equilibrium after"),
         }
         if out.step_scale < 1.0 {
-            fc.shortened += 1;
-            fc.scale += out.step_scale;
-            // The question of the step check at alpha = 1 (as `cradle compare` asks it).
-            let (Some(xh), Some(qp)) = (out.estimate, out.qp.as_ref()) else {
-                continue;
-            };
-            let body = controller::body_of(&xh);
-            let Ok(e0) = nominal.equilibrium_for_correction_near(
-                &controller::couch_command_of(&u),
-                &body,
-                &controller::pistons_of(&u),
-                &controller::joints_of(&xh),
-            ) else {
-                continue;
-            };
-            let mut u1 = u + qp.delta_u;
-            for i in 0..controller::ACTUATORS {
-                u1[6 + i] = u1[6 + i].clamp(0.0, 1.0);
-            }
-            let whole = nominal.equilibrium_point_near(
-                &controller::couch_command_of(&u1),
-                &body,
-                &controller::pistons_of(&u1),
-                &e0.q,
-            );
-            if let Err(e) = whole {
-                fc.unstable += 1;
-                if fc.unstable <= 3 {
-                    let du = qp.delta_u;
-                    println!(
-                        "    trial {t}: body offset [rz {:+.2} deg, tx {:+.2}, ty {:+.2} mm]; skull rx before {:+.2} deg; \
-                         whole step: couch [{:+.2} {:+.2} {:+.2}] deg [{:+.2} {:+.2} {:+.2}] mm, pistons {:+.3?}; \
-                         kept {:.2}; the nominal model at the whole step: {e}",
-                        pb[2] / DEG,
-                        pb[3] * 1e3,
-                        pb[4] * 1e3,
-                        rx0 / DEG,
-                        du[0] / DEG,
-                        du[1] / DEG,
-                        du[2] / DEG,
-                        du[3] * 1e3,
-                        du[4] * 1e3,
-                        du[5] * 1e3,
-                        du.fixed_rows::<8>(6).as_slice(),
-                        out.step_scale
-                    );
-                }
-            }
+            shortened(&mut fc, &nominal, &u, &out, (t, &pb, rx0));
         }
     }
     fc
@@ -596,6 +550,46 @@ fn part_e(plant: &Patient, trials: usize, sd: [f64; 3]) -> FirstCorrection {
 
 /// Which CC offsets (-8..8 mm) the placed head's equilibrium at the reference input holds
 /// (found and stable).
+/// A first correction the step check shortened, counted in `fc`; asked again at alpha = 1
+/// (as `cradle compare` asks it, [`StepTrial`]), and the first three with no stable nominal
+/// equilibrium at the whole step printed with trial `t`'s body offset `pb` and skull `rx0`.
+fn shortened(
+    fc: &mut FirstCorrection,
+    nominal: &Nominal,
+    u: &controller::Input,
+    out: &controller::StepOutput,
+    (t, pb, rx0): (usize, &Pose, f64),
+) {
+    fc.shortened += 1;
+    fc.scale += out.step_scale;
+    let Some(step) = StepTrial::new(nominal, u, out) else {
+        return;
+    };
+    if let Err(e) = step.at(1.0) {
+        fc.unstable += 1;
+        if fc.unstable <= 3 {
+            let du = step.du;
+            println!(
+                "    trial {t}: body offset [rz {:+.2} deg, tx {:+.2}, ty {:+.2} mm]; skull rx before {:+.2} deg; \
+                 whole step: couch [{:+.2} {:+.2} {:+.2}] deg [{:+.2} {:+.2} {:+.2}] mm, pistons {:+.3?}; \
+                 kept {:.2}; the nominal model at the whole step: {e}",
+                pb[2] / DEG,
+                pb[3] * 1e3,
+                pb[4] * 1e3,
+                rx0 / DEG,
+                du[0] / DEG,
+                du[1] / DEG,
+                du[2] / DEG,
+                du[3] * 1e3,
+                du[4] * 1e3,
+                du[5] * 1e3,
+                du.fixed_rows::<8>(6).as_slice(),
+                out.step_scale
+            );
+        }
+    }
+}
+
 fn held_range(p: &Patient, back: Option<&HeadNeckMesh>, r: &Reference) -> String {
     let held: Vec<String> = (-8..=8)
         .map(|k| {
