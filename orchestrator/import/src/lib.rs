@@ -169,29 +169,20 @@ pub fn effective_initial(var: &ScalarVariable) -> Option<Initial> {
 
 /// The unit of a Real variable: its own `unit`, else that of its declared type.
 pub fn real_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) -> Option<&'a str> {
-    let VariableType::Real {
-        attrs,
-        declared_type,
-        ..
-    } = &var.var_type
-    else {
-        return None;
-    };
-    if let Some(u) = &attrs.unit {
-        return Some(u);
-    }
-    let dt = declared_type.as_deref()?;
-    md.type_definitions
-        .iter()
-        .find(|t| t.name == dt)
-        .and_then(|t| match &t.kind {
-            TypeKind::Real(a) => a.unit.as_deref(),
-            _ => None,
-        })
+    real_attribute(md, var, |a| a.unit.as_deref())
 }
 
 /// The display unit of a Real variable (its own, else its declared type's), if any.
 pub fn real_display_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) -> Option<&'a str> {
+    real_attribute(md, var, |a| a.display_unit.as_deref())
+}
+
+/// Attribute `pick` of a Real variable: the variable's own, else its declared type's.
+fn real_attribute<'a>(
+    md: &'a ModelDescription,
+    var: &'a ScalarVariable,
+    pick: impl Fn(&'a modeldesc::RealAttributes) -> Option<&'a str>,
+) -> Option<&'a str> {
     let VariableType::Real {
         attrs,
         declared_type,
@@ -200,7 +191,7 @@ pub fn real_display_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) 
     else {
         return None;
     };
-    if let Some(u) = &attrs.display_unit {
+    if let Some(u) = pick(attrs) {
         return Some(u);
     }
     let dt = declared_type.as_deref()?;
@@ -208,7 +199,7 @@ pub fn real_display_unit<'a>(md: &'a ModelDescription, var: &'a ScalarVariable) 
         .iter()
         .find(|t| t.name == dt)
         .and_then(|t| match &t.kind {
-            TypeKind::Real(a) => a.display_unit.as_deref(),
+            TypeKind::Real(a) => pick(a),
             _ => None,
         })
 }

@@ -333,7 +333,7 @@ pub fn check(
 /// The inputs of the system's FMUs (`md_of` gives a component's model description) that no
 /// connection feeds and no parameter binding of the `.ssd` sets, but for the `driven` ones
 /// (component, variable) that the master sets itself: such an input would silently keep the
-/// FMU's start value (issue #17, item 8). In component order, then the FMU's.
+/// FMU's start value. In component order, then the FMU's.
 pub fn unfed_inputs<'a>(
     system: &SystemStructure,
     md_of: impl Fn(&str) -> Option<&'a ModelDescription>,
