@@ -31,7 +31,7 @@
 //! start of each step) is halved, and while omega < 1 the next try starts from
 //! `sent + omega (returned - sent)`; the convergence test stays on the undamped change
 //! `|returned - sent|`. A damped try that contracts doubles omega back (up to 1): with the
-//! stuck contact patches (issue #15) the tries converge only linearly in some steps (k_t and the
+//! stuck contact patches the tries converge only linearly in some steps (k_t and the
 //! Coulomb bound mu F_n are coefficients that a try takes as they come, not linearised), and a
 //! halving kept for the rest of the step made that slower than 50 tries (6 trials of
 //! `scenarios/thesis.csv`, e.g. `two_roi_nofc_ob` trial 18 step 4: rate 0.69 per try at omega

@@ -259,75 +259,8 @@ impl SystemModel {
         structure: SystemStructure,
         options: &LoadOptions,
     ) -> Result<SystemModel, LoadError> {
-        let mut fmus: HashMap<String, (Fmu, String)> = HashMap::new();
-        let mut components = Vec::new();
-        for c in &structure.components {
-            let path = structure.fmu_path(c);
-            if !path.is_file() {
-                return Err(LoadError::MissingFmu {
-                    component: c.name.clone(),
-                    path,
-                });
-            }
-            // One load (and one SHA-256) per file: membranes 1..8 share one library.
-            let (fmu, sha256) = match fmus.get(&path.to_string_lossy().into_owned()) {
-                Some(f) => f.clone(),
-                None => {
-                    let f = Fmu::load_with_options(&path, options).map_err(|source| {
-                        LoadError::Fmu {
-                            component: c.name.clone(),
-                            path: path.clone(),
-                            source,
-                        }
-                    })?;
-                    // Of the bytes that were unpacked (read once).
-                    let sha256 = f.sha256().to_string();
-                    fmus.insert(
-                        path.to_string_lossy().into_owned(),
-                        (f.clone(), sha256.clone()),
-                    );
-                    (f, sha256)
-                }
-            };
-            components.push(ComponentModel {
-                name: c.name.clone(),
-                guid: fmu.model_description().guid.clone(),
-                path,
-                fmu,
-                sha256,
-                ssd_parameters: c
-                    .parameters
-                    .iter()
-                    .map(|p| (p.name.clone(), p.value.clone()))
-                    .collect(),
-                ssd_init: InitValues::default(),
-                ssd_by_name: Vec::new(),
-                real: Vec::new(),
-                int: Vec::new(),
-                boolean: Vec::new(),
-                inputs: Inputs::default(),
-            });
-        }
-        // An FMU that can be instantiated only once per process (FMI 2.0 section 4.3.1: it
-        // keeps process-wide state) can serve one component only: a worker instantiates every
-        // component at once. [`SystemModel::once_per_process`] limits the workers to one.
-        // Compared by content: equal files unpack to one cached folder and one library.
-        for (i, c) in components.iter().enumerate() {
-            if !once_per_process(&c.fmu) {
-                continue;
-            }
-            if let Some(first) = components[..i].iter().find(|o| o.sha256 == c.sha256) {
-                return Err(LoadError::Unsupported {
-                    component: c.name.clone(),
-                    message: format!(
-                        "its FMU {} declares canBeInstantiatedOnlyOncePerProcess=\"true\" and \
-                         component `{}` uses the same FMU: one process cannot hold both instances",
-                        c.path.display(),
-                        first.name
-                    ),
-                });
-            }
-        }
+        let mut components = load_components(&structure, options)?;
+        check_once_per_process(&components)?;
         let descriptions: HashMap<String, modeldesc::ModelDescription> = components
             .iter()
             .map(|c| (c.name.clone(), c.fmu.model_description().clone()))
@@ -338,60 +271,14 @@ impl SystemModel {
                 count: errors.len(),
             });
         }
-        for comp in &mut components {
-            for (name, value) in &comp.ssd_parameters {
-                let value_of = match value {
-                    ParameterValue::Real { value, .. } => Some(Value::Real(*value)),
-                    ParameterValue::Integer(v) => i32::try_from(*v).ok().map(Value::Integer),
-                    ParameterValue::Boolean(v) => Some(Value::Boolean(*v)),
-                    ParameterValue::String(_) => None,
-                };
-                match value_of.and_then(|v| Some((init_target(&comp.fmu, name, &v).ok()??, v))) {
-                    Some((vr, v)) => comp.ssd_init.push(vr, &v),
-                    None => comp.ssd_by_name.push((name.clone(), value.clone())),
-                }
-            }
-        }
+        resolve_ssd_parameters(&mut components);
         let mut model = SystemModel {
             structure,
             components,
             links: Vec::new(),
             breadcrumb: None,
         };
-        let connections = model.structure.connections.clone();
-        for conn in &connections {
-            let (Some(se), Some(ee)) = (&conn.start_element, &conn.end_element) else {
-                return Err(LoadError::Unsupported {
-                    component: conn.start(),
-                    message: "connections to system connectors are not supported by the master"
-                        .into(),
-                });
-            };
-            let from = model.probe(se, &conn.start_connector)?;
-            let to = model.index(ee)?;
-            let var = model.components[to]
-                .fmu
-                .variable(&conn.end_connector)
-                .expect("checked by system::check");
-            let to_vr = var.value_reference;
-            let ins = &mut model.components[to].inputs;
-            let src = (from.component, from.index);
-            match from.kind {
-                Kind::Real => {
-                    ins.real_vrs.push(to_vr);
-                    ins.real_src.push(src)
-                }
-                Kind::Integer => {
-                    ins.int_vrs.push(to_vr);
-                    ins.int_src.push(src)
-                }
-                Kind::Boolean => {
-                    ins.bool_vrs.push(to_vr);
-                    ins.bool_src.push(src)
-                }
-            }
-            model.links.push(Link { from, to, to_vr });
-        }
+        link(&mut model)?;
         Ok(model)
     }
 
@@ -492,6 +379,145 @@ impl SystemModel {
         }
         (feeds_it, fed_by_it)
     }
+}
+
+/// Loads the FMU of every component of `structure`, once per file.
+fn load_components(
+    structure: &SystemStructure,
+    options: &LoadOptions,
+) -> Result<Vec<ComponentModel>, LoadError> {
+    let mut fmus: HashMap<String, (Fmu, String)> = HashMap::new();
+    let mut components = Vec::new();
+    for c in &structure.components {
+        let path = structure.fmu_path(c);
+        if !path.is_file() {
+            return Err(LoadError::MissingFmu {
+                component: c.name.clone(),
+                path,
+            });
+        }
+        // One load (and one SHA-256) per file: membranes 1..8 share one library.
+        let (fmu, sha256) = match fmus.get(&path.to_string_lossy().into_owned()) {
+            Some(f) => f.clone(),
+            None => {
+                let f =
+                    Fmu::load_with_options(&path, options).map_err(|source| LoadError::Fmu {
+                        component: c.name.clone(),
+                        path: path.clone(),
+                        source,
+                    })?;
+                // Of the bytes that were unpacked (read once).
+                let sha256 = f.sha256().to_string();
+                fmus.insert(
+                    path.to_string_lossy().into_owned(),
+                    (f.clone(), sha256.clone()),
+                );
+                (f, sha256)
+            }
+        };
+        components.push(ComponentModel {
+            name: c.name.clone(),
+            guid: fmu.model_description().guid.clone(),
+            path,
+            fmu,
+            sha256,
+            ssd_parameters: c
+                .parameters
+                .iter()
+                .map(|p| (p.name.clone(), p.value.clone()))
+                .collect(),
+            ssd_init: InitValues::default(),
+            ssd_by_name: Vec::new(),
+            real: Vec::new(),
+            int: Vec::new(),
+            boolean: Vec::new(),
+            inputs: Inputs::default(),
+        });
+    }
+    Ok(components)
+}
+
+/// An FMU that can be instantiated only once per process serves one component only.
+fn check_once_per_process(components: &[ComponentModel]) -> Result<(), LoadError> {
+    // An FMU that can be instantiated only once per process (FMI 2.0 section 4.3.1: it
+    // keeps process-wide state) can serve one component only: a worker instantiates every
+    // component at once. [`SystemModel::once_per_process`] limits the workers to one.
+    // Compared by content: equal files unpack to one cached folder and one library.
+    for (i, c) in components.iter().enumerate() {
+        if !once_per_process(&c.fmu) {
+            continue;
+        }
+        if let Some(first) = components[..i].iter().find(|o| o.sha256 == c.sha256) {
+            return Err(LoadError::Unsupported {
+                component: c.name.clone(),
+                message: format!(
+                    "its FMU {} declares canBeInstantiatedOnlyOncePerProcess=\"true\" and \
+                     component `{}` uses the same FMU: one process cannot hold both instances",
+                    c.path.display(),
+                    first.name
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Each component's `.ssd` parameter values: by value reference where the FMU has a settable
+/// variable of that name and type, else by name (strings, and what is reported later).
+fn resolve_ssd_parameters(components: &mut [ComponentModel]) {
+    for comp in components.iter_mut() {
+        for (name, value) in &comp.ssd_parameters {
+            let value_of = match value {
+                ParameterValue::Real { value, .. } => Some(Value::Real(*value)),
+                ParameterValue::Integer(v) => i32::try_from(*v).ok().map(Value::Integer),
+                ParameterValue::Boolean(v) => Some(Value::Boolean(*v)),
+                ParameterValue::String(_) => None,
+            };
+            match value_of.and_then(|v| Some((init_target(&comp.fmu, name, &v).ok()??, v))) {
+                Some((vr, v)) => comp.ssd_init.push(vr, &v),
+                None => comp.ssd_by_name.push((name.clone(), value.clone())),
+            }
+        }
+    }
+}
+
+/// The model's links: each connection of its structure as a source slot and the input it
+/// feeds.
+fn link(model: &mut SystemModel) -> Result<(), LoadError> {
+    let connections = model.structure.connections.clone();
+    for conn in &connections {
+        let (Some(se), Some(ee)) = (&conn.start_element, &conn.end_element) else {
+            return Err(LoadError::Unsupported {
+                component: conn.start(),
+                message: "connections to system connectors are not supported by the master".into(),
+            });
+        };
+        let from = model.probe(se, &conn.start_connector)?;
+        let to = model.index(ee)?;
+        let var = model.components[to]
+            .fmu
+            .variable(&conn.end_connector)
+            .expect("checked by system::check");
+        let to_vr = var.value_reference;
+        let ins = &mut model.components[to].inputs;
+        let src = (from.component, from.index);
+        match from.kind {
+            Kind::Real => {
+                ins.real_vrs.push(to_vr);
+                ins.real_src.push(src)
+            }
+            Kind::Integer => {
+                ins.int_vrs.push(to_vr);
+                ins.int_src.push(src)
+            }
+            Kind::Boolean => {
+                ins.bool_vrs.push(to_vr);
+                ins.bool_src.push(src)
+            }
+        }
+        model.links.push(Link { from, to, to_vr });
+    }
+    Ok(())
 }
 
 fn init_target(fmu: &Fmu, variable: &str, value: &Value) -> Result<Option<u32>, FmiError> {

@@ -64,7 +64,7 @@ pub struct IterationRecord {
     pub status: Option<i64>,
     /// The anatomy's `stability_margin` output, if it has one: the smallest eigenvalue of
     /// the Hessian of the total potential at the equilibrium after the step (N/m and N m/rad
-    /// mixed, as the coordinates q are m and rad). Positive: a strict minimum (issue #15).
+    /// mixed, as the coordinates q are m and rad). Positive: a strict minimum.
     pub stability_margin: Option<f64>,
 }
 

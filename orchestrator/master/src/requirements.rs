@@ -24,6 +24,14 @@ use std::path::{Path, PathBuf};
 use crate::observer::IterationSummary;
 use crate::report::ScenarioResult;
 
+/// The name of `x` in a table of (value, name) pairs that names every value.
+fn name_in<T: PartialEq + Copy>(all: &[(T, &'static str)], x: T) -> &'static str {
+    all.iter()
+        .find(|(v, _)| *v == x)
+        .map(|(_, n)| *n)
+        .expect("every value has a name")
+}
+
 /// What a requirement bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Quantity {
@@ -44,11 +52,7 @@ impl Quantity {
     ];
 
     pub fn as_str(self) -> &'static str {
-        Quantity::ALL
-            .iter()
-            .find(|(q, _)| *q == self)
-            .map(|(_, n)| *n)
-            .expect("every quantity has a name")
+        name_in(&Quantity::ALL, self)
     }
 
     /// The statistics it has.
@@ -85,11 +89,7 @@ impl Statistic {
     ];
 
     pub fn as_str(self) -> &'static str {
-        Statistic::ALL
-            .iter()
-            .find(|(s, _)| *s == self)
-            .map(|(_, n)| *n)
-            .expect("every statistic has a name")
+        name_in(&Statistic::ALL, self)
     }
 }
 
@@ -170,19 +170,7 @@ impl Requirements {
             .lines()
             .position(|l| !l.trim_start().starts_with('#'))
             .map_or(1, |i| i as u64 + 1);
-        for c in &header {
-            if !COLUMNS.contains(&c.as_str()) {
-                return Err(err(
-                    header_line,
-                    format!("unknown column `{c}` (the columns: {})", COLUMNS.join(", ")),
-                ));
-            }
-        }
-        for c in COLUMNS {
-            if !header.iter().any(|h| h == c) {
-                return Err(err(header_line, format!("missing column `{c}`")));
-            }
-        }
+        check_header(&header, header_line, err)?;
         let col = |name: &str| header.iter().position(|h| h == name).expect("checked");
         let mut rows: Vec<Requirement> = Vec::new();
         for record in reader.records() {
@@ -196,78 +184,7 @@ impl Requirements {
             let cell = |name: &str| record.get(col(name)).unwrap_or("").trim();
             let bad =
                 |name: &str, message: String| err(line, format!("column `{name}`: {message}"));
-            let id = cell("id").to_string();
-            if id.is_empty() {
-                return Err(bad("id", "empty".into()));
-            }
-            if rows.iter().any(|r| r.id == id) {
-                return Err(bad("id", format!("`{id}` appears twice")));
-            }
-            let q = cell("quantity");
-            let quantity = Quantity::ALL
-                .iter()
-                .find(|(_, n)| *n == q)
-                .map(|(q, _)| *q)
-                .ok_or_else(|| {
-                    let known: Vec<&str> = Quantity::ALL.iter().map(|(_, n)| *n).collect();
-                    bad(
-                        "quantity",
-                        format!("unknown quantity `{q}` (known: {})", known.join(", ")),
-                    )
-                })?;
-            let st = cell("statistic");
-            let statistic = quantity
-                .statistics()
-                .iter()
-                .find(|s| s.as_str() == st)
-                .copied()
-                .ok_or_else(|| {
-                    let known: Vec<&str> =
-                        quantity.statistics().iter().map(|s| s.as_str()).collect();
-                    bad(
-                        "statistic",
-                        format!(
-                            "`{st}` is not a statistic of {} (it has: {})",
-                            quantity.as_str(),
-                            known.join(", ")
-                        ),
-                    )
-                })?;
-            let it = cell("iteration");
-            let iteration = match (quantity.per_iteration(), it) {
-                (false, "") => None,
-                (false, other) => {
-                    return Err(bad(
-                        "iteration",
-                        format!(
-                            "{} is not per iteration: leave it empty, not `{other}`",
-                            quantity.as_str()
-                        ),
-                    ))
-                }
-                (true, "last") => Some(Iteration::Last),
-                (true, n) => Some(Iteration::Index(n.parse().map_err(|_| {
-                    bad(
-                        "iteration",
-                        format!("`{n}` is neither `last` nor an iteration index (0, 1, ...)"),
-                    )
-                })?)),
-            };
-            let t = cell("threshold");
-            let threshold: f64 = t
-                .parse()
-                .ok()
-                .filter(|x: &f64| x.is_finite() && *x >= 0.0)
-                .ok_or_else(|| bad("threshold", format!("`{t}` is not a number >= 0")))?;
-            rows.push(Requirement {
-                id,
-                text: cell("text").to_string(),
-                quantity,
-                statistic,
-                iteration,
-                threshold,
-                source: cell("source").to_string(),
-            });
+            rows.push(read_row(cell, bad, &rows)?);
         }
         if rows.is_empty() {
             return Err(err(header_line + 1, "the table has no requirement".into()));
@@ -277,6 +194,108 @@ impl Requirements {
             rows,
         })
     }
+}
+
+/// One requirement from its row: `cell` gives a column's cell, `bad` an error at that column;
+/// the ids of `rows` before it are taken.
+fn read_row<'r>(
+    cell: impl Fn(&str) -> &'r str,
+    bad: impl Fn(&str, String) -> RequirementsError,
+    rows: &[Requirement],
+) -> Result<Requirement, RequirementsError> {
+    let id = cell("id").to_string();
+    if id.is_empty() {
+        return Err(bad("id", "empty".into()));
+    }
+    if rows.iter().any(|r| r.id == id) {
+        return Err(bad("id", format!("`{id}` appears twice")));
+    }
+    let q = cell("quantity");
+    let quantity = Quantity::ALL
+        .iter()
+        .find(|(_, n)| *n == q)
+        .map(|(q, _)| *q)
+        .ok_or_else(|| {
+            let known: Vec<&str> = Quantity::ALL.iter().map(|(_, n)| *n).collect();
+            bad(
+                "quantity",
+                format!("unknown quantity `{q}` (known: {})", known.join(", ")),
+            )
+        })?;
+    let st = cell("statistic");
+    let statistic = quantity
+        .statistics()
+        .iter()
+        .find(|s| s.as_str() == st)
+        .copied()
+        .ok_or_else(|| {
+            let known: Vec<&str> = quantity.statistics().iter().map(|s| s.as_str()).collect();
+            bad(
+                "statistic",
+                format!(
+                    "`{st}` is not a statistic of {} (it has: {})",
+                    quantity.as_str(),
+                    known.join(", ")
+                ),
+            )
+        })?;
+    let it = cell("iteration");
+    let iteration = match (quantity.per_iteration(), it) {
+        (false, "") => None,
+        (false, other) => {
+            return Err(bad(
+                "iteration",
+                format!(
+                    "{} is not per iteration: leave it empty, not `{other}`",
+                    quantity.as_str()
+                ),
+            ))
+        }
+        (true, "last") => Some(Iteration::Last),
+        (true, n) => Some(Iteration::Index(n.parse().map_err(|_| {
+            bad(
+                "iteration",
+                format!("`{n}` is neither `last` nor an iteration index (0, 1, ...)"),
+            )
+        })?)),
+    };
+    let t = cell("threshold");
+    let threshold: f64 = t
+        .parse()
+        .ok()
+        .filter(|x: &f64| x.is_finite() && *x >= 0.0)
+        .ok_or_else(|| bad("threshold", format!("`{t}` is not a number >= 0")))?;
+    Ok(Requirement {
+        id,
+        text: cell("text").to_string(),
+        quantity,
+        statistic,
+        iteration,
+        threshold,
+        source: cell("source").to_string(),
+    })
+}
+
+/// The header names every column of [`COLUMNS`] once and no other (`err` at `line`).
+fn check_header(
+    header: &[String],
+    line: u64,
+    err: impl Fn(u64, String) -> RequirementsError,
+) -> Result<(), RequirementsError> {
+    for c in header {
+        if !COLUMNS.contains(&c.as_str()) {
+            return Err(err(
+                line,
+                format!("unknown column `{c}` (the columns: {})", COLUMNS.join(", ")),
+            ));
+        }
+    }
+    for c in COLUMNS {
+        if !header.iter().any(|h| h == c) {
+            return Err(err(line, format!("missing column `{c}`")));
+        }
+    }
+    Ok(())
 }
 
 /// How a scenario fares on a requirement.

@@ -1,4 +1,4 @@
-//! Running a study on a Slurm cluster (issue #19): `cradle slurm submit` writes an array job
+//! Running a study on a Slurm cluster: `cradle slurm submit` writes an array job
 //! (task K runs `cradle run --shard K/N`, shard K/N of every scenario, into
 //! `<out>/shards/K`) and a merge job (`cradle merge` of the N shards into `<out>/results`,
 //! after every task succeeded), both readable scripts in `<out>/slurm/`, and submits them with

@@ -128,23 +128,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         system: o.system.clone(),
         source: Box::new(source),
     };
-    let mut scenarios = crate::scenario::load(&o.scenarios)?;
-    for name in &o.only {
-        if !scenarios.iter().any(|s| &s.name == name) {
-            return Err(RunError::NoSuchScenario {
-                name: name.clone(),
-                file: o.scenarios.clone(),
-                available: scenarios
-                    .iter()
-                    .map(|s| s.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            });
-        }
-    }
-    if !o.only.is_empty() {
-        scenarios.retain(|s| o.only.contains(&s.name));
-    }
+    let scenarios = crate::report::load_only(&o.scenarios, &o.only)?;
     if let Some(s) = scenarios
         .iter()
         .find(|s| s.couch != crate::scenario::CouchVariant::Default)
@@ -161,8 +145,6 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     for s in &scenarios {
         plan.check_bindings(&model, s).map_err(load_err)?;
     }
-    // The FMUs, once each, under resources/ by file name (the component's name first if two
-    // files share one).
     let structure = &model.structure;
     let plant_fmu = match &o.plant {
         None => None,
@@ -173,8 +155,6 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     let parts = plant_fmu
         .as_ref()
         .map(|f| plant::Parts::new(&model, &plan, f));
-    let mut files: Vec<(PathBuf, String)> = Vec::new();
-    let mut sources: Vec<(String, String)> = Vec::new();
     // What every row's parameter set of the plant variant adds (the same for each row).
     let generic = parts
         .as_ref()
@@ -188,24 +168,7 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
     if let Some(p) = &o.plant {
         components.push((plant::PLANT.to_string(), p.clone()));
     }
-    for (name, path) in &components {
-        let (name, path) = (name.clone(), path.clone());
-        let entry = match files.iter().find(|(p, _)| *p == path) {
-            Some((_, e)) => e.clone(),
-            None => {
-                let file = path
-                    .file_name()
-                    .map_or("component.fmu".into(), |f| f.to_string_lossy().into_owned());
-                let mut e = format!("resources/{file}");
-                if files.iter().any(|(_, x)| *x == e) {
-                    e = format!("resources/{name}-{file}");
-                }
-                files.push((path.clone(), e.clone()));
-                e
-            }
-        };
-        sources.push((name, entry));
-    }
+    let (files, sources) = fmu_entries(&components);
     let ssd = match &parts {
         None => {
             let text = std::fs::read_to_string(&o.system).map_err(|source| RunError::Io {
@@ -239,57 +202,127 @@ pub fn export(o: &ExportOptions) -> Result<Vec<String>, crate::report::RunError>
         .prefix(&format!(".{name}.partial-{}-", std::process::id()))
         .tempfile_in(dir)
         .map_err(io)?;
-    let mut listing = Vec::new();
-    {
-        let mut zip = zip::ZipWriter::new(tmp.as_file_mut());
-        let options = zip::write::SimpleFileOptions::default()
-            .compression_method(zip::CompressionMethod::Deflated);
-        let zerr = |e: zip::result::ZipError| io(std::io::Error::other(e));
-        zip.start_file(SSD_NAME, options).map_err(zerr)?;
-        zip.write_all(ssd.as_bytes()).map_err(io)?;
-        listing.push(format!("{SSD_NAME} (the system, sources in resources/)"));
-        for (path, entry) in &files {
-            let bytes = std::fs::read(path).map_err(|source| RunError::Io {
-                path: path.clone(),
-                source,
-            })?;
-            // FMUs are zips already.
-            zip.start_file(
-                entry,
-                options.compression_method(zip::CompressionMethod::Stored),
-            )
-            .map_err(zerr)?;
-            zip.write_all(&bytes).map_err(io)?;
-            listing.push(format!("{entry} ({})", path.display()));
-        }
-        for s in &scenarios {
-            let entry = format!("resources/{}.ssv", s.name);
-            let mut params = row_parameters(s, &model, &plan);
-            params.extend(
-                crate::algorithm::reference_bindings(&model, &plan, s).map_err(|e| {
-                    RunError::Merge(format!(
-                        "scenario `{}`: cannot find its reference poses: {e}",
-                        s.name
-                    ))
-                })?,
-            );
-            if let Some(parts) = &parts {
-                params = parts
-                    .bindings(&params)
-                    .map_err(|e| RunError::Merge(format!("scenario `{}`: {e}", s.name)))?;
-                params.extend(generic.iter().flatten().cloned());
-            }
-            zip.start_file(&entry, options).map_err(zerr)?;
-            zip.write_all(ssp::ssv::parameter_set(&s.name, &ssv_parameters(&params)).as_bytes())
-                .map_err(io)?;
-            listing.push(format!(
-                "{entry} ({} parameters of scenario `{}`)",
-                params.len(),
-                s.name
-            ));
-        }
-        zip.finish().map_err(zerr)?;
-    }
+    let contents = Contents {
+        ssd: &ssd,
+        files: &files,
+        scenarios: &scenarios,
+        model: &model,
+        plan: &plan,
+        parts: parts.as_ref(),
+        generic: generic.as_ref(),
+    };
+    let listing = write_zip(tmp.as_file_mut(), &contents, &io)?;
     fmi_import::csvio::persist_readable(tmp, &o.out).map_err(io)?;
+    Ok(listing)
+}
+
+/// (file, entry) per FMU file and (component, entry) per component.
+type FmuEntries = (Vec<(PathBuf, String)>, Vec<(String, String)>);
+
+/// The archive's entries of the components' FMU files: each file once, under resources/ by
+/// its name (the component's name first if two files share one); returns (file, entry) per
+/// file and (component, entry) per component.
+fn fmu_entries(components: &[(String, PathBuf)]) -> FmuEntries {
+    let mut files: Vec<(PathBuf, String)> = Vec::new();
+    let mut sources: Vec<(String, String)> = Vec::new();
+    for (name, path) in components {
+        let (name, path) = (name.clone(), path.clone());
+        let entry = match files.iter().find(|(p, _)| *p == path) {
+            Some((_, e)) => e.clone(),
+            None => {
+                let file = path
+                    .file_name()
+                    .map_or("component.fmu".into(), |f| f.to_string_lossy().into_owned());
+                let mut e = format!("resources/{file}");
+                if files.iter().any(|(_, x)| *x == e) {
+                    e = format!("resources/{name}-{file}");
+                }
+                files.push((path.clone(), e.clone()));
+                e
+            }
+        };
+        sources.push((name, entry));
+    }
+    (files, sources)
+}
+
+/// What the archive holds: the `.ssd` text, the FMU files with their entries, the scenarios,
+/// and the system and plan their parameter sets are computed on.
+struct Contents<'a> {
+    ssd: &'a str,
+    files: &'a [(PathBuf, String)],
+    scenarios: &'a [crate::scenario::Scenario],
+    model: &'a crate::execution::SystemModel,
+    plan: &'a crate::algorithm::Plan,
+    parts: Option<&'a plant::Parts<'a>>,
+    generic: Option<&'a Vec<crate::algorithm::Binding>>,
+}
+
+/// Writes the archive into `file`: the `.ssd`, the FMUs (stored: they are zips already) and
+/// one `.ssv` parameter set per scenario; returns a line per entry.
+fn write_zip(
+    file: &mut std::fs::File,
+    c: &Contents<'_>,
+    io: &dyn Fn(std::io::Error) -> crate::report::RunError,
+) -> Result<Vec<String>, crate::report::RunError> {
+    use crate::report::RunError;
+    let Contents {
+        ssd,
+        files,
+        scenarios,
+        model,
+        plan,
+        parts,
+        generic,
+    } = *c;
+    let mut listing = Vec::new();
+    let mut zip = zip::ZipWriter::new(file);
+    let options = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    let zerr = |e: zip::result::ZipError| io(std::io::Error::other(e));
+    zip.start_file(SSD_NAME, options).map_err(zerr)?;
+    zip.write_all(ssd.as_bytes()).map_err(io)?;
+    listing.push(format!("{SSD_NAME} (the system, sources in resources/)"));
+    for (path, entry) in files {
+        let bytes = std::fs::read(path).map_err(|source| RunError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        // FMUs are zips already.
+        zip.start_file(
+            entry,
+            options.compression_method(zip::CompressionMethod::Stored),
+        )
+        .map_err(zerr)?;
+        zip.write_all(&bytes).map_err(io)?;
+        listing.push(format!("{entry} ({})", path.display()));
+    }
+    for s in scenarios {
+        let entry = format!("resources/{}.ssv", s.name);
+        let mut params = row_parameters(s, model, plan);
+        params.extend(
+            crate::algorithm::reference_bindings(model, plan, s).map_err(|e| {
+                RunError::Merge(format!(
+                    "scenario `{}`: cannot find its reference poses: {e}",
+                    s.name
+                ))
+            })?,
+        );
+        if let Some(parts) = parts {
+            params = parts
+                .bindings(&params)
+                .map_err(|e| RunError::Merge(format!("scenario `{}`: {e}", s.name)))?;
+            params.extend(generic.into_iter().flatten().cloned());
+        }
+        zip.start_file(&entry, options).map_err(zerr)?;
+        zip.write_all(ssp::ssv::parameter_set(&s.name, &ssv_parameters(&params)).as_bytes())
+            .map_err(io)?;
+        listing.push(format!(
+            "{entry} ({} parameters of scenario `{}`)",
+            params.len(),
+            s.name
+        ));
+    }
+    zip.finish().map_err(zerr)?;
     Ok(listing)
 }

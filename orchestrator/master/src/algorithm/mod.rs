@@ -329,7 +329,7 @@ pub fn check_start(model: &SystemModel, plan: &Plan, s: &Scenario) -> Result<(),
 /// once per worker) and the controller is initialised with `planned_<roi>_<axis>` and
 /// [`USE_PLANNED_REFERENCE`] true: it aligns the patient to his own planned poses, which are
 /// also the X-ray's registration reference and the zero of the errors. A controller without
-/// those parameters (a vendor's) keeps its own `reference_<roi>_<axis>`
+/// those parameters (a vendor's) keeps its own: its `reference_<roi>_<axis>`
 /// (the nominal model's poses at Eq. 7-38) are the registration reference and the zero.
 pub fn start_fraction(
     ex: &mut Execution<'_>,

@@ -11,6 +11,9 @@
 //! Nothing is written in place: [`Staging`] builds each scenario's folder under a hidden
 //! temporary name in the output folder and [`Staging::commit`] renames all of them at the
 //! end, so an error leaves no half-written results (only the previous ones, untouched).
+//!
+//! `run` holds `cradle run` and `check`, `merge` `cradle merge`, `files` what each result file
+//! holds, `staging` the folders under construction.
 
 use std::fmt::Write as _;
 use std::fs;
@@ -235,6 +238,29 @@ pub fn scenario_table(s: &Scenario, summary: &[IterationSummary], tally: &Tally)
         );
     }
     table
+}
+
+/// The scenarios of the table `file` named in `only` (every one when it is empty), in the
+/// order of the table; a name the table lacks is an error that lists the ones it has.
+pub fn load_only(file: &Path, only: &[String]) -> Result<Vec<Scenario>, RunError> {
+    let mut scenarios = crate::scenario::load(file)?;
+    for name in only {
+        if !scenarios.iter().any(|s| &s.name == name) {
+            return Err(RunError::NoSuchScenario {
+                name: name.clone(),
+                file: file.to_path_buf(),
+                available: scenarios
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+    }
+    if !only.is_empty() {
+        scenarios.retain(|s| only.contains(&s.name));
+    }
+    Ok(scenarios)
 }
 
 #[cfg(test)]

@@ -18,23 +18,7 @@ type Loaded = (
 
 /// The scenarios a run selects (`--only`, in the order of the table) with `--trials` applied.
 fn select_scenarios(opts: &RunOptions) -> Result<Vec<Scenario>, RunError> {
-    let mut scenarios = crate::scenario::load(&opts.scenarios)?;
-    if !opts.only.is_empty() {
-        for name in &opts.only {
-            if !scenarios.iter().any(|s| &s.name == name) {
-                return Err(RunError::NoSuchScenario {
-                    name: name.clone(),
-                    file: opts.scenarios.clone(),
-                    available: scenarios
-                        .iter()
-                        .map(|s| s.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                });
-            }
-        }
-        scenarios.retain(|s| opts.only.contains(&s.name));
-    }
+    let mut scenarios = load_only(&opts.scenarios, &opts.only)?;
     if let Some(n) = opts.trials {
         for s in &mut scenarios {
             s.trials = n;
@@ -592,14 +576,8 @@ fn write_shard<I: Iterator<Item = (TrialRecord, TrialExtras)>>(
     estimate_names: &[String],
     records: &mut TrialSource<'_, I>,
 ) -> Result<ShardWritten, RunError> {
-    let ScenarioOutput {
-        dir,
-        header,
-        n_forces,
-        mut json,
-        reference,
-    } = part;
-    let mut w = stream::RecordsWriter::create(&dir.join(crate::shard::RECORDS), reference)
+    let (dir, mut json) = (part.dir, part.json);
+    let mut w = stream::RecordsWriter::create(&dir.join(crate::shard::RECORDS), part.reference)
         .map_err(io(dir))?;
     let mut kept = (Vec::new(), Vec::new());
     while let Some((t, e)) = records.next()? {
@@ -617,8 +595,8 @@ fn write_shard<I: Iterator<Item = (TrialRecord, TrialExtras)>>(
         "count": shard.count,
         "trials_total": s.trials,
         "scenario_columns": s.raw.iter().map(|(k, v)| [k, v]).collect::<Vec<_>>(),
-        "header": header,
-        "n_forces": n_forces,
+        "header": part.header,
+        "n_forces": part.n_forces,
         "estimate_names": estimate_names,
         "run": json,
     });
@@ -681,17 +659,17 @@ fn write_scenario<I: Iterator<Item = (TrialRecord, TrialExtras)>>(
     estimate_names: &[String],
     records: &mut TrialSource<'_, I>,
 ) -> Result<stream::Written, RunError> {
-    let ScenarioOutput {
+    let (dir, mut json) = (part.dir, part.json);
+    json["reference_poses"] = reference_json(part.reference);
+    let mut w = stream::ScenarioWriter::new(
         dir,
-        header,
-        n_forces,
-        mut json,
-        reference,
-    } = part;
-    json["reference_poses"] = reference_json(reference);
-    let mut w =
-        stream::ScenarioWriter::new(dir, s, header, n_forces, estimate_names, opts.keep_records)
-            .map_err(io(dir))?;
+        s,
+        part.header,
+        part.n_forces,
+        estimate_names,
+        opts.keep_records,
+    )
+    .map_err(io(dir))?;
     while let Some((t, e)) = records.next()? {
         w.push(&t, &e).map_err(io(dir))?;
     }

@@ -342,48 +342,8 @@ pub fn system(
                 || (k.end_element.as_deref() == Some(c.name.as_str()) && k.end_connector == n)
         })
     };
-    // Connections, re-attached to the plant or dropped inside it.
-    let mut connections = Vec::new();
-    let mut plant_connectors: Vec<String> = Vec::new();
-    for k in &structure.connections {
-        let (Some(s), Some(e)) = (&k.start_element, &k.end_element) else {
-            return Err(format!(
-                "line {}: a connection to the system's own connectors; the plant variant has \
-                 components only",
-                k.line
-            ));
-        };
-        let inside = (parts.contains(s), parts.contains(e));
-        if inside == (true, true) {
-            continue;
-        }
-        let from = parts.endpoint(s, &k.start_connector)?;
-        let to = parts.endpoint(e, &k.end_connector)?;
-        for (c, v) in [&from, &to] {
-            if c == PLANT && !plant_connectors.contains(v) {
-                plant_connectors.push(v.clone());
-            }
-        }
-        connections.push((from, to));
-    }
-    // The parts' own bindings, renamed.
-    let mut plant_parameters = Vec::new();
-    for c in &structure.components {
-        let Some(p) = parts.part(&c.name) else {
-            continue;
-        };
-        for b in &c.parameters {
-            let name = parts.rename(p, &b.name).ok_or_else(|| {
-                format!(
-                    "{}: {}.{} has no counterpart in the plant",
-                    structure.file.display(),
-                    c.name,
-                    b.name
-                )
-            })?;
-            plant_parameters.push((name, b.value.clone()));
-        }
-    }
+    let (connections, plant_connectors) = plant_connections(structure, parts)?;
+    let plant_parameters = plant_parameters(structure, parts)?;
     let mut out = String::new();
     out.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     // (An XML comment may not hold a double hyphen: no `--plant` in it.)
@@ -458,4 +418,64 @@ pub fn system(
     }
     out.push_str("</ssd:SystemStructureDescription>\n");
     Ok(out)
+}
+
+/// A connection as (component, connector) at each end.
+type Ends = ((String, String), (String, String));
+
+/// The connections, re-attached to the plant or dropped inside it, and the plant's
+/// connectors they use.
+fn plant_connections(
+    structure: &SystemStructure,
+    parts: &Parts<'_>,
+) -> Result<(Vec<Ends>, Vec<String>), String> {
+    let mut connections = Vec::new();
+    let mut plant_connectors: Vec<String> = Vec::new();
+    for k in &structure.connections {
+        let (Some(s), Some(e)) = (&k.start_element, &k.end_element) else {
+            return Err(format!(
+                "line {}: a connection to the system's own connectors; the plant variant has \
+                 components only",
+                k.line
+            ));
+        };
+        let inside = (parts.contains(s), parts.contains(e));
+        if inside == (true, true) {
+            continue;
+        }
+        let from = parts.endpoint(s, &k.start_connector)?;
+        let to = parts.endpoint(e, &k.end_connector)?;
+        for (c, v) in [&from, &to] {
+            if c == PLANT && !plant_connectors.contains(v) {
+                plant_connectors.push(v.clone());
+            }
+        }
+        connections.push((from, to));
+    }
+    Ok((connections, plant_connectors))
+}
+
+/// The parts' own bindings, renamed to the plant's parameters.
+fn plant_parameters(
+    structure: &SystemStructure,
+    parts: &Parts<'_>,
+) -> Result<Vec<(String, ParameterValue)>, String> {
+    let mut plant_parameters = Vec::new();
+    for c in &structure.components {
+        let Some(p) = parts.part(&c.name) else {
+            continue;
+        };
+        for b in &c.parameters {
+            let name = parts.rename(p, &b.name).ok_or_else(|| {
+                format!(
+                    "{}: {}.{} has no counterpart in the plant",
+                    structure.file.display(),
+                    c.name,
+                    b.name
+                )
+            })?;
+            plant_parameters.push((name, b.value.clone()));
+        }
+    }
+    Ok(plant_parameters)
 }
