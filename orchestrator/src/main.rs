@@ -2,6 +2,7 @@
 //!
 //! Errors are printed as one line (`error: <context>: <cause>: ...`) and exit with status 1.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -454,7 +455,6 @@ fn run_master(
     cache: &CacheArgs,
     cleanup: &master::report::Cleanup,
 ) -> Result<()> {
-    use std::io::IsTerminal;
     let Sharding {
         shard,
         processes,
@@ -463,28 +463,15 @@ fn run_master(
         resume,
         breadcrumb,
     } = sharding;
-    if loop_tolerance.is_nan() || loop_tolerance <= 0.0 {
-        bail!("--loop-tolerance must be > 0, not {loop_tolerance}");
-    }
-    if loop_max_iterations == 0 {
-        bail!("--loop-max-iterations must be at least 1 (every trial would fail)");
-    }
-    check_share(max_failed_share)?;
-    if trials == Some(0) {
-        bail!("--trials must be at least 1");
-    }
-    if no_plots && shard.is_some() {
-        bail!(
-            "--no-plots has no effect with --shard: a shard writes its records, not plots; \
-             give --no-plots to `cradle merge`, which draws them"
-        );
-    }
-    if shard.is_some() && (judging.requirements.is_some() || judging.require) {
-        bail!(
-            "--requirements and --require have no effect with --shard: a shard's share is not \
-             the result; give them to `cradle merge`, which judges it"
-        );
-    }
+    check_run_flags(
+        loop_tolerance,
+        loop_max_iterations,
+        max_failed_share,
+        trials,
+        no_plots,
+        shard.is_some(),
+        judging,
+    )?;
     // A shard is judged by its merge.
     let judging = if shard.is_some() {
         Judging {
@@ -494,12 +481,21 @@ fn run_master(
     } else {
         judging.load(Some(scenarios))?
     };
-    let threads = match threads {
-        Some(0) => bail!("--threads must be at least 1"),
-        Some(n) => n,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    let threads = thread_count(threads)?;
+    // What every worker process is given; `threads` is its own thread count.
+    let child_args = |threads| ChildArgs {
+        scenarios,
+        system,
+        only,
+        trials,
+        threads,
+        loop_tolerance,
+        loop_max_iterations,
+        cache,
     };
-    if let Some(timeout) = isolate {
+    // Worker processes: each trial in a process of its own (--isolate), or the trials
+    // shared among N processes.
+    let workers = if let Some(timeout) = isolate {
         if !(timeout.is_finite() && timeout > 0.0) {
             bail!("--trial-timeout must be a number of seconds > 0, not {timeout}");
         }
@@ -508,18 +504,22 @@ fn run_master(
             Some(n) => n,
             None => threads as u32,
         };
-        let child_args = ChildArgs {
-            scenarios,
-            system,
-            only,
-            trials,
-            threads: 1,
-            loop_tolerance,
-            loop_max_iterations,
-            cache,
-        };
         let timeout = std::time::Duration::from_secs_f64(timeout);
-        let journals = worker_journals(out, "isolate", n, resume)?;
+        Some(("isolate", n, child_args(1), Some(timeout)))
+    } else {
+        match processes {
+            Some(0) => bail!("--processes must be at least 1"),
+            Some(n) if n > 1 => Some((
+                "processes",
+                n,
+                child_args((threads / n as usize).max(1)),
+                None,
+            )),
+            _ => None,
+        }
+    };
+    if let Some((kind, n, child_args, timeout)) = workers {
+        let journals = worker_journals(out, kind, n, resume)?;
         let ends = Ends {
             out,
             no_plots,
@@ -528,33 +528,10 @@ fn run_master(
             journals: &journals,
             cleanup,
         };
-        return run_isolated(&child_args, n, &ends, timeout);
-    }
-    match processes {
-        Some(0) => bail!("--processes must be at least 1"),
-        Some(n) if n > 1 => {
-            let child_args = ChildArgs {
-                scenarios,
-                system,
-                only,
-                trials,
-                threads: (threads / n as usize).max(1),
-                loop_tolerance,
-                loop_max_iterations,
-                cache,
-            };
-            let journals = worker_journals(out, "processes", n, resume)?;
-            let ends = Ends {
-                out,
-                no_plots,
-                max_failed_share,
-                judging: &judging,
-                journals: &journals,
-                cleanup,
-            };
-            return run_in_processes(&child_args, n, &ends);
-        }
-        _ => {}
+        return match timeout {
+            Some(timeout) => run_isolated(&child_args, n, &ends, timeout),
+            None => run_in_processes(&child_args, n, &ends),
+        };
     }
     let opts = master::report::RunOptions {
         read_surface: Some(studies::surface::read),
@@ -580,14 +557,24 @@ fn run_master(
         breadcrumb,
         keep_records: false,
     };
-    let (results, table) = master::report::run(&opts)?;
+    run_in_this_process(&opts, &judging, max_failed_share)
+}
+
+/// The trials run in this process; the results are listed and, unless this is a shard,
+/// judged.
+fn run_in_this_process(
+    opts: &master::report::RunOptions,
+    judging: &Judging,
+    max_failed_share: f64,
+) -> Result<()> {
+    let (results, table) = master::report::run(opts)?;
     print!("{table}");
     for r in &results {
         println!("wrote {}", r.folder.display());
     }
     // A shard's share is its part of the trials: `cradle merge` judges the whole.
     if opts.shard.is_none() {
-        finish_results(&results, out, &judging, max_failed_share)?;
+        finish_results(&results, &opts.out, judging, max_failed_share)?;
     }
     Ok(())
 }
@@ -601,7 +588,56 @@ fn main() -> ExitCode {
         _ => None,
     };
     handle_interrupts(cleanup.clone(), matches!(cli.command, Command::Run { .. }));
-    let outcome = match &cli.command {
+    exit_code(dispatch(&cli.command, &cleanup))
+}
+
+/// `--threads`, by default the machine's parallelism.
+fn thread_count(threads: Option<usize>) -> Result<usize> {
+    Ok(match threads {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    })
+}
+
+/// The flags of `cradle run` that no run could use, or that a shard would ignore.
+fn check_run_flags(
+    loop_tolerance: f64,
+    loop_max_iterations: u32,
+    max_failed_share: f64,
+    trials: Option<u32>,
+    no_plots: bool,
+    sharded: bool,
+    judging: &JudgingArgs,
+) -> Result<()> {
+    if loop_tolerance.is_nan() || loop_tolerance <= 0.0 {
+        bail!("--loop-tolerance must be > 0, not {loop_tolerance}");
+    }
+    if loop_max_iterations == 0 {
+        bail!("--loop-max-iterations must be at least 1 (every trial would fail)");
+    }
+    check_share(max_failed_share)?;
+    if trials == Some(0) {
+        bail!("--trials must be at least 1");
+    }
+    if no_plots && sharded {
+        bail!(
+            "--no-plots has no effect with --shard: a shard writes its records, not plots; \
+             give --no-plots to `cradle merge`, which draws them"
+        );
+    }
+    if sharded && (judging.requirements.is_some() || judging.require) {
+        bail!(
+            "--requirements and --require have no effect with --shard: a shard's share is not \
+             the result; give them to `cradle merge`, which judges it"
+        );
+    }
+    Ok(())
+}
+
+/// Runs one subcommand.
+fn dispatch(command: &Command, cleanup: &master::report::Cleanup) -> Result<()> {
+    match command {
         Command::Inspect { fmu } => inspect(fmu),
         Command::Compare {
             scenarios,
@@ -664,7 +700,7 @@ fn main() -> ExitCode {
                 breadcrumb: breadcrumb.clone(),
             },
             cache,
-            &cleanup,
+            cleanup,
         ),
         Command::Merge {
             shards,
@@ -694,27 +730,7 @@ fn main() -> ExitCode {
                     plant,
                     plant_fmu,
                 },
-        } => refuse_surface_in_ssp(scenarios, only)
-            .and_then(|()| {
-                master::ssp_export::plant_fmu_of(system, *plant, plant_fmu.as_deref())
-                    .map_err(anyhow::Error::from)
-            })
-            .and_then(|plant| {
-                master::ssp_export::export(&master::ssp_export::ExportOptions {
-                    system: system.clone(),
-                    scenarios: scenarios.clone(),
-                    only: only.clone(),
-                    out: out.clone(),
-                    plant,
-                })
-                .map_err(anyhow::Error::from)
-            })
-            .map(|listing| {
-                for line in listing {
-                    println!("  {line}");
-                }
-                println!("wrote {}", out.display());
-            }),
+        } => ssp_export(system, scenarios, only, out, *plant, plant_fmu.as_deref()),
         Command::Simulate {
             fmu,
             input,
@@ -738,7 +754,42 @@ fn main() -> ExitCode {
             record.clone(),
             *verbose,
         ),
-    };
+    }
+}
+
+/// `cradle ssp export`: the system and its scenarios as an SSP archive.
+fn ssp_export(
+    system: &Path,
+    scenarios: &Path,
+    only: &[String],
+    out: &Path,
+    plant: bool,
+    plant_fmu: Option<&Path>,
+) -> Result<()> {
+    refuse_surface_in_ssp(scenarios, only)
+        .and_then(|()| {
+            master::ssp_export::plant_fmu_of(system, plant, plant_fmu).map_err(anyhow::Error::from)
+        })
+        .and_then(|plant| {
+            master::ssp_export::export(&master::ssp_export::ExportOptions {
+                system: system.to_path_buf(),
+                scenarios: scenarios.to_path_buf(),
+                only: only.to_vec(),
+                out: out.to_path_buf(),
+                plant,
+            })
+            .map_err(anyhow::Error::from)
+        })
+        .map(|listing| {
+            for line in listing {
+                println!("  {line}");
+            }
+            println!("wrote {}", out.display());
+        })
+}
+
+/// Success, or the error printed as one line and the exit status that says what failed.
+fn exit_code(outcome: Result<()>) -> ExitCode {
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
