@@ -137,6 +137,38 @@ fn scenario(
         s.origin.line,
         esc(&s.origin.file.display().to_string()),
     );
+    summary_table(h, r);
+    if let Some(f) = &s.fixation {
+        let (rot, tra, n) = r.tally.fixation();
+        let _ = writeln!(
+            h,
+            "<p>Fixation test (Table 7-4): {} {:.2} N m, {n} trials: 1D RMS {} deg, {} mm.</p>",
+            esc(f.moment.as_str()),
+            f.magnitude,
+            num(rot, 3),
+            num(tra, 3)
+        );
+    }
+    if let Some((reqs, js)) = verdicts {
+        verdict_table(h, &s.name, reqs, js);
+    }
+    for (file, caption) in PLOTS {
+        if out.join(&s.name).join(file).is_file() {
+            let _ = writeln!(
+                h,
+                "<figure><img src=\"{name}/{file}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",
+                esc(caption),
+                esc(caption)
+            );
+        }
+    }
+    failed_trials(h, r, &name);
+    provenance(h, out, &s.name);
+    h.push_str("</section>\n");
+}
+
+/// The scenario's summary.csv rows with trials, one per fraction and iteration.
+fn summary_table(h: &mut String, r: &ScenarioResult) {
     h.push_str("<table>\n<tr><th>fraction</th><th>iteration</th><th>trials</th><th>rot. median</th><th>rms</th><th>p95 [deg]</th><th>trans. median</th><th>rms</th><th>p95 [mm]</th><th>aligned</th><th>force [N]</th><th>loop tries</th></tr>\n");
     for x in r.summary.iter().filter(|x| x.trials > 0) {
         let _ = writeln!(
@@ -157,29 +189,21 @@ fn scenario(
         );
     }
     h.push_str("</table>\n");
-    if let Some(f) = &s.fixation {
-        let (rot, tra, n) = r.tally.fixation();
+}
+
+/// The requirements' verdicts on `scenario`.
+fn verdict_table(h: &mut String, scenario: &str, reqs: &Requirements, js: &[Judgement]) {
+    h.push_str("<table>\n<tr><th class=\"l\">requirement</th><th class=\"l\">text</th><th class=\"l\">at</th><th>value</th><th>threshold</th><th class=\"l\">verdict</th><th class=\"l\">source</th></tr>\n");
+    for j in js.iter().filter(|j| j.scenario == scenario) {
+        let Some(q) = reqs.rows.iter().find(|q| q.id == j.id) else {
+            continue;
+        };
+        let class = match j.verdict {
+            master::requirements::Verdict::Pass => "pass",
+            master::requirements::Verdict::Fail => "fail",
+            master::requirements::Verdict::NotApplicable => "na",
+        };
         let _ = writeln!(
-            h,
-            "<p>Fixation test (Table 7-4): {} {:.2} N m, {n} trials: 1D RMS {} deg, {} mm.</p>",
-            esc(f.moment.as_str()),
-            f.magnitude,
-            num(rot, 3),
-            num(tra, 3)
-        );
-    }
-    if let Some((reqs, js)) = verdicts {
-        h.push_str("<table>\n<tr><th class=\"l\">requirement</th><th class=\"l\">text</th><th class=\"l\">at</th><th>value</th><th>threshold</th><th class=\"l\">verdict</th><th class=\"l\">source</th></tr>\n");
-        for j in js.iter().filter(|j| j.scenario == s.name) {
-            let Some(q) = reqs.rows.iter().find(|q| q.id == j.id) else {
-                continue;
-            };
-            let class = match j.verdict {
-                master::requirements::Verdict::Pass => "pass",
-                master::requirements::Verdict::Fail => "fail",
-                master::requirements::Verdict::NotApplicable => "na",
-            };
-            let _ = writeln!(
                 h,
                 "<tr><td class=\"l\">{}</td><td class=\"l\">{} ({} {})</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td class=\"l {class}\">{}</td><td class=\"l\">{}</td></tr>",
                 esc(&q.id),
@@ -192,19 +216,12 @@ fn scenario(
                 j.verdict.as_str(),
                 esc(&q.source)
             );
-        }
-        h.push_str("</table>\n");
     }
-    for (file, caption) in PLOTS {
-        if out.join(&s.name).join(file).is_file() {
-            let _ = writeln!(
-                h,
-                "<figure><img src=\"{name}/{file}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",
-                esc(caption),
-                esc(caption)
-            );
-        }
-    }
+    h.push_str("</table>\n");
+}
+
+/// The failed trials and their reasons, the first MAX_LISTED of them.
+fn failed_trials(h: &mut String, r: &ScenarioResult, name: &str) {
     let failures = r.tally.failed_trials();
     if !failures.is_empty() {
         let _ = writeln!(h, "<h3>Failed trials ({})</h3>\n<ul>", failures.len());
@@ -225,9 +242,12 @@ fn scenario(
         }
         h.push_str("</ul>\n");
     }
-    // Provenance, from run.json.
+}
+
+/// Provenance, from run.json: the FMUs the scenario ran.
+fn provenance(h: &mut String, out: &Path, scenario: &str) {
     let json: Option<serde_json::Value> =
-        std::fs::read_to_string(out.join(&s.name).join("run.json"))
+        std::fs::read_to_string(out.join(scenario).join("run.json"))
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok());
     if let Some(fmus) = json.as_ref().and_then(|j| j["fmus"].as_array()) {
@@ -245,7 +265,6 @@ fn scenario(
         }
         h.push_str("</table>\n</details>\n");
     }
-    h.push_str("</section>\n");
 }
 
 /// Writes `<out>/index.html` (atomically).

@@ -5,7 +5,7 @@
 
 use std::fmt::Write;
 
-use modeldesc::{ModelDescription, VariableType};
+use modeldesc::{CoSimulation, ModelDescription, VariableType};
 
 use fmi_import::{causality_str, real_display_unit, real_unit, variability_str, BaseType};
 
@@ -75,6 +75,18 @@ fn opt(s: &Option<String>) -> &str {
 
 /// The report for an FMU whose description is `md`, with binaries for `platforms`.
 pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
+    let mut s = String::new();
+    model_info(&mut s, md, platforms);
+    default_experiment(&mut s, md);
+    if let Some(cs) = &md.co_simulation {
+        capabilities(&mut s, cs);
+    }
+    variables(&mut s, md);
+    s
+}
+
+/// `fmpy info`'s "Model Info".
+fn model_info(s: &mut String, md: &ModelDescription, platforms: &[String]) {
     let mut types = Vec::new();
     if md.has_model_exchange {
         types.push("Model Exchange");
@@ -82,7 +94,6 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
     if md.co_simulation.is_some() {
         types.push("Co-Simulation");
     }
-    let mut s = String::new();
     let _ = writeln!(s);
     let _ = writeln!(s, "Model Info");
     let _ = writeln!(s);
@@ -114,6 +125,9 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
         let _ = writeln!(s, "  Model Identifier   {}", cs.model_identifier);
         let _ = writeln!(s, "  GUID               {}", md.guid);
     }
+}
+
+fn default_experiment(s: &mut String, md: &ModelDescription) {
     if let Some(ex) = &md.default_experiment {
         let _ = writeln!(s);
         let _ = writeln!(s, "Default Experiment");
@@ -130,45 +144,50 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
             }
         }
     }
-    if let Some(cs) = &md.co_simulation {
-        // Not in `fmpy info`: the flags that decide how an importer may run the FMU (cradle's
-        // master runs one worker per process for canBeInstantiatedOnlyOncePerProcess, and
-        // needs canGetAndSetFMUstate of the anatomy only).
-        let _ = writeln!(s);
-        let _ = writeln!(s, "Co-Simulation Capabilities");
-        let _ = writeln!(s);
-        let yes = |b: bool| if b { "yes" } else { "no" };
-        for (label, v) in [
-            ("needsExecutionTool", yes(cs.needs_execution_tool)),
-            (
-                "canBeInstantiatedOnlyOncePerProcess",
-                yes(cs.can_be_instantiated_only_once_per_process),
-            ),
-            (
-                "canHandleVariableCommunicationStepSize",
-                yes(cs.can_handle_variable_communication_step_size),
-            ),
-            ("canInterpolateInputs", yes(cs.can_interpolate_inputs)),
-            ("canRunAsynchronuously", yes(cs.can_run_asynchronuously)),
-            ("canGetAndSetFMUstate", yes(cs.can_get_and_set_fmu_state)),
-            ("canSerializeFMUstate", yes(cs.can_serialize_fmu_state)),
-            (
-                "providesDirectionalDerivative",
-                yes(cs.provides_directional_derivative),
-            ),
-            (
-                "canNotUseMemoryManagementFunctions",
-                yes(cs.can_not_use_memory_management_functions),
-            ),
-        ] {
-            let _ = writeln!(s, "  {label:<40} {v}");
-        }
-        let _ = writeln!(
-            s,
-            "  {:<40} {}",
-            "maxOutputDerivativeOrder", cs.max_output_derivative_order
-        );
+}
+
+/// Not in `fmpy info`: the flags that decide how an importer may run the FMU (cradle's
+/// master runs one worker per process for canBeInstantiatedOnlyOncePerProcess, and needs
+/// canGetAndSetFMUstate of the anatomy only).
+fn capabilities(s: &mut String, cs: &CoSimulation) {
+    let _ = writeln!(s);
+    let _ = writeln!(s, "Co-Simulation Capabilities");
+    let _ = writeln!(s);
+    let yes = |b: bool| if b { "yes" } else { "no" };
+    for (label, v) in [
+        ("needsExecutionTool", yes(cs.needs_execution_tool)),
+        (
+            "canBeInstantiatedOnlyOncePerProcess",
+            yes(cs.can_be_instantiated_only_once_per_process),
+        ),
+        (
+            "canHandleVariableCommunicationStepSize",
+            yes(cs.can_handle_variable_communication_step_size),
+        ),
+        ("canInterpolateInputs", yes(cs.can_interpolate_inputs)),
+        ("canRunAsynchronuously", yes(cs.can_run_asynchronuously)),
+        ("canGetAndSetFMUstate", yes(cs.can_get_and_set_fmu_state)),
+        ("canSerializeFMUstate", yes(cs.can_serialize_fmu_state)),
+        (
+            "providesDirectionalDerivative",
+            yes(cs.provides_directional_derivative),
+        ),
+        (
+            "canNotUseMemoryManagementFunctions",
+            yes(cs.can_not_use_memory_management_functions),
+        ),
+    ] {
+        let _ = writeln!(s, "  {label:<40} {v}");
     }
+    let _ = writeln!(
+        s,
+        "  {:<40} {}",
+        "maxOutputDerivativeOrder", cs.max_output_derivative_order
+    );
+}
+
+/// `fmpy info`'s variable table.
+fn variables(s: &mut String, md: &ModelDescription) {
     let _ = writeln!(s);
     let _ = writeln!(s, "Variables (all)");
     let _ = writeln!(s);
@@ -205,5 +224,4 @@ pub fn fmu_info(md: &ModelDescription, platforms: &[String]) -> String {
             v.description.as_deref().unwrap_or("")
         );
     }
-    s
 }
