@@ -289,8 +289,6 @@ pub(crate) fn run_isolated(
     ends: &Ends<'_>,
     timeout: std::time::Duration,
 ) -> Result<()> {
-    use std::process::Stdio;
-    use std::time::Instant;
     check_share(ends.max_failed_share)?;
     let exe = std::env::current_exe().context("cannot find this program to start its workers")?;
     let tmp = tempfile::Builder::new()
@@ -299,31 +297,11 @@ pub(crate) fn run_isolated(
         .context("cannot create a temporary folder for the workers")?;
     register(ends.cleanup, tmp.path());
     let journal = |k: u32| ends.journals.join(k.to_string());
-    let crumb = |k: u32| tmp.path().join(format!("breadcrumb-{k}"));
+    let crumb = |k: u32| crumb_path(tmp.path(), k);
     let mut started = 0u32;
     let mut spawn = |k: u32| -> Result<Worker> {
         started += 1;
-        let stderr = tmp.path().join(format!("worker-{k}.{started}.stderr"));
-        let file = std::fs::File::create(&stderr)
-            .with_context(|| format!("cannot create {}", stderr.display()))?;
-        std::fs::create_dir_all(journal(k))
-            .with_context(|| format!("cannot create {}", journal(k).display()))?;
-        let mut cmd = child_command(&exe, a, k, n, &tmp.path().join(k.to_string()), &journal(k));
-        cmd.arg("--breadcrumb")
-            .arg(crumb(k))
-            .stdout(Stdio::null())
-            .stderr(file);
-        die_with_parent(&mut cmd);
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start worker {k}/{n}"))?;
-        Ok(Worker {
-            shard: k,
-            child,
-            stderr,
-            journaled: journaled_bytes(&journal(k)),
-            since: Instant::now(),
-        })
+        spawn_worker(&exe, a, k, n, tmp.path(), &journal(k), started)
     };
     eprintln!(
         "running every trial in {n} worker process{} (one thread each) under a supervisor; \
@@ -346,32 +324,16 @@ pub(crate) fn run_isolated(
                 .try_wait()
                 .with_context(|| format!("cannot wait for worker {k}/{n}"))?;
             let cause = match status {
-                None => {
-                    let bytes = journaled_bytes(&journal(k));
-                    if bytes != w.journaled {
-                        (w.journaled, w.since) = (bytes, Instant::now());
-                    }
-                    if w.since.elapsed() <= timeout {
+                None => match kill_if_hung(w, &journal(k), timeout) {
+                    Some(cause) => cause,
+                    None => {
                         i += 1;
                         continue;
                     }
-                    let _ = w.child.kill();
-                    let _ = w.child.wait();
-                    format!(
-                        "the worker process ran past --trial-timeout ({} s) and was killed",
-                        timeout.as_secs_f64()
-                    )
-                }
+                },
                 Some(status) => {
                     let stderr = std::fs::read_to_string(&w.stderr).unwrap_or_default();
-                    for line in stderr
-                        .lines()
-                        .filter(|l| l.starts_with("note: ") || l.starts_with("warning: "))
-                    {
-                        if !notes.iter().any(|x| x == line) {
-                            notes.push(line.to_string());
-                        }
-                    }
+                    collect_notes(&stderr, &mut notes);
                     if status.success() {
                         workers.0.remove(i);
                         continue;
@@ -403,48 +365,11 @@ pub(crate) fn run_isolated(
                             last.trim_start_matches("error: ")
                         );
                     }
-                    let how = exit_cause(&status);
-                    let how = match status.code() {
-                        Some(_) => format!("the worker process exited ({how})"),
-                        None => format!("the worker process was {how}"),
-                    };
-                    if last.is_empty()
-                        || last.starts_with("note: ")
-                        || last.starts_with("warning: ")
-                    {
-                        how
-                    } else {
-                        format!("{how}: {last}")
-                    }
+                    crash_cause(&status, last)
                 }
             };
-            // What the worker was doing: the FMI call it made last (a crash or a hang inside
-            // an FMU is inside that call).
-            let cause = match fmi_import::breadcrumb::read(&crumb(k)) {
-                Some((function, instance)) => {
-                    format!("{cause} (its last FMI call: {function} of component `{instance}`)")
-                }
-                None => cause,
-            };
-            let opts = master::report::RunOptions {
-                read_surface: Some(studies::surface::read),
-                scenarios: a.scenarios.to_path_buf(),
-                system: a.system.to_path_buf(),
-                only: a.only.to_vec(),
-                trials: a.trials,
-                threads: 1,
-                out: PathBuf::new(),
-                loop_settings: master::algorithm::LoopSettings::default(),
-                progress: false,
-                plots: None,
-                load: a.cache.load_options(),
-                shard: Some(master::shard::Shard { index: k, count: n }),
-                journal: Some(journal(k)),
-                resume: true,
-                cleanup: None,
-                breadcrumb: None,
-                keep_records: false,
-            };
+            let cause = with_last_call(cause, &crumb(k));
+            let opts = lost_trial_options(a, k, n, journal(k));
             match master::report::record_lost_trial(&opts, &cause)? {
                 Some((scenario, trial)) => {
                     eprintln!(
@@ -465,9 +390,131 @@ pub(crate) fn run_isolated(
     merge_workers(tmp.path(), n, ends)
 }
 
-/// `cradle run --processes N`: runs shards 1/N..N/N as child processes of this program into
-/// a temporary folder, then merges them into `out` (nothing is written there if a shard
-/// fails). The children's notes are passed on once each.
+/// Where worker `k` of `--isolate` leaves the FMI call it is in.
+fn crumb_path(tmp: &Path, k: u32) -> PathBuf {
+    tmp.join(format!("breadcrumb-{k}"))
+}
+
+/// Starts worker `k` of `--isolate` (its `started`-th start) on shard k/n with its journal,
+/// its breadcrumb and its stderr in files under `tmp`.
+fn spawn_worker(
+    exe: &Path,
+    a: &ChildArgs<'_>,
+    k: u32,
+    n: u32,
+    tmp: &Path,
+    journal: &Path,
+    started: u32,
+) -> Result<Worker> {
+    use std::process::Stdio;
+    let stderr = tmp.join(format!("worker-{k}.{started}.stderr"));
+    let file = std::fs::File::create(&stderr)
+        .with_context(|| format!("cannot create {}", stderr.display()))?;
+    std::fs::create_dir_all(journal)
+        .with_context(|| format!("cannot create {}", journal.display()))?;
+    let mut cmd = child_command(exe, a, k, n, &tmp.join(k.to_string()), journal);
+    cmd.arg("--breadcrumb")
+        .arg(crumb_path(tmp, k))
+        .stdout(Stdio::null())
+        .stderr(file);
+    die_with_parent(&mut cmd);
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start worker {k}/{n}"))?;
+    Ok(Worker {
+        shard: k,
+        child,
+        stderr,
+        journaled: journaled_bytes(journal),
+        since: std::time::Instant::now(),
+    })
+}
+
+/// A running worker that has journaled nothing new for `timeout` is killed; the cause, or
+/// None while it is within its time.
+fn kill_if_hung(w: &mut Worker, journal: &Path, timeout: std::time::Duration) -> Option<String> {
+    let bytes = journaled_bytes(journal);
+    if bytes != w.journaled {
+        (w.journaled, w.since) = (bytes, std::time::Instant::now());
+    }
+    if w.since.elapsed() <= timeout {
+        return None;
+    }
+    let _ = w.child.kill();
+    let _ = w.child.wait();
+    Some(format!(
+        "the worker process ran past --trial-timeout ({} s) and was killed",
+        timeout.as_secs_f64()
+    ))
+}
+
+/// The cause of a worker's death by a signal or an exit status that is not cradle's, with
+/// the last line it wrote unless that is a note.
+fn crash_cause(status: &std::process::ExitStatus, last: &str) -> String {
+    let how = exit_cause(status);
+    let how = match status.code() {
+        Some(_) => format!("the worker process exited ({how})"),
+        None => format!("the worker process was {how}"),
+    };
+    if last.is_empty() || last.starts_with("note: ") || last.starts_with("warning: ") {
+        how
+    } else {
+        format!("{how}: {last}")
+    }
+}
+
+/// What the worker was doing: the FMI call it made last (a crash or a hang inside an FMU is
+/// inside that call).
+fn with_last_call(cause: String, crumb: &Path) -> String {
+    match fmi_import::breadcrumb::read(crumb) {
+        Some((function, instance)) => {
+            format!("{cause} (its last FMI call: {function} of component `{instance}`)")
+        }
+        None => cause,
+    }
+}
+
+/// A worker's notes and warnings, each kept once, to be passed on at the end.
+fn collect_notes(stderr: &str, notes: &mut Vec<String>) {
+    for line in stderr
+        .lines()
+        .filter(|l| l.starts_with("note: ") || l.starts_with("warning: "))
+    {
+        if !notes.iter().any(|x| x == line) {
+            notes.push(line.to_string());
+        }
+    }
+}
+
+/// The options under which the supervisor records, in shard `k`'s journal, the trial a
+/// worker lost.
+fn lost_trial_options(
+    a: &ChildArgs<'_>,
+    k: u32,
+    n: u32,
+    journal: PathBuf,
+) -> master::report::RunOptions {
+    master::report::RunOptions {
+        read_surface: Some(studies::surface::read),
+        scenarios: a.scenarios.to_path_buf(),
+        system: a.system.to_path_buf(),
+        only: a.only.to_vec(),
+        trials: a.trials,
+        threads: 1,
+        out: PathBuf::new(),
+        loop_settings: master::algorithm::LoopSettings::default(),
+        progress: false,
+        plots: None,
+        load: a.cache.load_options(),
+        shard: Some(master::shard::Shard { index: k, count: n }),
+        journal: Some(journal),
+        resume: true,
+        cleanup: None,
+        breadcrumb: None,
+        keep_records: false,
+    }
+}
+
 /// The end of `--processes` and `--isolate`: the `n` shards in `dir`/1..n merged into the
 /// results, then the workers' journals removed (also when the exit-status rules fail the run:
 /// its results are complete).
@@ -484,6 +531,9 @@ pub(crate) fn merge_workers(dir: &Path, n: u32, ends: &Ends<'_>) -> Result<()> {
     judged
 }
 
+/// `cradle run --processes N`: runs shards 1/N..N/N as child processes of this program into
+/// a temporary folder, then merges them into `out` (nothing is written there if a shard
+/// fails). The children's notes are passed on once each.
 pub(crate) fn run_in_processes(a: &ChildArgs<'_>, n: u32, ends: &Ends<'_>) -> Result<()> {
     use std::process::Stdio;
     let exe = std::env::current_exe().context("cannot find this program to start its shards")?;

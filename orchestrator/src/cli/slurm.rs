@@ -73,73 +73,86 @@ pub(crate) enum SlurmCommand {
 }
 
 pub(crate) fn run_slurm(command: &SlurmCommand) -> Result<()> {
-    let tool = |name: &str| {
-        master::slurm::find_on_path(name).with_context(|| {
-            format!("{name} is not on PATH: `cradle slurm` needs a Slurm client (install slurm-client, or run it on the cluster's login node)")
-        })
-    };
-    let missing_of = |out: &Path| -> Result<(master::slurm::Study, Vec<master::slurm::TaskState>)> {
-        Ok(master::slurm::status(out, &tool("squeue")?)?)
-    };
-    let command = match command {
-        SlurmCommand::Status { out } => {
-            let (study, states) = missing_of(out)?;
-            println!(
-                "study {} ({} tasks; array jobs {}; merge job {}):",
-                out.display(),
-                study.tasks,
-                study.array_jobs.join(", "),
-                study.merge_job
-            );
-            let mut missing = Vec::new();
-            for (k, state, journaled) in &states {
-                let what = match state {
-                    master::slurm::ShardState::Done => "done".to_string(),
-                    master::slurm::ShardState::Queued(s) => s.to_lowercase(),
-                    master::slurm::ShardState::Missing => {
-                        missing.push(*k);
-                        "missing (failed, cancelled or not run)".to_string()
-                    }
-                };
-                println!(
-                    "  shard {k}/{}: {what}; {journaled} trials journaled",
-                    study.tasks
-                );
+    match command {
+        SlurmCommand::Status { out } => status(out),
+        SlurmCommand::Resubmit { out } => resubmit(out),
+        SlurmCommand::Submit(args) => submit(args),
+    }
+}
+
+/// A Slurm client program, found on PATH.
+fn tool(name: &str) -> Result<PathBuf> {
+    master::slurm::find_on_path(name).with_context(|| {
+        format!("{name} is not on PATH: `cradle slurm` needs a Slurm client (install slurm-client, or run it on the cluster's login node)")
+    })
+}
+
+fn missing_of(out: &Path) -> Result<(master::slurm::Study, Vec<master::slurm::TaskState>)> {
+    Ok(master::slurm::status(out, &tool("squeue")?)?)
+}
+
+/// `cradle slurm status`.
+fn status(out: &Path) -> Result<()> {
+    let (study, states) = missing_of(out)?;
+    println!(
+        "study {} ({} tasks; array jobs {}; merge job {}):",
+        out.display(),
+        study.tasks,
+        study.array_jobs.join(", "),
+        study.merge_job
+    );
+    let mut missing = Vec::new();
+    for (k, state, journaled) in &states {
+        let what = match state {
+            master::slurm::ShardState::Done => "done".to_string(),
+            master::slurm::ShardState::Queued(s) => s.to_lowercase(),
+            master::slurm::ShardState::Missing => {
+                missing.push(*k);
+                "missing (failed, cancelled or not run)".to_string()
             }
-            if out.join("results").is_dir() {
-                println!("merged results: {}", out.join("results").display());
-            }
-            if !missing.is_empty() {
-                println!(
-                    "resubmit the {} missing shard(s) and re-point the merge: cradle slurm resubmit {}",
-                    missing.len(),
-                    out.display()
-                );
-            }
-            return Ok(());
-        }
-        SlurmCommand::Resubmit { out } => {
-            let (_, states) = missing_of(out)?;
-            let missing: Vec<u32> = states
+        };
+        println!(
+            "  shard {k}/{}: {what}; {journaled} trials journaled",
+            study.tasks
+        );
+    }
+    if out.join("results").is_dir() {
+        println!("merged results: {}", out.join("results").display());
+    }
+    if !missing.is_empty() {
+        println!(
+            "resubmit the {} missing shard(s) and re-point the merge: cradle slurm resubmit {}",
+            missing.len(),
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// `cradle slurm resubmit`.
+fn resubmit(out: &Path) -> Result<()> {
+    let (_, states) = missing_of(out)?;
+    let missing: Vec<u32> = states
+        .iter()
+        .filter(|(_, s, _)| *s == master::slurm::ShardState::Missing)
+        .map(|(k, _, _)| *k)
+        .collect();
+    match master::slurm::resubmit(out, &missing, &tool("sbatch")?)? {
+        None => println!("no shard is missing: nothing resubmitted"),
+        Some((array, merge)) => println!(
+            "resubmitted shard(s) {} as array job {array} (they resume from their journals); merge job {merge} waits for them",
+            missing
                 .iter()
-                .filter(|(_, s, _)| *s == master::slurm::ShardState::Missing)
-                .map(|(k, _, _)| *k)
-                .collect();
-            match master::slurm::resubmit(out, &missing, &tool("sbatch")?)? {
-                None => println!("no shard is missing: nothing resubmitted"),
-                Some((array, merge)) => println!(
-                    "resubmitted shard(s) {} as array job {array} (they resume from their journals); merge job {merge} waits for them",
-                    missing
-                        .iter()
-                        .map(u32::to_string)
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            }
-            return Ok(());
-        }
-        SlurmCommand::Submit(args) => args,
-    };
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+    Ok(())
+}
+
+/// `cradle slurm submit`.
+fn submit(command: &SubmitArgs) -> Result<()> {
     let SubmitArgs {
         scenarios,
         system,
@@ -154,7 +167,7 @@ pub(crate) fn run_slurm(command: &SlurmCommand) -> Result<()> {
         sbatch_arg,
         no_plots,
         judging,
-    } = &**command;
+    } = command;
     if !(1..=10000).contains(tasks) {
         bail!("--tasks must be at least 1 and at most 10000, not {tasks}; nothing written");
     }
