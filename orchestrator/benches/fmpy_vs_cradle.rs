@@ -117,45 +117,66 @@ fn cradle_split(
     }
 }
 
-fn main() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let ssd = env_path("CRADLE_MASTER_SYSTEM", root.join("scenarios/system.ssd"));
-    let table = env_path("CRADLE_BENCH_SCENARIOS", root.join("scenarios/smoke.csv"));
-    let name = std::env::var("CRADLE_BENCH_SCENARIO").unwrap_or_else(|_| "smoke_nofc_noob".into());
-    let trials: Option<u32> = std::env::var("CRADLE_BENCH_TRIALS")
-        .ok()
-        .map(|t| t.parse().unwrap());
-    let python = env_path("CRADLE_PYTHON", root.join(".venv/bin/python"));
-    // Without FMPy or the FMUs this benchmark fails, saying why in one line.
-    assert!(
-        python.is_file(),
-        "fmpy_vs_cradle: FMPy is missing: no Python at {} (make venv, or set CRADLE_PYTHON)",
-        python.display()
-    );
-    if let Err(e) = SystemModel::load(&ssd, &[]) {
-        panic!("fmpy_vs_cradle: the system does not load: {e} (make fmus, or set CRADLE_MASTER_SYSTEM)");
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let trial_args: Vec<String> = trials
-        .map(|n| vec!["--trials".to_string(), n.to_string()])
-        .unwrap_or_default();
+/// What the benchmark runs: the system, the table and its scenario, on both masters.
+struct Bench {
+    root: PathBuf,
+    ssd: PathBuf,
+    table: PathBuf,
+    name: String,
+    trials: Option<u32>,
+    python: PathBuf,
+    trial_args: Vec<String>,
+    dir: tempfile::TempDir,
+}
 
-    // 1. End to end, one process each, the least of three runs each. cradle as a user runs
-    // it: FMUs unpacked into its cache (a cache folder of this run, filled by a first run
-    // that is not timed), and with --no-fmu-cache (unpacked into temporary folders on every
-    // run, as FMPy does).
-    let cache = dir.path().join("fmu-cache");
-    let cradle_run = |extra: &[&std::ffi::OsStr]| {
+impl Bench {
+    /// From the environment; fails, saying why in one line, without FMPy or the FMUs.
+    fn from_env() -> Bench {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let ssd = env_path("CRADLE_MASTER_SYSTEM", root.join("scenarios/system.ssd"));
+        let table = env_path("CRADLE_BENCH_SCENARIOS", root.join("scenarios/smoke.csv"));
+        let name =
+            std::env::var("CRADLE_BENCH_SCENARIO").unwrap_or_else(|_| "smoke_nofc_noob".into());
+        let trials: Option<u32> = std::env::var("CRADLE_BENCH_TRIALS")
+            .ok()
+            .map(|t| t.parse().unwrap());
+        let python = env_path("CRADLE_PYTHON", root.join(".venv/bin/python"));
+        assert!(
+            python.is_file(),
+            "fmpy_vs_cradle: FMPy is missing: no Python at {} (make venv, or set CRADLE_PYTHON)",
+            python.display()
+        );
+        if let Err(e) = SystemModel::load(&ssd, &[]) {
+            panic!("fmpy_vs_cradle: the system does not load: {e} (make fmus, or set CRADLE_MASTER_SYSTEM)");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let trial_args: Vec<String> = trials
+            .map(|n| vec!["--trials".to_string(), n.to_string()])
+            .unwrap_or_default();
+        Bench {
+            root,
+            ssd,
+            table,
+            name,
+            trials,
+            python,
+            trial_args,
+            dir,
+        }
+    }
+
+    /// One `cradle run` of the scenario, end to end, with `extra` arguments.
+    fn cradle_run(&self, extra: &[&std::ffi::OsStr]) -> Duration {
         let t0 = Instant::now();
         let out = Command::new(env!("CARGO_BIN_EXE_cradle"))
-            .args(["run", "--threads", "1", "--no-plots", "--only", &name])
-            .args(&trial_args)
+            .args(["run", "--threads", "1", "--no-plots", "--only", &self.name])
+            .args(&self.trial_args)
             .arg("--system")
-            .arg(&ssd)
+            .arg(&self.ssd)
             .arg("--scenarios")
-            .arg(&table)
+            .arg(&self.table)
             .arg("--out")
-            .arg(dir.path().join("cradle"))
+            .arg(self.dir.path().join("cradle"))
             .args(extra)
             .output()
             .unwrap();
@@ -166,28 +187,26 @@ fn main() {
             String::from_utf8_lossy(&out.stderr)
         );
         t
-    };
-    let cached_args = [std::ffi::OsStr::new("--fmu-cache"), cache.as_os_str()];
-    cradle_run(&cached_args);
-    let best = |f: &dyn Fn() -> Duration| (0..3).map(|_| f()).min().unwrap();
-    let e2e_cradle = best(&|| cradle_run(&cached_args));
-    let e2e_cradle_nocache = best(&|| cradle_run(&[std::ffi::OsStr::new("--no-fmu-cache")]));
-    let master = root.join("tests/fmpy/master.py");
-    let fmpy = |extra: &[&str], csv: &Path| {
+    }
+
+    /// One run of master.py on the scenario into `csv`, with `extra` arguments: its time
+    /// and what it wrote to stderr.
+    fn fmpy(&self, extra: &[&str], csv: &Path) -> (Duration, String) {
+        let master = self.root.join("tests/fmpy/master.py");
         let t0 = Instant::now();
-        let out = Command::new(&python)
+        let out = Command::new(&self.python)
             .arg(&master)
             .arg("--system")
-            .arg(&ssd)
+            .arg(&self.ssd)
             .arg("--scenarios")
-            .arg(&table)
-            .args(["--only", &name])
-            .args(&trial_args)
+            .arg(&self.table)
+            .args(["--only", &self.name])
+            .args(&self.trial_args)
             .arg("--out")
             .arg(csv)
             .args(extra)
             .output()
-            .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+            .unwrap_or_else(|e| panic!("cannot run {}: {e}", self.python.display()));
         let t = t0.elapsed();
         assert!(
             out.status.success(),
@@ -195,9 +214,37 @@ fn main() {
             String::from_utf8_lossy(&out.stderr)
         );
         (t, String::from_utf8_lossy(&out.stderr).into_owned())
-    };
-    let e2e_fmpy = best(&|| fmpy(&[], &dir.path().join("fmpy.csv")).0);
-    let ours = data_rows(&dir.path().join("cradle").join(&name).join("trials.csv"));
+    }
+}
+
+/// The least of three runs.
+fn best(f: &dyn Fn() -> Duration) -> Duration {
+    (0..3).map(|_| f()).min().unwrap()
+}
+
+fn main() {
+    let b = Bench::from_env();
+    let Bench {
+        ssd,
+        table,
+        name,
+        trials,
+        dir,
+        ..
+    } = &b;
+    let trials = *trials;
+
+    // 1. End to end, one process each, the least of three runs each. cradle as a user runs
+    // it: FMUs unpacked into its cache (a cache folder of this run, filled by a first run
+    // that is not timed), and with --no-fmu-cache (unpacked into temporary folders on every
+    // run, as FMPy does).
+    let cache = dir.path().join("fmu-cache");
+    let cached_args = [std::ffi::OsStr::new("--fmu-cache"), cache.as_os_str()];
+    b.cradle_run(&cached_args);
+    let e2e_cradle = best(&|| b.cradle_run(&cached_args));
+    let e2e_cradle_nocache = best(&|| b.cradle_run(&[std::ffi::OsStr::new("--no-fmu-cache")]));
+    let e2e_fmpy = best(&|| b.fmpy(&[], &dir.path().join("fmpy.csv")).0);
+    let ours = data_rows(&dir.path().join("cradle").join(name).join("trials.csv"));
     let theirs = data_rows(&dir.path().join("fmpy.csv"));
     let same = ours.len() == theirs.len()
         && ours
@@ -206,10 +253,10 @@ fn main() {
             .all(|(a, b)| (a[5] == "ok") == (b[5] == "ok") && a[..5] == b[..5]);
 
     // 2. The split: FMU time and the master's own.
-    let split = cradle_split(&ssd, &table, &name, trials, &Unpack::Cache(cache.clone()));
-    let split_nocache = cradle_split(&ssd, &table, &name, trials, &Unpack::Temporary);
+    let split = cradle_split(ssd, table, name, trials, &Unpack::Cache(cache.clone()));
+    let split_nocache = cradle_split(ssd, table, name, trials, &Unpack::Temporary);
     let c_ok = split.ok;
-    let (_, log) = fmpy(&["--timing"], &dir.path().join("fmpy_timed.csv"));
+    let (_, log) = b.fmpy(&["--timing"], &dir.path().join("fmpy_timed.csv"));
     let line = log
         .lines()
         .find_map(|l| l.strip_prefix("timing: "))

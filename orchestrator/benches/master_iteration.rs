@@ -23,6 +23,7 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
+use fmi_import::FmuState;
 use master::algorithm::{
     draw_body_offsets, iterate, solve_loop, start_fraction, LoopSettings, LoopStop, Plan, Scratch,
     STEP,
@@ -222,32 +223,9 @@ fn timed_trial(
             }
         }
         if trace {
-            let t: Vec<String> = scratch
-                .loop_changes()
-                .iter()
-                .map(|c| format!("{c:.1e}"))
-                .collect();
-            println!(
-                "  {:?} trial {trial} step {k}: {}",
-                plan.loop_stop,
-                t.join(" ")
-            );
+            print_loop_changes(plan, scratch, trial, k);
         }
-        let x: Vec<f64> = plan.tear.iter().map(|(slot, _)| ex.real(*slot)).collect();
-        let mut poses: Vec<f64> = plan
-            .true_pose
-            .iter()
-            .flatten()
-            .flat_map(|p| p.map(|slot| ex.real(slot)))
-            .collect();
-        // Then the controller's outputs (its next command), as they leave along the links.
-        poses.extend(
-            ex.model
-                .links
-                .iter()
-                .filter(|l| l.from.component == plan.controller && l.from.kind == Kind::Real)
-                .map(|l| ex.real(l.from)),
-        );
+        let (x, poses) = iteration_values(ex, plan);
         values.push(((trial, k), x, poses));
     }
     st.iterations += u64::from(s.iterations);
@@ -263,6 +241,40 @@ fn timed_trial(
         st.change_log[i].1 += logs[i].1;
     }
     st.values.extend(values);
+}
+
+/// The loop's changes of iteration `k` of `trial`, one line.
+fn print_loop_changes(plan: &Plan, scratch: &Scratch, trial: u64, k: u64) {
+    let t: Vec<String> = scratch
+        .loop_changes()
+        .iter()
+        .map(|c| format!("{c:.1e}"))
+        .collect();
+    println!(
+        "  {:?} trial {trial} step {k}: {}",
+        plan.loop_stop,
+        t.join(" ")
+    );
+}
+
+/// After an iteration: the loop values, and the true ROI poses followed by the controller's
+/// outputs (its next command), as they leave along the links.
+fn iteration_values(ex: &Execution<'_>, plan: &Plan) -> (Vec<f64>, Vec<f64>) {
+    let x: Vec<f64> = plan.tear.iter().map(|(slot, _)| ex.real(*slot)).collect();
+    let mut poses: Vec<f64> = plan
+        .true_pose
+        .iter()
+        .flatten()
+        .flat_map(|p| p.map(|slot| ex.real(slot)))
+        .collect();
+    poses.extend(
+        ex.model
+            .links
+            .iter()
+            .filter(|l| l.from.component == plan.controller && l.from.kind == Kind::Real)
+            .map(|l| ex.real(l.from)),
+    );
+    (x, poses)
 }
 
 fn print_stats(label: &str, model: &SystemModel, plan: &Plan, st: &Stats) {
@@ -337,6 +349,93 @@ fn print_stats(label: &str, model: &SystemModel, plan: &Plan, st: &Stats) {
     );
 }
 
+/// The same fixed point: the largest differences of the iterations both loop stop rules
+/// completed, `sp` (Predicted) against `sm` (Measured).
+fn compare_stop_rules(s: &master::scenario::Scenario, predicted: &Plan, sm: &Stats, sp: &Stats) {
+    let (mut dx, mut dp, mut n) = (0.0f64, 0.0f64, 0);
+    let mut by_k = vec![(0.0f64, 0.0f64, 0.0f64); 64];
+    let n_pose = predicted.true_pose.iter().flatten().count() * 6;
+    for (key, x, p) in &sp.values {
+        if let Some((_, xm, pm)) = sm.values.iter().find(|(k, _, _)| k == key) {
+            n += 1;
+            let e = &mut by_k[key.1 as usize];
+            for (a, b) in x.iter().zip(xm) {
+                dx = dx.max((a - b).abs());
+                e.0 = e.0.max((a - b).abs());
+            }
+            for (a, b) in p[..n_pose].iter().zip(&pm[..n_pose]) {
+                dp = dp.max((a - b).abs());
+                e.1 = e.1.max((a - b).abs());
+            }
+            for (a, b) in p[n_pose..].iter().zip(&pm[n_pose..]) {
+                e.2 = e.2.max((a - b).abs() / a.abs().max(1e-3));
+            }
+        }
+    }
+    let per_k: Vec<String> = by_k
+        .iter()
+        .take(s.iterations as usize)
+        .map(|(x, p, c)| format!("{x:.1e}/{p:.1e}/{c:.1e}"))
+        .collect();
+    println!(
+        "  largest difference by iteration 0, 1, ...: compression (m) / true ROI pose (rad, m) / controller output after it (relative, or absolute below 1e-3): {}",
+        per_k.join(", ")
+    );
+    println!(
+        "  Predicted against Measured over {n} iterations: largest difference of a compression {dx:.1e} m (tolerance {:.0e} m), of a true ROI pose component {dp:.1e} (rad or m)",
+        predicted.settings.tolerance
+    );
+}
+
+/// One anatomy try (restore, inputs, fmi2DoStep) at the start of a step, and at its fixed
+/// point (the confirming try of the old rule): trial 0's step 2 replayed; its state saved in
+/// `st`.
+fn anatomy_try(
+    ex: &mut Execution<'_>,
+    predicted: &Plan,
+    scratch: &mut Scratch,
+    s: &master::scenario::Scenario,
+    st: &mut Option<FmuState>,
+) {
+    let a = predicted.anatomy;
+    let seed = s.trial_seed(0);
+    let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
+    start_fraction(ex, predicted, scratch, s, seed, 0, &offset).unwrap();
+    for k in 0..2 {
+        iterate(ex, predicted, scratch, k).unwrap();
+    }
+    ex.propagate_into(predicted.couch).unwrap();
+    ex.step(predicted.couch, 2, STEP).unwrap();
+    ex.save(a, st).unwrap();
+    for &m in &predicted.loop_members {
+        ex.propagate_into(m).unwrap();
+        ex.refresh(m).unwrap();
+    }
+    let first = micro(200, || {
+        ex.restore(a, st.as_ref().unwrap()).unwrap();
+        ex.propagate_into(a).unwrap();
+        ex.step(a, 2, STEP).unwrap();
+    });
+    // Converge by hand, then time the try at the fixed point.
+    for _ in 0..12 {
+        for &m in &predicted.loop_members {
+            ex.propagate_into(m).unwrap();
+            ex.refresh(m).unwrap();
+        }
+        ex.restore(a, st.as_ref().unwrap()).unwrap();
+        ex.propagate_into(a).unwrap();
+        ex.step(a, 2, STEP).unwrap();
+    }
+    let fixed = micro(200, || {
+        ex.restore(a, st.as_ref().unwrap()).unwrap();
+        ex.propagate_into(a).unwrap();
+        ex.step(a, 2, STEP).unwrap();
+    });
+    println!(
+            "  one anatomy try (restore, inputs, step; us): first try of a step {first:.1}, at the fixed point {fixed:.1}"
+        );
+}
+
 /// Where one correction iteration's time goes, on `$CRADLE_BREAKDOWN_SCENARIO` (default
 /// `two_roi_fc_ob`, the first row of scenarios/thesis.csv): `$CRADLE_BREAKDOWN_TRIALS` trials
 /// (default 20) of its iterations, one core, every call into FMU code timed per instance
@@ -383,39 +482,7 @@ fn breakdown(ssd: &Path) {
     print_stats("loop stop Measured (the old rule)", &model, &measured, &sm);
     print_stats("loop stop Predicted (the default)", &model, &predicted, &sp);
     // The same fixed point: compare the iterations both rules completed.
-    let (mut dx, mut dp, mut n) = (0.0f64, 0.0f64, 0);
-    let mut by_k = vec![(0.0f64, 0.0f64, 0.0f64); 64];
-    let n_pose = predicted.true_pose.iter().flatten().count() * 6;
-    for (key, x, p) in &sp.values {
-        if let Some((_, xm, pm)) = sm.values.iter().find(|(k, _, _)| k == key) {
-            n += 1;
-            let e = &mut by_k[key.1 as usize];
-            for (a, b) in x.iter().zip(xm) {
-                dx = dx.max((a - b).abs());
-                e.0 = e.0.max((a - b).abs());
-            }
-            for (a, b) in p[..n_pose].iter().zip(&pm[..n_pose]) {
-                dp = dp.max((a - b).abs());
-                e.1 = e.1.max((a - b).abs());
-            }
-            for (a, b) in p[n_pose..].iter().zip(&pm[n_pose..]) {
-                e.2 = e.2.max((a - b).abs() / a.abs().max(1e-3));
-            }
-        }
-    }
-    let per_k: Vec<String> = by_k
-        .iter()
-        .take(s.iterations as usize)
-        .map(|(x, p, c)| format!("{x:.1e}/{p:.1e}/{c:.1e}"))
-        .collect();
-    println!(
-        "  largest difference by iteration 0, 1, ...: compression (m) / true ROI pose (rad, m) / controller output after it (relative, or absolute below 1e-3): {}",
-        per_k.join(", ")
-    );
-    println!(
-        "  Predicted against Measured over {n} iterations: largest difference of a compression {dx:.1e} m (tolerance {:.0e} m), of a true ROI pose component {dp:.1e} (rad or m)",
-        predicted.settings.tolerance
-    );
+    compare_stop_rules(s, &predicted, &sm, &sp);
     // Per-call costs of the loop's FMI traffic, alone (state as after the last trial).
     let a = predicted.anatomy;
     let m0 = predicted.loop_members[0];
@@ -423,44 +490,7 @@ fn breakdown(ssd: &Path) {
     let mut st = None;
     // One anatomy try (restore, inputs, fmi2DoStep) at the start of a step, and at its fixed
     // point (the confirming try of the old rule): trial 0's step 2 replayed.
-    {
-        let seed = s.trial_seed(0);
-        let offset = draw_body_offsets(seed, &s.body_offset_sd, 1)[0];
-        start_fraction(&mut ex, &predicted, &mut scratch, s, seed, 0, &offset).unwrap();
-        for k in 0..2 {
-            iterate(&mut ex, &predicted, &mut scratch, k).unwrap();
-        }
-        ex.propagate_into(predicted.couch).unwrap();
-        ex.step(predicted.couch, 2, STEP).unwrap();
-        ex.save(a, &mut st).unwrap();
-        for &m in &predicted.loop_members {
-            ex.propagate_into(m).unwrap();
-            ex.refresh(m).unwrap();
-        }
-        let first = micro(200, || {
-            ex.restore(a, st.as_ref().unwrap()).unwrap();
-            ex.propagate_into(a).unwrap();
-            ex.step(a, 2, STEP).unwrap();
-        });
-        // Converge by hand, then time the try at the fixed point.
-        for _ in 0..12 {
-            for &m in &predicted.loop_members {
-                ex.propagate_into(m).unwrap();
-                ex.refresh(m).unwrap();
-            }
-            ex.restore(a, st.as_ref().unwrap()).unwrap();
-            ex.propagate_into(a).unwrap();
-            ex.step(a, 2, STEP).unwrap();
-        }
-        let fixed = micro(200, || {
-            ex.restore(a, st.as_ref().unwrap()).unwrap();
-            ex.propagate_into(a).unwrap();
-            ex.step(a, 2, STEP).unwrap();
-        });
-        println!(
-            "  one anatomy try (restore, inputs, step; us): first try of a step {first:.1}, at the fixed point {fixed:.1}"
-        );
-    }
+    anatomy_try(&mut ex, &predicted, &mut scratch, s, &mut st);
     let save = micro(n, || ex.save(a, &mut st).unwrap());
     let restore = micro(n, || ex.restore(a, st.as_ref().unwrap()).unwrap());
     let set_a = micro(n, || ex.propagate_into(a).unwrap());
