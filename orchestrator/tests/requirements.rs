@@ -72,14 +72,6 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let verdicts = rows(&out.join("requirements.csv"));
-    let h = &verdicts[0];
-    let (sc, id, value, verdict, at) = (
-        column(h, "scenario"),
-        column(h, "requirement"),
-        column(h, "value"),
-        column(h, "verdict"),
-        column(h, "at"),
-    );
     let scenarios = [
         "smoke_fc_ob",
         "smoke_nofc_noob",
@@ -88,63 +80,7 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     ];
     assert_eq!(verdicts.len(), 1 + scenarios.len() * 4);
     for s in scenarios {
-        let of = |r: &str| {
-            verdicts
-                .iter()
-                .find(|v| v[sc] == s && v[id] == r)
-                .unwrap_or_else(|| panic!("no row for {s} {r}"))
-        };
-        // R-rot: the worst fraction's p95 after the last iteration, as summary.csv has it.
-        let summary = rows(&out.join(s).join("summary.csv"));
-        let sh = &summary[0];
-        let last = summary[1..]
-            .iter()
-            .map(|r| r[column(sh, "iteration")].parse::<u32>().unwrap())
-            .max()
-            .unwrap();
-        let worst = |col: &str, it: u32| {
-            summary[1..]
-                .iter()
-                .filter(|r| r[column(sh, "iteration")].parse::<u32>().unwrap() == it)
-                .map(|r| r[column(sh, col)].parse::<f64>().unwrap())
-                .fold(f64::NEG_INFINITY, f64::max)
-        };
-        let rot = of("R-rot");
-        assert_eq!(
-            rot[value].parse::<f64>().unwrap(),
-            worst("rotation_p95_deg", last)
-        );
-        assert!(rot[at].ends_with(&format!("iteration {last}")), "{rot:?}");
-        assert_eq!(rot[verdict], "pass");
-        // R-tra: a threshold of 0 on a median of noisy errors fails.
-        let tra = of("R-tra");
-        assert_eq!(
-            tra[value].parse::<f64>().unwrap(),
-            worst("translation_median_mm", 1)
-        );
-        assert_eq!(tra[verdict], "fail");
-        // R-fix: only the scenario with a fixation moment has it, as run.json's fixation.
-        let fix = of("R-fix");
-        let json: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join(s).join("run.json")).unwrap())
-                .unwrap();
-        if s == "smoke_fixation" {
-            let want = json["fixation"]["rotation_1d_rms_deg"].as_f64().unwrap();
-            assert_eq!(fix[value].parse::<f64>().unwrap(), want);
-            assert_eq!(fix[verdict], if want <= 5.0 { "pass" } else { "fail" });
-        } else {
-            assert_eq!((fix[value].as_str(), fix[verdict].as_str()), ("", "n/a"));
-        }
-        // R-fail: the failed share of run.json's trials.
-        let failed = json["failed_trials"].as_array().unwrap().len() as f64;
-        let total = json["trials"].as_f64().unwrap();
-        assert_eq!(of("R-fail")[value].parse::<f64>().unwrap(), failed / total);
-        assert!(
-            stdout
-                .lines()
-                .any(|l| l.starts_with(&format!("requirements: {s}: FAIL")) && l.contains("R-tra")),
-            "{stdout}"
-        );
+        check_verdicts_of(&verdicts, &out, s, &stdout);
     }
 
     // --require: the same files, exit status 3, one line naming the scenarios.
@@ -169,50 +105,7 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     );
 
     // The same verdicts from --processes 2, and from the merge of two shards.
-    let two = d.path().join("two");
-    let o = run(
-        &ssd,
-        &smoke(),
-        &two,
-        &["--requirements", req.to_str().unwrap(), "--processes", "2"],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(
-        std::fs::read(two.join("requirements.csv")).unwrap(),
-        std::fs::read(out.join("requirements.csv")).unwrap()
-    );
-    let shards: Vec<PathBuf> = (1..=2).map(|k| d.path().join(format!("s{k}"))).collect();
-    for (k, s) in shards.iter().enumerate() {
-        let o = cradle(
-            &[
-                "run",
-                "--no-fmu-cache",
-                "--threads",
-                "1",
-                "--shard",
-                &format!("{}/2", k + 1),
-            ],
-            &[("--system", &ssd), ("--scenarios", &smoke()), ("--out", s)],
-        );
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        // A shard is not judged.
-        assert!(!s.join("requirements.csv").exists());
-    }
-    let merged = d.path().join("merged");
-    let o = Command::new(env!("CARGO_BIN_EXE_cradle"))
-        .arg("merge")
-        .args(&shards)
-        .args(["--no-plots", "--requirements"])
-        .arg(&req)
-        .arg("--out")
-        .arg(&merged)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(
-        std::fs::read(merged.join("requirements.csv")).unwrap(),
-        std::fs::read(out.join("requirements.csv")).unwrap()
-    );
+    same_verdicts_from_processes_and_merge(d.path(), &ssd, &req, &out);
 
     // By default, requirements.csv beside the scenario table.
     let beside = d.path().join("beside");
@@ -228,6 +121,125 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(rows(&beside.join("out/requirements.csv")).len(), 1 + 4);
+}
+
+/// Scenario `s`'s verdicts in requirements.csv (`verdicts`), each against the result file
+/// its value comes from, read here from `out`.
+fn check_verdicts_of(verdicts: &[Vec<String>], out: &Path, s: &str, stdout: &str) {
+    let h = &verdicts[0];
+    let (sc, id, value, verdict, at) = (
+        column(h, "scenario"),
+        column(h, "requirement"),
+        column(h, "value"),
+        column(h, "verdict"),
+        column(h, "at"),
+    );
+    let of = |r: &str| {
+        verdicts
+            .iter()
+            .find(|v| v[sc] == s && v[id] == r)
+            .unwrap_or_else(|| panic!("no row for {s} {r}"))
+    };
+    // R-rot: the worst fraction's p95 after the last iteration, as summary.csv has it.
+    let summary = rows(&out.join(s).join("summary.csv"));
+    let sh = &summary[0];
+    let last = summary[1..]
+        .iter()
+        .map(|r| r[column(sh, "iteration")].parse::<u32>().unwrap())
+        .max()
+        .unwrap();
+    let worst = |col: &str, it: u32| {
+        summary[1..]
+            .iter()
+            .filter(|r| r[column(sh, "iteration")].parse::<u32>().unwrap() == it)
+            .map(|r| r[column(sh, col)].parse::<f64>().unwrap())
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let rot = of("R-rot");
+    assert_eq!(
+        rot[value].parse::<f64>().unwrap(),
+        worst("rotation_p95_deg", last)
+    );
+    assert!(rot[at].ends_with(&format!("iteration {last}")), "{rot:?}");
+    assert_eq!(rot[verdict], "pass");
+    // R-tra: a threshold of 0 on a median of noisy errors fails.
+    let tra = of("R-tra");
+    assert_eq!(
+        tra[value].parse::<f64>().unwrap(),
+        worst("translation_median_mm", 1)
+    );
+    assert_eq!(tra[verdict], "fail");
+    // R-fix: only the scenario with a fixation moment has it, as run.json's fixation.
+    let fix = of("R-fix");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(s).join("run.json")).unwrap())
+            .unwrap();
+    if s == "smoke_fixation" {
+        let want = json["fixation"]["rotation_1d_rms_deg"].as_f64().unwrap();
+        assert_eq!(fix[value].parse::<f64>().unwrap(), want);
+        assert_eq!(fix[verdict], if want <= 5.0 { "pass" } else { "fail" });
+    } else {
+        assert_eq!((fix[value].as_str(), fix[verdict].as_str()), ("", "n/a"));
+    }
+    // R-fail: the failed share of run.json's trials.
+    let failed = json["failed_trials"].as_array().unwrap().len() as f64;
+    let total = json["trials"].as_f64().unwrap();
+    assert_eq!(of("R-fail")[value].parse::<f64>().unwrap(), failed / total);
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with(&format!("requirements: {s}: FAIL")) && l.contains("R-tra")),
+        "{stdout}"
+    );
+}
+
+/// The verdicts of `cradle run --processes 2` and of `cradle merge` of two shards are those
+/// of the run into `out`.
+fn same_verdicts_from_processes_and_merge(d: &Path, ssd: &Path, req: &Path, out: &Path) {
+    let two = d.join("two");
+    let o = run(
+        ssd,
+        &smoke(),
+        &two,
+        &["--requirements", req.to_str().unwrap(), "--processes", "2"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read(two.join("requirements.csv")).unwrap(),
+        std::fs::read(out.join("requirements.csv")).unwrap()
+    );
+    let shards: Vec<PathBuf> = (1..=2).map(|k| d.join(format!("s{k}"))).collect();
+    for (k, s) in shards.iter().enumerate() {
+        let o = cradle(
+            &[
+                "run",
+                "--no-fmu-cache",
+                "--threads",
+                "1",
+                "--shard",
+                &format!("{}/2", k + 1),
+            ],
+            &[("--system", ssd), ("--scenarios", &smoke()), ("--out", s)],
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // A shard is not judged.
+        assert!(!s.join("requirements.csv").exists());
+    }
+    let merged = d.join("merged");
+    let o = Command::new(env!("CARGO_BIN_EXE_cradle"))
+        .arg("merge")
+        .args(&shards)
+        .args(["--no-plots", "--requirements"])
+        .arg(req)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read(merged.join("requirements.csv")).unwrap(),
+        std::fs::read(out.join("requirements.csv")).unwrap()
+    );
 }
 
 #[test]

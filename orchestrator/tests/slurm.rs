@@ -193,6 +193,74 @@ fn journaled(shard: &Path) -> usize {
         .unwrap_or(0)
 }
 
+/// `scontrol` with `args`, which must succeed.
+fn scontrol(cluster: &Cluster, args: &[&str]) {
+    let r = cluster.command("scontrol").args(args).output().unwrap();
+    assert!(
+        r.status.success(),
+        "scontrol {args:?}: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+}
+
+/// Task 3 of `array`, once it has journaled some trials, is requeued (killed and queued
+/// again) and started again at once.
+fn requeue_task_3(cluster: &Cluster, study: &Path, array: &str) {
+    let shard3 = study.join("shards/3");
+    let start = Instant::now();
+    while journaled(&shard3) < 20 {
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "task 3 journaled no trials"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    scontrol(cluster, &["requeue", &format!("{array}_3")]);
+    // Slurm gives a requeued job a begin time about two minutes ahead: start it now (asked
+    // again until the task runs or is done, as the update is refused while it completes).
+    let start = Instant::now();
+    loop {
+        let _ = cluster
+            .command("scontrol")
+            .args(["update", &format!("JobId={array}_3"), "StartTime=now"])
+            .output();
+        let q = cluster
+            .command("squeue")
+            .args(["-h", "-r", "-o", "%K %T", "-j", array])
+            .output()
+            .unwrap();
+        let running = String::from_utf8_lossy(&q.stdout)
+            .lines()
+            .any(|l| l.trim() == "3 RUNNING");
+        if running || study.join("shards/3/long/shard.json").is_file() {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "the requeued task 3 did not start"
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
+}
+
+/// `cradle slurm status` of the study: tasks 1 and 3 done, 2 missing, and the resubmit
+/// command.
+fn assert_status(cluster: &Cluster, study: &Path) {
+    let r = cradle()
+        .env("SLURM_CONF", &cluster.conf)
+        .args(["slurm", "status"])
+        .arg(study)
+        .output()
+        .unwrap();
+    let status = String::from_utf8_lossy(&r.stdout).into_owned();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(status.contains("shard 1/3: done"), "{status}");
+    assert!(status.contains("shard 2/3: missing"), "{status}");
+    assert!(status.contains("shard 3/3: done"), "{status}");
+    let resubmit = format!("cradle slurm resubmit {}", study.display());
+    assert!(status.contains(&resubmit), "{status}");
+}
+
 /// A study of 3 held tasks: task 2 is cancelled before it runs, task 3 is requeued while it
 /// runs. `cradle slurm status` shows task 2 missing and names the resubmit command; the
 /// requeued task resumes from its journal (its log says how many trials it took from it);
@@ -237,57 +305,14 @@ fn cancelled_and_requeued_tasks(cluster: &Cluster, work: &Path, ssd: &Path) {
         .and_then(|r| r.split_whitespace().next())
         .unwrap()
         .to_string();
-    let scontrol = |args: &[&str]| {
-        let r = cluster.command("scontrol").args(args).output().unwrap();
-        assert!(
-            r.status.success(),
-            "scontrol {args:?}: {}",
-            String::from_utf8_lossy(&r.stderr)
-        );
-    };
     let ok = |c: &mut Command| {
         let r = c.output().unwrap();
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     };
     ok(cluster.command("scancel").arg(format!("{array}_2")));
-    scontrol(&["release", &format!("{array}_1")]);
-    scontrol(&["release", &format!("{array}_3")]);
-    // Task 3, once it has journaled some trials, is requeued (killed and queued again).
-    let shard3 = study.join("shards/3");
-    let start = Instant::now();
-    while journaled(&shard3) < 20 {
-        assert!(
-            start.elapsed() < Duration::from_secs(300),
-            "task 3 journaled no trials"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    scontrol(&["requeue", &format!("{array}_3")]);
-    // Slurm gives a requeued job a begin time about two minutes ahead: start it now (asked
-    // again until the task runs or is done, as the update is refused while it completes).
-    let start = Instant::now();
-    loop {
-        let _ = cluster
-            .command("scontrol")
-            .args(["update", &format!("JobId={array}_3"), "StartTime=now"])
-            .output();
-        let q = cluster
-            .command("squeue")
-            .args(["-h", "-r", "-o", "%K %T", "-j", &array])
-            .output()
-            .unwrap();
-        let running = String::from_utf8_lossy(&q.stdout)
-            .lines()
-            .any(|l| l.trim() == "3 RUNNING");
-        if running || study.join("shards/3/long/shard.json").is_file() {
-            break;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(300),
-            "the requeued task 3 did not start"
-        );
-        std::thread::sleep(Duration::from_millis(300));
-    }
+    scontrol(cluster, &["release", &format!("{array}_1")]);
+    scontrol(cluster, &["release", &format!("{array}_3")]);
+    requeue_task_3(cluster, &study, &array);
     let tasks_done = |k: u32| study.join(format!("shards/{k}/long/shard.json")).is_file();
     let start = Instant::now();
     while !(tasks_done(1) && tasks_done(3)) {
@@ -313,19 +338,7 @@ fn cancelled_and_requeued_tasks(cluster: &Cluster, work: &Path, ssd: &Path) {
         "task 3 took {resumed} trials from its journal: {log3}"
     );
     // Status: 1 and 3 done, 2 missing, and the resubmit command.
-    let r = cradle()
-        .env("SLURM_CONF", &cluster.conf)
-        .args(["slurm", "status"])
-        .arg(&study)
-        .output()
-        .unwrap();
-    let status = String::from_utf8_lossy(&r.stdout).into_owned();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert!(status.contains("shard 1/3: done"), "{status}");
-    assert!(status.contains("shard 2/3: missing"), "{status}");
-    assert!(status.contains("shard 3/3: done"), "{status}");
-    let resubmit = format!("cradle slurm resubmit {}", study.display());
-    assert!(status.contains(&resubmit), "{status}");
+    assert_status(cluster, &study);
     let r = cradle()
         .env("SLURM_CONF", &cluster.conf)
         .args(["slurm", "resubmit"])
@@ -347,8 +360,8 @@ fn cancelled_and_requeued_tasks(cluster: &Cluster, work: &Path, ssd: &Path) {
         .unwrap_or_else(|| panic!("no array job in: {out}"))
         .to_string();
     // The study's --sbatch-arg=--hold holds the resubmitted jobs too: release them.
-    scontrol(&["release", &new_array]);
-    scontrol(&["release", &merge]);
+    scontrol(cluster, &["release", &new_array]);
+    scontrol(cluster, &["release", &merge]);
     wait_gone(
         cluster,
         &format!("{new_array},{merge}"),
