@@ -10,23 +10,10 @@ use std::process::{Command, Output};
 
 use master_support::*;
 
-fn smoke() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.csv")
-}
-
-fn cradle(args: &[&str], paths: &[(&str, &Path)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cradle"));
-    c.args(args);
-    for (flag, p) in paths {
-        c.arg(flag).arg(p);
-    }
-    c.output().unwrap()
-}
-
 fn run(ssd: &Path, sc: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["run", "--no-fmu-cache", "--no-plots", "--threads", "2"];
     args.extend(extra);
-    cradle(
+    cradle_flags(
         &args,
         &[("--system", ssd), ("--scenarios", sc), ("--out", out)],
     )
@@ -65,7 +52,7 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     let out = d.path().join("out");
     let o = run(
         &ssd,
-        &smoke(),
+        &smoke_csv(),
         &out,
         &["--requirements", req.to_str().unwrap()],
     );
@@ -87,7 +74,7 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     let strict = d.path().join("strict");
     let o = run(
         &ssd,
-        &smoke(),
+        &smoke_csv(),
         &strict,
         &["--requirements", req.to_str().unwrap(), "--require"],
     );
@@ -111,7 +98,7 @@ fn every_scenario_is_judged_on_every_requirement_from_its_result_files() {
     let beside = d.path().join("beside");
     std::fs::create_dir(&beside).unwrap();
     let table = beside.join("t.csv");
-    std::fs::copy(smoke(), &table).unwrap();
+    std::fs::copy(smoke_csv(), &table).unwrap();
     std::fs::write(beside.join("requirements.csv"), TABLE).unwrap();
     let o = run(
         &ssd,
@@ -199,7 +186,7 @@ fn same_verdicts_from_processes_and_merge(d: &Path, ssd: &Path, req: &Path, out:
     let two = d.join("two");
     let o = run(
         ssd,
-        &smoke(),
+        &smoke_csv(),
         &two,
         &["--requirements", req.to_str().unwrap(), "--processes", "2"],
     );
@@ -210,7 +197,7 @@ fn same_verdicts_from_processes_and_merge(d: &Path, ssd: &Path, req: &Path, out:
     );
     let shards: Vec<PathBuf> = (1..=2).map(|k| d.join(format!("s{k}"))).collect();
     for (k, s) in shards.iter().enumerate() {
-        let o = cradle(
+        let o = cradle_flags(
             &[
                 "run",
                 "--no-fmu-cache",
@@ -219,7 +206,11 @@ fn same_verdicts_from_processes_and_merge(d: &Path, ssd: &Path, req: &Path, out:
                 "--shard",
                 &format!("{}/2", k + 1),
             ],
-            &[("--system", ssd), ("--scenarios", &smoke()), ("--out", s)],
+            &[
+                ("--system", ssd),
+                ("--scenarios", &smoke_csv()),
+                ("--out", s),
+            ],
         );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         // A shard is not judged.
@@ -255,12 +246,12 @@ fn a_bad_requirements_table_is_one_line_and_nothing_runs() {
     let out = d.path().join("out");
     // A table with no requirements.csv beside it: --require has nothing to judge on.
     let alone = d.path().join("alone.csv");
-    std::fs::copy(smoke(), &alone).unwrap();
+    std::fs::copy(smoke_csv(), &alone).unwrap();
     for (table, extra) in [
-        (smoke(), vec!["--requirements", req.to_str().unwrap()]),
+        (smoke_csv(), vec!["--requirements", req.to_str().unwrap()]),
         (alone, vec!["--require"]),
         (
-            smoke(),
+            smoke_csv(),
             vec!["--shard", "1/2", "--requirements", req.to_str().unwrap()],
         ),
     ] {
@@ -272,7 +263,7 @@ fn a_bad_requirements_table_is_one_line_and_nothing_runs() {
     }
     let o = run(
         &ssd,
-        &smoke(),
+        &smoke_csv(),
         &out,
         &["--requirements", req.to_str().unwrap()],
     );

@@ -8,11 +8,7 @@ mod master_support;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use master_support::real_system;
-
-fn smoke() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.csv")
-}
+use master_support::{real_system, smoke_csv};
 
 fn cradle(args: &[&str], extra: &[&Path]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_cradle"))
@@ -83,11 +79,17 @@ fn merged_shards_equal_one_run_byte_for_byte() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let whole = d.path().join("whole");
-    run(&ssd, &smoke(), &whole, "2", None);
+    run(&ssd, &smoke_csv(), &whole, "2", None);
     // Three shards, on different thread counts; merged in a shuffled order.
     let shards: Vec<PathBuf> = (1..=3).map(|k| d.path().join(format!("s{k}"))).collect();
     for (k, (s, threads)) in shards.iter().zip(["1", "2", "1"]).enumerate() {
-        let r = run(&ssd, &smoke(), s, threads, Some(&format!("{}/3", k + 1)));
+        let r = run(
+            &ssd,
+            &smoke_csv(),
+            s,
+            threads,
+            Some(&format!("{}/3", k + 1)),
+        );
         let stdout = String::from_utf8_lossy(&r.stdout);
         assert!(
             stdout.contains(&format!("smoke_fc_ob shard {}/3: ", k + 1)),
@@ -140,7 +142,7 @@ fn merged_shards_equal_one_run_byte_for_byte() {
             .collect()
     };
     let again = d.path().join("again");
-    let one = run(&ssd, &smoke(), &again, "1", None);
+    let one = run(&ssd, &smoke_csv(), &again, "1", None);
     assert_eq!(table(&m), table(&one));
 }
 
@@ -280,12 +282,12 @@ fn processes_n_runs_shards_in_child_processes_with_the_results_of_one_run() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let whole = d.path().join("whole");
-    run(&ssd, &smoke(), &whole, "1", None);
+    run(&ssd, &smoke_csv(), &whole, "1", None);
     let split = d.path().join("split");
     let r = run_with(
         &["--no-fmu-cache", "--threads", "2", "--processes", "3"],
         &ssd,
-        &smoke(),
+        &smoke_csv(),
         &split,
     );
     let stderr = String::from_utf8_lossy(&r.stderr);

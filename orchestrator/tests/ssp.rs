@@ -7,32 +7,19 @@
 mod master_support;
 
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Output;
 
 use master_support::*;
-
-fn cradle(args: &[&str], paths: &[(&str, &Path)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cradle"));
-    c.args(args);
-    for (flag, p) in paths {
-        c.arg(flag).arg(p);
-    }
-    c.output().unwrap()
-}
-
-fn smoke() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.csv")
-}
 
 fn run(system: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["run", "--no-fmu-cache", "--no-plots", "--threads", "2"];
     args.extend(extra);
-    cradle(
+    cradle_flags(
         &args,
         &[
             ("--system", system),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", out),
         ],
     )
@@ -60,7 +47,7 @@ fn a_run_on_the_exported_archive_is_the_run_on_its_system() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let ssp = d.path().join("cradle.ssp");
-    let o = cradle(
+    let o = cradle_flags(
         &[
             "ssp",
             "export",
@@ -69,7 +56,7 @@ fn a_run_on_the_exported_archive_is_the_run_on_its_system() {
         ],
         &[
             ("--system", &ssd),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", &ssp),
         ],
     );
@@ -203,11 +190,11 @@ fn bad_archives_and_exports_are_one_line_and_write_nothing() {
     // An archive whose system names an FMU it lacks.
     let lacking = d.path().join("lacking.ssp");
     let good = d.path().join("good.ssp");
-    let o = cradle(
+    let o = cradle_flags(
         &["ssp", "export", "--only", "smoke_fc_ob"],
         &[
             ("--system", &ssd),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", &good),
         ],
     );
@@ -234,9 +221,13 @@ fn bad_archives_and_exports_are_one_line_and_write_nothing() {
     // Exports refused: an unknown row; nothing written.
     let x = d.path().join("x.ssp");
     one_line_error(
-        &cradle(
+        &cradle_flags(
             &["ssp", "export", "--only", "nope"],
-            &[("--system", &ssd), ("--scenarios", &smoke()), ("--out", &x)],
+            &[
+                ("--system", &ssd),
+                ("--scenarios", &smoke_csv()),
+                ("--out", &x),
+            ],
         ),
         "no scenario named `nope`",
     );
@@ -295,11 +286,11 @@ fn a_parameter_set_file_the_system_binds_is_applied_as_an_inline_one() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let ssp = d.path().join("cradle.ssp");
-    let o = cradle(
+    let o = cradle_flags(
         &["ssp", "export", "--only", "smoke_fc_ob"],
         &[
             ("--system", &ssd),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", &ssp),
         ],
     );
@@ -378,11 +369,11 @@ fn the_plant_variant_replaces_the_anatomy_and_its_membranes_by_plant_fmu() {
     let d = tempfile::tempdir().unwrap();
     let ssd = real_system(d.path());
     let out = d.path().join("plant.ssp");
-    let o = cradle(
+    let o = cradle_flags(
         &["ssp", "export", "--plant", "--only", "smoke_fc_ob"],
         &[
             ("--system", &ssd),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", &out),
         ],
     );
@@ -473,11 +464,11 @@ fn the_plant_variant_replaces_the_anatomy_and_its_membranes_by_plant_fmu() {
     assert!(!d.path().join("results").exists());
     // No Plant.fmu: one line, nothing written.
     let x = d.path().join("x.ssp");
-    let o = cradle(
+    let o = cradle_flags(
         &["ssp", "export", "--plant"],
         &[
             ("--system", &ssd),
-            ("--scenarios", &smoke()),
+            ("--scenarios", &smoke_csv()),
             ("--out", &x),
             ("--plant-fmu", &d.path().join("nowhere/Plant.fmu")),
         ],

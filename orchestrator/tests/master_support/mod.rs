@@ -632,3 +632,18 @@ pub fn data_rows(path: &Path) -> Vec<String> {
         .map(str::to_string)
         .collect()
 }
+
+/// scenarios/smoke.csv.
+pub fn smoke_csv() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/smoke.csv")
+}
+
+/// `cradle <args>` with each (flag, path) pair appended, run to its end.
+pub fn cradle_flags(args: &[&str], paths: &[(&str, &Path)]) -> std::process::Output {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_cradle"));
+    c.args(args);
+    for (flag, p) in paths {
+        c.arg(flag).arg(p);
+    }
+    c.output().unwrap()
+}
