@@ -25,7 +25,7 @@ use crate::geometric;
 use crate::params::{ActuatorParams, Model};
 use crate::physical::Contact;
 use crate::pneumatic::{boyle_pressure, boyle_slope, gas_volume_at, total_volume, AIR_DENSITY_ATM};
-use crate::tables::MechanicsTables;
+use crate::tables::{ContactTable, MechanicsTables};
 
 /// Penalty stiffness \[N/m\] of the base plate behind a membrane pressed flat (compression
 /// beyond the free deflection delta(u), see [`InflatedMembrane::state_extended`]). No thesis
@@ -373,35 +373,7 @@ impl Actuator {
         let xh = x / rr;
         match &self.tables {
             None => {
-                // Geometric model: the free sphere cut at x (Eqs. 5-16, 5-17).
-                let a = geometric::contact_radius(eta, xh) * rr;
-                let area = PI * a * a;
-                let vm = geometric::compressed_volume(eta, xh) * r3;
-                let vt = rest + vm;
-                let p = boyle_pressure(gas, vt);
-                st.contact_radius = a;
-                st.contact_area = area;
-                st.membrane_volume = vm;
-                st.total_volume = vt;
-                st.pressure = p;
-                st.force = p * area;
-                // Eq. (5-14): dV/dx = -A exactly for the cut sphere, dA/dx = 2 pi (R0 - x).
-                st.stiffness_pressure = -boyle_slope(gas, vt) * area * area;
-                st.stiffness_area = p * geometric::contact_area_slope(eta, xh) * rr;
-                st.stiffness = st.stiffness_pressure + st.stiffness_area;
-                if let Some(pr) = prm.relief_pressure {
-                    if p > pr {
-                        // Geometry kept (sphere of free inflation), pressure held at the opening
-                        // pressure; the air above that charge is vented. Stiffness at constant P.
-                        st.relief_open = true;
-                        st.pressure = pr;
-                        st.force = pr * area;
-                        st.gas_volume = gas_volume_at(pr, vt);
-                        st.stiffness_pressure = 0.0;
-                        st.stiffness_area = pr * geometric::contact_area_slope(eta, xh) * rr;
-                        st.stiffness = st.stiffness_area;
-                    }
-                }
+                self.cut_sphere(&mut st, rest, eta, xh, gas);
                 Ok(st)
             }
             Some(t) => {
@@ -479,35 +451,89 @@ impl Actuator {
                 st.stiffness = st.stiffness_pressure + st.stiffness_area;
                 if let Some(pr) = prm.relief_pressure {
                     if p > pr {
-                        // Hold P at the opening pressure at the same plate position: the contact
-                        // radius follows from p(D, a) = P_relief; the excess air is vented.
-                        let target = (pr / s).ln();
-                        let h = |a: f64| {
-                            let c = tab.eval(depth, a);
-                            (c.p.ln() - target, c.p_a / c.p)
-                        };
-                        let a = newton_bracketed(h, 0.0, st.contact_radius / rr, 1e-14);
-                        let c = tab.eval(depth, a.max(1e-6));
-                        let area = PI * (a * rr).powi(2);
-                        let vm = tab.eval(depth, a).v * r3;
-                        st.relief_open = true;
-                        st.pressure = pr;
-                        st.contact_radius = a * rr;
-                        st.contact_area = area;
-                        st.force = pr * area;
-                        st.membrane_volume = vm;
-                        st.total_volume = rest + vm;
-                        st.gas_volume = gas_volume_at(pr, rest + vm);
-                        // Constant pressure: da/dx_hat = p_D / p_a.
-                        let da = c.p_d / c.p_a;
-                        st.stiffness_pressure = 0.0;
-                        st.stiffness_area = pr * 2.0 * PI * a.max(1e-6) * rr * rr * da / rr;
-                        st.stiffness = st.stiffness_area;
+                        self.relieve_on_table(tab, depth, rest, pr, &mut st);
                     }
                 }
                 Ok(st)
             }
         }
+    }
+
+    /// The geometric model's state at `xh = x / R`: the free sphere of inflation cut by the
+    /// plate (Eqs. 5-16, 5-17), `rest` and `gas` as in [`Actuator::evaluate`].
+    fn cut_sphere(&self, st: &mut ActuatorState, rest: f64, eta: f64, xh: f64, gas: f64) {
+        let prm = &self.params;
+        let rr = prm.radius;
+        let r3 = rr.powi(3);
+        // Geometric model: the free sphere cut at x (Eqs. 5-16, 5-17).
+        let a = geometric::contact_radius(eta, xh) * rr;
+        let area = PI * a * a;
+        let vm = geometric::compressed_volume(eta, xh) * r3;
+        let vt = rest + vm;
+        let p = boyle_pressure(gas, vt);
+        st.contact_radius = a;
+        st.contact_area = area;
+        st.membrane_volume = vm;
+        st.total_volume = vt;
+        st.pressure = p;
+        st.force = p * area;
+        // Eq. (5-14): dV/dx = -A exactly for the cut sphere, dA/dx = 2 pi (R0 - x).
+        st.stiffness_pressure = -boyle_slope(gas, vt) * area * area;
+        st.stiffness_area = p * geometric::contact_area_slope(eta, xh) * rr;
+        st.stiffness = st.stiffness_pressure + st.stiffness_area;
+        if let Some(pr) = prm.relief_pressure {
+            if p > pr {
+                // Geometry kept (sphere of free inflation), pressure held at the opening
+                // pressure; the air above that charge is vented. Stiffness at constant P.
+                st.relief_open = true;
+                st.pressure = pr;
+                st.force = pr * area;
+                st.gas_volume = gas_volume_at(pr, vt);
+                st.stiffness_pressure = 0.0;
+                st.stiffness_area = pr * geometric::contact_area_slope(eta, xh) * rr;
+                st.stiffness = st.stiffness_area;
+            }
+        }
+    }
+
+    /// The state on the contact table with the relief valve open (`pr`, Pa): the pressure held
+    /// at the opening pressure at the same plate position (`depth = D/R`), the contact radius
+    /// from `p(D, a) = P_relief`, the excess air vented.
+    fn relieve_on_table(
+        &self,
+        tab: &ContactTable,
+        depth: f64,
+        rest: f64,
+        pr: f64,
+        st: &mut ActuatorState,
+    ) {
+        let prm = &self.params;
+        let (rr, s) = (prm.radius, prm.pressure_scale());
+        let r3 = rr.powi(3);
+        // Hold P at the opening pressure at the same plate position: the contact
+        // radius follows from p(D, a) = P_relief; the excess air is vented.
+        let target = (pr / s).ln();
+        let h = |a: f64| {
+            let c = tab.eval(depth, a);
+            (c.p.ln() - target, c.p_a / c.p)
+        };
+        let a = newton_bracketed(h, 0.0, st.contact_radius / rr, 1e-14);
+        let c = tab.eval(depth, a.max(1e-6));
+        let area = PI * (a * rr).powi(2);
+        let vm = tab.eval(depth, a).v * r3;
+        st.relief_open = true;
+        st.pressure = pr;
+        st.contact_radius = a * rr;
+        st.contact_area = area;
+        st.force = pr * area;
+        st.membrane_volume = vm;
+        st.total_volume = rest + vm;
+        st.gas_volume = gas_volume_at(pr, rest + vm);
+        // Constant pressure: da/dx_hat = p_D / p_a.
+        let da = c.p_d / c.p_a;
+        st.stiffness_pressure = 0.0;
+        st.stiffness_area = pr * 2.0 * PI * a.max(1e-6) * rr * rr * da / rr;
+        st.stiffness = st.stiffness_area;
     }
 
     /// The largest clamping force \[N\] the membrane can exert on a surface at `gap` \[m\] from

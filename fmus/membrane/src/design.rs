@@ -42,6 +42,24 @@ pub fn minimum_stiffness(dim: &NeckDimensions, delta_max: f64, theta_max: f64) -
     [extension, lateral, axial]
 }
 
+/// Sixty halvings of the bracket `[lo, hi]` of the root of an increasing `f` (`f < 0` below
+/// it): the final bracket, as narrow as `f64` resolves on `[0, 1]`.
+pub fn bisect<E>(
+    f: impl Fn(f64) -> Result<f64, E>,
+    mut lo: f64,
+    mut hi: f64,
+) -> Result<(f64, f64), E> {
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid)? < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok((lo, hi))
+}
+
 /// The input u at which the actuator presses with `force` \[N\] on a surface at `gap` \[m\]
 /// (nominal air charge), and the state there. The force grows with u, so bisection on \[0, 1\].
 pub fn preload_state(
@@ -63,7 +81,7 @@ pub fn preload_state(
             Err(e) => Err(e),
         }
     };
-    let (mut lo, mut hi) = (0.0, 1.0);
+    let (lo, hi) = (0.0, 1.0);
     if f(hi)? < 0.0 {
         return Err(MembraneError::InvalidParameter {
             name: "force",
@@ -71,14 +89,7 @@ pub fn preload_state(
             reason: "not reached at this gap even at full input u = 1",
         });
     }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if f(mid)? < 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
+    let (lo, hi) = bisect(f, lo, hi)?;
     let u = 0.5 * (lo + hi);
     let st = act.state_at_gap(u, gap, gas)?;
     if (st.force / force - 1.0).abs() > 1e-6 {

@@ -60,6 +60,36 @@ impl Default for TableSpec {
     }
 }
 
+impl TableSpec {
+    /// A coarse grid over D/R in \[0.1, 0.5\] (the 5-15 mm gaps of a side actuator are
+    /// 0.13-0.38; the 10 mm working gaps of the Table 5-7 designs 0.25 side, 0.17 back), cheap
+    /// to generate in an unoptimised build.
+    pub fn coarse() -> Self {
+        Self {
+            depth_min: 0.1,
+            depth_max: 0.5,
+            n_depth: 9,
+            radius_max: 1.0,
+            n_radius: 11,
+            eta_min: 0.005,
+            eta_max: 1.3,
+            n_eta: 40,
+            substeps: 1,
+        }
+    }
+
+    /// The grid of the tests that need the physical tables: [`TableSpec::default`] in an
+    /// optimised build, [`TableSpec::coarse`] in a debug build (where the default grid takes
+    /// minutes to generate).
+    pub fn for_tests() -> Self {
+        if cfg!(debug_assertions) {
+            Self::coarse()
+        } else {
+            Self::default()
+        }
+    }
+}
+
 /// Free inflation (physical model) as interpolants in eta.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FreeTable {

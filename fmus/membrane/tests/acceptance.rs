@@ -13,21 +13,6 @@ use membrane::{
     PneumaticActuator, TableSpec,
 };
 
-/// Coarse grid covering D/R in [0.1, 0.5] (the side actuator's 5-15 mm gaps are 0.13-0.38).
-fn coarse_spec() -> TableSpec {
-    TableSpec {
-        depth_min: 0.1,
-        depth_max: 0.5,
-        n_depth: 9,
-        radius_max: 1.0,
-        n_radius: 11,
-        eta_min: 0.005,
-        eta_max: 1.3,
-        n_eta: 40,
-        substeps: 1,
-    }
-}
-
 fn coarse(contact: Contact) -> Arc<MechanicsTables> {
     static FR: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
     static NS: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
@@ -35,7 +20,7 @@ fn coarse(contact: Contact) -> Arc<MechanicsTables> {
         Contact::Frictionless => &FR,
         Contact::NoSlip => &NS,
     };
-    cell.get_or_init(|| Arc::new(MechanicsTables::generate(contact, &coarse_spec()).unwrap()))
+    cell.get_or_init(|| Arc::new(MechanicsTables::generate(contact, &TableSpec::coarse()).unwrap()))
         .clone()
 }
 
