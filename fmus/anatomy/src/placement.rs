@@ -199,56 +199,14 @@ pub fn place_head(
     if !(finite(target.as_slice()) && finite(body_offset.as_slice()) && finite(q0.as_slice())) {
         return Err(PlacementError::NotFinite);
     }
-    let sqrt_l = settings.lambda.sqrt();
-    let hb = transform_from_pose(body_offset);
-    let build = |q: &Coordinates| {
-        let (y, j) = skull_in_device_from(model, &hb, q);
-        let r = residual(model, target, &y, q, settings);
-        let mut a = SMatrix::<f64, 11, 5>::zeros();
-        for row in 0..6 {
-            for col in 0..5 {
-                a[(row, col)] = settings.weighted(row, -j[(row, col)]);
-            }
-        }
-        for k in 0..5 {
-            a[(6 + k, k)] = sqrt_l * model.stiffness[k];
-        }
-        (y, r, a)
+    let objective = Objective {
+        model,
+        target,
+        hb: transform_from_pose(body_offset),
+        settings,
+        sqrt_l: settings.lambda.sqrt(),
     };
-    // How far the computed cost can be off by round-off, so that a smaller cost change says
-    // nothing about a step: each weighted pose row carries the round-off of the pose it
-    // weighs, a few eps of the size of what it is computed from (pi for an angle; for a
-    // translation the skull's distance from the device origin, ~0.2 m, not the translation
-    // error itself), and changes the cost by `2 |r_i|` times that (16 eps per row, a bound:
-    // measured about 1/10 of it).
-    let cost_noise = |y: &Pose, r: &SVector<f64, 11>| {
-        let reach = target.fixed_rows::<3>(3).norm() + y.fixed_rows::<3>(3).norm();
-        (0..6)
-            .map(|row| {
-                let size = if row < 3 { std::f64::consts::PI } else { reach };
-                2.0 * r[row].abs() * 16.0 * f64::EPSILON * settings.weighted(row, size).abs()
-            })
-            .sum::<f64>()
-    };
-    // The exact Hessian of half the objective, d(A^T r)/dq, by central differences
-    // (h = 1e-7) of the analytic gradient.
-    let newton_hessian = |q: &Coordinates| {
-        let h = 1e-7;
-        let mut hm = Matrix5::<f64>::zeros();
-        for i in 0..5 {
-            let mut qp = *q;
-            let mut qm = *q;
-            qp[i] += h;
-            qm[i] -= h;
-            let (_, rp, ap) = build(&qp);
-            let (_, rm, am) = build(&qm);
-            hm.set_column(
-                i,
-                &((ap.transpose() * rp - am.transpose() * rm) / (2.0 * h)),
-            );
-        }
-        0.5 * (hm + hm.transpose())
-    };
+    let build = |q: &Coordinates| objective.build(q);
     let mut q = *q0;
     let (mut y, mut r, mut a) = build(&q);
     let mut mu = 1e-6;
@@ -257,8 +215,12 @@ pub fn place_head(
         let n: Matrix5<f64> = a.transpose() * a;
         let g: Vector5<f64> = a.transpose() * r;
         let cost = r.norm_squared();
-        let hess = if newton { newton_hessian(&q) } else { n };
-        let noise = cost_noise(&y, &r);
+        let hess = if newton {
+            objective.newton_hessian(&q)
+        } else {
+            n
+        };
+        let noise = objective.cost_noise(&y, &r);
         // Converged when the undamped step to the model's stationary point is below the
         // tolerance: it is taken (unless it raises the cost beyond round-off) and the search
         // ends. (At the round-off floor of the gradient the damped steps below creep on by
@@ -318,6 +280,73 @@ pub fn place_head(
         }
     }
     Err(PlacementError::NoConvergence(settings.max_iterations))
+}
+
+/// The objective of Eq. (6-20) for one body offset: the weighted residual, its Jacobian and
+/// the Newton Hessian of [`place_head`].
+struct Objective<'a> {
+    model: &'a HeadNeck,
+    target: &'a Pose,
+    /// The body's transform, from `body_offset`.
+    hb: Transform,
+    settings: &'a PlacementSettings,
+    /// `sqrt(lambda)`, the weight of the joint rows.
+    sqrt_l: f64,
+}
+
+impl Objective<'_> {
+    /// The skull pose `y`, the residual `r` and its Jacobian `A = dr/dq` at `q`.
+    fn build(&self, q: &Coordinates) -> (Pose, SVector<f64, 11>, SMatrix<f64, 11, 5>) {
+        let (model, settings) = (self.model, self.settings);
+        let (y, j) = skull_in_device_from(model, &self.hb, q);
+        let r = residual(model, self.target, &y, q, settings);
+        let mut a = SMatrix::<f64, 11, 5>::zeros();
+        for row in 0..6 {
+            for col in 0..5 {
+                a[(row, col)] = settings.weighted(row, -j[(row, col)]);
+            }
+        }
+        for k in 0..5 {
+            a[(6 + k, k)] = self.sqrt_l * model.stiffness[k];
+        }
+        (y, r, a)
+    }
+
+    /// How far the computed cost can be off by round-off, so that a smaller cost change says
+    /// nothing about a step: each weighted pose row carries the round-off of the pose it
+    /// weighs, a few eps of the size of what it is computed from (pi for an angle; for a
+    /// translation the skull's distance from the device origin, ~0.2 m, not the translation
+    /// error itself), and changes the cost by `2 |r_i|` times that (16 eps per row, a bound:
+    /// measured about 1/10 of it).
+    fn cost_noise(&self, y: &Pose, r: &SVector<f64, 11>) -> f64 {
+        let reach = self.target.fixed_rows::<3>(3).norm() + y.fixed_rows::<3>(3).norm();
+        (0..6)
+            .map(|row| {
+                let size = if row < 3 { std::f64::consts::PI } else { reach };
+                2.0 * r[row].abs() * 16.0 * f64::EPSILON * self.settings.weighted(row, size).abs()
+            })
+            .sum::<f64>()
+    }
+
+    /// The exact Hessian of half the objective, d(A^T r)/dq, by central differences
+    /// (h = 1e-7) of the analytic gradient.
+    fn newton_hessian(&self, q: &Coordinates) -> Matrix5<f64> {
+        let h = 1e-7;
+        let mut hm = Matrix5::<f64>::zeros();
+        for i in 0..5 {
+            let mut qp = *q;
+            let mut qm = *q;
+            qp[i] += h;
+            qm[i] -= h;
+            let (_, rp, ap) = self.build(&qp);
+            let (_, rm, am) = self.build(&qm);
+            hm.set_column(
+                i,
+                &((ap.transpose() * rp - am.transpose() * rm) / (2.0 * h)),
+            );
+        }
+        0.5 * (hm + hm.transpose())
+    }
 }
 
 fn finish(q: Coordinates, y: Pose, target: &Pose, cost: f64, iterations: usize) -> Placed {
