@@ -67,7 +67,7 @@ impl Membranes {
     /// `gap` from its clamp plane: bisection on `u` (the force grows with `u` at a fixed gap).
     pub fn input_for_force(&self, i: usize, gap: f64, force: f64) -> Result<f64, PatientError> {
         let f = |u: f64| self.force_at_gap(i, u, gap).map(|x| x - force);
-        let (mut lo, mut hi) = (0.0, 1.0);
+        let (lo, hi) = (0.0, 1.0);
         if f(hi)? < 0.0 {
             return Err(PatientError::Unreachable {
                 actuator: Slot::ALL[i].name(),
@@ -78,14 +78,7 @@ impl Membranes {
         if f(lo)? >= 0.0 {
             return Ok(0.0);
         }
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if f(mid)? < 0.0 {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
+        let (lo, hi) = membrane::design::bisect(f, lo, hi)?;
         // Secant polish on the final bracket.
         let (fl, fh) = (f(lo)?, f(hi)?);
         Ok(if fh != fl {
@@ -261,15 +254,7 @@ mod tests {
     /// Coarse no-slip tables (D/R 0.1-0.5 covers the 5-15 mm strokes of both sizes here),
     /// cheap to generate in a debug build.
     fn coarse_tables() -> Arc<MechanicsTables> {
-        let spec = TableSpec {
-            depth_min: 0.1,
-            depth_max: 0.5,
-            n_depth: 9,
-            n_radius: 11,
-            n_eta: 40,
-            ..TableSpec::default()
-        };
-        Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec).unwrap())
+        Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::coarse()).unwrap())
     }
 
     #[test]

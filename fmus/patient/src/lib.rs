@@ -14,28 +14,8 @@
 //!
 //! Pure: no I/O, no global state. SI units.
 //!
-//! # Readings and choices
-//! * The device is fitted to the median patient ([`model::fitted_layout`]): the Table 5-2
-//!   axes are ray cast onto the generated head and neck at rest and each base plate sits
-//!   10 mm ([`model::BASE_GAP`]) behind the hit point, in the 5-15 mm working range of the
-//!   Table 5-7 designs. The anatomy crate's nominal 25 mm stand-off from the Table 5-2 points
-//!   gives ray-cast strokes of about 33 mm, beyond the ~25 mm free deflection the Table 5-7
-//!   membranes reach at `u = 1`.
-//! * The membranes' `u`-derivatives (`d delta/du`, `dF/du` at fixed `x`) are central
-//!   differences (the membrane library has no analytic ones); `d R0/du` follows from Eq. (5-9).
-//! * The reference input (Eq. 7-38) is solved in the forces (see [`Patient::reference`]) and its
-//!   KKT conditions are checked numerically.
-//! * `d q_eq / d p^b` is by central differences through placement, ray cast and equilibrium;
-//!   `d q_eq / d u^c` and `d q_eq / d u^m` by the implicit function theorem.
-//! * The reference input (Eq. 7-38) with `F_min` above what the equilibrium allows: at `q0`
-//!   the back pair alone carries the weight (`F_A4 + F_A5 = F_g = 42.8 N`), so `F_min > 21.4 N`
-//!   cannot hold on both; `F_min` is then soft (the least shortfall, as the thesis' controller
-//!   treats it, Table 7-1) and `F_max` hard on the side actuators ([`Patient::reference_at`]).
-//! * Fixation (Table 7-4): extension 1.18 deg / 0.40 mm, lateral bending 0.22 / 0.001, axial
-//!   rotation 0.33 / 0.08 (thesis 0.14/0.10, 0.06/0.09, 0.14/0.48; requirement 0.3 / 0.6):
-//!   only lateral bending meets it. The cause (the nearly free AP translation of Eq. 6-28
-//!   turns the back pair into a couple with its 101 mm spacing; Table 5-4's fixed C4 pivot)
-//!   is worked out in the module note of `anatomy::actuator`.
+//! Readings and choices (the device fitted to the median patient, the membranes' `u`-derivatives,
+//! the reference input, the fixation figures) and the model's derivations: `docs/patient.md`.
 
 #![forbid(unsafe_code)]
 

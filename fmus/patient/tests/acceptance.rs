@@ -20,28 +20,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-fn spec() -> TableSpec {
-    if cfg!(debug_assertions) {
-        TableSpec {
-            depth_min: 0.1,
-            depth_max: 0.5,
-            n_depth: 9,
-            radius_max: 1.0,
-            n_radius: 11,
-            eta_min: 0.005,
-            eta_max: 1.3,
-            n_eta: 40,
-            substeps: 1,
-        }
-    } else {
-        TableSpec::default()
-    }
-}
-
 fn tables() -> Arc<MechanicsTables> {
     static T: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
-    T.get_or_init(|| Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec()).unwrap()))
-        .clone()
+    T.get_or_init(|| {
+        Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::for_tests()).unwrap())
+    })
+    .clone()
 }
 
 fn patient() -> Patient {
