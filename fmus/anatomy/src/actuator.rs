@@ -540,37 +540,10 @@ mod tests {
     fn compression_derivatives_match_central_differences() {
         // Expected: central differences (h = 1e-6) of x(q) and of the analytic gradient, at 100
         // random configurations, with the axis tilted so that the general case of (6-32) is hit.
-        let m = HeadNeck::thesis();
-        let mut rng = ChaCha8Rng::seed_from_u64(632);
-        let tilt = Rotation3::from_euler_angles(0.1, -0.2, 0.15);
-        let h = 1e-6;
-        let mut worst: f64 = 0.0;
-        for _ in 0..100 {
-            // A third of the kinematic test range (+-7 mm, +-10 deg): the contact stays away
-            // from the sphere centre, where d2x/dq2 is singular.
-            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
-            for g0 in nominal_geometry() {
-                let g = ActuatorGeometry {
-                    axis: tilt * g0.axis,
-                    ..g0
-                };
-                let c = compression(&m.forward(&q), &g, 0.035, 1.0 / 0.04);
-                for i in 0..5 {
-                    let mut qp = q;
-                    let mut qm = q;
-                    qp[i] += h;
-                    qm[i] -= h;
-                    let cp = compression(&m.forward(&qp), &g, 0.035, 1.0 / 0.04);
-                    let cm = compression(&m.forward(&qm), &g, 0.035, 1.0 / 0.04);
-                    let dx = (cp.compression - cm.compression) / (2.0 * h);
-                    worst = worst.max((c.gradient[i] - dx).abs());
-                    // Relative to the size of the column: near the sphere centre d2x/dq2 grows
-                    // like 1/|p_nu - p_0|.
-                    let dg = (cp.gradient - cm.gradient) / (2.0 * h);
-                    worst = worst.max((c.hessian.column(i) - dg).abs().max() / (1.0 + dg.amax()));
-                }
-            }
-        }
+        // A third of the kinematic test range (+-7 mm, +-10 deg): the contact stays away from
+        // the sphere centre, where d2x/dq2 is singular; the Hessian relative to the size of
+        // its column (near the sphere centre d2x/dq2 grows like 1/|p_nu - p_0|).
+        let (worst, _) = derivative_deviation(0.035, 1.0 / 0.04, 632);
         eprintln!("largest relative compression-derivative deviation: {worst:e}");
         assert!(worst < 1e-7, "{worst:e}");
     }

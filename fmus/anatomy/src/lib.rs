@@ -66,6 +66,8 @@ pub mod neck;
 pub mod placement;
 pub mod pose;
 pub mod surface;
+#[cfg(test)]
+mod test_support;
 
 pub use neck::{Coordinates, HeadNeck, Jacobian, Link, Roi, RoiSet};
 pub use pose::{Pose, Transform};

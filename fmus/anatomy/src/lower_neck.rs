@@ -330,6 +330,7 @@ pub fn roi_output(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::central;
 
     #[test]
     fn at_rest_c5_is_on_the_spine() {
@@ -361,11 +362,7 @@ mod tests {
         // Stationary: central differences (h = 1e-7) of the objective vanish at theta*.
         let h = 1e-7;
         for i in 0..DOF {
-            let mut tp = st.theta;
-            let mut tm = st.theta;
-            tp[i] += h;
-            tm[i] -= h;
-            let g = (ln.cost(&m, &q, &tp) - ln.cost(&m, &q, &tm)) / (2.0 * h);
+            let g = central(&st.theta, i, h, |t| ln.cost(&m, &q, t));
             assert!(g.abs() < 1e-4, "d cost / d theta{i} = {g}");
         }
         // C5 sits between T1 and C3: part of the LR and AP translation and of the bending
@@ -400,11 +397,7 @@ mod tests {
         assert!(st.rotation_mismatch < 0.3f64.to_radians() && st.position_mismatch < 0.4e-3);
         let h = 1e-7;
         for i in 0..DOF {
-            let mut tp = st.theta;
-            let mut tm = st.theta;
-            tp[i] += h;
-            tm[i] -= h;
-            let g = (ln.cost(&m, &q, &tp) - ln.cost(&m, &q, &tm)) / (2.0 * h);
+            let g = central(&st.theta, i, h, |t| ln.cost(&m, &q, t));
             assert!(g.abs() < 1e-4 * (1.0 + cost), "d cost / d theta{i} = {g}");
         }
         assert!(ln.c5_jacobian(&m, &q).is_ok());

@@ -371,6 +371,7 @@ pub fn device_centre(model: &HeadNeck) -> Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::central;
 
     #[test]
     fn without_offset_the_head_stays_at_the_centre() {
@@ -404,12 +405,7 @@ mod tests {
         // Expected: a stationary point of the objective (central differences, h = 1e-7).
         let h = 1e-7;
         for i in 0..5 {
-            let mut qp = p.q;
-            let mut qm = p.q;
-            qp[i] += h;
-            qm[i] -= h;
-            let g = (placement_cost(&m, &r, &off, &qp, &s) - placement_cost(&m, &r, &off, &qm, &s))
-                / (2.0 * h);
+            let g = central(&p.q, i, h, |q| placement_cost(&m, &r, &off, q, &s));
             assert!(g.abs() < 1e-5, "d cost / d q{} = {g}", i + 1);
         }
         // The LR offset is mostly taken out by the neck translation q1. (The CC offset has no
@@ -438,12 +434,7 @@ mod tests {
         assert!(p.iterations < 30);
         let h = 1e-7;
         for i in 0..5 {
-            let mut qp = p.q;
-            let mut qm = p.q;
-            qp[i] += h;
-            qm[i] -= h;
-            let g = (placement_cost(&m, &r, &off, &qp, &s) - placement_cost(&m, &r, &off, &qm, &s))
-                / (2.0 * h);
+            let g = central(&p.q, i, h, |q| placement_cost(&m, &r, &off, q, &s));
             assert!(g.abs() < 1e-5 * (1.0 + cost), "d cost / d q{} = {g}", i + 1);
         }
     }

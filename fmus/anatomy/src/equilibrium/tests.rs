@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::actuator::{nominal_geometry, LinearSpring};
+use crate::test_support::central;
 
 fn law() -> LinearSpring {
     // Section 5-4-2's preloads (15 N side, 21.4 N back) with the inputs perturbed per
@@ -16,9 +17,41 @@ fn law() -> LinearSpring {
     l
 }
 
-/// A gravity off the couch's axes, for the derivative checks at random `q`.
-fn tilted() -> Vector3<f64> {
-    Vector3::new(3.0, -5.0, -42.0)
+/// The thesis' head and neck, the nominal actuator geometry and the test law.
+struct Fixture {
+    m: HeadNeck,
+    geom: [ActuatorGeometry; COUNT],
+    law: LinearSpring,
+}
+
+fn fixture() -> Fixture {
+    Fixture {
+        m: HeadNeck::thesis(),
+        geom: nominal_geometry(),
+        law: law(),
+    }
+}
+
+/// A gravity off the couch's axes with the moment `moment`, for the derivative checks at
+/// random `q`.
+fn tilted(moment: Vector3<f64>) -> Loads {
+    Loads {
+        gravity: Vector3::new(3.0, -5.0, -42.0),
+        moment,
+    }
+}
+
+/// The largest `deviation(q)` over 20 random `q` (0.2 of [`crate::neck::tests::random_q`])
+/// drawn from `seed`.
+fn worst_over_random_q(seed: u64, mut deviation: impl FnMut(&Coordinates) -> f64) -> f64 {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut worst: f64 = 0.0;
+    for _ in 0..20 {
+        let q = crate::neck::tests::random_q(&mut rng) * 0.2;
+        worst = worst.max(deviation(&q));
+    }
+    worst
 }
 
 /// The point-contact problem of `law` on `geom` under `loads`.
@@ -45,23 +78,9 @@ fn with_moment(m: &HeadNeck, moment: Vector3<f64>) -> Loads {
     }
 }
 
-/// The central difference of `f` at `q` along `q[i]`, step `h`.
-fn central<T>(q: &Coordinates, i: usize, h: f64, f: impl Fn(&Coordinates) -> T) -> T
-where
-    T: std::ops::Sub<Output = T> + std::ops::Div<f64, Output = T>,
-{
-    let mut qp = *q;
-    let mut qm = *q;
-    qp[i] += h;
-    qm[i] -= h;
-    (f(&qp) - f(&qm)) / (2.0 * h)
-}
-
 #[test]
 fn equilibrium_with_the_test_law_is_stationary_positive_definite_and_balanced() {
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let eq = p
         .solve(&Coordinates::zeros(), &Settings::default())
@@ -103,9 +122,7 @@ fn solve_until_is_solve_unless_it_gives_up_and_then_where_asked() {
     // Never giving up: the same iterates as `solve` (bit for bit). Giving up at the third
     // iterate: NoConvergence after two accepted steps, asked with the iterate `solve`
     // reached there (its q after two steps is asked as the third call's q).
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let s = Settings::default();
     let q0 = Coordinates::new(1e-3, -1e-3, 0.02, -0.03, 0.05);
@@ -142,9 +159,7 @@ fn equilibrium_with_an_applied_moment_is_balanced() {
     // instead of Table 7-4's 1.30 N m: with the stand-in law (7.75 kN/m, 15/21.4 N
     // preload, perturbed inputs) a back actuator loses contact from about 0.6 N m on and
     // the head is then no longer held.
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     for mo in [
         Vector3::new(0.4, 0.0, 0.0),
         Vector3::new(-0.4, 0.0, 0.0),
@@ -178,30 +193,18 @@ fn equilibrium_with_an_applied_moment_is_balanced() {
 #[test]
 fn potential_gradient_matches_differences_of_the_potential() {
     // Expected: central differences (h = 1e-6) of Pi_c; grad Pi from evaluate (no moment).
-    use rand::SeedableRng;
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
-    let p = problem(
-        &m,
-        &geom,
-        &law,
-        Loads {
-            gravity: tilted(),
-            moment: Vector3::zeros(),
-        },
-    );
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-    let mut worst: f64 = 0.0;
-    for _ in 0..20 {
-        let q = crate::neck::tests::random_q(&mut rng) * 0.2;
-        let g = p.evaluate(&q).gradient;
+    let Fixture { m, geom, law } = fixture();
+    let p = problem(&m, &geom, &law, tilted(Vector3::zeros()));
+    let worst = worst_over_random_q(11, |q| {
+        let g = p.evaluate(q).gradient;
         let h = 1e-6;
-        for i in 0..5 {
-            let d = central(&q, i, h, |q| p.potential(q));
-            worst = worst.max((g[i] - d).abs() / (1.0 + d.abs()));
-        }
-    }
+        (0..5)
+            .map(|i| {
+                let d = central(q, i, h, |q| p.potential(q));
+                (g[i] - d).abs() / (1.0 + d.abs())
+            })
+            .fold(0.0, f64::max)
+    });
     assert!(worst < 1e-6, "{worst:e}");
 }
 
@@ -209,9 +212,7 @@ fn potential_gradient_matches_differences_of_the_potential() {
 fn minimise_finds_the_stationary_point_of_solve_and_it_is_a_minimum() {
     // Expected: the Levenberg-Marquardt solution of the same problem (an independent
     // method), here a minimum (positive definite Hessian), with and without a moment.
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     for mo in [Vector3::zeros(), Vector3::new(0.3, 0.2, -0.4)] {
         let p = problem(&m, &geom, &law, with_moment(&m, mo));
         let s = Settings {
@@ -244,9 +245,7 @@ fn minimise_leaves_a_saddle_for_the_minimum() {
     // and reach the minimum. Expected: the equilibrium that solve finds from q = 0 (a
     // minimum, see the first test), an independent method and start.
     use rand::SeedableRng;
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let s = Settings::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
@@ -349,10 +348,7 @@ fn gradient_alone_is_the_evaluation_s_gradient_bit_for_bit() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
     let (mut checked, mut plates) = (0, 0);
     for moment in [Vector3::zeros(), Vector3::new(0.3, -0.2, 0.5)] {
-        let loads = Loads {
-            gravity: tilted(),
-            moment,
-        };
+        let loads = tilted(moment);
         for _ in 0..20 {
             let q = crate::neck::tests::random_q(&mut rng) * 0.2;
             let a = problem(&m, &geom, &spring, loads);
@@ -441,9 +437,7 @@ fn minimise_reports_a_head_tipped_onto_a_plate_by_a_moment() {
     // the head then rotates until a contact reaches a base plate. Expected: minimise stops
     // there and names the plate, or, if the remaining actuators do hold the head, a
     // minimum balanced by statics.
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     for mo in [Vector3::new(1.3, 0.0, 0.0), Vector3::new(-1.3, 0.0, 0.0)] {
         let p = problem(&m, &geom, &law, with_moment(&m, mo));
         match p.minimise(&Coordinates::zeros(), &Settings::default()) {
@@ -465,30 +459,18 @@ fn minimise_reports_a_head_tipped_onto_a_plate_by_a_moment() {
 #[test]
 fn potential_hessian_matches_differences_of_the_gradient() {
     // Expected: central differences (h = 1e-7) of the analytic gradient, random q.
-    use rand::SeedableRng;
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
-    let p = problem(
-        &m,
-        &geom,
-        &law,
-        Loads {
-            gravity: tilted(),
-            moment: Vector3::zeros(),
-        },
-    );
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let mut worst: f64 = 0.0;
-    for _ in 0..20 {
-        let q = crate::neck::tests::random_q(&mut rng) * 0.2;
-        let e = p.evaluate(&q);
+    let Fixture { m, geom, law } = fixture();
+    let p = problem(&m, &geom, &law, tilted(Vector3::zeros()));
+    let worst = worst_over_random_q(9, |q| {
+        let e = p.evaluate(q);
         let h = 1e-7;
-        for i in 0..5 {
-            let d = central(&q, i, h, |q| p.evaluate(q).gradient);
-            worst = worst.max((e.hessian.column(i) - d).amax() / (1.0 + d.amax()));
-        }
-    }
+        (0..5)
+            .map(|i| {
+                let d = central(q, i, h, |q| p.evaluate(q).gradient);
+                (e.hessian.column(i) - d).amax() / (1.0 + d.amax())
+            })
+            .fold(0.0, f64::max)
+    });
     assert!(worst < 1e-6, "{worst:e}");
 }
 
@@ -544,9 +526,7 @@ fn small_moment_response_is_the_linearised_one() {
     // Expected (independent, first order): dq = H^-1 J_omega^T M for a small moment, and
     // the skull's pose change J_pose dq. M = 0.01 N m about each axis: the second-order
     // remainder is below 2 % of the response.
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let eq0 = p
         .solve(&Coordinates::zeros(), &Settings::default())
@@ -579,9 +559,7 @@ fn clamping_modes_span_three_dimensions_on_the_side_actuators() {
     // Section 7-3-1: three input directions do not move the head (the two sets of three
     // opposing side actuators): rank(d q_eq / d u) = 5 leaves a 3-dimensional null space.
     // With this layout it lies (almost) entirely on the side actuators.
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let eq = p
         .solve(&Coordinates::zeros(), &Settings::default())
@@ -601,9 +579,7 @@ fn clamping_modes_span_three_dimensions_on_the_side_actuators() {
 
 #[test]
 fn bad_inputs_are_refused_with_the_reason() {
-    let m = HeadNeck::thesis();
-    let geom = nominal_geometry();
-    let law = law();
+    let Fixture { m, geom, law } = fixture();
     let p = Problem::supine(&m, &geom, &law);
     let mut q = Coordinates::zeros();
     q[2] = f64::NAN;

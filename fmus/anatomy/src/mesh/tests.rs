@@ -18,14 +18,13 @@ fn moller_trumbore_hits_inside_and_misses_outside() {
     assert!(ray_triangle(&o, &Vector3::x(), &a, &b, &c).is_none()); // parallel
 }
 
-/// Analytic intersection of a ray with the ellipsoid of `shape` (smallest positive root).
-fn ellipsoid_hit(shape: &Shape, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<f64> {
-    let r = shape.head_semi_axes;
-    let oo = (o - shape.head_centre).component_div(&r);
-    let dd = d.component_div(&r);
-    let (a, b, c) = (dd.dot(&dd), 2.0 * oo.dot(&dd), oo.dot(&oo) - 1.0);
-    let disc = b * b - 4.0 * a * c;
-    (disc >= 0.0).then(|| (-b - disc.sqrt()) / (2.0 * a))
+/// Analytic intersection of a ray with the head ellipsoid of `shape` (smallest positive root).
+fn head_hit(shape: &Shape, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<f64> {
+    let head = Ellipsoid {
+        centre: shape.head_centre,
+        semi_axes: shape.head_semi_axes,
+    };
+    crate::test_support::ellipsoid_hit(&head, o, d)
 }
 
 #[test]
@@ -50,7 +49,7 @@ fn head_contacts_lie_on_the_analytic_ellipsoid() {
         let off = (ct.point - layout[i].base).cross(&layout[i].axis).norm();
         assert!(off < 1e-12);
         if ct.geometry.link == Link::Skull {
-            let t = ellipsoid_hit(&mesh.shape, &layout[i].base, &layout[i].axis).unwrap();
+            let t = head_hit(&mesh.shape, &layout[i].base, &layout[i].axis).unwrap();
             assert!(
                 (ct.stroke - t).abs() < 2e-4,
                 "{}: {} vs {}",
