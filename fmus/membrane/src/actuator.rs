@@ -76,6 +76,32 @@ pub struct ActuatorState {
     pub base_plate_force: f64,
 }
 
+impl ActuatorState {
+    /// The state at compression `x` of a membrane with free deflection `delta` and sphere
+    /// curvature `curvature`, air charge `gas`, before its pressure, contact and volumes are
+    /// known (all zero).
+    fn unloaded(delta: f64, curvature: f64, x: f64, gas: f64) -> Self {
+        ActuatorState {
+            pressure: 0.0,
+            force: 0.0,
+            stiffness: 0.0,
+            stiffness_pressure: 0.0,
+            stiffness_area: 0.0,
+            free_deflection: delta,
+            sphere_curvature: curvature,
+            contact_radius: 0.0,
+            contact_area: 0.0,
+            compression: x,
+            gap: delta - x,
+            membrane_volume: 0.0,
+            total_volume: 0.0,
+            gas_volume: gas,
+            relief_open: false,
+            base_plate_force: 0.0,
+        }
+    }
+}
+
 /// A membrane actuator: parameters, model choice and (for the physical models) the tables.
 #[derive(Debug, Clone)]
 pub struct Actuator {
@@ -346,24 +372,7 @@ impl Actuator {
         let r3 = rr.powi(3);
         let delta = eta * rr;
         let curvature = geometric::sphere_curvature(eta) / rr;
-        let mut st = ActuatorState {
-            pressure: 0.0,
-            force: 0.0,
-            stiffness: 0.0,
-            stiffness_pressure: 0.0,
-            stiffness_area: 0.0,
-            free_deflection: delta,
-            sphere_curvature: curvature,
-            contact_radius: 0.0,
-            contact_area: 0.0,
-            compression: x,
-            gap: delta - x,
-            membrane_volume: 0.0,
-            total_volume: 0.0,
-            gas_volume: gas,
-            relief_open: false,
-            base_plate_force: 0.0,
-        };
+        let mut st = ActuatorState::unloaded(delta, curvature, x, gas);
         if eta == 0.0 {
             // Flat membrane (air not above atmospheric at a flat membrane): no force.
             st.total_volume = rest;
