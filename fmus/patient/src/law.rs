@@ -257,14 +257,9 @@ mod tests {
         Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::coarse()).unwrap())
     }
 
-    #[test]
-    fn law_matches_the_one_shot_membrane_states() {
-        // The law solves free inflation once per input and warm-starts each contact solve from
-        // the actuator's previous state; the reference is the membrane library's one-shot
-        // Actuator::state(u, x), which re-solves everything from scratch. A sequence of
-        // compressions converging like an equilibrium iteration (steps 1e-3 .. 1e-14 m, both
-        // signs) must give the same force and stiffness to 1e-12 relative (the round-off of
-        // the contact solve is ~1e-14), and delta(u), kappa(u) exactly.
+    /// `check(model name, slot, actuator, u_i, law)` for each actuator of the Table 5-7
+    /// membranes, geometric and coarse no-slip, with the law at the inputs `0.45 + 0.05 i`.
+    fn each_actuator(mut check: impl FnMut(&str, Slot, &membrane::Actuator, f64, &MembraneLaw)) {
         for (name, model) in [
             ("geometric", MembraneModel::Geometric),
             ("no-slip", MembraneModel::Physical(coarse_tables())),
@@ -273,38 +268,50 @@ mod tests {
             let u: PerActuator = PerActuator::from_fn(|i, _| 0.45 + 0.05 * i as f64);
             let law = MembraneLaw::new(&m, &u).unwrap();
             for (i, slot) in Slot::ALL.into_iter().enumerate() {
-                let a = &m.actuators[i];
-                let delta = a.free_deflection(u[i]).unwrap();
-                assert_eq!(law.free_deflection(slot), delta);
-                let r = a.params().radius;
-                assert_eq!(
-                    law.sphere_curvature(slot),
-                    2.0 * delta / (r * r + delta * delta)
-                );
-                // The contact 0.15 R from the clamp plane (inside the coarse table's D/R).
-                let target = delta - 0.15 * r;
-                assert!(target > 2e-3, "{name} {}: stroke {target}", slot.name());
-                let mut x = target + 1e-3;
-                let mut worst = 0.0f64;
-                for k in 0..12 {
-                    let one_shot = a.state(u[i], x).unwrap();
-                    let (f, kk) = (law.force(slot, x), law.stiffness(slot, x));
-                    let rel = |v: f64, w: f64| ((v - w) / w).abs();
-                    worst = worst
-                        .max(rel(f, one_shot.force))
-                        .max(rel(kk, one_shot.stiffness));
-                    let step = 10f64.powi(-(k + 3)) * if k % 2 == 0 { -1.0 } else { 1.0 };
-                    x = target + step;
-                }
-                eprintln!(
-                    "{name} {}: law vs one-shot state {worst:e} relative",
-                    slot.name()
-                );
-                assert!(worst < 1e-12, "{name} {}: {worst:e}", slot.name());
-                // No contact: no force.
-                assert_eq!(law.force(slot, -1e-3), 0.0);
+                check(name, slot, &m.actuators[i], u[i], &law);
             }
         }
+    }
+
+    #[test]
+    fn law_matches_the_one_shot_membrane_states() {
+        // The law solves free inflation once per input and warm-starts each contact solve from
+        // the actuator's previous state; the reference is the membrane library's one-shot
+        // Actuator::state(u, x), which re-solves everything from scratch. A sequence of
+        // compressions converging like an equilibrium iteration (steps 1e-3 .. 1e-14 m, both
+        // signs) must give the same force and stiffness to 1e-12 relative (the round-off of
+        // the contact solve is ~1e-14), and delta(u), kappa(u) exactly.
+        each_actuator(|name, slot, a, u, law| {
+            let delta = a.free_deflection(u).unwrap();
+            assert_eq!(law.free_deflection(slot), delta);
+            let r = a.params().radius;
+            assert_eq!(
+                law.sphere_curvature(slot),
+                2.0 * delta / (r * r + delta * delta)
+            );
+            // The contact 0.15 R from the clamp plane (inside the coarse table's D/R).
+            let target = delta - 0.15 * r;
+            assert!(target > 2e-3, "{name} {}: stroke {target}", slot.name());
+            let mut x = target + 1e-3;
+            let mut worst = 0.0f64;
+            for k in 0..12 {
+                let one_shot = a.state(u, x).unwrap();
+                let (f, kk) = (law.force(slot, x), law.stiffness(slot, x));
+                let rel = |v: f64, w: f64| ((v - w) / w).abs();
+                worst = worst
+                    .max(rel(f, one_shot.force))
+                    .max(rel(kk, one_shot.stiffness));
+                let step = 10f64.powi(-(k + 3)) * if k % 2 == 0 { -1.0 } else { 1.0 };
+                x = target + step;
+            }
+            eprintln!(
+                "{name} {}: law vs one-shot state {worst:e} relative",
+                slot.name()
+            );
+            assert!(worst < 1e-12, "{name} {}: {worst:e}", slot.name());
+            // No contact: no force.
+            assert_eq!(law.force(slot, -1e-3), 0.0);
+        });
     }
 
     #[test]
@@ -316,39 +323,30 @@ mod tests {
         // relative of ~20 N over 2e-6), so dF/du agrees to 1e-6 relative; the free-inflation
         // derivatives are the same numbers. Asked twice at one x (the second answer is the
         // cached one) and at a second x.
-        for (name, model) in [
-            ("geometric", MembraneModel::Geometric),
-            ("no-slip", MembraneModel::Physical(coarse_tables())),
-        ] {
-            let m = Membranes::table_5_7(&model).unwrap();
-            let u: PerActuator = PerActuator::from_fn(|i, _| 0.45 + 0.05 * i as f64);
-            let law = MembraneLaw::new(&m, &u).unwrap();
-            for (i, slot) in Slot::ALL.into_iter().enumerate() {
-                let a = &m.actuators[i];
-                let r = a.params().radius;
-                let delta = a.free_deflection(u[i]).unwrap();
-                for depth in [0.15, 0.2] {
-                    let x = delta - depth * r;
-                    // Warm the law at a nearby compression first, as an equilibrium would.
-                    law.force(slot, x + 1e-4);
-                    let s1 = law.input_sensitivity(slot, x);
-                    let s2 = law.input_sensitivity(slot, x);
-                    assert_eq!(s1, s2);
-                    let f = |v: f64| a.state(v, x).unwrap().force;
-                    let d = |v: f64| a.free_deflection(v).unwrap();
-                    let h = (u[i] + DU) - (u[i] - DU);
-                    let fd = (f(u[i] + DU) - f(u[i] - DU)) / h;
-                    let dd = (d(u[i] + DU) - d(u[i] - DU)) / h;
-                    let rel = ((s1.force - fd) / fd).abs();
-                    eprintln!(
-                        "{name} {} D/R {depth}: dF/du {} vs {fd}, {rel:e}",
-                        slot.name(),
-                        s1.force
-                    );
-                    assert!(rel < 1e-6, "{name} {}: {rel:e}", slot.name());
-                    assert_eq!(s1.free_deflection, dd);
-                }
+        each_actuator(|name, slot, a, u, law| {
+            let r = a.params().radius;
+            let delta = a.free_deflection(u).unwrap();
+            for depth in [0.15, 0.2] {
+                let x = delta - depth * r;
+                // Warm the law at a nearby compression first, as an equilibrium would.
+                law.force(slot, x + 1e-4);
+                let s1 = law.input_sensitivity(slot, x);
+                let s2 = law.input_sensitivity(slot, x);
+                assert_eq!(s1, s2);
+                let f = |v: f64| a.state(v, x).unwrap().force;
+                let d = |v: f64| a.free_deflection(v).unwrap();
+                let h = (u + DU) - (u - DU);
+                let fd = (f(u + DU) - f(u - DU)) / h;
+                let dd = (d(u + DU) - d(u - DU)) / h;
+                let rel = ((s1.force - fd) / fd).abs();
+                eprintln!(
+                    "{name} {} D/R {depth}: dF/du {} vs {fd}, {rel:e}",
+                    slot.name(),
+                    s1.force
+                );
+                assert!(rel < 1e-6, "{name} {}: {rel:e}", slot.name());
+                assert_eq!(s1.free_deflection, dd);
             }
-        }
+        });
     }
 }

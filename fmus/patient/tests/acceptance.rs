@@ -454,7 +454,7 @@ fn fixation_errors_are_computed_with_the_pistons_held() {
     assert!(e[2].1 < 0.3 && e[2].2 < 0.6, "{e:?}");
 }
 
-/// The patient with the system's defaults of issue #15 (`docs/contact.md`): stuck contact
+/// The patient with the system's defaults (`docs/contact.md`): stuck contact
 /// patches (mu 0.5, k_t from the membranes), the head placed without Eq. (6-20)'s CC term, the
 /// thesis' back. (The library's defaults stay the thesis' point contact and placement.)
 fn patient_with_the_systems_defaults() -> Patient {

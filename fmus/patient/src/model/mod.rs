@@ -638,6 +638,24 @@ impl Patient {
         })
     }
 
+    /// The equilibrium problem of `law` on `cfg`'s geometry under `loads`, the membranes
+    /// acting through `contact`.
+    pub(crate) fn problem<'a, L: ActuatorLaw>(
+        &'a self,
+        cfg: &'a Configuration,
+        law: &'a L,
+        loads: Loads,
+        contact: &'a dyn ContactLaw,
+    ) -> Problem<'a, L> {
+        Problem {
+            model: &self.model,
+            actuators: &cfg.geometry,
+            law,
+            loads,
+            contact,
+        }
+    }
+
     /// Gravity in the body frame for couch pose `couch` and body offset `body` (Eq. 6-26).
     pub fn loads(&self, couch: &Pose, body: &Pose, moment: &Vector3<f64>) -> Loads {
         let total = compose(couch, body);
@@ -696,13 +714,7 @@ impl Patient {
                 .solution);
         }
         let loads = self.loads(couch, &cfg.body_offset, moment);
-        let p = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-            contact: &anatomy::contact::POINT,
-        };
+        let p = self.problem(cfg, law, loads, &anatomy::contact::POINT);
         let equilibrium = p.solve_until(start, &self.settings, give_up)?;
         Ok(Solution {
             equilibrium,

@@ -4,7 +4,7 @@
 //! check of the result in `u` (non-negative least squares on the multipliers).
 
 use anatomy::actuator::{compression, Actuator as Slot, ActuatorLaw, PerActuator, COUNT};
-use anatomy::equilibrium::{Evaluation, Loads, Problem};
+use anatomy::equilibrium::{Evaluation, Loads};
 use anatomy::Pose;
 use nalgebra::{DMatrix, DVector, SMatrix, Vector3, Vector5};
 
@@ -92,22 +92,6 @@ impl Patient {
         })
     }
 
-    /// The point-contact problem of `law` on `cfg`'s geometry under `loads`.
-    fn point_problem<'a, L: ActuatorLaw>(
-        &'a self,
-        cfg: &'a Configuration,
-        law: &'a L,
-        loads: Loads,
-    ) -> Problem<'a, L> {
-        Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-            contact: &anatomy::contact::POINT,
-        }
-    }
-
     /// The polish of [`Patient::reference_at`]: minimum-norm Newton steps on
     /// `grad Pi(q0, u) = 0` from `u`, while they lower the residual; the inputs and
     /// `B = d grad Pi / du` at them.
@@ -121,7 +105,7 @@ impl Patient {
         let residual_at =
             |u: &PerActuator| -> Result<(Vector5<f64>, SMatrix<f64, 5, COUNT>), PatientError> {
                 let law = self.law(u)?;
-                let p = self.point_problem(cfg, &law, loads);
+                let p = self.problem(cfg, &law, loads, &anatomy::contact::POINT);
                 Ok((p.evaluate(&q0).gradient, p.mixed_hessian(&q0)))
             };
         let (mut r, mut bm) = residual_at(&u)?;
@@ -156,7 +140,7 @@ impl Patient {
         let law = self.law(u)?;
         let mut df = PerActuator::zeros();
         let mut f_at = PerActuator::zeros();
-        let p = self.point_problem(cfg, &law, loads);
+        let p = self.problem(cfg, &law, loads, &anatomy::contact::POINT);
         let e = p.evaluate(&q0);
         let s0 = self.model.forward(&q0);
         for (i, slot) in Slot::ALL.into_iter().enumerate() {

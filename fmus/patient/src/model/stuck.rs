@@ -4,7 +4,6 @@
 
 use anatomy::actuator::{Actuator as Slot, ActuatorLaw, PerActuator, COUNT};
 use anatomy::contact::StuckPatch;
-use anatomy::equilibrium::Problem;
 use anatomy::{Coordinates, Pose};
 use nalgebra::Vector3;
 
@@ -76,26 +75,15 @@ impl Patient {
         let mu = self.contact.friction;
         let mut patches = StuckPatch::at(*anchors);
         // Coefficients at the start.
-        let start_states = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-            contact: &patches,
-        }
-        .evaluate(start)
-        .actuators;
+        let start_states = self
+            .problem(cfg, law, loads, &patches)
+            .evaluate(start)
+            .actuators;
         let (mut kt, mut f) = self.patch_coefficients(law, &start_states);
         let mut q = *start;
         for outer in 1..=OUTER_ITERATIONS {
             patches = patches.with_coefficients(&kt, &f, mu);
-            let p = Problem {
-                model: &self.model,
-                actuators: &cfg.geometry,
-                law,
-                loads,
-                contact: &patches,
-            };
+            let p = self.problem(cfg, law, loads, &patches);
             let eq = p.solve_until(&q, &self.settings, &mut give_up)?;
             let (kt1, f1) = self.patch_coefficients(law, &eq.actuators);
             let change = (kt1 - kt).amax() * 1e-3 + (f1 - f).amax();

@@ -9,7 +9,6 @@ use nalgebra::{Matrix5, Matrix5x6, Vector3, Vector5};
 use anatomy::actuator::COUNT;
 use anatomy::chain::ChainState;
 use anatomy::contact::StuckPatch;
-use anatomy::equilibrium::Problem;
 use anatomy::lower_neck::roi_output;
 use anatomy::mesh::{geometry, Contact, FastMesh};
 use anatomy::neck::Link;
@@ -259,13 +258,7 @@ impl Patient {
     ) -> Result<Equilibrium, PatientError> {
         let zero = Vector3::zeros();
         let eq = &sol.equilibrium;
-        let p = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads: sol.loads,
-            contact: sol.contact(),
-        };
+        let p = self.problem(cfg, law, sol.loads, sol.contact());
         let d_pistons = p.input_sensitivity(eq)?;
         let h_lu = eq.hessian.lu();
         let s = self.model.forward(&eq.q);
@@ -334,13 +327,7 @@ impl Patient {
                 Some(p) => p,
                 None => &anatomy::contact::POINT,
             };
-            let p = Problem {
-                model: &self.model,
-                actuators: &c.geometry,
-                law: &linear,
-                loads: self.loads(couch, b, &zero),
-                contact,
-            };
+            let p = self.problem(&c, &linear, self.loads(couch, b, &zero), contact);
             p.gradient_in(&s, &eq.q)
         };
         for j in 0..6 {

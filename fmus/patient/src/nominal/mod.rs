@@ -221,20 +221,19 @@ pub struct Nominal {
 type EquilibriumKey = [u64; 20];
 
 fn equilibrium_key(couch: &Pose, body: &Pose, pistons: &Pistons) -> EquilibriumKey {
-    let mut k = [0; 20];
-    let all = couch.iter().chain(body.iter()).chain(pistons.iter());
-    for (slot, v) in k.iter_mut().zip(all) {
-        *slot = v.to_bits();
-    }
-    k
+    bits(couch.iter().chain(body.iter()).chain(pistons.iter()))
 }
 
 /// Body offset, joints and piston inputs, bit for bit.
 type ForcesKey = [u64; 19];
 
 fn forces_key(body: &Pose, q: &Joints, pistons: &Pistons) -> ForcesKey {
-    let mut k = [0; 19];
-    let all = body.iter().chain(q.iter()).chain(pistons.iter());
+    bits(body.iter().chain(q.iter()).chain(pistons.iter()))
+}
+
+/// The bits of the first `N` numbers of `all`, a key that tells numbers apart bit for bit.
+fn bits<'a, const N: usize>(all: impl Iterator<Item = &'a f64>) -> [u64; N] {
+    let mut k = [0; N];
     for (slot, v) in k.iter_mut().zip(all) {
         *slot = v.to_bits();
     }

@@ -129,25 +129,19 @@ impl Patient {
             }
             None
         };
+        // A stable solution, or the stable one an escape from it finds.
+        let settled = |r: &Result<crate::model::Solution, PatientError>| match r {
+            Ok(s) if stable(s) => Some(s.clone()),
+            Ok(s) => escape(s),
+            Err(_) => None,
+        };
         let from_start = self.solve_with(cfg, couch, law, start);
-        match &from_start {
-            Ok(s) if stable(s) => return from_start,
-            Ok(s) => {
-                if let Some(e) = escape(s) {
-                    return Ok(e);
-                }
-            }
-            Err(_) => {}
+        if let Some(s) = settled(&from_start) {
+            return Ok(s);
         }
         let placed = self.solve_with(cfg, couch, law, &cfg.placed);
-        match &placed {
-            Ok(p) if stable(p) => return placed,
-            Ok(p) => {
-                if let Some(e) = escape(p) {
-                    return Ok(e);
-                }
-            }
-            Err(_) => {}
+        if let Some(s) = settled(&placed) {
+            return Ok(s);
         }
         from_start.or(placed)
     }

@@ -27,6 +27,27 @@ fn off_reference(p: &Patient) -> Pistons {
     u
 }
 
+/// The central difference (step `h`) of `f` along component `j` of `x`.
+fn central<X, T>(x: &X, j: usize, h: f64, f: impl Fn(&X) -> T) -> T
+where
+    X: Copy + std::ops::IndexMut<usize, Output = f64>,
+    T: std::ops::Sub<Output = T> + std::ops::Div<f64, Output = T>,
+{
+    let (mut xp, mut xm) = (*x, *x);
+    xp[j] += h;
+    xm[j] -= h;
+    (f(&xp) - f(&xm)) / (2.0 * h)
+}
+
+/// The nominal patient with a neck 10 % longer (the first fraction of Eq. 7-40).
+fn longer_neck(p: &Patient) -> Patient {
+    p.with_parameters(Parameters {
+        neck_length_scale: 1.1,
+        ..p.parameters
+    })
+    .unwrap()
+}
+
 #[test]
 fn the_linearisation_and_the_refit_take_a_stable_equilibrium_not_a_saddle() {
     // The nominal (neck scale 1) patient under the pistons of Eq. (7-38) fitted to a neck
@@ -38,12 +59,7 @@ fn the_linearisation_and_the_refit_take_a_stable_equilibrium_not_a_saddle() {
     // there to 1e-9); the step check's `equilibrium_point_near` still refuses the saddle
     // start (it asks for a continuous path, unchanged).
     let p = patient();
-    let longer = p
-        .with_parameters(Parameters {
-            neck_length_scale: 1.1,
-            ..p.parameters
-        })
-        .unwrap();
+    let longer = longer_neck(&p);
     let u = longer.reference().unwrap().input;
     let cfg = p.configure(&Pose::zeros()).unwrap();
     let zero = Vector3::zeros();
@@ -101,10 +117,7 @@ fn equilibrium_jacobians_match_re_solving() {
     let h = 1e-5;
     let mut worst: f64 = 0.0;
     for j in 0..COUNT {
-        let (mut up, mut um) = (u, u);
-        up[j] += h;
-        um[j] -= h;
-        let fd = (q(&couch, &body, &up) - q(&couch, &body, &um)) / (2.0 * h);
+        let fd = central(&u, j, h, |at| q(&couch, &body, at));
         worst = worst.max((eq.d_pistons.column(j) - fd).amax() / eq.d_pistons.amax());
     }
     eprintln!("d q/d u^m: relative deviation {worst:e}");
@@ -112,10 +125,7 @@ fn equilibrium_jacobians_match_re_solving() {
     // d q / d u^c (rotations only act, through gravity): step 1e-5 rad.
     let mut worst: f64 = 0.0;
     for j in 0..6 {
-        let (mut cp, mut cm) = (couch, couch);
-        cp[j] += h;
-        cm[j] -= h;
-        let fd = (q(&cp, &body, &u) - q(&cm, &body, &u)) / (2.0 * h);
+        let fd = central(&couch, j, h, |at| q(at, &body, &u));
         worst = worst.max((eq.d_couch.column(j) - fd).amax() / eq.d_couch.amax());
     }
     eprintln!("d q/d u^c: relative deviation {worst:e}");
@@ -136,10 +146,7 @@ fn equilibrium_jacobians_match_re_solving() {
         let mut worst: f64 = 0.0;
         let h = 1e-6;
         for j in 0..6 {
-            let (mut bp, mut bm) = (body, body);
-            bp[j] += h;
-            bm[j] -= h;
-            let fd = (q(&couch, &bp, &u) - q(&couch, &bm, &u)) / (2.0 * h);
+            let fd = central(&body, j, h, |at| q(&couch, at, &u));
             worst = worst.max((eq.d_body.column(j) - fd).amax() / eq.d_body.amax());
         }
         eprintln!("{cc:?}: d q/d p^b: relative deviation {worst:e}");
@@ -156,12 +163,7 @@ fn fast_configuration_is_the_ray_cast_bit_for_bit() {
     // the nominal neck and a longer one; and the Nominal wrapper's equilibrium and forces
     // identical to the patient's own.
     let p = patient();
-    let longer = p
-        .with_parameters(Parameters {
-            neck_length_scale: 1.1,
-            ..p.parameters
-        })
-        .unwrap();
+    let longer = longer_neck(&p);
     for p in [&p, &longer] {
         let fast = FastMesh::new(&p.mesh);
         for pb in [
@@ -213,10 +215,7 @@ fn placement_sensitivity_matches_re_placing() {
             let h = 1e-6;
             let mut worst: f64 = 0.0;
             for j in 0..6 {
-                let (mut bp, mut bm) = (body, body);
-                bp[j] += h;
-                bm[j] -= h;
-                let fd = (placed(&bp) - placed(&bm)) / (2.0 * h);
+                let fd = central(&body, j, h, placed);
                 worst = worst.max((d.column(j) - fd).amax() / d.amax());
             }
             eprintln!(
@@ -261,10 +260,7 @@ fn body_jacobian_equals_central_differences_with_the_head_re_placed() {
         let h = 1e-6;
         let mut worst: f64 = 0.0;
         for j in 0..6 {
-            let (mut bp, mut bm) = (body, body);
-            bp[j] += h;
-            bm[j] -= h;
-            let dg = (gradient(&bp).gradient - gradient(&bm).gradient) / (2.0 * h);
+            let dg = central(&body, j, h, |at| gradient(at).gradient);
             let col = hessian.lu().solve(&(-dg)).unwrap();
             worst = worst.max((eq.d_body.column(j) - col).amax() / eq.d_body.amax());
         }
@@ -322,18 +318,12 @@ fn force_derivatives_match_differences() {
     let h = 1e-7;
     let mut worst: f64 = 0.0;
     for j in 0..5 {
-        let (mut qp, mut qm) = (q, q);
-        qp[j] += h;
-        qm[j] -= h;
-        let fd = (p.forces(&qp, &u).unwrap().force - p.forces(&qm, &u).unwrap().force) / (2.0 * h);
+        let fd = central(&q, j, h, |at| p.forces(at, &u).unwrap().force);
         worst = worst.max((f.d_joints.column(j) - fd).amax() / f.d_joints.amax());
     }
     let h = 1e-5;
     for j in 0..COUNT {
-        let (mut up, mut um) = (u, u);
-        up[j] += h;
-        um[j] -= h;
-        let fd = (p.forces(&q, &up).unwrap().force - p.forces(&q, &um).unwrap().force) / (2.0 * h);
+        let fd = central(&u, j, h, |at| p.forces(&q, at).unwrap().force);
         worst = worst.max((f.d_pistons.column(j) - fd).amax() / f.d_pistons.amax());
     }
     eprintln!("dF/dq, dF/du: relative deviation {worst:e}");
@@ -357,12 +347,7 @@ fn longer_neck_moves_the_skull_cranially_and_heavier_head_sinks() {
         .output_with_parameters(&x, &inp, &DVector::from_vec(vec![1.1, 4.36]))
         .unwrap();
     // At q = 0 the skull ROI moves by exactly (s - 1) L in the body frame.
-    let long = p
-        .with_parameters(Parameters {
-            neck_length_scale: 1.1,
-            ..p.parameters
-        })
-        .unwrap();
+    let long = longer_neck(&p);
     let skull = |m: &anatomy::HeadNeck| {
         m.roi_pose(&m.forward(&Joints::zeros()), anatomy::Roi::Skull)
             .unwrap()
