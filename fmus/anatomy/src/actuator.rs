@@ -78,12 +78,12 @@ pub struct Placement {
     pub link: Link,
 }
 
-/// Distance of the base plate outside the Table 5-2 point (assumption, see the module note).
+/// Distance of the base plate outside the Table 5-2 point (assumption, see `docs/actuator_layout.md`).
 pub const BASE_STANDOFF: f64 = 0.025;
-/// A3's chosen point (see the module note).
+/// A3's chosen point (see `docs/actuator_layout.md`).
 pub const A3_POINT: Vector3<f64> = Vector3::new(-0.063, 0.222, 0.0709);
 
-/// The layout of Table 5-2 with the choices of the module note.
+/// The layout of Table 5-2 with the choices of `docs/actuator_layout.md`.
 pub fn thesis_layout() -> [Placement; COUNT] {
     let side = |p: [f64; 3], link: Link, sign: f64| {
         let point = Vector3::new(sign * p[0], p[1], p[2]);

@@ -444,7 +444,7 @@ fn fixation_errors_are_computed_with_the_pistons_held() {
     // that is asserted here (thesis' point contact and placement, the library's defaults; the
     // system's defaults are in the gap test below). Measured:
     // extension 1.181 deg / 0.397 mm, flexion (0.52 N m) 0.386 / 0.123, lateral bending
-    // 0.221 / 0.001, axial rotation 0.329 / 0.077 (causes: module note of anatomy::actuator).
+    // 0.221 / 0.001, axial rotation 0.329 / 0.077 (causes: docs/actuator_layout.md).
     let p = patient();
     let r = reference(&p);
     let e = fixation_errors(&p, &r);
@@ -542,7 +542,7 @@ fn layout_holds_the_head_for_drawn_body_offsets() {
     // in front of its base plate and the back pair pressing. Expected: all of them (the
     // criterion is `held` above). Not held, and not asserted: all three of (rz, tx, ty) at
     // 3 sigma at once (distance 5.2) with rz != 0 and ty = +6.7 mm: A4 loses contact and the
-    // stationary point is a saddle (see the module note of anatomy::actuator).
+    // stationary point is a saddle (see docs/actuator_layout.md).
     // The doubled offset of Fig. 7-6b (scenarios/thesis.csv: SD 2 deg and 5 mm on every axis)
     // is drawn too and its share reported; asserted >= 80 % as a regression guard (measured
     // with this layout: 84 of 100).

@@ -1,6 +1,6 @@
 //! The neck length parameter (Eq. 7-40) and the seat: a patient whose neck differs from the
 //! nominal one lies with his body shifted so that his own skull at `q = 0` is at the device
-//! centre (patient::model's module note). Geometric membranes: no tables needed.
+//! centre (docs/patient.md). Geometric membranes: no tables needed.
 
 use anatomy::placement::device_centre;
 use anatomy::{HeadNeck, Pose};

@@ -222,19 +222,19 @@ impl Parameters {
         Ok(())
     }
 
-    /// The neck length C7 to CoG that this scale gives (see the module note), m: `s L`.
+    /// The neck length C7 to CoG that this scale gives (see `docs/patient.md`), m: `s L`.
     pub fn neck_length(&self) -> f64 {
         NECK_LENGTH + (self.stretch() - 1.0) * C1_SKULL_POINT.y
     }
 
     /// The stretch `s'` of the neck from T1 to the condyle that makes the neck length (C7 to
-    /// CoG) `s L` (module note): `s' - 1 = (s - 1) L / y_condyle`.
+    /// CoG) `s L` (`docs/patient.md`): `s' - 1 = (s - 1) L / y_condyle`.
     pub fn stretch(&self) -> f64 {
         1.0 + (self.neck_length_scale - 1.0) * NECK_LENGTH / C1_SKULL_POINT.y
     }
 
     /// The seat: the translation (m, device frame) of this patient's body that puts his
-    /// skull at `q = 0` where the nominal patient's is, the device centre (module note).
+    /// skull at `q = 0` where the nominal patient's is, the device centre (`docs/patient.md`).
     /// The neck parameters change lengths only, so the skull's orientation at `q = 0` is the
     /// nominal one and a translation suffices. Exactly zero for the nominal neck.
     pub fn seat(&self) -> Vector3<f64> {

@@ -332,7 +332,7 @@ fn force_derivatives_match_differences() {
 
 #[test]
 fn longer_neck_moves_the_skull_cranially_and_heavier_head_sinks() {
-    // Expected by construction (module note of `model`): s = 1.1 makes the neck length
+    // Expected by construction (`docs/patient.md`): s = 1.1 makes the neck length
     // (C7 to the CoG, 0.194 m, Eq. 7-40) 10 % longer, so the rigid head moves by
     // 0.1 x 0.194 m along y in the body frame; a heavier head is pushed further into the
     // back membranes (q2, the AP translation, decreases).
