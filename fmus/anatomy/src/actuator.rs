@@ -3,187 +3,11 @@
 //! Hessian, and the [`ActuatorLaw`] trait through which a membrane model supplies force and
 //! stiffness.
 //!
-//! # Layout (device frame = body frame at zero body offset, Fig. 6-2)
-//! Order: `A1-, A2-, A3-, A1+, A2+, A3+, A4, A5`: the six side actuators first (the thesis'
-//! `S_N = [I_6 0]` selects them, Section 7-3-2), the `-` side at `x < 0` as printed in Table 5-2
-//! pushing along +x, the `+` side mirrored in x pushing along -x; then the back pair pushing
-//! along +z (anterior).
-//! * A1 `u = [-0.067 0.100 -0.010]`, A2 `u = [-0.075 0.222 -0.029]` (Table 5-2).
-//! * A3 "against the temples" has no printed position. Chosen: `u = [-0.063 0.222 0.0709]`,
-//!   from what the thesis does fix about it:
-//!   - its wrench `W4 = [0 1 -1 | 1 0 0]` (Table 5-1) sits at `u = [x 1 1]`, the same height
-//!     `u_y` as A2's `W2` (`u = [x 1 0]`) and offset from it in z only: so A3 is at A2's
-//!     height, `y = 0.222`;
-//!   - Table 5-4 sizes the side actuators with two of them at the height `L1 + L2` (lateral
-//!     bending: `L1^2 + 2 (L1 + L2)^2`) and with AP arms `L3` (twice) and `L4` about the
-//!     axial-rotation axis (axial rotation: `L4^2 + 2 L3^2`; `L3 = 43 mm`, `L4 = 57 mm`,
-//!     Fig. 5-2). A2 sits exactly `L3` behind the axis (`-0.029 - 0.0139 = -42.9 mm`, Table 6-4's
-//!     C2-C1 axis at `z = 13.9 mm`), so A3 is `L4` in front of it: `z = 0.0139 + 0.057`;
-//!   - Section 5-4-3: "the maximum distance, from center to center, between actuators A2 and
-//!     A3 is approximately 100 mm" (the reason for `R_side <= 40 mm`): here 100.6 mm between
-//!     the points (99.9 mm in y and z).
-//!
-//!   `x = -0.063` puts the point 8.7 mm outside the generated head, as A1 and A2 of Table 5-2
-//!   are (8 and 9 mm). The three side actuators then give independent `(f_x, m_y, m_z)` (W1,
-//!   W2, W4 of Eq. 5-7; see the test). The earlier choice `[-0.065 0.200 0.060]` met only the
-//!   W4 condition; the fixation it gave is in the Fixation section below.
-//! * A4 `u = [0 0.135 -0.065]`, A5 `u = [0 0.236 -0.065]`, `r = [0 0 1]` (Table 5-2).
-//!
-//! # The back pair and Fig. 5-3
-//! Fig. 5-3 gives `theta1 = 18.8 deg` and `theta2 = 12.5 deg` and says the equilibrium was
-//! found "where both actuators are horizontally aligned". We read it as: the actuation axes
-//! are horizontal (`r = [0 0 1]`, as Table 5-2 prints), and the angles are the inclinations of
-//! the curved contact surface (the back of the head and the nape) at the contact points, i.e.
-//! the direction of the contact force on a curved surface. The moment arms identify them:
-//! `L1 = 59.5 mm` is A5's height above the CoG of Table 5-2 (236 - 176 mm) and `L2 = 41.3 mm`
-//! is A4's height below it (176 - 135 mm); so `theta1, F1 = 17.8 N` belong to A5 and
-//! `theta2, F2 = 26.5 N` to A4, and both act on the head. The point-contact compression of
-//! Eq. (6-32) (used by the thesis' simulations and here) directs the force from the membrane's
-//! sphere centre to the contact point, so it does not see the surface inclination; the ray
-//! cast ([`crate::mesh`]) reports the surface normal at each contact for a contact model that
-//! does. On the generated head the inclinations at the fitted contacts are 26.5 deg (A4) and
-//! 21.6 deg (A5) (24.2 and 19.8 deg on the analytic ellipsoid); an ellipse through the two
-//! Table 5-2 heights with the thesis' 12.5 and 18.8 deg and this head's AP semi-axis (95 mm)
-//! has its centre at `y = 176 mm`, the CoG height of Table 5-2, and a height of 272 mm: the
-//! thesis' mesh is at its most posterior at the CoG height, ours 14 mm higher (the generated
-//! head is an assumption, see [`crate::mesh`]; such a head would also reach A1's height, so
-//! it is not adopted). [`crate::back::BackShape::Thesis`] gives the back pair Fig. 5-3's
-//! inclinations, arms and (to 5 %) forces without changing A1..A3's contacts.
-//!
-//! At the reference the pair carries `F_g` and splits it by the moment balance about the
-//! C1-skull axis: A4 22.57 N, A5 20.20 N with Section 6-3-3's CoG (182.7 mm high, the
-//! [`crate::neck`] default); Table 5-2's CoG (176 mm) would give 25.41 / 17.36 N, next to
-//! the thesis' F2 = 26.5 N, F1 = 17.8 N (whose magnitudes also carry the CC components of the
-//! inclined contacts). The split is the CoG reading, not the layout.
-//!
-//! # Which link each actuator presses on
-//! Decided from the heights: A1 (y = 100 mm) lies between the C3-C2 joint (79.6 mm) and C2
-//! (112 mm): link C2. A2, A3, A5 are on the head: skull. A4 (y = 135 mm, above the occipital
-//! condyle at 123.5 mm) presses on the occiput/nape just above the C1-skull joint: skull (this
-//! is also what the rigid-head balance of Eq. (5-8) assumes). With the mesh the link follows
-//! from the surface that the ray hits (A4's ray meets the head's underside, 18 mm behind the
-//! neck surface). Checked against the alternative: A4 on the neck (C2) takes the reference
-//! split to A4 20.26 N / A5 22.51 N, the reverse of the thesis' F2 = 26.5 N > F1 = 17.8 N
-//! (A4 on the skull: 22.57 / 20.20 N), so A4 stays on the skull.
-//!
-//! # Base plates
-//! The thesis gives points on the axes, not the membrane base plates `p_mu`. Here each base
-//! plate sits on its axis 25 mm outside the Table 5-2 point, `p_mu = u - 0.025 r`, fixed to the
-//! device (so `J_mu = 0` in Eq. 6-34). This is an assumption (it sets the strokes). The
-//! `patient` crate fits the device to the generated head instead: 10 mm from the ray-cast
-//! contact, the middle of Section 5-4-1's 5-15 mm working range (the median patient in the
-//! middle of a 10 mm size band). The closed-volume stiffness depends on it (Table 5-7
-//! membranes at the reference forces): 7.5 mm gives 11.4 kN/m side and 26.6 / 24.6 kN/m back,
-//! 10 mm 9.0 and 19.8 / 18.1 kN/m, 12.5 mm 7.4 and 15.3 / 13.9 kN/m, 15 mm 6.2 and
-//! 12.2 / 11.0 kN/m (5 mm leaves the membrane tables). 10 mm is kept: a gap chosen for the
-//! fixation numbers would be tuning. (At 7.5 mm axial rotation would pass, 0.245 deg, and
-//! extension would still fail, 0.73 deg.)
-//!
-//! # Fixation (Table 7-4): what limits it
-//! Measured at the reference of the `patient` crate (Table 5-7 membranes, pistons held,
-//! `cargo test --release -p patient --test acceptance -- --nocapture`; the variants below by
-//! `cargo run --release -p studies --example fixation_study`), rotation deg /
-//! translation mm of the skull (max component), thesis' Table 7-4 in brackets, requirement
-//! 0.3 / 0.6 (Table 3-1):
-//!
-//! | moment | this layout | earlier A3 `[.. 0.200 0.060]` | thesis |
-//! |---|---|---|---|
-//! | extension 1.30 N m (`-M_x`) | 1.181 / 0.397 | 1.155 / 0.390 | 0.14 / 0.10 |
-//! | flexion 0.52 N m (Table 5-3) | 0.386 / 0.123 | 0.377 / 0.120 | - |
-//! | lateral bending 0.64 N m | 0.221 / 0.001 | 0.270 / 0.064 | 0.06 / 0.09 |
-//! | axial rotation 0.43 N m | 0.329 / 0.077 | 0.457 / 0.144 | 0.14 / 0.48 |
-//!
-//! (The earlier figure "extension 1.508 deg" was the flexion sense at 1.30 N m, `+M_x`:
-//! `x = y x z`, so `+M_x` turns the crown towards the face.) Lateral bending meets the
-//! requirement; axial rotation misses it by 10 %, extension by a factor 4. The causes, from the
-//! Hessian `H` of `Pi` at the reference (actuator terms `k g g^T + F d2x/dq2`, per actuator):
-//! * **Extension** is resisted by the back pair alone (the side forces are along x). With
-//!   `k_A4 = 19.8 kN/m`, `k_A5 = 18.1 kN/m` (above Table 5-4's 11.4 kN/m) and arms about the
-//!   C1-skull axis of 11.5 mm and 112.5 mm, `H_55 = 2.6 + 228.7 + 0.68 (joint) - 23.5
-//!   (point-contact and gravity terms) = 208.5 N m/rad`. But the AP translation `q2` is nearly
-//!   free (`K_22 = 51.87 N/m`, Eq. 6-28) and the same pair couples it to the rotation
-//!   (`H_22 = 35989 N/m`, `H_25 = 2136 N/rad`): against a pure moment the head turns about a
-//!   point between A4 and A5 and the stiffness is the Schur complement
-//!   `H_55 - H_25^2 / H_22 = 81.8 N m/rad` (0.91 deg at 1.30 N m, linear). What counts then
-//!   is the pair's spacing (101 mm), not A4's 11.5 mm arm about the condyle: putting A4 on the
-//!   neck (a pure `q2` spring) only gives 0.69 deg (linear) / 0.93 deg. Over the motion the
-//!   membranes are far from linear (each back force changes by about 15 N of 20 N), which
-//!   takes it to 1.18 deg; in the flexion sense at 1.30 N m A5 unloads and the solve finds no
-//!   nearby equilibrium.
-//! * Table 5-4 sizes the back actuators for a head that turns about a fixed C4 with the pair at
-//!   `L1 = 65` and `L1 + L2 = 124 mm` from it (`sum L^2 = 0.0196 m^2`). The Chapter 6 chain
-//!   has neither: extension is at the condyle (`sum arm^2 = 0.0128 m^2`) and the neck can
-//!   translate. With `q1`, `q2` held (the Table 5-4 picture, `K_11 = K_22 = 1e7 N/m`)
-//!   extension would meet it, 0.283 deg / 0.292 mm (0.36 deg linear), and lateral bending
-//!   would be 0.053 deg / 0.085 mm, close to the thesis' 0.06 / 0.09 (axial rotation stays
-//!   0.329 deg).
-//! * **Inclined back surfaces** (Fig. 5-3) do not help: with the forces along the contact
-//!   normals instead of the axes (not Eq. 6-32's model), the pair's generalised directions in
-//!   `(q2, q5)` become `(0.895, 49.4 mm)` and `(0.930, 75.6 mm)` with this mesh's
-//!   inclinations, an effective spacing of 21.7 mm instead of 101 mm; with the thesis' 12.5 and
-//!   18.8 deg at the Table 5-2 points, 51.9 mm.
-//! * **Axial rotation**: `H_44 = 77.1 N m/rad`: A2 and A3 (arms 42.9 and 57 mm about the
-//!   C2-C1 axis, both sides) give 91.6, the joint 1.63, the point contacts' negative
-//!   transverse stiffness (`-F/|d|`, a ball on a dome, see [`compression`]) and gravity -16.2. Table 5-4's
-//!   formula also counts A1 (two actuators at `L3`) and no negative terms; here A1 presses on
-//!   C2, below the C2-C1 joint, and does not turn with the skull.
-//! * **Lateral bending**: the free LR translation `q1` couples the same way
-//!   (`H_33 = 721`, Schur complement 167 N m/rad).
-//!
-//! With Table 5-2's back pair, Eq. (6-28)'s joint stiffness, Eq. (6-32)'s point contact and the
-//! Table 5-7 membranes at the mid-range gap, extension cannot meet 0.3 deg; we did not find the
-//! difference that gives the thesis' 0.14 deg.
-//!
-//! Further readings, each tested on the same reference with the physics unchanged
-//! (`cargo run --release -p studies --example fixation_readings`; write-up with all figures in
-//! `docs/fixation.md`), extension / lateral bending / axial rotation, deg / mm:
-//! * **After the controller has acted** (moment on the plant from the start, the `controller`
-//!   crate on the nominal model, observer and force correction, body + skull): noise-free after
-//!   one correction 0.004 / 0.268, 0.061 / 0.027, 0.053 / 0.003 (after four 0.190 / 0.261,
-//!   0.073 / 0.029, 0.075 / 0.003). The translations miss the thesis' (0.10, 0.09, 0.48 mm): a
-//!   corrected fixation removes the axial translation instead of leaving 0.48 mm. With the X-ray
-//!   and force noise (40 trials) the noise floor alone is 0.324 / 0.459 (RMS of the worst
-//!   component after one correction), above every thesis figure but the 0.48 mm, and extension
-//!   is unstable: in 25 of 40 trials A4 (down from 22.57 to 6.56 N under the moment) loses
-//!   contact after a noisy correction and the head rests on A5 at about -3.5 deg. Ruled out.
-//! * **What the moment acts on**: as joint torques, or between skull and C2 / C1 / trunk, each
-//!   chain joint has one axis, so the moment loads either that joint (the figures above, to the
-//!   printed digits) or none (zero). A force at the CoG whose moment about C4 (`y = 70 mm`,
-//!   assumed) is the moment: 0.029 / 0.263, 0.058 / 0.119, 0.133 / 0.275 (the "axial" one is a
-//!   13 N lateral push). Ruled out.
-//! * **Table 5-4's working point** (no-slip model, 15 N side, 21.4 N back) is ours: back
-//!   25.6 / 18.9 / 14.6 / 11.6 kN/m and side 11.4 / 9.0 / 7.4 / 6.2 kN/m at 7.5 / 10 / 12.5 /
-//!   15 mm, all above Table 5-4's minima. A back pair at exactly 11.4 kN/m gives 1.724 deg /
-//!   0.515 mm here; 0.3 deg needs 51.6 kN/m (21.5 with the translations held), 0.14 deg
-//!   107 kN/m (43.9 held). Table 5-4's formulas with Fig. 5-2's dimensions give 13.7 and
-//!   1.89 kN/m for the printed 11.4 and 1.5 (5.91 for 5.9). Its rigid levers about C4 with our
-//!   membranes at 7.5 mm give 0.148 / 0.321, 0.046 / 0.100, 0.156 / 0.155: rotations near the
-//!   thesis', translations not.
-//! * **Implied by the thesis' figures**: `M / theta` = 532, 611, 176 N m/rad (ours 81.8, 165.9,
-//!   74.9; `H_55 = 208.5`, `H_33 = 721`, `H_44 = 77.1`), and the skull's translation per
-//!   rotation 41, 86, 196 mm (ours 18.0, 0.3, 13.4). 41 mm is no joint (the condyle gives
-//!   59.2 mm); 196 mm is farther than any point of the head from the CoG's y axis (at most
-//!   110 mm), so the axial 0.48 mm cannot be a rotation about a fixed axis of this anatomy.
-//!   Constant clamping forces (all `k = 0`) leave no stable fixation (Hessian eigenvalues all
-//!   negative); Table 5-2's CoG gives 1.013 / 0.325, 0.221 / 0.024, 0.328 / 0.046. A what-if
-//!   tangential contact stiffness (not in Eq. 6-32) equal to each normal one gives 0.125 / 0.039,
-//!   0.080 / 0.000, 0.061 / 0.056: rotations of the thesis' size, not its translations.
-//!
-//! Only lateral bending is reproduced within 30 %, by the neck translations held
-//! (0.053 / 0.085) and by Table 5-4's rigid levers at 7.5 mm; no reading reproduces extension
-//! or axial rotation.
-//!
-//! # Body offsets (Eq. 7-39)
-//! With this layout and the reference input (before any correction), the `patient` crate's
-//! test holds the head for 100 of 100 draws of Eq. (7-39) and for the 14 offsets at
-//! Mahalanobis distance 3 (strokes 6.9 mm and more, back forces 19.9 N and more); for 84 of 100
-//! draws of the doubled offset (2 deg, 5 mm on every axis). Not held: all of `(rz, tx, ty)` at
-//! 3 sigma at once with `rz != 0` and `ty = +6.7 mm` (the chain has no CC joint, so a CC body
-//! offset moves the head along the inclined back surfaces; A4's stroke grows and it loses
-//! contact, leaving a saddle). The co-simulation's "a4 ... 0.7 m behind its base plate" is
-//! not a missing contact: every Eq. 7-39 draw starts with A4 in contact at 8-12 mm; 0.65-0.71 m
-//! is where the head comes to rest on the neck springs alone (`F_g / K_22 = 0.82 m`), i.e. the
-//! equilibrium iteration left the contact basin.
+//! Data flow: a layout of [`Placement`]s (device frame) -> the ray cast of `crate::mesh` ->
+//! [`ActuatorGeometry`] (body frame) -> [`compression`] at `q` -> the force of an
+//! [`ActuatorLaw`] in the equilibrium. The layout, the back pair, which link each actuator
+//! presses on, the base plates, what limits the fixation (Table 7-4) and the body offsets:
+//! `docs/actuator_layout.md`.
 
 use crate::chain::ChainState;
 use crate::neck::Link;
@@ -254,12 +78,12 @@ pub struct Placement {
     pub link: Link,
 }
 
-/// Distance of the base plate outside the Table 5-2 point (assumption, see the module note).
+/// Distance of the base plate outside the Table 5-2 point (assumption, see `docs/actuator_layout.md`).
 pub const BASE_STANDOFF: f64 = 0.025;
-/// A3's chosen point (see the module note).
+/// A3's chosen point (see `docs/actuator_layout.md`).
 pub const A3_POINT: Vector3<f64> = Vector3::new(-0.063, 0.222, 0.0709);
 
-/// The layout of Table 5-2 with the choices of the module note.
+/// The layout of Table 5-2 with the choices of `docs/actuator_layout.md`.
 pub fn thesis_layout() -> [Placement; COUNT] {
     let side = |p: [f64; 3], link: Link, sign: f64| {
         let point = Vector3::new(sign * p[0], p[1], p[2]);
@@ -716,37 +540,10 @@ mod tests {
     fn compression_derivatives_match_central_differences() {
         // Expected: central differences (h = 1e-6) of x(q) and of the analytic gradient, at 100
         // random configurations, with the axis tilted so that the general case of (6-32) is hit.
-        let m = HeadNeck::thesis();
-        let mut rng = ChaCha8Rng::seed_from_u64(632);
-        let tilt = Rotation3::from_euler_angles(0.1, -0.2, 0.15);
-        let h = 1e-6;
-        let mut worst: f64 = 0.0;
-        for _ in 0..100 {
-            // A third of the kinematic test range (+-7 mm, +-10 deg): the contact stays away
-            // from the sphere centre, where d2x/dq2 is singular.
-            let q = crate::neck::tests::random_q(&mut rng) / 3.0;
-            for g0 in nominal_geometry() {
-                let g = ActuatorGeometry {
-                    axis: tilt * g0.axis,
-                    ..g0
-                };
-                let c = compression(&m.forward(&q), &g, 0.035, 1.0 / 0.04);
-                for i in 0..5 {
-                    let mut qp = q;
-                    let mut qm = q;
-                    qp[i] += h;
-                    qm[i] -= h;
-                    let cp = compression(&m.forward(&qp), &g, 0.035, 1.0 / 0.04);
-                    let cm = compression(&m.forward(&qm), &g, 0.035, 1.0 / 0.04);
-                    let dx = (cp.compression - cm.compression) / (2.0 * h);
-                    worst = worst.max((c.gradient[i] - dx).abs());
-                    // Relative to the size of the column: near the sphere centre d2x/dq2 grows
-                    // like 1/|p_nu - p_0|.
-                    let dg = (cp.gradient - cm.gradient) / (2.0 * h);
-                    worst = worst.max((c.hessian.column(i) - dg).abs().max() / (1.0 + dg.amax()));
-                }
-            }
-        }
+        // A third of the kinematic test range (+-7 mm, +-10 deg): the contact stays away from
+        // the sphere centre, where d2x/dq2 is singular; the Hessian relative to the size of
+        // its column (near the sphere centre d2x/dq2 grows like 1/|p_nu - p_0|).
+        let (worst, _) = derivative_deviation(0.035, 1.0 / 0.04, 632);
         eprintln!("largest relative compression-derivative deviation: {worst:e}");
         assert!(worst < 1e-7, "{worst:e}");
     }

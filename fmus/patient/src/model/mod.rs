@@ -1,44 +1,16 @@
 //! The patient: anatomy + membranes, configured for a body offset, and its coupled equilibrium.
 //!
-//! # Data flow (Section 7-5-1)
-//! body offset `p^b` -> [`Patient::configure`]: the head placed by inverse kinematics
-//! (Eq. 6-20, step 2a) and the contacts found by ray casting the actuator axes onto the head
-//! and neck mesh (step 2b) -> [`Patient::solve`] at couch pose `p^c` and inputs `u^m`: the
-//! minimum of the total potential (Eq. 6-24) with gravity rotated into the body frame
-//! (Eq. 6-26) and the membranes as closed-volume springs -> [`Solution`].
-//!
-//! # Gravity with couch and body rotated (Eq. 6-26)
-//! The body lies on the couch, so its orientation in the room is `R = R_c R_b` (the pose sum of
-//! Eq. 7-3). Gravity `[0 0 -m g]` (Eq. 6-36, room frame = body frame at zero pose) in the body
-//! frame is `R^T f_g`. The device rides on the couch, so the couch pose moves the actuators
-//! with the body; only the body offset changes the contacts.
-//!
-//! # Patient parameters (Section 7-4, Eq. 7-40)
-//! * Neck length scale `s`: the thesis' neck length `L` (C7 to the head's CoG, 0.194 m, the
-//!   first parameter of Eq. 7-40) becomes `s L`. The neck from T1 to the occipital condyle is
-//!   stretched along the CC axis by the factor `s' = 1 + (s - 1) L / y_condyle` (the C3-C2 and
-//!   C1-skull rotation points and the neck mesh scale with `s'`; `y_condyle` = 123.5 mm), so
-//!   that the head, rigid, moves with the condyle by `(s - 1) L` (CoG, skull ROI, head mesh).
-//!   The C2 ROI frame and the lower neck (C5) keep their nominal places (the anatomy library
-//!   fixes them).
-//! * Head mass `m` (gravity, Eq. 6-36).
-//! * Joint stiffness `diag(K)` (Eq. 6-28).
-//!
-//! The device (actuator layout, its centre used as the placement target) does not change
-//! with the patient. The patient lies in it with his own head at rest in the device's centre:
-//! a patient whose neck differs from nominal has his body shifted by the *seat*
-//! ([`Parameters::seat`]), the translation that brings his skull at `q = 0` to the device
-//! centre. The body offset `p^b` of a fraction (Eq. 7-39) is measured from the seated body:
-//! the body's pose in the device is `seat + p^b` ([`Patient::seated`]). Without the seat the
-//! placement of Eq. (6-20) would bend a longer neck to put the skull where the nominal one is
-//! (a 1.1x neck: the head tilted about 14 deg, forces up to 230 N). For the nominal patient the
-//! seat is exactly zero.
-//!
-//! # The reference input, Eq. (7-38)
-//! See [`Patient::reference`].
+//! Data flow (Section 7-5-1): body offset `p^b` -> [`Patient::configure`]: the head placed by
+//! inverse kinematics (Eq. 6-20, step 2a) and the contacts found by ray casting the actuator
+//! axes onto the head and neck mesh (step 2b) -> [`Patient::solve`] at couch pose `p^c` and
+//! inputs `u^m`: the minimum of the total potential (Eq. 6-24) with gravity rotated into the
+//! body frame (Eq. 6-26) and the membranes as closed-volume springs -> [`Solution`]. The
+//! reference input of Eq. (7-38) is in `reference`, the equilibrium on stuck patches in
+//! `stuck`. Gravity with couch and body rotated, the patient parameters (Eq. 7-40) and the
+//! seat: `docs/patient.md`.
 
 use anatomy::actuator::{
-    compression, Actuator as Slot, ActuatorGeometry, ActuatorLaw, PerActuator, Placement, COUNT,
+    Actuator as Slot, ActuatorGeometry, ActuatorLaw, PerActuator, Placement, COUNT,
 };
 use anatomy::back::BackShape;
 use anatomy::chain::Twist;
@@ -50,10 +22,13 @@ use anatomy::neck::{thesis_stiffness, C1_SKULL_POINT, C3_C2_POINT, COG_OFFSET, H
 use anatomy::placement::{device_centre, place_head, PlacementSettings};
 use anatomy::pose::{compose, rotation_from_angles};
 use anatomy::{Coordinates, HeadNeck, Pose};
-use nalgebra::{DMatrix, DVector, SMatrix, Vector3, Vector5};
+use nalgebra::{SMatrix, Vector3, Vector5};
 
 use crate::law::{MembraneLaw, Membranes};
 use crate::PatientError;
+
+mod reference;
+mod stuck;
 use std::sync::Arc;
 
 /// Gap between each base plate and the head surface along its axis at the reference
@@ -247,19 +222,19 @@ impl Parameters {
         Ok(())
     }
 
-    /// The neck length C7 to CoG that this scale gives (see the module note), m: `s L`.
+    /// The neck length C7 to CoG that this scale gives (see `docs/patient.md`), m: `s L`.
     pub fn neck_length(&self) -> f64 {
         NECK_LENGTH + (self.stretch() - 1.0) * C1_SKULL_POINT.y
     }
 
     /// The stretch `s'` of the neck from T1 to the condyle that makes the neck length (C7 to
-    /// CoG) `s L` (module note): `s' - 1 = (s - 1) L / y_condyle`.
+    /// CoG) `s L` (`docs/patient.md`): `s' - 1 = (s - 1) L / y_condyle`.
     pub fn stretch(&self) -> f64 {
         1.0 + (self.neck_length_scale - 1.0) * NECK_LENGTH / C1_SKULL_POINT.y
     }
 
     /// The seat: the translation (m, device frame) of this patient's body that puts his
-    /// skull at `q = 0` where the nominal patient's is, the device centre (module note).
+    /// skull at `q = 0` where the nominal patient's is, the device centre (`docs/patient.md`).
     /// The neck parameters change lengths only, so the skull's orientation at `q = 0` is the
     /// nominal one and a translation suffices. Exactly zero for the nominal neck.
     pub fn seat(&self) -> Vector3<f64> {
@@ -663,6 +638,24 @@ impl Patient {
         })
     }
 
+    /// The equilibrium problem of `law` on `cfg`'s geometry under `loads`, the membranes
+    /// acting through `contact`.
+    pub(crate) fn problem<'a, L: ActuatorLaw>(
+        &'a self,
+        cfg: &'a Configuration,
+        law: &'a L,
+        loads: Loads,
+        contact: &'a dyn ContactLaw,
+    ) -> Problem<'a, L> {
+        Problem {
+            model: &self.model,
+            actuators: &cfg.geometry,
+            law,
+            loads,
+            contact,
+        }
+    }
+
     /// Gravity in the body frame for couch pose `couch` and body offset `body` (Eq. 6-26).
     pub fn loads(&self, couch: &Pose, body: &Pose, moment: &Vector3<f64>) -> Loads {
         let total = compose(couch, body);
@@ -721,13 +714,7 @@ impl Patient {
                 .solution);
         }
         let loads = self.loads(couch, &cfg.body_offset, moment);
-        let p = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-            contact: &anatomy::contact::POINT,
-        };
+        let p = self.problem(cfg, law, loads, &anatomy::contact::POINT);
         let equilibrium = p.solve_until(start, &self.settings, give_up)?;
         Ok(Solution {
             equilibrium,
@@ -746,186 +733,6 @@ impl Patient {
     ) -> Result<Solution, PatientError> {
         self.solve_from(cfg, couch, u, moment, &cfg.placed)
     }
-
-    /// The reference configuration (no body offset, level couch, the head placed at the device
-    /// centre) and its equilibrium input, Eq. (7-38); see [`Patient::reference_at`].
-    pub fn reference(&self) -> Result<Reference, PatientError> {
-        let cfg = self.configure(&Pose::zeros())?;
-        self.reference_at(cfg)
-    }
-
-    /// The equilibrium input of Eq. (7-38) at the placed head of `cfg` (level couch):
-    /// `min ||u||^2` s.t. `grad Pi(q0, u) = 0`, `F_i >= F_min`, stroke `>= 0`, `0 <= u <= 1`,
-    /// with the side actuators' `F_i <= F_max` ([`Patient::f_max`]) added.
-    ///
-    /// Solved in the forces. At `q0` every contact lies on its actuator axis (the ray cast put
-    /// it there), so the force directions are the axes whatever `u` is, and the equilibrium is
-    /// linear in the forces: `G F = b`, `G = [dx_i/dq]` (5 x 8), `b = J_cog^T f_g - K q0`. Each
-    /// force depends only on its own input and grows with it at a fixed stroke, so a smaller
-    /// force is a smaller input. The null space of `G` is spanned by the three opposing side
-    /// pairs (Section 7-3-1); the back pair's two forces are fixed by the equilibrium (they
-    /// carry the weight: `F_A4 + F_A5 = F_g = 42.8 N`), so `F_min` can bind them only up to
-    /// `F_g / 2` (Section 5-4-2's 21.4 N back preload). Beyond that the bound cannot hold for
-    /// any `u`, and `F_min` is treated as the thesis' controller treats it (Table 7-1, Section
-    /// 7-5-3: a soft constraint that yields to the hard `F_max`):
-    /// 1. the least shortfall `t`, `min sum t_i + 1e-3 sum t_i^2 / 2` s.t. `G F = b`,
-    ///    `F_i + t_i >= F_min`, `t >= 0`, `F >= 0`, `F_side <= F_max` (a QP, Clarabel);
-    /// 2. the least clamping force `min sum F_i^2` s.t. `G F = b`, `F_i >= F_min - t_i`,
-    ///    `F >= 0`, `F_side <= F_max` (a QP), its active set then solved exactly.
-    ///
-    /// With `t = 0` (the default `F_min = 15 N`) that is Eq. (7-38) as printed. `F_max` is
-    /// applied to the side actuators only, the ones whose clamping force the controller
-    /// corrects (`S_N = [I_6 0]`, Section 7-3-2): on the back pair it would be infeasible
-    /// whenever `2 F_max < F_g`. Each input then follows from its force by bisection (`F(u)` at
-    /// the stroke), and a few minimum-norm Newton steps on `grad Pi(q0, u) = 0` polish the
-    /// result.
-    ///
-    /// The KKT conditions of step 2 in `u` (Eq. 7-38 with the bounds `F_min - t_i`) are then
-    /// checked, not assumed: with `B = d grad Pi / du` the stationarity
-    /// `2u = B^T lambda + sum mu_i dF_i/du - sum nu_i dF_i/du` is solved for `lambda` (free)
-    /// and the multipliers of the active lower (`mu`) and upper (`nu`, `F_max`) force bounds,
-    /// held non-negative (non-negative least squares), and returned with its residual: a zero
-    /// residual is a KKT point.
-    pub fn reference_at(&self, cfg: Configuration) -> Result<Reference, PatientError> {
-        let q0 = cfg.placed;
-        let loads = self.loads(&Pose::zeros(), &cfg.body_offset, &Vector3::zeros());
-        let s = self.model.forward(&q0);
-        // dx_i/dq at q0 for a sphere centre behind the contact (n = axis for on-axis contacts).
-        let g: [Vector5<f64>; COUNT] =
-            std::array::from_fn(|i| compression(&s, &cfg.geometry[i], 0.0, 1.0).gradient);
-        let skull = anatomy::neck::Link::Skull.index();
-        let jc = s.jacobian(skull, &self.model.cog_reference());
-        // grad Pi = K q0 + sum F_i g_i - J_cog^T f_g = 0.
-        let b =
-            jc.fixed_rows::<3>(3).transpose() * loads.gravity - self.model.stiffness_matrix() * q0;
-        let bounds = ForceBounds {
-            min: self.f_min,
-            max: self.f_max,
-        };
-        let (forces, shortfall) = reference_forces(&g, &b, &bounds)?;
-        let strokes = cfg.strokes();
-        let mut u = PerActuator::zeros();
-        for i in 0..COUNT {
-            u[i] = self.membranes.input_for_force(i, strokes[i], forces[i])?;
-        }
-        // Polish: minimum-norm Newton steps on grad Pi(q0, u) = 0.
-        let residual_at =
-            |u: &PerActuator| -> Result<(Vector5<f64>, SMatrix<f64, 5, COUNT>), PatientError> {
-                let law = self.law(u)?;
-                let p = Problem {
-                    model: &self.model,
-                    actuators: &cfg.geometry,
-                    law: &law,
-                    loads,
-                    contact: &anatomy::contact::POINT,
-                };
-                Ok((p.evaluate(&q0).gradient, p.mixed_hessian(&q0)))
-            };
-        let (mut r, mut bm) = residual_at(&u)?;
-        for _ in 0..4 {
-            if r.amax() < 1e-12 {
-                break;
-            }
-            let bbt = bm * bm.transpose();
-            let Some(y) = bbt.lu().solve(&r) else { break };
-            let un = u - bm.transpose() * y;
-            let (rn, bn) = residual_at(&un)?;
-            if rn.amax() >= r.amax() {
-                break;
-            }
-            u = un;
-            r = rn;
-            bm = bn;
-        }
-        // KKT of Eq. (7-38) in u: dF_i/du_i at the solution.
-        let law = self.law(&u)?;
-        let mut df = PerActuator::zeros();
-        let mut f_at = PerActuator::zeros();
-        let p = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law: &law,
-            loads,
-            contact: &anatomy::contact::POINT,
-        };
-        let e = p.evaluate(&q0);
-        let s0 = self.model.forward(&q0);
-        for (i, slot) in Slot::ALL.into_iter().enumerate() {
-            let st = &e.actuators[i];
-            f_at[i] = st.force;
-            let sens = law.input_sensitivity(slot, st.compression);
-            // x(q0, delta(u), kappa(u)) (Eq. 6-32): dx/du through delta and kappa.
-            let c = compression(
-                &s0,
-                &cfg.geometry[i],
-                law.free_deflection(slot),
-                law.sphere_curvature(slot),
-            );
-            let (dx_du, _) = c.input_derivatives(sens.free_deflection, sens.sphere_curvature);
-            df[i] = sens.force + st.stiffness * dx_du;
-        }
-        // Active bounds at the solution: lower, `F_i >= F_min - t_i` (the bounds of step 2),
-        // and upper, `F_i <= F_max` (side actuators at `F_max` whose lower bound is not also
-        // there).
-        let tol = 1e-6 * self.f_min.max(1.0);
-        let lower: Vec<usize> = (0..COUNT)
-            .filter(|&i| (f_at[i] - (self.f_min - shortfall[i])).abs() < tol)
-            .collect();
-        let upper: Vec<usize> = (0..SIDES)
-            .filter(|&i| !lower.contains(&i) && (f_at[i] - bounds.max).abs() < tol)
-            .collect();
-        // Stationarity 2u = B^T lambda + sum mu_i dF_i/du e_i - sum nu_i dF_i/du e_i with
-        // lambda free and mu, nu >= 0: the multiplier columns are projected off range(B^T)
-        // and the non-negative multipliers found by non-negative least squares; lambda then
-        // follows by least squares. A KKT point has a zero residual.
-        let bt = DMatrix::<f64>::from_fn(COUNT, 5, |i, k| bm[(k, i)]);
-        let m = lower.len() + upper.len();
-        let mut d = DMatrix::<f64>::zeros(COUNT, m);
-        for (c, &i) in lower.iter().enumerate() {
-            d[(i, c)] = df[i];
-        }
-        for (c, &i) in upper.iter().enumerate() {
-            d[(i, lower.len() + c)] = -df[i];
-        }
-        let rhs = DVector::from_iterator(COUNT, u.iter().map(|v| 2.0 * v));
-        let bt_svd = bt.clone().svd(true, true);
-        let project = |v: &DMatrix<f64>| -> Result<DMatrix<f64>, PatientError> {
-            let c = bt_svd
-                .solve(v, 1e-12)
-                .map_err(|_| anatomy::equilibrium::EquilibriumError::Singular)?;
-            Ok(v - &bt * c)
-        };
-        let pd = project(&d)?;
-        let pr = project(&DMatrix::from_column_slice(COUNT, 1, rhs.as_slice()))?;
-        let mult = nnls(&pd, &pr.column(0).into_owned());
-        let lam = bt_svd
-            .solve(&(&rhs - &d * &mult), 1e-12)
-            .map_err(|_| anatomy::equilibrium::EquilibriumError::Singular)?;
-        let lambda = Vector5::from_iterator(lam.iter().copied());
-        let mut mu = PerActuator::zeros();
-        for (c, &i) in lower.iter().enumerate() {
-            mu[i] = mult[c];
-        }
-        let mut nu = PerActuator::zeros();
-        for (c, &i) in upper.iter().enumerate() {
-            nu[i] = mult[lower.len() + c];
-        }
-        let stationarity = (&bt * &lam + &d * &mult - rhs).norm();
-        let equilibrium_residual = e.gradient.amax();
-        Ok(Reference {
-            configuration: cfg,
-            q: q0,
-            input: u,
-            forces: f_at,
-            shortfall,
-            residual: equilibrium_residual,
-            lambda,
-            mu,
-            nu,
-            stationarity,
-        })
-    }
-
     /// Fixation (Section 7-5-3, Table 7-4): the equilibrium at the same inputs (pistons held:
     /// closed volumes) with `moment` on the skull, and the change of the skull pose
     /// (component-wise difference of pose vectors, the 1D errors).
@@ -945,389 +752,6 @@ impl Patient {
         let dy = skull(&loaded.equilibrium.q) - skull(&base.equilibrium.q);
         Ok((loaded, dy))
     }
-
-    /// The stuck patches of `cfg` anchored where the ray cast found the contacts on the placed
-    /// head (the membranes stick where they touch), without coefficients yet.
-    pub fn patches_at(&self, cfg: &Configuration) -> StuckPatch {
-        let s = self.model.forward(&cfg.placed);
-        StuckPatch::at(std::array::from_fn(|i| {
-            let g = &cfg.geometry[i];
-            s.point(g.link.index(), &g.contact)
-        }))
-    }
-
-    /// The coefficients of the stuck patches at the equilibrium `eq` for the law `law`:
-    /// `k_t` (scaled by [`ContactSettings::stiffness_scale`]) and the normal forces.
-    fn patch_coefficients(
-        &self,
-        law: &MembraneLaw,
-        states: &[anatomy::equilibrium::ActuatorState; COUNT],
-    ) -> (PerActuator, PerActuator) {
-        let mut kt = PerActuator::zeros();
-        let mut f = PerActuator::zeros();
-        for (i, a) in Slot::ALL.into_iter().enumerate() {
-            let x = states[i].compression;
-            f[i] = states[i].force;
-            kt[i] = self.contact.stiffness_scale * law.tangential_stiffness(a, x);
-        }
-        (kt, f)
-    }
-
-    /// The equilibrium on stuck patches anchored at `anchors`, from `start`: solved with the
-    /// patches' coefficients (`k_t`, `mu F_n`) fixed, then again with the coefficients at the
-    /// solution until they no longer change (the monolithic counterpart of the master's
-    /// algebraic loop, in which the Membrane FMUs report them), then the return mapping
-    /// ([`StuckPatch::slid_anchors`]).
-    pub fn solve_stuck(
-        &self,
-        cfg: &Configuration,
-        couch: &Pose,
-        law: &MembraneLaw,
-        moment: &Vector3<f64>,
-        start: &Coordinates,
-        anchors: &[Vector3<f64>; COUNT],
-    ) -> Result<StuckSolution, PatientError> {
-        self.solve_stuck_until(cfg, couch, law, moment, start, anchors, |_, _, _| false)
-    }
-
-    /// [`Patient::solve_stuck`] whose inner solves give up when `give_up` says so
-    /// ([`Problem::solve_until`]).
-    #[allow(clippy::too_many_arguments)]
-    pub fn solve_stuck_until(
-        &self,
-        cfg: &Configuration,
-        couch: &Pose,
-        law: &MembraneLaw,
-        moment: &Vector3<f64>,
-        start: &Coordinates,
-        anchors: &[Vector3<f64>; COUNT],
-        mut give_up: impl FnMut(usize, &Coordinates, &anatomy::equilibrium::Evaluation) -> bool,
-    ) -> Result<StuckSolution, PatientError> {
-        self.contact.validate()?;
-        let loads = self.loads(couch, &cfg.body_offset, moment);
-        let mu = self.contact.friction;
-        let mut patches = StuckPatch::at(*anchors);
-        // Coefficients at the start.
-        let start_states = Problem {
-            model: &self.model,
-            actuators: &cfg.geometry,
-            law,
-            loads,
-            contact: &patches,
-        }
-        .evaluate(start)
-        .actuators;
-        let (mut kt, mut f) = self.patch_coefficients(law, &start_states);
-        let mut q = *start;
-        for outer in 1..=OUTER_ITERATIONS {
-            patches = patches.with_coefficients(&kt, &f, mu);
-            let p = Problem {
-                model: &self.model,
-                actuators: &cfg.geometry,
-                law,
-                loads,
-                contact: &patches,
-            };
-            let eq = p.solve_until(&q, &self.settings, &mut give_up)?;
-            let (kt1, f1) = self.patch_coefficients(law, &eq.actuators);
-            let change = (kt1 - kt).amax() * 1e-3 + (f1 - f).amax();
-            q = eq.q;
-            kt = kt1;
-            f = f1;
-            if change < OUTER_TOLERANCE {
-                let contacts = std::array::from_fn(|i| eq.actuators[i].contact);
-                let anchors = patches.slid_anchors(&cfg.geometry, &contacts);
-                return Ok(StuckSolution {
-                    solution: Solution {
-                        equilibrium: eq,
-                        loads,
-                        patches: Some(patches),
-                    },
-                    patches,
-                    anchors,
-                    outer_iterations: outer,
-                });
-            }
-        }
-        Err(anatomy::equilibrium::EquilibriumError::NoConvergence {
-            iterations: OUTER_ITERATIONS,
-            residual: f64::NAN,
-        }
-        .into())
-    }
-}
-
-/// Outer iterations of [`Patient::solve_stuck`] on the patch coefficients.
-const OUTER_ITERATIONS: usize = 30;
-/// Converged when the normal forces change by less than this (N) and the tangential
-/// stiffnesses by less than 1000 x this (N/m) from one outer iteration to the next.
-const OUTER_TOLERANCE: f64 = 1e-10;
-
-/// Non-negative least squares `min |E m - f|`, `m >= 0` (Lawson and Hanson's active-set
-/// method; the problems here have at most eight columns).
-fn nnls(e: &DMatrix<f64>, f: &DVector<f64>) -> DVector<f64> {
-    let n = e.ncols();
-    let mut m = DVector::<f64>::zeros(n);
-    let mut passive = vec![false; n];
-    let scale = e.amax().max(1e-300) * f.amax().max(1e-300);
-    let tol = 1e-12 * scale;
-    let solve_passive = |passive: &[bool]| -> DVector<f64> {
-        let cols: Vec<usize> = (0..n).filter(|&j| passive[j]).collect();
-        let ep = DMatrix::<f64>::from_fn(e.nrows(), cols.len(), |r, c| e[(r, cols[c])]);
-        let z = ep
-            .svd(true, true)
-            .solve(f, 1e-14)
-            .unwrap_or_else(|_| DVector::zeros(cols.len()));
-        let mut s = DVector::<f64>::zeros(n);
-        for (c, &j) in cols.iter().enumerate() {
-            s[j] = z[c];
-        }
-        s
-    };
-    for _ in 0..3 * n + 3 {
-        let w = e.transpose() * (f - e * &m);
-        let Some(j) = (0..n)
-            .filter(|&j| !passive[j] && w[j] > tol)
-            .max_by(|&a, &b| w[a].total_cmp(&w[b]))
-        else {
-            break;
-        };
-        passive[j] = true;
-        loop {
-            let s = solve_passive(&passive);
-            if (0..n).filter(|&i| passive[i]).all(|i| s[i] > 0.0) {
-                m = s;
-                break;
-            }
-            let alpha = (0..n)
-                .filter(|&i| passive[i] && s[i] <= 0.0)
-                .map(|i| m[i] / (m[i] - s[i]))
-                .fold(f64::INFINITY, f64::min);
-            m += alpha * (&s - &m);
-            for i in 0..n {
-                if passive[i] && m[i] <= 1e-15 {
-                    passive[i] = false;
-                    m[i] = 0.0;
-                }
-            }
-        }
-    }
-    m
-}
-
-/// Bounds on the reference forces (see [`Patient::reference_at`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct ForceBounds {
-    /// `F_min` (soft beyond what the equilibrium allows), N.
-    min: f64,
-    /// `F_max` of the side actuators (hard), N; may be infinite.
-    max: f64,
-}
-
-/// Number of side actuators (the first six, `S_N = [I_6 0]`, Section 7-3-2).
-const SIDES: usize = 6;
-
-/// A convex QP `min 1/2 x^T P x + l^T x` s.t. `E x = e`, `A x <= c` by Clarabel; the primal
-/// solution.
-fn clarabel_qp(
-    step: u8,
-    p: &DMatrix<f64>,
-    l: &DVector<f64>,
-    eq: (&DMatrix<f64>, &DVector<f64>),
-    ineq: (&DMatrix<f64>, &DVector<f64>),
-) -> Result<DVector<f64>, PatientError> {
-    use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{
-        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-        SupportedConeT, ZeroConeT,
-    };
-    let csc = |m: &DMatrix<f64>, upper: bool| {
-        let mut colptr = vec![0];
-        let mut rowval = Vec::new();
-        let mut nzval = Vec::new();
-        for j in 0..m.ncols() {
-            let last = if upper {
-                (j + 1).min(m.nrows())
-            } else {
-                m.nrows()
-            };
-            for i in 0..last {
-                if m[(i, j)] != 0.0 {
-                    rowval.push(i);
-                    nzval.push(m[(i, j)]);
-                }
-            }
-            colptr.push(rowval.len());
-        }
-        CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
-    };
-    let n = p.nrows();
-    let (ne, ni) = (eq.0.nrows(), ineq.0.nrows());
-    let mut a = DMatrix::<f64>::zeros(ne + ni, n);
-    a.rows_mut(0, ne).copy_from(eq.0);
-    a.rows_mut(ne, ni).copy_from(ineq.0);
-    let mut b = DVector::<f64>::zeros(ne + ni);
-    b.rows_mut(0, ne).copy_from(eq.1);
-    b.rows_mut(ne, ni).copy_from(ineq.1);
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(200)
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .build()
-        .expect("valid Clarabel settings");
-    let cones: [SupportedConeT<f64>; 2] = [ZeroConeT(ne), NonnegativeConeT(ni)];
-    let mut solver = DefaultSolver::new(
-        &csc(p, true),
-        l.as_slice(),
-        &csc(&a, false),
-        b.as_slice(),
-        &cones,
-        settings,
-    )
-    .map_err(|_| PatientError::Reference {
-        step,
-        reason: "the QP data are invalid",
-    })?;
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {
-            Ok(DVector::from_vec(solver.solution.x.clone()))
-        }
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-            Err(PatientError::Reference {
-                step,
-                reason: "no forces within the bounds hold the head at the reference (F >= 0, side F <= F_max)",
-            })
-        }
-        _ => Err(PatientError::Reference {
-            step,
-            reason: "the QP solver did not converge",
-        }),
-    }
-}
-
-/// The forces of [`Patient::reference_at`] steps 1 and 2: `(F, t)` for `G F = b` (columns
-/// `g`).
-fn reference_forces(
-    g: &[Vector5<f64>; COUNT],
-    b: &Vector5<f64>,
-    bounds: &ForceBounds,
-) -> Result<(PerActuator, PerActuator), PatientError> {
-    let n = COUNT;
-    let gm = DMatrix::<f64>::from_fn(5, n, |r, c| g[c][r]);
-    let bv = DVector::from_column_slice(b.as_slice());
-    let sides_max = bounds.max.is_finite();
-    // Step 1: x = [F, t]; min sum t_i + 1/2 eps |t|^2. The linear term makes the optimum
-    // strictly complementary where no shortfall is needed (the interior-point iterates then
-    // reach t = 0 to the solver's tolerance; with |t|^2 alone the multiplier of t >= 0 is
-    // zero there and they stall near 1e-4 N); eps = 1e-3 /N keeps the split unique.
-    let rows = 3 * n + if sides_max { SIDES } else { 0 };
-    let mut a1 = DMatrix::<f64>::zeros(rows, 2 * n);
-    let mut c1 = DVector::<f64>::zeros(rows);
-    for i in 0..n {
-        // -F_i - t_i <= -F_min; -t_i <= 0; -F_i <= 0.
-        a1[(i, i)] = -1.0;
-        a1[(i, n + i)] = -1.0;
-        c1[i] = -bounds.min;
-        a1[(n + i, n + i)] = -1.0;
-        a1[(2 * n + i, i)] = -1.0;
-    }
-    if sides_max {
-        for i in 0..SIDES {
-            a1[(3 * n + i, i)] = 1.0;
-            c1[3 * n + i] = bounds.max;
-        }
-    }
-    let mut e1 = DMatrix::<f64>::zeros(5, 2 * n);
-    e1.columns_mut(0, n).copy_from(&gm);
-    let mut p1 = DMatrix::<f64>::zeros(2 * n, 2 * n);
-    let mut l1 = DVector::<f64>::zeros(2 * n);
-    for i in 0..n {
-        p1[(n + i, n + i)] = 1e-3;
-        l1[n + i] = 1.0;
-    }
-    let x1 = clarabel_qp(1, &p1, &l1, (&e1, &bv), (&a1, &c1))?;
-    // Shortfalls below the solver's accuracy are zero.
-    let t = PerActuator::from_fn(|i, _| {
-        let v = x1[n + i];
-        if v < 1e-6 {
-            0.0
-        } else {
-            v
-        }
-    });
-    // Step 2: min 1/2 |F|^2 with F_i >= F_min - t_i (and the same other bounds).
-    let lower = PerActuator::from_fn(|i, _| (bounds.min - t[i]).max(0.0));
-    let rows = n + if sides_max { SIDES } else { 0 };
-    let mut a2 = DMatrix::<f64>::zeros(rows, n);
-    let mut c2 = DVector::<f64>::zeros(rows);
-    for i in 0..n {
-        a2[(i, i)] = -1.0;
-        // Below the bound by a margin: step 1's interior-point solution is accurate to ~1e-9,
-        // and a force with a shortfall is pinned by the equilibrium, so a bound at exactly its
-        // value would leave step 2 a feasible set of zero width. The exact active-set solve
-        // below restores the bounds.
-        c2[i] = -(lower[i] - if t[i] > 0.0 { 1e-4 } else { 1e-7 });
-    }
-    if sides_max {
-        for i in 0..SIDES {
-            a2[(n + i, i)] = 1.0;
-            c2[n + i] = bounds.max;
-        }
-    }
-    let x2 = clarabel_qp(
-        2,
-        &DMatrix::identity(n, n),
-        &DVector::zeros(n),
-        (&gm, &bv),
-        (&a2, &c2),
-    )?;
-    // Active set solved exactly: forces at a bound take the bound, the others the
-    // minimum-norm solution of the remaining equilibrium rows.
-    let tol = 1e-5 * bounds.min.max(1.0);
-    let mut f = PerActuator::from_fn(|i, _| x2[i]);
-    let mut fixed = [false; COUNT];
-    for i in 0..n {
-        if t[i] == 0.0 && (x2[i] - lower[i]).abs() < tol {
-            f[i] = lower[i];
-            fixed[i] = true;
-        } else if i < SIDES && sides_max && (x2[i] - bounds.max).abs() < tol {
-            f[i] = bounds.max;
-            fixed[i] = true;
-        }
-    }
-    let free: Vec<usize> = (0..n).filter(|&i| !fixed[i]).collect();
-    if !free.is_empty() {
-        let mut r = bv.clone();
-        for i in (0..n).filter(|&i| fixed[i]) {
-            r -= gm.column(i) * f[i];
-        }
-        let gf = DMatrix::<f64>::from_fn(5, free.len(), |rr, c| gm[(rr, free[c])]);
-        if let Ok(z) = gf.clone().svd(true, true).solve(&r, 1e-12) {
-            let residual = (&gf * &z - &r).amax();
-            let within = free.iter().enumerate().all(|(c, &i)| {
-                z[c] >= lower[i] - tol && (i >= SIDES || !sides_max || z[c] <= bounds.max + tol)
-            });
-            if residual < 1e-10 * (1.0 + bv.amax()) && within {
-                for (c, &i) in free.iter().enumerate() {
-                    f[i] = z[c];
-                }
-            } else {
-                f = PerActuator::from_fn(|i, _| x2[i]);
-            }
-        }
-    }
-    // The shortfall of the final forces (step 1's to its accuracy).
-    let t = PerActuator::from_fn(|i, _| {
-        if t[i] > 0.0 {
-            (bounds.min - f[i]).max(0.0)
-        } else {
-            0.0
-        }
-    });
-    Ok((f, t))
 }
 
 /// The anatomy ROI of a controller ROI.
@@ -1399,23 +823,5 @@ mod tests {
         assert_eq!(g.mesh, HeadNeckMesh::thesis());
         let t = g.with_parameters(p.parameters).unwrap();
         assert_eq!((t.layout, &t.mesh), (p.layout, &p.mesh));
-    }
-
-    #[test]
-    fn nnls_matches_the_analytic_solution() {
-        // min |E m - f|, m >= 0 with E = [1 0; 0 1; 1 1], f = [2 -1 0]: unconstrained least
-        // squares gives m = (5/3, -4/3); with m2 = 0 held, (m1 - 2)^2 + 1 + m1^2 is least at
-        // m1 = 1, and the gradient E^T (f - E m) = (0, -2) confirms m = (1, 0) (analytic).
-        let e = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
-        let f = DVector::from_column_slice(&[2.0, -1.0, 0.0]);
-        let m = nnls(&e, &f);
-        assert!((m[0] - 1.0).abs() < 1e-14 && m[1] == 0.0, "{m}");
-        // An interior solution is the plain least-squares one: f = E (1, 2).
-        let f = &e * DVector::from_column_slice(&[1.0, 2.0]);
-        let m = nnls(&e, &f);
-        assert!(
-            (m[0] - 1.0).abs() < 1e-14 && (m[1] - 2.0).abs() < 1e-14,
-            "{m}"
-        );
     }
 }
