@@ -100,7 +100,7 @@ pub use observer::StateEstimator;
 pub use params::{Options, ParameterError, Settings};
 pub use safety::{Limits, Safety, SafetyReport, Status};
 
-use nalgebra::{SVector, Vector5, Vector6};
+use nalgebra::{SVector, Vector5};
 
 /// Number of generalised coordinates of the neck model, `q` (Section 6-2).
 pub const JOINTS: usize = 5;
@@ -114,7 +114,7 @@ pub const STATE_DIM: usize = 17;
 pub const INPUT_DIM: usize = 14;
 
 /// A pose `[rx, ry, rz, tx, ty, tz]` in rad and m, Eq. (6-8).
-pub type Pose = Vector6<f64>;
+pub use common::Pose;
 /// Generalised coordinates of the neck `q` (2 prismatic in m, 3 revolute in rad), Section 6-2.
 pub type Joints = Vector5<f64>;
 /// One value per membrane actuator: piston inputs `u^m` in [0, 1] or forces in N.

@@ -187,15 +187,9 @@ mod tests {
     use crate::synthetic::LinearModel;
     use crate::testutil::*;
     use crate::{input, Pistons};
+    use common::chi2_quantile;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-
-    /// Wilson-Hilferty approximation of the chi-square quantile with `k` degrees of freedom at
-    /// the standard normal quantile `z` (relative error < 1e-4 for k > 1000).
-    fn chi2_quantile(k: f64, z: f64) -> f64 {
-        let a = 2.0 / (9.0 * k);
-        k * (1.0 - a + z * a.sqrt()).powi(3)
-    }
 
     /// Draw from N(0, cov) with the Cholesky factor `l`.
     fn draw<const N: usize>(rng: &mut ChaCha8Rng, l: &SMatrix<f64, N, N>) -> SMatrix<f64, N, 1> {

@@ -29,14 +29,13 @@
 
 #![forbid(unsafe_code)]
 
-use nalgebra::Vector6;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// A pose `[rx, ry, rz, tx, ty, tz]` in rad and m (Eq. 6-8, frame of Fig. 6-2).
-pub type Pose = Vector6<f64>;
+pub use common::Pose;
 
 /// Names of the six pose components, in order, as used in messages and FMU variables.
 pub const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
@@ -246,7 +245,7 @@ impl Couch {
 mod tests {
     use super::*;
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
+    use common::{assert_normal, chi2_quantile, DEG};
 
     /// Two-sided z bound used by the statistical tests: P(|N(0,1)| > 4) = 6.3e-5, so a correct
     /// implementation fails a single check with that probability for a random seed (the seeds
@@ -254,41 +253,6 @@ mod tests {
     /// band allows at n = 20000 or more fails.
     const Z: f64 = 4.0;
     const N: usize = 20_000;
-
-    /// Chi-square quantile by the Wilson-Hilferty approximation,
-    /// `k (1 - 2/(9k) + z sqrt(2/(9k)))^3`; its relative error is below 1e-5 for k = 20000.
-    fn chi2_quantile(k: f64, z: f64) -> f64 {
-        let a = 2.0 / (9.0 * k);
-        k * (1.0 - a + z * a.sqrt()).powi(3)
-    }
-
-    /// Checks `samples ~ N(0, sigma^2)`: the sample mean against `+-Z sigma / sqrt(n)` (the
-    /// mean of n normals has sd sigma/sqrt(n)), and the sample variance against the chi-square
-    /// band `(n-1) s^2 / sigma^2 ~ chi2(n-1)`, which is exact for normal samples and therefore
-    /// tighter and more honest than a rule-of-thumb percentage.
-    fn assert_normal(samples: &[f64], sigma: f64, what: &str) {
-        let n = samples.len() as f64;
-        let mean = samples.iter().sum::<f64>() / n;
-        let var = samples.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-        let mean_bound = Z * sigma / n.sqrt();
-        eprintln!(
-            "{what}: n {n}, mean {mean:e}, std {:e}, declared sigma {sigma:e}",
-            var.sqrt()
-        );
-        assert!(
-            mean.abs() < mean_bound,
-            "{what}: mean {mean:e} outside +-{mean_bound:e}"
-        );
-        let lo = chi2_quantile(n - 1.0, -Z) * sigma * sigma / (n - 1.0);
-        let hi = chi2_quantile(n - 1.0, Z) * sigma * sigma / (n - 1.0);
-        assert!(
-            lo < var && var < hi,
-            "{what}: std {:e} outside [{:e}, {:e}] for sigma {sigma:e}",
-            var.sqrt(),
-            lo.sqrt(),
-            hi.sqrt()
-        );
-    }
 
     #[test]
     fn wilson_hilferty_matches_tabulated_quantile() {
@@ -369,7 +333,7 @@ mod tests {
         }
         for i in 0..6 {
             let sigma = if i < 3 { 0.05 * DEG } else { 0.1e-3 }; // Table 3-1
-            assert_normal(&err[i], sigma, AXES[i]);
+            assert_normal(&err[i], sigma, Z, AXES[i]);
         }
         // Axes must be independent (Q_couch is diagonal, Eq. 7-33): the sample correlation of
         // independent normals has sd ~ 1/sqrt(n).

@@ -28,14 +28,14 @@
 
 #![forbid(unsafe_code)]
 
-use nalgebra::{Vector3, Vector6};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// A pose `[rx, ry, rz, tx, ty, tz]` in rad and m (Eq. 6-8, frame of Fig. 6-2).
-pub type Pose = Vector6<f64>;
+pub use common::Pose;
 
 /// Names of the six pose components, in order.
 pub const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
@@ -331,43 +331,11 @@ impl XRay {
 mod tests {
     use super::*;
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
+    use common::{assert_normal, DEG};
+
     /// Two-sided z bound of the statistical tests: P(|N(0,1)| > 4) = 6.3e-5 per check.
     const Z: f64 = 4.0;
     const N: usize = 20_000;
-
-    /// Chi-square quantile by the Wilson-Hilferty approximation (relative error < 1e-5 at
-    /// k = 20000).
-    fn chi2_quantile(k: f64, z: f64) -> f64 {
-        let a = 2.0 / (9.0 * k);
-        k * (1.0 - a + z * a.sqrt()).powi(3)
-    }
-
-    /// Sample mean within `+-Z sigma/sqrt(n)`, sample variance within the chi-square band
-    /// `(n-1) s^2/sigma^2 ~ chi2(n-1)` (exact for normal samples).
-    fn assert_normal(samples: &[f64], sigma: f64, what: &str) {
-        let n = samples.len() as f64;
-        let mean = samples.iter().sum::<f64>() / n;
-        let var = samples.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-        eprintln!(
-            "{what}: n {n}, mean {mean:e}, std {:e}, declared sigma {sigma:e}",
-            var.sqrt()
-        );
-        let mean_bound = Z * sigma / n.sqrt();
-        assert!(
-            mean.abs() < mean_bound,
-            "{what}: mean {mean:e} outside +-{mean_bound:e}"
-        );
-        let lo = chi2_quantile(n - 1.0, -Z) * sigma * sigma / (n - 1.0);
-        let hi = chi2_quantile(n - 1.0, Z) * sigma * sigma / (n - 1.0);
-        assert!(
-            lo < var && var < hi,
-            "{what}: std {:e} outside [{:e}, {:e}]",
-            var.sqrt(),
-            lo.sqrt(),
-            hi.sqrt()
-        );
-    }
 
     /// A set of true poses well inside the capture range.
     fn poses() -> [Pose; 4] {
@@ -408,7 +376,7 @@ mod tests {
         for (k, roi) in Roi::ALL.iter().enumerate() {
             for i in 0..6 {
                 let sigma = if i < 3 { 0.3 * DEG } else { 0.4e-3 }; // Table 3-1, Eq. (7-34)
-                assert_normal(&err[k][i], sigma, &format!("{} {}", roi.name(), AXES[i]));
+                assert_normal(&err[k][i], sigma, Z, &format!("{} {}", roi.name(), AXES[i]));
             }
         }
     }

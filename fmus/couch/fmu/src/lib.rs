@@ -215,8 +215,6 @@ mod tests {
     use fmu_runtime::modeldesc::Causality;
     use fmu_runtime::{Kind, Model, Variables};
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
-
     fn initialized(vars: &mut CouchVars) -> Result<CouchFmu, ModelError> {
         let mut m = CouchFmu::new(vars, None)?;
         m.exit_initialization(vars)?;
@@ -281,13 +279,16 @@ mod tests {
     #[test]
     fn initialization_gives_the_limited_command_without_noise() {
         let mut v = CouchVars {
-            command_rz: 1.0 * DEG,
+            command_rz: 1.0_f64.to_radians(),
             command_ty: 0.08,
             ..Default::default()
         };
         initialized(&mut v).unwrap();
         // +-50 mm default travel: 80 mm is limited to 50 mm; yaw 1 deg is reachable. No noise.
-        assert_eq!(achieved(&v), Pose::new(0.0, 0.0, 1.0 * DEG, 0.0, 0.05, 0.0));
+        assert_eq!(
+            achieved(&v),
+            Pose::new(0.0, 0.0, 1.0_f64.to_radians(), 0.0, 0.05, 0.0)
+        );
         assert!(v.saturated);
     }
 
@@ -304,7 +305,7 @@ mod tests {
         // Each axis is off by the execution error: nonzero, and (for 0.1 mm / 0.05 deg sigma)
         // well below 1 mm / 1 deg (a 10-sigma event would be needed to exceed it).
         assert!(a[3] != 0.01 && (a[3] - 0.01).abs() < 1e-3, "{a}");
-        assert!(a[0] != 0.0 && a[0].abs() < 1.0 * DEG);
+        assert!(a[0] != 0.0 && a[0].abs() < 1.0_f64.to_radians());
         // It equals the physics crate's first draw for the same seed.
         let mut c = Couch::new(CouchSettings::default(), 1).unwrap();
         assert_eq!(a, c.execute(&v.command()).unwrap().achieved);
@@ -314,8 +315,8 @@ mod tests {
     fn four_dof_via_parameter() {
         let mut v = CouchVars {
             dof: 4,
-            command_rx: 0.5 * DEG,
-            command_rz: 0.5 * DEG,
+            command_rx: 0.5_f64.to_radians(),
+            command_rz: 0.5_f64.to_radians(),
             ..Default::default()
         };
         let mut m = initialized(&mut v).unwrap();
@@ -404,9 +405,9 @@ mod tests {
     fn inputs(m: &Master<CouchFmu>, c: fmu_runtime::fmi2::fmi2Component, k: usize) {
         let s = (k as f64 + 1.0).sin();
         for (n, v) in [
-            ("command_rx", 0.5 * DEG * s),
-            ("command_ry", -0.3 * DEG),
-            ("command_rz", 4.0 * DEG * s),
+            ("command_rx", 0.5_f64.to_radians() * s),
+            ("command_ry", -0.3_f64.to_radians()),
+            ("command_rz", 4.0_f64.to_radians() * s),
             ("command_tx", 0.01 * s),
             ("command_ty", 0.08),
             ("command_tz", -0.002 * k as f64),

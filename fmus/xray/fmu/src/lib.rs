@@ -447,8 +447,6 @@ mod tests {
     use fmu_runtime::{Kind, Model, Variables};
     use xray::Roi;
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
-
     fn initialized(vars: &mut XRayVars) -> Result<XRayFmu, ModelError> {
         let mut m = XRayFmu::new(vars, None)?;
         m.exit_initialization(vars)?;
@@ -463,9 +461,9 @@ mod tests {
     /// Some true poses inside the capture range.
     fn with_truth(mut v: XRayVars) -> XRayVars {
         v.true_body_tx = 0.003;
-        v.true_c5_rz = 1.0 * DEG;
+        v.true_c5_rz = 1.0_f64.to_radians();
         v.true_c2_ty = -0.004;
-        v.true_skull_rx = 2.0 * DEG;
+        v.true_skull_rx = 2.0_f64.to_radians();
         v.true_skull_tz = 0.006;
         v
     }
@@ -551,7 +549,7 @@ mod tests {
                 // Within 6 sigma of the truth (0.3 deg, 0.4 mm, Table 3-1).
                 let e = p - truth[j];
                 assert!(
-                    e.fixed_rows::<3>(0).amax() < 6.0 * 0.3 * DEG
+                    e.fixed_rows::<3>(0).amax() < (6.0 * 0.3_f64).to_radians()
                         && e.fixed_rows::<3>(3).amax() < 6.0 * 0.4e-3
                 );
             }
@@ -700,9 +698,9 @@ mod tests {
         let s = (k as f64 + 1.0).sin();
         for (n, v) in [
             ("true_body_tx", 0.003 * s),
-            ("true_c5_rz", 1.0 * DEG * s),
+            ("true_c5_rz", 1.0_f64.to_radians() * s),
             ("true_c2_ty", -0.004),
-            ("true_skull_rx", 2.0 * DEG * s),
+            ("true_skull_rx", 2.0_f64.to_radians() * s),
             ("true_skull_tz", 0.006 * s),
             ("measure", if k % 4 == 3 { 0.0 } else { 1.0 }),
         ] {
