@@ -9,31 +9,12 @@
 //! Section 7-5-4). They depend on the parameters' units; the ratio is only meaningful for those
 //! units.
 //!
-//! # The state the update is evaluated at (where Eq. 7-37 leaves room)
-//! `x_hat_l = [p^c, p^b, q]` is the intrafraction EKF's final estimate, made with the nominal
-//! model of the fraction, i.e. with the parameters that are wrong. Taken literally, Eq. (7-37)
-//! then fits `theta` to a state that has already absorbed the model error. On the patient model
-//! with the neck 10 % longer than nominal (Eq. 7-40) the EKF explains the registration by a
-//! body offset 5.7 mm and 0.44 deg away from the true one (the body ROI, which measures
-//! `p^c + p^b` directly, is then 5.7 mm off) and by a couch 0.05 deg off its command; the
-//! literal update drove the neck length scale to 0.93 instead of 1.1. Hence, by default:
-//! * `q` is not taken from `x_hat`: `y(x, u, theta)` re-solves `q_eq(u^c, p^b, u^m; theta)`
-//!   ([`ParametricModel::output_with_parameters`]), `x_hat`'s `q` only starts the search;
-//! * `p^c` is the couch command `u^c` (Eq. 7-4: the couch follows its command; the EKF's `p^c`
-//!   only differs from it by the process noise of Eq. 7-33);
-//! * `p^b` is estimated with `theta` from the same registration ([`BodyOffset::Refitted`],
-//!   without prior information by default): the body offset is new in every fraction (Eq.
-//!   7-39) and the body ROI observes it directly, so it is a nuisance parameter of the update,
-//!   not carried between fractions. `theta` stays observable because the body ROI fixes `p^b`
-//!   and the skull then shows the neck; [`ObservabilityReport::body_unknown_singular_values`]
-//!   measures what is left of `R^-1/2 H` once `p^b` is estimated as well.
-//!   [`BodyOffset::FromEstimate`] is Eq. (7-37) literally.
-//!
-//! The update is the iterated EKF in information form (Gauss-Newton on the MAP objective
-//! `||theta - theta^-||^2_{P^-1} + ||z - y||^2_{R^-1}`, with a step-halving line search when more
-//! than one iteration is asked for): `y` is far from linear in the neck length over 10 %
-//! (with a longer neck the placed head nods by 13 deg, the contacts move). One iteration is the
-//! EKF of Eq. (7-37).
+//! The update is evaluated at the couch command and a refitted body offset rather than at the
+//! intrafraction estimate as Eq. (7-37) reads, and iterated (Gauss-Newton on the MAP
+//! objective): why, in `docs/parameter-estimation.md`. Data flow of
+//! [`ParameterEstimator::update_fraction_detailed`]: the valid registrations -> the MAP
+//! problem over `w = [theta; p^b]` (prior, `R^-1`, the state it is evaluated at) -> the
+//! Gauss-Newton iterations -> `theta` and the theta block of the inverse information.
 
 use nalgebra::{DMatrix, DVector, Matrix6};
 
@@ -58,7 +39,7 @@ pub struct ObservabilityReport {
     pub body_unknown_column_norms: DVector<f64>,
 }
 
-/// How the update treats the body offset `p^b` of the registration (module docs).
+/// How the update treats the body offset `p^b` of the registration (docs/parameter-estimation.md).
 // One per estimator, never in a collection: the 288-byte variant needs no box.
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
@@ -99,7 +80,7 @@ pub struct ParameterEstimator {
     pub r_roi: Matrix6<f64>,
     /// Gauss-Newton iterations of the update (1 = the plain EKF of Eq. 7-37; default 1).
     pub iterations: usize,
-    /// Default: [`BodyOffset::Refitted`] without prior information (module docs).
+    /// Default: [`BodyOffset::Refitted`] without prior information (docs/parameter-estimation.md).
     pub body_offset: BodyOffset,
 }
 
@@ -154,28 +135,8 @@ impl ParameterEstimator {
     ) -> Result<FractionUpdate, ModelError> {
         let np = self.theta.len();
         let prior_p = &self.p + &self.q_theta; // Eq. (7-36)
-        let used: Vec<usize> = (0..model.rois().len())
-            .filter(|&i| {
-                i < z.len()
-                    && valid.get(i).copied().unwrap_or(false)
-                    && z[i].iter().all(|v| v.is_finite())
-            })
-            .collect();
-        let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
-        let mut zv = DVector::zeros(rows.len());
-        for (k, &i) in used.iter().enumerate() {
-            zv.rows_mut(6 * k, 6).copy_from(&z[i]);
-        }
-        let m = rows.len();
-        // R^-1 (block diagonal).
-        let r_inv_roi = self
-            .r_roi
-            .try_inverse()
-            .ok_or_else(|| ModelError("measurement covariance R_X-ray is not invertible".into()))?;
-        let mut r_inv = DMatrix::zeros(m, m);
-        for k in 0..used.len() {
-            r_inv.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&r_inv_roi);
-        }
+        let (used, rows, zv) = registered_rows(model.rois().len(), z, valid);
+        let r_inv = self.measurement_information(used.len())?;
         let prior_info = prior_p.clone().try_inverse().ok_or_else(|| {
             ModelError("parameter covariance P_theta + Q_theta is not invertible".into())
         })?;
@@ -190,68 +151,25 @@ impl ParameterEstimator {
                 Some(*information)
             }
         };
-        let theta_prior = self.theta.clone();
-        let body_prior = crate::body_of(&x0);
-        let evaluate = |w: &DVector<f64>| -> Result<(DVector<f64>, State), ModelError> {
-            let mut x = x0;
-            if w.len() > np {
-                x.fixed_rows_mut::<6>(6).copy_from(&w.rows(np, 6));
-            }
-            let theta = w.rows(0, np).into_owned();
-            let y = model
-                .output_with_parameters(&x, u, &theta)?
-                .select_rows(&rows);
-            Ok((y, x))
-        };
-        // dy/dw: the model's dy/dtheta and, refitting, central differences in p^b.
-        let jacobian = |w: &DVector<f64>, x: &State| -> Result<DMatrix<f64>, ModelError> {
-            let theta = w.rows(0, np).into_owned();
-            let ht = model.parameter_jacobian(x, u, &theta)?.select_rows(&rows);
-            if w.len() == np {
-                return Ok(ht);
-            }
-            let mut h = DMatrix::zeros(m, np + 6);
-            h.columns_mut(0, np).copy_from(&ht);
-            for k in 0..6 {
-                let mut xp = *x;
-                let mut xm = *x;
-                xp[6 + k] += BODY_STEP;
-                xm[6 + k] -= BODY_STEP;
-                let d = (model.output_with_parameters(&xp, u, &theta)?
-                    - model.output_with_parameters(&xm, u, &theta)?)
-                .select_rows(&rows)
-                    / (2.0 * BODY_STEP);
-                h.set_column(np + k, &d);
-            }
-            Ok(h)
-        };
-
         let refit = body_info.is_some() && !used.is_empty();
-        let n = if refit { np + 6 } else { np };
-        let mut w_prior = DVector::zeros(n);
-        w_prior.rows_mut(0, np).copy_from(&theta_prior);
-        let mut lambda0 = DMatrix::zeros(n, n);
-        lambda0.view_mut((0, 0), (np, np)).copy_from(&prior_info);
-        if refit {
-            w_prior.rows_mut(np, 6).copy_from(&body_prior);
-            lambda0
-                .view_mut((np, np), (6, 6))
-                .copy_from(&body_info.expect("refit"));
-        }
-        let objective = |w: &DVector<f64>, y: &DVector<f64>| {
-            let d = w - &w_prior;
-            let r = &zv - y;
-            (d.transpose() * &lambda0 * &d)[0] + (r.transpose() * &r_inv * &r)[0]
-        };
-        let weighted = |y: &DVector<f64>| {
-            let r = &zv - y;
-            (r.transpose() * &r_inv * &r)[0].sqrt()
+        let body_prior = refit.then(|| (crate::body_of(&x0), body_info.expect("refit")));
+        let (w_prior, lambda0) = map_prior(&self.theta, &prior_info, body_prior);
+        let pb = FractionProblem {
+            model,
+            u,
+            np,
+            rows,
+            zv,
+            r_inv,
+            x0,
+            w_prior,
+            lambda0,
         };
 
-        let mut w = w_prior.clone();
-        let (mut y, mut x) = evaluate(&w)?;
-        let residual_before = weighted(&y);
-        let mut h = jacobian(&w, &x)?;
+        let w = pb.w_prior.clone();
+        let (y, x) = pb.evaluate(&w)?;
+        let residual_before = pb.weighted(&y);
+        let h = pb.jacobian(&w, &x)?;
         let observability = observability_with_body(&h, np, &self.r_roi, used.len());
         if used.is_empty() {
             self.p = prior_p;
@@ -264,7 +182,7 @@ impl ParameterEstimator {
                 residual_after: residual_before,
             });
         }
-        let mut info = &lambda0 + h.transpose() * &r_inv * &h;
+        let info = &pb.lambda0 + h.transpose() * &pb.r_inv * &h;
         if refit && info.clone().cholesky().is_none() {
             // p^b not fixed by the valid ROIs: fall back to x_hat's p^b (Eq. 7-37 literally).
             let mut literal = self.clone();
@@ -276,24 +194,188 @@ impl ParameterEstimator {
             };
             return Ok(out);
         }
-        let iterations = self.iterations.max(1);
-        let mut taken = 0;
-        let mut current = objective(&w, &y);
+        let end = pb.iterate(
+            self.iterations.max(1),
+            Iterate {
+                w,
+                y,
+                x,
+                h,
+                info,
+                taken: 0,
+            },
+        )?;
+        // Posterior covariance of theta: the theta block of the inverse information (p^b
+        // marginalised).
+        let cov = end
+            .info
+            .clone()
+            .try_inverse()
+            .ok_or_else(|| ModelError("parameter information matrix singular".into()))?;
+        let p = cov.view((0, 0), (np, np)).into_owned();
+        self.theta = end.w.rows(0, np).into_owned();
+        self.p = (&p + p.transpose()) * 0.5;
+        Ok(FractionUpdate {
+            observability,
+            body_offset: crate::body_of(&end.x),
+            body_refitted: refit,
+            iterations: end.taken,
+            residual_before,
+            residual_after: pb.weighted(&end.y),
+        })
+    }
+
+    /// `R^-1` of `n_used` stacked ROI blocks (block diagonal).
+    fn measurement_information(&self, n_used: usize) -> Result<DMatrix<f64>, ModelError> {
+        let r_inv_roi = self
+            .r_roi
+            .try_inverse()
+            .ok_or_else(|| ModelError("measurement covariance R_X-ray is not invertible".into()))?;
+        Ok(crate::block_diagonal(&r_inv_roi, n_used))
+    }
+}
+
+/// The usable ROIs of the registration `z`, their rows in the model's output and the stacked
+/// measurement.
+fn registered_rows(
+    n_rois: usize,
+    z: &[Pose],
+    valid: &[bool],
+) -> (Vec<usize>, Vec<usize>, DVector<f64>) {
+    let used = crate::usable_rois(n_rois, z, valid);
+    let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
+    let zv = crate::stacked(z, &used);
+    (used, rows, zv)
+}
+
+/// The prior mean `w^-` and information `Lambda^-` of `w = [theta; p^b]`: `theta`'s, and
+/// with `body` (refitting) the body offset's prior and information.
+fn map_prior(
+    theta: &DVector<f64>,
+    prior_info: &DMatrix<f64>,
+    body: Option<(Pose, Matrix6<f64>)>,
+) -> (DVector<f64>, DMatrix<f64>) {
+    let np = theta.len();
+    let n = if body.is_some() { np + 6 } else { np };
+    let mut w_prior = DVector::zeros(n);
+    w_prior.rows_mut(0, np).copy_from(theta);
+    let mut lambda0 = DMatrix::zeros(n, n);
+    lambda0.view_mut((0, 0), (np, np)).copy_from(prior_info);
+    if let Some((body_prior, body_info)) = body {
+        w_prior.rows_mut(np, 6).copy_from(&body_prior);
+        lambda0.view_mut((np, np), (6, 6)).copy_from(&body_info);
+    }
+    (w_prior, lambda0)
+}
+
+/// The MAP problem of one fraction's update over `w = [theta; p^b]` (`p^b` only when
+/// refitted): `||w - w^-||^2_{Lambda^-} + ||z - y(w)||^2_{R^-1}` with `y` evaluated at `x0`
+/// and the input `u`, on the rows of the registered ROIs.
+struct FractionProblem<'a, M: ?Sized> {
+    model: &'a M,
+    u: &'a Input,
+    np: usize,
+    rows: Vec<usize>,
+    zv: DVector<f64>,
+    r_inv: DMatrix<f64>,
+    x0: State,
+    w_prior: DVector<f64>,
+    lambda0: DMatrix<f64>,
+}
+
+/// One point of the Gauss-Newton iteration: `w`, the output and state there, `H` and the
+/// information matrix it was linearised with, and the iterations taken.
+struct Iterate {
+    w: DVector<f64>,
+    y: DVector<f64>,
+    x: State,
+    h: DMatrix<f64>,
+    info: DMatrix<f64>,
+    taken: usize,
+}
+
+impl<M: ParametricModel + ?Sized> FractionProblem<'_, M> {
+    /// `y(w)` on the rows, and the state it was evaluated at.
+    fn evaluate(&self, w: &DVector<f64>) -> Result<(DVector<f64>, State), ModelError> {
+        let np = self.np;
+        let mut x = self.x0;
+        if w.len() > np {
+            x.fixed_rows_mut::<6>(6).copy_from(&w.rows(np, 6));
+        }
+        let theta = w.rows(0, np).into_owned();
+        let y = self
+            .model
+            .output_with_parameters(&x, self.u, &theta)?
+            .select_rows(&self.rows);
+        Ok((y, x))
+    }
+
+    /// dy/dw: the model's dy/dtheta and, refitting, central differences in p^b.
+    fn jacobian(&self, w: &DVector<f64>, x: &State) -> Result<DMatrix<f64>, ModelError> {
+        let (np, model, u, rows) = (self.np, self.model, self.u, &self.rows);
+        let theta = w.rows(0, np).into_owned();
+        let ht = model.parameter_jacobian(x, u, &theta)?.select_rows(rows);
+        if w.len() == np {
+            return Ok(ht);
+        }
+        let mut h = DMatrix::zeros(rows.len(), np + 6);
+        h.columns_mut(0, np).copy_from(&ht);
+        for k in 0..6 {
+            let mut xp = *x;
+            let mut xm = *x;
+            xp[6 + k] += BODY_STEP;
+            xm[6 + k] -= BODY_STEP;
+            let d = (model.output_with_parameters(&xp, u, &theta)?
+                - model.output_with_parameters(&xm, u, &theta)?)
+            .select_rows(rows)
+                / (2.0 * BODY_STEP);
+            h.set_column(np + k, &d);
+        }
+        Ok(h)
+    }
+
+    /// The MAP objective at `w` with output `y`.
+    fn objective(&self, w: &DVector<f64>, y: &DVector<f64>) -> f64 {
+        let d = w - &self.w_prior;
+        let r = &self.zv - y;
+        (d.transpose() * &self.lambda0 * &d)[0] + (r.transpose() * &self.r_inv * &r)[0]
+    }
+
+    /// `||R^-1/2 (z - y)||`.
+    fn weighted(&self, y: &DVector<f64>) -> f64 {
+        let r = &self.zv - y;
+        (r.transpose() * &self.r_inv * &r)[0].sqrt()
+    }
+
+    /// Up to `iterations` Gauss-Newton steps from `start`, each with a step-halving line
+    /// search when more than one is asked for; one iteration is the plain EKF of Eq. (7-37)
+    /// (the full step, the covariance from `H` at the prior).
+    fn iterate(&self, iterations: usize, start: Iterate) -> Result<Iterate, ModelError> {
+        let Iterate {
+            mut w,
+            mut y,
+            mut x,
+            mut h,
+            mut info,
+            mut taken,
+        } = start;
+        let (zv, r_inv, lambda0, w_prior) = (&self.zv, &self.r_inv, &self.lambda0, &self.w_prior);
+        let mut current = self.objective(&w, &y);
         for it in 0..iterations {
             // Gauss-Newton step of the MAP objective (information form of the iterated EKF):
             // (Lambda^- + H^T R^-1 H) dw = H^T R^-1 (z - y) - Lambda^- (w - w^-).
             let chol = info.clone().cholesky().ok_or_else(|| {
                 ModelError("parameter information matrix not positive definite".into())
             })?;
-            let g = h.transpose() * &r_inv * (&zv - &y) - &lambda0 * (&w - &w_prior);
+            let g = h.transpose() * r_inv * (zv - &y) - lambda0 * (&w - w_prior);
             let dw = chol.solve(&g);
             let mut alpha = 1.0;
             let mut accepted = None;
             for _ in 0..if iterations > 1 { 12 } else { 1 } {
                 let trial = &w + &dw * alpha;
-                match evaluate(&trial) {
+                match self.evaluate(&trial) {
                     Ok((yt, xt)) => {
-                        let jt = objective(&trial, &yt);
+                        let jt = self.objective(&trial, &yt);
                         // One iteration is the plain EKF: the full step, always.
                         if iterations == 1 || jt <= current {
                             accepted = Some((trial, yt, xt, jt));
@@ -318,28 +400,19 @@ impl ParameterEstimator {
                 // The EKF's covariance update uses H at the prior.
                 break;
             }
-            h = jacobian(&w, &x)?;
-            info = &lambda0 + h.transpose() * &r_inv * &h;
+            h = self.jacobian(&w, &x)?;
+            info = lambda0 + h.transpose() * r_inv * &h;
             if step <= 1e-10 * w.amax().max(1.0) {
                 break;
             }
         }
-        // Posterior covariance of theta: the theta block of the inverse information (p^b
-        // marginalised).
-        let cov = info
-            .clone()
-            .try_inverse()
-            .ok_or_else(|| ModelError("parameter information matrix singular".into()))?;
-        let p = cov.view((0, 0), (np, np)).into_owned();
-        self.theta = w.rows(0, np).into_owned();
-        self.p = (&p + p.transpose()) * 0.5;
-        Ok(FractionUpdate {
-            observability,
-            body_offset: crate::body_of(&x),
-            body_refitted: refit,
-            iterations: taken,
-            residual_before,
-            residual_after: weighted(&y),
+        Ok(Iterate {
+            w,
+            y,
+            x,
+            h,
+            info,
+            taken,
         })
     }
 }
@@ -526,7 +599,7 @@ mod tests {
         // (CC) and 0.5 deg off the true one and its couch 0.05 deg off the command. The
         // skull's CC translation moves one to one with the neck length and with p^b, so the
         // literal update of Eq. (7-37) puts the 3 mm into the neck length. Expected: refitting
-        // p^b (module docs) recovers the true length (10 % longer, Eq. 7-40) to the prior's
+        // p^b (docs/parameter-estimation.md) recovers the true length (10 % longer, Eq. 7-40) to the prior's
         // pull (the model is affine: Gauss-Newton is exact in one step), the body offset with
         // it, and the literal update is off by about the 3 mm.
         let model = LinearModel::two_roi(33);

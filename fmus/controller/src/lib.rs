@@ -100,7 +100,7 @@ pub use observer::StateEstimator;
 pub use params::{Options, ParameterError, Settings};
 pub use safety::{Limits, Safety, SafetyReport, Status};
 
-use nalgebra::{SVector, Vector5};
+use nalgebra::{DMatrix, DVector, Matrix6, SVector, Vector5};
 
 /// Number of generalised coordinates of the neck model, `q` (Section 6-2).
 pub const JOINTS: usize = 5;
@@ -164,6 +164,37 @@ pub fn couch_command_of(u: &Input) -> Pose {
 /// Piston inputs `u^m` of an input.
 pub fn pistons_of(u: &Input) -> Pistons {
     u.fixed_rows::<8>(6).into_owned()
+}
+
+/// The ROIs of a registration `z` that an update can use, of the model's `n_rois`: flagged
+/// `valid` and finite (shared by the intrafraction EKF and the parameter update).
+pub(crate) fn usable_rois(n_rois: usize, z: &[Pose], valid: &[bool]) -> Vec<usize> {
+    (0..n_rois)
+        .filter(|&i| {
+            i < z.len()
+                && valid.get(i).copied().unwrap_or(false)
+                && z[i].iter().all(|v| v.is_finite())
+        })
+        .collect()
+}
+
+/// The poses `z[i]` of the ROIs `used`, stacked.
+pub(crate) fn stacked(z: &[Pose], used: &[usize]) -> DVector<f64> {
+    let mut zv = DVector::zeros(6 * used.len());
+    for (k, &i) in used.iter().enumerate() {
+        zv.rows_mut(6 * k, 6).copy_from(&z[i]);
+    }
+    zv
+}
+
+/// `n` copies of the 6 x 6 block `r` on the diagonal (the covariance, or information, of `n`
+/// stacked ROI registrations).
+pub(crate) fn block_diagonal(r: &Matrix6<f64>, n: usize) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(6 * n, 6 * n);
+    for k in 0..n {
+        out.view_mut((6 * k, 6 * k), (6, 6)).copy_from(r);
+    }
+    out
 }
 
 #[cfg(test)]

@@ -78,13 +78,7 @@ impl StateEstimator {
         z: &[Pose],
         valid: &[bool],
     ) -> Result<usize, ModelError> {
-        let used: Vec<usize> = (0..model.rois().len())
-            .filter(|&i| {
-                i < z.len()
-                    && valid.get(i).copied().unwrap_or(false)
-                    && z[i].iter().all(|v| v.is_finite())
-            })
-            .collect();
+        let used = crate::usable_rois(model.rois().len(), z, valid);
         if used.is_empty() {
             return Ok(0);
         }
@@ -150,16 +144,8 @@ impl StateEstimator {
         let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
         let h = c.select_rows(&rows);
         let y = y.select_rows(&rows);
-        let mut zv = DVector::zeros(rows.len());
-        for (k, &i) in used.iter().enumerate() {
-            zv.rows_mut(6 * k, 6).copy_from(&z[i]);
-        }
-        let innovation = zv - y;
-        let m = rows.len();
-        let mut r = DMatrix::zeros(m, m);
-        for k in 0..used.len() {
-            r.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&self.r_roi);
-        }
+        let innovation = crate::stacked(z, used) - y;
+        let r = crate::block_diagonal(&self.r_roi, used.len());
         let pd = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, self.p.as_slice());
         let ph = &pd * h.transpose();
         let s = &h * &ph + &r;
