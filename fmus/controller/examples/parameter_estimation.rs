@@ -12,16 +12,18 @@
 //!   --plain         one Gauss-Newton iteration, the plain EKF of Eq. (7-37)
 //! ```
 //!
-//! The body offsets are those of the test `tests/parameter_estimation.rs`, repeated.
+//! The prior, the patient of each fraction and the body offsets (repeated past ten fractions)
+//! are those of the test `tests/parameter_estimation.rs`, shared in `tests/common/mod.rs`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-use common::{fraction, offset, plant};
-use controller::params::thesis_measurement_noise;
-use controller::{BodyOffset, NominalModel, ParameterEstimator, ParametricModel, Pose};
-use nalgebra::{DMatrix, DVector};
-use patient::Parameters;
+use common::{
+    estimated_parameters, estimator, fraction, fraction_parameters, fraction_start, nominal_with,
+    offsets, plant, NECK_METRES_PER_SCALE,
+};
+use controller::estimation::{FractionUpdate, ObservabilityReport};
+use controller::{BodyOffset, ParametricModel};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -36,10 +38,7 @@ fn main() {
     let iterations = value("--iterations", 3);
     let base = plant();
     let theta0 = base.nominal_parameters();
-    let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.1f64.powi(2), 0.5f64.powi(2)]));
-    let q_theta =
-        DMatrix::from_diagonal(&DVector::from_vec(vec![1e-3f64.powi(2), 0.05f64.powi(2)]));
-    let mut est = ParameterEstimator::new(theta0.clone(), p0, q_theta, thesis_measurement_noise());
+    let mut est = estimator(&theta0);
     est.iterations = if args.iter().any(|a| a == "--plain") {
         1
     } else {
@@ -48,18 +47,7 @@ fn main() {
     if args.iter().any(|a| a == "--literal") {
         est.body_offset = BodyOffset::FromEstimate;
     }
-    let offsets = [
-        offset(0.5, 1.0, -1.5),
-        offset(-0.8, -2.0, 0.5),
-        offset(0.3, 1.5, 2.0),
-        offset(-0.2, -0.5, -2.2),
-        offset(0.9, 2.2, 1.0),
-        offset(-0.6, 0.8, -1.0),
-        offset(0.4, -1.8, 1.6),
-        offset(-1.0, 1.2, 0.3),
-        offset(0.7, -1.1, -0.7),
-        offset(-0.3, 2.0, 1.2),
-    ];
+    let offsets = offsets();
     println!(
         "# Fig. 7-9 series: {} Gauss-Newton iteration(s), body offset {:?}",
         est.iterations,
@@ -74,27 +62,9 @@ fn main() {
     );
     let mut first = None;
     for l in 0..fractions {
-        let truth = Parameters {
-            neck_length_scale: 1.1,
-            head_mass: theta0[1] * 0.95f64.powf(0.1 * l as f64),
-            ..base.parameters
-        };
-        let plant_l = base.with_parameters(truth).expect("valid parameters");
-        let pr = plant_l.reference().expect("the patient's reference input");
-        let u0 = controller::input(&Pose::zeros(), &pr.input);
-        let r = plant_l.output(
-            &controller::state(&Pose::zeros(), &Pose::zeros(), &pr.q),
-            &u0,
-        );
-        let estimated = Parameters {
-            neck_length_scale: est.theta[0],
-            head_mass: est.theta[1],
-            ..base.parameters
-        };
-        let nominal = patient::nominal::Nominal::new(
-            base.with_parameters(estimated)
-                .expect("estimate in the model's range"),
-        );
+        let truth = fraction_parameters(&base, &theta0, l);
+        let (plant_l, r, u0) = fraction_start(&base, truth);
+        let nominal = nominal_with(&base, &est.theta);
         let (errors, note) = match fraction(
             &plant_l,
             &nominal,
@@ -104,32 +74,19 @@ fn main() {
             iterations,
         ) {
             Ok(f) => {
-                let note = match est.update_fraction_detailed(
+                let update = est.update_fraction_detailed(
                     &base,
                     &f.estimate,
                     &f.input,
                     &f.registration,
                     &[true, true],
-                ) {
-                    Ok(up) => {
-                        let note = format!(
-                            "updated in {} iterations (weighted residual {:.2e} -> {:.2e})",
-                            up.iterations, up.residual_before, up.residual_after
-                        );
-                        first.get_or_insert(up.observability);
-                        note
-                    }
-                    Err(e) => format!("update failed: {e}"),
-                };
+                );
+                let note = note_of(update, &mut first);
                 (f.errors, note)
             }
             Err(e) => (Vec::new(), format!("fraction failed, no update: {e}")),
         };
-        let estimate = Parameters {
-            neck_length_scale: est.theta[0],
-            head_mass: est.theta[1],
-            ..base.parameters
-        };
+        let estimate = estimated_parameters(&base, &est.theta);
         let join = |f: &dyn Fn(&(f64, f64)) -> f64| {
             errors
                 .iter()
@@ -153,23 +110,46 @@ fn main() {
         );
     }
     if let Some(rep) = first {
-        // Metres of neck length per unit scale: the C1-skull point's height, 123.5 mm.
-        let per_metre = |c: f64| c / 0.1235;
-        println!(
-            "# observability (first fraction, R^-1/2 dy/dtheta, R of Eq. 7-34): body offset known: \
-             singular values {:.4?} (scale, kg), columns {:.4e} per m of neck, {:.4e} per kg, ratio {:.0}",
-            rep.singular_values.as_slice(),
-            per_metre(rep.column_norms[0]),
-            rep.column_norms[1],
-            per_metre(rep.column_norms[0]) / rep.column_norms[1]
-        );
-        println!(
-            "# body offset estimated from the same registration: singular values {:.4?}, columns \
-             {:.4e} per m, {:.4e} per kg, ratio {:.0} (thesis: ~2000)",
-            rep.body_unknown_singular_values.as_slice(),
-            per_metre(rep.body_unknown_column_norms[0]),
-            rep.body_unknown_column_norms[1],
-            per_metre(rep.body_unknown_column_norms[0]) / rep.body_unknown_column_norms[1]
-        );
+        print_observability(&rep);
     }
+}
+
+/// The note of one fraction's update; the first update's observability goes to `first`.
+fn note_of(
+    update: Result<FractionUpdate, controller::model::ModelError>,
+    first: &mut Option<ObservabilityReport>,
+) -> String {
+    match update {
+        Ok(up) => {
+            let note = format!(
+                "updated in {} iterations (weighted residual {:.2e} -> {:.2e})",
+                up.iterations, up.residual_before, up.residual_after
+            );
+            first.get_or_insert(up.observability);
+            note
+        }
+        Err(e) => format!("update failed: {e}"),
+    }
+}
+
+/// The observability of the parameters at the first fraction, with the body offset known and
+/// estimated from the same registration.
+fn print_observability(rep: &ObservabilityReport) {
+    let per_metre = |c: f64| c / NECK_METRES_PER_SCALE;
+    println!(
+        "# observability (first fraction, R^-1/2 dy/dtheta, R of Eq. 7-34): body offset known: \
+         singular values {:.4?} (scale, kg), columns {:.4e} per m of neck, {:.4e} per kg, ratio {:.0}",
+        rep.singular_values.as_slice(),
+        per_metre(rep.column_norms[0]),
+        rep.column_norms[1],
+        per_metre(rep.column_norms[0]) / rep.column_norms[1]
+    );
+    println!(
+        "# body offset estimated from the same registration: singular values {:.4?}, columns \
+         {:.4e} per m, {:.4e} per kg, ratio {:.0} (thesis: ~2000)",
+        rep.body_unknown_singular_values.as_slice(),
+        per_metre(rep.body_unknown_column_norms[0]),
+        rep.body_unknown_column_norms[1],
+        per_metre(rep.body_unknown_column_norms[0]) / rep.body_unknown_column_norms[1]
+    );
 }

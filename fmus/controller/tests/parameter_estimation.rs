@@ -6,31 +6,11 @@
 
 mod common;
 
-use common::{fraction, offset, plant};
-use controller::params::thesis_measurement_noise;
-use controller::{BodyOffset, NominalModel, ParameterEstimator, ParametricModel, Pose};
-use nalgebra::{DMatrix, DVector};
-use patient::Parameters;
-
-/// Metres of neck length per unit of the neck length scale: `(s - 1)` times the C1-skull
-/// point's height, 123.5 mm (`patient::model::Parameters::neck_length`).
-const NECK_METRES_PER_SCALE: f64 = 0.1235;
-
-/// Body offsets of the ten fractions, within one standard deviation of Eq. (7-39).
-fn offsets() -> [Pose; 10] {
-    [
-        offset(0.5, 1.0, -1.5),
-        offset(-0.8, -2.0, 0.5),
-        offset(0.3, 1.5, 2.0),
-        offset(-0.2, -0.5, -2.2),
-        offset(0.9, 2.2, 1.0),
-        offset(-0.6, 0.8, -1.0),
-        offset(0.4, -1.8, 1.6),
-        offset(-1.0, 1.2, 0.3),
-        offset(0.7, -1.1, -0.7),
-        offset(-0.3, 2.0, 1.2),
-    ]
-}
+use common::{
+    estimator, fraction, fraction_parameters, fraction_start, nominal_with, offsets, plant,
+    NECK_METRES_PER_SCALE,
+};
+use controller::{BodyOffset, ObservabilityReport, ParametricModel};
 
 #[test]
 fn neck_length_is_estimated_within_about_five_fractions_on_the_patient() {
@@ -45,12 +25,7 @@ fn neck_length_is_estimated_within_about_five_fractions_on_the_patient() {
     // moves little, but it must stay consistent with its own covariance (within 3 sd).
     let base = plant();
     let theta0 = base.nominal_parameters();
-    // Prior: 10 % on the neck length scale, 0.5 kg on the mass; random walk (Eq. 7-36): the
-    // length is static (1e-3 per fraction), the mass may drift 0.05 kg per fraction.
-    let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.1f64.powi(2), 0.5f64.powi(2)]));
-    let q_theta =
-        DMatrix::from_diagonal(&DVector::from_vec(vec![1e-3f64.powi(2), 0.05f64.powi(2)]));
-    let mut est = ParameterEstimator::new(theta0.clone(), p0, q_theta, thesis_measurement_noise());
+    let mut est = estimator(&theta0);
     // Iterated update (Gauss-Newton, see controller::estimation); p^b refitted (the default).
     est.iterations = 10;
     assert!(matches!(est.body_offset, BodyOffset::Refitted { .. }));
@@ -58,27 +33,9 @@ fn neck_length_is_estimated_within_about_five_fractions_on_the_patient() {
     let mut failed = Vec::new();
     let mut first = None;
     for (l, pb) in offsets().iter().enumerate() {
-        // Eq. (7-40): theta_l = diag(1, 0.95^0.1)^l theta_0 with the length 10 % longer.
-        let truth = Parameters {
-            neck_length_scale: 1.1,
-            head_mass: theta0[1] * 0.95f64.powf(0.1 * l as f64),
-            ..base.parameters
-        };
-        let plant_l = base.with_parameters(truth).unwrap();
-        let pr = plant_l.reference().unwrap();
-        let u0 = controller::input(&Pose::zeros(), &pr.input);
-        let r = plant_l.output(
-            &controller::state(&Pose::zeros(), &Pose::zeros(), &pr.q),
-            &u0,
-        );
-        let nominal = patient::nominal::Nominal::new(
-            base.with_parameters(Parameters {
-                neck_length_scale: est.theta[0],
-                head_mass: est.theta[1],
-                ..base.parameters
-            })
-            .unwrap(),
-        );
+        let truth = fraction_parameters(&base, &theta0, l);
+        let (plant_l, r, u0) = fraction_start(&base, truth);
+        let nominal = nominal_with(&base, &est.theta);
         match fraction(&plant_l, &nominal, &r, &u0, pb, 3) {
             Ok(f) => {
                 let up = est
@@ -123,21 +80,6 @@ fn neck_length_is_estimated_within_about_five_fractions_on_the_patient() {
         );
     }
     let rep = first.expect("a fraction ran");
-    let per_metre = rep.column_norms[0] / NECK_METRES_PER_SCALE;
-    let per_metre_unknown = rep.body_unknown_column_norms[0] / NECK_METRES_PER_SCALE;
-    eprintln!(
-        "observability of theta (first fraction, R^-1/2 dy/dtheta): p^b known: singular values {:.4?} \
-         (scale, kg), column norms {:.4e} per m of neck, {:.4e} per kg, ratio {:.0}; p^b estimated too: \
-         singular values {:.4?}, column norms {:.4e} per m, {:.4e} per kg, ratio {:.0}",
-        rep.singular_values.as_slice(),
-        per_metre,
-        rep.column_norms[1],
-        per_metre / rep.column_norms[1],
-        rep.body_unknown_singular_values.as_slice(),
-        per_metre_unknown,
-        rep.body_unknown_column_norms[1],
-        per_metre_unknown / rep.body_unknown_column_norms[1]
-    );
     eprintln!(
         "neck length scale errors per fraction: {:?}; failed fractions {failed:?}",
         neck_errors
@@ -153,8 +95,28 @@ fn neck_length_is_estimated_within_about_five_fractions_on_the_patient() {
     // The closed loop itself (not the estimator) may fail a fraction (see the report); the
     // estimate must not depend on every fraction.
     assert!(failed.len() <= 2, "failed fractions {failed:?}");
-    // The mass is far less observable than the length (per m and per kg), with p^b known and
-    // with p^b estimated from the same registration; both remain observable (full rank).
+    mass_is_far_less_observable_than_the_neck_length(&rep);
+}
+
+/// The observability of `theta` at the first fraction: printed, and the mass far less
+/// observable than the length (per m and per kg), with p^b known and with p^b estimated from the
+/// same registration; both remain observable (full rank).
+fn mass_is_far_less_observable_than_the_neck_length(rep: &ObservabilityReport) {
+    let per_metre = rep.column_norms[0] / NECK_METRES_PER_SCALE;
+    let per_metre_unknown = rep.body_unknown_column_norms[0] / NECK_METRES_PER_SCALE;
+    eprintln!(
+        "observability of theta (first fraction, R^-1/2 dy/dtheta): p^b known: singular values {:.4?} \
+         (scale, kg), column norms {:.4e} per m of neck, {:.4e} per kg, ratio {:.0}; p^b estimated too: \
+         singular values {:.4?}, column norms {:.4e} per m, {:.4e} per kg, ratio {:.0}",
+        rep.singular_values.as_slice(),
+        per_metre,
+        rep.column_norms[1],
+        per_metre / rep.column_norms[1],
+        rep.body_unknown_singular_values.as_slice(),
+        per_metre_unknown,
+        rep.body_unknown_column_norms[1],
+        per_metre_unknown / rep.body_unknown_column_norms[1]
+    );
     assert!(per_metre > 100.0 * rep.column_norms[1]);
     assert!(per_metre_unknown > 100.0 * rep.body_unknown_column_norms[1]);
     assert!(rep.body_unknown_singular_values.iter().all(|s| *s > 0.1));
