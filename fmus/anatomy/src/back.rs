@@ -146,7 +146,7 @@ mod tests {
     use crate::neck::{Coordinates, Link};
     use crate::pose::Pose;
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
+    use common::DEG;
 
     /// Analytic intersection of the ray `o + t d` with an ellipsoid (smallest positive root).
     fn ellipsoid_hit(e: &Ellipsoid, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<f64> {

@@ -17,10 +17,10 @@
 //! `h` is invertible for `|beta| < 90 deg` (gimbal lock at `|beta| = 90 deg`, Section 6-2-1);
 //! `alpha` and `gamma` are returned in `(-180, 180] deg`.
 
-use nalgebra::{IsometryMatrix3, Matrix3, Matrix4, Rotation3, Translation3, Vector3, Vector6};
+use nalgebra::{IsometryMatrix3, Matrix3, Matrix4, Rotation3, Translation3, Vector3};
 
 /// A pose `[alpha, beta, gamma, x, y, z]` in rad and m (Eq. 6-8, frame of Fig. 6-2).
-pub type Pose = Vector6<f64>;
+pub use common::Pose;
 
 /// A rigid transform `H` (Eq. 6-6) with its rotation stored as a matrix.
 pub type Transform = IsometryMatrix3<f64>;

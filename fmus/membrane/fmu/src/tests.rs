@@ -1103,12 +1103,9 @@ fn memo_of_the_last_evaluation_is_invisible() {
 /// check for a correct implementation (the seeds are fixed, so the tests are deterministic).
 const Z: f64 = 4.0;
 
-/// Chi-square quantile by the Wilson-Hilferty approximation, `k (1 - 2/(9k) + z sqrt(2/(9k)))^3`
-/// (relative error below 1e-5 for k in the thousands).
-fn chi2_quantile(k: f64, z: f64) -> f64 {
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + z * a.sqrt()).powi(3)
-}
+// The chi-square quantile by the Wilson-Hilferty approximation (relative error below 1e-5 for k
+// in the thousands).
+use common::chi2_quantile;
 
 /// `measured_force - force` after each of `n` steps of a geometric-model membrane (cheap) with
 /// noise `sd` and `seed`, the compression changing every step.
