@@ -599,9 +599,9 @@ mod tests {
         // (CC) and 0.5 deg off the true one and its couch 0.05 deg off the command. The
         // skull's CC translation moves one to one with the neck length and with p^b, so the
         // literal update of Eq. (7-37) puts the 3 mm into the neck length. Expected: refitting
-        // p^b (docs/parameter-estimation.md) recovers the true length (10 % longer, Eq. 7-40) to the prior's
-        // pull (the model is affine: Gauss-Newton is exact in one step), the body offset with
-        // it, and the literal update is off by about the 3 mm.
+        // p^b (docs/parameter-estimation.md) recovers the true length (10 % longer, Eq. 7-40)
+        // to the prior's pull (the model is affine: Gauss-Newton is exact in one step), the
+        // body offset with it, and the literal update is off by about the 3 mm.
         let model = LinearModel::two_roi(33);
         let r = thesis_measurement_noise();
         let theta0 = model.nominal_parameters();

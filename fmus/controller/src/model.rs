@@ -10,14 +10,7 @@ use nalgebra::{DMatrix, DVector, Matrix5x6, Matrix6x5, SMatrix};
 use crate::{Input, Joints, Pistons, Pose, State, ACTUATORS, JOINTS, STATE_DIM};
 
 /// The regions of interest that can be registered (Section 7-5-2, Fig. 7-6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-pub enum Roi {
-    Body,
-    C5,
-    C2,
-    /// The end-effector of the kinematic chain; with it the Jacobian has rank 5 (Eq. 7-11).
-    Skull,
-}
+pub use common::Roi;
 
 /// Failure of the nominal model (e.g. the equilibrium search did not converge, Section 7-5-1 2c).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -58,35 +58,9 @@ pub const DEFAULT_REGISTRATION_DURATION: f64 = 60.0;
 /// A stereoscopic measurement is two orthogonal projections (Section 2-4-2).
 pub const IMAGES_PER_MEASUREMENT: u32 = 2;
 
-/// The regions of interest the thesis registers (Section 7-5-2, Fig. 7-6): the body, vertebrae
-/// C5 and C2, and the skull.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum Roi {
-    Body,
-    C5,
-    C2,
-    Skull,
-}
-
-impl Roi {
-    /// All ROIs, in the fixed order of the random draws and of the FMU variables.
-    pub const ALL: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
-
-    /// Lower-case name, as in the FMU variables (`measured_skull_rx`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Roi::Body => "body",
-            Roi::C5 => "c5",
-            Roi::C2 => "c2",
-            Roi::Skull => "skull",
-        }
-    }
-
-    /// Position in [`Roi::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+/// The regions of interest the thesis registers (Section 7-5-2, Fig. 7-6), in the fixed order of
+/// the random draws and of the FMU variables.
+pub use common::Roi;
 
 /// What is wrong with the X-ray settings or the true poses.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

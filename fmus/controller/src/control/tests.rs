@@ -336,15 +336,19 @@ fn f_min_above_f_max_keeps_the_maximum_force() {
     }
 }
 
-#[test]
-fn an_infeasible_force_limit_is_reported_as_an_outcome() {
-    // Current forces above F_max and pistons that may move only 1e-4: no feasible step.
+/// Current forces above F_max and pistons that may move only 1e-4: no feasible step.
+fn infeasible_case() -> Case {
     let limits = Limits {
         max_couch_step: nalgebra::Vector6::repeat(1e-3),
         max_piston_step: 1e-4,
         force_tolerance: 1e-6,
     };
-    let c = case(5, 1.0, &limits, 15.0, 10.0);
+    case(5, 1.0, &limits, 15.0, 10.0)
+}
+
+#[test]
+fn an_infeasible_force_limit_is_reported_as_an_outcome() {
+    let c = infeasible_case();
     let qp = force_correction(&c.problem);
     assert_eq!(qp.outcome, QpOutcome::PrimalInfeasible);
     assert!(!qp.outcome.usable());
@@ -604,12 +608,7 @@ proptest::proptest! {
 fn an_infeasible_problem_falls_back_to_clarabel() {
     // The infeasible case above: the interior-point method does not return a point
     // (it has no infeasibility certificate), Clarabel then reports PrimalInfeasible.
-    let limits = Limits {
-        max_couch_step: nalgebra::Vector6::repeat(1e-3),
-        max_piston_step: 1e-4,
-        force_tolerance: 1e-6,
-    };
-    let c = case(5, 1.0, &limits, 15.0, 10.0);
+    let c = infeasible_case();
     let qp = force_correction(&c.problem);
     assert!(dense_interior_point(&qp.p, &qp.q, &qp.a, &qp.b).is_none());
     assert_eq!(qp.outcome, QpOutcome::PrimalInfeasible);

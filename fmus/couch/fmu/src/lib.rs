@@ -392,7 +392,7 @@ mod tests {
         }
     }
 
-    // ------------------------------------------------ damaged FMU states (issue #17, item 11)
+    // ------------------------------------------ damaged FMU states and random call sequences
 
     use fmu_runtime::testing::{damaged_states_are_refused, fuzz_calls, fuzz_states, Master, Run};
     use rand_chacha::rand_core::{RngCore, SeedableRng};

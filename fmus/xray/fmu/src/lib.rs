@@ -680,7 +680,7 @@ mod tests {
         }
     }
 
-    // ------------------------------------------------ damaged FMU states (issue #17, item 11)
+    // ------------------------------------------ damaged FMU states and random call sequences
 
     use fmu_runtime::fmi2::fmi2Component;
     use fmu_runtime::testing::{
