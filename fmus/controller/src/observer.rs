@@ -78,13 +78,7 @@ impl StateEstimator {
         z: &[Pose],
         valid: &[bool],
     ) -> Result<usize, ModelError> {
-        let used: Vec<usize> = (0..model.rois().len())
-            .filter(|&i| {
-                i < z.len()
-                    && valid.get(i).copied().unwrap_or(false)
-                    && z[i].iter().all(|v| v.is_finite())
-            })
-            .collect();
+        let used = crate::usable_rois(model.rois().len(), z, valid);
         if used.is_empty() {
             return Ok(0);
         }
@@ -150,16 +144,8 @@ impl StateEstimator {
         let rows: Vec<usize> = used.iter().flat_map(|&i| 6 * i..6 * i + 6).collect();
         let h = c.select_rows(&rows);
         let y = y.select_rows(&rows);
-        let mut zv = DVector::zeros(rows.len());
-        for (k, &i) in used.iter().enumerate() {
-            zv.rows_mut(6 * k, 6).copy_from(&z[i]);
-        }
-        let innovation = zv - y;
-        let m = rows.len();
-        let mut r = DMatrix::zeros(m, m);
-        for k in 0..used.len() {
-            r.view_mut((6 * k, 6 * k), (6, 6)).copy_from(&self.r_roi);
-        }
+        let innovation = crate::stacked(z, used) - y;
+        let r = crate::block_diagonal(&self.r_roi, used.len());
         let pd = DMatrix::from_column_slice(STATE_DIM, STATE_DIM, self.p.as_slice());
         let ph = &pd * h.transpose();
         let s = &h * &ph + &r;
@@ -187,15 +173,9 @@ mod tests {
     use crate::synthetic::LinearModel;
     use crate::testutil::*;
     use crate::{input, Pistons};
+    use common::chi2_quantile;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-
-    /// Wilson-Hilferty approximation of the chi-square quantile with `k` degrees of freedom at
-    /// the standard normal quantile `z` (relative error < 1e-4 for k > 1000).
-    fn chi2_quantile(k: f64, z: f64) -> f64 {
-        let a = 2.0 / (9.0 * k);
-        k * (1.0 - a + z * a.sqrt()).powi(3)
-    }
 
     /// Draw from N(0, cov) with the Cholesky factor `l`.
     fn draw<const N: usize>(rng: &mut ChaCha8Rng, l: &SMatrix<f64, N, N>) -> SMatrix<f64, N, 1> {

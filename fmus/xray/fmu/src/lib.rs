@@ -447,8 +447,6 @@ mod tests {
     use fmu_runtime::{Kind, Model, Variables};
     use xray::Roi;
 
-    const DEG: f64 = std::f64::consts::PI / 180.0;
-
     fn initialized(vars: &mut XRayVars) -> Result<XRayFmu, ModelError> {
         fmu_runtime::testing::initialized(vars, None)
     }
@@ -461,9 +459,9 @@ mod tests {
     /// Some true poses inside the capture range.
     fn with_truth(mut v: XRayVars) -> XRayVars {
         v.true_body_tx = 0.003;
-        v.true_c5_rz = 1.0 * DEG;
+        v.true_c5_rz = 1.0_f64.to_radians();
         v.true_c2_ty = -0.004;
-        v.true_skull_rx = 2.0 * DEG;
+        v.true_skull_rx = 2.0_f64.to_radians();
         v.true_skull_tz = 0.006;
         v
     }
@@ -549,7 +547,7 @@ mod tests {
                 // Within 6 sigma of the truth (0.3 deg, 0.4 mm, Table 3-1).
                 let e = p - truth[j];
                 assert!(
-                    e.fixed_rows::<3>(0).amax() < 6.0 * 0.3 * DEG
+                    e.fixed_rows::<3>(0).amax() < (6.0 * 0.3_f64).to_radians()
                         && e.fixed_rows::<3>(3).amax() < 6.0 * 0.4e-3
                 );
             }
@@ -634,7 +632,7 @@ mod tests {
         fmu_runtime::testing::round_trip_resumes(&mut m, &mut v, 1..20, |_, _| {});
     }
 
-    // ------------------------------------------------ damaged FMU states (issue #17, item 11)
+    // ------------------------------------------ damaged FMU states and random call sequences
 
     use fmu_runtime::fmi2::fmi2Component;
     use fmu_runtime::testing::{check_damaged_states, check_fuzz_calls, check_fuzz_states};
@@ -650,9 +648,9 @@ mod tests {
         let s = (k as f64 + 1.0).sin();
         for (n, v) in [
             ("true_body_tx", 0.003 * s),
-            ("true_c5_rz", 1.0 * DEG * s),
+            ("true_c5_rz", 1.0_f64.to_radians() * s),
             ("true_c2_ty", -0.004),
-            ("true_skull_rx", 2.0 * DEG * s),
+            ("true_skull_rx", 2.0_f64.to_radians() * s),
             ("true_skull_tz", 0.006 * s),
             ("measure", if k % 4 == 3 { 0.0 } else { 1.0 }),
         ] {
