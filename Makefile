@@ -85,6 +85,7 @@ run: fmus
 	$(RELEASE)/cradle run --scenarios scenarios/thesis.csv --system scenarios/system.ssd --out results
 
 test: deps venv fmus
+	python3 tests/tools/sizes.py --check
 	$(CARGO) test --workspace --release
 	CRADLE_ROOT=$(CURDIR) $(PY) -m pytest -q tests/fmpy
 

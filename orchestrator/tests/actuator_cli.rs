@@ -68,7 +68,7 @@ fn check_plots(extra: &[&str]) {
             text.contains(p.to_str().unwrap()),
             "path not printed: {text}"
         );
-        // 1000 x 700: the size the figures are drawn at (SIZE in actuator.rs).
+        // 1000 x 700: the size the figures are drawn at (SIZE in the studies crate's actuator/plot.rs).
         assert_eq!(png_size(&p), (1000, 700), "{f}");
     }
     let names: Vec<_> = std::fs::read_dir(&out)

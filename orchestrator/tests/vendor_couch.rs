@@ -332,7 +332,7 @@ impl Hostile {
             .arg("--out")
             .arg(self.dir.join(out));
         // The couch seed of trial 2 (scenario seed 7), as cradle derives it
-        // (orchestrator/master/src/algorithm.rs: component_seed, COUCH_SALT).
+        // (orchestrator/master/src/algorithm/: component_seed, COUCH_SALT).
         let seed = master::algorithm::component_seed(
             master::scenario::trial_seed(7, 2),
             master::algorithm::COUCH_SALT,

@@ -1,7 +1,7 @@
 """An independent master for the cradle system, written with FMPy's FMU2Slave.
 
 It runs one scenario row of a scenario table on the system of an SSP .ssd with the same
-algorithm as `cradle run` (orchestrator/master/src/algorithm.rs), written again from its description
+algorithm as `cradle run` (orchestrator/master/src/algorithm/), written again from its description
 rather than translated: the same seeds (SplitMix64 trial seeds, ChaCha20 body offsets with
 Box-Muller, component seeds), the same order per correction iteration (controller -> couch ->
 anatomy + membranes, the algebraic loop solved by fmi2GetFMUstate/fmi2SetFMUstate rollback

@@ -1,5 +1,5 @@
 //! What the Controller FMU does around [`Controller`] besides FMI, in plain Rust, so that the
-//! FMU (`fmus/controller/fmu`) and `cradle`'s monolithic runner (`orchestrator/studies/src/monolithic.rs`,
+//! FMU (`fmus/controller/fmu`) and `cradle`'s monolithic runner (`orchestrator/studies/src/monolithic/`,
 //! the models linked directly) run one definition of it instead of two copies:
 //!
 //! * [`Tuning`]: the FMU's tuning parameters, standard deviations and limits as a user sets

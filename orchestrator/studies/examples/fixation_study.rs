@@ -1,4 +1,4 @@
-//! The fixation study behind the module note of `anatomy::actuator` (Table 7-4): the skull's
+//! The fixation study behind `docs/actuator_layout.md` (Table 7-4): the skull's
 //! response to the subconscious moments of Table 5-3, linear (the Hessian of `Pi` at the
 //! reference) and nonlinear (the equilibrium re-solved with the pistons held), for the layout
 //! and for the variants the note discusses: A3's earlier choice, A4 on the neck, the neck

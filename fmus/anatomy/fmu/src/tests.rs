@@ -6,30 +6,12 @@ use membrane::{Contact, MechanicsTables, TableSpec};
 use patient::{MembraneModel, Membranes, Patient};
 use std::sync::{Arc, OnceLock};
 
-fn spec() -> TableSpec {
-    if cfg!(debug_assertions) {
-        // Coarse grid over D/R in [0.1, 0.5] (cheap unoptimised); the 10 mm working gaps are
-        // D/R = 0.25 (side) and 0.17 (back).
-        TableSpec {
-            depth_min: 0.1,
-            depth_max: 0.5,
-            n_depth: 9,
-            radius_max: 1.0,
-            n_radius: 11,
-            eta_min: 0.005,
-            eta_max: 1.3,
-            n_eta: 40,
-            substeps: 1,
-        }
-    } else {
-        TableSpec::default()
-    }
-}
-
 fn membranes() -> Membranes {
     static T: OnceLock<Arc<MechanicsTables>> = OnceLock::new();
     let t = T
-        .get_or_init(|| Arc::new(MechanicsTables::generate(Contact::NoSlip, &spec()).unwrap()))
+        .get_or_init(|| {
+            Arc::new(MechanicsTables::generate(Contact::NoSlip, &TableSpec::for_tests()).unwrap())
+        })
         .clone();
     Membranes::table_5_7(&MembraneModel::Physical(t)).unwrap()
 }

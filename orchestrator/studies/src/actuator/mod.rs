@@ -102,13 +102,7 @@ impl Grid {
             Grid::Coarse => TableSpec {
                 depth_min: 0.05,
                 depth_max: 0.8,
-                n_depth: 9,
-                radius_max: 1.0,
-                n_radius: 11,
-                eta_min: 0.005,
-                eta_max: 1.3,
-                n_eta: 40,
-                substeps: 1,
+                ..TableSpec::coarse()
             },
         }
     }

@@ -11,22 +11,6 @@ use super::*;
 use controller::{Input, NominalModel, Roi};
 use fmu_runtime::Model;
 
-/// Coarse grid covering D/R in [0.1, 0.5] (the patient crate's debug grid; the 10 mm
-/// working gaps are D/R = 0.25 side, 0.17 back).
-fn coarse_spec() -> TableSpec {
-    TableSpec {
-        depth_min: 0.1,
-        depth_max: 0.5,
-        n_depth: 9,
-        radius_max: 1.0,
-        n_radius: 11,
-        eta_min: 0.005,
-        eta_max: 1.3,
-        n_eta: 40,
-        substeps: 1,
-    }
-}
-
 /// The FMU's variables with the thesis' nominal model: the point contact of Eq. (6-32), the
 /// head placement weighting the CC location and the generated back, as the `patient` crate's
 /// defaults that the test plants here use (the FMU's defaults are issue #15's decisions).
@@ -199,7 +183,7 @@ fn initial_outputs_are_the_eq_7_38_reference_input() {
 fn physical_membranes_come_from_the_resource_tables() {
     // Expected: the patient crate's reference with the same (coarse) no-slip tables.
     let dir = tempfile::tempdir().unwrap();
-    write_tables(dir.path(), &coarse_spec()).unwrap();
+    write_tables(dir.path(), &TableSpec::coarse()).unwrap();
     let mut v = thesis_vars();
     assert_eq!(v.membrane_model, 1, "physical no-slip is the default");
     initialized(&mut v, Some(dir.path())).unwrap();
@@ -499,7 +483,7 @@ fn physical_membranes_one_iteration_reduces_a_small_misalignment() {
     // As `one_iteration_reduces_a_small_misalignment`, default variant (FC + OB, exact C_k),
     // with the physical no-slip membranes from coarse resource tables on both sides.
     let dir = tempfile::tempdir().unwrap();
-    write_tables(dir.path(), &coarse_spec()).unwrap();
+    write_tables(dir.path(), &TableSpec::coarse()).unwrap();
     let tables = table_file::load(&dir.path().join(NO_SLIP_TABLES)).unwrap();
     let p = plant(MembraneModel::Physical(Arc::new(tables)));
     let (r, _) = reference_output(&p);

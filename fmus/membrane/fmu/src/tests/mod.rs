@@ -11,27 +11,12 @@ use fmu_runtime::modeldesc::Causality;
 use fmu_runtime::{Kind, Model, Variables};
 use std::sync::OnceLock;
 
-/// Coarse grid covering D/R in [0.1, 0.5]: gaps of 3.9-19.7 mm for the side set.
-fn coarse_spec() -> TableSpec {
-    TableSpec {
-        depth_min: 0.1,
-        depth_max: 0.5,
-        n_depth: 9,
-        radius_max: 1.0,
-        n_radius: 11,
-        eta_min: 0.005,
-        eta_max: 1.3,
-        n_eta: 40,
-        substeps: 1,
-    }
-}
-
 /// A resource folder holding coarse tables, written once per test binary.
 fn resources() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let d = tempfile::tempdir().unwrap();
-        write_tables(d.path(), &coarse_spec()).unwrap();
+        write_tables(d.path(), &TableSpec::coarse()).unwrap();
         d
     })
     .path()

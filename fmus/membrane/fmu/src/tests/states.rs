@@ -72,7 +72,7 @@ fn restored_state_reads_its_tables_from_the_folder_of_its_instance() {
     // initialized) in another folder; A and its folder are gone. The tables must be read from
     // the new instance's folder, the file having the recorded fingerprint.
     let first = tempfile::tempdir().unwrap();
-    write_tables(first.path(), &coarse_spec()).unwrap();
+    write_tables(first.path(), &TableSpec::coarse()).unwrap();
     let mut va = MembraneVars {
         leak_rate: 1e-8,
         piston: 0.7,
