@@ -7,26 +7,12 @@
 //! limit + six ChaCha8 normal deviates), and the same pair on the C lag FMU of `tests/cfmu`
 //! (a trivial model, so its time is the FFI and runtime floor of a C-written FMU).
 
-use std::path::PathBuf;
-
 use couch::{Couch, CouchSettings, Pose};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use fmi_import::{Fmu, InstanceOptions};
 
 #[path = "../it/import_support.rs"]
 mod support;
-
-fn fmu(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../target/fmus")
-        .join(format!("{name}.fmu"));
-    assert!(
-        p.exists(),
-        "{} is missing: run `make fmus` first",
-        p.display()
-    );
-    p
-}
 
 fn step_and_get(c: &mut Criterion, label: &str, path: &std::path::Path, output: &str) {
     let fmu = Fmu::load(path).expect("load");
@@ -56,7 +42,7 @@ fn benches(c: &mut Criterion) {
     step_and_get(
         c,
         "importer/couch_fmu/do_step+get_real",
-        &fmu("Couch"),
+        &support::built_fmu("Couch"),
         "achieved_rx",
     );
 

@@ -129,3 +129,16 @@ pub fn write_csv(dir: &Path, name: &str, text: &str) -> PathBuf {
 pub fn py_isclose(a: f64, b: f64) -> bool {
     a == b || (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
 }
+
+/// One of the project's FMUs, `target/fmus/<name>.fmu` (built by `make fmus`).
+pub fn built_fmu(name: &str) -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../target/fmus")
+        .join(format!("{name}.fmu"));
+    assert!(
+        p.exists(),
+        "{} is missing: run `make fmus` first",
+        p.display()
+    );
+    p
+}

@@ -5,24 +5,13 @@
 //! from the `couch` physics crate called directly with the same seed and settings, an
 //! independent path to the same numbers: FMU glue, importer and packaging must add nothing.
 
-use std::path::PathBuf;
+#[path = "import_support.rs"]
+mod support;
 
 use couch::{Couch, CouchSettings, Pose};
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common};
 use fmi::traits::FmiImport;
-
-fn fmu(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../target/fmus")
-        .join(format!("{name}.fmu"));
-    assert!(
-        p.exists(),
-        "{} is missing: run `make fmus` first",
-        p.display()
-    );
-    p
-}
 
 fn vr(import: &Fmi2Import, name: &str) -> u32 {
     import
@@ -37,7 +26,7 @@ const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];
 #[test]
 fn couch_fmu_steps_through_rust_fmi_like_the_library() {
     let import: Fmi2Import =
-        fmi::import::from_path(fmu("Couch")).expect("rust-fmi imports Couch.fmu");
+        fmi::import::from_path(support::built_fmu("Couch")).expect("rust-fmi imports Couch.fmu");
     assert_eq!(import.model_description().fmi_version, "2.0");
     let mut inst = import
         .instantiate_cs("couch", false, true)
@@ -92,7 +81,7 @@ fn couch_fmu_steps_through_rust_fmi_like_the_library() {
 fn couch_fmu_without_noise_returns_the_limited_command() {
     // With both sigmas 0 the achieved pose is the command clamped to the travel range (Sec. 7-2):
     // expected values computed here by hand from the default limits 3 deg and 50 mm.
-    let import: Fmi2Import = fmi::import::from_path(fmu("Couch")).unwrap();
+    let import: Fmi2Import = fmi::import::from_path(support::built_fmu("Couch")).unwrap();
     let mut inst = import.instantiate_cs("couch0", false, true).unwrap();
     inst.setup_experiment(None, 0.0, None).unwrap();
     let sig = [
@@ -135,7 +124,7 @@ fn couch_fmu_without_noise_returns_the_limited_command() {
 #[test]
 fn xray_fmu_loads_and_steps_through_rust_fmi() {
     let import: Fmi2Import =
-        fmi::import::from_path(fmu("XRay")).expect("rust-fmi imports XRay.fmu");
+        fmi::import::from_path(support::built_fmu("XRay")).expect("rust-fmi imports XRay.fmu");
     let mut inst = import.instantiate_cs("xray", false, true).unwrap();
     inst.setup_experiment(None, 0.0, None).unwrap();
     inst.enter_initialization_mode().unwrap();

@@ -70,34 +70,9 @@ impl Link {
     }
 }
 
-/// Regions of interest (Section 7-5-2, Fig. 7-6), in the order of the X-ray crate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum Roi {
-    Body,
-    C5,
-    C2,
-    Skull,
-}
-
-impl Roi {
-    /// All ROIs in their fixed order.
-    pub const ALL: [Roi; 4] = [Roi::Body, Roi::C5, Roi::C2, Roi::Skull];
-
-    /// Lower-case name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Roi::Body => "body",
-            Roi::C5 => "c5",
-            Roi::C2 => "c2",
-            Roi::Skull => "skull",
-        }
-    }
-
-    /// Position in [`Roi::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+/// Regions of interest (Section 7-5-2, Fig. 7-6): the one definition the X-ray imager and the
+/// controller use too.
+pub use common::Roi;
 
 /// A set of ROIs (bit `i` = `Roi::ALL[i]`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]

@@ -166,6 +166,21 @@ pub fn pistons_of(u: &Input) -> Pistons {
     u.fixed_rows::<8>(6).into_owned()
 }
 
+/// The largest 3D rotation (deg) and translation (mm) error over the ROIs of the stacked poses
+/// `r` (reference) and `y` (actual), six rows per ROI (App. B-3): the figures the thesis reports
+/// and the tests compare with it.
+pub fn errors_3d(r: &DVector<f64>, y: &DVector<f64>) -> (f64, f64) {
+    let e = r - y;
+    let n = e.len() / 6;
+    let rot = (0..n)
+        .map(|i| e.rows(6 * i, 3).norm().to_degrees())
+        .fold(0.0, f64::max);
+    let tra = (0..n)
+        .map(|i| e.rows(6 * i + 3, 3).norm() * 1e3)
+        .fold(0.0, f64::max);
+    (rot, tra)
+}
+
 /// The ROIs of a registration `z` that an update can use, of the model's `n_rois`: flagged
 /// `valid` and finite (shared by the intrafraction EKF and the parameter update).
 pub(crate) fn usable_rois(n_rois: usize, z: &[Pose], valid: &[bool]) -> Vec<usize> {

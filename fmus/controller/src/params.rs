@@ -32,6 +32,28 @@ pub struct Options {
     pub observer: bool,
 }
 
+impl Options {
+    /// The four controller variants of Fig. 7-4: force correction on/off, observer on/off.
+    pub const ALL: [Options; 4] = [
+        Options {
+            force_correction: true,
+            observer: true,
+        },
+        Options {
+            force_correction: true,
+            observer: false,
+        },
+        Options {
+            force_correction: false,
+            observer: true,
+        },
+        Options {
+            force_correction: false,
+            observer: false,
+        },
+    ];
+}
+
 impl Default for Options {
     /// "Unless otherwise specified, the controller uses an observer and includes force
     /// correction" (Section 7-5-2).

@@ -21,7 +21,9 @@
 // Negated comparisons on purpose: a NaN must count as a failure.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use controller::{Controller, NominalModel, Observation, Options, Pose, Roi, Settings, Status};
+use controller::{
+    errors_3d, Controller, NominalModel, Observation, Options, Pose, Roi, Settings, Status,
+};
 use nalgebra::{DVector, Vector3};
 use patient::{MembraneModel, Membranes, Parameters, Patient};
 
@@ -48,19 +50,6 @@ fn weighted(r: &DVector<f64>, y: &DVector<f64>) -> f64 {
         })
         .map(|x| x * x)
         .sum()
-}
-
-/// Largest 3D rotation (deg) and translation (mm) error over the ROIs (App. B-3).
-fn errors_3d(r: &DVector<f64>, y: &DVector<f64>) -> (f64, f64) {
-    let e = r - y;
-    let n = e.len() / 6;
-    let rot = (0..n)
-        .map(|i| e.rows(6 * i, 3).norm().to_degrees())
-        .fold(0.0, f64::max);
-    let tra = (0..n)
-        .map(|i| e.rows(6 * i + 3, 3).norm() * 1e3)
-        .fold(0.0, f64::max);
-    (rot, tra)
 }
 
 struct Run {
@@ -134,25 +123,6 @@ fn run(p: &Patient, pb: &Pose, options: Options, iterations: usize) -> Run {
     out
 }
 
-const VARIANTS: [Options; 4] = [
-    Options {
-        force_correction: true,
-        observer: true,
-    },
-    Options {
-        force_correction: true,
-        observer: false,
-    },
-    Options {
-        force_correction: false,
-        observer: true,
-    },
-    Options {
-        force_correction: false,
-        observer: false,
-    },
-];
-
 fn offset(rz_deg: f64, tx_mm: f64, ty_mm: f64) -> Pose {
     Pose::new(
         0.0,
@@ -175,7 +145,7 @@ fn the_alignment_error_never_grows_and_falls_towards_zero() {
     ];
     let mut failures = Vec::new();
     for (name, pb) in offsets {
-        for options in VARIANTS {
+        for options in Options::ALL {
             let r = run(&p, &pb, options, 6);
             eprintln!(
                 "{name} {options:?}:\n  ||L^-1 e||^2 {:.4?}\n  3D errors (deg, mm) {:.4?}\n  EKF max |x_hat - x| {:?}\n  {:?}",

@@ -35,30 +35,11 @@ fn controller(model: &LinearModel, options: Options) -> Controller {
     Controller::new(model, s, model.reference(), u0(model)).unwrap()
 }
 
-const ALL_OPTIONS: [Options; 4] = [
-    Options {
-        force_correction: true,
-        observer: true,
-    },
-    Options {
-        force_correction: true,
-        observer: false,
-    },
-    Options {
-        force_correction: false,
-        observer: true,
-    },
-    Options {
-        force_correction: false,
-        observer: false,
-    },
-];
-
 #[test]
 fn closed_loop_aligns_a_body_offset_in_every_variant() {
     // Expected (noise-free, exact affine model): the first correction removes the body
     // offset of Eq. (7-39) and the next measurement reports Aligned (Table 3-1 thresholds).
-    for options in ALL_OPTIONS {
+    for options in Options::ALL {
         let model = LinearModel::two_roi(41);
         let mut c = controller(&model, options);
         let mut rng = ChaCha8Rng::seed_from_u64(42);
@@ -116,7 +97,7 @@ fn without_the_hold_an_aligned_registration_is_still_corrected() {
 fn unobservable_registration_asks_for_a_repeat_and_repeats_are_fused() {
     // Eq. (7-10): the body alone is not observable -> RepeatMeasurement, command held; a
     // repeat in which only the skull registers completes O' (Eq. 7-14) -> correction.
-    for options in ALL_OPTIONS {
+    for options in Options::ALL {
         let model = LinearModel::two_roi(43);
         let mut c = controller(&model, options);
         let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(44), 1.0);
@@ -149,7 +130,7 @@ fn a_single_roi_corrects_only_when_observability_is_waived() {
     let model = LinearModel::new(&[Roi::Skull], 54);
     let pb = body_offset(&mut ChaCha8Rng::seed_from_u64(55), 1.0);
     for (require, expected_correction) in [(true, false), (false, true)] {
-        for options in ALL_OPTIONS {
+        for options in Options::ALL {
             let mut s = Settings::thesis(1);
             s.options = options;
             s.require_observability = require;
@@ -403,7 +384,7 @@ fn a_clamping_force_above_f_max_is_relieved_by_deflating_beyond_the_step_limit()
     let n = force_sensitivity(&eq, &f);
     let pair = n[(2, 6 + 2)] + n[(2, 6 + 3)];
     assert!(pair > 0.0, "deflating the pair relieves A3: {pair}");
-    for options in ALL_OPTIONS {
+    for options in Options::ALL {
         let mut c = controller(&model, options);
         let f_max = c.settings().f_max;
         let limits = c.settings().limits.clone();
@@ -481,7 +462,7 @@ proptest! {
         // Both force models: rank N = 8 (springs) and rank N = 5 (thesis, paired rows).
         let model = if paired { LinearModel::two_roi(51).with_paired_forces() } else { LinearModel::two_roi(51) };
         let mut settings = Settings::thesis(2);
-        settings.options = ALL_OPTIONS[options_index];
+        settings.options = Options::ALL[options_index];
         let limits = settings.limits.clone();
         // Fig. 7-8 case 3: F_max = 20 N, below the back pair's share of the head's weight.
         if low_f_max {

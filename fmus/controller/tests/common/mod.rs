@@ -6,7 +6,8 @@
 
 use controller::params::thesis_measurement_noise;
 use controller::{
-    Controller, Input, NominalModel, Observation, ParameterEstimator, Pose, Roi, Settings, State,
+    errors_3d, Controller, Input, NominalModel, Observation, ParameterEstimator, Pose, Roi,
+    Settings, State,
 };
 use nalgebra::{DMatrix, DVector, Vector3};
 use patient::{MembraneModel, Membranes, Parameters, Patient};
@@ -103,19 +104,6 @@ pub fn fraction_start(base: &Patient, truth: Parameters) -> (Patient, DVector<f6
         &u0,
     );
     (plant, r, u0)
-}
-
-/// Largest 3D rotation (deg) and translation (mm) error over the ROIs (App. B-3).
-pub fn errors_3d(r: &DVector<f64>, y: &DVector<f64>) -> (f64, f64) {
-    let e = r - y;
-    let n = e.len() / 6;
-    let rot = (0..n)
-        .map(|i| e.rows(6 * i, 3).norm().to_degrees())
-        .fold(0.0, f64::max);
-    let tra = (0..n)
-        .map(|i| e.rows(6 * i + 3, 3).norm() * 1e3)
-        .fold(0.0, f64::max);
-    (rot, tra)
 }
 
 /// What one fraction leaves for the parameter update (Eq. 7-37).

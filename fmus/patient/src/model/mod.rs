@@ -754,16 +754,6 @@ impl Patient {
     }
 }
 
-/// The anatomy ROI of a controller ROI.
-pub fn anatomy_roi(r: controller::Roi) -> anatomy::Roi {
-    match r {
-        controller::Roi::Body => anatomy::Roi::Body,
-        controller::Roi::C5 => anatomy::Roi::C5,
-        controller::Roi::C2 => anatomy::Roi::C2,
-        controller::Roi::Skull => anatomy::Roi::Skull,
-    }
-}
-
 /// Force law helpers shared with the nominal model: force, `dF/dq` and `dF/du` (diagonal) at
 /// `q` for the geometry of `cfg`.
 pub(crate) fn forces_at<L: ActuatorLaw>(

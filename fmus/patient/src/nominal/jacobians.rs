@@ -16,7 +16,7 @@ use anatomy::placement::{place_head, skull_in_device};
 use anatomy::pose::transform_from_pose;
 use anatomy::Coordinates;
 
-use crate::model::{anatomy_roi, Configuration, Patient};
+use crate::model::{Configuration, Patient};
 use crate::PatientError;
 
 use super::wrap_angle;
@@ -26,7 +26,7 @@ impl Patient {
     pub fn roi_poses(&self, q: &Joints) -> Result<Vec<Pose>, PatientError> {
         self.rois
             .iter()
-            .map(|r| Ok(roi_output(&self.model, &self.lower, q, anatomy_roi(*r))?.pose))
+            .map(|r| Ok(roi_output(&self.model, &self.lower, q, *r)?.pose))
             .collect()
     }
 

@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Matrix6x5};
 use anatomy::lower_neck::roi_output;
 use anatomy::pose::{angle_rate_map, angular_velocity_map, compose, rotation_from_angles, skew};
 
-use crate::model::{anatomy_roi, Configuration, Parameters, Patient};
+use crate::model::{Configuration, Parameters, Patient};
 use crate::PatientError;
 
 fn err(e: PatientError) -> ModelError {
@@ -103,7 +103,7 @@ impl NominalModel for Patient {
         let n = self.rois.len();
         let mut c = DMatrix::from_element(6 * n, controller::STATE_DIM, f64::NAN);
         for (i, r) in self.rois.iter().enumerate() {
-            let Ok(o) = roi_output(&self.model, &self.lower, &q, anatomy_roi(*r)) else {
+            let Ok(o) = roi_output(&self.model, &self.lower, &q, *r) else {
                 continue;
             };
             let (dy_b, dy_c) = pose_sum_jacobians(&base, &o.pose);
@@ -134,7 +134,7 @@ impl NominalModel for Patient {
         self.rois
             .iter()
             .map(|r| {
-                roi_output(&self.model, &self.lower, q, anatomy_roi(*r))
+                roi_output(&self.model, &self.lower, q, *r)
                     .map(|o| o.jacobian)
                     .unwrap_or_else(|_| Matrix6x5::from_element(f64::NAN))
             })

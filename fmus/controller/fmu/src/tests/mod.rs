@@ -8,7 +8,7 @@
 //! Run optimised (`cargo test --release -p controller-fmu`): one iteration is ~0.1 s there.
 
 use super::*;
-use controller::{Input, NominalModel, Roi};
+use controller::{errors_3d, Input, NominalModel, Roi};
 use fmu_runtime::Model;
 
 /// The FMU's variables with the thesis' nominal model: the point contact of Eq. (6-32), the
@@ -92,19 +92,6 @@ fn set_inputs(v: &mut ControllerVars, y: &nalgebra::DVector<f64>, f: &Pistons, c
     (
         v.couch_rx, v.couch_ry, v.couch_rz, v.couch_tx, v.couch_ty, v.couch_tz,
     ) = (couch[0], couch[1], couch[2], couch[3], couch[4], couch[5]);
-}
-
-/// Largest 3D rotation (deg) and translation (mm) error over the ROIs (App. B-3).
-fn errors_3d(r: &nalgebra::DVector<f64>, y: &nalgebra::DVector<f64>) -> (f64, f64) {
-    let e = r - y;
-    let n = e.len() / 6;
-    let rot = (0..n)
-        .map(|i| e.rows(6 * i, 3).norm().to_degrees())
-        .fold(0.0, f64::max);
-    let tra = (0..n)
-        .map(|i| e.rows(6 * i + 3, 3).norm() * 1e3)
-        .fold(0.0, f64::max);
-    (rot, tra)
 }
 
 /// `||L^-1 (r - y)||^2`, Eq. (7-22), with the default sigmas 0.4 deg and 0.7 mm.
