@@ -388,7 +388,7 @@ fn compare_stop_rules(s: &master::scenario::Scenario, predicted: &Plan, sm: &Sta
 }
 
 /// One anatomy try (restore, inputs, fmi2DoStep) at the start of a step, and at its fixed
-/// point (the confirming try of the old rule): trial 0's step 2 replayed; its state saved in
+/// point (the confirming try of `LoopStop::Measured`): trial 0's step 2 replayed; its state saved in
 /// `st`.
 fn anatomy_try(
     ex: &mut Execution<'_>,
@@ -479,7 +479,12 @@ fn breakdown(ssd: &Path) {
         "breakdown of one correction iteration: {} ({trials} trials), one core",
         s.name
     );
-    print_stats("loop stop Measured (the old rule)", &model, &measured, &sm);
+    print_stats(
+        "loop stop Measured (one confirming try more)",
+        &model,
+        &measured,
+        &sm,
+    );
     print_stats("loop stop Predicted (the default)", &model, &predicted, &sp);
     // The same fixed point: compare the iterations both rules completed.
     compare_stop_rules(s, &predicted, &sm, &sp);
@@ -489,7 +494,7 @@ fn breakdown(ssd: &Path) {
     let n = 2000;
     let mut st = None;
     // One anatomy try (restore, inputs, fmi2DoStep) at the start of a step, and at its fixed
-    // point (the confirming try of the old rule): trial 0's step 2 replayed.
+    // point (the confirming try of `LoopStop::Measured`): trial 0's step 2 replayed.
     anatomy_try(&mut ex, &predicted, &mut scratch, s, &mut st);
     let save = micro(n, || ex.save(a, &mut st).unwrap());
     let restore = micro(n, || ex.restore(a, st.as_ref().unwrap()).unwrap());

@@ -104,7 +104,7 @@ enum Command {
         /// The comparison document to write.
         #[arg(long, default_value = "docs/validation.md")]
         doc: PathBuf,
-        /// Scenario table of the contact model's sensitivity (issue #15): pairs of rows
+        /// Scenario table of the contact model's sensitivity: pairs of rows
         /// `align_<variant>` (Table 7-2, Fig. 7-3) and `fix_<variant>` (Table 7-4), run after
         /// the thesis cases into <out>/sensitivity/ and tabulated in the document.
         #[arg(long, default_value = "scenarios/contact_sensitivity.csv")]

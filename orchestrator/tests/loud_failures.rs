@@ -1,8 +1,8 @@
-//! Loud failures (issue #17, items 4, 5 and the smaller ones): a run whose trials all fail,
+//! Loud failures (5 and the smaller ones): a run whose trials all fail,
 //! or more than `--max-failed-share` of them, exits with status 1 after writing its results; a
 //! header-only table, scenario names `.`, `..` or hidden, and `--loop-max-iterations 0` are
 //! one-line errors with nothing written; a relative `--fmu-cache` folder gives the FMUs a
-//! valid resource URI (it used to become the URI's host, and Controller.fmu refused every
+//! valid resource URI (not the URI's host: with that, Controller.fmu would refuse every
 //! trial while `cradle run` exited 0).
 //!
 //! The stand-in system of `master_support` (real Couch and XRay FMUs, C stand-ins for the

@@ -287,8 +287,8 @@ fn check(d: Diff) {
 }
 
 /// Trials where the two runs are known to part (none): with the point contact,
-/// `smoke_nofc_noob` trial 0 parted from iteration 1 on (ROI poses 0.12 apart; issue #6's
-/// open finding); with the system's defaults of issue #15 (stuck patches, the CC-free
+/// `smoke_nofc_noob` trial 0 parted from iteration 1 on (ROI poses 0.12 apart, a cause
+/// not established); with the system's defaults (docs/contact.md: stuck patches, the CC-free
 /// placement, the thesis' back) it agrees like the others. A trial listed here must still
 /// part; the test fails once it agrees again.
 const KNOWN_DIVERGENT: &[(&str, u32)] = &[];

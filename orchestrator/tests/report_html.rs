@@ -1,4 +1,4 @@
-//! `<out>/index.html` (issue #20 item 5): one page per run with every scenario's summary
+//! `<out>/index.html`: one page per run with every scenario's summary
 //! table, plots, requirement verdicts, failed trials with their causes and provenance; opened
 //! in headless Chromium (Debian's `chromium`, which `make deps` installs) it loads every image
 //! with no console message, and its screenshot is not blank.

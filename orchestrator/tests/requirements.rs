@@ -1,4 +1,4 @@
-//! Requirement verdicts (issue #20 item 4): `cradle run` and `cradle merge` judge every scenario
+//! Requirement verdicts: `cradle run` and `cradle merge` judge every scenario
 //! on a requirements table and write `<out>/requirements.csv`; `--require` makes a miss exit
 //! status 3; a bad table is one line and nothing runs. The values are checked against the
 //! result files they come from (summary.csv, run.json), read independently here.

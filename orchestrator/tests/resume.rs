@@ -1,4 +1,4 @@
-//! Durable runs (issue #17): every finished trial is journaled in `<out>/.cradle-journal/` as it
+//! Durable runs: every finished trial is journaled in `<out>/.cradle-journal/` as it
 //! ends; after kill -9, SIGINT or SIGTERM, `cradle run --resume` continues the run and its
 //! results equal those of an uninterrupted run, byte for byte (the reference is that
 //! uninterrupted run, made here). SIGTERM to `--processes 2` leaves no process and no temporary

@@ -296,7 +296,7 @@ fn counts_above_their_documented_limits_are_refused() {
         error("name,seed,iterations\na,1,1000000000\n"),
         "t.csv:2: column `iterations`: `1000000000` is above the limit 1000 (see scenarios/README.md)"
     );
-    // Beyond u32 as well (it used to be "not an integer").
+    // Beyond u32 as well: still "above the limit", not "not an integer".
     assert_eq!(
         error("name,seed,trials\na,1,4294967296\n"),
         "t.csv:2: column `trials`: `4294967296` is above the limit 1000000 (see scenarios/README.md)"

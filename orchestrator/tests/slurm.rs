@@ -1,4 +1,4 @@
-//! `cradle slurm submit` on a real single-node Slurm cluster (issue #19), started here by
+//! `cradle slurm submit` on a real single-node Slurm cluster, started here by
 //! tests/slurm/cluster.sh (slurm-wlm and munge: `make deps` installs them): the array job of 3
 //! shards and the merge job after it give every result file of one `cradle run` of the same
 //! table, byte for byte (run.json aside, which lists the shards). Bad input is one line with

@@ -1,4 +1,4 @@
-//! SSP archives (issue #20 item 1): `cradle ssp export` writes the system, its FMUs and a
+//! SSP archives: `cradle ssp export` writes the system, its FMUs and a
 //! parameter set per scenario row into one `.ssp`; `cradle run --system X.ssp` on it gives the
 //! results of the `.ssd` it was made from (every data row; the `#` provenance lines name the
 //! archive's files), with the same FMU SHA-256 in run.json; bad archives and bad exports are

@@ -1,4 +1,4 @@
-//! The patient's own surface (issue #20 item 3, docs/surface.md): the `surface` column with
+//! The patient's own surface (docs/surface.md): the `surface` column with
 //! the generated head and neck written to a file at test time gives the built-in head's
 //! results; `cradle check` reports per actuator where its axis meets the surface; a file
 //! that is no closed mesh is one line naming it, with nothing written.

@@ -225,10 +225,10 @@ fn early_termination_records_the_last_successful_time() {
 
 #[test]
 fn a_discarded_step_is_reported_as_the_step_not_as_the_status_query() {
-    // Issue #17 (smaller): built with LAG_DISCARD_AT=0.5, fmi2DoStep from 0.5 returns
+    // Built with LAG_DISCARD_AT=0.5, fmi2DoStep from 0.5 returns
     // fmi2Discard and fmi2GetBooleanStatus(fmi2Terminated) returns fmi2Discard (not
-    // available). The error used to be "fmi2GetBooleanStatus returned fmi2Discard"; it must
-    // name the step, its time and the FMU's message.
+    // available). The error must name the step, its time and the FMU's message, not only
+    // "fmi2GetBooleanStatus returned fmi2Discard".
     let lag = lag_fmu_with(&["LAG_DISCARD_AT=0.5"]);
     let e = run(&lag.fmu, None, 2.0, 0.25, &[]).unwrap_err().to_string();
     assert!(

@@ -190,7 +190,7 @@ mod tests {
 
     #[test]
     fn thesis_back_contacts_match_fig_5_3() {
-        // Acceptance of issue #15 decision 3 for the geometry (the forces are the patient
+        // The thesis' back geometry (docs/contact.md, decision 3; the forces are the patient
         // crate's test): at the reference (no body offset, q = 0) the back pair's contacts,
         // ray cast on the mesh, are on the skull with the surface inclinations of Fig. 5-3
         // (theta2 = 12.5 deg at A4, theta1 = 18.8 deg at A5) within 1 deg, and at its arms

@@ -1,5 +1,5 @@
 //! The patient's own head-and-neck surface, from a mesh file (STL, PLY or OBJ), in place of
-//! the generated head of [`crate::mesh`] (issue #20 item 3; `docs/surface.md`).
+//! the generated head of [`crate::mesh`] (`docs/surface.md`).
 //!
 //! Data flow: the file's bytes ([`parse`]; the caller reads the file and names it in the
 //! error) -> triangles with the vertices welded by exact position and checked (some

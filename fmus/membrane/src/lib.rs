@@ -14,8 +14,8 @@
 //!   distance estimate of Section 5-7-4; [`Actuator::at_input`] solves the free inflation of
 //!   one input once ([`InflatedMembrane`]) for the many compressions of an equilibrium;
 //! * [`params`]: parameters and the thesis' parameter sets (Tables 5-7, 5-8);
-//! * [`tangential`]: the tangential stiffness k_t of a stuck contact patch (issue #15,
-//!   `docs/contact.md`): the mode-1 linearisation of the no-slip state, tabulated with the
+//! * [`tangential`]: the tangential stiffness k_t of a stuck contact patch
+//!   (`docs/contact.md`): the mode-1 linearisation of the no-slip state, tabulated with the
 //!   contact tables, read at an actuator state.
 //!
 //! Units are SI at the public surface of [`actuator`] and [`params`]; the model modules are

@@ -1,5 +1,5 @@
 //! Tangential stiffness k_t of a membrane whose contact patch sticks to the contact surface
-//! (issue #15; derivation in `docs/contact.md`, "Tangential stiffness of a stuck patch").
+//! (derivation in `docs/contact.md`, "Tangential stiffness of a stuck patch").
 //!
 //! **k_t is the second variation of the membrane's own total potential** about its
 //! axisymmetric no-slip state (Sec. 5-5-3, Eqs. 5-18..5-25), in the cos(theta) mode that a

@@ -478,7 +478,7 @@ fn fixation_gap_to_table_3_1_with_the_systems_defaults() {
     // 0.6 mm. With the system's defaults flexion, lateral bending and axial rotation meet it;
     // extension does not: the known gap (the back pair carries the extension moment as a
     // couple over its 101 mm spacing and the neck translations of Eq. 6-28 are soft;
-    // docs/contact.md), which the redesign of the back pair (issue #8) takes. This test states
+    // docs/contact.md), which the redesign of the back pair takes. This test states
     // the gap: the day extension meets the requirement its last assertion fails, and this
     // becomes the requirement test for all four moments. Measured (release, k_t of the mode-1
     // linearisation): extension 0.430 deg / 0.134 mm, flexion 0.177 / 0.056, lateral bending

@@ -16,12 +16,12 @@
 //!
 //! When it has converged ([`LoopStop`]): the default, [`LoopStop::Predicted`], stops as soon as
 //! the distance of the compressions from the fixed point, bounded from the last two changes as
-//! for any contraction, is within [`LoopSettings::tolerance`]. The old rule,
-//! [`LoopStop::Measured`], ran one try more to see the change itself within the tolerance:
-//! with quadratic convergence that try changes nothing but the last bits (1e-17 m) and was one
+//! for any contraction, is within [`LoopSettings::tolerance`]. The alternative,
+//! [`LoopStop::Measured`], runs one try more to see the change itself within the tolerance:
+//! with quadratic convergence that try changes nothing but the last bits (1e-17 m) and is one
 //! try in three or four. On `two_roi_fc_ob` (40 trials x 5 iterations, FMUs of a0042d0):
 //! 3.59 -> 2.84 tries per step; iteration 0 of each trial (same inputs under both rules) ends
-//! within 2.6e-16 m of the old rule's compressions. Once converged the membranes step with the
+//! within 2.6e-16 m of the `Measured` rule's compressions. Once converged the membranes step with the
 //! compressions of the last try.
 //!
 //! A membrane whose relief valve opens (Sec. 5-4-4) has a kink in its force law (the

@@ -235,7 +235,7 @@ pub(crate) fn run_compare(
     };
     let (results, table) = master::report::run(&opts)?;
     print!("{table}");
-    // The contact model's sensitivity (issue #15), same system and trials.
+    // The contact model's sensitivity, same system and trials.
     let sensitivity_rows = match sensitivity {
         None => None,
         Some(table) => {

@@ -1,7 +1,7 @@
 //! The fixation study behind `docs/actuator_layout.md` (Table 7-4): the skull's
 //! response to the subconscious moments of Table 5-3, linear (the Hessian of `Pi` at the
 //! reference) and nonlinear (the equilibrium re-solved with the pistons held), for the layout
-//! and for the variants the note discusses: A3's earlier choice, A4 on the neck, the neck
+//! and for the variants the note discusses: A3 at its alternative place, A4 on the neck, the neck
 //! translations held (Table 5-4's fixed pivot) and other base-plate gaps.
 //! `cargo run --release -p studies --example fixation_study`.
 

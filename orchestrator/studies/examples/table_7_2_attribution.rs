@@ -1,4 +1,4 @@
-//! Where the 1D errors of Table 7-2 come from (issue #6: a cause for each difference above
+//! Where the 1D errors of Table 7-2 come from (a cause for each difference above
 //! 30 %). The two-ROI scenario of `scenarios/thesis.csv` is run with the models linked
 //! directly (`studies::monolithic`, the co-simulation's trial to 1e-9) in variants that switch
 //! one source of error off at a time, and the first correction of every trial is classified

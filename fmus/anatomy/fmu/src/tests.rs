@@ -83,7 +83,7 @@ fn set_membrane(vars: &mut AnatomyVars, i: usize, v: [f64; 5]) {
 
 /// The FMU's variables with the thesis' model: the point contact of Eq. (6-32), the head
 /// placement weighting the CC location and the generated back, the `patient` crate's defaults
-/// that these tests compare against (the FMU's defaults are issue #15's decisions).
+/// that these tests compare against (the FMU's defaults are the decisions of docs/contact.md).
 fn thesis_vars() -> AnatomyVars {
     AnatomyVars {
         contact: 0,
@@ -740,7 +740,7 @@ fn bad_contact_parameters_are_refused_naming_the_variable() {
     }
 }
 
-// ---------------------------------------------------- damaged FMU states (issue #17, item 11)
+// ---------------------------------------------------- damaged FMU states
 
 mod damaged_states {
     use crate::AnatomyFmu;
@@ -816,7 +816,7 @@ mod damaged_states {
     }
 }
 
-// ---------------------------------------------------- the patient's own surface (issue #20 item 3)
+// ---------------------------------------------------- the patient's own surface
 
 mod surface_file {
     use crate::AnatomyFmu;

@@ -39,8 +39,8 @@ use nalgebra::{Matrix3, Matrix5, Vector3, Vector5};
 use serde::{Deserialize, Serialize};
 
 /// Default Coulomb friction coefficient of skin on the membrane: 0.5 (in-vivo friction of
-/// silicone on skin 0.61 +- 0.21, all materials 0.46 +- 0.15; dry skin about 0.5; issue #15's
-/// decision, `docs/contact.md`).
+/// silicone on skin 0.61 +- 0.21, all materials 0.46 +- 0.15; dry skin about 0.5; the
+/// decision of `docs/contact.md`).
 pub const DEFAULT_FRICTION: f64 = 0.5;
 
 /// The stuck patches of the eight actuators during one solve: anchors, tangential stiffnesses

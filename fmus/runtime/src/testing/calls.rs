@@ -37,7 +37,7 @@ pub struct Called {
     pub fatal: usize,
 }
 
-/// Test 3 of issue #17 item 11: `sequences` random sequences of `len` FMI calls each, from
+/// Robustness check 3: `sequences` random sequences of `len` FMI calls each, from
 /// the random words of `next`, on one instance per sequence (initialized by `run.ready`, a
 /// third of them reset to before initialization): fmi2SetReal/Integer/Boolean of a random
 /// variable, mostly an input (or a value reference that does not exist), to a random value

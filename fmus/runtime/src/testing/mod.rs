@@ -6,7 +6,7 @@
 //! Everything here goes through the same `unsafe` entry points a C master calls; the
 //! component pointers handed out are valid until [`Master::free`] (or the end of the test).
 //!
-//! The checks of issue #17 item 11 that every FMU crate runs on its model, seeded and
+//! The robustness checks that every FMU crate runs on its model, seeded and
 //! bounded: [`forged_state_is_refused`] (one specific damage inside a valid envelope),
 //! [`damaged_states_are_refused`] (systematic damage of the envelope), [`fuzz_states`]
 //! (random mutations of a serialized state) and [`fuzz_calls`] (random call sequences with

@@ -76,7 +76,7 @@ pub fn foreign<M: Model>(good: &[u8]) -> Vec<u8> {
     ffi::seal_state(&p)
 }
 
-/// Test 1 of issue #17 item 11: a state serialized mid-run, damaged ([`damage`], and the
+/// Robustness check 1: a state serialized mid-run, damaged ([`damage`], and the
 /// state of a model with another GUID, [`foreign`]) and deserialized into the running
 /// instance `a`, is refused every time with fmi2Error and a logged error that names the
 /// call and the damage, and never accepted: `a` keeps its state and FMI state and afterwards
@@ -161,7 +161,7 @@ pub fn replace_last(payload: &mut [u8], old: f64, new: f64) {
     payload[at..at + 8].copy_from_slice(&new.to_le_bytes());
 }
 
-/// The test of one specific damage of issue #17 item 11: the state of `a` serialized after
+/// The test of one specific damage: the state of `a` serialized after
 /// the warm-up, its payload changed by `forge` inside a valid envelope (length and CRC-32
 /// recomputed, so only the FMU's own checks can refuse it), is refused by
 /// fmi2DeSerializeFMUstate with fmi2Error and a logged error naming `named`; `a` keeps its
@@ -342,7 +342,7 @@ pub fn mutate(good: &[u8], next: &mut dyn FnMut() -> u64) -> (usize, Vec<u8>) {
     (kind, bytes)
 }
 
-/// Test 2 of issue #17 item 11: `n` random mutations ([`mutate`]) of a state serialized
+/// Robustness check 2: `n` random mutations ([`mutate`]) of a state serialized
 /// mid-run, from the random words of `next`. Each is deserialized into the running instance
 /// `a` and must return fmi2Error (with an error message naming the call) or fmi2OK, a
 /// damaged envelope (kinds 0-2) always fmi2Error, and `a` must be untouched. An accepted one

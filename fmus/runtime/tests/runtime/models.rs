@@ -118,7 +118,7 @@ fn a_saved_state_brings_an_instance_back_from_error() {
     free(c);
 }
 
-// ---------------------------------------------------------------- fuzzing (issue #17, item 11)
+// ---------------------------------------------------------------- fuzzing
 
 /// The fuzzers of `fmu_runtime::testing` (run on the five FMUs in their crates) on the test
 /// model, which has a planted panic: its input `panic_next` makes the next fmi2DoStep panic

@@ -143,7 +143,7 @@ mod tests {
 
     #[test]
     fn a_huge_message_is_cut_and_says_how_much() {
-        // 20 MB in one call (issue #17, item 10): 64 KiB kept, the rest counted.
+        // 20 MB in one call: 64 KiB kept, the rest counted.
         let big = vec![b'x'; 20_000_000];
         let t = bounded_text(&big, MAX_MESSAGE_BYTES);
         assert!(t.starts_with(&"x".repeat(MAX_MESSAGE_BYTES)));

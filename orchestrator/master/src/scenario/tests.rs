@@ -25,7 +25,7 @@ fn every_default_parses() {
 #[test]
 fn contact_columns_default_to_issue_15s_decisions_and_refuse_bad_values() {
     // Defaults: the stuck patch with mu = 0.5 and k_t as the membranes report it, the
-    // CC-free placement, the thesis' back (issue #15's decisions, docs/contact.md).
+    // CC-free placement, the thesis' back (docs/contact.md).
     let s = &minimal("", "").unwrap()[0];
     assert_eq!(s.contact.law, ContactLaw::Stuck);
     assert_eq!((s.contact.friction, s.contact.stiffness_scale), (0.5, 1.0));

@@ -56,7 +56,7 @@ pub struct Evidence {
     /// The Table 7-2 scenarios' first correction re-run monolithically
     /// ([`monolithic_first_correction`]).
     pub monolithic_first_correction: Option<Result<Vec<MonolithicFirstCorrection>, String>>,
-    /// The contact model's sensitivity and the contribution of each decision of issue #15
+    /// The contact model's sensitivity and the contribution of each contact decision (docs/contact.md)
     /// ([`sensitivity_rows`] of the run of `scenarios/contact_sensitivity.csv`). `Err`: why
     /// it was not run.
     pub sensitivity: Option<Result<Vec<SensitivityRow>, String>>,

@@ -13,7 +13,7 @@ use fmu_runtime::Model;
 
 /// The FMU's variables with the thesis' nominal model: the point contact of Eq. (6-32), the
 /// head placement weighting the CC location and the generated back, as the `patient` crate's
-/// defaults that the test plants here use (the FMU's defaults are issue #15's decisions).
+/// defaults that the test plants here use (the FMU's defaults are the decisions of docs/contact.md).
 fn thesis_vars() -> ControllerVars {
     ControllerVars {
         contact: 0,
@@ -766,7 +766,7 @@ fn a_reset_instance_runs_as_a_fresh_one() {
     }
 }
 
-// ---------------------------------------------------- damaged FMU states (issue #17, item 11)
+// ---------------------------------------------------- damaged FMU states
 
 #[test]
 fn with_a_measurement_latency_a_correction_is_held_until_its_registration_arrives() {

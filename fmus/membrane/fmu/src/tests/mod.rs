@@ -730,7 +730,7 @@ fn a_reset_instance_runs_as_a_fresh_one() {
     }
 }
 
-// ---------------------------------------------------- damaged FMU states (issue #17, item 11)
+// ---------------------------------------------------- damaged FMU states
 
 mod damaged_states;
 mod physics;

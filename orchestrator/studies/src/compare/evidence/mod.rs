@@ -13,7 +13,7 @@ use master::report::ScenarioResult;
 use master::scenario::FixationMoment;
 
 /// One variant of the contact model (a pair of rows `align_<variant>`, `fix_<variant>` of
-/// the sensitivity table): the headline figures of issue #15.
+/// the sensitivity table): the headline figures of the contact model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensitivityRow {
     pub variant: String,
@@ -153,7 +153,7 @@ pub(crate) fn offset_rms(
     (master::observer::rms(&v), v.len())
 }
 
-/// Stability of the plant's equilibria (issue #15): per scenario, how many of the equilibria
+/// Stability of the plant's equilibria: per scenario, how many of the equilibria
 /// recorded (the start of each fraction and after each correction, every trial; the
 /// anatomy's `stability_margin`, the smallest Hessian eigenvalue of the total potential) are
 /// strict minima (margin > 0): (scenario, minima, recorded, smallest margin). Scenarios

@@ -55,7 +55,7 @@ pub(crate) fn stability_status(results: &[ScenarioResult]) -> String {
     )
 }
 
-/// The status bullet on how whole the first corrections were (issue #15: >= 90 % applied
+/// The status bullet on how whole the first corrections were (>= 90 % applied
 /// whole, the controller's nominal model stable at the whole step in >= 90 %), from the
 /// monolithic re-run of the Table 7-2 scenarios ([`monolithic_first_correction`]).
 pub(crate) fn first_correction_status(evidence: &Evidence) -> String {
