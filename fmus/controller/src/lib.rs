@@ -1,75 +1,15 @@
 //! The intrafraction controller of the adaptive head-and-neck immobilisation device (thesis Ch. 7).
 //!
-//! Each iteration of the alignment procedure (Fig. 7-1) the patient is measured by stereoscopic
-//! X-ray registration, the state is estimated, the model is linearised and one correction of the
-//! couch and of the eight membrane actuators is computed. Data flows through one step as
+//! Each iteration of the alignment procedure (Fig. 7-1): registration `z_k` -> fusion of repeats
+//! (Eqs. 7-12..7-15) -> extended Kalman filter (App. F) -> linearisation (Eq. 7-5) -> QP
+//! (Table 7-1) or bounded least squares (Eq. 7-26) -> safety layer -> command `u_{k+1}`. The
+//! physics is reached through the [`NominalModel`] trait. Units SI; a pose is
+//! `[rx, ry, rz, tx, ty, tz]` (Eq. 6-8). Data flow and modelling choices: `docs/controller.md`.
 //!
-//! ```text
-//! registration z_k (per ROI, maybe invalid/NaN) ──► fusion of repeats (Eqs. 7-12..7-15)
-//!        │                                               │
-//!        ▼                                               ▼
-//! extended Kalman filter (App. F, Eqs. 7-30..7-34)   observability (Eq. 7-10) ──► RepeatMeasurement
-//!        │
-//!        ▼
-//! linearisation A_k, B_k, C_k, D_k (Eq. 7-5) ──► M_k (Eqs. 7-19, 7-25), N_k (Eq. 7-27)
-//!        │
-//!        ▼
-//! constrained QP (Table 7-1, Eqs. 7-28, 7-29) or bounded least squares (Eq. 7-26 with bounds)
-//!        │
-//!        ▼
-//! safety layer (step limits, 0 <= u^m <= 1, S_N F <= F_max, kill switch) ──► command u_{k+1}, Status
-//! ```
-//!
-//! The physics (equilibrium of the head and neck, membrane forces) is not in this crate: it is
-//! reached through the [`NominalModel`] trait, which the monolithic anatomy + membrane model
-//! implements. [`synthetic::LinearModel`] is an affine model with the thesis' structure, used
-//! by the tests and the benchmark.
-//!
-//! Units are SI throughout (rad, m, N); a pose is `[rx, ry, rz, tx, ty, tz]` (Eq. 6-8).
-//!
-//! # Modelling choices (where the thesis leaves room)
-//! * Tracking weight, Eq. (7-22): `L_0` is read as standard deviations (0.4 deg, 0.7 mm), so
-//!   `W = (L^T L)^-1 = diag(1/sigma^2)` and `||L^-1 e||^2` is dimensionless ([`params`]).
-//! * Pose errors `r - y` are component-wise, as the linearisation of Eq. (7-5) treats them.
-//! * `M_k` uses the known structure `M_k = C_k B_k + D_k` (`A_11 = 0`); the SVD-based
-//!   controllability normal form gives the same matrix and is tested against it ([`linear`]).
-//! * The minimum-force penalty is exact via slack variables; `F_max`, the piston range and the
-//!   per-iteration step limits are hard constraints of the same QP ([`control`]).
-//! * `F_max` bounds the clamping force `S_N F` (the six side actuators), in the QP and in the
-//!   safety layer, not all eight as Eq. (7-29) literally reads: the back pair carries the
-//!   head's weight (`F_g` = 42.8 N), so the literal form makes Fig. 7-8 case 3 (`F_max` =
-//!   20 N) infeasible ([`control`] gives the reasoning).
-//! * Without force correction: bounded least squares with a Tikhonov term on the null space of
-//!   `L^-1 M` only, so the unconstrained optimum is exactly Eq. (7-26) ([`control`]).
-//! * Observability (Eq. 7-10) is judged on the ROIs registered since the last correction
-//!   (repeats are fused, Eqs. 7-12..7-15); unobservable or unknown forces: `RepeatMeasurement`.
-//!   `Settings::require_observability = false` waives the rank test for single-ROI runs
-//!   (Fig. 7-7).
-//! * A repeat measurement (no correction in between) is an EKF update without a prediction: the
-//!   configuration did not change, so no process noise is added.
-//! * `Aligned` (the stop heuristic of Section 7-5-1 step 3, not given in the thesis): every
-//!   registered ROI's 3D errors below 1.1 deg and 1.9 mm (Table 3-1, App. B-3); the command is
-//!   then held.
-//! * Measured forces are used as `F_k` (Section 7-5-1 steps 4, 7); `N_k` comes from the model.
-//! * The first registration is preceded by one EKF prediction with `u0`: the initial state is
-//!   the equilibrium reached from an unknown body offset, so the prior of `q` is
-//!   `d q_eq/d p^b P_b (.)^T + Q` and correlated with `p^b` (without it the first update
-//!   mis-attributed ~1 deg between body and neck on the patient model).
-//! * Equilibria are searched from the current estimate of `q`
-//!   ([`NominalModel::equilibrium_near`]): the patient model has more than one (upright and
-//!   nodded) and the plant moves continuously.
-//! * Step check (`Settings::step_check`, not in the thesis): each correction is evaluated on
-//!   the nonlinear nominal model and halved until the model's output change agrees with
-//!   `M_k du` (relative tolerance 0.5) and a stable equilibrium is reached from the current
-//!   one; saturated 0.25-stroke steps otherwise drove the patient model to another
-//!   equilibrium (11-14 deg) or to none.
-//! * Parameter estimation between fractions (Section 7-4): Eq. (7-37)'s `y(x_hat, u, theta)`
-//!   is evaluated with the couch at its command and the body offset re-estimated with `theta`
-//!   from the same last registration (the EKF's `x_hat` has absorbed the model error: taken
-//!   literally, the neck length went to 0.93 instead of 1.1 on the patient model), as an
-//!   iterated EKF ([`estimation`]).
-//! * The QPs are solved by a dense Mehrotra interior-point method (Clarabel as fallback;
-//!   agreement tested): the problems have 14-20 variables and 34-46 rows.
+//! Modules: [`control`] the QPs, [`controller`] one iteration, [`estimation`] parameters
+//! between fractions (Section 7-4), [`face`] what the FMU does besides FMI, [`fusion`] repeats,
+//! [`linear`] `A..D`, `M_k`, `N_k`, [`model`] the model trait, [`observer`] the EKF, [`params`]
+//! weights and settings, [`safety`] limits and status, [`synthetic`] an affine test model.
 
 #![forbid(unsafe_code)]
 
