@@ -1,31 +1,12 @@
 //! What the Controller FMU does around [`Controller`] besides FMI, in plain Rust, so that the
-//! FMU (`fmus/controller/fmu`) and `cradle`'s monolithic runner (`orchestrator/studies/src/monolithic/`,
-//! the models linked directly) run one definition of it instead of two copies:
-//!
-//! * [`Tuning`]: the FMU's tuning parameters, standard deviations and limits as a user sets
-//!   them, with their defaults ([`Tuning::defaults`], the FMU's declared start values) and the
-//!   [`Settings`] they make ([`Tuning::settings`]: `Q`, `P_0`, `R_X-ray` from the sigmas);
-//!   [`ROI_WEIGHT`], [`NECK_LENGTH_SCALE`], [`EXACT_OUTPUT_JACOBIAN`], the defaults of the other
-//!   parameters both use;
-//! * [`ROIS`]: the ROIs in the X-ray's order, which is the order of the nominal model's output
-//!   blocks;
-//! * [`Remembered`]: the nominal model with its last equilibrium remembered for one iteration,
-//!   and the choice of `C_k`;
-//! * the start-up [`start`] (Section 7-5-1 step 1): the nominal model's reference solve of
-//!   Eq. (7-38), the reference output `r` and the controller started there, on any model that
-//!   implements [`StartModel`] (the patient crate implements it for its patient);
-//! * one iteration: [`step_or_roll_back`] (a nominal-model failure leaves the controller as it
-//!   was, so the command is held), the hold of [`MeasurementLatency`] after a correction, the
-//!   output safety net [`safe_command`] and [`finite_or_previous`], and the `status` numbering
-//!   [`status_code`].
+//! FMU (`fmus/controller/fmu`) and `cradle`'s monolithic runner run one definition of it: the
+//! tuning ([`Tuning`]), the ROI order, the start-up ([`start`], Section 7-5-1 step 1), one
+//! iteration and the `status` numbering. The nominal model is not here.
 //!
 //! Data flow: parameters -> [`Tuning::settings`] -> [`start`] (-> [`Controller::new`]); per
 //! iteration [`MeasurementLatency::hold`], [`step_or_roll_back`] on a fresh [`Remembered`]
 //! model -> [`safe_command`] -> outputs, with [`status_code`] of its status or
-//! [`STATUS_MODEL_FAILURE`].
-//!
-//! The nominal model itself (the patient crate's anatomy + membranes) is not here: this crate
-//! does not know the patient model.
+//! [`STATUS_MODEL_FAILURE`]. Each item: `docs/controller-fmu.md`.
 
 use std::cell::RefCell;
 
