@@ -1,34 +1,8 @@
 //! Vertebra C5 by stitching a lower-neck chain to the five-joint model (Section 6-2-2, "Neck
-//! trunk", Fig. 6-3).
-//!
-//! The five-joint chain has no link for C7-C3. As in the thesis, the lower neck is modelled as
-//! five spherical joints (T1-C7, C7-C6, C6-C5, C5-C4, C4-C3; each three revolute joints about x,
-//! y, z through one point: 15 coordinates `theta`) from T1 up to the C3-C2 joint. After the
-//! standard model is evaluated, `theta` is found by inverse kinematics so that the top of the
-//! lower neck (C3) coincides with the C3-C2 joint frame of the standard model, with the
-//! regularisation `K = I_15` (all rotations equally important):
-//!
-//! `theta* = argmin || W e(theta) ||^2 + lambda || theta ||^2`
-//!
-//! We chose this (the thesis' method) over giving C5 generalised coordinates of its own (future
-//! research item 4): it keeps `q` five-dimensional, so the equilibrium and the controller are
-//! untouched, and C5 is a pure output. Its Jacobian with respect to `q` is computed by central
-//! differences of the stitch (documented as numerical).
-//!
-//! # Choices
-//! * The joints are evenly spaced in height from T1 to the C3-C2 point (79.6 mm, Table 6-4):
-//!   `y_j = j h`, `h = 15.92 mm`, `j = 0..4`; C3's frame is at 79.6 mm. C5's vertebral body is
-//!   midway between C6-C5 and C5-C4, at `2.5 h = 39.8 mm`, on link 9.
-//! * The joints lie on a lordotic arc, `z = 6 mm sin(pi y / 79.6 mm)` (anterior bow;
-//!   assumption). A straight chain of rotations cannot reach a target displaced sideways by
-//!   `q1` or `q2` (that needs a longer chain, `sqrt(L^2 + q1^2) > L`); the bow's slack (about
-//!   1 mm of length) makes the stitch exact for the translations of the equilibrium.
-//! * The target is the frame at the C3-C2 point on link C2 (after the lateral bending q3), so the
-//!   lower neck takes up the translations q1, q2 *and* the lateral bending, which the thesis
-//!   describes as "a sum of contributions of all the vertebrae" (Section 6-2-1).
-//! * The orientation mismatch is the chordal distance `R(theta) - R_t` (9 residuals), whose
-//!   Jacobian is exact (`dR/dtheta_i = a_i~ R`), so Gauss-Newton converges to the true optimum.
-//!   Weights: 0.05 deg and 0.05 mm (a tight stitch), `lambda = 1e-2`.
+//! trunk", Fig. 6-3): five spherical joints (15 coordinates `theta`) from T1 to the C3-C2 joint,
+//! found by regularised inverse kinematics so that C3 meets the standard model's C3-C2 frame.
+//! `q` stays five-dimensional; C5 is a pure output with a numerical Jacobian. Derivation and
+//! choices (spacing, lordotic arc, target, weights): `docs/anatomy.md`.
 
 use crate::chain::{Chain, Twist};
 use crate::neck::{Coordinates, HeadNeck, Jacobian, Link, C3_C2_POINT};

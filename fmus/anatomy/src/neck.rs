@@ -1,38 +1,8 @@
 //! The head-neck model of Section 6-2-1: five joints (Table 6-4) between the body (vertebra
 //! T1) and the skull, the joint stiffness of Eq. (6-28), the head's mass and centre of gravity
-//! (Section 6-3-3), and the regions of interest (ROIs) attached to its links.
-//!
-//! # Frame (Fig. 6-2)
-//! x = left-right (LR), y = cranial-caudal (CC, +y cranial), z = anterior-posterior (AP, +z
-//! anterior); origin at T1. For a supine patient gravity points along -z (Eq. 6-36).
-//!
-//! # Reading of Table 6-4
-//! The printed table is garbled in places. Each revolute twist is `[omega; u x omega]`
-//! (Eq. 6-4), so the rotation point `u` follows from `v`:
-//! * `T3 = [0 0 1 | 0.0796 0 0]`: `u x z = (u_y, -u_x, 0)` gives `u = (0, 0.0796, 0)`: the
-//!   lateral-bending (C3-C2) axis, parallel to z, 79.6 mm above T1 (Table 6-3 lists 80.6 mm
-//!   for the lateral-bending rotation centre; we keep the table's 79.6 mm).
-//! * `T4 = [0 1 0 | -0.0139 0 0]`: `u x y = (-u_z, 0, u_x)` gives `u_z = 0.0139`, `u_x = 0`:
-//!   the axial-rotation (C2-C1) axis, parallel to y, 13.9 mm anterior of T1.
-//! * `T5 = [1 0 0 | 0 0.0148 -0.1235]` (the printed row has a spurious extra 0): `u x x =
-//!   (0, u_z, -u_y)` gives `u = (0, 0.1235, 0.0148)`: the extension-flexion (C1-skull) axis,
-//!   parallel to x. Its distance from T1 is `|u| = 124.4 mm = L1 + L2` (113.0 + 11.4 mm,
-//!   Table 6-1), which confirms the reading.
-//! * Vertebra C2 is then placed on the axial-rotation axis (`z = 13.9 mm`) at `L1 = 113.0 mm`
-//!   from T1: `(0, 112.14, 13.9) mm`; its distance to C1 is 11.40 mm = `L2`.
-//!
-//! # Links
-//! Joints: q1 (prismatic x), q2 (prismatic z), q3 (revolute z, C3-C2), q4 (revolute y, C2-C1),
-//! q5 (revolute x, C1-skull). Links in order: body (T1), an intermediate massless slider, the
-//! lower neck (C7-C3, moved by the two translations only), vertebra C2, vertebra C1 (atlas),
-//! the skull.
-//!
-//! # Centre of gravity
-//! Section 6-3-3 puts it at `p_off = [0 59.2 18.0] mm` from the occipital condyle, taken here as
-//! the C1-skull rotation point: CoG at `(0, 182.7, 32.8) mm`. Table 5-2 states `[0 176 27] mm`
-//! instead (its distance from C1 is the `L3 = 54.1 mm` of Table 6-1). The two differ by 9 mm;
-//! the default follows Section 6-3-3 (it is what the thesis' potential uses); the offset is a
-//! field of [`HeadNeck`] so the other reading is one assignment away.
+//! (Section 6-3-3), and the regions of interest (ROIs) attached to its links. Frame (Fig. 6-2):
+//! x LR, y CC (+ cranial), z AP (+ anterior), origin at T1. The reading of Table 6-4, the links
+//! and the CoG choice (Section 6-3-3 against Table 5-2): `docs/anatomy.md`.
 
 use crate::chain::{Chain, ChainState, Twist};
 use crate::pose::{Pose, Transform};
