@@ -1,47 +1,8 @@
 //! The back of the head and the back pair A4, A5 as Section 5-2 and Fig. 5-3 describe them
-//! (Eq. 5-8), selectable beside the generated head ([`BackShape`]).
-//!
-//! Fig. 5-3 gives, at the equilibrium "where both actuators are horizontally aligned", the
-//! inclinations of the contact surface `theta2 = 12.5 deg` (A4) and `theta1 = 18.8 deg` (A5),
-//! the contacts' heights below and above the head's CoG `L2 = 41.3 mm`, `L1 = 59.5 mm`, and
-//! the forces `F2 = 26.5 N`, `F1 = 17.8 N` (see the [`crate::actuator`] note for which
-//! belongs to which actuator). The generated head ([`BackShape::Generated`]) misses all three:
-//! * inclinations 26.5 / 21.6 deg (the head ellipsoid is at its most posterior 7 mm above the
-//!   CoG, and steeper below it);
-//! * arms 47.7 / 53.3 mm: Table 5-2 puts A4, A5 at 135 / 236 mm, 41 / 60 mm from Table 5-2's
-//!   CoG (176 mm, ref. 51), but the chain's CoG (Section 6-3-3, 59.2 mm above the condyle) is
-//!   at 182.7 mm;
-//! * hence forces 22.57 / 20.20 N. At the reference every contact lies on its axis and the
-//!   forces are along the axes (Eq. 6-32), so the moment balance about the C1-skull joint and
-//!   the AP force balance give `F_A4 (y_cog - y_A4) = F_A5 (y_A5 - y_cog)`: the split is set by
-//!   the contact heights relative to the CoG alone, whatever the surface.
-//!
-//! [`BackShape::Thesis`] meets all three with two changes, the smallest found:
-//! * **The back pair's heights relative to the CoG** (Fig. 5-3's arms): A4 at `y_cog - 41.3
-//!   mm`, A5 at `y_cog + 59.5 mm` (141.4 / 242.2 mm, 6.4 / 6.2 mm above Table 5-2's points;
-//!   spacing 100.8 mm against 101). The alternative, the chain's CoG moved to Table 5-2's
-//!   176 mm (arms 41 / 60 mm at the printed heights, forces 25.41 / 17.36 N), would change the
-//!   anatomy of Chapter 6 everywhere: gravity's lever about the condyle (-11 %), the skull ROI
-//!   (the CoG) that every Chapter 7 error is measured at, and Eq. (7-40)'s neck length to the
-//!   CoG. Moving two device points keeps the device where Fig. 5-3 puts it relative to this
-//!   head, which is what Eq. (5-8) is about. Forces then 25.25 / 17.52 N (-4.7 % / -1.5 %; the
-//!   thesis' AP components `F cos theta` are 25.87 / 16.85 N; its printed values do not
-//!   balance the moments of Eq. 5-8 exactly, 1068 against 1003 N mm).
-//! * **An occiput** with Fig. 5-3's inclinations at those heights: a second ellipsoid carried
-//!   by the skull ([`crate::mesh::Shape::occiput`]) whose sagittal section through the two
-//!   contacts has the slopes `tan 12.5 deg` and `tan 18.8 deg` there, with the head's AP
-//!   semi-axis (95 mm). That fixes its CC semi-axis (136.1 mm) and centre height (182.6 mm,
-//!   at the CoG: the thesis' head is at its most posterior at the CoG height). Its centre is
-//!   1 mm behind the head ellipsoid's, so that it is the back of the head along the whole
-//!   midline (0.5 to 15 mm outside the head ellipsoid between 120 and 295 mm). It is 140 mm
-//!   broad (the head 152 mm), so it stays inside the head and neck where A1..A3 touch (at
-//!   least 5 mm inside along their axes) and those contacts are the generated head's, bit
-//!   for bit: a single ellipsoid fitted to the back would reach A1's height (see the
-//!   [`crate::actuator`] note). Below the head it shows behind the neck down to about 83 mm,
-//!   a nape over the C2 level; A4's ray meets it 26 mm behind the neck surface.
-//!
-//! The device (base plates) is then fitted to these contacts as for the generated head
-//! (`patient::model::fitted_layout_for`).
+//! (Eq. 5-8), selectable beside the generated head ([`BackShape`]). [`BackShape::Thesis`] moves
+//! the pair's heights to Fig. 5-3's arms about the CoG and adds an occiput
+//! ([`crate::mesh::Shape::occiput`]) with Fig. 5-3's inclinations, leaving A1..A3's contacts
+//! as they are. Derivation and figures: `docs/actuator_layout.md` (the back pair).
 
 use crate::actuator::{thesis_layout, Placement, COUNT};
 use crate::mesh::{Ellipsoid, HeadNeckMesh, Shape};
