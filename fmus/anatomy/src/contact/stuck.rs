@@ -1,33 +1,9 @@
-//! The stuck contact patch (no-slip), as the physical membrane model of Sec. 5-5-3 assumes.
-//!
-//! When a membrane touches the head, its contact patch sticks to the material point `p*` of
-//! the head surface it touched (the anchor, body frame: the membrane's base plate is fixed to
-//! the device). With `r` the actuation axis and `p(q)` the current position of the contact's
-//! material point:
-//! * normal: `x = delta - (p - p_mu) . r` (Eq. 6-33's on-axis form, for every contact point:
-//!   the patch is carried with the head, so the membrane is compressed along its axis), force
-//!   `F_n(x, u)` of the membrane law along `r`;
-//! * tangential: the slip `s = (I - r r^T)(p - p*)` and the force on the head
-//!   `F_t = -k_t s`, bounded by Coulomb friction `|F_t| <= c = mu F_n`.
-//!
-//! Beyond the bound the patch slides; the return mapping moves the anchor so that the elastic
-//! part of the slip is `c / k_t` ([`StuckPatch::slid_anchors`]). Eliminating the anchor's move
-//! within a step gives the tangential energy as a Huber function of the slip,
-//! `psi(s) = k_t |s|^2 / 2` for `k_t |s| <= c`, `c |s| - c^2 / (2 k_t)` beyond: convex and
-//! continuously differentiable, with Hessian `k_t (I - r r^T)` sticking and
-//! `(c / |s|)(I - r r^T - s s^T / |s|^2)` sliding. So the equilibrium stays a minimisation of
-//! the total potential with a well-defined Hessian.
-//!
-//! Within one solve the coefficients are fixed: `k_t` (from the membrane's state,
-//! `membrane::tangential`) and the bound `c = mu F_n` are those of the membrane at the
-//! compression it was last evaluated at; an outer iteration (the master's algebraic loop in the
-//! co-simulation, [`StuckPatch::with_coefficients`] in the monolithic patient) makes them
-//! consistent with the solution. The normal force then no longer turns with a sphere normal,
-//! so the point contact's negative transverse stiffness (about `-F / |d|`) is gone and each
-//! patch adds `+k_t` across its axis.
-//!
-//! A patch whose membrane carries no force (`c = 0`, out of contact) carries no tangential
-//! force and follows the head (its anchor moves with the contact point).
+//! The stuck contact patch (no-slip), as the physical membrane model of Sec. 5-5-3 assumes: the
+//! patch sticks to the head point it touched; normal compression along the axis (Eq. 6-33's
+//! on-axis form), tangential force `-k_t s` up to Coulomb's `mu F_n`, the slid part eliminated
+//! by a return mapping ([`StuckPatch::slid_anchors`]) so the energy is a Huber function of the
+//! slip. Coefficients are fixed within a solve ([`StuckPatch::with_coefficients`]). Derivation:
+//! `docs/contact.md` (the contact law in the equilibrium).
 
 use super::{ContactKind, ContactLaw, Tangential};
 use crate::actuator::{
