@@ -1,31 +1,12 @@
 //! FMU face of the head-neck anatomy (thesis Ch. 6): `Anatomy.fmu`.
 //!
-//! The anatomy-membrane algebraic loop is solved ACROSS the FMU boundary. Each membrane FMU
-//! reports its force, stiffness, free deflection and sphere curvature at a compression `x_e`;
-//! in `fmi2DoStep` this FMU takes the eight as the springs of one try
-//! ([`anatomy::membrane_spring`]: a power law through each reported point with its slope,
-//! trusted within [`TRUST_BAND`] of it) with the point-contact compression of Eq. (6-32),
-//! finds the minimum of the total potential (Eq. 6-24, gravity rotated by couch and body,
-//! Eq. 6-26; [`Problem::minimise`]) and outputs the new compressions. The master restores the anatomy's FMU state saved before the loop between
-//! tries, so each try's outputs depend only on its inputs and the saved state; at the fixed
-//! point it is the equilibrium with the true membrane laws. A membrane that reports no contact
-//! force keeps the spring of its last contact ([`Core::prior`]). A head the membranes cannot
-//! hold rests on the base plates (the Membrane FMU's penalty stiffness,
-//! `membrane::BASE_PLATE_STIFFNESS`; the membrane pressed flat is evaluated at `x = delta`);
-//! a try whose minimisation fails is discarded (`fmi2Discard`, nothing changed). The
-//! derivation and the choices: `docs/coupling.md`.
-//!
-//! At `exit_initialization` the head is placed by inverse kinematics for the body offset and
-//! the contacts are found by ray casting (Section 7-5-1 step 2), with the device of the
-//! `patient` crate ([`patient::model::fitted_layout`]: base plates 10 mm behind the head
-//! surface of the median patient).
-//!
-//! Bad inputs are refused with a message naming the variable: a negative force, stiffness,
-//! free deflection or sphere curvature (`fmi2Discard`, nothing changed); a flat membrane
-//! (`free_deflection = sphere_curvature = 0`, a piston at `u = 0`) is a valid input that
-//! touches nothing in front of its base plate; bad
-//! parameters or a body offset that leaves no feasible contact (`fmi2Error` at
-//! initialization). NaN never reaches the model (the runtime refuses it).
+//! The anatomy-membrane algebraic loop is solved across the FMU boundary: in `fmi2DoStep` the
+//! eight reported membrane points become the springs of one try ([`anatomy::membrane_spring`],
+//! trusted within [`TRUST_BAND`]), the minimum of the total potential (Eq. 6-24;
+//! [`Problem::minimise`]) gives the new compressions, and the master restores the saved state
+//! between tries. At `exit_initialization` the head is placed and the contacts ray cast
+//! (Section 7-5-1 step 2, [`patient::model::fitted_layout`]). Derivation, the choices and what
+//! is refused: `docs/coupling.md`.
 
 use anatomy::actuator::{Actuator as Slot, ActuatorGeometry, ActuatorLaw, PerActuator, COUNT};
 use anatomy::back::BackShape;
