@@ -1,30 +1,8 @@
 //! Physical membrane model, Section 5-5-3: large-deformation axisymmetric inflation of a
-//! clamped circular neo-Hookean membrane (Long, Hyde et al. \[55\], Eqs. 5-18..5-25).
-//!
-//! Everything here is dimensionless: lengths are divided by the clamp radius R, line tensions by
-//! E h0 and the pressure by E h0 / R. The meridian is integrated in the material coordinate
-//! rho in (0, 1] with the state `\[lambda_xi, alpha, lambda_phi, z, v\]` (Eq. 5-19 plus the enclosed
-//! volume v = int pi r^2 dz). z is measured upwards from the lowest point (pole or contact plane),
-//! so at the clamp z(1) equals the deflection delta (free) or the plate distance D (contact).
-//!
-//! Three boundary value problems (Table 5-6) share one shooting routine, [`shoot`]:
-//! * free inflation: start at the pole with the series expansion of the solution near rho = 0
-//!   (the equations are singular at rho = 0);
-//! * frictionless contact: the contact disk is in a uniform equibiaxial state lambda_c, the
-//!   free part starts at rho* = a / lambda_c with alpha = 0 and lambda_xi = lambda_phi;
-//! * no-slip contact: material that touched the plate sticks, so the contact edge carries
-//!   r(rho*) = a with lambda_phi = a / rho* and a free lambda_xi. rho*(a) obeys the ODE
-//!   d rho*/d a = 1 / lambda_xi(rho*+) (the thesis' incremental update Delta a = lambda_xi Delta rho*,
-//!   taken to the limit), integrated along inflation at a fixed plate distance.
-//!
-//! Deviation from the thesis: the frictionless case is integrated in rho (from rho* = a/lambda_c)
-//! instead of in r after the change of variables Eq. (5-26). Both pose the same boundary value
-//! problem (Table 5-6); integrating in rho avoids the division by cos(alpha), which vanishes when
-//! the meridian becomes vertical near the clamp for deep membranes.
-//!
-//! Each boundary value problem has two unknowns (an edge stretch and the pressure) and two
-//! conditions at the clamp (lambda_phi(1) = 1, z(1) = deflection or plate distance), solved by
-//! damped Newton with a finite-difference Jacobian.
+//! clamped circular neo-Hookean membrane (Long, Hyde et al. \[55\], Eqs. 5-18..5-25),
+//! dimensionless. The three boundary value problems of Table 5-6 (free, frictionless and no-slip
+//! contact) share one shooting routine, [`shoot`]. State, boundary conditions and the deviation
+//! from Eq. (5-26): `docs/membrane.md`.
 
 use nalgebra::SVector;
 use ode_solvers::{Dopri5, OutputType, System};

@@ -1,35 +1,7 @@
-//! Reading and writing [`MechanicsTables`] as text (and in a binary form): the one place in
-//! this crate that does I/O.
-//!
-//! Format (`membrane-tables 2`), UTF-8, one record per line, numbers in Rust's shortest
-//! round-trip `f64` formatting (so a written table reads back bit-identical):
-//! ```text
-//! membrane-tables 2
-//! contact <Frictionless|NoSlip>
-//! limit <eta_limit> <p_limit>
-//! spec <depth_min> <depth_max> <n_depth> <radius_max> <n_radius> <eta_min> <eta_max> <n_eta> <substeps>
-//! free                      # then n_eta lines: eta  p/eta^3  v/eta
-//! contact-grid              # then n_depth*n_radius lines, D outer: D/R  a/R  ln(p)  v  K
-//! end
-//! ```
-//! K = k_t / (E h0) is the stuck patch's tangential stiffness ([`crate::tangential`]); version 1
-//! files (without it) are refused with a message to regenerate them. Node derivatives of the
-//! interpolants are recomputed when reading (they are deterministic).
-//!
-//! A compact binary form of the same data (`membrane-tables-bin 2`, [`write_tables_binary`],
-//! [`read_tables_binary`]) is what an FMU instance reads at initialization: the samples as raw
-//! little-endian `f64`, about a third of the text's size and read without parsing numbers
-//! (the text parse was ~1.5 ms per instance). Both forms hold the same bits, so both read back
-//! to equal tables:
-//! ```text
-//! b"membrane-tables-bin 2\n"
-//! u8 contact (0 Frictionless, 1 NoSlip)
-//! f64 eta_limit, p_limit
-//! f64 depth_min, depth_max; u64 n_depth; f64 radius_max; u64 n_radius;
-//! f64 eta_min, eta_max; u64 n_eta; u64 substeps
-//! n_eta f64 p/eta^3, n_eta f64 v/eta
-//! n_depth*n_radius f64 ln(p), then as many v, then as many K (D outer)
-//! ```
+//! Reading and writing [`MechanicsTables`] as text (`membrane-tables 2`, read back
+//! bit-identical) and in a binary form ([`write_tables_binary`], [`read_tables_binary`], what
+//! an FMU instance reads at initialization): the one place in this crate that does I/O. Both
+//! formats, record by record: `docs/membrane.md`.
 
 /// File name of the no-slip contact tables in text form: what `Membrane.fmu` and
 /// `Controller.fmu` ship under `resources/` (for people and other readers), and what the

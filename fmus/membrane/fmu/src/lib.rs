@@ -2,32 +2,12 @@
 //! [`membrane`] physics crate (thesis Chapter 5). The interface contract is written out in
 //! `fmus/membrane/fmu/README.md`.
 //!
-//! One model serves all eight actuators of the device: the Integer parameter `set` picks the
-//! Table 5-7 side (1) or back (2) actuator. Data flow:
-//! * `fmi2Instantiate`: only the resource folder is remembered (parameters are not known yet);
-//! * `fmi2ExitInitializationMode`: parameters are checked (an error names the variable), the
-//!   precomputed tables of the chosen physical model are read from `resources/` (written at
-//!   packaging time by [`write_resources`](fmu_runtime::Model::write_resources)), the air charge
-//!   starts at V_atm (Eq. 5-12) and every output is computed;
-//! * inputs set -> outputs read: the outputs are a function of (u, x) and the current air charge
-//!   (direct feedthrough), recomputed without stepping, so the master can iterate the
-//!   anatomy-membrane loop and roll back with FMU states;
-//! * `fmi2DoStep`: the only place the air charge changes: the relief valve vents what it held
-//!   back at the step's inputs, then the leak loses `leak_rate * h`;
-//! * force sensor (Section 7-5-1, step 4): `measured_force` is `force` plus a noise sample
-//!   v_F ~ N(0, `force_noise_sd`^2) drawn once per communication point (at initialization and
-//!   at the end of every successful `fmi2DoStep`) from the instance's seeded generator, so
-//!   the many reads of one algebraic-loop iteration all see the same sample; generator and
-//!   sample are part of the FMU state.
-//!
-//! Cost: the library's [`Actuator`] pre-tabulates eta(u) when it is built (65 free-inflation
-//! solves), so it is built once, at initialization, and kept (rebuilt only when the tunable
-//! `leak_rate` changes, or after an FMU state was deserialized); a read then costs one (u, x)
-//! evaluation plus the Section 5-7-4 gap estimate. The tables are a resource, not state: each
-//! instance reads its own from its resource folder at initialization and shares them (`Arc`)
-//! only with the FMU states it saves; a serialized FMU state names them by file and
-//! fingerprint, and deserializing it into an instance takes that instance's tables (or reads
-//! the file from that instance's resource folder). No process-wide registry (see [`Core`]).
+//! One model serves all eight actuators (the parameter `set` picks the Table 5-7 side or back
+//! actuator). The tables are read at `fmi2ExitInitializationMode`; the outputs are a function of
+//! (u, x) and the air charge (direct feedthrough, no stepping); only `fmi2DoStep` changes the
+//! charge (relief valve, leak); the force sensor's noise (Section 7-5-1, step 4) is drawn once
+//! per communication point. Data flow per call, the cost and the tables' sharing (see
+//! `Core`): `docs/membrane.md`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
