@@ -1,46 +1,11 @@
 //! The anatomy-membrane algebraic loop of one correction iteration (step 2 of
 //! [`crate::algorithm`]), solved across the FMU boundary with rollback
-//! (`fmi2GetFMUstate`/`fmi2SetFMUstate` of the anatomy).
-//!
-//! Each try: the membranes are evaluated at the compressions as they stand (direct
-//! feedthrough: force and stiffness at those compressions), the anatomy is restored to the
-//! state saved before the loop and steps once. The master takes the anatomy's compressions as
-//! they come (no damping): the Anatomy FMU models each membrane inside a try by a spring with
-//! the membrane's force and slope at the evaluated compression and minimises the potential for
-//! it (see its module doc), so a try is a Newton-like step on the coupled system and its fixed
-//! point is the equilibrium with the true membrane laws. Measured on `two_roi_fc_ob`: the
-//! largest change per try falls quadratically, `d_{n+1} ~ 25..150 /m * d_n^2` (e.g. 1e-6,
-//! 4e-11, 3e-17 m; `benches/master_iteration.rs` prints the traces with
-//! `CRADLE_BREAKDOWN_TRACE=1`), so a Newton step built by the master from the stiffness
-//! outputs, or Aitken/Anderson acceleration, has nothing to add.
-//!
-//! When it has converged ([`LoopStop`]): the default, [`LoopStop::Predicted`], stops as soon as
-//! the distance of the compressions from the fixed point, bounded from the last two changes as
-//! for any contraction, is within [`LoopSettings::tolerance`]. The alternative,
-//! [`LoopStop::Measured`], runs one try more to see the change itself within the tolerance:
-//! with quadratic convergence that try changes nothing but the last bits (1e-17 m) and is one
-//! try in three or four. On `two_roi_fc_ob` (40 trials x 5 iterations, FMUs of a0042d0):
-//! 3.59 -> 2.84 tries per step; iteration 0 of each trial (same inputs under both rules) ends
-//! within 2.6e-16 m of the `Measured` rule's compressions. Once converged the membranes step with the
-//! compressions of the last try.
-//!
-//! A membrane whose relief valve opens (Sec. 5-4-4) has a kink in its force law (the
-//! stiffness drops from the closed system's to the constant-pressure one's), where the
-//! undamped tries can cycle (seen on `two_roi_fc_ob` trial 0: a 2-cycle of 3 mm). So when a
-//! try does not shrink the change (`d_n >= d_{n-1}`) the relaxation factor omega (1 at the
-//! start of each step) is halved, and while omega < 1 the next try starts from
-//! `sent + omega (returned - sent)`; the convergence test stays on the undamped change
-//! `|returned - sent|`. A damped try that contracts doubles omega back (up to 1): with the
-//! stuck contact patches the tries converge only linearly in some steps (k_t and the
-//! Coulomb bound mu F_n are coefficients that a try takes as they come, not linearised), and a
-//! halving kept for the rest of the step made that slower than 50 tries (6 trials of
-//! `scenarios/thesis.csv`, e.g. `two_roi_nofc_ob` trial 18 step 4: rate 0.69 per try at omega
-//! 0.5 after one non-contracting try). A loop that contracts from the first try never damps, so
-//! its results are those of the undamped loop bit for bit.
-//!
-//! Kept apart from the rest of the master so that the loop's numerics can change without
-//! touching the iteration order; `tests/fmpy/master.py` mirrors [`solve_loop`] and
-//! [`LoopStop::converged`] exactly (the same floating-point operations in the same order).
+//! (`fmi2GetFMUstate`/`fmi2SetFMUstate` of the anatomy): each try evaluates the membranes at
+//! the compressions as they stand, restores the anatomy and steps it once; the tries are
+//! undamped (Newton-like, quadratic) unless a try fails to contract, which halves a relaxation
+//! factor. [`LoopStop`] says when it has converged. `tests/fmpy/master.py` mirrors
+//! [`solve_loop`] and [`LoopStop::converged`] exactly. Measured rates, the stop rules and the
+//! damping: `docs/coupling.md`.
 
 use crate::algorithm::{Plan, Scratch, TrialFailure, STEP};
 use crate::execution::Execution;
