@@ -2,38 +2,13 @@
 //! their mapping onto the [`controller`] library, with the monolithic [`patient`] model as the
 //! nominal model (Eq. 7-4).
 //!
-//! Data flow:
-//! * `fmi2Instantiate`: only the resource folder is remembered;
-//! * `fmi2ExitInitializationMode`: the parameters are checked (an error names the FMU
-//!   variable), the nominal model is built (anatomy of Ch. 6 + the eight Table 5-7 membranes,
-//!   physical no-slip model from the tables in `resources/` or the geometric model), the
-//!   reference configuration and its equilibrium input are solved (Eq. 7-38) and the
-//!   controller starts there (Section 7-5-1 step 1). The outputs then ARE that input: pistons
-//!   `u0^m`, couch command 0, predicted forces `F(q0, u0)`, `status` = 0;
-//! * `fmi2DoStep`: one correction iteration of Algorithm 1 (Section 7-5-1 steps 4-7): the
-//!   inputs hold this iteration's registration (`measured_<roi>_*`, `valid_<roi>`), the
-//!   measured forces and the current couch pose; [`controller::Controller::step`] returns the
-//!   next command, which is written to the outputs for `t + h`.
-//!
-//! # Status (`status`, Integer)
-//! | value | meaning |
-//! |---|---|
-//! | 0 | initialized: no iteration yet, outputs are the Eq. (7-38) reference input |
-//! | 1 | aligned: every registered ROI within 1.1 deg / 1.9 mm (3D); command held |
-//! | 2 | correcting: a correction was commanded |
-//! | 3 | repeat measurement: not observable (Eq. 7-10) or forces unknown; command held |
-//! | 4 | saturated: a correction was commanded but a limit was active |
-//! | 5 | released: kill switch or force fallback; pistons 0 |
-//! | 6 | model failure: the nominal model refused (e.g. no equilibrium at the estimate); the controller state is rolled back, the command held and a repeat measurement asked for |
-//! | 7 | refused: fmi2ExitInitializationMode returned fmi2Error (a parameter, or no nominal model or Eq. 7-38 reference input for them); readable after the refusal, as the FMI 2.0 state table allows in state error (for diagnosis) |
-//!
-//! `status_text` (a local String, for people) says the same in words, with the model's message
-//! on a failure.
-//!
-//! The choices of the face (the output Jacobian, the remembered equilibrium, the body offset
-//! of the force model, the serialized state as a journal, the planned reference) and why:
-//! `docs/controller-fmu.md`. Modules: `config` (the checked parameters), `iteration`
-//! (the initialized controller, one iteration, the journal), `vars` (inputs and outputs).
+//! `fmi2ExitInitializationMode` builds the nominal model, solves the Eq. (7-38) reference input
+//! and starts the controller there (Section 7-5-1 step 1); each `fmi2DoStep` is one correction
+//! iteration (steps 4-7, [`controller::Controller::step`]). `status` (0 initialized .. 7
+//! refused) and `status_text` report the outcome. Data flow, the status table and the choices
+//! of the face: `docs/controller-fmu.md`. Modules: `config` (the checked parameters),
+//! `iteration` (the initialized controller, one iteration, the journal), `vars` (inputs and
+//! outputs).
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
