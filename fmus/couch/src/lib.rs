@@ -1,31 +1,12 @@
-//! The treatment couch: a 6-DOF (or 4-DOF) positioner that executes a commanded pose.
-//!
-//! In the thesis' state-space model the couch is the first block of the state, and it simply
-//! becomes whatever it was told: `p^c_{k+1} = u^c_k` (Eq. 7-4), perturbed by the process noise
-//! `v_k ~ N(0, Q_couch)` with `Q_couch = diag((0.05 deg)^2 I_3, (0.1 mm)^2 I_3)` (Eqs. 7-31, 7-33,
-//! Table 3-1). This crate adds what a real couch also has: a finite travel range per axis
-//! (Section 2-4-3: "four or six degree of freedom corrections"), and the 4-DOF variant that can
-//! translate and yaw but cannot pitch or roll.
+//! The treatment couch: a 6-DOF (or 4-DOF) positioner that executes a commanded pose,
+//! `p^c_{k+1} = u^c_k` (Eq. 7-4) plus the execution error of Eqs. (7-31), (7-33) (Table 3-1),
+//! within a travel range per axis (Section 2-4-3).
 //!
 //! Data flow per correction iteration:
 //! `command` -> [`Couch::limit`] (travel range, missing axes held at 0, saturation flags) ->
 //! [`Couch::execute`] adds the execution error drawn from the couch's own seeded generator ->
-//! achieved pose.
-//!
-//! # Frame and pose convention
-//! A pose is `[rx, ry, rz, tx, ty, tz]` in rad and m, the thesis' `y = [alpha beta gamma x y z]`
-//! (Eq. 6-8), in the frame of Fig. 6-2: x = left-right (LR), y = cranial-caudal (CC),
-//! z = anterior-posterior (AP). The angles are Tait-Bryan 'XYZ', active and extrinsic
-//! (Section 6-2, Eqs. 6-9..6-11). For a supine patient AP is the vertical, so
-//! * `rz` (about z, AP) is the couch **yaw** (isocentric rotation),
-//! * `rx` (about x, LR) is the couch **pitch**,
-//! * `ry` (about y, CC) is the couch **roll**.
-//!
-//! A 4-DOF couch has `tx, ty, tz, rz`; its `rx` and `ry` are held at 0.
-//!
-//! The execution error is added component-wise to the limited command, as the thesis adds
-//! `v_k` to the state (Eq. 7-31); for errors of a few hundredths of a degree this and the
-//! composition of Eq. (7-3) differ by far less than the error itself.
+//! achieved pose. Pose convention (yaw, pitch, roll on the axes of Fig. 6-2), the 4-DOF variant
+//! and why the error is added component-wise: `docs/couch.md`.
 
 #![forbid(unsafe_code)]
 
