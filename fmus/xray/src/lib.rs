@@ -1,30 +1,11 @@
-//! Stereoscopic X-ray imaging with 3D-2D registration: the measurement of the ROI poses.
-//!
-//! Section 2-4-2: two orthogonal projections through the isocenter are registered against the
-//! planning CT, giving the pose of each region of interest (ROI). Section 7-2-2 and Eq. (7-12)
-//! model the result as `z_k = O_k y_k + w_k`, `w_k ~ N(0, R)` with
-//! `R_X-ray = diag((0.3 deg)^2 I_3, (0.4 mm)^2 I_3)` per ROI (Eq. 7-34, Table 3-1), where `O_k`
-//! drops the ROIs whose registration failed. It fails when
-//! * the misalignment exceeds the capture range of the registration, 15 mm [35] (Section 7-2-2),
-//! * or the ROI is missing or badly visible on the image (modelled as a per-ROI dropout
-//!   probability, default 0).
-//!
-//! Each measurement costs two images of at most 0.3 mGy each [34] and a registration that "can
-//! take up to several minutes" [35] (Sections 2-4-2, 7-1); both are accumulated.
+//! Stereoscopic X-ray imaging with 3D-2D registration: the measurement of the ROI poses,
+//! `z_k = O_k y_k + w_k` (Section 7-2-2, Eqs. 7-12, 7-34, Table 3-1), an ROI dropped when outside
+//! the capture range or dropped out; dose and time are accumulated (Sections 2-4-2, 7-1).
 //!
 //! Data flow per measurement: true ROI poses -> per ROI, in the order body, C5, C2, skull:
 //! six normal deviates and one uniform deviate are drawn (always, see [`XRay::measure`]) ->
 //! enabled? inside the capture range? not dropped out? -> [`Registration`] -> dose and time
-//! accumulated.
-//!
-//! # Definitions
-//! * Pose: `[rx, ry, rz, tx, ty, tz]`, rad and m, Tait-Bryan 'XYZ' active extrinsic, frame of
-//!   Fig. 6-2 (x LR, y CC, z AP), Eq. (6-8). The noise is added component-wise (Eq. 7-12).
-//! * Misalignment of an ROI: the norm of the translational part of its pose error relative to
-//!   its reference pose. With the pose difference of Eq. (7-3), `H_ref^-1 H`, that translation
-//!   is `R_ref^T (p - p_ref)`, whose norm is `|p - p_ref|`: it does not depend on the rotations,
-//!   so only the reference translations are settings. The reference defaults to 0 (the ROI's
-//!   pose in the planning CT is the origin of its pose error).
+//! accumulated. The noise, the failure rules and the misalignment's definition: `docs/xray.md`.
 
 #![forbid(unsafe_code)]
 
